@@ -1,0 +1,43 @@
+//! `riskfield loglik`: the log-likelihood of a driving log under given weights.
+
+use super::common::{parse_params, parse_seconds, ModelArgs};
+use anyhow::{bail, Result};
+use riskfield_model::{read_log, Model, RiskParams, Workspace};
+use std::path::PathBuf;
+
+/// Options of `riskfield loglik`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    model: ModelArgs,
+    /// Driving log (CSV with t,x,y,v,psi and optionally u1,u2).
+    #[arg(long)]
+    log: PathBuf,
+    /// Weights A,B,C,D,E.
+    #[arg(long, value_parser = parse_params, value_name = "A,B,C,D,E")]
+    params: RiskParams,
+    /// Preview time delta_p (s).
+    #[arg(long, value_parser = parse_seconds)]
+    preview: f64,
+}
+
+/// Sum over rows of log P(u_i | x_i), each u_i snapped to the nearest grid control.
+///
+/// Rows whose control is recorded count, the last row included. A log without `u1,u2` is
+/// rejected here: deriving controls from the states is the fitting command's job.
+pub fn run(a: Args) -> Result<()> {
+    let (course, grid, term) = a.model.load()?;
+    let rows = read_log(&a.log)?;
+    if rows.iter().any(|r| r.control.is_none()) {
+        bail!("{}: the log has no u1,u2 columns; `riskfield loglik` needs the applied controls", a.log.display());
+    }
+    let model = Model::new(course, grid, a.params, a.preview, term)?;
+    let mut ws = Workspace::default();
+    let mut ll = 0.0;
+    for r in &rows {
+        let j = model.field().grid().nearest(r.control.expect("checked"));
+        ll += model.decide(&r.state, &mut ws).log_probs()[j];
+    }
+    println!("{}", serde_json::json!({ "loglik": ll, "samples": rows.len() }));
+    Ok(())
+}

@@ -1,0 +1,5 @@
+//! One module per subcommand, plus options shared between them.
+
+pub mod common;
+pub mod loglik;
+pub mod simulate;

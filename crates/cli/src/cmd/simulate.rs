@@ -1,0 +1,72 @@
+//! `riskfield simulate`: Algorithm 1 from a start state into a driving log.
+
+use super::common::{parse_params, parse_seconds, ModelArgs};
+use anyhow::{bail, Context, Result};
+use riskfield_model::{default_start, simulate, write_log, Model, RiskParams, State};
+use std::path::PathBuf;
+
+/// Options of `riskfield simulate`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    model: ModelArgs,
+    /// Weights A,B,C,D,E (non-negative), e.g. the paper's medians 0.544,16.349,0,1.416,40.782.
+    #[arg(long, value_parser = parse_params, value_name = "A,B,C,D,E")]
+    params: RiskParams,
+    /// Preview time delta_p (s).
+    #[arg(long, default_value = "1.2", value_parser = parse_seconds)]
+    preview: f64,
+    /// Time step delta (s).
+    #[arg(long, default_value = "0.1", value_parser = parse_seconds)]
+    dt: f64,
+    /// Number of steps.
+    #[arg(long)]
+    steps: usize,
+    /// Seed of the random stream (ChaCha8).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Start state x,y,v,psi (default: first centre-line point, along the first segment, at
+    /// the target speed).
+    #[arg(long, value_name = "X,Y,V,PSI")]
+    start: Option<String>,
+    /// Output driving log (CSV with t,x,y,v,psi,u1,u2).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+fn parse_start(s: &str) -> Result<State> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--start {s:?}: expected four numbers x,y,v,psi"))?;
+    if v.len() != 4 || v.iter().any(|x| !x.is_finite()) {
+        bail!("--start {s:?}: expected four finite numbers x,y,v,psi");
+    }
+    if v[2] < 0.0 {
+        bail!("--start {s:?}: speed must not be negative");
+    }
+    Ok(State::new(v[0], v[1], v[2], v[3]))
+}
+
+/// Runs the command.
+pub fn run(a: Args) -> Result<()> {
+    let (course, grid, term) = a.model.load()?;
+    let start = match &a.start {
+        Some(s) => parse_start(s)?,
+        None => default_start(&course),
+    };
+    let model = Model::new(course, grid, a.params, a.preview, term)?;
+    let rows = simulate(&model, start, a.dt, a.steps, a.seed);
+    write_log(&a.out, &rows)?;
+    let last = rows.last().expect("at least the start row");
+    eprintln!(
+        "wrote {} rows ({:.1} s) to {}; final station {:.1} m of {:.1} m",
+        rows.len(),
+        last.t,
+        a.out.display(),
+        model.field().course().station(last.state.x, last.state.y),
+        model.field().course().length()
+    );
+    Ok(())
+}

@@ -1,0 +1,404 @@
+//! The features of the paper's additive risk and cost (Eqs. vehicle-model-risk,
+//! vehicle-control-cost and risk-model-form) for every control of the grid.
+//!
+//! For a state `x` and each control `u_j`, the preview state `x'_j = nextState(x, u_j, delta_p)`
+//! gives the five paper features
+//! `dc(x'_j)^2, exp(-do(x'_j)^2 / d_o^2), (v'_j - v_tgt)^2, u1_j^2, u2_j^2`;
+//! `risk + cost` is their dot product with the weights `A..E`. Further non-negative features
+//! can be appended with [`ExtraFeature`] (the paper's framework allows any `f_j`, `g_i`).
+
+use crate::course::Course;
+use crate::dynamics::{moving_time, propagate, Control, State, TurnCoeffs};
+use crate::error::{check_positive, Result};
+use crate::grid::ControlGrid;
+use std::sync::Arc;
+
+/// Number of paper features.
+pub const PAPER_FEATURES: usize = 5;
+
+/// Names of the paper features, in column order.
+pub const FEATURE_NAMES: [&str; 5] = ["dc^2", "obstacle_kernel", "speed_error^2", "u1^2", "u2^2"];
+
+/// How the distance `do` to the next obstacle is measured.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum ObstacleTerm {
+    /// The paper's form: distance from the car's reference point (a point) to the obstacle
+    /// centre.
+    #[default]
+    Paper,
+    /// Footprint-aware: distance from the car's rectangle (centred on the reference point,
+    /// oriented along the heading) to the obstacle's edge, zero when they overlap.
+    Footprint {
+        /// Car length (m).
+        length: f64,
+        /// Car width (m).
+        width: f64,
+    },
+}
+
+/// What an extra feature sees: the course, the current state, the control and its preview
+/// state.
+pub struct FeatureInput<'a> {
+    /// The course.
+    pub course: &'a Course,
+    /// The current state.
+    pub state: &'a State,
+    /// The candidate control.
+    pub control: Control,
+    /// The preview state reached under the control.
+    pub preview: &'a State,
+}
+
+/// A user-defined additive, non-negative feature (a risk term of the preview state or a cost
+/// term of the control).
+pub trait ExtraFeature: Send + Sync + std::fmt::Debug {
+    /// Column name.
+    fn name(&self) -> &str;
+    /// The feature value; must be finite and non-negative.
+    fn eval(&self, input: &FeatureInput<'_>) -> f64;
+}
+
+/// Features of every control for one state: `n_controls` rows of `n_features` columns,
+/// row-major. The first [`PAPER_FEATURES`] columns are the paper's.
+#[derive(Debug, Clone, Default)]
+pub struct FeatureMatrix {
+    n_features: usize,
+    data: Vec<f64>,
+}
+
+impl FeatureMatrix {
+    /// An empty matrix to be filled by [`RiskField::features`].
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Number of rows (controls).
+    pub fn n_controls(&self) -> usize {
+        if self.n_features == 0 {
+            0
+        } else {
+            self.data.len() / self.n_features
+        }
+    }
+
+    /// Number of columns (features).
+    pub fn n_features(&self) -> usize {
+        self.n_features
+    }
+
+    /// The feature row of control `j`.
+    pub fn row(&self, j: usize) -> &[f64] {
+        &self.data[j * self.n_features..(j + 1) * self.n_features]
+    }
+
+    /// All values, row-major.
+    pub fn as_slice(&self) -> &[f64] {
+        &self.data
+    }
+
+    /// `risk + cost` of every control: the rows' dot products with `weights`.
+    pub fn energies(&self, weights: &[f64], out: &mut Vec<f64>) {
+        assert_eq!(weights.len(), self.n_features, "one weight per feature");
+        out.clear();
+        out.extend(
+            self.data
+                .chunks_exact(self.n_features)
+                .map(|r| r.iter().zip(weights).map(|(f, w)| f * w).sum::<f64>()),
+        );
+    }
+}
+
+/// Everything the features depend on except the weights: the course, the control grid, the
+/// preview time and the form of the obstacle term.
+#[derive(Debug, Clone)]
+pub struct RiskField {
+    course: Arc<Course>,
+    grid: ControlGrid,
+    preview: f64,
+    obstacle_term: ObstacleTerm,
+    extras: Vec<Arc<dyn ExtraFeature>>,
+}
+
+/// Scratch space reused across decisions so that a decision allocates nothing.
+#[derive(Debug, Clone, Default)]
+pub struct Scratch {
+    xs: Vec<f64>,
+    ys: Vec<f64>,
+    d2: Vec<f64>,
+    candidates: Vec<u32>,
+    previews: Vec<State>,
+}
+
+impl RiskField {
+    /// A risk field; `preview` (delta_p, s) must be positive and finite.
+    pub fn new(
+        course: Arc<Course>,
+        grid: ControlGrid,
+        preview: f64,
+        obstacle_term: ObstacleTerm,
+    ) -> Result<Self> {
+        check_positive("preview", preview)?;
+        if let ObstacleTerm::Footprint { length, width } = obstacle_term {
+            check_positive("length", length)?;
+            check_positive("width", width)?;
+        }
+        Ok(Self { course, grid, preview, obstacle_term, extras: Vec::new() })
+    }
+
+    /// Appends an extra feature column.
+    pub fn with_extra(mut self, f: Arc<dyn ExtraFeature>) -> Self {
+        self.extras.push(f);
+        self
+    }
+
+    /// The course.
+    pub fn course(&self) -> &Arc<Course> {
+        &self.course
+    }
+
+    /// The control grid.
+    pub fn grid(&self) -> &ControlGrid {
+        &self.grid
+    }
+
+    /// The preview time delta_p (s).
+    pub fn preview(&self) -> f64 {
+        self.preview
+    }
+
+    /// The obstacle term.
+    pub fn obstacle_term(&self) -> ObstacleTerm {
+        self.obstacle_term
+    }
+
+    /// A copy with another preview time.
+    pub fn with_preview(&self, preview: f64) -> Result<Self> {
+        check_positive("preview", preview)?;
+        Ok(Self { preview, ..self.clone() })
+    }
+
+    /// Number of feature columns.
+    pub fn n_features(&self) -> usize {
+        PAPER_FEATURES + self.extras.len()
+    }
+
+    /// Names of the feature columns.
+    pub fn feature_names(&self) -> Vec<String> {
+        FEATURE_NAMES
+            .iter()
+            .map(|s| s.to_string())
+            .chain(self.extras.iter().map(|e| e.name().to_string()))
+            .collect()
+    }
+
+    /// The obstacle the kernel looks at from `state`: the first whose station is strictly
+    /// greater than the station of the current position.
+    pub fn next_obstacle(&self, state: &State) -> Option<[f64; 2]> {
+        let st = self.course.station(state.x, state.y);
+        self.course.next_obstacle_after(st).map(|i| self.course.obstacles()[i])
+    }
+
+    /// Fills `out` with the features of every grid control at `state`.
+    pub fn features(&self, state: &State, scratch: &mut Scratch, out: &mut FeatureMatrix) {
+        let n = self.grid.len();
+        let k = self.n_features();
+        let n2 = self.grid.u2_axis().count();
+        let n1 = self.grid.u1_axis().count();
+        out.n_features = k;
+        out.data.resize(n * k, 0.0);
+        let Scratch { xs, ys, d2, candidates, previews } = scratch;
+        xs.resize(n1, 0.0);
+        ys.resize(n1, 0.0);
+        d2.resize(n1, 0.0);
+        previews.resize(n, *state);
+
+        let v0 = state.v.max(0.0);
+        let (sp, cp) = (libm::sin(state.psi), libm::cos(state.psi));
+        let t = self.preview;
+        let obstacle = self.next_obstacle(state);
+        let d_o = self.course.obstacle_diameter();
+        let inv_do2 = 1.0 / (d_o * d_o);
+        let v_tgt = self.course.target_speed();
+        let controls = self.grid.controls();
+
+        // Controls sharing a turn rate share the turn geometry: one set of trig per column.
+        for j in 0..n2 {
+            let u2 = self.grid.u2_axis().value(j);
+            let coeffs = TurnCoeffs::new(u2, t);
+            for i in 0..n1 {
+                let idx = i * n2 + j;
+                let u = controls[idx];
+                let p = if moving_time(v0, u.u1, t) < t {
+                    propagate(state, u, t)
+                } else {
+                    let along = v0 * coeffs.a0 + u.u1 * coeffs.a1;
+                    let cross = v0 * coeffs.c0 + u.u1 * coeffs.c1;
+                    State {
+                        x: state.x + along * cp - cross * sp,
+                        y: state.y + along * sp + cross * cp,
+                        v: v0 + u.u1 * t,
+                        psi: state.psi + u2 * t,
+                    }
+                };
+                previews[idx] = p;
+                xs[i] = p.x;
+                ys[i] = p.y;
+            }
+            self.course.distance2_batch(xs, ys, candidates, d2);
+            for i in 0..n1 {
+                let idx = i * n2 + j;
+                let p = &previews[idx];
+                let u = controls[idx];
+                let kernel = match obstacle {
+                    None => 0.0,
+                    Some(o) => {
+                        let dist2 = self.obstacle_distance2(p, o);
+                        let z = dist2 * inv_do2;
+                        // exp(-z) is exactly 0 in f64 beyond z = 745.2.
+                        if z > 746.0 {
+                            0.0
+                        } else {
+                            libm::exp(-z)
+                        }
+                    }
+                };
+                let dv = p.v - v_tgt;
+                let row = &mut out.data[idx * k..idx * k + PAPER_FEATURES];
+                row[0] = d2[i];
+                row[1] = kernel;
+                row[2] = dv * dv;
+                row[3] = u.u1 * u.u1;
+                row[4] = u.u2 * u.u2;
+            }
+        }
+        if !self.extras.is_empty() {
+            for (idx, p) in previews.iter().enumerate() {
+                let input = FeatureInput { course: &self.course, state, control: controls[idx], preview: p };
+                for (e, f) in self.extras.iter().enumerate() {
+                    out.data[idx * k + PAPER_FEATURES + e] = f.eval(&input);
+                }
+            }
+        }
+    }
+
+    /// Squared obstacle distance `do^2` of a preview state under the selected term.
+    #[inline]
+    pub fn obstacle_distance2(&self, p: &State, o: [f64; 2]) -> f64 {
+        let (dx, dy) = (o[0] - p.x, o[1] - p.y);
+        match self.obstacle_term {
+            ObstacleTerm::Paper => dx * dx + dy * dy,
+            ObstacleTerm::Footprint { length, width } => {
+                let d = rect_point_distance(dx, dy, p.psi, length, width) - 0.5 * self.course.obstacle_diameter();
+                let d = d.max(0.0);
+                d * d
+            }
+        }
+    }
+}
+
+/// Distance from a rectangle (centre at the origin, heading `psi`, `length` x `width`) to the
+/// point (dx, dy); zero inside.
+#[inline]
+pub fn rect_point_distance(dx: f64, dy: f64, psi: f64, length: f64, width: f64) -> f64 {
+    let (s, c) = (libm::sin(psi), libm::cos(psi));
+    let along = dx * c + dy * s;
+    let cross = -dx * s + dy * c;
+    let ea = (along.abs() - 0.5 * length).max(0.0);
+    let ec = (cross.abs() - 0.5 * width).max(0.0);
+    ea.hypot(ec)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::course::CourseFile;
+    use crate::dynamics::propagate;
+    use proptest::prelude::*;
+
+    pub(crate) fn s_course() -> Arc<Course> {
+        let mut pts = Vec::new();
+        for i in 0..=400 {
+            let x = i as f64;
+            pts.push([x, 10.0 * (x / 60.0).sin()]);
+        }
+        Arc::new(Course::new(CourseFile::new(pts, vec![[120.0, 10.0 * 2.0f64.sin()], [300.0, 10.0 * 5.0f64.sin()]])).unwrap())
+    }
+
+    #[test]
+    fn features_match_direct_evaluation() {
+        let course = s_course();
+        for term in [ObstacleTerm::Paper, ObstacleTerm::Footprint { length: 4.5, width: 1.8 }] {
+            let rf = RiskField::new(course.clone(), ControlGrid::paper_default(), 1.2, term).unwrap();
+            for state in [State::new(100.0, 8.0, 20.0, 0.1), State::new(5.0, 1.0, 0.4, -0.2), State::new(110.0, 9.0, 8.0, 0.3)] {
+                let mut m = FeatureMatrix::new();
+                rf.features(&state, &mut Scratch::default(), &mut m);
+                assert_eq!(m.n_controls(), 441);
+                let obs = rf.next_obstacle(&state).unwrap();
+                for (j, &u) in rf.grid().controls().iter().enumerate() {
+                    let p = propagate(&state, u, 1.2);
+                    let dc = course.nearest_brute_force(p.x, p.y).distance;
+                    let row = m.row(j);
+                    assert!((row[0] - dc * dc).abs() <= 1e-9 * (1.0 + dc * dc), "{} vs {}", row[0], dc * dc);
+                    let k = (-rf.obstacle_distance2(&p, obs) / 0.09).exp();
+                    assert!((row[1] - k).abs() < 1e-12);
+                    assert!((row[2] - (p.v - 20.0).powi(2)).abs() < 1e-9);
+                    assert_eq!(row[3], u.u1 * u.u1);
+                    assert_eq!(row[4], u.u2 * u.u2);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn no_obstacle_ahead_means_zero_kernel() {
+        let rf = RiskField::new(s_course(), ControlGrid::paper_default(), 1.2, ObstacleTerm::Paper).unwrap();
+        let st = State::new(390.0, 10.0 * (6.5f64).sin(), 20.0, 0.0);
+        assert!(rf.next_obstacle(&st).is_none());
+        let mut m = FeatureMatrix::new();
+        rf.features(&st, &mut Scratch::default(), &mut m);
+        assert!((0..441).all(|j| m.row(j)[1] == 0.0));
+    }
+
+    #[test]
+    fn footprint_hits_where_the_centre_misses() {
+        // A car whose centre passes 0.5 m beside a tire: the point form sees 0.5 m, the
+        // footprint form sees contact (distance 0, kernel 1).
+        let d = rect_point_distance(0.0, 0.5, 0.0, 4.5, 1.8);
+        assert_eq!(d, 0.0);
+        assert!((rect_point_distance(3.25, 0.0, 0.0, 4.5, 1.8) - 1.0).abs() < 1e-12);
+        assert!((rect_point_distance(0.0, 3.25, std::f64::consts::FRAC_PI_2, 4.5, 1.8) - 1.0).abs() < 1e-12);
+    }
+
+    #[derive(Debug)]
+    struct Lateral;
+    impl ExtraFeature for Lateral {
+        fn name(&self) -> &str {
+            "abs_u2_times_v"
+        }
+        fn eval(&self, i: &FeatureInput<'_>) -> f64 {
+            i.control.u2.abs() * i.state.v
+        }
+    }
+
+    #[test]
+    fn extra_features_are_appended() {
+        let rf = RiskField::new(s_course(), ControlGrid::paper_default(), 1.0, ObstacleTerm::Paper)
+            .unwrap()
+            .with_extra(Arc::new(Lateral));
+        let mut m = FeatureMatrix::new();
+        rf.features(&State::new(50.0, 7.0, 10.0, 0.0), &mut Scratch::default(), &mut m);
+        assert_eq!(m.n_features(), 6);
+        assert_eq!(rf.feature_names()[5], "abs_u2_times_v");
+        assert!((m.row(0)[5] - 5.0).abs() < 1e-12);
+    }
+
+    proptest! {
+        #[test]
+        fn features_are_non_negative(x in 0.0f64..400.0, off in -5.0f64..5.0, v in 0.0f64..30.0, psi in -0.5f64..0.5) {
+            let rf = RiskField::new(s_course(), ControlGrid::paper_default(), 1.2, ObstacleTerm::Paper).unwrap();
+            let mut m = FeatureMatrix::new();
+            rf.features(&State::new(x, 10.0 * (x / 60.0).sin() + off, v, psi), &mut Scratch::default(), &mut m);
+            prop_assert!(m.as_slice().iter().all(|f| f.is_finite() && *f >= 0.0));
+        }
+    }
+}

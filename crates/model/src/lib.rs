@@ -1,0 +1,47 @@
+//! # riskfield-model
+//!
+//! The human-driver model of "Mathematical Models of Human Drivers Using Artificial Risk
+//! Fields" (Jensen et al.): a driver is a stochastic controller that scores every control of a
+//! finite grid by the risk of the state it would reach after a preview time plus the control's
+//! cost, and picks a control with probability proportional to `exp(-(risk + cost))`.
+//!
+//! - [`dynamics`]: the unicycle `(x, y, v, psi)` of Eq. (unicycle-model), propagated in closed
+//!   form ([`propagate`]).
+//! - [`grid`]: the control set `U` ([`ControlGrid`], 21 x 21 = 441 controls by default).
+//! - [`course`]: centre line and obstacles with a spatial index ([`Course`], the paper's
+//!   `ptLineDistance` and `obstacleDistance`), and the course file format ([`CourseFile`]).
+//! - [`params`]: the weights A..E ([`RiskParams`]).
+//! - [`features`]: the additive features of Eqs. (vehicle-model-risk) and
+//!   (vehicle-control-cost) for every control ([`RiskField`], [`FeatureMatrix`]).
+//! - [`policy`]: `P(u | x)` of Eq. (operator-choice-distribution) by log-sum-exp ([`Policy`],
+//!   [`Model`]).
+//! - [`sampler`]: Algorithm 1 with a seeded, stable RNG ([`Sampler`], [`simulate`]).
+//! - [`log`]: the driving-log CSV format ([`read_log`], [`write_log`]).
+#![deny(missing_docs)]
+
+pub mod course;
+pub mod dynamics;
+pub mod error;
+pub mod features;
+pub mod grid;
+pub mod log;
+pub mod params;
+pub mod policy;
+pub mod sampler;
+
+pub use course::{Course, CourseFile, Nearest};
+pub use dynamics::{propagate, Control, State};
+pub use error::{ModelError, Result};
+pub use features::{ExtraFeature, FeatureInput, FeatureMatrix, ObstacleTerm, RiskField, Scratch, FEATURE_NAMES, PAPER_FEATURES};
+pub use grid::{Axis, ControlGrid};
+pub use log::{read_log, read_log_from, write_log, LogRow};
+pub use params::{RiskParams, PARAM_NAMES};
+pub use policy::{Model, Policy, Weights, Workspace};
+pub use sampler::{simulate, Sampler};
+
+/// The start state the command line uses by default: the first centre-line point, heading
+/// along the first segment, at the target speed.
+pub fn default_start(course: &Course) -> State {
+    let ([x, y], psi) = course.point_at(0.0);
+    State::new(x, y, course.target_speed(), psi)
+}

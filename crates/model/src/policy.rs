@@ -1,0 +1,193 @@
+//! The stochastic driver of the paper's Eq. (operator-choice-distribution):
+//! `P(u_j | x) = exp(-E_j) / sum_k exp(-E_k)` with `E_j = risk(x'_j) + cost(u_j)`,
+//! evaluated by log-sum-exp so that no energy overflows or underflows the sum.
+
+use crate::course::Course;
+use crate::dynamics::State;
+use crate::features::{FeatureMatrix, ObstacleTerm, RiskField, Scratch};
+use crate::grid::ControlGrid;
+use crate::params::RiskParams;
+use crate::error::{check_non_negative, ModelError, Result};
+use std::sync::Arc;
+
+/// A distribution over the controls of a grid, kept as log-probabilities.
+#[derive(Debug, Clone, Default)]
+pub struct Policy {
+    log_probs: Vec<f64>,
+    probs: Vec<f64>,
+}
+
+impl Policy {
+    /// The policy of energies `E_j`: `log P_j = -E_j - log sum_k exp(-E_k)`.
+    pub fn from_energies(energies: &[f64]) -> Self {
+        let mut p = Policy::default();
+        p.set_from_energies(energies);
+        p
+    }
+
+    /// Recomputes the policy in place from energies (no allocation once warmed up).
+    pub fn set_from_energies(&mut self, energies: &[f64]) {
+        let m = energies.iter().copied().fold(f64::INFINITY, f64::min);
+        self.probs.clear();
+        self.probs.extend(energies.iter().map(|&e| {
+            let z = e - m;
+            if z > 746.0 {
+                0.0
+            } else {
+                libm::exp(-z)
+            }
+        }));
+        let sum: f64 = self.probs.iter().sum();
+        let inv = 1.0 / sum;
+        let log_z = -m + libm::log(sum);
+        for p in self.probs.iter_mut() {
+            *p *= inv;
+        }
+        self.log_probs.clear();
+        self.log_probs.extend(energies.iter().map(|&e| -e - log_z));
+    }
+
+    /// Probabilities, one per grid control; they sum to 1.
+    pub fn probs(&self) -> &[f64] {
+        &self.probs
+    }
+
+    /// Log-probabilities, one per grid control.
+    pub fn log_probs(&self) -> &[f64] {
+        &self.log_probs
+    }
+
+    /// Index of the most likely control (the lowest on ties).
+    pub fn mode(&self) -> usize {
+        let mut best = 0;
+        for (j, &p) in self.probs.iter().enumerate() {
+            if p > self.probs[best] {
+                best = j;
+            }
+        }
+        best
+    }
+}
+
+/// Weights for every feature column of a risk field: the paper's A..E, then any extras.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Weights(Vec<f64>);
+
+impl Weights {
+    /// Validated weights (finite, non-negative).
+    pub fn new(w: Vec<f64>) -> Result<Self> {
+        for (i, &v) in w.iter().enumerate() {
+            check_non_negative(&format!("weight {i}"), v)?;
+        }
+        Ok(Self(w))
+    }
+
+    /// The weights as a slice.
+    pub fn as_slice(&self) -> &[f64] {
+        &self.0
+    }
+}
+
+impl From<RiskParams> for Weights {
+    fn from(p: RiskParams) -> Self {
+        Self(p.as_array().to_vec())
+    }
+}
+
+/// A driver: a risk field and its weights. `decide` gives the control distribution at a state.
+#[derive(Debug, Clone)]
+pub struct Model {
+    field: RiskField,
+    weights: Weights,
+}
+
+/// Reusable buffers of one decision.
+#[derive(Debug, Clone, Default)]
+pub struct Workspace {
+    /// Feature scratch.
+    pub scratch: Scratch,
+    /// Features of the last decision.
+    pub features: FeatureMatrix,
+    /// Energies of the last decision.
+    pub energies: Vec<f64>,
+    /// The last policy.
+    pub policy: Policy,
+}
+
+impl Model {
+    /// The paper's driver: course, grid, preview time, obstacle term and weights A..E.
+    pub fn new(
+        course: Arc<Course>,
+        grid: ControlGrid,
+        params: RiskParams,
+        preview: f64,
+        obstacle_term: ObstacleTerm,
+    ) -> Result<Self> {
+        let field = RiskField::new(course, grid, preview, obstacle_term)?;
+        Ok(Self { field, weights: params.into() })
+    }
+
+    /// A driver from a risk field (possibly with extra features) and one weight per column.
+    pub fn from_field(field: RiskField, weights: Weights) -> Result<Self> {
+        if weights.as_slice().len() != field.n_features() {
+            return Err(ModelError::ParameterList {
+                input: format!("{:?}", weights.as_slice()),
+                reason: format!("{} weights for {} features", weights.as_slice().len(), field.n_features()),
+            });
+        }
+        Ok(Self { field, weights })
+    }
+
+    /// The risk field.
+    pub fn field(&self) -> &RiskField {
+        &self.field
+    }
+
+    /// The weights.
+    pub fn weights(&self) -> &Weights {
+        &self.weights
+    }
+
+    /// Computes features, energies and the policy at `state` into `ws`.
+    pub fn decide<'w>(&self, state: &State, ws: &'w mut Workspace) -> &'w Policy {
+        self.field.features(state, &mut ws.scratch, &mut ws.features);
+        ws.features.energies(self.weights.as_slice(), &mut ws.energies);
+        ws.policy.set_from_energies(&ws.energies);
+        &ws.policy
+    }
+
+    /// The policy at `state` (allocating; use [`Model::decide`] in loops).
+    pub fn policy(&self, state: &State) -> Policy {
+        let mut ws = Workspace::default();
+        self.decide(state, &mut ws);
+        ws.policy
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn probabilities_sum_to_one(e in proptest::collection::vec(-1e6f64..1e6, 1..500)) {
+            let p = Policy::from_energies(&e);
+            let s: f64 = p.probs().iter().sum();
+            prop_assert!((s - 1.0).abs() < 1e-12, "sum {}", s);
+            let s2: f64 = p.log_probs().iter().map(|l| l.exp()).sum();
+            prop_assert!((s2 - 1.0).abs() < 1e-9);
+            prop_assert!(p.log_probs().iter().all(|l| *l <= 1e-12 && l.is_finite()));
+        }
+    }
+
+    #[test]
+    fn huge_energies_are_stable() {
+        let p = Policy::from_energies(&[1e300, 1e300 + 1e290, 5e299]);
+        assert!(p.probs().iter().all(|x| x.is_finite()));
+        assert_eq!(p.mode(), 2);
+        let q = Policy::from_energies(&[1000.0, 1001.0]);
+        assert!((q.probs()[0] - 1.0 / (1.0 + (-1.0f64).exp())).abs() < 1e-15);
+        assert!((q.log_probs()[1] - (-1.0 - (1.0 + (-1.0f64).exp()).ln())).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,131 @@
+//! The paper's Algorithm 1: sample a trajectory by drawing a control from `P(u | x)` every
+//! `delta` seconds and holding it for that step.
+//!
+//! Randomness comes from `rand_chacha::ChaCha8Rng` seeded with a `u64` through
+//! `SeedableRng::seed_from_u64`. Its output stream is specified by the ChaCha algorithm and
+//! kept stable by `rand_chacha` across versions and platforms, and a uniform number is
+//! formed here from it by a fixed rule (the top 53 bits of one `next_u64`), so the same seed
+//! gives the same draws everywhere. The maths uses the pure-Rust `libm` crate rather than the
+//! platform's C library, so the numbers drawn against are the same everywhere too.
+
+use crate::dynamics::{propagate, Control, State};
+use crate::log::LogRow;
+use crate::policy::{Model, Policy, Workspace};
+use rand_chacha::ChaCha8Rng;
+use rand_core::{RngCore, SeedableRng};
+
+/// Seeded sampler of controls from a policy.
+#[derive(Debug, Clone)]
+pub struct Sampler {
+    rng: ChaCha8Rng,
+}
+
+impl Sampler {
+    /// A sampler whose stream is fixed by `seed`.
+    pub fn new(seed: u64) -> Self {
+        Self { rng: ChaCha8Rng::seed_from_u64(seed) }
+    }
+
+    /// A uniform number in [0, 1) from the top 53 bits of one 64-bit draw.
+    pub fn uniform(&mut self) -> f64 {
+        (self.rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+
+    /// Draws a control index with the policy's probabilities (inverse CDF, in grid order).
+    pub fn sample(&mut self, policy: &Policy) -> usize {
+        let probs = policy.probs();
+        let target = self.uniform() * probs.iter().sum::<f64>();
+        let mut acc = 0.0;
+        let mut last_positive = 0;
+        for (j, &p) in probs.iter().enumerate() {
+            if p > 0.0 {
+                last_positive = j;
+            }
+            acc += p;
+            if acc > target {
+                return j;
+            }
+        }
+        last_positive
+    }
+}
+
+/// Samples `steps` steps of length `dt` from `start` (Algorithm 1). Returns `steps + 1` rows:
+/// each row holds a state and the control drawn at it, which is applied until the next row.
+pub fn simulate(model: &Model, start: State, dt: f64, steps: usize, seed: u64) -> Vec<LogRow> {
+    let mut sampler = Sampler::new(seed);
+    let mut ws = Workspace::default();
+    let controls = model.field().grid().controls();
+    let mut rows = Vec::with_capacity(steps + 1);
+    let mut state = start;
+    for s in 0..=steps {
+        let policy = model.decide(&state, &mut ws);
+        let u: Control = controls[sampler.sample(policy)];
+        rows.push(LogRow { t: s as f64 * dt, state, control: Some(u) });
+        state = propagate(&state, u, dt);
+    }
+    rows
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::course::{Course, CourseFile};
+    use crate::features::ObstacleTerm;
+    use crate::grid::ControlGrid;
+    use crate::params::RiskParams;
+    use std::sync::Arc;
+
+    fn model() -> Model {
+        let pts: Vec<[f64; 2]> = (0..=100).map(|i| [i as f64 * 10.0, 0.0]).collect();
+        let course = Arc::new(Course::new(CourseFile::new(pts, vec![[150.0, 0.0]])).unwrap());
+        Model::new(course, ControlGrid::paper_default(), RiskParams::paper_median(), 1.2, ObstacleTerm::Paper).unwrap()
+    }
+
+    #[test]
+    fn same_seed_same_bits_other_seed_other_path() {
+        let m = model();
+        let s0 = State::new(0.0, 0.0, 20.0, 0.0);
+        let a = simulate(&m, s0, 0.1, 200, 7);
+        let b = simulate(&m, s0, 0.1, 200, 7);
+        let c = simulate(&m, s0, 0.1, 200, 8);
+        let bits = |r: &[LogRow]| r.iter().map(|r| (r.state.x.to_bits(), r.state.y.to_bits())).collect::<Vec<_>>();
+        assert_eq!(bits(&a), bits(&b));
+        assert_ne!(bits(&a), bits(&c));
+        assert_eq!(a.len(), 201);
+    }
+
+    #[test]
+    fn stream_is_pinned() {
+        // The documented stream: ChaCha8 from seed_from_u64(42), top 53 bits of next_u64.
+        // If a dependency update changed it, every published seed would change meaning.
+        let mut s = Sampler::new(42);
+        let u: Vec<f64> = (0..3).map(|_| s.uniform()).collect();
+        let mut r = ChaCha8Rng::seed_from_u64(42);
+        let expect: Vec<f64> = (0..3).map(|_| (r.next_u64() >> 11) as f64 / (1u64 << 53) as f64).collect();
+        assert_eq!(u, expect);
+        assert!(u.iter().all(|x| (0.0..1.0).contains(x)));
+    }
+
+    #[test]
+    fn sampling_follows_the_probabilities() {
+        let p = Policy::from_energies(&[0.0, (2.0f64).ln(), 1e9]);
+        let mut s = Sampler::new(1);
+        let mut counts = [0usize; 3];
+        for _ in 0..30000 {
+            counts[s.sample(&p)] += 1;
+        }
+        // P = 2/3, 1/3, 0.
+        assert!((counts[0] as f64 / 30000.0 - 2.0 / 3.0).abs() < 0.015, "{counts:?}");
+        assert_eq!(counts[2], 0);
+    }
+
+    #[test]
+    fn driver_keeps_lane_and_passes_obstacle() {
+        let m = model();
+        let rows = simulate(&m, State::new(0.0, 0.0, 20.0, 0.0), 0.1, 300, 3);
+        let max_off = rows.iter().map(|r| r.state.y.abs()).fold(0.0, f64::max);
+        assert!(max_off < 3.0, "drifted {max_off} m");
+        assert!(rows.last().unwrap().state.x > 300.0);
+    }
+}

@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Installs what riskfield needs on a fresh Debian (bookworm) machine with Rust:
+# SUMO 1.15 with its libsumo Python package, and Debian's CPython headers for the pyo3 bridge.
+# Idempotent: does nothing that is already done.
+set -euo pipefail
+
+need=()
+command -v sumo >/dev/null 2>&1 || need+=(sumo)
+command -v netconvert >/dev/null 2>&1 || need+=(sumo)
+[ -d /usr/share/sumo/tools ] || need+=(sumo-tools)
+[ -f /usr/lib/x86_64-linux-gnu/libpython3.11.so ] || [ -n "$(ls /usr/lib/*/libpython3*.so 2>/dev/null)" ] || need+=(libpython3-dev)
+[ -f /usr/include/python3.11/Python.h ] || [ -n "$(ls /usr/include/python3*/Python.h 2>/dev/null)" ] || need+=(python3-dev)
+/usr/bin/python3 -c 'import libsumo' >/dev/null 2>&1 || need+=(sumo)
+[ -f /usr/include/fontconfig/fontconfig.h ] || need+=(libfontconfig1-dev)
+[ -f /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf ] || need+=(fonts-dejavu-core)
+
+if [ ${#need[@]} -gt 0 ]; then
+    # shellcheck disable=SC2207
+    uniq=($(printf '%s\n' "${need[@]}" | sort -u))
+    echo "setup: installing ${uniq[*]}" >&2
+    SUDO=""
+    [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+    export DEBIAN_FRONTEND=noninteractive
+    $SUDO apt-get update -qq
+    $SUDO apt-get install -y -qq --no-install-recommends "${uniq[@]}" >/dev/null
+fi
+
+export SUMO_HOME="${SUMO_HOME:-/usr/share/sumo}"
+echo "setup: $(sumo --version 2>/dev/null | head -n 1)" >&2

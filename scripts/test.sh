@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# The test command of README.md: installs what is missing, then runs every test.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+export SUMO_HOME="${SUMO_HOME:-/usr/share/sumo}"
+cargo build --release --workspace --bins
+cargo test --release --workspace --no-fail-fast
