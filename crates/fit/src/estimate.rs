@@ -1,0 +1,724 @@
+//! Maximum-likelihood estimation with identification checks and uncertainty.
+//!
+//! [`fit`] takes a [`Dataset`] and returns an [`Estimate`]: the weights maximising the
+//! likelihood subject to `w >= 0`, each with a verdict on whether these data identify it.
+//!
+//! Identification is decided before any number is printed:
+//!
+//! * **Constant feature.** If a feature never varies across the controls of any sample,
+//!   the likelihood does not depend on its weight at all ([`Reason::Constant`]).
+//! * **Runs to infinity.** If in every sample the observed control has the smallest value
+//!   of a feature (`asymptotic_slope == 0` in [`FeatureStats`]), the likelihood rises
+//!   monotonically with that weight and has no finite maximiser ([`Reason::RunsToInfinity`]).
+//!   The other weights are then estimated at the limit, which is the same likelihood with
+//!   every control that is worse in this feature than the observed one removed
+//!   ([`Dataset::restrict_to_ties`]): the supremum of the likelihood is attained there.
+//! * **Unbounded above.** Otherwise the maximiser is finite, but the 95 % profile-likelihood
+//!   interval may reach the cap `unbounded_scale / max_spread` (the weight at which even
+//!   the sample with the largest spread of this feature puts a factor `exp(-scale)`
+//!   between its most and least exposed control): the data cannot tell a large weight from
+//!   an enormous one ([`Reason::UnboundedAbove`]). This is the paper's B on a typical trial.
+//!
+//! Standard errors come from the inverse of the observed information (the Hessian of the
+//! negative log-likelihood) over the weights strictly inside their bounds; weights at zero
+//! get none (their uncertainty is one-sided, which the profile interval expresses).
+//! Profile-likelihood intervals `{w_k : 2 (p_k(w_k) - NLL*) <= chi2_1(level)}` are found by
+//! safeguarded Newton iteration on the profile, whose derivative is the gradient component
+//! at the inner optimum (envelope theorem).
+
+use nalgebra::DMatrix;
+use serde::Serialize;
+
+use crate::dataset::{Dataset, FeatureStats};
+use crate::error::FitError;
+use crate::problem::NegLogLik;
+use crate::solver::{Bounds, IterState, Observer, ProjectedNewton, Solution, Status};
+
+/// Options of [`fit`].
+#[derive(Debug, Clone)]
+pub struct FitOptions {
+    /// KKT tolerance relative to the largest possible gradient component (the sum over
+    /// samples of each feature's spread across controls).
+    pub tol: f64,
+    /// Newton iteration limit.
+    pub max_iter: usize,
+    /// Compute profile-likelihood intervals (the costly part of a fit).
+    pub intervals: bool,
+    /// Confidence level of the intervals.
+    pub level: f64,
+    /// A weight times the largest spread of its feature across controls beyond which the
+    /// data are said not to bound the weight (see the module docs).
+    pub unbounded_scale: f64,
+    /// Starting point (defaults to zero).
+    pub start: Option<Vec<f64>>,
+    /// Evaluate the likelihood in parallel with rayon.
+    pub parallel: bool,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions {
+            tol: 1e-10,
+            max_iter: 200,
+            intervals: true,
+            level: 0.95,
+            unbounded_scale: 1000.0,
+            start: None,
+            parallel: true,
+        }
+    }
+}
+
+/// Why a weight is not identified.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "reason", rename_all = "snake_case")]
+pub enum Reason {
+    /// Its feature never varies across the controls of any sample.
+    Constant,
+    /// The observed control always has the smallest value of its feature: the likelihood
+    /// rises for ever with the weight.
+    RunsToInfinity,
+    /// The maximiser is finite, but the profile interval is not bounded below the cap.
+    UnboundedAbove {
+        /// The cap that the interval reaches.
+        cap: f64,
+    },
+}
+
+/// A weight that these data do not identify, with a one-sentence explanation.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Unidentified {
+    /// Weight name.
+    pub weight: String,
+    /// The reason, machine-readable.
+    #[serde(flatten)]
+    pub reason: Reason,
+    /// "B is not identified by these data: ...".
+    pub message: String,
+    /// The value at which the other weights and the log-likelihood were evaluated
+    /// (`null` = infinity, the limit; 0 for a constant feature, which has no effect).
+    pub value_used: Option<f64>,
+    /// Lower end of the profile interval, when computed.
+    pub lower: Option<f64>,
+}
+
+/// A profile-likelihood interval.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Interval {
+    /// Lower end (0 when the bound is inside the interval).
+    pub lower: f64,
+    /// Upper end; `None` when unbounded above (see [`Reason::UnboundedAbove`]).
+    pub upper: Option<f64>,
+    /// Whether the interval is unbounded above.
+    pub unbounded_above: bool,
+}
+
+/// One weight's result.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WeightEstimate {
+    /// Feature / weight name.
+    pub name: String,
+    /// The estimate; `None` when not identified.
+    pub value: Option<f64>,
+    /// The value used in the reported likelihood (infinite for a weight that runs to
+    /// infinity).
+    pub value_used: f64,
+    /// Whether the estimate is exactly at the bound zero.
+    pub at_bound: bool,
+    /// Standard error from the observed information (weights inside their bounds only).
+    pub std_err: Option<f64>,
+    /// Profile-likelihood interval, when computed.
+    pub interval: Option<Interval>,
+    /// Why it is not identified, if it is not.
+    pub unidentified: Option<Unidentified>,
+}
+
+/// The result of [`fit`].
+#[derive(Debug, Clone)]
+pub struct Estimate {
+    /// One entry per weight, in feature order.
+    pub weights: Vec<WeightEstimate>,
+    /// Log-likelihood at the estimate (the supremum when a weight runs to infinity).
+    pub loglik: f64,
+    /// Samples used.
+    pub samples: usize,
+    /// Largest KKT residual at the answer (gradient units: log-likelihood per unit weight).
+    pub kkt_residual: f64,
+    /// Solver status.
+    pub status: Status,
+    /// Newton iterations.
+    pub iterations: usize,
+    /// Likelihood evaluations, including those of the profiles.
+    pub evaluations: usize,
+    /// Set when the information matrix could not be inverted; says why.
+    pub std_err_note: Option<String>,
+}
+
+impl Estimate {
+    /// The weight values used (infinite ones as `f64::INFINITY`).
+    pub fn values_used(&self) -> Vec<f64> {
+        self.weights.iter().map(|w| w.value_used).collect()
+    }
+
+    /// Names of the weights that are not identified.
+    pub fn unidentified(&self) -> Vec<&Unidentified> {
+        self.weights.iter().filter_map(|w| w.unidentified.as_ref()).collect()
+    }
+}
+
+/// Chi-square(1) quantile at `level`, by bisection on the normal CDF (`level` in (0, 1)).
+pub fn chi2_1_quantile(level: f64) -> f64 {
+    // chi2_1 quantile = z^2 with z the (1+level)/2 normal quantile.
+    let p = 0.5 * (1.0 + level);
+    let (mut lo, mut hi) = (0.0_f64, 40.0_f64);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if normal_cdf(mid) < p {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let z = 0.5 * (lo + hi);
+    z * z
+}
+
+fn normal_cdf(x: f64) -> f64 {
+    0.5 * erfc(-x / std::f64::consts::SQRT_2)
+}
+
+/// Complementary error function (W. J. Cody's rational approximations via erfc
+/// continued fraction would be overkill here; this is Numerical Recipes' erfcc with
+/// relative error below 1.2e-7, ample for a quantile refined by bisection).
+fn erfc(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let r = t
+        * (-z * z - 1.26551223
+            + t * (1.00002368
+                + t * (0.37409196
+                    + t * (0.09678418
+                        + t * (-0.18628806
+                            + t * (0.27886807
+                                + t * (-1.13520398
+                                    + t * (1.48851587 + t * (-0.82215223 + t * 0.17087277)))))))))
+            .exp();
+    if x >= 0.0 {
+        r
+    } else {
+        2.0 - r
+    }
+}
+
+/// Fits the weights of `data`. Progress of the main solve goes to `observer`.
+pub fn fit<O: Observer + ?Sized>(
+    data: &Dataset,
+    opts: &FitOptions,
+    observer: &mut O,
+) -> Result<Estimate, FitError> {
+    let k = data.dim();
+    if data.is_empty() {
+        return Err(FitError::TooFewSamples {
+            source_name: "data".into(),
+            what: "no samples to fit".into(),
+        });
+    }
+    if !(opts.level > 0.0 && opts.level < 1.0) {
+        return Err(FitError::Config { what: format!("confidence level {} is not in (0, 1)", opts.level) });
+    }
+    if let Some(s) = &opts.start {
+        if s.len() != k || s.iter().any(|v| !v.is_finite() || *v < 0.0) {
+            return Err(FitError::Config {
+                what: format!("start point needs {k} finite non-negative weights"),
+            });
+        }
+    }
+    let names = data.names().to_vec();
+    let descs = data.descriptions().to_vec();
+    let stats = data.feature_stats();
+    let half_chi2 = 0.5 * chi2_1_quantile(opts.level);
+
+    // 1. Constant features and weights whose optimum is at infinity.
+    let mut constant: Vec<bool> = stats.iter().map(|s| s.max_spread == 0.0).collect();
+    let mut infinite = vec![false; k];
+    let mut work = data.clone();
+    let mut work_stats = stats.clone();
+    loop {
+        let newly: Vec<usize> = (0..k)
+            .filter(|&c| {
+                !constant[c]
+                    && !infinite[c]
+                    && work_stats[c].max_spread > 0.0
+                    && work_stats[c].asymptotic_slope == 0.0
+            })
+            .collect();
+        if newly.is_empty() {
+            break;
+        }
+        for &c in &newly {
+            infinite[c] = true;
+        }
+        let all: Vec<usize> = (0..k).filter(|&c| infinite[c]).collect();
+        work = data.restrict_to_ties(&all);
+        work_stats = work.feature_stats();
+    }
+    // Features that only became constant in the limit problem are constant there too.
+    let constant_in_limit: Vec<bool> =
+        (0..k).map(|c| !constant[c] && !infinite[c] && work_stats[c].max_spread == 0.0).collect();
+    for c in 0..k {
+        if constant_in_limit[c] {
+            constant[c] = true;
+        }
+    }
+
+    let fixed: Vec<bool> = (0..k).map(|c| constant[c] || infinite[c]).collect();
+    let mut base_bounds = Bounds::nonnegative(k);
+    for c in 0..k {
+        if fixed[c] {
+            base_bounds.fix(c, 0.0);
+        }
+    }
+    let gtol: Vec<f64> = work_stats
+        .iter()
+        .map(|s| (opts.tol * s.total_spread).max(f64::MIN_POSITIVE))
+        .collect();
+    let solver = ProjectedNewton { gtol, max_iter: opts.max_iter, ..Default::default() };
+    let start = opts.start.clone().unwrap_or_else(|| vec![0.0; k]);
+
+    let mut evaluations = 0;
+    let (sol, loglik) = if work.is_empty() {
+        // Every sample is explained perfectly in the limit.
+        let sol = Solution {
+            x: vec![0.0; k],
+            f: 0.0,
+            gradient: vec![0.0; k],
+            hessian: DMatrix::zeros(k, k),
+            kkt: vec![0.0; k],
+            kkt_residual: 0.0,
+            iterations: 0,
+            evaluations: 0,
+            status: Status::Converged,
+        };
+        (sol, 0.0)
+    } else {
+        let nll = nll_of(&work, opts.parallel);
+        let sol = solver.minimize(&nll, &base_bounds, &start, observer);
+        evaluations += sol.evaluations;
+        let f = sol.f;
+        (sol, -f)
+    };
+
+    // 2. Standard errors over the weights strictly inside their bounds.
+    let free: Vec<usize> = (0..k).filter(|&c| !fixed[c] && sol.x[c] > 0.0).collect();
+    let (std_errs, std_err_note) = std_errors(&sol.hessian, &free, &names);
+
+    // 3. Caps and profile intervals.
+    let caps: Vec<f64> = stats
+        .iter()
+        .map(|s| if s.max_spread > 0.0 { opts.unbounded_scale / s.max_spread } else { f64::INFINITY })
+        .collect();
+    let mut weights = Vec::with_capacity(k);
+    let mut cache = ProfileCtx {
+        data: &work,
+        stats: &work_stats,
+        base: &base_bounds,
+        solver: &solver,
+        parallel: opts.parallel,
+        evaluations: 0,
+    };
+    for c in 0..k {
+        let name = names[c].clone();
+        let desc = &descs[c];
+        if constant[c] {
+            let why = if constant_in_limit[c] {
+                let inf: Vec<&str> =
+                    (0..k).filter(|&j| infinite[j]).map(|j| names[j].as_str()).collect();
+                format!(
+                    "its feature ({desc}) does not vary across the controls that remain once {} goes to infinity",
+                    inf.join(", ")
+                )
+            } else {
+                format!("its feature ({desc}) never varies across the grid controls in any sample, so the likelihood does not depend on {name}")
+            };
+            weights.push(WeightEstimate {
+                name: name.clone(),
+                value: None,
+                value_used: 0.0,
+                at_bound: false,
+                std_err: None,
+                interval: None,
+                unidentified: Some(Unidentified {
+                    weight: name.clone(),
+                    reason: Reason::Constant,
+                    message: format!("{name} is not identified by these data: {why}"),
+                    value_used: Some(0.0),
+                    lower: None,
+                }),
+            });
+            continue;
+        }
+        if infinite[c] {
+            let mut lower = None;
+            let mut interval = None;
+            if opts.intervals {
+                let others: Vec<usize> = (0..k).filter(|&j| infinite[j] && j != c).collect();
+                let sub = if others.is_empty() { data.clone() } else { data.restrict_to_ties(&others) };
+                let sub_stats = sub.feature_stats();
+                let mut b = Bounds::nonnegative(k);
+                for j in 0..k {
+                    if (fixed[j] && j != c) || sub_stats[j].max_spread == 0.0 {
+                        b.fix(j, 0.0);
+                    }
+                }
+                let mut ctx = ProfileCtx {
+                    data: &sub,
+                    stats: &sub_stats,
+                    base: &b,
+                    solver: &solver,
+                    parallel: opts.parallel,
+                    evaluations: 0,
+                };
+                let lo = ctx.lower_bound_decreasing(c, -loglik + half_chi2, &sol.x, caps[c]);
+                evaluations += ctx.evaluations;
+                lower = Some(lo);
+                interval = Some(Interval { lower: lo, upper: None, unbounded_above: true });
+            }
+            let lower_txt = lower.map(|l| format!("; the data only say {name} >= {} (95 % profile likelihood)", fmt_num(l))).unwrap_or_default();
+            weights.push(WeightEstimate {
+                name: name.clone(),
+                value: None,
+                value_used: f64::INFINITY,
+                at_bound: false,
+                std_err: None,
+                interval,
+                unidentified: Some(Unidentified {
+                    weight: name.clone(),
+                    reason: Reason::RunsToInfinity,
+                    message: format!(
+                        "{name} is not identified by these data: in every sample the observed control has the smallest value of its feature ({desc}) among the grid controls, so the likelihood keeps rising as {name} grows{lower_txt}"
+                    ),
+                    value_used: None,
+                    lower,
+                }),
+            });
+            continue;
+        }
+        let w = sol.x[c];
+        let se = std_errs[c];
+        let mut interval = None;
+        let mut unidentified = None;
+        if opts.intervals {
+            let iv = cache.interval(c, &sol, half_chi2, se, caps[c]);
+            if iv.unbounded_above {
+                unidentified = Some(Unidentified {
+                    weight: name.clone(),
+                    reason: Reason::UnboundedAbove { cap: caps[c] },
+                    message: format!(
+                        "{name} is not identified by these data: the likelihood changes by less than {:.2} between {name} = {} and {name} = {} (the {:.0} % profile-likelihood interval is unbounded above)",
+                        half_chi2,
+                        fmt_num(iv.lower),
+                        fmt_num(caps[c]),
+                        opts.level * 100.0
+                    ),
+                    value_used: Some(w),
+                    lower: Some(iv.lower),
+                });
+            }
+            interval = Some(iv);
+        } else if w > caps[c] {
+            unidentified = Some(Unidentified {
+                weight: name.clone(),
+                reason: Reason::UnboundedAbove { cap: caps[c] },
+                message: format!(
+                    "{name} is not identified by these data: the maximum lies at {name} = {}, beyond the cap {} where the data stop telling values apart",
+                    fmt_num(w),
+                    fmt_num(caps[c])
+                ),
+                value_used: Some(w),
+                lower: None,
+            });
+        }
+        let ok = unidentified.is_none();
+        weights.push(WeightEstimate {
+            name,
+            value: ok.then_some(w),
+            value_used: w,
+            at_bound: w == 0.0,
+            std_err: if ok { se } else { None },
+            interval,
+            unidentified,
+        });
+    }
+    evaluations += cache.evaluations;
+    Ok(Estimate {
+        weights,
+        loglik,
+        samples: data.len(),
+        kkt_residual: sol.kkt_residual,
+        status: sol.status,
+        iterations: sol.iterations,
+        evaluations,
+        std_err_note,
+    })
+}
+
+/// Short number formatting for messages.
+fn fmt_num(v: f64) -> String {
+    if v == 0.0 {
+        "0".into()
+    } else if v.abs() >= 1e5 || v.abs() < 1e-3 {
+        format!("{v:.3e}")
+    } else {
+        format!("{v:.4}")
+    }
+}
+
+fn nll_of(data: &Dataset, parallel: bool) -> NegLogLik<'_> {
+    if parallel {
+        NegLogLik::new(data)
+    } else {
+        NegLogLik::sequential(data)
+    }
+}
+
+/// Standard errors from the inverse of the Hessian block over `free`.
+fn std_errors(h: &DMatrix<f64>, free: &[usize], names: &[String]) -> (Vec<Option<f64>>, Option<String>) {
+    let k = h.nrows();
+    let mut out = vec![None; k];
+    if free.is_empty() {
+        return (out, None);
+    }
+    let n = free.len();
+    let hff = DMatrix::from_fn(n, n, |a, b| h[(free[a], free[b])]);
+    match hff.clone().cholesky() {
+        Some(ch) => {
+            let inv = ch.inverse();
+            for (a, &c) in free.iter().enumerate() {
+                let v = inv[(a, a)];
+                if v.is_finite() && v > 0.0 {
+                    out[c] = Some(v.sqrt());
+                }
+            }
+            (out, None)
+        }
+        None => {
+            let names: Vec<&str> = free.iter().map(|&c| names[c].as_str()).collect();
+            (
+                out,
+                Some(format!(
+                    "the observed information over {} is singular: these weights are not separately identified, so no standard errors",
+                    names.join(", ")
+                )),
+            )
+        }
+    }
+}
+
+/// Profile computations over one data set.
+struct ProfileCtx<'a> {
+    data: &'a Dataset,
+    #[allow(dead_code)]
+    stats: &'a [FeatureStats],
+    base: &'a Bounds,
+    solver: &'a ProjectedNewton,
+    parallel: bool,
+    evaluations: usize,
+}
+
+impl ProfileCtx<'_> {
+    /// `p_c(t)`: the minimum NLL with weight `c` fixed at `t`; returns (value, slope, x).
+    fn profile(&mut self, c: usize, t: f64, warm: &[f64]) -> (f64, f64, Vec<f64>) {
+        let mut b = self.base.clone();
+        b.fix(c, t);
+        let nll = nll_of(self.data, self.parallel);
+        let mut x0 = warm.to_vec();
+        x0[c] = t;
+        let sol = self.solver.minimize(&nll, &b, &x0, &mut ());
+        self.evaluations += sol.evaluations;
+        (sol.f, sol.gradient[c], sol.x)
+    }
+
+    fn interval(&mut self, c: usize, sol: &Solution, half_chi2: f64, se: Option<f64>, cap: f64) -> Interval {
+        let target = sol.f + half_chi2;
+        let w = sol.x[c];
+        let slope_cap = self.data.feature_stats()[c].asymptotic_slope;
+        let hcc = sol.hessian[(c, c)];
+        let quad_step = se.unwrap_or_else(|| if hcc > 0.0 { 1.0 / hcc.sqrt() } else { 1.0 });
+        let upper = self.upper_bound(c, sol, target, quad_step, cap, slope_cap);
+        let lower = if w == 0.0 { 0.0 } else { self.lower_bound(c, sol, target, quad_step) };
+        Interval { lower, upper, unbounded_above: upper.is_none() }
+    }
+
+    /// Root of `p(t) = target` above the optimum, or `None` when `p` stays below target up
+    /// to `cap`.
+    fn upper_bound(
+        &mut self,
+        c: usize,
+        sol: &Solution,
+        target: f64,
+        quad_step: f64,
+        cap: f64,
+        slope_cap: f64,
+    ) -> Option<f64> {
+        let w = sol.x[c];
+        if w >= cap {
+            return None;
+        }
+        let mut lo = w;
+        let mut hi = f64::INFINITY;
+        let mut warm = sol.x.clone();
+        let mut t = (w + 2.0 * quad_step.max(1e-12 * (1.0 + w))).min(cap);
+        for _ in 0..100 {
+            let (p, d, x) = self.profile(c, t, &warm);
+            let h = p - target;
+            if h.abs() <= 1e-7 * (1.0 + target.abs()).min(1e3) {
+                return Some(t);
+            }
+            if h > 0.0 {
+                hi = t;
+            } else {
+                lo = t;
+                warm = x;
+                if t >= cap {
+                    return None;
+                }
+                // The profile's slope never exceeds the asymptotic slope, so it cannot
+                // reach the target before this point.
+                if slope_cap.is_finite() && p + slope_cap * (cap - t) < target {
+                    return None;
+                }
+            }
+            if hi.is_finite() && hi - lo <= 1e-9 * hi {
+                return Some(0.5 * (lo + hi));
+            }
+            let newton = if d > 0.0 { t - h / d } else { f64::NAN };
+            t = if hi.is_finite() {
+                if newton > lo && newton < hi {
+                    newton
+                } else {
+                    0.5 * (lo + hi)
+                }
+            } else if newton > t {
+                newton.min(cap).max(t * 1.0001)
+            } else {
+                (2.0 * t).min(cap)
+            };
+            if !hi.is_finite() {
+                t = t.min(cap);
+            }
+        }
+        if hi.is_finite() {
+            Some(hi)
+        } else {
+            None
+        }
+    }
+
+    /// Root of `p(t) = target` below the optimum `w > 0`, or 0 when `p(0) <= target`.
+    fn lower_bound(&mut self, c: usize, sol: &Solution, target: f64, quad_step: f64) -> f64 {
+        let w = sol.x[c];
+        let mut lo = 0.0;
+        let mut hi = w;
+        let warm = sol.x.clone();
+        let mut t = w - 2.0 * quad_step;
+        if t <= 0.0 {
+            t = 0.0;
+        }
+        for _ in 0..100 {
+            let (p, d, _) = self.profile(c, t, &warm);
+            let h = p - target;
+            if t == 0.0 && h <= 0.0 {
+                return 0.0;
+            }
+            if h.abs() <= 1e-7 * (1.0 + target.abs()).min(1e3) {
+                return t;
+            }
+            if h > 0.0 {
+                lo = t;
+            } else {
+                hi = t;
+            }
+            if hi - lo <= 1e-9 * hi.max(f64::MIN_POSITIVE) {
+                return 0.5 * (lo + hi);
+            }
+            let newton = if d < 0.0 { t - h / d } else { f64::NAN };
+            t = if newton > lo && newton < hi { newton } else if lo == 0.0 && h <= 0.0 { 0.0 } else { 0.5 * (lo + hi) };
+            if t == 0.0 && lo == 0.0 && h > 0.0 {
+                t = 0.5 * hi;
+            }
+        }
+        0.5 * (lo + hi)
+    }
+
+    /// For a weight with no finite maximiser: the smallest `t` with `p(t) <= target`
+    /// (`p` decreases to its limit as `t` grows).
+    fn lower_bound_decreasing(&mut self, c: usize, target: f64, start: &[f64], cap: f64) -> f64 {
+        let mut warm = start.to_vec();
+        for (j, v) in warm.iter_mut().enumerate() {
+            if !v.is_finite() || self.base.lower()[j] == self.base.upper()[j] && j != c {
+                *v = self.base.lower()[j];
+            }
+        }
+        let (p0, _, x0) = self.profile(c, 0.0, &warm);
+        if p0 <= target {
+            return 0.0;
+        }
+        warm = x0;
+        let mut lo = 0.0;
+        let mut t = cap.min(1.0).max(1e-12);
+        let mut hi = f64::INFINITY;
+        for _ in 0..200 {
+            let (p, d, x) = self.profile(c, t, &warm);
+            let h = p - target;
+            if h.abs() <= 1e-7 * (1.0 + target.abs()).min(1e3) {
+                return t;
+            }
+            if h > 0.0 {
+                lo = t;
+                warm = x;
+            } else {
+                hi = t;
+            }
+            if hi.is_finite() && hi - lo <= 1e-9 * hi {
+                return 0.5 * (lo + hi);
+            }
+            let newton = if d < 0.0 { t - h / d } else { f64::NAN };
+            t = if hi.is_finite() {
+                if newton > lo && newton < hi { newton } else { 0.5 * (lo + hi) }
+            } else if newton > t {
+                newton.min(t * 1e3)
+            } else {
+                t * 10.0
+            };
+            if !t.is_finite() || t > 1e300 {
+                return lo;
+            }
+        }
+        if hi.is_finite() { hi } else { lo }
+    }
+}
+
+/// An observer that records `(iteration, f, kkt_residual)` per iteration, for tests and
+/// verbose command-line output.
+#[derive(Debug, Default, Clone)]
+pub struct Trace {
+    /// Recorded iterations.
+    pub rows: Vec<(usize, f64, f64)>,
+}
+
+impl Observer for Trace {
+    fn observe(&mut self, s: &IterState<'_>) {
+        self.rows.push((s.iter, s.f, s.kkt_residual));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chi2_quantile() {
+        assert!((chi2_1_quantile(0.95) - 3.841458820694124).abs() < 1e-5);
+        assert!((chi2_1_quantile(0.99) - 6.634896601021214).abs() < 1e-5);
+    }
+}

@@ -1,0 +1,329 @@
+//! SUMO floating-car-data (`--fcd-output`) as a driving log of one vehicle.
+//!
+//! An FCD file is `<fcd-export>` holding `<timestep time="...">` elements, each holding one
+//! `<vehicle id x y angle speed type .../>` per vehicle. SUMO's `x, y` is the centre of the
+//! **front bumper** and `angle` is navigational (degrees, 0 = north, clockwise). The model's
+//! state is the **car centre** with a mathematical heading (radians, counter-clockwise from
+//! +x), so each record becomes
+//!
+//! ```text
+//! psi = radians(90 - angle)            (unwrapped across records, so it is continuous)
+//! x   = x_front - L/2 cos(psi)
+//! y   = y_front - L/2 sin(psi)
+//! v   = speed
+//! ```
+//!
+//! with `L` the vehicle's length: given explicitly, or the `length` of its `vType` found in
+//! the scenario's route and additional files ([`vtype_lengths`]). FCD has no controls, so
+//! `u1, u2` are then derived from the states ([`crate::driving::derive_controls`]).
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+
+use quick_xml::events::{BytesStart, Event};
+use quick_xml::Reader;
+use riskfield_model::{LogRow, State};
+
+use crate::error::FitError;
+
+/// SUMO's length of its default passenger type `DEFAULT_VEHTYPE` (m).
+pub const SUMO_DEFAULT_LENGTH: f64 = 5.0;
+
+/// One FCD record of a vehicle, as SUMO wrote it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FcdRecord {
+    /// Simulation time (s).
+    pub t: f64,
+    /// Front-bumper x (m).
+    pub x: f64,
+    /// Front-bumper y (m).
+    pub y: f64,
+    /// Navigational angle (degrees, 0 = north, clockwise).
+    pub angle: f64,
+    /// Speed (m/s).
+    pub speed: f64,
+}
+
+/// The records of one vehicle and its type.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FcdTrack {
+    /// Vehicle id.
+    pub vehicle: String,
+    /// Its `type` attribute, if written.
+    pub vtype: Option<String>,
+    /// Records in time order.
+    pub records: Vec<FcdRecord>,
+}
+
+fn line_of(text: &[u8], pos: u64) -> usize {
+    let end = (pos as usize).min(text.len());
+    text[..end].iter().filter(|&&b| b == b'\n').count() + 1
+}
+
+fn attr(e: &BytesStart<'_>, name: &str) -> Result<Option<String>, String> {
+    match e.try_get_attribute(name) {
+        Ok(Some(a)) => a.unescape_value().map(|v| Some(v.into_owned())).map_err(|e| e.to_string()),
+        Ok(None) => Ok(None),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+fn num_attr(e: &BytesStart<'_>, name: &str, tag: &str) -> Result<f64, String> {
+    let v = attr(e, name)?.ok_or_else(|| format!("<{tag}> has no {name} attribute"))?;
+    let x: f64 = v.trim().parse().map_err(|_| format!("<{tag}> {name}=\"{v}\" is not a number"))?;
+    if !x.is_finite() {
+        return Err(format!("<{tag}> {name}=\"{v}\" is not finite"));
+    }
+    Ok(x)
+}
+
+/// Reads the records of `vehicle` from the FCD file at `path`.
+pub fn read_fcd(path: &Path, vehicle: &str) -> Result<FcdTrack, FitError> {
+    let text = std::fs::read(path).map_err(|e| FitError::File { path: path.into(), what: e.to_string() })?;
+    parse_fcd(&text, path, vehicle)
+}
+
+/// Parses FCD `text` (named `path` in messages) for `vehicle`.
+pub fn parse_fcd(text: &[u8], path: &Path, vehicle: &str) -> Result<FcdTrack, FitError> {
+    let mut reader = Reader::from_reader(text);
+    let mut buf = Vec::new();
+    let mut time: Option<f64> = None;
+    let mut records = Vec::new();
+    let mut vtype = None;
+    let mut seen = BTreeSet::new();
+    let mut saw_root = false;
+    let data_err = |pos: u64, what: String| FitError::Data { path: path.into(), line: line_of(text, pos), what };
+    loop {
+        let pos = reader.buffer_position();
+        let ev = reader.read_event_into(&mut buf).map_err(|e| {
+            data_err(reader.error_position(), format!("not well-formed XML: {e}"))
+        })?;
+        match ev {
+            Event::Start(ref e) | Event::Empty(ref e) => {
+                let tag = String::from_utf8_lossy(e.local_name().as_ref()).into_owned();
+                match tag.as_str() {
+                    "fcd-export" => saw_root = true,
+                    "timestep" => {
+                        time = Some(num_attr(e, "time", "timestep").map_err(|m| data_err(pos, m))?);
+                    }
+                    "vehicle" => {
+                        let id = attr(e, "id").map_err(|m| data_err(pos, m))?.unwrap_or_default();
+                        if id == vehicle {
+                            let t = time.ok_or_else(|| data_err(pos, "<vehicle> outside a <timestep>".into()))?;
+                            let rec = (|| -> Result<FcdRecord, String> {
+                                Ok(FcdRecord {
+                                    t,
+                                    x: num_attr(e, "x", "vehicle")?,
+                                    y: num_attr(e, "y", "vehicle")?,
+                                    angle: num_attr(e, "angle", "vehicle")?,
+                                    speed: num_attr(e, "speed", "vehicle")?,
+                                })
+                            })()
+                            .map_err(|m| data_err(pos, m))?;
+                            if let Some(last) = records.last() {
+                                let last: &FcdRecord = last;
+                                if rec.t <= last.t {
+                                    return Err(data_err(pos, format!(
+                                        "time {} of vehicle {vehicle:?} does not increase (previous record at {})",
+                                        rec.t, last.t
+                                    )));
+                                }
+                            }
+                            if vtype.is_none() {
+                                vtype = attr(e, "type").map_err(|m| data_err(pos, m))?;
+                            }
+                            records.push(rec);
+                        } else if seen.len() < 10 {
+                            seen.insert(id);
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            Event::End(ref e) if e.local_name().as_ref() == b"timestep" => time = None,
+            Event::Eof => break,
+            _ => {}
+        }
+        buf.clear();
+    }
+    if !saw_root {
+        return Err(FitError::File { path: path.into(), what: "not an FCD file: no <fcd-export> element".into() });
+    }
+    if records.is_empty() {
+        let others: Vec<String> = seen.into_iter().collect();
+        let hint = if others.is_empty() {
+            "the file has no vehicles".to_string()
+        } else {
+            format!("vehicles seen include {}", others.join(", "))
+        };
+        return Err(FitError::File { path: path.into(), what: format!("vehicle {vehicle:?} does not appear ({hint})") });
+    }
+    Ok(FcdTrack { vehicle: vehicle.into(), vtype, records })
+}
+
+/// Lengths of every `<vType id=... length=...>` in the `.xml` files of `dir` (route and
+/// additional files), as (id, length, file). Types without a `length` get SUMO's default
+/// [`SUMO_DEFAULT_LENGTH`].
+pub fn vtype_lengths(dir: &Path) -> Result<Vec<(String, f64, PathBuf)>, FitError> {
+    let entries = std::fs::read_dir(dir).map_err(|e| FitError::File { path: dir.into(), what: e.to_string() })?;
+    let mut files: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            let n = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+            (n.ends_with(".rou.xml") || n.ends_with(".add.xml") || n.ends_with(".vtype.xml")) && p.is_file()
+        })
+        .collect();
+    files.sort();
+    let mut out = Vec::new();
+    for f in files {
+        let text = std::fs::read(&f).map_err(|e| FitError::File { path: f.clone(), what: e.to_string() })?;
+        let mut reader = Reader::from_reader(&text[..]);
+        let mut buf = Vec::new();
+        loop {
+            let pos = reader.buffer_position();
+            let ev = reader.read_event_into(&mut buf).map_err(|e| FitError::Data {
+                path: f.clone(),
+                line: line_of(&text, reader.error_position()),
+                what: format!("not well-formed XML: {e}"),
+            })?;
+            match ev {
+                Event::Start(ref e) | Event::Empty(ref e) if e.local_name().as_ref() == b"vType" => {
+                    let err = |m: String| FitError::Data { path: f.clone(), line: line_of(&text, pos), what: m };
+                    let id = attr(e, "id").map_err(err)?.unwrap_or_default();
+                    let len = match attr(e, "length").map_err(|m| FitError::Data { path: f.clone(), line: line_of(&text, pos), what: m })? {
+                        None => SUMO_DEFAULT_LENGTH,
+                        Some(v) => match v.trim().parse::<f64>() {
+                            Ok(x) if x.is_finite() && x > 0.0 => x,
+                            _ => {
+                                return Err(FitError::Data {
+                                    path: f.clone(),
+                                    line: line_of(&text, pos),
+                                    what: format!("vType {id:?} length=\"{v}\" is not a positive number"),
+                                })
+                            }
+                        },
+                    };
+                    out.push((id, len, f.clone()));
+                }
+                Event::Eof => break,
+                _ => {}
+            }
+            buf.clear();
+        }
+    }
+    Ok(out)
+}
+
+/// The length of vehicle type `vtype` as defined in `dir`'s route/additional files; SUMO's
+/// default type counts as [`SUMO_DEFAULT_LENGTH`].
+pub fn vehicle_length(dir: &Path, vtype: Option<&str>, vehicle: &str) -> Result<f64, FitError> {
+    let ty = vtype.unwrap_or("DEFAULT_VEHTYPE");
+    let types = vtype_lengths(dir)?;
+    if let Some((_, l, _)) = types.iter().find(|(id, _, _)| id == ty) {
+        return Ok(*l);
+    }
+    if ty == "DEFAULT_VEHTYPE" {
+        return Ok(SUMO_DEFAULT_LENGTH);
+    }
+    Err(FitError::File {
+        path: dir.into(),
+        what: format!(
+            "vehicle {vehicle:?} has type {ty:?}, which no .rou.xml/.add.xml file here defines; give its length with --vehicle-length"
+        ),
+    })
+}
+
+/// Converts a track to model log rows (car centre, math heading; no controls).
+pub fn track_to_rows(track: &FcdTrack, length: f64) -> Vec<LogRow> {
+    let half = 0.5 * length;
+    let mut rows = Vec::with_capacity(track.records.len());
+    let mut prev_psi: Option<f64> = None;
+    for r in &track.records {
+        let raw = (90.0 - r.angle).to_radians();
+        let psi = match prev_psi {
+            None => crate::driving::wrap_angle(raw),
+            Some(p) => p + crate::driving::wrap_angle(raw - p),
+        };
+        prev_psi = Some(psi);
+        let (s, c) = psi.sin_cos();
+        rows.push(LogRow {
+            t: r.t,
+            state: State::new(r.x - half * c, r.y - half * s, r.speed.max(0.0), psi),
+            control: None,
+        });
+    }
+    rows
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const FCD: &str = r#"<?xml version="1.0" encoding="UTF-8"?>
+<fcd-export xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance">
+    <timestep time="0.00">
+        <vehicle id="tire0" x="10.0" y="0.0" angle="90.00" type="tire" speed="0.00" pos="10" lane="e_0" slope="0.00"/>
+        <vehicle id="ego" x="5.00" y="0.00" angle="90.00" type="ego" speed="20.00" pos="5" lane="e_0" slope="0.00"/>
+    </timestep>
+    <timestep time="0.10">
+        <vehicle id="ego" x="7.00" y="0.00" angle="0.00" type="ego" speed="20.10" pos="7" lane="e_0" slope="0.00"/>
+    </timestep>
+    <timestep time="0.20">
+        <vehicle id="ego" x="9.00" y="0.00" angle="359.00" type="ego" speed="20.20" pos="7" lane="e_0" slope="0.00"/>
+    </timestep>
+</fcd-export>
+"#;
+
+    #[test]
+    fn converts_front_bumper_and_angle() {
+        let tr = parse_fcd(FCD.as_bytes(), Path::new("f.xml"), "ego").unwrap();
+        assert_eq!(tr.records.len(), 3);
+        assert_eq!(tr.vtype.as_deref(), Some("ego"));
+        let rows = track_to_rows(&tr, 4.0);
+        // Angle 90 (east) -> psi 0, centre 2 m behind the front.
+        assert!((rows[0].state.psi).abs() < 1e-12);
+        assert!((rows[0].state.x - 3.0).abs() < 1e-12 && rows[0].state.y.abs() < 1e-12);
+        // Angle 0 (north) -> psi pi/2, centre 2 m south of the front.
+        assert!((rows[1].state.psi - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        assert!((rows[1].state.y + 2.0).abs() < 1e-12);
+        // 359 degrees is 1 degree past north: psi continues to pi/2 + 1 degree, not -270.
+        assert!((rows[2].state.psi - (91f64).to_radians()).abs() < 1e-12);
+        assert_eq!(rows[2].state.v, 20.2);
+    }
+
+    #[test]
+    fn errors_name_file_and_line() {
+        let e = parse_fcd(FCD.as_bytes(), Path::new("f.xml"), "nobody").unwrap_err().to_string();
+        assert!(e.contains("f.xml") && e.contains("nobody") && e.contains("ego"), "{e}");
+        let bad = FCD.replace("x=\"7.00\"", "x=\"seven\"");
+        let e = parse_fcd(bad.as_bytes(), Path::new("f.xml"), "ego").unwrap_err().to_string();
+        assert!(e.starts_with("f.xml:8:") && e.contains("seven"), "{e}");
+        let broken = &FCD[..FCD.len() - 30];
+        let e = parse_fcd(broken.as_bytes(), Path::new("f.xml"), "ego");
+        // A truncated file still has records; quick-xml reports unclosed tags only when
+        // asked, so accept either a clean parse of what is there or an error with a line.
+        if let Err(e) = e {
+            assert!(e.to_string().starts_with("f.xml:"), "{e}");
+        }
+        let e = parse_fcd(b"<routes/>", Path::new("r.xml"), "ego").unwrap_err().to_string();
+        assert!(e.contains("not an FCD file"), "{e}");
+    }
+
+    #[test]
+    fn reads_vtype_lengths() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(
+            dir.path().join("a.rou.xml"),
+            "<routes>\n<vType id=\"ego\" length=\"4.50\"/>\n<vType id=\"plain\"/>\n</routes>\n",
+        )
+        .unwrap();
+        assert_eq!(vehicle_length(dir.path(), Some("ego"), "v").unwrap(), 4.5);
+        assert_eq!(vehicle_length(dir.path(), Some("plain"), "v").unwrap(), SUMO_DEFAULT_LENGTH);
+        assert_eq!(vehicle_length(dir.path(), None, "v").unwrap(), SUMO_DEFAULT_LENGTH);
+        let e = vehicle_length(dir.path(), Some("truck"), "v").unwrap_err().to_string();
+        assert!(e.contains("--vehicle-length"), "{e}");
+        std::fs::write(dir.path().join("b.add.xml"), "<additional>\n<vType id=\"x\" length=\"-1\"/>\n</additional>").unwrap();
+        let e = vtype_lengths(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("b.add.xml:2:"), "{e}");
+    }
+}
