@@ -22,6 +22,8 @@ enum Command {
     Simulate(cmd::simulate::Args),
     /// Log-likelihood of a driving log under given parameters.
     Loglik(cmd::loglik::Args),
+    /// The night-course SUMO scenario and course files from SUMO networks.
+    Course(cmd::course::Args),
 }
 
 fn main() -> ExitCode {
@@ -29,6 +31,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Simulate(a) => cmd::simulate::run(a),
         Command::Loglik(a) => cmd::loglik::run(a),
+        Command::Course(a) => cmd::course::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

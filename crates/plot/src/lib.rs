@@ -1,0 +1,37 @@
+//! Plots for riskfield, drawn with plotters to PNG or SVG (chosen by the file extension).
+//!
+//! - [`course_map`]: a course seen from above with equal scales on both axes: the centre
+//!   line C of the paper's risk term `A * ptLineDistance((x, y), C)^2`, the lane edges,
+//!   and the obstacles O of the term `B * exp(-obstacleDistance^2 / d_o^2)`, numbered in
+//!   driving order, with one close-up panel per obstacle (a 0.3 m tire is invisible at
+//!   the scale of a 4.8 km course).
+//!
+//! Text is rendered with plotters' `ttf` feature, which finds a sans-serif font through
+//! fontconfig.
+#![deny(missing_docs)]
+
+mod course;
+
+pub use course::{course_map, CourseMap};
+
+/// Errors from plotting.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// The output file's extension names no supported format.
+    #[error("{path}: unknown image format (use .png or .svg)")]
+    Format {
+        /// The output file.
+        path: String,
+    },
+    /// Nothing to draw.
+    #[error("{0}")]
+    Input(String),
+    /// plotters failed while drawing or writing the file.
+    #[error("{path}: drawing failed: {message}")]
+    Draw {
+        /// The output file.
+        path: String,
+        /// plotters' message.
+        message: String,
+    },
+}
