@@ -1,0 +1,104 @@
+# Embedded by riskfield-bridge: thin, per-step bulk calls into libsumo, so that Rust crosses
+# into Python a constant number of times per step, not per vehicle.
+import os
+import sys
+
+DEBIAN_DIST = "/usr/lib/python3/dist-packages"
+
+
+def _import_libsumo():
+    # Prefer Debian's package (built for this very interpreter); a pip-installed libsumo
+    # (with eclipse-sumo) elsewhere on sys.path is the fallback.
+    if os.path.isdir(os.path.join(DEBIAN_DIST, "libsumo")):
+        if DEBIAN_DIST in sys.path:
+            sys.path.remove(DEBIAN_DIST)
+        sys.path.insert(0, DEBIAN_DIST)
+        os.environ.setdefault("SUMO_HOME", "/usr/share/sumo")
+    import libsumo  # noqa: E402
+
+    return libsumo
+
+
+ls = _import_libsumo()
+tc = ls.constants
+VARS = [tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_LANE_ID]
+P, A, S, L = VARS
+ids = []
+index = {}
+
+
+def origin():
+    return ls.__file__
+
+
+def start(args):
+    ls.start(list(args))
+
+
+def time():
+    return ls.simulation.getTime()
+
+
+def step():
+    ls.simulationStep()
+
+
+def add(vid, route, vtype, depart, pos, speed, lane, external):
+    ls.vehicle.add(vid, route, typeID=vtype, depart=repr(depart), departPos=repr(pos),
+                   departSpeed=repr(speed), departLane=str(lane))
+    if external:
+        # No speed checks (max speed, accel/decel, safe gap), no lane changing of SUMO's own.
+        ls.vehicle.setSpeedMode(vid, 0)
+        ls.vehicle.setLaneChangeMode(vid, 0)
+
+
+def watch(new_ids):
+    global ids, index
+    ids = list(new_ids)
+    index = {v: i for i, v in enumerate(ids)}
+    for v in ls.vehicle.getIDList():
+        if v in index:
+            ls.vehicle.subscribe(v, VARS)
+
+
+def read():
+    for v in ls.simulation.getDepartedIDList():
+        if v in index:
+            ls.vehicle.subscribe(v, VARS)
+    res = ls.vehicle.getAllSubscriptionResults()
+    out = []
+    ext = out.extend
+    for v in ids:
+        r = res.get(v)
+        if r is None:
+            ext((0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+        else:
+            p = r[P]
+            ext((1.0, p[0], p[1], r[A], r[S], 1.0 if r[L] else 0.0))
+    return out
+
+
+def place(slots, xs, ys, angles, speeds):
+    mv = ls.vehicle.moveToXY
+    ss = ls.vehicle.setSpeed
+    for k in range(len(slots)):
+        v = ids[slots[k]]
+        mv(v, "", -1, xs[k], ys[k], angles[k], 2)
+        ss(v, speeds[k])
+
+
+def remove(slot):
+    v = ids[slot]
+    if v in ls.vehicle.getIDList():
+        # SUMO 1.15: removing a vehicle that still has a subscription makes every later
+        # simulationStep fail with "Vehicle ... is not known"; unsubscribe first.
+        ls.vehicle.unsubscribe(v)
+        ls.vehicle.remove(v)
+
+
+def collisions():
+    return [(c.collider, c.victim, c.type, c.lane) for c in ls.simulation.getCollisions()]
+
+
+def close():
+    ls.close()

@@ -1,0 +1,182 @@
+//! # riskfield-bridge
+//!
+//! The only crate that touches Python: [`LibsumoSim`] embeds CPython (Debian's
+//! `/usr/bin/python3`, the interpreter Debian's `libsumo` package is built for; `PYO3_PYTHON`
+//! in `.cargo/config.toml`) and implements [`riskfield_cosim::TrafficSim`] over `libsumo`.
+//!
+//! Every trait call is one call into a small embedded Python helper (`helper.py`) that loops
+//! over the vehicles on the Python side, so a step costs a constant number of Rust/Python
+//! crossings: one bulk read of all subscribed egos, one bulk placement. Debian's `libsumo`
+//! (`/usr/lib/python3/dist-packages`) is preferred; a pip-installed `libsumo` is the fallback.
+//!
+//! libsumo is one simulation per process and not thread-safe: create one [`LibsumoSim`] per
+//! process and run parallel work in separate processes.
+#![deny(missing_docs)]
+
+use pyo3::prelude::*;
+use pyo3::types::{PyList, PyModule, PyTuple};
+use riskfield_cosim::{CollisionEvent, Placement, Reported, SimError, TrafficSim, VehicleSpec};
+use std::ffi::CString;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Set once a simulation was started in this process. SUMO 1.15's libsumo does not reset all
+/// of its global state on `close()`: a second `start()` after vehicles were moved with
+/// `moveToXY` crashes (SIGSEGV in `MSVehicle::Influencer::postProcessRemoteControl`). So the
+/// bridge allows one simulation per process, as the batch runner uses it.
+static STARTED: AtomicBool = AtomicBool::new(false);
+
+const HELPER: &str = include_str!("helper.py");
+
+/// The install command printed when SUMO or libsumo is missing.
+pub const INSTALL_HINT: &str = "apt-get install -y --no-install-recommends sumo sumo-tools (or: /usr/bin/python3 -m pip install libsumo eclipse-sumo)";
+
+/// SUMO through libsumo in this process.
+pub struct LibsumoSim {
+    helper: Py<PyModule>,
+    started: bool,
+    flat: Vec<f64>,
+}
+
+fn sumo_err(py: Python<'_>, call: &str, e: PyErr) -> SimError {
+    let message = e.value(py).to_string();
+    SimError::Sumo { call: call.to_owned(), message: if message.is_empty() { e.to_string() } else { message } }
+}
+
+impl LibsumoSim {
+    /// Embeds Python and imports libsumo; a missing libsumo is [`SimError::Missing`] with the
+    /// install command.
+    pub fn new() -> Result<Self, SimError> {
+        Python::with_gil(|py| {
+            let code = CString::new(HELPER).expect("helper has no NUL");
+            let module = PyModule::from_code(py, &code, c"riskfield_helper.py", c"riskfield_helper").map_err(|e| {
+                let msg = e.value(py).to_string();
+                if e.is_instance_of::<pyo3::exceptions::PyImportError>(py) {
+                    SimError::Missing {
+                        what: "libsumo (SUMO's Python package)".into(),
+                        detail: format!("python {} says: {msg}", py.version().split_whitespace().next().unwrap_or("?")),
+                        install: INSTALL_HINT.into(),
+                    }
+                } else {
+                    SimError::Sumo { call: "import libsumo".into(), message: msg }
+                }
+            })?;
+            Ok(Self { helper: module.unbind(), started: false, flat: Vec::new() })
+        })
+    }
+
+    /// Where the imported libsumo lives (Debian's or pip's).
+    pub fn libsumo_origin(&self) -> Result<String, SimError> {
+        self.call0("origin")
+    }
+
+    fn call0<T: for<'py> FromPyObject<'py>>(&self, name: &str) -> Result<T, SimError> {
+        Python::with_gil(|py| {
+            self.helper.bind(py).getattr(name).and_then(|f| f.call0()).and_then(|r| r.extract()).map_err(|e| sumo_err(py, name, e))
+        })
+    }
+}
+
+impl TrafficSim for LibsumoSim {
+    fn start(&mut self, args: &[String]) -> Result<(), SimError> {
+        if STARTED.swap(true, Ordering::SeqCst) {
+            return Err(SimError::Sumo {
+                call: "start".into(),
+                message: "libsumo runs one simulation per process (a second start crashes SUMO 1.15); run each simulation in its own process".into(),
+            });
+        }
+        Python::with_gil(|py| {
+            let list = PyList::new(py, args).map_err(|e| sumo_err(py, "start", e))?;
+            self.helper.bind(py).getattr("start").and_then(|f| f.call1((list,))).map(|_| ()).map_err(|e| sumo_err(py, "start", e))
+        })?;
+        self.started = true;
+        Ok(())
+    }
+
+    fn time(&mut self) -> Result<f64, SimError> {
+        self.call0("time")
+    }
+
+    fn step(&mut self) -> Result<(), SimError> {
+        Python::with_gil(|py| self.helper.bind(py).getattr("step").and_then(|f| f.call0()).map(|_| ()).map_err(|e| sumo_err(py, "simulationStep", e)))
+    }
+
+    fn add_vehicle(&mut self, s: &VehicleSpec) -> Result<(), SimError> {
+        Python::with_gil(|py| {
+            let args = (s.id.as_str(), s.route.as_str(), s.vtype.as_str(), s.depart, s.depart_pos, s.depart_speed, s.depart_lane, s.external);
+            self.helper.bind(py).getattr("add").and_then(|f| f.call1(args)).map(|_| ()).map_err(|e| sumo_err(py, &format!("vehicle.add({})", s.id), e))
+        })
+    }
+
+    fn watch(&mut self, ids: &[String]) -> Result<(), SimError> {
+        Python::with_gil(|py| {
+            let list = PyList::new(py, ids).map_err(|e| sumo_err(py, "watch", e))?;
+            self.helper.bind(py).getattr("watch").and_then(|f| f.call1((list,))).map(|_| ()).map_err(|e| sumo_err(py, "vehicle.subscribe", e))
+        })
+    }
+
+    fn read_states(&mut self, out: &mut Vec<Option<Reported>>) -> Result<(), SimError> {
+        let flat = &mut self.flat;
+        Python::with_gil(|py| -> Result<(), SimError> {
+            let r = self.helper.bind(py).getattr("read").and_then(|f| f.call0()).map_err(|e| sumo_err(py, "read subscriptions", e))?;
+            let list = r.downcast::<PyList>().map_err(|e| SimError::Sumo { call: "read subscriptions".into(), message: e.to_string() })?;
+            flat.clear();
+            for item in list.iter() {
+                flat.push(item.extract::<f64>().map_err(|e| sumo_err(py, "read subscriptions", e))?);
+            }
+            Ok(())
+        })?;
+        out.clear();
+        out.extend(self.flat.chunks_exact(6).map(|c| {
+            (c[0] != 0.0).then_some(Reported { x: c[1], y: c[2], angle: c[3], speed: c[4], on_road: c[5] != 0.0 })
+        }));
+        Ok(())
+    }
+
+    fn place(&mut self, p: &[Placement]) -> Result<(), SimError> {
+        if p.is_empty() {
+            return Ok(());
+        }
+        Python::with_gil(|py| {
+            let slots: Vec<usize> = p.iter().map(|q| q.slot).collect();
+            let xs: Vec<f64> = p.iter().map(|q| q.x).collect();
+            let ys: Vec<f64> = p.iter().map(|q| q.y).collect();
+            let an: Vec<f64> = p.iter().map(|q| q.angle).collect();
+            let sp: Vec<f64> = p.iter().map(|q| q.speed).collect();
+            self.helper.bind(py).getattr("place").and_then(|f| f.call1((slots, xs, ys, an, sp))).map(|_| ()).map_err(|e| sumo_err(py, "vehicle.moveToXY/setSpeed", e))
+        })
+    }
+
+    fn remove(&mut self, slot: usize) -> Result<(), SimError> {
+        Python::with_gil(|py| self.helper.bind(py).getattr("remove").and_then(|f| f.call1((slot,))).map(|_| ()).map_err(|e| sumo_err(py, "vehicle.remove", e)))
+    }
+
+    fn collisions(&mut self, out: &mut Vec<CollisionEvent>) -> Result<(), SimError> {
+        out.clear();
+        Python::with_gil(|py| {
+            let r = self.helper.bind(py).getattr("collisions").and_then(|f| f.call0()).map_err(|e| sumo_err(py, "simulation.getCollisions", e))?;
+            let list = r.downcast::<PyList>().map_err(|e| SimError::Sumo { call: "simulation.getCollisions".into(), message: e.to_string() })?;
+            for item in list.iter() {
+                let t = item.downcast::<PyTuple>().map_err(|e| SimError::Sumo { call: "simulation.getCollisions".into(), message: e.to_string() })?;
+                let (collider, victim, kind, lane): (String, String, String, String) = t.extract().map_err(|e| sumo_err(py, "simulation.getCollisions", e))?;
+                out.push(CollisionEvent { collider, victim, kind, lane });
+            }
+            Ok(())
+        })
+    }
+
+    fn close(&mut self) -> Result<(), SimError> {
+        if !self.started {
+            return Ok(());
+        }
+        self.started = false;
+        Python::with_gil(|py| self.helper.bind(py).getattr("close").and_then(|f| f.call0()).map(|_| ()).map_err(|e| sumo_err(py, "close", e)))
+    }
+}
+
+impl Drop for LibsumoSim {
+    fn drop(&mut self) {
+        if self.started {
+            let _ = self.close();
+        }
+    }
+}

@@ -1,0 +1,212 @@
+//! The co-simulation loop against real SUMO (libsumo through the bridge), on a tiny scenario
+//! built with netconvert in a temp folder. Each test runs in its own process
+//! ([`common::isolated`]): libsumo allows one simulation per process.
+
+mod common;
+
+use riskfield_bridge::LibsumoSim;
+use riskfield_cosim::convert::{angle_to_heading, front_to_centre, heading_difference};
+use riskfield_cosim::{
+    run_builtin, run_riskfield, BuiltinModel, DriverSpec, EgoSetup, ObstacleChoice, Placement, Reported, RunOutput, SumoSetup, TrafficSim,
+    VehicleSpec,
+};
+use riskfield_model::{ControlGrid, Course, State};
+use std::path::Path;
+use std::sync::Arc;
+
+fn driver(params: [f64; 5], seed: u64) -> DriverSpec {
+    DriverSpec { id: format!("ego{seed}"), params, seed }
+}
+
+fn ego(term: ObstacleChoice) -> EgoSetup {
+    EgoSetup { obstacle_term: term, max_time: 40.0, ..EgoSetup::default() }
+}
+
+fn setup(t: &common::Tiny) -> SumoSetup {
+    let mut s = SumoSetup::new(&t.cfg);
+    s.out_dir = Some(t.dir.path().to_owned());
+    s
+}
+
+const MEDIAN: [f64; 5] = [0.544, 16.349, 0.0, 1.416, 40.782];
+
+fn run(t: &common::Tiny, course: &Path, e: &EgoSetup, drivers: &[DriverSpec]) -> RunOutput {
+    let course = Arc::new(Course::load(course).unwrap());
+    let mut sim = LibsumoSim::new().unwrap();
+    run_riskfield(&mut sim, &setup(t), e, course, &ControlGrid::paper_default(), drivers, None).unwrap()
+}
+
+#[test]
+fn reported_pose_equals_model_state_every_step() {
+    common::isolated("reported_pose_equals_model_state_every_step", || {
+        let t = common::tiny(&[150.0]);
+        let course = Arc::new(Course::load(&t.course).unwrap());
+        let mut sim = LibsumoSim::new().unwrap();
+        let mut checked = 0usize;
+        let mut hook = |_t: f64, states: &[Option<State>], rep: &[Option<Reported>]| {
+            for (s, r) in states.iter().zip(rep) {
+                if let (Some(s), Some(r)) = (s, r) {
+                    let psi = angle_to_heading(r.angle);
+                    let (cx, cy) = front_to_centre(r.x, r.y, psi, 4.5);
+                    assert!((cx - s.x).hypot(cy - s.y) <= 1e-6, "position {cx},{cy} vs {s:?}");
+                    assert!(heading_difference(psi, s.psi) <= 1e-9, "heading {psi} vs {}", s.psi);
+                    checked += 1;
+                }
+            }
+        };
+        let drivers = [driver(MEDIAN, 1), driver(MEDIAN, 2)];
+        let e = ego(ObstacleChoice::Paper);
+        let out = run_riskfield(&mut sim, &setup(&t), &e, course, &ControlGrid::paper_default(), &drivers, Some(&mut hook)).unwrap();
+        assert!(checked > 400, "only {checked} ego-steps checked");
+        for m in &out.metrics {
+            assert!(m.steps > 200 && m.finished, "{m:?}");
+            assert!(m.max_position_error <= 1e-6 && m.max_heading_error <= 1e-9, "{m:?}");
+        }
+    });
+}
+
+#[test]
+fn lane_centre_pinned_ego_hits_the_tire_and_both_counters_see_it() {
+    common::isolated("lane_centre_pinned_ego_hits_the_tire_and_both_counters_see_it", || {
+        let t = common::tiny(&[150.0]);
+        let out = run(&t, &t.course, &ego(ObstacleChoice::Footprint), &[driver([200.0, 0.0, 1.0, 1.0, 40.0], 3)]);
+        let m = &out.metrics[0];
+        assert_eq!(m.sumo_collisions, 1, "{m:?}");
+        assert_eq!(m.geometric_collisions, 1, "{m:?}");
+        assert!(m.min_clearance[0] < 0.0);
+        assert!(m.finished, "{m:?}");
+        // SUMO's statistic counts records, not contacts; it must see at least this one.
+        let stats = out.statistics.unwrap();
+        assert!(stats.collisions >= 1, "{stats:?}");
+    });
+}
+
+#[test]
+fn big_b_footprint_ego_passes_with_no_collision() {
+    common::isolated("big_b_footprint_ego_passes_with_no_collision", || {
+        let t = common::tiny(&[150.0]);
+        let b: f64 = std::env::var("RF_TEST_B").ok().and_then(|s| s.parse().ok()).unwrap_or(1e100);
+        let out = run(&t, &t.course, &ego(ObstacleChoice::Footprint), &[driver([0.544, b, 0.0, 1.416, 40.782], 4)]);
+        let m = &out.metrics[0];
+        assert_eq!(m.sumo_collisions, 0, "{m:?}");
+        assert_eq!(m.geometric_collisions, 0, "{m:?}");
+        assert!(m.min_clearance[0] > 0.0, "{m:?}");
+        assert!(m.lane_departures >= 1, "passing a tire in a 3 m lane leaves the lane: {m:?}");
+        assert_eq!(out.statistics.unwrap().collisions, 0);
+    });
+}
+
+#[test]
+fn ego_steered_off_the_road_is_a_road_departure() {
+    common::isolated("ego_steered_off_the_road_is_a_road_departure", || {
+        let t = common::tiny(&[]);
+        // A "centre line" that leaves the paved road (y in [-6, 0]) towards y = -30.
+        let off = t.dir.path().join("off.json");
+        common::write_course(&off, vec![[0.0, -4.5], [60.0, -4.5], [160.0, -30.0], [300.0, -30.0]], vec![]);
+        let e = EgoSetup { max_time: 20.0, ..ego(ObstacleChoice::Paper) };
+        let out = run(&t, &off, &e, &[driver([200.0, 0.0, 1.0, 1.0, 40.0], 5)]);
+        let m = &out.metrics[0];
+        assert_eq!(m.road_departures, 1, "{m:?}");
+        assert!(m.road_departure_time > 5.0, "{m:?}");
+        assert!(m.max_position_error <= 1e-6, "placement stays exact off the road: {m:?}");
+    });
+}
+
+fn builtin_passes(model: BuiltinModel) {
+    let t = common::tiny(&[150.0]);
+    let course = Arc::new(Course::load(&t.course).unwrap());
+    let add = t.dir.path().join("builtin.add.xml");
+    std::fs::write(&add, model.vtype_xml(4.5, 1.8)).unwrap();
+    let mut s = setup(&t);
+    s.extra_additional.push(add);
+    if !model.sublane() {
+        s.lateral_resolution = None;
+    }
+    let mut sim = LibsumoSim::new().unwrap();
+    let out = run_builtin(&mut sim, &s, &ego(ObstacleChoice::Paper), course, &model.vtype_id(), 2).unwrap();
+    for m in &out.metrics {
+        assert!(m.finished, "{}: {m:?}", model.name());
+        assert_eq!(m.sumo_collisions, 0, "{}: {m:?}", model.name());
+        assert_eq!(m.geometric_collisions, 0, "{}: {m:?}", model.name());
+        assert!(m.min_clearance[0] > 0.0, "{}: {m:?}", model.name());
+    }
+}
+
+#[test]
+fn krauss_passes_the_tire() {
+    common::isolated("krauss_passes_the_tire", || builtin_passes(BuiltinModel::Krauss));
+}
+
+#[test]
+fn idm_passes_the_tire() {
+    common::isolated("idm_passes_the_tire", || builtin_passes(BuiltinModel::Idm));
+}
+
+#[test]
+fn sl2015_passes_the_tire() {
+    common::isolated("sl2015_passes_the_tire", || builtin_passes(BuiltinModel::Sl2015));
+}
+
+/// Drives a moveToXY-placed car straight through the tire; returns getCollisions records.
+fn straight_through(action: &str, lateral: Option<&str>) -> usize {
+    let t = common::tiny(&[150.0]);
+    let mut sim = LibsumoSim::new().unwrap();
+    let cfg = t.cfg.to_string_lossy().into_owned();
+    let mut args: Vec<String> =
+        ["sumo", "-c", &cfg, "--collision.action", action, "--collision.mingap-factor", "0", "--no-step-log", "true", "--no-warnings", "true"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+    if let Some(l) = lateral {
+        args.extend(["--lateral-resolution".to_string(), l.to_string()]);
+    }
+    sim.start(&args).unwrap();
+    let spec = VehicleSpec { id: "x".into(), route: "ego".into(), vtype: "ego".into(), depart: 0.0, depart_pos: 10.0, depart_speed: 20.0, depart_lane: 0, external: true };
+    sim.add_vehicle(&spec).unwrap();
+    sim.watch(&["x".into()]).unwrap();
+    let (mut n, mut ev, mut rep) = (0, Vec::new(), Vec::new());
+    for k in 0..120 {
+        sim.step().unwrap();
+        sim.read_states(&mut rep).unwrap();
+        sim.collisions(&mut ev).unwrap();
+        n += ev.len();
+        sim.place(&[Placement { slot: 0, x: 10.0 + 2.0 * (k + 1) as f64, y: -4.5, angle: 90.0, speed: 20.0 }]).unwrap();
+    }
+    sim.close().unwrap();
+    n
+}
+
+/// SUMO-NOTES: with the default `--collision.action teleport`, collisions of a vehicle moved
+/// by moveToXY are not detected at all.
+#[test]
+fn notes_teleport_action_loses_moved_collisions() {
+    common::isolated("notes_teleport_action_loses_moved_collisions", || assert_eq!(straight_through("teleport", Some("0.3")), 0));
+}
+
+/// With `warn` and the sublane model the pass is seen: (ego, tire) and (tire, ego) records
+/// on the 3 steps of overlap.
+#[test]
+fn notes_warn_with_sublanes_sees_the_contact() {
+    common::isolated("notes_warn_with_sublanes_sees_the_contact", || assert_eq!(straight_through("warn", Some("0.3")), 4));
+}
+
+/// SUMO-NOTES: without the sublane model the same collision is re-recorded every step until
+/// the car leaves the lane.
+#[test]
+fn notes_without_sublanes_collisions_repeat() {
+    common::isolated("notes_without_sublanes_collisions_repeat", || assert!(straight_through("warn", None) > 20));
+}
+
+/// One simulation per process: a second start is refused instead of crashing SUMO.
+#[test]
+fn second_start_is_refused() {
+    common::isolated("second_start_is_refused", || {
+        let t = common::tiny(&[]);
+        let args: Vec<String> = ["sumo", "-c", &t.cfg.to_string_lossy(), "--no-step-log", "true"].iter().map(|s| s.to_string()).collect();
+        let mut sim = LibsumoSim::new().unwrap();
+        sim.start(&args).unwrap();
+        sim.close().unwrap();
+        let err = LibsumoSim::new().unwrap().start(&args).unwrap_err();
+        assert!(err.to_string().contains("one simulation per process"), "{err}");
+    });
+}

@@ -1,0 +1,426 @@
+//! Batches: many drivers, one SUMO simulation per worker process, resumable.
+//!
+//! libsumo holds one simulation per process and is not thread-safe, so a batch is a list of
+//! [`Job`]s (one SUMO run each, holding one or more drivers), and every job runs in a fresh
+//! process: the binary re-launches itself with a worker argument and the job file
+//! ([`run_batch`]); the worker calls [`run_job`].
+//!
+//! Layout of the output folder:
+//! - `plan.json`: the jobs; a rerun with the same folder must ask for the same plan.
+//! - `drivers/<id>.json`: one [`DriverResult`] per driver, written atomically (temporary file,
+//!   then rename), so a killed batch leaves either a whole result or none.
+//! - `runs/<run>/`: `job.json`, SUMO's `collision.xml`, `statistic.xml`, `fcd.xml`, the
+//!   worker's `worker.log` and `timing.json`.
+//!
+//! A rerun skips every job whose drivers all have results. A job whose worker fails (SUMO
+//! error, crash) gets an error result for each of its drivers and the batch goes on. Results
+//! hold no wall-clock figures and each driver's random stream depends only on its seed, so
+//! the summary is the same for any number of parallel workers.
+
+use crate::metrics::DriverMetrics;
+use crate::run::{run_builtin, run_riskfield, BuiltinModel, RunTiming};
+use crate::setup::{DriverSpec, EgoSetup, SumoSetup};
+use crate::sim::TrafficSim;
+use crate::statistic::SumoStatistics;
+use crate::{io_err, CosimError};
+use riskfield_model::{ControlGrid, Course};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{mpsc, Arc};
+
+/// What drives the vehicles of a job.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase", tag = "kind")]
+pub enum Driving {
+    /// Risk-field drivers.
+    Riskfield,
+    /// A SUMO built-in model; driver ids name the vehicles, parameters are ignored.
+    Builtin {
+        /// The model.
+        model: BuiltinModel,
+    },
+}
+
+/// One SUMO run of a batch.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Job {
+    /// Run id (folder name under `runs/`).
+    pub run: String,
+    /// Who drives.
+    pub driving: Driving,
+    /// The drivers (for built-in models only the ids and count matter).
+    pub drivers: Vec<DriverSpec>,
+    /// SUMO's command line; `out_dir` is set per run by the batch.
+    pub sumo: SumoSetup,
+    /// Ego settings.
+    pub ego: EgoSetup,
+    /// The course JSON (model crate format) the drivers and metrics use.
+    pub course: PathBuf,
+}
+
+/// Result of one driver, as written to `drivers/<id>.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DriverResult {
+    /// Driver id.
+    pub id: String,
+    /// `riskfield` or a built-in model's name.
+    pub model: String,
+    /// Obstacle term (`paper` / `footprint`; risk-field drivers only).
+    pub obstacle_term: Option<String>,
+    /// Weights A..E (risk-field drivers only).
+    pub params: Option<[f64; 5]>,
+    /// Driver seed.
+    pub seed: u64,
+    /// Run id.
+    pub run: String,
+    /// The metrics, unless the run failed.
+    pub metrics: Option<DriverMetrics>,
+    /// SUMO's statistic output of the run (shared by its drivers).
+    pub run_statistics: Option<SumoStatistics>,
+    /// The error, if the run failed.
+    pub error: Option<String>,
+}
+
+fn driver_path(out: &Path, id: &str) -> PathBuf {
+    out.join("drivers").join(format!("{id}.json"))
+}
+
+/// Writes `bytes` to `path` atomically (temporary file in the same folder, then rename).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CosimError> {
+    let dir = path.parent().unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+    let tmp = dir.join(format!(".{}.tmp{}", path.file_name().map(|f| f.to_string_lossy()).unwrap_or_default(), std::process::id()));
+    std::fs::write(&tmp, bytes).map_err(|e| io_err(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| io_err(path, e))
+}
+
+fn read_result(out: &Path, id: &str) -> Option<DriverResult> {
+    let text = std::fs::read_to_string(driver_path(out, id)).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
+fn base_result(job: &Job, d: &DriverSpec) -> DriverResult {
+    let (model, term, params) = match &job.driving {
+        Driving::Riskfield => ("riskfield".to_string(), Some(job.ego.obstacle_term.name().to_string()), Some(d.params)),
+        Driving::Builtin { model } => (model.name().to_string(), None, None),
+    };
+    DriverResult { id: d.id.clone(), model, obstacle_term: term, params, seed: d.seed, run: job.run.clone(), metrics: None, run_statistics: None, error: None }
+}
+
+/// Runs one job in this process (the worker side) and writes each driver's result into
+/// `out/drivers/`. The job's SUMO outputs go to `out/runs/<run>/`.
+pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTiming, CosimError> {
+    let course = Arc::new(Course::load(&job.course).map_err(|e| CosimError::Invalid(format!("course {}: {e}", job.course.display())))?);
+    let run_dir = out.join("runs").join(&job.run);
+    std::fs::create_dir_all(&run_dir).map_err(|e| io_err(&run_dir, e))?;
+    let mut sumo = job.sumo.clone();
+    sumo.out_dir = Some(run_dir.clone());
+    let output = match &job.driving {
+        Driving::Riskfield => run_riskfield(sim, &sumo, &job.ego, course, &ControlGrid::paper_default(), &job.drivers, None)?,
+        Driving::Builtin { model } => {
+            let add = run_dir.join("builtin.add.xml");
+            write_atomic(&add, model.vtype_xml(job.ego.length, job.ego.width).as_bytes())?;
+            sumo.extra_additional.push(add);
+            sumo.lateral_resolution = if model.sublane() { sumo.lateral_resolution.or(Some(0.3)) } else { None };
+            run_builtin(sim, &sumo, &job.ego, course, &model.vtype_id(), job.drivers.len())?
+        }
+    };
+    for (d, m) in job.drivers.iter().zip(output.metrics) {
+        let mut r = base_result(job, d);
+        r.metrics = Some(m);
+        r.run_statistics = output.statistics.clone();
+        write_atomic(&driver_path(out, &d.id), &serde_json::to_vec_pretty(&r).expect("results serialise"))?;
+    }
+    write_atomic(&run_dir.join("timing.json"), &serde_json::to_vec_pretty(&output.timing).expect("timing serialises"))?;
+    Ok(output.timing)
+}
+
+/// Progress of a batch, reported to the caller's observer.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BatchEvent {
+    /// Jobs whose drivers were all finished by an earlier invocation.
+    Skipped {
+        /// Number of such jobs.
+        jobs: usize,
+        /// Their drivers.
+        drivers: usize,
+    },
+    /// A job finished (successfully or not).
+    Finished {
+        /// Run id.
+        run: String,
+        /// Drivers in it.
+        drivers: usize,
+        /// The error, if the worker failed.
+        error: Option<String>,
+    },
+}
+
+/// How to launch workers.
+#[derive(Debug, Clone)]
+pub struct WorkerCommand {
+    /// The executable (normally `std::env::current_exe()`).
+    pub exe: PathBuf,
+    /// Arguments before the output folder and job file, e.g. `["sumo", "worker"]`.
+    pub args: Vec<String>,
+}
+
+/// Runs every unfinished job of the plan in worker processes, `jobs` at a time, and returns
+/// all driver results in plan order.
+pub fn run_batch(
+    out: &Path,
+    plan: &[Job],
+    worker: &WorkerCommand,
+    jobs: usize,
+    mut observe: impl FnMut(&BatchEvent),
+) -> Result<Vec<DriverResult>, CosimError> {
+    std::fs::create_dir_all(out.join("drivers")).map_err(|e| io_err(out, e))?;
+    let plan_path = out.join("plan.json");
+    let plan_json = serde_json::to_vec_pretty(plan).expect("plan serialises");
+    match std::fs::read(&plan_path) {
+        Ok(old) if old != plan_json => {
+            return Err(CosimError::Invalid(format!(
+                "{} holds results of a different batch (plan.json differs); use another --out folder",
+                out.display()
+            )))
+        }
+        Ok(_) => {}
+        Err(_) => write_atomic(&plan_path, &plan_json)?,
+    }
+    let pending: Vec<&Job> = plan.iter().filter(|j| j.drivers.iter().any(|d| read_result(out, &d.id).is_none())).collect();
+    let skipped = plan.len() - pending.len();
+    if skipped > 0 {
+        let drivers = plan.iter().filter(|j| !pending.iter().any(|p| p.run == j.run)).map(|j| j.drivers.len()).sum();
+        observe(&BatchEvent::Skipped { jobs: skipped, drivers });
+    }
+    let next = AtomicUsize::new(0);
+    let (tx, rx) = mpsc::channel::<Result<BatchEvent, CosimError>>();
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.max(1).min(pending.len().max(1)) {
+            let tx = tx.clone();
+            let (pending, next) = (&pending, &next);
+            scope.spawn(move || loop {
+                let i = next.fetch_add(1, Ordering::SeqCst);
+                let Some(job) = pending.get(i) else { break };
+                let _ = tx.send(run_one(out, job, worker));
+            });
+        }
+        drop(tx);
+        let mut first_err = None;
+        for ev in rx {
+            match ev {
+                Ok(ev) => observe(&ev),
+                Err(e) => {
+                    first_err.get_or_insert(e);
+                }
+            }
+        }
+        first_err.map_or(Ok(()), Err)
+    })?;
+    collect_results(out, plan)
+}
+
+fn run_one(out: &Path, job: &Job, worker: &WorkerCommand) -> Result<BatchEvent, CosimError> {
+    let run_dir = out.join("runs").join(&job.run);
+    std::fs::create_dir_all(&run_dir).map_err(|e| io_err(&run_dir, e))?;
+    let job_path = run_dir.join("job.json");
+    write_atomic(&job_path, &serde_json::to_vec_pretty(job).expect("job serialises"))?;
+    let log_path = run_dir.join("worker.log");
+    let log = std::fs::File::create(&log_path).map_err(|e| io_err(&log_path, e))?;
+    let status = Command::new(&worker.exe)
+        .args(&worker.args)
+        .arg(out)
+        .arg(&job_path)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(log)
+        .status()
+        .map_err(|e| io_err(&worker.exe, e))?;
+    let missing: Vec<&DriverSpec> = job.drivers.iter().filter(|d| read_result(out, &d.id).is_none()).collect();
+    let error = if status.success() && missing.is_empty() {
+        None
+    } else {
+        let log = std::fs::read_to_string(&log_path).unwrap_or_default();
+        let last = log.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("").trim().to_string();
+        let why = if status.success() { "worker wrote no result".to_string() } else { format!("worker failed ({status})") };
+        Some(if last.is_empty() { why } else { format!("{why}: {last}") })
+    };
+    if let Some(msg) = &error {
+        for d in missing {
+            let mut r = base_result(job, d);
+            r.error = Some(msg.clone());
+            write_atomic(&driver_path(out, &d.id), &serde_json::to_vec_pretty(&r).expect("results serialise"))?;
+        }
+    }
+    Ok(BatchEvent::Finished { run: job.run.clone(), drivers: job.drivers.len(), error })
+}
+
+/// Reads every driver's result in plan order.
+pub fn collect_results(out: &Path, plan: &[Job]) -> Result<Vec<DriverResult>, CosimError> {
+    let mut v = Vec::new();
+    for j in plan {
+        for d in &j.drivers {
+            v.push(read_result(out, &d.id).ok_or_else(|| CosimError::Invalid(format!("no result for driver {} in {}", d.id, out.display())))?);
+        }
+    }
+    Ok(v)
+}
+
+/// Column names of `summary.csv`, after which come `min_clearance_<k>` per obstacle.
+pub const SUMMARY_COLUMNS: [&str; 32] = [
+    "id", "model", "obstacle_term", "A", "B", "C", "D", "E", "seed", "run", "status", "error", "finished", "time_to_finish",
+    "driven_time", "distance", "sumo_collisions", "geometric_collisions", "sumo_ego_contacts", "lane_departures",
+    "lane_departure_time", "max_lane_excursion", "road_departures", "road_departure_time", "min_clearance",
+    "min_centre_clearance", "rms_lateral_offset", "mean_speed_error", "max_position_error", "max_heading_error",
+    "run_collision_records", "run_teleports",
+];
+
+fn min_of(v: &[f64]) -> f64 {
+    v.iter().copied().fold(f64::INFINITY, f64::min)
+}
+
+/// Aggregate figures over the drivers of a summary (errors excluded from means).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Aggregate {
+    /// Drivers in the batch.
+    pub drivers: usize,
+    /// Drivers whose run failed.
+    pub errors: usize,
+    /// Drivers that finished the course.
+    pub finished: usize,
+    /// Drivers with at least one SUMO collision.
+    pub with_sumo_collision: usize,
+    /// Drivers with at least one geometric collision.
+    pub with_geometric_collision: usize,
+    /// Drivers with at least one road departure.
+    pub with_road_departure: usize,
+    /// Sum of SUMO collisions.
+    pub sumo_collisions: u64,
+    /// Sum of geometric collisions.
+    pub geometric_collisions: u64,
+    /// Sum of lane departures.
+    pub lane_departures: u64,
+    /// Mean lane departure time (s).
+    pub mean_lane_departure_time: f64,
+    /// Mean largest lane excursion (m).
+    pub mean_max_lane_excursion: f64,
+    /// Sum of road departures.
+    pub road_departures: u64,
+    /// Mean minimum clearance over all obstacles (m).
+    pub mean_min_clearance: f64,
+    /// Mean RMS lateral offset (m).
+    pub mean_rms_lateral_offset: f64,
+    /// Mean of mean |v - v_tgt| (m/s).
+    pub mean_speed_error: f64,
+    /// Mean time to finish of finishers (s).
+    pub mean_time_to_finish: f64,
+    /// Sum of SUMO emergency stops over runs.
+    pub emergency_stops: u64,
+    /// Sum of SUMO teleports over runs.
+    pub teleports: u64,
+}
+
+/// Aggregates results (means over drivers without error).
+pub fn aggregate(results: &[DriverResult]) -> Aggregate {
+    let ok: Vec<&DriverMetrics> = results.iter().filter_map(|r| r.metrics.as_ref()).collect();
+    let n = ok.len().max(1) as f64;
+    let mean = |f: &dyn Fn(&DriverMetrics) -> f64| ok.iter().map(|m| f(m)).sum::<f64>() / n;
+    let fin: Vec<f64> = ok.iter().filter_map(|m| m.time_to_finish).collect();
+    let mut runs = std::collections::BTreeMap::new();
+    for r in results {
+        if let Some(s) = &r.run_statistics {
+            runs.insert(r.run.clone(), s.clone());
+        }
+    }
+    Aggregate {
+        drivers: results.len(),
+        errors: results.len() - ok.len(),
+        finished: ok.iter().filter(|m| m.finished).count(),
+        with_sumo_collision: ok.iter().filter(|m| m.sumo_collisions > 0).count(),
+        with_geometric_collision: ok.iter().filter(|m| m.geometric_collisions > 0).count(),
+        with_road_departure: ok.iter().filter(|m| m.road_departures > 0).count(),
+        sumo_collisions: ok.iter().map(|m| m.sumo_collisions as u64).sum(),
+        geometric_collisions: ok.iter().map(|m| m.geometric_collisions as u64).sum(),
+        lane_departures: ok.iter().map(|m| m.lane_departures as u64).sum(),
+        mean_lane_departure_time: mean(&|m| m.lane_departure_time),
+        mean_max_lane_excursion: mean(&|m| m.max_lane_excursion),
+        road_departures: ok.iter().map(|m| m.road_departures as u64).sum(),
+        mean_min_clearance: mean(&|m| min_of(&m.min_clearance).min(1e9)),
+        mean_rms_lateral_offset: mean(&|m| m.rms_lateral_offset),
+        mean_speed_error: mean(&|m| m.mean_speed_error),
+        mean_time_to_finish: if fin.is_empty() { 0.0 } else { fin.iter().sum::<f64>() / fin.len() as f64 },
+        emergency_stops: runs.values().map(|s| s.emergency_stops).sum(),
+        teleports: runs.values().map(|s| s.teleports).sum(),
+    }
+}
+
+/// The summary file's content.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// Aggregate figures.
+    pub aggregate: Aggregate,
+    /// One result per driver, in plan order.
+    pub drivers: Vec<DriverResult>,
+}
+
+/// Writes `summary.json` and `summary.csv` into `out`.
+pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, CosimError> {
+    let summary = Summary { aggregate: aggregate(results), drivers: results.to_vec() };
+    write_atomic(&out.join("summary.json"), &serde_json::to_vec_pretty(&summary).expect("summary serialises"))?;
+    let n_obs = results.iter().filter_map(|r| r.metrics.as_ref()).map(|m| m.min_clearance.len()).max().unwrap_or(0);
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let mut header: Vec<String> = SUMMARY_COLUMNS.iter().map(|s| s.to_string()).collect();
+    header.extend((1..=n_obs).map(|k| format!("min_clearance_{k}")));
+    w.write_record(&header).expect("in-memory CSV");
+    let f = |x: f64| x.to_string();
+    for r in results {
+        let p = r.params.map(|p| p.map(f).to_vec()).unwrap_or_else(|| vec![String::new(); 5]);
+        let mut row = vec![r.id.clone(), r.model.clone(), r.obstacle_term.clone().unwrap_or_default()];
+        row.extend(p);
+        row.push(r.seed.to_string());
+        row.push(r.run.clone());
+        row.push(if r.error.is_some() { "error".into() } else { "ok".into() });
+        row.push(r.error.clone().unwrap_or_default());
+        let stats = r.run_statistics.clone().unwrap_or_default();
+        match &r.metrics {
+            Some(m) => {
+                row.extend([
+                    m.finished.to_string(),
+                    m.time_to_finish.map(f).unwrap_or_default(),
+                    f(m.driven_time),
+                    f(m.distance),
+                    m.sumo_collisions.to_string(),
+                    m.geometric_collisions.to_string(),
+                    m.sumo_ego_contacts.to_string(),
+                    m.lane_departures.to_string(),
+                    f(m.lane_departure_time),
+                    f(m.max_lane_excursion),
+                    m.road_departures.to_string(),
+                    f(m.road_departure_time),
+                    f(min_of(&m.min_clearance)),
+                    f(min_of(&m.min_centre_clearance)),
+                    f(m.rms_lateral_offset),
+                    f(m.mean_speed_error),
+                    f(m.max_position_error),
+                    f(m.max_heading_error),
+                    stats.collisions.to_string(),
+                    stats.teleports.to_string(),
+                ]);
+                row.extend((0..n_obs).map(|k| m.min_clearance.get(k).copied().map(f).unwrap_or_default()));
+            }
+            None => row.extend(std::iter::repeat_n(String::new(), SUMMARY_COLUMNS.len() - 12 + n_obs)),
+        }
+        w.write_record(&row).expect("in-memory CSV");
+    }
+    let bytes = w.into_inner().expect("in-memory CSV");
+    write_atomic(&out.join("summary.csv"), &bytes)?;
+    Ok(summary)
+}
+
+/// Splits drivers into jobs of at most `per_run` drivers each (run ids `run-00000`, ...).
+/// The split depends only on the driver order and `per_run`, never on the worker count.
+pub fn plan_jobs(drivers: &[DriverSpec], per_run: usize, make: impl Fn(String, Vec<DriverSpec>) -> Job) -> Vec<Job> {
+    drivers.chunks(per_run.max(1)).enumerate().map(|(i, c)| make(format!("run-{i:05}"), c.to_vec())).collect()
+}

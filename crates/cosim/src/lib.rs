@@ -1,0 +1,82 @@
+//! # riskfield-cosim
+//!
+//! Risk-field egos driving in a traffic simulation (SUMO), measured the same way as SUMO's own
+//! drivers.
+//!
+//! - [`sim`]: the [`TrafficSim`] trait the loop is written against (start, step, bulk reads of
+//!   watched vehicles, exact placement, collisions, close). `riskfield-bridge` implements it
+//!   over libsumo; nothing here knows Python.
+//! - [`convert`]: the model's car centre and math heading vs SUMO's front bumper and compass
+//!   angle.
+//! - [`run`]: the loop ([`run_riskfield`]): every step each ego samples a control from the
+//!   paper's Eq. (operator-choice-distribution) at its exact model state (rayon across egos),
+//!   propagates the unicycle of Eq. (unicycle-model) by one step and is placed there; and
+//!   [`run_builtin`] for Krauss, IDM and SL2015 on the same course.
+//! - [`geometry`], [`metrics`]: footprint, collisions (SUMO's and geometric), lane and road
+//!   departures, clearances, lateral offset, speed error, time to finish ([`DriverMetrics`]).
+//! - [`statistic`]: SUMO's statistic output, read with quick-xml.
+//! - [`batch`]: many drivers, one SUMO process per run (the binary re-launches itself as a
+//!   worker), atomic per-driver results, resume, summaries independent of `--jobs`.
+//! - [`population`]: driver populations, including the `paper` distribution that reproduces
+//!   Table 1's 5 / 50 / 95 % quantiles.
+#![deny(missing_docs)]
+
+pub mod batch;
+pub mod convert;
+pub mod geometry;
+pub mod metrics;
+pub mod population;
+pub mod run;
+pub mod setup;
+pub mod sim;
+pub mod statistic;
+
+pub use metrics::{DriverMetrics, MetricsTracker};
+pub use run::{run_builtin, run_riskfield, BuiltinModel, RunOutput, RunTiming};
+pub use setup::{DriverSpec, EgoSetup, ObstacleChoice, SumoSetup};
+pub use sim::{CollisionEvent, Placement, Reported, SimError, TrafficSim, VehicleSpec};
+pub use statistic::SumoStatistics;
+
+use std::path::PathBuf;
+use thiserror::Error;
+
+/// Errors of the co-simulation crate.
+#[derive(Debug, Error)]
+pub enum CosimError {
+    /// The traffic simulation failed.
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    /// A file could not be read or written.
+    #[error("{}: {message}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// A file could not be parsed.
+    #[error("{}:{line}: {message}", path.display())]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// What was wrong.
+        message: String,
+    },
+    /// A driver could not be built (bad parameters).
+    #[error("driver {id}: {message}")]
+    Driver {
+        /// Driver id.
+        id: String,
+        /// What was wrong.
+        message: String,
+    },
+    /// Invalid settings.
+    #[error("{0}")]
+    Invalid(String),
+}
+
+pub(crate) fn io_err(path: &std::path::Path, e: std::io::Error) -> CosimError {
+    CosimError::Io { path: path.to_owned(), message: e.to_string() }
+}

@@ -1,0 +1,318 @@
+//! Per-vehicle metrics, gathered step by step from the car-centre pose.
+//!
+//! The same tracker serves risk-field egos (their exact model state) and SUMO's built-in
+//! drivers (their reported front bumper converted to the centre), so both are measured alike.
+//!
+//! - SUMO collisions: one per collider/victim pair and *contact episode*: SUMO reports a
+//!   contact on every step it lasts, and with the sublane model once as (ego, tire) and once as
+//!   (tire, ego); both orders and consecutive steps are one collision.
+//! - Geometric collisions: episodes of the footprint overlapping an obstacle disc, per obstacle.
+//! - Lane departures: episodes of a footprint corner lying outside the lane
+//!   (`|lateral| > lane_width / 2`), with their total time and the largest excursion beyond the
+//!   lane boundary.
+//! - Road departures: episodes of SUMO's lane id being `""` (no lane under the vehicle).
+//! - Minimum clearance per obstacle, footprint edge to obstacle edge, and the same for the
+//!   centre (the paper's point car); RMS lateral offset of the centre from the lane centre;
+//!   mean `|v - v_tgt|`.
+
+use crate::geometry::Footprint;
+use riskfield_model::Course;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+
+/// The measured outcome for one vehicle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DriverMetrics {
+    /// Reached the end of the course.
+    pub finished: bool,
+    /// Time from departure to the end of the course (s), if finished.
+    pub time_to_finish: Option<f64>,
+    /// Time spent in the network (s).
+    pub driven_time: f64,
+    /// Furthest station reached along the course (m).
+    pub distance: f64,
+    /// SUMO collisions with non-ego vehicles (obstacles), one per pair and contact episode.
+    pub sumo_collisions: u32,
+    /// SUMO contacts with other egos of the same run (ghost overlaps; not counted above).
+    pub sumo_ego_contacts: u32,
+    /// Geometric footprint-vs-obstacle-disc contact episodes, all obstacles.
+    pub geometric_collisions: u32,
+    /// Geometric contact episodes per obstacle (course order).
+    pub obstacle_hits: Vec<u32>,
+    /// Lane departure episodes.
+    pub lane_departures: u32,
+    /// Total time with a corner outside the lane (s).
+    pub lane_departure_time: f64,
+    /// Largest distance of a corner beyond the lane boundary (m; 0 if never out).
+    pub max_lane_excursion: f64,
+    /// Road departure episodes (SUMO lane id `""`).
+    pub road_departures: u32,
+    /// Total time off the road (s).
+    pub road_departure_time: f64,
+    /// Minimum footprint-edge to obstacle-edge clearance per obstacle (m; negative = overlap).
+    pub min_clearance: Vec<f64>,
+    /// Minimum centre to obstacle-edge distance per obstacle (m; the paper's point car).
+    pub min_centre_clearance: Vec<f64>,
+    /// RMS distance of the centre from the lane centre line (m).
+    pub rms_lateral_offset: f64,
+    /// Mean `|v - v_tgt|` (m/s).
+    pub mean_speed_error: f64,
+    /// Largest distance between the position SUMO reported and the model state (m; egos).
+    pub max_position_error: f64,
+    /// Largest difference between the heading SUMO reported and the model state (rad; egos).
+    pub max_heading_error: f64,
+    /// Steps observed.
+    pub steps: u64,
+}
+
+/// A run of consecutive `true` observations.
+#[derive(Debug, Clone, Default)]
+struct Episodes {
+    active: bool,
+    count: u32,
+    steps: u64,
+}
+
+impl Episodes {
+    fn update(&mut self, on: bool) {
+        if on {
+            if !self.active {
+                self.count += 1;
+            }
+            self.steps += 1;
+        }
+        self.active = on;
+    }
+}
+
+/// Gathers [`DriverMetrics`] for one vehicle.
+#[derive(Debug, Clone)]
+pub struct MetricsTracker {
+    length: f64,
+    width: f64,
+    dt: f64,
+    half_lane: f64,
+    target_speed: f64,
+    radius: f64,
+    obstacles: Vec<[f64; 2]>,
+    course_length: f64,
+    depart_time: Option<f64>,
+    finish_time: Option<f64>,
+    steps: u64,
+    distance: f64,
+    sum_lat2: f64,
+    sum_dv: f64,
+    lane: Episodes,
+    max_excursion: f64,
+    road: Episodes,
+    geo: Vec<Episodes>,
+    min_clearance: Vec<f64>,
+    min_centre_clearance: Vec<f64>,
+    /// Other vehicle id -> (last step in contact, other is an ego).
+    contacts: HashMap<String, u64>,
+    sumo_collisions: u32,
+    sumo_ego_contacts: u32,
+    max_position_error: f64,
+    max_heading_error: f64,
+}
+
+impl MetricsTracker {
+    /// A tracker for a `length x width` car on `course`, observed every `dt` seconds.
+    pub fn new(course: &Course, length: f64, width: f64, dt: f64) -> Self {
+        let n = course.obstacles().len();
+        Self {
+            length,
+            width,
+            dt,
+            half_lane: 0.5 * course.lane_width(),
+            target_speed: course.target_speed(),
+            radius: 0.5 * course.obstacle_diameter(),
+            obstacles: course.obstacles().to_vec(),
+            course_length: course.length(),
+            depart_time: None,
+            finish_time: None,
+            steps: 0,
+            distance: 0.0,
+            sum_lat2: 0.0,
+            sum_dv: 0.0,
+            lane: Episodes::default(),
+            max_excursion: 0.0,
+            road: Episodes::default(),
+            geo: vec![Episodes::default(); n],
+            min_clearance: vec![f64::INFINITY; n],
+            min_centre_clearance: vec![f64::INFINITY; n],
+            contacts: HashMap::new(),
+            sumo_collisions: 0,
+            sumo_ego_contacts: 0,
+            max_position_error: 0.0,
+            max_heading_error: 0.0,
+        }
+    }
+
+    /// Observes the car centre `(x, y)`, heading `psi`, speed `v` at time `t`; `on_road` is
+    /// SUMO's view (lane id not `""`). Returns the centre's station along the course.
+    #[allow(clippy::too_many_arguments)]
+    pub fn observe(&mut self, course: &Course, t: f64, x: f64, y: f64, psi: f64, v: f64, on_road: bool) -> f64 {
+        if self.depart_time.is_none() {
+            self.depart_time = Some(t);
+        }
+        self.steps += 1;
+        let near = course.nearest(x, y);
+        self.distance = self.distance.max(near.station);
+        self.sum_lat2 += near.distance * near.distance;
+        self.sum_dv += (v - self.target_speed).abs();
+        let fp = Footprint { x, y, psi, length: self.length, width: self.width };
+        let mut excursion = f64::NEG_INFINITY;
+        for c in fp.corners() {
+            let n = course.nearest(c[0], c[1]);
+            // Beyond either end of the centre line the lane is not defined.
+            if n.station > 0.0 && n.station < self.course_length {
+                excursion = excursion.max(n.distance - self.half_lane);
+            }
+        }
+        self.lane.update(excursion > 0.0);
+        if excursion > self.max_excursion {
+            self.max_excursion = excursion;
+        }
+        self.road.update(!on_road);
+        for (k, o) in self.obstacles.iter().enumerate() {
+            let cl = fp.clearance_to_disc(o[0], o[1], self.radius);
+            self.geo[k].update(cl <= 0.0);
+            self.min_clearance[k] = self.min_clearance[k].min(cl);
+            let cc = (x - o[0]).hypot(y - o[1]) - self.radius;
+            self.min_centre_clearance[k] = self.min_centre_clearance[k].min(cc);
+        }
+        near.station
+    }
+
+    /// Records that SUMO reported a contact with vehicle `other` at step `step` (either as
+    /// collider or victim). Both orders and consecutive steps fold into one collision.
+    pub fn sumo_contact(&mut self, other: &str, other_is_ego: bool, step: u64) {
+        let new_episode = match self.contacts.get(other) {
+            Some(&last) => last + 1 < step,
+            None => true,
+        };
+        self.contacts.insert(other.to_owned(), step);
+        if new_episode {
+            if other_is_ego {
+                self.sumo_ego_contacts += 1;
+            } else {
+                self.sumo_collisions += 1;
+            }
+        }
+    }
+
+    /// Records the difference between what SUMO reported and the model state.
+    pub fn placement_error(&mut self, position: f64, heading: f64) {
+        self.max_position_error = self.max_position_error.max(position);
+        self.max_heading_error = self.max_heading_error.max(heading);
+    }
+
+    /// Marks the course as finished at time `t`.
+    pub fn finish(&mut self, t: f64) {
+        if self.finish_time.is_none() {
+            self.finish_time = Some(t);
+        }
+    }
+
+    /// Whether [`MetricsTracker::finish`] was called.
+    pub fn is_finished(&self) -> bool {
+        self.finish_time.is_some()
+    }
+
+    /// Time of the first observation, if any.
+    pub fn depart_time(&self) -> Option<f64> {
+        self.depart_time
+    }
+
+    /// The metrics so far.
+    pub fn metrics(&self) -> DriverMetrics {
+        let n = self.steps.max(1) as f64;
+        let dep = self.depart_time.unwrap_or(0.0);
+        let fin = |v: &Vec<f64>| v.iter().map(|&c| if c.is_finite() { c } else { f64::MAX }).collect();
+        DriverMetrics {
+            finished: self.finish_time.is_some(),
+            time_to_finish: self.finish_time.map(|t| t - dep),
+            driven_time: self.steps as f64 * self.dt,
+            distance: self.distance,
+            sumo_collisions: self.sumo_collisions,
+            sumo_ego_contacts: self.sumo_ego_contacts,
+            geometric_collisions: self.geo.iter().map(|e| e.count).sum(),
+            obstacle_hits: self.geo.iter().map(|e| e.count).collect(),
+            lane_departures: self.lane.count,
+            lane_departure_time: self.lane.steps as f64 * self.dt,
+            max_lane_excursion: self.max_excursion.max(0.0),
+            road_departures: self.road.count,
+            road_departure_time: self.road.steps as f64 * self.dt,
+            min_clearance: fin(&self.min_clearance),
+            min_centre_clearance: fin(&self.min_centre_clearance),
+            rms_lateral_offset: (self.sum_lat2 / n).sqrt(),
+            mean_speed_error: self.sum_dv / n,
+            max_position_error: self.max_position_error,
+            max_heading_error: self.max_heading_error,
+            steps: self.steps,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use riskfield_model::CourseFile;
+
+    fn straight() -> Course {
+        Course::new(CourseFile::new(vec![[0.0, 0.0], [200.0, 0.0]], vec![[100.0, 0.0]])).unwrap()
+    }
+
+    #[test]
+    fn straight_through_hits_once_and_stays_in_lane() {
+        let c = straight();
+        let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1);
+        for k in 0..90 {
+            let x = 5.0 + 2.0 * k as f64;
+            m.observe(&c, k as f64 * 0.1, x, 0.0, 0.0, 20.0, true);
+        }
+        let r = m.metrics();
+        assert_eq!(r.geometric_collisions, 1);
+        assert_eq!(r.obstacle_hits, vec![1]);
+        assert_eq!(r.lane_departures, 0);
+        assert!(r.min_clearance[0] < 0.0);
+        assert!(r.rms_lateral_offset < 1e-9);
+        assert_eq!(r.mean_speed_error, 0.0);
+    }
+
+    #[test]
+    fn swerve_is_one_lane_departure_with_its_excursion() {
+        let c = straight();
+        let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1);
+        // 20 steps at 1.5 m to the left: corners at 2.4 m, 0.9 m beyond the 1.5 m boundary.
+        for k in 0..60 {
+            let y = if (20..40).contains(&k) { 1.5 } else { 0.0 };
+            m.observe(&c, k as f64 * 0.1, 10.0 + k as f64, y, 0.0, 18.0, k < 30);
+        }
+        let r = m.metrics();
+        assert_eq!(r.lane_departures, 1);
+        assert!((r.lane_departure_time - 2.0).abs() < 1e-9);
+        assert!((r.max_lane_excursion - 0.9).abs() < 1e-9);
+        assert_eq!(r.road_departures, 1);
+        assert!((r.road_departure_time - 3.0).abs() < 1e-9);
+        assert!((r.mean_speed_error - 2.0).abs() < 1e-12);
+        assert_eq!(r.geometric_collisions, 0);
+    }
+
+    #[test]
+    fn sumo_contact_episodes() {
+        let c = straight();
+        let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1);
+        // Both orders in one step, then two more steps: one collision.
+        for step in [5, 5, 6, 7] {
+            m.sumo_contact("tire0", false, step);
+        }
+        // A later, separate contact with the same tire: a second one.
+        m.sumo_contact("tire0", false, 20);
+        m.sumo_contact("ego3", true, 21);
+        let r = m.metrics();
+        assert_eq!(r.sumo_collisions, 2);
+        assert_eq!(r.sumo_ego_contacts, 1);
+    }
+}

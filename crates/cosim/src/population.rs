@@ -1,0 +1,343 @@
+//! Driver populations: the `paper` distribution and parameter sets fitted elsewhere.
+//!
+//! ## The `paper` distribution
+//! Table 1 of the paper gives, for 76 fitted drivers, the 5 %, 50 % and 95 % quantiles of each
+//! weight. We sample each weight independently (the paper gives no correlations) by its
+//! quantile function `Q(u)`, `u` uniform, built to pass through all three quantiles exactly:
+//!
+//! - All three quantiles positive (A, E): a two-piece log-normal,
+//!   `Q(u) = q50 * exp(z(u) * s)` with `z = Phi^-1(u)`, `s = ln(q50 / q05) / 1.645` for
+//!   `u < 0.5` and `s = ln(q95 / q50) / 1.645` above; so `Q(0.05) = q05`, `Q(0.5) = q50`,
+//!   `Q(0.95) = q95`.
+//! - A 5 % quantile of 0 (B, D) implies a point mass at 0. With 76 fits and the usual linear
+//!   interpolation between order statistics, the 5 % quantile sits at rank 0.05 * 75 = 3.75,
+//!   between the 4th and 5th smallest fits; it is 0.000 only if at least 5 of the 76 fits are
+//!   0, so the mass is `p0 = 5/76` (the smallest consistent with the table). Above it, a
+//!   log-normal whose quantiles put the overall 50 % and 95 % quantiles where the table does:
+//!   `G(x) = (F(x) - p0) / (1 - p0)`.
+//! - A median of 0 (C) likewise implies at least 39 of 76 fits at 0 (rank 37.5): `p0 = 39/76`.
+//!   Only one positive quantile is left (95 %), so the positive part is exponential with the
+//!   rate that puts the 95 % quantile at 0.025.
+//!
+//! ## Fitted parameters from a file
+//! A CSV with columns `A,B,C,D,E` (header required; other columns ignored) or a JSON file
+//! (an array, or an object holding one, of objects with `A`..`E` keys or a `params` array of
+//! five numbers). Drivers are drawn from the rows uniformly with replacement, seeded.
+
+use crate::CosimError;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde_json::Value;
+use std::path::Path;
+
+/// Inverse of the standard normal CDF (Acklam's approximation refined by one Halley step;
+/// about 1e-15 relative error).
+pub fn inverse_normal_cdf(p: f64) -> f64 {
+    assert!(p > 0.0 && p < 1.0, "probability {p} outside (0, 1)");
+    const A: [f64; 6] = [-3.969683028665376e1, 2.209460984245205e2, -2.759285104469687e2, 1.383577518672690e2, -3.066479806614716e1, 2.506628277459239];
+    const B: [f64; 5] = [-5.447609879822406e1, 1.615858368580409e2, -1.556989798598866e2, 6.680131188771972e1, -1.328068155288572e1];
+    const C: [f64; 6] = [-7.784894002430293e-3, -3.223964580411365e-1, -2.400758277161838, -2.549732539343734, 4.374664141464968, 2.938163982698783];
+    const D: [f64; 4] = [7.784695709041462e-3, 3.224671290700398e-1, 2.445134137142996, 3.754408661907416];
+    let plow = 0.02425;
+    let x = if p < plow {
+        let q = (-2.0 * p.ln()).sqrt();
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5]) / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    } else if p <= 1.0 - plow {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    } else {
+        let q = (-2.0 * (1.0 - p).ln()).sqrt();
+        -(((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5]) / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    };
+    // Halley refinement with the exact CDF.
+    let e = 0.5 * libm::erfc(-x / std::f64::consts::SQRT_2) - p;
+    let u = e * (2.0 * std::f64::consts::PI).sqrt() * (x * x / 2.0).exp();
+    x - u / (1.0 + x * u / 2.0)
+}
+
+/// The 95 % point of the standard normal (`Phi^-1(0.95)`).
+fn z95() -> f64 {
+    inverse_normal_cdf(0.95)
+}
+
+/// The distribution of one weight, given by its quantile function.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum WeightDistribution {
+    /// Two-piece log-normal through three positive quantiles.
+    TwoPieceLogNormal {
+        /// 5 % quantile.
+        q05: f64,
+        /// Median.
+        q50: f64,
+        /// 95 % quantile.
+        q95: f64,
+    },
+    /// Mass `p0` at zero, log-normal `exp(mu + sigma z)` above.
+    ZeroOrLogNormal {
+        /// Point mass at 0.
+        p0: f64,
+        /// Log-scale location of the positive part.
+        mu: f64,
+        /// Log-scale spread of the positive part.
+        sigma: f64,
+    },
+    /// Mass `p0` at zero, exponential with `rate` above.
+    ZeroOrExponential {
+        /// Point mass at 0.
+        p0: f64,
+        /// Rate of the positive part (1/unit).
+        rate: f64,
+    },
+}
+
+impl WeightDistribution {
+    /// Mass `p0` at 0, then a log-normal that puts the overall median at `q50` and the
+    /// overall 95 % quantile at `q95`.
+    pub fn zero_or_lognormal(p0: f64, q50: f64, q95: f64) -> Self {
+        let g50 = inverse_normal_cdf((0.5 - p0) / (1.0 - p0));
+        let g95 = inverse_normal_cdf((0.95 - p0) / (1.0 - p0));
+        let sigma = (q95.ln() - q50.ln()) / (g95 - g50);
+        let mu = q50.ln() - sigma * g50;
+        Self::ZeroOrLogNormal { p0, mu, sigma }
+    }
+
+    /// Mass `p0` at 0, then an exponential that puts the overall 95 % quantile at `q95`.
+    pub fn zero_or_exponential(p0: f64, q95: f64) -> Self {
+        let g = (0.95 - p0) / (1.0 - p0);
+        Self::ZeroOrExponential { p0, rate: -(1.0 - g).ln() / q95 }
+    }
+
+    /// The quantile function.
+    pub fn quantile(&self, u: f64) -> f64 {
+        let u = u.clamp(1e-300, 1.0 - 1e-16);
+        match *self {
+            Self::TwoPieceLogNormal { q05, q50, q95 } => {
+                let z = inverse_normal_cdf(u);
+                let s = if z < 0.0 { (q50 / q05).ln() } else { (q95 / q50).ln() } / z95();
+                q50 * (z * s).exp()
+            }
+            Self::ZeroOrLogNormal { p0, mu, sigma } => {
+                if u <= p0 {
+                    0.0
+                } else {
+                    let g = ((u - p0) / (1.0 - p0)).clamp(1e-300, 1.0 - 1e-16);
+                    (mu + sigma * inverse_normal_cdf(g)).exp()
+                }
+            }
+            Self::ZeroOrExponential { p0, rate } => {
+                if u <= p0 {
+                    0.0
+                } else {
+                    let g = ((u - p0) / (1.0 - p0)).min(1.0 - 1e-16);
+                    -(1.0 - g).ln() / rate
+                }
+            }
+        }
+    }
+}
+
+/// Table 1 of the paper: 5 %, 50 %, 95 % quantiles of A..E over 76 fits.
+pub const PAPER_TABLE1: [[f64; 3]; 5] =
+    [[0.248, 0.544, 0.939], [0.0, 16.349, 110.864], [0.0, 0.0, 0.025], [0.0, 1.416, 11.827], [14.233, 40.782, 99.543]];
+
+/// The `paper` distribution of A..E (see the module documentation).
+pub fn paper_distribution() -> [WeightDistribution; 5] {
+    let t = PAPER_TABLE1;
+    let p_5pct_zero = 5.0 / 76.0;
+    let p_median_zero = 39.0 / 76.0;
+    [
+        WeightDistribution::TwoPieceLogNormal { q05: t[0][0], q50: t[0][1], q95: t[0][2] },
+        WeightDistribution::zero_or_lognormal(p_5pct_zero, t[1][1], t[1][2]),
+        WeightDistribution::zero_or_exponential(p_median_zero, t[2][2]),
+        WeightDistribution::zero_or_lognormal(p_5pct_zero, t[3][1], t[3][2]),
+        WeightDistribution::TwoPieceLogNormal { q05: t[4][0], q50: t[4][1], q95: t[4][2] },
+    ]
+}
+
+/// Where a population's parameters come from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Population {
+    /// Independent weights, each by its distribution.
+    Independent([WeightDistribution; 5]),
+    /// Rows of A..E drawn uniformly with replacement.
+    Rows(Vec<[f64; 5]>),
+}
+
+impl Population {
+    /// The paper's Table 1 population.
+    pub fn paper() -> Self {
+        Self::Independent(paper_distribution())
+    }
+
+    /// Draws `n` parameter sets, deterministically for a seed.
+    pub fn sample(&self, n: usize, seed: u64) -> Vec<[f64; 5]> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
+            .map(|_| match self {
+                Self::Independent(d) => {
+                    let mut p = [0.0; 5];
+                    for (k, dist) in d.iter().enumerate() {
+                        // Open interval (0, 1).
+                        let u: f64 = (rng.gen::<u64>() >> 11) as f64 * (1.0 / (1u64 << 53) as f64) + 0.5 / (1u64 << 53) as f64;
+                        p[k] = dist.quantile(u);
+                    }
+                    p
+                }
+                Self::Rows(rows) => rows[rng.gen_range(0..rows.len())],
+            })
+            .collect()
+    }
+
+    /// Reads fitted parameters from a CSV (`A,B,C,D,E` columns) or JSON file.
+    pub fn from_file(path: &Path) -> Result<Self, CosimError> {
+        let rows = read_param_rows(path)?;
+        Ok(Self::Rows(rows.into_iter().map(|r| r.1).collect()))
+    }
+}
+
+/// Reads parameter rows from CSV or JSON: `(optional id, [A..E])`. Every value must be a
+/// finite non-negative number; errors name the file and the line (CSV) or entry (JSON).
+pub fn read_param_rows(path: &Path) -> Result<Vec<(Option<String>, [f64; 5])>, CosimError> {
+    let text = std::fs::read_to_string(path).map_err(|e| crate::io_err(path, e))?;
+    let bad = |line: usize, message: String| CosimError::Parse { path: path.to_owned(), line, message };
+    let check = |line: usize, v: [f64; 5]| -> Result<[f64; 5], CosimError> {
+        for (k, x) in v.iter().enumerate() {
+            if !x.is_finite() || *x < 0.0 {
+                return Err(bad(line, format!("weight {} = {x} must be a finite number >= 0", ["A", "B", "C", "D", "E"][k])));
+            }
+        }
+        Ok(v)
+    };
+    let is_json = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("json")) || text.trim_start().starts_with(['[', '{']);
+    let mut out = Vec::new();
+    if is_json {
+        let v: Value = serde_json::from_str(&text).map_err(|e| bad(e.line(), format!("invalid JSON: {e}")))?;
+        let list = match &v {
+            Value::Array(a) => a.clone(),
+            Value::Object(o) => o
+                .values()
+                .find_map(|x| x.as_array().filter(|a| a.iter().all(Value::is_object) && !a.is_empty()).cloned())
+                .ok_or_else(|| bad(1, "expected an array of parameter objects".into()))?,
+            _ => return Err(bad(1, "expected an array of parameter objects".into())),
+        };
+        for (i, item) in list.iter().enumerate() {
+            let entry = || format!("entry {i}");
+            let get = |k: &str| -> Option<f64> {
+                let o = item.as_object()?;
+                o.iter().find(|(key, _)| key.eq_ignore_ascii_case(k)).and_then(|(_, v)| v.as_f64())
+            };
+            let p = if let Some(a) = item.get("params").and_then(Value::as_array) {
+                if a.len() != 5 {
+                    return Err(bad(1, format!("{}: params has {} values, expected 5", entry(), a.len())));
+                }
+                let mut p = [0.0; 5];
+                for k in 0..5 {
+                    p[k] = a[k].as_f64().ok_or_else(|| bad(1, format!("{}: params[{k}] is not a number", entry())))?;
+                }
+                p
+            } else {
+                let mut p = [0.0; 5];
+                for (k, name) in ["A", "B", "C", "D", "E"].iter().enumerate() {
+                    p[k] = get(name).ok_or_else(|| bad(1, format!("{}: no number for {name}", entry())))?;
+                }
+                p
+            };
+            let id = item.get("id").and_then(|v| v.as_str().map(str::to_owned).or_else(|| v.as_u64().map(|n| n.to_string())));
+            out.push((id, check(1, p)?));
+        }
+    } else {
+        let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
+        let headers = rdr.headers().map_err(|e| bad(1, format!("bad CSV header: {e}")))?.clone();
+        let col = |name: &str| headers.iter().position(|h| h.eq_ignore_ascii_case(name));
+        let mut idx = [0usize; 5];
+        for (k, name) in ["A", "B", "C", "D", "E"].iter().enumerate() {
+            idx[k] = col(name).ok_or_else(|| bad(1, format!("no column {name} in the header (need A,B,C,D,E)")))?;
+        }
+        let id_col = col("id");
+        for rec in rdr.records() {
+            let rec = rec.map_err(|e| bad(e.position().map_or(0, |p| p.line() as usize), format!("bad CSV record: {e}")))?;
+            let line = rec.position().map_or(0, |p| p.line() as usize);
+            let mut p = [0.0; 5];
+            for k in 0..5 {
+                let s = rec.get(idx[k]).unwrap_or("");
+                p[k] = s.parse().map_err(|_| bad(line, format!("column {}: {s:?} is not a number", headers.get(idx[k]).unwrap_or("?"))))?;
+            }
+            out.push((id_col.and_then(|c| rec.get(c)).map(str::to_owned), check(line, p)?));
+        }
+    }
+    if out.is_empty() {
+        return Err(bad(1, "no parameter rows".into()));
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn inverse_normal_is_accurate() {
+        assert!((inverse_normal_cdf(0.95) - 1.6448536269514722).abs() < 1e-12);
+        assert!((inverse_normal_cdf(0.5)).abs() < 1e-15);
+        assert!((inverse_normal_cdf(0.001) + 3.090232306167814).abs() < 1e-10);
+    }
+
+    #[test]
+    fn paper_distribution_passes_through_table_1() {
+        let d = paper_distribution();
+        for (k, dist) in d.iter().enumerate() {
+            let [q05, q50, q95] = PAPER_TABLE1[k];
+            // Just inside the quantile: the value equals the table's (0 below a point mass).
+            for (u, q) in [(0.05, q05), (0.5, q50), (0.95, q95)] {
+                let x = dist.quantile(u);
+                assert!((x - q).abs() < 1e-9 * (1.0 + q), "weight {k} at {u}: {x} vs {q}");
+            }
+        }
+    }
+
+    #[test]
+    fn sampled_quantiles_match_table_1() {
+        let n = 40_000;
+        let s = Population::paper().sample(n, 7);
+        for k in 0..5 {
+            let mut col: Vec<f64> = s.iter().map(|p| p[k]).collect();
+            col.sort_by(f64::total_cmp);
+            let q = |u: f64| col[((n as f64 - 1.0) * u) as usize];
+            let [q05, q50, q95] = PAPER_TABLE1[k];
+            for (u, want) in [(0.05, q05), (0.5, q50), (0.95, q95)] {
+                // Compare through the CDF: the empirical CDF at the table's value is ~u
+                // (within 1 %), except where a point mass at 0 makes the value exact.
+                let got = q(u);
+                if want == 0.0 {
+                    assert_eq!(got, 0.0, "weight {k} at {u}");
+                } else {
+                    let frac = col.partition_point(|&x| x <= want) as f64 / n as f64;
+                    assert!((frac - u).abs() < 0.01, "weight {k} at {u}: F({want}) = {frac} (sample quantile {got})");
+                }
+            }
+        }
+        // Point masses.
+        let zeros_b = s.iter().filter(|p| p[1] == 0.0).count() as f64 / n as f64;
+        assert!((zeros_b - 5.0 / 76.0).abs() < 0.005, "{zeros_b}");
+        assert_eq!(Population::paper().sample(10, 3), Population::paper().sample(10, 3));
+    }
+
+    #[test]
+    fn reads_csv_and_json_rows() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("d.csv");
+        std::fs::write(&p, "id,A,B,C,D,E\nx,1,2,3,4,5\ny,0.5,0,0,0,1\n").unwrap();
+        let r = read_param_rows(&p).unwrap();
+        assert_eq!(r[0], (Some("x".into()), [1.0, 2.0, 3.0, 4.0, 5.0]));
+        std::fs::write(&p, "A,B,C,D,E\n1,2,3,4,5\n1,2,oops,4,5\n").unwrap();
+        let e = read_param_rows(&p).unwrap_err().to_string();
+        assert!(e.contains(":3:") && e.contains("oops"), "{e}");
+        std::fs::write(&p, "A,B,C,D,E\n1,-2,3,4,5\n").unwrap();
+        assert!(read_param_rows(&p).unwrap_err().to_string().contains("weight B"));
+        let j = dir.path().join("f.json");
+        std::fs::write(&j, r#"{"fits": [{"params": [1,2,3,4,5]}, {"a": 1, "b": 0, "c": 0, "d": 0, "e": 9}]}"#).unwrap();
+        let r = read_param_rows(&j).unwrap();
+        assert_eq!(r[1].1, [1.0, 0.0, 0.0, 0.0, 9.0]);
+    }
+}

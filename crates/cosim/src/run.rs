@@ -1,0 +1,394 @@
+//! The co-simulation loop: risk-field egos (or SUMO's built-in drivers) on one SUMO run.
+//!
+//! Each step: SUMO steps; every ego's state is read in bulk (subscriptions); metrics observe
+//! the exact model state (and check that SUMO put the car where the model says); every ego
+//! decides in parallel (rayon: features, policy, one seeded draw, exact propagation by one
+//! step); all egos are placed with `moveToXY(keepRoute=2)` + `setSpeed`.
+
+use crate::convert::{angle_to_heading, centre_to_front, front_to_centre, heading_difference, heading_to_angle};
+use crate::metrics::{DriverMetrics, MetricsTracker};
+use crate::setup::{DriverSpec, EgoSetup, SumoSetup};
+use crate::sim::{CollisionEvent, Placement, Reported, TrafficSim, VehicleSpec};
+use crate::statistic::{read_statistics, SumoStatistics};
+use crate::CosimError;
+use rayon::prelude::*;
+use riskfield_model::{propagate, ControlGrid, Course, Model, RiskParams, Sampler, State, Workspace};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// Where the time of a run went.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RunTiming {
+    /// Simulation steps.
+    pub steps: u64,
+    /// Vehicle-steps of the watched vehicles (an ego present in a step counts once).
+    pub vehicle_steps: u64,
+    /// Seconds inside SUMO's `simulationStep`.
+    pub sumo_secs: f64,
+    /// Seconds in the bridge: bulk reads, collisions, placements.
+    pub bridge_secs: f64,
+    /// Seconds deciding (features, policy, sampling, propagation), wall clock.
+    pub decision_secs: f64,
+    /// Seconds from start to close (including SUMO's start-up).
+    pub total_secs: f64,
+}
+
+/// The outcome of one run: metrics per driver in input order, SUMO's statistics, timing.
+#[derive(Debug, Clone)]
+pub struct RunOutput {
+    /// Metrics per driver / vehicle, in input order.
+    pub metrics: Vec<DriverMetrics>,
+    /// SUMO's statistic output, if it was written.
+    pub statistics: Option<SumoStatistics>,
+    /// Timing.
+    pub timing: RunTiming,
+}
+
+struct Ego {
+    model: Model,
+    sampler: Sampler,
+    ws: Workspace,
+    state: Option<State>,
+    tracker: MetricsTracker,
+    done: bool,
+}
+
+fn timed<T>(acc: &mut Duration, f: impl FnOnce() -> T) -> T {
+    let t = Instant::now();
+    let r = f();
+    *acc += t.elapsed();
+    r
+}
+
+/// Per-step hook for tests and tools: called after each step's observations with the time
+/// and, per slot, the model state of the ego (None when absent) and what SUMO reported.
+pub type StepHook<'a> = dyn FnMut(f64, &[Option<State>], &[Option<Reported>]) + 'a;
+
+/// Runs risk-field drivers on one SUMO run; driver `i` departs at `i * ego.spacing`.
+pub fn run_riskfield(
+    sim: &mut dyn TrafficSim,
+    sumo: &SumoSetup,
+    ego: &EgoSetup,
+    course: Arc<Course>,
+    grid: &ControlGrid,
+    drivers: &[DriverSpec],
+    mut hook: Option<&mut StepHook<'_>>,
+) -> Result<RunOutput, CosimError> {
+    let t_total = Instant::now();
+    let dt = sumo.step_length;
+    let term = ego.obstacle_term.term(ego.length, ego.width);
+    let mut egos = Vec::with_capacity(drivers.len());
+    for d in drivers {
+        let params = RiskParams::from_array(d.params).map_err(|e| CosimError::Driver { id: d.id.clone(), message: e.to_string() })?;
+        let model = Model::new(course.clone(), grid.clone(), params, ego.preview, term)
+            .map_err(|e| CosimError::Driver { id: d.id.clone(), message: e.to_string() })?;
+        egos.push(Ego {
+            model,
+            sampler: Sampler::new(d.seed),
+            ws: Workspace::default(),
+            state: None,
+            tracker: MetricsTracker::new(&course, ego.length, ego.width, dt),
+            done: false,
+        });
+    }
+    sim.start(&sumo.args()?)?;
+    let ids: Vec<String> = drivers.iter().map(|d| d.id.clone()).collect();
+    let slot_of: HashMap<&str, usize> = ids.iter().enumerate().map(|(i, s)| (s.as_str(), i)).collect();
+    let depart_speed = ego.depart_speed.unwrap_or(course.target_speed());
+    for (i, id) in ids.iter().enumerate() {
+        sim.add_vehicle(&VehicleSpec {
+            id: id.clone(),
+            route: ego.route.clone(),
+            vtype: ego.vtype.clone(),
+            depart: i as f64 * ego.spacing,
+            depart_pos: ego.depart_pos,
+            depart_speed,
+            depart_lane: ego.depart_lane,
+            external: true,
+        })?;
+    }
+    sim.watch(&ids)?;
+    let (mut t_sumo, mut t_bridge, mut t_decide) = (Duration::ZERO, Duration::ZERO, Duration::ZERO);
+    let mut reported = Vec::new();
+    let mut events: Vec<CollisionEvent> = Vec::new();
+    let mut placements = Vec::with_capacity(ids.len());
+    let mut to_remove = Vec::new();
+    let mut timing = RunTiming::default();
+    let last_depart = (ids.len().saturating_sub(1)) as f64 * ego.spacing;
+    let course_len = course.length();
+    let mut step: u64 = 0;
+    loop {
+        timed(&mut t_sumo, || sim.step())?;
+        step += 1;
+        let t = timed(&mut t_bridge, || -> Result<f64, CosimError> {
+            sim.read_states(&mut reported)?;
+            sim.collisions(&mut events)?;
+            Ok(sim.time()?)
+        })?;
+        to_remove.clear();
+        for (slot, e) in egos.iter_mut().enumerate() {
+            if e.done {
+                continue;
+            }
+            match reported.get(slot).copied().flatten() {
+                None => {
+                    // Gone from the network without us removing it (SUMO arrived or teleported it).
+                    if e.state.is_some() {
+                        e.done = true;
+                    }
+                }
+                Some(r) => {
+                    let psi_r = angle_to_heading(r.angle);
+                    let (cx, cy) = front_to_centre(r.x, r.y, psi_r, ego.length);
+                    let s = match e.state {
+                        None => {
+                            let s = State::new(cx, cy, r.speed, psi_r);
+                            e.state = Some(s);
+                            s
+                        }
+                        Some(s) => {
+                            e.tracker.placement_error((cx - s.x).hypot(cy - s.y), heading_difference(psi_r, s.psi));
+                            s
+                        }
+                    };
+                    timing.vehicle_steps += 1;
+                    let station = e.tracker.observe(&course, t, s.x, s.y, s.psi, s.v, r.on_road);
+                    let dep = e.tracker.depart_time().unwrap_or(t);
+                    if station + 0.5 * ego.length >= course_len - ego.finish_margin {
+                        e.tracker.finish(t);
+                        e.done = true;
+                        to_remove.push(slot);
+                    } else if t - dep >= ego.max_time {
+                        e.done = true;
+                        to_remove.push(slot);
+                    }
+                }
+            }
+        }
+        for ev in &events {
+            let c = slot_of.get(ev.collider.as_str()).copied();
+            let v = slot_of.get(ev.victim.as_str()).copied();
+            if let Some(cs) = c {
+                egos[cs].tracker.sumo_contact(&ev.victim, v.is_some(), step);
+            }
+            if let Some(vs) = v {
+                egos[vs].tracker.sumo_contact(&ev.collider, c.is_some(), step);
+            }
+        }
+        if let Some(h) = hook.as_deref_mut() {
+            let states: Vec<Option<State>> = egos.iter().map(|e| if e.done { None } else { e.state }).collect();
+            h(t, &states, &reported);
+        }
+        timed(&mut t_bridge, || -> Result<(), CosimError> {
+            for &slot in &to_remove {
+                sim.remove(slot)?;
+            }
+            Ok(())
+        })?;
+        if egos.iter().all(|e| e.done) || t > last_depart + ego.max_time + 10.0 {
+            break;
+        }
+        let controls = grid.controls();
+        timed(&mut t_decide, || {
+            egos.par_iter_mut().for_each(|e| {
+                if e.done {
+                    return;
+                }
+                if let Some(s) = e.state {
+                    let policy = e.model.decide(&s, &mut e.ws);
+                    let j = e.sampler.sample(policy);
+                    e.state = Some(propagate(&s, controls[j], dt));
+                }
+            });
+        });
+        placements.clear();
+        for (slot, e) in egos.iter().enumerate() {
+            if let (false, Some(s)) = (e.done, e.state) {
+                let (fx, fy) = centre_to_front(s.x, s.y, s.psi, ego.length);
+                placements.push(Placement { slot, x: fx, y: fy, angle: heading_to_angle(s.psi), speed: s.v });
+            }
+        }
+        timed(&mut t_bridge, || sim.place(&placements))?;
+    }
+    let t_close = Instant::now();
+    sim.close()?;
+    t_sumo += t_close.elapsed();
+    timing.steps = step;
+    timing.sumo_secs = t_sumo.as_secs_f64();
+    timing.bridge_secs = t_bridge.as_secs_f64();
+    timing.decision_secs = t_decide.as_secs_f64();
+    timing.total_secs = t_total.elapsed().as_secs_f64();
+    let statistics = match sumo.statistic_path() {
+        Some(p) => Some(read_statistics(&p)?),
+        None => None,
+    };
+    Ok(RunOutput { metrics: egos.iter().map(|e| e.tracker.metrics()).collect(), statistics, timing })
+}
+
+/// SUMO's built-in drivers, as named on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BuiltinModel {
+    /// Krauss car following, default lane changer (LC2013), no sublane model.
+    Krauss,
+    /// IDM car following, default lane changer (LC2013), no sublane model.
+    Idm,
+    /// Krauss car following with the SL2015 sublane lane changer.
+    Sl2015,
+}
+
+impl BuiltinModel {
+    /// The name used on the command line and in tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Krauss => "krauss",
+            Self::Idm => "idm",
+            Self::Sl2015 => "sl2015",
+        }
+    }
+
+    /// Whether the run needs SUMO's sublane model.
+    pub fn sublane(self) -> bool {
+        matches!(self, Self::Sl2015)
+    }
+
+    /// The vType id written by [`BuiltinModel::vtype_xml`].
+    pub fn vtype_id(self) -> String {
+        format!("rf_{}", self.name())
+    }
+
+    /// An additional file defining this driver's vType with the ego's dimensions.
+    pub fn vtype_xml(self, length: f64, width: f64) -> String {
+        let model = match self {
+            Self::Krauss => r#"carFollowModel="Krauss" laneChangeModel="LC2013""#,
+            Self::Idm => r#"carFollowModel="IDM" laneChangeModel="LC2013""#,
+            Self::Sl2015 => r#"carFollowModel="Krauss" laneChangeModel="SL2015" latAlignment="center""#,
+        };
+        format!(
+            "<additional>\n    <vType id=\"{}\" length=\"{length}\" width=\"{width}\" minGap=\"2.5\" maxSpeed=\"40\" speedFactor=\"1\" speedDev=\"0\" {model}/>\n</additional>\n",
+            self.vtype_id()
+        )
+    }
+}
+
+impl std::str::FromStr for BuiltinModel {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "krauss" => Ok(Self::Krauss),
+            "idm" => Ok(Self::Idm),
+            "sl2015" => Ok(Self::Sl2015),
+            _ => Err(format!("unknown built-in model {s:?} (expected krauss, idm or sl2015)")),
+        }
+    }
+}
+
+/// Runs `n` SUMO-driven vehicles of type `vtype` (departing `ego.spacing` apart) on the ego
+/// route and measures them like egos, from their reported positions.
+pub fn run_builtin(
+    sim: &mut dyn TrafficSim,
+    sumo: &SumoSetup,
+    ego: &EgoSetup,
+    course: Arc<Course>,
+    vtype: &str,
+    n: usize,
+) -> Result<RunOutput, CosimError> {
+    let t_total = Instant::now();
+    let dt = sumo.step_length;
+    sim.start(&sumo.args()?)?;
+    let ids: Vec<String> = (0..n).map(|i| format!("{vtype}.{i}")).collect();
+    let slot_of: HashMap<&str, usize> = ids.iter().enumerate().map(|(i, s)| (s.as_str(), i)).collect();
+    let depart_speed = ego.depart_speed.unwrap_or(course.target_speed());
+    for (i, id) in ids.iter().enumerate() {
+        sim.add_vehicle(&VehicleSpec {
+            id: id.clone(),
+            route: ego.route.clone(),
+            vtype: vtype.to_owned(),
+            depart: i as f64 * ego.spacing,
+            depart_pos: ego.depart_pos,
+            depart_speed,
+            depart_lane: ego.depart_lane,
+            external: false,
+        })?;
+    }
+    sim.watch(&ids)?;
+    let mut trackers: Vec<MetricsTracker> = (0..n).map(|_| MetricsTracker::new(&course, ego.length, ego.width, dt)).collect();
+    let mut seen = vec![false; n];
+    let mut done = vec![false; n];
+    let mut last_station = vec![0.0f64; n];
+    let (mut t_sumo, mut t_bridge) = (Duration::ZERO, Duration::ZERO);
+    let mut reported = Vec::new();
+    let mut events = Vec::new();
+    let mut timing = RunTiming::default();
+    let last_depart = n.saturating_sub(1) as f64 * ego.spacing;
+    let course_len = course.length();
+    let mut step = 0u64;
+    loop {
+        timed(&mut t_sumo, || sim.step())?;
+        step += 1;
+        let t = timed(&mut t_bridge, || -> Result<f64, CosimError> {
+            sim.read_states(&mut reported)?;
+            sim.collisions(&mut events)?;
+            Ok(sim.time()?)
+        })?;
+        for i in 0..n {
+            if done[i] {
+                continue;
+            }
+            match reported.get(i).copied().flatten() {
+                None => {
+                    if seen[i] {
+                        // SUMO arrived it at the route's end (or teleported it away).
+                        if last_station[i] + 0.5 * ego.length >= course_len - ego.finish_margin - 2.0 * course.target_speed() * dt {
+                            trackers[i].finish(t - dt);
+                        }
+                        done[i] = true;
+                    }
+                }
+                Some(r) => {
+                    seen[i] = true;
+                    timing.vehicle_steps += 1;
+                    let psi = angle_to_heading(r.angle);
+                    let (cx, cy) = front_to_centre(r.x, r.y, psi, ego.length);
+                    last_station[i] = trackers[i].observe(&course, t, cx, cy, psi, r.speed, r.on_road);
+                    let dep = trackers[i].depart_time().unwrap_or(t);
+                    if last_station[i] + 0.5 * ego.length >= course_len - ego.finish_margin {
+                        trackers[i].finish(t);
+                        done[i] = true;
+                        timed(&mut t_bridge, || sim.remove(i))?;
+                    } else if t - dep >= ego.max_time {
+                        done[i] = true;
+                        timed(&mut t_bridge, || sim.remove(i))?;
+                    }
+                }
+            }
+        }
+        for ev in &events {
+            let c = slot_of.get(ev.collider.as_str()).copied();
+            let v = slot_of.get(ev.victim.as_str()).copied();
+            if let Some(cs) = c {
+                trackers[cs].sumo_contact(&ev.victim, v.is_some(), step);
+            }
+            if let Some(vs) = v {
+                trackers[vs].sumo_contact(&ev.collider, c.is_some(), step);
+            }
+        }
+        if done.iter().all(|&d| d) || t > last_depart + ego.max_time + 10.0 {
+            break;
+        }
+    }
+    let t_close = Instant::now();
+    sim.close()?;
+    t_sumo += t_close.elapsed();
+    timing.steps = step;
+    timing.sumo_secs = t_sumo.as_secs_f64();
+    timing.bridge_secs = t_bridge.as_secs_f64();
+    timing.total_secs = t_total.elapsed().as_secs_f64();
+    let statistics = match sumo.statistic_path() {
+        Some(p) => Some(read_statistics(&p)?),
+        None => None,
+    };
+    Ok(RunOutput { metrics: trackers.iter().map(|t| t.metrics()).collect(), statistics, timing })
+}

@@ -1,0 +1,126 @@
+//! The traffic simulation the egos live in, as a plain Rust trait.
+//!
+//! The co-simulation loop is written against [`TrafficSim`] only; the pyo3 bridge
+//! (`riskfield-bridge`) implements it over SUMO's `libsumo`. Vehicles the loop cares about are
+//! *watched*: [`TrafficSim::watch`] fixes a slot order once, and bulk reads
+//! ([`TrafficSim::read_states`]) and placements ([`TrafficSim::place`]) use those slots, so no
+//! per-step string handling crosses the boundary.
+//!
+//! Positions here are SUMO's: `(x, y)` is the centre of the **front bumper** and `angle` is
+//! navigational (degrees, 0 = north, clockwise). See [`crate::convert`] for the model's frame.
+
+use thiserror::Error;
+
+/// What the simulation reports for one watched vehicle after a step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reported {
+    /// Front-bumper centre, x (m).
+    pub x: f64,
+    /// Front-bumper centre, y (m).
+    pub y: f64,
+    /// Navigational angle (degrees, 0 = north, clockwise).
+    pub angle: f64,
+    /// Speed (m/s).
+    pub speed: f64,
+    /// Whether SUMO maps the vehicle onto a lane (its lane id is not `""`).
+    pub on_road: bool,
+}
+
+/// A vehicle to add to the simulation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VehicleSpec {
+    /// Vehicle id.
+    pub id: String,
+    /// Route id (must exist in the loaded scenario).
+    pub route: String,
+    /// vType id (must exist in the loaded scenario).
+    pub vtype: String,
+    /// Departure time (s).
+    pub depart: f64,
+    /// Departure position of the front bumper along the first lane (m).
+    pub depart_pos: f64,
+    /// Departure speed (m/s).
+    pub depart_speed: f64,
+    /// Departure lane index.
+    pub depart_lane: u32,
+    /// Driven from outside: SUMO's speed checks and lane changing are switched off.
+    pub external: bool,
+}
+
+/// Where to put a watched vehicle before the next step (SUMO's frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Placement {
+    /// Slot index from [`TrafficSim::watch`].
+    pub slot: usize,
+    /// Front-bumper centre, x (m).
+    pub x: f64,
+    /// Front-bumper centre, y (m).
+    pub y: f64,
+    /// Navigational angle (degrees).
+    pub angle: f64,
+    /// Speed to report (m/s).
+    pub speed: f64,
+}
+
+/// One collision record as the simulation reports it for the last step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CollisionEvent {
+    /// Colliding vehicle id.
+    pub collider: String,
+    /// Victim vehicle id.
+    pub victim: String,
+    /// SUMO's collision type (`collision`, `frontal`, `junction`, ...).
+    pub kind: String,
+    /// Lane id where it happened.
+    pub lane: String,
+}
+
+/// A failure of the traffic simulation or of reaching it.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum SimError {
+    /// The simulator (or its Python package) is not installed; `install` is the fix.
+    #[error("{what} is not available: {detail}; install it with `{install}`")]
+    Missing {
+        /// What is missing (`libsumo`, `sumo`).
+        what: String,
+        /// Why we think so.
+        detail: String,
+        /// The command that installs it.
+        install: String,
+    },
+    /// A call into the simulator failed.
+    #[error("SUMO error in {call}: {message}")]
+    Sumo {
+        /// The call that failed.
+        call: String,
+        /// The simulator's message.
+        message: String,
+    },
+}
+
+/// A traffic simulation the egos live in (SUMO through libsumo in production).
+///
+/// Implementations are single-threaded and one per process (libsumo holds global state).
+pub trait TrafficSim {
+    /// Starts the simulation with a SUMO-style command line (first element: the binary).
+    fn start(&mut self, args: &[String]) -> Result<(), SimError>;
+    /// Simulation time (s) after the last step.
+    fn time(&mut self) -> Result<f64, SimError>;
+    /// Advances one step.
+    fn step(&mut self) -> Result<(), SimError>;
+    /// Adds a vehicle; it departs at `spec.depart`.
+    fn add_vehicle(&mut self, spec: &VehicleSpec) -> Result<(), SimError>;
+    /// Declares the watched vehicles; slot `i` is `ids[i]`. Replaces any earlier list.
+    fn watch(&mut self, ids: &[String]) -> Result<(), SimError>;
+    /// Reads every watched vehicle in bulk: `out[slot]` is `None` while the vehicle is not in
+    /// the network (not departed yet, arrived or removed).
+    fn read_states(&mut self, out: &mut Vec<Option<Reported>>) -> Result<(), SimError>;
+    /// Places watched vehicles exactly (position, heading, speed) for the next step.
+    fn place(&mut self, placements: &[Placement]) -> Result<(), SimError>;
+    /// Removes a watched vehicle from the network.
+    fn remove(&mut self, slot: usize) -> Result<(), SimError>;
+    /// Collisions detected in the last step.
+    fn collisions(&mut self, out: &mut Vec<CollisionEvent>) -> Result<(), SimError>;
+    /// Ends the simulation and flushes SUMO's outputs.
+    fn close(&mut self) -> Result<(), SimError>;
+}
