@@ -1,13 +1,13 @@
 """Drive one ego car on the right lane's centre at 20 m/s with SUMO's speed and lane-change
 checks off, until it has left the edge of the first tire, and record SUMO's collisions.
 
-Used by tests/night_course.rs (run with Debian's /usr/bin/python3, which sees traci).
+Used by tests/night_course.rs (run with Debian's /usr/bin/python3, which sees libsumo).
 Arguments: SUMOCFG COLLISION_OUT STATISTIC_OUT FCD_OUT STOP_EDGE
 Prints one line per collision SUMO reports through the API: "time collider victim".
 """
 import sys
 
-import traci
+import libsumo as traci  # in-process SUMO; same API as traci, no socket
 
 cfg, collisions, statistics, fcd, stop_edge = sys.argv[1:6]
 traci.start([

@@ -188,6 +188,7 @@ fn scenario_loads_in_sumo_without_errors_and_tires_sit_where_the_export_says() {
         let centre = [x - 0.15 * angle.sin(), y - 0.15 * angle.cos()];
         let o = course.obstacles[i];
         let d = (o[0] - centre[0]).hypot(o[1] - centre[1]);
+        eprintln!("tire{i}: SUMO and export {d:.4} m apart");
         assert!(
             d < 0.02,
             "tire{i}: SUMO {centre:?}, export {o:?} ({d:.3} m apart)"
@@ -276,6 +277,7 @@ fn car_held_on_the_lane_centre_hits_the_first_tire_exactly_once() {
     // ... and every record it writes is that one contact: the held car and the first
     // tire, in consecutive steps.
     let records = elements(&c, "collision");
+    eprintln!("collision records: {records:?}\nAPI: {stdout}");
     assert!(!records.is_empty(), "no collision recorded");
     let mut last_t: Option<f64> = None;
     for r in &records {
@@ -355,10 +357,17 @@ fn exported_course_is_4800_m_with_tires_on_the_lane_centre_after_curves() {
     let course = Course::new(file.clone()).unwrap();
     let length = course.length();
     assert!((length - 4800.0).abs() <= 48.0, "length {length}");
+    eprintln!(
+        "right-lane centre line: {length:.2} m, {} points",
+        file.centerline.len()
+    );
 
     let line = Polyline::new(file.centerline.iter().copied());
     let found = curves(&line);
     assert!(found.len() >= 6, "{found:?}");
+    for (a, b, r) in &found {
+        eprintln!("curve {a:7.1} .. {b:7.1} m, radius {r:6.1} m");
+    }
     for (_, _, r) in &found {
         assert!((100.0..=400.0).contains(r), "radius {r} in {found:?}");
     }
@@ -376,6 +385,10 @@ fn exported_course_is_4800_m_with_tires_on_the_lane_centre_after_curves() {
             .last()
             .expect("a curve before the obstacle");
         let gap = near.station - end;
+        eprintln!(
+            "obstacle {i}: station {:.2} m, {:.4} m off the centre line, {gap:.2} m after a curve",
+            near.station, near.distance
+        );
         assert!(
             (30.0..=80.0).contains(&gap),
             "obstacle {i}: {gap} m after a curve"
@@ -461,22 +474,37 @@ fn reader_chains_a_debian_game_network_route_through_junctions() {
         .arg(&rou)
         .arg("--fcd-output")
         .arg(&fcd);
-    c.args(["--no-step-log", "true", "--end", "600"]);
+    c.args([
+        "--no-step-log",
+        "true",
+        "--end",
+        "600",
+        "--step-length",
+        "0.1",
+    ]);
     run(c);
     let rows = elements(&fcd, "vehicle");
     assert!(rows.len() > 50, "{} FCD rows", rows.len());
     let mut worst: f64 = 0.0;
     let mut edges_seen = Vec::<String>::new();
+    let mut on_internal = 0;
     for v in &rows {
         let d = course.nearest(num(v, "x"), num(v, "y")).distance;
         worst = worst.max(d);
         let lane = &v["lane"];
         let edge = lane.rsplit_once('_').unwrap().0.to_string();
-        if !edge.starts_with(':') && edges_seen.last() != Some(&edge) {
+        if edge.starts_with(':') {
+            on_internal += 1;
+        } else if edges_seen.last() != Some(&edge) {
             edges_seen.push(edge);
         }
     }
     assert_eq!(edges_seen, route, "SUMO drove a different route");
+    assert!(
+        on_internal >= 10,
+        "only {on_internal} FCD rows inside junctions"
+    );
+    eprintln!("grid6: {} FCD rows ({on_internal} in junctions), worst distance to the exported centre line {worst:.4} m", rows.len());
     assert!(
         worst < 0.05,
         "SUMO's car was {worst} m off the exported centre line"
