@@ -165,6 +165,8 @@ pub struct WorkerCommand {
     pub exe: PathBuf,
     /// Arguments before the output folder and job file, e.g. `["sumo", "worker"]`.
     pub args: Vec<String>,
+    /// Extra environment variables for the workers (e.g. `RAYON_NUM_THREADS`).
+    pub env: Vec<(String, String)>,
 }
 
 /// Runs every unfinished job of the plan in worker processes, `jobs` at a time, and returns
@@ -231,6 +233,7 @@ fn run_one(out: &Path, job: &Job, worker: &WorkerCommand) -> Result<BatchEvent, 
     let log = std::fs::File::create(&log_path).map_err(|e| io_err(&log_path, e))?;
     let status = Command::new(&worker.exe)
         .args(&worker.args)
+        .envs(worker.env.iter().map(|(k, v)| (k, v)))
         .arg(out)
         .arg(&job_path)
         .stdin(Stdio::null())
@@ -421,6 +424,6 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
 
 /// Splits drivers into jobs of at most `per_run` drivers each (run ids `run-00000`, ...).
 /// The split depends only on the driver order and `per_run`, never on the worker count.
-pub fn plan_jobs(drivers: &[DriverSpec], per_run: usize, make: impl Fn(String, Vec<DriverSpec>) -> Job) -> Vec<Job> {
+pub fn plan_jobs(drivers: &[DriverSpec], per_run: usize, mut make: impl FnMut(String, Vec<DriverSpec>) -> Job) -> Vec<Job> {
     drivers.chunks(per_run.max(1)).enumerate().map(|(i, c)| make(format!("run-{i:05}"), c.to_vec())).collect()
 }

@@ -1,0 +1,49 @@
+//! `riskfield population`: sample N drivers and run them all headless in SUMO.
+//!
+//! `--distribution paper` reproduces the 5 / 50 / 95 % quantiles of the paper's Table 1 per
+//! weight (independent weights; point masses at 0 where a quantile is 0; see
+//! `riskfield_cosim::population`). `--distribution FILE` draws rows of fitted parameters
+//! (CSV `A,B,C,D,E` or a fit JSON) with replacement. The sampled drivers are written to
+//! `OUT/drivers.csv`; the batch resumes when rerun with the same `--out`.
+
+use super::sumo::{drivers_from, execute, plan, prepare, sample_population, BatchArgs};
+use anyhow::{bail, Context, Result};
+use riskfield_cosim::batch::Driving;
+use riskfield_cosim::ObstacleChoice;
+
+/// Options of `riskfield population`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    batch: BatchArgs,
+    /// Number of drivers.
+    #[arg(long)]
+    drivers: usize,
+    /// `paper` (Table 1 quantiles) or a CSV / fit JSON of parameters.
+    #[arg(long, default_value = "paper")]
+    distribution: String,
+}
+
+/// Runs the command.
+pub fn run(a: Args) -> Result<()> {
+    if a.drivers == 0 {
+        bail!("--drivers must be at least 1");
+    }
+    let p = prepare(&a.batch)?;
+    let rows = sample_population(&a.distribution, a.drivers, a.batch.seed)?;
+    let drivers = drivers_from(&rows, a.batch.seed);
+    let mut csv = String::from("id,A,B,C,D,E,seed\n");
+    for d in &drivers {
+        let [pa, pb, pc, pd, pe] = d.params;
+        csv += &format!("{},{pa},{pb},{pc},{pd},{pe},{}\n", d.id, d.seed);
+    }
+    let path = p.out.join("drivers.csv");
+    std::fs::write(&path, csv).with_context(|| format!("{}: cannot write", path.display()))?;
+    let term = match a.batch.obstacle_term {
+        super::common::ObstacleTermArg::Paper => ObstacleChoice::Paper,
+        super::common::ObstacleTermArg::Footprint => ObstacleChoice::Footprint,
+    };
+    let jobs = plan(&a.batch, &p, Driving::Riskfield, term, &drivers);
+    execute(&p.out, &jobs, a.batch.jobs, "population")?;
+    Ok(())
+}

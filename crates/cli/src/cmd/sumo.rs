@@ -1,0 +1,490 @@
+//! `riskfield sumo`: risk-field egos driving in SUMO, and SUMO's own drivers beside them.
+//!
+//! - `sumo run --scenario DIR (--params A,B,C,D,E | --drivers FILE) --out DIR`: one row per
+//!   driver in `DIR/summary.json` and `DIR/summary.csv`, SUMO's outputs per run in
+//!   `DIR/runs/<run>/`.
+//! - `sumo compare --scenario DIR --models riskfield,krauss,idm,sl2015 --out DIR`: the
+//!   side-by-side table (`compare.md`, `compare.csv`) and a bar chart (`compare.png`).
+//! - `sumo bench --scenario DIR --egos 1,10,100`: ego-steps per second and the cost split.
+//! - `sumo worker OUT JOB` (hidden): one SUMO run in this process; the batch runner
+//!   launches it.
+
+use super::common::ObstacleTermArg;
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use riskfield_bridge::LibsumoSim;
+use riskfield_cosim::batch::{self, BatchEvent, DriverResult, Driving, Job, WorkerCommand};
+use riskfield_cosim::population::{read_param_rows, Population};
+use riskfield_cosim::setup::mix_seed;
+use riskfield_cosim::{BuiltinModel, DriverSpec, EgoSetup, ObstacleChoice, RunTiming, SumoSetup};
+use riskfield_scenario::{ExportRequest, SumoConfig};
+use std::path::{Path, PathBuf};
+
+/// Options of `riskfield sumo`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    command: Sub,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum Sub {
+    /// Drive risk-field egos through a SUMO scenario and measure them.
+    Run(RunArgs),
+    /// Risk-field drivers next to SUMO's Krauss, IDM and SL2015 on the same course.
+    Compare(CompareArgs),
+    /// Benchmark: ego-steps per second for several ego counts, cost per ego-step.
+    Bench(BenchArgs),
+    /// Run one job of a batch in this process (used by the batch runner).
+    #[command(hide = true)]
+    Worker(WorkerArgs),
+}
+
+/// Scenario and batch options shared by `sumo run`, `sumo compare` and `population`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct BatchArgs {
+    /// Scenario folder (or its .sumocfg); egos use its route and vType `ego`.
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// Preview time delta_p (s).
+    #[arg(long, default_value_t = 1.2, value_parser = super::common::parse_seconds)]
+    pub preview: f64,
+    /// Obstacle distance term of the risk field.
+    #[arg(long, value_enum, default_value_t = ObstacleTermArg::Paper)]
+    pub obstacle_term: ObstacleTermArg,
+    /// Seed: drivers' samplers and SUMO's own randomness derive from it.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Parallel worker processes (one SUMO each).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=256))]
+    pub jobs: u64,
+    /// Drivers per SUMO run (they depart --spacing seconds apart); 1 isolates every driver.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=10000))]
+    pub egos_per_run: u64,
+    /// Seconds between departures of the drivers of one run.
+    #[arg(long, default_value_t = 3.0, value_parser = super::common::parse_seconds)]
+    pub spacing: f64,
+    /// Give up on a driver after this long on the course (s).
+    #[arg(long, default_value_t = 600.0, value_parser = super::common::parse_seconds)]
+    pub max_time: f64,
+    /// Keep SUMO's FCD output per run (large).
+    #[arg(long)]
+    pub fcd: bool,
+    /// Car length (m); must match the scenario's vType `ego`.
+    #[arg(long, default_value_t = 4.5)]
+    pub car_length: f64,
+    /// Car width (m); must match the scenario's vType `ego`.
+    #[arg(long, default_value_t = 1.8)]
+    pub car_width: f64,
+    /// Output folder; rerunning with the same folder resumes.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, clap::Args)]
+struct RunArgs {
+    #[command(flatten)]
+    batch: BatchArgs,
+    /// One driver's weights A,B,C,D,E.
+    #[arg(long, value_name = "A,B,C,D,E", conflicts_with = "drivers", required_unless_present = "drivers", value_parser = super::common::parse_params)]
+    params: Option<riskfield_model::RiskParams>,
+    /// Drivers: CSV with columns A,B,C,D,E (optional id) or a fit JSON.
+    #[arg(long, value_name = "FILE")]
+    drivers: Option<PathBuf>,
+}
+
+#[derive(Debug, clap::Args)]
+struct CompareArgs {
+    #[command(flatten)]
+    batch: BatchArgs,
+    /// Models: riskfield (with --obstacle-term), riskfield-paper, riskfield-footprint,
+    /// krauss, idm, sl2015.
+    #[arg(long, value_delimiter = ',', default_value = "riskfield-paper,riskfield-footprint,krauss,idm,sl2015")]
+    models: Vec<String>,
+    /// Drivers per model.
+    #[arg(long, default_value_t = 10)]
+    drivers: usize,
+    /// Risk-field parameters: `paper` (Table 1) or a CSV / fit JSON file.
+    #[arg(long, default_value = "paper")]
+    distribution: String,
+}
+
+#[derive(Debug, clap::Args)]
+struct BenchArgs {
+    /// Scenario folder.
+    #[arg(long)]
+    scenario: PathBuf,
+    /// Ego counts to time, one SUMO run each.
+    #[arg(long, value_delimiter = ',', default_value = "1,10,100")]
+    egos: Vec<usize>,
+    /// Simulated seconds per run.
+    #[arg(long, default_value_t = 60.0)]
+    seconds: f64,
+    /// Seconds between departures.
+    #[arg(long, default_value_t = 0.5)]
+    spacing: f64,
+    /// Output folder.
+    #[arg(long, default_value = "out/bench")]
+    out: PathBuf,
+}
+
+#[derive(Debug, clap::Args)]
+struct WorkerArgs {
+    /// Batch output folder.
+    out: PathBuf,
+    /// Job file.
+    job: PathBuf,
+}
+
+/// Runs the command.
+pub fn run(a: Args) -> Result<()> {
+    match a.command {
+        Sub::Run(r) => run_cmd(r),
+        Sub::Compare(c) => compare(c),
+        Sub::Bench(b) => bench(b),
+        Sub::Worker(w) => worker(w),
+    }
+}
+
+/// Fails with one line (and the install command) when libsumo cannot be imported.
+pub fn check_sumo() -> Result<()> {
+    LibsumoSim::new().map(|_| ()).map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+/// A scenario resolved for a batch: its config and the exported course in the out folder.
+pub struct Prepared {
+    /// The `.sumocfg` (absolute).
+    pub cfg: PathBuf,
+    /// The course JSON (absolute, in the output folder).
+    pub course: PathBuf,
+    /// The output folder (absolute).
+    pub out: PathBuf,
+}
+
+/// Resolves the scenario and writes `OUT/course.json` (the ego route's right lane).
+pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
+    std::fs::create_dir_all(&b.out).with_context(|| format!("{}: cannot create", b.out.display()))?;
+    let out = std::fs::canonicalize(&b.out).with_context(|| format!("{}", b.out.display()))?;
+    let scen = std::fs::canonicalize(&b.scenario).with_context(|| format!("--scenario {}: not found", b.scenario.display()))?;
+    let cfg = SumoConfig::read(&scen)?.path;
+    let file = ExportRequest::from_scenario(&scen, 0)?.export()?;
+    let course = out.join("course.json");
+    let text = serde_json::to_string_pretty(&file).context("serialising the course")? + "\n";
+    if std::fs::read_to_string(&course).ok().as_deref() != Some(text.as_str()) {
+        batch::write_atomic(&course, text.as_bytes())?;
+    }
+    Ok(Prepared { cfg, course, out })
+}
+
+fn ego_setup(b: &BatchArgs, term: ObstacleChoice) -> EgoSetup {
+    EgoSetup {
+        length: b.car_length,
+        width: b.car_width,
+        spacing: b.spacing,
+        preview: b.preview,
+        obstacle_term: term,
+        max_time: b.max_time,
+        ..EgoSetup::default()
+    }
+}
+
+fn term_of(t: ObstacleTermArg) -> ObstacleChoice {
+    match t {
+        ObstacleTermArg::Paper => ObstacleChoice::Paper,
+        ObstacleTermArg::Footprint => ObstacleChoice::Footprint,
+    }
+}
+
+/// Builds the jobs of a batch: drivers split into runs of `egos_per_run`; run `i` gets SUMO
+/// seed `mix(seed, i)`. Independent of `--jobs`.
+pub fn plan(b: &BatchArgs, p: &Prepared, driving: Driving, term: ObstacleChoice, drivers: &[DriverSpec]) -> Vec<Job> {
+    let ego = ego_setup(b, term);
+    let mut runs = 0u64;
+    batch::plan_jobs(drivers, b.egos_per_run as usize, |run, ds| {
+        let mut sumo = SumoSetup::new(&p.cfg);
+        sumo.seed = mix_seed(b.seed, runs) % 1_000_000_007;
+        sumo.fcd = b.fcd;
+        runs += 1;
+        Job { run, driving: driving.clone(), drivers: ds, sumo, ego: ego.clone(), course: p.course.clone() }
+    })
+}
+
+/// Risk-field drivers `d00000, d00001, ...` with seeds derived from `seed`.
+pub fn drivers_from(params: &[(Option<String>, [f64; 5])], seed: u64) -> Vec<DriverSpec> {
+    params
+        .iter()
+        .enumerate()
+        .map(|(i, (id, p))| DriverSpec { id: id.clone().unwrap_or_else(|| format!("d{i:05}")), params: *p, seed: mix_seed(seed, i as u64) })
+        .collect()
+}
+
+/// Runs a planned batch with a progress bar and writes the summary.
+pub fn execute(out: &Path, jobs: &[Job], parallel: u64, label: &str) -> Result<Vec<DriverResult>> {
+    check_sumo()?;
+    let total: u64 = jobs.iter().map(|j| j.drivers.len() as u64).sum();
+    let bar = ProgressBar::new(total);
+    bar.set_style(ProgressStyle::with_template("{prefix} [{elapsed_precise}] {wide_bar} {pos}/{len} drivers ({eta} left) {msg}").expect("template"));
+    bar.set_prefix(label.to_owned());
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) as u64;
+    let per_worker = (cores / parallel).max(1);
+    let worker = WorkerCommand {
+        exe: std::env::current_exe().context("finding the riskfield executable")?,
+        args: vec!["sumo".into(), "worker".into()],
+        env: vec![("RAYON_NUM_THREADS".into(), per_worker.to_string())],
+    };
+    let mut errors = 0usize;
+    let results = batch::run_batch(out, jobs, &worker, parallel as usize, |ev| match ev {
+        BatchEvent::Skipped { drivers, .. } => {
+            bar.inc(*drivers as u64);
+            bar.set_message(format!("{drivers} already done"));
+        }
+        BatchEvent::Finished { drivers, error, run } => {
+            bar.inc(*drivers as u64);
+            if let Some(e) = error {
+                errors += 1;
+                bar.println(format!("{run}: {e}"));
+            }
+        }
+    })?;
+    bar.finish_and_clear();
+    let summary = batch::write_summary(out, &results)?;
+    let a = &summary.aggregate;
+    println!(
+        "{label}: {} drivers, {} errors, {} finished, {} with a SUMO collision ({} geometric), {} lane departures, {} road departures; summary in {}",
+        a.drivers,
+        a.errors,
+        a.finished,
+        a.with_sumo_collision,
+        a.with_geometric_collision,
+        a.lane_departures,
+        a.road_departures,
+        out.join("summary.csv").display()
+    );
+    if errors > 0 {
+        eprintln!("warning: {errors} runs failed; their drivers carry the error in the summary");
+    }
+    Ok(results)
+}
+
+fn run_cmd(a: RunArgs) -> Result<()> {
+    let p = prepare(&a.batch)?;
+    let rows = match (&a.params, &a.drivers) {
+        (Some(params), _) => vec![(Some("d00000".to_string()), params.as_array())],
+        (None, Some(file)) => read_param_rows(file)?,
+        (None, None) => bail!("give --params A,B,C,D,E or --drivers FILE"),
+    };
+    let drivers = drivers_from(&rows, a.batch.seed);
+    check_ids(&drivers)?;
+    let term = term_of(a.batch.obstacle_term);
+    let jobs = plan(&a.batch, &p, Driving::Riskfield, term, &drivers);
+    execute(&p.out, &jobs, a.batch.jobs, "sumo run")?;
+    Ok(())
+}
+
+fn check_ids(drivers: &[DriverSpec]) -> Result<()> {
+    let mut seen = std::collections::HashSet::new();
+    for d in drivers {
+        if d.id.is_empty() || !d.id.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
+            bail!("driver id {:?}: use letters, digits, '-', '_' or '.'", d.id);
+        }
+        if !seen.insert(&d.id) {
+            bail!("driver id {:?} appears twice", d.id);
+        }
+    }
+    Ok(())
+}
+
+/// Parameter rows of `N` drivers from `paper` or a file, seeded.
+pub fn sample_population(distribution: &str, n: usize, seed: u64) -> Result<Vec<(Option<String>, [f64; 5])>> {
+    let pop = if distribution == "paper" { Population::paper() } else { Population::from_file(Path::new(distribution))? };
+    Ok(pop.sample(n, seed).into_iter().map(|p| (None, p)).collect())
+}
+
+fn compare(a: CompareArgs) -> Result<()> {
+    let p = prepare(&a.batch)?;
+    let rows = sample_population(&a.distribution, a.drivers, a.batch.seed)?;
+    let mut table = Vec::new();
+    for name in &a.models {
+        let (driving, term) = match name.as_str() {
+            "riskfield" => (Driving::Riskfield, term_of(a.batch.obstacle_term)),
+            "riskfield-paper" => (Driving::Riskfield, ObstacleChoice::Paper),
+            "riskfield-footprint" => (Driving::Riskfield, ObstacleChoice::Footprint),
+            other => {
+                let model: BuiltinModel = other.parse().map_err(|e: String| anyhow::anyhow!("--models: {e}"))?;
+                (Driving::Builtin { model }, ObstacleChoice::Paper)
+            }
+        };
+        let mut drivers = drivers_from(&rows, a.batch.seed);
+        if let Driving::Builtin { model } = &driving {
+            for d in &mut drivers {
+                d.id = format!("{}-{}", model.name(), d.id);
+            }
+        }
+        let out = p.out.join(name);
+        std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
+        let jobs = plan(&a.batch, &p, driving, term, &drivers);
+        let results = execute(&out, &jobs, a.batch.jobs, name)?;
+        table.push((name.clone(), batch::aggregate(&results)));
+    }
+    write_compare(&p.out, &table)?;
+    println!("comparison in {}", p.out.join("compare.md").display());
+    Ok(())
+}
+
+const COMPARE_COLUMNS: [&str; 14] = [
+    "model",
+    "drivers",
+    "errors",
+    "finished",
+    "with_sumo_collision",
+    "sumo_collisions",
+    "geometric_collisions",
+    "lane_departures",
+    "mean_lane_departure_time",
+    "mean_max_lane_excursion",
+    "road_departures",
+    "mean_min_clearance",
+    "mean_rms_lateral_offset",
+    "mean_speed_error",
+];
+
+fn compare_row(name: &str, a: &batch::Aggregate) -> Vec<String> {
+    let f = |x: f64| format!("{x:.3}");
+    vec![
+        name.to_owned(),
+        a.drivers.to_string(),
+        a.errors.to_string(),
+        a.finished.to_string(),
+        a.with_sumo_collision.to_string(),
+        a.sumo_collisions.to_string(),
+        a.geometric_collisions.to_string(),
+        a.lane_departures.to_string(),
+        f(a.mean_lane_departure_time),
+        f(a.mean_max_lane_excursion),
+        a.road_departures.to_string(),
+        f(a.mean_min_clearance),
+        f(a.mean_rms_lateral_offset),
+        f(a.mean_speed_error),
+    ]
+}
+
+fn write_compare(out: &Path, table: &[(String, batch::Aggregate)]) -> Result<()> {
+    let mut csv = COMPARE_COLUMNS.join(",") + "\n";
+    let mut md = format!("| {} |\n|{}\n", COMPARE_COLUMNS.join(" | "), "---|".repeat(COMPARE_COLUMNS.len()));
+    for (name, a) in table {
+        let row = compare_row(name, a);
+        csv += &(row.join(",") + "\n");
+        md += &format!("| {} |\n", row.join(" | "));
+    }
+    std::fs::write(out.join("compare.csv"), csv).with_context(|| format!("{}: cannot write", out.display()))?;
+    std::fs::write(out.join("compare.md"), md).with_context(|| format!("{}: cannot write", out.display()))?;
+    bar_chart(&out.join("compare.png"), table)
+}
+
+fn bar_chart(path: &Path, table: &[(String, batch::Aggregate)]) -> Result<()> {
+    use plotters::prelude::*;
+    let panels: [(&str, fn(&batch::Aggregate) -> f64); 4] = [
+        ("drivers with a SUMO collision (%)", |a| 100.0 * a.with_sumo_collision as f64 / a.drivers.max(1) as f64),
+        ("lane departure time per driver (s)", |a| a.mean_lane_departure_time),
+        ("mean min clearance to tires (m)", |a| a.mean_min_clearance),
+        ("RMS lateral offset (m)", |a| a.mean_rms_lateral_offset),
+    ];
+    let root = BitMapBackend::new(path, (1400, 900)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let areas = root.split_evenly((2, 2));
+    for (area, (title, get)) in areas.iter().zip(panels) {
+        let vals: Vec<f64> = table.iter().map(|(_, a)| get(a)).collect();
+        let lo = vals.iter().copied().fold(0.0f64, f64::min);
+        let hi = vals.iter().copied().fold(0.0f64, f64::max).max(lo + 1e-9) * 1.15;
+        let mut chart = ChartBuilder::on(area)
+            .caption(title, ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d((0..table.len()).into_segmented(), lo..hi)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let names: Vec<String> = table.iter().map(|(n, _)| n.clone()).collect();
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_label_formatter(&|x| match x {
+                SegmentValue::CenterOf(i) => names.get(*i).cloned().unwrap_or_default(),
+                _ => String::new(),
+            })
+            .draw()
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        chart
+            .draw_series(vals.iter().enumerate().map(|(i, &v)| {
+                let color = Palette99::pick(i).mix(0.8);
+                Rectangle::new([(SegmentValue::Exact(i), 0.0), (SegmentValue::Exact(i + 1), v)], color.filled())
+            }))
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    }
+    root.present().map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok(())
+}
+
+fn bench(a: BenchArgs) -> Result<()> {
+    let b = BatchArgs {
+        scenario: a.scenario.clone(),
+        preview: 1.2,
+        obstacle_term: ObstacleTermArg::Paper,
+        seed: 1,
+        jobs: 1,
+        egos_per_run: 1,
+        spacing: a.spacing,
+        max_time: a.seconds,
+        fcd: false,
+        car_length: 4.5,
+        car_width: 1.8,
+        out: a.out.clone(),
+    };
+    let p = prepare(&b)?;
+    let median = riskfield_model::RiskParams::paper_median().as_array();
+    println!("| vehicles | driver | ego-steps/s | decision us/ego-step | bridge us/ego-step | SUMO us/vehicle-step | wall s |");
+    println!("|---|---|---|---|---|---|---|");
+    for &n in &a.egos {
+        for (name, driving) in [("riskfield", Driving::Riskfield), ("sl2015", Driving::Builtin { model: BuiltinModel::Sl2015 })] {
+            let rows: Vec<(Option<String>, [f64; 5])> = (0..n).map(|i| (Some(format!("{name}-{n}-{i}")), median)).collect();
+            let drivers = drivers_from(&rows, 1);
+            let bb = BatchArgs { egos_per_run: n.max(1) as u64, ..b.clone() };
+            let out = p.out.join(format!("{name}-{n}"));
+            let _ = std::fs::remove_dir_all(&out);
+            let jobs = plan(&bb, &p, driving, ObstacleChoice::Paper, &drivers);
+            let quiet = execute_quiet(&out, &jobs)?;
+            let t: RunTiming = serde_json::from_str(&std::fs::read_to_string(out.join("runs").join(&jobs[0].run).join("timing.json"))?)?;
+            let vs = t.vehicle_steps.max(1) as f64;
+            println!(
+                "| {n} | {name} | {:.0} | {:.2} | {:.2} | {:.2} | {:.2} |",
+                vs / t.total_secs,
+                1e6 * t.decision_secs / vs,
+                1e6 * t.bridge_secs / vs,
+                1e6 * t.sumo_secs / vs,
+                t.total_secs
+            );
+            drop(quiet);
+        }
+    }
+    Ok(())
+}
+
+fn execute_quiet(out: &Path, jobs: &[Job]) -> Result<Vec<DriverResult>> {
+    let worker = WorkerCommand {
+        exe: std::env::current_exe().context("finding the riskfield executable")?,
+        args: vec!["sumo".into(), "worker".into()],
+        env: vec![],
+    };
+    let r = batch::run_batch(out, jobs, &worker, 1, |_| {})?;
+    if let Some(e) = r.iter().find_map(|r| r.error.clone()) {
+        bail!("benchmark run failed: {e}");
+    }
+    Ok(r)
+}
+
+fn worker(w: WorkerArgs) -> Result<()> {
+    let text = std::fs::read_to_string(&w.job).with_context(|| format!("{}: cannot read", w.job.display()))?;
+    let job: Job = serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}:{}: {e}", w.job.display(), e.line()))?;
+    let mut sim = LibsumoSim::new().map_err(|e| anyhow::anyhow!("{e}"))?;
+    batch::run_job(&mut sim, &w.out, &job)?;
+    Ok(())
+}
