@@ -24,6 +24,10 @@ enum Command {
     Loglik(cmd::loglik::Args),
     /// The night-course SUMO scenario and course files from SUMO networks.
     Course(cmd::course::Args),
+    /// Risk-field egos in SUMO (run, compare, bench) through libsumo.
+    Sumo(cmd::sumo::Args),
+    /// Sample a driver population and run it headless in SUMO.
+    Population(cmd::population::Args),
 }
 
 fn main() -> ExitCode {
@@ -32,6 +36,8 @@ fn main() -> ExitCode {
         Command::Simulate(a) => cmd::simulate::run(a),
         Command::Loglik(a) => cmd::loglik::run(a),
         Command::Course(a) => cmd::course::run(a),
+        Command::Sumo(a) => cmd::sumo::run(a),
+        Command::Population(a) => cmd::population::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -3,4 +3,6 @@
 pub mod common;
 pub mod course;
 pub mod loglik;
+pub mod population;
 pub mod simulate;
+pub mod sumo;
