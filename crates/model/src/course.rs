@@ -300,44 +300,96 @@ impl Course {
         self.nearest(x, y).station
     }
 
-    /// Squared distances to the centre line of many points that lie close together (such as
-    /// the preview positions of one decision), written into `out`. Exactly equal to the
-    /// squared distance of [`Course::nearest`] for each point.
-    ///
-    /// One index query for the group's centre yields a candidate set that must contain the
-    /// nearest segment of every point in the group; each point is then checked against the
-    /// candidates only.
-    pub fn distance2_batch(&self, xs: &[f64], ys: &[f64], scratch: &mut Vec<u32>, out: &mut [f64]) {
+    /// Squared distances to the centre line of many points, written into `out`; each equals
+    /// the square of [`Course::nearest`]'s distance, bit for bit. Consecutive points in the
+    /// same index cell share one cell lookup, so pass nearby points together (such as the
+    /// preview positions of one decision).
+    pub fn distance2_batch(&self, xs: &[f64], ys: &[f64], out: &mut [f64]) {
         debug_assert!(xs.len() == ys.len() && xs.len() == out.len());
-        if xs.is_empty() {
-            return;
-        }
-        let (mut lx, mut hx, mut ly, mut hy) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
-        for (&x, &y) in xs.iter().zip(ys) {
-            lx = lx.min(x);
-            hx = hx.max(x);
-            ly = ly.min(y);
-            hy = hy.max(y);
-        }
-        let (cx, cy) = (0.5 * (lx + hx), 0.5 * (ly + hy));
-        let h = 0.5 * ((hx - lx).hypot(hy - ly));
-        let (d2c, _, _) = self.index.nearest(&self.segments, cx, cy);
-        // Any point p of the group has |p - c| <= h, so its nearest segment lies within
-        // d(c) + 2h of c. The margin covers rounding in the bound.
-        let r = d2c.sqrt() + 2.0 * h;
-        let r = r + 1e-9 * (1.0 + r);
-        self.index.within(&self.segments, cx, cy, r, scratch);
-        for ((&x, &y), o) in xs.iter().zip(ys).zip(out.iter_mut()) {
-            let mut best = (f64::INFINITY, u32::MAX);
-            for &k in scratch.iter() {
-                let (d2, _) = self.segments[k as usize].dist2(x, y);
-                if d2 < best.0 || (d2 == best.0 && k < best.1) {
-                    best = (d2, k);
+        let n = xs.len();
+        let mut start = 0;
+        while start < n {
+            // A run of consecutive points in one cell shares its candidate list; the inner loop
+            // runs over the points so that it vectorises.
+            let key = self.index.cell_key(xs[start], ys[start]);
+            let mut end = start + 1;
+            while end < n && self.index.cell_key(xs[end], ys[end]) == key {
+                end += 1;
+            }
+            match self.index.near_candidates(key) {
+                Some(cands) => {
+                    let (rx, ry, ro) = (&xs[start..end], &ys[start..end], &mut out[start..end]);
+                    ro.fill(f64::INFINITY);
+                    for &k in cands {
+                        let seg = &self.segments[k as usize];
+                        for ((&x, &y), o) in rx.iter().zip(ry).zip(ro.iter_mut()) {
+                            // The minimum value does not depend on tie-breaking.
+                            *o = o.min(seg.dist2(x, y).0);
+                        }
+                    }
+                }
+                None => {
+                    for i in start..end {
+                        out[i] = self.index.nearest(&self.segments, xs[i], ys[i]).0;
+                    }
                 }
             }
-            *o = best.0;
+            start = end;
         }
     }
+}
+
+/// The nearest of some segments: (squared distance, t, index); lowest index on ties.
+#[inline]
+fn best_of(segs: &[Segment], cands: impl Iterator<Item = u32>, x: f64, y: f64) -> (f64, f64, usize) {
+    let mut best = (f64::INFINITY, 0.0, usize::MAX);
+    for k in cands {
+        let (d2, t) = segs[k as usize].dist2(x, y);
+        let k = k as usize;
+        if d2 < best.0 || (d2 == best.0 && k < best.2) {
+            best = (d2, t, k);
+        }
+    }
+    best
+}
+
+/// Distance from a segment to an axis-aligned box (zero when they meet).
+fn segment_box_distance(s: &Segment, x0: f64, y0: f64, x1: f64, y1: f64) -> f64 {
+    // Liang-Barsky: does the segment meet the box?
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    let mut meets = true;
+    for (p, q) in [(-s.dx, s.ax - x0), (s.dx, x1 - s.ax), (-s.dy, s.ay - y0), (s.dy, y1 - s.ay)] {
+        if p == 0.0 {
+            if q < 0.0 {
+                meets = false;
+                break;
+            }
+        } else {
+            let r = q / p;
+            if p < 0.0 {
+                t0 = t0.max(r);
+            } else {
+                t1 = t1.min(r);
+            }
+            if t0 > t1 {
+                meets = false;
+                break;
+            }
+        }
+    }
+    if meets {
+        return 0.0;
+    }
+    let point_box = |px: f64, py: f64| {
+        let dx = (x0 - px).max(0.0).max(px - x1);
+        let dy = (y0 - py).max(0.0).max(py - y1);
+        dx.hypot(dy)
+    };
+    let mut d = point_box(s.ax, s.ay).min(point_box(s.ax + s.dx, s.ay + s.dy));
+    for (cx, cy) in [(x0, y0), (x1, y0), (x0, y1), (x1, y1)] {
+        d = d.min(s.dist2(cx, cy).0.sqrt());
+    }
+    d
 }
 
 /// Line (1-based) of the first occurrence of `"key"` in a JSON text, or 1.
@@ -349,16 +401,58 @@ fn line_of_key(text: &str, key: &str) -> u64 {
     }
 }
 
-/// Uniform grid over the plane; each cell lists the segments that may intersect it.
+/// Uniform grid over the plane. Each cell lists the segments that may intersect it (for ring
+/// searches anywhere), and each cell within [`NEAR_BAND`] of the course also lists the segments
+/// that can be nearest to some point of the cell, so that a query there is one lookup and a
+/// handful of segment distances.
 #[derive(Debug, Clone)]
 struct GridIndex {
     cell: f64,
     inv_cell: f64,
     cells: FxHashMap<(i32, i32), (u32, u32)>,
     items: Vec<u32>,
+    near: FxHashMap<(i32, i32), (u32, u32)>,
+    near_items: Vec<u32>,
     /// Cell range covering every segment: beyond it a ring search has seen everything.
     lo: (i32, i32),
     hi: (i32, i32),
+}
+
+/// Cells whose centre lies within this distance (m) of the centre line get a list of nearest
+/// candidates; farther queries use the ring search.
+const NEAR_BAND: f64 = 16.0;
+
+/// `floor(t)` as an i32 (saturating), without a libm call.
+#[inline(always)]
+fn floor_i32(t: f64) -> i32 {
+    let t = t.clamp(-1e9, 1e9);
+    let i = t as i32;
+    if (i as f64) > t {
+        i - 1
+    } else {
+        i
+    }
+}
+
+type CellMap = FxHashMap<(i32, i32), (u32, u32)>;
+
+fn group_by_key(mut pairs: Vec<((i32, i32), u32)>) -> (CellMap, Vec<u32>) {
+    pairs.sort_unstable();
+    pairs.dedup();
+    let mut cells = FxHashMap::default();
+    let mut items = Vec::with_capacity(pairs.len());
+    let mut start = 0;
+    while start < pairs.len() {
+        let key = pairs[start].0;
+        let mut end = start;
+        while end < pairs.len() && pairs[end].0 == key {
+            items.push(pairs[end].1);
+            end += 1;
+        }
+        cells.insert(key, (start as u32, end as u32));
+        start = end;
+    }
+    (cells, items)
 }
 
 impl GridIndex {
@@ -366,46 +460,93 @@ impl GridIndex {
         let mut lens: Vec<f64> = segments.iter().map(|s| s.len).collect();
         lens.sort_by(f64::total_cmp);
         let median = lens[lens.len() / 2];
-        let cell = (2.0 * median).clamp(4.0, 50.0);
+        let cell = (2.0 * median).clamp(2.0, 25.0);
         let inv_cell = 1.0 / cell;
-        let key = |v: f64| (v * inv_cell).floor().clamp(-1e9, 1e9) as i32;
+        let key = |v: f64| floor_i32(v * inv_cell);
         let half_diag = cell * std::f64::consts::FRAC_1_SQRT_2;
         let mut pairs: Vec<((i32, i32), u32)> = Vec::new();
+        // Cells near the course, each with the bound U described below (squared for now).
+        let mut bound: FxHashMap<(i32, i32), f64> = FxHashMap::default();
         let (mut lo, mut hi) = ((i32::MAX, i32::MAX), (i32::MIN, i32::MIN));
+        let nb = (NEAR_BAND * inv_cell).ceil() as i32 + 1;
         for (k, s) in segments.iter().enumerate() {
             let (x0, x1) = (s.ax.min(s.ax + s.dx), s.ax.max(s.ax + s.dx));
             let (y0, y1) = (s.ay.min(s.ay + s.dy), s.ay.max(s.ay + s.dy));
             let (i0, i1, j0, j1) = (key(x0), key(x1), key(y0), key(y1));
             lo = (lo.0.min(i0), lo.1.min(j0));
             hi = (hi.0.max(i1), hi.1.max(j1));
-            for i in i0..=i1 {
-                for j in j0..=j1 {
-                    // Conservative: a segment that meets the cell is within half a diagonal of
-                    // its centre.
+            for i in (i0 - nb)..=(i1 + nb) {
+                for j in (j0 - nb)..=(j1 + nb) {
                     let cx = (i as f64 + 0.5) * cell;
                     let cy = (j as f64 + 0.5) * cell;
                     let (d2, _) = s.dist2(cx, cy);
+                    // Conservative: a segment that meets the cell is within half a diagonal
+                    // of its centre.
                     if d2 <= half_diag * half_diag * (1.0 + 1e-9) {
                         pairs.push(((i, j), k as u32));
+                    }
+                    if d2 <= NEAR_BAND * NEAR_BAND {
+                        bound.entry((i, j)).or_insert(f64::INFINITY);
                     }
                 }
             }
         }
-        pairs.sort_unstable();
-        let mut cells = FxHashMap::default();
-        let mut items = Vec::with_capacity(pairs.len());
-        let mut start = 0;
-        while start < pairs.len() {
-            let key = pairs[start].0;
-            let mut end = start;
-            while end < pairs.len() && pairs[end].0 == key {
-                items.push(pairs[end].1);
-                end += 1;
+        let (cells, items) = group_by_key(pairs);
+        let mut index = Self {
+            cell,
+            inv_cell,
+            cells,
+            items,
+            near: FxHashMap::default(),
+            near_items: Vec::new(),
+            lo,
+            hi,
+        };
+        // Nearest candidates of the cells within NEAR_BAND of the course, in two sweeps over
+        // (segment, nearby cell) pairs. A cell's bound U is the least, over segments, of the
+        // largest corner distance: for any one segment s, dist(s, p) is convex in p, so its
+        // maximum over the cell is at a corner, and U bounds d(p) for every p of the cell. A
+        // segment can be nearest to some p of the cell only if it comes within U of the cell.
+        // Every such segment is within NEAR_BAND + 2 half-diagonals of the cell centre, so the
+        // neighbourhood below visits all of them.
+        let reach = NEAR_BAND + 2.0 * half_diag;
+        let nr = (reach * inv_cell).ceil() as i32 + 1;
+        let neighbourhood = |s: Segment| {
+            let (i0, i1) = (key(s.ax.min(s.ax + s.dx)) - nr, key(s.ax.max(s.ax + s.dx)) + nr);
+            let (j0, j1) = (key(s.ay.min(s.ay + s.dy)) - nr, key(s.ay.max(s.ay + s.dy)) + nr);
+            (i0..=i1).flat_map(move |i| (j0..=j1).map(move |j| (i, j))).filter(move |&(i, j)| {
+                let (cx, cy) = ((i as f64 + 0.5) * cell, (j as f64 + 0.5) * cell);
+                s.dist2(cx, cy).0 <= reach * reach
+            })
+        };
+        for s in segments {
+            for (i, j) in neighbourhood(*s) {
+                if let Some(u) = bound.get_mut(&(i, j)) {
+                    let (x0, y0) = (i as f64 * cell, j as f64 * cell);
+                    let corners = [(x0, y0), (x0 + cell, y0), (x0, y0 + cell), (x0 + cell, y0 + cell)];
+                    let m = corners.iter().map(|&(x, y)| s.dist2(x, y).0).fold(0.0, f64::max);
+                    *u = u.min(m);
+                }
             }
-            cells.insert(key, (start as u32, end as u32));
-            start = end;
         }
-        Self { cell, inv_cell, cells, items, lo, hi }
+        for u in bound.values_mut() {
+            *u = u.sqrt() * (1.0 + 1e-9) + 1e-9;
+        }
+        let mut near_pairs = Vec::new();
+        for (k, s) in segments.iter().enumerate() {
+            for (i, j) in neighbourhood(*s) {
+                if let Some(&u) = bound.get(&(i, j)) {
+                    let (x0, y0) = (i as f64 * cell, j as f64 * cell);
+                    if segment_box_distance(s, x0, y0, x0 + cell, y0 + cell) <= u {
+                        near_pairs.push(((i, j), k as u32));
+                    }
+                }
+            }
+        }
+        let (near, near_items) = group_by_key(near_pairs);
+        index.near = near;
+        index.near_items = near_items;
+        index
     }
 
     #[inline]
@@ -418,37 +559,47 @@ impl GridIndex {
 
     #[inline]
     fn key(&self, v: f64) -> i32 {
-        (v * self.inv_cell).floor().clamp(-1e9, 1e9) as i32
+        floor_i32(v * self.inv_cell)
+    }
+
+    #[inline]
+    fn cell_key(&self, x: f64, y: f64) -> (i32, i32) {
+        (self.key(x), self.key(y))
+    }
+
+    /// Candidates for the nearest segment of any point of the cell, when the cell is near the
+    /// course.
+    #[inline]
+    fn near_candidates(&self, key: (i32, i32)) -> Option<&[u32]> {
+        self.near.get(&key).map(|&(a, b)| &self.near_items[a as usize..b as usize])
     }
 
     /// (squared distance, t, segment) of the nearest segment; lowest index on ties.
     fn nearest(&self, segs: &[Segment], px: f64, py: f64) -> (f64, f64, usize) {
         let (ci, cj) = (self.key(px), self.key(py));
+        if let Some(c) = self.near_candidates((ci, cj)) {
+            return best_of(segs, c.iter().copied(), px, py);
+        }
         let mut best = (f64::INFINITY, 0.0, usize::MAX);
-        let consider = |k: u32, best: &mut (f64, f64, usize)| {
-            let (d2, t) = segs[k as usize].dist2(px, py);
-            let k = k as usize;
-            if d2 < best.0 || (d2 == best.0 && k < best.2) {
-                *best = (d2, t, k);
+        let consider = |items: &[u32], best: &mut (f64, f64, usize)| {
+            let b = best_of(segs, items.iter().copied(), px, py);
+            if b.0 < best.0 || (b.0 == best.0 && b.2 < best.2) {
+                *best = b;
             }
         };
         // Rings beyond this many cells: brute force is cheaper than the ring walk.
-        const MAX_RINGS: i32 = 8;
+        const MAX_RINGS: i32 = 12;
         for r in 0..=MAX_RINGS {
             if r == 0 {
-                for &k in self.cell_items(ci, cj) {
-                    consider(k, &mut best);
-                }
+                consider(self.cell_items(ci, cj), &mut best);
             } else {
                 for i in (ci - r)..=(ci + r) {
-                    for &k in self.cell_items(i, cj - r).iter().chain(self.cell_items(i, cj + r)) {
-                        consider(k, &mut best);
-                    }
+                    consider(self.cell_items(i, cj - r), &mut best);
+                    consider(self.cell_items(i, cj + r), &mut best);
                 }
                 for j in (cj - r + 1)..=(cj + r - 1) {
-                    for &k in self.cell_items(ci - r, j).iter().chain(self.cell_items(ci + r, j)) {
-                        consider(k, &mut best);
-                    }
+                    consider(self.cell_items(ci - r, j), &mut best);
+                    consider(self.cell_items(ci + r, j), &mut best);
                 }
             }
             // Everything outside the visited square is at least `margin` away.
@@ -465,31 +616,7 @@ impl GridIndex {
                 return best;
             }
         }
-        let mut best = (f64::INFINITY, 0.0, usize::MAX);
-        for k in 0..segs.len() as u32 {
-            consider(k, &mut best);
-        }
-        best
-    }
-
-    /// Segment indices (sorted, unique) that may lie within `r` of (px, py): a superset of
-    /// those that do.
-    fn within(&self, segs: &[Segment], px: f64, py: f64, r: f64, out: &mut Vec<u32>) {
-        out.clear();
-        let (i0, i1) = (self.key(px - r), self.key(px + r));
-        let (j0, j1) = (self.key(py - r), self.key(py + r));
-        let cells = (i1 as i64 - i0 as i64 + 1) * (j1 as i64 - j0 as i64 + 1);
-        if cells > 4 * segs.len() as i64 {
-            out.extend(0..segs.len() as u32);
-            return;
-        }
-        for i in i0..=i1 {
-            for j in j0..=j1 {
-                out.extend_from_slice(self.cell_items(i, j));
-            }
-        }
-        out.sort_unstable();
-        out.dedup();
+        best_of(segs, 0..segs.len() as u32, px, py)
     }
 }
 
@@ -543,7 +670,6 @@ mod tests {
             spread in prop_oneof![Just(5.0), Just(50.0), Just(2000.0)],
         ) {
             let c = Course::new(wiggly(n, step)).unwrap();
-            let mut scratch = Vec::new();
             for (u, v) in pts {
                 // Points near a random centre-line vertex, or anywhere.
                 let base = c.centerline()[((u + 1.0) * 0.5 * (n - 1) as f64) as usize];
@@ -555,7 +681,7 @@ mod tests {
                 let xs: Vec<f64> = (0..9).map(|i| x + (i as f64 - 4.0) * 0.7).collect();
                 let ys: Vec<f64> = (0..9).map(|i| y + ((i * 7) % 9) as f64 * 0.3).collect();
                 let mut out = vec![0.0; 9];
-                c.distance2_batch(&xs, &ys, &mut scratch, &mut out);
+                c.distance2_batch(&xs, &ys, &mut out);
                 for i in 0..9 {
                     let bf = c.nearest_brute_force(xs[i], ys[i]);
                     prop_assert_eq!(out[i].sqrt(), bf.distance);

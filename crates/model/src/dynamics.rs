@@ -53,23 +53,14 @@ impl Control {
     }
 }
 
+/// `(sin t - t cos t) / t^2`, accurate for every `t`, given `sin t` and `cos t`.
 #[inline]
-pub(crate) fn sinc(t: f64) -> f64 {
-    if t == 0.0 {
-        1.0
-    } else {
-        libm::sin(t) / t
-    }
-}
-
-/// `(sin t - t cos t) / t^2`, accurate for every `t`.
-#[inline]
-fn cross_accel(t: f64) -> f64 {
+fn cross_accel(t: f64, sin_t: f64, cos_t: f64) -> f64 {
     if t.abs() < 0.05 {
         let t2 = t * t;
         t * (1.0 / 3.0 - t2 * (1.0 / 30.0 - t2 * (1.0 / 840.0 - t2 / 45360.0)))
     } else {
-        (libm::sin(t) - t * libm::cos(t)) / (t * t)
+        (sin_t - t * cos_t) / (t * t)
     }
 }
 
@@ -87,15 +78,17 @@ impl TurnCoeffs {
     #[inline]
     pub(crate) fn new(u2: f64, tau: f64) -> Self {
         let th = u2 * tau;
-        let s = sinc(th);
         let h = 0.5 * th;
-        let sh = sinc(h);
-        let sin_h = libm::sin(h);
+        // One sin/cos pair of the half angle gives everything.
+        let (sin_h, cos_h) = libm::sincos(h);
+        let sin_th = 2.0 * sin_h * cos_h;
+        let cos_th = 1.0 - 2.0 * sin_h * sin_h;
+        let (s, sh) = if th == 0.0 { (1.0, 1.0) } else { (sin_th / th, sin_h / h) };
         Self {
             a0: tau * s,
             c0: tau * sin_h * sh,
             a1: tau * tau * (s - 0.5 * sh * sh),
-            c1: tau * tau * cross_accel(th),
+            c1: tau * tau * cross_accel(th, sin_th, cos_th),
         }
     }
 }
@@ -138,14 +131,8 @@ pub(crate) mod tests {
 
     /// Classic RK4 of the same ODE with the same stopping rule, for reference.
     pub(crate) fn rk4(s: &State, u: Control, t: f64, steps: usize) -> State {
-        let f = |x: [f64; 4]| -> [f64; 4] {
-            let moving = x[2] > 0.0 || u.u1 > 0.0;
-            if !moving {
-                return [0.0; 4];
-            }
-            [x[2] * x[3].cos(), x[2] * x[3].sin(), u.u1, u.u2]
-        };
-        // Integrate exactly up to the stop time, then hold: RK4 cannot resolve the kink.
+        let f = |x: [f64; 4]| -> [f64; 4] { [x[2] * x[3].cos(), x[2] * x[3].sin(), u.u1, u.u2] };
+        // Integrate up to the stop time, then hold: RK4 cannot resolve the kink itself.
         let tau = moving_time(s.v, u.u1, t);
         let h = tau / steps as f64;
         let mut x = [s.x, s.y, s.v, s.psi];

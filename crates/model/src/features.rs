@@ -8,6 +8,7 @@
 //! can be appended with [`ExtraFeature`] (the paper's framework allows any `f_j`, `g_i`).
 
 use crate::course::Course;
+use crate::fastmath::exp_neg;
 use crate::dynamics::{moving_time, propagate, Control, State, TurnCoeffs};
 use crate::error::{check_positive, Result};
 use crate::grid::ControlGrid;
@@ -125,7 +126,6 @@ pub struct Scratch {
     xs: Vec<f64>,
     ys: Vec<f64>,
     d2: Vec<f64>,
-    candidates: Vec<u32>,
     previews: Vec<State>,
 }
 
@@ -206,7 +206,7 @@ impl RiskField {
         let n1 = self.grid.u1_axis().count();
         out.n_features = k;
         out.data.resize(n * k, 0.0);
-        let Scratch { xs, ys, d2, candidates, previews } = scratch;
+        let Scratch { xs, ys, d2, previews } = scratch;
         xs.resize(n1, 0.0);
         ys.resize(n1, 0.0);
         d2.resize(n1, 0.0);
@@ -244,7 +244,7 @@ impl RiskField {
                 xs[i] = p.x;
                 ys[i] = p.y;
             }
-            self.course.distance2_batch(xs, ys, candidates, d2);
+            self.course.distance2_batch(xs, ys, d2);
             for i in 0..n1 {
                 let idx = i * n2 + j;
                 let p = &previews[idx];
@@ -253,13 +253,7 @@ impl RiskField {
                     None => 0.0,
                     Some(o) => {
                         let dist2 = self.obstacle_distance2(p, o);
-                        let z = dist2 * inv_do2;
-                        // exp(-z) is exactly 0 in f64 beyond z = 745.2.
-                        if z > 746.0 {
-                            0.0
-                        } else {
-                            libm::exp(-z)
-                        }
+                        exp_neg(dist2 * inv_do2)
                     }
                 };
                 let dv = p.v - v_tgt;

@@ -22,6 +22,7 @@
 pub mod course;
 pub mod dynamics;
 pub mod error;
+pub mod fastmath;
 pub mod features;
 pub mod grid;
 pub mod log;

@@ -3,6 +3,7 @@
 //! evaluated by log-sum-exp so that no energy overflows or underflows the sum.
 
 use crate::course::Course;
+use crate::fastmath::exp_neg;
 use crate::dynamics::State;
 use crate::features::{FeatureMatrix, ObstacleTerm, RiskField, Scratch};
 use crate::grid::ControlGrid;
@@ -29,14 +30,7 @@ impl Policy {
     pub fn set_from_energies(&mut self, energies: &[f64]) {
         let m = energies.iter().copied().fold(f64::INFINITY, f64::min);
         self.probs.clear();
-        self.probs.extend(energies.iter().map(|&e| {
-            let z = e - m;
-            if z > 746.0 {
-                0.0
-            } else {
-                libm::exp(-z)
-            }
-        }));
+        self.probs.extend(energies.iter().map(|&e| exp_neg(e - m)));
         let sum: f64 = self.probs.iter().sum();
         let inv = 1.0 / sum;
         let log_z = -m + libm::log(sum);

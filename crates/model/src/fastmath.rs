@@ -1,0 +1,70 @@
+//! Deterministic elementary functions for the hot path.
+//!
+//! `exp_neg(z) = exp(-z)` for `z >= 0` from plain IEEE arithmetic (Cody-Waite reduction and a
+//! degree-13 Taylor polynomial), so it gives the same bits on every machine and compiles to
+//! straight-line code that the compiler can vectorise over a slice of energies. Results below
+//! 2^-1022 (z > 708.39) are flushed to 0: next to the most likely control they weigh less
+//! than 1e-307 and change no sum.
+
+const LOG2E: f64 = std::f64::consts::LOG2_E;
+/// fdlibm's split of ln 2: `LN2_HI` has trailing zero bits, so `k * LN2_HI` is exact.
+const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-01;
+const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+/// 1.5 * 2^52: adding and subtracting it rounds to the nearest integer.
+const ROUND: f64 = 6_755_399_441_055_744.0;
+
+/// `exp(-z)` for `z >= 0` (NaN for NaN input), relative error below 1e-15.
+#[inline(always)]
+pub fn exp_neg(z: f64) -> f64 {
+    let x = -z;
+    let kr = x * LOG2E + ROUND;
+    let k = kr - ROUND;
+    let r = (x - k * LN2_HI) - k * LN2_LO;
+    // Taylor series of exp(r) for |r| <= ln2/2 + tiny: the degree-13 remainder is < 2e-18.
+    let mut p = 1.0 / 6_227_020_800.0;
+    p = p * r + 1.0 / 479_001_600.0;
+    p = p * r + 1.0 / 39_916_800.0;
+    p = p * r + 1.0 / 3_628_800.0;
+    p = p * r + 1.0 / 362_880.0;
+    p = p * r + 1.0 / 40_320.0;
+    p = p * r + 1.0 / 5_040.0;
+    p = p * r + 1.0 / 720.0;
+    p = p * r + 1.0 / 120.0;
+    p = p * r + 1.0 / 24.0;
+    p = p * r + 1.0 / 6.0;
+    p = p * r + 0.5;
+    p = p * r + 1.0;
+    p = p * r + 1.0;
+    // 2^k from the low bits of kr (k is in [-1076, 0] here; two's complement wraps right).
+    let kbits = kr.to_bits().wrapping_sub(ROUND.to_bits()) as i64;
+    let scale = f64::from_bits(((kbits + 1023).max(0) as u64) << 52);
+    if z > 708.0 {
+        0.0
+    } else {
+        p * scale
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn edges() {
+        assert_eq!(exp_neg(0.0), 1.0);
+        assert_eq!(exp_neg(800.0), 0.0);
+        assert_eq!(exp_neg(f64::INFINITY), 0.0);
+        assert!(exp_neg(f64::NAN).is_nan());
+        assert!((exp_neg(1.0) - (-1.0f64).exp()).abs() < 1e-16);
+    }
+
+    proptest! {
+        #[test]
+        fn matches_libm(z in prop_oneof![0.0f64..1.0, 0.0f64..50.0, 0.0f64..708.0]) {
+            let a = exp_neg(z);
+            let b = libm::exp(-z);
+            prop_assert!(((a - b) / b).abs() < 1e-15, "z {} {} vs {}", z, a, b);
+        }
+    }
+}
