@@ -120,11 +120,11 @@ impl ElementReader {
                         depth: self.stack.len(),
                     }));
                 }
-                Event::Text(t) => {
-                    // Attribute-only formats: stray text outside the root is not XML.
-                    if self.stack.is_empty() && !t.iter().all(u8::is_ascii_whitespace) {
-                        return Err(self.xml_error(pos, "text outside the root element".into()));
-                    }
+                // Attribute-only formats: stray text outside the root is not XML.
+                Event::Text(t)
+                    if self.stack.is_empty() && !t.iter().all(u8::is_ascii_whitespace) =>
+                {
+                    return Err(self.xml_error(pos, "text outside the root element".into()));
                 }
                 Event::Eof => {
                     if let Some((name, open_pos)) = self.stack.last() {

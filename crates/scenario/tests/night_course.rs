@@ -381,8 +381,8 @@ fn exported_course_is_4800_m_with_tires_on_the_lane_centre_after_curves() {
         );
         let (_, end, _) = *found
             .iter()
-            .filter(|c| c.1 < near.station)
-            .last()
+            .rev()
+            .find(|c| c.1 < near.station)
             .expect("a curve before the obstacle");
         let gap = near.station - end;
         eprintln!(
