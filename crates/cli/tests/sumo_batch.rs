@@ -1,0 +1,106 @@
+//! Batch behaviour of `riskfield sumo run` / `riskfield population` with real SUMO on the
+//! night course: same summaries for any --jobs, kill-and-resume, SUMO errors recorded per
+//! driver. Drivers are cut short with --max-time to keep the tests quick.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+fn exe() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_riskfield"))
+}
+
+fn scenario() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sumo-scenarios/night-course")
+}
+
+fn population(out: &Path, drivers: usize, jobs: u32) -> Command {
+    let mut c = exe();
+    c.args(["population", "--scenario"]).arg(scenario());
+    c.args(["--drivers", &drivers.to_string(), "--seed", "11", "--max-time", "8", "--jobs", &jobs.to_string(), "--out"]).arg(out);
+    c
+}
+
+fn ok(o: Output) -> Output {
+    assert!(o.status.success(), "failed ({}): {}\n{}", o.status, String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    o
+}
+
+fn read(p: PathBuf) -> String {
+    std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+#[test]
+fn jobs_1_and_2_give_identical_summaries() {
+    let d = tempfile::tempdir().unwrap();
+    let (a, b) = (d.path().join("a"), d.path().join("b"));
+    ok(population(&a, 4, 1).output().unwrap());
+    ok(population(&b, 4, 2).output().unwrap());
+    assert_eq!(read(a.join("summary.json")), read(b.join("summary.json")));
+    assert_eq!(read(a.join("summary.csv")), read(b.join("summary.csv")));
+    assert_eq!(read(a.join("summary.csv")).lines().count(), 5);
+}
+
+#[test]
+fn kill_and_resume_loses_nothing() {
+    let d = tempfile::tempdir().unwrap();
+    let (killed, reference) = (d.path().join("killed"), d.path().join("reference"));
+    let n = 8;
+    let mut child = population(&killed, n, 1).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap();
+    let t0 = Instant::now();
+    let count = || std::fs::read_dir(killed.join("drivers")).map(|r| r.filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "json")).count()).unwrap_or(0);
+    while count() < 1 {
+        assert!(t0.elapsed() < Duration::from_secs(120), "no results after 120 s");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // SIGKILL the batch process (only it: its running worker is orphaned and may still finish
+    // its own run, writing whole results only).
+    child.kill().unwrap();
+    let _ = child.wait();
+    std::thread::sleep(Duration::from_millis(1500));
+    let done = count();
+    let errors: Vec<String> = std::fs::read_dir(killed.join("drivers")).unwrap().map(|e| read(e.unwrap().path())).filter(|t| !t.contains("\"error\": null")).collect();
+    assert!(errors.is_empty(), "a killed batch must not record errors: {errors:?}");
+    assert!(done < n, "the batch finished before it was killed ({done} results)");
+    assert!(!killed.join("summary.json").exists());
+    // Rerun: skips finished drivers, runs the rest.
+    let o = ok(population(&killed, n, 1).output().unwrap());
+    let _ = o;
+    ok(population(&reference, n, 2).output().unwrap());
+    assert_eq!(read(killed.join("summary.json")), read(reference.join("summary.json")));
+    // No temporary files left behind.
+    for e in std::fs::read_dir(killed.join("drivers")).unwrap() {
+        let name = e.unwrap().file_name().to_string_lossy().into_owned();
+        assert!(name.ends_with(".json") && !name.starts_with('.'), "stray file {name}");
+    }
+}
+
+#[test]
+fn a_failing_run_is_recorded_and_the_batch_goes_on() {
+    let d = tempfile::tempdir().unwrap();
+    let csv = d.path().join("drivers.csv");
+    // "tire0" is already a vehicle of the scenario: SUMO refuses to add an ego with that id.
+    std::fs::write(&csv, "id,A,B,C,D,E\nfirst,0.544,16.349,0,1.416,40.782\ntire0,0.544,16.349,0,1.416,40.782\nlast,0.544,16.349,0,1.416,40.782\n").unwrap();
+    let out = d.path().join("out");
+    let o = ok(exe().args(["sumo", "run", "--max-time", "5", "--scenario"]).arg(scenario()).arg("--drivers").arg(&csv).arg("--out").arg(&out).output().unwrap());
+    let _ = o;
+    let summary: serde_json::Value = serde_json::from_str(&read(out.join("summary.json"))).unwrap();
+    let drivers = summary["drivers"].as_array().unwrap();
+    assert_eq!(drivers.len(), 3);
+    assert!(drivers[0]["error"].is_null() && drivers[2]["error"].is_null(), "{summary}");
+    let err = drivers[1]["error"].as_str().unwrap();
+    assert!(err.contains("tire0"), "{err}");
+    assert_eq!(summary["aggregate"]["errors"], 1);
+}
+
+#[test]
+fn bad_driver_file_is_one_line() {
+    let d = tempfile::tempdir().unwrap();
+    let csv = d.path().join("drivers.csv");
+    std::fs::write(&csv, "A,B,C,D,E\n1,2,3,4,5\n1,2,x,4,5\n").unwrap();
+    let o = exe().args(["sumo", "run", "--scenario"]).arg(scenario()).arg("--drivers").arg(&csv).arg("--out").arg(d.path().join("o")).output().unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("drivers.csv:3") && err.contains("\"x\""), "{err}");
+}
