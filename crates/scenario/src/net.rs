@@ -247,67 +247,93 @@ impl Network {
     /// The lanes a driver follows along `route` starting on lane index `lane`, with the
     /// internal lanes between them, in driving order.
     ///
-    /// At each junction the connection from the current lane to the next edge whose
-    /// target lane index is closest to `lane` is taken; a route that needs a lane change
-    /// (no connection from the current lane to the next edge) is an error that says which
-    /// lanes do connect.
+    /// The driver never changes lanes: a backward pass finds, for every edge of the route,
+    /// the lanes from which the rest of the route can be driven by connections alone
+    /// (lanes may widen or narrow at junctions). At each junction the connection from the
+    /// current lane into such a lane of the next edge is taken, preferring the target lane
+    /// index closest to `lane`. A start lane that cannot follow the route is an error that
+    /// says which lanes can.
     pub fn route_lanes(&self, route: &[impl AsRef<str>], lane: usize) -> Result<Vec<&Lane>> {
-        let Some(first) = route.first() else {
+        if route.is_empty() {
             return Err(self.route_error("the route holds no edges".into()));
-        };
-        let first = first.as_ref();
-        let edge = self
-            .edge(first)
-            .ok_or_else(|| self.route_error(format!("edge {first} is not in the network")))?;
-        let mut current = edge.lanes.iter().find(|l| l.index == lane).ok_or_else(|| {
-            self.route_error(format!(
-                "edge {first} has {} lane(s); there is no lane index {lane}",
-                edge.lanes.len()
-            ))
-        })?;
-        let mut out = vec![current];
-        for pair in route.windows(2) {
-            let (from, to) = (pair[0].as_ref(), pair[1].as_ref());
-            if self.edge(to).is_none() {
-                return Err(self.route_error(format!("edge {to} is not in the network")));
-            }
-            let from_index = current.index;
-            let candidates: Vec<&Connection> = self
-                .outgoing
-                .get(&(from.to_string(), from_index))
+        }
+        let mut edges = Vec::with_capacity(route.len());
+        for id in route {
+            let id = id.as_ref();
+            edges.push(
+                self.edge(id)
+                    .ok_or_else(|| self.route_error(format!("edge {id} is not in the network")))?,
+            );
+        }
+        // Connections from lane `index` of edge `from` to edge `to`.
+        let links = |from: &Edge, index: usize, to: &Edge| -> Vec<&Connection> {
+            self.outgoing
+                .get(&(from.id.clone(), index))
                 .into_iter()
                 .flatten()
                 .map(|&i| &self.connections[i])
-                .filter(|c| c.to == to)
-                .collect();
-            let Some(conn) = candidates
+                .filter(|c| c.to == to.id)
+                .collect()
+        };
+        // viable[i]: lane indices of edge i from which the rest of the route is drivable.
+        let n = edges.len();
+        let mut viable: Vec<Vec<usize>> = vec![Vec::new(); n];
+        viable[n - 1] = edges[n - 1].lanes.iter().map(|l| l.index).collect();
+        for i in (0..n - 1).rev() {
+            viable[i] = edges[i]
+                .lanes
                 .iter()
-                .min_by_key(|c| (c.to_lane.abs_diff(lane), c.to_lane))
-            else {
-                let mut lanes: Vec<usize> = self
-                    .connections
-                    .iter()
-                    .filter(|c| c.from == from && c.to == to)
-                    .map(|c| c.from_lane)
-                    .collect();
-                lanes.sort_unstable();
-                lanes.dedup();
-                let message = if lanes.is_empty() {
-                    format!("edge {from} does not connect to edge {to}")
-                } else {
+                .map(|l| l.index)
+                .filter(|&k| {
+                    links(edges[i], k, edges[i + 1])
+                        .iter()
+                        .any(|c| viable[i + 1].contains(&c.to_lane))
+                })
+                .collect();
+            if viable[i].is_empty() {
+                let (from, to) = (&edges[i].id, &edges[i + 1].id);
+                let connected = self.connections.iter().any(|c| &c.from == from && &c.to == to);
+                let message = if connected {
                     format!(
-                        "lane {from}_{from_index} does not connect to edge {to}; \
-                         lane(s) {lanes:?} of {from} do (choose another lane index)"
+                        "no lane of edge {from} leads on to the end of the route without a lane change"
                     )
+                } else {
+                    format!("edge {from} does not connect to edge {to}")
                 };
                 return Err(self.route_error(message));
-            };
+            }
+        }
+        let first = edges[0];
+        let mut current = first.lanes.iter().find(|l| l.index == lane).ok_or_else(|| {
+            self.route_error(format!(
+                "edge {} has {} lane(s); there is no lane index {lane}",
+                first.id,
+                first.lanes.len()
+            ))
+        })?;
+        if !viable[0].contains(&lane) {
+            return Err(self.route_error(format!(
+                "lane {} cannot follow the route without a lane change; lane index(es) {:?} can",
+                current.id, viable[0]
+            )));
+        }
+        let mut out = vec![current];
+        for i in 0..n - 1 {
+            let (from, to) = (edges[i], edges[i + 1]);
+            let conn = links(from, current.index, to)
+                .into_iter()
+                .filter(|c| viable[i + 1].contains(&c.to_lane))
+                .min_by_key(|c| (c.to_lane.abs_diff(lane), c.to_lane))
+                .expect("the backward pass kept only lanes with such a connection");
             // Follow the chain of internal lanes through the junction.
             let mut via = conn.via.clone();
             let mut hops = 0;
             while let Some(v) = via {
                 let internal = self.lane(&v).ok_or_else(|| {
-                    self.route_error(format!("connection {from}->{to} runs via unknown lane {v}"))
+                    self.route_error(format!(
+                        "connection {}->{} runs via unknown lane {v}",
+                        from.id, to.id
+                    ))
                 })?;
                 out.push(internal);
                 let (edge_id, _) = v.rsplit_once('_').expect("lane id parsed above");
@@ -317,23 +343,25 @@ impl Network {
                     .into_iter()
                     .flatten()
                     .map(|&i| &self.connections[i])
-                    .find(|c| c.to == to || c.to.starts_with(':'))
+                    .find(|c| c.to == to.id)
                     .and_then(|c| c.via.clone());
                 hops += 1;
                 if hops > 16 {
                     return Err(self.route_error(format!(
-                        "internal lanes between {from} and {to} form a loop"
+                        "internal lanes between {} and {} form a loop",
+                        from.id, to.id
                     )));
                 }
             }
-            current = self
-                .edge(to)
-                .expect("checked above")
+            current = to
                 .lanes
                 .iter()
                 .find(|l| l.index == conn.to_lane)
                 .ok_or_else(|| {
-                    self.route_error(format!("connection {from}->{to} names a missing lane"))
+                    self.route_error(format!(
+                        "connection {}->{} names a missing lane {}",
+                        from.id, to.id, conn.to_lane
+                    ))
                 })?;
             out.push(current);
         }

@@ -396,35 +396,17 @@ fn exported_course_is_4800_m_with_tires_on_the_lane_centre_after_curves() {
     }
 }
 
-#[test]
-fn reader_chains_a_debian_game_network_route_through_junctions() {
-    // grid6 ships with sumo-tools: traffic-light junctions, a right turn, and an edge
-    // whose lane length (80 m) differs from its shape's geometric length.
-    let net_path = Path::new(GAME).join("grid6/grid6.net.xml");
-    let route: Vec<String> = [
-        "left0to0/0",
-        "0/0to1/0",
-        "1/0tobottom1",
-        "gneE29",
-        "bottom_out",
-    ]
-    .map(String::from)
-    .to_vec();
-    let net = Network::read(&net_path).unwrap();
+/// Chains `route` on lane 0 of a network from Debian's sumo-tools, and lets SUMO drive a
+/// car along it: the car's front bumper (FCD) must stay on the exported centre line,
+/// inside the junctions too. Returns the ids of the chained lanes.
+fn game_route_matches_sumo(net_path: &Path, route: &[&str], speed: f64) -> Vec<String> {
+    let route: Vec<String> = route.iter().map(|s| s.to_string()).collect();
+    let net = Network::read(net_path).unwrap();
     let lanes = net.route_lanes(&route, 0).unwrap();
+    let ids: Vec<String> = lanes.iter().map(|l| l.id.clone()).collect();
     let internal = lanes.iter().filter(|l| l.id.starts_with(':')).count();
-    assert!(
-        internal >= route.len() - 1,
-        "{:?}",
-        lanes.iter().map(|l| &l.id).collect::<Vec<_>>()
-    );
-    let line = net.route_centerline(&route, 0).unwrap();
-    // The chain is continuous: no jump between consecutive points at the joints.
-    for w in line.points().windows(2) {
-        let d = (w[0][0] - w[1][0]).hypot(w[0][1] - w[1][1]);
-        assert!(d < 200.0);
-    }
-    let mut joints = 0;
+    assert!(internal >= route.len() - 1, "{ids:?}");
+    // Consecutive lanes meet: the chain has no gap at any joint.
     for pair in lanes.windows(2) {
         let (a, b) = (
             *pair[0].shape.points().last().unwrap(),
@@ -436,40 +418,28 @@ fn reader_chains_a_debian_game_network_route_through_junctions() {
             pair[0].id,
             pair[1].id
         );
-        joints += 1;
     }
-    assert_eq!(joints, lanes.len() - 1);
-
     let req = ExportRequest {
-        net: net_path.clone(),
+        net: net_path.to_path_buf(),
         route: route.clone(),
         lane: 0,
         obstacle_files: vec![],
-        target_speed: 13.9,
+        target_speed: speed,
     };
-    let file = req.export().unwrap();
-    assert_eq!(
-        file.lane_width, 3.2,
-        "SUMO's default width for lanes without one"
-    );
-    let course = Course::new(file).unwrap();
+    let course = Course::new(req.export().unwrap()).unwrap();
 
-    // SUMO drives the same route: its front bumper stays on the exported centre line.
     let out = tempfile::tempdir().unwrap();
     let rou = out.path().join("r.rou.xml");
-    std::fs::write(
-        &rou,
-        format!(
-            "<routes>\n    <vehicle id=\"probe\" depart=\"0\" departLane=\"0\">\n        \
-             <route edges=\"{}\"/>\n    </vehicle>\n</routes>\n",
-            route.join(" ")
-        ),
-    )
-    .unwrap();
+    let vehicle = format!(
+        "<routes>\n    <vehicle id=\"probe\" depart=\"0\" departLane=\"0\">\n        \
+         <route edges=\"{}\"/>\n    </vehicle>\n</routes>\n",
+        route.join(" ")
+    );
+    std::fs::write(&rou, vehicle).unwrap();
     let fcd = out.path().join("fcd.xml");
     let mut c = tool("sumo");
     c.arg("-n")
-        .arg(&net_path)
+        .arg(net_path)
         .arg("-r")
         .arg(&rou)
         .arg("--fcd-output")
@@ -491,8 +461,7 @@ fn reader_chains_a_debian_game_network_route_through_junctions() {
     for v in &rows {
         let d = course.nearest(num(v, "x"), num(v, "y")).distance;
         worst = worst.max(d);
-        let lane = &v["lane"];
-        let edge = lane.rsplit_once('_').unwrap().0.to_string();
+        let edge = v["lane"].rsplit_once('_').unwrap().0.to_string();
         if edge.starts_with(':') {
             on_internal += 1;
         } else if edges_seen.last() != Some(&edge) {
@@ -504,11 +473,85 @@ fn reader_chains_a_debian_game_network_route_through_junctions() {
         on_internal >= 10,
         "only {on_internal} FCD rows inside junctions"
     );
-    eprintln!("grid6: {} FCD rows ({on_internal} in junctions), worst distance to the exported centre line {worst:.4} m", rows.len());
+    eprintln!(
+        "{}: {} FCD rows ({on_internal} in junctions), worst distance to the exported \
+         centre line {worst:.4} m; lanes {ids:?}",
+        net_path.display(),
+        rows.len()
+    );
     assert!(
         worst < 0.05,
         "SUMO's car was {worst} m off the exported centre line"
     );
+    ids
+}
+
+#[test]
+fn reader_chains_a_debian_game_network_route_through_junctions() {
+    // grid6: traffic-light junctions, a right turn, and an edge whose lane length (80 m)
+    // differs from its shape's geometric length; lanes without a width (SUMO's 3.2 m).
+    let net = Path::new(GAME).join("grid6/grid6.net.xml");
+    let route = [
+        "left0to0/0",
+        "0/0to1/0",
+        "1/0tobottom1",
+        "gneE29",
+        "bottom_out",
+    ];
+    game_route_matches_sumo(&net, &route, 13.9);
+    let file = ExportRequest {
+        net,
+        route: route.map(String::from).to_vec(),
+        lane: 0,
+        obstacle_files: vec![],
+        target_speed: 13.9,
+    }
+    .export()
+    .unwrap();
+    assert_eq!(
+        file.lane_width, 3.2,
+        "SUMO's default width for lanes without one"
+    );
+}
+
+#[test]
+fn reader_follows_lane_widening_and_internal_junctions() {
+    // cross: the one-lane 2fi widens to three lanes on 2si; the left turn into 3o leaves
+    // from lane 2 and runs through two internal lanes (an internal junction), so lane 0
+    // at the start must become lane 2 at the widening.
+    let net = Path::new(GAME).join("cross/cross.net.xml");
+    let ids = game_route_matches_sumo(&net, &["2fi", "2si", "3o", "3fo"], 13.9);
+    assert!(ids.contains(&"2si_2".to_string()), "{ids:?}");
+    let chain: Vec<&String> = ids.iter().filter(|i| i.starts_with(":0_")).collect();
+    assert_eq!(chain.len(), 2, "{ids:?}");
+}
+
+#[test]
+fn reader_parses_every_network_debian_ships_in_tools_game() {
+    let mut nets = Vec::new();
+    for dir in std::fs::read_dir(GAME).expect("sumo-tools is installed") {
+        let dir = dir.unwrap().path();
+        if dir.is_dir() {
+            for f in std::fs::read_dir(&dir).unwrap() {
+                let f = f.unwrap().path();
+                if f.to_string_lossy().ends_with(".net.xml") {
+                    nets.push(f);
+                }
+            }
+        }
+    }
+    nets.sort();
+    assert!(nets.len() >= 10, "{nets:?}");
+    for p in &nets {
+        let net = Network::read(p).unwrap_or_else(|e| panic!("{e}"));
+        let normal = net.edges().iter().filter(|e| !e.id.starts_with(':'));
+        assert!(normal.clone().count() > 0, "{}", p.display());
+        for e in normal {
+            for l in &e.lanes {
+                assert!(l.shape.points().len() >= 2 && l.length > 0.0, "{}", l.id);
+            }
+        }
+    }
 }
 
 #[test]
