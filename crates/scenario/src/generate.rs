@@ -224,7 +224,10 @@ fn routes_xml(design: &CourseDesign, layout: &Layout) -> Result<Vec<u8>> {
             ("length", "4.50"),
             ("width", "1.80"),
             ("minGap", "2.50"),
+            // speedFactor is the mean of a distribution whose spread, speedDev, defaults
+            // to 0.1: without speedDev 0 each ego would get its own random speed limit.
             ("speedFactor", "1"),
+            ("speedDev", "0"),
             ("guiShape", "passenger"),
             ("color", "0,0.6,1"),
         ],

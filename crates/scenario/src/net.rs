@@ -292,7 +292,10 @@ impl Network {
                 .collect();
             if viable[i].is_empty() {
                 let (from, to) = (&edges[i].id, &edges[i + 1].id);
-                let connected = self.connections.iter().any(|c| &c.from == from && &c.to == to);
+                let connected = self
+                    .connections
+                    .iter()
+                    .any(|c| &c.from == from && &c.to == to);
                 let message = if connected {
                     format!(
                         "no lane of edge {from} leads on to the end of the route without a lane change"
@@ -304,13 +307,17 @@ impl Network {
             }
         }
         let first = edges[0];
-        let mut current = first.lanes.iter().find(|l| l.index == lane).ok_or_else(|| {
-            self.route_error(format!(
-                "edge {} has {} lane(s); there is no lane index {lane}",
-                first.id,
-                first.lanes.len()
-            ))
-        })?;
+        let mut current = first
+            .lanes
+            .iter()
+            .find(|l| l.index == lane)
+            .ok_or_else(|| {
+                self.route_error(format!(
+                    "edge {} has {} lane(s); there is no lane index {lane}",
+                    first.id,
+                    first.lanes.len()
+                ))
+            })?;
         if !viable[0].contains(&lane) {
             return Err(self.route_error(format!(
                 "lane {} cannot follow the route without a lane change; lane index(es) {:?} can",

@@ -230,6 +230,9 @@ fn krauss_car_drives_the_whole_course_past_the_tires() {
     // It passed every tire: the FCD holds it on each tire's lane beyond the tire.
     let set = RouteSet::read(&[scenario_dir().join(format!("{BASE}.rou.xml"))]).unwrap();
     let fcd = elements(&out.path().join("fcd.xml"), "vehicle");
+    // The ego type has no random speed factor: it never exceeds the 25 m/s limit.
+    let vmax = fcd.iter().map(|v| num(v, "speed")).fold(0.0, f64::max);
+    assert!((24.0..=25.0).contains(&vmax), "top speed {vmax}");
     for tire in &set.stopped {
         let end = tire.stop.end_pos.unwrap();
         let passed = fcd
