@@ -11,7 +11,10 @@ command -v netconvert >/dev/null 2>&1 || need+=(sumo)
 [ -f /usr/lib/x86_64-linux-gnu/libpython3.11.so ] || [ -n "$(ls /usr/lib/*/libpython3*.so 2>/dev/null)" ] || need+=(libpython3-dev)
 [ -f /usr/include/python3.11/Python.h ] || [ -n "$(ls /usr/include/python3*/Python.h 2>/dev/null)" ] || need+=(python3-dev)
 /usr/bin/python3 -c 'import libsumo' >/dev/null 2>&1 || need+=(sumo)
+# plotters' text rendering links the system fontconfig and freetype.
+command -v pkg-config >/dev/null 2>&1 || need+=(pkg-config)
 [ -f /usr/include/fontconfig/fontconfig.h ] || need+=(libfontconfig1-dev)
+[ -d /usr/include/freetype2 ] || need+=(libfreetype-dev)
 [ -f /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf ] || need+=(fonts-dejavu-core)
 
 if [ ${#need[@]} -gt 0 ]; then
