@@ -9,7 +9,10 @@
 //! negative log-likelihood a plain log-sum-exp that is never negative.
 //!
 //! Samples may have different numbers of controls (the limit problem of
-//! [`Dataset::restrict_to_ties`] drops controls), so rows are addressed through offsets.
+//! [`Dataset::restrict_to_ties`] drops controls), so samples are addressed through offsets.
+//! Each sample's block is stored column by column (all controls' values of feature 0, then
+//! of feature 1, ...), so the likelihood's inner loops run over contiguous arrays that the
+//! compiler vectorises.
 
 use rayon::prelude::*;
 
@@ -21,12 +24,44 @@ pub struct Dataset {
     names: Vec<String>,
     /// What each feature is, for messages (defaults to the names).
     descriptions: Vec<String>,
-    /// Row-major centered features, `K` values per row, rows of all samples concatenated.
-    rows: Vec<f64>,
-    /// `offsets[i]..offsets[i + 1]` are the rows (controls) of sample `i`.
+    /// Centered features; sample `i` occupies `offsets[i] * K .. offsets[i + 1] * K`,
+    /// column-major within the sample (`K` columns of `n_i` values).
+    values: Vec<f64>,
+    /// `offsets[i]..offsets[i + 1]` are the controls of sample `i` (a running count).
     offsets: Vec<usize>,
-    /// Observed control of each sample, an index into that sample's rows.
+    /// Observed control of each sample, an index into that sample's controls.
     observed: Vec<usize>,
+}
+
+/// One sample of a [`Dataset`]: `n` controls, `K` centered features stored by column.
+#[derive(Debug, Clone, Copy)]
+pub struct SampleView<'a> {
+    block: &'a [f64],
+    n: usize,
+    /// Index of the observed control.
+    pub observed: usize,
+}
+
+impl<'a> SampleView<'a> {
+    /// Number of controls.
+    pub fn controls(&self) -> usize {
+        self.n
+    }
+
+    /// Centered values of feature `c` for every control.
+    pub fn col(&self, c: usize) -> &'a [f64] {
+        &self.block[c * self.n..(c + 1) * self.n]
+    }
+
+    /// Centered value of feature `c` for control `j`.
+    pub fn get(&self, j: usize, c: usize) -> f64 {
+        self.block[c * self.n + j]
+    }
+
+    /// The whole column-major block.
+    pub fn block(&self) -> &'a [f64] {
+        self.block
+    }
 }
 
 /// Per-feature facts about a data set that decide whether its weight can be estimated.
@@ -43,17 +78,32 @@ pub struct FeatureStats {
     pub asymptotic_slope: f64,
 }
 
+fn non_finite(names: &[String], sample: usize, src: &[f64]) -> Option<FitError> {
+    let k = names.len();
+    src.iter().position(|v| !v.is_finite()).map(|pos| FitError::NonFinite {
+        sample,
+        control: pos / k,
+        feature: names[pos % k].clone(),
+        value: src[pos],
+    })
+}
+
+/// Transposes a row-major `n x k` block into column-major `dst`, centering on row `obs`.
+fn transpose_center(src: &[f64], n: usize, k: usize, obs: usize, dst: &mut [f64]) {
+    for c in 0..k {
+        let o = src[obs * k + c];
+        let col = &mut dst[c * n..(c + 1) * n];
+        for (j, v) in col.iter_mut().enumerate() {
+            *v = src[j * k + c] - o;
+        }
+    }
+}
+
 impl Dataset {
     /// An empty data set whose samples have one feature per name.
     pub fn new<S: Into<String>>(feature_names: impl IntoIterator<Item = S>) -> Self {
         let names: Vec<String> = feature_names.into_iter().map(Into::into).collect();
-        Dataset {
-            descriptions: names.clone(),
-            names,
-            rows: Vec::new(),
-            offsets: vec![0],
-            observed: Vec::new(),
-        }
+        Dataset { descriptions: names.clone(), names, values: Vec::new(), offsets: vec![0], observed: Vec::new() }
     }
 
     /// Sets what each feature is (e.g. `obstacle_kernel` for weight `B`), used in
@@ -71,10 +121,23 @@ impl Dataset {
 
     /// Reserves room for `samples` samples of `controls` controls each.
     pub fn reserve(&mut self, samples: usize, controls: usize) {
-        self.rows.reserve(samples * controls * self.names.len());
+        self.values.reserve(samples * controls * self.names.len());
         self.offsets.reserve(samples);
         self.observed.reserve(samples);
     }
+
+    fn check(&self, controls: usize, observed: usize, sample: usize) -> Result<(), FitError> {
+        if self.names.is_empty() {
+            return Err(FitError::Shape { what: "a data set needs at least one feature".into() });
+        }
+        if observed >= controls {
+            return Err(FitError::Shape {
+                what: format!("sample {sample}: observed control {observed} is outside its {controls} controls"),
+            });
+        }
+        Ok(())
+    }
+
 
     /// Appends a sample from its raw feature matrix (`n` rows of `K` values, row-major) and
     /// the observed control index. Features must be finite.
@@ -89,54 +152,26 @@ impl Dataset {
                 ),
             });
         }
-        self.push_with(features.len() / k, observed, |dst| dst.copy_from_slice(features))
-    }
-
-    /// Appends a sample of `controls` rows whose raw features `fill` writes into the given
-    /// buffer (`controls * K` values, row-major), avoiding a copy.
-    pub fn push_with(
-        &mut self,
-        controls: usize,
-        observed: usize,
-        fill: impl FnOnce(&mut [f64]),
-    ) -> Result<(), FitError> {
-        let k = self.names.len();
-        let sample = self.observed.len();
-        if k == 0 {
-            return Err(FitError::Shape { what: "a data set needs at least one feature".into() });
+        let n = features.len() / k;
+        let sample = self.len();
+        self.check(n, observed, sample)?;
+        if let Some(e) = non_finite(&self.names, sample, features) {
+            return Err(e);
         }
-        if observed >= controls {
-            return Err(FitError::Shape {
-                what: format!(
-                    "sample {sample}: observed control {observed} is outside its {controls} controls"
-                ),
-            });
-        }
-        let start = self.rows.len();
-        self.rows.resize(start + controls * k, 0.0);
-        let block = &mut self.rows[start..];
-        fill(block);
-        if let Some(pos) = block.iter().position(|v| !v.is_finite()) {
-            let (row, col) = (pos / k, pos % k);
-            let value = block[pos];
-            self.rows.truncate(start);
-            return Err(FitError::NonFinite {
-                sample,
-                control: row,
-                feature: self.names[col].clone(),
-                value,
-            });
-        }
-        // Center on the observed row.
-        let obs: Vec<f64> = block[observed * k..(observed + 1) * k].to_vec();
-        for row in block.chunks_exact_mut(k) {
-            for (v, o) in row.iter_mut().zip(&obs) {
-                *v -= o;
-            }
-        }
-        self.offsets.push(self.rows.len() / k);
+        let start = self.values.len();
+        self.values.resize(start + features.len(), 0.0);
+        transpose_center(features, n, k, observed, &mut self.values[start..]);
+        self.offsets.push(self.offsets[self.offsets.len() - 1] + n);
         self.observed.push(observed);
         Ok(())
+    }
+
+    /// Appends a sample whose columns are already centered (the observed control's values
+    /// are zero): used when copying from another data set.
+    fn push_block(&mut self, block: &[f64], n: usize, observed: usize) {
+        self.values.extend_from_slice(block);
+        self.offsets.push(self.offsets[self.offsets.len() - 1] + n);
+        self.observed.push(observed);
     }
 
     fn empty_like(&self) -> Dataset {
@@ -148,8 +183,8 @@ impl Dataset {
     /// Appends samples that all have `controls` controls, computing each raw feature
     /// matrix with `fill(sample, dst, scratch)` (`controls * K` values, row-major) where
     /// `scratch` is per-thread state made by `init`. Validates and centers like
-    /// [`Dataset::push`], writing in place; parallel over samples when `parallel`. On error
-    /// nothing is appended and the error of the first bad sample is returned.
+    /// [`Dataset::push`]; parallel over samples when `parallel`. On error nothing is
+    /// appended and the error of the first bad sample is returned.
     pub fn fill_uniform<S, I, F>(
         &mut self,
         controls: usize,
@@ -164,63 +199,39 @@ impl Dataset {
     {
         let k = self.dim();
         let first = self.len();
-        if k == 0 {
-            return Err(FitError::Shape { what: "a data set needs at least one feature".into() });
-        }
-        if let Some((i, &o)) = observed.iter().enumerate().find(|(_, &o)| o >= controls) {
-            return Err(FitError::Shape {
-                what: format!(
-                    "sample {}: observed control {o} is outside its {controls} controls",
-                    first + i
-                ),
-            });
+        for (i, &o) in observed.iter().enumerate() {
+            self.check(controls, o, first + i)?;
         }
         let block = controls * k;
-        let start = self.rows.len();
-        self.rows.resize(start + observed.len() * block, 0.0);
+        let start = self.values.len();
+        self.values.resize(start + observed.len() * block, 0.0);
         let names = &self.names;
-        let work = |st: &mut S, (i, dst): (usize, &mut [f64])| -> Result<(), FitError> {
-            fill(i, dst, st);
-            if let Some(pos) = dst.iter().position(|v| !v.is_finite()) {
-                return Err(FitError::NonFinite {
-                    sample: first + i,
-                    control: pos / k,
-                    feature: names[pos % k].clone(),
-                    value: dst[pos],
-                });
+        let work = |st: &mut (S, Vec<f64>), (i, dst): (usize, &mut [f64])| -> Result<(), FitError> {
+            let (user, tmp) = st;
+            tmp.resize(block, 0.0);
+            fill(i, tmp, user);
+            if let Some(e) = non_finite(names, first + i, tmp) {
+                return Err(e);
             }
-            let o = observed[i];
-            let mut obs = [0.0; 16];
-            let mut obs_vec;
-            let obs: &mut [f64] = if k <= 16 {
-                &mut obs[..k]
-            } else {
-                obs_vec = vec![0.0; k];
-                &mut obs_vec
-            };
-            obs.copy_from_slice(&dst[o * k..(o + 1) * k]);
-            for row in dst.chunks_exact_mut(k) {
-                for (v, b) in row.iter_mut().zip(obs.iter()) {
-                    *v -= b;
-                }
-            }
+            transpose_center(tmp, controls, k, observed[i], dst);
             Ok(())
         };
-        let region = &mut self.rows[start..];
-        let results: Vec<Result<(), FitError>> = if parallel {
-            region.par_chunks_mut(block).enumerate().map_init(&init, work).collect()
-        } else {
-            let mut st = init();
-            region.chunks_mut(block).enumerate().map(|x| work(&mut st, x)).collect()
+        let init2 = || (init(), Vec::new());
+        let results: Vec<Result<(), FitError>> = {
+            let tail = &mut self.values[start..];
+            if parallel {
+                tail.par_chunks_mut(block.max(1)).enumerate().map_init(init2, work).collect()
+            } else {
+                let mut st = init2();
+                tail.chunks_mut(block.max(1)).enumerate().map(|x| work(&mut st, x)).collect()
+            }
         };
         if let Some(e) = results.into_iter().find_map(|r| r.err()) {
-            self.rows.truncate(start);
+            self.values.truncate(start);
             return Err(e);
         }
-        let mut end = start / k;
         for &o in observed {
-            end += controls;
-            self.offsets.push(end);
+            self.offsets.push(self.offsets[self.offsets.len() - 1] + controls);
             self.observed.push(o);
         }
         Ok(())
@@ -246,51 +257,33 @@ impl Dataset {
         &self.names
     }
 
-    /// Total number of rows over all samples.
+    /// Total number of controls over all samples.
     pub fn total_rows(&self) -> usize {
-        self.rows.len() / self.dim()
+        self.offsets[self.offsets.len() - 1]
     }
 
-    /// Centered rows of sample `i` (`n_i * K` values) and its observed index.
-    pub fn sample(&self, i: usize) -> (&[f64], usize) {
+    /// Sample `i`.
+    pub fn sample(&self, i: usize) -> SampleView<'_> {
         let k = self.dim();
-        (&self.rows[self.offsets[i] * k..self.offsets[i + 1] * k], self.observed[i])
-    }
-
-    /// The samples `range` as a borrowed view, for splitting work between threads.
-    pub(crate) fn offsets(&self) -> &[usize] {
-        &self.offsets
-    }
-
-    pub(crate) fn rows(&self) -> &[f64] {
-        &self.rows
+        let (a, b) = (self.offsets[i], self.offsets[i + 1]);
+        SampleView { block: &self.values[a * k..b * k], n: b - a, observed: self.observed[i] }
     }
 
     /// Facts per feature: spread across controls and asymptotic slope (see [`FeatureStats`]).
     pub fn feature_stats(&self) -> Vec<FeatureStats> {
         let k = self.dim();
-        let mut stats = vec![
-            FeatureStats { max_spread: 0.0, total_spread: 0.0, asymptotic_slope: 0.0 };
-            k
-        ];
-        let mut lo = vec![0.0; k];
-        let mut hi = vec![0.0; k];
+        let mut stats = vec![FeatureStats { max_spread: 0.0, total_spread: 0.0, asymptotic_slope: 0.0 }; k];
         for i in 0..self.len() {
-            let (rows, _) = self.sample(i);
-            lo.iter_mut().for_each(|v| *v = f64::INFINITY);
-            hi.iter_mut().for_each(|v| *v = f64::NEG_INFINITY);
-            for row in rows.chunks_exact(k) {
-                for c in 0..k {
-                    lo[c] = lo[c].min(row[c]);
-                    hi[c] = hi[c].max(row[c]);
-                }
-            }
-            for c in 0..k {
-                let spread = hi[c] - lo[c];
-                stats[c].max_spread = stats[c].max_spread.max(spread);
-                stats[c].total_spread += spread;
-                // The observed row is zero, so `-min` is `F_obs - min F`.
-                stats[c].asymptotic_slope += -lo[c];
+            let s = self.sample(i);
+            for (c, st) in stats.iter_mut().enumerate() {
+                let col = s.col(c);
+                let lo = col.iter().cloned().fold(f64::INFINITY, f64::min);
+                let hi = col.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                let spread = hi - lo;
+                st.max_spread = st.max_spread.max(spread);
+                st.total_spread += spread;
+                // The observed value is zero, so `-min` is `F_obs - min F`.
+                st.asymptotic_slope += -lo;
             }
         }
         stats
@@ -305,22 +298,20 @@ impl Dataset {
     pub fn restrict_to_ties(&self, which: &[usize]) -> Dataset {
         let k = self.dim();
         let mut out = self.empty_like();
-        let mut buf = Vec::new();
+        let mut keep = Vec::new();
+        let mut block = Vec::new();
         for i in 0..self.len() {
-            let (rows, obs) = self.sample(i);
-            buf.clear();
-            let mut new_obs = 0;
-            for (j, row) in rows.chunks_exact(k).enumerate() {
-                if which.iter().all(|&c| row[c] == 0.0) {
-                    if j == obs {
-                        new_obs = buf.len() / k;
-                    }
-                    buf.extend_from_slice(row);
+            let s = self.sample(i);
+            keep.clear();
+            keep.extend((0..s.controls()).filter(|&j| which.iter().all(|&c| s.get(j, c) == 0.0)));
+            if keep.len() > 1 {
+                let obs = keep.iter().position(|&j| j == s.observed).expect("the observed control ties itself");
+                block.clear();
+                for c in 0..k {
+                    let col = s.col(c);
+                    block.extend(keep.iter().map(|&j| col[j]));
                 }
-            }
-            if buf.len() / k > 1 {
-                // Rows are already centered on the observed row, which is all zero.
-                out.push(&buf, new_obs).expect("restricting keeps shapes and finiteness");
+                out.push_block(&block, keep.len(), obs);
             }
         }
         out
@@ -328,12 +319,10 @@ impl Dataset {
 
     /// A data set holding the samples `indices` of this one, in that order.
     pub fn subset(&self, indices: &[usize]) -> Dataset {
-        let k = self.dim();
         let mut out = self.empty_like();
         for &i in indices {
-            let (rows, obs) = self.sample(i);
-            out.push_with(rows.len() / k, obs, |dst| dst.copy_from_slice(rows))
-                .expect("subset keeps shapes and finiteness");
+            let s = self.sample(i);
+            out.push_block(s.block(), s.controls(), s.observed);
         }
         out
     }
@@ -347,9 +336,11 @@ mod tests {
     fn centering_makes_observed_row_zero() {
         let mut d = Dataset::new(["a", "b"]);
         d.push(&[1.0, 2.0, 3.0, 5.0, 0.5, 7.0], 1).unwrap();
-        let (rows, obs) = d.sample(0);
-        assert_eq!(obs, 1);
-        assert_eq!(rows, &[-2.0, -3.0, 0.0, 0.0, -2.5, 2.0]);
+        let s = d.sample(0);
+        assert_eq!(s.observed, 1);
+        assert_eq!(s.col(0), &[-2.0, 0.0, -2.5]);
+        assert_eq!(s.col(1), &[-3.0, 0.0, 2.0]);
+        assert_eq!(s.get(2, 1), 2.0);
         let s = d.feature_stats();
         assert_eq!(s[0].max_spread, 2.5);
         assert_eq!(s[0].asymptotic_slope, 2.5);
@@ -378,6 +369,7 @@ mod tests {
         d.push(&[0.0, 1.0, 2.0, 3.0], 0).unwrap();
         let r = d.restrict_to_ties(&[0]);
         assert_eq!(r.len(), 1);
-        assert_eq!(r.sample(0), (&[0.0, 0.0, 0.0, 2.0][..], 0));
+        let s = r.sample(0);
+        assert_eq!((s.col(0), s.col(1), s.observed), (&[0.0, 0.0][..], &[0.0, 2.0][..], 0));
     }
 }

@@ -283,9 +283,18 @@ pub fn fit<O: Observer + ?Sized>(
         .map(|s| (opts.tol * s.total_spread).max(f64::MIN_POSITIVE))
         .collect();
     let solver = ProjectedNewton { gtol, max_iter: opts.max_iter, ..Default::default() };
-    let start = opts.start.clone().unwrap_or_else(|| vec![0.0; k]);
+    let mut evaluations_pre = 0;
+    let caps: Vec<f64> = stats
+        .iter()
+        .map(|s| if s.max_spread > 0.0 { opts.unbounded_scale / s.max_spread } else { f64::INFINITY })
+        .collect();
 
-    let mut evaluations = 0;
+    let start = match &opts.start {
+        Some(s) => s.clone(),
+        None => coarse_start(&work, &base_bounds, &solver, &caps, opts.parallel, &mut evaluations_pre),
+    };
+
+    let mut evaluations = evaluations_pre;
     let (sol, loglik) = if work.is_empty() {
         // Every sample is explained perfectly in the limit.
         let sol = Solution {
@@ -312,11 +321,7 @@ pub fn fit<O: Observer + ?Sized>(
     let free: Vec<usize> = (0..k).filter(|&c| !fixed[c] && sol.x[c] > 0.0).collect();
     let (std_errs, std_err_note) = std_errors(&sol.hessian, &free, &names);
 
-    // 3. Caps and profile intervals.
-    let caps: Vec<f64> = stats
-        .iter()
-        .map(|s| if s.max_spread > 0.0 { opts.unbounded_scale / s.max_spread } else { f64::INFINITY })
-        .collect();
+    // 3. Profile intervals.
     let mut weights = Vec::with_capacity(k);
     let mut cache = ProfileCtx {
         data: &work,
@@ -462,6 +467,37 @@ pub fn fit<O: Observer + ?Sized>(
     })
 }
 
+/// A starting point from a fit to every 8th sample (then every 2nd of those...), so that
+/// the full-data Newton iterations start close to the answer: the subsample fits cost a
+/// fraction of a full evaluation each. Zero for small data sets.
+fn coarse_start(data: &Dataset, bounds: &Bounds, solver: &ProjectedNewton, caps: &[f64], parallel: bool, evals: &mut usize) -> Vec<f64> {
+    let k = data.dim();
+    let mut x = vec![0.0; k];
+    if data.len() < 400 {
+        return x;
+    }
+    for stride in [16usize, 4] {
+        let idx: Vec<usize> = (0..data.len()).step_by(stride).collect();
+        let sub = data.subset(&idx);
+        let nll = nll_of(&sub, parallel);
+        let loose = ProjectedNewton {
+            gtol: solver.gtol.iter().map(|g| g * 1e4 / stride as f64).collect(),
+            ftol: 1e-8,
+            max_iter: 30,
+            ..solver.clone()
+        };
+        let sol = loose.minimize(&nll, bounds, &x, &mut ());
+        *evals += sol.evaluations / stride; // in units of full-data evaluations
+        // A subsample may lack the few samples that bound a weight (B near the tires): such
+        // a weight runs off; restart it from zero rather than from far away.
+        for c in 0..k {
+            let v = sol.x[c];
+            x[c] = if v.is_finite() && v <= caps[c] { v } else { 0.0 };
+        }
+    }
+    x
+}
+
 /// Short number formatting for messages.
 fn fmt_num(v: f64) -> String {
     if v == 0.0 {
@@ -533,8 +569,10 @@ impl ProfileCtx<'_> {
         let nll = nll_of(self.data, self.parallel);
         let mut x0 = warm.to_vec();
         x0[c] = t;
-        let sol = self.solver.minimize(&nll, &b, &x0, &mut ());
+        let dbg = std::env::var("FIT_DEBUG").is_ok();
+        let sol = self.solver.minimize(&nll, &b, &x0, &mut |s: &IterState<'_>| if dbg && s.iter > 10 { eprintln!("      it {} f {:.9} kkt {:.3e} step {:e} ev {} x {:?}", s.iter, s.f, s.kkt_residual, s.step, s.evaluations, s.x) });
         self.evaluations += sol.evaluations;
+        if std::env::var("FIT_DEBUG").is_ok() { eprintln!("    profile c={c} t={t:.6e} f={:.6} d={:.3e} it={} ev={} st={:?} kkt={:?}", sol.f, sol.gradient[c], sol.iterations, sol.evaluations, sol.status, sol.kkt); }
         (sol.f, sol.gradient[c], sol.x)
     }
 

@@ -42,7 +42,7 @@ pub mod report;
 pub mod solver;
 pub mod trial;
 
-pub use dataset::{Dataset, FeatureStats};
+pub use dataset::{Dataset, FeatureStats, SampleView};
 pub use error::FitError;
 pub use estimate::{fit, Estimate, FitOptions, Interval, Reason, Trace, Unidentified, WeightEstimate};
 pub use problem::{Cost, Gradient, Hessian, NegLogLik, SecondOrder};

@@ -183,81 +183,144 @@ fn eval_range(data: &Dataset, lo: usize, hi: usize, w: &[f64], derivs: bool) -> 
     }
 }
 
+/// `exp(x)` for `x <= 0`, branch-free so that loops over it vectorise: Cody-Waite
+/// reduction `x = n ln2 + r`, `|r| <= ln2 / 2`, a degree-13 Taylor polynomial for `exp(r)`
+/// (truncation error below 1e-17 relative), and `2^n` built from its bits. Results below
+/// `exp(-708)` (about 3e-308, where `2^n` would be subnormal) are returned as 0: against
+/// the largest term of a log-sum-exp, which is 1, they are far below rounding.
+#[inline(always)]
+pub fn exp_nonpositive(x: f64) -> f64 {
+    const LOG2E: f64 = std::f64::consts::LOG2_E;
+    const LN2_HI: f64 = 6.931_471_803_691_238_2e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    const SHIFTER: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52: rounds to an integer
+    let xc = x.max(-708.0);
+    let t = xc * LOG2E + SHIFTER;
+    let n = t - SHIFTER;
+    let r = (xc - n * LN2_HI) - n * LN2_LO;
+    let mut p = 1.0 / 6_227_020_800.0;
+    p = p * r + 1.0 / 479_001_600.0;
+    p = p * r + 1.0 / 39_916_800.0;
+    p = p * r + 1.0 / 3_628_800.0;
+    p = p * r + 1.0 / 362_880.0;
+    p = p * r + 1.0 / 40_320.0;
+    p = p * r + 1.0 / 5_040.0;
+    p = p * r + 1.0 / 720.0;
+    p = p * r + 1.0 / 120.0;
+    p = p * r + 1.0 / 24.0;
+    p = p * r + 1.0 / 6.0;
+    p = p * r + 0.5;
+    p = p * r + 1.0;
+    p = p * r + 1.0;
+    // The low bits of `t` hold n (two's complement, offset by the shifter's pattern).
+    let ni = (t.to_bits() as i64).wrapping_sub(SHIFTER.to_bits() as i64);
+    let scale = f64::from_bits(((ni + 1023) as u64) << 52);
+    let y = p * scale;
+    if x < -708.0 {
+        0.0
+    } else {
+        y
+    }
+}
+
+/// `sum_j a_j (b_j - shift)` with four independent accumulators (vectorisable, and a
+/// fixed summation order, so results do not depend on the number of threads).
+#[inline(always)]
+fn dot_shifted(a: &[f64], b: &[f64], shift: f64) -> f64 {
+    let mut acc = [0.0; 4];
+    let ca = a.chunks_exact(4);
+    let cb = b.chunks_exact(4);
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..4 {
+            acc[l] += x[l] * (y[l] - shift);
+        }
+    }
+    let mut tail = 0.0;
+    for (x, y) in ra.iter().zip(rb) {
+        tail += x * (y - shift);
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+#[inline(always)]
+fn sum(a: &[f64]) -> f64 {
+    let mut acc = [0.0; 4];
+    let ca = a.chunks_exact(4);
+    let r = ca.remainder();
+    for x in ca {
+        for l in 0..4 {
+            acc[l] += x[l];
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + r.iter().sum::<f64>()
+}
+
+/// Per-thread scratch of the fused pass.
+#[derive(Default)]
+struct Buffers {
+    scores: Vec<f64>,
+    e: Vec<f64>,
+    ed: Vec<f64>,
+}
+
 /// The fused pass for a compile-time number of features (the common case, `K = 5`).
 ///
-/// Per sample: scores `s_j = -G_j . w`, their maximum `s*` at row `j*`, then with
-/// `e_j = exp(s_j - s*)` and rows shifted by row `j*` (which keeps the second moments
-/// free of cancellation when the distribution is peaked) the sums of `e`, `e c` and
-/// `e c c^T`. The sample's rows fit in L1 cache, so the second pass reads no memory.
-fn eval_fixed<const K: usize>(
-    data: &Dataset,
-    lo: usize,
-    hi: usize,
-    w: &[f64],
-    derivs: bool,
-) -> Partial {
+/// Per sample: scores `s_j = -G_j . w`, their maximum `s*` at control `j*`, weights
+/// `e_j = exp(s_j - s*)`, and the features shifted by control `j*` (which keeps the second
+/// moments free of cancellation when the distribution is peaked); then `sum e`, the first
+/// moments `sum e d_a` and the second moments `sum e d_a d_b` as dot products over the
+/// sample's columns. A sample's columns fit in L1 cache.
+fn eval_fixed<const K: usize>(data: &Dataset, lo: usize, hi: usize, w: &[f64], derivs: bool) -> Partial {
     let mut wk = [0.0; K];
     wk.copy_from_slice(w);
-    let offsets = data.offsets();
-    let all = data.rows();
     let mut out = Partial::zero(K);
-    let mut scores: Vec<f64> = Vec::new();
+    let mut b = Buffers::default();
     for i in lo..hi {
-        let rows = &all[offsets[i] * K..offsets[i + 1] * K];
-        let n = rows.len() / K;
-        scores.clear();
-        scores.reserve(n);
+        let s = data.sample(i);
+        let n = s.controls();
+        let cols: [&[f64]; K] = std::array::from_fn(|c| s.col(c));
+        b.scores.clear();
+        b.scores.resize(n, 0.0);
+        for (c, col) in cols.iter().enumerate() {
+            let wc = wk[c];
+            for (sc, &v) in b.scores.iter_mut().zip(col.iter()) {
+                *sc -= v * wc;
+            }
+        }
         let mut best = f64::NEG_INFINITY;
         let mut jbest = 0;
-        for (j, row) in rows.chunks_exact(K).enumerate() {
-            let mut s = 0.0;
-            for c in 0..K {
-                s -= row[c] * wk[c];
-            }
-            if s > best {
-                best = s;
+        for (j, &v) in b.scores.iter().enumerate() {
+            if v > best {
+                best = v;
                 jbest = j;
             }
-            scores.push(s);
         }
+        b.e.clear();
+        b.e.extend(b.scores.iter().map(|&v| exp_nonpositive(v - best)));
+        let z = sum(&b.e);
+        out.f += best + z.ln();
         if !derivs {
-            let z: f64 = scores.iter().map(|&s| (s - best).exp()).sum();
-            out.f += best + z.ln();
             continue;
         }
-        let mut shift = [0.0; K];
-        shift.copy_from_slice(&rows[jbest * K..(jbest + 1) * K]);
-        let mut z = 0.0;
-        let mut m1 = [0.0; K];
-        let mut m2 = [[0.0; K]; K];
-        for (row, &s) in rows.chunks_exact(K).zip(&scores) {
-            let e = (s - best).exp();
-            if e == 0.0 {
-                continue;
-            }
-            z += e;
-            let mut c = [0.0; K];
-            for a in 0..K {
-                c[a] = row[a] - shift[a];
-                m1[a] += e * c[a];
-            }
-            for a in 0..K {
-                let ec = e * c[a];
-                for b in a..K {
-                    m2[a][b] += ec * c[b];
-                }
-            }
-        }
-        out.f += best + z.ln();
         let inv = 1.0 / z;
+        b.ed.clear();
+        let mut shift = [0.0; K];
+        for c in 0..K {
+            shift[c] = cols[c][jbest];
+            let sc = shift[c];
+            b.ed.extend(cols[c].iter().zip(&b.e).map(|(&v, &e)| (v - sc) * e));
+        }
         let mut mean = [0.0; K];
-        for a in 0..K {
-            mean[a] = m1[a] * inv;
-            out.g[a] -= mean[a] + shift[a];
+        for c in 0..K {
+            mean[c] = sum(&b.ed[c * n..(c + 1) * n]) * inv;
+            out.g[c] -= mean[c] + shift[c];
         }
         for a in 0..K {
-            for b in a..K {
-                out.h[a * K + b] += m2[a][b] * inv - mean[a] * mean[b];
+            let eda = &b.ed[a * n..(a + 1) * n];
+            for c in a..K {
+                let m2 = dot_shifted(eda, cols[c], shift[c]) * inv;
+                out.h[a * K + c] += m2 - mean[a] * mean[c];
             }
         }
     }
@@ -268,50 +331,38 @@ fn eval_dynamic(data: &Dataset, lo: usize, hi: usize, w: &[f64], derivs: bool) -
     let k = w.len();
     let mut out = Partial::zero(k);
     let mut scores = Vec::new();
-    let mut c = vec![0.0; k];
     let mut m1 = vec![0.0; k];
     let mut m2 = vec![0.0; k * k];
     for i in lo..hi {
-        let (rows, _) = data.sample(i);
+        let s = data.sample(i);
+        let n = s.controls();
         scores.clear();
-        let mut best = f64::NEG_INFINITY;
-        let mut jbest = 0;
-        for (j, row) in rows.chunks_exact(k).enumerate() {
-            let s: f64 = -row.iter().zip(w).map(|(a, b)| a * b).sum::<f64>();
-            if s > best {
-                best = s;
-                jbest = j;
-            }
-            scores.push(s);
-        }
-        if !derivs {
-            let z: f64 = scores.iter().map(|&s| (s - best).exp()).sum();
-            out.f += best + z.ln();
-            continue;
-        }
-        let shift = &rows[jbest * k..(jbest + 1) * k];
+        scores.extend((0..n).map(|j| -(0..k).map(|c| s.get(j, c) * w[c]).sum::<f64>()));
+        let (jbest, best) = scores.iter().cloned().enumerate().fold((0, f64::NEG_INFINITY), |acc, (j, v)| if v > acc.1 { (j, v) } else { acc });
         let mut z = 0.0;
         m1.iter_mut().for_each(|v| *v = 0.0);
         m2.iter_mut().for_each(|v| *v = 0.0);
-        for (row, &s) in rows.chunks_exact(k).zip(&scores) {
-            let e = (s - best).exp();
+        for (j, &sc) in scores.iter().enumerate() {
+            let e = (sc - best).exp();
             z += e;
-            for a in 0..k {
-                c[a] = row[a] - shift[a];
-                m1[a] += e * c[a];
-            }
-            for a in 0..k {
-                for b in a..k {
-                    m2[a * k + b] += e * c[a] * c[b];
+            if derivs {
+                for a in 0..k {
+                    let da = s.get(j, a) - s.get(jbest, a);
+                    m1[a] += e * da;
+                    for c in a..k {
+                        m2[a * k + c] += e * da * (s.get(j, c) - s.get(jbest, c));
+                    }
                 }
             }
         }
         out.f += best + z.ln();
-        for a in 0..k {
-            let mean_a = m1[a] / z;
-            out.g[a] -= mean_a + shift[a];
-            for b in a..k {
-                out.h[a * k + b] += m2[a * k + b] / z - mean_a * m1[b] / z;
+        if derivs {
+            for a in 0..k {
+                let mean_a = m1[a] / z;
+                out.g[a] -= mean_a + s.get(jbest, a);
+                for c in a..k {
+                    out.h[a * k + c] += m2[a * k + c] / z - mean_a * m1[c] / z;
+                }
             }
         }
     }
@@ -350,13 +401,12 @@ mod tests {
         let k = d.dim();
         (0..d.len())
             .map(|i| {
-                let (rows, obs) = d.sample(i);
-                let s: Vec<f64> = rows
-                    .chunks_exact(k)
-                    .map(|r| -r.iter().zip(w).map(|(a, b)| a * b).sum::<f64>())
+                let smp = d.sample(i);
+                let s: Vec<f64> = (0..smp.controls())
+                    .map(|j| -(0..k).map(|c| smp.get(j, c) * w[c]).sum::<f64>())
                     .collect();
                 let lse = s.iter().map(|v| v.exp()).sum::<f64>().ln();
-                lse - s[obs]
+                lse - s[smp.observed]
             })
             .sum()
     }
@@ -418,6 +468,33 @@ mod tests {
         assert_eq!(f1.to_bits(), f2.to_bits());
         assert_eq!(g1, g2);
         assert_eq!(h1, h2);
+    }
+
+    #[test]
+    fn fast_exp_is_accurate() {
+        let mut worst: f64 = 0.0;
+        let mut x = 0.0;
+        while x > -708.0 {
+            let (a, b) = (exp_nonpositive(x), x.exp());
+            worst = worst.max(((a - b) / b).abs());
+            x -= 0.01234567;
+        }
+        assert!(worst < 4e-16, "relative error {worst:e}");
+        assert_eq!(exp_nonpositive(0.0), 1.0);
+        assert_eq!(exp_nonpositive(-800.0), 0.0);
+        assert_eq!(exp_nonpositive(f64::NEG_INFINITY), 0.0);
+    }
+
+    #[test]
+    fn fixed_and_dynamic_kernels_agree() {
+        let d = random_dataset(5, 50, 13, 21);
+        let w = [0.3, 1.2, 0.0, 2.0, 0.7];
+        let a = eval_fixed::<5>(&d, 0, d.len(), &w, true);
+        let b = eval_dynamic(&d, 0, d.len(), &w, true);
+        assert!((a.f - b.f).abs() < 1e-10 * a.f.abs());
+        for (x, y) in a.g.iter().zip(&b.g).chain(a.h.iter().zip(&b.h)) {
+            assert!((x - y).abs() < 1e-9 * (1.0 + y.abs()), "{x} vs {y}");
+        }
     }
 
     #[test]

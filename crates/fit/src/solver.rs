@@ -6,7 +6,10 @@
 //!
 //! 1. computes the KKT residual of every variable: `|g|` when strictly inside its bounds,
 //!    `max(0, -g)` at its lower bound, `max(0, g)` at its upper bound, zero when fixed; and
-//!    stops when each is at most its tolerance;
+//!    stops when each is at most its tolerance, or when the variables at a bound pass that
+//!    test and the Newton decrement of the free ones is below the rounding level of the
+//!    objective (`ftol * (1 + |f|)`): then the gradient is at its noise floor and no step
+//!    could be verified to improve the objective;
 //! 2. splits the variables into an active set (at a bound with the gradient pushing
 //!    outward: held exactly at the bound) and a free set;
 //! 3. takes the Newton step on the free set (Cholesky of the free block of the Hessian,
@@ -166,6 +169,9 @@ pub struct ProjectedNewton {
     /// Tolerance on each variable's KKT residual (one value per variable, or one value
     /// for all).
     pub gtol: Vec<f64>,
+    /// Stop when the Newton decrement (the decrease a full Newton step would bring) is
+    /// at most `ftol * (1 + |f|)`: the objective cannot be improved verifiably any more.
+    pub ftol: f64,
     /// Iteration limit.
     pub max_iter: usize,
     /// Armijo sufficient-decrease constant.
@@ -176,7 +182,7 @@ pub struct ProjectedNewton {
 
 impl Default for ProjectedNewton {
     fn default() -> Self {
-        ProjectedNewton { gtol: vec![1e-8], max_iter: 200, armijo: 1e-4, max_backtracks: 60 }
+        ProjectedNewton { gtol: vec![1e-8], ftol: 1e-12, max_iter: 200, armijo: 1e-4, max_backtracks: 30 }
     }
 }
 
@@ -217,6 +223,7 @@ impl ProjectedNewton {
         let mut ht = DMatrix::zeros(k, k);
         let mut status = Status::MaxIterations;
         let mut iterations = 0;
+        let mut flat = 0;
         for iter in 0..=self.max_iter {
             iterations = iter;
             let kkt = kkt_residuals(bounds, &x, &g);
@@ -239,7 +246,40 @@ impl ProjectedNewton {
                 .collect();
             let mut accepted = false;
             let mut f_next = f;
-            if let Some(d) = newton_direction(&h, &g, &free, k) {
+            let newton = newton_direction(&h, &g, &free, k);
+            if let Some(d) = &newton {
+                // Newton decrement: the decrease a full step would bring (twice over). When it
+                // is below the rounding level of `f`, no step can be verified any more and
+                // the gradient sits at its noise floor: stop here.
+                let decrement: f64 = -(0..k).map(|i| g[i] * d[i]).sum::<f64>();
+                let at_bounds_ok = (0..k).all(|i| free.contains(&i) || kkt[i] <= self.tol(i));
+                let noise = self.ftol * (1.0 + f.abs());
+                if at_bounds_ok && decrement.abs() * 0.5 <= noise {
+                    // Take the full step unverified (it cannot be verified), unless it
+                    // visibly makes things worse; it brings the gradient down quadratically.
+                    for i in 0..k {
+                        xt[i] = x[i] + d[i];
+                    }
+                    bounds.project(&mut xt);
+                    let ft = problem.evaluate(&xt, &mut gt, &mut ht);
+                    evaluations += 1;
+                    if ft <= f + noise {
+                        let kt = kkt_residuals(bounds, &xt, &gt);
+                        let kb = kkt_residuals(bounds, &x, &g);
+                        let worst = |v: &[f64]| v.iter().cloned().fold(0.0, f64::max);
+                        if worst(&kt) <= worst(&kb) {
+                            std::mem::swap(&mut x, &mut xt);
+                            std::mem::swap(&mut g, &mut gt);
+                            std::mem::swap(&mut h, &mut ht);
+                            f = ft;
+                        }
+                    }
+                    status = Status::Converged;
+                    iterations = iter + 1;
+                    break;
+                }
+            }
+            if let Some(d) = newton {
                 if let Some((alpha, ft)) = self.line_search(
                     problem, bounds, &x, f, &g, &d, &mut xt, &mut gt, &mut ht, &mut evaluations,
                 ) {
@@ -272,6 +312,15 @@ impl ProjectedNewton {
             if !accepted {
                 status = Status::Stalled;
                 break;
+            }
+            if f_next >= f {
+                flat += 1;
+                if flat >= 3 {
+                    status = Status::Stalled;
+                    break;
+                }
+            } else {
+                flat = 0;
             }
             std::mem::swap(&mut x, &mut xt);
             std::mem::swap(&mut g, &mut gt);
