@@ -2,6 +2,7 @@
 # into Python a constant number of times per step, not per vehicle.
 import os
 import sys
+from time import perf_counter
 
 DEBIAN_DIST = "/usr/lib/python3/dist-packages"
 
@@ -25,6 +26,16 @@ VARS = [tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_LANE_ID]
 P, A, S, L = VARS
 ids = []
 index = {}
+# Seconds spent inside libsumo calls made by read() and place() (SUMO's own work, such as
+# moveToXY's map matching), so the bridge's own overhead can be told apart.
+inside = 0.0
+
+
+def take_inside():
+    global inside
+    t = inside
+    inside = 0.0
+    return t
 
 
 def origin():
@@ -62,10 +73,13 @@ def watch(new_ids):
 
 
 def read():
+    global inside
+    t0 = perf_counter()
     for v in ls.simulation.getDepartedIDList():
         if v in index:
             ls.vehicle.subscribe(v, VARS)
     res = ls.vehicle.getAllSubscriptionResults()
+    inside += perf_counter() - t0
     out = []
     ext = out.extend
     for v in ids:
@@ -79,12 +93,18 @@ def read():
 
 
 def place(slots, xs, ys, angles, speeds):
+    global inside
     mv = ls.vehicle.moveToXY
     ss = ls.vehicle.setSpeed
+    pc = perf_counter
+    t = 0.0
     for k in range(len(slots)):
         v = ids[slots[k]]
+        t0 = pc()
         mv(v, "", -1, xs[k], ys[k], angles[k], 2)
         ss(v, speeds[k])
+        t += pc() - t0
+    inside += t
 
 
 def remove(slot):

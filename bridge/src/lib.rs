@@ -164,6 +164,10 @@ impl TrafficSim for LibsumoSim {
         })
     }
 
+    fn take_inside_secs(&mut self) -> f64 {
+        self.call0("take_inside").unwrap_or(0.0)
+    }
+
     fn close(&mut self) -> Result<(), SimError> {
         if !self.started {
             return Ok(());

@@ -112,7 +112,7 @@ fn base_result(job: &Job, d: &DriverSpec) -> DriverResult {
 /// Runs one job in this process (the worker side) and writes each driver's result into
 /// `out/drivers/`. The job's SUMO outputs go to `out/runs/<run>/`.
 pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTiming, CosimError> {
-    let course = Arc::new(Course::load(&job.course).map_err(|e| CosimError::Invalid(format!("course {}: {e}", job.course.display())))?);
+    let course: Arc<Course> = Arc::new(Course::load(&job.course).map_err(|e| CosimError::Invalid(format!("course {}: {e}", job.course.display())))?);
     let run_dir = out.join("runs").join(&job.run);
     std::fs::create_dir_all(&run_dir).map_err(|e| io_err(&run_dir, e))?;
     let mut sumo = job.sumo.clone();
@@ -121,10 +121,10 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
         Driving::Riskfield => run_riskfield(sim, &sumo, &job.ego, course, &ControlGrid::paper_default(), &job.drivers, None)?,
         Driving::Builtin { model } => {
             let add = run_dir.join("builtin.add.xml");
-            write_atomic(&add, model.vtype_xml(job.ego.length, job.ego.width).as_bytes())?;
+            write_atomic(&add, model.vtype_xml(job.ego.length, job.ego.width, course.target_speed()).as_bytes())?;
             sumo.extra_additional.push(add);
             sumo.lateral_resolution = if model.sublane() { sumo.lateral_resolution.or(Some(0.3)) } else { None };
-            run_builtin(sim, &sumo, &job.ego, course, &model.vtype_id(), job.drivers.len())?
+            run_builtin(sim, &sumo, &job.ego, course.clone(), &model.vtype_id(), job.drivers.len())?
         }
     };
     for (d, m) in job.drivers.iter().zip(output.metrics) {

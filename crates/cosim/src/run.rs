@@ -12,7 +12,7 @@ use crate::sim::{CollisionEvent, Placement, Reported, TrafficSim, VehicleSpec};
 use crate::statistic::{read_statistics, SumoStatistics};
 use crate::CosimError;
 use rayon::prelude::*;
-use riskfield_model::{propagate, ControlGrid, Course, Model, RiskParams, Sampler, State, Workspace};
+use riskfield_model::{propagate, ControlGrid, Course, RiskField, RiskParams, Sampler, State, Weights, Workspace};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -27,8 +27,10 @@ pub struct RunTiming {
     pub vehicle_steps: u64,
     /// Seconds inside SUMO's `simulationStep`.
     pub sumo_secs: f64,
-    /// Seconds in the bridge: bulk reads, collisions, placements.
+    /// Seconds in the bridge: bulk reads, collisions, placements (including `sumo_in_bridge_secs`).
     pub bridge_secs: f64,
+    /// Of `bridge_secs`, seconds inside libsumo calls (moveToXY map matching, subscriptions).
+    pub sumo_in_bridge_secs: f64,
     /// Seconds deciding (features, policy, sampling, propagation), wall clock.
     pub decision_secs: f64,
     /// Seconds from start to close (including SUMO's start-up).
@@ -47,12 +49,23 @@ pub struct RunOutput {
 }
 
 struct Ego {
-    model: Model,
+    weights: Weights,
     sampler: Sampler,
-    ws: Workspace,
     state: Option<State>,
     tracker: MetricsTracker,
     done: bool,
+}
+
+thread_local! {
+    static WORKSPACE: std::cell::RefCell<Workspace> = std::cell::RefCell::new(Workspace::default());
+}
+
+/// `Model::decide` with a shared risk field: features, energies, policy.
+fn decide<'w>(field: &RiskField, weights: &Weights, s: &State, ws: &'w mut Workspace) -> &'w riskfield_model::Policy {
+    field.features(s, &mut ws.scratch, &mut ws.features);
+    ws.features.energies(weights.as_slice(), &mut ws.energies);
+    ws.policy.set_from_energies(&ws.energies);
+    &ws.policy
 }
 
 fn timed<T>(acc: &mut Duration, f: impl FnOnce() -> T) -> T {
@@ -79,15 +92,14 @@ pub fn run_riskfield(
     let t_total = Instant::now();
     let dt = sumo.step_length;
     let term = ego.obstacle_term.term(ego.length, ego.width);
+    // One risk field for all egos (they differ only in their weights): its grid stays in cache.
+    let field = RiskField::new(course.clone(), grid.clone(), ego.preview, term).map_err(|e| CosimError::Invalid(format!("risk field: {e}")))?;
     let mut egos = Vec::with_capacity(drivers.len());
     for d in drivers {
         let params = RiskParams::from_array(d.params).map_err(|e| CosimError::Driver { id: d.id.clone(), message: e.to_string() })?;
-        let model = Model::new(course.clone(), grid.clone(), params, ego.preview, term)
-            .map_err(|e| CosimError::Driver { id: d.id.clone(), message: e.to_string() })?;
         egos.push(Ego {
-            model,
+            weights: params.into(),
             sampler: Sampler::new(d.seed),
-            ws: Workspace::default(),
             state: None,
             tracker: MetricsTracker::new(&course, ego.length, ego.width, dt),
             done: false,
@@ -197,8 +209,8 @@ pub fn run_riskfield(
                     return;
                 }
                 if let Some(s) = e.state {
-                    let policy = e.model.decide(&s, &mut e.ws);
-                    let j = e.sampler.sample(policy);
+                    // One workspace per thread, not per ego: it stays in cache.
+                    let j = WORKSPACE.with_borrow_mut(|ws| e.sampler.sample(decide(&field, &e.weights, &s, ws)));
                     e.state = Some(propagate(&s, controls[j], dt));
                 }
             });
@@ -212,6 +224,7 @@ pub fn run_riskfield(
         }
         timed(&mut t_bridge, || sim.place(&placements))?;
     }
+    timing.sumo_in_bridge_secs = sim.take_inside_secs();
     let t_close = Instant::now();
     sim.close()?;
     t_sumo += t_close.elapsed();
@@ -259,15 +272,16 @@ impl BuiltinModel {
         format!("rf_{}", self.name())
     }
 
-    /// An additional file defining this driver's vType with the ego's dimensions.
-    pub fn vtype_xml(self, length: f64, width: f64) -> String {
+    /// An additional file defining this driver's vType with the ego's dimensions, aiming at
+    /// `max_speed` (the course's target speed).
+    pub fn vtype_xml(self, length: f64, width: f64, max_speed: f64) -> String {
         let model = match self {
             Self::Krauss => r#"carFollowModel="Krauss" laneChangeModel="LC2013""#,
             Self::Idm => r#"carFollowModel="IDM" laneChangeModel="LC2013""#,
             Self::Sl2015 => r#"carFollowModel="Krauss" laneChangeModel="SL2015" latAlignment="center""#,
         };
         format!(
-            "<additional>\n    <vType id=\"{}\" length=\"{length}\" width=\"{width}\" minGap=\"2.5\" maxSpeed=\"40\" speedFactor=\"1\" speedDev=\"0\" {model}/>\n</additional>\n",
+            "<additional>\n    <vType id=\"{}\" length=\"{length}\" width=\"{width}\" minGap=\"2.5\" maxSpeed=\"{max_speed}\" speedFactor=\"1\" speedDev=\"0\" {model}/>\n</additional>\n",
             self.vtype_id()
         )
     }
@@ -379,6 +393,7 @@ pub fn run_builtin(
             break;
         }
     }
+    timing.sumo_in_bridge_secs = sim.take_inside_secs();
     let t_close = Instant::now();
     sim.close()?;
     t_sumo += t_close.elapsed();
@@ -391,4 +406,29 @@ pub fn run_builtin(
         None => None,
     };
     Ok(RunOutput { metrics: trackers.iter().map(|t| t.metrics()).collect(), statistics, timing })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use riskfield_model::{CourseFile, Model, ObstacleTerm};
+
+    /// The loop's shared-field decision is exactly the model's own.
+    #[test]
+    fn shared_field_decision_equals_model_decide() {
+        let course = Arc::new(Course::new(CourseFile::new(vec![[0.0, 0.0], [100.0, 0.0], [200.0, 30.0]], vec![[60.0, 0.5]])).unwrap());
+        let grid = ControlGrid::paper_default();
+        let term = ObstacleTerm::Footprint { length: 4.5, width: 1.8 };
+        let field = RiskField::new(course.clone(), grid.clone(), 1.2, term).unwrap();
+        for p in [[0.544, 16.349, 0.0, 1.416, 40.782], [2.0, 300.0, 0.1, 0.0, 14.0]] {
+            let params = RiskParams::from_array(p).unwrap();
+            let model = Model::new(course.clone(), grid.clone(), params, 1.2, term).unwrap();
+            let weights: Weights = params.into();
+            for s in [State::new(10.0, 0.3, 19.0, 0.02), State::new(55.0, -1.0, 21.0, -0.1)] {
+                let mut a = Workspace::default();
+                let mut b = Workspace::default();
+                assert_eq!(decide(&field, &weights, &s, &mut a).probs(), model.decide(&s, &mut b).probs());
+            }
+        }
+    }
 }

@@ -59,13 +59,18 @@ impl SumoSetup {
     pub fn args(&self) -> Result<Vec<String>, CosimError> {
         let s = |p: &Path| p.to_string_lossy().into_owned();
         let mut a = vec![self.binary.clone(), "-c".into(), s(&self.config)];
+        // An empty value pushes the key alone (for `--key=value` forms).
         let mut push = |k: &str, v: String| {
             a.push(k.into());
-            a.push(v);
+            if !v.is_empty() {
+                a.push(v);
+            }
         };
         push("--step-length", self.step_length.to_string());
-        if let Some(r) = self.lateral_resolution {
-            push("--lateral-resolution", r.to_string());
+        match self.lateral_resolution {
+            Some(r) => push("--lateral-resolution", r.to_string()),
+            // Off even if the scenario's config switches it on ("=" form: the value is negative).
+            None => push("--lateral-resolution=-1", String::new()),
         }
         push("--collision.action", "warn".into());
         push("--collision.mingap-factor", "0".into());

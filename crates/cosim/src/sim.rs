@@ -123,4 +123,9 @@ pub trait TrafficSim {
     fn collisions(&mut self, out: &mut Vec<CollisionEvent>) -> Result<(), SimError>;
     /// Ends the simulation and flushes SUMO's outputs.
     fn close(&mut self) -> Result<(), SimError>;
+    /// Seconds spent inside the simulator during bulk reads and placements since the last
+    /// call (for example SUMO's map matching in `moveToXY`); 0 if not measured.
+    fn take_inside_secs(&mut self) -> f64 {
+        0.0
+    }
 }

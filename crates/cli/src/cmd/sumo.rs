@@ -401,7 +401,7 @@ fn bar_chart(path: &Path, table: &[(String, batch::Aggregate)]) -> Result<()> {
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(60)
-            .build_cartesian_2d((0..table.len()).into_segmented(), lo..hi)
+            .build_cartesian_2d((0..table.len().saturating_sub(1)).into_segmented(), lo..hi)
             .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         let names: Vec<String> = table.iter().map(|(n, _)| n.clone()).collect();
         chart
@@ -441,7 +441,7 @@ fn bench(a: BenchArgs) -> Result<()> {
     };
     let p = prepare(&b)?;
     let median = riskfield_model::RiskParams::paper_median().as_array();
-    println!("| vehicles | driver | ego-steps/s | decision us/ego-step | bridge us/ego-step | SUMO us/vehicle-step | wall s |");
+    println!("| vehicles | driver | vehicle-steps/s | decision us | bridge us (of which inside libsumo) | SUMO step us | wall s |");
     println!("|---|---|---|---|---|---|---|");
     for &n in &a.egos {
         for (name, driving) in [("riskfield", Driving::Riskfield), ("sl2015", Driving::Builtin { model: BuiltinModel::Sl2015 })] {
@@ -455,10 +455,11 @@ fn bench(a: BenchArgs) -> Result<()> {
             let t: RunTiming = serde_json::from_str(&std::fs::read_to_string(out.join("runs").join(&jobs[0].run).join("timing.json"))?)?;
             let vs = t.vehicle_steps.max(1) as f64;
             println!(
-                "| {n} | {name} | {:.0} | {:.2} | {:.2} | {:.2} | {:.2} |",
+                "| {n} | {name} | {:.0} | {:.2} | {:.2} ({:.2}) | {:.2} | {:.2} |",
                 vs / t.total_secs,
                 1e6 * t.decision_secs / vs,
                 1e6 * t.bridge_secs / vs,
+                1e6 * t.sumo_in_bridge_secs / vs,
                 1e6 * t.sumo_secs / vs,
                 t.total_secs
             );
