@@ -1,0 +1,357 @@
+//! Integration tests of riskfield-fit: parameter recovery from logs simulated with the
+//! model's sampler, coverage of the profile intervals, optimality checks, degenerate data,
+//! preview-time selection, control derivation, segmentation and bad input.
+//!
+//! The statistical tests fit thousands of samples many times; they run in release builds
+//! (`cargo test -p riskfield-fit --release`) and are ignored in debug builds, where they
+//! would take many minutes.
+
+use std::sync::Arc;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use riskfield_fit::driving::{build_dataset, derive_controls, samples_from_rows, segment_by_obstacles, Sample};
+use riskfield_fit::profile1d::Search;
+use riskfield_fit::trial::{fit_trial, TrialOptions};
+use riskfield_fit::{fit, Cost, Dataset, FitOptions, NegLogLik, Reason};
+use riskfield_model::{
+    simulate, Axis, ControlGrid, Course, CourseFile, LogRow, Model, ObstacleTerm, Policy, RiskParams, Sampler, State,
+};
+
+/// A 3 km gently curving course with four tires on the centre line.
+fn course_with(offset: f64) -> Arc<Course> {
+    let f = |x: f64| 30.0 * (x / 300.0).sin();
+    let pts: Vec<[f64; 2]> = (0..=600).map(|i| i as f64 * 5.0).map(|x| [x, f(x)]).collect();
+    let obst: Vec<[f64; 2]> = [400.0, 900.0, 1400.0, 1900.0].iter().map(|&x| [x, f(x) + offset]).collect();
+    Arc::new(Course::new(CourseFile::new(pts, obst)).unwrap())
+}
+
+fn model(course: &Arc<Course>, grid: ControlGrid, p: [f64; 5], preview: f64) -> Model {
+    Model::new(course.clone(), grid, RiskParams::from_array(p).unwrap(), preview, ObstacleTerm::Paper).unwrap()
+}
+
+fn trial(m: &Model, steps: usize, seed: u64) -> Vec<LogRow> {
+    simulate(m, State::new(0.0, 0.0, 20.0, 0.1), 0.1, steps - 1, seed)
+}
+
+fn samples(m: &Model, rows: &[LogRow]) -> Vec<Sample> {
+    samples_from_rows(rows, m.field().grid(), 1, "sim").unwrap().samples
+}
+
+const MEDIAN: [f64; 5] = [0.544, 16.349, 0.0, 1.416, 40.782];
+
+#[test]
+#[cfg_attr(debug_assertions, ignore = "statistical test: run with --release")]
+fn recovers_parameters_at_five_points() {
+    let course = course_with(0.0);
+    let points: [[f64; 5]; 5] = [
+        MEDIAN,
+        [0.3, 40.0, 0.01, 3.0, 20.0],
+        [0.9, 0.0, 0.02, 0.5, 80.0], // B = 0
+        [0.5, 100.0, 0.0, 10.0, 15.0], // C = 0
+        [0.25, 5.0, 0.005, 1.0, 60.0],
+    ];
+    for (n, truth) in points.iter().enumerate() {
+        let m = model(&course, ControlGrid::paper_default(), *truth, 1.2);
+        let s = samples(&m, &trial(&m, 1200, 100 + n as u64));
+        let data = build_dataset(m.field(), &s, true).unwrap();
+        let est = fit(&data, &FitOptions::default(), &mut ()).unwrap();
+        let ll_true = -NegLogLik::new(&data).cost(truth);
+        assert!(est.loglik >= ll_true - 1e-9, "point {n}: fitted loglik {} below truth {ll_true}", est.loglik);
+        for (c, w) in est.weights.iter().enumerate() {
+            let t = truth[c];
+            let iv = w.interval.expect("intervals were asked for");
+            if w.name == "B" {
+                let contains = iv.lower <= t && iv.upper.map_or(true, |u| t <= u);
+                assert!(contains || w.unidentified.is_some(), "point {n}: B interval {iv:?} misses {t}");
+                if t == 0.0 {
+                    // Either flagged, or found at the bound with an interval reaching 0.
+                    assert!(w.unidentified.is_some() || (w.value == Some(0.0) || iv.lower == 0.0), "{w:?}");
+                }
+                continue;
+            }
+            assert!(w.unidentified.is_none(), "point {n}: {} flagged: {:?}", w.name, w.unidentified);
+            let v = w.value.unwrap();
+            match w.std_err {
+                Some(se) => assert!((v - t).abs() <= 3.0 * se, "point {n}: {} = {v} +- {se}, truth {t}", w.name),
+                None => {
+                    assert!(w.at_bound, "point {n}: {} has no standard error but is not at the bound", w.name);
+                    assert!(iv.lower == 0.0 && iv.upper.unwrap() >= t, "point {n}: {} interval {iv:?}", w.name);
+                }
+            }
+            if t == 0.0 {
+                assert!(iv.lower == 0.0, "point {n}: {} = 0 not inside [{}, ..]", w.name, iv.lower);
+            }
+        }
+    }
+}
+
+/// States of one trial held fixed, controls redrawn from the true policy: the likelihood is
+/// conditional on the states, so this is exactly the model's sampling distribution of the
+/// fit at those states.
+#[test]
+#[cfg_attr(debug_assertions, ignore = "statistical test: run with --release")]
+fn profile_intervals_cover_the_truth() {
+    let course = course_with(0.0);
+    let truth = [0.544, 16.349, 0.01, 1.416, 40.782];
+    let m = model(&course, ControlGrid::paper_default(), truth, 1.2);
+    let rows = trial(&m, 600, 7);
+    let states: Vec<State> = rows.iter().map(|r| r.state).collect();
+    let mut sampler = Sampler::new(99);
+    let policies: Vec<Policy> = states.iter().map(|s| m.policy(s)).collect();
+    let mut covered = [0usize; 5];
+    let mut at_bound_c = 0;
+    let reps = 100;
+    for _ in 0..reps {
+        let s: Vec<Sample> = states
+            .iter()
+            .zip(&policies)
+            .enumerate()
+            .map(|(i, (st, p))| Sample { t: i as f64 * 0.1, state: *st, control: sampler.sample(p) })
+            .collect();
+        let data = build_dataset(m.field(), &s, true).unwrap();
+        let est = fit(&data, &FitOptions::default(), &mut ()).unwrap();
+        for (c, w) in est.weights.iter().enumerate() {
+            let iv = w.interval.unwrap();
+            if iv.lower <= truth[c] && iv.upper.map_or(true, |u| truth[c] <= u) {
+                covered[c] += 1;
+            }
+        }
+        at_bound_c += est.weights[2].at_bound as usize;
+    }
+    eprintln!("coverage over {reps}: A {} B {} C {} D {} E {}; C at bound {at_bound_c}", covered[0], covered[1], covered[2], covered[3], covered[4]);
+    for c in [0, 2, 3, 4] {
+        assert!(covered[c] >= 90, "weight {c}: {} of {reps} intervals cover the truth", covered[c]);
+    }
+}
+
+/// Exhaustive search over a fine grid of two weights on a tiny problem.
+#[test]
+fn matches_brute_force_on_a_tiny_problem() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let truth = [0.8, 2.5];
+    let mut d = Dataset::new(["a", "b"]);
+    for _ in 0..60 {
+        let f: Vec<f64> = (0..8 * 2).map(|_| rng.gen_range(0.0..2.0)).collect();
+        let e: Vec<f64> = f.chunks(2).map(|r| r[0] * truth[0] + r[1] * truth[1]).collect();
+        let p = Policy::from_energies(&e);
+        let u: f64 = rng.gen();
+        let mut acc = 0.0;
+        let obs = p.probs().iter().position(|&q| {
+            acc += q;
+            acc > u
+        });
+        d.push(&f, obs.unwrap_or(7)).unwrap();
+    }
+    let est = fit(&d, &FitOptions::default(), &mut ()).unwrap();
+    let nll = NegLogLik::new(&d);
+    let mut best = (f64::INFINITY, 0.0, 0.0);
+    let n = 200;
+    for i in 0..=n {
+        for j in 0..=n {
+            let w = [i as f64 * 4.0 / n as f64, j as f64 * 8.0 / n as f64];
+            let f = nll.cost(&w);
+            if f < best.0 {
+                best = (f, w[0], w[1]);
+            }
+        }
+    }
+    let x = est.values_used();
+    assert!(-est.loglik <= best.0 + 1e-12, "fit {} vs brute force {}", -est.loglik, best.0);
+    assert!(best.0 - -est.loglik < 1e-3, "brute force should be close: {}", best.0 + est.loglik);
+    assert!((x[0] - best.1).abs() <= 0.04 && (x[1] - best.2).abs() <= 0.08, "{x:?} vs {best:?}");
+
+    // A weight at its bound: flip the sign of the truth's effect of feature b by making the
+    // observed control the one with the largest b more often; the fit must put b at 0
+    // exactly, and brute force along b >= 0 agrees.
+    let mut d2 = Dataset::new(["a", "b"]);
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    for _ in 0..80 {
+        let f: Vec<f64> = (0..6 * 2).map(|_| rng.gen_range(0.0..2.0)).collect();
+        let obs = (0..6).max_by(|&p, &q| f[2 * p + 1].total_cmp(&f[2 * q + 1])).unwrap();
+        let obs = if rng.gen_bool(0.5) { obs } else { rng.gen_range(0..6) };
+        d2.push(&f, obs).unwrap();
+    }
+    let est = fit(&d2, &FitOptions::default(), &mut ()).unwrap();
+    assert_eq!(est.weights[1].value, Some(0.0));
+    assert!(est.weights[1].at_bound);
+    let nll = NegLogLik::new(&d2);
+    let fa = |a: f64| nll.cost(&[a, 0.0]);
+    let a = est.values_used()[0];
+    let mut bf = f64::INFINITY;
+    for i in 0..=2000 {
+        for j in 0..=20 {
+            bf = bf.min(nll.cost(&[i as f64 * 2e-3, j as f64 * 0.01]));
+        }
+    }
+    assert!(fa(a) <= bf + 1e-12);
+}
+
+#[test]
+fn loglik_is_never_below_the_truth() {
+    let course = course_with(0.0);
+    let grid = ControlGrid::new(Axis::new(-1.0, 1.0, 9).unwrap(), Axis::new(-0.5, 0.5, 9).unwrap());
+    for seed in 0..4 {
+        let truth = [0.3 + 0.1 * seed as f64, 10.0, 0.01 * seed as f64, 1.0, 30.0];
+        let m = model(&course, grid.clone(), truth, 1.0);
+        let s = samples(&m, &trial(&m, 150, seed));
+        let data = build_dataset(m.field(), &s, true).unwrap();
+        let est = fit(&data, &FitOptions { intervals: false, ..Default::default() }, &mut ()).unwrap();
+        let ll_true = -NegLogLik::new(&data).cost(&truth);
+        assert!(est.loglik >= ll_true - 1e-9, "seed {seed}: {} < {ll_true}", est.loglik);
+        assert!(est.kkt_residual.is_finite());
+    }
+}
+
+#[test]
+fn constant_feature_is_named() {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut d = Dataset::new(["A", "B", "C"]);
+    d.set_descriptions(vec!["dc^2".into(), "obstacle_kernel".into(), "speed_error^2".into()]);
+    for _ in 0..50 {
+        let f: Vec<f64> = (0..10).flat_map(|_| [rng.gen_range(0.0..2.0), 0.7, rng.gen_range(0.0..1.0)]).collect();
+        d.push(&f, rng.gen_range(0..10)).unwrap();
+    }
+    let est = fit(&d, &FitOptions::default(), &mut ()).unwrap();
+    let b = &est.weights[1];
+    assert_eq!(b.value, None);
+    let u = b.unidentified.as_ref().unwrap();
+    assert_eq!(u.reason, Reason::Constant);
+    assert!(u.message.starts_with("B is not identified by these data") && u.message.contains("obstacle_kernel"), "{}", u.message);
+    assert!(est.weights[0].value.is_some() && est.weights[2].value.is_some());
+}
+
+#[test]
+fn weight_that_runs_to_infinity_is_reported_not_printed() {
+    // The observed control always has the smallest feature b: the likelihood keeps rising
+    // with b. The other weight is estimated in the limit.
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let mut d = Dataset::new(["a", "b"]);
+    for _ in 0..100 {
+        let mut f: Vec<f64> = (0..12).flat_map(|_| [rng.gen_range(0.0..2.0), rng.gen_range(0.1..1.0)]).collect();
+        let obs = rng.gen_range(0..12);
+        f[2 * obs + 1] = 0.0;
+        // A tie with the observed control in b survives in the limit.
+        let other = (obs + 1) % 12;
+        f[2 * other + 1] = 0.0;
+        d.push(&f, obs).unwrap();
+    }
+    let est = fit(&d, &FitOptions::default(), &mut ()).unwrap();
+    let b = &est.weights[1];
+    assert_eq!(b.value, None);
+    assert_eq!(b.value_used, f64::INFINITY);
+    let u = b.unidentified.as_ref().unwrap();
+    assert_eq!(u.reason, Reason::RunsToInfinity);
+    assert!(u.message.contains("keeps rising"), "{}", u.message);
+    // The reported log-likelihood is the supremum: above any finite b, and approached.
+    let nll = NegLogLik::new(&d);
+    let a = est.values_used()[0];
+    for bb in [1.0, 10.0, 100.0] {
+        assert!(-nll.cost(&[a, bb]) <= est.loglik + 1e-9);
+    }
+    assert!((-nll.cost(&[a, 200.0]) - est.loglik).abs() < 1e-6);
+    assert!(est.weights[0].value.is_some());
+    // The data only give a lower bound for b.
+    assert!(b.interval.unwrap().unbounded_above);
+}
+
+#[test]
+#[cfg_attr(debug_assertions, ignore = "statistical test: run with --release")]
+fn b_is_flagged_when_the_tires_are_out_of_reach() {
+    // Tires 4 m beside the centre line: a lane-keeping driver never previews onto them, so
+    // nothing in the data bounds B from above.
+    let course = course_with(4.0);
+    let m = model(&course, ControlGrid::paper_default(), [0.544, 0.0, 0.0, 1.416, 40.782], 1.2);
+    let s = samples(&m, &trial(&m, 1200, 3));
+    let data = build_dataset(m.field(), &s, true).unwrap();
+    let est = fit(&data, &FitOptions::default(), &mut ()).unwrap();
+    let b = &est.weights[1];
+    assert_eq!(b.value, None, "{b:?}");
+    let u = b.unidentified.as_ref().unwrap();
+    assert!(u.message.starts_with("B is not identified by these data"), "{}", u.message);
+    for w in [0, 3, 4] {
+        assert!(est.weights[w].value.is_some(), "{:?}", est.weights[w]);
+    }
+}
+
+#[test]
+#[cfg_attr(debug_assertions, ignore = "statistical test: run with --release")]
+fn preview_time_is_recovered() {
+    let course = course_with(0.0);
+    let m = model(&course, ControlGrid::paper_default(), MEDIAN, 1.0);
+    let s = samples(&m, &trial(&m, 1200, 11));
+    let field = m.field().clone();
+    let quick = FitOptions { intervals: false, ..Default::default() };
+    let grid = fit_trial(&field, &s, &TrialOptions { preview: Search::paper_previews(), width: None, fit: quick.clone() }, &mut ()).unwrap();
+    assert_eq!(grid.preview, 1.0);
+    assert!(!grid.preview_profile.on_edge);
+    let cont = fit_trial(&field, &s, &TrialOptions { preview: Search::continuous(0.2, 3.0, 0.01), width: None, fit: quick }, &mut ()).unwrap();
+    assert!((cont.preview - 1.0).abs() < 0.1, "best preview {}", cont.preview);
+    assert!(!cont.preview_profile.on_edge);
+    assert!(cont.estimate.loglik >= grid.estimate.loglik - 1e-6);
+}
+
+#[test]
+fn derived_controls_match_the_logged_ones() {
+    let course = course_with(0.0);
+    let m = model(&course, ControlGrid::paper_default(), MEDIAN, 1.2);
+    let rows = trial(&m, 200, 4);
+    let logged = samples(&m, &rows);
+    let bare: Vec<LogRow> = rows.iter().map(|r| LogRow { control: None, ..*r }).collect();
+    let derived = samples_from_rows(&bare, m.field().grid(), 1, "bare").unwrap();
+    assert!(derived.derived);
+    assert_eq!(derived.samples.len(), rows.len() - 1);
+    for (a, b) in derived.samples.iter().zip(&logged) {
+        assert_eq!(a.control, b.control, "at t = {}", a.t);
+    }
+    assert_eq!(derived.clipped, 0);
+    // A smoothing window averages neighbouring rates.
+    let u = derive_controls(&bare, 3);
+    let raw = derive_controls(&bare, 1);
+    assert!((u[5].u1 - (raw[4].u1 + raw[5].u1 + raw[6].u1) / 3.0).abs() < 1e-12);
+    // Heading wraps: psi jumping by 2 pi - 0.01 is a turn of -0.01.
+    let wrap = vec![
+        LogRow { t: 0.0, state: State::new(0.0, 0.0, 20.0, 3.14), control: None },
+        LogRow { t: 0.1, state: State::new(2.0, 0.0, 20.0, 3.14 - 2.0 * std::f64::consts::PI + 0.02), control: None },
+    ];
+    let u = derive_controls(&wrap, 1);
+    assert!((u[0].u2 - 0.2).abs() < 1e-9, "{}", u[0].u2);
+}
+
+#[test]
+fn segments_split_at_midpoints() {
+    let course = course_with(0.0);
+    let st = course.obstacle_stations();
+    let mid = 0.5 * (st[0] + st[1]);
+    let mk = |s: f64| {
+        let ([x, y], psi) = course.point_at(s);
+        Sample { t: 0.0, state: State::new(x, y, 20.0, psi), control: 0 }
+    };
+    let ss: Vec<Sample> = [10.0, mid - 1.0, mid + 1.0, st[3] + 100.0].iter().map(|&s| mk(s)).collect();
+    let segs = segment_by_obstacles(&course, &ss);
+    assert_eq!(segs.len(), 4);
+    assert_eq!(segs[0].samples, vec![0, 1]);
+    assert_eq!(segs[1].samples, vec![2]);
+    assert!(segs[2].samples.is_empty());
+    assert_eq!(segs[3].samples, vec![3]);
+    assert!((segs[0].stations.1 - mid).abs() < 1e-9);
+    assert!(segs[0].stations.0.is_infinite() && segs[3].stations.1.is_infinite());
+}
+
+#[test]
+fn bad_logs_end_with_one_line_errors() {
+    let grid = ControlGrid::paper_default();
+    let row = |t: f64| LogRow { t, state: State::new(0.0, 0.0, 20.0, 0.0), control: None };
+    let e = samples_from_rows(&[row(0.0), row(0.1)], &grid, 1, "short.csv").unwrap_err().to_string();
+    assert!(e.starts_with("short.csv: only 2 data rows; fitting needs at least 3"), "{e}");
+    assert!(!e.contains('\n'));
+    let e = samples_from_rows(&[row(0.0), row(0.0), row(0.0)], &grid, 1, "flat.csv").unwrap_err().to_string();
+    assert!(e.contains("flat.csv") && e.contains("time does not increase"), "{e}");
+    assert!(samples_from_rows(&[row(0.0), row(0.1), row(0.2)], &grid, 0, "w.csv").is_err());
+    // Through the model's CSV reader: constant time names the file and the line.
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("log.csv");
+    std::fs::write(&p, "t,x,y,v,psi\n0,0,0,20,0\n0,1,0,20,0\n").unwrap();
+    let e = riskfield_model::read_log(&p).unwrap_err().to_string();
+    assert!(e.contains("log.csv:3") && !e.contains('\n'), "{e}");
+}
