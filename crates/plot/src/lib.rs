@@ -5,14 +5,20 @@
 //!   and the obstacles O of the term `B * exp(-obstacleDistance^2 / d_o^2)`, numbered in
 //!   driving order, with one close-up panel per obstacle (a 0.3 m tire is invisible at
 //!   the scale of a 4.8 km course).
+//! - [`study`]: the study's figures: trajectory fans with median, baseline and ground truth
+//!   ([`fan_plot`], equal scales by default), time series ([`line_plot`]), parameter
+//!   distributions ([`histograms`]), the risk field as a heat map ([`heat_map`]) and grouped
+//!   bars ([`bar_panels`]).
 //!
 //! Text is rendered with plotters' `ttf` feature, which finds a sans-serif font through
 //! fontconfig.
 #![deny(missing_docs)]
 
 mod course;
+pub mod study;
 
 pub use course::{course_map, CourseMap};
+pub use study::{bar_panels, fan_plot, heat_map, histograms, line_plot, FanPlot, HeatMap, LinePlot, Series};
 
 /// Errors from plotting.
 #[derive(Debug, thiserror::Error)]
