@@ -2,28 +2,41 @@
 # into Python a constant number of times per step, not per vehicle.
 import os
 import sys
+import types
 from time import perf_counter
 
 DEBIAN_DIST = "/usr/lib/python3/dist-packages"
 
 
 def _import_libsumo():
-    # Prefer Debian's package (built for this very interpreter); a pip-installed libsumo
-    # (with eclipse-sumo) elsewhere on sys.path is the fallback.
-    if os.path.isdir(os.path.join(DEBIAN_DIST, "libsumo")):
-        if DEBIAN_DIST in sys.path:
-            sys.path.remove(DEBIAN_DIST)
-        sys.path.insert(0, DEBIAN_DIST)
+    """Returns (SWIG module, raw step function).
+
+    Debian's package is preferred (built for this very interpreter); a pip-installed libsumo
+    (with eclipse-sumo) elsewhere on sys.path is the fallback. For Debian's we load only the
+    SWIG module, not the package's __init__: that one imports traci (~0.1 s per process) and
+    wraps simulationStep to poll all 24 domains' subscriptions after every step.
+    """
+    pkg_dir = os.path.join(DEBIAN_DIST, "libsumo")
+    if os.path.isfile(os.path.join(pkg_dir, "libsumo.py")):
         os.environ.setdefault("SUMO_HOME", "/usr/share/sumo")
+        pkg = types.ModuleType("libsumo")
+        pkg.__path__ = [pkg_dir]
+        sys.modules["libsumo"] = pkg
+        try:
+            import libsumo.libsumo as raw  # noqa: E402
+
+            return raw, raw.simulation.step
+        except ImportError:
+            del sys.modules["libsumo"]
     import libsumo  # noqa: E402
 
-    return libsumo
+    return libsumo, getattr(libsumo, "_libsumo_step", libsumo.simulation.step)
 
 
-ls = _import_libsumo()
-tc = ls.constants
-VARS = [tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_LANE_ID]
-P, A, S, L = VARS
+ls, raw_step = _import_libsumo()
+# traci.constants: VAR_POSITION, VAR_ANGLE, VAR_SPEED, VAR_LANE_ID.
+P, A, S, L = 0x42, 0x43, 0x40, 0x51
+VARS = [P, A, S, L]
 ids = []
 index = {}
 # Seconds spent inside libsumo calls made by read() and place() (SUMO's own work, such as
@@ -43,7 +56,7 @@ def origin():
 
 
 def start(args):
-    ls.start(list(args))
+    ls.simulation.start(list(args))
 
 
 def time():
@@ -51,7 +64,7 @@ def time():
 
 
 def step():
-    ls.simulationStep()
+    raw_step(0.0)
 
 
 def add(vid, route, vtype, depart, pos, speed, lane, external):
@@ -121,4 +134,4 @@ def collisions():
 
 
 def close():
-    ls.close()
+    ls.simulation.close()

@@ -25,7 +25,7 @@ use std::collections::HashMap;
 pub struct DriverMetrics {
     /// Reached the end of the course.
     pub finished: bool,
-    /// Time from departure to the end of the course (s), if finished.
+    /// Time from departure to the end of the course (s, a whole number of steps), if finished.
     pub time_to_finish: Option<f64>,
     /// Time spent in the network (s).
     pub driven_time: f64,
@@ -208,10 +208,19 @@ impl MetricsTracker {
         self.max_heading_error = self.max_heading_error.max(heading);
     }
 
-    /// Marks the course as finished at time `t`.
-    pub fn finish(&mut self, t: f64) {
+    /// Marks the course as finished at the last observation. The time to finish counts
+    /// steps (`(observations - 1) * dt`), so it does not depend on the departure time.
+    pub fn finish(&mut self) {
         if self.finish_time.is_none() {
-            self.finish_time = Some(t);
+            self.finish_time = Some(self.steps.saturating_sub(1) as f64 * self.dt);
+        }
+    }
+
+    /// Marks the course as finished one step after the last observation (the vehicle left
+    /// the network during the step).
+    pub fn finish_after_step(&mut self) {
+        if self.finish_time.is_none() {
+            self.finish_time = Some(self.steps as f64 * self.dt);
         }
     }
 
@@ -228,11 +237,10 @@ impl MetricsTracker {
     /// The metrics so far.
     pub fn metrics(&self) -> DriverMetrics {
         let n = self.steps.max(1) as f64;
-        let dep = self.depart_time.unwrap_or(0.0);
         let fin = |v: &Vec<f64>| v.iter().map(|&c| if c.is_finite() { c } else { f64::MAX }).collect();
         DriverMetrics {
             finished: self.finish_time.is_some(),
-            time_to_finish: self.finish_time.map(|t| t - dep),
+            time_to_finish: self.finish_time,
             driven_time: self.steps as f64 * self.dt,
             distance: self.distance,
             sumo_collisions: self.sumo_collisions,

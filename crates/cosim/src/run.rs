@@ -169,7 +169,7 @@ pub fn run_riskfield(
                     let station = e.tracker.observe(&course, t, s.x, s.y, s.psi, s.v, r.on_road);
                     let dep = e.tracker.depart_time().unwrap_or(t);
                     if station + 0.5 * ego.length >= course_len - ego.finish_margin {
-                        e.tracker.finish(t);
+                        e.tracker.finish();
                         e.done = true;
                         to_remove.push(slot);
                     } else if t - dep >= ego.max_time {
@@ -356,7 +356,7 @@ pub fn run_builtin(
                     if seen[i] {
                         // SUMO arrived it at the route's end (or teleported it away).
                         if last_station[i] + 0.5 * ego.length >= course_len - ego.finish_margin - 2.0 * course.target_speed() * dt {
-                            trackers[i].finish(t - dt);
+                            trackers[i].finish_after_step();
                         }
                         done[i] = true;
                     }
@@ -369,7 +369,7 @@ pub fn run_builtin(
                     last_station[i] = trackers[i].observe(&course, t, cx, cy, psi, r.speed, r.on_road);
                     let dep = trackers[i].depart_time().unwrap_or(t);
                     if last_station[i] + 0.5 * ego.length >= course_len - ego.finish_margin {
-                        trackers[i].finish(t);
+                        trackers[i].finish();
                         done[i] = true;
                         timed(&mut t_bridge, || sim.remove(i))?;
                     } else if t - dep >= ego.max_time {

@@ -2,7 +2,9 @@
 
 pub mod common;
 pub mod course;
+pub mod fit;
 pub mod loglik;
+pub mod params_table;
 pub mod population;
 pub mod simulate;
 pub mod sumo;

@@ -43,7 +43,9 @@ pub fn run(a: Args) -> Result<()> {
         super::common::ObstacleTermArg::Paper => ObstacleChoice::Paper,
         super::common::ObstacleTermArg::Footprint => ObstacleChoice::Footprint,
     };
-    let jobs = plan(&a.batch, &p, Driving::Riskfield, term, &drivers);
+    let mut b = a.batch.clone();
+    b.egos_per_run = Some(b.egos_per_run.unwrap_or(25));
+    let jobs = plan(&b, &p, Driving::Riskfield, term, &drivers);
     execute(&p.out, &jobs, a.batch.jobs, "population")?;
     Ok(())
 }

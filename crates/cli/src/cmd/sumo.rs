@@ -58,9 +58,11 @@ pub struct BatchArgs {
     /// Parallel worker processes (one SUMO each).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=256))]
     pub jobs: u64,
-    /// Drivers per SUMO run (they depart --spacing seconds apart); 1 isolates every driver.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=10000))]
-    pub egos_per_run: u64,
+    /// Drivers per SUMO run (they depart --spacing seconds apart and never interact: SUMO
+    /// contacts between egos are counted apart). Default: 1 for `sumo run` / `sumo compare`,
+    /// 25 for `population` (amortises the ~0.3 s start of a SUMO process).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10000))]
+    pub egos_per_run: Option<u64>,
     /// Seconds between departures of the drivers of one run.
     #[arg(long, default_value_t = 3.0, value_parser = super::common::parse_seconds)]
     pub spacing: f64,
@@ -200,7 +202,7 @@ fn term_of(t: ObstacleTermArg) -> ObstacleChoice {
 pub fn plan(b: &BatchArgs, p: &Prepared, driving: Driving, term: ObstacleChoice, drivers: &[DriverSpec]) -> Vec<Job> {
     let ego = ego_setup(b, term);
     let mut runs = 0u64;
-    batch::plan_jobs(drivers, b.egos_per_run as usize, |run, ds| {
+    batch::plan_jobs(drivers, b.egos_per_run.unwrap_or(1) as usize, |run, ds| {
         let mut sumo = SumoSetup::new(&p.cfg);
         sumo.seed = mix_seed(b.seed, runs) % 1_000_000_007;
         sumo.fcd = b.fcd;
@@ -431,7 +433,7 @@ fn bench(a: BenchArgs) -> Result<()> {
         obstacle_term: ObstacleTermArg::Paper,
         seed: 1,
         jobs: 1,
-        egos_per_run: 1,
+        egos_per_run: None,
         spacing: a.spacing,
         max_time: a.seconds,
         fcd: false,
@@ -447,7 +449,7 @@ fn bench(a: BenchArgs) -> Result<()> {
         for (name, driving) in [("riskfield", Driving::Riskfield), ("sl2015", Driving::Builtin { model: BuiltinModel::Sl2015 })] {
             let rows: Vec<(Option<String>, [f64; 5])> = (0..n).map(|i| (Some(format!("{name}-{n}-{i}")), median)).collect();
             let drivers = drivers_from(&rows, 1);
-            let bb = BatchArgs { egos_per_run: n.max(1) as u64, ..b.clone() };
+            let bb = BatchArgs { egos_per_run: Some(n.max(1) as u64), ..b.clone() };
             let out = p.out.join(format!("{name}-{n}"));
             let _ = std::fs::remove_dir_all(&out);
             let jobs = plan(&bb, &p, driving, ObstacleChoice::Paper, &drivers);

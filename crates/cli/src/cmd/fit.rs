@@ -1,0 +1,275 @@
+//! `riskfield fit`: maximum-likelihood risk-field weights from a driving log or SUMO FCD.
+//!
+//! Reads the data (a driving-log CSV with `--course`, or `--fcd F --vehicle ID --scenario
+//! DIR`), derives `u1, u2` when the data lack them, optionally splits the trial by obstacle
+//! encounter, chooses the preview time (and, if asked, the obstacle kernel width), and
+//! writes the fit object of `riskfield_fit::report` to `--out` or stdout.
+
+use anyhow::{bail, Context, Result};
+use rayon::prelude::*;
+use riskfield_fit::driving::{samples_from_rows, segment_by_obstacles, Sample, Samples};
+use riskfield_fit::fcd::{read_fcd, track_to_rows, vehicle_length};
+use riskfield_fit::profile1d::Search;
+use riskfield_fit::report::trial_json;
+use riskfield_fit::trial::{fit_trial, TrialOptions};
+use riskfield_fit::{FitOptions, IterState};
+use riskfield_model::{read_log, ControlGrid, Course, LogRow, ObstacleTerm, RiskField};
+use serde_json::{json, Map, Value};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// How to split a trial.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SegmentsArg {
+    /// One fit per obstacle encounter, split at the station midpoints between obstacles.
+    Obstacles,
+}
+
+/// Options of `riskfield fit`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Course file (JSON). With --fcd it defaults to the scenario's course file.
+    #[arg(long, value_name = "FILE")]
+    course: Option<PathBuf>,
+    /// Driving log (CSV with t,x,y,v,psi and optionally u1,u2).
+    #[arg(long, value_name = "FILE", conflicts_with = "fcd", required_unless_present = "fcd")]
+    log: Option<PathBuf>,
+    /// SUMO FCD output (--fcd-output) to fit instead of a log.
+    #[arg(long, value_name = "FILE", requires = "vehicle")]
+    fcd: Option<PathBuf>,
+    /// Vehicle id to take from the FCD file.
+    #[arg(long, value_name = "ID")]
+    vehicle: Option<String>,
+    /// Scenario folder: its .rou.xml/.add.xml give the vehicle's length, its course file the
+    /// course.
+    #[arg(long, value_name = "DIR")]
+    scenario: Option<PathBuf>,
+    /// Vehicle length (m), overriding the scenario's vType (FCD positions are front bumpers).
+    #[arg(long, value_name = "M")]
+    vehicle_length: Option<f64>,
+    /// Fixed preview time delta_p (s).
+    #[arg(long, value_name = "S", conflicts_with_all = ["preview_grid", "preview_search"])]
+    preview: Option<f64>,
+    /// Preview times to try; the most likely is chosen [default: 0.6,0.8,1.0,1.2].
+    #[arg(long, value_name = "LIST", value_delimiter = ',', conflicts_with = "preview_search")]
+    preview_grid: Option<Vec<f64>>,
+    /// Continuous preview search over LO:HI (s), e.g. 0.2:3.0.
+    #[arg(long, value_name = "LO:HI")]
+    preview_search: Option<String>,
+    /// Tolerance of the continuous searches (s for previews, m for widths).
+    #[arg(long, default_value_t = 0.01, value_name = "TOL")]
+    search_tol: f64,
+    /// Obstacle kernel width d_o (m) [default: the course's obstacle_diameter].
+    #[arg(long, value_name = "M", conflicts_with_all = ["width_grid", "width_search"])]
+    obstacle_width: Option<f64>,
+    /// Kernel widths to try (m); the most likely is chosen.
+    #[arg(long, value_name = "LIST", value_delimiter = ',', conflicts_with = "width_search")]
+    width_grid: Option<Vec<f64>>,
+    /// Continuous kernel-width search over LO:HI (m).
+    #[arg(long, value_name = "LO:HI")]
+    width_search: Option<String>,
+    /// Split the trial and fit each part.
+    #[arg(long, value_enum)]
+    segments: Option<SegmentsArg>,
+    /// Smoothing window (rows) for deriving u1,u2 from the states.
+    #[arg(long, default_value_t = 1, value_name = "ROWS")]
+    smooth: usize,
+    /// Control grid acceleration axis MIN:MAX:COUNT (m/s^2).
+    #[arg(long, default_value = "-1:1:21", value_name = "MIN:MAX:N")]
+    u1_grid: String,
+    /// Control grid turn-rate axis MIN:MAX:COUNT (rad/s).
+    #[arg(long, default_value = "-0.5:0.5:21", value_name = "MIN:MAX:N")]
+    u2_grid: String,
+    /// Footprint obstacle term with this car length and width (m), instead of the paper's
+    /// point distance.
+    #[arg(long, value_name = "L,W", value_delimiter = ',', num_args = 2)]
+    footprint: Option<Vec<f64>>,
+    /// Skip the profile-likelihood intervals (faster).
+    #[arg(long)]
+    no_intervals: bool,
+    /// Confidence level of the intervals.
+    #[arg(long, default_value_t = 0.95)]
+    level: f64,
+    /// Weight x largest feature spread beyond which a weight counts as not bounded above.
+    #[arg(long, default_value_t = 1000.0)]
+    unbounded_scale: f64,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Print the Newton iterations of each final fit to stderr.
+    #[arg(long)]
+    verbose: bool,
+    /// Output file (default: stdout).
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
+}
+
+fn parse_range(s: &str, what: &str) -> Result<(f64, f64)> {
+    let p: Vec<&str> = s.split(':').collect();
+    let bad = || anyhow::anyhow!("{what} {s:?} is not LO:HI");
+    if p.len() != 2 {
+        return Err(bad());
+    }
+    let lo: f64 = p[0].trim().parse().map_err(|_| bad())?;
+    let hi: f64 = p[1].trim().parse().map_err(|_| bad())?;
+    Ok((lo, hi))
+}
+
+fn search(fixed: Option<f64>, grid: &Option<Vec<f64>>, range: &Option<String>, tol: f64, what: &str, default: Option<Search>) -> Result<Option<Search>> {
+    let s = if let Some(v) = fixed {
+        Some(Search::Fixed(v))
+    } else if let Some(g) = grid {
+        Some(Search::Grid(g.clone()))
+    } else if let Some(r) = range {
+        let (lo, hi) = parse_range(r, what)?;
+        Some(Search::continuous(lo, hi, tol))
+    } else {
+        default
+    };
+    if let Some(s) = &s {
+        s.validate(what)?;
+    }
+    Ok(s)
+}
+
+/// Finds the course file of a scenario folder: `course.json` or the only `*.course.json`.
+fn scenario_course(dir: &Path) -> Result<PathBuf> {
+    let plain = dir.join("course.json");
+    if plain.is_file() {
+        return Ok(plain);
+    }
+    let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("{}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.ends_with(".course.json")))
+        .collect();
+    found.sort();
+    match found.len() {
+        1 => Ok(found.remove(0)),
+        0 => bail!("{}: no course.json or *.course.json here; pass --course", dir.display()),
+        _ => bail!("{}: several *.course.json files; pass --course", dir.display()),
+    }
+}
+
+/// Rows, a source description and the course path.
+fn load_rows(a: &Args) -> Result<(Vec<LogRow>, Value, PathBuf, String)> {
+    if let Some(fcd) = &a.fcd {
+        let vehicle = a.vehicle.as_deref().expect("clap requires --vehicle with --fcd");
+        let course = match (&a.course, &a.scenario) {
+            (Some(c), _) => c.clone(),
+            (None, Some(d)) => scenario_course(d)?,
+            (None, None) => bail!("--fcd needs --scenario DIR (or --course FILE)"),
+        };
+        let track = read_fcd(fcd, vehicle)?;
+        let length = match (a.vehicle_length, &a.scenario) {
+            (Some(l), _) => {
+                if !(l.is_finite() && l > 0.0) {
+                    bail!("--vehicle-length {l} must be a positive number of metres");
+                }
+                l
+            }
+            (None, Some(d)) => vehicle_length(d, track.vtype.as_deref(), vehicle)?,
+            (None, None) => bail!("--fcd needs --scenario DIR or --vehicle-length M to place the car centre"),
+        };
+        let rows = track_to_rows(&track, length);
+        let src = json!({"fcd": fcd, "vehicle": vehicle, "vehicle_type": track.vtype, "vehicle_length": length});
+        Ok((rows, src, course, fcd.display().to_string()))
+    } else {
+        let log = a.log.as_ref().expect("clap requires --log or --fcd");
+        let Some(course) = a.course.clone() else { bail!("--log needs --course FILE") };
+        let rows = read_log(log)?;
+        Ok((rows, json!({"log": log}), course, log.display().to_string()))
+    }
+}
+
+fn stations(s: (f64, f64)) -> Value {
+    let f = |v: f64| if v.is_finite() { json!(v) } else { Value::Null };
+    json!([f(s.0), f(s.1)])
+}
+
+/// Runs `riskfield fit`.
+pub fn run(a: Args) -> Result<()> {
+    if let Some(n) = a.threads {
+        rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global().ok();
+    }
+    let preview = search(a.preview, &a.preview_grid, &a.preview_search, a.search_tol, "preview time", Some(Search::paper_previews()))?
+        .expect("a default is given");
+    let width = search(a.obstacle_width, &a.width_grid, &a.width_search, a.search_tol, "obstacle kernel width", None)?;
+    let (rows, source, course_path, source_name) = load_rows(&a)?;
+    let mut course_file = Course::load(&course_path)?.to_file();
+    if let Some(Search::Fixed(w)) = &width {
+        course_file.obstacle_diameter = *w;
+    }
+    let course = Arc::new(Course::new(course_file)?);
+    let grid = ControlGrid::new(ControlGrid::parse_axis(&a.u1_grid)?, ControlGrid::parse_axis(&a.u2_grid)?);
+    let term = match a.footprint.as_deref() {
+        Some([l, w]) => ObstacleTerm::Footprint { length: *l, width: *w },
+        _ => ObstacleTerm::Paper,
+    };
+    let first_preview = match &preview {
+        Search::Fixed(p) => *p,
+        Search::Grid(g) => g[0],
+        Search::Continuous { lo, .. } => *lo,
+    };
+    let field = RiskField::new(course.clone(), grid.clone(), first_preview, term)?;
+    let smp: Samples = samples_from_rows(&rows, &grid, a.smooth, &source_name)?;
+    let width_search = match &width {
+        Some(Search::Fixed(_)) | None => None,
+        Some(s) => Some(s.clone()),
+    };
+    let opts = TrialOptions {
+        preview: preview.clone(),
+        width: width_search.clone(),
+        fit: FitOptions { intervals: !a.no_intervals, level: a.level, unbounded_scale: a.unbounded_scale, ..FitOptions::default() },
+    };
+    let verbose = a.verbose;
+    let fit_one = |label: &str, s: &[Sample]| -> Result<Map<String, Value>> {
+        let mut obs = |st: &IterState<'_>| {
+            if verbose {
+                eprintln!("{label}: iteration {} -loglik {:.6} kkt {:.3e} step {} weights {:?}", st.iter, st.f, st.kkt_residual, st.step, st.x);
+            }
+        };
+        let t = fit_trial(&field, s, &opts, &mut obs).with_context(|| label.to_string())?;
+        Ok(trial_json(&t, &preview, width_search.as_ref()))
+    };
+    let mut out = fit_one(&source_name, &smp.samples)?;
+    out.insert("source".into(), source);
+    out.insert("course".into(), json!(course_path));
+    out.insert("controls_derived".into(), json!(smp.derived));
+    out.insert("smoothing_window".into(), json!(smp.window));
+    out.insert("clipped_controls".into(), json!(smp.clipped));
+    if a.segments == Some(SegmentsArg::Obstacles) {
+        let segs = segment_by_obstacles(&course, &smp.samples);
+        let results: Vec<Value> = segs
+            .par_iter()
+            .enumerate()
+            .map(|(k, seg)| {
+                let sub: Vec<Sample> = seg.samples.iter().map(|&i| smp.samples[i]).collect();
+                let mut m = Map::new();
+                m.insert("segment".into(), json!(k));
+                m.insert("obstacle".into(), if seg.obstacle == usize::MAX { Value::Null } else { json!(seg.obstacle) });
+                m.insert("stations".into(), stations(seg.stations));
+                if sub.len() < 2 {
+                    m.insert("samples".into(), json!(sub.len()));
+                    m.insert("error".into(), json!(format!("segment {k} has {} samples; at least 2 are needed", sub.len())));
+                } else {
+                    match fit_one(&format!("segment {k}"), &sub) {
+                        Ok(f) => m.extend(f),
+                        Err(e) => {
+                            m.insert("samples".into(), json!(sub.len()));
+                            m.insert("error".into(), json!(format!("{e:#}")));
+                        }
+                    }
+                }
+                Value::Object(m)
+            })
+            .collect();
+        out.insert("segments".into(), Value::Array(results));
+    }
+    let text = serde_json::to_string_pretty(&Value::Object(out))?;
+    match &a.out {
+        Some(p) => std::fs::write(p, text + "\n").with_context(|| format!("{}", p.display()))?,
+        None => println!("{text}"),
+    }
+    Ok(())
+}

@@ -1,0 +1,65 @@
+//! `riskfield params-table FITS...`: the 5 %, 50 % and 95 % quantiles of each weight over
+//! many fits, laid out like the paper's Table 1.
+//!
+//! Each file is a `riskfield fit` output; a segmented fit contributes one fit per segment
+//! (as the paper's table counts one fit per obstacle encounter) unless `--whole` is given.
+//! A weight that a fit does not identify (`null`) is left out of that weight's quantiles;
+//! the last row counts, per weight, the fits that identified it.
+
+use anyhow::{bail, Context, Result};
+use riskfield_fit::report::{fits_in, ParamsTable};
+use std::path::PathBuf;
+
+/// Options of `riskfield params-table`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// fit.json files.
+    #[arg(required = true, value_name = "FITS")]
+    fits: Vec<PathBuf>,
+    /// Use each file's whole-trial fit even when it has segments.
+    #[arg(long)]
+    whole: bool,
+    /// Quantile levels.
+    #[arg(long, value_delimiter = ',', default_value = "0.05,0.5,0.95")]
+    levels: Vec<f64>,
+    /// Write the Markdown table here (default: stdout).
+    #[arg(long, value_name = "FILE")]
+    markdown: Option<PathBuf>,
+    /// Also write the table as CSV here.
+    #[arg(long, value_name = "FILE")]
+    csv: Option<PathBuf>,
+}
+
+const NAMES: [&str; 5] = ["A", "B", "C", "D", "E"];
+
+/// Runs `riskfield params-table`.
+pub fn run(a: Args) -> Result<()> {
+    if let Some(q) = a.levels.iter().find(|q| !(0.0..=1.0).contains(*q)) {
+        bail!("quantile level {q} is not in [0, 1]");
+    }
+    let mut all = Vec::new();
+    for p in &a.fits {
+        let text = std::fs::read_to_string(p).with_context(|| format!("{}", p.display()))?;
+        let v: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}:{}:{}: not JSON: {e}", p.display(), e.line(), e.column()))?;
+        if !v.is_object() || NAMES.iter().all(|n| v.get(*n).is_none()) && v.get("segments").is_none() {
+            bail!("{}: not a fit file (no \"A\"..\"E\" fields)", p.display());
+        }
+        all.extend(fits_in(&v, &NAMES, !a.whole));
+    }
+    let table = ParamsTable::new(&NAMES, &all, &a.levels);
+    let md = format!(
+        "Distribution of fitted parameters over {} fits ({} files).\n\n{}",
+        table.fits,
+        a.fits.len(),
+        table.to_markdown()
+    );
+    match &a.markdown {
+        Some(p) => std::fs::write(p, &md).with_context(|| format!("{}", p.display()))?,
+        None => print!("{md}"),
+    }
+    if let Some(p) = &a.csv {
+        std::fs::write(p, table.to_csv()).with_context(|| format!("{}", p.display()))?;
+    }
+    Ok(())
+}
