@@ -22,6 +22,10 @@ enum Command {
     Simulate(cmd::simulate::Args),
     /// Log-likelihood of a driving log under given parameters.
     Loglik(cmd::loglik::Args),
+    /// Fit risk-field weights to a driving log or SUMO FCD (maximum likelihood).
+    Fit(cmd::fit::Args),
+    /// Quantiles of fitted weights over many fit.json files (the paper's Table 1).
+    ParamsTable(cmd::params_table::Args),
     /// The night-course SUMO scenario and course files from SUMO networks.
     Course(cmd::course::Args),
     /// Risk-field egos in SUMO (run, compare, bench) through libsumo.
@@ -48,6 +52,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Simulate(a) => cmd::simulate::run(a),
         Command::Loglik(a) => cmd::loglik::run(a),
+        Command::Fit(a) => cmd::fit::run(a),
+        Command::ParamsTable(a) => cmd::params_table::run(a),
         Command::Course(a) => cmd::course::run(a),
         Command::Sumo(a) => cmd::sumo::run(a),
         Command::Population(a) => cmd::population::run(a),

@@ -72,6 +72,27 @@ pub fn fit_trial<O: Observer + ?Sized>(
         w.validate("obstacle kernel width")?;
     }
     let parallel = opts.fit.parallel;
+    if let (Search::Fixed(p), None) = (&opts.preview, &opts.width) {
+        // Nothing to choose: one data set, one fit.
+        let f = field.with_preview(*p)?;
+        let data = build_dataset(&f, samples, parallel)?;
+        let estimate = fit(&data, &opts.fit, observer)?;
+        let profile = Profile {
+            best: *p,
+            best_result: (),
+            points: vec![crate::profile1d::Point { value: *p, loglik: estimate.loglik }],
+            on_edge: false,
+            range: (*p, *p),
+        };
+        return Ok(TrialFit {
+            estimate,
+            preview: *p,
+            width: field.course().obstacle_diameter(),
+            preview_profile: profile,
+            width_profile: None,
+            controls: field.grid().len(),
+        });
+    }
     let quick = FitOptions { intervals: false, ..opts.fit.clone() };
     let mut start: Option<Vec<f64>> = opts.fit.start.clone();
 
@@ -109,7 +130,9 @@ pub fn fit_trial<O: Observer + ?Sized>(
 
     // 3. The final fit with uncertainty, started at the profile's answer.
     let final_opts = FitOptions { start: Some(finite_start(&est)), ..opts.fit.clone() };
-    let estimate = fit(&data, &final_opts, observer)?;
+    let mut estimate = fit(&data, &final_opts, observer)?;
+    // Count the Newton iterations that found the answer, not just the polishing ones.
+    estimate.iterations += est.iterations;
     Ok(TrialFit { estimate, preview, width, preview_profile, width_profile, controls: field.grid().len() })
 }
 
