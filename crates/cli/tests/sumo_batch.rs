@@ -17,7 +17,8 @@ fn scenario() -> PathBuf {
 fn population(out: &Path, drivers: usize, jobs: u32) -> Command {
     let mut c = exe();
     c.args(["population", "--scenario"]).arg(scenario());
-    c.args(["--drivers", &drivers.to_string(), "--seed", "11", "--max-time", "8", "--jobs", &jobs.to_string(), "--out"]).arg(out);
+    c.args(["--drivers", &drivers.to_string(), "--seed", "11", "--max-time", "8", "--egos-per-run", "2", "--spacing", "3"]);
+    c.args(["--jobs", &jobs.to_string(), "--out"]).arg(out);
     c
 }
 

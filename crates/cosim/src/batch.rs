@@ -191,11 +191,43 @@ pub fn run_batch(
         Ok(_) => {}
         Err(_) => write_atomic(&plan_path, &plan_json)?,
     }
-    let pending: Vec<&Job> = plan.iter().filter(|j| j.drivers.iter().any(|d| read_result(out, &d.id).is_none())).collect();
+    let pending: Vec<Job> = plan.iter().filter(|j| j.drivers.iter().any(|d| read_result(out, &d.id).is_none())).cloned().collect();
     let skipped = plan.len() - pending.len();
     if skipped > 0 {
         let drivers = plan.iter().filter(|j| !pending.iter().any(|p| p.run == j.run)).map(|j| j.drivers.len()).sum();
         observe(&BatchEvent::Skipped { jobs: skipped, drivers });
+    }
+    run_pool(out, &pending, worker, jobs, &mut observe)?;
+    // Drivers that shared a run and met another ego there, and whose SUMO and geometric
+    // collision counts disagree, are driven again alone: SUMO's contact check can miss a
+    // tire while two egos overlap next to it.
+    let solo: Vec<Job> = plan
+        .iter()
+        .flat_map(|j| {
+            j.drivers.iter().filter(|d| read_result(out, &d.id).is_some_and(|r| needs_solo(&r))).map(move |d| Job {
+                run: format!("solo-{}", d.id),
+                drivers: vec![d.clone()],
+                ..j.clone()
+            })
+        })
+        .collect();
+    run_pool(out, &solo, worker, jobs, &mut |ev| {
+        if let BatchEvent::Finished { error: Some(_), .. } = ev {
+            observe(ev)
+        }
+    })?;
+    collect_results(out, plan)
+}
+
+/// Whether a driver's result came from a shared run where it met another ego and its SUMO
+/// and geometric collision counts disagree.
+pub fn needs_solo(r: &DriverResult) -> bool {
+    !r.run.starts_with("solo-") && r.metrics.as_ref().is_some_and(|m| m.sumo_ego_contacts > 0 && m.sumo_collisions != m.geometric_collisions)
+}
+
+fn run_pool(out: &Path, pending: &[Job], worker: &WorkerCommand, jobs: usize, observe: &mut dyn FnMut(&BatchEvent)) -> Result<(), CosimError> {
+    if pending.is_empty() {
+        return Ok(());
     }
     let next = AtomicUsize::new(0);
     let (tx, rx) = mpsc::channel::<Result<BatchEvent, CosimError>>();
@@ -220,8 +252,7 @@ pub fn run_batch(
             }
         }
         first_err.map_or(Ok(()), Err)
-    })?;
-    collect_results(out, plan)
+    })
 }
 
 fn run_one(out: &Path, job: &Job, worker: &WorkerCommand) -> Result<BatchEvent, CosimError> {
@@ -231,6 +262,8 @@ fn run_one(out: &Path, job: &Job, worker: &WorkerCommand) -> Result<BatchEvent, 
     write_atomic(&job_path, &serde_json::to_vec_pretty(job).expect("job serialises"))?;
     let log_path = run_dir.join("worker.log");
     let log = std::fs::File::create(&log_path).map_err(|e| io_err(&log_path, e))?;
+    // A solo rerun replaces a shared run's result: it is missing until the worker writes it.
+    let replacing = job.run.starts_with("solo-");
     let status = Command::new(&worker.exe)
         .args(&worker.args)
         .envs(worker.env.iter().map(|(k, v)| (k, v)))
@@ -241,7 +274,8 @@ fn run_one(out: &Path, job: &Job, worker: &WorkerCommand) -> Result<BatchEvent, 
         .stderr(log)
         .status()
         .map_err(|e| io_err(&worker.exe, e))?;
-    let missing: Vec<&DriverSpec> = job.drivers.iter().filter(|d| read_result(out, &d.id).is_none()).collect();
+    let missing: Vec<&DriverSpec> =
+        job.drivers.iter().filter(|d| read_result(out, &d.id).is_none_or(|r| replacing && r.run != job.run)).collect();
     let error = if status.success() && missing.is_empty() {
         None
     } else {
@@ -250,7 +284,7 @@ fn run_one(out: &Path, job: &Job, worker: &WorkerCommand) -> Result<BatchEvent, 
         let why = if status.success() { "worker wrote no result".to_string() } else { format!("worker failed ({status})") };
         Some(if last.is_empty() { why } else { format!("{why}: {last}") })
     };
-    if let Some(msg) = &error {
+    if let (Some(msg), false) = (&error, replacing) {
         for d in missing {
             let mut r = base_result(job, d);
             r.error = Some(msg.clone());

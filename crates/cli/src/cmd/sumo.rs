@@ -63,8 +63,8 @@ pub struct BatchArgs {
     /// 25 for `population` (amortises the ~0.3 s start of a SUMO process).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10000))]
     pub egos_per_run: Option<u64>,
-    /// Seconds between departures of the drivers of one run.
-    #[arg(long, default_value_t = 3.0, value_parser = super::common::parse_seconds)]
+    /// Seconds between departures of the drivers of one run (20 s = 400 m at 20 m/s).
+    #[arg(long, default_value_t = 20.0, value_parser = super::common::parse_seconds)]
     pub spacing: f64,
     /// Give up on a driver after this long on the course (s).
     #[arg(long, default_value_t = 600.0, value_parser = super::common::parse_seconds)]
