@@ -50,6 +50,8 @@ fn reported_pose_equals_model_state_every_step() {
                     let (cx, cy) = front_to_centre(r.x, r.y, psi, 4.5);
                     assert!((cx - s.x).hypot(cy - s.y) <= 1e-6, "position {cx},{cy} vs {s:?}");
                     assert!(heading_difference(psi, s.psi) <= 1e-9, "heading {psi} vs {}", s.psi);
+                    // setSpeed with speed mode 0: SUMO reports the model's speed.
+                    assert!((r.speed - s.v).abs() <= 1e-9, "speed {} vs {}", r.speed, s.v);
                     checked += 1;
                 }
             }
@@ -147,8 +149,13 @@ fn sl2015_passes_the_tire() {
     common::isolated("sl2015_passes_the_tire", || builtin_passes(BuiltinModel::Sl2015));
 }
 
-/// Drives a moveToXY-placed car straight through the tire; returns getCollisions records.
+/// Drives a moveToXY-placed car straight past the tire, its centre `offset` m to the left of
+/// the tire's; returns the number of getCollisions records.
 fn straight_through(action: &str, lateral: Option<&str>) -> usize {
+    straight_past(action, lateral, 0.0)
+}
+
+fn straight_past(action: &str, lateral: Option<&str>, offset: f64) -> usize {
     let t = common::tiny(&[150.0]);
     let mut sim = LibsumoSim::new().unwrap();
     let cfg = t.cfg.to_string_lossy().into_owned();
@@ -170,7 +177,7 @@ fn straight_through(action: &str, lateral: Option<&str>) -> usize {
         sim.read_states(&mut rep).unwrap();
         sim.collisions(&mut ev).unwrap();
         n += ev.len();
-        sim.place(&[Placement { slot: 0, x: 10.0 + 2.0 * (k + 1) as f64, y: -4.5, angle: 90.0, speed: 20.0 }]).unwrap();
+        sim.place(&[Placement { slot: 0, x: 10.0 + 2.0 * (k + 1) as f64, y: -4.5 + offset, angle: 90.0, speed: 20.0 }]).unwrap();
     }
     sim.close().unwrap();
     n
@@ -209,4 +216,17 @@ fn second_start_is_refused() {
         let err = LibsumoSim::new().unwrap().start(&args).unwrap_err();
         assert!(err.to_string().contains("one simulation per process"), "{err}");
     });
+}
+
+/// SUMO-NOTES: with the sublane model, contact is judged from lateral overlap: a 1.8 m wide
+/// car whose centre passes 1.0 m beside a 0.3 m tire touches it (0.9 + 0.15 > 1.0), at 1.1 m
+/// it does not.
+#[test]
+fn notes_sublane_contact_follows_lateral_overlap() {
+    common::isolated("notes_sublane_contact_follows_lateral_overlap", || assert!(straight_past("warn", Some("0.3"), 1.0) > 0));
+}
+
+#[test]
+fn notes_sublane_no_contact_beyond_overlap() {
+    common::isolated("notes_sublane_no_contact_beyond_overlap", || assert_eq!(straight_past("warn", Some("0.3"), 1.1), 0));
 }
