@@ -30,6 +30,7 @@ use rand_chacha::ChaCha8Rng;
 use serde_json::Value;
 use std::path::Path;
 
+#[allow(clippy::excessive_precision)]
 /// Inverse of the standard normal CDF (Acklam's approximation refined by one Halley step;
 /// about 1e-15 relative error).
 pub fn inverse_normal_cdf(p: f64) -> f64 {
@@ -196,9 +197,12 @@ impl Population {
     }
 }
 
+/// One parameter row: an optional driver id and the weights A..E.
+pub type ParamRow = (Option<String>, [f64; 5]);
+
 /// Reads parameter rows from CSV or JSON: `(optional id, [A..E])`. Every value must be a
 /// finite non-negative number; errors name the file and the line (CSV) or entry (JSON).
-pub fn read_param_rows(path: &Path) -> Result<Vec<(Option<String>, [f64; 5])>, CosimError> {
+pub fn read_param_rows(path: &Path) -> Result<Vec<ParamRow>, CosimError> {
     let text = std::fs::read_to_string(path).map_err(|e| crate::io_err(path, e))?;
     let bad = |line: usize, message: String| CosimError::Parse { path: path.to_owned(), line, message };
     let check = |line: usize, v: [f64; 5]| -> Result<[f64; 5], CosimError> {

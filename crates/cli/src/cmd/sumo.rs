@@ -14,7 +14,7 @@ use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use riskfield_bridge::LibsumoSim;
 use riskfield_cosim::batch::{self, BatchEvent, DriverResult, Driving, Job, WorkerCommand};
-use riskfield_cosim::population::{read_param_rows, Population};
+use riskfield_cosim::population::{read_param_rows, ParamRow, Population};
 use riskfield_cosim::setup::mix_seed;
 use riskfield_cosim::{BuiltinModel, DriverSpec, EgoSetup, ObstacleChoice, RunTiming, SumoSetup};
 use riskfield_scenario::{ExportRequest, SumoConfig};
@@ -212,7 +212,7 @@ pub fn plan(b: &BatchArgs, p: &Prepared, driving: Driving, term: ObstacleChoice,
 }
 
 /// Risk-field drivers `d00000, d00001, ...` with seeds derived from `seed`.
-pub fn drivers_from(params: &[(Option<String>, [f64; 5])], seed: u64) -> Vec<DriverSpec> {
+pub fn drivers_from(params: &[ParamRow], seed: u64) -> Vec<DriverSpec> {
     params
         .iter()
         .enumerate()
@@ -297,7 +297,7 @@ fn check_ids(drivers: &[DriverSpec]) -> Result<()> {
 }
 
 /// Parameter rows of `N` drivers from `paper` or a file, seeded.
-pub fn sample_population(distribution: &str, n: usize, seed: u64) -> Result<Vec<(Option<String>, [f64; 5])>> {
+pub fn sample_population(distribution: &str, n: usize, seed: u64) -> Result<Vec<ParamRow>> {
     let pop = if distribution == "paper" { Population::paper() } else { Population::from_file(Path::new(distribution))? };
     Ok(pop.sample(n, seed).into_iter().map(|p| (None, p)).collect())
 }
@@ -385,7 +385,8 @@ fn write_compare(out: &Path, table: &[(String, batch::Aggregate)]) -> Result<()>
 
 fn bar_chart(path: &Path, table: &[(String, batch::Aggregate)]) -> Result<()> {
     use plotters::prelude::*;
-    let panels: [(&str, fn(&batch::Aggregate) -> f64); 4] = [
+    type Panel = (&'static str, fn(&batch::Aggregate) -> f64);
+    let panels: [Panel; 4] = [
         ("drivers with a SUMO collision (%)", |a| 100.0 * a.with_sumo_collision as f64 / a.drivers.max(1) as f64),
         ("lane departure time per driver (s)", |a| a.mean_lane_departure_time),
         ("mean min clearance to tires (m)", |a| a.mean_min_clearance),
@@ -447,7 +448,7 @@ fn bench(a: BenchArgs) -> Result<()> {
     println!("|---|---|---|---|---|---|---|");
     for &n in &a.egos {
         for (name, driving) in [("riskfield", Driving::Riskfield), ("sl2015", Driving::Builtin { model: BuiltinModel::Sl2015 })] {
-            let rows: Vec<(Option<String>, [f64; 5])> = (0..n).map(|i| (Some(format!("{name}-{n}-{i}")), median)).collect();
+            let rows: Vec<ParamRow> = (0..n).map(|i| (Some(format!("{name}-{n}-{i}")), median)).collect();
             let drivers = drivers_from(&rows, 1);
             let bb = BatchArgs { egos_per_run: Some(n.max(1) as u64), ..b.clone() };
             let out = p.out.join(format!("{name}-{n}"));
