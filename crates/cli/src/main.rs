@@ -32,6 +32,14 @@ enum Command {
     Sumo(cmd::sumo::Args),
     /// Sample a driver population and run it headless in SUMO.
     Population(cmd::population::Args),
+    /// Whole-course driving logs of drivers from a parameter distribution (model or SUMO).
+    Trials(cmd::trials::Args),
+    /// The paper's evaluation protocol on a folder of logs: Table 2 with a baseline.
+    Evaluate(cmd::evaluate::Args),
+    /// Trajectories at the 5th / 95th percentile of A, B, D, E and the paper's claims.
+    Characterize(cmd::characterize::Args),
+    /// The whole study: trials, Table 1, Table 2, characterisation, SUMO comparison, report.md.
+    Study(cmd::study::Args),
 }
 
 fn main() -> ExitCode {
@@ -57,6 +65,10 @@ fn main() -> ExitCode {
         Command::Course(a) => cmd::course::run(a),
         Command::Sumo(a) => cmd::sumo::run(a),
         Command::Population(a) => cmd::population::run(a),
+        Command::Trials(a) => cmd::trials::run(a),
+        Command::Evaluate(a) => cmd::evaluate::run(a),
+        Command::Characterize(a) => cmd::characterize::run(a),
+        Command::Study(a) => cmd::study::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

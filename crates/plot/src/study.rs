@@ -67,7 +67,7 @@ pub fn bounds(points: impl Iterator<Item = [f64; 2]>, pad: f64, equal: Option<(f
 pub struct FanPlot {
     /// Title.
     pub title: String,
-    /// Centre line (drawn dashed where it falls in the window).
+    /// Centre line.
     pub centerline: Vec<[f64; 2]>,
     /// Lane edges.
     pub lane_edges: Vec<Vec<[f64; 2]>>,
@@ -119,7 +119,7 @@ where
     let cl: Vec<(f64, f64)> = p.centerline.iter().filter(inside).map(|q| (q[0], q[1])).collect();
     if cl.len() > 1 {
         chart
-            .draw_series(DashedLineSeries::new(cl, 6, 4, CENTRE.stroke_width(1)))
+            .draw_series(LineSeries::new(cl, CENTRE.stroke_width(1)))
             .map_err(err)?
             .label("centre line")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], CENTRE));
@@ -368,7 +368,8 @@ where
         }))
         .map_err(err)?;
     let inside = |q: &&[f64; 2]| q[0] >= x0 && q[0] <= x1 && q[1] >= y0 && q[1] <= y1;
-    chart.draw_series(DashedLineSeries::new(p.centerline.iter().filter(inside).map(|q| (q[0], q[1])), 6, 4, CENTRE.stroke_width(1))).map_err(err)?;
+    let wide = |q: &&[f64; 2]| q[0] >= x0 - 50.0 && q[0] <= x1 + 50.0 && q[1] >= y0 - 50.0 && q[1] <= y1 + 50.0;
+    chart.draw_series(LineSeries::new(p.centerline.iter().filter(wide).map(|q| (q[0], q[1])), CENTRE.stroke_width(2))).map_err(err)?;
     chart
         .draw_series(p.points.iter().map(|(q, wgt)| {
             let r = (1.0 + 5.0 * wgt.clamp(0.0, 1.0).sqrt()).round() as i32;

@@ -118,8 +118,12 @@ pub struct Condition {
     pub params: [f64; 5],
     /// Mean distance to the centre line (m).
     pub mean_abs_lateral: f64,
+    /// Standard error of `mean_abs_lateral` over trajectories (each trajectory's mean).
+    pub lateral_se: f64,
     /// Mean over trajectories of the smallest reference-point clearance to the obstacle edge (m).
     pub clearance: f64,
+    /// Standard error of `clearance` over trajectories.
+    pub clearance_se: f64,
     /// The same for the car's rectangle (m); negative values are not possible, 0 = contact.
     pub footprint_clearance: f64,
     /// Trajectories whose car rectangle touched the obstacle.
@@ -155,6 +159,9 @@ pub struct Claim {
     pub high: f64,
     /// Whether the direction holds.
     pub holds: bool,
+    /// (high - low) over its standard error, for the measures that are means over
+    /// trajectories.
+    pub z: Option<f64>,
 }
 
 /// The sweep's output.
@@ -170,6 +177,13 @@ pub struct Characterization {
     pub conditions: Vec<Condition>,
     /// The claims.
     pub claims: Vec<Claim>,
+}
+
+fn mean_se(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let var = if v.len() > 1 { v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+    (m, (var / n).sqrt())
 }
 
 fn variance(v: impl Iterator<Item = f64>) -> f64 {
@@ -208,10 +222,13 @@ pub fn sweep(course: &Arc<Course>, q: &Quantiles, opts: &SweepOptions) -> Result
         let fan = sample_fan(&model, start, opts.dt, steps, opts.n, mix_seed(opts.seed, 7));
         let _ = ci;
         let mut lat = Vec::new();
+        let mut lat_per = Vec::new();
         let mut clear = Vec::new();
         let mut fclear = Vec::new();
         for (pts, us) in &fan {
-            lat.extend(pts.iter().map(|p| course.distance_to_centerline(p[0], p[1])));
+            let l: Vec<f64> = pts.iter().map(|p| course.distance_to_centerline(p[0], p[1])).collect();
+            lat_per.push(l.iter().sum::<f64>() / l.len().max(1) as f64);
+            lat.extend(l);
             // Follow the path between steps at a tenth of a step (2 m steps at 20 m/s would
             // miss the closest approach).
             let mut s = start;
@@ -234,7 +251,9 @@ pub fn sweep(course: &Arc<Course>, q: &Quantiles, opts: &SweepOptions) -> Result
             name,
             params: p,
             mean_abs_lateral: lat.iter().sum::<f64>() / lat.len().max(1) as f64,
-            clearance: clear.iter().sum::<f64>() / n,
+            lateral_se: mean_se(&lat_per).1,
+            clearance: mean_se(&clear).0,
+            clearance_se: mean_se(&clear).1,
             footprint_clearance: fclear.iter().sum::<f64>() / n,
             contacts: fclear.iter().filter(|c| **c <= 0.0).count(),
             accel_var: variance(fan.iter().flat_map(|(_, us)| us.iter().map(|u| u.u1))),
@@ -245,15 +264,18 @@ pub fn sweep(course: &Arc<Course>, q: &Quantiles, opts: &SweepOptions) -> Result
         });
     }
     let get = |n: &str| conditions.iter().find(|c| c.name == n).expect("condition exists");
-    let claim = |w: &str, text: &str, measure: &str, f: fn(&Condition) -> f64, higher_is_more: bool| {
-        let (lo, md, hi) = (f(get(&format!("{w} low"))), f(get("median")), f(get(&format!("{w} high"))));
-        Claim { weight: w.into(), claim: text.into(), measure: measure.into(), low: lo, median: md, high: hi, holds: if higher_is_more { hi > lo } else { hi < lo } }
+    type Get = fn(&Condition) -> f64;
+    let claim = |w: &str, text: &str, measure: &str, f: Get, se: Option<Get>, higher_is_more: bool| {
+        let (cl, ch) = (get(&format!("{w} low")), get(&format!("{w} high")));
+        let (lo, md, hi) = (f(cl), f(get("median")), f(ch));
+        let z = se.map(|g| (hi - lo) / (g(cl).powi(2) + g(ch).powi(2)).sqrt().max(1e-300));
+        Claim { weight: w.into(), claim: text.into(), measure: measure.into(), low: lo, median: md, high: hi, holds: if higher_is_more { hi > lo } else { hi < lo }, z }
     };
     let claims = vec![
-        claim("A", "high A keeps trajectories closer to the centre line", "mean |lateral offset| (m)", |c| c.mean_abs_lateral, false),
-        claim("B", "high B leaves a larger margin at the obstacle", "clearance at the obstacle (m)", |c| c.clearance, true),
-        claim("D", "high D gives more consistent acceleration", "variance of u1 ((m/s^2)^2)", |c| c.accel_var, false),
-        claim("E", "high E steers less (low E changes turn rate more sharply)", "variance of u2 ((rad/s)^2)", |c| c.turn_var, false),
+        claim("A", "high A keeps trajectories closer to the centre line", "mean abs lateral offset (m)", |c| c.mean_abs_lateral, Some(|c| c.lateral_se), false),
+        claim("B", "high B leaves a larger margin at the obstacle", "clearance at the obstacle (m)", |c| c.clearance, Some(|c| c.clearance_se), true),
+        claim("D", "high D gives more consistent acceleration", "variance of u1 ((m/s^2)^2)", |c| c.accel_var, None, false),
+        claim("E", "high E steers less (low E changes turn rate more sharply)", "variance of u2 ((rad/s)^2)", |c| c.turn_var, None, false),
     ];
     Ok(Characterization { quantiles: *q, start: [start.x, start.y, start.v, start.psi], obstacle, conditions, claims })
 }
@@ -265,15 +287,15 @@ impl Characterization {
         for c in &self.conditions {
             let p = c.params;
             s.push_str(&format!(
-                "| {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {}/{} | {:.4} | {:.5} |\n",
-                c.name, p[0], p[1], p[2], p[3], p[4], c.mean_abs_lateral, c.clearance, c.footprint_clearance, c.contacts, c.trajectories.len(), c.accel_var, c.turn_var
+                "| {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} ± {:.3} | {:.3} ± {:.3} | {:.3} | {}/{} | {:.4} | {:.5} |\n",
+                c.name, p[0], p[1], p[2], p[3], p[4], c.mean_abs_lateral, c.lateral_se, c.clearance, c.clearance_se, c.footprint_clearance, c.contacts, c.trajectories.len(), c.accel_var, c.turn_var
             ));
         }
-        s.push_str("\n| weight | paper's claim | measure | 5th pct | median | 95th pct | direction reproduced |\n|:--|:--|:--|--:|--:|--:|:--|\n");
+        s.push_str("\n| weight | paper's claim | measure | 5th pct | median | 95th pct | (high - low) / se | direction reproduced |\n|:--|:--|:--|--:|--:|--:|--:|:--|\n");
         for c in &self.claims {
             s.push_str(&format!(
-                "| {} | {} | {} | {:.4} | {:.4} | {:.4} | {} |\n",
-                c.weight, c.claim, c.measure, c.low, c.median, c.high, if c.holds { "yes" } else { "no" }
+                "| {} | {} | {} | {:.4} | {:.4} | {:.4} | {} | {} |\n",
+                c.weight, c.claim, c.measure, c.low, c.median, c.high, c.z.map(|z| format!("{z:.1}")).unwrap_or_else(|| "-".into()), if c.holds { "yes" } else { "no" }
             ));
         }
         s

@@ -21,10 +21,12 @@
 //!   first obstacle at the median parameters and at the 5th / 95th percentile of each of A, B,
 //!   D, E, with the numbers that test each of the paper's claims ([`characterize::sweep`]).
 //! - [`segments`]: Table 1, fits of every obstacle segment of every trial.
+//! - [`figures`]: the figures (PNG and SVG) drawn with `riskfield-plot`.
 //! - [`report`]: the `report.md` writer.
 #![deny(missing_docs)]
 
 pub mod characterize;
+pub mod figures;
 pub mod protocol;
 pub mod report;
 pub mod segments;

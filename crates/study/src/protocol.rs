@@ -313,7 +313,10 @@ pub fn evaluate_trial(course: &Arc<Course>, input: &TrialInput, index: usize, op
         width: None,
         fit: FitOptions { intervals: false, parallel: false, ..FitOptions::default() },
     };
-    let tf = fit_trial(&field, &train, &topts, &mut ())?;
+    let tf = match fit_trial(&field, &train, &topts, &mut ()) {
+        Ok(tf) => tf,
+        Err(e) => return skip(format!("the fit on the first two segments failed: {e}")),
+    };
     let params = usable_weights(&tf.estimate.values_used());
     let unidentified = tf.estimate.unidentified().iter().map(|u| u.message.clone()).collect();
     let model = Model::new(course.clone(), ControlGrid::paper_default(), RiskParams::from_array(params)?, tf.preview, opts.obstacle_term)?;

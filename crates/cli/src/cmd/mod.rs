@@ -8,3 +8,7 @@ pub mod params_table;
 pub mod population;
 pub mod simulate;
 pub mod sumo;
+pub mod characterize;
+pub mod evaluate;
+pub mod study;
+pub mod trials;

@@ -150,7 +150,7 @@ fn sumo_trials(a: &Args, course: &Arc<Course>, drivers: &[Driver], opts: &TrialO
         obstacle_term: a.obstacle_term,
         seed: a.seed,
         jobs: 1,
-        egos_per_run: (a.drivers * a.trials_per_driver) as u64,
+        egos_per_run: Some((a.drivers * a.trials_per_driver) as u64),
         spacing: 10.0,
         max_time: 600.0,
         fcd: true,

@@ -1,0 +1,339 @@
+//! `riskfield study`: the paper's whole study in one command: trials, Table 1, Table 2 with
+//! the baseline, the characterisation, SUMO's SL2015 drivers through the same protocol, the
+//! SUMO comparison, and `report.md` with every table and figure.
+
+use super::common::ObstacleTermArg;
+use super::sumo::{drivers_from, execute, plan, prepare, sample_population, BatchArgs};
+use super::{characterize, evaluate, trials};
+use anyhow::{Context, Result};
+use riskfield_cosim::batch::{self, Driving};
+use riskfield_cosim::{BuiltinModel, ObstacleChoice};
+use riskfield_model::Course;
+use riskfield_study::protocol::TrialInput;
+use riskfield_study::report::Report;
+use riskfield_study::segments::{fit_segments, preview_shares, table1};
+use riskfield_study::trials::Manifest;
+use riskfield_study::{figures, write_file};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Options of `riskfield study`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// Scenario folder (or .sumocfg).
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// Output folder (report.md, tables, figures, trials).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Seed of everything random.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Drivers drawn from the paper's distribution.
+    #[arg(long, default_value_t = 6)]
+    pub drivers: usize,
+    /// Trials per driver.
+    #[arg(long, default_value_t = 3)]
+    pub trials_per_driver: usize,
+    /// Who drives the risk-field trials.
+    #[arg(long, value_enum, default_value_t = trials::Engine::Model)]
+    pub engine: trials::Engine,
+    /// Trajectories sampled per evaluated trial.
+    #[arg(long, default_value_t = 100)]
+    pub samples: usize,
+    /// SUMO SL2015 vehicles recorded as trials of a different driver (0 = none).
+    #[arg(long, default_value_t = 6)]
+    pub sl2015_trials: usize,
+    /// Drivers per model in the SUMO comparison (0 = no comparison).
+    #[arg(long, default_value_t = 6)]
+    pub compare_drivers: usize,
+}
+
+fn sumo_version() -> String {
+    std::process::Command::new("sumo")
+        .arg("--version")
+        .output()
+        .ok()
+        .and_then(|o| String::from_utf8(o.stdout).ok())
+        .and_then(|s| s.lines().find(|l| !l.trim().is_empty()).map(|l| l.trim().to_string()))
+        .unwrap_or_else(|| "not found".into())
+}
+
+fn project_version() -> String {
+    let rev = std::process::Command::new("git")
+        .args(["rev-parse", "--short", "HEAD"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .and_then(|o| String::from_utf8(o.stdout).ok())
+        .map(|s| s.trim().to_string());
+    match rev {
+        Some(r) => format!("riskfield {} (git {r})", env!("CARGO_PKG_VERSION")),
+        None => format!("riskfield {}", env!("CARGO_PKG_VERSION")),
+    }
+}
+
+fn trials_table(m: &Manifest) -> String {
+    let mut s = String::from("| trial | model | A | B | C | D | E | duration (s) | finished | reference point on a tire | car body touched a tire |\n|:--|:--|--:|--:|--:|--:|--:|--:|:--|:--|:--|\n");
+    for t in &m.trials {
+        let p = t.params.map(|p| p.map(|v| format!("{v:.3}"))).unwrap_or_else(|| ["-".to_string(), "-".into(), "-".into(), "-".into(), "-".into()]);
+        let hit = t.collided_obstacle.map(|k| format!("yes (obstacle {})", k + 1)).unwrap_or_else(|| "no".into());
+        s.push_str(&format!(
+            "| {} | {} | {} | {:.1} | {} | {hit} | {} |\n",
+            t.id,
+            t.model,
+            p.join(" | "),
+            t.duration,
+            if t.finished { "yes" } else { "no" },
+            if t.car_contact { "yes" } else { "no" }
+        ));
+    }
+    s
+}
+
+fn figs(report: &mut Report, prefix: &str, list: &[(String, String)]) {
+    for (p, c) in list {
+        report.figure(&format!("{prefix}{p}"), c);
+    }
+}
+
+const PAPER_TABLE2: &str = "| deviation (m) | 1s | 2s | 5s | 10s | 20s |\n|:--|--:|--:|--:|--:|--:|\n| min | 0.002 | 0.051 | 0.002 | 0.180 | 0.104 |\n| median | 0.064 | 0.234 | 0.493 | 1.114 | 0.764 |\n| max | 0.245 | 0.944 | 1.655 | 2.373 | 1.482 |\n\nVelocity (mean absolute): 0.1 m/s at 1 s, 1.3 m/s at 10 s, 2.5 m/s at 20 s.";
+
+const PAPER_TABLE1: &str = "| Quantile | A | B | C | D | E |\n|:--|--:|--:|--:|--:|--:|\n| 5% | 0.248 | 0.000 | 0.000 | 0.000 | 14.233 |\n| 50% | 0.544 | 16.349 | 0.000 | 1.416 | 40.782 |\n| 95% | 0.939 | 110.864 | 0.025 | 11.827 | 99.543 |";
+
+/// Runs the command.
+pub fn run(a: Args) -> Result<()> {
+    let t_all = Instant::now();
+    let out = &a.out;
+    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
+    let mut stages: Vec<(String, f64)> = Vec::new();
+    let mut report = Report::new("Risk-field driver study");
+
+    // 1. Trials.
+    let t = Instant::now();
+    let targs = trials::Args {
+        scenario: a.scenario.clone(),
+        drivers: a.drivers,
+        trials_per_driver: a.trials_per_driver,
+        distribution: "paper".into(),
+        rate: 60.0,
+        noise: Default::default(),
+        engine: a.engine,
+        sumo_model: None,
+        decision_dt: 0.1,
+        preview: 1.2,
+        obstacle_term: ObstacleTermArg::Paper,
+        seed: a.seed,
+        out: out.join("trials"),
+    };
+    let manifest = trials::make(&targs)?;
+    let course_path = out.join("trials").join("course.json");
+    let course = Arc::new(Course::load(&course_path)?);
+    std::fs::copy(&course_path, out.join("course.json")).with_context(|| format!("{}: cannot copy", course_path.display()))?;
+    figures::course_map(&course, "night course: centre line, lane edges, obstacles", &out.join("fig/course"))?;
+    stages.push(("trials".into(), t.elapsed().as_secs_f64()));
+    eprintln!("study: {} trials in {:.1} s", manifest.trials.len(), t.elapsed().as_secs_f64());
+
+    // 2. Table 1: one fit per obstacle segment.
+    let t = Instant::now();
+    let inputs = evaluate::load_trials(&course, &out.join("trials"))?;
+    let popts = riskfield_study::protocol::ProtocolOptions::default();
+    let all_inputs: Vec<TrialInput> = inputs.iter().map(|i| TrialInput { collision: false, ..i.clone() }).collect();
+    let seg_fits = fit_segments(&course, &all_inputs, &popts)?;
+    let t1 = table1(&seg_fits);
+    write_file(&out.join("table1.md"), t1.to_markdown())?;
+    write_file(&out.join("table1.csv"), t1.to_csv())?;
+    write_file(&out.join("segment-fits.json"), serde_json::to_string_pretty(&seg_fits)? + "\n")?;
+    figures::parameter_distributions(&seg_fits, &out.join("fig/parameters"))?;
+    let shares = preview_shares(&seg_fits, &popts.previews);
+    stages.push(("Table 1 fits".into(), t.elapsed().as_secs_f64()));
+    eprintln!("study: {} segment fits in {:.1} s", seg_fits.len(), t.elapsed().as_secs_f64());
+
+    // 3. Table 2 with the baseline.
+    let t = Instant::now();
+    let eargs = |logs: PathBuf, out: PathBuf| evaluate::Args {
+        course: course_path.clone(),
+        logs,
+        out,
+        seed: a.seed,
+        samples: a.samples,
+        fit_dt: 0.1,
+        window: 1,
+        obstacle_term: ObstacleTermArg::Paper,
+        keep_collisions: true,
+        figures: 3,
+        free_axes: false,
+    };
+    let ev = evaluate::evaluate(&eargs(out.join("trials"), out.join("evaluate")), &course)?;
+    stages.push(("Table 2 (fits + 100 samples per trial)".into(), t.elapsed().as_secs_f64()));
+    eprintln!("study: Table 2 in {:.1} s", t.elapsed().as_secs_f64());
+
+    // 4. Characterisation, on our Table 1 and on the paper's.
+    let t = Instant::now();
+    let cargs = |table: String, o: PathBuf| characterize::Args { course: course_path.clone(), params_table: table, out: o, n: 20, duration: 6.0, lead: 80.0, preview: 1.2, seed: a.seed };
+    let own = characterize::characterize(&cargs(out.join("table1.csv").display().to_string(), out.join("characterize")), &course);
+    let (paper_ch, paper_figs) = characterize::characterize(&cargs("paper".into(), out.join("characterize-paper")), &course)?;
+    stages.push(("characterisation".into(), t.elapsed().as_secs_f64()));
+
+    // 5. SUMO: SL2015 trials through the protocol, and the comparison.
+    let sumo_v = sumo_version();
+    let mut sl = None;
+    if a.sl2015_trials > 0 {
+        let t = Instant::now();
+        let sargs = trials::Args { engine: trials::Engine::Sumo, sumo_model: Some("sl2015".into()), drivers: a.sl2015_trials, trials_per_driver: 1, out: out.join("trials-sl2015"), ..targs.clone() };
+        let m = trials::make(&sargs)?;
+        let e = evaluate::evaluate(&eargs(out.join("trials-sl2015"), out.join("evaluate-sl2015")), &course)?;
+        stages.push(("SL2015 trials in SUMO + Table 2".into(), t.elapsed().as_secs_f64()));
+        sl = Some((m, e));
+    }
+    let mut compare = None;
+    if a.compare_drivers > 0 {
+        let t = Instant::now();
+        compare = Some(sumo_compare(&a, &out.join("sumo-compare"))?);
+        stages.push(("SUMO comparison".into(), t.elapsed().as_secs_f64()));
+    }
+
+    // 6. The report.
+    let total = t_all.elapsed().as_secs_f64();
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    report
+        .fact("command", format!("riskfield study --scenario {} --out {} --seed {}", a.scenario.display(), out.display(), a.seed))
+        .fact("seed", a.seed)
+        .fact("project", project_version())
+        .fact("SUMO", &sumo_v)
+        .fact("runtime", format!("{total:.1} s on {cores} cores ({})", stages.iter().map(|(n, s)| format!("{n} {s:.1} s")).collect::<Vec<_>>().join(", ")));
+    report.section("Course").text(&format!(
+        "The night course exported from `{}`: {:.0} m of centre line, {} obstacles of diameter {} m, lane width {} m, target speed {} m/s.",
+        a.scenario.display(),
+        course.length(),
+        course.obstacles().len(),
+        course.obstacle_diameter(),
+        course.lane_width(),
+        course.target_speed()
+    ));
+    report.figure("fig/course.png", "course map with close-ups of the obstacles");
+    report.section("Trials").text(&format!(
+        "{} whole-course trials ({} drivers x {}) by the {} engine: drivers' weights drawn from the `paper` distribution (matching Table 1's quantiles), decisions every 0.1 s with preview 1.2 s, logged at {} Hz with Gaussian noise of {} m on x, y and {} rad on psi; no u1, u2 in the logs (the fit derives them). \
+         A trial *collides* when the car's reference point passes within d_o/2 of a tire centre (the paper's point car); whether a 4.5 x 1.8 m car body would have touched a tire is shown beside it.",
+        manifest.trials.len(), a.drivers, a.trials_per_driver, manifest.engine, manifest.rate, manifest.noise.pos_sd, manifest.noise.heading_sd
+    ));
+    report.text(&trials_table(&manifest));
+    report.section("Table 1: weights fitted per obstacle segment").text(&format!(
+        "{} fits (every obstacle segment of every trial, collisions included, best preview of 0.6, 0.8, 1.0, 1.2 s; a weight the data do not identify is left out of its column). Best preview: {}.",
+        seg_fits.len(),
+        shares.iter().map(|(p, s)| format!("{p} s in {:.1} %", 100.0 * s)).collect::<Vec<_>>().join(", ")
+    ));
+    report.text(&t1.to_markdown()).text(&format!("The paper's Table 1 (76 fits of human drivers):\n\n{PAPER_TABLE1}"));
+    report.figure("fig/parameters.png", "distributions of the fitted weights");
+    report.section("Table 2: prediction error on held-out obstacles").text(&format!(
+        "Fit on the first two obstacle segments, 100 trajectories from the first held-out state, distance from the median point to the held-out trajectory's polyline. Baseline: constant speed and constant turn rate (mean turn rate over the last 0.5 s). \
+         Trials without a collision (the paper's rule): {} evaluated, {} left out.",
+        ev.table.evaluated,
+        ev.table.skipped.len()
+    ));
+    report.text(&ev.table.to_markdown());
+    report.text(&format!("Per-trial results of all {} trials (fitted weights, preview, errors): `evaluate/trials.csv`.", ev.outcomes.len()));
+    if let Some(all) = &ev.table_all {
+        report.text(&format!("All {} trials, collisions kept (the model's point drivers pass most tires within d_o/2, see below):", all.evaluated)).text(&all.to_markdown());
+    }
+    report.text(&format!("The paper (17 human trials):\n\n{PAPER_TABLE2}"));
+    figs(&mut report, "evaluate/", &ev.figures);
+    if let Some((m, e)) = &sl {
+        report.section("Table 2 for a different driver: SUMO's SL2015").text(&format!(
+            "{} SL2015 vehicles driven by SUMO ({sumo_v}) on the same course, recorded from FCD at 0.1 s, resampled to 60 Hz with the same noise, through the same protocol. Collisions (point rule): {}.",
+            m.trials.len(),
+            m.trials.iter().filter(|t| t.collision).count()
+        ));
+        report.text(&trials_table(m)).text(&e.table.to_markdown());
+        if let Some(all) = &e.table_all {
+            report.text("Collisions kept:").text(&all.to_markdown());
+        }
+        figs(&mut report, "evaluate-sl2015/", &e.figures[..e.figures.len().min(2)]);
+    }
+    report.section("Characterisation: 5th and 95th percentiles of A, B, D, E");
+    match &own {
+        Ok((ch, f)) => {
+            report.text("On this study's Table 1:").text(&ch.to_markdown());
+            figs(&mut report, "characterize/", f);
+        }
+        Err(e) => {
+            report.text(&format!("Not run on this study's Table 1: {e}"));
+        }
+    }
+    report.text("On the paper's Table 1:").text(&paper_ch.to_markdown());
+    figs(&mut report, "characterize-paper/", &paper_figs);
+    if let Some((md, groups)) = &compare {
+        report.section("SUMO comparison").text(&format!("{} drivers per model on the same course in SUMO ({sumo_v}); risk-field drivers drawn from the `paper` distribution.", a.compare_drivers)).text(md);
+        let _ = groups;
+        report.figure("sumo-compare/compare.png", "SUMO comparison");
+    }
+    report.section("Where this departs from the paper").text(DEPARTURES);
+    report.write(&out.join("report.md"))?;
+    println!("study written to {} in {total:.1} s", out.join("report.md").display());
+    Ok(())
+}
+
+const DEPARTURES: &str = "- The paper's drivers are 6 humans in a NADS simulator (19 trials); ours are drawn from a distribution matching its Table 1 and drive by the model itself (or SUMO's SL2015), so Table 2 here measures how well the protocol recovers a driver of the model's own class, not a human.\n\
+- Decisions are made every 0.1 s (the co-simulation's step); logs are recorded at 60 Hz and thinned back to 0.1 s for fitting and sampling.\n\
+- With the paper's kernel width d_o = 0.3 m the preview state passes a tire within one or two decisions, so the model's drivers swerve only tenths of a metre: a car body would touch nearly every tire, and even the point car passes most within d_o/2. The paper's rule (drop collided trials) is applied as stated, and a second table keeps every trial.\n\
+- Weights the data cannot identify (a weight whose optimum is at infinity) are capped at 1000 when sampling.\n\
+- The baseline (constant speed, constant turn rate) is not in the paper; it shows what the model adds.\n\
+- The characterisation trajectories are 6 s long from 80 m before the first obstacle; the numbers are means over 20 trajectories per condition with the same random streams for every condition.";
+
+/// The SUMO comparison: risk-field drivers vs Krauss, IDM and SL2015, each a batch in one
+/// SUMO run. Returns the markdown table and the model names.
+fn sumo_compare(a: &Args, out: &Path) -> Result<(String, Vec<String>)> {
+    let base = BatchArgs {
+        scenario: a.scenario.clone(),
+        preview: 1.2,
+        obstacle_term: ObstacleTermArg::Paper,
+        seed: a.seed,
+        jobs: 1,
+        egos_per_run: Some(a.compare_drivers as u64),
+        spacing: 10.0,
+        max_time: 600.0,
+        fcd: false,
+        car_length: 4.5,
+        car_width: 1.8,
+        out: out.to_path_buf(),
+    };
+    let p = prepare(&base)?;
+    let rows = sample_population("paper", a.compare_drivers, a.seed)?;
+    let mut md = String::from("| model | drivers | finished | with a SUMO collision | lane departures | mean lane departure time (s) | mean min clearance (m) | mean RMS lateral offset (m) | mean speed error (m/s) |\n|:--|--:|--:|--:|--:|--:|--:|--:|--:|\n");
+    let names = ["riskfield-paper", "krauss", "idm", "sl2015"];
+    let mut aggs = Vec::new();
+    for name in names {
+        let driving = match name {
+            "riskfield-paper" => Driving::Riskfield,
+            other => Driving::Builtin { model: other.parse::<BuiltinModel>().map_err(|e| anyhow::anyhow!(e))? },
+        };
+        let mut drivers = drivers_from(&rows, a.seed);
+        if let Driving::Builtin { model } = &driving {
+            for d in &mut drivers {
+                d.id = format!("{}-{}", model.name(), d.id);
+            }
+        }
+        let dir = p.out.join(name);
+        std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+        let b = BatchArgs { out: dir.clone(), ..base.clone() };
+        let jobs = plan(&b, &p, driving, ObstacleChoice::Paper, &drivers);
+        let results = execute(&dir, &jobs, 1, name)?;
+        let g = batch::aggregate(&results);
+        md.push_str(&format!(
+            "| {name} | {} | {} | {} | {} | {:.2} | {:.3} | {:.3} | {:.3} |\n",
+            g.drivers, g.finished, g.with_sumo_collision, g.lane_departures, g.mean_lane_departure_time, g.mean_min_clearance, g.mean_rms_lateral_offset, g.mean_speed_error
+        ));
+        aggs.push(g);
+    }
+    write_file(&p.out.join("compare.md"), &md)?;
+    let groups: Vec<String> = names.iter().map(|s| s.to_string()).collect();
+    let panels = vec![
+        ("drivers with a SUMO collision (%)".to_string(), aggs.iter().map(|g| 100.0 * g.with_sumo_collision as f64 / g.drivers.max(1) as f64).collect()),
+        ("lane departure time per driver (s)".to_string(), aggs.iter().map(|g| g.mean_lane_departure_time).collect()),
+        ("mean min clearance to tires (m)".to_string(), aggs.iter().map(|g| g.mean_min_clearance).collect()),
+        ("RMS lateral offset (m)".to_string(), aggs.iter().map(|g| g.mean_rms_lateral_offset).collect()),
+    ];
+    figures::comparison_bars("risk-field drivers and SUMO's models on the night course", &groups, &panels, &p.out.join("compare"))?;
+    Ok((md, groups))
+}
