@@ -230,3 +230,36 @@ fn notes_sublane_contact_follows_lateral_overlap() {
 fn notes_sublane_no_contact_beyond_overlap() {
     common::isolated("notes_sublane_no_contact_beyond_overlap", || assert_eq!(straight_past("warn", Some("0.3"), 1.1), 0));
 }
+
+/// SUMO's "off the road" (lane id `""`) for a car placed with moveToXY(keepRoute=2): the
+/// front bumper's centre must lie about 1 m beyond the paved edge (y = -6 here), so a
+/// footprint is well off the road before SUMO says so. The bridge's 10 m matching radius does
+/// not change this.
+#[test]
+fn notes_lane_id_empty_only_well_beyond_the_road_edge() {
+    common::isolated("notes_lane_id_empty_only_well_beyond_the_road_edge", || {
+        let t = common::tiny(&[]);
+        let mut sim = LibsumoSim::new().unwrap();
+        let args: Vec<String> = ["sumo", "-c", &t.cfg.to_string_lossy(), "--lateral-resolution", "0.3", "--no-step-log", "true", "--no-warnings", "true"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        sim.start(&args).unwrap();
+        let spec = VehicleSpec { id: "x".into(), route: "ego".into(), vtype: "ego".into(), depart: 0.0, depart_pos: 10.0, depart_speed: 20.0, depart_lane: 0, external: true };
+        sim.add_vehicle(&spec).unwrap();
+        sim.watch(&["x".into()]).unwrap();
+        let mut rep = Vec::new();
+        sim.step().unwrap();
+        let mut on = Vec::new();
+        for (k, y) in [-4.5, -6.0, -6.5, -7.0, -9.0, -30.0, -5.0].iter().enumerate() {
+            sim.place(&[Placement { slot: 0, x: 20.0 + 2.0 * k as f64, y: *y, angle: 90.0, speed: 20.0 }]).unwrap();
+            sim.step().unwrap();
+            sim.read_states(&mut rep).unwrap();
+            let r = rep[0].unwrap();
+            assert!((r.y - y).abs() < 1e-9);
+            on.push(r.on_road);
+        }
+        assert_eq!(on, vec![true, true, true, false, false, false, true]);
+        sim.close().unwrap();
+    });
+}
