@@ -111,7 +111,7 @@ pub fn samples_from_rows(
         return Err(FitError::Config { what: "the smoothing window must be at least 1 row".into() });
     }
     for (i, p) in rows.windows(2).enumerate() {
-        if !(p[1].t > p[0].t) {
+        if p[1].t.partial_cmp(&p[0].t) != Some(std::cmp::Ordering::Greater) {
             return Err(FitError::TooFewSamples {
                 source_name: source.into(),
                 what: format!(

@@ -273,10 +273,8 @@ pub fn fit<O: Observer + ?Sized>(
 
     let fixed: Vec<bool> = (0..k).map(|c| constant[c] || infinite[c]).collect();
     let mut base_bounds = Bounds::nonnegative(k);
-    for c in 0..k {
-        if fixed[c] {
-            base_bounds.fix(c, 0.0);
-        }
+    for (c, _) in fixed.iter().enumerate().filter(|(_, f)| **f) {
+        base_bounds.fix(c, 0.0);
     }
     let gtol: Vec<f64> = work_stats
         .iter()
@@ -569,10 +567,8 @@ impl ProfileCtx<'_> {
         let nll = nll_of(self.data, self.parallel);
         let mut x0 = warm.to_vec();
         x0[c] = t;
-        let dbg = std::env::var("FIT_DEBUG").is_ok();
-        let sol = self.solver.minimize(&nll, &b, &x0, &mut |s: &IterState<'_>| if dbg && s.iter > 10 { eprintln!("      it {} f {:.9} kkt {:.3e} step {:e} ev {} x {:?}", s.iter, s.f, s.kkt_residual, s.step, s.evaluations, s.x) });
+        let sol = self.solver.minimize(&nll, &b, &x0, &mut ());
         self.evaluations += sol.evaluations;
-        if std::env::var("FIT_DEBUG").is_ok() { eprintln!("    profile c={c} t={t:.6e} f={:.6} d={:.3e} it={} ev={} st={:?} kkt={:?}", sol.f, sol.gradient[c], sol.iterations, sol.evaluations, sol.status, sol.kkt); }
         (sol.f, sol.gradient[c], sol.x)
     }
 
@@ -703,7 +699,7 @@ impl ProfileCtx<'_> {
         }
         warm = x0;
         let mut lo = 0.0;
-        let mut t = cap.min(1.0).max(1e-12);
+        let mut t = cap.clamp(1e-12, 1.0);
         let mut hi = f64::INFINITY;
         for _ in 0..200 {
             let (p, d, x) = self.profile(c, t, &warm);

@@ -191,10 +191,10 @@ fn eval_range(data: &Dataset, lo: usize, hi: usize, w: &[f64], derivs: bool) -> 
 #[inline(always)]
 pub fn exp_nonpositive(x: f64) -> f64 {
     const LOG2E: f64 = std::f64::consts::LOG2_E;
-    const LN2_HI: f64 = 6.931_471_803_691_238_2e-1;
+    const LN2_HI: f64 = 6.931_471_803_691_238e-1;
     const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
     const SHIFTER: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52: rounds to an integer
-    let xc = x.max(-708.0);
+    let xc = if x < -708.0 { -708.0 } else { x };
     let t = xc * LOG2E + SHIFTER;
     let n = t - SHIFTER;
     let r = (xc - n * LN2_HI) - n * LN2_LO;

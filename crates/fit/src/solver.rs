@@ -239,9 +239,8 @@ impl ProjectedNewton {
             // Free set: not fixed, and not at a bound with the gradient pushing outward.
             let free: Vec<usize> = (0..k)
                 .filter(|&i| {
-                    !bounds.is_fixed(i)
-                        && !(x[i] <= bounds.lower[i] && g[i] > 0.0)
-                        && !(x[i] >= bounds.upper[i] && g[i] < 0.0)
+                    let pushed_out = (x[i] <= bounds.lower[i] && g[i] > 0.0) || (x[i] >= bounds.upper[i] && g[i] < 0.0);
+                    !bounds.is_fixed(i) && !pushed_out
                 })
                 .collect();
             let mut accepted = false;

@@ -309,10 +309,10 @@ fn derived_controls_match_the_logged_ones() {
     let u = derive_controls(&bare, 3);
     let raw = derive_controls(&bare, 1);
     assert!((u[5].u1 - (raw[4].u1 + raw[5].u1 + raw[6].u1) / 3.0).abs() < 1e-12);
-    // Heading wraps: psi jumping by 2 pi - 0.01 is a turn of -0.01.
+    // Heading wraps: psi falling by 2 pi - 0.02 is a turn of +0.02.
     let wrap = vec![
-        LogRow { t: 0.0, state: State::new(0.0, 0.0, 20.0, 3.14), control: None },
-        LogRow { t: 0.1, state: State::new(2.0, 0.0, 20.0, 3.14 - 2.0 * std::f64::consts::PI + 0.02), control: None },
+        LogRow { t: 0.0, state: State::new(0.0, 0.0, 20.0, 3.0), control: None },
+        LogRow { t: 0.1, state: State::new(2.0, 0.0, 20.0, 3.0 - 2.0 * std::f64::consts::PI + 0.02), control: None },
     ];
     let u = derive_controls(&wrap, 1);
     assert!((u[0].u2 - 0.2).abs() < 1e-9, "{}", u[0].u2);
@@ -354,4 +354,31 @@ fn bad_logs_end_with_one_line_errors() {
     std::fs::write(&p, "t,x,y,v,psi\n0,0,0,20,0\n0,1,0,20,0\n").unwrap();
     let e = riskfield_model::read_log(&p).unwrap_err().to_string();
     assert!(e.contains("log.csv:3") && !e.contains('\n'), "{e}");
+}
+
+#[test]
+#[cfg_attr(debug_assertions, ignore = "statistical test: run with --release")]
+fn kernel_width_profile_prefers_the_true_width() {
+    // A driver who keeps well clear of tires through a wide kernel (d_o = 1.5 m).
+    let f = |x: f64| 30.0 * (x / 300.0).sin();
+    let pts: Vec<[f64; 2]> = (0..=600).map(|i| i as f64 * 5.0).map(|x| [x, f(x)]).collect();
+    let obst: Vec<[f64; 2]> = [400.0, 900.0, 1400.0, 1900.0].iter().map(|&x| [x, f(x)]).collect();
+    let mut file = CourseFile::new(pts, obst);
+    file.obstacle_diameter = 1.5;
+    let wide = Arc::new(Course::new(file.clone()).unwrap());
+    let m = model(&wide, ControlGrid::paper_default(), [0.544, 100.0, 0.0, 1.416, 40.782], 1.2);
+    let s = samples(&m, &trial(&m, 1200, 21));
+    // Fit on the paper's course (d_o = 0.3) and let the width profile find 1.5.
+    file.obstacle_diameter = 0.3;
+    let paper = Arc::new(Course::new(file).unwrap());
+    let field = riskfield_model::RiskField::new(paper, ControlGrid::paper_default(), 1.2, ObstacleTerm::Paper).unwrap();
+    let opts = TrialOptions {
+        preview: Search::Fixed(1.2),
+        width: Some(Search::Grid(vec![0.3, 0.75, 1.5, 3.0])),
+        fit: FitOptions { intervals: false, ..Default::default() },
+    };
+    let t = fit_trial(&field, &s, &opts, &mut ()).unwrap();
+    let prof = t.width_profile.as_ref().unwrap();
+    eprintln!("width profile {:?}", prof.points);
+    assert_eq!(t.width, 1.5, "{:?}", prof.points);
 }
