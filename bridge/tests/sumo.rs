@@ -105,11 +105,18 @@ fn ego_steered_off_the_road_is_a_road_departure() {
         // A "centre line" that leaves the paved road (y in [-6, 0]) towards y = -30.
         let off = t.dir.path().join("off.json");
         common::write_course(&off, vec![[0.0, -4.5], [60.0, -4.5], [160.0, -30.0], [300.0, -30.0]], vec![]);
-        let e = EgoSetup { max_time: 20.0, ..ego(ObstacleChoice::Paper) };
-        let out = run(&t, &off, &e, &[driver([200.0, 0.0, 1.0, 1.0, 40.0], 5)]);
+        let e = EgoSetup { max_time: 14.0, ..ego(ObstacleChoice::Paper) };
+        // Driven along `off`, measured against the real lane.
+        let (drive, lane) = (Arc::new(Course::load(&off).unwrap()), Arc::new(Course::load(&t.course).unwrap()));
+        let mut sim = LibsumoSim::new().unwrap();
+        let d = [driver([200.0, 0.0, 1.0, 1.0, 40.0], 5)];
+        let out = riskfield_cosim::run::run_riskfield_measured(&mut sim, &setup(&t), &e, drive, lane, &ControlGrid::paper_default(), &d, None).unwrap();
         let m = &out.metrics[0];
         assert_eq!(m.road_departures, 1, "{m:?}");
         assert!(m.road_departure_time > 5.0, "{m:?}");
+        // SUMO agrees, later: its lane id becomes "" only well beyond the edge.
+        assert_eq!(m.sumo_offroad, 1, "{m:?}");
+        assert!(m.sumo_offroad_time > 4.0 && m.sumo_offroad_time < m.road_departure_time, "{m:?}");
         assert!(m.max_position_error <= 1e-6, "placement stays exact off the road: {m:?}");
     });
 }

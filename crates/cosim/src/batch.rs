@@ -306,10 +306,10 @@ pub fn collect_results(out: &Path, plan: &[Job]) -> Result<Vec<DriverResult>, Co
 }
 
 /// Column names of `summary.csv`, after which come `min_clearance_<k>` per obstacle.
-pub const SUMMARY_COLUMNS: [&str; 32] = [
+pub const SUMMARY_COLUMNS: [&str; 34] = [
     "id", "model", "obstacle_term", "A", "B", "C", "D", "E", "seed", "run", "status", "error", "finished", "time_to_finish",
     "driven_time", "distance", "sumo_collisions", "geometric_collisions", "sumo_ego_contacts", "lane_departures",
-    "lane_departure_time", "max_lane_excursion", "road_departures", "road_departure_time", "min_clearance",
+    "lane_departure_time", "max_lane_excursion", "road_departures", "road_departure_time", "sumo_offroad", "sumo_offroad_time", "min_clearance",
     "min_centre_clearance", "rms_lateral_offset", "mean_speed_error", "max_position_error", "max_heading_error",
     "run_collision_records", "run_teleports",
 ];
@@ -331,8 +331,10 @@ pub struct Aggregate {
     pub with_sumo_collision: usize,
     /// Drivers with at least one geometric collision.
     pub with_geometric_collision: usize,
-    /// Drivers with at least one road departure.
+    /// Drivers with at least one road departure (footprint).
     pub with_road_departure: usize,
+    /// Drivers SUMO saw off the road (lane id `""`) at least once.
+    pub with_sumo_offroad: usize,
     /// Sum of SUMO collisions.
     pub sumo_collisions: u64,
     /// Sum of geometric collisions.
@@ -378,6 +380,7 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
         with_sumo_collision: ok.iter().filter(|m| m.sumo_collisions > 0).count(),
         with_geometric_collision: ok.iter().filter(|m| m.geometric_collisions > 0).count(),
         with_road_departure: ok.iter().filter(|m| m.road_departures > 0).count(),
+        with_sumo_offroad: ok.iter().filter(|m| m.sumo_offroad > 0).count(),
         sumo_collisions: ok.iter().map(|m| m.sumo_collisions as u64).sum(),
         geometric_collisions: ok.iter().map(|m| m.geometric_collisions as u64).sum(),
         lane_departures: ok.iter().map(|m| m.lane_departures as u64).sum(),
@@ -436,6 +439,8 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
                     f(m.max_lane_excursion),
                     m.road_departures.to_string(),
                     f(m.road_departure_time),
+                    m.sumo_offroad.to_string(),
+                    f(m.sumo_offroad_time),
                     f(min_of(&m.min_clearance)),
                     f(min_of(&m.min_centre_clearance)),
                     f(m.rms_lateral_offset),

@@ -10,7 +10,10 @@
 //! - Lane departures: episodes of a footprint corner lying outside the lane
 //!   (`|lateral| > lane_width / 2`), with their total time and the largest excursion beyond the
 //!   lane boundary.
-//! - Road departures: episodes of SUMO's lane id being `""` (no lane under the vehicle).
+//! - Road departures: episodes of a footprint corner lying off the paved road (beyond
+//!   `road_left` to the left of the lane centre or `road_right` to its right); and, as SUMO
+//!   sees it, episodes of SUMO's lane id being `""` (which happens only once the front bumper's
+//!   centre is about 1 m off the paved edge).
 //! - Minimum clearance per obstacle, footprint edge to obstacle edge, and the same for the
 //!   centre (the paper's point car); RMS lateral offset of the centre from the lane centre;
 //!   mean `|v - v_tgt|`.
@@ -45,10 +48,14 @@ pub struct DriverMetrics {
     pub lane_departure_time: f64,
     /// Largest distance of a corner beyond the lane boundary (m; 0 if never out).
     pub max_lane_excursion: f64,
-    /// Road departure episodes (SUMO lane id `""`).
+    /// Road departure episodes (a footprint corner off the paved road).
     pub road_departures: u32,
-    /// Total time off the road (s).
+    /// Total time with a corner off the road (s).
     pub road_departure_time: f64,
+    /// Episodes of SUMO's lane id being `""` (SUMO's own "off the road").
+    pub sumo_offroad: u32,
+    /// Total time with SUMO's lane id `""` (s).
+    pub sumo_offroad_time: f64,
     /// Minimum footprint-edge to obstacle-edge clearance per obstacle (m; negative = overlap).
     pub min_clearance: Vec<f64>,
     /// Minimum centre to obstacle-edge distance per obstacle (m; the paper's point car).
@@ -92,6 +99,8 @@ pub struct MetricsTracker {
     width: f64,
     dt: f64,
     half_lane: f64,
+    road_left: f64,
+    road_right: f64,
     target_speed: f64,
     radius: f64,
     obstacles: Vec<[f64; 2]>,
@@ -105,6 +114,7 @@ pub struct MetricsTracker {
     lane: Episodes,
     max_excursion: f64,
     road: Episodes,
+    sumo_offroad: Episodes,
     geo: Vec<Episodes>,
     min_clearance: Vec<f64>,
     min_centre_clearance: Vec<f64>,
@@ -117,14 +127,17 @@ pub struct MetricsTracker {
 }
 
 impl MetricsTracker {
-    /// A tracker for a `length x width` car on `course`, observed every `dt` seconds.
-    pub fn new(course: &Course, length: f64, width: f64, dt: f64) -> Self {
+    /// A tracker for a `length x width` car on `course`, observed every `dt` seconds; the
+    /// paved road reaches `road.0` m left and `road.1` m right of the lane centre line.
+    pub fn new(course: &Course, length: f64, width: f64, dt: f64, road: (f64, f64)) -> Self {
         let n = course.obstacles().len();
         Self {
             length,
             width,
             dt,
             half_lane: 0.5 * course.lane_width(),
+            road_left: road.0,
+            road_right: road.1,
             target_speed: course.target_speed(),
             radius: 0.5 * course.obstacle_diameter(),
             obstacles: course.obstacles().to_vec(),
@@ -138,6 +151,7 @@ impl MetricsTracker {
             lane: Episodes::default(),
             max_excursion: 0.0,
             road: Episodes::default(),
+            sumo_offroad: Episodes::default(),
             geo: vec![Episodes::default(); n],
             min_clearance: vec![f64::INFINITY; n],
             min_centre_clearance: vec![f64::INFINITY; n],
@@ -163,18 +177,21 @@ impl MetricsTracker {
         self.sum_dv += (v - self.target_speed).abs();
         let fp = Footprint { x, y, psi, length: self.length, width: self.width };
         let mut excursion = f64::NEG_INFINITY;
+        let mut off_road = false;
         for c in fp.corners() {
             let n = course.nearest(c[0], c[1]);
             // Beyond either end of the centre line the lane is not defined.
             if n.station > 0.0 && n.station < self.course_length {
                 excursion = excursion.max(n.distance - self.half_lane);
+                off_road |= n.lateral > self.road_left || n.lateral < -self.road_right;
             }
         }
         self.lane.update(excursion > 0.0);
         if excursion > self.max_excursion {
             self.max_excursion = excursion;
         }
-        self.road.update(!on_road);
+        self.road.update(off_road);
+        self.sumo_offroad.update(!on_road);
         for (k, o) in self.obstacles.iter().enumerate() {
             let cl = fp.clearance_to_disc(o[0], o[1], self.radius);
             self.geo[k].update(cl <= 0.0);
@@ -252,6 +269,8 @@ impl MetricsTracker {
             max_lane_excursion: self.max_excursion.max(0.0),
             road_departures: self.road.count,
             road_departure_time: self.road.steps as f64 * self.dt,
+            sumo_offroad: self.sumo_offroad.count,
+            sumo_offroad_time: self.sumo_offroad.steps as f64 * self.dt,
             min_clearance: fin(&self.min_clearance),
             min_centre_clearance: fin(&self.min_centre_clearance),
             rms_lateral_offset: (self.sum_lat2 / n).sqrt(),
@@ -275,7 +294,7 @@ mod tests {
     #[test]
     fn straight_through_hits_once_and_stays_in_lane() {
         let c = straight();
-        let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1);
+        let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1, (4.5, 1.5));
         for k in 0..90 {
             let x = 5.0 + 2.0 * k as f64;
             m.observe(&c, k as f64 * 0.1, x, 0.0, 0.0, 20.0, true);
@@ -292,7 +311,7 @@ mod tests {
     #[test]
     fn swerve_is_one_lane_departure_with_its_excursion() {
         let c = straight();
-        let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1);
+        let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1, (4.5, 1.5));
         // 20 steps at 1.5 m to the left: corners at 2.4 m, 0.9 m beyond the 1.5 m boundary.
         for k in 0..60 {
             let y = if (20..40).contains(&k) { 1.5 } else { 0.0 };
@@ -302,16 +321,32 @@ mod tests {
         assert_eq!(r.lane_departures, 1);
         assert!((r.lane_departure_time - 2.0).abs() < 1e-9);
         assert!((r.max_lane_excursion - 0.9).abs() < 1e-9);
-        assert_eq!(r.road_departures, 1);
-        assert!((r.road_departure_time - 3.0).abs() < 1e-9);
+        // 1.5 m left: corners at 2.4 m, still on the 4.5 m-left road; SUMO said off for 3 s.
+        assert_eq!(r.road_departures, 0);
+        assert_eq!(r.sumo_offroad, 1);
+        assert!((r.sumo_offroad_time - 3.0).abs() < 1e-9);
         assert!((r.mean_speed_error - 2.0).abs() < 1e-12);
         assert_eq!(r.geometric_collisions, 0);
     }
 
     #[test]
+    fn footprint_off_the_right_edge_is_a_road_departure() {
+        let c = straight();
+        let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1, (4.5, 1.5));
+        // Centre 0.7 m right: corners at -1.6 m, beyond the 1.5 m right edge.
+        for k in 0..10 {
+            let y = if k < 5 { -0.7 } else { 0.0 };
+            m.observe(&c, k as f64 * 0.1, 10.0 + k as f64, y, 0.0, 20.0, true);
+        }
+        let r = m.metrics();
+        assert_eq!((r.road_departures, r.sumo_offroad), (1, 0));
+        assert!((r.road_departure_time - 0.5).abs() < 1e-9);
+    }
+
+    #[test]
     fn sumo_contact_episodes() {
         let c = straight();
-        let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1);
+        let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1, (4.5, 1.5));
         // Both orders in one step, then two more steps: one collision.
         for step in [5, 5, 6, 7] {
             m.sumo_contact("tire0", false, step);

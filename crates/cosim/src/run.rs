@@ -87,13 +87,30 @@ pub fn run_riskfield(
     course: Arc<Course>,
     grid: &ControlGrid,
     drivers: &[DriverSpec],
+    hook: Option<&mut StepHook<'_>>,
+) -> Result<RunOutput, CosimError> {
+    run_riskfield_measured(sim, sumo, ego, course.clone(), course, grid, drivers, hook)
+}
+
+/// [`run_riskfield`] with the drivers following `drive` (their risk field's centre line and
+/// obstacles) while metrics are taken against `measure` (the lane they are meant to keep).
+#[allow(clippy::too_many_arguments)]
+pub fn run_riskfield_measured(
+    sim: &mut dyn TrafficSim,
+    sumo: &SumoSetup,
+    ego: &EgoSetup,
+    drive: Arc<Course>,
+    measure: Arc<Course>,
+    grid: &ControlGrid,
+    drivers: &[DriverSpec],
     mut hook: Option<&mut StepHook<'_>>,
 ) -> Result<RunOutput, CosimError> {
+    let course = measure;
     let t_total = Instant::now();
     let dt = sumo.step_length;
     let term = ego.obstacle_term.term(ego.length, ego.width);
     // One risk field for all egos (they differ only in their weights): its grid stays in cache.
-    let field = RiskField::new(course.clone(), grid.clone(), ego.preview, term).map_err(|e| CosimError::Invalid(format!("risk field: {e}")))?;
+    let field = RiskField::new(drive, grid.clone(), ego.preview, term).map_err(|e| CosimError::Invalid(format!("risk field: {e}")))?;
     let mut egos = Vec::with_capacity(drivers.len());
     for d in drivers {
         let params = RiskParams::from_array(d.params).map_err(|e| CosimError::Driver { id: d.id.clone(), message: e.to_string() })?;
@@ -101,7 +118,7 @@ pub fn run_riskfield(
             weights: params.into(),
             sampler: Sampler::new(d.seed),
             state: None,
-            tracker: MetricsTracker::new(&course, ego.length, ego.width, dt),
+            tracker: MetricsTracker::new(&course, ego.length, ego.width, dt, (ego.road_left, ego.road_right)),
             done: false,
         });
     }
@@ -328,7 +345,7 @@ pub fn run_builtin(
         })?;
     }
     sim.watch(&ids)?;
-    let mut trackers: Vec<MetricsTracker> = (0..n).map(|_| MetricsTracker::new(&course, ego.length, ego.width, dt)).collect();
+    let mut trackers: Vec<MetricsTracker> = (0..n).map(|_| MetricsTracker::new(&course, ego.length, ego.width, dt, (ego.road_left, ego.road_right))).collect();
     let mut seen = vec![false; n];
     let mut done = vec![false; n];
     let mut last_station = vec![0.0f64; n];

@@ -209,6 +209,10 @@ pub struct EgoSetup {
     pub max_time: f64,
     /// The course counts as finished when the front bumper is this close to its end (m).
     pub finish_margin: f64,
+    /// Paved road extent left of the lane centre line (m; two 3 m lanes: 4.5).
+    pub road_left: f64,
+    /// Paved road extent right of the lane centre line (m; half the lane: 1.5).
+    pub road_right: f64,
 }
 
 impl Default for EgoSetup {
@@ -226,6 +230,8 @@ impl Default for EgoSetup {
             obstacle_term: ObstacleChoice::Paper,
             max_time: 600.0,
             finish_margin: 1.0,
+            road_left: 4.5,
+            road_right: 1.5,
         }
     }
 }

@@ -17,7 +17,7 @@ use riskfield_cosim::batch::{self, BatchEvent, DriverResult, Driving, Job, Worke
 use riskfield_cosim::population::{read_param_rows, ParamRow, Population};
 use riskfield_cosim::setup::mix_seed;
 use riskfield_cosim::{BuiltinModel, DriverSpec, EgoSetup, ObstacleChoice, RunTiming, SumoSetup};
-use riskfield_scenario::{ExportRequest, SumoConfig};
+use riskfield_scenario::{ExportRequest, Network, SumoConfig};
 use std::path::{Path, PathBuf};
 
 /// Options of `riskfield sumo`.
@@ -125,6 +125,9 @@ struct BenchArgs {
     /// Seconds between departures.
     #[arg(long, default_value_t = 0.5)]
     spacing: f64,
+    /// Runs per configuration; the fastest is reported (the machine is shared).
+    #[arg(long, default_value_t = 3)]
+    repeat: usize,
     /// Output folder.
     #[arg(long, default_value = "out/bench")]
     out: PathBuf,
@@ -161,6 +164,8 @@ pub struct Prepared {
     pub course: PathBuf,
     /// The output folder (absolute).
     pub out: PathBuf,
+    /// Paved road left / right of the ego lane's centre (m), from the first route edge.
+    pub road: (f64, f64),
 }
 
 /// Resolves the scenario and writes `OUT/course.json` (the ego route's right lane).
@@ -169,17 +174,24 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
     let out = std::fs::canonicalize(&b.out).with_context(|| format!("{}", b.out.display()))?;
     let scen = std::fs::canonicalize(&b.scenario).with_context(|| format!("--scenario {}: not found", b.scenario.display()))?;
     let cfg = SumoConfig::read(&scen)?.path;
-    let file = ExportRequest::from_scenario(&scen, 0)?.export()?;
+    let req = ExportRequest::from_scenario(&scen, 0)?;
+    let file = req.export()?;
+    let net = Network::read(&req.net)?;
+    let lanes = &req.route.first().and_then(|e| net.edge(e)).context("the ego route has no edges")?.lanes;
+    let half = lanes.first().map_or(0.5 * file.lane_width, |l| 0.5 * l.width);
+    let road = (lanes.iter().map(|l| l.width).sum::<f64>() - half, half);
     let course = out.join("course.json");
     let text = serde_json::to_string_pretty(&file).context("serialising the course")? + "\n";
     if std::fs::read_to_string(&course).ok().as_deref() != Some(text.as_str()) {
         batch::write_atomic(&course, text.as_bytes())?;
     }
-    Ok(Prepared { cfg, course, out })
+    Ok(Prepared { cfg, course, out, road })
 }
 
-fn ego_setup(b: &BatchArgs, term: ObstacleChoice) -> EgoSetup {
+fn ego_setup(b: &BatchArgs, p: &Prepared, term: ObstacleChoice) -> EgoSetup {
     EgoSetup {
+        road_left: p.road.0,
+        road_right: p.road.1,
         length: b.car_length,
         width: b.car_width,
         spacing: b.spacing,
@@ -200,7 +212,7 @@ fn term_of(t: ObstacleTermArg) -> ObstacleChoice {
 /// Builds the jobs of a batch: drivers split into runs of `egos_per_run`; run `i` gets SUMO
 /// seed `mix(seed, i)`. Independent of `--jobs`.
 pub fn plan(b: &BatchArgs, p: &Prepared, driving: Driving, term: ObstacleChoice, drivers: &[DriverSpec]) -> Vec<Job> {
-    let ego = ego_setup(b, term);
+    let ego = ego_setup(b, p, term);
     let mut runs = 0u64;
     batch::plan_jobs(drivers, b.egos_per_run.unwrap_or(1) as usize, |run, ds| {
         let mut sumo = SumoSetup::new(&p.cfg);
@@ -451,11 +463,18 @@ fn bench(a: BenchArgs) -> Result<()> {
             let rows: Vec<ParamRow> = (0..n).map(|i| (Some(format!("{name}-{n}-{i}")), median)).collect();
             let drivers = drivers_from(&rows, 1);
             let bb = BatchArgs { egos_per_run: Some(n.max(1) as u64), ..b.clone() };
-            let out = p.out.join(format!("{name}-{n}"));
-            let _ = std::fs::remove_dir_all(&out);
             let jobs = plan(&bb, &p, driving, ObstacleChoice::Paper, &drivers);
-            let quiet = execute_quiet(&out, &jobs)?;
-            let t: RunTiming = serde_json::from_str(&std::fs::read_to_string(out.join("runs").join(&jobs[0].run).join("timing.json"))?)?;
+            let mut best: Option<RunTiming> = None;
+            for k in 0..a.repeat.max(1) {
+                let out = p.out.join(format!("{name}-{n}-{k}"));
+                let _ = std::fs::remove_dir_all(&out);
+                execute_quiet(&out, &jobs)?;
+                let t: RunTiming = serde_json::from_str(&std::fs::read_to_string(out.join("runs").join(&jobs[0].run).join("timing.json"))?)?;
+                if best.as_ref().map_or(true, |b| t.total_secs < b.total_secs) {
+                    best = Some(t);
+                }
+            }
+            let t = best.expect("at least one run");
             let vs = t.vehicle_steps.max(1) as f64;
             println!(
                 "| {n} | {name} | {:.0} | {:.2} | {:.2} ({:.2}) | {:.2} | {:.2} |",
@@ -466,7 +485,6 @@ fn bench(a: BenchArgs) -> Result<()> {
                 1e6 * t.sumo_secs / vs,
                 t.total_secs
             );
-            drop(quiet);
         }
     }
     Ok(())
