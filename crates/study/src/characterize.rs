@@ -10,8 +10,8 @@
 //! - **mean |lateral offset|** (claim for A: high A keeps closer to the centre line): the
 //!   mean over every sampled point of the distance to the centre line;
 //! - **clearance** (claim for B: high B leaves a larger margin at the obstacle): per
-//!   trajectory the smallest distance from the car's reference point to the obstacle's edge
-//!   (`|p - o| - d_o / 2`, the paper's point car), with the path between steps followed at a
+//!   trajectory the smallest distance from the car's reference point to the tire's edge
+//!   (`|p - o| - 0.15 m`, the paper's point car and 0.3 m tire), with the path between steps followed at a
 //!   tenth of a step, averaged over trajectories; the same for the car's 4.5 x 1.8 m
 //!   rectangle is reported beside it;
 //! - **acceleration variance** (claim for D: high D gives more consistent acceleration): the
@@ -99,13 +99,16 @@ pub struct SweepOptions {
     pub obstacle_term: ObstacleTerm,
     /// Car length and width for the footprint clearance (m).
     pub car: (f64, f64),
+    /// Physical tire diameter for the clearances (m); the course's `obstacle_diameter` is
+    /// the risk kernel's width `d_o`, which a sweep may widen.
+    pub tire_diameter: f64,
     /// Seed.
     pub seed: u64,
 }
 
 impl Default for SweepOptions {
     fn default() -> Self {
-        SweepOptions { n: 20, dt: 0.1, duration: 6.0, lead: 80.0, preview: 1.2, obstacle_term: ObstacleTerm::Paper, car: (4.5, 1.8), seed: 0 }
+        SweepOptions { n: 20, dt: 0.1, duration: 6.0, lead: 80.0, preview: 1.2, obstacle_term: ObstacleTerm::Paper, car: (4.5, 1.8), tire_diameter: 0.3, seed: 0 }
     }
 }
 
@@ -140,6 +143,10 @@ pub struct Condition {
     /// Drawn accelerations per trajectory.
     #[serde(skip)]
     pub accels: Vec<Vec<f64>>,
+    /// Each trajectory's mean distance to the centre line (m).
+    pub lateral_per_trajectory: Vec<f64>,
+    /// Each trajectory's clearance (m).
+    pub clearance_per_trajectory: Vec<f64>,
 }
 
 /// A claim of the paper tested on the sweep.
@@ -159,8 +166,9 @@ pub struct Claim {
     pub high: f64,
     /// Whether the direction holds.
     pub holds: bool,
-    /// (high - low) over its standard error, for the measures that are means over
-    /// trajectories.
+    /// For the measures that are means over trajectories: the mean of the paired
+    /// differences high - low (trajectory `k` of every condition uses the same random
+    /// stream) over its standard error.
     pub z: Option<f64>,
 }
 
@@ -206,7 +214,7 @@ pub fn sweep(course: &Arc<Course>, q: &Quantiles, opts: &SweepOptions) -> Result
     let ([x, y], psi) = course.point_at((s_obs - opts.lead).max(0.0));
     let start = State::new(x, y, course.target_speed(), psi);
     let steps = (opts.duration / opts.dt).round() as usize;
-    let r = 0.5 * course.obstacle_diameter();
+    let r = 0.5 * opts.tire_diameter;
     let mut specs: Vec<(String, [f64; 5])> = vec![("median".into(), q.median)];
     for (k, n) in [(0usize, "A"), (1, "B"), (3, "D"), (4, "E")] {
         for (lvl, src) in [("low", &q.low), ("high", &q.high)] {
@@ -261,19 +269,26 @@ pub fn sweep(course: &Arc<Course>, q: &Quantiles, opts: &SweepOptions) -> Result
             turn_profile,
             trajectories: fan.iter().map(|(p, _)| p.clone()).collect(),
             accels: fan.iter().map(|(_, us)| us.iter().map(|u| u.u1).collect()).collect(),
+            lateral_per_trajectory: lat_per,
+            clearance_per_trajectory: clear,
         });
     }
     let get = |n: &str| conditions.iter().find(|c| c.name == n).expect("condition exists");
     type Get = fn(&Condition) -> f64;
-    let claim = |w: &str, text: &str, measure: &str, f: Get, se: Option<Get>, higher_is_more: bool| {
+    type Per = fn(&Condition) -> &Vec<f64>;
+    let claim = |w: &str, text: &str, measure: &str, f: Get, per: Option<Per>, higher_is_more: bool| {
         let (cl, ch) = (get(&format!("{w} low")), get(&format!("{w} high")));
         let (lo, md, hi) = (f(cl), f(get("median")), f(ch));
-        let z = se.map(|g| (hi - lo) / (g(cl).powi(2) + g(ch).powi(2)).sqrt().max(1e-300));
+        let z = per.map(|g| {
+            let d: Vec<f64> = g(ch).iter().zip(g(cl)).map(|(h, l)| h - l).collect();
+            let (m, se) = mean_se(&d);
+            m / se.max(1e-300)
+        });
         Claim { weight: w.into(), claim: text.into(), measure: measure.into(), low: lo, median: md, high: hi, holds: if higher_is_more { hi > lo } else { hi < lo }, z }
     };
     let claims = vec![
-        claim("A", "high A keeps trajectories closer to the centre line", "mean abs lateral offset (m)", |c| c.mean_abs_lateral, Some(|c| c.lateral_se), false),
-        claim("B", "high B leaves a larger margin at the obstacle", "clearance at the obstacle (m)", |c| c.clearance, Some(|c| c.clearance_se), true),
+        claim("A", "high A keeps trajectories closer to the centre line", "mean abs lateral offset (m)", |c| c.mean_abs_lateral, Some(|c| &c.lateral_per_trajectory), false),
+        claim("B", "high B leaves a larger margin at the obstacle", "clearance at the obstacle (m)", |c| c.clearance, Some(|c| &c.clearance_per_trajectory), true),
         claim("D", "high D gives more consistent acceleration", "variance of u1 ((m/s^2)^2)", |c| c.accel_var, None, false),
         claim("E", "high E steers less (low E changes turn rate more sharply)", "variance of u2 ((rad/s)^2)", |c| c.turn_var, None, false),
     ];
@@ -291,7 +306,7 @@ impl Characterization {
                 c.name, p[0], p[1], p[2], p[3], p[4], c.mean_abs_lateral, c.lateral_se, c.clearance, c.clearance_se, c.footprint_clearance, c.contacts, c.trajectories.len(), c.accel_var, c.turn_var
             ));
         }
-        s.push_str("\n| weight | paper's claim | measure | 5th pct | median | 95th pct | (high - low) / se | direction reproduced |\n|:--|:--|:--|--:|--:|--:|--:|:--|\n");
+        s.push_str("\n| weight | paper's claim | measure | 5th pct | median | 95th pct | paired z (high - low) | direction reproduced |\n|:--|:--|:--|--:|--:|--:|--:|:--|\n");
         for c in &self.claims {
             s.push_str(&format!(
                 "| {} | {} | {} | {:.4} | {:.4} | {:.4} | {} | {} |\n",

@@ -35,6 +35,13 @@ pub struct Args {
     /// Preview time (s).
     #[arg(long, default_value = "1.2", value_parser = parse_seconds)]
     pub preview: f64,
+    /// Width d_o of the obstacle risk kernel exp(-do^2 / d_o^2) (m); default: the course's
+    /// obstacle_diameter (the paper: 0.3). Clearances are still measured to a 0.3 m tire.
+    #[arg(long)]
+    pub kernel_width: Option<f64>,
+    /// Decision step of the sampled drivers (s).
+    #[arg(long, default_value = "0.1", value_parser = parse_seconds)]
+    pub dt: f64,
     /// Seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -49,7 +56,16 @@ pub fn quantiles(spec: &str) -> Result<Quantiles> {
 /// the figures; returns the result and the figures (relative paths, captions).
 pub fn characterize(a: &Args, course: &Arc<Course>) -> Result<(Characterization, Vec<(String, String)>)> {
     let q = quantiles(&a.params_table)?;
-    let opts = SweepOptions { n: a.n, duration: a.duration, lead: a.lead, preview: a.preview, seed: a.seed, ..SweepOptions::default() };
+    let opts = SweepOptions { n: a.n, dt: a.dt, duration: a.duration, lead: a.lead, preview: a.preview, seed: a.seed, ..SweepOptions::default() };
+    let course = match a.kernel_width {
+        Some(w) => {
+            let mut f = course.to_file();
+            f.obstacle_diameter = w;
+            Arc::new(Course::new(f)?)
+        }
+        None => course.clone(),
+    };
+    let course = &course;
     let ch = sweep(course, &q, &opts)?;
     write_file(&a.out.join("characterize.md"), ch.to_markdown())?;
     write_file(&a.out.join("characterize.json"), serde_json::to_string_pretty(&ch)? + "\n")?;
