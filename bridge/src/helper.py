@@ -16,6 +16,15 @@ def _import_libsumo():
     SWIG module, not the package's __init__: that one imports traci (~0.1 s per process) and
     wraps simulationStep to poll all 24 domains' subscriptions after every step.
     """
+    chosen = os.environ.get("RISKFIELD_LIBSUMO")
+    if chosen:
+        # An explicit choice: the folder holding the libsumo package (e.g. a pip --target).
+        sys.path.insert(0, chosen)
+        import libsumo  # noqa: E402
+
+        if not os.path.abspath(libsumo.__file__).startswith(os.path.abspath(chosen)):
+            raise ImportError("no libsumo package in RISKFIELD_LIBSUMO=" + chosen)
+        return libsumo, getattr(libsumo, "_libsumo_step", libsumo.simulation.step)
     pkg_dir = os.path.join(DEBIAN_DIST, "libsumo")
     if os.path.isfile(os.path.join(pkg_dir, "libsumo.py")):
         os.environ.setdefault("SUMO_HOME", "/usr/share/sumo")

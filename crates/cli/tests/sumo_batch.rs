@@ -105,3 +105,33 @@ fn bad_driver_file_is_one_line() {
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(err.contains("drivers.csv:3") && err.contains("\"x\""), "{err}");
 }
+
+#[test]
+fn missing_libsumo_is_one_line_with_the_install_command() {
+    let d = tempfile::tempdir().unwrap();
+    let o = exe()
+        .env("RISKFIELD_LIBSUMO", d.path().join("nowhere"))
+        .args(["sumo", "run", "--params", "0.5,10,0,1,40", "--scenario"])
+        .arg(scenario())
+        .arg("--out")
+        .arg(d.path().join("o"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("libsumo") && err.contains("apt-get install"), "{err}");
+}
+
+#[test]
+fn sumo_run_keeps_collision_statistic_and_fcd_output() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("o");
+    ok(exe().args(["sumo", "run", "--params", "0.544,16.349,0,1.416,40.782", "--max-time", "3", "--scenario"]).arg(scenario()).arg("--out").arg(&out).output().unwrap());
+    let run = out.join("runs/run-00000");
+    for f in ["collision.xml", "statistic.xml", "fcd.xml"] {
+        assert!(run.join(f).exists(), "{f} missing");
+    }
+    let fcd = read(run.join("fcd.xml"));
+    assert!(fcd.contains("id=\"d00000\"") && !fcd.contains("id=\"tire0\""), "FCD holds the driver only");
+}

@@ -117,6 +117,11 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
     std::fs::create_dir_all(&run_dir).map_err(|e| io_err(&run_dir, e))?;
     let mut sumo = job.sumo.clone();
     sumo.out_dir = Some(run_dir.clone());
+    // FCD of the watched vehicles only (not of the tires).
+    sumo.fcd_vehicles = match &job.driving {
+        Driving::Riskfield => job.drivers.iter().map(|d| d.id.clone()).collect(),
+        Driving::Builtin { model } => (0..job.drivers.len()).map(|i| format!("{}.{i}", model.vtype_id())).collect(),
+    };
     let output = match &job.driving {
         Driving::Riskfield => run_riskfield(sim, &sumo, &job.ego, course, &ControlGrid::paper_default(), &job.drivers, None)?,
         Driving::Builtin { model } => {

@@ -32,6 +32,9 @@ pub struct SumoSetup {
     pub out_dir: Option<PathBuf>,
     /// Write FCD output (large).
     pub fcd: bool,
+    /// Vehicles the FCD output records (all when empty).
+    #[serde(default)]
+    pub fcd_vehicles: Vec<String>,
 }
 
 impl SumoSetup {
@@ -47,6 +50,7 @@ impl SumoSetup {
             seed: 42,
             out_dir: None,
             fcd: false,
+            fcd_vehicles: Vec::new(),
         }
     }
 
@@ -101,7 +105,12 @@ impl SumoSetup {
             }
         }
         match (&self.out_dir, self.fcd) {
-            (Some(d), true) => push("--fcd-output", s(&d.join("fcd.xml"))),
+            (Some(d), true) => {
+                push("--fcd-output", s(&d.join("fcd.xml")));
+                if !self.fcd_vehicles.is_empty() {
+                    push("--device.fcd.explicit", self.fcd_vehicles.join(","));
+                }
+            }
             _ => {
                 if has("fcd-output")? {
                     push("--fcd-output", null.clone());

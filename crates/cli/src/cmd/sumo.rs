@@ -69,7 +69,8 @@ pub struct BatchArgs {
     /// Give up on a driver after this long on the course (s).
     #[arg(long, default_value_t = 600.0, value_parser = super::common::parse_seconds)]
     pub max_time: f64,
-    /// Keep SUMO's FCD output per run (large).
+    /// Keep SUMO's FCD output of the drivers per run (`runs/<run>/fcd.xml`, ~1 MB per
+    /// driver); `sumo run` keeps it unless `--no-fcd`.
     #[arg(long)]
     pub fcd: bool,
     /// Car length (m); must match the scenario's vType `ego`.
@@ -93,6 +94,9 @@ struct RunArgs {
     /// Drivers: CSV with columns A,B,C,D,E (optional id) or a fit JSON.
     #[arg(long, value_name = "FILE")]
     drivers: Option<PathBuf>,
+    /// Do not keep SUMO's FCD output (kept by default for `sumo run`).
+    #[arg(long, conflicts_with = "fcd")]
+    no_fcd: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -290,7 +294,9 @@ fn run_cmd(a: RunArgs) -> Result<()> {
     let drivers = drivers_from(&rows, a.batch.seed);
     check_ids(&drivers)?;
     let term = term_of(a.batch.obstacle_term);
-    let jobs = plan(&a.batch, &p, Driving::Riskfield, term, &drivers);
+    let mut b = a.batch.clone();
+    b.fcd = !a.no_fcd;
+    let jobs = plan(&b, &p, Driving::Riskfield, term, &drivers);
     execute(&p.out, &jobs, a.batch.jobs, "sumo run")?;
     Ok(())
 }
