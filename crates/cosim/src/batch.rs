@@ -311,12 +311,12 @@ pub fn collect_results(out: &Path, plan: &[Job]) -> Result<Vec<DriverResult>, Co
 }
 
 /// Column names of `summary.csv`, after which come `min_clearance_<k>` per obstacle.
-pub const SUMMARY_COLUMNS: [&str; 34] = [
+pub const SUMMARY_COLUMNS: [&str; 35] = [
     "id", "model", "obstacle_term", "A", "B", "C", "D", "E", "seed", "run", "status", "error", "finished", "time_to_finish",
     "driven_time", "distance", "sumo_collisions", "geometric_collisions", "sumo_ego_contacts", "lane_departures",
     "lane_departure_time", "max_lane_excursion", "road_departures", "road_departure_time", "sumo_offroad", "sumo_offroad_time", "min_clearance",
     "min_centre_clearance", "rms_lateral_offset", "mean_speed_error", "max_position_error", "max_heading_error",
-    "run_collision_records", "run_teleports",
+    "run_collision_records", "run_emergency_stops", "run_teleports",
 ];
 
 fn min_of(v: &[f64]) -> f64 {
@@ -453,6 +453,7 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
                     f(m.max_position_error),
                     f(m.max_heading_error),
                     stats.collisions.to_string(),
+                    stats.emergency_stops.to_string(),
                     stats.teleports.to_string(),
                 ]);
                 row.extend((0..n_obs).map(|k| m.min_clearance.get(k).copied().map(f).unwrap_or_default()));
