@@ -59,6 +59,27 @@ fn main() {
         let o = TrialOptions { preview: Search::paper_previews(), width: None, fit: quick.clone() };
         std::hint::black_box(fit_trial(&field, &s.samples, &o, &mut ()).unwrap());
     }));
+    // Wall-clock on the global rayon pool (all cores) for comparison.
+    let wall = |n: usize, f: &mut dyn FnMut()| {
+        let t = std::time::Instant::now();
+        for _ in 0..n {
+            f();
+        }
+        t.elapsed().as_secs_f64() / n as f64 * 1e3
+    };
+    let par = FitOptions { intervals: false, ..Default::default() };
+    println!("log -> answer, all cores, wall {:7.2} ms", wall(10, &mut || {
+        let rows = read_log(&path).unwrap();
+        let s = samples_from_rows(&rows, field.grid(), 1, "log").unwrap();
+        let data = build_dataset(&field, &s.samples, true).unwrap();
+        std::hint::black_box(fit(&data, &par, &mut ()).unwrap());
+    }));
+    println!("preview grid (4), all cores, wall {:7.2} ms", wall(3, &mut || {
+        let rows = read_log(&path).unwrap();
+        let s = samples_from_rows(&rows, field.grid(), 1, "log").unwrap();
+        let o = TrialOptions { preview: Search::paper_previews(), width: None, fit: par.clone() };
+        std::hint::black_box(fit_trial(&field, &s.samples, &o, &mut ()).unwrap());
+    }));
     let full = FitOptions { parallel: false, ..Default::default() };
     let e2 = fit(&data, &full, &mut ()).unwrap();
     println!("fit with intervals{:7.2} ms  ({} evaluations)", per_call(2, || { std::hint::black_box(fit(&data, &full, &mut ()).unwrap()); }), e2.evaluations);

@@ -31,6 +31,9 @@ pub struct Dataset {
     offsets: Vec<usize>,
     /// Observed control of each sample, an index into that sample's controls.
     observed: Vec<usize>,
+    /// Per-sample weights of the log-likelihood (all 1 unless set by
+    /// [`Dataset::weighted_subset`]).
+    weights: Option<Vec<f64>>,
 }
 
 /// One sample of a [`Dataset`]: `n` controls, `K` centered features stored by column.
@@ -103,7 +106,7 @@ impl Dataset {
     /// An empty data set whose samples have one feature per name.
     pub fn new<S: Into<String>>(feature_names: impl IntoIterator<Item = S>) -> Self {
         let names: Vec<String> = feature_names.into_iter().map(Into::into).collect();
-        Dataset { descriptions: names.clone(), names, values: Vec::new(), offsets: vec![0], observed: Vec::new() }
+        Dataset { descriptions: names.clone(), names, values: Vec::new(), offsets: vec![0], observed: Vec::new(), weights: None }
     }
 
     /// Sets what each feature is (e.g. `obstacle_kernel` for weight `B`), used in
@@ -312,6 +315,36 @@ impl Dataset {
                     block.extend(keep.iter().map(|&j| col[j]));
                 }
                 out.push_block(&block, keep.len(), obs);
+            }
+        }
+        out
+    }
+
+    /// Weight of sample `i` in the log-likelihood (1 unless weighted).
+    pub fn weight(&self, i: usize) -> f64 {
+        self.weights.as_ref().map_or(1.0, |w| w[i])
+    }
+
+    /// The samples `indices` with log-likelihood weights `weights` (e.g. inverse inclusion
+    /// probabilities, so that the subset's likelihood estimates the whole one's).
+    pub fn weighted_subset(&self, indices: &[usize], weights: &[f64]) -> Dataset {
+        let mut out = self.subset(indices);
+        out.weights = Some(indices.iter().zip(weights).map(|(&i, &w)| w * self.weight(i)).collect());
+        out
+    }
+
+    /// Spread `max_j G_ijk - min_j G_ijk` of each feature in each sample (`M x K`,
+    /// row-major).
+    pub fn spreads(&self) -> Vec<f64> {
+        let k = self.dim();
+        let mut out = Vec::with_capacity(self.len() * k);
+        for i in 0..self.len() {
+            let s = self.sample(i);
+            for c in 0..k {
+                let col = s.col(c);
+                let lo = col.iter().cloned().fold(f64::INFINITY, f64::min);
+                let hi = col.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                out.push(hi - lo);
             }
         }
         out

@@ -31,7 +31,7 @@ use serde::Serialize;
 
 use crate::dataset::{Dataset, FeatureStats};
 use crate::error::FitError;
-use crate::problem::NegLogLik;
+use crate::problem::{Cost, NegLogLik};
 use crate::solver::{Bounds, IterState, Observer, ProjectedNewton, Solution, Status};
 
 /// Options of [`fit`].
@@ -288,8 +288,16 @@ pub fn fit<O: Observer + ?Sized>(
         .collect();
 
     let start = match &opts.start {
-        Some(s) => s.clone(),
-        None => coarse_start(&work, &base_bounds, &solver, &caps, opts.parallel, &mut evaluations_pre),
+        // A given start is used only if it beats the uniform choice model (all weights 0).
+        Some(s) if !work.is_empty() && {
+            let nll = nll_of(&work, opts.parallel);
+            evaluations_pre += 1;
+            nll.cost(s) <= nll.cost(&vec![0.0; k])
+        } =>
+        {
+            s.clone()
+        }
+        _ => coarse_start(&work, &base_bounds, &solver, &caps, opts.parallel, &mut evaluations_pre),
     };
 
     let mut evaluations = evaluations_pre;
@@ -465,33 +473,60 @@ pub fn fit<O: Observer + ?Sized>(
     })
 }
 
-/// A starting point from a fit to every 8th sample (then every 2nd of those...), so that
-/// the full-data Newton iterations start close to the answer: the subsample fits cost a
-/// fraction of a full evaluation each. Zero for small data sets.
+/// A starting point from a fit to a weighted subsample, so that the full-data Newton
+/// iterations start close to the answer. The subsample keeps every sample that carries a
+/// large share of some feature's variation across controls (for the obstacle kernel these
+/// are the few samples near a tire, which a plain stride would miss) with weight 1, and
+/// every 8th of the others with weight 8: an unbiased (Horvitz-Thompson) estimate of the
+/// full log-likelihood at about a sixth of the cost. Zero for small data sets.
 fn coarse_start(data: &Dataset, bounds: &Bounds, solver: &ProjectedNewton, caps: &[f64], parallel: bool, evals: &mut usize) -> Vec<f64> {
     let k = data.dim();
+    let m = data.len();
     let mut x = vec![0.0; k];
-    if data.len() < 400 {
+    if m < 400 {
         return x;
     }
-    for stride in [16usize, 4] {
-        let idx: Vec<usize> = (0..data.len()).step_by(stride).collect();
-        let sub = data.subset(&idx);
-        let nll = nll_of(&sub, parallel);
-        let loose = ProjectedNewton {
-            gtol: solver.gtol.iter().map(|g| g * 1e4 / stride as f64).collect(),
-            ftol: 1e-8,
-            max_iter: 30,
-            ..solver.clone()
-        };
-        let sol = loose.minimize(&nll, bounds, &x, &mut ());
-        *evals += sol.evaluations / stride; // in units of full-data evaluations
-        // A subsample may lack the few samples that bound a weight (B near the tires): such
-        // a weight runs off; restart it from zero rather than from far away.
-        for c in 0..k {
-            let v = sol.x[c];
-            x[c] = if v.is_finite() && v <= caps[c] { v } else { 0.0 };
+    const STRIDE: usize = 8;
+    let spreads = data.spreads();
+    let mut keep = vec![false; m];
+    for c in 0..k {
+        // The largest spreads holding half of this feature's total, at most m / 16 samples.
+        let mut order: Vec<usize> = (0..m).collect();
+        order.sort_by(|&a, &b| spreads[b * k + c].total_cmp(&spreads[a * k + c]));
+        let total: f64 = (0..m).map(|i| spreads[i * k + c]).sum();
+        let mut acc = 0.0;
+        for &i in order.iter().take(m / 16) {
+            if acc >= 0.5 * total || spreads[i * k + c] <= 0.0 {
+                break;
+            }
+            acc += spreads[i * k + c];
+            keep[i] = true;
         }
+    }
+    let mut idx = Vec::new();
+    let mut w = Vec::new();
+    for i in 0..m {
+        if keep[i] {
+            idx.push(i);
+            w.push(1.0);
+        } else if i % STRIDE == 0 {
+            idx.push(i);
+            w.push(STRIDE as f64);
+        }
+    }
+    let sub = data.weighted_subset(&idx, &w);
+    let nll = nll_of(&sub, parallel);
+    let loose = ProjectedNewton {
+        gtol: solver.gtol.iter().map(|g| g * 1e3).collect(),
+        ftol: 1e-9,
+        max_iter: 40,
+        ..solver.clone()
+    };
+    let sol = loose.minimize(&nll, bounds, &x, &mut ());
+    *evals += (sol.evaluations * idx.len()).div_ceil(m); // in units of full-data evaluations
+    for c in 0..k {
+        let v = sol.x[c];
+        x[c] = if v.is_finite() && v <= caps[c] { v } else { 0.0 };
     }
     x
 }

@@ -299,7 +299,8 @@ fn eval_fixed<const K: usize>(data: &Dataset, lo: usize, hi: usize, w: &[f64], d
         b.e.clear();
         b.e.extend(b.scores.iter().map(|&v| exp_nonpositive(v - best)));
         let z = sum(&b.e);
-        out.f += best + z.ln();
+        let omega = data.weight(i);
+        out.f += omega * (best + z.ln());
         if !derivs {
             continue;
         }
@@ -314,13 +315,13 @@ fn eval_fixed<const K: usize>(data: &Dataset, lo: usize, hi: usize, w: &[f64], d
         let mut mean = [0.0; K];
         for c in 0..K {
             mean[c] = sum(&b.ed[c * n..(c + 1) * n]) * inv;
-            out.g[c] -= mean[c] + shift[c];
+            out.g[c] -= omega * (mean[c] + shift[c]);
         }
         for a in 0..K {
             let eda = &b.ed[a * n..(a + 1) * n];
             for c in a..K {
                 let m2 = dot_shifted(eda, cols[c], shift[c]) * inv;
-                out.h[a * K + c] += m2 - mean[a] * mean[c];
+                out.h[a * K + c] += omega * (m2 - mean[a] * mean[c]);
             }
         }
     }
@@ -355,13 +356,14 @@ fn eval_dynamic(data: &Dataset, lo: usize, hi: usize, w: &[f64], derivs: bool) -
                 }
             }
         }
-        out.f += best + z.ln();
+        let omega = data.weight(i);
+        out.f += omega * (best + z.ln());
         if derivs {
             for a in 0..k {
                 let mean_a = m1[a] / z;
-                out.g[a] -= mean_a + s.get(jbest, a);
+                out.g[a] -= omega * (mean_a + s.get(jbest, a));
                 for c in a..k {
-                    out.h[a * k + c] += m2[a * k + c] / z - mean_a * m1[c] / z;
+                    out.h[a * k + c] += omega * (m2[a * k + c] / z - mean_a * m1[c] / z);
                 }
             }
         }

@@ -50,8 +50,10 @@ pub struct TrialFit {
     pub controls: usize,
 }
 
+/// Where the next fit along a profile starts: the identified weights of this one, zero for
+/// the others (whose value, possibly enormous, would be a poor start elsewhere).
 fn finite_start(est: &Estimate) -> Vec<f64> {
-    est.values_used().into_iter().map(|v| if v.is_finite() { v } else { 0.0 }).collect()
+    est.weights.iter().map(|w| w.value.filter(|v| v.is_finite()).unwrap_or(0.0)).collect()
 }
 
 fn strip<T>(p: Profile<T>) -> (Profile<()>, T) {
