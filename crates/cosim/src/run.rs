@@ -33,6 +33,9 @@ pub struct RunTiming {
     pub sumo_in_bridge_secs: f64,
     /// Seconds deciding (features, policy, sampling, propagation), wall clock.
     pub decision_secs: f64,
+    /// Seconds measuring (metrics of every ego, frame conversions, placement checks).
+    #[serde(default)]
+    pub metrics_secs: f64,
     /// Seconds from start to close (including SUMO's start-up).
     pub total_secs: f64,
 }
@@ -139,7 +142,7 @@ pub fn run_riskfield_measured(
         })?;
     }
     sim.watch(&ids)?;
-    let (mut t_sumo, mut t_bridge, mut t_decide) = (Duration::ZERO, Duration::ZERO, Duration::ZERO);
+    let (mut t_sumo, mut t_bridge, mut t_decide, mut t_metrics) = (Duration::ZERO, Duration::ZERO, Duration::ZERO, Duration::ZERO);
     let mut reported = Vec::new();
     let mut events: Vec<CollisionEvent> = Vec::new();
     let mut placements = Vec::with_capacity(ids.len());
@@ -156,6 +159,7 @@ pub fn run_riskfield_measured(
             sim.collisions(&mut events)?;
             Ok(sim.time()?)
         })?;
+        let t_obs = Instant::now();
         to_remove.clear();
         for (slot, e) in egos.iter_mut().enumerate() {
             if e.done {
@@ -206,6 +210,7 @@ pub fn run_riskfield_measured(
                 egos[vs].tracker.sumo_contact(&ev.collider, c.is_some(), step);
             }
         }
+        t_metrics += t_obs.elapsed();
         if let Some(h) = hook.as_deref_mut() {
             let states: Vec<Option<State>> = egos.iter().map(|e| if e.done { None } else { e.state }).collect();
             h(t, &states, &reported);
@@ -249,6 +254,7 @@ pub fn run_riskfield_measured(
     timing.sumo_secs = t_sumo.as_secs_f64();
     timing.bridge_secs = t_bridge.as_secs_f64();
     timing.decision_secs = t_decide.as_secs_f64();
+    timing.metrics_secs = t_metrics.as_secs_f64();
     timing.total_secs = t_total.elapsed().as_secs_f64();
     let statistics = match sumo.statistic_path() {
         Some(p) => Some(read_statistics(&p)?),

@@ -462,8 +462,8 @@ fn bench(a: BenchArgs) -> Result<()> {
     };
     let p = prepare(&b)?;
     let median = riskfield_model::RiskParams::paper_median().as_array();
-    println!("| vehicles | driver | vehicle-steps/s | decision us | bridge us (of which inside libsumo) | SUMO step us | wall s |");
-    println!("|---|---|---|---|---|---|---|");
+    println!("| vehicles | driver | vehicle-steps/s | decision us | bridge us (of which inside libsumo) | SUMO step us | metrics us | wall s |");
+    println!("|---|---|---|---|---|---|---|---|");
     for &n in &a.egos {
         for (name, driving) in [("riskfield", Driving::Riskfield), ("sl2015", Driving::Builtin { model: BuiltinModel::Sl2015 })] {
             let rows: Vec<ParamRow> = (0..n).map(|i| (Some(format!("{name}-{n}-{i}")), median)).collect();
@@ -483,12 +483,13 @@ fn bench(a: BenchArgs) -> Result<()> {
             let t = best.expect("at least one run");
             let vs = t.vehicle_steps.max(1) as f64;
             println!(
-                "| {n} | {name} | {:.0} | {:.2} | {:.2} ({:.2}) | {:.2} | {:.2} |",
+                "| {n} | {name} | {:.0} | {:.2} | {:.2} ({:.2}) | {:.2} | {:.2} | {:.2} |",
                 vs / t.total_secs,
                 1e6 * t.decision_secs / vs,
                 1e6 * t.bridge_secs / vs,
                 1e6 * t.sumo_in_bridge_secs / vs,
                 1e6 * t.sumo_secs / vs,
+                1e6 * t.metrics_secs / vs,
                 t.total_secs
             );
         }
