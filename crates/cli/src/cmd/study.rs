@@ -287,20 +287,13 @@ const DEPARTURES: &str = "- The paper's drivers are 6 humans in a NADS simulator
 /// The SUMO comparison: risk-field drivers vs Krauss, IDM and SL2015, each a batch in one
 /// SUMO run. Returns the markdown table and the model names.
 fn sumo_compare(a: &Args, out: &Path) -> Result<(String, Vec<String>)> {
-    let base = BatchArgs {
-        scenario: a.scenario.clone(),
-        preview: 1.2,
-        obstacle_term: ObstacleTermArg::Paper,
-        seed: a.seed,
-        jobs: 1,
-        egos_per_run: Some(a.compare_drivers as u64),
-        spacing: 10.0,
-        max_time: 600.0,
-        fcd: false,
-        car_length: 4.5,
-        car_width: 1.8,
-        out: out.to_path_buf(),
-    };
+    let base = trials::batch_args(&[
+        ("--scenario", a.scenario.display().to_string()),
+        ("--seed", a.seed.to_string()),
+        ("--egos-per-run", a.compare_drivers.to_string()),
+        ("--spacing", "10".into()),
+        ("--out", out.display().to_string()),
+    ])?;
     let p = prepare(&base)?;
     let rows = sample_population("paper", a.compare_drivers, a.seed)?;
     let mut md = String::from("| model | drivers | finished | with a SUMO collision | lane departures | mean lane departure time (s) | mean min clearance (m) | mean RMS lateral offset (m) | mean speed error (m/s) |\n|:--|--:|--:|--:|--:|--:|--:|--:|--:|\n");

@@ -140,24 +140,35 @@ pub fn make(a: &Args) -> Result<Manifest> {
     Ok(Manifest { trials: made.into_iter().map(|t| t.entry).collect(), ..manifest })
 }
 
+/// `sumo`'s batch options from flags, with its defaults for everything else (parsed, so that
+/// options added there later keep their defaults here).
+pub fn batch_args(flags: &[(&str, String)]) -> Result<BatchArgs> {
+    #[derive(clap::Parser)]
+    struct Wrap {
+        #[command(flatten)]
+        b: BatchArgs,
+    }
+    let mut argv = vec!["riskfield".to_string()];
+    argv.extend(flags.iter().map(|(k, v)| format!("{k}={v}")));
+    use clap::Parser;
+    Ok(Wrap::try_parse_from(argv).map_err(|e| anyhow::anyhow!("internal batch options: {e}"))?.b)
+}
+
 /// Trials recorded from SUMO's FCD: one SUMO run holding every trial's vehicle, departing 10 s
 /// apart (200 m at the target speed).
 fn sumo_trials(a: &Args, course: &Arc<Course>, drivers: &[Driver], opts: &TrialOptions) -> Result<Vec<Trial>> {
     let sumo_dir = a.out.join("sumo");
-    let b = BatchArgs {
-        scenario: a.scenario.clone(),
-        preview: a.preview,
-        obstacle_term: a.obstacle_term,
-        seed: a.seed,
-        jobs: 1,
-        egos_per_run: Some((a.drivers * a.trials_per_driver) as u64),
-        spacing: 10.0,
-        max_time: 600.0,
-        fcd: true,
-        car_length: opts.car_length,
-        car_width: opts.car_width,
-        out: sumo_dir.clone(),
-    };
+    let b = batch_args(&[
+        ("--scenario", a.scenario.display().to_string()),
+        ("--preview", a.preview.to_string()),
+        ("--obstacle-term", if a.obstacle_term == ObstacleTermArg::Paper { "paper" } else { "footprint" }.into()),
+        ("--seed", a.seed.to_string()),
+        ("--egos-per-run", (a.drivers * a.trials_per_driver).to_string()),
+        ("--spacing", "10".into()),
+        ("--car-length", opts.car_length.to_string()),
+        ("--car-width", opts.car_width.to_string()),
+        ("--out", sumo_dir.display().to_string()),
+    ])?;
     let p = prepare(&b)?;
     let mut specs = Vec::new();
     let mut meta = Vec::new();
