@@ -118,7 +118,8 @@ def read():
 # moveToXY's map-matching radius (m; SUMO's default is 100). Matching cost grows with the
 # lanes inside it: 10 m cuts moveToXY from ~20 to ~6 us on the night course, and is far more
 # than a car moves in a step. Lane ids reported off the road are the same as with 100 m.
-MATCH_THRESHOLD = 10.0
+# RISKFIELD_MATCH_THRESHOLD overrides it.
+MATCH_THRESHOLD = float(os.environ.get("RISKFIELD_MATCH_THRESHOLD", "10"))
 
 
 def place(slots, xs, ys, angles, speeds):
