@@ -58,9 +58,10 @@ pub struct BatchArgs {
     /// Parallel worker processes (one SUMO each).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=256))]
     pub jobs: u64,
-    /// Drivers per SUMO run (they depart --spacing seconds apart and never interact: SUMO
-    /// contacts between egos are counted apart). Default: 1 for `sumo run` / `sumo compare`,
-    /// 25 for `population` (amortises the ~0.3 s start of a SUMO process).
+    /// Drivers per SUMO run, departing --spacing s apart (ego-ego contacts are counted apart;
+    /// a driver that met another ego and whose SUMO and geometric collision counts disagree is
+    /// driven again alone). Default: 1 for `sumo run` / `sumo compare`, 25 for `population`
+    /// (amortises the ~0.3 s start of a SUMO process).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10000))]
     pub egos_per_run: Option<u64>,
     /// Seconds between departures of the drivers of one run (20 s = 400 m at 20 m/s).
