@@ -472,3 +472,74 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
 pub fn plan_jobs(drivers: &[DriverSpec], per_run: usize, mut make: impl FnMut(String, Vec<DriverSpec>) -> Job) -> Vec<Job> {
     drivers.chunks(per_run.max(1)).enumerate().map(|(i, c)| make(format!("run-{i:05}"), c.to_vec())).collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::MetricsTracker;
+    use riskfield_model::CourseFile;
+
+    fn result(id: &str, run: &str, sumo: u32, geo_hits: usize, ego_contacts: u64) -> DriverResult {
+        let c = Course::new(CourseFile::new(vec![[0.0, 0.0], [200.0, 0.0]], vec![[100.0, 0.0]])).unwrap();
+        let mut t = MetricsTracker::new(&c, 4.5, 1.8, 0.1, (4.5, 1.5));
+        for k in 0..90 {
+            let x = if geo_hits > 0 { 5.0 + 2.0 * k as f64 } else { 5.0 };
+            t.observe(&c, k as f64 * 0.1, x, 0.0, 0.0, 20.0, true);
+        }
+        for s in 0..sumo {
+            t.sumo_contact(&format!("tire{s}"), false, 1);
+        }
+        for s in 0..ego_contacts {
+            t.sumo_contact("other", true, 10 * s + 5);
+        }
+        DriverResult {
+            id: id.into(),
+            model: "riskfield".into(),
+            obstacle_term: Some("paper".into()),
+            params: Some([1.0, 2.0, 3.0, 4.0, 5.0]),
+            seed: 1,
+            run: run.into(),
+            metrics: Some(t.metrics()),
+            run_statistics: Some(SumoStatistics { collisions: 2, ..Default::default() }),
+            error: None,
+        }
+    }
+
+    #[test]
+    fn solo_rerun_only_for_disagreeing_drivers_that_met_an_ego() {
+        assert!(!needs_solo(&result("a", "run-0", 1, 1, 3)), "counts agree");
+        assert!(!needs_solo(&result("a", "run-0", 0, 1, 0)), "never met an ego");
+        assert!(needs_solo(&result("a", "run-0", 0, 1, 2)));
+        assert!(!needs_solo(&result("a", "solo-a", 0, 1, 2)), "already alone");
+    }
+
+    #[test]
+    fn summary_rows_match_the_header_and_errors_leave_metrics_empty() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut failed = result("b", "run-1", 0, 0, 0);
+        failed.metrics = None;
+        failed.error = Some("SUMO error in start: boom".into());
+        let s = write_summary(dir.path(), &[result("a", "run-0", 1, 1, 0), failed]).unwrap();
+        assert_eq!((s.aggregate.drivers, s.aggregate.errors, s.aggregate.with_sumo_collision), (2, 1, 1));
+        let text = std::fs::read_to_string(dir.path().join("summary.csv")).unwrap();
+        let mut rdr = csv::Reader::from_reader(text.as_bytes());
+        let header = rdr.headers().unwrap().clone();
+        assert_eq!(header.len(), SUMMARY_COLUMNS.len() + 1);
+        let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.unwrap()).collect();
+        assert!(rows.iter().all(|r| r.len() == header.len()));
+        assert_eq!(&rows[1][10], "error");
+        assert_eq!(&rows[0][16], "1");
+        let back: Summary = serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap()).unwrap();
+        assert_eq!(back, s);
+    }
+
+    #[test]
+    fn atomic_write_leaves_no_temporary_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("x").join("r.json");
+        write_atomic(&p, b"{}").unwrap();
+        write_atomic(&p, b"[1]").unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"[1]");
+        assert_eq!(std::fs::read_dir(p.parent().unwrap()).unwrap().count(), 1);
+    }
+}

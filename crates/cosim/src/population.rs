@@ -20,9 +20,11 @@
 //!   rate that puts the 95 % quantile at 0.025.
 //!
 //! ## Fitted parameters from a file
-//! A CSV with columns `A,B,C,D,E` (header required; other columns ignored) or a JSON file
-//! (an array, or an object holding one, of objects with `A`..`E` keys or a `params` array of
-//! five numbers). Drivers are drawn from the rows uniformly with replacement, seeded.
+//! A CSV with columns `A,B,C,D,E` (header required; other columns ignored) or a JSON file:
+//! a `riskfield fit` result (its `segments`, or the fit itself), or an array (or an object
+//! holding one) of objects with `A`..`E` keys or a `params` array of five numbers. Fits with
+//! unidentified (null) weights are skipped when complete ones remain. Drivers are drawn from
+//! the rows uniformly with replacement, seeded.
 
 use crate::CosimError;
 use rand::{Rng, SeedableRng};
@@ -217,14 +219,25 @@ pub fn read_param_rows(path: &Path) -> Result<Vec<ParamRow>, CosimError> {
     let mut out = Vec::new();
     if is_json {
         let v: Value = serde_json::from_str(&text).map_err(|e| bad(e.line(), format!("invalid JSON: {e}")))?;
+        let has_weights = |o: &Value| o.as_object().is_some_and(|m| m.keys().any(|k| k.eq_ignore_ascii_case("a")) || m.contains_key("params"));
         let list = match &v {
             Value::Array(a) => a.clone(),
-            Value::Object(o) => o
-                .values()
-                .find_map(|x| x.as_array().filter(|a| a.iter().all(Value::is_object) && !a.is_empty()).cloned())
-                .ok_or_else(|| bad(1, "expected an array of parameter objects".into()))?,
-            _ => return Err(bad(1, "expected an array of parameter objects".into())),
+            // A fit JSON (riskfield fit): its segments, or the fit itself.
+            Value::Object(o) => match o.get("segments").and_then(Value::as_array) {
+                Some(segs) if segs.iter().any(has_weights) => segs.clone(),
+                _ if has_weights(&v) => vec![v.clone()],
+                _ => o
+                    .values()
+                    .find_map(|x| x.as_array().filter(|a| !a.is_empty() && a.iter().all(has_weights)).cloned())
+                    .ok_or_else(|| bad(1, "expected parameter objects (A..E keys or a params array)".into()))?,
+            },
+            _ => return Err(bad(1, "expected parameter objects (A..E keys or a params array)".into())),
         };
+        // Fits whose weights are not all identified (null) are skipped, if others remain.
+        let complete = |item: &Value| ["A", "B", "C", "D", "E"].iter().all(|n| {
+            item.as_object().and_then(|o| o.iter().find(|(k, _)| k.eq_ignore_ascii_case(n))).is_some_and(|(_, v)| v.is_number())
+        }) || item.get("params").is_some();
+        let list: Vec<Value> = if list.iter().any(complete) { list.into_iter().filter(complete).collect() } else { list };
         for (i, item) in list.iter().enumerate() {
             let entry = || format!("entry {i}");
             let get = |k: &str| -> Option<f64> {
@@ -343,5 +356,12 @@ mod tests {
         std::fs::write(&j, r#"{"fits": [{"params": [1,2,3,4,5]}, {"a": 1, "b": 0, "c": 0, "d": 0, "e": 9}]}"#).unwrap();
         let r = read_param_rows(&j).unwrap();
         assert_eq!(r[1].1, [1.0, 0.0, 0.0, 0.0, 9.0]);
+        // riskfield fit output: one fit, or its segments (unidentified weights are null).
+        std::fs::write(&j, r#"{"A": 0.5, "B": 16, "C": 0, "D": 1.4, "E": 40, "preview": 1.2}"#).unwrap();
+        assert_eq!(read_param_rows(&j).unwrap()[0].1, [0.5, 16.0, 0.0, 1.4, 40.0]);
+        std::fs::write(&j, r#"{"A": 1, "B": null, "C": 0, "D": 1, "E": 1, "segments": [{"A": 0.5, "B": null, "C": 0, "D": 1, "E": 40}, {"A": 0.6, "B": 20, "C": 0, "D": 1, "E": 41}]}"#).unwrap();
+        assert_eq!(read_param_rows(&j).unwrap(), vec![(None, [0.6, 20.0, 0.0, 1.0, 41.0])]);
+        std::fs::write(&j, r#"{"A": 1, "B": null, "C": 0, "D": 1, "E": 1}"#).unwrap();
+        assert!(read_param_rows(&j).unwrap_err().to_string().contains("no number for B"));
     }
 }
