@@ -274,8 +274,14 @@ impl Dataset {
 
     /// Facts per feature: spread across controls and asymptotic slope (see [`FeatureStats`]).
     pub fn feature_stats(&self) -> Vec<FeatureStats> {
+        self.feature_stats_and_spreads().0
+    }
+
+    /// [`Dataset::feature_stats`] and [`Dataset::spreads`] in one pass over the data.
+    pub fn feature_stats_and_spreads(&self) -> (Vec<FeatureStats>, Vec<f64>) {
         let k = self.dim();
         let mut stats = vec![FeatureStats { max_spread: 0.0, total_spread: 0.0, asymptotic_slope: 0.0 }; k];
+        let mut spreads = Vec::with_capacity(self.len() * k);
         for i in 0..self.len() {
             let s = self.sample(i);
             for (c, st) in stats.iter_mut().enumerate() {
@@ -283,13 +289,20 @@ impl Dataset {
                 let lo = col.iter().cloned().fold(f64::INFINITY, f64::min);
                 let hi = col.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
                 let spread = hi - lo;
+                spreads.push(spread);
                 st.max_spread = st.max_spread.max(spread);
                 st.total_spread += spread;
                 // The observed value is zero, so `-min` is `F_obs - min F`.
                 st.asymptotic_slope += -lo;
             }
         }
-        stats
+        (stats, spreads)
+    }
+
+    /// The negative log-likelihood at `w = 0` (every control equally likely):
+    /// `sum_i weight_i ln n_i`.
+    pub fn uniform_nll(&self) -> f64 {
+        (0..self.len()).map(|i| self.weight(i) * (self.sample(i).controls() as f64).ln()).sum()
     }
 
     /// The limit of the data as the weights `which` grow without bound: in each sample only
@@ -336,18 +349,7 @@ impl Dataset {
     /// Spread `max_j G_ijk - min_j G_ijk` of each feature in each sample (`M x K`,
     /// row-major).
     pub fn spreads(&self) -> Vec<f64> {
-        let k = self.dim();
-        let mut out = Vec::with_capacity(self.len() * k);
-        for i in 0..self.len() {
-            let s = self.sample(i);
-            for c in 0..k {
-                let col = s.col(c);
-                let lo = col.iter().cloned().fold(f64::INFINITY, f64::min);
-                let hi = col.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-                out.push(hi - lo);
-            }
-        }
-        out
+        self.feature_stats_and_spreads().1
     }
 
     /// A data set holding the samples `indices` of this one, in that order.

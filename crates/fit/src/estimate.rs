@@ -235,13 +235,13 @@ pub fn fit<O: Observer + ?Sized>(
     }
     let names = data.names().to_vec();
     let descs = data.descriptions().to_vec();
-    let stats = data.feature_stats();
+    let (stats, data_spreads) = data.feature_stats_and_spreads();
     let half_chi2 = 0.5 * chi2_1_quantile(opts.level);
 
     // 1. Constant features and weights whose optimum is at infinity.
     let mut constant: Vec<bool> = stats.iter().map(|s| s.max_spread == 0.0).collect();
     let mut infinite = vec![false; k];
-    let mut work = data.clone();
+    let mut work: std::borrow::Cow<'_, Dataset> = std::borrow::Cow::Borrowed(data);
     let mut work_stats = stats.clone();
     loop {
         let newly: Vec<usize> = (0..k)
@@ -259,7 +259,7 @@ pub fn fit<O: Observer + ?Sized>(
             infinite[c] = true;
         }
         let all: Vec<usize> = (0..k).filter(|&c| infinite[c]).collect();
-        work = data.restrict_to_ties(&all);
+        work = std::borrow::Cow::Owned(data.restrict_to_ties(&all));
         work_stats = work.feature_stats();
     }
     // Features that only became constant in the limit problem are constant there too.
@@ -271,6 +271,7 @@ pub fn fit<O: Observer + ?Sized>(
         }
     }
 
+    let work_is_data = !infinite.iter().any(|&b| b);
     let fixed: Vec<bool> = (0..k).map(|c| constant[c] || infinite[c]).collect();
     let mut base_bounds = Bounds::nonnegative(k);
     for (c, _) in fixed.iter().enumerate().filter(|(_, f)| **f) {
@@ -292,12 +293,15 @@ pub fn fit<O: Observer + ?Sized>(
         Some(s) if !work.is_empty() && {
             let nll = nll_of(&work, opts.parallel);
             evaluations_pre += 1;
-            nll.cost(s) <= nll.cost(&vec![0.0; k])
+            nll.cost(s) <= work.uniform_nll()
         } =>
         {
             s.clone()
         }
-        _ => coarse_start(&work, &base_bounds, &solver, &caps, opts.parallel, &mut evaluations_pre),
+        _ => {
+            let spreads = if work_is_data { data_spreads.clone() } else { work.spreads() };
+            coarse_start(&work, &spreads, &base_bounds, &solver, &caps, opts.parallel, &mut evaluations_pre)
+        }
     };
 
     let mut evaluations = evaluations_pre;
@@ -373,7 +377,8 @@ pub fn fit<O: Observer + ?Sized>(
             let mut interval = None;
             if opts.intervals {
                 let others: Vec<usize> = (0..k).filter(|&j| infinite[j] && j != c).collect();
-                let sub = if others.is_empty() { data.clone() } else { data.restrict_to_ties(&others) };
+                let sub: std::borrow::Cow<'_, Dataset> =
+                    if others.is_empty() { std::borrow::Cow::Borrowed(data) } else { std::borrow::Cow::Owned(data.restrict_to_ties(&others)) };
                 let sub_stats = sub.feature_stats();
                 let mut b = Bounds::nonnegative(k);
                 for j in 0..k {
@@ -479,7 +484,16 @@ pub fn fit<O: Observer + ?Sized>(
 /// are the few samples near a tire, which a plain stride would miss) with weight 1, and
 /// every 8th of the others with weight 8: an unbiased (Horvitz-Thompson) estimate of the
 /// full log-likelihood at about a sixth of the cost. Zero for small data sets.
-fn coarse_start(data: &Dataset, bounds: &Bounds, solver: &ProjectedNewton, caps: &[f64], parallel: bool, evals: &mut usize) -> Vec<f64> {
+#[allow(clippy::too_many_arguments)]
+fn coarse_start(
+    data: &Dataset,
+    spreads: &[f64],
+    bounds: &Bounds,
+    solver: &ProjectedNewton,
+    caps: &[f64],
+    parallel: bool,
+    evals: &mut usize,
+) -> Vec<f64> {
     let k = data.dim();
     let m = data.len();
     let mut x = vec![0.0; k];
@@ -487,7 +501,7 @@ fn coarse_start(data: &Dataset, bounds: &Bounds, solver: &ProjectedNewton, caps:
         return x;
     }
     const STRIDE: usize = 8;
-    let spreads = data.spreads();
+    let spreads = spreads.to_vec();
     let mut keep = vec![false; m];
     for c in 0..k {
         // The largest spreads holding half of this feature's total, at most m / 16 samples.
@@ -586,7 +600,6 @@ fn std_errors(h: &DMatrix<f64>, free: &[usize], names: &[String]) -> (Vec<Option
 /// Profile computations over one data set.
 struct ProfileCtx<'a> {
     data: &'a Dataset,
-    #[allow(dead_code)]
     stats: &'a [FeatureStats],
     base: &'a Bounds,
     solver: &'a ProjectedNewton,
@@ -610,7 +623,7 @@ impl ProfileCtx<'_> {
     fn interval(&mut self, c: usize, sol: &Solution, half_chi2: f64, se: Option<f64>, cap: f64) -> Interval {
         let target = sol.f + half_chi2;
         let w = sol.x[c];
-        let slope_cap = self.data.feature_stats()[c].asymptotic_slope;
+        let slope_cap = self.stats[c].asymptotic_slope;
         let hcc = sol.hessian[(c, c)];
         let quad_step = se.unwrap_or_else(|| if hcc > 0.0 { 1.0 / hcc.sqrt() } else { 1.0 });
         let upper = self.upper_bound(c, sol, target, quad_step, cap, slope_cap);

@@ -130,11 +130,17 @@ pub fn fit_trial<O: Observer + ?Sized>(
         width_profile = Some(wp);
     }
 
-    // 3. The final fit with uncertainty, started at the profile's answer.
-    let final_opts = FitOptions { start: Some(finite_start(&est)), ..opts.fit.clone() };
-    let mut estimate = fit(&data, &final_opts, observer)?;
-    // Count the Newton iterations that found the answer, not just the polishing ones.
-    estimate.iterations += est.iterations;
+    // 3. The final fit with uncertainty, started at the profile's answer (without
+    // intervals the profile's own fit at the best value is the answer).
+    let estimate = if opts.fit.intervals {
+        let final_opts = FitOptions { start: Some(finite_start(&est)), ..opts.fit.clone() };
+        let mut e = fit(&data, &final_opts, observer)?;
+        // Count the Newton iterations that found the answer, not just the polishing ones.
+        e.iterations += est.iterations;
+        e
+    } else {
+        est
+    };
     Ok(TrialFit { estimate, preview, width, preview_profile, width_profile, controls: field.grid().len() })
 }
 
