@@ -135,3 +135,27 @@ fn sumo_run_keeps_collision_statistic_and_fcd_output() {
     let fcd = read(run.join("fcd.xml"));
     assert!(fcd.contains("id=\"d00000\"") && !fcd.contains("id=\"tire0\""), "FCD holds the driver only");
 }
+
+#[test]
+fn compare_writes_table_csv_and_chart() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("cmp");
+    let o = ok(exe()
+        .args(["sumo", "compare", "--models", "riskfield-paper,riskfield-footprint,krauss,sl2015", "--drivers", "1", "--max-time", "4", "--jobs", "2", "--scenario"])
+        .arg(scenario())
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap());
+    let _ = o;
+    let md = read(out.join("compare.md"));
+    for m in ["riskfield-paper", "riskfield-footprint", "krauss", "sl2015"] {
+        assert!(md.contains(&format!("| {m} |")), "{md}");
+    }
+    assert_eq!(read(out.join("compare.csv")).lines().count(), 5);
+    let png = std::fs::read(out.join("compare.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    // The footprint rows really used the footprint term.
+    let s: serde_json::Value = serde_json::from_str(&read(out.join("riskfield-footprint/summary.json"))).unwrap();
+    assert_eq!(s["drivers"][0]["obstacle_term"], "footprint");
+}
