@@ -414,7 +414,7 @@ where
 {
     root.fill(&WHITE).map_err(err)?;
     let root = root.titled(title, ("sans-serif", 22)).map_err(err)?;
-    let cols = panels.len().min(2).max(1);
+    let cols = panels.len().clamp(1, 2);
     let rows = panels.len().div_ceil(cols);
     let areas = root.split_evenly((rows, cols));
     for (area, (name, vals)) in areas.iter().zip(panels) {

@@ -74,7 +74,7 @@ pub fn characterize(a: &Args, course: &Arc<Course>) -> Result<(Characterization,
     let n = a.n;
     let figs = vec![
         ("fig/characterize-A.png".to_string(), format!("A: lateral offset along the course around obstacle {}, {n} trajectories each at A's 5th percentile, median and 95th percentile", ch.obstacle + 1)),
-        ("fig/characterize-B.png".to_string(), format!("B: the same for B (obstacle at 0 m)")),
+        ("fig/characterize-B.png".to_string(), "B: the same for B (obstacle at 0 m)".to_string()),
         ("fig/characterize-D.png".to_string(), "D: drawn accelerations at D's 5th percentile, median and 95th percentile".to_string()),
         ("fig/characterize-E.png".to_string(), "E: mean |turn rate| per time step at E's 5th percentile, median and 95th percentile".to_string()),
     ];
