@@ -519,8 +519,8 @@ fn coarse_start(
     }
     let mut idx = Vec::new();
     let mut w = Vec::new();
-    for i in 0..m {
-        if keep[i] {
+    for (i, &kept) in keep.iter().enumerate() {
+        if kept {
             idx.push(i);
             w.push(1.0);
         } else if i % STRIDE == 0 {

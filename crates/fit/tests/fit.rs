@@ -382,3 +382,32 @@ fn kernel_width_profile_prefers_the_true_width() {
     eprintln!("width profile {:?}", prof.points);
     assert_eq!(t.width, 1.5, "{:?}", prof.points);
 }
+
+#[test]
+fn collinear_features_give_no_standard_errors_but_say_why() {
+    // Features a and b are equal in every row: only a + b is identified.
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let mut d = Dataset::new(["a", "b", "c"]);
+    for _ in 0..80 {
+        let f: Vec<f64> = (0..9)
+            .flat_map(|_| {
+                let x = rng.gen_range(0.0..2.0);
+                [x, x, rng.gen_range(0.0..1.0)]
+            })
+            .collect();
+        let obs = (0..9).min_by(|&p, &q| (f[3 * p] + rng.gen_range(0.0..1.0)).total_cmp(&(f[3 * q] + 0.5))).unwrap();
+        d.push(&f, obs).unwrap();
+    }
+    let est = fit(&d, &FitOptions::default(), &mut ()).unwrap();
+    let x = est.values_used();
+    // From the symmetric start the solver splits the sum evenly, so both are free.
+    assert!(x[0] > 0.0 && x[1] > 0.0, "{x:?}");
+    {
+        let note = est.std_err_note.as_deref().expect("singular information is explained");
+        assert!(note.contains("a, b") && note.contains("singular"), "{note}");
+    }
+    // The sum is what the data fix: the profile of a is flat up to the optimum's sum.
+    let iv = est.weights[0].interval.unwrap();
+    assert_eq!(iv.lower, 0.0);
+    assert!(iv.upper.unwrap() >= x[0] + x[1] - 1e-6, "{iv:?} vs {x:?}");
+}
