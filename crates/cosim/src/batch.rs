@@ -419,7 +419,8 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
     let mut header: Vec<String> = SUMMARY_COLUMNS.iter().map(|s| s.to_string()).collect();
     header.extend((1..=n_obs).map(|k| format!("min_clearance_{k}")));
     w.write_record(&header).expect("in-memory CSV");
-    let f = |x: f64| x.to_string();
+    // Debug formatting: shortest exact round trip, exponent for very large or small values.
+    let f = |x: f64| format!("{x:?}");
     for r in results {
         let p = r.params.map(|p| p.map(f).to_vec()).unwrap_or_else(|| vec![String::new(); 5]);
         let mut row = vec![r.id.clone(), r.model.clone(), r.obstacle_term.clone().unwrap_or_default()];

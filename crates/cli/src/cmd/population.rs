@@ -35,7 +35,7 @@ pub fn run(a: Args) -> Result<()> {
     let mut csv = String::from("id,A,B,C,D,E,seed\n");
     for d in &drivers {
         let [pa, pb, pc, pd, pe] = d.params;
-        csv += &format!("{},{pa},{pb},{pc},{pd},{pe},{}\n", d.id, d.seed);
+        csv += &format!("{},{pa:?},{pb:?},{pc:?},{pd:?},{pe:?},{}\n", d.id, d.seed);
     }
     let path = p.out.join("drivers.csv");
     std::fs::write(&path, csv).with_context(|| format!("{}: cannot write", path.display()))?;
