@@ -31,6 +31,45 @@ macro_rules! render {
     }};
 }
 
+/// The parts of a polyline inside the window `(x0, x1, y0, y1)`, cut at its border
+/// (Liang-Barsky): plotters squashes points outside the axis ranges onto the border.
+pub fn clip(line: &[[f64; 2]], (x0, x1, y0, y1): (f64, f64, f64, f64)) -> Vec<Vec<(f64, f64)>> {
+    let mut runs: Vec<Vec<(f64, f64)>> = Vec::new();
+    let mut open = false;
+    for w in line.windows(2) {
+        let ([ax, ay], [bx, by]) = (w[0], w[1]);
+        let (dx, dy) = (bx - ax, by - ay);
+        let (mut t0, mut t1) = (0.0f64, 1.0f64);
+        let mut visible = true;
+        for (p, q) in [(-dx, ax - x0), (dx, x1 - ax), (-dy, ay - y0), (dy, y1 - ay)] {
+            if p == 0.0 {
+                if q < 0.0 {
+                    visible = false;
+                }
+            } else {
+                let r = q / p;
+                if p < 0.0 {
+                    t0 = t0.max(r);
+                } else {
+                    t1 = t1.min(r);
+                }
+            }
+        }
+        if !visible || t0 > t1 {
+            open = false;
+            continue;
+        }
+        let a = (ax + t0 * dx, ay + t0 * dy);
+        let b = (ax + t1 * dx, ay + t1 * dy);
+        if !open || t0 > 0.0 {
+            runs.push(vec![a]);
+        }
+        runs.last_mut().expect("pushed").push(b);
+        open = t1 >= 1.0;
+    }
+    runs
+}
+
 fn err<E: std::fmt::Display>(e: E) -> String {
     e.to_string()
 }
@@ -112,17 +151,17 @@ where
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(err)?;
     chart.configure_mesh().x_desc("x (m)").y_desc("y (m)").light_line_style(WHITE.mix(0.0)).draw().map_err(err)?;
-    let inside = |q: &&[f64; 2]| q[0] >= x0 - 50.0 && q[0] <= x1 + 50.0 && q[1] >= y0 - 50.0 && q[1] <= y1 + 50.0;
+    let win = (x0, x1, y0, y1);
     for e in &p.lane_edges {
-        chart.draw_series(LineSeries::new(e.iter().filter(inside).map(|q| (q[0], q[1])), EDGE)).map_err(err)?;
+        for run in clip(e, win) {
+            chart.draw_series(LineSeries::new(run, EDGE)).map_err(err)?;
+        }
     }
-    let cl: Vec<(f64, f64)> = p.centerline.iter().filter(inside).map(|q| (q[0], q[1])).collect();
-    if cl.len() > 1 {
-        chart
-            .draw_series(LineSeries::new(cl, CENTRE.stroke_width(1)))
-            .map_err(err)?
-            .label("centre line")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], CENTRE));
+    for (k, run) in clip(&p.centerline, win).into_iter().enumerate() {
+        let a = chart.draw_series(DashedLineSeries::new(run, 6, 4, CENTRE.stroke_width(1))).map_err(err)?;
+        if k == 0 {
+            a.label("centre line").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], CENTRE));
+        }
     }
     for (i, s) in p.samples.iter().enumerate() {
         let a = chart.draw_series(LineSeries::new(s.iter().map(|q| (q[0], q[1])), SAMPLE.mix(0.25))).map_err(err)?;
@@ -130,12 +169,11 @@ where
             a.label(format!("{} samples", p.samples.len())).legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], SAMPLE));
         }
     }
-    if !p.baseline.is_empty() {
-        chart
-            .draw_series(LineSeries::new(p.baseline.iter().map(|q| (q[0], q[1])), BASELINE.stroke_width(2)))
-            .map_err(err)?
-            .label("baseline (constant speed and turn rate)")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BASELINE.stroke_width(2)));
+    for (k, run) in clip(&p.baseline, win).into_iter().enumerate() {
+        let a = chart.draw_series(LineSeries::new(run, BASELINE.stroke_width(2))).map_err(err)?;
+        if k == 0 {
+            a.label("baseline (constant speed and turn rate)").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BASELINE.stroke_width(2)));
+        }
     }
     if !p.median.is_empty() {
         chart
@@ -368,8 +406,9 @@ where
         }))
         .map_err(err)?;
     let inside = |q: &&[f64; 2]| q[0] >= x0 && q[0] <= x1 && q[1] >= y0 && q[1] <= y1;
-    let wide = |q: &&[f64; 2]| q[0] >= x0 - 50.0 && q[0] <= x1 + 50.0 && q[1] >= y0 - 50.0 && q[1] <= y1 + 50.0;
-    chart.draw_series(LineSeries::new(p.centerline.iter().filter(wide).map(|q| (q[0], q[1])), CENTRE.stroke_width(2))).map_err(err)?;
+    for run in clip(&p.centerline, (x0, x1, y0, y1)) {
+        chart.draw_series(DashedLineSeries::new(run, 8, 5, CENTRE.stroke_width(2))).map_err(err)?;
+    }
     chart
         .draw_series(p.points.iter().map(|(q, wgt)| {
             let r = (1.0 + 5.0 * wgt.clamp(0.0, 1.0).sqrt()).round() as i32;
@@ -485,6 +524,13 @@ mod tests {
         }
         assert!(heat_map(&HeatMap { nx: 3, ..heat.clone() }, &dir.path().join("x.png"), (100, 100)).is_err());
         assert!(fan_plot(&fan, &dir.path().join("x.gif"), (100, 100)).is_err());
+    }
+
+    #[test]
+    fn clipping_cuts_at_the_window() {
+        let runs = clip(&[[-10.0, 0.0], [10.0, 0.0], [10.0, 20.0]], (-5.0, 5.0, -5.0, 5.0));
+        assert_eq!(runs, vec![vec![(-5.0, 0.0), (5.0, 0.0)]]);
+        assert!(clip(&[[100.0, 100.0], [101.0, 101.0]], (0.0, 1.0, 0.0, 1.0)).is_empty());
     }
 
     #[test]
