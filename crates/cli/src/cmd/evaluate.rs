@@ -162,10 +162,19 @@ pub fn evaluate(a: &Args, course: &Arc<Course>) -> Result<Evaluation> {
 pub fn run(a: Args) -> Result<()> {
     let course = Arc::new(Course::load(&a.course)?);
     let ev = evaluate(&a, &course)?;
-    for (id, reason) in &ev.table.skipped {
-        eprintln!("skipped {id}: {reason}");
+    for o in &ev.outcomes {
+        if let Outcome::Skipped { id, reason } = o {
+            eprintln!("skipped {id}: {reason}");
+        }
     }
+    let collided = ev.table.skipped.iter().filter(|(_, r)| r == protocol::COLLIDED).count();
     println!("{}", ev.table.to_markdown());
-    println!("{} trials evaluated, {} skipped; results in {}", ev.table.evaluated, ev.table.skipped.len(), a.out.join("table2.md").display());
+    match &ev.table_all {
+        Some(all) => {
+            println!("All trials, collisions kept:\n\n{}", all.to_markdown());
+            println!("{} trials evaluated ({collided} with a collision, left out of the first table); results in {}", all.evaluated, a.out.join("table2.md").display());
+        }
+        None => println!("{} trials evaluated, {} skipped ({collided} with a collision); results in {}", ev.table.evaluated, ev.table.skipped.len(), a.out.join("table2.md").display()),
+    }
     Ok(())
 }
