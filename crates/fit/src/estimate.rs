@@ -340,6 +340,7 @@ pub fn fit<O: Observer + ?Sized>(
         solver: &solver,
         parallel: opts.parallel,
         evaluations: 0,
+        dir: vec![0.0; k],
     };
     for c in 0..k {
         let name = names[c].clone();
@@ -393,6 +394,7 @@ pub fn fit<O: Observer + ?Sized>(
                     solver: &solver,
                     parallel: opts.parallel,
                     evaluations: 0,
+                    dir: vec![0.0; k],
                 };
                 let lo = ctx.lower_bound_decreasing(c, -loglik + half_chi2, &sol.x, caps[c]);
                 evaluations += ctx.evaluations;
@@ -597,6 +599,28 @@ fn std_errors(h: &DMatrix<f64>, free: &[usize], names: &[String]) -> (Vec<Option
     }
 }
 
+/// `dx / dt` along the profile of weight `c` at the optimum: `-H_FF^-1 H_Fc` over the
+/// weights strictly inside their bounds, 0 elsewhere, 1 for `c`.
+fn profile_tangent(h: &DMatrix<f64>, x: &[f64], base: &Bounds, c: usize) -> Vec<f64> {
+    let k = x.len();
+    let mut dir = vec![0.0; k];
+    dir[c] = 1.0;
+    let free: Vec<usize> = (0..k).filter(|&j| j != c && x[j] > base.lower()[j] && base.lower()[j] < base.upper()[j]).collect();
+    if free.is_empty() {
+        return dir;
+    }
+    let n = free.len();
+    let hff = DMatrix::from_fn(n, n, |a, b| h[(free[a], free[b])]);
+    let rhs = nalgebra::DVector::from_fn(n, |a, _| -h[(free[a], c)]);
+    if let Some(ch) = hff.cholesky() {
+        let d = ch.solve(&rhs);
+        for (a, &j) in free.iter().enumerate() {
+            dir[j] = d[a];
+        }
+    }
+    dir
+}
+
 /// Profile computations over one data set.
 struct ProfileCtx<'a> {
     data: &'a Dataset,
@@ -605,6 +629,9 @@ struct ProfileCtx<'a> {
     solver: &'a ProjectedNewton,
     parallel: bool,
     evaluations: usize,
+    /// Tangent of the profile path `dx / dt` at the optimum (zero when unknown): inner
+    /// solves start from its first-order prediction.
+    dir: Vec<f64>,
 }
 
 impl ProfileCtx<'_> {
@@ -613,8 +640,15 @@ impl ProfileCtx<'_> {
         let mut b = self.base.clone();
         b.fix(c, t);
         let nll = nll_of(self.data, self.parallel);
-        let mut x0 = warm.to_vec();
+        let step = t - warm[c];
+        let mut x0: Vec<f64> = warm.iter().zip(&self.dir).map(|(w, d)| w + step * d).collect();
         x0[c] = t;
+        // The solver projects the start onto the bounds; fall back to the plain warm start
+        // if the prediction is not finite.
+        if x0.iter().any(|v| !v.is_finite()) {
+            x0 = warm.to_vec();
+            x0[c] = t;
+        }
         let sol = self.solver.minimize(&nll, &b, &x0, &mut ());
         self.evaluations += sol.evaluations;
         (sol.f, sol.gradient[c], sol.x)
@@ -626,6 +660,7 @@ impl ProfileCtx<'_> {
         let slope_cap = self.stats[c].asymptotic_slope;
         let hcc = sol.hessian[(c, c)];
         let quad_step = se.unwrap_or_else(|| if hcc > 0.0 { 1.0 / hcc.sqrt() } else { 1.0 });
+        self.dir = profile_tangent(&sol.hessian, &sol.x, self.base, c);
         let upper = self.upper_bound(c, sol, target, quad_step, cap, slope_cap);
         let lower = if w == 0.0 { 0.0 } else { self.lower_bound(c, sol, target, quad_step) };
         Interval { lower, upper, unbounded_above: upper.is_none() }
