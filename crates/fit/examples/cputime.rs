@@ -61,12 +61,16 @@ fn main() {
     }));
     // Wall-clock on the global rayon pool (all cores) for comparison.
     let wall = |n: usize, f: &mut dyn FnMut()| {
+        let c = cpu();
         let t = std::time::Instant::now();
         for _ in 0..n {
             f();
         }
-        t.elapsed().as_secs_f64() / n as f64 * 1e3
+        let w = t.elapsed().as_secs_f64() / n as f64 * 1e3;
+        println!("    (CPU time of all threads {:.2} ms per call)", (cpu() - c) / n as f64 * 1e3);
+        w
     };
+    println!("rayon threads: {}", rayon::current_num_threads());
     let par = FitOptions { intervals: false, ..Default::default() };
     println!("log -> answer, all cores, wall {:7.2} ms", wall(10, &mut || {
         let rows = read_log(&path).unwrap();
