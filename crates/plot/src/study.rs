@@ -465,7 +465,7 @@ where
             .margin(12)
             .x_label_area_size(35)
             .y_label_area_size(60)
-            .build_cartesian_2d((0..groups.len()).into_segmented(), lo..hi)
+            .build_cartesian_2d((0..groups.len().saturating_sub(1).max(1)).into_segmented(), lo..hi)
             .map_err(err)?;
         chart
             .configure_mesh()
