@@ -226,6 +226,11 @@ pub fn fit<O: Observer + ?Sized>(
     if !(opts.level > 0.0 && opts.level < 1.0) {
         return Err(FitError::Config { what: format!("confidence level {} is not in (0, 1)", opts.level) });
     }
+    if !(opts.unbounded_scale.is_finite() && opts.unbounded_scale > 0.0) {
+        return Err(FitError::Config {
+            what: format!("unbounded scale {} is not a positive number", opts.unbounded_scale),
+        });
+    }
     if let Some(s) = &opts.start {
         if s.len() != k || s.iter().any(|v| !v.is_finite() || *v < 0.0) {
             return Err(FitError::Config {
