@@ -16,7 +16,8 @@ const ROUND: f64 = 6_755_399_441_055_744.0;
 /// `exp(-z)` for `z >= 0` (NaN for NaN input), relative error below 1e-15.
 #[inline(always)]
 pub fn exp_neg(z: f64) -> f64 {
-    let x = -z;
+    // Clamping first keeps every lane of a vectorised loop finite; the result is fixed below.
+    let x = if z > 708.0 { -708.0 } else { -z };
     let kr = x * LOG2E + ROUND;
     let k = kr - ROUND;
     let r = (x - k * LN2_HI) - k * LN2_LO;
@@ -35,9 +36,9 @@ pub fn exp_neg(z: f64) -> f64 {
     p = p * r + 0.5;
     p = p * r + 1.0;
     p = p * r + 1.0;
-    // 2^k from the low bits of kr (k is in [-1076, 0] here; two's complement wraps right).
+    // 2^k from the low bits of kr (k is in [-1022, 0] here; two's complement wraps right).
     let kbits = kr.to_bits().wrapping_sub(ROUND.to_bits()) as i64;
-    let scale = f64::from_bits(((kbits + 1023).max(0) as u64) << 52);
+    let scale = f64::from_bits(((kbits + 1023) as u64) << 52);
     if z > 708.0 {
         0.0
     } else {
