@@ -837,6 +837,46 @@ impl Observer for Trace {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    fn dataset(k: usize, m: usize, n: usize, vals: &[f64], obs: &[usize]) -> Dataset {
+        let mut d = Dataset::new((0..k).map(|c| format!("w{c}")));
+        for i in 0..m {
+            d.push(&vals[i * n * k..(i + 1) * n * k], obs[i] % n).unwrap();
+        }
+        d
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+        /// On any data the answer is a KKT point of the convex problem, and no feasible point
+        /// has a higher likelihood (global optimality), unless a weight is not identified.
+        #[test]
+        fn answer_is_a_global_kkt_point(
+            vals in proptest::collection::vec(0.0f64..3.0, 3 * 20 * 6),
+            obs in proptest::collection::vec(0usize..6, 20),
+            probe in proptest::collection::vec(0.0f64..5.0, 3),
+        ) {
+            let d = dataset(3, 20, 6, &vals, &obs);
+            let est = fit(&d, &FitOptions { intervals: false, ..Default::default() }, &mut ()).unwrap();
+            let nll = NegLogLik::new(&d);
+            let x = est.values_used();
+            if x.iter().all(|v| v.is_finite()) {
+                let stats = d.feature_stats();
+                let mut g = vec![0.0; 3];
+                crate::problem::Gradient::gradient(&nll, &x, &mut g);
+                for c in 0..3 {
+                    let tol = 1e-6 * (1.0 + stats[c].total_spread);
+                    if x[c] > 0.0 {
+                        prop_assert!(g[c].abs() <= tol, "free weight {} gradient {}", c, g[c]);
+                    } else {
+                        prop_assert!(g[c] >= -tol, "bound weight {} gradient {}", c, g[c]);
+                    }
+                }
+            }
+            prop_assert!(-est.loglik <= nll.cost(&probe) + 1e-9, "{} > {}", -est.loglik, nll.cost(&probe));
+        }
+    }
 
     #[test]
     fn chi2_quantile() {
