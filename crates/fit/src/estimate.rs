@@ -31,7 +31,7 @@ use serde::Serialize;
 
 use crate::dataset::{Dataset, FeatureStats};
 use crate::error::FitError;
-use crate::problem::{Cost, NegLogLik};
+use crate::problem::NegLogLik;
 use crate::solver::{Bounds, IterState, Observer, ProjectedNewton, Solution, Status};
 
 /// Options of [`fit`].
@@ -293,20 +293,14 @@ pub fn fit<O: Observer + ?Sized>(
         .map(|s| if s.max_spread > 0.0 { opts.unbounded_scale / s.max_spread } else { f64::INFINITY })
         .collect();
 
+    let coarse = |evals: &mut usize| {
+        let spreads = if work_is_data { data_spreads.clone() } else { work.spreads() };
+        coarse_start(&work, &spreads, &base_bounds, &solver, &caps, opts.parallel, evals)
+    };
+    let given_start = opts.start.is_some();
     let start = match &opts.start {
-        // A given start is used only if it beats the uniform choice model (all weights 0).
-        Some(s) if !work.is_empty() && {
-            let nll = nll_of(&work, opts.parallel);
-            evaluations_pre += 1;
-            nll.cost(s) <= work.uniform_nll()
-        } =>
-        {
-            s.clone()
-        }
-        _ => {
-            let spreads = if work_is_data { data_spreads.clone() } else { work.spreads() };
-            coarse_start(&work, &spreads, &base_bounds, &solver, &caps, opts.parallel, &mut evaluations_pre)
-        }
+        Some(s) => s.clone(),
+        None => coarse(&mut evaluations_pre),
     };
 
     let mut evaluations = evaluations_pre;
@@ -326,8 +320,17 @@ pub fn fit<O: Observer + ?Sized>(
         (sol, 0.0)
     } else {
         let nll = nll_of(&work, opts.parallel);
-        let sol = solver.minimize(&nll, &base_bounds, &start, observer);
+        let mut sol = solver.minimize(&nll, &base_bounds, &start, observer);
         evaluations += sol.evaluations;
+        // A given start (e.g. the previous point of a profile) far from the answer can leave
+        // the solver stuck where the likelihood is flat at its floor; an answer worse than the
+        // uniform choice model (all weights 0) shows it. Start again from the coarse fit.
+        if given_start && sol.f > work.uniform_nll() {
+            let mut pre = 0;
+            let x0 = coarse(&mut pre);
+            sol = solver.minimize(&nll, &base_bounds, &x0, observer);
+            evaluations += pre + sol.evaluations;
+        }
         let f = sol.f;
         (sol, -f)
     };
@@ -837,6 +840,7 @@ impl Observer for Trace {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::problem::Cost;
     use proptest::prelude::*;
 
     fn dataset(k: usize, m: usize, n: usize, vals: &[f64], obs: &[usize]) -> Dataset {
