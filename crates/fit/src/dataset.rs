@@ -207,7 +207,13 @@ impl Dataset {
         }
         let block = controls * k;
         let start = self.values.len();
-        self.values.resize(start + observed.len() * block, 0.0);
+        if start == 0 {
+            // A fresh zeroed allocation: the OS maps zero pages lazily, so the pages are
+            // first touched by the parallel workers below instead of a serial memset.
+            self.values = vec![0.0; observed.len() * block];
+        } else {
+            self.values.resize(start + observed.len() * block, 0.0);
+        }
         let names = &self.names;
         let work = |st: &mut (S, Vec<f64>), (i, dst): (usize, &mut [f64])| -> Result<(), FitError> {
             let (user, tmp) = st;
