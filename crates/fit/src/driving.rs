@@ -26,7 +26,6 @@
 //! in `[ (s_{k-1} + s_k)/2, (s_k + s_{k+1})/2 )`, the first segment starting at `-inf`
 //! and the last ending at `+inf`. Each segment contains exactly one obstacle.
 
-use std::sync::Arc;
 
 use riskfield_model::{Control, ControlGrid, Course, FeatureMatrix, LogRow, RiskField, Scratch, State};
 
@@ -188,10 +187,7 @@ pub fn build_dataset(field: &RiskField, samples: &[Sample], parallel: bool) -> R
 /// A risk field like `field` but with obstacle kernel width `width` (the course's
 /// `obstacle_diameter`, which is `d_o` in `exp(-do^2 / d_o^2)`).
 pub fn with_kernel_width(field: &RiskField, width: f64) -> Result<RiskField, FitError> {
-    let mut file = field.course().to_file();
-    file.obstacle_diameter = width;
-    let course = Arc::new(Course::new(file)?);
-    Ok(RiskField::new(course, field.grid().clone(), field.preview(), field.obstacle_term())?)
+    Ok(field.with_obstacle_diameter(width)?)
 }
 
 /// One obstacle encounter of a trial.

@@ -17,6 +17,7 @@
 //! Hessian is a sum of covariance matrices, hence positive semi-definite: the NLL is convex
 //! (the paper's Theorem 1).
 
+use riskfield_model::fastmath::exp_neg;
 use nalgebra::DMatrix;
 use rayon::prelude::*;
 
@@ -183,46 +184,6 @@ fn eval_range(data: &Dataset, lo: usize, hi: usize, w: &[f64], derivs: bool) -> 
     }
 }
 
-/// `exp(x)` for `x <= 0`, branch-free so that loops over it vectorise: Cody-Waite
-/// reduction `x = n ln2 + r`, `|r| <= ln2 / 2`, a degree-13 Taylor polynomial for `exp(r)`
-/// (truncation error below 1e-17 relative), and `2^n` built from its bits. Results below
-/// `exp(-708)` (about 3e-308, where `2^n` would be subnormal) are returned as 0: against
-/// the largest term of a log-sum-exp, which is 1, they are far below rounding.
-#[inline(always)]
-pub fn exp_nonpositive(x: f64) -> f64 {
-    const LOG2E: f64 = std::f64::consts::LOG2_E;
-    const LN2_HI: f64 = 6.931_471_803_691_238e-1;
-    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
-    const SHIFTER: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52: rounds to an integer
-    let xc = if x < -708.0 { -708.0 } else { x };
-    let t = xc * LOG2E + SHIFTER;
-    let n = t - SHIFTER;
-    let r = (xc - n * LN2_HI) - n * LN2_LO;
-    let mut p = 1.0 / 6_227_020_800.0;
-    p = p * r + 1.0 / 479_001_600.0;
-    p = p * r + 1.0 / 39_916_800.0;
-    p = p * r + 1.0 / 3_628_800.0;
-    p = p * r + 1.0 / 362_880.0;
-    p = p * r + 1.0 / 40_320.0;
-    p = p * r + 1.0 / 5_040.0;
-    p = p * r + 1.0 / 720.0;
-    p = p * r + 1.0 / 120.0;
-    p = p * r + 1.0 / 24.0;
-    p = p * r + 1.0 / 6.0;
-    p = p * r + 0.5;
-    p = p * r + 1.0;
-    p = p * r + 1.0;
-    // The low bits of `t` hold n (two's complement, offset by the shifter's pattern).
-    let ni = (t.to_bits() as i64).wrapping_sub(SHIFTER.to_bits() as i64);
-    let scale = f64::from_bits(((ni + 1023) as u64) << 52);
-    let y = p * scale;
-    if x < -708.0 {
-        0.0
-    } else {
-        y
-    }
-}
-
 /// `sum_j a_j (b_j - shift)` with four independent accumulators (vectorisable, and a
 /// fixed summation order, so results do not depend on the number of threads).
 #[inline(always)]
@@ -297,7 +258,7 @@ fn eval_fixed<const K: usize>(data: &Dataset, lo: usize, hi: usize, w: &[f64], d
             }
         }
         b.e.clear();
-        b.e.extend(b.scores.iter().map(|&v| exp_nonpositive(v - best)));
+        b.e.extend(b.scores.iter().map(|&v| exp_neg(best - v)));
         let z = sum(&b.e);
         let omega = data.weight(i);
         out.f += omega * (best + z.ln());
@@ -477,14 +438,14 @@ mod tests {
         let mut worst: f64 = 0.0;
         let mut x = 0.0;
         while x > -708.0 {
-            let (a, b) = (exp_nonpositive(x), x.exp());
+            let (a, b) = (exp_neg(-x), x.exp());
             worst = worst.max(((a - b) / b).abs());
             x -= 0.01234567;
         }
         assert!(worst < 4e-16, "relative error {worst:e}");
-        assert_eq!(exp_nonpositive(0.0), 1.0);
-        assert_eq!(exp_nonpositive(-800.0), 0.0);
-        assert_eq!(exp_nonpositive(f64::NEG_INFINITY), 0.0);
+        assert_eq!(exp_neg(0.0), 1.0);
+        assert_eq!(exp_neg(800.0), 0.0);
+        assert_eq!(exp_neg(f64::INFINITY), 0.0);
     }
 
     #[test]

@@ -193,6 +193,15 @@ impl Course {
         std::fs::write(path, json + "\n").map_err(|e| ModelError::io(path, e))
     }
 
+    /// The same course with another obstacle diameter `d_o` (the kernel width), without
+    /// rebuilding the spatial index.
+    pub fn with_obstacle_diameter(&self, d_o: f64) -> Result<Self> {
+        check_positive("obstacle_diameter", d_o)?;
+        let mut c = self.clone();
+        c.file.obstacle_diameter = d_o;
+        Ok(c)
+    }
+
     /// The course file this course was built from.
     pub fn to_file(&self) -> CourseFile {
         self.file.clone()
@@ -649,6 +658,16 @@ mod tests {
         assert_eq!(c.next_obstacle_after(69.9), Some(0));
         assert_eq!(c.next_obstacle_after(70.0), None);
         assert_eq!(c.obstacle_stations(), vec![70.0, 20.0]);
+    }
+
+    #[test]
+    fn obstacle_diameter_can_change() {
+        let c = Course::new(CourseFile::new(vec![[0.0, 0.0], [100.0, 0.0]], vec![[50.0, 0.0]])).unwrap();
+        let w = c.with_obstacle_diameter(2.0).unwrap();
+        assert_eq!(w.obstacle_diameter(), 2.0);
+        assert_eq!(w.nearest(10.0, 3.0), c.nearest(10.0, 3.0));
+        assert_eq!(w.obstacle_stations(), c.obstacle_stations());
+        assert!(c.with_obstacle_diameter(0.0).is_err());
     }
 
     #[test]

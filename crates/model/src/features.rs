@@ -177,6 +177,13 @@ impl RiskField {
         Ok(Self { preview, ..self.clone() })
     }
 
+    /// A copy whose course has another obstacle diameter `d_o`, the width of the obstacle
+    /// kernel (extra features are kept).
+    pub fn with_obstacle_diameter(&self, d_o: f64) -> Result<Self> {
+        let course = Arc::new(self.course.with_obstacle_diameter(d_o)?);
+        Ok(Self { course, ..self.clone() })
+    }
+
     /// Number of feature columns.
     pub fn n_features(&self) -> usize {
         PAPER_FEATURES + self.extras.len()
