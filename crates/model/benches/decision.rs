@@ -1,5 +1,6 @@
-//! One decision: the features of all 441 controls and the distribution over them, on a
-//! 4.8 km course and on a 48 km course (the cost must not grow with the course length).
+//! One decision: the features of all 441 controls and the distribution over them, on the
+//! night course exported from SUMO, and on synthetic 4.8 km and 48 km courses of the same
+//! make (the cost must not grow with the course length).
 //!
 //! Run: `cargo bench -p riskfield-model --bench decision`
 
@@ -40,9 +41,18 @@ fn course(km: f64) -> Course {
     Course::new(CourseFile::new(pts, obstacles)).unwrap()
 }
 
+/// The night course as exported from the SUMO scenario (`riskfield course export`).
+fn night_course() -> Course {
+    Course::load(concat!(env!("CARGO_MANIFEST_DIR"), "/benches/night-course.json")).unwrap()
+}
+
 fn bench(c: &mut Criterion) {
-    for km in [4.8, 48.0] {
-        let course = Arc::new(course(km));
+    for (name, course) in [
+        ("night_course", night_course()),
+        ("synthetic_4.8km", course(4.8)),
+        ("synthetic_48km", course(48.0)),
+    ] {
+        let course = Arc::new(course);
         let model = Model::new(
             course.clone(),
             ControlGrid::paper_default(),
@@ -61,7 +71,7 @@ fn bench(c: &mut Criterion) {
             .collect();
         let mut ws = Workspace::default();
         let mut i = 0;
-        c.bench_function(&format!("decision_441_controls_{km}km"), |b| {
+        c.bench_function(&format!("decision_441_controls_{name}"), |b| {
             b.iter(|| {
                 i = (i + 1) % states.len();
                 let p = model.decide(black_box(&states[i]), &mut ws);
