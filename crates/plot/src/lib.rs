@@ -14,6 +14,7 @@
 //! fontconfig.
 #![deny(missing_docs)]
 
+mod clip;
 mod course;
 pub mod study;
 
