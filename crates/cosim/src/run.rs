@@ -246,21 +246,10 @@ pub fn run_riskfield_measured(
         }
         timed(&mut t_bridge, || sim.place(&placements))?;
     }
-    timing.sumo_in_bridge_secs = sim.take_inside_secs();
-    let t_close = Instant::now();
-    sim.close()?;
-    t_sumo += t_close.elapsed();
-    timing.steps = step;
-    timing.sumo_secs = t_sumo.as_secs_f64();
-    timing.bridge_secs = t_bridge.as_secs_f64();
     timing.decision_secs = t_decide.as_secs_f64();
     timing.metrics_secs = t_metrics.as_secs_f64();
-    timing.total_secs = t_total.elapsed().as_secs_f64();
-    let statistics = match sumo.statistic_path() {
-        Some(p) => Some(read_statistics(&p)?),
-        None => None,
-    };
-    Ok(RunOutput { metrics: egos.iter().map(|e| e.tracker.metrics()).collect(), statistics, timing })
+    let metrics = egos.iter().map(|e| e.tracker.metrics()).collect();
+    finish_run(sim, sumo, timing, metrics, step, t_sumo, t_bridge, t_total)
 }
 
 /// SUMO's built-in drivers, as named on the command line.
@@ -416,11 +405,28 @@ pub fn run_builtin(
             break;
         }
     }
+    let metrics = trackers.iter().map(|t| t.metrics()).collect();
+    finish_run(sim, sumo, timing, metrics, step, t_sumo, t_bridge, t_total)
+}
+
+/// Closes the simulation, completes the timing and reads SUMO's statistic output: the common
+/// end of both loops.
+#[allow(clippy::too_many_arguments)]
+fn finish_run(
+    sim: &mut dyn TrafficSim,
+    sumo: &SumoSetup,
+    mut timing: RunTiming,
+    metrics: Vec<DriverMetrics>,
+    steps: u64,
+    mut t_sumo: Duration,
+    t_bridge: Duration,
+    t_total: Instant,
+) -> Result<RunOutput, CosimError> {
     timing.sumo_in_bridge_secs = sim.take_inside_secs();
     let t_close = Instant::now();
     sim.close()?;
     t_sumo += t_close.elapsed();
-    timing.steps = step;
+    timing.steps = steps;
     timing.sumo_secs = t_sumo.as_secs_f64();
     timing.bridge_secs = t_bridge.as_secs_f64();
     timing.total_secs = t_total.elapsed().as_secs_f64();
@@ -428,7 +434,7 @@ pub fn run_builtin(
         Some(p) => Some(read_statistics(&p)?),
         None => None,
     };
-    Ok(RunOutput { metrics: trackers.iter().map(|t| t.metrics()).collect(), statistics, timing })
+    Ok(RunOutput { metrics, statistics, timing })
 }
 
 #[cfg(test)]
