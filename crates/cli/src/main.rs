@@ -10,7 +10,7 @@ use std::process::ExitCode;
 
 /// Human-like drivers from artificial risk fields, for SUMO co-simulation and study.
 #[derive(Debug, Parser)]
-#[command(name = "riskfield", version, about, long_about = None)]
+#[command(name = "riskfield", version, about = "Human-like SUMO drivers from artificial risk fields: simulate, fit, co-simulate and study them.", long_about = None)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
