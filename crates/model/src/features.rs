@@ -100,12 +100,17 @@ impl FeatureMatrix {
     /// `risk + cost` of every control: the rows' dot products with `weights`.
     pub fn energies(&self, weights: &[f64], out: &mut Vec<f64>) {
         assert_eq!(weights.len(), self.n_features, "one weight per feature");
-        out.clear();
-        out.extend(
-            self.data
-                .chunks_exact(self.n_features)
-                .map(|r| r.iter().zip(weights).map(|(f, w)| f * w).sum::<f64>()),
-        );
+        out.resize(self.n_controls(), 0.0);
+        if let ([w0, w1, w2, w3, w4], PAPER_FEATURES) = (weights, self.n_features) {
+            // The paper's five features, summed in the same order as the general case.
+            for (o, r) in out.iter_mut().zip(self.data.chunks_exact(PAPER_FEATURES)) {
+                *o = r[0] * w0 + r[1] * w1 + r[2] * w2 + r[3] * w3 + r[4] * w4;
+            }
+            return;
+        }
+        for (o, r) in out.iter_mut().zip(self.data.chunks_exact(self.n_features)) {
+            *o = r.iter().zip(weights).map(|(f, w)| f * w).sum::<f64>();
+        }
     }
 }
 

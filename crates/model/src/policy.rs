@@ -29,8 +29,10 @@ impl Policy {
     /// Recomputes the policy in place from energies (no allocation once warmed up).
     pub fn set_from_energies(&mut self, energies: &[f64]) {
         let m = energies.iter().copied().fold(f64::INFINITY, f64::min);
-        self.probs.clear();
-        self.probs.extend(energies.iter().map(|&e| exp_neg(e - m)));
+        self.probs.resize(energies.len(), 0.0);
+        for (p, &e) in self.probs.iter_mut().zip(energies) {
+            *p = exp_neg(e - m);
+        }
         let sum: f64 = self.probs.iter().sum();
         let inv = 1.0 / sum;
         let log_z = -m + libm::log(sum);
