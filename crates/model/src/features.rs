@@ -75,11 +75,7 @@ impl FeatureMatrix {
 
     /// Number of rows (controls).
     pub fn n_controls(&self) -> usize {
-        if self.n_features == 0 {
-            0
-        } else {
-            self.data.len() / self.n_features
-        }
+        self.data.len().checked_div(self.n_features).unwrap_or(0)
     }
 
     /// Number of columns (features).
@@ -257,7 +253,7 @@ impl RiskField {
                 ys[i] = p.y;
             }
             self.course.distance2_batch(xs, ys, d2);
-            for i in 0..n1 {
+            for (i, &dc2) in d2.iter().enumerate() {
                 let idx = i * n2 + j;
                 let p = &previews[idx];
                 let u = controls[idx];
@@ -270,7 +266,7 @@ impl RiskField {
                 };
                 let dv = p.v - v_tgt;
                 let row = &mut out.data[idx * k..idx * k + PAPER_FEATURES];
-                row[0] = d2[i];
+                row[0] = dc2;
                 row[1] = kernel;
                 row[2] = dv * dv;
                 row[3] = u.u1 * u.u1;
