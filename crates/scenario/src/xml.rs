@@ -90,27 +90,17 @@ impl ElementReader {
                 }
             };
             match event {
-                Event::Start(start) => {
+                Event::Start(ref start) | Event::Empty(ref start) => {
                     let el = element(
                         &self.path,
                         &mut self.seen_root,
                         self.stack.len(),
-                        &start,
+                        start,
                         pos,
                     )?;
                     self.stack.push((el.name.clone(), pos));
-                    return Ok(Some(Item::Open(el)));
-                }
-                Event::Empty(start) => {
-                    let el = element(
-                        &self.path,
-                        &mut self.seen_root,
-                        self.stack.len(),
-                        &start,
-                        pos,
-                    )?;
-                    self.stack.push((el.name.clone(), pos));
-                    self.pending_close = true;
+                    // An empty element closes at once, on the next call.
+                    self.pending_close = matches!(event, Event::Empty(_));
                     return Ok(Some(Item::Open(el)));
                 }
                 Event::End(_) => {
