@@ -278,19 +278,10 @@ impl ProjectedNewton {
                     break;
                 }
             }
-            if let Some(d) = newton {
-                if let Some((alpha, ft)) = self.line_search(
-                    problem, bounds, &x, f, &g, &d, &mut xt, &mut gt, &mut ht, &mut evaluations,
-                ) {
-                    step = alpha;
-                    f_next = ft;
-                    accepted = true;
-                }
-            }
-            if !accepted {
-                // Scaled projected gradient over all non-fixed variables: a descent
-                // direction whenever the point is not a KKT point.
-                let d: Vec<f64> = (0..k)
+            // The Newton direction first; failing that, the scaled projected gradient over all
+            // non-fixed variables, a descent direction whenever the point is not a KKT point.
+            let scaled_gradient = || -> Vec<f64> {
+                (0..k)
                     .map(|i| {
                         if bounds.is_fixed(i) || kkt[i] == 0.0 {
                             0.0
@@ -299,13 +290,16 @@ impl ProjectedNewton {
                             -g[i] / if hd > 0.0 { hd } else { 1.0 }
                         }
                     })
-                    .collect();
+                    .collect()
+            };
+            for d in newton.into_iter().chain(std::iter::once_with(scaled_gradient)) {
                 if let Some((alpha, ft)) = self.line_search(
                     problem, bounds, &x, f, &g, &d, &mut xt, &mut gt, &mut ht, &mut evaluations,
                 ) {
                     step = alpha;
                     f_next = ft;
                     accepted = true;
+                    break;
                 }
             }
             if !accepted {
