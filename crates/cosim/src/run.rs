@@ -65,8 +65,7 @@ thread_local! {
 
 /// `Model::decide` with a shared risk field: features, energies, policy.
 fn decide<'w>(field: &RiskField, weights: &Weights, s: &State, ws: &'w mut Workspace) -> &'w riskfield_model::Policy {
-    field.features(s, &mut ws.scratch, &mut ws.features);
-    ws.features.energies(weights.as_slice(), &mut ws.energies);
+    field.energies(s, weights.as_slice(), &mut ws.scratch, &mut ws.energies);
     ws.policy.set_from_energies(&ws.energies);
     &ws.policy
 }

@@ -310,43 +310,93 @@ impl Course {
     }
 
     /// Squared distances to the centre line of many points, written into `out`; each equals
-    /// the square of [`Course::nearest`]'s distance, bit for bit. Consecutive points in the
-    /// same index cell share one cell lookup, so pass nearby points together (such as the
-    /// preview positions of one decision).
+    /// the square of [`Course::nearest`]'s distance, bit for bit. Runs of up to [`CHUNK`]
+    /// consecutive points share their candidate segments, so pass nearby points together and
+    /// in order (such as the preview positions of one turn rate).
     pub fn distance2_batch(&self, xs: &[f64], ys: &[f64], out: &mut [f64]) {
-        debug_assert!(xs.len() == ys.len() && xs.len() == out.len());
-        let n = xs.len();
-        let mut start = 0;
-        while start < n {
-            // A run of consecutive points in one cell shares its candidate list; the inner loop
-            // runs over the points so that it vectorises.
-            let key = self.index.cell_key(xs[start], ys[start]);
-            let mut end = start + 1;
-            while end < n && self.index.cell_key(xs[end], ys[end]) == key {
-                end += 1;
-            }
-            match self.index.near_candidates(key) {
-                Some(cands) => {
-                    let (rx, ry, ro) = (&xs[start..end], &ys[start..end], &mut out[start..end]);
-                    ro.fill(f64::INFINITY);
-                    for &k in cands {
-                        let seg = &self.segments[k as usize];
-                        for ((&x, &y), o) in rx.iter().zip(ry).zip(ro.iter_mut()) {
-                            // The minimum value does not depend on tie-breaking.
-                            *o = o.min(seg.dist2(x, y).0);
-                        }
-                    }
-                }
-                None => {
-                    for i in start..end {
-                        out[i] = self.index.nearest(&self.segments, xs[i], ys[i]).0;
-                    }
+        assert!(xs.len() == ys.len() && xs.len() == out.len(), "one output per point");
+        for ((x, y), o) in xs.chunks(CHUNK).zip(ys.chunks(CHUNK)).zip(out.chunks_mut(CHUNK)) {
+            if !self.distance2_chunk(x, y, o) {
+                for ((&x, &y), o) in x.iter().zip(y).zip(o.iter_mut()) {
+                    *o = self.index.nearest(&self.segments, x, y).0;
                 }
             }
-            start = end;
         }
     }
+
+    /// [`Course::distance2_batch`] for one run of points whose bounding box lies in at most
+    /// [`MAX_CELLS`] index cells with candidate lists; false (and `out` not meaningful) when
+    /// it does not.
+    ///
+    /// The run's candidates (the union of its cells' lists, each of which holds the nearest
+    /// segment of every point of its cell) are pruned against the centre `q` of the bounding
+    /// box, which lies within `r` (half its diagonal) of every point. Distance to a segment is
+    /// 1-Lipschitz, so a segment whose distance from `q` exceeds the least such distance by
+    /// more than `2 r` is farther than that least segment from every point of the run and
+    /// cannot be anyone's nearest. The minimum over the kept segments is therefore the minimum
+    /// over all segments, computed with the same arithmetic per segment.
+    fn distance2_chunk(&self, xs: &[f64], ys: &[f64], out: &mut [f64]) -> bool {
+        let (mut x0, mut x1, mut y0, mut y1) = (xs[0], xs[0], ys[0], ys[0]);
+        for (&x, &y) in xs.iter().zip(ys) {
+            // Plain comparisons (not f64::min, which handles NaN) vectorise. A NaN point is
+            // left out of the box; its distance comes out infinite, as by brute force.
+            x0 = if x < x0 { x } else { x0 };
+            x1 = if x > x1 { x } else { x1 };
+            y0 = if y < y0 { y } else { y0 };
+            y1 = if y > y1 { y } else { y1 };
+        }
+        if !(x0 + x1 + y0 + y1).is_finite() {
+            return false;
+        }
+        let (lo, hi) = (self.index.cell_key(x0, y0), self.index.cell_key(x1, y1));
+        let (ni, nj) = ((hi.0 - lo.0 + 1) as usize, (hi.1 - lo.1 + 1) as usize);
+        if ni * nj > MAX_CELLS {
+            return false;
+        }
+        let mut lists: [&[u32]; MAX_CELLS] = [&[]; MAX_CELLS];
+        for (c, list) in lists.iter_mut().take(ni * nj).enumerate() {
+            match self.index.near_candidates((lo.0 + (c / nj) as i32, lo.1 + (c % nj) as i32)) {
+                Some(l) => *list = l,
+                None => return false,
+            }
+        }
+        let lists = &lists[..ni * nj];
+        let (qx, qy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+        let r = 0.5 * ((x1 - x0) * (x1 - x0) + (y1 - y0) * (y1 - y0)).sqrt();
+        let mut dmin2 = f64::INFINITY;
+        for list in lists {
+            for &k in list.iter() {
+                let d2 = self.segments[k as usize].dist2(qx, qy).0;
+                dmin2 = if d2 < dmin2 { d2 } else { dmin2 };
+            }
+        }
+        // Rounding margins make the bound safe: computed distances are within a few ulps.
+        let bound = (dmin2.sqrt() + 2.0 * r) * (1.0 + 1e-12) + 1e-12;
+        let bound2 = bound * bound;
+        out.fill(f64::INFINITY);
+        for (c, list) in lists.iter().enumerate() {
+            for &k in list.iter() {
+                let seg = &self.segments[k as usize];
+                // Each segment once: one of an earlier list was visited there.
+                if seg.dist2(qx, qy).0 > bound2 || (c > 0 && lists[..c].iter().any(|l| l.contains(&k))) {
+                    continue;
+                }
+                for ((&x, &y), o) in xs.iter().zip(ys).zip(out.iter_mut()) {
+                    let d2 = seg.dist2(x, y).0;
+                    // The minimum value does not depend on tie-breaking.
+                    *o = if d2 < *o { d2 } else { *o };
+                }
+            }
+        }
+        true
+    }
 }
+
+/// Most points per run of [`Course::distance2_batch`] that share one pruned candidate list.
+pub const CHUNK: usize = 24;
+
+/// Most index cells under one run's bounding box; larger runs go point by point.
+const MAX_CELLS: usize = 4;
 
 /// The nearest of some segments: (squared distance, t, index); lowest index on ties.
 #[inline]
@@ -671,6 +721,20 @@ mod tests {
     }
 
     #[test]
+    fn batch_gives_infinity_for_nan_points_like_brute_force() {
+        let c = Course::new(wiggly(200, 2.0)).unwrap();
+        for xs in [[f64::NAN, 10.0, 11.0], [10.0, f64::NAN, 11.0]] {
+            let ys = [0.5, 0.7, 0.9];
+            let mut out = [0.0; 3];
+            c.distance2_batch(&xs, &ys, &mut out);
+            for i in 0..3 {
+                assert_eq!(out[i].sqrt(), c.nearest_brute_force(xs[i], ys[i]).distance);
+            }
+            assert!(out.iter().any(|d| d.is_infinite()));
+        }
+    }
+
+    #[test]
     fn rejects_bad_courses() {
         assert!(Course::new(CourseFile::new(vec![[0.0, 0.0]], vec![])).is_err());
         assert!(Course::new(CourseFile::new(vec![[0.0, 0.0], [0.0, 0.0]], vec![])).is_err());
@@ -696,12 +760,16 @@ mod tests {
                 let a = c.nearest(x, y);
                 let b = c.nearest_brute_force(x, y);
                 prop_assert_eq!(a, b);
-                // A small group around the point, as in one decision.
-                let xs: Vec<f64> = (0..9).map(|i| x + (i as f64 - 4.0) * 0.7).collect();
-                let ys: Vec<f64> = (0..9).map(|i| y + ((i * 7) % 9) as f64 * 0.3).collect();
-                let mut out = vec![0.0; 9];
+                // A small group around the point, and a line of points as the previews of one
+                // turn rate, longer than one run of the batch.
+                let mut xs: Vec<f64> = (0..9).map(|i| x + (i as f64 - 4.0) * 0.7).collect();
+                let mut ys: Vec<f64> = (0..9).map(|i| y + ((i * 7) % 9) as f64 * 0.3).collect();
+                let step = 0.02 * spread.min(100.0);
+                xs.extend((0..40).map(|i| x + i as f64 * step * v));
+                ys.extend((0..40).map(|i| y + i as f64 * step * u));
+                let mut out = vec![0.0; xs.len()];
                 c.distance2_batch(&xs, &ys, &mut out);
-                for i in 0..9 {
+                for i in 0..xs.len() {
                     let bf = c.nearest_brute_force(xs[i], ys[i]);
                     prop_assert_eq!(out[i].sqrt(), bf.distance);
                 }

@@ -1,7 +1,7 @@
 //! Deterministic elementary functions for the hot path.
 //!
 //! `exp_neg(z) = exp(-z)` for `z >= 0` from plain IEEE arithmetic (Cody-Waite reduction and a
-//! degree-13 Taylor polynomial), so it gives the same bits on every machine and compiles to
+//! degree-13 Taylor polynomial in Estrin's scheme), so it gives the same bits on every machine and compiles to
 //! straight-line code that the compiler can vectorise over a slice of energies. Results below
 //! 2^-1022 (z > 708.39) are flushed to 0: next to the most likely control they weigh less
 //! than 1e-307 and change no sum.
@@ -22,20 +22,22 @@ pub fn exp_neg(z: f64) -> f64 {
     let k = kr - ROUND;
     let r = (x - k * LN2_HI) - k * LN2_LO;
     // Taylor series of exp(r) for |r| <= ln2/2 + tiny: the degree-13 remainder is < 2e-18.
-    let mut p = 1.0 / 6_227_020_800.0;
-    p = p * r + 1.0 / 479_001_600.0;
-    p = p * r + 1.0 / 39_916_800.0;
-    p = p * r + 1.0 / 3_628_800.0;
-    p = p * r + 1.0 / 362_880.0;
-    p = p * r + 1.0 / 40_320.0;
-    p = p * r + 1.0 / 5_040.0;
-    p = p * r + 1.0 / 720.0;
-    p = p * r + 1.0 / 120.0;
-    p = p * r + 1.0 / 24.0;
-    p = p * r + 1.0 / 6.0;
-    p = p * r + 0.5;
-    p = p * r + 1.0;
-    p = p * r + 1.0;
+    // Estrin's scheme: the same polynomial as Horner's in a shallow tree of independent
+    // products, which keeps the floating-point units busy instead of waiting on one chain.
+    let r2 = r * r;
+    let r4 = r2 * r2;
+    let r8 = r4 * r4;
+    let q0 = 1.0 + r;
+    let q1 = 0.5 + r * (1.0 / 6.0);
+    let q2 = 1.0 / 24.0 + r * (1.0 / 120.0);
+    let q3 = 1.0 / 720.0 + r * (1.0 / 5_040.0);
+    let q4 = 1.0 / 40_320.0 + r * (1.0 / 362_880.0);
+    let q5 = 1.0 / 3_628_800.0 + r * (1.0 / 39_916_800.0);
+    let q6 = 1.0 / 479_001_600.0 + r * (1.0 / 6_227_020_800.0);
+    let s0 = q0 + r2 * q1;
+    let s1 = q2 + r2 * q3;
+    let s2 = q4 + r2 * q5;
+    let p = (s0 + r4 * s1) + r8 * (s2 + r4 * q6);
     // 2^k from the low bits of kr (k is in [-1022, 0] here; two's complement wraps right).
     let kbits = kr.to_bits().wrapping_sub(ROUND.to_bits()) as i64;
     let scale = f64::from_bits(((kbits + 1023) as u64) << 52);

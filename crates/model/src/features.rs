@@ -126,8 +126,25 @@ pub struct RiskField {
 pub struct Scratch {
     xs: Vec<f64>,
     ys: Vec<f64>,
+    vs: Vec<f64>,
+    psis: Vec<f64>,
     d2: Vec<f64>,
+    z: Vec<f64>,
+    u1s: Vec<f64>,
     previews: Vec<State>,
+    matrix: FeatureMatrix,
+}
+
+/// The previews of one column of the grid and their features (see
+/// [`RiskField::for_each_column`]).
+struct Column<'a> {
+    x: &'a [f64],
+    y: &'a [f64],
+    v: &'a [f64],
+    psi: &'a [f64],
+    d2: &'a [f64],
+    kernel: &'a [f64],
+    v_tgt: f64,
 }
 
 impl RiskField {
@@ -208,17 +225,85 @@ impl RiskField {
 
     /// Fills `out` with the features of every grid control at `state`.
     pub fn features(&self, state: &State, scratch: &mut Scratch, out: &mut FeatureMatrix) {
-        let n = self.grid.len();
-        let k = self.n_features();
+        let (n, k) = (self.grid.len(), self.n_features());
         let n2 = self.grid.u2_axis().count();
-        let n1 = self.grid.u1_axis().count();
         out.n_features = k;
         out.data.resize(n * k, 0.0);
-        let Scratch { xs, ys, d2, previews } = scratch;
-        xs.resize(n1, 0.0);
-        ys.resize(n1, 0.0);
-        d2.resize(n1, 0.0);
-        previews.resize(n, *state);
+        let data = &mut out.data[..n * k];
+        let controls = self.grid.controls();
+        let mut previews = std::mem::take(&mut scratch.previews);
+        previews.clear();
+        let keep_previews = !self.extras.is_empty();
+        if keep_previews {
+            previews.resize(n, *state);
+        }
+        self.for_each_column(state, scratch, |j, col| {
+            for i in 0..col.d2.len() {
+                let idx = i * n2 + j;
+                let u = controls[idx];
+                let dv = col.v[i] - col.v_tgt;
+                let row = &mut data[idx * k..idx * k + PAPER_FEATURES];
+                row[0] = col.d2[i];
+                row[1] = col.kernel[i];
+                row[2] = dv * dv;
+                row[3] = u.u1 * u.u1;
+                row[4] = u.u2 * u.u2;
+                if keep_previews {
+                    previews[idx] = State { x: col.x[i], y: col.y[i], v: col.v[i], psi: col.psi[i] };
+                }
+            }
+        });
+        if keep_previews {
+            for (idx, p) in previews.iter().enumerate() {
+                let input = FeatureInput { course: &self.course, state, control: controls[idx], preview: p };
+                for (e, f) in self.extras.iter().enumerate() {
+                    out.data[idx * k + PAPER_FEATURES + e] = f.eval(&input);
+                }
+            }
+        }
+        scratch.previews = previews;
+    }
+
+    /// `risk + cost` of every grid control at `state` for one weight per feature column,
+    /// written into `out`: the same numbers, bit for bit, as [`RiskField::features`] followed
+    /// by [`FeatureMatrix::energies`], without storing the features (the decision's path).
+    pub fn energies(&self, state: &State, weights: &[f64], scratch: &mut Scratch, out: &mut Vec<f64>) {
+        assert_eq!(weights.len(), self.n_features(), "one weight per feature");
+        if !self.extras.is_empty() {
+            let mut fm = std::mem::take(&mut scratch.matrix);
+            self.features(state, scratch, &mut fm);
+            fm.energies(weights, out);
+            scratch.matrix = fm;
+            return;
+        }
+        let n2 = self.grid.u2_axis().count();
+        let controls = self.grid.controls();
+        out.resize(self.grid.len(), 0.0);
+        let [w0, w1, w2, w3, w4] = [weights[0], weights[1], weights[2], weights[3], weights[4]];
+        self.for_each_column(state, scratch, |j, col| {
+            for i in 0..col.d2.len() {
+                let idx = i * n2 + j;
+                let u = controls[idx];
+                let dv = col.v[i] - col.v_tgt;
+                // The terms in the order of FeatureMatrix::energies.
+                out[idx] = col.d2[i] * w0 + col.kernel[i] * w1 + (dv * dv) * w2 + (u.u1 * u.u1) * w3 + (u.u2 * u.u2) * w4;
+            }
+        });
+    }
+
+    /// Computes the previews of one column of the grid (all u1 at one turn rate u2) at a
+    /// time, with their centre-line distances and obstacle kernels, and hands each column to
+    /// `visit` with its index `j`; row `i` of column `j` is control `i * n2 + j`.
+    fn for_each_column(&self, state: &State, scratch: &mut Scratch, mut visit: impl FnMut(usize, &Column<'_>)) {
+        let n2 = self.grid.u2_axis().count();
+        let n1 = self.grid.u1_axis().count();
+        let Scratch { xs, ys, vs, psis, d2, z, u1s, .. } = scratch;
+        for buf in [&mut *xs, &mut *ys, &mut *vs, &mut *psis, &mut *d2, &mut *z] {
+            buf.resize(n1, 0.0);
+        }
+        // Slices of one length: the loops below then index without re-reading the vectors.
+        let (xs, ys, vs, psis, d2, z) =
+            (&mut xs[..n1], &mut ys[..n1], &mut vs[..n1], &mut psis[..n1], &mut d2[..n1], &mut z[..n1]);
 
         let v0 = state.v.max(0.0);
         let (sp, cp) = (libm::sin(state.psi), libm::cos(state.psi));
@@ -229,56 +314,91 @@ impl RiskField {
         let v_tgt = self.course.target_speed();
         let controls = self.grid.controls();
 
-        // Controls sharing a turn rate share the turn geometry: one set of trig per column.
+        // The grid is a product of its axes: row i of every column has the same u1.
+        u1s.clear();
+        u1s.extend((0..n1).map(|i| controls[i * n2].u1));
+        let u1s = &u1s[..n1];
+        // No control stops within the preview (the speed is monotone in u1): every preview
+        // then comes from the same branch-free formula, which the compiler vectorises.
+        let none_stop = u1s.iter().all(|&u1| moving_time(v0, u1, t) >= t);
+
+        // Controls sharing a turn rate share the turn geometry and, unless they stop within
+        // the preview, the preview heading: one set of trig per column of the grid.
         for j in 0..n2 {
             let u2 = self.grid.u2_axis().value(j);
-            let coeffs = TurnCoeffs::new(u2, t);
-            for i in 0..n1 {
-                let idx = i * n2 + j;
-                let u = controls[idx];
-                let p = if moving_time(v0, u.u1, t) < t {
-                    propagate(state, u, t)
-                } else {
-                    let along = v0 * coeffs.a0 + u.u1 * coeffs.a1;
-                    let cross = v0 * coeffs.c0 + u.u1 * coeffs.c1;
-                    State {
-                        x: state.x + along * cp - cross * sp,
-                        y: state.y + along * sp + cross * cp,
-                        v: v0 + u.u1 * t,
-                        psi: state.psi + u2 * t,
+            let c = TurnCoeffs::new(u2, t);
+            let psi = state.psi + u2 * t;
+            let (a0, c0) = (v0 * c.a0, v0 * c.c0);
+            let moving = |i: usize, xs: &mut [f64], ys: &mut [f64], vs: &mut [f64]| {
+                let u1 = u1s[i];
+                let along = a0 + u1 * c.a1;
+                let cross = c0 + u1 * c.c1;
+                xs[i] = state.x + along * cp - cross * sp;
+                ys[i] = state.y + along * sp + cross * cp;
+                vs[i] = v0 + u1 * t;
+            };
+            if none_stop {
+                for i in 0..n1 {
+                    moving(i, xs, ys, vs);
+                }
+                psis.fill(psi);
+            } else {
+                for i in 0..n1 {
+                    let u = controls[i * n2 + j];
+                    debug_assert_eq!(u.u1, u1s[i]);
+                    if moving_time(v0, u.u1, t) < t {
+                        let p = propagate(state, u, t);
+                        (xs[i], ys[i], vs[i], psis[i]) = (p.x, p.y, p.v, p.psi);
+                    } else {
+                        moving(i, xs, ys, vs);
+                        psis[i] = psi;
                     }
-                };
-                previews[idx] = p;
-                xs[i] = p.x;
-                ys[i] = p.y;
+                }
             }
             self.course.distance2_batch(xs, ys, d2);
-            for (i, &dc2) in d2.iter().enumerate() {
-                let idx = i * n2 + j;
-                let p = &previews[idx];
-                let u = controls[idx];
-                let kernel = match obstacle {
-                    None => 0.0,
-                    Some(o) => {
-                        let dist2 = self.obstacle_distance2(p, o);
-                        exp_neg(dist2 * inv_do2)
-                    }
+            // The obstacle kernel; exp(-z) is below 1e-307 (and taken as 0) beyond z = 708,
+            // which is where it is for every control of most states.
+            let mut zmin = f64::INFINITY;
+            if let Some(o) = obstacle {
+                let column_trig = match self.obstacle_term {
+                    ObstacleTerm::Paper => (0.0, 0.0),
+                    ObstacleTerm::Footprint { .. } => (libm::sin(psi), libm::cos(psi)),
                 };
-                let dv = p.v - v_tgt;
-                let row = &mut out.data[idx * k..idx * k + PAPER_FEATURES];
-                row[0] = dc2;
-                row[1] = kernel;
-                row[2] = dv * dv;
-                row[3] = u.u1 * u.u1;
-                row[4] = u.u2 * u.u2;
-            }
-        }
-        if !self.extras.is_empty() {
-            for (idx, p) in previews.iter().enumerate() {
-                let input = FeatureInput { course: &self.course, state, control: controls[idx], preview: p };
-                for (e, f) in self.extras.iter().enumerate() {
-                    out.data[idx * k + PAPER_FEATURES + e] = f.eval(&input);
+                if none_stop {
+                    for i in 0..n1 {
+                        z[i] = self.obstacle_distance2_trig(xs[i], ys[i], column_trig, o) * inv_do2;
+                    }
+                } else {
+                    for i in 0..n1 {
+                        let trig = if psis[i] == psi { column_trig } else { (libm::sin(psis[i]), libm::cos(psis[i])) };
+                        z[i] = self.obstacle_distance2_trig(xs[i], ys[i], trig, o) * inv_do2;
+                    }
                 }
+                zmin = z.iter().fold(f64::INFINITY, |m, &v| if v < m { v } else { m });
+            }
+            let any_near = zmin <= EXP_CUTOFF;
+            if any_near {
+                for zi in z.iter_mut() {
+                    *zi = exp_neg(*zi);
+                }
+            } else {
+                z.fill(0.0);
+            }
+            visit(j, &Column { x: xs, y: ys, v: vs, psi: psis, d2, kernel: z, v_tgt });
+        }
+    }
+
+    /// `do^2` of a preview position under the selected term, with the sine and cosine of the
+    /// preview heading (used by the footprint term only).
+    #[inline(always)]
+    fn obstacle_distance2_trig(&self, x: f64, y: f64, (s, c): (f64, f64), o: [f64; 2]) -> f64 {
+        let (dx, dy) = (o[0] - x, o[1] - y);
+        match self.obstacle_term {
+            ObstacleTerm::Paper => dx * dx + dy * dy,
+            ObstacleTerm::Footprint { length, width } => {
+                let d = rect_point_distance_trig(dx, dy, s, c, length, width) - 0.5 * self.course.obstacle_diameter();
+                let d = d.max(0.0);
+                d * d
             }
         }
     }
@@ -286,23 +406,27 @@ impl RiskField {
     /// Squared obstacle distance `do^2` of a preview state under the selected term.
     #[inline]
     pub fn obstacle_distance2(&self, p: &State, o: [f64; 2]) -> f64 {
-        let (dx, dy) = (o[0] - p.x, o[1] - p.y);
-        match self.obstacle_term {
-            ObstacleTerm::Paper => dx * dx + dy * dy,
-            ObstacleTerm::Footprint { length, width } => {
-                let d = rect_point_distance(dx, dy, p.psi, length, width) - 0.5 * self.course.obstacle_diameter();
-                let d = d.max(0.0);
-                d * d
-            }
-        }
+        let trig = match self.obstacle_term {
+            ObstacleTerm::Paper => (0.0, 0.0),
+            ObstacleTerm::Footprint { .. } => (libm::sin(p.psi), libm::cos(p.psi)),
+        };
+        self.obstacle_distance2_trig(p.x, p.y, trig, o)
     }
 }
+
+/// Above this, `exp(-z)` is taken as 0 (see [`exp_neg`]).
+const EXP_CUTOFF: f64 = 708.0;
 
 /// Distance from a rectangle (centre at the origin, heading `psi`, `length` x `width`) to the
 /// point (dx, dy); zero inside.
 #[inline]
 pub fn rect_point_distance(dx: f64, dy: f64, psi: f64, length: f64, width: f64) -> f64 {
-    let (s, c) = (libm::sin(psi), libm::cos(psi));
+    rect_point_distance_trig(dx, dy, libm::sin(psi), libm::cos(psi), length, width)
+}
+
+/// [`rect_point_distance`] with the sine `s` and cosine `c` of the heading.
+#[inline(always)]
+fn rect_point_distance_trig(dx: f64, dy: f64, s: f64, c: f64, length: f64, width: f64) -> f64 {
     let along = dx * c + dy * s;
     let cross = -dx * s + dy * c;
     let ea = (along.abs() - 0.5 * length).max(0.0);
@@ -347,6 +471,31 @@ mod tests {
                     assert_eq!(row[3], u.u1 * u.u1);
                     assert_eq!(row[4], u.u2 * u.u2);
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn energies_equal_features_dot_weights_bit_for_bit() {
+        let course = s_course();
+        let w = [1.3, 40.0, 0.07, 2.5, 31.0];
+        for term in [ObstacleTerm::Paper, ObstacleTerm::Footprint { length: 4.5, width: 1.8 }] {
+            let rf = RiskField::new(course.clone(), ControlGrid::paper_default(), 1.2, term).unwrap();
+            // Near a tire, far from one, stopping within the preview, and standing still.
+            for state in [
+                State::new(100.0, 8.0, 20.0, 0.1),
+                State::new(119.0, 10.0 * 2.0f64.sin(), 2.0, 0.0),
+                State::new(5.0, 1.0, 0.4, -0.2),
+                State::new(50.0, 7.0, 0.0, 0.3),
+            ] {
+                let mut scratch = Scratch::default();
+                let mut m = FeatureMatrix::new();
+                rf.features(&state, &mut scratch, &mut m);
+                let (mut a, mut b) = (Vec::new(), Vec::new());
+                m.energies(&w, &mut a);
+                rf.energies(&state, &w, &mut scratch, &mut b);
+                assert_eq!(a.len(), 441);
+                assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "{state:?}");
             }
         }
     }

@@ -5,7 +5,7 @@
 use crate::course::Course;
 use crate::fastmath::exp_neg;
 use crate::dynamics::State;
-use crate::features::{FeatureMatrix, ObstacleTerm, RiskField, Scratch};
+use crate::features::{ObstacleTerm, RiskField, Scratch};
 use crate::grid::ControlGrid;
 use crate::params::RiskParams;
 use crate::error::{check_non_negative, ModelError, Result};
@@ -28,12 +28,14 @@ impl Policy {
 
     /// Recomputes the policy in place from energies (no allocation once warmed up).
     pub fn set_from_energies(&mut self, energies: &[f64]) {
-        let m = energies.iter().copied().fold(f64::INFINITY, f64::min);
+        // Plain comparisons rather than f64::min (which handles NaN) vectorise; energies of
+        // finite weights and features are never NaN.
+        let m = fixed_order_min(energies);
         self.probs.resize(energies.len(), 0.0);
         for (p, &e) in self.probs.iter_mut().zip(energies) {
             *p = exp_neg(e - m);
         }
-        let sum: f64 = self.probs.iter().sum();
+        let sum = fixed_order_sum(&self.probs);
         let inv = 1.0 / sum;
         let log_z = -m + libm::log(sum);
         for p in self.probs.iter_mut() {
@@ -63,6 +65,37 @@ impl Policy {
         }
         best
     }
+}
+
+/// The sum of `xs` in four interleaved partial sums (a fixed order, so the same bits on every
+/// run, without the latency chain of one running sum).
+fn fixed_order_sum(xs: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let chunks = xs.chunks_exact(4);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for l in 0..4 {
+            acc[l] += c[l];
+        }
+    }
+    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    for &x in rest {
+        s += x;
+    }
+    s
+}
+
+/// The least of `xs` (infinite when empty) in four interleaved partial minima.
+fn fixed_order_min(xs: &[f64]) -> f64 {
+    let mut acc = [f64::INFINITY; 4];
+    let chunks = xs.chunks_exact(4);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for l in 0..4 {
+            acc[l] = if c[l] < acc[l] { c[l] } else { acc[l] };
+        }
+    }
+    rest.iter().chain(&acc).fold(f64::INFINITY, |m, &x| if x < m { x } else { m })
 }
 
 /// Weights for every feature column of a risk field: the paper's A..E, then any extras.
@@ -102,8 +135,6 @@ pub struct Model {
 pub struct Workspace {
     /// Feature scratch.
     pub scratch: Scratch,
-    /// Features of the last decision.
-    pub features: FeatureMatrix,
     /// Energies of the last decision.
     pub energies: Vec<f64>,
     /// The last policy.
@@ -144,10 +175,10 @@ impl Model {
         &self.weights
     }
 
-    /// Computes features, energies and the policy at `state` into `ws`.
+    /// Computes the energies (from the features of every control) and the policy at `state`
+    /// into `ws`.
     pub fn decide<'w>(&self, state: &State, ws: &'w mut Workspace) -> &'w Policy {
-        self.field.features(state, &mut ws.scratch, &mut ws.features);
-        ws.features.energies(self.weights.as_slice(), &mut ws.energies);
+        self.field.energies(state, self.weights.as_slice(), &mut ws.scratch, &mut ws.energies);
         ws.policy.set_from_energies(&ws.energies);
         &ws.policy
     }
