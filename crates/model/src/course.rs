@@ -336,60 +336,89 @@ impl Course {
     /// cannot be anyone's nearest. The minimum over the kept segments is therefore the minimum
     /// over all segments, computed with the same arithmetic per segment.
     fn distance2_chunk(&self, xs: &[f64], ys: &[f64], out: &mut [f64]) -> bool {
-        let (mut x0, mut x1, mut y0, mut y1) = (xs[0], xs[0], ys[0], ys[0]);
-        for (&x, &y) in xs.iter().zip(ys) {
-            // Plain comparisons (not f64::min, which handles NaN) vectorise. A NaN point is
-            // left out of the box; its distance comes out infinite, as by brute force.
-            x0 = if x < x0 { x } else { x0 };
-            x1 = if x > x1 { x } else { x1 };
-            y0 = if y < y0 { y } else { y0 };
-            y1 = if y > y1 { y } else { y1 };
-        }
-        if !(x0 + x1 + y0 + y1).is_finite() {
+        let Some([x0, x1, y0, y1]) = bounding_box(xs, ys) else {
             return false;
-        }
+        };
         let (lo, hi) = (self.index.cell_key(x0, y0), self.index.cell_key(x1, y1));
-        let (ni, nj) = ((hi.0 - lo.0 + 1) as usize, (hi.1 - lo.1 + 1) as usize);
-        if ni * nj > MAX_CELLS {
-            return false;
-        }
         let mut lists: [&[u32]; MAX_CELLS] = [&[]; MAX_CELLS];
-        for (c, list) in lists.iter_mut().take(ni * nj).enumerate() {
-            match self.index.near_candidates((lo.0 + (c / nj) as i32, lo.1 + (c % nj) as i32)) {
-                Some(l) => *list = l,
-                None => return false,
+        let mut n_lists = 0;
+        for i in lo.0..=hi.0 {
+            for j in lo.1..=hi.1 {
+                if n_lists == MAX_CELLS {
+                    return false;
+                }
+                match self.index.near_candidates((i, j)) {
+                    Some(l) => lists[n_lists] = l,
+                    None => return false,
+                }
+                n_lists += 1;
             }
         }
-        let lists = &lists[..ni * nj];
+        let lists = &lists[..n_lists];
         let (qx, qy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
         let r = 0.5 * ((x1 - x0) * (x1 - x0) + (y1 - y0) * (y1 - y0)).sqrt();
+        // Candidates, each once (one of an earlier list was taken there), with their squared
+        // distances from q.
+        let mut cand = [0u32; MAX_CANDIDATES];
+        let mut cand_d2 = [0.0f64; MAX_CANDIDATES];
+        let mut n_cand = 0;
         let mut dmin2 = f64::INFINITY;
-        for list in lists {
+        for (c, list) in lists.iter().enumerate() {
             for &k in list.iter() {
+                if c > 0 && lists[..c].iter().any(|l| l.contains(&k)) {
+                    continue;
+                }
+                if n_cand == MAX_CANDIDATES {
+                    return false;
+                }
                 let d2 = self.segments[k as usize].dist2(qx, qy).0;
                 dmin2 = if d2 < dmin2 { d2 } else { dmin2 };
+                (cand[n_cand], cand_d2[n_cand]) = (k, d2);
+                n_cand += 1;
             }
         }
         // Rounding margins make the bound safe: computed distances are within a few ulps.
         let bound = (dmin2.sqrt() + 2.0 * r) * (1.0 + 1e-12) + 1e-12;
         let bound2 = bound * bound;
         out.fill(f64::INFINITY);
-        for (c, list) in lists.iter().enumerate() {
-            for &k in list.iter() {
-                let seg = &self.segments[k as usize];
-                // Each segment once: one of an earlier list was visited there.
-                if seg.dist2(qx, qy).0 > bound2 || (c > 0 && lists[..c].iter().any(|l| l.contains(&k))) {
-                    continue;
-                }
-                for ((&x, &y), o) in xs.iter().zip(ys).zip(out.iter_mut()) {
-                    let d2 = seg.dist2(x, y).0;
-                    // The minimum value does not depend on tie-breaking.
-                    *o = if d2 < *o { d2 } else { *o };
-                }
+        for (&k, &d2q) in cand[..n_cand].iter().zip(&cand_d2[..n_cand]) {
+            if d2q > bound2 {
+                continue;
+            }
+            let seg = &self.segments[k as usize];
+            for ((&x, &y), o) in xs.iter().zip(ys).zip(out.iter_mut()) {
+                let d2 = seg.dist2(x, y).0;
+                // The minimum value does not depend on tie-breaking.
+                *o = if d2 < *o { d2 } else { *o };
             }
         }
         true
     }
+}
+
+/// `[x_min, x_max, y_min, y_max]` of the points, or None when it is not finite. A NaN point is
+/// left out (plain comparisons, which vectorise, never pick NaN); its distance then comes out
+/// infinite, as by brute force.
+#[inline]
+fn bounding_box(xs: &[f64], ys: &[f64]) -> Option<[f64; 4]> {
+    // Four lanes of partial extremes, so that no one chain of comparisons is long.
+    let mut lo = [[xs[0], ys[0]]; 4];
+    let mut hi = lo;
+    for (cx, cy) in xs.chunks(4).zip(ys.chunks(4)) {
+        for l in 0..cx.len() {
+            let (x, y) = (cx[l], cy[l]);
+            lo[l] = [if x < lo[l][0] { x } else { lo[l][0] }, if y < lo[l][1] { y } else { lo[l][1] }];
+            hi[l] = [if x > hi[l][0] { x } else { hi[l][0] }, if y > hi[l][1] { y } else { hi[l][1] }];
+        }
+    }
+    let mut b = [lo[0][0], hi[0][0], lo[0][1], hi[0][1]];
+    for l in 1..4 {
+        b[0] = if lo[l][0] < b[0] { lo[l][0] } else { b[0] };
+        b[1] = if hi[l][0] > b[1] { hi[l][0] } else { b[1] };
+        b[2] = if lo[l][1] < b[2] { lo[l][1] } else { b[2] };
+        b[3] = if hi[l][1] > b[3] { hi[l][1] } else { b[3] };
+    }
+    (b[0] + b[1] + b[2] + b[3]).is_finite().then_some(b)
 }
 
 /// Most points per run of [`Course::distance2_batch`] that share one pruned candidate list.
@@ -397,6 +426,9 @@ pub const CHUNK: usize = 24;
 
 /// Most index cells under one run's bounding box; larger runs go point by point.
 const MAX_CELLS: usize = 4;
+
+/// Most candidate segments of one run; runs with more go point by point.
+const MAX_CANDIDATES: usize = 32;
 
 /// The nearest of some segments: (squared distance, t, index); lowest index on ties.
 #[inline]

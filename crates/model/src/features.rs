@@ -8,7 +8,7 @@
 //! can be appended with [`ExtraFeature`] (the paper's framework allows any `f_j`, `g_i`).
 
 use crate::course::Course;
-use crate::fastmath::exp_neg;
+use crate::fastmath::{exp_neg, fixed_order_min};
 use crate::dynamics::{moving_time, propagate, Control, State, TurnCoeffs};
 use crate::error::{check_positive, Result};
 use crate::grid::ControlGrid;
@@ -133,6 +133,7 @@ pub struct Scratch {
     u1s: Vec<f64>,
     previews: Vec<State>,
     matrix: FeatureMatrix,
+    column_energies: Vec<f64>,
 }
 
 /// The previews of one column of the grid and their features (see
@@ -144,6 +145,9 @@ struct Column<'a> {
     psi: &'a [f64],
     d2: &'a [f64],
     kernel: &'a [f64],
+    /// The column's controls: `(u1[i], u2)`.
+    u1: &'a [f64],
+    u2: f64,
     v_tgt: f64,
 }
 
@@ -277,18 +281,22 @@ impl RiskField {
             return;
         }
         let n2 = self.grid.u2_axis().count();
-        let controls = self.grid.controls();
         out.resize(self.grid.len(), 0.0);
         let [w0, w1, w2, w3, w4] = [weights[0], weights[1], weights[2], weights[3], weights[4]];
+        let mut col_e = std::mem::take(&mut scratch.column_energies);
         self.for_each_column(state, scratch, |j, col| {
-            for i in 0..col.d2.len() {
-                let idx = i * n2 + j;
-                let u = controls[idx];
+            let c4 = (col.u2 * col.u2) * w4;
+            col_e.clear();
+            // The terms in the order of FeatureMatrix::energies.
+            col_e.extend((0..col.d2.len()).map(|i| {
                 let dv = col.v[i] - col.v_tgt;
-                // The terms in the order of FeatureMatrix::energies.
-                out[idx] = col.d2[i] * w0 + col.kernel[i] * w1 + (dv * dv) * w2 + (u.u1 * u.u1) * w3 + (u.u2 * u.u2) * w4;
+                col.d2[i] * w0 + col.kernel[i] * w1 + (dv * dv) * w2 + (col.u1[i] * col.u1[i]) * w3 + c4
+            }));
+            for (i, &e) in col_e.iter().enumerate() {
+                out[i * n2 + j] = e;
             }
         });
+        scratch.column_energies = col_e;
     }
 
     /// Computes the previews of one column of the grid (all u1 at one turn rate u2) at a
@@ -364,17 +372,26 @@ impl RiskField {
                     ObstacleTerm::Paper => (0.0, 0.0),
                     ObstacleTerm::Footprint { .. } => (libm::sin(psi), libm::cos(psi)),
                 };
-                if none_stop {
-                    for i in 0..n1 {
-                        z[i] = self.obstacle_distance2_trig(xs[i], ys[i], column_trig, o) * inv_do2;
+                match (none_stop, self.obstacle_term) {
+                    (true, ObstacleTerm::Paper) => {
+                        for ((z, &x), &y) in z.iter_mut().zip(&*xs).zip(&*ys) {
+                            let (dx, dy) = (o[0] - x, o[1] - y);
+                            *z = (dx * dx + dy * dy) * inv_do2;
+                        }
                     }
-                } else {
-                    for i in 0..n1 {
-                        let trig = if psis[i] == psi { column_trig } else { (libm::sin(psis[i]), libm::cos(psis[i])) };
-                        z[i] = self.obstacle_distance2_trig(xs[i], ys[i], trig, o) * inv_do2;
+                    (true, _) => {
+                        for i in 0..n1 {
+                            z[i] = self.obstacle_distance2_trig(xs[i], ys[i], column_trig, o) * inv_do2;
+                        }
+                    }
+                    (false, _) => {
+                        for i in 0..n1 {
+                            let trig = if psis[i] == psi { column_trig } else { (libm::sin(psis[i]), libm::cos(psis[i])) };
+                            z[i] = self.obstacle_distance2_trig(xs[i], ys[i], trig, o) * inv_do2;
+                        }
                     }
                 }
-                zmin = z.iter().fold(f64::INFINITY, |m, &v| if v < m { v } else { m });
+                zmin = fixed_order_min(z);
             }
             let any_near = zmin <= EXP_CUTOFF;
             if any_near {
@@ -384,7 +401,7 @@ impl RiskField {
             } else {
                 z.fill(0.0);
             }
-            visit(j, &Column { x: xs, y: ys, v: vs, psi: psis, d2, kernel: z, v_tgt });
+            visit(j, &Column { x: xs, y: ys, v: vs, psi: psis, d2, kernel: z, u1: u1s, u2: controls[j].u2, v_tgt });
         }
     }
 

@@ -3,7 +3,7 @@
 //! evaluated by log-sum-exp so that no energy overflows or underflows the sum.
 
 use crate::course::Course;
-use crate::fastmath::exp_neg;
+use crate::fastmath::{exp_neg, fixed_order_min, fixed_order_sum};
 use crate::dynamics::State;
 use crate::features::{ObstacleTerm, RiskField, Scratch};
 use crate::grid::ControlGrid;
@@ -65,37 +65,6 @@ impl Policy {
         }
         best
     }
-}
-
-/// The sum of `xs` in four interleaved partial sums (a fixed order, so the same bits on every
-/// run, without the latency chain of one running sum).
-fn fixed_order_sum(xs: &[f64]) -> f64 {
-    let mut acc = [0.0f64; 4];
-    let chunks = xs.chunks_exact(4);
-    let rest = chunks.remainder();
-    for c in chunks {
-        for l in 0..4 {
-            acc[l] += c[l];
-        }
-    }
-    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
-    for &x in rest {
-        s += x;
-    }
-    s
-}
-
-/// The least of `xs` (infinite when empty) in four interleaved partial minima.
-fn fixed_order_min(xs: &[f64]) -> f64 {
-    let mut acc = [f64::INFINITY; 4];
-    let chunks = xs.chunks_exact(4);
-    let rest = chunks.remainder();
-    for c in chunks {
-        for l in 0..4 {
-            acc[l] = if c[l] < acc[l] { c[l] } else { acc[l] };
-        }
-    }
-    rest.iter().chain(&acc).fold(f64::INFINITY, |m, &x| if x < m { x } else { m })
 }
 
 /// Weights for every feature column of a risk field: the paper's A..E, then any extras.
