@@ -313,6 +313,7 @@ impl Course {
     /// the square of [`Course::nearest`]'s distance, bit for bit. Runs of up to [`CHUNK`]
     /// consecutive points share their candidate segments, so pass nearby points together and
     /// in order (such as the preview positions of one turn rate).
+    #[inline(always)]
     pub fn distance2_batch(&self, xs: &[f64], ys: &[f64], out: &mut [f64]) {
         assert!(xs.len() == ys.len() && xs.len() == out.len(), "one output per point");
         for ((x, y), o) in xs.chunks(CHUNK).zip(ys.chunks(CHUNK)).zip(out.chunks_mut(CHUNK)) {
@@ -335,6 +336,7 @@ impl Course {
     /// more than `2 r` is farther than that least segment from every point of the run and
     /// cannot be anyone's nearest. The minimum over the kept segments is therefore the minimum
     /// over all segments, computed with the same arithmetic per segment.
+    #[inline(always)]
     fn distance2_chunk(&self, xs: &[f64], ys: &[f64], out: &mut [f64]) -> bool {
         let Some([x0, x1, y0, y1]) = bounding_box(xs, ys) else {
             return false;
@@ -399,7 +401,7 @@ impl Course {
 /// `[x_min, x_max, y_min, y_max]` of the points, or None when it is not finite. A NaN point is
 /// left out (plain comparisons, which vectorise, never pick NaN); its distance then comes out
 /// infinite, as by brute force.
-#[inline]
+#[inline(always)]
 fn bounding_box(xs: &[f64], ys: &[f64]) -> Option<[f64; 4]> {
     // Four lanes of partial extremes, so that no one chain of comparisons is long.
     let mut lo = [[xs[0], ys[0]]; 4];

@@ -50,6 +50,7 @@ pub fn exp_neg(z: f64) -> f64 {
 
 /// The sum of `xs` in four interleaved partial sums (a fixed order, so the same bits on every
 /// run, without the latency chain of one running sum).
+#[inline(always)]
 pub fn fixed_order_sum(xs: &[f64]) -> f64 {
     let mut acc = [0.0f64; 4];
     let chunks = xs.chunks_exact(4);
@@ -67,6 +68,7 @@ pub fn fixed_order_sum(xs: &[f64]) -> f64 {
 }
 
 /// The least of `xs` (infinite when empty) in four interleaved partial minima.
+#[inline(always)]
 pub fn fixed_order_min(xs: &[f64]) -> f64 {
     let mut acc = [f64::INFINITY; 4];
     let chunks = xs.chunks_exact(4);

@@ -12,6 +12,7 @@ use crate::fastmath::{exp_neg, fixed_order_min};
 use crate::dynamics::{moving_time, propagate, Control, State, TurnCoeffs};
 use crate::error::{check_positive, Result};
 use crate::grid::ControlGrid;
+use multiversion::multiversion;
 use std::sync::Arc;
 
 /// Number of paper features.
@@ -229,6 +230,11 @@ impl RiskField {
 
     /// Fills `out` with the features of every grid control at `state`.
     pub fn features(&self, state: &State, scratch: &mut Scratch, out: &mut FeatureMatrix) {
+        features_dispatch(self, state, scratch, out);
+    }
+
+    #[inline(always)]
+    fn features_impl(&self, state: &State, scratch: &mut Scratch, out: &mut FeatureMatrix) {
         let (n, k) = (self.grid.len(), self.n_features());
         let n2 = self.grid.u2_axis().count();
         out.n_features = k;
@@ -273,6 +279,11 @@ impl RiskField {
     /// by [`FeatureMatrix::energies`], without storing the features (the decision's path).
     pub fn energies(&self, state: &State, weights: &[f64], scratch: &mut Scratch, out: &mut Vec<f64>) {
         assert_eq!(weights.len(), self.n_features(), "one weight per feature");
+        energies_dispatch(self, state, weights, scratch, out);
+    }
+
+    #[inline(always)]
+    fn energies_impl(&self, state: &State, weights: &[f64], scratch: &mut Scratch, out: &mut Vec<f64>) {
         if !self.extras.is_empty() {
             let mut fm = std::mem::take(&mut scratch.matrix);
             self.features(state, scratch, &mut fm);
@@ -302,6 +313,7 @@ impl RiskField {
     /// Computes the previews of one column of the grid (all u1 at one turn rate u2) at a
     /// time, with their centre-line distances and obstacle kernels, and hands each column to
     /// `visit` with its index `j`; row `i` of column `j` is control `i * n2 + j`.
+    #[inline(always)]
     fn for_each_column(&self, state: &State, scratch: &mut Scratch, mut visit: impl FnMut(usize, &Column<'_>)) {
         let n2 = self.grid.u2_axis().count();
         let n1 = self.grid.u1_axis().count();
@@ -431,6 +443,20 @@ impl RiskField {
     }
 }
 
+// The hot loops, compiled once for baseline x86-64 (SSE2) and once with AVX2, chosen at run
+// time. The two give the same bits: every operation is an IEEE-754 add, multiply, divide,
+// square root or comparison, lane by lane, in the same order, and neither uses fused
+// multiply-add (Rust never contracts a * b + c on its own).
+#[multiversion(targets("x86_64+avx2"))]
+fn features_dispatch(field: &RiskField, state: &State, scratch: &mut Scratch, out: &mut FeatureMatrix) {
+    field.features_impl(state, scratch, out)
+}
+
+#[multiversion(targets("x86_64+avx2"))]
+fn energies_dispatch(field: &RiskField, state: &State, weights: &[f64], scratch: &mut Scratch, out: &mut Vec<f64>) {
+    field.energies_impl(state, weights, scratch, out)
+}
+
 /// Above this, `exp(-z)` is taken as 0 (see [`exp_neg`]).
 const EXP_CUTOFF: f64 = 708.0;
 
@@ -513,6 +539,32 @@ mod tests {
                 rf.energies(&state, &w, &mut scratch, &mut b);
                 assert_eq!(a.len(), 441);
                 assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "{state:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn avx2_and_baseline_builds_agree_bit_for_bit() {
+        // The public methods run the AVX2 build where the CPU has it; the `_impl` bodies
+        // called from here are the baseline build.
+        #[cfg(target_arch = "x86_64")]
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            eprintln!("no AVX2 on this CPU: both paths are the baseline build");
+        }
+        let course = s_course();
+        let w = [1.3, 40.0, 0.07, 2.5, 31.0];
+        for term in [ObstacleTerm::Paper, ObstacleTerm::Footprint { length: 4.5, width: 1.8 }] {
+            let rf = RiskField::new(course.clone(), ControlGrid::paper_default(), 1.2, term).unwrap();
+            for state in [State::new(100.0, 8.0, 20.0, 0.1), State::new(119.0, 10.0 * 2.0f64.sin(), 2.0, 0.0), State::new(5.0, 1.0, 0.4, -0.2)] {
+                let mut scratch = Scratch::default();
+                let (mut a, mut b) = (FeatureMatrix::new(), FeatureMatrix::new());
+                rf.features(&state, &mut scratch, &mut a);
+                rf.features_impl(&state, &mut scratch, &mut b);
+                assert!(a.as_slice().iter().zip(b.as_slice()).all(|(x, y)| x.to_bits() == y.to_bits()));
+                let (mut ea, mut eb) = (Vec::new(), Vec::new());
+                rf.energies(&state, &w, &mut scratch, &mut ea);
+                rf.energies_impl(&state, &w, &mut scratch, &mut eb);
+                assert!(ea.iter().zip(&eb).all(|(x, y)| x.to_bits() == y.to_bits()));
             }
         }
     }

@@ -9,6 +9,7 @@ use crate::features::{ObstacleTerm, RiskField, Scratch};
 use crate::grid::ControlGrid;
 use crate::params::RiskParams;
 use crate::error::{check_non_negative, ModelError, Result};
+use multiversion::multiversion;
 use std::sync::Arc;
 
 /// A distribution over the controls of a grid, kept as log-probabilities.
@@ -28,21 +29,7 @@ impl Policy {
 
     /// Recomputes the policy in place from energies (no allocation once warmed up).
     pub fn set_from_energies(&mut self, energies: &[f64]) {
-        // Plain comparisons rather than f64::min (which handles NaN) vectorise; energies of
-        // finite weights and features are never NaN.
-        let m = fixed_order_min(energies);
-        self.probs.resize(energies.len(), 0.0);
-        for (p, &e) in self.probs.iter_mut().zip(energies) {
-            *p = exp_neg(e - m);
-        }
-        let sum = fixed_order_sum(&self.probs);
-        let inv = 1.0 / sum;
-        let log_z = -m + libm::log(sum);
-        for p in self.probs.iter_mut() {
-            *p *= inv;
-        }
-        self.log_probs.clear();
-        self.log_probs.extend(energies.iter().map(|&e| -e - log_z));
+        fill_policy(&mut self.probs, &mut self.log_probs, energies);
     }
 
     /// Probabilities, one per grid control; they sum to 1.
@@ -65,6 +52,32 @@ impl Policy {
         }
         best
     }
+}
+
+/// [`Policy::set_from_energies`], compiled for baseline x86-64 and for AVX2 (the same bits;
+/// see `features.rs`).
+#[multiversion(targets("x86_64+avx2"))]
+fn fill_policy(probs: &mut Vec<f64>, log_probs: &mut Vec<f64>, energies: &[f64]) {
+    fill_policy_impl(probs, log_probs, energies)
+}
+
+#[inline(always)]
+fn fill_policy_impl(probs: &mut Vec<f64>, log_probs: &mut Vec<f64>, energies: &[f64]) {
+    // Plain comparisons rather than f64::min (which handles NaN) vectorise; energies of
+    // finite weights and features are never NaN.
+    let m = fixed_order_min(energies);
+    probs.resize(energies.len(), 0.0);
+    for (p, &e) in probs.iter_mut().zip(energies) {
+        *p = exp_neg(e - m);
+    }
+    let sum = fixed_order_sum(probs);
+    let inv = 1.0 / sum;
+    let log_z = -m + libm::log(sum);
+    for p in probs.iter_mut() {
+        *p *= inv;
+    }
+    log_probs.clear();
+    log_probs.extend(energies.iter().map(|&e| -e - log_z));
 }
 
 /// Weights for every feature column of a risk field: the paper's A..E, then any extras.
@@ -175,6 +188,18 @@ mod tests {
             prop_assert!((s2 - 1.0).abs() < 1e-9);
             prop_assert!(p.log_probs().iter().all(|l| *l <= 1e-12 && l.is_finite()));
         }
+    }
+
+    #[test]
+    fn avx2_and_baseline_policies_agree_bit_for_bit() {
+        // `set_from_energies` runs the AVX2 build where the CPU has it; `fill_policy_impl`
+        // called from here is the baseline build.
+        let e: Vec<f64> = (0..441).map(|i| ((i * 7919) % 441) as f64 * 0.37 + 1e3).collect();
+        let p = Policy::from_energies(&e);
+        let (mut probs, mut logs) = (Vec::new(), Vec::new());
+        fill_policy_impl(&mut probs, &mut logs, &e);
+        assert!(p.probs().iter().zip(&probs).all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert!(p.log_probs().iter().zip(&logs).all(|(a, b)| a.to_bits() == b.to_bits()));
     }
 
     #[test]
