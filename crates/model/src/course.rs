@@ -382,11 +382,16 @@ impl Course {
         // Rounding margins make the bound safe: computed distances are within a few ulps.
         let bound = (dmin2.sqrt() + 2.0 * r) * (1.0 + 1e-12) + 1e-12;
         let bound2 = bound * bound;
-        out.fill(f64::INFINITY);
+        // The kept candidates, compacted without branches (which of them are kept is not
+        // predictable).
+        let mut kept = [0u32; MAX_CANDIDATES];
+        let mut n_kept = 0;
         for (&k, &d2q) in cand[..n_cand].iter().zip(&cand_d2[..n_cand]) {
-            if d2q > bound2 {
-                continue;
-            }
+            kept[n_kept] = k;
+            n_kept += (d2q <= bound2) as usize;
+        }
+        out.fill(f64::INFINITY);
+        for &k in &kept[..n_kept] {
             let seg = &self.segments[k as usize];
             for ((&x, &y), o) in xs.iter().zip(ys).zip(out.iter_mut()) {
                 let d2 = seg.dist2(x, y).0;

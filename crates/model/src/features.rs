@@ -120,36 +120,43 @@ pub struct RiskField {
     preview: f64,
     obstacle_term: ObstacleTerm,
     extras: Vec<Arc<dyn ExtraFeature>>,
+    /// Turn geometry of each turn rate of the grid over the whole preview time.
+    turns: Arc<[TurnCoeffs]>,
+}
+
+fn turn_table(grid: &ControlGrid, preview: f64) -> Arc<[TurnCoeffs]> {
+    let u2 = grid.u2_axis();
+    (0..u2.count()).map(|j| TurnCoeffs::new(u2.value(j), preview)).collect()
 }
 
 /// Scratch space reused across decisions so that a decision allocates nothing.
 #[derive(Debug, Clone, Default)]
 pub struct Scratch {
-    xs: Vec<f64>,
-    ys: Vec<f64>,
-    vs: Vec<f64>,
-    psis: Vec<f64>,
-    d2: Vec<f64>,
-    z: Vec<f64>,
+    cols: Columns,
     u1s: Vec<f64>,
     previews: Vec<State>,
     matrix: FeatureMatrix,
     column_energies: Vec<f64>,
 }
 
-/// The previews of one column of the grid and their features (see
-/// [`RiskField::for_each_column`]).
-struct Column<'a> {
-    x: &'a [f64],
-    y: &'a [f64],
-    v: &'a [f64],
-    psi: &'a [f64],
-    d2: &'a [f64],
-    kernel: &'a [f64],
-    /// The column's controls: `(u1[i], u2)`.
-    u1: &'a [f64],
-    u2: f64,
-    v_tgt: f64,
+/// The previews of every control and their features, column by column of the grid (see
+/// [`RiskField::fill_columns`]).
+#[derive(Debug, Clone, Default)]
+struct Columns {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    v: Vec<f64>,
+    psi: Vec<f64>,
+    d2: Vec<f64>,
+    kernel: Vec<f64>,
+}
+
+impl Columns {
+    fn resize(&mut self, n: usize) {
+        for buf in [&mut self.x, &mut self.y, &mut self.v, &mut self.psi, &mut self.d2, &mut self.kernel] {
+            buf.resize(n, 0.0);
+        }
+    }
 }
 
 impl RiskField {
@@ -165,7 +172,8 @@ impl RiskField {
             check_positive("length", length)?;
             check_positive("width", width)?;
         }
-        Ok(Self { course, grid, preview, obstacle_term, extras: Vec::new() })
+        let turns = turn_table(&grid, preview);
+        Ok(Self { course, grid, preview, obstacle_term, extras: Vec::new(), turns })
     }
 
     /// Appends an extra feature column.
@@ -197,7 +205,7 @@ impl RiskField {
     /// A copy with another preview time.
     pub fn with_preview(&self, preview: f64) -> Result<Self> {
         check_positive("preview", preview)?;
-        Ok(Self { preview, ..self.clone() })
+        Ok(Self { preview, turns: turn_table(&self.grid, preview), ..self.clone() })
     }
 
     /// A copy whose course has another obstacle diameter `d_o`, the width of the obstacle
@@ -247,22 +255,24 @@ impl RiskField {
         if keep_previews {
             previews.resize(n, *state);
         }
-        self.for_each_column(state, scratch, |j, col| {
-            for i in 0..col.d2.len() {
-                let idx = i * n2 + j;
+        self.fill_columns(state, scratch);
+        let (n1, v_tgt, cols) = (self.grid.u1_axis().count(), self.course.target_speed(), &scratch.cols);
+        for j in 0..n2 {
+            for i in 0..n1 {
+                let (idx, c) = (i * n2 + j, j * n1 + i);
                 let u = controls[idx];
-                let dv = col.v[i] - col.v_tgt;
+                let dv = cols.v[c] - v_tgt;
                 let row = &mut data[idx * k..idx * k + PAPER_FEATURES];
-                row[0] = col.d2[i];
-                row[1] = col.kernel[i];
+                row[0] = cols.d2[c];
+                row[1] = cols.kernel[c];
                 row[2] = dv * dv;
                 row[3] = u.u1 * u.u1;
                 row[4] = u.u2 * u.u2;
                 if keep_previews {
-                    previews[idx] = State { x: col.x[i], y: col.y[i], v: col.v[i], psi: col.psi[i] };
+                    previews[idx] = State { x: cols.x[c], y: cols.y[c], v: cols.v[c], psi: cols.psi[c] };
                 }
             }
-        });
+        }
         if keep_previews {
             for (idx, p) in previews.iter().enumerate() {
                 let input = FeatureInput { course: &self.course, state, control: controls[idx], preview: p };
@@ -294,36 +304,38 @@ impl RiskField {
         let n2 = self.grid.u2_axis().count();
         out.resize(self.grid.len(), 0.0);
         let [w0, w1, w2, w3, w4] = [weights[0], weights[1], weights[2], weights[3], weights[4]];
-        let mut col_e = std::mem::take(&mut scratch.column_energies);
-        self.for_each_column(state, scratch, |j, col| {
-            let c4 = (col.u2 * col.u2) * w4;
-            col_e.clear();
-            // The terms in the order of FeatureMatrix::energies.
-            col_e.extend((0..col.d2.len()).map(|i| {
-                let dv = col.v[i] - col.v_tgt;
-                col.d2[i] * w0 + col.kernel[i] * w1 + (dv * dv) * w2 + (col.u1[i] * col.u1[i]) * w3 + c4
-            }));
-            for (i, &e) in col_e.iter().enumerate() {
-                out[i * n2 + j] = e;
+        self.fill_columns(state, scratch);
+        let (n1, v_tgt, cols) = (self.grid.u1_axis().count(), self.course.target_speed(), &scratch.cols);
+        let controls = self.grid.controls();
+        let u1s = &scratch.u1s[..n1];
+        let col_e = &mut scratch.column_energies;
+        col_e.resize(n1, 0.0);
+        for j in 0..n2 {
+            let u2 = controls[j].u2;
+            let c4 = (u2 * u2) * w4;
+            let range = j * n1..(j + 1) * n1;
+            let (d2, kernel, v) = (&cols.d2[range.clone()], &cols.kernel[range.clone()], &cols.v[range]);
+            let e = &mut col_e[..n1];
+            for i in 0..n1 {
+                let dv = v[i] - v_tgt;
+                // The terms in the order of FeatureMatrix::energies.
+                e[i] = d2[i] * w0 + kernel[i] * w1 + (dv * dv) * w2 + (u1s[i] * u1s[i]) * w3 + c4;
             }
-        });
-        scratch.column_energies = col_e;
+            for (o, &e) in out[j..].iter_mut().step_by(n2).zip(e.iter()) {
+                *o = e;
+            }
+        }
     }
 
-    /// Computes the previews of one column of the grid (all u1 at one turn rate u2) at a
-    /// time, with their centre-line distances and obstacle kernels, and hands each column to
-    /// `visit` with its index `j`; row `i` of column `j` is control `i * n2 + j`.
+    /// Fills `scratch.cols` with the previews of every control, their centre-line distances
+    /// and obstacle kernels, one column of the grid (all u1 at one turn rate u2) at a time:
+    /// entry `j * n1 + i` is control `i * n2 + j`.
     #[inline(always)]
-    fn for_each_column(&self, state: &State, scratch: &mut Scratch, mut visit: impl FnMut(usize, &Column<'_>)) {
+    fn fill_columns(&self, state: &State, scratch: &mut Scratch) {
         let n2 = self.grid.u2_axis().count();
         let n1 = self.grid.u1_axis().count();
-        let Scratch { xs, ys, vs, psis, d2, z, u1s, .. } = scratch;
-        for buf in [&mut *xs, &mut *ys, &mut *vs, &mut *psis, &mut *d2, &mut *z] {
-            buf.resize(n1, 0.0);
-        }
-        // Slices of one length: the loops below then index without re-reading the vectors.
-        let (xs, ys, vs, psis, d2, z) =
-            (&mut xs[..n1], &mut ys[..n1], &mut vs[..n1], &mut psis[..n1], &mut d2[..n1], &mut z[..n1]);
+        let Scratch { cols, u1s, .. } = scratch;
+        cols.resize(n1 * n2);
 
         let v0 = state.v.max(0.0);
         let (sp, cp) = (libm::sin(state.psi), libm::cos(state.psi));
@@ -331,7 +343,6 @@ impl RiskField {
         let obstacle = self.next_obstacle(state);
         let d_o = self.course.obstacle_diameter();
         let inv_do2 = 1.0 / (d_o * d_o);
-        let v_tgt = self.course.target_speed();
         let controls = self.grid.controls();
 
         // The grid is a product of its axes: row i of every column has the same u1.
@@ -345,8 +356,18 @@ impl RiskField {
         // Controls sharing a turn rate share the turn geometry and, unless they stop within
         // the preview, the preview heading: one set of trig per column of the grid.
         for j in 0..n2 {
+            let range = j * n1..(j + 1) * n1;
+            // Slices of one length: the loops below then index without re-reading vectors.
+            let (xs, ys, vs, psis, d2, z) = (
+                &mut cols.x[range.clone()],
+                &mut cols.y[range.clone()],
+                &mut cols.v[range.clone()],
+                &mut cols.psi[range.clone()],
+                &mut cols.d2[range.clone()],
+                &mut cols.kernel[range],
+            );
             let u2 = self.grid.u2_axis().value(j);
-            let c = TurnCoeffs::new(u2, t);
+            let c = self.turns[j];
             let psi = state.psi + u2 * t;
             let (a0, c0) = (v0 * c.a0, v0 * c.c0);
             let moving = |i: usize, xs: &mut [f64], ys: &mut [f64], vs: &mut [f64]| {
@@ -413,7 +434,6 @@ impl RiskField {
             } else {
                 z.fill(0.0);
             }
-            visit(j, &Column { x: xs, y: ys, v: vs, psi: psis, d2, kernel: z, u1: u1s, u2: controls[j].u2, v_tgt });
         }
     }
 
