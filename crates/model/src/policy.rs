@@ -63,21 +63,23 @@ fn fill_policy(probs: &mut Vec<f64>, log_probs: &mut Vec<f64>, energies: &[f64])
 
 #[inline(always)]
 fn fill_policy_impl(probs: &mut Vec<f64>, log_probs: &mut Vec<f64>, energies: &[f64]) {
+    let n = energies.len();
     // Plain comparisons rather than f64::min (which handles NaN) vectorise; energies of
     // finite weights and features are never NaN.
     let m = fixed_order_min(energies);
-    probs.resize(energies.len(), 0.0);
+    probs.resize(n, 0.0);
+    log_probs.resize(n, 0.0);
+    let (probs, log_probs) = (&mut probs[..n], &mut log_probs[..n]);
     for (p, &e) in probs.iter_mut().zip(energies) {
         *p = exp_neg(e - m);
     }
     let sum = fixed_order_sum(probs);
     let inv = 1.0 / sum;
     let log_z = -m + libm::log(sum);
-    for p in probs.iter_mut() {
+    for ((p, l), &e) in probs.iter_mut().zip(log_probs.iter_mut()).zip(energies) {
         *p *= inv;
+        *l = -e - log_z;
     }
-    log_probs.clear();
-    log_probs.extend(energies.iter().map(|&e| -e - log_z));
 }
 
 /// Weights for every feature column of a risk field: the paper's A..E, then any extras.
