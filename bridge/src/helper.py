@@ -48,15 +48,17 @@ P, A, S, L = 0x42, 0x43, 0x40, 0x51
 VARS = [P, A, S, L]
 ids = []
 index = {}
-# Seconds spent inside libsumo calls made by read() and place() (SUMO's own work, such as
-# moveToXY's map matching), so the bridge's own overhead can be told apart.
-inside = 0.0
+# Seconds spent inside libsumo calls made by read() (subscription results) and place()
+# (moveToXY + setSpeed: SUMO's own work, mostly moveToXY's map matching), so the bridge's own
+# overhead (this Python and the pyo3 marshalling) can be told apart.
+inside_read = 0.0
+inside_place = 0.0
 
 
 def take_inside():
-    global inside
-    t = inside
-    inside = 0.0
+    global inside_read, inside_place
+    t = (inside_read, inside_place)
+    inside_read = inside_place = 0.0
     return t
 
 
@@ -73,18 +75,21 @@ def time():
 
 
 def step():
+    """One simulation step; returns the simulation time after it."""
     raw_step(0.0)
     # Subscribe watched vehicles as they depart (here, so no departure is ever missed).
     for v in ls.simulation.getDepartedIDList():
         if v in index:
             ls.vehicle.subscribe(v, VARS)
+    return ls.simulation.getTime()
 
 
 def add(vid, route, vtype, depart, pos, speed, lane, external):
     ls.vehicle.add(vid, route, typeID=vtype, depart=repr(depart), departPos=repr(pos),
                    departSpeed=repr(speed), departLane=str(lane))
     if external:
-        # No speed checks (max speed, accel/decel, safe gap), no lane changing of SUMO's own.
+        # No speed checks (max speed, accel/decel, safe gap), no lane changing of SUMO's own;
+        # these persist, so they are issued once here, not per step.
         ls.vehicle.setSpeedMode(vid, 0)
         ls.vehicle.setLaneChangeMode(vid, 0)
 
@@ -99,10 +104,10 @@ def watch(new_ids):
 
 
 def read():
-    global inside
+    global inside_read
     t0 = perf_counter()
     res = ls.vehicle.getAllSubscriptionResults()
-    inside += perf_counter() - t0
+    inside_read += perf_counter() - t0
     out = []
     ext = out.extend
     for v in ids:
@@ -115,26 +120,32 @@ def read():
     return out
 
 
-# moveToXY's map-matching radius (m; SUMO's default is 100). Matching cost grows with the
-# lanes inside it: 10 m cuts moveToXY from ~20 to ~6 us on the night course, and is far more
-# than a car moves in a step. Lane ids reported off the road are the same as with 100 m.
-# RISKFIELD_MATCH_THRESHOLD overrides it.
+# moveToXY's map-matching radius (m; SUMO's default is 100). With keepRoute=2 the radius only
+# selects the candidate lanes (an R-tree query on their boxes); each candidate is then scored
+# over its whole shape (several nearest-point passes, plus a shape copy moved sideways for the
+# chosen one), so the cost grows with the shape points of the lanes near the ego (up to 134 per
+# lane on the night course's curves), not with the radius. Instructions per moveToXY, 100 egos
+# on the night course (callgrind): 271k at 100 m, 185k at 10 m, 180k at 4 m, 178k at 2.5 m
+# (about a step's travel plus half a lane): below 10 m the ego's own edge's lanes dominate, so
+# the 4 % is not taken (the radius also decides which lanes compete, i.e. which lane SUMO puts
+# an ego on). keepRoute=3 (route-restricted matching) scans the whole route: 518k. Lane ids
+# reported off the road are the same as with 100 m. RISKFIELD_MATCH_THRESHOLD overrides it.
 MATCH_THRESHOLD = float(os.environ.get("RISKFIELD_MATCH_THRESHOLD", "10"))
 
 
 def place(slots, xs, ys, angles, speeds):
-    global inside
+    global inside_place
     mv = ls.vehicle.moveToXY
     ss = ls.vehicle.setSpeed
     pc = perf_counter
+    thr = MATCH_THRESHOLD
     t = 0.0
-    for k in range(len(slots)):
-        v = ids[slots[k]]
+    for v, x, y, a, s in zip(map(ids.__getitem__, slots), xs, ys, angles, speeds):
         t0 = pc()
-        mv(v, "", -1, xs[k], ys[k], angles[k], 2, MATCH_THRESHOLD)
-        ss(v, speeds[k])
+        mv(v, "", -1, x, y, a, 2, thr)
+        ss(v, s)
         t += pc() - t0
-    inside += t
+    inside_place += t
 
 
 def remove(slot):

@@ -15,7 +15,7 @@
 
 use pyo3::prelude::*;
 use pyo3::types::{PyList, PyModule, PyTuple};
-use riskfield_cosim::{CollisionEvent, Placement, Reported, SimError, TrafficSim, VehicleSpec};
+use riskfield_cosim::{CollisionEvent, InsideTimes, Placement, Reported, SimError, TrafficSim, VehicleSpec};
 use std::ffi::CString;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -33,8 +33,19 @@ pub const INSTALL_HINT: &str = "apt-get install -y --no-install-recommends sumo 
 /// SUMO through libsumo in this process.
 pub struct LibsumoSim {
     helper: Py<PyModule>,
+    /// The helper functions called every step, looked up once.
+    per_step: PerStep,
     started: bool,
     flat: Vec<f64>,
+    /// Simulation time returned by the last step (so `time()` after a step costs no call).
+    time: Option<f64>,
+}
+
+struct PerStep {
+    step: Py<PyAny>,
+    read: Py<PyAny>,
+    place: Py<PyAny>,
+    collisions: Py<PyAny>,
 }
 
 fn sumo_err(py: Python<'_>, call: &str, e: PyErr) -> SimError {
@@ -60,7 +71,9 @@ impl LibsumoSim {
                     SimError::Sumo { call: "import libsumo".into(), message: msg }
                 }
             })?;
-            Ok(Self { helper: module.unbind(), started: false, flat: Vec::new() })
+            let get = |name: &str| module.getattr(name).map(Bound::unbind).map_err(|e| sumo_err(py, name, e));
+            let per_step = PerStep { step: get("step")?, read: get("read")?, place: get("place")?, collisions: get("collisions")? };
+            Ok(Self { helper: module.unbind(), per_step, started: false, flat: Vec::new(), time: None })
         })
     }
 
@@ -89,15 +102,24 @@ impl TrafficSim for LibsumoSim {
             self.helper.bind(py).getattr("start").and_then(|f| f.call1((list,))).map(|_| ()).map_err(|e| sumo_err(py, "start", e))
         })?;
         self.started = true;
+        self.time = None;
         Ok(())
     }
 
     fn time(&mut self) -> Result<f64, SimError> {
-        self.call0("time")
+        match self.time {
+            Some(t) => Ok(t),
+            None => self.call0("time"),
+        }
     }
 
     fn step(&mut self) -> Result<(), SimError> {
-        Python::with_gil(|py| self.helper.bind(py).getattr("step").and_then(|f| f.call0()).map(|_| ()).map_err(|e| sumo_err(py, "simulationStep", e)))
+        self.time = None;
+        let t = Python::with_gil(|py| {
+            self.per_step.step.bind(py).call0().and_then(|r| r.extract::<f64>()).map_err(|e| sumo_err(py, "simulationStep", e))
+        })?;
+        self.time = Some(t);
+        Ok(())
     }
 
     fn add_vehicle(&mut self, s: &VehicleSpec) -> Result<(), SimError> {
@@ -117,7 +139,7 @@ impl TrafficSim for LibsumoSim {
     fn read_states(&mut self, out: &mut Vec<Option<Reported>>) -> Result<(), SimError> {
         let flat = &mut self.flat;
         Python::with_gil(|py| -> Result<(), SimError> {
-            let r = self.helper.bind(py).getattr("read").and_then(|f| f.call0()).map_err(|e| sumo_err(py, "read subscriptions", e))?;
+            let r = self.per_step.read.bind(py).call0().map_err(|e| sumo_err(py, "read subscriptions", e))?;
             let list = r.downcast::<PyList>().map_err(|e| SimError::Sumo { call: "read subscriptions".into(), message: e.to_string() })?;
             flat.clear();
             for item in list.iter() {
@@ -142,7 +164,7 @@ impl TrafficSim for LibsumoSim {
             let ys: Vec<f64> = p.iter().map(|q| q.y).collect();
             let an: Vec<f64> = p.iter().map(|q| q.angle).collect();
             let sp: Vec<f64> = p.iter().map(|q| q.speed).collect();
-            self.helper.bind(py).getattr("place").and_then(|f| f.call1((slots, xs, ys, an, sp))).map(|_| ()).map_err(|e| sumo_err(py, "vehicle.moveToXY/setSpeed", e))
+            self.per_step.place.bind(py).call1((slots, xs, ys, an, sp)).map(|_| ()).map_err(|e| sumo_err(py, "vehicle.moveToXY/setSpeed", e))
         })
     }
 
@@ -153,7 +175,7 @@ impl TrafficSim for LibsumoSim {
     fn collisions(&mut self, out: &mut Vec<CollisionEvent>) -> Result<(), SimError> {
         out.clear();
         Python::with_gil(|py| {
-            let r = self.helper.bind(py).getattr("collisions").and_then(|f| f.call0()).map_err(|e| sumo_err(py, "simulation.getCollisions", e))?;
+            let r = self.per_step.collisions.bind(py).call0().map_err(|e| sumo_err(py, "simulation.getCollisions", e))?;
             let list = r.downcast::<PyList>().map_err(|e| SimError::Sumo { call: "simulation.getCollisions".into(), message: e.to_string() })?;
             for item in list.iter() {
                 let t = item.downcast::<PyTuple>().map_err(|e| SimError::Sumo { call: "simulation.getCollisions".into(), message: e.to_string() })?;
@@ -164,8 +186,9 @@ impl TrafficSim for LibsumoSim {
         })
     }
 
-    fn take_inside_secs(&mut self) -> f64 {
-        self.call0("take_inside").unwrap_or(0.0)
+    fn take_inside(&mut self) -> InsideTimes {
+        let (read, place): (f64, f64) = self.call0("take_inside").unwrap_or((0.0, 0.0));
+        InsideTimes { read, place }
     }
 
     fn close(&mut self) -> Result<(), SimError> {
@@ -173,6 +196,7 @@ impl TrafficSim for LibsumoSim {
             return Ok(());
         }
         self.started = false;
+        self.time = None;
         Python::with_gil(|py| self.helper.bind(py).getattr("close").and_then(|f| f.call0()).map(|_| ()).map_err(|e| sumo_err(py, "close", e)))
     }
 }

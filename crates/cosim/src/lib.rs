@@ -34,7 +34,7 @@ pub mod statistic;
 pub use metrics::{DriverMetrics, MetricsTracker};
 pub use run::{run_builtin, run_riskfield, BuiltinModel, RunOutput, RunTiming};
 pub use setup::{DriverSpec, EgoSetup, ObstacleChoice, SumoSetup};
-pub use sim::{CollisionEvent, Placement, Reported, SimError, TrafficSim, VehicleSpec};
+pub use sim::{CollisionEvent, InsideTimes, Placement, Reported, SimError, TrafficSim, VehicleSpec};
 pub use statistic::SumoStatistics;
 
 use std::path::PathBuf;

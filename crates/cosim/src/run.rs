@@ -31,6 +31,10 @@ pub struct RunTiming {
     pub bridge_secs: f64,
     /// Of `bridge_secs`, seconds inside libsumo calls (moveToXY map matching, subscriptions).
     pub sumo_in_bridge_secs: f64,
+    /// Of `sumo_in_bridge_secs`, seconds inside the placements (SUMO's `moveToXY` and
+    /// `setSpeed`); the rest is reading the subscriptions.
+    #[serde(default)]
+    pub sumo_in_place_secs: f64,
     /// Seconds deciding (features, policy, sampling, propagation), wall clock.
     pub decision_secs: f64,
     /// Seconds measuring (metrics of every ego, frame conversions, placement checks).
@@ -422,7 +426,9 @@ fn finish_run(
     t_bridge: Duration,
     t_total: Instant,
 ) -> Result<RunOutput, CosimError> {
-    timing.sumo_in_bridge_secs = sim.take_inside_secs();
+    let inside = sim.take_inside();
+    timing.sumo_in_bridge_secs = inside.read + inside.place;
+    timing.sumo_in_place_secs = inside.place;
     let t_close = Instant::now();
     sim.close()?;
     t_sumo += t_close.elapsed();

@@ -124,8 +124,18 @@ pub trait TrafficSim {
     /// Ends the simulation and flushes SUMO's outputs.
     fn close(&mut self) -> Result<(), SimError>;
     /// Seconds spent inside the simulator during bulk reads and placements since the last
-    /// call (for example SUMO's map matching in `moveToXY`); 0 if not measured.
-    fn take_inside_secs(&mut self) -> f64 {
-        0.0
+    /// call (for example SUMO's map matching in `moveToXY`); zero if not measured.
+    fn take_inside(&mut self) -> InsideTimes {
+        InsideTimes::default()
     }
+}
+
+/// Seconds spent inside the simulator's own calls during the bridge's bulk calls: what the
+/// simulator itself costs there, as opposed to the bridge's marshalling.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct InsideTimes {
+    /// Inside the bulk read ([`TrafficSim::read_states`]: SUMO's subscription results).
+    pub read: f64,
+    /// Inside the placements ([`TrafficSim::place`]: SUMO's `moveToXY` and `setSpeed`).
+    pub place: f64,
 }
