@@ -84,7 +84,27 @@ def step():
     return ls.simulation.getTime()
 
 
+# Action step length (s) of the vTypes of vehicles driven from outside. SUMO runs a vehicle's
+# car-following plan and its (sublane) lane-change model only on its action steps, even for a
+# vehicle placed by moveToXY with lane changing off, whose pose and speed we overwrite every
+# step: that was most of SUMO's step cost of an ego (~73k of ~117k instructions per ego-step
+# on the night course). Placement (moveToXY, setSpeed), collision checks and everything SUMO
+# reports about the ego still happen every step; a test checks that SUMO's FCD (lane, pos,
+# posLat, x, y, angle, speed), collision and statistic output equal those with SUMO's default
+# of one action per step, with no emergency stop. It is set on the vType (once), not per
+# vehicle: a per-vehicle setActionStepLength gives each ego its own vType copy ("ego@id"),
+# which then appears in the FCD and collision output. A very long action step is not safe:
+# with 1000 s SUMO emergency-stops egos at lane transitions (their drive plan runs out).
+# 0 keeps SUMO's default. RISKFIELD_EGO_ACTION_STEP overrides it.
+EGO_ACTION_STEP = float(os.environ.get("RISKFIELD_EGO_ACTION_STEP", "1.0"))
+external_types = set()
+builtin_types = set()
+
+
 def add(vid, route, vtype, depart, pos, speed, lane, external):
+    if (vtype in builtin_types) if external else (vtype in external_types):
+        raise ValueError("vType " + vtype + " is used both by vehicles driven from outside and by "
+                         "SUMO-driven ones; give the externally driven vehicles a vType of their own")
     ls.vehicle.add(vid, route, typeID=vtype, depart=repr(depart), departPos=repr(pos),
                    departSpeed=repr(speed), departLane=str(lane))
     if external:
@@ -92,6 +112,12 @@ def add(vid, route, vtype, depart, pos, speed, lane, external):
         # these persist, so they are issued once here, not per step.
         ls.vehicle.setSpeedMode(vid, 0)
         ls.vehicle.setLaneChangeMode(vid, 0)
+        if vtype not in external_types:
+            external_types.add(vtype)
+            if EGO_ACTION_STEP > 0:
+                ls.vehicletype.setActionStepLength(vtype, EGO_ACTION_STEP, True)
+    else:
+        builtin_types.add(vtype)
 
 
 def watch(new_ids):

@@ -270,3 +270,83 @@ fn notes_lane_id_empty_only_well_beyond_the_road_edge() {
         sim.close().unwrap();
     });
 }
+
+/// Drives the tiny scenario for the action-step comparison into the folder `RF_DUMP_TO`
+/// (`RF_DUMP_CASE`: `tire` = an ego pinned to the lane centre that hits the tire and a median
+/// driver behind it; `off` = an ego steered off the road), with SUMO's collision, statistic
+/// and FCD output there.
+fn dump_run(out: &Path, case: &str) {
+    let t = common::tiny(&[150.0]);
+    let cfg = std::fs::read_to_string(&t.cfg).unwrap();
+    let attrs = "<output><fcd-output.attributes value=\"x,y,angle,speed,lane,pos,posLat,type\"/></output>\n</configuration>";
+    std::fs::write(&t.cfg, cfg.replace("</configuration>", attrs)).unwrap();
+    let mut s = setup(&t);
+    s.out_dir = Some(out.to_owned());
+    s.fcd = true;
+    let lane = Arc::new(Course::load(&t.course).unwrap());
+    let mut sim = LibsumoSim::new().unwrap();
+    let grid = ControlGrid::paper_default();
+    let out = match case {
+        "tire" => run_riskfield(&mut sim, &s, &ego(ObstacleChoice::Paper), lane, &grid, &[driver([200.0, 0.0, 1.0, 1.0, 40.0], 3), driver(MEDIAN, 1)], None),
+        _ => {
+            let off = t.dir.path().join("off.json");
+            common::write_course(&off, vec![[0.0, -4.5], [60.0, -4.5], [160.0, -30.0], [300.0, -30.0]], vec![]);
+            let e = EgoSetup { max_time: 14.0, ..ego(ObstacleChoice::Paper) };
+            let drive = Arc::new(Course::load(&off).unwrap());
+            riskfield_cosim::run::run_riskfield_measured(&mut sim, &s, &e, drive, lane, &grid, &[driver([200.0, 0.0, 1.0, 1.0, 40.0], 5)], None)
+        }
+    }
+    .unwrap();
+    std::fs::write(out_path(case, "metrics.txt"), format!("{:?}", out.metrics)).unwrap();
+}
+
+fn out_path(case: &str, file: &str) -> std::path::PathBuf {
+    Path::new(&std::env::var_os("RF_DUMP_TO").unwrap()).join(case).join(file)
+}
+
+/// The bridge gives egos a 1 s action step (SUMO then skips their car-following plan and
+/// sublane lane-change model on the other steps, most of their step cost). Everything SUMO
+/// reports must stay as with SUMO's default of one action per step: every FCD record (lane,
+/// position along it, lateral position, x, y, angle, speed), every collision record, the
+/// statistics (no extra emergency stop) and our metrics, for an ego that hits a tire and for one
+/// that leaves the road. (`night_course.rs` has the same check over the night course's
+/// junctions, where too long an action step does show.)
+#[test]
+fn ego_action_step_leaves_everything_sumo_reports_unchanged() {
+    if let (Some(_), Ok(case)) = (std::env::var_os("RF_DUMP_TO"), std::env::var("RF_DUMP_CASE")) {
+        let dir = out_path(&case, "");
+        std::fs::create_dir_all(&dir).unwrap();
+        dump_run(&dir, &case);
+        return;
+    }
+    let d = tempfile::tempdir().unwrap();
+    for (setting, asl) in [("default", "0"), ("ours", "")] {
+        for case in ["tire", "off"] {
+            let to = d.path().join(setting);
+            let mut envs = vec![("RF_DUMP_TO", to.to_str().unwrap()), ("RF_DUMP_CASE", case)];
+            if !asl.is_empty() {
+                envs.push(("RISKFIELD_EGO_ACTION_STEP", asl));
+            }
+            common::child("ego_action_step_leaves_everything_sumo_reports_unchanged", &envs);
+        }
+    }
+    for case in ["tire", "off"] {
+        let (a, b) = (d.path().join("default").join(case), d.path().join("ours").join(case));
+        for file in ["fcd.xml", "collision.xml", "statistic.xml"] {
+            let (ra, rb) = (common::records(&a.join(file)), common::records(&b.join(file)));
+            assert!(ra.len() >= 2, "{case}/{file}: {ra:?}");
+            assert_eq!(ra, rb, "{case}/{file} differs");
+        }
+        assert_eq!(std::fs::read_to_string(a.join("metrics.txt")).unwrap(), std::fs::read_to_string(b.join("metrics.txt")).unwrap(), "{case}");
+        let stats = riskfield_cosim::statistic::read_statistics(&b.join("statistic.xml")).unwrap();
+        let default = riskfield_cosim::statistic::read_statistics(&a.join("statistic.xml")).unwrap();
+        assert_eq!(stats, default, "{case}");
+        let fcd = std::fs::read_to_string(b.join("fcd.xml")).unwrap();
+        assert!(fcd.contains("posLat="), "the FCD records must carry the lateral position");
+        match case {
+            "tire" => assert!(stats.collisions >= 1 && common::records(&b.join("collision.xml")).iter().any(|r| r.starts_with("<collision ")), "{stats:?}"),
+            // SUMO's lane id "" (the FCD keeps the last lane of a car off the road).
+            _ => assert!(std::fs::read_to_string(b.join("metrics.txt")).unwrap().contains("sumo_offroad: 1,"), "the ego must be seen off the road"),
+        }
+    }
+}

@@ -112,3 +112,26 @@ pub fn isolated(name: &str, body: impl FnOnce()) {
     let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     assert!(out.status.success() && text.contains("1 passed"), "child test {name} failed ({}):\n{text}", out.status);
 }
+
+/// Runs the test `name` of this binary in a child process with extra environment variables
+/// (for example to compare two settings of the bridge, each in its own process) and checks
+/// that it passed.
+pub fn child(name: &str, envs: &[(&str, &str)]) {
+    let exe = std::env::current_exe().unwrap();
+    let out = Command::new(exe)
+        .args(["--exact", name, "--test-threads=1", "--nocapture"])
+        .env("RF_SUMO_CHILD", "1")
+        .envs(envs.iter().copied())
+        .output()
+        .unwrap();
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success() && text.contains("1 passed"), "child test {name} {envs:?} failed ({}):\n{text}", out.status);
+}
+
+/// SUMO's XML output without its header comment (which names the files and the date), one
+/// trimmed line per entry.
+pub fn records(path: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let body = &text[text.find("-->").map_or(0, |i| i + 3)..];
+    body.lines().map(str::trim).filter(|l| !l.is_empty()).map(str::to_owned).collect()
+}
