@@ -5,7 +5,9 @@
 //!   `DIR/runs/<run>/`.
 //! - `sumo compare --scenario DIR --models riskfield,krauss,idm,sl2015 --out DIR`: the
 //!   side-by-side table (`compare.md`, `compare.csv`) and a bar chart (`compare.png`).
-//! - `sumo bench --scenario DIR --egos 1,10,100`: ego-steps per second and the cost split.
+//! - `sumo bench --scenario DIR --egos 1,10,100`: ego-steps per second and the cost per
+//!   ego-step split into decision, bridge overhead and SUMO's own work, next to SL2015
+//!   vehicles (`bench.md`, `bench.json` in the output folder).
 //! - `sumo worker OUT JOB` (hidden): one SUMO run in this process; the batch runner
 //!   launches it.
 
@@ -130,7 +132,8 @@ struct BenchArgs {
     /// Seconds between departures.
     #[arg(long, default_value_t = 0.5)]
     spacing: f64,
-    /// Runs per configuration; the fastest is reported (the machine is shared).
+    /// Runs per configuration (riskfield and sl2015 alternate); medians and ranges are
+    /// reported (the machine is shared).
     #[arg(long, default_value_t = 3)]
     repeat: usize,
     /// Output folder.
@@ -446,6 +449,122 @@ fn bar_chart(path: &Path, table: &[(String, batch::Aggregate)]) -> Result<()> {
     Ok(())
 }
 
+/// The costs of one benchmark run per vehicle-step (µs), split the way issue 4's goal is
+/// stated: our decision and bridge overhead, and SUMO's own work (inside `moveToXY` /
+/// `setSpeed`, inside the subscription reads, and its `simulationStep`).
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct StepCosts {
+    /// Vehicle-steps per second of wall clock (start to close).
+    pub vehicle_steps_per_sec: f64,
+    /// Deciding (features, policy, draw, propagation; wall clock with rayon).
+    pub decision: f64,
+    /// The bridge's own overhead: Python loops and pyo3 marshalling, everything in the bridge
+    /// calls that is not inside a libsumo call.
+    pub bridge_own: f64,
+    /// Inside libsumo's `moveToXY` + `setSpeed` (SUMO's map matching).
+    pub sumo_place: f64,
+    /// Inside libsumo's subscription read.
+    pub sumo_read: f64,
+    /// Inside SUMO's `simulationStep` (and close), per vehicle-step.
+    pub sumo_step: f64,
+    /// Measuring the egos (metrics, frame conversions, placement checks).
+    pub metrics: f64,
+}
+
+impl StepCosts {
+    /// Per vehicle-step figures of a run's timing.
+    pub fn of(t: &RunTiming) -> Self {
+        let vs = t.vehicle_steps.max(1) as f64;
+        let us = |secs: f64| 1e6 * secs / vs;
+        Self {
+            vehicle_steps_per_sec: vs / t.total_secs.max(1e-12),
+            decision: us(t.decision_secs),
+            bridge_own: us((t.bridge_secs - t.sumo_in_bridge_secs).max(0.0)),
+            sumo_place: us(t.sumo_in_place_secs),
+            sumo_read: us(t.sumo_in_bridge_secs - t.sumo_in_place_secs),
+            sumo_step: us(t.sumo_secs),
+            metrics: us(t.metrics_secs),
+        }
+    }
+
+    /// What the vehicle costs SUMO: its step share plus SUMO's work inside the bridge calls.
+    pub fn sumo_total(&self) -> f64 {
+        self.sumo_step + self.sumo_place + self.sumo_read
+    }
+
+    /// Our own cost: decision plus the bridge's overhead.
+    pub fn ours(&self) -> f64 {
+        self.decision + self.bridge_own
+    }
+}
+
+/// Median and range of one figure over repeated runs.
+fn spread(runs: &[StepCosts], f: impl Fn(&StepCosts) -> f64) -> (f64, f64, f64) {
+    let mut v: Vec<f64> = runs.iter().map(f).collect();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    let median = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
+    (median, v[0], v[n - 1])
+}
+
+fn cell(runs: &[StepCosts], f: impl Fn(&StepCosts) -> f64, digits: usize) -> String {
+    let (m, lo, hi) = spread(runs, f);
+    if runs.len() == 1 {
+        format!("{m:.digits$}")
+    } else {
+        format!("{m:.digits$} ({lo:.digits$}-{hi:.digits$})")
+    }
+}
+
+/// The report of `sumo bench`: a table per vehicle-step (medians, ranges over the repeats in
+/// brackets) and one line per clause of the goal.
+pub fn bench_report(results: &[(usize, Vec<StepCosts>, Vec<StepCosts>)]) -> String {
+    let mut out = String::from(
+        "Per vehicle-step, us: median (min-max) over the repeats; riskfield and sl2015 runs alternate.\n\n\
+         | vehicles | driver | vehicle-steps/s | decision | bridge own (Python, pyo3) | SUMO in moveToXY + setSpeed | SUMO in reads | SUMO step | SUMO total | decision + bridge own | metrics |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for (n, rf, sl) in results {
+        for (name, runs) in [("riskfield", rf), ("sl2015", sl)] {
+            out += &format!(
+                "| {n} | {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                cell(runs, |c| c.vehicle_steps_per_sec, 0),
+                cell(runs, |c| c.decision, 2),
+                cell(runs, |c| c.bridge_own, 2),
+                cell(runs, |c| c.sumo_place, 2),
+                cell(runs, |c| c.sumo_read, 2),
+                cell(runs, |c| c.sumo_step, 2),
+                cell(runs, StepCosts::sumo_total, 2),
+                cell(runs, StepCosts::ours, 2),
+                cell(runs, |c| c.metrics, 2),
+            );
+        }
+    }
+    out += "\nGoal (issue 4), medians:\n";
+    for (n, rf, sl) in results {
+        let med = |runs: &[StepCosts], f: fn(&StepCosts) -> f64| spread(runs, f).0;
+        let (ego, veh) = (med(rf, StepCosts::sumo_total), med(sl, StepCosts::sumo_total));
+        let ours = med(rf, StepCosts::ours);
+        out += &format!(
+            "- {n} egos: an ego costs SUMO {ego:.1} us per step (step {:.1} + moveToXY/setSpeed {:.1} + reads {:.1}), an SL2015 vehicle {veh:.1} us (step {:.1} + reads {:.1}): {:.2}x, {}\n",
+            med(rf, |c| c.sumo_step),
+            med(rf, |c| c.sumo_place),
+            med(rf, |c| c.sumo_read),
+            med(sl, |c| c.sumo_step),
+            med(sl, |c| c.sumo_read),
+            ego / veh.max(1e-12),
+            if ego <= veh { "met" } else { "not met" },
+        );
+        out += &format!(
+            "- {n} egos: decision + bridge overhead {ours:.1} us per ego-step (decision {:.1} + bridge {:.1}; goal 15 us): {}\n",
+            med(rf, |c| c.decision),
+            med(rf, |c| c.bridge_own),
+            if ours <= 15.0 { "met" } else { "not met" },
+        );
+    }
+    out
+}
+
 fn bench(a: BenchArgs) -> Result<()> {
     let b = BatchArgs {
         scenario: a.scenario.clone(),
@@ -463,38 +582,34 @@ fn bench(a: BenchArgs) -> Result<()> {
     };
     let p = prepare(&b)?;
     let median = riskfield_model::RiskParams::paper_median().as_array();
-    println!("| vehicles | driver | vehicle-steps/s | decision us | bridge us (of which inside libsumo) | SUMO step us | metrics us | wall s |");
-    println!("|---|---|---|---|---|---|---|---|");
+    let mut results = Vec::new();
+    let mut all = Vec::new();
     for &n in &a.egos {
-        for (name, driving) in [("riskfield", Driving::Riskfield), ("sl2015", Driving::Builtin { model: BuiltinModel::Sl2015 })] {
-            let rows: Vec<ParamRow> = (0..n).map(|i| (Some(format!("{name}-{n}-{i}")), median)).collect();
-            let drivers = drivers_from(&rows, 1);
-            let bb = BatchArgs { egos_per_run: Some(n.max(1) as u64), ..b.clone() };
-            let jobs = plan(&bb, &p, driving, ObstacleChoice::Paper, &drivers);
-            let mut best: Option<RunTiming> = None;
-            for k in 0..a.repeat.max(1) {
+        let mut per = [Vec::new(), Vec::new()];
+        // Alternate the two drivers run by run, so that both see the same machine load.
+        for k in 0..a.repeat.max(1) {
+            for (slot, (name, driving)) in [("riskfield", Driving::Riskfield), ("sl2015", Driving::Builtin { model: BuiltinModel::Sl2015 })].into_iter().enumerate() {
+                let rows: Vec<ParamRow> = (0..n).map(|i| (Some(format!("{name}-{n}-{i}")), median)).collect();
+                let drivers = drivers_from(&rows, 1);
+                let bb = BatchArgs { egos_per_run: Some(n.max(1) as u64), ..b.clone() };
+                let jobs = plan(&bb, &p, driving, ObstacleChoice::Paper, &drivers);
                 let out = p.out.join(format!("{name}-{n}-{k}"));
                 let _ = std::fs::remove_dir_all(&out);
                 execute_quiet(&out, &jobs)?;
                 let t: RunTiming = serde_json::from_str(&std::fs::read_to_string(out.join("runs").join(&jobs[0].run).join("timing.json"))?)?;
-                if best.as_ref().map_or(true, |b| t.total_secs < b.total_secs) {
-                    best = Some(t);
-                }
+                let c = StepCosts::of(&t);
+                all.push(serde_json::json!({ "vehicles": n, "driver": name, "repeat": k, "timing": t, "per_vehicle_step_us": c }));
+                per[slot].push(c);
             }
-            let t = best.expect("at least one run");
-            let vs = t.vehicle_steps.max(1) as f64;
-            println!(
-                "| {n} | {name} | {:.0} | {:.2} | {:.2} ({:.2}) | {:.2} | {:.2} | {:.2} |",
-                vs / t.total_secs,
-                1e6 * t.decision_secs / vs,
-                1e6 * t.bridge_secs / vs,
-                1e6 * t.sumo_in_bridge_secs / vs,
-                1e6 * t.sumo_secs / vs,
-                1e6 * t.metrics_secs / vs,
-                t.total_secs
-            );
         }
+        let [rf, sl] = per;
+        results.push((n, rf, sl));
     }
+    let report = bench_report(&results);
+    print!("{report}");
+    std::fs::write(p.out.join("bench.md"), &report).with_context(|| format!("{}: cannot write", p.out.display()))?;
+    let json = serde_json::to_string_pretty(&all).context("serialising the bench runs")? + "\n";
+    std::fs::write(p.out.join("bench.json"), json).with_context(|| format!("{}: cannot write", p.out.display()))?;
     Ok(())
 }
 
