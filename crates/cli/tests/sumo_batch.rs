@@ -159,3 +159,28 @@ fn compare_writes_table_csv_and_chart() {
     let s: serde_json::Value = serde_json::from_str(&read(out.join("riskfield-footprint/summary.json"))).unwrap();
     assert_eq!(s["drivers"][0]["obstacle_term"], "footprint");
 }
+
+#[test]
+fn bench_reports_each_clause_of_the_goal() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("bench");
+    let o = ok(exe().args(["sumo", "bench", "--scenario"]).arg(scenario()).args(["--egos", "2", "--seconds", "2", "--repeat", "2", "--out"]).arg(&out).output().unwrap());
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    for col in ["decision", "bridge own (Python, pyo3)", "SUMO in moveToXY + setSpeed", "SUMO step", "SUMO total", "decision + bridge own"] {
+        assert!(text.contains(col), "no column {col:?}:\n{text}");
+    }
+    assert!(text.lines().any(|l| l.starts_with("| 2 | riskfield |")) && text.lines().any(|l| l.starts_with("| 2 | sl2015 |")), "{text}");
+    assert!(text.contains("- 2 egos: an ego costs SUMO") && text.contains("an SL2015 vehicle"), "{text}");
+    assert!(text.contains("- 2 egos: decision + bridge overhead") && text.contains("goal 15 us"), "{text}");
+    assert_eq!(read(out.join("bench.md")), text);
+    let runs: Vec<serde_json::Value> = serde_json::from_str(&read(out.join("bench.json"))).unwrap();
+    assert_eq!(runs.len(), 4, "2 repeats x (riskfield, sl2015)");
+    let rf = &runs[0];
+    assert_eq!(rf["driver"], "riskfield");
+    // SUMO's work inside the placements is part of the time inside libsumo, which is part of
+    // the bridge's time.
+    let t = &rf["timing"];
+    let (place, inside, bridge) = (t["sumo_in_place_secs"].as_f64().unwrap(), t["sumo_in_bridge_secs"].as_f64().unwrap(), t["bridge_secs"].as_f64().unwrap());
+    assert!(place > 0.0 && place <= inside && inside <= bridge, "{t}");
+    assert_eq!(runs[1]["timing"]["sumo_in_place_secs"].as_f64().unwrap(), 0.0, "SL2015 vehicles are not placed");
+}
