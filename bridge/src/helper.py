@@ -48,15 +48,17 @@ P, A, S, L = 0x42, 0x43, 0x40, 0x51
 VARS = [P, A, S, L]
 ids = []
 index = {}
-# Seconds spent inside libsumo calls made by read() and place() (SUMO's own work, such as
-# moveToXY's map matching), so the bridge's own overhead can be told apart.
-inside = 0.0
+# Seconds spent inside libsumo calls made by read() (subscription results) and place()
+# (moveToXY + setSpeed: SUMO's own work, mostly moveToXY's map matching), so the bridge's own
+# overhead (this Python and the pyo3 marshalling) can be told apart.
+inside_read = 0.0
+inside_place = 0.0
 
 
 def take_inside():
-    global inside
-    t = inside
-    inside = 0.0
+    global inside_read, inside_place
+    t = (inside_read, inside_place)
+    inside_read = inside_place = 0.0
     return t
 
 
@@ -73,20 +75,49 @@ def time():
 
 
 def step():
+    """One simulation step; returns the simulation time after it."""
     raw_step(0.0)
     # Subscribe watched vehicles as they depart (here, so no departure is ever missed).
     for v in ls.simulation.getDepartedIDList():
         if v in index:
             ls.vehicle.subscribe(v, VARS)
+    return ls.simulation.getTime()
+
+
+# Action step length (s) of the vTypes of vehicles driven from outside. SUMO runs a vehicle's
+# car-following plan and its (sublane) lane-change model only on its action steps, even for a
+# vehicle placed by moveToXY with lane changing off, whose pose and speed we overwrite every
+# step: that was most of SUMO's step cost of an ego (~73k of ~117k instructions per ego-step
+# on the night course). Placement (moveToXY, setSpeed), collision checks and everything SUMO
+# reports about the ego still happen every step; a test checks that SUMO's FCD (lane, pos,
+# posLat, x, y, angle, speed), collision and statistic output equal those with SUMO's default
+# of one action per step, with no emergency stop. It is set on the vType (once), not per
+# vehicle: a per-vehicle setActionStepLength gives each ego its own vType copy ("ego@id"),
+# which then appears in the FCD and collision output. A very long action step is not safe:
+# with 1000 s SUMO emergency-stops egos at lane transitions (their drive plan runs out).
+# 0 keeps SUMO's default. RISKFIELD_EGO_ACTION_STEP overrides it.
+EGO_ACTION_STEP = float(os.environ.get("RISKFIELD_EGO_ACTION_STEP", "1.0"))
+external_types = set()
+builtin_types = set()
 
 
 def add(vid, route, vtype, depart, pos, speed, lane, external):
+    if (vtype in builtin_types) if external else (vtype in external_types):
+        raise ValueError("vType " + vtype + " is used both by vehicles driven from outside and by "
+                         "SUMO-driven ones; give the externally driven vehicles a vType of their own")
     ls.vehicle.add(vid, route, typeID=vtype, depart=repr(depart), departPos=repr(pos),
                    departSpeed=repr(speed), departLane=str(lane))
     if external:
-        # No speed checks (max speed, accel/decel, safe gap), no lane changing of SUMO's own.
+        # No speed checks (max speed, accel/decel, safe gap), no lane changing of SUMO's own;
+        # these persist, so they are issued once here, not per step.
         ls.vehicle.setSpeedMode(vid, 0)
         ls.vehicle.setLaneChangeMode(vid, 0)
+        if vtype not in external_types:
+            external_types.add(vtype)
+            if EGO_ACTION_STEP > 0:
+                ls.vehicletype.setActionStepLength(vtype, EGO_ACTION_STEP, True)
+    else:
+        builtin_types.add(vtype)
 
 
 def watch(new_ids):
@@ -99,10 +130,10 @@ def watch(new_ids):
 
 
 def read():
-    global inside
+    global inside_read
     t0 = perf_counter()
     res = ls.vehicle.getAllSubscriptionResults()
-    inside += perf_counter() - t0
+    inside_read += perf_counter() - t0
     out = []
     ext = out.extend
     for v in ids:
@@ -115,26 +146,32 @@ def read():
     return out
 
 
-# moveToXY's map-matching radius (m; SUMO's default is 100). Matching cost grows with the
-# lanes inside it: 10 m cuts moveToXY from ~20 to ~6 us on the night course, and is far more
-# than a car moves in a step. Lane ids reported off the road are the same as with 100 m.
-# RISKFIELD_MATCH_THRESHOLD overrides it.
+# moveToXY's map-matching radius (m; SUMO's default is 100). With keepRoute=2 the radius only
+# selects the candidate lanes (an R-tree query on their boxes); each candidate is then scored
+# over its whole shape (several nearest-point passes, plus a shape copy moved sideways for the
+# chosen one), so the cost grows with the shape points of the lanes near the ego (up to 134 per
+# lane on the night course's curves), not with the radius. Instructions per moveToXY, 100 egos
+# on the night course (callgrind): 271k at 100 m, 185k at 10 m, 180k at 4 m, 178k at 2.5 m
+# (about a step's travel plus half a lane): below 10 m the ego's own edge's lanes dominate, so
+# the 4 % is not taken (the radius also decides which lanes compete, i.e. which lane SUMO puts
+# an ego on). keepRoute=3 (route-restricted matching) scans the whole route: 518k. Lane ids
+# reported off the road are the same as with 100 m. RISKFIELD_MATCH_THRESHOLD overrides it.
 MATCH_THRESHOLD = float(os.environ.get("RISKFIELD_MATCH_THRESHOLD", "10"))
 
 
 def place(slots, xs, ys, angles, speeds):
-    global inside
+    global inside_place
     mv = ls.vehicle.moveToXY
     ss = ls.vehicle.setSpeed
     pc = perf_counter
+    thr = MATCH_THRESHOLD
     t = 0.0
-    for k in range(len(slots)):
-        v = ids[slots[k]]
+    for v, x, y, a, s in zip(map(ids.__getitem__, slots), xs, ys, angles, speeds):
         t0 = pc()
-        mv(v, "", -1, xs[k], ys[k], angles[k], 2, MATCH_THRESHOLD)
-        ss(v, speeds[k])
+        mv(v, "", -1, x, y, a, 2, thr)
+        ss(v, s)
         t += pc() - t0
-    inside += t
+    inside_place += t
 
 
 def remove(slot):
