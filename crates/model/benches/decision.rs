@@ -78,6 +78,18 @@ fn bench(c: &mut Criterion) {
                 black_box(p.probs()[220])
             })
         });
+        if name == "night_course" {
+            // A 3 s preview (the end of the fit's default preview search): the previews of
+            // the sharpest turns lie up to 45 m off the road, where the coarse grid answers.
+            let long = Model::new(course.clone(), ControlGrid::paper_default(), RiskParams::paper_median(), 3.0, ObstacleTerm::Paper).unwrap();
+            c.bench_function("decision_441_controls_night_course_preview_3s", |b| {
+                b.iter(|| {
+                    i = (i + 1) % states.len();
+                    let p = long.decide(black_box(&states[i]), &mut ws);
+                    black_box(p.probs()[220])
+                })
+            });
+        }
     }
 }
 

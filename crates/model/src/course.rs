@@ -10,6 +10,7 @@ use crate::error::{check_non_negative, check_positive, ModelError, Result};
 use rustc_hash::FxHashMap;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+use std::sync::OnceLock;
 
 /// The course file (JSON). Only `centerline` is required.
 ///
@@ -102,7 +103,11 @@ pub struct Course {
     file: CourseFile,
     segments: Vec<Segment>,
     length: f64,
+    /// Fine grid (cells of about two segment lengths, candidate lists within [`NEAR_BAND`]).
     index: GridIndex,
+    /// Coarse grid ([`COARSE`] times larger, candidate lists within `COARSE * NEAR_BAND`), for
+    /// points farther off the course, such as long previews; built when first needed.
+    coarse: OnceLock<GridIndex>,
     /// Obstacle indices sorted by station, and their stations.
     obstacle_order: Vec<usize>,
     obstacle_stations_sorted: Vec<f64>,
@@ -145,12 +150,13 @@ impl Course {
         if station <= 0.0 {
             return Err(ModelError::Course("the centerline has zero length".into()));
         }
-        let index = GridIndex::build(&segments);
+        let index = GridIndex::build(&segments, GridIndex::fine_cell(&segments), NEAR_BAND);
         let mut course = Self {
             file,
             segments,
             length: station,
             index,
+            coarse: OnceLock::new(),
             obstacle_order: Vec::new(),
             obstacle_stations_sorted: Vec::new(),
         };
@@ -281,6 +287,20 @@ impl Course {
         }
     }
 
+    fn coarse(&self) -> &GridIndex {
+        self.coarse.get_or_init(|| GridIndex::build(&self.segments, COARSE * self.index.cell, COARSE * NEAR_BAND))
+    }
+
+    /// (squared distance, t, segment) of the nearest segment: the fine grid's candidates, else
+    /// the coarse grid's, else a ring search.
+    #[inline]
+    fn nearest_raw(&self, x: f64, y: f64) -> (f64, f64, usize) {
+        self.index
+            .near_nearest(&self.segments, x, y)
+            .or_else(|| self.coarse().near_nearest(&self.segments, x, y))
+            .unwrap_or_else(|| self.index.ring_nearest(&self.segments, x, y))
+    }
+
     /// Nearest centre-line point by brute force over every segment (reference implementation).
     pub fn nearest_brute_force(&self, x: f64, y: f64) -> Nearest {
         let mut best = (f64::INFINITY, 0.0, 0usize);
@@ -295,7 +315,7 @@ impl Course {
 
     /// Nearest centre-line point, through the spatial index.
     pub fn nearest(&self, x: f64, y: f64) -> Nearest {
-        let (d2, t, k) = self.index.nearest(&self.segments, x, y);
+        let (d2, t, k) = self.nearest_raw(x, y);
         self.make_nearest(d2, t, k, x, y)
     }
 
@@ -317,17 +337,17 @@ impl Course {
     pub fn distance2_batch(&self, xs: &[f64], ys: &[f64], out: &mut [f64]) {
         assert!(xs.len() == ys.len() && xs.len() == out.len(), "one output per point");
         for ((x, y), o) in xs.chunks(CHUNK).zip(ys.chunks(CHUNK)).zip(out.chunks_mut(CHUNK)) {
-            if !self.distance2_chunk(x, y, o) {
+            if !self.distance2_chunk(&self.index, x, y, o) && !self.distance2_chunk(self.coarse(), x, y, o) {
                 for ((&x, &y), o) in x.iter().zip(y).zip(o.iter_mut()) {
-                    *o = self.index.nearest(&self.segments, x, y).0;
+                    *o = self.nearest_raw(x, y).0;
                 }
             }
         }
     }
 
     /// [`Course::distance2_batch`] for one run of points whose bounding box lies in at most
-    /// [`MAX_CELLS`] index cells with candidate lists; false (and `out` not meaningful) when
-    /// it does not.
+    /// [`MAX_CELLS`] cells of `index` with candidate lists; false (and `out` not meaningful)
+    /// when it does not.
     ///
     /// The run's candidates (the union of its cells' lists, each of which holds the nearest
     /// segment of every point of its cell) are pruned against the centre `q` of the bounding
@@ -337,11 +357,11 @@ impl Course {
     /// cannot be anyone's nearest. The minimum over the kept segments is therefore the minimum
     /// over all segments, computed with the same arithmetic per segment.
     #[inline(always)]
-    fn distance2_chunk(&self, xs: &[f64], ys: &[f64], out: &mut [f64]) -> bool {
+    fn distance2_chunk(&self, index: &GridIndex, xs: &[f64], ys: &[f64], out: &mut [f64]) -> bool {
         let Some([x0, x1, y0, y1]) = bounding_box(xs, ys) else {
             return false;
         };
-        let (lo, hi) = (self.index.cell_key(x0, y0), self.index.cell_key(x1, y1));
+        let (lo, hi) = (index.cell_key(x0, y0), index.cell_key(x1, y1));
         let mut lists: [&[u32]; MAX_CELLS] = [&[]; MAX_CELLS];
         let mut n_lists = 0;
         for i in lo.0..=hi.0 {
@@ -349,7 +369,7 @@ impl Course {
                 if n_lists == MAX_CELLS {
                     return false;
                 }
-                match self.index.near_candidates((i, j)) {
+                match index.near_candidates((i, j)) {
                     Some(l) => lists[n_lists] = l,
                     None => return false,
                 }
@@ -428,14 +448,17 @@ fn bounding_box(xs: &[f64], ys: &[f64]) -> Option<[f64; 4]> {
     (b[0] + b[1] + b[2] + b[3]).is_finite().then_some(b)
 }
 
-/// Most points per run of [`Course::distance2_batch`] that share one pruned candidate list.
-pub const CHUNK: usize = 24;
+/// Most points per run of [`Course::distance2_batch`] that share one pruned candidate list:
+/// four columns of the default grid, about 1.5 x 3 m at a 1.2 s preview. Longer runs share
+/// more of the fixed cost (cells, candidates) but keep more candidates; on the night course
+/// this is where the two balance (24 and 42 were slower).
+pub const CHUNK: usize = 84;
 
 /// Most index cells under one run's bounding box; larger runs go point by point.
-const MAX_CELLS: usize = 4;
+const MAX_CELLS: usize = 9;
 
 /// Most candidate segments of one run; runs with more go point by point.
-const MAX_CANDIDATES: usize = 32;
+const MAX_CANDIDATES: usize = 64;
 
 /// The nearest of some segments: (squared distance, t, index); lowest index on ties.
 #[inline]
@@ -520,6 +543,9 @@ struct GridIndex {
 /// candidates; farther queries use the ring search.
 const NEAR_BAND: f64 = 16.0;
 
+/// How much coarser (cell size and band) the second grid is than the first.
+const COARSE: f64 = 8.0;
+
 /// `floor(t)` as an i32 (saturating), without a libm call.
 #[inline(always)]
 fn floor_i32(t: f64) -> i32 {
@@ -554,11 +580,16 @@ fn group_by_key(mut pairs: Vec<((i32, i32), u32)>) -> (CellMap, Vec<u32>) {
 }
 
 impl GridIndex {
-    fn build(segments: &[Segment]) -> Self {
+    /// The cell size (m) of the fine level for these segments: twice the median length.
+    fn fine_cell(segments: &[Segment]) -> f64 {
         let mut lens: Vec<f64> = segments.iter().map(|s| s.len).collect();
         lens.sort_by(f64::total_cmp);
-        let median = lens[lens.len() / 2];
-        let cell = (2.0 * median).clamp(2.0, 25.0);
+        (2.0 * lens[lens.len() / 2]).clamp(2.0, 25.0)
+    }
+
+    /// A grid of `cell`-sized cells, with nearest-candidate lists for the cells within `band`
+    /// (m) of the course.
+    fn build(segments: &[Segment], cell: f64, band: f64) -> Self {
         let inv_cell = 1.0 / cell;
         let key = |v: f64| floor_i32(v * inv_cell);
         let half_diag = cell * std::f64::consts::FRAC_1_SQRT_2;
@@ -566,7 +597,7 @@ impl GridIndex {
         // Cells near the course, each with the bound U described below (squared for now).
         let mut bound: FxHashMap<(i32, i32), f64> = FxHashMap::default();
         let (mut lo, mut hi) = ((i32::MAX, i32::MAX), (i32::MIN, i32::MIN));
-        let nb = (NEAR_BAND * inv_cell).ceil() as i32 + 1;
+        let nb = (band * inv_cell).ceil() as i32 + 1;
         for (k, s) in segments.iter().enumerate() {
             let (x0, x1) = (s.ax.min(s.ax + s.dx), s.ax.max(s.ax + s.dx));
             let (y0, y1) = (s.ay.min(s.ay + s.dy), s.ay.max(s.ay + s.dy));
@@ -583,7 +614,7 @@ impl GridIndex {
                     if d2 <= half_diag * half_diag * (1.0 + 1e-9) {
                         pairs.push(((i, j), k as u32));
                     }
-                    if d2 <= NEAR_BAND * NEAR_BAND {
+                    if d2 <= band * band {
                         bound.entry((i, j)).or_insert(f64::INFINITY);
                     }
                 }
@@ -600,14 +631,14 @@ impl GridIndex {
             lo,
             hi,
         };
-        // Nearest candidates of the cells within NEAR_BAND of the course, in two sweeps over
+        // Nearest candidates of the cells within the band of the course, in two sweeps over
         // (segment, nearby cell) pairs. A cell's bound U is the least, over segments, of the
         // largest corner distance: for any one segment s, dist(s, p) is convex in p, so its
         // maximum over the cell is at a corner, and U bounds d(p) for every p of the cell. A
         // segment can be nearest to some p of the cell only if it comes within U of the cell.
-        // Every such segment is within NEAR_BAND + 2 half-diagonals of the cell centre, so the
+        // Every such segment is within the band + 2 half-diagonals of the cell centre, so the
         // neighbourhood below visits all of them.
-        let reach = NEAR_BAND + 2.0 * half_diag;
+        let reach = band + 2.0 * half_diag;
         let nr = (reach * inv_cell).ceil() as i32 + 1;
         let neighbourhood = |s: Segment| {
             let (i0, i1) = (key(s.ax.min(s.ax + s.dx)) - nr, key(s.ax.max(s.ax + s.dx)) + nr);
@@ -672,12 +703,17 @@ impl GridIndex {
         self.near.get(&key).map(|&(a, b)| &self.near_items[a as usize..b as usize])
     }
 
-    /// (squared distance, t, segment) of the nearest segment; lowest index on ties.
-    fn nearest(&self, segs: &[Segment], px: f64, py: f64) -> (f64, f64, usize) {
+    /// (squared distance, t, segment) of the nearest segment from the point's candidate
+    /// list, when its cell has one; lowest index on ties.
+    #[inline]
+    fn near_nearest(&self, segs: &[Segment], px: f64, py: f64) -> Option<(f64, f64, usize)> {
+        self.near_candidates(self.cell_key(px, py)).map(|c| best_of(segs, c.iter().copied(), px, py))
+    }
+
+    /// (squared distance, t, segment) of the nearest segment by a ring search over the
+    /// cells; lowest index on ties.
+    fn ring_nearest(&self, segs: &[Segment], px: f64, py: f64) -> (f64, f64, usize) {
         let (ci, cj) = (self.key(px), self.key(py));
-        if let Some(c) = self.near_candidates((ci, cj)) {
-            return best_of(segs, c.iter().copied(), px, py);
-        }
         let mut best = (f64::INFINITY, 0.0, usize::MAX);
         let consider = |items: &[u32], best: &mut (f64, f64, usize)| {
             let b = best_of(segs, items.iter().copied(), px, py);

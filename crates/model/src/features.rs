@@ -358,13 +358,11 @@ impl RiskField {
         for j in 0..n2 {
             let range = j * n1..(j + 1) * n1;
             // Slices of one length: the loops below then index without re-reading vectors.
-            let (xs, ys, vs, psis, d2, z) = (
+            let (xs, ys, vs, psis) = (
                 &mut cols.x[range.clone()],
                 &mut cols.y[range.clone()],
                 &mut cols.v[range.clone()],
-                &mut cols.psi[range.clone()],
-                &mut cols.d2[range.clone()],
-                &mut cols.kernel[range],
+                &mut cols.psi[range],
             );
             let u2 = self.grid.u2_axis().value(j);
             let c = self.turns[j];
@@ -396,7 +394,16 @@ impl RiskField {
                     }
                 }
             }
-            self.course.distance2_batch(xs, ys, d2);
+        }
+        // Centre-line distances of all previews in one batch: its runs span neighbouring
+        // columns, which share their candidate segments.
+        self.course.distance2_batch(&cols.x, &cols.y, &mut cols.d2);
+        for j in 0..n2 {
+            let range = j * n1..(j + 1) * n1;
+            let (xs, ys, psis, z) =
+                (&cols.x[range.clone()], &cols.y[range.clone()], &cols.psi[range.clone()], &mut cols.kernel[range]);
+            let u2 = self.grid.u2_axis().value(j);
+            let psi = state.psi + u2 * t;
             // The obstacle kernel; exp(-z) is below 1e-307 (and taken as 0) beyond z = 708,
             // which is where it is for every control of most states.
             let mut zmin = f64::INFINITY;
@@ -407,7 +414,7 @@ impl RiskField {
                 };
                 match (none_stop, self.obstacle_term) {
                     (true, ObstacleTerm::Paper) => {
-                        for ((z, &x), &y) in z.iter_mut().zip(&*xs).zip(&*ys) {
+                        for ((z, &x), &y) in z.iter_mut().zip(xs).zip(ys) {
                             let (dx, dy) = (o[0] - x, o[1] - y);
                             *z = (dx * dx + dy * dy) * inv_do2;
                         }
