@@ -5,21 +5,21 @@
     <vType id="ego" length="4.50" width="1.80" minGap="2.50" speedFactor="1" speedDev="0" guiShape="passenger" color="0,0.6,1"/>
     <!-- A tire: a 0.3 m x 0.3 m vehicle halted by a stop for the whole run, so that SUMO detects contact with it. -->
     <vType id="tire" length="0.30" width="0.30" minGap="0" vClass="passenger" color="1,0,0"/>
-    <route id="ego" edges="e00 e01 e02 e03 e04 e05 e06 e07 e08 e09 e10 e11 e12 e13 e14 e15 e16 e17 e18 e19 e20 e21"/>
+    <route id="ego" edges="e00 e01 e02 e03 e04 e05 e06 e07 e08 e09 e10 e11 e12 e13 e14 e15 e16 e17 e18 e19 e20 e21 e22 e23 e24 e25 e26 e27 e28 e29 e30 e31 e32 e33 e34 e35 e36"/>
     <vehicle id="tire0" type="tire" depart="0.00" departLane="0" departPos="45.15" departSpeed="0">
-        <route edges="e03"/>
-        <stop lane="e03_0" endPos="45.15" duration="100000.00"/>
+        <route edges="e05"/>
+        <stop lane="e05_0" endPos="45.15" duration="100000.00"/>
     </vehicle>
     <vehicle id="tire1" type="tire" depart="0.00" departLane="0" departPos="60.15" departSpeed="0">
-        <route edges="e08"/>
-        <stop lane="e08_0" endPos="60.15" duration="100000.00"/>
+        <route edges="e14"/>
+        <stop lane="e14_0" endPos="60.15" duration="100000.00"/>
     </vehicle>
     <vehicle id="tire2" type="tire" depart="0.00" departLane="0" departPos="35.15" departSpeed="0">
-        <route edges="e16"/>
-        <stop lane="e16_0" endPos="35.15" duration="100000.00"/>
+        <route edges="e27"/>
+        <stop lane="e27_0" endPos="35.15" duration="100000.00"/>
     </vehicle>
     <vehicle id="tire3" type="tire" depart="0.00" departLane="0" departPos="70.15" departSpeed="0">
-        <route edges="e20"/>
-        <stop lane="e20_0" endPos="70.15" duration="100000.00"/>
+        <route edges="e35"/>
+        <stop lane="e35_0" endPos="70.15" duration="100000.00"/>
     </vehicle>
 </routes>

@@ -59,7 +59,7 @@ fn both_export_forms_agree_on_the_night_course() {
         "--out",
         s(&a),
     ]);
-    let edges: Vec<String> = (0..22).map(|i| format!("e{i:02}")).collect();
+    let edges: Vec<String> = (0..37).map(|i| format!("e{i:02}")).collect();
     let (net, rou) = (
         night().join("night-course.net.xml"),
         night().join("night-course.rou.xml"),

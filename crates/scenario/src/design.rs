@@ -61,8 +61,15 @@ pub struct CourseDesign {
     pub speed_limit: f64,
     /// Longest edge SUMO gets, metres (the sublane collision check is per edge).
     pub max_edge_length: f64,
-    /// Largest chord between shape points on curves, metres.
-    pub max_chord: f64,
+    /// Longest curved edge, metres. `moveToXY` scores every lane near an ego over the
+    /// lane's whole shape, so its cost follows the shape points of the edge the ego is on;
+    /// short curved edges keep that small (straights have two points whatever their length).
+    pub max_curve_edge_length: f64,
+    /// Largest distance between a curve and the chords of its shape, metres: the sagitta
+    /// `R (1 - cos(theta / 2))` of a chord turning `theta` on the design radius `R`.
+    /// netconvert offsets the shape by half a lane for each lane's centre line; that offset
+    /// polyline departs from its own circle by the same sagitta to first order.
+    pub max_chord_error: f64,
     /// The tires.
     pub tires: Vec<TireSpec>,
     /// Tire diameter (the vType's length and width), metres.
@@ -212,7 +219,12 @@ impl CourseDesign {
             lane_width: 3.0,
             speed_limit: 25.0,
             max_edge_length: 300.0,
-            max_chord: 2.0,
+            // More junctions cost SUMO's built-in drivers (their look-ahead runs over
+            // consecutive lanes): 100 m keeps an SL2015 vehicle's cost within 3 %.
+            max_curve_edge_length: 100.0,
+            // 2 cm: under 1 % of the 3 m lane, of the order of the 1 cm to which the plain
+            // XML rounds coordinates; chords of at most 4.4 m (R = 120 m) to 7.8 m (R = 380 m).
+            max_chord_error: 0.02,
             tires: vec![
                 TireSpec {
                     after_segment: 1,
@@ -239,6 +251,12 @@ impl CourseDesign {
             length: round2(4800.0 - used),
         };
         d
+    }
+
+    /// The longest arc of a curve of this radius whose chord stays within
+    /// [`max_chord_error`](Self::max_chord_error) of it.
+    pub fn longest_arc(&self, radius: f64) -> f64 {
+        2.0 * radius * (1.0 - self.max_chord_error / radius).acos()
     }
 
     /// Total design-line length.
@@ -269,13 +287,17 @@ impl CourseDesign {
             if len <= 0.0 {
                 continue;
             }
-            let pieces = (len / self.max_edge_length).ceil().max(1.0) as usize;
+            let longest = match placed.segment {
+                Segment::Straight { .. } => self.max_edge_length,
+                Segment::Curve { .. } => self.max_curve_edge_length,
+            };
+            let pieces = (len / longest).ceil().max(1.0) as usize;
             let piece = len / pieces as f64;
             for k in 0..pieces {
                 let (a, b) = (k as f64 * piece, (k + 1) as f64 * piece);
                 let mut shape = vec![placed.pose_at(a).0];
-                if let Segment::Curve { .. } = placed.segment {
-                    let n = (piece / self.max_chord).ceil() as usize;
+                if let Segment::Curve { radius, .. } = placed.segment {
+                    let n = (piece / self.longest_arc(radius)).ceil() as usize;
                     for i in 1..n {
                         shape.push(placed.pose_at(a + piece * i as f64 / n as f64).0);
                     }
@@ -399,6 +421,72 @@ mod tests {
         assert!((total - 4800.0).abs() < 0.01);
     }
 
+    /// Centre of a curve starting at `p0` with heading `h0`.
+    fn circle_centre(p0: Point, h0: f64, radius: f64, degrees: f64) -> Point {
+        let sign = degrees.signum();
+        [
+            p0[0] - sign * radius * h0.sin(),
+            p0[1] + sign * radius * h0.cos(),
+        ]
+    }
+
+    /// The segment an edge was cut from.
+    fn segment_of<'a>(lay: &'a Layout, e: &EdgeSpec) -> &'a PlacedSegment {
+        lay.segments
+            .iter()
+            .find(|s| (s.start_station..s.end_station()).contains(&(e.start_station + 1e-6)))
+            .expect("every edge lies on a segment")
+    }
+
+    #[test]
+    fn edges_keep_their_length_limits_and_straights_have_two_points() {
+        let d = CourseDesign::night_course();
+        let lay = d.layout();
+        for e in &lay.edges {
+            match segment_of(&lay, e).segment {
+                Segment::Curve { .. } => {
+                    assert!(e.length <= d.max_curve_edge_length + 1e-9, "{}", e.id)
+                }
+                Segment::Straight { .. } => {
+                    assert!(e.length <= d.max_edge_length + 1e-9, "{}", e.id);
+                    assert_eq!(e.shape.len(), 2, "{}", e.id);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn curve_chords_stay_within_the_chord_error_and_no_more_points_are_used() {
+        let d = CourseDesign::night_course();
+        let lay = d.layout();
+        let mut curved = 0;
+        for e in &lay.edges {
+            let seg = segment_of(&lay, e);
+            let Segment::Curve { radius, degrees } = seg.segment else {
+                continue;
+            };
+            curved += 1;
+            let c = circle_centre(seg.start, seg.start_heading, radius, degrees);
+            for w in e.shape.windows(2) {
+                let mid = [(w[0][0] + w[1][0]) / 2.0, (w[0][1] + w[1][1]) / 2.0];
+                let sagitta = radius - crate::geometry::dist(mid, c);
+                assert!(
+                    (0.0..=d.max_chord_error + 1e-9).contains(&sagitta),
+                    "{}: a chord {sagitta} m off its curve",
+                    e.id
+                );
+            }
+            // One chord fewer would be too long for the tolerance.
+            let chords = e.shape.len() - 1;
+            assert!(
+                e.length / (chords - 1) as f64 > d.longest_arc(radius),
+                "{}",
+                e.id
+            );
+        }
+        assert!(curved > 8, "{curved} curved edges");
+    }
+
     #[test]
     fn curve_shape_points_lie_on_the_circle() {
         let d = CourseDesign::night_course();
@@ -408,11 +496,7 @@ mod tests {
         let Segment::Curve { radius, degrees } = seg.segment else {
             panic!()
         };
-        let sign = degrees.signum();
-        let c = [
-            p0[0] - sign * radius * h0.sin(),
-            p0[1] + sign * radius * h0.cos(),
-        ];
+        let c = circle_centre(p0, h0, radius, degrees);
         for k in 0..=10 {
             let (p, _) = seg.pose_at(seg.segment.length() * k as f64 / 10.0);
             assert!((crate::geometry::dist(p, c) - radius).abs() < 1e-9);
