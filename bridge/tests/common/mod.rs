@@ -82,7 +82,7 @@ pub fn tiny(tire_positions: &[f64]) -> Tiny {
     let mut centre: Vec<[f64; 2]> = Vec::new();
     for lane in ["e1_0", ":b_0_0", "e2_0"] {
         for p in lane_shape(&net, lane) {
-            if centre.last().map_or(true, |q| (q[0] - p[0]).hypot(q[1] - p[1]) > 1e-6) {
+            if centre.last().is_none_or(|q| (q[0] - p[0]).hypot(q[1] - p[1]) > 1e-6) {
                 centre.push(p);
             }
         }

@@ -280,7 +280,7 @@ fn run_one(out: &Path, job: &Job, worker: &WorkerCommand) -> Result<BatchEvent, 
         .status()
         .map_err(|e| io_err(&worker.exe, e))?;
     let missing: Vec<&DriverSpec> =
-        job.drivers.iter().filter(|d| read_result(out, &d.id).map_or(true, |r| replacing && r.run != job.run)).collect();
+        job.drivers.iter().filter(|d| read_result(out, &d.id).is_none_or(|r| replacing && r.run != job.run)).collect();
     let error = if status.success() && missing.is_empty() {
         None
     } else {
@@ -459,7 +459,7 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
                 ]);
                 row.extend((0..n_obs).map(|k| m.min_clearance.get(k).copied().map(f).unwrap_or_default()));
             }
-            None => row.extend(std::iter::repeat(String::new()).take(SUMMARY_COLUMNS.len() - 12 + n_obs)),
+            None => row.extend(std::iter::repeat_n(String::new(), SUMMARY_COLUMNS.len() - 12 + n_obs)),
         }
         w.write_record(&row).expect("in-memory CSV");
     }

@@ -143,7 +143,7 @@ impl Polyline {
                     let t = (((p[0] - a[0]) * d[0] + (p[1] - a[1]) * d[1]) / len2).clamp(0.0, 1.0);
                     let q = [a[0] + t * d[0], a[1] + t * d[1]];
                     let distance = dist(p, q);
-                    if best.map_or(true, |b| distance < b.distance) {
+                    if best.is_none_or(|b| distance < b.distance) {
                         let len = len2.sqrt();
                         let cross = (d[0] * (p[1] - a[1]) - d[1] * (p[0] - a[0])) / len;
                         best = Some(Projection {
