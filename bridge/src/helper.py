@@ -149,9 +149,10 @@ def read():
 # moveToXY's map-matching radius (m; SUMO's default is 100). With keepRoute=2 the radius only
 # selects the candidate lanes (an R-tree query on their boxes); each candidate is then scored
 # over its whole shape (several nearest-point passes, plus a shape copy moved sideways for the
-# chosen one), so the cost grows with the shape points of the lanes near the ego (up to 134 per
-# lane on the night course's curves), not with the radius. Instructions per moveToXY, 100 egos
-# on the night course (callgrind): 271k at 100 m, 185k at 10 m, 180k at 4 m, 178k at 2.5 m
+# chosen one), so the cost grows with the shape points of the lanes near the ego (at most 23 per
+# lane on the night course's curves, 134 before they were cut into edges of at most 100 m with
+# 2 cm chords), not with the radius. Instructions per moveToXY, 100 egos on that earlier night
+# course (callgrind): 271k at 100 m, 185k at 10 m, 180k at 4 m, 178k at 2.5 m
 # (about a step's travel plus half a lane): below 10 m the ego's own edge's lanes dominate, so
 # the 4 % is not taken (the radius also decides which lanes compete, i.e. which lane SUMO puts
 # an ego on). keepRoute=3 (route-restricted matching) scans the whole route: 518k. Lane ids
