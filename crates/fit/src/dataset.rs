@@ -11,12 +11,25 @@
 //! Samples may have different numbers of controls (the limit problem of
 //! [`Dataset::restrict_to_ties`] drops controls), so samples are addressed through offsets.
 //! Each sample's block is stored column by column (all controls' values of feature 0, then
-//! of feature 1, ...), so the likelihood's inner loops run over contiguous arrays that the
-//! compiler vectorises.
+//! of feature 1, ...), each column padded with zeros to a whole number of [`LANES`]-value
+//! chunks, so the likelihood's inner loops run over contiguous chunks, without remainders,
+//! that the compiler maps onto SIMD registers.
 
 use rayon::prelude::*;
 
 use crate::error::FitError;
+
+/// Values per chunk of a stored column: each column of a sample is padded with zeros to a
+/// multiple of this.
+pub const LANES: usize = 4;
+
+/// `LANES` consecutive values of one column.
+pub type Chunk = [f64; LANES];
+
+/// Chunks per column of a sample with `n` controls.
+fn chunks_for(n: usize) -> usize {
+    n.div_ceil(LANES)
+}
 
 /// Centered feature matrices of `M` samples and the observed control of each.
 #[derive(Debug, Clone)]
@@ -24,9 +37,12 @@ pub struct Dataset {
     names: Vec<String>,
     /// What each feature is, for messages (defaults to the names).
     descriptions: Vec<String>,
-    /// Centered features; sample `i` occupies `offsets[i] * K .. offsets[i + 1] * K`,
-    /// column-major within the sample (`K` columns of `n_i` values).
-    values: Vec<f64>,
+    /// Centered features; sample `i` occupies chunks `starts[i]..starts[i + 1]`,
+    /// column-major within the sample (`K` columns of `ceil(n_i / LANES)` chunks, the
+    /// values after the `n_i`-th zero).
+    values: Vec<Chunk>,
+    /// `starts[i]..starts[i + 1]` are the chunks of sample `i` (a running count).
+    starts: Vec<usize>,
     /// `offsets[i]..offsets[i + 1]` are the controls of sample `i` (a running count).
     offsets: Vec<usize>,
     /// Observed control of each sample, an index into that sample's controls.
@@ -39,7 +55,7 @@ pub struct Dataset {
 /// One sample of a [`Dataset`]: `n` controls, `K` centered features stored by column.
 #[derive(Debug, Clone, Copy)]
 pub struct SampleView<'a> {
-    block: &'a [f64],
+    chunks: &'a [Chunk],
     n: usize,
     /// Index of the observed control.
     pub observed: usize,
@@ -51,19 +67,32 @@ impl<'a> SampleView<'a> {
         self.n
     }
 
+    /// Values stored per column: `n` rounded up to a multiple of [`LANES`].
+    pub fn stride(&self) -> usize {
+        chunks_for(self.n) * LANES
+    }
+
     /// Centered values of feature `c` for every control.
     pub fn col(&self, c: usize) -> &'a [f64] {
-        &self.block[c * self.n..(c + 1) * self.n]
+        let stride = self.stride();
+        &self.chunks.as_flattened()[c * stride..c * stride + self.n]
+    }
+
+    /// Column `c` as whole chunks (the values after the `n`-th are zero).
+    pub fn col_chunks(&self, c: usize) -> &'a [Chunk] {
+        let q = chunks_for(self.n);
+        &self.chunks[c * q..(c + 1) * q]
     }
 
     /// Centered value of feature `c` for control `j`.
     pub fn get(&self, j: usize, c: usize) -> f64 {
-        self.block[c * self.n + j]
+        self.col(c)[j]
     }
 
-    /// The whole column-major block.
+    /// The whole column-major block: `K` columns of [`SampleView::stride`] values each,
+    /// zero after the `n`-th.
     pub fn block(&self) -> &'a [f64] {
-        self.block
+        self.chunks.as_flattened()
     }
 }
 
@@ -91,11 +120,13 @@ fn non_finite(names: &[String], sample: usize, src: &[f64]) -> Option<FitError> 
     })
 }
 
-/// Transposes a row-major `n x k` block into column-major `dst`, centering on row `obs`.
+/// Transposes a row-major `n x k` block into column-major `dst` (columns of `stride`
+/// values, whose padding is left as it is), centering on row `obs`.
 fn transpose_center(src: &[f64], n: usize, k: usize, obs: usize, dst: &mut [f64]) {
+    let stride = chunks_for(n) * LANES;
     for c in 0..k {
         let o = src[obs * k + c];
-        let col = &mut dst[c * n..(c + 1) * n];
+        let col = &mut dst[c * stride..c * stride + n];
         for (j, v) in col.iter_mut().enumerate() {
             *v = src[j * k + c] - o;
         }
@@ -106,7 +137,15 @@ impl Dataset {
     /// An empty data set whose samples have one feature per name.
     pub fn new<S: Into<String>>(feature_names: impl IntoIterator<Item = S>) -> Self {
         let names: Vec<String> = feature_names.into_iter().map(Into::into).collect();
-        Dataset { descriptions: names.clone(), names, values: Vec::new(), offsets: vec![0], observed: Vec::new(), weights: None }
+        Dataset {
+            descriptions: names.clone(),
+            names,
+            values: Vec::new(),
+            starts: vec![0],
+            offsets: vec![0],
+            observed: Vec::new(),
+            weights: None,
+        }
     }
 
     /// Sets what each feature is (e.g. `obstacle_kernel` for weight `B`), used in
@@ -124,7 +163,8 @@ impl Dataset {
 
     /// Reserves room for `samples` samples of `controls` controls each.
     pub fn reserve(&mut self, samples: usize, controls: usize) {
-        self.values.reserve(samples * controls * self.names.len());
+        self.values.reserve(samples * chunks_for(controls) * self.names.len());
+        self.starts.reserve(samples);
         self.offsets.reserve(samples);
         self.observed.reserve(samples);
     }
@@ -162,19 +202,24 @@ impl Dataset {
             return Err(e);
         }
         let start = self.values.len();
-        self.values.resize(start + features.len(), 0.0);
-        transpose_center(features, n, k, observed, &mut self.values[start..]);
-        self.offsets.push(self.offsets[self.offsets.len() - 1] + n);
-        self.observed.push(observed);
+        self.values.resize(start + k * chunks_for(n), [0.0; LANES]);
+        transpose_center(features, n, k, observed, self.values[start..].as_flattened_mut());
+        self.record(n, observed);
         Ok(())
     }
 
-    /// Appends a sample whose columns are already centered (the observed control's values
-    /// are zero): used when copying from another data set.
-    fn push_block(&mut self, block: &[f64], n: usize, observed: usize) {
-        self.values.extend_from_slice(block);
+    /// Records the bookkeeping of a sample of `n` controls whose chunks were just appended.
+    fn record(&mut self, n: usize, observed: usize) {
+        self.starts.push(self.starts[self.starts.len() - 1] + self.dim() * chunks_for(n));
         self.offsets.push(self.offsets[self.offsets.len() - 1] + n);
         self.observed.push(observed);
+    }
+
+    /// Appends a sample whose padded columns are already centered (the observed control's
+    /// values are zero): used when copying from another data set.
+    fn push_chunks(&mut self, chunks: &[Chunk], n: usize, observed: usize) {
+        self.values.extend_from_slice(chunks);
+        self.record(n, observed);
     }
 
     fn empty_like(&self) -> Dataset {
@@ -206,33 +251,34 @@ impl Dataset {
             self.check(controls, o, first + i)?;
         }
         let block = controls * k;
+        let chunks = chunks_for(controls) * k;
         let start = self.values.len();
         if start == 0 {
             // A fresh zeroed allocation: the OS maps zero pages lazily, so the pages are
             // first touched by the parallel workers below instead of a serial memset.
-            self.values = vec![0.0; observed.len() * block];
+            self.values = vec![[0.0; LANES]; observed.len() * chunks];
         } else {
-            self.values.resize(start + observed.len() * block, 0.0);
+            self.values.resize(start + observed.len() * chunks, [0.0; LANES]);
         }
         let names = &self.names;
-        let work = |st: &mut (S, Vec<f64>), (i, dst): (usize, &mut [f64])| -> Result<(), FitError> {
+        let work = |st: &mut (S, Vec<f64>), (i, dst): (usize, &mut [Chunk])| -> Result<(), FitError> {
             let (user, tmp) = st;
             tmp.resize(block, 0.0);
             fill(i, tmp, user);
             if let Some(e) = non_finite(names, first + i, tmp) {
                 return Err(e);
             }
-            transpose_center(tmp, controls, k, observed[i], dst);
+            transpose_center(tmp, controls, k, observed[i], dst.as_flattened_mut());
             Ok(())
         };
         let init2 = || (init(), Vec::new());
         let results: Vec<Result<(), FitError>> = {
             let tail = &mut self.values[start..];
             if parallel {
-                tail.par_chunks_mut(block.max(1)).enumerate().map_init(init2, work).collect()
+                tail.par_chunks_mut(chunks.max(1)).enumerate().map_init(init2, work).collect()
             } else {
                 let mut st = init2();
-                tail.chunks_mut(block.max(1)).enumerate().map(|x| work(&mut st, x)).collect()
+                tail.chunks_mut(chunks.max(1)).enumerate().map(|x| work(&mut st, x)).collect()
             }
         };
         if let Some(e) = results.into_iter().find_map(|r| r.err()) {
@@ -240,8 +286,7 @@ impl Dataset {
             return Err(e);
         }
         for &o in observed {
-            self.offsets.push(self.offsets[self.offsets.len() - 1] + controls);
-            self.observed.push(o);
+            self.record(controls, o);
         }
         Ok(())
     }
@@ -273,9 +318,8 @@ impl Dataset {
 
     /// Sample `i`.
     pub fn sample(&self, i: usize) -> SampleView<'_> {
-        let k = self.dim();
-        let (a, b) = (self.offsets[i], self.offsets[i + 1]);
-        SampleView { block: &self.values[a * k..b * k], n: b - a, observed: self.observed[i] }
+        let (a, b) = (self.starts[i], self.starts[i + 1]);
+        SampleView { chunks: &self.values[a..b], n: self.offsets[i + 1] - self.offsets[i], observed: self.observed[i] }
     }
 
     /// Facts per feature: spread across controls and asymptotic slope (see [`FeatureStats`]).
@@ -328,12 +372,17 @@ impl Dataset {
             keep.extend((0..s.controls()).filter(|&j| which.iter().all(|&c| s.get(j, c) == 0.0)));
             if keep.len() > 1 {
                 let obs = keep.iter().position(|&j| j == s.observed).expect("the observed control ties itself");
+                let q = chunks_for(keep.len());
                 block.clear();
+                block.resize(k * q, [0.0; LANES]);
                 for c in 0..k {
                     let col = s.col(c);
-                    block.extend(keep.iter().map(|&j| col[j]));
+                    let dst = block[c * q..(c + 1) * q].as_flattened_mut();
+                    for (d, &j) in dst.iter_mut().zip(&keep) {
+                        *d = col[j];
+                    }
                 }
-                out.push_block(&block, keep.len(), obs);
+                out.push_chunks(&block, keep.len(), obs);
             }
         }
         out
@@ -363,7 +412,7 @@ impl Dataset {
         let mut out = self.empty_like();
         for &i in indices {
             let s = self.sample(i);
-            out.push_block(s.block(), s.controls(), s.observed);
+            out.push_chunks(s.chunks, s.controls(), s.observed);
         }
         out
     }

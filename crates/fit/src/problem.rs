@@ -20,8 +20,9 @@
 use riskfield_model::fastmath::exp_neg;
 use nalgebra::DMatrix;
 use rayon::prelude::*;
+use wide::f64x4;
 
-use crate::dataset::Dataset;
+use crate::dataset::{Chunk, Dataset, LANES};
 
 /// A function to minimise.
 pub trait Cost {
@@ -81,9 +82,9 @@ impl<'a> NegLogLik<'a> {
         self.data
     }
 
-    /// Value, and when `want_derivs`, gradient and Hessian (upper triangle filled, then
-    /// mirrored), summed over all samples.
-    fn accumulate(&self, w: &[f64], want_derivs: bool) -> Partial {
+    /// What `order` asks for, summed over all samples in chunks of [`CHUNK`] samples that
+    /// are added in a fixed order (the same bits on any number of threads).
+    fn accumulate(&self, w: &[f64], order: Order) -> Partial {
         let k = self.data.dim();
         assert_eq!(w.len(), k, "weight vector length must equal the number of features");
         let m = self.data.len();
@@ -91,7 +92,7 @@ impl<'a> NegLogLik<'a> {
         let run = |c: usize| {
             let lo = c * CHUNK;
             let hi = (lo + CHUNK).min(m);
-            eval_range(self.data, lo, hi, w, want_derivs)
+            eval_range(self.data, lo, hi, w, order)
         };
         let parts: Vec<Partial> = if self.parallel && n_chunks > 1 {
             (0..n_chunks).into_par_iter().map(run).collect()
@@ -111,30 +112,43 @@ impl Cost for NegLogLik<'_> {
         self.data.dim()
     }
     fn cost(&self, x: &[f64]) -> f64 {
-        self.accumulate(x, false).f
+        self.accumulate(x, Order::Value).f
     }
 }
 
 impl Gradient for NegLogLik<'_> {
     fn gradient(&self, x: &[f64], g: &mut [f64]) {
-        g.copy_from_slice(&self.accumulate(x, true).g);
+        g.copy_from_slice(&self.accumulate(x, Order::Gradient).g);
     }
 }
 
 impl Hessian for NegLogLik<'_> {
     fn hessian(&self, x: &[f64], h: &mut DMatrix<f64>) {
-        let p = self.accumulate(x, true);
+        let p = self.accumulate(x, Order::Hessian);
         p.hessian_into(h);
     }
 }
 
 impl SecondOrder for NegLogLik<'_> {
     fn evaluate(&self, x: &[f64], g: &mut [f64], h: &mut DMatrix<f64>) -> f64 {
-        let p = self.accumulate(x, true);
+        let p = self.accumulate(x, Order::Hessian);
         g.copy_from_slice(&p.g);
         p.hessian_into(h);
         p.f
     }
+}
+
+/// How much of the objective one pass computes. Each order computes the lower ones with
+/// the same arithmetic, so the value (and the gradient) have the same bits whichever order
+/// is asked for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Order {
+    /// The value.
+    Value,
+    /// Value and gradient.
+    Gradient,
+    /// Value, gradient and Hessian.
+    Hessian,
 }
 
 /// Partial sums over some samples.
@@ -170,126 +184,201 @@ impl Partial {
     }
 }
 
-fn eval_range(data: &Dataset, lo: usize, hi: usize, w: &[f64], derivs: bool) -> Partial {
+fn eval_range(data: &Dataset, lo: usize, hi: usize, w: &[f64], order: Order) -> Partial {
     match w.len() {
-        1 => eval_fixed::<1>(data, lo, hi, w, derivs),
-        2 => eval_fixed::<2>(data, lo, hi, w, derivs),
-        3 => eval_fixed::<3>(data, lo, hi, w, derivs),
-        4 => eval_fixed::<4>(data, lo, hi, w, derivs),
-        5 => eval_fixed::<5>(data, lo, hi, w, derivs),
-        6 => eval_fixed::<6>(data, lo, hi, w, derivs),
-        7 => eval_fixed::<7>(data, lo, hi, w, derivs),
-        8 => eval_fixed::<8>(data, lo, hi, w, derivs),
-        _ => eval_dynamic(data, lo, hi, w, derivs),
+        1 => eval_fixed::<1>(data, lo, hi, w, order),
+        2 => eval_fixed::<2>(data, lo, hi, w, order),
+        3 => eval_fixed::<3>(data, lo, hi, w, order),
+        4 => eval_fixed::<4>(data, lo, hi, w, order),
+        5 => eval_fixed::<5>(data, lo, hi, w, order),
+        6 => eval_fixed::<6>(data, lo, hi, w, order),
+        7 => eval_fixed::<7>(data, lo, hi, w, order),
+        8 => eval_fixed::<8>(data, lo, hi, w, order),
+        _ => eval_dynamic(data, lo, hi, w, order),
     }
 }
 
-/// `sum_j a_j (b_j - shift)` with four independent accumulators (vectorisable, and a
-/// fixed summation order, so results do not depend on the number of threads).
+/// Combines the lanes of a reduction pairwise, lane `l` with lane `l + 2` first (the
+/// order in which the two SSE registers holding lanes `(0, 1)` and `(2, 3)` combine). Every
+/// reduction of the kernel keeps [`LANES`] partial sums in a fixed order, so results do not
+/// depend on the number of threads (nor on the vector width).
 #[inline(always)]
-fn dot_shifted(a: &[f64], b: &[f64], shift: f64) -> f64 {
-    let mut acc = [0.0; 4];
-    let ca = a.chunks_exact(4);
-    let cb = b.chunks_exact(4);
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for l in 0..4 {
-            acc[l] += x[l] * (y[l] - shift);
-        }
-    }
-    let mut tail = 0.0;
-    for (x, y) in ra.iter().zip(rb) {
-        tail += x * (y - shift);
-    }
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+fn fold(acc: f64x4) -> f64 {
+    let a = acc.to_array();
+    (a[0] + a[2]) + (a[1] + a[3])
 }
 
 #[inline(always)]
-fn sum(a: &[f64]) -> f64 {
-    let mut acc = [0.0; 4];
-    let ca = a.chunks_exact(4);
-    let r = ca.remainder();
-    for x in ca {
-        for l in 0..4 {
-            acc[l] += x[l];
-        }
-    }
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + r.iter().sum::<f64>()
+fn load(c: &Chunk) -> f64x4 {
+    f64x4::new(*c)
 }
 
-/// Per-thread scratch of the fused pass.
+/// Energies `a_j = sum_c G_jc w_c` of every control into `out` (padding included); returns
+/// the minimum over every value, padding included: the padding's energy is zero, the
+/// observed control's too, so the padding never lowers the minimum.
+#[inline(always)]
+fn energies<const K: usize>(cols: &[&[Chunk]; K], w: &[f64; K], out: &mut [Chunk]) -> f64 {
+    let nq = out.len();
+    // Slices of exactly `nq` chunks: the indexing below needs no bounds checks.
+    let cols: [&[Chunk]; K] = std::array::from_fn(|c| &cols[c][..nq]);
+    let wv: [f64x4; K] = std::array::from_fn(|c| f64x4::splat(w[c]));
+    let mut lo = f64x4::splat(f64::INFINITY);
+    for (q, o) in out.iter_mut().enumerate() {
+        let mut a = load(&cols[0][q]) * wv[0];
+        for c in 1..K {
+            a += load(&cols[c][q]) * wv[c];
+        }
+        lo = lo.fast_min(a);
+        *o = a.to_array();
+    }
+    let v = lo.to_array();
+    let least = |x: f64, y: f64| if y < x { y } else { x };
+    least(least(v[0], v[2]), least(v[1], v[3]))
+}
+
+/// `e_j = exp(-(a_j - a*))` into `e`; returns `sum_j e_j`.
+#[inline(always)]
+fn choice_weights(energy: &[Chunk], amin: f64, e: &mut [Chunk]) -> f64 {
+    // A plain elementwise loop, which the compiler vectorises with `exp_neg` inlined.
+    for (x, &a) in e.as_flattened_mut().iter_mut().zip(energy.as_flattened()) {
+        *x = exp_neg(a - amin);
+    }
+    fold(e.iter().fold(f64x4::ZERO, |acc, x| acc + load(x)))
+}
+
+/// `d = g - shift` into `d`.
+#[inline(always)]
+fn center(g: &[Chunk], shift: f64, d: &mut [Chunk]) {
+    for (x, &y) in d.as_flattened_mut().iter_mut().zip(g.as_flattened()) {
+        *x = y - shift;
+    }
+}
+
+/// One row of the weighted moments of the shifted features: with `ed = e * db[0]`,
+/// returns `sum_j ed_j` and `sum_j ed_j db[b]_j` for each of the `M` columns `db`.
+#[inline(always)]
+fn moment_row<const M: usize>(e: &[Chunk], db: &[&[Chunk]; M]) -> (f64, [f64; M]) {
+    let nq = e.len();
+    let db: [&[Chunk]; M] = std::array::from_fn(|b| &db[b][..nq]);
+    let mut first = f64x4::ZERO;
+    let mut acc = [f64x4::ZERO; M];
+    for (q, eq) in e.iter().enumerate() {
+        let ed = load(eq) * load(&db[0][q]);
+        first += ed;
+        for b in 0..M {
+            acc[b] += ed * load(&db[b][q]);
+        }
+    }
+    (fold(first), acc.map(fold))
+}
+
+/// Row `a` of the moments: `sum e d_a` into `first[a]` and `sum e d_a d_b` into `second[a][b]`
+/// for `b >= a`, with the row length a compile-time constant (so the sums stay in
+/// registers).
+#[inline(always)]
+fn moments<const K: usize>(e: &[Chunk], d: &[&[Chunk]; K], first: &mut [f64; K], second: &mut [[f64; K]; K]) {
+    macro_rules! row {
+        ($a:expr, $($m:literal)*) => {
+            match K - $a {
+                $($m => {
+                    let cols: [&[Chunk]; $m] = std::array::from_fn(|b| d[$a + b]);
+                    let (f, s) = moment_row::<$m>(e, &cols);
+                    first[$a] = f;
+                    second[$a][$a..].copy_from_slice(&s);
+                })*
+                _ => unreachable!("at most 8 features take this path"),
+            }
+        };
+    }
+    for a in 0..K {
+        row!(a, 1 2 3 4 5 6 7 8);
+    }
+}
+
+/// Per-thread scratch of the fused pass, in chunks like the data.
 #[derive(Default)]
 struct Buffers {
-    scores: Vec<f64>,
-    e: Vec<f64>,
-    ed: Vec<f64>,
+    energy: Vec<Chunk>,
+    e: Vec<Chunk>,
+    /// Shifted features, column by column.
+    d: Vec<Chunk>,
+}
+
+impl Buffers {
+    fn fit(&mut self, nq: usize, k: usize) {
+        for (v, len) in [(&mut self.energy, nq), (&mut self.e, nq), (&mut self.d, nq * k)] {
+            if v.len() < len {
+                v.resize(len, [0.0; LANES]);
+            }
+        }
+    }
 }
 
 /// The fused pass for a compile-time number of features (the common case, `K = 5`).
 ///
-/// Per sample: scores `s_j = -G_j . w`, their maximum `s*` at control `j*`, weights
-/// `e_j = exp(s_j - s*)`, and the features shifted by control `j*` (which keeps the second
-/// moments free of cancellation when the distribution is peaked); then `sum e`, the first
-/// moments `sum e d_a` and the second moments `sum e d_a d_b` as dot products over the
-/// sample's columns. A sample's columns fit in L1 cache.
-fn eval_fixed<const K: usize>(data: &Dataset, lo: usize, hi: usize, w: &[f64], derivs: bool) -> Partial {
-    let mut wk = [0.0; K];
-    wk.copy_from_slice(w);
+/// Per sample, in passes over the sample's columns (which fit in L1 cache), each a loop
+/// over whole chunks that the compiler maps onto SIMD registers: the energies
+/// `a_j = G_j . w` and their minimum `a*`; the weights `e_j = exp(-(a_j - a*))` (zero in
+/// the padding) and `z = sum e`; the value `ln z - a*`. For derivatives, the features
+/// shifted by the control `j*` of least energy, `d = G - G_j*` (which keeps the second
+/// moments free of cancellation when the distribution is peaked), then the moments
+/// `sum e d_a` and `sum e d_a d_b` one row `a` at a time, each row's sums in registers.
+fn eval_fixed<const K: usize>(data: &Dataset, lo: usize, hi: usize, w: &[f64], order: Order) -> Partial {
+    let wk: [f64; K] = std::array::from_fn(|c| w[c]);
     let mut out = Partial::zero(K);
     let mut b = Buffers::default();
     for i in lo..hi {
         let s = data.sample(i);
         let n = s.controls();
-        let cols: [&[f64]; K] = std::array::from_fn(|c| s.col(c));
-        b.scores.clear();
-        b.scores.resize(n, 0.0);
-        for (c, col) in cols.iter().enumerate() {
-            let wc = wk[c];
-            for (sc, &v) in b.scores.iter_mut().zip(col.iter()) {
-                *sc -= v * wc;
-            }
+        let nq = n.div_ceil(LANES);
+        let cols: [&[Chunk]; K] = std::array::from_fn(|c| s.col_chunks(c));
+        b.fit(nq, K);
+        let energy = &mut b.energy[..nq];
+        let amin = energies(&cols, &wk, energy);
+        // The padding gets no weight.
+        for v in energy.as_flattened_mut()[n..].iter_mut() {
+            *v = f64::INFINITY;
         }
-        let mut best = f64::NEG_INFINITY;
-        let mut jbest = 0;
-        for (j, &v) in b.scores.iter().enumerate() {
-            if v > best {
-                best = v;
-                jbest = j;
-            }
-        }
-        b.e.clear();
-        b.e.extend(b.scores.iter().map(|&v| exp_neg(best - v)));
-        let z = sum(&b.e);
+        let e = &mut b.e[..nq];
+        let z = choice_weights(energy, amin, e);
         let omega = data.weight(i);
-        out.f += omega * (best + z.ln());
-        if !derivs {
+        out.f += omega * (z.ln() - amin);
+        if order == Order::Value {
             continue;
         }
-        let inv = 1.0 / z;
-        b.ed.clear();
-        let mut shift = [0.0; K];
-        for c in 0..K {
-            shift[c] = cols[c][jbest];
-            let sc = shift[c];
-            b.ed.extend(cols[c].iter().zip(&b.e).map(|(&v, &e)| (v - sc) * e));
+        let jbest = energy.as_flattened().iter().position(|&v| v == amin).unwrap_or(0);
+        let shift: [f64; K] = std::array::from_fn(|c| s.col(c)[jbest]);
+        let d = &mut b.d[..nq * K];
+        for (c, dc) in d.chunks_exact_mut(nq).enumerate() {
+            center(cols[c], shift[c], dc);
         }
-        let mut mean = [0.0; K];
+        let dcols: [&[Chunk]; K] = std::array::from_fn(|c| &d[c * nq..(c + 1) * nq]);
+        let mut first = [0.0; K];
+        let mut second = [[0.0; K]; K];
+        if order == Order::Hessian {
+            moments(e, &dcols, &mut first, &mut second);
+        } else {
+            // The same sums of `first` as in `moments`, so the gradient has the same bits.
+            for (f, dc) in first.iter_mut().zip(&dcols) {
+                *f = moment_row::<1>(e, &[dc]).0;
+            }
+        }
+        let inv = 1.0 / z;
+        let mean: [f64; K] = std::array::from_fn(|c| first[c] * inv);
         for c in 0..K {
-            mean[c] = sum(&b.ed[c * n..(c + 1) * n]) * inv;
             out.g[c] -= omega * (mean[c] + shift[c]);
         }
         for a in 0..K {
-            let eda = &b.ed[a * n..(a + 1) * n];
             for c in a..K {
-                let m2 = dot_shifted(eda, cols[c], shift[c]) * inv;
-                out.h[a * K + c] += omega * (m2 - mean[a] * mean[c]);
+                out.h[a * K + c] += omega * (second[a][c] * inv - mean[a] * mean[c]);
             }
         }
     }
     out
 }
 
-fn eval_dynamic(data: &Dataset, lo: usize, hi: usize, w: &[f64], derivs: bool) -> Partial {
+fn eval_dynamic(data: &Dataset, lo: usize, hi: usize, w: &[f64], order: Order) -> Partial {
+    let derivs = order > Order::Value;
     let k = w.len();
     let mut out = Partial::zero(k);
     let mut scores = Vec::new();
@@ -336,7 +425,7 @@ fn eval_dynamic(data: &Dataset, lo: usize, hi: usize, w: &[f64], derivs: bool) -
 /// per-sample diagnostics).
 pub fn observed_log_probs(data: &Dataset, w: &[f64]) -> Vec<f64> {
     (0..data.len())
-        .map(|i| -eval_range(data, i, i + 1, w, false).f)
+        .map(|i| -eval_range(data, i, i + 1, w, Order::Value).f)
         .collect()
 }
 
@@ -434,6 +523,26 @@ mod tests {
     }
 
     #[test]
+    fn value_and_gradient_have_the_same_bits_in_every_order() {
+        // Controls per sample not a multiple of the chunk size, and samples of different
+        // sizes (the padding must carry no weight).
+        for (k, n) in [(5, 13), (3, 7), (8, 4), (9, 6)] {
+            let mut d = random_dataset(k, 40, n, 3 + k as u64);
+            d = d.restrict_to_ties(&[]).subset(&(0..40).rev().collect::<Vec<_>>());
+            let w: Vec<f64> = (0..k).map(|c| 0.1 + 0.2 * c as f64).collect();
+            let nll = NegLogLik::sequential(&d);
+            let mut g = vec![0.0; k];
+            let mut h = DMatrix::zeros(k, k);
+            let f = nll.evaluate(&w, &mut g, &mut h);
+            assert_eq!(f.to_bits(), nll.cost(&w).to_bits(), "k={k}");
+            let mut g1 = vec![0.0; k];
+            nll.gradient(&w, &mut g1);
+            assert_eq!(g, g1, "k={k}");
+            assert!((f - naive_nll(&d, &w)).abs() < 1e-10 * f.abs(), "k={k}");
+        }
+    }
+
+    #[test]
     fn fast_exp_is_accurate() {
         let mut worst: f64 = 0.0;
         let mut x = 0.0;
@@ -452,8 +561,8 @@ mod tests {
     fn fixed_and_dynamic_kernels_agree() {
         let d = random_dataset(5, 50, 13, 21);
         let w = [0.3, 1.2, 0.0, 2.0, 0.7];
-        let a = eval_fixed::<5>(&d, 0, d.len(), &w, true);
-        let b = eval_dynamic(&d, 0, d.len(), &w, true);
+        let a = eval_fixed::<5>(&d, 0, d.len(), &w, Order::Hessian);
+        let b = eval_dynamic(&d, 0, d.len(), &w, Order::Hessian);
         assert!((a.f - b.f).abs() < 1e-10 * a.f.abs());
         for (x, y) in a.g.iter().zip(&b.g).chain(a.h.iter().zip(&b.h)) {
             assert!((x - y).abs() < 1e-9 * (1.0 + y.abs()), "{x} vs {y}");
