@@ -16,6 +16,7 @@
 //! that the compiler maps onto SIMD registers.
 
 use rayon::prelude::*;
+use wide::f64x4;
 
 use crate::error::FitError;
 
@@ -123,12 +124,30 @@ fn non_finite(names: &[String], sample: usize, src: &[f64]) -> Option<FitError> 
 /// Transposes a row-major `n x k` block into column-major `dst` (columns of `stride`
 /// values, whose padding is left as it is), centering on row `obs`.
 fn transpose_center(src: &[f64], n: usize, k: usize, obs: usize, dst: &mut [f64]) {
+    match k {
+        5 => transpose_center_fixed::<5>(src, n, obs, dst),
+        _ => {
+            let stride = chunks_for(n) * LANES;
+            for c in 0..k {
+                let o = src[obs * k + c];
+                let col = &mut dst[c * stride..c * stride + n];
+                for (j, v) in col.iter_mut().enumerate() {
+                    *v = src[j * k + c] - o;
+                }
+            }
+        }
+    }
+}
+
+/// [`transpose_center`] for a compile-time number of features: one pass over the rows.
+fn transpose_center_fixed<const K: usize>(src: &[f64], n: usize, obs: usize, dst: &mut [f64]) {
     let stride = chunks_for(n) * LANES;
-    for c in 0..k {
-        let o = src[obs * k + c];
-        let col = &mut dst[c * stride..c * stride + n];
-        for (j, v) in col.iter_mut().enumerate() {
-            *v = src[j * k + c] - o;
+    let o: [f64; K] = std::array::from_fn(|c| src[obs * K + c]);
+    let mut cols = dst.chunks_exact_mut(stride);
+    let mut cols: [&mut [f64]; K] = std::array::from_fn(|_| cols.next().map_or(&mut [][..], |c| &mut c[..n]));
+    for (row, j) in src.chunks_exact(K).zip(0..n) {
+        for c in 0..K {
+            cols[c][j] = row[c] - o[c];
         }
     }
 }
@@ -335,9 +354,17 @@ impl Dataset {
         for i in 0..self.len() {
             let s = self.sample(i);
             for (c, st) in stats.iter_mut().enumerate() {
-                let col = s.col(c);
-                let lo = col.iter().cloned().fold(f64::INFINITY, f64::min);
-                let hi = col.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                // Over whole chunks: the padding is zero like the observed control's value,
+                // so it changes neither extreme (and the values are finite).
+                let (lo, hi) = s.col_chunks(c).iter().fold(
+                    (f64x4::splat(f64::INFINITY), f64x4::splat(f64::NEG_INFINITY)),
+                    |(lo, hi), x| {
+                        let x = f64x4::new(*x);
+                        (lo.fast_min(x), hi.fast_max(x))
+                    },
+                );
+                let lo = lo.to_array().into_iter().fold(f64::INFINITY, f64::min);
+                let hi = hi.to_array().into_iter().fold(f64::NEG_INFINITY, f64::max);
                 let spread = hi - lo;
                 spreads.push(spread);
                 st.max_spread = st.max_spread.max(spread);
