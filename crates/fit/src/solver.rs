@@ -15,7 +15,10 @@
 //! 3. takes the Newton step on the free set (Cholesky of the free block of the Hessian,
 //!    damped only if that block is singular), projects onto the box, and backtracks
 //!    until the Armijo condition holds; if no Newton step decreases the objective it
-//!    falls back to a diagonally scaled projected-gradient step.
+//!    falls back to a diagonally scaled projected-gradient step. The first trial point of
+//!    a line search is evaluated with gradient and Hessian (it is usually accepted and
+//!    they are needed there); the backtracking points with the value only ([`Cost`]), and
+//!    the accepted one then with its derivatives.
 //!
 //! Variables end exactly on their bounds (the projection puts them there), so a weight
 //! whose optimum is zero is reported as zero, not as 1e-9. Progress goes to an
@@ -24,6 +27,8 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::problem::SecondOrder;
+#[cfg(doc)]
+use crate::problem::Cost;
 
 /// Lower and upper bounds of each variable.
 #[derive(Debug, Clone, PartialEq)]
@@ -157,7 +162,8 @@ pub struct Solution {
     pub kkt_residual: f64,
     /// Newton iterations taken.
     pub iterations: usize,
-    /// Objective evaluations (each with gradient and Hessian).
+    /// Objective evaluations: with gradient and Hessian, plus the value-only evaluations of
+    /// the line search's backtracking.
     pub evaluations: usize,
     /// Why it stopped.
     pub status: Status,
@@ -345,7 +351,7 @@ impl ProjectedNewton {
             return None;
         }
         let mut alpha = 1.0;
-        for _ in 0..=self.max_backtracks {
+        for attempt in 0..=self.max_backtracks {
             for i in 0..x.len() {
                 xt[i] = x[i] + alpha * d[i];
             }
@@ -354,10 +360,16 @@ impl ProjectedNewton {
             if xt.iter().zip(x).all(|(a, b)| a == b) {
                 return None;
             }
-            let ft = problem.evaluate(xt, gt, ht);
+            // The full step usually succeeds and its derivatives are needed next: evaluate
+            // them at once. Backtracking points need the value only.
+            let ft = if attempt == 0 { problem.evaluate(xt, gt, ht) } else { problem.cost(xt) };
             *evaluations += 1;
             let ok = if slope < 0.0 { ft <= f + self.armijo * slope } else { ft < f };
             if ok && ft.is_finite() {
+                if attempt > 0 {
+                    *evaluations += 1;
+                    return Some((alpha, problem.evaluate(xt, gt, ht)));
+                }
                 return Some((alpha, ft));
             }
             alpha *= 0.5;
