@@ -144,7 +144,7 @@ fn transpose_center_fixed<const K: usize>(src: &[f64], n: usize, obs: usize, dst
     let stride = chunks_for(n) * LANES;
     let o: [f64; K] = std::array::from_fn(|c| src[obs * K + c]);
     let mut cols = dst.chunks_exact_mut(stride);
-    let mut cols: [&mut [f64]; K] = std::array::from_fn(|_| cols.next().map_or(&mut [][..], |c| &mut c[..n]));
+    let cols: [&mut [f64]; K] = std::array::from_fn(|_| cols.next().map_or(&mut [][..], |c| &mut c[..n]));
     for (row, j) in src.chunks_exact(K).zip(0..n) {
         for c in 0..K {
             cols[c][j] = row[c] - o[c];
@@ -415,6 +415,36 @@ impl Dataset {
         out
     }
 
+    /// Every `every`-th control of each sample (starting at a different control in each
+    /// sample) and the observed one, with the same weights: the conditional likelihood of
+    /// a uniform sample of the alternatives, whose maximiser estimates the full one's.
+    pub(crate) fn thin_controls(&self, every: usize) -> Dataset {
+        let k = self.dim();
+        let every = every.max(1);
+        let mut out = self.empty_like();
+        out.weights = self.weights.clone();
+        let mut keep = Vec::new();
+        let mut block = Vec::new();
+        for i in 0..self.len() {
+            let s = self.sample(i);
+            keep.clear();
+            keep.extend((0..s.controls()).filter(|&j| j % every == i % every || j == s.observed));
+            let obs = keep.iter().position(|&j| j == s.observed).unwrap_or(0);
+            let q = chunks_for(keep.len());
+            block.clear();
+            block.resize(k * q, [0.0; LANES]);
+            for c in 0..k {
+                let col = s.col(c);
+                let dst = block[c * q..(c + 1) * q].as_flattened_mut();
+                for (d, &j) in dst.iter_mut().zip(&keep) {
+                    *d = col[j];
+                }
+            }
+            out.push_chunks(&block, keep.len(), obs);
+        }
+        out
+    }
+
     /// Weight of sample `i` in the log-likelihood (1 unless weighted).
     pub fn weight(&self, i: usize) -> f64 {
         self.weights.as_ref().map_or(1.0, |w| w[i])
@@ -475,6 +505,26 @@ mod tests {
         assert!(d.push(&[1.0, 2.0, 3.0], 0).is_err());
         assert!(d.is_empty());
         assert_eq!(d.total_rows(), 0);
+    }
+
+    #[test]
+    fn thinned_controls_keep_the_observed_one_and_the_weights() {
+        let mut d = Dataset::new(["a", "b"]);
+        let raw: Vec<f64> = (0..22).map(|v| v as f64).collect();
+        d.push(&raw, 6).unwrap(); // 11 controls, observed 6
+        d.push(&raw, 0).unwrap();
+        let d = d.weighted_subset(&[0, 1], &[2.0, 3.0]);
+        let t = d.thin_controls(4);
+        assert_eq!(t.len(), 2);
+        // Sample 0: controls 0, 4, 8 and the observed 6; sample 1: 1, 5, 9 and the observed 0.
+        let s = t.sample(0);
+        assert_eq!((s.controls(), s.observed), (4, 2));
+        assert_eq!(s.col(0), &[-12.0, -4.0, 0.0, 4.0]);
+        let s = t.sample(1);
+        assert_eq!((s.controls(), s.observed), (4, 0));
+        assert_eq!(s.col(1), &[0.0, 2.0, 10.0, 18.0]);
+        assert_eq!((t.weight(0), t.weight(1)), (2.0, 3.0));
+        assert_eq!(t.total_rows(), 8);
     }
 
     #[test]

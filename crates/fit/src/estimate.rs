@@ -493,7 +493,10 @@ pub fn fit<O: Observer + ?Sized>(
 /// large share of some feature's variation across controls (for the obstacle kernel these
 /// are the few samples near a tire, which a plain stride would miss) with weight 1, and
 /// every 8th of the others with weight 8: an unbiased (Horvitz-Thompson) estimate of the
-/// full log-likelihood at about a sixth of the cost. Zero for small data sets.
+/// full log-likelihood. Of each sample's controls it keeps the observed one and a uniform
+/// sample of about [`COARSE_CONTROLS`] others (every `s`-th): the conditional likelihood of
+/// sampled alternatives, whose maximiser also estimates the full one. Together about a
+/// fourteenth of the cost of a full evaluation. Zero for small data sets.
 #[allow(clippy::too_many_arguments)]
 fn coarse_start(
     data: &Dataset,
@@ -539,6 +542,11 @@ fn coarse_start(
         }
     }
     let sub = data.weighted_subset(&idx, &w);
+    let most = (0..sub.len()).map(|i| sub.sample(i).controls()).max().unwrap_or(0);
+    let sub = match most / COARSE_CONTROLS {
+        0 | 1 => sub,
+        every => sub.thin_controls(every),
+    };
     let nll = nll_of(&sub, parallel);
     let loose = ProjectedNewton {
         gtol: solver.gtol.iter().map(|g| g * 1e3).collect(),
@@ -547,13 +555,17 @@ fn coarse_start(
         ..solver.clone()
     };
     let sol = loose.minimize(&nll, bounds, &x, &mut ());
-    *evals += (sol.evaluations * idx.len()).div_ceil(m); // in units of full-data evaluations
+    // In units of full-data evaluations.
+    *evals += (sol.evaluations * sub.total_rows()).div_ceil(data.total_rows().max(1));
     for c in 0..k {
         let v = sol.x[c];
         x[c] = if v.is_finite() && v <= caps[c] { v } else { 0.0 };
     }
     x
 }
+
+/// Controls per sample that the coarse start keeps, about (besides the observed one).
+const COARSE_CONTROLS: usize = 100;
 
 /// Short number formatting for messages.
 fn fmt_num(v: f64) -> String {
