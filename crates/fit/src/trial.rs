@@ -4,8 +4,12 @@
 //! The preview time is chosen first, at the course's kernel width, by maximising the
 //! profile log-likelihood over the requested values ([`Search`]); if a width search is
 //! requested, the width is then chosen at that preview time; the final fit with standard
-//! errors and profile intervals is made at the chosen pair. Fits along a profile start
-//! from the previous fit's weights, which saves Newton iterations.
+//! errors and profile intervals is made at the chosen pair. Fits along the width profile
+//! start from the previous fit's weights, which saves Newton iterations; fits along the
+//! preview profile start from their own coarse fit (see [`fit`]), which is cheaper: the
+//! weights change a lot from one preview time to the next (a longer preview spreads the
+//! preview states, so every weight of a risk term shrinks), and from the neighbour's
+//! optimum the Newton iterations take longer than the coarse fit costs.
 
 use riskfield_model::RiskField;
 
@@ -96,15 +100,13 @@ pub fn fit_trial<O: Observer + ?Sized>(
         });
     }
     let quick = FitOptions { intervals: false, ..opts.fit.clone() };
-    let mut start: Option<Vec<f64>> = opts.fit.start.clone();
 
     // 1. Preview time at the course's width.
     let base_width = field.course().obstacle_diameter();
     let pprof = maximize(&opts.preview, |p| {
         let f = field.with_preview(p)?;
         let data = build_dataset(&f, samples, parallel)?;
-        let est = fit(&data, &FitOptions { start: start.clone(), ..quick.clone() }, &mut ())?;
-        start = Some(finite_start(&est));
+        let est = fit(&data, &quick, &mut ())?;
         Ok((est.loglik, (data, est)))
     })?;
     let preview = pprof.best;
