@@ -20,6 +20,7 @@
 use riskfield_model::fastmath::exp_neg;
 use nalgebra::DMatrix;
 use rayon::prelude::*;
+use bytemuck::{cast_slice, cast_slice_mut};
 use wide::f64x4;
 
 use crate::dataset::{Chunk, Dataset, LANES};
@@ -217,7 +218,7 @@ fn load(c: &Chunk) -> f64x4 {
 /// the minimum over every value, padding included: the padding's energy is zero, the
 /// observed control's too, so the padding never lowers the minimum.
 #[inline(always)]
-fn energies<const K: usize>(cols: &[&[Chunk]; K], w: &[f64; K], out: &mut [Chunk]) -> f64 {
+fn energies<const K: usize>(cols: &[&[Chunk]; K], w: &[f64; K], out: &mut [f64x4]) -> f64 {
     let nq = out.len();
     // Slices of exactly `nq` chunks: the indexing below needs no bounds checks.
     let cols: [&[Chunk]; K] = std::array::from_fn(|c| &cols[c][..nq]);
@@ -229,7 +230,7 @@ fn energies<const K: usize>(cols: &[&[Chunk]; K], w: &[f64; K], out: &mut [Chunk
             a += load(&cols[c][q]) * wv[c];
         }
         lo = lo.fast_min(a);
-        *o = a.to_array();
+        *o = a;
     }
     let v = lo.to_array();
     let least = |x: f64, y: f64| if y < x { y } else { x };
@@ -238,35 +239,36 @@ fn energies<const K: usize>(cols: &[&[Chunk]; K], w: &[f64; K], out: &mut [Chunk
 
 /// `e_j = exp(-(a_j - a*))` into `e`; returns `sum_j e_j`.
 #[inline(always)]
-fn choice_weights(energy: &[Chunk], amin: f64, e: &mut [Chunk]) -> f64 {
+fn choice_weights(energy: &[f64x4], amin: f64, e: &mut [f64x4]) -> f64 {
     // A plain elementwise loop, which the compiler vectorises with `exp_neg` inlined.
-    for (x, &a) in e.as_flattened_mut().iter_mut().zip(energy.as_flattened()) {
+    for (x, &a) in cast_slice_mut::<f64x4, f64>(e).iter_mut().zip(cast_slice::<f64x4, f64>(energy)) {
         *x = exp_neg(a - amin);
     }
-    fold(e.iter().fold(f64x4::ZERO, |acc, x| acc + load(x)))
+    fold(e.iter().fold(f64x4::ZERO, |acc, &x| acc + x))
 }
 
 /// `d = g - shift` into `d`.
 #[inline(always)]
-fn center(g: &[Chunk], shift: f64, d: &mut [Chunk]) {
-    for (x, &y) in d.as_flattened_mut().iter_mut().zip(g.as_flattened()) {
-        *x = y - shift;
+fn center(g: &[Chunk], shift: f64, d: &mut [f64x4]) {
+    let shift = f64x4::splat(shift);
+    for (x, y) in d.iter_mut().zip(g) {
+        *x = load(y) - shift;
     }
 }
 
 /// One row of the weighted moments of the shifted features: with `ed = e * db[0]`,
 /// returns `sum_j ed_j` and `sum_j ed_j db[b]_j` for each of the `M` columns `db`.
 #[inline(always)]
-fn moment_row<const M: usize>(e: &[Chunk], db: &[&[Chunk]; M]) -> (f64, [f64; M]) {
+fn moment_row<const M: usize>(e: &[f64x4], db: &[&[f64x4]; M]) -> (f64, [f64; M]) {
     let nq = e.len();
-    let db: [&[Chunk]; M] = std::array::from_fn(|b| &db[b][..nq]);
+    let db: [&[f64x4]; M] = std::array::from_fn(|b| &db[b][..nq]);
     let mut first = f64x4::ZERO;
     let mut acc = [f64x4::ZERO; M];
-    for (q, eq) in e.iter().enumerate() {
-        let ed = load(eq) * load(&db[0][q]);
+    for (q, &eq) in e.iter().enumerate() {
+        let ed = eq * db[0][q];
         first += ed;
         for b in 0..M {
-            acc[b] += ed * load(&db[b][q]);
+            acc[b] += ed * db[b][q];
         }
     }
     (fold(first), acc.map(fold))
@@ -276,12 +278,12 @@ fn moment_row<const M: usize>(e: &[Chunk], db: &[&[Chunk]; M]) -> (f64, [f64; M]
 /// for `b >= a`, with the row length a compile-time constant (so the sums stay in
 /// registers).
 #[inline(always)]
-fn moments<const K: usize>(e: &[Chunk], d: &[&[Chunk]; K], first: &mut [f64; K], second: &mut [[f64; K]; K]) {
+fn moments<const K: usize>(e: &[f64x4], d: &[&[f64x4]; K], first: &mut [f64; K], second: &mut [[f64; K]; K]) {
     macro_rules! row {
         ($a:expr, $($m:literal)*) => {
             match K - $a {
                 $($m => {
-                    let cols: [&[Chunk]; $m] = std::array::from_fn(|b| d[$a + b]);
+                    let cols: [&[f64x4]; $m] = std::array::from_fn(|b| d[$a + b]);
                     let (f, s) = moment_row::<$m>(e, &cols);
                     first[$a] = f;
                     second[$a][$a..].copy_from_slice(&s);
@@ -295,20 +297,21 @@ fn moments<const K: usize>(e: &[Chunk], d: &[&[Chunk]; K], first: &mut [f64; K],
     }
 }
 
-/// Per-thread scratch of the fused pass, in chunks like the data.
+/// Per-thread scratch of the fused pass, in chunks like the data (aligned: SSE
+/// instructions take them as memory operands).
 #[derive(Default)]
 struct Buffers {
-    energy: Vec<Chunk>,
-    e: Vec<Chunk>,
+    energy: Vec<f64x4>,
+    e: Vec<f64x4>,
     /// Shifted features, column by column.
-    d: Vec<Chunk>,
+    d: Vec<f64x4>,
 }
 
 impl Buffers {
     fn fit(&mut self, nq: usize, k: usize) {
         for (v, len) in [(&mut self.energy, nq), (&mut self.e, nq), (&mut self.d, nq * k)] {
             if v.len() < len {
-                v.resize(len, [0.0; LANES]);
+                v.resize(len, f64x4::ZERO);
             }
         }
     }
@@ -336,7 +339,7 @@ fn eval_fixed<const K: usize>(data: &Dataset, lo: usize, hi: usize, w: &[f64], o
         let energy = &mut b.energy[..nq];
         let amin = energies(&cols, &wk, energy);
         // The padding gets no weight.
-        for v in energy.as_flattened_mut()[n..].iter_mut() {
+        for v in cast_slice_mut::<f64x4, f64>(energy)[n..].iter_mut() {
             *v = f64::INFINITY;
         }
         let e = &mut b.e[..nq];
@@ -346,13 +349,13 @@ fn eval_fixed<const K: usize>(data: &Dataset, lo: usize, hi: usize, w: &[f64], o
         if order == Order::Value {
             continue;
         }
-        let jbest = energy.as_flattened().iter().position(|&v| v == amin).unwrap_or(0);
+        let jbest = cast_slice::<f64x4, f64>(energy).iter().position(|&v| v == amin).unwrap_or(0);
         let shift: [f64; K] = std::array::from_fn(|c| s.col(c)[jbest]);
         let d = &mut b.d[..nq * K];
         for (c, dc) in d.chunks_exact_mut(nq).enumerate() {
             center(cols[c], shift[c], dc);
         }
-        let dcols: [&[Chunk]; K] = std::array::from_fn(|c| &d[c * nq..(c + 1) * nq]);
+        let dcols: [&[f64x4]; K] = std::array::from_fn(|c| &d[c * nq..(c + 1) * nq]);
         let mut first = [0.0; K];
         let mut second = [[0.0; K]; K];
         if order == Order::Hessian {
