@@ -415,18 +415,23 @@ impl Dataset {
         out
     }
 
-    /// Every `every`-th control of each sample (starting at a different control in each
-    /// sample) and the observed one, with the same weights: the conditional likelihood of
-    /// a uniform sample of the alternatives, whose maximiser estimates the full one's.
-    pub(crate) fn thin_controls(&self, every: usize) -> Dataset {
+    /// [`Dataset::weighted_subset`] keeping of each sample only every `every`-th control
+    /// (from a different first control in each sample of the subset) and the observed one:
+    /// the conditional likelihood of a uniform sample of the alternatives, whose maximiser
+    /// estimates the full one's. `every = 1` keeps every control.
+    pub(crate) fn weighted_thinned_subset(&self, indices: &[usize], weights: &[f64], every: usize) -> Dataset {
         let k = self.dim();
         let every = every.max(1);
         let mut out = self.empty_like();
-        out.weights = self.weights.clone();
+        out.weights = Some(indices.iter().zip(weights).map(|(&i, &w)| w * self.weight(i)).collect());
         let mut keep = Vec::new();
         let mut block = Vec::new();
-        for i in 0..self.len() {
-            let s = self.sample(i);
+        for (i, &src) in indices.iter().enumerate() {
+            let s = self.sample(src);
+            if every == 1 {
+                out.push_chunks(s.chunks, s.controls(), s.observed);
+                continue;
+            }
             keep.clear();
             keep.extend((0..s.controls()).filter(|&j| j % every == i % every || j == s.observed));
             let obs = keep.iter().position(|&j| j == s.observed).unwrap_or(0);
@@ -513,8 +518,7 @@ mod tests {
         let raw: Vec<f64> = (0..22).map(|v| v as f64).collect();
         d.push(&raw, 6).unwrap(); // 11 controls, observed 6
         d.push(&raw, 0).unwrap();
-        let d = d.weighted_subset(&[0, 1], &[2.0, 3.0]);
-        let t = d.thin_controls(4);
+        let t = d.weighted_thinned_subset(&[0, 1], &[2.0, 3.0], 4);
         assert_eq!(t.len(), 2);
         // Sample 0: controls 0, 4, 8 and the observed 6; sample 1: 1, 5, 9 and the observed 0.
         let s = t.sample(0);

@@ -514,15 +514,23 @@ fn coarse_start(
         return x;
     }
     const STRIDE: usize = 8;
-    let spreads = spreads.to_vec();
     let mut keep = vec![false; m];
+    let most = m / 16;
+    let mut order: Vec<usize> = Vec::with_capacity(m);
     for c in 0..k {
-        // The largest spreads holding half of this feature's total, at most m / 16 samples.
-        let mut order: Vec<usize> = (0..m).collect();
-        order.sort_by(|&a, &b| spreads[b * k + c].total_cmp(&spreads[a * k + c]));
+        // The largest spreads holding half of this feature's total, at most m / 16 samples
+        // (ties in sample order): the `most` largest, then those in order.
+        let larger = |a: &usize, b: &usize| spreads[*b * k + c].total_cmp(&spreads[*a * k + c]).then(a.cmp(b));
+        order.clear();
+        order.extend(0..m);
+        if most < m {
+            order.select_nth_unstable_by(most, larger);
+        }
+        order.truncate(most);
+        order.sort_unstable_by(larger);
         let total: f64 = (0..m).map(|i| spreads[i * k + c]).sum();
         let mut acc = 0.0;
-        for &i in order.iter().take(m / 16) {
+        for &i in &order {
             if acc >= 0.5 * total || spreads[i * k + c] <= 0.0 {
                 break;
             }
@@ -541,12 +549,8 @@ fn coarse_start(
             w.push(STRIDE as f64);
         }
     }
-    let sub = data.weighted_subset(&idx, &w);
-    let most = (0..sub.len()).map(|i| sub.sample(i).controls()).max().unwrap_or(0);
-    let sub = match most / COARSE_CONTROLS {
-        0 | 1 => sub,
-        every => sub.thin_controls(every),
-    };
+    let controls = idx.iter().map(|&i| data.sample(i).controls()).max().unwrap_or(0);
+    let sub = data.weighted_thinned_subset(&idx, &w, (controls / COARSE_CONTROLS).max(1));
     let nll = nll_of(&sub, parallel);
     let loose = ProjectedNewton {
         gtol: solver.gtol.iter().map(|g| g * 1e3).collect(),
