@@ -17,10 +17,10 @@
 //! Hessian is a sum of covariance matrices, hence positive semi-definite: the NLL is convex
 //! (the paper's Theorem 1).
 
-use riskfield_model::fastmath::exp_neg;
+use bytemuck::{cast_slice, cast_slice_mut};
 use nalgebra::DMatrix;
 use rayon::prelude::*;
-use bytemuck::{cast_slice, cast_slice_mut};
+use riskfield_model::fastmath::exp_neg;
 use wide::f64x4;
 
 use crate::dataset::{Chunk, Dataset, LANES};
@@ -209,6 +209,7 @@ fn fold(acc: f64x4) -> f64 {
     (a[0] + a[2]) + (a[1] + a[3])
 }
 
+/// A chunk of the data as a SIMD vector.
 #[inline(always)]
 fn load(c: &Chunk) -> f64x4 {
     f64x4::new(*c)
