@@ -112,6 +112,14 @@ pub struct FeatureStats {
 }
 
 fn non_finite(names: &[String], sample: usize, src: &[f64]) -> Option<FitError> {
+    // `0 x` is zero for a finite `x` and NaN otherwise: one SIMD pass decides whether the
+    // slower search for the first bad value is needed.
+    let ch = src.chunks_exact(LANES);
+    let tail = ch.remainder().iter().fold(0.0, |a, &v| a + v * 0.0);
+    let acc = ch.fold(f64x4::ZERO, |a, c| a + f64x4::new([c[0], c[1], c[2], c[3]]) * f64x4::ZERO);
+    if acc.reduce_add() + tail == 0.0 {
+        return None;
+    }
     let k = names.len();
     src.iter().position(|v| !v.is_finite()).map(|pos| FitError::NonFinite {
         sample,
@@ -248,10 +256,11 @@ impl Dataset {
     }
 
     /// Appends samples that all have `controls` controls, computing each raw feature
-    /// matrix with `fill(sample, dst, scratch)` (`controls * K` values, row-major) where
-    /// `scratch` is per-thread state made by `init`. Validates and centers like
-    /// [`Dataset::push`]; parallel over samples when `parallel`. On error nothing is
-    /// appended and the error of the first bad sample is returned.
+    /// matrix with `fill(sample, scratch)`, which returns it (`controls * K` values,
+    /// row-major, typically held in `scratch`) from per-thread state `scratch` made by
+    /// `init`. Validates and centers like [`Dataset::push`]; parallel over samples when
+    /// `parallel`. On error nothing is appended and the error of the first bad sample is
+    /// returned.
     pub fn fill_uniform<S, I, F>(
         &mut self,
         controls: usize,
@@ -262,7 +271,7 @@ impl Dataset {
     ) -> Result<(), FitError>
     where
         I: Fn() -> S + Sync + Send,
-        F: Fn(usize, &mut [f64], &mut S) + Sync + Send,
+        F: for<'s> Fn(usize, &'s mut S) -> &'s [f64] + Sync + Send,
     {
         let k = self.dim();
         let first = self.len();
@@ -280,23 +289,29 @@ impl Dataset {
             self.values.resize(start + observed.len() * chunks, [0.0; LANES]);
         }
         let names = &self.names;
-        let work = |st: &mut (S, Vec<f64>), (i, dst): (usize, &mut [Chunk])| -> Result<(), FitError> {
-            let (user, tmp) = st;
-            tmp.resize(block, 0.0);
-            fill(i, tmp, user);
-            if let Some(e) = non_finite(names, first + i, tmp) {
+        let work = |user: &mut S, (i, dst): (usize, &mut [Chunk])| -> Result<(), FitError> {
+            let src = fill(i, user);
+            if src.len() != block {
+                return Err(FitError::Shape {
+                    what: format!(
+                        "sample {}: feature matrix of {} values instead of {controls} controls x {k} features",
+                        first + i,
+                        src.len()
+                    ),
+                });
+            }
+            if let Some(e) = non_finite(names, first + i, src) {
                 return Err(e);
             }
-            transpose_center(tmp, controls, k, observed[i], dst.as_flattened_mut());
+            transpose_center(src, controls, k, observed[i], dst.as_flattened_mut());
             Ok(())
         };
-        let init2 = || (init(), Vec::new());
         let results: Vec<Result<(), FitError>> = {
             let tail = &mut self.values[start..];
             if parallel {
-                tail.par_chunks_mut(chunks.max(1)).enumerate().map_init(init2, work).collect()
+                tail.par_chunks_mut(chunks.max(1)).enumerate().map_init(init, work).collect()
             } else {
-                let mut st = init2();
+                let mut st = init();
                 tail.chunks_mut(chunks.max(1)).enumerate().map(|x| work(&mut st, x)).collect()
             }
         };

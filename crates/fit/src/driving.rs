@@ -172,14 +172,12 @@ pub fn build_dataset(field: &RiskField, samples: &[Sample], parallel: bool) -> R
     };
     let n = field.grid().len();
     let observed: Vec<usize> = samples.iter().map(|s| s.control).collect();
-    let fill = |i: usize, dst: &mut [f64], scratch: &mut Scratch, fm: &mut FeatureMatrix| {
-        field.features(&samples[i].state, scratch, fm);
-        dst.copy_from_slice(fm.as_slice());
-    };
     let mut d = Dataset::new(names);
     d.set_descriptions(field.feature_names());
-    d.fill_uniform(n, &observed, parallel, || (Scratch::default(), FeatureMatrix::new()), |i, dst, st| {
-        fill(i, dst, &mut st.0, &mut st.1)
+    d.fill_uniform(n, &observed, parallel, || (Scratch::default(), FeatureMatrix::new()), |i, st| {
+        let (scratch, fm) = st;
+        field.features(&samples[i].state, scratch, fm);
+        fm.as_slice()
     })?;
     Ok(d)
 }
