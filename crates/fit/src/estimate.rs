@@ -493,7 +493,10 @@ pub fn fit<O: Observer + ?Sized>(
 /// large share of some feature's variation across controls (for the obstacle kernel these
 /// are the few samples near a tire, which a plain stride would miss) with weight 1, and
 /// every 8th of the others with weight 8: an unbiased (Horvitz-Thompson) estimate of the
-/// full log-likelihood at about a sixth of the cost. Zero for small data sets.
+/// full log-likelihood. Of each sample's controls it keeps the observed one and a uniform
+/// sample of about [`COARSE_CONTROLS`] others (every `s`-th): the conditional likelihood of
+/// sampled alternatives, whose maximiser also estimates the full one. Together about a
+/// fourteenth of the cost of a full evaluation. Zero for small data sets.
 #[allow(clippy::too_many_arguments)]
 fn coarse_start(
     data: &Dataset,
@@ -511,15 +514,23 @@ fn coarse_start(
         return x;
     }
     const STRIDE: usize = 8;
-    let spreads = spreads.to_vec();
     let mut keep = vec![false; m];
+    let most = m / 16;
+    let mut order: Vec<usize> = Vec::with_capacity(m);
     for c in 0..k {
-        // The largest spreads holding half of this feature's total, at most m / 16 samples.
-        let mut order: Vec<usize> = (0..m).collect();
-        order.sort_by(|&a, &b| spreads[b * k + c].total_cmp(&spreads[a * k + c]));
+        // The largest spreads holding half of this feature's total, at most m / 16 samples
+        // (ties in sample order): the `most` largest, then those in order.
+        let larger = |a: &usize, b: &usize| spreads[*b * k + c].total_cmp(&spreads[*a * k + c]).then(a.cmp(b));
+        order.clear();
+        order.extend(0..m);
+        if most < m {
+            order.select_nth_unstable_by(most, larger);
+        }
+        order.truncate(most);
+        order.sort_unstable_by(larger);
         let total: f64 = (0..m).map(|i| spreads[i * k + c]).sum();
         let mut acc = 0.0;
-        for &i in order.iter().take(m / 16) {
+        for &i in &order {
             if acc >= 0.5 * total || spreads[i * k + c] <= 0.0 {
                 break;
             }
@@ -538,7 +549,8 @@ fn coarse_start(
             w.push(STRIDE as f64);
         }
     }
-    let sub = data.weighted_subset(&idx, &w);
+    let controls = idx.iter().map(|&i| data.sample(i).controls()).max().unwrap_or(0);
+    let sub = data.weighted_thinned_subset(&idx, &w, (controls / COARSE_CONTROLS).max(1));
     let nll = nll_of(&sub, parallel);
     let loose = ProjectedNewton {
         gtol: solver.gtol.iter().map(|g| g * 1e3).collect(),
@@ -547,13 +559,17 @@ fn coarse_start(
         ..solver.clone()
     };
     let sol = loose.minimize(&nll, bounds, &x, &mut ());
-    *evals += (sol.evaluations * idx.len()).div_ceil(m); // in units of full-data evaluations
+    // In units of full-data evaluations.
+    *evals += (sol.evaluations * sub.total_rows()).div_ceil(data.total_rows().max(1));
     for c in 0..k {
         let v = sol.x[c];
         x[c] = if v.is_finite() && v <= caps[c] { v } else { 0.0 };
     }
     x
 }
+
+/// Controls per sample that the coarse start keeps, about (besides the observed one).
+const COARSE_CONTROLS: usize = 100;
 
 /// Short number formatting for messages.
 fn fmt_num(v: f64) -> String {
