@@ -110,7 +110,7 @@ where
         let (ll, r) = eval(v)?;
         points.push(Point { value: v, loglik: ll });
         // Ties keep the earlier (for grids: smaller) value.
-        if best.as_ref().map_or(true, |b| ll > b.1) {
+        if best.as_ref().is_none_or(|b| ll > b.1) {
             *best = Some((v, ll, r));
         }
         Ok(ll)

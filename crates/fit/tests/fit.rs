@@ -62,7 +62,7 @@ fn recovers_parameters_at_five_points() {
             let t = truth[c];
             let iv = w.interval.expect("intervals were asked for");
             if w.name == "B" {
-                let contains = iv.lower <= t && iv.upper.map_or(true, |u| t <= u);
+                let contains = iv.lower <= t && iv.upper.is_none_or(|u| t <= u);
                 assert!(contains || w.unidentified.is_some(), "point {n}: B interval {iv:?} misses {t}");
                 if t == 0.0 {
                     // Either flagged, or found at the bound with an interval reaching 0.
@@ -113,7 +113,7 @@ fn profile_intervals_cover_the_truth() {
         let est = fit(&data, &FitOptions::default(), &mut ()).unwrap();
         for (c, w) in est.weights.iter().enumerate() {
             let iv = w.interval.unwrap();
-            if iv.lower <= truth[c] && iv.upper.map_or(true, |u| truth[c] <= u) {
+            if iv.lower <= truth[c] && iv.upper.is_none_or(|u| truth[c] <= u) {
                 covered[c] += 1;
             }
         }

@@ -532,7 +532,7 @@ struct GridIndex {
     inv_cell: f64,
     cells: FxHashMap<(i32, i32), (u32, u32)>,
     items: Vec<u32>,
-    near: FxHashMap<(i32, i32), (u32, u32)>,
+    near: TiledCells,
     near_items: Vec<u32>,
     /// Cell range covering every segment: beyond it a ring search has seen everything.
     lo: (i32, i32),
@@ -559,6 +559,52 @@ fn floor_i32(t: f64) -> i32 {
 }
 
 type CellMap = FxHashMap<(i32, i32), (u32, u32)>;
+
+/// Cells per side of a tile of [`TiledCells`].
+const TILE: i32 = 16;
+
+/// Item ranges of grid cells, stored by tiles of `TILE x TILE` cells: neighbouring cells sit
+/// next to each other in memory and one small hash map finds a tile, so a query touches a
+/// few cache lines however long the course (a hash map of cells scatters neighbours across a
+/// table that, for a long course, does not fit in cache).
+#[derive(Debug, Clone, Default)]
+struct TiledCells {
+    tiles: FxHashMap<(i32, i32), u32>,
+    /// `TILE * TILE` ranges per tile; `(u32::MAX, u32::MAX)` marks a cell without one.
+    ranges: Vec<(u32, u32)>,
+}
+
+impl TiledCells {
+    const EMPTY: (u32, u32) = (u32::MAX, u32::MAX);
+
+    fn from_map(map: &CellMap) -> Self {
+        let mut t = TiledCells::default();
+        let mut keys: Vec<_> = map.keys().copied().collect();
+        keys.sort_unstable();
+        for key in keys {
+            let tile = (key.0.div_euclid(TILE), key.1.div_euclid(TILE));
+            let next = t.tiles.len() as u32;
+            let base = *t.tiles.entry(tile).or_insert(next) as usize * (TILE * TILE) as usize;
+            if base == t.ranges.len() {
+                t.ranges.resize(base + (TILE * TILE) as usize, Self::EMPTY);
+            }
+            t.ranges[base + Self::slot(key)] = map[&key];
+        }
+        t
+    }
+
+    #[inline(always)]
+    fn slot(key: (i32, i32)) -> usize {
+        (key.0.rem_euclid(TILE) * TILE + key.1.rem_euclid(TILE)) as usize
+    }
+
+    #[inline]
+    fn get(&self, key: (i32, i32)) -> Option<(u32, u32)> {
+        let tile = *self.tiles.get(&(key.0.div_euclid(TILE), key.1.div_euclid(TILE)))?;
+        let r = self.ranges[tile as usize * (TILE * TILE) as usize + Self::slot(key)];
+        (r != Self::EMPTY).then_some(r)
+    }
+}
 
 fn group_by_key(mut pairs: Vec<((i32, i32), u32)>) -> (CellMap, Vec<u32>) {
     pairs.sort_unstable();
@@ -626,7 +672,7 @@ impl GridIndex {
             inv_cell,
             cells,
             items,
-            near: FxHashMap::default(),
+            near: TiledCells::default(),
             near_items: Vec::new(),
             lo,
             hi,
@@ -673,7 +719,7 @@ impl GridIndex {
             }
         }
         let (near, near_items) = group_by_key(near_pairs);
-        index.near = near;
+        index.near = TiledCells::from_map(&near);
         index.near_items = near_items;
         index
     }
@@ -700,7 +746,7 @@ impl GridIndex {
     /// course.
     #[inline]
     fn near_candidates(&self, key: (i32, i32)) -> Option<&[u32]> {
-        self.near.get(&key).map(|&(a, b)| &self.near_items[a as usize..b as usize])
+        self.near.get(key).map(|(a, b)| &self.near_items[a as usize..b as usize])
     }
 
     /// (squared distance, t, segment) of the nearest segment from the point's candidate
