@@ -27,7 +27,8 @@ pub fn exp_neg(z: f64) -> f64 {
     let r2 = r * r;
     let r4 = r2 * r2;
     let r8 = r4 * r4;
-    let q0 = 1.0 + r;
+    // The leading 1 is added last, to a sum that is small next to it: one rounding.
+    let q0 = r;
     let q1 = 0.5 + r * (1.0 / 6.0);
     let q2 = 1.0 / 24.0 + r * (1.0 / 120.0);
     let q3 = 1.0 / 720.0 + r * (1.0 / 5_040.0);
@@ -37,7 +38,7 @@ pub fn exp_neg(z: f64) -> f64 {
     let s0 = q0 + r2 * q1;
     let s1 = q2 + r2 * q3;
     let s2 = q4 + r2 * q5;
-    let p = (s0 + r4 * s1) + r8 * (s2 + r4 * q6);
+    let p = 1.0 + ((s0 + r4 * s1) + r8 * (s2 + r4 * q6));
     // 2^k from the low bits of kr (k is in [-1022, 0] here; two's complement wraps right).
     let kbits = kr.to_bits().wrapping_sub(ROUND.to_bits()) as i64;
     let scale = f64::from_bits(((kbits + 1023) as u64) << 52);
