@@ -63,6 +63,19 @@ struct Ego {
     done: bool,
 }
 
+/// Fewest egos for which the decisions are spread over rayon's threads: a decision takes
+/// about 5 us, and handing a step's work to sleeping pool threads and waiting for them costs
+/// tens of microseconds (`riskfield sumo bench`: 10 egos in parallel cost 17.6 us per
+/// ego-step, against 5.9 us for one ego).
+const PARALLEL_MIN_EGOS: usize = 32;
+
+/// Fewest rayon threads for which the decisions run in parallel at all. With two, the pool's
+/// threads, spinning after each step's decisions, take the cores that SUMO's step and the
+/// bridge then need: on this project's 2-core machine 100 egos cost 9.4-9.5 us of decision
+/// per ego-step in parallel against 4.5-5.0 us on the calling thread (`riskfield sumo bench
+/// --egos 100`, side by side), and the bridge's own overhead doubled.
+const PARALLEL_MIN_THREADS: usize = 3;
+
 thread_local! {
     static WORKSPACE: std::cell::RefCell<Workspace> = std::cell::RefCell::new(Workspace::default());
 }
@@ -229,7 +242,7 @@ pub fn run_riskfield_measured(
         }
         let controls = grid.controls();
         timed(&mut t_decide, || {
-            egos.par_iter_mut().for_each(|e| {
+            let step = |e: &mut Ego| {
                 if e.done {
                     return;
                 }
@@ -238,7 +251,13 @@ pub fn run_riskfield_measured(
                     let j = WORKSPACE.with_borrow_mut(|ws| e.sampler.sample(decide(&field, &e.weights, &s, ws)));
                     e.state = Some(propagate(&s, controls[j], dt));
                 }
-            });
+            };
+            // Each ego has its own sampler, so the order does not change any result.
+            if egos.len() >= PARALLEL_MIN_EGOS && rayon::current_num_threads() >= PARALLEL_MIN_THREADS {
+                egos.par_iter_mut().for_each(step);
+            } else {
+                egos.iter_mut().for_each(step);
+            }
         });
         placements.clear();
         for (slot, e) in egos.iter().enumerate() {
