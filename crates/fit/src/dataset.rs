@@ -404,7 +404,6 @@ impl Dataset {
     /// smallest value of each of these features in every sample
     /// (`asymptotic_slope == 0`).
     pub fn restrict_to_ties(&self, which: &[usize]) -> Dataset {
-        let k = self.dim();
         let mut out = self.empty_like();
         let mut keep = Vec::new();
         let mut block = Vec::new();
@@ -414,17 +413,7 @@ impl Dataset {
             keep.extend((0..s.controls()).filter(|&j| which.iter().all(|&c| s.get(j, c) == 0.0)));
             if keep.len() > 1 {
                 let obs = keep.iter().position(|&j| j == s.observed).expect("the observed control ties itself");
-                let q = chunks_for(keep.len());
-                block.clear();
-                block.resize(k * q, [0.0; LANES]);
-                for c in 0..k {
-                    let col = s.col(c);
-                    let dst = block[c * q..(c + 1) * q].as_flattened_mut();
-                    for (d, &j) in dst.iter_mut().zip(&keep) {
-                        *d = col[j];
-                    }
-                }
-                out.push_chunks(&block, keep.len(), obs);
+                out.push_controls_of(&s, &keep, obs, &mut block);
             }
         }
         out
@@ -435,7 +424,6 @@ impl Dataset {
     /// the conditional likelihood of a uniform sample of the alternatives, whose maximiser
     /// estimates the full one's. `every = 1` keeps every control.
     pub(crate) fn weighted_thinned_subset(&self, indices: &[usize], weights: &[f64], every: usize) -> Dataset {
-        let k = self.dim();
         let every = every.max(1);
         let mut out = self.empty_like();
         out.weights = Some(indices.iter().zip(weights).map(|(&i, &w)| w * self.weight(i)).collect());
@@ -450,19 +438,25 @@ impl Dataset {
             keep.clear();
             keep.extend((0..s.controls()).filter(|&j| j % every == i % every || j == s.observed));
             let obs = keep.iter().position(|&j| j == s.observed).unwrap_or(0);
-            let q = chunks_for(keep.len());
-            block.clear();
-            block.resize(k * q, [0.0; LANES]);
-            for c in 0..k {
-                let col = s.col(c);
-                let dst = block[c * q..(c + 1) * q].as_flattened_mut();
-                for (d, &j) in dst.iter_mut().zip(&keep) {
-                    *d = col[j];
-                }
-            }
-            out.push_chunks(&block, keep.len(), obs);
+            out.push_controls_of(&s, &keep, obs, &mut block);
         }
         out
+    }
+
+    /// Appends the controls `keep` of sample `s` (in that order; `observed` indexes `keep`),
+    /// gathering each feature column into `block`, a reusable buffer.
+    fn push_controls_of(&mut self, s: &SampleView<'_>, keep: &[usize], observed: usize, block: &mut Vec<[f64; LANES]>) {
+        let (k, q) = (self.dim(), chunks_for(keep.len()));
+        block.clear();
+        block.resize(k * q, [0.0; LANES]);
+        for c in 0..k {
+            let col = s.col(c);
+            let dst = block[c * q..(c + 1) * q].as_flattened_mut();
+            for (d, &j) in dst.iter_mut().zip(keep) {
+                *d = col[j];
+            }
+        }
+        self.push_chunks(block, keep.len(), observed);
     }
 
     /// Weight of sample `i` in the log-likelihood (1 unless weighted).
