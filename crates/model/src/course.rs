@@ -451,13 +451,15 @@ fn bounding_box(xs: &[f64], ys: &[f64]) -> Option<[f64; 4]> {
 /// Most points per run of [`Course::distance2_batch`] that share one pruned candidate list:
 /// four columns of the default grid, about 1.5 x 3 m at a 1.2 s preview. Longer runs share
 /// more of the fixed cost (cells, candidates) but keep more candidates; on the night course
-/// this is where the two balance (24 and 42 were slower).
+/// with 2 m chords this is where the two balanced (24 and 42 were slower, 96 no faster).
 pub const CHUNK: usize = 84;
 
-/// Most index cells under one run's bounding box; larger runs go point by point.
+/// Most index cells under one run's bounding box; a run over more tries the coarse grid, then
+/// goes point by point.
 const MAX_CELLS: usize = 9;
 
-/// Most candidate segments of one run; runs with more go point by point.
+/// Most candidate segments of one run; a run with more tries the coarse grid, then goes point
+/// by point.
 const MAX_CANDIDATES: usize = 64;
 
 /// The nearest of some segments: (squared distance, t, index); lowest index on ties.
