@@ -502,9 +502,8 @@ impl StepCosts {
 fn spread(runs: &[StepCosts], f: impl Fn(&StepCosts) -> f64) -> (f64, f64, f64) {
     let mut v: Vec<f64> = runs.iter().map(f).collect();
     v.sort_by(f64::total_cmp);
-    let n = v.len();
-    let median = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
-    (median, v[0], v[n - 1])
+    let median = riskfield_fit::report::quantile(&v, 0.5).unwrap_or(f64::NAN);
+    (median, v[0], v[v.len() - 1])
 }
 
 fn cell(runs: &[StepCosts], f: impl Fn(&StepCosts) -> f64, digits: usize) -> String {
