@@ -12,6 +12,8 @@ use crate::fastmath::{exp_neg, fixed_order_min};
 use crate::dynamics::{moving_time, propagate, Control, State, TurnCoeffs};
 use crate::error::{check_positive, Result};
 use crate::grid::ControlGrid;
+use crate::path::{fill_path_columns, PathRisk, PathScratch, PathTable, PATH_FEATURES, PATH_FEATURE_NAMES};
+use crate::scene::{Body, Scene};
 use multiversion::multiversion;
 use std::sync::Arc;
 
@@ -105,6 +107,13 @@ impl FeatureMatrix {
             }
             return;
         }
+        if let ([w0, w1, w2, w3, w4, w5], PATH_FEATURES) = (weights, self.n_features) {
+            // The `path` model's six, in the same order.
+            for (o, r) in out.iter_mut().zip(self.data.chunks_exact(PATH_FEATURES)) {
+                *o = r[0] * w0 + r[1] * w1 + r[2] * w2 + r[3] * w3 + r[4] * w4 + r[5] * w5;
+            }
+            return;
+        }
         for (o, r) in out.iter_mut().zip(self.data.chunks_exact(self.n_features)) {
             *o = r.iter().zip(weights).map(|(f, w)| f * w).sum::<f64>();
         }
@@ -112,7 +121,7 @@ impl FeatureMatrix {
 }
 
 /// Everything the features depend on except the weights: the course, the control grid, the
-/// preview time and the form of the obstacle term.
+/// preview time and the risk model (the paper's, with its obstacle term, or `path`).
 #[derive(Debug, Clone)]
 pub struct RiskField {
     course: Arc<Course>,
@@ -122,6 +131,77 @@ pub struct RiskField {
     extras: Vec<Arc<dyn ExtraFeature>>,
     /// Turn geometry of each turn rate of the grid over the whole preview time.
     turns: Arc<[TurnCoeffs]>,
+    /// The `path` model's terms, when this field is one (see [`crate::path`]).
+    path: Option<PathModel>,
+}
+
+/// The parts of a `path` risk field that the paper's lacks.
+#[derive(Debug, Clone)]
+struct PathModel {
+    risk: PathRisk,
+    table: Arc<PathTable>,
+    /// The course's obstacles as `d_o` squares along the centre line.
+    obstacles: Arc<[Body]>,
+}
+
+impl PathModel {
+    fn new(course: &Course, grid: &ControlGrid, preview: f64, risk: PathRisk) -> Self {
+        let d_o = course.obstacle_diameter();
+        let obstacles = course
+            .obstacles()
+            .iter()
+            .map(|o| {
+                let (_, psi) = course.point_at(course.station(o[0], o[1]));
+                Body::new(o[0], o[1], psi, 0.0, d_o, d_o)
+            })
+            .collect();
+        Self { risk, table: Arc::new(PathTable::new(grid, preview, risk.instants)), obstacles }
+    }
+}
+
+/// Which risk model a field uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RiskKind {
+    /// The paper's: risks at the preview state only, the next obstacle's kernel (weights A..E).
+    #[default]
+    Paper,
+    /// Risks along the previewed path, obstacles with their sizes, road users (A..F).
+    Path,
+}
+
+impl RiskKind {
+    /// `paper` or `path`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Paper => "paper",
+            Self::Path => "path",
+        }
+    }
+
+    /// The weight names of the model, in feature order.
+    pub fn weight_names(self) -> &'static [&'static str] {
+        match self {
+            Self::Paper => &["A", "B", "C", "D", "E"],
+            Self::Path => &["A", "B", "C", "D", "E", "F"],
+        }
+    }
+}
+
+impl std::str::FromStr for RiskKind {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "paper" => Ok(Self::Paper),
+            "path" => Ok(Self::Path),
+            _ => Err(format!("unknown risk model {s:?} (expected paper or path)")),
+        }
+    }
+}
+
+static EMPTY_SCENE: std::sync::OnceLock<Scene> = std::sync::OnceLock::new();
+
+fn empty_scene() -> &'static Scene {
+    EMPTY_SCENE.get_or_init(Scene::new)
 }
 
 fn turn_table(grid: &ControlGrid, preview: f64) -> Arc<[TurnCoeffs]> {
@@ -137,6 +217,7 @@ pub struct Scratch {
     previews: Vec<State>,
     matrix: FeatureMatrix,
     column_energies: Vec<f64>,
+    path: PathScratch,
 }
 
 /// The previews of every control and their features, column by column of the grid (see
@@ -149,11 +230,12 @@ struct Columns {
     psi: Vec<f64>,
     d2: Vec<f64>,
     kernel: Vec<f64>,
+    gap: Vec<f64>,
 }
 
 impl Columns {
     fn resize(&mut self, n: usize) {
-        for buf in [&mut self.x, &mut self.y, &mut self.v, &mut self.psi, &mut self.d2, &mut self.kernel] {
+        for buf in [&mut self.x, &mut self.y, &mut self.v, &mut self.psi, &mut self.d2, &mut self.kernel, &mut self.gap] {
             buf.resize(n, 0.0);
         }
     }
@@ -173,7 +255,50 @@ impl RiskField {
             check_positive("width", width)?;
         }
         let turns = turn_table(&grid, preview);
-        Ok(Self { course, grid, preview, obstacle_term, extras: Vec::new(), turns })
+        Ok(Self { course, grid, preview, obstacle_term, extras: Vec::new(), turns, path: None })
+    }
+
+    /// A `path` risk field (see [`crate::path`]): six features, weights A..F.
+    pub fn path(course: Arc<Course>, grid: ControlGrid, preview: f64, risk: PathRisk) -> Result<Self> {
+        risk.validate()?;
+        let term = ObstacleTerm::Footprint { length: risk.length, width: risk.width };
+        let mut f = Self::new(course, grid, preview, term)?;
+        f.path = Some(PathModel::new(&f.course, &f.grid, preview, risk));
+        Ok(f)
+    }
+
+    /// A field of either kind: `paper` with `obstacle_term`, or `path` with `risk`.
+    pub fn of_kind(kind: RiskKind, course: Arc<Course>, grid: ControlGrid, preview: f64, obstacle_term: ObstacleTerm, risk: PathRisk) -> Result<Self> {
+        match kind {
+            RiskKind::Paper => Self::new(course, grid, preview, obstacle_term),
+            RiskKind::Path => Self::path(course, grid, preview, risk),
+        }
+    }
+
+    /// Which risk model this field is.
+    pub fn kind(&self) -> RiskKind {
+        if self.path.is_some() {
+            RiskKind::Path
+        } else {
+            RiskKind::Paper
+        }
+    }
+
+    /// The `path` model's shape parameters, when this is a `path` field.
+    pub fn path_risk(&self) -> Option<&PathRisk> {
+        self.path.as_ref().map(|p| &p.risk)
+    }
+
+    /// A copy of a `path` field with another road-user time gap `tau` (a paper field is
+    /// returned unchanged).
+    pub fn with_time_gap(&self, tau: f64) -> Result<Self> {
+        match &self.path {
+            None => Ok(self.clone()),
+            Some(p) => {
+                let risk = p.risk.with_time_gap(tau)?;
+                Ok(Self { path: Some(PathModel { risk, ..p.clone() }), ..self.clone() })
+            }
+        }
     }
 
     /// Appends an extra feature column.
@@ -205,25 +330,36 @@ impl RiskField {
     /// A copy with another preview time.
     pub fn with_preview(&self, preview: f64) -> Result<Self> {
         check_positive("preview", preview)?;
-        Ok(Self { preview, turns: turn_table(&self.grid, preview), ..self.clone() })
+        let path = self.path.as_ref().map(|p| PathModel::new(&self.course, &self.grid, preview, p.risk));
+        Ok(Self { preview, turns: turn_table(&self.grid, preview), path, ..self.clone() })
     }
 
     /// A copy whose course has another obstacle diameter `d_o`, the width of the obstacle
     /// kernel (extra features are kept).
     pub fn with_obstacle_diameter(&self, d_o: f64) -> Result<Self> {
         let course = Arc::new(self.course.with_obstacle_diameter(d_o)?);
-        Ok(Self { course, ..self.clone() })
+        let path = self.path.as_ref().map(|p| PathModel::new(&course, &self.grid, self.preview, p.risk));
+        Ok(Self { course, path, ..self.clone() })
     }
 
     /// Number of feature columns.
     pub fn n_features(&self) -> usize {
-        PAPER_FEATURES + self.extras.len()
+        self.base_features() + self.extras.len()
+    }
+
+    /// Number of the model's own feature columns (5 for `paper`, 6 for `path`).
+    fn base_features(&self) -> usize {
+        if self.path.is_some() {
+            PATH_FEATURES
+        } else {
+            PAPER_FEATURES
+        }
     }
 
     /// Names of the feature columns.
     pub fn feature_names(&self) -> Vec<String> {
-        FEATURE_NAMES
-            .iter()
+        let base: &[&str] = if self.path.is_some() { &PATH_FEATURE_NAMES } else { &FEATURE_NAMES };
+        base.iter()
             .map(|s| s.to_string())
             .chain(self.extras.iter().map(|e| e.name().to_string()))
             .collect()
@@ -236,14 +372,21 @@ impl RiskField {
         self.course.next_obstacle_after(st).map(|i| self.course.obstacles()[i])
     }
 
-    /// Fills `out` with the features of every grid control at `state`.
+    /// Fills `out` with the features of every grid control at `state` (no road users).
     pub fn features(&self, state: &State, scratch: &mut Scratch, out: &mut FeatureMatrix) {
-        features_dispatch(self, state, scratch, out);
+        features_dispatch(self, state, empty_scene(), scratch, out);
+    }
+
+    /// [`RiskField::features`] among the road users and obstacles of `scene` (which only a
+    /// `path` field sees).
+    pub fn features_in(&self, state: &State, scene: &Scene, scratch: &mut Scratch, out: &mut FeatureMatrix) {
+        features_dispatch(self, state, scene, scratch, out);
     }
 
     #[inline(always)]
-    fn features_impl(&self, state: &State, scratch: &mut Scratch, out: &mut FeatureMatrix) {
+    fn features_impl(&self, state: &State, scene: &Scene, scratch: &mut Scratch, out: &mut FeatureMatrix) {
         let (n, k) = (self.grid.len(), self.n_features());
+        let base = self.base_features();
         let n2 = self.grid.u2_axis().count();
         out.n_features = k;
         out.data.resize(n * k, 0.0);
@@ -255,19 +398,22 @@ impl RiskField {
         if keep_previews {
             previews.resize(n, *state);
         }
-        self.fill_columns(state, scratch);
+        self.fill_columns(state, scene, scratch);
         let (n1, v_tgt, cols) = (self.grid.u1_axis().count(), self.course.target_speed(), &scratch.cols);
         for j in 0..n2 {
             for i in 0..n1 {
                 let (idx, c) = (i * n2 + j, j * n1 + i);
                 let u = controls[idx];
                 let dv = cols.v[c] - v_tgt;
-                let row = &mut data[idx * k..idx * k + PAPER_FEATURES];
+                let row = &mut data[idx * k..idx * k + base];
                 row[0] = cols.d2[c];
                 row[1] = cols.kernel[c];
                 row[2] = dv * dv;
                 row[3] = u.u1 * u.u1;
                 row[4] = u.u2 * u.u2;
+                if base == PATH_FEATURES {
+                    row[5] = cols.gap[c];
+                }
                 if keep_previews {
                     previews[idx] = State { x: cols.x[c], y: cols.y[c], v: cols.v[c], psi: cols.psi[c] };
                 }
@@ -277,7 +423,7 @@ impl RiskField {
             for (idx, p) in previews.iter().enumerate() {
                 let input = FeatureInput { course: &self.course, state, control: controls[idx], preview: p };
                 for (e, f) in self.extras.iter().enumerate() {
-                    out.data[idx * k + PAPER_FEATURES + e] = f.eval(&input);
+                    out.data[idx * k + base + e] = f.eval(&input);
                 }
             }
         }
@@ -288,15 +434,20 @@ impl RiskField {
     /// written into `out`: the same numbers, bit for bit, as [`RiskField::features`] followed
     /// by [`FeatureMatrix::energies`], without storing the features (the decision's path).
     pub fn energies(&self, state: &State, weights: &[f64], scratch: &mut Scratch, out: &mut Vec<f64>) {
+        self.energies_in(state, empty_scene(), weights, scratch, out)
+    }
+
+    /// [`RiskField::energies`] among the road users and obstacles of `scene`.
+    pub fn energies_in(&self, state: &State, scene: &Scene, weights: &[f64], scratch: &mut Scratch, out: &mut Vec<f64>) {
         assert_eq!(weights.len(), self.n_features(), "one weight per feature");
-        energies_dispatch(self, state, weights, scratch, out);
+        energies_dispatch(self, state, scene, weights, scratch, out);
     }
 
     #[inline(always)]
-    fn energies_impl(&self, state: &State, weights: &[f64], scratch: &mut Scratch, out: &mut Vec<f64>) {
+    fn energies_impl(&self, state: &State, scene: &Scene, weights: &[f64], scratch: &mut Scratch, out: &mut Vec<f64>) {
         if !self.extras.is_empty() {
             let mut fm = std::mem::take(&mut scratch.matrix);
-            self.features(state, scratch, &mut fm);
+            self.features_impl(state, scene, scratch, &mut fm);
             fm.energies(weights, out);
             scratch.matrix = fm;
             return;
@@ -304,7 +455,11 @@ impl RiskField {
         let n2 = self.grid.u2_axis().count();
         out.resize(self.grid.len(), 0.0);
         let [w0, w1, w2, w3, w4] = [weights[0], weights[1], weights[2], weights[3], weights[4]];
-        self.fill_columns(state, scratch);
+        self.fill_columns(state, scene, scratch);
+        if self.path.is_some() {
+            self.path_energies(weights, scratch, out);
+            return;
+        }
         let (n1, v_tgt, cols) = (self.grid.u1_axis().count(), self.course.target_speed(), &scratch.cols);
         let controls = self.grid.controls();
         let u1s = &scratch.u1s[..n1];
@@ -327,14 +482,33 @@ impl RiskField {
         }
     }
 
-    /// Fills `scratch.cols` with the previews of every control, their centre-line distances
-    /// and obstacle kernels, one column of the grid (all u1 at one turn rate u2) at a time:
-    /// entry `j * n1 + i` is control `i * n2 + j`.
+    /// The energies of a `path` field from its filled columns, in the order of
+    /// [`FeatureMatrix::energies`].
     #[inline(always)]
-    fn fill_columns(&self, state: &State, scratch: &mut Scratch) {
+    fn path_energies(&self, weights: &[f64], scratch: &mut Scratch, out: &mut [f64]) {
+        let (n1, n2) = (self.grid.u1_axis().count(), self.grid.u2_axis().count());
+        let [w0, w1, w2, w3, w4, w5] = [weights[0], weights[1], weights[2], weights[3], weights[4], weights[5]];
+        let (v_tgt, cols, controls) = (self.course.target_speed(), &scratch.cols, self.grid.controls());
+        let u1s = &scratch.u1s[..n1];
+        for j in 0..n2 {
+            let u2 = controls[j].u2;
+            let c4 = (u2 * u2) * w4;
+            for i in 0..n1 {
+                let c = j * n1 + i;
+                let dv = cols.v[c] - v_tgt;
+                out[i * n2 + j] = cols.d2[c] * w0 + cols.kernel[c] * w1 + (dv * dv) * w2 + (u1s[i] * u1s[i]) * w3 + c4 + cols.gap[c] * w5;
+            }
+        }
+    }
+
+    /// Fills `scratch.cols` with the previews of every control, their centre-line distances
+    /// and obstacle kernels (and, for `path`, the road-user term), one column of the grid (all
+    /// u1 at one turn rate u2) at a time: entry `j * n1 + i` is control `i * n2 + j`.
+    #[inline(always)]
+    fn fill_columns(&self, state: &State, scene: &Scene, scratch: &mut Scratch) {
         let n2 = self.grid.u2_axis().count();
         let n1 = self.grid.u1_axis().count();
-        let Scratch { cols, u1s, .. } = scratch;
+        let Scratch { cols, u1s, path: path_scratch, .. } = scratch;
         cols.resize(n1 * n2);
 
         let v0 = state.v.max(0.0);
@@ -398,6 +572,11 @@ impl RiskField {
         // Centre-line distances of all previews in one batch: its runs span neighbouring
         // columns, which share their candidate segments.
         self.course.distance2_batch(&cols.x, &cols.y, &mut cols.d2);
+        if let Some(p) = &self.path {
+            let d_o = self.course.obstacle_diameter();
+            fill_path_columns(&p.risk, &p.table, &self.grid, &self.course, &p.obstacles, d_o, state, scene, path_scratch, &mut cols.kernel, &mut cols.gap);
+            return;
+        }
         for j in 0..n2 {
             let range = j * n1..(j + 1) * n1;
             let (xs, ys, psis, z) =
@@ -475,13 +654,13 @@ impl RiskField {
 // square root or comparison, lane by lane, in the same order, and neither uses fused
 // multiply-add (Rust never contracts a * b + c on its own).
 #[multiversion(targets("x86_64+avx2"))]
-fn features_dispatch(field: &RiskField, state: &State, scratch: &mut Scratch, out: &mut FeatureMatrix) {
-    field.features_impl(state, scratch, out)
+fn features_dispatch(field: &RiskField, state: &State, scene: &Scene, scratch: &mut Scratch, out: &mut FeatureMatrix) {
+    field.features_impl(state, scene, scratch, out)
 }
 
 #[multiversion(targets("x86_64+avx2"))]
-fn energies_dispatch(field: &RiskField, state: &State, weights: &[f64], scratch: &mut Scratch, out: &mut Vec<f64>) {
-    field.energies_impl(state, weights, scratch, out)
+fn energies_dispatch(field: &RiskField, state: &State, scene: &Scene, weights: &[f64], scratch: &mut Scratch, out: &mut Vec<f64>) {
+    field.energies_impl(state, scene, weights, scratch, out)
 }
 
 /// Above this, `exp(-z)` is taken as 0 (see [`exp_neg`]).
@@ -570,6 +749,44 @@ mod tests {
         }
     }
 
+    fn busy_scene() -> Scene {
+        let mut scene = Scene::new();
+        scene.push_user(Body::new(128.0, 10.0 * 2.1f64.sin(), 0.1, 10.0, 4.5, 1.8)).unwrap();
+        scene.push_user(Body::new(112.0, 10.0 * 1.9f64.sin() + 3.0, 0.2, 25.0, 12.0, 2.5)).unwrap();
+        scene.push_obstacle(Body::new(125.0, 10.0 * 2.1f64.sin() - 1.5, 0.3, 0.0, 12.0, 2.5)).unwrap();
+        scene
+    }
+
+    #[test]
+    fn path_energies_equal_features_dot_weights_bit_for_bit() {
+        let course = s_course();
+        let w = [1.3, 40.0, 0.07, 2.5, 31.0, 7.0];
+        let rf = RiskField::path(course, ControlGrid::paper_default(), 1.2, PathRisk::default()).unwrap();
+        assert_eq!(rf.n_features(), 6);
+        let scene = busy_scene();
+        for state in [State::new(100.0, 8.0, 20.0, 0.1), State::new(119.0, 10.0 * 2.0f64.sin(), 2.0, 0.0), State::new(5.0, 1.0, 0.4, -0.2)] {
+            let mut scratch = Scratch::default();
+            let mut m = FeatureMatrix::new();
+            rf.features_in(&state, &scene, &mut scratch, &mut m);
+            let (mut a, mut b, mut c) = (Vec::new(), Vec::new(), Vec::new());
+            m.energies(&w, &mut a);
+            rf.energies_in(&state, &scene, &w, &mut scratch, &mut b);
+            rf.energies_impl(&state, &scene, &w, &mut scratch, &mut c);
+            assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "{state:?}");
+            assert!(a.iter().zip(&c).all(|(x, y)| x.to_bits() == y.to_bits()), "{state:?}");
+        }
+    }
+
+    #[test]
+    fn paper_fields_ignore_the_scene() {
+        let rf = RiskField::new(s_course(), ControlGrid::paper_default(), 1.2, ObstacleTerm::Paper).unwrap();
+        let state = State::new(100.0, 8.0, 20.0, 0.1);
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        rf.energies(&state, &[1.0, 2.0, 3.0, 4.0, 5.0], &mut Scratch::default(), &mut a);
+        rf.energies_in(&state, &busy_scene(), &[1.0, 2.0, 3.0, 4.0, 5.0], &mut Scratch::default(), &mut b);
+        assert_eq!(a, b);
+    }
+
     #[test]
     fn avx2_and_baseline_builds_agree_bit_for_bit() {
         // The public methods run the AVX2 build where the CPU has it; the `_impl` bodies
@@ -586,11 +803,11 @@ mod tests {
                 let mut scratch = Scratch::default();
                 let (mut a, mut b) = (FeatureMatrix::new(), FeatureMatrix::new());
                 rf.features(&state, &mut scratch, &mut a);
-                rf.features_impl(&state, &mut scratch, &mut b);
+                rf.features_impl(&state, empty_scene(), &mut scratch, &mut b);
                 assert!(a.as_slice().iter().zip(b.as_slice()).all(|(x, y)| x.to_bits() == y.to_bits()));
                 let (mut ea, mut eb) = (Vec::new(), Vec::new());
                 rf.energies(&state, &w, &mut scratch, &mut ea);
-                rf.energies_impl(&state, &w, &mut scratch, &mut eb);
+                rf.energies_impl(&state, empty_scene(), &w, &mut scratch, &mut eb);
                 assert!(ea.iter().zip(&eb).all(|(x, y)| x.to_bits() == y.to_bits()));
             }
         }

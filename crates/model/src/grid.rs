@@ -102,6 +102,14 @@ impl ControlGrid {
         )
     }
 
+    /// The `path` model's default grid: u1 in -3.0..=1.0 step 0.2, u2 as the paper's (441
+    /// controls). A driver among other road users must be able to brake harder than the
+    /// paper's 1 m/s^2: from 20 m/s behind a car at 5 m/s that gentle limit needs 112 m of
+    /// closing distance.
+    pub fn path_default() -> Self {
+        Self::new(Axis::new(-3.0, 1.0, 21).expect("valid axis"), Axis::new(-0.5, 0.5, 21).expect("valid axis"))
+    }
+
     /// Parses `"MIN:MAX:COUNT"` for one axis, e.g. `"-1:1:21"`.
     pub fn parse_axis(s: &str) -> Result<Axis> {
         let p: Vec<&str> = s.split(':').collect();

@@ -17,6 +17,10 @@
 //!   [`Model`]).
 //! - [`sampler`]: Algorithm 1 with a seeded, stable RNG ([`Sampler`], [`simulate`]).
 //! - [`log`]: the driving-log CSV format ([`read_log`], [`write_log`]).
+//! - [`path`]: the `path` risk model beside the paper's ([`PathRisk`], [`RiskKind`]): risks
+//!   along the previewed path, obstacles with their own sizes, road users (weight F).
+//! - [`scene`]: road users and obstacles of one decision ([`Scene`]) and recorded road users
+//!   over time ([`Traffic`], the `--others` CSV).
 #![deny(missing_docs)]
 
 pub mod course;
@@ -27,18 +31,22 @@ pub mod features;
 pub mod grid;
 pub mod log;
 pub mod params;
+pub mod path;
 pub mod policy;
 pub mod sampler;
+pub mod scene;
 
 pub use course::{Course, CourseFile, Nearest};
 pub use dynamics::{propagate, Control, State};
 pub use error::{ModelError, Result};
-pub use features::{ExtraFeature, FeatureInput, FeatureMatrix, ObstacleTerm, RiskField, Scratch, FEATURE_NAMES, PAPER_FEATURES};
+pub use features::{ExtraFeature, FeatureInput, FeatureMatrix, ObstacleTerm, RiskField, RiskKind, Scratch, FEATURE_NAMES, PAPER_FEATURES};
+pub use path::{PathRisk, PATH_FEATURES, PATH_FEATURE_NAMES};
+pub use scene::{Body, Scene, Track, Traffic};
 pub use grid::{Axis, ControlGrid};
 pub use log::{read_log, read_log_from, write_log, LogRow};
 pub use params::{RiskParams, PARAM_NAMES};
 pub use policy::{Model, Policy, Weights, Workspace};
-pub use sampler::{simulate, Sampler};
+pub use sampler::{simulate, simulate_among, Sampler};
 
 /// The start state the command line uses by default: the first centre-line point, heading
 /// along the first segment, at the target speed.

@@ -95,7 +95,7 @@ pub fn read_log_from(reader: impl std::io::Read, path: &Path) -> Result<Vec<LogR
     Ok(rows)
 }
 
-fn csv_error(path: &Path, e: &csv::Error) -> ModelError {
+pub(crate) fn csv_error(path: &Path, e: &csv::Error) -> ModelError {
     let line = e.position().map(|p| p.line()).unwrap_or(1);
     let msg = match e.kind() {
         csv::ErrorKind::UnequalLengths { expected_len, len, .. } => {

@@ -8,6 +8,7 @@ use crate::dynamics::State;
 use crate::features::{ObstacleTerm, RiskField, Scratch};
 use crate::grid::ControlGrid;
 use crate::params::RiskParams;
+use crate::scene::Scene;
 use crate::error::{check_non_negative, ModelError, Result};
 use multiversion::multiversion;
 use std::sync::Arc;
@@ -99,6 +100,24 @@ impl Weights {
     pub fn as_slice(&self) -> &[f64] {
         &self.0
     }
+
+    /// Parses comma-separated weights, exactly one per name (e.g. `A,B,C,D,E,F`).
+    pub fn parse(s: &str, names: &[&str]) -> Result<Self> {
+        let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+        if parts.len() != names.len() {
+            return Err(ModelError::ParameterList {
+                input: s.to_string(),
+                reason: format!("expected {} comma-separated numbers {}, got {}", names.len(), names.join(","), parts.len()),
+            });
+        }
+        let mut w = Vec::with_capacity(names.len());
+        for (name, p) in names.iter().zip(&parts) {
+            let v = p.parse::<f64>().map_err(|_| ModelError::ParameterList { input: s.to_string(), reason: format!("{name} = {p:?} is not a number") })?;
+            check_non_negative(name, v)?;
+            w.push(v);
+        }
+        Ok(Self(w))
+    }
 }
 
 impl From<RiskParams> for Weights {
@@ -165,6 +184,20 @@ impl Model {
         self.field.energies(state, self.weights.as_slice(), &mut ws.scratch, &mut ws.energies);
         ws.policy.set_from_energies(&ws.energies);
         &ws.policy
+    }
+
+    /// [`Model::decide`] among the road users and obstacles of `scene` (seen by `path` fields).
+    pub fn decide_in<'w>(&self, state: &State, scene: &Scene, ws: &'w mut Workspace) -> &'w Policy {
+        self.field.energies_in(state, scene, self.weights.as_slice(), &mut ws.scratch, &mut ws.energies);
+        ws.policy.set_from_energies(&ws.energies);
+        &ws.policy
+    }
+
+    /// The policy at `state` among `scene` (allocating).
+    pub fn policy_in(&self, state: &State, scene: &Scene) -> Policy {
+        let mut ws = Workspace::default();
+        self.decide_in(state, scene, &mut ws);
+        ws.policy
     }
 
     /// The policy at `state` (allocating; use [`Model::decide`] in loops).

@@ -11,6 +11,7 @@
 use crate::dynamics::{propagate, Control, State};
 use crate::log::LogRow;
 use crate::policy::{Model, Policy, Workspace};
+use crate::scene::{Scene, Traffic};
 use rand_chacha::ChaCha8Rng;
 use rand_core::{RngCore, SeedableRng};
 
@@ -53,13 +54,24 @@ impl Sampler {
 /// Samples `steps` steps of length `dt` from `start` (Algorithm 1). Returns `steps + 1` rows:
 /// each row holds a state and the control drawn at it, which is applied until the next row.
 pub fn simulate(model: &Model, start: State, dt: f64, steps: usize, seed: u64) -> Vec<LogRow> {
+    simulate_among(model, start, dt, steps, seed, None)
+}
+
+/// [`simulate`] among recorded road users: at each step's time `t = s * dt` the driver
+/// perceives the road users of `others` that exist at `t` (a `path` driver reacts to them;
+/// a `paper` driver does not see them). Road users do not react to the driver.
+pub fn simulate_among(model: &Model, start: State, dt: f64, steps: usize, seed: u64, others: Option<&Traffic>) -> Vec<LogRow> {
     let mut sampler = Sampler::new(seed);
     let mut ws = Workspace::default();
     let controls = model.field().grid().controls();
     let mut rows = Vec::with_capacity(steps + 1);
     let mut state = start;
+    let mut scene = Scene::new();
     for s in 0..=steps {
-        let policy = model.decide(&state, &mut ws);
+        if let Some(tr) = others {
+            tr.scene_at(s as f64 * dt, None, &mut scene);
+        }
+        let policy = model.decide_in(&state, &scene, &mut ws);
         let u: Control = controls[sampler.sample(policy)];
         rows.push(LogRow { t: s as f64 * dt, state, control: Some(u) });
         state = propagate(&state, u, dt);
@@ -118,6 +130,68 @@ mod tests {
         // P = 2/3, 1/3, 0.
         assert!((counts[0] as f64 / 30000.0 - 2.0 / 3.0).abs() < 0.015, "{counts:?}");
         assert_eq!(counts[2], 0);
+    }
+
+    /// A `path` driver: the paper's median weights with F, behind a leader at constant speed.
+    fn path_model(b: f64, f: f64, c: f64) -> Model {
+        use crate::path::PathRisk;
+        use crate::policy::Weights;
+        let pts: Vec<[f64; 2]> = (0..=300).map(|i| [i as f64 * 10.0, 0.0]).collect();
+        let course = Arc::new(Course::new(CourseFile::new(pts, vec![[400.0, 0.0]])).unwrap());
+        let field = crate::features::RiskField::path(course, ControlGrid::path_default(), 1.2, PathRisk::default()).unwrap();
+        Model::from_field(field, Weights::new(vec![0.544, b, c, 1.416, 40.782, f]).unwrap()).unwrap()
+    }
+
+    fn leader(x0: f64, v: f64, until: f64) -> Traffic {
+        let t1 = until;
+        let text = format!("t,id,x,y,psi,v,length,width\n0,lead,{x0},0,0,{v},4.5,1.8\n{t1},lead,{},0,0,{v},4.5,1.8\n", x0 + v * t1);
+        Traffic::read_from(text.as_bytes(), std::path::Path::new("lead.csv")).unwrap()
+    }
+
+    #[test]
+    fn path_driver_behind_a_slower_leader_keeps_a_time_gap() {
+        // From 20 m/s, 95.5 m behind a leader at 10, 5 or 0 m/s: no contact, and behind a
+        // moving leader a steady time gap of 1-3 s.
+        let m = path_model(50.0, 5.0, 0.05);
+        for v_lead in [10.0, 5.0, 0.0] {
+            let tr = leader(100.0, v_lead, 200.0);
+            for seed in 0..3 {
+                let rows = simulate_among(&m, State::new(0.0, 0.0, 20.0, 0.0), 0.1, 1200, seed, Some(&tr));
+                let mut gaps = Vec::new();
+                for r in &rows {
+                    let gap = 100.0 + v_lead * r.t - r.state.x - 4.5;
+                    assert!(gap > 0.0, "leader {v_lead}, seed {seed}: contact at t = {} (gap {gap})", r.t);
+                    if r.t > 60.0 && v_lead > 0.0 {
+                        gaps.push(gap / r.state.v.max(0.1));
+                    }
+                }
+                if v_lead > 0.0 {
+                    gaps.sort_by(f64::total_cmp);
+                    let med = gaps[gaps.len() / 2];
+                    assert!(med > 1.0 && med < 3.0, "leader {v_lead}, seed {seed}: median time gap {med}");
+                } else {
+                    assert!(rows.last().unwrap().state.v < 0.5, "stops behind a stopped car");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn path_driver_avoids_a_tire_the_paper_driver_hits() {
+        // A tire on the lane centre at x = 400: the paper's median driver drives into it, a
+        // path driver with a larger B passes it.
+        let pts: Vec<[f64; 2]> = (0..=300).map(|i| [i as f64 * 10.0, 0.0]).collect();
+        let course = Arc::new(Course::new(CourseFile::new(pts, vec![[400.0, 0.0]])).unwrap());
+        let paper = Model::new(course, ControlGrid::paper_default(), RiskParams::paper_median(), 1.2, ObstacleTerm::Paper).unwrap();
+        let path = path_model(200.0, 0.0, 0.0);
+        let touches = |m: &Model, seed: u64| {
+            let rows = simulate(m, State::new(0.0, 0.0, 20.0, 0.0), 0.1, 300, seed);
+            rows.iter().any(|r| crate::features::rect_point_distance(400.0 - r.state.x, -r.state.y, r.state.psi, 4.5, 1.8) <= 0.15)
+        };
+        let paper_hits = (0..5).filter(|&s| touches(&paper, s)).count();
+        let path_hits = (0..5).filter(|&s| touches(&path, s)).count();
+        assert!(paper_hits >= 4, "paper {paper_hits}/5");
+        assert_eq!(path_hits, 0, "path {path_hits}/5");
     }
 
     #[test]
