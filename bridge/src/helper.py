@@ -43,9 +43,17 @@ def _import_libsumo():
 
 
 ls, raw_step = _import_libsumo()
-# traci.constants: VAR_POSITION, VAR_ANGLE, VAR_SPEED, VAR_LANE_ID.
-P, A, S, L = 0x42, 0x43, 0x40, 0x51
-VARS = [P, A, S, L]
+# traci.constants: VAR_POSITION, VAR_ANGLE, VAR_SPEED, VAR_LANE_ID, VAR_STOPSTATE.
+P, A, S, L, ST = 0x42, 0x43, 0x40, 0x51, 0xb5
+# Every vehicle is subscribed once, as it departs: the egos' reads and the perception of the
+# whole traffic then come from one getAllSubscriptionResults per step.
+VARS = [P, A, S, L, ST]
+# Perception: a stable handle per vehicle id, its size (read once), ids not yet sent to Rust.
+handles = {}
+handle_ids = []
+sizes = {}
+new_ids = []
+results = {}
 ids = []
 index = {}
 # Seconds spent inside libsumo calls made by read() (subscription results) and place()
@@ -76,12 +84,45 @@ def time():
 
 def step():
     """One simulation step; returns the simulation time after it."""
+    global results
     raw_step(0.0)
-    # Subscribe watched vehicles as they depart (here, so no departure is ever missed).
+    # Subscribe every vehicle as it departs (here, so no departure is ever missed).
     for v in ls.simulation.getDepartedIDList():
-        if v in index:
-            ls.vehicle.subscribe(v, VARS)
+        ls.vehicle.subscribe(v, VARS)
+        sizes[v] = (ls.vehicle.getLength(v), ls.vehicle.getWidth(v))
+        if v not in handles:
+            handles[v] = len(handle_ids)
+            handle_ids.append(v)
+            new_ids.append(v)
+    results = {}
     return ls.simulation.getTime()
+
+
+def _results():
+    global results, inside_read
+    if not results:
+        t0 = perf_counter()
+        results = ls.vehicle.getAllSubscriptionResults()
+        inside_read += perf_counter() - t0
+    return results
+
+
+def read_traffic():
+    """(ids first seen since the last call, flat [handle, x, y, angle, speed, length, width,
+    stopped] of every vehicle in the network)."""
+    global new_ids
+    res = _results()
+    out = []
+    ext = out.extend
+    for v, r in res.items():
+        h = handles.get(v)
+        if h is None:
+            continue
+        p = r[P]
+        ln, w = sizes[v]
+        ext((h, p[0], p[1], r[A], r[S], ln, w, r[ST] & 1))
+    fresh, new_ids = new_ids, []
+    return fresh, out
 
 
 # Action step length (s) of the vTypes of vehicles driven from outside. SUMO runs a vehicle's
@@ -125,15 +166,16 @@ def watch(new_ids):
     ids = list(new_ids)
     index = {v: i for i, v in enumerate(ids)}
     for v in ls.vehicle.getIDList():
-        if v in index:
-            ls.vehicle.subscribe(v, VARS)
+        ls.vehicle.subscribe(v, VARS)
+        sizes[v] = (ls.vehicle.getLength(v), ls.vehicle.getWidth(v))
+        if v not in handles:
+            handles[v] = len(handle_ids)
+            handle_ids.append(v)
+            new_ids.append(v)
 
 
 def read():
-    global inside_read
-    t0 = perf_counter()
-    res = ls.vehicle.getAllSubscriptionResults()
-    inside_read += perf_counter() - t0
+    res = _results()
     out = []
     ext = out.extend
     for v in ids:
@@ -182,6 +224,7 @@ def remove(slot):
         # simulationStep fail with "Vehicle ... is not known"; unsubscribe first.
         ls.vehicle.unsubscribe(v)
         ls.vehicle.remove(v)
+        results.pop(v, None)
 
 
 def collisions():

@@ -15,7 +15,7 @@
 
 use pyo3::prelude::*;
 use pyo3::types::{PyList, PyModule, PyTuple};
-use riskfield_cosim::{CollisionEvent, InsideTimes, Placement, Reported, SimError, TrafficSim, VehicleSpec};
+use riskfield_cosim::{CollisionEvent, InsideTimes, Placement, Reported, SimError, TrafficSim, TrafficVehicle, VehicleSpec};
 use std::ffi::CString;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -46,6 +46,7 @@ struct PerStep {
     read: Py<PyAny>,
     place: Py<PyAny>,
     collisions: Py<PyAny>,
+    traffic: Py<PyAny>,
 }
 
 fn sumo_err(py: Python<'_>, call: &str, e: PyErr) -> SimError {
@@ -72,7 +73,7 @@ impl LibsumoSim {
                 }
             })?;
             let get = |name: &str| module.getattr(name).map(Bound::unbind).map_err(|e| sumo_err(py, name, e));
-            let per_step = PerStep { step: get("step")?, read: get("read")?, place: get("place")?, collisions: get("collisions")? };
+            let per_step = PerStep { step: get("step")?, read: get("read")?, place: get("place")?, collisions: get("collisions")?, traffic: get("read_traffic")? };
             Ok(Self { helper: module.unbind(), per_step, started: false, flat: Vec::new(), time: None })
         })
     }
@@ -150,6 +151,35 @@ impl TrafficSim for LibsumoSim {
         out.clear();
         out.extend(self.flat.chunks_exact(6).map(|c| {
             (c[0] != 0.0).then_some(Reported { x: c[1], y: c[2], angle: c[3], speed: c[4], on_road: c[5] != 0.0 })
+        }));
+        Ok(())
+    }
+
+    fn read_traffic(&mut self, ids: &mut Vec<String>, out: &mut Vec<TrafficVehicle>) -> Result<(), SimError> {
+        let flat = &mut self.flat;
+        let err = |e: String| SimError::Sumo { call: "read traffic".into(), message: e };
+        Python::with_gil(|py| -> Result<(), SimError> {
+            let r = self.per_step.traffic.bind(py).call0().map_err(|e| sumo_err(py, "read traffic", e))?;
+            let (fresh, list): (Bound<'_, PyList>, Bound<'_, PyList>) = r.extract().map_err(|e| sumo_err(py, "read traffic", e))?;
+            for id in fresh.iter() {
+                ids.push(id.extract::<String>().map_err(|e| sumo_err(py, "read traffic", e))?);
+            }
+            flat.clear();
+            for item in list.iter() {
+                flat.push(item.extract::<f64>().map_err(|e| err(e.to_string()))?);
+            }
+            Ok(())
+        })?;
+        out.clear();
+        out.extend(self.flat.chunks_exact(8).map(|c| TrafficVehicle {
+            handle: c[0] as usize,
+            x: c[1],
+            y: c[2],
+            angle: c[3],
+            speed: c[4],
+            length: c[5],
+            width: c[6],
+            stopped: c[7] != 0.0,
         }));
         Ok(())
     }

@@ -70,7 +70,7 @@ pub struct DriverResult {
     /// Obstacle term (`paper` / `footprint`; risk-field drivers only).
     pub obstacle_term: Option<String>,
     /// Weights A..E (risk-field drivers only).
-    pub params: Option<[f64; 5]>,
+    pub params: Option<Vec<f64>>,
     /// Driver seed.
     pub seed: u64,
     /// Run id.
@@ -103,7 +103,7 @@ fn read_result(out: &Path, id: &str) -> Option<DriverResult> {
 
 fn base_result(job: &Job, d: &DriverSpec) -> DriverResult {
     let (model, term, params) = match &job.driving {
-        Driving::Riskfield => ("riskfield".to_string(), Some(job.ego.obstacle_term.name().to_string()), Some(d.params)),
+        Driving::Riskfield => ("riskfield".to_string(), Some(job.ego.obstacle_term.name().to_string()), Some(d.params.clone())),
         Driving::Builtin { model } => (model.name().to_string(), None, None),
     };
     DriverResult { id: d.id.clone(), model, obstacle_term: term, params, seed: d.seed, run: job.run.clone(), metrics: None, run_statistics: None, error: None }
@@ -311,9 +311,14 @@ pub fn collect_results(out: &Path, plan: &[Job]) -> Result<Vec<DriverResult>, Co
 }
 
 /// Column names of `summary.csv`, after which come `min_clearance_<k>` per obstacle.
-pub const SUMMARY_COLUMNS: [&str; 35] = [
-    "id", "model", "obstacle_term", "A", "B", "C", "D", "E", "seed", "run", "status", "error", "finished", "time_to_finish",
-    "driven_time", "distance", "sumo_collisions", "geometric_collisions", "sumo_ego_contacts", "lane_departures",
+pub const SUMMARY_COLUMNS: [&str; 51] = [
+    "id", "model", "obstacle_term", "A", "B", "C", "D", "E", "F", "seed", "run", "status", "error", "finished", "time_to_finish",
+    "driven_time", "distance", "sumo_collisions", "geometric_collisions", "sumo_ego_contacts",
+    "collisions_obstacle", "collisions_vehicle", "collisions_ego",
+    "collisions_obstacle_rear_end", "collisions_obstacle_front", "collisions_obstacle_side",
+    "collisions_vehicle_rear_end", "collisions_vehicle_front", "collisions_vehicle_side",
+    "collisions_ego_rear_end", "collisions_ego_front", "collisions_ego_side",
+    "median_time_gap", "p05_time_gap", "following_steps", "lane_departures",
     "lane_departure_time", "max_lane_excursion", "road_departures", "road_departure_time", "sumo_offroad", "sumo_offroad_time", "min_clearance",
     "min_centre_clearance", "rms_lateral_offset", "mean_speed_error", "max_position_error", "max_heading_error",
     "run_collision_records", "run_emergency_stops", "run_teleports",
@@ -422,7 +427,8 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
     // Debug formatting: shortest exact round trip, exponent for very large or small values.
     let f = |x: f64| format!("{x:?}");
     for r in results {
-        let p = r.params.map(|p| p.map(f).to_vec()).unwrap_or_else(|| vec![String::new(); 5]);
+        let mut p: Vec<String> = r.params.iter().flatten().copied().map(f).collect();
+        p.resize(6, String::new());
         let mut row = vec![r.id.clone(), r.model.clone(), r.obstacle_term.clone().unwrap_or_default()];
         row.extend(p);
         row.push(r.seed.to_string());
@@ -440,6 +446,21 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
                     m.sumo_collisions.to_string(),
                     m.geometric_collisions.to_string(),
                     m.sumo_ego_contacts.to_string(),
+                    m.collisions.obstacle.total().to_string(),
+                    m.collisions.vehicle.total().to_string(),
+                    m.collisions.ego.total().to_string(),
+                    m.collisions.obstacle.rear_end.to_string(),
+                    m.collisions.obstacle.front.to_string(),
+                    m.collisions.obstacle.side.to_string(),
+                    m.collisions.vehicle.rear_end.to_string(),
+                    m.collisions.vehicle.front.to_string(),
+                    m.collisions.vehicle.side.to_string(),
+                    m.collisions.ego.rear_end.to_string(),
+                    m.collisions.ego.front.to_string(),
+                    m.collisions.ego.side.to_string(),
+                    m.median_time_gap.map(f).unwrap_or_default(),
+                    m.p05_time_gap.map(f).unwrap_or_default(),
+                    m.following_steps.to_string(),
                     m.lane_departures.to_string(),
                     f(m.lane_departure_time),
                     f(m.max_lane_excursion),
@@ -459,7 +480,7 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
                 ]);
                 row.extend((0..n_obs).map(|k| m.min_clearance.get(k).copied().map(f).unwrap_or_default()));
             }
-            None => row.extend(std::iter::repeat_n(String::new(), SUMMARY_COLUMNS.len() - 12 + n_obs)),
+            None => row.extend(std::iter::repeat_n(String::new(), SUMMARY_COLUMNS.len() - 13 + n_obs)),
         }
         w.write_record(&row).expect("in-memory CSV");
     }
@@ -497,7 +518,7 @@ mod tests {
             id: id.into(),
             model: "riskfield".into(),
             obstacle_term: Some("paper".into()),
-            params: Some([1.0, 2.0, 3.0, 4.0, 5.0]),
+            params: Some(vec![1.0, 2.0, 3.0, 4.0, 5.0]),
             seed: 1,
             run: run.into(),
             metrics: Some(t.metrics()),

@@ -14,6 +14,8 @@
 //!   [`run_builtin`] for Krauss, IDM and SL2015 on the same course.
 //! - [`geometry`], [`metrics`]: footprint, collisions (SUMO's and geometric), lane and road
 //!   departures, clearances, lateral offset, speed error, time to finish ([`DriverMetrics`]).
+//! - [`perception`]: every vehicle of the live simulation near an ego, as the `path`
+//!   model's road users and obstacles (one bulk read per step, a grid index in Rust).
 //! - [`statistic`]: SUMO's statistic output, read with quick-xml.
 //! - [`batch`]: many drivers, one SUMO process per run (the binary re-launches itself as a
 //!   worker), atomic per-driver results, resume, summaries independent of `--jobs`.
@@ -25,16 +27,17 @@ pub mod batch;
 pub mod convert;
 pub mod geometry;
 pub mod metrics;
+pub mod perception;
 pub mod population;
 pub mod run;
 pub mod setup;
 pub mod sim;
 pub mod statistic;
 
-pub use metrics::{DriverMetrics, MetricsTracker};
+pub use metrics::{CollisionCounts, DriverMetrics, Impact, ImpactCounts, MetricsTracker};
 pub use run::{run_builtin, run_riskfield, BuiltinModel, RunOutput, RunTiming};
 pub use setup::{DriverSpec, EgoSetup, ObstacleChoice, SumoSetup};
-pub use sim::{CollisionEvent, InsideTimes, Placement, Reported, SimError, TrafficSim, VehicleSpec};
+pub use sim::{CollisionEvent, InsideTimes, Placement, Reported, SimError, TrafficSim, TrafficVehicle, VehicleSpec};
 pub use statistic::SumoStatistics;
 
 use std::path::PathBuf;

@@ -14,12 +14,19 @@
 //!   `road_left` to the left of the lane centre or `road_right` to its right); and, as SUMO
 //!   sees it, episodes of SUMO's lane id being `""` (which happens only once the front bumper's
 //!   centre is about 1 m off the paved edge).
+//! - Collisions by kind (SUMO's contacts, per episode): with an obstacle (a vehicle halted
+//!   by a stop, such as the night course's tires), a SUMO-driven vehicle or another ego, each
+//!   split by the geometry at first contact into rear-end (one's front into the other's
+//!   rear), front (front to front) and side (any other). A vehicle that is hit counts too.
+//! - Time gaps to the leader: each step, the gap from the car's front to the rear of the
+//!   nearest vehicle ahead in its lane (along the centre line, overlapping it laterally),
+//!   divided by the car's speed (above 1 m/s, gaps below 150 m); median and 5th percentile.
 //! - Minimum clearance per obstacle, footprint edge to obstacle edge, and the same for the
 //!   centre (the paper's point car); RMS lateral offset of the centre from the lane centre;
 //!   mean `|v - v_tgt|`.
 
 use crate::geometry::Footprint;
-use riskfield_model::Course;
+use riskfield_model::{Body, Course, Scene};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
@@ -68,6 +75,18 @@ pub struct DriverMetrics {
     pub max_position_error: f64,
     /// Largest difference between the heading SUMO reported and the model state (rad; egos).
     pub max_heading_error: f64,
+    /// Collisions by what was hit and how (see the module docs).
+    #[serde(default)]
+    pub collisions: CollisionCounts,
+    /// Median time gap to the leader (s), if the car ever followed one.
+    #[serde(default)]
+    pub median_time_gap: Option<f64>,
+    /// 5th percentile of the time gap (s).
+    #[serde(default)]
+    pub p05_time_gap: Option<f64>,
+    /// Steps with a leader within 150 m.
+    #[serde(default)]
+    pub following_steps: u64,
     /// Steps observed.
     pub steps: u64,
 }
@@ -89,6 +108,93 @@ impl Episodes {
             self.steps += 1;
         }
         self.active = on;
+    }
+}
+
+/// How two vehicles met at first contact.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Impact {
+    /// One's front into the other's rear.
+    RearEnd,
+    /// Front to front.
+    Front,
+    /// Any other contact (a side involved).
+    Side,
+}
+
+/// Counts by impact.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ImpactCounts {
+    /// Rear-end contacts.
+    pub rear_end: u32,
+    /// Front-to-front contacts.
+    pub front: u32,
+    /// Side contacts.
+    pub side: u32,
+}
+
+impl ImpactCounts {
+    /// All contacts.
+    pub fn total(&self) -> u32 {
+        self.rear_end + self.front + self.side
+    }
+
+    fn add(&mut self, i: Impact) {
+        match i {
+            Impact::RearEnd => self.rear_end += 1,
+            Impact::Front => self.front += 1,
+            Impact::Side => self.side += 1,
+        }
+    }
+}
+
+/// Collisions by what was hit.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CollisionCounts {
+    /// With obstacles (vehicles halted by a stop).
+    pub obstacle: ImpactCounts,
+    /// With SUMO-driven vehicles.
+    pub vehicle: ImpactCounts,
+    /// With other egos.
+    pub ego: ImpactCounts,
+}
+
+/// What the other party of a contact is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Other {
+    /// A vehicle halted by a stop.
+    Obstacle,
+    /// A SUMO-driven vehicle.
+    Vehicle,
+    /// Another ego.
+    Ego,
+}
+
+/// Where `other` lies as seen from `me`: 0 front, 1 rear, 2 side (by the bearing of its
+/// centre against my own half extents).
+fn sector(me: &Body, other: &Body) -> u8 {
+    let (s, c) = me.psi.sin_cos();
+    let (dx, dy) = (other.x - me.x, other.y - me.y);
+    let (a, cr) = (dx * c + dy * s, -dx * s + dy * c);
+    let (na, nc) = (a / (0.5 * me.length), cr.abs() / (0.5 * me.width));
+    if na.abs() >= nc {
+        if a >= 0.0 {
+            0
+        } else {
+            1
+        }
+    } else {
+        2
+    }
+}
+
+/// The impact of a contact from both bodies at first contact.
+pub fn classify_impact(a: &Body, b: &Body) -> Impact {
+    match (sector(a, b), sector(b, a)) {
+        (0, 1) | (1, 0) => Impact::RearEnd,
+        (0, 0) => Impact::Front,
+        _ => Impact::Side,
     }
 }
 
@@ -122,6 +228,8 @@ pub struct MetricsTracker {
     contacts: HashMap<String, u64>,
     sumo_collisions: u32,
     sumo_ego_contacts: u32,
+    collisions: CollisionCounts,
+    time_gaps: Vec<f64>,
     max_position_error: f64,
     max_heading_error: f64,
 }
@@ -158,6 +266,8 @@ impl MetricsTracker {
             contacts: HashMap::new(),
             sumo_collisions: 0,
             sumo_ego_contacts: 0,
+            collisions: CollisionCounts::default(),
+            time_gaps: Vec::new(),
             max_position_error: 0.0,
             max_heading_error: 0.0,
         }
@@ -205,17 +315,54 @@ impl MetricsTracker {
     /// Records that SUMO reported a contact with vehicle `other` at step `step` (either as
     /// collider or victim). Both orders and consecutive steps fold into one collision.
     pub fn sumo_contact(&mut self, other: &str, other_is_ego: bool, step: u64) {
+        let kind = if other_is_ego { Other::Ego } else { Other::Vehicle };
+        self.contact(other, kind, None, step);
+    }
+
+    /// Records a SUMO contact with `other` of kind `kind`; `impact` classifies it from the
+    /// geometry at first contact (counted as a side contact when unknown). Both orders and
+    /// consecutive steps fold into one collision.
+    pub fn contact(&mut self, other: &str, kind: Other, impact: Option<Impact>, step: u64) {
         let new_episode = match self.contacts.get(other) {
             Some(&last) => last + 1 < step,
             None => true,
         };
         self.contacts.insert(other.to_owned(), step);
         if new_episode {
-            if other_is_ego {
+            if kind == Other::Ego {
                 self.sumo_ego_contacts += 1;
             } else {
                 self.sumo_collisions += 1;
             }
+            let impact = impact.unwrap_or(Impact::Side);
+            match kind {
+                Other::Obstacle => self.collisions.obstacle.add(impact),
+                Other::Vehicle => self.collisions.vehicle.add(impact),
+                Other::Ego => self.collisions.ego.add(impact),
+            }
+        }
+    }
+
+    /// Records the time gap to the leader among `scene` (the road users and obstacles near
+    /// the car centred at `(x, y)` with speed `v`).
+    pub fn observe_leader(&mut self, course: &Course, x: f64, y: f64, v: f64, scene: &Scene) {
+        if v < 1.0 {
+            return;
+        }
+        let me = course.nearest(x, y);
+        let mut best = f64::INFINITY;
+        for b in scene.users().iter().chain(scene.obstacles()) {
+            let n = course.nearest(b.x, b.y);
+            if (n.lateral - me.lateral).abs() >= 0.5 * (self.width + b.width) {
+                continue;
+            }
+            let gap = n.station - me.station - 0.5 * (self.length + b.length);
+            if n.station > me.station && gap < best {
+                best = gap;
+            }
+        }
+        if best < 150.0 {
+            self.time_gaps.push(best.max(0.0) / v);
         }
     }
 
@@ -277,9 +424,25 @@ impl MetricsTracker {
             mean_speed_error: self.sum_dv / n,
             max_position_error: self.max_position_error,
             max_heading_error: self.max_heading_error,
+            collisions: self.collisions,
+            median_time_gap: quantile_of(&self.time_gaps, 0.5),
+            p05_time_gap: quantile_of(&self.time_gaps, 0.05),
+            following_steps: self.time_gaps.len() as u64,
             steps: self.steps,
         }
     }
+}
+
+/// The `q` quantile (linear between order statistics, as numpy's default), None when empty.
+fn quantile_of(v: &[f64], q: f64) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let h = (s.len() - 1) as f64 * q;
+    let (lo, hi) = (h.floor() as usize, h.ceil() as usize);
+    Some(s[lo] + (s[hi] - s[lo]) * (h - lo as f64))
 }
 
 #[cfg(test)]
@@ -289,6 +452,53 @@ mod tests {
 
     fn straight() -> Course {
         Course::new(CourseFile::new(vec![[0.0, 0.0], [200.0, 0.0]], vec![[100.0, 0.0]])).unwrap()
+    }
+
+    #[test]
+    fn impacts_are_classified_from_the_geometry() {
+        let car = |x: f64, y: f64, psi: f64| Body::new(x, y, psi, 10.0, 4.5, 1.8);
+        // Behind and in line: rear-end, whichever is asked first.
+        assert_eq!(classify_impact(&car(0.0, 0.0, 0.0), &car(4.4, 0.1, 0.0)), Impact::RearEnd);
+        assert_eq!(classify_impact(&car(4.4, 0.1, 0.0), &car(0.0, 0.0, 0.0)), Impact::RearEnd);
+        // Head-on.
+        assert_eq!(classify_impact(&car(0.0, 0.0, 0.0), &car(4.4, 0.0, std::f64::consts::PI)), Impact::Front);
+        // Alongside, and a T-bone.
+        assert_eq!(classify_impact(&car(0.0, 0.0, 0.0), &car(1.0, 1.7, 0.0)), Impact::Side);
+        assert_eq!(classify_impact(&car(0.0, 0.0, 0.0), &car(3.1, 0.0, std::f64::consts::FRAC_PI_2)), Impact::Side);
+        // A car's front into a tire standing along the lane.
+        let tire = Body::new(2.4, 0.0, 0.0, 0.0, 0.3, 0.3);
+        assert_eq!(classify_impact(&car(0.0, 0.0, 0.0), &tire), Impact::RearEnd);
+    }
+
+    #[test]
+    fn contacts_count_by_kind_once_per_episode() {
+        let c = straight();
+        let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1, (4.5, 1.5));
+        m.contact("tire0", Other::Obstacle, Some(Impact::RearEnd), 5);
+        m.contact("tire0", Other::Obstacle, Some(Impact::RearEnd), 6);
+        m.contact("car", Other::Vehicle, Some(Impact::Side), 6);
+        m.contact("car", Other::Vehicle, Some(Impact::RearEnd), 9);
+        m.contact("e2", Other::Ego, None, 9);
+        let k = m.metrics().collisions;
+        assert_eq!((k.obstacle.rear_end, k.vehicle.side, k.vehicle.rear_end, k.ego.side), (1, 1, 1, 1));
+        assert_eq!(m.metrics().sumo_collisions, 3);
+        assert_eq!(m.metrics().sumo_ego_contacts, 1);
+    }
+
+    #[test]
+    fn time_gap_to_the_leader_in_the_lane() {
+        let c = straight();
+        let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1, (4.5, 1.5));
+        let mut scene = Scene::new();
+        // 20 m ahead (front to rear) in the lane; a closer one in the next lane is not a leader.
+        scene.push_user(Body::new(30.0 + 4.5, 0.2, 0.0, 10.0, 4.5, 1.8)).unwrap();
+        scene.push_user(Body::new(20.0, 3.0, 0.0, 10.0, 4.5, 1.8)).unwrap();
+        m.observe_leader(&c, 10.0, 0.0, 10.0, &scene);
+        m.observe_leader(&c, 10.0, 0.0, 20.0, &scene);
+        m.observe_leader(&c, 10.0, 0.0, 0.5, &scene);
+        let r = m.metrics();
+        assert_eq!(r.following_steps, 2);
+        assert!((r.median_time_gap.unwrap() - 1.5).abs() < 1e-9, "{:?}", r.median_time_gap);
     }
 
     #[test]

@@ -6,13 +6,14 @@
 //! step); all egos are placed with `moveToXY(keepRoute=2)` + `setSpeed`.
 
 use crate::convert::{angle_to_heading, centre_to_front, front_to_centre, heading_difference, heading_to_angle};
-use crate::metrics::{DriverMetrics, MetricsTracker};
+use crate::metrics::{classify_impact, DriverMetrics, Impact, MetricsTracker, Other};
+use crate::perception::{Perception, Visibility};
 use crate::setup::{DriverSpec, EgoSetup, SumoSetup};
 use crate::sim::{CollisionEvent, Placement, Reported, TrafficSim, VehicleSpec};
 use crate::statistic::{read_statistics, SumoStatistics};
 use crate::CosimError;
 use rayon::prelude::*;
-use riskfield_model::{propagate, ControlGrid, Course, RiskField, RiskParams, Sampler, State, Weights, Workspace};
+use riskfield_model::{propagate, Body, ControlGrid, Course, CourseFile, RiskField, RiskKind, Sampler, Scene, State, Weights, Workspace};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -61,6 +62,8 @@ struct Ego {
     state: Option<State>,
     tracker: MetricsTracker,
     done: bool,
+    /// What the ego perceives this step.
+    scene: Scene,
 }
 
 /// Fewest egos for which the decisions are spread over rayon's threads: a decision takes
@@ -81,8 +84,8 @@ thread_local! {
 }
 
 /// `Model::decide` with a shared risk field: features, energies, policy.
-fn decide<'w>(field: &RiskField, weights: &Weights, s: &State, ws: &'w mut Workspace) -> &'w riskfield_model::Policy {
-    field.energies(s, weights.as_slice(), &mut ws.scratch, &mut ws.energies);
+fn decide<'w>(field: &RiskField, weights: &Weights, s: &State, scene: &Scene, ws: &'w mut Workspace) -> &'w riskfield_model::Policy {
+    field.energies_in(s, scene, weights.as_slice(), &mut ws.scratch, &mut ws.energies);
     ws.policy.set_from_energies(&ws.energies);
     &ws.policy
 }
@@ -111,8 +114,92 @@ pub fn run_riskfield(
     run_riskfield_measured(sim, sumo, ego, course.clone(), course, grid, drivers, hook)
 }
 
+/// The egos' shared risk field. Under `path` the obstacles come from the live simulation
+/// (each with its own size), so the course's exported ones are dropped.
+pub fn ego_field(ego: &EgoSetup, drive: Arc<Course>, grid: &ControlGrid) -> Result<RiskField, CosimError> {
+    let invalid = |e: riskfield_model::ModelError| CosimError::Invalid(format!("risk field: {e}"));
+    match ego.risk {
+        RiskKind::Paper => RiskField::new(drive, grid.clone(), ego.preview, ego.obstacle_term.term(ego.length, ego.width)).map_err(invalid),
+        RiskKind::Path => {
+            let bare = Arc::new(Course::new(CourseFile { obstacles: Vec::new(), ..drive.to_file() }).map_err(invalid)?);
+            RiskField::path(bare, grid.clone(), ego.preview, ego.path_risk()).map_err(invalid)
+        }
+    }
+}
+
+/// The vehicles a loop drives or measures, and where each of them is: the perceive and
+/// measure halves of a step, shared by the risk-field loop and the built-in one.
+struct Watched<'a> {
+    ids: Vec<String>,
+    slot_of: HashMap<String, usize>,
+    perception: Perception,
+    course: &'a Course,
+    ego: &'a EgoSetup,
+}
+
+impl<'a> Watched<'a> {
+    fn new(ids: Vec<String>, course: &'a Course, ego: &'a EgoSetup) -> Self {
+        let slot_of = ids.iter().enumerate().map(|(i, s)| (s.clone(), i)).collect();
+        let perception = Perception::new(ids.len());
+        Self { ids, slot_of, perception, course, ego }
+    }
+
+    /// Perceive, part 1: the whole traffic of this step, read once.
+    fn read_traffic(&mut self, sim: &mut dyn TrafficSim) -> Result<(), CosimError> {
+        let slot_of = &self.slot_of;
+        self.perception.update(sim, &|id| slot_of.get(id).copied())?;
+        Ok(())
+    }
+
+    /// Perceive, part 2: what the vehicle in `slot` at `s` sees.
+    fn scene_for(&self, slot: usize, s: &State, scene: &mut Scene) {
+        let vis = if self.ego.see_egos { Visibility::Everyone } else { Visibility::Traffic };
+        self.perception.scene_for(slot, s.x, s.y, self.ego.perception_radius, vis, scene);
+    }
+
+    /// Measure: SUMO's collisions of this step, by kind and impact, for every watched party:
+    /// `(slot, other id, other kind, impact)`.
+    fn classify_collisions(&self, events: &[CollisionEvent], states: &[Option<State>]) -> Vec<(usize, String, Other, Option<Impact>)> {
+        let mut out = Vec::new();
+        let (len, wid) = (self.ego.length, self.ego.width);
+        for ev in events {
+            let c = self.slot_of.get(ev.collider.as_str()).copied();
+            let v = self.slot_of.get(ev.victim.as_str()).copied();
+            let body = |slot: Option<usize>, id: &str| match slot.and_then(|k| states.get(k).copied().flatten()) {
+                Some(s) => Some(Body::new(s.x, s.y, s.psi, s.v, len, wid)),
+                None => self.perception.body_of(id),
+            };
+            let impact = match (body(c, &ev.collider), body(v, &ev.victim)) {
+                (Some(a), Some(b)) => Some(classify_impact(&a, &b)),
+                _ => None,
+            };
+            let kind_of = |slot: Option<usize>, id: &str| {
+                if slot.is_some() {
+                    Other::Ego
+                } else if self.perception.is_stopped(id) {
+                    Other::Obstacle
+                } else {
+                    Other::Vehicle
+                }
+            };
+            if let Some(k) = c {
+                out.push((k, ev.victim.clone(), kind_of(v, &ev.victim), impact));
+            }
+            if let Some(k) = v {
+                out.push((k, ev.collider.clone(), kind_of(c, &ev.collider), impact));
+            }
+        }
+        out
+    }
+}
+
 /// [`run_riskfield`] with the drivers following `drive` (their risk field's centre line and
 /// obstacles) while metrics are taken against `measure` (the lane they are meant to keep).
+///
+/// One step is, in order: SUMO's step; **perceive** (the egos' own states, SUMO's
+/// collisions, the whole traffic; each ego's scene); **measure** (metrics from the exact
+/// model state, finished egos removed); **decide** (each ego draws a control from its risk
+/// field among what it perceives and propagates by one step); **place** (moveToXY + setSpeed).
 #[allow(clippy::too_many_arguments)]
 pub fn run_riskfield_measured(
     sim: &mut dyn TrafficSim,
@@ -127,23 +214,28 @@ pub fn run_riskfield_measured(
     let course = measure;
     let t_total = Instant::now();
     let dt = sumo.step_length;
-    let term = ego.obstacle_term.term(ego.length, ego.width);
     // One risk field for all egos (they differ only in their weights): its grid stays in cache.
-    let field = RiskField::new(drive, grid.clone(), ego.preview, term).map_err(|e| CosimError::Invalid(format!("risk field: {e}")))?;
+    let field = ego_field(ego, drive, grid)?;
     let mut egos = Vec::with_capacity(drivers.len());
     for d in drivers {
-        let params = RiskParams::from_array(d.params).map_err(|e| CosimError::Driver { id: d.id.clone(), message: e.to_string() })?;
+        let weights = Weights::new(d.params.clone()).map_err(|e| CosimError::Driver { id: d.id.clone(), message: e.to_string() })?;
+        if weights.as_slice().len() != field.n_features() {
+            return Err(CosimError::Driver {
+                id: d.id.clone(),
+                message: format!("{} weights for the {} risk model, which takes {} ({})", d.params.len(), ego.risk.name(), field.n_features(), ego.risk.weight_names().join(",")),
+            });
+        }
         egos.push(Ego {
-            weights: params.into(),
+            weights,
             sampler: Sampler::new(d.seed),
             state: None,
             tracker: MetricsTracker::new(&course, ego.length, ego.width, dt, (ego.road_left, ego.road_right)),
             done: false,
+            scene: Scene::new(),
         });
     }
     sim.start(&sumo.args()?)?;
     let ids: Vec<String> = drivers.iter().map(|d| d.id.clone()).collect();
-    let slot_of: HashMap<&str, usize> = ids.iter().enumerate().map(|(i, s)| (s.as_str(), i)).collect();
     let depart_speed = ego.depart_speed.unwrap_or(course.target_speed());
     for (i, id) in ids.iter().enumerate() {
         sim.add_vehicle(&VehicleSpec {
@@ -158,6 +250,7 @@ pub fn run_riskfield_measured(
         })?;
     }
     sim.watch(&ids)?;
+    let mut watched = Watched::new(ids.clone(), &course, ego);
     let (mut t_sumo, mut t_bridge, mut t_decide, mut t_metrics) = (Duration::ZERO, Duration::ZERO, Duration::ZERO, Duration::ZERO);
     let mut reported = Vec::new();
     let mut events: Vec<CollisionEvent> = Vec::new();
@@ -170,11 +263,14 @@ pub fn run_riskfield_measured(
     loop {
         timed(&mut t_sumo, || sim.step())?;
         step += 1;
+        // Perceive: the egos, SUMO's collisions and the whole traffic, in bulk.
         let t = timed(&mut t_bridge, || -> Result<f64, CosimError> {
             sim.read_states(&mut reported)?;
             sim.collisions(&mut events)?;
+            watched.read_traffic(sim)?;
             Ok(sim.time()?)
         })?;
+        // Measure.
         let t_obs = Instant::now();
         to_remove.clear();
         for (slot, e) in egos.iter_mut().enumerate() {
@@ -204,6 +300,8 @@ pub fn run_riskfield_measured(
                     };
                     timing.vehicle_steps += 1;
                     let station = e.tracker.observe(&course, t, s.x, s.y, s.psi, s.v, r.on_road);
+                    watched.scene_for(slot, &s, &mut e.scene);
+                    e.tracker.observe_leader(&course, s.x, s.y, s.v, &e.scene);
                     let dep = e.tracker.depart_time().unwrap_or(t);
                     if station + 0.5 * ego.length >= course_len - ego.finish_margin {
                         e.tracker.finish();
@@ -216,14 +314,10 @@ pub fn run_riskfield_measured(
                 }
             }
         }
-        for ev in &events {
-            let c = slot_of.get(ev.collider.as_str()).copied();
-            let v = slot_of.get(ev.victim.as_str()).copied();
-            if let Some(cs) = c {
-                egos[cs].tracker.sumo_contact(&ev.victim, v.is_some(), step);
-            }
-            if let Some(vs) = v {
-                egos[vs].tracker.sumo_contact(&ev.collider, c.is_some(), step);
+        if !events.is_empty() {
+            let states: Vec<Option<State>> = egos.iter().map(|e| e.state).collect();
+            for (slot, other, kind, impact) in watched.classify_collisions(&events, &states) {
+                egos[slot].tracker.contact(&other, kind, impact, step);
             }
         }
         t_metrics += t_obs.elapsed();
@@ -240,6 +334,7 @@ pub fn run_riskfield_measured(
         if egos.iter().all(|e| e.done) || t > last_depart + ego.max_time + 10.0 {
             break;
         }
+        // Decide.
         let controls = grid.controls();
         timed(&mut t_decide, || {
             let step = |e: &mut Ego| {
@@ -248,7 +343,7 @@ pub fn run_riskfield_measured(
                 }
                 if let Some(s) = e.state {
                     // One workspace per thread, not per ego: it stays in cache.
-                    let j = WORKSPACE.with_borrow_mut(|ws| e.sampler.sample(decide(&field, &e.weights, &s, ws)));
+                    let j = WORKSPACE.with_borrow_mut(|ws| e.sampler.sample(decide(&field, &e.weights, &s, &e.scene, ws)));
                     e.state = Some(propagate(&s, controls[j], dt));
                 }
             };
@@ -259,6 +354,7 @@ pub fn run_riskfield_measured(
                 egos.iter_mut().for_each(step);
             }
         });
+        // Place.
         placements.clear();
         for (slot, e) in egos.iter().enumerate() {
             if let (false, Some(s)) = (e.done, e.state) {
@@ -347,7 +443,6 @@ pub fn run_builtin(
     let dt = sumo.step_length;
     sim.start(&sumo.args()?)?;
     let ids: Vec<String> = (0..n).map(|i| format!("{vtype}.{i}")).collect();
-    let slot_of: HashMap<&str, usize> = ids.iter().enumerate().map(|(i, s)| (s.as_str(), i)).collect();
     let depart_speed = ego.depart_speed.unwrap_or(course.target_speed());
     for (i, id) in ids.iter().enumerate() {
         sim.add_vehicle(&VehicleSpec {
@@ -362,6 +457,9 @@ pub fn run_builtin(
         })?;
     }
     sim.watch(&ids)?;
+    let mut watched = Watched::new(ids.clone(), &course, ego);
+    let mut states: Vec<Option<State>> = vec![None; n];
+    let mut scene = Scene::new();
     let mut trackers: Vec<MetricsTracker> = (0..n).map(|_| MetricsTracker::new(&course, ego.length, ego.width, dt, (ego.road_left, ego.road_right))).collect();
     let mut seen = vec![false; n];
     let mut done = vec![false; n];
@@ -379,6 +477,7 @@ pub fn run_builtin(
         let t = timed(&mut t_bridge, || -> Result<f64, CosimError> {
             sim.read_states(&mut reported)?;
             sim.collisions(&mut events)?;
+            watched.read_traffic(sim)?;
             Ok(sim.time()?)
         })?;
         for i in 0..n {
@@ -401,6 +500,10 @@ pub fn run_builtin(
                     let psi = angle_to_heading(r.angle);
                     let (cx, cy) = front_to_centre(r.x, r.y, psi, ego.length);
                     last_station[i] = trackers[i].observe(&course, t, cx, cy, psi, r.speed, r.on_road);
+                    let s = State::new(cx, cy, r.speed, psi);
+                    states[i] = Some(s);
+                    watched.scene_for(i, &s, &mut scene);
+                    trackers[i].observe_leader(&course, cx, cy, r.speed, &scene);
                     let dep = trackers[i].depart_time().unwrap_or(t);
                     if last_station[i] + 0.5 * ego.length >= course_len - ego.finish_margin {
                         trackers[i].finish();
@@ -413,15 +516,8 @@ pub fn run_builtin(
                 }
             }
         }
-        for ev in &events {
-            let c = slot_of.get(ev.collider.as_str()).copied();
-            let v = slot_of.get(ev.victim.as_str()).copied();
-            if let Some(cs) = c {
-                trackers[cs].sumo_contact(&ev.victim, v.is_some(), step);
-            }
-            if let Some(vs) = v {
-                trackers[vs].sumo_contact(&ev.collider, c.is_some(), step);
-            }
+        for (slot, other, kind, impact) in watched.classify_collisions(&events, &states) {
+            trackers[slot].contact(&other, kind, impact, step);
         }
         if done.iter().all(|&d| d) || t > last_depart + ego.max_time + 10.0 {
             break;
@@ -464,7 +560,7 @@ fn finish_run(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use riskfield_model::{CourseFile, Model, ObstacleTerm};
+    use riskfield_model::{Model, ObstacleTerm, RiskParams};
 
     /// The loop's shared-field decision is exactly the model's own.
     #[test]
@@ -480,7 +576,7 @@ mod tests {
             for s in [State::new(10.0, 0.3, 19.0, 0.02), State::new(55.0, -1.0, 21.0, -0.1)] {
                 let mut a = Workspace::default();
                 let mut b = Workspace::default();
-                assert_eq!(decide(&field, &weights, &s, &mut a).probs(), model.decide(&s, &mut b).probs());
+                assert_eq!(decide(&field, &weights, &s, &Scene::new(), &mut a).probs(), model.decide(&s, &mut b).probs());
             }
         }
     }

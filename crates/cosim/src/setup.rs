@@ -9,7 +9,7 @@
 use crate::CosimError;
 use quick_xml::events::Event;
 use quick_xml::Reader;
-use riskfield_model::ObstacleTerm;
+use riskfield_model::{ObstacleTerm, PathRisk, RiskKind};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -222,6 +222,38 @@ pub struct EgoSetup {
     pub road_left: f64,
     /// Paved road extent right of the lane centre line (m; half the lane: 1.5).
     pub road_right: f64,
+    /// The egos' risk model.
+    #[serde(default)]
+    pub risk: RiskKind,
+    /// Time gap `tau` of the `path` model's road-user term (s).
+    #[serde(default = "default_time_gap")]
+    pub time_gap: f64,
+    /// Whether egos perceive each other (SUMO's own vehicles they always perceive).
+    #[serde(default)]
+    pub see_egos: bool,
+    /// How far an ego perceives other vehicles (m).
+    #[serde(default = "default_perception_radius")]
+    pub perception_radius: f64,
+}
+
+fn default_time_gap() -> f64 {
+    PathRisk::default().time_gap
+}
+
+fn default_perception_radius() -> f64 {
+    200.0
+}
+
+impl EgoSetup {
+    /// The `path` model's shape for these egos.
+    pub fn path_risk(&self) -> PathRisk {
+        PathRisk { length: self.length, width: self.width, time_gap: self.time_gap, ..PathRisk::default() }
+    }
+
+    /// Number of weights a driver needs under the egos' risk model.
+    pub fn weight_count(&self) -> usize {
+        self.risk.weight_names().len()
+    }
 }
 
 impl Default for EgoSetup {
@@ -241,17 +273,21 @@ impl Default for EgoSetup {
             finish_margin: 1.0,
             road_left: 4.5,
             road_right: 1.5,
+            risk: RiskKind::Paper,
+            time_gap: default_time_gap(),
+            see_egos: false,
+            perception_radius: default_perception_radius(),
         }
     }
 }
 
-/// One risk-field driver: its weights A..E and its own random stream.
+/// One risk-field driver: its weights (A..E, or A..F under `path`) and its own random stream.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DriverSpec {
     /// Driver id (also the SUMO vehicle id).
     pub id: String,
-    /// Weights A, B, C, D, E.
-    pub params: [f64; 5],
+    /// Weights A, B, C, D, E (and F under `path`).
+    pub params: Vec<f64>,
     /// Seed of this driver's sampler.
     pub seed: u64,
 }

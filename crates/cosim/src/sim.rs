@@ -26,6 +26,27 @@ pub struct Reported {
     pub on_road: bool,
 }
 
+/// One vehicle of the whole simulation, as the bulk traffic read reports it (SUMO's frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrafficVehicle {
+    /// Stable index of the vehicle's id (see [`TrafficSim::read_traffic`]).
+    pub handle: usize,
+    /// Front-bumper centre, x (m).
+    pub x: f64,
+    /// Front-bumper centre, y (m).
+    pub y: f64,
+    /// Navigational angle (degrees, 0 = north, clockwise).
+    pub angle: f64,
+    /// Speed (m/s).
+    pub speed: f64,
+    /// Length (m).
+    pub length: f64,
+    /// Width (m).
+    pub width: f64,
+    /// Halted by a stop (parked, or held at a stop): an obstacle rather than a road user.
+    pub stopped: bool,
+}
+
 /// A vehicle to add to the simulation.
 #[derive(Debug, Clone, PartialEq)]
 pub struct VehicleSpec {
@@ -119,6 +140,15 @@ pub trait TrafficSim {
     fn place(&mut self, placements: &[Placement]) -> Result<(), SimError>;
     /// Removes a watched vehicle from the network.
     fn remove(&mut self, slot: usize) -> Result<(), SimError>;
+    /// Reads every vehicle in the network in bulk (SUMO's own traffic, egos and obstacles).
+    /// Each vehicle has a stable handle: `ids[handle]` is its id, and `ids` grows by the
+    /// vehicles first seen in this read. The default reads nothing (a simulation without
+    /// traffic of its own).
+    fn read_traffic(&mut self, ids: &mut Vec<String>, out: &mut Vec<TrafficVehicle>) -> Result<(), SimError> {
+        let _ = ids;
+        out.clear();
+        Ok(())
+    }
     /// Collisions detected in the last step.
     fn collisions(&mut self, out: &mut Vec<CollisionEvent>) -> Result<(), SimError>;
     /// Ends the simulation and flushes SUMO's outputs.

@@ -160,7 +160,8 @@ impl PathModel {
 }
 
 /// Which risk model a field uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum RiskKind {
     /// The paper's: risks at the preview state only, the next obstacle's kernel (weights A..E).
     #[default]

@@ -1,0 +1,119 @@
+//! What each ego perceives of the live simulation: every vehicle within a radius, as the
+//! `path` model's road users (moving) and obstacles (halted by a stop), in the model's frame.
+//!
+//! One bulk read per step ([`TrafficSim::read_traffic`]: SUMO's subscription results of all
+//! vehicles) feeds a uniform grid of cells in Rust; each ego then collects the vehicles of the
+//! cells its radius touches. That is one Python crossing per step however many egos there
+//! are, against one per ego and step for SUMO's context subscriptions.
+
+use crate::convert::{angle_to_heading, front_to_centre};
+use crate::sim::{SimError, TrafficSim, TrafficVehicle};
+use riskfield_model::{Body, Scene};
+use rustc_hash::FxHashMap;
+
+/// Side of the grid's cells (m).
+const CELL: f64 = 50.0;
+
+/// Who an ego sees.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Visibility {
+    /// SUMO's vehicles only: every ego drives as if alone with the scenario's traffic.
+    Traffic,
+    /// SUMO's vehicles and the other egos.
+    Everyone,
+}
+
+/// The traffic of one step, indexed for neighbour queries.
+#[derive(Debug, Default)]
+pub struct Perception {
+    /// `ids[handle]`: every vehicle id seen so far.
+    ids: Vec<String>,
+    /// Ego slot of each handle (None for SUMO's own vehicles).
+    ego_of: Vec<Option<usize>>,
+    raw: Vec<TrafficVehicle>,
+    /// Model-frame bodies of `raw`, and whether each is halted.
+    bodies: Vec<(Body, bool, usize)>,
+    cells: FxHashMap<(i64, i64), Vec<u32>>,
+    /// Handle of each ego slot, once seen.
+    handle_of_slot: Vec<Option<usize>>,
+}
+
+fn cell_of(x: f64, y: f64) -> (i64, i64) {
+    ((x / CELL).floor() as i64, (y / CELL).floor() as i64)
+}
+
+impl Perception {
+    /// Perception for egos whose ids are `ego_ids` (slot order).
+    pub fn new(n_egos: usize) -> Self {
+        Self { handle_of_slot: vec![None; n_egos], ..Self::default() }
+    }
+
+    /// Reads the whole traffic of this step. `slot_of` maps an ego id to its slot.
+    pub fn update(&mut self, sim: &mut dyn TrafficSim, slot_of: &dyn Fn(&str) -> Option<usize>) -> Result<(), SimError> {
+        let first_new = self.ids.len();
+        sim.read_traffic(&mut self.ids, &mut self.raw)?;
+        for h in first_new..self.ids.len() {
+            let slot = slot_of(&self.ids[h]);
+            if let Some(s) = slot {
+                self.handle_of_slot[s] = Some(h);
+            }
+            self.ego_of.push(slot);
+        }
+        self.bodies.clear();
+        for c in self.cells.values_mut() {
+            c.clear();
+        }
+        for v in &self.raw {
+            let psi = angle_to_heading(v.angle);
+            let (cx, cy) = front_to_centre(v.x, v.y, psi, v.length);
+            let body = Body::new(cx, cy, psi, v.speed.max(0.0), v.length.max(0.01), v.width.max(0.01));
+            if !(cx.is_finite() && cy.is_finite()) {
+                continue;
+            }
+            self.cells.entry(cell_of(cx, cy)).or_default().push(self.bodies.len() as u32);
+            self.bodies.push((body, v.stopped, v.handle));
+        }
+        Ok(())
+    }
+
+    /// The id of a handle.
+    pub fn id(&self, handle: usize) -> &str {
+        &self.ids[handle]
+    }
+
+    /// The model-frame body of vehicle `id` in this step, if it is in the network.
+    pub fn body_of(&self, id: &str) -> Option<Body> {
+        self.bodies.iter().find(|b| self.ids[b.2] == id).map(|b| b.0)
+    }
+
+    /// Whether vehicle `id` is halted by a stop in this step (an obstacle).
+    pub fn is_stopped(&self, id: &str) -> bool {
+        self.bodies.iter().any(|b| b.1 && self.ids[b.2] == id)
+    }
+
+    /// Fills `scene` with what ego `slot` at `(x, y)` perceives within `radius` m: moving
+    /// vehicles as road users, halted ones as obstacles; itself never, other egos only with
+    /// [`Visibility::Everyone`].
+    pub fn scene_for(&self, slot: usize, x: f64, y: f64, radius: f64, vis: Visibility, scene: &mut Scene) {
+        scene.clear();
+        let me = self.handle_of_slot.get(slot).copied().flatten();
+        let (c0, c1) = (cell_of(x - radius, y - radius), cell_of(x + radius, y + radius));
+        let r2 = radius * radius;
+        for cx in c0.0..=c1.0 {
+            for cy in c0.1..=c1.1 {
+                let Some(list) = self.cells.get(&(cx, cy)) else { continue };
+                for &k in list {
+                    let (b, stopped, h) = self.bodies[k as usize];
+                    if Some(h) == me || (vis == Visibility::Traffic && self.ego_of[h].is_some()) {
+                        continue;
+                    }
+                    if (b.x - x).powi(2) + (b.y - y).powi(2) > r2 {
+                        continue;
+                    }
+                    // Bodies were checked finite and positive when built.
+                    let _ = if stopped { scene.push_obstacle(b) } else { scene.push_user(b) };
+                }
+            }
+        }
+    }
+}
