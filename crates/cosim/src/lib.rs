@@ -30,6 +30,8 @@ pub mod run;
 pub mod setup;
 pub mod sim;
 pub mod statistic;
+#[cfg(test)]
+mod testing;
 
 pub use metrics::{DriverMetrics, MetricsTracker};
 pub use run::{run_builtin, run_riskfield, BuiltinModel, RunOutput, RunTiming};

@@ -5,6 +5,10 @@
 //! model, `--collision.action warn` (the default `teleport` silently loses collisions of
 //! vehicles moved by `moveToXY`), `--collision.mingap-factor 0` (physical contact only) and
 //! `--collision.check-junctions true`.
+//!
+//! Outputs the scenario's config names (`tripinfo-output`, `device.ssm.file`, ...) are relative
+//! to that file, so parallel runs of one scenario would all write the same file: every such
+//! output is sent into the run's own folder instead (see [`is_output_option`]).
 
 use crate::CosimError;
 use quick_xml::events::Event;
@@ -89,7 +93,8 @@ impl SumoSetup {
             push("--additional-files", files.iter().map(|p| s(p)).collect::<Vec<_>>().join(","));
         }
         // An empty file name is an error in SUMO; outputs we do not want go to /dev/null.
-        let has = |key: &str| config_files(&self.config, key).map(|v| !v.is_empty());
+        let entries = config_entries(&self.config)?;
+        let has = |key: &str| entries.iter().any(|(k, _)| k == key);
         let null = "/dev/null".to_string();
         match &self.out_dir {
             Some(d) => {
@@ -98,7 +103,7 @@ impl SumoSetup {
             }
             None => {
                 for k in ["collision-output", "statistic-output"] {
-                    if has(k)? {
+                    if has(k) {
                         push(&format!("--{k}"), null.clone());
                     }
                 }
@@ -112,36 +117,97 @@ impl SumoSetup {
                 }
             }
             _ => {
-                if has("fcd-output")? {
+                if has("fcd-output") {
                     push("--fcd-output", null.clone());
                     push("--device.fcd.period", "1000000".into());
                 }
             }
         }
+        // Every other output the scenario's config names is relative to that file, so
+        // parallel runs of one scenario would all write (and break) the same file: each run
+        // writes its own copy into its folder instead.
+        for (key, files) in redirected_outputs(&entries, self.out_dir.as_deref()) {
+            push(&format!("--{key}"), files);
+        }
+        // A prefix from the config would be put in front of every path above.
+        if has("output-prefix") {
+            push("--output-prefix=", String::new());
+        }
         Ok(a)
     }
 }
 
-/// Files listed under `key` (e.g. `additional-files`) in a `.sumocfg`, resolved against its
-/// folder.
-pub fn config_files(config: &Path, key: &str) -> Result<Vec<PathBuf>, CosimError> {
+/// Output options this setup writes itself (or sends to `/dev/null`).
+const OWN_OUTPUTS: [&str; 3] = ["collision-output", "statistic-output", "fcd-output"];
+
+/// File names this setup writes into a run's folder, which a redirected output must not take.
+const OWN_FILES: [&str; 6] = ["collision.xml", "statistic.xml", "fcd.xml", "ssm.xml", "builtin.add.xml", "timing.json"];
+
+/// Whether a config option names a file SUMO writes (e.g. `tripinfo-output`, `netstate-dump`,
+/// `device.ssm.file`, `log`). Options of the form `X-output.Y` are settings of an output
+/// (`fcd-output.attributes`) or inputs (`fcd-output.filter-edges.input-file`), not outputs.
+pub fn is_output_option(key: &str) -> bool {
+    // `tripinfo`, `vehroutes`, `summary`, `ndump`, `netstate` are SUMO's synonyms.
+    const NAMED: [&str; 10] = ["netstate-dump", "ndump", "netstate", "tripinfo", "vehroutes", "summary", "log", "log-file", "message-log", "error-log"];
+    key.ends_with("-output")
+        || key.ends_with(".output")
+        || NAMED.contains(&key)
+        || (key.starts_with("device.") && key.ends_with(".file"))
+        || key == "save-state.files"
+}
+
+/// The outputs named in a config's `entries` that are not [`OWN_OUTPUTS`], each with its
+/// new value: `out_dir/<basename>` (comma-separated for file lists), or `/dev/null` without a
+/// folder. A basename already taken in the folder gets the option name in front
+/// (`tripinfo-output.statistic.xml`).
+fn redirected_outputs(entries: &[(String, String)], out_dir: Option<&Path>) -> Vec<(String, String)> {
+    let mut taken: Vec<String> = OWN_FILES.iter().map(|f| f.to_string()).collect();
+    let mut out: Vec<(String, String)> = Vec::new();
+    for (key, value) in entries {
+        if !is_output_option(key) || OWN_OUTPUTS.contains(&key.as_str()) || out.iter().any(|(k, _)| k == key) {
+            continue;
+        }
+        let files: Vec<&str> = value.split(',').map(str::trim).filter(|f| !f.is_empty()).collect();
+        if files.is_empty() {
+            continue;
+        }
+        let value = match out_dir {
+            None => vec!["/dev/null".to_string(); files.len()].join(","),
+            Some(d) => files
+                .iter()
+                .map(|f| {
+                    let base = Path::new(f).file_name().map_or_else(|| key.clone(), |b| b.to_string_lossy().into_owned());
+                    let name = if taken.contains(&base) { format!("{key}.{base}") } else { base };
+                    taken.push(name.clone());
+                    d.join(name).to_string_lossy().into_owned()
+                })
+                .collect::<Vec<_>>()
+                .join(","),
+        };
+        out.push((key.clone(), value));
+    }
+    out
+}
+
+/// Every option of a `.sumocfg` as (name, value), in file order: elements with a `value`
+/// (or SUMO's short `v`) attribute, at any depth.
+pub fn config_entries(config: &Path) -> Result<Vec<(String, String)>, CosimError> {
     let text = std::fs::read_to_string(config).map_err(|e| CosimError::Io { path: config.to_owned(), message: e.to_string() })?;
-    let dir = config.parent().unwrap_or(Path::new("."));
     let mut reader = Reader::from_str(&text);
     let mut out = Vec::new();
+    let line_at = |pos: usize| text.as_bytes()[..pos.min(text.len())].iter().filter(|&&b| b == b'\n').count() + 1;
     loop {
         let pos = reader.buffer_position() as usize;
         match reader.read_event() {
-            Err(e) => {
-                let line = text.as_bytes()[..pos.min(text.len())].iter().filter(|&&b| b == b'\n').count() + 1;
-                return Err(CosimError::Parse { path: config.to_owned(), line, message: format!("malformed XML: {e}") });
-            }
+            Err(e) => return Err(CosimError::Parse { path: config.to_owned(), line: line_at(pos), message: format!("malformed XML: {e}") }),
             Ok(Event::Eof) => break,
-            Ok(Event::Start(e)) | Ok(Event::Empty(e)) if e.name().as_ref() == key.as_bytes() => {
-                for a in e.attributes().flatten() {
-                    if a.key.as_ref() == b"value" {
-                        let v = String::from_utf8_lossy(&a.value).into_owned();
-                        out.extend(v.split([',', ' ']).filter(|f| !f.is_empty()).map(|f| dir.join(f)));
+            Ok(Event::Start(e)) | Ok(Event::Empty(e)) => {
+                for a in e.attributes() {
+                    let a = a.map_err(|err| CosimError::Parse { path: config.to_owned(), line: line_at(pos), message: format!("bad attribute: {err}") })?;
+                    if matches!(a.key.as_ref(), b"value" | b"v") {
+                        let name = String::from_utf8_lossy(e.name().as_ref()).into_owned();
+                        let value = a.unescape_value().map_or_else(|_| String::from_utf8_lossy(&a.value).into_owned(), |v| v.into_owned());
+                        out.push((name, value));
                     }
                 }
             }
@@ -149,6 +215,17 @@ pub fn config_files(config: &Path, key: &str) -> Result<Vec<PathBuf>, CosimError
         }
     }
     Ok(out)
+}
+
+/// Files listed under `key` (e.g. `additional-files`) in a `.sumocfg`, resolved against its
+/// folder.
+pub fn config_files(config: &Path, key: &str) -> Result<Vec<PathBuf>, CosimError> {
+    let dir = config.parent().unwrap_or(Path::new("."));
+    Ok(config_entries(config)?
+        .into_iter()
+        .filter(|(k, _)| k == key)
+        .flat_map(|(_, v)| v.split([',', ' ']).filter(|f| !f.is_empty()).map(|f| dir.join(f)).collect::<Vec<_>>())
+        .collect())
 }
 
 /// Which obstacle term the egos' risk field uses.
@@ -292,6 +369,67 @@ mod tests {
         assert_eq!(f, vec![dir.path().join("a.xml"), dir.path().join("b.xml")]);
         std::fs::write(&cfg, "<configuration><input>\n<net-file value=\"n\"/></inp").unwrap();
         assert!(matches!(config_files(&cfg, "additional-files"), Err(CosimError::Parse { .. })));
+    }
+
+    #[test]
+    fn every_output_of_the_config_is_redirected() {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = dir.path().join("s.sumocfg");
+        std::fs::write(
+            &cfg,
+            r#"<configuration><output>
+<tripinfo-output value="trips.xml"/><summary value="sub/sum.xml"/><device.ssm.file value="conflicts.xml"/>
+<lanechange-output value="statistic.xml"/><save-state.files value="a.xml,b.xml"/><output-prefix value="x_"/>
+<fcd-output.attributes value="x,y"/><fcd-output.filter-edges.input-file value="edges.txt"/><fcd-output value="f.xml"/>
+</output></configuration>"#,
+        )
+        .unwrap();
+        let mut s = SumoSetup::new(&cfg);
+        s.out_dir = Some("/runs/r1".into());
+        let a = s.args().unwrap();
+        let has = |k: &str, v: &str| a.windows(2).any(|w| w[0] == k && w[1] == v);
+        assert!(has("--tripinfo-output", "/runs/r1/trips.xml"), "{a:?}");
+        assert!(has("--summary", "/runs/r1/sum.xml"), "{a:?}");
+        assert!(has("--device.ssm.file", "/runs/r1/conflicts.xml"), "{a:?}");
+        // Our own statistic.xml keeps its name; the scenario's file of that name moves aside.
+        assert!(has("--lanechange-output", "/runs/r1/lanechange-output.statistic.xml"), "{a:?}");
+        assert!(has("--statistic-output", "/runs/r1/statistic.xml"), "{a:?}");
+        assert!(has("--save-state.files", "/runs/r1/a.xml,/runs/r1/b.xml"), "{a:?}");
+        assert!(a.contains(&"--output-prefix=".to_string()), "{a:?}");
+        // Settings and inputs of an output are left alone; FCD is off without `fcd`.
+        assert!(!a.iter().any(|x| x.contains("attributes") || x.contains("input-file")), "{a:?}");
+        assert!(has("--fcd-output", "/dev/null"), "{a:?}");
+        s.out_dir = None;
+        let a = s.args().unwrap();
+        let has = |k: &str, v: &str| a.windows(2).any(|w| w[0] == k && w[1] == v);
+        assert!(has("--tripinfo-output", "/dev/null") && has("--device.ssm.file", "/dev/null"), "{a:?}");
+        assert!(has("--save-state.files", "/dev/null,/dev/null"), "{a:?}");
+    }
+
+    #[test]
+    fn parallel_runs_write_their_own_tripinfo() {
+        let dir = tempfile::tempdir().unwrap();
+        let scen = dir.path().join("scenario");
+        std::fs::create_dir(&scen).unwrap();
+        let routes = r#"<route id="r" edges="ab"/>
+<vehicle id="v0" route="r" depart="0"/><vehicle id="v1" route="r" depart="2"/>"#;
+        let cfg = crate::testing::straight_road(&scen, routes, r#"<tripinfo-output value="trips.xml"/>"#);
+        let runs: Vec<PathBuf> = (0..2).map(|i| dir.path().join(format!("run{i}"))).collect();
+        let children: Vec<_> = runs
+            .iter()
+            .map(|run| {
+                std::fs::create_dir(run).unwrap();
+                let mut s = SumoSetup::new(&cfg);
+                s.out_dir = Some(run.clone());
+                crate::testing::run_sumo(&s.args().unwrap())
+            })
+            .collect();
+        children.into_iter().for_each(crate::testing::wait_ok);
+        for run in &runs {
+            let text = crate::testing::well_formed(&run.join("trips.xml"));
+            assert_eq!(text.matches("<tripinfo ").count(), 2, "{}: {text}", run.display());
+        }
+        assert!(!scen.join("trips.xml").exists(), "the scenario folder got a tripinfo file");
     }
 
     #[test]
