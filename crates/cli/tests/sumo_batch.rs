@@ -184,3 +184,12 @@ fn bench_reports_each_clause_of_the_goal() {
     assert!(place > 0.0 && place <= inside && inside <= bridge, "{t}");
     assert_eq!(runs[1]["timing"]["sumo_in_place_secs"].as_f64().unwrap(), 0.0, "SL2015 vehicles are not placed");
 }
+
+#[test]
+fn ssm_flag_writes_the_ssm_output_into_the_run_folder() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("o");
+    ok(exe().args(["sumo", "run", "--ssm", "--no-fcd", "--params", "0.544,16.349,0,1.416,40.782", "--max-time", "3", "--scenario"]).arg(scenario()).arg("--out").arg(&out).output().unwrap());
+    let ssm = read(out.join("runs/run-00000/ssm.xml"));
+    assert!(ssm.contains("<SSMLog") && ssm.trim_end().ends_with("</SSMLog>"), "{ssm}");
+}

@@ -15,6 +15,8 @@
 //! - [`geometry`], [`metrics`]: footprint, collisions (SUMO's and geometric), lane and road
 //!   departures, clearances, lateral offset, speed error, time to finish ([`DriverMetrics`]).
 //! - [`statistic`]: SUMO's statistic output, read with quick-xml.
+//! - [`ssm`]: SUMO's SSM device output (minimum TTC, maximum DRAC per vehicle), read with
+//!   quick-xml.
 //! - [`batch`]: many drivers, one SUMO process per run (the binary re-launches itself as a
 //!   worker), atomic per-driver results, resume, summaries independent of `--jobs`.
 //! - [`population`]: driver populations, including the `paper` distribution that reproduces
@@ -29,6 +31,7 @@ pub mod population;
 pub mod run;
 pub mod setup;
 pub mod sim;
+pub mod ssm;
 pub mod statistic;
 #[cfg(test)]
 mod testing;
@@ -37,6 +40,7 @@ pub use metrics::{DriverMetrics, MetricsTracker};
 pub use run::{run_builtin, run_riskfield, BuiltinModel, RunOutput, RunTiming};
 pub use setup::{DriverSpec, EgoSetup, ObstacleChoice, SumoSetup};
 pub use sim::{CollisionEvent, InsideTimes, Placement, Reported, SimError, TrafficSim, VehicleSpec};
+pub use ssm::{read_ssm, SsmMeasures};
 pub use statistic::SumoStatistics;
 
 use std::path::PathBuf;

@@ -39,6 +39,10 @@ pub struct SumoSetup {
     /// Vehicles the FCD output records (all when empty).
     #[serde(default)]
     pub fcd_vehicles: Vec<String>,
+    /// Equip every vehicle with SUMO's SSM device (TTC, DRAC, PET) writing `ssm.xml` into
+    /// `out_dir` (no device without a folder); read it with [`crate::ssm::read_ssm`].
+    #[serde(default)]
+    pub ssm: bool,
 }
 
 impl SumoSetup {
@@ -55,12 +59,18 @@ impl SumoSetup {
             out_dir: None,
             fcd: false,
             fcd_vehicles: Vec::new(),
+            ssm: false,
         }
     }
 
     /// Path of SUMO's statistic output, if written.
     pub fn statistic_path(&self) -> Option<PathBuf> {
         self.out_dir.as_ref().map(|d| d.join("statistic.xml"))
+    }
+
+    /// Path of SUMO's SSM output, if written.
+    pub fn ssm_path(&self) -> Option<PathBuf> {
+        self.out_dir.as_ref().filter(|_| self.ssm).map(|d| d.join("ssm.xml"))
     }
 
     /// The full command line.
@@ -126,8 +136,16 @@ impl SumoSetup {
         // Every other output the scenario's config names is relative to that file, so
         // parallel runs of one scenario would all write (and break) the same file: each run
         // writes its own copy into its folder instead.
+        if let Some(f) = self.ssm_path() {
+            push("--device.ssm.probability", "1".into());
+            push("--device.ssm.measures", SSM_MEASURES.into());
+            push("--device.ssm.thresholds", SSM_THRESHOLDS.into());
+            push("--device.ssm.file", s(&f));
+        }
         for (key, files) in redirected_outputs(&entries, self.out_dir.as_deref()) {
-            push(&format!("--{key}"), files);
+            if !(key == "device.ssm.file" && self.ssm_path().is_some()) {
+                push(&format!("--{key}"), files);
+            }
         }
         // A prefix from the config would be put in front of every path above.
         if has("output-prefix") {
@@ -136,6 +154,12 @@ impl SumoSetup {
         Ok(a)
     }
 }
+
+/// The SSM device's measures (`--device.ssm.measures`).
+pub const SSM_MEASURES: &str = "TTC DRAC PET";
+/// Their thresholds, in the same order (`--device.ssm.thresholds`, SUMO's defaults): a
+/// conflict is logged while TTC < 3 s, DRAC > 3 m/s² or PET < 2 s.
+pub const SSM_THRESHOLDS: &str = "3.0 3.0 2.0";
 
 /// Output options this setup writes itself (or sends to `/dev/null`).
 const OWN_OUTPUTS: [&str; 3] = ["collision-output", "statistic-output", "fcd-output"];
@@ -399,6 +423,14 @@ mod tests {
         // Settings and inputs of an output are left alone; FCD is off without `fcd`.
         assert!(!a.iter().any(|x| x.contains("attributes") || x.contains("input-file")), "{a:?}");
         assert!(has("--fcd-output", "/dev/null"), "{a:?}");
+        // With the SSM device on, its file is ours (once) and the thresholds follow the measures.
+        s.ssm = true;
+        let a = s.args().unwrap();
+        let has = |k: &str, v: &str| a.windows(2).any(|w| w[0] == k && w[1] == v);
+        assert!(has("--device.ssm.file", "/runs/r1/ssm.xml") && has("--device.ssm.probability", "1"), "{a:?}");
+        assert!(has("--device.ssm.measures", "TTC DRAC PET") && has("--device.ssm.thresholds", "3.0 3.0 2.0"), "{a:?}");
+        assert_eq!(a.iter().filter(|x| *x == "--device.ssm.file").count(), 1, "{a:?}");
+        s.ssm = false;
         s.out_dir = None;
         let a = s.args().unwrap();
         let has = |k: &str, v: &str| a.windows(2).any(|w| w[0] == k && w[1] == v);

@@ -76,6 +76,9 @@ pub struct BatchArgs {
     /// driver); `sumo run` keeps it unless `--no-fcd`.
     #[arg(long)]
     pub fcd: bool,
+    /// Equip every vehicle with SUMO's SSM device (TTC, DRAC, PET): `runs/<run>/ssm.xml`.
+    #[arg(long)]
+    pub ssm: bool,
     /// Car length (m); must match the scenario's vType `ego`.
     #[arg(long, default_value_t = 4.5)]
     pub car_length: f64,
@@ -226,6 +229,7 @@ pub fn plan(b: &BatchArgs, p: &Prepared, driving: Driving, term: ObstacleChoice,
         let mut sumo = SumoSetup::new(&p.cfg);
         sumo.seed = mix_seed(b.seed, runs) % 1_000_000_007;
         sumo.fcd = b.fcd;
+        sumo.ssm = b.ssm;
         runs += 1;
         Job { run, driving: driving.clone(), drivers: ds, sumo, ego: ego.clone(), course: p.course.clone() }
     })
@@ -575,6 +579,7 @@ fn bench(a: BenchArgs) -> Result<()> {
         spacing: a.spacing,
         max_time: a.seconds,
         fcd: false,
+        ssm: false,
         car_length: 4.5,
         car_width: 1.8,
         out: a.out.clone(),
