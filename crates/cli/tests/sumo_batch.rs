@@ -193,3 +193,51 @@ fn ssm_flag_writes_the_ssm_output_into_the_run_folder() {
     let ssm = read(out.join("runs/run-00000/ssm.xml"));
     assert!(ssm.contains("<SSMLog") && ssm.trim_end().ends_with("</SSMLog>"), "{ssm}");
 }
+
+/// A copy of the night course with `from` replaced by `to` in its route file.
+fn edited_scenario(dir: &Path, from: &str, to: &str) -> PathBuf {
+    let scen = dir.join("scenario");
+    std::fs::create_dir_all(&scen).unwrap();
+    for e in std::fs::read_dir(scenario()).unwrap() {
+        let p = e.unwrap().path();
+        std::fs::copy(&p, scen.join(p.file_name().unwrap())).unwrap();
+    }
+    let rou = scen.join("night-course.rou.xml");
+    let text = read(rou.clone());
+    assert!(text.contains(from), "{from} not in the route file");
+    std::fs::write(&rou, text.replace(from, to)).unwrap();
+    scen
+}
+
+/// Runs `sumo run` on `scen` with `extra` options; expects exit 2, one line, and no run.
+fn fails_before_any_run(scen: &Path, extra: &[&str], out: &Path) -> String {
+    let o = exe().args(["sumo", "run", "--params", "0.544,16.349,0,1.416,40.782", "--max-time", "3"]).args(extra).arg("--scenario").arg(scen).arg("--out").arg(out).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(!out.join("runs").exists() && !out.join("drivers").exists(), "a run was started");
+    err
+}
+
+#[test]
+fn a_missing_route_or_vtype_stops_before_any_run() {
+    let d = tempfile::tempdir().unwrap();
+    let scen = edited_scenario(d.path(), "<route id=\"ego\"", "<route id=\"main\"");
+    let err = fails_before_any_run(&scen, &[], &d.path().join("o1"));
+    assert!(err.contains("night-course.sumocfg: no route 'ego' (routes: main)"), "{err}");
+    let scen = edited_scenario(&d.path().join("b"), "<vType id=\"ego\"", "<vType id=\"car\"");
+    let err = fails_before_any_run(&scen, &[], &d.path().join("o2"));
+    assert!(err.contains("no vType 'ego' (vTypes: car, tire, DEFAULT_VEHTYPE)"), "{err}");
+}
+
+#[test]
+fn a_car_size_other_than_the_vtypes_stops_before_any_run() {
+    let d = tempfile::tempdir().unwrap();
+    let err = fails_before_any_run(&scenario(), &["--car-length", "4.8"], &d.path().join("o"));
+    assert!(err.contains("night-course.rou.xml") && err.contains("vType 'ego'") && err.contains("4.5 x 1.8") && err.contains("4.8 x 1.8"), "{err}");
+    // Within 1 mm is the same car; without the options the vType's size is taken.
+    let out = d.path().join("ok");
+    ok(exe().args(["sumo", "run", "--no-fcd", "--params", "0.544,16.349,0,1.416,40.782", "--max-time", "2", "--car-length", "4.5004", "--scenario"]).arg(scenario()).arg("--out").arg(&out).output().unwrap());
+    let job: serde_json::Value = serde_json::from_str(&read(out.join("runs/run-00000/job.json"))).unwrap();
+    assert_eq!((job["ego"]["length"].as_f64(), job["ego"]["width"].as_f64()), (Some(4.5), Some(1.8)), "{job}");
+}

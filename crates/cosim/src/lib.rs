@@ -14,6 +14,8 @@
 //!   [`run_builtin`] for Krauss, IDM and SL2015 on the same course.
 //! - [`geometry`], [`metrics`]: footprint, collisions (SUMO's and geometric), lane and road
 //!   departures, clearances, lateral offset, speed error, time to finish ([`DriverMetrics`]).
+//! - [`catalog`]: the route and vType ids (and vType sizes) a scenario defines, checked
+//!   before any run.
 //! - [`statistic`]: SUMO's statistic output, read with quick-xml.
 //! - [`ssm`]: SUMO's SSM device output (minimum TTC, maximum DRAC per vehicle), read with
 //!   quick-xml.
@@ -24,6 +26,7 @@
 #![deny(missing_docs)]
 
 pub mod batch;
+pub mod catalog;
 pub mod convert;
 pub mod geometry;
 pub mod metrics;

@@ -16,6 +16,7 @@ use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use riskfield_bridge::LibsumoSim;
 use riskfield_cosim::batch::{self, BatchEvent, DriverResult, Driving, Job, WorkerCommand};
+use riskfield_cosim::catalog::{where_defined, Catalog};
 use riskfield_cosim::population::{read_param_rows, ParamRow, Population};
 use riskfield_cosim::setup::mix_seed;
 use riskfield_cosim::{BuiltinModel, DriverSpec, EgoSetup, ObstacleChoice, RunTiming, SumoSetup};
@@ -45,7 +46,7 @@ enum Sub {
 /// Scenario and batch options shared by `sumo run`, `sumo compare` and `population`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct BatchArgs {
-    /// Scenario folder (or its .sumocfg); egos use its route and vType `ego`.
+    /// Scenario folder (or its .sumocfg); egos use its route and vType `ego` (both must exist).
     #[arg(long)]
     pub scenario: PathBuf,
     /// Preview time delta_p (s).
@@ -79,12 +80,14 @@ pub struct BatchArgs {
     /// Equip every vehicle with SUMO's SSM device (TTC, DRAC, PET): `runs/<run>/ssm.xml`.
     #[arg(long)]
     pub ssm: bool,
-    /// Car length (m); must match the scenario's vType `ego`.
-    #[arg(long, default_value_t = 4.5)]
-    pub car_length: f64,
-    /// Car width (m); must match the scenario's vType `ego`.
-    #[arg(long, default_value_t = 1.8)]
-    pub car_width: f64,
+    /// Car length (m); default: the ego vType's (SUMO's 5 m if it gives none). A value that
+    /// differs from the vType's by more than 1 mm is an error.
+    #[arg(long)]
+    pub car_length: Option<f64>,
+    /// Car width (m); default: the ego vType's (SUMO's 1.8 m if it gives none). A value that
+    /// differs from the vType's by more than 1 mm is an error.
+    #[arg(long)]
+    pub car_width: Option<f64>,
     /// Output folder; rerunning with the same folder resumes.
     #[arg(long)]
     pub out: PathBuf,
@@ -177,6 +180,8 @@ pub struct Prepared {
     pub out: PathBuf,
     /// Paved road left / right of the ego lane's centre (m), from the first route edge.
     pub road: (f64, f64),
+    /// Car length and width (m): the ego vType's.
+    pub size: (f64, f64),
 }
 
 /// Resolves the scenario and writes `OUT/course.json` (the ego route's right lane).
@@ -185,6 +190,7 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
     let out = std::fs::canonicalize(&b.out).with_context(|| format!("{}", b.out.display()))?;
     let scen = std::fs::canonicalize(&b.scenario).with_context(|| format!("--scenario {}: not found", b.scenario.display()))?;
     let cfg = SumoConfig::read(&scen)?.path;
+    let size = check_scenario(b, &cfg)?;
     let req = ExportRequest::from_scenario(&scen, 0)?;
     let file = req.export()?;
     let net = Network::read(&req.net)?;
@@ -196,15 +202,34 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
     if std::fs::read_to_string(&course).ok().as_deref() != Some(text.as_str()) {
         batch::write_atomic(&course, text.as_bytes())?;
     }
-    Ok(Prepared { cfg, course, out, road })
+    Ok(Prepared { cfg, course, out, road, size })
+}
+
+/// Fails (before any run) when the egos' route or vType is not in the scenario, or when
+/// `--car-length` / `--car-width` disagree with the vType; returns the car's length and width.
+fn check_scenario(b: &BatchArgs, cfg: &Path) -> Result<(f64, f64)> {
+    let ego = EgoSetup::default();
+    let catalog = Catalog::read(cfg)?;
+    catalog.require_route(&ego.route)?;
+    let vtype = catalog.require_vtype(&ego.vtype)?;
+    let (length, width) = catalog.vtype_size(&ego.vtype)?;
+    let (l, w) = (b.car_length.unwrap_or(length), b.car_width.unwrap_or(width));
+    if (l - length).abs() > 1e-3 || (w - width).abs() > 1e-3 {
+        bail!(
+            "{}: vType '{}' is {length} x {width} m (length x width) but --car-length/--car-width give {l} x {w} m; drop them to take the vType's size",
+            where_defined(vtype),
+            vtype.id
+        );
+    }
+    Ok((length, width))
 }
 
 fn ego_setup(b: &BatchArgs, p: &Prepared, term: ObstacleChoice) -> EgoSetup {
     EgoSetup {
         road_left: p.road.0,
         road_right: p.road.1,
-        length: b.car_length,
-        width: b.car_width,
+        length: p.size.0,
+        width: p.size.1,
         spacing: b.spacing,
         preview: b.preview,
         obstacle_term: term,
@@ -580,8 +605,8 @@ fn bench(a: BenchArgs) -> Result<()> {
         max_time: a.seconds,
         fcd: false,
         ssm: false,
-        car_length: 4.5,
-        car_width: 1.8,
+        car_length: None,
+        car_width: None,
         out: a.out.clone(),
     };
     let p = prepare(&b)?;
