@@ -241,3 +241,53 @@ fn a_car_size_other_than_the_vtypes_stops_before_any_run() {
     let job: serde_json::Value = serde_json::from_str(&read(out.join("runs/run-00000/job.json"))).unwrap();
     assert_eq!((job["ego"]["length"].as_f64(), job["ego"]["width"].as_f64()), (Some(4.5), Some(1.8)), "{job}");
 }
+
+/// The first FCD time of each vehicle.
+fn first_seen(fcd: &str) -> std::collections::HashMap<String, f64> {
+    let mut seen = std::collections::HashMap::new();
+    let mut t = 0.0;
+    for line in fcd.lines() {
+        let attr = |k: &str| line.split(&format!(" {k}=\"")).nth(1).and_then(|r| r.split('"').next());
+        if line.trim_start().starts_with("<timestep") {
+            t = attr("time").unwrap().parse().unwrap();
+        } else if line.trim_start().starts_with("<vehicle") {
+            seen.entry(attr("id").unwrap().to_string()).or_insert(t);
+        }
+    }
+    seen
+}
+
+#[test]
+fn departures_follow_the_route_vtype_depart_and_speed_options() {
+    let d = tempfile::tempdir().unwrap();
+    // A second route over the same edges and a second vType of the ego's size.
+    let scen = edited_scenario(d.path(), "    <route id=\"ego\"", "    <vType id=\"car\" length=\"4.50\" width=\"1.80\"/>\n    <route id=\"other\" edges=\"e00 e01 e02\"/>\n    <route id=\"ego\"");
+    let csv = d.path().join("drivers.csv");
+    std::fs::write(&csv, "id,A,B,C,D,E\nfirst,0.544,16.349,0,1.416,40.782\nsecond,0.544,16.349,0,1.416,40.782\n").unwrap();
+    let out = d.path().join("o");
+    ok(exe()
+        .args(["sumo", "run", "--egos-per-run", "2", "--route", "ego", "--route", "other", "--vtype", "car", "--depart", "4", "--spacing", "3", "--depart-pos", "12", "--target-speed", "15", "--max-time", "2", "--scenario"])
+        .arg(&scen)
+        .arg("--drivers")
+        .arg(&csv)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap());
+    let job: serde_json::Value = serde_json::from_str(&read(out.join("runs/run-00000/job.json"))).unwrap();
+    let ego = &job["ego"];
+    assert_eq!(ego["route"], "ego", "{ego}");
+    assert_eq!(ego["routes"], serde_json::json!(["ego", "other"]), "{ego}");
+    assert_eq!((ego["vtype"].as_str(), ego["depart"].as_f64(), ego["depart_pos"].as_f64()), (Some("car"), Some(4.0), Some(12.0)), "{ego}");
+    let course: serde_json::Value = serde_json::from_str(&read(out.join("course.json"))).unwrap();
+    assert_eq!(course["target_speed"], 15.0);
+    // SUMO saw the drivers depart 4 s and 7 s into the run.
+    let seen = first_seen(&read(out.join("runs/run-00000/fcd.xml")));
+    let (a, b) = (seen["first"], seen["second"]);
+    assert!((4.0..4.3).contains(&a) && (7.0..7.3).contains(&b), "{seen:?}");
+    // A lane the route does not have stops before any run.
+    let err = fails_before_any_run(&scen, &["--depart-lane", "5"], &d.path().join("o2"));
+    assert!(err.contains("--depart-lane 5") && err.contains("e00"), "{err}");
+    let err = fails_before_any_run(&scen, &["--route", "ego,nowhere"], &d.path().join("o3"));
+    assert!(err.contains("no route 'nowhere' (routes: other, ego)"), "{err}");
+}

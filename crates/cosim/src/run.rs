@@ -146,11 +146,12 @@ pub fn run_riskfield_measured(
     let slot_of: HashMap<&str, usize> = ids.iter().enumerate().map(|(i, s)| (s.as_str(), i)).collect();
     let depart_speed = ego.depart_speed.unwrap_or(course.target_speed());
     for (i, id) in ids.iter().enumerate() {
+        let (route, depart) = ego.departure(i);
         sim.add_vehicle(&VehicleSpec {
             id: id.clone(),
-            route: ego.route.clone(),
+            route: route.to_owned(),
             vtype: ego.vtype.clone(),
-            depart: i as f64 * ego.spacing,
+            depart,
             depart_pos: ego.depart_pos,
             depart_speed,
             depart_lane: ego.depart_lane,
@@ -350,11 +351,12 @@ pub fn run_builtin(
     let slot_of: HashMap<&str, usize> = ids.iter().enumerate().map(|(i, s)| (s.as_str(), i)).collect();
     let depart_speed = ego.depart_speed.unwrap_or(course.target_speed());
     for (i, id) in ids.iter().enumerate() {
+        let (route, depart) = ego.departure(i);
         sim.add_vehicle(&VehicleSpec {
             id: id.clone(),
-            route: ego.route.clone(),
+            route: route.to_owned(),
             vtype: vtype.to_owned(),
-            depart: i as f64 * ego.spacing,
+            depart,
             depart_pos: ego.depart_pos,
             depart_speed,
             depart_lane: ego.depart_lane,

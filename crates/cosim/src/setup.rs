@@ -295,8 +295,14 @@ impl std::str::FromStr for ObstacleChoice {
 /// How egos (risk-field drivers or SUMO's built-in ones) enter the scenario.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EgoSetup {
-    /// Route id of the ego route.
+    /// Route id of the ego route (the course's route; the only one when `routes` is empty).
     pub route: String,
+    /// Routes the egos cycle through (ego `i` takes `routes[i % len]`); empty: `route` only.
+    #[serde(default)]
+    pub routes: Vec<String>,
+    /// Departure time of the first ego (s); ego `i` departs `i * spacing` later.
+    #[serde(default)]
+    pub depart: f64,
     /// vType id of ego cars.
     pub vtype: String,
     /// Car length (m); must match the vType.
@@ -329,6 +335,8 @@ impl Default for EgoSetup {
     fn default() -> Self {
         Self {
             route: "ego".into(),
+            routes: Vec::new(),
+            depart: 0.0,
             vtype: "ego".into(),
             length: 4.5,
             width: 1.8,
@@ -343,6 +351,24 @@ impl Default for EgoSetup {
             road_left: 4.5,
             road_right: 1.5,
         }
+    }
+}
+
+impl EgoSetup {
+    /// The routes the egos take, in the order they cycle through them.
+    pub fn route_ids(&self) -> Vec<&str> {
+        if self.routes.is_empty() {
+            vec![self.route.as_str()]
+        } else {
+            self.routes.iter().map(String::as_str).collect()
+        }
+    }
+
+    /// Route and departure time (s) of ego `i` of a run: the routes in turn, departures
+    /// `spacing` apart from `depart`.
+    pub fn departure(&self, i: usize) -> (&str, f64) {
+        let routes = self.route_ids();
+        (routes[i % routes.len()], self.depart + i as f64 * self.spacing)
     }
 }
 
@@ -462,6 +488,22 @@ mod tests {
             assert_eq!(text.matches("<tripinfo ").count(), 2, "{}: {text}", run.display());
         }
         assert!(!scen.join("trips.xml").exists(), "the scenario folder got a tripinfo file");
+    }
+
+    #[test]
+    fn egos_cycle_through_the_routes_spacing_apart() {
+        let mut e = EgoSetup { depart: 7.0, spacing: 2.5, ..EgoSetup::default() };
+        assert_eq!((e.departure(0), e.departure(3)), (("ego", 7.0), ("ego", 14.5)));
+        e.routes = vec!["a".into(), "b".into(), "c".into()];
+        let d: Vec<(&str, f64)> = (0..5).map(|i| e.departure(i)).collect();
+        assert_eq!(d, [("a", 7.0), ("b", 9.5), ("c", 12.0), ("a", 14.5), ("b", 17.0)]);
+        // Settings written before the fields existed still load.
+        let mut old = serde_json::to_value(EgoSetup::default()).unwrap();
+        let o = old.as_object_mut().unwrap();
+        o.remove("routes");
+        o.remove("depart");
+        let back: EgoSetup = serde_json::from_value(old).unwrap();
+        assert_eq!(back, EgoSetup::default());
     }
 
     #[test]

@@ -20,7 +20,8 @@ use riskfield_cosim::catalog::{where_defined, Catalog};
 use riskfield_cosim::population::{read_param_rows, ParamRow, Population};
 use riskfield_cosim::setup::mix_seed;
 use riskfield_cosim::{BuiltinModel, DriverSpec, EgoSetup, ObstacleChoice, RunTiming, SumoSetup};
-use riskfield_scenario::{ExportRequest, Network, SumoConfig};
+use riskfield_scenario::export::DEFAULT_TARGET_SPEED;
+use riskfield_scenario::{ExportRequest, Network, RouteSet, SumoConfig};
 use std::path::{Path, PathBuf};
 
 /// Options of `riskfield sumo`.
@@ -46,7 +47,8 @@ enum Sub {
 /// Scenario and batch options shared by `sumo run`, `sumo compare` and `population`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct BatchArgs {
-    /// Scenario folder (or its .sumocfg); egos use its route and vType `ego` (both must exist).
+    /// Scenario folder (or its .sumocfg); egos use its route and vType `ego` unless --route /
+    /// --vtype say otherwise (they must exist).
     #[arg(long)]
     pub scenario: PathBuf,
     /// Preview time delta_p (s).
@@ -88,9 +90,55 @@ pub struct BatchArgs {
     /// differs from the vType's by more than 1 mm is an error.
     #[arg(long)]
     pub car_width: Option<f64>,
+    /// Ego route id(s), repeatable or comma-separated; the drivers of a run take them in turn.
+    /// The course (and so the metrics) follows the first. Default: `ego`.
+    #[arg(long = "route", value_name = "ID", value_delimiter = ',')]
+    pub routes: Vec<String>,
+    /// vType id of the egos.
+    #[arg(long, default_value = "ego")]
+    pub vtype: String,
+    /// Departure time of a run's first driver (s); the others follow --spacing s apart.
+    #[arg(long, default_value_t = 0.0, value_parser = non_negative)]
+    pub depart: f64,
+    /// Departure lane index (0 = rightmost); the course follows this lane.
+    #[arg(long, default_value_t = 0)]
+    pub depart_lane: u32,
+    /// Departure position of the front bumper along the first lane (m).
+    #[arg(long, default_value_t = 5.0, value_parser = non_negative)]
+    pub depart_pos: f64,
+    /// Target speed of the course (m/s; also the departure speed). Default: the course's (20).
+    #[arg(long, value_parser = positive)]
+    pub target_speed: Option<f64>,
     /// Output folder; rerunning with the same folder resumes.
     #[arg(long)]
     pub out: PathBuf,
+}
+
+impl BatchArgs {
+    /// The ego routes: `--route`, or `ego`.
+    pub fn route_ids(&self) -> Vec<String> {
+        if self.routes.is_empty() {
+            vec![EgoSetup::default().route]
+        } else {
+            self.routes.clone()
+        }
+    }
+}
+
+fn non_negative(s: &str) -> Result<f64, String> {
+    let v: f64 = s.trim().parse().map_err(|_| format!("{s:?} is not a number"))?;
+    if !(v.is_finite() && v >= 0.0) {
+        return Err(format!("{s} must be a finite number >= 0"));
+    }
+    Ok(v)
+}
+
+fn positive(s: &str) -> Result<f64, String> {
+    let v = non_negative(s)?;
+    if v == 0.0 {
+        return Err(format!("{s} must be greater than 0"));
+    }
+    Ok(v)
 }
 
 #[derive(Debug, clap::Args)]
@@ -189,14 +237,33 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
     std::fs::create_dir_all(&b.out).with_context(|| format!("{}: cannot create", b.out.display()))?;
     let out = std::fs::canonicalize(&b.out).with_context(|| format!("{}", b.out.display()))?;
     let scen = std::fs::canonicalize(&b.scenario).with_context(|| format!("--scenario {}: not found", b.scenario.display()))?;
-    let cfg = SumoConfig::read(&scen)?.path;
+    let sc = SumoConfig::read(&scen)?;
+    let cfg = sc.path.clone();
     let size = check_scenario(b, &cfg)?;
-    let req = ExportRequest::from_scenario(&scen, 0)?;
+    // The course follows the first ego route, on the departure lane.
+    let routes = b.route_ids();
+    let files = sc.vehicle_files();
+    let set = RouteSet::read(&files)?;
+    let route_of = |id: &str| set.route(id).map(|r| r.edges.clone()).with_context(|| format!("scenario {}: route '{id}' is not a plain route (a routeDistribution?); the course needs its edges", cfg.display()));
+    let edges = route_of(&routes[0])?;
+    for r in &routes[1..] {
+        if route_of(r)? != edges {
+            eprintln!("warning: route '{r}' differs from '{}': the course and its metrics follow '{}' for every driver", routes[0], routes[0]);
+        }
+    }
+    let net = Network::read(&sc.net)?;
+    let first = edges.first().and_then(|e| net.edge(e)).context("the ego route has no edges")?;
+    let lane = b.depart_lane as usize;
+    if lane >= first.lanes.len() {
+        bail!("--depart-lane {lane}: route '{}' starts on edge {} with {} lane(s) (indices from 0)", routes[0], first.id, first.lanes.len());
+    }
+    let req = ExportRequest { net: sc.net.clone(), route: edges, lane, obstacle_files: files, target_speed: b.target_speed.unwrap_or(DEFAULT_TARGET_SPEED) };
     let file = req.export()?;
-    let net = Network::read(&req.net)?;
-    let lanes = &req.route.first().and_then(|e| net.edge(e)).context("the ego route has no edges")?.lanes;
-    let half = lanes.first().map_or(0.5 * file.lane_width, |l| 0.5 * l.width);
-    let road = (lanes.iter().map(|l| l.width).sum::<f64>() - half, half);
+    // Paved road left and right of the departure lane's centre line.
+    let lanes = &first.lanes;
+    let half = 0.5 * lanes[lane].width;
+    let right: f64 = lanes.iter().filter(|l| l.index < lane).map(|l| l.width).sum::<f64>() + half;
+    let road = (lanes.iter().map(|l| l.width).sum::<f64>() - right, right);
     let course = out.join("course.json");
     let text = serde_json::to_string_pretty(&file).context("serialising the course")? + "\n";
     if std::fs::read_to_string(&course).ok().as_deref() != Some(text.as_str()) {
@@ -208,11 +275,12 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
 /// Fails (before any run) when the egos' route or vType is not in the scenario, or when
 /// `--car-length` / `--car-width` disagree with the vType; returns the car's length and width.
 fn check_scenario(b: &BatchArgs, cfg: &Path) -> Result<(f64, f64)> {
-    let ego = EgoSetup::default();
     let catalog = Catalog::read(cfg)?;
-    catalog.require_route(&ego.route)?;
-    let vtype = catalog.require_vtype(&ego.vtype)?;
-    let (length, width) = catalog.vtype_size(&ego.vtype)?;
+    for r in b.route_ids() {
+        catalog.require_route(&r)?;
+    }
+    let vtype = catalog.require_vtype(&b.vtype)?;
+    let (length, width) = catalog.vtype_size(&b.vtype)?;
     let (l, w) = (b.car_length.unwrap_or(length), b.car_width.unwrap_or(width));
     if (l - length).abs() > 1e-3 || (w - width).abs() > 1e-3 {
         bail!(
@@ -225,7 +293,14 @@ fn check_scenario(b: &BatchArgs, cfg: &Path) -> Result<(f64, f64)> {
 }
 
 fn ego_setup(b: &BatchArgs, p: &Prepared, term: ObstacleChoice) -> EgoSetup {
+    let routes = b.route_ids();
     EgoSetup {
+        route: routes[0].clone(),
+        routes: if routes.len() > 1 { routes } else { Vec::new() },
+        vtype: b.vtype.clone(),
+        depart: b.depart,
+        depart_lane: b.depart_lane,
+        depart_pos: b.depart_pos,
         road_left: p.road.0,
         road_right: p.road.1,
         length: p.size.0,
@@ -607,6 +682,12 @@ fn bench(a: BenchArgs) -> Result<()> {
         ssm: false,
         car_length: None,
         car_width: None,
+        routes: Vec::new(),
+        vtype: "ego".into(),
+        depart: 0.0,
+        depart_lane: 0,
+        depart_pos: 5.0,
+        target_speed: None,
         out: a.out.clone(),
     };
     let p = prepare(&b)?;
