@@ -41,7 +41,7 @@ pub struct SumoSetup {
     pub fcd_vehicles: Vec<String>,
     /// Equip every vehicle with SUMO's SSM device (TTC, DRAC, PET) writing `ssm.xml` into
     /// `out_dir` (no device without a folder); read it with [`crate::ssm::read_ssm`].
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub ssm: bool,
 }
 
@@ -298,10 +298,11 @@ pub struct EgoSetup {
     /// Route id of the ego route (the course's route; the only one when `routes` is empty).
     pub route: String,
     /// Routes the egos cycle through (ego `i` takes `routes[i % len]`); empty: `route` only.
-    #[serde(default)]
+    // Left out when default, so that plans written before the field existed still resume.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub routes: Vec<String>,
     /// Departure time of the first ego (s); ego `i` departs `i * spacing` later.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "is_zero")]
     pub depart: f64,
     /// vType id of ego cars.
     pub vtype: String,
@@ -352,6 +353,10 @@ impl Default for EgoSetup {
             road_right: 1.5,
         }
     }
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 impl EgoSetup {
@@ -497,13 +502,15 @@ mod tests {
         e.routes = vec!["a".into(), "b".into(), "c".into()];
         let d: Vec<(&str, f64)> = (0..5).map(|i| e.departure(i)).collect();
         assert_eq!(d, [("a", 7.0), ("b", 9.5), ("c", 12.0), ("a", 14.5), ("b", 17.0)]);
-        // Settings written before the fields existed still load.
-        let mut old = serde_json::to_value(EgoSetup::default()).unwrap();
-        let o = old.as_object_mut().unwrap();
-        o.remove("routes");
-        o.remove("depart");
+        // Settings written before the fields existed load, and defaults write as before
+        // (a batch folder's plan.json is compared byte for byte on resume).
+        let old = serde_json::to_value(EgoSetup::default()).unwrap();
+        assert!(old.get("routes").is_none() && old.get("depart").is_none(), "{old}");
+        assert!(serde_json::to_value(SumoSetup::new("s.sumocfg")).unwrap().get("ssm").is_none());
         let back: EgoSetup = serde_json::from_value(old).unwrap();
         assert_eq!(back, EgoSetup::default());
+        let e2: EgoSetup = serde_json::from_value(serde_json::to_value(&e).unwrap()).unwrap();
+        assert_eq!(e2, e);
     }
 
     #[test]
