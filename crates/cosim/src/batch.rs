@@ -23,7 +23,7 @@ use crate::setup::{DriverSpec, EgoSetup, SumoSetup};
 use crate::sim::TrafficSim;
 use crate::statistic::SumoStatistics;
 use crate::{io_err, CosimError};
-use riskfield_model::{ControlGrid, Course};
+use riskfield_model::Course;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -103,7 +103,13 @@ fn read_result(out: &Path, id: &str) -> Option<DriverResult> {
 
 fn base_result(job: &Job, d: &DriverSpec) -> DriverResult {
     let (model, term, params) = match &job.driving {
-        Driving::Riskfield => ("riskfield".to_string(), Some(job.ego.obstacle_term.name().to_string()), Some(d.params.clone())),
+        Driving::Riskfield => {
+            let term = match job.ego.risk {
+                riskfield_model::RiskKind::Paper => job.ego.obstacle_term.name(),
+                riskfield_model::RiskKind::Path => "path",
+            };
+            ("riskfield".to_string(), Some(term.to_string()), Some(d.params.clone()))
+        }
         Driving::Builtin { model } => (model.name().to_string(), None, None),
     };
     DriverResult { id: d.id.clone(), model, obstacle_term: term, params, seed: d.seed, run: job.run.clone(), metrics: None, run_statistics: None, error: None }
@@ -123,7 +129,7 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
         Driving::Builtin { model } => (0..job.drivers.len()).map(|i| format!("{}.{i}", model.vtype_id())).collect(),
     };
     let output = match &job.driving {
-        Driving::Riskfield => run_riskfield(sim, &sumo, &job.ego, course, &ControlGrid::paper_default(), &job.drivers, None)?,
+        Driving::Riskfield => run_riskfield(sim, &sumo, &job.ego, course, &crate::run::default_grid(job.ego.risk), &job.drivers, None)?,
         Driving::Builtin { model } => {
             let add = run_dir.join("builtin.add.xml");
             write_atomic(&add, model.vtype_xml(job.ego.length, job.ego.width, course.target_speed()).as_bytes())?;

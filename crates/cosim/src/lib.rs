@@ -16,7 +16,11 @@
 //!   departures, clearances, lateral offset, speed error, time to finish ([`DriverMetrics`]).
 //! - [`perception`]: every vehicle of the live simulation near an ego, as the `path`
 //!   model's road users and obstacles (one bulk read per step, a grid index in Rust).
+//! - [`catalog`]: the route and vType ids (and vType sizes) a scenario defines, checked
+//!   before any run.
 //! - [`statistic`]: SUMO's statistic output, read with quick-xml.
+//! - [`ssm`]: SUMO's SSM device output (minimum TTC, maximum DRAC per vehicle), read with
+//!   quick-xml.
 //! - [`batch`]: many drivers, one SUMO process per run (the binary re-launches itself as a
 //!   worker), atomic per-driver results, resume, summaries independent of `--jobs`.
 //! - [`population`]: driver populations, including the `paper` distribution that reproduces
@@ -24,6 +28,7 @@
 #![deny(missing_docs)]
 
 pub mod batch;
+pub mod catalog;
 pub mod convert;
 pub mod geometry;
 pub mod metrics;
@@ -32,12 +37,16 @@ pub mod population;
 pub mod run;
 pub mod setup;
 pub mod sim;
+pub mod ssm;
 pub mod statistic;
+#[cfg(test)]
+mod testing;
 
 pub use metrics::{CollisionCounts, DriverMetrics, Impact, ImpactCounts, MetricsTracker};
 pub use run::{run_builtin, run_riskfield, BuiltinModel, RunOutput, RunTiming};
 pub use setup::{DriverSpec, EgoSetup, ObstacleChoice, SumoSetup};
 pub use sim::{CollisionEvent, InsideTimes, Placement, Reported, SimError, TrafficSim, TrafficVehicle, VehicleSpec};
+pub use ssm::{read_ssm, SsmMeasures};
 pub use statistic::SumoStatistics;
 
 use std::path::PathBuf;

@@ -19,10 +19,19 @@
 //!   Only one positive quantile is left (95 %), so the positive part is exponential with the
 //!   rate that puts the 95 % quantile at 0.025.
 //!
+//! ## The `human` distribution (for `path` drivers, weights A..F)
+//! A, D and E as the paper's Table 1 above. C as Table 1 plus [`HUMAN_C_FLOOR`]: a driver
+//! among other road users needs some wish for its target speed, or a car it slowed down for
+//! would leave it slow for good (with C = 0, the paper's median, nothing but D holds a speed).
+//! B and F are log-normal with the medians and spreads of [`HUMAN_B`] and [`HUMAN_F`],
+//! calibrated by `riskfield calibrate` (see README.md): B to the paper's share of trials
+//! touching a tire, F to human car-following time gaps.
+//!
 //! ## Fitted parameters from a file
-//! A CSV with columns `A,B,C,D,E` (header required; other columns ignored) or a JSON file:
-//! a `riskfield fit` result (its `segments`, or the fit itself), or an array (or an object
-//! holding one) of objects with `A`..`E` keys or a `params` array of five numbers. Fits with
+//! A CSV with columns `A,B,C,D,E` and optionally `F` (header required; other columns ignored)
+//! or a JSON file: a `riskfield fit` result (its `segments`, or the fit itself), or an array
+//! (or an object holding one) of objects with `A`..`E` (and `F`) keys or a `params` array of
+//! five or six numbers. Fits with
 //! unidentified (null) weights are skipped when complete ones remain. Drivers are drawn from
 //! the rows uniformly with replacement, seeded.
 
@@ -92,6 +101,15 @@ pub enum WeightDistribution {
         /// Rate of the positive part (1/unit).
         rate: f64,
     },
+    /// A zero-or-exponential distribution plus a constant.
+    ShiftedZeroOrExponential {
+        /// Added to every draw.
+        shift: f64,
+        /// Point mass at 0 (of the unshifted part).
+        p0: f64,
+        /// Rate of the positive part (1/unit).
+        rate: f64,
+    },
 }
 
 impl WeightDistribution {
@@ -128,6 +146,7 @@ impl WeightDistribution {
                     (mu + sigma * inverse_normal_cdf(g)).exp()
                 }
             }
+            Self::ShiftedZeroOrExponential { shift, p0, rate } => shift + Self::ZeroOrExponential { p0, rate }.quantile(u),
             Self::ZeroOrExponential { p0, rate } => {
                 if u <= p0 {
                     0.0
@@ -158,36 +177,82 @@ pub fn paper_distribution() -> [WeightDistribution; 5] {
     ]
 }
 
+/// Median and 95 % quantile of the `human` distribution's B (see `riskfield calibrate`).
+pub const HUMAN_B: (f64, f64) = (50.0, 200.0);
+
+/// Median and 95 % quantile of the `human` distribution's F (see `riskfield calibrate`).
+pub const HUMAN_F: (f64, f64) = (5.0, 15.0);
+
+/// Added to Table 1's C in the `human` distribution.
+pub const HUMAN_C_FLOOR: f64 = 0.02;
+
+/// The `human` distribution of A..F with the given (median, 95 %) of B and F.
+pub fn human_distribution_with(b: (f64, f64), f: (f64, f64)) -> Vec<WeightDistribution> {
+    let p = paper_distribution();
+    vec![
+        p[0],
+        WeightDistribution::zero_or_lognormal(0.0, b.0, b.1),
+        match p[2] {
+            WeightDistribution::ZeroOrExponential { p0, rate } => WeightDistribution::ShiftedZeroOrExponential { shift: HUMAN_C_FLOOR, p0, rate },
+            other => other,
+        },
+        p[3],
+        p[4],
+        WeightDistribution::zero_or_lognormal(0.0, f.0, f.1),
+    ]
+}
+
 /// Where a population's parameters come from.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Population {
     /// Independent weights, each by its distribution.
-    Independent([WeightDistribution; 5]),
-    /// Rows of A..E drawn uniformly with replacement.
-    Rows(Vec<[f64; 5]>),
+    Independent(Vec<WeightDistribution>),
+    /// Rows of weights drawn uniformly with replacement.
+    Rows(Vec<Vec<f64>>),
 }
 
 impl Population {
-    /// The paper's Table 1 population.
+    /// The paper's Table 1 population (A..E).
     pub fn paper() -> Self {
-        Self::Independent(paper_distribution())
+        Self::Independent(paper_distribution().to_vec())
+    }
+
+    /// The `human` population (A..F, for `path` drivers).
+    pub fn human() -> Self {
+        Self::Independent(human_distribution_with(HUMAN_B, HUMAN_F))
+    }
+
+    /// `paper`, `human` or a file of parameter rows.
+    pub fn named(name: &str) -> Result<Self, CosimError> {
+        match name {
+            "paper" => Ok(Self::paper()),
+            "human" => Ok(Self::human()),
+            file => Self::from_file(Path::new(file)),
+        }
+    }
+
+    /// Number of weights of each sampled driver.
+    pub fn weights(&self) -> usize {
+        match self {
+            Self::Independent(d) => d.len(),
+            Self::Rows(r) => r.first().map_or(0, Vec::len),
+        }
     }
 
     /// Draws `n` parameter sets, deterministically for a seed.
-    pub fn sample(&self, n: usize, seed: u64) -> Vec<[f64; 5]> {
+    pub fn sample(&self, n: usize, seed: u64) -> Vec<Vec<f64>> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         (0..n)
             .map(|_| match self {
-                Self::Independent(d) => {
-                    let mut p = [0.0; 5];
-                    for (k, dist) in d.iter().enumerate() {
+                Self::Independent(d) => d
+                    .iter()
+                    .map(|dist| {
                         // Open interval (0, 1).
                         let u: f64 = (rng.gen::<u64>() >> 11) as f64 * (1.0 / (1u64 << 53) as f64) + 0.5 / (1u64 << 53) as f64;
-                        p[k] = dist.quantile(u);
-                    }
-                    p
-                }
-                Self::Rows(rows) => rows[rng.gen_range(0..rows.len())],
+                        dist.quantile(u)
+                    })
+                    .collect(),
+                Self::Rows(rows) => rows[rng.gen_range(0..rows.len())].clone(),
             })
             .collect()
     }
@@ -199,18 +264,21 @@ impl Population {
     }
 }
 
-/// One parameter row: an optional driver id and the weights A..E.
-pub type ParamRow = (Option<String>, [f64; 5]);
+/// One parameter row: an optional driver id and the weights A..E (and F).
+pub type ParamRow = (Option<String>, Vec<f64>);
 
-/// Reads parameter rows from CSV or JSON: `(optional id, [A..E])`. Every value must be a
-/// finite non-negative number; errors name the file and the line (CSV) or entry (JSON).
+const NAMES: [&str; 6] = ["A", "B", "C", "D", "E", "F"];
+
+/// Reads parameter rows from CSV or JSON: `(optional id, [A..E(, F)])`. Every value must be a
+/// finite non-negative number, and every row has F or none does; errors name the file and
+/// the line (CSV) or entry (JSON).
 pub fn read_param_rows(path: &Path) -> Result<Vec<ParamRow>, CosimError> {
     let text = std::fs::read_to_string(path).map_err(|e| crate::io_err(path, e))?;
     let bad = |line: usize, message: String| CosimError::Parse { path: path.to_owned(), line, message };
-    let check = |line: usize, v: [f64; 5]| -> Result<[f64; 5], CosimError> {
+    let check = |line: usize, v: Vec<f64>| -> Result<Vec<f64>, CosimError> {
         for (k, x) in v.iter().enumerate() {
             if !x.is_finite() || *x < 0.0 {
-                return Err(bad(line, format!("weight {} = {x} must be a finite number >= 0", ["A", "B", "C", "D", "E"][k])));
+                return Err(bad(line, format!("weight {} = {x} must be a finite number >= 0", NAMES[k])));
             }
         }
         Ok(v)
@@ -245,18 +313,21 @@ pub fn read_param_rows(path: &Path) -> Result<Vec<ParamRow>, CosimError> {
                 o.iter().find(|(key, _)| key.eq_ignore_ascii_case(k)).and_then(|(_, v)| v.as_f64())
             };
             let p = if let Some(a) = item.get("params").and_then(Value::as_array) {
-                if a.len() != 5 {
-                    return Err(bad(1, format!("{}: params has {} values, expected 5", entry(), a.len())));
+                if a.len() != 5 && a.len() != 6 {
+                    return Err(bad(1, format!("{}: params has {} values, expected 5 (A..E) or 6 (A..F)", entry(), a.len())));
                 }
-                let mut p = [0.0; 5];
-                for k in 0..5 {
+                let mut p = vec![0.0; a.len()];
+                for k in 0..a.len() {
                     p[k] = a[k].as_f64().ok_or_else(|| bad(1, format!("{}: params[{k}] is not a number", entry())))?;
                 }
                 p
             } else {
-                let mut p = [0.0; 5];
-                for (k, name) in ["A", "B", "C", "D", "E"].iter().enumerate() {
+                let mut p = vec![0.0; 5];
+                for (k, name) in NAMES[..5].iter().enumerate() {
                     p[k] = get(name).ok_or_else(|| bad(1, format!("{}: no number for {name}", entry())))?;
+                }
+                if let Some(f) = get("F") {
+                    p.push(f);
                 }
                 p
             };
@@ -267,16 +338,19 @@ pub fn read_param_rows(path: &Path) -> Result<Vec<ParamRow>, CosimError> {
         let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
         let headers = rdr.headers().map_err(|e| bad(1, format!("bad CSV header: {e}")))?.clone();
         let col = |name: &str| headers.iter().position(|h| h.eq_ignore_ascii_case(name));
-        let mut idx = [0usize; 5];
-        for (k, name) in ["A", "B", "C", "D", "E"].iter().enumerate() {
-            idx[k] = col(name).ok_or_else(|| bad(1, format!("no column {name} in the header (need A,B,C,D,E)")))?;
+        let mut idx = Vec::new();
+        for name in &NAMES[..5] {
+            idx.push(col(name).ok_or_else(|| bad(1, format!("no column {name} in the header (need A,B,C,D,E and optionally F)")))?);
+        }
+        if let Some(f) = col("F") {
+            idx.push(f);
         }
         let id_col = col("id");
         for rec in rdr.records() {
             let rec = rec.map_err(|e| bad(e.position().map_or(0, |p| p.line() as usize), format!("bad CSV record: {e}")))?;
             let line = rec.position().map_or(0, |p| p.line() as usize);
-            let mut p = [0.0; 5];
-            for k in 0..5 {
+            let mut p = vec![0.0; idx.len()];
+            for k in 0..idx.len() {
                 let s = rec.get(idx[k]).unwrap_or("");
                 p[k] = s.parse().map_err(|_| bad(line, format!("column {}: {s:?} is not a number", headers.get(idx[k]).unwrap_or("?"))))?;
             }
@@ -285,6 +359,9 @@ pub fn read_param_rows(path: &Path) -> Result<Vec<ParamRow>, CosimError> {
     }
     if out.is_empty() {
         return Err(bad(1, "no parameter rows".into()));
+    }
+    if let Some((i, r)) = out.iter().enumerate().find(|(_, r)| r.1.len() != out[0].1.len()) {
+        return Err(bad(1, format!("entry {i} ({}) has {} weights, entry 0 has {}: give F for every driver or for none", r.0.clone().unwrap_or_default(), r.1.len(), out[0].1.len())));
     }
     Ok(out)
 }

@@ -114,6 +114,15 @@ pub fn run_riskfield(
     run_riskfield_measured(sim, sumo, ego, course.clone(), course, grid, drivers, hook)
 }
 
+/// The control grid of a risk model: the paper's, or the `path` model's with braking to
+/// -3 m/s^2 ([`ControlGrid::path_default`]).
+pub fn default_grid(kind: RiskKind) -> ControlGrid {
+    match kind {
+        RiskKind::Paper => ControlGrid::paper_default(),
+        RiskKind::Path => ControlGrid::path_default(),
+    }
+}
+
 /// The egos' shared risk field. Under `path` the obstacles come from the live simulation
 /// (each with its own size), so the course's exported ones are dropped.
 pub fn ego_field(ego: &EgoSetup, drive: Arc<Course>, grid: &ControlGrid) -> Result<RiskField, CosimError> {
@@ -130,18 +139,16 @@ pub fn ego_field(ego: &EgoSetup, drive: Arc<Course>, grid: &ControlGrid) -> Resu
 /// The vehicles a loop drives or measures, and where each of them is: the perceive and
 /// measure halves of a step, shared by the risk-field loop and the built-in one.
 struct Watched<'a> {
-    ids: Vec<String>,
     slot_of: HashMap<String, usize>,
     perception: Perception,
-    course: &'a Course,
     ego: &'a EgoSetup,
 }
 
 impl<'a> Watched<'a> {
-    fn new(ids: Vec<String>, course: &'a Course, ego: &'a EgoSetup) -> Self {
+    fn new(ids: &[String], ego: &'a EgoSetup) -> Self {
         let slot_of = ids.iter().enumerate().map(|(i, s)| (s.clone(), i)).collect();
         let perception = Perception::new(ids.len());
-        Self { ids, slot_of, perception, course, ego }
+        Self { slot_of, perception, ego }
     }
 
     /// Perceive, part 1: the whole traffic of this step, read once.
@@ -238,11 +245,12 @@ pub fn run_riskfield_measured(
     let ids: Vec<String> = drivers.iter().map(|d| d.id.clone()).collect();
     let depart_speed = ego.depart_speed.unwrap_or(course.target_speed());
     for (i, id) in ids.iter().enumerate() {
+        let (route, depart) = ego.departure(i);
         sim.add_vehicle(&VehicleSpec {
             id: id.clone(),
-            route: ego.route.clone(),
+            route: route.to_owned(),
             vtype: ego.vtype.clone(),
-            depart: i as f64 * ego.spacing,
+            depart,
             depart_pos: ego.depart_pos,
             depart_speed,
             depart_lane: ego.depart_lane,
@@ -250,14 +258,14 @@ pub fn run_riskfield_measured(
         })?;
     }
     sim.watch(&ids)?;
-    let mut watched = Watched::new(ids.clone(), &course, ego);
+    let mut watched = Watched::new(&ids, ego);
     let (mut t_sumo, mut t_bridge, mut t_decide, mut t_metrics) = (Duration::ZERO, Duration::ZERO, Duration::ZERO, Duration::ZERO);
     let mut reported = Vec::new();
     let mut events: Vec<CollisionEvent> = Vec::new();
     let mut placements = Vec::with_capacity(ids.len());
     let mut to_remove = Vec::new();
     let mut timing = RunTiming::default();
-    let last_depart = (ids.len().saturating_sub(1)) as f64 * ego.spacing;
+    let last_depart = ego.departure(ids.len().saturating_sub(1)).1;
     let course_len = course.length();
     let mut step: u64 = 0;
     loop {
@@ -445,11 +453,12 @@ pub fn run_builtin(
     let ids: Vec<String> = (0..n).map(|i| format!("{vtype}.{i}")).collect();
     let depart_speed = ego.depart_speed.unwrap_or(course.target_speed());
     for (i, id) in ids.iter().enumerate() {
+        let (route, depart) = ego.departure(i);
         sim.add_vehicle(&VehicleSpec {
             id: id.clone(),
-            route: ego.route.clone(),
+            route: route.to_owned(),
             vtype: vtype.to_owned(),
-            depart: i as f64 * ego.spacing,
+            depart,
             depart_pos: ego.depart_pos,
             depart_speed,
             depart_lane: ego.depart_lane,
@@ -457,7 +466,7 @@ pub fn run_builtin(
         })?;
     }
     sim.watch(&ids)?;
-    let mut watched = Watched::new(ids.clone(), &course, ego);
+    let mut watched = Watched::new(&ids, ego);
     let mut states: Vec<Option<State>> = vec![None; n];
     let mut scene = Scene::new();
     let mut trackers: Vec<MetricsTracker> = (0..n).map(|_| MetricsTracker::new(&course, ego.length, ego.width, dt, (ego.road_left, ego.road_right))).collect();
@@ -468,7 +477,7 @@ pub fn run_builtin(
     let mut reported = Vec::new();
     let mut events = Vec::new();
     let mut timing = RunTiming::default();
-    let last_depart = n.saturating_sub(1) as f64 * ego.spacing;
+    let last_depart = ego.departure(n.saturating_sub(1)).1;
     let course_len = course.length();
     let mut step = 0u64;
     loop {

@@ -380,9 +380,20 @@ pub fn write_trials(dir: &Path, trials: &[Trial], mut manifest: Manifest) -> Res
     Ok(dir.join("trials.json"))
 }
 
-/// Drivers `d0, d1, ...` with weights drawn from a population (seeded).
-pub fn draw_drivers(population: &riskfield_cosim::population::Population, n: usize, seed: u64) -> Vec<Driver> {
-    population.sample(n, seed).into_iter().enumerate().map(|(i, p)| Driver { id: format!("d{i}"), params: p }).collect()
+/// Drivers `d0, d1, ...` with weights drawn from a population (seeded). The trials are the
+/// paper's model: a population with a sixth weight (F, `path`) is refused.
+pub fn draw_drivers(population: &riskfield_cosim::population::Population, n: usize, seed: u64) -> Result<Vec<Driver>> {
+    population
+        .sample(n, seed)
+        .into_iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let params: [f64; 5] = p.as_slice().try_into().map_err(|_| {
+                StudyError::Invalid(format!("trials use the paper's model (weights A..E); this population has {} weights per driver", p.len()))
+            })?;
+            Ok(Driver { id: format!("d{i}"), params })
+        })
+        .collect()
 }
 
 #[cfg(test)]

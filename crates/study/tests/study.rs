@@ -18,7 +18,7 @@ fn night_course() -> Arc<Course> {
 }
 
 fn trials(course: &Arc<Course>, drivers: usize, per: usize, seed: u64) -> Vec<Trial> {
-    let d = draw_drivers(&Population::paper(), drivers, seed);
+    let d = draw_drivers(&Population::paper(), drivers, seed).unwrap();
     generate_model_trials(course, &d, per, &TrialOptions::default(), seed).unwrap()
 }
 

@@ -1,14 +1,10 @@
 //! Options and helpers shared by several subcommands.
 
 use anyhow::Result;
-use riskfield_model::{ControlGrid, Course, ObstacleTerm, RiskParams};
+use anyhow::bail;
+use riskfield_model::{ControlGrid, Course, ObstacleTerm, PathRisk, RiskField, RiskKind, Traffic, Weights};
 use std::path::PathBuf;
 use std::sync::Arc;
-
-/// Parses `A,B,C,D,E` for clap.
-pub fn parse_params(s: &str) -> Result<RiskParams, String> {
-    s.parse::<RiskParams>().map_err(|e| e.to_string())
-}
 
 /// Parses a finite, positive number of seconds for clap.
 pub fn parse_seconds(s: &str) -> Result<f64, String> {
@@ -34,9 +30,21 @@ pub struct ModelArgs {
     /// Course file (JSON: centerline, obstacles, obstacle_diameter, target_speed, lane_width).
     #[arg(long, value_name = "FILE")]
     pub course: PathBuf,
-    /// Control grid acceleration axis MIN:MAX:COUNT (m/s^2).
-    #[arg(long, default_value = "-1:1:21", value_name = "MIN:MAX:N")]
-    pub u1_grid: String,
+    /// Risk model: `paper` (the paper's, weights A..E) or `path` (risks along the previewed
+    /// path, obstacles with their sizes, road users; weights A..F).
+    #[arg(long, value_enum, default_value_t = RiskArg::Paper)]
+    pub risk: RiskArg,
+    /// Road users: CSV `t,id,x,y,psi,v,length,width` (centre, math heading, m/s, m), seen by
+    /// `--risk path`.
+    #[arg(long, value_name = "FILE")]
+    pub others: Option<PathBuf>,
+    /// Time gap tau of the `path` model's road-user term (s).
+    #[arg(long, default_value_t = 1.0, value_parser = parse_seconds)]
+    pub time_gap: f64,
+    /// Control grid acceleration axis MIN:MAX:COUNT (m/s^2); default -1:1:21 under `paper`,
+    /// -3:1:21 under `path`.
+    #[arg(long, value_name = "MIN:MAX:N")]
+    pub u1_grid: Option<String>,
     /// Control grid turn-rate axis MIN:MAX:COUNT (rad/s).
     #[arg(long, default_value = "-0.5:0.5:21", value_name = "MIN:MAX:N")]
     pub u2_grid: String,
@@ -55,14 +63,65 @@ impl ModelArgs {
     /// Loads the course and builds the grid and obstacle term.
     pub fn load(&self) -> Result<(Arc<Course>, ControlGrid, ObstacleTerm)> {
         let course = Arc::new(Course::load(&self.course)?);
-        let grid = ControlGrid::new(
-            ControlGrid::parse_axis(&self.u1_grid)?,
-            ControlGrid::parse_axis(&self.u2_grid)?,
-        );
+        let u1 = self.u1_grid.clone().unwrap_or_else(|| default_u1_grid(self.risk.kind()).to_string());
+        let grid = ControlGrid::new(ControlGrid::parse_axis(&u1)?, ControlGrid::parse_axis(&self.u2_grid)?);
         let term = match self.obstacle_term {
             ObstacleTermArg::Paper => ObstacleTerm::Paper,
             ObstacleTermArg::Footprint => ObstacleTerm::Footprint { length: self.car_length, width: self.car_width },
         };
         Ok((course, grid, term))
+    }
+
+    /// The risk field of these options at `preview`.
+    pub fn field(&self, preview: f64) -> Result<RiskField> {
+        let (course, grid, term) = self.load()?;
+        let risk = PathRisk { length: self.car_length, width: self.car_width, time_gap: self.time_gap, ..PathRisk::default() };
+        Ok(RiskField::of_kind(self.risk.kind(), course, grid, preview, term, risk)?)
+    }
+
+    /// The road users of `--others`, if given (only `--risk path` sees them).
+    pub fn others(&self) -> Result<Option<Traffic>> {
+        match &self.others {
+            None => Ok(None),
+            Some(p) => {
+                if self.risk == RiskArg::Paper {
+                    bail!("--others {}: road users are seen by --risk path only (the paper's model has no term for them)", p.display());
+                }
+                Ok(Some(Traffic::load(p)?))
+            }
+        }
+    }
+
+    /// Parses `--params` for the chosen risk model (five weights under `paper`, six under `path`).
+    pub fn weights(&self, s: &str) -> Result<Weights> {
+        let names = self.risk.kind().weight_names();
+        Weights::parse(s, names).map_err(|e| anyhow::anyhow!("--params: {e} (--risk {} takes {})", self.risk.kind().name(), names.join(",")))
+    }
+}
+
+/// The default acceleration axis of a risk model.
+pub fn default_u1_grid(kind: RiskKind) -> &'static str {
+    match kind {
+        RiskKind::Paper => "-1:1:21",
+        RiskKind::Path => "-3:1:21",
+    }
+}
+
+/// The risk model on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RiskArg {
+    /// The paper's model (weights A..E).
+    Paper,
+    /// Risks along the previewed path and from road users (weights A..F).
+    Path,
+}
+
+impl RiskArg {
+    /// The model's kind.
+    pub fn kind(self) -> RiskKind {
+        match self {
+            Self::Paper => RiskKind::Paper,
+            Self::Path => RiskKind::Path,
+        }
     }
 }

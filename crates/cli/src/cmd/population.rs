@@ -19,9 +19,18 @@ pub struct Args {
     /// Number of drivers.
     #[arg(long)]
     drivers: usize,
-    /// `paper` (Table 1 quantiles) or a CSV / fit JSON of parameters.
-    #[arg(long, default_value = "paper")]
-    distribution: String,
+    /// `human` (path drivers A..F; the default under --risk path), `paper` (Table 1
+    /// quantiles, A..E; the default under --risk paper) or a CSV / fit JSON of parameters.
+    #[arg(long)]
+    distribution: Option<String>,
+}
+
+/// The population a risk model uses unless told otherwise.
+pub fn default_distribution(risk: super::common::RiskArg) -> &'static str {
+    match risk {
+        super::common::RiskArg::Path => "human",
+        super::common::RiskArg::Paper => "paper",
+    }
 }
 
 /// Runs the command.
@@ -30,12 +39,14 @@ pub fn run(a: Args) -> Result<()> {
         bail!("--drivers must be at least 1");
     }
     let p = prepare(&a.batch)?;
-    let rows = sample_population(&a.distribution, a.drivers, a.batch.seed)?;
+    let rows = sample_population(a.distribution.as_deref().unwrap_or(default_distribution(a.batch.risk)), a.drivers, a.batch.seed)?;
+    super::sumo::check_weight_count(&rows, a.batch.risk, a.distribution.as_deref().map(std::path::Path::new))?;
     let drivers = drivers_from(&rows, a.batch.seed);
-    let mut csv = String::from("id,A,B,C,D,E,seed\n");
+    let names = a.batch.risk.kind().weight_names();
+    let mut csv = format!("id,{},seed\n", names.join(","));
     for d in &drivers {
-        let [pa, pb, pc, pd, pe] = d.params;
-        csv += &format!("{},{pa:?},{pb:?},{pc:?},{pd:?},{pe:?},{}\n", d.id, d.seed);
+        let w: Vec<String> = d.params.iter().map(|x| format!("{x:?}")).collect();
+        csv += &format!("{},{},{}\n", d.id, w.join(","), d.seed);
     }
     let path = p.out.join("drivers.csv");
     std::fs::write(&path, csv).with_context(|| format!("{}: cannot write", path.display()))?;

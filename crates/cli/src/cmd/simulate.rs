@@ -1,8 +1,8 @@
 //! `riskfield simulate`: Algorithm 1 from a start state into a driving log.
 
-use super::common::{parse_params, parse_seconds, ModelArgs};
+use super::common::{parse_seconds, ModelArgs};
 use anyhow::{bail, Context, Result};
-use riskfield_model::{default_start, simulate, write_log, Model, RiskParams, State};
+use riskfield_model::{default_start, simulate_among, write_log, Model, State};
 use std::path::PathBuf;
 
 /// Options of `riskfield simulate`.
@@ -10,9 +10,10 @@ use std::path::PathBuf;
 pub struct Args {
     #[command(flatten)]
     model: ModelArgs,
-    /// Weights A,B,C,D,E (non-negative), e.g. the paper's medians 0.544,16.349,0,1.416,40.782.
-    #[arg(long, value_parser = parse_params, value_name = "A,B,C,D,E")]
-    params: RiskParams,
+    /// Weights A,B,C,D,E (non-negative; A..F under --risk path), e.g. the paper's medians
+    /// 0.544,16.349,0,1.416,40.782.
+    #[arg(long, value_name = "A,B,C,D,E[,F]")]
+    params: String,
     /// Preview time delta_p (s).
     #[arg(long, default_value = "1.2", value_parser = parse_seconds)]
     preview: f64,
@@ -51,13 +52,15 @@ fn parse_start(s: &str) -> Result<State> {
 
 /// Runs the command.
 pub fn run(a: Args) -> Result<()> {
-    let (course, grid, term) = a.model.load()?;
+    let weights = a.model.weights(&a.params)?;
+    let field = a.model.field(a.preview)?;
+    let others = a.model.others()?;
     let start = match &a.start {
         Some(s) => parse_start(s)?,
-        None => default_start(&course),
+        None => default_start(field.course()),
     };
-    let model = Model::new(course, grid, a.params, a.preview, term)?;
-    let rows = simulate(&model, start, a.dt, a.steps, a.seed);
+    let model = Model::from_field(field, weights)?;
+    let rows = simulate_among(&model, start, a.dt, a.steps, a.seed, others.as_ref());
     write_log(&a.out, &rows)?;
     let last = rows.last().expect("at least the start row");
     eprintln!(

@@ -292,6 +292,7 @@ fn sumo_compare(a: &Args, out: &Path) -> Result<(String, Vec<String>)> {
         ("--seed", a.seed.to_string()),
         ("--egos-per-run", a.compare_drivers.to_string()),
         ("--spacing", "10".into()),
+        ("--risk", "paper".into()),
         ("--out", out.display().to_string()),
     ])?;
     let p = prepare(&base)?;

@@ -11,15 +11,18 @@
 //! - `sumo worker OUT JOB` (hidden): one SUMO run in this process; the batch runner
 //!   launches it.
 
-use super::common::ObstacleTermArg;
+use super::common::{ObstacleTermArg, RiskArg};
+use riskfield_model::Weights;
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use riskfield_bridge::LibsumoSim;
 use riskfield_cosim::batch::{self, BatchEvent, DriverResult, Driving, Job, WorkerCommand};
+use riskfield_cosim::catalog::{where_defined, Catalog};
 use riskfield_cosim::population::{read_param_rows, ParamRow, Population};
 use riskfield_cosim::setup::mix_seed;
 use riskfield_cosim::{BuiltinModel, DriverSpec, EgoSetup, ObstacleChoice, RunTiming, SumoSetup};
-use riskfield_scenario::{ExportRequest, Network, SumoConfig};
+use riskfield_scenario::export::DEFAULT_TARGET_SPEED;
+use riskfield_scenario::{ExportRequest, Network, RouteSet, SumoConfig};
 use std::path::{Path, PathBuf};
 
 /// Options of `riskfield sumo`.
@@ -45,15 +48,28 @@ enum Sub {
 /// Scenario and batch options shared by `sumo run`, `sumo compare` and `population`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct BatchArgs {
-    /// Scenario folder (or its .sumocfg); egos use its route and vType `ego`.
+    /// Scenario folder (or its .sumocfg); egos use its route and vType `ego` unless --route /
+    /// --vtype say otherwise (they must exist).
     #[arg(long)]
     pub scenario: PathBuf,
     /// Preview time delta_p (s).
     #[arg(long, default_value_t = 1.2, value_parser = super::common::parse_seconds)]
     pub preview: f64,
-    /// Obstacle distance term of the risk field.
+    /// Obstacle distance term of the risk field (`--risk paper` only).
     #[arg(long, value_enum, default_value_t = ObstacleTermArg::Paper)]
     pub obstacle_term: ObstacleTermArg,
+    /// Risk model of the egos: `path` (risks along the previewed path, obstacles and road
+    /// users from the live simulation; weights A..F) or `paper` (weights A..E).
+    #[arg(long, value_enum, default_value_t = RiskArg::Path)]
+    pub risk: RiskArg,
+    /// Time gap tau of the `path` model's road-user term (s).
+    #[arg(long, default_value_t = 1.0, value_parser = super::common::parse_seconds)]
+    pub time_gap: f64,
+    /// Egos of one run perceive each other (by default each perceives only SUMO's own
+    /// vehicles, so that a population measures every driver alone with the scenario's
+    /// traffic).
+    #[arg(long)]
+    pub interact: bool,
     /// Seed: drivers' samplers and SUMO's own randomness derive from it.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -76,24 +92,75 @@ pub struct BatchArgs {
     /// driver); `sumo run` keeps it unless `--no-fcd`.
     #[arg(long)]
     pub fcd: bool,
-    /// Car length (m); must match the scenario's vType `ego`.
-    #[arg(long, default_value_t = 4.5)]
-    pub car_length: f64,
-    /// Car width (m); must match the scenario's vType `ego`.
-    #[arg(long, default_value_t = 1.8)]
-    pub car_width: f64,
+    /// Equip every vehicle with SUMO's SSM device (TTC, DRAC, PET): `runs/<run>/ssm.xml`.
+    #[arg(long)]
+    pub ssm: bool,
+    /// Car length (m); default: the ego vType's (SUMO's 5 m if it gives none). A value that
+    /// differs from the vType's by more than 1 mm is an error.
+    #[arg(long)]
+    pub car_length: Option<f64>,
+    /// Car width (m); default: the ego vType's (SUMO's 1.8 m if it gives none). A value that
+    /// differs from the vType's by more than 1 mm is an error.
+    #[arg(long)]
+    pub car_width: Option<f64>,
+    /// Ego route id(s), repeatable or comma-separated; the drivers of a run take them in turn.
+    /// The course (and so the metrics) follows the first. Default: `ego`.
+    #[arg(long = "route", value_name = "ID", value_delimiter = ',')]
+    pub routes: Vec<String>,
+    /// vType id of the egos.
+    #[arg(long, default_value = "ego")]
+    pub vtype: String,
+    /// Departure time of a run's first driver (s); the others follow --spacing s apart.
+    #[arg(long, default_value_t = 0.0, value_parser = non_negative)]
+    pub depart: f64,
+    /// Departure lane index (0 = rightmost); the course follows this lane.
+    #[arg(long, default_value_t = 0)]
+    pub depart_lane: u32,
+    /// Departure position of the front bumper along the first lane (m).
+    #[arg(long, default_value_t = 5.0, value_parser = non_negative)]
+    pub depart_pos: f64,
+    /// Target speed of the course (m/s; also the departure speed). Default: the course's (20).
+    #[arg(long, value_parser = positive)]
+    pub target_speed: Option<f64>,
     /// Output folder; rerunning with the same folder resumes.
     #[arg(long)]
     pub out: PathBuf,
+}
+
+impl BatchArgs {
+    /// The ego routes: `--route`, or `ego`.
+    pub fn route_ids(&self) -> Vec<String> {
+        if self.routes.is_empty() {
+            vec![EgoSetup::default().route]
+        } else {
+            self.routes.clone()
+        }
+    }
+}
+
+fn non_negative(s: &str) -> Result<f64, String> {
+    let v: f64 = s.trim().parse().map_err(|_| format!("{s:?} is not a number"))?;
+    if !(v.is_finite() && v >= 0.0) {
+        return Err(format!("{s} must be a finite number >= 0"));
+    }
+    Ok(v)
+}
+
+fn positive(s: &str) -> Result<f64, String> {
+    let v = non_negative(s)?;
+    if v == 0.0 {
+        return Err(format!("{s} must be greater than 0"));
+    }
+    Ok(v)
 }
 
 #[derive(Debug, clap::Args)]
 struct RunArgs {
     #[command(flatten)]
     batch: BatchArgs,
-    /// One driver's weights A,B,C,D,E.
-    #[arg(long, value_name = "A,B,C,D,E", conflicts_with = "drivers", required_unless_present = "drivers", value_parser = super::common::parse_params)]
-    params: Option<riskfield_model::RiskParams>,
+    /// One driver's weights: A,B,C,D,E,F under --risk path, A,B,C,D,E under --risk paper.
+    #[arg(long, value_name = "A,B,C,D,E[,F]", conflicts_with = "drivers", required_unless_present = "drivers")]
+    params: Option<String>,
     /// Drivers: CSV with columns A,B,C,D,E (optional id) or a fit JSON.
     #[arg(long, value_name = "FILE")]
     drivers: Option<PathBuf>,
@@ -106,16 +173,17 @@ struct RunArgs {
 struct CompareArgs {
     #[command(flatten)]
     batch: BatchArgs,
-    /// Models: riskfield (with --obstacle-term), riskfield-paper, riskfield-footprint,
-    /// krauss, idm, sl2015.
-    #[arg(long, value_delimiter = ',', default_value = "riskfield-paper,riskfield-footprint,krauss,idm,sl2015")]
+    /// Models: riskfield (with --risk and --obstacle-term), riskfield-paper,
+    /// riskfield-footprint, riskfield-path, krauss, idm, sl2015.
+    #[arg(long, value_delimiter = ',', default_value = "riskfield-paper,riskfield-path,krauss,idm,sl2015")]
     models: Vec<String>,
     /// Drivers per model.
     #[arg(long, default_value_t = 10)]
     drivers: usize,
-    /// Risk-field parameters: `paper` (Table 1) or a CSV / fit JSON file.
-    #[arg(long, default_value = "paper")]
-    distribution: String,
+    /// Risk-field parameters: by default `paper` (Table 1) for the paper's model and `human`
+    /// for `path`; or a CSV / fit JSON file for both.
+    #[arg(long)]
+    distribution: Option<String>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -174,6 +242,8 @@ pub struct Prepared {
     pub out: PathBuf,
     /// Paved road left / right of the ego lane's centre (m), from the first route edge.
     pub road: (f64, f64),
+    /// Car length and width (m): the ego vType's.
+    pub size: (f64, f64),
 }
 
 /// Resolves the scenario and writes `OUT/course.json` (the ego route's right lane).
@@ -181,31 +251,81 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
     std::fs::create_dir_all(&b.out).with_context(|| format!("{}: cannot create", b.out.display()))?;
     let out = std::fs::canonicalize(&b.out).with_context(|| format!("{}", b.out.display()))?;
     let scen = std::fs::canonicalize(&b.scenario).with_context(|| format!("--scenario {}: not found", b.scenario.display()))?;
-    let cfg = SumoConfig::read(&scen)?.path;
-    let req = ExportRequest::from_scenario(&scen, 0)?;
+    let sc = SumoConfig::read(&scen)?;
+    let cfg = sc.path.clone();
+    let size = check_scenario(b, &cfg)?;
+    // The course follows the first ego route, on the departure lane.
+    let routes = b.route_ids();
+    let files = sc.vehicle_files();
+    let set = RouteSet::read(&files)?;
+    let route_of = |id: &str| set.route(id).map(|r| r.edges.clone()).with_context(|| format!("scenario {}: route '{id}' is not a plain route (a routeDistribution?); the course needs its edges", cfg.display()));
+    let edges = route_of(&routes[0])?;
+    for r in &routes[1..] {
+        if route_of(r)? != edges {
+            eprintln!("warning: route '{r}' differs from '{}': the course and its metrics follow '{}' for every driver", routes[0], routes[0]);
+        }
+    }
+    let net = Network::read(&sc.net)?;
+    let first = edges.first().and_then(|e| net.edge(e)).context("the ego route has no edges")?;
+    let lane = b.depart_lane as usize;
+    if lane >= first.lanes.len() {
+        bail!("--depart-lane {lane}: route '{}' starts on edge {} with {} lane(s) (indices from 0)", routes[0], first.id, first.lanes.len());
+    }
+    let req = ExportRequest { net: sc.net.clone(), route: edges, lane, obstacle_files: files, target_speed: b.target_speed.unwrap_or(DEFAULT_TARGET_SPEED) };
     let file = req.export()?;
-    let net = Network::read(&req.net)?;
-    let lanes = &req.route.first().and_then(|e| net.edge(e)).context("the ego route has no edges")?.lanes;
-    let half = lanes.first().map_or(0.5 * file.lane_width, |l| 0.5 * l.width);
-    let road = (lanes.iter().map(|l| l.width).sum::<f64>() - half, half);
+    // Paved road left and right of the departure lane's centre line.
+    let lanes = &first.lanes;
+    let half = 0.5 * lanes[lane].width;
+    let right: f64 = lanes.iter().filter(|l| l.index < lane).map(|l| l.width).sum::<f64>() + half;
+    let road = (lanes.iter().map(|l| l.width).sum::<f64>() - right, right);
     let course = out.join("course.json");
     let text = serde_json::to_string_pretty(&file).context("serialising the course")? + "\n";
     if std::fs::read_to_string(&course).ok().as_deref() != Some(text.as_str()) {
         batch::write_atomic(&course, text.as_bytes())?;
     }
-    Ok(Prepared { cfg, course, out, road })
+    Ok(Prepared { cfg, course, out, road, size })
+}
+
+/// Fails (before any run) when the egos' route or vType is not in the scenario, or when
+/// `--car-length` / `--car-width` disagree with the vType; returns the car's length and width.
+fn check_scenario(b: &BatchArgs, cfg: &Path) -> Result<(f64, f64)> {
+    let catalog = Catalog::read(cfg)?;
+    for r in b.route_ids() {
+        catalog.require_route(&r)?;
+    }
+    let vtype = catalog.require_vtype(&b.vtype)?;
+    let (length, width) = catalog.vtype_size(&b.vtype)?;
+    let (l, w) = (b.car_length.unwrap_or(length), b.car_width.unwrap_or(width));
+    if (l - length).abs() > 1e-3 || (w - width).abs() > 1e-3 {
+        bail!(
+            "{}: vType '{}' is {length} x {width} m (length x width) but --car-length/--car-width give {l} x {w} m; drop them to take the vType's size",
+            where_defined(vtype),
+            vtype.id
+        );
+    }
+    Ok((length, width))
 }
 
 fn ego_setup(b: &BatchArgs, p: &Prepared, term: ObstacleChoice) -> EgoSetup {
+    let routes = b.route_ids();
     EgoSetup {
+        route: routes[0].clone(),
+        routes: if routes.len() > 1 { routes } else { Vec::new() },
+        vtype: b.vtype.clone(),
+        depart: b.depart,
+        depart_lane: b.depart_lane,
+        depart_pos: b.depart_pos,
         road_left: p.road.0,
         road_right: p.road.1,
-        length: b.car_length,
-        width: b.car_width,
+        length: p.size.0,
+        width: p.size.1,
         spacing: b.spacing,
         preview: b.preview,
         obstacle_term: term,
         max_time: b.max_time,
+        risk: b.risk.kind(),
+        time_gap: b.time_gap,
+        see_egos: b.interact,
         ..EgoSetup::default()
     }
 }
@@ -226,6 +346,7 @@ pub fn plan(b: &BatchArgs, p: &Prepared, driving: Driving, term: ObstacleChoice,
         let mut sumo = SumoSetup::new(&p.cfg);
         sumo.seed = mix_seed(b.seed, runs) % 1_000_000_007;
         sumo.fcd = b.fcd;
+        sumo.ssm = b.ssm;
         runs += 1;
         Job { run, driving: driving.clone(), drivers: ds, sumo, ego: ego.clone(), course: p.course.clone() }
     })
@@ -236,7 +357,7 @@ pub fn drivers_from(params: &[ParamRow], seed: u64) -> Vec<DriverSpec> {
     params
         .iter()
         .enumerate()
-        .map(|(i, (id, p))| DriverSpec { id: id.clone().unwrap_or_else(|| format!("d{i:05}")), params: *p, seed: mix_seed(seed, i as u64) })
+        .map(|(i, (id, p))| DriverSpec { id: id.clone().unwrap_or_else(|| format!("d{i:05}")), params: p.clone(), seed: mix_seed(seed, i as u64) })
         .collect()
 }
 
@@ -290,11 +411,16 @@ pub fn execute(out: &Path, jobs: &[Job], parallel: u64, label: &str) -> Result<V
 
 fn run_cmd(a: RunArgs) -> Result<()> {
     let p = prepare(&a.batch)?;
+    let names = a.batch.risk.kind().weight_names();
     let rows = match (&a.params, &a.drivers) {
-        (Some(params), _) => vec![(Some("d00000".to_string()), params.as_array())],
+        (Some(params), _) => {
+            let w = Weights::parse(params, names).map_err(|e| anyhow::anyhow!("--params: {e} (--risk {} takes {})", a.batch.risk.kind().name(), names.join(",")))?;
+            vec![(Some("d00000".to_string()), w.as_slice().to_vec())]
+        }
         (None, Some(file)) => read_param_rows(file)?,
-        (None, None) => bail!("give --params A,B,C,D,E or --drivers FILE"),
+        (None, None) => bail!("give --params {} or --drivers FILE", names.join(",")),
     };
+    check_weight_count(&rows, a.batch.risk, a.drivers.as_deref())?;
     let drivers = drivers_from(&rows, a.batch.seed);
     check_ids(&drivers)?;
     let term = term_of(a.batch.obstacle_term);
@@ -302,6 +428,24 @@ fn run_cmd(a: RunArgs) -> Result<()> {
     b.fcd = !a.no_fcd;
     let jobs = plan(&b, &p, Driving::Riskfield, term, &drivers);
     execute(&p.out, &jobs, a.batch.jobs, "sumo run")?;
+    Ok(())
+}
+
+/// Every row has as many weights as the risk model takes, or one line says which does not.
+pub fn check_weight_count(rows: &[ParamRow], risk: RiskArg, file: Option<&Path>) -> Result<()> {
+    let names = risk.kind().weight_names();
+    if let Some((i, r)) = rows.iter().enumerate().find(|(_, r)| r.1.len() != names.len()) {
+        let from = file.map(|f| format!("{}: ", f.display())).unwrap_or_default();
+        bail!(
+            "{from}driver {} has {} weights, but --risk {} takes {} ({}){}",
+            r.0.clone().unwrap_or_else(|| i.to_string()),
+            r.1.len(),
+            risk.kind().name(),
+            names.len(),
+            names.join(","),
+            if names.len() == 6 { "; use --risk paper for A..E drivers, or --distribution human" } else { "; use --risk path for A..F drivers" }
+        );
+    }
     Ok(())
 }
 
@@ -320,24 +464,36 @@ fn check_ids(drivers: &[DriverSpec]) -> Result<()> {
 
 /// Parameter rows of `N` drivers from `paper` or a file, seeded.
 pub fn sample_population(distribution: &str, n: usize, seed: u64) -> Result<Vec<ParamRow>> {
-    let pop = if distribution == "paper" { Population::paper() } else { Population::from_file(Path::new(distribution))? };
+    let pop = Population::named(distribution)?;
     Ok(pop.sample(n, seed).into_iter().map(|p| (None, p)).collect())
 }
 
 fn compare(a: CompareArgs) -> Result<()> {
     let p = prepare(&a.batch)?;
-    let rows = sample_population(&a.distribution, a.drivers, a.batch.seed)?;
     let mut table = Vec::new();
     for name in &a.models {
-        let (driving, term) = match name.as_str() {
-            "riskfield" => (Driving::Riskfield, term_of(a.batch.obstacle_term)),
-            "riskfield-paper" => (Driving::Riskfield, ObstacleChoice::Paper),
-            "riskfield-footprint" => (Driving::Riskfield, ObstacleChoice::Footprint),
+        // Risk-field models carry their risk model and population; built-in drivers take
+        // only ids from the rows.
+        let (driving, term, risk) = match name.as_str() {
+            "riskfield" => (Driving::Riskfield, term_of(a.batch.obstacle_term), a.batch.risk),
+            "riskfield-paper" => (Driving::Riskfield, ObstacleChoice::Paper, RiskArg::Paper),
+            "riskfield-footprint" => (Driving::Riskfield, ObstacleChoice::Footprint, RiskArg::Paper),
+            "riskfield-path" => (Driving::Riskfield, ObstacleChoice::Footprint, RiskArg::Path),
             other => {
-                let model: BuiltinModel = other.parse().map_err(|e: String| anyhow::anyhow!("--models: {e}"))?;
-                (Driving::Builtin { model }, ObstacleChoice::Paper)
+                let model: BuiltinModel = other.parse().map_err(|e: String| anyhow::anyhow!("--models: {e} (or riskfield, riskfield-paper, riskfield-footprint, riskfield-path)"))?;
+                (Driving::Builtin { model }, ObstacleChoice::Paper, a.batch.risk)
             }
         };
+        let dist = match (&a.distribution, risk) {
+            (Some(d), _) if d != "paper" && d != "human" => d.clone(),
+            (_, RiskArg::Paper) => "paper".into(),
+            (_, RiskArg::Path) => "human".into(),
+        };
+        let rows = sample_population(&dist, a.drivers, a.batch.seed)?;
+        if matches!(driving, Driving::Riskfield) {
+            check_weight_count(&rows, risk, Some(Path::new(&dist)))?;
+        }
+        let batch = BatchArgs { risk, ..a.batch.clone() };
         let mut drivers = drivers_from(&rows, a.batch.seed);
         if let Driving::Builtin { model } = &driving {
             for d in &mut drivers {
@@ -346,7 +502,7 @@ fn compare(a: CompareArgs) -> Result<()> {
         }
         let out = p.out.join(name);
         std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
-        let jobs = plan(&a.batch, &p, driving, term, &drivers);
+        let jobs = plan(&batch, &p, driving, term, &drivers);
         let results = execute(&out, &jobs, a.batch.jobs, name)?;
         table.push((name.clone(), batch::aggregate(&results)));
     }
@@ -569,18 +725,28 @@ fn bench(a: BenchArgs) -> Result<()> {
         scenario: a.scenario.clone(),
         preview: 1.2,
         obstacle_term: ObstacleTermArg::Paper,
+        risk: RiskArg::Paper,
+        time_gap: 1.0,
+        interact: false,
         seed: 1,
         jobs: 1,
         egos_per_run: None,
         spacing: a.spacing,
         max_time: a.seconds,
         fcd: false,
-        car_length: 4.5,
-        car_width: 1.8,
+        ssm: false,
+        car_length: None,
+        car_width: None,
+        routes: Vec::new(),
+        vtype: "ego".into(),
+        depart: 0.0,
+        depart_lane: 0,
+        depart_pos: 5.0,
+        target_speed: None,
         out: a.out.clone(),
     };
     let p = prepare(&b)?;
-    let median = riskfield_model::RiskParams::paper_median().as_array();
+    let median = riskfield_model::RiskParams::paper_median().as_array().to_vec();
     let mut results = Vec::new();
     let mut all = Vec::new();
     for &n in &a.egos {
@@ -588,7 +754,7 @@ fn bench(a: BenchArgs) -> Result<()> {
         // Alternate the two drivers run by run, so that both see the same machine load.
         for k in 0..a.repeat.max(1) {
             for (slot, (name, driving)) in [("riskfield", Driving::Riskfield), ("sl2015", Driving::Builtin { model: BuiltinModel::Sl2015 })].into_iter().enumerate() {
-                let rows: Vec<ParamRow> = (0..n).map(|i| (Some(format!("{name}-{n}-{i}")), median)).collect();
+                let rows: Vec<ParamRow> = (0..n).map(|i| (Some(format!("{name}-{n}-{i}")), median.clone())).collect();
                 let drivers = drivers_from(&rows, 1);
                 let bb = BatchArgs { egos_per_run: Some(n.max(1) as u64), ..b.clone() };
                 let jobs = plan(&bb, &p, driving, ObstacleChoice::Paper, &drivers);

@@ -110,7 +110,7 @@ pub fn make(a: &Args) -> Result<Manifest> {
     }
     let (_, course) = export_course(&a.scenario, &a.out)?;
     let population = if a.distribution == "paper" { Population::paper() } else { Population::from_file(Path::new(&a.distribution))? };
-    let drivers = trials::draw_drivers(&population, a.drivers, a.seed);
+    let drivers = trials::draw_drivers(&population, a.drivers, a.seed)?;
     let opts = TrialOptions { decision_dt: a.decision_dt, rate: a.rate, noise: a.noise, preview: a.preview, obstacle_term: term(a), ..TrialOptions::default() };
     let manifest = Manifest {
         engine: match a.engine {
@@ -165,6 +165,7 @@ fn sumo_trials(a: &Args, course: &Arc<Course>, drivers: &[Driver], opts: &TrialO
         ("--seed", a.seed.to_string()),
         ("--egos-per-run", (a.drivers * a.trials_per_driver).to_string()),
         ("--spacing", "10".into()),
+        ("--risk", "paper".into()),
         ("--car-length", opts.car_length.to_string()),
         ("--car-width", opts.car_width.to_string()),
         ("--out", sumo_dir.display().to_string()),
@@ -179,7 +180,7 @@ fn sumo_trials(a: &Args, course: &Arc<Course>, drivers: &[Driver], opts: &TrialO
                 None => format!("{}-t{}", d.id, j + 1),
             };
             let seed = mix_seed(a.seed, (1000 * i + j) as u64 * 2);
-            specs.push(DriverSpec { id: id.clone(), params: d.params, seed });
+            specs.push(DriverSpec { id: id.clone(), params: d.params.to_vec(), seed });
             meta.push((d.clone(), j + 1, seed));
         }
     }
