@@ -1,0 +1,79 @@
+//! Egos among SUMO's own traffic, with real SUMO: `sumo-scenarios/night-course-traffic` (a
+//! Krauss car at 10 m/s ahead in the right lane, cars and trucks on both lanes).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn scenario() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sumo-scenarios/night-course-traffic")
+}
+
+/// The one data row of a one-driver `summary.csv`, by column name.
+fn summary_row(out: &Path) -> std::collections::HashMap<String, String> {
+    let text = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let row: Vec<&str> = lines.next().unwrap().split(',').collect();
+    head.iter().zip(row).map(|(h, v)| (h.to_string(), v.to_string())).collect()
+}
+
+#[test]
+fn a_path_ego_behind_a_slower_leader_keeps_a_time_gap_and_never_touches_it() {
+    // The ego departs 12 s after the 10 m/s leader, 115 m behind it, at 20 m/s.
+    for seed in ["1", "2", "3"] {
+        let d = tempfile::tempdir().unwrap();
+        let o = Command::new(env!("CARGO_BIN_EXE_riskfield"))
+            .args(["sumo", "run", "--scenario"])
+            .arg(scenario())
+            .args(["--params", "0.544,50,0.05,1.416,40.782,5", "--depart", "12", "--max-time", "150", "--no-fcd", "--seed", seed, "--out"])
+            .arg(d.path())
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let r = summary_row(d.path());
+        for k in ["sumo_collisions", "collisions_vehicle", "collisions_ego", "collisions_obstacle"] {
+            assert_eq!(r[k], "0", "seed {seed}: {k} = {}", r[k]);
+        }
+        assert_eq!(r["obstacle_term"], "path");
+        let following: u64 = r["following_steps"].parse().unwrap();
+        assert!(following > 1000, "seed {seed}: followed for {following} steps only");
+        let (med, p05): (f64, f64) = (r["median_time_gap"].parse().unwrap(), r["p05_time_gap"].parse().unwrap());
+        assert!((1.0..3.0).contains(&med), "seed {seed}: median time gap {med}");
+        assert!(p05 >= 0.5, "seed {seed}: 5th percentile time gap {p05}");
+    }
+}
+
+#[test]
+fn a_paper_ego_drives_into_the_same_leader() {
+    // The paper's model has no term for road users: the same departure ends in a rear-end
+    // collision with the leader, which SUMO detects and the summary classifies.
+    let d = tempfile::tempdir().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_riskfield"))
+        .args(["sumo", "run", "--risk", "paper", "--scenario"])
+        .arg(scenario())
+        .args(["--params", "0.544,16.349,0,1.416,40.782", "--depart", "12", "--max-time", "40", "--no-fcd", "--seed", "1", "--out"])
+        .arg(d.path())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = summary_row(d.path());
+    let rear: u32 = r["collisions_vehicle_rear_end"].parse().unwrap();
+    assert!(rear >= 1, "no rear-end collision recorded: {r:?}");
+    assert_eq!(r["collisions_obstacle"], "0");
+}
+
+#[test]
+fn a_wrong_number_of_weights_is_one_clear_error() {
+    let d = tempfile::tempdir().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_riskfield"))
+        .args(["sumo", "run", "--scenario"])
+        .arg(scenario())
+        .args(["--params", "0.544,16.349,0,1.416,40.782", "--out"])
+        .arg(d.path())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("expected 6 comma-separated numbers A,B,C,D,E,F, got 5"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+}
