@@ -24,7 +24,7 @@ fn drive(params: [f64; 5], term: ObstacleChoice, max_time: f64) -> RunOutput {
     let mut sumo = SumoSetup::new(cfg);
     sumo.out_dir = Some(dir.path().to_owned());
     let ego = EgoSetup { obstacle_term: term, max_time, ..EgoSetup::default() };
-    let d = [DriverSpec { id: "ego".into(), params, seed: 9 }];
+    let d = [DriverSpec { id: "ego".into(), params: params.to_vec(), seed: 9 }];
     let mut sim = LibsumoSim::new().unwrap();
     let out = run_riskfield(&mut sim, &sumo, &ego, course, &ControlGrid::paper_default(), &d, None).unwrap();
     // SUMO's collision output must agree: no records for a clean run, some for a hit.
@@ -73,8 +73,8 @@ fn dump_run(out: &Path) {
     sumo.fcd = true;
     let ego = EgoSetup { max_time: 45.0, ..EgoSetup::default() };
     let d = [
-        DriverSpec { id: "pinned".into(), params: [200.0, 0.0, 1.0, 1.0, 40.0], seed: 9 },
-        DriverSpec { id: "median".into(), params: [0.544, 16.349, 0.0, 1.416, 40.782], seed: 10 },
+        DriverSpec { id: "pinned".into(), params: vec![200.0, 0.0, 1.0, 1.0, 40.0], seed: 9 },
+        DriverSpec { id: "median".into(), params: vec![0.544, 16.349, 0.0, 1.416, 40.782], seed: 10 },
     ];
     let mut sim = LibsumoSim::new().unwrap();
     let out_m = run_riskfield(&mut sim, &sumo, &ego, course, &ControlGrid::paper_default(), &d, None).unwrap();

@@ -15,7 +15,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 fn driver(params: [f64; 5], seed: u64) -> DriverSpec {
-    DriverSpec { id: format!("ego{seed}"), params, seed }
+    DriverSpec { id: format!("ego{seed}"), params: params.to_vec(), seed }
 }
 
 fn ego(term: ObstacleChoice) -> EgoSetup {

@@ -32,6 +32,8 @@ enum Command {
     Sumo(cmd::sumo::Args),
     /// Sample a driver population and run it headless in SUMO.
     Population(cmd::population::Args),
+    /// Draw a driver population into a CSV without running anything.
+    Sample(cmd::sample::Args),
     /// Whole-course driving logs of drivers from a parameter distribution (model or SUMO).
     Trials(cmd::trials::Args),
     /// The paper's evaluation protocol on a folder of logs: Table 2 with a baseline.
@@ -65,6 +67,7 @@ fn main() -> ExitCode {
         Command::Course(a) => cmd::course::run(a),
         Command::Sumo(a) => cmd::sumo::run(a),
         Command::Population(a) => cmd::population::run(a),
+        Command::Sample(a) => cmd::sample::run(a),
         Command::Trials(a) => cmd::trials::run(a),
         Command::Evaluate(a) => cmd::evaluate::run(a),
         Command::Characterize(a) => cmd::characterize::run(a),

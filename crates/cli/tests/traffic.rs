@@ -77,3 +77,38 @@ fn a_wrong_number_of_weights_is_one_clear_error() {
     assert!(err.contains("expected 6 comma-separated numbers A,B,C,D,E,F, got 5"), "{err}");
     assert_eq!(err.trim().lines().count(), 1, "{err}");
 }
+
+#[test]
+fn sample_writes_a_reproducible_population_that_sumo_run_reads() {
+    let d = tempfile::tempdir().unwrap();
+    let draw = |name: &str, dist: &str| {
+        let out = d.path().join(name);
+        let o = Command::new(env!("CARGO_BIN_EXE_riskfield"))
+            .args(["sample", "--distribution", dist, "--drivers", "4", "--seed", "9", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read_to_string(out).unwrap()
+    };
+    let (a, b) = (draw("a.csv", "human"), draw("b.csv", "human"));
+    assert_eq!(a, b, "same seed, same drivers");
+    assert!(a.starts_with("id,A,B,C,D,E,F,seed\n"), "{a}");
+    assert_eq!(a.lines().count(), 5);
+    // C of the human population is at least its floor.
+    assert!(a.lines().skip(1).all(|l| l.split(',').nth(3).unwrap().parse::<f64>().unwrap() >= 0.02));
+    assert!(draw("p.csv", "paper").starts_with("id,A,B,C,D,E,seed\n"));
+    // A path run reads the human file.
+    let o = Command::new(env!("CARGO_BIN_EXE_riskfield"))
+        .args(["sumo", "run", "--scenario"])
+        .arg(scenario())
+        .arg("--drivers")
+        .arg(d.path().join("a.csv"))
+        .args(["--max-time", "5", "--no-fcd", "--egos-per-run", "4", "--out"])
+        .arg(d.path().join("run"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = std::fs::read_to_string(d.path().join("run/summary.csv")).unwrap();
+    assert_eq!(s.lines().count(), 5, "{s}");
+}

@@ -423,7 +423,7 @@ mod tests {
         let p = dir.path().join("d.csv");
         std::fs::write(&p, "id,A,B,C,D,E\nx,1,2,3,4,5\ny,0.5,0,0,0,1\n").unwrap();
         let r = read_param_rows(&p).unwrap();
-        assert_eq!(r[0], (Some("x".into()), [1.0, 2.0, 3.0, 4.0, 5.0]));
+        assert_eq!(r[0], (Some("x".into()), vec![1.0, 2.0, 3.0, 4.0, 5.0]));
         std::fs::write(&p, "A,B,C,D,E\n1,2,3,4,5\n1,2,oops,4,5\n").unwrap();
         let e = read_param_rows(&p).unwrap_err().to_string();
         assert!(e.contains(":3:") && e.contains("oops"), "{e}");
@@ -437,7 +437,7 @@ mod tests {
         std::fs::write(&j, r#"{"A": 0.5, "B": 16, "C": 0, "D": 1.4, "E": 40, "preview": 1.2}"#).unwrap();
         assert_eq!(read_param_rows(&j).unwrap()[0].1, [0.5, 16.0, 0.0, 1.4, 40.0]);
         std::fs::write(&j, r#"{"A": 1, "B": null, "C": 0, "D": 1, "E": 1, "segments": [{"A": 0.5, "B": null, "C": 0, "D": 1, "E": 40}, {"A": 0.6, "B": 20, "C": 0, "D": 1, "E": 41}]}"#).unwrap();
-        assert_eq!(read_param_rows(&j).unwrap(), vec![(None, [0.6, 20.0, 0.0, 1.0, 41.0])]);
+        assert_eq!(read_param_rows(&j).unwrap(), vec![(None, vec![0.6, 20.0, 0.0, 1.0, 41.0])]);
         std::fs::write(&j, r#"{"A": 1, "B": null, "C": 0, "D": 1, "E": 1}"#).unwrap();
         assert!(read_param_rows(&j).unwrap_err().to_string().contains("no number for B"));
     }

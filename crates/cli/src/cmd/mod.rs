@@ -6,6 +6,7 @@ pub mod fit;
 pub mod loglik;
 pub mod params_table;
 pub mod population;
+pub mod sample;
 pub mod simulate;
 pub mod sumo;
 pub mod characterize;
