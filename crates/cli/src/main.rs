@@ -34,6 +34,8 @@ enum Command {
     Population(cmd::population::Args),
     /// Draw a driver population into a CSV without running anything.
     Sample(cmd::sample::Args),
+    /// Calibrate the human population's B and F (tire contacts, car-following time gaps).
+    Calibrate(cmd::calibrate::Args),
     /// Whole-course driving logs of drivers from a parameter distribution (model or SUMO).
     Trials(cmd::trials::Args),
     /// The paper's evaluation protocol on a folder of logs: Table 2 with a baseline.
@@ -68,6 +70,7 @@ fn main() -> ExitCode {
         Command::Sumo(a) => cmd::sumo::run(a),
         Command::Population(a) => cmd::population::run(a),
         Command::Sample(a) => cmd::sample::run(a),
+        Command::Calibrate(a) => cmd::calibrate::run(a),
         Command::Trials(a) => cmd::trials::run(a),
         Command::Evaluate(a) => cmd::evaluate::run(a),
         Command::Characterize(a) => cmd::characterize::run(a),

@@ -555,8 +555,8 @@ mod tests {
         assert_eq!(header.len(), SUMMARY_COLUMNS.len() + 1);
         let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.unwrap()).collect();
         assert!(rows.iter().all(|r| r.len() == header.len()));
-        assert_eq!(&rows[1][10], "error");
-        assert_eq!(&rows[0][16], "1");
+        assert_eq!(&rows[1][11], "error");
+        assert_eq!(&rows[0][17], "1");
         let back: Summary = serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap()).unwrap();
         assert_eq!(back, s);
     }

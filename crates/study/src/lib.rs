@@ -23,8 +23,11 @@
 //! - [`segments`]: Table 1, fits of every obstacle segment of every trial.
 //! - [`figures`]: the figures (PNG and SVG) drawn with `riskfield-plot`.
 //! - [`report`]: the `report.md` writer.
+//! - [`calibrate`]: B and F of the `human` population, against the paper's tire contacts and
+//!   human car-following time gaps.
 #![deny(missing_docs)]
 
+pub mod calibrate;
 pub mod characterize;
 pub mod figures;
 pub mod protocol;

@@ -1,5 +1,6 @@
 //! One module per subcommand, plus options shared between them.
 
+pub mod calibrate;
 pub mod common;
 pub mod course;
 pub mod fit;
