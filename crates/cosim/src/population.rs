@@ -23,9 +23,10 @@
 //! A, D and E as the paper's Table 1 above. C as Table 1 plus [`HUMAN_C_FLOOR`]: a driver
 //! among other road users needs some wish for its target speed, or a car it slowed down for
 //! would leave it slow for good (with C = 0, the paper's median, nothing but D holds a speed).
-//! B and F are log-normal with the medians and spreads of [`HUMAN_B`] and [`HUMAN_F`],
-//! calibrated by `riskfield calibrate` (see README.md): B to the paper's share of trials
-//! touching a tire, F to human car-following time gaps.
+//! B is log-normal with the median and 95 % quantile of [`HUMAN_B`]; F is `phi * max(D, 0.5)`
+//! with `phi` log-normal by [`HUMAN_F`] ([`human_f`]: what makes a driver brake is F relative
+//! to its braking cost D). Both are calibrated by `riskfield calibrate` (see README.md): B to
+//! the paper's share of trials touching a tire, `phi` to human car-following time gaps.
 //!
 //! ## Fitted parameters from a file
 //! A CSV with columns `A,B,C,D,E` and optionally `F` (header required; other columns ignored)
@@ -178,10 +179,22 @@ pub fn paper_distribution() -> [WeightDistribution; 5] {
 }
 
 /// Median and 95 % quantile of the `human` distribution's B (see `riskfield calibrate`).
-pub const HUMAN_B: (f64, f64) = (50.0, 200.0);
+pub const HUMAN_B: (f64, f64) = (35.0, 140.0);
 
-/// Median and 95 % quantile of the `human` distribution's F (see `riskfield calibrate`).
-pub const HUMAN_F: (f64, f64) = (5.0, 15.0);
+/// Median and 95 % quantile of the `human` distribution's F per unit of D (`phi`, see
+/// [`human_f`] and `riskfield calibrate`).
+pub const HUMAN_F: (f64, f64) = (0.7, 2.1);
+
+/// D below this counts as this when F is scaled by D.
+pub const HUMAN_D_FLOOR: f64 = 0.5;
+
+/// A `human` driver's F from its road-user aversion `phi` and its D: braking costs
+/// `D u1^2`, so what makes a driver brake for a leader is F relative to D. (Drawn
+/// independently, Table 1's D, whose tail reaches 70, gives drivers for whom no F of the
+/// others' size is worth braking for.)
+pub fn human_f(phi: f64, d: f64) -> f64 {
+    phi * d.max(HUMAN_D_FLOOR)
+}
 
 /// Added to Table 1's C in the `human` distribution.
 pub const HUMAN_C_FLOOR: f64 = 0.02;
@@ -207,6 +220,9 @@ pub fn human_distribution_with(b: (f64, f64), f: (f64, f64)) -> Vec<WeightDistri
 pub enum Population {
     /// Independent weights, each by its distribution.
     Independent(Vec<WeightDistribution>),
+    /// The `human` population: A..E independent, the sixth draw is `phi` and
+    /// `F = human_f(phi, D)`.
+    Human(Vec<WeightDistribution>),
     /// Rows of weights drawn uniformly with replacement.
     Rows(Vec<Vec<f64>>),
 }
@@ -219,7 +235,7 @@ impl Population {
 
     /// The `human` population (A..F, for `path` drivers).
     pub fn human() -> Self {
-        Self::Independent(human_distribution_with(HUMAN_B, HUMAN_F))
+        Self::Human(human_distribution_with(HUMAN_B, HUMAN_F))
     }
 
     /// `paper`, `human` or a file of parameter rows.
@@ -234,7 +250,7 @@ impl Population {
     /// Number of weights of each sampled driver.
     pub fn weights(&self) -> usize {
         match self {
-            Self::Independent(d) => d.len(),
+            Self::Independent(d) | Self::Human(d) => d.len(),
             Self::Rows(r) => r.first().map_or(0, Vec::len),
         }
     }
@@ -244,14 +260,20 @@ impl Population {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         (0..n)
             .map(|_| match self {
-                Self::Independent(d) => d
-                    .iter()
-                    .map(|dist| {
-                        // Open interval (0, 1).
-                        let u: f64 = (rng.gen::<u64>() >> 11) as f64 * (1.0 / (1u64 << 53) as f64) + 0.5 / (1u64 << 53) as f64;
-                        dist.quantile(u)
-                    })
-                    .collect(),
+                Self::Independent(d) | Self::Human(d) => {
+                    let mut w: Vec<f64> = d
+                        .iter()
+                        .map(|dist| {
+                            // Open interval (0, 1).
+                            let u: f64 = (rng.gen::<u64>() >> 11) as f64 * (1.0 / (1u64 << 53) as f64) + 0.5 / (1u64 << 53) as f64;
+                            dist.quantile(u)
+                        })
+                        .collect();
+                    if let (Self::Human(_), 6) = (self, w.len()) {
+                        w[5] = human_f(w[5], w[3]);
+                    }
+                    w
+                }
                 Self::Rows(rows) => rows[rng.gen_range(0..rows.len())].clone(),
             })
             .collect()

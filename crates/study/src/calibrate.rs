@@ -8,7 +8,7 @@
 //!   night course: 4 tires), 0.1 s steps from the first centre-line point at the target speed;
 //!   a trial *touches* when the car's 4.5 x 1.8 m rectangle comes within the tire's half size
 //!   of a tire's centre. Target: the paper's humans, 2 collided trials of 19 (10.5 %).
-//! - **F, following**: the same course without its tires, a leader at `lead_speed` (10 m/s)
+//! - **F, following** (F = phi max(D, 0.5), the candidates are medians of phi): the same course without its tires, a leader at `lead_speed` (10 m/s)
 //!   starting 100 m ahead along the centre line; the driver starts at the target speed. Time
 //!   gaps (the station gap between the leader's rear and the car's front, over the car's
 //!   speed) are pooled over the drivers after `settle` seconds. Targets: median 1-2 s
@@ -49,8 +49,8 @@ impl Default for CalibrateOptions {
     fn default() -> Self {
         Self {
             b_medians: vec![10.0, 20.0, 35.0, 50.0, 75.0, 100.0, 150.0, 250.0],
-            f_medians: vec![1.0, 2.0, 3.0, 5.0, 8.0, 12.0],
-            drivers: 40,
+            f_medians: vec![0.5, 0.6, 0.7, 0.8, 1.0, 1.5, 2.0, 3.5],
+            drivers: 80,
             follow_secs: 150.0,
             settle: 60.0,
             lead_speed: 10.0,
@@ -72,10 +72,10 @@ pub struct TireRow {
     pub passes_touched: usize,
 }
 
-/// The figures of one candidate F.
+/// The figures of one candidate F (its median `phi`, F per unit of D).
 #[derive(Debug, Clone, Serialize)]
 pub struct FollowRow {
-    /// Median of F.
+    /// Median of `phi` (F = phi max(D, 0.5)).
     pub f_median: f64,
     /// Median time gap (s).
     pub median_gap: f64,
@@ -98,8 +98,8 @@ pub struct Calibration {
     pub following: Vec<FollowRow>,
     /// The chosen median of B.
     pub b_median: f64,
-    /// The chosen median of F.
-    pub f_median: f64,
+    /// The chosen median of F (None when no candidate meets the targets).
+    pub f_median: Option<f64>,
     /// The ratio q95 / q50 kept for B and for F.
     pub spreads: (f64, f64),
 }
@@ -110,7 +110,7 @@ fn model_of(course: &Arc<Course>, w: &[f64]) -> Result<Model> {
 }
 
 fn drivers(b: (f64, f64), f: (f64, f64), n: usize, seed: u64) -> Vec<Vec<f64>> {
-    Population::Independent(human_distribution_with(b, f)).sample(n, seed)
+    Population::Human(human_distribution_with(b, f)).sample(n, seed)
 }
 
 fn quantile(sorted: &[f64], q: f64) -> f64 {
@@ -209,8 +209,7 @@ pub fn calibrate(course: &Course, opts: &CalibrateOptions) -> Result<Calibration
         .iter()
         .filter(|r| r.contacts == 0 && r.p05_gap >= 0.5 && (1.0..=2.0).contains(&r.median_gap))
         .min_by(|a, b| (a.median_gap - 1.5).abs().total_cmp(&(b.median_gap - 1.5).abs()))
-        .map(|r| r.f_median)
-        .ok_or_else(|| StudyError::Invalid("no candidate F meets the time-gap targets (median 1-2 s, 5th percentile >= 0.5 s, no contact)".into()))?;
+        .map(|r| r.f_median);
     Ok(Calibration { tires, following, b_median, f_median, spreads: (rb, rf) })
 }
 
@@ -222,11 +221,33 @@ impl Calibration {
             s += &format!("| {} | {} of {} ({:.1} %) | {} of {} |\n", r.b_median, r.touched, r.trials, 100.0 * r.touched as f64 / r.trials as f64, r.passes_touched, 4 * r.trials);
         }
         s += &format!("\nChosen B median: {} (target: 2 of 19 trials, 10.5 %).\n\n", self.b_median);
-        s += "| F median | median time gap (s) | 5th pct (s) | 95th pct (s) | runs with contact |\n|--:|--:|--:|--:|--:|\n";
+        s += "| F/D median (phi) | median time gap (s) | 5th pct (s) | 95th pct (s) | runs with contact |\n|--:|--:|--:|--:|--:|\n";
         for r in &self.following {
             s += &format!("| {} | {:.2} | {:.2} | {:.2} | {} of {} |\n", r.f_median, r.median_gap, r.p05_gap, r.p95_gap, r.contacts, r.runs);
         }
-        s += &format!("\nChosen F median: {} (targets: median 1-2 s, nearest 1.5 s; 5th percentile >= 0.5 s; no contact).\n", self.f_median);
+        match self.f_median {
+            Some(f) => s += &format!("\nChosen phi median: {f} (targets: median 1-2 s, nearest 1.5 s; 5th percentile >= 0.5 s; no contact).\n"),
+            None => s += "\nNo candidate F meets the targets (median 1-2 s; 5th percentile >= 0.5 s; no contact).\n",
+        }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_larger_b_touches_fewer_tires_and_the_choice_follows_the_table() {
+        let pts: Vec<[f64; 2]> = (0..=120).map(|i| [i as f64 * 10.0, 0.0]).collect();
+        let course = Course::new(CourseFile::new(pts, vec![[300.0, 0.0], [800.0, 0.0]])).unwrap();
+        let opts = CalibrateOptions { b_medians: vec![2.0, 1000.0], f_medians: vec![0.7, 50.0], drivers: 6, follow_secs: 80.0, settle: 40.0, ..CalibrateOptions::default() };
+        let c = calibrate(&course, &opts).unwrap();
+        assert!(c.tires[0].touched > c.tires[1].touched, "{:?}", c.tires);
+        assert_eq!(c.tires[1].touched, 0, "{:?}", c.tires);
+        // A very large phi keeps far longer gaps than a small one.
+        assert!(c.following[1].median_gap > c.following[0].median_gap, "{:?}", c.following);
+        let md = c.to_markdown();
+        assert!(md.contains("| 1000 | 0 of 6"), "{md}");
     }
 }

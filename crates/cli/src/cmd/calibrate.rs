@@ -16,13 +16,13 @@ pub struct Args {
     #[arg(long, default_value = "sumo-scenarios/night-course")]
     scenario: PathBuf,
     /// Drivers per candidate value.
-    #[arg(long, default_value_t = 40, value_parser = clap::value_parser!(u64).range(2..=100_000))]
+    #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(u64).range(2..=100_000))]
     drivers: u64,
     /// Candidate medians of B.
     #[arg(long, value_delimiter = ',', default_value = "10,20,35,50,75,100,150,250")]
     b: Vec<f64>,
-    /// Candidate medians of F.
-    #[arg(long, value_delimiter = ',', default_value = "1,2,3,5,8,12")]
+    /// Candidate medians of phi (F = phi max(D, 0.5)).
+    #[arg(long, value_delimiter = ',', default_value = "0.5,0.6,0.7,0.8,1,1.5,2,3.5")]
     f: Vec<f64>,
     /// Seed.
     #[arg(long, default_value_t = 2026)]
@@ -46,9 +46,12 @@ pub fn run(a: Args) -> Result<()> {
     std::fs::write(a.out.join("calibration.md"), &md).with_context(|| format!("{}: cannot write", a.out.display()))?;
     std::fs::write(a.out.join("calibration.json"), serde_json::to_string_pretty(&c)? + "\n").with_context(|| format!("{}: cannot write", a.out.display()))?;
     print!("{md}");
-    let same = c.b_median == HUMAN_B.0 && c.f_median == HUMAN_F.0;
+    let Some(f) = c.f_median else {
+        anyhow::bail!("no candidate F meets the time-gap targets; see {}", a.out.join("calibration.md").display());
+    };
+    let same = c.b_median == HUMAN_B.0 && f == HUMAN_F.0;
     println!(
-        "\nthe built-in human population uses B median {} and F median {}: {}",
+        "\nthe built-in human population uses B median {} and phi median {}: {}",
         HUMAN_B.0,
         HUMAN_F.0,
         if same { "the same as this calibration" } else { "this calibration differs" }
