@@ -14,8 +14,9 @@
 //!   kernel width (`obstacle_diameter`). Every obstacle counts, not only the next one; a
 //!   course obstacle is a `d_o x d_o` square along the centre line (as SUMO's tire vehicles
 //!   stand along their lane).
-//! - **Road users (weight F)**: `sum_r (1/K) sum_k R(q_rk)` over the road users `r` of the
-//!   scene, measured in the **lane's frame**: station `s` along the course's centre line and
+//! - **Road users (weight F)**: `sum_r (1/K') sum_k' R(q_rk')` over the road users `r` of the
+//!   scene and every second instant `k'` (`t = 0.4, 0.8, 1.2 s` of the default 1.2 s preview,
+//!   `K' = 3`; [`USER_STRIDE`]), measured in the **lane's frame**: station `s` along the course's centre line and
 //!   signed offset `n` from it. Each road user is predicted **along its lane**: its station
 //!   and offset change at the constant rates its speed and its heading relative to the centre
 //!   line give at the decision. The car's candidate poses are put in the same frame by a
@@ -140,6 +141,22 @@ impl PathRisk {
     }
 }
 
+/// Whether instant `k` (0-based, of `n`) is one at which road users are evaluated: every
+/// [`USER_STRIDE`]-th, ending with the preview time.
+#[inline(always)]
+fn is_user_instant(k: usize, n: usize) -> bool {
+    (n - 1 - k) % USER_STRIDE == 0
+}
+
+/// Number of instants at which road users are evaluated.
+fn user_instants(n: usize) -> usize {
+    (0..n).filter(|&k| is_user_instant(k, n)).count()
+}
+
+/// Road users are evaluated at every second instant (3 of the 6): their gaps change smoothly
+/// over the preview, unlike the contact with a 0.3 m tire, and this halves their cost.
+pub const USER_STRIDE: usize = 2;
+
 /// Turn geometry of every (turn rate, instant) pair: entry `j * K + k - 1`.
 #[derive(Debug, Clone)]
 pub(crate) struct PathTable {
@@ -207,6 +224,20 @@ pub(crate) struct PathScratch {
     vs: Vec<f64>,
     sins: Vec<f64>,
     coss: Vec<f64>,
+    /// Per pose, in the lane's frame: station, offset, half extents, speed along the lane,
+    /// the speed part of `s*` and the closing-speed factor.
+    lane: LanePoses,
+}
+
+#[derive(Debug, Clone, Default)]
+struct LanePoses {
+    se: Vec<f64>,
+    ne: Vec<f64>,
+    es: Vec<f64>,
+    en: Vec<f64>,
+    vcp: Vec<f64>,
+    base: Vec<f64>,
+    vb: Vec<f64>,
 }
 
 /// The lane's frame at the car: station, offset, tangent and curvature of the centre line.
@@ -252,6 +283,7 @@ fn near_of(b: &Body) -> Near {
 /// Fills `kernel` (B's feature) and `gap` (F's), column-major like the preview columns
 /// (entry `j * n1 + i` is control `i * n2 + j`).
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 pub(crate) fn fill_path_columns(
     risk: &PathRisk,
     table: &PathTable,
@@ -316,12 +348,16 @@ pub(crate) fn fill_path_columns(
     let (hl, hw) = (0.5 * risk.length, 0.5 * risk.width);
     let inv_lat = 1.0 / risk.lateral;
     let inv_2b = 0.5 / risk.decel;
-    let PathScratch { obstacles, users, zmin, xs, ys, vs, sins, coss } = ps;
+    let PathScratch { obstacles, users, zmin, xs, ys, vs, sins, coss, lane } = ps;
     zmin.resize((n_o + n_u) * n1, 0.0);
-    for buf in [&mut *xs, &mut *ys, &mut *vs, &mut *sins, &mut *coss] {
+    for buf in [&mut *xs, &mut *ys, &mut *vs, &mut *sins, &mut *coss, &mut lane.se, &mut lane.ne, &mut lane.es, &mut lane.en, &mut lane.vcp, &mut lane.base, &mut lane.vb] {
         buf.resize(n1, 0.0);
     }
-    let inv_k = 1.0 / k_n as f64;
+    let inv_k = 1.0 / user_instants(k_n) as f64;
+    // Row i of every column has the same u1 (the grid is a product of its axes).
+    let u1s: Vec<f64> = (0..n1).map(|i| controls[i * n2].u1).collect();
+    let u1_min = u1s.iter().copied().fold(f64::INFINITY, f64::min);
+    let stops_before = |t: f64| moving_time(v0, u1_min, t) < t;
     for j in 0..n2 {
         zmin[..n_o * n1].fill(f64::INFINITY);
         zmin[n_o * n1..].fill(0.0);
@@ -332,73 +368,95 @@ pub(crate) fn fill_path_columns(
             // Heading of the column at t_k: psi + u2 t_k, by rotating (cos psi, sin psi).
             let (s_k, c_k) = (sp * cr + cp * sr, cp * cr - sp * sr);
             let (a0, c0) = (v0 * c.a0, v0 * c.c0);
-            for i in 0..n1 {
-                let u: Control = controls[i * n2 + j];
-                if moving_time(v0, u.u1, t) < t {
-                    let p = propagate(state, u, t);
-                    let (s, co) = libm::sincos(p.psi);
-                    (xs[i], ys[i], vs[i], sins[i], coss[i]) = (p.x, p.y, p.v, s, co);
-                } else {
-                    let along = a0 + u.u1 * c.a1;
-                    let cross = c0 + u.u1 * c.c1;
+            {
+                let (xs, ys, vs, sins, coss, u1s) = (&mut xs[..n1], &mut ys[..n1], &mut vs[..n1], &mut sins[..n1], &mut coss[..n1], &u1s[..n1]);
+                // The branch-free formula for every control (vectorised), then the few that
+                // stop within t_k by propagation.
+                for i in 0..n1 {
+                    let u1 = u1s[i];
+                    let along = a0 + u1 * c.a1;
+                    let cross = c0 + u1 * c.c1;
                     xs[i] = state.x + along * cp - cross * sp;
                     ys[i] = state.y + along * sp + cross * cp;
-                    vs[i] = v0 + u.u1 * t;
-                    sins[i] = s_k;
-                    coss[i] = c_k;
+                    vs[i] = v0 + u1 * t;
                 }
-            }
-            for (o, ob) in obstacles.iter().enumerate() {
-                let z = &mut zmin[o * n1..(o + 1) * n1];
-                for i in 0..n1 {
-                    let (s, co) = (sins[i], coss[i]);
-                    let (dx, dy) = (ob.x - xs[i], ob.y - ys[i]);
-                    let a = dx * co + dy * s;
-                    let cr = -dx * s + dy * co;
-                    // The obstacle's half extents along and across the car.
-                    let cd = (ob.psi_cos * co + ob.psi_sin * s).abs();
-                    let sd = (ob.psi_sin * co - ob.psi_cos * s).abs();
-                    let ha = ob.half_l * cd + ob.half_w * sd + hl;
-                    let hc = ob.half_l * sd + ob.half_w * cd + hw;
-                    let ea = (a.abs() - ha).max(0.0);
-                    let ec = (cr.abs() - hc).max(0.0);
-                    let zi = (ea * ea + ec * ec) * inv_do2;
-                    if zi < z[i] {
-                        z[i] = zi;
+                sins.fill(s_k);
+                coss.fill(c_k);
+                if stops_before(t) {
+                    for i in 0..n1 {
+                        let u: Control = controls[i * n2 + j];
+                        if moving_time(v0, u.u1, t) < t {
+                            let p = propagate(state, u, t);
+                            let (s, co) = libm::sincos(p.psi);
+                            (xs[i], ys[i], vs[i], sins[i], coss[i]) = (p.x, p.y, p.v, s, co);
+                        }
                     }
                 }
             }
-            if let Some(fr) = &frame {
-                // The car's heading relative to the lane's tangent at its station.
-                let (sd0, cd0) = (s_k * fr.cos - c_k * fr.sin, c_k * fr.cos + s_k * fr.sin);
+            {
+                let (xs, ys, sins, coss) = (&xs[..n1], &ys[..n1], &sins[..n1], &coss[..n1]);
+                for (o, ob) in obstacles.iter().enumerate() {
+                    let z = &mut zmin[o * n1..(o + 1) * n1];
+                    for i in 0..n1 {
+                        let (s, co) = (sins[i], coss[i]);
+                        let (dx, dy) = (ob.x - xs[i], ob.y - ys[i]);
+                        let a = dx * co + dy * s;
+                        let cr = -dx * s + dy * co;
+                        // The obstacle's half extents along and across the car.
+                        let cd = (ob.psi_cos * co + ob.psi_sin * s).abs();
+                        let sd = (ob.psi_sin * co - ob.psi_cos * s).abs();
+                        let ha = ob.half_l * cd + ob.half_w * sd + hl;
+                        let hc = ob.half_l * sd + ob.half_w * cd + hw;
+                        let ea = (a.abs() - ha).max(0.0);
+                        let ec = (cr.abs() - hc).max(0.0);
+                        let zi = (ea * ea + ec * ec) * inv_do2;
+                        z[i] = if zi < z[i] { zi } else { z[i] };
+                    }
+                }
+            }
+            if let (Some(fr), true) = (&frame, n_u > 0 && is_user_instant(k, k_n)) {
+                // The poses in the lane's frame, once for every road user.
+                let LanePoses { se, ne, es, en, vcp, base, vb } = lane;
+                let (se, ne, es, en, vcp, base, vb) =
+                    (&mut se[..n1], &mut ne[..n1], &mut es[..n1], &mut en[..n1], &mut vcp[..n1], &mut base[..n1], &mut vb[..n1]);
+                let (xs, ys, vs, sins, coss) = (&xs[..n1], &ys[..n1], &vs[..n1], &sins[..n1], &coss[..n1]);
+                for i in 0..n1 {
+                    let (dx, dy) = (xs[i] - state.x, ys[i] - state.y);
+                    let ds = dx * fr.cos + dy * fr.sin;
+                    let dn = -dx * fr.sin + dy * fr.cos;
+                    se[i] = fr.s + ds;
+                    ne[i] = fr.n + dn - 0.5 * fr.kappa * ds * ds;
+                    // Relative heading phi = (psi - theta0) - kappa ds, by a small-angle rotation.
+                    let (sp0, cp0) = (sins[i] * fr.cos - coss[i] * fr.sin, coss[i] * fr.cos + sins[i] * fr.sin);
+                    let b = fr.kappa * ds;
+                    let cb = 1.0 - 0.5 * b * b;
+                    let (sphi, cphi) = (sp0 * cb - cp0 * b, cp0 * cb + sp0 * b);
+                    es[i] = hl * cphi.abs() + hw * sphi.abs();
+                    en[i] = hl * sphi.abs() + hw * cphi.abs();
+                    let v = vs[i];
+                    vcp[i] = v * cphi;
+                    base[i] = risk.standstill + v * risk.time_gap;
+                    vb[i] = v * inv_2b;
+                }
+                let (qmin2, qmax2) = (Q_MIN * Q_MIN, Q_MAX * Q_MAX);
+                let (se, ne, es, en, vcp, base, vb) = (&se[..n1], &ne[..n1], &es[..n1], &en[..n1], &vcp[..n1], &base[..n1], &vb[..n1]);
                 for (r, us) in users.iter().enumerate() {
                     let z = &mut zmin[(n_o + r) * n1..(n_o + r + 1) * n1];
+                    let z = &mut z[..n1];
                     let (su, nu) = (us.s + us.vs * t, us.n + us.vn * t);
                     // Its gap to the strip the car covers on the centre line.
                     let strip = (nu.abs() - us.en - hw).max(0.0);
+                    // Branch-free, one division: R = s*^2 / max(ga^2 + (qc s*)^2, q_min^2 s*^2)
+                    // - 1/q_max^2, zero beyond q_max or behind the car.
                     for i in 0..n1 {
-                        let (dx, dy) = (xs[i] - state.x, ys[i] - state.y);
-                        let ds = dx * fr.cos + dy * fr.sin;
-                        let se = fr.s + ds;
-                        if su < se {
-                            continue;
-                        }
-                        let dn = -dx * fr.sin + dy * fr.cos;
-                        let ne = fr.n + dn - 0.5 * fr.kappa * ds * ds;
-                        // Relative heading phi = phi0 - kappa ds, by a small-angle rotation.
-                        let b = fr.kappa * ds;
-                        let (sp0, cp0) = if sins[i] == s_k && coss[i] == c_k { (sd0, cd0) } else { (sins[i] * fr.cos - coss[i] * fr.sin, coss[i] * fr.cos + sins[i] * fr.sin) };
-                        let cb = 1.0 - 0.5 * b * b;
-                        let (sphi, cphi) = (sp0 * cb - cp0 * b, cp0 * cb + sp0 * b);
-                        let es = hl * cphi.abs() + hw * sphi.abs();
-                        let en = hl * sphi.abs() + hw * cphi.abs();
-                        let ga = (su - se - es - us.es).max(0.0);
-                        let gc = ((nu - ne).abs() - en - us.en).max(0.0).min(strip);
-                        let v = vs[i];
-                        let closing = (v * cphi - us.vs).max(0.0);
-                        let s_star = risk.standstill + v * risk.time_gap + v * closing * inv_2b;
-                        let (qa, qc) = (ga / s_star, gc * inv_lat);
-                        z[i] += gap_risk(qa * qa + qc * qc);
+                        let ga = (su - se[i] - es[i] - us.es).max(0.0);
+                        let gc = ((nu - ne[i]).abs() - en[i] - us.en).max(0.0).min(strip);
+                        let s_star = base[i] + vb[i] * (vcp[i] - us.vs).max(0.0);
+                        let sst = s_star * s_star;
+                        let qc = gc * inv_lat * s_star;
+                        let den = (ga * ga + qc * qc).max(qmin2 * sst);
+                        let risk_i = sst / den - 1.0 / qmax2;
+                        z[i] += if (su >= se[i]) & (den < qmax2 * sst) { risk_i } else { 0.0 };
                     }
                 }
             }
@@ -463,7 +521,7 @@ mod tests {
                 let es_u = 0.5 * b.length * rel.cos().abs() + 0.5 * b.width * rel.sin().abs();
                 let en_u = 0.5 * b.length * rel.sin().abs() + 0.5 * b.width * rel.cos().abs();
                 let mut zm = 0.0;
-                for k in 1..=risk.instants {
+                for k in (1..=risk.instants).filter(|&k| is_user_instant(k - 1, risk.instants)) {
                     let t = preview * k as f64 / risk.instants as f64;
                     let p = propagate(state, u, t);
                     let (su, nu_t) = (nu.station + vs_u * t, nu.lateral + vn_u * t);
@@ -489,7 +547,7 @@ mod tests {
                     let q2 = (ga / s_star).powi(2) + (gc / risk.lateral).powi(2);
                     zm += if q2 >= 16.0 { 0.0 } else { 1.0 / q2.max(1e-4) - 1.0 / 16.0 };
                 }
-                gap[idx] += zm / risk.instants as f64;
+                gap[idx] += zm / user_instants(risk.instants) as f64;
             }
         }
         (kern, gap)
