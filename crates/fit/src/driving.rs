@@ -27,7 +27,7 @@
 //! and the last ending at `+inf`. Each segment contains exactly one obstacle.
 
 
-use riskfield_model::{Control, ControlGrid, Course, FeatureMatrix, LogRow, RiskField, Scratch, State};
+use riskfield_model::{Control, ControlGrid, Course, FeatureMatrix, LogRow, RiskField, RiskKind, Scene, Scratch, State, Traffic};
 
 use crate::dataset::Dataset;
 use crate::error::FitError;
@@ -161,22 +161,54 @@ pub fn samples_from_rows(
 /// Weight names of the paper's five features.
 pub const WEIGHTS: [&str; 5] = ["A", "B", "C", "D", "E"];
 
+/// Road users recorded around the fitted vehicle: each sample's features are taken among the
+/// road users of `traffic` that exist at the sample's time ([`Traffic::scene_at`]), leaving
+/// out the track whose id is `skip` (the fitted vehicle itself, when the traffic holds it).
+/// Only a `path` field sees them.
+#[derive(Debug, Clone, Copy)]
+pub struct RoadUsers<'a> {
+    /// The recorded road users.
+    pub traffic: &'a Traffic,
+    /// Id of the fitted vehicle's own track, if the traffic holds it.
+    pub skip: Option<&'a str>,
+}
+
+/// The weight names of `field`'s feature columns: `A..E` under `paper`, `A..F` under `path`,
+/// the feature names when extra columns are appended.
+pub fn weight_names(field: &RiskField) -> Vec<String> {
+    let k = field.n_features();
+    let kind = field.kind();
+    if kind == RiskKind::Paper && k == WEIGHTS.len() || kind == RiskKind::Path && k == kind.weight_names().len() {
+        kind.weight_names().iter().map(|s| s.to_string()).collect()
+    } else {
+        field.feature_names()
+    }
+}
+
 /// The likelihood data of `samples` under `field`: the features of every grid control at
 /// each sample's state. Computed in parallel over samples when `parallel`.
 pub fn build_dataset(field: &RiskField, samples: &[Sample], parallel: bool) -> Result<Dataset, FitError> {
-    let k = field.n_features();
-    let names: Vec<String> = if k == WEIGHTS.len() {
-        WEIGHTS.iter().map(|s| s.to_string()).collect()
-    } else {
-        field.feature_names()
-    };
+    build_dataset_among(field, samples, None, parallel)
+}
+
+/// [`build_dataset`] among recorded road users: sample `i`'s features are
+/// `field.features_in(state_i, scene at t_i)`. Without road users (`None`) the numbers are
+/// exactly [`build_dataset`]'s (the features without a scene).
+pub fn build_dataset_among(field: &RiskField, samples: &[Sample], users: Option<RoadUsers<'_>>, parallel: bool) -> Result<Dataset, FitError> {
+    let names = weight_names(field);
     let n = field.grid().len();
     let observed: Vec<usize> = samples.iter().map(|s| s.control).collect();
     let mut d = Dataset::new(names);
     d.set_descriptions(field.feature_names());
-    d.fill_uniform(n, &observed, parallel, || (Scratch::default(), FeatureMatrix::new()), |i, st| {
-        let (scratch, fm) = st;
-        field.features(&samples[i].state, scratch, fm);
+    d.fill_uniform(n, &observed, parallel, || (Scratch::default(), FeatureMatrix::new(), Scene::new()), |i, st| {
+        let (scratch, fm, scene) = st;
+        match users {
+            None => field.features(&samples[i].state, scratch, fm),
+            Some(u) => {
+                u.traffic.scene_at(samples[i].t, u.skip, scene);
+                field.features_in(&samples[i].state, scene, scratch, fm);
+            }
+        }
         fm.as_slice()
     })?;
     Ok(d)

@@ -16,18 +16,33 @@
 //! with `L` the vehicle's length: given explicitly, or the `length` of its `vType` found in
 //! the scenario's route and additional files ([`vtype_lengths`]). FCD has no controls, so
 //! `u1, u2` are then derived from the states ([`crate::driving::derive_controls`]).
+//!
+//! ## Road users
+//! For a `path` fit every **other** vehicle of the file is a road user
+//! ([`road_users_from_fcd`]): each of its records is converted exactly as above (front bumper
+//! to centre with its own length, navigational angle to math heading), with the length and
+//! width of its `vType` from the scenario's files ([`vtype_sizes`]); a vehicle whose type no
+//! file defines (or with no scenario at all) gets SUMO's default passenger size,
+//! [`SUMO_DEFAULT_LENGTH`] x [`SUMO_DEFAULT_WIDTH`] = 5.0 m x 1.8 m. Between records a road
+//! user is interpolated ([`riskfield_model::Traffic`]); it exists from its first record to
+//! its last. A vehicle whose speed is 0 in **every** record never moved: it is SUMO's
+//! stand-in for a course obstacle (the night course's tires are such vehicles, halted by
+//! stops), which the course file already holds, so it is left out (and counted).
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 use quick_xml::events::{BytesStart, Event};
 use quick_xml::Reader;
-use riskfield_model::{LogRow, State};
+use riskfield_model::{Body, LogRow, State, Track, Traffic};
 
 use crate::error::FitError;
 
 /// SUMO's length of its default passenger type `DEFAULT_VEHTYPE` (m).
 pub const SUMO_DEFAULT_LENGTH: f64 = 5.0;
+
+/// SUMO's width of its default passenger type `DEFAULT_VEHTYPE` (m).
+pub const SUMO_DEFAULT_WIDTH: f64 = 1.8;
 
 /// One FCD record of a vehicle, as SUMO wrote it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -161,10 +176,133 @@ pub fn parse_fcd(text: &[u8], path: &Path, vehicle: &str) -> Result<FcdTrack, Fi
     Ok(FcdTrack { vehicle: vehicle.into(), vtype, records })
 }
 
+/// Reads the records of every vehicle of the FCD file at `path`, in order of first
+/// appearance.
+pub fn read_fcd_tracks(path: &Path) -> Result<Vec<FcdTrack>, FitError> {
+    let text = std::fs::read(path).map_err(|e| FitError::File { path: path.into(), what: e.to_string() })?;
+    parse_fcd_tracks(&text, path)
+}
+
+/// Parses FCD `text` (named `path` in messages) for every vehicle; the same checks as
+/// [`parse_fcd`] for each.
+pub fn parse_fcd_tracks(text: &[u8], path: &Path) -> Result<Vec<FcdTrack>, FitError> {
+    let mut reader = Reader::from_reader(text);
+    let mut buf = Vec::new();
+    let mut time: Option<f64> = None;
+    let mut tracks: Vec<FcdTrack> = Vec::new();
+    let mut index: std::collections::HashMap<String, usize> = std::collections::HashMap::new();
+    let mut saw_root = false;
+    let data_err = |pos: u64, what: String| FitError::Data { path: path.into(), line: line_of(text, pos), what };
+    loop {
+        let pos = reader.buffer_position();
+        let ev = reader.read_event_into(&mut buf).map_err(|e| data_err(reader.error_position(), format!("not well-formed XML: {e}")))?;
+        match ev {
+            Event::Start(ref e) | Event::Empty(ref e) => {
+                let tag = String::from_utf8_lossy(e.local_name().as_ref()).into_owned();
+                match tag.as_str() {
+                    "fcd-export" => saw_root = true,
+                    "timestep" => time = Some(num_attr(e, "time", "timestep").map_err(|m| data_err(pos, m))?),
+                    "vehicle" => {
+                        let id = attr(e, "id").map_err(|m| data_err(pos, m))?.unwrap_or_default();
+                        let t = time.ok_or_else(|| data_err(pos, "<vehicle> outside a <timestep>".into()))?;
+                        let rec = (|| -> Result<FcdRecord, String> {
+                            Ok(FcdRecord {
+                                t,
+                                x: num_attr(e, "x", "vehicle")?,
+                                y: num_attr(e, "y", "vehicle")?,
+                                angle: num_attr(e, "angle", "vehicle")?,
+                                speed: num_attr(e, "speed", "vehicle")?,
+                            })
+                        })()
+                        .map_err(|m| data_err(pos, m))?;
+                        let vtype = attr(e, "type").map_err(|m| data_err(pos, m))?;
+                        let slot = *index.entry(id.clone()).or_insert_with(|| {
+                            tracks.push(FcdTrack { vehicle: id.clone(), vtype, records: Vec::new() });
+                            tracks.len() - 1
+                        });
+                        let tr = &mut tracks[slot];
+                        if let Some(last) = tr.records.last() {
+                            if rec.t <= last.t {
+                                return Err(data_err(pos, format!("time {} of vehicle {id:?} does not increase (previous record at {})", rec.t, last.t)));
+                            }
+                        }
+                        tr.records.push(rec);
+                    }
+                    _ => {}
+                }
+            }
+            Event::End(ref e) if e.local_name().as_ref() == b"timestep" => time = None,
+            Event::Eof => break,
+            _ => {}
+        }
+        buf.clear();
+    }
+    if !saw_root {
+        return Err(FitError::File { path: path.into(), what: "not an FCD file: no <fcd-export> element".into() });
+    }
+    Ok(tracks)
+}
+
+/// What [`road_users_from_fcd`] made of a file's other vehicles.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RoadUserSummary {
+    /// Vehicles taken as road users.
+    pub road_users: Vec<String>,
+    /// Vehicles left out because they never moved (speed 0 in every record).
+    pub static_vehicles: Vec<String>,
+    /// Road users whose type no scenario file defines: SUMO's default size was used.
+    pub default_size: Vec<String>,
+}
+
+/// The road users of an FCD file for fitting vehicle `skip`: every other vehicle that moves
+/// at some point, as model-frame bodies (see the module docs). `sizes` holds
+/// `(type id, length, width)` of the scenario's vTypes ([`vtype_sizes`]).
+pub fn road_users_from_fcd(tracks: &[FcdTrack], skip: &str, sizes: &[(String, f64, f64)]) -> Result<(Traffic, RoadUserSummary), FitError> {
+    let mut out = Vec::new();
+    let mut sum = RoadUserSummary::default();
+    for tr in tracks {
+        if tr.vehicle == skip {
+            continue;
+        }
+        if tr.records.iter().all(|r| r.speed <= 0.0) {
+            sum.static_vehicles.push(tr.vehicle.clone());
+            continue;
+        }
+        let ty = tr.vtype.as_deref().unwrap_or("DEFAULT_VEHTYPE");
+        let (length, width) = match sizes.iter().find(|(id, _, _)| id == ty) {
+            Some((_, l, w)) => (*l, *w),
+            None => {
+                sum.default_size.push(tr.vehicle.clone());
+                (SUMO_DEFAULT_LENGTH, SUMO_DEFAULT_WIDTH)
+            }
+        };
+        let rows = track_to_rows(tr, length);
+        out.push(Track {
+            id: tr.vehicle.clone(),
+            t: rows.iter().map(|r| r.t).collect(),
+            bodies: rows.iter().map(|r| Body::new(r.state.x, r.state.y, r.state.psi, r.state.v, length, width)).collect(),
+        });
+        sum.road_users.push(tr.vehicle.clone());
+    }
+    let traffic = Traffic::from_tracks(out).map_err(|e| FitError::Config { what: format!("road users of the FCD file: {e}") })?;
+    Ok((traffic, sum))
+}
+
+/// Length and width of every `<vType>` in the `.xml` route/additional files of `dir`, as
+/// (id, length, width); a missing `length` or `width` is SUMO's default
+/// ([`SUMO_DEFAULT_LENGTH`], [`SUMO_DEFAULT_WIDTH`]).
+pub fn vtype_sizes(dir: &Path) -> Result<Vec<(String, f64, f64)>, FitError> {
+    Ok(vtype_table(dir)?.into_iter().map(|(id, l, w, _)| (id, l, w)).collect())
+}
+
 /// Lengths of every `<vType id=... length=...>` in the `.xml` files of `dir` (route and
 /// additional files), as (id, length, file). Types without a `length` get SUMO's default
 /// [`SUMO_DEFAULT_LENGTH`].
 pub fn vtype_lengths(dir: &Path) -> Result<Vec<(String, f64, PathBuf)>, FitError> {
+    Ok(vtype_table(dir)?.into_iter().map(|(id, l, _, f)| (id, l, f)).collect())
+}
+
+fn vtype_table(dir: &Path) -> Result<Vec<(String, f64, f64, PathBuf)>, FitError> {
     let entries = std::fs::read_dir(dir).map_err(|e| FitError::File { path: dir.into(), what: e.to_string() })?;
     let mut files: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -190,20 +328,22 @@ pub fn vtype_lengths(dir: &Path) -> Result<Vec<(String, f64, PathBuf)>, FitError
                 Event::Start(ref e) | Event::Empty(ref e) if e.local_name().as_ref() == b"vType" => {
                     let err = |m: String| FitError::Data { path: f.clone(), line: line_of(&text, pos), what: m };
                     let id = attr(e, "id").map_err(err)?.unwrap_or_default();
-                    let len = match attr(e, "length").map_err(|m| FitError::Data { path: f.clone(), line: line_of(&text, pos), what: m })? {
-                        None => SUMO_DEFAULT_LENGTH,
-                        Some(v) => match v.trim().parse::<f64>() {
-                            Ok(x) if x.is_finite() && x > 0.0 => x,
-                            _ => {
-                                return Err(FitError::Data {
+                    let size = |name: &str, default: f64| -> Result<f64, FitError> {
+                        match attr(e, name).map_err(|m| FitError::Data { path: f.clone(), line: line_of(&text, pos), what: m })? {
+                            None => Ok(default),
+                            Some(v) => match v.trim().parse::<f64>() {
+                                Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
+                                _ => Err(FitError::Data {
                                     path: f.clone(),
                                     line: line_of(&text, pos),
-                                    what: format!("vType {id:?} length=\"{v}\" is not a positive number"),
-                                })
-                            }
-                        },
+                                    what: format!("vType {id:?} {name}=\"{v}\" is not a positive number"),
+                                }),
+                            },
+                        }
                     };
-                    out.push((id, len, f.clone()));
+                    let len = size("length", SUMO_DEFAULT_LENGTH)?;
+                    let wid = size("width", SUMO_DEFAULT_WIDTH)?;
+                    out.push((id, len, wid, f.clone()));
                 }
                 Event::Eof => break,
                 _ => {}
@@ -310,6 +450,30 @@ mod tests {
     }
 
     #[test]
+    fn other_vehicles_become_road_users() {
+        let text = FCD.replace("<timestep time=\"0.10\">", "<timestep time=\"0.10\">\n        <vehicle id=\"car\" x=\"50.0\" y=\"0.0\" angle=\"0.00\" type=\"slow\" speed=\"10.00\"/>")
+            .replace("<timestep time=\"0.20\">", "<timestep time=\"0.20\">\n        <vehicle id=\"car\" x=\"50.0\" y=\"1.0\" angle=\"0.00\" type=\"slow\" speed=\"10.00\"/>\n        <vehicle id=\"odd\" x=\"9.0\" y=\"9.0\" angle=\"180.00\" type=\"unknown\" speed=\"1.00\"/>");
+        let tracks = parse_fcd_tracks(text.as_bytes(), Path::new("f.xml")).unwrap();
+        let ids: Vec<&str> = tracks.iter().map(|t| t.vehicle.as_str()).collect();
+        assert_eq!(ids, ["tire0", "ego", "car", "odd"]);
+        let sizes = vec![("slow".to_string(), 4.0, 2.0)];
+        let (traffic, sum) = road_users_from_fcd(&tracks, "ego", &sizes).unwrap();
+        assert_eq!(sum.road_users, ["car", "odd"]);
+        assert_eq!(sum.static_vehicles, ["tire0"], "a vehicle that never moves is a course obstacle");
+        assert_eq!(sum.default_size, ["odd"]);
+        let mut scene = riskfield_model::Scene::new();
+        traffic.scene_at(0.15, Some("ego"), &mut scene);
+        assert_eq!(scene.users().len(), 1, "odd appears at 0.2 only");
+        let b = scene.users()[0];
+        // Heading north, front at y = 0.5 half way: the centre 2 m behind it.
+        assert!((b.psi - std::f64::consts::FRAC_PI_2).abs() < 1e-12 && (b.y + 1.5).abs() < 1e-12 && (b.x - 50.0).abs() < 1e-12, "{b:?}");
+        assert_eq!((b.length, b.width, b.v), (4.0, 2.0, 10.0));
+        traffic.scene_at(0.2, None, &mut scene);
+        let odd = scene.users().iter().find(|u| u.length == SUMO_DEFAULT_LENGTH).unwrap();
+        assert!((odd.y - 11.5).abs() < 1e-12 && odd.width == SUMO_DEFAULT_WIDTH, "facing south, centre 2.5 m north of the front: {odd:?}");
+    }
+
+    #[test]
     fn reads_vtype_lengths() {
         let dir = tempfile::tempdir().unwrap();
         std::fs::write(
@@ -325,5 +489,8 @@ mod tests {
         std::fs::write(dir.path().join("b.add.xml"), "<additional>\n<vType id=\"x\" length=\"-1\"/>\n</additional>").unwrap();
         let e = vtype_lengths(dir.path()).unwrap_err().to_string();
         assert!(e.contains("b.add.xml:2:"), "{e}");
+        std::fs::write(dir.path().join("b.add.xml"), "<additional>\n<vType id=\"x\" width=\"2.5\"/>\n</additional>").unwrap();
+        let sizes = vtype_sizes(dir.path()).unwrap();
+        assert!(sizes.contains(&("x".to_string(), SUMO_DEFAULT_LENGTH, 2.5)) && sizes.contains(&("ego".to_string(), 4.5, SUMO_DEFAULT_WIDTH)), "{sizes:?}");
     }
 }

@@ -1,6 +1,6 @@
 //! The `fit.json` format and the parameter quantile table (the paper's Table 1).
 //!
-//! A fit object holds the weights `"A".."E"` (a number, or `null` when these data do not
+//! A fit object holds the weights `"A".."E"` (`"A".."F"` under the `path` model; a number, or `null` when these data do not
 //! identify the weight; see `"unidentified"`), `"preview"`, `"obstacle_width"`, `"loglik"`,
 //! `"samples"`, `"controls"`, `"kkt_residual"`, `"solver_status"`, `"iterations"`,
 //! `"std_err"` (per weight, `null` at a bound or when not identified), `"profile_ci"` (per
@@ -10,7 +10,9 @@
 //! `"value_used"`, `"lower"`), `"preview_profile"` and `"width_profile"`
 //! (`{"mode", "range", "best", "on_edge", "points": [{"value", "loglik"}]}`). A segmented
 //! fit adds `"segments"`: one such object per obstacle with `"segment"`, `"obstacle"` and
-//! `"stations"`.
+//! `"stations"`. A `path` fit adds `"time_gap"` (the road-user term's `tau`, s) and
+//! `"time_gap_profile"` (same layout as `"preview_profile"`; mode `fixed` when `tau` was
+//! given).
 
 use serde_json::{json, Map, Value};
 
@@ -100,7 +102,23 @@ pub fn trial_json(t: &TrialFit, preview: &Search, width: Option<&Search>) -> Map
     if let (Some(p), Some(s)) = (&t.width_profile, width) {
         m.insert("width_profile".into(), profile_json(p, s));
     }
+    if let Some(tg) = &t.time_gap {
+        m.insert("time_gap".into(), json!(tg.value));
+        m.insert("time_gap_profile".into(), profile_json(&tg.profile, &tg.search));
+    }
     m
+}
+
+/// The weight names a fit file carries: `A..E`, plus `F` when any fit in `v` (or one of
+/// its segments) has an `"F"` field (a `path` fit).
+pub fn weight_names_in(v: &Value) -> Vec<&'static str> {
+    let has_f = |o: &Value| o.get("F").is_some();
+    let seg_f = v.get("segments").and_then(Value::as_array).is_some_and(|s| s.iter().any(has_f));
+    if has_f(v) || seg_f {
+        vec!["A", "B", "C", "D", "E", "F"]
+    } else {
+        vec!["A", "B", "C", "D", "E"]
+    }
 }
 
 /// Parameter values of one fit read back from JSON: `None` for `null` or missing.

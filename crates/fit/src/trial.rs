@@ -10,11 +10,19 @@
 //! weights change a lot from one preview time to the next (on a typical log `A` falls
 //! from 3.0 to 0.5 and `E` from 100 to 38 between 0.6 s and 1.2 s), and from the
 //! neighbour's optimum the Newton iterations take longer than the coarse fit costs.
+//!
+//! Under the `path` model ([`fit_trial_among`]) the road-user term's time gap `tau` is a
+//! third shape parameter. The preview time is chosen first at the field's own `tau`; if a
+//! time-gap search is requested, `tau` is then chosen at that preview time (each trial value
+//! its own convex fit, started from the previous one's weights); the kernel width, if
+//! searched, comes last at the chosen pair. This is one pass of coordinate ascent over
+//! (preview, tau, width), not a joint maximum; the profiles in the result show how flat
+//! each direction is.
 
 use riskfield_model::RiskField;
 
 use crate::dataset::Dataset;
-use crate::driving::{build_dataset, with_kernel_width, Sample};
+use crate::driving::{build_dataset_among, with_kernel_width, RoadUsers, Sample};
 use crate::error::FitError;
 use crate::estimate::{fit, Estimate, FitOptions};
 use crate::profile1d::{maximize, Profile, Search};
@@ -52,6 +60,19 @@ pub struct TrialFit {
     pub width_profile: Option<Profile<()>>,
     /// Grid controls per sample.
     pub controls: usize,
+    /// The road-user time gap of a `path` fit (`None` under `paper`).
+    pub time_gap: Option<TimeGapChoice>,
+}
+
+/// How a `path` fit's time gap `tau` was chosen.
+#[derive(Debug, Clone)]
+pub struct TimeGapChoice {
+    /// The time gap used by the final fit (s).
+    pub value: f64,
+    /// How it was chosen (`Fixed` when it was given).
+    pub search: Search,
+    /// Log-likelihood over the time gaps tried (one point when fixed).
+    pub profile: Profile<()>,
 }
 
 /// Where the next fit along a profile starts: the identified weights of this one, zero for
@@ -73,23 +94,62 @@ pub fn fit_trial<O: Observer + ?Sized>(
     opts: &TrialOptions,
     observer: &mut O,
 ) -> Result<TrialFit, FitError> {
+    fit_trial_among(field, samples, None, None, opts, observer)
+}
+
+fn fixed_profile(v: f64, loglik: f64) -> Profile<()> {
+    Profile { best: v, best_result: (), points: vec![crate::profile1d::Point { value: v, loglik }], on_edge: false, range: (v, v) }
+}
+
+/// [`fit_trial`] among recorded road users (`users`, seen by a `path` field) and with the
+/// road-user time gap `tau` chosen by `time_gap` (`None`: the field's own; a search needs a
+/// `path` field). See the module docs for the order of the choices. With `users` and
+/// `time_gap` both `None` this is exactly [`fit_trial`].
+pub fn fit_trial_among<O: Observer + ?Sized>(
+    field: &RiskField,
+    samples: &[Sample],
+    users: Option<RoadUsers<'_>>,
+    time_gap: Option<&Search>,
+    opts: &TrialOptions,
+    observer: &mut O,
+) -> Result<TrialFit, FitError> {
     opts.preview.validate("preview time")?;
     if let Some(w) = &opts.width {
         w.validate("obstacle kernel width")?;
     }
+    let path_tau = field.path_risk().map(|r| r.time_gap);
+    if let Some(s) = time_gap {
+        s.validate("time gap")?;
+        if path_tau.is_none() {
+            return Err(FitError::Config { what: "a time gap is a parameter of the path model only; this field is the paper's".into() });
+        }
+    }
+    // A fixed time gap replaces the field's; a search starts from the field's.
+    let tau_search: Option<Search> = match (time_gap, path_tau) {
+        (_, None) => None,
+        (Some(s), Some(_)) => Some(s.clone()),
+        (None, Some(t)) => Some(Search::Fixed(t)),
+    };
+    let owned;
+    let field = match &tau_search {
+        Some(Search::Fixed(t)) => {
+            owned = field.with_time_gap(*t)?;
+            &owned
+        }
+        _ => field,
+    };
     let parallel = opts.fit.parallel;
-    if let (Search::Fixed(p), None) = (&opts.preview, &opts.width) {
+    let tau_fixed = !matches!(&tau_search, Some(Search::Grid(_)) | Some(Search::Continuous { .. }));
+    if let (Search::Fixed(p), None, true) = (&opts.preview, &opts.width, tau_fixed) {
         // Nothing to choose: one data set, one fit.
         let f = field.with_preview(*p)?;
-        let data = build_dataset(&f, samples, parallel)?;
+        let data = build_dataset_among(&f, samples, users, parallel)?;
         let estimate = fit(&data, &opts.fit, observer)?;
-        let profile = Profile {
-            best: *p,
-            best_result: (),
-            points: vec![crate::profile1d::Point { value: *p, loglik: estimate.loglik }],
-            on_edge: false,
-            range: (*p, *p),
-        };
+        let time_gap = tau_search.map(|s| {
+            let t = field.path_risk().expect("path field").time_gap;
+            TimeGapChoice { value: t, search: s, profile: fixed_profile(t, estimate.loglik) }
+        });
+        let profile = fixed_profile(*p, estimate.loglik);
         return Ok(TrialFit {
             estimate,
             preview: *p,
@@ -97,30 +157,54 @@ pub fn fit_trial<O: Observer + ?Sized>(
             preview_profile: profile,
             width_profile: None,
             controls: field.grid().len(),
+            time_gap,
         });
     }
     let quick = FitOptions { intervals: false, ..opts.fit.clone() };
 
-    // 1. Preview time at the course's width.
+    // 1. Preview time at the course's width (and the field's time gap).
     let base_width = field.course().obstacle_diameter();
     let pprof = maximize(&opts.preview, |p| {
         let f = field.with_preview(p)?;
-        let data = build_dataset(&f, samples, parallel)?;
+        let data = build_dataset_among(&f, samples, users, parallel)?;
         let est = fit(&data, &quick, &mut ())?;
         Ok((est.loglik, (data, est)))
     })?;
     let preview = pprof.best;
     let (preview_profile, (mut data, mut est)) = strip(pprof);
+    let mut at_p = field.with_preview(preview)?;
 
-    // 2. Kernel width at that preview time.
+    // 2. The time gap at that preview time.
+    let mut time_gap_choice = None;
+    if let Some(ts) = tau_search {
+        if let Search::Fixed(t) = ts {
+            time_gap_choice = Some(TimeGapChoice { value: t, search: ts, profile: fixed_profile(t, est.loglik) });
+        } else {
+            let mut start_t = Some(finite_start(&est));
+            let tprof = maximize(&ts, |tau| {
+                let f = at_p.with_time_gap(tau)?;
+                let d = build_dataset_among(&f, samples, users, parallel)?;
+                let e = fit(&d, &FitOptions { start: start_t.clone(), ..quick.clone() }, &mut ())?;
+                start_t = Some(finite_start(&e));
+                Ok((e.loglik, (d, e)))
+            })?;
+            let tau = tprof.best;
+            let (tp, (d, e)) = strip(tprof);
+            data = d;
+            est = e;
+            at_p = at_p.with_time_gap(tau)?;
+            time_gap_choice = Some(TimeGapChoice { value: tau, search: ts, profile: tp });
+        }
+    }
+
+    // 3. Kernel width at that preview time (and time gap).
     let mut width = base_width;
     let mut width_profile = None;
     if let Some(ws) = &opts.width {
-        let at_p = field.with_preview(preview)?;
         let mut start_w = Some(finite_start(&est));
         let wprof = maximize(ws, |w| {
             let f = with_kernel_width(&at_p, w)?;
-            let d = build_dataset(&f, samples, parallel)?;
+            let d = build_dataset_among(&f, samples, users, parallel)?;
             let e = fit(&d, &FitOptions { start: start_w.clone(), ..quick.clone() }, &mut ())?;
             start_w = Some(finite_start(&e));
             Ok((e.loglik, (d, e)))
@@ -132,7 +216,7 @@ pub fn fit_trial<O: Observer + ?Sized>(
         width_profile = Some(wp);
     }
 
-    // 3. The final fit with uncertainty, started at the profile's answer (without
+    // 4. The final fit with uncertainty, started at the profile's answer (without
     // intervals the profile's own fit at the best value is the answer).
     let estimate = if opts.fit.intervals {
         let final_opts = FitOptions { start: Some(finite_start(&est)), ..opts.fit.clone() };
@@ -143,7 +227,7 @@ pub fn fit_trial<O: Observer + ?Sized>(
     } else {
         est
     };
-    Ok(TrialFit { estimate, preview, width, preview_profile, width_profile, controls: field.grid().len() })
+    Ok(TrialFit { estimate, preview, width, preview_profile, width_profile, controls: field.grid().len(), time_gap: time_gap_choice })
 }
 
 /// Builds the data set of `samples` at the given preview time and width (for callers that
@@ -154,5 +238,5 @@ pub fn dataset_at(field: &RiskField, samples: &[Sample], preview: f64, width: Op
         Some(w) => with_kernel_width(&f, w)?,
         None => f,
     };
-    build_dataset(&f, samples, parallel)
+    build_dataset_among(&f, samples, None, parallel)
 }
