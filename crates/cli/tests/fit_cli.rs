@@ -92,3 +92,177 @@ fn bad_input_gives_one_line_and_status_2() {
         assert_eq!(e.trim_end().lines().count(), 1, "{args:?}: {e}");
     }
 }
+
+/// A straight 2 km course along +x without obstacles.
+fn write_straight_course(dir: &Path) -> PathBuf {
+    let pts: Vec<String> = (0..=400).map(|i| format!("[{}, 0]", i as f64 * 5.0)).collect();
+    let p = dir.join("course.json");
+    std::fs::write(&p, format!("{{\"centerline\": [{}], \"obstacles\": []}}", pts.join(", "))).unwrap();
+    p
+}
+
+/// A 10 m/s leader starting 70 m down the straight course, as an `--others` CSV.
+fn write_leader(dir: &Path, secs: f64) -> PathBuf {
+    let mut csv = String::from("t,id,x,y,psi,v,length,width\n");
+    let mut t = 0.0;
+    while t <= secs + 1e-9 {
+        csv.push_str(&format!("{t},lead,{},0,0,10,4.5,1.8\n", 70.0 + 10.0 * t));
+        t += 0.5;
+    }
+    let p = dir.join("others.csv");
+    std::fs::write(&p, csv).unwrap();
+    p
+}
+
+const PATH_PARAMS: &str = "0.544,50,0.05,1.416,40.782,5";
+
+/// A path driver behind the leader: `riskfield simulate --risk path --others`.
+fn simulate_follower(dir: &Path, course: &Path, others: &Path, steps: usize) -> PathBuf {
+    let log = dir.join("follow.csv");
+    let o = riskfield(&[
+        "simulate", "--course", s(course), "--risk", "path", "--others", s(others), "--params", PATH_PARAMS, "--preview", "1.2",
+        "--steps", &steps.to_string(), "--seed", "3", "--out", s(&log),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    log
+}
+
+#[test]
+fn fit_path_among_others_reports_f_and_the_time_gap() {
+    let dir = tempfile::tempdir().unwrap();
+    let course = write_straight_course(dir.path());
+    let others = write_leader(dir.path(), 70.0);
+    let log = simulate_follower(dir.path(), &course, &others, 599);
+    let out = dir.path().join("fit.json");
+    let o = riskfield(&[
+        "fit", "--course", s(&course), "--log", s(&log), "--risk", "path", "--others", s(&others), "--preview", "1.2",
+        "--time-gap-grid", "0.5,1.0,2.0", "--no-intervals", "--out", s(&out),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(v["risk"], "path");
+    for key in ["A", "B", "C", "D", "E", "F", "time_gap", "time_gap_profile", "preview_profile"] {
+        assert!(v.get(key).is_some(), "fit.json lacks {key}: {v}");
+    }
+    let f = v["F"].as_f64().expect("F is identified among road users");
+    assert!(f > 0.0, "F = {f}");
+    assert!(v["std_err"].get("F").is_some());
+    assert_eq!(v["time_gap_profile"]["mode"], "grid");
+    assert_eq!(v["time_gap_profile"]["points"].as_array().unwrap().len(), 3);
+    assert_eq!(v["time_gap"], v["time_gap_profile"]["best"]);
+    assert_eq!(v["source"]["road_users"], serde_json::json!(["lead"]));
+
+    // The same log without its road users: F's feature is 0 everywhere, F not identified.
+    let o = riskfield(&["fit", "--course", s(&course), "--log", s(&log), "--risk", "path", "--preview", "1.2", "--no-intervals"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let w: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(w["F"].is_null(), "{}", w["F"]);
+    assert_eq!(w["time_gap"], 1.0);
+    assert_eq!(w["time_gap_profile"]["mode"], "fixed");
+    assert!(w["unidentified"].as_array().unwrap().iter().any(|u| u["weight"] == "F" && u["reason"] == "constant"), "{}", w["unidentified"]);
+
+    // params-table carries F.
+    let o = riskfield(&["params-table", s(&out)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let md = String::from_utf8_lossy(&o.stdout);
+    assert!(md.contains("| Quantile | A | B | C | D | E | F |") && md.contains("| identified |"), "{md}");
+}
+
+#[test]
+fn path_options_with_the_paper_model_are_one_line_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let course = write_straight_course(dir.path());
+    let others = write_leader(dir.path(), 10.0);
+    let log = dir.path().join("log.csv");
+    std::fs::write(&log, "t,x,y,v,psi\n0,0,0,20,0\n0.1,2,0,20,0\n0.2,4,0,20,0\n").unwrap();
+    let fcd = dir.path().join("fcd.xml");
+    std::fs::write(&fcd, "<fcd-export><timestep time=\"0\"><vehicle id=\"ego\" x=\"0\" y=\"0\" angle=\"90\" speed=\"1\"/></timestep></fcd-export>").unwrap();
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["fit", "--course", s(&course), "--log", s(&log), "--others", s(&others)], "road users are seen by --risk path only"),
+        (vec!["fit", "--course", s(&course), "--log", s(&log), "--time-gap", "1.5"], "need --risk path"),
+        (vec!["fit", "--course", s(&course), "--log", s(&log), "--time-gap-grid", "1,2"], "need --risk path"),
+        (
+            vec!["fit", "--course", s(&course), "--fcd", s(&fcd), "--vehicle", "ego", "--vehicle-length", "4", "--risk", "path", "--others", s(&others)],
+            "the FCD file's other vehicles",
+        ),
+        (vec!["fit", "--course", s(&course), "--log", s(&log), "--risk", "path", "--time-gap-search", "2:1"], "time gap"),
+        (vec!["fit", "--course", s(&course), "--log", s(&log), "--risk", "path", "--time-gap", "1", "--time-gap-grid", "1,2"], "cannot be used with"),
+    ];
+    for (args, want) in cases {
+        let o = riskfield(&args);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
+        assert!(e.contains(want), "{args:?}: {e}");
+        assert_eq!(e.trim_end().lines().count(), 1, "{args:?}: {e}");
+    }
+}
+
+/// A SUMO FCD file of the follower and its leader, written from the model's log: centre to
+/// front bumper (`+ L/2` along the heading), math heading to navigational degrees.
+fn write_fcd(dir: &Path, log: &Path, with_leader: bool) -> PathBuf {
+    let text = std::fs::read_to_string(log).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| head.iter().position(|h| *h == n).unwrap();
+    let (ct, cx, cy, cv, cp) = (col("t"), col("x"), col("y"), col("v"), col("psi"));
+    let mut xml = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<fcd-export>\n");
+    for l in lines {
+        let f: Vec<f64> = l.split(',').map(|c| c.parse().unwrap()).collect();
+        let (t, psi) = (f[ct], f[cp]);
+        let angle = (90.0 - psi.to_degrees()).rem_euclid(360.0);
+        let (fx, fy) = (f[cx] + 2.25 * psi.cos(), f[cy] + 2.25 * psi.sin());
+        xml.push_str(&format!("    <timestep time=\"{t:.2}\">\n"));
+        xml.push_str(&format!(
+            "        <vehicle id=\"ego\" x=\"{fx:.6}\" y=\"{fy:.6}\" angle=\"{angle:.8}\" type=\"ego\" speed=\"{:.6}\" pos=\"0\" lane=\"e_0\" slope=\"0.00\"/>\n",
+            f[cv]
+        ));
+        if with_leader {
+            // Front bumper 2.25 m ahead of the leader's centre, heading east.
+            xml.push_str(&format!(
+                "        <vehicle id=\"lead\" x=\"{:.6}\" y=\"0.000000\" angle=\"90.00\" type=\"slow\" speed=\"10.00\" pos=\"0\" lane=\"e_0\" slope=\"0.00\"/>\n",
+                70.0 + 10.0 * t + 2.25
+            ));
+        }
+        // A tire-like vehicle that never moves: left out as a course obstacle.
+        xml.push_str("        <vehicle id=\"tire0\" x=\"1500.15\" y=\"0.00\" angle=\"90.00\" type=\"tire\" speed=\"0.00\" pos=\"0\" lane=\"e_0\" slope=\"0.00\"/>\n");
+        xml.push_str("    </timestep>\n");
+    }
+    xml.push_str("</fcd-export>\n");
+    let p = dir.join(if with_leader { "fcd.xml" } else { "fcd-alone.xml" });
+    std::fs::write(&p, xml).unwrap();
+    p
+}
+
+#[test]
+fn fit_path_from_fcd_takes_the_other_vehicles_as_road_users() {
+    let dir = tempfile::tempdir().unwrap();
+    let course = write_straight_course(dir.path());
+    let others = write_leader(dir.path(), 70.0);
+    let log = simulate_follower(dir.path(), &course, &others, 599);
+    std::fs::write(
+        dir.path().join("s.rou.xml"),
+        "<routes>\n<vType id=\"ego\" length=\"4.50\" width=\"1.80\"/>\n<vType id=\"slow\" length=\"4.50\" width=\"1.80\"/>\n<vType id=\"tire\" length=\"0.30\" width=\"0.30\"/>\n</routes>\n",
+    )
+    .unwrap();
+    let fit = |fcd: &Path| -> serde_json::Value {
+        let o = riskfield(&[
+            "fit", "--fcd", s(fcd), "--vehicle", "ego", "--scenario", s(dir.path()), "--risk", "path", "--preview", "1.2", "--no-intervals",
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let v = fit(&write_fcd(dir.path(), &log, true));
+    assert_eq!(v["source"]["road_users"], serde_json::json!(["lead"]));
+    assert_eq!(v["source"]["static_vehicles_left_out"], serde_json::json!(["tire0"]));
+    assert_eq!(v["source"]["road_users_of_default_size"], serde_json::json!([]));
+    assert_eq!(v["controls_derived"], true);
+    let f = v["F"].as_f64().unwrap_or_else(|| panic!("F not identified: {}", v["unidentified"]));
+    assert!(f > 0.0, "F = {f}");
+    // From the states alone (controls derived, FCD rounding) the fit still finds F near 5.
+    assert!((1.0..25.0).contains(&f), "F = {f}");
+
+    // Without the leader in the file nothing varies F's feature.
+    let w = fit(&write_fcd(dir.path(), &log, false));
+    assert_eq!(w["source"]["road_users"], serde_json::json!([]));
+    assert!(w["F"].is_null() && w["unidentified"].as_array().unwrap().iter().any(|u| u["weight"] == "F"), "{w}");
+}

@@ -4,16 +4,23 @@
 //! DIR`), derives `u1, u2` when the data lack them, optionally splits the trial by obstacle
 //! encounter, chooses the preview time (and, if asked, the obstacle kernel width), and
 //! writes the fit object of `riskfield_fit::report` to `--out` or stdout.
+//!
+//! `--risk path` fits the `path` model (weights A..F) among road users: those of `--others`
+//! (a log's CSV `t,id,x,y,psi,v,length,width`), or with `--fcd` every other vehicle of the
+//! FCD file (`riskfield_fit::fcd::road_users_from_fcd`). Its time gap is fixed
+//! (`--time-gap`, default 1 s) or chosen like the preview time (`--time-gap-grid`,
+//! `--time-gap-search`).
 
 use anyhow::{bail, Context, Result};
 use rayon::prelude::*;
-use riskfield_fit::driving::{samples_from_rows, segment_by_obstacles, Sample, Samples};
-use riskfield_fit::fcd::{read_fcd, track_to_rows, vehicle_length};
+use super::common::{default_u1_grid, parse_seconds, RiskArg};
+use riskfield_fit::driving::{samples_from_rows, segment_by_obstacles, RoadUsers, Sample, Samples};
+use riskfield_fit::fcd::{read_fcd, read_fcd_tracks, road_users_from_fcd, track_to_rows, vehicle_length, vtype_sizes, SUMO_DEFAULT_WIDTH};
 use riskfield_fit::profile1d::Search;
 use riskfield_fit::report::trial_json;
-use riskfield_fit::trial::{fit_trial, TrialOptions};
+use riskfield_fit::trial::{fit_trial_among, TrialOptions};
 use riskfield_fit::{FitOptions, IterState};
-use riskfield_model::{read_log, ControlGrid, Course, LogRow, ObstacleTerm, RiskField};
+use riskfield_model::{read_log, ControlGrid, Course, LogRow, ObstacleTerm, PathRisk, RiskField, Traffic};
 use serde_json::{json, Map, Value};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -74,14 +81,33 @@ pub struct Args {
     /// Smoothing window (rows) for deriving u1,u2 from the states.
     #[arg(long, default_value_t = 1, value_name = "ROWS")]
     smooth: usize,
-    /// Control grid acceleration axis MIN:MAX:COUNT (m/s^2).
-    #[arg(long, default_value = "-1:1:21", value_name = "MIN:MAX:N")]
-    u1_grid: String,
+    /// Risk model: `paper` (weights A..E) or `path` (risks along the previewed path, road
+    /// users; weights A..F).
+    #[arg(long, value_enum, default_value_t = RiskArg::Paper)]
+    risk: RiskArg,
+    /// Road users around a --log: CSV `t,id,x,y,psi,v,length,width` (centre, math heading,
+    /// m/s, m); --risk path only. With --fcd the road users are the file's other vehicles.
+    #[arg(long, value_name = "FILE")]
+    others: Option<PathBuf>,
+    /// Fixed time gap tau of the path model's road-user term (s) [default: 1.0].
+    #[arg(long, value_name = "S", value_parser = parse_seconds, conflicts_with_all = ["time_gap_grid", "time_gap_search"])]
+    time_gap: Option<f64>,
+    /// Time gaps to try (s); the most likely is chosen (--risk path).
+    #[arg(long, value_name = "LIST", value_delimiter = ',', conflicts_with = "time_gap_search")]
+    time_gap_grid: Option<Vec<f64>>,
+    /// Continuous time-gap search over LO:HI (s), e.g. 0.3:3 (--risk path).
+    #[arg(long, value_name = "LO:HI")]
+    time_gap_search: Option<String>,
+    /// Control grid acceleration axis MIN:MAX:COUNT (m/s^2) [default: -1:1:21 under paper,
+    /// -3:1:21 under path].
+    #[arg(long, value_name = "MIN:MAX:N")]
+    u1_grid: Option<String>,
     /// Control grid turn-rate axis MIN:MAX:COUNT (rad/s).
     #[arg(long, default_value = "-0.5:0.5:21", value_name = "MIN:MAX:N")]
     u2_grid: String,
     /// Footprint obstacle term with this car length and width (m), instead of the paper's
-    /// point distance.
+    /// point distance. Under --risk path: the car's size [default: 4.5,1.8, or with --fcd
+    /// the vehicle's length and its vType's width].
     #[arg(long, value_name = "L,W", value_delimiter = ',', num_args = 2)]
     footprint: Option<Vec<f64>>,
     /// Skip the profile-likelihood intervals (faster).
@@ -151,8 +177,20 @@ fn scenario_course(dir: &Path) -> Result<PathBuf> {
     }
 }
 
-/// Rows, a source description and the course path.
-fn load_rows(a: &Args) -> Result<(Vec<LogRow>, Value, PathBuf, String)> {
+/// What the data hold: rows, a source description, the course path, the name in messages,
+/// the car's size when the data give it (FCD), and the road users.
+struct Loaded {
+    rows: Vec<LogRow>,
+    source: Value,
+    course: PathBuf,
+    name: String,
+    car: Option<(f64, f64)>,
+    traffic: Option<Traffic>,
+    skip: Option<String>,
+}
+
+fn load_rows(a: &Args) -> Result<Loaded> {
+    let path = a.risk == RiskArg::Path;
     if let Some(fcd) = &a.fcd {
         let vehicle = a.vehicle.as_deref().expect("clap requires --vehicle with --fcd");
         let course = match (&a.course, &a.scenario) {
@@ -172,14 +210,55 @@ fn load_rows(a: &Args) -> Result<(Vec<LogRow>, Value, PathBuf, String)> {
             (None, None) => bail!("--fcd needs --scenario DIR or --vehicle-length M to place the car centre"),
         };
         let rows = track_to_rows(&track, length);
-        let src = json!({"fcd": fcd, "vehicle": vehicle, "vehicle_type": track.vtype, "vehicle_length": length});
-        Ok((rows, src, course, fcd.display().to_string()))
+        let mut src = json!({"fcd": fcd, "vehicle": vehicle, "vehicle_type": track.vtype, "vehicle_length": length});
+        let (mut car, mut traffic) = (None, None);
+        if path {
+            let sizes = match &a.scenario {
+                Some(d) => vtype_sizes(d)?,
+                None => Vec::new(),
+            };
+            let ty = track.vtype.as_deref().unwrap_or("DEFAULT_VEHTYPE");
+            let width = sizes.iter().find(|(id, _, _)| id == ty).map_or(SUMO_DEFAULT_WIDTH, |s| s.2);
+            car = Some((length, width));
+            let (tr, sum) = road_users_from_fcd(&read_fcd_tracks(fcd)?, vehicle, &sizes)?;
+            src["road_users"] = json!(sum.road_users);
+            src["static_vehicles_left_out"] = json!(sum.static_vehicles);
+            src["road_users_of_default_size"] = json!(sum.default_size);
+            traffic = Some(tr);
+        }
+        Ok(Loaded { rows, source: src, course, name: fcd.display().to_string(), car, traffic, skip: Some(vehicle.to_string()) })
     } else {
         let log = a.log.as_ref().expect("clap requires --log or --fcd");
         let Some(course) = a.course.clone() else { bail!("--log needs --course FILE") };
         let rows = read_log(log)?;
-        Ok((rows, json!({"log": log}), course, log.display().to_string()))
+        let mut src = json!({"log": log});
+        let traffic = match &a.others {
+            Some(p) => {
+                let t = Traffic::load(p)?;
+                src["others"] = json!(p);
+                src["road_users"] = json!(t.tracks().iter().map(|t| t.id.clone()).collect::<Vec<_>>());
+                Some(t)
+            }
+            None => None,
+        };
+        Ok(Loaded { rows, source: src, course, name: log.display().to_string(), car: None, traffic, skip: None })
     }
+}
+
+/// One-line errors for options that do not go together.
+fn check_combination(a: &Args) -> Result<()> {
+    if a.risk == RiskArg::Paper {
+        if let Some(p) = &a.others {
+            bail!("--others {}: road users are seen by --risk path only (the paper's model has no term for them)", p.display());
+        }
+        if a.time_gap.is_some() || a.time_gap_grid.is_some() || a.time_gap_search.is_some() {
+            bail!("--time-gap, --time-gap-grid and --time-gap-search need --risk path (the paper's model has no road-user term)");
+        }
+    }
+    if let (Some(p), Some(_)) = (&a.others, &a.fcd) {
+        bail!("--others {}: with --fcd the road users are the FCD file's other vehicles", p.display());
+    }
+    Ok(())
 }
 
 fn stations(s: (f64, f64)) -> Value {
@@ -195,13 +274,19 @@ pub fn run(a: Args) -> Result<()> {
     let preview = search(a.preview, &a.preview_grid, &a.preview_search, a.search_tol, "preview time", Some(Search::paper_previews()))?
         .expect("a default is given");
     let width = search(a.obstacle_width, &a.width_grid, &a.width_search, a.search_tol, "obstacle kernel width", None)?;
-    let (rows, source, course_path, source_name) = load_rows(&a)?;
+    check_combination(&a)?;
+    let time_gap = match a.risk {
+        RiskArg::Paper => None,
+        RiskArg::Path => search(a.time_gap, &a.time_gap_grid, &a.time_gap_search, a.search_tol, "time gap", Some(Search::Fixed(1.0)))?,
+    };
+    let Loaded { rows, source, course: course_path, name: source_name, car, traffic, skip } = load_rows(&a)?;
     let mut course_file = Course::load(&course_path)?.to_file();
     if let Some(Search::Fixed(w)) = &width {
         course_file.obstacle_diameter = *w;
     }
     let course = Arc::new(Course::new(course_file)?);
-    let grid = ControlGrid::new(ControlGrid::parse_axis(&a.u1_grid)?, ControlGrid::parse_axis(&a.u2_grid)?);
+    let u1 = a.u1_grid.clone().unwrap_or_else(|| default_u1_grid(a.risk.kind()).to_string());
+    let grid = ControlGrid::new(ControlGrid::parse_axis(&u1)?, ControlGrid::parse_axis(&a.u2_grid)?);
     let term = match a.footprint.as_deref() {
         Some([l, w]) => ObstacleTerm::Footprint { length: *l, width: *w },
         _ => ObstacleTerm::Paper,
@@ -211,7 +296,22 @@ pub fn run(a: Args) -> Result<()> {
         Search::Grid(g) => g[0],
         Search::Continuous { lo, .. } => *lo,
     };
-    let field = RiskField::new(course.clone(), grid.clone(), first_preview, term)?;
+    let field = match a.risk {
+        RiskArg::Paper => RiskField::new(course.clone(), grid.clone(), first_preview, term)?,
+        RiskArg::Path => {
+            let (length, width) = match (a.footprint.as_deref(), car) {
+                (Some([l, w]), _) => (*l, *w),
+                (_, Some(c)) => c,
+                _ => (PathRisk::default().length, PathRisk::default().width),
+            };
+            let tau = match &time_gap {
+                Some(Search::Fixed(t)) => *t,
+                _ => PathRisk::default().time_gap,
+            };
+            RiskField::path(course.clone(), grid.clone(), first_preview, PathRisk { length, width, time_gap: tau, ..PathRisk::default() })?
+        }
+    };
+    let users = traffic.as_ref().map(|t| RoadUsers { traffic: t, skip: skip.as_deref() });
     let smp: Samples = samples_from_rows(&rows, &grid, a.smooth, &source_name)?;
     let width_search = match &width {
         Some(Search::Fixed(_)) | None => None,
@@ -229,10 +329,11 @@ pub fn run(a: Args) -> Result<()> {
                 eprintln!("{label}: iteration {} -loglik {:.6} kkt {:.3e} step {} weights {:?}", st.iter, st.f, st.kkt_residual, st.step, st.x);
             }
         };
-        let t = fit_trial(&field, s, &opts, &mut obs).with_context(|| label.to_string())?;
+        let t = fit_trial_among(&field, s, users, time_gap.as_ref(), &opts, &mut obs).with_context(|| label.to_string())?;
         Ok(trial_json(&t, &preview, width_search.as_ref()))
     };
     let mut out = fit_one(&source_name, &smp.samples)?;
+    out.insert("risk".into(), json!(a.risk.kind().name()));
     out.insert("source".into(), source);
     out.insert("course".into(), json!(course_path));
     out.insert("controls_derived".into(), json!(smp.derived));

@@ -4,10 +4,12 @@
 //! Each file is a `riskfield fit` output; a segmented fit contributes one fit per segment
 //! (as the paper's table counts one fit per obstacle encounter) unless `--whole` is given.
 //! A weight that a fit does not identify (`null`) is left out of that weight's quantiles;
-//! the last row counts, per weight, the fits that identified it.
+//! the last row counts, per weight, the fits that identified it. The table has a column `F`
+//! (the `path` model's road-user weight) when any of the files holds a `path` fit; a
+//! `paper` fit then counts as not identifying `F`.
 
 use anyhow::{bail, Context, Result};
-use riskfield_fit::report::{fits_in, ParamsTable};
+use riskfield_fit::report::{fits_in, weight_names_in, ParamsTable};
 use std::path::PathBuf;
 
 /// Options of `riskfield params-table`.
@@ -31,13 +33,14 @@ pub struct Args {
 }
 
 const NAMES: [&str; 5] = ["A", "B", "C", "D", "E"];
+const PATH_NAMES: [&str; 6] = ["A", "B", "C", "D", "E", "F"];
 
 /// Runs `riskfield params-table`.
 pub fn run(a: Args) -> Result<()> {
     if let Some(q) = a.levels.iter().find(|q| !(0.0..=1.0).contains(*q)) {
         bail!("quantile level {q} is not in [0, 1]");
     }
-    let mut all = Vec::new();
+    let mut values = Vec::new();
     for p in &a.fits {
         let text = std::fs::read_to_string(p).with_context(|| format!("{}", p.display()))?;
         let v: serde_json::Value =
@@ -45,9 +48,11 @@ pub fn run(a: Args) -> Result<()> {
         if !v.is_object() || NAMES.iter().all(|n| v.get(*n).is_none()) && v.get("segments").is_none() {
             bail!("{}: not a fit file (no \"A\"..\"E\" fields)", p.display());
         }
-        all.extend(fits_in(&v, &NAMES, !a.whole));
+        values.push(v);
     }
-    let table = ParamsTable::new(&NAMES, &all, &a.levels);
+    let names: &[&str] = if values.iter().any(|v| weight_names_in(v).len() == PATH_NAMES.len()) { &PATH_NAMES } else { &NAMES };
+    let all: Vec<_> = values.iter().flat_map(|v| fits_in(v, names, !a.whole)).collect();
+    let table = ParamsTable::new(names, &all, &a.levels);
     let md = format!(
         "Distribution of fitted parameters over {} fits ({} files).\n\n{}",
         table.fits,
