@@ -29,6 +29,29 @@
 //! - [`trial`]: [`trial::fit_trial`], preview selection, width profile and the final fit of one
 //!   trial or segment.
 //! - [`report`]: the `fit.json` format and parameter quantile tables (Table 1).
+//!
+//! ## Fitting `path` drivers
+//!
+//! A `path` field ([`riskfield_model::RiskField::path`]) has six features, weights `A..F`
+//! ([`riskfield_model::RiskKind::weight_names`]); `F` weighs the road-user term. Its data
+//! come with the road users recorded around the fitted vehicle ([`driving::RoadUsers`]: a
+//! [`riskfield_model::Traffic`] and the id of the vehicle's own track to skip):
+//! [`driving::build_dataset_among`] takes each sample's features with
+//! `field.features_in(state, traffic.scene_at(t))`, and [`trial::fit_trial_among`] also
+//! chooses the term's time gap `tau` by profile likelihood ([`profile1d::Search`]: fixed,
+//! grid or continuous), after the preview time and before the kernel width
+//! ([`trial::TimeGapChoice`], `"time_gap"` and `"time_gap_profile"` in `fit.json`). Without
+//! road users (`None`) the numbers are exactly [`driving::build_dataset`]'s and
+//! [`trial::fit_trial`]'s; under `paper` nothing changes. From SUMO FCD, every other moving
+//! vehicle of the file is a road user ([`fcd::road_users_from_fcd`], sizes from the
+//! scenario's vTypes, else SUMO's default 5 m x 1.8 m).
+//!
+//! Measured (`tests/path_fit.rs`): 1200 samples of a driver with A..F = 0.544, 50, 0.05,
+//! 1.416, 40.782, 5 behind a 10 m/s leader, fitted at the true tau = 1 s, give F = 5.40 +-
+//! 0.34, A = 0.566 +- 0.057, D = 1.320 +- 0.074, E = 43.7 +- 3.4 (B not identified: no
+//! obstacles). Behind a leader of varying speed the tau grid 0.4..2.0 s peaks at the true
+//! 1.0 s; at a constant leader speed F and tau nearly trade off (`F (s0 + v tau)^2`), and
+//! tau is weakly identified.
 #![deny(missing_docs)]
 
 pub mod dataset;
