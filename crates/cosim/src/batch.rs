@@ -123,8 +123,9 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
     std::fs::create_dir_all(&run_dir).map_err(|e| io_err(&run_dir, e))?;
     let mut sumo = job.sumo.clone();
     sumo.out_dir = Some(run_dir.clone());
-    // FCD of the watched vehicles only (not of the tires).
+    // FCD of the watched vehicles only (not of the tires), unless every vehicle is asked for.
     sumo.fcd_vehicles = match &job.driving {
+        _ if sumo.fcd_all => Vec::new(),
         Driving::Riskfield => job.drivers.iter().map(|d| d.id.clone()).collect(),
         Driving::Builtin { model } => (0..job.drivers.len()).map(|i| format!("{}.{i}", model.vtype_id())).collect(),
     };
@@ -317,14 +318,17 @@ pub fn collect_results(out: &Path, plan: &[Job]) -> Result<Vec<DriverResult>, Co
 }
 
 /// Column names of `summary.csv`, after which come `min_clearance_<k>` per obstacle.
-pub const SUMMARY_COLUMNS: [&str; 51] = [
+/// `min_ttc`, `ttc_below_1_5s` and `max_drac` (SUMO's SSM device) are empty for a run without
+/// the device (`--ssm`); with it, a driver in no conflict has `ttc_below_1_5s` 0 and the other
+/// two empty.
+pub const SUMMARY_COLUMNS: [&str; 54] = [
     "id", "model", "obstacle_term", "A", "B", "C", "D", "E", "F", "seed", "run", "status", "error", "finished", "time_to_finish",
     "driven_time", "distance", "sumo_collisions", "geometric_collisions", "sumo_ego_contacts",
     "collisions_obstacle", "collisions_vehicle", "collisions_ego",
     "collisions_obstacle_rear_end", "collisions_obstacle_front", "collisions_obstacle_side",
     "collisions_vehicle_rear_end", "collisions_vehicle_front", "collisions_vehicle_side",
     "collisions_ego_rear_end", "collisions_ego_front", "collisions_ego_side",
-    "median_time_gap", "p05_time_gap", "following_steps", "lane_departures",
+    "median_time_gap", "p05_time_gap", "following_steps", "min_ttc", "ttc_below_1_5s", "max_drac", "lane_departures",
     "lane_departure_time", "max_lane_excursion", "road_departures", "road_departure_time", "sumo_offroad", "sumo_offroad_time", "min_clearance",
     "min_centre_clearance", "rms_lateral_offset", "mean_speed_error", "max_position_error", "max_heading_error",
     "run_collision_records", "run_emergency_stops", "run_teleports",
@@ -375,6 +379,24 @@ pub struct Aggregate {
     pub emergency_stops: u64,
     /// Sum of SUMO teleports over runs.
     pub teleports: u64,
+    /// Drivers with SUMO's SSM measures (runs with `--ssm`).
+    #[serde(default)]
+    pub with_ssm: usize,
+    /// Drivers with at least one conflict whose minimum TTC is below 1.5 s.
+    #[serde(default)]
+    pub with_ttc_below_1_5s: usize,
+    /// Sum of conflicts with a minimum TTC below 1.5 s.
+    #[serde(default)]
+    pub ttc_below_1_5s: u64,
+    /// Smallest TTC of any driver (s); `None` when none was defined.
+    #[serde(default)]
+    pub min_ttc: Option<f64>,
+    /// Median over drivers with a defined TTC of their smallest TTC (s).
+    #[serde(default)]
+    pub median_min_ttc: Option<f64>,
+    /// Largest DRAC of any driver (m/s²); `None` when none was defined.
+    #[serde(default)]
+    pub max_drac: Option<f64>,
 }
 
 /// Aggregates results (means over drivers without error).
@@ -383,6 +405,9 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
     let n = ok.len().max(1) as f64;
     let mean = |f: &dyn Fn(&DriverMetrics) -> f64| ok.iter().map(|m| f(m)).sum::<f64>() / n;
     let fin: Vec<f64> = ok.iter().filter_map(|m| m.time_to_finish).collect();
+    let ssm: Vec<&crate::ssm::SsmMeasures> = ok.iter().filter_map(|m| m.ssm.as_ref()).collect();
+    let mut ttcs: Vec<f64> = ssm.iter().filter_map(|s| s.min_ttc).collect();
+    ttcs.sort_by(f64::total_cmp);
     let mut runs = std::collections::BTreeMap::new();
     for r in results {
         if let Some(s) = &r.run_statistics {
@@ -409,6 +434,21 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
         mean_time_to_finish: if fin.is_empty() { 0.0 } else { fin.iter().sum::<f64>() / fin.len() as f64 },
         emergency_stops: runs.values().map(|s| s.emergency_stops).sum(),
         teleports: runs.values().map(|s| s.teleports).sum(),
+        with_ssm: ssm.len(),
+        with_ttc_below_1_5s: ssm.iter().filter(|s| s.ttc_below_1_5s > 0).count(),
+        ttc_below_1_5s: ssm.iter().map(|s| s.ttc_below_1_5s as u64).sum(),
+        min_ttc: ttcs.first().copied(),
+        median_min_ttc: median_sorted(&ttcs),
+        max_drac: ssm.iter().filter_map(|s| s.max_drac).reduce(f64::max),
+    }
+}
+
+/// The median of sorted values (the mean of the middle two for an even count).
+fn median_sorted(v: &[f64]) -> Option<f64> {
+    match v.len() {
+        0 => None,
+        n if n % 2 == 1 => Some(v[n / 2]),
+        n => Some(0.5 * (v[n / 2 - 1] + v[n / 2])),
     }
 }
 
@@ -467,6 +507,9 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
                     m.median_time_gap.map(f).unwrap_or_default(),
                     m.p05_time_gap.map(f).unwrap_or_default(),
                     m.following_steps.to_string(),
+                    m.ssm.as_ref().and_then(|x| x.min_ttc).map(f).unwrap_or_default(),
+                    m.ssm.as_ref().map(|x| x.ttc_below_1_5s.to_string()).unwrap_or_default(),
+                    m.ssm.as_ref().and_then(|x| x.max_drac).map(f).unwrap_or_default(),
                     m.lane_departures.to_string(),
                     f(m.lane_departure_time),
                     f(m.max_lane_excursion),
@@ -555,10 +598,45 @@ mod tests {
         assert_eq!(header.len(), SUMMARY_COLUMNS.len() + 1);
         let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.unwrap()).collect();
         assert!(rows.iter().all(|r| r.len() == header.len()));
-        assert_eq!(&rows[1][10], "error");
-        assert_eq!(&rows[0][16], "1");
+        let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+        assert_eq!(&rows[1][col("status")], "error");
+        assert_eq!(&rows[0][col("sumo_collisions")], "1");
+        assert_eq!(&rows[1][col("sumo_collisions")], "");
         let back: Summary = serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap()).unwrap();
         assert_eq!(back, s);
+    }
+
+    #[test]
+    fn ssm_columns_are_empty_without_the_device_and_aggregate_with_it() {
+        use crate::ssm::SsmMeasures;
+        let dir = tempfile::tempdir().unwrap();
+        let with = |id: &str, ssm: SsmMeasures| {
+            let mut r = result(id, "run-0", 0, 0, 0);
+            r.metrics.as_mut().unwrap().ssm = Some(ssm);
+            r
+        };
+        let rs = [
+            result("plain", "run-0", 0, 0, 0),
+            with("close", SsmMeasures { conflicts: 2, min_ttc: Some(0.8), ttc_below_1_5s: 1, max_drac: Some(5.5) }),
+            with("none", SsmMeasures::default()),
+            with("far", SsmMeasures { conflicts: 1, min_ttc: Some(2.4), ttc_below_1_5s: 0, max_drac: None }),
+        ];
+        let s = write_summary(dir.path(), &rs).unwrap();
+        let text = std::fs::read_to_string(dir.path().join("summary.csv")).unwrap();
+        let mut rdr = csv::Reader::from_reader(text.as_bytes());
+        let header = rdr.headers().unwrap().clone();
+        let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+        let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.unwrap()).collect();
+        let cells = |i: usize| [&rows[i][col("min_ttc")], &rows[i][col("ttc_below_1_5s")], &rows[i][col("max_drac")]].map(str::to_owned);
+        assert_eq!(cells(0), ["", "", ""]);
+        assert_eq!(cells(1), ["0.8", "1", "5.5"]);
+        assert_eq!(cells(2), ["", "0", ""]);
+        assert_eq!(cells(3), ["2.4", "0", ""]);
+        let a = &s.aggregate;
+        assert_eq!((a.with_ssm, a.with_ttc_below_1_5s, a.ttc_below_1_5s), (3, 1, 1));
+        assert_eq!((a.min_ttc, a.median_min_ttc, a.max_drac), (Some(0.8), Some(1.6), Some(5.5)));
+        let none = aggregate(&rs[..1]);
+        assert_eq!((none.with_ssm, none.min_ttc, none.median_min_ttc, none.max_drac), (0, None, None, None));
     }
 
     #[test]

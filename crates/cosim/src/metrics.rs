@@ -24,8 +24,11 @@
 //! - Minimum clearance per obstacle, footprint edge to obstacle edge, and the same for the
 //!   centre (the paper's point car); RMS lateral offset of the centre from the lane centre;
 //!   mean `|v - v_tgt|`.
+//! - With SUMO's SSM device on, the vehicle's smallest TTC, conflicts with a TTC below 1.5 s
+//!   and largest DRAC, read from the run's `ssm.xml` after SUMO closed ([`crate::ssm`]).
 
 use crate::geometry::Footprint;
+use crate::ssm::SsmMeasures;
 use riskfield_model::{Body, Course, Scene};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -87,6 +90,10 @@ pub struct DriverMetrics {
     /// Steps with a leader within 150 m.
     #[serde(default)]
     pub following_steps: u64,
+    /// SUMO's surrogate safety measures of the vehicle (its SSM device's conflicts), when the
+    /// run had the device on ([`crate::SumoSetup::ssm`]); `None` without it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ssm: Option<SsmMeasures>,
     /// Steps observed.
     pub steps: u64,
 }
@@ -428,6 +435,7 @@ impl MetricsTracker {
             median_time_gap: quantile_of(&self.time_gaps, 0.5),
             p05_time_gap: quantile_of(&self.time_gaps, 0.05),
             following_steps: self.time_gaps.len() as u64,
+            ssm: None,
             steps: self.steps,
         }
     }

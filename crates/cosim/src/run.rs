@@ -10,6 +10,7 @@ use crate::metrics::{classify_impact, DriverMetrics, Impact, MetricsTracker, Oth
 use crate::perception::{Perception, Visibility};
 use crate::setup::{DriverSpec, EgoSetup, SumoSetup};
 use crate::sim::{CollisionEvent, Placement, Reported, TrafficSim, VehicleSpec};
+use crate::ssm::read_ssm;
 use crate::statistic::{read_statistics, SumoStatistics};
 use crate::CosimError;
 use rayon::prelude::*;
@@ -375,7 +376,7 @@ pub fn run_riskfield_measured(
     timing.decision_secs = t_decide.as_secs_f64();
     timing.metrics_secs = t_metrics.as_secs_f64();
     let metrics = egos.iter().map(|e| e.tracker.metrics()).collect();
-    finish_run(sim, sumo, timing, metrics, step, t_sumo, t_bridge, t_total)
+    finish_run(sim, sumo, &ids, timing, metrics, step, t_sumo, t_bridge, t_total)
 }
 
 /// SUMO's built-in drivers, as named on the command line.
@@ -533,17 +534,19 @@ pub fn run_builtin(
         }
     }
     let metrics = trackers.iter().map(|t| t.metrics()).collect();
-    finish_run(sim, sumo, timing, metrics, step, t_sumo, t_bridge, t_total)
+    finish_run(sim, sumo, &ids, timing, metrics, step, t_sumo, t_bridge, t_total)
 }
 
-/// Closes the simulation, completes the timing and reads SUMO's statistic output: the common
-/// end of both loops.
+/// Closes the simulation, completes the timing and reads SUMO's statistic output and, with the
+/// SSM device on, each watched vehicle's (`ids`, in metrics order) surrogate safety measures:
+/// the common end of both loops.
 #[allow(clippy::too_many_arguments)]
 fn finish_run(
     sim: &mut dyn TrafficSim,
     sumo: &SumoSetup,
+    ids: &[String],
     mut timing: RunTiming,
-    metrics: Vec<DriverMetrics>,
+    mut metrics: Vec<DriverMetrics>,
     steps: u64,
     mut t_sumo: Duration,
     t_bridge: Duration,
@@ -563,6 +566,13 @@ fn finish_run(
         Some(p) => Some(read_statistics(&p)?),
         None => None,
     };
+    if let Some(p) = sumo.ssm_path() {
+        // A vehicle in no conflict has measures too (none defined, no conflicts).
+        let mut by_id = read_ssm(&p)?;
+        for (m, id) in metrics.iter_mut().zip(ids) {
+            m.ssm = Some(by_id.remove(id).unwrap_or_default());
+        }
+    }
     Ok(RunOutput { metrics, statistics, timing })
 }
 

@@ -39,6 +39,10 @@ pub struct SumoSetup {
     /// Vehicles the FCD output records (all when empty).
     #[serde(default)]
     pub fcd_vehicles: Vec<String>,
+    /// A batch run records every vehicle in its FCD output, not only its drivers (leaves
+    /// `fcd_vehicles` empty).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub fcd_all: bool,
     /// Equip every vehicle with SUMO's SSM device (TTC, DRAC, PET) writing `ssm.xml` into
     /// `out_dir` (no device without a folder); read it with [`crate::ssm::read_ssm`].
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
@@ -59,6 +63,7 @@ impl SumoSetup {
             out_dir: None,
             fcd: false,
             fcd_vehicles: Vec::new(),
+            fcd_all: false,
             ssm: false,
         }
     }

@@ -92,9 +92,15 @@ pub struct BatchArgs {
     /// driver); `sumo run` keeps it unless `--no-fcd`.
     #[arg(long)]
     pub fcd: bool,
-    /// Equip every vehicle with SUMO's SSM device (TTC, DRAC, PET): `runs/<run>/ssm.xml`.
+    /// Equip every vehicle with SUMO's SSM device (TTC, DRAC, PET): `runs/<run>/ssm.xml`, and
+    /// each driver's `min_ttc`, `ttc_below_1_5s`, `max_drac` in the summary. Always on for
+    /// `sumo compare`.
     #[arg(long)]
     pub ssm: bool,
+    /// With FCD output on, record every vehicle of the run (SUMO's traffic and obstacles too),
+    /// not only the drivers.
+    #[arg(long)]
+    pub fcd_all: bool,
     /// Car length (m); default: the ego vType's (SUMO's 5 m if it gives none). A value that
     /// differs from the vType's by more than 1 mm is an error.
     #[arg(long)]
@@ -346,6 +352,7 @@ pub fn plan(b: &BatchArgs, p: &Prepared, driving: Driving, term: ObstacleChoice,
         let mut sumo = SumoSetup::new(&p.cfg);
         sumo.seed = mix_seed(b.seed, runs) % 1_000_000_007;
         sumo.fcd = b.fcd;
+        sumo.fcd_all = b.fcd_all;
         sumo.ssm = b.ssm;
         runs += 1;
         Job { run, driving: driving.clone(), drivers: ds, sumo, ego: ego.clone(), course: p.course.clone() }
@@ -468,7 +475,9 @@ pub fn sample_population(distribution: &str, n: usize, seed: u64) -> Result<Vec<
     Ok(pop.sample(n, seed).into_iter().map(|p| (None, p)).collect())
 }
 
-fn compare(a: CompareArgs) -> Result<()> {
+fn compare(mut a: CompareArgs) -> Result<()> {
+    // Every model is measured with SUMO's SSM device too.
+    a.batch.ssm = true;
     let p = prepare(&a.batch)?;
     let mut table = Vec::new();
     for name in &a.models {
@@ -511,7 +520,7 @@ fn compare(a: CompareArgs) -> Result<()> {
     Ok(())
 }
 
-const COMPARE_COLUMNS: [&str; 14] = [
+const COMPARE_COLUMNS: [&str; 18] = [
     "model",
     "drivers",
     "errors",
@@ -526,6 +535,10 @@ const COMPARE_COLUMNS: [&str; 14] = [
     "mean_min_clearance",
     "mean_rms_lateral_offset",
     "mean_speed_error",
+    "with_ttc_below_1_5s",
+    "min_ttc",
+    "median_min_ttc",
+    "max_drac",
 ];
 
 fn compare_row(name: &str, a: &batch::Aggregate) -> Vec<String> {
@@ -545,6 +558,10 @@ fn compare_row(name: &str, a: &batch::Aggregate) -> Vec<String> {
         f(a.mean_min_clearance),
         f(a.mean_rms_lateral_offset),
         f(a.mean_speed_error),
+        a.with_ttc_below_1_5s.to_string(),
+        a.min_ttc.map(f).unwrap_or_default(),
+        a.median_min_ttc.map(f).unwrap_or_default(),
+        a.max_drac.map(f).unwrap_or_default(),
     ]
 }
 
@@ -735,6 +752,7 @@ fn bench(a: BenchArgs) -> Result<()> {
         max_time: a.seconds,
         fcd: false,
         ssm: false,
+        fcd_all: false,
         car_length: None,
         car_width: None,
         routes: Vec::new(),
