@@ -83,7 +83,7 @@ fn a_failing_run_is_recorded_and_the_batch_goes_on() {
     // "tire0" is already a vehicle of the scenario: SUMO refuses to add an ego with that id.
     std::fs::write(&csv, "id,A,B,C,D,E\nfirst,0.544,16.349,0,1.416,40.782\ntire0,0.544,16.349,0,1.416,40.782\nlast,0.544,16.349,0,1.416,40.782\n").unwrap();
     let out = d.path().join("out");
-    let o = ok(exe().args(["sumo", "run", "--max-time", "5", "--scenario"]).arg(scenario()).arg("--drivers").arg(&csv).arg("--out").arg(&out).output().unwrap());
+    let o = ok(exe().args(["sumo", "run", "--risk", "paper", "--max-time", "5", "--scenario"]).arg(scenario()).arg("--drivers").arg(&csv).arg("--out").arg(&out).output().unwrap());
     let _ = o;
     let summary: serde_json::Value = serde_json::from_str(&read(out.join("summary.json"))).unwrap();
     let drivers = summary["drivers"].as_array().unwrap();
@@ -111,7 +111,7 @@ fn missing_libsumo_is_one_line_with_the_install_command() {
     let d = tempfile::tempdir().unwrap();
     let o = exe()
         .env("RISKFIELD_LIBSUMO", d.path().join("nowhere"))
-        .args(["sumo", "run", "--params", "0.5,10,0,1,40", "--scenario"])
+        .args(["sumo", "run", "--risk", "paper", "--params", "0.5,10,0,1,40", "--scenario"])
         .arg(scenario())
         .arg("--out")
         .arg(d.path().join("o"))
@@ -127,7 +127,7 @@ fn missing_libsumo_is_one_line_with_the_install_command() {
 fn sumo_run_keeps_collision_statistic_and_fcd_output() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("o");
-    ok(exe().args(["sumo", "run", "--params", "0.544,16.349,0,1.416,40.782", "--max-time", "3", "--scenario"]).arg(scenario()).arg("--out").arg(&out).output().unwrap());
+    ok(exe().args(["sumo", "run", "--risk", "paper", "--params", "0.544,16.349,0,1.416,40.782", "--max-time", "3", "--scenario"]).arg(scenario()).arg("--out").arg(&out).output().unwrap());
     let run = out.join("runs/run-00000");
     for f in ["collision.xml", "statistic.xml", "fcd.xml"] {
         assert!(run.join(f).exists(), "{f} missing");
@@ -189,7 +189,7 @@ fn bench_reports_each_clause_of_the_goal() {
 fn ssm_flag_writes_the_ssm_output_into_the_run_folder() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("o");
-    ok(exe().args(["sumo", "run", "--ssm", "--no-fcd", "--params", "0.544,16.349,0,1.416,40.782", "--max-time", "3", "--scenario"]).arg(scenario()).arg("--out").arg(&out).output().unwrap());
+    ok(exe().args(["sumo", "run", "--risk", "paper", "--ssm", "--no-fcd", "--params", "0.544,16.349,0,1.416,40.782", "--max-time", "3", "--scenario"]).arg(scenario()).arg("--out").arg(&out).output().unwrap());
     let ssm = read(out.join("runs/run-00000/ssm.xml"));
     assert!(ssm.contains("<SSMLog") && ssm.trim_end().ends_with("</SSMLog>"), "{ssm}");
 }
@@ -211,7 +211,7 @@ fn edited_scenario(dir: &Path, from: &str, to: &str) -> PathBuf {
 
 /// Runs `sumo run` on `scen` with `extra` options; expects exit 2, one line, and no run.
 fn fails_before_any_run(scen: &Path, extra: &[&str], out: &Path) -> String {
-    let o = exe().args(["sumo", "run", "--params", "0.544,16.349,0,1.416,40.782", "--max-time", "3"]).args(extra).arg("--scenario").arg(scen).arg("--out").arg(out).output().unwrap();
+    let o = exe().args(["sumo", "run", "--risk", "paper", "--params", "0.544,16.349,0,1.416,40.782", "--max-time", "3"]).args(extra).arg("--scenario").arg(scen).arg("--out").arg(out).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert_eq!(err.trim().lines().count(), 1, "{err}");
@@ -237,7 +237,7 @@ fn a_car_size_other_than_the_vtypes_stops_before_any_run() {
     assert!(err.contains("night-course.rou.xml") && err.contains("vType 'ego'") && err.contains("4.5 x 1.8") && err.contains("4.8 x 1.8"), "{err}");
     // Within 1 mm is the same car; without the options the vType's size is taken.
     let out = d.path().join("ok");
-    ok(exe().args(["sumo", "run", "--no-fcd", "--params", "0.544,16.349,0,1.416,40.782", "--max-time", "2", "--car-length", "4.5004", "--scenario"]).arg(scenario()).arg("--out").arg(&out).output().unwrap());
+    ok(exe().args(["sumo", "run", "--risk", "paper", "--no-fcd", "--params", "0.544,16.349,0,1.416,40.782", "--max-time", "2", "--car-length", "4.5004", "--scenario"]).arg(scenario()).arg("--out").arg(&out).output().unwrap());
     let job: serde_json::Value = serde_json::from_str(&read(out.join("runs/run-00000/job.json"))).unwrap();
     assert_eq!((job["ego"]["length"].as_f64(), job["ego"]["width"].as_f64()), (Some(4.5), Some(1.8)), "{job}");
 }
@@ -266,7 +266,7 @@ fn departures_follow_the_route_vtype_depart_and_speed_options() {
     std::fs::write(&csv, "id,A,B,C,D,E\nfirst,0.544,16.349,0,1.416,40.782\nsecond,0.544,16.349,0,1.416,40.782\n").unwrap();
     let out = d.path().join("o");
     ok(exe()
-        .args(["sumo", "run", "--egos-per-run", "2", "--route", "ego", "--route", "other", "--vtype", "car", "--depart", "4", "--spacing", "3", "--depart-pos", "12", "--target-speed", "15", "--max-time", "2", "--scenario"])
+        .args(["sumo", "run", "--risk", "paper", "--egos-per-run", "2", "--route", "ego", "--route", "other", "--vtype", "car", "--depart", "4", "--spacing", "3", "--depart-pos", "12", "--target-speed", "15", "--max-time", "2", "--scenario"])
         .arg(&scen)
         .arg("--drivers")
         .arg(&csv)
