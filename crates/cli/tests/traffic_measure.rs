@@ -209,3 +209,33 @@ fn egos_that_do_not_see_each_other_rear_end_and_it_counts_as_an_ego_contact() {
     assert!(num(second, "collisions_ego_rear_end") >= 1.0, "{second:?}");
     assert_eq!(first["collisions_vehicle"], "0", "the first ego keeps its distance to the leader: {first:?}");
 }
+
+#[test]
+fn an_overtaking_krauss_car_changes_lanes_and_does_not_depart_from_them() {
+    // Behind the 10 m/s leader, Krauss (LC2013) overtakes in the left lane and comes back.
+    let d = tempfile::tempdir().unwrap();
+    riskfield(&["sumo", "compare", "--models", "krauss", "--drivers", "1", "--depart", "12", "--max-time", "60"], &scenarios().join("night-course-traffic"), d.path());
+    let r = &summary_rows(&d.path().join("krauss"))[0];
+    assert!(num(r, "lane_changes") >= 2.0, "{r:?}");
+    assert_eq!((r["lane_departures"].as_str(), r["lane_departure_time"].as_str(), r["max_lane_excursion"].as_str()), ("0", "0.0", "0.0"), "{r:?}");
+    assert_eq!(r["road_departures"], "0", "{r:?}");
+    let md = std::fs::read_to_string(d.path().join("compare.md")).unwrap();
+    assert!(md.contains("| lane_changes |"), "{md}");
+}
+
+#[test]
+fn a_path_ego_finishes_at_the_end_of_a_one_lane_road() {
+    let d = tempfile::tempdir().unwrap();
+    let scen = one_lane_road(
+        d.path(),
+        300.0,
+        r#"    <vType id="ego" length="4.50" width="1.80" minGap="2.50" speedFactor="1" speedDev="0"/>
+    <route id="ego" edges="ab"/>"#,
+    );
+    let out = d.path().join("out");
+    riskfield(&["sumo", "run", "--no-fcd", "--params", PATH, "--max-time", "60", "--seed", "2"], &scen, &out);
+    let r = &summary_rows(&out)[0];
+    assert_eq!((r["finished"].as_str(), r["lane_departures"].as_str(), r["lane_changes"].as_str()), ("true", "0", "0"), "{r:?}");
+    let t = num(r, "time_to_finish");
+    assert!((12.0..20.0).contains(&t), "290 m at about 20 m/s took {t} s");
+}

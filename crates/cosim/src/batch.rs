@@ -18,7 +18,7 @@
 //! the summary is the same for any number of parallel workers.
 
 use crate::metrics::DriverMetrics;
-use crate::run::{run_builtin, run_riskfield, BuiltinModel, RunTiming};
+use crate::run::{run_builtin_in_lanes, run_riskfield_in_lanes, BuiltinModel, RunTiming};
 use crate::setup::{DriverSpec, EgoSetup, SumoSetup};
 use crate::sim::TrafficSim;
 use crate::statistic::SumoStatistics;
@@ -58,6 +58,11 @@ pub struct Job {
     pub ego: EgoSetup,
     /// The course JSON (model crate format) the drivers and metrics use.
     pub course: PathBuf,
+    /// Course JSONs of every lane of the route (right to left), against which lane departures
+    /// and lane changes are measured; empty: the course's lane only.
+    // Left out when empty, so that plans written before the field existed still resume.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub lanes: Vec<PathBuf>,
 }
 
 /// Result of one driver, as written to `drivers/<id>.json`.
@@ -118,7 +123,9 @@ fn base_result(job: &Job, d: &DriverSpec) -> DriverResult {
 /// Runs one job in this process (the worker side) and writes each driver's result into
 /// `out/drivers/`. The job's SUMO outputs go to `out/runs/<run>/`.
 pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTiming, CosimError> {
-    let course: Arc<Course> = Arc::new(Course::load(&job.course).map_err(|e| CosimError::Invalid(format!("course {}: {e}", job.course.display())))?);
+    let load = |p: &Path| Course::load(p).map(Arc::new).map_err(|e| CosimError::Invalid(format!("course {}: {e}", p.display())));
+    let course = load(&job.course)?;
+    let lanes = job.lanes.iter().map(|p| load(p)).collect::<Result<Vec<_>, _>>()?;
     let run_dir = out.join("runs").join(&job.run);
     std::fs::create_dir_all(&run_dir).map_err(|e| io_err(&run_dir, e))?;
     let mut sumo = job.sumo.clone();
@@ -130,13 +137,15 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
         Driving::Builtin { model } => (0..job.drivers.len()).map(|i| format!("{}.{i}", model.vtype_id())).collect(),
     };
     let output = match &job.driving {
-        Driving::Riskfield => run_riskfield(sim, &sumo, &job.ego, course, &crate::run::default_grid(job.ego.risk), &job.drivers, None)?,
+        Driving::Riskfield => {
+            run_riskfield_in_lanes(sim, &sumo, &job.ego, course.clone(), course, &lanes, &crate::run::default_grid(job.ego.risk), &job.drivers, None)?
+        }
         Driving::Builtin { model } => {
             let add = run_dir.join("builtin.add.xml");
             write_atomic(&add, model.vtype_xml(job.ego.length, job.ego.width, course.target_speed()).as_bytes())?;
             sumo.extra_additional.push(add);
             sumo.lateral_resolution = if model.sublane() { sumo.lateral_resolution.or(Some(0.3)) } else { None };
-            run_builtin(sim, &sumo, &job.ego, course.clone(), &model.vtype_id(), job.drivers.len())?
+            run_builtin_in_lanes(sim, &sumo, &job.ego, course.clone(), &lanes, &model.vtype_id(), job.drivers.len())?
         }
     };
     for (d, m) in job.drivers.iter().zip(output.metrics) {
@@ -321,14 +330,14 @@ pub fn collect_results(out: &Path, plan: &[Job]) -> Result<Vec<DriverResult>, Co
 /// `min_ttc`, `ttc_below_1_5s` and `max_drac` (SUMO's SSM device) are empty for a run without
 /// the device (`--ssm`); with it, a driver in no conflict has `ttc_below_1_5s` 0 and the other
 /// two empty.
-pub const SUMMARY_COLUMNS: [&str; 54] = [
+pub const SUMMARY_COLUMNS: [&str; 55] = [
     "id", "model", "obstacle_term", "A", "B", "C", "D", "E", "F", "seed", "run", "status", "error", "finished", "time_to_finish",
     "driven_time", "distance", "sumo_collisions", "geometric_collisions", "sumo_ego_contacts",
     "collisions_obstacle", "collisions_vehicle", "collisions_ego",
     "collisions_obstacle_rear_end", "collisions_obstacle_front", "collisions_obstacle_side",
     "collisions_vehicle_rear_end", "collisions_vehicle_front", "collisions_vehicle_side",
     "collisions_ego_rear_end", "collisions_ego_front", "collisions_ego_side",
-    "median_time_gap", "p05_time_gap", "following_steps", "min_ttc", "ttc_below_1_5s", "max_drac", "lane_departures",
+    "median_time_gap", "p05_time_gap", "following_steps", "min_ttc", "ttc_below_1_5s", "max_drac", "lane_departures", "lane_changes",
     "lane_departure_time", "max_lane_excursion", "road_departures", "road_departure_time", "sumo_offroad", "sumo_offroad_time", "min_clearance",
     "min_centre_clearance", "rms_lateral_offset", "mean_speed_error", "max_position_error", "max_heading_error",
     "run_collision_records", "run_emergency_stops", "run_teleports",
@@ -361,6 +370,9 @@ pub struct Aggregate {
     pub geometric_collisions: u64,
     /// Sum of lane departures.
     pub lane_departures: u64,
+    /// Sum of lane changes.
+    #[serde(default)]
+    pub lane_changes: u64,
     /// Mean lane departure time (s).
     pub mean_lane_departure_time: f64,
     /// Mean largest lane excursion (m).
@@ -425,6 +437,7 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
         sumo_collisions: ok.iter().map(|m| m.sumo_collisions as u64).sum(),
         geometric_collisions: ok.iter().map(|m| m.geometric_collisions as u64).sum(),
         lane_departures: ok.iter().map(|m| m.lane_departures as u64).sum(),
+        lane_changes: ok.iter().map(|m| m.lane_changes as u64).sum(),
         mean_lane_departure_time: mean(&|m| m.lane_departure_time),
         mean_max_lane_excursion: mean(&|m| m.max_lane_excursion),
         road_departures: ok.iter().map(|m| m.road_departures as u64).sum(),
@@ -511,6 +524,7 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
                     m.ssm.as_ref().map(|x| x.ttc_below_1_5s.to_string()).unwrap_or_default(),
                     m.ssm.as_ref().and_then(|x| x.max_drac).map(f).unwrap_or_default(),
                     m.lane_departures.to_string(),
+                    m.lane_changes.to_string(),
                     f(m.lane_departure_time),
                     f(m.max_lane_excursion),
                     m.road_departures.to_string(),

@@ -7,9 +7,12 @@
 //!   contact on every step it lasts, and with the sublane model once as (ego, tire) and once as
 //!   (tire, ego); both orders and consecutive steps are one collision.
 //! - Geometric collisions: episodes of the footprint overlapping an obstacle disc, per obstacle.
-//! - Lane departures: episodes of a footprint corner lying outside the lane
+//! - Lane departures: episodes of a footprint corner lying outside the lane the car is on
 //!   (`|lateral| > lane_width / 2`), with their total time and the largest excursion beyond the
-//!   lane boundary.
+//!   lane boundary. With the road's lanes given ([`MetricsTracker::with_lanes`]), the lane the
+//!   car is on is the one whose centre line is nearest to the car's centre, and an episode that
+//!   ends in another lane than it began in is a *lane change* (counted apart, its time and
+//!   excursion not counted as a departure); without them, the lane is the course's.
 //! - Road departures: episodes of a footprint corner lying off the paved road (beyond
 //!   `road_left` to the left of the lane centre or `road_right` to its right); and, as SUMO
 //!   sees it, episodes of SUMO's lane id being `""` (which happens only once the front bumper's
@@ -32,6 +35,7 @@ use crate::ssm::SsmMeasures;
 use riskfield_model::{Body, Course, Scene};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
+use std::sync::Arc;
 
 /// The measured outcome for one vehicle.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -54,6 +58,9 @@ pub struct DriverMetrics {
     pub obstacle_hits: Vec<u32>,
     /// Lane departure episodes.
     pub lane_departures: u32,
+    /// Lane changes: episodes of corners outside the lane that ended in another lane.
+    #[serde(default)]
+    pub lane_changes: u32,
     /// Total time with a corner outside the lane (s).
     pub lane_departure_time: f64,
     /// Largest distance of a corner beyond the lane boundary (m; 0 if never out).
@@ -224,8 +231,18 @@ pub struct MetricsTracker {
     distance: f64,
     sum_lat2: f64,
     sum_dv: f64,
-    lane: Episodes,
+    /// The road's lanes (centre lines along the route), right to left; empty: the course only.
+    lanes: Vec<Arc<Course>>,
+    /// Index into `lanes` of the lane the centre is on.
+    current_lane: Option<usize>,
+    /// The corners-outside episode going on: lane it began in, steps, largest excursion.
+    out_of_lane: Option<(usize, u64, f64)>,
+    lane_departures: u32,
+    lane_departure_steps: u64,
+    lane_changes: u32,
     max_excursion: f64,
+    /// The last observation was on the road (SUMO's lane id and the centre within the road).
+    on_road_now: bool,
     road: Episodes,
     sumo_offroad: Episodes,
     geo: Vec<Episodes>,
@@ -263,8 +280,14 @@ impl MetricsTracker {
             distance: 0.0,
             sum_lat2: 0.0,
             sum_dv: 0.0,
-            lane: Episodes::default(),
+            lanes: Vec::new(),
+            current_lane: None,
+            out_of_lane: None,
+            lane_departures: 0,
+            lane_departure_steps: 0,
+            lane_changes: 0,
             max_excursion: 0.0,
+            on_road_now: false,
             road: Episodes::default(),
             sumo_offroad: Episodes::default(),
             geo: vec![Episodes::default(); n],
@@ -280,6 +303,19 @@ impl MetricsTracker {
         }
     }
 
+    /// Measures lane departures against the road's `lanes` (each lane's centre line along the
+    /// route, as courses) instead of the course alone: see the module docs.
+    pub fn with_lanes(mut self, lanes: Vec<Arc<Course>>) -> Self {
+        self.lanes = lanes;
+        self
+    }
+
+    /// Whether the last observation was on the road: SUMO mapped the car onto a lane and its
+    /// centre lies within the paved road.
+    pub fn on_road_now(&self) -> bool {
+        self.on_road_now
+    }
+
     /// Observes the car centre `(x, y)`, heading `psi`, speed `v` at time `t`; `on_road` is
     /// SUMO's view (lane id not `""`). Returns the centre's station along the course.
     #[allow(clippy::too_many_arguments)]
@@ -293,20 +329,44 @@ impl MetricsTracker {
         self.sum_lat2 += near.distance * near.distance;
         self.sum_dv += (v - self.target_speed).abs();
         let fp = Footprint { x, y, psi, length: self.length, width: self.width };
-        let mut excursion = f64::NEG_INFINITY;
         let mut off_road = false;
         for c in fp.corners() {
             let n = course.nearest(c[0], c[1]);
-            // Beyond either end of the centre line the lane is not defined.
+            // Beyond either end of the centre line the road is not defined.
             if n.station > 0.0 && n.station < self.course_length {
-                excursion = excursion.max(n.distance - self.half_lane);
                 off_road |= n.lateral > self.road_left || n.lateral < -self.road_right;
             }
         }
-        self.lane.update(excursion > 0.0);
-        if excursion > self.max_excursion {
-            self.max_excursion = excursion;
+        self.on_road_now = on_road && near.lateral <= self.road_left && near.lateral >= -self.road_right;
+        // The lane the centre is on, and how far a corner lies beyond it.
+        let (lane_index, lane) = match self.lanes.len() {
+            0 => (0, course),
+            _ => {
+                let k = (0..self.lanes.len()).min_by(|&a, &b| self.lanes[a].distance_to_centerline(x, y).total_cmp(&self.lanes[b].distance_to_centerline(x, y))).expect("lanes");
+                (k, &*self.lanes[k])
+            }
+        };
+        let (half_lane, lane_length) = if self.lanes.is_empty() { (self.half_lane, self.course_length) } else { (0.5 * lane.lane_width(), lane.length()) };
+        let mut excursion = f64::NEG_INFINITY;
+        for c in fp.corners() {
+            let n = lane.nearest(c[0], c[1]);
+            // Beyond either end of the centre line the lane is not defined.
+            if n.station > 0.0 && n.station < lane_length {
+                excursion = excursion.max(n.distance - half_lane);
+            }
         }
+        let began_in = self.current_lane.unwrap_or(lane_index);
+        if excursion > 0.0 {
+            let e = self.out_of_lane.get_or_insert((began_in, 0, 0.0));
+            e.1 += 1;
+            e.2 = e.2.max(excursion);
+        } else if let Some(e) = self.out_of_lane.take() {
+            self.close_out_of_lane(e, lane_index);
+        } else if lane_index != began_in {
+            // Into another lane without a corner ever outside (a jump): a lane change too.
+            self.lane_changes += 1;
+        }
+        self.current_lane = Some(lane_index);
         self.road.update(off_road);
         self.sumo_offroad.update(!on_road);
         for (k, o) in self.obstacles.iter().enumerate() {
@@ -317,6 +377,25 @@ impl MetricsTracker {
             self.min_centre_clearance[k] = self.min_centre_clearance[k].min(cc);
         }
         near.station
+    }
+
+    /// Ends an out-of-lane episode `(began in, steps, largest excursion)` in lane `now`.
+    fn close_out_of_lane(&mut self, e: (usize, u64, f64), now: usize) {
+        let (lane_changes, departures, steps, max) = Self::tally(e, now);
+        self.lane_changes += lane_changes;
+        self.lane_departures += departures;
+        self.lane_departure_steps += steps;
+        self.max_excursion = self.max_excursion.max(max);
+    }
+
+    /// What an out-of-lane episode ending in lane `now` adds: (lane changes, departures,
+    /// departure steps, excursion).
+    fn tally(e: (usize, u64, f64), now: usize) -> (u32, u32, u64, f64) {
+        if e.0 != now {
+            (1, 0, 0, 0.0)
+        } else {
+            (0, 1, e.1, e.2)
+        }
     }
 
     /// Records that SUMO reported a contact with vehicle `other` at step `step` (either as
@@ -409,6 +488,8 @@ impl MetricsTracker {
     pub fn metrics(&self) -> DriverMetrics {
         let n = self.steps.max(1) as f64;
         let fin = |v: &Vec<f64>| v.iter().map(|&c| if c.is_finite() { c } else { f64::MAX }).collect();
+        // An episode still going on counts as it stands.
+        let open = self.out_of_lane.map_or((0, 0, 0, 0.0), |e| Self::tally(e, self.current_lane.unwrap_or(e.0)));
         DriverMetrics {
             finished: self.finish_time.is_some(),
             time_to_finish: self.finish_time,
@@ -418,9 +499,10 @@ impl MetricsTracker {
             sumo_ego_contacts: self.sumo_ego_contacts,
             geometric_collisions: self.geo.iter().map(|e| e.count).sum(),
             obstacle_hits: self.geo.iter().map(|e| e.count).collect(),
-            lane_departures: self.lane.count,
-            lane_departure_time: self.lane.steps as f64 * self.dt,
-            max_lane_excursion: self.max_excursion.max(0.0),
+            lane_departures: self.lane_departures + open.1,
+            lane_changes: self.lane_changes + open.0,
+            lane_departure_time: (self.lane_departure_steps + open.2) as f64 * self.dt,
+            max_lane_excursion: self.max_excursion.max(open.3).max(0.0),
             road_departures: self.road.count,
             road_departure_time: self.road.steps as f64 * self.dt,
             sumo_offroad: self.sumo_offroad.count,
@@ -545,6 +627,54 @@ mod tests {
         assert!((r.sumo_offroad_time - 3.0).abs() < 1e-9);
         assert!((r.mean_speed_error - 2.0).abs() < 1e-12);
         assert_eq!(r.geometric_collisions, 0);
+    }
+
+    /// A 400 m straight lane centred at `y` (3 m wide).
+    fn lane(y: f64) -> Arc<Course> {
+        Arc::new(Course::new(CourseFile::new(vec![[0.0, y], [400.0, y]], vec![])).unwrap())
+    }
+
+    #[test]
+    fn a_lane_change_is_not_a_departure_but_a_drift_and_back_is() {
+        // Into the left lane (3 m over) in 3 s, 3 s there; then half a lane over and back.
+        let path = |k: usize| -> f64 {
+            match k {
+                0..=29 => 3.0 * k as f64 / 30.0,
+                30..=59 => 3.0,
+                60..=69 => 3.0 + 1.2 * (k - 60) as f64 / 10.0,
+                70..=79 => 4.2 - 1.2 * (k - 70) as f64 / 10.0,
+                _ => 3.0,
+            }
+        };
+        let run = |lanes: Vec<Arc<Course>>| {
+            let c = straight();
+            let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1, (4.5, 1.5)).with_lanes(lanes);
+            for k in 0..100 {
+                m.observe(&c, k as f64 * 0.1, 10.0 + 2.0 * k as f64, path(k), 0.0, 20.0, true);
+            }
+            m.metrics()
+        };
+        let r = run(vec![lane(0.0), lane(3.0)]);
+        assert_eq!((r.lane_changes, r.lane_departures), (1, 1), "{r:?}");
+        // Only the drift counts: corners at most 1.2 + 0.9 m from the left lane's centre.
+        assert!((r.max_lane_excursion - 0.6).abs() < 1e-9, "{}", r.max_lane_excursion);
+        assert!(r.lane_departure_time > 0.0 && r.lane_departure_time < 2.0, "{}", r.lane_departure_time);
+        // Against the course's lane alone, the car left its lane once and never came back.
+        let old = run(Vec::new());
+        assert_eq!((old.lane_changes, old.lane_departures), (0, 1), "{old:?}");
+        assert!(old.lane_departure_time > 6.0, "{}", old.lane_departure_time);
+    }
+
+    #[test]
+    fn on_the_road_only_with_sumo_and_the_centre_on_the_paved_road() {
+        let c = straight();
+        let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1, (4.5, 1.5));
+        m.observe(&c, 0.0, 190.0, 0.0, 0.0, 20.0, true);
+        assert!(m.on_road_now());
+        m.observe(&c, 0.1, 190.0, 0.0, 0.0, 20.0, false);
+        assert!(!m.on_road_now(), "SUMO says off the road");
+        m.observe(&c, 0.2, 190.0, -2.0, 0.0, 20.0, true);
+        assert!(!m.on_road_now(), "centre 2 m right of a lane whose road ends 1.5 m right");
     }
 
     #[test]

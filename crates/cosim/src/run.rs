@@ -217,6 +217,24 @@ pub fn run_riskfield_measured(
     measure: Arc<Course>,
     grid: &ControlGrid,
     drivers: &[DriverSpec],
+    hook: Option<&mut StepHook<'_>>,
+) -> Result<RunOutput, CosimError> {
+    run_riskfield_in_lanes(sim, sumo, ego, drive, measure, &[], grid, drivers, hook)
+}
+
+/// [`run_riskfield_measured`] with lane departures measured against the lane each ego is on
+/// among the road's `lanes` (each lane's centre line along the route; empty: `measure`
+/// alone), so that a lane change is one and not a departure.
+#[allow(clippy::too_many_arguments)]
+pub fn run_riskfield_in_lanes(
+    sim: &mut dyn TrafficSim,
+    sumo: &SumoSetup,
+    ego: &EgoSetup,
+    drive: Arc<Course>,
+    measure: Arc<Course>,
+    lanes: &[Arc<Course>],
+    grid: &ControlGrid,
+    drivers: &[DriverSpec],
     mut hook: Option<&mut StepHook<'_>>,
 ) -> Result<RunOutput, CosimError> {
     let course = measure;
@@ -237,7 +255,7 @@ pub fn run_riskfield_measured(
             weights,
             sampler: Sampler::new(d.seed),
             state: None,
-            tracker: MetricsTracker::new(&course, ego.length, ego.width, dt, (ego.road_left, ego.road_right)),
+            tracker: MetricsTracker::new(&course, ego.length, ego.width, dt, (ego.road_left, ego.road_right)).with_lanes(lanes.to_vec()),
             done: false,
             scene: Scene::new(),
         });
@@ -312,7 +330,8 @@ pub fn run_riskfield_measured(
                     watched.scene_for(slot, &s, &mut e.scene);
                     e.tracker.observe_leader(&course, s.x, s.y, s.v, &e.scene);
                     let dep = e.tracker.depart_time().unwrap_or(t);
-                    if station + 0.5 * ego.length >= course_len - ego.finish_margin {
+                    // Finished at the route's end, on the road.
+                    if station + 0.5 * ego.length >= course_len - ego.finish_margin && e.tracker.on_road_now() {
                         e.tracker.finish();
                         e.done = true;
                         to_remove.push(slot);
@@ -448,6 +467,20 @@ pub fn run_builtin(
     vtype: &str,
     n: usize,
 ) -> Result<RunOutput, CosimError> {
+    run_builtin_in_lanes(sim, sumo, ego, course, &[], vtype, n)
+}
+
+/// [`run_builtin`] with lane departures measured against the lane each vehicle is on among
+/// the road's `lanes` (see [`run_riskfield_in_lanes`]): an overtaking car changes lanes.
+pub fn run_builtin_in_lanes(
+    sim: &mut dyn TrafficSim,
+    sumo: &SumoSetup,
+    ego: &EgoSetup,
+    course: Arc<Course>,
+    lanes: &[Arc<Course>],
+    vtype: &str,
+    n: usize,
+) -> Result<RunOutput, CosimError> {
     let t_total = Instant::now();
     let dt = sumo.step_length;
     sim.start(&sumo.args()?)?;
@@ -470,7 +503,8 @@ pub fn run_builtin(
     let mut watched = Watched::new(&ids, ego);
     let mut states: Vec<Option<State>> = vec![None; n];
     let mut scene = Scene::new();
-    let mut trackers: Vec<MetricsTracker> = (0..n).map(|_| MetricsTracker::new(&course, ego.length, ego.width, dt, (ego.road_left, ego.road_right))).collect();
+    let mut trackers: Vec<MetricsTracker> =
+        (0..n).map(|_| MetricsTracker::new(&course, ego.length, ego.width, dt, (ego.road_left, ego.road_right)).with_lanes(lanes.to_vec())).collect();
     let mut seen = vec![false; n];
     let mut done = vec![false; n];
     let mut last_station = vec![0.0f64; n];
@@ -515,7 +549,7 @@ pub fn run_builtin(
                     watched.scene_for(i, &s, &mut scene);
                     trackers[i].observe_leader(&course, cx, cy, r.speed, &scene);
                     let dep = trackers[i].depart_time().unwrap_or(t);
-                    if last_station[i] + 0.5 * ego.length >= course_len - ego.finish_margin {
+                    if last_station[i] + 0.5 * ego.length >= course_len - ego.finish_margin && trackers[i].on_road_now() {
                         trackers[i].finish();
                         done[i] = true;
                         timed(&mut t_bridge, || sim.remove(i))?;

@@ -250,6 +250,10 @@ pub struct Prepared {
     pub road: (f64, f64),
     /// Car length and width (m): the ego vType's.
     pub size: (f64, f64),
+    /// Course JSONs of every lane the route can be driven in (right to left, in the output
+    /// folder) when it has more than one: lane departures and lane changes are measured
+    /// against them.
+    pub lanes: Vec<PathBuf>,
 }
 
 /// Resolves the scenario and writes `OUT/course.json` (the ego route's right lane).
@@ -279,17 +283,33 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
     }
     let req = ExportRequest { net: sc.net.clone(), route: edges, lane, obstacle_files: files, target_speed: b.target_speed.unwrap_or(DEFAULT_TARGET_SPEED) };
     let file = req.export()?;
+    // Every lane of the route (those from which it can be driven to its end).
+    let mut lane_courses = Vec::new();
+    for k in 0..first.lanes.len() {
+        let Ok(f) = ExportRequest { lane: k, obstacle_files: Vec::new(), ..req.clone() }.export() else { continue };
+        let path = out.join(format!("lane-{k}.json"));
+        write_if_changed(&path, &(serde_json::to_string_pretty(&f).context("serialising a lane")? + "\n"))?;
+        lane_courses.push(path);
+    }
+    if lane_courses.len() < 2 {
+        lane_courses.clear();
+    }
     // Paved road left and right of the departure lane's centre line.
     let lanes = &first.lanes;
     let half = 0.5 * lanes[lane].width;
     let right: f64 = lanes.iter().filter(|l| l.index < lane).map(|l| l.width).sum::<f64>() + half;
     let road = (lanes.iter().map(|l| l.width).sum::<f64>() - right, right);
     let course = out.join("course.json");
-    let text = serde_json::to_string_pretty(&file).context("serialising the course")? + "\n";
-    if std::fs::read_to_string(&course).ok().as_deref() != Some(text.as_str()) {
-        batch::write_atomic(&course, text.as_bytes())?;
+    write_if_changed(&course, &(serde_json::to_string_pretty(&file).context("serialising the course")? + "\n"))?;
+    Ok(Prepared { cfg, course, out, road, size, lanes: lane_courses })
+}
+
+/// Writes `text` to `path` unless the file holds it already.
+fn write_if_changed(path: &Path, text: &str) -> Result<()> {
+    if std::fs::read_to_string(path).ok().as_deref() != Some(text) {
+        batch::write_atomic(path, text.as_bytes())?;
     }
-    Ok(Prepared { cfg, course, out, road, size })
+    Ok(())
 }
 
 /// Fails (before any run) when the egos' route or vType is not in the scenario, or when
@@ -355,7 +375,7 @@ pub fn plan(b: &BatchArgs, p: &Prepared, driving: Driving, term: ObstacleChoice,
         sumo.fcd_all = b.fcd_all;
         sumo.ssm = b.ssm;
         runs += 1;
-        Job { run, driving: driving.clone(), drivers: ds, sumo, ego: ego.clone(), course: p.course.clone() }
+        Job { run, driving: driving.clone(), drivers: ds, sumo, ego: ego.clone(), course: p.course.clone(), lanes: p.lanes.clone() }
     })
 }
 
@@ -520,7 +540,7 @@ fn compare(mut a: CompareArgs) -> Result<()> {
     Ok(())
 }
 
-const COMPARE_COLUMNS: [&str; 18] = [
+const COMPARE_COLUMNS: [&str; 19] = [
     "model",
     "drivers",
     "errors",
@@ -529,6 +549,7 @@ const COMPARE_COLUMNS: [&str; 18] = [
     "sumo_collisions",
     "geometric_collisions",
     "lane_departures",
+    "lane_changes",
     "mean_lane_departure_time",
     "mean_max_lane_excursion",
     "road_departures",
@@ -552,6 +573,7 @@ fn compare_row(name: &str, a: &batch::Aggregate) -> Vec<String> {
         a.sumo_collisions.to_string(),
         a.geometric_collisions.to_string(),
         a.lane_departures.to_string(),
+        a.lane_changes.to_string(),
         f(a.mean_lane_departure_time),
         f(a.mean_max_lane_excursion),
         a.road_departures.to_string(),

@@ -200,7 +200,7 @@ fn sumo_trials(a: &Args, course: &Arc<Course>, drivers: &[Driver], opts: &TrialO
         ObstacleTermArg::Footprint => ObstacleChoice::Footprint,
     };
     let ego = EgoSetup { length: opts.car_length, width: opts.car_width, spacing: 10.0, preview: a.preview, obstacle_term: choice, max_time: 600.0, ..EgoSetup::default() };
-    let job = Job { run: "trials".into(), driving: driving.clone(), drivers: specs.clone(), sumo, ego, course: p.course.clone() };
+    let job = Job { run: "trials".into(), driving: driving.clone(), drivers: specs.clone(), sumo, ego, course: p.course.clone(), lanes: p.lanes.clone() };
     let results = execute(&p.out, std::slice::from_ref(&job), 1, "sumo trials")?;
     let fcd = p.out.join("runs").join("trials").join("fcd.xml");
     let mut out = Vec::new();
