@@ -76,7 +76,9 @@ fn lane_centre_pinned_ego_hits_the_tire_and_both_counters_see_it() {
         assert_eq!(m.sumo_collisions, 1, "{m:?}");
         assert_eq!(m.geometric_collisions, 1, "{m:?}");
         assert!(m.min_clearance[0] < 0.0);
-        assert!(m.finished, "{m:?}");
+        // It reaches the course's end, but off the road (SUMO's lane id "" or the centre beyond
+        // the paved edge), which is not finishing.
+        assert!(m.distance > 500.0 && m.sumo_offroad >= 1 && !m.finished, "{m:?}");
         // SUMO's statistic counts records, not contacts; it must see at least this one.
         let stats = out.statistics.unwrap();
         assert!(stats.collisions >= 1, "{stats:?}");
