@@ -92,9 +92,15 @@ pub struct BatchArgs {
     /// driver); `sumo run` keeps it unless `--no-fcd`.
     #[arg(long)]
     pub fcd: bool,
-    /// Equip every vehicle with SUMO's SSM device (TTC, DRAC, PET): `runs/<run>/ssm.xml`.
+    /// Equip every vehicle with SUMO's SSM device (TTC, DRAC, PET): `runs/<run>/ssm.xml`, and
+    /// each driver's `min_ttc`, `ttc_below_1_5s`, `max_drac` in the summary. Always on for
+    /// `sumo compare`.
     #[arg(long)]
     pub ssm: bool,
+    /// With FCD output on, record every vehicle of the run (SUMO's traffic and obstacles too),
+    /// not only the drivers.
+    #[arg(long)]
+    pub fcd_all: bool,
     /// Car length (m); default: the ego vType's (SUMO's 5 m if it gives none). A value that
     /// differs from the vType's by more than 1 mm is an error.
     #[arg(long)]
@@ -244,6 +250,10 @@ pub struct Prepared {
     pub road: (f64, f64),
     /// Car length and width (m): the ego vType's.
     pub size: (f64, f64),
+    /// Course JSONs of every lane the route can be driven in (right to left, in the output
+    /// folder) when it has more than one: lane departures and lane changes are measured
+    /// against them.
+    pub lanes: Vec<PathBuf>,
 }
 
 /// Resolves the scenario and writes `OUT/course.json` (the ego route's right lane).
@@ -273,17 +283,33 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
     }
     let req = ExportRequest { net: sc.net.clone(), route: edges, lane, obstacle_files: files, target_speed: b.target_speed.unwrap_or(DEFAULT_TARGET_SPEED) };
     let file = req.export()?;
+    // Every lane of the route (those from which it can be driven to its end).
+    let mut lane_courses = Vec::new();
+    for k in 0..first.lanes.len() {
+        let Ok(f) = ExportRequest { lane: k, obstacle_files: Vec::new(), ..req.clone() }.export() else { continue };
+        let path = out.join(format!("lane-{k}.json"));
+        write_if_changed(&path, &(serde_json::to_string_pretty(&f).context("serialising a lane")? + "\n"))?;
+        lane_courses.push(path);
+    }
+    if lane_courses.len() < 2 {
+        lane_courses.clear();
+    }
     // Paved road left and right of the departure lane's centre line.
     let lanes = &first.lanes;
     let half = 0.5 * lanes[lane].width;
     let right: f64 = lanes.iter().filter(|l| l.index < lane).map(|l| l.width).sum::<f64>() + half;
     let road = (lanes.iter().map(|l| l.width).sum::<f64>() - right, right);
     let course = out.join("course.json");
-    let text = serde_json::to_string_pretty(&file).context("serialising the course")? + "\n";
-    if std::fs::read_to_string(&course).ok().as_deref() != Some(text.as_str()) {
-        batch::write_atomic(&course, text.as_bytes())?;
+    write_if_changed(&course, &(serde_json::to_string_pretty(&file).context("serialising the course")? + "\n"))?;
+    Ok(Prepared { cfg, course, out, road, size, lanes: lane_courses })
+}
+
+/// Writes `text` to `path` unless the file holds it already.
+fn write_if_changed(path: &Path, text: &str) -> Result<()> {
+    if std::fs::read_to_string(path).ok().as_deref() != Some(text) {
+        batch::write_atomic(path, text.as_bytes())?;
     }
-    Ok(Prepared { cfg, course, out, road, size })
+    Ok(())
 }
 
 /// Fails (before any run) when the egos' route or vType is not in the scenario, or when
@@ -346,9 +372,10 @@ pub fn plan(b: &BatchArgs, p: &Prepared, driving: Driving, term: ObstacleChoice,
         let mut sumo = SumoSetup::new(&p.cfg);
         sumo.seed = mix_seed(b.seed, runs) % 1_000_000_007;
         sumo.fcd = b.fcd;
+        sumo.fcd_all = b.fcd_all;
         sumo.ssm = b.ssm;
         runs += 1;
-        Job { run, driving: driving.clone(), drivers: ds, sumo, ego: ego.clone(), course: p.course.clone() }
+        Job { run, driving: driving.clone(), drivers: ds, sumo, ego: ego.clone(), course: p.course.clone(), lanes: p.lanes.clone() }
     })
 }
 
@@ -468,7 +495,9 @@ pub fn sample_population(distribution: &str, n: usize, seed: u64) -> Result<Vec<
     Ok(pop.sample(n, seed).into_iter().map(|p| (None, p)).collect())
 }
 
-fn compare(a: CompareArgs) -> Result<()> {
+fn compare(mut a: CompareArgs) -> Result<()> {
+    // Every model is measured with SUMO's SSM device too.
+    a.batch.ssm = true;
     let p = prepare(&a.batch)?;
     let mut table = Vec::new();
     for name in &a.models {
@@ -511,7 +540,7 @@ fn compare(a: CompareArgs) -> Result<()> {
     Ok(())
 }
 
-const COMPARE_COLUMNS: [&str; 14] = [
+const COMPARE_COLUMNS: [&str; 19] = [
     "model",
     "drivers",
     "errors",
@@ -520,12 +549,17 @@ const COMPARE_COLUMNS: [&str; 14] = [
     "sumo_collisions",
     "geometric_collisions",
     "lane_departures",
+    "lane_changes",
     "mean_lane_departure_time",
     "mean_max_lane_excursion",
     "road_departures",
     "mean_min_clearance",
     "mean_rms_lateral_offset",
     "mean_speed_error",
+    "with_ttc_below_1_5s",
+    "min_ttc",
+    "median_min_ttc",
+    "max_drac",
 ];
 
 fn compare_row(name: &str, a: &batch::Aggregate) -> Vec<String> {
@@ -539,12 +573,17 @@ fn compare_row(name: &str, a: &batch::Aggregate) -> Vec<String> {
         a.sumo_collisions.to_string(),
         a.geometric_collisions.to_string(),
         a.lane_departures.to_string(),
+        a.lane_changes.to_string(),
         f(a.mean_lane_departure_time),
         f(a.mean_max_lane_excursion),
         a.road_departures.to_string(),
         f(a.mean_min_clearance),
         f(a.mean_rms_lateral_offset),
         f(a.mean_speed_error),
+        a.with_ttc_below_1_5s.to_string(),
+        a.min_ttc.map(f).unwrap_or_default(),
+        a.median_min_ttc.map(f).unwrap_or_default(),
+        a.max_drac.map(f).unwrap_or_default(),
     ]
 }
 
@@ -735,6 +774,7 @@ fn bench(a: BenchArgs) -> Result<()> {
         max_time: a.seconds,
         fcd: false,
         ssm: false,
+        fcd_all: false,
         car_length: None,
         car_width: None,
         routes: Vec::new(),
