@@ -362,6 +362,10 @@ pub(crate) fn fill_path_columns(
         zmin[..n_o * n1].fill(f64::INFINITY);
         zmin[n_o * n1..].fill(0.0);
         for k in 0..k_n {
+            // Without obstacles near, only the road users' instants need the poses.
+            if n_o == 0 && !is_user_instant(k, k_n) {
+                continue;
+            }
             let t = table.times[k];
             let c = table.turns[j * k_n + k];
             let (sr, cr) = table.rot[j * k_n + k];
