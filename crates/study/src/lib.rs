@@ -23,6 +23,8 @@
 //! - [`segments`]: Table 1, fits of every obstacle segment of every trial.
 //! - [`figures`]: the figures (PNG and SVG) drawn with `riskfield-plot`.
 //! - [`report`]: the `report.md` writer.
+//! - [`path_study`]: the `path` section: tire contacts of `human` against `paper` drivers, B
+//!   and F at their percentiles, following a leader.
 //! - [`calibrate`]: B and F of the `human` population, against the paper's tire contacts and
 //!   human car-following time gaps.
 #![deny(missing_docs)]
@@ -30,6 +32,7 @@
 pub mod calibrate;
 pub mod characterize;
 pub mod figures;
+pub mod path_study;
 pub mod protocol;
 pub mod report;
 pub mod segments;

@@ -48,6 +48,15 @@ pub struct Args {
     /// Drivers per model in the SUMO comparison (0 = no comparison).
     #[arg(long, default_value_t = 6)]
     pub compare_drivers: usize,
+    /// Trials per condition of the `path` section (model engine; 0 = no section).
+    #[arg(long, default_value_t = 40)]
+    pub path_trials: usize,
+    /// The traffic scenario of the traffic section.
+    #[arg(long, default_value = "sumo-scenarios/night-course-traffic")]
+    pub traffic_scenario: PathBuf,
+    /// Drivers per model in the traffic section (0 = no section).
+    #[arg(long, default_value_t = 6)]
+    pub traffic_drivers: usize,
 }
 
 fn sumo_version() -> String {
@@ -188,6 +197,18 @@ pub fn run(a: Args) -> Result<()> {
         stages.push(("SL2015 trials in SUMO + Table 2".into(), t.elapsed().as_secs_f64()));
         sl = Some((m, e));
     }
+    let mut path_section = None;
+    if a.path_trials > 0 {
+        let t = Instant::now();
+        path_section = Some(riskfield_study::path_study::path_study(&course, a.path_trials, a.seed)?);
+        stages.push(("path section (model engine)".into(), t.elapsed().as_secs_f64()));
+    }
+    let mut traffic = None;
+    if a.traffic_drivers > 0 {
+        let t = Instant::now();
+        traffic = Some(traffic_compare(&a, &out.join("traffic"))?);
+        stages.push(("traffic section (SUMO)".into(), t.elapsed().as_secs_f64()));
+    }
     let mut compare = None;
     if a.compare_drivers > 0 {
         let t = Instant::now();
@@ -271,6 +292,21 @@ pub fn run(a: Args) -> Result<()> {
         let _ = groups;
         report.figure("sumo-compare/compare.png", "SUMO comparison");
     }
+    if let Some(ps) = &path_section {
+        report.section("Beyond the paper: the `path` model and the `human` population").text(&format!(
+            "The `path` risk model (risks along the previewed path, obstacles with their sizes, road users; README.md) with drivers of the `human` population (B and F calibrated by `riskfield calibrate`), beside the paper's model and population; model engine, {} trials per condition.",
+            a.path_trials
+        ));
+        report.text(&ps.to_markdown());
+    }
+    if let Some(md) = &traffic {
+        report.section("Traffic: `human` egos among SUMO's traffic").text(&format!(
+            "{} drivers per model in `{}` (a Krauss car at 10 m/s ahead in the right lane, cars and trucks on both lanes; the egos depart 12 s after it, 10 s apart, and are cut at 300 s; egos perceive each other), SUMO {sumo_v}, SSM device on. `riskfield-path`: `human` drivers under `--risk path`; `riskfield-paper`: the paper's model and Table 1.",
+            a.traffic_drivers,
+            a.traffic_scenario.display()
+        ));
+        report.text(md);
+    }
     report.section("Where this departs from the paper").text(DEPARTURES);
     report.write(&out.join("report.md"))?;
     println!("study written to {} in {total:.1} s", out.join("report.md").display());
@@ -283,6 +319,70 @@ const DEPARTURES: &str = "- The paper's drivers are 6 humans in a NADS simulator
 - Weights the data cannot identify (a weight whose optimum is at infinity) are capped at 1000 when sampling.\n\
 - The baseline (constant speed, constant turn rate) is not in the paper; it shows what the model adds.\n\
 - The characterisation trajectories are 6 s long from 80 m before the first obstacle; the numbers are means over 20 trajectories per condition with the same random streams for every condition.";
+
+/// The traffic section: `riskfield-paper`, `riskfield-path` (human), Krauss, IDM and SL2015 egos
+/// behind the slow leader of the traffic scenario, each model a batch in one SUMO run with the
+/// same seed. Returns the markdown table.
+fn traffic_compare(a: &Args, out: &Path) -> Result<String> {
+    let base = trials::batch_args(&[
+        ("--scenario", a.traffic_scenario.display().to_string()),
+        ("--seed", a.seed.to_string()),
+        ("--egos-per-run", a.traffic_drivers.to_string()),
+        ("--depart", "12".into()),
+        ("--spacing", "10".into()),
+        ("--max-time", "300".into()),
+        ("--out", out.display().to_string()),
+    ])?;
+    let base = BatchArgs { ssm: true, ..base };
+    let p = prepare(&base)?;
+    let mut md = String::from(
+        "| model | drivers | collisions with vehicles (rear-end) | with egos | median time gap (s) | 5th pct time gap (s) | min TTC (s) | lane departures | road departures | mean speed error (m/s) |\n|:--|--:|--:|--:|--:|--:|--:|--:|--:|--:|\n",
+    );
+    for name in ["riskfield-paper", "riskfield-path", "krauss", "idm", "sl2015"] {
+        let (driving, risk, dist) = match name {
+            "riskfield-paper" => (Driving::Riskfield, super::common::RiskArg::Paper, "paper"),
+            "riskfield-path" => (Driving::Riskfield, super::common::RiskArg::Path, "human"),
+            other => (Driving::Builtin { model: other.parse::<BuiltinModel>().map_err(|e| anyhow::anyhow!(e))? }, super::common::RiskArg::Path, "human"),
+        };
+        let rows = sample_population(dist, a.traffic_drivers, a.seed)?;
+        let mut drivers = drivers_from(&rows, a.seed);
+        if let Driving::Builtin { model } = &driving {
+            for d in &mut drivers {
+                d.id = format!("{}-{}", model.name(), d.id);
+            }
+        }
+        let dir = p.out.join(name);
+        std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+        // Everything sees everything: the egos of one run follow each other too.
+        let b = BatchArgs { out: dir.clone(), risk, interact: true, ..base.clone() };
+        let jobs = plan(&b, &p, driving, ObstacleChoice::Paper, &drivers);
+        let results = execute(&dir, &jobs, 1, name)?;
+        let ms: Vec<&riskfield_cosim::DriverMetrics> = results.iter().filter_map(|r| r.metrics.as_ref()).collect();
+        let sum = |f: &dyn Fn(&riskfield_cosim::DriverMetrics) -> u64| ms.iter().map(|m| f(m)).sum::<u64>();
+        let med = |f: &dyn Fn(&riskfield_cosim::DriverMetrics) -> Option<f64>| {
+            let mut v: Vec<f64> = ms.iter().filter_map(|m| f(m)).collect();
+            v.sort_by(f64::total_cmp);
+            riskfield_fit::report::quantile(&v, 0.5).map_or("-".to_string(), |x| format!("{x:.2}"))
+        };
+        let g = batch::aggregate(&results);
+        md.push_str(&format!(
+            "| {name} | {} | {} ({}) | {} | {} | {} | {} | {} | {} | {:.2} |\n",
+            g.drivers,
+            sum(&|m| m.collisions.vehicle.total() as u64),
+            sum(&|m| m.collisions.vehicle.rear_end as u64),
+            sum(&|m| m.collisions.ego.total() as u64),
+            med(&|m| m.median_time_gap),
+            med(&|m| m.p05_time_gap),
+            g.min_ttc.map_or("-".to_string(), |x| format!("{x:.2}")),
+            g.lane_departures,
+            g.road_departures,
+            g.mean_speed_error
+        ));
+    }
+    md.push_str("\nTime gaps: medians over the drivers of each driver's median (5th percentile) gap to the leader in its lane. Min TTC: the smallest over the drivers (SUMO's SSM device).\n");
+    write_file(&p.out.join("traffic.md"), &md)?;
+    Ok(md)
+}
 
 /// The SUMO comparison: risk-field drivers vs Krauss, IDM and SL2015, each a batch in one
 /// SUMO run. Returns the markdown table and the model names.

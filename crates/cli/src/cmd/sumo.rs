@@ -65,9 +65,10 @@ pub struct BatchArgs {
     /// Time gap tau of the `path` model's road-user term (s).
     #[arg(long, default_value_t = 1.0, value_parser = super::common::parse_seconds)]
     pub time_gap: f64,
-    /// Egos of one run perceive each other (by default each perceives only SUMO's own
-    /// vehicles, so that a population measures every driver alone with the scenario's
-    /// traffic).
+    /// Egos of one run perceive each other. By default in `population` and `sumo compare`
+    /// each perceives only SUMO's own vehicles, so that every driver is measured alone with
+    /// the scenario's traffic; `sumo run` always lets everything see everything (unless
+    /// `--independent`).
     #[arg(long)]
     pub interact: bool,
     /// Seed: drivers' samplers and SUMO's own randomness derive from it.
@@ -173,6 +174,10 @@ struct RunArgs {
     /// Do not keep SUMO's FCD output (kept by default for `sumo run`).
     #[arg(long, conflicts_with = "fcd")]
     no_fcd: bool,
+    /// Egos do not perceive each other (as in `population`); by default in `sumo run`
+    /// everything sees everything.
+    #[arg(long, conflicts_with = "interact")]
+    independent: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -453,6 +458,7 @@ fn run_cmd(a: RunArgs) -> Result<()> {
     let term = term_of(a.batch.obstacle_term);
     let mut b = a.batch.clone();
     b.fcd = !a.no_fcd;
+    b.interact = !a.independent;
     let jobs = plan(&b, &p, Driving::Riskfield, term, &drivers);
     execute(&p.out, &jobs, a.batch.jobs, "sumo run")?;
     Ok(())
