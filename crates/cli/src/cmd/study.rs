@@ -51,9 +51,10 @@ pub struct Args {
     /// Trials per condition of the `path` section (model engine; 0 = no section).
     #[arg(long, default_value_t = 40)]
     pub path_trials: usize,
-    /// The traffic scenario of the traffic section.
-    #[arg(long, default_value = "sumo-scenarios/night-course-traffic")]
-    pub traffic_scenario: PathBuf,
+    /// The traffic scenario of the traffic section (default: `night-course-traffic` beside
+    /// the --scenario folder; the section is left out when there is none).
+    #[arg(long)]
+    pub traffic_scenario: Option<PathBuf>,
     /// Drivers per model in the traffic section (0 = no section).
     #[arg(long, default_value_t = 6)]
     pub traffic_drivers: usize,
@@ -204,9 +205,13 @@ pub fn run(a: Args) -> Result<()> {
         stages.push(("path section (model engine)".into(), t.elapsed().as_secs_f64()));
     }
     let mut traffic = None;
-    if a.traffic_drivers > 0 {
+    let traffic_scenario = a.traffic_scenario.clone().or_else(|| {
+        let sib = std::fs::canonicalize(&a.scenario).ok()?.parent()?.join("night-course-traffic");
+        sib.is_dir().then_some(sib)
+    });
+    if let (true, Some(ts)) = (a.traffic_drivers > 0, &traffic_scenario) {
         let t = Instant::now();
-        traffic = Some(traffic_compare(&a, &out.join("traffic"))?);
+        traffic = Some((traffic_compare(&a, ts, &out.join("traffic"))?, ts.clone()));
         stages.push(("traffic section (SUMO)".into(), t.elapsed().as_secs_f64()));
     }
     let mut compare = None;
@@ -299,11 +304,11 @@ pub fn run(a: Args) -> Result<()> {
         ));
         report.text(&ps.to_markdown());
     }
-    if let Some(md) = &traffic {
+    if let Some((md, ts)) = &traffic {
         report.section("Traffic: `human` egos among SUMO's traffic").text(&format!(
             "{} drivers per model in `{}` (a Krauss car at 10 m/s ahead in the right lane, cars and trucks on both lanes; the egos depart 12 s after it, 10 s apart, and are cut at 300 s; egos perceive each other), SUMO {sumo_v}, SSM device on. `riskfield-path`: `human` drivers under `--risk path`; `riskfield-paper`: the paper's model and Table 1.",
             a.traffic_drivers,
-            a.traffic_scenario.display()
+            ts.file_name().map_or(ts.display().to_string(), |n| n.to_string_lossy().into_owned())
         ));
         report.text(md);
     }
@@ -323,9 +328,9 @@ const DEPARTURES: &str = "- The paper's drivers are 6 humans in a NADS simulator
 /// The traffic section: `riskfield-paper`, `riskfield-path` (human), Krauss, IDM and SL2015 egos
 /// behind the slow leader of the traffic scenario, each model a batch in one SUMO run with the
 /// same seed. Returns the markdown table.
-fn traffic_compare(a: &Args, out: &Path) -> Result<String> {
+fn traffic_compare(a: &Args, scenario: &Path, out: &Path) -> Result<String> {
     let base = trials::batch_args(&[
-        ("--scenario", a.traffic_scenario.display().to_string()),
+        ("--scenario", scenario.display().to_string()),
         ("--seed", a.seed.to_string()),
         ("--egos-per-run", a.traffic_drivers.to_string()),
         ("--depart", "12".into()),
