@@ -130,9 +130,6 @@ fn builtin_passes(model: BuiltinModel) {
     std::fs::write(&add, model.vtype_xml(4.5, 1.8, 20.0)).unwrap();
     let mut s = setup(&t);
     s.extra_additional.push(add);
-    if !model.sublane() {
-        s.lateral_resolution = None;
-    }
     let mut sim = LibsumoSim::new().unwrap();
     let out = run_builtin(&mut sim, &s, &ego(ObstacleChoice::Paper), course, &model.vtype_id(), 2).unwrap();
     for m in &out.metrics {

@@ -212,7 +212,7 @@ fn egos_that_do_not_see_each_other_rear_end_and_it_counts_as_an_ego_contact() {
 
 #[test]
 fn an_overtaking_krauss_car_changes_lanes_and_does_not_depart_from_them() {
-    // Behind the 10 m/s leader, Krauss (LC2013) overtakes in the left lane and comes back.
+    // Behind the 10 m/s leader, Krauss (SL2015 lane changes under sublanes) overtakes in the left lane and comes back.
     let d = tempfile::tempdir().unwrap();
     riskfield(&["sumo", "compare", "--models", "krauss", "--drivers", "1", "--depart", "12", "--max-time", "60"], &scenarios().join("night-course-traffic"), d.path());
     let r = &summary_rows(&d.path().join("krauss"))[0];

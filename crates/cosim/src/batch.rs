@@ -144,7 +144,9 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
             let add = run_dir.join("builtin.add.xml");
             write_atomic(&add, model.vtype_xml(job.ego.length, job.ego.width, course.target_speed()).as_bytes())?;
             sumo.extra_additional.push(add);
-            sumo.lateral_resolution = if model.sublane() { sumo.lateral_resolution.or(Some(0.3)) } else { None };
+            // The sublane model stays on for every model, as for the egos: the same scenario,
+            // seed and background traffic whoever drives.
+            sumo.lateral_resolution = sumo.lateral_resolution.or(Some(0.3));
             run_builtin_in_lanes(sim, &sumo, &job.ego, course.clone(), &lanes, &model.vtype_id(), job.drivers.len())?
         }
     };
@@ -409,6 +411,18 @@ pub struct Aggregate {
     /// Largest DRAC of any driver (m/s²); `None` when none was defined.
     #[serde(default)]
     pub max_drac: Option<f64>,
+    /// SUMO contacts by what was hit and how, summed over drivers.
+    #[serde(default)]
+    pub collisions: crate::metrics::CollisionCounts,
+    /// Median over drivers that followed a leader of their median time gap (s).
+    #[serde(default)]
+    pub median_time_gap: Option<f64>,
+    /// Smallest 5th-percentile time gap of any driver (s).
+    #[serde(default)]
+    pub min_p05_time_gap: Option<f64>,
+    /// Mean time in the network (s).
+    #[serde(default)]
+    pub mean_driven_time: f64,
 }
 
 /// Aggregates results (means over drivers without error).
@@ -420,6 +434,17 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
     let ssm: Vec<&crate::ssm::SsmMeasures> = ok.iter().filter_map(|m| m.ssm.as_ref()).collect();
     let mut ttcs: Vec<f64> = ssm.iter().filter_map(|s| s.min_ttc).collect();
     ttcs.sort_by(f64::total_cmp);
+    let mut gaps: Vec<f64> = ok.iter().filter_map(|m| m.median_time_gap).collect();
+    gaps.sort_by(f64::total_cmp);
+    let mut collisions = crate::metrics::CollisionCounts::default();
+    for m in &ok {
+        let c = &m.collisions;
+        for (sum, x) in [(&mut collisions.obstacle, &c.obstacle), (&mut collisions.vehicle, &c.vehicle), (&mut collisions.ego, &c.ego)] {
+            sum.rear_end += x.rear_end;
+            sum.front += x.front;
+            sum.side += x.side;
+        }
+    }
     let mut runs = std::collections::BTreeMap::new();
     for r in results {
         if let Some(s) = &r.run_statistics {
@@ -453,6 +478,10 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
         min_ttc: ttcs.first().copied(),
         median_min_ttc: median_sorted(&ttcs),
         max_drac: ssm.iter().filter_map(|s| s.max_drac).reduce(f64::max),
+        collisions,
+        median_time_gap: median_sorted(&gaps),
+        min_p05_time_gap: ok.iter().filter_map(|m| m.p05_time_gap).reduce(f64::min),
+        mean_driven_time: mean(&|m| m.driven_time),
     }
 }
 

@@ -402,9 +402,13 @@ pub fn run_riskfield_in_lanes(
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum BuiltinModel {
-    /// Krauss car following, default lane changer (LC2013), no sublane model.
+    /// Krauss car following and SUMO's default lane changer. Every run uses the sublane model
+    /// (so that the background traffic is the same whoever drives the egos), and under it SUMO
+    /// 1.15 refuses LC2013 ("not compatible with sublane simulation") and takes SL2015 as the
+    /// default: the lane changes are SL2015's.
     Krauss,
-    /// IDM car following, default lane changer (LC2013), no sublane model.
+    /// IDM car following and SUMO's default lane changer (SL2015 under the sublane model, as
+    /// for [`BuiltinModel::Krauss`]).
     Idm,
     /// Krauss car following with the SL2015 sublane lane changer.
     Sl2015,
@@ -420,11 +424,6 @@ impl BuiltinModel {
         }
     }
 
-    /// Whether the run needs SUMO's sublane model.
-    pub fn sublane(self) -> bool {
-        matches!(self, Self::Sl2015)
-    }
-
     /// The vType id written by [`BuiltinModel::vtype_xml`].
     pub fn vtype_id(self) -> String {
         format!("rf_{}", self.name())
@@ -434,8 +433,10 @@ impl BuiltinModel {
     /// `max_speed` (the course's target speed).
     pub fn vtype_xml(self, length: f64, width: f64, max_speed: f64) -> String {
         let model = match self {
-            Self::Krauss => r#"carFollowModel="Krauss" laneChangeModel="LC2013""#,
-            Self::Idm => r#"carFollowModel="IDM" laneChangeModel="LC2013""#,
+            // No laneChangeModel: LC2013 is an error under sublanes, and SUMO's default there
+            // is SL2015.
+            Self::Krauss => r#"carFollowModel="Krauss""#,
+            Self::Idm => r#"carFollowModel="IDM""#,
             Self::Sl2015 => r#"carFollowModel="Krauss" laneChangeModel="SL2015" latAlignment="center""#,
         };
         format!(

@@ -2,7 +2,7 @@
 //!
 //! The scenario's `.sumocfg` is loaded as is, and every option the metrics depend on is set
 //! again on the command line (which wins over the file in SUMO): the step length, the sublane
-//! model, `--collision.action warn` (the default `teleport` silently loses collisions of
+//! model, the ballistic position update, `--collision.action warn` (the default `teleport` silently loses collisions of
 //! vehicles moved by `moveToXY`), `--collision.mingap-factor 0` (physical contact only) and
 //! `--collision.check-junctions true`.
 //!
@@ -90,6 +90,12 @@ impl SumoSetup {
             }
         };
         push("--step-length", self.step_length.to_string());
+        // Every run integrates positions the same way. SUMO switches the whole simulation to
+        // the ballistic update as soon as a vType gets an action step longer than the step
+        // (the bridge does so for the egos' vType), which moved SUMO's own vehicles
+        // differently in runs with and without egos (0.006 m after 0.3 s on the night course);
+        // with it on from the start, the background traffic is the same whoever drives.
+        push("--step-method.ballistic", "true".into());
         match self.lateral_resolution {
             Some(r) => push("--lateral-resolution", r.to_string()),
             // Off even if the scenario's config switches it on ("=" form: the value is negative).
@@ -453,6 +459,7 @@ mod tests {
         assert!(has("--collision.action", "warn"));
         assert!(has("--collision.mingap-factor", "0"));
         assert!(has("--lateral-resolution", "0.3"));
+        assert!(has("--step-method.ballistic", "true"));
         assert_eq!(a[0], "sumo");
     }
 

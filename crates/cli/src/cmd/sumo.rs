@@ -540,13 +540,21 @@ fn compare(mut a: CompareArgs) -> Result<()> {
     Ok(())
 }
 
-const COMPARE_COLUMNS: [&str; 19] = [
+const COMPARE_COLUMNS: [&str; 33] = [
     "model",
     "drivers",
     "errors",
     "finished",
+    "mean_time_to_finish",
+    "mean_driven_time",
     "with_sumo_collision",
     "sumo_collisions",
+    "collisions_obstacle",
+    "collisions_vehicle",
+    "collisions_vehicle_rear_end",
+    "collisions_vehicle_front",
+    "collisions_vehicle_side",
+    "collisions_ego",
     "geometric_collisions",
     "lane_departures",
     "lane_changes",
@@ -556,34 +564,64 @@ const COMPARE_COLUMNS: [&str; 19] = [
     "mean_min_clearance",
     "mean_rms_lateral_offset",
     "mean_speed_error",
+    "median_time_gap",
+    "min_p05_time_gap",
+    "ttc_below_1_5s",
     "with_ttc_below_1_5s",
     "min_ttc",
     "median_min_ttc",
     "max_drac",
+    "emergency_stops",
+    "teleports",
+    "sumo_lane_change_model",
 ];
+
+/// SUMO's lane changer of a model's vehicles (the egos' own lane changing is off).
+fn lane_change_model(name: &str) -> &'static str {
+    match name {
+        "krauss" | "idm" | "sl2015" => "SL2015",
+        _ => "off (egos)",
+    }
+}
 
 fn compare_row(name: &str, a: &batch::Aggregate) -> Vec<String> {
     let f = |x: f64| format!("{x:.3}");
+    let c = &a.collisions;
     vec![
         name.to_owned(),
         a.drivers.to_string(),
         a.errors.to_string(),
         a.finished.to_string(),
+        if a.finished > 0 { f(a.mean_time_to_finish) } else { String::new() },
+        f(a.mean_driven_time),
         a.with_sumo_collision.to_string(),
         a.sumo_collisions.to_string(),
+        c.obstacle.total().to_string(),
+        c.vehicle.total().to_string(),
+        c.vehicle.rear_end.to_string(),
+        c.vehicle.front.to_string(),
+        c.vehicle.side.to_string(),
+        c.ego.total().to_string(),
         a.geometric_collisions.to_string(),
         a.lane_departures.to_string(),
         a.lane_changes.to_string(),
         f(a.mean_lane_departure_time),
         f(a.mean_max_lane_excursion),
         a.road_departures.to_string(),
-        f(a.mean_min_clearance),
+        // No obstacle on the course: no clearance.
+        if a.mean_min_clearance < 1e8 { f(a.mean_min_clearance) } else { String::new() },
         f(a.mean_rms_lateral_offset),
         f(a.mean_speed_error),
+        a.median_time_gap.map(f).unwrap_or_default(),
+        a.min_p05_time_gap.map(f).unwrap_or_default(),
+        a.ttc_below_1_5s.to_string(),
         a.with_ttc_below_1_5s.to_string(),
         a.min_ttc.map(f).unwrap_or_default(),
         a.median_min_ttc.map(f).unwrap_or_default(),
         a.max_drac.map(f).unwrap_or_default(),
+        a.emergency_stops.to_string(),
+        a.teleports.to_string(),
+        lane_change_model(name).to_owned(),
     ]
 }
 
@@ -603,15 +641,17 @@ fn write_compare(out: &Path, table: &[(String, batch::Aggregate)]) -> Result<()>
 fn bar_chart(path: &Path, table: &[(String, batch::Aggregate)]) -> Result<()> {
     use plotters::prelude::*;
     type Panel = (&'static str, fn(&batch::Aggregate) -> f64);
-    let panels: [Panel; 4] = [
+    let panels: [Panel; 6] = [
         ("drivers with a SUMO collision (%)", |a| 100.0 * a.with_sumo_collision as f64 / a.drivers.max(1) as f64),
+        ("collisions with vehicles per driver", |a| a.collisions.vehicle.total() as f64 / a.drivers.saturating_sub(a.errors).max(1) as f64),
+        ("SSM conflicts with TTC < 1.5 s per driver", |a| a.ttc_below_1_5s as f64 / a.drivers.saturating_sub(a.errors).max(1) as f64),
+        ("median time gap (s)", |a| a.median_time_gap.unwrap_or(0.0)),
         ("lane departure time per driver (s)", |a| a.mean_lane_departure_time),
-        ("mean min clearance to tires (m)", |a| a.mean_min_clearance),
-        ("RMS lateral offset (m)", |a| a.mean_rms_lateral_offset),
+        ("mean time to finish (s)", |a| a.mean_time_to_finish),
     ];
-    let root = BitMapBackend::new(path, (1400, 900)).into_drawing_area();
+    let root = BitMapBackend::new(path, (1800, 900)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    let areas = root.split_evenly((2, 2));
+    let areas = root.split_evenly((2, 3));
     for (area, (title, get)) in areas.iter().zip(panels) {
         let vals: Vec<f64> = table.iter().map(|(_, a)| get(a)).collect();
         let lo = vals.iter().copied().fold(0.0f64, f64::min);
