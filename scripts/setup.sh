@@ -30,3 +30,6 @@ fi
 
 export SUMO_HOME="${SUMO_HOME:-/usr/share/sumo}"
 echo "setup: $(sumo --version 2>/dev/null | head -n 1)" >&2
+
+# The second SUMO scenario, on a network this project did not draw (sumo-tools' highway).
+"$(dirname "$0")/make-highway-scenario.sh"
