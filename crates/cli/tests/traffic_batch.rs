@@ -73,3 +73,56 @@ fn kill_and_resume_in_traffic_gives_the_same_summary() {
     assert!(read(killed.join("summary.json")) == read(reference.join("summary.json")), "the resumed summary differs from an uninterrupted one");
     assert_eq!(read(killed.join("summary.csv")), read(reference.join("summary.csv")));
 }
+
+/// Every FCD record of one vehicle: (time, the record's line as SUMO wrote it).
+fn fcd_of(fcd: &Path, id: &str) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    let mut t = String::new();
+    for line in read(fcd.to_owned()).lines().map(str::trim) {
+        if let Some(rest) = line.strip_prefix("<timestep time=\"") {
+            t = rest.split('"').next().unwrap().to_owned();
+        } else if line.starts_with(&format!("<vehicle id=\"{id}\" ")) {
+            out.push((t.clone(), line.to_owned()));
+        }
+    }
+    out
+}
+
+#[test]
+fn a_driver_re_driven_alone_meets_the_same_traffic() {
+    // Two path egos share a run (departing 12 s and 15 s); the second is then re-driven alone
+    // the way the batch does it (`solo_job`): same scenario, SUMO seed and its own departure.
+    let d = tempfile::tempdir().unwrap();
+    let csv = d.path().join("drivers.csv");
+    std::fs::write(&csv, "id,A,B,C,D,E,F\nfirst,0.544,50,0.05,1.416,40.782,5\nsecond,0.544,50,0.05,1.416,40.782,5\n").unwrap();
+    let out = d.path().join("out");
+    let mut c = Command::new(env!("CARGO_BIN_EXE_riskfield"));
+    c.args(["sumo", "run", "--scenario"]).arg(scenario()).arg("--drivers").arg(&csv);
+    c.args(["--egos-per-run", "2", "--depart", "12", "--spacing", "3", "--max-time", "30", "--seed", "4", "--fcd-all", "--out"]).arg(&out);
+    ok(c.output().unwrap());
+    let job: riskfield_cosim::batch::Job = serde_json::from_str(&read(out.join("runs/run-00000/job.json"))).unwrap();
+    let solo = riskfield_cosim::batch::solo_job(&job, 1);
+    let dir = out.join("runs").join(&solo.run);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("job.json"), serde_json::to_vec_pretty(&solo).unwrap()).unwrap();
+    ok(Command::new(env!("CARGO_BIN_EXE_riskfield")).args(["sumo", "worker"]).arg(&out).arg(dir.join("job.json")).output().unwrap());
+    let (shared, alone) = (out.join("runs/run-00000/fcd.xml"), dir.join("fcd.xml"));
+    // The second ego departs at the same time, place and speed.
+    let (a, b) = (fcd_of(&shared, "second"), fcd_of(&alone, "second"));
+    assert!(!a.is_empty() && !b.is_empty(), "no FCD of the second ego");
+    assert_eq!(a[0], b[0], "the solo ego departs differently");
+    assert_eq!(a[0].0, "15.00");
+    assert!(fcd_of(&alone, "first").is_empty(), "the first ego is not in the solo run");
+    // SUMO's vehicles ahead of both egos that they never reach (the first car of the left
+    // lane, faster; the slow leader, which the path egos follow at a distance) drive exactly
+    // as in the shared run.
+    for id in ["left.0", "leader"] {
+        let (a, b) = (fcd_of(&shared, id), fcd_of(&alone, id));
+        let n = a.len().min(b.len());
+        assert!(n > 300, "{id}: {n} records");
+        let first = a[..n].iter().zip(&b[..n]).find(|(x, y)| x != y);
+        assert!(first.is_none(), "{id} differs in the solo run: {first:?}");
+    }
+    let r: serde_json::Value = serde_json::from_str(&read(out.join("drivers/second.json"))).unwrap();
+    assert_eq!(r["run"], "solo-second");
+}

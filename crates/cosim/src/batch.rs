@@ -226,13 +226,7 @@ pub fn run_batch(
     // tire while two egos overlap next to it.
     let solo: Vec<Job> = plan
         .iter()
-        .flat_map(|j| {
-            j.drivers.iter().filter(|d| read_result(out, &d.id).is_some_and(|r| needs_solo(&r))).map(move |d| Job {
-                run: format!("solo-{}", d.id),
-                drivers: vec![d.clone()],
-                ..j.clone()
-            })
-        })
+        .flat_map(|j| (0..j.drivers.len()).filter(|&k| read_result(out, &j.drivers[k].id).is_some_and(|r| needs_solo(&r))).map(move |k| solo_job(j, k)))
         .collect();
     run_pool(out, &solo, worker, jobs, &mut |ev| {
         if let BatchEvent::Finished { error: Some(_), .. } = ev {
@@ -240,6 +234,16 @@ pub fn run_batch(
         }
     })?;
     collect_results(out, plan)
+}
+
+/// Driver `k` of `job` alone in the same scenario: the same SUMO setup (config, seed, step
+/// method, outputs) and its own departure (route, time, lane) as in the shared run, so it
+/// meets the same background traffic, without the other egos.
+pub fn solo_job(job: &Job, k: usize) -> Job {
+    let d = &job.drivers[k];
+    let mut ego = job.ego.clone();
+    ego.first_slot += k;
+    Job { run: format!("solo-{}", d.id), drivers: vec![d.clone()], ego, ..job.clone() }
 }
 
 /// Whether a driver's result came from a shared run where it met another ego and its SUMO
@@ -625,6 +629,22 @@ mod tests {
         assert!(!needs_solo(&result("a", "run-0", 0, 1, 0)), "never met an ego");
         assert!(needs_solo(&result("a", "run-0", 0, 1, 2)));
         assert!(!needs_solo(&result("a", "solo-a", 0, 1, 2)), "already alone");
+    }
+
+    #[test]
+    fn a_solo_rerun_keeps_the_scenario_seed_and_departure() {
+        let mut sumo = SumoSetup::new("scenario.sumocfg");
+        sumo.seed = 77;
+        let ego = EgoSetup { depart: 12.0, spacing: 3.0, routes: vec!["a".into(), "b".into()], ..EgoSetup::default() };
+        let drivers: Vec<DriverSpec> = (0..3).map(|i| DriverSpec { id: format!("d{i}"), params: vec![1.0; 6], seed: i }).collect();
+        let job = Job { run: "run-00004".into(), driving: Driving::Riskfield, drivers: drivers.clone(), sumo, ego, course: "c.json".into(), lanes: Vec::new() };
+        for k in 0..3 {
+            let solo = solo_job(&job, k);
+            assert_eq!((solo.run.as_str(), solo.drivers.as_slice()), (format!("solo-d{k}").as_str(), &drivers[k..=k]));
+            assert_eq!(solo.sumo, job.sumo, "same config, seed and outputs");
+            assert_eq!(solo.ego.departure(0), job.ego.departure(k), "driver {k} departs as before");
+            assert_eq!((solo.ego.depart_lane, solo.ego.depart_pos, solo.ego.depart_speed), (job.ego.depart_lane, job.ego.depart_pos, job.ego.depart_speed));
+        }
     }
 
     #[test]

@@ -353,6 +353,15 @@ pub struct EgoSetup {
     /// How far an ego perceives other vehicles (m).
     #[serde(default = "default_perception_radius")]
     pub perception_radius: f64,
+    /// Ego `i` of the run departs as ego `i + first_slot` would (route and time): a driver
+    /// re-driven alone keeps the departure it had among the others, and so meets the same
+    /// traffic.
+    #[serde(default, skip_serializing_if = "is_zero_usize")]
+    pub first_slot: usize,
+}
+
+fn is_zero_usize(x: &usize) -> bool {
+    *x == 0
 }
 
 fn default_time_gap() -> f64 {
@@ -398,6 +407,7 @@ impl Default for EgoSetup {
             time_gap: default_time_gap(),
             see_egos: false,
             perception_radius: default_perception_radius(),
+            first_slot: 0,
         }
     }
 }
@@ -420,6 +430,7 @@ impl EgoSetup {
     /// `spacing` apart from `depart`.
     pub fn departure(&self, i: usize) -> (&str, f64) {
         let routes = self.route_ids();
+        let i = i + self.first_slot;
         (routes[i % routes.len()], self.depart + i as f64 * self.spacing)
     }
 }
@@ -559,6 +570,10 @@ mod tests {
         assert_eq!(back, EgoSetup::default());
         let e2: EgoSetup = serde_json::from_value(serde_json::to_value(&e).unwrap()).unwrap();
         assert_eq!(e2, e);
+        // A later slot departs as that slot of the full run would.
+        let later = EgoSetup { first_slot: 3, ..e.clone() };
+        assert_eq!(later.departure(0), e.departure(3));
+        assert_eq!(later.departure(1), e.departure(4));
     }
 
     #[test]
