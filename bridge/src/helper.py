@@ -217,6 +217,13 @@ def place(slots, xs, ys, angles, speeds):
     inside_place += t
 
 
+def take_over(slot):
+    """A vehicle SUMO inserted itself (a flow's) is driven from outside from now on."""
+    v = ids[slot]
+    ls.vehicle.setSpeedMode(v, 0)
+    ls.vehicle.setLaneChangeMode(v, 0)
+
+
 def remove(slot):
     v = ids[slot]
     if v in ls.vehicle.getIDList():

@@ -202,6 +202,10 @@ impl TrafficSim for LibsumoSim {
         Python::with_gil(|py| self.helper.bind(py).getattr("remove").and_then(|f| f.call1((slot,))).map(|_| ()).map_err(|e| sumo_err(py, "vehicle.remove", e)))
     }
 
+    fn take_over(&mut self, slot: usize) -> Result<(), SimError> {
+        Python::with_gil(|py| self.helper.bind(py).getattr("take_over").and_then(|f| f.call1((slot,))).map(|_| ()).map_err(|e| sumo_err(py, "take_over", e)))
+    }
+
     fn collisions(&mut self, out: &mut Vec<CollisionEvent>) -> Result<(), SimError> {
         out.clear();
         Python::with_gil(|py| {

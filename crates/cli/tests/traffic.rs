@@ -112,3 +112,42 @@ fn sample_writes_a_reproducible_population_that_sumo_run_reads() {
     let s = std::fs::read_to_string(d.path().join("run/summary.csv")).unwrap();
     assert_eq!(s.lines().count(), 5, "{s}");
 }
+
+#[test]
+fn ego_share_takes_over_a_seeded_share_of_a_flow() {
+    // The left lane's flow (vType `car`, 600/h) inserts left.0 .. left.9 in its first 60 s;
+    // about half of them become path egos, the same ones for the same seed.
+    let d = tempfile::tempdir().unwrap();
+    let run = |name: &str, share: &str, seed: &str| {
+        let out = d.path().join(name);
+        let o = Command::new(env!("CARGO_BIN_EXE_riskfield"))
+            .args(["sumo", "run", "--scenario"])
+            .arg(scenario())
+            .args(["--vtype", "car", "--ego-share", share, "--share-until", "60", "--depart-lane", "1", "--params", "0.544,50,0.05,1.416,40.782,5"])
+            .args(["--max-time", "20", "--no-fcd", "--seed", seed, "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read_to_string(out.join("summary.csv")).unwrap()
+    };
+    let ids = |csv: &str| csv.lines().skip(1).map(|l| l.split(',').next().unwrap().to_owned()).collect::<Vec<_>>();
+    let (a, b, c) = (run("a", "0.5", "7"), run("b", "0.5", "7"), run("c", "0.5", "8"));
+    assert_eq!(a, b, "same seed, same egos, same summary");
+    let picked = ids(&a);
+    assert!((1..10).contains(&picked.len()), "{picked:?}");
+    assert!(picked.iter().all(|id| id.strip_prefix("left.").and_then(|n| n.parse::<u32>().ok()).is_some_and(|n| n < 10)), "{picked:?}");
+    assert_ne!(ids(&c), picked, "another seed, other vehicles");
+    // Each was driven by the model from its departure on: SUMO reported it exactly where the
+    // model put it every step (a vehicle SUMO drove itself would drift from the model).
+    let head: Vec<&str> = a.lines().next().unwrap().split(',').collect();
+    for line in a.lines().skip(1) {
+        let r: std::collections::HashMap<&str, &str> = head.iter().copied().zip(line.split(',')).collect();
+        assert_eq!(r["status"], "ok", "{r:?}");
+        let err: f64 = r["max_position_error"].parse().unwrap();
+        assert!(err <= 1e-6, "{}: SUMO's position differs from the model's by {err} m", r["id"]);
+        assert!(r["driven_time"].parse::<f64>().unwrap() >= 19.9, "{r:?}");
+    }
+    // Share 1: every vehicle of the flow in that window.
+    assert_eq!(ids(&run("all", "1", "7")).len(), 10);
+}

@@ -36,6 +36,7 @@ pub mod perception;
 pub mod population;
 pub mod run;
 pub mod setup;
+pub mod share;
 pub mod sim;
 pub mod ssm;
 pub mod statistic;

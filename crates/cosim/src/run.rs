@@ -263,7 +263,9 @@ pub fn run_riskfield_in_lanes(
     sim.start(&sumo.args()?)?;
     let ids: Vec<String> = drivers.iter().map(|d| d.id.clone()).collect();
     let depart_speed = ego.depart_speed.unwrap_or(course.target_speed());
-    for (i, id) in ids.iter().enumerate() {
+    // Vehicles of the scenario's flows are inserted by SUMO and taken over as they depart.
+    let adopt = !ego.taken_over.is_empty();
+    for (i, id) in ids.iter().enumerate().filter(|_| !adopt) {
         let (route, depart) = ego.departure(i);
         sim.add_vehicle(&VehicleSpec {
             id: id.clone(),
@@ -316,6 +318,9 @@ pub fn run_riskfield_in_lanes(
                     let (cx, cy) = front_to_centre(r.x, r.y, psi_r, ego.length);
                     let s = match e.state {
                         None => {
+                            if adopt {
+                                timed(&mut t_bridge, || sim.take_over(slot))?;
+                            }
                             let s = State::new(cx, cy, r.speed, psi_r);
                             e.state = Some(s);
                             s

@@ -358,6 +358,10 @@ pub struct EgoSetup {
     /// traffic.
     #[serde(default, skip_serializing_if = "is_zero_usize")]
     pub first_slot: usize,
+    /// Non-empty: the egos are vehicles of the scenario's own flows, taken over as they
+    /// depart ([`crate::share`]); ego `i` departs at `taken_over[i]` (s), SUMO inserts it.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub taken_over: Vec<f64>,
 }
 
 fn is_zero_usize(x: &usize) -> bool {
@@ -408,6 +412,7 @@ impl Default for EgoSetup {
             see_egos: false,
             perception_radius: default_perception_radius(),
             first_slot: 0,
+            taken_over: Vec::new(),
         }
     }
 }
@@ -431,6 +436,9 @@ impl EgoSetup {
     pub fn departure(&self, i: usize) -> (&str, f64) {
         let routes = self.route_ids();
         let i = i + self.first_slot;
+        if let Some(&t) = self.taken_over.get(i) {
+            return (routes[0], t);
+        }
         (routes[i % routes.len()], self.depart + i as f64 * self.spacing)
     }
 }

@@ -140,6 +140,11 @@ pub trait TrafficSim {
     fn place(&mut self, placements: &[Placement]) -> Result<(), SimError>;
     /// Removes a watched vehicle from the network.
     fn remove(&mut self, slot: usize) -> Result<(), SimError>;
+    /// Takes over watched vehicle `slot`, which SUMO inserted itself (e.g. from a flow): its
+    /// speed checks and lane changing are switched off, and it is placed from now on.
+    fn take_over(&mut self, slot: usize) -> Result<(), SimError> {
+        Err(SimError::Sumo { call: "take_over".into(), message: format!("slot {slot}: this simulation cannot hand its vehicles over") })
+    }
     /// Reads every vehicle in the network in bulk (SUMO's own traffic, egos and obstacles).
     /// Each vehicle has a stable handle: `ids[handle]` is its id, and `ids` grows by the
     /// vehicles first seen in this read. The default reads nothing (a simulation without

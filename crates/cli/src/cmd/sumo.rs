@@ -173,6 +173,22 @@ struct RunArgs {
     /// Do not keep SUMO's FCD output (kept by default for `sumo run`).
     #[arg(long, conflicts_with = "fcd")]
     no_fcd: bool,
+    /// Share (0..1) of the vehicles of the --vtype's flows on the ego route that become egos,
+    /// picked from a stream seeded by --seed and taken over as SUMO inserts them; they take
+    /// --params, or the --drivers rows in turn. All of them drive in one SUMO run.
+    #[arg(long, value_name = "P", value_parser = share)]
+    ego_share: Option<f64>,
+    /// With --ego-share: only vehicles the flows insert before this time (s) can be picked.
+    #[arg(long, value_name = "SECONDS", requires = "ego_share", value_parser = positive)]
+    share_until: Option<f64>,
+}
+
+fn share(s: &str) -> Result<f64, String> {
+    let v = non_negative(s)?;
+    if v > 1.0 {
+        return Err(format!("{s} must be between 0 and 1"));
+    }
+    Ok(v)
 }
 
 #[derive(Debug, clap::Args)]
@@ -448,11 +464,34 @@ fn run_cmd(a: RunArgs) -> Result<()> {
         (None, None) => bail!("give --params {} or --drivers FILE", names.join(",")),
     };
     check_weight_count(&rows, a.batch.risk, a.drivers.as_deref())?;
-    let drivers = drivers_from(&rows, a.batch.seed);
-    check_ids(&drivers)?;
     let term = term_of(a.batch.obstacle_term);
     let mut b = a.batch.clone();
     b.fcd = !a.no_fcd;
+    if let Some(p_share) = a.ego_share {
+        // Vehicles of the scenario's flows become the egos.
+        let route = &b.route_ids()[0];
+        let all = riskfield_cosim::share::flow_vehicles(&p.cfg, &b.vtype, route, a.share_until.unwrap_or(f64::INFINITY))?;
+        if all.is_empty() {
+            bail!("--ego-share: no flow of vType '{}' on route '{route}' in {} (give the flows' vType with --vtype)", b.vtype, p.cfg.display());
+        }
+        let picked = riskfield_cosim::share::pick(&all, p_share, b.seed);
+        if picked.is_empty() {
+            bail!("--ego-share {p_share}: none of the {} vehicles of vType '{}' was picked with --seed {}", all.len(), b.vtype, b.seed);
+        }
+        eprintln!("--ego-share {p_share}: {} of {} '{}' vehicles become egos", picked.len(), all.len(), b.vtype);
+        let drivers: Vec<DriverSpec> =
+            picked.iter().enumerate().map(|(k, v)| DriverSpec { id: v.id.clone(), params: rows[k % rows.len()].1.clone(), seed: mix_seed(b.seed, k as u64) }).collect();
+        check_ids(&drivers)?;
+        b.egos_per_run = Some(drivers.len() as u64);
+        let mut jobs = plan(&b, &p, Driving::Riskfield, term, &drivers);
+        for j in &mut jobs {
+            j.ego.taken_over = picked.iter().map(|v| v.depart).collect();
+        }
+        execute(&p.out, &jobs, a.batch.jobs, "sumo run")?;
+        return Ok(());
+    }
+    let drivers = drivers_from(&rows, a.batch.seed);
+    check_ids(&drivers)?;
     let jobs = plan(&b, &p, Driving::Riskfield, term, &drivers);
     execute(&p.out, &jobs, a.batch.jobs, "sumo run")?;
     Ok(())
