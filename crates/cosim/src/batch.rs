@@ -144,7 +144,9 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
             let add = run_dir.join("builtin.add.xml");
             write_atomic(&add, model.vtype_xml(job.ego.length, job.ego.width, course.target_speed()).as_bytes())?;
             sumo.extra_additional.push(add);
-            sumo.lateral_resolution = if model.sublane() { sumo.lateral_resolution.or(Some(0.3)) } else { None };
+            // The sublane model stays on for every model, as for the egos: the same scenario,
+            // seed and background traffic whoever drives.
+            sumo.lateral_resolution = sumo.lateral_resolution.or(Some(0.3));
             run_builtin_in_lanes(sim, &sumo, &job.ego, course.clone(), &lanes, &model.vtype_id(), job.drivers.len())?
         }
     };
@@ -224,13 +226,7 @@ pub fn run_batch(
     // tire while two egos overlap next to it.
     let solo: Vec<Job> = plan
         .iter()
-        .flat_map(|j| {
-            j.drivers.iter().filter(|d| read_result(out, &d.id).is_some_and(|r| needs_solo(&r))).map(move |d| Job {
-                run: format!("solo-{}", d.id),
-                drivers: vec![d.clone()],
-                ..j.clone()
-            })
-        })
+        .flat_map(|j| (0..j.drivers.len()).filter(|&k| read_result(out, &j.drivers[k].id).is_some_and(|r| needs_solo(&r))).map(move |k| solo_job(j, k)))
         .collect();
     run_pool(out, &solo, worker, jobs, &mut |ev| {
         if let BatchEvent::Finished { error: Some(_), .. } = ev {
@@ -238,6 +234,16 @@ pub fn run_batch(
         }
     })?;
     collect_results(out, plan)
+}
+
+/// Driver `k` of `job` alone in the same scenario: the same SUMO setup (config, seed, step
+/// method, outputs) and its own departure (route, time, lane) as in the shared run, so it
+/// meets the same background traffic, without the other egos.
+pub fn solo_job(job: &Job, k: usize) -> Job {
+    let d = &job.drivers[k];
+    let mut ego = job.ego.clone();
+    ego.first_slot += k;
+    Job { run: format!("solo-{}", d.id), drivers: vec![d.clone()], ego, ..job.clone() }
 }
 
 /// Whether a driver's result came from a shared run where it met another ego and its SUMO
@@ -409,6 +415,18 @@ pub struct Aggregate {
     /// Largest DRAC of any driver (m/s²); `None` when none was defined.
     #[serde(default)]
     pub max_drac: Option<f64>,
+    /// SUMO contacts by what was hit and how, summed over drivers.
+    #[serde(default)]
+    pub collisions: crate::metrics::CollisionCounts,
+    /// Median over drivers that followed a leader of their median time gap (s).
+    #[serde(default)]
+    pub median_time_gap: Option<f64>,
+    /// Smallest 5th-percentile time gap of any driver (s).
+    #[serde(default)]
+    pub min_p05_time_gap: Option<f64>,
+    /// Mean time in the network (s).
+    #[serde(default)]
+    pub mean_driven_time: f64,
 }
 
 /// Aggregates results (means over drivers without error).
@@ -420,6 +438,17 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
     let ssm: Vec<&crate::ssm::SsmMeasures> = ok.iter().filter_map(|m| m.ssm.as_ref()).collect();
     let mut ttcs: Vec<f64> = ssm.iter().filter_map(|s| s.min_ttc).collect();
     ttcs.sort_by(f64::total_cmp);
+    let mut gaps: Vec<f64> = ok.iter().filter_map(|m| m.median_time_gap).collect();
+    gaps.sort_by(f64::total_cmp);
+    let mut collisions = crate::metrics::CollisionCounts::default();
+    for m in &ok {
+        let c = &m.collisions;
+        for (sum, x) in [(&mut collisions.obstacle, &c.obstacle), (&mut collisions.vehicle, &c.vehicle), (&mut collisions.ego, &c.ego)] {
+            sum.rear_end += x.rear_end;
+            sum.front += x.front;
+            sum.side += x.side;
+        }
+    }
     let mut runs = std::collections::BTreeMap::new();
     for r in results {
         if let Some(s) = &r.run_statistics {
@@ -453,6 +482,10 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
         min_ttc: ttcs.first().copied(),
         median_min_ttc: median_sorted(&ttcs),
         max_drac: ssm.iter().filter_map(|s| s.max_drac).reduce(f64::max),
+        collisions,
+        median_time_gap: median_sorted(&gaps),
+        min_p05_time_gap: ok.iter().filter_map(|m| m.p05_time_gap).reduce(f64::min),
+        mean_driven_time: mean(&|m| m.driven_time),
     }
 }
 
@@ -596,6 +629,22 @@ mod tests {
         assert!(!needs_solo(&result("a", "run-0", 0, 1, 0)), "never met an ego");
         assert!(needs_solo(&result("a", "run-0", 0, 1, 2)));
         assert!(!needs_solo(&result("a", "solo-a", 0, 1, 2)), "already alone");
+    }
+
+    #[test]
+    fn a_solo_rerun_keeps_the_scenario_seed_and_departure() {
+        let mut sumo = SumoSetup::new("scenario.sumocfg");
+        sumo.seed = 77;
+        let ego = EgoSetup { depart: 12.0, spacing: 3.0, routes: vec!["a".into(), "b".into()], ..EgoSetup::default() };
+        let drivers: Vec<DriverSpec> = (0..3).map(|i| DriverSpec { id: format!("d{i}"), params: vec![1.0; 6], seed: i }).collect();
+        let job = Job { run: "run-00004".into(), driving: Driving::Riskfield, drivers: drivers.clone(), sumo, ego, course: "c.json".into(), lanes: Vec::new() };
+        for k in 0..3 {
+            let solo = solo_job(&job, k);
+            assert_eq!((solo.run.as_str(), solo.drivers.as_slice()), (format!("solo-d{k}").as_str(), &drivers[k..=k]));
+            assert_eq!(solo.sumo, job.sumo, "same config, seed and outputs");
+            assert_eq!(solo.ego.departure(0), job.ego.departure(k), "driver {k} departs as before");
+            assert_eq!((solo.ego.depart_lane, solo.ego.depart_pos, solo.ego.depart_speed), (job.ego.depart_lane, job.ego.depart_pos, job.ego.depart_speed));
+        }
     }
 
     #[test]

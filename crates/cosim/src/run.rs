@@ -263,7 +263,9 @@ pub fn run_riskfield_in_lanes(
     sim.start(&sumo.args()?)?;
     let ids: Vec<String> = drivers.iter().map(|d| d.id.clone()).collect();
     let depart_speed = ego.depart_speed.unwrap_or(course.target_speed());
-    for (i, id) in ids.iter().enumerate() {
+    // Vehicles of the scenario's flows are inserted by SUMO and taken over as they depart.
+    let adopt = !ego.taken_over.is_empty();
+    for (i, id) in ids.iter().enumerate().filter(|_| !adopt) {
         let (route, depart) = ego.departure(i);
         sim.add_vehicle(&VehicleSpec {
             id: id.clone(),
@@ -316,6 +318,9 @@ pub fn run_riskfield_in_lanes(
                     let (cx, cy) = front_to_centre(r.x, r.y, psi_r, ego.length);
                     let s = match e.state {
                         None => {
+                            if adopt {
+                                timed(&mut t_bridge, || sim.take_over(slot))?;
+                            }
                             let s = State::new(cx, cy, r.speed, psi_r);
                             e.state = Some(s);
                             s
@@ -402,9 +407,13 @@ pub fn run_riskfield_in_lanes(
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum BuiltinModel {
-    /// Krauss car following, default lane changer (LC2013), no sublane model.
+    /// Krauss car following and SUMO's default lane changer. Every run uses the sublane model
+    /// (so that the background traffic is the same whoever drives the egos), and under it SUMO
+    /// 1.15 refuses LC2013 ("not compatible with sublane simulation") and takes SL2015 as the
+    /// default: the lane changes are SL2015's.
     Krauss,
-    /// IDM car following, default lane changer (LC2013), no sublane model.
+    /// IDM car following and SUMO's default lane changer (SL2015 under the sublane model, as
+    /// for [`BuiltinModel::Krauss`]).
     Idm,
     /// Krauss car following with the SL2015 sublane lane changer.
     Sl2015,
@@ -420,11 +429,6 @@ impl BuiltinModel {
         }
     }
 
-    /// Whether the run needs SUMO's sublane model.
-    pub fn sublane(self) -> bool {
-        matches!(self, Self::Sl2015)
-    }
-
     /// The vType id written by [`BuiltinModel::vtype_xml`].
     pub fn vtype_id(self) -> String {
         format!("rf_{}", self.name())
@@ -434,8 +438,10 @@ impl BuiltinModel {
     /// `max_speed` (the course's target speed).
     pub fn vtype_xml(self, length: f64, width: f64, max_speed: f64) -> String {
         let model = match self {
-            Self::Krauss => r#"carFollowModel="Krauss" laneChangeModel="LC2013""#,
-            Self::Idm => r#"carFollowModel="IDM" laneChangeModel="LC2013""#,
+            // No laneChangeModel: LC2013 is an error under sublanes, and SUMO's default there
+            // is SL2015.
+            Self::Krauss => r#"carFollowModel="Krauss""#,
+            Self::Idm => r#"carFollowModel="IDM""#,
             Self::Sl2015 => r#"carFollowModel="Krauss" laneChangeModel="SL2015" latAlignment="center""#,
         };
         format!(

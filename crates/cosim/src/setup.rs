@@ -2,7 +2,7 @@
 //!
 //! The scenario's `.sumocfg` is loaded as is, and every option the metrics depend on is set
 //! again on the command line (which wins over the file in SUMO): the step length, the sublane
-//! model, `--collision.action warn` (the default `teleport` silently loses collisions of
+//! model, the ballistic position update, `--collision.action warn` (the default `teleport` silently loses collisions of
 //! vehicles moved by `moveToXY`), `--collision.mingap-factor 0` (physical contact only) and
 //! `--collision.check-junctions true`.
 //!
@@ -90,6 +90,12 @@ impl SumoSetup {
             }
         };
         push("--step-length", self.step_length.to_string());
+        // Every run integrates positions the same way. SUMO switches the whole simulation to
+        // the ballistic update as soon as a vType gets an action step longer than the step
+        // (the bridge does so for the egos' vType), which moved SUMO's own vehicles
+        // differently in runs with and without egos (0.006 m after 0.3 s on the night course);
+        // with it on from the start, the background traffic is the same whoever drives.
+        push("--step-method.ballistic", "true".into());
         match self.lateral_resolution {
             Some(r) => push("--lateral-resolution", r.to_string()),
             // Off even if the scenario's config switches it on ("=" form: the value is negative).
@@ -347,6 +353,19 @@ pub struct EgoSetup {
     /// How far an ego perceives other vehicles (m).
     #[serde(default = "default_perception_radius")]
     pub perception_radius: f64,
+    /// Ego `i` of the run departs as ego `i + first_slot` would (route and time): a driver
+    /// re-driven alone keeps the departure it had among the others, and so meets the same
+    /// traffic.
+    #[serde(default, skip_serializing_if = "is_zero_usize")]
+    pub first_slot: usize,
+    /// Non-empty: the egos are vehicles of the scenario's own flows, taken over as they
+    /// depart ([`crate::share`]); ego `i` departs at `taken_over[i]` (s), SUMO inserts it.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub taken_over: Vec<f64>,
+}
+
+fn is_zero_usize(x: &usize) -> bool {
+    *x == 0
 }
 
 fn default_time_gap() -> f64 {
@@ -392,6 +411,8 @@ impl Default for EgoSetup {
             time_gap: default_time_gap(),
             see_egos: false,
             perception_radius: default_perception_radius(),
+            first_slot: 0,
+            taken_over: Vec::new(),
         }
     }
 }
@@ -414,6 +435,10 @@ impl EgoSetup {
     /// `spacing` apart from `depart`.
     pub fn departure(&self, i: usize) -> (&str, f64) {
         let routes = self.route_ids();
+        let i = i + self.first_slot;
+        if let Some(&t) = self.taken_over.get(i) {
+            return (routes[0], t);
+        }
         (routes[i % routes.len()], self.depart + i as f64 * self.spacing)
     }
 }
@@ -453,6 +478,7 @@ mod tests {
         assert!(has("--collision.action", "warn"));
         assert!(has("--collision.mingap-factor", "0"));
         assert!(has("--lateral-resolution", "0.3"));
+        assert!(has("--step-method.ballistic", "true"));
         assert_eq!(a[0], "sumo");
     }
 
@@ -552,6 +578,10 @@ mod tests {
         assert_eq!(back, EgoSetup::default());
         let e2: EgoSetup = serde_json::from_value(serde_json::to_value(&e).unwrap()).unwrap();
         assert_eq!(e2, e);
+        // A later slot departs as that slot of the full run would.
+        let later = EgoSetup { first_slot: 3, ..e.clone() };
+        assert_eq!(later.departure(0), e.departure(3));
+        assert_eq!(later.departure(1), e.departure(4));
     }
 
     #[test]
