@@ -188,18 +188,19 @@ fn a_paper_ego_rear_ending_the_leader_is_a_vehicle_rear_end_only() {
 
 #[test]
 fn egos_that_do_not_see_each_other_rear_end_and_it_counts_as_an_ego_contact() {
-    // Two path egos 3 s apart behind the 10 m/s leader. Without --interact each sees only
-    // SUMO's traffic: the second keeps its gap to the leader, not to the first ego between them.
+    // Two path egos 3 s apart behind the 10 m/s leader. With --independent each sees only
+    // SUMO's traffic: the second keeps its gap to the leader, not to the first ego between
+    // them. By default `sumo run` lets them see each other, and then nobody touches.
     let d = tempfile::tempdir().unwrap();
     let csv = d.path().join("drivers.csv");
     std::fs::write(&csv, format!("id,A,B,C,D,E,F\nfirst,{PATH}\nsecond,{PATH}\n")).unwrap();
-    let out = d.path().join("out");
-    riskfield(
-        &["sumo", "run", "--no-fcd", "--drivers", csv.to_str().unwrap(), "--egos-per-run", "2", "--depart", "12", "--spacing", "3", "--max-time", "45", "--seed", "1"],
-        &scenarios().join("night-course-traffic"),
-        &out,
-    );
-    let rows = summary_rows(&out);
+    let run = |out: &Path, extra: &[&str]| {
+        let mut args = vec!["sumo", "run", "--no-fcd", "--drivers", csv.to_str().unwrap(), "--egos-per-run", "2", "--depart", "12", "--spacing", "3", "--max-time", "45", "--seed", "1"];
+        args.extend_from_slice(extra);
+        riskfield(&args, &scenarios().join("night-course-traffic"), out);
+        summary_rows(out)
+    };
+    let rows = run(&d.path().join("alone"), &["--independent"]);
     let (first, second) = (&rows[0], &rows[1]);
     for r in [first, second] {
         assert!(num(r, "collisions_ego") >= 1.0, "{r:?}");
@@ -208,6 +209,10 @@ fn egos_that_do_not_see_each_other_rear_end_and_it_counts_as_an_ego_contact() {
     }
     assert!(num(second, "collisions_ego_rear_end") >= 1.0, "{second:?}");
     assert_eq!(first["collisions_vehicle"], "0", "the first ego keeps its distance to the leader: {first:?}");
+    for r in run(&d.path().join("together"), &[]) {
+        assert_eq!((r["sumo_collisions"].as_str(), r["collisions_ego"].as_str()), ("0", "0"), "egos that see each other: {r:?}");
+        assert!(num(&r, "following_steps") > 100.0, "{r:?}");
+    }
 }
 
 #[test]
