@@ -404,12 +404,14 @@ pub fn fit<O: Observer + ?Sized>(
                     evaluations: 0,
                     dir: vec![0.0; k],
                 };
-                let lo = ctx.lower_bound_decreasing(c, -loglik + half_chi2, &sol.x, caps[c]);
+                let lo = ctx.lower_bound_decreasing(c, half_chi2, &sol.x, caps[c]);
                 evaluations += ctx.evaluations;
-                lower = Some(lo);
+                lower = Some(lo.min(caps[c]));
                 interval = Some(Interval { lower: lo, upper: None, unbounded_above: true });
             }
-            let lower_txt = lower.map(|l| format!("; the data only say {name} >= {} (95 % profile likelihood)", fmt_num(l))).unwrap_or_default();
+            let lower_txt = lower
+                .map(|l| format!("; the data only say {name} >= {} ({:.0} % profile likelihood, against the best value up to the cap {})", fmt_num(l), opts.level * 100.0, fmt_num(caps[c])))
+                .unwrap_or_default();
             weights.push(WeightEstimate {
                 name: name.clone(),
                 value: None,
@@ -439,13 +441,23 @@ pub fn fit<O: Observer + ?Sized>(
                 unidentified = Some(Unidentified {
                     weight: name.clone(),
                     reason: Reason::UnboundedAbove { cap: caps[c] },
-                    message: format!(
-                        "{name} is not identified by these data: the likelihood changes by less than {:.2} between {name} = {} and {name} = {} (the {:.0} % profile-likelihood interval is unbounded above)",
-                        half_chi2,
-                        fmt_num(iv.lower),
-                        fmt_num(caps[c]),
-                        opts.level * 100.0
-                    ),
+                    message: if w > caps[c] {
+                        format!(
+                            "{name} is not identified by these data: the maximum lies at {name} = {}, beyond the cap {} where the data stop telling values apart; against the best value up to the cap the {:.0} % profile likelihood only says {name} >= {}",
+                            fmt_num(w),
+                            fmt_num(caps[c]),
+                            opts.level * 100.0,
+                            fmt_num(iv.lower)
+                        )
+                    } else {
+                        format!(
+                            "{name} is not identified by these data: the log-likelihood stays within {:.2} of its maximum from {name} = {} up to the cap {name} = {} (the {:.0} % profile-likelihood interval is unbounded above)",
+                            half_chi2,
+                            fmt_num(iv.lower),
+                            fmt_num(caps[c]),
+                            opts.level * 100.0
+                        )
+                    },
                     value_used: Some(w),
                     lower: Some(iv.lower),
                 });
@@ -686,7 +698,20 @@ impl ProfileCtx<'_> {
         let quad_step = se.unwrap_or_else(|| if hcc > 0.0 { 1.0 / hcc.sqrt() } else { 1.0 });
         self.dir = profile_tangent(&sol.hessian, &sol.x, self.base, c);
         let upper = self.upper_bound(c, sol, target, quad_step, cap, slope_cap);
-        let lower = if w == 0.0 { 0.0 } else { self.lower_bound(c, sol, target, quad_step) };
+        let lower = if w == 0.0 {
+            // An estimate at 0 is inside its own interval.
+            0.0
+        } else if upper.is_none() && w > cap {
+            // The maximum lies beyond the cap, where the data no longer tell values apart:
+            // the likelihood ratio is measured against the best value up to the cap (the
+            // parameter space is [0, cap]), so that the bound says what the data can say.
+            let (pc, _, xc) = self.profile(c, cap, &sol.x);
+            self.lower_bound(c, cap, &xc, pc + half_chi2, quad_step)
+        } else {
+            self.lower_bound(c, w, &sol.x, target, quad_step)
+        };
+        // Never above the estimate or the cap.
+        let lower = lower.min(w).min(cap).max(0.0);
         Interval { lower, upper, unbounded_above: upper.is_none() }
     }
 
@@ -756,17 +781,15 @@ impl ProfileCtx<'_> {
     }
 
     /// Root of `p(t) = target` below the optimum `w > 0`, or 0 when `p(0) <= target`.
-    fn lower_bound(&mut self, c: usize, sol: &Solution, target: f64, quad_step: f64) -> f64 {
-        let w = sol.x[c];
+    fn lower_bound(&mut self, c: usize, w: f64, warm: &[f64], target: f64, quad_step: f64) -> f64 {
         let mut lo = 0.0;
         let mut hi = w;
-        let warm = sol.x.clone();
         let mut t = w - 2.0 * quad_step;
         if t <= 0.0 {
             t = 0.0;
         }
         for _ in 0..100 {
-            let (p, d, _) = self.profile(c, t, &warm);
+            let (p, d, _) = self.profile(c, t, warm);
             let h = p - target;
             if t == 0.0 && h <= 0.0 {
                 return 0.0;
@@ -793,13 +816,17 @@ impl ProfileCtx<'_> {
 
     /// For a weight with no finite maximiser: the smallest `t` with `p(t) <= target`
     /// (`p` decreases to its limit as `t` grows).
-    fn lower_bound_decreasing(&mut self, c: usize, target: f64, start: &[f64], cap: f64) -> f64 {
+    fn lower_bound_decreasing(&mut self, c: usize, half: f64, start: &[f64], cap: f64) -> f64 {
         let mut warm = start.to_vec();
         for (j, v) in warm.iter_mut().enumerate() {
             if !v.is_finite() || self.base.lower()[j] == self.base.upper()[j] && j != c {
                 *v = self.base.lower()[j];
             }
         }
+        // Measured against the best value up to the cap (values beyond it are not told
+        // apart), so the bound never exceeds the cap.
+        let (pc, _, _) = self.profile(c, cap, &warm);
+        let target = pc + half;
         let (p0, _, x0) = self.profile(c, 0.0, &warm);
         if p0 <= target {
             return 0.0;
@@ -832,10 +859,10 @@ impl ProfileCtx<'_> {
                 t * 10.0
             };
             if !t.is_finite() || t > 1e300 {
-                return lo;
+                return lo.min(cap);
             }
         }
-        if hi.is_finite() { hi } else { lo }
+        (if hi.is_finite() { hi } else { lo }).min(cap)
     }
 }
 

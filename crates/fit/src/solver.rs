@@ -18,7 +18,12 @@
 //!    falls back to a diagonally scaled projected-gradient step. The first trial point of
 //!    a line search is evaluated with gradient and Hessian (it is usually accepted and
 //!    they are needed there); the backtracking points with the value only ([`Cost`]), and
-//!    the accepted one then with its derivatives.
+//!    the accepted one then with its derivatives. When a full step is accepted but the
+//!    objective still falls along the direction at more than a quarter of its starting rate
+//!    (far from quadratic: the exponential tail of a weight growing without bound, where
+//!    each Newton step adds only a constant), the step is doubled while the value keeps
+//!    falling, so such a weight reaches its tail in a few iterations instead of one
+//!    constant step per iteration.
 //!
 //! Variables end exactly on their bounds (the projection puts them there), so a weight
 //! whose optimum is zero is reported as zero, not as 1e-9. Progress goes to an
@@ -370,6 +375,46 @@ impl ProjectedNewton {
                     *evaluations += 1;
                     return Some((alpha, problem.evaluate(xt, gt, ht)));
                 }
+                // The full step was accepted. If a weight grows by half or more in it and the
+                // objective still falls along that weight's step at more than a quarter of
+                // the rate it started with, the objective is far from quadratic there: the
+                // tail of a weight growing without bound (`sum_i a_i exp(-s_i w)`, where each
+                // Newton step adds only a constant or a fixed factor). Extrapolate those
+                // weights only (the others keep their Newton step, whose coupling is not
+                // meant for long steps): double their step while the value keeps falling by
+                // more than its rounding level.
+                let run: Vec<f64> = (0..x.len())
+                    .map(|i| if d[i] > 0.0 && d[i] >= 0.5 * x[i].abs() && xt[i] < bounds.upper[i] { d[i] } else { 0.0 })
+                    .collect();
+                let slope_at: f64 = (0..x.len()).map(|i| gt[i] * run[i]).sum();
+                let slope0: f64 = (0..x.len()).map(|i| g[i] * run[i]).sum();
+                if slope0 < 0.0 && slope_at < EXTRAPOLATE_SLOPE * slope0 {
+                    let noise = self.ftol * (1.0 + ft.abs());
+                    let (mut best_alpha, mut best_f) = (1.0, ft);
+                    let mut xe = vec![0.0; x.len()];
+                    let point = |a: f64, out: &mut [f64]| {
+                        for i in 0..x.len() {
+                            out[i] = x[i] + d[i] + (a - 1.0) * run[i];
+                        }
+                        bounds.project(out);
+                    };
+                    for _ in 0..MAX_EXTRAPOLATIONS {
+                        let a = 2.0 * best_alpha;
+                        point(a, &mut xe);
+                        let fe = problem.cost(&xe);
+                        *evaluations += 1;
+                        if !(fe.is_finite() && fe < best_f - noise) {
+                            break;
+                        }
+                        best_alpha = a;
+                        best_f = fe;
+                    }
+                    if best_alpha > 1.0 {
+                        point(best_alpha, xt);
+                        *evaluations += 1;
+                        return Some((best_alpha, problem.evaluate(xt, gt, ht)));
+                    }
+                }
                 return Some((alpha, ft));
             }
             alpha *= 0.5;
@@ -377,6 +422,14 @@ impl ProjectedNewton {
         None
     }
 }
+
+/// A full step after which the directional derivative keeps more than this share of its
+/// starting value is extrapolated (a quadratic would keep none of it; an exponential tail
+/// keeps `exp(-1)`).
+const EXTRAPOLATE_SLOPE: f64 = 0.25;
+
+/// Step doublings of one extrapolation at most (a step of up to 2^20 Newton steps).
+const MAX_EXTRAPOLATIONS: usize = 20;
 
 /// Newton direction on the free variables (zero elsewhere), or `None` when there are no
 /// free variables. A singular free block is damped just enough to factor.

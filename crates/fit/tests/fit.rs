@@ -411,3 +411,78 @@ fn collinear_features_give_no_standard_errors_but_say_why() {
     assert_eq!(iv.lower, 0.0);
     assert!(iv.upper.unwrap() >= x[0] + x[1] - 1e-6, "{iv:?} vs {x:?}");
 }
+
+/// Logs re-drawn at the states of one simulated trial (the paper's 0.3 m kernel: the
+/// obstacle feature varies in few samples, so B is often barely bounded).
+fn redrawn_logs(truth: [f64; 5], reps: usize, seed: u64) -> (Model, Vec<Vec<Sample>>) {
+    let course = course_with(0.0);
+    let m = model(&course, ControlGrid::paper_default(), truth, 1.2);
+    let rows = trial(&m, 600, 7);
+    let states: Vec<State> = rows.iter().map(|r| r.state).collect();
+    let policies: Vec<Policy> = states.iter().map(|s| m.policy(s)).collect();
+    let mut sampler = Sampler::new(seed);
+    let logs = (0..reps)
+        .map(|_| {
+            states
+                .iter()
+                .zip(&policies)
+                .enumerate()
+                .map(|(i, (st, p))| Sample { t: i as f64 * 0.1, state: *st, control: sampler.sample(p) })
+                .collect()
+        })
+        .collect();
+    (m, logs)
+}
+
+/// Regression: B's profile interval had lower ends hundreds of times the truth, above the
+/// cap, with a message claiming "less than 1.92 between B = 4.8e8 and B = 1231" (log 6 of
+/// these, B = 16.3), and a B = 0 driver was told "B >= 5.2e5" (log 6 at B = 0). Now: no
+/// lower end above the estimate or the cap, messages whose numbers are in order, and an
+/// estimate at 0 inside its interval. Also counts Newton iterations: a fit whose B runs
+/// off towards infinity (maximum beyond the cap, up to 8e12 here) took 20-45 iterations
+/// against 3-10 for the identified fits of the same states; the extrapolating line search
+/// brings it within 1.5x.
+#[test]
+#[cfg_attr(debug_assertions, ignore = "statistical test: run with --release")]
+fn interval_ends_never_exceed_the_estimate_or_the_cap() {
+    let mut beyond = 0;
+    let (mut it_ident, mut it_runaway) = (Vec::new(), Vec::new());
+    for (b, reps) in [(16.349, 22), (0.0, 8)] {
+        let (m, logs) = redrawn_logs([0.544, b, 0.01, 1.416, 40.782], reps, 99);
+        for (r, s) in logs.iter().enumerate() {
+            let data = build_dataset(m.field(), s, true).unwrap();
+            let est = fit(&data, &FitOptions::default(), &mut ()).unwrap();
+            let bw = &est.weights[1];
+            if bw.value.is_some() {
+                it_ident.push(est.iterations);
+            } else if bw.value_used > 1e4 {
+                it_runaway.push(est.iterations);
+            }
+            for w in &est.weights {
+                let Some(iv) = w.interval else { continue };
+                assert!(iv.lower >= 0.0 && iv.lower <= w.value_used, "B = {b} log {r}: {} lower {} above estimate {}", w.name, iv.lower, w.value_used);
+                if w.value_used == 0.0 {
+                    assert_eq!(iv.lower, 0.0);
+                }
+                if let Some(u) = &w.unidentified {
+                    if let Reason::UnboundedAbove { cap } = u.reason {
+                        assert!(iv.lower <= cap, "B = {b} log {r}: {} lower {} above the cap {cap}: {}", w.name, iv.lower, u.message);
+                        if w.value_used > cap {
+                            beyond += 1;
+                            assert!(u.message.contains("beyond the cap"), "{}", u.message);
+                        } else {
+                            assert!(u.message.contains("stays within"), "{}", u.message);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    assert!(beyond >= 2, "the logs that triggered the bug have their maximum beyond the cap ({beyond})");
+    let mean = |v: &[usize]| v.iter().sum::<usize>() as f64 / v.len() as f64;
+    let max = |v: &[usize]| *v.iter().max().unwrap() as f64;
+    eprintln!("Newton iterations: identified B {it_ident:?} (mean {:.1}), B beyond 1e4 {it_runaway:?} (mean {:.1})", mean(&it_ident), mean(&it_runaway));
+    assert!(it_ident.len() >= 5 && it_runaway.len() >= 5);
+    assert!(mean(&it_runaway) <= 1.5 * mean(&it_ident), "runaway fits take {:.1} iterations on average, identified ones {:.1}", mean(&it_runaway), mean(&it_ident));
+    assert!(max(&it_runaway) <= 1.5 * max(&it_ident), "runaway fits take up to {} iterations, identified ones up to {}", max(&it_runaway), max(&it_ident));
+}
