@@ -478,6 +478,37 @@ impl Dataset {
         self.feature_stats_and_spreads().1
     }
 
+    /// The same samples (and sample weights) with the observed control of sample `i`
+    /// replaced by `observed[i]`, re-centered on it: the data of a conditional parametric
+    /// bootstrap, which re-draws each sample's control at its observed state.
+    pub fn with_observed(&self, observed: &[usize]) -> Result<Dataset, FitError> {
+        if observed.len() != self.len() {
+            return Err(FitError::Shape { what: format!("{} observed controls for {} samples", observed.len(), self.len()) });
+        }
+        let mut out = self.empty_like();
+        out.weights = self.weights.clone();
+        let k = self.dim();
+        let mut block: Vec<Chunk> = Vec::new();
+        for (i, &o) in observed.iter().enumerate() {
+            let s = self.sample(i);
+            let n = s.controls();
+            out.check(n, o, i)?;
+            let q = chunks_for(n);
+            block.clear();
+            block.resize(k * q, [0.0; LANES]);
+            for c in 0..k {
+                let col = s.col(c);
+                let base = col[o];
+                let dst = block[c * q..(c + 1) * q].as_flattened_mut();
+                for j in 0..n {
+                    dst[j] = col[j] - base;
+                }
+            }
+            out.push_chunks(&block, n, o);
+        }
+        Ok(out)
+    }
+
     /// A data set holding the samples `indices` of this one, in that order.
     pub fn subset(&self, indices: &[usize]) -> Dataset {
         let mut out = self.empty_like();

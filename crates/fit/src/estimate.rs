@@ -53,6 +53,47 @@ pub struct FitOptions {
     pub start: Option<Vec<f64>>,
     /// Evaluate the likelihood in parallel with rayon.
     pub parallel: bool,
+    /// Calibrate the profile intervals by a conditional parametric bootstrap (see
+    /// [`Bootstrap`]); `None` uses the chi-square(1) quantile.
+    pub bootstrap: Option<Bootstrap>,
+}
+
+/// A conditional parametric bootstrap of the likelihood-ratio statistic.
+///
+/// Each replicate keeps every sample's state (its feature matrix) and re-draws the observed
+/// control from the fitted policy at that state, `P(j) ~ exp(-w_hat . G_j)` (weights beyond
+/// their cap are simulated at the cap), then refits. For each weight `k` it records the
+/// likelihood-ratio statistic of the replicate at the value that generated it,
+/// `2 (p_k(w_hat_k) - NLL*)`; the `level` quantile of these over the replicates replaces
+/// the chi-square(1) quantile in that weight's profile interval (never going below it:
+/// the calibration only widens). This is the calibrated profile likelihood; it keeps the
+/// nominal coverage where the chi-square approximation fails (a weight at its bound, a
+/// feature that varies in a handful of samples). The replicates' estimates also give
+/// percentile intervals ([`BootstrapInfo::percentile`]). Deterministic for a seed
+/// (replicate `r` draws from `Sampler::new(seed + r)`); it costs `replicates * (K + 1)`
+/// warm-started convex fits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Bootstrap {
+    /// Number of replicates.
+    pub replicates: usize,
+    /// Seed of the control draws.
+    pub seed: u64,
+}
+
+/// One weight's bootstrap calibration.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct BootstrapInfo {
+    /// The `level` quantile of the replicates' likelihood-ratio statistics at the
+    /// generating value (compare the chi-square(1) quantile, 3.84 at 95 %).
+    pub lr_quantile: f64,
+    /// The critical value used for the interval: `max(lr_quantile, chi2_1(level))`.
+    pub critical: f64,
+    /// Percentile interval of the replicates' estimates (`(1 - level) / 2` and
+    /// `(1 + level) / 2` quantiles; the upper end infinite when more than that share of the
+    /// replicates run beyond the cap).
+    pub percentile: (f64, f64),
+    /// Replicates used.
+    pub replicates: usize,
 }
 
 impl Default for FitOptions {
@@ -65,6 +106,7 @@ impl Default for FitOptions {
             unbounded_scale: 1000.0,
             start: None,
             parallel: true,
+            bootstrap: None,
         }
     }
 }
@@ -131,6 +173,8 @@ pub struct WeightEstimate {
     pub interval: Option<Interval>,
     /// Why it is not identified, if it is not.
     pub unidentified: Option<Unidentified>,
+    /// The bootstrap calibration of its interval, when asked for.
+    pub bootstrap: Option<BootstrapInfo>,
 }
 
 /// The result of [`fit`].
@@ -339,7 +383,15 @@ pub fn fit<O: Observer + ?Sized>(
     let free: Vec<usize> = (0..k).filter(|&c| !fixed[c] && sol.x[c] > 0.0).collect();
     let (std_errs, std_err_note) = std_errors(&sol.hessian, &free, &names);
 
-    // 3. Profile intervals.
+    // 3. Bootstrap calibration of the intervals, then the profile intervals.
+    let boot = match (&opts.bootstrap, opts.intervals && !work.is_empty()) {
+        (Some(b), true) => {
+            let (info, evals) = bootstrap(&work, &sol, &base_bounds, &solver, &caps, b, opts.level, opts.parallel)?;
+            evaluations += evals;
+            Some(info)
+        }
+        _ => None,
+    };
     let mut weights = Vec::with_capacity(k);
     let mut cache = ProfileCtx {
         data: &work,
@@ -371,6 +423,7 @@ pub fn fit<O: Observer + ?Sized>(
                 at_bound: false,
                 std_err: None,
                 interval: None,
+                bootstrap: None,
                 unidentified: Some(Unidentified {
                     weight: name.clone(),
                     reason: Reason::Constant,
@@ -419,6 +472,7 @@ pub fn fit<O: Observer + ?Sized>(
                 at_bound: false,
                 std_err: None,
                 interval,
+                bootstrap: None,
                 unidentified: Some(Unidentified {
                     weight: name.clone(),
                     reason: Reason::RunsToInfinity,
@@ -435,6 +489,7 @@ pub fn fit<O: Observer + ?Sized>(
         let se = std_errs[c];
         let mut interval = None;
         let mut unidentified = None;
+        let half_chi2 = boot.as_ref().and_then(|b| b[c]).map_or(half_chi2, |b| 0.5 * b.critical);
         if opts.intervals {
             let iv = cache.interval(c, &sol, half_chi2, se, caps[c]);
             if iv.unbounded_above {
@@ -485,6 +540,7 @@ pub fn fit<O: Observer + ?Sized>(
             std_err: if ok { se } else { None },
             interval,
             unidentified,
+            bootstrap: boot.as_ref().and_then(|b| b[c]),
         });
     }
     evaluations += cache.evaluations;
@@ -498,6 +554,83 @@ pub fn fit<O: Observer + ?Sized>(
         evaluations,
         std_err_note,
     })
+}
+
+/// The `q` quantile (`0 <= q <= 1`, nearest rank from above) of sorted values.
+fn quantile_sorted(v: &[f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
+    v[i]
+}
+
+/// The conditional parametric bootstrap of [`Bootstrap`] on the (limit) data `data` with
+/// answer `sol`: per weight not fixed by `bounds`, its calibration.
+#[allow(clippy::too_many_arguments)]
+fn bootstrap(
+    data: &Dataset,
+    sol: &Solution,
+    bounds: &Bounds,
+    solver: &ProjectedNewton,
+    caps: &[f64],
+    b: &Bootstrap,
+    level: f64,
+    parallel: bool,
+) -> Result<(Vec<Option<BootstrapInfo>>, usize), FitError> {
+    let k = data.dim();
+    if b.replicates == 0 {
+        return Err(FitError::Config { what: "a bootstrap needs at least one replicate".into() });
+    }
+    let free: Vec<usize> = (0..k).filter(|&c| bounds.lower()[c] < bounds.upper()[c]).collect();
+    // The generating weights: the estimate, beyond the cap at the cap.
+    let truth: Vec<f64> = (0..k).map(|c| if sol.x[c] > caps[c] { caps[c] } else { sol.x[c] }).collect();
+    // Each sample's fitted policy, once.
+    let policies: Vec<riskfield_model::Policy> = (0..data.len())
+        .map(|i| {
+            let s = data.sample(i);
+            let e: Vec<f64> = (0..s.controls())
+                .map(|j| (0..k).filter(|&c| truth[c] != 0.0).map(|c| truth[c] * s.get(j, c)).sum())
+                .collect();
+            riskfield_model::Policy::from_energies(&e)
+        })
+        .collect();
+    let mut lr: Vec<Vec<f64>> = vec![Vec::with_capacity(b.replicates); k];
+    let mut est: Vec<Vec<f64>> = vec![Vec::with_capacity(b.replicates); k];
+    let mut evaluations = 0;
+    let chi2 = chi2_1_quantile(level);
+    for r in 0..b.replicates {
+        let mut sampler = riskfield_model::Sampler::new(b.seed.wrapping_add(r as u64));
+        let obs: Vec<usize> = policies.iter().map(|p| sampler.sample(p)).collect();
+        let rep = data.with_observed(&obs)?;
+        let nll = nll_of(&rep, parallel);
+        let full = solver.minimize(&nll, bounds, &truth, &mut ());
+        evaluations += full.evaluations;
+        for &c in &free {
+            est[c].push(full.x[c]);
+            let mut bc = bounds.clone();
+            bc.fix(c, truth[c]);
+            let mut x0 = full.x.clone();
+            x0[c] = truth[c];
+            let p = solver.minimize(&nll, &bc, &x0, &mut ());
+            evaluations += p.evaluations;
+            lr[c].push((2.0 * (p.f - full.f)).max(0.0));
+        }
+    }
+    let mut out = vec![None; k];
+    for &c in &free {
+        lr[c].sort_by(f64::total_cmp);
+        est[c].sort_by(f64::total_cmp);
+        let q = quantile_sorted(&lr[c], level);
+        let hi = quantile_sorted(&est[c], 0.5 * (1.0 + level));
+        out[c] = Some(BootstrapInfo {
+            lr_quantile: q,
+            critical: q.max(chi2),
+            percentile: (quantile_sorted(&est[c], 0.5 * (1.0 - level)), if hi > caps[c] { f64::INFINITY } else { hi }),
+            replicates: b.replicates,
+        });
+    }
+    Ok((out, evaluations))
 }
 
 /// A starting point from a fit to a weighted subsample, so that the full-data Newton

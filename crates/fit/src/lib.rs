@@ -67,6 +67,6 @@ pub mod trial;
 
 pub use dataset::{Dataset, FeatureStats, SampleView};
 pub use error::FitError;
-pub use estimate::{fit, Estimate, FitOptions, Interval, Reason, Trace, Unidentified, WeightEstimate};
+pub use estimate::{fit, Bootstrap, BootstrapInfo, Estimate, FitOptions, Interval, Reason, Trace, Unidentified, WeightEstimate};
 pub use problem::{Cost, Gradient, Hessian, NegLogLik, SecondOrder};
 pub use solver::{Bounds, IterState, Observer, ProjectedNewton, Solution, Status};

@@ -7,7 +7,10 @@
 //! weight `{"lower", "upper", "unbounded_above"}`, `upper` `null` when unbounded),
 //! `"at_bound"` (weights exactly 0), `"unidentified"` (objects with `"weight"`,
 //! `"reason"` = `constant` | `runs_to_infinity` | `unbounded_above`, `"message"`,
-//! `"value_used"`, `"lower"`), `"preview_profile"` and `"width_profile"`
+//! `"value_used"`, `"lower"`), with a bootstrap `"bootstrap"` (per weight `{"lr_quantile",
+//! "critical", "percentile": [lo, hi], "replicates"}`, see [`crate::Bootstrap`]; the
+//! `"profile_ci"` then uses `critical` instead of the chi-square quantile),
+//! `"preview_profile"` and `"width_profile"`
 //! (`{"mode", "range", "best", "on_edge", "points": [{"value", "loglik"}]}`). A segmented
 //! fit adds `"segments"`: one such object per obstacle with `"segment"`, `"obstacle"` and
 //! `"stations"`. A `path` fit adds `"time_gap"` (the road-user term's `tau`, s) and
@@ -68,6 +71,24 @@ pub fn estimate_json(est: &Estimate) -> Map<String, Value> {
         m.insert("std_err_note".into(), json!(note));
     }
     m.insert("profile_ci".into(), Value::Object(ci));
+    if est.weights.iter().any(|w| w.bootstrap.is_some()) {
+        let mut b = Map::new();
+        for w in &est.weights {
+            b.insert(
+                w.name.clone(),
+                match &w.bootstrap {
+                    Some(i) => json!({
+                        "lr_quantile": num(i.lr_quantile),
+                        "critical": num(i.critical),
+                        "percentile": [num(i.percentile.0), num(i.percentile.1)],
+                        "replicates": i.replicates,
+                    }),
+                    None => Value::Null,
+                },
+            );
+        }
+        m.insert("bootstrap".into(), Value::Object(b));
+    }
     m.insert("at_bound".into(), Value::Array(at_bound));
     m.insert("unidentified".into(), Value::Array(unid));
     m

@@ -119,6 +119,14 @@ pub struct Args {
     /// Weight x largest feature spread beyond which a weight counts as not bounded above.
     #[arg(long, default_value_t = 1000.0)]
     unbounded_scale: f64,
+    /// Calibrate the profile intervals by a conditional parametric bootstrap with this many
+    /// replicates (each sample's control re-drawn from the fitted policy at its observed
+    /// state, refitted; the likelihood-ratio quantile replaces chi-square's). 0 = off.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    bootstrap: usize,
+    /// Seed of the bootstrap's draws.
+    #[arg(long, default_value_t = 0)]
+    bootstrap_seed: u64,
     /// Worker threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
@@ -320,7 +328,13 @@ pub fn run(a: Args) -> Result<()> {
     let opts = TrialOptions {
         preview: preview.clone(),
         width: width_search.clone(),
-        fit: FitOptions { intervals: !a.no_intervals, level: a.level, unbounded_scale: a.unbounded_scale, ..FitOptions::default() },
+        fit: FitOptions {
+            intervals: !a.no_intervals,
+            level: a.level,
+            unbounded_scale: a.unbounded_scale,
+            bootstrap: (a.bootstrap > 0).then_some(Bootstrap { replicates: a.bootstrap, seed: a.bootstrap_seed }),
+            ..FitOptions::default()
+        },
     };
     let verbose = a.verbose;
     let fit_one = |label: &str, s: &[Sample]| -> Result<Map<String, Value>> {
