@@ -57,6 +57,18 @@ fn fit_segments_and_table() {
     let w: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(w["preview"], 1.2);
 
+    // A bootstrap-calibrated fit: deterministic for its seed, never narrower than chi-square.
+    let boot = |seed: &str| {
+        let o = riskfield(&["fit", "--course", s(&course), "--log", s(&log), "--preview", "1.2", "--bootstrap", "8", "--bootstrap-seed", seed]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()
+    };
+    let (b1, b2) = (boot("3"), boot("3"));
+    assert_eq!(b1["bootstrap"], b2["bootstrap"]);
+    assert_eq!(b1["profile_ci"], b2["profile_ci"]);
+    assert!(b1["bootstrap"]["A"]["critical"].as_f64().unwrap() >= 3.84, "{}", b1["bootstrap"]);
+    assert_eq!(b1["bootstrap"]["A"]["replicates"], 8);
+
     let md = dir.path().join("t.md");
     let csv = dir.path().join("t.csv");
     let o = riskfield(&["params-table", s(&out), "--markdown", s(&md), "--csv", s(&csv)]);

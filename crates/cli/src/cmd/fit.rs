@@ -19,7 +19,7 @@ use riskfield_fit::fcd::{read_fcd, read_fcd_tracks, road_users_from_fcd, track_t
 use riskfield_fit::profile1d::Search;
 use riskfield_fit::report::trial_json;
 use riskfield_fit::trial::{fit_trial_among, TrialOptions};
-use riskfield_fit::{FitOptions, IterState};
+use riskfield_fit::{Bootstrap, FitOptions, IterState};
 use riskfield_model::{read_log, ControlGrid, Course, LogRow, ObstacleTerm, PathRisk, RiskField, Traffic};
 use serde_json::{json, Map, Value};
 use std::path::{Path, PathBuf};
