@@ -151,3 +151,52 @@ fn ego_share_takes_over_a_seeded_share_of_a_flow() {
     // Share 1: every vehicle of the flow in that window.
     assert_eq!(ids(&run("all", "1", "7")).len(), 10);
 }
+
+#[test]
+fn a_warm_start_inserts_the_ego_at_its_own_time_among_the_saved_traffic() {
+    let d = tempfile::tempdir().unwrap();
+    let state = d.path().join("state.xml");
+    let cfg = scenario().join("night-course-traffic.sumocfg");
+    let o = Command::new("sumo")
+        .arg("-c")
+        .arg(&cfg)
+        .args(["--save-state.times", "100", "--end", "100.1", "--no-step-log", "--collision-output", "/dev/null", "--statistic-output", "/dev/null", "--tripinfo-output", "/dev/null", "--save-state.files"])
+        .arg(&state)
+        .output()
+        .expect("sumo runs (scripts/setup.sh installs it)");
+    assert!(o.status.success() && state.exists(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = d.path().join("run");
+    let o = Command::new(env!("CARGO_BIN_EXE_riskfield"))
+        .args(["sumo", "run", "--scenario"])
+        .arg(scenario())
+        .arg("--load-state")
+        .arg(&state)
+        .args(["--params", "0.544,35,0.05,1.416,40.782,5", "--depart", "5", "--max-time", "20", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The ego's first FCD record is at the state's time plus --depart, and SUMO's traffic of
+    // the state is there (the leader it saved is 900 m on, the flows' cars are around).
+    let fcd = std::fs::read_to_string(out.join("runs/run-00000/fcd.xml")).unwrap();
+    let first = fcd.find("id=\"d00000\"").expect("the ego drove");
+    let step = fcd[..first].rfind("<timestep time=\"").unwrap();
+    let t: f64 = fcd[step + 16..].split('"').next().unwrap().parse().unwrap();
+    assert!((t - 105.0).abs() < 1e-6, "first ego record at {t}");
+    let r = summary_row(&out);
+    assert_eq!(r["status"], "ok");
+    // A file that is not a state is one line, exit 2, before any run.
+    let o = Command::new(env!("CARGO_BIN_EXE_riskfield"))
+        .args(["sumo", "run", "--scenario"])
+        .arg(scenario())
+        .arg("--load-state")
+        .arg(&cfg)
+        .args(["--params", "0.544,35,0.05,1.416,40.782,5", "--out"])
+        .arg(d.path().join("bad"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--load-state") && err.contains("not a SUMO state file"), "{err}");
+    assert!(!d.path().join("bad/runs").exists());
+}

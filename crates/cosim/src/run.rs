@@ -261,6 +261,8 @@ pub fn run_riskfield_in_lanes(
         });
     }
     sim.start(&sumo.args()?)?;
+    // Departures count from the run's begin (a warm start's state time, else 0).
+    let begin = sim.time()?;
     let ids: Vec<String> = drivers.iter().map(|d| d.id.clone()).collect();
     let depart_speed = ego.depart_speed.unwrap_or(course.target_speed());
     // Vehicles of the scenario's flows are inserted by SUMO and taken over as they depart.
@@ -271,7 +273,7 @@ pub fn run_riskfield_in_lanes(
             id: id.clone(),
             route: route.to_owned(),
             vtype: ego.vtype.clone(),
-            depart,
+            depart: begin + depart,
             depart_pos: ego.depart_pos,
             depart_speed,
             depart_lane: ego.depart_lane,
@@ -286,7 +288,7 @@ pub fn run_riskfield_in_lanes(
     let mut placements = Vec::with_capacity(ids.len());
     let mut to_remove = Vec::new();
     let mut timing = RunTiming::default();
-    let last_depart = ego.departure(ids.len().saturating_sub(1)).1;
+    let last_depart = begin + ego.departure(ids.len().saturating_sub(1)).1;
     let course_len = course.length();
     let mut step: u64 = 0;
     loop {
@@ -490,6 +492,8 @@ pub fn run_builtin_in_lanes(
     let t_total = Instant::now();
     let dt = sumo.step_length;
     sim.start(&sumo.args()?)?;
+    // Departures count from the run's begin (a warm start's state time, else 0).
+    let begin = sim.time()?;
     let ids: Vec<String> = (0..n).map(|i| format!("{vtype}.{i}")).collect();
     let depart_speed = ego.depart_speed.unwrap_or(course.target_speed());
     for (i, id) in ids.iter().enumerate() {
@@ -498,7 +502,7 @@ pub fn run_builtin_in_lanes(
             id: id.clone(),
             route: route.to_owned(),
             vtype: vtype.to_owned(),
-            depart,
+            depart: begin + depart,
             depart_pos: ego.depart_pos,
             depart_speed,
             depart_lane: ego.depart_lane,
@@ -518,7 +522,7 @@ pub fn run_builtin_in_lanes(
     let mut reported = Vec::new();
     let mut events = Vec::new();
     let mut timing = RunTiming::default();
-    let last_depart = ego.departure(n.saturating_sub(1)).1;
+    let last_depart = begin + ego.departure(n.saturating_sub(1)).1;
     let course_len = course.length();
     let mut step = 0u64;
     loop {

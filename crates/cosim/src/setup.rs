@@ -47,6 +47,10 @@ pub struct SumoSetup {
     /// `out_dir` (no device without a folder); read it with [`crate::ssm::read_ssm`].
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub ssm: bool,
+    /// A warm start: SUMO's saved state (plain XML) to load; the run begins at its time and
+    /// the egos' departures count from there.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub load_state: Option<PathBuf>,
 }
 
 impl SumoSetup {
@@ -65,6 +69,7 @@ impl SumoSetup {
             fcd_vehicles: Vec::new(),
             fcd_all: false,
             ssm: false,
+            load_state: None,
         }
     }
 
@@ -90,6 +95,10 @@ impl SumoSetup {
             }
         };
         push("--step-length", self.step_length.to_string());
+        if let Some(state) = &self.load_state {
+            push("--load-state", s(state));
+            push("--begin", state_time(state)?.to_string());
+        }
         // Every run integrates positions the same way. SUMO switches the whole simulation to
         // the ballistic update as soon as a vType gets an action step longer than the step
         // (the bridge does so for the egos' vType), which moved SUMO's own vehicles
@@ -250,6 +259,35 @@ pub fn config_entries(config: &Path) -> Result<Vec<(String, String)>, CosimError
         }
     }
     Ok(out)
+}
+
+/// The simulation time of a SUMO state file (the `time` of its `<snapshot>`). Only plain XML
+/// states are read (not `.sbx` or gzip).
+pub fn state_time(path: &Path) -> Result<f64, CosimError> {
+    let text = std::fs::read_to_string(path).map_err(|e| CosimError::Io { path: path.to_owned(), message: format!("{e} (a warm start needs a plain XML state file, saved with --save-state.files NAME.xml)") })?;
+    let mut reader = Reader::from_str(&text);
+    loop {
+        let pos = reader.buffer_position() as usize;
+        let line = || text.as_bytes()[..pos.min(text.len())].iter().filter(|&&b| b == b'\n').count() + 1;
+        match reader.read_event() {
+            Err(e) => return Err(CosimError::Parse { path: path.to_owned(), line: line(), message: format!("malformed XML: {e}") }),
+            Ok(Event::Eof) => return Err(CosimError::Parse { path: path.to_owned(), line: 1, message: "no <snapshot> element: not a SUMO state file".into() }),
+            Ok(Event::Start(e)) | Ok(Event::Empty(e)) if e.name().as_ref() == b"snapshot" => {
+                for a in e.attributes().flatten() {
+                    if a.key.as_ref() == b"time" {
+                        let v = String::from_utf8_lossy(&a.value).into_owned();
+                        return v.parse::<f64>().ok().filter(|t| t.is_finite() && *t >= 0.0).ok_or_else(|| CosimError::Parse {
+                            path: path.to_owned(),
+                            line: line(),
+                            message: format!("snapshot time {v:?} is not a time"),
+                        });
+                    }
+                }
+                return Err(CosimError::Parse { path: path.to_owned(), line: line(), message: "<snapshot> has no time".into() });
+            }
+            Ok(_) => {}
+        }
+    }
 }
 
 /// Files listed under `key` (e.g. `additional-files`) in a `.sumocfg`, resolved against its

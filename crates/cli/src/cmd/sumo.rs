@@ -98,6 +98,11 @@ pub struct BatchArgs {
     /// `sumo compare`.
     #[arg(long)]
     pub ssm: bool,
+    /// Warm start: load SUMO's saved state (plain XML, e.g. from `sumo --save-state.times T
+    /// --save-state.files state.xml`); the run begins at its time with the traffic it holds,
+    /// and --depart counts from there.
+    #[arg(long, value_name = "FILE")]
+    pub load_state: Option<PathBuf>,
     /// With FCD output on, record every vehicle of the run (SUMO's traffic and obstacles too),
     /// not only the drivers.
     #[arg(long)]
@@ -279,6 +284,10 @@ pub struct Prepared {
 
 /// Resolves the scenario and writes `OUT/course.json` (the ego route's right lane).
 pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
+    if let Some(state) = &b.load_state {
+        // A bad state file is one line before any run, not an error per driver.
+        riskfield_cosim::setup::state_time(state).map_err(|e| anyhow::anyhow!("--load-state: {e}"))?;
+    }
     std::fs::create_dir_all(&b.out).with_context(|| format!("{}: cannot create", b.out.display()))?;
     let out = std::fs::canonicalize(&b.out).with_context(|| format!("{}", b.out.display()))?;
     let scen = std::fs::canonicalize(&b.scenario).with_context(|| format!("--scenario {}: not found", b.scenario.display()))?;
@@ -395,6 +404,7 @@ pub fn plan(b: &BatchArgs, p: &Prepared, driving: Driving, term: ObstacleChoice,
         sumo.fcd = b.fcd;
         sumo.fcd_all = b.fcd_all;
         sumo.ssm = b.ssm;
+        sumo.load_state = b.load_state.as_ref().map(|f| std::fs::canonicalize(f).unwrap_or_else(|_| f.clone()));
         runs += 1;
         Job { run, driving: driving.clone(), drivers: ds, sumo, ego: ego.clone(), course: p.course.clone(), lanes: p.lanes.clone() }
     })
@@ -862,6 +872,7 @@ fn bench(a: BenchArgs) -> Result<()> {
         fcd_all: false,
         car_length: None,
         car_width: None,
+        load_state: None,
         routes: Vec::new(),
         vtype: "ego".into(),
         depart: 0.0,
