@@ -122,6 +122,63 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
     sorted[lo] + (sorted[hi] - sorted[lo]) * (h - lo as f64)
 }
 
+/// The smallest footprint clearance (car body to tire edge, 0 on contact) to the course's
+/// tires in one whole-course trial from the course's start, and how many tires it touched.
+pub(crate) fn tire_clearance(course: &Course, m: &Model, seed: u64) -> (f64, usize) {
+    let dt = 0.1;
+    let steps = ((course.length() / course.target_speed()) * 1.3 / dt) as usize;
+    let rows = simulate(m, default_start(course), dt, steps, seed);
+    let r = 0.5 * course.obstacle_diameter();
+    let mut min = f64::INFINITY;
+    let mut touched = 0;
+    for o in course.obstacles() {
+        let c = rows.iter().map(|q| rect_point_distance(o[0] - q.state.x, o[1] - q.state.y, q.state.psi, 4.5, 1.8) - r).fold(f64::INFINITY, f64::min);
+        min = min.min(c);
+        touched += usize::from(c <= 0.0);
+    }
+    (min.max(0.0), touched)
+}
+
+/// A 4.5 m leader along a course's centre line at constant speed.
+pub(crate) struct Leader {
+    traffic: Traffic,
+    s0: f64,
+    speed: f64,
+    secs: f64,
+}
+
+impl Leader {
+    /// Starting at station `s0`, for `secs` seconds (one track row per 0.5 s).
+    pub(crate) fn along(course: &Course, s0: f64, speed: f64, secs: f64) -> Result<Self> {
+        let (mut t, mut bodies) = (Vec::new(), Vec::new());
+        let mut k = 0.0;
+        while k <= secs + 1.0 {
+            let ([x, y], psi) = course.point_at(s0 + speed * k);
+            t.push(k);
+            bodies.push(Body::new(x, y, psi, speed, 4.5, 1.8));
+            k += 0.5;
+        }
+        Ok(Self { traffic: Traffic::from_tracks(vec![Track { id: "leader".into(), t, bodies }])?, s0, speed, secs })
+    }
+
+    /// One run of `m` from the course's start behind the leader: time gaps after `settle` s
+    /// (leader's rear to the car's front along the centre line, over the car's speed, above
+    /// 1 m/s and below 150 m) and whether it ever touched the leader.
+    pub(crate) fn follow(&self, m: &Model, course: &Course, settle: f64, seed: u64) -> (Vec<f64>, bool) {
+        let rows = simulate_among(m, default_start(course), 0.1, (self.secs / 0.1) as usize, seed, Some(&self.traffic));
+        let (mut gaps, mut contact) = (Vec::new(), false);
+        for r in &rows {
+            let me = course.nearest(r.state.x, r.state.y);
+            let gap = self.s0 + self.speed * r.t - me.station - 4.5;
+            contact |= gap <= 0.0 && me.lateral.abs() < 1.8;
+            if r.t >= settle && r.state.v > 1.0 && gap < 150.0 {
+                gaps.push(gap.max(0.0) / r.state.v);
+            }
+        }
+        (gaps, contact)
+    }
+}
+
 /// Runs both checks on `course` (which must have obstacles for the B check).
 pub fn calibrate(course: &Course, opts: &CalibrateOptions) -> Result<Calibration> {
     if course.obstacles().is_empty() {
@@ -130,9 +187,6 @@ pub fn calibrate(course: &Course, opts: &CalibrateOptions) -> Result<Calibration
     let (rb, rf) = (HUMAN_B.1 / HUMAN_B.0, HUMAN_F.1 / HUMAN_F.0);
     let with_tires = Arc::new(course.clone());
     let bare = Arc::new(Course::new(CourseFile { obstacles: Vec::new(), ..course.to_file() })?);
-    let dt = 0.1;
-    let steps = ((course.length() / course.target_speed()) * 1.3 / dt) as usize;
-    let r_tire = 0.5 * course.obstacle_diameter();
 
     let mut tires = Vec::new();
     for &b in &opts.b_medians {
@@ -140,53 +194,18 @@ pub fn calibrate(course: &Course, opts: &CalibrateOptions) -> Result<Calibration
         let per: Vec<Result<usize>> = ds
             .par_iter()
             .enumerate()
-            .map(|(i, w)| {
-                let m = model_of(&with_tires, w)?;
-                let rows = simulate(&m, default_start(&with_tires), dt, steps, opts.seed ^ (i as u64 + 1));
-                Ok(course
-                    .obstacles()
-                    .iter()
-                    .filter(|o| rows.iter().any(|r| rect_point_distance(o[0] - r.state.x, o[1] - r.state.y, r.state.psi, 4.5, 1.8) <= r_tire))
-                    .count())
-            })
+            .map(|(i, w)| Ok(tire_clearance(course, &model_of(&with_tires, w)?, opts.seed ^ (i as u64 + 1)).1))
             .collect();
         let per: Vec<usize> = per.into_iter().collect::<Result<_>>()?;
         tires.push(TireRow { b_median: b, touched: per.iter().filter(|&&k| k > 0).count(), trials: per.len(), passes_touched: per.iter().sum() });
     }
 
-    // The leader: along the centre line at constant speed, one row per 0.5 s.
-    let s0 = 100.0;
-    let secs = opts.follow_secs;
-    let (mut t, mut bodies) = (Vec::new(), Vec::new());
-    let mut k = 0.0;
-    while k <= secs + 1.0 {
-        let ([x, y], psi) = bare.point_at(s0 + opts.lead_speed * k);
-        t.push(k);
-        bodies.push(Body::new(x, y, psi, opts.lead_speed, 4.5, 1.8));
-        k += 0.5;
-    }
-    let leader = Traffic::from_tracks(vec![Track { id: "leader".into(), t, bodies }])?;
+    let leader = Leader::along(&bare, 100.0, opts.lead_speed, opts.follow_secs)?;
     let mut following = Vec::new();
     for &f in &opts.f_medians {
         let ds = drivers(HUMAN_B, (f, f * rf), opts.drivers, opts.seed);
-        let per: Vec<Result<(Vec<f64>, bool)>> = ds
-            .par_iter()
-            .enumerate()
-            .map(|(i, w)| {
-                let m = model_of(&bare, w)?;
-                let rows = simulate_among(&m, default_start(&bare), dt, (secs / dt) as usize, opts.seed ^ (i as u64 + 1), Some(&leader));
-                let (mut gaps, mut contact) = (Vec::new(), false);
-                for r in &rows {
-                    let me = bare.nearest(r.state.x, r.state.y);
-                    let gap = s0 + opts.lead_speed * r.t - me.station - 4.5;
-                    contact |= gap <= 0.0 && me.lateral.abs() < 1.8;
-                    if r.t >= opts.settle && r.state.v > 1.0 && gap < 150.0 {
-                        gaps.push(gap.max(0.0) / r.state.v);
-                    }
-                }
-                Ok((gaps, contact))
-            })
-            .collect();
+        let per: Vec<Result<(Vec<f64>, bool)>> =
+            ds.par_iter().enumerate().map(|(i, w)| Ok(leader.follow(&model_of(&bare, w)?, &bare, opts.settle, opts.seed ^ (i as u64 + 1)))).collect();
         let per: Vec<(Vec<f64>, bool)> = per.into_iter().collect::<Result<_>>()?;
         let mut all: Vec<f64> = per.iter().flat_map(|p| p.0.iter().copied()).collect();
         all.sort_by(f64::total_cmp);

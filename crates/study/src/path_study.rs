@@ -11,14 +11,11 @@
 //! - **Following**: the whole `human` population behind the leader (see
 //!   [`crate::calibrate`]).
 
-use crate::calibrate::{calibrate, CalibrateOptions, FollowRow, TireRow};
+use crate::calibrate::{calibrate, tire_clearance, CalibrateOptions, FollowRow, Leader, TireRow};
 use crate::Result;
 use rayon::prelude::*;
 use riskfield_cosim::population::{human_f, Population, HUMAN_B, HUMAN_C_FLOOR, HUMAN_F};
-use riskfield_model::features::rect_point_distance;
-use riskfield_model::{
-    default_start, simulate, simulate_among, Body, ControlGrid, Course, CourseFile, Model, ObstacleTerm, PathRisk, RiskField, RiskParams, Track, Traffic, Weights,
-};
+use riskfield_model::{ControlGrid, Course, CourseFile, Model, ObstacleTerm, PathRisk, RiskField, RiskParams, Weights};
 use std::sync::Arc;
 
 /// One condition of a sweep.
@@ -67,22 +64,6 @@ fn path_model(course: &Arc<Course>, w: &[f64]) -> Result<Model> {
     Ok(Model::from_field(field, Weights::new(w.to_vec())?)?)
 }
 
-/// Smallest footprint clearance to the course's tires and whether it touched, of one trial.
-fn tire_clearance(course: &Course, m: &Model, seed: u64) -> (f64, usize) {
-    let dt = 0.1;
-    let steps = ((course.length() / course.target_speed()) * 1.3 / dt) as usize;
-    let rows = simulate(m, default_start(course), dt, steps, seed);
-    let r = 0.5 * course.obstacle_diameter();
-    let mut min = f64::INFINITY;
-    let mut touched = 0;
-    for o in course.obstacles() {
-        let c = rows.iter().map(|q| rect_point_distance(o[0] - q.state.x, o[1] - q.state.y, q.state.psi, 4.5, 1.8) - r).fold(f64::INFINITY, f64::min);
-        min = min.min(c);
-        touched += usize::from(c <= 0.0);
-    }
-    (min.max(0.0), touched)
-}
-
 /// Runs the section on `course` (the night course with its tires): `n` trials per condition.
 pub fn path_study(course: &Course, n: usize, seed: u64) -> Result<PathStudy> {
     let course_arc = Arc::new(course.clone());
@@ -119,37 +100,13 @@ pub fn path_study(course: &Course, n: usize, seed: u64) -> Result<PathStudy> {
 
     // phi at its percentiles behind the leader (no tires).
     let bare = Arc::new(Course::new(CourseFile { obstacles: Vec::new(), ..course.to_file() })?);
-    let (s0, v_lead, secs) = (100.0, 10.0, 150.0);
-    let (mut t, mut bodies) = (Vec::new(), Vec::new());
-    let mut k = 0.0;
-    while k <= secs + 1.0 {
-        let ([x, y], psi) = bare.point_at(s0 + v_lead * k);
-        t.push(k);
-        bodies.push(Body::new(x, y, psi, v_lead, 4.5, 1.8));
-        k += 0.5;
-    }
-    let leader = Traffic::from_tracks(vec![Track { id: "leader".into(), t, bodies }])?;
+    let leader = Leader::along(&bare, 100.0, 10.0, 150.0)?;
     let mut f_sweep = Vec::new();
     for (label, phi) in percentiles(HUMAN_F) {
         let mut w = human_median();
         w[5] = human_f(phi, w[3]);
         let m = path_model(&bare, &w)?;
-        let per: Vec<(Vec<f64>, bool)> = (0..n)
-            .into_par_iter()
-            .map(|i| {
-                let rows = simulate_among(&m, default_start(&bare), 0.1, (secs / 0.1) as usize, seed ^ (i as u64 + 1), Some(&leader));
-                let (mut gaps, mut contact) = (Vec::new(), false);
-                for r in &rows {
-                    let me = bare.nearest(r.state.x, r.state.y);
-                    let gap = s0 + v_lead * r.t - me.station - 4.5;
-                    contact |= gap <= 0.0 && me.lateral.abs() < 1.8;
-                    if r.t >= 60.0 && r.state.v > 1.0 && gap < 150.0 {
-                        gaps.push(gap.max(0.0) / r.state.v);
-                    }
-                }
-                (gaps, contact)
-            })
-            .collect();
+        let per: Vec<(Vec<f64>, bool)> = (0..n).into_par_iter().map(|i| leader.follow(&m, &bare, 60.0, seed ^ (i as u64 + 1))).collect();
         let mut all: Vec<f64> = per.iter().flat_map(|p| p.0.iter().copied()).collect();
         all.sort_by(f64::total_cmp);
         let med = if all.is_empty() { f64::NAN } else { all[all.len() / 2] };

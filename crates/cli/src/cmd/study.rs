@@ -325,6 +325,17 @@ const DEPARTURES: &str = "- The paper's drivers are 6 humans in a NADS simulator
 - The baseline (constant speed, constant turn rate) is not in the paper; it shows what the model adds.\n\
 - The characterisation trajectories are 6 s long from 80 m before the first obstacle; the numbers are means over 20 trajectories per condition with the same random streams for every condition.";
 
+/// The drivers of one model of a comparison: built-in drivers' ids carry the model's name.
+fn model_drivers(rows: &[riskfield_cosim::population::ParamRow], seed: u64, driving: &Driving) -> Vec<riskfield_cosim::DriverSpec> {
+    let mut drivers = drivers_from(rows, seed);
+    if let Driving::Builtin { model } = driving {
+        for d in &mut drivers {
+            d.id = format!("{}-{}", model.name(), d.id);
+        }
+    }
+    drivers
+}
+
 /// The traffic section: `riskfield-paper`, `riskfield-path` (human), Krauss, IDM and SL2015 egos
 /// behind the slow leader of the traffic scenario, each model a batch in one SUMO run with the
 /// same seed. Returns the markdown table.
@@ -350,12 +361,7 @@ fn traffic_compare(a: &Args, scenario: &Path, out: &Path) -> Result<String> {
             other => (Driving::Builtin { model: other.parse::<BuiltinModel>().map_err(|e| anyhow::anyhow!(e))? }, super::common::RiskArg::Path, "human"),
         };
         let rows = sample_population(dist, a.traffic_drivers, a.seed)?;
-        let mut drivers = drivers_from(&rows, a.seed);
-        if let Driving::Builtin { model } = &driving {
-            for d in &mut drivers {
-                d.id = format!("{}-{}", model.name(), d.id);
-            }
-        }
+        let drivers = model_drivers(&rows, a.seed, &driving);
         let dir = p.out.join(name);
         std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
         // Everything sees everything: the egos of one run follow each other too.
@@ -410,12 +416,7 @@ fn sumo_compare(a: &Args, out: &Path) -> Result<(String, Vec<String>)> {
             "riskfield-paper" => Driving::Riskfield,
             other => Driving::Builtin { model: other.parse::<BuiltinModel>().map_err(|e| anyhow::anyhow!(e))? },
         };
-        let mut drivers = drivers_from(&rows, a.seed);
-        if let Driving::Builtin { model } = &driving {
-            for d in &mut drivers {
-                d.id = format!("{}-{}", model.name(), d.id);
-            }
-        }
+        let drivers = model_drivers(&rows, a.seed, &driving);
         let dir = p.out.join(name);
         std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
         let b = BatchArgs { out: dir.clone(), ..base.clone() };
