@@ -125,7 +125,7 @@ impl Traffic {
     /// Traffic from tracks (each sorted by strictly increasing time, of at least one row).
     pub fn from_tracks(tracks: Vec<Track>) -> Result<Self> {
         for tr in &tracks {
-            if tr.t.is_empty() || tr.t.len() != tr.bodies.len() || tr.t.windows(2).any(|w| !(w[1] > w[0])) {
+            if tr.t.is_empty() || tr.t.len() != tr.bodies.len() || tr.t.windows(2).any(|w| w[1].partial_cmp(&w[0]) != Some(std::cmp::Ordering::Greater)) {
                 return Err(ModelError::ParameterList { input: tr.id.clone(), reason: "a track needs rows of strictly increasing time".into() });
             }
         }
