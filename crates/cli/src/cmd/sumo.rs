@@ -236,6 +236,10 @@ struct BenchArgs {
     /// reported (the machine is shared).
     #[arg(long, default_value_t = 3)]
     repeat: usize,
+    /// Risk model of the timed egos: `paper` (the paper's median weights) or `path` (the
+    /// `human` population's median driver, perceiving SUMO's traffic and each other).
+    #[arg(long, value_enum, default_value_t = RiskArg::Paper)]
+    risk: RiskArg,
     /// Output folder.
     #[arg(long, default_value = "out/bench")]
     out: PathBuf,
@@ -859,9 +863,9 @@ fn bench(a: BenchArgs) -> Result<()> {
         scenario: a.scenario.clone(),
         preview: 1.2,
         obstacle_term: ObstacleTermArg::Paper,
-        risk: RiskArg::Paper,
+        risk: a.risk,
         time_gap: 1.0,
-        interact: false,
+        interact: a.risk == RiskArg::Path,
         seed: 1,
         jobs: 1,
         egos_per_run: None,
@@ -882,7 +886,13 @@ fn bench(a: BenchArgs) -> Result<()> {
         out: a.out.clone(),
     };
     let p = prepare(&b)?;
-    let median = riskfield_model::RiskParams::paper_median().as_array().to_vec();
+    let median = match a.risk {
+        RiskArg::Paper => riskfield_model::RiskParams::paper_median().as_array().to_vec(),
+        RiskArg::Path => {
+            let d = 1.416;
+            vec![0.544, riskfield_cosim::population::HUMAN_B.0, riskfield_cosim::population::HUMAN_C_FLOOR, d, 40.782, riskfield_cosim::population::human_f(riskfield_cosim::population::HUMAN_F.0, d)]
+        }
+    };
     let mut results = Vec::new();
     let mut all = Vec::new();
     for &n in &a.egos {
