@@ -90,5 +90,41 @@ fn bench(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench);
+/// A `path` driver behind a 10 m/s leader (1,200 samples, road users from its track), fitted
+/// at one preview and one time gap on one thread: the features among the road users and the
+/// fit, from the samples to the estimate with standard errors.
+fn bench_path(c: &mut Criterion) {
+    use riskfield_fit::driving::{build_dataset_among, RoadUsers};
+    use riskfield_model::{simulate_among, Body, PathRisk, RiskField, Track, Traffic, Weights};
+    let f = |x: f64| 30.0 * (x / 300.0).sin();
+    let pts: Vec<[f64; 2]> = (0..=600).map(|i| i as f64 * 5.0).map(|x| [x, f(x)]).collect();
+    let course = Arc::new(Course::new(CourseFile::new(pts, Vec::new())).unwrap());
+    let t: Vec<f64> = (0..=500).map(|i| i as f64 * 0.25).collect();
+    let bodies = t.iter().map(|&t| {
+        let ([x, y], psi) = course.point_at(80.0 + 10.0 * t);
+        Body::new(x, y, psi, 10.0, 4.5, 1.8)
+    }).collect();
+    let traffic = Traffic::from_tracks(vec![Track { id: "lead".into(), t, bodies }]).unwrap();
+    let field = RiskField::path(course.clone(), ControlGrid::path_default(), 1.2, PathRisk::default()).unwrap();
+    let model = Model::from_field(field.clone(), Weights::new(vec![0.544, 50.0, 0.05, 1.416, 40.782, 5.0]).unwrap()).unwrap();
+    let ([x, y], psi) = course.point_at(0.0);
+    let rows = simulate_among(&model, State::new(x, y, 20.0, psi), 0.1, 1199, 1, Some(&traffic));
+    let s = samples_from_rows(&rows, field.grid(), 1, "sim").unwrap();
+    let users = Some(RoadUsers { traffic: &traffic, skip: None });
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let mut g = c.benchmark_group("path_fit_1200x441_road_users");
+    g.sample_size(10);
+    g.bench_function("features_1_thread", |b| b.iter(|| pool.install(|| build_dataset_among(&field, &s.samples, users, false).unwrap())));
+    g.bench_function("one_preview_1_thread", |b| {
+        b.iter(|| {
+            pool.install(|| {
+                let data = build_dataset_among(&field, &s.samples, users, false).unwrap();
+                fit(&data, &FitOptions { parallel: false, intervals: false, ..Default::default() }, &mut ()).unwrap()
+            })
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench, bench_path);
 criterion_main!(benches);
