@@ -82,18 +82,23 @@ def time():
     return ls.simulation.getTime()
 
 
+def _subscribe(v):
+    """Subscribes vehicle v, reads its size once and gives it a handle for perception."""
+    ls.vehicle.subscribe(v, VARS)
+    sizes[v] = (ls.vehicle.getLength(v), ls.vehicle.getWidth(v))
+    if v not in handles:
+        handles[v] = len(handle_ids)
+        handle_ids.append(v)
+        new_ids.append(v)
+
+
 def step():
     """One simulation step; returns the simulation time after it."""
     global results
     raw_step(0.0)
     # Subscribe every vehicle as it departs (here, so no departure is ever missed).
     for v in ls.simulation.getDepartedIDList():
-        ls.vehicle.subscribe(v, VARS)
-        sizes[v] = (ls.vehicle.getLength(v), ls.vehicle.getWidth(v))
-        if v not in handles:
-            handles[v] = len(handle_ids)
-            handle_ids.append(v)
-            new_ids.append(v)
+        _subscribe(v)
     results = {}
     return ls.simulation.getTime()
 
@@ -166,12 +171,7 @@ def watch(new_ids):
     ids = list(new_ids)
     index = {v: i for i, v in enumerate(ids)}
     for v in ls.vehicle.getIDList():
-        ls.vehicle.subscribe(v, VARS)
-        sizes[v] = (ls.vehicle.getLength(v), ls.vehicle.getWidth(v))
-        if v not in handles:
-            handles[v] = len(handle_ids)
-            handle_ids.append(v)
-            new_ids.append(v)
+        _subscribe(v)
 
 
 def read():
