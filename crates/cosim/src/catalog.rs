@@ -8,8 +8,9 @@
 //! where the vType gives none.
 
 use crate::setup::config_files;
+use crate::xml::{attr, line_at};
 use crate::CosimError;
-use quick_xml::events::{BytesStart, Event};
+use quick_xml::events::Event;
 use quick_xml::Reader;
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
@@ -57,7 +58,7 @@ impl Catalog {
         for f in config_files(config, "additional-files")?.into_iter().chain(config_files(config, "route-files")?) {
             let file = std::fs::File::open(&f).map_err(|e| CosimError::Io { path: f.clone(), message: e.to_string() })?;
             c.read_file(std::io::BufReader::new(file), &f).map_err(|(pos, message)| {
-                let line = std::fs::read(&f).map_or(1, |b| b[..(pos as usize).min(b.len())].iter().filter(|&&x| x == b'\n').count() + 1);
+                let line = std::fs::read(&f).map_or(1, |b| line_at(&b, pos as usize));
                 CosimError::Parse { path: f.clone(), line, message }
             })?;
         }
@@ -201,16 +202,6 @@ fn list(ids: &[String]) -> String {
     } else {
         shown
     }
-}
-
-fn attr(e: &BytesStart, key: &str, pos: u64) -> Result<Option<String>, (u64, String)> {
-    for a in e.attributes() {
-        let a = a.map_err(|err| (pos, format!("bad attribute: {err}")))?;
-        if a.key.as_ref() == key.as_bytes() {
-            return Ok(Some(String::from_utf8_lossy(&a.value).into_owned()));
-        }
-    }
-    Ok(None)
 }
 
 #[cfg(test)]

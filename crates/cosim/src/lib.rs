@@ -40,6 +40,7 @@ pub mod share;
 pub mod sim;
 pub mod ssm;
 pub mod statistic;
+mod xml;
 #[cfg(test)]
 mod testing;
 

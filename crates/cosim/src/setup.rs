@@ -239,7 +239,7 @@ pub fn config_entries(config: &Path) -> Result<Vec<(String, String)>, CosimError
     let text = std::fs::read_to_string(config).map_err(|e| CosimError::Io { path: config.to_owned(), message: e.to_string() })?;
     let mut reader = Reader::from_str(&text);
     let mut out = Vec::new();
-    let line_at = |pos: usize| text.as_bytes()[..pos.min(text.len())].iter().filter(|&&b| b == b'\n').count() + 1;
+    let line_at = |pos: usize| crate::xml::line_at(text.as_bytes(), pos);
     loop {
         let pos = reader.buffer_position() as usize;
         match reader.read_event() {
@@ -268,7 +268,7 @@ pub fn state_time(path: &Path) -> Result<f64, CosimError> {
     let mut reader = Reader::from_str(&text);
     loop {
         let pos = reader.buffer_position() as usize;
-        let line = || text.as_bytes()[..pos.min(text.len())].iter().filter(|&&b| b == b'\n').count() + 1;
+        let line = || crate::xml::line_at(text.as_bytes(), pos);
         match reader.read_event() {
             Err(e) => return Err(CosimError::Parse { path: path.to_owned(), line: line(), message: format!("malformed XML: {e}") }),
             Ok(Event::Eof) => return Err(CosimError::Parse { path: path.to_owned(), line: 1, message: "no <snapshot> element: not a SUMO state file".into() }),

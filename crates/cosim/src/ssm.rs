@@ -14,6 +14,7 @@
 //! conflict with ego and foe swapped; a conflict of the same pair with the same begin and end
 //! counts once.
 
+use crate::xml::{attr, line_at};
 use crate::CosimError;
 use quick_xml::events::{BytesStart, Event};
 use quick_xml::Reader;
@@ -43,7 +44,7 @@ pub fn read_ssm(path: &Path) -> Result<HashMap<String, SsmMeasures>, CosimError>
     let file = std::fs::File::open(path).map_err(|e| CosimError::Io { path: path.to_owned(), message: e.to_string() })?;
     parse_ssm(std::io::BufReader::new(file)).map_err(|(pos, message)| {
         // Only on error: the line of the byte offset.
-        let line = std::fs::read(path).map_or(1, |b| b[..(pos as usize).min(b.len())].iter().filter(|&&c| c == b'\n').count() + 1);
+        let line = std::fs::read(path).map_or(1, |b| line_at(&b, pos as usize));
         CosimError::Parse { path: path.to_owned(), line, message }
     })
 }
@@ -119,16 +120,6 @@ pub fn parse_ssm(input: impl BufRead) -> Result<HashMap<String, SsmMeasures>, (u
         return Err((reader.buffer_position(), "the file ends inside a <conflict>".into()));
     }
     Ok(out)
-}
-
-fn attr(e: &BytesStart, key: &str, pos: u64) -> Result<Option<String>, (u64, String)> {
-    for a in e.attributes() {
-        let a = a.map_err(|err| (pos, format!("bad attribute: {err}")))?;
-        if a.key.as_ref() == key.as_bytes() {
-            return Ok(Some(String::from_utf8_lossy(&a.value).into_owned()));
-        }
-    }
-    Ok(None)
 }
 
 /// The `value` of a measure element: a number, or `None` for `NA` (or no value).

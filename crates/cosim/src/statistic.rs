@@ -42,7 +42,7 @@ pub fn parse_statistics(text: &str) -> Result<SumoStatistics, (usize, String)> {
     let mut reader = Reader::from_str(text);
     let mut stats = SumoStatistics::default();
     let mut seen_root = false;
-    let line_at = |pos: u64| text.as_bytes()[..(pos as usize).min(text.len())].iter().filter(|&&b| b == b'\n').count() + 1;
+    let line_at = |pos: u64| crate::xml::line_at(text.as_bytes(), pos as usize);
     loop {
         let pos = reader.buffer_position();
         match reader.read_event() {
