@@ -83,6 +83,11 @@ fn attr(e: &BytesStart<'_>, name: &str) -> Result<Option<String>, String> {
     }
 }
 
+/// The record of a `<vehicle>` element at time `t`.
+fn fcd_record(e: &BytesStart<'_>, t: f64) -> Result<FcdRecord, String> {
+    Ok(FcdRecord { t, x: num_attr(e, "x", "vehicle")?, y: num_attr(e, "y", "vehicle")?, angle: num_attr(e, "angle", "vehicle")?, speed: num_attr(e, "speed", "vehicle")? })
+}
+
 fn num_attr(e: &BytesStart<'_>, name: &str, tag: &str) -> Result<f64, String> {
     let v = attr(e, name)?.ok_or_else(|| format!("<{tag}> has no {name} attribute"))?;
     let x: f64 = v.trim().parse().map_err(|_| format!("<{tag}> {name}=\"{v}\" is not a number"))?;
@@ -125,16 +130,7 @@ pub fn parse_fcd(text: &[u8], path: &Path, vehicle: &str) -> Result<FcdTrack, Fi
                         let id = attr(e, "id").map_err(|m| data_err(pos, m))?.unwrap_or_default();
                         if id == vehicle {
                             let t = time.ok_or_else(|| data_err(pos, "<vehicle> outside a <timestep>".into()))?;
-                            let rec = (|| -> Result<FcdRecord, String> {
-                                Ok(FcdRecord {
-                                    t,
-                                    x: num_attr(e, "x", "vehicle")?,
-                                    y: num_attr(e, "y", "vehicle")?,
-                                    angle: num_attr(e, "angle", "vehicle")?,
-                                    speed: num_attr(e, "speed", "vehicle")?,
-                                })
-                            })()
-                            .map_err(|m| data_err(pos, m))?;
+                            let rec = fcd_record(e, t).map_err(|m| data_err(pos, m))?;
                             if let Some(last) = records.last() {
                                 let last: &FcdRecord = last;
                                 if rec.t <= last.t {
@@ -205,16 +201,7 @@ pub fn parse_fcd_tracks(text: &[u8], path: &Path) -> Result<Vec<FcdTrack>, FitEr
                     "vehicle" => {
                         let id = attr(e, "id").map_err(|m| data_err(pos, m))?.unwrap_or_default();
                         let t = time.ok_or_else(|| data_err(pos, "<vehicle> outside a <timestep>".into()))?;
-                        let rec = (|| -> Result<FcdRecord, String> {
-                            Ok(FcdRecord {
-                                t,
-                                x: num_attr(e, "x", "vehicle")?,
-                                y: num_attr(e, "y", "vehicle")?,
-                                angle: num_attr(e, "angle", "vehicle")?,
-                                speed: num_attr(e, "speed", "vehicle")?,
-                            })
-                        })()
-                        .map_err(|m| data_err(pos, m))?;
+                        let rec = fcd_record(e, t).map_err(|m| data_err(pos, m))?;
                         let vtype = attr(e, "type").map_err(|m| data_err(pos, m))?;
                         let slot = *index.entry(id.clone()).or_insert_with(|| {
                             tracks.push(FcdTrack { vehicle: id.clone(), vtype, records: Vec::new() });
