@@ -227,6 +227,8 @@ pub(crate) struct PathScratch {
     /// Per pose, in the lane's frame: station, offset, half extents, speed along the lane,
     /// the speed part of `s*` and the closing-speed factor.
     lane: LanePoses,
+    /// The grid's accelerations, one per row of a column.
+    u1s: Vec<f64>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -348,14 +350,16 @@ pub(crate) fn fill_path_columns(
     let (hl, hw) = (0.5 * risk.length, 0.5 * risk.width);
     let inv_lat = 1.0 / risk.lateral;
     let inv_2b = 0.5 / risk.decel;
-    let PathScratch { obstacles, users, zmin, xs, ys, vs, sins, coss, lane } = ps;
+    let PathScratch { obstacles, users, zmin, xs, ys, vs, sins, coss, lane, u1s } = ps;
     zmin.resize((n_o + n_u) * n1, 0.0);
     for buf in [&mut *xs, &mut *ys, &mut *vs, &mut *sins, &mut *coss, &mut lane.se, &mut lane.ne, &mut lane.es, &mut lane.en, &mut lane.vcp, &mut lane.base, &mut lane.vb] {
         buf.resize(n1, 0.0);
     }
     let inv_k = 1.0 / user_instants(k_n) as f64;
     // Row i of every column has the same u1 (the grid is a product of its axes).
-    let u1s: Vec<f64> = (0..n1).map(|i| controls[i * n2].u1).collect();
+    u1s.clear();
+    u1s.extend((0..n1).map(|i| controls[i * n2].u1));
+    let u1s = &u1s[..n1];
     let u1_min = u1s.iter().copied().fold(f64::INFINITY, f64::min);
     let stops_before = |t: f64| moving_time(v0, u1_min, t) < t;
     for j in 0..n2 {
