@@ -209,6 +209,9 @@ struct Near {
     v: f64,
     half_l: f64,
     half_w: f64,
+    /// The cutoff distance `sqrt(Z_CUTOFF) d_o` plus the half diagonal of the body's bounding
+    /// box in any frame, `(length + width) / 2` (m).
+    reach: f64,
 }
 
 /// Buffers of the `path` terms, reused across decisions.
@@ -216,31 +219,24 @@ struct Near {
 pub(crate) struct PathScratch {
     obstacles: Vec<Near>,
     users: Vec<LaneUser>,
-    /// Per body and control of a column: the smallest exponent (obstacles) or squared
-    /// normalised gap (road users) over the instants.
+    /// Per obstacle and control of a column: the smallest exponent over the instants.
     zmin: Vec<f64>,
     xs: Vec<f64>,
     ys: Vec<f64>,
     vs: Vec<f64>,
     sins: Vec<f64>,
     coss: Vec<f64>,
-    /// Per pose, in the lane's frame: station, offset, half extents, speed along the lane,
-    /// the speed part of `s*` and the closing-speed factor.
+    /// The candidate poses in the lane's frame, at the road users' instants.
     lane: LanePoses,
-    /// The grid's accelerations, one per row of a column.
+    /// The grid's accelerations, one per row of a column; and padded, in `f32`.
     u1s: Vec<f64>,
+    u1s32: Vec<f32>,
+    /// The road users' risk per control (padded columns), summed over users and instants.
+    acc: Vec<f32>,
+    /// Per column: whether a road user can reach it (0 or 1).
+    reach: Vec<u32>,
 }
 
-#[derive(Debug, Clone, Default)]
-struct LanePoses {
-    se: Vec<f64>,
-    ne: Vec<f64>,
-    es: Vec<f64>,
-    en: Vec<f64>,
-    vcp: Vec<f64>,
-    base: Vec<f64>,
-    vb: Vec<f64>,
-}
 
 /// The lane's frame at the car: station, offset, tangent and curvature of the centre line.
 #[derive(Debug, Clone, Copy)]
@@ -277,9 +273,9 @@ impl LaneUser {
     }
 }
 
-fn near_of(b: &Body) -> Near {
+fn near_of(b: &Body, cutoff: f64) -> Near {
     let (s, c) = libm::sincos(b.psi);
-    Near { x: b.x, y: b.y, vx: b.v * c, vy: b.v * s, psi_sin: s, psi_cos: c, v: b.v, half_l: 0.5 * b.length, half_w: 0.5 * b.width }
+    Near { x: b.x, y: b.y, vx: b.v * c, vy: b.v * s, psi_sin: s, psi_cos: c, v: b.v, half_l: 0.5 * b.length, half_w: 0.5 * b.width, reach: cutoff + 0.5 * (b.length + b.width) }
 }
 
 /// Fills `kernel` (B's feature) and `gap` (F's), column-major like the preview columns
@@ -312,12 +308,14 @@ pub(crate) fn fill_path_columns(
     let half_diag = 0.5 * risk.length.hypot(risk.width);
     let zc = Z_CUTOFF.sqrt();
 
-    // The obstacles some control can come near: d >= centre distance - reach - diagonals.
+    // The obstacles some control can come near: the distance the kernel takes (to the
+    // body's bounding box in the car's frame) is at least the centre distance less the
+    // car's reach, its half diagonal and the half diagonal of that box.
     ps.obstacles.clear();
     for b in course_obstacles.iter().chain(scene.obstacles()) {
-        let lb = (b.x - state.x).hypot(b.y - state.y) - reach - half_diag - 0.5 * b.length.hypot(b.width);
-        if lb <= zc * d_o {
-            ps.obstacles.push(near_of(b));
+        let near = near_of(b, zc * d_o);
+        if (b.x - state.x).hypot(b.y - state.y) - reach - half_diag <= near.reach {
+            ps.obstacles.push(near);
         }
     }
     // Road users, in the lane's frame. The car's: station, offset, tangent, curvature.
@@ -348,26 +346,34 @@ pub(crate) fn fill_path_columns(
     let (sp, cp) = libm::sincos(state.psi);
     let inv_do2 = 1.0 / (d_o * d_o);
     let (hl, hw) = (0.5 * risk.length, 0.5 * risk.width);
-    let inv_lat = 1.0 / risk.lateral;
-    let inv_2b = 0.5 / risk.decel;
-    let PathScratch { obstacles, users, zmin, xs, ys, vs, sins, coss, lane, u1s } = ps;
-    zmin.resize((n_o + n_u) * n1, 0.0);
-    for buf in [&mut *xs, &mut *ys, &mut *vs, &mut *sins, &mut *coss, &mut lane.se, &mut lane.ne, &mut lane.es, &mut lane.en, &mut lane.vcp, &mut lane.base, &mut lane.vb] {
+    let k_u = user_instants(k_n);
+    let PathScratch { obstacles, users, zmin, xs, ys, vs, sins, coss, lane, u1s, u1s32, acc, reach: reach_cols } = ps;
+    zmin.resize(n_o * n1, 0.0);
+    for buf in [&mut *xs, &mut *ys, &mut *vs, &mut *sins, &mut *coss] {
         buf.resize(n1, 0.0);
     }
-    let inv_k = 1.0 / user_instants(k_n) as f64;
+    if n_u > 0 {
+        lane.resize(k_u, n1, n2);
+    }
     // Row i of every column has the same u1 (the grid is a product of its axes).
     u1s.clear();
     u1s.extend((0..n1).map(|i| controls[i * n2].u1));
     let u1s = &u1s[..n1];
+    // The same, padded to a multiple of the vector lanes with copies of the last row's (the
+    // road users' kernel then runs without a scalar tail; padding rows need not be exact:
+    // they only widen the bounds of `LanePoses`, and their results are never read).
+    let n1p = n1.div_ceil(LANES) * LANES;
+    u1s32.clear();
+    u1s32.extend((0..n1p).map(|i| u1s[i.min(n1 - 1)] as f32));
     let u1_min = u1s.iter().copied().fold(f64::INFINITY, f64::min);
     let stops_before = |t: f64| moving_time(v0, u1_min, t) < t;
     for j in 0..n2 {
-        zmin[..n_o * n1].fill(f64::INFINITY);
-        zmin[n_o * n1..].fill(0.0);
+        zmin.fill(f64::INFINITY);
+        let mut ku = 0;
         for k in 0..k_n {
-            // Without obstacles near, only the road users' instants need the poses.
-            if n_o == 0 && !is_user_instant(k, k_n) {
+            let user_instant = n_u > 0 && is_user_instant(k, k_n);
+            // Without obstacles, only the road users' instants need the poses.
+            if n_o == 0 && !user_instant {
                 continue;
             }
             let t = table.times[k];
@@ -376,7 +382,19 @@ pub(crate) fn fill_path_columns(
             // Heading of the column at t_k: psi + u2 t_k, by rotating (cos psi, sin psi).
             let (s_k, c_k) = (sp * cr + cp * sr, cp * cr - sp * sr);
             let (a0, c0) = (v0 * c.a0, v0 * c.c0);
-            {
+            // Until it stops, a row's centre is affine in u1: the column's centres lie on the
+            // segment between its first and last rows. An obstacle farther from it than the
+            // cutoff plus both half diagonals is out of reach of every row.
+            let at = |u1: f64| {
+                let (along, cross) = (a0 + u1 * c.a1, c0 + u1 * c.c1);
+                (state.x + along * cp - cross * sp, state.y + along * sp + cross * cp)
+            };
+            let obstacles_near = n_o > 0
+                && (stops_before(t) || {
+                    let (p0, p1) = (at(u1s[0]), at(u1s[n1 - 1]));
+                    obstacles.iter().any(|ob| segment_distance(p0, p1, (ob.x, ob.y)) <= ob.reach + half_diag)
+                });
+            if obstacles_near {
                 let (xs, ys, vs, sins, coss, u1s) = (&mut xs[..n1], &mut ys[..n1], &mut vs[..n1], &mut sins[..n1], &mut coss[..n1], &u1s[..n1]);
                 // The branch-free formula for every control (vectorised), then the few that
                 // stop within t_k by propagation.
@@ -400,10 +418,16 @@ pub(crate) fn fill_path_columns(
                         }
                     }
                 }
-            }
-            {
                 let (xs, ys, sins, coss) = (&xs[..n1], &ys[..n1], &sins[..n1], &coss[..n1]);
+                // The box of the column's centres: an obstacle farther from it than the
+                // cutoff plus both half diagonals is out of reach of every row.
+                let (x_lo, x_hi) = (extreme(xs, false, f64::INFINITY), extreme(xs, true, f64::NEG_INFINITY));
+                let (y_lo, y_hi) = (extreme(ys, false, f64::INFINITY), extreme(ys, true, f64::NEG_INFINITY));
                 for (o, ob) in obstacles.iter().enumerate() {
+                    let (bx, by) = ((x_lo - ob.x).max(ob.x - x_hi).max(0.0), (y_lo - ob.y).max(ob.y - y_hi).max(0.0));
+                    if bx.hypot(by) > ob.reach + half_diag {
+                        continue;
+                    }
                     let z = &mut zmin[o * n1..(o + 1) * n1];
                     for i in 0..n1 {
                         let (s, co) = (sins[i], coss[i]);
@@ -422,54 +446,21 @@ pub(crate) fn fill_path_columns(
                     }
                 }
             }
-            if let (Some(fr), true) = (&frame, n_u > 0 && is_user_instant(k, k_n)) {
-                // The poses in the lane's frame, once for every road user.
-                let LanePoses { se, ne, es, en, vcp, base, vb } = lane;
-                let (se, ne, es, en, vcp, base, vb) =
-                    (&mut se[..n1], &mut ne[..n1], &mut es[..n1], &mut en[..n1], &mut vcp[..n1], &mut base[..n1], &mut vb[..n1]);
-                let (xs, ys, vs, sins, coss) = (&xs[..n1], &ys[..n1], &vs[..n1], &sins[..n1], &coss[..n1]);
-                for i in 0..n1 {
-                    let (dx, dy) = (xs[i] - state.x, ys[i] - state.y);
-                    let ds = dx * fr.cos + dy * fr.sin;
-                    let dn = -dx * fr.sin + dy * fr.cos;
-                    se[i] = fr.s + ds;
-                    ne[i] = fr.n + dn - 0.5 * fr.kappa * ds * ds;
-                    // Relative heading phi = (psi - theta0) - kappa ds, by a small-angle rotation.
-                    let (sp0, cp0) = (sins[i] * fr.cos - coss[i] * fr.sin, coss[i] * fr.cos + sins[i] * fr.sin);
-                    let b = fr.kappa * ds;
-                    let cb = 1.0 - 0.5 * b * b;
-                    let (sphi, cphi) = (sp0 * cb - cp0 * b, cp0 * cb + sp0 * b);
-                    es[i] = hl * cphi.abs() + hw * sphi.abs();
-                    en[i] = hl * sphi.abs() + hw * cphi.abs();
-                    let v = vs[i];
-                    vcp[i] = v * cphi;
-                    base[i] = risk.standstill + v * risk.time_gap;
-                    vb[i] = v * inv_2b;
-                }
-                let (qmin2, qmax2) = (Q_MIN * Q_MIN, Q_MAX * Q_MAX);
-                let (se, ne, es, en, vcp, base, vb) = (&se[..n1], &ne[..n1], &es[..n1], &en[..n1], &vcp[..n1], &base[..n1], &vb[..n1]);
-                for (r, us) in users.iter().enumerate() {
-                    let z = &mut zmin[(n_o + r) * n1..(n_o + r + 1) * n1];
-                    let z = &mut z[..n1];
-                    let (su, nu) = (us.s + us.vs * t, us.n + us.vn * t);
-                    // Its gap to the strip the car covers on the centre line.
-                    let strip = (nu.abs() - us.en - hw).max(0.0);
-                    // Branch-free, one division: R = s*^2 / max(ga^2 + (qc s*)^2, q_min^2 s*^2)
-                    // - 1/q_max^2, zero beyond q_max or behind the car.
+            if let (Some(fr), true) = (&frame, user_instant) {
+                lane.store_column(ku, j, t, fr, risk, state, &c, (s_k, c_k), &u1s32[..n1p]);
+                if stops_before(t) {
                     for i in 0..n1 {
-                        let ga = (su - se[i] - es[i] - us.es).max(0.0);
-                        let gc = ((nu - ne[i]).abs() - en[i] - us.en).max(0.0).min(strip);
-                        let s_star = base[i] + vb[i] * (vcp[i] - us.vs).max(0.0);
-                        let sst = s_star * s_star;
-                        let qc = gc * inv_lat * s_star;
-                        let den = (ga * ga + qc * qc).max(qmin2 * sst);
-                        let risk_i = sst / den - 1.0 / qmax2;
-                        z[i] += if (su >= se[i]) & (den < qmax2 * sst) { risk_i } else { 0.0 };
+                        let u: Control = controls[i * n2 + j];
+                        if moving_time(v0, u.u1, t) < t {
+                            lane.store_row(ku, j, i, fr, risk, state, &propagate(state, u, t));
+                        }
                     }
                 }
+                lane.bound_column(ku, j);
+                ku += 1;
             }
         }
-        let (kcol, gcol) = (&mut kernel[j * n1..(j + 1) * n1], &mut gap[j * n1..(j + 1) * n1]);
+        let kcol = &mut kernel[j * n1..(j + 1) * n1];
         for body in 0..n_o {
             for (o, &z) in kcol.iter_mut().zip(&zmin[body * n1..(body + 1) * n1]) {
                 if z <= Z_CUTOFF {
@@ -477,12 +468,331 @@ pub(crate) fn fill_path_columns(
                 }
             }
         }
-        for body in n_o..n_o + n_u {
-            for (o, &r) in gcol.iter_mut().zip(&zmin[body * n1..(body + 1) * n1]) {
-                *o += r * inv_k;
+    }
+    if let (Some(fr), true) = (&frame, n_u > 0) {
+        let n1p = lane.n1p;
+        acc.clear();
+        acc.resize(n2 * n1p, 0.0);
+        for ku in 0..k_u {
+            for us in users.iter() {
+                lane.add_user(ku, us, fr, risk, acc, reach_cols);
+            }
+        }
+        let inv_k = 1.0 / k_u as f64;
+        for j in 0..n2 {
+            for (g, &a) in gap[j * n1..(j + 1) * n1].iter_mut().zip(&acc[j * n1p..j * n1p + n1]) {
+                *g = f64::from(a) * inv_k;
             }
         }
     }
+}
+
+/// The car's candidate poses in the lane's frame at the road users' instants, for every
+/// control, in `f32` relative to the car's station (the gaps of a preview are tens of
+/// metres: `f32` resolves them to micrometres), with per-column bounds that let a road user
+/// skip the columns it cannot reach. Entry `(ku * n2 + j) * n1p + i` is row `i` of column `j`
+/// at user instant `ku`; each column is padded to `n1p`, a multiple of the 8 lanes of a
+/// vector, with rows of its last row's control (their results are never read).
+///
+/// The road-user kernel is the decision's hot loop (controls x instants x road users, one
+/// division each); in `f32` a vector register holds twice the lanes and the division is
+/// about three times cheaper per lane. The features it yields are exact to about 1e-6
+/// relative, and to about 2e-4 where a gap is a few centimetres (an f32 station resolves
+/// 4 micrometres at 30 m, and R = 1/q^2 doubles a gap's relative error).
+#[derive(Debug, Clone, Default)]
+struct LanePoses {
+    /// Station minus the car's, the station of the car's front (`se + es`), offset and half
+    /// extent across the lane (both in units of `w_lat`), speed along the lane, `s0 + v tau`
+    /// and `v / (2 b)`.
+    se: Vec<f32>,
+    front: Vec<f32>,
+    ne: Vec<f32>,
+    en: Vec<f32>,
+    vcp: Vec<f32>,
+    base: Vec<f32>,
+    vb: Vec<f32>,
+    /// The extremes of each column's rows.
+    bounds: ColumnBounds,
+    /// Rows per padded column, columns, and padded columns.
+    n1p: usize,
+    n2: usize,
+    n2p: usize,
+    /// The instants (s).
+    times: Vec<f64>,
+}
+
+/// Over each column's rows, per user instant (`ku * n2p + j`, columns padded to `n2p` with
+/// columns no road user reaches): min of `se`, max of `front`, min and max of `ne`, max of
+/// `en`, `vcp` and `vb`.
+#[derive(Debug, Clone, Default)]
+struct ColumnBounds {
+    se_min: Vec<f32>,
+    front_max: Vec<f32>,
+    ne_min: Vec<f32>,
+    ne_max: Vec<f32>,
+    en_max: Vec<f32>,
+    vcp_max: Vec<f32>,
+    vb_max: Vec<f32>,
+}
+
+/// Vector lanes of the `f32` kernel (AVX2).
+const LANES: usize = 8;
+
+/// The largest (`max`) or smallest value of `x`, lane by lane (so that it vectorises);
+/// `init` is the identity (minus or plus infinity).
+#[inline(always)]
+fn extreme<T: Copy + PartialOrd>(x: &[T], max: bool, init: T) -> T {
+    let pick = |a: T, b: T| if (a > b) == max { a } else { b };
+    let mut m = [init; LANES];
+    let mut chunks = x.chunks_exact(LANES);
+    for c in &mut chunks {
+        for l in 0..LANES {
+            m[l] = pick(c[l], m[l]);
+        }
+    }
+    for &v in chunks.remainder() {
+        m[0] = pick(v, m[0]);
+    }
+    m.iter().fold(init, |a, &b| pick(a, b))
+}
+
+/// The largest and smallest `f32` of `x`.
+#[inline(always)]
+fn max32s(x: &[f32]) -> f32 {
+    extreme(x, true, f32::NEG_INFINITY)
+}
+
+#[inline(always)]
+fn min32s(x: &[f32]) -> f32 {
+    extreme(x, false, f32::INFINITY)
+}
+
+impl LanePoses {
+    fn resize(&mut self, k_u: usize, n1: usize, n2: usize) {
+        self.n1p = n1.div_ceil(LANES) * LANES;
+        self.n2 = n2;
+        for buf in [&mut self.se, &mut self.front, &mut self.ne, &mut self.en, &mut self.vcp, &mut self.base, &mut self.vb] {
+            buf.resize(k_u * n2 * self.n1p, 0.0);
+        }
+        self.n2p = n2.div_ceil(LANES) * LANES;
+        let b = &mut self.bounds;
+        for buf in [&mut b.front_max, &mut b.ne_min, &mut b.ne_max, &mut b.en_max, &mut b.vcp_max, &mut b.vb_max] {
+            buf.clear();
+            buf.resize(k_u * self.n2p, 0.0);
+        }
+        // A padding column lies ahead of every road user: it is never reached.
+        b.se_min.clear();
+        b.se_min.resize(k_u * self.n2p, f32::INFINITY);
+        self.times.resize(k_u, 0.0);
+    }
+
+    /// Stores column `j`'s poses at user instant `ku` (time `t`) from the column's path (the
+    /// car's displacement is affine in `u1` until it stops; see [`TurnCoeffs`]), in `f32`.
+    /// The rows that stop within `t` are then put right with [`LanePoses::store_row`], and
+    /// the bounds taken with [`LanePoses::bound_column`].
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn store_column(&mut self, ku: usize, j: usize, t: f64, fr: &LaneFrame, risk: &PathRisk, state: &State, c: &TurnCoeffs, heading: (f64, f64), u1s: &[f32]) {
+        let n1p = self.n1p;
+        let off = (ku * self.n2 + j) * n1p;
+        self.times[ku] = t;
+        let u1s = &u1s[..n1p];
+        let k = LaneConsts::new(fr, risk, heading);
+        let v0 = state.v.max(0.0);
+        let (sp, cp) = libm::sincos(state.psi);
+        // The car's heading against the lane's tangent: displacement along and across it.
+        let (c_rel, s_rel) = ((cp * fr.cos + sp * fr.sin) as f32, (sp * fr.cos - cp * fr.sin) as f32);
+        let (a0, a1, c0, c1) = ((v0 * c.a0) as f32, c.a1 as f32, (v0 * c.c0) as f32, c.c1 as f32);
+        let (v0f, tf) = (v0 as f32, t as f32);
+        let out = self.column_mut(off);
+        #[allow(clippy::needless_range_loop)] // seven outputs: indices vectorise best
+        for i in 0..n1p {
+            let u1 = u1s[i];
+            let (along, cross) = (a0 + u1 * a1, c0 + u1 * c1);
+            let (ds, dn) = (along * c_rel - cross * s_rel, along * s_rel + cross * c_rel);
+            let p = k.pose(ds, dn, v0f + u1 * tf);
+            (out.0[i], out.1[i], out.2[i], out.3[i], out.4[i], out.5[i], out.6[i]) = p;
+        }
+    }
+
+    /// Overwrites row `i` of column `j` at user instant `ku` with the propagated state `p`.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn store_row(&mut self, ku: usize, j: usize, i: usize, fr: &LaneFrame, risk: &PathRisk, state: &State, p: &State) {
+        let off = (ku * self.n2 + j) * self.n1p;
+        let k = LaneConsts::new(fr, risk, libm::sincos(p.psi));
+        let (dx, dy) = (p.x - state.x, p.y - state.y);
+        let (ds, dn) = ((dx * fr.cos + dy * fr.sin) as f32, (-dx * fr.sin + dy * fr.cos) as f32);
+        let q = k.pose(ds, dn, p.v as f32);
+        let out = self.column_mut(off);
+        (out.0[i], out.1[i], out.2[i], out.3[i], out.4[i], out.5[i], out.6[i]) = q;
+    }
+
+    /// The bounds of column `j` at user instant `ku`, from the stored values (so that they
+    /// bound what the kernel sees).
+    #[inline(always)]
+    fn bound_column(&mut self, ku: usize, j: usize) {
+        let (n1p, off) = (self.n1p, (ku * self.n2 + j) * self.n1p);
+        let r = off..off + n1p;
+        let (b, c) = (&mut self.bounds, ku * self.n2p + j);
+        b.se_min[c] = min32s(&self.se[r.clone()]);
+        b.front_max[c] = max32s(&self.front[r.clone()]);
+        b.ne_min[c] = min32s(&self.ne[r.clone()]);
+        b.ne_max[c] = max32s(&self.ne[r.clone()]);
+        b.en_max[c] = max32s(&self.en[r.clone()]);
+        b.vcp_max[c] = max32s(&self.vcp[r.clone()]);
+        b.vb_max[c] = max32s(&self.vb[r]);
+    }
+
+    #[allow(clippy::type_complexity)]
+    #[inline(always)]
+    fn column_mut(&mut self, off: usize) -> (&mut [f32], &mut [f32], &mut [f32], &mut [f32], &mut [f32], &mut [f32], &mut [f32]) {
+        let r = off..off + self.n1p;
+        (
+            &mut self.se[r.clone()],
+            &mut self.front[r.clone()],
+            &mut self.ne[r.clone()],
+            &mut self.en[r.clone()],
+            &mut self.vcp[r.clone()],
+            &mut self.base[r.clone()],
+            &mut self.vb[r],
+        )
+    }
+
+    /// Adds road user `us`'s risk at user instant `ku` to `acc` (laid out like one instant),
+    /// over the span of columns whose bounds let it come within `q_max`; the columns outside
+    /// add exactly 0.
+    #[inline(always)]
+    fn add_user(&self, ku: usize, us: &LaneUser, fr: &LaneFrame, risk: &PathRisk, acc: &mut [f32], reach: &mut Vec<u32>) {
+        let (n1p, n2) = (self.n1p, self.n2);
+        let t = self.times[ku];
+        let hw = 0.5 * risk.width;
+        let inv_lat = 1.0 / risk.lateral;
+        let inv_2b = 0.5 / risk.decel;
+        // The road user at t, its station relative to the car's.
+        let (su, nu) = (us.s - fr.s + us.vs * t, us.n + us.vn * t);
+        // Its gap to the strip the car covers on the centre line.
+        let strip = (nu.abs() - us.en - hw).max(0.0);
+        let qmax2 = Q_MAX * Q_MAX;
+        // q >= ga / s*_max and gc, for every column at once (vectorised, no division).
+        let n2p = self.n2p;
+        let r = ku * n2p..(ku + 1) * n2p;
+        let b = &self.bounds;
+        let (se_min, front_max, ne_min, ne_max) = (&b.se_min[r.clone()], &b.front_max[r.clone()], &b.ne_min[r.clone()], &b.ne_max[r.clone()]);
+        let (en_max, vcp_max, vb_max) = (&b.en_max[r.clone()], &b.vcp_max[r.clone()], &b.vb_max[r]);
+        // Lateral quantities in units of w_lat, as stored.
+        let (su32, sa32, vs_u) = (su as f32, (su - us.es) as f32, us.vs as f32);
+        let (nu32, en_u, strip32) = ((nu * inv_lat) as f32, (us.en * inv_lat) as f32, (strip * inv_lat) as f32);
+        // s* = s0 + v tau + v c / (2 b) = s0 + (v / (2 b)) (2 b tau + c).
+        let (s0, tau2b) = (risk.standstill as f32, (risk.time_gap / inv_2b) as f32);
+        let qmax2 = qmax2 as f32;
+        reach.clear();
+        reach.resize(n2p, 0);
+        let reach = &mut reach[..n2p];
+        let (se_min, front_max, ne_min, ne_max) = (&se_min[..n2p], &front_max[..n2p], &ne_min[..n2p], &ne_max[..n2p]);
+        let (en_max, vcp_max, vb_max) = (&en_max[..n2p], &vcp_max[..n2p], &vb_max[..n2p]);
+        for j in 0..n2p {
+            let ga = max0(sa32 - front_max[j]);
+            let dn = max0(max32(ne_min[j] - nu32, nu32 - ne_max[j]));
+            let qc = min32(max0(dn - en_max[j] - en_u), strip32);
+            let s_star = s0 + vb_max[j] * (tau2b + max0(vcp_max[j] - vs_u));
+            reach[j] = u32::from((su32 >= se_min[j]) & (ga * ga < (qmax2 - qc * qc) * s_star * s_star));
+        }
+        let Some(lo) = reach.iter().position(|&r| r != 0) else { return };
+        let hi = reach.iter().rposition(|&r| r != 0).expect("a first implies a last");
+        let base = ku * n2 * n1p;
+        let span = base + lo * n1p..base + (hi + 1) * n1p;
+        let n = span.len();
+        let (se, front, ne, en) = (&self.se[span.clone()], &self.front[span.clone()], &self.ne[span.clone()], &self.en[span.clone()]);
+        let (vcp, base, vb) = (&self.vcp[span.clone()], &self.base[span.clone()], &self.vb[span]);
+        let acc = &mut acc[lo * n1p..lo * n1p + n];
+        let (qmin2, r_off) = ((Q_MIN * Q_MIN) as f32, (1.0 / (Q_MAX * Q_MAX)) as f32);
+        // Branch-free, one division: R = s*^2 / max(ga^2 + (qc s*)^2, q_min^2 s*^2)
+        // - 1/q_max^2 (qc = gc / w_lat), zero beyond q_max or behind the car.
+        for i in 0..n {
+            let ga = max0(sa32 - front[i]);
+            let qc = min32(max0((nu32 - ne[i]).abs() - en[i] - en_u), strip32);
+            let s_star = base[i] + vb[i] * max0(vcp[i] - vs_u);
+            let sst = s_star * s_star;
+            let qc = qc * s_star;
+            let den = max32(ga * ga + qc * qc, qmin2 * sst);
+            let r = sst / den - r_off;
+            acc[i] += if (su32 >= se[i]) & (den < qmax2 * sst) { r } else { 0.0 };
+        }
+    }
+}
+
+/// What the lane's frame needs to turn a displacement `(ds, dn)` along and across the
+/// centre line's tangent, a heading and a speed into a stored pose (`f32`).
+struct LaneConsts {
+    kappa: f32,
+    n0: f32,
+    /// The heading against the tangent at the car: sine, cosine.
+    sp0: f32,
+    cp0: f32,
+    hl: f32,
+    hw: f32,
+    inv_lat: f32,
+    s0: f32,
+    tau: f32,
+    inv_2b: f32,
+}
+
+impl LaneConsts {
+    #[inline(always)]
+    fn new(fr: &LaneFrame, risk: &PathRisk, (s_k, c_k): (f64, f64)) -> Self {
+        Self {
+            kappa: fr.kappa as f32,
+            n0: fr.n as f32,
+            sp0: (s_k * fr.cos - c_k * fr.sin) as f32,
+            cp0: (c_k * fr.cos + s_k * fr.sin) as f32,
+            hl: (0.5 * risk.length) as f32,
+            hw: (0.5 * risk.width) as f32,
+            inv_lat: (1.0 / risk.lateral) as f32,
+            s0: risk.standstill as f32,
+            tau: risk.time_gap as f32,
+            inv_2b: (0.5 / risk.decel) as f32,
+        }
+    }
+
+    /// `(se, front, ne, en, vcp, base, vb)` of a pose (see [`LanePoses`]).
+    #[inline(always)]
+    fn pose(&self, ds: f32, dn: f32, v: f32) -> (f32, f32, f32, f32, f32, f32, f32) {
+        let ne = self.n0 + dn - 0.5 * self.kappa * ds * ds;
+        // Relative heading phi = (psi - theta0) - kappa ds, by a small-angle rotation.
+        let bk = self.kappa * ds;
+        let cb = 1.0 - 0.5 * bk * bk;
+        let (sphi, cphi) = (self.sp0 * cb - self.cp0 * bk, self.cp0 * cb + self.sp0 * bk);
+        let es = self.hl * cphi.abs() + self.hw * sphi.abs();
+        let en = self.hl * sphi.abs() + self.hw * cphi.abs();
+        (ds, ds + es, ne * self.inv_lat, en * self.inv_lat, v * cphi, self.s0 + v * self.tau, v * self.inv_2b)
+    }
+}
+
+/// Distance from point `q` to the segment from `a` to `b`.
+#[inline(always)]
+fn segment_distance(a: (f64, f64), b: (f64, f64), q: (f64, f64)) -> f64 {
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    let l2 = dx * dx + dy * dy;
+    let t = if l2 > 0.0 { (((q.0 - a.0) * dx + (q.1 - a.1) * dy) / l2).clamp(0.0, 1.0) } else { 0.0 };
+    (q.0 - a.0 - t * dx).hypot(q.1 - a.1 - t * dy)
+}
+
+/// `max(x, 0)` and friends without `f32::max`'s NaN rule (the kernel's inputs are finite),
+/// which compile to one vector instruction.
+#[inline(always)]
+fn max0(x: f32) -> f32 {
+    if x > 0.0 { x } else { 0.0 }
+}
+
+#[inline(always)]
+fn max32(a: f32, b: f32) -> f32 {
+    if a > b { a } else { b }
+}
+
+#[inline(always)]
+fn min32(a: f32, b: f32) -> f32 {
+    if a < b { a } else { b }
 }
 
 #[cfg(test)]
@@ -615,7 +925,9 @@ mod tests {
                 for i in 0..n1 {
                     let (c, idx) = (j * n1 + i, i * n2 + j);
                     assert!((k[c] - bk[idx]).abs() <= 1e-9 * (1.0 + bk[idx]), "kernel {state:?} {idx}: {} vs {}", k[c], bk[idx]);
-                    assert!((g[c] - bg[idx]).abs() <= 1e-9 * (1.0 + bg[idx]), "gap {state:?} {idx}: {} vs {}", g[c], bg[idx]);
+                    // The road-user kernel runs in f32 (see `LanePoses`): ~1e-6 relative,
+                    // up to ~2e-4 at centimetre gaps.
+                    assert!((g[c] - bg[idx]).abs() <= 5e-4 * (1.0 + bg[idx]), "gap {state:?} {idx}: {} vs {}", g[c], bg[idx]);
                     any.0 |= k[c] > 1e-6;
                     any.1 |= g[c] > 1e-6;
                 }
