@@ -45,9 +45,25 @@ def _import_libsumo():
 ls, raw_step = _import_libsumo()
 # traci.constants: VAR_POSITION, VAR_ANGLE, VAR_SPEED, VAR_LANE_ID, VAR_STOPSTATE.
 P, A, S, L, ST = 0x42, 0x43, 0x40, 0x51, 0xb5
-# Every vehicle is subscribed once, as it departs: the egos' reads and the perception of the
-# whole traffic then come from one getAllSubscriptionResults per step.
+# Bulk perception (the default): every vehicle is subscribed once, as it departs; the egos'
+# reads and the perception of the whole traffic then come from one getAllSubscriptionResults
+# per step.
 VARS = [P, A, S, L, ST]
+# Context perception (perceive_near): only the watched vehicles are subscribed, each also with
+# a context subscription (SUMO searches its lanes' R-tree for the vehicles whose front bumper
+# is within range of the watched vehicle's front bumper), read with one
+# getAllContextSubscriptionResults per step.
+CMD_GET_VEHICLE_VARIABLE = 0xa4
+CONTEXT_VARS = [P, A, S, ST]
+context_radius = None
+# The context range: the perception radius (centre to centre) plus the longest vehicle seen
+# so far, so that every vehicle whose centre is within the radius of a watched vehicle's
+# centre is found (fronts differ from centres by half a length each); Rust then applies the
+# exact radius, as in bulk mode. It grows (and the contexts are subscribed again) when a
+# longer vehicle departs.
+context_range = 0.0
+longest = 0.0
+contexts = set()
 # Perception: a stable handle per vehicle id, its size (read once), ids not yet sent to Rust.
 handles = {}
 handle_ids = []
@@ -82,10 +98,43 @@ def time():
     return ls.simulation.getTime()
 
 
+def perceive_near(radius):
+    """From now on read_traffic holds only the vehicles near the watched ones (see above)."""
+    global context_radius
+    context_radius = float(radius)
+
+
+def _subscribe_context(v):
+    ls.vehicle.subscribeContext(v, CMD_GET_VEHICLE_VARIABLE, context_range, CONTEXT_VARS)
+    contexts.add(v)
+
+
+def _widen_contexts(length):
+    """A vehicle of this length departed: widens every context range if it is the longest."""
+    global longest, context_range
+    if length <= longest:
+        return
+    old, longest = context_range, length
+    context_range = context_radius + longest
+    present = set(ls.vehicle.getIDList())
+    for v in list(contexts):
+        contexts.discard(v)
+        if v in present:
+            ls.vehicle.unsubscribeContext(v, CMD_GET_VEHICLE_VARIABLE, old)
+            _subscribe_context(v)
+
+
 def _subscribe(v):
-    """Subscribes vehicle v, reads its size once and gives it a handle for perception."""
-    ls.vehicle.subscribe(v, VARS)
+    """Subscribes vehicle v (bulk mode: every vehicle; context mode: the watched ones, with
+    their context), reads its size once and gives it a handle for perception."""
     sizes[v] = (ls.vehicle.getLength(v), ls.vehicle.getWidth(v))
+    if context_radius is None:
+        ls.vehicle.subscribe(v, VARS)
+    else:
+        _widen_contexts(sizes[v][0])
+        if v in index:
+            ls.vehicle.subscribe(v, VARS)
+            _subscribe_context(v)
     if v not in handles:
         handles[v] = len(handle_ids)
         handle_ids.append(v)
@@ -112,11 +161,32 @@ def _results():
     return results
 
 
+def _near_watched():
+    """Context mode: the vehicles of every watched vehicle's context, and the watched vehicles
+    themselves (one that is off the road is on no lane, so no context finds it), in id order
+    as getAllSubscriptionResults gives them in bulk mode (so that both modes give Rust the
+    same vehicles in the same order)."""
+    global inside_read
+    t0 = perf_counter()
+    ctx = ls.vehicle.getAllContextSubscriptionResults()
+    inside_read += perf_counter() - t0
+    near = {}
+    for found in ctx.values():
+        near.update(found)
+    own = _results()
+    for v in ids:
+        r = own.get(v)
+        if r is not None:
+            near[v] = r
+    return {v: near[v] for v in sorted(near)}
+
+
 def read_traffic():
     """(ids first seen since the last call, flat [handle, x, y, angle, speed, length, width,
-    stopped] of every vehicle in the network)."""
+    stopped] of every vehicle in the network, or in context mode of those near a watched
+    vehicle)."""
     global new_ids
-    res = _results()
+    res = _results() if context_radius is None else _near_watched()
     out = []
     ext = out.extend
     for v, r in res.items():
@@ -230,6 +300,9 @@ def remove(slot):
         # SUMO 1.15: removing a vehicle that still has a subscription makes every later
         # simulationStep fail with "Vehicle ... is not known"; unsubscribe first.
         ls.vehicle.unsubscribe(v)
+        if v in contexts:
+            ls.vehicle.unsubscribeContext(v, CMD_GET_VEHICLE_VARIABLE, context_range)
+            contexts.discard(v)
         ls.vehicle.remove(v)
         results.pop(v, None)
 

@@ -6,7 +6,8 @@
 //!
 //! Every trait call is one call into a small embedded Python helper (`helper.py`) that loops
 //! over the vehicles on the Python side, so a step costs a constant number of Rust/Python
-//! crossings: one bulk read of all subscribed egos, one bulk placement. Debian's `libsumo`
+//! crossings: one bulk read of all subscribed egos, one read of the traffic (every vehicle, or
+//! with context subscriptions those near the egos), one bulk placement. Debian's `libsumo`
 //! (`/usr/lib/python3/dist-packages`) is preferred; a pip-installed `libsumo` is the fallback.
 //!
 //! libsumo is one simulation per process and not thread-safe: create one [`LibsumoSim`] per
@@ -182,6 +183,12 @@ impl TrafficSim for LibsumoSim {
             stopped: c[7] != 0.0,
         }));
         Ok(())
+    }
+
+    fn perceive_near_watched(&mut self, radius: f64) -> Result<(), SimError> {
+        Python::with_gil(|py| {
+            self.helper.bind(py).getattr("perceive_near").and_then(|f| f.call1((radius,))).map(|_| ()).map_err(|e| sumo_err(py, "vehicle.subscribeContext", e))
+        })
     }
 
     fn place(&mut self, p: &[Placement]) -> Result<(), SimError> {

@@ -44,6 +44,7 @@ mod xml;
 #[cfg(test)]
 mod testing;
 
+pub use perception::PerceptionMode;
 pub use metrics::{CollisionCounts, DriverMetrics, Impact, ImpactCounts, MetricsTracker};
 pub use run::{run_builtin, run_riskfield, BuiltinModel, RunOutput, RunTiming};
 pub use setup::{DriverSpec, EgoSetup, ObstacleChoice, SumoSetup};

@@ -1,18 +1,60 @@
 //! What each ego perceives of the live simulation: every vehicle within a radius, as the
 //! `path` model's road users (moving) and obstacles (halted by a stop), in the model's frame.
 //!
-//! One bulk read per step ([`TrafficSim::read_traffic`]: SUMO's subscription results of all
-//! vehicles) feeds a uniform grid of cells in Rust; each ego then collects the vehicles of the
-//! cells its radius touches. That is one Python crossing per step however many egos there
-//! are, against one per ego and step for SUMO's context subscriptions.
+//! One read per step ([`TrafficSim::read_traffic`], one Python crossing however many egos
+//! there are) feeds a uniform grid of cells in Rust; each ego then collects the vehicles of the
+//! cells its radius touches. What that read holds is the [`PerceptionMode`]: every vehicle in
+//! the network (`bulk`: SUMO's variable subscriptions of all vehicles), or only those near a
+//! watched vehicle (`context`: SUMO's context subscriptions, one per watched vehicle, whose
+//! range covers the radius from centre to centre). Either way the same grid and the same exact
+//! distance test decide, so both give every ego the same road users, in the same order.
 
 use crate::convert::{angle_to_heading, front_to_centre};
 use crate::sim::{SimError, TrafficSim, TrafficVehicle};
 use riskfield_model::{Body, Scene};
 use rustc_hash::FxHashMap;
+use serde::{Deserialize, Serialize};
 
 /// Side of the grid's cells (m).
 const CELL: f64 = 50.0;
+
+/// Where the traffic of a step comes from (see the module's overview).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PerceptionMode {
+    /// Every vehicle of the network, read in bulk and searched in Rust.
+    #[default]
+    Bulk,
+    /// Only the vehicles SUMO's context subscriptions find near each watched vehicle (and the
+    /// watched vehicles themselves).
+    Context,
+}
+
+impl PerceptionMode {
+    /// The name used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Bulk => "bulk",
+            Self::Context => "context",
+        }
+    }
+
+    /// Whether this is the default mode (for `skip_serializing_if`).
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
+impl std::str::FromStr for PerceptionMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "bulk" => Ok(Self::Bulk),
+            "context" => Ok(Self::Context),
+            _ => Err(format!("unknown perception mode {s:?} (expected bulk or context)")),
+        }
+    }
+}
 
 /// Who an ego sees.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

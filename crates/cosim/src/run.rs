@@ -7,7 +7,7 @@
 
 use crate::convert::{angle_to_heading, centre_to_front, front_to_centre, heading_difference, heading_to_angle};
 use crate::metrics::{classify_impact, DriverMetrics, Impact, MetricsTracker, Other};
-use crate::perception::{Perception, Visibility};
+use crate::perception::{Perception, PerceptionMode, Visibility};
 use crate::setup::{DriverSpec, EgoSetup, SumoSetup};
 use crate::sim::{CollisionEvent, Placement, Reported, TrafficSim, VehicleSpec};
 use crate::ssm::read_ssm;
@@ -135,6 +135,16 @@ pub fn ego_field(ego: &EgoSetup, drive: Arc<Course>, grid: &ControlGrid) -> Resu
             RiskField::path(bare, grid.clone(), ego.preview, ego.path_risk()).map_err(invalid)
         }
     }
+}
+
+/// Declares the watched vehicles, and with [`PerceptionMode::Context`] first asks the
+/// simulation to find the traffic near them itself.
+fn watched_start(sim: &mut dyn TrafficSim, ego: &EgoSetup, ids: &[String]) -> Result<(), CosimError> {
+    if ego.perception == PerceptionMode::Context {
+        sim.perceive_near_watched(ego.perception_radius)?;
+    }
+    sim.watch(ids)?;
+    Ok(())
 }
 
 /// The vehicles a loop drives or measures, and where each of them is: the perceive and
@@ -280,7 +290,7 @@ pub fn run_riskfield_in_lanes(
             external: true,
         })?;
     }
-    sim.watch(&ids)?;
+    watched_start(sim, ego, &ids)?;
     let mut watched = Watched::new(&ids, ego);
     let (mut t_sumo, mut t_bridge, mut t_decide, mut t_metrics) = (Duration::ZERO, Duration::ZERO, Duration::ZERO, Duration::ZERO);
     let mut reported = Vec::new();
@@ -509,7 +519,7 @@ pub fn run_builtin_in_lanes(
             external: false,
         })?;
     }
-    sim.watch(&ids)?;
+    watched_start(sim, ego, &ids)?;
     let mut watched = Watched::new(&ids, ego);
     let mut states: Vec<Option<State>> = vec![None; n];
     let mut scene = Scene::new();

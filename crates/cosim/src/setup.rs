@@ -10,6 +10,7 @@
 //! to that file, so parallel runs of one scenario would all write the same file: every such
 //! output is sent into the run's own folder instead (see [`is_output_option`]).
 
+use crate::perception::PerceptionMode;
 use crate::CosimError;
 use quick_xml::events::Event;
 use quick_xml::Reader;
@@ -51,6 +52,10 @@ pub struct SumoSetup {
     /// the egos' departures count from there.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub load_state: Option<PathBuf>,
+    /// SUMO's `--scale`: the scenario's own demand (flows and vehicles of its route files)
+    /// multiplied by this factor; vehicles added over TraCI (the egos) are not scaled.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale: Option<f64>,
 }
 
 impl SumoSetup {
@@ -70,6 +75,7 @@ impl SumoSetup {
             fcd_all: false,
             ssm: false,
             load_state: None,
+            scale: None,
         }
     }
 
@@ -114,6 +120,9 @@ impl SumoSetup {
         push("--collision.mingap-factor", "0".into());
         push("--collision.check-junctions", "true".into());
         push("--seed", self.seed.to_string());
+        if let Some(f) = self.scale {
+            push("--scale", f.to_string());
+        }
         push("--no-step-log", "true".into());
         push("--no-warnings", "true".into());
         push("--duration-log.disable", "true".into());
@@ -391,6 +400,10 @@ pub struct EgoSetup {
     /// How far an ego perceives other vehicles (m).
     #[serde(default = "default_perception_radius")]
     pub perception_radius: f64,
+    /// Where each step's traffic comes from: SUMO's subscriptions of every vehicle, or its
+    /// context subscriptions around the watched vehicles.
+    #[serde(default, skip_serializing_if = "PerceptionMode::is_default")]
+    pub perception: PerceptionMode,
     /// Ego `i` of the run departs as ego `i + first_slot` would (route and time): a driver
     /// re-driven alone keeps the departure it had among the others, and so meets the same
     /// traffic.
@@ -449,6 +462,7 @@ impl Default for EgoSetup {
             time_gap: default_time_gap(),
             see_egos: false,
             perception_radius: default_perception_radius(),
+            perception: PerceptionMode::default(),
             first_slot: 0,
             taken_over: Vec::new(),
         }

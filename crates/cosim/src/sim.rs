@@ -154,6 +154,13 @@ pub trait TrafficSim {
         out.clear();
         Ok(())
     }
+    /// From now on [`TrafficSim::read_traffic`] holds only the vehicles that may be within
+    /// `radius` m, centre to centre, of a watched vehicle (found by the simulator itself: SUMO's
+    /// context subscriptions), plus the watched vehicles, instead of every vehicle in the
+    /// network. Call it before [`TrafficSim::watch`]. The default cannot, and says so.
+    fn perceive_near_watched(&mut self, radius: f64) -> Result<(), SimError> {
+        Err(SimError::Sumo { call: "perceive_near_watched".into(), message: format!("this simulation cannot limit its traffic read to {radius} m around the watched vehicles") })
+    }
     /// Collisions detected in the last step.
     fn collisions(&mut self, out: &mut Vec<CollisionEvent>) -> Result<(), SimError>;
     /// Ends the simulation and flushes SUMO's outputs.

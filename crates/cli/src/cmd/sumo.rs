@@ -20,7 +20,7 @@ use riskfield_cosim::batch::{self, BatchEvent, DriverResult, Driving, Job, Worke
 use riskfield_cosim::catalog::{where_defined, Catalog};
 use riskfield_cosim::population::{read_param_rows, ParamRow, Population};
 use riskfield_cosim::setup::mix_seed;
-use riskfield_cosim::{BuiltinModel, DriverSpec, EgoSetup, ObstacleChoice, RunTiming, SumoSetup};
+use riskfield_cosim::{BuiltinModel, DriverSpec, EgoSetup, ObstacleChoice, PerceptionMode, RunTiming, SumoSetup};
 use riskfield_scenario::export::DEFAULT_TARGET_SPEED;
 use riskfield_scenario::{ExportRequest, Network, RouteSet, SumoConfig};
 use std::path::{Path, PathBuf};
@@ -134,6 +134,11 @@ pub struct BatchArgs {
     /// Target speed of the course (m/s; also the departure speed). Default: the course's (20).
     #[arg(long, value_parser = positive)]
     pub target_speed: Option<f64>,
+    /// How each step's traffic reaches the egos: `bulk` (SUMO's subscriptions of every
+    /// vehicle, one read, neighbours found by a grid in Rust) or `context` (SUMO's context
+    /// subscriptions around each ego); both give every ego the same road users.
+    #[arg(long, default_value = "bulk", value_name = "bulk|context")]
+    pub perception: PerceptionMode,
     /// Output folder; rerunning with the same folder resumes.
     #[arg(long)]
     pub out: PathBuf,
@@ -240,6 +245,14 @@ struct BenchArgs {
     /// `human` population's median driver, perceiving SUMO's traffic and each other).
     #[arg(long, value_enum, default_value_t = RiskArg::Paper)]
     risk: RiskArg,
+    /// Perception modes to time side by side (`bulk`, `context`, or both: `bulk,context`);
+    /// their risk-field runs alternate with the SL2015 runs (which use the first mode).
+    #[arg(long, value_delimiter = ',', default_value = "bulk", value_name = "MODE,...")]
+    perception: Vec<PerceptionMode>,
+    /// SUMO's `--scale`: the scenario's own traffic multiplied by this factor (the egos are
+    /// not scaled).
+    #[arg(long, value_parser = positive)]
+    scale: Option<f64>,
     /// Output folder.
     #[arg(long, default_value = "out/bench")]
     out: PathBuf,
@@ -386,6 +399,7 @@ fn ego_setup(b: &BatchArgs, p: &Prepared, term: ObstacleChoice) -> EgoSetup {
         risk: b.risk.kind(),
         time_gap: b.time_gap,
         see_egos: b.interact,
+        perception: b.perception,
         ..EgoSetup::default()
     }
 }
@@ -809,19 +823,24 @@ fn cell(runs: &[StepCosts], f: impl Fn(&StepCosts) -> f64, digits: usize) -> Str
     }
 }
 
+/// The timed runs of one ego count: each risk-field perception mode's runs (`riskfield`, or
+/// `riskfield <mode>` when several modes are timed), then SL2015's.
+pub type BenchRows = Vec<(String, Vec<StepCosts>)>;
+
 /// The report of `sumo bench`: a table per vehicle-step (medians, ranges over the repeats in
-/// brackets) and one line per clause of the goal.
-pub fn bench_report(results: &[(usize, Vec<StepCosts>, Vec<StepCosts>)]) -> String {
+/// brackets) and one line per clause of the goal. The last row of each ego count is SL2015's.
+pub fn bench_report(results: &[(usize, BenchRows)]) -> String {
     let mut out = String::from(
         "Per vehicle-step, us: median (min-max) over the repeats; riskfield and sl2015 runs alternate.\n\n\
-         | vehicles | driver | vehicle-steps/s | decision | bridge own (Python, pyo3) | SUMO in moveToXY + setSpeed | SUMO in reads | SUMO step | SUMO total | decision + bridge own | metrics |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|\n",
+         | vehicles | driver | vehicle-steps/s | wall per vehicle-step | decision | bridge own (Python, pyo3) | SUMO in moveToXY + setSpeed | SUMO in reads | SUMO step | SUMO total | decision + bridge own | metrics |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
-    for (n, rf, sl) in results {
-        for (name, runs) in [("riskfield", rf), ("sl2015", sl)] {
+    for (n, rows) in results {
+        for (name, runs) in rows {
             out += &format!(
-                "| {n} | {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                "| {n} | {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
                 cell(runs, |c| c.vehicle_steps_per_sec, 0),
+                cell(runs, |c| 1e6 / c.vehicle_steps_per_sec.max(1e-12), 2),
                 cell(runs, |c| c.decision, 2),
                 cell(runs, |c| c.bridge_own, 2),
                 cell(runs, |c| c.sumo_place, 2),
@@ -834,31 +853,36 @@ pub fn bench_report(results: &[(usize, Vec<StepCosts>, Vec<StepCosts>)]) -> Stri
         }
     }
     out += "\nGoal (issue 4), medians:\n";
-    for (n, rf, sl) in results {
+    for (n, rows) in results {
         let med = |runs: &[StepCosts], f: fn(&StepCosts) -> f64| spread(runs, f).0;
-        let (ego, veh) = (med(rf, StepCosts::sumo_total), med(sl, StepCosts::sumo_total));
-        let ours = med(rf, StepCosts::ours);
-        out += &format!(
-            "- {n} egos: an ego costs SUMO {ego:.1} us per step (step {:.1} + moveToXY/setSpeed {:.1} + reads {:.1}), an SL2015 vehicle {veh:.1} us (step {:.1} + reads {:.1}): {:.2}x, {}\n",
-            med(rf, |c| c.sumo_step),
-            med(rf, |c| c.sumo_place),
-            med(rf, |c| c.sumo_read),
-            med(sl, |c| c.sumo_step),
-            med(sl, |c| c.sumo_read),
-            ego / veh.max(1e-12),
-            if ego <= veh { "met" } else { "not met" },
-        );
-        out += &format!(
-            "- {n} egos: decision + bridge overhead {ours:.1} us per ego-step (decision {:.1} + bridge {:.1}; goal 15 us): {}\n",
-            med(rf, |c| c.decision),
-            med(rf, |c| c.bridge_own),
-            if ours <= 15.0 { "met" } else { "not met" },
-        );
+        let Some(((_, sl), ours_rows)) = rows.split_last() else { continue };
+        for (name, rf) in ours_rows {
+            let who = if ours_rows.len() > 1 { format!("{n} egos ({name})") } else { format!("{n} egos") };
+            let (ego, veh) = (med(rf, StepCosts::sumo_total), med(sl, StepCosts::sumo_total));
+            let ours = med(rf, StepCosts::ours);
+            out += &format!(
+                "- {who}: an ego costs SUMO {ego:.1} us per step (step {:.1} + moveToXY/setSpeed {:.1} + reads {:.1}), an SL2015 vehicle {veh:.1} us (step {:.1} + reads {:.1}): {:.2}x, {}\n",
+                med(rf, |c| c.sumo_step),
+                med(rf, |c| c.sumo_place),
+                med(rf, |c| c.sumo_read),
+                med(sl, |c| c.sumo_step),
+                med(sl, |c| c.sumo_read),
+                ego / veh.max(1e-12),
+                if ego <= veh { "met" } else { "not met" },
+            );
+            out += &format!(
+                "- {who}: decision + bridge overhead {ours:.1} us per ego-step (decision {:.1} + bridge {:.1}; goal 15 us): {}\n",
+                med(rf, |c| c.decision),
+                med(rf, |c| c.bridge_own),
+                if ours <= 15.0 { "met" } else { "not met" },
+            );
+        }
     }
     out
 }
 
 fn bench(a: BenchArgs) -> Result<()> {
+    let modes = if a.perception.is_empty() { vec![PerceptionMode::default()] } else { a.perception.clone() };
     let b = BatchArgs {
         scenario: a.scenario.clone(),
         preview: 1.2,
@@ -883,6 +907,7 @@ fn bench(a: BenchArgs) -> Result<()> {
         depart_lane: 0,
         depart_pos: 5.0,
         target_speed: None,
+        perception: modes[0],
         out: a.out.clone(),
     };
     let p = prepare(&b)?;
@@ -893,28 +918,39 @@ fn bench(a: BenchArgs) -> Result<()> {
             vec![0.544, riskfield_cosim::population::HUMAN_B.0, riskfield_cosim::population::HUMAN_C_FLOOR, d, 40.782, riskfield_cosim::population::human_f(riskfield_cosim::population::HUMAN_F.0, d)]
         }
     };
+    // The timed drivers: risk-field egos under each perception mode, then SL2015 vehicles.
+    let mut drivers_of: Vec<(String, &str, Driving, PerceptionMode)> = modes
+        .iter()
+        .map(|&m| {
+            let label = if modes.len() > 1 { format!("riskfield {}", m.name()) } else { "riskfield".to_owned() };
+            (label, "riskfield", Driving::Riskfield, m)
+        })
+        .collect();
+    drivers_of.push(("sl2015".into(), "sl2015", Driving::Builtin { model: BuiltinModel::Sl2015 }, modes[0]));
     let mut results = Vec::new();
     let mut all = Vec::new();
     for &n in &a.egos {
-        let mut per = [Vec::new(), Vec::new()];
-        // Alternate the two drivers run by run, so that both see the same machine load.
+        let mut per: Vec<Vec<StepCosts>> = vec![Vec::new(); drivers_of.len()];
+        // Alternate the drivers run by run, so that all of them see the same machine load.
         for k in 0..a.repeat.max(1) {
-            for (slot, (name, driving)) in [("riskfield", Driving::Riskfield), ("sl2015", Driving::Builtin { model: BuiltinModel::Sl2015 })].into_iter().enumerate() {
+            for (slot, (label, name, driving, mode)) in drivers_of.iter().enumerate() {
                 let rows: Vec<ParamRow> = (0..n).map(|i| (Some(format!("{name}-{n}-{i}")), median.clone())).collect();
                 let drivers = drivers_from(&rows, 1);
-                let bb = BatchArgs { egos_per_run: Some(n.max(1) as u64), ..b.clone() };
-                let jobs = plan(&bb, &p, driving, ObstacleChoice::Paper, &drivers);
-                let out = p.out.join(format!("{name}-{n}-{k}"));
+                let bb = BatchArgs { egos_per_run: Some(n.max(1) as u64), perception: *mode, ..b.clone() };
+                let mut jobs = plan(&bb, &p, driving.clone(), ObstacleChoice::Paper, &drivers);
+                for j in &mut jobs {
+                    j.sumo.scale = a.scale;
+                }
+                let out = p.out.join(format!("{}-{n}-{k}", label.replace(' ', "-")));
                 let _ = std::fs::remove_dir_all(&out);
                 execute_quiet(&out, &jobs)?;
                 let t: RunTiming = serde_json::from_str(&std::fs::read_to_string(out.join("runs").join(&jobs[0].run).join("timing.json"))?)?;
                 let c = StepCosts::of(&t);
-                all.push(serde_json::json!({ "vehicles": n, "driver": name, "repeat": k, "timing": t, "per_vehicle_step_us": c }));
+                all.push(serde_json::json!({ "vehicles": n, "driver": name, "perception": mode.name(), "repeat": k, "timing": t, "per_vehicle_step_us": c }));
                 per[slot].push(c);
             }
         }
-        let [rf, sl] = per;
-        results.push((n, rf, sl));
+        results.push((n, drivers_of.iter().map(|d| d.0.clone()).zip(per).collect::<BenchRows>()));
     }
     let report = bench_report(&results);
     print!("{report}");
