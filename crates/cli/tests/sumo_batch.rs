@@ -186,6 +186,27 @@ fn bench_reports_each_clause_of_the_goal() {
 }
 
 #[test]
+fn bench_times_both_perception_modes_side_by_side() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("bench");
+    let traffic = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sumo-scenarios/night-course-traffic");
+    let args = ["--risk", "path", "--egos", "2", "--seconds", "3", "--repeat", "1", "--perception", "bulk,context", "--scale", "2", "--out"];
+    let o = ok(exe().args(["sumo", "bench", "--scenario"]).arg(traffic).args(args).arg(&out).output().unwrap());
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    for row in ["| 2 | riskfield bulk |", "| 2 | riskfield context |", "| 2 | sl2015 |"] {
+        assert!(text.lines().any(|l| l.starts_with(row)), "no row {row:?}:\n{text}");
+    }
+    assert!(text.contains("wall per vehicle-step") && text.contains("- 2 egos (riskfield context): decision + bridge overhead"), "{text}");
+    let runs: Vec<serde_json::Value> = serde_json::from_str(&read(out.join("bench.json"))).unwrap();
+    let modes: Vec<(&str, &str)> = runs.iter().map(|r| (r["driver"].as_str().unwrap(), r["perception"].as_str().unwrap())).collect();
+    assert_eq!(modes, [("riskfield", "bulk"), ("riskfield", "context"), ("sl2015", "bulk")]);
+    // SUMO's --scale reached the runs.
+    let job = read(out.join("riskfield-context-2-0/runs/run-00000/job.json"));
+    assert!(job.contains("\"scale\": 2.0") || job.contains("\"scale\":2.0"), "{job}");
+    assert!(runs.iter().all(|r| r["timing"]["vehicle_steps"].as_u64().unwrap() > 0));
+}
+
+#[test]
 fn ssm_flag_writes_the_ssm_output_into_the_run_folder() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("o");

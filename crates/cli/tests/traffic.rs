@@ -200,3 +200,59 @@ fn a_warm_start_inserts_the_ego_at_its_own_time_among_the_saved_traffic() {
     assert!(err.contains("--load-state") && err.contains("not a SUMO state file"), "{err}");
     assert!(!d.path().join("bad/runs").exists());
 }
+
+/// SUMO's FCD output without its header (which names the run's own files and the date).
+fn fcd_records(path: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    text.lines().skip_while(|l| !l.trim_start().starts_with("<timestep")).map(str::to_owned).collect()
+}
+
+#[test]
+fn bulk_and_context_perception_drive_the_egos_identically() {
+    // Four path egos that see each other and the traffic: what each perceives decides how it
+    // drives, so both perception modes must give the same summary and the same FCD of every
+    // vehicle, SUMO's own included.
+    let d = tempfile::tempdir().unwrap();
+    let drivers = d.path().join("drivers.csv");
+    std::fs::write(&drivers, "id,A,B,C,D,E,F\na,0.544,50,0.05,1.416,40.782,5\nb,0.544,40,0.05,1.416,40.782,3\nc,0.6,60,0.05,1.2,40.782,5\nd,0.5,50,0.05,1.416,30,4\n").unwrap();
+    let run = |mode: &str| {
+        let out = d.path().join(mode);
+        let o = Command::new(env!("CARGO_BIN_EXE_riskfield"))
+            .args(["sumo", "run", "--scenario"])
+            .arg(scenario())
+            .arg("--drivers")
+            .arg(&drivers)
+            .args(["--egos-per-run", "4", "--spacing", "4", "--depart", "12", "--max-time", "120", "--fcd-all", "--seed", "3", "--perception", mode, "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{mode}: {}", String::from_utf8_lossy(&o.stderr));
+        out
+    };
+    let (bulk, context) = (run("bulk"), run("context"));
+    let summary = std::fs::read_to_string(bulk.join("summary.csv")).unwrap();
+    assert_eq!(summary, std::fs::read_to_string(context.join("summary.csv")).unwrap(), "summaries differ");
+    let (fa, fb) = (fcd_records(&bulk.join("runs/run-00000/fcd.xml")), fcd_records(&context.join("runs/run-00000/fcd.xml")));
+    assert!(fa.len() > 10_000 && fa.iter().any(|l| l.contains("id=\"leader\"")), "{} FCD lines", fa.len());
+    assert!(fa == fb, "FCD records differ");
+    // The egos did perceive road users: they followed a vehicle ahead.
+    let head: Vec<&str> = summary.lines().next().unwrap().split(',').collect();
+    let col = head.iter().position(|h| *h == "following_steps").unwrap();
+    let following: u64 = summary.lines().skip(1).map(|l| l.split(',').nth(col).unwrap().parse::<u64>().unwrap()).sum();
+    assert!(following > 500, "{following} following steps");
+}
+
+#[test]
+fn an_unknown_perception_mode_is_one_clear_error() {
+    let d = tempfile::tempdir().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_riskfield"))
+        .args(["sumo", "run", "--scenario"])
+        .arg(scenario())
+        .args(["--params", "0.544,50,0.05,1.416,40.782,5", "--perception", "radar", "--out"])
+        .arg(d.path())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("unknown perception mode \"radar\" (expected bulk or context)") && !err.contains("panicked"), "{err}");
+}
