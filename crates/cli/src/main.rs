@@ -44,6 +44,9 @@ enum Command {
     Characterize(cmd::characterize::Args),
     /// The whole study: trials, Table 1, Table 2, characterisation, SUMO comparison, report.md.
     Study(cmd::study::Args),
+    /// SUMO's IDM as a data source: fit `path` drivers to an IDM car behind a slow leader,
+    /// drive them behind the same leader, and compare time gaps and contacts.
+    Idm(cmd::idm::Args),
 }
 
 fn main() -> ExitCode {
@@ -75,6 +78,7 @@ fn main() -> ExitCode {
         Command::Evaluate(a) => cmd::evaluate::run(a),
         Command::Characterize(a) => cmd::characterize::run(a),
         Command::Study(a) => cmd::study::run(a),
+        Command::Idm(a) => cmd::idm::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -40,7 +40,22 @@ pub enum Driving {
     Builtin {
         /// The model.
         model: BuiltinModel,
+        /// SUMO's `tau` of the vType (s; the car-following model's desired time headway);
+        /// `None`: SUMO's default (1 s).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        tau: Option<f64>,
+        /// No lane changes (a pure car follower: strategic, cooperative, speed-gain and
+        /// keep-right changes off).
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+        keep_lane: bool,
     },
+}
+
+impl Driving {
+    /// SUMO's built-in `model` with its default vType settings.
+    pub fn builtin(model: BuiltinModel) -> Self {
+        Self::Builtin { model, tau: None, keep_lane: false }
+    }
 }
 
 /// One SUMO run of a batch.
@@ -115,7 +130,7 @@ fn base_result(job: &Job, d: &DriverSpec) -> DriverResult {
             };
             ("riskfield".to_string(), Some(term.to_string()), Some(d.params.clone()))
         }
-        Driving::Builtin { model } => (model.name().to_string(), None, None),
+        Driving::Builtin { model, .. } => (model.name().to_string(), None, None),
     };
     DriverResult { id: d.id.clone(), model, obstacle_term: term, params, seed: d.seed, run: job.run.clone(), metrics: None, run_statistics: None, error: None }
 }
@@ -134,15 +149,16 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
     sumo.fcd_vehicles = match &job.driving {
         _ if sumo.fcd_all => Vec::new(),
         Driving::Riskfield => job.drivers.iter().map(|d| d.id.clone()).collect(),
-        Driving::Builtin { model } => (0..job.drivers.len()).map(|i| format!("{}.{i}", model.vtype_id())).collect(),
+        Driving::Builtin { model, .. } => (0..job.drivers.len()).map(|i| format!("{}.{i}", model.vtype_id())).collect(),
     };
     let output = match &job.driving {
         Driving::Riskfield => {
             run_riskfield_in_lanes(sim, &sumo, &job.ego, course.clone(), course, &lanes, &crate::run::default_grid(job.ego.risk), &job.drivers, None)?
         }
-        Driving::Builtin { model } => {
+        Driving::Builtin { model, tau, keep_lane } => {
             let add = run_dir.join("builtin.add.xml");
-            write_atomic(&add, model.vtype_xml(job.ego.length, job.ego.width, course.target_speed()).as_bytes())?;
+            let xml = model.vtype_xml_with(job.ego.length, job.ego.width, course.target_speed(), *tau, *keep_lane);
+            write_atomic(&add, xml.as_bytes())?;
             sumo.extra_additional.push(add);
             // The sublane model stays on for every model, as for the egos: the same scenario,
             // seed and background traffic whoever drives.

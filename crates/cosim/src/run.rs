@@ -439,6 +439,20 @@ impl BuiltinModel {
     /// An additional file defining this driver's vType with the ego's dimensions, aiming at
     /// `max_speed` (the course's target speed).
     pub fn vtype_xml(self, length: f64, width: f64, max_speed: f64) -> String {
+        self.vtype_xml_with(length, width, max_speed, None, false)
+    }
+
+    /// [`BuiltinModel::vtype_xml`] with SUMO's `tau` (desired time headway, s) when given,
+    /// and, with `keep_lane`, no lane changes at all (strategic, cooperative, speed-gain and
+    /// keep-right changes off): a car that only follows.
+    pub fn vtype_xml_with(self, length: f64, width: f64, max_speed: f64, tau: Option<f64>, keep_lane: bool) -> String {
+        let mut extra = String::new();
+        if let Some(t) = tau {
+            extra.push_str(&format!(" tau=\"{t}\""));
+        }
+        if keep_lane {
+            extra.push_str(r#" lcStrategic="-1" lcCooperative="-1" lcSpeedGain="0" lcKeepRight="0""#);
+        }
         let model = match self {
             // No laneChangeModel: LC2013 is an error under sublanes, and SUMO's default there
             // is SL2015.
@@ -447,7 +461,7 @@ impl BuiltinModel {
             Self::Sl2015 => r#"carFollowModel="Krauss" laneChangeModel="SL2015" latAlignment="center""#,
         };
         format!(
-            "<additional>\n    <vType id=\"{}\" length=\"{length}\" width=\"{width}\" minGap=\"2.5\" maxSpeed=\"{max_speed}\" speedFactor=\"1\" speedDev=\"0\" {model}/>\n</additional>\n",
+            "<additional>\n    <vType id=\"{}\" length=\"{length}\" width=\"{width}\" minGap=\"2.5\" maxSpeed=\"{max_speed}\" speedFactor=\"1\" speedDev=\"0\" {model}{extra}/>\n</additional>\n",
             self.vtype_id()
         )
     }

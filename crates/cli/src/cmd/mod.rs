@@ -4,6 +4,7 @@ pub mod calibrate;
 pub mod common;
 pub mod course;
 pub mod fit;
+pub mod idm;
 pub mod loglik;
 pub mod params_table;
 pub mod population;

@@ -328,7 +328,7 @@ const DEPARTURES: &str = "- The paper's drivers are 6 humans in a NADS simulator
 /// The drivers of one model of a comparison: built-in drivers' ids carry the model's name.
 fn model_drivers(rows: &[riskfield_cosim::population::ParamRow], seed: u64, driving: &Driving) -> Vec<riskfield_cosim::DriverSpec> {
     let mut drivers = drivers_from(rows, seed);
-    if let Driving::Builtin { model } = driving {
+    if let Driving::Builtin { model, .. } = driving {
         for d in &mut drivers {
             d.id = format!("{}-{}", model.name(), d.id);
         }
@@ -358,7 +358,7 @@ fn traffic_compare(a: &Args, scenario: &Path, out: &Path) -> Result<String> {
         let (driving, risk, dist) = match name {
             "riskfield-paper" => (Driving::Riskfield, super::common::RiskArg::Paper, "paper"),
             "riskfield-path" => (Driving::Riskfield, super::common::RiskArg::Path, "human"),
-            other => (Driving::Builtin { model: other.parse::<BuiltinModel>().map_err(|e| anyhow::anyhow!(e))? }, super::common::RiskArg::Path, "human"),
+            other => (Driving::builtin(other.parse::<BuiltinModel>().map_err(|e| anyhow::anyhow!(e))?), super::common::RiskArg::Path, "human"),
         };
         let rows = sample_population(dist, a.traffic_drivers, a.seed)?;
         let drivers = model_drivers(&rows, a.seed, &driving);
@@ -414,7 +414,7 @@ fn sumo_compare(a: &Args, out: &Path) -> Result<(String, Vec<String>)> {
     for name in names {
         let driving = match name {
             "riskfield-paper" => Driving::Riskfield,
-            other => Driving::Builtin { model: other.parse::<BuiltinModel>().map_err(|e| anyhow::anyhow!(e))? },
+            other => Driving::builtin(other.parse::<BuiltinModel>().map_err(|e| anyhow::anyhow!(e))?),
         };
         let drivers = model_drivers(&rows, a.seed, &driving);
         let dir = p.out.join(name);

@@ -569,7 +569,7 @@ fn compare(mut a: CompareArgs) -> Result<()> {
             "riskfield-path" => (Driving::Riskfield, ObstacleChoice::Footprint, RiskArg::Path),
             other => {
                 let model: BuiltinModel = other.parse().map_err(|e: String| anyhow::anyhow!("--models: {e} (or riskfield, riskfield-paper, riskfield-footprint, riskfield-path)"))?;
-                (Driving::Builtin { model }, ObstacleChoice::Paper, a.batch.risk)
+                (Driving::builtin(model), ObstacleChoice::Paper, a.batch.risk)
             }
         };
         let dist = match (&a.distribution, risk) {
@@ -583,7 +583,7 @@ fn compare(mut a: CompareArgs) -> Result<()> {
         }
         let batch = BatchArgs { risk, ..a.batch.clone() };
         let mut drivers = drivers_from(&rows, a.batch.seed);
-        if let Driving::Builtin { model } = &driving {
+        if let Driving::Builtin { model, .. } = &driving {
             for d in &mut drivers {
                 d.id = format!("{}-{}", model.name(), d.id);
             }
@@ -899,7 +899,7 @@ fn bench(a: BenchArgs) -> Result<()> {
         let mut per = [Vec::new(), Vec::new()];
         // Alternate the two drivers run by run, so that both see the same machine load.
         for k in 0..a.repeat.max(1) {
-            for (slot, (name, driving)) in [("riskfield", Driving::Riskfield), ("sl2015", Driving::Builtin { model: BuiltinModel::Sl2015 })].into_iter().enumerate() {
+            for (slot, (name, driving)) in [("riskfield", Driving::Riskfield), ("sl2015", Driving::builtin(BuiltinModel::Sl2015))].into_iter().enumerate() {
                 let rows: Vec<ParamRow> = (0..n).map(|i| (Some(format!("{name}-{n}-{i}")), median.clone())).collect();
                 let drivers = drivers_from(&rows, 1);
                 let bb = BatchArgs { egos_per_run: Some(n.max(1) as u64), ..b.clone() };

@@ -187,7 +187,7 @@ fn sumo_trials(a: &Args, course: &Arc<Course>, drivers: &[Driver], opts: &TrialO
     let (driving, model_name) = match &a.sumo_model {
         Some(m) => {
             let model: BuiltinModel = m.parse().map_err(|e: String| anyhow::anyhow!("--sumo-model: {e}"))?;
-            (Driving::Builtin { model }, model.name().to_string())
+            (Driving::builtin(model), model.name().to_string())
         }
         None => (Driving::Riskfield, "riskfield".to_string()),
     };
@@ -209,7 +209,7 @@ fn sumo_trials(a: &Args, course: &Arc<Course>, drivers: &[Driver], opts: &TrialO
             bail!("SUMO run for trial {} failed: {e}", r.id);
         }
         let vehicle = match &driving {
-            Driving::Builtin { model } => format!("{}.{k}", model.vtype_id()),
+            Driving::Builtin { model, .. } => format!("{}.{k}", model.vtype_id()),
             Driving::Riskfield => r.id.clone(),
         };
         let track = riskfield_fit::fcd::read_fcd(&fcd, &vehicle)?;
