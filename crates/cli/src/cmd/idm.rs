@@ -51,10 +51,10 @@ pub struct Args {
     #[arg(long, default_value_t = 150.0, value_parser = super::common::parse_seconds)]
     pub max_time: f64,
     /// Range of the fit's time-gap search (s).
-    #[arg(long, default_value = "0.3:3")]
+    #[arg(long, default_value = "0.3:8")]
     pub time_gap_search: String,
     /// Tolerance of the fit's preview and time-gap searches (s).
-    #[arg(long, default_value_t = 0.02)]
+    #[arg(long, default_value_t = 0.05)]
     pub search_tol: f64,
     /// Output folder.
     #[arg(long)]
@@ -100,6 +100,9 @@ pub struct FitSummary {
     /// Weights A..F as driven (unidentified: the value the fit used, infinite ones capped at
     /// [`UNBOUNDED_CAP`]).
     pub driven: Vec<f64>,
+    /// Why each weight is not identified (the fit's reason, e.g. `constant`,
+    /// `unbounded_above`), `None` for identified weights.
+    pub unidentified: Vec<Option<String>>,
 }
 
 /// One condition's result.
@@ -160,7 +163,9 @@ fn read_fit(path: &Path) -> Result<FitSummary> {
     let unid = |n: &str| v["unidentified"].as_array().and_then(|a| a.iter().find(|u| u["weight"] == n)).cloned();
     let mut weights = Vec::new();
     let mut driven = Vec::new();
+    let mut unidentified = Vec::new();
     for n in names {
+        unidentified.push(unid(n).and_then(|u| u["reason"].as_str().map(str::to_owned)));
         let w = v[n].as_f64();
         weights.push(w);
         driven.push(match (w, unid(n)) {
@@ -178,6 +183,7 @@ fn read_fit(path: &Path) -> Result<FitSummary> {
         time_gap: v["time_gap"].as_f64().context("fit JSON without a time gap (not a path fit?)")?,
         weights,
         driven,
+        unidentified,
     })
 }
 
@@ -233,7 +239,9 @@ pub fn conditions(a: &Args) -> Result<Vec<Condition>> {
                 format!("--scenario={scenario}"),
                 format!("--course={}", p.course.display()),
                 format!("--vehicle-length={l}"),
-                format!("--footprint={l},{w}"),
+                "--footprint".into(),
+                l.to_string(),
+                w.to_string(),
                 "--risk=path".into(),
                 format!("--time-gap-search={}", a.time_gap_search),
                 format!("--search-tol={}", a.search_tol),
@@ -273,11 +281,12 @@ fn f2(v: Option<f64>) -> String {
     v.map_or("-".into(), |x| format!("{x:.2}"))
 }
 
-fn weight(v: Option<f64>, driven: f64) -> String {
-    match v {
-        Some(x) => format!("{x:.3}"),
-        None if driven >= UNBOUNDED_CAP => "inf (1000 driven)".into(),
-        None => format!("n.i. ({driven} driven)"),
+fn weight(v: Option<f64>, driven: f64, why: Option<&str>) -> String {
+    match (v, why) {
+        (Some(x), _) => format!("{x:.3}"),
+        (None, Some("constant")) => "- (const.)".into(),
+        (None, _) if driven >= UNBOUNDED_CAP => "inf".into(),
+        (None, _) => format!("{driven:.1}*"),
     }
 }
 
@@ -287,7 +296,7 @@ pub fn to_markdown(cs: &[Condition]) -> String {
         "| IDM tau (s) | seed | IDM median / 5th pct gap (s) | IDM contacts | fit: samples, status | preview, tau (s) | A | B | C | D | E | F | fitted median / min 5th pct gap (s) | fitted / IDM median | fitted contacts (rear-end) |\n|--:|--:|--:|--:|:--|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|\n",
     );
     for c in cs {
-        let w: Vec<String> = (0..6).map(|k| weight(c.fit.weights[k], c.fit.driven[k])).collect();
+        let w: Vec<String> = (0..6).map(|k| weight(c.fit.weights[k], c.fit.driven[k], c.fit.unidentified[k].as_deref())).collect();
         let ratio = match (c.fitted_median(), c.idm.median) {
             (Some(f), Some(i)) if i > 0.0 => format!("{:.2}", f / i),
             _ => "-".into(),
@@ -311,7 +320,7 @@ pub fn to_markdown(cs: &[Condition]) -> String {
         ));
     }
     s.push_str(&format!(
-        "\nGaps: front bumper to the rear of the nearest vehicle ahead in the lane, over speed, above 1 m/s and within 150 m, every 0.1 s (the co-simulation's metrics, the same for IDM and the egos). Fitted: {} run(s) per condition, median of the runs' medians and the smallest 5th percentile. Weights: n.i. = not identified (constant feature), inf = runs to infinity (driven at {UNBOUNDED_CAP}).\n",
+        "\nGaps: front bumper to the rear of the nearest vehicle ahead in the lane, over speed, above 1 m/s and within 150 m, every 0.1 s (the co-simulation's metrics, the same for IDM and the egos). Fitted: {} run(s) per condition, median of the runs' medians and the smallest 5th percentile. Weights: `- (const.)` = not identified, its feature never varies (no obstacles here; driven at 0); `x*` = the fit's maximum, which it reports as not identified (beyond the cap where the data stop telling values apart; driven at x); inf = runs to infinity (driven at {UNBOUNDED_CAP}).\n",
         cs.first().map_or(0, |c| c.fitted.len())
     ));
     s
