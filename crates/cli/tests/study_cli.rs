@@ -82,7 +82,7 @@ fn a_small_study_gives_the_same_numbers_twice() {
         ok(exe()
             .args(["study", "--scenario"])
             .arg(scenario())
-            .args(["--drivers", "2", "--trials-per-driver", "2", "--samples", "30", "--sl2015-trials", "2", "--compare-drivers", "2", "--path-trials", "4", "--traffic-drivers", "2", "--seed", "5", "--out"])
+            .args(["--drivers", "2", "--trials-per-driver", "2", "--samples", "30", "--sl2015-trials", "2", "--compare-drivers", "2", "--path-trials", "4", "--traffic-drivers", "2", "--idm-replicates", "1", "--seed", "5", "--out"])
             .arg(out)
             .output()
             .unwrap())
@@ -90,11 +90,11 @@ fn a_small_study_gives_the_same_numbers_twice() {
     let (a, b) = (d.path().join("a"), d.path().join("b"));
     run(&a);
     run(&b);
-    for f in ["table1.md", "evaluate/table2.md", "evaluate/trials.csv", "evaluate-sl2015/table2.md", "characterize/characterize.md", "characterize-paper/characterize.md", "sumo-compare/compare.md", "traffic/traffic.md"] {
+    for f in ["table1.md", "evaluate/table2.md", "evaluate/trials.csv", "evaluate-sl2015/table2.md", "characterize/characterize.md", "characterize-paper/characterize.md", "sumo-compare/compare.md", "traffic/traffic.md", "idm/idm.md"] {
         assert_eq!(read(a.join(f)), read(b.join(f)), "{f} differs between two runs with the same seed");
     }
     let report = read(a.join("report.md"));
-    for s in ["**seed**: 5", "**SUMO**: ", "**project**: riskfield", "## Table 1", "## Table 2", "SL2015", "## Characterisation", "## SUMO comparison", "fig/course.png", "## Beyond the paper: the `path` model", "High B leaves a larger margin", "## Traffic: `human` egos"] {
+    for s in ["**seed**: 5", "**SUMO**: ", "**project**: riskfield", "## Table 1", "## Table 2", "SL2015", "## Characterisation", "## SUMO comparison", "fig/course.png", "## Beyond the paper: the `path` model", "High B leaves a larger margin", "## Traffic: `human` egos", "### IDM as a second data source"] {
         assert!(report.contains(s), "report lacks {s:?}");
     }
     for f in ["fig/course.png", "fig/course.svg", "fig/parameters.png", "evaluate/fig/risk-field.svg", "characterize/fig/characterize-A.png", "sumo-compare/compare.png", "sumo-compare/compare.svg"] {

@@ -34,6 +34,9 @@ pub struct Args {
     /// sumo-scenarios/night-course-traffic).
     #[arg(long)]
     pub scenario: PathBuf,
+    /// Id of the scenario's vehicle the IDM car and the fitted drivers follow.
+    #[arg(long, default_value = "leader")]
+    pub leader: String,
     /// IDM desired time headways tau (s), one condition each (SUMO's default is 1).
     #[arg(long, value_delimiter = ',', default_value = "1.0,1.5", value_parser = super::common::parse_seconds)]
     pub idm_tau: Vec<f64>,
@@ -230,6 +233,14 @@ pub fn conditions(a: &Args) -> Result<Vec<Condition>> {
             let results = execute(&p.out, &jobs, 1, &format!("idm {name}"))?;
             let idm = gaps(&results[0])?;
             let fcd = p.out.join("runs").join(&jobs[0].run).join("fcd.xml");
+            let moved = riskfield_fit::fcd::read_fcd(&fcd, &a.leader).map(|t| t.records.iter().any(|r| r.speed > 0.0)).unwrap_or(false);
+            if !moved || idm.following_steps == 0 {
+                bail!(
+                    "{}: no moving vehicle '{}' ahead of the IDM car; the scenario needs a slower vehicle on the ego route in the first lane (as night-course-traffic's `leader`), named by --leader",
+                    a.scenario.display(),
+                    a.leader
+                );
+            }
             // 2. The fit.
             let fit_file = std::fs::canonicalize(&a.out)?.join(format!("fit-{name}.json"));
             let (l, w) = p.size;

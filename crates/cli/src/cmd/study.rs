@@ -58,6 +58,10 @@ pub struct Args {
     /// Drivers per model in the traffic section (0 = no section).
     #[arg(long, default_value_t = 6)]
     pub traffic_drivers: usize,
+    /// Runs of each `path` driver fitted to SUMO's IDM (IDM tau 1.0 and 1.5 s behind the
+    /// traffic scenario's leader; 0 = no IDM subsection).
+    #[arg(long, default_value_t = 2)]
+    pub idm_replicates: u64,
 }
 
 fn sumo_version() -> String {
@@ -107,6 +111,9 @@ fn figs(report: &mut Report, prefix: &str, list: &[(String, String)]) {
         report.figure(&format!("{prefix}{p}"), c);
     }
 }
+
+/// IDM time headways of the study's IDM subsection (s): SUMO's default and a longer one.
+const IDM_TAUS: [f64; 2] = [1.0, 1.5];
 
 const PAPER_TABLE2: &str = "| deviation (m) | 1s | 2s | 5s | 10s | 20s |\n|:--|--:|--:|--:|--:|--:|\n| min | 0.002 | 0.051 | 0.002 | 0.180 | 0.104 |\n| median | 0.064 | 0.234 | 0.493 | 1.114 | 0.764 |\n| max | 0.245 | 0.944 | 1.655 | 2.373 | 1.482 |\n\nVelocity (mean absolute): 0.1 m/s at 1 s, 1.3 m/s at 10 s, 2.5 m/s at 20 s.";
 
@@ -214,6 +221,28 @@ pub fn run(a: Args) -> Result<()> {
         traffic = Some((traffic_compare(&a, ts, &out.join("traffic"))?, ts.clone()));
         stages.push(("traffic section (SUMO)".into(), t.elapsed().as_secs_f64()));
     }
+    let mut idm = None;
+    if let (true, Some(ts)) = (a.idm_replicates > 0, &traffic_scenario) {
+        let t = Instant::now();
+        let iargs = super::idm::Args {
+            scenario: ts.clone(),
+            leader: "leader".into(),
+            idm_tau: IDM_TAUS.to_vec(),
+            seeds: vec![a.seed],
+            replicates: a.idm_replicates,
+            depart: 12.0,
+            max_time: 150.0,
+            time_gap_search: "0.3:8".into(),
+            search_tol: 0.05,
+            out: out.join("idm"),
+        };
+        let cs = super::idm::conditions(&iargs)?;
+        let md = super::idm::to_markdown(&cs);
+        write_file(&iargs.out.join("idm.md"), &md)?;
+        write_file(&iargs.out.join("idm.json"), serde_json::to_string_pretty(&cs)? + "\n")?;
+        idm = Some((md, iargs));
+        stages.push(("IDM as a data source (SUMO + fits)".into(), t.elapsed().as_secs_f64()));
+    }
     let mut compare = None;
     if a.compare_drivers > 0 {
         let t = Instant::now();
@@ -303,6 +332,21 @@ pub fn run(a: Args) -> Result<()> {
             a.path_trials
         ));
         report.text(&ps.to_markdown());
+    }
+    if let Some((md, ia)) = &idm {
+        if path_section.is_none() {
+            report.section("Beyond the paper: the `path` model");
+        }
+        report.text(&format!(
+            "### IDM as a second data source\n\nSUMO's IDM (its defaults, tau {} s, no lane changes) follows the 10 m/s leader of `{}`, departing {} s after it; its {} s are recorded in the FCD with every vehicle around it. A `path` driver is fitted to it (`riskfield fit --fcd ... --risk path --time-gap-search {}`, every other FCD vehicle a road user) and driven {} times behind the same leader (same scenario and SUMO seed). `riskfield idm` runs this on its own (`idm/`).",
+            IDM_TAUS.iter().map(|t| t.to_string()).collect::<Vec<_>>().join(" and "),
+            ia.scenario.file_name().map_or(ia.scenario.display().to_string(), |n| n.to_string_lossy().into_owned()),
+            ia.depart,
+            ia.max_time,
+            ia.time_gap_search,
+            ia.replicates
+        ));
+        report.text(md);
     }
     if let Some((md, ts)) = &traffic {
         report.section("Traffic: `human` egos among SUMO's traffic").text(&format!(
