@@ -58,6 +58,10 @@ pub struct Args {
     /// Drivers per model in the traffic section (0 = no section).
     #[arg(long, default_value_t = 6)]
     pub traffic_drivers: usize,
+    /// Runs of each `path` driver fitted to SUMO's IDM (IDM tau 1.0 and 1.5 s behind the
+    /// traffic scenario's leader; 0 = no IDM subsection).
+    #[arg(long, default_value_t = 2)]
+    pub idm_replicates: u64,
 }
 
 fn sumo_version() -> String {
@@ -107,6 +111,9 @@ fn figs(report: &mut Report, prefix: &str, list: &[(String, String)]) {
         report.figure(&format!("{prefix}{p}"), c);
     }
 }
+
+/// IDM time headways of the study's IDM subsection (s): SUMO's default and a longer one.
+const IDM_TAUS: [f64; 2] = [1.0, 1.5];
 
 const PAPER_TABLE2: &str = "| deviation (m) | 1s | 2s | 5s | 10s | 20s |\n|:--|--:|--:|--:|--:|--:|\n| min | 0.002 | 0.051 | 0.002 | 0.180 | 0.104 |\n| median | 0.064 | 0.234 | 0.493 | 1.114 | 0.764 |\n| max | 0.245 | 0.944 | 1.655 | 2.373 | 1.482 |\n\nVelocity (mean absolute): 0.1 m/s at 1 s, 1.3 m/s at 10 s, 2.5 m/s at 20 s.";
 
@@ -214,6 +221,28 @@ pub fn run(a: Args) -> Result<()> {
         traffic = Some((traffic_compare(&a, ts, &out.join("traffic"))?, ts.clone()));
         stages.push(("traffic section (SUMO)".into(), t.elapsed().as_secs_f64()));
     }
+    let mut idm = None;
+    if let (true, Some(ts)) = (a.idm_replicates > 0, &traffic_scenario) {
+        let t = Instant::now();
+        let iargs = super::idm::Args {
+            scenario: ts.clone(),
+            leader: "leader".into(),
+            idm_tau: IDM_TAUS.to_vec(),
+            seeds: vec![a.seed],
+            replicates: a.idm_replicates,
+            depart: 12.0,
+            max_time: 150.0,
+            time_gap_search: "0.3:8".into(),
+            search_tol: 0.05,
+            out: out.join("idm"),
+        };
+        let cs = super::idm::conditions(&iargs)?;
+        let md = super::idm::to_markdown(&cs);
+        write_file(&iargs.out.join("idm.md"), &md)?;
+        write_file(&iargs.out.join("idm.json"), serde_json::to_string_pretty(&cs)? + "\n")?;
+        idm = Some((md, iargs));
+        stages.push(("IDM as a data source (SUMO + fits)".into(), t.elapsed().as_secs_f64()));
+    }
     let mut compare = None;
     if a.compare_drivers > 0 {
         let t = Instant::now();
@@ -304,6 +333,21 @@ pub fn run(a: Args) -> Result<()> {
         ));
         report.text(&ps.to_markdown());
     }
+    if let Some((md, ia)) = &idm {
+        if path_section.is_none() {
+            report.section("Beyond the paper: the `path` model");
+        }
+        report.text(&format!(
+            "### IDM as a second data source\n\nSUMO's IDM (its defaults, tau {} s, no lane changes) follows the 10 m/s leader of `{}`, departing {} s after it; its {} s are recorded in the FCD with every vehicle around it. A `path` driver is fitted to it (`riskfield fit --fcd ... --risk path --time-gap-search {}`, every other FCD vehicle a road user) and driven {} times behind the same leader (same scenario and SUMO seed). `riskfield idm` runs this on its own (`idm/`).",
+            IDM_TAUS.iter().map(|t| t.to_string()).collect::<Vec<_>>().join(" and "),
+            ia.scenario.file_name().map_or(ia.scenario.display().to_string(), |n| n.to_string_lossy().into_owned()),
+            ia.depart,
+            ia.max_time,
+            ia.time_gap_search,
+            ia.replicates
+        ));
+        report.text(md);
+    }
     if let Some((md, ts)) = &traffic {
         report.section("Traffic: `human` egos among SUMO's traffic").text(&format!(
             "{} drivers per model in `{}` (a Krauss car at 10 m/s ahead in the right lane, cars and trucks on both lanes; the egos depart 12 s after it, 10 s apart, and are cut at 300 s; egos perceive each other), SUMO {sumo_v}, SSM device on. `riskfield-path`: `human` drivers under `--risk path`; `riskfield-paper`: the paper's model and Table 1.",
@@ -328,7 +372,7 @@ const DEPARTURES: &str = "- The paper's drivers are 6 humans in a NADS simulator
 /// The drivers of one model of a comparison: built-in drivers' ids carry the model's name.
 fn model_drivers(rows: &[riskfield_cosim::population::ParamRow], seed: u64, driving: &Driving) -> Vec<riskfield_cosim::DriverSpec> {
     let mut drivers = drivers_from(rows, seed);
-    if let Driving::Builtin { model } = driving {
+    if let Driving::Builtin { model, .. } = driving {
         for d in &mut drivers {
             d.id = format!("{}-{}", model.name(), d.id);
         }
@@ -358,7 +402,7 @@ fn traffic_compare(a: &Args, scenario: &Path, out: &Path) -> Result<String> {
         let (driving, risk, dist) = match name {
             "riskfield-paper" => (Driving::Riskfield, super::common::RiskArg::Paper, "paper"),
             "riskfield-path" => (Driving::Riskfield, super::common::RiskArg::Path, "human"),
-            other => (Driving::Builtin { model: other.parse::<BuiltinModel>().map_err(|e| anyhow::anyhow!(e))? }, super::common::RiskArg::Path, "human"),
+            other => (Driving::builtin(other.parse::<BuiltinModel>().map_err(|e| anyhow::anyhow!(e))?), super::common::RiskArg::Path, "human"),
         };
         let rows = sample_population(dist, a.traffic_drivers, a.seed)?;
         let drivers = model_drivers(&rows, a.seed, &driving);
@@ -414,7 +458,7 @@ fn sumo_compare(a: &Args, out: &Path) -> Result<(String, Vec<String>)> {
     for name in names {
         let driving = match name {
             "riskfield-paper" => Driving::Riskfield,
-            other => Driving::Builtin { model: other.parse::<BuiltinModel>().map_err(|e| anyhow::anyhow!(e))? },
+            other => Driving::builtin(other.parse::<BuiltinModel>().map_err(|e| anyhow::anyhow!(e))?),
         };
         let drivers = model_drivers(&rows, a.seed, &driving);
         let dir = p.out.join(name);

@@ -583,7 +583,7 @@ fn compare(mut a: CompareArgs) -> Result<()> {
             "riskfield-path" => (Driving::Riskfield, ObstacleChoice::Footprint, RiskArg::Path),
             other => {
                 let model: BuiltinModel = other.parse().map_err(|e: String| anyhow::anyhow!("--models: {e} (or riskfield, riskfield-paper, riskfield-footprint, riskfield-path)"))?;
-                (Driving::Builtin { model }, ObstacleChoice::Paper, a.batch.risk)
+                (Driving::builtin(model), ObstacleChoice::Paper, a.batch.risk)
             }
         };
         let dist = match (&a.distribution, risk) {
@@ -597,7 +597,7 @@ fn compare(mut a: CompareArgs) -> Result<()> {
         }
         let batch = BatchArgs { risk, ..a.batch.clone() };
         let mut drivers = drivers_from(&rows, a.batch.seed);
-        if let Driving::Builtin { model } = &driving {
+        if let Driving::Builtin { model, .. } = &driving {
             for d in &mut drivers {
                 d.id = format!("{}-{}", model.name(), d.id);
             }
@@ -926,7 +926,7 @@ fn bench(a: BenchArgs) -> Result<()> {
             (label, "riskfield", Driving::Riskfield, m)
         })
         .collect();
-    drivers_of.push(("sl2015".into(), "sl2015", Driving::Builtin { model: BuiltinModel::Sl2015 }, modes[0]));
+    drivers_of.push(("sl2015".into(), "sl2015", Driving::builtin(BuiltinModel::Sl2015), modes[0]));
     let mut results = Vec::new();
     let mut all = Vec::new();
     for &n in &a.egos {
