@@ -56,6 +56,16 @@ pub struct FitOptions {
     /// Calibrate the profile intervals by a conditional parametric bootstrap (see
     /// [`Bootstrap`]); `None` uses the chi-square(1) quantile.
     pub bootstrap: Option<Bootstrap>,
+    /// Keep every weight within its cap `unbounded_scale / max_spread` (see the module
+    /// docs): the maximum is then taken over the range of values the data can tell apart.
+    /// Used along a preview profile, where a weight running far beyond its cap at one
+    /// preview time and not at the next would make the profile jump.
+    pub cap_weights: bool,
+    /// Measure the profile intervals against this log-likelihood instead of this fit's own
+    /// maximum (when it is higher): the joint maximum over a shape parameter such as the
+    /// preview time, so that the union over its values of these intervals is the joint
+    /// profile-likelihood interval.
+    pub reference_loglik: Option<f64>,
 }
 
 /// A conditional parametric bootstrap of the likelihood-ratio statistic.
@@ -107,6 +117,8 @@ impl Default for FitOptions {
             start: None,
             parallel: true,
             bootstrap: None,
+            cap_weights: false,
+            reference_loglik: None,
         }
     }
 }
@@ -337,6 +349,11 @@ pub fn fit<O: Observer + ?Sized>(
         .map(|s| if s.max_spread > 0.0 { opts.unbounded_scale / s.max_spread } else { f64::INFINITY })
         .collect();
 
+    if opts.cap_weights {
+        let upper: Vec<f64> = (0..k).map(|c| if fixed[c] { base_bounds.upper()[c] } else { caps[c] }).collect();
+        base_bounds = Bounds::new(base_bounds.lower().to_vec(), upper).expect("caps are positive");
+    }
+    let reference_nll = opts.reference_loglik.map(|l| -l);
     let coarse = |evals: &mut usize| {
         let spreads = if work_is_data { data_spreads.clone() } else { work.spreads() };
         coarse_start(&work, &spreads, &base_bounds, &solver, &caps, opts.parallel, evals)
@@ -401,6 +418,7 @@ pub fn fit<O: Observer + ?Sized>(
         parallel: opts.parallel,
         evaluations: 0,
         dir: vec![0.0; k],
+        reference: reference_nll,
     };
     for c in 0..k {
         let name = names[c].clone();
@@ -456,6 +474,7 @@ pub fn fit<O: Observer + ?Sized>(
                     parallel: opts.parallel,
                     evaluations: 0,
                     dir: vec![0.0; k],
+                    reference: reference_nll,
                 };
                 let lo = ctx.lower_bound_decreasing(c, half_chi2, &sol.x, caps[c]);
                 evaluations += ctx.evaluations;
@@ -801,6 +820,9 @@ struct ProfileCtx<'a> {
     /// Tangent of the profile path `dx / dt` at the optimum (zero when unknown): inner
     /// solves start from its first-order prediction.
     dir: Vec<f64>,
+    /// The negative log-likelihood to measure the intervals against, when it is below this
+    /// fit's own minimum (see [`FitOptions::reference_loglik`]).
+    reference: Option<f64>,
 }
 
 impl ProfileCtx<'_> {
@@ -823,8 +845,13 @@ impl ProfileCtx<'_> {
         (sol.f, sol.gradient[c], sol.x)
     }
 
+    /// `best` lowered to the reference, if there is one below it.
+    fn against(&self, best: f64) -> f64 {
+        self.reference.map_or(best, |r| r.min(best))
+    }
+
     fn interval(&mut self, c: usize, sol: &Solution, half_chi2: f64, se: Option<f64>, cap: f64) -> Interval {
-        let target = sol.f + half_chi2;
+        let target = self.against(sol.f) + half_chi2;
         let w = sol.x[c];
         let slope_cap = self.stats[c].asymptotic_slope;
         let hcc = sol.hessian[(c, c)];
@@ -839,7 +866,8 @@ impl ProfileCtx<'_> {
             // the likelihood ratio is measured against the best value up to the cap (the
             // parameter space is [0, cap]), so that the bound says what the data can say.
             let (pc, _, xc) = self.profile(c, cap, &sol.x);
-            self.lower_bound(c, cap, &xc, pc + half_chi2, quad_step)
+            let target_cap = self.against(pc) + half_chi2;
+            self.lower_bound(c, cap, &xc, target_cap, quad_step)
         } else {
             self.lower_bound(c, w, &sol.x, target, quad_step)
         };
@@ -959,7 +987,7 @@ impl ProfileCtx<'_> {
         // Measured against the best value up to the cap (values beyond it are not told
         // apart), so the bound never exceeds the cap.
         let (pc, _, _) = self.profile(c, cap, &warm);
-        let target = pc + half;
+        let target = self.against(pc) + half;
         let (p0, _, x0) = self.profile(c, 0.0, &warm);
         if p0 <= target {
             return 0.0;

@@ -15,11 +15,16 @@
 //! fit adds `"segments"`: one such object per obstacle with `"segment"`, `"obstacle"` and
 //! `"stations"`. A `path` fit adds `"time_gap"` (the road-user term's `tau`, s) and
 //! `"time_gap_profile"` (same layout as `"preview_profile"`; mode `fixed` when `tau` was
-//! given).
+//! given). A continuous preview search (with intervals) adds `"preview_uncertainty"`:
+//! `{"level", "loglik", "interval": [lo, hi], "open": [lower, upper], "step", "previews",
+//! "profile_ci"}`, the preview's own likelihood-ratio interval and, per weight, the joint
+//! (weight, preview) profile interval, which includes the preview's uncertainty (see
+//! [`crate::trial::PreviewUncertainty`]); `"interval_notes"` then says in words which
+//! intervals include it.
 
 use serde_json::{json, Map, Value};
 
-use crate::estimate::Estimate;
+use crate::estimate::{Estimate, Interval};
 use crate::profile1d::{Profile, Search};
 use crate::trial::TrialFit;
 
@@ -28,6 +33,17 @@ fn num(v: f64) -> Value {
         json!(v)
     } else {
         Value::Null
+    }
+}
+
+fn interval_json(iv: Option<&Interval>) -> Value {
+    match iv {
+        Some(iv) => json!({
+            "lower": num(iv.lower),
+            "upper": iv.upper.map(num).unwrap_or(Value::Null),
+            "unbounded_above": iv.unbounded_above,
+        }),
+        None => Value::Null,
     }
 }
 
@@ -41,17 +57,7 @@ pub fn estimate_json(est: &Estimate) -> Map<String, Value> {
     for w in &est.weights {
         m.insert(w.name.clone(), w.value.map(num).unwrap_or(Value::Null));
         se.insert(w.name.clone(), w.std_err.map(num).unwrap_or(Value::Null));
-        ci.insert(
-            w.name.clone(),
-            match &w.interval {
-                Some(iv) => json!({
-                    "lower": num(iv.lower),
-                    "upper": iv.upper.map(num).unwrap_or(Value::Null),
-                    "unbounded_above": iv.unbounded_above,
-                }),
-                None => Value::Null,
-            },
-        );
+        ci.insert(w.name.clone(), interval_json(w.interval.as_ref()));
         if w.at_bound && w.value.is_some() {
             at_bound.push(json!(w.name));
         }
@@ -122,6 +128,34 @@ pub fn trial_json(t: &TrialFit, preview: &Search, width: Option<&Search>) -> Map
     m.insert("preview_profile".into(), profile_json(&t.preview_profile, preview));
     if let (Some(p), Some(s)) = (&t.width_profile, width) {
         m.insert("width_profile".into(), profile_json(p, s));
+    }
+    if let Some(u) = &t.preview_uncertainty {
+        let mut ci = Map::new();
+        for (w, iv) in t.estimate.weights.iter().zip(&u.weights) {
+            ci.insert(w.name.clone(), interval_json(iv.as_ref()));
+        }
+        m.insert(
+            "preview_uncertainty".into(),
+            json!({
+                "level": u.level,
+                "loglik": num(u.loglik),
+                "interval": [u.interval.0, u.interval.1],
+                "open": [u.open.0, u.open.1],
+                "step": u.step,
+                "previews": u.previews,
+                "profile_ci": ci,
+            }),
+        );
+        m.insert(
+            "interval_notes".into(),
+            json!({
+                "profile_ci": "at the chosen preview time, taken as known: does not include the preview's uncertainty",
+                "std_err": "at the chosen preview time, taken as known: does not include the preview's uncertainty",
+                "bootstrap": "replicates refit at the chosen preview time: does not include the preview's uncertainty",
+                "preview_uncertainty.interval": "the preview time's own likelihood-ratio interval",
+                "preview_uncertainty.profile_ci": "joint profile likelihood over the weights and the preview time: includes the preview's uncertainty",
+            }),
+        );
     }
     if let Some(tg) = &t.time_gap {
         m.insert("time_gap".into(), json!(tg.value));

@@ -24,7 +24,7 @@ use riskfield_model::RiskField;
 use crate::dataset::Dataset;
 use crate::driving::{build_dataset_among, with_kernel_width, RoadUsers, Sample};
 use crate::error::FitError;
-use crate::estimate::{fit, Estimate, FitOptions};
+use crate::estimate::{chi2_1_quantile, fit, Estimate, FitOptions, Interval};
 use crate::profile1d::{maximize, Profile, Search};
 use crate::solver::Observer;
 
@@ -62,6 +62,41 @@ pub struct TrialFit {
     pub controls: usize,
     /// The road-user time gap of a `path` fit (`None` under `paper`).
     pub time_gap: Option<TimeGapChoice>,
+    /// With a continuous preview search and intervals: the preview time's own
+    /// likelihood-ratio interval and the weights' intervals that include it.
+    pub preview_uncertainty: Option<PreviewUncertainty>,
+}
+
+/// The preview time's uncertainty, and the weights' intervals that carry it (see
+/// [`fit_trial_among`]): the joint profile likelihood over (weight, preview).
+#[derive(Debug, Clone)]
+pub struct PreviewUncertainty {
+    /// Confidence level.
+    pub level: f64,
+    /// The joint maximum: the best profile log-likelihood over the previews evaluated
+    /// (weights within their caps).
+    pub loglik: f64,
+    /// The preview's likelihood-ratio interval `{p : max_w loglik(w, p) >= loglik -
+    /// chi2_1(level) / 2}` (its hull over the evaluated previews, the ends interpolated
+    /// linearly to the threshold between an evaluated preview inside and one outside).
+    pub interval: (f64, f64),
+    /// Whether the interval reaches the lower / upper end of the searched range (the data
+    /// do not bound the preview there).
+    pub open: (bool, bool),
+    /// Spacing of the scan the intervals are taken over (s).
+    pub step: f64,
+    /// The evaluated previews inside the preview's interval: the union is taken over their
+    /// fits.
+    pub previews: Vec<f64>,
+    /// Per weight: the smallest interval holding the union over `previews` of the per-preview
+    /// profile intervals measured against `loglik` (`None` for a constant feature).
+    pub weights: Vec<Option<Interval>>,
+}
+
+/// Spacing of the scan of a continuous preview search over `[lo, hi]`: about 49 points,
+/// never finer than the tolerance nor coarser than the search's own coarse grid.
+fn preview_step(lo: f64, hi: f64, tol: f64, coarse: f64) -> f64 {
+    ((hi - lo) / 48.0).max(tol).min(coarse)
 }
 
 /// How a `path` fit's time gap `tau` was chosen.
@@ -158,16 +193,27 @@ pub fn fit_trial_among<O: Observer + ?Sized>(
             width_profile: None,
             controls: field.grid().len(),
             time_gap,
+            preview_uncertainty: None,
         });
     }
     let quick = FitOptions { intervals: false, ..opts.fit.clone() };
 
-    // 1. Preview time at the course's width (and the field's time gap).
+    // 1. Preview time at the course's width (and the field's time gap). A continuous
+    // search scans its range finely (the profile is not unimodal: see the README) and
+    // keeps every weight within its cap, so that a weight running off beyond what the data
+    // can tell apart at one preview time and not at the next does not make the profile jump.
     let base_width = field.course().obstacle_diameter();
-    let pprof = maximize(&opts.preview, |p| {
+    let (preview_search, pquick) = match &opts.preview {
+        Search::Continuous { lo, hi, tol, coarse } => (
+            Search::Continuous { lo: *lo, hi: *hi, tol: *tol, coarse: preview_step(*lo, *hi, *tol, *coarse) },
+            FitOptions { cap_weights: true, ..quick.clone() },
+        ),
+        s => (s.clone(), quick.clone()),
+    };
+    let pprof = maximize(&preview_search, |p| {
         let f = field.with_preview(p)?;
         let data = build_dataset_among(&f, samples, users, parallel)?;
-        let est = fit(&data, &quick, &mut ())?;
+        let est = fit(&data, &pquick, &mut ())?;
         Ok((est.loglik, (data, est)))
     })?;
     let preview = pprof.best;
@@ -227,7 +273,98 @@ pub fn fit_trial_among<O: Observer + ?Sized>(
     } else {
         est
     };
-    Ok(TrialFit { estimate, preview, width, preview_profile, width_profile, controls: field.grid().len(), time_gap: time_gap_choice })
+    // 5. With a continuous preview search: the preview's own interval and the weights'
+    // intervals over (weight, preview) jointly.
+    let preview_uncertainty = match (&preview_search, opts.fit.intervals) {
+        (Search::Continuous { coarse, .. }, true) => {
+            let at = match &opts.width {
+                Some(_) => with_kernel_width(&at_p, width)?,
+                None => at_p.clone(),
+            };
+            let rescan = time_gap_choice.as_ref().is_some_and(|t| !matches!(t.search, Search::Fixed(_))) || opts.width.is_some();
+            Some(joint_preview_intervals(&at, samples, users, &preview_profile, rescan, *coarse, &opts.fit)?)
+        }
+        _ => None,
+    };
+    Ok(TrialFit {
+        estimate,
+        preview,
+        width,
+        preview_profile,
+        width_profile,
+        controls: field.grid().len(),
+        time_gap: time_gap_choice,
+        preview_uncertainty,
+    })
+}
+
+/// The joint profile likelihood over (weight, preview) on the previews of `profile` (see
+/// [`PreviewUncertainty`]). `field` carries the chosen time gap and width; with `rescan`
+/// (they were searched after the preview) the profile is first re-evaluated under them.
+fn joint_preview_intervals(
+    field: &RiskField,
+    samples: &[Sample],
+    users: Option<RoadUsers<'_>>,
+    profile: &Profile<()>,
+    rescan: bool,
+    step: f64,
+    fit_opts: &FitOptions,
+) -> Result<PreviewUncertainty, FitError> {
+    let parallel = fit_opts.parallel;
+    let quick = FitOptions { intervals: false, cap_weights: true, bootstrap: None, start: None, reference_loglik: None, ..fit_opts.clone() };
+    let points: Vec<(f64, f64)> = if rescan {
+        let mut v = Vec::with_capacity(profile.points.len());
+        for q in &profile.points {
+            let d = build_dataset_among(&field.with_preview(q.value)?, samples, users, parallel)?;
+            v.push((q.value, fit(&d, &quick, &mut ())?.loglik));
+        }
+        v
+    } else {
+        profile.points.iter().map(|q| (q.value, q.loglik)).collect()
+    };
+    let best = points.iter().map(|q| q.1).fold(f64::NEG_INFINITY, f64::max);
+    let half = 0.5 * chi2_1_quantile(fit_opts.level);
+    let threshold = best - half;
+    let inside: Vec<usize> = (0..points.len()).filter(|&i| points[i].1 >= threshold).collect();
+    let (first, last) = (inside[0], inside[inside.len() - 1]);
+    // Linear interpolation of the crossing between an inside and an outside point.
+    let cross = |i: usize, o: usize| {
+        let ((pi, li), (po, lo)) = (points[i], points[o]);
+        if li > lo { pi + (po - pi) * (li - threshold) / (li - lo) } else { po }
+    };
+    let lower = if first > 0 { cross(first, first - 1) } else { points[0].0 };
+    let upper = if last + 1 < points.len() { cross(last, last + 1) } else { points[last].0 };
+    let mut weights: Vec<Option<Interval>> = Vec::new();
+    let opts = FitOptions { intervals: true, cap_weights: true, bootstrap: None, start: None, reference_loglik: Some(best), ..fit_opts.clone() };
+    for &i in &inside {
+        let d = build_dataset_among(&field.with_preview(points[i].0)?, samples, users, parallel)?;
+        let e = fit(&d, &opts, &mut ())?;
+        if weights.is_empty() {
+            weights = vec![None; e.weights.len()];
+        }
+        for (u, w) in weights.iter_mut().zip(&e.weights) {
+            let Some(iv) = w.interval else { continue };
+            *u = Some(match *u {
+                None => iv,
+                Some(o) => {
+                    let upper = match (o.upper, iv.upper) {
+                        (Some(a), Some(b)) => Some(a.max(b)),
+                        _ => None,
+                    };
+                    Interval { lower: o.lower.min(iv.lower), upper, unbounded_above: upper.is_none() }
+                }
+            });
+        }
+    }
+    Ok(PreviewUncertainty {
+        level: fit_opts.level,
+        loglik: best,
+        interval: (lower, upper),
+        open: (first == 0, last + 1 == points.len()),
+        step,
+        previews: inside.iter().map(|&i| points[i].0).collect(),
+        weights,
+    })
 }
 
 /// Builds the data set of `samples` at the given preview time and width (for callers that
