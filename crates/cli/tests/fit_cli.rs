@@ -79,6 +79,38 @@ fn fit_segments_and_table() {
     assert!(csv.starts_with("quantile,A,B,C,D,E\n0.05,"), "{csv}");
 }
 
+/// `--preview-search` reports the preview's own interval and the weights' joint intervals,
+/// which hold the fixed-preview estimate, and says which intervals include the preview's
+/// uncertainty.
+#[test]
+fn preview_search_reports_the_preview_uncertainty() {
+    let dir = tempfile::tempdir().unwrap();
+    let course = write_course(dir.path());
+    let log = dir.path().join("log.csv");
+    let o = riskfield(&[
+        "simulate", "--course", s(&course), "--params", "0.544,16.349,0,1.416,40.782", "--preview", "1.2", "--dt", "0.1",
+        "--steps", "599", "--seed", "5", "--out", s(&log),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = riskfield(&["fit", "--course", s(&course), "--log", s(&log), "--preview-search", "0.8:1.8", "--search-tol", "0.05"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let u = &v["preview_uncertainty"];
+    let (lo, hi, p) = (u["interval"][0].as_f64().unwrap(), u["interval"][1].as_f64().unwrap(), v["preview"].as_f64().unwrap());
+    assert!(lo <= p && p <= hi && lo >= 0.8 && hi <= 1.8, "{u}");
+    assert!(!u["previews"].as_array().unwrap().is_empty(), "{u}");
+    for w in ["A", "D", "E"] {
+        let (j, est) = (&u["profile_ci"][w], v[w].as_f64().unwrap());
+        assert!(j["lower"].as_f64().unwrap() <= est && j["upper"].as_f64().is_none_or(|x| est <= x), "{w}: {j} vs {est}");
+    }
+    assert!(v["interval_notes"]["preview_uncertainty.profile_ci"].as_str().unwrap().contains("includes the preview"), "{v}");
+    // Fixed previews and grids are as before: no preview_uncertainty.
+    let o = riskfield(&["fit", "--course", s(&course), "--log", s(&log), "--preview-grid", "1.0,1.2"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let w: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(w.get("preview_uncertainty").is_none() && w.get("interval_notes").is_none());
+}
+
 #[test]
 fn bad_input_gives_one_line_and_status_2() {
     let dir = tempfile::tempdir().unwrap();

@@ -336,9 +336,12 @@ fn joint_preview_intervals(
     let upper = if last + 1 < points.len() { cross(last, last + 1) } else { points[last].0 };
     let mut weights: Vec<Option<Interval>> = Vec::new();
     let opts = FitOptions { intervals: true, cap_weights: true, bootstrap: None, start: None, reference_loglik: Some(best), ..fit_opts.clone() };
+    let mut start: Option<Vec<f64>> = None;
     for &i in &inside {
         let d = build_dataset_among(&field.with_preview(points[i].0)?, samples, users, parallel)?;
-        let e = fit(&d, &opts, &mut ())?;
+        // Neighbouring previews have nearby weights: start from the previous answer.
+        let e = fit(&d, &FitOptions { start: start.take(), ..opts.clone() }, &mut ())?;
+        start = Some(finite_start(&e));
         if weights.is_empty() {
             weights = vec![None; e.weights.len()];
         }
