@@ -27,7 +27,8 @@
 //!   them; segmentation by obstacle encounter.
 //! - [`fcd`]: reading SUMO FCD output as a driving log of one vehicle.
 //! - [`trial`]: [`trial::fit_trial`], preview selection, width profile and the final fit of one
-//!   trial or segment.
+//!   trial or segment; with a continuous preview search, the preview's own interval and the
+//!   weights' joint (weight, preview) intervals ([`trial::PreviewUncertainty`]).
 //! - [`report`]: the `fit.json` format and parameter quantile tables (Table 1).
 //!
 //! ## Fitting `path` drivers

@@ -18,6 +18,17 @@
 //! searched, comes last at the chosen pair. This is one pass of coordinate ascent over
 //! (preview, tau, width), not a joint maximum; the profiles in the result show how flat
 //! each direction is.
+//!
+//! A continuous preview search ([`Search::Continuous`]) scans its range at about 49 points
+//! before the golden-section refinement, and fits every point with the weights kept within
+//! their caps ([`FitOptions::cap_weights`]): the profile is not unimodal (the paper's 0.3 m
+//! obstacle kernel, seen at the preview points of a fan of grid controls wider than it,
+//! makes B's contribution change from one preview time to the next), and B's estimate
+//! running off far beyond its cap at some previews made one-point spikes. With intervals it
+//! then reports [`PreviewUncertainty`]: the preview's likelihood-ratio interval and, per
+//! weight, the joint (weight, preview) profile interval, the union over the scanned previews
+//! inside the preview's interval of their profile intervals measured against the joint
+//! maximum ([`FitOptions::reference_loglik`]).
 
 use riskfield_model::RiskField;
 
@@ -326,6 +337,9 @@ fn joint_preview_intervals(
     let half = 0.5 * chi2_1_quantile(fit_opts.level);
     let threshold = best - half;
     let inside: Vec<usize> = (0..points.len()).filter(|&i| points[i].1 >= threshold).collect();
+    if inside.is_empty() {
+        return Err(FitError::Config { what: "the preview profile has no finite log-likelihood".into() });
+    }
     let (first, last) = (inside[0], inside[inside.len() - 1]);
     // Linear interpolation of the crossing between an inside and an outside point.
     let cross = |i: usize, o: usize| {
