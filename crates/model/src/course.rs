@@ -275,6 +275,17 @@ impl Course {
         ([seg.ax + t * seg.dx, seg.ay + t * seg.dy], seg.dy.atan2(seg.dx))
     }
 
+    /// Unit direction `(cos, sin)` of segment `k` (as [`Nearest::segment`] names it), the
+    /// heading [`Course::point_at`] gives inside it, without an `atan2`.
+    pub fn segment_direction(&self, k: usize) -> (f64, f64) {
+        let seg = &self.segments[k.min(self.segments.len() - 1)];
+        if seg.len > 0.0 {
+            (seg.dx / seg.len, seg.dy / seg.len)
+        } else {
+            (1.0, 0.0)
+        }
+    }
+
     fn make_nearest(&self, d2: f64, t: f64, k: usize, px: f64, py: f64) -> Nearest {
         let seg = &self.segments[k];
         let cross = seg.dx * (py - seg.ay) - seg.dy * (px - seg.ax);

@@ -266,8 +266,10 @@ impl LaneFrame {
 impl LaneUser {
     fn of(course: &Course, b: &Body) -> Self {
         let near = course.nearest(b.x, b.y);
-        let (_, th) = course.point_at(near.station);
-        let (sp, cp) = libm::sincos(b.psi - th);
+        // sin and cos of psi - theta, theta the heading of the nearest segment.
+        let (ct, st) = course.segment_direction(near.segment);
+        let (sb, cb) = libm::sincos(b.psi);
+        let (sp, cp) = (sb * ct - cb * st, cb * ct + sb * st);
         let (hl, hw) = (0.5 * b.length, 0.5 * b.width);
         Self { s: near.station, n: near.lateral, vs: b.v * cp, vn: b.v * sp, es: hl * cp.abs() + hw * sp.abs(), en: hl * sp.abs() + hw * cp.abs() }
     }
