@@ -8,20 +8,19 @@
 //! few logs; `full_coverage_table` (`cargo test --release -p riskfield-fit --test coverage
 //! -- --ignored --nocapture`) prints the README's table.
 
+mod common;
+
 use std::sync::Arc;
 
 use riskfield_fit::driving::{build_dataset, build_dataset_among, samples_from_rows, RoadUsers};
 use riskfield_fit::{fit, Bootstrap, Dataset, FitOptions};
 use riskfield_model::{
-    simulate, simulate_among, Body, ControlGrid, Course, CourseFile, Model, ObstacleTerm, PathRisk, Policy, RiskField, RiskParams,
-    Sampler, State, Track, Traffic, Weights,
+    simulate, simulate_among, ControlGrid, Course, Model, ObstacleTerm, PathRisk, Policy, RiskField, RiskParams,
+    Sampler, State, Traffic, Weights,
 };
 
 fn course() -> Arc<Course> {
-    let f = |x: f64| 30.0 * (x / 300.0).sin();
-    let pts: Vec<[f64; 2]> = (0..=600).map(|i| i as f64 * 5.0).map(|x| [x, f(x)]).collect();
-    let obst: Vec<[f64; 2]> = [400.0, 900.0, 1400.0, 1900.0].iter().map(|&x| [x, f(x)]).collect();
-    Arc::new(Course::new(CourseFile::new(pts, obst)).unwrap())
+    common::course(true)
 }
 
 /// The data set of a 600-sample `paper` trial at `truth` (preview 1.2 s, 0.3 m kernel).
@@ -35,17 +34,7 @@ fn paper_data(truth: [f64; 5]) -> Dataset {
 
 /// A leader 60 m ahead at 10 +- 4 m/s (30 s period).
 fn leader(course: &Course, secs: f64) -> Traffic {
-    let n = (secs / 0.25).ceil() as usize;
-    let t: Vec<f64> = (0..=n).map(|i| i as f64 * 0.25).collect();
-    let w = 2.0 * std::f64::consts::PI / 30.0;
-    let bodies = t
-        .iter()
-        .map(|&t| {
-            let ([x, y], psi) = course.point_at(60.0 + 10.0 * t + 4.0 * (1.0 - (w * t).cos()) / w);
-            Body::new(x, y, psi, 10.0 + 4.0 * (w * t).sin(), 4.5, 1.8)
-        })
-        .collect();
-    Traffic::from_tracks(vec![Track { id: "lead".into(), t, bodies }]).unwrap()
+    common::leader(course, 60.0, 10.0, 4.0, secs)
 }
 
 /// The data set of a 600-sample `path` driver at `truth` behind the leader, among it.

@@ -4,13 +4,15 @@
 //! Statistical tests: they run in release builds (`cargo test -p riskfield-fit --release`)
 //! and are ignored in debug builds.
 
+mod common;
+
 use std::sync::Arc;
 
 use riskfield_fit::driving::{build_dataset_among, samples_from_rows, RoadUsers, Sample};
 use riskfield_fit::profile1d::Search;
 use riskfield_fit::trial::{fit_trial_among, TrialOptions};
 use riskfield_fit::{fit, FitOptions, Reason};
-use riskfield_model::{simulate_among, Body, ControlGrid, Course, CourseFile, Model, PathRisk, RiskField, State, Track, Traffic, Weights};
+use riskfield_model::{simulate_among, ControlGrid, Course, Model, PathRisk, RiskField, State, Traffic, Weights};
 
 /// The truth: A..F (B has nothing to weigh here: the course has no obstacles).
 const TRUTH: [f64; 6] = [0.544, 50.0, 0.05, 1.416, 40.782, 5.0];
@@ -19,27 +21,10 @@ const TAU: f64 = 1.0;
 
 /// A 3 km gently curving course without obstacles.
 fn course() -> Arc<Course> {
-    let f = |x: f64| 30.0 * (x / 300.0).sin();
-    let pts: Vec<[f64; 2]> = (0..=600).map(|i| i as f64 * 5.0).map(|x| [x, f(x)]).collect();
-    Arc::new(Course::new(CourseFile::new(pts, Vec::new())).unwrap())
+    common::course(false)
 }
 
-/// A leader on the centre line starting `ahead` m down the course at `v` m/s, its speed
-/// swinging by `swing` m/s with a 30 s period, recorded every 0.25 s for `secs` s.
-fn leader(course: &Course, ahead: f64, v: f64, swing: f64, secs: f64) -> Traffic {
-    let n = (secs / 0.25).ceil() as usize;
-    let t: Vec<f64> = (0..=n).map(|i| i as f64 * 0.25).collect();
-    let w = 2.0 * std::f64::consts::PI / 30.0;
-    let bodies = t
-        .iter()
-        .map(|&t| {
-            // Station ahead + v t + swing (1 - cos w t) / w: speed v + swing sin w t.
-            let ([x, y], psi) = course.point_at(ahead + v * t + swing * (1.0 - (w * t).cos()) / w);
-            Body::new(x, y, psi, v + swing * (w * t).sin(), 4.5, 1.8)
-        })
-        .collect();
-    Traffic::from_tracks(vec![Track { id: "lead".into(), t, bodies }]).unwrap()
-}
+use common::leader;
 
 fn field(course: &Arc<Course>, tau: f64) -> RiskField {
     RiskField::path(course.clone(), ControlGrid::path_default(), PREVIEW, PathRisk { time_gap: tau, ..PathRisk::default() }).unwrap()

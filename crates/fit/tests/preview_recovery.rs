@@ -10,6 +10,8 @@
 //! --test preview_recovery -- --ignored --nocapture`, `PREVIEW_LOGS=N`) prints the
 //! README's table.
 
+mod common;
+
 use std::sync::Arc;
 
 use riskfield_fit::driving::{build_dataset_among, samples_from_rows, RoadUsers, Sample};
@@ -17,32 +19,19 @@ use riskfield_fit::profile1d::Search;
 use riskfield_fit::trial::{fit_trial_among, TrialOptions};
 use riskfield_fit::FitOptions;
 use riskfield_model::{
-    simulate, simulate_among, Body, ControlGrid, Course, CourseFile, Model, ObstacleTerm, PathRisk, Policy, RiskField, RiskParams,
-    Sampler, State, Track, Traffic, Weights,
+    simulate, simulate_among, ControlGrid, Course, Model, ObstacleTerm, PathRisk, Policy, RiskField, RiskParams,
+    Sampler, State, Traffic, Weights,
 };
 
 const PREVIEW: f64 = 1.2;
 
 fn course() -> Arc<Course> {
-    let f = |x: f64| 30.0 * (x / 300.0).sin();
-    let pts: Vec<[f64; 2]> = (0..=600).map(|i| i as f64 * 5.0).map(|x| [x, f(x)]).collect();
-    let obst: Vec<[f64; 2]> = [400.0, 900.0, 1400.0, 1900.0].iter().map(|&x| [x, f(x)]).collect();
-    Arc::new(Course::new(CourseFile::new(pts, obst)).unwrap())
+    common::course(true)
 }
 
 /// A leader 60 m ahead at 10 +- 4 m/s (30 s period).
 fn leader(course: &Course, secs: f64) -> Traffic {
-    let n = (secs / 0.25).ceil() as usize;
-    let t: Vec<f64> = (0..=n).map(|i| i as f64 * 0.25).collect();
-    let w = 2.0 * std::f64::consts::PI / 30.0;
-    let bodies = t
-        .iter()
-        .map(|&t| {
-            let ([x, y], psi) = course.point_at(60.0 + 10.0 * t + 4.0 * (1.0 - (w * t).cos()) / w);
-            Body::new(x, y, psi, 10.0 + 4.0 * (w * t).sin(), 4.5, 1.8)
-        })
-        .collect();
-    Traffic::from_tracks(vec![Track { id: "lead".into(), t, bodies }]).unwrap()
+    common::leader(course, 60.0, 10.0, 4.0, secs)
 }
 
 /// One case: the field (at the true preview), the states of a simulated trial, the road

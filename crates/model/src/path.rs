@@ -711,6 +711,19 @@ impl LanePoses {
         let (qmin2, r_off) = ((Q_MIN * Q_MIN) as f32, (1.0 / (Q_MAX * Q_MAX)) as f32);
         // Branch-free, one division: R = s*^2 / max(ga^2 + (qc s*)^2, q_min^2 s*^2)
         // - 1/q_max^2 (qc = gc / w_lat), zero beyond q_max or behind the car.
+        if strip32 == 0.0 {
+            // In the car's strip, g_c = min(., 0) = 0 for every pose: the same numbers
+            // without the lateral terms.
+            for i in 0..n {
+                let ga = max0(sa32 - front[i]);
+                let s_star = base[i] + vb[i] * max0(vcp[i] - vs_u);
+                let sst = s_star * s_star;
+                let den = max32(ga * ga, qmin2 * sst);
+                let r = sst / den - r_off;
+                acc[i] += if (su32 >= se[i]) & (den < qmax2 * sst) { r } else { 0.0 };
+            }
+            return;
+        }
         for i in 0..n {
             let ga = max0(sa32 - front[i]);
             let qc = min32(max0((nu32 - ne[i]).abs() - en[i] - en_u), strip32);
