@@ -183,7 +183,7 @@ pub const HUMAN_B: (f64, f64) = (35.0, 140.0);
 
 /// Median and 95 % quantile of the `human` distribution's F per unit of D (`phi`, see
 /// [`human_f`] and `riskfield calibrate`).
-pub const HUMAN_F: (f64, f64) = (0.7, 2.1);
+pub const HUMAN_F: (f64, f64) = (0.6, 1.8);
 
 /// D below this counts as this when F is scaled by D.
 pub const HUMAN_D_FLOOR: f64 = 0.5;

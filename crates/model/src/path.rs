@@ -954,6 +954,47 @@ mod tests {
         }
     }
 
+    /// Random scenes on the bend (a car following, passing or being passed, slow or stopping,
+    /// off-centre and turned; road users ahead, beside and behind): the columns equal direct
+    /// evaluation.
+    #[test]
+    fn random_scenes_equal_direct_evaluation() {
+        use rand_chacha::rand_core::{RngCore, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut u = move || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+        let grid = ControlGrid::path_default();
+        let risk = PathRisk::default();
+        let course = arc_course();
+        let table = PathTable::new(&grid, 1.2, risk.instants);
+        let (n1, n2) = (grid.u1_axis().count(), grid.u2_axis().count());
+        let mut worst: f64 = 0.0;
+        for _ in 0..200 {
+            let (s0, n0) = (-40.0 + 250.0 * u(), -1.5 + 3.0 * u());
+            let (x, y, th) = if s0 < 0.0 { (s0, n0, 0.0) } else { on_arc(s0, n0) };
+            let state = State::new(x, y, 25.0 * u() * u(), th - 0.2 + 0.4 * u());
+            let mut scene = Scene::new();
+            for _ in 0..(1 + (u() * 6.0) as usize) {
+                let (su, nu) = ((s0 - 30.0 + 150.0 * u()).max(0.0), [-3.2, 0.0, 3.2][(u() * 3.0) as usize] - 0.6 + 1.2 * u());
+                let (bx, by, bth) = on_arc(su, nu);
+                let (l, w) = if u() < 0.2 { (12.0, 2.5) } else { (4.5, 1.8) };
+                scene.push_user(Body::new(bx, by, bth - 0.1 + 0.2 * u(), 25.0 * u(), l, w)).unwrap();
+            }
+            let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
+            let mut ps = PathScratch::default();
+            fill_path_columns(&risk, &table, &grid, &course, &[], 0.3, &state, &scene, &mut ps, &mut k, &mut g);
+            let (_, bg) = brute(&risk, &grid, &course, 1.2, 0.3, &[], &state, &scene);
+            for j in 0..n2 {
+                for i in 0..n1 {
+                    let (c, idx) = (j * n1 + i, i * n2 + j);
+                    let err = (g[c] - bg[idx]).abs() / (1.0 + bg[idx]);
+                    worst = worst.max(err);
+                    assert!(err <= 5e-4, "gap {state:?} {idx}: {} vs {} ({scene:?})", g[c], bg[idx]);
+                }
+            }
+        }
+        assert!(worst > 0.0, "the scenes exercise the term");
+    }
+
     /// F's feature of the straight-on control, one leader `gap` m ahead along the bend.
     fn leader_risk(v: f64, v_lead: f64, gap: f64) -> f64 {
         let grid = ControlGrid::paper_default();
