@@ -76,6 +76,68 @@ fn kill_and_resume_loses_nothing() {
     }
 }
 
+/// Pid of a running `sumo worker` child of `parent`, if any.
+fn worker_of(parent: u32) -> Option<u32> {
+    std::fs::read_dir("/proc").ok()?.filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok()).find(|pid| {
+        // `/proc/PID/stat`: "pid (comm) state ppid ..."; comm may hold spaces, so split after ')'.
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+        let ppid = stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().nth(1)?.parse::<u32>().ok());
+        let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        ppid == Some(parent) && String::from_utf8_lossy(&cmd).contains("worker")
+    })
+}
+
+#[test]
+fn a_worker_killed_by_a_signal_is_retried_on_rerun() {
+    let d = tempfile::tempdir().unwrap();
+    let (crashed, reference) = (d.path().join("crashed"), d.path().join("reference"));
+    let n = 4;
+    // SIGKILL the first worker (as the OOM killer would) while its run is under way; the
+    // batch records its drivers as failed and goes on with the other run.
+    let child = population(&crashed, n, 1).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let t0 = Instant::now();
+    let worker = loop {
+        if let Some(w) = worker_of(child.id()) {
+            break w;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(120), "no worker after 120 s");
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(Command::new("kill").args(["-KILL", &worker.to_string()]).status().unwrap().success());
+    ok(child.wait_with_output().unwrap());
+    let summary: serde_json::Value = serde_json::from_str(&read(crashed.join("summary.json"))).unwrap();
+    assert_eq!(summary["aggregate"]["errors"], 2, "{summary}");
+    let failed: Vec<&serde_json::Value> = summary["drivers"].as_array().unwrap().iter().filter(|r| !r["error"].is_null()).collect();
+    assert!(failed.iter().all(|r| r["error"].as_str().unwrap().contains("signal: 9") && r["run"] == "run-00000"), "{failed:?}");
+    // A rerun drives them again and ends as an uninterrupted batch does.
+    ok(population(&crashed, n, 1).output().unwrap());
+    ok(population(&reference, n, 2).output().unwrap());
+    assert_eq!(read(crashed.join("summary.json")), read(reference.join("summary.json")));
+    assert_eq!(read(crashed.join("summary.csv")), read(reference.join("summary.csv")));
+}
+
+#[test]
+fn a_reported_sumo_error_is_kept_on_rerun() {
+    let d = tempfile::tempdir().unwrap();
+    let csv = d.path().join("drivers.csv");
+    std::fs::write(&csv, "id,A,B,C,D,E\nfirst,0.544,16.349,0,1.416,40.782\ntire0,0.544,16.349,0,1.416,40.782\n").unwrap();
+    let out = d.path().join("out");
+    let run = || ok(exe().args(["sumo", "run", "--risk", "paper", "--max-time", "5", "--scenario"]).arg(scenario()).arg("--drivers").arg(&csv).arg("--out").arg(&out).output().unwrap());
+    run();
+    let first = read(out.join("drivers/tire0.json"));
+    assert!(first.contains("tire0") && !first.contains("retry"), "{first}");
+    let r: serde_json::Value = serde_json::from_str(&first).unwrap();
+    // A run that is driven again rewrites its job file.
+    let job = out.join("runs").join(r["run"].as_str().unwrap()).join("job.json");
+    let stamp = std::fs::metadata(&job).unwrap().modified().unwrap();
+    std::thread::sleep(Duration::from_millis(20));
+    run();
+    // Nothing is re-driven: the error reproduces, so it stays as it was.
+    assert_eq!(std::fs::metadata(&job).unwrap().modified().unwrap(), stamp);
+    assert_eq!(read(out.join("drivers/tire0.json")), first);
+}
+
 #[test]
 fn a_failing_run_is_recorded_and_the_batch_goes_on() {
     let d = tempfile::tempdir().unwrap();

@@ -13,7 +13,10 @@
 //!   worker's `worker.log` and `timing.json`.
 //!
 //! A rerun skips every job whose drivers all have results. A job whose worker fails (SUMO
-//! error, crash) gets an error result for each of its drivers and the batch goes on. Results
+//! error, crash) gets an error result for each of its drivers and the batch goes on. A
+//! worker ended by a signal (the OOM killer, a kill, a segfault) marks its error results
+//! [`DriverResult::retry`], and a rerun runs such jobs again; an error the worker reported
+//! itself (SUMO refusing a vehicle, a bad scenario: deterministic) is kept. Results
 //! hold no wall-clock figures and each driver's random stream depends only on its seed, so
 //! the summary is the same for any number of parallel workers.
 
@@ -101,6 +104,20 @@ pub struct DriverResult {
     pub run_statistics: Option<SumoStatistics>,
     /// The error, if the run failed.
     pub error: Option<String>,
+    /// Whether the failure was a crash of the worker process (ended by a signal: the OOM
+    /// killer, a kill, a segfault) rather than an error the run reported: a rerun retries it.
+    /// Left out when false, so results without failures read as before.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub retry: bool,
+}
+
+impl DriverResult {
+    /// Whether a rerun drives this driver again: its run crashed (see
+    /// [`DriverResult::retry`]). Results written before the flag existed are recognised by
+    /// the message the batch wrote for a worker ended by a signal.
+    pub fn retryable(&self) -> bool {
+        self.retry || self.error.as_deref().is_some_and(|e| e.starts_with("worker failed (signal:"))
+    }
 }
 
 fn driver_path(out: &Path, id: &str) -> PathBuf {
@@ -132,7 +149,7 @@ fn base_result(job: &Job, d: &DriverSpec) -> DriverResult {
         }
         Driving::Builtin { model, .. } => (model.name().to_string(), None, None),
     };
-    DriverResult { id: d.id.clone(), model, obstacle_term: term, params, seed: d.seed, run: job.run.clone(), metrics: None, run_statistics: None, error: None }
+    DriverResult { id: d.id.clone(), model, obstacle_term: term, params, seed: d.seed, run: job.run.clone(), metrics: None, run_statistics: None, error: None, retry: false }
 }
 
 /// Runs one job in this process (the worker side) and writes each driver's result into
@@ -230,7 +247,9 @@ pub fn run_batch(
         Ok(_) => {}
         Err(_) => write_atomic(&plan_path, &plan_json)?,
     }
-    let pending: Vec<Job> = plan.iter().filter(|j| j.drivers.iter().any(|d| read_result(out, &d.id).is_none())).cloned().collect();
+    // Jobs with a driver without a result, or whose worker crashed last time.
+    let pending: Vec<Job> =
+        plan.iter().filter(|j| j.drivers.iter().any(|d| read_result(out, &d.id).is_none_or(|r| r.retryable()))).cloned().collect();
     let skipped = plan.len() - pending.len();
     if skipped > 0 {
         let drivers = plan.iter().filter(|j| !pending.iter().any(|p| p.run == j.run)).map(|j| j.drivers.len()).sum();
@@ -327,10 +346,13 @@ fn run_one(out: &Path, job: &Job, worker: &WorkerCommand) -> Result<BatchEvent, 
         let why = if status.success() { "worker wrote no result".to_string() } else { format!("worker failed ({status})") };
         Some(if last.is_empty() { why } else { format!("{why}: {last}") })
     };
+    // No exit code: the worker was ended by a signal, not by an error it reported.
+    let crashed = status.code().is_none();
     if let (Some(msg), false) = (&error, replacing) {
         for d in missing {
             let mut r = base_result(job, d);
             r.error = Some(msg.clone());
+            r.retry = crashed;
             write_atomic(&driver_path(out, &d.id), &serde_json::to_vec_pretty(&r).expect("results serialise"))?;
         }
     }
@@ -636,6 +658,7 @@ mod tests {
             metrics: Some(t.metrics()),
             run_statistics: Some(SumoStatistics { collisions: 2, ..Default::default() }),
             error: None,
+            retry: false,
         }
     }
 
@@ -716,6 +739,23 @@ mod tests {
         assert_eq!((a.min_ttc, a.median_min_ttc, a.max_drac), (Some(0.8), Some(1.6), Some(5.5)));
         let none = aggregate(&rs[..1]);
         assert_eq!((none.with_ssm, none.min_ttc, none.median_min_ttc, none.max_drac), (0, None, None, None));
+    }
+
+    #[test]
+    fn crashes_are_retried_and_reported_errors_kept() {
+        let mut r = result("a", "run-00000", 0, 0, 0);
+        assert!(!r.retryable());
+        r.metrics = None;
+        r.error = Some("worker failed (exit status: 1): Error: vehicle 'tire0' exists".into());
+        assert!(!r.retryable(), "an error the worker reported is deterministic");
+        r.retry = true;
+        assert!(r.retryable());
+        // Written before the flag: recognised by the message.
+        r.retry = false;
+        r.error = Some("worker failed (signal: 9 (SIGKILL))".into());
+        assert!(r.retryable());
+        let json = serde_json::to_string(&result("a", "r", 0, 0, 0)).unwrap();
+        assert!(!json.contains("retry"), "{json}");
     }
 
     #[test]
