@@ -14,6 +14,25 @@
 //! of feature 1, ...), each column padded with zeros to a whole number of [`LANES`]-value
 //! chunks, so the likelihood's inner loops run over contiguous chunks, without remainders,
 //! that the compiler maps onto SIMD registers.
+//!
+//! ## Compact columns
+//! Most columns of a driving data set are far from arbitrary: the control costs `u1^2`,
+//! `u2^2` are the same in every sample, the speed term depends on `u1` only (one value per
+//! run of controls sharing `u1`), and the obstacle kernel is zero for most controls.
+//! [`Dataset::fill_uniform`] stores each column of each sample in the smallest of four
+//! exact encodings of its *raw* values `F_ij` (checked bit for bit, never approximated):
+//! - **shared**: the column equals, bit for bit, the same feature's column of the data
+//!   set's first sample: only `F_i,obs` is stored (8 bytes);
+//! - **runs**: constant over runs of [`Dataset::set_control_runs`] controls: one value per
+//!   run (`21 x 8` bytes for the speed term of a 21 x 21 grid);
+//! - **sparse**: at most half of the values differ from `+0.0`: (index, value) pairs;
+//! - **dense**: the centered, padded column as above.
+//!
+//! The likelihood decodes a sample into a per-thread buffer as `G_ij = F_ij - F_i,obs`,
+//! the same subtraction of the same operands as the dense encoding does once, so every
+//! number is bit-for-bit what the dense layout gives. On the paper's 441-control grid a
+//! sample takes about 3.8 KB (the distance term is dense) instead of 17.8 KB; see the
+//! README for the measured bound.
 
 use rayon::prelude::*;
 use wide::f64x4;
@@ -51,12 +70,109 @@ pub struct Dataset {
     /// Per-sample weights of the log-likelihood (all 1 unless set by
     /// [`Dataset::weighted_subset`]).
     weights: Option<Vec<f64>>,
+    /// Encoding of each column of each sample (`K` per sample, see the module docs);
+    /// `Dense` columns live in `values`, the others in `packed`.
+    kinds: Vec<Kind>,
+    /// Payload of the compact columns; sample `i`'s is `pstarts[i]..pstarts[i + 1]`.
+    packed: Vec<f64>,
+    /// Running count of `packed` per sample.
+    pstarts: Vec<usize>,
+    /// Per feature, the raw column that `Shared` columns equal (the first sample's).
+    shared: Vec<Option<Vec<f64>>>,
+    /// Controls per run of a `Runs` column (0: no such columns).
+    runs: usize,
+}
+
+/// How one column of one sample is stored (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    /// Centered and padded in `values`.
+    Dense,
+    /// `[F_obs]`; the values are the feature's shared column.
+    Shared,
+    /// `[F_obs, one value per run]`.
+    Runs,
+    /// `[F_obs, nnz, (index, value) * nnz]`; the other values are `+0.0`.
+    Sparse,
+}
+
+/// One column's encoding, built from the raw row-major block before it is stored.
+fn encode_column(src: &[f64], n: usize, k: usize, c: usize, obs: usize, shared: Option<&[f64]>, runs: usize, packed: &mut Vec<f64>) -> Kind {
+    let x = |j: usize| src[j * k + c];
+    let o = x(obs);
+    if let Some(r) = shared {
+        if r.len() == n && (0..n).all(|j| x(j).to_bits() == r[j].to_bits()) {
+            packed.push(o);
+            return Kind::Shared;
+        }
+    }
+    if runs > 1 && n % runs == 0 && (0..n).all(|j| x(j).to_bits() == x(j - j % runs).to_bits()) {
+        packed.push(o);
+        packed.extend((0..n / runs).map(|q| x(q * runs)));
+        return Kind::Runs;
+    }
+    let nnz = (0..n).filter(|&j| x(j).to_bits() != 0).count();
+    if 2 * nnz <= n {
+        packed.push(o);
+        packed.push(nnz as f64);
+        for j in (0..n).filter(|&j| x(j).to_bits() != 0) {
+            packed.push(j as f64);
+            packed.push(x(j));
+        }
+        return Kind::Sparse;
+    }
+    Kind::Dense
+}
+
+/// Decodes a compact column (payload `p`) into `dst` (`stride` values, padding zeroed) as
+/// `F_j - F_obs`.
+fn decode_column(kind: Kind, p: &[f64], n: usize, shared: Option<&[f64]>, runs: usize, dst: &mut [f64]) {
+    let o = p[0];
+    dst[n..].iter_mut().for_each(|v| *v = 0.0);
+    match kind {
+        Kind::Shared => {
+            let r = shared.expect("a shared column has its reference");
+            for (d, &v) in dst[..n].iter_mut().zip(r) {
+                *d = v - o;
+            }
+        }
+        Kind::Runs => {
+            for (q, &v) in p[1..1 + n / runs].iter().enumerate() {
+                dst[q * runs..(q + 1) * runs].iter_mut().for_each(|d| *d = v - o);
+            }
+        }
+        Kind::Sparse => {
+            dst[..n].iter_mut().for_each(|d| *d = 0.0 - o);
+            let nnz = p[1] as usize;
+            for e in p[2..2 + 2 * nnz].chunks_exact(2) {
+                dst[e[0] as usize] = e[1] - o;
+            }
+        }
+        Kind::Dense => unreachable!("dense columns are not decoded"),
+    }
+}
+
+/// Payload length of a compact column.
+fn payload_len(kind: Kind, p: &[f64], n: usize, runs: usize) -> usize {
+    match kind {
+        Kind::Dense => 0,
+        Kind::Shared => 1,
+        Kind::Runs => 1 + n / runs,
+        Kind::Sparse => 2 + 2 * p[1] as usize,
+    }
+}
+
+/// One sample encoded off the data set (by a worker of [`Dataset::fill_uniform`]).
+struct Encoded {
+    kinds: Vec<Kind>,
+    dense: Vec<Chunk>,
+    packed: Vec<f64>,
 }
 
 /// One sample of a [`Dataset`]: `n` controls, `K` centered features stored by column.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct SampleView<'a> {
-    chunks: &'a [Chunk],
+    chunks: std::borrow::Cow<'a, [Chunk]>,
     n: usize,
     /// Index of the observed control.
     pub observed: usize,
@@ -74,13 +190,13 @@ impl<'a> SampleView<'a> {
     }
 
     /// Centered values of feature `c` for every control.
-    pub fn col(&self, c: usize) -> &'a [f64] {
+    pub fn col(&self, c: usize) -> &[f64] {
         let stride = self.stride();
         &self.chunks.as_flattened()[c * stride..c * stride + self.n]
     }
 
     /// Column `c` as whole chunks (the values after the `n`-th are zero).
-    pub fn col_chunks(&self, c: usize) -> &'a [Chunk] {
+    pub fn col_chunks(&self, c: usize) -> &[Chunk] {
         let q = chunks_for(self.n);
         &self.chunks[c * q..(c + 1) * q]
     }
@@ -92,7 +208,7 @@ impl<'a> SampleView<'a> {
 
     /// The whole column-major block: `K` columns of [`SampleView::stride`] values each,
     /// zero after the `n`-th.
-    pub fn block(&self) -> &'a [f64] {
+    pub fn block(&self) -> &[f64] {
         self.chunks.as_flattened()
     }
 }
@@ -172,7 +288,19 @@ impl Dataset {
             offsets: vec![0],
             observed: Vec::new(),
             weights: None,
+            kinds: Vec::new(),
+            packed: Vec::new(),
+            pstarts: vec![0],
+            shared: Vec::new(),
+            runs: 0,
         }
+    }
+
+    /// Declares that consecutive runs of `runs` controls share a value of some features
+    /// (the controls of one `u1` on a grid ordered `u1`-major), so that
+    /// [`Dataset::fill_uniform`] can store such columns one value per run.
+    pub fn set_control_runs(&mut self, runs: usize) {
+        self.runs = runs;
     }
 
     /// Sets what each feature is (e.g. `obstacle_kernel` for weight `B`), used in
@@ -235,11 +363,14 @@ impl Dataset {
         Ok(())
     }
 
-    /// Records the bookkeeping of a sample of `n` controls whose chunks were just appended.
+    /// Records the bookkeeping of a sample of `n` controls whose chunks were just appended
+    /// (every column dense).
     fn record(&mut self, n: usize, observed: usize) {
         self.starts.push(self.starts[self.starts.len() - 1] + self.dim() * chunks_for(n));
         self.offsets.push(self.offsets[self.offsets.len() - 1] + n);
         self.observed.push(observed);
+        self.kinds.extend(std::iter::repeat_n(Kind::Dense, self.dim()));
+        self.pstarts.push(self.packed.len());
     }
 
     /// Appends a sample whose padded columns are already centered (the observed control's
@@ -249,9 +380,66 @@ impl Dataset {
         self.record(n, observed);
     }
 
+    /// Appends sample `i` of `src` in its stored encoding (`self` was made by
+    /// `src.empty_like()`, so the shared columns and runs agree).
+    fn push_stored_of(&mut self, src: &Dataset, i: usize) {
+        let k = self.dim();
+        self.values.extend_from_slice(&src.values[src.starts[i]..src.starts[i + 1]]);
+        self.packed.extend_from_slice(&src.packed[src.pstarts[i]..src.pstarts[i + 1]]);
+        self.kinds.extend_from_slice(&src.kinds[i * k..(i + 1) * k]);
+        let n = src.controls(i);
+        self.starts.push(self.values.len());
+        self.offsets.push(self.offsets[self.offsets.len() - 1] + n);
+        self.observed.push(src.observed[i]);
+        self.pstarts.push(self.packed.len());
+    }
+
+    /// Appends an encoded sample of `n` controls.
+    fn push_encoded(&mut self, e: Encoded, n: usize, observed: usize) {
+        self.values.extend_from_slice(&e.dense);
+        self.packed.extend_from_slice(&e.packed);
+        self.kinds.extend_from_slice(&e.kinds);
+        self.starts.push(self.values.len());
+        self.offsets.push(self.offsets[self.offsets.len() - 1] + n);
+        self.observed.push(observed);
+        self.pstarts.push(self.packed.len());
+    }
+
+    /// Encodes a raw row-major block (validated) of `n` controls.
+    fn encode(&self, src: &[f64], n: usize, obs: usize) -> Encoded {
+        let k = self.dim();
+        let q = chunks_for(n);
+        let mut e = Encoded { kinds: Vec::with_capacity(k), dense: Vec::new(), packed: Vec::new() };
+        for c in 0..k {
+            let kind = encode_column(src, n, k, c, obs, self.shared.get(c).and_then(|r| r.as_deref()), self.runs, &mut e.packed);
+            if kind == Kind::Dense {
+                let o = src[obs * k + c];
+                let start = e.dense.len();
+                e.dense.resize(start + q, [0.0; LANES]);
+                for (j, v) in e.dense[start..].as_flattened_mut()[..n].iter_mut().enumerate() {
+                    *v = src[j * k + c] - o;
+                }
+            }
+            e.kinds.push(kind);
+        }
+        e
+    }
+
+    /// Bytes the stored features take (dense chunks and compact payload).
+    pub fn feature_bytes(&self) -> usize {
+        (self.values.len() * LANES + self.packed.len()) * std::mem::size_of::<f64>() + self.kinds.len()
+    }
+
+    /// Number of controls of sample `i`.
+    pub fn controls(&self, i: usize) -> usize {
+        self.offsets[i + 1] - self.offsets[i]
+    }
+
     fn empty_like(&self) -> Dataset {
         let mut out = Dataset::new(self.names.iter().cloned());
         out.descriptions = self.descriptions.clone();
+        out.shared = self.shared.clone();
+        out.runs = self.runs;
         out
     }
 
@@ -279,18 +467,9 @@ impl Dataset {
             self.check(controls, o, first + i)?;
         }
         let block = controls * k;
-        let chunks = chunks_for(controls) * k;
-        let start = self.values.len();
-        if start == 0 {
-            // A fresh zeroed allocation: the OS maps zero pages lazily, so the pages are
-            // first touched by the parallel workers below instead of a serial memset.
-            self.values = vec![[0.0; LANES]; observed.len() * chunks];
-        } else {
-            self.values.resize(start + observed.len() * chunks, [0.0; LANES]);
-        }
-        let names = &self.names;
-        let work = |user: &mut S, (i, dst): (usize, &mut [Chunk])| -> Result<(), FitError> {
-            let src = fill(i, user);
+        let names = self.names.clone();
+        let names = &names;
+        let check = |i: usize, src: &[f64]| -> Result<(), FitError> {
             if src.len() != block {
                 return Err(FitError::Shape {
                     what: format!(
@@ -300,27 +479,67 @@ impl Dataset {
                     ),
                 });
             }
-            if let Some(e) = non_finite(names, first + i, src) {
-                return Err(e);
-            }
-            transpose_center(src, controls, k, observed[i], dst.as_flattened_mut());
-            Ok(())
+            non_finite(names, first + i, src).map_or(Ok(()), Err)
         };
-        let results: Vec<Result<(), FitError>> = {
-            let tail = &mut self.values[start..];
-            if parallel {
-                tail.par_chunks_mut(chunks.max(1)).enumerate().map_init(init, work).collect()
+        if observed.is_empty() {
+            return Ok(());
+        }
+        self.kinds.reserve(observed.len() * k);
+        for v in [&mut self.starts, &mut self.offsets, &mut self.pstarts] {
+            v.reserve(observed.len());
+        }
+        self.observed.reserve(observed.len());
+        // The first sample's raw columns are the references of shared columns.
+        if self.shared.is_empty() {
+            let mut st = init();
+            let src = fill(0, &mut st);
+            check(0, src)?;
+            self.shared = (0..k).map(|c| Some((0..controls).map(|j| src[j * k + c]).collect())).collect();
+        }
+        // Encoded in parallel a block at a time (bounded scratch), appended in order.
+        const BLOCK: usize = 4096;
+        let mut done = 0;
+        let (values0, packed0) = (self.values.len(), self.packed.len());
+        let rollback = |d: &mut Dataset| {
+            d.values.truncate(values0);
+            d.packed.truncate(packed0);
+            d.kinds.truncate(first * k);
+            d.starts.truncate(first + 1);
+            d.offsets.truncate(first + 1);
+            d.observed.truncate(first);
+            d.pstarts.truncate(first + 1);
+        };
+        while done < observed.len() {
+            let hi = (done + BLOCK).min(observed.len());
+            let this = &*self;
+            let work = |st: &mut S, i: usize| -> Result<Encoded, FitError> {
+                let src = fill(i, st);
+                check(i, src)?;
+                Ok(this.encode(src, controls, observed[i]))
+            };
+            let enc: Vec<Result<Encoded, FitError>> = if parallel {
+                (done..hi).into_par_iter().map_init(&init, work).collect()
             } else {
                 let mut st = init();
-                tail.chunks_mut(chunks.max(1)).enumerate().map(|x| work(&mut st, x)).collect()
+                (done..hi).map(|i| work(&mut st, i)).collect()
+            };
+            for (i, e) in (done..hi).zip(enc) {
+                match e {
+                    Ok(e) => self.push_encoded(e, controls, observed[i]),
+                    Err(e) => {
+                        rollback(self);
+                        return Err(e);
+                    }
+                }
             }
-        };
-        if let Some(e) = results.into_iter().find_map(|r| r.err()) {
-            self.values.truncate(start);
-            return Err(e);
-        }
-        for &o in observed {
-            self.record(controls, o);
+            if done == 0 && hi < observed.len() {
+                // Room for the rest at the first block's size per sample (and a little), so
+                // that growing the arenas does not briefly hold them twice.
+                let (rest, got) = ((observed.len() - hi) as f64 * 1.05, hi as f64);
+                self.values.reserve(((self.values.len() - values0) as f64 / got * rest) as usize);
+                self.packed.reserve(((self.packed.len() - packed0) as f64 / got * rest) as usize);
+            }
+            done = hi;
         }
         Ok(())
     }
@@ -352,8 +571,51 @@ impl Dataset {
 
     /// Sample `i`.
     pub fn sample(&self, i: usize) -> SampleView<'_> {
-        let (a, b) = (self.starts[i], self.starts[i + 1]);
-        SampleView { chunks: &self.values[a..b], n: self.offsets[i + 1] - self.offsets[i], observed: self.observed[i] }
+        let (n, observed) = (self.controls(i), self.observed[i]);
+        if self.all_dense(i) {
+            return SampleView { chunks: std::borrow::Cow::Borrowed(&self.values[self.starts[i]..self.starts[i + 1]]), n, observed };
+        }
+        let mut buf = Vec::new();
+        self.decode_into(i, &mut buf);
+        SampleView { chunks: std::borrow::Cow::Owned(buf), n, observed }
+    }
+
+    fn all_dense(&self, i: usize) -> bool {
+        let k = self.dim();
+        self.kinds[i * k..(i + 1) * k].iter().all(|&c| c == Kind::Dense)
+    }
+
+    /// Sample `i`, decoded into `buf` unless every column is stored dense (then borrowed):
+    /// the allocation-free form for loops over samples.
+    pub fn sample_in<'s>(&'s self, i: usize, buf: &'s mut Vec<Chunk>) -> SampleView<'s> {
+        let (n, observed) = (self.controls(i), self.observed[i]);
+        if self.all_dense(i) {
+            return SampleView { chunks: std::borrow::Cow::Borrowed(&self.values[self.starts[i]..self.starts[i + 1]]), n, observed };
+        }
+        self.decode_into(i, buf);
+        SampleView { chunks: std::borrow::Cow::Borrowed(&buf[..]), n, observed }
+    }
+
+    /// Every column of sample `i`, centered and padded, into `buf`.
+    fn decode_into(&self, i: usize, buf: &mut Vec<Chunk>) {
+        let n = self.controls(i);
+        let (k, q) = (self.dim(), chunks_for(n));
+        buf.clear();
+        buf.resize(k * q, [0.0; LANES]);
+        let mut dense = self.starts[i];
+        let mut p = self.pstarts[i];
+        for c in 0..k {
+            let kind = self.kinds[i * k + c];
+            let dst = &mut buf[c * q..(c + 1) * q];
+            if kind == Kind::Dense {
+                dst.copy_from_slice(&self.values[dense..dense + q]);
+                dense += q;
+            } else {
+                let pay = &self.packed[p..];
+                decode_column(kind, pay, n, self.shared.get(c).and_then(|r| r.as_deref()), self.runs, dst.as_flattened_mut());
+                p += payload_len(kind, pay, n, self.runs);
+            }
+        }
     }
 
     /// Facts per feature: spread across controls and asymptotic slope (see [`FeatureStats`]).
@@ -366,8 +628,9 @@ impl Dataset {
         let k = self.dim();
         let mut stats = vec![FeatureStats { max_spread: 0.0, total_spread: 0.0, asymptotic_slope: 0.0 }; k];
         let mut spreads = Vec::with_capacity(self.len() * k);
+        let mut buf = Vec::new();
         for i in 0..self.len() {
-            let s = self.sample(i);
+            let s = self.sample_in(i, &mut buf);
             for (c, st) in stats.iter_mut().enumerate() {
                 // Over whole chunks: the padding is zero like the observed control's value,
                 // so it changes neither extreme (and the values are finite).
@@ -394,7 +657,7 @@ impl Dataset {
     /// The negative log-likelihood at `w = 0` (every control equally likely):
     /// `sum_i weight_i ln n_i`.
     pub fn uniform_nll(&self) -> f64 {
-        (0..self.len()).map(|i| self.weight(i) * (self.sample(i).controls() as f64).ln()).sum()
+        (0..self.len()).map(|i| self.weight(i) * (self.controls(i) as f64).ln()).sum()
     }
 
     /// The limit of the data as the weights `which` grow without bound: in each sample only
@@ -407,8 +670,9 @@ impl Dataset {
         let mut out = self.empty_like();
         let mut keep = Vec::new();
         let mut block = Vec::new();
+        let mut buf = Vec::new();
         for i in 0..self.len() {
-            let s = self.sample(i);
+            let s = self.sample_in(i, &mut buf);
             keep.clear();
             keep.extend((0..s.controls()).filter(|&j| which.iter().all(|&c| s.get(j, c) == 0.0)));
             if keep.len() > 1 {
@@ -430,11 +694,11 @@ impl Dataset {
         let mut keep = Vec::new();
         let mut block = Vec::new();
         for (i, &src) in indices.iter().enumerate() {
-            let s = self.sample(src);
             if every == 1 {
-                out.push_chunks(s.chunks, s.controls(), s.observed);
+                out.push_stored_of(self, src);
                 continue;
             }
+            let s = self.sample(src);
             keep.clear();
             keep.extend((0..s.controls()).filter(|&j| j % every == i % every || j == s.observed));
             let obs = keep.iter().position(|&j| j == s.observed).unwrap_or(0);
@@ -489,8 +753,9 @@ impl Dataset {
         out.weights = self.weights.clone();
         let k = self.dim();
         let mut block: Vec<Chunk> = Vec::new();
+        let mut buf = Vec::new();
         for (i, &o) in observed.iter().enumerate() {
-            let s = self.sample(i);
+            let s = self.sample_in(i, &mut buf);
             let n = s.controls();
             out.check(n, o, i)?;
             let q = chunks_for(n);
@@ -513,8 +778,7 @@ impl Dataset {
     pub fn subset(&self, indices: &[usize]) -> Dataset {
         let mut out = self.empty_like();
         for &i in indices {
-            let s = self.sample(i);
-            out.push_chunks(s.chunks, s.controls(), s.observed);
+            out.push_stored_of(self, i);
         }
         out
     }

@@ -200,6 +200,8 @@ pub fn build_dataset_among(field: &RiskField, samples: &[Sample], users: Option<
     let observed: Vec<usize> = samples.iter().map(|s| s.control).collect();
     let mut d = Dataset::new(names);
     d.set_descriptions(field.feature_names());
+    // Grid controls are `u1`-major: runs of `u2`'s count share `u1` (the speed term).
+    d.set_control_runs(field.grid().u2_axis().count());
     d.fill_uniform(n, &observed, parallel, || (Scratch::default(), FeatureMatrix::new(), Scene::new()), |i, st| {
         let (scratch, fm, scene) = st;
         match users {

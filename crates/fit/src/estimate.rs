@@ -713,7 +713,7 @@ fn coarse_start(
             w.push(STRIDE as f64);
         }
     }
-    let controls = idx.iter().map(|&i| data.sample(i).controls()).max().unwrap_or(0);
+    let controls = idx.iter().map(|&i| data.controls(i)).max().unwrap_or(0);
     let sub = data.weighted_thinned_subset(&idx, &w, (controls / COARSE_CONTROLS).max(1));
     let nll = nll_of(&sub, parallel);
     let loose = ProjectedNewton {

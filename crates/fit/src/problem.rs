@@ -331,8 +331,9 @@ fn eval_fixed<const K: usize>(data: &Dataset, lo: usize, hi: usize, w: &[f64], o
     let wk: [f64; K] = std::array::from_fn(|c| w[c]);
     let mut out = Partial::zero(K);
     let mut b = Buffers::default();
+    let mut decoded = Vec::new();
     for i in lo..hi {
-        let s = data.sample(i);
+        let s = data.sample_in(i, &mut decoded);
         let n = s.controls();
         let nq = n.div_ceil(LANES);
         let cols: [&[Chunk]; K] = std::array::from_fn(|c| s.col_chunks(c));
@@ -388,8 +389,9 @@ fn eval_dynamic(data: &Dataset, lo: usize, hi: usize, w: &[f64], order: Order) -
     let mut scores = Vec::new();
     let mut m1 = vec![0.0; k];
     let mut m2 = vec![0.0; k * k];
+    let mut decoded = Vec::new();
     for i in lo..hi {
-        let s = data.sample(i);
+        let s = data.sample_in(i, &mut decoded);
         let n = s.controls();
         scores.clear();
         scores.extend((0..n).map(|j| -(0..k).map(|c| s.get(j, c) * w[c]).sum::<f64>()));

@@ -127,6 +127,10 @@ fn finite_start(est: &Estimate) -> Vec<f64> {
     est.weights.iter().map(|w| w.value.filter(|v| v.is_finite()).unwrap_or(0.0)).collect()
 }
 
+/// Feature bytes up to which a profile keeps its best value's data instead of building them
+/// again (see [`fit_trial_among`]).
+const KEEP_BYTES: usize = 256 << 20;
+
 fn strip<T>(p: Profile<T>) -> (Profile<()>, T) {
     let Profile { best, best_result, points, on_edge, range } = p;
     (Profile { best, best_result: (), points, on_edge, range }, best_result)
@@ -221,11 +225,13 @@ pub fn fit_trial_among<O: Observer + ?Sized>(
         ),
         s => (s.clone(), quick.clone()),
     };
+    // The best preview's data are kept for the final fit when small; large data are built
+    // again instead, so that the best and the current data are never held together.
     let pprof = maximize(&preview_search, |p| {
         let f = field.with_preview(p)?;
         let data = build_dataset_among(&f, samples, users, parallel)?;
         let est = fit(&data, &pquick, &mut ())?;
-        Ok((est.loglik, (data, est)))
+        Ok((est.loglik, ((data.feature_bytes() <= KEEP_BYTES).then_some(data), est)))
     })?;
     let preview = pprof.best;
     let (preview_profile, (mut data, mut est)) = strip(pprof);
@@ -247,7 +253,7 @@ pub fn fit_trial_among<O: Observer + ?Sized>(
             })?;
             let tau = tprof.best;
             let (tp, (d, e)) = strip(tprof);
-            data = d;
+            data = Some(d);
             est = e;
             at_p = at_p.with_time_gap(tau)?;
             time_gap_choice = Some(TimeGapChoice { value: tau, search: ts, profile: tp });
@@ -268,7 +274,7 @@ pub fn fit_trial_among<O: Observer + ?Sized>(
         })?;
         width = wprof.best;
         let (wp, (d, e)) = strip(wprof);
-        data = d;
+        data = Some(d);
         est = e;
         width_profile = Some(wp);
     }
@@ -277,6 +283,11 @@ pub fn fit_trial_among<O: Observer + ?Sized>(
     // intervals the profile's own fit at the best value is the answer).
     let estimate = if opts.fit.intervals {
         let final_opts = FitOptions { start: Some(finite_start(&est)), ..opts.fit.clone() };
+        // Not kept by the preview profile (large data, no later search): built again.
+        let data = match data.take() {
+            Some(d) => d,
+            None => build_dataset_among(&at_p, samples, users, parallel)?,
+        };
         let mut e = fit(&data, &final_opts, observer)?;
         // Count the Newton iterations that found the answer, not just the polishing ones.
         e.iterations += est.iterations;

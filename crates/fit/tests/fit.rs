@@ -486,3 +486,44 @@ fn interval_ends_never_exceed_the_estimate_or_the_cap() {
     assert!(mean(&it_runaway) <= 1.5 * mean(&it_ident), "runaway fits take {:.1} iterations on average, identified ones {:.1}", mean(&it_runaway), mean(&it_ident));
     assert!(max(&it_runaway) <= 1.5 * max(&it_ident), "runaway fits take up to {} iterations, identified ones up to {}", max(&it_runaway), max(&it_ident));
 }
+
+/// The compact layout of `build_dataset` (shared, per-`u1`, sparse and dense columns) holds
+/// exactly the numbers of the plain dense layout, and takes far less memory.
+#[test]
+fn compact_features_are_bit_for_bit_the_dense_ones() {
+    use riskfield_model::{FeatureMatrix, Scratch};
+    let c = course_with(0.0);
+    let m = model(&c, ControlGrid::paper_default(), MEDIAN, 1.2);
+    let s = samples(&m, &trial(&m, 400, 3));
+    let compact = build_dataset(m.field(), &s, true).unwrap();
+    let mut dense = Dataset::new(compact.names().to_vec());
+    let (mut scratch, mut fm) = (Scratch::default(), FeatureMatrix::new());
+    for x in &s {
+        m.field().features(&x.state, &mut scratch, &mut fm);
+        dense.push(fm.as_slice(), x.control).unwrap();
+    }
+    assert_eq!(compact.len(), dense.len());
+    for i in 0..dense.len() {
+        let (a, b) = (compact.sample(i), dense.sample(i));
+        assert_eq!((a.controls(), a.observed), (b.controls(), b.observed));
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(a.block()), bits(b.block()), "sample {i}");
+    }
+    let w = [0.5, 20.0, 0.01, 1.4, 41.0];
+    let (mut g1, mut g2) = (vec![0.0; 5], vec![0.0; 5]);
+    let (mut h1, mut h2) = (nalgebra::DMatrix::zeros(5, 5), nalgebra::DMatrix::zeros(5, 5));
+    use riskfield_fit::SecondOrder;
+    let f1 = NegLogLik::new(&compact).evaluate(&w, &mut g1, &mut h1);
+    let f2 = NegLogLik::new(&dense).evaluate(&w, &mut g2, &mut h2);
+    assert_eq!((f1.to_bits(), g1, h1), (f2.to_bits(), g2, h2));
+    assert_eq!(compact.feature_stats(), dense.feature_stats());
+    // 441 controls: the dense layout takes 5 x 444 x 8 bytes per sample; the compact one
+    // keeps the distance term dense and little else.
+    let (pc, pd) = (compact.feature_bytes() / s.len(), dense.feature_bytes() / s.len());
+    eprintln!("feature bytes per sample: compact {pc}, dense {pd}");
+    assert!(pd > 17_000 && pc < 4_200, "compact {pc} vs dense {pd} bytes per sample");
+    // Subsets keep the compact encoding.
+    let sub = compact.subset(&[3, 1, 2]);
+    assert_eq!(sub.feature_bytes(), [3, 1, 2].iter().map(|&i| compact.subset(&[i]).feature_bytes()).sum::<usize>());
+    assert_eq!(sub.sample(0).block(), compact.sample(3).block());
+}
