@@ -15,11 +15,21 @@ fn scenario() -> PathBuf {
 }
 
 fn population(out: &Path, drivers: usize, jobs: u32) -> Command {
+    population_for(out, drivers, jobs, 8)
+}
+
+fn population_for(out: &Path, drivers: usize, jobs: u32, max_time: u32) -> Command {
     let mut c = exe();
     c.args(["population", "--scenario"]).arg(scenario());
-    c.args(["--drivers", &drivers.to_string(), "--seed", "11", "--max-time", "8", "--egos-per-run", "2", "--spacing", "3"]);
+    c.args(["--drivers", &drivers.to_string(), "--seed", "11", "--max-time", &max_time.to_string(), "--egos-per-run", "2", "--spacing", "3"]);
     c.args(["--jobs", &jobs.to_string(), "--out"]).arg(out);
     c
+}
+
+/// The same batch with runs long enough (up to 600 s of simulated time: seconds of work)
+/// that a test can signal a worker while it drives.
+fn long_population(out: &Path, drivers: usize, jobs: u32) -> Command {
+    population_for(out, drivers, jobs, 600)
 }
 
 fn ok(o: Output) -> Output {
@@ -94,7 +104,7 @@ fn a_worker_killed_by_a_signal_is_retried_on_rerun() {
     let n = 4;
     // SIGKILL the first worker (as the OOM killer would) while its run is under way; the
     // batch records its drivers as failed and goes on with the other run.
-    let child = population(&crashed, n, 1).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let child = long_population(&crashed, n, 1).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
     let t0 = Instant::now();
     let worker = loop {
         if let Some(w) = worker_of(child.id()) {
@@ -103,7 +113,7 @@ fn a_worker_killed_by_a_signal_is_retried_on_rerun() {
         assert!(t0.elapsed() < Duration::from_secs(120), "no worker after 120 s");
         std::thread::sleep(Duration::from_millis(5));
     };
-    std::thread::sleep(Duration::from_millis(300));
+    std::thread::sleep(Duration::from_millis(50));
     assert!(Command::new("kill").args(["-KILL", &worker.to_string()]).status().unwrap().success());
     ok(child.wait_with_output().unwrap());
     let summary: serde_json::Value = serde_json::from_str(&read(crashed.join("summary.json"))).unwrap();
@@ -111,10 +121,40 @@ fn a_worker_killed_by_a_signal_is_retried_on_rerun() {
     let failed: Vec<&serde_json::Value> = summary["drivers"].as_array().unwrap().iter().filter(|r| !r["error"].is_null()).collect();
     assert!(failed.iter().all(|r| r["error"].as_str().unwrap().contains("signal: 9") && r["run"] == "run-00000"), "{failed:?}");
     // A rerun drives them again and ends as an uninterrupted batch does.
-    ok(population(&crashed, n, 1).output().unwrap());
-    ok(population(&reference, n, 2).output().unwrap());
+    ok(long_population(&crashed, n, 1).output().unwrap());
+    ok(long_population(&reference, n, 2).output().unwrap());
     assert_eq!(read(crashed.join("summary.json")), read(reference.join("summary.json")));
     assert_eq!(read(crashed.join("summary.csv")), read(reference.join("summary.csv")));
+}
+
+#[test]
+fn a_worker_that_aborts_loses_no_other_ego() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("aborted");
+    let n = 4;
+    // SIGABRT the first worker, as one of SUMO's internal assertions would: the abort
+    // reproduces, so it is not retried, but each ego of the shared run is driven again alone.
+    let child = long_population(&out, n, 1).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let t0 = Instant::now();
+    let worker = loop {
+        if let Some(w) = worker_of(child.id()) {
+            break w;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(120), "no worker after 120 s");
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    std::thread::sleep(Duration::from_millis(50));
+    assert!(Command::new("kill").args(["-ABRT", &worker.to_string()]).status().unwrap().success());
+    ok(child.wait_with_output().unwrap());
+    let summary: serde_json::Value = serde_json::from_str(&read(out.join("summary.json"))).unwrap();
+    assert_eq!(summary["aggregate"]["errors"], 0, "{summary}");
+    let drivers = summary["drivers"].as_array().unwrap();
+    let solo = drivers.iter().filter(|r| r["run"].as_str().unwrap().starts_with("solo-")).count();
+    assert!(solo >= 2, "the aborted run's two egos were driven alone: {summary}");
+    // Nothing is left to retry.
+    let before = read(out.join("summary.json"));
+    ok(long_population(&out, n, 1).output().unwrap());
+    assert_eq!(read(out.join("summary.json")), before);
 }
 
 #[test]

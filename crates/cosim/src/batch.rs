@@ -14,9 +14,12 @@
 //!
 //! A rerun skips every job whose drivers all have results. A job whose worker fails (SUMO
 //! error, crash) gets an error result for each of its drivers and the batch goes on. A
-//! worker ended by a signal (the OOM killer, a kill, a segfault) marks its error results
-//! [`DriverResult::retry`], and a rerun runs such jobs again; an error the worker reported
-//! itself (SUMO refusing a vehicle, a bad scenario: deterministic) is kept. Results
+//! worker killed from outside (SIGKILL as the OOM killer sends it, SIGTERM, SIGINT, SIGHUP)
+//! marks its error results [`DriverResult::retry`], and a rerun runs such jobs again. A
+//! worker that crashed by itself (SIGABRT from one of SUMO's internal assertions, SIGSEGV,
+//! ...) or reported an error (SUMO refusing a vehicle, a bad scenario) did something that
+//! reproduces: its error is kept, and if the run was shared by several egos each of them is
+//! driven again alone (see [`needs_solo`]), so that one ego's crash loses no other's. Results
 //! hold no wall-clock figures and each driver's random stream depends only on its seed, so
 //! the summary is the same for any number of parallel workers.
 
@@ -104,20 +107,40 @@ pub struct DriverResult {
     pub run_statistics: Option<SumoStatistics>,
     /// The error, if the run failed.
     pub error: Option<String>,
-    /// Whether the failure was a crash of the worker process (ended by a signal: the OOM
-    /// killer, a kill, a segfault) rather than an error the run reported: a rerun retries it.
+    /// Whether the failure was the worker process being killed from outside (SIGKILL, as the
+    /// OOM killer sends it, SIGTERM, SIGINT, SIGHUP) rather than a crash or an error of the
+    /// run itself: a rerun retries it.
     /// Left out when false, so results without failures read as before.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub retry: bool,
 }
 
 impl DriverResult {
-    /// Whether a rerun drives this driver again: its run crashed (see
+    /// Whether a rerun drives this driver again: its worker was killed from outside (see
     /// [`DriverResult::retry`]). Results written before the flag existed are recognised by
-    /// the message the batch wrote for a worker ended by a signal.
+    /// the message the batch wrote for a worker ended by such a signal.
     pub fn retryable(&self) -> bool {
-        self.retry || self.error.as_deref().is_some_and(|e| e.starts_with("worker failed (signal:"))
+        self.retry || self.error.as_deref().and_then(signal_of_message).is_some_and(external_signal)
     }
+
+    /// Whether the worker of this driver's run crashed by itself (ended by a signal that no
+    /// one sent it from outside, such as SIGABRT from an assertion).
+    pub fn crashed(&self) -> bool {
+        !self.retry && self.error.as_deref().and_then(signal_of_message).is_some_and(|s| !external_signal(s))
+    }
+}
+
+/// The signal number of the batch's message for a worker ended by a signal
+/// (`worker failed (signal: 6 (SIGABRT)): ...`).
+fn signal_of_message(msg: &str) -> Option<i32> {
+    let rest = msg.strip_prefix("worker failed (signal: ")?;
+    rest[..rest.find(|c: char| !c.is_ascii_digit())?].parse().ok()
+}
+
+/// Signals that come from outside the worker (a kill, the OOM killer, a hang-up or an
+/// interrupt): what they ended need not happen again.
+fn external_signal(sig: i32) -> bool {
+    matches!(sig, 1 | 2 | 9 | 15)
 }
 
 fn driver_path(out: &Path, id: &str) -> PathBuf {
@@ -282,9 +305,11 @@ pub fn solo_job(job: &Job, k: usize) -> Job {
 }
 
 /// Whether a driver's result came from a shared run where it met another ego and its SUMO
-/// and geometric collision counts disagree.
+/// and geometric collision counts disagree, or from a shared run whose worker crashed by
+/// itself ([`DriverResult::crashed`]: one ego's placement can trip an assertion in SUMO).
 pub fn needs_solo(r: &DriverResult) -> bool {
-    !r.run.starts_with("solo-") && r.metrics.as_ref().is_some_and(|m| m.sumo_ego_contacts > 0 && m.sumo_collisions != m.geometric_collisions)
+    !r.run.starts_with("solo-")
+        && (r.crashed() || r.metrics.as_ref().is_some_and(|m| m.sumo_ego_contacts > 0 && m.sumo_collisions != m.geometric_collisions))
 }
 
 fn run_pool(out: &Path, pending: &[Job], worker: &WorkerCommand, jobs: usize, observe: &mut dyn FnMut(&BatchEvent)) -> Result<(), CosimError> {
@@ -346,13 +371,18 @@ fn run_one(out: &Path, job: &Job, worker: &WorkerCommand) -> Result<BatchEvent, 
         let why = if status.success() { "worker wrote no result".to_string() } else { format!("worker failed ({status})") };
         Some(if last.is_empty() { why } else { format!("{why}: {last}") })
     };
-    // No exit code: the worker was ended by a signal, not by an error it reported.
-    let crashed = status.code().is_none();
-    if let (Some(msg), false) = (&error, replacing) {
+    // Killed from outside: a rerun tries again (see the module docs).
+    let killed = std::os::unix::process::ExitStatusExt::signal(&status).is_some_and(external_signal);
+    if let Some(msg) = &error {
         for d in missing {
+            // A solo rerun's failure replaces the shared run's result only if that was a
+            // failure too (a shared run's good result stays).
+            if replacing && read_result(out, &d.id).is_some_and(|r| r.error.is_none()) {
+                continue;
+            }
             let mut r = base_result(job, d);
             r.error = Some(msg.clone());
-            r.retry = crashed;
+            r.retry = killed;
             write_atomic(&driver_path(out, &d.id), &serde_json::to_vec_pretty(&r).expect("results serialise"))?;
         }
     }
@@ -756,6 +786,22 @@ mod tests {
         assert!(r.retryable());
         let json = serde_json::to_string(&result("a", "r", 0, 0, 0)).unwrap();
         assert!(!json.contains("retry"), "{json}");
+        r.error = Some("worker failed (signal: 15 (SIGTERM)): ".into());
+        assert!(r.retryable() && !r.crashed());
+    }
+
+    #[test]
+    fn a_crash_of_the_worker_itself_is_kept_and_isolated() {
+        let mut r = result("a", "run-00000", 0, 0, 0);
+        r.metrics = None;
+        r.error = Some("worker failed (signal: 6 (SIGABRT)): riskfield: ./src/microsim/MSVehicle.cpp:4649: Assertion failed.".into());
+        assert!(!r.retryable(), "an assertion in SUMO reproduces");
+        assert!(r.crashed());
+        assert!(needs_solo(&r), "its run's other egos are driven again alone");
+        r.run = "solo-a".into();
+        assert!(!needs_solo(&r), "already alone");
+        assert_eq!(signal_of_message("worker failed (signal: 11 (SIGSEGV))"), Some(11));
+        assert_eq!(signal_of_message("worker failed (exit status: 1): x"), None);
     }
 
     #[test]
