@@ -126,6 +126,12 @@ impl Course {
             if !(p[0].is_finite() && p[1].is_finite()) {
                 return Err(ModelError::Course(format!("point {i} ({}, {}) is not finite", p[0], p[1])));
             }
+            if p[0].abs() > MAX_COORDINATE || p[1].abs() > MAX_COORDINATE {
+                return Err(ModelError::Course(format!(
+                    "point {i} ({:e}, {:e}) is more than {MAX_COORDINATE:e} m from the origin: give coordinates in metres in a local frame",
+                    p[0], p[1]
+                )));
+            }
         }
         check_positive("obstacle_diameter", file.obstacle_diameter)?;
         check_non_negative("target_speed", file.target_speed)?;
@@ -150,7 +156,7 @@ impl Course {
         if station <= 0.0 {
             return Err(ModelError::Course("the centerline has zero length".into()));
         }
-        let index = GridIndex::build(&segments, GridIndex::fine_cell(&segments), NEAR_BAND);
+        let index = GridIndex::build(&segments, GridIndex::bounded_cell(&segments, GridIndex::fine_cell(&segments), NEAR_BAND), NEAR_BAND);
         let mut course = Self {
             file,
             segments,
@@ -177,6 +183,9 @@ impl Course {
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|e| ModelError::io(path, e))?;
+        // A UTF-8 byte-order mark (some editors write one) is not JSON; skip it as the CSV
+        // readers do.
+        let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
         let file: CourseFile = serde_json::from_str(&text).map_err(|e| {
             let msg = e.to_string();
             // serde_json appends " at line L column C"; we report those as position.
@@ -188,7 +197,7 @@ impl Course {
                 ModelError::InvalidParameter { name, .. } => name.clone(),
                 _ => "centerline".to_string(),
             };
-            ModelError::parse(path, line_of_key(&text, &key), None, e.to_string())
+            ModelError::parse(path, line_of_key(text, &key), None, e.to_string())
         })
     }
 
@@ -299,17 +308,29 @@ impl Course {
     }
 
     fn coarse(&self) -> &GridIndex {
-        self.coarse.get_or_init(|| GridIndex::build(&self.segments, COARSE * self.index.cell, COARSE * NEAR_BAND))
+        self.coarse.get_or_init(|| {
+            let cell = GridIndex::bounded_cell(&self.segments, COARSE * self.index.cell, COARSE * NEAR_BAND);
+            GridIndex::build(&self.segments, cell, COARSE * NEAR_BAND)
+        })
     }
 
     /// (squared distance, t, segment) of the nearest segment: the fine grid's candidates, else
     /// the coarse grid's, else a ring search.
     #[inline]
     fn nearest_raw(&self, x: f64, y: f64) -> (f64, f64, usize) {
-        self.index
+        let best = self
+            .index
             .near_nearest(&self.segments, x, y)
             .or_else(|| self.coarse().near_nearest(&self.segments, x, y))
-            .unwrap_or_else(|| self.index.ring_nearest(&self.segments, x, y))
+            .unwrap_or_else(|| self.index.ring_nearest(&self.segments, x, y));
+        // A point so far away that every distance overflows (to infinity, or NaN: then no
+        // segment was picked at all). Brute force answers segment 0 at t = 0 at an infinite
+        // distance; so do we.
+        if best.2 == usize::MAX || !(best.0 < f64::INFINITY) {
+            (f64::INFINITY, 0.0, 0)
+        } else {
+            best
+        }
     }
 
     /// Nearest centre-line point by brute force over every segment (reference implementation).
@@ -559,6 +580,17 @@ const NEAR_BAND: f64 = 16.0;
 /// How much coarser (cell size and band) the second grid is than the first.
 const COARSE: f64 = 8.0;
 
+/// Largest coordinate (m) of a course point: 100,000 km, beyond any local frame (UTM
+/// northings stay below 1e7 m). Squared distances stay far from overflow.
+pub const MAX_COORDINATE: f64 = 1e8;
+
+/// Most (segment, cell) visits when building one grid, per segment and in all: the cell
+/// size grows until the estimate is within this, so that memory and time stay bounded
+/// whatever the geometry (a 1e8 m segment would otherwise cover 4e6 cells of 25 m). The
+/// night course needs about 200 per segment.
+const MAX_VISITS_PER_SEGMENT: f64 = 2000.0;
+const MAX_VISITS: f64 = 4e6;
+
 /// `floor(t)` as an i32 (saturating), without a libm call.
 #[inline(always)]
 fn floor_i32(t: f64) -> i32 {
@@ -644,6 +676,26 @@ impl GridIndex {
         let mut lens: Vec<f64> = segments.iter().map(|s| s.len).collect();
         lens.sort_by(f64::total_cmp);
         (2.0 * lens[lens.len() / 2]).clamp(2.0, 25.0)
+    }
+
+    /// `cell` or, when a grid of it would be too large to build ([`MAX_VISITS`]), the
+    /// smallest power-of-two multiple that is not. Any cell size gives exact answers; larger
+    /// cells only hold more candidates.
+    fn bounded_cell(segments: &[Segment], cell: f64, band: f64) -> f64 {
+        let budget = MAX_VISITS.max(MAX_VISITS_PER_SEGMENT * segments.len() as f64);
+        let mut cell = cell;
+        loop {
+            let half_diag = cell * std::f64::consts::FRAC_1_SQRT_2;
+            let n = ((band + 2.0 * half_diag) / cell).ceil() + 1.0;
+            let visits: f64 = segments
+                .iter()
+                .map(|s| ((s.dx.abs() / cell).ceil() + 2.0 * n + 2.0) * ((s.dy.abs() / cell).ceil() + 2.0 * n + 2.0))
+                .sum();
+            if visits <= budget {
+                return cell;
+            }
+            cell *= 2.0;
+        }
     }
 
     /// A grid of `cell`-sized cells, with nearest-candidate lists for the cells within `band`
@@ -866,6 +918,38 @@ mod tests {
             }
             assert!(out.iter().any(|d| d.is_infinite()));
         }
+    }
+
+    #[test]
+    fn far_points_get_brute_forces_answer_without_panicking() {
+        // A simulation with a step of 1e308 s put the car where every squared distance
+        // overflows to NaN; the index then picked no segment and indexed past the end.
+        let c = Course::new(wiggly(50, 2.0)).unwrap();
+        for (x, y) in [(1e300, 1e300), (-1e308, 1e308), (f64::MAX, 0.0), (0.0, -f64::MAX), (f64::INFINITY, 0.0)] {
+            let (a, b) = (c.nearest(x, y), c.nearest_brute_force(x, y));
+            assert_eq!((a.segment, a.distance.to_bits(), a.station.to_bits()), (b.segment, b.distance.to_bits(), b.station.to_bits()), "({x}, {y})");
+            let mut out = [0.0; 2];
+            c.distance2_batch(&[x, x], &[y, y], &mut out);
+            assert_eq!(out[0].sqrt().to_bits(), b.distance.to_bits());
+        }
+    }
+
+    #[test]
+    fn index_size_is_bounded_whatever_the_geometry() {
+        // A 1e8 m diagonal segment covers 1.6e13 cells of 25 m (before: hours and terabytes);
+        // the cell size now grows until the grid is within its budget.
+        let f = CourseFile::new(vec![[0.0, 0.0], [5.0, 0.0], [1e8 * 0.7, 1e8 * 0.7], [-1e8, 1e8]], vec![[2.0, 0.0]]);
+        let c = Course::new(f).unwrap();
+        for index in [&c.index, c.coarse()] {
+            let size = index.items.len() + index.near_items.len() + index.near.ranges.len() + index.cells.len();
+            assert!(size as f64 <= 4.0 * MAX_VISITS, "{size} entries");
+        }
+        for (x, y) in [(1.0, 0.5), (3e7, 3e7 + 4.0), (-5e7, 9e7), (1e9, -1e9)] {
+            assert_eq!(c.nearest(x, y), c.nearest_brute_force(x, y), "({x}, {y})");
+        }
+        // Coordinates beyond any local frame are refused with a reason.
+        let e = Course::new(CourseFile::new(vec![[0.0, 0.0], [1e308, 0.0], [1e308, 1e308]], vec![])).unwrap_err();
+        assert!(e.to_string().contains("more than 1e8 m from the origin"), "{e}");
     }
 
     #[test]

@@ -7,6 +7,14 @@
 use crate::dynamics::Control;
 use crate::error::{ModelError, Result};
 
+/// Most values on one axis. With at most [`MAX_CONTROLS`] controls in all this keeps every
+/// per-control buffer (features, previews, probabilities) of a decision or a fit bounded.
+pub const MAX_AXIS_COUNT: usize = 1001;
+
+/// Most controls of a grid: 23 times the paper's 441. A fit keeps about 40 bytes per control
+/// and sample, so 10,000 controls and 1,000 samples already take 400 MB.
+pub const MAX_CONTROLS: usize = 10_201;
+
 /// One evenly spaced axis of the grid: `count` values from `min` to `max` inclusive.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Axis {
@@ -23,6 +31,9 @@ impl Axis {
         }
         if count == 0 {
             return Err(ModelError::Grid("an axis needs at least one value".into()));
+        }
+        if count > MAX_AXIS_COUNT {
+            return Err(ModelError::Grid(format!("{count} values on one axis: at most {MAX_AXIS_COUNT} are allowed")));
         }
         if count == 1 && min != max {
             return Err(ModelError::Grid(format!(
@@ -83,6 +94,22 @@ pub struct ControlGrid {
 }
 
 impl ControlGrid {
+    /// A grid of two axes given as `"MIN:MAX:COUNT"` (see [`ControlGrid::parse_axis`]), at
+    /// most [`MAX_CONTROLS`] controls in all.
+    pub fn parse(u1: &str, u2: &str) -> Result<Self> {
+        Self::try_new(Self::parse_axis(u1)?, Self::parse_axis(u2)?)
+    }
+
+    /// A grid from its two axes, refused (before allocating) when it has more than
+    /// [`MAX_CONTROLS`] controls.
+    pub fn try_new(u1: Axis, u2: Axis) -> Result<Self> {
+        let n = u1.count.saturating_mul(u2.count);
+        if n > MAX_CONTROLS {
+            return Err(ModelError::Grid(format!("{} x {} = {n} controls: at most {MAX_CONTROLS} are allowed", u1.count, u2.count)));
+        }
+        Ok(Self::new(u1, u2))
+    }
+
     /// A grid from its two axes.
     pub fn new(u1: Axis, u2: Axis) -> Self {
         let mut controls = Vec::with_capacity(u1.count * u2.count);

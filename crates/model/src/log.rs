@@ -26,6 +26,18 @@ pub fn read_log(path: impl AsRef<Path>) -> Result<Vec<LogRow>> {
     read_log_from(file, path)
 }
 
+/// Fails when one of `names` is a column more than once: reading the first of them silently
+/// would ignore the other.
+pub(crate) fn check_unique_columns<'a>(path: &Path, headers: &[String], names: impl IntoIterator<Item = &'a &'a str>) -> Result<()> {
+    for name in names {
+        let at: Vec<usize> = headers.iter().enumerate().filter(|(_, h)| h == name).map(|(i, _)| i + 1).collect();
+        if at.len() > 1 {
+            return Err(ModelError::parse(path, 1, Some(at[1] as u64), format!("column {name:?} appears twice (fields {} and {})", at[0], at[1])));
+        }
+    }
+    Ok(())
+}
+
 /// Reads a driving log from any reader; `path` is used in error messages.
 pub fn read_log_from(reader: impl std::io::Read, path: &Path) -> Result<Vec<LogRow>> {
     let mut rdr = csv::ReaderBuilder::new().has_headers(true).trim(csv::Trim::All).from_reader(reader);
@@ -36,6 +48,7 @@ pub fn read_log_from(reader: impl std::io::Read, path: &Path) -> Result<Vec<LogR
         .map(|h| h.to_string())
         .collect::<Vec<_>>();
     let find = |name: &str| headers.iter().position(|h| h == name);
+    check_unique_columns(path, &headers, REQUIRED.iter().chain(&["u1", "u2"]))?;
     let mut cols = [0usize; 5];
     for (k, name) in REQUIRED.iter().enumerate() {
         cols[k] = find(name).ok_or_else(|| {

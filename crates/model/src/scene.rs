@@ -148,6 +148,7 @@ impl Traffic {
     pub fn read_from(reader: impl std::io::Read, path: &Path) -> Result<Self> {
         let mut rdr = csv::ReaderBuilder::new().has_headers(true).trim(csv::Trim::All).from_reader(reader);
         let headers: Vec<String> = rdr.headers().map_err(|e| crate::log::csv_error(path, &e))?.iter().map(str::to_string).collect();
+        crate::log::check_unique_columns(path, &headers, OTHERS_COLUMNS.iter())?;
         let mut cols = [0usize; 8];
         for (k, name) in OTHERS_COLUMNS.iter().enumerate() {
             cols[k] = headers.iter().position(|h| h == name).ok_or_else(|| {
