@@ -289,6 +289,22 @@ impl Population {
 /// One parameter row: an optional driver id and the weights A..E (and F).
 pub type ParamRow = (Option<String>, Vec<f64>);
 
+/// Longest driver id. An id names files (`drivers/ID.json`, a run folder `solo-ID`, their
+/// temporary siblings), and most file systems allow 255 bytes per name.
+pub const MAX_DRIVER_ID: usize = 128;
+
+/// Checks a driver id: 1 to [`MAX_DRIVER_ID`] letters, digits, '-', '_' or '.', so that it
+/// is a safe file name everywhere it is used; the error says what is wrong.
+pub fn check_driver_id(id: &str) -> Result<(), String> {
+    if id.is_empty() || !id.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) || id == "." || id == ".." {
+        return Err(format!("driver id {id:?}: use letters, digits, '-', '_' or '.'"));
+    }
+    if id.len() > MAX_DRIVER_ID {
+        return Err(format!("driver id \"{}...\" has {} characters, at most {MAX_DRIVER_ID} are allowed", &id[..16], id.len()));
+    }
+    Ok(())
+}
+
 const NAMES: [&str; 6] = ["A", "B", "C", "D", "E", "F"];
 
 /// Reads parameter rows from CSV or JSON: `(optional id, [A..E(, F)])`. Every value must be a
@@ -296,6 +312,8 @@ const NAMES: [&str; 6] = ["A", "B", "C", "D", "E", "F"];
 /// the line (CSV) or entry (JSON).
 pub fn read_param_rows(path: &Path) -> Result<Vec<ParamRow>, CosimError> {
     let text = std::fs::read_to_string(path).map_err(|e| crate::io_err(path, e))?;
+    // A UTF-8 byte-order mark is skipped, in JSON as in CSV.
+    let text = text.strip_prefix('\u{feff}').map(str::to_string).unwrap_or(text);
     let bad = |line: usize, message: String| CosimError::Parse { path: path.to_owned(), line, message };
     let check = |line: usize, v: Vec<f64>| -> Result<Vec<f64>, CosimError> {
         for (k, x) in v.iter().enumerate() {
@@ -354,12 +372,20 @@ pub fn read_param_rows(path: &Path) -> Result<Vec<ParamRow>, CosimError> {
                 p
             };
             let id = item.get("id").and_then(|v| v.as_str().map(str::to_owned).or_else(|| v.as_u64().map(|n| n.to_string())));
+            if let Some(id) = &id {
+                check_driver_id(id).map_err(|m| bad(1, format!("{}: {m}", entry())))?;
+            }
             out.push((id, check(1, p)?));
         }
     } else {
         let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
         let headers = rdr.headers().map_err(|e| bad(1, format!("bad CSV header: {e}")))?.clone();
         let col = |name: &str| headers.iter().position(|h| h.eq_ignore_ascii_case(name));
+        for name in NAMES.iter().chain(&["id"]) {
+            if headers.iter().filter(|h| h.eq_ignore_ascii_case(name)).count() > 1 {
+                return Err(bad(1, format!("column {name} appears twice in the header")));
+            }
+        }
         let mut idx = Vec::new();
         for name in &NAMES[..5] {
             idx.push(col(name).ok_or_else(|| bad(1, format!("no column {name} in the header (need A,B,C,D,E and optionally F)")))?);
@@ -376,7 +402,11 @@ pub fn read_param_rows(path: &Path) -> Result<Vec<ParamRow>, CosimError> {
                 let s = rec.get(idx[k]).unwrap_or("");
                 p[k] = s.parse().map_err(|_| bad(line, format!("column {}: {s:?} is not a number", headers.get(idx[k]).unwrap_or("?"))))?;
             }
-            out.push((id_col.and_then(|c| rec.get(c)).map(str::to_owned), check(line, p)?));
+            let id = id_col.and_then(|c| rec.get(c)).map(str::to_owned);
+            if let Some(id) = &id {
+                check_driver_id(id).map_err(|m| bad(line, m))?;
+            }
+            out.push((id, check(line, p)?));
         }
     }
     if out.is_empty() {

@@ -85,7 +85,12 @@ fn attr(e: &BytesStart<'_>, name: &str) -> Result<Option<String>, String> {
 
 /// The record of a `<vehicle>` element at time `t`.
 fn fcd_record(e: &BytesStart<'_>, t: f64) -> Result<FcdRecord, String> {
-    Ok(FcdRecord { t, x: num_attr(e, "x", "vehicle")?, y: num_attr(e, "y", "vehicle")?, angle: num_attr(e, "angle", "vehicle")?, speed: num_attr(e, "speed", "vehicle")? })
+    let speed = num_attr(e, "speed", "vehicle")?;
+    // As in driving logs: a speed is never negative (the model's unicycle cannot reverse).
+    if speed < 0.0 {
+        return Err(format!("<vehicle> speed=\"{speed}\" is negative"));
+    }
+    Ok(FcdRecord { t, x: num_attr(e, "x", "vehicle")?, y: num_attr(e, "y", "vehicle")?, angle: num_attr(e, "angle", "vehicle")?, speed })
 }
 
 fn num_attr(e: &BytesStart<'_>, name: &str, tag: &str) -> Result<f64, String> {

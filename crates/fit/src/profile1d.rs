@@ -43,6 +43,7 @@ impl Search {
     /// A continuous search over `[lo, hi]` with tolerance `tol` and a coarse grid of about
     /// 15 points.
     pub fn continuous(lo: f64, hi: f64, tol: f64) -> Search {
+        let tol = tol.max(resolvable(lo, hi));
         Search::Continuous { lo, hi, tol, coarse: ((hi - lo) / 14.0).max(tol) }
     }
 
@@ -70,6 +71,17 @@ impl Search {
         }
     }
 }
+
+/// The finest tolerance a search over `[lo, hi]` can honour: a few units in the last place
+/// of its ends. A golden-section bracket narrower than that stops shrinking (its points
+/// round onto each other), so a smaller tolerance would loop for ever.
+pub fn resolvable(lo: f64, hi: f64) -> f64 {
+    16.0 * f64::EPSILON * lo.abs().max(hi.abs())
+}
+
+/// Most golden-section steps: each shrinks the bracket by 0.618, so 200 steps take any
+/// bracket below the resolution of `f64`.
+const MAX_GOLDEN_STEPS: usize = 200;
 
 /// One evaluated point of a profile.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -129,7 +141,7 @@ where
             ((lo, hi), 0.0)
         }
         Search::Continuous { lo, hi, tol, coarse } => {
-            let (lo, hi, tol) = (*lo, *hi, *tol);
+            let (lo, hi, tol) = (*lo, *hi, tol.max(resolvable(*lo, *hi)));
             let n = ((hi - lo) / coarse).ceil().max(1.0) as usize;
             let grid: Vec<f64> = (0..=n).map(|i| if i == n { hi } else { lo + (hi - lo) * i as f64 / n as f64 }).collect();
             let mut lls = Vec::with_capacity(grid.len());
@@ -144,7 +156,9 @@ where
             let mut x2 = a + phi * (b - a);
             let mut f1 = run(x1, &mut points, &mut best)?;
             let mut f2 = run(x2, &mut points, &mut best)?;
-            while b - a > tol {
+            let mut steps = 0;
+            while b - a > tol && steps < MAX_GOLDEN_STEPS {
+                steps += 1;
                 if f1 >= f2 {
                     b = x2;
                     x2 = x1;

@@ -156,6 +156,15 @@ impl Network {
                 }
                 (2, "lane") if in_edge => {
                     let shape = el.require_shape("shape")?;
+                    if shape.len() < 2 {
+                        // SUMO itself refuses such a network; a course built from it would
+                        // splice a spurious vertex into the centre line.
+                        return Err(el.error(format!(
+                            "lane {} has a shape of {} point; a lane shape needs at least 2",
+                            el.get("id").unwrap_or("?"),
+                            shape.len()
+                        )));
+                    }
                     let lane = Lane {
                         id: el.require("id")?.to_string(),
                         index: el.require_usize("index")?,

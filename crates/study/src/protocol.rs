@@ -70,6 +70,22 @@ pub struct ProtocolOptions {
     pub keep_collisions: bool,
 }
 
+impl ProtocolOptions {
+    /// Checks the settings a trial's evaluation divides by or takes a median over.
+    pub fn check(&self) -> Result<()> {
+        if self.n_samples == 0 {
+            return Err(StudyError::Invalid("the evaluation needs at least 1 sampled trajectory per trial (--samples), got 0".into()));
+        }
+        if self.window == 0 {
+            return Err(StudyError::Invalid("the smoothing window (--window) must be at least 1 row".into()));
+        }
+        if !(self.fit_dt.is_finite() && self.fit_dt > 0.0) {
+            return Err(StudyError::Invalid(format!("the fitting step {} s must be positive and finite", self.fit_dt)));
+        }
+        Ok(())
+    }
+}
+
 impl Default for ProtocolOptions {
     fn default() -> Self {
         ProtocolOptions {
@@ -282,6 +298,7 @@ pub fn sample_fan(model: &Model, start: State, dt: f64, steps: usize, n: usize, 
 
 /// Evaluates one trial (see the module docs).
 pub fn evaluate_trial(course: &Arc<Course>, input: &TrialInput, index: usize, opts: &ProtocolOptions) -> Result<Outcome> {
+    opts.check()?;
     let skip = |reason: String| Ok(Outcome::Skipped { id: input.id.clone(), reason });
     if course.obstacles().len() < 3 {
         return Err(StudyError::Invalid(format!(
@@ -410,6 +427,7 @@ pub fn without_collisions(outcomes: &[Outcome]) -> Vec<Outcome> {
 
 /// Evaluates every trial in parallel, in input order.
 pub fn evaluate_all(course: &Arc<Course>, inputs: &[TrialInput], opts: &ProtocolOptions) -> Result<Vec<Outcome>> {
+    opts.check()?;
     inputs.par_iter().enumerate().map(|(i, t)| evaluate_trial(course, t, i, opts)).collect()
 }
 

@@ -176,7 +176,7 @@ impl Manifest {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
             Err(e) => return Err(StudyError::io(&path, e)),
         };
-        serde_json::from_str(&text)
+        serde_json::from_str(text.strip_prefix('\u{feff}').unwrap_or(&text))
             .map(Some)
             .map_err(|e| StudyError::Parse { path, line: e.line(), message: format!("not a trial manifest: {e}") })
     }

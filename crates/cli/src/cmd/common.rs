@@ -6,11 +6,19 @@ use riskfield_model::{ControlGrid, Course, ObstacleTerm, PathRisk, RiskField, Ri
 use std::path::PathBuf;
 use std::sync::Arc;
 
-/// Parses a finite, positive number of seconds for clap.
+/// Longest duration (s) any option takes: 1,000,000 s (11.6 days). Beyond it positions
+/// and times leave the range where the model's arithmetic means anything (a step of 1e308 s
+/// overflows every distance).
+pub const MAX_SECONDS: f64 = 1e6;
+
+/// Parses a finite, positive number of seconds, at most [`MAX_SECONDS`], for clap.
 pub fn parse_seconds(s: &str) -> Result<f64, String> {
     let v: f64 = s.trim().parse().map_err(|_| format!("{s:?} is not a number"))?;
     if !(v.is_finite() && v > 0.0) {
         return Err(format!("{s} must be a positive, finite number of seconds"));
+    }
+    if v > MAX_SECONDS {
+        return Err(format!("{s} s is more than the {MAX_SECONDS:e} s allowed"));
     }
     Ok(v)
 }
@@ -43,10 +51,10 @@ pub struct ModelArgs {
     pub time_gap: f64,
     /// Control grid acceleration axis MIN:MAX:COUNT (m/s^2); default -1:1:21 under `paper`,
     /// -3:1:21 under `path`.
-    #[arg(long, value_name = "MIN:MAX:N")]
+    #[arg(long, value_name = "MIN:MAX:N", allow_hyphen_values = true)]
     pub u1_grid: Option<String>,
     /// Control grid turn-rate axis MIN:MAX:COUNT (rad/s).
-    #[arg(long, default_value = "-0.5:0.5:21", value_name = "MIN:MAX:N")]
+    #[arg(long, default_value = "-0.5:0.5:21", value_name = "MIN:MAX:N", allow_hyphen_values = true)]
     pub u2_grid: String,
     /// Obstacle distance term.
     #[arg(long, value_enum, default_value_t = ObstacleTermArg::Paper)]
@@ -64,7 +72,7 @@ impl ModelArgs {
     pub fn load(&self) -> Result<(Arc<Course>, ControlGrid, ObstacleTerm)> {
         let course = Arc::new(Course::load(&self.course)?);
         let u1 = self.u1_grid.clone().unwrap_or_else(|| default_u1_grid(self.risk.kind()).to_string());
-        let grid = ControlGrid::new(ControlGrid::parse_axis(&u1)?, ControlGrid::parse_axis(&self.u2_grid)?);
+        let grid = ControlGrid::parse(&u1, &self.u2_grid)?;
         let term = match self.obstacle_term {
             ObstacleTermArg::Paper => ObstacleTerm::Paper,
             ObstacleTermArg::Footprint => ObstacleTerm::Footprint { length: self.car_length, width: self.car_width },

@@ -150,7 +150,7 @@ fn plot(a: PlotArgs) -> Result<()> {
         (Some(path), _) => {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("{}: cannot read", path.display()))?;
-            let file: CourseFile = serde_json::from_str(&text).map_err(|e| {
+            let file: CourseFile = serde_json::from_str(text.strip_prefix('\u{feff}').unwrap_or(&text)).map_err(|e| {
                 anyhow::anyhow!("{}:{}:{}: {e}", path.display(), e.line(), e.column())
             })?;
             let line = Polyline::new(file.centerline.iter().copied());

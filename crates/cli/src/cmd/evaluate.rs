@@ -3,6 +3,7 @@
 //! the velocity errors, and the figures.
 
 use super::common::{parse_seconds, ObstacleTermArg};
+use clap::builder::TypedValueParser as _;
 use anyhow::{bail, Context, Result};
 use riskfield_model::{read_log, Course, ObstacleTerm, RiskParams};
 use riskfield_study::protocol::{self, Outcome, ProtocolOptions, TrialInput, TrialResult};
@@ -29,13 +30,13 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Trajectories sampled per trial.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..=100_000).map(|n| n as usize))]
     pub samples: usize,
     /// Fitting and sampling step (s); logs are thinned to it.
     #[arg(long, default_value = "0.1", value_parser = parse_seconds)]
     pub fit_dt: f64,
     /// Smoothing window (rows) when controls are derived from the states.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=100_000).map(|n| n as usize))]
     pub window: usize,
     /// Obstacle term of the fitted drivers.
     #[arg(long, value_enum, default_value_t = ObstacleTermArg::Paper)]

@@ -11,6 +11,7 @@
 //! (`--time-gap`, default 1 s) or chosen like the preview time (`--time-gap-grid`,
 //! `--time-gap-search`).
 
+use clap::builder::TypedValueParser as _;
 use anyhow::{bail, Context, Result};
 use rayon::prelude::*;
 use super::common::{default_u1_grid, parse_seconds, RiskArg};
@@ -79,7 +80,7 @@ pub struct Args {
     #[arg(long, value_enum)]
     segments: Option<SegmentsArg>,
     /// Smoothing window (rows) for deriving u1,u2 from the states.
-    #[arg(long, default_value_t = 1, value_name = "ROWS")]
+    #[arg(long, default_value_t = 1, value_name = "ROWS", value_parser = clap::value_parser!(u64).range(1..=100_000).map(|n| n as usize))]
     smooth: usize,
     /// Risk model: `paper` (weights A..E) or `path` (risks along the previewed path, road
     /// users; weights A..F).
@@ -100,15 +101,15 @@ pub struct Args {
     time_gap_search: Option<String>,
     /// Control grid acceleration axis MIN:MAX:COUNT (m/s^2) [default: -1:1:21 under paper,
     /// -3:1:21 under path].
-    #[arg(long, value_name = "MIN:MAX:N")]
+    #[arg(long, value_name = "MIN:MAX:N", allow_hyphen_values = true)]
     u1_grid: Option<String>,
     /// Control grid turn-rate axis MIN:MAX:COUNT (rad/s).
-    #[arg(long, default_value = "-0.5:0.5:21", value_name = "MIN:MAX:N")]
+    #[arg(long, default_value = "-0.5:0.5:21", value_name = "MIN:MAX:N", allow_hyphen_values = true)]
     u2_grid: String,
     /// Footprint obstacle term with this car length and width (m), instead of the paper's
     /// point distance. Under --risk path: the car's size [default: 4.5,1.8, or with --fcd
     /// the vehicle's length and its vType's width].
-    #[arg(long, value_name = "L,W", value_delimiter = ',', num_args = 2)]
+    #[arg(long, value_name = "L,W", value_delimiter = ',', num_args = 1..=2)]
     footprint: Option<Vec<f64>>,
     /// Skip the profile-likelihood intervals (faster).
     #[arg(long)]
@@ -122,13 +123,13 @@ pub struct Args {
     /// Calibrate the profile intervals by a conditional parametric bootstrap with this many
     /// replicates (each sample's control re-drawn from the fitted policy at its observed
     /// state, refitted; the likelihood-ratio quantile replaces chi-square's). 0 = off.
-    #[arg(long, default_value_t = 0, value_name = "N")]
+    #[arg(long, default_value_t = 0, value_name = "N", value_parser = clap::value_parser!(u64).range(0..=100_000).map(|n| n as usize))]
     bootstrap: usize,
     /// Seed of the bootstrap's draws.
     #[arg(long, default_value_t = 0)]
     bootstrap_seed: u64,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
+    /// Worker threads, 1 to 256 (default: all cores).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256).map(|n| n as usize))]
     threads: Option<usize>,
     /// Print the Newton iterations of each final fit to stderr.
     #[arg(long)]
@@ -255,6 +256,12 @@ fn load_rows(a: &Args) -> Result<Loaded> {
 
 /// One-line errors for options that do not go together.
 fn check_combination(a: &Args) -> Result<()> {
+    if let Some(f) = &a.footprint {
+        // `--footprint 4.5,1.8` and `--footprint 4.5 1.8` both give two values.
+        if f.len() != 2 || f.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+            bail!("--footprint {}: expected L,W, two positive numbers (m)", f.iter().map(f64::to_string).collect::<Vec<_>>().join(","));
+        }
+    }
     if a.risk == RiskArg::Paper {
         if let Some(p) = &a.others {
             bail!("--others {}: road users are seen by --risk path only (the paper's model has no term for them)", p.display());
@@ -294,7 +301,7 @@ pub fn run(a: Args) -> Result<()> {
     }
     let course = Arc::new(Course::new(course_file)?);
     let u1 = a.u1_grid.clone().unwrap_or_else(|| default_u1_grid(a.risk.kind()).to_string());
-    let grid = ControlGrid::new(ControlGrid::parse_axis(&u1)?, ControlGrid::parse_axis(&a.u2_grid)?);
+    let grid = ControlGrid::parse(&u1, &a.u2_grid)?;
     let term = match a.footprint.as_deref() {
         Some([l, w]) => ObstacleTerm::Footprint { length: *l, width: *w },
         _ => ObstacleTerm::Paper,

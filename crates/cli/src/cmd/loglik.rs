@@ -36,12 +36,37 @@ pub fn run(a: Args) -> Result<()> {
     let mut ws = Workspace::default();
     let mut scene = Scene::new();
     let mut ll = 0.0;
-    for r in &rows {
+    for (i, r) in rows.iter().enumerate() {
         if let Some(o) = &others {
             o.scene_at(r.t, None, &mut scene);
         }
         let j = model.field().grid().nearest(r.control.expect("checked"));
-        ll += model.decide_in(&r.state, &scene, &mut ws).log_probs()[j];
+        let lp = model.decide_in(&r.state, &scene, &mut ws).log_probs()[j];
+        if !lp.is_finite() {
+            // JSON has no NaN or infinity: say which row and why instead of printing null.
+            // Line i + 2: after the header, one row per line, as read_log requires.
+            let why = if lp == f64::NEG_INFINITY {
+                "the recorded control has probability 0 under these weights"
+            } else {
+                "a state or weight is too large for the model's arithmetic"
+            };
+            let s = &r.state;
+            bail!(
+                "{}:{}: log P(u | x) = {lp} at t = {} (x = {}, y = {}, v = {}, psi = {}, --params {}): {why}",
+                a.log.display(),
+                i + 2,
+                r.t,
+                s.x,
+                s.y,
+                s.v,
+                s.psi,
+                a.params
+            );
+        }
+        ll += lp;
+    }
+    if !ll.is_finite() {
+        bail!("{}: the log-likelihood {ll} is not finite (the sum over rows overflowed)", a.log.display());
     }
     println!("{}", serde_json::json!({ "loglik": ll, "samples": rows.len() }));
     Ok(())

@@ -20,20 +20,23 @@ pub struct Args {
     /// Time step delta (s).
     #[arg(long, default_value = "0.1", value_parser = parse_seconds)]
     dt: f64,
-    /// Number of steps.
-    #[arg(long)]
-    steps: usize,
+    /// Number of steps (at most 10,000,000: every row is kept in memory).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(0..=MAX_STEPS))]
+    steps: u64,
     /// Seed of the random stream (ChaCha8).
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Start state x,y,v,psi (default: first centre-line point, along the first segment, at
     /// the target speed).
-    #[arg(long, value_name = "X,Y,V,PSI")]
+    #[arg(long, value_name = "X,Y,V,PSI", allow_hyphen_values = true)]
     start: Option<String>,
     /// Output driving log (CSV with t,x,y,v,psi,u1,u2).
     #[arg(long)]
     out: PathBuf,
 }
+
+/// Most steps of one simulation: 10 million rows take about 640 MB (and some hours).
+const MAX_STEPS: u64 = 10_000_000;
 
 fn parse_start(s: &str) -> Result<State> {
     let v: Vec<f64> = s
@@ -60,7 +63,7 @@ pub fn run(a: Args) -> Result<()> {
         None => default_start(field.course()),
     };
     let model = Model::from_field(field, weights)?;
-    let rows = simulate_among(&model, start, a.dt, a.steps, a.seed, others.as_ref());
+    let rows = simulate_among(&model, start, a.dt, a.steps as usize, a.seed, others.as_ref());
     write_log(&a.out, &rows)?;
     let last = rows.last().expect("at least the start row");
     eprintln!(

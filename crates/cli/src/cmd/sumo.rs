@@ -552,8 +552,8 @@ pub fn check_weight_count(rows: &[ParamRow], risk: RiskArg, file: Option<&Path>)
 fn check_ids(drivers: &[DriverSpec]) -> Result<()> {
     let mut seen = std::collections::HashSet::new();
     for d in drivers {
-        if d.id.is_empty() || !d.id.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
-            bail!("driver id {:?}: use letters, digits, '-', '_' or '.'", d.id);
+        if let Err(m) = riskfield_cosim::population::check_driver_id(&d.id) {
+            bail!("{m}");
         }
         if !seen.insert(&d.id) {
             bail!("driver id {:?} appears twice", d.id);
