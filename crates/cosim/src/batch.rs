@@ -208,6 +208,15 @@ pub struct WorkerCommand {
     pub env: Vec<(String, String)>,
 }
 
+/// The plan as `plan.json` stores it: the course files inside the output folder named
+/// relative to it, so that a moved folder still resumes.
+fn relative_plan(out: &Path, plan: &[Job]) -> Vec<Job> {
+    let rel = |p: &PathBuf| p.strip_prefix(out).map(Path::to_path_buf).unwrap_or_else(|_| p.clone());
+    plan.iter()
+        .map(|j| Job { course: rel(&j.course), lanes: j.lanes.iter().map(rel).collect(), ..j.clone() })
+        .collect()
+}
+
 /// Runs every unfinished job of the plan in worker processes, `jobs` at a time, and returns
 /// all driver results in plan order.
 pub fn run_batch(
@@ -219,15 +228,22 @@ pub fn run_batch(
 ) -> Result<Vec<DriverResult>, CosimError> {
     std::fs::create_dir_all(out.join("drivers")).map_err(|e| io_err(out, e))?;
     let plan_path = out.join("plan.json");
-    let plan_json = serde_json::to_vec_pretty(plan).expect("plan serialises");
+    let stored = relative_plan(out, plan);
+    let plan_json = serde_json::to_vec_pretty(&stored).expect("plan serialises");
     match std::fs::read(&plan_path) {
-        Ok(old) if old != plan_json => {
-            return Err(CosimError::Invalid(format!(
-                "{} holds results of a different batch (plan.json differs); use another --out folder",
-                out.display()
-            )))
+        Ok(old) if old == plan_json => {}
+        Ok(old) => {
+            // Plans written before paths were stored relative to the output folder hold
+            // absolute ones: the same batch if they name the same files of this folder.
+            let same = serde_json::from_slice::<Vec<Job>>(&old).is_ok_and(|o| relative_plan(out, &o) == stored);
+            if !same {
+                return Err(CosimError::Invalid(format!(
+                    "{} holds results of a different batch (plan.json differs); use another --out folder",
+                    out.display()
+                )));
+            }
+            write_atomic(&plan_path, &plan_json)?;
         }
-        Ok(_) => {}
         Err(_) => write_atomic(&plan_path, &plan_json)?,
     }
     let pending: Vec<Job> = plan.iter().filter(|j| j.drivers.iter().any(|d| read_result(out, &d.id).is_none())).cloned().collect();
@@ -661,6 +677,44 @@ mod tests {
             assert_eq!(solo.ego.departure(0), job.ego.departure(k), "driver {k} departs as before");
             assert_eq!((solo.ego.depart_lane, solo.ego.depart_pos, solo.ego.depart_speed), (job.ego.depart_lane, job.ego.depart_pos, job.ego.depart_speed));
         }
+    }
+
+    /// A finished batch in `dir`: its plan (course in the folder) and every driver's result.
+    fn finished_batch(dir: &Path) -> Vec<Job> {
+        let plan = vec![Job {
+            run: "run-0".into(),
+            driving: Driving::Riskfield,
+            drivers: vec![DriverSpec { id: "a".into(), params: vec![1.0; 5], seed: 1 }],
+            sumo: SumoSetup::new("/scenarios/x.sumocfg"),
+            ego: EgoSetup::default(),
+            course: dir.join("course.json"),
+            lanes: vec![dir.join("lane-0.json"), dir.join("lane-1.json")],
+        }];
+        write_atomic(&driver_path(dir, "a"), &serde_json::to_vec_pretty(&result("a", "run-0", 0, 0, 0)).unwrap()).unwrap();
+        plan
+    }
+
+    #[test]
+    fn a_moved_output_folder_resumes_and_old_absolute_plans_still_do() {
+        let worker = WorkerCommand { exe: "/nonexistent".into(), args: Vec::new(), env: Vec::new() };
+        let root = tempfile::tempdir().unwrap();
+        let (a, b) = (root.path().join("a"), root.path().join("b"));
+        std::fs::create_dir_all(&a).unwrap();
+        run_batch(&a, &finished_batch(&a), &worker, 1, |_| {}).unwrap();
+        let text = std::fs::read_to_string(a.join("plan.json")).unwrap();
+        assert!(text.contains("\"course\": \"course.json\"") && !text.contains(&a.display().to_string()), "{text}");
+        // Moved: the same batch asked for in the new place resumes (nothing left to run).
+        std::fs::rename(&a, &b).unwrap();
+        assert_eq!(run_batch(&b, &finished_batch(&b), &worker, 1, |_| {}).unwrap().len(), 1);
+        // A plan written with absolute paths (before) is the same batch in its own folder.
+        let old = serde_json::to_vec_pretty(&finished_batch(&b)).unwrap();
+        std::fs::write(b.join("plan.json"), old).unwrap();
+        assert_eq!(run_batch(&b, &finished_batch(&b), &worker, 1, |_| {}).unwrap().len(), 1);
+        // Another batch is still refused.
+        let mut other = finished_batch(&b);
+        other[0].sumo.seed = 99;
+        let e = run_batch(&b, &other, &worker, 1, |_| {}).unwrap_err().to_string();
+        assert!(e.contains("different batch"), "{e}");
     }
 
     #[test]

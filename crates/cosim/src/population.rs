@@ -493,4 +493,26 @@ mod tests {
         std::fs::write(&j, r#"{"A": 1, "B": null, "C": 0, "D": 1, "E": 1}"#).unwrap();
         assert!(read_param_rows(&j).unwrap_err().to_string().contains("no number for B"));
     }
+
+    #[test]
+    fn driver_ids_are_safe_file_names_and_columns_unique_checked_up_front() {
+        // A 300-character id used to end the batch after every run, at the summary ("File
+        // name too long"); now the drivers file is refused before anything runs.
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("d.csv");
+        std::fs::write(&p, format!("id,A,B,C,D,E\nok,1,2,3,4,5\n{},1,2,3,4,5\n", "x".repeat(300))).unwrap();
+        let e = read_param_rows(&p).unwrap_err().to_string();
+        assert!(e.starts_with(&format!("{}:3: ", p.display())) && e.contains("300 characters, at most 128"), "{e}");
+        std::fs::write(&p, "id,A,B,C,D,E\n../up,1,2,3,4,5\n").unwrap();
+        assert!(read_param_rows(&p).unwrap_err().to_string().contains("use letters, digits"));
+        let j = dir.path().join("d.json");
+        std::fs::write(&j, format!(r#"[{{"id": "{}", "params": [1,2,3,4,5]}}]"#, "y".repeat(200))).unwrap();
+        assert!(read_param_rows(&j).unwrap_err().to_string().contains("entry 0: driver id"));
+        // A duplicated weight column would silently take the first.
+        std::fs::write(&p, "A,B,C,D,E,B\n1,2,3,4,5,6\n").unwrap();
+        assert!(read_param_rows(&p).unwrap_err().to_string().contains("column B appears twice"));
+        // A byte-order mark is skipped in JSON as in CSV.
+        std::fs::write(&j, "\u{feff}[{\"params\": [1,2,3,4,5]}]").unwrap();
+        assert_eq!(read_param_rows(&j).unwrap()[0].1, [1.0, 2.0, 3.0, 4.0, 5.0]);
+    }
 }
