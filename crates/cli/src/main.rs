@@ -96,3 +96,114 @@ fn main() -> ExitCode {
         }
     }
 }
+
+#[cfg(test)]
+mod readme_forms {
+    //! Every command form shown in README.md's code blocks must parse: the README's own forms
+    //! were once refused (`--u1-grid -1:1:21` read as a flag, `--footprint 4.5,1.8` as one
+    //! of two values).
+
+    use super::Cli;
+    use clap::Parser;
+
+    /// The `riskfield ...` lines of the README's fenced and indented code blocks, with
+    /// continuation lines joined and trailing comments dropped.
+    fn readme_commands() -> Vec<String> {
+        let text = include_str!("../../../README.md");
+        let lines: Vec<&str> = text.lines().collect();
+        let (mut fenced, mut out, mut i) = (false, Vec::new(), 0);
+        while i < lines.len() {
+            let l = lines[i];
+            if l.trim_start().starts_with("```") {
+                fenced = !fenced;
+            } else if (fenced || l.starts_with("    ")) && l.trim().starts_with("riskfield ") {
+                let mut full = l.trim().to_string();
+                while full.ends_with('\\') && i + 1 < lines.len() {
+                    i += 1;
+                    full = format!("{} {}", full.trim_end_matches('\\').trim_end(), lines[i].trim());
+                }
+                let full = full.split("  #").next().unwrap_or(&full).trim().to_string();
+                out.push(full);
+            }
+            i += 1;
+        }
+        out
+    }
+
+    /// One concrete command per alternative of the first `( a | b )` or `[a | b]` group,
+    /// recursively; other `[...]` options are included.
+    fn expand(cmd: &str) -> Vec<String> {
+        for (open, close) in [('(', ')'), ('[', ']')] {
+            if let Some(a) = cmd.find(open) {
+                let b = a + cmd[a..].find(close).expect("closed group");
+                let inner = &cmd[a + 1..b];
+                // `paper|footprint` inside a value is one option with a choice of values.
+                let alternatives: Vec<&str> = if inner.contains(" | ") { inner.split(" | ").collect() } else { vec![inner] };
+                return alternatives.iter().flat_map(|alt| expand(&format!("{}{}{}", &cmd[..a], alt.trim(), &cmd[b + 1..]))).collect();
+            }
+        }
+        vec![cmd.to_string()]
+    }
+
+    /// Placeholders replaced by values of the right kind; negative ones where a value can be.
+    fn concrete(cmd: &str) -> Vec<String> {
+        let path = cmd.contains("--risk path");
+        let params = if path { "0.544,50,0.05,1.416,40.782,5" } else { "0.544,16.349,0,1.416,40.782" };
+        let mut args: Vec<String> = Vec::new();
+        let words: Vec<&str> = cmd.split_whitespace().skip(1).collect();
+        for (k, w) in words.iter().enumerate() {
+            let prev = if k > 0 { words[k - 1] } else { "" };
+            let w = match (prev, *w) {
+                ("--params", "A,B,C,D,E" | "...") => params.to_string(),
+                (_, "...") => continue,
+                ("--seed", "S") => "0".into(),
+                ("--start", _) => "-5,0,20,0".into(),
+                ("--route", _) => "e00,e01".into(),
+                (_, "FITS...") => "fit.json".into(),
+                (_, "C" | "F" | "L" | "DIR" | "FILE" | "N.net.xml" | "FILE.rou.xml") => format!("{}.file", w.to_lowercase()),
+                (_, "P" | "S" | "M") => "1.2".into(),
+                (_, "N") => "10".into(),
+                (_, "ID") => "ego".into(),
+                (_, v) if v.contains('|') => v.split('|').next().unwrap().to_string(),
+                (_, v) => v.to_string(),
+            };
+            args.push(w);
+        }
+        args
+    }
+
+    fn parses(args: &[String]) -> Result<(), String> {
+        Cli::try_parse_from(std::iter::once("riskfield".to_string()).chain(args.iter().cloned())).map(|_| ()).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn every_readme_command_form_parses() {
+        let commands = readme_commands();
+        assert!(commands.len() >= 20, "found only {} commands in README.md", commands.len());
+        let mut failures = Vec::new();
+        let mut forms = 0;
+        for c in &commands {
+            for e in expand(c) {
+                let args = concrete(&e);
+                forms += 1;
+                if let Err(err) = parses(&args) {
+                    failures.push(format!("{c}\n    as {}\n    {}", args.join(" "), err.lines().next().unwrap_or("")));
+                }
+            }
+        }
+        assert!(failures.is_empty(), "{} of {forms} README forms refused:\n{}", failures.len(), failures.join("\n"));
+    }
+
+    #[test]
+    fn negative_values_and_the_comma_form_parse_wherever_a_value_can_be_negative() {
+        let ok = |s: &str| {
+            let args: Vec<String> = s.split_whitespace().map(str::to_string).collect();
+            parses(&args).unwrap_or_else(|e| panic!("{s}: {e}"));
+        };
+        ok("simulate --course c --params 1,1,1,1,1 --steps 5 --out o --u1-grid -1:1:21 --u2-grid -0.5:0.5:21 --start -5,0,20,0");
+        ok("simulate --course c --params 1,1,1,1,1 --steps 5 --out o --start -5,-1,20,-0.1");
+        ok("loglik --course c --log l --params 1,1,1,1,1 --preview 1.2 --u1-grid -3:1:21");
+        ok("fit --course c --log l --u1-grid -1:1:21 --u2-grid -0.5:0.5:21 --footprint 4.5,1.8");
+        ok("fit --course c --log l --footprint 4.5 1.8");
+    }
+}

@@ -439,6 +439,10 @@ mod tests {
         }
         let e = parse_fcd(b"<routes/>", Path::new("r.xml"), "ego").unwrap_err().to_string();
         assert!(e.contains("not an FCD file"), "{e}");
+        // A negative speed is refused, as in driving logs (v >= 0).
+        let neg = FCD.replace("speed=\"20.10\"", "speed=\"-3\"");
+        let e = parse_fcd(neg.as_bytes(), Path::new("f.xml"), "ego").unwrap_err().to_string();
+        assert!(e.starts_with("f.xml:8:") && e.contains("speed=\"-3\" is negative"), "{e}");
     }
 
     #[test]

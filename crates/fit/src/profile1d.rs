@@ -201,6 +201,22 @@ mod tests {
     }
 
     #[test]
+    fn a_tolerance_below_floating_point_resolution_ends() {
+        // `--search-tol 1e-16` over 0.2:3.0 never ended: the golden-section bracket stops
+        // shrinking at a few ulps of 3.0 while its width stays above the tolerance.
+        for s in [Search::continuous(0.2, 3.0, 1e-16), Search::Continuous { lo: 0.2, hi: 3.0, tol: 1e-300, coarse: 0.2 }] {
+            let mut calls = 0;
+            let p = maximize(&s, |x| {
+                calls += 1;
+                Ok((-(x - 1.337f64).powi(2), ()))
+            })
+            .unwrap();
+            assert!((p.best - 1.337).abs() < 1e-6, "{}", p.best);
+            assert!(calls < 100, "{calls} evaluations");
+        }
+    }
+
+    #[test]
     fn maximum_at_the_end_is_flagged() {
         let p = maximize(&Search::continuous(0.2, 3.0, 0.01), |x| Ok((x, ()))).unwrap();
         assert!(p.on_edge);

@@ -206,6 +206,11 @@ mod tests {
         assert!(Axis::new(0.0, 1.0, 1).is_err());
         assert!(ControlGrid::parse_axis("-1:1").is_err());
         assert_eq!(ControlGrid::parse_axis("-1:1:5").unwrap().count(), 5);
+        // Huge counts are refused before anything is allocated (they aborted the process).
+        assert!(ControlGrid::parse_axis("-1:1:100000000000").unwrap_err().to_string().contains("at most 1001"));
+        let e = ControlGrid::parse("-1:1:1000", "-0.5:0.5:1000").unwrap_err().to_string();
+        assert_eq!(e, "invalid control grid: 1000 x 1000 = 1000000 controls: at most 10201 are allowed");
+        assert_eq!(ControlGrid::parse("-1:1:21", "-0.5:0.5:21").unwrap(), ControlGrid::paper_default());
     }
 
     proptest! {

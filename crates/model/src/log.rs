@@ -177,6 +177,9 @@ mod tests {
         assert!(err("t,x,y,v,psi\n").contains("no rows"));
         assert!(err("t,x,y,v,psi\n0,0,0,-1,0\n").contains("negative"));
         assert!(err("").contains("missing column"));
+        // A column given twice is an error, not silently the first.
+        assert_eq!(err("t,x,y,v,psi,x\n0,0,0,1,0,5\n"), "log.csv:1:6: column \"x\" appears twice (fields 2 and 6)");
+        assert!(err("t,x,y,v,psi,u1,u2,u1\n0,0,0,1,0,0,0,1\n").contains("column \"u1\" appears twice"));
     }
 
     #[test]

@@ -617,3 +617,17 @@ fn malformed_and_truncated_xml_name_file_and_line() {
         )
     );
 }
+
+#[test]
+fn a_lane_shape_of_one_point_is_refused_with_file_and_line() {
+    // It was exported, a spurious vertex spliced into the course; SUMO refuses such a network.
+    let dir = tempfile::tempdir().unwrap();
+    let net = dir.path().join("one.net.xml");
+    std::fs::write(
+        &net,
+        "<net>\n  <edge id=\"e\">\n    <lane id=\"e_0\" index=\"0\" speed=\"13.9\" length=\"10\" shape=\"5.0,1.0\"/>\n  </edge>\n</net>\n",
+    )
+    .unwrap();
+    let e = Network::read(&net).unwrap_err().to_string();
+    assert_eq!(e, format!("{}:3: lane e_0 has a shape of 1 point; a lane shape needs at least 2", net.display()));
+}
