@@ -51,15 +51,16 @@ pub fn run(a: Args) -> Result<()> {
                 "a state or weight is too large for the model's arithmetic"
             };
             let s = &r.state;
+            let n = |v: f64| if v.abs() >= 1e15 { format!("{v:e}") } else { format!("{v}") };
             bail!(
                 "{}:{}: log P(u | x) = {lp} at t = {} (x = {}, y = {}, v = {}, psi = {}, --params {}): {why}",
                 a.log.display(),
                 i + 2,
-                r.t,
-                s.x,
-                s.y,
-                s.v,
-                s.psi,
+                n(r.t),
+                n(s.x),
+                n(s.y),
+                n(s.v),
+                n(s.psi),
                 a.params
             );
         }
