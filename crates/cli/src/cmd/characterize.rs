@@ -2,6 +2,7 @@
 //! and at the 5th / 95th percentile of each of A, B, D, E, with the numbers that test the
 //! paper's claims, and the figures.
 
+use clap::builder::TypedValueParser as _;
 use super::common::parse_seconds;
 use anyhow::Result;
 use riskfield_model::Course;
@@ -24,7 +25,7 @@ pub struct Args {
     #[arg(long)]
     pub out: PathBuf,
     /// Trajectories per condition.
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..=100_000).map(|n| n as usize))]
     pub n: usize,
     /// Length of each trajectory (s).
     #[arg(long, default_value = "6", value_parser = parse_seconds)]

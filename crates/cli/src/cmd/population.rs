@@ -6,6 +6,7 @@
 //! (CSV `A,B,C,D,E` or a fit JSON) with replacement. The sampled drivers are written to
 //! `OUT/drivers.csv`; the batch resumes when rerun with the same `--out`.
 
+use clap::builder::TypedValueParser as _;
 use super::sumo::{drivers_from, execute, plan, prepare, sample_population, BatchArgs};
 use anyhow::{bail, Context, Result};
 use riskfield_cosim::batch::Driving;
@@ -17,7 +18,7 @@ pub struct Args {
     #[command(flatten)]
     batch: BatchArgs,
     /// Number of drivers.
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10_000_000).map(|n| n as usize))]
     drivers: usize,
     /// `human` (path drivers A..F; the default under --risk path), `paper` (Table 1
     /// quantiles, A..E; the default under --risk paper) or a CSV / fit JSON of parameters.

@@ -2,6 +2,7 @@
 //! the baseline, the characterisation, SUMO's SL2015 drivers through the same protocol, the
 //! SUMO comparison, and `report.md` with every table and figure.
 
+use clap::builder::TypedValueParser as _;
 use super::common::ObstacleTermArg;
 use super::sumo::{drivers_from, execute, plan, prepare, sample_population, BatchArgs};
 use super::{characterize, evaluate, trials};
@@ -31,32 +32,32 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Drivers drawn from the paper's distribution.
-    #[arg(long, default_value_t = 6)]
+    #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u64).range(1..=100_000).map(|n| n as usize))]
     pub drivers: usize,
     /// Trials per driver.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..=10_000).map(|n| n as usize))]
     pub trials_per_driver: usize,
     /// Who drives the risk-field trials.
     #[arg(long, value_enum, default_value_t = trials::Engine::Model)]
     pub engine: trials::Engine,
     /// Trajectories sampled per evaluated trial.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..=100_000).map(|n| n as usize))]
     pub samples: usize,
     /// SUMO SL2015 vehicles recorded as trials of a different driver (0 = none).
-    #[arg(long, default_value_t = 6)]
+    #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u64).range(0..=100_000).map(|n| n as usize))]
     pub sl2015_trials: usize,
     /// Drivers per model in the SUMO comparison (0 = no comparison).
-    #[arg(long, default_value_t = 6)]
+    #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u64).range(0..=100_000).map(|n| n as usize))]
     pub compare_drivers: usize,
     /// Trials per condition of the `path` section (model engine; 0 = no section).
-    #[arg(long, default_value_t = 40)]
+    #[arg(long, default_value_t = 40, value_parser = clap::value_parser!(u64).range(0..=100_000).map(|n| n as usize))]
     pub path_trials: usize,
     /// The traffic scenario of the traffic section (default: `night-course-traffic` beside
     /// the --scenario folder; the section is left out when there is none).
     #[arg(long)]
     pub traffic_scenario: Option<PathBuf>,
     /// Drivers per model in the traffic section (0 = no section).
-    #[arg(long, default_value_t = 6)]
+    #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u64).range(0..=100_000).map(|n| n as usize))]
     pub traffic_drivers: usize,
     /// Runs of each `path` driver fitted to SUMO's IDM (IDM tau 1.0 and 1.5 s behind the
     /// traffic scenario's leader; 0 = no IDM subsection).

@@ -11,6 +11,7 @@
 //! - `sumo worker OUT JOB` (hidden): one SUMO run in this process; the batch runner
 //!   launches it.
 
+use clap::builder::TypedValueParser as _;
 use super::common::{ObstacleTermArg, RiskArg};
 use riskfield_model::Weights;
 use anyhow::{bail, Context, Result};
@@ -215,7 +216,7 @@ struct CompareArgs {
     #[arg(long, value_delimiter = ',', default_value = "riskfield-paper,riskfield-path,krauss,idm,sl2015")]
     models: Vec<String>,
     /// Drivers per model.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=1_000_000).map(|n| n as usize))]
     drivers: usize,
     /// Risk-field parameters: by default `paper` (Table 1) for the paper's model and `human`
     /// for `path`; or a CSV / fit JSON file for both.
@@ -229,7 +230,7 @@ struct BenchArgs {
     #[arg(long)]
     scenario: PathBuf,
     /// Ego counts to time, one SUMO run each.
-    #[arg(long, value_delimiter = ',', default_value = "1,10,100")]
+    #[arg(long, value_delimiter = ',', default_value = "1,10,100", value_parser = clap::value_parser!(u64).range(1..=10_000).map(|n| n as usize))]
     egos: Vec<usize>,
     /// Simulated seconds per run.
     #[arg(long, default_value_t = 60.0)]
@@ -239,7 +240,7 @@ struct BenchArgs {
     spacing: f64,
     /// Runs per configuration (riskfield and sl2015 alternate); medians and ranges are
     /// reported (the machine is shared).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..=1_000).map(|n| n as usize))]
     repeat: usize,
     /// Risk model of the timed egos: `paper` (the paper's median weights) or `path` (the
     /// `human` population's median driver, perceiving SUMO's traffic and each other).

@@ -2,6 +2,7 @@
 //! distribution, from the model's sampler (`--engine model`) or the SUMO co-simulation's FCD
 //! (`--engine sumo`, optionally SUMO's own drivers with `--sumo-model sl2015`).
 
+use clap::builder::TypedValueParser as _;
 use super::common::{parse_seconds, ObstacleTermArg};
 use super::sumo::{execute, prepare, BatchArgs};
 use anyhow::{bail, Context, Result};
@@ -30,10 +31,10 @@ pub struct Args {
     #[arg(long)]
     pub scenario: PathBuf,
     /// Number of drivers.
-    #[arg(long, default_value_t = 6)]
+    #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u64).range(1..=100_000).map(|n| n as usize))]
     pub drivers: usize,
     /// Trials per driver.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..=10_000).map(|n| n as usize))]
     pub trials_per_driver: usize,
     /// Driver weights: `paper` (a distribution matching the paper's Table 1) or a CSV / fit
     /// JSON file of A,B,C,D,E rows (drawn with replacement).
