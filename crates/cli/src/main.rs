@@ -205,5 +205,6 @@ mod readme_forms {
         ok("loglik --course c --log l --params 1,1,1,1,1 --preview 1.2 --u1-grid -3:1:21");
         ok("fit --course c --log l --u1-grid -1:1:21 --u2-grid -0.5:0.5:21 --footprint 4.5,1.8");
         ok("fit --course c --log l --footprint 4.5 1.8");
+        ok("characterize --course c --params-table t --out o --lead -5");
     }
 }

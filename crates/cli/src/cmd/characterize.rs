@@ -30,8 +30,8 @@ pub struct Args {
     /// Length of each trajectory (s).
     #[arg(long, default_value = "6", value_parser = parse_seconds)]
     pub duration: f64,
-    /// Start this far before the first obstacle (m).
-    #[arg(long, default_value_t = 80.0)]
+    /// Start this far before the first obstacle (m; negative: after it).
+    #[arg(long, default_value_t = 80.0, allow_negative_numbers = true, value_parser = super::common::parse_finite)]
     pub lead: f64,
     /// Preview time (s).
     #[arg(long, default_value = "1.2", value_parser = parse_seconds)]

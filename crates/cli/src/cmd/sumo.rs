@@ -233,10 +233,10 @@ struct BenchArgs {
     #[arg(long, value_delimiter = ',', default_value = "1,10,100", value_parser = clap::value_parser!(u64).range(1..=10_000).map(|n| n as usize))]
     egos: Vec<usize>,
     /// Simulated seconds per run.
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 60.0, value_parser = super::common::parse_seconds)]
     seconds: f64,
     /// Seconds between departures.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, value_parser = super::common::parse_seconds)]
     spacing: f64,
     /// Runs per configuration (riskfield and sl2015 alternate); medians and ranges are
     /// reported (the machine is shared).
