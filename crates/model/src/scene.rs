@@ -304,6 +304,7 @@ mod tests {
             ("t,id,x,y,psi,v,length,width\n0,a,0,0,0,1,4,2\n0,a,0,0,0,1,4,2\n", "others.csv:3:1: road user \"a\" has two rows"),
             ("t,id,x,y,psi,v,length,width\n0,,0,0,0,1,4,2\n", "others.csv:2:2: id is empty"),
             ("t,id,x,y,psi,v,length,width\n0,a,0,0,NaN,1,4,2\n", "others.csv:2:5: psi = NaN is not finite"),
+            ("t,id,x,y,psi,v,length,width,x\n0,a,0,0,0,1,4,2,5\n", "others.csv:1:9: column \"x\" appears twice (fields 3 and 9)"),
         ];
         for (text, want) in cases {
             let e = read(text).unwrap_err().to_string();
