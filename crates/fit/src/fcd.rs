@@ -85,7 +85,12 @@ fn attr(e: &BytesStart<'_>, name: &str) -> Result<Option<String>, String> {
 
 /// The record of a `<vehicle>` element at time `t`.
 fn fcd_record(e: &BytesStart<'_>, t: f64) -> Result<FcdRecord, String> {
-    Ok(FcdRecord { t, x: num_attr(e, "x", "vehicle")?, y: num_attr(e, "y", "vehicle")?, angle: num_attr(e, "angle", "vehicle")?, speed: num_attr(e, "speed", "vehicle")? })
+    let speed = num_attr(e, "speed", "vehicle")?;
+    // As in driving logs: a speed is never negative (the model's unicycle cannot reverse).
+    if speed < 0.0 {
+        return Err(format!("<vehicle> speed=\"{speed}\" is negative"));
+    }
+    Ok(FcdRecord { t, x: num_attr(e, "x", "vehicle")?, y: num_attr(e, "y", "vehicle")?, angle: num_attr(e, "angle", "vehicle")?, speed })
 }
 
 fn num_attr(e: &BytesStart<'_>, name: &str, tag: &str) -> Result<f64, String> {
@@ -434,6 +439,10 @@ mod tests {
         }
         let e = parse_fcd(b"<routes/>", Path::new("r.xml"), "ego").unwrap_err().to_string();
         assert!(e.contains("not an FCD file"), "{e}");
+        // A negative speed is refused, as in driving logs (v >= 0).
+        let neg = FCD.replace("speed=\"20.10\"", "speed=\"-3\"");
+        let e = parse_fcd(neg.as_bytes(), Path::new("f.xml"), "ego").unwrap_err().to_string();
+        assert!(e.starts_with("f.xml:8:") && e.contains("speed=\"-3\" is negative"), "{e}");
     }
 
     #[test]

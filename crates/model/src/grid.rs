@@ -7,6 +7,14 @@
 use crate::dynamics::Control;
 use crate::error::{ModelError, Result};
 
+/// Most values on one axis. With at most [`MAX_CONTROLS`] controls in all this keeps every
+/// per-control buffer (features, previews, probabilities) of a decision or a fit bounded.
+pub const MAX_AXIS_COUNT: usize = 1001;
+
+/// Most controls of a grid: 23 times the paper's 441. A fit keeps about 40 bytes per control
+/// and sample, so 10,000 controls and 1,000 samples already take 400 MB.
+pub const MAX_CONTROLS: usize = 10_201;
+
 /// One evenly spaced axis of the grid: `count` values from `min` to `max` inclusive.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Axis {
@@ -23,6 +31,9 @@ impl Axis {
         }
         if count == 0 {
             return Err(ModelError::Grid("an axis needs at least one value".into()));
+        }
+        if count > MAX_AXIS_COUNT {
+            return Err(ModelError::Grid(format!("{count} values on one axis: at most {MAX_AXIS_COUNT} are allowed")));
         }
         if count == 1 && min != max {
             return Err(ModelError::Grid(format!(
@@ -83,6 +94,22 @@ pub struct ControlGrid {
 }
 
 impl ControlGrid {
+    /// A grid of two axes given as `"MIN:MAX:COUNT"` (see [`ControlGrid::parse_axis`]), at
+    /// most [`MAX_CONTROLS`] controls in all.
+    pub fn parse(u1: &str, u2: &str) -> Result<Self> {
+        Self::try_new(Self::parse_axis(u1)?, Self::parse_axis(u2)?)
+    }
+
+    /// A grid from its two axes, refused (before allocating) when it has more than
+    /// [`MAX_CONTROLS`] controls.
+    pub fn try_new(u1: Axis, u2: Axis) -> Result<Self> {
+        let n = u1.count.saturating_mul(u2.count);
+        if n > MAX_CONTROLS {
+            return Err(ModelError::Grid(format!("{} x {} = {n} controls: at most {MAX_CONTROLS} are allowed", u1.count, u2.count)));
+        }
+        Ok(Self::new(u1, u2))
+    }
+
     /// A grid from its two axes.
     pub fn new(u1: Axis, u2: Axis) -> Self {
         let mut controls = Vec::with_capacity(u1.count * u2.count);
@@ -179,6 +206,11 @@ mod tests {
         assert!(Axis::new(0.0, 1.0, 1).is_err());
         assert!(ControlGrid::parse_axis("-1:1").is_err());
         assert_eq!(ControlGrid::parse_axis("-1:1:5").unwrap().count(), 5);
+        // Huge counts are refused before anything is allocated (they aborted the process).
+        assert!(ControlGrid::parse_axis("-1:1:100000000000").unwrap_err().to_string().contains("at most 1001"));
+        let e = ControlGrid::parse("-1:1:1000", "-0.5:0.5:1000").unwrap_err().to_string();
+        assert_eq!(e, "invalid control grid: 1000 x 1000 = 1000000 controls: at most 10201 are allowed");
+        assert_eq!(ControlGrid::parse("-1:1:21", "-0.5:0.5:21").unwrap(), ControlGrid::paper_default());
     }
 
     proptest! {

@@ -148,6 +148,7 @@ impl Traffic {
     pub fn read_from(reader: impl std::io::Read, path: &Path) -> Result<Self> {
         let mut rdr = csv::ReaderBuilder::new().has_headers(true).trim(csv::Trim::All).from_reader(reader);
         let headers: Vec<String> = rdr.headers().map_err(|e| crate::log::csv_error(path, &e))?.iter().map(str::to_string).collect();
+        crate::log::check_unique_columns(path, &headers, OTHERS_COLUMNS.iter())?;
         let mut cols = [0usize; 8];
         for (k, name) in OTHERS_COLUMNS.iter().enumerate() {
             cols[k] = headers.iter().position(|h| h == name).ok_or_else(|| {
@@ -303,6 +304,7 @@ mod tests {
             ("t,id,x,y,psi,v,length,width\n0,a,0,0,0,1,4,2\n0,a,0,0,0,1,4,2\n", "others.csv:3:1: road user \"a\" has two rows"),
             ("t,id,x,y,psi,v,length,width\n0,,0,0,0,1,4,2\n", "others.csv:2:2: id is empty"),
             ("t,id,x,y,psi,v,length,width\n0,a,0,0,NaN,1,4,2\n", "others.csv:2:5: psi = NaN is not finite"),
+            ("t,id,x,y,psi,v,length,width,x\n0,a,0,0,0,1,4,2,5\n", "others.csv:1:9: column \"x\" appears twice (fields 3 and 9)"),
         ];
         for (text, want) in cases {
             let e = read(text).unwrap_err().to_string();
