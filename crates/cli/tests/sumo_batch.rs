@@ -97,14 +97,10 @@ fn worker_of(parent: u32) -> Option<u32> {
     })
 }
 
-#[test]
-fn a_worker_killed_by_a_signal_is_retried_on_rerun() {
-    let d = tempfile::tempdir().unwrap();
-    let (crashed, reference) = (d.path().join("crashed"), d.path().join("reference"));
-    let n = 4;
-    // SIGKILL the first worker (as the OOM killer would) while its run is under way; the
-    // batch records its drivers as failed and goes on with the other run.
-    let child = long_population(&crashed, n, 1).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+/// Runs the long batch of `n` drivers into `out`, sending `signal` (as `kill` takes it) to
+/// its first worker while that drives.
+fn signal_the_first_worker(out: &Path, n: usize, signal: &str) {
+    let child = long_population(out, n, 1).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
     let t0 = Instant::now();
     let worker = loop {
         if let Some(w) = worker_of(child.id()) {
@@ -114,8 +110,18 @@ fn a_worker_killed_by_a_signal_is_retried_on_rerun() {
         std::thread::sleep(Duration::from_millis(5));
     };
     std::thread::sleep(Duration::from_millis(50));
-    assert!(Command::new("kill").args(["-KILL", &worker.to_string()]).status().unwrap().success());
+    assert!(Command::new("kill").args([signal, &worker.to_string()]).status().unwrap().success());
     ok(child.wait_with_output().unwrap());
+}
+
+#[test]
+fn a_worker_killed_by_a_signal_is_retried_on_rerun() {
+    let d = tempfile::tempdir().unwrap();
+    let (crashed, reference) = (d.path().join("crashed"), d.path().join("reference"));
+    let n = 4;
+    // SIGKILL the first worker (as the OOM killer would) while its run is under way; the
+    // batch records its drivers as failed and goes on with the other run.
+    signal_the_first_worker(&crashed, n, "-KILL");
     let summary: serde_json::Value = serde_json::from_str(&read(crashed.join("summary.json"))).unwrap();
     assert_eq!(summary["aggregate"]["errors"], 2, "{summary}");
     let failed: Vec<&serde_json::Value> = summary["drivers"].as_array().unwrap().iter().filter(|r| !r["error"].is_null()).collect();
@@ -134,18 +140,7 @@ fn a_worker_that_aborts_loses_no_other_ego() {
     let n = 4;
     // SIGABRT the first worker, as one of SUMO's internal assertions would: the abort
     // reproduces, so it is not retried, but each ego of the shared run is driven again alone.
-    let child = long_population(&out, n, 1).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
-    let t0 = Instant::now();
-    let worker = loop {
-        if let Some(w) = worker_of(child.id()) {
-            break w;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(120), "no worker after 120 s");
-        std::thread::sleep(Duration::from_millis(5));
-    };
-    std::thread::sleep(Duration::from_millis(50));
-    assert!(Command::new("kill").args(["-ABRT", &worker.to_string()]).status().unwrap().success());
-    ok(child.wait_with_output().unwrap());
+    signal_the_first_worker(&out, n, "-ABRT");
     let summary: serde_json::Value = serde_json::from_str(&read(out.join("summary.json"))).unwrap();
     assert_eq!(summary["aggregate"]["errors"], 0, "{summary}");
     let drivers = summary["drivers"].as_array().unwrap();
