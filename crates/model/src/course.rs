@@ -186,7 +186,7 @@ impl Course {
         // A UTF-8 byte-order mark (some editors write one) is not JSON; skip it as the CSV
         // readers do.
         let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
-        let file: CourseFile = serde_json::from_str(&text).map_err(|e| {
+        let file: CourseFile = serde_json::from_str(text).map_err(|e| {
             let msg = e.to_string();
             // serde_json appends " at line L column C"; we report those as position.
             let msg = msg.split(" at line ").next().unwrap_or(&msg).to_string();
@@ -326,7 +326,7 @@ impl Course {
         // A point so far away that every distance overflows (to infinity, or NaN: then no
         // segment was picked at all). Brute force answers segment 0 at t = 0 at an infinite
         // distance; so do we.
-        if best.2 == usize::MAX || !(best.0 < f64::INFINITY) {
+        if best.2 == usize::MAX || best.0.is_nan() || best.0 == f64::INFINITY {
             (f64::INFINITY, 0.0, 0)
         } else {
             best
