@@ -97,6 +97,7 @@ enum Kind {
 }
 
 /// One column's encoding, built from the raw row-major block before it is stored.
+#[allow(clippy::too_many_arguments)]
 fn encode_column(src: &[f64], n: usize, k: usize, c: usize, obs: usize, shared: Option<&[f64]>, runs: usize, packed: &mut Vec<f64>) -> Kind {
     let x = |j: usize| src[j * k + c];
     let o = x(obs);
