@@ -38,7 +38,7 @@ const PATH_NAMES: [&str; 6] = ["A", "B", "C", "D", "E", "F"];
 /// Every weight of the fit and of its segments is `null` or a finite number >= 0 (what
 /// `riskfield fit` writes); anything else is an error naming the file and the line.
 fn check_weights(path: &std::path::Path, text: &str, v: &serde_json::Value) -> Result<()> {
-    let segments = v.get("segments").and_then(serde_json::Value::as_array).map(|s| s.iter().collect()).unwrap_or_default();
+    let segments: Vec<&serde_json::Value> = v.get("segments").and_then(serde_json::Value::as_array).map(|s| s.iter().collect()).unwrap_or_default();
     for (k, o) in std::iter::once(v).chain(segments).enumerate() {
         for name in PATH_NAMES {
             let ok = match o.get(name) {
