@@ -2,24 +2,14 @@
 //! SUMO's SL2015 drivers through the protocol (real SUMO), and a small study run twice with
 //! the same seed.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn exe() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_riskfield"))
-}
+use std::path::{Path, PathBuf};
+
+use common::{exe, ok, read};
 
 fn scenario() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sumo-scenarios/night-course")
-}
-
-fn ok(o: Output) -> Output {
-    assert!(o.status.success(), "failed ({}): {}\n{}", o.status, String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
-    o
-}
-
-fn read(p: PathBuf) -> String {
-    std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
 fn course(dir: &Path) -> PathBuf {

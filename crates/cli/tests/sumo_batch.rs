@@ -2,13 +2,13 @@
 //! night course: same summaries for any --jobs, kill-and-resume, SUMO errors recorded per
 //! driver. Drivers are cut short with --max-time to keep the tests quick.
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
-fn exe() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_riskfield"))
-}
+use common::{exe, ok, read};
 
 fn scenario() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sumo-scenarios/night-course")
@@ -30,15 +30,6 @@ fn population_for(out: &Path, drivers: usize, jobs: u32, max_time: u32) -> Comma
 /// that a test can signal a worker while it drives.
 fn long_population(out: &Path, drivers: usize, jobs: u32) -> Command {
     population_for(out, drivers, jobs, 600)
-}
-
-fn ok(o: Output) -> Output {
-    assert!(o.status.success(), "failed ({}): {}\n{}", o.status, String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
-    o
-}
-
-fn read(p: PathBuf) -> String {
-    std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
 #[test]

@@ -2,9 +2,13 @@
 //! `sumo-scenarios/night-course-traffic` (SUMO's own cars and trucks, the slow leader, SSM on)
 //! gives the same summary for any --jobs and after a kill and a resume.
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
+
+use common::{ok, read};
 
 fn scenario() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sumo-scenarios/night-course-traffic")
@@ -18,15 +22,6 @@ fn population(out: &Path, drivers: usize, jobs: u32) -> Command {
     c.args(["--drivers", &drivers.to_string(), "--seed", "5", "--depart", "12", "--max-time", "15", "--egos-per-run", "2", "--spacing", "3", "--ssm"]);
     c.args(["--jobs", &jobs.to_string(), "--out"]).arg(out);
     c
-}
-
-fn ok(o: Output) -> Output {
-    assert!(o.status.success(), "failed ({}): {}\n{}", o.status, String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
-    o
-}
-
-fn read(p: PathBuf) -> String {
-    std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
 #[test]
