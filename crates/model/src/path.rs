@@ -223,7 +223,6 @@ pub(crate) struct PathScratch {
     zmin: Vec<f64>,
     xs: Vec<f64>,
     ys: Vec<f64>,
-    vs: Vec<f64>,
     sins: Vec<f64>,
     coss: Vec<f64>,
     /// The candidate poses in the lane's frame, at the road users' instants.
@@ -246,6 +245,9 @@ struct LaneFrame {
     sin: f64,
     cos: f64,
     kappa: f64,
+    /// Cosine and sine of the car's heading against the tangent.
+    rel_cos: f64,
+    rel_sin: f64,
 }
 
 /// Half-length of the centred difference that estimates the centre line's curvature (m).
@@ -259,7 +261,8 @@ impl LaneFrame {
         let hi = (near.station + CURVATURE_SPAN).min(course.length());
         let kappa = if hi > lo { crate::scene::wrap(course.point_at(hi).1 - course.point_at(lo).1) / (hi - lo) } else { 0.0 };
         let (sin, cos) = libm::sincos(th);
-        Self { s: near.station, n: near.lateral, sin, cos, kappa }
+        let (sp, cp) = libm::sincos(state.psi);
+        Self { s: near.station, n: near.lateral, sin, cos, kappa, rel_cos: cp * cos + sp * sin, rel_sin: sp * cos - cp * sin }
     }
 }
 
@@ -349,9 +352,9 @@ pub(crate) fn fill_path_columns(
     let inv_do2 = 1.0 / (d_o * d_o);
     let (hl, hw) = (0.5 * risk.length, 0.5 * risk.width);
     let k_u = user_instants(k_n);
-    let PathScratch { obstacles, users, zmin, xs, ys, vs, sins, coss, lane, u1s, u1s32, acc, reach: reach_cols } = ps;
+    let PathScratch { obstacles, users, zmin, xs, ys, sins, coss, lane, u1s, u1s32, acc, reach: reach_cols } = ps;
     zmin.resize(n_o * n1, 0.0);
-    for buf in [&mut *xs, &mut *ys, &mut *vs, &mut *sins, &mut *coss] {
+    for buf in [&mut *xs, &mut *ys, &mut *sins, &mut *coss] {
         buf.resize(n1, 0.0);
     }
     if n_u > 0 {
@@ -397,7 +400,7 @@ pub(crate) fn fill_path_columns(
                     obstacles.iter().any(|ob| segment_distance(p0, p1, (ob.x, ob.y)) <= ob.reach + half_diag)
                 });
             if obstacles_near {
-                let (xs, ys, vs, sins, coss, u1s) = (&mut xs[..n1], &mut ys[..n1], &mut vs[..n1], &mut sins[..n1], &mut coss[..n1], &u1s[..n1]);
+                let (xs, ys, sins, coss, u1s) = (&mut xs[..n1], &mut ys[..n1], &mut sins[..n1], &mut coss[..n1], &u1s[..n1]);
                 // The branch-free formula for every control (vectorised), then the few that
                 // stop within t_k by propagation.
                 for i in 0..n1 {
@@ -406,7 +409,6 @@ pub(crate) fn fill_path_columns(
                     let cross = c0 + u1 * c.c1;
                     xs[i] = state.x + along * cp - cross * sp;
                     ys[i] = state.y + along * sp + cross * cp;
-                    vs[i] = v0 + u1 * t;
                 }
                 sins.fill(s_k);
                 coss.fill(c_k);
@@ -416,7 +418,7 @@ pub(crate) fn fill_path_columns(
                         if moving_time(v0, u.u1, t) < t {
                             let p = propagate(state, u, t);
                             let (s, co) = libm::sincos(p.psi);
-                            (xs[i], ys[i], vs[i], sins[i], coss[i]) = (p.x, p.y, p.v, s, co);
+                            (xs[i], ys[i], sins[i], coss[i]) = (p.x, p.y, s, co);
                         }
                     }
                 }
@@ -601,9 +603,7 @@ impl LanePoses {
         let u1s = &u1s[..n1p];
         let k = LaneConsts::new(fr, risk, heading);
         let v0 = state.v.max(0.0);
-        let (sp, cp) = libm::sincos(state.psi);
-        // The car's heading against the lane's tangent: displacement along and across it.
-        let (c_rel, s_rel) = ((cp * fr.cos + sp * fr.sin) as f32, (sp * fr.cos - cp * fr.sin) as f32);
+        let (c_rel, s_rel) = (fr.rel_cos as f32, fr.rel_sin as f32);
         let (a0, a1, c0, c1) = ((v0 * c.a0) as f32, c.a1 as f32, (v0 * c.c0) as f32, c.c1 as f32);
         let (v0f, tf) = (v0 as f32, t as f32);
         let out = self.column_mut(off);
