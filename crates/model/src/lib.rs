@@ -19,6 +19,9 @@
 //! - [`log`]: the driving-log CSV format ([`read_log`], [`write_log`]).
 //! - [`path`]: the `path` risk model beside the paper's ([`PathRisk`], [`RiskKind`]): risks
 //!   along the previewed path, obstacles with their own sizes, road users (weight F).
+//! - [`lanes`]: lane choice, the tactical layer of a `path` driver on a road of several
+//!   lanes ([`LaneChoice`], [`Road`]): a softmax over keep / left / right with MOBIL's safety
+//!   criterion.
 //! - [`scene`]: road users and obstacles of one decision ([`Scene`]) and recorded road users
 //!   over time ([`Traffic`], the `--others` CSV).
 //!
@@ -62,6 +65,7 @@ pub mod error;
 pub mod fastmath;
 pub mod features;
 pub mod grid;
+pub mod lanes;
 pub mod log;
 pub mod params;
 pub mod path;
@@ -76,6 +80,7 @@ pub use features::{ExtraFeature, FeatureInput, FeatureMatrix, ObstacleTerm, Risk
 pub use path::{PathRisk, PATH_FEATURES, PATH_FEATURE_NAMES};
 pub use scene::{Body, Scene, Track, Traffic};
 pub use grid::{Axis, ControlGrid};
+pub use lanes::{LaneChoice, LaneOption, LaneState, Road, LANE_FEATURES, LANE_FEATURE_NAMES};
 pub use log::{read_log, read_log_from, write_log, LogRow};
 pub use params::{RiskParams, PARAM_NAMES};
 pub use policy::{Model, Policy, Weights, Workspace};

@@ -1,0 +1,429 @@
+//! Lane choice: the tactical half of driving, beside the risk field's operational half.
+//!
+//! A `path` driver on a road of several lanes has a **target lane**; its risk field's
+//! centre-line term (weight A) measures the distance to that lane's centre line, so a lane
+//! change is a change of target that the risk field then steers to (the paper's model is
+//! untouched: it only gets another centre line). The target is chosen the paper's way, by a
+//! softmax: every [`LaneChoice::interval`] seconds, once the car's centre is inside its target
+//! lane, the driver scores the options *keep*, *left* and *right* (those that exist and are
+//! safe) by an energy linear in five weights and picks one with probability proportional to
+//! `exp(-energy)`. The features of option `L` ([`LANE_FEATURE_NAMES`]):
+//!
+//! 1. `speed_loss`: `(v_des - v_L) / v_des`, where `v_L` is the mean speed lane `L` allows
+//!    over the horizon `H` ([`LaneChoice::horizon`], longer than the preview): behind a
+//!    leader at gap `g` with speed `v_l` along the lane (0 for a tire or a stopped car), the
+//!    car can cover `g - s0 - tau v_l + v_l H` in `H`, so `v_L = clamp(v_l + (g - s0 - tau v_l)
+//!    / H, 0, v_des)`; `v_des` without a leader within reach;
+//! 2. `lead_gap`: `R(g / s*)`, the `path` model's road-user risk ([`crate::path::gap_risk`])
+//!    of the gap to the leader in `L`, with IDM's desired gap `s* = s0 + v tau + v (v - v_l)+
+//!    / (2 b)` at the car's speed `v`;
+//! 3. `follow_gap`: the same risk of the gap behind, from the follower's side: `R(g_f / s*_f)`
+//!    with `s*_f = s0 + v_f tau + v_f (v_f - v)+ / (2 b)`: a lane change that cuts in front of
+//!    a car costs in proportion to how close and how fast it comes;
+//! 4. `lane_index`: `L` counted from the rightmost lane (0): the keep-right bias;
+//! 5. `change`: 1 for a change, 0 for keeping the lane: the effort and risk of a manoeuvre.
+//!
+//! **Safety** (MOBIL's criterion, Kesting, Treiber and Helbing 2007): a change is not an
+//! option at all when the new follower would have to brake harder than `b_safe` behind the
+//! car (IDM's interaction term `a (s*_f / g_f)^2`), when the car itself would have to brake
+//! harder than that behind its new leader, or when a body overlaps the car along the lane in
+//! the new lane. Options that are not offered drop out of the choice set, as controls outside
+//! the grid do: the choice stays a softmax over fixed features, linear in the weights, and
+//! its fit a convex problem (the paper's Theorem 1), with observed lane choices in place of
+//! observed controls.
+//!
+//! Geometry: the lanes are centre lines along the route (rightmost first, [`Road`]); a body
+//! is in lane `L` when its footprint overlaps the lane's strip (`|lateral| < w/2 + half
+//! width`), so a car straddling two lanes is in both, and stations are taken along each lane.
+
+use crate::course::Course;
+use crate::dynamics::State;
+use crate::error::{check_positive, ModelError, Result};
+use crate::path::gap_risk;
+use crate::scene::{Body, Scene};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// Number of lane-choice features.
+pub const LANE_FEATURES: usize = 5;
+
+/// Names of the lane-choice features, in weight order.
+pub const LANE_FEATURE_NAMES: [&str; LANE_FEATURES] = ["speed_loss", "lead_gap", "follow_gap", "lane_index", "change"];
+
+/// Gaps below this fraction of the desired gap count as this in the gap features (the
+/// features' cap, `1 / 0.25^2 = 16`): near contact every option is unsafe anyway.
+const Q_FLOOR: f64 = 0.25;
+
+/// The lane-choice model: weights and the shape of its features.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaneChoice {
+    /// Weights of [`LANE_FEATURE_NAMES`], in that order.
+    pub weights: [f64; LANE_FEATURES],
+    /// Horizon `H` of a lane's allowed speed (s).
+    pub horizon: f64,
+    /// Safe deceleration `b_safe` (m/s^2).
+    pub b_safe: f64,
+    /// Seconds between two decisions.
+    pub interval: f64,
+    /// Desired time gap `tau` (s).
+    pub time_gap: f64,
+    /// Standstill distance `s0` (m).
+    pub standstill: f64,
+    /// Comfortable deceleration `b` (m/s^2).
+    pub decel: f64,
+    /// IDM's maximum acceleration `a` of the safety check (m/s^2).
+    pub accel: f64,
+}
+
+impl Default for LaneChoice {
+    /// The `human` population's lane choice (see the guide's model chapter for the figures
+    /// behind it): a car at half its desired speed behind a leader changes within about a
+    /// second when the other lane is free; a free right lane is taken back within one or two
+    /// decisions; with nothing to gain a driver changes lanes about once in ten minutes.
+    fn default() -> Self {
+        Self { weights: [20.0, 1.0, 2.0, 4.0, 3.0], horizon: 10.0, b_safe: 4.0, interval: 1.0, time_gap: 1.0, standstill: 2.0, decel: 2.0, accel: 1.5 }
+    }
+}
+
+impl LaneChoice {
+    /// Checks every value: finite, weights not negative, shapes positive.
+    pub fn validate(&self) -> Result<()> {
+        for (name, w) in LANE_FEATURE_NAMES.iter().zip(self.weights) {
+            if !w.is_finite() || w < 0.0 {
+                return Err(ModelError::InvalidParameter { name: format!("lane weight {name}"), value: w, reason: "must be finite and not negative" });
+            }
+        }
+        check_positive("lane horizon", self.horizon)?;
+        check_positive("b_safe", self.b_safe)?;
+        check_positive("lane decision interval", self.interval)?;
+        check_positive("lane time gap", self.time_gap)?;
+        check_positive("lane standstill distance", self.standstill)?;
+        check_positive("lane deceleration", self.decel)?;
+        check_positive("lane acceleration", self.accel)?;
+        Ok(())
+    }
+
+    /// IDM's desired gap of a car at `v` behind one at `v_lead` (m).
+    fn desired_gap(&self, v: f64, v_lead: f64) -> f64 {
+        self.standstill + v * self.time_gap + v * (v - v_lead).max(0.0) / (2.0 * self.decel)
+    }
+
+    /// The deceleration IDM's interaction term asks of a car at `v` behind one at `v_lead`
+    /// at gap `g` (m/s^2, positive when braking), with its own safety-check gap
+    /// `s0 + max(0, v tau + v dv / (2 sqrt(a b)))`.
+    fn braking(&self, v: f64, v_lead: f64, g: f64) -> f64 {
+        let s = self.standstill + (v * self.time_gap + v * (v - v_lead) / (2.0 * (self.accel * self.decel).sqrt())).max(0.0);
+        let g = g.max(1e-3);
+        self.accel * (s / g) * (s / g)
+    }
+
+    /// The energy of an option.
+    pub fn energy(&self, features: &[f64; LANE_FEATURES]) -> f64 {
+        self.weights.iter().zip(features).map(|(w, f)| w * f).sum()
+    }
+}
+
+/// One option of a lane decision.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LaneOption {
+    /// Lane index into the [`Road`] (0 = rightmost).
+    pub lane: usize,
+    /// Its features ([`LANE_FEATURE_NAMES`]).
+    pub features: [f64; LANE_FEATURES],
+}
+
+/// The lanes of one direction of a road, as centre lines along the route (rightmost first).
+#[derive(Debug, Clone)]
+pub struct Road {
+    lanes: Vec<Arc<Course>>,
+}
+
+/// Where a body is relative to one lane.
+#[derive(Debug, Clone, Copy)]
+struct InLane {
+    station: f64,
+    lateral: f64,
+}
+
+impl Road {
+    /// A road of `lanes` (rightmost first; at least one).
+    pub fn new(lanes: Vec<Arc<Course>>) -> Result<Self> {
+        if lanes.is_empty() {
+            return Err(ModelError::InvalidParameter { name: "lanes".into(), value: 0.0, reason: "a road needs at least one lane" });
+        }
+        Ok(Self { lanes })
+    }
+
+    /// Number of lanes.
+    pub fn len(&self) -> usize {
+        self.lanes.len()
+    }
+
+    /// Whether the road has no lanes (never: [`Road::new`] refuses it).
+    pub fn is_empty(&self) -> bool {
+        self.lanes.is_empty()
+    }
+
+    /// The centre line of lane `k`.
+    pub fn lane(&self, k: usize) -> &Arc<Course> {
+        &self.lanes[k]
+    }
+
+    /// The lanes.
+    pub fn lanes(&self) -> &[Arc<Course>] {
+        &self.lanes
+    }
+
+    fn at(&self, k: usize, x: f64, y: f64) -> InLane {
+        let n = self.lanes[k].nearest(x, y);
+        InLane { station: n.station, lateral: n.lateral }
+    }
+
+    /// The lane whose centre line is nearest to `(x, y)`.
+    pub fn nearest_lane(&self, x: f64, y: f64) -> usize {
+        (0..self.lanes.len())
+            .map(|k| (k, self.lanes[k].nearest(x, y).distance))
+            .fold((0, f64::INFINITY), |best, (k, d)| if d < best.1 { (k, d) } else { best })
+            .0
+    }
+
+    /// Whether the centre of a car at `(x, y)` lies inside the strip of lane `k`.
+    pub fn inside(&self, k: usize, x: f64, y: f64) -> bool {
+        self.at(k, x, y).lateral.abs() < 0.5 * self.lanes[k].lane_width()
+    }
+
+    /// The options of a decision for a `length`-long car at `state` whose target is lane
+    /// `current`, among `scene`, wishing to drive at `v_des`: keeping `current` always, a
+    /// neighbouring lane when it is safe (see the module docs). `out` is cleared first; keep
+    /// is its first entry.
+    pub fn options(&self, choice: &LaneChoice, state: &State, length: f64, current: usize, scene: &Scene, v_des: f64, out: &mut Vec<LaneOption>) {
+        out.clear();
+        let current = current.min(self.lanes.len() - 1);
+        let v = state.v.max(0.0);
+        let v_des = v_des.max(0.1);
+        let candidates = [Some(current), current.checked_sub(1), Some(current + 1).filter(|&k| k < self.lanes.len())];
+        for (i, lane) in candidates.into_iter().enumerate() {
+            let Some(lane) = lane else { continue };
+            let change = i != 0;
+            let me = self.at(lane, state.x, state.y);
+            let half_w = 0.5 * self.lanes[lane].lane_width();
+            // The nearest body ahead and behind in this lane (gap, speed along the lane).
+            let (mut lead, mut follow): (Option<(f64, f64)>, Option<(f64, f64)>) = (None, None);
+            let mut blocked = false;
+            for b in scene.users().iter().chain(scene.obstacles()) {
+                let at = self.at(lane, b.x, b.y);
+                let (es, en) = extents(&self.lanes[lane], at.station, b);
+                if at.lateral.abs() >= half_w + en {
+                    continue;
+                }
+                let ds = at.station - me.station;
+                let reach = 0.5 * length + es;
+                let vb = along_speed(&self.lanes[lane], at.station, b);
+                if ds.abs() < reach {
+                    // Alongside: a change into this lane is no option; keeping it (the body
+                    // overlaps the car's own lane) is judged by the risk field.
+                    blocked = true;
+                } else if ds > 0.0 {
+                    let g = ds - reach;
+                    if lead.is_none_or(|(g0, _)| g < g0) {
+                        lead = Some((g, vb));
+                    }
+                } else {
+                    let g = -ds - reach;
+                    if follow.is_none_or(|(g0, _)| g < g0) {
+                        follow = Some((g, vb));
+                    }
+                }
+            }
+            if change {
+                if blocked {
+                    continue;
+                }
+                if let Some((g, vf)) = follow {
+                    if choice.braking(vf, v, g) > choice.b_safe {
+                        continue;
+                    }
+                }
+                if let Some((g, vl)) = lead {
+                    if choice.braking(v, vl, g) > choice.b_safe {
+                        continue;
+                    }
+                }
+            }
+            let v_allowed = match lead {
+                None => v_des,
+                Some((g, vl)) => (vl + (g - choice.standstill - choice.time_gap * vl) / choice.horizon).clamp(0.0, v_des),
+            };
+            let q = |g: f64, s: f64| (g.max(0.0) / s).max(Q_FLOOR);
+            let lead_gap = lead.map_or(0.0, |(g, vl)| {
+                let q = q(g, choice.desired_gap(v, vl));
+                gap_risk(q * q)
+            });
+            let follow_gap = follow.map_or(0.0, |(g, vf)| {
+                let q = q(g, choice.desired_gap(vf, v));
+                gap_risk(q * q)
+            });
+            out.push(LaneOption { lane, features: [(v_des - v_allowed) / v_des, lead_gap, follow_gap, lane as f64, if change { 1.0 } else { 0.0 }] });
+        }
+    }
+
+    /// Chooses among `options` with probability proportional to `exp(-energy)`, `u` a uniform
+    /// number in [0, 1) (inverse CDF in the options' order). Returns the chosen lane.
+    pub fn choose(choice: &LaneChoice, options: &[LaneOption], u: f64) -> usize {
+        let e: Vec<f64> = options.iter().map(|o| choice.energy(&o.features)).collect();
+        let lo = e.iter().copied().fold(f64::INFINITY, f64::min);
+        let p: Vec<f64> = e.iter().map(|&x| libm::exp(lo - x)).collect();
+        let target = u * p.iter().sum::<f64>();
+        let mut acc = 0.0;
+        for (o, &pi) in options.iter().zip(&p) {
+            acc += pi;
+            if acc > target {
+                return o.lane;
+            }
+        }
+        options.last().map_or(0, |o| o.lane)
+    }
+}
+
+/// Half extents of a body along and across lane `lane` at `station`.
+fn extents(lane: &Course, station: f64, b: &Body) -> (f64, f64) {
+    let (_, th) = lane.point_at(station);
+    let rel = b.psi - th;
+    let (s, c) = libm::sincos(rel);
+    let (hl, hw) = (0.5 * b.length, 0.5 * b.width);
+    (hl * c.abs() + hw * s.abs(), hl * s.abs() + hw * c.abs())
+}
+
+/// A body's speed along lane `lane` at `station` (m/s, not negative).
+fn along_speed(lane: &Course, station: f64, b: &Body) -> f64 {
+    let (_, th) = lane.point_at(station);
+    (b.v * libm::cos(b.psi - th)).max(0.0)
+}
+
+/// What a driver's tactical layer keeps between steps: its target lane and when it last
+/// decided.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LaneState {
+    /// The target lane (index into the [`Road`]).
+    pub target: usize,
+    /// Time of the last decision (s); `None` before the first.
+    pub last: Option<f64>,
+}
+
+impl LaneState {
+    /// A driver aiming at `lane`.
+    pub fn new(lane: usize) -> Self {
+        Self { target: lane, last: None }
+    }
+
+    /// Whether a decision is due at time `t` for a car at `(x, y)`: its centre is inside the
+    /// target lane and [`LaneChoice::interval`] has passed since the last decision.
+    pub fn due(&self, choice: &LaneChoice, road: &Road, t: f64, x: f64, y: f64) -> bool {
+        self.last.is_none_or(|l| t - l >= choice.interval - 1e-9) && road.inside(self.target, x, y)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::course::CourseFile;
+
+    fn road(lanes: usize) -> Road {
+        Road::new(
+            (0..lanes)
+                .map(|k| Arc::new(Course::new(CourseFile::new(vec![[0.0, 3.0 * k as f64], [1000.0, 3.0 * k as f64]], vec![])).unwrap()))
+                .collect(),
+        )
+        .unwrap()
+    }
+
+    fn car(x: f64, lane: usize, v: f64) -> Body {
+        Body::new(x, 3.0 * lane as f64, 0.0, v, 4.5, 1.8)
+    }
+
+    fn opts(road: &Road, me: State, current: usize, scene: &Scene) -> Vec<LaneOption> {
+        let mut out = Vec::new();
+        road.options(&LaneChoice::default(), &me, 4.5, current, scene, 20.0, &mut out);
+        out
+    }
+
+    #[test]
+    fn a_free_road_offers_keep_and_the_neighbours() {
+        let r = road(3);
+        let o = opts(&r, State::new(100.0, 3.0, 20.0, 0.0), 1, &Scene::new());
+        assert_eq!(o.iter().map(|o| o.lane).collect::<Vec<_>>(), vec![1, 0, 2]);
+        assert_eq!(o[0].features, [0.0, 0.0, 0.0, 1.0, 0.0]);
+        assert_eq!(o[2].features[4], 1.0);
+    }
+
+    #[test]
+    fn a_slow_leader_makes_the_free_lane_attractive() {
+        let r = road(2);
+        let mut s = Scene::new();
+        s.push_user(car(130.0, 0, 10.0)).unwrap();
+        let o = opts(&r, State::new(100.0, 0.0, 20.0, 0.0), 0, &s);
+        assert_eq!(o.len(), 2);
+        assert!(o[0].features[0] > 0.3, "{:?}", o[0]);
+        assert_eq!(o[1].features[0], 0.0);
+        let c = LaneChoice::default();
+        assert!(c.energy(&o[1].features) < c.energy(&o[0].features));
+    }
+
+    #[test]
+    fn a_fast_car_close_behind_in_the_other_lane_vetoes_the_change() {
+        let r = road(2);
+        let mut s = Scene::new();
+        s.push_obstacle(Body::new(110.0, 0.0, 0.0, 0.0, 0.3, 0.3)).unwrap();
+        // 30 m behind at 25 m/s while the car stands: far too close.
+        s.push_user(car(70.0, 1, 25.0)).unwrap();
+        let o = opts(&r, State::new(100.0, 0.0, 0.0, 0.0), 0, &s);
+        assert_eq!(o.len(), 1);
+        // 250 m (10 s) behind: a gap a driver takes from a standstill.
+        let mut s = Scene::new();
+        s.push_obstacle(Body::new(410.0, 0.0, 0.0, 0.0, 0.3, 0.3)).unwrap();
+        s.push_user(car(150.0, 1, 25.0)).unwrap();
+        let o = opts(&r, State::new(400.0, 0.0, 0.0, 0.0), 0, &s);
+        assert_eq!(o.len(), 2);
+        assert!(o[0].features[0] > 0.95, "the tire allows almost no speed: {:?}", o[0]);
+    }
+
+    #[test]
+    fn a_car_alongside_blocks_the_lane() {
+        let r = road(2);
+        let mut s = Scene::new();
+        s.push_user(car(102.0, 1, 20.0)).unwrap();
+        assert_eq!(opts(&r, State::new(100.0, 0.0, 20.0, 0.0), 0, &s).len(), 1);
+    }
+
+    #[test]
+    fn choose_follows_the_softmax() {
+        let c = LaneChoice::default();
+        let o = [LaneOption { lane: 0, features: [0.0; 5] }, LaneOption { lane: 1, features: [0.0, 0.0, 0.0, 0.0, 1.0] }];
+        // p(keep) = 1 / (1 + e^-3) = 0.9526.
+        assert_eq!(Road::choose(&c, &o, 0.95), 0);
+        assert_eq!(Road::choose(&c, &o, 0.96), 1);
+    }
+
+    #[test]
+    fn decisions_wait_for_the_interval_and_the_lane() {
+        let r = road(2);
+        let c = LaneChoice::default();
+        let mut st = LaneState::new(1);
+        assert!(!st.due(&c, &r, 0.0, 100.0, 0.0), "centre still in lane 0");
+        assert!(st.due(&c, &r, 0.0, 100.0, 2.5));
+        st.last = Some(0.0);
+        assert!(!st.due(&c, &r, 0.5, 100.0, 3.0));
+        assert!(st.due(&c, &r, 1.0, 100.0, 3.0));
+    }
+
+    #[test]
+    fn bad_weights_are_refused() {
+        let mut c = LaneChoice::default();
+        c.weights[2] = -1.0;
+        assert!(c.validate().is_err());
+        c.weights[2] = f64::NAN;
+        assert!(c.validate().is_err());
+        assert!(LaneChoice::default().validate().is_ok());
+    }
+}
