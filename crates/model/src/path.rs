@@ -45,8 +45,17 @@
 //!   not a fixed distance; the closing-speed term makes it brake for a slower or stopped
 //!   vehicle in time with the grid's gentle accelerations. With `w_lat = 0.3 m` a car centred
 //!   in the neighbouring 3 m lane (1.2 m beside a 1.8 m car) is at `q >= 4` and adds nothing;
-//!   one drifting towards the lane does. Road users behind the car (station of the centre
-//!   below the car's) are not counted: a driver answers for the road ahead.
+//!   one drifting towards the lane does.
+//!
+//!   **Looking behind.** A road user behind the car (its centre's station below the car
+//!   pose's) counts only when it is *outside the car's own lane* at the decision (no lateral
+//!   overlap of its footprint with the car's width): a car following in the same lane answers
+//!   for its own gap, but one in the next lane is cut off by a swerve or a lane change into
+//!   it. Its gap runs from its front to the car's rear, `g_c` to the car itself, and its
+//!   desired gap is the braking the car would force on it, `s*_f = s0 + v_f max(v_f - v_car,
+//!   0) / (2 b)` (no time-gap term: a slower car behind, or one far enough behind to brake
+//!   gently, adds nothing). So a previewed path that enters the lane of a faster car close
+//!   behind costs F times that risk, and the swerve round a tire waits for the gap.
 //!
 //! Both terms are features: fixed numbers for every control once the shape parameters are
 //! set, so the negative log-likelihood stays convex in the weights (Theorem 1).
@@ -219,6 +228,8 @@ struct Near {
 pub(crate) struct PathScratch {
     obstacles: Vec<Near>,
     users: Vec<LaneUser>,
+    /// Road users behind the car, outside its own lane (see the module docs).
+    followers: Vec<LaneUser>,
     /// Per obstacle and control of a column: the smallest exponent over the instants.
     zmin: Vec<f64>,
     xs: Vec<f64>,
@@ -325,6 +336,7 @@ pub(crate) fn fill_path_columns(
     }
     // Road users, in the lane's frame. The car's: station, offset, tangent, curvature.
     ps.users.clear();
+    ps.followers.clear();
     let frame = if scene.users().is_empty() { None } else { Some(LaneFrame::at(course, state)) };
     if let Some(fr) = &frame {
         // Skipped when no candidate can come within q_max: q >= gap / max(s*, w_lat), with
@@ -340,9 +352,17 @@ pub(crate) fn fill_path_columns(
             if ahead >= 0.0 && lat < Q_MAX * risk.lateral && lon < Q_MAX * s_top {
                 ps.users.push(u);
             }
+            // Looking behind: a road user whose centre is behind the car's and that is not in
+            // the car's own lane (no lateral overlap now), within reach of some candidate.
+            let own_lane = (u.n - fr.n).abs() - u.en - 0.5 * risk.width <= 0.0;
+            let s_follow = risk.standstill + b.v * b.v / (2.0 * risk.decel);
+            let behind = fr.s - u.s - reach - travel - half_diag - u.es;
+            if u.s - fr.s < reach + travel + half_diag && !own_lane && lat < Q_MAX * risk.lateral && behind < Q_MAX * s_follow {
+                ps.followers.push(u);
+            }
         }
     }
-    let (n_o, n_u) = (ps.obstacles.len(), ps.users.len());
+    let (n_o, n_u) = (ps.obstacles.len(), ps.users.len() + ps.followers.len());
     if n_o + n_u == 0 {
         return;
     }
@@ -352,7 +372,7 @@ pub(crate) fn fill_path_columns(
     let inv_do2 = 1.0 / (d_o * d_o);
     let (hl, hw) = (0.5 * risk.length, 0.5 * risk.width);
     let k_u = user_instants(k_n);
-    let PathScratch { obstacles, users, zmin, xs, ys, sins, coss, lane, u1s, u1s32, acc, reach: reach_cols } = ps;
+    let PathScratch { obstacles, users, followers, zmin, xs, ys, sins, coss, lane, u1s, u1s32, acc, reach: reach_cols } = ps;
     zmin.resize(n_o * n1, 0.0);
     for buf in [&mut *xs, &mut *ys, &mut *sins, &mut *coss] {
         buf.resize(n1, 0.0);
@@ -480,6 +500,9 @@ pub(crate) fn fill_path_columns(
         for ku in 0..k_u {
             for us in users.iter() {
                 lane.add_user(ku, us, fr, risk, acc, reach_cols);
+            }
+            for us in followers.iter() {
+                lane.add_follower(ku, us, fr, risk, acc);
             }
         }
         let inv_k = 1.0 / k_u as f64;
@@ -737,6 +760,40 @@ impl LanePoses {
     }
 }
 
+impl LanePoses {
+    /// Adds the risk of road user `us` *behind* the car at user instant `ku` to `acc`: for the
+    /// poses whose centre is ahead of the road user's, the normalised gap from the road user's
+    /// front to the car's rear, `q^2 = (g_a / s*_f)^2 + (g_c / w_lat)^2`, with the gap across
+    /// the lane to the car itself (not to the strip: the road user is outside the car's lane,
+    /// see the module docs) and the desired gap of the road user behind the car,
+    /// `s*_f = s0 + v_f max(v_f - v_car, 0) / (2 b)`: the braking the car would force on it.
+    #[inline(always)]
+    fn add_follower(&self, ku: usize, us: &LaneUser, fr: &LaneFrame, risk: &PathRisk, acc: &mut [f32]) {
+        let (n1p, n2) = (self.n1p, self.n2);
+        let t = self.times[ku];
+        let inv_lat = 1.0 / risk.lateral;
+        let (su, nu) = (us.s - fr.s + us.vs * t, us.n + us.vn * t);
+        let (su32, fu32, vs_u) = (su as f32, (su + us.es) as f32, us.vs.max(0.0) as f32);
+        let (nu32, en_u) = ((nu * inv_lat) as f32, (us.en * inv_lat) as f32);
+        let (s0, inv_2b) = (risk.standstill as f32, (0.5 / risk.decel) as f32);
+        let (qmin2, qmax2, r_off) = ((Q_MIN * Q_MIN) as f32, (Q_MAX * Q_MAX) as f32, (1.0 / (Q_MAX * Q_MAX)) as f32);
+        let span = ku * n2 * n1p..(ku + 1) * n2 * n1p;
+        let (se, front, ne, en, vcp) = (&self.se[span.clone()], &self.front[span.clone()], &self.ne[span.clone()], &self.en[span.clone()], &self.vcp[span]);
+        let acc = &mut acc[..n2 * n1p];
+        for i in 0..n2 * n1p {
+            // The car's rear: its centre less its half extent along the lane.
+            let ga = max0(se[i] + se[i] - front[i] - fu32);
+            let qc = max0((nu32 - ne[i]).abs() - en[i] - en_u);
+            let s_star = s0 + vs_u * max0(vs_u - vcp[i]) * inv_2b;
+            let sst = s_star * s_star;
+            let qc = qc * s_star;
+            let den = max32(ga * ga + qc * qc, qmin2 * sst);
+            let r = sst / den - r_off;
+            acc[i] += if (su32 < se[i]) & (den < qmax2 * sst) { r } else { 0.0 };
+        }
+    }
+}
+
 /// What the lane's frame needs to turn a displacement `(ds, dn)` along and across the
 /// centre line's tangent, a heading and a speed into a stored pose (`f32`).
 struct LaneConsts {
@@ -862,7 +919,8 @@ mod tests {
                     let ds = dx * th0.cos() + dy * th0.sin();
                     let dn = -dx * th0.sin() + dy * th0.cos();
                     let (se, n_e) = (ne.station + ds, ne.lateral + dn - 0.5 * kappa * ds * ds);
-                    if su < se {
+                    let own_lane = (nu.lateral - ne.lateral).abs() - en_u - 0.5 * risk.width <= 0.0;
+                    if su < se && own_lane {
                         continue;
                     }
                     // phi = (psi - th0) - kappa ds, the correction by the small-angle rotation.
@@ -872,11 +930,18 @@ mod tests {
                     let (sphi, cphi) = (sp0 * cb - cp0 * bb, cp0 * cb + sp0 * bb);
                     let es = 0.5 * risk.length * cphi.abs() + 0.5 * risk.width * sphi.abs();
                     let en = 0.5 * risk.length * sphi.abs() + 0.5 * risk.width * cphi.abs();
-                    let ga = (su - se - es - es_u).max(0.0);
-                    let strip = (nu_t.abs() - en_u - 0.5 * risk.width).max(0.0);
-                    let gc = ((nu_t - n_e).abs() - en - en_u).max(0.0).min(strip);
-                    let closing = (p.v * cphi - vs_u).max(0.0);
-                    let s_star = risk.standstill + p.v * risk.time_gap + p.v * closing / (2.0 * risk.decel);
+                    let (ga, gc, s_star) = if su < se {
+                        // Behind, outside the car's lane: from its front to the car's rear.
+                        let ga = (se - es - su - es_u).max(0.0);
+                        let gc = ((nu_t - n_e).abs() - en - en_u).max(0.0);
+                        (ga, gc, risk.standstill + vs_u.max(0.0) * (vs_u.max(0.0) - p.v * cphi).max(0.0) / (2.0 * risk.decel))
+                    } else {
+                        let ga = (su - se - es - es_u).max(0.0);
+                        let strip = (nu_t.abs() - en_u - 0.5 * risk.width).max(0.0);
+                        let gc = ((nu_t - n_e).abs() - en - en_u).max(0.0).min(strip);
+                        let closing = (p.v * cphi - vs_u).max(0.0);
+                        (ga, gc, risk.standstill + p.v * risk.time_gap + p.v * closing / (2.0 * risk.decel))
+                    };
                     let q2 = (ga / s_star).powi(2) + (gc / risk.lateral).powi(2);
                     zm += if q2 >= 16.0 { 0.0 } else { 1.0 / q2.max(1e-4) - 1.0 / 16.0 };
                 }
@@ -1008,6 +1073,36 @@ mod tests {
         let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
         fill_path_columns(&risk, &table, &grid, &course, &[], 0.3, &State::new(0.0, 0.0, v, 0.0), &scene, &mut ps, &mut k, &mut g);
         g[grid.len() / 2]
+    }
+
+    /// F's feature of the straight-on control and of the sharpest left turn, with one road
+    /// user at `(s, n)` of the straight before the bend at speed `v_u`; the car at station 0.
+    fn behind_risk(s: f64, n: f64, v_u: f64) -> (f64, f64) {
+        let grid = ControlGrid::paper_default();
+        let risk = PathRisk::default();
+        let course = arc_course();
+        let table = PathTable::new(&grid, 1.2, risk.instants);
+        let mut ps = PathScratch::default();
+        let mut scene = Scene::new();
+        scene.push_user(Body::new(s, n, 0.0, v_u, 4.5, 1.8)).unwrap();
+        let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
+        fill_path_columns(&risk, &table, &grid, &course, &[], 0.3, &State::new(-60.0, 0.0, 20.0, 0.0), &scene, &mut ps, &mut k, &mut g);
+        let n1 = grid.u1_axis().count();
+        let n2 = grid.u2_axis().count();
+        // Column-major: control (i, j) at j * n1 + i; the middle u1, middle and last u2.
+        (g[(n2 / 2) * n1 + n1 / 2], g[(n2 - 1) * n1 + n1 / 2])
+    }
+
+    #[test]
+    fn a_faster_car_behind_in_the_next_lane_makes_a_swerve_into_it_risky() {
+        // 8 m behind in the left lane at 28 m/s: turning left cuts in front of it.
+        let (straight, left) = behind_risk(-60.0 - 12.5, 3.0, 28.0);
+        assert!(left > 0.5 && left > 10.0 * straight.max(1e-3), "straight {straight}, left {left}");
+        // The same car slower than the ego, or following in the ego's own lane: nothing.
+        let (s, l) = behind_risk(-60.0 - 12.5, 3.0, 15.0);
+        assert!(s == 0.0 && l == 0.0, "{s} {l}");
+        let (s, l) = behind_risk(-60.0 - 12.5, 0.0, 28.0);
+        assert!(s == 0.0 && l == 0.0, "{s} {l}");
     }
 
     #[test]
