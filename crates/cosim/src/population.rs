@@ -196,8 +196,12 @@ pub fn human_f(phi: f64, d: f64) -> f64 {
     phi * d.max(HUMAN_D_FLOOR)
 }
 
-/// Added to Table 1's C in the `human` distribution.
-pub const HUMAN_C_FLOOR: f64 = 0.02;
+/// Added to Table 1's C in the `human` distribution. With the earlier 0.02 a driver slowed
+/// to 10 m/s took minutes to get back to a 20 m/s target (it never reached 19 m/s within
+/// 150 s; `riskfield simulate` on a straight, median `human` A, D, E, F under `path`); with
+/// 0.2 it reaches 19 m/s in about 25 s (a mean 0.36 m/s^2) and then holds 19.7 m/s, without
+/// a change of its lane keeping (SDLP 0.23 m either way).
+pub const HUMAN_C_FLOOR: f64 = 0.2;
 
 /// The `human` distribution of A..F with the given (median, 95 %) of B and F.
 pub fn human_distribution_with(b: (f64, f64), f: (f64, f64)) -> Vec<WeightDistribution> {

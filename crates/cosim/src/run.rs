@@ -8,13 +8,13 @@
 use crate::convert::{angle_to_heading, centre_to_front, front_to_centre, heading_difference, heading_to_angle};
 use crate::metrics::{classify_impact, DriverMetrics, Impact, MetricsTracker, Other};
 use crate::perception::{Perception, PerceptionMode, Visibility};
-use crate::setup::{DriverSpec, EgoSetup, SumoSetup};
+use crate::setup::{mix_seed, DriverSpec, EgoSetup, SumoSetup};
 use crate::sim::{CollisionEvent, Placement, Reported, TrafficSim, VehicleSpec};
 use crate::ssm::read_ssm;
 use crate::statistic::{read_statistics, SumoStatistics};
 use crate::CosimError;
 use rayon::prelude::*;
-use riskfield_model::{propagate, Body, ControlGrid, Course, CourseFile, RiskField, RiskKind, Sampler, Scene, State, Weights, Workspace};
+use riskfield_model::{propagate, Body, ControlGrid, Course, CourseFile, LaneChoice, LaneOption, LaneState, RiskField, RiskKind, Road, Sampler, Scene, State, Weights, Workspace};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -65,6 +65,47 @@ struct Ego {
     done: bool,
     /// What the ego perceives this step.
     scene: Scene,
+    /// Its target lane, with lane choice on a road of several lanes.
+    lane: Option<LaneState>,
+    /// The stream of its lane decisions (apart from its controls' stream, so that a road
+    /// without lane decisions draws the same controls).
+    lane_sampler: Sampler,
+}
+
+/// Seed offset of the lane decisions' stream of a driver (mixed with its seed).
+const LANE_STREAM: u64 = 0x1a4e_c401;
+
+/// The tactical stage of a step: the road's lanes, the lane choice and one risk field per
+/// lane (the field whose centre line is that lane's).
+struct Tactics {
+    road: Road,
+    choice: LaneChoice,
+    fields: Vec<RiskField>,
+    options: Vec<LaneOption>,
+}
+
+impl Tactics {
+    /// Lane choice for `ego` on `lanes`, when it has one and the road has several lanes
+    /// (only `path` egos choose lanes: the paper's field has no road users to weigh).
+    fn new(ego: &EgoSetup, lanes: &[Arc<Course>], grid: &ControlGrid) -> Result<Option<Self>, CosimError> {
+        let Some(choice) = ego.lane_choice.filter(|_| ego.risk == RiskKind::Path && lanes.len() >= 2) else { return Ok(None) };
+        choice.validate().map_err(|e| CosimError::Invalid(format!("lane choice: {e}")))?;
+        let road = Road::new(lanes.to_vec()).map_err(|e| CosimError::Invalid(format!("lane choice: {e}")))?;
+        let fields = lanes.iter().map(|l| ego_field(ego, l.clone(), grid)).collect::<Result<Vec<_>, _>>()?;
+        Ok(Some(Self { road, choice, fields, options: Vec::new() }))
+    }
+
+    /// Choose lane: a decision, when one is due, among what the ego perceives.
+    fn choose(&mut self, e: &mut Ego, t: f64, length: f64) {
+        let (Some(s), Some(lane)) = (e.state, e.lane.as_mut()) else { return };
+        if !lane.due(&self.choice, &self.road, t, s.x, s.y) {
+            return;
+        }
+        let v_des = self.fields[lane.target].course().target_speed();
+        self.road.options(&self.choice, &s, length, lane.target, &e.scene, v_des, &mut self.options);
+        lane.target = Road::choose(&self.choice, &self.options, e.lane_sampler.uniform());
+        lane.last = Some(t);
+    }
 }
 
 /// Fewest egos for which the decisions are spread over rayon's threads: a decision takes
@@ -116,7 +157,7 @@ pub fn run_riskfield(
 }
 
 /// The control grid of a risk model: the paper's, or the `path` model's with braking to
-/// -3 m/s^2 ([`ControlGrid::path_default`]).
+/// -3 m/s^2 and acceleration to +3 ([`ControlGrid::path_default`]).
 pub fn default_grid(kind: RiskKind) -> ControlGrid {
     match kind {
         RiskKind::Paper => ControlGrid::paper_default(),
@@ -265,6 +306,7 @@ pub fn run_riskfield_in_lanes(
     let dt = sumo.step_length;
     // One risk field for all egos (they differ only in their weights): its grid stays in cache.
     let field = ego_field(ego, drive, grid)?;
+    let mut tactics = Tactics::new(ego, lanes, grid)?;
     let mut egos = Vec::with_capacity(drivers.len());
     for d in drivers {
         let weights = Weights::new(d.params.clone()).map_err(|e| CosimError::Driver { id: d.id.clone(), message: e.to_string() })?;
@@ -281,6 +323,8 @@ pub fn run_riskfield_in_lanes(
             tracker: MetricsTracker::new(&course, ego.length, ego.width, dt, (ego.road_left, ego.road_right)).with_lanes(lanes.to_vec()),
             done: false,
             scene: Scene::new(),
+            lane: None,
+            lane_sampler: Sampler::new(mix_seed(d.seed, LANE_STREAM)),
         });
     }
     sim.start(&sumo.args()?)?;
@@ -348,6 +392,7 @@ pub fn run_riskfield_in_lanes(
                             }
                             let s = State::new(cx, cy, r.speed, psi_r);
                             e.state = Some(s);
+                            e.lane = tactics.as_ref().map(|tc| LaneState::new(tc.road.nearest_lane(s.x, s.y)));
                             s
                         }
                         Some(s) => {
@@ -400,16 +445,29 @@ pub fn run_riskfield_in_lanes(
         if egos.iter().all(|e| e.done) || t > last_depart + ego.max_time + 10.0 {
             break;
         }
-        // Decide.
+        // Choose lane.
+        if let Some(tc) = tactics.as_mut() {
+            timed(&mut t_decide, || {
+                for e in egos.iter_mut().filter(|e| !e.done) {
+                    tc.choose(e, t, ego.length);
+                }
+            });
+        }
+        // Decide: on the field of the ego's target lane.
         let controls = grid.controls();
+        let tactics = &tactics;
         timed(&mut t_decide, || {
             let step = |e: &mut Ego| {
                 if e.done {
                     return;
                 }
                 if let Some(s) = e.state {
+                    let field = match (tactics, e.lane) {
+                        (Some(tc), Some(l)) => &tc.fields[l.target],
+                        _ => &field,
+                    };
                     // One workspace per thread, not per ego: it stays in cache.
-                    let j = WORKSPACE.with_borrow_mut(|ws| e.sampler.sample(decide(&field, &e.weights, &s, &e.scene, ws)));
+                    let j = WORKSPACE.with_borrow_mut(|ws| e.sampler.sample(decide(field, &e.weights, &s, &e.scene, ws)));
                     e.state = Some(propagate(&s, controls[j], dt));
                 }
             };

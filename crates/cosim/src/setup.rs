@@ -14,7 +14,7 @@ use crate::perception::PerceptionMode;
 use crate::CosimError;
 use quick_xml::events::Event;
 use quick_xml::Reader;
-use riskfield_model::{ObstacleTerm, PathRisk, RiskKind};
+use riskfield_model::{LaneChoice, ObstacleTerm, PathRisk, RiskKind};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -424,6 +424,10 @@ pub struct EgoSetup {
     /// depart ([`crate::share`]); ego `i` departs at `taken_over[i]` (s), SUMO inserts it.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub taken_over: Vec<f64>,
+    /// Lane choice of `path` egos on a road of several lanes ([`riskfield_model::lanes`]):
+    /// `None` keeps every ego on its departure lane (the paper's single centre line).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lane_choice: Option<LaneChoice>,
 }
 
 fn is_zero_usize(x: &usize) -> bool {
@@ -476,6 +480,7 @@ impl Default for EgoSetup {
             perception: PerceptionMode::default(),
             first_slot: 0,
             taken_over: Vec::new(),
+            lane_choice: None,
         }
     }
 }

@@ -129,12 +129,16 @@ impl ControlGrid {
         )
     }
 
-    /// The `path` model's default grid: u1 in -3.0..=1.0 step 0.2, u2 as the paper's (441
+    /// The `path` model's default grid: u1 in -3.0..=3.0 step 0.3, u2 as the paper's (441
     /// controls). A driver among other road users must be able to brake harder than the
     /// paper's 1 m/s^2: from 20 m/s behind a car at 5 m/s that gentle limit needs 112 m of
-    /// closing distance.
+    /// closing distance. The axis is symmetric: on an asymmetric one (the earlier -3..1) the
+    /// policy's acceleration, a discrete Gaussian about the speed term's optimum cut off at
+    /// +1, has a negative mean at the target speed, and a driver with a weak speed term
+    /// settles well below its target (16.4 m/s for a 20 m/s target at C = 0.02; 19.3 m/s on
+    /// this grid, `riskfield simulate` on a straight, median `human` driver).
     pub fn path_default() -> Self {
-        Self::new(Axis::new(-3.0, 1.0, 21).expect("valid axis"), Axis::new(-0.5, 0.5, 21).expect("valid axis"))
+        Self::new(Axis::new(-3.0, 3.0, 21).expect("valid axis"), Axis::new(-0.5, 0.5, 21).expect("valid axis"))
     }
 
     /// Parses `"MIN:MAX:COUNT"` for one axis, e.g. `"-1:1:21"`.

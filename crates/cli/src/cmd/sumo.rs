@@ -13,7 +13,7 @@
 
 use clap::builder::TypedValueParser as _;
 use super::common::{ObstacleTermArg, RiskArg};
-use riskfield_model::Weights;
+use riskfield_model::{LaneChoice, RiskKind, Weights};
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use riskfield_bridge::{Backend, LibsumoSim};
@@ -50,6 +50,15 @@ enum Sub {
     Worker(WorkerArgs),
 }
 
+/// `on` or `off`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Switch {
+    /// On.
+    On,
+    /// Off.
+    Off,
+}
+
 /// Scenario and batch options shared by `sumo run`, `sumo compare` and `population`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct BatchArgs {
@@ -70,6 +79,11 @@ pub struct BatchArgs {
     /// Time gap tau of the `path` model's road-user term (s).
     #[arg(long, default_value_t = 1.0, value_parser = super::common::parse_seconds)]
     pub time_gap: f64,
+    /// Lane choice of `path` egos on a road of several lanes: `on` (overtake, pass blocked
+    /// lanes, keep right; see the guide's model chapter) or `off` (every ego keeps its
+    /// departure lane, as the paper's model does). `paper` egos never change lanes.
+    #[arg(long, value_enum, default_value_t = Switch::On)]
+    pub lane_choice: Switch,
     /// Egos of one run perceive each other. By default in `population` and `sumo compare`
     /// each perceives only SUMO's own vehicles, so that every driver is measured alone with
     /// the scenario's traffic; `sumo run` always lets everything see everything (unless
@@ -430,6 +444,7 @@ fn ego_setup(b: &BatchArgs, p: &Prepared, term: ObstacleChoice) -> EgoSetup {
         time_gap: b.time_gap,
         see_egos: b.interact,
         perception: b.perception,
+        lane_choice: (b.lane_choice == Switch::On && b.risk.kind() == RiskKind::Path).then(LaneChoice::default),
         ..EgoSetup::default()
     }
 }
@@ -945,6 +960,7 @@ fn bench(a: BenchArgs) -> Result<()> {
         obstacle_term: ObstacleTermArg::Paper,
         risk: a.risk,
         time_gap: 1.0,
+        lane_choice: Switch::On,
         interact: a.risk == RiskArg::Path,
         seed: 1,
         jobs: 1,
