@@ -91,7 +91,18 @@ impl Tactics {
         let Some(choice) = ego.lane_choice.filter(|_| ego.risk == RiskKind::Path && lanes.len() >= 2) else { return Ok(None) };
         choice.validate().map_err(|e| CosimError::Invalid(format!("lane choice: {e}")))?;
         let road = Road::new(lanes.to_vec()).map_err(|e| CosimError::Invalid(format!("lane choice: {e}")))?;
-        let fields = lanes.iter().map(|l| ego_field(ego, l.clone(), grid)).collect::<Result<Vec<_>, _>>()?;
+        // Each lane's field knows the road's edges from its own centre line: the departure
+        // lane's centre (where the road's extents are given) lies `-n` m left of lane k's, `n`
+        // its offset from lane k.
+        let depart = &lanes[(ego.depart_lane as usize).min(lanes.len() - 1)];
+        let ([x, y], _) = depart.point_at(depart.length().min(10.0));
+        let fields = lanes
+            .iter()
+            .map(|l| {
+                let offset = -l.nearest(x, y).lateral;
+                lane_field(ego, l.clone(), grid, riskfield_model::PathRisk { edges: ego.road_edges(offset), ..ego.path_risk() })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
         Ok(Some(Self { road, choice, fields, options: Vec::new() }))
     }
 
@@ -180,13 +191,19 @@ pub fn run_out_length(ego: &EgoSetup, course: &Course) -> f64 {
 /// same bit for bit. Under `path` the obstacles come from the live simulation (each with its
 /// own size), so the course's exported ones are dropped.
 pub fn ego_field(ego: &EgoSetup, drive: Arc<Course>, grid: &ControlGrid) -> Result<RiskField, CosimError> {
+    lane_field(ego, drive, grid, ego.path_risk())
+}
+
+/// [`ego_field`] on any centre line, with the `path` model's shape `risk` (its road edges
+/// relative to that line).
+fn lane_field(ego: &EgoSetup, drive: Arc<Course>, grid: &ControlGrid, risk: riskfield_model::PathRisk) -> Result<RiskField, CosimError> {
     let invalid = |e: riskfield_model::ModelError| CosimError::Invalid(format!("risk field: {e}"));
     let drive = Arc::new(drive.with_run_out(run_out_length(ego, &drive)).map_err(invalid)?);
     match ego.risk {
         RiskKind::Paper => RiskField::new(drive, grid.clone(), ego.preview, ego.obstacle_term.term(ego.length, ego.width)).map_err(invalid),
         RiskKind::Path => {
             let bare = Arc::new(Course::new(CourseFile { obstacles: Vec::new(), ..drive.to_file() }).map_err(invalid)?);
-            RiskField::path(bare, grid.clone(), ego.preview, ego.path_risk()).map_err(invalid)
+            RiskField::path(bare, grid.clone(), ego.preview, risk).map_err(invalid)
         }
     }
 }

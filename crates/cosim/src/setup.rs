@@ -445,7 +445,14 @@ fn default_perception_radius() -> f64 {
 impl EgoSetup {
     /// The `path` model's shape for these egos.
     pub fn path_risk(&self) -> PathRisk {
-        PathRisk { length: self.length, width: self.width, time_gap: self.time_gap, ..PathRisk::default() }
+        PathRisk { length: self.length, width: self.width, time_gap: self.time_gap, edges: self.road_edges(0.0), ..PathRisk::default() }
+    }
+
+    /// The paved road's extent left and right of a centre line `offset` m left of the
+    /// departure lane's (`None` when that line lies off the road).
+    pub fn road_edges(&self, offset: f64) -> Option<(f64, f64)> {
+        let (l, r) = (self.road_left - offset, self.road_right + offset);
+        (l > 0.0 && r > 0.0 && l.is_finite() && r.is_finite()).then_some((l, r))
     }
 
     /// Number of weights a driver needs under the egos' risk model.

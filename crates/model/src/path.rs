@@ -57,6 +57,13 @@
 //!   gently, adds nothing). So a previewed path that enters the lane of a faster car close
 //!   behind costs F times that risk, and the swerve round a tire waits for the gap.
 //!
+//! **Road edges.** Where the field knows the paved road's extent beside its centre line
+//! ([`PathRisk::edges`]: the co-simulation does, from the SUMO network), each of the two
+//! edges is one more obstacle of B's term: `max_k exp(-e_k^2 / d_o^2)` with `e_k` the gap
+//! from the car's footprint to the edge at instant `k` (0 once a corner is past it), taken
+//! at the road users' instants in the lane's frame. A swerve round a tire then stays on the
+//! road, and a car drifting towards the kerb is pushed back as by an obstacle there.
+//!
 //! Both terms are features: fixed numbers for every control once the shape parameters are
 //! set, so the negative log-likelihood stays convex in the weights (Theorem 1).
 //!
@@ -116,11 +123,15 @@ pub struct PathRisk {
     pub decel: f64,
     /// Lateral scale `w_lat` (m).
     pub lateral: f64,
+    /// The paved road's extent left and right of the course's centre line (m), when the
+    /// field knows it: its two edges then count as obstacles of B's term (see the module
+    /// docs). `None` (the default, and every fit) leaves them out.
+    pub edges: Option<(f64, f64)>,
 }
 
 impl Default for PathRisk {
     fn default() -> Self {
-        Self { length: 4.5, width: 1.8, instants: 6, time_gap: 1.0, standstill: 2.0, decel: 1.0, lateral: 0.3 }
+        Self { length: 4.5, width: 1.8, instants: 6, time_gap: 1.0, standstill: 2.0, decel: 1.0, lateral: 0.3, edges: None }
     }
 }
 
@@ -133,6 +144,10 @@ impl PathRisk {
         check_positive("standstill distance", self.standstill)?;
         check_positive("deceleration", self.decel)?;
         check_positive("lateral scale", self.lateral)?;
+        if let Some((l, r)) = self.edges {
+            check_positive("road extent left", l)?;
+            check_positive("road extent right", r)?;
+        }
         if self.instants == 0 || self.instants > 100 {
             return Err(crate::error::ModelError::InvalidParameter {
                 name: "instants".into(),
@@ -230,6 +245,8 @@ pub(crate) struct PathScratch {
     users: Vec<LaneUser>,
     /// Road users behind the car, outside its own lane (see the module docs).
     followers: Vec<LaneUser>,
+    /// Per row of a column: the smallest exponent of the left and the right road edge.
+    zedge: Vec<f64>,
     /// Per obstacle and control of a column: the smallest exponent over the instants.
     zmin: Vec<f64>,
     xs: Vec<f64>,
@@ -337,7 +354,7 @@ pub(crate) fn fill_path_columns(
     // Road users, in the lane's frame. The car's: station, offset, tangent, curvature.
     ps.users.clear();
     ps.followers.clear();
-    let frame = if scene.users().is_empty() { None } else { Some(LaneFrame::at(course, state)) };
+    let frame = if scene.users().is_empty() && risk.edges.is_none() { None } else { Some(LaneFrame::at(course, state)) };
     if let Some(fr) = &frame {
         // Skipped when no candidate can come within q_max: q >= gap / max(s*, w_lat), with
         // s* at most its value at the top speed closing on a standstill.
@@ -363,6 +380,9 @@ pub(crate) fn fill_path_columns(
         }
     }
     let (n_o, n_u) = (ps.obstacles.len(), ps.users.len() + ps.followers.len());
+    if let (Some(fr), Some(edges)) = (&frame, risk.edges) {
+        fill_edge_kernel(risk, table, grid, fr, edges, d_o, state, &mut ps.zedge, kernel);
+    }
     if n_o + n_u == 0 {
         return;
     }
@@ -372,7 +392,7 @@ pub(crate) fn fill_path_columns(
     let inv_do2 = 1.0 / (d_o * d_o);
     let (hl, hw) = (0.5 * risk.length, 0.5 * risk.width);
     let k_u = user_instants(k_n);
-    let PathScratch { obstacles, users, followers, zmin, xs, ys, sins, coss, lane, u1s, u1s32, acc, reach: reach_cols } = ps;
+    let PathScratch { obstacles, users, followers, zedge: _, zmin, xs, ys, sins, coss, lane, u1s, u1s32, acc, reach: reach_cols } = ps;
     zmin.resize(n_o * n1, 0.0);
     for buf in [&mut *xs, &mut *ys, &mut *sins, &mut *coss] {
         buf.resize(n1, 0.0);
@@ -509,6 +529,75 @@ pub(crate) fn fill_path_columns(
         for j in 0..n2 {
             for (g, &a) in gap[j * n1..(j + 1) * n1].iter_mut().zip(&acc[j * n1p..j * n1p + n1]) {
                 *g = f64::from(a) * inv_k;
+            }
+        }
+    }
+}
+
+/// Adds the road edges' kernel to `kernel` (column-major): for each control, per edge, the
+/// largest `exp(-e^2 / d_o^2)` over the road users' instants, `e` the gap from the car's
+/// footprint (its half extent across the lane at the pose's heading) to the edge, in the
+/// lane's frame of [`LaneFrame`] (the second-order expansion the road users use).
+#[allow(clippy::too_many_arguments)]
+fn fill_edge_kernel(risk: &PathRisk, table: &PathTable, grid: &ControlGrid, fr: &LaneFrame, (left, right): (f64, f64), d_o: f64, state: &State, zedge: &mut Vec<f64>, kernel: &mut [f64]) {
+    let (n1, n2, k_n) = (grid.u1_axis().count(), grid.u2_axis().count(), table.times.len());
+    // Far from both edges no control can reach them: the car moves at most `reach` sideways.
+    let preview = *table.times.last().expect("at least one instant");
+    let a_max = grid.u1_axis().min().abs().max(grid.u1_axis().max().abs());
+    let reach = state.v.max(0.0) * preview + 0.5 * a_max * preview * preview + 0.5 * risk.length.hypot(risk.width);
+    let cut = Z_CUTOFF.sqrt() * d_o;
+    if fr.n - reach - cut > -right && fr.n + reach + cut < left {
+        return;
+    }
+    let controls = grid.controls();
+    let v0 = state.v.max(0.0);
+    let (hl, hw) = (0.5 * risk.length, 0.5 * risk.width);
+    let (sp, cp) = libm::sincos(state.psi);
+    let inv_do2 = 1.0 / (d_o * d_o);
+    zedge.clear();
+    zedge.resize(2 * n1, 0.0);
+    for j in 0..n2 {
+        zedge.fill(f64::INFINITY);
+        for k in (0..k_n).filter(|&k| is_user_instant(k, k_n)) {
+            let t = table.times[k];
+            let c = table.turns[j * k_n + k];
+            let (sr, cr) = table.rot[j * k_n + k];
+            let (s_k, c_k) = (sp * cr + cp * sr, cp * cr - sp * sr);
+            for i in 0..n1 {
+                let u: Control = controls[i * n2 + j];
+                // The pose's displacement and heading (by propagation once it has stopped).
+                let (dx, dy, sk, ck) = if moving_time(v0, u.u1, t) < t {
+                    let p = propagate(state, u, t);
+                    let (s, co) = libm::sincos(p.psi);
+                    (p.x - state.x, p.y - state.y, s, co)
+                } else {
+                    let (along, cross) = (v0 * c.a0 + u.u1 * c.a1, v0 * c.c0 + u.u1 * c.c1);
+                    (along * cp - cross * sp, along * sp + cross * cp, s_k, c_k)
+                };
+                let (ds, dn) = (dx * fr.cos + dy * fr.sin, -dx * fr.sin + dy * fr.cos);
+                let n = fr.n + dn - 0.5 * fr.kappa * ds * ds;
+                // The heading against the lane there: psi - theta0 - kappa ds.
+                let (sp0, cp0) = (sk * fr.cos - ck * fr.sin, ck * fr.cos + sk * fr.sin);
+                let bk = fr.kappa * ds;
+                let sphi = sp0 * (1.0 - 0.5 * bk * bk) - cp0 * bk;
+                let cphi = cp0 * (1.0 - 0.5 * bk * bk) + sp0 * bk;
+                let en = hl * sphi.abs() + hw * cphi.abs();
+                let (gl, gr) = ((left - n - en).max(0.0), (n - en + right).max(0.0));
+                let (zl, zr) = (gl * gl * inv_do2, gr * gr * inv_do2);
+                if zl < zedge[i] {
+                    zedge[i] = zl;
+                }
+                if zr < zedge[n1 + i] {
+                    zedge[n1 + i] = zr;
+                }
+            }
+        }
+        let kcol = &mut kernel[j * n1..(j + 1) * n1];
+        for (i, o) in kcol.iter_mut().enumerate() {
+            for z in [zedge[i], zedge[n1 + i]] {
+                if z <= Z_CUTOFF {
+                    *o += crate::fastmath::exp_neg(z);
+                }
             }
         }
     }
