@@ -229,17 +229,7 @@ impl TrafficSim for LibsumoSim {
             }
             Ok(())
         })?;
-        out.clear();
-        out.extend(self.flat.chunks_exact(8).map(|c| TrafficVehicle {
-            handle: c[0] as usize,
-            x: c[1],
-            y: c[2],
-            angle: c[3],
-            speed: c[4],
-            length: c[5],
-            width: c[6],
-            stopped: c[7] != 0.0,
-        }));
+        TrafficVehicle::decode_rows(&self.flat, out);
         Ok(())
     }
 

@@ -8,20 +8,30 @@ is drawn with probability proportional to ``exp(-(risk + cost))`` from the drive
 seeded random stream. The numbers are the ``riskfield`` command line's, bit for bit.
 
 - :class:`Course`: a lane's centre line and its obstacles (the course JSON).
-- :class:`Driver`: ``decide``, ``step``, ``policy``, each also on an (N, 4) array of states.
-- :func:`riskfield.traci.attach`: a driver for a vehicle of your own TraCI (or libsumo) loop.
-- :func:`fit`: the paper's weights fitted to a driving log (``riskfield fit``'s fit.json).
+- :class:`Driver`: ``decide``, ``step``, ``policy``, each also on an (N, 4) array of states;
+  ``help(Driver)`` says what the weights A..F mean and their units.
+- :class:`State` ``(x, y, v, psi)``, :class:`Control` ``(u1, u2)``, :class:`RoadUser`
+  ``(x, y, psi, v, length, width)``: named tuples of the layouts; :func:`from_sumo`,
+  :func:`to_sumo`, :func:`road_user_from_sumo` convert SUMO's front bumper and compass angle.
+- :mod:`riskfield.traci`: ``attach`` a driver to a vehicle of your own TraCI (or libsumo)
+  loop (import it as ``riskfield.traci``; ``from riskfield import *`` leaves SUMO's
+  ``traci`` alone).
+- :func:`fit`: weights fitted to a driving log or SUMO FCD (``riskfield fit``'s fit.json).
 - :func:`sample`: weight rows from a driver population; :func:`mix_seed`: the seeds the
   command line gives its drivers.
 
-Errors are :class:`ValueError` with the command line's message.
+Errors are Python's standard exceptions: ``FileNotFoundError`` for a missing file,
+``TypeError`` for an argument of the wrong kind, ``ValueError`` with the command line's
+message for a bad value.
 """
 
-from ._riskfield import Course, Driver, fit, helper_source, mix_seed, sample
+from ._riskfield import (Control, Course, Driver, RoadUser, State, __version__, fit, from_sumo, mix_seed,
+                         road_user_from_sumo, sample, to_sumo)
 
-__all__ = ["Course", "Driver", "fit", "mix_seed", "sample", "traci", "PAPER_MEDIAN"]
+__all__ = ["Course", "Driver", "State", "Control", "RoadUser", "fit", "mix_seed", "sample", "from_sumo", "to_sumo",
+           "road_user_from_sumo", "PAPER_MEDIAN", "__version__"]
 
 #: The paper's median driver (Table 1), weights A..E of the ``paper`` risk model.
 PAPER_MEDIAN = (0.544, 16.349, 0.0, 1.416, 40.782)
 
-from . import traci  # noqa: E402  (after the names it uses)
+from . import traci  # noqa: E402,F401  (riskfield.traci; not in __all__, so as not to shadow SUMO's traci)

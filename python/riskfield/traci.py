@@ -1,99 +1,342 @@
-"""Risk-field drivers for vehicles of your own TraCI loop.
+"""Risk-field drivers for vehicles of your own TraCI (or libsumo) loop.
 
 ::
 
     import traci, riskfield
-    traci.start(["sumo", "-c", "my.sumocfg"])
+    traci.start(["sumo", "-c", "my.sumocfg", "--step-method.ballistic", "true"])
     traci.vehicle.add("ego", "route0", typeID="ego")
     driver = riskfield.Driver(riskfield.Course.from_net("my.net.xml", ["e1", "e2"]),
                               [0.544, 50, 0.05, 1.416, 40.782, 5], risk="path", seed=1)
     egos = riskfield.traci.attach(traci, "ego", driver)
+    traci.addStepListener(egos)          # or call egos.step() after every simulationStep()
     while traci.simulation.getMinExpectedNumber() > 0:
         traci.simulationStep()
-        egos.step()          # reads, decides and places every attached vehicle
+    egos.detach_all()                    # the vehicles go back to SUMO's own model
     traci.close()
 
-``conn`` is the ``traci`` module, a ``traci.Connection`` or the ``libsumo`` module. Each
-``step()`` runs, for all vehicles attached to that connection in one bulk call, what
-``riskfield sumo run`` does every step, with the same Python helper: subscribe the vehicles
-that departed, read every attached vehicle and its neighbours (every vehicle within 200 m,
-halted ones as obstacles), decide, and place each with ``moveToXY(keepRoute=2)`` and
-``setSpeed``. Attached vehicles get speed mode 0 and lane-change mode 0 (SUMO's checks and
-lane changing off), their vType an action step of 1 s (which switches SUMO to the ballistic
-position update, as ``riskfield sumo run`` sets from the start with
-``--step-method.ballistic true``), and a colour of their own in sumo-gui.
+``conn`` is the ``traci`` module, a ``traci.Connection`` or the ``libsumo`` module. Each step
+runs, for all vehicles attached to that connection, what ``riskfield sumo run`` does every
+step: read every attached vehicle and what its driver perceives, decide, and place each with
+``moveToXY(keepRoute=2)`` and ``setSpeed``.
 
-A vehicle's state is read from SUMO once, when it first appears; from then on the driver
-keeps its exact model state (SUMO puts the car exactly there). At the end of its course the
-vehicle is removed, as the command line does.
+What attaching changes, and only for the attached vehicles (:meth:`Attached.detach` and
+:meth:`Attached.detach_all` undo it): speed mode 0 and lane-change mode 0 (SUMO's checks and
+lane changing off), a colour of their own in sumo-gui (magenta), a ``setSpeed`` every step, and,
+when the simulation runs SUMO's ballistic update (``--step-method.ballistic true``, as
+``riskfield sumo run`` sets), an action step of 1 s for the vehicle alone
+(``vehicle.setActionStepLength``, which gives it a vType copy ``TYPE@ID`` of its own): SUMO then
+skips its car-following plan on the other steps, most of SUMO's cost of an ego. Nothing else
+of the simulation changes: no other vehicle or vType, no option (the euler update is never
+switched to ballistic: an explicit ``action_step`` under euler is a ``ValueError``).
+
+Subscriptions: none on any vehicle, so that your own ``vehicle.remove`` of any vehicle, an
+attached one included, works as without riskfield (SUMO 1.15 fails the next step for a removed
+vehicle that still has a subscription). A ``path`` driver perceives through one invisible POI
+of its own (``riskfield:ID``, moved to the car's centre every step) with a context
+subscription of the vehicles within its perception radius plus 30 m (SUMO finds them in its
+lane index; the exact radius is applied after): the cost grows with the neighbours, not with
+the vehicles of the network. The attached vehicles themselves are read with getters.
+
+A vehicle's state is read from SUMO once, when it departs; from then on the driver keeps its
+exact model state (SUMO puts the car exactly there). At the end of its course the vehicle is
+removed, as the command line does; a vehicle that leaves the network otherwise (arrived,
+teleported, removed by you) is finished.
 """
 
 from __future__ import annotations
 
-import types
+import math
+import sys
 from typing import Any, Dict, List, Optional, Tuple
 
-from ._riskfield import Driver, Fleet, helper_source
+from ._riskfield import Driver, State, _Fleet
 
-__all__ = ["attach", "Attached"]
+try:  # Debian's libsumo and traci share traci.step.StepListener
+    from traci import StepListener as _StepListener
+except ImportError:  # pragma: no cover - traci ships with every SUMO
+    class _StepListener:  # type: ignore[no-redef]
+        """Stand-in when SUMO's traci package is absent."""
+
+__all__ = ["attach", "detach_all", "Attached"]
+
+# traci.constants: VAR_POSITION, VAR_ANGLE, VAR_SPEED, VAR_LANE_ID, VAR_STOPSTATE and the
+# vehicle domain of a context subscription.
+_P, _A, _S, _L, _ST = 0x42, 0x43, 0x40, 0x51, 0xB5
+_CMD_GET_VEHICLE_VARIABLE = 0xA4
+_CONTEXT_VARS = [_P, _A, _S, _L, _ST]
+#: A POI context finds vehicles by their front bumper; the perception radius is centre to
+#: centre, so the context reaches this much further (half of a 60 m vehicle).
+CONTEXT_MARGIN = 30.0
+#: Egos' colour in sumo-gui (RGBA).
+EGO_COLOR = (255, 0, 255, 255)
+#: SUMO's colour of a vehicle that has none of its own.
+_SUMO_DEFAULT_COLOR = (255, 255, 0, 255)
+#: moveToXY's map-matching radius (m), as the command line's helper (bridge/src/helper.py).
+MATCH_THRESHOLD = 10.0
+#: The action step an attached vehicle gets when the simulation is ballistic (s).
+EGO_ACTION_STEP = 1.0
 
 _by_conn: Dict[int, "Attached"] = {}
 
 
-def _new_helper(conn: Any) -> types.ModuleType:
-    """A private instance of the co-simulation's helper (bridge/src/helper.py), driving conn."""
-    mod = types.ModuleType("riskfield._sumo_helper")
-    mod.__file__ = "riskfield/_sumo_helper.py"
-    exec(compile(helper_source(), mod.__file__, "exec"), mod.__dict__)
-    mod.use(conn)
-    return mod
+def _resolve(conn: Any) -> Any:
+    """The object that holds a simulation: the current traci.Connection for the traci
+    module (every traci.start makes a new one), else conn itself."""
+    if conn is sys.modules.get("traci"):
+        return conn.getConnection()
+    return conn
 
 
-class Attached:
-    """The risk-field drivers attached to vehicles of one TraCI connection.
+def _front_to_centre(x: float, y: float, angle: float, length: float) -> Tuple[float, float, float]:
+    psi = math.radians(90.0 - angle)
+    return x - 0.5 * length * math.cos(psi), y - 0.5 * length * math.sin(psi), psi
 
-    Call :meth:`step` once after every ``simulationStep()``.
+
+class _Ego:
+    __slots__ = ("vid", "slot", "path", "poi", "departed", "live", "saved", "radius")
+
+    def __init__(self, vid: str, slot: int, path: bool, radius: float) -> None:
+        self.vid, self.slot, self.path, self.radius = vid, slot, path, radius
+        self.poi: Optional[str] = None
+        self.departed = False
+        self.live = True
+        self.saved: Dict[str, Any] = {}
+
+
+class Attached(_StepListener):
+    """The risk-field drivers attached to vehicles of one simulation (one connection).
+
+    Either register it, ``conn.addStepListener(egos)`` (``traci`` and Debian's ``libsumo``
+    call it after every ``simulationStep()``), or call :meth:`step` yourself after every
+    ``simulationStep()``; not both.
     """
 
     def __init__(self, conn: Any) -> None:
         self._conn = conn
-        self._helper = _new_helper(conn)
-        self._fleet = Fleet(float(conn.simulation.getDeltaT()))
+        self._dt = float(conn.simulation.getDeltaT())
+        self._fleet = _Fleet(self._dt)
+        self._egos: List[_Ego] = []
+        self._live: Dict[str, _Ego] = {}
+        self._pending = 0
+        self._ballistic = str(conn.simulation.getOption("step-method.ballistic")).lower() == "true"
+        self._time = float(conn.simulation.getTime())
+        # Perception: a stable handle per vehicle id, its size (read once), ids not yet sent.
+        self._handles: Dict[str, int] = {}
+        self._sizes: Dict[str, Tuple[float, float]] = {}
+        self._fresh: List[str] = []
+        self._errors = _exceptions(conn)
 
-    def add(self, vehicle_id: str, driver: Driver) -> "Attached":
-        """Attaches ``driver`` to ``vehicle_id`` (added to the simulation, departed or not)."""
+    # -- attaching ---------------------------------------------------------------------------
+
+    def add(self, vehicle_id: str, driver: Driver, action_step: Any = "auto") -> "Attached":
+        """Attaches ``driver`` to ``vehicle_id`` (added to the simulation, departed or not).
+
+        ``action_step``: ``"auto"`` gives the vehicle an action step of 1 s when the
+        simulation runs the ballistic update and leaves SUMO's otherwise; a number sets it
+        (the simulation must be ballistic: under euler SUMO would switch the whole simulation
+        to ballistic, so that is a ``ValueError``); ``None`` leaves it."""
+        ls = self._conn
         if not isinstance(driver, Driver):
-            raise ValueError("driver: give a riskfield.Driver")
+            raise TypeError(f"driver: give a riskfield.Driver, not {type(driver).__name__}")
+        if not isinstance(vehicle_id, str):
+            raise TypeError(f"vehicle_id: give a str, not {type(vehicle_id).__name__}")
+        if vehicle_id in self._live:
+            raise ValueError(f"vehicle {vehicle_id!r} is attached already (detach it first)")
+        if action_step == "auto":
+            step = EGO_ACTION_STEP if self._ballistic else None
+        elif action_step is None:
+            step = None
+        else:
+            step = float(action_step)
+            if not (math.isfinite(step) and step > 0):
+                raise ValueError(f"action_step = {action_step!r} must be a duration > 0 s, None or 'auto'")
+            if not self._ballistic and abs(step - self._dt) > 1e-9:
+                raise ValueError(f"action_step = {step} s needs SUMO's ballistic update: start SUMO with "
+                                 "--step-method.ballistic true (under the euler update SUMO would switch the "
+                                 "whole simulation to ballistic mid-run), or pass action_step=None")
         try:
-            length = float(self._conn.vehicle.getLength(vehicle_id))
-        except Exception as e:  # TraCIException: unknown vehicle
+            length = float(ls.vehicle.getLength(vehicle_id))
+        except self._errors as e:  # unknown vehicle
             raise ValueError(f"vehicle {vehicle_id!r}: {e}") from None
         if abs(length - driver.length) > 1e-3:
             raise ValueError(f"vehicle {vehicle_id!r} is {length} m long but the driver's car is "
                              f"{driver.length} m (Driver(..., length=...) must match the vType)")
-        self._fleet.add(vehicle_id, driver)
-        self._helper.drive_from_outside(vehicle_id)
-        self._helper.watch(self._fleet.ids)
+        slot = self._fleet.add(vehicle_id, driver)
+        e = _Ego(vehicle_id, slot, driver.risk == "path", driver.perception_radius)
+        v = ls.vehicle
+        colour = tuple(v.getColor(vehicle_id))
+        if colour == _SUMO_DEFAULT_COLOR:
+            # No colour of its own: sumo-gui draws its vType's; give that back on detach.
+            colour = tuple(ls.vehicletype.getColor(v.getTypeID(vehicle_id)))
+        e.saved = {"speed_mode": v.getSpeedMode(vehicle_id), "lane_change_mode": v.getLaneChangeMode(vehicle_id),
+                   "color": colour}
+        if step is not None:
+            e.saved["action_step"] = v.getActionStepLength(vehicle_id)
+            v.setActionStepLength(vehicle_id, step, True)
+        # No speed checks (max speed, accel/decel, safe gap), no lane changing of SUMO's own;
+        # these persist, so they are issued once here, not per step.
+        v.setSpeedMode(vehicle_id, 0)
+        v.setLaneChangeMode(vehicle_id, 0)
+        v.setColor(vehicle_id, EGO_COLOR)
+        self._egos.append(e)
+        self._live[vehicle_id] = e
+        self._pending += 1
+        if vehicle_id in v.getIDList():
+            self._depart(e)
         return self
 
-    def step(self) -> None:
-        """One step of every attached vehicle: read, decide, place. Call it after each
-        ``simulationStep()``."""
-        h = self._helper
-        h.after_step()
-        states = h.read()
-        if self._fleet.needs_traffic:
-            fresh, traffic = h.read_traffic()
-        else:
-            fresh, traffic = [], []
-        remove, slots, xs, ys, angles, speeds = self._fleet.step(states, fresh, traffic)
-        for slot in remove:
-            h.remove(slot)
-        h.place(slots, xs, ys, angles, speeds)
+    def detach(self, vehicle_id: str) -> None:
+        """Gives ``vehicle_id`` back to SUMO's own model: its speed mode, lane-change mode,
+        colour and action step as they were before :meth:`add`, and ``setSpeed(id, -1)``
+        (SUMO's car following decides its speed again). Its driver can be attached again."""
+        e = self._live.get(vehicle_id)
+        if e is None:
+            raise KeyError(f"vehicle {vehicle_id!r} is not attached")
+        self._forget(e)
+        v = self._conn.vehicle
+        try:
+            v.setSpeed(vehicle_id, -1)
+            v.setSpeedMode(vehicle_id, e.saved["speed_mode"])
+            v.setLaneChangeMode(vehicle_id, e.saved["lane_change_mode"])
+            v.setColor(vehicle_id, e.saved["color"])
+            if "action_step" in e.saved:
+                v.setActionStepLength(vehicle_id, e.saved["action_step"], True)
+        except self._errors:
+            pass  # it left the simulation meanwhile: nothing to give back
 
-    def state(self, vehicle_id: str) -> Optional[Tuple[float, float, float, float]]:
-        """The driver's model state ``(x, y, v, psi)`` of the vehicle (car centre, math
-        heading), or None before it departs."""
+    def detach_all(self) -> None:
+        """:meth:`detach` of every attached vehicle."""
+        for vid in list(self._live):
+            self.detach(vid)
+
+    def _forget(self, e: _Ego) -> None:
+        """Ends ego e's drive here: the fleet lets go of it, its POI goes."""
+        if not e.live:
+            return
+        e.live = False
+        self._live.pop(e.vid, None)
+        if not e.departed:
+            self._pending -= 1
+        self._fleet.detach(e.vid)
+        self._drop_poi(e)
+
+    def _drop_poi(self, e: _Ego) -> None:
+        if e.poi is None:
+            return
+        try:
+            self._conn.poi.unsubscribeContext(e.poi, _CMD_GET_VEHICLE_VARIABLE, e.radius + CONTEXT_MARGIN)
+            self._conn.poi.remove(e.poi)
+        except self._errors:
+            pass
+        e.poi = None
+
+    # -- stepping ----------------------------------------------------------------------------
+
+    def _depart(self, e: _Ego) -> None:
+        e.departed = True
+        self._pending -= 1
+        if e.path:
+            ls = self._conn
+            x, y = ls.vehicle.getPosition(e.vid)
+            cx, cy, _ = _front_to_centre(x, y, ls.vehicle.getAngle(e.vid), ls.vehicle.getLength(e.vid))
+            e.poi = "riskfield:" + e.vid
+            if e.poi in ls.poi.getIDList():
+                ls.poi.remove(e.poi)
+            ls.poi.add(e.poi, cx, cy, (0, 0, 0, 0), "riskfield", 0, "", 0.0, 0.0)
+            ls.poi.subscribeContext(e.poi, _CMD_GET_VEHICLE_VARIABLE, e.radius + CONTEXT_MARGIN, _CONTEXT_VARS)
+
+    def _handle(self, vid: str) -> int:
+        h = self._handles.get(vid)
+        if h is None:
+            v = self._conn.vehicle
+            self._sizes[vid] = (v.getLength(vid), v.getWidth(vid))
+            h = self._handles[vid] = len(self._handles)
+            self._fresh.append(vid)
+        return h
+
+    def step(self, t: Any = 0) -> bool:
+        """One step of every attached vehicle: read, decide, place. Call it after each
+        ``simulationStep()`` (or let ``addStepListener`` call it). Returns True (a step
+        listener that stays)."""
+        if not self._live:
+            return True
+        ls = self._conn
+        veh = ls.vehicle
+        errors = self._errors
+        if self._pending:
+            departed = set(ls.simulation.getDepartedIDList())
+            for e in self._egos:
+                if e.live and not e.departed and e.vid in departed:
+                    self._depart(e)
+        n = len(self._egos)
+        states = [0.0] * (6 * n)
+        # What the POIs see (their context results of this step), and each vehicle's row.
+        near: Dict[str, Any] = {}
+        if self._fleet.needs_traffic:
+            ctx = ls.poi.getAllContextSubscriptionResults()
+            for e in self._egos:
+                if e.poi is not None:
+                    found = ctx.get(e.poi)
+                    if found:
+                        near.update(found)
+        for e in self._egos:
+            if not (e.live and e.departed):
+                continue
+            r = near.get(e.vid)
+            k = 6 * e.slot
+            if r is not None:
+                p = r[_P]
+                states[k:k + 6] = (1.0, p[0], p[1], r[_A], r[_S], 1.0 if r[_L] else 0.0)
+                continue
+            # Off its POI's context (off the road, a paper driver, just departed) or gone.
+            try:
+                lane = veh.getLaneID(e.vid)
+                if self._fleet.has_state(e.slot) and not e.path:
+                    states[k:k + 6] = (1.0, 0.0, 0.0, 0.0, 0.0, 1.0 if lane else 0.0)
+                    continue
+                p = veh.getPosition(e.vid)
+                a, s = veh.getAngle(e.vid), veh.getSpeed(e.vid)
+            except errors:
+                continue  # left the network: the fleet finishes it
+            states[k:k + 6] = (1.0, p[0], p[1], a, s, 1.0 if lane else 0.0)
+            if e.path:
+                near[e.vid] = {_P: p, _A: a, _S: s, _ST: 0}
+        traffic: List[float] = []
+        if near:
+            ext = traffic.extend
+            sizes = self._sizes
+            for vid in sorted(near):
+                r = near[vid]
+                h = self._handle(vid)
+                p = r[_P]
+                ln, w = sizes[vid]
+                ext((h, p[0], p[1], r[_A], r[_S], ln, w, r[_ST] & 1))
+        fresh, self._fresh = self._fresh, []
+        remove, gone, slots, xs, ys, angles, speeds, cxs, cys = self._fleet.step(states, fresh, traffic)
+        for slot in remove:
+            e = self._egos[slot]
+            self._forget(e)
+            try:
+                veh.remove(e.vid)
+            except errors:
+                pass
+        for slot in gone:
+            self._forget(self._egos[slot])
+        mv, ss, thr = veh.moveToXY, veh.setSpeed, MATCH_THRESHOLD
+        for slot, x, y, a, s, cx, cy in zip(slots, xs, ys, angles, speeds, cxs, cys):
+            e = self._egos[slot]
+            mv(e.vid, "", -1, x, y, a, 2, thr)
+            ss(e.vid, s)
+            if e.poi is not None:
+                ls.poi.setPosition(e.poi, cx, cy)
+        return True
+
+    # -- reading -----------------------------------------------------------------------------
+
+    def state(self, vehicle_id: str) -> Optional[State]:
+        """The driver's model state of the vehicle, a :class:`riskfield.State` ``(x, y, v,
+        psi)`` (car centre in m, speed in m/s, math heading in rad), or None before it
+        departs."""
         return self._fleet.state(vehicle_id)
 
     def finished(self, vehicle_id: str) -> bool:
@@ -102,23 +345,63 @@ class Attached:
 
     @property
     def vehicle_ids(self) -> List[str]:
-        """The attached vehicles, in the order they were attached."""
-        return list(self._fleet.ids)
+        """The attached vehicles (not detached), in the order they were attached."""
+        return [e.vid for e in self._egos if e.vid in self._live and self._live[e.vid] is e]
+
+    def __repr__(self) -> str:
+        return f"<riskfield.traci.Attached {len(self._live)} vehicle(s): {self.vehicle_ids!r}>"
 
 
-def attach(conn: Any, vehicle_id: str, driver: Driver) -> Attached:
+def _exceptions(conn: Any) -> Tuple[type, ...]:
+    """The TraCIException classes that conn raises for an unknown vehicle."""
+    out: List[type] = []
+    for name in ("libsumo", "traci"):
+        m = sys.modules.get(name)
+        exc = getattr(m, "TraCIException", None) if m is not None else None
+        if isinstance(exc, type):
+            out.append(exc)
+    exc = getattr(conn, "TraCIException", None)
+    if isinstance(exc, type):
+        out.append(exc)
+    return tuple(out) or (Exception,)
+
+
+def _attached_of(conn: Any) -> "Attached":
+    sim = _resolve(conn)
+    a = _by_conn.get(id(sim))
+    if a is not None and a._conn is sim:
+        # The same object, but a new simulation (libsumo.start again): time went back.
+        if float(sim.simulation.getTime()) < a._time:
+            a = None
+    else:
+        a = None
+    if a is None:
+        a = _by_conn[id(sim)] = Attached(sim)
+    return a
+
+
+def attach(conn: Any, vehicle_id: str, driver: Driver, action_step: Any = "auto") -> Attached:
     """Attaches ``driver`` to vehicle ``vehicle_id`` of connection ``conn`` (the ``traci``
-    module, a ``traci.Connection`` or ``libsumo``) and returns the connection's
-    :class:`Attached`, whose ``step()`` drives all its vehicles after each simulation step.
-    Every vehicle needs a Driver of its own."""
-    key = id(conn)
-    a = _by_conn.get(key)
-    if a is None or a._conn is not conn:
-        a = _by_conn[key] = Attached(conn)
-    return a.add(vehicle_id, driver)
+    module, a ``traci.Connection`` or ``libsumo``) and returns that simulation's
+    :class:`Attached`, which drives all its vehicles (a ``traci.StepListener``; or call its
+    ``step()`` after every simulation step). Every vehicle needs a Driver of its own. Each
+    simulation has its own: a new ``traci.start`` (or ``libsumo.start``) begins with none.
+    ``action_step``: see :meth:`Attached.add`."""
+    a = _attached_of(conn)
+    a._time = float(a._conn.simulation.getTime())
+    return a.add(vehicle_id, driver, action_step)
 
 
 def detach_all(conn: Any) -> None:
-    """Forgets the vehicles attached to ``conn`` (e.g. after ``traci.close()``, before a new
-    simulation on the same module)."""
-    _by_conn.pop(id(conn), None)
+    """Gives every vehicle attached in ``conn``'s simulation back to SUMO (see
+    :meth:`Attached.detach`), if it is still running, and forgets them."""
+    try:
+        sim = _resolve(conn)
+    except Exception:  # traci: not connected any more
+        return
+    a = _by_conn.pop(id(sim), None)
+    if a is not None and a._conn is sim:
+        try:
+            a.detach_all()
+        except Exception:  # the simulation was closed: nothing to give back
+            pass

@@ -8,30 +8,82 @@
 //! own TraCI loop ([`Fleet`]), which mirrors `riskfield_cosim::run`'s step exactly (perceive,
 //! measure, decide, place) so that one seed gives the command line's numbers.
 //!
-//! Errors are `ValueError`s carrying the command line's message (the same `Display` of the
-//! same error types); nothing here panics on user input.
+//! Errors are Python's standard exceptions: `FileNotFoundError` for a missing input file,
+//! `TypeError` for an argument of the wrong kind, `ValueError` (carrying the command line's
+//! message, the same `Display` of the same error types) for a bad value; nothing here panics
+//! on user input.
 #![deny(missing_docs)]
 
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyFileNotFoundError, PyKeyError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyString};
+use pyo3::sync::GILOnceCell;
+use pyo3::types::{PyDict, PyString, PyTuple};
 use riskfield_cosim::convert::{angle_to_heading, centre_to_front, front_to_centre, heading_to_angle};
 use riskfield_cosim::perception::{Perception, Visibility};
 use riskfield_cosim::run::{default_grid, ego_field};
 use riskfield_cosim::{EgoSetup, ObstacleChoice, TrafficVehicle};
 use riskfield_model::{propagate, Body, Course, CourseFile, RiskField, RiskKind, Sampler, Scene, State, Weights, Workspace};
 use std::collections::HashMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
-
-/// The co-simulation's helper (bulk reads and placements over libsumo or traci), shipped so
-/// that `riskfield.traci` runs the very same Python as `riskfield sumo run`.
-const HELPER: &str = include_str!("../../bridge/src/helper.py");
 
 fn value_error(e: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(e.to_string())
+}
+
+/// `FileNotFoundError` (errno 2, with `.filename`) when `path` does not exist; checked before
+/// reading so that a missing file is told apart from a bad one (`ValueError`).
+fn must_exist(path: &Path, what: &str) -> PyResult<()> {
+    if path.exists() {
+        Ok(())
+    } else {
+        Err(PyFileNotFoundError::new_err((2, format!("{what}: no such file or directory"), path.display().to_string())))
+    }
+}
+
+/// A non-negative integer argument (a seed, a count): `ValueError` for a negative or too large
+/// one (not pyo3's `OverflowError`), `TypeError` for a non-integer.
+fn uint_of(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<u64> {
+    if let Ok(v) = obj.extract::<u64>() {
+        return Ok(v);
+    }
+    let py = obj.py();
+    let int = py.get_type::<pyo3::types::PyInt>();
+    let is_int = obj.is_instance(&int)? || obj.hasattr("__index__")?;
+    if is_int && !obj.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(PyValueError::new_err(format!("{name} = {} must be an integer between 0 and {}", obj.str()?, u64::MAX)));
+    }
+    Err(PyTypeError::new_err(format!("{name}: give an integer, not {}", obj.get_type().name()?)))
+}
+
+/// The named tuples of the package (`State`, `Control`, `RoadUser`), made once at import.
+static STATE_T: GILOnceCell<Py<PyAny>> = GILOnceCell::new();
+static CONTROL_T: GILOnceCell<Py<PyAny>> = GILOnceCell::new();
+static ROAD_USER_T: GILOnceCell<Py<PyAny>> = GILOnceCell::new();
+
+fn named_tuple(py: Python<'_>, name: &str, fields: &[&str], doc: &str) -> PyResult<Py<PyAny>> {
+    let kw = PyDict::new(py);
+    kw.set_item("module", "riskfield")?;
+    let t = py.import("collections")?.getattr("namedtuple")?.call((name, fields.to_vec()), Some(&kw))?;
+    t.setattr("__doc__", doc)?;
+    Ok(t.unbind())
+}
+
+fn make_state(py: Python<'_>, s: &State) -> PyResult<PyObject> {
+    let t = STATE_T.get(py).expect("made at import");
+    Ok(t.bind(py).call1((s.x, s.y, s.v, s.psi))?.unbind())
+}
+
+fn make_control(py: Python<'_>, u1: f64, u2: f64) -> PyResult<PyObject> {
+    let t = CONTROL_T.get(py).expect("made at import");
+    Ok(t.bind(py).call1((u1, u2))?.unbind())
+}
+
+/// `numpy.asarray(obj, dtype=float64)`.
+fn as_f64_array<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    obj.py().import("numpy")?.getattr("asarray")?.call1((obj, "float64"))
 }
 
 /// Largest duration accepted (s), as the command line's.
@@ -45,8 +97,12 @@ fn check_seconds(name: &str, v: f64) -> PyResult<f64> {
     }
 }
 
-/// A course: the lane's centre line, obstacles, target speed (the course JSON of the
-/// command line).
+/// A course: a lane's centre line (m, SUMO's x/y frame), its obstacles (tire centres, m), the
+/// target speed v_tgt (m/s), the lane width and the obstacles' diameter d_o (m): the course
+/// JSON of the command line.
+///
+/// Make one with `Course.load(path)`, `Course.from_json(text)`, `Course.from_net(net_file,
+/// edges, ...)` or `Course.from_scenario(folder)`. Courses pickle (as their JSON).
 #[pyclass(name = "Course", module = "riskfield._riskfield", frozen)]
 struct PyCourse {
     inner: Arc<Course>,
@@ -68,6 +124,7 @@ impl PyCourse {
     /// Reads a course JSON file.
     #[staticmethod]
     fn load(path: PathBuf) -> PyResult<Self> {
+        must_exist(&path, "course")?;
         Course::load(&path).map(|c| Self { inner: Arc::new(c) }).map_err(value_error)
     }
 
@@ -92,6 +149,10 @@ impl PyCourse {
         if route.is_empty() {
             return Err(PyValueError::new_err("edges: the route needs at least one edge"));
         }
+        must_exist(&net_file, "net_file")?;
+        for o in paths_of(obstacles)? {
+            must_exist(&o, "obstacles")?;
+        }
         if !(target_speed.is_finite() && target_speed > 0.0) {
             return Err(PyValueError::new_err(format!("target_speed = {target_speed} must be a finite number > 0")));
         }
@@ -105,6 +166,7 @@ impl PyCourse {
     #[staticmethod]
     #[pyo3(signature = (path, lane = 0))]
     fn from_scenario(path: PathBuf, lane: usize) -> PyResult<Self> {
+        must_exist(&path, "scenario")?;
         let req = riskfield_scenario::ExportRequest::from_scenario(&path, lane).map_err(value_error)?;
         let file = req.export().map_err(value_error)?;
         Course::new(file).map(|c| Self { inner: Arc::new(c) }).map_err(value_error)
@@ -156,16 +218,23 @@ impl PyCourse {
         self.inner.obstacle_diameter()
     }
 
-    /// Station (arc length, m) of the centre-line point nearest to (x, y).
-    fn station(&self, x: f64, y: f64) -> PyResult<f64> {
-        finite_point(x, y)?;
-        Ok(self.inner.station(x, y))
+    /// Station (arc length along the centre line, m) of the centre-line point nearest to
+    /// (x, y) (m). x and y may be NumPy arrays (broadcast together): an array of stations.
+    fn station(&self, py: Python<'_>, x: &Bound<'_, PyAny>, y: &Bound<'_, PyAny>) -> PyResult<PyObject> {
+        let c = self.inner.clone();
+        map_points(py, x, y, move |x, y| c.station(x, y))
     }
 
-    /// Distance (m) from (x, y) to the centre line.
-    fn distance(&self, x: f64, y: f64) -> PyResult<f64> {
-        finite_point(x, y)?;
-        Ok(self.inner.distance_to_centerline(x, y))
+    /// Distance (m) from (x, y) (m) to the centre line. x and y may be NumPy arrays
+    /// (broadcast together): an array of distances.
+    fn distance(&self, py: Python<'_>, x: &Bound<'_, PyAny>, y: &Bound<'_, PyAny>) -> PyResult<PyObject> {
+        let c = self.inner.clone();
+        map_points(py, x, y, move |x, y| c.distance_to_centerline(x, y))
+    }
+
+    /// Pickles as the course JSON.
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (String,))> {
+        Ok((py.get_type::<PyCourse>().getattr("from_json")?, (self.to_json()?,)))
     }
 
     fn __repr__(&self) -> String {
@@ -179,6 +248,30 @@ fn finite_point(x: f64, y: f64) -> PyResult<()> {
     } else {
         Err(PyValueError::new_err(format!("point ({x}, {y}) is not finite")))
     }
+}
+
+/// `f(x, y)` for two numbers (a float), or for NumPy-broadcast arrays (an array of their
+/// shape).
+fn map_points(py: Python<'_>, x: &Bound<'_, PyAny>, y: &Bound<'_, PyAny>, f: impl Fn(f64, f64) -> f64) -> PyResult<PyObject> {
+    if let (Ok(a), Ok(b)) = (x.extract::<f64>(), y.extract::<f64>()) {
+        finite_point(a, b)?;
+        return Ok(f(a, b).into_pyobject(py)?.into_any().unbind());
+    }
+    let np = py.import("numpy")?;
+    fn conv<'py>(o: &Bound<'py, PyAny>, n: &str) -> PyResult<Bound<'py, PyAny>> {
+        as_f64_array(o).map_err(|_| PyTypeError::new_err(format!("{n}: give a number or an array of numbers")))
+    }
+    let (ax, ay) = (conv(x, "x")?, conv(y, "y")?);
+    let pair = np.getattr("broadcast_arrays")?.call1((ax, ay)).map_err(|e| PyValueError::new_err(format!("x and y do not broadcast together: {}", e.value(py))))?;
+    let shape = pair.get_item(0)?.getattr("shape")?;
+    let xs: Vec<f64> = np.getattr("ravel")?.call1((pair.get_item(0)?,))?.extract()?;
+    let ys: Vec<f64> = np.getattr("ravel")?.call1((pair.get_item(1)?,))?.extract()?;
+    let mut out = Vec::with_capacity(xs.len());
+    for (i, (&a, &b)) in xs.iter().zip(&ys).enumerate() {
+        finite_point(a, b).map_err(|e| PyValueError::new_err(format!("element {i}: {}", e.value(py))))?;
+        out.push(f(a, b));
+    }
+    Ok(PyArray1::from_vec(py, out).call_method1("reshape", (shape,))?.unbind())
 }
 
 fn points<'py>(py: Python<'py>, p: &[[f64; 2]]) -> Bound<'py, PyArray2<f64>> {
@@ -232,35 +325,73 @@ enum States {
 }
 
 fn states_of(obj: &Bound<'_, PyAny>) -> PyResult<States> {
+    // Fast paths: a float64 (N, 4) array, a sequence of 4 numbers (a tuple, a State).
     if let Ok(a) = obj.extract::<PyReadonlyArray2<f64>>() {
-        let shape = a.shape();
-        if shape[1] != 4 {
-            return Err(PyValueError::new_err(format!("a batch of states is an (N, 4) array of (x, y, v, psi), got shape ({}, {})", shape[0], shape[1])));
-        }
-        let view = a.as_array();
-        let mut out = Vec::with_capacity(shape[0]);
-        for (i, row) in view.rows().into_iter().enumerate() {
-            let r: Vec<f64> = row.iter().copied().collect();
-            out.push(state_of(&r).map_err(|e| PyValueError::new_err(format!("row {i}: {}", e.value(obj.py()))))?);
-        }
-        return Ok(States::Many(out));
+        return batch_of(obj, a);
     }
-    if obj.hasattr("ndim")? && obj.getattr("ndim")?.extract::<usize>()? == 2 {
-        return Err(PyValueError::new_err("a batch of states must be a float64 (N, 4) array"));
+    if !obj.hasattr("ndim")? {
+        if let Ok(v) = obj.extract::<Vec<f64>>() {
+            return Ok(States::One(state_of(&v)?));
+        }
     }
-    let v: Vec<f64> = obj.extract().map_err(|_| PyValueError::new_err("a state is (x, y, v, psi): a sequence of 4 numbers, or an (N, 4) array for a batch"))?;
-    Ok(States::One(state_of(&v)?))
+    // Anything else NumPy turns into numbers: float32 or integer arrays, lists of rows.
+    let wrong = || PyTypeError::new_err("a state is (x, y, v, psi): a sequence of 4 numbers, or an (N, 4) array (or list of rows) for a batch");
+    let a = as_f64_array(obj).map_err(|_| wrong())?;
+    match a.getattr("ndim")?.extract::<usize>()? {
+        1 => Ok(States::One(state_of(&a.extract::<Vec<f64>>()?)?)),
+        2 => batch_of(obj, a.extract::<PyReadonlyArray2<f64>>()?),
+        n => Err(PyValueError::new_err(format!("a state is (x, y, v, psi) and a batch an (N, 4) array; got {n} dimensions"))),
+    }
 }
 
-/// Rows `(x, y, psi, v, length, width)` (centre, math heading) as bodies.
+fn batch_of(obj: &Bound<'_, PyAny>, a: PyReadonlyArray2<'_, f64>) -> PyResult<States> {
+    let shape = a.shape();
+    if shape[1] != 4 {
+        return Err(PyValueError::new_err(format!("a batch of states is an (N, 4) array of (x, y, v, psi), got shape ({}, {})", shape[0], shape[1])));
+    }
+    let view = a.as_array();
+    let mut out = Vec::with_capacity(shape[0]);
+    for (i, row) in view.rows().into_iter().enumerate() {
+        let r: Vec<f64> = row.iter().copied().collect();
+        out.push(state_of(&r).map_err(|e| PyValueError::new_err(format!("row {i}: {}", e.value(obj.py()))))?);
+    }
+    Ok(States::Many(out))
+}
+
+/// Rows `(x, y, psi, v, length, width)` (centre, math heading) as bodies: a list of rows
+/// (`RoadUser`s, tuples), or an (N, 6) array of any numeric dtype.
 fn bodies_of(obj: Option<&Bound<'_, PyAny>>, what: &str) -> PyResult<Vec<Body>> {
+    const LAYOUT: &str = "(x, y, psi, v, length, width): centre (m), math heading (rad), speed (m/s), size (m)";
     let Some(o) = obj.filter(|o| !o.is_none()) else { return Ok(Vec::new()) };
-    let rows: Vec<Vec<f64>> = o.extract().map_err(|_| PyValueError::new_err(format!("{what}: give rows of (x, y, psi, v, length, width)")))?;
+    let rows: Vec<Vec<f64>> = match o.extract::<Vec<Vec<f64>>>() {
+        Ok(r) => r,
+        Err(_) => {
+            let a = as_f64_array(o).map_err(|_| PyTypeError::new_err(format!("{what}: give rows of {LAYOUT}")))?;
+            match a.getattr("ndim")?.extract::<usize>()? {
+                1 if a.len()? == 0 => Vec::new(),
+                2 => a.extract().map_err(|_| PyTypeError::new_err(format!("{what}: give rows of {LAYOUT}")))?,
+                _ => return Err(PyValueError::new_err(format!("{what}: give rows (an (N, 6) array or a list) of {LAYOUT}"))),
+            }
+        }
+    };
     rows.iter()
         .enumerate()
         .map(|(i, r)| {
             if r.len() != 6 {
-                return Err(PyValueError::new_err(format!("{what} row {i}: (x, y, psi, v, length, width) is 6 numbers, got {}", r.len())));
+                return Err(PyValueError::new_err(format!("{what} row {i}: {LAYOUT} is 6 numbers, got {}", r.len())));
+            }
+            let shown = format!("({}, {}, {}, {}, {}, {})", r[0], r[1], r[2], r[3], r[4], r[5]);
+            if !r.iter().all(|v| v.is_finite()) {
+                return Err(PyValueError::new_err(format!("{what} row {i} {shown}: every number must be finite")));
+            }
+            if r[3] < 0.0 {
+                return Err(PyValueError::new_err(format!(
+                    "{what} row {i} {shown}: speed v = {} is negative (a row is {LAYOUT}; a state's order (x, y, v, psi) differs)",
+                    r[3]
+                )));
+            }
+            if !(r[4] > 0.0 && r[5] > 0.0) {
+                return Err(PyValueError::new_err(format!("{what} row {i} {shown}: length and width must be > 0 m")));
             }
             Ok(Body::new(r[0], r[1], r[2], r[3], r[4], r[5]))
         })
@@ -268,6 +399,31 @@ fn bodies_of(obj: Option<&Bound<'_, PyAny>>, what: &str) -> PyResult<Vec<Body>> 
 }
 
 /// A risk-field driver: a stochastic controller with its own seeded random stream.
+///
+/// `Driver(course, weights, risk="paper", preview=1.2, seed=0, *, obstacle_term="paper",
+/// length=4.5, width=1.8, time_gap=1.0)`
+///
+/// Every control u = (u1, u2) of a grid (u1: acceleration, m/s^2; u2: turn rate, rad/s) is
+/// scored by the risk of the state it reaches after holding it for `preview` seconds plus its
+/// cost, and one is drawn with probability proportional to exp(-(risk + cost)):
+///
+/// - A (1/m^2): lane keeping, times dc^2 (dc: distance to the centre line, m);
+/// - B (no unit): obstacles, times exp(-do^2 / d_o^2) (`paper`: do the distance to the next
+///   obstacle ahead; `path`: the car's rectangle to each obstacle along the previewed path);
+/// - C (s^2/m^2): speed keeping, times (v' - v_tgt)^2 (m/s);
+/// - D (s^4/m^2): acceleration cost, times u1^2;
+/// - E (s^2/rad^2): turning cost, times u2^2;
+/// - F (no unit, `path` only): road users, times an IDM-like gap term (keeps a time gap of
+///   `time_gap` s to the car ahead).
+///
+/// `weights`: five numbers A..E (`risk="paper"`), six A..F (`risk="path"`), or a dict with
+/// those keys (a loaded fit.json works). `seed`: the driver's own random stream (ChaCha8).
+///
+/// Layouts: a state is `State(x, y, v, psi)`: the car's centre (m), speed (m/s), math heading
+/// (rad, counter-clockwise from +x); a road user or obstacle row is `RoadUser(x, y, psi, v,
+/// length, width)` (centre, math heading, m/s, m: note psi before v). SUMO's positions are
+/// front bumpers and its angles compass degrees: `riskfield.from_sumo` / `riskfield.to_sumo`
+/// convert. Drivers pickle (with the position of their random stream).
 #[pyclass(name = "Driver", module = "riskfield._riskfield")]
 struct PyDriver {
     course: Arc<Course>,
@@ -281,6 +437,8 @@ struct PyDriver {
     ego: EgoSetup,
     sampler: Sampler,
     seed: u64,
+    /// Draws taken from the stream since `seed` (one `next_u64` each): what pickling keeps.
+    draws: u64,
     ws: Workspace,
     scene: Scene,
     attached: bool,
@@ -313,6 +471,7 @@ impl PyDriver {
     /// One draw at `s`: the control's index.
     fn draw(&mut self, s: &State, live: bool) -> usize {
         self.policy_at(s, live);
+        self.draws += 1;
         self.sampler.sample(&self.ws.policy)
     }
 }
@@ -320,9 +479,13 @@ impl PyDriver {
 #[pymethods]
 impl PyDriver {
     #[new]
-    #[pyo3(signature = (course, weights, risk = "paper", preview = 1.2, seed = 0, *, obstacle_term = "paper", length = 4.5, width = 1.8, time_gap = 1.0))]
+    #[pyo3(signature = (course, weights, risk = "paper", preview = 1.2, seed = None, *, obstacle_term = "paper", length = 4.5, width = 1.8, time_gap = 1.0))]
     #[allow(clippy::too_many_arguments)]
-    fn new(course: &PyCourse, weights: &Bound<'_, PyAny>, risk: &str, preview: f64, seed: u64, obstacle_term: &str, length: f64, width: f64, time_gap: f64) -> PyResult<Self> {
+    fn new(course: &PyCourse, weights: &Bound<'_, PyAny>, risk: &str, preview: f64, seed: Option<&Bound<'_, PyAny>>, obstacle_term: &str, length: f64, width: f64, time_gap: f64) -> PyResult<Self> {
+        let seed = match seed.filter(|s| !s.is_none()) {
+            Some(s) => uint_of(s, "seed")?,
+            None => 0,
+        };
         let kind: RiskKind = risk.parse().map_err(PyValueError::new_err)?;
         let term: ObstacleChoice = obstacle_term.parse().map_err(PyValueError::new_err)?;
         if kind == RiskKind::Path && term != ObstacleChoice::Paper {
@@ -341,7 +504,7 @@ impl PyDriver {
         let course = course.inner.clone();
         let field = RiskField::of_kind(kind, course.clone(), grid.clone(), preview, term.term(length, width), ego.path_risk()).map_err(value_error)?;
         let live = ego_field(&ego, course.clone(), &grid).map_err(value_error)?;
-        Ok(Self { course, kind, weights, field, live, ego, sampler: Sampler::new(seed), seed, ws: Workspace::default(), scene: Scene::new(), attached: false })
+        Ok(Self { course, kind, weights, field, live, ego, sampler: Sampler::new(seed), seed, draws: 0, ws: Workspace::default(), scene: Scene::new(), attached: false })
     }
 
     /// Draws a control `(u1, u2)` at `state` (one draw of this driver's stream); for an
@@ -354,7 +517,7 @@ impl PyDriver {
         match states {
             States::One(s) => {
                 let u = controls[self.draw(&s, false)];
-                Ok((u.u1, u.u2).into_pyobject(py)?.into_any().unbind())
+                make_control(py, u.u1, u.u2)
             }
             States::Many(v) => {
                 let mut out = Vec::with_capacity(2 * v.len());
@@ -378,7 +541,7 @@ impl PyDriver {
         match states {
             States::One(s) => {
                 let n = propagate(&s, controls[self.draw(&s, false)], dt);
-                Ok((n.x, n.y, n.v, n.psi).into_pyobject(py)?.into_any().unbind())
+                make_state(py, &n)
             }
             States::Many(v) => {
                 let mut out = Vec::with_capacity(4 * v.len());
@@ -430,11 +593,39 @@ impl PyDriver {
 
     /// Restarts the random stream (from `seed`, or the driver's own).
     #[pyo3(signature = (seed = None))]
-    fn reset(&mut self, seed: Option<u64>) {
-        if let Some(s) = seed {
-            self.seed = s;
+    fn reset(&mut self, seed: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
+        if let Some(s) = seed.filter(|s| !s.is_none()) {
+            self.seed = uint_of(s, "seed")?;
         }
         self.sampler = Sampler::new(self.seed);
+        self.draws = 0;
+        Ok(())
+    }
+
+    /// Pickles as its arguments plus the position of its random stream (an unpickled driver
+    /// draws what this one would draw next; it is not attached to any vehicle).
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let f = py.import("riskfield._riskfield")?.getattr("_restore_driver")?;
+        let args = (
+            PyCourse { inner: self.course.clone() },
+            self.weights.as_slice().to_vec(),
+            self.kind.name(),
+            self.ego.preview,
+            self.seed,
+            self.ego.obstacle_term.name(),
+            self.ego.length,
+            self.ego.width,
+            self.ego.time_gap,
+            self.draws,
+        );
+        Ok((f, args.into_pyobject(py)?))
+    }
+
+    /// How far the driver perceives road users and obstacles in a simulation (m, centre to
+    /// centre; `riskfield.traci`).
+    #[getter]
+    fn perception_radius(&self) -> f64 {
+        self.ego.perception_radius
     }
 
     /// The weights, in the risk model's order.
@@ -490,9 +681,10 @@ struct FleetEgo {
     done: bool,
 }
 
-/// Drivers attached to vehicles of a user's TraCI loop: one step of `riskfield_cosim::run`'s
-/// loop (perceive, measure, decide, place) over what the shared helper read.
-#[pyclass(name = "Fleet", module = "riskfield._riskfield")]
+/// Drivers attached to vehicles of a user's TraCI loop (internal to `riskfield.traci`): one
+/// step of `riskfield_cosim::run`'s loop (perceive, measure, decide, place) over what
+/// `riskfield.traci` read.
+#[pyclass(name = "_Fleet", module = "riskfield._riskfield")]
 struct Fleet {
     ids: Vec<String>,
     egos: Vec<FleetEgo>,
@@ -530,36 +722,47 @@ impl Fleet {
         Ok(slot)
     }
 
-    /// Whether any attached driver perceives road users (the `path` model).
-    #[getter]
-    fn needs_traffic(&self, py: Python<'_>) -> bool {
-        self.egos.iter().any(|e| e.driver.borrow(py).kind == RiskKind::Path)
+    /// Ends the drive of `vehicle_id` here (detached, removed, finished): its slot is done, its
+    /// driver free to be attached again, and the id may be attached again (a new slot).
+    fn detach(&mut self, py: Python<'_>, vehicle_id: &str) -> PyResult<()> {
+        let slot = self.slot_of.remove(vehicle_id).ok_or_else(|| PyValueError::new_err(format!("vehicle {vehicle_id:?} is not attached")))?;
+        let e = &mut self.egos[slot];
+        e.done = true;
+        if let Ok(mut d) = e.driver.bind(py).try_borrow_mut() {
+            d.attached = false;
+        }
+        Ok(())
     }
 
-    /// One step from the helper's reads: `states` (its `read()`), `fresh` and `traffic` (its
-    /// `read_traffic()`). Returns `(remove, slots, xs, ys, angles, speeds)`: the slots to
-    /// remove (finished at the course's end) and the placements.
+    /// Whether slot `slot` has its model state (read from SUMO once, at departure).
+    fn has_state(&self, slot: usize) -> bool {
+        self.egos.get(slot).is_some_and(|e| e.state.is_some())
+    }
+
+    /// Whether any attached driver (not done) perceives road users (the `path` model).
+    #[getter]
+    fn needs_traffic(&self, py: Python<'_>) -> bool {
+        self.egos.iter().any(|e| !e.done && e.driver.borrow(py).kind == RiskKind::Path)
+    }
+
+    /// One step from `riskfield.traci`'s reads: `states`, six numbers per slot (present, x, y,
+    /// angle, speed, on road: SUMO's frame), `fresh` (ids first seen) and `traffic` (rows of
+    /// [`TrafficVehicle::ROW`]). Returns `(remove, gone, slots, xs, ys, angles, speeds, cxs,
+    /// cys)`: the slots to remove (finished at the course's end), those that left the network
+    /// this step, and the placements (front bumper and compass angle for `moveToXY`, speed,
+    /// and the car's centre).
     #[allow(clippy::type_complexity)]
-    fn step(&mut self, py: Python<'_>, states: Vec<f64>, fresh: Vec<String>, traffic: Vec<f64>) -> PyResult<(Vec<usize>, Vec<usize>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>)> {
-        if states.len() != 6 * self.egos.len() || traffic.len() % 8 != 0 {
-            return Err(PyValueError::new_err("the helper's reads do not match the attached vehicles"));
+    fn step(&mut self, py: Python<'_>, states: Vec<f64>, fresh: Vec<String>, traffic: Vec<f64>) -> PyResult<(Vec<usize>, Vec<usize>, Vec<usize>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>)> {
+        if states.len() != 6 * self.egos.len() || traffic.len() % TrafficVehicle::ROW != 0 {
+            return Err(PyValueError::new_err("the reads do not match the attached vehicles"));
         }
-        // Perceive: the whole traffic of this step.
-        self.traffic.clear();
-        self.traffic.extend(traffic.chunks_exact(8).map(|c| TrafficVehicle {
-            handle: c[0] as usize,
-            x: c[1],
-            y: c[2],
-            angle: c[3],
-            speed: c[4],
-            length: c[5],
-            width: c[6],
-            stopped: c[7] != 0.0,
-        }));
+        // Perceive: the traffic of this step.
+        TrafficVehicle::decode_rows(&traffic, &mut self.traffic);
         let slot_of = &self.slot_of;
         self.perception.ingest(fresh, &self.traffic, &|id| slot_of.get(id).copied());
         // Measure: each ego's state (SUMO's pose the first time, the model's own after).
         let mut remove = Vec::new();
+        let mut gone = Vec::new();
         for (slot, e) in self.egos.iter_mut().enumerate() {
             if e.done {
                 continue;
@@ -570,6 +773,7 @@ impl Fleet {
                 // Gone from the network without us removing it (arrived, teleported, removed).
                 if e.state.is_some() {
                     e.done = true;
+                    gone.push(slot);
                 }
                 continue;
             }
@@ -596,7 +800,7 @@ impl Fleet {
             d.scene = scene;
         }
         // Decide, then place.
-        let mut out = (remove, Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut out = (remove, gone, Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for (slot, e) in self.egos.iter_mut().enumerate() {
             let (false, Some(s)) = (e.done, e.state) else { continue };
             let mut d = e.driver.bind(py).borrow_mut();
@@ -605,25 +809,30 @@ impl Fleet {
             let n = propagate(&s, u, self.dt);
             e.state = Some(n);
             let (fx, fy) = centre_to_front(n.x, n.y, n.psi, d.ego.length);
-            out.1.push(slot);
-            out.2.push(fx);
-            out.3.push(fy);
-            out.4.push(heading_to_angle(n.psi));
-            out.5.push(n.v);
+            out.2.push(slot);
+            out.3.push(fx);
+            out.4.push(fy);
+            out.5.push(heading_to_angle(n.psi));
+            out.6.push(n.v);
+            out.7.push(n.x);
+            out.8.push(n.y);
         }
         Ok(out)
     }
 
-    /// The model state `(x, y, v, psi)` of an attached vehicle (None before it departs).
-    fn state(&self, vehicle_id: &str) -> PyResult<Option<(f64, f64, f64, f64)>> {
-        let slot = *self.slot_of.get(vehicle_id).ok_or_else(|| PyValueError::new_err(format!("vehicle {vehicle_id:?} is not attached")))?;
-        Ok(self.egos[slot].state.map(|s| (s.x, s.y, s.v, s.psi)))
+    /// The model state `State(x, y, v, psi)` of a vehicle attached now or before (its last
+    /// one; None before it departs).
+    fn state(&self, py: Python<'_>, vehicle_id: &str) -> PyResult<Option<PyObject>> {
+        match self.egos[self.slot(vehicle_id)?].state {
+            Some(s) => Ok(Some(make_state(py, &s)?)),
+            None => Ok(None),
+        }
     }
 
-    /// Whether the vehicle's drive is over (reached the course's end, or left the network).
+    /// Whether the vehicle's drive is over (reached the course's end, left the network, or
+    /// detached).
     fn finished(&self, vehicle_id: &str) -> PyResult<bool> {
-        let slot = *self.slot_of.get(vehicle_id).ok_or_else(|| PyValueError::new_err(format!("vehicle {vehicle_id:?} is not attached")))?;
-        Ok(self.egos[slot].done)
+        Ok(self.egos[self.slot(vehicle_id)?].done)
     }
 
     /// The attached vehicles' ids, in slot order.
@@ -633,23 +842,38 @@ impl Fleet {
     }
 }
 
+impl Fleet {
+    /// The slot of a vehicle attached now, else its latest slot.
+    fn slot(&self, vehicle_id: &str) -> PyResult<usize> {
+        if let Some(&s) = self.slot_of.get(vehicle_id) {
+            return Ok(s);
+        }
+        self.ids.iter().rposition(|i| i == vehicle_id).ok_or_else(|| PyKeyError::new_err(format!("vehicle {vehicle_id:?} was never attached")))
+    }
+}
+
 /// The seed of driver `index` of a command-line batch run with `--seed seed` (and of its
 /// SUMO run `index`, modulo 1,000,000,007).
 #[pyfunction]
-fn mix_seed(seed: u64, index: u64) -> u64 {
-    riskfield_cosim::setup::mix_seed(seed, index)
+fn mix_seed(seed: &Bound<'_, PyAny>, index: &Bound<'_, PyAny>) -> PyResult<u64> {
+    Ok(riskfield_cosim::setup::mix_seed(uint_of(seed, "seed")?, uint_of(index, "index")?))
 }
 
 /// `n` weight rows drawn from a population (`paper`, `human`, or a CSV / fit JSON file),
 /// seeded: what `riskfield sample` draws.
 #[pyfunction]
-#[pyo3(signature = (distribution, n, seed = 0))]
-fn sample(distribution: &str, n: usize, seed: u64) -> PyResult<Vec<Vec<f64>>> {
+#[pyo3(signature = (distribution, n, seed = None))]
+fn sample(distribution: &str, n: &Bound<'_, PyAny>, seed: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Vec<f64>>> {
+    let n = uint_of(n, "n")?;
+    let seed = match seed.filter(|s| !s.is_none()) {
+        Some(s) => uint_of(s, "seed")?,
+        None => 0,
+    };
     if n == 0 || n > 10_000_000 {
         return Err(PyValueError::new_err(format!("n = {n} must be between 1 and 10000000")));
     }
     let pop = riskfield_cosim::population::Population::named(distribution).map_err(value_error)?;
-    Ok(pop.sample(n, seed))
+    Ok(pop.sample(n as usize, seed))
 }
 
 /// Fits the paper's model (weights A..E) to a driving log on a course, as `riskfield fit
@@ -683,6 +907,8 @@ fn fit(py: Python<'_>, course: PathBuf, log: PathBuf, preview: Option<&Bound<'_,
         Search::Grid(g) => g[0],
         Search::Continuous { lo, .. } => *lo,
     };
+    must_exist(&course, "course")?;
+    must_exist(&log, "log")?;
     let text = py.allow_threads(|| -> Result<String, String> {
         let c = Arc::new(Course::load(&course).map_err(|e| e.to_string())?);
         let rows = riskfield_model::read_log(&log).map_err(|e| e.to_string())?;
@@ -709,21 +935,87 @@ fn fit(py: Python<'_>, course: PathBuf, log: PathBuf, preview: Option<&Bound<'_,
     Ok(py.import("json")?.getattr("loads")?.call1((text,))?.unbind())
 }
 
-/// The source of the co-simulation's SUMO helper (bridge/src/helper.py).
+/// Rebuilds a pickled [`PyDriver`] (its `__reduce__`): the same arguments, then the stream
+/// advanced by the draws it had taken.
 #[pyfunction]
-fn helper_source() -> &'static str {
-    HELPER
+#[allow(clippy::too_many_arguments)]
+fn _restore_driver(
+    py: Python<'_>,
+    course: &PyCourse,
+    weights: Vec<f64>,
+    risk: &str,
+    preview: f64,
+    seed: u64,
+    obstacle_term: &str,
+    length: f64,
+    width: f64,
+    time_gap: f64,
+    draws: u64,
+) -> PyResult<PyDriver> {
+    let w = weights.into_pyobject(py)?;
+    let sd = seed.into_pyobject(py)?;
+    let mut d = PyDriver::new(course, &w, risk, preview, Some(sd.as_any()), obstacle_term, length, width, time_gap)?;
+    for _ in 0..draws {
+        d.sampler.uniform();
+    }
+    d.draws = draws;
+    Ok(d)
+}
+
+/// SUMO's pose of a vehicle (front bumper `x, y`, m; compass `angle`, degrees, 0 = north,
+/// clockwise) as the model's: `(cx, cy, psi)`, the car's centre (m) and math heading (rad).
+#[pyfunction]
+fn from_sumo(x: f64, y: f64, angle: f64, length: f64) -> (f64, f64, f64) {
+    let psi = angle_to_heading(angle);
+    let (cx, cy) = front_to_centre(x, y, psi, length);
+    (cx, cy, psi)
+}
+
+/// The model's pose (centre `cx, cy`, m; math heading `psi`, rad) as SUMO's: `(x, y,
+/// angle)`, the front bumper (m) and compass angle (degrees): what `moveToXY` takes.
+#[pyfunction]
+fn to_sumo(cx: f64, cy: f64, psi: f64, length: f64) -> (f64, f64, f64) {
+    let (x, y) = centre_to_front(cx, cy, psi, length);
+    (x, y, heading_to_angle(psi))
+}
+
+/// A `RoadUser(x, y, psi, v, length, width)` row (the model's frame) from what SUMO reports
+/// of a vehicle: `getPosition` (front bumper), `getAngle` (compass degrees), `getSpeed`,
+/// `getLength`, `getWidth`.
+#[pyfunction]
+fn road_user_from_sumo(py: Python<'_>, x: f64, y: f64, angle: f64, speed: f64, length: f64, width: f64) -> PyResult<PyObject> {
+    let (cx, cy, psi) = from_sumo(x, y, angle, length);
+    Ok(ROAD_USER_T.get(py).expect("made at import").bind(py).call1((cx, cy, psi, speed, length, width))?.unbind())
 }
 
 /// The extension module.
 #[pymodule]
 fn _riskfield(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    let py = m.py();
+    let state = named_tuple(py, "State", &["x", "y", "v", "psi"], "A driver's state: the car's centre x, y (m), speed v (m/s), math heading psi (rad, counter-clockwise from +x).")?;
+    let control = named_tuple(py, "Control", &["u1", "u2"], "A control: acceleration u1 (m/s^2) and turn rate u2 (rad/s).")?;
+    let user = named_tuple(
+        py,
+        "RoadUser",
+        &["x", "y", "psi", "v", "length", "width"],
+        "A road user or obstacle: centre x, y (m), math heading psi (rad), speed v (m/s), length and width (m). Note psi before v, unlike State.",
+    )?;
+    m.add("State", state.clone_ref(py))?;
+    m.add("Control", control.clone_ref(py))?;
+    m.add("RoadUser", user.clone_ref(py))?;
+    let _ = STATE_T.set(py, state);
+    let _ = CONTROL_T.set(py, control);
+    let _ = ROAD_USER_T.set(py, user);
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<PyCourse>()?;
     m.add_class::<PyDriver>()?;
     m.add_class::<Fleet>()?;
     m.add_function(wrap_pyfunction!(mix_seed, m)?)?;
     m.add_function(wrap_pyfunction!(sample, m)?)?;
     m.add_function(wrap_pyfunction!(fit, m)?)?;
-    m.add_function(wrap_pyfunction!(helper_source, m)?)?;
+    m.add_function(wrap_pyfunction!(_restore_driver, m)?)?;
+    m.add_function(wrap_pyfunction!(from_sumo, m)?)?;
+    m.add_function(wrap_pyfunction!(to_sumo, m)?)?;
+    m.add_function(wrap_pyfunction!(road_user_from_sumo, m)?)?;
     Ok(())
 }

@@ -131,7 +131,7 @@ BAD = [
     (lambda c: riskfield.Driver(c, riskfield.PAPER_MEDIAN).policy(np.zeros((3, 5))), "(N, 4)"),
     (lambda c: riskfield.Driver(c, riskfield.PAPER_MEDIAN).step((0, 0, 1, 0), dt=-1), "dt"),
     (lambda c: riskfield.Driver(c, PATH_WEIGHTS, risk="path").decide((0, 0, 1, 0), others=[[1, 2, 3]]), "6 numbers"),
-    (lambda c: riskfield.Driver(c, PATH_WEIGHTS, risk="path").decide((0, 0, 1, 0), others=[[1, 2, 0, 1, -4, 2]]), "positive"),
+    (lambda c: riskfield.Driver(c, PATH_WEIGHTS, risk="path").decide((0, 0, 1, 0), others=[[1, 2, 0, 1, -4, 2]]), "must be > 0 m"),
     (lambda c: riskfield.Driver(c, riskfield.PAPER_MEDIAN).decide((0, 0, 1, 0), others=[[1, 2, 0, 1, 4, 2]]), "path risk model only"),
     (lambda c: riskfield.sample("nonsense", 3), "nonsense"),
     (lambda c: riskfield.Course.from_net(str(NIGHT / "night-course.net.xml"), ["no-such-edge"]), "no-such-edge"),
@@ -168,5 +168,5 @@ def test_fit_is_riskfield_fits_json(tmp_path):
     assert ours["A"] > 0 and ours["solver_status"] == "converged"
     grid = riskfield.fit(str(COURSE), str(log), preview=[1.0, 1.2], intervals=False)
     assert [p["value"] for p in grid["preview_profile"]["points"]] == [1.0, 1.2]
-    with pytest.raises(ValueError):
+    with pytest.raises(FileNotFoundError):
         riskfield.fit(str(COURSE), str(tmp_path / "missing.csv"))

@@ -47,6 +47,29 @@ pub struct TrafficVehicle {
     pub stopped: bool,
 }
 
+impl TrafficVehicle {
+    /// Numbers per vehicle in a flat traffic read: `handle, x, y, angle, speed, length, width,
+    /// stopped` (stopped: 0 or 1), what the SUMO helper's `read_traffic` (bridge/src/helper.py)
+    /// and the Python package's TraCI loop give.
+    pub const ROW: usize = 8;
+
+    /// Decodes flat rows of [`TrafficVehicle::ROW`] numbers into `out` (cleared first); a
+    /// trailing partial row is ignored (callers check `flat.len() % ROW`).
+    pub fn decode_rows(flat: &[f64], out: &mut Vec<TrafficVehicle>) {
+        out.clear();
+        out.extend(flat.chunks_exact(Self::ROW).map(|c| TrafficVehicle {
+            handle: c[0] as usize,
+            x: c[1],
+            y: c[2],
+            angle: c[3],
+            speed: c[4],
+            length: c[5],
+            width: c[6],
+            stopped: c[7] != 0.0,
+        }));
+    }
+}
+
 /// A vehicle to add to the simulation.
 #[derive(Debug, Clone, PartialEq)]
 pub struct VehicleSpec {
@@ -180,4 +203,19 @@ pub struct InsideTimes {
     pub read: f64,
     /// Inside the placements ([`TrafficSim::place`]: SUMO's `moveToXY` and `setSpeed`).
     pub place: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::TrafficVehicle;
+
+    #[test]
+    fn traffic_rows_decode_field_by_field() {
+        let flat = [3.0, 1.5, -2.0, 90.0, 12.5, 4.5, 1.8, 1.0, 7.0, 0.0, 0.0, 0.0, 0.0, 12.0, 2.5, 0.0, 99.0];
+        let mut out = vec![TrafficVehicle { handle: 9, x: 0.0, y: 0.0, angle: 0.0, speed: 0.0, length: 1.0, width: 1.0, stopped: false }];
+        TrafficVehicle::decode_rows(&flat, &mut out);
+        assert_eq!(out.len(), 2, "the partial row is ignored and the old content cleared");
+        assert_eq!(out[0], TrafficVehicle { handle: 3, x: 1.5, y: -2.0, angle: 90.0, speed: 12.5, length: 4.5, width: 1.8, stopped: true });
+        assert_eq!((out[1].handle, out[1].length, out[1].width, out[1].stopped), (7, 12.0, 2.5, false));
+    }
 }
