@@ -31,11 +31,13 @@ switched to ballistic: an explicit ``action_step`` under euler is a ``ValueError
 
 Subscriptions: none on any vehicle, so that your own ``vehicle.remove`` of any vehicle, an
 attached one included, works as without riskfield (SUMO 1.15 fails the next step for a removed
-vehicle that still has a subscription). A ``path`` driver perceives through one invisible POI
-of its own (``riskfield:ID``, moved to the car's centre every step) with a context
-subscription of the vehicles within its perception radius plus 30 m (SUMO finds them in its
-lane index; the exact radius is applied after): the cost grows with the neighbours, not with
-the vehicles of the network. The attached vehicles themselves are read with getters.
+vehicle that still has a subscription). Each attached vehicle has an invisible POI of its own
+(``riskfield:ID``, transparent, moved to the car's centre every step, removed when the drive
+ends) with a context subscription: of the vehicles within the driver's perception radius plus
+30 m for a ``path`` driver (SUMO finds them in its lane index; the exact radius is applied
+after), of the car alone for a ``paper`` driver. So the cost grows with the neighbours, not
+with the vehicles of the network; a vehicle off the road (on no lane, in no context) is read
+with getters.
 
 A vehicle's state is read from SUMO once, when it departs; from then on the driver keeps its
 exact model state (SUMO puts the car exactly there). At the end of its course the vehicle is
@@ -93,10 +95,10 @@ def _front_to_centre(x: float, y: float, angle: float, length: float) -> Tuple[f
 
 
 class _Ego:
-    __slots__ = ("vid", "slot", "path", "poi", "departed", "live", "saved", "radius")
+    __slots__ = ("vid", "slot", "path", "poi", "departed", "live", "saved", "range")
 
-    def __init__(self, vid: str, slot: int, path: bool, radius: float) -> None:
-        self.vid, self.slot, self.path, self.radius = vid, slot, path, radius
+    def __init__(self, vid: str, slot: int, path: bool, range_: float) -> None:
+        self.vid, self.slot, self.path, self.range = vid, slot, path, range_
         self.poi: Optional[str] = None
         self.departed = False
         self.live = True
@@ -162,7 +164,9 @@ class Attached(_StepListener):
             raise ValueError(f"vehicle {vehicle_id!r} is {length} m long but the driver's car is "
                              f"{driver.length} m (Driver(..., length=...) must match the vType)")
         slot = self._fleet.add(vehicle_id, driver)
-        e = _Ego(vehicle_id, slot, driver.risk == "path", driver.perception_radius)
+        path = driver.risk == "path"
+        # A path driver's POI finds its neighbours; a paper driver's only the car itself.
+        e = _Ego(vehicle_id, slot, path, driver.perception_radius + CONTEXT_MARGIN if path else 0.5 * length + 5.0)
         v = ls.vehicle
         colour = tuple(v.getColor(vehicle_id))
         if colour == _SUMO_DEFAULT_COLOR:
@@ -224,7 +228,7 @@ class Attached(_StepListener):
         if e.poi is None:
             return
         try:
-            self._conn.poi.unsubscribeContext(e.poi, _CMD_GET_VEHICLE_VARIABLE, e.radius + CONTEXT_MARGIN)
+            self._conn.poi.unsubscribeContext(e.poi, _CMD_GET_VEHICLE_VARIABLE, e.range)
             self._conn.poi.remove(e.poi)
         except self._errors:
             pass
@@ -235,15 +239,14 @@ class Attached(_StepListener):
     def _depart(self, e: _Ego) -> None:
         e.departed = True
         self._pending -= 1
-        if e.path:
-            ls = self._conn
-            x, y = ls.vehicle.getPosition(e.vid)
-            cx, cy, _ = _front_to_centre(x, y, ls.vehicle.getAngle(e.vid), ls.vehicle.getLength(e.vid))
-            e.poi = "riskfield:" + e.vid
-            if e.poi in ls.poi.getIDList():
-                ls.poi.remove(e.poi)
-            ls.poi.add(e.poi, cx, cy, (0, 0, 0, 0), "riskfield", 0, "", 0.0, 0.0)
-            ls.poi.subscribeContext(e.poi, _CMD_GET_VEHICLE_VARIABLE, e.radius + CONTEXT_MARGIN, _CONTEXT_VARS)
+        ls = self._conn
+        x, y = ls.vehicle.getPosition(e.vid)
+        cx, cy, _ = _front_to_centre(x, y, ls.vehicle.getAngle(e.vid), ls.vehicle.getLength(e.vid))
+        e.poi = "riskfield:" + e.vid
+        if e.poi in ls.poi.getIDList():
+            ls.poi.remove(e.poi)
+        ls.poi.add(e.poi, cx, cy, (0, 0, 0, 0), "riskfield", 0, "", 0.0, 0.0)
+        ls.poi.subscribeContext(e.poi, _CMD_GET_VEHICLE_VARIABLE, e.range, _CONTEXT_VARS)
 
     def _handle(self, vid: str) -> int:
         h = self._handles.get(vid)
@@ -270,37 +273,39 @@ class Attached(_StepListener):
                     self._depart(e)
         n = len(self._egos)
         states = [0.0] * (6 * n)
-        # What the POIs see (their context results of this step), and each vehicle's row.
+        # What the POIs see (their context results of this step): each ego itself, and a path
+        # driver's neighbours.
+        ctx = ls.poi.getAllContextSubscriptionResults()
         near: Dict[str, Any] = {}
-        if self._fleet.needs_traffic:
-            ctx = ls.poi.getAllContextSubscriptionResults()
-            for e in self._egos:
-                if e.poi is not None:
-                    found = ctx.get(e.poi)
-                    if found:
-                        near.update(found)
+        present = None
         for e in self._egos:
             if not (e.live and e.departed):
                 continue
-            r = near.get(e.vid)
+            found = ctx.get(e.poi) or {}
+            if e.path:
+                near.update(found)
+            r = found.get(e.vid)
             k = 6 * e.slot
             if r is not None:
                 p = r[_P]
                 states[k:k + 6] = (1.0, p[0], p[1], r[_A], r[_S], 1.0 if r[_L] else 0.0)
                 continue
-            # Off its POI's context (off the road, a paper driver, just departed) or gone.
-            try:
-                lane = veh.getLaneID(e.vid)
-                if self._fleet.has_state(e.slot) and not e.path:
-                    states[k:k + 6] = (1.0, 0.0, 0.0, 0.0, 0.0, 1.0 if lane else 0.0)
-                    continue
-                p = veh.getPosition(e.vid)
-                a, s = veh.getAngle(e.vid), veh.getSpeed(e.vid)
-            except errors:
+            # Not found by its own POI: off the road (on no lane, so in no context), or gone
+            # (arrived, teleported, removed by the user). A getter on a vehicle that is gone
+            # makes SUMO print an error line over TraCI, so ask the id list (only now).
+            if present is None:
+                present = set(veh.getIDList())
+            if e.vid not in present:
                 continue  # left the network: the fleet finishes it
+            try:
+                p = veh.getPosition(e.vid)
+                a, s, lane = veh.getAngle(e.vid), veh.getSpeed(e.vid), veh.getLaneID(e.vid)
+            except errors:
+                continue
             states[k:k + 6] = (1.0, p[0], p[1], a, s, 1.0 if lane else 0.0)
-            if e.path:
-                near[e.vid] = {_P: p, _A: a, _S: s, _ST: 0}
+            near[e.vid] = {_P: p, _A: a, _S: s, _ST: 0}
+        if not self._fleet.needs_traffic:
+            near = {}
         traffic: List[float] = []
         if near:
             ext = traffic.extend
