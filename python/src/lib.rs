@@ -876,60 +876,317 @@ fn sample(distribution: &str, n: &Bound<'_, PyAny>, seed: Option<&Bound<'_, PyAn
     Ok(pop.sample(n as usize, seed))
 }
 
-/// Fits the paper's model (weights A..E) to a driving log on a course, as `riskfield fit
-/// --course COURSE --log LOG` does: the same object as its `fit.json`. `preview`: None for
-/// the paper's grid 0.6, 0.8, 1.0, 1.2 s, a number, or a list of candidates.
-#[pyfunction]
-#[pyo3(signature = (course, log, preview = None, intervals = true, level = 0.95))]
-fn fit(py: Python<'_>, course: PathBuf, log: PathBuf, preview: Option<&Bound<'_, PyAny>>, intervals: bool, level: f64) -> PyResult<PyObject> {
+/// A preview or time-gap search from Python: None (the default), a number (fixed), a list
+/// (a grid), or with `range` = (lo, hi) a continuous search.
+fn search_of(value: Option<&Bound<'_, PyAny>>, range: Option<(f64, f64)>, tol: f64, what: &str, default: Option<riskfield_fit::profile1d::Search>) -> PyResult<Option<riskfield_fit::profile1d::Search>> {
     use riskfield_fit::profile1d::Search;
-    let search = match preview.filter(|p| !p.is_none()) {
-        None => Search::paper_previews(),
-        Some(p) => match p.extract::<f64>() {
-            Ok(v) => Search::Fixed(check_seconds("preview", v)?),
+    let value = value.filter(|v| !v.is_none());
+    let s = match (value, range) {
+        (Some(_), Some(_)) => return Err(PyValueError::new_err(format!("{what}: give a value (a number or a list) or a search range, not both"))),
+        (None, Some((lo, hi))) => Some(Search::continuous(lo, hi, tol)),
+        (Some(v), None) => match v.extract::<f64>() {
+            Ok(x) => Some(Search::Fixed(x)),
             Err(_) => {
-                let v: Vec<f64> = p.extract().map_err(|_| PyValueError::new_err("preview: give a number, a list of numbers or None"))?;
-                if v.is_empty() {
-                    return Err(PyValueError::new_err("preview: the list of preview times is empty"));
+                let g: Vec<f64> = v.extract().map_err(|_| PyTypeError::new_err(format!("{what}: give a number, a list of numbers or None")))?;
+                if g.is_empty() {
+                    return Err(PyValueError::new_err(format!("{what}: the list is empty")));
                 }
-                for x in &v {
-                    check_seconds("preview", *x)?;
-                }
-                Search::Grid(v)
+                Some(Search::Grid(g))
             }
         },
+        (None, None) => default,
     };
+    if let Some(s) = &s {
+        s.validate(what).map_err(value_error)?;
+    }
+    Ok(s)
+}
+
+/// The data of a fit: rows, source description, course path, name in messages, the car's
+/// size (FCD), road users and the vehicle to leave out of them. What `riskfield fit` reads
+/// (crates/cli/src/cmd/fit.rs, `load_rows`), from the fit crate's readers.
+struct FitData {
+    rows: Vec<riskfield_model::LogRow>,
+    source: serde_json::Value,
+    course: PathBuf,
+    name: String,
+    car: Option<(f64, f64)>,
+    traffic: Option<riskfield_model::Traffic>,
+    skip: Option<String>,
+}
+
+struct FitInput {
+    course: Option<PathBuf>,
+    log: Option<PathBuf>,
+    fcd: Option<PathBuf>,
+    vehicle: Option<String>,
+    scenario: Option<PathBuf>,
+    vehicle_length: Option<f64>,
+    others: Option<PathBuf>,
+    path: bool,
+}
+
+fn scenario_course(dir: &Path) -> Result<PathBuf, String> {
+    let plain = dir.join("course.json");
+    if plain.is_file() {
+        return Ok(plain);
+    }
+    let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| format!("{}: {e}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.ends_with(".course.json")))
+        .collect();
+    found.sort();
+    match found.len() {
+        1 => Ok(found.remove(0)),
+        0 => Err(format!("{}: no course.json or *.course.json here; give course=", dir.display())),
+        _ => Err(format!("{}: several *.course.json files; give course=", dir.display())),
+    }
+}
+
+fn load_fit_data(a: &FitInput) -> Result<FitData, String> {
+    use riskfield_fit::fcd::{read_fcd, read_fcd_tracks, road_users_from_fcd, track_to_rows, vehicle_length, vtype_sizes, SUMO_DEFAULT_WIDTH};
+    use serde_json::json;
+    let e = |e: &dyn std::fmt::Display| e.to_string();
+    if let Some(fcd) = &a.fcd {
+        let vehicle = a.vehicle.as_deref().ok_or("fcd= needs vehicle=ID")?;
+        let course = match (&a.course, &a.scenario) {
+            (Some(c), _) => c.clone(),
+            (None, Some(d)) => scenario_course(d)?,
+            (None, None) => return Err("fcd= needs scenario=DIR (or course=FILE)".into()),
+        };
+        let mut track = read_fcd(fcd, vehicle).map_err(|x| e(&x))?;
+        let jp = fcd.parent().unwrap_or(Path::new(".")).join("job.json");
+        let job = if jp.is_file() {
+            Some((jp.clone(), riskfield_cosim::batch::Job::read(&jp).map_err(|x| format!("{x} (the job.json beside an FCD file gives the sizes of the cars its run drove)"))?))
+        } else {
+            None
+        };
+        let driven = |id: &str| job.as_ref().and_then(|(_, j)| j.vehicle(id));
+        let own = driven(vehicle);
+        if let Some(v) = &own {
+            track.vtype.get_or_insert_with(|| v.vtype.clone());
+        }
+        let length = match (a.vehicle_length, &own, &a.scenario) {
+            (Some(l), _, _) => {
+                if !(l.is_finite() && l > 0.0) {
+                    return Err(format!("vehicle_length = {l} must be a positive number of metres"));
+                }
+                l
+            }
+            (None, Some(v), _) => v.length,
+            (None, None, Some(d)) => vehicle_length(d, track.vtype.as_deref(), vehicle).map_err(|x| e(&x))?,
+            (None, None, None) => return Err("fcd= needs scenario=DIR or vehicle_length=M to place the car centre".into()),
+        };
+        let rows = track_to_rows(&track, length);
+        let mut src = json!({"fcd": fcd, "vehicle": vehicle, "vehicle_type": track.vtype, "vehicle_length": length});
+        if let (Some((p, _)), Some(_)) = (&job, &own) {
+            src["job"] = json!(p);
+        }
+        let (mut car, mut traffic) = (None, None);
+        if a.path {
+            let mut sizes = match &a.scenario {
+                Some(d) => vtype_sizes(d).map_err(|x| e(&x))?,
+                None => Vec::new(),
+            };
+            let mut tracks = read_fcd_tracks(fcd).map_err(|x| e(&x))?;
+            let mut from_job = Vec::new();
+            for t in &mut tracks {
+                if let Some(v) = driven(&t.vehicle) {
+                    let ty = t.vtype.get_or_insert_with(|| v.vtype.clone()).clone();
+                    if !from_job.iter().any(|(id, _, _): &(String, f64, f64)| *id == ty) {
+                        from_job.push((ty, v.length, v.width));
+                    }
+                }
+            }
+            from_job.append(&mut sizes);
+            let sizes = from_job;
+            let ty = track.vtype.as_deref().unwrap_or("DEFAULT_VEHTYPE");
+            let width = own.as_ref().map(|v| v.width).unwrap_or_else(|| sizes.iter().find(|(id, _, _)| id == ty).map_or(SUMO_DEFAULT_WIDTH, |s| s.2));
+            car = Some((length, width));
+            let (tr, sum) = road_users_from_fcd(&tracks, vehicle, &sizes).map_err(|x| e(&x))?;
+            src["road_users"] = json!(sum.road_users);
+            src["static_vehicles_left_out"] = json!(sum.static_vehicles);
+            src["road_users_of_default_size"] = json!(sum.default_size);
+            traffic = Some(tr);
+        }
+        Ok(FitData { rows, source: src, course, name: fcd.display().to_string(), car, traffic, skip: Some(vehicle.to_string()) })
+    } else {
+        let log = a.log.as_ref().ok_or("give log= (with course=) or fcd= (with vehicle= and scenario=)")?;
+        let course = a.course.clone().ok_or("log= needs course=FILE")?;
+        let rows = riskfield_model::read_log(log).map_err(|x| e(&x))?;
+        let mut src = json!({"log": log});
+        let traffic = match &a.others {
+            Some(p) => {
+                let t = riskfield_model::Traffic::load(p).map_err(|x| e(&x))?;
+                src["others"] = json!(p);
+                src["road_users"] = json!(t.tracks().iter().map(|t| t.id.clone()).collect::<Vec<_>>());
+                Some(t)
+            }
+            None => None,
+        };
+        Ok(FitData { rows, source: src, course, name: log.display().to_string(), car: None, traffic, skip: None })
+    }
+}
+
+/// Fits a driver's weights by maximum likelihood, as `riskfield fit` does: the same object,
+/// key for key and number for number, as its fit.json.
+///
+/// Data: `course` + `log` (a driving log CSV; with `risk="path"` road users from `others`, a
+/// CSV `t,id,x,y,psi,v,length,width`), or `fcd` + `vehicle` + `scenario` (SUMO FCD of one
+/// vehicle; under `path` every other vehicle of the FCD is a road user; `vehicle_length`
+/// overrides the vType's). Searches: `preview` None (the paper's grid 0.6, 0.8, 1.0, 1.2 s), a
+/// number or a list; `preview_search=(lo, hi)` a continuous search; the same for `time_gap`
+/// / `time_gap_search` (`path` only; default 1 s), with `search_tol`. `segments="obstacles"`
+/// adds one fit per obstacle encounter; `bootstrap=N` (with `bootstrap_seed`) calibrates the
+/// intervals; `smooth` is the window for derived controls; `footprint=(L, W)` the footprint
+/// obstacle term (under `path`: the car's size).
+#[pyfunction]
+#[pyo3(signature = (course = None, log = None, preview = None, intervals = true, level = 0.95, *, fcd = None, vehicle = None, scenario = None,
+    vehicle_length = None, risk = "paper", others = None, preview_search = None, time_gap = None, time_gap_search = None, search_tol = 0.01,
+    segments = None, bootstrap = 0, bootstrap_seed = 0, smooth = 1, footprint = None, unbounded_scale = 1000.0))]
+#[allow(clippy::too_many_arguments)]
+fn fit(
+    py: Python<'_>,
+    course: Option<PathBuf>,
+    log: Option<PathBuf>,
+    preview: Option<&Bound<'_, PyAny>>,
+    intervals: bool,
+    level: f64,
+    fcd: Option<PathBuf>,
+    vehicle: Option<String>,
+    scenario: Option<PathBuf>,
+    vehicle_length: Option<f64>,
+    risk: &str,
+    others: Option<PathBuf>,
+    preview_search: Option<(f64, f64)>,
+    time_gap: Option<&Bound<'_, PyAny>>,
+    time_gap_search: Option<(f64, f64)>,
+    search_tol: f64,
+    segments: Option<&str>,
+    bootstrap: usize,
+    bootstrap_seed: u64,
+    smooth: usize,
+    footprint: Option<(f64, f64)>,
+    unbounded_scale: f64,
+) -> PyResult<PyObject> {
+    use riskfield_fit::driving::{samples_from_rows, segment_by_obstacles, RoadUsers, Sample};
+    use riskfield_fit::profile1d::Search;
+    use serde_json::{json, Map, Value};
+    let kind: RiskKind = risk.parse().map_err(PyValueError::new_err)?;
+    let path = kind == RiskKind::Path;
     if !(level > 0.0 && level < 1.0) {
         return Err(PyValueError::new_err(format!("level = {level} must be between 0 and 1")));
     }
-    let first = match &search {
-        Search::Fixed(p) => *p,
-        Search::Grid(g) => g[0],
-        Search::Continuous { lo, .. } => *lo,
+    if !(1..=100_000).contains(&smooth) {
+        return Err(PyValueError::new_err(format!("smooth = {smooth} must be between 1 and 100000 rows")));
+    }
+    if bootstrap > 100_000 {
+        return Err(PyValueError::new_err(format!("bootstrap = {bootstrap} must be at most 100000 replicates")));
+    }
+    let segmented = match segments {
+        None => false,
+        Some("obstacles") => true,
+        Some(o) => return Err(PyValueError::new_err(format!("segments = {o:?}: the only split is \"obstacles\""))),
     };
-    must_exist(&course, "course")?;
-    must_exist(&log, "log")?;
+    if let Some((l, w)) = footprint {
+        if !(l.is_finite() && l > 0.0 && w.is_finite() && w > 0.0) {
+            return Err(PyValueError::new_err(format!("footprint = ({l}, {w}): two positive numbers (m)")));
+        }
+    }
+    let preview = search_of(preview, preview_search, search_tol, "preview time", Some(Search::paper_previews()))?.expect("a default is given");
+    let time_gap_given = time_gap.is_some_and(|t| !t.is_none()) || time_gap_search.is_some();
+    if !path {
+        if let Some(p) = &others {
+            return Err(PyValueError::new_err(format!("others = {}: road users are seen by risk=\"path\" only (the paper's model has no term for them)", p.display())));
+        }
+        if time_gap_given {
+            return Err(PyValueError::new_err("time_gap and time_gap_search need risk=\"path\" (the paper's model has no road-user term)"));
+        }
+    }
+    if let (Some(p), Some(_)) = (&others, &fcd) {
+        return Err(PyValueError::new_err(format!("others = {}: with fcd= the road users are the FCD file's other vehicles", p.display())));
+    }
+    let time_gap = if path { search_of(time_gap, time_gap_search, search_tol, "time gap", Some(Search::Fixed(1.0)))? } else { None };
+    for (what, p) in [("course", &course), ("log", &log), ("fcd", &fcd), ("scenario", &scenario), ("others", &others)] {
+        if let Some(p) = p {
+            must_exist(p, what)?;
+        }
+    }
+    let input = FitInput { course, log, fcd, vehicle, scenario, vehicle_length, others, path };
+    let fit_opts = riskfield_fit::FitOptions {
+        intervals,
+        level,
+        unbounded_scale,
+        bootstrap: (bootstrap > 0).then_some(riskfield_fit::Bootstrap { replicates: bootstrap, seed: bootstrap_seed }),
+        ..riskfield_fit::FitOptions::default()
+    };
     let text = py.allow_threads(|| -> Result<String, String> {
-        let c = Arc::new(Course::load(&course).map_err(|e| e.to_string())?);
-        let rows = riskfield_model::read_log(&log).map_err(|e| e.to_string())?;
-        let grid = riskfield_model::ControlGrid::paper_default();
-        let field = RiskField::new(c, grid.clone(), first, riskfield_model::ObstacleTerm::Paper).map_err(|e| e.to_string())?;
-        let name = log.display().to_string();
-        let smp = riskfield_fit::driving::samples_from_rows(&rows, &grid, 1, &name).map_err(|e| e.to_string())?;
-        let opts = riskfield_fit::trial::TrialOptions {
-            preview: search.clone(),
-            width: None,
-            fit: riskfield_fit::FitOptions { intervals, level, unbounded_scale: 1000.0, bootstrap: None, ..riskfield_fit::FitOptions::default() },
+        let FitData { rows, source, course: course_path, name, car, traffic, skip } = load_fit_data(&input)?;
+        let c = Arc::new(Course::load(&course_path).map_err(|e| e.to_string())?);
+        let u1 = if path { "-3:1:21" } else { "-1:1:21" };
+        let grid = riskfield_model::ControlGrid::parse(u1, "-0.5:0.5:21").map_err(|e| e.to_string())?;
+        let term = match footprint {
+            Some((l, w)) => riskfield_model::ObstacleTerm::Footprint { length: l, width: w },
+            None => riskfield_model::ObstacleTerm::Paper,
         };
-        let t = riskfield_fit::trial::fit_trial_among(&field, &smp.samples, None, None, &opts, &mut ()).map_err(|e| format!("{name}: {e}"))?;
-        let mut out = riskfield_fit::report::trial_json(&t, &search, None);
-        out.insert("risk".into(), serde_json::json!("paper"));
-        out.insert("source".into(), serde_json::json!({ "log": log }));
-        out.insert("course".into(), serde_json::json!(course));
-        out.insert("controls_derived".into(), serde_json::json!(smp.derived));
-        out.insert("smoothing_window".into(), serde_json::json!(smp.window));
-        out.insert("clipped_controls".into(), serde_json::json!(smp.clipped));
-        serde_json::to_string(&serde_json::Value::Object(out)).map_err(|e| e.to_string())
+        let first = match &preview {
+            Search::Fixed(p) => *p,
+            Search::Grid(g) => g[0],
+            Search::Continuous { lo, .. } => *lo,
+        };
+        let field = if path {
+            let d = riskfield_model::PathRisk::default();
+            let (length, width) = footprint.or(car).unwrap_or((d.length, d.width));
+            let tau = match &time_gap {
+                Some(Search::Fixed(t)) => *t,
+                _ => d.time_gap,
+            };
+            RiskField::path(c.clone(), grid.clone(), first, riskfield_model::PathRisk { length, width, time_gap: tau, ..d })
+        } else {
+            RiskField::new(c.clone(), grid.clone(), first, term)
+        }
+        .map_err(|e| e.to_string())?;
+        let users = traffic.as_ref().map(|t| RoadUsers { traffic: t, skip: skip.as_deref() });
+        let smp = samples_from_rows(&rows, &grid, smooth, &name).map_err(|e| e.to_string())?;
+        let opts = riskfield_fit::trial::TrialOptions { preview: preview.clone(), width: None, fit: fit_opts.clone() };
+        let fit_one = |label: &str, s: &[Sample]| -> Result<Map<String, Value>, String> {
+            let t = riskfield_fit::trial::fit_trial_among(&field, s, users, time_gap.as_ref(), &opts, &mut ()).map_err(|e| format!("{label}: {e}"))?;
+            Ok(riskfield_fit::report::trial_json(&t, &preview, None))
+        };
+        let mut out = fit_one(&name, &smp.samples)?;
+        out.insert("risk".into(), json!(kind.name()));
+        out.insert("source".into(), source);
+        out.insert("course".into(), json!(course_path));
+        out.insert("controls_derived".into(), json!(smp.derived));
+        out.insert("smoothing_window".into(), json!(smp.window));
+        out.insert("clipped_controls".into(), json!(smp.clipped));
+        if segmented {
+            let f = |v: f64| if v.is_finite() { json!(v) } else { Value::Null };
+            let mut results = Vec::new();
+            for (k, seg) in segment_by_obstacles(&c, &smp.samples).iter().enumerate() {
+                let sub: Vec<Sample> = seg.samples.iter().map(|&i| smp.samples[i]).collect();
+                let mut m = Map::new();
+                m.insert("segment".into(), json!(k));
+                m.insert("obstacle".into(), if seg.obstacle == usize::MAX { Value::Null } else { json!(seg.obstacle) });
+                m.insert("stations".into(), json!([f(seg.stations.0), f(seg.stations.1)]));
+                if sub.len() < 2 {
+                    m.insert("samples".into(), json!(sub.len()));
+                    m.insert("error".into(), json!(format!("segment {k} has {} samples; at least 2 are needed", sub.len())));
+                } else {
+                    match fit_one(&format!("segment {k}"), &sub) {
+                        Ok(r) => m.extend(r),
+                        Err(e) => {
+                            m.insert("samples".into(), json!(sub.len()));
+                            m.insert("error".into(), json!(e));
+                        }
+                    }
+                }
+                results.push(Value::Object(m));
+            }
+            out.insert("segments".into(), Value::Array(results));
+        }
+        serde_json::to_string(&Value::Object(out)).map_err(|e| e.to_string())
     });
     let text = text.map_err(PyValueError::new_err)?;
     Ok(py.import("json")?.getattr("loads")?.call1((text,))?.unbind())

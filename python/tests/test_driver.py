@@ -170,3 +170,42 @@ def test_fit_is_riskfield_fits_json(tmp_path):
     assert [p["value"] for p in grid["preview_profile"]["points"]] == [1.0, 1.2]
     with pytest.raises(FileNotFoundError):
         riskfield.fit(str(COURSE), str(tmp_path / "missing.csv"))
+
+
+def _cli_fit(tmp_path, name, *args):
+    out = tmp_path / f"{name}.json"
+    run_cli("fit", *args, "--out", out)
+    return json.loads(out.read_text())
+
+
+def test_fit_of_fcd_among_road_users_is_riskfield_fits_json(tmp_path):
+    """riskfield.fit with FCD input, risk path (road users: the FCD's other vehicles), a
+    time-gap grid: the command line's fit.json."""
+    traffic = NIGHT.parent / "night-course-traffic"
+    run = tmp_path / "run"
+    run_cli("sumo", "run", "--scenario", traffic, "--params", ",".join(map(str, PATH_WEIGHTS)), "--seed", 1,
+            "--max-time", 20, "--fcd-all", "--out", run)
+    fcd = run / "runs" / "run-00000" / "fcd.xml"
+    args = ["--fcd", fcd, "--vehicle", "d00000", "--course", run / "course.json", "--scenario", traffic, "--risk", "path",
+            "--preview", 1.2, "--time-gap-grid", "0.8,1.5", "--no-intervals"]
+    want = _cli_fit(tmp_path, "fcd", *args)
+    got = riskfield.fit(fcd=str(fcd), vehicle="d00000", course=str(run / "course.json"), scenario=str(traffic), risk="path",
+                        preview=1.2, time_gap=[0.8, 1.5], intervals=False)
+    assert got == want
+    assert got["source"]["road_users"], "the FCD's other vehicles are road users"
+    with pytest.raises(ValueError, match="time_gap"):
+        riskfield.fit(str(COURSE), str(tmp_path / "x.csv"), time_gap=1.0)
+
+
+def test_fit_segments_search_and_bootstrap_are_riskfield_fits_json(tmp_path):
+    log = tmp_path / "log.csv"
+    run_cli("simulate", "--course", COURSE, "--params", "0.544,16.349,0.01,1.416,40.782", "--steps", 600, "--seed", 4, "--out", log)
+    want = _cli_fit(tmp_path, "seg", "--course", COURSE, "--log", log, "--preview-search", "0.8:1.4", "--search-tol", 0.05,
+                    "--segments", "obstacles", "--no-intervals")
+    got = riskfield.fit(str(COURSE), str(log), preview_search=(0.8, 1.4), search_tol=0.05, segments="obstacles", intervals=False)
+    assert got == want and len(got["segments"]) >= 2
+    want = _cli_fit(tmp_path, "boot", "--course", COURSE, "--log", log, "--preview", 1.2, "--bootstrap", 3, "--bootstrap-seed", 5)
+    got = riskfield.fit(str(COURSE), str(log), preview=1.2, bootstrap=3, bootstrap_seed=5)
+    assert got == want
+    with pytest.raises(ValueError, match="not both"):
+        riskfield.fit(str(COURSE), str(log), preview=1.0, preview_search=(0.8, 1.4))
