@@ -4,8 +4,9 @@ alternating runs. Run from the repository root with target/release built:
 
     .venv/bin/python python/benches/ego_step.py [--egos 1,10] [--repeat 3] [--seconds 60]
 
-The Python figure is the time inside `egos.step()` (the reads of the egos and their
-neighbours, the decisions, moveToXY + setSpeed) per ego-step; the Rust figure the same work
+The Python figure is the time inside `egos.step()` (the reads of the egos through their POI
+contexts, the decisions, moveToXY + setSpeed + the POI's setPosition) per ego-step; the Rust
+figure the same work
 from `riskfield sumo bench` (decision + bridge own + SUMO inside the reads and inside
 moveToXY/setSpeed). SUMO's own simulationStep is in neither.
 """

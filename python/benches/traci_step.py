@@ -4,7 +4,8 @@ in the network. Run from the repository root:
     .venv/bin/python python/benches/traci_step.py [--vehicles 0,100,400] [--steps 300] [--repeat 3]
 
 Each run starts `sumo` over TraCI on night-course-traffic with its flows scaled to 0
-(`--scale 0`), adds N background cars of vType `car` spread over both lanes of the 4.8 km
+(`--scale 0`) and without the sublane model (`--lateral-resolution 0`, so that SUMO's own
+cost per vehicle is small and the subscriptions' cost shows), adds N background cars of vType `car` spread over both lanes of the 4.8 km
 route, and one `path` ego, then times `traci.simulationStep()` and `egos.step()` separately over
 `--steps` steps (after 20 warm-up steps). Modes, alternating:
 
@@ -32,7 +33,7 @@ import json, sys, time, os
 os.environ.setdefault("SUMO_HOME", "/usr/share/sumo")
 import traci, riskfield
 mode, n, steps, cfg, scen = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4], sys.argv[5]
-traci.start(["sumo", "-c", cfg, "--scale", "0", "--step-method.ballistic", "true", "--no-step-log", "true",
+traci.start(["sumo", "-c", cfg, "--scale", "0", "--step-method.ballistic", "true", "--lateral-resolution", "0", "--no-step-log", "true",
              "--no-warnings", "true", "--collision-output", "/dev/null", "--statistic-output", "/dev/null",
              "--tripinfo-output", "/dev/null"])
 for i in range(n):

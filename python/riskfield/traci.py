@@ -85,7 +85,7 @@ def _resolve(conn: Any) -> Any:
     """The object that holds a simulation: the current traci.Connection for the traci
     module (every traci.start makes a new one), else conn itself."""
     if conn is sys.modules.get("traci"):
-        return conn.getConnection()
+        return conn.getConnection(conn.getLabel())
     return conn
 
 
@@ -122,6 +122,9 @@ class Attached(_StepListener):
         self._pending = 0
         self._ballistic = str(conn.simulation.getOption("step-method.ballistic")).lower() == "true"
         self._time = float(conn.simulation.getTime())
+        # A traci.Connection is one simulation; the libsumo module may be started again, which
+        # is told by its clock going back (getTime costs nothing there).
+        self._track_time = type(conn).__name__ != "Connection"
         # Perception: a stable handle per vehicle id, its size (read once), ids not yet sent.
         self._handles: Dict[str, int] = {}
         self._sizes: Dict[str, Tuple[float, float]] = {}
@@ -264,6 +267,8 @@ class Attached(_StepListener):
         if not self._live:
             return True
         ls = self._conn
+        if self._track_time:
+            self._time = ls.simulation.getTime()
         veh = ls.vehicle
         errors = self._errors
         if self._pending:

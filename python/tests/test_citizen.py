@@ -270,6 +270,14 @@ for _ in range(20):
     traci.simulationStep(); e2.step()
 out["both"] = e2.vehicle_ids
 traci.close()
+# The traci module with a labelled connection: attach follows traci's current connection.
+traci.start(ARGS + ["--step-method.ballistic", "true"], label="three")
+traci.vehicle.add("c", "ego", typeID="ego", departPos="50", departSpeed="20")
+e3 = riskfield.traci.attach(traci, "c", riskfield.Driver(COURSE, PATH, risk="path", seed=1))
+for _ in range(20):
+    traci.simulationStep(); e3.step()
+out["labelled"] = [e3.vehicle_ids, e3._conn is traci.getConnection("three"), e3.state("c") is not None]
+traci.close()
 """
 
 
@@ -278,6 +286,7 @@ def test_each_simulation_has_its_own_egos():
     assert out["distinct"] and out["differ"]
     assert out["second_ids"] == ["b"], "a new traci.start begins with no attached vehicle"
     assert out["both"] == ["b", "a"], "an id attached in an earlier simulation attaches again"
+    assert out["labelled"] == [["c"], True, True]
 
 
 PAPER = """
