@@ -120,6 +120,7 @@ class Attached(_StepListener):
         self._egos: List[_Ego] = []
         self._live: Dict[str, _Ego] = {}
         self._pending = 0
+        self._paths = 0  # attached path drivers (not done): whether the traffic is read
         self._ballistic = str(conn.simulation.getOption("step-method.ballistic")).lower() == "true"
         self._time = float(conn.simulation.getTime())
         # A traci.Connection is one simulation; the libsumo module may be started again, which
@@ -187,6 +188,7 @@ class Attached(_StepListener):
         v.setColor(vehicle_id, EGO_COLOR)
         self._egos.append(e)
         self._live[vehicle_id] = e
+        self._paths += path
         self._pending += 1
         if vehicle_id in v.getIDList():
             self._depart(e)
@@ -222,6 +224,7 @@ class Attached(_StepListener):
             return
         e.live = False
         self._live.pop(e.vid, None)
+        self._paths -= e.path
         if not e.departed:
             self._pending -= 1
         self._fleet.detach(e.vid)
@@ -309,7 +312,7 @@ class Attached(_StepListener):
                 continue
             states[k:k + 6] = (1.0, p[0], p[1], a, s, 1.0 if lane else 0.0)
             near[e.vid] = {_P: p, _A: a, _S: s, _ST: 0}
-        if not self._fleet.needs_traffic:
+        if not self._paths:
             near = {}
         traffic: List[float] = []
         if near:
@@ -332,13 +335,13 @@ class Attached(_StepListener):
                 pass
         for slot in gone:
             self._forget(self._egos[slot])
-        mv, ss, thr = veh.moveToXY, veh.setSpeed, MATCH_THRESHOLD
+        mv, ss, sp, thr = veh.moveToXY, veh.setSpeed, ls.poi.setPosition, MATCH_THRESHOLD
         for slot, x, y, a, s, cx, cy in zip(slots, xs, ys, angles, speeds, cxs, cys):
             e = self._egos[slot]
             mv(e.vid, "", -1, x, y, a, 2, thr)
             ss(e.vid, s)
             if e.poi is not None:
-                ls.poi.setPosition(e.poi, cx, cy)
+                sp(e.poi, cx, cy)
         return True
 
     # -- reading -----------------------------------------------------------------------------
