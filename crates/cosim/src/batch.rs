@@ -456,7 +456,7 @@ pub fn collect_results(out: &Path, plan: &[Job]) -> Result<Vec<DriverResult>, Co
 /// `min_ttc`, `ttc_below_1_5s` and `max_drac` (SUMO's SSM device) are empty for a run without
 /// the device (`--ssm`); with it, a driver in no conflict has `ttc_below_1_5s` 0 and the other
 /// two empty.
-pub const SUMMARY_COLUMNS: [&str; 55] = [
+pub const SUMMARY_COLUMNS: [&str; 57] = [
     "id", "model", "obstacle_term", "A", "B", "C", "D", "E", "F", "seed", "run", "status", "error", "finished", "time_to_finish",
     "driven_time", "distance", "sumo_collisions", "geometric_collisions", "sumo_ego_contacts",
     "collisions_obstacle", "collisions_vehicle", "collisions_ego",
@@ -465,7 +465,7 @@ pub const SUMMARY_COLUMNS: [&str; 55] = [
     "collisions_ego_rear_end", "collisions_ego_front", "collisions_ego_side",
     "median_time_gap", "p05_time_gap", "following_steps", "min_ttc", "ttc_below_1_5s", "max_drac", "lane_departures", "lane_changes",
     "lane_departure_time", "max_lane_excursion", "road_departures", "road_departure_time", "sumo_offroad", "sumo_offroad_time", "min_clearance",
-    "min_centre_clearance", "rms_lateral_offset", "mean_speed_error", "max_position_error", "max_heading_error",
+    "min_centre_clearance", "rms_lateral_offset", "mean_speed_error", "sdlp", "standstill_time", "max_position_error", "max_heading_error",
     "run_collision_records", "run_emergency_stops", "run_teleports",
 ];
 
@@ -688,6 +688,8 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
                     f(min_of(&m.min_centre_clearance)),
                     f(m.rms_lateral_offset),
                     f(m.mean_speed_error),
+                    m.sdlp.map(f).unwrap_or_default(),
+                    f(m.standstill_time),
                     f(m.max_position_error),
                     f(m.max_heading_error),
                     stats.collisions.to_string(),

@@ -88,6 +88,15 @@ pub struct DriverMetrics {
     /// Collisions by what was hit and how (see the module docs).
     #[serde(default)]
     pub collisions: CollisionCounts,
+    /// Standard deviation of the lateral position (m) on straight stretches (curvature below
+    /// 1/2000 m) while the car keeps its lane (no corner outside it, no lane change under way
+    /// or within the last 3 s); `None` with fewer than 10 s of such driving.
+    #[serde(default)]
+    pub sdlp: Option<f64>,
+    /// Seconds at a standstill (below 0.5 m/s) without a stopped vehicle or obstacle within
+    /// 20 m ahead in the car's lane.
+    #[serde(default)]
+    pub standstill_time: f64,
     /// Median time gap to the leader (s), if the car ever followed one.
     #[serde(default)]
     pub median_time_gap: Option<f64>,
@@ -256,7 +265,19 @@ pub struct MetricsTracker {
     time_gaps: Vec<f64>,
     max_position_error: f64,
     max_heading_error: f64,
+    /// Lateral positions on straights while keeping the lane: count, sum, sum of squares.
+    sdlp: (u64, f64, f64),
+    /// Whether the driver keeps its lane this step (see [`MetricsTracker::set_keeping`]).
+    keeping: bool,
+    /// Step of the last lane change (corners back inside another lane).
+    last_change_step: Option<u64>,
+    standstill_steps: u64,
 }
+
+/// Curvature below which a stretch counts as straight for the SDLP (1/m).
+const STRAIGHT_CURVATURE: f64 = 1.0 / 2000.0;
+/// Steps after a lane change that the SDLP leaves out (3 s at 0.1 s).
+const SETTLE_STEPS: u64 = 30;
 
 impl MetricsTracker {
     /// A tracker for a `length x width` car on `course`, observed every `dt` seconds; the
@@ -300,7 +321,18 @@ impl MetricsTracker {
             time_gaps: Vec::new(),
             max_position_error: 0.0,
             max_heading_error: 0.0,
+            sdlp: (0, 0.0, 0.0),
+            keeping: true,
+            last_change_step: None,
+            standstill_steps: 0,
         }
+    }
+
+    /// Tells the tracker whether the driver means to keep its lane from this step on (a
+    /// risk-field ego whose target lane is the one it is in); `false` leaves the steps out of
+    /// the SDLP. Built-in drivers are taken as keeping it whenever no corner is outside it.
+    pub fn set_keeping(&mut self, keeping: bool) {
+        self.keeping = keeping;
     }
 
     /// Measures lane departures against the road's `lanes` (each lane's centre line along the
@@ -326,7 +358,6 @@ impl MetricsTracker {
         self.steps += 1;
         let near = course.nearest(x, y);
         self.distance = self.distance.max(near.station);
-        self.sum_lat2 += near.distance * near.distance;
         self.sum_dv += (v - self.target_speed).abs();
         let fp = Footprint { x, y, psi, length: self.length, width: self.width };
         let mut off_road = false;
@@ -355,16 +386,32 @@ impl MetricsTracker {
                 excursion = excursion.max(n.distance - half_lane);
             }
         }
+        // RMS offset and SDLP against the lane the car is on.
+        let in_lane = lane.nearest(x, y);
+        self.sum_lat2 += in_lane.distance * in_lane.distance;
+        let settled = self.last_change_step.is_none_or(|s| self.steps > s + SETTLE_STEPS);
+        if self.keeping && settled && self.out_of_lane.is_none() && in_lane.station > 0.0 && in_lane.station < lane_length {
+            let (lo, hi) = ((in_lane.station - 20.0).max(0.0), (in_lane.station + 20.0).min(lane_length));
+            let kappa = crate::convert::heading_difference(lane.point_at(hi).1, lane.point_at(lo).1) / (hi - lo).max(1.0);
+            if kappa < STRAIGHT_CURVATURE {
+                let n = in_lane.lateral;
+                self.sdlp = (self.sdlp.0 + 1, self.sdlp.1 + n, self.sdlp.2 + n * n);
+            }
+        }
         let began_in = self.current_lane.unwrap_or(lane_index);
         if excursion > 0.0 {
             let e = self.out_of_lane.get_or_insert((began_in, 0, 0.0));
             e.1 += 1;
             e.2 = e.2.max(excursion);
         } else if let Some(e) = self.out_of_lane.take() {
+            if e.0 != lane_index {
+                self.last_change_step = Some(self.steps);
+            }
             self.close_out_of_lane(e, lane_index);
         } else if lane_index != began_in {
             // Into another lane without a corner ever outside (a jump): a lane change too.
             self.lane_changes += 1;
+            self.last_change_step = Some(self.steps);
         }
         self.current_lane = Some(lane_index);
         self.road.update(off_road);
@@ -431,24 +478,28 @@ impl MetricsTracker {
 
     /// Records the time gap to the leader among `scene` (the road users and obstacles near
     /// the car centred at `(x, y)` with speed `v`).
+    /// Also counts the step as a standstill when the car is below 0.5 m/s without a stopped
+    /// body within 20 m ahead in its lane.
     pub fn observe_leader(&mut self, course: &Course, x: f64, y: f64, v: f64, scene: &Scene) {
-        if v < 1.0 {
-            return;
-        }
-        let me = course.nearest(x, y);
-        let mut best = f64::INFINITY;
-        for b in scene.users().iter().chain(scene.obstacles()) {
-            let n = course.nearest(b.x, b.y);
-            if (n.lateral - me.lateral).abs() >= 0.5 * (self.width + b.width) {
-                continue;
+        if v >= 1.0 || v < 0.5 {
+            let me = course.nearest(x, y);
+            let (mut best, mut best_v) = (f64::INFINITY, 0.0);
+            for b in scene.users().iter().chain(scene.obstacles()) {
+                let n = course.nearest(b.x, b.y);
+                if (n.lateral - me.lateral).abs() >= 0.5 * (self.width + b.width) {
+                    continue;
+                }
+                let gap = n.station - me.station - 0.5 * (self.length + b.length);
+                if n.station > me.station && gap < best {
+                    (best, best_v) = (gap, b.v);
+                }
             }
-            let gap = n.station - me.station - 0.5 * (self.length + b.length);
-            if n.station > me.station && gap < best {
-                best = gap;
+            if v >= 1.0 && best < 150.0 {
+                self.time_gaps.push(best.max(0.0) / v);
             }
-        }
-        if best < 150.0 {
-            self.time_gaps.push(best.max(0.0) / v);
+            if v < 0.5 && !(best < 20.0 && best_v < 0.5) {
+                self.standstill_steps += 1;
+            }
         }
     }
 
@@ -514,6 +565,11 @@ impl MetricsTracker {
             max_position_error: self.max_position_error,
             max_heading_error: self.max_heading_error,
             collisions: self.collisions,
+            sdlp: (self.sdlp.0 >= 100).then(|| {
+                let (k, m) = (self.sdlp.0 as f64, self.sdlp.1 / self.sdlp.0 as f64);
+                (self.sdlp.2 / k - m * m).max(0.0).sqrt()
+            }),
+            standstill_time: self.standstill_steps as f64 * self.dt,
             median_time_gap: quantile_of(&self.time_gaps, 0.5),
             p05_time_gap: quantile_of(&self.time_gaps, 0.05),
             following_steps: self.time_gaps.len() as u64,

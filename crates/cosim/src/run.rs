@@ -70,6 +70,8 @@ struct Ego {
     /// The stream of its lane decisions (apart from its controls' stream, so that a road
     /// without lane decisions draws the same controls).
     lane_sampler: Sampler,
+    /// When its target lane last changed (s).
+    changed_at: Option<f64>,
 }
 
 /// Seed offset of the lane decisions' stream of a driver (mixed with its seed).
@@ -114,8 +116,18 @@ impl Tactics {
         }
         let v_des = self.fields[lane.target].course().target_speed();
         self.road.options(&self.choice, &s, length, lane.target, &e.scene, v_des, &mut self.options);
-        lane.target = Road::choose(&self.choice, &self.options, e.lane_sampler.uniform());
+        let target = Road::choose(&self.choice, &self.options, e.lane_sampler.uniform());
+        if target != lane.target {
+            e.changed_at = Some(t);
+        }
+        lane.target = target;
         lane.last = Some(t);
+    }
+
+    /// Whether an ego at `(x, y)` keeps its lane at `t`: its centre is in its target lane and
+    /// the target has not changed in the last 3 s (the SDLP leaves the rest out).
+    fn keeping(&self, e: &Ego, t: f64, x: f64, y: f64) -> bool {
+        e.lane.is_none_or(|l| self.road.inside(l.target, x, y)) && e.changed_at.is_none_or(|c| t - c >= 3.0)
     }
 }
 
@@ -342,6 +354,7 @@ pub fn run_riskfield_in_lanes(
             scene: Scene::new(),
             lane: None,
             lane_sampler: Sampler::new(mix_seed(d.seed, LANE_STREAM)),
+            changed_at: None,
         });
     }
     sim.start(&sumo.args()?)?;
@@ -418,6 +431,10 @@ pub fn run_riskfield_in_lanes(
                         }
                     };
                     timing.vehicle_steps += 1;
+                    if let Some(tc) = &tactics {
+                        let keeping = tc.keeping(e, t, s.x, s.y);
+                        e.tracker.set_keeping(keeping);
+                    }
                     let station = e.tracker.observe(&course, t, s.x, s.y, s.psi, s.v, r.on_road);
                     watched.scene_for(slot, &s, &mut e.scene);
                     e.tracker.observe_leader(&course, s.x, s.y, s.v, &e.scene);
