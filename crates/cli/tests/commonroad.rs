@@ -250,10 +250,10 @@ fn ngsim_fits_with_lane_changes_and_road_users() {
     let v = json(&out);
     assert_eq!((v["samples"].as_u64(), v["vehicles"].as_array().unwrap().len()), (Some(177), 3));
     // The road users are seen where they are: the follower's road-user feature varies (its
-    // leader is ahead of it), the leader's is constant (nobody ahead; those behind do not count).
+    // leader is ahead of it). (The leader's varies too now that road users behind the car in
+    // another lane count: these vehicles change lanes.)
     let f_reason = |k: usize| v["vehicles"][k]["unidentified"].as_array().unwrap().iter().find(|u| u["weight"] == "F").map(|u| u["reason"].as_str().unwrap().to_string());
     assert_eq!((v["vehicles"][0]["vehicle"].as_str(), v["vehicles"][1]["vehicle"].as_str()), (Some("1"), Some("2")));
-    assert_eq!(f_reason(0).as_deref(), Some("constant"));
     assert_ne!(f_reason(1).as_deref(), Some("constant"));
     // A frame given twice is one line with its line and column, exit 2.
     let text = ngsim_csv();

@@ -65,7 +65,9 @@ fn check_course_end(risk: &str, params: &str, n: usize) {
         .arg(scenario())
         .arg("--drivers")
         .arg(&drivers)
-        .args(["--jobs", "2", "--seed", "0", "--out"])
+        // Each ego keeps the right lane: this is about the end of the route, not about going
+        // round the last tire through the left lane (the lane choice tests do that).
+        .args(["--lane-choice", "off", "--jobs", "2", "--seed", "0", "--out"])
         .arg(&out)
         .output()
         .unwrap());

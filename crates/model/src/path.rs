@@ -59,8 +59,9 @@
 //!
 //! **Road edges.** Where the field knows the paved road's extent beside its centre line
 //! ([`PathRisk::edges`]: the co-simulation does, from the SUMO network), each of the two
-//! edges is one more obstacle of B's term: `max_k exp(-e_k^2 / d_o^2)` with `e_k` the gap
-//! from the car's footprint to the edge at instant `k` (0 once a corner is past it), taken
+//! edges is one more obstacle of B's term: `max_k exp(-e_k^2 / d_e^2)` with `e_k` the gap
+//! from the car's footprint to the edge at instant `k` (0 once a corner is past it) and
+//! `d_e` = [`EDGE_KERNEL`] (0.1 m: the edge acts only within about 0.2 m of a corner), taken
 //! at the road users' instants in the lane's frame. A swerve round a tire then stays on the
 //! road, and a car drifting towards the kerb is pushed back as by an obstacle there.
 //!
@@ -534,6 +535,12 @@ pub(crate) fn fill_path_columns(
     }
 }
 
+/// Kernel width of the road edges (m; the course's `d_o` when that is smaller): an edge
+/// acts only once a corner comes within about 0.2 m of it. With the tires' 0.3 m a car
+/// centred in a 3 m lane with a 1.5 m shoulder-less right edge (the night course) was pushed
+/// 0.8-0.9 m to the left for good.
+pub const EDGE_KERNEL: f64 = 0.1;
+
 /// Adds the road edges' kernel to `kernel` (column-major): for each control, per edge, the
 /// largest `exp(-e^2 / d_o^2)` over the road users' instants, `e` the gap from the car's
 /// footprint (its half extent across the lane at the pose's heading) to the edge, in the
@@ -545,6 +552,7 @@ fn fill_edge_kernel(risk: &PathRisk, table: &PathTable, grid: &ControlGrid, fr: 
     let preview = *table.times.last().expect("at least one instant");
     let a_max = grid.u1_axis().min().abs().max(grid.u1_axis().max().abs());
     let reach = state.v.max(0.0) * preview + 0.5 * a_max * preview * preview + 0.5 * risk.length.hypot(risk.width);
+    let d_o = d_o.min(EDGE_KERNEL);
     let cut = Z_CUTOFF.sqrt() * d_o;
     if fr.n - reach - cut > -right && fr.n + reach + cut < left {
         return;

@@ -7,8 +7,8 @@
 //!    time gaps are measured by the co-simulation's metrics, exactly as an ego's.
 //! 2. **Fit**: `riskfield fit --fcd ... --vehicle rf_idm.0 --risk path --time-gap-search` on
 //!    that FCD (every other vehicle a road user), written to `fit-<cond>.json`.
-//! 3. **Drive**: the fitted driver (its weights, preview and time gap) drives `--replicates`
-//!    times behind the same leader, in the same scenario with the same SUMO seed, one ego per
+//! 3. **Drive**: the fitted driver (its weights, preview and time gap; no lane changes, as
+//!    the IDM car) drives `--replicates` times behind the same leader, in the same scenario with the same SUMO seed, one ego per
 //!    run, sampler seeds derived from the seed.
 //!
 //! Writes `idm.md` (the table) and `idm.json` (every figure of it) to `--out`.
@@ -270,6 +270,8 @@ pub fn conditions(a: &Args) -> Result<Vec<Condition>> {
                 ("--risk", "path".into()),
                 ("--preview", fit.preview.to_string()),
                 ("--time-gap", fit.time_gap.to_string()),
+                // Car following against car following: the IDM car kept its lane.
+                ("--lane-choice", "off".into()),
                 ("--out", dir.display().to_string()),
             ])?;
             let p = prepare(&b)?;
