@@ -9,7 +9,7 @@ rf=target/release/riskfield
 c=fuzz/corpus
 w=$(mktemp -d)
 trap 'rm -rf "$w"' EXIT
-for t in course log others params fit_json net routes fcd statistic ssm; do mkdir -p "$c/$t"; done
+for t in course log others params fit_json net routes fcd statistic ssm plan result; do mkdir -p "$c/$t"; done
 # A short run among SUMO traffic (FCD of every vehicle, statistic, SSM), and one on the night course.
 "$rf" sumo run --scenario sumo-scenarios/night-course-traffic --params 0.544,50,0.05,1.416,40.782,5 \
     --max-time 15 --fcd-all --ssm --out "$w/traffic" >/dev/null
@@ -23,6 +23,11 @@ for r in traffic night; do
     cp "$w/$r"/lane-*.json "$c/course/" 2>/dev/null || true
 done
 cp "$(ls -d "$w"/traffic/runs/*/ | head -1)/ssm.xml" "$c/ssm/traffic.ssm.xml"
+# Plans and driver results of those runs.
+for r in traffic night; do
+    cp "$w/$r/plan.json" "$c/plan/$r.plan.json"
+    cp "$w/$r"/drivers/*.json "$c/result/"
+done
 cp crates/model/benches/*.json "$c/course/"
 printf '{"centerline": [[0.0, 0.0], [100.0, 0.0], [200.0, 10.0]],\n "obstacles": [[150.0, 5.0]],\n "obstacle_diameter": 0.3, "target_speed": 20.0, "lane_width": 3.0}\n' > "$c/course/readme.json"
 # Logs and road users: simulate writes the log; the road users are a leader and a parked car.

@@ -5,6 +5,7 @@
 //!
 //! Each subcommand lives in its own module under `cmd/`. Errors end the command with one line
 //! on stderr and exit status 2 for bad input (1 for anything else); nothing panics on input.
+//! A batch whose drivers ran but some ended in error writes its summary and exits with 3.
 
 mod cmd;
 
@@ -69,7 +70,7 @@ fn main() -> ExitCode {
                 let names: Vec<&str> = lines.take_while(|l| !l.starts_with("Usage:")).collect();
                 first = format!("{first} {}", names.join(", "));
             }
-            eprintln!("{first} (see --help)");
+            eprintln!("{} (see --help)", cap_words(&first));
             return ExitCode::from(2);
         }
     };
@@ -90,7 +91,13 @@ fn main() -> ExitCode {
         Command::Idm(a) => cmd::idm::run(a),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(()) => match cmd::common::failed_drivers() {
+            0 => ExitCode::SUCCESS,
+            n => {
+                eprintln!("error: {n} driver{} ended in error (status=error in the summary); exit status {}", if n == 1 { "" } else { "s" }, cmd::common::EXIT_DRIVER_ERRORS);
+                ExitCode::from(cmd::common::EXIT_DRIVER_ERRORS)
+            }
+        },
         Err(e) => {
             // One line: the outermost message and whatever its causes add to it.
             let mut line = e.to_string();
@@ -100,10 +107,19 @@ fn main() -> ExitCode {
                     line = format!("{line}: {c}");
                 }
             }
-            eprintln!("error: {}", line.replace('\n', " "));
+            eprintln!("error: {}", cap_words(&line.replace('\n', " ")));
             ExitCode::from(2)
         }
     }
+}
+
+/// The message with every word longer than 200 characters cut to its first 40 (a bad value
+/// of 10 million digits once came back whole, from clap's message and from ours).
+fn cap_words(line: &str) -> String {
+    if line.len() <= 200 {
+        return line.to_string();
+    }
+    line.split(' ').map(|w| if w.chars().count() > 200 { cmd::common::cap(w) } else { w.to_string() }).collect::<Vec<_>>().join(" ")
 }
 
 #[cfg(test)]
@@ -268,7 +284,8 @@ mod reference {
         format!(
             "# Command reference\n\n<!-- Generated from the parser's definitions by `RISKFIELD_BLESS=1 cargo test -p riskfield-cli --bin riskfield reference`; do not edit. -->\n\n\
              Every command's `--help`, generated from the parser itself (a test fails when this page is stale).\n\
-             Errors end a command with one line on stderr and exit status 2.\n\n{toc}{body}"
+             Errors end a command with one line on stderr and exit status 2. A command that ran SUMO batches to their end \
+             but had a driver end in error (`status=error` in the summary) writes everything it writes and exits with status 3.\n\n{toc}{body}"
         )
     }
 

@@ -237,3 +237,41 @@ fn readme_forms_with_negative_values_run() {
     let e = one_line_error(&["fit", "--course", s(&course), "--log", s(&log), "--preview", "1.2", "--footprint", "4.5"]);
     assert!(e.contains("--footprint 4.5: expected L,W"), "{e}");
 }
+
+/// Round 3 of hostile input (issue 23): values that once hung, aborted or were written back
+/// as `inf` end with one line and exit 2, the bad value echoed at most in part.
+#[test]
+fn round_3_extremes_end_with_one_line() {
+    let nc = repo().join("sumo-scenarios/night-course");
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("o");
+    let png = d.path().join("map.png");
+    let p6 = "0.55,37,0.02,1.4,38,0.87";
+    let bench = repo().join("crates/model/benches/night-course.json");
+    for (args, want) in [
+        (vec!["sumo", "run", "--depart", "1e9", "--params", p6, "--scenario", s(&nc), "--out", s(&out)], "more than the 1e6 s"),
+        (vec!["sumo", "run", "--car-length", "nan", "--params", p6, "--scenario", s(&nc), "--out", s(&out)], "--car-length"),
+        (vec!["sumo", "run", "--car-width", "1e308", "--params", p6, "--scenario", s(&nc), "--out", s(&out)], "100 m"),
+        (vec!["course", "plot", "--scenario", s(&nc), "--closeup", "1e308", "--out", s(&png)], "--closeup"),
+        (vec!["course", "plot", "--scenario", s(&nc), "--size", "100000", "100000", "--out", s(&png)], "--size"),
+        (vec!["course", "plot", "--scenario", s(&nc), "--size", "0", "0", "--out", s(&png)], "--size"),
+        (vec!["trials", "--decision-dt", "1e-9", "--out", s(&out)], "0.001 to 10 s"),
+        (vec!["trials", "--noise", "1e308,1e308", "--out", s(&out)], "at most 100 m"),
+        (vec!["idm", "--depart", "1e308", "--out", s(&out)], "--depart"),
+        (vec!["characterize", "--n", "1", "--out", s(&out)], "--n"),
+        (vec!["calibrate", "--b", "1e308", "--out", s(&out)], "1e6"),
+        (vec!["fit", "--search-tol", "nan", "--course", "c.json", "--log", "l.csv"], "--search-tol"),
+        (vec!["simulate", "--course", s(&bench), "--params", PARAMS, "--u1-grid", "-1e308:1e308:21", "--steps", "10", "--out", s(&out)], "--u1-grid"),
+        (vec!["simulate", "--course", s(&bench), "--params", PARAMS, "--start", "1e308,0,20,0", "--steps", "10", "--out", s(&out)], "--start"),
+        (vec!["course", "export", "--scenario", s(&nc), "--target-speed", "1e308", "--out", s(&out)], "target speed"),
+    ] {
+        let e = one_line_error(&args);
+        assert!(e.contains(want), "{args:?}: {e}");
+    }
+    assert!(!png.exists(), "no image left behind");
+    assert!(!out.exists(), "nothing written");
+    // A 100,000-digit value comes back cut to its first characters.
+    let long = "9".repeat(100_000);
+    let e = one_line_error(&["sumo", "run", "--depart", &long, "--params", p6, "--scenario", s(&nc), "--out", s(&out)]);
+    assert!(e.len() < 400 && e.contains("100000 characters"), "{} bytes", e.len());
+}

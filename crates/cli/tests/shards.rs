@@ -250,3 +250,38 @@ fn a_worker_stops_when_its_batch_process_is_killed() {
     }
     assert!(!d.path().join("o/summary.json").exists());
 }
+
+#[test]
+fn plan_ids_cannot_leave_the_output_folder() {
+    let d = tempfile::tempdir().unwrap();
+    let plan = d.path().join("plan");
+    let mut c = exe();
+    c.args(["population", "plan"]);
+    ok(spec(&mut c, 11, 8).arg("--out").arg(&plan).output().unwrap());
+    let text = read(plan.join("plan.json"));
+    for (from, to) in [("\"d00000\"", "\"../../evil2\""), ("\"run-00000\"", "\"../../evil3\"")] {
+        std::fs::write(plan.join("plan.json"), text.replacen(from, to, 1)).unwrap();
+        let out = d.path().join("a").join("b").join("out");
+        let err = refused(exe().args(["population", "run", "--plan"]).arg(&plan).args(["--out"]).arg(&out).output().unwrap());
+        assert!(err.contains("plan.json") && err.contains("../../evil"), "{err}");
+        assert!(!d.path().join("a/evil2.json").exists() && !d.path().join("a/evil3").exists() && !d.path().join("a/b/out/drivers").exists(), "nothing written");
+    }
+}
+
+#[test]
+fn another_drivers_result_copied_over_is_not_merged() {
+    let d = tempfile::tempdir().unwrap();
+    let (s1, s2) = (d.path().join("s1"), d.path().join("s2"));
+    ok(population(&s1, Some("1/2")));
+    ok(population(&s2, Some("2/2")));
+    // d00002 is in shard 1 (runs of 2 drivers, 2 runs per shard); d00000 too.
+    std::fs::copy(s1.join("drivers/d00000.json"), s1.join("drivers/d00002.json")).unwrap();
+    let err = refused(merge(&[&s1, &s2], &d.path().join("m")));
+    assert!(err.contains("d00002.json") && err.contains("not the result of driver d00002") && err.contains("\"d00000\""), "{err}");
+    // Run again, the shard drives d00002's run again, and the merge goes through.
+    ok(population(&s1, Some("1/2")));
+    ok(merge(&[&s1, &s2], &d.path().join("m")));
+    let summary = read(d.path().join("m/summary.csv"));
+    assert_eq!(summary.lines().filter(|l| l.starts_with("d00002,")).count(), 1, "{summary}");
+    assert_eq!(summary.lines().filter(|l| l.starts_with("d00000,")).count(), 1, "{summary}");
+}

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use common::{exe, ok, read};
+use common::{drivers_failed, exe, ok, read};
 
 fn scenario() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sumo-scenarios/night-course")
@@ -90,7 +90,7 @@ fn worker_of(parent: u32) -> Option<u32> {
 
 /// Runs the long batch of `n` drivers into `out`, sending `signal` (as `kill` takes it) to
 /// its first worker while that drives.
-fn signal_the_first_worker(out: &Path, n: usize, signal: &str) {
+fn signal_the_first_worker(out: &Path, n: usize, signal: &str) -> std::process::Output {
     let child = long_population(out, n, 1).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
     let t0 = Instant::now();
     let worker = loop {
@@ -102,7 +102,7 @@ fn signal_the_first_worker(out: &Path, n: usize, signal: &str) {
     };
     std::thread::sleep(Duration::from_millis(50));
     assert!(Command::new("kill").args([signal, &worker.to_string()]).status().unwrap().success());
-    ok(child.wait_with_output().unwrap());
+    child.wait_with_output().unwrap()
 }
 
 #[test]
@@ -112,7 +112,8 @@ fn a_worker_killed_by_a_signal_is_retried_on_rerun() {
     let n = 4;
     // SIGKILL the first worker (as the OOM killer would) while its run is under way; the
     // batch records its drivers as failed and goes on with the other run.
-    signal_the_first_worker(&crashed, n, "-KILL");
+    // The summary is written and the exit status says drivers failed.
+    drivers_failed(signal_the_first_worker(&crashed, n, "-KILL"));
     let summary: serde_json::Value = serde_json::from_str(&read(crashed.join("summary.json"))).unwrap();
     assert_eq!(summary["aggregate"]["errors"], 2, "{summary}");
     let failed: Vec<&serde_json::Value> = summary["drivers"].as_array().unwrap().iter().filter(|r| !r["error"].is_null()).collect();
@@ -131,7 +132,7 @@ fn a_worker_that_aborts_loses_no_other_ego() {
     let n = 4;
     // SIGABRT the first worker, as one of SUMO's internal assertions would: the abort
     // reproduces, so it is not retried, but each ego of the shared run is driven again alone.
-    signal_the_first_worker(&out, n, "-ABRT");
+    ok(signal_the_first_worker(&out, n, "-ABRT"));
     let summary: serde_json::Value = serde_json::from_str(&read(out.join("summary.json"))).unwrap();
     assert_eq!(summary["aggregate"]["errors"], 0, "{summary}");
     let drivers = summary["drivers"].as_array().unwrap();
@@ -149,7 +150,7 @@ fn a_reported_sumo_error_is_kept_on_rerun() {
     let csv = d.path().join("drivers.csv");
     std::fs::write(&csv, "id,A,B,C,D,E\nfirst,0.544,16.349,0,1.416,40.782\ntire0,0.544,16.349,0,1.416,40.782\n").unwrap();
     let out = d.path().join("out");
-    let run = || ok(exe().args(["sumo", "run", "--risk", "paper", "--max-time", "5", "--scenario"]).arg(scenario()).arg("--drivers").arg(&csv).arg("--out").arg(&out).output().unwrap());
+    let run = || drivers_failed(exe().args(["sumo", "run", "--risk", "paper", "--max-time", "5", "--scenario"]).arg(scenario()).arg("--drivers").arg(&csv).arg("--out").arg(&out).output().unwrap());
     run();
     let first = read(out.join("drivers/tire0.json"));
     assert!(first.contains("tire0") && !first.contains("retry"), "{first}");
@@ -171,8 +172,8 @@ fn a_failing_run_is_recorded_and_the_batch_goes_on() {
     // "tire0" is already a vehicle of the scenario: SUMO refuses to add an ego with that id.
     std::fs::write(&csv, "id,A,B,C,D,E\nfirst,0.544,16.349,0,1.416,40.782\ntire0,0.544,16.349,0,1.416,40.782\nlast,0.544,16.349,0,1.416,40.782\n").unwrap();
     let out = d.path().join("out");
-    let o = ok(exe().args(["sumo", "run", "--risk", "paper", "--max-time", "5", "--scenario"]).arg(scenario()).arg("--drivers").arg(&csv).arg("--out").arg(&out).output().unwrap());
-    let _ = o;
+    // `sumo run` writes the summary and exits 3: a driver ended in error.
+    drivers_failed(exe().args(["sumo", "run", "--risk", "paper", "--max-time", "5", "--scenario"]).arg(scenario()).arg("--drivers").arg(&csv).arg("--out").arg(&out).output().unwrap());
     let summary: serde_json::Value = serde_json::from_str(&read(out.join("summary.json"))).unwrap();
     let drivers = summary["drivers"].as_array().unwrap();
     assert_eq!(drivers.len(), 3);
@@ -399,4 +400,85 @@ fn departures_follow_the_route_vtype_depart_and_speed_options() {
     assert!(err.contains("--depart-lane 5") && err.contains("e00"), "{err}");
     let err = fails_before_any_run(&scen, &["--route", "ego,nowhere"], &d.path().join("o3"));
     assert!(err.contains("no route 'nowhere' (routes: other, ego)"), "{err}");
+}
+
+/// A copy of the night course whose first tire is named like a population's driver `d00001`,
+/// so that SUMO refuses to add that ego and its run ends in error.
+fn scenario_with_a_taken_id(dir: &Path) -> PathBuf {
+    let to = dir.join("taken");
+    std::fs::create_dir_all(&to).unwrap();
+    for e in std::fs::read_dir(scenario()).unwrap() {
+        let p = e.unwrap().path();
+        let text = read(p.clone());
+        let text = if p.to_string_lossy().ends_with(".rou.xml") { text.replace("id=\"tire0\"", "id=\"d00001\"") } else { text };
+        std::fs::write(to.join(p.file_name().unwrap()), text).unwrap();
+    }
+    to
+}
+
+#[test]
+fn population_exits_3_when_a_driver_ends_in_error() {
+    let d = tempfile::tempdir().unwrap();
+    let sc = scenario_with_a_taken_id(d.path());
+    let out = d.path().join("out");
+    drivers_failed(
+        exe().args(["population", "--drivers", "2", "--seed", "11", "--max-time", "3", "--egos-per-run", "1", "--scenario"]).arg(&sc).arg("--out").arg(&out).output().unwrap(),
+    );
+    let summary: serde_json::Value = serde_json::from_str(&read(out.join("summary.json"))).unwrap();
+    assert_eq!(summary["aggregate"]["errors"], 1, "{summary}");
+    assert_eq!(summary["aggregate"]["drivers"], 2, "{summary}");
+}
+
+#[test]
+fn compare_exits_3_when_a_driver_ends_in_error_and_still_writes_its_table() {
+    let d = tempfile::tempdir().unwrap();
+    let sc = scenario_with_a_taken_id(d.path());
+    let out = d.path().join("out");
+    drivers_failed(
+        exe().args(["sumo", "compare", "--models", "riskfield-paper,krauss", "--drivers", "2", "--max-time", "3", "--egos-per-run", "1", "--scenario"])
+            .arg(&sc)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap(),
+    );
+    let table = read(out.join("compare.md"));
+    assert!(table.contains("riskfield-paper") && table.contains("krauss"), "{table}");
+}
+
+#[test]
+fn no_error_exits_0() {
+    let d = tempfile::tempdir().unwrap();
+    ok(population(&d.path().join("ok"), 1, 1).output().unwrap());
+}
+
+/// A user's scenario of LC2013 vTypes without sublanes in its config runs as configured:
+/// `--lateral-resolution auto` adds no sublane model (there are no obstacles), so SUMO does
+/// not refuse LC2013; forcing one (`--lateral-resolution 0.3`) is SUMO's refusal, recorded.
+#[test]
+fn lc2013_scenarios_run_without_a_forced_sublane_model() {
+    let d = tempfile::tempdir().unwrap();
+    let traffic = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sumo-scenarios/night-course-traffic");
+    let night = std::fs::canonicalize(scenario()).unwrap();
+    let routes = read(traffic.join("night-course-traffic.rou.xml")).replace("<vType id=\"car\" ", "<vType id=\"car\" laneChangeModel=\"LC2013\" ");
+    assert!(routes.contains("LC2013"));
+    std::fs::write(d.path().join("lc.rou.xml"), routes).unwrap();
+    let cfg = format!(
+        "<configuration><input><net-file value=\"{}\"/><route-files value=\"lc.rou.xml\"/><additional-files value=\"{}\"/></input><time><end value=\"300\"/><step-length value=\"0.1\"/></time></configuration>",
+        night.join("night-course.net.xml").display(),
+        night.join("night-course.add.xml").display()
+    );
+    std::fs::write(d.path().join("lc.sumocfg"), cfg).unwrap();
+    let run = |lat: &str, out: &str| {
+        exe().args(["sumo", "run", "--max-time", "20", "--lateral-resolution", lat, "--params", "0.544,35,0.02,1.416,40.782,0.85", "--scenario"]).arg(d.path()).arg("--out").arg(d.path().join(out)).output().unwrap()
+    };
+    let o = ok(run("auto", "auto"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("sublane model: off"), "{}", String::from_utf8_lossy(&o.stderr));
+    let job = read(d.path().join("auto/runs/run-00000/job.json"));
+    assert!(job.contains("\"lateral_resolution\": \"scenario\""), "{job}");
+    let log = read(d.path().join("auto/runs/run-00000/worker.log"));
+    assert!(log.starts_with("sumo command line:") && !log.contains("--lateral-resolution"), "{log}");
+    drivers_failed(run("0.3", "forced"));
+    let summary = read(d.path().join("forced/summary.csv"));
+    assert!(summary.contains("LC2013") || summary.contains("sublane"), "SUMO's refusal is the driver's error: {summary}");
 }

@@ -44,7 +44,8 @@ fn the_five_models_see_the_same_background_traffic() {
     let sumo_of = |m: &str| -> serde_json::Value { serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(run(m).join("job.json")).unwrap()).unwrap()["sumo"].clone() };
     for m in MODELS {
         assert_eq!(sumo_of(m), sumo_of(MODELS[0]), "{m}: SUMO setup differs");
-        assert_eq!(sumo_of(m)["lateral_resolution"], 0.3, "{m}: no sublane model");
+        // `auto`: the scenario config's own sublane model (0.3 m) stands, nothing is added.
+        assert_eq!(sumo_of(m)["lateral_resolution"], "scenario", "{m}: not the scenario's sublane model");
     }
     for m in ["krauss", "idm"] {
         let add = std::fs::read_to_string(run(m).join("builtin.add.xml")).unwrap();

@@ -192,9 +192,48 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CosimError> {
     std::fs::rename(&tmp, path).map_err(|e| io_err(path, e))
 }
 
+/// A driver result file's text (named `path` in errors).
+pub fn parse_result(text: &str, path: &Path) -> Result<DriverResult, CosimError> {
+    serde_json::from_str(text).map_err(|e| CosimError::Parse { path: path.to_owned(), line: e.line(), message: format!("not a driver result: {e}") })
+}
+
+/// Driver `id`'s result file, if it holds a result of that driver (a file copied over from
+/// another driver is no result of this one).
 fn read_result(out: &Path, id: &str) -> Option<DriverResult> {
     let text = std::fs::read_to_string(driver_path(out, id)).ok()?;
-    serde_json::from_str(&text).ok()
+    serde_json::from_str::<DriverResult>(&text).ok().filter(|r| r.id == id)
+}
+
+/// Driver `d`'s result of this plan's `job`: its own id, seed and weights, from the job's run
+/// or its solo rerun. Anything else (another driver's or another plan's file) is no result,
+/// and the driver is driven again.
+fn planned_result(out: &Path, job: &Job, d: &DriverSpec) -> Option<DriverResult> {
+    read_result(out, &d.id).filter(|r| is_result_of(r, job, d))
+}
+
+/// Whether `r` is what driving `d` in `job` writes (see [`planned_result`]).
+pub fn is_result_of(r: &DriverResult, job: &Job, d: &DriverSpec) -> bool {
+    let base = base_result(job, d);
+    r.id == d.id && r.seed == d.seed && r.params == base.params && r.model == base.model && (r.run == job.run || r.run == format!("solo-{}", d.id))
+}
+
+/// Checks the ids of a plan read from a file: driver ids and run ids name files and folders
+/// (`drivers/<id>.json`, `runs/<run>/`), so they follow the rule of `--drivers` ids
+/// ([`crate::population::check_driver_id`]); a `"../../evil"` edited into a `plan.json`
+/// would otherwise write outside the output folder. Every driver appears once.
+pub fn check_plan(plan: &[Job], source: &Path) -> Result<(), CosimError> {
+    let bad = |m: String| CosimError::Invalid(format!("{}: {m}", source.display()));
+    let mut seen = std::collections::HashSet::new();
+    for j in plan {
+        crate::population::check_driver_id(&j.run).map_err(|m| bad(format!("run {}", m.trim_start_matches("driver "))))?;
+        for d in &j.drivers {
+            crate::population::check_driver_id(&d.id).map_err(bad)?;
+            if !seen.insert(d.id.as_str()) {
+                return Err(bad(format!("driver id {:?} appears twice", d.id)));
+            }
+        }
+    }
+    Ok(())
 }
 
 fn base_result(job: &Job, d: &DriverSpec) -> DriverResult {
@@ -236,9 +275,8 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
             let xml = model.vtype_xml_with(job.ego.length, job.ego.width, course.target_speed(), *tau, *keep_lane);
             write_atomic(&add, xml.as_bytes())?;
             sumo.extra_additional.push(add);
-            // The sublane model stays on for every model, as for the egos: the same scenario,
-            // seed and background traffic whoever drives.
-            sumo.lateral_resolution = sumo.lateral_resolution.or(Some(0.3));
+            // The sublane model is the run's, as for the egos: the same scenario, seed and
+            // background traffic whoever drives.
             run_builtin_in_lanes(sim, &sumo, &job.ego, course.clone(), &lanes, &model.vtype_id(), job.drivers.len())?
         }
     };
@@ -302,8 +340,9 @@ pub fn run_batch(
     jobs: usize,
     mut observe: impl FnMut(&BatchEvent),
 ) -> Result<Vec<DriverResult>, CosimError> {
-    std::fs::create_dir_all(out.join("drivers")).map_err(|e| io_err(out, e))?;
     let plan_path = out.join("plan.json");
+    check_plan(plan, &plan_path)?;
+    std::fs::create_dir_all(out.join("drivers")).map_err(|e| io_err(out, e))?;
     let stored = relative_plan(out, plan);
     let plan_json = serde_json::to_vec_pretty(&stored).expect("plan serialises");
     match std::fs::read(&plan_path) {
@@ -324,7 +363,7 @@ pub fn run_batch(
     }
     // Jobs with a driver without a result, or whose worker crashed last time.
     let pending: Vec<Job> =
-        plan.iter().filter(|j| j.drivers.iter().any(|d| read_result(out, &d.id).is_none_or(|r| r.retryable()))).cloned().collect();
+        plan.iter().filter(|j| j.drivers.iter().any(|d| planned_result(out, j, d).is_none_or(|r| r.retryable()))).cloned().collect();
     let skipped = plan.len() - pending.len();
     if skipped > 0 {
         let drivers = plan.iter().filter(|j| !pending.iter().any(|p| p.run == j.run)).map(|j| j.drivers.len()).sum();
@@ -419,7 +458,7 @@ fn run_one(out: &Path, job: &Job, worker: &WorkerCommand) -> Result<BatchEvent, 
         None
     } else {
         let log = std::fs::read_to_string(&log_path).unwrap_or_default();
-        let last = log.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("").trim().to_string();
+        let last = log.lines().rev().find(|l| !l.trim().is_empty() && !l.starts_with("sumo command line:")).unwrap_or("").trim().to_string();
         let why = if status.success() { "worker wrote no result".to_string() } else { format!("worker failed ({status})") };
         Some(if last.is_empty() { why } else { format!("{why}: {last}") })
     };
@@ -446,7 +485,7 @@ pub fn collect_results(out: &Path, plan: &[Job]) -> Result<Vec<DriverResult>, Co
     let mut v = Vec::new();
     for j in plan {
         for d in &j.drivers {
-            v.push(read_result(out, &d.id).ok_or_else(|| CosimError::Invalid(format!("no result for driver {} in {}", d.id, out.display())))?);
+            v.push(planned_result(out, j, d).ok_or_else(|| CosimError::Invalid(format!("no result for driver {} in {}", d.id, out.display())))?);
         }
     }
     Ok(v)
@@ -499,20 +538,21 @@ pub struct Aggregate {
     /// Sum of lane changes.
     #[serde(default)]
     pub lane_changes: u64,
-    /// Mean lane departure time (s).
-    pub mean_lane_departure_time: f64,
+    /// Mean lane departure time (s); `None` over nobody (every driver in error).
+    pub mean_lane_departure_time: Option<f64>,
     /// Mean largest lane excursion (m).
-    pub mean_max_lane_excursion: f64,
+    pub mean_max_lane_excursion: Option<f64>,
     /// Sum of road departures.
     pub road_departures: u64,
-    /// Mean minimum clearance over all obstacles (m).
-    pub mean_min_clearance: f64,
+    /// Mean over drivers that had obstacles of their minimum clearance to any (m); `None`
+    /// when no driver had an obstacle.
+    pub mean_min_clearance: Option<f64>,
     /// Mean RMS lateral offset (m).
-    pub mean_rms_lateral_offset: f64,
+    pub mean_rms_lateral_offset: Option<f64>,
     /// Mean of mean |v - v_tgt| (m/s).
-    pub mean_speed_error: f64,
-    /// Mean time to finish of finishers (s).
-    pub mean_time_to_finish: f64,
+    pub mean_speed_error: Option<f64>,
+    /// Mean time to finish of finishers (s); `None` when nobody finished.
+    pub mean_time_to_finish: Option<f64>,
     /// Sum of SUMO emergency stops over runs.
     pub emergency_stops: u64,
     /// Sum of SUMO teleports over runs.
@@ -546,14 +586,24 @@ pub struct Aggregate {
     pub min_p05_time_gap: Option<f64>,
     /// Mean time in the network (s).
     #[serde(default)]
-    pub mean_driven_time: f64,
+    pub mean_driven_time: Option<f64>,
+    /// Vehicle-km driven by the drivers without error: the exposure of the rates below.
+    #[serde(default)]
+    pub vehicle_km: f64,
+    /// Each kind of event (collisions by what was hit, lane and road departures, SSM
+    /// conflicts under 1.5 s TTC) as a share of drivers and a rate per vehicle-km, each with
+    /// its 95 % interval (Wilson, exact Poisson).
+    #[serde(default)]
+    pub events: Vec<crate::intervals::EventRate>,
 }
 
 /// Aggregates results (means over drivers without error).
 pub fn aggregate(results: &[DriverResult]) -> Aggregate {
     let ok: Vec<&DriverMetrics> = results.iter().filter_map(|r| r.metrics.as_ref()).collect();
-    let n = ok.len().max(1) as f64;
-    let mean = |f: &dyn Fn(&DriverMetrics) -> f64| ok.iter().map(|m| f(m)).sum::<f64>() / n;
+    // A mean over nobody is `None`, not 0.
+    let mean_of = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+    let mean = |f: &dyn Fn(&DriverMetrics) -> f64| mean_of(&ok.iter().map(|m| f(m)).collect::<Vec<f64>>());
+    let clearances: Vec<f64> = ok.iter().filter(|m| !m.min_clearance.is_empty()).map(|m| min_of(&m.min_clearance)).collect();
     let fin: Vec<f64> = ok.iter().filter_map(|m| m.time_to_finish).collect();
     let ssm: Vec<&crate::ssm::SsmMeasures> = ok.iter().filter_map(|m| m.ssm.as_ref()).collect();
     let mut ttcs: Vec<f64> = ssm.iter().filter_map(|s| s.min_ttc).collect();
@@ -569,6 +619,7 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
             sum.side += x.side;
         }
     }
+    let vehicle_km = ok.iter().map(|m| m.distance).sum::<f64>() / 1000.0;
     let mut runs = std::collections::BTreeMap::new();
     for r in results {
         if let Some(s) = &r.run_statistics {
@@ -590,10 +641,10 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
         mean_lane_departure_time: mean(&|m| m.lane_departure_time),
         mean_max_lane_excursion: mean(&|m| m.max_lane_excursion),
         road_departures: ok.iter().map(|m| m.road_departures as u64).sum(),
-        mean_min_clearance: mean(&|m| min_of(&m.min_clearance).min(1e9)),
+        mean_min_clearance: mean_of(&clearances),
         mean_rms_lateral_offset: mean(&|m| m.rms_lateral_offset),
         mean_speed_error: mean(&|m| m.mean_speed_error),
-        mean_time_to_finish: if fin.is_empty() { 0.0 } else { fin.iter().sum::<f64>() / fin.len() as f64 },
+        mean_time_to_finish: mean_of(&fin),
         emergency_stops: runs.values().map(|s| s.emergency_stops).sum(),
         teleports: runs.values().map(|s| s.teleports).sum(),
         with_ssm: ssm.len(),
@@ -606,7 +657,33 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
         median_time_gap: median_sorted(&gaps),
         min_p05_time_gap: ok.iter().filter_map(|m| m.p05_time_gap).reduce(f64::min),
         mean_driven_time: mean(&|m| m.driven_time),
+        vehicle_km,
+        events: event_rates(&ok, vehicle_km),
     }
+}
+
+/// The event figures of [`Aggregate::events`].
+fn event_rates(ok: &[&DriverMetrics], vehicle_km: f64) -> Vec<crate::intervals::EventRate> {
+    let n = ok.len() as u64;
+    let event = |name: &str, count: &dyn Fn(&DriverMetrics) -> u64| {
+        let counts: Vec<u64> = ok.iter().map(|m| count(m)).collect();
+        crate::intervals::EventRate::new(name, counts.iter().filter(|&&c| c > 0).count() as u64, n, counts.iter().sum(), vehicle_km)
+    };
+    let mut v = vec![
+        event("collisions_obstacle", &|m| m.collisions.obstacle.total() as u64),
+        event("collisions_vehicle", &|m| m.collisions.vehicle.total() as u64),
+        event("collisions_ego", &|m| m.collisions.ego.total() as u64),
+        event("lane_departures", &|m| m.lane_departures as u64),
+        event("road_departures", &|m| m.road_departures as u64),
+    ];
+    // Conflicts only over drivers SUMO's SSM device measured.
+    let ssm: Vec<&DriverMetrics> = ok.iter().copied().filter(|m| m.ssm.is_some()).collect();
+    if !ssm.is_empty() {
+        let km = ssm.iter().map(|m| m.distance).sum::<f64>() / 1000.0;
+        let counts: Vec<u64> = ssm.iter().map(|m| m.ssm.as_ref().map_or(0, |s| s.ttc_below_1_5s as u64)).collect();
+        v.push(crate::intervals::EventRate::new("ttc_below_1_5s", counts.iter().filter(|&&c| c > 0).count() as u64, ssm.len() as u64, counts.iter().sum(), km));
+    }
+    v
 }
 
 /// The median of sorted values (the mean of the middle two for an even count).
@@ -684,8 +761,9 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
                     f(m.road_departure_time),
                     m.sumo_offroad.to_string(),
                     f(m.sumo_offroad_time),
-                    f(min_of(&m.min_clearance)),
-                    f(min_of(&m.min_centre_clearance)),
+                    // Empty without obstacles (no clearance to anything), not `inf`.
+                    if m.min_clearance.is_empty() { String::new() } else { f(min_of(&m.min_clearance)) },
+                    if m.min_centre_clearance.is_empty() { String::new() } else { f(min_of(&m.min_centre_clearance)) },
                     f(m.rms_lateral_offset),
                     f(m.mean_speed_error),
                     f(m.max_position_error),
@@ -728,7 +806,7 @@ mod tests {
             t.sumo_contact(&format!("tire{s}"), false, 1);
         }
         for s in 0..ego_contacts {
-            t.sumo_contact("other", true, 10 * s + 5);
+            t.sumo_contact(&format!("other{s}"), true, 10 * s + 5);
         }
         DriverResult {
             id: id.into(),
@@ -773,7 +851,7 @@ mod tests {
         let plan = vec![Job {
             run: "run-0".into(),
             driving: Driving::Riskfield,
-            drivers: vec![DriverSpec { id: "a".into(), params: vec![1.0; 5], seed: 1 }],
+            drivers: vec![DriverSpec { id: "a".into(), params: vec![1.0, 2.0, 3.0, 4.0, 5.0], seed: 1 }],
             sumo: SumoSetup::new("/scenarios/x.sumocfg"),
             ego: EgoSetup::default(),
             course: dir.join("course.json"),
@@ -839,9 +917,9 @@ mod tests {
         };
         let rs = [
             result("plain", "run-0", 0, 0, 0),
-            with("close", SsmMeasures { conflicts: 2, min_ttc: Some(0.8), ttc_below_1_5s: 1, max_drac: Some(5.5) }),
+            with("close", SsmMeasures { conflicts: 2, min_ttc: Some(0.8), ttc_below_1_5s: 1, max_drac: Some(5.5), artefacts: 0 }),
             with("none", SsmMeasures::default()),
-            with("far", SsmMeasures { conflicts: 1, min_ttc: Some(2.4), ttc_below_1_5s: 0, max_drac: None }),
+            with("far", SsmMeasures { conflicts: 1, min_ttc: Some(2.4), ttc_below_1_5s: 0, max_drac: None, artefacts: 0 }),
         ];
         let s = write_summary(dir.path(), &rs).unwrap();
         let text = std::fs::read_to_string(dir.path().join("summary.csv")).unwrap();

@@ -19,6 +19,10 @@ use std::path::{Path, PathBuf};
 pub const PASSENGER_LENGTH: f64 = 5.0;
 /// SUMO's default vehicle width for vClass `passenger`, m.
 pub const PASSENGER_WIDTH: f64 = 1.8;
+/// The largest length or width of a vType riskfield runs (m): more than any road train, far
+/// below sizes that break SUMO's and the metrics' arithmetic (a 1e6 m tire once gave a run of
+/// 0 steps reported `ok`; a 1e6 m ego an RMS lateral offset of 499,995 m).
+pub const MAX_VEHICLE_SIZE: f64 = 100.0;
 /// The vType SUMO always defines.
 const DEFAULT_VTYPE: &str = "DEFAULT_VEHTYPE";
 
@@ -103,7 +107,13 @@ impl Catalog {
                     let id = attr(e, "id", pos)?.ok_or_else(|| (pos, format!("<{}> without id", String::from_utf8_lossy(name))))?;
                     let number = |key: &str| -> Result<Option<f64>, (u64, String)> {
                         attr(e, key, pos)?
-                            .map(|v| v.trim().parse::<f64>().ok().filter(|x| x.is_finite() && *x > 0.0).ok_or((pos, format!("vType {id:?}: {key}=\"{v}\" is not a positive number"))))
+                            .map(|v| match v.trim().parse::<f64>() {
+                                Ok(x) if x.is_finite() && x > 0.0 && x <= MAX_VEHICLE_SIZE => Ok(x),
+                                Ok(x) if x.is_finite() && x > MAX_VEHICLE_SIZE => {
+                                    Err((pos, format!("vType {id:?}: {key}=\"{}\" is more than the {MAX_VEHICLE_SIZE} m a vehicle may measure", crate::cap(&v))))
+                                }
+                                _ => Err((pos, format!("vType {id:?}: {key}=\"{}\" is not a positive number", crate::cap(&v)))),
+                            })
                             .transpose()
                     };
                     let members = attr(e, "vTypes", pos)?.map(|v| v.split([' ', ',']).filter(|s| !s.is_empty()).map(String::from).collect()).unwrap_or_default();
@@ -252,6 +262,20 @@ mod tests {
         assert_eq!(e, format!("scenario {}: no route 'foo' (routes: a, b, c)", cfg.display()));
         let e = c.require_vtype("car").unwrap_err().to_string();
         assert_eq!(e, format!("scenario {}: no vType 'car' (vTypes: ego, DEFAULT_VEHTYPE)", cfg.display()));
+    }
+
+    #[test]
+    fn absurd_sizes_are_refused() {
+        let d = tempfile::tempdir().unwrap();
+        for (v, why) in [("1e6", "more than the 100 m"), ("1e308", "more than the 100 m"), ("nan", "not a positive number"), ("inf", "not a positive number")] {
+            let cfg = scenario(d.path(), &format!("<route id=\"a\" edges=\"x\"/>\n<vType id=\"tire\" length=\"{v}\" width=\"1\"/>"), "");
+            let e = Catalog::read(&cfg).unwrap_err().to_string();
+            assert!(e.contains(":3:") && e.contains(why), "{v}: {e}");
+        }
+        let long = "9".repeat(100_000);
+        let cfg = scenario(d.path(), &format!("<vType id=\"ego\" width=\"{long}\"/>"), "");
+        let e = Catalog::read(&cfg).unwrap_err().to_string();
+        assert!(e.len() < 400 && e.contains("100000 characters"), "{}", e.len());
     }
 
     #[test]

@@ -35,6 +35,7 @@ pub mod batch;
 pub mod catalog;
 pub mod convert;
 pub mod geometry;
+pub mod intervals;
 pub mod metrics;
 pub mod perception;
 pub mod population;
@@ -99,4 +100,16 @@ pub enum CosimError {
 
 pub(crate) fn io_err(path: &std::path::Path, e: std::io::Error) -> CosimError {
     CosimError::Io { path: path.to_owned(), message: e.to_string() }
+}
+
+/// A value from a user's file as echoed in a message: at most 40 characters, the rest elided
+/// with its length (a 10-million-digit number once came back whole).
+pub fn cap(s: &str) -> String {
+    const MAX: usize = 40;
+    let n = s.chars().count();
+    if n <= MAX {
+        s.to_string()
+    } else {
+        format!("{}... ({n} characters)", s.chars().take(MAX).collect::<String>())
+    }
 }

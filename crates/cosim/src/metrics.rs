@@ -3,9 +3,10 @@
 //! The same tracker serves risk-field egos (their exact model state) and SUMO's built-in
 //! drivers (their reported front bumper converted to the centre), so both are measured alike.
 //!
-//! - SUMO collisions: one per collider/victim pair and *contact episode*: SUMO reports a
-//!   contact on every step it lasts, and with the sublane model once as (ego, tire) and once as
-//!   (tire, ego); both orders and consecutive steps are one collision.
+//! - SUMO collisions: one per collider/victim pair and run: SUMO reports a contact on every
+//!   step it lasts, with the sublane model once as (ego, tire) and once as (tire, ego), and
+//!   under `--collision.action warn` again after gaps while the two drive through each other;
+//!   once a pair's collision is recorded, it counts no more.
 //! - Geometric collisions: episodes of the footprint overlapping an obstacle disc, per obstacle.
 //! - Lane departures: episodes of a footprint corner lying outside the lane the car is on
 //!   (`|lateral| > lane_width / 2`), with their total time and the largest excursion beyond the
@@ -409,10 +410,10 @@ impl MetricsTracker {
     /// geometry at first contact (counted as a side contact when unknown). Both orders and
     /// consecutive steps fold into one collision.
     pub fn contact(&mut self, other: &str, kind: Other, impact: Option<Impact>, step: u64) {
-        let new_episode = match self.contacts.get(other) {
-            Some(&last) => last + 1 < step,
-            None => true,
-        };
+        // Once SUMO has recorded a collision of this pair it counts no more: under
+        // `--collision.action warn` the two drive on through each other, and SUMO may report
+        // the same crash again after a gap of a few steps.
+        let new_episode = !self.contacts.contains_key(other);
         self.contacts.insert(other.to_owned(), step);
         if new_episode {
             if kind == Other::Ego {
@@ -570,8 +571,9 @@ mod tests {
         m.contact("car", Other::Vehicle, Some(Impact::RearEnd), 9);
         m.contact("e2", Other::Ego, None, 9);
         let k = m.metrics().collisions;
-        assert_eq!((k.obstacle.rear_end, k.vehicle.side, k.vehicle.rear_end, k.ego.side), (1, 1, 1, 1));
-        assert_eq!(m.metrics().sumo_collisions, 3);
+        // The car's second contact (step 9) is the same pair: not counted again.
+        assert_eq!((k.obstacle.rear_end, k.vehicle.side, k.vehicle.rear_end, k.ego.side), (1, 1, 0, 1));
+        assert_eq!(m.metrics().sumo_collisions, 2);
         assert_eq!(m.metrics().sumo_ego_contacts, 1);
     }
 
@@ -699,11 +701,12 @@ mod tests {
         for step in [5, 5, 6, 7] {
             m.sumo_contact("tire0", false, step);
         }
-        // A later, separate contact with the same tire: a second one.
+        // A later contact with the same tire: the same pair, counted no more.
         m.sumo_contact("tire0", false, 20);
+        m.sumo_contact("tire1", false, 20);
         m.sumo_contact("ego3", true, 21);
         let r = m.metrics();
-        assert_eq!(r.sumo_collisions, 2);
+        assert_eq!(r.sumo_collisions, 2, "tire0 once, tire1 once");
         assert_eq!(r.sumo_ego_contacts, 1);
     }
 }

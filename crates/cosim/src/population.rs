@@ -32,8 +32,8 @@
 //! A CSV with columns `A,B,C,D,E` and optionally `F` (header required; other columns ignored)
 //! or a JSON file: a `riskfield fit` result (its `segments`, or the fit itself), or an array
 //! (or an object holding one) of objects with `A`..`E` (and `F`) keys or a `params` array of
-//! five or six numbers. Fits with
-//! unidentified (null) weights are skipped when complete ones remain. Drivers are drawn from
+//! five or six numbers. A weight a fit left unidentified (`null`) is driven at the median
+//! driver's value ([`unidentified_weight`]). Drivers are drawn from
 //! the rows uniformly with replacement, seeded.
 
 use crate::CosimError;
@@ -293,11 +293,29 @@ pub type ParamRow = (Option<String>, Vec<f64>);
 /// temporary siblings), and most file systems allow 255 bytes per name.
 pub const MAX_DRIVER_ID: usize = 128;
 
+/// The value a weight left `null` by a fit (not identified by its data) is driven at: the
+/// median driver's. For a model of A..E (`paper`) the paper's Table 1 medians (A 0.544,
+/// B 16.349, C 0, D 1.416, E 40.782); for A..F (`path`) the `human` population's median driver
+/// (A 0.544, B 35, C 0.02, D 1.416, E 40.782, F = 0.6 max(D, 0.5) with the row's own D when
+/// it has one).
+pub fn unidentified_weight(k: usize, n_weights: usize, d: f64) -> f64 {
+    let paper = [0.544, 16.349, 0.0, 1.416, 40.782];
+    if n_weights == 5 {
+        return paper[k];
+    }
+    match k {
+        1 => HUMAN_B.0,
+        2 => HUMAN_C_FLOOR,
+        5 => human_f(HUMAN_F.0, if d.is_finite() { d } else { paper[3] }),
+        _ => paper[k],
+    }
+}
+
 /// Checks a driver id: 1 to [`MAX_DRIVER_ID`] letters, digits, '-', '_' or '.', so that it
 /// is a safe file name everywhere it is used; the error says what is wrong.
 pub fn check_driver_id(id: &str) -> Result<(), String> {
     if id.is_empty() || !id.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) || id == "." || id == ".." {
-        return Err(format!("driver id {id:?}: use letters, digits, '-', '_' or '.'"));
+        return Err(format!("driver id {:?}: use letters, digits, '-', '_' or '.'", crate::cap(id)));
     }
     if id.len() > MAX_DRIVER_ID {
         return Err(format!("driver id \"{}...\" has {} characters, at most {MAX_DRIVER_ID} are allowed", &id[..16], id.len()));
@@ -311,7 +329,13 @@ const NAMES: [&str; 6] = ["A", "B", "C", "D", "E", "F"];
 /// finite non-negative number, and every row has F or none does; errors name the file and
 /// the line (CSV) or entry (JSON).
 pub fn read_param_rows(path: &Path) -> Result<Vec<ParamRow>, CosimError> {
-    let text = std::fs::read_to_string(path).map_err(|e| crate::io_err(path, e))?;
+    let bytes = std::fs::read(path).map_err(|e| crate::io_err(path, e))?;
+    // Not UTF-8: the line of the first bad byte, like every other fault of the file.
+    let text = String::from_utf8(bytes).map_err(|e| {
+        let at = e.utf8_error().valid_up_to();
+        let line = e.as_bytes()[..at].iter().filter(|&&b| b == b'\n').count() + 1;
+        CosimError::Parse { path: path.to_owned(), line, message: format!("not UTF-8 text (byte {at})") }
+    })?;
     parse_param_rows(&text, path)
 }
 
@@ -333,6 +357,7 @@ pub fn parse_param_rows(text: &str, path: &Path) -> Result<Vec<ParamRow>, CosimE
     let mut out = Vec::new();
     if is_json {
         let v: Value = serde_json::from_str(text).map_err(|e| bad(e.line(), format!("invalid JSON: {e}")))?;
+        riskfield_model::json::check_unique_keys(text).map_err(|(line, m)| bad(line, m))?;
         let has_weights = |o: &Value| o.as_object().is_some_and(|m| m.keys().any(|k| k.eq_ignore_ascii_case("a")) || m.contains_key("params"));
         let list = match &v {
             Value::Array(a) => a.clone(),
@@ -347,11 +372,10 @@ pub fn parse_param_rows(text: &str, path: &Path) -> Result<Vec<ParamRow>, CosimE
             },
             _ => return Err(bad(1, "expected parameter objects (A..E keys or a params array)".into())),
         };
-        // Fits whose weights are not all identified (null) are skipped, if others remain.
-        let complete = |item: &Value| ["A", "B", "C", "D", "E"].iter().all(|n| {
-            item.as_object().and_then(|o| o.iter().find(|(k, _)| k.eq_ignore_ascii_case(n))).is_some_and(|(_, v)| v.is_number())
-        }) || item.get("params").is_some();
-        let list: Vec<Value> = if list.iter().any(complete) { list.into_iter().filter(complete).collect() } else { list };
+        // A weight a fit could not identify is `null`: it is driven at the median driver's
+        // value ([`unidentified_weight`]), so that every fitted driver (a CommonRoad or NGSIM
+        // fit's B is always null) is in the population.
+        let six = list.iter().any(|item| item.as_object().is_some_and(|o| o.keys().any(|k| k.eq_ignore_ascii_case("F"))));
         for (i, item) in list.iter().enumerate() {
             let entry = || format!("entry {i}");
             let get = |k: &str| -> Option<f64> {
@@ -368,12 +392,20 @@ pub fn parse_param_rows(text: &str, path: &Path) -> Result<Vec<ParamRow>, CosimE
                 }
                 p
             } else {
-                let mut p = vec![0.0; 5];
-                for (k, name) in NAMES[..5].iter().enumerate() {
-                    p[k] = get(name).ok_or_else(|| bad(1, format!("{}: no number for {name}", entry())))?;
+                let is_null = |k: &str| item.as_object().and_then(|o| o.iter().find(|(key, _)| key.eq_ignore_ascii_case(k))).is_some_and(|(_, v)| v.is_null());
+                let n = if six { 6 } else { 5 };
+                let mut p = vec![0.0; n];
+                for (k, name) in NAMES[..n].iter().enumerate() {
+                    p[k] = match get(name) {
+                        Some(x) => x,
+                        None if is_null(name) => f64::NAN,
+                        None => return Err(bad(1, format!("{}: no number for {name}", entry()))),
+                    };
                 }
-                if let Some(f) = get("F") {
-                    p.push(f);
+                for k in 0..n {
+                    if p[k].is_nan() {
+                        p[k] = unidentified_weight(k, n, p[3]);
+                    }
                 }
                 p
             };
@@ -495,8 +527,17 @@ mod tests {
         std::fs::write(&j, r#"{"A": 0.5, "B": 16, "C": 0, "D": 1.4, "E": 40, "preview": 1.2}"#).unwrap();
         assert_eq!(read_param_rows(&j).unwrap()[0].1, [0.5, 16.0, 0.0, 1.4, 40.0]);
         std::fs::write(&j, r#"{"A": 1, "B": null, "C": 0, "D": 1, "E": 1, "segments": [{"A": 0.5, "B": null, "C": 0, "D": 1, "E": 40}, {"A": 0.6, "B": 20, "C": 0, "D": 1, "E": 41}]}"#).unwrap();
-        assert_eq!(read_param_rows(&j).unwrap(), vec![(None, vec![0.6, 20.0, 0.0, 1.0, 41.0])]);
+        // A null weight is driven at the median driver's value: the paper's B for A..E.
+        assert_eq!(read_param_rows(&j).unwrap(), vec![(None, vec![0.5, 16.349, 0.0, 1.0, 40.0]), (None, vec![0.6, 20.0, 0.0, 1.0, 41.0])]);
         std::fs::write(&j, r#"{"A": 1, "B": null, "C": 0, "D": 1, "E": 1}"#).unwrap();
+        assert_eq!(read_param_rows(&j).unwrap()[0].1, [1.0, 16.349, 0.0, 1.0, 1.0]);
+        // A..F (a path fit, as CommonRoad/NGSIM `--all` writes them): the human median's B, F from D.
+        std::fs::write(&j, r#"{"vehicles": [{"A": 1, "B": null, "C": 0, "D": 2, "E": 1, "F": null}, {"A": 1, "B": null, "C": 0, "D": 1, "E": 1, "F": 0.3}]}"#).unwrap();
+        let r = read_param_rows(&j).unwrap();
+        assert_eq!(r[0].1, [1.0, 35.0, 0.0, 2.0, 1.0, 1.2]);
+        assert_eq!(r[1].1, [1.0, 35.0, 0.0, 1.0, 1.0, 0.3]);
+        // A weight that is missing altogether (not null) is still an error.
+        std::fs::write(&j, r#"{"A": 1, "C": 0, "D": 1, "E": 1}"#).unwrap();
         assert!(read_param_rows(&j).unwrap_err().to_string().contains("no number for B"));
     }
 

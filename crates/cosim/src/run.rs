@@ -10,7 +10,6 @@ use crate::metrics::{classify_impact, DriverMetrics, Impact, MetricsTracker, Oth
 use crate::perception::{Perception, PerceptionMode, Visibility};
 use crate::setup::{DriverSpec, EgoSetup, SumoSetup};
 use crate::sim::{CollisionEvent, Placement, Reported, TrafficSim, VehicleSpec};
-use crate::ssm::read_ssm;
 use crate::statistic::{read_statistics, SumoStatistics};
 use crate::CosimError;
 use rayon::prelude::*;
@@ -657,7 +656,8 @@ fn finish_run(
     };
     if let Some(p) = sumo.ssm_path() {
         // A vehicle in no conflict has measures too (none defined, no conflicts).
-        let mut by_id = read_ssm(&p)?;
+        // Without the sublane model's invented TTC-0 conflicts (crate::ssm's docs).
+        let mut by_id = crate::ssm::read_ssm_checked(&p, sumo.collision_path().as_deref())?;
         for (m, id) in metrics.iter_mut().zip(ids) {
             m.ssm = Some(by_id.remove(id).unwrap_or_default());
         }

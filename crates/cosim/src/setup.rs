@@ -1,10 +1,11 @@
 //! How a SUMO run is set up: the command line, the ego settings, the drivers.
 //!
-//! The scenario's `.sumocfg` is loaded as is, and every option the metrics depend on is set
-//! again on the command line (which wins over the file in SUMO): the step length, the sublane
-//! model, the ballistic position update, `--collision.action warn` (the default `teleport` silently loses collisions of
-//! vehicles moved by `moveToXY`), `--collision.mingap-factor 0` (physical contact only) and
-//! `--collision.check-junctions true`.
+//! The scenario's `.sumocfg` is loaded as is, and only what the egos and the metrics need is
+//! set on the command line (which wins over the file in SUMO): the step length, the ballistic
+//! position update, `--collision.mingap-factor 0` (physical contact only) and
+//! `--collision.check-junctions true`. The sublane model ([`Lateral`]) and the collision
+//! action ([`CollisionAction`]) follow the scenario unless the setup says otherwise; SUMO's
+//! warnings are shown unless [`SumoSetup::quiet`].
 //!
 //! Outputs the scenario's config names (`tripinfo-output`, `device.ssm.file`, ...) are relative
 //! to that file, so parallel runs of one scenario would all write the same file: every such
@@ -29,8 +30,14 @@ pub struct SumoSetup {
     pub extra_additional: Vec<PathBuf>,
     /// Step length (s).
     pub step_length: f64,
-    /// Sublane resolution (m); `None` switches the sublane model off.
-    pub lateral_resolution: Option<f64>,
+    /// The sublane model: the scenario's own setting, off, or a resolution.
+    pub lateral_resolution: Lateral,
+    /// What SUMO does after a collision.
+    #[serde(default)]
+    pub collision_action: CollisionAction,
+    /// Hide SUMO's warnings (`--no-warnings`); shown by default, in each run's `worker.log`.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub quiet: bool,
     /// SUMO's random seed (built-in drivers' imperfection).
     pub seed: u64,
     /// Where SUMO writes collision, statistic and FCD output; `None` for no files.
@@ -71,7 +78,9 @@ impl SumoSetup {
             config: config.into(),
             extra_additional: Vec::new(),
             step_length: 0.1,
-            lateral_resolution: Some(0.3),
+            lateral_resolution: Lateral::Resolution(0.3),
+            collision_action: CollisionAction::Warn,
+            quiet: false,
             seed: 42,
             out_dir: None,
             fcd: false,
@@ -87,6 +96,11 @@ impl SumoSetup {
     /// Path of SUMO's statistic output, if written.
     pub fn statistic_path(&self) -> Option<PathBuf> {
         self.out_dir.as_ref().map(|d| d.join("statistic.xml"))
+    }
+
+    /// Path of SUMO's collision output, if written.
+    pub fn collision_path(&self) -> Option<PathBuf> {
+        self.out_dir.as_ref().map(|d| d.join("collision.xml"))
     }
 
     /// Path of SUMO's SSM output, if written.
@@ -118,11 +132,14 @@ impl SumoSetup {
         // with it on from the start, the background traffic is the same whoever drives.
         push("--step-method.ballistic", "true".into());
         match self.lateral_resolution {
-            Some(r) => push("--lateral-resolution", r.to_string()),
+            Lateral::Scenario => {}
+            Lateral::Resolution(r) => push("--lateral-resolution", r.to_string()),
             // Off even if the scenario's config switches it on ("=" form: the value is negative).
-            None => push("--lateral-resolution=-1", String::new()),
+            Lateral::Off => push("--lateral-resolution=-1", String::new()),
         }
-        push("--collision.action", "warn".into());
+        if let Some(action) = self.collision_action.sumo_value() {
+            push("--collision.action", action.into());
+        }
         push("--collision.mingap-factor", "0".into());
         push("--collision.check-junctions", "true".into());
         push("--seed", self.seed.to_string());
@@ -135,7 +152,9 @@ impl SumoSetup {
             push("--quit-on-end", "true".into());
         }
         push("--no-step-log", "true".into());
-        push("--no-warnings", "true".into());
+        if self.quiet {
+            push("--no-warnings", "true".into());
+        }
         push("--duration-log.disable", "true".into());
         if !self.extra_additional.is_empty() {
             let mut files = config_files(&self.config, "additional-files")?;
@@ -193,6 +212,100 @@ impl SumoSetup {
         }
         Ok(a)
     }
+}
+
+/// The sublane model of a run (`--lateral-resolution`). Job files written before it existed
+/// hold a number (the resolution) or `null` (off); they still read.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", from = "LateralRepr")]
+pub enum Lateral {
+    /// Whatever the scenario's config says (nothing is passed): its lane changers run as it
+    /// configured them.
+    Scenario,
+    /// Off, even if the config switches it on: every lane changer is the vType's own.
+    Off,
+    /// On at this resolution (m): every vType's lane changer becomes SL2015, and a vType
+    /// naming `laneChangeModel="LC2013"` is an error in SUMO.
+    Resolution(f64),
+}
+
+/// [`Lateral`] as stored now, or as a plain resolution / `null` before.
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum LateralRepr {
+    Old(Option<f64>),
+    New(LateralTagged),
+}
+
+#[derive(Deserialize)]
+#[serde(rename_all = "snake_case")]
+enum LateralTagged {
+    Scenario,
+    Off,
+    Resolution(f64),
+}
+
+impl From<LateralRepr> for Lateral {
+    fn from(r: LateralRepr) -> Self {
+        match r {
+            LateralRepr::Old(Some(x)) => Lateral::Resolution(x),
+            LateralRepr::Old(None) => Lateral::Off,
+            LateralRepr::New(LateralTagged::Scenario) => Lateral::Scenario,
+            LateralRepr::New(LateralTagged::Off) => Lateral::Off,
+            LateralRepr::New(LateralTagged::Resolution(x)) => Lateral::Resolution(x),
+        }
+    }
+}
+
+impl Lateral {
+    /// The resolution in force, given the scenario config's own value (`None` when it sets none).
+    pub fn in_force(self, config: Option<f64>) -> Option<f64> {
+        match self {
+            Lateral::Scenario => config.filter(|r| *r > 0.0),
+            Lateral::Off => None,
+            Lateral::Resolution(r) => Some(r),
+        }
+    }
+}
+
+/// What SUMO does once two vehicles collide (`--collision.action`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CollisionAction {
+    /// The scenario config's own action (SUMO's default `teleport` if it names none).
+    Scenario,
+    /// Record and drive on (the vehicles pass through each other).
+    #[default]
+    Warn,
+    /// Record and teleport the collider ahead (SUMO's default). Collisions of vehicles moved by
+    /// `moveToXY` in the last 10 s are then not detected at all.
+    Teleport,
+    /// Record and stop both vehicles for `--collision.stoptime`.
+    Stop,
+    /// Record and remove both vehicles.
+    Remove,
+    /// Not even record.
+    None,
+}
+
+impl CollisionAction {
+    /// The value of `--collision.action`, or `None` to leave the scenario's.
+    pub fn sumo_value(self) -> Option<&'static str> {
+        match self {
+            CollisionAction::Scenario => None,
+            CollisionAction::Warn => Some("warn"),
+            CollisionAction::Teleport => Some("teleport"),
+            CollisionAction::Stop => Some("stop"),
+            CollisionAction::Remove => Some("remove"),
+            CollisionAction::None => Some("none"),
+        }
+    }
+}
+
+/// The value the scenario's config gives option `key` (`lateral-resolution`,
+/// `collision.action`, ...), if any.
+pub fn config_value(config: &Path, key: &str) -> Result<Option<String>, CosimError> {
+    Ok(config_entries(config)?.into_iter().find(|(k, _)| k == key).map(|(_, v)| v))
 }
 
 /// The SSM device's measures (`--device.ssm.measures`).
@@ -542,7 +655,38 @@ mod tests {
         assert!(has("--collision.mingap-factor", "0"));
         assert!(has("--lateral-resolution", "0.3"));
         assert!(has("--step-method.ballistic", "true"));
+        assert!(!a.iter().any(|x| x == "--no-warnings"), "SUMO's warnings are shown by default");
         assert_eq!(a[0], "sumo");
+    }
+
+    #[test]
+    fn lateral_settings_round_trip_and_old_job_files_read() {
+        for l in [Lateral::Scenario, Lateral::Off, Lateral::Resolution(0.3)] {
+            let text = serde_json::to_string(&l).unwrap();
+            assert_eq!(serde_json::from_str::<Lateral>(&text).unwrap(), l, "{text}");
+        }
+        assert_eq!(serde_json::from_str::<Lateral>("0.3").unwrap(), Lateral::Resolution(0.3));
+        assert_eq!(serde_json::from_str::<Lateral>("null").unwrap(), Lateral::Off);
+    }
+
+    #[test]
+    fn the_scenario_settings_stand_unless_the_setup_says_otherwise() {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = dir.path().join("s.sumocfg");
+        std::fs::write(&cfg, "<configuration><processing><lateral-resolution value=\"0.8\"/><collision.action value=\"remove\"/></processing></configuration>").unwrap();
+        let mut s = SumoSetup::new(&cfg);
+        s.lateral_resolution = Lateral::Scenario;
+        s.collision_action = CollisionAction::Scenario;
+        let a = s.args().unwrap();
+        assert!(!a.iter().any(|x| x.starts_with("--lateral-resolution") || x == "--collision.action"), "{a:?}");
+        assert_eq!(config_value(&cfg, "lateral-resolution").unwrap().as_deref(), Some("0.8"));
+        assert_eq!(Lateral::Scenario.in_force(Some(0.8)), Some(0.8));
+        s.lateral_resolution = Lateral::Off;
+        s.collision_action = CollisionAction::Teleport;
+        s.quiet = true;
+        let a = s.args().unwrap();
+        assert!(a.iter().any(|x| x == "--lateral-resolution=-1") && a.windows(2).any(|w| w[0] == "--collision.action" && w[1] == "teleport"), "{a:?}");
+        assert!(a.iter().any(|x| x == "--no-warnings"));
     }
 
     #[test]

@@ -179,11 +179,19 @@ impl Fnv128 {
 /// files resolved against `dir`.
 pub fn read_plan(path: &Path) -> Result<Vec<Job>, CosimError> {
     let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;
-    let plan: Vec<Job> = serde_json::from_slice(&bytes)
-        .map_err(|e| CosimError::Parse { path: path.to_owned(), line: e.line(), message: format!("not a batch plan: {e}") })?;
+    let plan = parse_plan(&bytes, path)?;
     let base = path.parent().unwrap_or(Path::new("."));
     let abs = |p: &PathBuf| if p.is_absolute() { p.clone() } else { base.join(p) };
     Ok(plan.into_iter().map(|j| Job { course: abs(&j.course), lanes: j.lanes.iter().map(abs).collect(), ..j }).collect())
+}
+
+/// The jobs of a `plan.json`'s bytes (named `path` in errors), ids checked
+/// ([`crate::batch::check_plan`]); course paths as stored.
+pub fn parse_plan(bytes: &[u8], path: &Path) -> Result<Vec<Job>, CosimError> {
+    let plan: Vec<Job> = serde_json::from_slice(bytes)
+        .map_err(|e| CosimError::Parse { path: path.to_owned(), line: e.line(), message: format!("not a batch plan: {e}") })?;
+    crate::batch::check_plan(&plan, path)?;
+    Ok(plan)
 }
 
 /// Result of [`merge`].
@@ -260,10 +268,18 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged, CosimError> {
                     Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Err(unfinished("has no result")),
                     Err(e) => return Err(io_err(&path, e)),
                 };
-                let r: DriverResult = serde_json::from_str(&text)
-                    .map_err(|e| CosimError::Parse { path: path.clone(), line: e.line(), message: format!("not a driver result: {e}") })?;
+                let r: DriverResult = crate::batch::parse_result(&text, &path)?;
                 if r.retryable() {
                     return Err(unfinished("was stopped by a kill from outside (its result says retry)"));
+                }
+                if !crate::batch::is_result_of(&r, j, d) {
+                    return Err(CosimError::Invalid(format!(
+                        "{}: not the result of driver {} of this plan (it names driver {:?} of run {:?}); remove it and run the shard again",
+                        path.display(),
+                        d.id,
+                        crate::cap(&r.id),
+                        crate::cap(&r.run)
+                    )));
                 }
                 results.push(r);
             }

@@ -13,6 +13,12 @@
 //! not defined during the conflict. When both vehicles carry a device, each logs the same
 //! conflict with ego and foe swapped; a conflict of the same pair with the same begin and end
 //! counts once.
+//!
+//! Under the sublane model SUMO 1.15's device was seen to log conflicts with a minimum TTC of
+//! 0 (type 111) between vehicles that never touched (12 in a run of `night-course-traffic`
+//! without any ego, none with sublanes off; issue 23). A TTC of 0 means contact, so
+//! [`read_ssm_checked`] leaves out every such conflict of a pair that SUMO's collision output
+//! does not hold, and counts it in [`SsmMeasures::artefacts`].
 
 use crate::xml::{attr, line_at};
 use crate::CosimError;
@@ -37,6 +43,54 @@ pub struct SsmMeasures {
     pub ttc_below_1_5s: u32,
     /// Largest deceleration rate to avoid a crash (m/s²); `None` if never defined.
     pub max_drac: Option<f64>,
+    /// Conflicts left out: a minimum TTC of 0 between vehicles SUMO never recorded in a
+    /// collision (the sublane SSM artefact; see the module docs).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub artefacts: u32,
+}
+
+fn is_zero(n: &u32) -> bool {
+    *n == 0
+}
+
+/// Collider-victim pairs (in either order) of SUMO's collision output (`--collision-output`).
+pub fn read_collision_pairs(path: &Path) -> Result<HashSet<(String, String)>, CosimError> {
+    let file = std::fs::File::open(path).map_err(|e| CosimError::Io { path: path.to_owned(), message: e.to_string() })?;
+    let mut reader = Reader::from_reader(std::io::BufReader::new(file));
+    let mut buf = Vec::new();
+    let mut pairs = HashSet::new();
+    loop {
+        let pos = reader.buffer_position();
+        let event = reader.read_event_into(&mut buf).map_err(|e| {
+            let line = std::fs::read(path).map_or(1, |b| line_at(&b, pos as usize));
+            CosimError::Parse { path: path.to_owned(), line, message: format!("malformed XML: {e}") }
+        })?;
+        match event {
+            Event::Eof => break,
+            Event::Start(e) | Event::Empty(e) if e.name().as_ref() == b"collision" => {
+                let get = |k: &str| attr(&e, k, pos).ok().flatten().unwrap_or_default();
+                let (a, b) = (get("collider"), get("victim"));
+                pairs.insert(if a <= b { (a, b) } else { (b, a) });
+            }
+            _ => {}
+        }
+        buf.clear();
+    }
+    Ok(pairs)
+}
+
+/// [`read_ssm`] without the sublane artefact: conflicts with a minimum TTC of 0 of a pair that
+/// SUMO's collision output (`collisions`, if the run wrote one) does not hold are left out.
+pub fn read_ssm_checked(path: &Path, collisions: Option<&Path>) -> Result<HashMap<String, SsmMeasures>, CosimError> {
+    let contacts = match collisions {
+        Some(c) if c.exists() => read_collision_pairs(c)?,
+        _ => HashSet::new(),
+    };
+    let file = std::fs::File::open(path).map_err(|e| CosimError::Io { path: path.to_owned(), message: e.to_string() })?;
+    parse_ssm_with(std::io::BufReader::new(file), Some(&contacts)).map_err(|(pos, message)| {
+        let line = std::fs::read(path).map_or(1, |b| line_at(&b, pos as usize));
+        CosimError::Parse { path: path.to_owned(), line, message }
+    })
 }
 
 /// Reads an SSM output file: measures per vehicle id.
@@ -62,6 +116,12 @@ struct Conflict {
 
 /// Parses SSM output; errors carry the byte offset where they were found.
 pub fn parse_ssm(input: impl BufRead) -> Result<HashMap<String, SsmMeasures>, (u64, String)> {
+    parse_ssm_with(input, None)
+}
+
+/// [`parse_ssm`]; with `contacts` (the pairs SUMO recorded in a collision), a conflict with a
+/// minimum TTC of 0 of any other pair is left out (counted in [`SsmMeasures::artefacts`]).
+pub fn parse_ssm_with(input: impl BufRead, contacts: Option<&HashSet<(String, String)>>) -> Result<HashMap<String, SsmMeasures>, (u64, String)> {
     let mut reader = Reader::from_reader(input);
     let mut buf = Vec::new();
     let mut out: HashMap<String, SsmMeasures> = HashMap::new();
@@ -92,8 +152,17 @@ pub fn parse_ssm(input: impl BufRead) -> Result<HashMap<String, SsmMeasures>, (u
             Event::End(e) if e.name().as_ref() == b"conflict" => {
                 let c = current.take().ok_or_else(|| (pos, "</conflict> without <conflict>".to_string()))?;
                 let pair = if c.ego <= c.foe { (c.ego.clone(), c.foe.clone()) } else { (c.foe.clone(), c.ego.clone()) };
-                if !seen.insert((pair.0, pair.1, c.begin.clone(), c.end.clone())) {
+                if !seen.insert((pair.0.clone(), pair.1.clone(), c.begin.clone(), c.end.clone())) {
                     continue;
+                }
+                if let Some(contacts) = contacts {
+                    if c.min_ttc.is_some_and(|t| t <= 0.0) && !contacts.contains(&pair) {
+                        for id in [&c.ego, &c.foe] {
+                            out.entry(id.clone()).or_default().artefacts += 1;
+                        }
+                        buf.clear();
+                        continue;
+                    }
                 }
                 for id in [&c.ego, &c.foe] {
                     let m = out.entry(id.clone()).or_default();
@@ -169,6 +238,20 @@ mod tests {
         assert_eq!(&m["lead"], f, "the leader is the foe of the same conflict");
     }
 
+    /// A TTC of 0 is kept for a pair SUMO recorded in a collision and left out (counted as an
+    /// artefact of both vehicles) for a pair it never did.
+    #[test]
+    fn ttc_0_of_a_pair_that_collided_stays() {
+        let text = r#"<SSMLog>
+    <conflict begin="1.00" end="5.00" ego="a" foe="b"><minTTC time="2.00" position="1,2" type="111" value="0.00"/></conflict>
+    <conflict begin="1.00" end="5.00" ego="c" foe="d"><minTTC time="2.00" position="1,2" type="111" value="0.00"/></conflict>
+</SSMLog>"#;
+        let contacts: HashSet<(String, String)> = [("a".to_string(), "b".to_string())].into();
+        let m = parse_ssm_with(text.as_bytes(), Some(&contacts)).unwrap();
+        assert_eq!((m["a"].min_ttc, m["a"].artefacts), (Some(0.0), 0));
+        assert_eq!((m["c"].min_ttc, m["c"].conflicts, m["c"].artefacts), (None, 0, 1));
+    }
+
     #[test]
     fn na_values_duplicates_and_several_conflicts() {
         let text = r#"<SSMLog>
@@ -187,9 +270,9 @@ mod tests {
     </conflict>
 </SSMLog>"#;
         let m = parse_ssm(text.as_bytes()).unwrap();
-        assert_eq!(m["a"], SsmMeasures { conflicts: 2, min_ttc: Some(1.2), ttc_below_1_5s: 1, max_drac: Some(4.5) });
-        assert_eq!(m["b"], SsmMeasures { conflicts: 1, min_ttc: Some(1.2), ttc_below_1_5s: 1, max_drac: None });
-        assert_eq!(m["c"], SsmMeasures { conflicts: 1, min_ttc: None, ttc_below_1_5s: 0, max_drac: Some(4.5) });
+        assert_eq!(m["a"], SsmMeasures { conflicts: 2, min_ttc: Some(1.2), ttc_below_1_5s: 1, max_drac: Some(4.5), artefacts: 0 });
+        assert_eq!(m["b"], SsmMeasures { conflicts: 1, min_ttc: Some(1.2), ttc_below_1_5s: 1, max_drac: None, artefacts: 0 });
+        assert_eq!(m["c"], SsmMeasures { conflicts: 1, min_ttc: None, ttc_below_1_5s: 0, max_drac: Some(4.5), artefacts: 0 });
         assert!(parse_ssm("<SSMLog>\n</SSMLog>".as_bytes()).unwrap().is_empty());
     }
 

@@ -44,3 +44,32 @@ fn ssm_corpus() {
     let ok = corpus("ssm").iter().filter(|p| names_file(read_ssm(p), p)).count();
     assert!(ok >= 1, "no SSM file of the corpus reads");
 }
+
+#[test]
+fn plan_corpus() {
+    // Every plan is read or refused naming its file; ids that would leave the output folder
+    // (`../x`) are refused.
+    let mut ok = 0;
+    for p in corpus("plan") {
+        let r = riskfield_cosim::shard::read_plan(&p);
+        if p.file_name().unwrap().to_string_lossy().starts_with("refused-") {
+            assert!(r.is_err(), "{}: read, but must be refused", p.display());
+        }
+        if names_file(r, &p) {
+            ok += 1;
+        }
+    }
+    assert!(ok >= 1, "no plan of the corpus reads");
+}
+
+#[test]
+fn result_corpus() {
+    let mut ok = 0;
+    for p in corpus("result") {
+        let text = std::fs::read_to_string(&p).unwrap_or_default();
+        if names_file(riskfield_cosim::batch::parse_result(&text, &p), &p) {
+            ok += 1;
+        }
+    }
+    assert!(ok >= 1, "no driver result of the corpus reads");
+}

@@ -75,12 +75,20 @@ fn line_of(text: &[u8], pos: u64) -> usize {
     text[..end].iter().filter(|&&b| b == b'\n').count() + 1
 }
 
+/// The attribute `name` of `e`. Every attribute is read, so an attribute given twice is an
+/// error here as in the network reader (quick-xml's checks), not the first one silently.
 fn attr(e: &BytesStart<'_>, name: &str) -> Result<Option<String>, String> {
-    match e.try_get_attribute(name) {
-        Ok(Some(a)) => a.unescape_value().map(|v| Some(v.into_owned())).map_err(|e| e.to_string()),
-        Ok(None) => Ok(None),
-        Err(e) => Err(e.to_string()),
+    let mut found = None;
+    for a in e.attributes() {
+        let a = a.map_err(|e| e.to_string())?;
+        if a.key.as_ref() == name.as_bytes() {
+            if found.is_some() {
+                return Err(format!("attribute {name} given twice"));
+            }
+            found = Some(a.unescape_value().map_err(|e| e.to_string())?.into_owned());
+        }
     }
+    Ok(found)
 }
 
 /// The record of a `<vehicle>` element at time `t`.
@@ -443,6 +451,10 @@ mod tests {
         let neg = FCD.replace("speed=\"20.10\"", "speed=\"-3\"");
         let e = parse_fcd(neg.as_bytes(), Path::new("f.xml"), "ego").unwrap_err().to_string();
         assert!(e.starts_with("f.xml:8:") && e.contains("speed=\"-3\" is negative"), "{e}");
+        // An attribute given twice is refused (as the network reader does), not read as the first.
+        let twice = FCD.replace("x=\"7.00\"", "x=\"7.00\" x=\"70.0\"");
+        let e = parse_fcd(twice.as_bytes(), Path::new("f.xml"), "ego").unwrap_err().to_string();
+        assert!(e.starts_with("f.xml:8:") && e.contains("x"), "{e}");
     }
 
     #[test]

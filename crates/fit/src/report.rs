@@ -172,8 +172,9 @@ const FILE_WEIGHTS: [&str; 6] = ["A", "B", "C", "D", "E", "F"];
 /// finite number >= 0 (what `riskfield fit` writes). Errors name the file and the line.
 pub fn parse_fit_file(text: &str, path: &std::path::Path) -> Result<Value, crate::FitError> {
     use crate::FitError;
-    let v: Value = serde_json::from_str(text.strip_prefix('\u{feff}').unwrap_or(text))
-        .map_err(|e| FitError::Data { path: path.into(), line: e.line(), what: format!("not JSON: {e}") })?;
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    let v: Value = serde_json::from_str(text).map_err(|e| FitError::Data { path: path.into(), line: e.line(), what: format!("not JSON: {e}") })?;
+    riskfield_model::json::check_unique_keys(text).map_err(|(line, what)| FitError::Data { path: path.into(), line, what })?;
     if !v.is_object() || FILE_WEIGHTS[..5].iter().all(|n| v.get(*n).is_none()) && v.get("segments").is_none() && v.get("vehicles").is_none() {
         return Err(FitError::File { path: path.into(), what: "not a fit file (no \"A\"..\"E\" fields)".into() });
     }

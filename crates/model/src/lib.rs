@@ -62,6 +62,7 @@ pub mod error;
 pub mod fastmath;
 pub mod features;
 pub mod grid;
+pub mod json;
 pub mod log;
 pub mod params;
 pub mod path;

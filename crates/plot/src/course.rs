@@ -37,18 +37,32 @@ pub fn course_map(map: &CourseMap, path: &Path, size: (u32, u32)) -> Result<(), 
         ));
     }
     let name = path.display().to_string();
+    if size.0 < 64 || size.1 < 64 || size.0 > 8192 || size.1 > 8192 {
+        return Err(PlotError::Input(format!(
+            "{name}: an image of {} x {} pixels: each side must be from 64 to 8192 pixels",
+            size.0, size.1
+        )));
+    }
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase);
+    if !matches!(ext.as_deref(), Some("png" | "svg")) {
+        return Err(PlotError::Format { path: name });
+    }
+    // One clear line when the file cannot be written (plotters' own error is its Debug form).
+    if let Err(e) = std::fs::File::create(path) {
+        return Err(PlotError::Draw { path: name, message: format!("cannot write: {e}") });
+    }
     let drawn = match ext.as_deref() {
         Some("png") => draw(BitMapBackend::new(path, size).into_drawing_area(), map),
         Some("svg") => draw(SVGBackend::new(path, size).into_drawing_area(), map),
         _ => return Err(PlotError::Format { path: name }),
     };
-    drawn.map_err(|message| PlotError::Draw {
-        path: name,
-        message,
+    drawn.map_err(|message| {
+        // No half-written image is left behind.
+        let _ = std::fs::remove_file(path);
+        PlotError::Draw { path: name, message }
     })
 }
 

@@ -64,6 +64,10 @@ impl std::str::FromStr for Noise {
         if v.len() != 2 || v.iter().any(|x| !x.is_finite() || *x < 0.0) {
             return Err(format!("noise {s:?}: expected two finite, non-negative numbers POS_SD,HEADING_SD"));
         }
+        // Noise a log can hold (1e308 once wrote positions of inf).
+        if v[0] > 100.0 || v[1] > std::f64::consts::PI {
+            return Err(format!("noise {s:?}: POS_SD at most 100 m and HEADING_SD at most pi rad"));
+        }
         Ok(Noise { pos_sd: v[0], heading_sd: v[1] })
     }
 }

@@ -19,10 +19,10 @@ pub struct Args {
     #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(u64).range(2..=100_000))]
     drivers: u64,
     /// Candidate medians of B.
-    #[arg(long, value_delimiter = ',', default_value = "10,20,35,50,75,100,150,250")]
+    #[arg(long, value_delimiter = ',', default_value = "10,20,35,50,75,100,150,250", value_parser = weight)]
     b: Vec<f64>,
     /// Candidate medians of phi (F = phi max(D, 0.5)).
-    #[arg(long, value_delimiter = ',', default_value = "0.5,0.6,0.7,0.8,1,1.5,2,3.5")]
+    #[arg(long, value_delimiter = ',', default_value = "0.5,0.6,0.7,0.8,1,1.5,2,3.5", value_parser = weight)]
     f: Vec<f64>,
     /// Seed.
     #[arg(long, default_value_t = 2026)]
@@ -30,6 +30,16 @@ pub struct Args {
     /// Output folder (calibration.md, calibration.json, course.json).
     #[arg(long, default_value = "out/calibrate")]
     out: PathBuf,
+}
+
+/// A candidate median: finite, positive, at most 1e6 (`--b 1e308` once ended in
+/// "weight 1 = NaN").
+fn weight(s: &str) -> Result<f64, String> {
+    let v = super::common::parse_positive(s)?;
+    if v > 1e6 {
+        return Err(format!("{} is more than the 1e6 a weight may be", super::common::cap(s)));
+    }
+    Ok(v)
 }
 
 /// Runs the command.

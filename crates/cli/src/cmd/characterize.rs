@@ -25,7 +25,7 @@ pub struct Args {
     #[arg(long)]
     pub out: PathBuf,
     /// Trajectories per condition.
-    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..=100_000).map(|n| n as usize))]
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(2..=100_000).map(|n| n as usize))]
     pub n: usize,
     /// Length of each trajectory (s).
     #[arg(long, default_value = "6", value_parser = parse_seconds)]

@@ -124,12 +124,21 @@ struct PlotArgs {
     /// Title above the map.
     #[arg(long, default_value = "")]
     title: String,
-    /// Image width and height in pixels.
-    #[arg(long, default_value = "1600,1200", value_delimiter = ',', num_args = 2)]
+    /// Image width and height in pixels (each 64 to 8192).
+    #[arg(long, default_value = "1600,1200", value_delimiter = ',', num_args = 2, value_parser = clap::value_parser!(u32).range(64..=8192))]
     size: Vec<u32>,
-    /// Half width of the close-up around each obstacle (m); 0 for none.
-    #[arg(long, default_value_t = 25.0)]
+    /// Half width of the close-up around each obstacle (m, at most 1000); 0 for none.
+    #[arg(long, default_value_t = 25.0, value_parser = closeup_width)]
     closeup: f64,
+}
+
+/// `--closeup`: a finite half width from 0 to 1000 m (a wider close-up shows the whole course
+/// anyway; 1e308 once made the axis labelling loop without end).
+fn closeup_width(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if (0.0..=1000.0).contains(&v) => Ok(v),
+        _ => Err(format!("{} must be a number of metres from 0 to 1000", super::common::cap(s))),
+    }
 }
 
 /// Runs the command.
@@ -151,8 +160,7 @@ fn export(a: ExportArgs) -> Result<()> {
 }
 
 fn save_json(file: &CourseFile, out: &Path) -> Result<()> {
-    let text = serde_json::to_string_pretty(file).context("serialising the course")?;
-    super::common::write_file(out, text + "\n")
+    super::common::write_course(out, file)
 }
 
 fn generate(a: GenerateArgs) -> Result<()> {

@@ -93,7 +93,7 @@ pub struct Args {
     #[arg(long, value_name = "LO:HI")]
     preview_search: Option<String>,
     /// Tolerance of the continuous searches (s for previews, m for widths).
-    #[arg(long, default_value_t = 0.01, value_name = "TOL")]
+    #[arg(long, default_value_t = 0.01, value_name = "TOL", value_parser = super::common::parse_positive)]
     search_tol: f64,
     /// Obstacle kernel width d_o (m) [default: the course's obstacle_diameter].
     #[arg(long, value_name = "M", conflicts_with_all = ["width_grid", "width_search"])]

@@ -48,7 +48,7 @@ pub struct Args {
     #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=100))]
     pub replicates: u64,
     /// Departure of the IDM car and of the fitted drivers after the leader (s).
-    #[arg(long, default_value_t = 12.0)]
+    #[arg(long, default_value_t = 12.0, value_parser = super::common::parse_time)]
     pub depart: f64,
     /// Time each car spends on the course (s; also the length of the fitted data).
     #[arg(long, default_value_t = 150.0, value_parser = super::common::parse_seconds)]

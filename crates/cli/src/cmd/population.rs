@@ -167,6 +167,13 @@ fn run_shard(out: &Path, full: &[Job], base: &Path, shard: Shard, jobs: u64) -> 
 }
 
 fn run_population(s: Spec, shard: Shard) -> Result<()> {
+    // A shard the plan cannot have is refused before anything is written into --out (the
+    // runs follow from the counts alone).
+    let per_run = s.batch.egos_per_run.unwrap_or(25).max(1) as usize;
+    let runs = s.drivers.div_ceil(per_run);
+    if runs < shard.count {
+        bail!("--shard {shard}: the plan has {runs} SUMO run(s), fewer than {} shards; use at most {runs} shards (or fewer --egos-per-run)", shard.count);
+    }
     let (out, jobs) = make_plan(&s)?;
     run_shard(&out, &jobs, &out, shard, s.batch.jobs)
 }
@@ -223,5 +230,6 @@ fn merge(m: MergeArgs) -> Result<()> {
     std::fs::create_dir_all(&m.out).with_context(|| format!("{}: cannot create", m.out.display()))?;
     let summary = batch::write_summary(&m.out, &merged.results)?;
     report_summary(&format!("population merge ({} shards)", merged.manifest.shard.count), &m.out, &summary);
+    super::common::note_failed_drivers(summary.aggregate.errors);
     Ok(())
 }

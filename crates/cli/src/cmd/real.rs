@@ -38,8 +38,7 @@ pub fn export_course(file: &Path, id: &str, segment: usize, target_speed: Option
     let Some(seg) = v.segments.get(segment) else {
         bail!("{}: vehicle {id} has {} lane segment(s) (0..{}); --segment {segment} does not exist", file.display(), v.segments.len(), v.segments.len() - 1);
     };
-    let text = serde_json::to_string_pretty(&seg.course)?;
-    super::common::write_file(out, text + "\n")?;
+    super::common::write_course(out, &seg.course)?;
     eprintln!(
         "vehicle {id}: {} states, {} lane change(s); segment {segment}: states {}..{}, lanelets {:?}, course {:.1} m over lanelets {:?}, target speed {:.2} m/s ({})",
         v.rows.len(),

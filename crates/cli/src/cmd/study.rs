@@ -465,7 +465,7 @@ fn traffic_compare(a: &Args, scenario: &Path, out: &Path) -> Result<String> {
         };
         let g = batch::aggregate(&results);
         md.push_str(&format!(
-            "| {name} | {} | {} ({}) | {} | {} | {} | {} | {} | {} | {:.2} |\n",
+            "| {name} | {} | {} ({}) | {} | {} | {} | {} | {} | {} | {} |\n",
             g.drivers,
             sum(&|m| m.collisions.vehicle.total() as u64),
             sum(&|m| m.collisions.vehicle.rear_end as u64),
@@ -475,12 +475,17 @@ fn traffic_compare(a: &Args, scenario: &Path, out: &Path) -> Result<String> {
             g.min_ttc.map_or("-".to_string(), |x| format!("{x:.2}")),
             g.lane_departures,
             g.road_departures,
-            g.mean_speed_error
+            g.mean_speed_error.map_or("-".to_string(), |x| format!("{x:.2}"))
         ));
     }
     md.push_str("\nTime gaps: medians over the drivers of each driver's median (5th percentile) gap to the leader in its lane. Min TTC: the smallest over the drivers (SUMO's SSM device).\n");
     write_file(&p.out.join("traffic.md"), &md)?;
     Ok(md)
+}
+
+/// A mean to `digits` decimals, or `-` over nobody.
+fn dash(x: Option<f64>, digits: usize) -> String {
+    x.map_or("-".to_string(), |x| format!("{x:.digits$}"))
 }
 
 /// The SUMO comparison: risk-field drivers vs Krauss, IDM and SL2015, each a batch in one
@@ -512,8 +517,15 @@ fn sumo_compare(a: &Args, out: &Path) -> Result<(String, Vec<String>)> {
         let results = execute(&dir, &jobs, 1, name)?;
         let g = batch::aggregate(&results);
         md.push_str(&format!(
-            "| {name} | {} | {} | {} | {} | {:.2} | {:.3} | {:.3} | {:.3} |\n",
-            g.drivers, g.finished, g.with_sumo_collision, g.lane_departures, g.mean_lane_departure_time, g.mean_min_clearance, g.mean_rms_lateral_offset, g.mean_speed_error
+            "| {name} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            g.drivers,
+            g.finished,
+            g.with_sumo_collision,
+            g.lane_departures,
+            dash(g.mean_lane_departure_time, 2),
+            dash(g.mean_min_clearance, 3),
+            dash(g.mean_rms_lateral_offset, 3),
+            dash(g.mean_speed_error, 3)
         ));
         aggs.push(g);
     }
@@ -521,9 +533,9 @@ fn sumo_compare(a: &Args, out: &Path) -> Result<(String, Vec<String>)> {
     let groups: Vec<String> = names.iter().map(|s| s.to_string()).collect();
     let panels = vec![
         ("drivers with a SUMO collision (%)".to_string(), aggs.iter().map(|g| 100.0 * g.with_sumo_collision as f64 / g.drivers.max(1) as f64).collect()),
-        ("lane departure time per driver (s)".to_string(), aggs.iter().map(|g| g.mean_lane_departure_time).collect()),
-        ("mean min clearance to tires (m)".to_string(), aggs.iter().map(|g| g.mean_min_clearance).collect()),
-        ("RMS lateral offset (m)".to_string(), aggs.iter().map(|g| g.mean_rms_lateral_offset).collect()),
+        ("lane departure time per driver (s)".to_string(), aggs.iter().map(|g| g.mean_lane_departure_time.unwrap_or(0.0)).collect()),
+        ("mean min clearance to tires (m)".to_string(), aggs.iter().map(|g| g.mean_min_clearance.unwrap_or(0.0)).collect()),
+        ("RMS lateral offset (m)".to_string(), aggs.iter().map(|g| g.mean_rms_lateral_offset.unwrap_or(0.0)).collect()),
     ];
     figures::comparison_bars("risk-field drivers and SUMO's models on the night course", &groups, &panels, &p.out.join("compare"))?;
     Ok((md, groups))

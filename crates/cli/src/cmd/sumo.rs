@@ -20,7 +20,7 @@ use riskfield_bridge::{Backend, LibsumoSim};
 use riskfield_cosim::batch::{self, BatchEvent, DriverResult, Driving, Job, WorkerCommand};
 use riskfield_cosim::catalog::{where_defined, Catalog};
 use riskfield_cosim::population::{read_param_rows, ParamRow, Population};
-use riskfield_cosim::setup::mix_seed;
+use riskfield_cosim::setup::{config_value, mix_seed, CollisionAction, Lateral};
 use riskfield_cosim::{BuiltinModel, DriverSpec, EgoSetup, ObstacleChoice, PerceptionMode, RunTiming, SumoSetup};
 use riskfield_scenario::export::DEFAULT_TARGET_SPEED;
 use riskfield_scenario::{ExportRequest, Network, RouteSet, SumoConfig};
@@ -114,11 +114,11 @@ pub struct BatchArgs {
     pub fcd_all: bool,
     /// Car length (m); default: the ego vType's (SUMO's 5 m if it gives none). A value that
     /// differs from the vType's by more than 1 mm is an error.
-    #[arg(long)]
+    #[arg(long, value_parser = car_size)]
     pub car_length: Option<f64>,
     /// Car width (m); default: the ego vType's (SUMO's 1.8 m if it gives none). A value that
     /// differs from the vType's by more than 1 mm is an error.
-    #[arg(long)]
+    #[arg(long, value_parser = car_size)]
     pub car_width: Option<f64>,
     /// Ego route id(s), repeatable or comma-separated; the drivers of a run take them in turn.
     /// The course (and so the metrics) follows the first. Default: `ego`.
@@ -128,7 +128,7 @@ pub struct BatchArgs {
     #[arg(long, default_value = "ego")]
     pub vtype: String,
     /// Departure time of a run's first driver (s); the others follow --spacing s apart.
-    #[arg(long, default_value_t = 0.0, value_parser = non_negative)]
+    #[arg(long, default_value_t = 0.0, value_parser = time_of_day)]
     pub depart: f64,
     /// Departure lane index (0 = rightmost); the course follows this lane.
     #[arg(long, default_value_t = 0)]
@@ -144,9 +144,82 @@ pub struct BatchArgs {
     /// subscriptions around each ego); both give every ego the same road users.
     #[arg(long, default_value = "bulk", value_name = "bulk|context")]
     pub perception: PerceptionMode,
+    /// SUMO's sublane model: `auto` (the scenario config's own setting when it has one; else
+    /// 0.3 m when the scenario has obstacles, which egos may pass inside a lane; else off),
+    /// `none` (off, even if the config switches it on), or a resolution in metres. Under the
+    /// sublane model every vType drives SUMO's SL2015 lane changer (and one naming LC2013 is
+    /// an error), and SUMO's step costs more (see the performance chapter).
+    #[arg(long, default_value = "auto", value_name = "auto|none|X", value_parser = parse_lateral)]
+    pub lateral_resolution: LateralArg,
+    /// What SUMO does after a collision: `auto` (the scenario config's `collision.action`, or
+    /// `warn` when it names none: SUMO's default `teleport` loses the collisions of vehicles
+    /// moved by `moveToXY`), or one of SUMO's own: warn, teleport, stop, remove, none.
+    #[arg(long, default_value = "auto", value_name = "auto|warn|teleport|stop|remove|none", value_parser = parse_collision_action)]
+    pub collision_action: CollisionArg,
+    /// Hide SUMO's warnings (`--no-warnings`); by default they go to each run's `worker.log`.
+    #[arg(long)]
+    pub no_sumo_warnings: bool,
     /// Output folder; rerunning with the same folder resumes.
     #[arg(long)]
     pub out: PathBuf,
+}
+
+/// `--lateral-resolution`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LateralArg {
+    /// See [`BatchArgs::lateral_resolution`].
+    Auto,
+    /// Off.
+    None,
+    /// This resolution (m).
+    Resolution(f64),
+}
+
+fn parse_lateral(s: &str) -> Result<LateralArg, String> {
+    match s.trim() {
+        "auto" => Ok(LateralArg::Auto),
+        "none" | "off" => Ok(LateralArg::None),
+        v => match v.parse::<f64>() {
+            Ok(r) if r.is_finite() && r >= 0.05 && r <= 10.0 => Ok(LateralArg::Resolution(r)),
+            _ => Err(format!("{}: give auto, none or a resolution from 0.05 to 10 m", super::common::cap(s))),
+        },
+    }
+}
+
+/// `--collision-action`: `auto` or one of SUMO's actions.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CollisionArg {
+    /// The scenario's, or warn.
+    Auto,
+    /// This one.
+    Action(CollisionAction),
+}
+
+fn parse_collision_action(s: &str) -> Result<CollisionArg, String> {
+    Ok(match s.trim() {
+        "auto" => CollisionArg::Auto,
+        "warn" => CollisionArg::Action(CollisionAction::Warn),
+        "teleport" => CollisionArg::Action(CollisionAction::Teleport),
+        "stop" => CollisionArg::Action(CollisionAction::Stop),
+        "remove" => CollisionArg::Action(CollisionAction::Remove),
+        "none" => CollisionArg::Action(CollisionAction::None),
+        _ => return Err(format!("{}: give auto, warn, teleport, stop, remove or none", super::common::cap(s))),
+    })
+}
+
+/// What `auto` resolves to, from the scenario config's own `lateral-resolution` (if it has a
+/// positive one) and whether the scenario has obstacles. Returns the setting and a sentence
+/// saying why.
+pub fn resolve_lateral(arg: LateralArg, config: Option<f64>, obstacles: usize) -> (Lateral, String) {
+    match (arg, config.filter(|r| *r > 0.0)) {
+        (LateralArg::None, _) => (Lateral::Off, "off (--lateral-resolution none)".into()),
+        (LateralArg::Resolution(r), _) => (Lateral::Resolution(r), format!("{r} m (--lateral-resolution {r})")),
+        (LateralArg::Auto, Some(r)) => (Lateral::Scenario, format!("{r} m, the scenario config's own")),
+        (LateralArg::Auto, None) if obstacles > 0 => {
+            (Lateral::Resolution(0.3), format!("0.3 m: the scenario has {obstacles} obstacle(s), which egos may pass inside a lane"))
+        }
+        (LateralArg::Auto, None) => (Lateral::Scenario, "off: the scenario's config sets none and it has no obstacles".into()),
+    }
 }
 
 impl BatchArgs {
@@ -161,9 +234,10 @@ impl BatchArgs {
 }
 
 fn non_negative(s: &str) -> Result<f64, String> {
-    let v: f64 = s.trim().parse().map_err(|_| format!("{s:?} is not a number"))?;
+    let cap = super::common::cap;
+    let v: f64 = s.trim().parse().map_err(|_| format!("{:?} is not a number", cap(s)))?;
     if !(v.is_finite() && v >= 0.0) {
-        return Err(format!("{s} must be a finite number >= 0"));
+        return Err(format!("{} must be a finite number >= 0", cap(s)));
     }
     Ok(v)
 }
@@ -171,10 +245,34 @@ fn non_negative(s: &str) -> Result<f64, String> {
 fn positive(s: &str) -> Result<f64, String> {
     let v = non_negative(s)?;
     if v == 0.0 {
-        return Err(format!("{s} must be greater than 0"));
+        return Err(format!("{} must be greater than 0", super::common::cap(s)));
     }
     Ok(v)
 }
+
+/// A time of day in the simulation (s): 0 to [`super::common::MAX_SECONDS`] (`--depart 1e9`
+/// once ran SUMO's empty steps up to that time, for hours).
+fn time_of_day(s: &str) -> Result<f64, String> {
+    let v = non_negative(s)?;
+    if v > super::common::MAX_SECONDS {
+        return Err(format!("{} s is more than the {:e} s allowed", super::common::cap(s), super::common::MAX_SECONDS));
+    }
+    Ok(v)
+}
+
+/// A size of the egos' car (m): positive, finite, at most 100 m (`nan` once passed).
+fn car_size(s: &str) -> Result<f64, String> {
+    let v = positive(s)?;
+    if v > MAX_VEHICLE_SIZE {
+        return Err(format!("{} m is more than the {MAX_VEHICLE_SIZE} m a vehicle may measure", super::common::cap(s)));
+    }
+    Ok(v)
+}
+
+/// The largest length or width of a vehicle the co-simulation accepts (m): longer than any
+/// road train, far below sizes that break the metrics (a 1e6 m ego once reported an RMS
+/// lateral offset of 499,995 m).
+pub const MAX_VEHICLE_SIZE: f64 = 100.0;
 
 #[derive(Debug, clap::Args)]
 struct RunArgs {
@@ -263,9 +361,23 @@ struct BenchArgs {
     /// not scaled).
     #[arg(long, value_parser = positive)]
     scale: Option<f64>,
+    /// Sublane settings to time side by side (`auto`, `none`, a resolution in m; e.g.
+    /// `none,0.3`): each configuration runs under each, so SUMO's own step cost with and
+    /// without sublanes is measured in one bench.
+    #[arg(long, value_delimiter = ',', default_value = "auto", value_name = "auto|none|X,...", value_parser = parse_lateral)]
+    lateral_resolution: Vec<LateralArg>,
     /// Output folder.
     #[arg(long, default_value = "out/bench")]
     out: PathBuf,
+}
+
+/// A sublane setting as a bench label.
+fn lateral_label(l: LateralArg) -> String {
+    match l {
+        LateralArg::Auto => "auto".into(),
+        LateralArg::None => "no sublane".into(),
+        LateralArg::Resolution(r) => format!("sublane {r} m"),
+    }
 }
 
 #[derive(Debug, clap::Args)]
@@ -327,6 +439,16 @@ pub struct Prepared {
     /// folder) when it has more than one: lane departures and lane changes are measured
     /// against them.
     pub lanes: Vec<PathBuf>,
+    /// The sublane model of every run (see [`resolve_lateral`]).
+    pub lateral: Lateral,
+    /// SUMO's collision action of every run.
+    pub collision: CollisionAction,
+    /// Hide SUMO's warnings.
+    pub quiet: bool,
+    /// The scenario config's own `lateral-resolution`, if it has one.
+    pub config_lateral: Option<f64>,
+    /// Obstacles (stopped vehicles) of the scenario.
+    pub obstacles: usize,
 }
 
 /// Resolves the scenario and writes `OUT/course.json` (the ego route's right lane).
@@ -353,7 +475,12 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
         }
     }
     let net = Network::read(&sc.net)?;
-    let first = edges.first().and_then(|e| net.edge(e)).context("the ego route has no edges")?;
+    let Some(first_id) = edges.first() else { bail!("scenario {}: route '{}' has no edges", cfg.display(), routes[0]) };
+    // Every edge of the route is in the network, or one line names the first that is not.
+    if let Some(missing) = edges.iter().find(|e| net.edge(e).is_none()) {
+        bail!("scenario {}: route '{}' names edge '{}', which network {} does not have", cfg.display(), routes[0], super::common::cap(missing), sc.net.display());
+    }
+    let first = net.edge(first_id).context("checked above")?;
     let lane = b.depart_lane as usize;
     if lane >= first.lanes.len() {
         bail!("--depart-lane {lane}: route '{}' starts on edge {} with {} lane(s) (indices from 0)", routes[0], first.id, first.lanes.len());
@@ -378,7 +505,25 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
     let road = (lanes.iter().map(|l| l.width).sum::<f64>() - right, right);
     let course = out.join("course.json");
     write_if_changed(&course, &(serde_json::to_string_pretty(&file).context("serialising the course")? + "\n"))?;
-    Ok(Prepared { cfg, course, out, road, size, lanes: lane_courses })
+    // The scenario's own settings stand; what riskfield adds is said here and in job.json.
+    let own = config_value(&cfg, "lateral-resolution")?.and_then(|v| v.trim().parse::<f64>().ok());
+    let (lateral, why) = resolve_lateral(b.lateral_resolution, own, file.obstacles.len());
+    let collision = match b.collision_action {
+        CollisionArg::Action(a) => a,
+        CollisionArg::Auto => match config_value(&cfg, "collision.action")? {
+            Some(_) => CollisionAction::Scenario,
+            None => CollisionAction::Warn,
+        },
+    };
+    // Said once the runs start (a refused command stays one line).
+    super::common::set_setup_note(format!(
+        "sublane model: {why}; collision action: {}",
+        match collision {
+            CollisionAction::Scenario => "the scenario config's".to_string(),
+            a => format!("{} (added)", a.sumo_value().unwrap_or("")),
+        }
+    ));
+    Ok(Prepared { cfg, course, out, road, size, lanes: lane_courses, lateral, collision, quiet: b.no_sumo_warnings, config_lateral: own, obstacles: file.obstacles.len() })
 }
 
 /// Writes `text` to `path` unless the file holds it already.
@@ -448,6 +593,9 @@ pub fn plan(b: &BatchArgs, p: &Prepared, driving: Driving, term: ObstacleChoice,
     let mut runs = 0u64;
     batch::plan_jobs(drivers, b.egos_per_run.unwrap_or(1) as usize, |run, ds| {
         let mut sumo = SumoSetup::new(&p.cfg);
+        sumo.lateral_resolution = p.lateral;
+        sumo.collision_action = p.collision;
+        sumo.quiet = p.quiet;
         sumo.seed = mix_seed(b.seed, runs) % 1_000_000_007;
         sumo.fcd = b.fcd;
         sumo.fcd_all = b.fcd_all;
@@ -470,6 +618,9 @@ pub fn drivers_from(params: &[ParamRow], seed: u64) -> Vec<DriverSpec> {
 /// Runs a planned batch with a progress bar and writes the summary.
 pub fn execute(out: &Path, jobs: &[Job], parallel: u64, label: &str) -> Result<Vec<DriverResult>> {
     check_sumo()?;
+    if let Some(note) = super::common::take_setup_note() {
+        eprintln!("{note}");
+    }
     let total: u64 = jobs.iter().map(|j| j.drivers.len() as u64).sum();
     let bar = ProgressBar::new(total);
     bar.set_style(ProgressStyle::with_template("{prefix} [{elapsed_precise}] {wide_bar} {pos}/{len} drivers ({eta} left) {msg}").expect("template"));
@@ -500,6 +651,7 @@ pub fn execute(out: &Path, jobs: &[Job], parallel: u64, label: &str) -> Result<V
     bar.finish_and_clear();
     let summary = batch::write_summary(out, &results)?;
     report_summary(label, out, &summary);
+    super::common::note_failed_drivers(summary.aggregate.errors);
     if errors > 0 {
         eprintln!("warning: {errors} runs failed; their drivers carry the error in the summary");
     }
@@ -664,7 +816,7 @@ fn compare(mut a: CompareArgs) -> Result<()> {
         let results = execute(&out, &jobs, a.batch.jobs, name)?;
         table.push((name.clone(), batch::aggregate(&results)));
     }
-    write_compare(&p.out, &table)?;
+    write_compare(&p.out, &table, p.lateral.in_force(p.config_lateral).is_some())?;
     println!("comparison in {}", p.out.join("compare.md").display());
     Ok(())
 }
@@ -705,15 +857,18 @@ const COMPARE_COLUMNS: [&str; 33] = [
     "sumo_lane_change_model",
 ];
 
-/// SUMO's lane changer of a model's vehicles (the egos' own lane changing is off).
-fn lane_change_model(name: &str) -> &'static str {
+/// SUMO's lane changer of a model's vehicles (the egos' own lane changing is off): under the
+/// sublane model every vType drives SL2015, else Krauss and IDM drive SUMO's default LC2013.
+fn lane_change_model(name: &str, sublane: bool) -> &'static str {
     match name {
-        "krauss" | "idm" | "sl2015" => "SL2015",
+        "krauss" | "idm" | "sl2015" if sublane => "SL2015",
+        "krauss" | "idm" => "LC2013",
+        "sl2015" => "SL2015",
         _ => "off (egos)",
     }
 }
 
-fn compare_row(name: &str, a: &batch::Aggregate) -> Vec<String> {
+fn compare_row(name: &str, a: &batch::Aggregate, sublane: bool) -> Vec<String> {
     let f = |x: f64| format!("{x:.3}");
     let c = &a.collisions;
     vec![
@@ -721,8 +876,8 @@ fn compare_row(name: &str, a: &batch::Aggregate) -> Vec<String> {
         a.drivers.to_string(),
         a.errors.to_string(),
         a.finished.to_string(),
-        if a.finished > 0 { f(a.mean_time_to_finish) } else { String::new() },
-        f(a.mean_driven_time),
+        a.mean_time_to_finish.map(f).unwrap_or_default(),
+        a.mean_driven_time.map(f).unwrap_or_default(),
         a.with_sumo_collision.to_string(),
         a.sumo_collisions.to_string(),
         c.obstacle.total().to_string(),
@@ -734,13 +889,13 @@ fn compare_row(name: &str, a: &batch::Aggregate) -> Vec<String> {
         a.geometric_collisions.to_string(),
         a.lane_departures.to_string(),
         a.lane_changes.to_string(),
-        f(a.mean_lane_departure_time),
-        f(a.mean_max_lane_excursion),
+        a.mean_lane_departure_time.map(f).unwrap_or_default(),
+        a.mean_max_lane_excursion.map(f).unwrap_or_default(),
         a.road_departures.to_string(),
-        // No obstacle on the course: no clearance.
-        if a.mean_min_clearance < 1e8 { f(a.mean_min_clearance) } else { String::new() },
-        f(a.mean_rms_lateral_offset),
-        f(a.mean_speed_error),
+        // No obstacle on the course: no clearance (empty, as every mean over nobody).
+        a.mean_min_clearance.map(f).unwrap_or_default(),
+        a.mean_rms_lateral_offset.map(f).unwrap_or_default(),
+        a.mean_speed_error.map(f).unwrap_or_default(),
         a.median_time_gap.map(f).unwrap_or_default(),
         a.min_p05_time_gap.map(f).unwrap_or_default(),
         a.ttc_below_1_5s.to_string(),
@@ -750,17 +905,62 @@ fn compare_row(name: &str, a: &batch::Aggregate) -> Vec<String> {
         a.max_drac.map(f).unwrap_or_default(),
         a.emergency_stops.to_string(),
         a.teleports.to_string(),
-        lane_change_model(name).to_owned(),
+        lane_change_model(name, sublane).to_owned(),
     ]
 }
 
-fn write_compare(out: &Path, table: &[(String, batch::Aggregate)]) -> Result<()> {
-    let mut csv = COMPARE_COLUMNS.join(",") + "\n";
+/// The events of [`batch::Aggregate::events`], in the order the aggregate lists them.
+fn event_names(table: &[(String, batch::Aggregate)]) -> Vec<String> {
+    let mut names: Vec<String> = Vec::new();
+    for e in table.iter().flat_map(|(_, a)| &a.events) {
+        if !names.contains(&e.event) {
+            names.push(e.event.clone());
+        }
+    }
+    names
+}
+
+fn write_compare(out: &Path, table: &[(String, batch::Aggregate)], sublane: bool) -> Result<()> {
+    let events = event_names(table);
+    // Per event: the share of drivers and the rate per vehicle-km, each with its 95 % interval.
+    let mut header: Vec<String> = COMPARE_COLUMNS.iter().map(|c| c.to_string()).collect();
+    header.push("vehicle_km".into());
+    for e in &events {
+        for part in ["share", "share_lo", "share_hi", "per_vkm", "per_vkm_lo", "per_vkm_hi"] {
+            header.push(format!("{e}_{part}"));
+        }
+    }
+    let mut csv = header.join(",") + "\n";
     let mut md = format!("| {} |\n|{}\n", COMPARE_COLUMNS.join(" | "), "---|".repeat(COMPARE_COLUMNS.len()));
+    let g = |x: f64| format!("{x:?}");
     for (name, a) in table {
-        let row = compare_row(name, a);
-        csv += &(row.join(",") + "\n");
+        let row = compare_row(name, a, sublane);
         md += &format!("| {} |\n", row.join(" | "));
+        let mut full = row;
+        full.push(g(a.vehicle_km));
+        for e in &events {
+            let r = a.events.iter().find(|r| &r.event == e);
+            let share = r.and_then(|r| r.share);
+            let si = r.and_then(|r| r.share_interval);
+            let rate = r.and_then(|r| r.per_vehicle_km);
+            let ri = r.and_then(|r| r.per_vehicle_km_interval);
+            for v in [share, si.map(|i| i.0), si.map(|i| i.1), rate, ri.map(|i| i.0), ri.map(|i| i.1)] {
+                full.push(v.map(g).unwrap_or_default());
+            }
+        }
+        csv += &(full.join(",") + "\n");
+    }
+    // The events side by side: two models differ where their intervals do not overlap.
+    md += "\nEvents as a share of drivers and per vehicle-km, with 95 % intervals (Wilson for shares, exact Poisson for rates):\n\n";
+    md += &format!("| model | vehicle-km | {} |\n|---|---|{}\n", events.iter().map(|e| format!("{e}: share | {e}: per veh-km")).collect::<Vec<_>>().join(" | "), "---|---|".repeat(events.len()));
+    for (name, a) in table {
+        let mut cells = vec![name.clone(), format!("{:.2}", a.vehicle_km)];
+        for e in &events {
+            let r = a.events.iter().find(|r| &r.event == e);
+            cells.push(r.map(|r| r.share_text()).unwrap_or_default());
+            cells.push(r.map(|r| r.rate_text()).unwrap_or_default());
+        }
+        md += &format!("| {} |\n", cells.join(" | "));
     }
     std::fs::write(out.join("compare.csv"), csv).with_context(|| format!("{}: cannot write", out.display()))?;
     std::fs::write(out.join("compare.md"), md).with_context(|| format!("{}: cannot write", out.display()))?;
@@ -775,8 +975,8 @@ fn bar_chart(path: &Path, table: &[(String, batch::Aggregate)]) -> Result<()> {
         ("collisions with vehicles per driver", |a| a.collisions.vehicle.total() as f64 / a.drivers.saturating_sub(a.errors).max(1) as f64),
         ("SSM conflicts with TTC < 1.5 s per driver", |a| a.ttc_below_1_5s as f64 / a.drivers.saturating_sub(a.errors).max(1) as f64),
         ("median time gap (s)", |a| a.median_time_gap.unwrap_or(0.0)),
-        ("lane departure time per driver (s)", |a| a.mean_lane_departure_time),
-        ("mean time to finish (s)", |a| a.mean_time_to_finish),
+        ("lane departure time per driver (s)", |a| a.mean_lane_departure_time.unwrap_or(0.0)),
+        ("mean time to finish (s)", |a| a.mean_time_to_finish.unwrap_or(0.0)),
     ];
     let root = BitMapBackend::new(path, (1800, 900)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
@@ -964,6 +1164,9 @@ fn bench(a: BenchArgs) -> Result<()> {
         depart_pos: 5.0,
         target_speed: None,
         perception: modes[0],
+        lateral_resolution: LateralArg::Auto,
+        collision_action: CollisionArg::Auto,
+        no_sumo_warnings: true,
         out: a.out.clone(),
     };
     let p = prepare(&b)?;
@@ -983,26 +1186,39 @@ fn bench(a: BenchArgs) -> Result<()> {
         })
         .collect();
     drivers_of.push(("sl2015".into(), "sl2015", Driving::builtin(BuiltinModel::Sl2015), modes[0]));
+    // Each configuration under each sublane setting.
+    let lats = if a.lateral_resolution.is_empty() { vec![LateralArg::Auto] } else { a.lateral_resolution.clone() };
+    let mut slots: Vec<(String, &str, Driving, PerceptionMode, Lateral)> = Vec::new();
+    for &l in &lats {
+        let (lat, _) = resolve_lateral(l, p.config_lateral, p.obstacles);
+        for (label, name, d, m) in &drivers_of {
+            let label = if lats.len() > 1 { format!("{label}, {}", lateral_label(l)) } else { label.clone() };
+            slots.push((label, *name, d.clone(), *m, lat));
+        }
+    }
+    let drivers_of = slots;
     let mut results = Vec::new();
     let mut all = Vec::new();
     for &n in &a.egos {
         let mut per: Vec<Vec<StepCosts>> = vec![Vec::new(); drivers_of.len()];
         // Alternate the drivers run by run, so that all of them see the same machine load.
         for k in 0..a.repeat.max(1) {
-            for (slot, (label, name, driving, mode)) in drivers_of.iter().enumerate() {
+            for (slot, (label, name, driving, mode, lat)) in drivers_of.iter().enumerate() {
                 let rows: Vec<ParamRow> = (0..n).map(|i| (Some(format!("{name}-{n}-{i}")), median.clone())).collect();
                 let drivers = drivers_from(&rows, 1);
                 let bb = BatchArgs { egos_per_run: Some(n.max(1) as u64), perception: *mode, ..b.clone() };
                 let mut jobs = plan(&bb, &p, driving.clone(), ObstacleChoice::Paper, &drivers);
                 for j in &mut jobs {
                     j.sumo.scale = a.scale;
+                    j.sumo.lateral_resolution = *lat;
                 }
-                let out = p.out.join(format!("{}-{n}-{k}", label.replace(' ', "-")));
+                let slug: String = label.chars().map(|c| if c.is_ascii_alphanumeric() || c == '.' { c } else { '-' }).collect();
+                let out = p.out.join(format!("{slug}-{n}-{k}"));
                 let _ = std::fs::remove_dir_all(&out);
                 execute_quiet(&out, &jobs)?;
                 let t: RunTiming = serde_json::from_str(&std::fs::read_to_string(out.join("runs").join(&jobs[0].run).join("timing.json"))?)?;
                 let c = StepCosts::of(&t);
-                all.push(serde_json::json!({ "vehicles": n, "driver": name, "perception": mode.name(), "repeat": k, "timing": t, "per_vehicle_step_us": c }));
+                all.push(serde_json::json!({ "vehicles": n, "driver": name, "perception": mode.name(), "lateral_resolution": lat, "repeat": k, "timing": t, "per_vehicle_step_us": c }));
                 per[slot].push(c);
             }
         }
@@ -1049,6 +1265,13 @@ fn worker(w: WorkerArgs) -> Result<()> {
     let job: Job = serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}:{}: {e}", w.job.display(), e.line()))?;
     // A run to watch goes to sumo-gui over TraCI, through the same helper as libsumo's.
     let backend = if job.sumo.gui { Backend::Traci } else { Backend::Libsumo };
+    // The run's log starts with SUMO's command line: the scenario's config and what riskfield
+    // added to it.
+    let mut shown = job.sumo.clone();
+    shown.out_dir = Some(w.out.join("runs").join(&job.run));
+    if let Ok(args) = shown.args() {
+        eprintln!("sumo command line: {}", args.join(" "));
+    }
     let mut sim = LibsumoSim::with_backend(backend).map_err(|e| anyhow::anyhow!("{e}"))?;
     batch::run_job(&mut sim, &w.out, &job)?;
     Ok(())

@@ -41,7 +41,7 @@ pub struct Args {
     #[arg(long, default_value = "paper")]
     pub distribution: String,
     /// Logging rate (Hz).
-    #[arg(long, default_value = "60", value_parser = parse_seconds)]
+    #[arg(long, default_value = "60", value_parser = log_rate)]
     pub rate: f64,
     /// Measurement noise: standard deviations of x, y (m) and of psi (rad).
     #[arg(long, default_value = "0.02,0.002", value_name = "POS_SD,HEADING_SD")]
@@ -54,7 +54,7 @@ pub struct Args {
     #[arg(long)]
     pub sumo_model: Option<String>,
     /// Seconds between the drivers' decisions (and SUMO's step length).
-    #[arg(long, default_value = "0.1", value_parser = parse_seconds)]
+    #[arg(long, default_value = "0.1", value_parser = decision_interval)]
     pub decision_dt: f64,
     /// Preview time of the drivers (s).
     #[arg(long, default_value = "1.2", value_parser = parse_seconds)]
@@ -68,6 +68,25 @@ pub struct Args {
     /// Output folder: one CSV log per trial and trials.json.
     #[arg(long)]
     pub out: PathBuf,
+}
+
+/// `--decision-dt`: 1 ms to 10 s (1e-9 s once asked for more memory than the machine has:
+/// a whole-course trial is its length over this many steps).
+fn decision_interval(s: &str) -> Result<f64, String> {
+    let v = parse_seconds(s)?;
+    if !(0.001..=10.0).contains(&v) {
+        return Err(format!("{} s: the decision interval must be from 0.001 to 10 s", super::common::cap(s)));
+    }
+    Ok(v)
+}
+
+/// `--rate`: at most 1000 Hz (logs are sampled from the trajectory at this rate).
+fn log_rate(s: &str) -> Result<f64, String> {
+    let v = parse_seconds(s)?;
+    if v > 1000.0 {
+        return Err(format!("{} Hz: the logging rate must be at most 1000 Hz", super::common::cap(s)));
+    }
+    Ok(v)
 }
 
 /// Exports the scenario's course to `out/course.json` and loads it.
@@ -193,6 +212,9 @@ fn sumo_trials(a: &Args, course: &Arc<Course>, drivers: &[Driver], opts: &TrialO
         None => (Driving::Riskfield, "riskfield".to_string()),
     };
     let mut sumo = SumoSetup::new(&p.cfg);
+    sumo.lateral_resolution = p.lateral;
+    sumo.collision_action = p.collision;
+    sumo.quiet = p.quiet;
     sumo.seed = a.seed % 1_000_000_007;
     sumo.fcd = true;
     sumo.step_length = a.decision_dt;
