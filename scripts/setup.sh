@@ -41,7 +41,9 @@ echo "setup: $(sumo --version 2>/dev/null | head -n 1)" >&2
 "$(dirname "$0")/make-highway-scenario.sh"
 
 # The user guide (docs/) is built with mdBook from crates.io, without its live-reload server.
-if ! command -v mdbook >/dev/null 2>&1 && [ ! -x "$HOME/.cargo/bin/mdbook" ]; then
+# Only the test command builds the guide (it sets RISKFIELD_SETUP_MDBOOK=1); the main job does
+# not need it (compiling mdBook took minutes of a fresh clone's main job).
+if [ "${RISKFIELD_SETUP_MDBOOK:-0}" = 1 ] && ! command -v mdbook >/dev/null 2>&1 && [ ! -x "$HOME/.cargo/bin/mdbook" ]; then
     echo "setup: installing mdbook 0.5.4 (cargo install, a few minutes)" >&2
     cargo install mdbook --locked --version 0.5.4 --no-default-features --features search --quiet
 fi

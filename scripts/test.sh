@@ -2,7 +2,7 @@
 # The test command of README.md: installs what is missing, then runs every test.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
+RISKFIELD_SETUP_MDBOOK=1 bash scripts/setup.sh
 export SUMO_HOME="${SUMO_HOME:-/usr/share/sumo}"
 cargo build --release --workspace --bins
 cargo test --release --workspace --no-fail-fast
