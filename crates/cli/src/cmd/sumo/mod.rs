@@ -189,7 +189,7 @@ fn parse_lateral(s: &str) -> Result<LateralArg, String> {
         "auto" => Ok(LateralArg::Auto),
         "none" | "off" => Ok(LateralArg::None),
         v => match v.parse::<f64>() {
-            Ok(r) if r.is_finite() && r >= 0.05 && r <= 10.0 => Ok(LateralArg::Resolution(r)),
+            Ok(r) if (0.05..=10.0).contains(&r) => Ok(LateralArg::Resolution(r)),
             _ => Err(format!("{}: give auto, none or a resolution from 0.05 to 10 m", super::common::cap(s))),
         },
     }
