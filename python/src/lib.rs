@@ -8,30 +8,82 @@
 //! own TraCI loop ([`Fleet`]), which mirrors `riskfield_cosim::run`'s step exactly (perceive,
 //! measure, decide, place) so that one seed gives the command line's numbers.
 //!
-//! Errors are `ValueError`s carrying the command line's message (the same `Display` of the
-//! same error types); nothing here panics on user input.
+//! Errors are Python's standard exceptions: `FileNotFoundError` for a missing input file,
+//! `TypeError` for an argument of the wrong kind, `ValueError` (carrying the command line's
+//! message, the same `Display` of the same error types) for a bad value; nothing here panics
+//! on user input.
 #![deny(missing_docs)]
 
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyFileNotFoundError, PyKeyError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyString};
+use pyo3::sync::GILOnceCell;
+use pyo3::types::{PyDict, PyString, PyTuple};
 use riskfield_cosim::convert::{angle_to_heading, centre_to_front, front_to_centre, heading_to_angle};
 use riskfield_cosim::perception::{Perception, Visibility};
 use riskfield_cosim::run::{default_grid, ego_field};
 use riskfield_cosim::{EgoSetup, ObstacleChoice, TrafficVehicle};
 use riskfield_model::{propagate, Body, Course, CourseFile, RiskField, RiskKind, Sampler, Scene, State, Weights, Workspace};
 use std::collections::HashMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
-
-/// The co-simulation's helper (bulk reads and placements over libsumo or traci), shipped so
-/// that `riskfield.traci` runs the very same Python as `riskfield sumo run`.
-const HELPER: &str = include_str!("../../bridge/src/helper.py");
 
 fn value_error(e: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(e.to_string())
+}
+
+/// `FileNotFoundError` (errno 2, with `.filename`) when `path` does not exist; checked before
+/// reading so that a missing file is told apart from a bad one (`ValueError`).
+fn must_exist(path: &Path, what: &str) -> PyResult<()> {
+    if path.exists() {
+        Ok(())
+    } else {
+        Err(PyFileNotFoundError::new_err((2, format!("{what}: no such file or directory"), path.display().to_string())))
+    }
+}
+
+/// A non-negative integer argument (a seed, a count): `ValueError` for a negative or too large
+/// one (not pyo3's `OverflowError`), `TypeError` for a non-integer.
+fn uint_of(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<u64> {
+    if let Ok(v) = obj.extract::<u64>() {
+        return Ok(v);
+    }
+    let py = obj.py();
+    let int = py.get_type::<pyo3::types::PyInt>();
+    let is_int = obj.is_instance(&int)? || obj.hasattr("__index__")?;
+    if is_int && !obj.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(PyValueError::new_err(format!("{name} = {} must be an integer between 0 and {}", obj.str()?, u64::MAX)));
+    }
+    Err(PyTypeError::new_err(format!("{name}: give an integer, not {}", obj.get_type().name()?)))
+}
+
+/// The named tuples of the package (`State`, `Control`, `RoadUser`), made once at import.
+static STATE_T: GILOnceCell<Py<PyAny>> = GILOnceCell::new();
+static CONTROL_T: GILOnceCell<Py<PyAny>> = GILOnceCell::new();
+static ROAD_USER_T: GILOnceCell<Py<PyAny>> = GILOnceCell::new();
+
+fn named_tuple(py: Python<'_>, name: &str, fields: &[&str], doc: &str) -> PyResult<Py<PyAny>> {
+    let kw = PyDict::new(py);
+    kw.set_item("module", "riskfield")?;
+    let t = py.import("collections")?.getattr("namedtuple")?.call((name, fields.to_vec()), Some(&kw))?;
+    t.setattr("__doc__", doc)?;
+    Ok(t.unbind())
+}
+
+fn make_state(py: Python<'_>, s: &State) -> PyResult<PyObject> {
+    let t = STATE_T.get(py).expect("made at import");
+    Ok(t.bind(py).call1((s.x, s.y, s.v, s.psi))?.unbind())
+}
+
+fn make_control(py: Python<'_>, u1: f64, u2: f64) -> PyResult<PyObject> {
+    let t = CONTROL_T.get(py).expect("made at import");
+    Ok(t.bind(py).call1((u1, u2))?.unbind())
+}
+
+/// `numpy.asarray(obj, dtype=float64)`.
+fn as_f64_array<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    obj.py().import("numpy")?.getattr("asarray")?.call1((obj, "float64"))
 }
 
 /// Largest duration accepted (s), as the command line's.
@@ -45,8 +97,12 @@ fn check_seconds(name: &str, v: f64) -> PyResult<f64> {
     }
 }
 
-/// A course: the lane's centre line, obstacles, target speed (the course JSON of the
-/// command line).
+/// A course: a lane's centre line (m, SUMO's x/y frame), its obstacles (tire centres, m), the
+/// target speed v_tgt (m/s), the lane width and the obstacles' diameter d_o (m): the course
+/// JSON of the command line.
+///
+/// Make one with `Course.load(path)`, `Course.from_json(text)`, `Course.from_net(net_file,
+/// edges, ...)` or `Course.from_scenario(folder)`. Courses pickle (as their JSON).
 #[pyclass(name = "Course", module = "riskfield._riskfield", frozen)]
 struct PyCourse {
     inner: Arc<Course>,
@@ -68,6 +124,7 @@ impl PyCourse {
     /// Reads a course JSON file.
     #[staticmethod]
     fn load(path: PathBuf) -> PyResult<Self> {
+        must_exist(&path, "course")?;
         Course::load(&path).map(|c| Self { inner: Arc::new(c) }).map_err(value_error)
     }
 
@@ -92,6 +149,10 @@ impl PyCourse {
         if route.is_empty() {
             return Err(PyValueError::new_err("edges: the route needs at least one edge"));
         }
+        must_exist(&net_file, "net_file")?;
+        for o in paths_of(obstacles)? {
+            must_exist(&o, "obstacles")?;
+        }
         if !(target_speed.is_finite() && target_speed > 0.0) {
             return Err(PyValueError::new_err(format!("target_speed = {target_speed} must be a finite number > 0")));
         }
@@ -105,6 +166,7 @@ impl PyCourse {
     #[staticmethod]
     #[pyo3(signature = (path, lane = 0))]
     fn from_scenario(path: PathBuf, lane: usize) -> PyResult<Self> {
+        must_exist(&path, "scenario")?;
         let req = riskfield_scenario::ExportRequest::from_scenario(&path, lane).map_err(value_error)?;
         let file = req.export().map_err(value_error)?;
         Course::new(file).map(|c| Self { inner: Arc::new(c) }).map_err(value_error)
@@ -156,16 +218,23 @@ impl PyCourse {
         self.inner.obstacle_diameter()
     }
 
-    /// Station (arc length, m) of the centre-line point nearest to (x, y).
-    fn station(&self, x: f64, y: f64) -> PyResult<f64> {
-        finite_point(x, y)?;
-        Ok(self.inner.station(x, y))
+    /// Station (arc length along the centre line, m) of the centre-line point nearest to
+    /// (x, y) (m). x and y may be NumPy arrays (broadcast together): an array of stations.
+    fn station(&self, py: Python<'_>, x: &Bound<'_, PyAny>, y: &Bound<'_, PyAny>) -> PyResult<PyObject> {
+        let c = self.inner.clone();
+        map_points(py, x, y, move |x, y| c.station(x, y))
     }
 
-    /// Distance (m) from (x, y) to the centre line.
-    fn distance(&self, x: f64, y: f64) -> PyResult<f64> {
-        finite_point(x, y)?;
-        Ok(self.inner.distance_to_centerline(x, y))
+    /// Distance (m) from (x, y) (m) to the centre line. x and y may be NumPy arrays
+    /// (broadcast together): an array of distances.
+    fn distance(&self, py: Python<'_>, x: &Bound<'_, PyAny>, y: &Bound<'_, PyAny>) -> PyResult<PyObject> {
+        let c = self.inner.clone();
+        map_points(py, x, y, move |x, y| c.distance_to_centerline(x, y))
+    }
+
+    /// Pickles as the course JSON.
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (String,))> {
+        Ok((py.get_type::<PyCourse>().getattr("from_json")?, (self.to_json()?,)))
     }
 
     fn __repr__(&self) -> String {
@@ -179,6 +248,30 @@ fn finite_point(x: f64, y: f64) -> PyResult<()> {
     } else {
         Err(PyValueError::new_err(format!("point ({x}, {y}) is not finite")))
     }
+}
+
+/// `f(x, y)` for two numbers (a float), or for NumPy-broadcast arrays (an array of their
+/// shape).
+fn map_points(py: Python<'_>, x: &Bound<'_, PyAny>, y: &Bound<'_, PyAny>, f: impl Fn(f64, f64) -> f64) -> PyResult<PyObject> {
+    if let (Ok(a), Ok(b)) = (x.extract::<f64>(), y.extract::<f64>()) {
+        finite_point(a, b)?;
+        return Ok(f(a, b).into_pyobject(py)?.into_any().unbind());
+    }
+    let np = py.import("numpy")?;
+    fn conv<'py>(o: &Bound<'py, PyAny>, n: &str) -> PyResult<Bound<'py, PyAny>> {
+        as_f64_array(o).map_err(|_| PyTypeError::new_err(format!("{n}: give a number or an array of numbers")))
+    }
+    let (ax, ay) = (conv(x, "x")?, conv(y, "y")?);
+    let pair = np.getattr("broadcast_arrays")?.call1((ax, ay)).map_err(|e| PyValueError::new_err(format!("x and y do not broadcast together: {}", e.value(py))))?;
+    let shape = pair.get_item(0)?.getattr("shape")?;
+    let xs: Vec<f64> = np.getattr("ravel")?.call1((pair.get_item(0)?,))?.extract()?;
+    let ys: Vec<f64> = np.getattr("ravel")?.call1((pair.get_item(1)?,))?.extract()?;
+    let mut out = Vec::with_capacity(xs.len());
+    for (i, (&a, &b)) in xs.iter().zip(&ys).enumerate() {
+        finite_point(a, b).map_err(|e| PyValueError::new_err(format!("element {i}: {}", e.value(py))))?;
+        out.push(f(a, b));
+    }
+    Ok(PyArray1::from_vec(py, out).call_method1("reshape", (shape,))?.unbind())
 }
 
 fn points<'py>(py: Python<'py>, p: &[[f64; 2]]) -> Bound<'py, PyArray2<f64>> {
@@ -232,35 +325,73 @@ enum States {
 }
 
 fn states_of(obj: &Bound<'_, PyAny>) -> PyResult<States> {
+    // Fast paths: a float64 (N, 4) array, a sequence of 4 numbers (a tuple, a State).
     if let Ok(a) = obj.extract::<PyReadonlyArray2<f64>>() {
-        let shape = a.shape();
-        if shape[1] != 4 {
-            return Err(PyValueError::new_err(format!("a batch of states is an (N, 4) array of (x, y, v, psi), got shape ({}, {})", shape[0], shape[1])));
-        }
-        let view = a.as_array();
-        let mut out = Vec::with_capacity(shape[0]);
-        for (i, row) in view.rows().into_iter().enumerate() {
-            let r: Vec<f64> = row.iter().copied().collect();
-            out.push(state_of(&r).map_err(|e| PyValueError::new_err(format!("row {i}: {}", e.value(obj.py()))))?);
-        }
-        return Ok(States::Many(out));
+        return batch_of(obj, a);
     }
-    if obj.hasattr("ndim")? && obj.getattr("ndim")?.extract::<usize>()? == 2 {
-        return Err(PyValueError::new_err("a batch of states must be a float64 (N, 4) array"));
+    if !obj.hasattr("ndim")? {
+        if let Ok(v) = obj.extract::<Vec<f64>>() {
+            return Ok(States::One(state_of(&v)?));
+        }
     }
-    let v: Vec<f64> = obj.extract().map_err(|_| PyValueError::new_err("a state is (x, y, v, psi): a sequence of 4 numbers, or an (N, 4) array for a batch"))?;
-    Ok(States::One(state_of(&v)?))
+    // Anything else NumPy turns into numbers: float32 or integer arrays, lists of rows.
+    let wrong = || PyTypeError::new_err("a state is (x, y, v, psi): a sequence of 4 numbers, or an (N, 4) array (or list of rows) for a batch");
+    let a = as_f64_array(obj).map_err(|_| wrong())?;
+    match a.getattr("ndim")?.extract::<usize>()? {
+        1 => Ok(States::One(state_of(&a.extract::<Vec<f64>>()?)?)),
+        2 => batch_of(obj, a.extract::<PyReadonlyArray2<f64>>()?),
+        n => Err(PyValueError::new_err(format!("a state is (x, y, v, psi) and a batch an (N, 4) array; got {n} dimensions"))),
+    }
 }
 
-/// Rows `(x, y, psi, v, length, width)` (centre, math heading) as bodies.
+fn batch_of(obj: &Bound<'_, PyAny>, a: PyReadonlyArray2<'_, f64>) -> PyResult<States> {
+    let shape = a.shape();
+    if shape[1] != 4 {
+        return Err(PyValueError::new_err(format!("a batch of states is an (N, 4) array of (x, y, v, psi), got shape ({}, {})", shape[0], shape[1])));
+    }
+    let view = a.as_array();
+    let mut out = Vec::with_capacity(shape[0]);
+    for (i, row) in view.rows().into_iter().enumerate() {
+        let r: Vec<f64> = row.iter().copied().collect();
+        out.push(state_of(&r).map_err(|e| PyValueError::new_err(format!("row {i}: {}", e.value(obj.py()))))?);
+    }
+    Ok(States::Many(out))
+}
+
+/// Rows `(x, y, psi, v, length, width)` (centre, math heading) as bodies: a list of rows
+/// (`RoadUser`s, tuples), or an (N, 6) array of any numeric dtype.
 fn bodies_of(obj: Option<&Bound<'_, PyAny>>, what: &str) -> PyResult<Vec<Body>> {
+    const LAYOUT: &str = "(x, y, psi, v, length, width): centre (m), math heading (rad), speed (m/s), size (m)";
     let Some(o) = obj.filter(|o| !o.is_none()) else { return Ok(Vec::new()) };
-    let rows: Vec<Vec<f64>> = o.extract().map_err(|_| PyValueError::new_err(format!("{what}: give rows of (x, y, psi, v, length, width)")))?;
+    let rows: Vec<Vec<f64>> = match o.extract::<Vec<Vec<f64>>>() {
+        Ok(r) => r,
+        Err(_) => {
+            let a = as_f64_array(o).map_err(|_| PyTypeError::new_err(format!("{what}: give rows of {LAYOUT}")))?;
+            match a.getattr("ndim")?.extract::<usize>()? {
+                1 if a.len()? == 0 => Vec::new(),
+                2 => a.extract().map_err(|_| PyTypeError::new_err(format!("{what}: give rows of {LAYOUT}")))?,
+                _ => return Err(PyValueError::new_err(format!("{what}: give rows (an (N, 6) array or a list) of {LAYOUT}"))),
+            }
+        }
+    };
     rows.iter()
         .enumerate()
         .map(|(i, r)| {
             if r.len() != 6 {
-                return Err(PyValueError::new_err(format!("{what} row {i}: (x, y, psi, v, length, width) is 6 numbers, got {}", r.len())));
+                return Err(PyValueError::new_err(format!("{what} row {i}: {LAYOUT} is 6 numbers, got {}", r.len())));
+            }
+            let shown = format!("({}, {}, {}, {}, {}, {})", r[0], r[1], r[2], r[3], r[4], r[5]);
+            if !r.iter().all(|v| v.is_finite()) {
+                return Err(PyValueError::new_err(format!("{what} row {i} {shown}: every number must be finite")));
+            }
+            if r[3] < 0.0 {
+                return Err(PyValueError::new_err(format!(
+                    "{what} row {i} {shown}: speed v = {} is negative (a row is {LAYOUT}; a state's order (x, y, v, psi) differs)",
+                    r[3]
+                )));
+            }
+            if !(r[4] > 0.0 && r[5] > 0.0) {
+                return Err(PyValueError::new_err(format!("{what} row {i} {shown}: length and width must be > 0 m")));
             }
             Ok(Body::new(r[0], r[1], r[2], r[3], r[4], r[5]))
         })
@@ -268,6 +399,31 @@ fn bodies_of(obj: Option<&Bound<'_, PyAny>>, what: &str) -> PyResult<Vec<Body>> 
 }
 
 /// A risk-field driver: a stochastic controller with its own seeded random stream.
+///
+/// `Driver(course, weights, risk="paper", preview=1.2, seed=0, *, obstacle_term="paper",
+/// length=4.5, width=1.8, time_gap=1.0)`
+///
+/// Every control u = (u1, u2) of a grid (u1: acceleration, m/s^2; u2: turn rate, rad/s) is
+/// scored by the risk of the state it reaches after holding it for `preview` seconds plus its
+/// cost, and one is drawn with probability proportional to exp(-(risk + cost)):
+///
+/// - A (1/m^2): lane keeping, times dc^2 (dc: distance to the centre line, m);
+/// - B (no unit): obstacles, times exp(-do^2 / d_o^2) (`paper`: do the distance to the next
+///   obstacle ahead; `path`: the car's rectangle to each obstacle along the previewed path);
+/// - C (s^2/m^2): speed keeping, times (v' - v_tgt)^2 (m/s);
+/// - D (s^4/m^2): acceleration cost, times u1^2;
+/// - E (s^2/rad^2): turning cost, times u2^2;
+/// - F (no unit, `path` only): road users, times an IDM-like gap term (keeps a time gap of
+///   `time_gap` s to the car ahead).
+///
+/// `weights`: five numbers A..E (`risk="paper"`), six A..F (`risk="path"`), or a dict with
+/// those keys (a loaded fit.json works). `seed`: the driver's own random stream (ChaCha8).
+///
+/// Layouts: a state is `State(x, y, v, psi)`: the car's centre (m), speed (m/s), math heading
+/// (rad, counter-clockwise from +x); a road user or obstacle row is `RoadUser(x, y, psi, v,
+/// length, width)` (centre, math heading, m/s, m: note psi before v). SUMO's positions are
+/// front bumpers and its angles compass degrees: `riskfield.from_sumo` / `riskfield.to_sumo`
+/// convert. Drivers pickle (with the position of their random stream).
 #[pyclass(name = "Driver", module = "riskfield._riskfield")]
 struct PyDriver {
     course: Arc<Course>,
@@ -281,6 +437,8 @@ struct PyDriver {
     ego: EgoSetup,
     sampler: Sampler,
     seed: u64,
+    /// Draws taken from the stream since `seed` (one `next_u64` each): what pickling keeps.
+    draws: u64,
     ws: Workspace,
     scene: Scene,
     attached: bool,
@@ -313,6 +471,7 @@ impl PyDriver {
     /// One draw at `s`: the control's index.
     fn draw(&mut self, s: &State, live: bool) -> usize {
         self.policy_at(s, live);
+        self.draws += 1;
         self.sampler.sample(&self.ws.policy)
     }
 }
@@ -320,9 +479,13 @@ impl PyDriver {
 #[pymethods]
 impl PyDriver {
     #[new]
-    #[pyo3(signature = (course, weights, risk = "paper", preview = 1.2, seed = 0, *, obstacle_term = "paper", length = 4.5, width = 1.8, time_gap = 1.0))]
+    #[pyo3(signature = (course, weights, risk = "paper", preview = 1.2, seed = None, *, obstacle_term = "paper", length = 4.5, width = 1.8, time_gap = 1.0))]
     #[allow(clippy::too_many_arguments)]
-    fn new(course: &PyCourse, weights: &Bound<'_, PyAny>, risk: &str, preview: f64, seed: u64, obstacle_term: &str, length: f64, width: f64, time_gap: f64) -> PyResult<Self> {
+    fn new(course: &PyCourse, weights: &Bound<'_, PyAny>, risk: &str, preview: f64, seed: Option<&Bound<'_, PyAny>>, obstacle_term: &str, length: f64, width: f64, time_gap: f64) -> PyResult<Self> {
+        let seed = match seed.filter(|s| !s.is_none()) {
+            Some(s) => uint_of(s, "seed")?,
+            None => 0,
+        };
         let kind: RiskKind = risk.parse().map_err(PyValueError::new_err)?;
         let term: ObstacleChoice = obstacle_term.parse().map_err(PyValueError::new_err)?;
         if kind == RiskKind::Path && term != ObstacleChoice::Paper {
@@ -341,7 +504,7 @@ impl PyDriver {
         let course = course.inner.clone();
         let field = RiskField::of_kind(kind, course.clone(), grid.clone(), preview, term.term(length, width), ego.path_risk()).map_err(value_error)?;
         let live = ego_field(&ego, course.clone(), &grid).map_err(value_error)?;
-        Ok(Self { course, kind, weights, field, live, ego, sampler: Sampler::new(seed), seed, ws: Workspace::default(), scene: Scene::new(), attached: false })
+        Ok(Self { course, kind, weights, field, live, ego, sampler: Sampler::new(seed), seed, draws: 0, ws: Workspace::default(), scene: Scene::new(), attached: false })
     }
 
     /// Draws a control `(u1, u2)` at `state` (one draw of this driver's stream); for an
@@ -354,7 +517,7 @@ impl PyDriver {
         match states {
             States::One(s) => {
                 let u = controls[self.draw(&s, false)];
-                Ok((u.u1, u.u2).into_pyobject(py)?.into_any().unbind())
+                make_control(py, u.u1, u.u2)
             }
             States::Many(v) => {
                 let mut out = Vec::with_capacity(2 * v.len());
@@ -378,7 +541,7 @@ impl PyDriver {
         match states {
             States::One(s) => {
                 let n = propagate(&s, controls[self.draw(&s, false)], dt);
-                Ok((n.x, n.y, n.v, n.psi).into_pyobject(py)?.into_any().unbind())
+                make_state(py, &n)
             }
             States::Many(v) => {
                 let mut out = Vec::with_capacity(4 * v.len());
@@ -430,11 +593,39 @@ impl PyDriver {
 
     /// Restarts the random stream (from `seed`, or the driver's own).
     #[pyo3(signature = (seed = None))]
-    fn reset(&mut self, seed: Option<u64>) {
-        if let Some(s) = seed {
-            self.seed = s;
+    fn reset(&mut self, seed: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
+        if let Some(s) = seed.filter(|s| !s.is_none()) {
+            self.seed = uint_of(s, "seed")?;
         }
         self.sampler = Sampler::new(self.seed);
+        self.draws = 0;
+        Ok(())
+    }
+
+    /// Pickles as its arguments plus the position of its random stream (an unpickled driver
+    /// draws what this one would draw next; it is not attached to any vehicle).
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let f = py.import("riskfield._riskfield")?.getattr("_restore_driver")?;
+        let args = (
+            PyCourse { inner: self.course.clone() },
+            self.weights.as_slice().to_vec(),
+            self.kind.name(),
+            self.ego.preview,
+            self.seed,
+            self.ego.obstacle_term.name(),
+            self.ego.length,
+            self.ego.width,
+            self.ego.time_gap,
+            self.draws,
+        );
+        Ok((f, args.into_pyobject(py)?))
+    }
+
+    /// How far the driver perceives road users and obstacles in a simulation (m, centre to
+    /// centre; `riskfield.traci`).
+    #[getter]
+    fn perception_radius(&self) -> f64 {
+        self.ego.perception_radius
     }
 
     /// The weights, in the risk model's order.
@@ -490,9 +681,10 @@ struct FleetEgo {
     done: bool,
 }
 
-/// Drivers attached to vehicles of a user's TraCI loop: one step of `riskfield_cosim::run`'s
-/// loop (perceive, measure, decide, place) over what the shared helper read.
-#[pyclass(name = "Fleet", module = "riskfield._riskfield")]
+/// Drivers attached to vehicles of a user's TraCI loop (internal to `riskfield.traci`): one
+/// step of `riskfield_cosim::run`'s loop (perceive, measure, decide, place) over what
+/// `riskfield.traci` read.
+#[pyclass(name = "_Fleet", module = "riskfield._riskfield")]
 struct Fleet {
     ids: Vec<String>,
     egos: Vec<FleetEgo>,
@@ -530,36 +722,47 @@ impl Fleet {
         Ok(slot)
     }
 
-    /// Whether any attached driver perceives road users (the `path` model).
-    #[getter]
-    fn needs_traffic(&self, py: Python<'_>) -> bool {
-        self.egos.iter().any(|e| e.driver.borrow(py).kind == RiskKind::Path)
+    /// Ends the drive of `vehicle_id` here (detached, removed, finished): its slot is done, its
+    /// driver free to be attached again, and the id may be attached again (a new slot).
+    fn detach(&mut self, py: Python<'_>, vehicle_id: &str) -> PyResult<()> {
+        let slot = self.slot_of.remove(vehicle_id).ok_or_else(|| PyValueError::new_err(format!("vehicle {vehicle_id:?} is not attached")))?;
+        let e = &mut self.egos[slot];
+        e.done = true;
+        if let Ok(mut d) = e.driver.bind(py).try_borrow_mut() {
+            d.attached = false;
+        }
+        Ok(())
     }
 
-    /// One step from the helper's reads: `states` (its `read()`), `fresh` and `traffic` (its
-    /// `read_traffic()`). Returns `(remove, slots, xs, ys, angles, speeds)`: the slots to
-    /// remove (finished at the course's end) and the placements.
+    /// Whether slot `slot` has its model state (read from SUMO once, at departure).
+    fn has_state(&self, slot: usize) -> bool {
+        self.egos.get(slot).is_some_and(|e| e.state.is_some())
+    }
+
+    /// Whether any attached driver (not done) perceives road users (the `path` model).
+    #[getter]
+    fn needs_traffic(&self, py: Python<'_>) -> bool {
+        self.egos.iter().any(|e| !e.done && e.driver.borrow(py).kind == RiskKind::Path)
+    }
+
+    /// One step from `riskfield.traci`'s reads: `states`, six numbers per slot (present, x, y,
+    /// angle, speed, on road: SUMO's frame), `fresh` (ids first seen) and `traffic` (rows of
+    /// [`TrafficVehicle::ROW`]). Returns `(remove, gone, slots, xs, ys, angles, speeds, cxs,
+    /// cys)`: the slots to remove (finished at the course's end), those that left the network
+    /// this step, and the placements (front bumper and compass angle for `moveToXY`, speed,
+    /// and the car's centre).
     #[allow(clippy::type_complexity)]
-    fn step(&mut self, py: Python<'_>, states: Vec<f64>, fresh: Vec<String>, traffic: Vec<f64>) -> PyResult<(Vec<usize>, Vec<usize>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>)> {
-        if states.len() != 6 * self.egos.len() || traffic.len() % 8 != 0 {
-            return Err(PyValueError::new_err("the helper's reads do not match the attached vehicles"));
+    fn step(&mut self, py: Python<'_>, states: Vec<f64>, fresh: Vec<String>, traffic: Vec<f64>) -> PyResult<(Vec<usize>, Vec<usize>, Vec<usize>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>)> {
+        if states.len() != 6 * self.egos.len() || traffic.len() % TrafficVehicle::ROW != 0 {
+            return Err(PyValueError::new_err("the reads do not match the attached vehicles"));
         }
-        // Perceive: the whole traffic of this step.
-        self.traffic.clear();
-        self.traffic.extend(traffic.chunks_exact(8).map(|c| TrafficVehicle {
-            handle: c[0] as usize,
-            x: c[1],
-            y: c[2],
-            angle: c[3],
-            speed: c[4],
-            length: c[5],
-            width: c[6],
-            stopped: c[7] != 0.0,
-        }));
+        // Perceive: the traffic of this step.
+        TrafficVehicle::decode_rows(&traffic, &mut self.traffic);
         let slot_of = &self.slot_of;
         self.perception.ingest(fresh, &self.traffic, &|id| slot_of.get(id).copied());
         // Measure: each ego's state (SUMO's pose the first time, the model's own after).
         let mut remove = Vec::new();
+        let mut gone = Vec::new();
         for (slot, e) in self.egos.iter_mut().enumerate() {
             if e.done {
                 continue;
@@ -570,6 +773,7 @@ impl Fleet {
                 // Gone from the network without us removing it (arrived, teleported, removed).
                 if e.state.is_some() {
                     e.done = true;
+                    gone.push(slot);
                 }
                 continue;
             }
@@ -596,7 +800,7 @@ impl Fleet {
             d.scene = scene;
         }
         // Decide, then place.
-        let mut out = (remove, Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut out = (remove, gone, Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for (slot, e) in self.egos.iter_mut().enumerate() {
             let (false, Some(s)) = (e.done, e.state) else { continue };
             let mut d = e.driver.bind(py).borrow_mut();
@@ -605,25 +809,30 @@ impl Fleet {
             let n = propagate(&s, u, self.dt);
             e.state = Some(n);
             let (fx, fy) = centre_to_front(n.x, n.y, n.psi, d.ego.length);
-            out.1.push(slot);
-            out.2.push(fx);
-            out.3.push(fy);
-            out.4.push(heading_to_angle(n.psi));
-            out.5.push(n.v);
+            out.2.push(slot);
+            out.3.push(fx);
+            out.4.push(fy);
+            out.5.push(heading_to_angle(n.psi));
+            out.6.push(n.v);
+            out.7.push(n.x);
+            out.8.push(n.y);
         }
         Ok(out)
     }
 
-    /// The model state `(x, y, v, psi)` of an attached vehicle (None before it departs).
-    fn state(&self, vehicle_id: &str) -> PyResult<Option<(f64, f64, f64, f64)>> {
-        let slot = *self.slot_of.get(vehicle_id).ok_or_else(|| PyValueError::new_err(format!("vehicle {vehicle_id:?} is not attached")))?;
-        Ok(self.egos[slot].state.map(|s| (s.x, s.y, s.v, s.psi)))
+    /// The model state `State(x, y, v, psi)` of a vehicle attached now or before (its last
+    /// one; None before it departs).
+    fn state(&self, py: Python<'_>, vehicle_id: &str) -> PyResult<Option<PyObject>> {
+        match self.egos[self.slot(vehicle_id)?].state {
+            Some(s) => Ok(Some(make_state(py, &s)?)),
+            None => Ok(None),
+        }
     }
 
-    /// Whether the vehicle's drive is over (reached the course's end, or left the network).
+    /// Whether the vehicle's drive is over (reached the course's end, left the network, or
+    /// detached).
     fn finished(&self, vehicle_id: &str) -> PyResult<bool> {
-        let slot = *self.slot_of.get(vehicle_id).ok_or_else(|| PyValueError::new_err(format!("vehicle {vehicle_id:?} is not attached")))?;
-        Ok(self.egos[slot].done)
+        Ok(self.egos[self.slot(vehicle_id)?].done)
     }
 
     /// The attached vehicles' ids, in slot order.
@@ -633,97 +842,437 @@ impl Fleet {
     }
 }
 
+impl Fleet {
+    /// The slot of a vehicle attached now, else its latest slot.
+    fn slot(&self, vehicle_id: &str) -> PyResult<usize> {
+        if let Some(&s) = self.slot_of.get(vehicle_id) {
+            return Ok(s);
+        }
+        self.ids.iter().rposition(|i| i == vehicle_id).ok_or_else(|| PyKeyError::new_err(format!("vehicle {vehicle_id:?} was never attached")))
+    }
+}
+
 /// The seed of driver `index` of a command-line batch run with `--seed seed` (and of its
 /// SUMO run `index`, modulo 1,000,000,007).
 #[pyfunction]
-fn mix_seed(seed: u64, index: u64) -> u64 {
-    riskfield_cosim::setup::mix_seed(seed, index)
+fn mix_seed(seed: &Bound<'_, PyAny>, index: &Bound<'_, PyAny>) -> PyResult<u64> {
+    Ok(riskfield_cosim::setup::mix_seed(uint_of(seed, "seed")?, uint_of(index, "index")?))
 }
 
 /// `n` weight rows drawn from a population (`paper`, `human`, or a CSV / fit JSON file),
 /// seeded: what `riskfield sample` draws.
 #[pyfunction]
-#[pyo3(signature = (distribution, n, seed = 0))]
-fn sample(distribution: &str, n: usize, seed: u64) -> PyResult<Vec<Vec<f64>>> {
+#[pyo3(signature = (distribution, n, seed = None))]
+fn sample(distribution: &str, n: &Bound<'_, PyAny>, seed: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Vec<f64>>> {
+    let n = uint_of(n, "n")?;
+    let seed = match seed.filter(|s| !s.is_none()) {
+        Some(s) => uint_of(s, "seed")?,
+        None => 0,
+    };
     if n == 0 || n > 10_000_000 {
         return Err(PyValueError::new_err(format!("n = {n} must be between 1 and 10000000")));
     }
     let pop = riskfield_cosim::population::Population::named(distribution).map_err(value_error)?;
-    Ok(pop.sample(n, seed))
+    Ok(pop.sample(n as usize, seed))
 }
 
-/// Fits the paper's model (weights A..E) to a driving log on a course, as `riskfield fit
-/// --course COURSE --log LOG` does: the same object as its `fit.json`. `preview`: None for
-/// the paper's grid 0.6, 0.8, 1.0, 1.2 s, a number, or a list of candidates.
-#[pyfunction]
-#[pyo3(signature = (course, log, preview = None, intervals = true, level = 0.95))]
-fn fit(py: Python<'_>, course: PathBuf, log: PathBuf, preview: Option<&Bound<'_, PyAny>>, intervals: bool, level: f64) -> PyResult<PyObject> {
+/// A preview or time-gap search from Python: None (the default), a number (fixed), a list
+/// (a grid), or with `range` = (lo, hi) a continuous search.
+fn search_of(value: Option<&Bound<'_, PyAny>>, range: Option<(f64, f64)>, tol: f64, what: &str, default: Option<riskfield_fit::profile1d::Search>) -> PyResult<Option<riskfield_fit::profile1d::Search>> {
     use riskfield_fit::profile1d::Search;
-    let search = match preview.filter(|p| !p.is_none()) {
-        None => Search::paper_previews(),
-        Some(p) => match p.extract::<f64>() {
-            Ok(v) => Search::Fixed(check_seconds("preview", v)?),
+    let value = value.filter(|v| !v.is_none());
+    let s = match (value, range) {
+        (Some(_), Some(_)) => return Err(PyValueError::new_err(format!("{what}: give a value (a number or a list) or a search range, not both"))),
+        (None, Some((lo, hi))) => Some(Search::continuous(lo, hi, tol)),
+        (Some(v), None) => match v.extract::<f64>() {
+            Ok(x) => Some(Search::Fixed(x)),
             Err(_) => {
-                let v: Vec<f64> = p.extract().map_err(|_| PyValueError::new_err("preview: give a number, a list of numbers or None"))?;
-                if v.is_empty() {
-                    return Err(PyValueError::new_err("preview: the list of preview times is empty"));
+                let g: Vec<f64> = v.extract().map_err(|_| PyTypeError::new_err(format!("{what}: give a number, a list of numbers or None")))?;
+                if g.is_empty() {
+                    return Err(PyValueError::new_err(format!("{what}: the list is empty")));
                 }
-                for x in &v {
-                    check_seconds("preview", *x)?;
-                }
-                Search::Grid(v)
+                Some(Search::Grid(g))
             }
         },
+        (None, None) => default,
     };
+    if let Some(s) = &s {
+        s.validate(what).map_err(value_error)?;
+    }
+    Ok(s)
+}
+
+/// The data of a fit: rows, source description, course path, name in messages, the car's
+/// size (FCD), road users and the vehicle to leave out of them. What `riskfield fit` reads
+/// (crates/cli/src/cmd/fit.rs, `load_rows`), from the fit crate's readers.
+struct FitData {
+    rows: Vec<riskfield_model::LogRow>,
+    source: serde_json::Value,
+    course: PathBuf,
+    name: String,
+    car: Option<(f64, f64)>,
+    traffic: Option<riskfield_model::Traffic>,
+    skip: Option<String>,
+}
+
+struct FitInput {
+    course: Option<PathBuf>,
+    log: Option<PathBuf>,
+    fcd: Option<PathBuf>,
+    vehicle: Option<String>,
+    scenario: Option<PathBuf>,
+    vehicle_length: Option<f64>,
+    others: Option<PathBuf>,
+    path: bool,
+}
+
+fn scenario_course(dir: &Path) -> Result<PathBuf, String> {
+    let plain = dir.join("course.json");
+    if plain.is_file() {
+        return Ok(plain);
+    }
+    let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| format!("{}: {e}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.ends_with(".course.json")))
+        .collect();
+    found.sort();
+    match found.len() {
+        1 => Ok(found.remove(0)),
+        0 => Err(format!("{}: no course.json or *.course.json here; give course=", dir.display())),
+        _ => Err(format!("{}: several *.course.json files; give course=", dir.display())),
+    }
+}
+
+fn load_fit_data(a: &FitInput) -> Result<FitData, String> {
+    use riskfield_fit::fcd::{read_fcd, read_fcd_tracks, road_users_from_fcd, track_to_rows, vehicle_length, vtype_sizes, SUMO_DEFAULT_WIDTH};
+    use serde_json::json;
+    let e = |e: &dyn std::fmt::Display| e.to_string();
+    if let Some(fcd) = &a.fcd {
+        let vehicle = a.vehicle.as_deref().ok_or("fcd= needs vehicle=ID")?;
+        let course = match (&a.course, &a.scenario) {
+            (Some(c), _) => c.clone(),
+            (None, Some(d)) => scenario_course(d)?,
+            (None, None) => return Err("fcd= needs scenario=DIR (or course=FILE)".into()),
+        };
+        let mut track = read_fcd(fcd, vehicle).map_err(|x| e(&x))?;
+        let jp = fcd.parent().unwrap_or(Path::new(".")).join("job.json");
+        let job = if jp.is_file() {
+            Some((jp.clone(), riskfield_cosim::batch::Job::read(&jp).map_err(|x| format!("{x} (the job.json beside an FCD file gives the sizes of the cars its run drove)"))?))
+        } else {
+            None
+        };
+        let driven = |id: &str| job.as_ref().and_then(|(_, j)| j.vehicle(id));
+        let own = driven(vehicle);
+        if let Some(v) = &own {
+            track.vtype.get_or_insert_with(|| v.vtype.clone());
+        }
+        let length = match (a.vehicle_length, &own, &a.scenario) {
+            (Some(l), _, _) => {
+                if !(l.is_finite() && l > 0.0) {
+                    return Err(format!("vehicle_length = {l} must be a positive number of metres"));
+                }
+                l
+            }
+            (None, Some(v), _) => v.length,
+            (None, None, Some(d)) => vehicle_length(d, track.vtype.as_deref(), vehicle).map_err(|x| e(&x))?,
+            (None, None, None) => return Err("fcd= needs scenario=DIR or vehicle_length=M to place the car centre".into()),
+        };
+        let rows = track_to_rows(&track, length);
+        let mut src = json!({"fcd": fcd, "vehicle": vehicle, "vehicle_type": track.vtype, "vehicle_length": length});
+        if let (Some((p, _)), Some(_)) = (&job, &own) {
+            src["job"] = json!(p);
+        }
+        let (mut car, mut traffic) = (None, None);
+        if a.path {
+            let mut sizes = match &a.scenario {
+                Some(d) => vtype_sizes(d).map_err(|x| e(&x))?,
+                None => Vec::new(),
+            };
+            let mut tracks = read_fcd_tracks(fcd).map_err(|x| e(&x))?;
+            let mut from_job = Vec::new();
+            for t in &mut tracks {
+                if let Some(v) = driven(&t.vehicle) {
+                    let ty = t.vtype.get_or_insert_with(|| v.vtype.clone()).clone();
+                    if !from_job.iter().any(|(id, _, _): &(String, f64, f64)| *id == ty) {
+                        from_job.push((ty, v.length, v.width));
+                    }
+                }
+            }
+            from_job.append(&mut sizes);
+            let sizes = from_job;
+            let ty = track.vtype.as_deref().unwrap_or("DEFAULT_VEHTYPE");
+            let width = own.as_ref().map(|v| v.width).unwrap_or_else(|| sizes.iter().find(|(id, _, _)| id == ty).map_or(SUMO_DEFAULT_WIDTH, |s| s.2));
+            car = Some((length, width));
+            let (tr, sum) = road_users_from_fcd(&tracks, vehicle, &sizes).map_err(|x| e(&x))?;
+            src["road_users"] = json!(sum.road_users);
+            src["static_vehicles_left_out"] = json!(sum.static_vehicles);
+            src["road_users_of_default_size"] = json!(sum.default_size);
+            traffic = Some(tr);
+        }
+        Ok(FitData { rows, source: src, course, name: fcd.display().to_string(), car, traffic, skip: Some(vehicle.to_string()) })
+    } else {
+        let log = a.log.as_ref().ok_or("give log= (with course=) or fcd= (with vehicle= and scenario=)")?;
+        let course = a.course.clone().ok_or("log= needs course=FILE")?;
+        let rows = riskfield_model::read_log(log).map_err(|x| e(&x))?;
+        let mut src = json!({"log": log});
+        let traffic = match &a.others {
+            Some(p) => {
+                let t = riskfield_model::Traffic::load(p).map_err(|x| e(&x))?;
+                src["others"] = json!(p);
+                src["road_users"] = json!(t.tracks().iter().map(|t| t.id.clone()).collect::<Vec<_>>());
+                Some(t)
+            }
+            None => None,
+        };
+        Ok(FitData { rows, source: src, course, name: log.display().to_string(), car: None, traffic, skip: None })
+    }
+}
+
+/// Fits a driver's weights by maximum likelihood, as `riskfield fit` does: the same object,
+/// key for key and number for number, as its fit.json.
+///
+/// Data: `course` + `log` (a driving log CSV; with `risk="path"` road users from `others`, a
+/// CSV `t,id,x,y,psi,v,length,width`), or `fcd` + `vehicle` + `scenario` (SUMO FCD of one
+/// vehicle; under `path` every other vehicle of the FCD is a road user; `vehicle_length`
+/// overrides the vType's). Searches: `preview` None (the paper's grid 0.6, 0.8, 1.0, 1.2 s), a
+/// number or a list; `preview_search=(lo, hi)` a continuous search; the same for `time_gap`
+/// / `time_gap_search` (`path` only; default 1 s), with `search_tol`. `segments="obstacles"`
+/// adds one fit per obstacle encounter; `bootstrap=N` (with `bootstrap_seed`) calibrates the
+/// intervals; `smooth` is the window for derived controls; `footprint=(L, W)` the footprint
+/// obstacle term (under `path`: the car's size).
+#[pyfunction]
+#[pyo3(signature = (course = None, log = None, preview = None, intervals = true, level = 0.95, *, fcd = None, vehicle = None, scenario = None,
+    vehicle_length = None, risk = "paper", others = None, preview_search = None, time_gap = None, time_gap_search = None, search_tol = 0.01,
+    segments = None, bootstrap = 0, bootstrap_seed = 0, smooth = 1, footprint = None, unbounded_scale = 1000.0))]
+#[allow(clippy::too_many_arguments)]
+fn fit(
+    py: Python<'_>,
+    course: Option<PathBuf>,
+    log: Option<PathBuf>,
+    preview: Option<&Bound<'_, PyAny>>,
+    intervals: bool,
+    level: f64,
+    fcd: Option<PathBuf>,
+    vehicle: Option<String>,
+    scenario: Option<PathBuf>,
+    vehicle_length: Option<f64>,
+    risk: &str,
+    others: Option<PathBuf>,
+    preview_search: Option<(f64, f64)>,
+    time_gap: Option<&Bound<'_, PyAny>>,
+    time_gap_search: Option<(f64, f64)>,
+    search_tol: f64,
+    segments: Option<&str>,
+    bootstrap: usize,
+    bootstrap_seed: u64,
+    smooth: usize,
+    footprint: Option<(f64, f64)>,
+    unbounded_scale: f64,
+) -> PyResult<PyObject> {
+    use riskfield_fit::driving::{samples_from_rows, segment_by_obstacles, RoadUsers, Sample};
+    use riskfield_fit::profile1d::Search;
+    use serde_json::{json, Map, Value};
+    let kind: RiskKind = risk.parse().map_err(PyValueError::new_err)?;
+    let path = kind == RiskKind::Path;
     if !(level > 0.0 && level < 1.0) {
         return Err(PyValueError::new_err(format!("level = {level} must be between 0 and 1")));
     }
-    let first = match &search {
-        Search::Fixed(p) => *p,
-        Search::Grid(g) => g[0],
-        Search::Continuous { lo, .. } => *lo,
+    if !(1..=100_000).contains(&smooth) {
+        return Err(PyValueError::new_err(format!("smooth = {smooth} must be between 1 and 100000 rows")));
+    }
+    if bootstrap > 100_000 {
+        return Err(PyValueError::new_err(format!("bootstrap = {bootstrap} must be at most 100000 replicates")));
+    }
+    let segmented = match segments {
+        None => false,
+        Some("obstacles") => true,
+        Some(o) => return Err(PyValueError::new_err(format!("segments = {o:?}: the only split is \"obstacles\""))),
+    };
+    if let Some((l, w)) = footprint {
+        if !(l.is_finite() && l > 0.0 && w.is_finite() && w > 0.0) {
+            return Err(PyValueError::new_err(format!("footprint = ({l}, {w}): two positive numbers (m)")));
+        }
+    }
+    let preview = search_of(preview, preview_search, search_tol, "preview time", Some(Search::paper_previews()))?.expect("a default is given");
+    let time_gap_given = time_gap.is_some_and(|t| !t.is_none()) || time_gap_search.is_some();
+    if !path {
+        if let Some(p) = &others {
+            return Err(PyValueError::new_err(format!("others = {}: road users are seen by risk=\"path\" only (the paper's model has no term for them)", p.display())));
+        }
+        if time_gap_given {
+            return Err(PyValueError::new_err("time_gap and time_gap_search need risk=\"path\" (the paper's model has no road-user term)"));
+        }
+    }
+    if let (Some(p), Some(_)) = (&others, &fcd) {
+        return Err(PyValueError::new_err(format!("others = {}: with fcd= the road users are the FCD file's other vehicles", p.display())));
+    }
+    let time_gap = if path { search_of(time_gap, time_gap_search, search_tol, "time gap", Some(Search::Fixed(1.0)))? } else { None };
+    for (what, p) in [("course", &course), ("log", &log), ("fcd", &fcd), ("scenario", &scenario), ("others", &others)] {
+        if let Some(p) = p {
+            must_exist(p, what)?;
+        }
+    }
+    let input = FitInput { course, log, fcd, vehicle, scenario, vehicle_length, others, path };
+    let fit_opts = riskfield_fit::FitOptions {
+        intervals,
+        level,
+        unbounded_scale,
+        bootstrap: (bootstrap > 0).then_some(riskfield_fit::Bootstrap { replicates: bootstrap, seed: bootstrap_seed }),
+        ..riskfield_fit::FitOptions::default()
     };
     let text = py.allow_threads(|| -> Result<String, String> {
-        let c = Arc::new(Course::load(&course).map_err(|e| e.to_string())?);
-        let rows = riskfield_model::read_log(&log).map_err(|e| e.to_string())?;
-        let grid = riskfield_model::ControlGrid::paper_default();
-        let field = RiskField::new(c, grid.clone(), first, riskfield_model::ObstacleTerm::Paper).map_err(|e| e.to_string())?;
-        let name = log.display().to_string();
-        let smp = riskfield_fit::driving::samples_from_rows(&rows, &grid, 1, &name).map_err(|e| e.to_string())?;
-        let opts = riskfield_fit::trial::TrialOptions {
-            preview: search.clone(),
-            width: None,
-            fit: riskfield_fit::FitOptions { intervals, level, unbounded_scale: 1000.0, bootstrap: None, ..riskfield_fit::FitOptions::default() },
+        let FitData { rows, source, course: course_path, name, car, traffic, skip } = load_fit_data(&input)?;
+        let c = Arc::new(Course::load(&course_path).map_err(|e| e.to_string())?);
+        let u1 = if path { "-3:1:21" } else { "-1:1:21" };
+        let grid = riskfield_model::ControlGrid::parse(u1, "-0.5:0.5:21").map_err(|e| e.to_string())?;
+        let term = match footprint {
+            Some((l, w)) => riskfield_model::ObstacleTerm::Footprint { length: l, width: w },
+            None => riskfield_model::ObstacleTerm::Paper,
         };
-        let t = riskfield_fit::trial::fit_trial_among(&field, &smp.samples, None, None, &opts, &mut ()).map_err(|e| format!("{name}: {e}"))?;
-        let mut out = riskfield_fit::report::trial_json(&t, &search, None);
-        out.insert("risk".into(), serde_json::json!("paper"));
-        out.insert("source".into(), serde_json::json!({ "log": log }));
-        out.insert("course".into(), serde_json::json!(course));
-        out.insert("controls_derived".into(), serde_json::json!(smp.derived));
-        out.insert("smoothing_window".into(), serde_json::json!(smp.window));
-        out.insert("clipped_controls".into(), serde_json::json!(smp.clipped));
-        serde_json::to_string(&serde_json::Value::Object(out)).map_err(|e| e.to_string())
+        let first = match &preview {
+            Search::Fixed(p) => *p,
+            Search::Grid(g) => g[0],
+            Search::Continuous { lo, .. } => *lo,
+        };
+        let field = if path {
+            let d = riskfield_model::PathRisk::default();
+            let (length, width) = footprint.or(car).unwrap_or((d.length, d.width));
+            let tau = match &time_gap {
+                Some(Search::Fixed(t)) => *t,
+                _ => d.time_gap,
+            };
+            RiskField::path(c.clone(), grid.clone(), first, riskfield_model::PathRisk { length, width, time_gap: tau, ..d })
+        } else {
+            RiskField::new(c.clone(), grid.clone(), first, term)
+        }
+        .map_err(|e| e.to_string())?;
+        let users = traffic.as_ref().map(|t| RoadUsers { traffic: t, skip: skip.as_deref() });
+        let smp = samples_from_rows(&rows, &grid, smooth, &name).map_err(|e| e.to_string())?;
+        let opts = riskfield_fit::trial::TrialOptions { preview: preview.clone(), width: None, fit: fit_opts.clone() };
+        let fit_one = |label: &str, s: &[Sample]| -> Result<Map<String, Value>, String> {
+            let t = riskfield_fit::trial::fit_trial_among(&field, s, users, time_gap.as_ref(), &opts, &mut ()).map_err(|e| format!("{label}: {e}"))?;
+            Ok(riskfield_fit::report::trial_json(&t, &preview, None))
+        };
+        let mut out = fit_one(&name, &smp.samples)?;
+        out.insert("risk".into(), json!(kind.name()));
+        out.insert("source".into(), source);
+        out.insert("course".into(), json!(course_path));
+        out.insert("controls_derived".into(), json!(smp.derived));
+        out.insert("smoothing_window".into(), json!(smp.window));
+        out.insert("clipped_controls".into(), json!(smp.clipped));
+        if segmented {
+            let f = |v: f64| if v.is_finite() { json!(v) } else { Value::Null };
+            let mut results = Vec::new();
+            for (k, seg) in segment_by_obstacles(&c, &smp.samples).iter().enumerate() {
+                let sub: Vec<Sample> = seg.samples.iter().map(|&i| smp.samples[i]).collect();
+                let mut m = Map::new();
+                m.insert("segment".into(), json!(k));
+                m.insert("obstacle".into(), if seg.obstacle == usize::MAX { Value::Null } else { json!(seg.obstacle) });
+                m.insert("stations".into(), json!([f(seg.stations.0), f(seg.stations.1)]));
+                if sub.len() < 2 {
+                    m.insert("samples".into(), json!(sub.len()));
+                    m.insert("error".into(), json!(format!("segment {k} has {} samples; at least 2 are needed", sub.len())));
+                } else {
+                    match fit_one(&format!("segment {k}"), &sub) {
+                        Ok(r) => m.extend(r),
+                        Err(e) => {
+                            m.insert("samples".into(), json!(sub.len()));
+                            m.insert("error".into(), json!(e));
+                        }
+                    }
+                }
+                results.push(Value::Object(m));
+            }
+            out.insert("segments".into(), Value::Array(results));
+        }
+        serde_json::to_string(&Value::Object(out)).map_err(|e| e.to_string())
     });
     let text = text.map_err(PyValueError::new_err)?;
     Ok(py.import("json")?.getattr("loads")?.call1((text,))?.unbind())
 }
 
-/// The source of the co-simulation's SUMO helper (bridge/src/helper.py).
+/// Rebuilds a pickled [`PyDriver`] (its `__reduce__`): the same arguments, then the stream
+/// advanced by the draws it had taken.
 #[pyfunction]
-fn helper_source() -> &'static str {
-    HELPER
+#[allow(clippy::too_many_arguments)]
+fn _restore_driver(
+    py: Python<'_>,
+    course: &PyCourse,
+    weights: Vec<f64>,
+    risk: &str,
+    preview: f64,
+    seed: u64,
+    obstacle_term: &str,
+    length: f64,
+    width: f64,
+    time_gap: f64,
+    draws: u64,
+) -> PyResult<PyDriver> {
+    let w = weights.into_pyobject(py)?;
+    let sd = seed.into_pyobject(py)?;
+    let mut d = PyDriver::new(course, &w, risk, preview, Some(sd.as_any()), obstacle_term, length, width, time_gap)?;
+    for _ in 0..draws {
+        d.sampler.uniform();
+    }
+    d.draws = draws;
+    Ok(d)
+}
+
+/// SUMO's pose of a vehicle (front bumper `x, y`, m; compass `angle`, degrees, 0 = north,
+/// clockwise) as the model's: `(cx, cy, psi)`, the car's centre (m) and math heading (rad).
+#[pyfunction]
+fn from_sumo(x: f64, y: f64, angle: f64, length: f64) -> (f64, f64, f64) {
+    let psi = angle_to_heading(angle);
+    let (cx, cy) = front_to_centre(x, y, psi, length);
+    (cx, cy, psi)
+}
+
+/// The model's pose (centre `cx, cy`, m; math heading `psi`, rad) as SUMO's: `(x, y,
+/// angle)`, the front bumper (m) and compass angle (degrees): what `moveToXY` takes.
+#[pyfunction]
+fn to_sumo(cx: f64, cy: f64, psi: f64, length: f64) -> (f64, f64, f64) {
+    let (x, y) = centre_to_front(cx, cy, psi, length);
+    (x, y, heading_to_angle(psi))
+}
+
+/// A `RoadUser(x, y, psi, v, length, width)` row (the model's frame) from what SUMO reports
+/// of a vehicle: `getPosition` (front bumper), `getAngle` (compass degrees), `getSpeed`,
+/// `getLength`, `getWidth`.
+#[pyfunction]
+fn road_user_from_sumo(py: Python<'_>, x: f64, y: f64, angle: f64, speed: f64, length: f64, width: f64) -> PyResult<PyObject> {
+    let (cx, cy, psi) = from_sumo(x, y, angle, length);
+    Ok(ROAD_USER_T.get(py).expect("made at import").bind(py).call1((cx, cy, psi, speed, length, width))?.unbind())
 }
 
 /// The extension module.
 #[pymodule]
 fn _riskfield(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    let py = m.py();
+    let state = named_tuple(py, "State", &["x", "y", "v", "psi"], "A driver's state: the car's centre x, y (m), speed v (m/s), math heading psi (rad, counter-clockwise from +x).")?;
+    let control = named_tuple(py, "Control", &["u1", "u2"], "A control: acceleration u1 (m/s^2) and turn rate u2 (rad/s).")?;
+    let user = named_tuple(
+        py,
+        "RoadUser",
+        &["x", "y", "psi", "v", "length", "width"],
+        "A road user or obstacle: centre x, y (m), math heading psi (rad), speed v (m/s), length and width (m). Note psi before v, unlike State.",
+    )?;
+    m.add("State", state.clone_ref(py))?;
+    m.add("Control", control.clone_ref(py))?;
+    m.add("RoadUser", user.clone_ref(py))?;
+    let _ = STATE_T.set(py, state);
+    let _ = CONTROL_T.set(py, control);
+    let _ = ROAD_USER_T.set(py, user);
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<PyCourse>()?;
     m.add_class::<PyDriver>()?;
     m.add_class::<Fleet>()?;
     m.add_function(wrap_pyfunction!(mix_seed, m)?)?;
     m.add_function(wrap_pyfunction!(sample, m)?)?;
     m.add_function(wrap_pyfunction!(fit, m)?)?;
-    m.add_function(wrap_pyfunction!(helper_source, m)?)?;
+    m.add_function(wrap_pyfunction!(_restore_driver, m)?)?;
+    m.add_function(wrap_pyfunction!(from_sumo, m)?)?;
+    m.add_function(wrap_pyfunction!(to_sumo, m)?)?;
+    m.add_function(wrap_pyfunction!(road_user_from_sumo, m)?)?;
     Ok(())
 }

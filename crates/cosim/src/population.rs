@@ -196,8 +196,12 @@ pub fn human_f(phi: f64, d: f64) -> f64 {
     phi * d.max(HUMAN_D_FLOOR)
 }
 
-/// Added to Table 1's C in the `human` distribution.
-pub const HUMAN_C_FLOOR: f64 = 0.02;
+/// Added to Table 1's C in the `human` distribution. With the earlier 0.02 a driver slowed
+/// to 10 m/s took minutes to get back to a 20 m/s target (it never reached 19 m/s within
+/// 150 s; `riskfield simulate` on a straight, median `human` A, D, E, F under `path`); with
+/// 0.2 it reaches 19 m/s in about 25 s (a mean 0.36 m/s^2) and then holds 19.7 m/s, without
+/// a change of its lane keeping (SDLP 0.23 m either way).
+pub const HUMAN_C_FLOOR: f64 = 0.2;
 
 /// The `human` distribution of A..F with the given (median, 95 %) of B and F.
 pub fn human_distribution_with(b: (f64, f64), f: (f64, f64)) -> Vec<WeightDistribution> {
@@ -296,7 +300,7 @@ pub const MAX_DRIVER_ID: usize = 128;
 /// The value a weight left `null` by a fit (not identified by its data) is driven at: the
 /// median driver's. For a model of A..E (`paper`) the paper's Table 1 medians (A 0.544,
 /// B 16.349, C 0, D 1.416, E 40.782); for A..F (`path`) the `human` population's median driver
-/// (A 0.544, B 35, C 0.02, D 1.416, E 40.782, F = 0.6 max(D, 0.5) with the row's own D when
+/// (A 0.544, B 35, C 0.2, D 1.416, E 40.782, F = 0.6 max(D, 0.5) with the row's own D when
 /// it has one).
 pub fn unidentified_weight(k: usize, n_weights: usize, d: f64) -> f64 {
     let paper = [0.544, 16.349, 0.0, 1.416, 40.782];

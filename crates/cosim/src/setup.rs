@@ -15,7 +15,7 @@ use crate::perception::PerceptionMode;
 use crate::CosimError;
 use quick_xml::events::Event;
 use quick_xml::Reader;
-use riskfield_model::{ObstacleTerm, PathRisk, RiskKind};
+use riskfield_model::{LaneChoice, ObstacleTerm, PathRisk, RiskKind};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -537,6 +537,10 @@ pub struct EgoSetup {
     /// depart ([`crate::share`]); ego `i` departs at `taken_over[i]` (s), SUMO inserts it.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub taken_over: Vec<f64>,
+    /// Lane choice of `path` egos on a road of several lanes ([`riskfield_model::lanes`]):
+    /// `None` keeps every ego on its departure lane (the paper's single centre line).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lane_choice: Option<LaneChoice>,
 }
 
 fn is_zero_usize(x: &usize) -> bool {
@@ -554,7 +558,14 @@ fn default_perception_radius() -> f64 {
 impl EgoSetup {
     /// The `path` model's shape for these egos.
     pub fn path_risk(&self) -> PathRisk {
-        PathRisk { length: self.length, width: self.width, time_gap: self.time_gap, ..PathRisk::default() }
+        PathRisk { length: self.length, width: self.width, time_gap: self.time_gap, edges: self.road_edges(0.0), ..PathRisk::default() }
+    }
+
+    /// The paved road's extent left and right of a centre line `offset` m left of the
+    /// departure lane's (`None` when that line lies off the road).
+    pub fn road_edges(&self, offset: f64) -> Option<(f64, f64)> {
+        let (l, r) = (self.road_left - offset, self.road_right + offset);
+        (l > 0.0 && r > 0.0 && l.is_finite() && r.is_finite()).then_some((l, r))
     }
 
     /// Number of weights a driver needs under the egos' risk model.
@@ -589,6 +600,7 @@ impl Default for EgoSetup {
             perception: PerceptionMode::default(),
             first_slot: 0,
             taken_over: Vec::new(),
+            lane_choice: None,
         }
     }
 }

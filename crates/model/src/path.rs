@@ -45,8 +45,24 @@
 //!   not a fixed distance; the closing-speed term makes it brake for a slower or stopped
 //!   vehicle in time with the grid's gentle accelerations. With `w_lat = 0.3 m` a car centred
 //!   in the neighbouring 3 m lane (1.2 m beside a 1.8 m car) is at `q >= 4` and adds nothing;
-//!   one drifting towards the lane does. Road users behind the car (station of the centre
-//!   below the car's) are not counted: a driver answers for the road ahead.
+//!   one drifting towards the lane does.
+//!
+//!   **Looking behind.** A road user behind the car (its centre's station below the car
+//!   pose's) counts only when it is *outside the car's own lane* at the decision (no lateral
+//!   overlap of its footprint with the car's width): a car following in the same lane answers
+//!   for its own gap, but one in the next lane is cut off by a swerve or a lane change into
+//!   it. Its gap runs from its front to the car's rear, `g_c` to the car itself, and its
+//!   desired gap is the braking the car would force on it, `s*_f = s0 + v_f max(v_f - v_car,
+//!   0) / (2 b)` (no time-gap term: a slower car behind, or one far enough behind to brake
+//!   gently, adds nothing). So a previewed path that enters the lane of a faster car close
+//!   behind costs F times that risk, and the swerve round a tire waits for the gap.
+//!
+//! **Road edges.** Where the field knows the paved road's extent beside its centre line
+//! ([`PathRisk::edges`]: the co-simulation does, from the SUMO network), each of the two
+//! edges is one more obstacle of B's term: `max_k exp(-e_k^2 / d_o^2)` with `e_k` the gap
+//! from the car's footprint to the edge at instant `k` (0 once a corner is past it), taken
+//! at the road users' instants in the lane's frame. A swerve round a tire then stays on the
+//! road, and a car drifting towards the kerb is pushed back as by an obstacle there.
 //!
 //! Both terms are features: fixed numbers for every control once the shape parameters are
 //! set, so the negative log-likelihood stays convex in the weights (Theorem 1).
@@ -107,11 +123,15 @@ pub struct PathRisk {
     pub decel: f64,
     /// Lateral scale `w_lat` (m).
     pub lateral: f64,
+    /// The paved road's extent left and right of the course's centre line (m), when the
+    /// field knows it: its two edges then count as obstacles of B's term (see the module
+    /// docs). `None` (the default, and every fit) leaves them out.
+    pub edges: Option<(f64, f64)>,
 }
 
 impl Default for PathRisk {
     fn default() -> Self {
-        Self { length: 4.5, width: 1.8, instants: 6, time_gap: 1.0, standstill: 2.0, decel: 1.0, lateral: 0.3 }
+        Self { length: 4.5, width: 1.8, instants: 6, time_gap: 1.0, standstill: 2.0, decel: 1.0, lateral: 0.3, edges: None }
     }
 }
 
@@ -124,6 +144,10 @@ impl PathRisk {
         check_positive("standstill distance", self.standstill)?;
         check_positive("deceleration", self.decel)?;
         check_positive("lateral scale", self.lateral)?;
+        if let Some((l, r)) = self.edges {
+            check_positive("road extent left", l)?;
+            check_positive("road extent right", r)?;
+        }
         if self.instants == 0 || self.instants > 100 {
             return Err(crate::error::ModelError::InvalidParameter {
                 name: "instants".into(),
@@ -219,6 +243,10 @@ struct Near {
 pub(crate) struct PathScratch {
     obstacles: Vec<Near>,
     users: Vec<LaneUser>,
+    /// Road users behind the car, outside its own lane (see the module docs).
+    followers: Vec<LaneUser>,
+    /// Per row of a column: the smallest exponent of the left and the right road edge.
+    zedge: Vec<f64>,
     /// Per obstacle and control of a column: the smallest exponent over the instants.
     zmin: Vec<f64>,
     xs: Vec<f64>,
@@ -325,7 +353,8 @@ pub(crate) fn fill_path_columns(
     }
     // Road users, in the lane's frame. The car's: station, offset, tangent, curvature.
     ps.users.clear();
-    let frame = if scene.users().is_empty() { None } else { Some(LaneFrame::at(course, state)) };
+    ps.followers.clear();
+    let frame = if scene.users().is_empty() && risk.edges.is_none() { None } else { Some(LaneFrame::at(course, state)) };
     if let Some(fr) = &frame {
         // Skipped when no candidate can come within q_max: q >= gap / max(s*, w_lat), with
         // s* at most its value at the top speed closing on a standstill.
@@ -340,9 +369,20 @@ pub(crate) fn fill_path_columns(
             if ahead >= 0.0 && lat < Q_MAX * risk.lateral && lon < Q_MAX * s_top {
                 ps.users.push(u);
             }
+            // Looking behind: a road user whose centre is behind the car's and that is not in
+            // the car's own lane (no lateral overlap now), within reach of some candidate.
+            let own_lane = (u.n - fr.n).abs() - u.en - 0.5 * risk.width <= 0.0;
+            let s_follow = risk.standstill + b.v * b.v / (2.0 * risk.decel);
+            let behind = fr.s - u.s - reach - travel - half_diag - u.es;
+            if u.s - fr.s < reach + travel + half_diag && !own_lane && lat < Q_MAX * risk.lateral && behind < Q_MAX * s_follow {
+                ps.followers.push(u);
+            }
         }
     }
-    let (n_o, n_u) = (ps.obstacles.len(), ps.users.len());
+    let (n_o, n_u) = (ps.obstacles.len(), ps.users.len() + ps.followers.len());
+    if let (Some(fr), Some(edges)) = (&frame, risk.edges) {
+        fill_edge_kernel(risk, table, grid, fr, edges, d_o, state, &mut ps.zedge, kernel);
+    }
     if n_o + n_u == 0 {
         return;
     }
@@ -352,7 +392,7 @@ pub(crate) fn fill_path_columns(
     let inv_do2 = 1.0 / (d_o * d_o);
     let (hl, hw) = (0.5 * risk.length, 0.5 * risk.width);
     let k_u = user_instants(k_n);
-    let PathScratch { obstacles, users, zmin, xs, ys, sins, coss, lane, u1s, u1s32, acc, reach: reach_cols } = ps;
+    let PathScratch { obstacles, users, followers, zedge: _, zmin, xs, ys, sins, coss, lane, u1s, u1s32, acc, reach: reach_cols } = ps;
     zmin.resize(n_o * n1, 0.0);
     for buf in [&mut *xs, &mut *ys, &mut *sins, &mut *coss] {
         buf.resize(n1, 0.0);
@@ -481,11 +521,83 @@ pub(crate) fn fill_path_columns(
             for us in users.iter() {
                 lane.add_user(ku, us, fr, risk, acc, reach_cols);
             }
+            for us in followers.iter() {
+                lane.add_follower(ku, us, fr, risk, acc);
+            }
         }
         let inv_k = 1.0 / k_u as f64;
         for j in 0..n2 {
             for (g, &a) in gap[j * n1..(j + 1) * n1].iter_mut().zip(&acc[j * n1p..j * n1p + n1]) {
                 *g = f64::from(a) * inv_k;
+            }
+        }
+    }
+}
+
+/// Adds the road edges' kernel to `kernel` (column-major): for each control, per edge, the
+/// largest `exp(-e^2 / d_o^2)` over the road users' instants, `e` the gap from the car's
+/// footprint (its half extent across the lane at the pose's heading) to the edge, in the
+/// lane's frame of [`LaneFrame`] (the second-order expansion the road users use).
+#[allow(clippy::too_many_arguments)]
+fn fill_edge_kernel(risk: &PathRisk, table: &PathTable, grid: &ControlGrid, fr: &LaneFrame, (left, right): (f64, f64), d_o: f64, state: &State, zedge: &mut Vec<f64>, kernel: &mut [f64]) {
+    let (n1, n2, k_n) = (grid.u1_axis().count(), grid.u2_axis().count(), table.times.len());
+    // Far from both edges no control can reach them: the car moves at most `reach` sideways.
+    let preview = *table.times.last().expect("at least one instant");
+    let a_max = grid.u1_axis().min().abs().max(grid.u1_axis().max().abs());
+    let reach = state.v.max(0.0) * preview + 0.5 * a_max * preview * preview + 0.5 * risk.length.hypot(risk.width);
+    let cut = Z_CUTOFF.sqrt() * d_o;
+    if fr.n - reach - cut > -right && fr.n + reach + cut < left {
+        return;
+    }
+    let controls = grid.controls();
+    let v0 = state.v.max(0.0);
+    let (hl, hw) = (0.5 * risk.length, 0.5 * risk.width);
+    let (sp, cp) = libm::sincos(state.psi);
+    let inv_do2 = 1.0 / (d_o * d_o);
+    zedge.clear();
+    zedge.resize(2 * n1, 0.0);
+    for j in 0..n2 {
+        zedge.fill(f64::INFINITY);
+        for k in (0..k_n).filter(|&k| is_user_instant(k, k_n)) {
+            let t = table.times[k];
+            let c = table.turns[j * k_n + k];
+            let (sr, cr) = table.rot[j * k_n + k];
+            let (s_k, c_k) = (sp * cr + cp * sr, cp * cr - sp * sr);
+            for i in 0..n1 {
+                let u: Control = controls[i * n2 + j];
+                // The pose's displacement and heading (by propagation once it has stopped).
+                let (dx, dy, sk, ck) = if moving_time(v0, u.u1, t) < t {
+                    let p = propagate(state, u, t);
+                    let (s, co) = libm::sincos(p.psi);
+                    (p.x - state.x, p.y - state.y, s, co)
+                } else {
+                    let (along, cross) = (v0 * c.a0 + u.u1 * c.a1, v0 * c.c0 + u.u1 * c.c1);
+                    (along * cp - cross * sp, along * sp + cross * cp, s_k, c_k)
+                };
+                let (ds, dn) = (dx * fr.cos + dy * fr.sin, -dx * fr.sin + dy * fr.cos);
+                let n = fr.n + dn - 0.5 * fr.kappa * ds * ds;
+                // The heading against the lane there: psi - theta0 - kappa ds.
+                let (sp0, cp0) = (sk * fr.cos - ck * fr.sin, ck * fr.cos + sk * fr.sin);
+                let bk = fr.kappa * ds;
+                let sphi = sp0 * (1.0 - 0.5 * bk * bk) - cp0 * bk;
+                let cphi = cp0 * (1.0 - 0.5 * bk * bk) + sp0 * bk;
+                let en = hl * sphi.abs() + hw * cphi.abs();
+                let (gl, gr) = ((left - n - en).max(0.0), (n - en + right).max(0.0));
+                let (zl, zr) = (gl * gl * inv_do2, gr * gr * inv_do2);
+                if zl < zedge[i] {
+                    zedge[i] = zl;
+                }
+                if zr < zedge[n1 + i] {
+                    zedge[n1 + i] = zr;
+                }
+            }
+        }
+        let kcol = &mut kernel[j * n1..(j + 1) * n1];
+        for (i, o) in kcol.iter_mut().enumerate() {
+            for z in [zedge[i], zedge[n1 + i]] {
+                if z <= Z_CUTOFF {
+                    *o += crate::fastmath::exp_neg(z);
+                }
             }
         }
     }
@@ -737,6 +849,40 @@ impl LanePoses {
     }
 }
 
+impl LanePoses {
+    /// Adds the risk of road user `us` *behind* the car at user instant `ku` to `acc`: for the
+    /// poses whose centre is ahead of the road user's, the normalised gap from the road user's
+    /// front to the car's rear, `q^2 = (g_a / s*_f)^2 + (g_c / w_lat)^2`, with the gap across
+    /// the lane to the car itself (not to the strip: the road user is outside the car's lane,
+    /// see the module docs) and the desired gap of the road user behind the car,
+    /// `s*_f = s0 + v_f max(v_f - v_car, 0) / (2 b)`: the braking the car would force on it.
+    #[inline(always)]
+    fn add_follower(&self, ku: usize, us: &LaneUser, fr: &LaneFrame, risk: &PathRisk, acc: &mut [f32]) {
+        let (n1p, n2) = (self.n1p, self.n2);
+        let t = self.times[ku];
+        let inv_lat = 1.0 / risk.lateral;
+        let (su, nu) = (us.s - fr.s + us.vs * t, us.n + us.vn * t);
+        let (su32, fu32, vs_u) = (su as f32, (su + us.es) as f32, us.vs.max(0.0) as f32);
+        let (nu32, en_u) = ((nu * inv_lat) as f32, (us.en * inv_lat) as f32);
+        let (s0, inv_2b) = (risk.standstill as f32, (0.5 / risk.decel) as f32);
+        let (qmin2, qmax2, r_off) = ((Q_MIN * Q_MIN) as f32, (Q_MAX * Q_MAX) as f32, (1.0 / (Q_MAX * Q_MAX)) as f32);
+        let span = ku * n2 * n1p..(ku + 1) * n2 * n1p;
+        let (se, front, ne, en, vcp) = (&self.se[span.clone()], &self.front[span.clone()], &self.ne[span.clone()], &self.en[span.clone()], &self.vcp[span]);
+        let acc = &mut acc[..n2 * n1p];
+        for i in 0..n2 * n1p {
+            // The car's rear: its centre less its half extent along the lane.
+            let ga = max0(se[i] + se[i] - front[i] - fu32);
+            let qc = max0((nu32 - ne[i]).abs() - en[i] - en_u);
+            let s_star = s0 + vs_u * max0(vs_u - vcp[i]) * inv_2b;
+            let sst = s_star * s_star;
+            let qc = qc * s_star;
+            let den = max32(ga * ga + qc * qc, qmin2 * sst);
+            let r = sst / den - r_off;
+            acc[i] += if (su32 < se[i]) & (den < qmax2 * sst) { r } else { 0.0 };
+        }
+    }
+}
+
 /// What the lane's frame needs to turn a displacement `(ds, dn)` along and across the
 /// centre line's tangent, a heading and a speed into a stored pose (`f32`).
 struct LaneConsts {
@@ -862,7 +1008,8 @@ mod tests {
                     let ds = dx * th0.cos() + dy * th0.sin();
                     let dn = -dx * th0.sin() + dy * th0.cos();
                     let (se, n_e) = (ne.station + ds, ne.lateral + dn - 0.5 * kappa * ds * ds);
-                    if su < se {
+                    let own_lane = (nu.lateral - ne.lateral).abs() - en_u - 0.5 * risk.width <= 0.0;
+                    if su < se && own_lane {
                         continue;
                     }
                     // phi = (psi - th0) - kappa ds, the correction by the small-angle rotation.
@@ -872,11 +1019,18 @@ mod tests {
                     let (sphi, cphi) = (sp0 * cb - cp0 * bb, cp0 * cb + sp0 * bb);
                     let es = 0.5 * risk.length * cphi.abs() + 0.5 * risk.width * sphi.abs();
                     let en = 0.5 * risk.length * sphi.abs() + 0.5 * risk.width * cphi.abs();
-                    let ga = (su - se - es - es_u).max(0.0);
-                    let strip = (nu_t.abs() - en_u - 0.5 * risk.width).max(0.0);
-                    let gc = ((nu_t - n_e).abs() - en - en_u).max(0.0).min(strip);
-                    let closing = (p.v * cphi - vs_u).max(0.0);
-                    let s_star = risk.standstill + p.v * risk.time_gap + p.v * closing / (2.0 * risk.decel);
+                    let (ga, gc, s_star) = if su < se {
+                        // Behind, outside the car's lane: from its front to the car's rear.
+                        let ga = (se - es - su - es_u).max(0.0);
+                        let gc = ((nu_t - n_e).abs() - en - en_u).max(0.0);
+                        (ga, gc, risk.standstill + vs_u.max(0.0) * (vs_u.max(0.0) - p.v * cphi).max(0.0) / (2.0 * risk.decel))
+                    } else {
+                        let ga = (su - se - es - es_u).max(0.0);
+                        let strip = (nu_t.abs() - en_u - 0.5 * risk.width).max(0.0);
+                        let gc = ((nu_t - n_e).abs() - en - en_u).max(0.0).min(strip);
+                        let closing = (p.v * cphi - vs_u).max(0.0);
+                        (ga, gc, risk.standstill + p.v * risk.time_gap + p.v * closing / (2.0 * risk.decel))
+                    };
                     let q2 = (ga / s_star).powi(2) + (gc / risk.lateral).powi(2);
                     zm += if q2 >= 16.0 { 0.0 } else { 1.0 / q2.max(1e-4) - 1.0 / 16.0 };
                 }
@@ -1008,6 +1162,36 @@ mod tests {
         let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
         fill_path_columns(&risk, &table, &grid, &course, &[], 0.3, &State::new(0.0, 0.0, v, 0.0), &scene, &mut ps, &mut k, &mut g);
         g[grid.len() / 2]
+    }
+
+    /// F's feature of the straight-on control and of the sharpest left turn, with one road
+    /// user at `(s, n)` of the straight before the bend at speed `v_u`; the car at station 0.
+    fn behind_risk(s: f64, n: f64, v_u: f64) -> (f64, f64) {
+        let grid = ControlGrid::paper_default();
+        let risk = PathRisk::default();
+        let course = arc_course();
+        let table = PathTable::new(&grid, 1.2, risk.instants);
+        let mut ps = PathScratch::default();
+        let mut scene = Scene::new();
+        scene.push_user(Body::new(s, n, 0.0, v_u, 4.5, 1.8)).unwrap();
+        let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
+        fill_path_columns(&risk, &table, &grid, &course, &[], 0.3, &State::new(-60.0, 0.0, 20.0, 0.0), &scene, &mut ps, &mut k, &mut g);
+        let n1 = grid.u1_axis().count();
+        let n2 = grid.u2_axis().count();
+        // Column-major: control (i, j) at j * n1 + i; the middle u1, middle and last u2.
+        (g[(n2 / 2) * n1 + n1 / 2], g[(n2 - 1) * n1 + n1 / 2])
+    }
+
+    #[test]
+    fn a_faster_car_behind_in_the_next_lane_makes_a_swerve_into_it_risky() {
+        // 8 m behind in the left lane at 28 m/s: turning left cuts in front of it.
+        let (straight, left) = behind_risk(-60.0 - 12.5, 3.0, 28.0);
+        assert!(left > 0.5 && left > 10.0 * straight.max(1e-3), "straight {straight}, left {left}");
+        // The same car slower than the ego, or following in the ego's own lane: nothing.
+        let (s, l) = behind_risk(-60.0 - 12.5, 3.0, 15.0);
+        assert!(s == 0.0 && l == 0.0, "{s} {l}");
+        let (s, l) = behind_risk(-60.0 - 12.5, 0.0, 28.0);
+        assert!(s == 0.0 && l == 0.0, "{s} {l}");
     }
 
     #[test]

@@ -183,6 +183,7 @@ pub(super) fn bench(a: BenchArgs) -> Result<()> {
         obstacle_term: ObstacleTermArg::Paper,
         risk: a.risk,
         time_gap: 1.0,
+        lane_choice: Switch::On,
         interact: a.risk == RiskArg::Path,
         seed: 1,
         jobs: 1,
