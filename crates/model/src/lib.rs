@@ -65,6 +65,7 @@ pub mod error;
 pub mod fastmath;
 pub mod features;
 pub mod grid;
+pub mod json;
 pub mod lanes;
 pub mod log;
 pub mod params;
