@@ -28,14 +28,56 @@
 //! A lanelet's centre line is the midpoint of its bounds: point by point when both bounds
 //! have the same number of points (what commonroad-io computes), else both bounds resampled
 //! at the same arc-length fractions (as many as the longer bound has points, and at least one
-//! per metre) and paired. Its width is the mean distance between paired bound points.
+//! per metre up to [`MAX_RESAMPLE`]) and paired. Its width is the mean distance between
+//! paired bound points.
+//!
+//! ## Uncertainty sets
+//! Some scenes (`DEU_A9-3_1_T-1`, recorded by BMW) give states as sets instead of exact values:
+//! the position as a `<rectangle>` or `<circle>` with a `<center>`, orientation, velocity
+//! and time as `<intervalStart>`/`<intervalEnd>`. The reader takes each set's **centre**:
+//! the rectangle's or circle's centre, the interval's midpoint (a time interval must be one
+//! step, start = end). A position given only as a polygon is refused.
+//!
+//! ## Limits (hostile input)
+//! The reader streams the file: it never holds it whole, and refuses a NUL byte or a text or
+//! tag longer than [`MAX_TOKEN`] bytes. `timeStepSize` must lie in [`MIN_DT`]..[`MAX_DT`] s,
+//! every coordinate within [`MAX_COORDINATE`] m of the origin, speeds and speed limits at
+//! most [`MAX_SPEED`] m/s; every predecessor, successor and adjacent reference must name a
+//! lanelet of the file; all centre lines together hold at most [`MAX_CENTER_POINTS`] points.
 
+use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 
 use quick_xml::events::{BytesStart, Event};
 use quick_xml::Reader;
 
 use crate::error::{Result, ScenarioError};
+use crate::guard::Guarded;
+
+/// The longest text or tag the reader takes (bytes).
+pub const MAX_TOKEN: u64 = 4 << 20;
+/// The shortest `timeStepSize` taken (s): finer steps make predictions of a few seconds
+/// millions of steps long.
+pub const MIN_DT: f64 = 0.01;
+/// The longest `timeStepSize` taken (s).
+pub const MAX_DT: f64 = 10.0;
+/// The farthest a coordinate may lie from the origin (m), as for a course file.
+pub const MAX_COORDINATE: f64 = riskfield_model::course::MAX_COORDINATE;
+/// The highest speed or speed limit taken (m/s).
+pub const MAX_SPEED: f64 = 1000.0;
+/// At most this many points per bound when unequal bounds are resampled (module docs).
+pub const MAX_RESAMPLE: usize = 10_000;
+/// At most this many centre-line points over all lanelets of a file.
+pub const MAX_CENTER_POINTS: usize = 5_000_000;
+
+/// `s` cut to at most 40 characters for a message.
+fn clip(s: &str) -> String {
+    let t = s.trim();
+    match t.char_indices().nth(40) {
+        Some((i, _)) => format!("{}...", &t[..i]),
+        None => t.to_string(),
+    }
+}
 
 /// One lanelet.
 #[derive(Debug, Clone, PartialEq)]
@@ -207,13 +249,24 @@ fn resample(p: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
     out
 }
 
+/// How many points the centre line of bounds `left`, `right` has before repeats are
+/// dropped (see the module docs).
+pub fn center_points(left: &[[f64; 2]], right: &[[f64; 2]]) -> usize {
+    if left.len() == right.len() {
+        left.len()
+    } else {
+        let longest = polyline_length(left).max(polyline_length(right));
+        let per_metre = if longest.is_finite() { (longest.ceil() as usize).min(MAX_RESAMPLE) } else { MAX_RESAMPLE };
+        (left.len().max(right.len()) - 1).max(per_metre).max(1) + 1
+    }
+}
+
 /// The centre line and mean width of bounds `left`, `right` (see the module docs).
 pub fn center_line(left: &[[f64; 2]], right: &[[f64; 2]]) -> (Vec<[f64; 2]>, f64) {
     let (l, r) = if left.len() == right.len() {
         (left.to_vec(), right.to_vec())
     } else {
-        let longest = polyline_length(left).max(polyline_length(right));
-        let n = (left.len().max(right.len()) - 1).max(longest.ceil() as usize).max(1);
+        let n = center_points(left, right) - 1;
         (resample(left, n), resample(right, n))
     };
     let mut center: Vec<[f64; 2]> = Vec::with_capacity(l.len());
@@ -237,16 +290,22 @@ pub fn line_column(text: &[u8], pos: usize) -> (usize, usize) {
     (line, end - start + 1)
 }
 
-/// Reads the CommonRoad file at `path`.
+/// Reads the CommonRoad file at `path`, streaming (see [`parse_reader`]).
 pub fn read(path: &Path) -> Result<Scenario> {
-    let text = std::fs::read(path).map_err(|e| ScenarioError::io(path, e))?;
-    parse(&text, path)
+    let file = std::fs::File::open(path).map_err(|e| ScenarioError::io(path, e))?;
+    if file.metadata().map(|m| m.is_dir()).unwrap_or(false) {
+        return Err(ScenarioError::File { path: path.into(), message: "is a folder, not a CommonRoad file".into() });
+    }
+    parse_reader(BufReader::with_capacity(1 << 16, file), path)
 }
+
+/// A line and column (1-based).
+type Loc = (usize, usize);
 
 #[derive(Default)]
 struct LaneletBuilder {
     id: i64,
-    pos: usize,
+    pos: Loc,
     left: Vec<[f64; 2]>,
     right: Vec<[f64; 2]>,
     predecessors: Vec<i64>,
@@ -260,22 +319,26 @@ struct LaneletBuilder {
 #[derive(Default)]
 struct ObstacleBuilder {
     id: String,
-    pos: usize,
+    pos: Loc,
     kind: String,
     role: Option<String>,
     length: Option<f64>,
     width: Option<f64>,
-    states: Vec<(ObstacleState, usize)>,
+    states: Vec<(ObstacleState, Loc)>,
 }
 
 #[derive(Default)]
 struct StateBuilder {
-    pos: usize,
+    pos: Loc,
     x: Option<f64>,
     y: Option<f64>,
     psi: Option<f64>,
     v: Option<f64>,
     step: Option<f64>,
+    /// `<intervalStart>`, `<intervalEnd>` of the orientation, velocity and time.
+    psi_set: (Option<f64>, Option<f64>),
+    v_set: (Option<f64>, Option<f64>),
+    step_set: (Option<f64>, Option<f64>),
 }
 
 #[derive(Default)]
@@ -287,15 +350,21 @@ struct SignBuilder {
 
 /// Parses CommonRoad `text` (named `path` in messages).
 pub fn parse(text: &[u8], path: &Path) -> Result<Scenario> {
-    let text = text.strip_prefix(b"\xef\xbb\xbf".as_slice()).unwrap_or(text);
-    let at = |pos: usize, message: String| {
-        let (line, column) = line_column(text, pos);
-        ScenarioError::At { path: path.into(), line, column, message }
-    };
-    let mut reader = Reader::from_reader(text);
+    parse_reader(text, path)
+}
+
+/// Parses CommonRoad XML from `input` (named `path` in messages) as it streams: the file is
+/// never held whole; a NUL byte or a text or tag longer than [`MAX_TOKEN`] bytes ends the
+/// read with a fault at its line (see `crate::guard`).
+pub fn parse_reader<R: BufRead>(input: R, path: &Path) -> Result<Scenario> {
+    let guarded = Guarded::new(input, b"<>", MAX_TOKEN, "text or tag");
+    let track = guarded.tracker();
+    let loc = |off: u64| track.borrow().line_col(off);
+    let at = |(line, column): Loc, message: String| ScenarioError::At { path: path.into(), line, column, message };
+    let mut reader = Reader::from_reader(guarded);
     let mut buf = Vec::new();
-    // Open elements: local name and byte offset of the `<`.
-    let mut stack: Vec<(String, usize)> = Vec::new();
+    // Open elements: local name and place of the `<`.
+    let mut stack: Vec<(String, Loc)> = Vec::new();
     let mut txt = String::new();
     let (mut version, mut bench, mut dt) = (String::new(), String::new(), None::<f64>);
     let mut saw_root = false;
@@ -309,8 +378,17 @@ pub fn parse(text: &[u8], path: &Path) -> Result<Scenario> {
     let mut point: (Option<f64>, Option<f64>) = (None, None);
     let mut radius: Option<f64> = None;
     loop {
-        let pos = reader.buffer_position() as usize;
-        let ev = reader.read_event_into(&mut buf).map_err(|e| at(reader.error_position() as usize, format!("malformed XML: {e}")))?;
+        let pos = loc(reader.buffer_position());
+        let ev = match reader.read_event_into(&mut buf) {
+            Ok(ev) => ev,
+            Err(e) => {
+                let fault = track.borrow().fault().cloned();
+                return Err(match fault {
+                    Some((l, c, m)) => at((l, c), m),
+                    None => at(loc(reader.error_position()), format!("malformed XML: {e}")),
+                });
+            }
+        };
         match ev {
             Event::Start(ref e) | Event::Empty(ref e) => {
                 let empty = matches!(ev, Event::Empty(_));
@@ -331,8 +409,8 @@ pub fn parse(text: &[u8], path: &Path) -> Result<Scenario> {
                     bench = attr("benchmarkID")?.unwrap_or_default();
                     let d = attr("timeStepSize")?.ok_or_else(|| at(pos, "<commonRoad> has no timeStepSize attribute".into()))?;
                     match d.trim().parse::<f64>() {
-                        Ok(v) if v.is_finite() && v > 0.0 => dt = Some(v),
-                        _ => return Err(at(pos, format!("<commonRoad> timeStepSize=\"{d}\" is not a positive number of seconds"))),
+                        Ok(v) if (MIN_DT..=MAX_DT).contains(&v) => dt = Some(v),
+                        _ => return Err(at(pos, format!("<commonRoad> timeStepSize=\"{}\" is not a time step from {MIN_DT} to {MAX_DT} s", clip(&d)))),
                     }
                 } else if depth == 1 {
                     match name.as_str() {
@@ -364,7 +442,7 @@ pub fn parse(text: &[u8], path: &Path) -> Result<Scenario> {
                     match name.as_str() {
                         "initialState" if depth == 2 => state = Some(StateBuilder { pos, ..Default::default() }),
                         "state" if depth == 3 && parent == "trajectory" => state = Some(StateBuilder { pos, ..Default::default() }),
-                        "point" => point = (None, None),
+                        "point" | "center" => point = (None, None),
                         "circle" => radius = None,
                         "polygon" if parent == "shape" => {
                             return Err(at(pos, "an obstacle <shape> with a <polygon> is not supported (rectangles and circles are)".into()));
@@ -395,8 +473,7 @@ pub fn parse(text: &[u8], path: &Path) -> Result<Scenario> {
             }
             Event::Eof => {
                 if let Some((name, p)) = stack.last() {
-                    let (l, _) = line_column(text, *p);
-                    return Err(at(text.len(), format!("file ends inside <{name}> opened at line {l} (truncated?)")));
+                    return Err(at(loc(track.borrow().consumed()), format!("file ends inside <{name}> opened at line {} (truncated?)", p.0)));
                 }
                 break;
             }
@@ -416,16 +493,32 @@ pub fn parse(text: &[u8], path: &Path) -> Result<Scenario> {
             if is_limit { v.as_deref().and_then(|v| v.trim().parse::<f64>().ok()).filter(|v| v.is_finite() && *v > 0.0) } else { None }
         })
     };
+    let ids: std::collections::HashSet<i64> = lanelets.iter().map(|l| l.id).collect();
+    for l in &lanelets {
+        let refs = l.predecessors.iter().map(|r| ("predecessor", *r)).chain(l.successors.iter().map(|r| ("successor", *r)));
+        let adj = l.adjacent_left.map(|a| ("adjacentLeft", a.0)).into_iter().chain(l.adjacent_right.map(|a| ("adjacentRight", a.0)));
+        if let Some((what, r)) = refs.chain(adj).find(|(_, r)| !ids.contains(r)) {
+            return Err(at(l.pos, format!("lanelet {}: <{what} ref=\"{r}\"> names no lanelet of the file", l.id)));
+        }
+    }
     let mut out = Vec::with_capacity(lanelets.len());
+    let mut points = 0usize;
     for l in lanelets {
         if out.iter().any(|o: &Lanelet| o.id == l.id) {
             return Err(at(l.pos, format!("lanelet id {} is used twice", l.id)));
+        }
+        points += center_points(&l.left, &l.right);
+        if points > MAX_CENTER_POINTS {
+            return Err(at(l.pos, format!("lanelet {}: the lanelets' centre lines up to here need more than {MAX_CENTER_POINTS} points (bounds of unequal point counts are resampled at 1 m)", l.id)));
         }
         let (center, width) = center_line(&l.left, &l.right);
         if center.len() < 2 {
             return Err(at(l.pos, format!("lanelet {}: its bounds give a centre line of fewer than 2 distinct points", l.id)));
         }
         let speed_limit = l.speed_limit.or_else(|| l.sign_refs.iter().find_map(|&r| limit_of(r)));
+        if let Some(v) = speed_limit.filter(|v| *v > MAX_SPEED) {
+            return Err(at(l.pos, format!("lanelet {}: its speed limit {v:e} m/s (a traffic sign's value) is more than {MAX_SPEED} m/s", l.id)));
+        }
         out.push(Lanelet {
             id: l.id,
             left: l.left,
@@ -477,7 +570,7 @@ fn get_attr(e: &BytesStart<'_>, name: &str) -> std::result::Result<Option<String
     }
 }
 
-struct Ctx<'a, F: Fn(usize, String) -> ScenarioError> {
+struct Ctx<'a, F: Fn(Loc, String) -> ScenarioError> {
     at: &'a F,
     lanelet: &'a mut Option<LaneletBuilder>,
     obstacle: &'a mut Option<ObstacleBuilder>,
@@ -491,7 +584,7 @@ struct Ctx<'a, F: Fn(usize, String) -> ScenarioError> {
 }
 
 /// Handles the closing of the innermost open element, whose text is `txt`.
-fn close<F: Fn(usize, String) -> ScenarioError>(stack: &mut Vec<(String, usize)>, txt: &str, c: &mut Ctx<'_, F>) -> Result<()> {
+fn close<F: Fn(Loc, String) -> ScenarioError>(stack: &mut Vec<(String, Loc)>, txt: &str, c: &mut Ctx<'_, F>) -> Result<()> {
     let (name, pos) = stack.pop().expect("an element is open");
     let depth = stack.len();
     let parent = stack.last().map(|s| s.0.as_str()).unwrap_or("");
@@ -500,8 +593,15 @@ fn close<F: Fn(usize, String) -> ScenarioError>(stack: &mut Vec<(String, usize)>
         let t = txt.trim();
         match t.parse::<f64>() {
             Ok(v) if v.is_finite() => Ok(v),
-            _ => Err((c.at)(pos, format!("<{what}> {t:?} is not a finite number"))),
+            _ => Err((c.at)(pos, format!("<{what}> {:?} is not a finite number", clip(t)))),
         }
+    };
+    let coord = |what: &str| -> Result<f64> {
+        let v = num(what)?;
+        if v.abs() > MAX_COORDINATE {
+            return Err((c.at)(pos, format!("<{what}> {v:e} is more than {MAX_COORDINATE:e} m from the origin")));
+        }
+        Ok(v)
     };
     if depth == 1 {
         match name.as_str() {
@@ -531,8 +631,8 @@ fn close<F: Fn(usize, String) -> ScenarioError>(stack: &mut Vec<(String, usize)>
     }
     if let Some(l) = c.lanelet.as_mut() {
         match name.as_str() {
-            "x" if parent == "point" => c.point.0 = Some(num("x")?),
-            "y" if parent == "point" => c.point.1 = Some(num("y")?),
+            "x" if parent == "point" => c.point.0 = Some(coord("x")?),
+            "y" if parent == "point" => c.point.1 = Some(coord("y")?),
             "point" if depth == 3 && (parent == "leftBound" || parent == "rightBound") => {
                 let (Some(x), Some(y)) = *c.point else {
                     return Err((c.at)(pos, format!("lanelet {}: a <point> of its <{parent}> lacks <x> or <y>", l.id)));
@@ -541,8 +641,8 @@ fn close<F: Fn(usize, String) -> ScenarioError>(stack: &mut Vec<(String, usize)>
             }
             "speedLimit" if depth == 2 => {
                 let v = num("speedLimit")?;
-                if v <= 0.0 {
-                    return Err((c.at)(pos, format!("lanelet {}: <speedLimit> {v} is not positive", l.id)));
+                if v <= 0.0 || v > MAX_SPEED {
+                    return Err((c.at)(pos, format!("lanelet {}: <speedLimit> {v} is not a speed above 0 and at most {MAX_SPEED} m/s", l.id)));
                 }
                 l.speed_limit = Some(v);
             }
@@ -584,9 +684,16 @@ fn close<F: Fn(usize, String) -> ScenarioError>(stack: &mut Vec<(String, usize)>
                 o.width.get_or_insert(2.0 * r);
             }
         }
-        "x" if parent == "point" => c.point.0 = Some(num("x")?),
-        "y" if parent == "point" => c.point.1 = Some(num("y")?),
+        "x" if parent == "point" || parent == "center" => c.point.0 = Some(coord("x")?),
+        "y" if parent == "point" || parent == "center" => c.point.1 = Some(coord("y")?),
+        // An exact position, or the centre of a position set (a rectangle or a circle).
         "point" if parent == "position" => {
+            if let Some(s) = c.state.as_mut() {
+                s.x = c.point.0;
+                s.y = c.point.1;
+            }
+        }
+        "center" if (parent == "rectangle" || parent == "circle") && grand == "position" => {
             if let Some(s) = c.state.as_mut() {
                 s.x = c.point.0;
                 s.y = c.point.1;
@@ -602,14 +709,36 @@ fn close<F: Fn(usize, String) -> ScenarioError>(stack: &mut Vec<(String, usize)>
                 }
             }
         }
+        "intervalStart" | "intervalEnd" => {
+            if let Some(s) = c.state.as_mut() {
+                let v = num(&name)?;
+                let set = match parent {
+                    "orientation" => &mut s.psi_set,
+                    "velocity" => &mut s.v_set,
+                    "time" => &mut s.step_set,
+                    _ => return Ok(()),
+                };
+                if name == "intervalStart" { set.0 = Some(v) } else { set.1 = Some(v) }
+            }
+        }
         "initialState" | "state" => {
-            if let Some(s) = c.state.take() {
+            if let Some(mut s) = c.state.take() {
                 let id = o.id.clone();
-                let need = |v: Option<f64>, what: &str| v.ok_or_else(|| (c.at)(s.pos, format!("obstacle {id:?}: a <{name}> has no exact {what}")));
+                // An uncertainty set stands for its centre: the interval's midpoint.
+                for (exact, set, what) in [(&mut s.psi, s.psi_set, "orientation"), (&mut s.v, s.v_set, "velocity"), (&mut s.step, s.step_set, "time")] {
+                    if exact.is_none() {
+                        match set {
+                            (Some(a), Some(b)) if a <= b => *exact = Some(if what == "time" && a != b { f64::NAN } else { 0.5 * (a + b) }),
+                            (None, None) => {}
+                            _ => return Err((c.at)(s.pos, format!("obstacle {id:?}: the <{what}> interval needs an <intervalStart> no greater than its <intervalEnd>"))),
+                        }
+                    }
+                }
+                let need = |v: Option<f64>, what: &str| v.ok_or_else(|| (c.at)(s.pos, format!("obstacle {id:?}: a <{name}> has no exact {what} (nor a set)")));
                 let (x, y) = (need(s.x, "<position><point>")?, need(s.y, "<position><point>")?);
                 let psi = need(s.psi, "<orientation>")?;
                 let step = need(s.step, "<time>")?;
-                if step.fract() != 0.0 || step.abs() > 1e12 {
+                if !(step.fract() == 0.0 && step.abs() <= 1e12) {
                     return Err((c.at)(s.pos, format!("obstacle {id:?}: time {step} is not an integer time step")));
                 }
                 // A static obstacle may leave out its speed: it stands still.
@@ -620,6 +749,9 @@ fn close<F: Fn(usize, String) -> ScenarioError>(stack: &mut Vec<(String, usize)>
                 };
                 if v < 0.0 {
                     return Err((c.at)(s.pos, format!("obstacle {id:?}: velocity {v} is negative")));
+                }
+                if v > MAX_SPEED {
+                    return Err((c.at)(s.pos, format!("obstacle {id:?}: velocity {v:e} is more than {MAX_SPEED} m/s")));
                 }
                 o.states.push((ObstacleState { step: step as i64, x, y, psi, v }, s.pos));
             }
@@ -704,5 +836,79 @@ mod tests {
         assert!(m.contains("not a CommonRoad file"), "{m}");
         let m = e(MINI.replace("timeStepSize=\"0.1\"", "timeStepSize=\"0\""));
         assert!(m.starts_with("m.xml:2:1:") && m.contains("timeStepSize"), "{m}");
+    }
+
+    #[test]
+    fn hostile_input_is_refused_with_its_place() {
+        let e = |t: String| parse(t.as_bytes(), Path::new("m.xml")).unwrap_err().to_string();
+        // A link to a lanelet that does not exist (issue 23: a panic in the course builder).
+        for bad in ["999", "-1"] {
+            let m = e(MINI.replace(r#"<successor ref="2"/>"#, &format!(r#"<successor ref="{bad}"/>"#)));
+            assert!(m.starts_with("m.xml:3:3:") && m.contains(&format!("<successor ref=\"{bad}\"> names no lanelet")), "{m}");
+        }
+        let m = e(MINI.replace(r#"<predecessor ref="1"/>"#, r#"<predecessor ref="5"/>"#));
+        assert!(m.contains("<predecessor ref=\"5\"> names no lanelet"), "{m}");
+        // Time steps that make a few seconds millions of steps (a hang), or absurdly long.
+        for dt in ["1e-6", "1e308", "inf"] {
+            let m = e(MINI.replace(r#"timeStepSize="0.1""#, &format!(r#"timeStepSize="{dt}""#)));
+            assert!(m.starts_with("m.xml:2:1:") && m.contains("is not a time step from 0.01 to 10 s"), "{m}");
+        }
+        // A coordinate no course can hold.
+        let m = e(MINI.replace("<x>20</x><y>2</y>", "<x>1e308</x><y>2</y>"));
+        assert!(m.contains("<x> 1e308 is more than 1e8 m from the origin"), "{m}");
+        // A 10-million-digit number is not echoed whole.
+        let m = e(MINI.replace("<x>2</x>", &format!("<x>{}</x>", "9".repeat(100_000) + "x")));
+        assert!(m.len() < 300, "{} bytes", m.len());
+        let m = e(MINI.replace("<velocity><exact>10.5", "<velocity><exact>1e300"));
+        assert!(m.contains("is more than 1000 m/s"), "{m}");
+    }
+
+    #[test]
+    fn unequal_bounds_far_apart_are_resampled_within_a_budget() {
+        // Bounds of 2 and 3 points 1e8 m long: at 1 m that would be 1e8 points (GBs).
+        let t = MINI.replace("<x>10</x><y>2</y></point></leftBound>", "<x>5e7</x><y>2</y></point></leftBound>").replace("<x>0</x><y>2</y></point><point><x>5e7", "<x>-5e7</x><y>2</y></point><point><x>5e7");
+        let t = t.replace("<x>5</x><y>-2</y></point><point><x>10</x><y>-2</y></point></rightBound>", "<x>5</x><y>-2</y></point><point><x>5e7</x><y>-2</y></point></rightBound>");
+        let s = parse(t.as_bytes(), Path::new("m.xml")).unwrap();
+        let l = &s.lanelets[0];
+        assert!(l.center.len() <= MAX_RESAMPLE + 1 && l.center.len() > 1000, "{}", l.center.len());
+        // Many such lanelets: refused once the file's budget is spent.
+        let one = &t[t.find("  <lanelet id=\"1\">").unwrap()..t.find("  <lanelet id=\"2\">").unwrap()];
+        let many: String = (0..600).map(|k| one.replace("<lanelet id=\"1\">", &format!("<lanelet id=\"{}\">", 100 + k)).replace("<successor ref=\"2\"/>", "")).collect();
+        let big = t.replace("  <lanelet id=\"2\">", &format!("{many}  <lanelet id=\"2\">"));
+        let m = parse(big.as_bytes(), Path::new("m.xml")).unwrap_err().to_string();
+        assert!(m.contains("need more than 5000000 points"), "{m}");
+    }
+
+    #[test]
+    fn streams_and_stops_at_nul_bytes_and_endless_tokens() {
+        use std::io::Read;
+        // 3 GB of NUL bytes (what /dev/zero gives): refused at once, not read whole.
+        let zeros = std::io::BufReader::new(std::io::repeat(0).take(3 << 30));
+        let m = parse_reader(zeros, Path::new("/dev/zero")).unwrap_err().to_string();
+        assert!(m.starts_with("/dev/zero:1:1:") && m.contains("NUL byte"), "{m}");
+        let mut t = MINI.as_bytes().to_vec();
+        t.insert(MINI.find("<dynamicObstacle").unwrap(), 0);
+        let m = parse(&t, Path::new("m.xml")).unwrap_err().to_string();
+        assert!(m.starts_with("m.xml:15:3:") && m.contains("NUL byte"), "{m}");
+        // 3 GB of one letter: refused after MAX_TOKEN bytes.
+        let letters = std::io::BufReader::new(std::io::repeat(b'a').take(3 << 30));
+        let m = parse_reader(letters, Path::new("a.xml")).unwrap_err().to_string();
+        assert!(m.contains("a text or tag longer than 4194304 bytes"), "{m}");
+    }
+
+    #[test]
+    fn position_and_speed_sets_are_read_at_their_centres() {
+        let t = MINI.replace(
+            "<state><position><point><x>2</x><y>0</y></point></position><orientation><exact>0.01</exact></orientation>",
+            "<state><position><rectangle><length>0.5</length><width>0.3</width><orientation>-1.96</orientation><center><x>2</x><y>0.5</y></center></rectangle></position><orientation><intervalStart>0.0</intervalStart><intervalEnd>0.02</intervalEnd></orientation>",
+        ).replace("<velocity><exact>10.5</exact></velocity></state>", "<velocity><intervalStart>10</intervalStart><intervalEnd>11</intervalEnd></velocity></state>");
+        let s = parse(t.as_bytes(), Path::new("m.xml")).unwrap();
+        let st = s.obstacle("7").unwrap().states[1];
+        assert_eq!((st.x, st.y, st.v), (2.0, 0.5, 10.5));
+        assert!((st.psi - 0.01).abs() < 1e-15);
+        // The obstacle's own rectangle is not confused with the position set's.
+        assert_eq!(s.obstacle("7").unwrap().length, 4.5);
+        let m = parse(t.replace("<intervalStart>10</intervalStart>", "<intervalStart>12</intervalStart>").as_bytes(), Path::new("m.xml")).unwrap_err().to_string();
+        assert!(m.contains("the <velocity> interval needs"), "{m}");
     }
 }

@@ -34,6 +34,7 @@ pub mod error;
 pub mod export;
 pub mod generate;
 pub mod geometry;
+mod guard;
 pub mod net;
 pub mod ngsim;
 pub mod real;

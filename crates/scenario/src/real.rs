@@ -189,8 +189,11 @@ fn linked(scn: &Scenario, a: i64, b: i64) -> bool {
 fn chain(scn: &Scenario, ids: &[i64]) -> (Vec<[f64; 2]>, f64) {
     let mut pts: Vec<[f64; 2]> = Vec::new();
     let mut width = 0.0;
-    for id in ids {
-        let l = scn.lanelet(*id).expect("ids come from the scenario");
+    let mut n = 0usize;
+    // Ids come from the scenario's own links (the reader checks that each names a lanelet);
+    // one that does not (a scenario built by hand) is passed over.
+    for l in ids.iter().filter_map(|id| scn.lanelet(*id)) {
+        n += 1;
         width += l.width;
         for p in &l.center {
             if pts.last().is_none_or(|q| (q[0] - p[0]).hypot(q[1] - p[1]) > 1e-6) {
@@ -198,7 +201,7 @@ fn chain(scn: &Scenario, ids: &[i64]) -> (Vec<[f64; 2]>, f64) {
             }
         }
     }
-    (pts, width / ids.len() as f64)
+    (pts, width / n.max(1) as f64)
 }
 
 /// The course lanelets of a segment visiting `visited` (see the module docs).
@@ -280,6 +283,12 @@ pub fn vehicle(scn: &Scenario, id: &str, target: TargetSpeed) -> Result<HumanVeh
         let mut course = CourseFile::new(centerline, Vec::new());
         course.target_speed = target_speed;
         course.lane_width = lane_width;
+        if let Err(e) = riskfield_model::Course::new(course.clone()) {
+            return Err(ScenarioError::File {
+                path: scn.path.clone(),
+                message: format!("vehicle {id}, lane segment {} (states {}..{}, lanelets {ids:?}): {e}", segments.len(), w[0], w[1]),
+            });
+        }
         segments.push(LaneSegment { rows: w[0]..w[1], lanelets: visited, course_lanelets: ids, course, target_speed_source: source });
     }
     Ok(HumanVehicle { id: id.to_string(), length: ob.length, width: ob.width, rows, lanes, segments })
