@@ -263,3 +263,39 @@ fn ngsim_fits_with_lane_changes_and_road_users() {
     let e = fails(&["fit", "--ngsim", f, "--vehicle", "1"]);
     assert!(e.contains(&format!("trajectories.csv:{line}:2: vehicle 1: frame 1000 is given twice")), "{e}");
 }
+
+/// NGSIM's original header-less white-space `.txt` (the same rows without the header) reads as
+/// the CSV does, and `course export --ngsim` and `evaluate --ngsim` take it as they take a
+/// CommonRoad file.
+#[test]
+fn ngsim_text_files_export_fit_and_evaluate_like_the_csv() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("trajectories.csv");
+    let txt = dir.path().join("trajectories-0750am-0805am.txt");
+    let text = ngsim_csv();
+    std::fs::write(&csv, &text).unwrap();
+    std::fs::write(&txt, text.lines().skip(1).map(|l| format!("{}\r\n", l.replace(',', "    "))).collect::<String>()).unwrap();
+    let (c, t) = (csv.to_str().unwrap(), txt.to_str().unwrap());
+    let out = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    for (f, o) in [(c, out("a.json")), (t, out("b.json"))] {
+        ok(run(&["fit", "--ngsim", f, "--vehicle", "3", "--risk", "path", "--no-intervals", "--out", &o]));
+    }
+    let (a, b) = (json(Path::new(&out("a.json"))), json(Path::new(&out("b.json"))));
+    assert_eq!((&a["weights"], &a["log_likelihood"], &a["samples"]), (&b["weights"], &b["log_likelihood"], &b["samples"]));
+    for (f, o) in [(c, out("a.course.json")), (t, out("b.course.json"))] {
+        ok(run(&["course", "export", "--ngsim", f, "--vehicle", "3", "--segment", "1", "--out", &o]));
+    }
+    assert_eq!(read(PathBuf::from(out("a.course.json"))), read(PathBuf::from(out("b.course.json"))));
+    let course: CourseFile = serde_json::from_str(&read(PathBuf::from(out("b.course.json")))).unwrap();
+    Course::new(course).unwrap();
+    for (f, o) in [(c, out("ev-a")), (t, out("ev-b"))] {
+        ok(run(&["evaluate", "--ngsim", f, "--horizons", "1,2", "--samples", "20", "--out", &o]));
+    }
+    assert_eq!(read(Path::new(&out("ev-a")).join("errors.csv")), read(Path::new(&out("ev-b")).join("errors.csv")));
+    // Hostile rows: one line naming file, line and column, exit 2.
+    std::fs::write(&txt, "1 1000 60 0 18.0 200 0 0 15 6 2 40 0 4000000000 0 0 0 0\n").unwrap();
+    let e = fails(&["course", "export", "--ngsim", t, "--vehicle", "1", "--out", &out("x.json")]);
+    assert!(e.contains("trajectories-0750am-0805am.txt:1:14: Lane_ID = 4000000000: more than 1000 lanes"), "{e}");
+    let e = fails(&["evaluate", "--ngsim", "/dev/zero", "--out", &out("z")]);
+    assert!(e.contains("/dev/zero:1:1: a NUL byte"), "{e}");
+}

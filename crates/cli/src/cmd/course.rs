@@ -34,7 +34,7 @@ enum Sub {
 #[derive(Debug, clap::Args)]
 struct Source {
     /// Scenario folder (or its .sumocfg): its network, route `ego`, stopped vehicles.
-    #[arg(long, conflicts_with_all = ["net", "route", "obstacles"], required_unless_present_any = ["net", "commonroad"])]
+    #[arg(long, conflicts_with_all = ["net", "route", "obstacles"], required_unless_present_any = ["net", "commonroad", "ngsim"])]
     scenario: Option<PathBuf>,
     /// SUMO network (.net.xml).
     #[arg(long, requires = "route")]
@@ -87,6 +87,9 @@ struct ExportArgs {
     /// the centre lines of the lanelets it drives chained through successors.
     #[arg(long, value_name = "FILE", requires = "vehicle", conflicts_with_all = ["scenario", "net", "route", "obstacles"])]
     commonroad: Option<PathBuf>,
+    /// NGSIM instead (the course of vehicle --vehicle on its straight lane).
+    #[command(flatten)]
+    ngsim: super::real::NgsimArgs,
     /// With --commonroad: the vehicle (dynamic obstacle) id.
     #[arg(long, value_name = "ID")]
     vehicle: Option<String>,
@@ -145,6 +148,14 @@ fn export(a: ExportArgs) -> Result<()> {
     if let Some(f) = &a.commonroad {
         let id = a.vehicle.as_deref().expect("clap requires --vehicle");
         return super::real::export_course(f, id, a.segment, a.source.target_speed, &a.out);
+    }
+    if let Some(scn) = a.ngsim.read()? {
+        let f = a.ngsim.ngsim.as_deref().expect("read gave a scenario");
+        let Some(id) = a.vehicle.as_deref() else { bail!("--ngsim needs --vehicle ID") };
+        if a.source.scenario.is_some() || a.source.net.is_some() || !a.source.obstacles.is_empty() {
+            bail!("--ngsim: --scenario, --net and --obstacles do not apply (the course is the vehicle's lane)");
+        }
+        return super::real::export_course_of(&scn, f, id, a.segment, a.source.target_speed, &a.out);
     }
     let file = a.source.request()?.export()?;
     save_json(&file, &a.out)

@@ -17,17 +17,20 @@ use std::sync::Arc;
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {
     /// Course file (JSON).
-    #[arg(long, required_unless_present = "commonroad", conflicts_with = "commonroad")]
+    #[arg(long, required_unless_present_any = ["commonroad", "ngsim"], conflicts_with_all = ["commonroad", "ngsim"])]
     pub course: Option<PathBuf>,
     /// Folder of driving logs (CSV: `t,x,y,v,psi[,u1,u2]`); a trials.json there gives the
     /// collisions, otherwise they are computed from the logs.
-    #[arg(long, required_unless_present = "commonroad", conflicts_with = "commonroad")]
+    #[arg(long, required_unless_present_any = ["commonroad", "ngsim"], conflicts_with_all = ["commonroad", "ngsim"])]
     pub logs: Option<PathBuf>,
     /// A CommonRoad scenario (XML 2018b or 2020a) instead: fit on some of its recorded
     /// vehicles, predict the others from their first state among the rest replayed as
     /// recorded; writes errors.csv, summary.md, fits.json and a fan figure.
     #[arg(long, value_name = "FILE")]
     pub commonroad: Option<PathBuf>,
+    /// NGSIM trajectories instead of a CommonRoad file (the same evaluation).
+    #[command(flatten)]
+    pub ngsim: super::real::NgsimArgs,
     /// With --commonroad: prediction horizons (s).
     #[arg(long, value_delimiter = ',', default_value = "1,2,4", value_name = "LIST")]
     pub horizons: Vec<f64>,
@@ -193,6 +196,9 @@ pub fn run(a: Args) -> Result<()> {
     if let Some(file) = &a.commonroad {
         return run_commonroad(&a, file);
     }
+    if let Some(file) = &a.ngsim.ngsim {
+        return run_commonroad(&a, file);
+    }
     let Some(course) = &a.course else { bail!("--course FILE is needed with --logs") };
     let course = Arc::new(Course::load(course)?);
     let ev = evaluate(&a, &course)?;
@@ -231,7 +237,11 @@ fn run_commonroad(a: &Args, file: &Path) -> Result<()> {
             FitOnArg::AllButOne => riskfield_study::real::FitOn::AllButOne,
         },
     };
-    let (_, md) = super::real::run_evaluate(&super::real::EvalRequest { file, out: &a.out, opts })?;
+    let req = super::real::EvalRequest { file, out: &a.out, opts };
+    let (_, md) = match a.ngsim.read()? {
+        Some(scn) => super::real::run_evaluate_of(&req, &scn)?,
+        None => super::real::run_evaluate(&req)?,
+    };
     println!("{md}");
     println!("results in {}", a.out.display());
     Ok(())

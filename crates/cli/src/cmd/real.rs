@@ -4,6 +4,7 @@
 //! `riskfield_study::real`; this module turns options into calls and results into files.
 
 use anyhow::{bail, Result};
+use clap::builder::TypedValueParser as _;
 use rayon::prelude::*;
 use riskfield_fit::profile1d::Search;
 use riskfield_fit::report::trial_json;
@@ -21,6 +22,39 @@ pub fn read(path: &Path) -> Result<Scenario> {
     Ok(commonroad::read(path)?)
 }
 
+/// The NGSIM options shared by `course export`, `fit` and `evaluate`.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct NgsimArgs {
+    /// NGSIM trajectories (feet): the published CSV with its header, or the original
+    /// header-less white-space .txt files; straight lanes from Lane_ID, read into the same
+    /// scenario as a CommonRoad file.
+    #[arg(long, value_name = "FILE", conflicts_with = "commonroad")]
+    pub ngsim: Option<std::path::PathBuf>,
+    /// With --ngsim: the site's lane width (m) [default: 3.6576, 12 ft].
+    #[arg(long, value_name = "M", requires = "ngsim")]
+    pub lane_width: Option<f64>,
+    /// With --ngsim: the heading's smoothing window (frames).
+    #[arg(long, default_value_t = 5, value_name = "FRAMES", requires = "ngsim", value_parser = clap::value_parser!(u64).range(1..=1000).map(|n| n as usize))]
+    pub heading_smooth: usize,
+}
+
+impl NgsimArgs {
+    /// Reads the NGSIM file, if one is given.
+    pub fn read(&self) -> Result<Option<Scenario>> {
+        let Some(file) = &self.ngsim else { return Ok(None) };
+        Ok(Some(read_ngsim(file, self.lane_width, self.heading_smooth)?))
+    }
+}
+
+/// Reads an NGSIM file (CSV with header or header-less text) as a scenario.
+pub fn read_ngsim(file: &Path, lane_width: Option<f64>, smooth: usize) -> Result<Scenario> {
+    let mut o = riskfield_scenario::ngsim::NgsimOptions { smooth, ..Default::default() };
+    if let Some(w) = lane_width {
+        o.lane_width = w;
+    }
+    Ok(riskfield_scenario::ngsim::read(file, o)?)
+}
+
 /// The target-speed rule of `--target-speed` (given: fixed; absent: the rule).
 pub fn target(v: Option<f64>) -> Result<TargetSpeed> {
     match v {
@@ -34,7 +68,12 @@ pub fn target(v: Option<f64>) -> Result<TargetSpeed> {
 /// `K` of the vehicle (0: the lane it starts in).
 pub fn export_course(file: &Path, id: &str, segment: usize, target_speed: Option<f64>, out: &Path) -> Result<()> {
     let scn = read(file)?;
-    let v = vehicle(&scn, id, target(target_speed)?)?;
+    export_course_of(&scn, file, id, segment, target_speed, out)
+}
+
+/// [`export_course`] of a scenario already read (CommonRoad or NGSIM).
+pub fn export_course_of(scn: &Scenario, file: &Path, id: &str, segment: usize, target_speed: Option<f64>, out: &Path) -> Result<()> {
+    let v = vehicle(scn, id, target(target_speed)?)?;
     let Some(seg) = v.segments.get(segment) else {
         bail!("{}: vehicle {id} has {} lane segment(s) (0..{}); --segment {segment} does not exist", file.display(), v.segments.len(), v.segments.len() - 1);
     };
@@ -197,11 +236,17 @@ pub struct EvalRequest<'a> {
 /// Runs `evaluate --commonroad`; returns the evaluation and the summary text.
 pub fn run_evaluate(r: &EvalRequest<'_>) -> Result<(Evaluation, String)> {
     let scn = read(r.file)?;
-    let ev = evaluate(&scn, &r.opts)?;
+    run_evaluate_of(r, &scn)
+}
+
+/// [`run_evaluate`] of a scenario already read (CommonRoad or NGSIM).
+pub fn run_evaluate_of(r: &EvalRequest<'_>, scn: &Scenario) -> Result<(Evaluation, String)> {
+    let scn = scn;
+    let ev = evaluate(scn, &r.opts)?;
     write_file(&r.out.join("errors.csv"), ev.errors_csv())?;
     let fig = typical(&ev);
     if !ev.predictions.is_empty() {
-        fan_figure(&scn, &ev, fig, &r.out.join(format!("fig/fan-{}", ev.predictions[fig].vehicle)))?;
+        fan_figure(scn, &ev, fig, &r.out.join(format!("fig/fan-{}", ev.predictions[fig].vehicle)))?;
     }
     let fits: Vec<Value> = ev
         .fits

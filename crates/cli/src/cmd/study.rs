@@ -182,6 +182,7 @@ pub fn run(a: Args) -> Result<()> {
         course: Some(course_path.clone()),
         logs: Some(logs),
         commonroad: None,
+        ngsim: Default::default(),
         horizons: vec![1.0, 2.0, 4.0],
         fit_on: evaluate::FitOnArg::Half,
         risk: super::common::RiskArg::Paper,
