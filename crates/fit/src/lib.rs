@@ -68,6 +68,7 @@ pub mod estimate;
 pub mod fcd;
 pub mod problem;
 pub mod profile1d;
+pub mod smooth;
 pub mod report;
 pub mod solver;
 pub mod store;

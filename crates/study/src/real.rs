@@ -48,19 +48,40 @@ pub struct Setup {
     pub target: TargetSpeed,
     /// The `path` model's road-user time gap (s), the start of a search.
     pub time_gap: f64,
-    /// Smoothing window (rows) for the derived controls.
+    /// Smoothing window (rows) for the derived controls (used only without state smoothing).
     pub window: usize,
+    /// Half window (s) of the state smoother ([`riskfield_fit::smooth`]): positions smoothed by
+    /// a local cubic, speed, heading and controls taken from it; 0 = off (controls from
+    /// forward differences of the recorded states).
+    pub state_smooth: f64,
+}
+
+/// The acceleration axis of real-data fits (m/s^2): -4 to +3 in steps of 0.25.
+pub const REAL_U1_GRID: &str = "-4:3:29";
+
+/// The control grid of real-data fits: accelerations [`REAL_U1_GRID`], turn rates -0.5 to
+/// 0.5 rad/s in 21 steps (the paper's). Smoothed, 99 % of the shipped scenes' controls lie
+/// inside it.
+pub fn real_grid() -> ControlGrid {
+    ControlGrid::parse(REAL_U1_GRID, "-0.5:0.5:21").expect("valid grid")
 }
 
 impl Setup {
-    /// The defaults of a model kind: its default grid, the target-speed rule, tau = 1 s, no
-    /// smoothing.
+    /// The defaults of real-data fits of a model kind: the real-data grid ([`real_grid`], for
+    /// both kinds; the models' own default grids are for simulated drivers), the target-speed
+    /// rule, tau = 1 s, states smoothed over [`riskfield_fit::smooth::DEFAULT_HALF_WINDOW`].
     pub fn new(kind: RiskKind) -> Self {
+        Setup { kind, grid: real_grid(), target: TargetSpeed::Rule, time_gap: 1.0, window: 1, state_smooth: riskfield_fit::smooth::DEFAULT_HALF_WINDOW }
+    }
+
+    /// The settings before smoothing and the real-data grid: the kind's default grid, no
+    /// smoothing (what `Setup::new` gave before).
+    pub fn unsmoothed(kind: RiskKind) -> Self {
         let grid = match kind {
             RiskKind::Paper => ControlGrid::paper_default(),
             RiskKind::Path => ControlGrid::path_default(),
         };
-        Setup { kind, grid, target: TargetSpeed::Rule, time_gap: 1.0, window: 1 }
+        Setup { kind, grid, target: TargetSpeed::Rule, time_gap: 1.0, window: 1, state_smooth: 0.0 }
     }
 }
 
@@ -108,7 +129,8 @@ pub fn vehicle_data(scn: &Scenario, id: &str, setup: &Setup, preview: f64) -> Re
         return Ok(Err(format!("too short: {} state(s); a fit needs at least 3 (controls come from consecutive states)", v.rows.len())));
     }
     let name = format!("{} vehicle {id}", scn.path.display());
-    let smp = samples_from_rows(&v.rows, &setup.grid, setup.window, &name)?;
+    let smoothed = riskfield_fit::smooth::smooth_with_controls(&v.rows, setup.state_smooth);
+    let smp = samples_from_rows(&smoothed, &setup.grid, setup.window, &name)?;
     let mut by_segment = vec![Vec::new(); v.segments.len()];
     for (i, s) in smp.samples.iter().enumerate() {
         by_segment[v.segment_of(i)].push(*s);
@@ -141,6 +163,65 @@ pub fn fit_vehicles(vehicles: &[&VehicleData], traffic: Option<&Traffic>, time_g
         return Err(StudyError::Invalid("no vehicle with samples to fit".into()));
     }
     Ok(fit_trial_pooled(&groups, time_gap, opts, &mut ())?)
+}
+
+/// The vehicles of one scene and its road users (seen by `path` only), for fits and scores
+/// across scenes.
+#[derive(Debug, Clone, Copy)]
+pub struct SceneData<'a> {
+    /// The scene's vehicles.
+    pub vehicles: &'a [&'a VehicleData],
+    /// Its road users.
+    pub traffic: Option<&'a Traffic>,
+}
+
+fn scene_groups<'a>(scenes: &[SceneData<'a>]) -> Vec<Group<'a>> {
+    scenes.iter().flat_map(|s| s.vehicles.iter().flat_map(move |v| v.groups(s.traffic))).collect()
+}
+
+/// One pooled fit across scenes: every lane segment of every vehicle of every scene, each
+/// among its own scene's road users, one set of weights.
+pub fn fit_scenes(scenes: &[SceneData<'_>], time_gap: Option<&Search>, opts: &TrialOptions) -> Result<TrialFit> {
+    let groups = scene_groups(scenes);
+    if groups.is_empty() {
+        return Err(StudyError::Invalid("no vehicle with samples to fit".into()));
+    }
+    Ok(fit_trial_pooled(&groups, time_gap, opts, &mut ())?)
+}
+
+/// The score of a fit on scenes it was not fitted on.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Score {
+    /// Samples scored.
+    pub samples: usize,
+    /// Log-likelihood of their observed controls under the fit (at its preview and time gap;
+    /// weights it could not bound capped at [`WEIGHT_CAP`]).
+    pub loglik: f64,
+    /// Log-likelihood under the uniform policy (every grid control alike): the floor.
+    pub uniform: f64,
+}
+
+/// Scores `fit` on `scenes`: the log-likelihood of their samples' observed controls.
+pub fn score_scenes(scenes: &[SceneData<'_>], fit: &TrialFit) -> Result<Score> {
+    let tau = fit.time_gap.as_ref().map(|t| t.value);
+    let groups: Vec<Group<'_>> = scene_groups(scenes)
+        .into_iter()
+        .map(|g| {
+            let f = g.field.with_preview(fit.preview)?;
+            let f = match tau {
+                Some(t) => f.with_time_gap(t)?,
+                None => f,
+            };
+            Ok(Group { field: f, ..g })
+        })
+        .collect::<std::result::Result<_, riskfield_model::ModelError>>()?;
+    if groups.is_empty() {
+        return Err(StudyError::Invalid("no vehicle with samples to score".into()));
+    }
+    let data = riskfield_fit::driving::build_dataset_groups(&groups, true)?;
+    let w = usable(&fit.estimate.values_used());
+    let loglik = riskfield_fit::problem::observed_log_probs(&data, &w).iter().sum();
+    Ok(Score { samples: data.len(), loglik, uniform: -data.uniform_nll() })
 }
 
 /// Weights to sample with: those a fit could not bound capped at [`WEIGHT_CAP`].

@@ -45,6 +45,9 @@ pub struct Args {
     /// first speed].
     #[arg(long, value_name = "M/S")]
     pub target_speed: Option<f64>,
+    /// With --commonroad or --ngsim: half window (s) of the state smoother; 0 = off.
+    #[arg(long, default_value_t = 1.0, value_name = "S")]
+    pub state_smooth: f64,
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
@@ -225,6 +228,7 @@ fn run_commonroad(a: &Args, file: &Path) -> Result<()> {
     let mut setup = riskfield_study::real::Setup::new(kind);
     setup.target = super::real::target(a.target_speed)?;
     setup.window = a.window;
+    setup.state_smooth = super::real::state_smooth(a.state_smooth)?;
     let opts = riskfield_study::real::EvalOptions {
         setup,
         preview: riskfield_fit::profile1d::Search::paper_previews(),

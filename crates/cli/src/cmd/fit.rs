@@ -41,22 +41,32 @@ pub struct Args {
     #[arg(long, value_name = "FILE")]
     course: Option<PathBuf>,
     /// Driving log (CSV with t,x,y,v,psi and optionally u1,u2).
-    #[arg(long, value_name = "FILE", conflicts_with_all = ["fcd", "commonroad", "ngsim"], required_unless_present_any = ["fcd", "commonroad", "ngsim"])]
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["fcd", "commonroad", "ngsim", "fit_on"], required_unless_present_any = ["fcd", "commonroad", "ngsim", "fit_on"])]
     log: Option<PathBuf>,
     /// NGSIM trajectories (the published CSV columns, feet): fit vehicle --vehicle ID (or
     /// --all), straight lanes from Lane_ID.
     #[arg(long, value_name = "FILE", conflicts_with_all = ["fcd", "course", "others", "segments", "scenario", "commonroad"])]
     ngsim: Option<PathBuf>,
     /// With --ngsim: the site's lane width (m) [default: 3.6576, 12 ft].
-    #[arg(long, value_name = "M", requires = "ngsim")]
+    #[arg(long, value_name = "M")]
     lane_width: Option<f64>,
     /// With --ngsim: the heading's smoothing window (frames).
-    #[arg(long, default_value_t = 5, value_name = "FRAMES", requires = "ngsim", value_parser = clap::value_parser!(u64).range(1..=1000).map(|n| n as usize))]
+    #[arg(long, default_value_t = 5, value_name = "FRAMES", value_parser = clap::value_parser!(u64).range(1..=1000).map(|n| n as usize))]
     heading_smooth: usize,
     /// A CommonRoad scenario (XML 2018b or 2020a): fit its recorded vehicle --vehicle ID, or
-    /// with --all every vehicle pooled plus each vehicle's own fit.
-    #[arg(long, value_name = "FILE", conflicts_with_all = ["fcd", "course", "others", "segments", "scenario"])]
-    commonroad: Option<PathBuf>,
+    /// with --all every vehicle pooled plus each vehicle's own fit. Repeated (with --all):
+    /// one pooled fit across the scenes, each scene with its own lanelets and road users.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["fcd", "course", "others", "segments", "scenario", "fit_on"])]
+    commonroad: Vec<PathBuf>,
+    /// A scene to fit on (CommonRoad `.xml`, else NGSIM; repeatable): one pooled fit across
+    /// them (as --commonroad repeated with --all), scored on the --score-on scenes.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["fcd", "course", "others", "segments", "scenario", "ngsim", "vehicle"])]
+    fit_on: Vec<PathBuf>,
+    /// A scene held out of the fit (repeatable, needs --fit-on): the pooled fit's
+    /// log-likelihood of its controls, against the scene's own pooled fit and the uniform
+    /// policy, under "held_out".
+    #[arg(long, value_name = "FILE", requires = "fit_on")]
+    score_on: Vec<PathBuf>,
     /// With --commonroad: one pooled fit of all vehicles (the population's weights) and each
     /// vehicle's own, under "vehicles".
     #[arg(long, conflicts_with = "vehicle")]
@@ -107,6 +117,10 @@ pub struct Args {
     /// Split the trial and fit each part.
     #[arg(long, value_enum)]
     segments: Option<SegmentsArg>,
+    /// With --commonroad or --ngsim: half window (s) of the state smoother (positions smoothed
+    /// by a local cubic, speed, heading and controls taken from it); 0 = off.
+    #[arg(long, default_value_t = 1.0, value_name = "S")]
+    state_smooth: f64,
     /// Smoothing window (rows) for deriving u1,u2 from the states.
     #[arg(long, default_value_t = 1, value_name = "ROWS", value_parser = clap::value_parser!(u64).range(1..=100_000).map(|n| n as usize))]
     smooth: usize,
@@ -128,7 +142,7 @@ pub struct Args {
     #[arg(long, value_name = "LO:HI")]
     time_gap_search: Option<String>,
     /// Control grid acceleration axis MIN:MAX:COUNT (m/s^2) [default: -1:1:21 under paper,
-    /// -3:1:21 under path].
+    /// -3:1:21 under path; -4:3:29 with --commonroad or --ngsim].
     #[arg(long, value_name = "MIN:MAX:N", allow_hyphen_values = true)]
     u1_grid: Option<String>,
     /// Control grid turn-rate axis MIN:MAX:COUNT (rad/s).
@@ -320,6 +334,9 @@ fn load_rows(a: &Args) -> Result<Loaded> {
 
 /// One-line errors for options that do not go together.
 fn check_combination(a: &Args) -> Result<()> {
+    if a.lane_width.is_some() && a.ngsim.is_none() && a.fit_on.is_empty() {
+        bail!("--lane-width goes with --ngsim (or NGSIM files in --fit-on / --score-on)");
+    }
     if let Some(f) = &a.footprint {
         // `--footprint 4.5,1.8` and `--footprint 4.5 1.8` both give two values.
         if f.len() != 2 || f.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
@@ -340,6 +357,58 @@ fn check_combination(a: &Args) -> Result<()> {
     Ok(())
 }
 
+/// The real-data settings of the options (grid, target speed, smoothing, time gap).
+fn real_setup(a: &Args, time_gap: &Option<Search>) -> Result<riskfield_study::real::Setup> {
+    let kind = a.risk.kind();
+    let mut setup = riskfield_study::real::Setup::new(kind);
+    setup.grid = super::real::grid(kind, a.u1_grid.as_deref(), &a.u2_grid)?;
+    setup.target = super::real::target(a.target_speed)?;
+    setup.window = a.smooth;
+    setup.state_smooth = super::real::state_smooth(a.state_smooth)?;
+    if let Some(Search::Fixed(t)) = time_gap {
+        setup.time_gap = *t;
+    }
+    Ok(setup)
+}
+
+/// `fit --commonroad A --commonroad B ... --all` and `fit --fit-on ... --score-on ...`.
+fn run_scenes(a: &Args, preview: Search, width: Option<Search>, time_gap: Option<Search>) -> Result<()> {
+    if width.is_some() {
+        bail!("--obstacle-width, --width-grid and --width-search: a CommonRoad fit has no tire obstacles (other vehicles and static obstacles are road users)");
+    }
+    if a.fit_on.is_empty() && !a.all {
+        bail!("--commonroad given {} times: a fit across scenes is a pooled fit; add --all", a.commonroad.len());
+    }
+    if a.footprint.is_some() || a.vehicle_length.is_some() {
+        bail!("--footprint and --vehicle-length: with --commonroad each vehicle's size is its recorded rectangle");
+    }
+    let files = if a.fit_on.is_empty() { &a.commonroad } else { &a.fit_on };
+    let read = |f: &PathBuf| -> Result<(PathBuf, riskfield_scenario::commonroad::Scenario)> { Ok((f.clone(), super::real::read_scene(f, a.lane_width, a.heading_smooth)?)) };
+    let fit_on: Vec<_> = files.iter().map(read).collect::<Result<_>>()?;
+    let score_on: Vec<_> = a.score_on.iter().map(read).collect::<Result<_>>()?;
+    let setup = real_setup(a, &time_gap)?;
+    let opts = TrialOptions { preview: preview.clone(), width: None, fit: fit_options(a) };
+    let req = super::real::ScenesRequest { fit_on: &fit_on, score_on: &score_on, setup, preview, time_gap, opts, min_states: a.min_states };
+    let v = super::real::fit_scenes_json(&req)?;
+    for o in v["vehicles"].as_array().into_iter().flatten() {
+        if let Some(e) = o.get("error") {
+            eprintln!("{} vehicle {}: skipped: {}", o["scene"].as_str().unwrap_or(""), o["vehicle"].as_str().unwrap_or(""), e.as_str().unwrap_or(""));
+        }
+    }
+    if let Some(h) = v.get("held_out") {
+        eprintln!(
+            "held out: {} samples, log-likelihood per sample {:.3} (their own fit {:.3}, uniform {:.3})",
+            h["samples"], h["loglik_per_sample"].as_f64().unwrap_or(f64::NAN), h["own_fit_loglik_per_sample"].as_f64().unwrap_or(f64::NAN), h["uniform_loglik_per_sample"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
+    let text = serde_json::to_string_pretty(&v)?;
+    match &a.out {
+        Some(p) => super::common::write_file(p, text + "\n")?,
+        None => println!("{text}"),
+    }
+    Ok(())
+}
+
 /// `fit --commonroad` and `fit --ngsim`: see `super::real`.
 fn run_commonroad(a: &Args, file: &Path, scenario: &riskfield_scenario::commonroad::Scenario, preview: Search, width: Option<Search>, time_gap: Option<Search>) -> Result<()> {
     if width.is_some() {
@@ -351,14 +420,7 @@ fn run_commonroad(a: &Args, file: &Path, scenario: &riskfield_scenario::commonro
     if a.footprint.is_some() || a.vehicle_length.is_some() {
         bail!("--footprint and --vehicle-length: with --commonroad each vehicle's size is its recorded rectangle");
     }
-    let kind = a.risk.kind();
-    let mut setup = riskfield_study::real::Setup::new(kind);
-    setup.grid = super::real::grid(kind, a.u1_grid.as_deref(), &a.u2_grid)?;
-    setup.target = super::real::target(a.target_speed)?;
-    setup.window = a.smooth;
-    if let Some(Search::Fixed(t)) = &time_gap {
-        setup.time_gap = *t;
-    }
+    let setup = real_setup(a, &time_gap)?;
     let opts = TrialOptions {
         preview: preview.clone(),
         width: None,
@@ -403,7 +465,10 @@ pub fn run(a: Args) -> Result<()> {
         RiskArg::Paper => None,
         RiskArg::Path => search(a.time_gap, &a.time_gap_grid, &a.time_gap_search, a.search_tol, "time gap", Some(Search::Fixed(1.0)))?,
     };
-    if let Some(file) = &a.commonroad {
+    if !a.fit_on.is_empty() || a.commonroad.len() > 1 {
+        return run_scenes(&a, preview, width, time_gap);
+    }
+    if let Some(file) = a.commonroad.first() {
         let scn = super::real::read(file)?;
         return run_commonroad(&a, file, &scn, preview, width, time_gap);
     }

@@ -12,7 +12,7 @@ use riskfield_fit::trial::{TrialFit, TrialOptions};
 use riskfield_model::{ControlGrid, RiskKind};
 use riskfield_scenario::commonroad::{self, Scenario};
 use riskfield_scenario::real::{vehicle, TargetSpeed};
-use riskfield_study::real::{all_vehicles, evaluate, fan_figure, fit_vehicles, traffic_of, typical, vehicle_data, EvalOptions, Evaluation, FitOn, Setup, VehicleData};
+use riskfield_study::real::{all_vehicles, evaluate, fan_figure, fit_scenes, fit_vehicles, score_scenes, traffic_of, typical, vehicle_data, EvalOptions, Evaluation, FitOn, SceneData, Setup, VehicleData};
 use riskfield_study::write_file;
 use serde_json::{json, Map, Value};
 use std::path::Path;
@@ -133,8 +133,12 @@ fn vehicle_source(v: &VehicleData) -> Value {
 }
 
 fn fit_object(t: &TrialFit, r: &FitRequest<'_>) -> Map<String, Value> {
-    let mut m = trial_json(t, &r.preview, None);
-    m.insert("risk".into(), json!(r.setup.kind.name()));
+    fit_object_of(t, &r.preview, r.setup.kind)
+}
+
+fn fit_object_of(t: &TrialFit, preview: &Search, kind: RiskKind) -> Map<String, Value> {
+    let mut m = trial_json(t, preview, None);
+    m.insert("risk".into(), json!(kind.name()));
     m
 }
 
@@ -223,6 +227,152 @@ pub fn fit(r: &FitRequest<'_>) -> Result<Value> {
     }
 }
 
+/// Reads a scene: a CommonRoad file (`.xml`) or an NGSIM file (anything else).
+pub fn read_scene(file: &Path, lane_width: Option<f64>, smooth: usize) -> Result<Scenario> {
+    if file.extension().is_some_and(|e| e.eq_ignore_ascii_case("xml")) {
+        read(file)
+    } else {
+        read_ngsim(file, lane_width, smooth)
+    }
+}
+
+/// What `fit` over several scenes needs (`--commonroad` repeated, or `--fit-on` /
+/// `--score-on`).
+pub struct ScenesRequest<'a> {
+    /// The scenes fitted: file and scenario.
+    pub fit_on: &'a [(std::path::PathBuf, Scenario)],
+    /// The scenes scored (held out of the fit).
+    pub score_on: &'a [(std::path::PathBuf, Scenario)],
+    /// Model settings.
+    pub setup: Setup,
+    /// Preview choice.
+    pub preview: Search,
+    /// Time-gap choice (path).
+    pub time_gap: Option<Search>,
+    /// Trial options.
+    pub opts: TrialOptions,
+    /// Fewest states for a vehicle's own fit.
+    pub min_states: usize,
+}
+
+type Prepared = (Vec<(String, std::result::Result<VehicleData, String>)>, riskfield_model::Traffic);
+
+fn prepare(scn: &Scenario, setup: &Setup, preview: f64) -> Result<Prepared> {
+    Ok((all_vehicles(scn, setup, preview)?, traffic_of(scn)?))
+}
+
+fn first_preview(p: &Search) -> f64 {
+    match p {
+        Search::Fixed(p) => *p,
+        Search::Grid(g) => g[0],
+        Search::Continuous { lo, .. } => *lo,
+    }
+}
+
+/// Runs `fit` over several scenes: one pooled fit over the `fit_on` scenes (each vehicle among
+/// its own scene's road users), each vehicle's own fit, and the pooled fit's score on the
+/// `score_on` scenes against their own pooled fit and the uniform policy.
+pub fn fit_scenes_json(r: &ScenesRequest<'_>) -> Result<Value> {
+    let p0 = first_preview(&r.preview);
+    let path = r.setup.kind == RiskKind::Path;
+    let fitted: Vec<Prepared> = r.fit_on.iter().map(|(_, s)| prepare(s, &r.setup, p0)).collect::<Result<_>>()?;
+    let ok: Vec<Vec<&VehicleData>> = fitted.iter().map(|(all, _)| all.iter().filter_map(|(_, v)| v.as_ref().ok()).collect()).collect();
+    let scenes: Vec<SceneData<'_>> = ok.iter().zip(&fitted).map(|(v, (_, t))| SceneData { vehicles: v, traffic: path.then_some(t) }).collect();
+    if ok.iter().all(Vec::is_empty) {
+        bail!("no vehicle of the {} scene(s) has the 3 states a fit needs", r.fit_on.len());
+    }
+    let pooled = fit_scenes(&scenes, r.time_gap.as_ref(), &r.opts)?;
+    let one = TrialOptions { fit: riskfield_fit::FitOptions { parallel: false, ..r.opts.fit.clone() }, ..r.opts.clone() };
+    let jobs: Vec<(usize, &String, &std::result::Result<VehicleData, String>)> = fitted.iter().enumerate().flat_map(|(k, (all, _))| all.iter().map(move |(id, v)| (k, id, v))).collect();
+    let own: Vec<Value> = jobs
+        .par_iter()
+        .map(|&(k, id, v)| {
+            let mut m = Map::new();
+            m.insert("scene".into(), json!(r.fit_on[k].0));
+            m.insert("vehicle".into(), json!(id));
+            match v {
+                Err(reason) => {
+                    m.insert("error".into(), json!(reason));
+                }
+                Ok(v) if v.vehicle.rows.len() < r.min_states => {
+                    m.insert("samples".into(), json!(v.samples()));
+                    m.insert("error".into(), json!(format!("too short for its own fit: {} states, --min-states is {}", v.vehicle.rows.len(), r.min_states)));
+                }
+                Ok(v) => match fit_vehicles(&[v], path.then_some(&fitted[k].1), r.time_gap.as_ref(), &one) {
+                    Ok(t) => {
+                        m.extend(fit_object_of(&t, &r.preview, r.setup.kind));
+                        m.insert("source".into(), vehicle_source(v));
+                    }
+                    Err(e) => {
+                        m.insert("samples".into(), json!(v.samples()));
+                        m.insert("error".into(), json!(format!("the fit failed: {e}")));
+                    }
+                },
+            }
+            Value::Object(m)
+        })
+        .collect();
+    let mut m = fit_object_of(&pooled, &r.preview, r.setup.kind);
+    let scene_json: Vec<Value> = r
+        .fit_on
+        .iter()
+        .zip(&fitted)
+        .zip(&ok)
+        .map(|(((f, s), (all, _)), ok)| {
+            json!({
+                (if s.version == "NGSIM" { "ngsim" } else { "commonroad" }): f,
+                "pooled_vehicles": ok.iter().map(|v| v.vehicle.id.clone()).collect::<Vec<_>>(),
+                "skipped_from_pool": all.iter().filter_map(|(id, v)| v.as_ref().err().map(|e| json!({"vehicle": id, "reason": e}))).collect::<Vec<_>>(),
+                "road_users": if path { s.obstacles.len().saturating_sub(1) } else { 0 },
+                "lane_changes": ok.iter().map(|v| v.vehicle.lane_changes()).sum::<usize>(),
+            })
+        })
+        .collect();
+    m.insert("source".into(), json!({"fit_on": r.fit_on.iter().map(|(f, _)| f).collect::<Vec<_>>(), "scenes": scene_json}));
+    m.insert("controls_derived".into(), json!(true));
+    m.insert("state_smooth".into(), json!(r.setup.state_smooth));
+    if !r.score_on.is_empty() {
+        let quick = TrialOptions { fit: riskfield_fit::FitOptions { intervals: false, ..r.opts.fit.clone() }, ..r.opts.clone() };
+        let mut rows = Vec::new();
+        let (mut n, mut ll, mut uni, mut own_ll) = (0usize, 0.0, 0.0, 0.0);
+        for (f, s) in r.score_on {
+            let (all, traffic) = prepare(s, &r.setup, p0)?;
+            let vs: Vec<&VehicleData> = all.iter().filter_map(|(_, v)| v.as_ref().ok()).collect();
+            if vs.is_empty() {
+                bail!("{}: no vehicle has the 3 states a score needs", f.display());
+            }
+            let scene = [SceneData { vehicles: &vs, traffic: path.then_some(&traffic) }];
+            let sc = score_scenes(&scene, &pooled)?;
+            let own = fit_scenes(&scene, r.time_gap.as_ref(), &quick)?;
+            n += sc.samples;
+            ll += sc.loglik;
+            uni += sc.uniform;
+            own_ll += own.estimate.loglik;
+            rows.push(json!({
+                "scene": f,
+                "samples": sc.samples,
+                "loglik": sc.loglik,
+                "loglik_per_sample": sc.loglik / sc.samples as f64,
+                "own_fit_loglik_per_sample": own.estimate.loglik / sc.samples as f64,
+                "uniform_loglik_per_sample": sc.uniform / sc.samples as f64,
+            }));
+        }
+        m.insert(
+            "held_out".into(),
+            json!({
+                "scenes": rows,
+                "samples": n,
+                "loglik": ll,
+                "loglik_per_sample": ll / n as f64,
+                "own_fit_loglik_per_sample": own_ll / n as f64,
+                "uniform_loglik_per_sample": uni / n as f64,
+            }),
+        );
+    }
+    m.insert("vehicles".into(), Value::Array(own));
+    Ok(Value::Object(m))
+}
+
 /// Options of `evaluate --commonroad`.
 pub struct EvalRequest<'a> {
     /// The file.
@@ -280,8 +430,18 @@ pub fn run_evaluate_of(r: &EvalRequest<'_>, scn: &Scenario) -> Result<(Evaluatio
     Ok((ev, md))
 }
 
-/// The grid of a risk kind from the options (`None`: the kind's default).
+/// The grid of a real-data fit from the options (`None`: the real-data acceleration axis,
+/// `riskfield_study::real::REAL_U1_GRID`, under either kind).
 pub fn grid(kind: RiskKind, u1: Option<&str>, u2: &str) -> Result<ControlGrid> {
-    let u1 = u1.map(str::to_string).unwrap_or_else(|| super::common::default_u1_grid(kind).to_string());
-    Ok(ControlGrid::parse(&u1, u2)?)
+    let _ = kind;
+    let u1 = u1.unwrap_or(riskfield_study::real::REAL_U1_GRID);
+    Ok(ControlGrid::parse(u1, u2)?)
+}
+
+/// The state smoother's half window from `--state-smooth` (s, 0 = off).
+pub fn state_smooth(s: f64) -> Result<f64> {
+    if !(s.is_finite() && (0.0..=60.0).contains(&s)) {
+        bail!("--state-smooth {s}: must be a half window from 0 (off) to 60 s");
+    }
+    Ok(s)
 }

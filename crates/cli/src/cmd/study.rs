@@ -183,6 +183,7 @@ pub fn run(a: Args) -> Result<()> {
         logs: Some(logs),
         commonroad: None,
         ngsim: Default::default(),
+        state_smooth: 1.0,
         horizons: vec![1.0, 2.0, 4.0],
         fit_on: evaluate::FitOnArg::Half,
         risk: super::common::RiskArg::Paper,
