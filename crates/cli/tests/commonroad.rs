@@ -299,3 +299,51 @@ fn ngsim_text_files_export_fit_and_evaluate_like_the_csv() {
     let e = fails(&["evaluate", "--ngsim", "/dev/zero", "--out", &out("z")]);
     assert!(e.contains("/dev/zero:1:1: a NUL byte"), "{e}");
 }
+
+/// Several scenes in one pooled fit (`--commonroad` repeated, `--fit-on`), each with its own
+/// lanelets and road users, and a score on a scene held out of the fit (`--score-on`, here an
+/// NGSIM file).
+#[test]
+fn pooled_fit_across_scenes_and_held_out_score() {
+    let dir = tempfile::tempdir().unwrap();
+    let ng = dir.path().join("held-out.csv");
+    std::fs::write(&ng, ngsim_csv()).unwrap();
+    let (a, b) = (data(US101_3), data("DEU_A9-3_1_T-1.xml"));
+    let (a, b, ng) = (a.to_str().unwrap(), b.to_str().unwrap(), ng.to_str().unwrap());
+    let out = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    let common = ["--risk", "path", "--no-intervals", "--preview", "1.0"];
+    let mut args = vec!["fit", "--commonroad", a, "--commonroad", b, "--all"];
+    args.extend(common);
+    let o1 = out("pooled.json");
+    args.extend(["--out", &o1]);
+    ok(run(&args));
+    let mut args = vec!["fit", "--fit-on", a, "--fit-on", b, "--score-on", ng];
+    args.extend(common);
+    let o2 = out("scored.json");
+    args.extend(["--out", &o2]);
+    ok(run(&args));
+    let (p, s) = (json(Path::new(&o1)), json(Path::new(&o2)));
+    // Each scene's samples as its own pooled fit has them: 372 and 228 (one A9 vehicle has too
+    // few states and is skipped from the pool).
+    let scenes = p["source"]["scenes"].as_array().unwrap();
+    assert_eq!(scenes.len(), 2);
+    let per_scene: Vec<usize> = scenes.iter().map(|x| x["pooled_vehicles"].as_array().unwrap().len()).collect();
+    assert_eq!(per_scene, [12, 8]);
+    assert_eq!(p["samples"].as_u64(), Some(372 + 228));
+    assert_eq!(p["vehicles"].as_array().unwrap().len(), 21);
+    for w in ["A", "C", "D", "E", "F"] {
+        assert_eq!(p[w], s[w], "{w}: the same pooled fit either way");
+    }
+    let h = &s["held_out"];
+    assert_eq!(h["samples"].as_u64(), Some(177));
+    let (ll, own, uni) = (h["loglik_per_sample"].as_f64().unwrap(), h["own_fit_loglik_per_sample"].as_f64().unwrap(), h["uniform_loglik_per_sample"].as_f64().unwrap());
+    println!("held out: {ll:.3} per sample, own fit {own:.3}, uniform {uni:.3}");
+    // Its own fit (same preview) is the best any weights do on it; the uniform policy is
+    // ln(1/609) per sample.
+    assert!(own >= ll - 1e-9, "{own} < {ll}");
+    assert!((uni + (609f64).ln()).abs() < 1e-9, "{uni}");
+    let e = fails(&["fit", "--commonroad", a, "--commonroad", b, "--vehicle", "394"]);
+    assert!(e.contains("add --all"), "{e}");
+    let e = fails(&["fit", "--fit-on", a, "--score-on", "/dev/zero"]);
+    assert!(e.contains("/dev/zero:1:1: a NUL byte"), "{e}");
+}
