@@ -88,21 +88,25 @@ pub struct PreviewUncertainty {
     /// (weights within their caps).
     pub loglik: f64,
     /// The preview's likelihood-ratio interval `{p : max_w loglik(w, p) >= loglik -
-    /// chi2_1(level) / 2}` (its hull over the evaluated previews, the ends interpolated
-    /// linearly to the threshold between an evaluated preview inside and one outside).
+    /// chi2_1(level) / 2}` (its hull over the evaluated previews; each end found between an
+    /// evaluated preview inside and one outside by bisection on the profile, 8 fits, to 1/256
+    /// of the scan step, and taken at the bracket's outer end).
     pub interval: (f64, f64),
     /// Whether the interval reaches the lower / upper end of the searched range (the data
     /// do not bound the preview there).
     pub open: (bool, bool),
     /// Spacing of the scan the intervals are taken over (s).
     pub step: f64,
-    /// The evaluated previews inside the preview's interval: the union is taken over their
-    /// fits.
+    /// The evaluated previews inside the preview's interval (the scan's and, per end, the
+    /// bisection's nearest the crossing): the union is taken over their fits.
     pub previews: Vec<f64>,
     /// Per weight: the smallest interval holding the union over `previews` of the per-preview
     /// profile intervals measured against `loglik` (`None` for a constant feature).
     pub weights: Vec<Option<Interval>>,
 }
+
+/// Bisection steps that place an end of the preview's interval between two scan points.
+const CROSSING_STEPS: usize = 8;
 
 /// Spacing of the scan of a continuous preview search over `[lo, hi]`: about 49 points,
 /// never finer than the tolerance nor coarser than the search's own coarse grid.
@@ -361,18 +365,41 @@ fn joint_preview_intervals(
         return Err(FitError::Config { what: "the preview profile has no finite log-likelihood".into() });
     }
     let (first, last) = (inside[0], inside[inside.len() - 1]);
-    // Linear interpolation of the crossing between an inside and an outside point.
-    let cross = |i: usize, o: usize| {
-        let ((pi, li), (po, lo)) = (points[i], points[o]);
-        if li > lo { pi + (po - pi) * (li - threshold) / (li - lo) } else { po }
+    // The crossing between an inside and an outside point, found on the profile itself: the
+    // profile can drop by many units between scan points, where a straight line through the
+    // two points misplaces the threshold (it put 1.2 s outside intervals whose fit at 1.2 s
+    // was inside). Bisection with a fit at each midpoint, to 1/256 of the scan step; the
+    // preview found inside nearest the crossing joins those the weights' intervals are taken
+    // over (one more fit with intervals per end).
+    let mut extra: Vec<f64> = Vec::new();
+    let mut cross = |i: usize, o: usize| -> Result<f64, FitError> {
+        let (mut a, mut b) = (points[i].0, points[o].0);
+        for _ in 0..CROSSING_STEPS {
+            let m = 0.5 * (a + b);
+            let d = pool.map(|f| f.with_preview(m))?.build(parallel)?;
+            if fit(&d, &quick, &mut ())?.loglik >= threshold {
+                a = m;
+            } else {
+                b = m;
+            }
+        }
+        // The innermost-found preview inside, nearest the crossing, joins the union.
+        if a != points[i].0 {
+            extra.push(a);
+        }
+        // The end of the interval: the outer end of the last bracket (conservative by at
+        // most its width).
+        Ok(b)
     };
-    let lower = if first > 0 { cross(first, first - 1) } else { points[0].0 };
-    let upper = if last + 1 < points.len() { cross(last, last + 1) } else { points[last].0 };
+    let lower = if first > 0 { cross(first, first - 1)? } else { points[0].0 };
+    let upper = if last + 1 < points.len() { cross(last, last + 1)? } else { points[last].0 };
     let mut weights: Vec<Option<Interval>> = Vec::new();
     let opts = FitOptions { intervals: true, cap_weights: true, bootstrap: None, start: None, reference_loglik: Some(best), ..fit_opts.clone() };
     let mut start: Option<Vec<f64>> = None;
-    for &i in &inside {
-        let d = pool.map(|f| f.with_preview(points[i].0))?.build(parallel)?;
+    let mut previews: Vec<f64> = inside.iter().map(|&i| points[i].0).chain(extra).collect();
+    previews.sort_by(f64::total_cmp);
+    for &p in &previews {
+        let d = pool.map(|f| f.with_preview(p))?.build(parallel)?;
         // Neighbouring previews have nearby weights: start from the previous answer.
         let e = fit(&d, &FitOptions { start: start.take(), ..opts.clone() }, &mut ())?;
         start = Some(finite_start(&e));
@@ -399,7 +426,7 @@ fn joint_preview_intervals(
         interval: (lower, upper),
         open: (first == 0, last + 1 == points.len()),
         step,
-        previews: inside.iter().map(|&i| points[i].0).collect(),
+        previews,
         weights,
     })
 }
