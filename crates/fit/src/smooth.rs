@@ -57,7 +57,11 @@ pub const MIN_HEADING_SPEED: f64 = 0.5;
 
 /// Solves the small symmetric system `a x = b` (Gaussian elimination with partial pivoting);
 /// `None` if singular.
-fn solve<const N: usize>(mut a: [[f64; N]; N], mut b: [[f64; 2]; N], n: usize) -> Option<[[f64; 2]; N]> {
+fn solve<const N: usize>(
+    mut a: [[f64; N]; N],
+    mut b: [[f64; 2]; N],
+    n: usize,
+) -> Option<[[f64; 2]; N]> {
     for c in 0..n {
         let p = (c..n).max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))?;
         if a[p][c].abs() < 1e-12 {
@@ -140,15 +144,22 @@ fn eval(c: &[[f64; 2]; 4], tau: f64) -> ([f64; 2], [f64; 2], [f64; 2]) {
 
 /// Smoothed position and velocity vector at each row (a local cubic, see the module docs).
 pub fn local_cubic(t: &[f64], xy: &[[f64; 2]], h: usize) -> Vec<([f64; 2], [f64; 2])> {
-    local_poly(t, xy, h, 3).iter().map(|c| {
-        let (p, v, _) = eval(c, 0.0);
-        (p, v)
-    }).collect()
+    local_poly(t, xy, h, 3)
+        .iter()
+        .map(|c| {
+            let (p, v, _) = eval(c, 0.0);
+            (p, v)
+        })
+        .collect()
 }
 
 /// The smoothing's half window in steps for `half_window` s on times `t`.
 fn half_steps(t: &[f64], half_window: f64) -> usize {
-    let mut dts: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).filter(|d| *d > 0.0).collect();
+    let mut dts: Vec<f64> = t
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .filter(|d| *d > 0.0)
+        .collect();
     dts.sort_by(f64::total_cmp);
     let dt = dts.get(dts.len() / 2).copied().unwrap_or(0.1);
     ((half_window / dt).round() as usize).max(1)
@@ -168,21 +179,26 @@ pub fn smooth_with_controls(rows: &[LogRow], half_window: f64) -> Vec<LogRow> {
 }
 
 fn smoothed(rows: &[LogRow], half_window: f64, controls: bool) -> Vec<LogRow> {
-    if !(half_window > 0.0) || rows.len() < 3 {
+    if half_window.is_nan() || half_window <= 0.0 || rows.len() < 3 {
         return rows.to_vec();
     }
     let t: Vec<f64> = rows.iter().map(|r| r.t).collect();
     let h = half_steps(&t, half_window);
     let xy: Vec<[f64; 2]> = rows.iter().map(|r| [r.state.x, r.state.y]).collect();
     let polys = local_poly(&t, &xy, h, 3);
-    let fit: Vec<([f64; 2], [f64; 2])> = polys.iter().map(|c| {
-        let (p, v, _) = eval(c, 0.0);
-        (p, v)
-    }).collect();
+    let fit: Vec<([f64; 2], [f64; 2])> = polys
+        .iter()
+        .map(|c| {
+            let (p, v, _) = eval(c, 0.0);
+            (p, v)
+        })
+        .collect();
     let speeds: Vec<f64> = fit.iter().map(|(_, v)| v[0].hypot(v[1])).collect();
     // Headings where the car moves; elsewhere the nearest moving state's (the recorded one
     // when none moves).
-    let moving: Vec<usize> = (0..rows.len()).filter(|&i| speeds[i] >= MIN_HEADING_SPEED).collect();
+    let moving: Vec<usize> = (0..rows.len())
+        .filter(|&i| speeds[i] >= MIN_HEADING_SPEED)
+        .collect();
     let mut out = Vec::with_capacity(rows.len());
     let mut prev: Option<f64> = None;
     for (i, r) in rows.iter().enumerate() {
@@ -207,7 +223,10 @@ fn smoothed(rows: &[LogRow], half_window: f64, controls: bool) -> Vec<LogRow> {
             let (_, d, dd) = eval(&polys[i], 0.5 * (t[i + 1] - t[i]));
             let sp = d[0].hypot(d[1]);
             let (u1, u2) = if sp >= MIN_HEADING_SPEED {
-                ((d[0] * dd[0] + d[1] * dd[1]) / sp, (d[0] * dd[1] - d[1] * dd[0]) / (sp * sp))
+                (
+                    (d[0] * dd[0] + d[1] * dd[1]) / sp,
+                    (d[0] * dd[1] - d[1] * dd[0]) / (sp * sp),
+                )
             } else {
                 // Too slow for a direction: the speed's change only, no turn.
                 ((speeds[i + 1] - speeds[i]) / (t[i + 1] - t[i]), 0.0)
@@ -219,7 +238,11 @@ fn smoothed(rows: &[LogRow], half_window: f64, controls: bool) -> Vec<LogRow> {
         if controls && i + 1 == rows.len() {
             break;
         }
-        out.push(LogRow { t: r.t, state: State::new(fit[i].0[0], fit[i].0[1], speeds[i], psi), control });
+        out.push(LogRow {
+            t: r.t,
+            state: State::new(fit[i].0[0], fit[i].0[1], speeds[i], psi),
+            control,
+        });
     }
     out
 }
@@ -232,13 +255,30 @@ mod tests {
     fn a_cubic_track_is_kept_exactly() {
         // x = 5 + 20 t + 0.5 t^2 - 0.05 t^3, y = 2 t: a cubic is fitted exactly.
         let t: Vec<f64> = (0..40).map(|k| k as f64 * 0.1).collect();
-        let rows: Vec<LogRow> = t.iter().map(|&t| LogRow { t, state: State::new(5.0 + 20.0 * t + 0.5 * t * t - 0.05 * t * t * t, 2.0 * t, 0.0, 0.0), control: None }).collect();
+        let rows: Vec<LogRow> = t
+            .iter()
+            .map(|&t| LogRow {
+                t,
+                state: State::new(
+                    5.0 + 20.0 * t + 0.5 * t * t - 0.05 * t * t * t,
+                    2.0 * t,
+                    0.0,
+                    0.0,
+                ),
+                control: None,
+            })
+            .collect();
         let s = smooth_states(&rows, 1.0);
         for (r, q) in rows.iter().zip(&s) {
             let t = r.t;
             let (vx, vy) = (20.0 + t - 0.15 * t * t, 2.0);
             assert!((q.state.x - r.state.x).abs() < 1e-9 && (q.state.y - r.state.y).abs() < 1e-9);
-            assert!((q.state.v - vx.hypot(vy)).abs() < 1e-8, "{t}: {} vs {}", q.state.v, vx.hypot(vy));
+            assert!(
+                (q.state.v - vx.hypot(vy)).abs() < 1e-8,
+                "{t}: {} vs {}",
+                q.state.v,
+                vx.hypot(vy)
+            );
             assert!((q.state.psi - vy.atan2(vx)).abs() < 1e-9);
         }
     }

@@ -35,7 +35,14 @@ pub(crate) struct Tracker {
 
 impl Default for Tracker {
     fn default() -> Self {
-        Tracker { consumed: 0, line: 1, line_start: 0, recent: VecDeque::new(), run: 0, fault: None }
+        Tracker {
+            consumed: 0,
+            line: 1,
+            line_start: 0,
+            recent: VecDeque::new(),
+            run: 0,
+            fault: None,
+        }
     }
 }
 
@@ -48,7 +55,10 @@ impl Tracker {
         }
         match self.recent.iter().rev().find(|(start, _)| *start <= pos) {
             Some((start, line)) => (*line, (pos - start) as usize + 1),
-            None => self.recent.front().map_or((1, pos as usize + 1), |(_, l)| (*l, 1)),
+            None => self
+                .recent
+                .front()
+                .map_or((1, pos as usize + 1), |(_, l)| (*l, 1)),
         }
     }
 
@@ -77,7 +87,14 @@ impl<R: BufRead> Guarded<R> {
     /// Guards `inner`: runs without a byte of `delims` may be at most `max_run` bytes long
     /// (`what` names such a run in the message, e.g. "line").
     pub fn new(inner: R, delims: &'static [u8], max_run: u64, what: &'static str) -> Self {
-        Guarded { inner, track: Rc::new(RefCell::new(Tracker::default())), delims, max_run, what, started: false }
+        Guarded {
+            inner,
+            track: Rc::new(RefCell::new(Tracker::default())),
+            delims,
+            max_run,
+            what,
+            started: false,
+        }
     }
 
     /// The shared line bookkeeping.
@@ -151,7 +168,14 @@ impl<R: BufRead> BufRead for Guarded<R> {
                     t.run += 1;
                     if t.run > self.max_run && t.fault.is_none() {
                         let (line, col) = (t.line, (off - t.line_start) as usize + 1);
-                        t.fault = Some((line, col, format!("a {} longer than {} bytes: not a file of this kind", self.what, self.max_run)));
+                        t.fault = Some((
+                            line,
+                            col,
+                            format!(
+                                "a {} longer than {} bytes: not a file of this kind",
+                                self.what, self.max_run
+                            ),
+                        ));
                     }
                 }
             }
@@ -195,9 +219,19 @@ mod tests {
         assert_eq!(t.borrow().fault().unwrap().0, 2);
         assert_eq!(t.borrow().fault().unwrap().1, 2);
         let long = vec![b'x'; 1000];
-        let mut g = Guarded::new(std::io::BufReader::with_capacity(16, &long[..]), b"\n", 100, "line");
+        let mut g = Guarded::new(
+            std::io::BufReader::with_capacity(16, &long[..]),
+            b"\n",
+            100,
+            "line",
+        );
         let t = g.tracker();
         assert!(g.read_to_end(&mut Vec::new()).is_err());
-        assert!(t.borrow().fault().unwrap().2.contains("line longer than 100 bytes"));
+        assert!(t
+            .borrow()
+            .fault()
+            .unwrap()
+            .2
+            .contains("line longer than 100 bytes"));
     }
 }
