@@ -423,3 +423,84 @@ def screenshot(path):
     """A picture of the main view, written during the next step."""
     ls.gui.screenshot("View #0", path)
     raw_step(0.0)
+
+
+# Log replay (riskfield realism): recorded vehicles placed each step, one vehicle driven by
+# SUMO's own model from a recorded pose. Replayed vehicles are added on first sight with their
+# recorded size, driven from outside (no speed checks, no lane changes of SUMO's own) and
+# removed when the record holds them no more.
+replay_known = set()
+driven = set()
+
+
+def _drop(v):
+    try:
+        ls.vehicle.unsubscribe(v)
+    except Exception:
+        pass
+    try:
+        ls.vehicle.remove(v)
+    except Exception:
+        pass
+    results.pop(v, None)
+
+
+def place_replayed(vids, xs, ys, angles, speeds, lengths, widths):
+    """Places the recorded vehicles of one frame for the next step (see above)."""
+    global inside_place
+    mv = ls.vehicle.moveToXY
+    ss = ls.vehicle.setSpeed
+    thr = MATCH_THRESHOLD
+    t0 = perf_counter()
+    for v, x, y, a, s, ln, w in zip(vids, xs, ys, angles, speeds, lengths, widths):
+        if v not in replay_known:
+            ls.vehicle.add(v, _replay_route(), typeID="DEFAULT_VEHTYPE", depart="now")
+            ls.vehicle.setLength(v, ln)
+            ls.vehicle.setWidth(v, w)
+            ls.vehicle.setSpeedMode(v, 0)
+            ls.vehicle.setLaneChangeMode(v, 0)
+            replay_known.add(v)
+        mv(v, "", -1, x, y, a, 2, thr)
+        ss(v, max(s, 0.0))
+    gone = replay_known - set(vids)
+    for v in gone:
+        _drop(v)
+        replay_known.discard(v)
+    inside_place += perf_counter() - t0
+
+
+def add_driven(vid, vtype, edges, x, y, angle, speed, length, width):
+    """Adds vehicle vid of vType vtype on a route through edges, placed at the pose (front
+    bumper, navigational angle) on its route, with speed held for the next step; SUMO's model
+    drives it after release()."""
+    rid = "route." + vid
+    ls.route.add(rid, list(edges))
+    ls.vehicle.add(vid, rid, typeID=vtype, depart="now", departSpeed=repr(max(speed, 0.0)))
+    ls.vehicle.setLength(vid, length)
+    ls.vehicle.setWidth(vid, width)
+    ls.vehicle.moveToXY(vid, "", -1, x, y, angle, 1, MATCH_THRESHOLD)
+    ls.vehicle.setSpeed(vid, max(speed, 0.0))
+    driven.add(vid)
+
+
+def release(vid):
+    ls.vehicle.setSpeed(vid, -1.0)
+
+
+def read_vehicle(vid):
+    """(present, x, y, angle, speed, on_road) of one vehicle."""
+    try:
+        p = ls.vehicle.getPosition(vid)
+    except Exception:
+        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    if p[0] < -1e9:
+        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    return (1.0, p[0], p[1], ls.vehicle.getAngle(vid), ls.vehicle.getSpeed(vid), 1.0 if ls.vehicle.getLaneID(vid) else 0.0)
+
+
+def clear_vehicles():
+    """Removes every replayed and driven vehicle (the end of an episode)."""
+    for v in list(replay_known) + list(driven):
+        _drop(v)
+    replay_known.clear()
+    driven.clear()

@@ -18,7 +18,7 @@
 
 use pyo3::prelude::*;
 use pyo3::types::{PyList, PyModule, PyTuple};
-use riskfield_cosim::{CollisionEvent, InsideTimes, Placement, Reported, SimError, TrafficSim, TrafficVehicle, VehicleSpec};
+use riskfield_cosim::{CollisionEvent, DrivenStart, InsideTimes, ReplayPose, Placement, Reported, SimError, TrafficSim, TrafficVehicle, VehicleSpec};
 use std::ffi::CString;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -283,6 +283,39 @@ impl TrafficSim for LibsumoSim {
             }
             Ok(())
         })
+    }
+
+    fn place_replayed(&mut self, f: &[ReplayPose]) -> Result<(), SimError> {
+        Python::with_gil(|py| {
+            let ids: Vec<&str> = f.iter().map(|p| p.id.as_str()).collect();
+            let col = |g: fn(&ReplayPose) -> f64| f.iter().map(g).collect::<Vec<f64>>();
+            let args = (ids, col(|p| p.x), col(|p| p.y), col(|p| p.angle), col(|p| p.speed), col(|p| p.length), col(|p| p.width));
+            self.helper.bind(py).getattr("place_replayed").and_then(|h| h.call1(args)).map(|_| ()).map_err(|e| sumo_err(py, "replay (vehicle.add/moveToXY)", e))
+        })
+    }
+
+    fn add_driven(&mut self, s: &DrivenStart) -> Result<(), SimError> {
+        Python::with_gil(|py| {
+            let p = &s.pose;
+            let args = (s.id.as_str(), s.vtype.as_str(), s.route.clone(), p.x, p.y, p.angle, p.speed, p.length, p.width);
+            self.helper.bind(py).getattr("add_driven").and_then(|h| h.call1(args)).map(|_| ()).map_err(|e| sumo_err(py, &format!("vehicle.add/moveToXY({})", s.id), e))
+        })
+    }
+
+    fn release(&mut self, id: &str) -> Result<(), SimError> {
+        Python::with_gil(|py| self.helper.bind(py).getattr("release").and_then(|h| h.call1((id,))).map(|_| ()).map_err(|e| sumo_err(py, &format!("vehicle.setSpeed({id}, -1)"), e)))
+    }
+
+    fn read_vehicle(&mut self, id: &str) -> Result<Option<Reported>, SimError> {
+        Python::with_gil(|py| {
+            let r: (f64, f64, f64, f64, f64, f64) =
+                self.helper.bind(py).getattr("read_vehicle").and_then(|h| h.call1((id,))).and_then(|r| r.extract()).map_err(|e| sumo_err(py, &format!("read {id}"), e))?;
+            Ok((r.0 != 0.0).then_some(Reported { x: r.1, y: r.2, angle: r.3, speed: r.4, on_road: r.5 != 0.0 }))
+        })
+    }
+
+    fn clear_replay(&mut self) -> Result<(), SimError> {
+        Python::with_gil(|py| self.helper.bind(py).getattr("clear_vehicles").and_then(|h| h.call0()).map(|_| ()).map_err(|e| sumo_err(py, "vehicle.remove", e)))
     }
 
     fn take_inside(&mut self) -> InsideTimes {

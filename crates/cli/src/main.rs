@@ -50,6 +50,14 @@ enum Command {
     /// SUMO's IDM as a data source: fit `path` drivers to an IDM car behind a slow leader,
     /// drive them behind the same leader, and compare time gaps and contacts.
     Idm(cmd::idm::Args),
+    /// Recorded scenes as SUMO scenarios (`scenario import --commonroad FILE --out DIR`).
+    Scenario(cmd::scenario::Args),
+    /// Closed-loop log replay of recorded scenes: risk-field drivers, SUMO's models and
+    /// constant velocity against the recording (WOSAC-style realism, ADE/FDE, rates).
+    Realism(cmd::realism::Args),
+    /// One task of `realism` in this process (used by `realism` itself).
+    #[command(hide = true)]
+    RealismWorker(cmd::realism::WorkerArgs),
 }
 
 fn main() -> ExitCode {
@@ -88,6 +96,9 @@ fn main() -> ExitCode {
         Command::Characterize(a) => cmd::characterize::run(a),
         Command::Study(a) => cmd::study::run(a),
         Command::Idm(a) => cmd::idm::run(a),
+        Command::Scenario(a) => cmd::scenario::run(a),
+        Command::Realism(a) => cmd::realism::run(a),
+        Command::RealismWorker(a) => cmd::realism::worker(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

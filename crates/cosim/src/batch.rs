@@ -441,6 +441,63 @@ fn run_one(out: &Path, job: &Job, worker: &WorkerCommand) -> Result<BatchEvent, 
     Ok(BatchEvent::Finished { run: job.run.clone(), drivers: job.drivers.len(), error })
 }
 
+/// Runs `exe args... out task` for every task file (one worker process each, `jobs` at a
+/// time, the same launch as [`run_batch`]'s), each worker's stderr in `<task>.log` beside its
+/// file; `observe` hears of each finished task (its index and the error, if any). Returns
+/// each task's error (`None`: the worker exited successfully), in task order. Other commands
+/// whose work is not a [`Job`] (the log replay of `riskfield realism`) use it.
+pub fn run_tasks(out: &Path, tasks: &[PathBuf], worker: &WorkerCommand, jobs: usize, mut observe: impl FnMut(usize, Option<&str>)) -> Result<Vec<Option<String>>, CosimError> {
+    let next = AtomicUsize::new(0);
+    let (tx, rx) = mpsc::channel::<(usize, Result<Option<String>, CosimError>)>();
+    let mut results: Vec<Option<String>> = vec![None; tasks.len()];
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.max(1).min(tasks.len().max(1)) {
+            let tx = tx.clone();
+            let next = &next;
+            scope.spawn(move || loop {
+                let i = next.fetch_add(1, Ordering::SeqCst);
+                let Some(task) = tasks.get(i) else { break };
+                let log_path = task.with_extension("log");
+                let run = || -> Result<Option<String>, CosimError> {
+                    let log = std::fs::File::create(&log_path).map_err(|e| io_err(&log_path, e))?;
+                    let status = Command::new(&worker.exe)
+                        .args(&worker.args)
+                        .envs(worker.env.iter().map(|(k, v)| (k, v)))
+                        .arg(out)
+                        .arg(task)
+                        .stdin(Stdio::null())
+                        .stdout(Stdio::null())
+                        .stderr(log)
+                        .status()
+                        .map_err(|e| io_err(&worker.exe, e))?;
+                    if status.success() {
+                        return Ok(None);
+                    }
+                    let log = std::fs::read_to_string(&log_path).unwrap_or_default();
+                    let last = log.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("").trim().to_string();
+                    Ok(Some(format!("worker failed ({status}){}{last}", if last.is_empty() { "" } else { ": " })))
+                };
+                let _ = tx.send((i, run()));
+            });
+        }
+        drop(tx);
+        let mut first_err = None;
+        for (i, r) in rx {
+            match r {
+                Ok(e) => {
+                    observe(i, e.as_deref());
+                    results[i] = e;
+                }
+                Err(e) => {
+                    first_err.get_or_insert(e);
+                }
+            }
+        }
+        first_err.map_or(Ok(()), Err)
+    })?;
+    Ok(results)
+}
+
 /// Reads every driver's result in plan order.
 pub fn collect_results(out: &Path, plan: &[Job]) -> Result<Vec<DriverResult>, CosimError> {
     let mut v = Vec::new();

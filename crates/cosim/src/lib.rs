@@ -25,6 +25,8 @@
 //!   worker), atomic per-driver results, resume, summaries independent of `--jobs`.
 //! - [`shard`]: a plan split into shards `K/N` by SUMO run, and the merge of the shards'
 //!   results into the summary an unsharded batch writes.
+//! - [`replay`]: closed-loop log replay: one recorded vehicle driven by SUMO's own model among
+//!   the others placed each step as recorded, episode after episode in one simulation.
 //! - [`population`]: driver populations, including the `paper` distribution that reproduces
 //!   Table 1's 5 / 50 / 95 % quantiles.
 //!
@@ -38,6 +40,7 @@ pub mod geometry;
 pub mod metrics;
 pub mod perception;
 pub mod population;
+pub mod replay;
 pub mod run;
 pub mod setup;
 pub mod shard;
@@ -53,7 +56,7 @@ pub use perception::PerceptionMode;
 pub use metrics::{CollisionCounts, DriverMetrics, Impact, ImpactCounts, MetricsTracker};
 pub use run::{run_builtin, run_riskfield, BuiltinModel, RunOutput, RunTiming};
 pub use setup::{DriverSpec, EgoSetup, ObstacleChoice, SumoSetup};
-pub use sim::{CollisionEvent, InsideTimes, Placement, Reported, SimError, TrafficSim, TrafficVehicle, VehicleSpec};
+pub use sim::{CollisionEvent, DrivenStart, InsideTimes, Placement, Reported, ReplayPose, SimError, TrafficSim, TrafficVehicle, VehicleSpec};
 pub use ssm::{read_ssm, SsmMeasures};
 pub use statistic::SumoStatistics;
 

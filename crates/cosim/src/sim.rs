@@ -83,6 +83,38 @@ pub struct Placement {
     pub speed: f64,
 }
 
+/// A recorded vehicle placed for the next step of a log replay (SUMO's frame).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReplayPose {
+    /// Vehicle id (unique within the simulation).
+    pub id: String,
+    /// Front-bumper centre, x (m).
+    pub x: f64,
+    /// Front-bumper centre, y (m).
+    pub y: f64,
+    /// Navigational angle (degrees).
+    pub angle: f64,
+    /// Speed (m/s).
+    pub speed: f64,
+    /// Length (m).
+    pub length: f64,
+    /// Width (m).
+    pub width: f64,
+}
+
+/// A vehicle that SUMO's own model drives from a recorded pose (a log replay's tested vehicle).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DrivenStart {
+    /// Vehicle id (unique within the simulation).
+    pub id: String,
+    /// vType id (must exist in the loaded scenario).
+    pub vtype: String,
+    /// Its route's edges.
+    pub route: Vec<String>,
+    /// Where it starts: front bumper, navigational angle, speed; length and width.
+    pub pose: ReplayPose,
+}
+
 /// One collision record as the simulation reports it for the last step.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CollisionEvent {
@@ -160,6 +192,29 @@ pub trait TrafficSim {
     /// network. Call it before [`TrafficSim::watch`]. The default cannot, and says so.
     fn perceive_near_watched(&mut self, radius: f64) -> Result<(), SimError> {
         Err(SimError::Sumo { call: "perceive_near_watched".into(), message: format!("this simulation cannot limit its traffic read to {radius} m around the watched vehicles") })
+    }
+    /// Log replay: places the recorded vehicles of one frame for the next step; a vehicle not
+    /// seen before is added (driven from outside, with its recorded size), one placed before
+    /// but missing from `frame` is removed. The default cannot, and says so.
+    fn place_replayed(&mut self, frame: &[ReplayPose]) -> Result<(), SimError> {
+        Err(SimError::Sumo { call: "place_replayed".into(), message: format!("this simulation cannot replay recorded vehicles ({} given)", frame.len()) })
+    }
+    /// Log replay: adds a vehicle that SUMO's own model drives, placed at `start.pose` (on its
+    /// route) with that speed held for the next step; [`TrafficSim::release`] hands it over.
+    fn add_driven(&mut self, start: &DrivenStart) -> Result<(), SimError> {
+        Err(SimError::Sumo { call: "add_driven".into(), message: format!("this simulation cannot drive {} itself", start.id) })
+    }
+    /// Log replay: SUMO's model controls vehicle `id`'s speed from now on.
+    fn release(&mut self, id: &str) -> Result<(), SimError> {
+        Err(SimError::Sumo { call: "release".into(), message: format!("this simulation cannot release {id}") })
+    }
+    /// Log replay: where vehicle `id` is (`None` when it is not in the network).
+    fn read_vehicle(&mut self, id: &str) -> Result<Option<Reported>, SimError> {
+        Err(SimError::Sumo { call: "read_vehicle".into(), message: format!("this simulation cannot read {id}") })
+    }
+    /// Log replay: removes every replayed and driven vehicle (the end of an episode).
+    fn clear_replay(&mut self) -> Result<(), SimError> {
+        Ok(())
     }
     /// Collisions detected in the last step.
     fn collisions(&mut self, out: &mut Vec<CollisionEvent>) -> Result<(), SimError>;

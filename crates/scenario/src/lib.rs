@@ -23,6 +23,9 @@
 //!   log and road users ([`real`]); reads NGSIM trajectory CSV as such a scenario of
 //!   straight lanes ([`ngsim::read`]).
 //!
+//! - writes a CommonRoad scene as a SUMO scenario folder: a network with one lane per
+//!   lanelet for netconvert, the recorded vehicles as routes and a replay file ([`import`]).
+//!
 //! Every fault in a file is a [`ScenarioError`] naming the file and, for XML, the line.
 //!
 //! User guide: `docs/src/night-course.md` and `docs/src/sumo.md` in the repository (an mdBook: `mdbook build docs`).
@@ -34,6 +37,7 @@ pub mod error;
 pub mod export;
 pub mod generate;
 pub mod geometry;
+pub mod import;
 pub mod net;
 pub mod ngsim;
 pub mod real;

@@ -29,6 +29,8 @@
 //!   (NGSIM-derived) scenarios, one course per lane segment, the other vehicles as road
 //!   users; predictions from each vehicle's first state against a constant-speed,
 //!   constant-turn-rate baseline ([`real::evaluate`]).
+//! - [`realism`]: closed-loop log replay of CommonRoad scenes and WOSAC-style realism metrics
+//!   (feature likelihoods under the rollouts, ADE/FDE, rates per vehicle-km, bootstrap summary).
 //! - [`calibrate`]: B and F of the `human` population, against the paper's tire contacts and
 //!   human car-following time gaps.
 //!
@@ -41,6 +43,7 @@ pub mod figures;
 pub mod path_study;
 pub mod protocol;
 pub mod real;
+pub mod realism;
 pub mod report;
 pub mod segments;
 pub mod table;
