@@ -454,7 +454,7 @@ def place_replayed(vids, xs, ys, angles, speeds, lengths, widths):
     t0 = perf_counter()
     for v, x, y, a, s, ln, w in zip(vids, xs, ys, angles, speeds, lengths, widths):
         if v not in replay_known:
-            ls.vehicle.add(v, _replay_route(), typeID="DEFAULT_VEHTYPE", depart="now")
+            ls.vehicle.add(v, _replay_route(), typeID="DEFAULT_VEHTYPE", depart="now", departSpeed=repr(max(s, 0.0)))
             ls.vehicle.setLength(v, ln)
             ls.vehicle.setWidth(v, w)
             ls.vehicle.setSpeedMode(v, 0)

@@ -15,6 +15,7 @@
 //!   does not cut the lanes back to a junction outline: each lane keeps its lanelet's length
 //!   (within centimetres; the test checks it).
 //! - **Connections.** One `<connection from to fromLane toLane>` per lanelet successor link.
+//!   The shapes are simplified to [`SHAPE_TOLERANCE`] (2 cm).
 //! - **Speed.** The largest speed limit of the edge's lanelets, else the default given.
 //!
 //! The routes file holds a vType and a vehicle per recorded vehicle (its recorded size; departs
@@ -210,6 +211,43 @@ impl NetPlan {
     }
 }
 
+/// Lateral tolerance (m) of the lane shapes written: lanelet centre lines are simplified to it
+/// (Douglas-Peucker). NGSIM lanelets carry a point every 1-3 m; SUMO's `moveToXY` scores every
+/// shape point of the lanes near a placed vehicle, so fewer points make a replay step cheaper.
+pub const SHAPE_TOLERANCE: f64 = 0.02;
+
+/// `p` simplified by Douglas-Peucker to within `tol` m (end points kept).
+pub fn simplify(p: &[[f64; 2]], tol: f64) -> Vec<[f64; 2]> {
+    fn rec(p: &[[f64; 2]], tol: f64, keep: &mut [bool], lo: usize, hi: usize) {
+        if hi <= lo + 1 {
+            return;
+        }
+        let (a, b) = (p[lo], p[hi]);
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let l = dx.hypot(dy);
+        let mut best = (0.0, lo);
+        for (i, q) in p.iter().enumerate().take(hi).skip(lo + 1) {
+            let d = if l > 0.0 { ((q[0] - a[0]) * dy - (q[1] - a[1]) * dx).abs() / l } else { (q[0] - a[0]).hypot(q[1] - a[1]) };
+            if d > best.0 {
+                best = (d, i);
+            }
+        }
+        if best.0 > tol {
+            keep[best.1] = true;
+            rec(p, tol, keep, lo, best.1);
+            rec(p, tol, keep, best.1, hi);
+        }
+    }
+    if p.len() < 3 {
+        return p.to_vec();
+    }
+    let mut keep = vec![false; p.len()];
+    keep[0] = true;
+    keep[p.len() - 1] = true;
+    rec(p, tol, &mut keep, 0, p.len() - 1);
+    p.iter().zip(&keep).filter(|(_, k)| **k).map(|(q, _)| *q).collect()
+}
+
 /// Where a point lies along polyline `p`: (arc length of its foot point, lateral offset, positive
 /// to the left).
 pub fn station(p: &[[f64; 2]], x: f64, y: f64) -> (f64, f64) {
@@ -320,7 +358,7 @@ pub fn write_scenario(scn: &Scenario, dir: &Path, stem: &str, default_speed: f64
         let _ = writeln!(s, "    <edge id=\"{}\" from=\"n{}\" to=\"n{}\" numLanes=\"{}\" speed=\"{:.3}\">", e.id, e.from, e.to, e.lanelets.len(), e.speed);
         for (k, id) in e.lanelets.iter().enumerate() {
             let l = scn.lanelet(*id).expect("planned from the scenario");
-            let shape: Vec<String> = l.center.iter().map(|p| format!("{:.3},{:.3}", p[0], p[1])).collect();
+            let shape: Vec<String> = simplify(&l.center, SHAPE_TOLERANCE).iter().map(|p| format!("{:.3},{:.3}", p[0], p[1])).collect();
             let _ = writeln!(s, "        <lane index=\"{k}\" width=\"{:.3}\" shape=\"{}\"/> <!-- lanelet {id} -->", l.width, shape.join(" "));
         }
         s.push_str("    </edge>\n");
