@@ -151,6 +151,10 @@ struct Stored {
     rollouts: Vec<Vec<Rollout>>,
 }
 
+fn truth_of(ep: &EpisodeData) -> Vec<[f64; 2]> {
+    ep.recorded.iter().map(|s| [s[0], s[1]]).collect()
+}
+
 /// Runs the command.
 pub fn run(a: Args) -> Result<()> {
     let started = std::time::Instant::now();
@@ -233,6 +237,14 @@ pub fn run(a: Args) -> Result<()> {
     // Scores.
     let mut rows: Vec<ScoreRow> = Vec::new();
     let mut figure_data: Vec<(RealismModel, Vec<Rollout>)> = Vec::new();
+    // The figure shows the longest track of all scenes.
+    let (fig_scene, fig_vehicle) = scenes
+        .iter()
+        .enumerate()
+        .flat_map(|(k, s)| s.3.iter().enumerate().map(move |(i, e)| (k, i, e.steps())))
+        .max_by_key(|&(k, i, n)| (n, usize::MAX - k, usize::MAX - i))
+        .map(|(k, i, _)| (k, i))
+        .expect("every scene has episodes");
     for (k, (_, scn, _, eps)) in scenes.iter().enumerate() {
         for ep in eps {
             for (metric, value) in rl::recorded_scores(scn, ep) {
@@ -251,26 +263,25 @@ pub fn run(a: Args) -> Result<()> {
                     rows.push(ScoreRow { model: t.model.name().into(), scenario: scn.benchmark_id.clone(), vehicle: ep.id.clone(), metric, value });
                 }
             }
-            if k == 0 {
-                let longest = (0..eps.len()).max_by_key(|&i| eps[i].steps()).unwrap_or(0);
-                figure_data.push((t.model, st.rollouts[longest].clone()));
+            if k == fig_scene {
+                figure_data.push((t.model, st.rollouts[fig_vehicle].clone()));
             }
         }
     }
     let summary = rl::summarize(&rows, a.seed);
     write_file(&out.join("scores.csv"), rl::scores_csv(&rows))?;
     write_file(&out.join("summary.csv"), rl::summary_csv(&summary))?;
-    // Figures: every model's rollouts of the longest track of the first scene.
-    let (_, scn0, _, eps0) = &scenes[0];
-    let longest = (0..eps0.len()).max_by_key(|&i| eps0[i].steps()).unwrap_or(0);
-    let ep = &eps0[longest];
+    // Figures: every model's rollouts of the longest track.
+    let (_, scn0, _, eps0) = &scenes[fig_scene];
+    let ep = &eps0[fig_vehicle];
+    let lane_centre = ep.lanelets.first().and_then(|l| scn0.lanelet(*l)).map(|l| l.center.clone()).unwrap_or_else(|| truth_of(ep));
     let xy = |r: &Rollout| r.states.iter().map(|s| [s[0], s[1]]).collect::<Vec<_>>();
-    let truth: Vec<[f64; 2]> = ep.recorded.iter().map(|s| [s[0], s[1]]).collect();
+    let truth = truth_of(ep);
     let mut figs = Vec::new();
     for (model, rs) in &figure_data {
         let plot = riskfield_plot::FanPlot {
-            title: format!("{} vehicle {}: {} rollouts of {} ({:.1} s), recorded track in red", scn0.benchmark_id, ep.id, rs.len(), model.name(), ep.steps() as f64 * ep.dt),
-            centerline: truth.clone(),
+            title: format!("{} vehicle {}: {} rollouts of {} ({:.1} s), the recorded track (crosses)", scn0.benchmark_id, ep.id, rs.len(), model.name(), ep.steps() as f64 * ep.dt),
+            centerline: lane_centre.clone(),
             lane_edges: riskfield_study::real::lanelet_edges(scn0),
             obstacles: Vec::new(),
             obstacle_diameter: 0.3,
@@ -300,7 +311,7 @@ pub fn run(a: Args) -> Result<()> {
         rl::BOOTSTRAP
     );
     md += &rl::leaderboard_markdown(&summary);
-    md += "\nFigures (rollouts in blue, the recorded track in red, constant velocity in orange):\n\n";
+    md += "\nFigures of the longest track (rollouts in blue, the recorded track as red crosses, constant velocity in orange, the centre line of the lanelet it starts on):\n\n";
     for f in &figs {
         md += &format!("- `{f}`\n");
     }
