@@ -21,7 +21,8 @@
 //! The routes file holds a vType and a vehicle per recorded vehicle (its recorded size; departs
 //! at its first state, on the lane and at the position of its front bumper, with its speed; its
 //! route the edges of the lanelets it visits, carried on through successors to the network's
-//! end), a vType `ego` and a route `ego` (the route of the longest recorded track), so
+//! end), a vType `ego` and a route `ego` (from the edge where the longest recorded track
+//! starts, along its rightmost lane), so
 //! `riskfield sumo run` / `sumo compare` run in it like in any other scenario. The recorded
 //! states themselves are in `<stem>.replay.csv` in SUMO's frame (front bumper, navigational
 //! angle), the data a log replay places each step.
@@ -418,7 +419,10 @@ pub fn write_scenario(scn: &Scenario, dir: &Path, stem: &str, default_speed: f64
             let _ = writeln!(replay, "{:.3},{},{fx:.3},{fy:.3},{:.3},{:.3},{:.3},{:.3}", st.step as f64 * scn.dt, o.id, nav_angle(st.psi), st.v, o.length, o.width);
         }
     }
-    let ego_route = longest.map(|l| l.1).unwrap_or_else(|| plan.route(&[plan.edges[0].lanelets[0]]));
+    // The route `ego` starts where the longest track starts and follows its rightmost lane
+    // (lane 0, where `sumo run` departs by default).
+    let first_edge = longest.as_ref().and_then(|l| l.1.first()).and_then(|e| plan.edges.iter().find(|x| &x.id == e)).unwrap_or(&plan.edges[0]);
+    let ego_route = plan.route(&[first_edge.lanelets[0]]);
     let _ = writeln!(routes, "    <route id=\"ego\" edges=\"{}\"/>", ego_route.join(" "));
     vehicles.sort_by(|a, b| a.0.total_cmp(&b.0));
     for (_, v) in &vehicles {
