@@ -25,7 +25,8 @@ fn a_path_ego_behind_a_slower_leader_keeps_a_time_gap_and_never_touches_it() {
         let o = Command::new(env!("CARGO_BIN_EXE_riskfield"))
             .args(["sumo", "run", "--scenario"])
             .arg(scenario())
-            .args(["--params", "0.544,50,0.05,1.416,40.782,5", "--depart", "12", "--max-time", "150", "--no-fcd", "--seed", seed, "--out"])
+            // Car following: the ego keeps its lane (with lane choice it overtakes the leader).
+            .args(["--params", "0.544,50,0.05,1.416,40.782,5", "--lane-choice", "off", "--depart", "12", "--max-time", "150", "--no-fcd", "--seed", seed, "--out"])
             .arg(d.path())
             .output()
             .unwrap();

@@ -230,6 +230,9 @@ pub fn conditions(a: &Args) -> Result<Vec<Condition>> {
             let idm_driver = [DriverSpec { id: format!("idm-{name}"), params: Vec::new(), seed }];
             let jobs = plan(&b, &p, Driving::Builtin { model: BuiltinModel::Idm, tau: Some(tau), keep_lane: true }, ObstacleChoice::Paper, &idm_driver);
             let sumo_seed = jobs[0].sumo.seed;
+            // The data run's SUMO settings are the fitted run's (said when that one starts): a
+            // scenario refused after it stays one line.
+            let _ = super::common::take_setup_note();
             let results = execute(&p.out, &jobs, 1, &format!("idm {name}"))?;
             let idm = gaps(&results[0])?;
             let fcd = p.out.join("runs").join(&jobs[0].run).join("fcd.xml");
