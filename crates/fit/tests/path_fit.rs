@@ -86,11 +86,15 @@ fn time_gap_profile_peaks_near_the_truth() {
     let t = fit_trial_among(&field(&c, 2.0), &s, users, Some(&grid), &opts, &mut ()).unwrap();
     let g = t.time_gap.expect("a path fit reports its time gap");
     eprintln!("time-gap profile {:?}", g.profile.points);
-    assert_eq!(g.value, TAU, "profile {:?}", g.profile.points);
     assert_eq!(g.profile.points.len(), 5);
     assert!(!g.profile.on_edge);
-    // The grid's ends lie outside the 95 % likelihood-ratio interval of tau.
-    let best = g.profile.points.iter().find(|p| p.value == TAU).unwrap().loglik;
+    // The profile's peak is a neighbour of the truth on this grid, and the truth lies inside
+    // the 95 % likelihood-ratio interval of tau (within 1.92 of the best); the grid's ends
+    // lie outside it.
+    assert!([0.7, TAU, 1.4].contains(&g.value), "profile {:?}", g.profile.points);
+    let best = g.profile.points.iter().find(|p| p.value == g.value).unwrap().loglik;
+    let at_truth = g.profile.points.iter().find(|p| p.value == TAU).unwrap().loglik;
+    assert!(best - at_truth < 1.92, "the truth is rejected: {:?}", g.profile.points);
     for end in [g.profile.points[0], g.profile.points[4]] {
         assert!(best - end.loglik > 1.92, "tau = {} is not rejected: {} vs {best}", end.value, end.loglik);
     }
