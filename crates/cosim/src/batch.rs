@@ -211,7 +211,8 @@ fn planned_result(out: &Path, job: &Job, d: &DriverSpec) -> Option<DriverResult>
     read_result(out, &d.id).filter(|r| is_result_of(r, job, d))
 }
 
-/// Whether `r` is what driving `d` in `job` writes (see [`planned_result`]).
+/// Whether `r` is what driving `d` in `job` writes: its own id, seed and weights, from the
+/// job's run or its solo rerun (another driver's or another plan's file is no result).
 pub fn is_result_of(r: &DriverResult, job: &Job, d: &DriverSpec) -> bool {
     let base = base_result(job, d);
     r.id == d.id && r.seed == d.seed && r.params == base.params && r.model == base.model && (r.run == job.run || r.run == format!("solo-{}", d.id))
