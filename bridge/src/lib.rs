@@ -18,7 +18,10 @@
 
 use pyo3::prelude::*;
 use pyo3::types::{PyList, PyModule, PyTuple};
-use riskfield_cosim::{CollisionEvent, DrivenStart, InsideTimes, ReplayPose, Placement, Reported, SimError, TrafficSim, TrafficVehicle, VehicleSpec};
+use riskfield_cosim::{
+    CollisionEvent, DrivenStart, InsideTimes, Placement, ReplayPose, Reported, SimError,
+    TrafficSim, TrafficVehicle, VehicleSpec,
+};
 use std::ffi::CString;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -63,7 +66,14 @@ struct PerStep {
 
 fn sumo_err(py: Python<'_>, call: &str, e: PyErr) -> SimError {
     let message = e.value(py).to_string();
-    SimError::Sumo { call: call.to_owned(), message: if message.is_empty() { e.to_string() } else { message } }
+    SimError::Sumo {
+        call: call.to_owned(),
+        message: if message.is_empty() {
+            e.to_string()
+        } else {
+            message
+        },
+    }
 }
 
 impl LibsumoSim {
@@ -88,18 +98,46 @@ impl LibsumoSim {
                 if e.is_instance_of::<pyo3::exceptions::PyImportError>(py) {
                     SimError::Missing {
                         what: what.into(),
-                        detail: format!("python {} says: {msg}", py.version().split_whitespace().next().unwrap_or("?")),
+                        detail: format!(
+                            "python {} says: {msg}",
+                            py.version().split_whitespace().next().unwrap_or("?")
+                        ),
                         install: INSTALL_HINT.into(),
                     }
                 } else {
-                    SimError::Sumo { call: format!("import {}", &what[..what.find(' ').unwrap_or(what.len())]), message: msg }
+                    SimError::Sumo {
+                        call: format!("import {}", &what[..what.find(' ').unwrap_or(what.len())]),
+                        message: msg,
+                    }
                 }
             };
-            let module = PyModule::from_code(py, &code, c"riskfield_helper.py", c"riskfield_helper").map_err(import_err)?;
-            module.getattr(chooser).and_then(|f| f.call0()).map_err(import_err)?;
-            let get = |name: &str| module.getattr(name).map(Bound::unbind).map_err(|e| sumo_err(py, name, e));
-            let per_step = PerStep { step: get("step")?, read: get("read")?, place: get("place")?, collisions: get("collisions")?, traffic: get("read_traffic")? };
-            Ok(Self { helper: module.unbind(), per_step, started: false, flat: Vec::new(), time: None })
+            let module =
+                PyModule::from_code(py, &code, c"riskfield_helper.py", c"riskfield_helper")
+                    .map_err(import_err)?;
+            module
+                .getattr(chooser)
+                .and_then(|f| f.call0())
+                .map_err(import_err)?;
+            let get = |name: &str| {
+                module
+                    .getattr(name)
+                    .map(Bound::unbind)
+                    .map_err(|e| sumo_err(py, name, e))
+            };
+            let per_step = PerStep {
+                step: get("step")?,
+                read: get("read")?,
+                place: get("place")?,
+                collisions: get("collisions")?,
+                traffic: get("read_traffic")?,
+            };
+            Ok(Self {
+                helper: module.unbind(),
+                per_step,
+                started: false,
+                flat: Vec::new(),
+                time: None,
+            })
         })
     }
 
@@ -110,7 +148,12 @@ impl LibsumoSim {
 
     fn call0<T: for<'py> FromPyObject<'py>>(&self, name: &str) -> Result<T, SimError> {
         Python::with_gil(|py| {
-            self.helper.bind(py).getattr(name).and_then(|f| f.call0()).and_then(|r| r.extract()).map_err(|e| sumo_err(py, name, e))
+            self.helper
+                .bind(py)
+                .getattr(name)
+                .and_then(|f| f.call0())
+                .and_then(|r| r.extract())
+                .map_err(|e| sumo_err(py, name, e))
         })
     }
 }
@@ -119,7 +162,12 @@ impl LibsumoSim {
     /// Replay: steps to one step before `t`, places the vehicles of one FCD record
     /// `(id, vType, x, y, angle, speed)` (SUMO's frame; vehicles not in it leave), then steps
     /// once, so that the simulation shows the record of time `t`. `egos` get the egos' colour.
-    pub fn replay_frame(&mut self, t: f64, frame: &[(String, String, f64, f64, f64, f64)], egos: &[String]) -> Result<f64, SimError> {
+    pub fn replay_frame(
+        &mut self,
+        t: f64,
+        frame: &[(String, String, f64, f64, f64, f64)],
+        egos: &[String],
+    ) -> Result<f64, SimError> {
         Python::with_gil(|py| {
             let ids: Vec<&str> = frame.iter().map(|f| f.0.as_str()).collect();
             let types: Vec<&str> = frame.iter().map(|f| f.1.as_str()).collect();
@@ -139,13 +187,27 @@ impl LibsumoSim {
 
     /// Centres sumo-gui's main view on `(x, y)` (SUMO's frame) at `zoom` (percent).
     pub fn focus(&mut self, x: f64, y: f64, zoom: f64) -> Result<(), SimError> {
-        Python::with_gil(|py| self.helper.bind(py).getattr("focus").and_then(|f| f.call1((x, y, zoom))).map(|_| ()).map_err(|e| sumo_err(py, "gui.setOffset/setZoom", e)))
+        Python::with_gil(|py| {
+            self.helper
+                .bind(py)
+                .getattr("focus")
+                .and_then(|f| f.call1((x, y, zoom)))
+                .map(|_| ())
+                .map_err(|e| sumo_err(py, "gui.setOffset/setZoom", e))
+        })
     }
 
     /// A screenshot of sumo-gui's main view to `path` (PNG), written during one more step.
     pub fn screenshot(&mut self, path: &std::path::Path) -> Result<(), SimError> {
         let p = path.to_string_lossy().into_owned();
-        Python::with_gil(|py| self.helper.bind(py).getattr("screenshot").and_then(|f| f.call1((p,))).map(|_| ()).map_err(|e| sumo_err(py, "gui.screenshot", e)))
+        Python::with_gil(|py| {
+            self.helper
+                .bind(py)
+                .getattr("screenshot")
+                .and_then(|f| f.call1((p,)))
+                .map(|_| ())
+                .map_err(|e| sumo_err(py, "gui.screenshot", e))
+        })
     }
 }
 
@@ -159,7 +221,12 @@ impl TrafficSim for LibsumoSim {
         }
         Python::with_gil(|py| {
             let list = PyList::new(py, args).map_err(|e| sumo_err(py, "start", e))?;
-            self.helper.bind(py).getattr("start").and_then(|f| f.call1((list,))).map(|_| ()).map_err(|e| sumo_err(py, "start", e))
+            self.helper
+                .bind(py)
+                .getattr("start")
+                .and_then(|f| f.call1((list,)))
+                .map(|_| ())
+                .map_err(|e| sumo_err(py, "start", e))
         })?;
         self.started = true;
         self.time = None;
@@ -176,7 +243,12 @@ impl TrafficSim for LibsumoSim {
     fn step(&mut self) -> Result<(), SimError> {
         self.time = None;
         let t = Python::with_gil(|py| {
-            self.per_step.step.bind(py).call0().and_then(|r| r.extract::<f64>()).map_err(|e| sumo_err(py, "simulationStep", e))
+            self.per_step
+                .step
+                .bind(py)
+                .call0()
+                .and_then(|r| r.extract::<f64>())
+                .map_err(|e| sumo_err(py, "simulationStep", e))
         })?;
         self.time = Some(t);
         Ok(())
@@ -184,44 +256,96 @@ impl TrafficSim for LibsumoSim {
 
     fn add_vehicle(&mut self, s: &VehicleSpec) -> Result<(), SimError> {
         Python::with_gil(|py| {
-            let args = (s.id.as_str(), s.route.as_str(), s.vtype.as_str(), s.depart, s.depart_pos, s.depart_speed, s.depart_lane, s.external);
-            self.helper.bind(py).getattr("add").and_then(|f| f.call1(args)).map(|_| ()).map_err(|e| sumo_err(py, &format!("vehicle.add({})", s.id), e))
+            let args = (
+                s.id.as_str(),
+                s.route.as_str(),
+                s.vtype.as_str(),
+                s.depart,
+                s.depart_pos,
+                s.depart_speed,
+                s.depart_lane,
+                s.external,
+            );
+            self.helper
+                .bind(py)
+                .getattr("add")
+                .and_then(|f| f.call1(args))
+                .map(|_| ())
+                .map_err(|e| sumo_err(py, &format!("vehicle.add({})", s.id), e))
         })
     }
 
     fn watch(&mut self, ids: &[String]) -> Result<(), SimError> {
         Python::with_gil(|py| {
             let list = PyList::new(py, ids).map_err(|e| sumo_err(py, "watch", e))?;
-            self.helper.bind(py).getattr("watch").and_then(|f| f.call1((list,))).map(|_| ()).map_err(|e| sumo_err(py, "vehicle.subscribe", e))
+            self.helper
+                .bind(py)
+                .getattr("watch")
+                .and_then(|f| f.call1((list,)))
+                .map(|_| ())
+                .map_err(|e| sumo_err(py, "vehicle.subscribe", e))
         })
     }
 
     fn read_states(&mut self, out: &mut Vec<Option<Reported>>) -> Result<(), SimError> {
         let flat = &mut self.flat;
         Python::with_gil(|py| -> Result<(), SimError> {
-            let r = self.per_step.read.bind(py).call0().map_err(|e| sumo_err(py, "read subscriptions", e))?;
-            let list = r.downcast::<PyList>().map_err(|e| SimError::Sumo { call: "read subscriptions".into(), message: e.to_string() })?;
+            let r = self
+                .per_step
+                .read
+                .bind(py)
+                .call0()
+                .map_err(|e| sumo_err(py, "read subscriptions", e))?;
+            let list = r.downcast::<PyList>().map_err(|e| SimError::Sumo {
+                call: "read subscriptions".into(),
+                message: e.to_string(),
+            })?;
             flat.clear();
             for item in list.iter() {
-                flat.push(item.extract::<f64>().map_err(|e| sumo_err(py, "read subscriptions", e))?);
+                flat.push(
+                    item.extract::<f64>()
+                        .map_err(|e| sumo_err(py, "read subscriptions", e))?,
+                );
             }
             Ok(())
         })?;
         out.clear();
         out.extend(self.flat.chunks_exact(6).map(|c| {
-            (c[0] != 0.0).then_some(Reported { x: c[1], y: c[2], angle: c[3], speed: c[4], on_road: c[5] != 0.0 })
+            (c[0] != 0.0).then_some(Reported {
+                x: c[1],
+                y: c[2],
+                angle: c[3],
+                speed: c[4],
+                on_road: c[5] != 0.0,
+            })
         }));
         Ok(())
     }
 
-    fn read_traffic(&mut self, ids: &mut Vec<String>, out: &mut Vec<TrafficVehicle>) -> Result<(), SimError> {
+    fn read_traffic(
+        &mut self,
+        ids: &mut Vec<String>,
+        out: &mut Vec<TrafficVehicle>,
+    ) -> Result<(), SimError> {
         let flat = &mut self.flat;
-        let err = |e: String| SimError::Sumo { call: "read traffic".into(), message: e };
+        let err = |e: String| SimError::Sumo {
+            call: "read traffic".into(),
+            message: e,
+        };
         Python::with_gil(|py| -> Result<(), SimError> {
-            let r = self.per_step.traffic.bind(py).call0().map_err(|e| sumo_err(py, "read traffic", e))?;
-            let (fresh, list): (Bound<'_, PyList>, Bound<'_, PyList>) = r.extract().map_err(|e| sumo_err(py, "read traffic", e))?;
+            let r = self
+                .per_step
+                .traffic
+                .bind(py)
+                .call0()
+                .map_err(|e| sumo_err(py, "read traffic", e))?;
+            let (fresh, list): (Bound<'_, PyList>, Bound<'_, PyList>) =
+                r.extract().map_err(|e| sumo_err(py, "read traffic", e))?;
             for id in fresh.iter() {
-                ids.push(id.extract::<String>().map_err(|e| sumo_err(py, "read traffic", e))?);
+                ids.push(
+                    id.extract::<String>()
+                        .map_err(|e| sumo_err(py, "read traffic", e))?,
+                );
             }
             flat.clear();
             for item in list.iter() {
@@ -235,7 +359,12 @@ impl TrafficSim for LibsumoSim {
 
     fn perceive_near_watched(&mut self, radius: f64) -> Result<(), SimError> {
         Python::with_gil(|py| {
-            self.helper.bind(py).getattr("perceive_near").and_then(|f| f.call1((radius,))).map(|_| ()).map_err(|e| sumo_err(py, "vehicle.subscribeContext", e))
+            self.helper
+                .bind(py)
+                .getattr("perceive_near")
+                .and_then(|f| f.call1((radius,)))
+                .map(|_| ())
+                .map_err(|e| sumo_err(py, "vehicle.subscribeContext", e))
         })
     }
 
@@ -249,27 +378,64 @@ impl TrafficSim for LibsumoSim {
             let ys: Vec<f64> = p.iter().map(|q| q.y).collect();
             let an: Vec<f64> = p.iter().map(|q| q.angle).collect();
             let sp: Vec<f64> = p.iter().map(|q| q.speed).collect();
-            self.per_step.place.bind(py).call1((slots, xs, ys, an, sp)).map(|_| ()).map_err(|e| sumo_err(py, "vehicle.moveToXY/setSpeed", e))
+            self.per_step
+                .place
+                .bind(py)
+                .call1((slots, xs, ys, an, sp))
+                .map(|_| ())
+                .map_err(|e| sumo_err(py, "vehicle.moveToXY/setSpeed", e))
         })
     }
 
     fn remove(&mut self, slot: usize) -> Result<(), SimError> {
-        Python::with_gil(|py| self.helper.bind(py).getattr("remove").and_then(|f| f.call1((slot,))).map(|_| ()).map_err(|e| sumo_err(py, "vehicle.remove", e)))
+        Python::with_gil(|py| {
+            self.helper
+                .bind(py)
+                .getattr("remove")
+                .and_then(|f| f.call1((slot,)))
+                .map(|_| ())
+                .map_err(|e| sumo_err(py, "vehicle.remove", e))
+        })
     }
 
     fn take_over(&mut self, slot: usize) -> Result<(), SimError> {
-        Python::with_gil(|py| self.helper.bind(py).getattr("take_over").and_then(|f| f.call1((slot,))).map(|_| ()).map_err(|e| sumo_err(py, "take_over", e)))
+        Python::with_gil(|py| {
+            self.helper
+                .bind(py)
+                .getattr("take_over")
+                .and_then(|f| f.call1((slot,)))
+                .map(|_| ())
+                .map_err(|e| sumo_err(py, "take_over", e))
+        })
     }
 
     fn collisions(&mut self, out: &mut Vec<CollisionEvent>) -> Result<(), SimError> {
         out.clear();
         Python::with_gil(|py| {
-            let r = self.per_step.collisions.bind(py).call0().map_err(|e| sumo_err(py, "simulation.getCollisions", e))?;
-            let list = r.downcast::<PyList>().map_err(|e| SimError::Sumo { call: "simulation.getCollisions".into(), message: e.to_string() })?;
+            let r = self
+                .per_step
+                .collisions
+                .bind(py)
+                .call0()
+                .map_err(|e| sumo_err(py, "simulation.getCollisions", e))?;
+            let list = r.downcast::<PyList>().map_err(|e| SimError::Sumo {
+                call: "simulation.getCollisions".into(),
+                message: e.to_string(),
+            })?;
             for item in list.iter() {
-                let t = item.downcast::<PyTuple>().map_err(|e| SimError::Sumo { call: "simulation.getCollisions".into(), message: e.to_string() })?;
-                let (collider, victim, kind, lane): (String, String, String, String) = t.extract().map_err(|e| sumo_err(py, "simulation.getCollisions", e))?;
-                out.push(CollisionEvent { collider, victim, kind, lane });
+                let t = item.downcast::<PyTuple>().map_err(|e| SimError::Sumo {
+                    call: "simulation.getCollisions".into(),
+                    message: e.to_string(),
+                })?;
+                let (collider, victim, kind, lane): (String, String, String, String) = t
+                    .extract()
+                    .map_err(|e| sumo_err(py, "simulation.getCollisions", e))?;
+                out.push(CollisionEvent {
+                    collider,
+                    victim,
+                    kind,
+                    lane,
+                });
             }
             Ok(())
         })
@@ -279,33 +445,86 @@ impl TrafficSim for LibsumoSim {
         Python::with_gil(|py| {
             let ids: Vec<&str> = f.iter().map(|p| p.id.as_str()).collect();
             let col = |g: fn(&ReplayPose) -> f64| f.iter().map(g).collect::<Vec<f64>>();
-            let args = (ids, col(|p| p.x), col(|p| p.y), col(|p| p.angle), col(|p| p.speed), col(|p| p.length), col(|p| p.width));
-            self.helper.bind(py).getattr("place_replayed").and_then(|h| h.call1(args)).map(|_| ()).map_err(|e| sumo_err(py, "replay (vehicle.add/moveToXY)", e))
+            let args = (
+                ids,
+                col(|p| p.x),
+                col(|p| p.y),
+                col(|p| p.angle),
+                col(|p| p.speed),
+                col(|p| p.length),
+                col(|p| p.width),
+            );
+            self.helper
+                .bind(py)
+                .getattr("place_replayed")
+                .and_then(|h| h.call1(args))
+                .map(|_| ())
+                .map_err(|e| sumo_err(py, "replay (vehicle.add/moveToXY)", e))
         })
     }
 
     fn add_driven(&mut self, s: &DrivenStart) -> Result<(), SimError> {
         Python::with_gil(|py| {
             let p = &s.pose;
-            let args = (s.id.as_str(), s.vtype.as_str(), s.route.clone(), p.x, p.y, p.angle, p.speed, p.length, p.width);
-            self.helper.bind(py).getattr("add_driven").and_then(|h| h.call1(args)).map(|_| ()).map_err(|e| sumo_err(py, &format!("vehicle.add/moveToXY({})", s.id), e))
+            let args = (
+                s.id.as_str(),
+                s.vtype.as_str(),
+                s.route.clone(),
+                p.x,
+                p.y,
+                p.angle,
+                p.speed,
+                p.length,
+                p.width,
+            );
+            self.helper
+                .bind(py)
+                .getattr("add_driven")
+                .and_then(|h| h.call1(args))
+                .map(|_| ())
+                .map_err(|e| sumo_err(py, &format!("vehicle.add/moveToXY({})", s.id), e))
         })
     }
 
     fn release(&mut self, id: &str) -> Result<(), SimError> {
-        Python::with_gil(|py| self.helper.bind(py).getattr("release").and_then(|h| h.call1((id,))).map(|_| ()).map_err(|e| sumo_err(py, &format!("vehicle.setSpeed({id}, -1)"), e)))
+        Python::with_gil(|py| {
+            self.helper
+                .bind(py)
+                .getattr("release")
+                .and_then(|h| h.call1((id,)))
+                .map(|_| ())
+                .map_err(|e| sumo_err(py, &format!("vehicle.setSpeed({id}, -1)"), e))
+        })
     }
 
     fn read_vehicle(&mut self, id: &str) -> Result<Option<Reported>, SimError> {
         Python::with_gil(|py| {
-            let r: (f64, f64, f64, f64, f64, f64) =
-                self.helper.bind(py).getattr("read_vehicle").and_then(|h| h.call1((id,))).and_then(|r| r.extract()).map_err(|e| sumo_err(py, &format!("read {id}"), e))?;
-            Ok((r.0 != 0.0).then_some(Reported { x: r.1, y: r.2, angle: r.3, speed: r.4, on_road: r.5 != 0.0 }))
+            let r: (f64, f64, f64, f64, f64, f64) = self
+                .helper
+                .bind(py)
+                .getattr("read_vehicle")
+                .and_then(|h| h.call1((id,)))
+                .and_then(|r| r.extract())
+                .map_err(|e| sumo_err(py, &format!("read {id}"), e))?;
+            Ok((r.0 != 0.0).then_some(Reported {
+                x: r.1,
+                y: r.2,
+                angle: r.3,
+                speed: r.4,
+                on_road: r.5 != 0.0,
+            }))
         })
     }
 
     fn clear_replay(&mut self) -> Result<(), SimError> {
-        Python::with_gil(|py| self.helper.bind(py).getattr("clear_vehicles").and_then(|h| h.call0()).map(|_| ()).map_err(|e| sumo_err(py, "vehicle.remove", e)))
+        Python::with_gil(|py| {
+            self.helper
+                .bind(py)
+                .getattr("clear_vehicles")
+                .and_then(|h| h.call0())
+                .map(|_| ())
+                .map_err(|e| sumo_err(py, "vehicle.remove", e))
+        })
     }
 
     fn take_inside(&mut self) -> InsideTimes {
@@ -319,7 +538,14 @@ impl TrafficSim for LibsumoSim {
         }
         self.started = false;
         self.time = None;
-        Python::with_gil(|py| self.helper.bind(py).getattr("close").and_then(|f| f.call0()).map(|_| ()).map_err(|e| sumo_err(py, "close", e)))
+        Python::with_gil(|py| {
+            self.helper
+                .bind(py)
+                .getattr("close")
+                .and_then(|f| f.call0())
+                .map(|_| ())
+                .map_err(|e| sumo_err(py, "close", e))
+        })
     }
 }
 

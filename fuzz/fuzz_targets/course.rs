@@ -6,7 +6,9 @@ use riskfield_model::Course;
 use std::path::Path;
 
 fuzz_target!(|data: &[u8]| {
-    let Ok(text) = std::str::from_utf8(data) else { return };
+    let Ok(text) = std::str::from_utf8(data) else {
+        return;
+    };
     if let Ok(c) = Course::from_json(text, Path::new("course.json")) {
         let [x, y] = c.centerline()[0];
         let _ = c.nearest(x + 1.0, y - 1.0);

@@ -6,7 +6,9 @@ use riskfield_fit::report::{fits_in, parse_fit_file, weight_names_in, ParamsTabl
 use std::path::Path;
 
 fuzz_target!(|data: &[u8]| {
-    let Ok(text) = std::str::from_utf8(data) else { return };
+    let Ok(text) = std::str::from_utf8(data) else {
+        return;
+    };
     if let Ok(v) = parse_fit_file(text, Path::new("fit.json")) {
         let names = weight_names_in(&v);
         for segments in [false, true] {

@@ -15,16 +15,23 @@
 #![deny(missing_docs)]
 
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods,
+};
 use pyo3::exceptions::{PyFileNotFoundError, PyKeyError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::sync::GILOnceCell;
 use pyo3::types::{PyDict, PyString, PyTuple};
-use riskfield_cosim::convert::{angle_to_heading, centre_to_front, front_to_centre, heading_to_angle};
+use riskfield_cosim::convert::{
+    angle_to_heading, centre_to_front, front_to_centre, heading_to_angle,
+};
 use riskfield_cosim::perception::{Perception, Visibility};
 use riskfield_cosim::run::{default_grid, ego_field};
 use riskfield_cosim::{EgoSetup, ObstacleChoice, TrafficVehicle};
-use riskfield_model::{propagate, Body, Course, CourseFile, RiskField, RiskKind, Sampler, Scene, State, Weights, Workspace};
+use riskfield_model::{
+    propagate, Body, Course, CourseFile, RiskField, RiskKind, Sampler, Scene, State, Weights,
+    Workspace,
+};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -39,7 +46,11 @@ fn must_exist(path: &Path, what: &str) -> PyResult<()> {
     if path.exists() {
         Ok(())
     } else {
-        Err(PyFileNotFoundError::new_err((2, format!("{what}: no such file or directory"), path.display().to_string())))
+        Err(PyFileNotFoundError::new_err((
+            2,
+            format!("{what}: no such file or directory"),
+            path.display().to_string(),
+        )))
     }
 }
 
@@ -53,9 +64,16 @@ fn uint_of(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<u64> {
     let int = py.get_type::<pyo3::types::PyInt>();
     let is_int = obj.is_instance(&int)? || obj.hasattr("__index__")?;
     if is_int && !obj.is_instance_of::<pyo3::types::PyBool>() {
-        return Err(PyValueError::new_err(format!("{name} = {} must be an integer between 0 and {}", obj.str()?, u64::MAX)));
+        return Err(PyValueError::new_err(format!(
+            "{name} = {} must be an integer between 0 and {}",
+            obj.str()?,
+            u64::MAX
+        )));
     }
-    Err(PyTypeError::new_err(format!("{name}: give an integer, not {}", obj.get_type().name()?)))
+    Err(PyTypeError::new_err(format!(
+        "{name}: give an integer, not {}",
+        obj.get_type().name()?
+    )))
 }
 
 /// The named tuples of the package (`State`, `Control`, `RoadUser`), made once at import.
@@ -66,7 +84,10 @@ static ROAD_USER_T: GILOnceCell<Py<PyAny>> = GILOnceCell::new();
 fn named_tuple(py: Python<'_>, name: &str, fields: &[&str], doc: &str) -> PyResult<Py<PyAny>> {
     let kw = PyDict::new(py);
     kw.set_item("module", "riskfield")?;
-    let t = py.import("collections")?.getattr("namedtuple")?.call((name, fields.to_vec()), Some(&kw))?;
+    let t = py
+        .import("collections")?
+        .getattr("namedtuple")?
+        .call((name, fields.to_vec()), Some(&kw))?;
     t.setattr("__doc__", doc)?;
     Ok(t.unbind())
 }
@@ -83,7 +104,10 @@ fn make_control(py: Python<'_>, u1: f64, u2: f64) -> PyResult<PyObject> {
 
 /// `numpy.asarray(obj, dtype=float64)`.
 fn as_f64_array<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
-    obj.py().import("numpy")?.getattr("asarray")?.call1((obj, "float64"))
+    obj.py()
+        .import("numpy")?
+        .getattr("asarray")?
+        .call1((obj, "float64"))
 }
 
 /// Largest duration accepted (s), as the command line's.
@@ -93,7 +117,9 @@ fn check_seconds(name: &str, v: f64) -> PyResult<f64> {
     if v.is_finite() && v > 0.0 && v <= MAX_SECONDS {
         Ok(v)
     } else {
-        Err(PyValueError::new_err(format!("{name} = {v} must be a duration > 0 and at most {MAX_SECONDS} s")))
+        Err(PyValueError::new_err(format!(
+            "{name} = {v} must be a duration > 0 and at most {MAX_SECONDS} s"
+        )))
     }
 }
 
@@ -116,7 +142,11 @@ fn paths_of(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<PathBuf>> {
     if let Ok(p) = o.extract::<PathBuf>() {
         return Ok(vec![p]);
     }
-    o.extract::<Vec<PathBuf>>().map_err(|_| PyValueError::new_err("obstacles: give a file name or a list of file names (SUMO route or additional files)"))
+    o.extract::<Vec<PathBuf>>().map_err(|_| {
+        PyValueError::new_err(
+            "obstacles: give a file name or a list of file names (SUMO route or additional files)",
+        )
+    })
 }
 
 #[pymethods]
@@ -125,14 +155,21 @@ impl PyCourse {
     #[staticmethod]
     fn load(path: PathBuf) -> PyResult<Self> {
         must_exist(&path, "course")?;
-        Course::load(&path).map(|c| Self { inner: Arc::new(c) }).map_err(value_error)
+        Course::load(&path)
+            .map(|c| Self { inner: Arc::new(c) })
+            .map_err(value_error)
     }
 
     /// A course from a JSON text.
     #[staticmethod]
     fn from_json(text: &str) -> PyResult<Self> {
-        let file: CourseFile = serde_json::from_str(text.strip_prefix('\u{feff}').unwrap_or(text)).map_err(|e| PyValueError::new_err(format!("course JSON:{}:{}: {e}", e.line(), e.column())))?;
-        Course::new(file).map(|c| Self { inner: Arc::new(c) }).map_err(value_error)
+        let file: CourseFile = serde_json::from_str(text.strip_prefix('\u{feff}').unwrap_or(text))
+            .map_err(|e| {
+                PyValueError::new_err(format!("course JSON:{}:{}: {e}", e.line(), e.column()))
+            })?;
+        Course::new(file)
+            .map(|c| Self { inner: Arc::new(c) })
+            .map_err(value_error)
     }
 
     /// The centre line of lane `lane` along `edges` of a SUMO network, with the stopped
@@ -140,25 +177,51 @@ impl PyCourse {
     /// writes.
     #[staticmethod]
     #[pyo3(signature = (net_file, edges, lane = 0, obstacles = None, target_speed = 20.0))]
-    fn from_net(net_file: PathBuf, edges: &Bound<'_, PyAny>, lane: usize, obstacles: Option<&Bound<'_, PyAny>>, target_speed: f64) -> PyResult<Self> {
+    fn from_net(
+        net_file: PathBuf,
+        edges: &Bound<'_, PyAny>,
+        lane: usize,
+        obstacles: Option<&Bound<'_, PyAny>>,
+        target_speed: f64,
+    ) -> PyResult<Self> {
         let route: Vec<String> = if let Ok(s) = edges.downcast::<PyString>() {
-            s.to_str()?.split(',').map(|e| e.trim().to_owned()).filter(|e| !e.is_empty()).collect()
+            s.to_str()?
+                .split(',')
+                .map(|e| e.trim().to_owned())
+                .filter(|e| !e.is_empty())
+                .collect()
         } else {
-            edges.extract().map_err(|_| PyValueError::new_err("edges: give a list of edge ids (or one comma-separated string)"))?
+            edges.extract().map_err(|_| {
+                PyValueError::new_err(
+                    "edges: give a list of edge ids (or one comma-separated string)",
+                )
+            })?
         };
         if route.is_empty() {
-            return Err(PyValueError::new_err("edges: the route needs at least one edge"));
+            return Err(PyValueError::new_err(
+                "edges: the route needs at least one edge",
+            ));
         }
         must_exist(&net_file, "net_file")?;
         for o in paths_of(obstacles)? {
             must_exist(&o, "obstacles")?;
         }
         if !(target_speed.is_finite() && target_speed > 0.0) {
-            return Err(PyValueError::new_err(format!("target_speed = {target_speed} must be a finite number > 0")));
+            return Err(PyValueError::new_err(format!(
+                "target_speed = {target_speed} must be a finite number > 0"
+            )));
         }
-        let req = riskfield_scenario::ExportRequest { net: net_file, route, lane, obstacle_files: paths_of(obstacles)?, target_speed };
+        let req = riskfield_scenario::ExportRequest {
+            net: net_file,
+            route,
+            lane,
+            obstacle_files: paths_of(obstacles)?,
+            target_speed,
+        };
         let file = req.export().map_err(value_error)?;
-        Course::new(file).map(|c| Self { inner: Arc::new(c) }).map_err(value_error)
+        Course::new(file)
+            .map(|c| Self { inner: Arc::new(c) })
+            .map_err(value_error)
     }
 
     /// The course of a scenario folder (or `.sumocfg`): its route `ego` on lane `lane`, with
@@ -167,14 +230,19 @@ impl PyCourse {
     #[pyo3(signature = (path, lane = 0))]
     fn from_scenario(path: PathBuf, lane: usize) -> PyResult<Self> {
         must_exist(&path, "scenario")?;
-        let req = riskfield_scenario::ExportRequest::from_scenario(&path, lane).map_err(value_error)?;
+        let req =
+            riskfield_scenario::ExportRequest::from_scenario(&path, lane).map_err(value_error)?;
         let file = req.export().map_err(value_error)?;
-        Course::new(file).map(|c| Self { inner: Arc::new(c) }).map_err(value_error)
+        Course::new(file)
+            .map(|c| Self { inner: Arc::new(c) })
+            .map_err(value_error)
     }
 
     /// The course JSON, as `riskfield course export` writes it.
     fn to_json(&self) -> PyResult<String> {
-        serde_json::to_string_pretty(&self.inner.to_file()).map(|s| s + "\n").map_err(value_error)
+        serde_json::to_string_pretty(&self.inner.to_file())
+            .map(|s| s + "\n")
+            .map_err(value_error)
     }
 
     /// Writes the course JSON to `path`.
@@ -220,25 +288,43 @@ impl PyCourse {
 
     /// Station (arc length along the centre line, m) of the centre-line point nearest to
     /// (x, y) (m). x and y may be NumPy arrays (broadcast together): an array of stations.
-    fn station(&self, py: Python<'_>, x: &Bound<'_, PyAny>, y: &Bound<'_, PyAny>) -> PyResult<PyObject> {
+    fn station(
+        &self,
+        py: Python<'_>,
+        x: &Bound<'_, PyAny>,
+        y: &Bound<'_, PyAny>,
+    ) -> PyResult<PyObject> {
         let c = self.inner.clone();
         map_points(py, x, y, move |x, y| c.station(x, y))
     }
 
     /// Distance (m) from (x, y) (m) to the centre line. x and y may be NumPy arrays
     /// (broadcast together): an array of distances.
-    fn distance(&self, py: Python<'_>, x: &Bound<'_, PyAny>, y: &Bound<'_, PyAny>) -> PyResult<PyObject> {
+    fn distance(
+        &self,
+        py: Python<'_>,
+        x: &Bound<'_, PyAny>,
+        y: &Bound<'_, PyAny>,
+    ) -> PyResult<PyObject> {
         let c = self.inner.clone();
         map_points(py, x, y, move |x, y| c.distance_to_centerline(x, y))
     }
 
     /// Pickles as the course JSON.
     fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (String,))> {
-        Ok((py.get_type::<PyCourse>().getattr("from_json")?, (self.to_json()?,)))
+        Ok((
+            py.get_type::<PyCourse>().getattr("from_json")?,
+            (self.to_json()?,),
+        ))
     }
 
     fn __repr__(&self) -> String {
-        format!("Course({} points, {:.1} m, {} obstacles)", self.inner.centerline().len(), self.inner.length(), self.inner.obstacles().len())
+        format!(
+            "Course({} points, {:.1} m, {} obstacles)",
+            self.inner.centerline().len(),
+            self.inner.length(),
+            self.inner.obstacles().len()
+        )
     }
 }
 
@@ -246,37 +332,64 @@ fn finite_point(x: f64, y: f64) -> PyResult<()> {
     if x.is_finite() && y.is_finite() {
         Ok(())
     } else {
-        Err(PyValueError::new_err(format!("point ({x}, {y}) is not finite")))
+        Err(PyValueError::new_err(format!(
+            "point ({x}, {y}) is not finite"
+        )))
     }
 }
 
 /// `f(x, y)` for two numbers (a float), or for NumPy-broadcast arrays (an array of their
 /// shape).
-fn map_points(py: Python<'_>, x: &Bound<'_, PyAny>, y: &Bound<'_, PyAny>, f: impl Fn(f64, f64) -> f64) -> PyResult<PyObject> {
+fn map_points(
+    py: Python<'_>,
+    x: &Bound<'_, PyAny>,
+    y: &Bound<'_, PyAny>,
+    f: impl Fn(f64, f64) -> f64,
+) -> PyResult<PyObject> {
     if let (Ok(a), Ok(b)) = (x.extract::<f64>(), y.extract::<f64>()) {
         finite_point(a, b)?;
         return Ok(f(a, b).into_pyobject(py)?.into_any().unbind());
     }
     let np = py.import("numpy")?;
     fn conv<'py>(o: &Bound<'py, PyAny>, n: &str) -> PyResult<Bound<'py, PyAny>> {
-        as_f64_array(o).map_err(|_| PyTypeError::new_err(format!("{n}: give a number or an array of numbers")))
+        as_f64_array(o)
+            .map_err(|_| PyTypeError::new_err(format!("{n}: give a number or an array of numbers")))
     }
     let (ax, ay) = (conv(x, "x")?, conv(y, "y")?);
-    let pair = np.getattr("broadcast_arrays")?.call1((ax, ay)).map_err(|e| PyValueError::new_err(format!("x and y do not broadcast together: {}", e.value(py))))?;
+    let pair = np
+        .getattr("broadcast_arrays")?
+        .call1((ax, ay))
+        .map_err(|e| {
+            PyValueError::new_err(format!(
+                "x and y do not broadcast together: {}",
+                e.value(py)
+            ))
+        })?;
     let shape = pair.get_item(0)?.getattr("shape")?;
-    let xs: Vec<f64> = np.getattr("ravel")?.call1((pair.get_item(0)?,))?.extract()?;
-    let ys: Vec<f64> = np.getattr("ravel")?.call1((pair.get_item(1)?,))?.extract()?;
+    let xs: Vec<f64> = np
+        .getattr("ravel")?
+        .call1((pair.get_item(0)?,))?
+        .extract()?;
+    let ys: Vec<f64> = np
+        .getattr("ravel")?
+        .call1((pair.get_item(1)?,))?
+        .extract()?;
     let mut out = Vec::with_capacity(xs.len());
     for (i, (&a, &b)) in xs.iter().zip(&ys).enumerate() {
-        finite_point(a, b).map_err(|e| PyValueError::new_err(format!("element {i}: {}", e.value(py))))?;
+        finite_point(a, b)
+            .map_err(|e| PyValueError::new_err(format!("element {i}: {}", e.value(py))))?;
         out.push(f(a, b));
     }
-    Ok(PyArray1::from_vec(py, out).call_method1("reshape", (shape,))?.unbind())
+    Ok(PyArray1::from_vec(py, out)
+        .call_method1("reshape", (shape,))?
+        .unbind())
 }
 
 fn points<'py>(py: Python<'py>, p: &[[f64; 2]]) -> Bound<'py, PyArray2<f64>> {
     let flat: Vec<f64> = p.iter().flat_map(|q| q.iter().copied()).collect();
-    Array2::from_shape_vec((p.len(), 2), flat).expect("n x 2").into_pyarray(py)
+    Array2::from_shape_vec((p.len(), 2), flat)
+        .expect("n x 2")
+        .into_pyarray(py)
 }
 
 /// The weights of a driver: a sequence, or a mapping with keys `A`..`E` (`F`), such as a fit.
@@ -285,35 +398,68 @@ fn weights_of(obj: &Bound<'_, PyAny>, kind: RiskKind) -> PyResult<Weights> {
     let w: Vec<f64> = if let Ok(d) = obj.downcast::<PyDict>() {
         let mut w = Vec::with_capacity(names.len());
         for n in names {
-            let item = d.get_item(n)?.ok_or_else(|| PyValueError::new_err(format!("weights: no {n} (the {} risk model takes {})", kind.name(), names.join(","))))?;
+            let item = d.get_item(n)?.ok_or_else(|| {
+                PyValueError::new_err(format!(
+                    "weights: no {n} (the {} risk model takes {})",
+                    kind.name(),
+                    names.join(",")
+                ))
+            })?;
             if item.is_none() {
-                return Err(PyValueError::new_err(format!("weights: {n} is null (a fit that did not identify it); give a number")));
+                return Err(PyValueError::new_err(format!(
+                    "weights: {n} is null (a fit that did not identify it); give a number"
+                )));
             }
-            w.push(item.extract::<f64>().map_err(|_| PyValueError::new_err(format!("weights: {n} is not a number")))?);
+            w.push(
+                item.extract::<f64>()
+                    .map_err(|_| PyValueError::new_err(format!("weights: {n} is not a number")))?,
+            );
         }
         w
     } else {
-        obj.extract().map_err(|_| PyValueError::new_err(format!("weights: give {} numbers ({}) or a dict of them", names.len(), names.join(","))))?
+        obj.extract().map_err(|_| {
+            PyValueError::new_err(format!(
+                "weights: give {} numbers ({}) or a dict of them",
+                names.len(),
+                names.join(",")
+            ))
+        })?
     };
     if w.len() != names.len() {
-        return Err(PyValueError::new_err(format!("{} weights for the {} risk model, which takes {} ({})", w.len(), kind.name(), names.len(), names.join(","))));
+        return Err(PyValueError::new_err(format!(
+            "{} weights for the {} risk model, which takes {} ({})",
+            w.len(),
+            kind.name(),
+            names.len(),
+            names.join(",")
+        )));
     }
     // Through the command line's parser, for its messages ("invalid parameter B = -2: ...");
     // Rust prints every f64 so that it parses back to the same bits.
     let text = w.iter().map(f64::to_string).collect::<Vec<_>>().join(",");
     let parsed = Weights::parse(&text, names).map_err(value_error)?;
-    debug_assert!(parsed.as_slice().iter().zip(&w).all(|(a, b)| a.to_bits() == b.to_bits()));
+    debug_assert!(parsed
+        .as_slice()
+        .iter()
+        .zip(&w)
+        .all(|(a, b)| a.to_bits() == b.to_bits()));
     Ok(parsed)
 }
 
 /// A state `(x, y, v, psi)`, checked.
 fn state_of(v: &[f64]) -> PyResult<State> {
     if v.len() != 4 {
-        return Err(PyValueError::new_err(format!("a state is (x, y, v, psi): 4 numbers, got {}", v.len())));
+        return Err(PyValueError::new_err(format!(
+            "a state is (x, y, v, psi): 4 numbers, got {}",
+            v.len()
+        )));
     }
     let s = State::new(v[0], v[1], v[2], v[3]);
     if !v.iter().all(|x| x.is_finite()) || s.v < 0.0 {
-        return Err(PyValueError::new_err(format!("state (x, y, v, psi) = ({}, {}, {}, {}) must be finite with v >= 0", v[0], v[1], v[2], v[3])));
+        return Err(PyValueError::new_err(format!(
+            "state (x, y, v, psi) = ({}, {}, {}, {}) must be finite with v >= 0",
+            v[0], v[1], v[2], v[3]
+        )));
     }
     Ok(s)
 }
@@ -335,25 +481,35 @@ fn states_of(obj: &Bound<'_, PyAny>) -> PyResult<States> {
         }
     }
     // Anything else NumPy turns into numbers: float32 or integer arrays, lists of rows.
-    let wrong = || PyTypeError::new_err("a state is (x, y, v, psi): a sequence of 4 numbers, or an (N, 4) array (or list of rows) for a batch");
+    let wrong = || {
+        PyTypeError::new_err("a state is (x, y, v, psi): a sequence of 4 numbers, or an (N, 4) array (or list of rows) for a batch")
+    };
     let a = as_f64_array(obj).map_err(|_| wrong())?;
     match a.getattr("ndim")?.extract::<usize>()? {
         1 => Ok(States::One(state_of(&a.extract::<Vec<f64>>()?)?)),
         2 => batch_of(obj, a.extract::<PyReadonlyArray2<f64>>()?),
-        n => Err(PyValueError::new_err(format!("a state is (x, y, v, psi) and a batch an (N, 4) array; got {n} dimensions"))),
+        n => Err(PyValueError::new_err(format!(
+            "a state is (x, y, v, psi) and a batch an (N, 4) array; got {n} dimensions"
+        ))),
     }
 }
 
 fn batch_of(obj: &Bound<'_, PyAny>, a: PyReadonlyArray2<'_, f64>) -> PyResult<States> {
     let shape = a.shape();
     if shape[1] != 4 {
-        return Err(PyValueError::new_err(format!("a batch of states is an (N, 4) array of (x, y, v, psi), got shape ({}, {})", shape[0], shape[1])));
+        return Err(PyValueError::new_err(format!(
+            "a batch of states is an (N, 4) array of (x, y, v, psi), got shape ({}, {})",
+            shape[0], shape[1]
+        )));
     }
     let view = a.as_array();
     let mut out = Vec::with_capacity(shape[0]);
     for (i, row) in view.rows().into_iter().enumerate() {
         let r: Vec<f64> = row.iter().copied().collect();
-        out.push(state_of(&r).map_err(|e| PyValueError::new_err(format!("row {i}: {}", e.value(obj.py()))))?);
+        out.push(
+            state_of(&r)
+                .map_err(|e| PyValueError::new_err(format!("row {i}: {}", e.value(obj.py()))))?,
+        );
     }
     Ok(States::Many(out))
 }
@@ -361,16 +517,26 @@ fn batch_of(obj: &Bound<'_, PyAny>, a: PyReadonlyArray2<'_, f64>) -> PyResult<St
 /// Rows `(x, y, psi, v, length, width)` (centre, math heading) as bodies: a list of rows
 /// (`RoadUser`s, tuples), or an (N, 6) array of any numeric dtype.
 fn bodies_of(obj: Option<&Bound<'_, PyAny>>, what: &str) -> PyResult<Vec<Body>> {
-    const LAYOUT: &str = "(x, y, psi, v, length, width): centre (m), math heading (rad), speed (m/s), size (m)";
-    let Some(o) = obj.filter(|o| !o.is_none()) else { return Ok(Vec::new()) };
+    const LAYOUT: &str =
+        "(x, y, psi, v, length, width): centre (m), math heading (rad), speed (m/s), size (m)";
+    let Some(o) = obj.filter(|o| !o.is_none()) else {
+        return Ok(Vec::new());
+    };
     let rows: Vec<Vec<f64>> = match o.extract::<Vec<Vec<f64>>>() {
         Ok(r) => r,
         Err(_) => {
-            let a = as_f64_array(o).map_err(|_| PyTypeError::new_err(format!("{what}: give rows of {LAYOUT}")))?;
+            let a = as_f64_array(o)
+                .map_err(|_| PyTypeError::new_err(format!("{what}: give rows of {LAYOUT}")))?;
             match a.getattr("ndim")?.extract::<usize>()? {
                 1 if a.len()? == 0 => Vec::new(),
-                2 => a.extract().map_err(|_| PyTypeError::new_err(format!("{what}: give rows of {LAYOUT}")))?,
-                _ => return Err(PyValueError::new_err(format!("{what}: give rows (an (N, 6) array or a list) of {LAYOUT}"))),
+                2 => a
+                    .extract()
+                    .map_err(|_| PyTypeError::new_err(format!("{what}: give rows of {LAYOUT}")))?,
+                _ => {
+                    return Err(PyValueError::new_err(format!(
+                        "{what}: give rows (an (N, 6) array or a list) of {LAYOUT}"
+                    )))
+                }
             }
         }
     };
@@ -445,7 +611,11 @@ struct PyDriver {
 }
 
 impl PyDriver {
-    fn set_scene(&mut self, others: Option<&Bound<'_, PyAny>>, obstacles: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
+    fn set_scene(
+        &mut self,
+        others: Option<&Bound<'_, PyAny>>,
+        obstacles: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<()> {
         self.scene.clear();
         let users = bodies_of(others, "others")?;
         let obst = bodies_of(obstacles, "obstacles")?;
@@ -453,10 +623,14 @@ impl PyDriver {
             return Err(PyValueError::new_err("others/obstacles are seen by the path risk model only; this driver's risk is paper (its obstacles are the course's)"));
         }
         for (i, b) in users.into_iter().enumerate() {
-            self.scene.push_user(b).map_err(|e| PyValueError::new_err(format!("others row {i}: {e}")))?;
+            self.scene
+                .push_user(b)
+                .map_err(|e| PyValueError::new_err(format!("others row {i}: {e}")))?;
         }
         for (i, b) in obst.into_iter().enumerate() {
-            self.scene.push_obstacle(b).map_err(|e| PyValueError::new_err(format!("obstacles row {i}: {e}")))?;
+            self.scene
+                .push_obstacle(b)
+                .map_err(|e| PyValueError::new_err(format!("obstacles row {i}: {e}")))?;
         }
         Ok(())
     }
@@ -464,7 +638,13 @@ impl PyDriver {
     /// Energies and policy at `s` among the scene (the co-simulation's decision).
     fn policy_at(&mut self, s: &State, live: bool) {
         let field = if live { &self.live } else { &self.field };
-        field.energies_in(s, &self.scene, self.weights.as_slice(), &mut self.ws.scratch, &mut self.ws.energies);
+        field.energies_in(
+            s,
+            &self.scene,
+            self.weights.as_slice(),
+            &mut self.ws.scratch,
+            &mut self.ws.energies,
+        );
         self.ws.policy.set_from_energies(&self.ws.energies);
     }
 
@@ -481,7 +661,17 @@ impl PyDriver {
     #[new]
     #[pyo3(signature = (course, weights, risk = "paper", preview = 1.2, seed = None, *, obstacle_term = "paper", length = 4.5, width = 1.8, time_gap = 1.0))]
     #[allow(clippy::too_many_arguments)]
-    fn new(course: &PyCourse, weights: &Bound<'_, PyAny>, risk: &str, preview: f64, seed: Option<&Bound<'_, PyAny>>, obstacle_term: &str, length: f64, width: f64, time_gap: f64) -> PyResult<Self> {
+    fn new(
+        course: &PyCourse,
+        weights: &Bound<'_, PyAny>,
+        risk: &str,
+        preview: f64,
+        seed: Option<&Bound<'_, PyAny>>,
+        obstacle_term: &str,
+        length: f64,
+        width: f64,
+        time_gap: f64,
+    ) -> PyResult<Self> {
         let seed = match seed.filter(|s| !s.is_none()) {
             Some(s) => uint_of(s, "seed")?,
             None => 0,
@@ -496,21 +686,58 @@ impl PyDriver {
         check_seconds("time_gap", time_gap)?;
         for (n, v) in [("length", length), ("width", width)] {
             if !(v.is_finite() && v > 0.0 && v <= 1e3) {
-                return Err(PyValueError::new_err(format!("{n} = {v} must be a size > 0 m")));
+                return Err(PyValueError::new_err(format!(
+                    "{n} = {v} must be a size > 0 m"
+                )));
             }
         }
-        let ego = EgoSetup { risk: kind, preview, obstacle_term: term, length, width, time_gap, ..EgoSetup::default() };
+        let ego = EgoSetup {
+            risk: kind,
+            preview,
+            obstacle_term: term,
+            length,
+            width,
+            time_gap,
+            ..EgoSetup::default()
+        };
         let grid = default_grid(kind);
         let course = course.inner.clone();
-        let field = RiskField::of_kind(kind, course.clone(), grid.clone(), preview, term.term(length, width), ego.path_risk()).map_err(value_error)?;
+        let field = RiskField::of_kind(
+            kind,
+            course.clone(),
+            grid.clone(),
+            preview,
+            term.term(length, width),
+            ego.path_risk(),
+        )
+        .map_err(value_error)?;
         let live = ego_field(&ego, course.clone(), &grid).map_err(value_error)?;
-        Ok(Self { course, kind, weights, field, live, ego, sampler: Sampler::new(seed), seed, draws: 0, ws: Workspace::default(), scene: Scene::new(), attached: false })
+        Ok(Self {
+            course,
+            kind,
+            weights,
+            field,
+            live,
+            ego,
+            sampler: Sampler::new(seed),
+            seed,
+            draws: 0,
+            ws: Workspace::default(),
+            scene: Scene::new(),
+            attached: false,
+        })
     }
 
     /// Draws a control `(u1, u2)` at `state` (one draw of this driver's stream); for an
     /// (N, 4) array of states, an (N, 2) array, drawn row by row.
     #[pyo3(signature = (state, others = None, obstacles = None))]
-    fn decide(&mut self, py: Python<'_>, state: &Bound<'_, PyAny>, others: Option<&Bound<'_, PyAny>>, obstacles: Option<&Bound<'_, PyAny>>) -> PyResult<PyObject> {
+    fn decide(
+        &mut self,
+        py: Python<'_>,
+        state: &Bound<'_, PyAny>,
+        others: Option<&Bound<'_, PyAny>>,
+        obstacles: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyObject> {
         let states = states_of(state)?;
         self.set_scene(others, obstacles)?;
         let controls = self.field.grid().controls().to_vec();
@@ -525,7 +752,11 @@ impl PyDriver {
                     let u = controls[self.draw(s, false)];
                     out.extend([u.u1, u.u2]);
                 }
-                Ok(Array2::from_shape_vec((v.len(), 2), out).expect("n x 2").into_pyarray(py).into_any().unbind())
+                Ok(Array2::from_shape_vec((v.len(), 2), out)
+                    .expect("n x 2")
+                    .into_pyarray(py)
+                    .into_any()
+                    .unbind())
             }
         }
     }
@@ -533,7 +764,14 @@ impl PyDriver {
     /// Draws a control at `state` and holds it for `dt` seconds: the next state (for an
     /// (N, 4) array of states, an (N, 4) array).
     #[pyo3(signature = (state, dt = 0.1, others = None, obstacles = None))]
-    fn step(&mut self, py: Python<'_>, state: &Bound<'_, PyAny>, dt: f64, others: Option<&Bound<'_, PyAny>>, obstacles: Option<&Bound<'_, PyAny>>) -> PyResult<PyObject> {
+    fn step(
+        &mut self,
+        py: Python<'_>,
+        state: &Bound<'_, PyAny>,
+        dt: f64,
+        others: Option<&Bound<'_, PyAny>>,
+        obstacles: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyObject> {
         check_seconds("dt", dt)?;
         let states = states_of(state)?;
         self.set_scene(others, obstacles)?;
@@ -549,7 +787,11 @@ impl PyDriver {
                     let n = propagate(s, controls[self.draw(s, false)], dt);
                     out.extend([n.x, n.y, n.v, n.psi]);
                 }
-                Ok(Array2::from_shape_vec((v.len(), 4), out).expect("n x 4").into_pyarray(py).into_any().unbind())
+                Ok(Array2::from_shape_vec((v.len(), 4), out)
+                    .expect("n x 4")
+                    .into_pyarray(py)
+                    .into_any()
+                    .unbind())
             }
         }
     }
@@ -557,13 +799,21 @@ impl PyDriver {
     /// The probabilities of the grid's controls at `state` (see `controls`), without drawing:
     /// shape (n,), or (N, n) for an (N, 4) array of states.
     #[pyo3(signature = (state, others = None, obstacles = None))]
-    fn policy(&mut self, py: Python<'_>, state: &Bound<'_, PyAny>, others: Option<&Bound<'_, PyAny>>, obstacles: Option<&Bound<'_, PyAny>>) -> PyResult<PyObject> {
+    fn policy(
+        &mut self,
+        py: Python<'_>,
+        state: &Bound<'_, PyAny>,
+        others: Option<&Bound<'_, PyAny>>,
+        obstacles: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyObject> {
         let states = states_of(state)?;
         self.set_scene(others, obstacles)?;
         match states {
             States::One(s) => {
                 self.policy_at(&s, false);
-                Ok(PyArray1::from_slice(py, self.ws.policy.probs()).into_any().unbind())
+                Ok(PyArray1::from_slice(py, self.ws.policy.probs())
+                    .into_any()
+                    .unbind())
             }
             States::Many(v) => {
                 let n = self.field.grid().len();
@@ -588,7 +838,9 @@ impl PyDriver {
     fn controls<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
         let c = self.field.grid().controls();
         let flat: Vec<f64> = c.iter().flat_map(|u| [u.u1, u.u2]).collect();
-        Array2::from_shape_vec((c.len(), 2), flat).expect("n x 2").into_pyarray(py)
+        Array2::from_shape_vec((c.len(), 2), flat)
+            .expect("n x 2")
+            .into_pyarray(py)
     }
 
     /// Restarts the random stream (from `seed`, or the driver's own).
@@ -604,10 +856,17 @@ impl PyDriver {
 
     /// Pickles as its arguments plus the position of its random stream (an unpickled driver
     /// draws what this one would draw next; it is not attached to any vehicle).
-    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
-        let f = py.import("riskfield._riskfield")?.getattr("_restore_driver")?;
+    fn __reduce__<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let f = py
+            .import("riskfield._riskfield")?
+            .getattr("_restore_driver")?;
         let args = (
-            PyCourse { inner: self.course.clone() },
+            PyCourse {
+                inner: self.course.clone(),
+            },
             self.weights.as_slice().to_vec(),
             self.kind.name(),
             self.ego.preview,
@@ -667,11 +926,19 @@ impl PyDriver {
     /// The driver's course.
     #[getter]
     fn course(&self) -> PyCourse {
-        PyCourse { inner: self.course.clone() }
+        PyCourse {
+            inner: self.course.clone(),
+        }
     }
 
     fn __repr__(&self) -> String {
-        format!("Driver(risk={:?}, weights={:?}, preview={}, seed={})", self.kind.name(), self.weights.as_slice(), self.ego.preview, self.seed)
+        format!(
+            "Driver(risk={:?}, weights={:?}, preview={}, seed={})",
+            self.kind.name(),
+            self.weights.as_slice(),
+            self.ego.preview,
+            self.seed
+        )
     }
 }
 
@@ -699,16 +966,27 @@ impl Fleet {
     #[new]
     fn new(dt: f64) -> PyResult<Self> {
         check_seconds("the simulation's step length", dt)?;
-        Ok(Self { ids: Vec::new(), egos: Vec::new(), slot_of: HashMap::new(), perception: Perception::new(0), dt, traffic: Vec::new() })
+        Ok(Self {
+            ids: Vec::new(),
+            egos: Vec::new(),
+            slot_of: HashMap::new(),
+            perception: Perception::new(0),
+            dt,
+            traffic: Vec::new(),
+        })
     }
 
     /// Attaches `driver` to vehicle `vehicle_id`; returns its slot.
     fn add(&mut self, vehicle_id: String, driver: Bound<'_, PyDriver>) -> PyResult<usize> {
         if self.slot_of.contains_key(&vehicle_id) {
-            return Err(PyValueError::new_err(format!("vehicle {vehicle_id:?} is attached already")));
+            return Err(PyValueError::new_err(format!(
+                "vehicle {vehicle_id:?} is attached already"
+            )));
         }
         {
-            let mut d = driver.try_borrow_mut().map_err(|_| PyValueError::new_err("this driver is in use"))?;
+            let mut d = driver
+                .try_borrow_mut()
+                .map_err(|_| PyValueError::new_err("this driver is in use"))?;
             if d.attached {
                 return Err(PyValueError::new_err("this driver is attached to a vehicle already; give every vehicle a Driver of its own (each has its own random stream)"));
             }
@@ -718,14 +996,20 @@ impl Fleet {
         self.perception.set_ego(slot, &vehicle_id);
         self.slot_of.insert(vehicle_id.clone(), slot);
         self.ids.push(vehicle_id);
-        self.egos.push(FleetEgo { driver: driver.unbind(), state: None, done: false });
+        self.egos.push(FleetEgo {
+            driver: driver.unbind(),
+            state: None,
+            done: false,
+        });
         Ok(slot)
     }
 
     /// Ends the drive of `vehicle_id` here (detached, removed, finished): its slot is done, its
     /// driver free to be attached again, and the id may be attached again (a new slot).
     fn detach(&mut self, py: Python<'_>, vehicle_id: &str) -> PyResult<()> {
-        let slot = self.slot_of.remove(vehicle_id).ok_or_else(|| PyValueError::new_err(format!("vehicle {vehicle_id:?} is not attached")))?;
+        let slot = self.slot_of.remove(vehicle_id).ok_or_else(|| {
+            PyValueError::new_err(format!("vehicle {vehicle_id:?} is not attached"))
+        })?;
         let e = &mut self.egos[slot];
         e.done = true;
         if let Ok(mut d) = e.driver.bind(py).try_borrow_mut() {
@@ -742,7 +1026,9 @@ impl Fleet {
     /// Whether any attached driver (not done) perceives road users (the `path` model).
     #[getter]
     fn needs_traffic(&self, py: Python<'_>) -> bool {
-        self.egos.iter().any(|e| !e.done && e.driver.borrow(py).kind == RiskKind::Path)
+        self.egos
+            .iter()
+            .any(|e| !e.done && e.driver.borrow(py).kind == RiskKind::Path)
     }
 
     /// One step from `riskfield.traci`'s reads: `states`, six numbers per slot (present, x, y,
@@ -752,14 +1038,33 @@ impl Fleet {
     /// this step, and the placements (front bumper and compass angle for `moveToXY`, speed,
     /// and the car's centre).
     #[allow(clippy::type_complexity)]
-    fn step(&mut self, py: Python<'_>, states: Vec<f64>, fresh: Vec<String>, traffic: Vec<f64>) -> PyResult<(Vec<usize>, Vec<usize>, Vec<usize>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>)> {
+    fn step(
+        &mut self,
+        py: Python<'_>,
+        states: Vec<f64>,
+        fresh: Vec<String>,
+        traffic: Vec<f64>,
+    ) -> PyResult<(
+        Vec<usize>,
+        Vec<usize>,
+        Vec<usize>,
+        Vec<f64>,
+        Vec<f64>,
+        Vec<f64>,
+        Vec<f64>,
+        Vec<f64>,
+        Vec<f64>,
+    )> {
         if states.len() != 6 * self.egos.len() || traffic.len() % TrafficVehicle::ROW != 0 {
-            return Err(PyValueError::new_err("the reads do not match the attached vehicles"));
+            return Err(PyValueError::new_err(
+                "the reads do not match the attached vehicles",
+            ));
         }
         // Perceive: the traffic of this step.
         TrafficVehicle::decode_rows(&traffic, &mut self.traffic);
         let slot_of = &self.slot_of;
-        self.perception.ingest(fresh, &self.traffic, &|id| slot_of.get(id).copied());
+        self.perception
+            .ingest(fresh, &self.traffic, &|id| slot_of.get(id).copied());
         // Measure: each ego's state (SUMO's pose the first time, the model's own after).
         let mut remove = Vec::new();
         let mut gone = Vec::new();
@@ -796,13 +1101,26 @@ impl Fleet {
             }
             let radius = d.ego.perception_radius;
             let mut scene = std::mem::take(&mut d.scene);
-            self.perception.scene_for(slot, s.x, s.y, radius, Visibility::Everyone, &mut scene);
+            self.perception
+                .scene_for(slot, s.x, s.y, radius, Visibility::Everyone, &mut scene);
             d.scene = scene;
         }
         // Decide, then place.
-        let mut out = (remove, gone, Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut out = (
+            remove,
+            gone,
+            Vec::new(),
+            Vec::new(),
+            Vec::new(),
+            Vec::new(),
+            Vec::new(),
+            Vec::new(),
+            Vec::new(),
+        );
         for (slot, e) in self.egos.iter_mut().enumerate() {
-            let (false, Some(s)) = (e.done, e.state) else { continue };
+            let (false, Some(s)) = (e.done, e.state) else {
+                continue;
+            };
             let mut d = e.driver.bind(py).borrow_mut();
             let j = d.draw(&s, true);
             let u = d.live.grid().controls()[j];
@@ -848,7 +1166,12 @@ impl Fleet {
         if let Some(&s) = self.slot_of.get(vehicle_id) {
             return Ok(s);
         }
-        self.ids.iter().rposition(|i| i == vehicle_id).ok_or_else(|| PyKeyError::new_err(format!("vehicle {vehicle_id:?} was never attached")))
+        self.ids
+            .iter()
+            .rposition(|i| i == vehicle_id)
+            .ok_or_else(|| {
+                PyKeyError::new_err(format!("vehicle {vehicle_id:?} was never attached"))
+            })
     }
 }
 
@@ -856,21 +1179,30 @@ impl Fleet {
 /// SUMO run `index`, modulo 1,000,000,007).
 #[pyfunction]
 fn mix_seed(seed: &Bound<'_, PyAny>, index: &Bound<'_, PyAny>) -> PyResult<u64> {
-    Ok(riskfield_cosim::setup::mix_seed(uint_of(seed, "seed")?, uint_of(index, "index")?))
+    Ok(riskfield_cosim::setup::mix_seed(
+        uint_of(seed, "seed")?,
+        uint_of(index, "index")?,
+    ))
 }
 
 /// `n` weight rows drawn from a population (`paper`, `human`, or a CSV / fit JSON file),
 /// seeded: what `riskfield sample` draws.
 #[pyfunction]
 #[pyo3(signature = (distribution, n, seed = None))]
-fn sample(distribution: &str, n: &Bound<'_, PyAny>, seed: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Vec<f64>>> {
+fn sample(
+    distribution: &str,
+    n: &Bound<'_, PyAny>,
+    seed: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Vec<Vec<f64>>> {
     let n = uint_of(n, "n")?;
     let seed = match seed.filter(|s| !s.is_none()) {
         Some(s) => uint_of(s, "seed")?,
         None => 0,
     };
     if n == 0 || n > 10_000_000 {
-        return Err(PyValueError::new_err(format!("n = {n} must be between 1 and 10000000")));
+        return Err(PyValueError::new_err(format!(
+            "n = {n} must be between 1 and 10000000"
+        )));
     }
     let pop = riskfield_cosim::population::Population::named(distribution).map_err(value_error)?;
     Ok(pop.sample(n as usize, seed))
@@ -878,16 +1210,30 @@ fn sample(distribution: &str, n: &Bound<'_, PyAny>, seed: Option<&Bound<'_, PyAn
 
 /// A preview or time-gap search from Python: None (the default), a number (fixed), a list
 /// (a grid), or with `range` = (lo, hi) a continuous search.
-fn search_of(value: Option<&Bound<'_, PyAny>>, range: Option<(f64, f64)>, tol: f64, what: &str, default: Option<riskfield_fit::profile1d::Search>) -> PyResult<Option<riskfield_fit::profile1d::Search>> {
+fn search_of(
+    value: Option<&Bound<'_, PyAny>>,
+    range: Option<(f64, f64)>,
+    tol: f64,
+    what: &str,
+    default: Option<riskfield_fit::profile1d::Search>,
+) -> PyResult<Option<riskfield_fit::profile1d::Search>> {
     use riskfield_fit::profile1d::Search;
     let value = value.filter(|v| !v.is_none());
     let s = match (value, range) {
-        (Some(_), Some(_)) => return Err(PyValueError::new_err(format!("{what}: give a value (a number or a list) or a search range, not both"))),
+        (Some(_), Some(_)) => {
+            return Err(PyValueError::new_err(format!(
+                "{what}: give a value (a number or a list) or a search range, not both"
+            )))
+        }
         (None, Some((lo, hi))) => Some(Search::continuous(lo, hi, tol)),
         (Some(v), None) => match v.extract::<f64>() {
             Ok(x) => Some(Search::Fixed(x)),
             Err(_) => {
-                let g: Vec<f64> = v.extract().map_err(|_| PyTypeError::new_err(format!("{what}: give a number, a list of numbers or None")))?;
+                let g: Vec<f64> = v.extract().map_err(|_| {
+                    PyTypeError::new_err(format!(
+                        "{what}: give a number, a list of numbers or None"
+                    ))
+                })?;
                 if g.is_empty() {
                     return Err(PyValueError::new_err(format!("{what}: the list is empty")));
                 }
@@ -934,18 +1280,31 @@ fn scenario_course(dir: &Path) -> Result<PathBuf, String> {
     let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
         .map_err(|e| format!("{}: {e}", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.ends_with(".course.json")))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.ends_with(".course.json"))
+        })
         .collect();
     found.sort();
     match found.len() {
         1 => Ok(found.remove(0)),
-        0 => Err(format!("{}: no course.json or *.course.json here; give course=", dir.display())),
-        _ => Err(format!("{}: several *.course.json files; give course=", dir.display())),
+        0 => Err(format!(
+            "{}: no course.json or *.course.json here; give course=",
+            dir.display()
+        )),
+        _ => Err(format!(
+            "{}: several *.course.json files; give course=",
+            dir.display()
+        )),
     }
 }
 
 fn load_fit_data(a: &FitInput) -> Result<FitData, String> {
-    use riskfield_fit::fcd::{read_fcd, read_fcd_tracks, road_users_from_fcd, track_to_rows, vehicle_length, vtype_sizes, SUMO_DEFAULT_WIDTH};
+    use riskfield_fit::fcd::{
+        read_fcd, read_fcd_tracks, road_users_from_fcd, track_to_rows, vehicle_length, vtype_sizes,
+        SUMO_DEFAULT_WIDTH,
+    };
     use serde_json::json;
     let e = |e: &dyn std::fmt::Display| e.to_string();
     if let Some(fcd) = &a.fcd {
@@ -970,13 +1329,21 @@ fn load_fit_data(a: &FitInput) -> Result<FitData, String> {
         let length = match (a.vehicle_length, &own, &a.scenario) {
             (Some(l), _, _) => {
                 if !(l.is_finite() && l > 0.0) {
-                    return Err(format!("vehicle_length = {l} must be a positive number of metres"));
+                    return Err(format!(
+                        "vehicle_length = {l} must be a positive number of metres"
+                    ));
                 }
                 l
             }
             (None, Some(v), _) => v.length,
-            (None, None, Some(d)) => vehicle_length(d, track.vtype.as_deref(), vehicle).map_err(|x| e(&x))?,
-            (None, None, None) => return Err("fcd= needs scenario=DIR or vehicle_length=M to place the car centre".into()),
+            (None, None, Some(d)) => {
+                vehicle_length(d, track.vtype.as_deref(), vehicle).map_err(|x| e(&x))?
+            }
+            (None, None, None) => {
+                return Err(
+                    "fcd= needs scenario=DIR or vehicle_length=M to place the car centre".into(),
+                )
+            }
         };
         let rows = track_to_rows(&track, length);
         let mut src = json!({"fcd": fcd, "vehicle": vehicle, "vehicle_type": track.vtype, "vehicle_length": length});
@@ -994,7 +1361,10 @@ fn load_fit_data(a: &FitInput) -> Result<FitData, String> {
             for t in &mut tracks {
                 if let Some(v) = driven(&t.vehicle) {
                     let ty = t.vtype.get_or_insert_with(|| v.vtype.clone()).clone();
-                    if !from_job.iter().any(|(id, _, _): &(String, f64, f64)| *id == ty) {
+                    if !from_job
+                        .iter()
+                        .any(|(id, _, _): &(String, f64, f64)| *id == ty)
+                    {
                         from_job.push((ty, v.length, v.width));
                     }
                 }
@@ -1002,7 +1372,12 @@ fn load_fit_data(a: &FitInput) -> Result<FitData, String> {
             from_job.append(&mut sizes);
             let sizes = from_job;
             let ty = track.vtype.as_deref().unwrap_or("DEFAULT_VEHTYPE");
-            let width = own.as_ref().map(|v| v.width).unwrap_or_else(|| sizes.iter().find(|(id, _, _)| id == ty).map_or(SUMO_DEFAULT_WIDTH, |s| s.2));
+            let width = own.as_ref().map(|v| v.width).unwrap_or_else(|| {
+                sizes
+                    .iter()
+                    .find(|(id, _, _)| id == ty)
+                    .map_or(SUMO_DEFAULT_WIDTH, |s| s.2)
+            });
             car = Some((length, width));
             let (tr, sum) = road_users_from_fcd(&tracks, vehicle, &sizes).map_err(|x| e(&x))?;
             src["road_users"] = json!(sum.road_users);
@@ -1010,9 +1385,20 @@ fn load_fit_data(a: &FitInput) -> Result<FitData, String> {
             src["road_users_of_default_size"] = json!(sum.default_size);
             traffic = Some(tr);
         }
-        Ok(FitData { rows, source: src, course, name: fcd.display().to_string(), car, traffic, skip: Some(vehicle.to_string()) })
+        Ok(FitData {
+            rows,
+            source: src,
+            course,
+            name: fcd.display().to_string(),
+            car,
+            traffic,
+            skip: Some(vehicle.to_string()),
+        })
     } else {
-        let log = a.log.as_ref().ok_or("give log= (with course=) or fcd= (with vehicle= and scenario=)")?;
+        let log = a
+            .log
+            .as_ref()
+            .ok_or("give log= (with course=) or fcd= (with vehicle= and scenario=)")?;
         let course = a.course.clone().ok_or("log= needs course=FILE")?;
         let rows = riskfield_model::read_log(log).map_err(|x| e(&x))?;
         let mut src = json!({"log": log});
@@ -1020,12 +1406,21 @@ fn load_fit_data(a: &FitInput) -> Result<FitData, String> {
             Some(p) => {
                 let t = riskfield_model::Traffic::load(p).map_err(|x| e(&x))?;
                 src["others"] = json!(p);
-                src["road_users"] = json!(t.tracks().iter().map(|t| t.id.clone()).collect::<Vec<_>>());
+                src["road_users"] =
+                    json!(t.tracks().iter().map(|t| t.id.clone()).collect::<Vec<_>>());
                 Some(t)
             }
             None => None,
         };
-        Ok(FitData { rows, source: src, course, name: log.display().to_string(), car: None, traffic, skip: None })
+        Ok(FitData {
+            rows,
+            source: src,
+            course,
+            name: log.display().to_string(),
+            car: None,
+            traffic,
+            skip: None,
+        })
     }
 }
 
@@ -1076,25 +1471,44 @@ fn fit(
     let kind: RiskKind = risk.parse().map_err(PyValueError::new_err)?;
     let path = kind == RiskKind::Path;
     if !(level > 0.0 && level < 1.0) {
-        return Err(PyValueError::new_err(format!("level = {level} must be between 0 and 1")));
+        return Err(PyValueError::new_err(format!(
+            "level = {level} must be between 0 and 1"
+        )));
     }
     if !(1..=100_000).contains(&smooth) {
-        return Err(PyValueError::new_err(format!("smooth = {smooth} must be between 1 and 100000 rows")));
+        return Err(PyValueError::new_err(format!(
+            "smooth = {smooth} must be between 1 and 100000 rows"
+        )));
     }
     if bootstrap > 100_000 {
-        return Err(PyValueError::new_err(format!("bootstrap = {bootstrap} must be at most 100000 replicates")));
+        return Err(PyValueError::new_err(format!(
+            "bootstrap = {bootstrap} must be at most 100000 replicates"
+        )));
     }
     let segmented = match segments {
         None => false,
         Some("obstacles") => true,
-        Some(o) => return Err(PyValueError::new_err(format!("segments = {o:?}: the only split is \"obstacles\""))),
+        Some(o) => {
+            return Err(PyValueError::new_err(format!(
+                "segments = {o:?}: the only split is \"obstacles\""
+            )))
+        }
     };
     if let Some((l, w)) = footprint {
         if !(l.is_finite() && l > 0.0 && w.is_finite() && w > 0.0) {
-            return Err(PyValueError::new_err(format!("footprint = ({l}, {w}): two positive numbers (m)")));
+            return Err(PyValueError::new_err(format!(
+                "footprint = ({l}, {w}): two positive numbers (m)"
+            )));
         }
     }
-    let preview = search_of(preview, preview_search, search_tol, "preview time", Some(Search::paper_previews()))?.expect("a default is given");
+    let preview = search_of(
+        preview,
+        preview_search,
+        search_tol,
+        "preview time",
+        Some(Search::paper_previews()),
+    )?
+    .expect("a default is given");
     let time_gap_given = time_gap.is_some_and(|t| !t.is_none()) || time_gap_search.is_some();
     if !path {
         if let Some(p) = &others {
@@ -1105,29 +1519,72 @@ fn fit(
         }
     }
     if let (Some(p), Some(_)) = (&others, &fcd) {
-        return Err(PyValueError::new_err(format!("others = {}: with fcd= the road users are the FCD file's other vehicles", p.display())));
+        return Err(PyValueError::new_err(format!(
+            "others = {}: with fcd= the road users are the FCD file's other vehicles",
+            p.display()
+        )));
     }
-    let time_gap = if path { search_of(time_gap, time_gap_search, search_tol, "time gap", Some(Search::Fixed(1.0)))? } else { None };
-    for (what, p) in [("course", &course), ("log", &log), ("fcd", &fcd), ("scenario", &scenario), ("others", &others)] {
+    let time_gap = if path {
+        search_of(
+            time_gap,
+            time_gap_search,
+            search_tol,
+            "time gap",
+            Some(Search::Fixed(1.0)),
+        )?
+    } else {
+        None
+    };
+    for (what, p) in [
+        ("course", &course),
+        ("log", &log),
+        ("fcd", &fcd),
+        ("scenario", &scenario),
+        ("others", &others),
+    ] {
         if let Some(p) = p {
             must_exist(p, what)?;
         }
     }
-    let input = FitInput { course, log, fcd, vehicle, scenario, vehicle_length, others, path };
+    let input = FitInput {
+        course,
+        log,
+        fcd,
+        vehicle,
+        scenario,
+        vehicle_length,
+        others,
+        path,
+    };
     let fit_opts = riskfield_fit::FitOptions {
         intervals,
         level,
         unbounded_scale,
-        bootstrap: (bootstrap > 0).then_some(riskfield_fit::Bootstrap { replicates: bootstrap, seed: bootstrap_seed }),
+        bootstrap: (bootstrap > 0).then_some(riskfield_fit::Bootstrap {
+            replicates: bootstrap,
+            seed: bootstrap_seed,
+        }),
         ..riskfield_fit::FitOptions::default()
     };
     let text = py.allow_threads(|| -> Result<String, String> {
-        let FitData { rows, source, course: course_path, name, car, traffic, skip } = load_fit_data(&input)?;
+        let FitData {
+            rows,
+            source,
+            course: course_path,
+            name,
+            car,
+            traffic,
+            skip,
+        } = load_fit_data(&input)?;
         let c = Arc::new(Course::load(&course_path).map_err(|e| e.to_string())?);
         let u1 = if path { "-3:1:21" } else { "-1:1:21" };
-        let grid = riskfield_model::ControlGrid::parse(u1, "-0.5:0.5:21").map_err(|e| e.to_string())?;
+        let grid =
+            riskfield_model::ControlGrid::parse(u1, "-0.5:0.5:21").map_err(|e| e.to_string())?;
         let term = match footprint {
-            Some((l, w)) => riskfield_model::ObstacleTerm::Footprint { length: l, width: w },
+            Some((l, w)) => riskfield_model::ObstacleTerm::Footprint {
+                length: l,
+                width: w,
+            },
             None => riskfield_model::ObstacleTerm::Paper,
         };
         let first = match &preview {
@@ -1142,16 +1599,41 @@ fn fit(
                 Some(Search::Fixed(t)) => *t,
                 _ => d.time_gap,
             };
-            RiskField::path(c.clone(), grid.clone(), first, riskfield_model::PathRisk { length, width, time_gap: tau, ..d })
+            RiskField::path(
+                c.clone(),
+                grid.clone(),
+                first,
+                riskfield_model::PathRisk {
+                    length,
+                    width,
+                    time_gap: tau,
+                    ..d
+                },
+            )
         } else {
             RiskField::new(c.clone(), grid.clone(), first, term)
         }
         .map_err(|e| e.to_string())?;
-        let users = traffic.as_ref().map(|t| RoadUsers { traffic: t, skip: skip.as_deref() });
+        let users = traffic.as_ref().map(|t| RoadUsers {
+            traffic: t,
+            skip: skip.as_deref(),
+        });
         let smp = samples_from_rows(&rows, &grid, smooth, &name).map_err(|e| e.to_string())?;
-        let opts = riskfield_fit::trial::TrialOptions { preview: preview.clone(), width: None, fit: fit_opts.clone() };
+        let opts = riskfield_fit::trial::TrialOptions {
+            preview: preview.clone(),
+            width: None,
+            fit: fit_opts.clone(),
+        };
         let fit_one = |label: &str, s: &[Sample]| -> Result<Map<String, Value>, String> {
-            let t = riskfield_fit::trial::fit_trial_among(&field, s, users, time_gap.as_ref(), &opts, &mut ()).map_err(|e| format!("{label}: {e}"))?;
+            let t = riskfield_fit::trial::fit_trial_among(
+                &field,
+                s,
+                users,
+                time_gap.as_ref(),
+                &opts,
+                &mut (),
+            )
+            .map_err(|e| format!("{label}: {e}"))?;
             Ok(riskfield_fit::report::trial_json(&t, &preview, None))
         };
         let mut out = fit_one(&name, &smp.samples)?;
@@ -1168,11 +1650,27 @@ fn fit(
                 let sub: Vec<Sample> = seg.samples.iter().map(|&i| smp.samples[i]).collect();
                 let mut m = Map::new();
                 m.insert("segment".into(), json!(k));
-                m.insert("obstacle".into(), if seg.obstacle == usize::MAX { Value::Null } else { json!(seg.obstacle) });
-                m.insert("stations".into(), json!([f(seg.stations.0), f(seg.stations.1)]));
+                m.insert(
+                    "obstacle".into(),
+                    if seg.obstacle == usize::MAX {
+                        Value::Null
+                    } else {
+                        json!(seg.obstacle)
+                    },
+                );
+                m.insert(
+                    "stations".into(),
+                    json!([f(seg.stations.0), f(seg.stations.1)]),
+                );
                 if sub.len() < 2 {
                     m.insert("samples".into(), json!(sub.len()));
-                    m.insert("error".into(), json!(format!("segment {k} has {} samples; at least 2 are needed", sub.len())));
+                    m.insert(
+                        "error".into(),
+                        json!(format!(
+                            "segment {k} has {} samples; at least 2 are needed",
+                            sub.len()
+                        )),
+                    );
                 } else {
                     match fit_one(&format!("segment {k}"), &sub) {
                         Ok(r) => m.extend(r),
@@ -1189,7 +1687,11 @@ fn fit(
         serde_json::to_string(&Value::Object(out)).map_err(|e| e.to_string())
     });
     let text = text.map_err(PyValueError::new_err)?;
-    Ok(py.import("json")?.getattr("loads")?.call1((text,))?.unbind())
+    Ok(py
+        .import("json")?
+        .getattr("loads")?
+        .call1((text,))?
+        .unbind())
 }
 
 /// Rebuilds a pickled [`PyDriver`] (its `__reduce__`): the same arguments, then the stream
@@ -1211,7 +1713,17 @@ fn _restore_driver(
 ) -> PyResult<PyDriver> {
     let w = weights.into_pyobject(py)?;
     let sd = seed.into_pyobject(py)?;
-    let mut d = PyDriver::new(course, &w, risk, preview, Some(sd.as_any()), obstacle_term, length, width, time_gap)?;
+    let mut d = PyDriver::new(
+        course,
+        &w,
+        risk,
+        preview,
+        Some(sd.as_any()),
+        obstacle_term,
+        length,
+        width,
+        time_gap,
+    )?;
     for _ in 0..draws {
         d.sampler.uniform();
     }
@@ -1240,9 +1752,22 @@ fn to_sumo(cx: f64, cy: f64, psi: f64, length: f64) -> (f64, f64, f64) {
 /// of a vehicle: `getPosition` (front bumper), `getAngle` (compass degrees), `getSpeed`,
 /// `getLength`, `getWidth`.
 #[pyfunction]
-fn road_user_from_sumo(py: Python<'_>, x: f64, y: f64, angle: f64, speed: f64, length: f64, width: f64) -> PyResult<PyObject> {
+fn road_user_from_sumo(
+    py: Python<'_>,
+    x: f64,
+    y: f64,
+    angle: f64,
+    speed: f64,
+    length: f64,
+    width: f64,
+) -> PyResult<PyObject> {
     let (cx, cy, psi) = from_sumo(x, y, angle, length);
-    Ok(ROAD_USER_T.get(py).expect("made at import").bind(py).call1((cx, cy, psi, speed, length, width))?.unbind())
+    Ok(ROAD_USER_T
+        .get(py)
+        .expect("made at import")
+        .bind(py)
+        .call1((cx, cy, psi, speed, length, width))?
+        .unbind())
 }
 
 /// The extension module.
@@ -1250,7 +1775,12 @@ fn road_user_from_sumo(py: Python<'_>, x: f64, y: f64, angle: f64, speed: f64, l
 fn _riskfield(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
     let state = named_tuple(py, "State", &["x", "y", "v", "psi"], "A driver's state: the car's centre x, y (m), speed v (m/s), math heading psi (rad, counter-clockwise from +x).")?;
-    let control = named_tuple(py, "Control", &["u1", "u2"], "A control: acceleration u1 (m/s^2) and turn rate u2 (rad/s).")?;
+    let control = named_tuple(
+        py,
+        "Control",
+        &["u1", "u2"],
+        "A control: acceleration u1 (m/s^2) and turn rate u2 (rad/s).",
+    )?;
     let user = named_tuple(
         py,
         "RoadUser",

@@ -66,7 +66,12 @@ fn main() -> ExitCode {
         Ok(cli) => cli,
         Err(e) => {
             use clap::error::ErrorKind;
-            if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand) {
+            if matches!(
+                e.kind(),
+                ErrorKind::DisplayHelp
+                    | ErrorKind::DisplayVersion
+                    | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+            ) {
                 e.exit();
             }
             // One line for the user, like every other error of this command.
@@ -130,7 +135,16 @@ fn cap_words(line: &str) -> String {
     if line.len() <= 200 {
         return line.to_string();
     }
-    line.split(' ').map(|w| if w.chars().count() > 200 { cmd::common::cap(w) } else { w.to_string() }).collect::<Vec<_>>().join(" ")
+    line.split(' ')
+        .map(|w| {
+            if w.chars().count() > 200 {
+                cmd::common::cap(w)
+            } else {
+                w.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 #[cfg(test)]
@@ -146,7 +160,11 @@ mod readme_forms {
     /// The `riskfield ...` lines of the code blocks of README.md and the guide, with
     /// continuation lines joined and trailing comments dropped.
     fn readme_commands() -> Vec<String> {
-        let text = super::reference::documents().into_iter().map(|(_, t)| t).collect::<Vec<_>>().join("\n");
+        let text = super::reference::documents()
+            .into_iter()
+            .map(|(_, t)| t)
+            .collect::<Vec<_>>()
+            .join("\n");
         let lines: Vec<&str> = text.lines().collect();
         let (mut fenced, mut out, mut i) = (false, Vec::new(), 0);
         while i < lines.len() {
@@ -157,7 +175,11 @@ mod readme_forms {
                 let mut full = l.trim().to_string();
                 while full.ends_with('\\') && i + 1 < lines.len() {
                     i += 1;
-                    full = format!("{} {}", full.trim_end_matches('\\').trim_end(), lines[i].trim());
+                    full = format!(
+                        "{} {}",
+                        full.trim_end_matches('\\').trim_end(),
+                        lines[i].trim()
+                    );
                 }
                 let full = full.split("  #").next().unwrap_or(&full).trim().to_string();
                 out.push(full);
@@ -175,8 +197,17 @@ mod readme_forms {
                 let b = a + cmd[a..].find(close).expect("closed group");
                 let inner = &cmd[a + 1..b];
                 // `paper|footprint` inside a value is one option with a choice of values.
-                let alternatives: Vec<&str> = if inner.contains(" | ") { inner.split(" | ").collect() } else { vec![inner] };
-                return alternatives.iter().flat_map(|alt| expand(&format!("{}{}{}", &cmd[..a], alt.trim(), &cmd[b + 1..]))).collect();
+                let alternatives: Vec<&str> = if inner.contains(" | ") {
+                    inner.split(" | ").collect()
+                } else {
+                    vec![inner]
+                };
+                return alternatives
+                    .iter()
+                    .flat_map(|alt| {
+                        expand(&format!("{}{}{}", &cmd[..a], alt.trim(), &cmd[b + 1..]))
+                    })
+                    .collect();
             }
         }
         vec![cmd.to_string()]
@@ -185,7 +216,11 @@ mod readme_forms {
     /// Placeholders replaced by values of the right kind; negative ones where a value can be.
     fn concrete(cmd: &str) -> Vec<String> {
         let path = cmd.contains("--risk path");
-        let params = if path { "0.544,50,0.05,1.416,40.782,5" } else { "0.544,16.349,0,1.416,40.782" };
+        let params = if path {
+            "0.544,50,0.05,1.416,40.782,5"
+        } else {
+            "0.544,16.349,0,1.416,40.782"
+        };
         let mut args: Vec<String> = Vec::new();
         let words: Vec<&str> = cmd.split_whitespace().skip(1).collect();
         for (k, w) in words.iter().enumerate() {
@@ -197,7 +232,9 @@ mod readme_forms {
                 ("--start", _) => "-5,0,20,0".into(),
                 ("--route", _) => "e00,e01".into(),
                 (_, "FITS...") => "fit.json".into(),
-                (_, "C" | "F" | "L" | "DIR" | "FILE" | "N.net.xml" | "FILE.rou.xml") => format!("{}.file", w.to_lowercase()),
+                (_, "C" | "F" | "L" | "DIR" | "FILE" | "N.net.xml" | "FILE.rou.xml") => {
+                    format!("{}.file", w.to_lowercase())
+                }
                 (_, "P" | "S" | "M") => "1.2".into(),
                 (_, "N") => "10".into(),
                 (_, "ID") => "ego".into(),
@@ -210,13 +247,19 @@ mod readme_forms {
     }
 
     fn parses(args: &[String]) -> Result<(), String> {
-        Cli::try_parse_from(std::iter::once("riskfield".to_string()).chain(args.iter().cloned())).map(|_| ()).map_err(|e| e.to_string())
+        Cli::try_parse_from(std::iter::once("riskfield".to_string()).chain(args.iter().cloned()))
+            .map(|_| ())
+            .map_err(|e| e.to_string())
     }
 
     #[test]
     fn every_readme_command_form_parses() {
         let commands = readme_commands();
-        assert!(commands.len() >= 20, "found only {} commands in README.md and docs/src", commands.len());
+        assert!(
+            commands.len() >= 20,
+            "found only {} commands in README.md and docs/src",
+            commands.len()
+        );
         let mut failures = Vec::new();
         let mut forms = 0;
         // `riskfield population <COMMAND>`: clap's second usage line of a command that takes
@@ -227,11 +270,20 @@ mod readme_forms {
                 let args = concrete(&e);
                 forms += 1;
                 if let Err(err) = parses(&args) {
-                    failures.push(format!("{c}\n    as {}\n    {}", args.join(" "), err.lines().next().unwrap_or("")));
+                    failures.push(format!(
+                        "{c}\n    as {}\n    {}",
+                        args.join(" "),
+                        err.lines().next().unwrap_or("")
+                    ));
                 }
             }
         }
-        assert!(failures.is_empty(), "{} of {forms} documented forms refused:\n{}", failures.len(), failures.join("\n"));
+        assert!(
+            failures.is_empty(),
+            "{} of {forms} documented forms refused:\n{}",
+            failures.len(),
+            failures.join("\n")
+        );
     }
 
     #[test]
@@ -267,20 +319,42 @@ mod reference {
     /// README.md and the guide's chapters, with their texts.
     pub(super) fn documents() -> Vec<(PathBuf, String)> {
         let mut files = vec![root().join("README.md")];
-        let mut guide: Vec<PathBuf> =
-            std::fs::read_dir(root().join("docs/src")).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|x| x == "md")).collect();
+        let mut guide: Vec<PathBuf> = std::fs::read_dir(root().join("docs/src"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "md"))
+            .collect();
         guide.sort();
         files.extend(guide);
-        files.into_iter().map(|f| (f.clone(), std::fs::read_to_string(&f).unwrap_or_else(|e| panic!("{}: {e}", f.display())))).collect()
+        files
+            .into_iter()
+            .map(|f| {
+                (
+                    f.clone(),
+                    std::fs::read_to_string(&f).unwrap_or_else(|e| panic!("{}: {e}", f.display())),
+                )
+            })
+            .collect()
     }
 
     fn walk(cmd: &mut clap::Command, path: &str, out: &mut String, toc: &mut String, depth: usize) {
-        let name = if path.is_empty() { cmd.get_name().to_string() } else { format!("{path} {}", cmd.get_name()) };
+        let name = if path.is_empty() {
+            cmd.get_name().to_string()
+        } else {
+            format!("{path} {}", cmd.get_name())
+        };
         let anchor = name.replace(' ', "-");
         toc.push_str(&format!("{}- [`{name}`](#{anchor})\n", "  ".repeat(depth)));
         let help = cmd.render_long_help().to_string();
-        out.push_str(&format!("\n## `{name}`\n\n```text\n{}\n```\n", help.trim_end()));
-        let mut subs: Vec<clap::Command> = cmd.get_subcommands().filter(|s| !s.is_hide_set() && s.get_name() != "help").cloned().collect();
+        out.push_str(&format!(
+            "\n## `{name}`\n\n```text\n{}\n```\n",
+            help.trim_end()
+        ));
+        let mut subs: Vec<clap::Command> = cmd
+            .get_subcommands()
+            .filter(|s| !s.is_hide_set() && s.get_name() != "help")
+            .cloned()
+            .collect();
         for s in subs.iter_mut() {
             walk(s, &name, out, toc, depth + 1);
         }

@@ -19,8 +19,20 @@ fn scenario() -> PathBuf {
 fn summary(out: &Path) -> Vec<HashMap<String, String>> {
     let text = read(out.join("summary.csv"));
     let mut lines = text.lines();
-    let head: Vec<String> = lines.next().unwrap().split(',').map(str::to_owned).collect();
-    lines.map(|l| head.iter().cloned().zip(l.split(',').map(str::to_owned)).collect()).collect()
+    let head: Vec<String> = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(str::to_owned)
+        .collect();
+    lines
+        .map(|l| {
+            head.iter()
+                .cloned()
+                .zip(l.split(',').map(str::to_owned))
+                .collect()
+        })
+        .collect()
 }
 
 /// One FCD record: time, car centre (from the front bumper), speed.
@@ -37,7 +49,11 @@ fn fcd(path: &Path) -> HashMap<String, Vec<Rec>> {
     let mut out: HashMap<String, Vec<Rec>> = HashMap::new();
     let mut t = 0.0;
     for line in read(path.to_owned()).lines() {
-        let attr = |k: &str| line.split(&format!(" {k}=\"")).nth(1).and_then(|r| r.split('"').next());
+        let attr = |k: &str| {
+            line.split(&format!(" {k}=\""))
+                .nth(1)
+                .and_then(|r| r.split('"').next())
+        };
         let num = |k: &str| attr(k).unwrap().parse::<f64>().unwrap();
         let l = line.trim_start();
         if l.starts_with("<timestep") {
@@ -45,7 +61,14 @@ fn fcd(path: &Path) -> HashMap<String, Vec<Rec>> {
         } else if l.starts_with("<vehicle") {
             let psi = (90.0 - num("angle")).to_radians();
             let (x, y) = (num("x") - 2.25 * psi.cos(), num("y") - 2.25 * psi.sin());
-            out.entry(attr("id").unwrap().to_owned()).or_default().push(Rec { t, x, y, v: num("speed") });
+            out.entry(attr("id").unwrap().to_owned())
+                .or_default()
+                .push(Rec {
+                    t,
+                    x,
+                    y,
+                    v: num("speed"),
+                });
         }
     }
     out
@@ -56,7 +79,11 @@ fn fcd(path: &Path) -> HashMap<String, Vec<Rec>> {
 fn check_course_end(risk: &str, params: &str, n: usize) {
     let d = tempfile::tempdir().unwrap();
     let drivers = d.path().join("drivers.csv");
-    let head = if params.split(',').count() == 6 { "id,A,B,C,D,E,F" } else { "id,A,B,C,D,E" };
+    let head = if params.split(',').count() == 6 {
+        "id,A,B,C,D,E,F"
+    } else {
+        "id,A,B,C,D,E"
+    };
     let rows: String = (0..n).map(|i| format!("d{i},{params}\n")).collect();
     std::fs::write(&drivers, format!("{head}\n{rows}")).unwrap();
     let out = d.path().join("out");
@@ -67,7 +94,15 @@ fn check_course_end(risk: &str, params: &str, n: usize) {
         .arg(&drivers)
         // Each ego keeps the right lane: this is about the end of the route, not about going
         // round the last tire through the left lane (the lane choice tests do that).
-        .args(["--lane-choice", "off", "--jobs", "2", "--seed", "0", "--out"])
+        .args([
+            "--lane-choice",
+            "off",
+            "--jobs",
+            "2",
+            "--seed",
+            "0",
+            "--out",
+        ])
         .arg(&out)
         .output()
         .unwrap());
@@ -79,15 +114,32 @@ fn check_course_end(risk: &str, params: &str, n: usize) {
     let mut all_fine = true;
     for r in &rows {
         let id = &r["id"];
-        let num = |k: &str| r[k].parse::<f64>().unwrap_or_else(|e| panic!("{id}: {k} = {:?}: {e}", r[k]));
+        let num = |k: &str| {
+            r[k].parse::<f64>()
+                .unwrap_or_else(|e| panic!("{id}: {k} = {:?}: {e}", r[k]))
+        };
         let recs = &fcd(&out.join("runs").join(&r["run"]).join("fcd.xml"))[id.as_str()];
         let last = *recs.last().unwrap();
         let near_last = course.nearest(last.x, last.y);
         // The last 20 s, and the largest speed drop within 1.5 s there.
         let tail: Vec<&Rec> = recs.iter().filter(|q| q.t >= last.t - 20.0).collect();
-        let worst_offset = tail.iter().map(|q| course.nearest(q.x, q.y).distance).fold(0.0, f64::max);
-        let past_end = tail.iter().filter(|q| course.nearest(q.x, q.y).station >= end).count();
-        let drop = tail.iter().map(|a| tail.iter().filter(|b| b.t > a.t && b.t <= a.t + 1.5 + 1e-9).map(|b| a.v - b.v).fold(0.0, f64::max)).fold(0.0, f64::max);
+        let worst_offset = tail
+            .iter()
+            .map(|q| course.nearest(q.x, q.y).distance)
+            .fold(0.0, f64::max);
+        let past_end = tail
+            .iter()
+            .filter(|q| course.nearest(q.x, q.y).station >= end)
+            .count();
+        let drop = tail
+            .iter()
+            .map(|a| {
+                tail.iter()
+                    .filter(|b| b.t > a.t && b.t <= a.t + 1.5 + 1e-9)
+                    .map(|b| a.v - b.v)
+                    .fold(0.0, f64::max)
+            })
+            .fold(0.0, f64::max);
         report.push(format!(
             "{id}: finished {} after {} s, rms {:.3} m, excursion {:.3} m, road departures {}, SUMO off the road {}, emergency stops {}; FCD: last record at t = {} with its front {:.2} m before the end, \
              {:.2} m off the centre line; last 20 s: {:.2} m off at most, {past_end} records past the end, largest speed drop in 1.5 s {:.2} m/s",
@@ -124,7 +176,11 @@ fn check_course_end(risk: &str, params: &str, n: usize) {
             report.last_mut().unwrap().push_str("  <- wrong");
         }
     }
-    assert!(all_fine, "{risk} {params} at the end of the course:\n{}", report.join("\n"));
+    assert!(
+        all_fine,
+        "{risk} {params} at the end of the course:\n{}",
+        report.join("\n")
+    );
     println!("{risk} {params}:\n{}", report.join("\n"));
 }
 

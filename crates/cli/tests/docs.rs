@@ -15,13 +15,15 @@
 //! - `<!-- doc-test: exit 2 -->`: the block must end with that status (an example of an error);
 //! - `<!-- doc-test: skip REASON -->`: not run, with the reason printed (a display, a cluster).
 
-
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .canonicalize()
+        .unwrap()
 }
 
 /// How a block is run.
@@ -47,18 +49,35 @@ fn parse_directives(text: &str, file: &Path, line: usize) -> Directives {
         if let Some(rest) = part.strip_prefix("set ") {
             let mut it = rest.split_whitespace();
             let (Some(opt), Some(value), None) = (it.next(), it.next(), it.next()) else {
-                panic!("{}:{line}: `set` takes an option and one value: {part:?}", file.display());
+                panic!(
+                    "{}:{line}: `set` takes an option and one value: {part:?}",
+                    file.display()
+                );
             };
-            assert!(opt.starts_with("--"), "{}:{line}: `set` needs a long option: {part:?}", file.display());
+            assert!(
+                opt.starts_with("--"),
+                "{}:{line}: `set` needs a long option: {part:?}",
+                file.display()
+            );
             d.sets.push((opt.to_string(), value.to_string()));
         } else if let Some(rest) = part.strip_prefix("exit ") {
-            d.exit = rest.trim().parse().unwrap_or_else(|_| panic!("{}:{line}: bad exit status {rest:?}", file.display()));
+            d.exit = rest
+                .trim()
+                .parse()
+                .unwrap_or_else(|_| panic!("{}:{line}: bad exit status {rest:?}", file.display()));
         } else if let Some(rest) = part.strip_prefix("skip") {
             let reason = rest.trim();
-            assert!(!reason.is_empty(), "{}:{line}: `skip` needs a reason", file.display());
+            assert!(
+                !reason.is_empty(),
+                "{}:{line}: `skip` needs a reason",
+                file.display()
+            );
             d.skip = Some(reason.to_string());
         } else {
-            panic!("{}:{line}: unknown doc-test directive {part:?}", file.display());
+            panic!(
+                "{}:{line}: unknown doc-test directive {part:?}",
+                file.display()
+            );
         }
     }
     d
@@ -85,16 +104,39 @@ fn blocks(file: &Path) -> Vec<Block> {
             code.push('\n');
             i += 1;
         }
-        assert!(i < lines.len(), "{}:{}: code block never closed", file.display(), start + 1);
+        assert!(
+            i < lines.len(),
+            "{}:{}: code block never closed",
+            file.display(),
+            start + 1
+        );
         i += 1;
-        let before = if start > 0 { lines[start - 1].trim() } else { "" };
-        let directive = before.strip_prefix("<!-- doc-test:").and_then(|r| r.strip_suffix("-->"));
+        let before = if start > 0 {
+            lines[start - 1].trim()
+        } else {
+            ""
+        };
+        let directive = before
+            .strip_prefix("<!-- doc-test:")
+            .and_then(|r| r.strip_suffix("-->"));
         if info.split([',', ' ']).next() != Some("sh") {
-            assert!(directive.is_none(), "{}:{}: a doc-test directive on a block that is not `sh`", file.display(), start + 1);
+            assert!(
+                directive.is_none(),
+                "{}:{}: a doc-test directive on a block that is not `sh`",
+                file.display(),
+                start + 1
+            );
             continue;
         }
-        let how = directive.map(|d| parse_directives(d, file, start)).unwrap_or_default();
-        out.push(Block { file: file.to_path_buf(), line: start + 1, code, how });
+        let how = directive
+            .map(|d| parse_directives(d, file, start))
+            .unwrap_or_default();
+        out.push(Block {
+            file: file.to_path_buf(),
+            line: start + 1,
+            code,
+            how,
+        });
     }
     out
 }
@@ -105,10 +147,16 @@ fn adapted(b: &Block) -> String {
     for (opt, value) in &b.how.sets {
         let pat = format!("{opt} ");
         let Some(at) = code.find(&pat) else {
-            panic!("{}:{}: `set {opt}`: the block has no {opt} (the directive is stale)", b.file.display(), b.line);
+            panic!(
+                "{}:{}: `set {opt}`: the block has no {opt} (the directive is stale)",
+                b.file.display(),
+                b.line
+            );
         };
         let from = at + pat.len();
-        let len = code[from..].find(|c: char| c.is_whitespace()).unwrap_or(code.len() - from);
+        let len = code[from..]
+            .find(|c: char| c.is_whitespace())
+            .unwrap_or(code.len() - from);
         code.replace_range(from..from + len, value);
     }
     code
@@ -133,10 +181,18 @@ const LIMIT: Duration = Duration::from_secs(600);
 /// Runs one file's blocks in order; returns the failures, one message each.
 fn run_file(root: &Path, file: &Path) -> Vec<String> {
     let exe = PathBuf::from(env!("CARGO_BIN_EXE_riskfield"));
-    let path = format!("{}:{}", exe.parent().unwrap().display(), std::env::var("PATH").unwrap_or_default());
+    let path = format!(
+        "{}:{}",
+        exe.parent().unwrap().display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
     let dir = sandbox(root);
     let mut failures = Vec::new();
-    let rel = file.strip_prefix(root).unwrap_or(file).display().to_string();
+    let rel = file
+        .strip_prefix(root)
+        .unwrap_or(file)
+        .display()
+        .to_string();
     for b in blocks(file) {
         if let Some(why) = &b.how.skip {
             eprintln!("{rel}:{}: skipped ({why})", b.line);
@@ -148,7 +204,10 @@ fn run_file(root: &Path, file: &Path) -> Vec<String> {
             .args(["-euo", "pipefail", "-c", &code])
             .current_dir(dir.path())
             .env("PATH", &path)
-            .env("SUMO_HOME", std::env::var("SUMO_HOME").unwrap_or_else(|_| "/usr/share/sumo".into()))
+            .env(
+                "SUMO_HOME",
+                std::env::var("SUMO_HOME").unwrap_or_else(|_| "/usr/share/sumo".into()),
+            )
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -230,7 +289,12 @@ fn every_shell_example_of_the_docs_runs() {
         }
     });
     let failures = failures.into_inner().unwrap();
-    assert!(failures.is_empty(), "{} documented example(s) failed:\n\n{}", failures.len(), failures.join("\n\n"));
+    assert!(
+        failures.is_empty(),
+        "{} documented example(s) failed:\n\n{}",
+        failures.len(),
+        failures.join("\n\n")
+    );
 }
 
 #[test]
@@ -239,10 +303,21 @@ fn directives_parse_and_apply() {
     let d = parse_directives("set --drivers 4; exit 2", f, 1);
     assert_eq!(d.sets, vec![("--drivers".to_string(), "4".to_string())]);
     assert_eq!(d.exit, 2);
-    let b = Block { file: f.into(), line: 1, code: "riskfield population --drivers 1000 --jobs 2\n".into(), how: d };
+    let b = Block {
+        file: f.into(),
+        line: 1,
+        code: "riskfield population --drivers 1000 --jobs 2\n".into(),
+        how: d,
+    };
     assert_eq!(adapted(&b), "riskfield population --drivers 4 --jobs 2\n");
-    let stale = Block { how: parse_directives("set --seeds 3", f, 1), ..b };
-    assert!(std::panic::catch_unwind(|| adapted(&stale)).is_err(), "a directive naming an absent option must fail");
+    let stale = Block {
+        how: parse_directives("set --seeds 3", f, 1),
+        ..b
+    };
+    assert!(
+        std::panic::catch_unwind(|| adapted(&stale)).is_err(),
+        "a directive naming an absent option must fail"
+    );
 }
 
 #[test]
@@ -255,7 +330,10 @@ fn the_guide_lists_every_chapter() {
         if name == "SUMMARY.md" {
             continue;
         }
-        assert!(summary.contains(&format!("({name})")), "docs/src/{name} is not listed in docs/src/SUMMARY.md");
+        assert!(
+            summary.contains(&format!("({name})")),
+            "docs/src/{name} is not listed in docs/src/SUMMARY.md"
+        );
     }
 }
 
@@ -319,12 +397,23 @@ fn every_link_between_the_documents_resolves() {
                     continue;
                 }
                 let (file, frag) = target.split_once('#').unwrap_or((&target, ""));
-                let path = if file.is_empty() { f.clone() } else { dir.join(file) };
-                let here = format!("{}:{}: ({target})", f.strip_prefix(&root).unwrap().display(), n + 1);
+                let path = if file.is_empty() {
+                    f.clone()
+                } else {
+                    dir.join(file)
+                };
+                let here = format!(
+                    "{}:{}: ({target})",
+                    f.strip_prefix(&root).unwrap().display(),
+                    n + 1
+                );
                 if !path.exists() {
                     broken.push(format!("{here}: no file {}", path.display()));
                 } else if !frag.is_empty() && path.extension().is_some_and(|x| x == "md") {
-                    if !anchors(&std::fs::read_to_string(&path).unwrap()).iter().any(|a| a == frag) {
+                    if !anchors(&std::fs::read_to_string(&path).unwrap())
+                        .iter()
+                        .any(|a| a == frag)
+                    {
                         broken.push(format!("{here}: no heading #{frag}"));
                     }
                 }

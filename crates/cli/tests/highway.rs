@@ -21,8 +21,14 @@ fn scenario() -> Option<PathBuf> {
     }
     let dir = root().join("sumo-scenarios/highway");
     if !dir.join("highway.sumocfg").is_file() {
-        let o = Command::new(root().join("scripts/make-highway-scenario.sh")).output().unwrap();
-        assert!(o.status.success(), "make-highway-scenario.sh: {}", String::from_utf8_lossy(&o.stderr));
+        let o = Command::new(root().join("scripts/make-highway-scenario.sh"))
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "make-highway-scenario.sh: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
     }
     Some(dir)
 }
@@ -34,16 +40,40 @@ fn the_generator_builds_the_scenario_from_the_installed_network() {
         return;
     }
     let d = tempfile::tempdir().unwrap();
-    let o = Command::new(root().join("scripts/make-highway-scenario.sh")).arg(d.path()).output().unwrap();
+    let o = Command::new(root().join("scripts/make-highway-scenario.sh"))
+        .arg(d.path())
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert_eq!(std::fs::read(d.path().join("highway.net.xml")).unwrap(), std::fs::read(NET).unwrap(), "the network is the installed one");
+    assert_eq!(
+        std::fs::read(d.path().join("highway.net.xml")).unwrap(),
+        std::fs::read(NET).unwrap(),
+        "the network is the installed one"
+    );
     let routes = std::fs::read_to_string(d.path().join("highway.rou.xml")).unwrap();
-    for needle in [r#"<vType id="ego""#, r#"<route id="ego""#, r#"<route id="ramp""#, r#"<flow id="fast""#, r#"<flow id="slow""#, r#"<flow id="truck""#, r#"<flow id="ramp""#] {
+    for needle in [
+        r#"<vType id="ego""#,
+        r#"<route id="ego""#,
+        r#"<route id="ramp""#,
+        r#"<flow id="fast""#,
+        r#"<flow id="slow""#,
+        r#"<flow id="truck""#,
+        r#"<flow id="ramp""#,
+    ] {
         assert!(routes.contains(needle), "no {needle} in {routes}");
     }
     // SUMO loads it on its own (200 s, no error).
-    let o = Command::new("sumo").arg("-c").arg(d.path().join("highway.sumocfg")).args(["--end", "200", "--no-step-log"]).output().unwrap();
-    assert!(o.status.success() && !String::from_utf8_lossy(&o.stderr).contains("Error"), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = Command::new("sumo")
+        .arg("-c")
+        .arg(d.path().join("highway.sumocfg"))
+        .args(["--end", "200", "--no-step-log"])
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success() && !String::from_utf8_lossy(&o.stderr).contains("Error"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 #[test]
@@ -51,33 +81,71 @@ fn path_egos_drive_the_highway_without_sumo_errors_and_keep_time_gaps() {
     let Some(scen) = scenario() else { return };
     let d = tempfile::tempdir().unwrap();
     let drivers = d.path().join("drivers.csv");
-    std::fs::write(&drivers, "id,A,B,C,D,E,F\na,0.544,50,0.05,1.416,40.782,5\nb,0.544,50,0.05,1.416,40.782,2\n").unwrap();
+    std::fs::write(
+        &drivers,
+        "id,A,B,C,D,E,F\na,0.544,50,0.05,1.416,40.782,5\nb,0.544,50,0.05,1.416,40.782,2\n",
+    )
+    .unwrap();
     let out = d.path().join("out");
     let o = Command::new(env!("CARGO_BIN_EXE_riskfield"))
         .args(["sumo", "run", "--scenario"])
         .arg(&scen)
         .arg("--drivers")
         .arg(&drivers)
-        .args(["--egos-per-run", "2", "--spacing", "10", "--target-speed", "30", "--depart", "30", "--max-time", "100", "--ssm", "--no-fcd", "--seed", "1", "--out"])
+        .args([
+            "--egos-per-run",
+            "2",
+            "--spacing",
+            "10",
+            "--target-speed",
+            "30",
+            "--depart",
+            "30",
+            "--max-time",
+            "100",
+            "--ssm",
+            "--no-fcd",
+            "--seed",
+            "1",
+            "--out",
+        ])
         .arg(&out)
         .output()
         .unwrap();
-    assert!(o.status.success(), "{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
     let log = std::fs::read_to_string(out.join("runs/run-00000/worker.log")).unwrap();
     assert!(!log.contains("Error"), "{log}");
     let text = std::fs::read_to_string(out.join("summary.csv")).unwrap();
     let mut lines = text.lines();
     let head: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let rows: Vec<std::collections::HashMap<&str, &str>> = lines.map(|l| head.iter().copied().zip(l.split(',')).collect()).collect();
+    let rows: Vec<std::collections::HashMap<&str, &str>> = lines
+        .map(|l| head.iter().copied().zip(l.split(',')).collect())
+        .collect();
     assert_eq!(rows.len(), 2);
     for r in &rows {
-        assert_eq!((r["status"], r["finished"], r["run_teleports"]), ("ok", "true", "0"), "{r:?}");
+        assert_eq!(
+            (r["status"], r["finished"], r["run_teleports"]),
+            ("ok", "true", "0"),
+            "{r:?}"
+        );
         // Behind trucks and slow cars in the right lane: time gaps are recorded.
         let following: u64 = r["following_steps"].parse().unwrap();
         assert!(following > 100, "followed for {following} steps: {r:?}");
-        let (med, p05): (f64, f64) = (r["median_time_gap"].parse().unwrap(), r["p05_time_gap"].parse().unwrap());
+        let (med, p05): (f64, f64) = (
+            r["median_time_gap"].parse().unwrap(),
+            r["p05_time_gap"].parse().unwrap(),
+        );
         assert!(med > 1.0 && p05 > 0.5, "time gaps {med} / {p05}: {r:?}");
-        assert_eq!((r["collisions_vehicle"], r["collisions_ego"]), ("0", "0"), "{r:?}");
+        assert_eq!(
+            (r["collisions_vehicle"], r["collisions_ego"]),
+            ("0", "0"),
+            "{r:?}"
+        );
         assert!(!r["ttc_below_1_5s"].is_empty(), "{r:?}");
     }
 }

@@ -10,14 +10,35 @@ use std::process::Command;
 /// A 2 km, two-lane straight (3.2 m lanes, 33.3 m/s) with route `ego` and vType `ego`, the
 /// extra `routes` XML, and a sumocfg ending at `end`.
 fn two_lane_road(dir: &Path, routes: &str, end: f64) -> PathBuf {
-    std::fs::write(dir.join("n.nod.xml"), r#"<nodes><node id="a" x="0" y="0"/><node id="b" x="2000" y="0"/></nodes>"#).unwrap();
-    std::fs::write(dir.join("n.edg.xml"), r#"<edges><edge id="ab" from="a" to="b" numLanes="2" speed="33.3" width="3.2"/></edges>"#).unwrap();
+    std::fs::write(
+        dir.join("n.nod.xml"),
+        r#"<nodes><node id="a" x="0" y="0"/><node id="b" x="2000" y="0"/></nodes>"#,
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join("n.edg.xml"),
+        r#"<edges><edge id="ab" from="a" to="b" numLanes="2" speed="33.3" width="3.2"/></edges>"#,
+    )
+    .unwrap();
     let o = Command::new("netconvert")
         .current_dir(dir)
-        .args(["--node-files", "n.nod.xml", "--edge-files", "n.edg.xml", "-o", "n.net.xml", "--no-turnarounds", "--no-warnings"])
+        .args([
+            "--node-files",
+            "n.nod.xml",
+            "--edge-files",
+            "n.edg.xml",
+            "-o",
+            "n.net.xml",
+            "--no-turnarounds",
+            "--no-warnings",
+        ])
         .output()
         .expect("netconvert is installed (bash scripts/setup.sh)");
-    assert!(o.status.success(), "netconvert: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "netconvert: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     std::fs::write(
         dir.join("r.rou.xml"),
         format!(
@@ -44,41 +65,80 @@ const MEDIAN: &str = "0.544,35,0.2,1.416,40.782,0.85";
 /// Runs one ego through the scenario in `dir` and returns its summary row (header -> value)
 /// and the run folder.
 fn run(dir: &Path, extra: &[&str]) -> (std::collections::HashMap<String, String>, PathBuf) {
-    let out = dir.join(format!("out{}", extra.join("").replace(['-', ' ', '/'], "")));
+    let out = dir.join(format!(
+        "out{}",
+        extra.join("").replace(['-', ' ', '/'], "")
+    ));
     let o = Command::new(env!("CARGO_BIN_EXE_riskfield"))
         .args(["sumo", "run", "--scenario"])
         .arg(dir.join("s.sumocfg"))
-        .args(["--params", MEDIAN, "--seed", "3", "--depart-pos", "20", "--fcd-all"])
+        .args([
+            "--params",
+            MEDIAN,
+            "--seed",
+            "3",
+            "--depart-pos",
+            "20",
+            "--fcd-all",
+        ])
         .args(extra)
         .arg("--out")
         .arg(&out)
-        .env("SUMO_HOME", std::env::var("SUMO_HOME").unwrap_or_else(|_| "/usr/share/sumo".into()))
+        .env(
+            "SUMO_HOME",
+            std::env::var("SUMO_HOME").unwrap_or_else(|_| "/usr/share/sumo".into()),
+        )
         .output()
         .unwrap();
-    assert!(o.status.success(), "riskfield sumo run: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "riskfield sumo run: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let text = std::fs::read_to_string(out.join("summary.csv")).unwrap();
     let mut lines = text.lines();
     let head: Vec<&str> = lines.next().unwrap().split(',').collect();
     let row: Vec<&str> = lines.next().unwrap().split(',').collect();
-    (head.iter().map(|h| h.to_string()).zip(row.iter().map(|v| v.to_string())).collect(), out.join("runs/run-00000"))
+    (
+        head.iter()
+            .map(|h| h.to_string())
+            .zip(row.iter().map(|v| v.to_string()))
+            .collect(),
+        out.join("runs/run-00000"),
+    )
 }
 
 /// Every `<collision .../>` SUMO recorded in a run.
 fn collisions(run: &Path) -> Vec<String> {
-    std::fs::read_to_string(run.join("collision.xml")).unwrap().lines().filter(|l| l.trim_start().starts_with("<collision ")).map(str::to_owned).collect()
+    std::fs::read_to_string(run.join("collision.xml"))
+        .unwrap()
+        .lines()
+        .filter(|l| l.trim_start().starts_with("<collision "))
+        .map(str::to_owned)
+        .collect()
 }
 
 /// `(time, x, lane, speed)` of vehicle `id` from the run's FCD output.
 fn track(run: &Path, id: &str) -> Vec<(f64, f64, String, f64)> {
     let text = std::fs::read_to_string(run.join("fcd.xml")).unwrap();
-    let attr = |l: &str, k: &str| l.split(&format!(" {k}=\"")).nth(1).and_then(|r| r.split('"').next()).map(str::to_owned);
+    let attr = |l: &str, k: &str| {
+        l.split(&format!(" {k}=\""))
+            .nth(1)
+            .and_then(|r| r.split('"').next())
+            .map(str::to_owned)
+    };
     let mut t = 0.0;
     let mut out = Vec::new();
     for l in text.lines() {
         if let Some(v) = attr(l, "time").filter(|_| l.contains("<timestep")) {
             t = v.parse().unwrap();
         } else if l.contains("<vehicle ") && attr(l, "id").as_deref() == Some(id) {
-            out.push((t, attr(l, "x").unwrap().parse().unwrap(), attr(l, "lane").unwrap_or_default(), attr(l, "speed").unwrap().parse().unwrap()));
+            out.push((
+                t,
+                attr(l, "x").unwrap().parse().unwrap(),
+                attr(l, "lane").unwrap_or_default(),
+                attr(l, "speed").unwrap().parse().unwrap(),
+            ));
         }
     }
     out
@@ -87,24 +147,48 @@ fn track(run: &Path, id: &str) -> Vec<(f64, f64, String, f64)> {
 #[test]
 fn an_ego_overtakes_a_slow_car_and_returns_to_the_right_lane() {
     let d = tempfile::tempdir().unwrap();
-    two_lane_road(d.path(), r#"    <vehicle id="slow" type="slow" route="ego" depart="0" departLane="0" departPos="150" departSpeed="10"/>"#, 200.0);
+    two_lane_road(
+        d.path(),
+        r#"    <vehicle id="slow" type="slow" route="ego" depart="0" departLane="0" departPos="150" departSpeed="10"/>"#,
+        200.0,
+    );
     let (row, run_dir) = run(d.path(), &["--max-time", "200"]);
     assert_eq!(row["finished"], "true", "{row:?}");
-    assert!(collisions(&run_dir).is_empty(), "{:?}", collisions(&run_dir));
+    assert!(
+        collisions(&run_dir).is_empty(),
+        "{:?}",
+        collisions(&run_dir)
+    );
     let me = track(&run_dir, "d00000");
     let slow = track(&run_dir, "slow");
     let ahead_at = |t: f64| {
-        let x = |tr: &[(f64, f64, String, f64)]| tr.iter().find(|p| (p.0 - t).abs() < 1e-6).map(|p| p.1);
+        let x = |tr: &[(f64, f64, String, f64)]| {
+            tr.iter().find(|p| (p.0 - t).abs() < 1e-6).map(|p| p.1)
+        };
         Some(x(&me)? > x(&slow)?)
     };
     // It passed the slow car: behind it at first, ahead of it later.
     let first = me.first().unwrap().0;
     assert_eq!(ahead_at(first), Some(false));
-    let passed = me.iter().find(|p| ahead_at(p.0) == Some(true)).map(|p| p.0).expect("the ego gets past the slow car");
+    let passed = me
+        .iter()
+        .find(|p| ahead_at(p.0) == Some(true))
+        .map(|p| p.0)
+        .expect("the ego gets past the slow car");
     // In the left lane while passing, back in the right lane afterwards.
-    let lane_at = |t: f64| me.iter().find(|p| (p.0 - t).abs() < 1e-6).map(|p| p.2.clone()).unwrap();
+    let lane_at = |t: f64| {
+        me.iter()
+            .find(|p| (p.0 - t).abs() < 1e-6)
+            .map(|p| p.2.clone())
+            .unwrap()
+    };
     assert_eq!(lane_at(passed), "ab_1", "passing on the left");
-    assert_eq!(me.last().unwrap().2, "ab_0", "back in the right lane at the end: {:?}", me.last());
+    assert_eq!(
+        me.last().unwrap().2,
+        "ab_0",
+        "back in the right lane at the end: {:?}",
+        me.last()
+    );
     // It did not crawl behind it for long: well above the slow car's 10 m/s on average.
     let mean_v = me.iter().map(|p| p.3).sum::<f64>() / me.len() as f64;
     assert!(mean_v > 14.0, "mean speed {mean_v}");
@@ -134,19 +218,42 @@ fn an_ego_passes_a_tire_beside_a_dense_flow_of_faster_cars_without_cutting_in() 
     );
     let (row, run_dir) = run(d, &["--max-time", "280"]);
     let me = track(&run_dir, "d00000");
-    assert!(track(&run_dir, "tire").iter().all(|p| (p.1 - 320.0).abs() < 0.5 && p.2 == "ab_0"), "the tire stands in the right lane");
-    assert!(!track(&run_dir, "tire").is_empty(), "the tire is in the simulation");
-    assert_eq!(row["finished"], "true", "the ego gets past the tire: {row:?}");
-    assert!(collisions(&run_dir).is_empty(), "no contact with the tire or a car: {:?}", collisions(&run_dir));
+    assert!(
+        track(&run_dir, "tire")
+            .iter()
+            .all(|p| (p.1 - 320.0).abs() < 0.5 && p.2 == "ab_0"),
+        "the tire stands in the right lane"
+    );
+    assert!(
+        !track(&run_dir, "tire").is_empty(),
+        "the tire is in the simulation"
+    );
+    assert_eq!(
+        row["finished"], "true",
+        "the ego gets past the tire: {row:?}"
+    );
+    assert!(
+        collisions(&run_dir).is_empty(),
+        "no contact with the tire or a car: {:?}",
+        collisions(&run_dir)
+    );
     // It never merged into the dense flow: it either passed the tire within its lane (a
     // 0.3 m tire leaves room beside it) or changed lanes once the flow had thinned out.
     if let Some(first_left) = me.iter().find(|p| p.2 == "ab_1").map(|p| p.0) {
-        assert!(first_left > 55.0, "no merge into the dense flow (first in the left lane at {first_left} s)");
+        assert!(
+            first_left > 55.0,
+            "no merge into the dense flow (first in the left lane at {first_left} s)"
+        );
     }
     assert_eq!(row["road_departures"], "0", "it stays on the road: {row:?}");
     // SUMO's own drivers never had to brake hard for it (their emergency stops are counted
     // in the statistic output).
     let stat = std::fs::read_to_string(run_dir.join("statistic.xml")).unwrap();
-    let emergency: u32 = stat.split("emergencyStops=\"").nth(1).and_then(|r| r.split('"').next()).and_then(|v| v.parse().ok()).unwrap_or(0);
+    let emergency: u32 = stat
+        .split("emergencyStops=\"")
+        .nth(1)
+        .and_then(|r| r.split('"').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0);
     assert_eq!(emergency, 0, "{stat}");
 }

@@ -4,7 +4,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn riskfield(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_riskfield")).args(args).output().expect("runs")
+    Command::new(env!("CARGO_BIN_EXE_riskfield"))
+        .args(args)
+        .output()
+        .expect("runs")
 }
 
 fn stderr(o: &Output) -> String {
@@ -42,7 +45,9 @@ fn simulate_then_loglik() {
     let log = dir.path().join("log.csv");
     let c = course.to_str().unwrap();
     let l = log.to_str().unwrap();
-    let o = riskfield(&["simulate", "--course", c, "--params", MEDIANS, "--steps", "300", "--seed", "5", "--out", l]);
+    let o = riskfield(&[
+        "simulate", "--course", c, "--params", MEDIANS, "--steps", "300", "--seed", "5", "--out", l,
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let text = std::fs::read_to_string(&log).unwrap();
     assert!(text.starts_with("t,x,y,v,psi,u1,u2\n"));
@@ -51,12 +56,32 @@ fn simulate_then_loglik() {
     // Same seed, same bytes; another seed, another log.
     let log2 = dir.path().join("log2.csv");
     let l2 = log2.to_str().unwrap();
-    assert!(riskfield(&["simulate", "--course", c, "--params", MEDIANS, "--steps", "300", "--seed", "5", "--out", l2]).status.success());
+    assert!(riskfield(&[
+        "simulate", "--course", c, "--params", MEDIANS, "--steps", "300", "--seed", "5", "--out",
+        l2
+    ])
+    .status
+    .success());
     assert_eq!(text, std::fs::read_to_string(&log2).unwrap());
-    assert!(riskfield(&["simulate", "--course", c, "--params", MEDIANS, "--steps", "300", "--seed", "6", "--out", l2]).status.success());
+    assert!(riskfield(&[
+        "simulate", "--course", c, "--params", MEDIANS, "--steps", "300", "--seed", "6", "--out",
+        l2
+    ])
+    .status
+    .success());
     assert_ne!(text, std::fs::read_to_string(&log2).unwrap());
 
-    let o = riskfield(&["loglik", "--course", c, "--log", l, "--params", MEDIANS, "--preview", "1.2"]);
+    let o = riskfield(&[
+        "loglik",
+        "--course",
+        c,
+        "--log",
+        l,
+        "--params",
+        MEDIANS,
+        "--preview",
+        "1.2",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["samples"], 301);
@@ -64,7 +89,17 @@ fn simulate_then_loglik() {
     // Every sample's log-probability is below log(1) and above log of a 1e-300 chance.
     assert!(ll_true < 0.0 && ll_true > -301.0 * 690.0, "{ll_true}");
     // The generating weights explain the data better than clearly wrong ones.
-    let o = riskfield(&["loglik", "--course", c, "--log", l, "--params", "0.05,16.349,0,0.1,4", "--preview", "1.2"]);
+    let o = riskfield(&[
+        "loglik",
+        "--course",
+        c,
+        "--log",
+        l,
+        "--params",
+        "0.05,16.349,0,0.1,4",
+        "--preview",
+        "1.2",
+    ]);
     let wrong: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(wrong["loglik"].as_f64().unwrap() < ll_true);
 }
@@ -91,35 +126,184 @@ fn bad_input_gives_one_line() {
 
     let bad_json = d.join("bad.json");
     std::fs::write(&bad_json, "{\"centerline\": [[0, 0],\n [1, 0],,]}").unwrap();
-    one_line_error(&["simulate", "--course", bad_json.to_str().unwrap(), "--params", MEDIANS, "--steps", "1", "--out", o], &["bad.json:2:"]);
+    one_line_error(
+        &[
+            "simulate",
+            "--course",
+            bad_json.to_str().unwrap(),
+            "--params",
+            MEDIANS,
+            "--steps",
+            "1",
+            "--out",
+            o,
+        ],
+        &["bad.json:2:"],
+    );
 
     let short = d.join("short.json");
-    std::fs::write(&short, "{\n  \"obstacles\": [],\n  \"centerline\": [[0, 0]]\n}").unwrap();
-    one_line_error(&["simulate", "--course", short.to_str().unwrap(), "--params", MEDIANS, "--steps", "1", "--out", o], &["short.json:3", "at least 2 points"]);
+    std::fs::write(
+        &short,
+        "{\n  \"obstacles\": [],\n  \"centerline\": [[0, 0]]\n}",
+    )
+    .unwrap();
+    one_line_error(
+        &[
+            "simulate",
+            "--course",
+            short.to_str().unwrap(),
+            "--params",
+            MEDIANS,
+            "--steps",
+            "1",
+            "--out",
+            o,
+        ],
+        &["short.json:3", "at least 2 points"],
+    );
 
     let typo = d.join("typo.json");
-    std::fs::write(&typo, "{\"centerline\": [[0, 0], [1, 0]], \"obstacle\": []}").unwrap();
-    one_line_error(&["simulate", "--course", typo.to_str().unwrap(), "--params", MEDIANS, "--steps", "1", "--out", o], &["typo.json:1:", "unknown field `obstacle`"]);
+    std::fs::write(
+        &typo,
+        "{\"centerline\": [[0, 0], [1, 0]], \"obstacle\": []}",
+    )
+    .unwrap();
+    one_line_error(
+        &[
+            "simulate",
+            "--course",
+            typo.to_str().unwrap(),
+            "--params",
+            MEDIANS,
+            "--steps",
+            "1",
+            "--out",
+            o,
+        ],
+        &["typo.json:1:", "unknown field `obstacle`"],
+    );
 
     let neg = d.join("neg.json");
-    std::fs::write(&neg, "{\"centerline\": [[0, 0], [1, 0]],\n\"lane_width\": -3}").unwrap();
-    one_line_error(&["simulate", "--course", neg.to_str().unwrap(), "--params", MEDIANS, "--steps", "1", "--out", o], &["neg.json:2", "lane_width"]);
+    std::fs::write(
+        &neg,
+        "{\"centerline\": [[0, 0], [1, 0]],\n\"lane_width\": -3}",
+    )
+    .unwrap();
+    one_line_error(
+        &[
+            "simulate",
+            "--course",
+            neg.to_str().unwrap(),
+            "--params",
+            MEDIANS,
+            "--steps",
+            "1",
+            "--out",
+            o,
+        ],
+        &["neg.json:2", "lane_width"],
+    );
 
-    one_line_error(&["simulate", "--course", c, "--params", "1,-2,0,1,1", "--steps", "1", "--out", o], &["B", "negative"]);
-    one_line_error(&["simulate", "--course", c, "--params", "1,NaN,0,1,1", "--steps", "1", "--out", o], &["B"]);
-    one_line_error(&["simulate", "--course", c, "--params", "1,2,3", "--steps", "1", "--out", o], &["5 comma-separated"]);
-    one_line_error(&["simulate", "--course", "/nonexistent/c.json", "--params", MEDIANS, "--steps", "1", "--out", o], &["/nonexistent/c.json"]);
+    one_line_error(
+        &[
+            "simulate",
+            "--course",
+            c,
+            "--params",
+            "1,-2,0,1,1",
+            "--steps",
+            "1",
+            "--out",
+            o,
+        ],
+        &["B", "negative"],
+    );
+    one_line_error(
+        &[
+            "simulate",
+            "--course",
+            c,
+            "--params",
+            "1,NaN,0,1,1",
+            "--steps",
+            "1",
+            "--out",
+            o,
+        ],
+        &["B"],
+    );
+    one_line_error(
+        &[
+            "simulate", "--course", c, "--params", "1,2,3", "--steps", "1", "--out", o,
+        ],
+        &["5 comma-separated"],
+    );
+    one_line_error(
+        &[
+            "simulate",
+            "--course",
+            "/nonexistent/c.json",
+            "--params",
+            MEDIANS,
+            "--steps",
+            "1",
+            "--out",
+            o,
+        ],
+        &["/nonexistent/c.json"],
+    );
 
     let logs = [
-        ("missing.csv", "t,x,y,psi\n0,0,0,0\n", vec!["missing.csv:1", "missing column \"v\""]),
-        ("text.csv", "t,x,y,v,psi,u1,u2\n0,0,0,20,0,0,0\n0.1,2,zz,20,0,0,0\n", vec!["text.csv:3:3", "not a number"]),
-        ("nan.csv", "t,x,y,v,psi,u1,u2\n0,0,0,NaN,0,0,0\n", vec!["nan.csv:2:4", "not finite"]),
-        ("time.csv", "t,x,y,v,psi,u1,u2\n0,0,0,20,0,0,0\n0,2,0,20,0,0,0\n", vec!["time.csv:3:1", "does not increase"]),
+        (
+            "missing.csv",
+            "t,x,y,psi\n0,0,0,0\n",
+            vec!["missing.csv:1", "missing column \"v\""],
+        ),
+        (
+            "text.csv",
+            "t,x,y,v,psi,u1,u2\n0,0,0,20,0,0,0\n0.1,2,zz,20,0,0,0\n",
+            vec!["text.csv:3:3", "not a number"],
+        ),
+        (
+            "nan.csv",
+            "t,x,y,v,psi,u1,u2\n0,0,0,NaN,0,0,0\n",
+            vec!["nan.csv:2:4", "not finite"],
+        ),
+        (
+            "time.csv",
+            "t,x,y,v,psi,u1,u2\n0,0,0,20,0,0,0\n0,2,0,20,0,0,0\n",
+            vec!["time.csv:3:1", "does not increase"],
+        ),
     ];
     for (name, text, expect) in logs {
         let p = d.join(name);
         std::fs::write(&p, text).unwrap();
-        one_line_error(&["loglik", "--course", c, "--log", p.to_str().unwrap(), "--params", MEDIANS, "--preview", "1.2"], &expect);
+        one_line_error(
+            &[
+                "loglik",
+                "--course",
+                c,
+                "--log",
+                p.to_str().unwrap(),
+                "--params",
+                MEDIANS,
+                "--preview",
+                "1.2",
+            ],
+            &expect,
+        );
     }
-    one_line_error(&["loglik", "--course", c, "--log", d.join("nolog.csv").to_str().unwrap(), "--params", MEDIANS, "--preview=-1"], &["preview"]);
+    one_line_error(
+        &[
+            "loglik",
+            "--course",
+            c,
+            "--log",
+            d.join("nolog.csv").to_str().unwrap(),
+            "--params",
+            MEDIANS,
+            "--preview=-1",
+        ],
+        &["preview"],
+    );
 }

@@ -14,7 +14,10 @@ fn summary_row(out: &Path) -> std::collections::HashMap<String, String> {
     let mut lines = text.lines();
     let head: Vec<&str> = lines.next().unwrap().split(',').collect();
     let row: Vec<&str> = lines.next().unwrap().split(',').collect();
-    head.iter().zip(row).map(|(h, v)| (h.to_string(), v.to_string())).collect()
+    head.iter()
+        .zip(row)
+        .map(|(h, v)| (h.to_string(), v.to_string()))
+        .collect()
 }
 
 #[test]
@@ -26,20 +29,47 @@ fn a_path_ego_behind_a_slower_leader_keeps_a_time_gap_and_never_touches_it() {
             .args(["sumo", "run", "--scenario"])
             .arg(scenario())
             // Car following: the ego keeps its lane (with lane choice it overtakes the leader).
-            .args(["--params", "0.544,50,0.05,1.416,40.782,5", "--lane-choice", "off", "--depart", "12", "--max-time", "150", "--no-fcd", "--seed", seed, "--out"])
+            .args([
+                "--params",
+                "0.544,50,0.05,1.416,40.782,5",
+                "--lane-choice",
+                "off",
+                "--depart",
+                "12",
+                "--max-time",
+                "150",
+                "--no-fcd",
+                "--seed",
+                seed,
+                "--out",
+            ])
             .arg(d.path())
             .output()
             .unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let r = summary_row(d.path());
-        for k in ["sumo_collisions", "collisions_vehicle", "collisions_ego", "collisions_obstacle"] {
+        for k in [
+            "sumo_collisions",
+            "collisions_vehicle",
+            "collisions_ego",
+            "collisions_obstacle",
+        ] {
             assert_eq!(r[k], "0", "seed {seed}: {k} = {}", r[k]);
         }
         assert_eq!(r["obstacle_term"], "path");
         let following: u64 = r["following_steps"].parse().unwrap();
-        assert!(following > 1000, "seed {seed}: followed for {following} steps only");
-        let (med, p05): (f64, f64) = (r["median_time_gap"].parse().unwrap(), r["p05_time_gap"].parse().unwrap());
-        assert!((1.0..3.0).contains(&med), "seed {seed}: median time gap {med}");
+        assert!(
+            following > 1000,
+            "seed {seed}: followed for {following} steps only"
+        );
+        let (med, p05): (f64, f64) = (
+            r["median_time_gap"].parse().unwrap(),
+            r["p05_time_gap"].parse().unwrap(),
+        );
+        assert!(
+            (1.0..3.0).contains(&med),
+            "seed {seed}: median time gap {med}"
+        );
         assert!(p05 >= 0.5, "seed {seed}: 5th percentile time gap {p05}");
     }
 }
@@ -52,7 +82,18 @@ fn a_paper_ego_drives_into_the_same_leader() {
     let o = Command::new(env!("CARGO_BIN_EXE_riskfield"))
         .args(["sumo", "run", "--risk", "paper", "--scenario"])
         .arg(scenario())
-        .args(["--params", "0.544,16.349,0,1.416,40.782", "--depart", "12", "--max-time", "40", "--no-fcd", "--seed", "1", "--out"])
+        .args([
+            "--params",
+            "0.544,16.349,0,1.416,40.782",
+            "--depart",
+            "12",
+            "--max-time",
+            "40",
+            "--no-fcd",
+            "--seed",
+            "1",
+            "--out",
+        ])
         .arg(d.path())
         .output()
         .unwrap();
@@ -73,9 +114,17 @@ fn a_wrong_number_of_weights_is_one_clear_error() {
         .arg(d.path())
         .output()
         .unwrap();
-    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("expected 6 comma-separated numbers A,B,C,D,E,F, got 5"), "{err}");
+    assert!(
+        err.contains("expected 6 comma-separated numbers A,B,C,D,E,F, got 5"),
+        "{err}"
+    );
     assert_eq!(err.trim().lines().count(), 1, "{err}");
 }
 
@@ -85,7 +134,16 @@ fn sample_writes_a_reproducible_population_that_sumo_run_reads() {
     let draw = |name: &str, dist: &str| {
         let out = d.path().join(name);
         let o = Command::new(env!("CARGO_BIN_EXE_riskfield"))
-            .args(["sample", "--distribution", dist, "--drivers", "4", "--seed", "9", "--out"])
+            .args([
+                "sample",
+                "--distribution",
+                dist,
+                "--drivers",
+                "4",
+                "--seed",
+                "9",
+                "--out",
+            ])
             .arg(&out)
             .output()
             .unwrap();
@@ -97,7 +155,10 @@ fn sample_writes_a_reproducible_population_that_sumo_run_reads() {
     assert!(a.starts_with("id,A,B,C,D,E,F,seed\n"), "{a}");
     assert_eq!(a.lines().count(), 5);
     // C of the human population is at least its floor.
-    assert!(a.lines().skip(1).all(|l| l.split(',').nth(3).unwrap().parse::<f64>().unwrap() >= 0.02));
+    assert!(a
+        .lines()
+        .skip(1)
+        .all(|l| l.split(',').nth(3).unwrap().parse::<f64>().unwrap() >= 0.02));
     assert!(draw("p.csv", "paper").starts_with("id,A,B,C,D,E,seed\n"));
     // A path run reads the human file.
     let o = Command::new(env!("CARGO_BIN_EXE_riskfield"))
@@ -105,7 +166,14 @@ fn sample_writes_a_reproducible_population_that_sumo_run_reads() {
         .arg(scenario())
         .arg("--drivers")
         .arg(d.path().join("a.csv"))
-        .args(["--max-time", "5", "--no-fcd", "--egos-per-run", "4", "--out"])
+        .args([
+            "--max-time",
+            "5",
+            "--no-fcd",
+            "--egos-per-run",
+            "4",
+            "--out",
+        ])
         .arg(d.path().join("run"))
         .output()
         .unwrap();
@@ -124,7 +192,18 @@ fn ego_share_takes_over_a_seeded_share_of_a_flow() {
         let o = Command::new(env!("CARGO_BIN_EXE_riskfield"))
             .args(["sumo", "run", "--scenario"])
             .arg(scenario())
-            .args(["--vtype", "car", "--ego-share", share, "--share-until", "60", "--depart-lane", "1", "--params", "0.544,50,0.05,1.416,40.782,5"])
+            .args([
+                "--vtype",
+                "car",
+                "--ego-share",
+                share,
+                "--share-until",
+                "60",
+                "--depart-lane",
+                "1",
+                "--params",
+                "0.544,50,0.05,1.416,40.782,5",
+            ])
             .args(["--max-time", "20", "--no-fcd", "--seed", seed, "--out"])
             .arg(&out)
             .output()
@@ -132,21 +211,41 @@ fn ego_share_takes_over_a_seeded_share_of_a_flow() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         std::fs::read_to_string(out.join("summary.csv")).unwrap()
     };
-    let ids = |csv: &str| csv.lines().skip(1).map(|l| l.split(',').next().unwrap().to_owned()).collect::<Vec<_>>();
-    let (a, b, c) = (run("a", "0.5", "7"), run("b", "0.5", "7"), run("c", "0.5", "8"));
+    let ids = |csv: &str| {
+        csv.lines()
+            .skip(1)
+            .map(|l| l.split(',').next().unwrap().to_owned())
+            .collect::<Vec<_>>()
+    };
+    let (a, b, c) = (
+        run("a", "0.5", "7"),
+        run("b", "0.5", "7"),
+        run("c", "0.5", "8"),
+    );
     assert_eq!(a, b, "same seed, same egos, same summary");
     let picked = ids(&a);
     assert!((1..10).contains(&picked.len()), "{picked:?}");
-    assert!(picked.iter().all(|id| id.strip_prefix("left.").and_then(|n| n.parse::<u32>().ok()).is_some_and(|n| n < 10)), "{picked:?}");
+    assert!(
+        picked.iter().all(|id| id
+            .strip_prefix("left.")
+            .and_then(|n| n.parse::<u32>().ok())
+            .is_some_and(|n| n < 10)),
+        "{picked:?}"
+    );
     assert_ne!(ids(&c), picked, "another seed, other vehicles");
     // Each was driven by the model from its departure on: SUMO reported it exactly where the
     // model put it every step (a vehicle SUMO drove itself would drift from the model).
     let head: Vec<&str> = a.lines().next().unwrap().split(',').collect();
     for line in a.lines().skip(1) {
-        let r: std::collections::HashMap<&str, &str> = head.iter().copied().zip(line.split(',')).collect();
+        let r: std::collections::HashMap<&str, &str> =
+            head.iter().copied().zip(line.split(',')).collect();
         assert_eq!(r["status"], "ok", "{r:?}");
         let err: f64 = r["max_position_error"].parse().unwrap();
-        assert!(err <= 1e-6, "{}: SUMO's position differs from the model's by {err} m", r["id"]);
+        assert!(
+            err <= 1e-6,
+            "{}: SUMO's position differs from the model's by {err} m",
+            r["id"]
+        );
         assert!(r["driven_time"].parse::<f64>().unwrap() >= 19.9, "{r:?}");
     }
     // Share 1: every vehicle of the flow in that window.
@@ -161,18 +260,43 @@ fn a_warm_start_inserts_the_ego_at_its_own_time_among_the_saved_traffic() {
     let o = Command::new("sumo")
         .arg("-c")
         .arg(&cfg)
-        .args(["--save-state.times", "100", "--end", "100.1", "--no-step-log", "--collision-output", "/dev/null", "--statistic-output", "/dev/null", "--tripinfo-output", "/dev/null", "--save-state.files"])
+        .args([
+            "--save-state.times",
+            "100",
+            "--end",
+            "100.1",
+            "--no-step-log",
+            "--collision-output",
+            "/dev/null",
+            "--statistic-output",
+            "/dev/null",
+            "--tripinfo-output",
+            "/dev/null",
+            "--save-state.files",
+        ])
         .arg(&state)
         .output()
         .expect("sumo runs (scripts/setup.sh installs it)");
-    assert!(o.status.success() && state.exists(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success() && state.exists(),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let out = d.path().join("run");
     let o = Command::new(env!("CARGO_BIN_EXE_riskfield"))
         .args(["sumo", "run", "--scenario"])
         .arg(scenario())
         .arg("--load-state")
         .arg(&state)
-        .args(["--params", "0.544,35,0.05,1.416,40.782,5", "--depart", "5", "--max-time", "20", "--out"])
+        .args([
+            "--params",
+            "0.544,35,0.05,1.416,40.782,5",
+            "--depart",
+            "5",
+            "--max-time",
+            "20",
+            "--out",
+        ])
         .arg(&out)
         .output()
         .unwrap();
@@ -198,14 +322,20 @@ fn a_warm_start_inserts_the_ego_at_its_own_time_among_the_saved_traffic() {
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("--load-state") && err.contains("not a SUMO state file"), "{err}");
+    assert!(
+        err.contains("--load-state") && err.contains("not a SUMO state file"),
+        "{err}"
+    );
     assert!(!d.path().join("bad/runs").exists());
 }
 
 /// SUMO's FCD output without its header (which names the run's own files and the date).
 fn fcd_records(path: &Path) -> Vec<String> {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    text.lines().skip_while(|l| !l.trim_start().starts_with("<timestep")).map(str::to_owned).collect()
+    text.lines()
+        .skip_while(|l| !l.trim_start().starts_with("<timestep"))
+        .map(str::to_owned)
+        .collect()
 }
 
 #[test]
@@ -223,23 +353,57 @@ fn bulk_and_context_perception_drive_the_egos_identically() {
             .arg(scenario())
             .arg("--drivers")
             .arg(&drivers)
-            .args(["--egos-per-run", "4", "--spacing", "4", "--depart", "12", "--max-time", "120", "--fcd-all", "--seed", "3", "--perception", mode, "--out"])
+            .args([
+                "--egos-per-run",
+                "4",
+                "--spacing",
+                "4",
+                "--depart",
+                "12",
+                "--max-time",
+                "120",
+                "--fcd-all",
+                "--seed",
+                "3",
+                "--perception",
+                mode,
+                "--out",
+            ])
             .arg(&out)
             .output()
             .unwrap();
-        assert!(o.status.success(), "{mode}: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(
+            o.status.success(),
+            "{mode}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
         out
     };
     let (bulk, context) = (run("bulk"), run("context"));
     let summary = std::fs::read_to_string(bulk.join("summary.csv")).unwrap();
-    assert_eq!(summary, std::fs::read_to_string(context.join("summary.csv")).unwrap(), "summaries differ");
-    let (fa, fb) = (fcd_records(&bulk.join("runs/run-00000/fcd.xml")), fcd_records(&context.join("runs/run-00000/fcd.xml")));
-    assert!(fa.len() > 10_000 && fa.iter().any(|l| l.contains("id=\"leader\"")), "{} FCD lines", fa.len());
+    assert_eq!(
+        summary,
+        std::fs::read_to_string(context.join("summary.csv")).unwrap(),
+        "summaries differ"
+    );
+    let (fa, fb) = (
+        fcd_records(&bulk.join("runs/run-00000/fcd.xml")),
+        fcd_records(&context.join("runs/run-00000/fcd.xml")),
+    );
+    assert!(
+        fa.len() > 10_000 && fa.iter().any(|l| l.contains("id=\"leader\"")),
+        "{} FCD lines",
+        fa.len()
+    );
     assert!(fa == fb, "FCD records differ");
     // The egos did perceive road users: they followed a vehicle ahead.
     let head: Vec<&str> = summary.lines().next().unwrap().split(',').collect();
     let col = head.iter().position(|h| *h == "following_steps").unwrap();
-    let following: u64 = summary.lines().skip(1).map(|l| l.split(',').nth(col).unwrap().parse::<u64>().unwrap()).sum();
+    let following: u64 = summary
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(col).unwrap().parse::<u64>().unwrap())
+        .sum();
     assert!(following > 500, "{following} following steps");
 }
 
@@ -249,11 +413,21 @@ fn an_unknown_perception_mode_is_one_clear_error() {
     let o = Command::new(env!("CARGO_BIN_EXE_riskfield"))
         .args(["sumo", "run", "--scenario"])
         .arg(scenario())
-        .args(["--params", "0.544,50,0.05,1.416,40.782,5", "--perception", "radar", "--out"])
+        .args([
+            "--params",
+            "0.544,50,0.05,1.416,40.782,5",
+            "--perception",
+            "radar",
+            "--out",
+        ])
         .arg(d.path())
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("unknown perception mode \"radar\" (expected bulk or context)") && !err.contains("panicked"), "{err}");
+    assert!(
+        err.contains("unknown perception mode \"radar\" (expected bulk or context)")
+            && !err.contains("panicked"),
+        "{err}"
+    );
 }

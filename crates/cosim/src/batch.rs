@@ -60,7 +60,11 @@ pub enum Driving {
 impl Driving {
     /// SUMO's built-in `model` with its default vType settings.
     pub fn builtin(model: BuiltinModel) -> Self {
-        Self::Builtin { model, tau: None, keep_lane: false }
+        Self::Builtin {
+            model,
+            tau: None,
+            keep_lane: false,
+        }
     }
 }
 
@@ -104,21 +108,37 @@ impl Job {
     /// out), so a fit of the run's `fcd.xml` takes the size from here.
     pub fn vehicle(&self, id: &str) -> Option<JobVehicle> {
         let vtype = match &self.driving {
-            Driving::Riskfield => self.drivers.iter().any(|d| d.id == id).then(|| self.ego.vtype.clone()),
+            Driving::Riskfield => self
+                .drivers
+                .iter()
+                .any(|d| d.id == id)
+                .then(|| self.ego.vtype.clone()),
             Driving::Builtin { model, .. } => {
                 let ty = model.vtype_id();
-                let i = id.strip_prefix(ty.as_str()).and_then(|r| r.strip_prefix('.')).and_then(|n| n.parse::<usize>().ok());
-                i.filter(|&i| i < self.drivers.len() && id == format!("{ty}.{i}")).map(|_| ty)
+                let i = id
+                    .strip_prefix(ty.as_str())
+                    .and_then(|r| r.strip_prefix('.'))
+                    .and_then(|n| n.parse::<usize>().ok());
+                i.filter(|&i| i < self.drivers.len() && id == format!("{ty}.{i}"))
+                    .map(|_| ty)
             }
         }?;
-        Some(JobVehicle { vtype, length: self.ego.length, width: self.ego.width })
+        Some(JobVehicle {
+            vtype,
+            length: self.ego.length,
+            width: self.ego.width,
+        })
     }
 
     /// Reads a `job.json` as a batch wrote it; a file that is not one is a [`CosimError::Parse`]
     /// naming its line.
     pub fn read(path: &Path) -> Result<Job, CosimError> {
         let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
-        serde_json::from_str(&text).map_err(|e| CosimError::Parse { path: path.to_owned(), line: e.line(), message: format!("not a riskfield job file: {e}") })
+        serde_json::from_str(&text).map_err(|e| CosimError::Parse {
+            path: path.to_owned(),
+            line: e.line(),
+            message: format!("not a riskfield job file: {e}"),
+        })
     }
 }
 
@@ -156,13 +176,23 @@ impl DriverResult {
     /// [`DriverResult::retry`]). Results written before the flag existed are recognised by
     /// the message the batch wrote for a worker ended by such a signal.
     pub fn retryable(&self) -> bool {
-        self.retry || self.error.as_deref().and_then(signal_of_message).is_some_and(external_signal)
+        self.retry
+            || self
+                .error
+                .as_deref()
+                .and_then(signal_of_message)
+                .is_some_and(external_signal)
     }
 
     /// Whether the worker of this driver's run crashed by itself (ended by a signal that no
     /// one sent it from outside, such as SIGABRT from an assertion).
     pub fn crashed(&self) -> bool {
-        !self.retry && self.error.as_deref().and_then(signal_of_message).is_some_and(|s| !external_signal(s))
+        !self.retry
+            && self
+                .error
+                .as_deref()
+                .and_then(signal_of_message)
+                .is_some_and(|s| !external_signal(s))
     }
 }
 
@@ -170,7 +200,9 @@ impl DriverResult {
 /// (`worker failed (signal: 6 (SIGABRT)): ...`).
 fn signal_of_message(msg: &str) -> Option<i32> {
     let rest = msg.strip_prefix("worker failed (signal: ")?;
-    rest[..rest.find(|c: char| !c.is_ascii_digit())?].parse().ok()
+    rest[..rest.find(|c: char| !c.is_ascii_digit())?]
+        .parse()
+        .ok()
 }
 
 /// Signals that come from outside the worker (a kill, the OOM killer, a hang-up or an
@@ -187,21 +219,33 @@ fn driver_path(out: &Path, id: &str) -> PathBuf {
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CosimError> {
     let dir = path.parent().unwrap_or(Path::new("."));
     std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
-    let tmp = dir.join(format!(".{}.tmp{}", path.file_name().map(|f| f.to_string_lossy()).unwrap_or_default(), std::process::id()));
+    let tmp = dir.join(format!(
+        ".{}.tmp{}",
+        path.file_name()
+            .map(|f| f.to_string_lossy())
+            .unwrap_or_default(),
+        std::process::id()
+    ));
     std::fs::write(&tmp, bytes).map_err(|e| io_err(&tmp, e))?;
     std::fs::rename(&tmp, path).map_err(|e| io_err(path, e))
 }
 
 /// A driver result file's text (named `path` in errors).
 pub fn parse_result(text: &str, path: &Path) -> Result<DriverResult, CosimError> {
-    serde_json::from_str(text).map_err(|e| CosimError::Parse { path: path.to_owned(), line: e.line(), message: format!("not a driver result: {e}") })
+    serde_json::from_str(text).map_err(|e| CosimError::Parse {
+        path: path.to_owned(),
+        line: e.line(),
+        message: format!("not a driver result: {e}"),
+    })
 }
 
 /// Driver `id`'s result file, if it holds a result of that driver (a file copied over from
 /// another driver is no result of this one).
 fn read_result(out: &Path, id: &str) -> Option<DriverResult> {
     let text = std::fs::read_to_string(driver_path(out, id)).ok()?;
-    serde_json::from_str::<DriverResult>(&text).ok().filter(|r| r.id == id)
+    serde_json::from_str::<DriverResult>(&text)
+        .ok()
+        .filter(|r| r.id == id)
 }
 
 /// Driver `d`'s result of this plan's `job`: its own id, seed and weights, from the job's run
@@ -215,7 +259,11 @@ fn planned_result(out: &Path, job: &Job, d: &DriverSpec) -> Option<DriverResult>
 /// job's run or its solo rerun (another driver's or another plan's file is no result).
 pub fn is_result_of(r: &DriverResult, job: &Job, d: &DriverSpec) -> bool {
     let base = base_result(job, d);
-    r.id == d.id && r.seed == d.seed && r.params == base.params && r.model == base.model && (r.run == job.run || r.run == format!("solo-{}", d.id))
+    r.id == d.id
+        && r.seed == d.seed
+        && r.params == base.params
+        && r.model == base.model
+        && (r.run == job.run || r.run == format!("solo-{}", d.id))
 }
 
 /// Checks the ids of a plan read from a file: driver ids and run ids name files and folders
@@ -226,7 +274,8 @@ pub fn check_plan(plan: &[Job], source: &Path) -> Result<(), CosimError> {
     let bad = |m: String| CosimError::Invalid(format!("{}: {m}", source.display()));
     let mut seen = std::collections::HashSet::new();
     for j in plan {
-        crate::population::check_driver_id(&j.run).map_err(|m| bad(format!("run {}", m.trim_start_matches("driver "))))?;
+        crate::population::check_driver_id(&j.run)
+            .map_err(|m| bad(format!("run {}", m.trim_start_matches("driver "))))?;
         for d in &j.drivers {
             crate::population::check_driver_id(&d.id).map_err(bad)?;
             if !seen.insert(d.id.as_str()) {
@@ -244,19 +293,42 @@ fn base_result(job: &Job, d: &DriverSpec) -> DriverResult {
                 riskfield_model::RiskKind::Paper => job.ego.obstacle_term.name(),
                 riskfield_model::RiskKind::Path => "path",
             };
-            ("riskfield".to_string(), Some(term.to_string()), Some(d.params.clone()))
+            (
+                "riskfield".to_string(),
+                Some(term.to_string()),
+                Some(d.params.clone()),
+            )
         }
         Driving::Builtin { model, .. } => (model.name().to_string(), None, None),
     };
-    DriverResult { id: d.id.clone(), model, obstacle_term: term, params, seed: d.seed, run: job.run.clone(), metrics: None, run_statistics: None, error: None, retry: false }
+    DriverResult {
+        id: d.id.clone(),
+        model,
+        obstacle_term: term,
+        params,
+        seed: d.seed,
+        run: job.run.clone(),
+        metrics: None,
+        run_statistics: None,
+        error: None,
+        retry: false,
+    }
 }
 
 /// Runs one job in this process (the worker side) and writes each driver's result into
 /// `out/drivers/`. The job's SUMO outputs go to `out/runs/<run>/`.
 pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTiming, CosimError> {
-    let load = |p: &Path| Course::load(p).map(Arc::new).map_err(|e| CosimError::Invalid(format!("course {}: {e}", p.display())));
+    let load = |p: &Path| {
+        Course::load(p)
+            .map(Arc::new)
+            .map_err(|e| CosimError::Invalid(format!("course {}: {e}", p.display())))
+    };
     let course = load(&job.course)?;
-    let lanes = job.lanes.iter().map(|p| load(p)).collect::<Result<Vec<_>, _>>()?;
+    let lanes = job
+        .lanes
+        .iter()
+        .map(|p| load(p))
+        .collect::<Result<Vec<_>, _>>()?;
     let run_dir = out.join("runs").join(&job.run);
     std::fs::create_dir_all(&run_dir).map_err(|e| io_err(&run_dir, e))?;
     let mut sumo = job.sumo.clone();
@@ -265,29 +337,63 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
     sumo.fcd_vehicles = match &job.driving {
         _ if sumo.fcd_all => Vec::new(),
         Driving::Riskfield => job.drivers.iter().map(|d| d.id.clone()).collect(),
-        Driving::Builtin { model, .. } => (0..job.drivers.len()).map(|i| format!("{}.{i}", model.vtype_id())).collect(),
+        Driving::Builtin { model, .. } => (0..job.drivers.len())
+            .map(|i| format!("{}.{i}", model.vtype_id()))
+            .collect(),
     };
     let output = match &job.driving {
-        Driving::Riskfield => {
-            run_riskfield_in_lanes(sim, &sumo, &job.ego, course.clone(), course, &lanes, &crate::run::default_grid(job.ego.risk), &job.drivers, None)?
-        }
-        Driving::Builtin { model, tau, keep_lane } => {
+        Driving::Riskfield => run_riskfield_in_lanes(
+            sim,
+            &sumo,
+            &job.ego,
+            course.clone(),
+            course,
+            &lanes,
+            &crate::run::default_grid(job.ego.risk),
+            &job.drivers,
+            None,
+        )?,
+        Driving::Builtin {
+            model,
+            tau,
+            keep_lane,
+        } => {
             let add = run_dir.join("builtin.add.xml");
-            let xml = model.vtype_xml_with(job.ego.length, job.ego.width, course.target_speed(), *tau, *keep_lane);
+            let xml = model.vtype_xml_with(
+                job.ego.length,
+                job.ego.width,
+                course.target_speed(),
+                *tau,
+                *keep_lane,
+            );
             write_atomic(&add, xml.as_bytes())?;
             sumo.extra_additional.push(add);
             // The sublane model is the run's, as for the egos: the same scenario, seed and
             // background traffic whoever drives.
-            run_builtin_in_lanes(sim, &sumo, &job.ego, course.clone(), &lanes, &model.vtype_id(), job.drivers.len())?
+            run_builtin_in_lanes(
+                sim,
+                &sumo,
+                &job.ego,
+                course.clone(),
+                &lanes,
+                &model.vtype_id(),
+                job.drivers.len(),
+            )?
         }
     };
     for (d, m) in job.drivers.iter().zip(output.metrics) {
         let mut r = base_result(job, d);
         r.metrics = Some(m);
         r.run_statistics = output.statistics.clone();
-        write_atomic(&driver_path(out, &d.id), &serde_json::to_vec_pretty(&r).expect("results serialise"))?;
+        write_atomic(
+            &driver_path(out, &d.id),
+            &serde_json::to_vec_pretty(&r).expect("results serialise"),
+        )?;
     }
-    write_atomic(&run_dir.join("timing.json"), &serde_json::to_vec_pretty(&output.timing).expect("timing serialises"))?;
+    write_atomic(
+        &run_dir.join("timing.json"),
+        &serde_json::to_vec_pretty(&output.timing).expect("timing serialises"),
+    )?;
     Ok(output.timing)
 }
 
@@ -326,9 +432,17 @@ pub struct WorkerCommand {
 /// The plan as `plan.json` stores it: the course files inside the output folder named
 /// relative to it, so that a moved folder still resumes.
 pub fn relative_plan(out: &Path, plan: &[Job]) -> Vec<Job> {
-    let rel = |p: &PathBuf| p.strip_prefix(out).map(Path::to_path_buf).unwrap_or_else(|_| p.clone());
+    let rel = |p: &PathBuf| {
+        p.strip_prefix(out)
+            .map(Path::to_path_buf)
+            .unwrap_or_else(|_| p.clone())
+    };
     plan.iter()
-        .map(|j| Job { course: rel(&j.course), lanes: j.lanes.iter().map(rel).collect(), ..j.clone() })
+        .map(|j| Job {
+            course: rel(&j.course),
+            lanes: j.lanes.iter().map(rel).collect(),
+            ..j.clone()
+        })
         .collect()
 }
 
@@ -351,7 +465,8 @@ pub fn run_batch(
         Ok(old) => {
             // Plans written before paths were stored relative to the output folder hold
             // absolute ones: the same batch if they name the same files of this folder.
-            let same = serde_json::from_slice::<Vec<Job>>(&old).is_ok_and(|o| relative_plan(out, &o) == stored);
+            let same = serde_json::from_slice::<Vec<Job>>(&old)
+                .is_ok_and(|o| relative_plan(out, &o) == stored);
             if !same {
                 return Err(CosimError::Invalid(format!(
                     "{} holds results of a different batch (plan.json differs); use another --out folder",
@@ -363,12 +478,26 @@ pub fn run_batch(
         Err(_) => write_atomic(&plan_path, &plan_json)?,
     }
     // Jobs with a driver without a result, or whose worker crashed last time.
-    let pending: Vec<Job> =
-        plan.iter().filter(|j| j.drivers.iter().any(|d| planned_result(out, j, d).is_none_or(|r| r.retryable()))).cloned().collect();
+    let pending: Vec<Job> = plan
+        .iter()
+        .filter(|j| {
+            j.drivers
+                .iter()
+                .any(|d| planned_result(out, j, d).is_none_or(|r| r.retryable()))
+        })
+        .cloned()
+        .collect();
     let skipped = plan.len() - pending.len();
     if skipped > 0 {
-        let drivers = plan.iter().filter(|j| !pending.iter().any(|p| p.run == j.run)).map(|j| j.drivers.len()).sum();
-        observe(&BatchEvent::Skipped { jobs: skipped, drivers });
+        let drivers = plan
+            .iter()
+            .filter(|j| !pending.iter().any(|p| p.run == j.run))
+            .map(|j| j.drivers.len())
+            .sum();
+        observe(&BatchEvent::Skipped {
+            jobs: skipped,
+            drivers,
+        });
     }
     run_pool(out, &pending, worker, jobs, &mut observe)?;
     // Drivers that shared a run and met another ego there, and whose SUMO and geometric
@@ -376,7 +505,11 @@ pub fn run_batch(
     // tire while two egos overlap next to it.
     let solo: Vec<Job> = plan
         .iter()
-        .flat_map(|j| (0..j.drivers.len()).filter(|&k| read_result(out, &j.drivers[k].id).is_some_and(|r| needs_solo(&r))).map(move |k| solo_job(j, k)))
+        .flat_map(|j| {
+            (0..j.drivers.len())
+                .filter(|&k| read_result(out, &j.drivers[k].id).is_some_and(|r| needs_solo(&r)))
+                .map(move |k| solo_job(j, k))
+        })
         .collect();
     run_pool(out, &solo, worker, jobs, &mut |ev| {
         if let BatchEvent::Finished { error: Some(_), .. } = ev {
@@ -393,7 +526,12 @@ pub fn solo_job(job: &Job, k: usize) -> Job {
     let d = &job.drivers[k];
     let mut ego = job.ego.clone();
     ego.first_slot += k;
-    Job { run: format!("solo-{}", d.id), drivers: vec![d.clone()], ego, ..job.clone() }
+    Job {
+        run: format!("solo-{}", d.id),
+        drivers: vec![d.clone()],
+        ego,
+        ..job.clone()
+    }
 }
 
 /// Whether a driver's result came from a shared run where it met another ego and its SUMO
@@ -401,10 +539,19 @@ pub fn solo_job(job: &Job, k: usize) -> Job {
 /// itself ([`DriverResult::crashed`]: one ego's placement can trip an assertion in SUMO).
 pub fn needs_solo(r: &DriverResult) -> bool {
     !r.run.starts_with("solo-")
-        && (r.crashed() || r.metrics.as_ref().is_some_and(|m| m.sumo_ego_contacts > 0 && m.sumo_collisions != m.geometric_collisions))
+        && (r.crashed()
+            || r.metrics.as_ref().is_some_and(|m| {
+                m.sumo_ego_contacts > 0 && m.sumo_collisions != m.geometric_collisions
+            }))
 }
 
-fn run_pool(out: &Path, pending: &[Job], worker: &WorkerCommand, jobs: usize, observe: &mut dyn FnMut(&BatchEvent)) -> Result<(), CosimError> {
+fn run_pool(
+    out: &Path,
+    pending: &[Job],
+    worker: &WorkerCommand,
+    jobs: usize,
+    observe: &mut dyn FnMut(&BatchEvent),
+) -> Result<(), CosimError> {
     if pending.is_empty() {
         return Ok(());
     }
@@ -438,7 +585,10 @@ fn run_one(out: &Path, job: &Job, worker: &WorkerCommand) -> Result<BatchEvent, 
     let run_dir = out.join("runs").join(&job.run);
     std::fs::create_dir_all(&run_dir).map_err(|e| io_err(&run_dir, e))?;
     let job_path = run_dir.join("job.json");
-    write_atomic(&job_path, &serde_json::to_vec_pretty(job).expect("job serialises"))?;
+    write_atomic(
+        &job_path,
+        &serde_json::to_vec_pretty(job).expect("job serialises"),
+    )?;
     let log_path = run_dir.join("worker.log");
     let log = std::fs::File::create(&log_path).map_err(|e| io_err(&log_path, e))?;
     // A solo rerun replaces a shared run's result: it is missing until the worker writes it.
@@ -453,18 +603,36 @@ fn run_one(out: &Path, job: &Job, worker: &WorkerCommand) -> Result<BatchEvent, 
         .stderr(log)
         .status()
         .map_err(|e| io_err(&worker.exe, e))?;
-    let missing: Vec<&DriverSpec> =
-        job.drivers.iter().filter(|d| read_result(out, &d.id).is_none_or(|r| replacing && r.run != job.run)).collect();
+    let missing: Vec<&DriverSpec> = job
+        .drivers
+        .iter()
+        .filter(|d| read_result(out, &d.id).is_none_or(|r| replacing && r.run != job.run))
+        .collect();
     let error = if status.success() && missing.is_empty() {
         None
     } else {
         let log = std::fs::read_to_string(&log_path).unwrap_or_default();
-        let last = log.lines().rev().find(|l| !l.trim().is_empty() && !l.starts_with("sumo command line:")).unwrap_or("").trim().to_string();
-        let why = if status.success() { "worker wrote no result".to_string() } else { format!("worker failed ({status})") };
-        Some(if last.is_empty() { why } else { format!("{why}: {last}") })
+        let last = log
+            .lines()
+            .rev()
+            .find(|l| !l.trim().is_empty() && !l.starts_with("sumo command line:"))
+            .unwrap_or("")
+            .trim()
+            .to_string();
+        let why = if status.success() {
+            "worker wrote no result".to_string()
+        } else {
+            format!("worker failed ({status})")
+        };
+        Some(if last.is_empty() {
+            why
+        } else {
+            format!("{why}: {last}")
+        })
     };
     // Killed from outside: a rerun tries again (see the module docs).
-    let killed = std::os::unix::process::ExitStatusExt::signal(&status).is_some_and(external_signal);
+    let killed =
+        std::os::unix::process::ExitStatusExt::signal(&status).is_some_and(external_signal);
     if let Some(msg) = &error {
         for d in missing {
             // A solo rerun's failure replaces the shared run's result only if that was a
@@ -475,10 +643,17 @@ fn run_one(out: &Path, job: &Job, worker: &WorkerCommand) -> Result<BatchEvent, 
             let mut r = base_result(job, d);
             r.error = Some(msg.clone());
             r.retry = killed;
-            write_atomic(&driver_path(out, &d.id), &serde_json::to_vec_pretty(&r).expect("results serialise"))?;
+            write_atomic(
+                &driver_path(out, &d.id),
+                &serde_json::to_vec_pretty(&r).expect("results serialise"),
+            )?;
         }
     }
-    Ok(BatchEvent::Finished { run: job.run.clone(), drivers: job.drivers.len(), error })
+    Ok(BatchEvent::Finished {
+        run: job.run.clone(),
+        drivers: job.drivers.len(),
+        error,
+    })
 }
 
 /// Runs `exe args... out task` for every task file (one worker process each, `jobs` at a
@@ -486,7 +661,13 @@ fn run_one(out: &Path, job: &Job, worker: &WorkerCommand) -> Result<BatchEvent, 
 /// file; `observe` hears of each finished task (its index and the error, if any). Returns
 /// each task's error (`None`: the worker exited successfully), in task order. Other commands
 /// whose work is not a [`Job`] (the log replay of `riskfield realism`) use it.
-pub fn run_tasks(out: &Path, tasks: &[PathBuf], worker: &WorkerCommand, jobs: usize, mut observe: impl FnMut(usize, Option<&str>)) -> Result<Vec<Option<String>>, CosimError> {
+pub fn run_tasks(
+    out: &Path,
+    tasks: &[PathBuf],
+    worker: &WorkerCommand,
+    jobs: usize,
+    mut observe: impl FnMut(usize, Option<&str>),
+) -> Result<Vec<Option<String>>, CosimError> {
     let next = AtomicUsize::new(0);
     let (tx, rx) = mpsc::channel::<(usize, Result<Option<String>, CosimError>)>();
     let mut results: Vec<Option<String>> = vec![None; tasks.len()];
@@ -514,8 +695,17 @@ pub fn run_tasks(out: &Path, tasks: &[PathBuf], worker: &WorkerCommand, jobs: us
                         return Ok(None);
                     }
                     let log = std::fs::read_to_string(&log_path).unwrap_or_default();
-                    let last = log.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("").trim().to_string();
-                    Ok(Some(format!("worker failed ({status}){}{last}", if last.is_empty() { "" } else { ": " })))
+                    let last = log
+                        .lines()
+                        .rev()
+                        .find(|l| !l.trim().is_empty())
+                        .unwrap_or("")
+                        .trim()
+                        .to_string();
+                    Ok(Some(format!(
+                        "worker failed ({status}){}{last}",
+                        if last.is_empty() { "" } else { ": " }
+                    )))
                 };
                 let _ = tx.send((i, run()));
             });
@@ -543,7 +733,13 @@ pub fn collect_results(out: &Path, plan: &[Job]) -> Result<Vec<DriverResult>, Co
     let mut v = Vec::new();
     for j in plan {
         for d in &j.drivers {
-            v.push(planned_result(out, j, d).ok_or_else(|| CosimError::Invalid(format!("no result for driver {} in {}", d.id, out.display())))?);
+            v.push(planned_result(out, j, d).ok_or_else(|| {
+                CosimError::Invalid(format!(
+                    "no result for driver {} in {}",
+                    d.id,
+                    out.display()
+                ))
+            })?);
         }
     }
     Ok(v)
@@ -554,16 +750,63 @@ pub fn collect_results(out: &Path, plan: &[Job]) -> Result<Vec<DriverResult>, Co
 /// the device (`--ssm`); with it, a driver in no conflict has `ttc_below_1_5s` 0 and the other
 /// two empty.
 pub const SUMMARY_COLUMNS: [&str; 57] = [
-    "id", "model", "obstacle_term", "A", "B", "C", "D", "E", "F", "seed", "run", "status", "error", "finished", "time_to_finish",
-    "driven_time", "distance", "sumo_collisions", "geometric_collisions", "sumo_ego_contacts",
-    "collisions_obstacle", "collisions_vehicle", "collisions_ego",
-    "collisions_obstacle_rear_end", "collisions_obstacle_front", "collisions_obstacle_side",
-    "collisions_vehicle_rear_end", "collisions_vehicle_front", "collisions_vehicle_side",
-    "collisions_ego_rear_end", "collisions_ego_front", "collisions_ego_side",
-    "median_time_gap", "p05_time_gap", "following_steps", "min_ttc", "ttc_below_1_5s", "max_drac", "lane_departures", "lane_changes",
-    "lane_departure_time", "max_lane_excursion", "road_departures", "road_departure_time", "sumo_offroad", "sumo_offroad_time", "min_clearance",
-    "min_centre_clearance", "rms_lateral_offset", "mean_speed_error", "sdlp", "standstill_time", "max_position_error", "max_heading_error",
-    "run_collision_records", "run_emergency_stops", "run_teleports",
+    "id",
+    "model",
+    "obstacle_term",
+    "A",
+    "B",
+    "C",
+    "D",
+    "E",
+    "F",
+    "seed",
+    "run",
+    "status",
+    "error",
+    "finished",
+    "time_to_finish",
+    "driven_time",
+    "distance",
+    "sumo_collisions",
+    "geometric_collisions",
+    "sumo_ego_contacts",
+    "collisions_obstacle",
+    "collisions_vehicle",
+    "collisions_ego",
+    "collisions_obstacle_rear_end",
+    "collisions_obstacle_front",
+    "collisions_obstacle_side",
+    "collisions_vehicle_rear_end",
+    "collisions_vehicle_front",
+    "collisions_vehicle_side",
+    "collisions_ego_rear_end",
+    "collisions_ego_front",
+    "collisions_ego_side",
+    "median_time_gap",
+    "p05_time_gap",
+    "following_steps",
+    "min_ttc",
+    "ttc_below_1_5s",
+    "max_drac",
+    "lane_departures",
+    "lane_changes",
+    "lane_departure_time",
+    "max_lane_excursion",
+    "road_departures",
+    "road_departure_time",
+    "sumo_offroad",
+    "sumo_offroad_time",
+    "min_clearance",
+    "min_centre_clearance",
+    "rms_lateral_offset",
+    "mean_speed_error",
+    "sdlp",
+    "standstill_time",
+    "max_position_error",
+    "max_heading_error",
+    "run_collision_records",
+    "run_emergency_stops",
+    "run_teleports",
 ];
 
 fn min_of(v: &[f64]) -> f64 {
@@ -660,8 +903,13 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
     let ok: Vec<&DriverMetrics> = results.iter().filter_map(|r| r.metrics.as_ref()).collect();
     // A mean over nobody is `None`, not 0.
     let mean_of = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
-    let mean = |f: &dyn Fn(&DriverMetrics) -> f64| mean_of(&ok.iter().map(|m| f(m)).collect::<Vec<f64>>());
-    let clearances: Vec<f64> = ok.iter().filter(|m| !m.min_clearance.is_empty()).map(|m| min_of(&m.min_clearance)).collect();
+    let mean =
+        |f: &dyn Fn(&DriverMetrics) -> f64| mean_of(&ok.iter().map(|m| f(m)).collect::<Vec<f64>>());
+    let clearances: Vec<f64> = ok
+        .iter()
+        .filter(|m| !m.min_clearance.is_empty())
+        .map(|m| min_of(&m.min_clearance))
+        .collect();
     let fin: Vec<f64> = ok.iter().filter_map(|m| m.time_to_finish).collect();
     let ssm: Vec<&crate::ssm::SsmMeasures> = ok.iter().filter_map(|m| m.ssm.as_ref()).collect();
     let mut ttcs: Vec<f64> = ssm.iter().filter_map(|s| s.min_ttc).collect();
@@ -671,7 +919,11 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
     let mut collisions = crate::metrics::CollisionCounts::default();
     for m in &ok {
         let c = &m.collisions;
-        for (sum, x) in [(&mut collisions.obstacle, &c.obstacle), (&mut collisions.vehicle, &c.vehicle), (&mut collisions.ego, &c.ego)] {
+        for (sum, x) in [
+            (&mut collisions.obstacle, &c.obstacle),
+            (&mut collisions.vehicle, &c.vehicle),
+            (&mut collisions.ego, &c.ego),
+        ] {
             sum.rear_end += x.rear_end;
             sum.front += x.front;
             sum.side += x.side;
@@ -725,11 +977,21 @@ fn event_rates(ok: &[&DriverMetrics], vehicle_km: f64) -> Vec<crate::intervals::
     let n = ok.len() as u64;
     let event = |name: &str, count: &dyn Fn(&DriverMetrics) -> u64| {
         let counts: Vec<u64> = ok.iter().map(|m| count(m)).collect();
-        crate::intervals::EventRate::new(name, counts.iter().filter(|&&c| c > 0).count() as u64, n, counts.iter().sum(), vehicle_km)
+        crate::intervals::EventRate::new(
+            name,
+            counts.iter().filter(|&&c| c > 0).count() as u64,
+            n,
+            counts.iter().sum(),
+            vehicle_km,
+        )
     };
     let mut v = vec![
-        event("collisions_obstacle", &|m| m.collisions.obstacle.total() as u64),
-        event("collisions_vehicle", &|m| m.collisions.vehicle.total() as u64),
+        event("collisions_obstacle", &|m| {
+            m.collisions.obstacle.total() as u64
+        }),
+        event("collisions_vehicle", &|m| {
+            m.collisions.vehicle.total() as u64
+        }),
         event("collisions_ego", &|m| m.collisions.ego.total() as u64),
         event("lane_departures", &|m| m.lane_departures as u64),
         event("road_departures", &|m| m.road_departures as u64),
@@ -738,8 +1000,17 @@ fn event_rates(ok: &[&DriverMetrics], vehicle_km: f64) -> Vec<crate::intervals::
     let ssm: Vec<&DriverMetrics> = ok.iter().copied().filter(|m| m.ssm.is_some()).collect();
     if !ssm.is_empty() {
         let km = ssm.iter().map(|m| m.distance).sum::<f64>() / 1000.0;
-        let counts: Vec<u64> = ssm.iter().map(|m| m.ssm.as_ref().map_or(0, |s| s.ttc_below_1_5s as u64)).collect();
-        v.push(crate::intervals::EventRate::new("ttc_below_1_5s", counts.iter().filter(|&&c| c > 0).count() as u64, ssm.len() as u64, counts.iter().sum(), km));
+        let counts: Vec<u64> = ssm
+            .iter()
+            .map(|m| m.ssm.as_ref().map_or(0, |s| s.ttc_below_1_5s as u64))
+            .collect();
+        v.push(crate::intervals::EventRate::new(
+            "ttc_below_1_5s",
+            counts.iter().filter(|&&c| c > 0).count() as u64,
+            ssm.len() as u64,
+            counts.iter().sum(),
+            km,
+        ));
     }
     v
 }
@@ -764,9 +1035,20 @@ pub struct Summary {
 
 /// Writes `summary.json` and `summary.csv` into `out`.
 pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, CosimError> {
-    let summary = Summary { aggregate: aggregate(results), drivers: results.to_vec() };
-    write_atomic(&out.join("summary.json"), &serde_json::to_vec_pretty(&summary).expect("summary serialises"))?;
-    let n_obs = results.iter().filter_map(|r| r.metrics.as_ref()).map(|m| m.min_clearance.len()).max().unwrap_or(0);
+    let summary = Summary {
+        aggregate: aggregate(results),
+        drivers: results.to_vec(),
+    };
+    write_atomic(
+        &out.join("summary.json"),
+        &serde_json::to_vec_pretty(&summary).expect("summary serialises"),
+    )?;
+    let n_obs = results
+        .iter()
+        .filter_map(|r| r.metrics.as_ref())
+        .map(|m| m.min_clearance.len())
+        .max()
+        .unwrap_or(0);
     let mut w = csv::Writer::from_writer(Vec::new());
     let mut header: Vec<String> = SUMMARY_COLUMNS.iter().map(|s| s.to_string()).collect();
     header.extend((1..=n_obs).map(|k| format!("min_clearance_{k}")));
@@ -776,11 +1058,19 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
     for r in results {
         let mut p: Vec<String> = r.params.iter().flatten().copied().map(f).collect();
         p.resize(6, String::new());
-        let mut row = vec![r.id.clone(), r.model.clone(), r.obstacle_term.clone().unwrap_or_default()];
+        let mut row = vec![
+            r.id.clone(),
+            r.model.clone(),
+            r.obstacle_term.clone().unwrap_or_default(),
+        ];
         row.extend(p);
         row.push(r.seed.to_string());
         row.push(r.run.clone());
-        row.push(if r.error.is_some() { "error".into() } else { "ok".into() });
+        row.push(if r.error.is_some() {
+            "error".into()
+        } else {
+            "ok".into()
+        });
         row.push(r.error.clone().unwrap_or_default());
         let stats = r.run_statistics.clone().unwrap_or_default();
         match &r.metrics {
@@ -808,9 +1098,20 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
                     m.median_time_gap.map(f).unwrap_or_default(),
                     m.p05_time_gap.map(f).unwrap_or_default(),
                     m.following_steps.to_string(),
-                    m.ssm.as_ref().and_then(|x| x.min_ttc).map(f).unwrap_or_default(),
-                    m.ssm.as_ref().map(|x| x.ttc_below_1_5s.to_string()).unwrap_or_default(),
-                    m.ssm.as_ref().and_then(|x| x.max_drac).map(f).unwrap_or_default(),
+                    m.ssm
+                        .as_ref()
+                        .and_then(|x| x.min_ttc)
+                        .map(f)
+                        .unwrap_or_default(),
+                    m.ssm
+                        .as_ref()
+                        .map(|x| x.ttc_below_1_5s.to_string())
+                        .unwrap_or_default(),
+                    m.ssm
+                        .as_ref()
+                        .and_then(|x| x.max_drac)
+                        .map(f)
+                        .unwrap_or_default(),
                     m.lane_departures.to_string(),
                     m.lane_changes.to_string(),
                     f(m.lane_departure_time),
@@ -820,8 +1121,16 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
                     m.sumo_offroad.to_string(),
                     f(m.sumo_offroad_time),
                     // Empty without obstacles (no clearance to anything), not `inf`.
-                    if m.min_clearance.is_empty() { String::new() } else { f(min_of(&m.min_clearance)) },
-                    if m.min_centre_clearance.is_empty() { String::new() } else { f(min_of(&m.min_centre_clearance)) },
+                    if m.min_clearance.is_empty() {
+                        String::new()
+                    } else {
+                        f(min_of(&m.min_clearance))
+                    },
+                    if m.min_centre_clearance.is_empty() {
+                        String::new()
+                    } else {
+                        f(min_of(&m.min_centre_clearance))
+                    },
                     f(m.rms_lateral_offset),
                     f(m.mean_speed_error),
                     m.sdlp.map(f).unwrap_or_default(),
@@ -832,9 +1141,14 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
                     stats.emergency_stops.to_string(),
                     stats.teleports.to_string(),
                 ]);
-                row.extend((0..n_obs).map(|k| m.min_clearance.get(k).copied().map(f).unwrap_or_default()));
+                row.extend(
+                    (0..n_obs).map(|k| m.min_clearance.get(k).copied().map(f).unwrap_or_default()),
+                );
             }
-            None => row.extend(std::iter::repeat_n(String::new(), SUMMARY_COLUMNS.len() - 13 + n_obs)),
+            None => row.extend(std::iter::repeat_n(
+                String::new(),
+                SUMMARY_COLUMNS.len() - 13 + n_obs,
+            )),
         }
         w.write_record(&row).expect("in-memory CSV");
     }
@@ -845,8 +1159,16 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
 
 /// Splits drivers into jobs of at most `per_run` drivers each (run ids `run-00000`, ...).
 /// The split depends only on the driver order and `per_run`, never on the worker count.
-pub fn plan_jobs(drivers: &[DriverSpec], per_run: usize, mut make: impl FnMut(String, Vec<DriverSpec>) -> Job) -> Vec<Job> {
-    drivers.chunks(per_run.max(1)).enumerate().map(|(i, c)| make(format!("run-{i:05}"), c.to_vec())).collect()
+pub fn plan_jobs(
+    drivers: &[DriverSpec],
+    per_run: usize,
+    mut make: impl FnMut(String, Vec<DriverSpec>) -> Job,
+) -> Vec<Job> {
+    drivers
+        .chunks(per_run.max(1))
+        .enumerate()
+        .map(|(i, c)| make(format!("run-{i:05}"), c.to_vec()))
+        .collect()
 }
 
 #[cfg(test)]
@@ -856,10 +1178,18 @@ mod tests {
     use riskfield_model::CourseFile;
 
     fn result(id: &str, run: &str, sumo: u32, geo_hits: usize, ego_contacts: u64) -> DriverResult {
-        let c = Course::new(CourseFile::new(vec![[0.0, 0.0], [200.0, 0.0]], vec![[100.0, 0.0]])).unwrap();
+        let c = Course::new(CourseFile::new(
+            vec![[0.0, 0.0], [200.0, 0.0]],
+            vec![[100.0, 0.0]],
+        ))
+        .unwrap();
         let mut t = MetricsTracker::new(&c, 4.5, 1.8, 0.1, (4.5, 1.5));
         for k in 0..90 {
-            let x = if geo_hits > 0 { 5.0 + 2.0 * k as f64 } else { 5.0 };
+            let x = if geo_hits > 0 {
+                5.0 + 2.0 * k as f64
+            } else {
+                5.0
+            };
             t.observe(&c, k as f64 * 0.1, x, 0.0, 0.0, 20.0, true);
         }
         for s in 0..sumo {
@@ -876,7 +1206,10 @@ mod tests {
             seed: 1,
             run: run.into(),
             metrics: Some(t.metrics()),
-            run_statistics: Some(SumoStatistics { collisions: 2, ..Default::default() }),
+            run_statistics: Some(SumoStatistics {
+                collisions: 2,
+                ..Default::default()
+            }),
             error: None,
             retry: false,
         }
@@ -885,24 +1218,67 @@ mod tests {
     #[test]
     fn solo_rerun_only_for_disagreeing_drivers_that_met_an_ego() {
         assert!(!needs_solo(&result("a", "run-0", 1, 1, 3)), "counts agree");
-        assert!(!needs_solo(&result("a", "run-0", 0, 1, 0)), "never met an ego");
+        assert!(
+            !needs_solo(&result("a", "run-0", 0, 1, 0)),
+            "never met an ego"
+        );
         assert!(needs_solo(&result("a", "run-0", 0, 1, 2)));
-        assert!(!needs_solo(&result("a", "solo-a", 0, 1, 2)), "already alone");
+        assert!(
+            !needs_solo(&result("a", "solo-a", 0, 1, 2)),
+            "already alone"
+        );
     }
 
     #[test]
     fn a_solo_rerun_keeps_the_scenario_seed_and_departure() {
         let mut sumo = SumoSetup::new("scenario.sumocfg");
         sumo.seed = 77;
-        let ego = EgoSetup { depart: 12.0, spacing: 3.0, routes: vec!["a".into(), "b".into()], ..EgoSetup::default() };
-        let drivers: Vec<DriverSpec> = (0..3).map(|i| DriverSpec { id: format!("d{i}"), params: vec![1.0; 6], seed: i }).collect();
-        let job = Job { run: "run-00004".into(), driving: Driving::Riskfield, drivers: drivers.clone(), sumo, ego, course: "c.json".into(), lanes: Vec::new() };
+        let ego = EgoSetup {
+            depart: 12.0,
+            spacing: 3.0,
+            routes: vec!["a".into(), "b".into()],
+            ..EgoSetup::default()
+        };
+        let drivers: Vec<DriverSpec> = (0..3)
+            .map(|i| DriverSpec {
+                id: format!("d{i}"),
+                params: vec![1.0; 6],
+                seed: i,
+            })
+            .collect();
+        let job = Job {
+            run: "run-00004".into(),
+            driving: Driving::Riskfield,
+            drivers: drivers.clone(),
+            sumo,
+            ego,
+            course: "c.json".into(),
+            lanes: Vec::new(),
+        };
         for k in 0..3 {
             let solo = solo_job(&job, k);
-            assert_eq!((solo.run.as_str(), solo.drivers.as_slice()), (format!("solo-d{k}").as_str(), &drivers[k..=k]));
+            assert_eq!(
+                (solo.run.as_str(), solo.drivers.as_slice()),
+                (format!("solo-d{k}").as_str(), &drivers[k..=k])
+            );
             assert_eq!(solo.sumo, job.sumo, "same config, seed and outputs");
-            assert_eq!(solo.ego.departure(0), job.ego.departure(k), "driver {k} departs as before");
-            assert_eq!((solo.ego.depart_lane, solo.ego.depart_pos, solo.ego.depart_speed), (job.ego.depart_lane, job.ego.depart_pos, job.ego.depart_speed));
+            assert_eq!(
+                solo.ego.departure(0),
+                job.ego.departure(k),
+                "driver {k} departs as before"
+            );
+            assert_eq!(
+                (
+                    solo.ego.depart_lane,
+                    solo.ego.depart_pos,
+                    solo.ego.depart_speed
+                ),
+                (
+                    job.ego.depart_lane,
+                    job.ego.depart_pos,
+                    job.ego.depart_speed
+                )
+            );
         }
     }
 
@@ -911,36 +1287,64 @@ mod tests {
         let plan = vec![Job {
             run: "run-0".into(),
             driving: Driving::Riskfield,
-            drivers: vec![DriverSpec { id: "a".into(), params: vec![1.0, 2.0, 3.0, 4.0, 5.0], seed: 1 }],
+            drivers: vec![DriverSpec {
+                id: "a".into(),
+                params: vec![1.0, 2.0, 3.0, 4.0, 5.0],
+                seed: 1,
+            }],
             sumo: SumoSetup::new("/scenarios/x.sumocfg"),
             ego: EgoSetup::default(),
             course: dir.join("course.json"),
             lanes: vec![dir.join("lane-0.json"), dir.join("lane-1.json")],
         }];
-        write_atomic(&driver_path(dir, "a"), &serde_json::to_vec_pretty(&result("a", "run-0", 0, 0, 0)).unwrap()).unwrap();
+        write_atomic(
+            &driver_path(dir, "a"),
+            &serde_json::to_vec_pretty(&result("a", "run-0", 0, 0, 0)).unwrap(),
+        )
+        .unwrap();
         plan
     }
 
     #[test]
     fn a_moved_output_folder_resumes_and_old_absolute_plans_still_do() {
-        let worker = WorkerCommand { exe: "/nonexistent".into(), args: Vec::new(), env: Vec::new() };
+        let worker = WorkerCommand {
+            exe: "/nonexistent".into(),
+            args: Vec::new(),
+            env: Vec::new(),
+        };
         let root = tempfile::tempdir().unwrap();
         let (a, b) = (root.path().join("a"), root.path().join("b"));
         std::fs::create_dir_all(&a).unwrap();
         run_batch(&a, &finished_batch(&a), &worker, 1, |_| {}).unwrap();
         let text = std::fs::read_to_string(a.join("plan.json")).unwrap();
-        assert!(text.contains("\"course\": \"course.json\"") && !text.contains(&a.display().to_string()), "{text}");
+        assert!(
+            text.contains("\"course\": \"course.json\"")
+                && !text.contains(&a.display().to_string()),
+            "{text}"
+        );
         // Moved: the same batch asked for in the new place resumes (nothing left to run).
         std::fs::rename(&a, &b).unwrap();
-        assert_eq!(run_batch(&b, &finished_batch(&b), &worker, 1, |_| {}).unwrap().len(), 1);
+        assert_eq!(
+            run_batch(&b, &finished_batch(&b), &worker, 1, |_| {})
+                .unwrap()
+                .len(),
+            1
+        );
         // A plan written with absolute paths (before) is the same batch in its own folder.
         let old = serde_json::to_vec_pretty(&finished_batch(&b)).unwrap();
         std::fs::write(b.join("plan.json"), old).unwrap();
-        assert_eq!(run_batch(&b, &finished_batch(&b), &worker, 1, |_| {}).unwrap().len(), 1);
+        assert_eq!(
+            run_batch(&b, &finished_batch(&b), &worker, 1, |_| {})
+                .unwrap()
+                .len(),
+            1
+        );
         // Another batch is still refused.
         let mut other = finished_batch(&b);
         other[0].sumo.seed = 99;
-        let e = run_batch(&b, &other, &worker, 1, |_| {}).unwrap_err().to_string();
+        let e = run_batch(&b, &other, &worker, 1, |_| {})
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("different batch"), "{e}");
     }
 
@@ -951,7 +1355,14 @@ mod tests {
         failed.metrics = None;
         failed.error = Some("SUMO error in start: boom".into());
         let s = write_summary(dir.path(), &[result("a", "run-0", 1, 1, 0), failed]).unwrap();
-        assert_eq!((s.aggregate.drivers, s.aggregate.errors, s.aggregate.with_sumo_collision), (2, 1, 1));
+        assert_eq!(
+            (
+                s.aggregate.drivers,
+                s.aggregate.errors,
+                s.aggregate.with_sumo_collision
+            ),
+            (2, 1, 1)
+        );
         let text = std::fs::read_to_string(dir.path().join("summary.csv")).unwrap();
         let mut rdr = csv::Reader::from_reader(text.as_bytes());
         let header = rdr.headers().unwrap().clone();
@@ -962,7 +1373,10 @@ mod tests {
         assert_eq!(&rows[1][col("status")], "error");
         assert_eq!(&rows[0][col("sumo_collisions")], "1");
         assert_eq!(&rows[1][col("sumo_collisions")], "");
-        let back: Summary = serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap()).unwrap();
+        let back: Summary = serde_json::from_str(
+            &std::fs::read_to_string(dir.path().join("summary.json")).unwrap(),
+        )
+        .unwrap();
         assert_eq!(back, s);
     }
 
@@ -977,9 +1391,27 @@ mod tests {
         };
         let rs = [
             result("plain", "run-0", 0, 0, 0),
-            with("close", SsmMeasures { conflicts: 2, min_ttc: Some(0.8), ttc_below_1_5s: 1, max_drac: Some(5.5), artefacts: 0 }),
+            with(
+                "close",
+                SsmMeasures {
+                    conflicts: 2,
+                    min_ttc: Some(0.8),
+                    ttc_below_1_5s: 1,
+                    max_drac: Some(5.5),
+                    artefacts: 0,
+                },
+            ),
             with("none", SsmMeasures::default()),
-            with("far", SsmMeasures { conflicts: 1, min_ttc: Some(2.4), ttc_below_1_5s: 0, max_drac: None, artefacts: 0 }),
+            with(
+                "far",
+                SsmMeasures {
+                    conflicts: 1,
+                    min_ttc: Some(2.4),
+                    ttc_below_1_5s: 0,
+                    max_drac: None,
+                    artefacts: 0,
+                },
+            ),
         ];
         let s = write_summary(dir.path(), &rs).unwrap();
         let text = std::fs::read_to_string(dir.path().join("summary.csv")).unwrap();
@@ -987,16 +1419,37 @@ mod tests {
         let header = rdr.headers().unwrap().clone();
         let col = |name: &str| header.iter().position(|h| h == name).unwrap();
         let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.unwrap()).collect();
-        let cells = |i: usize| [&rows[i][col("min_ttc")], &rows[i][col("ttc_below_1_5s")], &rows[i][col("max_drac")]].map(str::to_owned);
+        let cells = |i: usize| {
+            [
+                &rows[i][col("min_ttc")],
+                &rows[i][col("ttc_below_1_5s")],
+                &rows[i][col("max_drac")],
+            ]
+            .map(str::to_owned)
+        };
         assert_eq!(cells(0), ["", "", ""]);
         assert_eq!(cells(1), ["0.8", "1", "5.5"]);
         assert_eq!(cells(2), ["", "0", ""]);
         assert_eq!(cells(3), ["2.4", "0", ""]);
         let a = &s.aggregate;
-        assert_eq!((a.with_ssm, a.with_ttc_below_1_5s, a.ttc_below_1_5s), (3, 1, 1));
-        assert_eq!((a.min_ttc, a.median_min_ttc, a.max_drac), (Some(0.8), Some(1.6), Some(5.5)));
+        assert_eq!(
+            (a.with_ssm, a.with_ttc_below_1_5s, a.ttc_below_1_5s),
+            (3, 1, 1)
+        );
+        assert_eq!(
+            (a.min_ttc, a.median_min_ttc, a.max_drac),
+            (Some(0.8), Some(1.6), Some(5.5))
+        );
         let none = aggregate(&rs[..1]);
-        assert_eq!((none.with_ssm, none.min_ttc, none.median_min_ttc, none.max_drac), (0, None, None, None));
+        assert_eq!(
+            (
+                none.with_ssm,
+                none.min_ttc,
+                none.median_min_ttc,
+                none.max_drac
+            ),
+            (0, None, None, None)
+        );
     }
 
     #[test]
@@ -1005,7 +1458,10 @@ mod tests {
         assert!(!r.retryable());
         r.metrics = None;
         r.error = Some("worker failed (exit status: 1): Error: vehicle 'tire0' exists".into());
-        assert!(!r.retryable(), "an error the worker reported is deterministic");
+        assert!(
+            !r.retryable(),
+            "an error the worker reported is deterministic"
+        );
         r.retry = true;
         assert!(r.retryable());
         // Written before the flag: recognised by the message.
@@ -1025,10 +1481,16 @@ mod tests {
         r.error = Some("worker failed (signal: 6 (SIGABRT)): riskfield: ./src/microsim/MSVehicle.cpp:4649: Assertion failed.".into());
         assert!(!r.retryable(), "an assertion in SUMO reproduces");
         assert!(r.crashed());
-        assert!(needs_solo(&r), "its run's other egos are driven again alone");
+        assert!(
+            needs_solo(&r),
+            "its run's other egos are driven again alone"
+        );
         r.run = "solo-a".into();
         assert!(!needs_solo(&r), "already alone");
-        assert_eq!(signal_of_message("worker failed (signal: 11 (SIGSEGV))"), Some(11));
+        assert_eq!(
+            signal_of_message("worker failed (signal: 11 (SIGSEGV))"),
+            Some(11)
+        );
         assert_eq!(signal_of_message("worker failed (exit status: 1): x"), None);
     }
 

@@ -58,16 +58,38 @@ impl Catalog {
     /// Reads the routes and vTypes of a config's additional and route files (in the order SUMO
     /// loads them).
     pub fn read(config: &Path) -> Result<Self, CosimError> {
-        let mut c = Self { config: config.to_owned(), routes: Vec::new(), vtypes: Vec::new() };
-        for f in config_files(config, "additional-files")?.into_iter().chain(config_files(config, "route-files")?) {
-            let file = std::fs::File::open(&f).map_err(|e| CosimError::Io { path: f.clone(), message: e.to_string() })?;
-            c.read_file(std::io::BufReader::new(file), &f).map_err(|(pos, message)| {
-                let line = std::fs::read(&f).map_or(1, |b| line_at(&b, pos as usize));
-                CosimError::Parse { path: f.clone(), line, message }
+        let mut c = Self {
+            config: config.to_owned(),
+            routes: Vec::new(),
+            vtypes: Vec::new(),
+        };
+        for f in config_files(config, "additional-files")?
+            .into_iter()
+            .chain(config_files(config, "route-files")?)
+        {
+            let file = std::fs::File::open(&f).map_err(|e| CosimError::Io {
+                path: f.clone(),
+                message: e.to_string(),
             })?;
+            c.read_file(std::io::BufReader::new(file), &f)
+                .map_err(|(pos, message)| {
+                    let line = std::fs::read(&f).map_or(1, |b| line_at(&b, pos as usize));
+                    CosimError::Parse {
+                        path: f.clone(),
+                        line,
+                        message,
+                    }
+                })?;
         }
         if !c.vtypes.iter().any(|v| v.id == DEFAULT_VTYPE) {
-            c.vtypes.push(VTypeDef { id: DEFAULT_VTYPE.into(), length: None, width: None, vclass: None, members: Vec::new(), file: None });
+            c.vtypes.push(VTypeDef {
+                id: DEFAULT_VTYPE.into(),
+                length: None,
+                width: None,
+                vclass: None,
+                members: Vec::new(),
+                file: None,
+            });
         }
         Ok(c)
     }
@@ -79,7 +101,9 @@ impl Catalog {
         let mut distribution: Option<usize> = None;
         loop {
             let pos = reader.buffer_position();
-            let event = reader.read_event_into(&mut buf).map_err(|e| (pos, format!("malformed XML: {e}")))?;
+            let event = reader
+                .read_event_into(&mut buf)
+                .map_err(|e| (pos, format!("malformed XML: {e}")))?;
             let (e, empty) = match &event {
                 Event::Eof => break,
                 Event::Start(e) => (e, false),
@@ -104,7 +128,12 @@ impl Catalog {
                     }
                 }
                 name @ (b"vType" | b"vTypeDistribution") => {
-                    let id = attr(e, "id", pos)?.ok_or_else(|| (pos, format!("<{}> without id", String::from_utf8_lossy(name))))?;
+                    let id = attr(e, "id", pos)?.ok_or_else(|| {
+                        (
+                            pos,
+                            format!("<{}> without id", String::from_utf8_lossy(name)),
+                        )
+                    })?;
                     let number = |key: &str| -> Result<Option<f64>, (u64, String)> {
                         attr(e, key, pos)?
                             .map(|v| match v.trim().parse::<f64>() {
@@ -116,8 +145,22 @@ impl Catalog {
                             })
                             .transpose()
                     };
-                    let members = attr(e, "vTypes", pos)?.map(|v| v.split([' ', ',']).filter(|s| !s.is_empty()).map(String::from).collect()).unwrap_or_default();
-                    let def = VTypeDef { id: id.clone(), length: number("length")?, width: number("width")?, vclass: attr(e, "vClass", pos)?, members, file: Some(path.to_owned()) };
+                    let members = attr(e, "vTypes", pos)?
+                        .map(|v| {
+                            v.split([' ', ','])
+                                .filter(|s| !s.is_empty())
+                                .map(String::from)
+                                .collect()
+                        })
+                        .unwrap_or_default();
+                    let def = VTypeDef {
+                        id: id.clone(),
+                        length: number("length")?,
+                        width: number("width")?,
+                        vclass: attr(e, "vClass", pos)?,
+                        members,
+                        file: Some(path.to_owned()),
+                    };
                     if name == b"vType" {
                         if let Some(d) = distribution {
                             self.vtypes[d].members.push(id);
@@ -140,14 +183,22 @@ impl Catalog {
         if self.routes.iter().any(|r| r == id) {
             return Ok(());
         }
-        Err(CosimError::Invalid(format!("scenario {}: no route '{id}' (routes: {})", self.config.display(), list(&self.routes))))
+        Err(CosimError::Invalid(format!(
+            "scenario {}: no route '{id}' (routes: {})",
+            self.config.display(),
+            list(&self.routes)
+        )))
     }
 
     /// Fails with one sentence naming the scenario and its vTypes when `id` is not one.
     pub fn require_vtype(&self, id: &str) -> Result<&VTypeDef, CosimError> {
         self.vtypes.iter().find(|v| v.id == id).ok_or_else(|| {
             let ids: Vec<String> = self.vtypes.iter().map(|v| v.id.clone()).collect();
-            CosimError::Invalid(format!("scenario {}: no vType '{id}' (vTypes: {})", self.config.display(), list(&ids)))
+            CosimError::Invalid(format!(
+                "scenario {}: no vType '{id}' (vTypes: {})",
+                self.config.display(),
+                list(&ids)
+            ))
         })
     }
 
@@ -161,10 +212,20 @@ impl Catalog {
         let mut sizes = Vec::new();
         for m in &v.members {
             let member = self.require_vtype(m)?;
-            sizes.push((m.as_str(), if member.members.is_empty() { own_size(member)? } else { self.vtype_size(m)? }));
+            sizes.push((
+                m.as_str(),
+                if member.members.is_empty() {
+                    own_size(member)?
+                } else {
+                    self.vtype_size(m)?
+                },
+            ));
         }
         let (first, size) = sizes[0];
-        if let Some((other, s)) = sizes.iter().find(|(_, s)| (s.0 - size.0).abs() > 1e-3 || (s.1 - size.1).abs() > 1e-3) {
+        if let Some((other, s)) = sizes
+            .iter()
+            .find(|(_, s)| (s.0 - size.0).abs() > 1e-3 || (s.1 - size.1).abs() > 1e-3)
+        {
             return Err(CosimError::Invalid(format!(
                 "{}: vTypeDistribution '{id}' mixes sizes ('{first}' {:.2} x {:.2} m, '{other}' {:.2} x {:.2} m); egos need one size",
                 where_defined(v),
@@ -185,13 +246,18 @@ pub fn vtype_size(config: &Path, vtype: &str) -> Result<(f64, f64), CosimError> 
 
 /// The file of a vType, for messages.
 pub fn where_defined(v: &VTypeDef) -> String {
-    v.file.as_ref().map_or_else(|| "SUMO's built-in vTypes".to_string(), |f| f.display().to_string())
+    v.file.as_ref().map_or_else(
+        || "SUMO's built-in vTypes".to_string(),
+        |f| f.display().to_string(),
+    )
 }
 
 fn own_size(v: &VTypeDef) -> Result<(f64, f64), CosimError> {
     match (v.length, v.width, v.vclass.as_deref()) {
         (Some(l), Some(w), _) => Ok((l, w)),
-        (l, w, None | Some("passenger")) => Ok((l.unwrap_or(PASSENGER_LENGTH), w.unwrap_or(PASSENGER_WIDTH))),
+        (l, w, None | Some("passenger")) => {
+            Ok((l.unwrap_or(PASSENGER_LENGTH), w.unwrap_or(PASSENGER_WIDTH)))
+        }
         // Other classes have their own defaults; rather than guess them, ask for the size.
         (_, _, Some(class)) => Err(CosimError::Invalid(format!(
             "{}: vType '{}' (vClass {class}) gives no length or width; set both in the vType",
@@ -206,7 +272,12 @@ fn list(ids: &[String]) -> String {
     if ids.is_empty() {
         return "none".into();
     }
-    let shown = ids.iter().take(12).map(String::as_str).collect::<Vec<_>>().join(", ");
+    let shown = ids
+        .iter()
+        .take(12)
+        .map(String::as_str)
+        .collect::<Vec<_>>()
+        .join(", ");
     if ids.len() > 12 {
         format!("{shown}, ... {} more", ids.len() - 12)
     } else {
@@ -219,8 +290,16 @@ mod tests {
     use super::*;
 
     fn scenario(dir: &Path, routes: &str, additional: &str) -> PathBuf {
-        std::fs::write(dir.join("r.rou.xml"), format!("<routes>\n{routes}\n</routes>\n")).unwrap();
-        std::fs::write(dir.join("a.add.xml"), format!("<additional>\n{additional}\n</additional>\n")).unwrap();
+        std::fs::write(
+            dir.join("r.rou.xml"),
+            format!("<routes>\n{routes}\n</routes>\n"),
+        )
+        .unwrap();
+        std::fs::write(
+            dir.join("a.add.xml"),
+            format!("<additional>\n{additional}\n</additional>\n"),
+        )
+        .unwrap();
         let cfg = dir.join("s.sumocfg");
         std::fs::write(&cfg, r#"<configuration><input><net-file value="n.net.xml"/><route-files value="r.rou.xml"/><additional-files value="a.add.xml"/></input></configuration>"#).unwrap();
         cfg
@@ -243,7 +322,11 @@ mod tests {
         assert_eq!(c.routes, ["main", "mix", "r1"]);
         assert!(c.require_route("main").is_ok() && c.require_route("r1").is_ok());
         assert_eq!(c.vtype_size("ego").unwrap(), (4.5, 1.8));
-        assert_eq!(c.vtype_size("plain").unwrap(), (5.0, 1.8), "SUMO's passenger defaults");
+        assert_eq!(
+            c.vtype_size("plain").unwrap(),
+            (5.0, 1.8),
+            "SUMO's passenger defaults"
+        );
         assert_eq!(c.vtype_size("DEFAULT_VEHTYPE").unwrap(), (5.0, 1.8));
         assert_eq!(c.vtype_size("cars").unwrap(), (4.0, 1.7));
         let e = c.vtype_size("mixed").unwrap_err().to_string();
@@ -256,35 +339,76 @@ mod tests {
     #[test]
     fn a_missing_id_lists_the_scenario_and_its_ids() {
         let d = tempfile::tempdir().unwrap();
-        let cfg = scenario(d.path(), r#"<vType id="ego"/><route id="a" edges="x"/><route id="b" edges="x"/><route id="c" edges="x"/>"#, "");
+        let cfg = scenario(
+            d.path(),
+            r#"<vType id="ego"/><route id="a" edges="x"/><route id="b" edges="x"/><route id="c" edges="x"/>"#,
+            "",
+        );
         let c = Catalog::read(&cfg).unwrap();
         let e = c.require_route("foo").unwrap_err().to_string();
-        assert_eq!(e, format!("scenario {}: no route 'foo' (routes: a, b, c)", cfg.display()));
+        assert_eq!(
+            e,
+            format!(
+                "scenario {}: no route 'foo' (routes: a, b, c)",
+                cfg.display()
+            )
+        );
         let e = c.require_vtype("car").unwrap_err().to_string();
-        assert_eq!(e, format!("scenario {}: no vType 'car' (vTypes: ego, DEFAULT_VEHTYPE)", cfg.display()));
+        assert_eq!(
+            e,
+            format!(
+                "scenario {}: no vType 'car' (vTypes: ego, DEFAULT_VEHTYPE)",
+                cfg.display()
+            )
+        );
     }
 
     #[test]
     fn absurd_sizes_are_refused() {
         let d = tempfile::tempdir().unwrap();
-        for (v, why) in [("1e6", "more than the 100 m"), ("1e308", "more than the 100 m"), ("nan", "not a positive number"), ("inf", "not a positive number")] {
+        for (v, why) in [
+            ("1e6", "more than the 100 m"),
+            ("1e308", "more than the 100 m"),
+            ("nan", "not a positive number"),
+            ("inf", "not a positive number"),
+        ] {
             let cfg = scenario(d.path(), &format!("<route id=\"a\" edges=\"x\"/>\n<vType id=\"tire\" length=\"{v}\" width=\"1\"/>"), "");
             let e = Catalog::read(&cfg).unwrap_err().to_string();
             assert!(e.contains(":3:") && e.contains(why), "{v}: {e}");
         }
         let long = "9".repeat(100_000);
-        let cfg = scenario(d.path(), &format!("<vType id=\"ego\" width=\"{long}\"/>"), "");
+        let cfg = scenario(
+            d.path(),
+            &format!("<vType id=\"ego\" width=\"{long}\"/>"),
+            "",
+        );
         let e = Catalog::read(&cfg).unwrap_err().to_string();
-        assert!(e.len() < 400 && e.contains("100000 characters"), "{}", e.len());
+        assert!(
+            e.len() < 400 && e.contains("100000 characters"),
+            "{}",
+            e.len()
+        );
     }
 
     #[test]
     fn a_bad_size_names_the_file_and_line() {
         let d = tempfile::tempdir().unwrap();
-        let cfg = scenario(d.path(), "<route id=\"a\" edges=\"x\"/>\n<vType id=\"ego\" length=\"long\"/>", "");
+        let cfg = scenario(
+            d.path(),
+            "<route id=\"a\" edges=\"x\"/>\n<vType id=\"ego\" length=\"long\"/>",
+            "",
+        );
         let e = Catalog::read(&cfg).unwrap_err().to_string();
-        assert!(e.starts_with(&format!("{}:3:", d.path().join("r.rou.xml").display())) && e.contains("\"long\""), "{e}");
-        std::fs::write(d.path().join("a.add.xml"), "<additional>\n<vType id=\"x\"\n").unwrap();
+        assert!(
+            e.starts_with(&format!("{}:3:", d.path().join("r.rou.xml").display()))
+                && e.contains("\"long\""),
+            "{e}"
+        );
+        std::fs::write(
+            d.path().join("a.add.xml"),
+            "<additional>\n<vType id=\"x\"\n",
+        )
+        .unwrap();
         assert!(matches!(Catalog::read(&cfg), Err(CosimError::Parse { .. })));
     }
 }

@@ -52,7 +52,13 @@ mod tests {
     #[test]
     fn centre_half_a_metre_from_a_tire_is_a_hit() {
         // The example: a car (1.8 m wide) whose centre passes 0.5 m beside a tire.
-        let f = Footprint { x: 0.0, y: 0.5, psi: 0.0, length: 4.5, width: 1.8 };
+        let f = Footprint {
+            x: 0.0,
+            y: 0.5,
+            psi: 0.0,
+            length: 4.5,
+            width: 1.8,
+        };
         assert!(f.clearance_to_disc(0.0, 0.0, 0.15) < 0.0);
         let f = Footprint { y: 1.2, ..f };
         assert!((f.clearance_to_disc(0.0, 0.0, 0.15) - (1.2 - 0.9 - 0.15)).abs() < 1e-12);
@@ -60,7 +66,13 @@ mod tests {
 
     #[test]
     fn rotated_rectangle() {
-        let f = Footprint { x: 10.0, y: 10.0, psi: std::f64::consts::FRAC_PI_2, length: 4.0, width: 2.0 };
+        let f = Footprint {
+            x: 10.0,
+            y: 10.0,
+            psi: std::f64::consts::FRAC_PI_2,
+            length: 4.0,
+            width: 2.0,
+        };
         // Ahead along +y: 2 m half length.
         assert!((f.distance_to_point(10.0, 15.0) - 3.0).abs() < 1e-12);
         // Beside along -x: 1 m half width.

@@ -24,7 +24,11 @@ pub fn wilson(k: u64, n: u64) -> Option<(f64, f64)> {
 /// Exact (Garwood) 95 % interval of a Poisson mean from one observed count `k`: the lower
 /// end solves P(X >= k) = 2.5 %, the upper P(X <= k) = 2.5 %.
 pub fn poisson(k: u64) -> (f64, f64) {
-    let lower = if k == 0 { 0.0 } else { solve(|m| 1.0 - poisson_cdf(k - 1, m), k as f64) };
+    let lower = if k == 0 {
+        0.0
+    } else {
+        solve(|m| 1.0 - poisson_cdf(k - 1, m), k as f64)
+    };
     let upper = solve(|m| poisson_cdf(k, m), k as f64);
     (lower, upper)
 }
@@ -145,7 +149,9 @@ impl EventRate {
     /// `12.5 % [5.1, 27.4]` and `0.31 [0.12, 0.65] /veh-km`, or empty over nobody.
     pub fn share_text(&self) -> String {
         match (self.share, self.share_interval) {
-            (Some(p), Some((lo, hi))) => format!("{:.1} % [{:.1}, {:.1}]", 100.0 * p, 100.0 * lo, 100.0 * hi),
+            (Some(p), Some((lo, hi))) => {
+                format!("{:.1} % [{:.1}, {:.1}]", 100.0 * p, 100.0 * lo, 100.0 * hi)
+            }
             _ => String::new(),
         }
     }
@@ -176,7 +182,10 @@ mod tests {
     fn wilson_matches_published_values() {
         // Newcombe (1998), table I: 81 of 263 -> 0.2553 to 0.3662; 0 of 10 -> 0 to 0.2775.
         let (lo, hi) = wilson(81, 263).unwrap();
-        assert!((lo - 0.2553).abs() < 5e-4 && (hi - 0.3662).abs() < 5e-4, "{lo} {hi}");
+        assert!(
+            (lo - 0.2553).abs() < 5e-4 && (hi - 0.3662).abs() < 5e-4,
+            "{lo} {hi}"
+        );
         let (lo, hi) = wilson(0, 10).unwrap();
         assert!(lo == 0.0 && (hi - 0.2775).abs() < 5e-4, "{hi}");
         assert_eq!(wilson(0, 0), None);
@@ -188,18 +197,30 @@ mod tests {
         let (lo, hi) = poisson(0);
         assert!(lo == 0.0 && (hi - 3.689).abs() < 1e-3, "{hi}");
         let (lo, hi) = poisson(1);
-        assert!((lo - 0.0253).abs() < 1e-4 && (hi - 5.572).abs() < 1e-3, "{lo} {hi}");
+        assert!(
+            (lo - 0.0253).abs() < 1e-4 && (hi - 5.572).abs() < 1e-3,
+            "{lo} {hi}"
+        );
         let (lo, hi) = poisson(10);
-        assert!((lo - 4.795).abs() < 1e-3 && (hi - 18.39).abs() < 1e-2, "{lo} {hi}");
+        assert!(
+            (lo - 4.795).abs() < 1e-3 && (hi - 18.39).abs() < 1e-2,
+            "{lo} {hi}"
+        );
         let (lo, hi) = poisson(1000);
-        assert!(lo < 1000.0 && hi > 1000.0 && (hi - lo - 124.0).abs() < 2.0, "{lo} {hi}");
+        assert!(
+            lo < 1000.0 && hi > 1000.0 && (hi - lo - 124.0).abs() < 2.0,
+            "{lo} {hi}"
+        );
     }
 
     #[test]
     fn over_nobody_is_empty() {
         let e = EventRate::new("road_departures", 0, 0, 0, 0.0);
         assert_eq!((e.share, e.per_vehicle_km), (None, None));
-        assert_eq!((e.share_text(), e.rate_text()), (String::new(), String::new()));
+        assert_eq!(
+            (e.share_text(), e.rate_text()),
+            (String::new(), String::new())
+        );
         let e = EventRate::new("road_departures", 1, 4, 3, 2.0);
         assert_eq!(e.share, Some(0.25));
         assert_eq!(e.per_vehicle_km, Some(1.5));

@@ -49,15 +49,18 @@ pub mod share;
 pub mod sim;
 pub mod ssm;
 pub mod statistic;
-mod xml;
 #[cfg(test)]
 mod testing;
+mod xml;
 
-pub use perception::PerceptionMode;
 pub use metrics::{CollisionCounts, DriverMetrics, Impact, ImpactCounts, MetricsTracker};
+pub use perception::PerceptionMode;
 pub use run::{run_builtin, run_riskfield, BuiltinModel, RunOutput, RunTiming};
 pub use setup::{DriverSpec, EgoSetup, ObstacleChoice, SumoSetup};
-pub use sim::{CollisionEvent, DrivenStart, InsideTimes, Placement, Reported, ReplayPose, SimError, TrafficSim, TrafficVehicle, VehicleSpec};
+pub use sim::{
+    CollisionEvent, DrivenStart, InsideTimes, Placement, ReplayPose, Reported, SimError,
+    TrafficSim, TrafficVehicle, VehicleSpec,
+};
 pub use ssm::{read_ssm, SsmMeasures};
 pub use statistic::SumoStatistics;
 
@@ -102,7 +105,10 @@ pub enum CosimError {
 }
 
 pub(crate) fn io_err(path: &std::path::Path, e: std::io::Error) -> CosimError {
-    CosimError::Io { path: path.to_owned(), message: e.to_string() }
+    CosimError::Io {
+        path: path.to_owned(),
+        message: e.to_string(),
+    }
 }
 
 /// A value from a user's file as echoed in a message: at most 40 characters, the rest elided
@@ -113,6 +119,9 @@ pub fn cap(s: &str) -> String {
     if n <= MAX {
         s.to_string()
     } else {
-        format!("{}... ({n} characters)", s.chars().take(MAX).collect::<String>())
+        format!(
+            "{}... ({n} characters)",
+            s.chars().take(MAX).collect::<String>()
+        )
     }
 }

@@ -352,7 +352,16 @@ impl MetricsTracker {
     /// Observes the car centre `(x, y)`, heading `psi`, speed `v` at time `t`; `on_road` is
     /// SUMO's view (lane id not `""`). Returns the centre's station along the course.
     #[allow(clippy::too_many_arguments)]
-    pub fn observe(&mut self, course: &Course, t: f64, x: f64, y: f64, psi: f64, v: f64, on_road: bool) -> f64 {
+    pub fn observe(
+        &mut self,
+        course: &Course,
+        t: f64,
+        x: f64,
+        y: f64,
+        psi: f64,
+        v: f64,
+        on_road: bool,
+    ) -> f64 {
         if self.depart_time.is_none() {
             self.depart_time = Some(t);
         }
@@ -360,7 +369,13 @@ impl MetricsTracker {
         let near = course.nearest(x, y);
         self.distance = self.distance.max(near.station);
         self.sum_dv += (v - self.target_speed).abs();
-        let fp = Footprint { x, y, psi, length: self.length, width: self.width };
+        let fp = Footprint {
+            x,
+            y,
+            psi,
+            length: self.length,
+            width: self.width,
+        };
         let mut off_road = false;
         for c in fp.corners() {
             let n = course.nearest(c[0], c[1]);
@@ -369,16 +384,27 @@ impl MetricsTracker {
                 off_road |= n.lateral > self.road_left || n.lateral < -self.road_right;
             }
         }
-        self.on_road_now = on_road && near.lateral <= self.road_left && near.lateral >= -self.road_right;
+        self.on_road_now =
+            on_road && near.lateral <= self.road_left && near.lateral >= -self.road_right;
         // The lane the centre is on, and how far a corner lies beyond it.
         let (lane_index, lane) = match self.lanes.len() {
             0 => (0, course),
             _ => {
-                let k = (0..self.lanes.len()).min_by(|&a, &b| self.lanes[a].distance_to_centerline(x, y).total_cmp(&self.lanes[b].distance_to_centerline(x, y))).expect("lanes");
+                let k = (0..self.lanes.len())
+                    .min_by(|&a, &b| {
+                        self.lanes[a]
+                            .distance_to_centerline(x, y)
+                            .total_cmp(&self.lanes[b].distance_to_centerline(x, y))
+                    })
+                    .expect("lanes");
                 (k, &*self.lanes[k])
             }
         };
-        let (half_lane, lane_length) = if self.lanes.is_empty() { (self.half_lane, self.course_length) } else { (0.5 * lane.lane_width(), lane.length()) };
+        let (half_lane, lane_length) = if self.lanes.is_empty() {
+            (self.half_lane, self.course_length)
+        } else {
+            (0.5 * lane.lane_width(), lane.length())
+        };
         let mut excursion = f64::NEG_INFINITY;
         for c in fp.corners() {
             let n = lane.nearest(c[0], c[1]);
@@ -390,10 +416,22 @@ impl MetricsTracker {
         // RMS offset and SDLP against the lane the car is on.
         let in_lane = lane.nearest(x, y);
         self.sum_lat2 += in_lane.distance * in_lane.distance;
-        let settled = self.last_change_step.is_none_or(|s| self.steps > s + SETTLE_STEPS);
-        if self.keeping && settled && self.out_of_lane.is_none() && in_lane.station > 0.0 && in_lane.station < lane_length {
-            let (lo, hi) = ((in_lane.station - 20.0).max(0.0), (in_lane.station + 20.0).min(lane_length));
-            let kappa = crate::convert::heading_difference(lane.point_at(hi).1, lane.point_at(lo).1) / (hi - lo).max(1.0);
+        let settled = self
+            .last_change_step
+            .is_none_or(|s| self.steps > s + SETTLE_STEPS);
+        if self.keeping
+            && settled
+            && self.out_of_lane.is_none()
+            && in_lane.station > 0.0
+            && in_lane.station < lane_length
+        {
+            let (lo, hi) = (
+                (in_lane.station - 20.0).max(0.0),
+                (in_lane.station + 20.0).min(lane_length),
+            );
+            let kappa =
+                crate::convert::heading_difference(lane.point_at(hi).1, lane.point_at(lo).1)
+                    / (hi - lo).max(1.0);
             if kappa < STRAIGHT_CURVATURE {
                 let n = in_lane.lateral;
                 self.sdlp = (self.sdlp.0 + 1, self.sdlp.1 + n, self.sdlp.2 + n * n);
@@ -449,7 +487,11 @@ impl MetricsTracker {
     /// Records that SUMO reported a contact with vehicle `other` at step `step` (either as
     /// collider or victim). Both orders and consecutive steps fold into one collision.
     pub fn sumo_contact(&mut self, other: &str, other_is_ego: bool, step: u64) {
-        let kind = if other_is_ego { Other::Ego } else { Other::Vehicle };
+        let kind = if other_is_ego {
+            Other::Ego
+        } else {
+            Other::Vehicle
+        };
         self.contact(other, kind, None, step);
     }
 
@@ -539,9 +581,15 @@ impl MetricsTracker {
     /// The metrics so far.
     pub fn metrics(&self) -> DriverMetrics {
         let n = self.steps.max(1) as f64;
-        let fin = |v: &Vec<f64>| v.iter().map(|&c| if c.is_finite() { c } else { f64::MAX }).collect();
+        let fin = |v: &Vec<f64>| {
+            v.iter()
+                .map(|&c| if c.is_finite() { c } else { f64::MAX })
+                .collect()
+        };
         // An episode still going on counts as it stands.
-        let open = self.out_of_lane.map_or((0, 0, 0, 0.0), |e| Self::tally(e, self.current_lane.unwrap_or(e.0)));
+        let open = self.out_of_lane.map_or((0, 0, 0, 0.0), |e| {
+            Self::tally(e, self.current_lane.unwrap_or(e.0))
+        });
         DriverMetrics {
             finished: self.finish_time.is_some(),
             time_to_finish: self.finish_time,
@@ -598,20 +646,42 @@ mod tests {
     use riskfield_model::CourseFile;
 
     fn straight() -> Course {
-        Course::new(CourseFile::new(vec![[0.0, 0.0], [200.0, 0.0]], vec![[100.0, 0.0]])).unwrap()
+        Course::new(CourseFile::new(
+            vec![[0.0, 0.0], [200.0, 0.0]],
+            vec![[100.0, 0.0]],
+        ))
+        .unwrap()
     }
 
     #[test]
     fn impacts_are_classified_from_the_geometry() {
         let car = |x: f64, y: f64, psi: f64| Body::new(x, y, psi, 10.0, 4.5, 1.8);
         // Behind and in line: rear-end, whichever is asked first.
-        assert_eq!(classify_impact(&car(0.0, 0.0, 0.0), &car(4.4, 0.1, 0.0)), Impact::RearEnd);
-        assert_eq!(classify_impact(&car(4.4, 0.1, 0.0), &car(0.0, 0.0, 0.0)), Impact::RearEnd);
+        assert_eq!(
+            classify_impact(&car(0.0, 0.0, 0.0), &car(4.4, 0.1, 0.0)),
+            Impact::RearEnd
+        );
+        assert_eq!(
+            classify_impact(&car(4.4, 0.1, 0.0), &car(0.0, 0.0, 0.0)),
+            Impact::RearEnd
+        );
         // Head-on.
-        assert_eq!(classify_impact(&car(0.0, 0.0, 0.0), &car(4.4, 0.0, std::f64::consts::PI)), Impact::Front);
+        assert_eq!(
+            classify_impact(&car(0.0, 0.0, 0.0), &car(4.4, 0.0, std::f64::consts::PI)),
+            Impact::Front
+        );
         // Alongside, and a T-bone.
-        assert_eq!(classify_impact(&car(0.0, 0.0, 0.0), &car(1.0, 1.7, 0.0)), Impact::Side);
-        assert_eq!(classify_impact(&car(0.0, 0.0, 0.0), &car(3.1, 0.0, std::f64::consts::FRAC_PI_2)), Impact::Side);
+        assert_eq!(
+            classify_impact(&car(0.0, 0.0, 0.0), &car(1.0, 1.7, 0.0)),
+            Impact::Side
+        );
+        assert_eq!(
+            classify_impact(
+                &car(0.0, 0.0, 0.0),
+                &car(3.1, 0.0, std::f64::consts::FRAC_PI_2)
+            ),
+            Impact::Side
+        );
         // A car's front into a tire standing along the lane.
         let tire = Body::new(2.4, 0.0, 0.0, 0.0, 0.3, 0.3);
         assert_eq!(classify_impact(&car(0.0, 0.0, 0.0), &tire), Impact::RearEnd);
@@ -628,7 +698,15 @@ mod tests {
         m.contact("e2", Other::Ego, None, 9);
         let k = m.metrics().collisions;
         // The car's second contact (step 9) is the same pair: not counted again.
-        assert_eq!((k.obstacle.rear_end, k.vehicle.side, k.vehicle.rear_end, k.ego.side), (1, 1, 0, 1));
+        assert_eq!(
+            (
+                k.obstacle.rear_end,
+                k.vehicle.side,
+                k.vehicle.rear_end,
+                k.ego.side
+            ),
+            (1, 1, 0, 1)
+        );
         assert_eq!(m.metrics().sumo_collisions, 2);
         assert_eq!(m.metrics().sumo_ego_contacts, 1);
     }
@@ -639,14 +717,22 @@ mod tests {
         let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1, (4.5, 1.5));
         let mut scene = Scene::new();
         // 20 m ahead (front to rear) in the lane; a closer one in the next lane is not a leader.
-        scene.push_user(Body::new(30.0 + 4.5, 0.2, 0.0, 10.0, 4.5, 1.8)).unwrap();
-        scene.push_user(Body::new(20.0, 3.0, 0.0, 10.0, 4.5, 1.8)).unwrap();
+        scene
+            .push_user(Body::new(30.0 + 4.5, 0.2, 0.0, 10.0, 4.5, 1.8))
+            .unwrap();
+        scene
+            .push_user(Body::new(20.0, 3.0, 0.0, 10.0, 4.5, 1.8))
+            .unwrap();
         m.observe_leader(&c, 10.0, 0.0, 10.0, &scene);
         m.observe_leader(&c, 10.0, 0.0, 20.0, &scene);
         m.observe_leader(&c, 10.0, 0.0, 0.5, &scene);
         let r = m.metrics();
         assert_eq!(r.following_steps, 2);
-        assert!((r.median_time_gap.unwrap() - 1.5).abs() < 1e-9, "{:?}", r.median_time_gap);
+        assert!(
+            (r.median_time_gap.unwrap() - 1.5).abs() < 1e-9,
+            "{:?}",
+            r.median_time_gap
+        );
     }
 
     #[test]
@@ -708,15 +794,31 @@ mod tests {
             let c = straight();
             let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1, (4.5, 1.5)).with_lanes(lanes);
             for k in 0..100 {
-                m.observe(&c, k as f64 * 0.1, 10.0 + 2.0 * k as f64, path(k), 0.0, 20.0, true);
+                m.observe(
+                    &c,
+                    k as f64 * 0.1,
+                    10.0 + 2.0 * k as f64,
+                    path(k),
+                    0.0,
+                    20.0,
+                    true,
+                );
             }
             m.metrics()
         };
         let r = run(vec![lane(0.0), lane(3.0)]);
         assert_eq!((r.lane_changes, r.lane_departures), (1, 1), "{r:?}");
         // Only the drift counts: corners at most 1.2 + 0.9 m from the left lane's centre.
-        assert!((r.max_lane_excursion - 0.6).abs() < 1e-9, "{}", r.max_lane_excursion);
-        assert!(r.lane_departure_time > 0.0 && r.lane_departure_time < 2.0, "{}", r.lane_departure_time);
+        assert!(
+            (r.max_lane_excursion - 0.6).abs() < 1e-9,
+            "{}",
+            r.max_lane_excursion
+        );
+        assert!(
+            r.lane_departure_time > 0.0 && r.lane_departure_time < 2.0,
+            "{}",
+            r.lane_departure_time
+        );
         // Against the course's lane alone, the car left its lane once and never came back.
         let old = run(Vec::new());
         assert_eq!((old.lane_changes, old.lane_departures), (0, 1), "{old:?}");
@@ -732,7 +834,10 @@ mod tests {
         m.observe(&c, 0.1, 190.0, 0.0, 0.0, 20.0, false);
         assert!(!m.on_road_now(), "SUMO says off the road");
         m.observe(&c, 0.2, 190.0, -2.0, 0.0, 20.0, true);
-        assert!(!m.on_road_now(), "centre 2 m right of a lane whose road ends 1.5 m right");
+        assert!(
+            !m.on_road_now(),
+            "centre 2 m right of a lane whose road ends 1.5 m right"
+        );
     }
 
     #[test]

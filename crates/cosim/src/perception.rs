@@ -51,7 +51,9 @@ impl std::str::FromStr for PerceptionMode {
         match s {
             "bulk" => Ok(Self::Bulk),
             "context" => Ok(Self::Context),
-            _ => Err(format!("unknown perception mode {s:?} (expected bulk or context)")),
+            _ => Err(format!(
+                "unknown perception mode {s:?} (expected bulk or context)"
+            )),
         }
     }
 }
@@ -87,11 +89,18 @@ fn cell_of(x: f64, y: f64) -> (i64, i64) {
 impl Perception {
     /// Perception for egos whose ids are `ego_ids` (slot order).
     pub fn new(n_egos: usize) -> Self {
-        Self { handle_of_slot: vec![None; n_egos], ..Self::default() }
+        Self {
+            handle_of_slot: vec![None; n_egos],
+            ..Self::default()
+        }
     }
 
     /// Reads the whole traffic of this step. `slot_of` maps an ego id to its slot.
-    pub fn update(&mut self, sim: &mut dyn TrafficSim, slot_of: &dyn Fn(&str) -> Option<usize>) -> Result<(), SimError> {
+    pub fn update(
+        &mut self,
+        sim: &mut dyn TrafficSim,
+        slot_of: &dyn Fn(&str) -> Option<usize>,
+    ) -> Result<(), SimError> {
         let first_new = self.ids.len();
         sim.read_traffic(&mut self.ids, &mut self.raw)?;
         self.index(first_new, slot_of);
@@ -101,7 +110,12 @@ impl Perception {
     /// [`Perception::update`] from a read made elsewhere (the Python package's TraCI loop):
     /// `fresh` are the ids first seen in this read, `raw` every vehicle as
     /// [`TrafficSim::read_traffic`] gives it.
-    pub fn ingest(&mut self, fresh: impl IntoIterator<Item = String>, raw: &[TrafficVehicle], slot_of: &dyn Fn(&str) -> Option<usize>) {
+    pub fn ingest(
+        &mut self,
+        fresh: impl IntoIterator<Item = String>,
+        raw: &[TrafficVehicle],
+        slot_of: &dyn Fn(&str) -> Option<usize>,
+    ) {
         let first_new = self.ids.len();
         self.ids.extend(fresh);
         self.raw.clear();
@@ -136,11 +150,21 @@ impl Perception {
         for v in &self.raw {
             let psi = angle_to_heading(v.angle);
             let (cx, cy) = front_to_centre(v.x, v.y, psi, v.length);
-            let body = Body::new(cx, cy, psi, v.speed.max(0.0), v.length.max(0.01), v.width.max(0.01));
+            let body = Body::new(
+                cx,
+                cy,
+                psi,
+                v.speed.max(0.0),
+                v.length.max(0.01),
+                v.width.max(0.01),
+            );
             if !(cx.is_finite() && cy.is_finite()) {
                 continue;
             }
-            self.cells.entry(cell_of(cx, cy)).or_default().push(self.bodies.len() as u32);
+            self.cells
+                .entry(cell_of(cx, cy))
+                .or_default()
+                .push(self.bodies.len() as u32);
             self.bodies.push((body, v.stopped, v.handle));
         }
     }
@@ -152,7 +176,10 @@ impl Perception {
 
     /// The model-frame body of vehicle `id` in this step, if it is in the network.
     pub fn body_of(&self, id: &str) -> Option<Body> {
-        self.bodies.iter().find(|b| self.ids[b.2] == id).map(|b| b.0)
+        self.bodies
+            .iter()
+            .find(|b| self.ids[b.2] == id)
+            .map(|b| b.0)
     }
 
     /// Whether vehicle `id` is halted by a stop in this step (an obstacle).
@@ -163,14 +190,27 @@ impl Perception {
     /// Fills `scene` with what ego `slot` at `(x, y)` perceives within `radius` m: moving
     /// vehicles as road users, halted ones as obstacles; itself never, other egos only with
     /// [`Visibility::Everyone`].
-    pub fn scene_for(&self, slot: usize, x: f64, y: f64, radius: f64, vis: Visibility, scene: &mut Scene) {
+    pub fn scene_for(
+        &self,
+        slot: usize,
+        x: f64,
+        y: f64,
+        radius: f64,
+        vis: Visibility,
+        scene: &mut Scene,
+    ) {
         scene.clear();
         let me = self.handle_of_slot.get(slot).copied().flatten();
-        let (c0, c1) = (cell_of(x - radius, y - radius), cell_of(x + radius, y + radius));
+        let (c0, c1) = (
+            cell_of(x - radius, y - radius),
+            cell_of(x + radius, y + radius),
+        );
         let r2 = radius * radius;
         for cx in c0.0..=c1.0 {
             for cy in c0.1..=c1.1 {
-                let Some(list) = self.cells.get(&(cx, cy)) else { continue };
+                let Some(list) = self.cells.get(&(cx, cy)) else {
+                    continue;
+                };
                 for &k in list {
                     let (b, stopped, h) = self.bodies[k as usize];
                     if Some(h) == me || (vis == Visibility::Traffic && self.ego_of[h].is_some()) {
@@ -180,7 +220,11 @@ impl Perception {
                         continue;
                     }
                     // Bodies were checked finite and positive when built.
-                    let _ = if stopped { scene.push_obstacle(b) } else { scene.push_user(b) };
+                    let _ = if stopped {
+                        scene.push_obstacle(b)
+                    } else {
+                        scene.push_user(b)
+                    };
                 }
             }
         }

@@ -47,21 +47,49 @@ use std::path::Path;
 /// about 1e-15 relative error).
 pub fn inverse_normal_cdf(p: f64) -> f64 {
     assert!(p > 0.0 && p < 1.0, "probability {p} outside (0, 1)");
-    const A: [f64; 6] = [-3.969683028665376e1, 2.209460984245205e2, -2.759285104469687e2, 1.383577518672690e2, -3.066479806614716e1, 2.506628277459239];
-    const B: [f64; 5] = [-5.447609879822406e1, 1.615858368580409e2, -1.556989798598866e2, 6.680131188771972e1, -1.328068155288572e1];
-    const C: [f64; 6] = [-7.784894002430293e-3, -3.223964580411365e-1, -2.400758277161838, -2.549732539343734, 4.374664141464968, 2.938163982698783];
-    const D: [f64; 4] = [7.784695709041462e-3, 3.224671290700398e-1, 2.445134137142996, 3.754408661907416];
+    const A: [f64; 6] = [
+        -3.969683028665376e1,
+        2.209460984245205e2,
+        -2.759285104469687e2,
+        1.383577518672690e2,
+        -3.066479806614716e1,
+        2.506628277459239,
+    ];
+    const B: [f64; 5] = [
+        -5.447609879822406e1,
+        1.615858368580409e2,
+        -1.556989798598866e2,
+        6.680131188771972e1,
+        -1.328068155288572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784894002430293e-3,
+        -3.223964580411365e-1,
+        -2.400758277161838,
+        -2.549732539343734,
+        4.374664141464968,
+        2.938163982698783,
+    ];
+    const D: [f64; 4] = [
+        7.784695709041462e-3,
+        3.224671290700398e-1,
+        2.445134137142996,
+        3.754408661907416,
+    ];
     let plow = 0.02425;
     let x = if p < plow {
         let q = (-2.0 * p.ln()).sqrt();
-        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5]) / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
     } else if p <= 1.0 - plow {
         let q = p - 0.5;
         let r = q * q;
-        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
     } else {
         let q = (-2.0 * (1.0 - p).ln()).sqrt();
-        -(((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5]) / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+        -(((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
     };
     // Halley refinement with the exact CDF.
     let e = 0.5 * libm::erfc(-x / std::f64::consts::SQRT_2) - p;
@@ -127,7 +155,10 @@ impl WeightDistribution {
     /// Mass `p0` at 0, then an exponential that puts the overall 95 % quantile at `q95`.
     pub fn zero_or_exponential(p0: f64, q95: f64) -> Self {
         let g = (0.95 - p0) / (1.0 - p0);
-        Self::ZeroOrExponential { p0, rate: -(1.0 - g).ln() / q95 }
+        Self::ZeroOrExponential {
+            p0,
+            rate: -(1.0 - g).ln() / q95,
+        }
     }
 
     /// The quantile function.
@@ -136,7 +167,11 @@ impl WeightDistribution {
         match *self {
             Self::TwoPieceLogNormal { q05, q50, q95 } => {
                 let z = inverse_normal_cdf(u);
-                let s = if z < 0.0 { (q50 / q05).ln() } else { (q95 / q50).ln() } / z95();
+                let s = if z < 0.0 {
+                    (q50 / q05).ln()
+                } else {
+                    (q95 / q50).ln()
+                } / z95();
                 q50 * (z * s).exp()
             }
             Self::ZeroOrLogNormal { p0, mu, sigma } => {
@@ -147,7 +182,9 @@ impl WeightDistribution {
                     (mu + sigma * inverse_normal_cdf(g)).exp()
                 }
             }
-            Self::ShiftedZeroOrExponential { shift, p0, rate } => shift + Self::ZeroOrExponential { p0, rate }.quantile(u),
+            Self::ShiftedZeroOrExponential { shift, p0, rate } => {
+                shift + Self::ZeroOrExponential { p0, rate }.quantile(u)
+            }
             Self::ZeroOrExponential { p0, rate } => {
                 if u <= p0 {
                     0.0
@@ -161,8 +198,13 @@ impl WeightDistribution {
 }
 
 /// Table 1 of the paper: 5 %, 50 %, 95 % quantiles of A..E over 76 fits.
-pub const PAPER_TABLE1: [[f64; 3]; 5] =
-    [[0.248, 0.544, 0.939], [0.0, 16.349, 110.864], [0.0, 0.0, 0.025], [0.0, 1.416, 11.827], [14.233, 40.782, 99.543]];
+pub const PAPER_TABLE1: [[f64; 3]; 5] = [
+    [0.248, 0.544, 0.939],
+    [0.0, 16.349, 110.864],
+    [0.0, 0.0, 0.025],
+    [0.0, 1.416, 11.827],
+    [14.233, 40.782, 99.543],
+];
 
 /// The `paper` distribution of A..E (see the module documentation).
 pub fn paper_distribution() -> [WeightDistribution; 5] {
@@ -170,11 +212,19 @@ pub fn paper_distribution() -> [WeightDistribution; 5] {
     let p_5pct_zero = 5.0 / 76.0;
     let p_median_zero = 39.0 / 76.0;
     [
-        WeightDistribution::TwoPieceLogNormal { q05: t[0][0], q50: t[0][1], q95: t[0][2] },
+        WeightDistribution::TwoPieceLogNormal {
+            q05: t[0][0],
+            q50: t[0][1],
+            q95: t[0][2],
+        },
         WeightDistribution::zero_or_lognormal(p_5pct_zero, t[1][1], t[1][2]),
         WeightDistribution::zero_or_exponential(p_median_zero, t[2][2]),
         WeightDistribution::zero_or_lognormal(p_5pct_zero, t[3][1], t[3][2]),
-        WeightDistribution::TwoPieceLogNormal { q05: t[4][0], q50: t[4][1], q95: t[4][2] },
+        WeightDistribution::TwoPieceLogNormal {
+            q05: t[4][0],
+            q50: t[4][1],
+            q95: t[4][2],
+        },
     ]
 }
 
@@ -210,7 +260,13 @@ pub fn human_distribution_with(b: (f64, f64), f: (f64, f64)) -> Vec<WeightDistri
         p[0],
         WeightDistribution::zero_or_lognormal(0.0, b.0, b.1),
         match p[2] {
-            WeightDistribution::ZeroOrExponential { p0, rate } => WeightDistribution::ShiftedZeroOrExponential { shift: HUMAN_C_FLOOR, p0, rate },
+            WeightDistribution::ZeroOrExponential { p0, rate } => {
+                WeightDistribution::ShiftedZeroOrExponential {
+                    shift: HUMAN_C_FLOOR,
+                    p0,
+                    rate,
+                }
+            }
             other => other,
         },
         p[3],
@@ -269,7 +325,9 @@ impl Population {
                         .iter()
                         .map(|dist| {
                             // Open interval (0, 1).
-                            let u: f64 = (rng.gen::<u64>() >> 11) as f64 * (1.0 / (1u64 << 53) as f64) + 0.5 / (1u64 << 53) as f64;
+                            let u: f64 = (rng.gen::<u64>() >> 11) as f64
+                                * (1.0 / (1u64 << 53) as f64)
+                                + 0.5 / (1u64 << 53) as f64;
                             dist.quantile(u)
                         })
                         .collect();
@@ -318,11 +376,24 @@ pub fn unidentified_weight(k: usize, n_weights: usize, d: f64) -> f64 {
 /// Checks a driver id: 1 to [`MAX_DRIVER_ID`] letters, digits, '-', '_' or '.', so that it
 /// is a safe file name everywhere it is used; the error says what is wrong.
 pub fn check_driver_id(id: &str) -> Result<(), String> {
-    if id.is_empty() || !id.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) || id == "." || id == ".." {
-        return Err(format!("driver id {:?}: use letters, digits, '-', '_' or '.'", crate::cap(id)));
+    if id.is_empty()
+        || !id
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+        || id == "."
+        || id == ".."
+    {
+        return Err(format!(
+            "driver id {:?}: use letters, digits, '-', '_' or '.'",
+            crate::cap(id)
+        ));
     }
     if id.len() > MAX_DRIVER_ID {
-        return Err(format!("driver id \"{}...\" has {} characters, at most {MAX_DRIVER_ID} are allowed", &id[..16], id.len()));
+        return Err(format!(
+            "driver id \"{}...\" has {} characters, at most {MAX_DRIVER_ID} are allowed",
+            &id[..16],
+            id.len()
+        ));
     }
     Ok(())
 }
@@ -338,7 +409,11 @@ pub fn read_param_rows(path: &Path) -> Result<Vec<ParamRow>, CosimError> {
     let text = String::from_utf8(bytes).map_err(|e| {
         let at = e.utf8_error().valid_up_to();
         let line = e.as_bytes()[..at].iter().filter(|&&b| b == b'\n').count() + 1;
-        CosimError::Parse { path: path.to_owned(), line, message: format!("not UTF-8 text (byte {at})") }
+        CosimError::Parse {
+            path: path.to_owned(),
+            line,
+            message: format!("not UTF-8 text (byte {at})"),
+        }
     })?;
     parse_param_rows(&text, path)
 }
@@ -348,21 +423,36 @@ pub fn read_param_rows(path: &Path) -> Result<Vec<ParamRow>, CosimError> {
 pub fn parse_param_rows(text: &str, path: &Path) -> Result<Vec<ParamRow>, CosimError> {
     // A UTF-8 byte-order mark is skipped, in JSON as in CSV.
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    let bad = |line: usize, message: String| CosimError::Parse { path: path.to_owned(), line, message };
+    let bad = |line: usize, message: String| CosimError::Parse {
+        path: path.to_owned(),
+        line,
+        message,
+    };
     let check = |line: usize, v: Vec<f64>| -> Result<Vec<f64>, CosimError> {
         for (k, x) in v.iter().enumerate() {
             if !x.is_finite() || *x < 0.0 {
-                return Err(bad(line, format!("weight {} = {x} must be a finite number >= 0", NAMES[k])));
+                return Err(bad(
+                    line,
+                    format!("weight {} = {x} must be a finite number >= 0", NAMES[k]),
+                ));
             }
         }
         Ok(v)
     };
-    let is_json = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("json")) || text.trim_start().starts_with(['[', '{']);
+    let is_json = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("json"))
+        || text.trim_start().starts_with(['[', '{']);
     let mut out = Vec::new();
     if is_json {
-        let v: Value = serde_json::from_str(text).map_err(|e| bad(e.line(), format!("invalid JSON: {e}")))?;
+        let v: Value =
+            serde_json::from_str(text).map_err(|e| bad(e.line(), format!("invalid JSON: {e}")))?;
         riskfield_model::json::check_unique_keys(text).map_err(|(line, m)| bad(line, m))?;
-        let has_weights = |o: &Value| o.as_object().is_some_and(|m| m.keys().any(|k| k.eq_ignore_ascii_case("a")) || m.contains_key("params"));
+        let has_weights = |o: &Value| {
+            o.as_object().is_some_and(|m| {
+                m.keys().any(|k| k.eq_ignore_ascii_case("a")) || m.contains_key("params")
+            })
+        };
         let list = match &v {
             Value::Array(a) => a.clone(),
             // A fit JSON (riskfield fit): its segments, or the fit itself.
@@ -371,32 +461,64 @@ pub fn parse_param_rows(text: &str, path: &Path) -> Result<Vec<ParamRow>, CosimE
                 _ if has_weights(&v) => vec![v.clone()],
                 _ => o
                     .values()
-                    .find_map(|x| x.as_array().filter(|a| !a.is_empty() && a.iter().all(has_weights)).cloned())
-                    .ok_or_else(|| bad(1, "expected parameter objects (A..E keys or a params array)".into()))?,
+                    .find_map(|x| {
+                        x.as_array()
+                            .filter(|a| !a.is_empty() && a.iter().all(has_weights))
+                            .cloned()
+                    })
+                    .ok_or_else(|| {
+                        bad(
+                            1,
+                            "expected parameter objects (A..E keys or a params array)".into(),
+                        )
+                    })?,
             },
-            _ => return Err(bad(1, "expected parameter objects (A..E keys or a params array)".into())),
+            _ => {
+                return Err(bad(
+                    1,
+                    "expected parameter objects (A..E keys or a params array)".into(),
+                ))
+            }
         };
         // A weight a fit could not identify is `null`: it is driven at the median driver's
         // value ([`unidentified_weight`]), so that every fitted driver (a CommonRoad or NGSIM
         // fit's B is always null) is in the population.
-        let six = list.iter().any(|item| item.as_object().is_some_and(|o| o.keys().any(|k| k.eq_ignore_ascii_case("F"))));
+        let six = list.iter().any(|item| {
+            item.as_object()
+                .is_some_and(|o| o.keys().any(|k| k.eq_ignore_ascii_case("F")))
+        });
         for (i, item) in list.iter().enumerate() {
             let entry = || format!("entry {i}");
             let get = |k: &str| -> Option<f64> {
                 let o = item.as_object()?;
-                o.iter().find(|(key, _)| key.eq_ignore_ascii_case(k)).and_then(|(_, v)| v.as_f64())
+                o.iter()
+                    .find(|(key, _)| key.eq_ignore_ascii_case(k))
+                    .and_then(|(_, v)| v.as_f64())
             };
             let p = if let Some(a) = item.get("params").and_then(Value::as_array) {
                 if a.len() != 5 && a.len() != 6 {
-                    return Err(bad(1, format!("{}: params has {} values, expected 5 (A..E) or 6 (A..F)", entry(), a.len())));
+                    return Err(bad(
+                        1,
+                        format!(
+                            "{}: params has {} values, expected 5 (A..E) or 6 (A..F)",
+                            entry(),
+                            a.len()
+                        ),
+                    ));
                 }
                 let mut p = vec![0.0; a.len()];
                 for k in 0..a.len() {
-                    p[k] = a[k].as_f64().ok_or_else(|| bad(1, format!("{}: params[{k}] is not a number", entry())))?;
+                    p[k] = a[k].as_f64().ok_or_else(|| {
+                        bad(1, format!("{}: params[{k}] is not a number", entry()))
+                    })?;
                 }
                 p
             } else {
-                let is_null = |k: &str| item.as_object().and_then(|o| o.iter().find(|(key, _)| key.eq_ignore_ascii_case(k))).is_some_and(|(_, v)| v.is_null());
+                let is_null = |k: &str| {
+                    item.as_object()
+                        .and_then(|o| o.iter().find(|(key, _)| key.eq_ignore_ascii_case(k)))
+                        .is_some_and(|(_, v)| v.is_null())
+                };
                 let n = if six { 6 } else { 5 };
                 let mut p = vec![0.0; n];
                 for (k, name) in NAMES[..n].iter().enumerate() {
@@ -413,36 +535,68 @@ pub fn parse_param_rows(text: &str, path: &Path) -> Result<Vec<ParamRow>, CosimE
                 }
                 p
             };
-            let id = item.get("id").and_then(|v| v.as_str().map(str::to_owned).or_else(|| v.as_u64().map(|n| n.to_string())));
+            let id = item.get("id").and_then(|v| {
+                v.as_str()
+                    .map(str::to_owned)
+                    .or_else(|| v.as_u64().map(|n| n.to_string()))
+            });
             if let Some(id) = &id {
                 check_driver_id(id).map_err(|m| bad(1, format!("{}: {m}", entry())))?;
             }
             out.push((id, check(1, p)?));
         }
     } else {
-        let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
-        let headers = rdr.headers().map_err(|e| bad(1, format!("bad CSV header: {e}")))?.clone();
+        let mut rdr = csv::ReaderBuilder::new()
+            .trim(csv::Trim::All)
+            .from_reader(text.as_bytes());
+        let headers = rdr
+            .headers()
+            .map_err(|e| bad(1, format!("bad CSV header: {e}")))?
+            .clone();
         let col = |name: &str| headers.iter().position(|h| h.eq_ignore_ascii_case(name));
         for name in NAMES.iter().chain(&["id"]) {
-            if headers.iter().filter(|h| h.eq_ignore_ascii_case(name)).count() > 1 {
+            if headers
+                .iter()
+                .filter(|h| h.eq_ignore_ascii_case(name))
+                .count()
+                > 1
+            {
                 return Err(bad(1, format!("column {name} appears twice in the header")));
             }
         }
         let mut idx = Vec::new();
         for name in &NAMES[..5] {
-            idx.push(col(name).ok_or_else(|| bad(1, format!("no column {name} in the header (need A,B,C,D,E and optionally F)")))?);
+            idx.push(col(name).ok_or_else(|| {
+                bad(
+                    1,
+                    format!("no column {name} in the header (need A,B,C,D,E and optionally F)"),
+                )
+            })?);
         }
         if let Some(f) = col("F") {
             idx.push(f);
         }
         let id_col = col("id");
         for rec in rdr.records() {
-            let rec = rec.map_err(|e| bad(e.position().map_or(0, |p| p.line() as usize), format!("bad CSV record: {e}")))?;
+            let rec = rec.map_err(|e| {
+                bad(
+                    e.position().map_or(0, |p| p.line() as usize),
+                    format!("bad CSV record: {e}"),
+                )
+            })?;
             let line = rec.position().map_or(0, |p| p.line() as usize);
             let mut p = vec![0.0; idx.len()];
             for k in 0..idx.len() {
                 let s = rec.get(idx[k]).unwrap_or("");
-                p[k] = s.parse().map_err(|_| bad(line, format!("column {}: {s:?} is not a number", headers.get(idx[k]).unwrap_or("?"))))?;
+                p[k] = s.parse().map_err(|_| {
+                    bad(
+                        line,
+                        format!(
+                            "column {}: {s:?} is not a number",
+                            headers.get(idx[k]).unwrap_or("?")
+                        ),
+                    )
+                })?;
             }
             let id = id_col.and_then(|c| rec.get(c)).map(str::to_owned);
             if let Some(id) = &id {
@@ -454,7 +608,11 @@ pub fn parse_param_rows(text: &str, path: &Path) -> Result<Vec<ParamRow>, CosimE
     if out.is_empty() {
         return Err(bad(1, "no parameter rows".into()));
     }
-    if let Some((i, r)) = out.iter().enumerate().find(|(_, r)| r.1.len() != out[0].1.len()) {
+    if let Some((i, r)) = out
+        .iter()
+        .enumerate()
+        .find(|(_, r)| r.1.len() != out[0].1.len())
+    {
         return Err(bad(1, format!("entry {i} ({}) has {} weights, entry 0 has {}: give F for every driver or for none", r.0.clone().unwrap_or_default(), r.1.len(), out[0].1.len())));
     }
     Ok(out)
@@ -479,7 +637,10 @@ mod tests {
             // Just inside the quantile: the value equals the table's (0 below a point mass).
             for (u, q) in [(0.05, q05), (0.5, q50), (0.95, q95)] {
                 let x = dist.quantile(u);
-                assert!((x - q).abs() < 1e-9 * (1.0 + q), "weight {k} at {u}: {x} vs {q}");
+                assert!(
+                    (x - q).abs() < 1e-9 * (1.0 + q),
+                    "weight {k} at {u}: {x} vs {q}"
+                );
             }
         }
     }
@@ -501,14 +662,20 @@ mod tests {
                     assert_eq!(got, 0.0, "weight {k} at {u}");
                 } else {
                     let frac = col.partition_point(|&x| x <= want) as f64 / n as f64;
-                    assert!((frac - u).abs() < 0.01, "weight {k} at {u}: F({want}) = {frac} (sample quantile {got})");
+                    assert!(
+                        (frac - u).abs() < 0.01,
+                        "weight {k} at {u}: F({want}) = {frac} (sample quantile {got})"
+                    );
                 }
             }
         }
         // Point masses.
         let zeros_b = s.iter().filter(|p| p[1] == 0.0).count() as f64 / n as f64;
         assert!((zeros_b - 5.0 / 76.0).abs() < 0.005, "{zeros_b}");
-        assert_eq!(Population::paper().sample(10, 3), Population::paper().sample(10, 3));
+        assert_eq!(
+            Population::paper().sample(10, 3),
+            Population::paper().sample(10, 3)
+        );
     }
 
     #[test]
@@ -522,19 +689,42 @@ mod tests {
         let e = read_param_rows(&p).unwrap_err().to_string();
         assert!(e.contains(":3:") && e.contains("oops"), "{e}");
         std::fs::write(&p, "A,B,C,D,E\n1,-2,3,4,5\n").unwrap();
-        assert!(read_param_rows(&p).unwrap_err().to_string().contains("weight B"));
+        assert!(read_param_rows(&p)
+            .unwrap_err()
+            .to_string()
+            .contains("weight B"));
         let j = dir.path().join("f.json");
-        std::fs::write(&j, r#"{"fits": [{"params": [1,2,3,4,5]}, {"a": 1, "b": 0, "c": 0, "d": 0, "e": 9}]}"#).unwrap();
+        std::fs::write(
+            &j,
+            r#"{"fits": [{"params": [1,2,3,4,5]}, {"a": 1, "b": 0, "c": 0, "d": 0, "e": 9}]}"#,
+        )
+        .unwrap();
         let r = read_param_rows(&j).unwrap();
         assert_eq!(r[1].1, [1.0, 0.0, 0.0, 0.0, 9.0]);
         // riskfield fit output: one fit, or its segments (unidentified weights are null).
-        std::fs::write(&j, r#"{"A": 0.5, "B": 16, "C": 0, "D": 1.4, "E": 40, "preview": 1.2}"#).unwrap();
-        assert_eq!(read_param_rows(&j).unwrap()[0].1, [0.5, 16.0, 0.0, 1.4, 40.0]);
+        std::fs::write(
+            &j,
+            r#"{"A": 0.5, "B": 16, "C": 0, "D": 1.4, "E": 40, "preview": 1.2}"#,
+        )
+        .unwrap();
+        assert_eq!(
+            read_param_rows(&j).unwrap()[0].1,
+            [0.5, 16.0, 0.0, 1.4, 40.0]
+        );
         std::fs::write(&j, r#"{"A": 1, "B": null, "C": 0, "D": 1, "E": 1, "segments": [{"A": 0.5, "B": null, "C": 0, "D": 1, "E": 40}, {"A": 0.6, "B": 20, "C": 0, "D": 1, "E": 41}]}"#).unwrap();
         // A null weight is driven at the median driver's value: the paper's B for A..E.
-        assert_eq!(read_param_rows(&j).unwrap(), vec![(None, vec![0.5, 16.349, 0.0, 1.0, 40.0]), (None, vec![0.6, 20.0, 0.0, 1.0, 41.0])]);
+        assert_eq!(
+            read_param_rows(&j).unwrap(),
+            vec![
+                (None, vec![0.5, 16.349, 0.0, 1.0, 40.0]),
+                (None, vec![0.6, 20.0, 0.0, 1.0, 41.0])
+            ]
+        );
         std::fs::write(&j, r#"{"A": 1, "B": null, "C": 0, "D": 1, "E": 1}"#).unwrap();
-        assert_eq!(read_param_rows(&j).unwrap()[0].1, [1.0, 16.349, 0.0, 1.0, 1.0]);
+        assert_eq!(
+            read_param_rows(&j).unwrap()[0].1,
+            [1.0, 16.349, 0.0, 1.0, 1.0]
+        );
         // A..F (a path fit, as CommonRoad/NGSIM `--all` writes them): the human median's B, F from D.
         std::fs::write(&j, r#"{"vehicles": [{"A": 1, "B": null, "C": 0, "D": 2, "E": 1, "F": null}, {"A": 1, "B": null, "C": 0, "D": 1, "E": 1, "F": 0.3}]}"#).unwrap();
         let r = read_param_rows(&j).unwrap();
@@ -542,7 +732,10 @@ mod tests {
         assert_eq!(r[1].1, [1.0, 35.0, 0.0, 1.0, 1.0, 0.3]);
         // A weight that is missing altogether (not null) is still an error.
         std::fs::write(&j, r#"{"A": 1, "C": 0, "D": 1, "E": 1}"#).unwrap();
-        assert!(read_param_rows(&j).unwrap_err().to_string().contains("no number for B"));
+        assert!(read_param_rows(&j)
+            .unwrap_err()
+            .to_string()
+            .contains("no number for B"));
     }
 
     #[test]
@@ -551,17 +744,44 @@ mod tests {
         // name too long"); now the drivers file is refused before anything runs.
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("d.csv");
-        std::fs::write(&p, format!("id,A,B,C,D,E\nok,1,2,3,4,5\n{},1,2,3,4,5\n", "x".repeat(300))).unwrap();
+        std::fs::write(
+            &p,
+            format!(
+                "id,A,B,C,D,E\nok,1,2,3,4,5\n{},1,2,3,4,5\n",
+                "x".repeat(300)
+            ),
+        )
+        .unwrap();
         let e = read_param_rows(&p).unwrap_err().to_string();
-        assert!(e.starts_with(&format!("{}:3: ", p.display())) && e.contains("300 characters, at most 128"), "{e}");
+        assert!(
+            e.starts_with(&format!("{}:3: ", p.display()))
+                && e.contains("300 characters, at most 128"),
+            "{e}"
+        );
         std::fs::write(&p, "id,A,B,C,D,E\n../up,1,2,3,4,5\n").unwrap();
-        assert!(read_param_rows(&p).unwrap_err().to_string().contains("use letters, digits"));
+        assert!(read_param_rows(&p)
+            .unwrap_err()
+            .to_string()
+            .contains("use letters, digits"));
         let j = dir.path().join("d.json");
-        std::fs::write(&j, format!(r#"[{{"id": "{}", "params": [1,2,3,4,5]}}]"#, "y".repeat(200))).unwrap();
-        assert!(read_param_rows(&j).unwrap_err().to_string().contains("entry 0: driver id"));
+        std::fs::write(
+            &j,
+            format!(
+                r#"[{{"id": "{}", "params": [1,2,3,4,5]}}]"#,
+                "y".repeat(200)
+            ),
+        )
+        .unwrap();
+        assert!(read_param_rows(&j)
+            .unwrap_err()
+            .to_string()
+            .contains("entry 0: driver id"));
         // A duplicated weight column would silently take the first.
         std::fs::write(&p, "A,B,C,D,E,B\n1,2,3,4,5,6\n").unwrap();
-        assert!(read_param_rows(&p).unwrap_err().to_string().contains("column B appears twice"));
+        assert!(read_param_rows(&p)
+            .unwrap_err()
+            .to_string()
+            .contains("column B appears twice"));
         // A byte-order mark is skipped in JSON as in CSV.
         std::fs::write(&j, "\u{feff}[{\"params\": [1,2,3,4,5]}]").unwrap();
         assert_eq!(read_param_rows(&j).unwrap()[0].1, [1.0, 2.0, 3.0, 4.0, 5.0]);

@@ -65,7 +65,13 @@ pub fn replay_vtypes_xml() -> String {
 }
 
 fn suffixed(frame: &[ReplayPose], tag: &str) -> Vec<ReplayPose> {
-    frame.iter().map(|p| ReplayPose { id: format!("{}.{tag}", p.id), ..p.clone() }).collect()
+    frame
+        .iter()
+        .map(|p| ReplayPose {
+            id: format!("{}.{tag}", p.id),
+            ..p.clone()
+        })
+        .collect()
 }
 
 fn centre_state(r: &crate::sim::Reported, length: f64) -> [f64; 4] {
@@ -76,7 +82,12 @@ fn centre_state(r: &crate::sim::Reported, length: f64) -> [f64; 4] {
 
 /// Drives every episode `rollouts` times with SUMO's vType `vtype` in the running simulation
 /// `sim` (see the module docs); `out[e][r]` is rollout `r` of episode `e`.
-pub fn sumo_rollouts(sim: &mut dyn TrafficSim, episodes: &[Episode], vtype: &str, rollouts: usize) -> Result<Vec<Vec<Rollout>>, CosimError> {
+pub fn sumo_rollouts(
+    sim: &mut dyn TrafficSim,
+    episodes: &[Episode],
+    vtype: &str,
+    rollouts: usize,
+) -> Result<Vec<Vec<Rollout>>, CosimError> {
     let mut out = Vec::with_capacity(episodes.len());
     for (e, ep) in episodes.iter().enumerate() {
         let mut mine = Vec::with_capacity(rollouts);
@@ -88,9 +99,23 @@ pub fn sumo_rollouts(sim: &mut dyn TrafficSim, episodes: &[Episode], vtype: &str
                 continue;
             };
             sim.place_replayed(&suffixed(first, &tag))?;
-            let (fx, fy) = crate::convert::centre_to_front(ep.start.x, ep.start.y, ep.start.psi, ep.length);
-            let pose = ReplayPose { id: id.clone(), x: fx, y: fy, angle: crate::convert::heading_to_angle(ep.start.psi), speed: ep.start.v, length: ep.length, width: ep.width };
-            sim.add_driven(&DrivenStart { id: id.clone(), vtype: vtype.to_string(), route: ep.route.clone(), pose })?;
+            let (fx, fy) =
+                crate::convert::centre_to_front(ep.start.x, ep.start.y, ep.start.psi, ep.length);
+            let pose = ReplayPose {
+                id: id.clone(),
+                x: fx,
+                y: fy,
+                angle: crate::convert::heading_to_angle(ep.start.psi),
+                speed: ep.start.v,
+                length: ep.length,
+                width: ep.width,
+            };
+            sim.add_driven(&DrivenStart {
+                id: id.clone(),
+                vtype: vtype.to_string(),
+                route: ep.route.clone(),
+                pose,
+            })?;
             sim.step()?;
             let mut states = Vec::with_capacity(ep.frames.len());
             match sim.read_vehicle(&id)? {

@@ -5,7 +5,9 @@
 //! decides in parallel (rayon: features, policy, one seeded draw, exact propagation by one
 //! step); all egos are placed with `moveToXY(keepRoute=2)` + `setSpeed`.
 
-use crate::convert::{angle_to_heading, centre_to_front, front_to_centre, heading_difference, heading_to_angle};
+use crate::convert::{
+    angle_to_heading, centre_to_front, front_to_centre, heading_difference, heading_to_angle,
+};
 use crate::metrics::{classify_impact, DriverMetrics, Impact, MetricsTracker, Other};
 use crate::perception::{Perception, PerceptionMode, Visibility};
 use crate::setup::{mix_seed, DriverSpec, EgoSetup, SumoSetup};
@@ -13,7 +15,10 @@ use crate::sim::{CollisionEvent, Placement, Reported, TrafficSim, VehicleSpec};
 use crate::statistic::{read_statistics, SumoStatistics};
 use crate::CosimError;
 use rayon::prelude::*;
-use riskfield_model::{propagate, Body, ControlGrid, Course, CourseFile, LaneChoice, LaneOption, LaneState, RiskField, RiskKind, Road, Sampler, Scene, State, Weights, Workspace};
+use riskfield_model::{
+    propagate, Body, ControlGrid, Course, CourseFile, LaneChoice, LaneOption, LaneState, RiskField,
+    RiskKind, Road, Sampler, Scene, State, Weights, Workspace,
+};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -88,10 +93,22 @@ struct Tactics {
 impl Tactics {
     /// Lane choice for `ego` on `lanes`, when it has one and the road has several lanes
     /// (only `path` egos choose lanes: the paper's field has no road users to weigh).
-    fn new(ego: &EgoSetup, lanes: &[Arc<Course>], grid: &ControlGrid) -> Result<Option<Self>, CosimError> {
-        let Some(choice) = ego.lane_choice.filter(|_| ego.risk == RiskKind::Path && lanes.len() >= 2) else { return Ok(None) };
-        choice.validate().map_err(|e| CosimError::Invalid(format!("lane choice: {e}")))?;
-        let road = Road::new(lanes.to_vec()).map_err(|e| CosimError::Invalid(format!("lane choice: {e}")))?;
+    fn new(
+        ego: &EgoSetup,
+        lanes: &[Arc<Course>],
+        grid: &ControlGrid,
+    ) -> Result<Option<Self>, CosimError> {
+        let Some(choice) = ego
+            .lane_choice
+            .filter(|_| ego.risk == RiskKind::Path && lanes.len() >= 2)
+        else {
+            return Ok(None);
+        };
+        choice
+            .validate()
+            .map_err(|e| CosimError::Invalid(format!("lane choice: {e}")))?;
+        let road = Road::new(lanes.to_vec())
+            .map_err(|e| CosimError::Invalid(format!("lane choice: {e}")))?;
         // Each lane's field knows the road's edges from its own centre line: the departure
         // lane's centre (where the road's extents are given) lies `-n` m left of lane k's, `n`
         // its offset from lane k.
@@ -101,20 +118,43 @@ impl Tactics {
             .iter()
             .map(|l| {
                 let offset = -l.nearest(x, y).lateral;
-                lane_field(ego, l.clone(), grid, riskfield_model::PathRisk { edges: ego.road_edges(offset), ..ego.path_risk() })
+                lane_field(
+                    ego,
+                    l.clone(),
+                    grid,
+                    riskfield_model::PathRisk {
+                        edges: ego.road_edges(offset),
+                        ..ego.path_risk()
+                    },
+                )
             })
             .collect::<Result<Vec<_>, _>>()?;
-        Ok(Some(Self { road, choice, fields, options: Vec::new() }))
+        Ok(Some(Self {
+            road,
+            choice,
+            fields,
+            options: Vec::new(),
+        }))
     }
 
     /// Choose lane: a decision, when one is due, among what the ego perceives.
     fn choose(&mut self, e: &mut Ego, t: f64, length: f64) {
-        let (Some(s), Some(lane)) = (e.state, e.lane.as_mut()) else { return };
+        let (Some(s), Some(lane)) = (e.state, e.lane.as_mut()) else {
+            return;
+        };
         if !lane.due(&self.choice, &self.road, t, s.x, s.y) {
             return;
         }
         let v_des = self.fields[lane.target].course().target_speed();
-        self.road.options(&self.choice, &s, length, lane.target, &e.scene, v_des, &mut self.options);
+        self.road.options(
+            &self.choice,
+            &s,
+            length,
+            lane.target,
+            &e.scene,
+            v_des,
+            &mut self.options,
+        );
         let target = Road::choose(&self.choice, &self.options, e.lane_sampler.uniform());
         if target != lane.target {
             e.changed_at = Some(t);
@@ -126,7 +166,8 @@ impl Tactics {
     /// Whether an ego at `(x, y)` keeps its lane at `t`: its centre is in its target lane and
     /// the target has not changed in the last 3 s (the SDLP leaves the rest out).
     fn keeping(&self, e: &Ego, t: f64, x: f64, y: f64) -> bool {
-        e.lane.is_none_or(|l| self.road.inside(l.target, x, y)) && e.changed_at.is_none_or(|c| t - c >= 3.0)
+        e.lane.is_none_or(|l| self.road.inside(l.target, x, y))
+            && e.changed_at.is_none_or(|c| t - c >= 3.0)
     }
 }
 
@@ -148,8 +189,20 @@ thread_local! {
 }
 
 /// `Model::decide` with a shared risk field: features, energies, policy.
-fn decide<'w>(field: &RiskField, weights: &Weights, s: &State, scene: &Scene, ws: &'w mut Workspace) -> &'w riskfield_model::Policy {
-    field.energies_in(s, scene, weights.as_slice(), &mut ws.scratch, &mut ws.energies);
+fn decide<'w>(
+    field: &RiskField,
+    weights: &Weights,
+    s: &State,
+    scene: &Scene,
+    ws: &'w mut Workspace,
+) -> &'w riskfield_model::Policy {
+    field.energies_in(
+        s,
+        scene,
+        weights.as_slice(),
+        &mut ws.scratch,
+        &mut ws.energies,
+    );
     ws.policy.set_from_energies(&ws.energies);
     &ws.policy
 }
@@ -201,19 +254,44 @@ pub fn run_out_length(ego: &EgoSetup, course: &Course) -> f64 {
 /// the ego would brake and turn towards it in its last second. Before the end the field is the
 /// same bit for bit. Under `path` the obstacles come from the live simulation (each with its
 /// own size), so the course's exported ones are dropped.
-pub fn ego_field(ego: &EgoSetup, drive: Arc<Course>, grid: &ControlGrid) -> Result<RiskField, CosimError> {
+pub fn ego_field(
+    ego: &EgoSetup,
+    drive: Arc<Course>,
+    grid: &ControlGrid,
+) -> Result<RiskField, CosimError> {
     lane_field(ego, drive, grid, ego.path_risk())
 }
 
 /// [`ego_field`] on any centre line, with the `path` model's shape `risk` (its road edges
 /// relative to that line).
-fn lane_field(ego: &EgoSetup, drive: Arc<Course>, grid: &ControlGrid, risk: riskfield_model::PathRisk) -> Result<RiskField, CosimError> {
+fn lane_field(
+    ego: &EgoSetup,
+    drive: Arc<Course>,
+    grid: &ControlGrid,
+    risk: riskfield_model::PathRisk,
+) -> Result<RiskField, CosimError> {
     let invalid = |e: riskfield_model::ModelError| CosimError::Invalid(format!("risk field: {e}"));
-    let drive = Arc::new(drive.with_run_out(run_out_length(ego, &drive)).map_err(invalid)?);
+    let drive = Arc::new(
+        drive
+            .with_run_out(run_out_length(ego, &drive))
+            .map_err(invalid)?,
+    );
     match ego.risk {
-        RiskKind::Paper => RiskField::new(drive, grid.clone(), ego.preview, ego.obstacle_term.term(ego.length, ego.width)).map_err(invalid),
+        RiskKind::Paper => RiskField::new(
+            drive,
+            grid.clone(),
+            ego.preview,
+            ego.obstacle_term.term(ego.length, ego.width),
+        )
+        .map_err(invalid),
         RiskKind::Path => {
-            let bare = Arc::new(Course::new(CourseFile { obstacles: Vec::new(), ..drive.to_file() }).map_err(invalid)?);
+            let bare = Arc::new(
+                Course::new(CourseFile {
+                    obstacles: Vec::new(),
+                    ..drive.to_file()
+                })
+                .map_err(invalid)?,
+            );
             RiskField::path(bare, grid.clone(), ego.preview, risk).map_err(invalid)
         }
     }
@@ -221,7 +299,11 @@ fn lane_field(ego: &EgoSetup, drive: Arc<Course>, grid: &ControlGrid, risk: risk
 
 /// Declares the watched vehicles, and with [`PerceptionMode::Context`] first asks the
 /// simulation to find the traffic near them itself.
-fn watched_start(sim: &mut dyn TrafficSim, ego: &EgoSetup, ids: &[String]) -> Result<(), CosimError> {
+fn watched_start(
+    sim: &mut dyn TrafficSim,
+    ego: &EgoSetup,
+    ids: &[String],
+) -> Result<(), CosimError> {
     if ego.perception == PerceptionMode::Context {
         sim.perceive_near_watched(ego.perception_radius)?;
     }
@@ -239,33 +321,53 @@ struct Watched<'a> {
 
 impl<'a> Watched<'a> {
     fn new(ids: &[String], ego: &'a EgoSetup) -> Self {
-        let slot_of = ids.iter().enumerate().map(|(i, s)| (s.clone(), i)).collect();
+        let slot_of = ids
+            .iter()
+            .enumerate()
+            .map(|(i, s)| (s.clone(), i))
+            .collect();
         let perception = Perception::new(ids.len());
-        Self { slot_of, perception, ego }
+        Self {
+            slot_of,
+            perception,
+            ego,
+        }
     }
 
     /// Perceive, part 1: the whole traffic of this step, read once.
     fn read_traffic(&mut self, sim: &mut dyn TrafficSim) -> Result<(), CosimError> {
         let slot_of = &self.slot_of;
-        self.perception.update(sim, &|id| slot_of.get(id).copied())?;
+        self.perception
+            .update(sim, &|id| slot_of.get(id).copied())?;
         Ok(())
     }
 
     /// Perceive, part 2: what the vehicle in `slot` at `s` sees.
     fn scene_for(&self, slot: usize, s: &State, scene: &mut Scene) {
-        let vis = if self.ego.see_egos { Visibility::Everyone } else { Visibility::Traffic };
-        self.perception.scene_for(slot, s.x, s.y, self.ego.perception_radius, vis, scene);
+        let vis = if self.ego.see_egos {
+            Visibility::Everyone
+        } else {
+            Visibility::Traffic
+        };
+        self.perception
+            .scene_for(slot, s.x, s.y, self.ego.perception_radius, vis, scene);
     }
 
     /// Measure: SUMO's collisions of this step, by kind and impact, for every watched party:
     /// `(slot, other id, other kind, impact)`.
-    fn classify_collisions(&self, events: &[CollisionEvent], states: &[Option<State>]) -> Vec<(usize, String, Other, Option<Impact>)> {
+    fn classify_collisions(
+        &self,
+        events: &[CollisionEvent],
+        states: &[Option<State>],
+    ) -> Vec<(usize, String, Other, Option<Impact>)> {
         let mut out = Vec::new();
         let (len, wid) = (self.ego.length, self.ego.width);
         for ev in events {
             let c = self.slot_of.get(ev.collider.as_str()).copied();
             let v = self.slot_of.get(ev.victim.as_str()).copied();
-            let body = |slot: Option<usize>, id: &str| match slot.and_then(|k| states.get(k).copied().flatten()) {
+            let body = |slot: Option<usize>, id: &str| match slot
+                .and_then(|k| states.get(k).copied().flatten())
+            {
                 Some(s) => Some(Body::new(s.x, s.y, s.psi, s.v, len, wid)),
                 None => self.perception.body_of(id),
             };
@@ -337,18 +439,34 @@ pub fn run_riskfield_in_lanes(
     let mut tactics = Tactics::new(ego, lanes, grid)?;
     let mut egos = Vec::with_capacity(drivers.len());
     for d in drivers {
-        let weights = Weights::new(d.params.clone()).map_err(|e| CosimError::Driver { id: d.id.clone(), message: e.to_string() })?;
+        let weights = Weights::new(d.params.clone()).map_err(|e| CosimError::Driver {
+            id: d.id.clone(),
+            message: e.to_string(),
+        })?;
         if weights.as_slice().len() != field.n_features() {
             return Err(CosimError::Driver {
                 id: d.id.clone(),
-                message: format!("{} weights for the {} risk model, which takes {} ({})", d.params.len(), ego.risk.name(), field.n_features(), ego.risk.weight_names().join(",")),
+                message: format!(
+                    "{} weights for the {} risk model, which takes {} ({})",
+                    d.params.len(),
+                    ego.risk.name(),
+                    field.n_features(),
+                    ego.risk.weight_names().join(",")
+                ),
             });
         }
         egos.push(Ego {
             weights,
             sampler: Sampler::new(d.seed),
             state: None,
-            tracker: MetricsTracker::new(&course, ego.length, ego.width, dt, (ego.road_left, ego.road_right)).with_lanes(lanes.to_vec()),
+            tracker: MetricsTracker::new(
+                &course,
+                ego.length,
+                ego.width,
+                dt,
+                (ego.road_left, ego.road_right),
+            )
+            .with_lanes(lanes.to_vec()),
             done: false,
             scene: Scene::new(),
             lane: None,
@@ -378,7 +496,12 @@ pub fn run_riskfield_in_lanes(
     }
     watched_start(sim, ego, &ids)?;
     let mut watched = Watched::new(&ids, ego);
-    let (mut t_sumo, mut t_bridge, mut t_decide, mut t_metrics) = (Duration::ZERO, Duration::ZERO, Duration::ZERO, Duration::ZERO);
+    let (mut t_sumo, mut t_bridge, mut t_decide, mut t_metrics) = (
+        Duration::ZERO,
+        Duration::ZERO,
+        Duration::ZERO,
+        Duration::ZERO,
+    );
     let mut reported = Vec::new();
     let mut events: Vec<CollisionEvent> = Vec::new();
     let mut placements = Vec::with_capacity(ids.len());
@@ -421,11 +544,16 @@ pub fn run_riskfield_in_lanes(
                             }
                             let s = State::new(cx, cy, r.speed, psi_r);
                             e.state = Some(s);
-                            e.lane = tactics.as_ref().map(|tc| LaneState::new(tc.road.nearest_lane(s.x, s.y)));
+                            e.lane = tactics
+                                .as_ref()
+                                .map(|tc| LaneState::new(tc.road.nearest_lane(s.x, s.y)));
                             s
                         }
                         Some(s) => {
-                            e.tracker.placement_error((cx - s.x).hypot(cy - s.y), heading_difference(psi_r, s.psi));
+                            e.tracker.placement_error(
+                                (cx - s.x).hypot(cy - s.y),
+                                heading_difference(psi_r, s.psi),
+                            );
                             s
                         }
                     };
@@ -434,7 +562,9 @@ pub fn run_riskfield_in_lanes(
                         let keeping = tc.keeping(e, t, s.x, s.y);
                         e.tracker.set_keeping(keeping);
                     }
-                    let station = e.tracker.observe(&course, t, s.x, s.y, s.psi, s.v, r.on_road);
+                    let station = e
+                        .tracker
+                        .observe(&course, t, s.x, s.y, s.psi, s.v, r.on_road);
                     watched.scene_for(slot, &s, &mut e.scene);
                     e.tracker.observe_leader(&course, s.x, s.y, s.v, &e.scene);
                     let dep = e.tracker.depart_time().unwrap_or(t);
@@ -466,7 +596,10 @@ pub fn run_riskfield_in_lanes(
         }
         t_metrics += t_obs.elapsed();
         if let Some(h) = hook.as_deref_mut() {
-            let states: Vec<Option<State>> = egos.iter().map(|e| if e.done { None } else { e.state }).collect();
+            let states: Vec<Option<State>> = egos
+                .iter()
+                .map(|e| if e.done { None } else { e.state })
+                .collect();
             h(t, &states, &reported);
         }
         timed(&mut t_bridge, || -> Result<(), CosimError> {
@@ -500,12 +633,17 @@ pub fn run_riskfield_in_lanes(
                         _ => &field,
                     };
                     // One workspace per thread, not per ego: it stays in cache.
-                    let j = WORKSPACE.with_borrow_mut(|ws| e.sampler.sample(decide(field, &e.weights, &s, &e.scene, ws)));
+                    let j = WORKSPACE.with_borrow_mut(|ws| {
+                        e.sampler
+                            .sample(decide(field, &e.weights, &s, &e.scene, ws))
+                    });
                     e.state = Some(propagate(&s, controls[j], dt));
                 }
             };
             // Each ego has its own sampler, so the order does not change any result.
-            if egos.len() >= PARALLEL_MIN_EGOS && rayon::current_num_threads() >= PARALLEL_MIN_THREADS {
+            if egos.len() >= PARALLEL_MIN_EGOS
+                && rayon::current_num_threads() >= PARALLEL_MIN_THREADS
+            {
                 egos.par_iter_mut().for_each(step);
             } else {
                 egos.iter_mut().for_each(step);
@@ -516,7 +654,13 @@ pub fn run_riskfield_in_lanes(
         for (slot, e) in egos.iter().enumerate() {
             if let (false, Some(s)) = (e.done, e.state) {
                 let (fx, fy) = centre_to_front(s.x, s.y, s.psi, ego.length);
-                placements.push(Placement { slot, x: fx, y: fy, angle: heading_to_angle(s.psi), speed: s.v });
+                placements.push(Placement {
+                    slot,
+                    x: fx,
+                    y: fy,
+                    angle: heading_to_angle(s.psi),
+                    speed: s.v,
+                });
             }
         }
         timed(&mut t_bridge, || sim.place(&placements))?;
@@ -524,7 +668,9 @@ pub fn run_riskfield_in_lanes(
     timing.decision_secs = t_decide.as_secs_f64();
     timing.metrics_secs = t_metrics.as_secs_f64();
     let metrics = egos.iter().map(|e| e.tracker.metrics()).collect();
-    finish_run(sim, sumo, &ids, timing, metrics, step, t_sumo, t_bridge, t_total)
+    finish_run(
+        sim, sumo, &ids, timing, metrics, step, t_sumo, t_bridge, t_total,
+    )
 }
 
 /// SUMO's built-in drivers, as named on the command line.
@@ -567,20 +713,31 @@ impl BuiltinModel {
     /// [`BuiltinModel::vtype_xml`] with SUMO's `tau` (desired time headway, s) when given,
     /// and, with `keep_lane`, no lane changes at all (strategic, cooperative, speed-gain and
     /// keep-right changes off): a car that only follows.
-    pub fn vtype_xml_with(self, length: f64, width: f64, max_speed: f64, tau: Option<f64>, keep_lane: bool) -> String {
+    pub fn vtype_xml_with(
+        self,
+        length: f64,
+        width: f64,
+        max_speed: f64,
+        tau: Option<f64>,
+        keep_lane: bool,
+    ) -> String {
         let mut extra = String::new();
         if let Some(t) = tau {
             extra.push_str(&format!(" tau=\"{t}\""));
         }
         if keep_lane {
-            extra.push_str(r#" lcStrategic="-1" lcCooperative="-1" lcSpeedGain="0" lcKeepRight="0""#);
+            extra.push_str(
+                r#" lcStrategic="-1" lcCooperative="-1" lcSpeedGain="0" lcKeepRight="0""#,
+            );
         }
         let model = match self {
             // No laneChangeModel: LC2013 is an error under sublanes, and SUMO's default there
             // is SL2015.
             Self::Krauss => r#"carFollowModel="Krauss""#,
             Self::Idm => r#"carFollowModel="IDM""#,
-            Self::Sl2015 => r#"carFollowModel="Krauss" laneChangeModel="SL2015" latAlignment="center""#,
+            Self::Sl2015 => {
+                r#"carFollowModel="Krauss" laneChangeModel="SL2015" latAlignment="center""#
+            }
         };
         format!(
             "<additional>\n    <vType id=\"{}\" length=\"{length}\" width=\"{width}\" minGap=\"2.5\" maxSpeed=\"{max_speed}\" speedFactor=\"1\" speedDev=\"0\" {model}{extra}/>\n</additional>\n",
@@ -596,7 +753,9 @@ impl std::str::FromStr for BuiltinModel {
             "krauss" => Ok(Self::Krauss),
             "idm" => Ok(Self::Idm),
             "sl2015" => Ok(Self::Sl2015),
-            _ => Err(format!("unknown built-in model {s:?} (expected krauss, idm or sl2015)")),
+            _ => Err(format!(
+                "unknown built-in model {s:?} (expected krauss, idm or sl2015)"
+            )),
         }
     }
 }
@@ -649,8 +808,18 @@ pub fn run_builtin_in_lanes(
     let mut watched = Watched::new(&ids, ego);
     let mut states: Vec<Option<State>> = vec![None; n];
     let mut scene = Scene::new();
-    let mut trackers: Vec<MetricsTracker> =
-        (0..n).map(|_| MetricsTracker::new(&course, ego.length, ego.width, dt, (ego.road_left, ego.road_right)).with_lanes(lanes.to_vec())).collect();
+    let mut trackers: Vec<MetricsTracker> = (0..n)
+        .map(|_| {
+            MetricsTracker::new(
+                &course,
+                ego.length,
+                ego.width,
+                dt,
+                (ego.road_left, ego.road_right),
+            )
+            .with_lanes(lanes.to_vec())
+        })
+        .collect();
     let mut seen = vec![false; n];
     let mut done = vec![false; n];
     let mut last_station = vec![0.0f64; n];
@@ -678,7 +847,9 @@ pub fn run_builtin_in_lanes(
                 None => {
                     if seen[i] {
                         // SUMO arrived it at the route's end (or teleported it away).
-                        if last_station[i] + 0.5 * ego.length >= course_len - ego.finish_margin - 2.0 * course.target_speed() * dt {
+                        if last_station[i] + 0.5 * ego.length
+                            >= course_len - ego.finish_margin - 2.0 * course.target_speed() * dt
+                        {
                             trackers[i].finish_after_step();
                         }
                         done[i] = true;
@@ -689,13 +860,16 @@ pub fn run_builtin_in_lanes(
                     timing.vehicle_steps += 1;
                     let psi = angle_to_heading(r.angle);
                     let (cx, cy) = front_to_centre(r.x, r.y, psi, ego.length);
-                    last_station[i] = trackers[i].observe(&course, t, cx, cy, psi, r.speed, r.on_road);
+                    last_station[i] =
+                        trackers[i].observe(&course, t, cx, cy, psi, r.speed, r.on_road);
                     let s = State::new(cx, cy, r.speed, psi);
                     states[i] = Some(s);
                     watched.scene_for(i, &s, &mut scene);
                     trackers[i].observe_leader(&course, cx, cy, r.speed, &scene);
                     let dep = trackers[i].depart_time().unwrap_or(t);
-                    if last_station[i] + 0.5 * ego.length >= course_len - ego.finish_margin && trackers[i].on_road_now() {
+                    if last_station[i] + 0.5 * ego.length >= course_len - ego.finish_margin
+                        && trackers[i].on_road_now()
+                    {
                         trackers[i].finish();
                         done[i] = true;
                         timed(&mut t_bridge, || sim.remove(i))?;
@@ -714,7 +888,9 @@ pub fn run_builtin_in_lanes(
         }
     }
     let metrics = trackers.iter().map(|t| t.metrics()).collect();
-    finish_run(sim, sumo, &ids, timing, metrics, step, t_sumo, t_bridge, t_total)
+    finish_run(
+        sim, sumo, &ids, timing, metrics, step, t_sumo, t_bridge, t_total,
+    )
 }
 
 /// Closes the simulation, completes the timing and reads SUMO's statistic output and, with the
@@ -754,7 +930,11 @@ fn finish_run(
             m.ssm = Some(by_id.remove(id).unwrap_or_default());
         }
     }
-    Ok(RunOutput { metrics, statistics, timing })
+    Ok(RunOutput {
+        metrics,
+        statistics,
+        timing,
+    })
 }
 
 #[cfg(test)]
@@ -765,18 +945,36 @@ mod tests {
     /// The loop's shared-field decision is exactly the model's own.
     #[test]
     fn shared_field_decision_equals_model_decide() {
-        let course = Arc::new(Course::new(CourseFile::new(vec![[0.0, 0.0], [100.0, 0.0], [200.0, 30.0]], vec![[60.0, 0.5]])).unwrap());
+        let course = Arc::new(
+            Course::new(CourseFile::new(
+                vec![[0.0, 0.0], [100.0, 0.0], [200.0, 30.0]],
+                vec![[60.0, 0.5]],
+            ))
+            .unwrap(),
+        );
         let grid = ControlGrid::paper_default();
-        let term = ObstacleTerm::Footprint { length: 4.5, width: 1.8 };
+        let term = ObstacleTerm::Footprint {
+            length: 4.5,
+            width: 1.8,
+        };
         let field = RiskField::new(course.clone(), grid.clone(), 1.2, term).unwrap();
-        for p in [[0.544, 16.349, 0.0, 1.416, 40.782], [2.0, 300.0, 0.1, 0.0, 14.0]] {
+        for p in [
+            [0.544, 16.349, 0.0, 1.416, 40.782],
+            [2.0, 300.0, 0.1, 0.0, 14.0],
+        ] {
             let params = RiskParams::from_array(p).unwrap();
             let model = Model::new(course.clone(), grid.clone(), params, 1.2, term).unwrap();
             let weights: Weights = params.into();
-            for s in [State::new(10.0, 0.3, 19.0, 0.02), State::new(55.0, -1.0, 21.0, -0.1)] {
+            for s in [
+                State::new(10.0, 0.3, 19.0, 0.02),
+                State::new(55.0, -1.0, 21.0, -0.1),
+            ] {
                 let mut a = Workspace::default();
                 let mut b = Workspace::default();
-                assert_eq!(decide(&field, &weights, &s, &Scene::new(), &mut a).probs(), model.decide(&s, &mut b).probs());
+                assert_eq!(
+                    decide(&field, &weights, &s, &Scene::new(), &mut a).probs(),
+                    model.decide(&s, &mut b).probs()
+                );
             }
         }
     }

@@ -105,13 +105,20 @@ impl SumoSetup {
 
     /// Path of SUMO's SSM output, if written.
     pub fn ssm_path(&self) -> Option<PathBuf> {
-        self.out_dir.as_ref().filter(|_| self.ssm).map(|d| d.join("ssm.xml"))
+        self.out_dir
+            .as_ref()
+            .filter(|_| self.ssm)
+            .map(|d| d.join("ssm.xml"))
     }
 
     /// The full command line.
     pub fn args(&self) -> Result<Vec<String>, CosimError> {
         let s = |p: &Path| p.to_string_lossy().into_owned();
-        let binary = if self.gui { "sumo-gui".to_owned() } else { self.binary.clone() };
+        let binary = if self.gui {
+            "sumo-gui".to_owned()
+        } else {
+            self.binary.clone()
+        };
         let mut a = vec![binary, "-c".into(), s(&self.config)];
         // An empty value pushes the key alone (for `--key=value` forms).
         let mut push = |k: &str, v: String| {
@@ -159,7 +166,10 @@ impl SumoSetup {
         if !self.extra_additional.is_empty() {
             let mut files = config_files(&self.config, "additional-files")?;
             files.extend(self.extra_additional.iter().cloned());
-            push("--additional-files", files.iter().map(|p| s(p)).collect::<Vec<_>>().join(","));
+            push(
+                "--additional-files",
+                files.iter().map(|p| s(p)).collect::<Vec<_>>().join(","),
+            );
         }
         // An empty file name is an error in SUMO; outputs we do not want go to /dev/null.
         let entries = config_entries(&self.config)?;
@@ -305,7 +315,10 @@ impl CollisionAction {
 /// The value the scenario's config gives option `key` (`lateral-resolution`,
 /// `collision.action`, ...), if any.
 pub fn config_value(config: &Path, key: &str) -> Result<Option<String>, CosimError> {
-    Ok(config_entries(config)?.into_iter().find(|(k, _)| k == key).map(|(_, v)| v))
+    Ok(config_entries(config)?
+        .into_iter()
+        .find(|(k, _)| k == key)
+        .map(|(_, v)| v))
 }
 
 /// The SSM device's measures (`--device.ssm.measures`).
@@ -318,14 +331,32 @@ pub const SSM_THRESHOLDS: &str = "3.0 3.0 2.0";
 const OWN_OUTPUTS: [&str; 3] = ["collision-output", "statistic-output", "fcd-output"];
 
 /// File names this setup writes into a run's folder, which a redirected output must not take.
-const OWN_FILES: [&str; 6] = ["collision.xml", "statistic.xml", "fcd.xml", "ssm.xml", "builtin.add.xml", "timing.json"];
+const OWN_FILES: [&str; 6] = [
+    "collision.xml",
+    "statistic.xml",
+    "fcd.xml",
+    "ssm.xml",
+    "builtin.add.xml",
+    "timing.json",
+];
 
 /// Whether a config option names a file SUMO writes (e.g. `tripinfo-output`, `netstate-dump`,
 /// `device.ssm.file`, `log`). Options of the form `X-output.Y` are settings of an output
 /// (`fcd-output.attributes`) or inputs (`fcd-output.filter-edges.input-file`), not outputs.
 pub fn is_output_option(key: &str) -> bool {
     // `tripinfo`, `vehroutes`, `summary`, `ndump`, `netstate` are SUMO's synonyms.
-    const NAMED: [&str; 10] = ["netstate-dump", "ndump", "netstate", "tripinfo", "vehroutes", "summary", "log", "log-file", "message-log", "error-log"];
+    const NAMED: [&str; 10] = [
+        "netstate-dump",
+        "ndump",
+        "netstate",
+        "tripinfo",
+        "vehroutes",
+        "summary",
+        "log",
+        "log-file",
+        "message-log",
+        "error-log",
+    ];
     key.ends_with("-output")
         || key.ends_with(".output")
         || NAMED.contains(&key)
@@ -337,14 +368,24 @@ pub fn is_output_option(key: &str) -> bool {
 /// new value: `out_dir/<basename>` (comma-separated for file lists), or `/dev/null` without a
 /// folder. A basename already taken in the folder gets the option name in front
 /// (`tripinfo-output.statistic.xml`).
-fn redirected_outputs(entries: &[(String, String)], out_dir: Option<&Path>) -> Vec<(String, String)> {
+fn redirected_outputs(
+    entries: &[(String, String)],
+    out_dir: Option<&Path>,
+) -> Vec<(String, String)> {
     let mut taken: Vec<String> = OWN_FILES.iter().map(|f| f.to_string()).collect();
     let mut out: Vec<(String, String)> = Vec::new();
     for (key, value) in entries {
-        if !is_output_option(key) || OWN_OUTPUTS.contains(&key.as_str()) || out.iter().any(|(k, _)| k == key) {
+        if !is_output_option(key)
+            || OWN_OUTPUTS.contains(&key.as_str())
+            || out.iter().any(|(k, _)| k == key)
+        {
             continue;
         }
-        let files: Vec<&str> = value.split(',').map(str::trim).filter(|f| !f.is_empty()).collect();
+        let files: Vec<&str> = value
+            .split(',')
+            .map(str::trim)
+            .filter(|f| !f.is_empty())
+            .collect();
         if files.is_empty() {
             continue;
         }
@@ -353,8 +394,14 @@ fn redirected_outputs(entries: &[(String, String)], out_dir: Option<&Path>) -> V
             Some(d) => files
                 .iter()
                 .map(|f| {
-                    let base = Path::new(f).file_name().map_or_else(|| key.clone(), |b| b.to_string_lossy().into_owned());
-                    let name = if taken.contains(&base) { format!("{key}.{base}") } else { base };
+                    let base = Path::new(f)
+                        .file_name()
+                        .map_or_else(|| key.clone(), |b| b.to_string_lossy().into_owned());
+                    let name = if taken.contains(&base) {
+                        format!("{key}.{base}")
+                    } else {
+                        base
+                    };
                     taken.push(name.clone());
                     d.join(name).to_string_lossy().into_owned()
                 })
@@ -369,21 +416,37 @@ fn redirected_outputs(entries: &[(String, String)], out_dir: Option<&Path>) -> V
 /// Every option of a `.sumocfg` as (name, value), in file order: elements with a `value`
 /// (or SUMO's short `v`) attribute, at any depth.
 pub fn config_entries(config: &Path) -> Result<Vec<(String, String)>, CosimError> {
-    let text = std::fs::read_to_string(config).map_err(|e| CosimError::Io { path: config.to_owned(), message: e.to_string() })?;
+    let text = std::fs::read_to_string(config).map_err(|e| CosimError::Io {
+        path: config.to_owned(),
+        message: e.to_string(),
+    })?;
     let mut reader = Reader::from_str(&text);
     let mut out = Vec::new();
     let line_at = |pos: usize| crate::xml::line_at(text.as_bytes(), pos);
     loop {
         let pos = reader.buffer_position() as usize;
         match reader.read_event() {
-            Err(e) => return Err(CosimError::Parse { path: config.to_owned(), line: line_at(pos), message: format!("malformed XML: {e}") }),
+            Err(e) => {
+                return Err(CosimError::Parse {
+                    path: config.to_owned(),
+                    line: line_at(pos),
+                    message: format!("malformed XML: {e}"),
+                })
+            }
             Ok(Event::Eof) => break,
             Ok(Event::Start(e)) | Ok(Event::Empty(e)) => {
                 for a in e.attributes() {
-                    let a = a.map_err(|err| CosimError::Parse { path: config.to_owned(), line: line_at(pos), message: format!("bad attribute: {err}") })?;
+                    let a = a.map_err(|err| CosimError::Parse {
+                        path: config.to_owned(),
+                        line: line_at(pos),
+                        message: format!("bad attribute: {err}"),
+                    })?;
                     if matches!(a.key.as_ref(), b"value" | b"v") {
                         let name = String::from_utf8_lossy(e.name().as_ref()).into_owned();
-                        let value = a.unescape_value().map_or_else(|_| String::from_utf8_lossy(&a.value).into_owned(), |v| v.into_owned());
+                        let value = a.unescape_value().map_or_else(
+                            |_| String::from_utf8_lossy(&a.value).into_owned(),
+                            |v| v.into_owned(),
+                        );
                         out.push((name, value));
                     }
                 }
@@ -403,20 +466,40 @@ pub fn state_time(path: &Path) -> Result<f64, CosimError> {
         let pos = reader.buffer_position() as usize;
         let line = || crate::xml::line_at(text.as_bytes(), pos);
         match reader.read_event() {
-            Err(e) => return Err(CosimError::Parse { path: path.to_owned(), line: line(), message: format!("malformed XML: {e}") }),
-            Ok(Event::Eof) => return Err(CosimError::Parse { path: path.to_owned(), line: 1, message: "no <snapshot> element: not a SUMO state file".into() }),
+            Err(e) => {
+                return Err(CosimError::Parse {
+                    path: path.to_owned(),
+                    line: line(),
+                    message: format!("malformed XML: {e}"),
+                })
+            }
+            Ok(Event::Eof) => {
+                return Err(CosimError::Parse {
+                    path: path.to_owned(),
+                    line: 1,
+                    message: "no <snapshot> element: not a SUMO state file".into(),
+                })
+            }
             Ok(Event::Start(e)) | Ok(Event::Empty(e)) if e.name().as_ref() == b"snapshot" => {
                 for a in e.attributes().flatten() {
                     if a.key.as_ref() == b"time" {
                         let v = String::from_utf8_lossy(&a.value).into_owned();
-                        return v.parse::<f64>().ok().filter(|t| t.is_finite() && *t >= 0.0).ok_or_else(|| CosimError::Parse {
-                            path: path.to_owned(),
-                            line: line(),
-                            message: format!("snapshot time {v:?} is not a time"),
-                        });
+                        return v
+                            .parse::<f64>()
+                            .ok()
+                            .filter(|t| t.is_finite() && *t >= 0.0)
+                            .ok_or_else(|| CosimError::Parse {
+                                path: path.to_owned(),
+                                line: line(),
+                                message: format!("snapshot time {v:?} is not a time"),
+                            });
                     }
                 }
-                return Err(CosimError::Parse { path: path.to_owned(), line: line(), message: "<snapshot> has no time".into() });
+                return Err(CosimError::Parse {
+                    path: path.to_owned(),
+                    line: line(),
+                    message: "<snapshot> has no time".into(),
+                });
             }
             Ok(_) => {}
         }
@@ -430,7 +513,12 @@ pub fn config_files(config: &Path, key: &str) -> Result<Vec<PathBuf>, CosimError
     Ok(config_entries(config)?
         .into_iter()
         .filter(|(k, _)| k == key)
-        .flat_map(|(_, v)| v.split([',', ' ']).filter(|f| !f.is_empty()).map(|f| dir.join(f)).collect::<Vec<_>>())
+        .flat_map(|(_, v)| {
+            v.split([',', ' '])
+                .filter(|f| !f.is_empty())
+                .map(|f| dir.join(f))
+                .collect::<Vec<_>>()
+        })
         .collect())
 }
 
@@ -469,7 +557,9 @@ impl std::str::FromStr for ObstacleChoice {
         match s {
             "paper" => Ok(Self::Paper),
             "footprint" => Ok(Self::Footprint),
-            _ => Err(format!("unknown obstacle term {s:?} (expected paper or footprint)")),
+            _ => Err(format!(
+                "unknown obstacle term {s:?} (expected paper or footprint)"
+            )),
         }
     }
 }
@@ -558,7 +648,13 @@ fn default_perception_radius() -> f64 {
 impl EgoSetup {
     /// The `path` model's shape for these egos.
     pub fn path_risk(&self) -> PathRisk {
-        PathRisk { length: self.length, width: self.width, time_gap: self.time_gap, edges: self.road_edges(0.0), ..PathRisk::default() }
+        PathRisk {
+            length: self.length,
+            width: self.width,
+            time_gap: self.time_gap,
+            edges: self.road_edges(0.0),
+            ..PathRisk::default()
+        }
     }
 
     /// The paved road's extent left and right of a centre line `offset` m left of the
@@ -627,7 +723,10 @@ impl EgoSetup {
         if let Some(&t) = self.taken_over.get(i) {
             return (routes[0], t);
         }
-        (routes[i % routes.len()], self.depart + i as f64 * self.spacing)
+        (
+            routes[i % routes.len()],
+            self.depart + i as f64 * self.spacing,
+        )
     }
 }
 
@@ -644,7 +743,10 @@ pub struct DriverSpec {
 
 /// A deterministic 64-bit mix (SplitMix64) for deriving per-driver seeds from one seed.
 pub fn mix_seed(seed: u64, index: u64) -> u64 {
-    let mut z = seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0x6A09_E667_F3BC_C909);
+    let mut z = seed
+        ^ index
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            .wrapping_add(0x6A09_E667_F3BC_C909);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
@@ -658,16 +760,25 @@ mod tests {
     fn command_line_forces_the_collision_options() {
         let dir = tempfile::tempdir().unwrap();
         let cfg = dir.path().join("s.sumocfg");
-        std::fs::write(&cfg, "<configuration><output><fcd-output value=\"f.xml\"/></output></configuration>").unwrap();
+        std::fs::write(
+            &cfg,
+            "<configuration><output><fcd-output value=\"f.xml\"/></output></configuration>",
+        )
+        .unwrap();
         let s = SumoSetup::new(&cfg);
         let a = s.args().unwrap();
-        assert!(a.windows(2).any(|w| w[0] == "--fcd-output" && w[1] == "/dev/null"));
+        assert!(a
+            .windows(2)
+            .any(|w| w[0] == "--fcd-output" && w[1] == "/dev/null"));
         let has = |k: &str, v: &str| a.windows(2).any(|w| w[0] == k && w[1] == v);
         assert!(has("--collision.action", "warn"));
         assert!(has("--collision.mingap-factor", "0"));
         assert!(has("--lateral-resolution", "0.3"));
         assert!(has("--step-method.ballistic", "true"));
-        assert!(!a.iter().any(|x| x == "--no-warnings"), "SUMO's warnings are shown by default");
+        assert!(
+            !a.iter().any(|x| x == "--no-warnings"),
+            "SUMO's warnings are shown by default"
+        );
         assert_eq!(a[0], "sumo");
     }
 
@@ -677,8 +788,14 @@ mod tests {
             let text = serde_json::to_string(&l).unwrap();
             assert_eq!(serde_json::from_str::<Lateral>(&text).unwrap(), l, "{text}");
         }
-        assert_eq!(serde_json::from_str::<Lateral>("0.3").unwrap(), Lateral::Resolution(0.3));
-        assert_eq!(serde_json::from_str::<Lateral>("null").unwrap(), Lateral::Off);
+        assert_eq!(
+            serde_json::from_str::<Lateral>("0.3").unwrap(),
+            Lateral::Resolution(0.3)
+        );
+        assert_eq!(
+            serde_json::from_str::<Lateral>("null").unwrap(),
+            Lateral::Off
+        );
     }
 
     #[test]
@@ -690,14 +807,26 @@ mod tests {
         s.lateral_resolution = Lateral::Scenario;
         s.collision_action = CollisionAction::Scenario;
         let a = s.args().unwrap();
-        assert!(!a.iter().any(|x| x.starts_with("--lateral-resolution") || x == "--collision.action"), "{a:?}");
-        assert_eq!(config_value(&cfg, "lateral-resolution").unwrap().as_deref(), Some("0.8"));
+        assert!(
+            !a.iter()
+                .any(|x| x.starts_with("--lateral-resolution") || x == "--collision.action"),
+            "{a:?}"
+        );
+        assert_eq!(
+            config_value(&cfg, "lateral-resolution").unwrap().as_deref(),
+            Some("0.8")
+        );
         assert_eq!(Lateral::Scenario.in_force(Some(0.8)), Some(0.8));
         s.lateral_resolution = Lateral::Off;
         s.collision_action = CollisionAction::Teleport;
         s.quiet = true;
         let a = s.args().unwrap();
-        assert!(a.iter().any(|x| x == "--lateral-resolution=-1") && a.windows(2).any(|w| w[0] == "--collision.action" && w[1] == "teleport"), "{a:?}");
+        assert!(
+            a.iter().any(|x| x == "--lateral-resolution=-1")
+                && a.windows(2)
+                    .any(|w| w[0] == "--collision.action" && w[1] == "teleport"),
+            "{a:?}"
+        );
         assert!(a.iter().any(|x| x == "--no-warnings"));
     }
 
@@ -709,7 +838,10 @@ mod tests {
         let f = config_files(&cfg, "additional-files").unwrap();
         assert_eq!(f, vec![dir.path().join("a.xml"), dir.path().join("b.xml")]);
         std::fs::write(&cfg, "<configuration><input>\n<net-file value=\"n\"/></inp").unwrap();
-        assert!(matches!(config_files(&cfg, "additional-files"), Err(CosimError::Parse { .. })));
+        assert!(matches!(
+            config_files(&cfg, "additional-files"),
+            Err(CosimError::Parse { .. })
+        ));
     }
 
     #[test]
@@ -733,25 +865,52 @@ mod tests {
         assert!(has("--summary", "/runs/r1/sum.xml"), "{a:?}");
         assert!(has("--device.ssm.file", "/runs/r1/conflicts.xml"), "{a:?}");
         // Our own statistic.xml keeps its name; the scenario's file of that name moves aside.
-        assert!(has("--lanechange-output", "/runs/r1/lanechange-output.statistic.xml"), "{a:?}");
+        assert!(
+            has(
+                "--lanechange-output",
+                "/runs/r1/lanechange-output.statistic.xml"
+            ),
+            "{a:?}"
+        );
         assert!(has("--statistic-output", "/runs/r1/statistic.xml"), "{a:?}");
-        assert!(has("--save-state.files", "/runs/r1/a.xml,/runs/r1/b.xml"), "{a:?}");
+        assert!(
+            has("--save-state.files", "/runs/r1/a.xml,/runs/r1/b.xml"),
+            "{a:?}"
+        );
         assert!(a.contains(&"--output-prefix=".to_string()), "{a:?}");
         // Settings and inputs of an output are left alone; FCD is off without `fcd`.
-        assert!(!a.iter().any(|x| x.contains("attributes") || x.contains("input-file")), "{a:?}");
+        assert!(
+            !a.iter()
+                .any(|x| x.contains("attributes") || x.contains("input-file")),
+            "{a:?}"
+        );
         assert!(has("--fcd-output", "/dev/null"), "{a:?}");
         // With the SSM device on, its file is ours (once) and the thresholds follow the measures.
         s.ssm = true;
         let a = s.args().unwrap();
         let has = |k: &str, v: &str| a.windows(2).any(|w| w[0] == k && w[1] == v);
-        assert!(has("--device.ssm.file", "/runs/r1/ssm.xml") && has("--device.ssm.probability", "1"), "{a:?}");
-        assert!(has("--device.ssm.measures", "TTC DRAC PET") && has("--device.ssm.thresholds", "3.0 3.0 2.0"), "{a:?}");
-        assert_eq!(a.iter().filter(|x| *x == "--device.ssm.file").count(), 1, "{a:?}");
+        assert!(
+            has("--device.ssm.file", "/runs/r1/ssm.xml") && has("--device.ssm.probability", "1"),
+            "{a:?}"
+        );
+        assert!(
+            has("--device.ssm.measures", "TTC DRAC PET")
+                && has("--device.ssm.thresholds", "3.0 3.0 2.0"),
+            "{a:?}"
+        );
+        assert_eq!(
+            a.iter().filter(|x| *x == "--device.ssm.file").count(),
+            1,
+            "{a:?}"
+        );
         s.ssm = false;
         s.out_dir = None;
         let a = s.args().unwrap();
         let has = |k: &str, v: &str| a.windows(2).any(|w| w[0] == k && w[1] == v);
-        assert!(has("--tripinfo-output", "/dev/null") && has("--device.ssm.file", "/dev/null"), "{a:?}");
+        assert!(
+            has("--tripinfo-output", "/dev/null") && has("--device.ssm.file", "/dev/null"),
+            "{a:?}"
+        );
         assert!(has("--save-state.files", "/dev/null,/dev/null"), "{a:?}");
     }
 
@@ -762,7 +921,8 @@ mod tests {
         std::fs::create_dir(&scen).unwrap();
         let routes = r#"<route id="r" edges="ab"/>
 <vehicle id="v0" route="r" depart="0"/><vehicle id="v1" route="r" depart="2"/>"#;
-        let cfg = crate::testing::straight_road(&scen, routes, r#"<tripinfo-output value="trips.xml"/>"#);
+        let cfg =
+            crate::testing::straight_road(&scen, routes, r#"<tripinfo-output value="trips.xml"/>"#);
         let runs: Vec<PathBuf> = (0..2).map(|i| dir.path().join(format!("run{i}"))).collect();
         let children: Vec<_> = runs
             .iter()
@@ -776,29 +936,62 @@ mod tests {
         children.into_iter().for_each(crate::testing::wait_ok);
         for run in &runs {
             let text = crate::testing::well_formed(&run.join("trips.xml"));
-            assert_eq!(text.matches("<tripinfo ").count(), 2, "{}: {text}", run.display());
+            assert_eq!(
+                text.matches("<tripinfo ").count(),
+                2,
+                "{}: {text}",
+                run.display()
+            );
         }
-        assert!(!scen.join("trips.xml").exists(), "the scenario folder got a tripinfo file");
+        assert!(
+            !scen.join("trips.xml").exists(),
+            "the scenario folder got a tripinfo file"
+        );
     }
 
     #[test]
     fn egos_cycle_through_the_routes_spacing_apart() {
-        let mut e = EgoSetup { depart: 7.0, spacing: 2.5, ..EgoSetup::default() };
-        assert_eq!((e.departure(0), e.departure(3)), (("ego", 7.0), ("ego", 14.5)));
+        let mut e = EgoSetup {
+            depart: 7.0,
+            spacing: 2.5,
+            ..EgoSetup::default()
+        };
+        assert_eq!(
+            (e.departure(0), e.departure(3)),
+            (("ego", 7.0), ("ego", 14.5))
+        );
         e.routes = vec!["a".into(), "b".into(), "c".into()];
         let d: Vec<(&str, f64)> = (0..5).map(|i| e.departure(i)).collect();
-        assert_eq!(d, [("a", 7.0), ("b", 9.5), ("c", 12.0), ("a", 14.5), ("b", 17.0)]);
+        assert_eq!(
+            d,
+            [
+                ("a", 7.0),
+                ("b", 9.5),
+                ("c", 12.0),
+                ("a", 14.5),
+                ("b", 17.0)
+            ]
+        );
         // Settings written before the fields existed load, and defaults write as before
         // (a batch folder's plan.json is compared byte for byte on resume).
         let old = serde_json::to_value(EgoSetup::default()).unwrap();
-        assert!(old.get("routes").is_none() && old.get("depart").is_none(), "{old}");
-        assert!(serde_json::to_value(SumoSetup::new("s.sumocfg")).unwrap().get("ssm").is_none());
+        assert!(
+            old.get("routes").is_none() && old.get("depart").is_none(),
+            "{old}"
+        );
+        assert!(serde_json::to_value(SumoSetup::new("s.sumocfg"))
+            .unwrap()
+            .get("ssm")
+            .is_none());
         let back: EgoSetup = serde_json::from_value(old).unwrap();
         assert_eq!(back, EgoSetup::default());
         let e2: EgoSetup = serde_json::from_value(serde_json::to_value(&e).unwrap()).unwrap();
         assert_eq!(e2, e);
         // A later slot departs as that slot of the full run would.
-        let later = EgoSetup { first_slot: 3, ..e.clone() };
+        let later = EgoSetup {
+            first_slot: 3,
+            ..e.clone()
+        };
         assert_eq!(later.departure(0), e.departure(3));
         assert_eq!(later.departure(1), e.departure(4));
     }

@@ -37,7 +37,9 @@ impl Shard {
     /// Shard `index` of `count`; `index` must be in `1..=count`.
     pub fn new(index: usize, count: usize) -> Result<Self, String> {
         if count == 0 || index == 0 || index > count {
-            return Err(format!("shard {index}/{count}: K/N needs 1 <= K <= N (shards are numbered from 1)"));
+            return Err(format!(
+                "shard {index}/{count}: K/N needs 1 <= K <= N (shards are numbered from 1)"
+            ));
         }
         Ok(Self { index, count })
     }
@@ -73,8 +75,14 @@ impl fmt::Display for Shard {
 impl FromStr for Shard {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        let (k, n) = s.split_once('/').ok_or_else(|| format!("{s:?}: expected K/N, e.g. 2/4"))?;
-        let num = |x: &str| x.trim().parse::<usize>().map_err(|_| format!("{s:?}: expected K/N with whole numbers, e.g. 2/4"));
+        let (k, n) = s
+            .split_once('/')
+            .ok_or_else(|| format!("{s:?}: expected K/N, e.g. 2/4"))?;
+        let num = |x: &str| {
+            x.trim()
+                .parse::<usize>()
+                .map_err(|_| format!("{s:?}: expected K/N with whole numbers, e.g. 2/4"))
+        };
         Self::new(num(k)?, num(n)?)
     }
 }
@@ -124,12 +132,19 @@ impl ShardManifest {
         let path = dir.join(SHARD_FILE);
         let text = std::fs::read_to_string(&path).map_err(|e| {
             if e.kind() == std::io::ErrorKind::NotFound {
-                CosimError::Invalid(format!("{}: no {SHARD_FILE}: not an output folder of `riskfield population`", dir.display()))
+                CosimError::Invalid(format!(
+                    "{}: no {SHARD_FILE}: not an output folder of `riskfield population`",
+                    dir.display()
+                ))
             } else {
                 io_err(&path, e)
             }
         })?;
-        serde_json::from_str(&text).map_err(|e| CosimError::Parse { path, line: e.line(), message: format!("not a shard manifest: {e}") })
+        serde_json::from_str(&text).map_err(|e| CosimError::Parse {
+            path,
+            line: e.line(),
+            message: format!("not a shard manifest: {e}"),
+        })
     }
 }
 
@@ -181,15 +196,31 @@ pub fn read_plan(path: &Path) -> Result<Vec<Job>, CosimError> {
     let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;
     let plan = parse_plan(&bytes, path)?;
     let base = path.parent().unwrap_or(Path::new("."));
-    let abs = |p: &PathBuf| if p.is_absolute() { p.clone() } else { base.join(p) };
-    Ok(plan.into_iter().map(|j| Job { course: abs(&j.course), lanes: j.lanes.iter().map(abs).collect(), ..j }).collect())
+    let abs = |p: &PathBuf| {
+        if p.is_absolute() {
+            p.clone()
+        } else {
+            base.join(p)
+        }
+    };
+    Ok(plan
+        .into_iter()
+        .map(|j| Job {
+            course: abs(&j.course),
+            lanes: j.lanes.iter().map(abs).collect(),
+            ..j
+        })
+        .collect())
 }
 
 /// The jobs of a `plan.json`'s bytes (named `path` in errors), ids checked
 /// ([`crate::batch::check_plan`]); course paths as stored.
 pub fn parse_plan(bytes: &[u8], path: &Path) -> Result<Vec<Job>, CosimError> {
-    let plan: Vec<Job> = serde_json::from_slice(bytes)
-        .map_err(|e| CosimError::Parse { path: path.to_owned(), line: e.line(), message: format!("not a batch plan: {e}") })?;
+    let plan: Vec<Job> = serde_json::from_slice(bytes).map_err(|e| CosimError::Parse {
+        path: path.to_owned(),
+        line: e.line(),
+        message: format!("not a batch plan: {e}"),
+    })?;
     crate::batch::check_plan(&plan, path)?;
     Ok(plan)
 }
@@ -210,9 +241,14 @@ pub struct Merged {
 /// retry). Errors name the folder and what is wrong with it.
 pub fn merge(dirs: &[PathBuf]) -> Result<Merged, CosimError> {
     if dirs.is_empty() {
-        return Err(CosimError::Invalid("population merge: no shard folders given".into()));
+        return Err(CosimError::Invalid(
+            "population merge: no shard folders given".into(),
+        ));
     }
-    let manifests = dirs.iter().map(|d| ShardManifest::read(d)).collect::<Result<Vec<_>, _>>()?;
+    let manifests = dirs
+        .iter()
+        .map(|d| ShardManifest::read(d))
+        .collect::<Result<Vec<_>, _>>()?;
     let first = &manifests[0];
     let count = first.shard.count;
     let mut by_index: Vec<Option<usize>> = vec![None; count];
@@ -230,21 +266,47 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged, CosimError> {
         }
         let slot = &mut by_index[m.shard.index - 1];
         if let Some(j) = *slot {
-            return Err(CosimError::Invalid(format!("shard {} is given twice: {} and {}", m.shard, dirs[j].display(), dirs[i].display())));
+            return Err(CosimError::Invalid(format!(
+                "shard {} is given twice: {} and {}",
+                m.shard,
+                dirs[j].display(),
+                dirs[i].display()
+            )));
         }
         *slot = Some(i);
     }
-    let missing: Vec<String> = (0..count).filter(|&k| by_index[k].is_none()).map(|k| format!("{}/{count}", k + 1)).collect();
+    let missing: Vec<String> = (0..count)
+        .filter(|&k| by_index[k].is_none())
+        .map(|k| format!("{}/{count}", k + 1))
+        .collect();
     if !missing.is_empty() {
-        let shown = if missing.len() > 10 { format!("{} ... ({} shards)", missing[..10].join(", "), missing.len()) } else { missing.join(", ") };
-        return Err(CosimError::Invalid(format!("shard(s) {shown} missing: {} of {count} shards given", count - missing.len())));
+        let shown = if missing.len() > 10 {
+            format!(
+                "{} ... ({} shards)",
+                missing[..10].join(", "),
+                missing.len()
+            )
+        } else {
+            missing.join(", ")
+        };
+        return Err(CosimError::Invalid(format!(
+            "shard(s) {shown} missing: {} of {count} shards given",
+            count - missing.len()
+        )));
     }
     let mut plan = Vec::with_capacity(first.plan_runs);
     let mut results = Vec::with_capacity(first.plan_drivers);
     for (k, slot) in by_index.iter().enumerate() {
-        let (dir, m) = (&dirs[slot.expect("every shard present")], &manifests[slot.expect("every shard present")]);
+        let (dir, m) = (
+            &dirs[slot.expect("every shard present")],
+            &manifests[slot.expect("every shard present")],
+        );
         let jobs = read_plan(&dir.join("plan.json"))?;
-        let want = Shard { index: k + 1, count }.runs(first.plan_runs);
+        let want = Shard {
+            index: k + 1,
+            count,
+        }
+        .runs(first.plan_runs);
         if m.runs != [want.start, want.end] || jobs.len() != want.len() {
             return Err(CosimError::Invalid(format!(
                 "{}: shard {} holds {} runs, but shard {} of a plan of {} runs has runs {}..{}",
@@ -265,12 +327,16 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged, CosimError> {
                 };
                 let text = match std::fs::read_to_string(&path) {
                     Ok(t) => t,
-                    Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Err(unfinished("has no result")),
+                    Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                        return Err(unfinished("has no result"))
+                    }
                     Err(e) => return Err(io_err(&path, e)),
                 };
                 let r: DriverResult = crate::batch::parse_result(&text, &path)?;
                 if r.retryable() {
-                    return Err(unfinished("was stopped by a kill from outside (its result says retry)"));
+                    return Err(unfinished(
+                        "was stopped by a kill from outside (its result says retry)",
+                    ));
                 }
                 if !crate::batch::is_result_of(&r, j, d) {
                     return Err(CosimError::Invalid(format!(
@@ -288,8 +354,16 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged, CosimError> {
         // fingerprint every shard checked).
         let base = &dirs[by_index[0].expect("shard 1 present")];
         plan.extend(jobs.into_iter().map(|j| {
-            let rebase = |p: &PathBuf| p.strip_prefix(dir).map(|r| base.join(r)).unwrap_or_else(|_| p.clone());
-            Job { course: rebase(&j.course), lanes: j.lanes.iter().map(rebase).collect(), ..j }
+            let rebase = |p: &PathBuf| {
+                p.strip_prefix(dir)
+                    .map(|r| base.join(r))
+                    .unwrap_or_else(|_| p.clone())
+            };
+            Job {
+                course: rebase(&j.course),
+                lanes: j.lanes.iter().map(rebase).collect(),
+                ..j
+            }
         }));
     }
     // The shards' plans put together must be the plan their manifests name.
@@ -301,7 +375,11 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged, CosimError> {
             first.plan
         )));
     }
-    Ok(Merged { plan, results, manifest: first.clone() })
+    Ok(Merged {
+        plan,
+        results,
+        manifest: first.clone(),
+    })
 }
 
 #[cfg(test)]
@@ -316,7 +394,9 @@ mod tests {
                 for index in 1..=count {
                     let r = Shard::new(index, count).unwrap().runs(runs);
                     assert_eq!(r.start, next, "{runs} runs, shard {index}/{count}");
-                    assert!(!r.is_empty() && r.len() <= runs.div_ceil(count) && r.len() >= runs / count);
+                    assert!(
+                        !r.is_empty() && r.len() <= runs.div_ceil(count) && r.len() >= runs / count
+                    );
                     next = r.end;
                 }
                 assert_eq!(next, runs);
@@ -327,7 +407,14 @@ mod tests {
     #[test]
     fn shard_syntax_is_checked() {
         assert_eq!("2/4".parse::<Shard>(), Ok(Shard { index: 2, count: 4 }));
-        assert_eq!(Shard { index: 3, count: 10 }.to_string(), "3/10");
+        assert_eq!(
+            Shard {
+                index: 3,
+                count: 10
+            }
+            .to_string(),
+            "3/10"
+        );
         for bad in ["0/4", "5/4", "1/0", "2", "a/4", "-1/4", "1/4/5"] {
             assert!(bad.parse::<Shard>().is_err(), "{bad}");
         }

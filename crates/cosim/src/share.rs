@@ -25,27 +25,50 @@ pub struct FlowVehicle {
 
 /// Every vehicle that the flows of `vtype` on `route` in the config's route files insert
 /// before `until` (s), in flow order, then by index.
-pub fn flow_vehicles(config: &Path, vtype: &str, route: &str, until: f64) -> Result<Vec<FlowVehicle>, CosimError> {
+pub fn flow_vehicles(
+    config: &Path,
+    vtype: &str,
+    route: &str,
+    until: f64,
+) -> Result<Vec<FlowVehicle>, CosimError> {
     let mut out = Vec::new();
     for file in config_files(config, "route-files")? {
         let text = std::fs::read_to_string(&file).map_err(|e| crate::io_err(&file, e))?;
         let mut reader = Reader::from_str(&text);
         loop {
             match reader.read_event() {
-                Err(e) => return Err(CosimError::Parse { path: file.clone(), line: 0, message: format!("malformed XML: {e}") }),
+                Err(e) => {
+                    return Err(CosimError::Parse {
+                        path: file.clone(),
+                        line: 0,
+                        message: format!("malformed XML: {e}"),
+                    })
+                }
                 Ok(Event::Eof) => break,
                 Ok(Event::Start(e)) | Ok(Event::Empty(e)) if e.name().as_ref() == b"flow" => {
                     let mut get = std::collections::HashMap::new();
                     for a in e.attributes().flatten() {
-                        get.insert(String::from_utf8_lossy(a.key.as_ref()).into_owned(), String::from_utf8_lossy(&a.value).into_owned());
+                        get.insert(
+                            String::from_utf8_lossy(a.key.as_ref()).into_owned(),
+                            String::from_utf8_lossy(&a.value).into_owned(),
+                        );
                     }
-                    if get.get("type").map(String::as_str) != Some(vtype) || get.get("route").map(String::as_str) != Some(route) {
+                    if get.get("type").map(String::as_str) != Some(vtype)
+                        || get.get("route").map(String::as_str) != Some(route)
+                    {
                         continue;
                     }
                     let id = get.get("id").cloned().unwrap_or_default();
                     let num = |k: &str| -> Result<Option<f64>, CosimError> {
                         get.get(k)
-                            .map(|v| v.trim().parse::<f64>().map_err(|_| CosimError::Invalid(format!("{}: flow {id}: {k}={v:?} is not a number", file.display()))))
+                            .map(|v| {
+                                v.trim().parse::<f64>().map_err(|_| {
+                                    CosimError::Invalid(format!(
+                                        "{}: flow {id}: {k}={v:?} is not a number",
+                                        file.display()
+                                    ))
+                                })
+                            })
                             .transpose()
                     };
                     let begin = num("begin")?.unwrap_or(0.0);
@@ -62,7 +85,10 @@ pub fn flow_vehicles(config: &Path, vtype: &str, route: &str, until: f64) -> Res
                         if depart >= end.min(until) {
                             break;
                         }
-                        out.push(FlowVehicle { id: format!("{id}.{i}"), depart });
+                        out.push(FlowVehicle {
+                            id: format!("{id}.{i}"),
+                            depart,
+                        });
                         i += 1;
                     }
                 }
@@ -101,12 +127,25 @@ mod tests {
         )
         .unwrap();
         let cfg = dir.path().join("s.sumocfg");
-        std::fs::write(&cfg, r#"<configuration><input><route-files value="r.rou.xml"/></input></configuration>"#).unwrap();
+        std::fs::write(
+            &cfg,
+            r#"<configuration><input><route-files value="r.rou.xml"/></input></configuration>"#,
+        )
+        .unwrap();
         let v = flow_vehicles(&cfg, "car", "ego", 1e9).unwrap();
         let ids: Vec<&str> = v.iter().map(|x| x.id.as_str()).collect();
-        assert_eq!(ids, ["left.0", "left.1", "left.2", "left.3", "left.4", "left.5", "left.6", "left.7", "left.8", "left.9", "n.0", "n.1", "n.2", "n.3"]);
+        assert_eq!(
+            ids,
+            [
+                "left.0", "left.1", "left.2", "left.3", "left.4", "left.5", "left.6", "left.7",
+                "left.8", "left.9", "n.0", "n.1", "n.2", "n.3"
+            ]
+        );
         assert_eq!((v[3].depart, v[11].depart), (18.0, 15.0));
-        assert_eq!(flow_vehicles(&cfg, "car", "ego", 30.0).unwrap().len(), 5 + 4);
+        assert_eq!(
+            flow_vehicles(&cfg, "car", "ego", 30.0).unwrap().len(),
+            5 + 4
+        );
         assert_eq!(pick(&v, 0.0, 1), []);
         assert_eq!(pick(&v, 1.0, 1), v);
         let (a, b) = (pick(&v, 0.5, 7), pick(&v, 0.5, 7));
@@ -114,6 +153,9 @@ mod tests {
         let many: Vec<usize> = (0..20).map(|s| pick(&v, 0.5, s).len()).collect();
         let mean = many.iter().sum::<usize>() as f64 / 20.0;
         assert!((4.0..10.0).contains(&mean), "{many:?}");
-        assert!((0..20).any(|s| pick(&v, 0.5, s) != a), "the seed changes the picks");
+        assert!(
+            (0..20).any(|s| pick(&v, 0.5, s) != a),
+            "the seed changes the picks"
+        );
     }
 }

@@ -198,13 +198,20 @@ pub trait TrafficSim {
     /// Takes over watched vehicle `slot`, which SUMO inserted itself (e.g. from a flow): its
     /// speed checks and lane changing are switched off, and it is placed from now on.
     fn take_over(&mut self, slot: usize) -> Result<(), SimError> {
-        Err(SimError::Sumo { call: "take_over".into(), message: format!("slot {slot}: this simulation cannot hand its vehicles over") })
+        Err(SimError::Sumo {
+            call: "take_over".into(),
+            message: format!("slot {slot}: this simulation cannot hand its vehicles over"),
+        })
     }
     /// Reads every vehicle in the network in bulk (SUMO's own traffic, egos and obstacles).
     /// Each vehicle has a stable handle: `ids[handle]` is its id, and `ids` grows by the
     /// vehicles first seen in this read. The default reads nothing (a simulation without
     /// traffic of its own).
-    fn read_traffic(&mut self, ids: &mut Vec<String>, out: &mut Vec<TrafficVehicle>) -> Result<(), SimError> {
+    fn read_traffic(
+        &mut self,
+        ids: &mut Vec<String>,
+        out: &mut Vec<TrafficVehicle>,
+    ) -> Result<(), SimError> {
         let _ = ids;
         out.clear();
         Ok(())
@@ -220,20 +227,35 @@ pub trait TrafficSim {
     /// seen before is added (driven from outside, with its recorded size), one placed before
     /// but missing from `frame` is removed. The default cannot, and says so.
     fn place_replayed(&mut self, frame: &[ReplayPose]) -> Result<(), SimError> {
-        Err(SimError::Sumo { call: "place_replayed".into(), message: format!("this simulation cannot replay recorded vehicles ({} given)", frame.len()) })
+        Err(SimError::Sumo {
+            call: "place_replayed".into(),
+            message: format!(
+                "this simulation cannot replay recorded vehicles ({} given)",
+                frame.len()
+            ),
+        })
     }
     /// Log replay: adds a vehicle that SUMO's own model drives, placed at `start.pose` (on its
     /// route) with that speed held for the next step; [`TrafficSim::release`] hands it over.
     fn add_driven(&mut self, start: &DrivenStart) -> Result<(), SimError> {
-        Err(SimError::Sumo { call: "add_driven".into(), message: format!("this simulation cannot drive {} itself", start.id) })
+        Err(SimError::Sumo {
+            call: "add_driven".into(),
+            message: format!("this simulation cannot drive {} itself", start.id),
+        })
     }
     /// Log replay: SUMO's model controls vehicle `id`'s speed from now on.
     fn release(&mut self, id: &str) -> Result<(), SimError> {
-        Err(SimError::Sumo { call: "release".into(), message: format!("this simulation cannot release {id}") })
+        Err(SimError::Sumo {
+            call: "release".into(),
+            message: format!("this simulation cannot release {id}"),
+        })
     }
     /// Log replay: where vehicle `id` is (`None` when it is not in the network).
     fn read_vehicle(&mut self, id: &str) -> Result<Option<Reported>, SimError> {
-        Err(SimError::Sumo { call: "read_vehicle".into(), message: format!("this simulation cannot read {id}") })
+        Err(SimError::Sumo {
+            call: "read_vehicle".into(),
+            message: format!("this simulation cannot read {id}"),
+        })
     }
     /// Log replay: removes every replayed and driven vehicle (the end of an episode).
     fn clear_replay(&mut self) -> Result<(), SimError> {
@@ -266,11 +288,42 @@ mod tests {
 
     #[test]
     fn traffic_rows_decode_field_by_field() {
-        let flat = [3.0, 1.5, -2.0, 90.0, 12.5, 4.5, 1.8, 1.0, 7.0, 0.0, 0.0, 0.0, 0.0, 12.0, 2.5, 0.0, 99.0];
-        let mut out = vec![TrafficVehicle { handle: 9, x: 0.0, y: 0.0, angle: 0.0, speed: 0.0, length: 1.0, width: 1.0, stopped: false }];
+        let flat = [
+            3.0, 1.5, -2.0, 90.0, 12.5, 4.5, 1.8, 1.0, 7.0, 0.0, 0.0, 0.0, 0.0, 12.0, 2.5, 0.0,
+            99.0,
+        ];
+        let mut out = vec![TrafficVehicle {
+            handle: 9,
+            x: 0.0,
+            y: 0.0,
+            angle: 0.0,
+            speed: 0.0,
+            length: 1.0,
+            width: 1.0,
+            stopped: false,
+        }];
         TrafficVehicle::decode_rows(&flat, &mut out);
-        assert_eq!(out.len(), 2, "the partial row is ignored and the old content cleared");
-        assert_eq!(out[0], TrafficVehicle { handle: 3, x: 1.5, y: -2.0, angle: 90.0, speed: 12.5, length: 4.5, width: 1.8, stopped: true });
-        assert_eq!((out[1].handle, out[1].length, out[1].width, out[1].stopped), (7, 12.0, 2.5, false));
+        assert_eq!(
+            out.len(),
+            2,
+            "the partial row is ignored and the old content cleared"
+        );
+        assert_eq!(
+            out[0],
+            TrafficVehicle {
+                handle: 3,
+                x: 1.5,
+                y: -2.0,
+                angle: 90.0,
+                speed: 12.5,
+                length: 4.5,
+                width: 1.8,
+                stopped: true
+            }
+        );
+        assert_eq!(
+            (out[1].handle, out[1].length, out[1].width, out[1].stopped),
+            (7, 12.0, 2.5, false)
+        );
     }
 }

@@ -55,7 +55,10 @@ fn is_zero(n: &u32) -> bool {
 
 /// Collider-victim pairs (in either order) of SUMO's collision output (`--collision-output`).
 pub fn read_collision_pairs(path: &Path) -> Result<HashSet<(String, String)>, CosimError> {
-    let file = std::fs::File::open(path).map_err(|e| CosimError::Io { path: path.to_owned(), message: e.to_string() })?;
+    let file = std::fs::File::open(path).map_err(|e| CosimError::Io {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
     let mut reader = Reader::from_reader(std::io::BufReader::new(file));
     let mut buf = Vec::new();
     let mut pairs = HashSet::new();
@@ -63,7 +66,11 @@ pub fn read_collision_pairs(path: &Path) -> Result<HashSet<(String, String)>, Co
         let pos = reader.buffer_position();
         let event = reader.read_event_into(&mut buf).map_err(|e| {
             let line = std::fs::read(path).map_or(1, |b| line_at(&b, pos as usize));
-            CosimError::Parse { path: path.to_owned(), line, message: format!("malformed XML: {e}") }
+            CosimError::Parse {
+                path: path.to_owned(),
+                line,
+                message: format!("malformed XML: {e}"),
+            }
         })?;
         match event {
             Event::Eof => break,
@@ -81,25 +88,42 @@ pub fn read_collision_pairs(path: &Path) -> Result<HashSet<(String, String)>, Co
 
 /// [`read_ssm`] without the sublane artefact: conflicts with a minimum TTC of 0 of a pair that
 /// SUMO's collision output (`collisions`, if the run wrote one) does not hold are left out.
-pub fn read_ssm_checked(path: &Path, collisions: Option<&Path>) -> Result<HashMap<String, SsmMeasures>, CosimError> {
+pub fn read_ssm_checked(
+    path: &Path,
+    collisions: Option<&Path>,
+) -> Result<HashMap<String, SsmMeasures>, CosimError> {
     let contacts = match collisions {
         Some(c) if c.exists() => read_collision_pairs(c)?,
         _ => HashSet::new(),
     };
-    let file = std::fs::File::open(path).map_err(|e| CosimError::Io { path: path.to_owned(), message: e.to_string() })?;
+    let file = std::fs::File::open(path).map_err(|e| CosimError::Io {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
     parse_ssm_with(std::io::BufReader::new(file), Some(&contacts)).map_err(|(pos, message)| {
         let line = std::fs::read(path).map_or(1, |b| line_at(&b, pos as usize));
-        CosimError::Parse { path: path.to_owned(), line, message }
+        CosimError::Parse {
+            path: path.to_owned(),
+            line,
+            message,
+        }
     })
 }
 
 /// Reads an SSM output file: measures per vehicle id.
 pub fn read_ssm(path: &Path) -> Result<HashMap<String, SsmMeasures>, CosimError> {
-    let file = std::fs::File::open(path).map_err(|e| CosimError::Io { path: path.to_owned(), message: e.to_string() })?;
+    let file = std::fs::File::open(path).map_err(|e| CosimError::Io {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
     parse_ssm(std::io::BufReader::new(file)).map_err(|(pos, message)| {
         // Only on error: the line of the byte offset.
         let line = std::fs::read(path).map_or(1, |b| line_at(&b, pos as usize));
-        CosimError::Parse { path: path.to_owned(), line, message }
+        CosimError::Parse {
+            path: path.to_owned(),
+            line,
+            message,
+        }
     })
 }
 
@@ -121,7 +145,10 @@ pub fn parse_ssm(input: impl BufRead) -> Result<HashMap<String, SsmMeasures>, (u
 
 /// [`parse_ssm`]; with `contacts` (the pairs SUMO recorded in a collision), a conflict with a
 /// minimum TTC of 0 of any other pair is left out (counted in [`SsmMeasures::artefacts`]).
-pub fn parse_ssm_with(input: impl BufRead, contacts: Option<&HashSet<(String, String)>>) -> Result<HashMap<String, SsmMeasures>, (u64, String)> {
+pub fn parse_ssm_with(
+    input: impl BufRead,
+    contacts: Option<&HashSet<(String, String)>>,
+) -> Result<HashMap<String, SsmMeasures>, (u64, String)> {
     let mut reader = Reader::from_reader(input);
     let mut buf = Vec::new();
     let mut out: HashMap<String, SsmMeasures> = HashMap::new();
@@ -130,14 +157,22 @@ pub fn parse_ssm_with(input: impl BufRead, contacts: Option<&HashSet<(String, St
     let mut seen_root = false;
     loop {
         let pos = reader.buffer_position();
-        let event = reader.read_event_into(&mut buf).map_err(|e| (pos, format!("malformed XML: {e}")))?;
+        let event = reader
+            .read_event_into(&mut buf)
+            .map_err(|e| (pos, format!("malformed XML: {e}")))?;
         match event {
             Event::Eof => break,
             Event::Start(e) | Event::Empty(e) if e.name().as_ref() == b"SSMLog" => seen_root = true,
             Event::Start(e) if e.name().as_ref() == b"conflict" => {
                 let mut c = Conflict::default();
-                for (key, slot) in [("ego", &mut c.ego), ("foe", &mut c.foe), ("begin", &mut c.begin), ("end", &mut c.end)] {
-                    *slot = attr(&e, key, pos)?.ok_or_else(|| (pos, format!("<conflict> without {key}")))?;
+                for (key, slot) in [
+                    ("ego", &mut c.ego),
+                    ("foe", &mut c.foe),
+                    ("begin", &mut c.begin),
+                    ("end", &mut c.end),
+                ] {
+                    *slot = attr(&e, key, pos)?
+                        .ok_or_else(|| (pos, format!("<conflict> without {key}")))?;
                 }
                 current = Some(c);
             }
@@ -150,9 +185,20 @@ pub fn parse_ssm_with(input: impl BufRead, contacts: Option<&HashSet<(String, St
                 }
             }
             Event::End(e) if e.name().as_ref() == b"conflict" => {
-                let c = current.take().ok_or_else(|| (pos, "</conflict> without <conflict>".to_string()))?;
-                let pair = if c.ego <= c.foe { (c.ego.clone(), c.foe.clone()) } else { (c.foe.clone(), c.ego.clone()) };
-                if !seen.insert((pair.0.clone(), pair.1.clone(), c.begin.clone(), c.end.clone())) {
+                let c = current
+                    .take()
+                    .ok_or_else(|| (pos, "</conflict> without <conflict>".to_string()))?;
+                let pair = if c.ego <= c.foe {
+                    (c.ego.clone(), c.foe.clone())
+                } else {
+                    (c.foe.clone(), c.ego.clone())
+                };
+                if !seen.insert((
+                    pair.0.clone(),
+                    pair.1.clone(),
+                    c.begin.clone(),
+                    c.end.clone(),
+                )) {
                     continue;
                 }
                 if let Some(contacts) = contacts {
@@ -183,10 +229,16 @@ pub fn parse_ssm_with(input: impl BufRead, contacts: Option<&HashSet<(String, St
         buf.clear();
     }
     if !seen_root {
-        return Err((0, "no <SSMLog> element (is this a SUMO SSM output file?)".into()));
+        return Err((
+            0,
+            "no <SSMLog> element (is this a SUMO SSM output file?)".into(),
+        ));
     }
     if current.is_some() {
-        return Err((reader.buffer_position(), "the file ends inside a <conflict>".into()));
+        return Err((
+            reader.buffer_position(),
+            "the file ends inside a <conflict>".into(),
+        ));
     }
     Ok(out)
 }
@@ -197,7 +249,13 @@ fn measure(e: &BytesStart, pos: u64) -> Result<Option<f64>, (u64, String)> {
         None => Ok(None),
         Some(v) if v.trim() == "NA" => Ok(None),
         Some(v) => v.trim().parse::<f64>().map(Some).map_err(|_| {
-            (pos, format!("<{} value=\"{v}\">: not a number or NA", String::from_utf8_lossy(e.name().as_ref())))
+            (
+                pos,
+                format!(
+                    "<{} value=\"{v}\">: not a number or NA",
+                    String::from_utf8_lossy(e.name().as_ref())
+                ),
+            )
         }),
     }
 }
@@ -249,7 +307,10 @@ mod tests {
         let contacts: HashSet<(String, String)> = [("a".to_string(), "b".to_string())].into();
         let m = parse_ssm_with(text.as_bytes(), Some(&contacts)).unwrap();
         assert_eq!((m["a"].min_ttc, m["a"].artefacts), (Some(0.0), 0));
-        assert_eq!((m["c"].min_ttc, m["c"].conflicts, m["c"].artefacts), (None, 0, 1));
+        assert_eq!(
+            (m["c"].min_ttc, m["c"].conflicts, m["c"].artefacts),
+            (None, 0, 1)
+        );
     }
 
     #[test]
@@ -270,10 +331,39 @@ mod tests {
     </conflict>
 </SSMLog>"#;
         let m = parse_ssm(text.as_bytes()).unwrap();
-        assert_eq!(m["a"], SsmMeasures { conflicts: 2, min_ttc: Some(1.2), ttc_below_1_5s: 1, max_drac: Some(4.5), artefacts: 0 });
-        assert_eq!(m["b"], SsmMeasures { conflicts: 1, min_ttc: Some(1.2), ttc_below_1_5s: 1, max_drac: None, artefacts: 0 });
-        assert_eq!(m["c"], SsmMeasures { conflicts: 1, min_ttc: None, ttc_below_1_5s: 0, max_drac: Some(4.5), artefacts: 0 });
-        assert!(parse_ssm("<SSMLog>\n</SSMLog>".as_bytes()).unwrap().is_empty());
+        assert_eq!(
+            m["a"],
+            SsmMeasures {
+                conflicts: 2,
+                min_ttc: Some(1.2),
+                ttc_below_1_5s: 1,
+                max_drac: Some(4.5),
+                artefacts: 0
+            }
+        );
+        assert_eq!(
+            m["b"],
+            SsmMeasures {
+                conflicts: 1,
+                min_ttc: Some(1.2),
+                ttc_below_1_5s: 1,
+                max_drac: None,
+                artefacts: 0
+            }
+        );
+        assert_eq!(
+            m["c"],
+            SsmMeasures {
+                conflicts: 1,
+                min_ttc: None,
+                ttc_below_1_5s: 0,
+                max_drac: Some(4.5),
+                artefacts: 0
+            }
+        );
+        assert!(parse_ssm("<SSMLog>\n</SSMLog>".as_bytes())
+            .unwrap()
+            .is_empty());
     }
 
     #[test]
@@ -282,12 +372,25 @@ mod tests {
         let path = dir.path().join("ssm.xml");
         std::fs::write(&path, "<SSMLog>\n  <conflict begin=\"1\" end=\"2\" ego=\"a\" foe=\"b\">\n    <minTTC value=\"fast\"/>\n  </conflict>\n</SSMLog>\n").unwrap();
         let e = read_ssm(&path).unwrap_err().to_string();
-        assert!(e.starts_with(&format!("{}:3:", path.display())) && e.contains("\"fast\""), "{e}");
-        std::fs::write(&path, "<SSMLog>\n  <conflict begin=\"1\" end=\"2\" ego=\"a\" foe=\"b\">\n  </conf>\n").unwrap();
+        assert!(
+            e.starts_with(&format!("{}:3:", path.display())) && e.contains("\"fast\""),
+            "{e}"
+        );
+        std::fs::write(
+            &path,
+            "<SSMLog>\n  <conflict begin=\"1\" end=\"2\" ego=\"a\" foe=\"b\">\n  </conf>\n",
+        )
+        .unwrap();
         let e = read_ssm(&path).unwrap_err().to_string();
-        assert!(e.starts_with(&format!("{}:3:", path.display())) && e.contains("malformed"), "{e}");
+        assert!(
+            e.starts_with(&format!("{}:3:", path.display())) && e.contains("malformed"),
+            "{e}"
+        );
         std::fs::write(&path, "<statistics/>").unwrap();
         assert!(read_ssm(&path).unwrap_err().to_string().contains("SSMLog"));
-        assert!(matches!(read_ssm(&dir.path().join("none.xml")), Err(CosimError::Io { .. })));
+        assert!(matches!(
+            read_ssm(&dir.path().join("none.xml")),
+            Err(CosimError::Io { .. })
+        ));
     }
 }

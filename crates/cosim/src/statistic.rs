@@ -33,8 +33,15 @@ pub struct SumoStatistics {
 
 /// Parses a statistic-output file.
 pub fn read_statistics(path: &Path) -> Result<SumoStatistics, CosimError> {
-    let text = std::fs::read_to_string(path).map_err(|e| CosimError::Io { path: path.to_owned(), message: e.to_string() })?;
-    parse_statistics(&text).map_err(|(line, message)| CosimError::Parse { path: path.to_owned(), line, message })
+    let text = std::fs::read_to_string(path).map_err(|e| CosimError::Io {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
+    parse_statistics(&text).map_err(|(line, message)| CosimError::Parse {
+        path: path.to_owned(),
+        line,
+        message,
+    })
 }
 
 /// Parses statistic-output text; errors carry the 1-based line.
@@ -56,7 +63,13 @@ pub fn parse_statistics(text: &str) -> Result<SumoStatistics, (usize, String)> {
                         if a.key.as_ref() == key {
                             let v = String::from_utf8_lossy(&a.value).into_owned();
                             return v.trim().parse::<u64>().map_err(|_| {
-                                (line_at(pos), format!("attribute {}=\"{v}\" is not a count", String::from_utf8_lossy(key)))
+                                (
+                                    line_at(pos),
+                                    format!(
+                                        "attribute {}=\"{v}\" is not a count",
+                                        String::from_utf8_lossy(key)
+                                    ),
+                                )
                             });
                         }
                     }
@@ -80,7 +93,10 @@ pub fn parse_statistics(text: &str) -> Result<SumoStatistics, (usize, String)> {
         }
     }
     if !seen_root {
-        return Err((1, "no <statistics> element (is this a SUMO statistic-output file?)".into()));
+        return Err((
+            1,
+            "no <statistics> element (is this a SUMO statistic-output file?)".into(),
+        ));
     }
     Ok(stats)
 }
@@ -103,7 +119,16 @@ mod tests {
 </statistics>
 "#;
         let s = parse_statistics(text).unwrap();
-        assert_eq!(s, SumoStatistics { loaded: 2, inserted: 2, collisions: 2, emergency_stops: 1, teleports: 3 });
+        assert_eq!(
+            s,
+            SumoStatistics {
+                loaded: 2,
+                inserted: 2,
+                collisions: 2,
+                emergency_stops: 1,
+                teleports: 3
+            }
+        );
     }
 
     #[test]

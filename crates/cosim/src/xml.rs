@@ -16,5 +16,9 @@ pub(crate) fn attr(e: &BytesStart, key: &str, pos: u64) -> Result<Option<String>
 
 /// The 1-based line of byte offset `pos` in `bytes` (clamped to its end).
 pub(crate) fn line_at(bytes: &[u8], pos: usize) -> usize {
-    bytes[..pos.min(bytes.len())].iter().filter(|&&b| b == b'\n').count() + 1
+    bytes[..pos.min(bytes.len())]
+        .iter()
+        .filter(|&&b| b == b'\n')
+        .count()
+        + 1
 }

@@ -9,10 +9,20 @@ use riskfield_cosim::statistic::read_statistics;
 use std::path::{Path, PathBuf};
 
 fn corpus(target: &str) -> Vec<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fuzz-corpus").join(target);
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())).map(|e| e.unwrap().path()).collect();
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/fuzz-corpus")
+        .join(target);
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| e.unwrap().path())
+        .collect();
     files.sort();
-    assert!(files.len() >= 3, "{}: only {} inputs", dir.display(), files.len());
+    assert!(
+        files.len() >= 3,
+        "{}: only {} inputs",
+        dir.display(),
+        files.len()
+    );
     files
 }
 
@@ -21,7 +31,11 @@ fn names_file<T, E: std::fmt::Display>(r: Result<T, E>, p: &Path) -> bool {
         Ok(_) => true,
         Err(e) => {
             let m = e.to_string();
-            assert!(m.contains(&*p.to_string_lossy()), "{}: the error does not name the file: {m}", p.display());
+            assert!(
+                m.contains(&*p.to_string_lossy()),
+                "{}: the error does not name the file: {m}",
+                p.display()
+            );
             false
         }
     }
@@ -29,19 +43,28 @@ fn names_file<T, E: std::fmt::Display>(r: Result<T, E>, p: &Path) -> bool {
 
 #[test]
 fn params_corpus() {
-    let ok = corpus("params").iter().filter(|p| names_file(read_param_rows(p), p)).count();
+    let ok = corpus("params")
+        .iter()
+        .filter(|p| names_file(read_param_rows(p), p))
+        .count();
     assert!(ok >= 1, "no parameter file of the corpus reads");
 }
 
 #[test]
 fn statistic_corpus() {
-    let ok = corpus("statistic").iter().filter(|p| names_file(read_statistics(p), p)).count();
+    let ok = corpus("statistic")
+        .iter()
+        .filter(|p| names_file(read_statistics(p), p))
+        .count();
     assert!(ok >= 1, "no statistic file of the corpus reads");
 }
 
 #[test]
 fn ssm_corpus() {
-    let ok = corpus("ssm").iter().filter(|p| names_file(read_ssm(p), p)).count();
+    let ok = corpus("ssm")
+        .iter()
+        .filter(|p| names_file(read_ssm(p), p))
+        .count();
     assert!(ok >= 1, "no SSM file of the corpus reads");
 }
 
@@ -52,7 +75,11 @@ fn plan_corpus() {
     let mut ok = 0;
     for p in corpus("plan") {
         let r = riskfield_cosim::shard::read_plan(&p);
-        if p.file_name().unwrap().to_string_lossy().starts_with("refused-") {
+        if p.file_name()
+            .unwrap()
+            .to_string_lossy()
+            .starts_with("refused-")
+        {
             assert!(r.is_err(), "{}: read, but must be refused", p.display());
         }
         if names_file(r, &p) {

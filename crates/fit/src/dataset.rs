@@ -42,7 +42,10 @@ use crate::store::{memory_budget, Store};
 
 /// A failure to write the features' temporary file, as an error naming the folder.
 fn store_error(e: std::io::Error) -> FitError {
-    FitError::File { path: std::env::temp_dir(), what: format!("cannot store the fit's features in a temporary file here: {e}") }
+    FitError::File {
+        path: std::env::temp_dir(),
+        what: format!("cannot store the fit's features in a temporary file here: {e}"),
+    }
 }
 
 /// Values per chunk of a stored column: each column of a sample is padded with zeros to a
@@ -106,7 +109,16 @@ enum Kind {
 
 /// One column's encoding, built from the raw row-major block before it is stored.
 #[allow(clippy::too_many_arguments)]
-fn encode_column(src: &[f64], n: usize, k: usize, c: usize, obs: usize, shared: Option<&[f64]>, runs: usize, packed: &mut Vec<f64>) -> Kind {
+fn encode_column(
+    src: &[f64],
+    n: usize,
+    k: usize,
+    c: usize,
+    obs: usize,
+    shared: Option<&[f64]>,
+    runs: usize,
+    packed: &mut Vec<f64>,
+) -> Kind {
     let x = |j: usize| src[j * k + c];
     let o = x(obs);
     if let Some(r) = shared {
@@ -135,7 +147,14 @@ fn encode_column(src: &[f64], n: usize, k: usize, c: usize, obs: usize, shared: 
 
 /// Decodes a compact column (payload `p`) into `dst` (`stride` values, padding zeroed) as
 /// `F_j - F_obs`.
-fn decode_column(kind: Kind, p: &[f64], n: usize, shared: Option<&[f64]>, runs: usize, dst: &mut [f64]) {
+fn decode_column(
+    kind: Kind,
+    p: &[f64],
+    n: usize,
+    shared: Option<&[f64]>,
+    runs: usize,
+    dst: &mut [f64],
+) {
     let o = p[0];
     dst[n..].iter_mut().for_each(|v| *v = 0.0);
     match kind {
@@ -147,7 +166,9 @@ fn decode_column(kind: Kind, p: &[f64], n: usize, shared: Option<&[f64]>, runs: 
         }
         Kind::Runs => {
             for (q, &v) in p[1..1 + n / runs].iter().enumerate() {
-                dst[q * runs..(q + 1) * runs].iter_mut().for_each(|d| *d = v - o);
+                dst[q * runs..(q + 1) * runs]
+                    .iter_mut()
+                    .for_each(|d| *d = v - o);
             }
         }
         Kind::Sparse => {
@@ -241,17 +262,21 @@ fn non_finite(names: &[String], sample: usize, src: &[f64]) -> Option<FitError> 
     // slower search for the first bad value is needed.
     let ch = src.chunks_exact(LANES);
     let tail = ch.remainder().iter().fold(0.0, |a, &v| a + v * 0.0);
-    let acc = ch.fold(f64x4::ZERO, |a, c| a + f64x4::new([c[0], c[1], c[2], c[3]]) * f64x4::ZERO);
+    let acc = ch.fold(f64x4::ZERO, |a, c| {
+        a + f64x4::new([c[0], c[1], c[2], c[3]]) * f64x4::ZERO
+    });
     if acc.reduce_add() + tail == 0.0 {
         return None;
     }
     let k = names.len();
-    src.iter().position(|v| !v.is_finite()).map(|pos| FitError::NonFinite {
-        sample,
-        control: pos / k,
-        feature: names[pos % k].clone(),
-        value: src[pos],
-    })
+    src.iter()
+        .position(|v| !v.is_finite())
+        .map(|pos| FitError::NonFinite {
+            sample,
+            control: pos / k,
+            feature: names[pos % k].clone(),
+            value: src[pos],
+        })
 }
 
 /// Transposes a row-major `n x k` block into column-major `dst` (columns of `stride`
@@ -277,7 +302,8 @@ fn transpose_center_fixed<const K: usize>(src: &[f64], n: usize, obs: usize, dst
     let stride = chunks_for(n) * LANES;
     let o: [f64; K] = std::array::from_fn(|c| src[obs * K + c]);
     let mut cols = dst.chunks_exact_mut(stride);
-    let cols: [&mut [f64]; K] = std::array::from_fn(|_| cols.next().map_or(&mut [][..], |c| &mut c[..n]));
+    let cols: [&mut [f64]; K] =
+        std::array::from_fn(|_| cols.next().map_or(&mut [][..], |c| &mut c[..n]));
     for (row, j) in src.chunks_exact(K).zip(0..n) {
         for c in 0..K {
             cols[c][j] = row[c] - o[c];
@@ -328,7 +354,10 @@ impl Dataset {
 
     /// Reserves room for `samples` samples of `controls` controls each.
     pub fn reserve(&mut self, samples: usize, controls: usize) {
-        self.values.reserve(samples * chunks_for(controls) * self.names.len(), self.budget);
+        self.values.reserve(
+            samples * chunks_for(controls) * self.names.len(),
+            self.budget,
+        );
         self.starts.reserve(samples);
         self.offsets.reserve(samples);
         self.observed.reserve(samples);
@@ -336,7 +365,9 @@ impl Dataset {
 
     fn check(&self, controls: usize, observed: usize, sample: usize) -> Result<(), FitError> {
         if self.names.is_empty() {
-            return Err(FitError::Shape { what: "a data set needs at least one feature".into() });
+            return Err(FitError::Shape {
+                what: "a data set needs at least one feature".into(),
+            });
         }
         if observed >= controls {
             return Err(FitError::Shape {
@@ -345,7 +376,6 @@ impl Dataset {
         }
         Ok(())
     }
-
 
     /// Appends a sample from its raw feature matrix (`n` rows of `K` values, row-major) and
     /// the observed control index. Features must be finite.
@@ -368,7 +398,9 @@ impl Dataset {
         }
         let mut block = vec![[0.0; LANES]; k * chunks_for(n)];
         transpose_center(features, n, k, observed, block.as_flattened_mut());
-        self.values.extend(&block, self.budget).map_err(store_error)?;
+        self.values
+            .extend(&block, self.budget)
+            .map_err(store_error)?;
         self.record(n, observed);
         Ok(())
     }
@@ -376,17 +408,21 @@ impl Dataset {
     /// Records the bookkeeping of a sample of `n` controls whose chunks were just appended
     /// (every column dense).
     fn record(&mut self, n: usize, observed: usize) {
-        self.starts.push(self.starts[self.starts.len() - 1] + self.dim() * chunks_for(n));
+        self.starts
+            .push(self.starts[self.starts.len() - 1] + self.dim() * chunks_for(n));
         self.offsets.push(self.offsets[self.offsets.len() - 1] + n);
         self.observed.push(observed);
-        self.kinds.extend(std::iter::repeat_n(Kind::Dense, self.dim()));
+        self.kinds
+            .extend(std::iter::repeat_n(Kind::Dense, self.dim()));
         self.pstarts.push(self.packed.len());
     }
 
     /// Appends a sample whose padded columns are already centered (the observed control's
     /// values are zero): used when copying from another data set.
     fn push_chunks(&mut self, chunks: &[Chunk], n: usize, observed: usize) {
-        self.values.extend(chunks, self.budget).unwrap_or_else(|e| panic!("{}", store_error(e)));
+        self.values
+            .extend(chunks, self.budget)
+            .unwrap_or_else(|e| panic!("{}", store_error(e)));
         self.record(n, observed);
     }
 
@@ -403,8 +439,11 @@ impl Dataset {
                 std::borrow::Cow::Owned(c)
             }
         };
-        self.values.extend(&stored, self.budget).unwrap_or_else(|e| panic!("{}", store_error(e)));
-        self.packed.extend_from_slice(&src.packed[src.pstarts[i]..src.pstarts[i + 1]]);
+        self.values
+            .extend(&stored, self.budget)
+            .unwrap_or_else(|e| panic!("{}", store_error(e)));
+        self.packed
+            .extend_from_slice(&src.packed[src.pstarts[i]..src.pstarts[i + 1]]);
         self.kinds.extend_from_slice(&src.kinds[i * k..(i + 1) * k]);
         let n = src.controls(i);
         self.starts.push(self.values.len());
@@ -415,7 +454,9 @@ impl Dataset {
 
     /// Appends an encoded sample of `n` controls.
     fn push_encoded(&mut self, e: Encoded, n: usize, observed: usize) -> Result<(), FitError> {
-        self.values.extend(&e.dense, self.budget).map_err(store_error)?;
+        self.values
+            .extend(&e.dense, self.budget)
+            .map_err(store_error)?;
         self.packed.extend_from_slice(&e.packed);
         self.kinds.extend_from_slice(&e.kinds);
         self.starts.push(self.values.len());
@@ -429,14 +470,30 @@ impl Dataset {
     fn encode(&self, src: &[f64], n: usize, obs: usize) -> Encoded {
         let k = self.dim();
         let q = chunks_for(n);
-        let mut e = Encoded { kinds: Vec::with_capacity(k), dense: Vec::new(), packed: Vec::new() };
+        let mut e = Encoded {
+            kinds: Vec::with_capacity(k),
+            dense: Vec::new(),
+            packed: Vec::new(),
+        };
         for c in 0..k {
-            let kind = encode_column(src, n, k, c, obs, self.shared.get(c).and_then(|r| r.as_deref()), self.runs, &mut e.packed);
+            let kind = encode_column(
+                src,
+                n,
+                k,
+                c,
+                obs,
+                self.shared.get(c).and_then(|r| r.as_deref()),
+                self.runs,
+                &mut e.packed,
+            );
             if kind == Kind::Dense {
                 let o = src[obs * k + c];
                 let start = e.dense.len();
                 e.dense.resize(start + q, [0.0; LANES]);
-                for (j, v) in e.dense[start..].as_flattened_mut()[..n].iter_mut().enumerate() {
+                for (j, v) in e.dense[start..].as_flattened_mut()[..n]
+                    .iter_mut()
+                    .enumerate()
+                {
                     *v = src[j * k + c] - o;
                 }
             }
@@ -453,7 +510,9 @@ impl Dataset {
     /// Bytes of features held in memory (compact payload, and the dense chunks unless they
     /// are in a file).
     pub fn memory_bytes(&self) -> usize {
-        self.values.memory_bytes() + self.packed.len() * std::mem::size_of::<f64>() + self.kinds.len()
+        self.values.memory_bytes()
+            + self.packed.len() * std::mem::size_of::<f64>()
+            + self.kinds.len()
     }
 
     /// Keeps at most `bytes` of dense chunks in memory from now on, moving those held now to
@@ -470,7 +529,8 @@ impl Dataset {
 
     /// Bytes the stored features take (dense chunks and compact payload).
     pub fn feature_bytes(&self) -> usize {
-        (self.values.len() * LANES + self.packed.len()) * std::mem::size_of::<f64>() + self.kinds.len()
+        (self.values.len() * LANES + self.packed.len()) * std::mem::size_of::<f64>()
+            + self.kinds.len()
     }
 
     /// Number of controls of sample `i`.
@@ -538,7 +598,9 @@ impl Dataset {
             let mut st = init();
             let src = fill(0, &mut st);
             check(0, src)?;
-            self.shared = (0..k).map(|c| Some((0..controls).map(|j| src[j * k + c]).collect())).collect();
+            self.shared = (0..k)
+                .map(|c| Some((0..controls).map(|j| src[j * k + c]).collect()))
+                .collect();
         }
         // Encoded in parallel a block at a time (bounded scratch), appended in order.
         const BLOCK: usize = 4096;
@@ -577,8 +639,12 @@ impl Dataset {
                 // Room for the rest at the first block's size per sample (and a little), so
                 // that growing the arenas does not briefly hold them twice.
                 let (rest, got) = ((observed.len() - hi) as f64 * 1.05, hi as f64);
-                self.values.reserve(((self.values.len() - values0) as f64 / got * rest) as usize, self.budget);
-                self.packed.reserve(((self.packed.len() - packed0) as f64 / got * rest) as usize);
+                self.values.reserve(
+                    ((self.values.len() - values0) as f64 / got * rest) as usize,
+                    self.budget,
+                );
+                self.packed
+                    .reserve(((self.packed.len() - packed0) as f64 / got * rest) as usize);
             }
             done = hi;
         }
@@ -615,17 +681,27 @@ impl Dataset {
         let (n, observed) = (self.controls(i), self.observed[i]);
         if self.all_dense(i) {
             if let Some(c) = self.values.borrow(self.starts[i]..self.starts[i + 1]) {
-                return SampleView { chunks: std::borrow::Cow::Borrowed(c), n, observed };
+                return SampleView {
+                    chunks: std::borrow::Cow::Borrowed(c),
+                    n,
+                    observed,
+                };
             }
         }
         let mut buf = Vec::new();
         self.decode_into(i, &mut buf);
-        SampleView { chunks: std::borrow::Cow::Owned(buf), n, observed }
+        SampleView {
+            chunks: std::borrow::Cow::Owned(buf),
+            n,
+            observed,
+        }
     }
 
     fn all_dense(&self, i: usize) -> bool {
         let k = self.dim();
-        self.kinds[i * k..(i + 1) * k].iter().all(|&c| c == Kind::Dense)
+        self.kinds[i * k..(i + 1) * k]
+            .iter()
+            .all(|&c| c == Kind::Dense)
     }
 
     /// Sample `i`, decoded into `buf` unless every column is stored dense (then borrowed):
@@ -634,11 +710,19 @@ impl Dataset {
         let (n, observed) = (self.controls(i), self.observed[i]);
         if self.all_dense(i) {
             if let Some(c) = self.values.borrow(self.starts[i]..self.starts[i + 1]) {
-                return SampleView { chunks: std::borrow::Cow::Borrowed(c), n, observed };
+                return SampleView {
+                    chunks: std::borrow::Cow::Borrowed(c),
+                    n,
+                    observed,
+                };
             }
         }
         self.decode_into(i, buf);
-        SampleView { chunks: std::borrow::Cow::Borrowed(&buf[..]), n, observed }
+        SampleView {
+            chunks: std::borrow::Cow::Borrowed(&buf[..]),
+            n,
+            observed,
+        }
     }
 
     /// Every column of sample `i`, centered and padded, into `buf`.
@@ -657,7 +741,14 @@ impl Dataset {
                 dense += q;
             } else {
                 let pay = &self.packed[p..];
-                decode_column(kind, pay, n, self.shared.get(c).and_then(|r| r.as_deref()), self.runs, dst.as_flattened_mut());
+                decode_column(
+                    kind,
+                    pay,
+                    n,
+                    self.shared.get(c).and_then(|r| r.as_deref()),
+                    self.runs,
+                    dst.as_flattened_mut(),
+                );
                 p += payload_len(kind, pay, n, self.runs);
             }
         }
@@ -671,7 +762,14 @@ impl Dataset {
     /// [`Dataset::feature_stats`] and [`Dataset::spreads`] in one pass over the data.
     pub fn feature_stats_and_spreads(&self) -> (Vec<FeatureStats>, Vec<f64>) {
         let k = self.dim();
-        let mut stats = vec![FeatureStats { max_spread: 0.0, total_spread: 0.0, asymptotic_slope: 0.0 }; k];
+        let mut stats = vec![
+            FeatureStats {
+                max_spread: 0.0,
+                total_spread: 0.0,
+                asymptotic_slope: 0.0
+            };
+            k
+        ];
         let mut spreads = Vec::with_capacity(self.len() * k);
         let mut buf = Vec::new();
         for i in 0..self.len() {
@@ -702,7 +800,9 @@ impl Dataset {
     /// The negative log-likelihood at `w = 0` (every control equally likely):
     /// `sum_i weight_i ln n_i`.
     pub fn uniform_nll(&self) -> f64 {
-        (0..self.len()).map(|i| self.weight(i) * (self.controls(i) as f64).ln()).sum()
+        (0..self.len())
+            .map(|i| self.weight(i) * (self.controls(i) as f64).ln())
+            .sum()
     }
 
     /// The limit of the data as the weights `which` grow without bound: in each sample only
@@ -721,7 +821,10 @@ impl Dataset {
             keep.clear();
             keep.extend((0..s.controls()).filter(|&j| which.iter().all(|&c| s.get(j, c) == 0.0)));
             if keep.len() > 1 {
-                let obs = keep.iter().position(|&j| j == s.observed).expect("the observed control ties itself");
+                let obs = keep
+                    .iter()
+                    .position(|&j| j == s.observed)
+                    .expect("the observed control ties itself");
                 out.push_controls_of(&s, &keep, obs, &mut block);
             }
         }
@@ -732,10 +835,21 @@ impl Dataset {
     /// (from a different first control in each sample of the subset) and the observed one:
     /// the conditional likelihood of a uniform sample of the alternatives, whose maximiser
     /// estimates the full one's. `every = 1` keeps every control.
-    pub(crate) fn weighted_thinned_subset(&self, indices: &[usize], weights: &[f64], every: usize) -> Dataset {
+    pub(crate) fn weighted_thinned_subset(
+        &self,
+        indices: &[usize],
+        weights: &[f64],
+        every: usize,
+    ) -> Dataset {
         let every = every.max(1);
         let mut out = self.empty_like();
-        out.weights = Some(indices.iter().zip(weights).map(|(&i, &w)| w * self.weight(i)).collect());
+        out.weights = Some(
+            indices
+                .iter()
+                .zip(weights)
+                .map(|(&i, &w)| w * self.weight(i))
+                .collect(),
+        );
         let mut keep = Vec::new();
         let mut block = Vec::new();
         for (i, &src) in indices.iter().enumerate() {
@@ -754,7 +868,13 @@ impl Dataset {
 
     /// Appends the controls `keep` of sample `s` (in that order; `observed` indexes `keep`),
     /// gathering each feature column into `block`, a reusable buffer.
-    fn push_controls_of(&mut self, s: &SampleView<'_>, keep: &[usize], observed: usize, block: &mut Vec<[f64; LANES]>) {
+    fn push_controls_of(
+        &mut self,
+        s: &SampleView<'_>,
+        keep: &[usize],
+        observed: usize,
+        block: &mut Vec<[f64; LANES]>,
+    ) {
         let (k, q) = (self.dim(), chunks_for(keep.len()));
         block.clear();
         block.resize(k * q, [0.0; LANES]);
@@ -777,7 +897,13 @@ impl Dataset {
     /// probabilities, so that the subset's likelihood estimates the whole one's).
     pub fn weighted_subset(&self, indices: &[usize], weights: &[f64]) -> Dataset {
         let mut out = self.subset(indices);
-        out.weights = Some(indices.iter().zip(weights).map(|(&i, &w)| w * self.weight(i)).collect());
+        out.weights = Some(
+            indices
+                .iter()
+                .zip(weights)
+                .map(|(&i, &w)| w * self.weight(i))
+                .collect(),
+        );
         out
     }
 
@@ -792,7 +918,13 @@ impl Dataset {
     /// bootstrap, which re-draws each sample's control at its observed state.
     pub fn with_observed(&self, observed: &[usize]) -> Result<Dataset, FitError> {
         if observed.len() != self.len() {
-            return Err(FitError::Shape { what: format!("{} observed controls for {} samples", observed.len(), self.len()) });
+            return Err(FitError::Shape {
+                what: format!(
+                    "{} observed controls for {} samples",
+                    observed.len(),
+                    self.len()
+                ),
+            });
         }
         let mut out = self.empty_like();
         out.weights = self.weights.clone();
@@ -851,7 +983,10 @@ mod tests {
     #[test]
     fn rejects_bad_samples() {
         let mut d = Dataset::new(["a"]);
-        assert!(matches!(d.push(&[1.0, 2.0], 2), Err(FitError::Shape { .. })));
+        assert!(matches!(
+            d.push(&[1.0, 2.0], 2),
+            Err(FitError::Shape { .. })
+        ));
         let err = d.push(&[1.0, f64::NAN], 0).unwrap_err();
         assert!(err.to_string().contains("sample 0"), "{err}");
         assert!(d.is_empty());
@@ -890,6 +1025,9 @@ mod tests {
         let r = d.restrict_to_ties(&[0]);
         assert_eq!(r.len(), 1);
         let s = r.sample(0);
-        assert_eq!((s.col(0), s.col(1), s.observed), (&[0.0, 0.0][..], &[0.0, 2.0][..], 0));
+        assert_eq!(
+            (s.col(0), s.col(1), s.observed),
+            (&[0.0, 0.0][..], &[0.0, 2.0][..], 0)
+        );
     }
 }

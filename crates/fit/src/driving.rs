@@ -26,8 +26,10 @@
 //! in `[ (s_{k-1} + s_k)/2, (s_k + s_{k+1})/2 )`, the first segment starting at `-inf`
 //! and the last ending at `+inf`. Each segment contains exactly one obstacle.
 
-
-use riskfield_model::{Control, ControlGrid, Course, FeatureMatrix, LogRow, RiskField, RiskKind, Scene, Scratch, State, Traffic};
+use riskfield_model::{
+    Control, ControlGrid, Course, FeatureMatrix, LogRow, RiskField, RiskKind, Scene, Scratch,
+    State, Traffic,
+};
 
 use crate::dataset::Dataset;
 use crate::error::FitError;
@@ -91,7 +93,9 @@ pub fn derive_controls(rows: &[LogRow], window: usize) -> Vec<Control> {
             let lo = i.saturating_sub(before);
             let hi = (i + after).min(m - 1);
             let cnt = (hi - lo + 1) as f64;
-            let (s1, s2) = rates[lo..=hi].iter().fold((0.0, 0.0), |a, r| (a.0 + r.0, a.1 + r.1));
+            let (s1, s2) = rates[lo..=hi]
+                .iter()
+                .fold((0.0, 0.0), |a, r| (a.0 + r.0, a.1 + r.1));
             Control::new(s1 / cnt, s2 / cnt)
         })
         .collect()
@@ -107,7 +111,9 @@ pub fn samples_from_rows(
     source: &str,
 ) -> Result<Samples, FitError> {
     if window == 0 {
-        return Err(FitError::Config { what: "the smoothing window must be at least 1 row".into() });
+        return Err(FitError::Config {
+            what: "the smoothing window must be at least 1 row".into(),
+        });
     }
     for (i, p) in rows.windows(2).enumerate() {
         if p[1].t.partial_cmp(&p[0].t) != Some(std::cmp::Ordering::Greater) {
@@ -131,7 +137,11 @@ pub fn samples_from_rows(
     };
     let needed = if have_controls { 2 } else { 3 };
     if rows.len() < needed {
-        let how = if have_controls { "" } else { " (controls are derived from consecutive rows)" };
+        let how = if have_controls {
+            ""
+        } else {
+            " (controls are derived from consecutive rows)"
+        };
         return Err(FitError::TooFewSamples {
             source_name: source.into(),
             what: format!(
@@ -149,13 +159,26 @@ pub fn samples_from_rows(
         .iter()
         .zip(rows)
         .map(|(&u, r)| {
-            if u.u1 < a1.min() - tol1 || u.u1 > a1.max() + tol1 || u.u2 < a2.min() - tol2 || u.u2 > a2.max() + tol2 {
+            if u.u1 < a1.min() - tol1
+                || u.u1 > a1.max() + tol1
+                || u.u2 < a2.min() - tol2
+                || u.u2 > a2.max() + tol2
+            {
                 clipped += 1;
             }
-            Sample { t: r.t, state: r.state, control: grid.nearest(u) }
+            Sample {
+                t: r.t,
+                state: r.state,
+                control: grid.nearest(u),
+            }
         })
         .collect();
-    Ok(Samples { samples, derived: !have_controls, window: if have_controls { 0 } else { window }, clipped })
+    Ok(Samples {
+        samples,
+        derived: !have_controls,
+        window: if have_controls { 0 } else { window },
+        clipped,
+    })
 }
 
 /// Weight names of the paper's five features.
@@ -178,7 +201,9 @@ pub struct RoadUsers<'a> {
 pub fn weight_names(field: &RiskField) -> Vec<String> {
     let k = field.n_features();
     let kind = field.kind();
-    if kind == RiskKind::Paper && k == WEIGHTS.len() || kind == RiskKind::Path && k == kind.weight_names().len() {
+    if kind == RiskKind::Paper && k == WEIGHTS.len()
+        || kind == RiskKind::Path && k == kind.weight_names().len()
+    {
         kind.weight_names().iter().map(|s| s.to_string()).collect()
     } else {
         field.feature_names()
@@ -187,14 +212,23 @@ pub fn weight_names(field: &RiskField) -> Vec<String> {
 
 /// The likelihood data of `samples` under `field`: the features of every grid control at
 /// each sample's state. Computed in parallel over samples when `parallel`.
-pub fn build_dataset(field: &RiskField, samples: &[Sample], parallel: bool) -> Result<Dataset, FitError> {
+pub fn build_dataset(
+    field: &RiskField,
+    samples: &[Sample],
+    parallel: bool,
+) -> Result<Dataset, FitError> {
     build_dataset_among(field, samples, None, parallel)
 }
 
 /// [`build_dataset`] among recorded road users: sample `i`'s features are
 /// `field.features_in(state_i, scene at t_i)`. Without road users (`None`) the numbers are
 /// exactly [`build_dataset`]'s (the features without a scene).
-pub fn build_dataset_among(field: &RiskField, samples: &[Sample], users: Option<RoadUsers<'_>>, parallel: bool) -> Result<Dataset, FitError> {
+pub fn build_dataset_among(
+    field: &RiskField,
+    samples: &[Sample],
+    users: Option<RoadUsers<'_>>,
+    parallel: bool,
+) -> Result<Dataset, FitError> {
     let names = weight_names(field);
     let n = field.grid().len();
     let observed: Vec<usize> = samples.iter().map(|s| s.control).collect();
@@ -202,17 +236,23 @@ pub fn build_dataset_among(field: &RiskField, samples: &[Sample], users: Option<
     d.set_descriptions(field.feature_names());
     // Grid controls are `u1`-major: runs of `u2`'s count share `u1` (the speed term).
     d.set_control_runs(field.grid().u2_axis().count());
-    d.fill_uniform(n, &observed, parallel, || (Scratch::default(), FeatureMatrix::new(), Scene::new()), |i, st| {
-        let (scratch, fm, scene) = st;
-        match users {
-            None => field.features(&samples[i].state, scratch, fm),
-            Some(u) => {
-                u.traffic.scene_at(samples[i].t, u.skip, scene);
-                field.features_in(&samples[i].state, scene, scratch, fm);
+    d.fill_uniform(
+        n,
+        &observed,
+        parallel,
+        || (Scratch::default(), FeatureMatrix::new(), Scene::new()),
+        |i, st| {
+            let (scratch, fm, scene) = st;
+            match users {
+                None => field.features(&samples[i].state, scratch, fm),
+                Some(u) => {
+                    u.traffic.scene_at(samples[i].t, u.skip, scene);
+                    field.features_in(&samples[i].state, scene, scratch, fm);
+                }
             }
-        }
-        fm.as_slice()
-    })?;
+            fm.as_slice()
+        },
+    )?;
     Ok(d)
 }
 
@@ -233,14 +273,19 @@ pub struct Group<'a> {
 /// its own group's features. One group gives exactly [`build_dataset_among`]'s numbers.
 pub fn build_dataset_groups(groups: &[Group<'_>], parallel: bool) -> Result<Dataset, FitError> {
     let Some(first) = groups.first() else {
-        return Err(FitError::Config { what: "a pooled fit needs at least one group of samples".into() });
+        return Err(FitError::Config {
+            what: "a pooled fit needs at least one group of samples".into(),
+        });
     };
     if let [g] = groups {
         return build_dataset_among(&g.field, g.samples, g.users, parallel);
     }
     let n = first.field.grid().len();
     for g in groups {
-        if g.field.grid() != first.field.grid() || g.field.kind() != first.field.kind() || g.field.n_features() != first.field.n_features() {
+        if g.field.grid() != first.field.grid()
+            || g.field.kind() != first.field.kind()
+            || g.field.n_features() != first.field.n_features()
+        {
             return Err(FitError::Config { what: "the groups of a pooled fit must share the model, the control grid and the features".into() });
         }
     }
@@ -249,24 +294,33 @@ pub fn build_dataset_groups(groups: &[Group<'_>], parallel: bool) -> Result<Data
     for (k, g) in groups.iter().enumerate() {
         index.extend((0..g.samples.len()).map(|i| (k as u32, i as u32)));
     }
-    let observed: Vec<usize> = index.iter().map(|&(k, i)| groups[k as usize].samples[i as usize].control).collect();
+    let observed: Vec<usize> = index
+        .iter()
+        .map(|&(k, i)| groups[k as usize].samples[i as usize].control)
+        .collect();
     let mut d = Dataset::new(weight_names(&first.field));
     d.set_descriptions(first.field.feature_names());
     d.set_control_runs(first.field.grid().u2_axis().count());
-    d.fill_uniform(n, &observed, parallel, || (Scratch::default(), FeatureMatrix::new(), Scene::new()), |j, st| {
-        let (scratch, fm, scene) = st;
-        let (k, i) = index[j];
-        let g = &groups[k as usize];
-        let s = &g.samples[i as usize];
-        match g.users {
-            None => g.field.features(&s.state, scratch, fm),
-            Some(u) => {
-                u.traffic.scene_at(s.t, u.skip, scene);
-                g.field.features_in(&s.state, scene, scratch, fm);
+    d.fill_uniform(
+        n,
+        &observed,
+        parallel,
+        || (Scratch::default(), FeatureMatrix::new(), Scene::new()),
+        |j, st| {
+            let (scratch, fm, scene) = st;
+            let (k, i) = index[j];
+            let g = &groups[k as usize];
+            let s = &g.samples[i as usize];
+            match g.users {
+                None => g.field.features(&s.state, scratch, fm),
+                Some(u) => {
+                    u.traffic.scene_at(s.t, u.skip, scene);
+                    g.field.features_in(&s.state, scene, scratch, fm);
+                }
             }
-        }
-        fm.as_slice()
-    })?;
+            fm.as_slice()
+        },
+    )?;
     Ok(d)
 }
 
@@ -302,15 +356,26 @@ pub fn segment_by_obstacles(course: &Course, samples: &[Sample]) -> Vec<Segment>
             samples: (0..samples.len()).collect(),
         }];
     }
-    let bounds: Vec<f64> = order.windows(2).map(|p| 0.5 * (st[p[0]] + st[p[1]])).collect();
+    let bounds: Vec<f64> = order
+        .windows(2)
+        .map(|p| 0.5 * (st[p[0]] + st[p[1]]))
+        .collect();
     let mut segs: Vec<Segment> = order
         .iter()
         .enumerate()
         .map(|(k, &o)| Segment {
             obstacle: o,
             stations: (
-                if k == 0 { f64::NEG_INFINITY } else { bounds[k - 1] },
-                if k + 1 == order.len() { f64::INFINITY } else { bounds[k] },
+                if k == 0 {
+                    f64::NEG_INFINITY
+                } else {
+                    bounds[k - 1]
+                },
+                if k + 1 == order.len() {
+                    f64::INFINITY
+                } else {
+                    bounds[k]
+                },
             ),
             samples: Vec::new(),
         })

@@ -15,7 +15,9 @@ pub enum FitError {
         what: String,
     },
     /// A feature value was NaN or infinite.
-    #[error("sample {sample}, control {control}: feature {feature} is {value}, not a finite number")]
+    #[error(
+        "sample {sample}, control {control}: feature {feature} is {value}, not a finite number"
+    )]
     NonFinite {
         /// Sample index.
         sample: usize,

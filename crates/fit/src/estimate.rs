@@ -218,7 +218,10 @@ impl Estimate {
 
     /// Names of the weights that are not identified.
     pub fn unidentified(&self) -> Vec<&Unidentified> {
-        self.weights.iter().filter_map(|w| w.unidentified.as_ref()).collect()
+        self.weights
+            .iter()
+            .filter_map(|w| w.unidentified.as_ref())
+            .collect()
     }
 }
 
@@ -280,11 +283,16 @@ pub fn fit<O: Observer + ?Sized>(
         });
     }
     if !(opts.level > 0.0 && opts.level < 1.0) {
-        return Err(FitError::Config { what: format!("confidence level {} is not in (0, 1)", opts.level) });
+        return Err(FitError::Config {
+            what: format!("confidence level {} is not in (0, 1)", opts.level),
+        });
     }
     if !(opts.unbounded_scale.is_finite() && opts.unbounded_scale > 0.0) {
         return Err(FitError::Config {
-            what: format!("unbounded scale {} is not a positive number", opts.unbounded_scale),
+            what: format!(
+                "unbounded scale {} is not a positive number",
+                opts.unbounded_scale
+            ),
         });
     }
     if let Some(s) = &opts.start {
@@ -324,8 +332,9 @@ pub fn fit<O: Observer + ?Sized>(
         work_stats = work.feature_stats();
     }
     // Features that only became constant in the limit problem are constant there too.
-    let constant_in_limit: Vec<bool> =
-        (0..k).map(|c| !constant[c] && !infinite[c] && work_stats[c].max_spread == 0.0).collect();
+    let constant_in_limit: Vec<bool> = (0..k)
+        .map(|c| !constant[c] && !infinite[c] && work_stats[c].max_spread == 0.0)
+        .collect();
     for c in 0..k {
         if constant_in_limit[c] {
             constant[c] = true;
@@ -342,21 +351,51 @@ pub fn fit<O: Observer + ?Sized>(
         .iter()
         .map(|s| (opts.tol * s.total_spread).max(f64::MIN_POSITIVE))
         .collect();
-    let solver = ProjectedNewton { gtol, max_iter: opts.max_iter, ..Default::default() };
+    let solver = ProjectedNewton {
+        gtol,
+        max_iter: opts.max_iter,
+        ..Default::default()
+    };
     let mut evaluations_pre = 0;
     let caps: Vec<f64> = stats
         .iter()
-        .map(|s| if s.max_spread > 0.0 { opts.unbounded_scale / s.max_spread } else { f64::INFINITY })
+        .map(|s| {
+            if s.max_spread > 0.0 {
+                opts.unbounded_scale / s.max_spread
+            } else {
+                f64::INFINITY
+            }
+        })
         .collect();
 
     if opts.cap_weights {
-        let upper: Vec<f64> = (0..k).map(|c| if fixed[c] { base_bounds.upper()[c] } else { caps[c] }).collect();
+        let upper: Vec<f64> = (0..k)
+            .map(|c| {
+                if fixed[c] {
+                    base_bounds.upper()[c]
+                } else {
+                    caps[c]
+                }
+            })
+            .collect();
         base_bounds = Bounds::new(base_bounds.lower().to_vec(), upper).expect("caps are positive");
     }
     let reference_nll = opts.reference_loglik.map(|l| -l);
     let coarse = |evals: &mut usize| {
-        let spreads = if work_is_data { data_spreads.clone() } else { work.spreads() };
-        coarse_start(&work, &spreads, &base_bounds, &solver, &caps, opts.parallel, evals)
+        let spreads = if work_is_data {
+            data_spreads.clone()
+        } else {
+            work.spreads()
+        };
+        coarse_start(
+            &work,
+            &spreads,
+            &base_bounds,
+            &solver,
+            &caps,
+            opts.parallel,
+            evals,
+        )
     };
     let given_start = opts.start.is_some();
     let start = match &opts.start {
@@ -403,7 +442,16 @@ pub fn fit<O: Observer + ?Sized>(
     // 3. Bootstrap calibration of the intervals, then the profile intervals.
     let boot = match (&opts.bootstrap, opts.intervals && !work.is_empty()) {
         (Some(b), true) => {
-            let (info, evals) = bootstrap(&work, &sol, &base_bounds, &solver, &caps, b, opts.level, opts.parallel)?;
+            let (info, evals) = bootstrap(
+                &work,
+                &sol,
+                &base_bounds,
+                &solver,
+                &caps,
+                b,
+                opts.level,
+                opts.parallel,
+            )?;
             evaluations += evals;
             Some(info)
         }
@@ -425,8 +473,10 @@ pub fn fit<O: Observer + ?Sized>(
         let desc = &descs[c];
         if constant[c] {
             let why = if constant_in_limit[c] {
-                let inf: Vec<&str> =
-                    (0..k).filter(|&j| infinite[j]).map(|j| names[j].as_str()).collect();
+                let inf: Vec<&str> = (0..k)
+                    .filter(|&j| infinite[j])
+                    .map(|j| names[j].as_str())
+                    .collect();
                 format!(
                     "its feature ({desc}) does not vary across the controls that remain once {} goes to infinity",
                     inf.join(", ")
@@ -457,8 +507,11 @@ pub fn fit<O: Observer + ?Sized>(
             let mut interval = None;
             if opts.intervals {
                 let others: Vec<usize> = (0..k).filter(|&j| infinite[j] && j != c).collect();
-                let sub: std::borrow::Cow<'_, Dataset> =
-                    if others.is_empty() { std::borrow::Cow::Borrowed(data) } else { std::borrow::Cow::Owned(data.restrict_to_ties(&others)) };
+                let sub: std::borrow::Cow<'_, Dataset> = if others.is_empty() {
+                    std::borrow::Cow::Borrowed(data)
+                } else {
+                    std::borrow::Cow::Owned(data.restrict_to_ties(&others))
+                };
                 let sub_stats = sub.feature_stats();
                 let mut b = Bounds::nonnegative(k);
                 for j in 0..k {
@@ -479,7 +532,11 @@ pub fn fit<O: Observer + ?Sized>(
                 let lo = ctx.lower_bound_decreasing(c, half_chi2, &sol.x, caps[c]);
                 evaluations += ctx.evaluations;
                 lower = Some(lo.min(caps[c]));
-                interval = Some(Interval { lower: lo, upper: None, unbounded_above: true });
+                interval = Some(Interval {
+                    lower: lo,
+                    upper: None,
+                    unbounded_above: true,
+                });
             }
             let lower_txt = lower
                 .map(|l| format!("; the data only say {name} >= {} ({:.0} % profile likelihood, against the best value up to the cap {})", fmt_num(l), opts.level * 100.0, fmt_num(caps[c])))
@@ -508,7 +565,10 @@ pub fn fit<O: Observer + ?Sized>(
         let se = std_errs[c];
         let mut interval = None;
         let mut unidentified = None;
-        let half_chi2 = boot.as_ref().and_then(|b| b[c]).map_or(half_chi2, |b| 0.5 * b.critical);
+        let half_chi2 = boot
+            .as_ref()
+            .and_then(|b| b[c])
+            .map_or(half_chi2, |b| 0.5 * b.critical);
         if opts.intervals {
             let iv = cache.interval(c, &sol, half_chi2, se, caps[c]);
             if iv.unbounded_above {
@@ -599,17 +659,34 @@ fn bootstrap(
 ) -> Result<(Vec<Option<BootstrapInfo>>, usize), FitError> {
     let k = data.dim();
     if b.replicates == 0 {
-        return Err(FitError::Config { what: "a bootstrap needs at least one replicate".into() });
+        return Err(FitError::Config {
+            what: "a bootstrap needs at least one replicate".into(),
+        });
     }
-    let free: Vec<usize> = (0..k).filter(|&c| bounds.lower()[c] < bounds.upper()[c]).collect();
+    let free: Vec<usize> = (0..k)
+        .filter(|&c| bounds.lower()[c] < bounds.upper()[c])
+        .collect();
     // The generating weights: the estimate, beyond the cap at the cap.
-    let truth: Vec<f64> = (0..k).map(|c| if sol.x[c] > caps[c] { caps[c] } else { sol.x[c] }).collect();
+    let truth: Vec<f64> = (0..k)
+        .map(|c| {
+            if sol.x[c] > caps[c] {
+                caps[c]
+            } else {
+                sol.x[c]
+            }
+        })
+        .collect();
     // Each sample's fitted policy, once.
     let policies: Vec<riskfield_model::Policy> = (0..data.len())
         .map(|i| {
             let s = data.sample(i);
             let e: Vec<f64> = (0..s.controls())
-                .map(|j| (0..k).filter(|&c| truth[c] != 0.0).map(|c| truth[c] * s.get(j, c)).sum())
+                .map(|j| {
+                    (0..k)
+                        .filter(|&c| truth[c] != 0.0)
+                        .map(|c| truth[c] * s.get(j, c))
+                        .sum()
+                })
                 .collect();
             riskfield_model::Policy::from_energies(&e)
         })
@@ -645,7 +722,10 @@ fn bootstrap(
         out[c] = Some(BootstrapInfo {
             lr_quantile: q,
             critical: q.max(chi2),
-            percentile: (quantile_sorted(&est[c], 0.5 * (1.0 - level)), if hi > caps[c] { f64::INFINITY } else { hi }),
+            percentile: (
+                quantile_sorted(&est[c], 0.5 * (1.0 - level)),
+                if hi > caps[c] { f64::INFINITY } else { hi },
+            ),
             replicates: b.replicates,
         });
     }
@@ -684,7 +764,11 @@ fn coarse_start(
     for c in 0..k {
         // The largest spreads holding half of this feature's total, at most m / 16 samples
         // (ties in sample order): the `most` largest, then those in order.
-        let larger = |a: &usize, b: &usize| spreads[*b * k + c].total_cmp(&spreads[*a * k + c]).then(a.cmp(b));
+        let larger = |a: &usize, b: &usize| {
+            spreads[*b * k + c]
+                .total_cmp(&spreads[*a * k + c])
+                .then(a.cmp(b))
+        };
         order.clear();
         order.extend(0..m);
         if most < m {
@@ -727,7 +811,11 @@ fn coarse_start(
     *evals += (sol.evaluations * sub.total_rows()).div_ceil(data.total_rows().max(1));
     for c in 0..k {
         let v = sol.x[c];
-        x[c] = if v.is_finite() && v <= caps[c] { v } else { 0.0 };
+        x[c] = if v.is_finite() && v <= caps[c] {
+            v
+        } else {
+            0.0
+        };
     }
     x
 }
@@ -755,7 +843,11 @@ fn nll_of(data: &Dataset, parallel: bool) -> NegLogLik<'_> {
 }
 
 /// Standard errors from the inverse of the Hessian block over `free`.
-fn std_errors(h: &DMatrix<f64>, free: &[usize], names: &[String]) -> (Vec<Option<f64>>, Option<String>) {
+fn std_errors(
+    h: &DMatrix<f64>,
+    free: &[usize],
+    names: &[String],
+) -> (Vec<Option<f64>>, Option<String>) {
     let k = h.nrows();
     let mut out = vec![None; k];
     if free.is_empty() {
@@ -793,7 +885,9 @@ fn profile_tangent(h: &DMatrix<f64>, x: &[f64], base: &Bounds, c: usize) -> Vec<
     let k = x.len();
     let mut dir = vec![0.0; k];
     dir[c] = 1.0;
-    let free: Vec<usize> = (0..k).filter(|&j| j != c && x[j] > base.lower()[j] && base.lower()[j] < base.upper()[j]).collect();
+    let free: Vec<usize> = (0..k)
+        .filter(|&j| j != c && x[j] > base.lower()[j] && base.lower()[j] < base.upper()[j])
+        .collect();
     if free.is_empty() {
         return dir;
     }
@@ -832,7 +926,11 @@ impl ProfileCtx<'_> {
         b.fix(c, t);
         let nll = nll_of(self.data, self.parallel);
         let step = t - warm[c];
-        let mut x0: Vec<f64> = warm.iter().zip(&self.dir).map(|(w, d)| w + step * d).collect();
+        let mut x0: Vec<f64> = warm
+            .iter()
+            .zip(&self.dir)
+            .map(|(w, d)| w + step * d)
+            .collect();
         x0[c] = t;
         // The solver projects the start onto the bounds; fall back to the plain warm start
         // if the prediction is not finite.
@@ -850,7 +948,14 @@ impl ProfileCtx<'_> {
         self.reference.map_or(best, |r| r.min(best))
     }
 
-    fn interval(&mut self, c: usize, sol: &Solution, half_chi2: f64, se: Option<f64>, cap: f64) -> Interval {
+    fn interval(
+        &mut self,
+        c: usize,
+        sol: &Solution,
+        half_chi2: f64,
+        se: Option<f64>,
+        cap: f64,
+    ) -> Interval {
         let target = self.against(sol.f) + half_chi2;
         let w = sol.x[c];
         let slope_cap = self.stats[c].asymptotic_slope;
@@ -873,7 +978,11 @@ impl ProfileCtx<'_> {
         };
         // Never above the estimate or the cap.
         let lower = lower.min(w).min(cap).max(0.0);
-        Interval { lower, upper, unbounded_above: upper.is_none() }
+        Interval {
+            lower,
+            upper,
+            unbounded_above: upper.is_none(),
+        }
     }
 
     /// Root of `p(t) = target` above the optimum, or `None` when `p` stays below target up
@@ -967,7 +1076,13 @@ impl ProfileCtx<'_> {
                 return 0.5 * (lo + hi);
             }
             let newton = if d < 0.0 { t - h / d } else { f64::NAN };
-            t = if newton > lo && newton < hi { newton } else if lo == 0.0 && h <= 0.0 { 0.0 } else { 0.5 * (lo + hi) };
+            t = if newton > lo && newton < hi {
+                newton
+            } else if lo == 0.0 && h <= 0.0 {
+                0.0
+            } else {
+                0.5 * (lo + hi)
+            };
             if t == 0.0 && lo == 0.0 && h > 0.0 {
                 t = 0.5 * hi;
             }
@@ -1013,7 +1128,11 @@ impl ProfileCtx<'_> {
             }
             let newton = if d < 0.0 { t - h / d } else { f64::NAN };
             t = if hi.is_finite() {
-                if newton > lo && newton < hi { newton } else { 0.5 * (lo + hi) }
+                if newton > lo && newton < hi {
+                    newton
+                } else {
+                    0.5 * (lo + hi)
+                }
             } else if newton > t {
                 newton.min(t * 1e3)
             } else {
@@ -1050,7 +1169,8 @@ mod tests {
     fn dataset(k: usize, m: usize, n: usize, vals: &[f64], obs: &[usize]) -> Dataset {
         let mut d = Dataset::new((0..k).map(|c| format!("w{c}")));
         for i in 0..m {
-            d.push(&vals[i * n * k..(i + 1) * n * k], obs[i] % n).unwrap();
+            d.push(&vals[i * n * k..(i + 1) * n * k], obs[i] % n)
+                .unwrap();
         }
         d
     }

@@ -98,12 +98,21 @@ fn fcd_record(e: &BytesStart<'_>, t: f64) -> Result<FcdRecord, String> {
     if speed < 0.0 {
         return Err(format!("<vehicle> speed=\"{speed}\" is negative"));
     }
-    Ok(FcdRecord { t, x: num_attr(e, "x", "vehicle")?, y: num_attr(e, "y", "vehicle")?, angle: num_attr(e, "angle", "vehicle")?, speed })
+    Ok(FcdRecord {
+        t,
+        x: num_attr(e, "x", "vehicle")?,
+        y: num_attr(e, "y", "vehicle")?,
+        angle: num_attr(e, "angle", "vehicle")?,
+        speed,
+    })
 }
 
 fn num_attr(e: &BytesStart<'_>, name: &str, tag: &str) -> Result<f64, String> {
     let v = attr(e, name)?.ok_or_else(|| format!("<{tag}> has no {name} attribute"))?;
-    let x: f64 = v.trim().parse().map_err(|_| format!("<{tag}> {name}=\"{v}\" is not a number"))?;
+    let x: f64 = v
+        .trim()
+        .parse()
+        .map_err(|_| format!("<{tag}> {name}=\"{v}\" is not a number"))?;
     if !x.is_finite() {
         return Err(format!("<{tag}> {name}=\"{v}\" is not finite"));
     }
@@ -112,7 +121,10 @@ fn num_attr(e: &BytesStart<'_>, name: &str, tag: &str) -> Result<f64, String> {
 
 /// Reads the records of `vehicle` from the FCD file at `path`.
 pub fn read_fcd(path: &Path, vehicle: &str) -> Result<FcdTrack, FitError> {
-    let text = std::fs::read(path).map_err(|e| FitError::File { path: path.into(), what: e.to_string() })?;
+    let text = std::fs::read(path).map_err(|e| FitError::File {
+        path: path.into(),
+        what: e.to_string(),
+    })?;
     parse_fcd(&text, path, vehicle)
 }
 
@@ -125,12 +137,16 @@ pub fn parse_fcd(text: &[u8], path: &Path, vehicle: &str) -> Result<FcdTrack, Fi
     let mut vtype = None;
     let mut seen = BTreeSet::new();
     let mut saw_root = false;
-    let data_err = |pos: u64, what: String| FitError::Data { path: path.into(), line: line_of(text, pos), what };
+    let data_err = |pos: u64, what: String| FitError::Data {
+        path: path.into(),
+        line: line_of(text, pos),
+        what,
+    };
     loop {
         let pos = reader.buffer_position();
-        let ev = reader.read_event_into(&mut buf).map_err(|e| {
-            data_err(reader.error_position(), format!("not well-formed XML: {e}"))
-        })?;
+        let ev = reader
+            .read_event_into(&mut buf)
+            .map_err(|e| data_err(reader.error_position(), format!("not well-formed XML: {e}")))?;
         match ev {
             Event::Start(ref e) | Event::Empty(ref e) => {
                 let tag = String::from_utf8_lossy(e.local_name().as_ref()).into_owned();
@@ -140,9 +156,13 @@ pub fn parse_fcd(text: &[u8], path: &Path, vehicle: &str) -> Result<FcdTrack, Fi
                         time = Some(num_attr(e, "time", "timestep").map_err(|m| data_err(pos, m))?);
                     }
                     "vehicle" => {
-                        let id = attr(e, "id").map_err(|m| data_err(pos, m))?.unwrap_or_default();
+                        let id = attr(e, "id")
+                            .map_err(|m| data_err(pos, m))?
+                            .unwrap_or_default();
                         if id == vehicle {
-                            let t = time.ok_or_else(|| data_err(pos, "<vehicle> outside a <timestep>".into()))?;
+                            let t = time.ok_or_else(|| {
+                                data_err(pos, "<vehicle> outside a <timestep>".into())
+                            })?;
                             let rec = fcd_record(e, t).map_err(|m| data_err(pos, m))?;
                             if let Some(last) = records.last() {
                                 let last: &FcdRecord = last;
@@ -171,7 +191,10 @@ pub fn parse_fcd(text: &[u8], path: &Path, vehicle: &str) -> Result<FcdTrack, Fi
         buf.clear();
     }
     if !saw_root {
-        return Err(FitError::File { path: path.into(), what: "not an FCD file: no <fcd-export> element".into() });
+        return Err(FitError::File {
+            path: path.into(),
+            what: "not an FCD file: no <fcd-export> element".into(),
+        });
     }
     if records.is_empty() {
         let others: Vec<String> = seen.into_iter().collect();
@@ -180,15 +203,25 @@ pub fn parse_fcd(text: &[u8], path: &Path, vehicle: &str) -> Result<FcdTrack, Fi
         } else {
             format!("vehicles seen include {}", others.join(", "))
         };
-        return Err(FitError::File { path: path.into(), what: format!("vehicle {vehicle:?} does not appear ({hint})") });
+        return Err(FitError::File {
+            path: path.into(),
+            what: format!("vehicle {vehicle:?} does not appear ({hint})"),
+        });
     }
-    Ok(FcdTrack { vehicle: vehicle.into(), vtype, records })
+    Ok(FcdTrack {
+        vehicle: vehicle.into(),
+        vtype,
+        records,
+    })
 }
 
 /// Reads the records of every vehicle of the FCD file at `path`, in order of first
 /// appearance.
 pub fn read_fcd_tracks(path: &Path) -> Result<Vec<FcdTrack>, FitError> {
-    let text = std::fs::read(path).map_err(|e| FitError::File { path: path.into(), what: e.to_string() })?;
+    let text = std::fs::read(path).map_err(|e| FitError::File {
+        path: path.into(),
+        what: e.to_string(),
+    })?;
     parse_fcd_tracks(&text, path)
 }
 
@@ -201,23 +234,39 @@ pub fn parse_fcd_tracks(text: &[u8], path: &Path) -> Result<Vec<FcdTrack>, FitEr
     let mut tracks: Vec<FcdTrack> = Vec::new();
     let mut index: std::collections::HashMap<String, usize> = std::collections::HashMap::new();
     let mut saw_root = false;
-    let data_err = |pos: u64, what: String| FitError::Data { path: path.into(), line: line_of(text, pos), what };
+    let data_err = |pos: u64, what: String| FitError::Data {
+        path: path.into(),
+        line: line_of(text, pos),
+        what,
+    };
     loop {
         let pos = reader.buffer_position();
-        let ev = reader.read_event_into(&mut buf).map_err(|e| data_err(reader.error_position(), format!("not well-formed XML: {e}")))?;
+        let ev = reader
+            .read_event_into(&mut buf)
+            .map_err(|e| data_err(reader.error_position(), format!("not well-formed XML: {e}")))?;
         match ev {
             Event::Start(ref e) | Event::Empty(ref e) => {
                 let tag = String::from_utf8_lossy(e.local_name().as_ref()).into_owned();
                 match tag.as_str() {
                     "fcd-export" => saw_root = true,
-                    "timestep" => time = Some(num_attr(e, "time", "timestep").map_err(|m| data_err(pos, m))?),
+                    "timestep" => {
+                        time = Some(num_attr(e, "time", "timestep").map_err(|m| data_err(pos, m))?)
+                    }
                     "vehicle" => {
-                        let id = attr(e, "id").map_err(|m| data_err(pos, m))?.unwrap_or_default();
-                        let t = time.ok_or_else(|| data_err(pos, "<vehicle> outside a <timestep>".into()))?;
+                        let id = attr(e, "id")
+                            .map_err(|m| data_err(pos, m))?
+                            .unwrap_or_default();
+                        let t = time.ok_or_else(|| {
+                            data_err(pos, "<vehicle> outside a <timestep>".into())
+                        })?;
                         let rec = fcd_record(e, t).map_err(|m| data_err(pos, m))?;
                         let vtype = attr(e, "type").map_err(|m| data_err(pos, m))?;
                         let slot = *index.entry(id.clone()).or_insert_with(|| {
-                            tracks.push(FcdTrack { vehicle: id.clone(), vtype, records: Vec::new() });
+                            tracks.push(FcdTrack {
+                                vehicle: id.clone(),
+                                vtype,
+                                records: Vec::new(),
+                            });
                             tracks.len() - 1
                         });
                         let tr = &mut tracks[slot];
@@ -238,7 +287,10 @@ pub fn parse_fcd_tracks(text: &[u8], path: &Path) -> Result<Vec<FcdTrack>, FitEr
         buf.clear();
     }
     if !saw_root {
-        return Err(FitError::File { path: path.into(), what: "not an FCD file: no <fcd-export> element".into() });
+        return Err(FitError::File {
+            path: path.into(),
+            what: "not an FCD file: no <fcd-export> element".into(),
+        });
     }
     Ok(tracks)
 }
@@ -257,7 +309,11 @@ pub struct RoadUserSummary {
 /// The road users of an FCD file for fitting vehicle `skip`: every other vehicle that moves
 /// at some point, as model-frame bodies (see the module docs). `sizes` holds
 /// `(type id, length, width)` of the scenario's vTypes ([`vtype_sizes`]).
-pub fn road_users_from_fcd(tracks: &[FcdTrack], skip: &str, sizes: &[(String, f64, f64)]) -> Result<(Traffic, RoadUserSummary), FitError> {
+pub fn road_users_from_fcd(
+    tracks: &[FcdTrack],
+    skip: &str,
+    sizes: &[(String, f64, f64)],
+) -> Result<(Traffic, RoadUserSummary), FitError> {
     let mut out = Vec::new();
     let mut sum = RoadUserSummary::default();
     for tr in tracks {
@@ -280,11 +336,16 @@ pub fn road_users_from_fcd(tracks: &[FcdTrack], skip: &str, sizes: &[(String, f6
         out.push(Track {
             id: tr.vehicle.clone(),
             t: rows.iter().map(|r| r.t).collect(),
-            bodies: rows.iter().map(|r| Body::new(r.state.x, r.state.y, r.state.psi, r.state.v, length, width)).collect(),
+            bodies: rows
+                .iter()
+                .map(|r| Body::new(r.state.x, r.state.y, r.state.psi, r.state.v, length, width))
+                .collect(),
         });
         sum.road_users.push(tr.vehicle.clone());
     }
-    let traffic = Traffic::from_tracks(out).map_err(|e| FitError::Config { what: format!("road users of the FCD file: {e}") })?;
+    let traffic = Traffic::from_tracks(out).map_err(|e| FitError::Config {
+        what: format!("road users of the FCD file: {e}"),
+    })?;
     Ok((traffic, sum))
 }
 
@@ -292,51 +353,78 @@ pub fn road_users_from_fcd(tracks: &[FcdTrack], skip: &str, sizes: &[(String, f6
 /// (id, length, width); a missing `length` or `width` is SUMO's default
 /// ([`SUMO_DEFAULT_LENGTH`], [`SUMO_DEFAULT_WIDTH`]).
 pub fn vtype_sizes(dir: &Path) -> Result<Vec<(String, f64, f64)>, FitError> {
-    Ok(vtype_table(dir)?.into_iter().map(|(id, l, w, _)| (id, l, w)).collect())
+    Ok(vtype_table(dir)?
+        .into_iter()
+        .map(|(id, l, w, _)| (id, l, w))
+        .collect())
 }
 
 /// Lengths of every `<vType id=... length=...>` in the `.xml` files of `dir` (route and
 /// additional files), as (id, length, file). Types without a `length` get SUMO's default
 /// [`SUMO_DEFAULT_LENGTH`].
 pub fn vtype_lengths(dir: &Path) -> Result<Vec<(String, f64, PathBuf)>, FitError> {
-    Ok(vtype_table(dir)?.into_iter().map(|(id, l, _, f)| (id, l, f)).collect())
+    Ok(vtype_table(dir)?
+        .into_iter()
+        .map(|(id, l, _, f)| (id, l, f))
+        .collect())
 }
 
 fn vtype_table(dir: &Path) -> Result<Vec<(String, f64, f64, PathBuf)>, FitError> {
-    let entries = std::fs::read_dir(dir).map_err(|e| FitError::File { path: dir.into(), what: e.to_string() })?;
+    let entries = std::fs::read_dir(dir).map_err(|e| FitError::File {
+        path: dir.into(),
+        what: e.to_string(),
+    })?;
     let mut files: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
             let n = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
-            (n.ends_with(".rou.xml") || n.ends_with(".add.xml") || n.ends_with(".vtype.xml")) && p.is_file()
+            (n.ends_with(".rou.xml") || n.ends_with(".add.xml") || n.ends_with(".vtype.xml"))
+                && p.is_file()
         })
         .collect();
     files.sort();
     let mut out = Vec::new();
     for f in files {
-        let text = std::fs::read(&f).map_err(|e| FitError::File { path: f.clone(), what: e.to_string() })?;
+        let text = std::fs::read(&f).map_err(|e| FitError::File {
+            path: f.clone(),
+            what: e.to_string(),
+        })?;
         let mut reader = Reader::from_reader(&text[..]);
         let mut buf = Vec::new();
         loop {
             let pos = reader.buffer_position();
-            let ev = reader.read_event_into(&mut buf).map_err(|e| FitError::Data {
-                path: f.clone(),
-                line: line_of(&text, reader.error_position()),
-                what: format!("not well-formed XML: {e}"),
-            })?;
+            let ev = reader
+                .read_event_into(&mut buf)
+                .map_err(|e| FitError::Data {
+                    path: f.clone(),
+                    line: line_of(&text, reader.error_position()),
+                    what: format!("not well-formed XML: {e}"),
+                })?;
             match ev {
-                Event::Start(ref e) | Event::Empty(ref e) if e.local_name().as_ref() == b"vType" => {
-                    let err = |m: String| FitError::Data { path: f.clone(), line: line_of(&text, pos), what: m };
+                Event::Start(ref e) | Event::Empty(ref e)
+                    if e.local_name().as_ref() == b"vType" =>
+                {
+                    let err = |m: String| FitError::Data {
+                        path: f.clone(),
+                        line: line_of(&text, pos),
+                        what: m,
+                    };
                     let id = attr(e, "id").map_err(err)?.unwrap_or_default();
                     let size = |name: &str, default: f64| -> Result<f64, FitError> {
-                        match attr(e, name).map_err(|m| FitError::Data { path: f.clone(), line: line_of(&text, pos), what: m })? {
+                        match attr(e, name).map_err(|m| FitError::Data {
+                            path: f.clone(),
+                            line: line_of(&text, pos),
+                            what: m,
+                        })? {
                             None => Ok(default),
                             Some(v) => match v.trim().parse::<f64>() {
                                 Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
                                 _ => Err(FitError::Data {
                                     path: f.clone(),
                                     line: line_of(&text, pos),
-                                    what: format!("vType {id:?} {name}=\"{v}\" is not a positive number"),
+                                    what: format!(
+                                        "vType {id:?} {name}=\"{v}\" is not a positive number"
+                                    ),
                                 }),
                             },
                         }
@@ -433,10 +521,17 @@ mod tests {
 
     #[test]
     fn errors_name_file_and_line() {
-        let e = parse_fcd(FCD.as_bytes(), Path::new("f.xml"), "nobody").unwrap_err().to_string();
-        assert!(e.contains("f.xml") && e.contains("nobody") && e.contains("ego"), "{e}");
+        let e = parse_fcd(FCD.as_bytes(), Path::new("f.xml"), "nobody")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("f.xml") && e.contains("nobody") && e.contains("ego"),
+            "{e}"
+        );
         let bad = FCD.replace("x=\"7.00\"", "x=\"seven\"");
-        let e = parse_fcd(bad.as_bytes(), Path::new("f.xml"), "ego").unwrap_err().to_string();
+        let e = parse_fcd(bad.as_bytes(), Path::new("f.xml"), "ego")
+            .unwrap_err()
+            .to_string();
         assert!(e.starts_with("f.xml:8:") && e.contains("seven"), "{e}");
         let broken = &FCD[..FCD.len() - 30];
         let e = parse_fcd(broken.as_bytes(), Path::new("f.xml"), "ego");
@@ -445,15 +540,24 @@ mod tests {
         if let Err(e) = e {
             assert!(e.to_string().starts_with("f.xml:"), "{e}");
         }
-        let e = parse_fcd(b"<routes/>", Path::new("r.xml"), "ego").unwrap_err().to_string();
+        let e = parse_fcd(b"<routes/>", Path::new("r.xml"), "ego")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("not an FCD file"), "{e}");
         // A negative speed is refused, as in driving logs (v >= 0).
         let neg = FCD.replace("speed=\"20.10\"", "speed=\"-3\"");
-        let e = parse_fcd(neg.as_bytes(), Path::new("f.xml"), "ego").unwrap_err().to_string();
-        assert!(e.starts_with("f.xml:8:") && e.contains("speed=\"-3\" is negative"), "{e}");
+        let e = parse_fcd(neg.as_bytes(), Path::new("f.xml"), "ego")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("f.xml:8:") && e.contains("speed=\"-3\" is negative"),
+            "{e}"
+        );
         // An attribute given twice is refused (as the network reader does), not read as the first.
         let twice = FCD.replace("x=\"7.00\"", "x=\"7.00\" x=\"70.0\"");
-        let e = parse_fcd(twice.as_bytes(), Path::new("f.xml"), "ego").unwrap_err().to_string();
+        let e = parse_fcd(twice.as_bytes(), Path::new("f.xml"), "ego")
+            .unwrap_err()
+            .to_string();
         assert!(e.starts_with("f.xml:8:") && e.contains("x"), "{e}");
     }
 
@@ -467,18 +571,34 @@ mod tests {
         let sizes = vec![("slow".to_string(), 4.0, 2.0)];
         let (traffic, sum) = road_users_from_fcd(&tracks, "ego", &sizes).unwrap();
         assert_eq!(sum.road_users, ["car", "odd"]);
-        assert_eq!(sum.static_vehicles, ["tire0"], "a vehicle that never moves is a course obstacle");
+        assert_eq!(
+            sum.static_vehicles,
+            ["tire0"],
+            "a vehicle that never moves is a course obstacle"
+        );
         assert_eq!(sum.default_size, ["odd"]);
         let mut scene = riskfield_model::Scene::new();
         traffic.scene_at(0.15, Some("ego"), &mut scene);
         assert_eq!(scene.users().len(), 1, "odd appears at 0.2 only");
         let b = scene.users()[0];
         // Heading north, front at y = 0.5 half way: the centre 2 m behind it.
-        assert!((b.psi - std::f64::consts::FRAC_PI_2).abs() < 1e-12 && (b.y + 1.5).abs() < 1e-12 && (b.x - 50.0).abs() < 1e-12, "{b:?}");
+        assert!(
+            (b.psi - std::f64::consts::FRAC_PI_2).abs() < 1e-12
+                && (b.y + 1.5).abs() < 1e-12
+                && (b.x - 50.0).abs() < 1e-12,
+            "{b:?}"
+        );
         assert_eq!((b.length, b.width, b.v), (4.0, 2.0, 10.0));
         traffic.scene_at(0.2, None, &mut scene);
-        let odd = scene.users().iter().find(|u| u.length == SUMO_DEFAULT_LENGTH).unwrap();
-        assert!((odd.y - 11.5).abs() < 1e-12 && odd.width == SUMO_DEFAULT_WIDTH, "facing south, centre 2.5 m north of the front: {odd:?}");
+        let odd = scene
+            .users()
+            .iter()
+            .find(|u| u.length == SUMO_DEFAULT_LENGTH)
+            .unwrap();
+        assert!(
+            (odd.y - 11.5).abs() < 1e-12 && odd.width == SUMO_DEFAULT_WIDTH,
+            "facing south, centre 2.5 m north of the front: {odd:?}"
+        );
     }
 
     #[test]
@@ -490,15 +610,35 @@ mod tests {
         )
         .unwrap();
         assert_eq!(vehicle_length(dir.path(), Some("ego"), "v").unwrap(), 4.5);
-        assert_eq!(vehicle_length(dir.path(), Some("plain"), "v").unwrap(), SUMO_DEFAULT_LENGTH);
-        assert_eq!(vehicle_length(dir.path(), None, "v").unwrap(), SUMO_DEFAULT_LENGTH);
-        let e = vehicle_length(dir.path(), Some("truck"), "v").unwrap_err().to_string();
+        assert_eq!(
+            vehicle_length(dir.path(), Some("plain"), "v").unwrap(),
+            SUMO_DEFAULT_LENGTH
+        );
+        assert_eq!(
+            vehicle_length(dir.path(), None, "v").unwrap(),
+            SUMO_DEFAULT_LENGTH
+        );
+        let e = vehicle_length(dir.path(), Some("truck"), "v")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("--vehicle-length"), "{e}");
-        std::fs::write(dir.path().join("b.add.xml"), "<additional>\n<vType id=\"x\" length=\"-1\"/>\n</additional>").unwrap();
+        std::fs::write(
+            dir.path().join("b.add.xml"),
+            "<additional>\n<vType id=\"x\" length=\"-1\"/>\n</additional>",
+        )
+        .unwrap();
         let e = vtype_lengths(dir.path()).unwrap_err().to_string();
         assert!(e.contains("b.add.xml:2:"), "{e}");
-        std::fs::write(dir.path().join("b.add.xml"), "<additional>\n<vType id=\"x\" width=\"2.5\"/>\n</additional>").unwrap();
+        std::fs::write(
+            dir.path().join("b.add.xml"),
+            "<additional>\n<vType id=\"x\" width=\"2.5\"/>\n</additional>",
+        )
+        .unwrap();
         let sizes = vtype_sizes(dir.path()).unwrap();
-        assert!(sizes.contains(&("x".to_string(), SUMO_DEFAULT_LENGTH, 2.5)) && sizes.contains(&("ego".to_string(), 4.5, SUMO_DEFAULT_WIDTH)), "{sizes:?}");
+        assert!(
+            sizes.contains(&("x".to_string(), SUMO_DEFAULT_LENGTH, 2.5))
+                && sizes.contains(&("ego".to_string(), 4.5, SUMO_DEFAULT_WIDTH)),
+            "{sizes:?}"
+        );
     }
 }

@@ -68,14 +68,17 @@ pub mod estimate;
 pub mod fcd;
 pub mod problem;
 pub mod profile1d;
-pub mod smooth;
 pub mod report;
+pub mod smooth;
 pub mod solver;
 pub mod store;
 pub mod trial;
 
 pub use dataset::{Dataset, FeatureStats, SampleView};
 pub use error::FitError;
-pub use estimate::{fit, Bootstrap, BootstrapInfo, Estimate, FitOptions, Interval, Reason, Trace, Unidentified, WeightEstimate};
+pub use estimate::{
+    fit, Bootstrap, BootstrapInfo, Estimate, FitOptions, Interval, Reason, Trace, Unidentified,
+    WeightEstimate,
+};
 pub use problem::{Cost, Gradient, Hessian, NegLogLik, SecondOrder};
 pub use solver::{Bounds, IterState, Observer, ProjectedNewton, Solution, Status};

@@ -70,12 +70,18 @@ const CHUNK: usize = 32;
 impl<'a> NegLogLik<'a> {
     /// The NLL of `data`, evaluated in parallel over samples with rayon.
     pub fn new(data: &'a Dataset) -> Self {
-        NegLogLik { data, parallel: true }
+        NegLogLik {
+            data,
+            parallel: true,
+        }
     }
 
     /// Same, evaluated on the calling thread only.
     pub fn sequential(data: &'a Dataset) -> Self {
-        NegLogLik { data, parallel: false }
+        NegLogLik {
+            data,
+            parallel: false,
+        }
     }
 
     /// The data.
@@ -87,7 +93,11 @@ impl<'a> NegLogLik<'a> {
     /// are added in a fixed order (the same bits on any number of threads).
     fn accumulate(&self, w: &[f64], order: Order) -> Partial {
         let k = self.data.dim();
-        assert_eq!(w.len(), k, "weight vector length must equal the number of features");
+        assert_eq!(
+            w.len(),
+            k,
+            "weight vector length must equal the number of features"
+        );
         let m = self.data.len();
         let n_chunks = m.div_ceil(CHUNK);
         let run = |c: usize| {
@@ -163,7 +173,11 @@ struct Partial {
 
 impl Partial {
     fn zero(k: usize) -> Self {
-        Partial { f: 0.0, g: vec![0.0; k], h: vec![0.0; k * k] }
+        Partial {
+            f: 0.0,
+            g: vec![0.0; k],
+            h: vec![0.0; k * k],
+        }
     }
     fn add(&mut self, o: &Partial) {
         self.f += o.f;
@@ -242,7 +256,10 @@ fn energies<const K: usize>(cols: &[&[Chunk]; K], w: &[f64; K], out: &mut [f64x4
 #[inline(always)]
 fn choice_weights(energy: &[f64x4], amin: f64, e: &mut [f64x4]) -> f64 {
     // A plain elementwise loop, which the compiler vectorises with `exp_neg` inlined.
-    for (x, &a) in cast_slice_mut::<f64x4, f64>(e).iter_mut().zip(cast_slice::<f64x4, f64>(energy)) {
+    for (x, &a) in cast_slice_mut::<f64x4, f64>(e)
+        .iter_mut()
+        .zip(cast_slice::<f64x4, f64>(energy))
+    {
         *x = exp_neg(a - amin);
     }
     fold(e.iter().fold(f64x4::ZERO, |acc, &x| acc + x))
@@ -279,7 +296,12 @@ fn moment_row<const M: usize>(e: &[f64x4], db: &[&[f64x4]; M]) -> (f64, [f64; M]
 /// for `b >= a`, with the row length a compile-time constant (so the sums stay in
 /// registers).
 #[inline(always)]
-fn moments<const K: usize>(e: &[f64x4], d: &[&[f64x4]; K], first: &mut [f64; K], second: &mut [[f64; K]; K]) {
+fn moments<const K: usize>(
+    e: &[f64x4],
+    d: &[&[f64x4]; K],
+    first: &mut [f64; K],
+    second: &mut [[f64; K]; K],
+) {
     macro_rules! row {
         ($a:expr, $($m:literal)*) => {
             match K - $a {
@@ -310,7 +332,11 @@ struct Buffers {
 
 impl Buffers {
     fn fit(&mut self, nq: usize, k: usize) {
-        for (v, len) in [(&mut self.energy, nq), (&mut self.e, nq), (&mut self.d, nq * k)] {
+        for (v, len) in [
+            (&mut self.energy, nq),
+            (&mut self.e, nq),
+            (&mut self.d, nq * k),
+        ] {
             if v.len() < len {
                 v.resize(len, f64x4::ZERO);
             }
@@ -327,7 +353,13 @@ impl Buffers {
 /// shifted by the control `j*` of least energy, `d = G - G_j*` (which keeps the second
 /// moments free of cancellation when the distribution is peaked), then the moments
 /// `sum e d_a` and `sum e d_a d_b` one row `a` at a time, each row's sums in registers.
-fn eval_fixed<const K: usize>(data: &Dataset, lo: usize, hi: usize, w: &[f64], order: Order) -> Partial {
+fn eval_fixed<const K: usize>(
+    data: &Dataset,
+    lo: usize,
+    hi: usize,
+    w: &[f64],
+    order: Order,
+) -> Partial {
     let wk: [f64; K] = std::array::from_fn(|c| w[c]);
     let mut out = Partial::zero(K);
     let mut b = Buffers::default();
@@ -351,7 +383,10 @@ fn eval_fixed<const K: usize>(data: &Dataset, lo: usize, hi: usize, w: &[f64], o
         if order == Order::Value {
             continue;
         }
-        let jbest = cast_slice::<f64x4, f64>(energy).iter().position(|&v| v == amin).unwrap_or(0);
+        let jbest = cast_slice::<f64x4, f64>(energy)
+            .iter()
+            .position(|&v| v == amin)
+            .unwrap_or(0);
         let shift: [f64; K] = std::array::from_fn(|c| s.col(c)[jbest]);
         let d = &mut b.d[..nq * K];
         for (c, dc) in d.chunks_exact_mut(nq).enumerate() {
@@ -395,7 +430,15 @@ fn eval_dynamic(data: &Dataset, lo: usize, hi: usize, w: &[f64], order: Order) -
         let n = s.controls();
         scores.clear();
         scores.extend((0..n).map(|j| -(0..k).map(|c| s.get(j, c) * w[c]).sum::<f64>()));
-        let (jbest, best) = scores.iter().cloned().enumerate().fold((0, f64::NEG_INFINITY), |acc, (j, v)| if v > acc.1 { (j, v) } else { acc });
+        let (jbest, best) =
+            scores
+                .iter()
+                .cloned()
+                .enumerate()
+                .fold(
+                    (0, f64::NEG_INFINITY),
+                    |acc, (j, v)| if v > acc.1 { (j, v) } else { acc },
+                );
         let mut z = 0.0;
         m1.iter_mut().for_each(|v| *v = 0.0);
         m2.iter_mut().for_each(|v| *v = 0.0);
@@ -498,7 +541,11 @@ mod tests {
                 wp[a] += eps;
                 wm[a] -= eps;
                 let fd = (nll.cost(&wp) - nll.cost(&wm)) / (2.0 * eps);
-                assert!((fd - g[a]).abs() < 1e-6 * (1.0 + g[a].abs()), "grad {a}: {fd} vs {}", g[a]);
+                assert!(
+                    (fd - g[a]).abs() < 1e-6 * (1.0 + g[a].abs()),
+                    "grad {a}: {fd} vs {}",
+                    g[a]
+                );
                 let mut gp = vec![0.0; k];
                 let mut gm = vec![0.0; k];
                 nll.gradient(&wp, &mut gp);
@@ -534,7 +581,9 @@ mod tests {
         // sizes (the padding must carry no weight).
         for (k, n) in [(5, 13), (3, 7), (8, 4), (9, 6)] {
             let mut d = random_dataset(k, 40, n, 3 + k as u64);
-            d = d.restrict_to_ties(&[]).subset(&(0..40).rev().collect::<Vec<_>>());
+            d = d
+                .restrict_to_ties(&[])
+                .subset(&(0..40).rev().collect::<Vec<_>>());
             let w: Vec<f64> = (0..k).map(|c| 0.1 + 0.2 * c as f64).collect();
             let nll = NegLogLik::sequential(&d);
             let mut g = vec![0.0; k];

@@ -44,12 +44,21 @@ impl Search {
     /// 15 points.
     pub fn continuous(lo: f64, hi: f64, tol: f64) -> Search {
         let tol = tol.max(resolvable(lo, hi));
-        Search::Continuous { lo, hi, tol, coarse: ((hi - lo) / 14.0).max(tol) }
+        Search::Continuous {
+            lo,
+            hi,
+            tol,
+            coarse: ((hi - lo) / 14.0).max(tol),
+        }
     }
 
     /// Checks that every value is finite and positive and the range is ordered.
     pub fn validate(&self, what: &str) -> Result<(), FitError> {
-        let bad = |m: String| Err(FitError::Config { what: format!("{what}: {m}") });
+        let bad = |m: String| {
+            Err(FitError::Config {
+                what: format!("{what}: {m}"),
+            })
+        };
         let pos = |v: f64| v.is_finite() && v > 0.0;
         match self {
             Search::Fixed(v) if !pos(*v) => bad(format!("{v} is not a positive number")),
@@ -58,11 +67,20 @@ impl Search {
                 Some(v) => bad(format!("{v} is not a positive number")),
                 None => Ok(()),
             },
-            Search::Continuous { lo, hi, tol, coarse } => {
+            Search::Continuous {
+                lo,
+                hi,
+                tol,
+                coarse,
+            } => {
                 if !(pos(*lo) && pos(*hi) && lo < hi) {
-                    bad(format!("range {lo}:{hi} is not an increasing pair of positive numbers"))
+                    bad(format!(
+                        "range {lo}:{hi} is not an increasing pair of positive numbers"
+                    ))
                 } else if !(pos(*tol) && pos(*coarse)) {
-                    bad(format!("tolerance {tol} and spacing {coarse} must be positive"))
+                    bad(format!(
+                        "tolerance {tol} and spacing {coarse} must be positive"
+                    ))
                 } else {
                     Ok(())
                 }
@@ -115,12 +133,18 @@ where
     search.validate("search")?;
     let mut points: Vec<Point> = Vec::new();
     let mut best: Option<(f64, f64, T)> = None;
-    let mut run = |v: f64, points: &mut Vec<Point>, best: &mut Option<(f64, f64, T)>| -> Result<f64, FitError> {
+    let mut run = |v: f64,
+                   points: &mut Vec<Point>,
+                   best: &mut Option<(f64, f64, T)>|
+     -> Result<f64, FitError> {
         if let Some(p) = points.iter().find(|p| p.value == v) {
             return Ok(p.loglik);
         }
         let (ll, r) = eval(v)?;
-        points.push(Point { value: v, loglik: ll });
+        points.push(Point {
+            value: v,
+            loglik: ll,
+        });
         // Ties keep the earlier (for grids: smaller) value.
         if best.as_ref().is_none_or(|b| ll > b.1) {
             *best = Some((v, ll, r));
@@ -140,17 +164,33 @@ where
             let hi = vs.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
             ((lo, hi), 0.0)
         }
-        Search::Continuous { lo, hi, tol, coarse } => {
+        Search::Continuous {
+            lo,
+            hi,
+            tol,
+            coarse,
+        } => {
             let (lo, hi, tol) = (*lo, *hi, tol.max(resolvable(*lo, *hi)));
             let n = ((hi - lo) / coarse).ceil().max(1.0) as usize;
-            let grid: Vec<f64> = (0..=n).map(|i| if i == n { hi } else { lo + (hi - lo) * i as f64 / n as f64 }).collect();
+            let grid: Vec<f64> = (0..=n)
+                .map(|i| {
+                    if i == n {
+                        hi
+                    } else {
+                        lo + (hi - lo) * i as f64 / n as f64
+                    }
+                })
+                .collect();
             let mut lls = Vec::with_capacity(grid.len());
             for &v in &grid {
                 lls.push(run(v, &mut points, &mut best)?);
             }
             let ib = (0..grid.len()).fold(0, |b, i| if lls[i] > lls[b] { i } else { b });
             // Golden-section search on the bracket around the best grid point.
-            let (mut a, mut b) = (grid[ib.saturating_sub(1)], grid[(ib + 1).min(grid.len() - 1)]);
+            let (mut a, mut b) = (
+                grid[ib.saturating_sub(1)],
+                grid[(ib + 1).min(grid.len() - 1)],
+            );
             let phi = 0.5 * (5f64.sqrt() - 1.0);
             let mut x1 = b - phi * (b - a);
             let mut x2 = a + phi * (b - a);
@@ -179,8 +219,15 @@ where
     let (bv, _, br) = best.expect("at least one point is evaluated");
     points.sort_by(|p, q| p.value.total_cmp(&q.value));
     let on_edge = !matches!(search, Search::Fixed(_))
-        && (bv - range.0 <= tol.max(1e-12 * range.0.abs()) || range.1 - bv <= tol.max(1e-12 * range.1.abs()));
-    Ok(Profile { best: bv, best_result: br, points, on_edge, range })
+        && (bv - range.0 <= tol.max(1e-12 * range.0.abs())
+            || range.1 - bv <= tol.max(1e-12 * range.1.abs()));
+    Ok(Profile {
+        best: bv,
+        best_result: br,
+        points,
+        on_edge,
+        range,
+    })
 }
 
 #[cfg(test)]
@@ -204,7 +251,15 @@ mod tests {
     fn a_tolerance_below_floating_point_resolution_ends() {
         // `--search-tol 1e-16` over 0.2:3.0 never ended: the golden-section bracket stops
         // shrinking at a few ulps of 3.0 while its width stays above the tolerance.
-        for s in [Search::continuous(0.2, 3.0, 1e-16), Search::Continuous { lo: 0.2, hi: 3.0, tol: 1e-300, coarse: 0.2 }] {
+        for s in [
+            Search::continuous(0.2, 3.0, 1e-16),
+            Search::Continuous {
+                lo: 0.2,
+                hi: 3.0,
+                tol: 1e-300,
+                coarse: 0.2,
+            },
+        ] {
             let mut calls = 0;
             let p = maximize(&s, |x| {
                 calls += 1;

@@ -62,15 +62,25 @@ pub fn estimate_json(est: &Estimate) -> Map<String, Value> {
             at_bound.push(json!(w.name));
         }
         if let Some(u) = &w.unidentified {
-            let mut o = serde_json::to_value(u).expect("serializable").as_object().cloned().unwrap_or_default();
-            o.insert("value_used".into(), u.value_used.map(num).unwrap_or(Value::Null));
+            let mut o = serde_json::to_value(u)
+                .expect("serializable")
+                .as_object()
+                .cloned()
+                .unwrap_or_default();
+            o.insert(
+                "value_used".into(),
+                u.value_used.map(num).unwrap_or(Value::Null),
+            );
             unid.push(Value::Object(o));
         }
     }
     m.insert("loglik".into(), num(est.loglik));
     m.insert("samples".into(), json!(est.samples));
     m.insert("kkt_residual".into(), num(est.kkt_residual));
-    m.insert("solver_status".into(), serde_json::to_value(est.status).expect("serializable"));
+    m.insert(
+        "solver_status".into(),
+        serde_json::to_value(est.status).expect("serializable"),
+    );
     m.insert("iterations".into(), json!(est.iterations));
     m.insert("std_err".into(), Value::Object(se));
     if let Some(note) = &est.std_err_note {
@@ -125,7 +135,10 @@ pub fn trial_json(t: &TrialFit, preview: &Search, width: Option<&Search>) -> Map
     m.insert("preview".into(), json!(t.preview));
     m.insert("obstacle_width".into(), json!(t.width));
     m.insert("controls".into(), json!(t.controls));
-    m.insert("preview_profile".into(), profile_json(&t.preview_profile, preview));
+    m.insert(
+        "preview_profile".into(),
+        profile_json(&t.preview_profile, preview),
+    );
     if let (Some(p), Some(s)) = (&t.width_profile, width) {
         m.insert("width_profile".into(), profile_json(p, s));
     }
@@ -159,7 +172,10 @@ pub fn trial_json(t: &TrialFit, preview: &Search, width: Option<&Search>) -> Map
     }
     if let Some(tg) = &t.time_gap {
         m.insert("time_gap".into(), json!(tg.value));
-        m.insert("time_gap_profile".into(), profile_json(&tg.profile, &tg.search));
+        m.insert(
+            "time_gap_profile".into(),
+            profile_json(&tg.profile, &tg.search),
+        );
     }
     m
 }
@@ -173,13 +189,36 @@ const FILE_WEIGHTS: [&str; 6] = ["A", "B", "C", "D", "E", "F"];
 pub fn parse_fit_file(text: &str, path: &std::path::Path) -> Result<Value, crate::FitError> {
     use crate::FitError;
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    let v: Value = serde_json::from_str(text).map_err(|e| FitError::Data { path: path.into(), line: e.line(), what: format!("not JSON: {e}") })?;
-    riskfield_model::json::check_unique_keys(text).map_err(|(line, what)| FitError::Data { path: path.into(), line, what })?;
-    if !v.is_object() || FILE_WEIGHTS[..5].iter().all(|n| v.get(*n).is_none()) && v.get("segments").is_none() && v.get("vehicles").is_none() {
-        return Err(FitError::File { path: path.into(), what: "not a fit file (no \"A\"..\"E\" fields)".into() });
+    let v: Value = serde_json::from_str(text).map_err(|e| FitError::Data {
+        path: path.into(),
+        line: e.line(),
+        what: format!("not JSON: {e}"),
+    })?;
+    riskfield_model::json::check_unique_keys(text).map_err(|(line, what)| FitError::Data {
+        path: path.into(),
+        line,
+        what,
+    })?;
+    if !v.is_object()
+        || FILE_WEIGHTS[..5].iter().all(|n| v.get(*n).is_none())
+            && v.get("segments").is_none()
+            && v.get("vehicles").is_none()
+    {
+        return Err(FitError::File {
+            path: path.into(),
+            what: "not a fit file (no \"A\"..\"E\" fields)".into(),
+        });
     }
     // A segmented fit's segments, and a pooled CommonRoad/NGSIM fit's vehicles.
-    let segments: Vec<&Value> = ["segments", "vehicles"].iter().flat_map(|k| v.get(*k).and_then(Value::as_array).map(|s| s.iter().collect::<Vec<_>>()).unwrap_or_default()).collect();
+    let segments: Vec<&Value> = ["segments", "vehicles"]
+        .iter()
+        .flat_map(|k| {
+            v.get(*k)
+                .and_then(Value::as_array)
+                .map(|s| s.iter().collect::<Vec<_>>())
+                .unwrap_or_default()
+        })
+        .collect();
     for (k, o) in std::iter::once(&v).chain(segments).enumerate() {
         for name in FILE_WEIGHTS {
             let ok = match o.get(name) {
@@ -187,17 +226,29 @@ pub fn parse_fit_file(text: &str, path: &std::path::Path) -> Result<Value, crate
                 Some(x) => x.as_f64().is_some_and(|w| w.is_finite() && w >= 0.0),
             };
             if !ok {
-                let at = if k == 0 { String::new() } else { format!("segment {}: ", k - 1) };
+                let at = if k == 0 {
+                    String::new()
+                } else {
+                    format!("segment {}: ", k - 1)
+                };
                 // The line of the offending entry: the first `"A": value` with this value.
                 let (key, val) = (format!("\"{name}\""), o[name].to_string());
                 let line = text
                     .match_indices(&key)
-                    .find(|(i, _)| text[i + key.len()..].trim_start().strip_prefix(':').is_some_and(|r| r.trim_start().starts_with(&val)))
+                    .find(|(i, _)| {
+                        text[i + key.len()..]
+                            .trim_start()
+                            .strip_prefix(':')
+                            .is_some_and(|r| r.trim_start().starts_with(&val))
+                    })
                     .map_or(1, |(i, _)| 1 + text[..i].matches('\n').count());
                 return Err(FitError::Data {
                     path: path.into(),
                     line,
-                    what: format!("{at}weight {name} = {}: a weight must be a finite number >= 0 (or null)", o[name]),
+                    what: format!(
+                        "{at}weight {name} = {}: a weight must be a finite number >= 0 (or null)",
+                        o[name]
+                    ),
                 });
             }
         }
@@ -209,7 +260,11 @@ pub fn parse_fit_file(text: &str, path: &std::path::Path) -> Result<Value, crate
 /// its segments) has an `"F"` field (a `path` fit).
 pub fn weight_names_in(v: &Value) -> Vec<&'static str> {
     let has_f = |o: &Value| o.get("F").is_some();
-    let seg_f = ["segments", "vehicles"].iter().any(|k| v.get(*k).and_then(Value::as_array).is_some_and(|s| s.iter().any(has_f)));
+    let seg_f = ["segments", "vehicles"].iter().any(|k| {
+        v.get(*k)
+            .and_then(Value::as_array)
+            .is_some_and(|s| s.iter().any(has_f))
+    });
     if has_f(v) || seg_f {
         vec!["A", "B", "C", "D", "E", "F"]
     } else {
@@ -224,7 +279,12 @@ pub type FitValues = Vec<Option<f64>>;
 /// vehicles' own fits, those that were fitted) when it has any and `segments` is true, else
 /// the object itself.
 pub fn fits_in(v: &Value, names: &[&str], segments: bool) -> Vec<FitValues> {
-    let one = |o: &Value| names.iter().map(|n| o.get(*n).and_then(Value::as_f64)).collect::<FitValues>();
+    let one = |o: &Value| {
+        names
+            .iter()
+            .map(|n| o.get(*n).and_then(Value::as_f64))
+            .collect::<FitValues>()
+    };
     if let Some(vs) = v.get("vehicles").and_then(Value::as_array) {
         let fitted: Vec<&Value> = vs.iter().filter(|o| o.get("error").is_none()).collect();
         if segments && !fitted.is_empty() {
@@ -280,7 +340,10 @@ impl ParamsTable {
         ParamsTable {
             names: names.iter().map(|s| s.to_string()).collect(),
             levels: levels.to_vec(),
-            values: levels.iter().map(|&q| cols.iter().map(|c| quantile(c, q)).collect()).collect(),
+            values: levels
+                .iter()
+                .map(|&q| cols.iter().map(|c| quantile(c, q)).collect())
+                .collect(),
             identified: cols.iter().map(Vec::len).collect(),
             fits: fits.len(),
         }
@@ -331,7 +394,10 @@ impl ParamsTable {
     pub fn to_csv(&self) -> String {
         let mut s = format!("quantile,{}\n", self.names.join(","));
         for (r, &q) in self.levels.iter().enumerate() {
-            let cells: Vec<String> = self.values[r].iter().map(|v| v.map(|x| format!("{x}")).unwrap_or_default()).collect();
+            let cells: Vec<String> = self.values[r]
+                .iter()
+                .map(|v| v.map(|x| format!("{x}")).unwrap_or_default())
+                .collect();
             s.push_str(&format!("{q},{}\n", cells.join(",")));
         }
         let counts: Vec<String> = self.identified.iter().map(|n| n.to_string()).collect();
@@ -364,7 +430,10 @@ mod tests {
         let csv = t.to_csv();
         assert!(csv.starts_with("quantile,A,B\n0.05,1.1,5\n"), "{csv}");
         let v = json!({"A": 1.0, "B": null, "segments": [{"A": 2.0, "B": 3.0}, {"A": 4.0}]});
-        assert_eq!(fits_in(&v, &["A", "B"], true), vec![vec![Some(2.0), Some(3.0)], vec![Some(4.0), None]]);
+        assert_eq!(
+            fits_in(&v, &["A", "B"], true),
+            vec![vec![Some(2.0), Some(3.0)], vec![Some(4.0), None]]
+        );
         assert_eq!(fits_in(&v, &["A", "B"], false), vec![vec![Some(1.0), None]]);
     }
 }

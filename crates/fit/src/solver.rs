@@ -31,9 +31,9 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::problem::SecondOrder;
 #[cfg(doc)]
 use crate::problem::Cost;
+use crate::problem::SecondOrder;
 
 /// Lower and upper bounds of each variable.
 #[derive(Debug, Clone, PartialEq)]
@@ -45,7 +45,10 @@ pub struct Bounds {
 impl Bounds {
     /// `x >= 0` for `dim` variables.
     pub fn nonnegative(dim: usize) -> Self {
-        Bounds { lower: vec![0.0; dim], upper: vec![f64::INFINITY; dim] }
+        Bounds {
+            lower: vec![0.0; dim],
+            upper: vec![f64::INFINITY; dim],
+        }
     }
 
     /// Explicit bounds; `lower[i] <= upper[i]` for every `i`.
@@ -193,14 +196,23 @@ pub struct ProjectedNewton {
 
 impl Default for ProjectedNewton {
     fn default() -> Self {
-        ProjectedNewton { gtol: vec![1e-8], ftol: 1e-12, max_iter: 200, armijo: 1e-4, max_backtracks: 30 }
+        ProjectedNewton {
+            gtol: vec![1e-8],
+            ftol: 1e-12,
+            max_iter: 200,
+            armijo: 1e-4,
+            max_backtracks: 30,
+        }
     }
 }
 
 impl ProjectedNewton {
     /// A solver with per-variable KKT tolerances.
     pub fn with_tolerances(gtol: Vec<f64>) -> Self {
-        ProjectedNewton { gtol, ..Default::default() }
+        ProjectedNewton {
+            gtol,
+            ..Default::default()
+        }
     }
 
     fn tol(&self, i: usize) -> f64 {
@@ -239,7 +251,14 @@ impl ProjectedNewton {
             iterations = iter;
             let kkt = kkt_residuals(bounds, &x, &g);
             let worst = kkt.iter().cloned().fold(0.0, f64::max);
-            observer.observe(&IterState { iter, x: &x, f, kkt_residual: worst, step, evaluations });
+            observer.observe(&IterState {
+                iter,
+                x: &x,
+                f,
+                kkt_residual: worst,
+                step,
+                evaluations,
+            });
             if (0..k).all(|i| kkt[i] <= self.tol(i)) {
                 status = Status::Converged;
                 break;
@@ -250,7 +269,8 @@ impl ProjectedNewton {
             // Free set: not fixed, and not at a bound with the gradient pushing outward.
             let free: Vec<usize> = (0..k)
                 .filter(|&i| {
-                    let pushed_out = (x[i] <= bounds.lower[i] && g[i] > 0.0) || (x[i] >= bounds.upper[i] && g[i] < 0.0);
+                    let pushed_out = (x[i] <= bounds.lower[i] && g[i] > 0.0)
+                        || (x[i] >= bounds.upper[i] && g[i] < 0.0);
                     !bounds.is_fixed(i) && !pushed_out
                 })
                 .collect();
@@ -303,9 +323,21 @@ impl ProjectedNewton {
                     })
                     .collect()
             };
-            for d in newton.into_iter().chain(std::iter::once_with(scaled_gradient)) {
+            for d in newton
+                .into_iter()
+                .chain(std::iter::once_with(scaled_gradient))
+            {
                 if let Some((alpha, ft)) = self.line_search(
-                    problem, bounds, &x, f, &g, &d, &mut xt, &mut gt, &mut ht, &mut evaluations,
+                    problem,
+                    bounds,
+                    &x,
+                    f,
+                    &g,
+                    &d,
+                    &mut xt,
+                    &mut gt,
+                    &mut ht,
+                    &mut evaluations,
                 ) {
                     step = alpha;
                     f_next = ft;
@@ -333,7 +365,17 @@ impl ProjectedNewton {
         }
         let kkt = kkt_residuals(bounds, &x, &g);
         let kkt_residual = kkt.iter().cloned().fold(0.0, f64::max);
-        Solution { x, f, gradient: g, hessian: h, kkt, kkt_residual, iterations, evaluations, status }
+        Solution {
+            x,
+            f,
+            gradient: g,
+            hessian: h,
+            kkt,
+            kkt_residual,
+            iterations,
+            evaluations,
+            status,
+        }
     }
 
     /// Backtracking along the projected path `P(x + alpha d)`. On success the trial point,
@@ -367,9 +409,17 @@ impl ProjectedNewton {
             }
             // The full step usually succeeds and its derivatives are needed next: evaluate
             // them at once. Backtracking points need the value only.
-            let ft = if attempt == 0 { problem.evaluate(xt, gt, ht) } else { problem.cost(xt) };
+            let ft = if attempt == 0 {
+                problem.evaluate(xt, gt, ht)
+            } else {
+                problem.cost(xt)
+            };
             *evaluations += 1;
-            let ok = if slope < 0.0 { ft <= f + self.armijo * slope } else { ft < f };
+            let ok = if slope < 0.0 {
+                ft <= f + self.armijo * slope
+            } else {
+                ft < f
+            };
             if ok && ft.is_finite() {
                 if attempt > 0 {
                     *evaluations += 1;
@@ -384,7 +434,13 @@ impl ProjectedNewton {
                 // meant for long steps): double their step while the value keeps falling by
                 // more than its rounding level.
                 let run: Vec<f64> = (0..x.len())
-                    .map(|i| if d[i] > 0.0 && d[i] >= 0.5 * x[i].abs() && xt[i] < bounds.upper[i] { d[i] } else { 0.0 })
+                    .map(|i| {
+                        if d[i] > 0.0 && d[i] >= 0.5 * x[i].abs() && xt[i] < bounds.upper[i] {
+                            d[i]
+                        } else {
+                            0.0
+                        }
+                    })
                     .collect();
                 let slope_at: f64 = (0..x.len()).map(|i| gt[i] * run[i]).sum();
                 let slope0: f64 = (0..x.len()).map(|i| g[i] * run[i]).sum();
@@ -440,7 +496,10 @@ fn newton_direction(h: &DMatrix<f64>, g: &[f64], free: &[usize], k: usize) -> Op
     let nf = free.len();
     let hff = DMatrix::from_fn(nf, nf, |a, b| h[(free[a], free[b])]);
     let gf = DVector::from_fn(nf, |a, _| -g[free[a]]);
-    let scale = (0..nf).map(|a| hff[(a, a)].abs()).fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+    let scale = (0..nf)
+        .map(|a| hff[(a, a)].abs())
+        .fold(0.0, f64::max)
+        .max(f64::MIN_POSITIVE);
     let mut damping = 0.0;
     for _ in 0..40 {
         let mut m = hff.clone();
@@ -457,7 +516,11 @@ fn newton_direction(h: &DMatrix<f64>, g: &[f64], free: &[usize], k: usize) -> Op
                 return Some(d);
             }
         }
-        damping = if damping == 0.0 { 1e-12 * scale } else { damping * 10.0 };
+        damping = if damping == 0.0 {
+            1e-12 * scale
+        } else {
+            damping * 10.0
+        };
     }
     None
 }
@@ -500,7 +563,10 @@ mod tests {
         // Strong coupling: the unconstrained optimum has a negative coordinate, and naive
         // projection of the Newton step would be wrong.
         let q = DMatrix::from_row_slice(3, 3, &[4.0, 1.5, 0.0, 1.5, 1.0, 0.2, 0.0, 0.2, 2.0]);
-        let p = Quad { q, c: vec![1.0, -2.0, 0.5] };
+        let p = Quad {
+            q,
+            c: vec![1.0, -2.0, 0.5],
+        };
         let mut seen = 0;
         let sol = ProjectedNewton::default().minimize(
             &p,
@@ -521,7 +587,10 @@ mod tests {
     #[test]
     fn fixed_variables_stay_fixed() {
         let q = DMatrix::identity(2, 2);
-        let p = Quad { q, c: vec![3.0, 4.0] };
+        let p = Quad {
+            q,
+            c: vec![3.0, 4.0],
+        };
         let mut b = Bounds::nonnegative(2);
         b.fix(0, 1.0);
         let sol = ProjectedNewton::default().minimize(&p, &b, &[0.0, 0.0], &mut ());

@@ -34,7 +34,11 @@ const CHUNK_BYTES: usize = LANES * std::mem::size_of::<f64>();
 pub fn memory_budget() -> usize {
     static BUDGET: OnceLock<usize> = OnceLock::new();
     *BUDGET.get_or_init(|| {
-        std::env::var("RISKFIELD_FIT_MEMORY_MB").ok().and_then(|v| v.trim().parse::<usize>().ok()).unwrap_or(DEFAULT_MEMORY_MB).saturating_mul(1 << 20)
+        std::env::var("RISKFIELD_FIT_MEMORY_MB")
+            .ok()
+            .and_then(|v| v.trim().parse::<usize>().ok())
+            .unwrap_or(DEFAULT_MEMORY_MB)
+            .saturating_mul(1 << 20)
     })
 }
 
@@ -73,7 +77,10 @@ thread_local! {
 }
 
 fn io_panic(what: &str, e: std::io::Error) -> ! {
-    panic!("the fit's feature file in {} could not be {what}: {e}", std::env::temp_dir().display())
+    panic!(
+        "the fit's feature file in {} could not be {what}: {e}",
+        std::env::temp_dir().display()
+    )
 }
 
 impl Default for Store {
@@ -87,13 +94,18 @@ impl Clone for Store {
         match self {
             Store::Mem(v) => Store::Mem(v.clone()),
             Store::File(f) => {
-                let mut out = Store::File(FileStore { file: tempfile::tempfile().unwrap_or_else(|e| io_panic("created", e)), len: 0, id: next_id() });
+                let mut out = Store::File(FileStore {
+                    file: tempfile::tempfile().unwrap_or_else(|e| io_panic("created", e)),
+                    len: 0,
+                    id: next_id(),
+                });
                 let mut buf = Vec::new();
                 for lo in (0..f.len).step_by(WINDOW_CHUNKS) {
                     let hi = (lo + WINDOW_CHUNKS).min(f.len);
                     buf.resize(hi - lo, [0.0; LANES]);
                     self.read(lo..hi, &mut buf);
-                    out.extend(&buf, 0).unwrap_or_else(|e| io_panic("written", e));
+                    out.extend(&buf, 0)
+                        .unwrap_or_else(|e| io_panic("written", e));
                 }
                 out
             }
@@ -135,10 +147,17 @@ impl Store {
             }
             let file = tempfile::tempfile()?;
             file.write_all_at(bytemuck::cast_slice(v), 0)?;
-            *self = Store::File(FileStore { file, len: v.len(), id: next_id() });
+            *self = Store::File(FileStore {
+                file,
+                len: v.len(),
+                id: next_id(),
+            });
         }
-        let Store::File(f) = self else { unreachable!("moved to a file above") };
-        f.file.write_all_at(bytemuck::cast_slice(chunks), (f.len * CHUNK_BYTES) as u64)?;
+        let Store::File(f) = self else {
+            unreachable!("moved to a file above")
+        };
+        f.file
+            .write_all_at(bytemuck::cast_slice(chunks), (f.len * CHUNK_BYTES) as u64)?;
         f.len += chunks.len();
         Ok(())
     }
@@ -170,13 +189,25 @@ impl Store {
         match self {
             Store::Mem(v) => dst.copy_from_slice(&v[range]),
             Store::File(f) => {
-                assert!(range.end <= f.len, "chunks {range:?} beyond the {} stored", f.len);
+                assert!(
+                    range.end <= f.len,
+                    "chunks {range:?} beyond the {} stored",
+                    f.len
+                );
                 WINDOW.with(|w| {
                     let mut w = w.borrow_mut();
-                    if !(w.id == f.id && range.start >= w.start && range.end <= w.start + w.data.len()) {
+                    if !(w.id == f.id
+                        && range.start >= w.start
+                        && range.end <= w.start + w.data.len())
+                    {
                         let end = (range.start + WINDOW_CHUNKS.max(range.len())).min(f.len);
                         w.data.resize(end - range.start, [0.0; LANES]);
-                        f.file.read_exact_at(bytemuck::cast_slice_mut(&mut w.data), (range.start * CHUNK_BYTES) as u64).unwrap_or_else(|e| io_panic("read", e));
+                        f.file
+                            .read_exact_at(
+                                bytemuck::cast_slice_mut(&mut w.data),
+                                (range.start * CHUNK_BYTES) as u64,
+                            )
+                            .unwrap_or_else(|e| io_panic("read", e));
                         w.id = f.id;
                         w.start = range.start;
                     }
@@ -200,7 +231,16 @@ mod tests {
     use super::*;
 
     fn chunks(n: usize, from: usize) -> Vec<Chunk> {
-        (from..from + n).map(|i| [i as f64, -(i as f64), 0.5 * i as f64, f64::from_bits(i as u64)]).collect()
+        (from..from + n)
+            .map(|i| {
+                [
+                    i as f64,
+                    -(i as f64),
+                    0.5 * i as f64,
+                    f64::from_bits(i as u64),
+                ]
+            })
+            .collect()
     }
 
     #[test]
@@ -221,7 +261,14 @@ mod tests {
             let bits = |c: &[Chunk]| c.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&d), bits(&all[r]));
         };
-        for r in [0..1, 2..9, 5..WINDOW_CHUNKS + 20, WINDOW_CHUNKS - 1..WINDOW_CHUNKS + 1, all.len() - 4..all.len(), 0..all.len()] {
+        for r in [
+            0..1,
+            2..9,
+            5..WINDOW_CHUNKS + 20,
+            WINDOW_CHUNKS - 1..WINDOW_CHUNKS + 1,
+            all.len() - 4..all.len(),
+            0..all.len(),
+        ] {
             cmp(&mem, &all, r.clone());
             cmp(&file, &all, r);
         }

@@ -33,7 +33,9 @@
 use riskfield_model::RiskField;
 
 use crate::dataset::Dataset;
-use crate::driving::{build_dataset_among, build_dataset_groups, with_kernel_width, Group, RoadUsers, Sample};
+use crate::driving::{
+    build_dataset_among, build_dataset_groups, with_kernel_width, Group, RoadUsers, Sample,
+};
 use crate::error::FitError;
 use crate::estimate::{chi2_1_quantile, fit, Estimate, FitOptions, Interval};
 use crate::profile1d::{maximize, Profile, Search};
@@ -52,7 +54,11 @@ pub struct TrialOptions {
 
 impl Default for TrialOptions {
     fn default() -> Self {
-        TrialOptions { preview: Search::Fixed(1.2), width: None, fit: FitOptions::default() }
+        TrialOptions {
+            preview: Search::Fixed(1.2),
+            width: None,
+            fit: FitOptions::default(),
+        }
     }
 }
 
@@ -128,7 +134,10 @@ pub struct TimeGapChoice {
 /// Where the next fit along a profile starts: the identified weights of this one, zero for
 /// the others (whose value, possibly enormous, would be a poor start elsewhere).
 fn finite_start(est: &Estimate) -> Vec<f64> {
-    est.weights.iter().map(|w| w.value.filter(|v| v.is_finite()).unwrap_or(0.0)).collect()
+    est.weights
+        .iter()
+        .map(|w| w.value.filter(|v| v.is_finite()).unwrap_or(0.0))
+        .collect()
 }
 
 /// Feature bytes up to which a profile keeps its best value's data instead of building them
@@ -136,8 +145,23 @@ fn finite_start(est: &Estimate) -> Vec<f64> {
 const KEEP_BYTES: usize = 256 << 20;
 
 fn strip<T>(p: Profile<T>) -> (Profile<()>, T) {
-    let Profile { best, best_result, points, on_edge, range } = p;
-    (Profile { best, best_result: (), points, on_edge, range }, best_result)
+    let Profile {
+        best,
+        best_result,
+        points,
+        on_edge,
+        range,
+    } = p;
+    (
+        Profile {
+            best,
+            best_result: (),
+            points,
+            on_edge,
+            range,
+        },
+        best_result,
+    )
 }
 
 /// Fits `samples` under `field` (whose preview time and kernel width the options may
@@ -152,7 +176,13 @@ pub fn fit_trial<O: Observer + ?Sized>(
 }
 
 fn fixed_profile(v: f64, loglik: f64) -> Profile<()> {
-    Profile { best: v, best_result: (), points: vec![crate::profile1d::Point { value: v, loglik }], on_edge: false, range: (v, v) }
+    Profile {
+        best: v,
+        best_result: (),
+        points: vec![crate::profile1d::Point { value: v, loglik }],
+        on_edge: false,
+        range: (v, v),
+    }
 }
 
 /// [`fit_trial`] among recorded road users (`users`, seen by a `path` field) and with the
@@ -167,7 +197,16 @@ pub fn fit_trial_among<O: Observer + ?Sized>(
     opts: &TrialOptions,
     observer: &mut O,
 ) -> Result<TrialFit, FitError> {
-    fit_trial_pooled(&[Group { field: field.clone(), samples, users }], time_gap, opts, observer)
+    fit_trial_pooled(
+        &[Group {
+            field: field.clone(),
+            samples,
+            users,
+        }],
+        time_gap,
+        opts,
+        observer,
+    )
 }
 
 /// [`fit_trial_among`] of a pool of groups (each its own course and road users, one set of
@@ -182,7 +221,9 @@ pub fn fit_trial_pooled<O: Observer + ?Sized>(
 ) -> Result<TrialFit, FitError> {
     let pool = Pool(groups.to_vec());
     if pool.0.is_empty() {
-        return Err(FitError::Config { what: "a pooled fit needs at least one group of samples".into() });
+        return Err(FitError::Config {
+            what: "a pooled fit needs at least one group of samples".into(),
+        });
     }
     let field = pool.field();
     opts.preview.validate("preview time")?;
@@ -193,7 +234,10 @@ pub fn fit_trial_pooled<O: Observer + ?Sized>(
     if let Some(s) = time_gap {
         s.validate("time gap")?;
         if path_tau.is_none() {
-            return Err(FitError::Config { what: "a time gap is a parameter of the path model only; this field is the paper's".into() });
+            return Err(FitError::Config {
+                what: "a time gap is a parameter of the path model only; this field is the paper's"
+                    .into(),
+            });
         }
     }
     // A fixed time gap replaces the field's; a search starts from the field's.
@@ -208,14 +252,21 @@ pub fn fit_trial_pooled<O: Observer + ?Sized>(
     };
     let field = pool.field();
     let parallel = opts.fit.parallel;
-    let tau_fixed = !matches!(&tau_search, Some(Search::Grid(_)) | Some(Search::Continuous { .. }));
+    let tau_fixed = !matches!(
+        &tau_search,
+        Some(Search::Grid(_)) | Some(Search::Continuous { .. })
+    );
     if let (Search::Fixed(p), None, true) = (&opts.preview, &opts.width, tau_fixed) {
         // Nothing to choose: one data set, one fit.
         let data = pool.map(|f| f.with_preview(*p))?.build(parallel)?;
         let estimate = fit(&data, &opts.fit, observer)?;
         let time_gap = tau_search.map(|s| {
             let t = field.path_risk().expect("path field").time_gap;
-            TimeGapChoice { value: t, search: s, profile: fixed_profile(t, estimate.loglik) }
+            TimeGapChoice {
+                value: t,
+                search: s,
+                profile: fixed_profile(t, estimate.loglik),
+            }
         });
         let profile = fixed_profile(*p, estimate.loglik);
         return Ok(TrialFit {
@@ -229,7 +280,10 @@ pub fn fit_trial_pooled<O: Observer + ?Sized>(
             preview_uncertainty: None,
         });
     }
-    let quick = FitOptions { intervals: false, ..opts.fit.clone() };
+    let quick = FitOptions {
+        intervals: false,
+        ..opts.fit.clone()
+    };
 
     // 1. Preview time at the course's width (and the field's time gap). A continuous
     // search scans its range finely (the profile is not unimodal: see docs/src/fitting.md) and
@@ -237,9 +291,22 @@ pub fn fit_trial_pooled<O: Observer + ?Sized>(
     // can tell apart at one preview time and not at the next does not make the profile jump.
     let base_width = field.course().obstacle_diameter();
     let (preview_search, pquick) = match &opts.preview {
-        Search::Continuous { lo, hi, tol, coarse } => (
-            Search::Continuous { lo: *lo, hi: *hi, tol: *tol, coarse: preview_step(*lo, *hi, *tol, *coarse) },
-            FitOptions { cap_weights: true, ..quick.clone() },
+        Search::Continuous {
+            lo,
+            hi,
+            tol,
+            coarse,
+        } => (
+            Search::Continuous {
+                lo: *lo,
+                hi: *hi,
+                tol: *tol,
+                coarse: preview_step(*lo, *hi, *tol, *coarse),
+            },
+            FitOptions {
+                cap_weights: true,
+                ..quick.clone()
+            },
         ),
         s => (s.clone(), quick.clone()),
     };
@@ -248,7 +315,10 @@ pub fn fit_trial_pooled<O: Observer + ?Sized>(
     let pprof = maximize(&preview_search, |p| {
         let data = pool.map(|f| f.with_preview(p))?.build(parallel)?;
         let est = fit(&data, &pquick, &mut ())?;
-        Ok((est.loglik, ((data.feature_bytes() <= KEEP_BYTES).then_some(data), est)))
+        Ok((
+            est.loglik,
+            ((data.feature_bytes() <= KEEP_BYTES).then_some(data), est),
+        ))
     })?;
     let preview = pprof.best;
     let (preview_profile, (mut data, mut est)) = strip(pprof);
@@ -258,12 +328,23 @@ pub fn fit_trial_pooled<O: Observer + ?Sized>(
     let mut time_gap_choice = None;
     if let Some(ts) = tau_search {
         if let Search::Fixed(t) = ts {
-            time_gap_choice = Some(TimeGapChoice { value: t, search: ts, profile: fixed_profile(t, est.loglik) });
+            time_gap_choice = Some(TimeGapChoice {
+                value: t,
+                search: ts,
+                profile: fixed_profile(t, est.loglik),
+            });
         } else {
             let mut start_t = Some(finite_start(&est));
             let tprof = maximize(&ts, |tau| {
                 let d = at_p.map(|f| f.with_time_gap(tau))?.build(parallel)?;
-                let e = fit(&d, &FitOptions { start: start_t.clone(), ..quick.clone() }, &mut ())?;
+                let e = fit(
+                    &d,
+                    &FitOptions {
+                        start: start_t.clone(),
+                        ..quick.clone()
+                    },
+                    &mut (),
+                )?;
                 start_t = Some(finite_start(&e));
                 Ok((e.loglik, (d, e)))
             })?;
@@ -272,7 +353,11 @@ pub fn fit_trial_pooled<O: Observer + ?Sized>(
             data = Some(d);
             est = e;
             at_p = at_p.map(|f| f.with_time_gap(tau))?;
-            time_gap_choice = Some(TimeGapChoice { value: tau, search: ts, profile: tp });
+            time_gap_choice = Some(TimeGapChoice {
+                value: tau,
+                search: ts,
+                profile: tp,
+            });
         }
     }
 
@@ -283,7 +368,14 @@ pub fn fit_trial_pooled<O: Observer + ?Sized>(
         let mut start_w = Some(finite_start(&est));
         let wprof = maximize(ws, |w| {
             let d = at_p.map(|f| with_kernel_width(f, w))?.build(parallel)?;
-            let e = fit(&d, &FitOptions { start: start_w.clone(), ..quick.clone() }, &mut ())?;
+            let e = fit(
+                &d,
+                &FitOptions {
+                    start: start_w.clone(),
+                    ..quick.clone()
+                },
+                &mut (),
+            )?;
             start_w = Some(finite_start(&e));
             Ok((e.loglik, (d, e)))
         })?;
@@ -297,7 +389,10 @@ pub fn fit_trial_pooled<O: Observer + ?Sized>(
     // 4. The final fit with uncertainty, started at the profile's answer (without
     // intervals the profile's own fit at the best value is the answer).
     let estimate = if opts.fit.intervals {
-        let final_opts = FitOptions { start: Some(finite_start(&est)), ..opts.fit.clone() };
+        let final_opts = FitOptions {
+            start: Some(finite_start(&est)),
+            ..opts.fit.clone()
+        };
         // Not kept by the preview profile (large data, no later search): built again.
         let data = match data.take() {
             Some(d) => d,
@@ -318,8 +413,17 @@ pub fn fit_trial_pooled<O: Observer + ?Sized>(
                 Some(_) => at_p.map(|f| with_kernel_width(f, width))?,
                 None => at_p.clone(),
             };
-            let rescan = time_gap_choice.as_ref().is_some_and(|t| !matches!(t.search, Search::Fixed(_))) || opts.width.is_some();
-            Some(joint_preview_intervals(&at, &preview_profile, rescan, *coarse, &opts.fit)?)
+            let rescan = time_gap_choice
+                .as_ref()
+                .is_some_and(|t| !matches!(t.search, Search::Fixed(_)))
+                || opts.width.is_some();
+            Some(joint_preview_intervals(
+                &at,
+                &preview_profile,
+                rescan,
+                *coarse,
+                &opts.fit,
+            )?)
         }
         _ => None,
     };
@@ -346,7 +450,14 @@ fn joint_preview_intervals(
     fit_opts: &FitOptions,
 ) -> Result<PreviewUncertainty, FitError> {
     let parallel = fit_opts.parallel;
-    let quick = FitOptions { intervals: false, cap_weights: true, bootstrap: None, start: None, reference_loglik: None, ..fit_opts.clone() };
+    let quick = FitOptions {
+        intervals: false,
+        cap_weights: true,
+        bootstrap: None,
+        start: None,
+        reference_loglik: None,
+        ..fit_opts.clone()
+    };
     let points: Vec<(f64, f64)> = if rescan {
         let mut v = Vec::with_capacity(profile.points.len());
         for q in &profile.points {
@@ -360,9 +471,13 @@ fn joint_preview_intervals(
     let best = points.iter().map(|q| q.1).fold(f64::NEG_INFINITY, f64::max);
     let half = 0.5 * chi2_1_quantile(fit_opts.level);
     let threshold = best - half;
-    let inside: Vec<usize> = (0..points.len()).filter(|&i| points[i].1 >= threshold).collect();
+    let inside: Vec<usize> = (0..points.len())
+        .filter(|&i| points[i].1 >= threshold)
+        .collect();
     if inside.is_empty() {
-        return Err(FitError::Config { what: "the preview profile has no finite log-likelihood".into() });
+        return Err(FitError::Config {
+            what: "the preview profile has no finite log-likelihood".into(),
+        });
     }
     let (first, last) = (inside[0], inside[inside.len() - 1]);
     // The crossing between an inside and an outside point, found on the profile itself: the
@@ -391,17 +506,39 @@ fn joint_preview_intervals(
         // most its width).
         Ok(b)
     };
-    let lower = if first > 0 { cross(first, first - 1)? } else { points[0].0 };
-    let upper = if last + 1 < points.len() { cross(last, last + 1)? } else { points[last].0 };
+    let lower = if first > 0 {
+        cross(first, first - 1)?
+    } else {
+        points[0].0
+    };
+    let upper = if last + 1 < points.len() {
+        cross(last, last + 1)?
+    } else {
+        points[last].0
+    };
     let mut weights: Vec<Option<Interval>> = Vec::new();
-    let opts = FitOptions { intervals: true, cap_weights: true, bootstrap: None, start: None, reference_loglik: Some(best), ..fit_opts.clone() };
+    let opts = FitOptions {
+        intervals: true,
+        cap_weights: true,
+        bootstrap: None,
+        start: None,
+        reference_loglik: Some(best),
+        ..fit_opts.clone()
+    };
     let mut start: Option<Vec<f64>> = None;
     let mut previews: Vec<f64> = inside.iter().map(|&i| points[i].0).chain(extra).collect();
     previews.sort_by(f64::total_cmp);
     for &p in &previews {
         let d = pool.map(|f| f.with_preview(p))?.build(parallel)?;
         // Neighbouring previews have nearby weights: start from the previous answer.
-        let e = fit(&d, &FitOptions { start: start.take(), ..opts.clone() }, &mut ())?;
+        let e = fit(
+            &d,
+            &FitOptions {
+                start: start.take(),
+                ..opts.clone()
+            },
+            &mut (),
+        )?;
         start = Some(finite_start(&e));
         if weights.is_empty() {
             weights = vec![None; e.weights.len()];
@@ -415,7 +552,11 @@ fn joint_preview_intervals(
                         (Some(a), Some(b)) => Some(a.max(b)),
                         _ => None,
                     };
-                    Interval { lower: o.lower.min(iv.lower), upper, unbounded_above: upper.is_none() }
+                    Interval {
+                        lower: o.lower.min(iv.lower),
+                        upper,
+                        unbounded_above: upper.is_none(),
+                    }
                 }
             });
         }
@@ -442,10 +583,17 @@ impl<'a> Pool<'a> {
     }
 
     /// Every group's field transformed by `f`.
-    fn map<E: Into<FitError>>(&self, f: impl Fn(&RiskField) -> Result<RiskField, E>) -> Result<Pool<'a>, FitError> {
+    fn map<E: Into<FitError>>(
+        &self,
+        f: impl Fn(&RiskField) -> Result<RiskField, E>,
+    ) -> Result<Pool<'a>, FitError> {
         let mut v = Vec::with_capacity(self.0.len());
         for g in &self.0 {
-            v.push(Group { field: f(&g.field).map_err(Into::into)?, samples: g.samples, users: g.users });
+            v.push(Group {
+                field: f(&g.field).map_err(Into::into)?,
+                samples: g.samples,
+                users: g.users,
+            });
         }
         Ok(Pool(v))
     }
@@ -458,7 +606,13 @@ impl<'a> Pool<'a> {
 
 /// Builds the data set of `samples` at the given preview time and width (for callers that
 /// want the likelihood data itself, e.g. benchmarks).
-pub fn dataset_at(field: &RiskField, samples: &[Sample], preview: f64, width: Option<f64>, parallel: bool) -> Result<Dataset, FitError> {
+pub fn dataset_at(
+    field: &RiskField,
+    samples: &[Sample],
+    preview: f64,
+    width: Option<f64>,
+    parallel: bool,
+) -> Result<Dataset, FitError> {
     let f = field.with_preview(preview)?;
     let f = match width {
         Some(w) => with_kernel_width(&f, w)?,

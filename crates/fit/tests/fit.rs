@@ -10,24 +10,40 @@ use std::sync::Arc;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use riskfield_fit::driving::{build_dataset, derive_controls, samples_from_rows, segment_by_obstacles, Sample};
+use riskfield_fit::driving::{
+    build_dataset, derive_controls, samples_from_rows, segment_by_obstacles, Sample,
+};
 use riskfield_fit::profile1d::Search;
 use riskfield_fit::trial::{fit_trial, TrialOptions};
 use riskfield_fit::{fit, Cost, Dataset, FitOptions, NegLogLik, Reason};
 use riskfield_model::{
-    simulate, Axis, ControlGrid, Course, CourseFile, LogRow, Model, ObstacleTerm, Policy, RiskParams, Sampler, State,
+    simulate, Axis, ControlGrid, Course, CourseFile, LogRow, Model, ObstacleTerm, Policy,
+    RiskParams, Sampler, State,
 };
 
 /// A 3 km gently curving course with four tires on the centre line.
 fn course_with(offset: f64) -> Arc<Course> {
     let f = |x: f64| 30.0 * (x / 300.0).sin();
-    let pts: Vec<[f64; 2]> = (0..=600).map(|i| i as f64 * 5.0).map(|x| [x, f(x)]).collect();
-    let obst: Vec<[f64; 2]> = [400.0, 900.0, 1400.0, 1900.0].iter().map(|&x| [x, f(x) + offset]).collect();
+    let pts: Vec<[f64; 2]> = (0..=600)
+        .map(|i| i as f64 * 5.0)
+        .map(|x| [x, f(x)])
+        .collect();
+    let obst: Vec<[f64; 2]> = [400.0, 900.0, 1400.0, 1900.0]
+        .iter()
+        .map(|&x| [x, f(x) + offset])
+        .collect();
     Arc::new(Course::new(CourseFile::new(pts, obst)).unwrap())
 }
 
 fn model(course: &Arc<Course>, grid: ControlGrid, p: [f64; 5], preview: f64) -> Model {
-    Model::new(course.clone(), grid, RiskParams::from_array(p).unwrap(), preview, ObstacleTerm::Paper).unwrap()
+    Model::new(
+        course.clone(),
+        grid,
+        RiskParams::from_array(p).unwrap(),
+        preview,
+        ObstacleTerm::Paper,
+    )
+    .unwrap()
 }
 
 fn trial(m: &Model, steps: usize, seed: u64) -> Vec<LogRow> {
@@ -35,7 +51,9 @@ fn trial(m: &Model, steps: usize, seed: u64) -> Vec<LogRow> {
 }
 
 fn samples(m: &Model, rows: &[LogRow]) -> Vec<Sample> {
-    samples_from_rows(rows, m.field().grid(), 1, "sim").unwrap().samples
+    samples_from_rows(rows, m.field().grid(), 1, "sim")
+        .unwrap()
+        .samples
 }
 
 const MEDIAN: [f64; 5] = [0.544, 16.349, 0.0, 1.416, 40.782];
@@ -47,7 +65,7 @@ fn recovers_parameters_at_five_points() {
     let points: [[f64; 5]; 5] = [
         MEDIAN,
         [0.3, 40.0, 0.01, 3.0, 20.0],
-        [0.9, 0.0, 0.02, 0.5, 80.0], // B = 0
+        [0.9, 0.0, 0.02, 0.5, 80.0],   // B = 0
         [0.5, 100.0, 0.0, 10.0, 15.0], // C = 0
         [0.25, 5.0, 0.005, 1.0, 60.0],
     ];
@@ -57,30 +75,62 @@ fn recovers_parameters_at_five_points() {
         let data = build_dataset(m.field(), &s, true).unwrap();
         let est = fit(&data, &FitOptions::default(), &mut ()).unwrap();
         let ll_true = -NegLogLik::new(&data).cost(truth);
-        assert!(est.loglik >= ll_true - 1e-9, "point {n}: fitted loglik {} below truth {ll_true}", est.loglik);
+        assert!(
+            est.loglik >= ll_true - 1e-9,
+            "point {n}: fitted loglik {} below truth {ll_true}",
+            est.loglik
+        );
         for (c, w) in est.weights.iter().enumerate() {
             let t = truth[c];
             let iv = w.interval.expect("intervals were asked for");
             if w.name == "B" {
                 let contains = iv.lower <= t && iv.upper.is_none_or(|u| t <= u);
-                assert!(contains || w.unidentified.is_some(), "point {n}: B interval {iv:?} misses {t}");
+                assert!(
+                    contains || w.unidentified.is_some(),
+                    "point {n}: B interval {iv:?} misses {t}"
+                );
                 if t == 0.0 {
                     // Either flagged, or found at the bound with an interval reaching 0.
-                    assert!(w.unidentified.is_some() || (w.value == Some(0.0) || iv.lower == 0.0), "{w:?}");
+                    assert!(
+                        w.unidentified.is_some() || (w.value == Some(0.0) || iv.lower == 0.0),
+                        "{w:?}"
+                    );
                 }
                 continue;
             }
-            assert!(w.unidentified.is_none(), "point {n}: {} flagged: {:?}", w.name, w.unidentified);
+            assert!(
+                w.unidentified.is_none(),
+                "point {n}: {} flagged: {:?}",
+                w.name,
+                w.unidentified
+            );
             let v = w.value.unwrap();
             match w.std_err {
-                Some(se) => assert!((v - t).abs() <= 3.0 * se, "point {n}: {} = {v} +- {se}, truth {t}", w.name),
+                Some(se) => assert!(
+                    (v - t).abs() <= 3.0 * se,
+                    "point {n}: {} = {v} +- {se}, truth {t}",
+                    w.name
+                ),
                 None => {
-                    assert!(w.at_bound, "point {n}: {} has no standard error but is not at the bound", w.name);
-                    assert!(iv.lower == 0.0 && iv.upper.unwrap() >= t, "point {n}: {} interval {iv:?}", w.name);
+                    assert!(
+                        w.at_bound,
+                        "point {n}: {} has no standard error but is not at the bound",
+                        w.name
+                    );
+                    assert!(
+                        iv.lower == 0.0 && iv.upper.unwrap() >= t,
+                        "point {n}: {} interval {iv:?}",
+                        w.name
+                    );
                 }
             }
             if t == 0.0 {
-                assert!(iv.lower == 0.0, "point {n}: {} = 0 not inside [{}, ..]", w.name, iv.lower);
+                assert!(
+                    iv.lower == 0.0,
+                    "point {n}: {} = 0 not inside [{}, ..]",
+                    w.name,
+                    iv.lower
+                );
             }
         }
     }
@@ -107,7 +157,11 @@ fn profile_intervals_cover_the_truth() {
             .iter()
             .zip(&policies)
             .enumerate()
-            .map(|(i, (st, p))| Sample { t: i as f64 * 0.1, state: *st, control: sampler.sample(p) })
+            .map(|(i, (st, p))| Sample {
+                t: i as f64 * 0.1,
+                state: *st,
+                control: sampler.sample(p),
+            })
             .collect();
         let data = build_dataset(m.field(), &s, true).unwrap();
         let est = fit(&data, &FitOptions::default(), &mut ()).unwrap();
@@ -119,9 +173,16 @@ fn profile_intervals_cover_the_truth() {
         }
         at_bound_c += est.weights[2].at_bound as usize;
     }
-    eprintln!("coverage over {reps}: A {} B {} C {} D {} E {}; C at bound {at_bound_c}", covered[0], covered[1], covered[2], covered[3], covered[4]);
+    eprintln!(
+        "coverage over {reps}: A {} B {} C {} D {} E {}; C at bound {at_bound_c}",
+        covered[0], covered[1], covered[2], covered[3], covered[4]
+    );
     for c in [0, 2, 3, 4] {
-        assert!(covered[c] >= 90, "weight {c}: {} of {reps} intervals cover the truth", covered[c]);
+        assert!(
+            covered[c] >= 90,
+            "weight {c}: {} of {reps} intervals cover the truth",
+            covered[c]
+        );
     }
 }
 
@@ -133,7 +194,10 @@ fn matches_brute_force_on_a_tiny_problem() {
     let mut d = Dataset::new(["a", "b"]);
     for _ in 0..60 {
         let f: Vec<f64> = (0..8 * 2).map(|_| rng.gen_range(0.0..2.0)).collect();
-        let e: Vec<f64> = f.chunks(2).map(|r| r[0] * truth[0] + r[1] * truth[1]).collect();
+        let e: Vec<f64> = f
+            .chunks(2)
+            .map(|r| r[0] * truth[0] + r[1] * truth[1])
+            .collect();
         let p = Policy::from_energies(&e);
         let u: f64 = rng.gen();
         let mut acc = 0.0;
@@ -157,9 +221,21 @@ fn matches_brute_force_on_a_tiny_problem() {
         }
     }
     let x = est.values_used();
-    assert!(-est.loglik <= best.0 + 1e-12, "fit {} vs brute force {}", -est.loglik, best.0);
-    assert!(best.0 - -est.loglik < 1e-3, "brute force should be close: {}", best.0 + est.loglik);
-    assert!((x[0] - best.1).abs() <= 0.04 && (x[1] - best.2).abs() <= 0.08, "{x:?} vs {best:?}");
+    assert!(
+        -est.loglik <= best.0 + 1e-12,
+        "fit {} vs brute force {}",
+        -est.loglik,
+        best.0
+    );
+    assert!(
+        best.0 - -est.loglik < 1e-3,
+        "brute force should be close: {}",
+        best.0 + est.loglik
+    );
+    assert!(
+        (x[0] - best.1).abs() <= 0.04 && (x[1] - best.2).abs() <= 0.08,
+        "{x:?} vs {best:?}"
+    );
 
     // A weight at its bound: flip the sign of the truth's effect of feature b by making the
     // observed control the one with the largest b more often; the fit must put b at 0
@@ -168,8 +244,14 @@ fn matches_brute_force_on_a_tiny_problem() {
     let mut rng = ChaCha8Rng::seed_from_u64(6);
     for _ in 0..80 {
         let f: Vec<f64> = (0..6 * 2).map(|_| rng.gen_range(0.0..2.0)).collect();
-        let obs = (0..6).max_by(|&p, &q| f[2 * p + 1].total_cmp(&f[2 * q + 1])).unwrap();
-        let obs = if rng.gen_bool(0.5) { obs } else { rng.gen_range(0..6) };
+        let obs = (0..6)
+            .max_by(|&p, &q| f[2 * p + 1].total_cmp(&f[2 * q + 1]))
+            .unwrap();
+        let obs = if rng.gen_bool(0.5) {
+            obs
+        } else {
+            rng.gen_range(0..6)
+        };
         d2.push(&f, obs).unwrap();
     }
     let est = fit(&d2, &FitOptions::default(), &mut ()).unwrap();
@@ -190,15 +272,30 @@ fn matches_brute_force_on_a_tiny_problem() {
 #[test]
 fn loglik_is_never_below_the_truth() {
     let course = course_with(0.0);
-    let grid = ControlGrid::new(Axis::new(-1.0, 1.0, 9).unwrap(), Axis::new(-0.5, 0.5, 9).unwrap());
+    let grid = ControlGrid::new(
+        Axis::new(-1.0, 1.0, 9).unwrap(),
+        Axis::new(-0.5, 0.5, 9).unwrap(),
+    );
     for seed in 0..4 {
         let truth = [0.3 + 0.1 * seed as f64, 10.0, 0.01 * seed as f64, 1.0, 30.0];
         let m = model(&course, grid.clone(), truth, 1.0);
         let s = samples(&m, &trial(&m, 150, seed));
         let data = build_dataset(m.field(), &s, true).unwrap();
-        let est = fit(&data, &FitOptions { intervals: false, ..Default::default() }, &mut ()).unwrap();
+        let est = fit(
+            &data,
+            &FitOptions {
+                intervals: false,
+                ..Default::default()
+            },
+            &mut (),
+        )
+        .unwrap();
         let ll_true = -NegLogLik::new(&data).cost(&truth);
-        assert!(est.loglik >= ll_true - 1e-9, "seed {seed}: {} < {ll_true}", est.loglik);
+        assert!(
+            est.loglik >= ll_true - 1e-9,
+            "seed {seed}: {} < {ll_true}",
+            est.loglik
+        );
         assert!(est.kkt_residual.is_finite());
     }
 }
@@ -207,9 +304,15 @@ fn loglik_is_never_below_the_truth() {
 fn constant_feature_is_named() {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut d = Dataset::new(["A", "B", "C"]);
-    d.set_descriptions(vec!["dc^2".into(), "obstacle_kernel".into(), "speed_error^2".into()]);
+    d.set_descriptions(vec![
+        "dc^2".into(),
+        "obstacle_kernel".into(),
+        "speed_error^2".into(),
+    ]);
     for _ in 0..50 {
-        let f: Vec<f64> = (0..10).flat_map(|_| [rng.gen_range(0.0..2.0), 0.7, rng.gen_range(0.0..1.0)]).collect();
+        let f: Vec<f64> = (0..10)
+            .flat_map(|_| [rng.gen_range(0.0..2.0), 0.7, rng.gen_range(0.0..1.0)])
+            .collect();
         d.push(&f, rng.gen_range(0..10)).unwrap();
     }
     let est = fit(&d, &FitOptions::default(), &mut ()).unwrap();
@@ -217,7 +320,12 @@ fn constant_feature_is_named() {
     assert_eq!(b.value, None);
     let u = b.unidentified.as_ref().unwrap();
     assert_eq!(u.reason, Reason::Constant);
-    assert!(u.message.starts_with("B is not identified by these data") && u.message.contains("obstacle_kernel"), "{}", u.message);
+    assert!(
+        u.message.starts_with("B is not identified by these data")
+            && u.message.contains("obstacle_kernel"),
+        "{}",
+        u.message
+    );
     assert!(est.weights[0].value.is_some() && est.weights[2].value.is_some());
 }
 
@@ -228,7 +336,9 @@ fn weight_that_runs_to_infinity_is_reported_not_printed() {
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let mut d = Dataset::new(["a", "b"]);
     for _ in 0..100 {
-        let mut f: Vec<f64> = (0..12).flat_map(|_| [rng.gen_range(0.0..2.0), rng.gen_range(0.1..1.0)]).collect();
+        let mut f: Vec<f64> = (0..12)
+            .flat_map(|_| [rng.gen_range(0.0..2.0), rng.gen_range(0.1..1.0)])
+            .collect();
         let obs = rng.gen_range(0..12);
         f[2 * obs + 1] = 0.0;
         // A tie with the observed control in b survives in the limit.
@@ -261,14 +371,23 @@ fn b_is_flagged_when_the_tires_are_out_of_reach() {
     // Tires 4 m beside the centre line: a lane-keeping driver never previews onto them, so
     // nothing in the data bounds B from above.
     let course = course_with(4.0);
-    let m = model(&course, ControlGrid::paper_default(), [0.544, 0.0, 0.0, 1.416, 40.782], 1.2);
+    let m = model(
+        &course,
+        ControlGrid::paper_default(),
+        [0.544, 0.0, 0.0, 1.416, 40.782],
+        1.2,
+    );
     let s = samples(&m, &trial(&m, 1200, 3));
     let data = build_dataset(m.field(), &s, true).unwrap();
     let est = fit(&data, &FitOptions::default(), &mut ()).unwrap();
     let b = &est.weights[1];
     assert_eq!(b.value, None, "{b:?}");
     let u = b.unidentified.as_ref().unwrap();
-    assert!(u.message.starts_with("B is not identified by these data"), "{}", u.message);
+    assert!(
+        u.message.starts_with("B is not identified by these data"),
+        "{}",
+        u.message
+    );
     for w in [0, 3, 4] {
         assert!(est.weights[w].value.is_some(), "{:?}", est.weights[w]);
     }
@@ -281,12 +400,39 @@ fn preview_time_is_recovered() {
     let m = model(&course, ControlGrid::paper_default(), MEDIAN, 1.0);
     let s = samples(&m, &trial(&m, 1200, 11));
     let field = m.field().clone();
-    let quick = FitOptions { intervals: false, ..Default::default() };
-    let grid = fit_trial(&field, &s, &TrialOptions { preview: Search::paper_previews(), width: None, fit: quick.clone() }, &mut ()).unwrap();
+    let quick = FitOptions {
+        intervals: false,
+        ..Default::default()
+    };
+    let grid = fit_trial(
+        &field,
+        &s,
+        &TrialOptions {
+            preview: Search::paper_previews(),
+            width: None,
+            fit: quick.clone(),
+        },
+        &mut (),
+    )
+    .unwrap();
     assert_eq!(grid.preview, 1.0);
     assert!(!grid.preview_profile.on_edge);
-    let cont = fit_trial(&field, &s, &TrialOptions { preview: Search::continuous(0.2, 3.0, 0.01), width: None, fit: quick }, &mut ()).unwrap();
-    assert!((cont.preview - 1.0).abs() < 0.1, "best preview {}", cont.preview);
+    let cont = fit_trial(
+        &field,
+        &s,
+        &TrialOptions {
+            preview: Search::continuous(0.2, 3.0, 0.01),
+            width: None,
+            fit: quick,
+        },
+        &mut (),
+    )
+    .unwrap();
+    assert!(
+        (cont.preview - 1.0).abs() < 0.1,
+        "best preview {}",
+        cont.preview
+    );
     assert!(!cont.preview_profile.on_edge);
     assert!(cont.estimate.loglik >= grid.estimate.loglik - 1e-6);
 }
@@ -297,7 +443,13 @@ fn derived_controls_match_the_logged_ones() {
     let m = model(&course, ControlGrid::paper_default(), MEDIAN, 1.2);
     let rows = trial(&m, 200, 4);
     let logged = samples(&m, &rows);
-    let bare: Vec<LogRow> = rows.iter().map(|r| LogRow { control: None, ..*r }).collect();
+    let bare: Vec<LogRow> = rows
+        .iter()
+        .map(|r| LogRow {
+            control: None,
+            ..*r
+        })
+        .collect();
     let derived = samples_from_rows(&bare, m.field().grid(), 1, "bare").unwrap();
     assert!(derived.derived);
     assert_eq!(derived.samples.len(), rows.len() - 1);
@@ -311,8 +463,16 @@ fn derived_controls_match_the_logged_ones() {
     assert!((u[5].u1 - (raw[4].u1 + raw[5].u1 + raw[6].u1) / 3.0).abs() < 1e-12);
     // Heading wraps: psi falling by 2 pi - 0.02 is a turn of +0.02.
     let wrap = vec![
-        LogRow { t: 0.0, state: State::new(0.0, 0.0, 20.0, 3.0), control: None },
-        LogRow { t: 0.1, state: State::new(2.0, 0.0, 20.0, 3.0 - 2.0 * std::f64::consts::PI + 0.02), control: None },
+        LogRow {
+            t: 0.0,
+            state: State::new(0.0, 0.0, 20.0, 3.0),
+            control: None,
+        },
+        LogRow {
+            t: 0.1,
+            state: State::new(2.0, 0.0, 20.0, 3.0 - 2.0 * std::f64::consts::PI + 0.02),
+            control: None,
+        },
     ];
     let u = derive_controls(&wrap, 1);
     assert!((u[0].u2 - 0.2).abs() < 1e-9, "{}", u[0].u2);
@@ -325,9 +485,16 @@ fn segments_split_at_midpoints() {
     let mid = 0.5 * (st[0] + st[1]);
     let mk = |s: f64| {
         let ([x, y], psi) = course.point_at(s);
-        Sample { t: 0.0, state: State::new(x, y, 20.0, psi), control: 0 }
+        Sample {
+            t: 0.0,
+            state: State::new(x, y, 20.0, psi),
+            control: 0,
+        }
     };
-    let ss: Vec<Sample> = [10.0, mid - 1.0, mid + 1.0, st[3] + 100.0].iter().map(|&s| mk(s)).collect();
+    let ss: Vec<Sample> = [10.0, mid - 1.0, mid + 1.0, st[3] + 100.0]
+        .iter()
+        .map(|&s| mk(s))
+        .collect();
     let segs = segment_by_obstacles(&course, &ss);
     assert_eq!(segs.len(), 4);
     assert_eq!(segs[0].samples, vec![0, 1]);
@@ -341,12 +508,26 @@ fn segments_split_at_midpoints() {
 #[test]
 fn bad_logs_end_with_one_line_errors() {
     let grid = ControlGrid::paper_default();
-    let row = |t: f64| LogRow { t, state: State::new(0.0, 0.0, 20.0, 0.0), control: None };
-    let e = samples_from_rows(&[row(0.0), row(0.1)], &grid, 1, "short.csv").unwrap_err().to_string();
-    assert!(e.starts_with("short.csv: only 2 data rows; fitting needs at least 3"), "{e}");
+    let row = |t: f64| LogRow {
+        t,
+        state: State::new(0.0, 0.0, 20.0, 0.0),
+        control: None,
+    };
+    let e = samples_from_rows(&[row(0.0), row(0.1)], &grid, 1, "short.csv")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.starts_with("short.csv: only 2 data rows; fitting needs at least 3"),
+        "{e}"
+    );
     assert!(!e.contains('\n'));
-    let e = samples_from_rows(&[row(0.0), row(0.0), row(0.0)], &grid, 1, "flat.csv").unwrap_err().to_string();
-    assert!(e.contains("flat.csv") && e.contains("time does not increase"), "{e}");
+    let e = samples_from_rows(&[row(0.0), row(0.0), row(0.0)], &grid, 1, "flat.csv")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("flat.csv") && e.contains("time does not increase"),
+        "{e}"
+    );
     assert!(samples_from_rows(&[row(0.0), row(0.1), row(0.2)], &grid, 0, "w.csv").is_err());
     // Through the model's CSV reader: constant time names the file and the line.
     let dir = tempfile::tempdir().unwrap();
@@ -361,21 +542,41 @@ fn bad_logs_end_with_one_line_errors() {
 fn kernel_width_profile_prefers_the_true_width() {
     // A driver who keeps well clear of tires through a wide kernel (d_o = 1.5 m).
     let f = |x: f64| 30.0 * (x / 300.0).sin();
-    let pts: Vec<[f64; 2]> = (0..=600).map(|i| i as f64 * 5.0).map(|x| [x, f(x)]).collect();
-    let obst: Vec<[f64; 2]> = [400.0, 900.0, 1400.0, 1900.0].iter().map(|&x| [x, f(x)]).collect();
+    let pts: Vec<[f64; 2]> = (0..=600)
+        .map(|i| i as f64 * 5.0)
+        .map(|x| [x, f(x)])
+        .collect();
+    let obst: Vec<[f64; 2]> = [400.0, 900.0, 1400.0, 1900.0]
+        .iter()
+        .map(|&x| [x, f(x)])
+        .collect();
     let mut file = CourseFile::new(pts, obst);
     file.obstacle_diameter = 1.5;
     let wide = Arc::new(Course::new(file.clone()).unwrap());
-    let m = model(&wide, ControlGrid::paper_default(), [0.544, 100.0, 0.0, 1.416, 40.782], 1.2);
+    let m = model(
+        &wide,
+        ControlGrid::paper_default(),
+        [0.544, 100.0, 0.0, 1.416, 40.782],
+        1.2,
+    );
     let s = samples(&m, &trial(&m, 1200, 21));
     // Fit on the paper's course (d_o = 0.3) and let the width profile find 1.5.
     file.obstacle_diameter = 0.3;
     let paper = Arc::new(Course::new(file).unwrap());
-    let field = riskfield_model::RiskField::new(paper, ControlGrid::paper_default(), 1.2, ObstacleTerm::Paper).unwrap();
+    let field = riskfield_model::RiskField::new(
+        paper,
+        ControlGrid::paper_default(),
+        1.2,
+        ObstacleTerm::Paper,
+    )
+    .unwrap();
     let opts = TrialOptions {
         preview: Search::Fixed(1.2),
         width: Some(Search::Grid(vec![0.3, 0.75, 1.5, 3.0])),
-        fit: FitOptions { intervals: false, ..Default::default() },
+        fit: FitOptions {
+            intervals: false,
+            ..Default::default()
+        },
     };
     let t = fit_trial(&field, &s, &opts, &mut ()).unwrap();
     let prof = t.width_profile.as_ref().unwrap();
@@ -395,7 +596,9 @@ fn collinear_features_give_no_standard_errors_but_say_why() {
                 [x, x, rng.gen_range(0.0..1.0)]
             })
             .collect();
-        let obs = (0..9).min_by(|&p, &q| (f[3 * p] + rng.gen_range(0.0..1.0)).total_cmp(&(f[3 * q] + 0.5))).unwrap();
+        let obs = (0..9)
+            .min_by(|&p, &q| (f[3 * p] + rng.gen_range(0.0..1.0)).total_cmp(&(f[3 * q] + 0.5)))
+            .unwrap();
         d.push(&f, obs).unwrap();
     }
     let est = fit(&d, &FitOptions::default(), &mut ()).unwrap();
@@ -403,7 +606,10 @@ fn collinear_features_give_no_standard_errors_but_say_why() {
     // From the symmetric start the solver splits the sum evenly, so both are free.
     assert!(x[0] > 0.0 && x[1] > 0.0, "{x:?}");
     {
-        let note = est.std_err_note.as_deref().expect("singular information is explained");
+        let note = est
+            .std_err_note
+            .as_deref()
+            .expect("singular information is explained");
         assert!(note.contains("a, b") && note.contains("singular"), "{note}");
     }
     // The sum is what the data fix: the profile of a is flat up to the optimum's sum.
@@ -427,7 +633,11 @@ fn redrawn_logs(truth: [f64; 5], reps: usize, seed: u64) -> (Model, Vec<Vec<Samp
                 .iter()
                 .zip(&policies)
                 .enumerate()
-                .map(|(i, (st, p))| Sample { t: i as f64 * 0.1, state: *st, control: sampler.sample(p) })
+                .map(|(i, (st, p))| Sample {
+                    t: i as f64 * 0.1,
+                    state: *st,
+                    control: sampler.sample(p),
+                })
                 .collect()
         })
         .collect();
@@ -460,13 +670,25 @@ fn interval_ends_never_exceed_the_estimate_or_the_cap() {
             }
             for w in &est.weights {
                 let Some(iv) = w.interval else { continue };
-                assert!(iv.lower >= 0.0 && iv.lower <= w.value_used, "B = {b} log {r}: {} lower {} above estimate {}", w.name, iv.lower, w.value_used);
+                assert!(
+                    iv.lower >= 0.0 && iv.lower <= w.value_used,
+                    "B = {b} log {r}: {} lower {} above estimate {}",
+                    w.name,
+                    iv.lower,
+                    w.value_used
+                );
                 if w.value_used == 0.0 {
                     assert_eq!(iv.lower, 0.0);
                 }
                 if let Some(u) = &w.unidentified {
                     if let Reason::UnboundedAbove { cap } = u.reason {
-                        assert!(iv.lower <= cap, "B = {b} log {r}: {} lower {} above the cap {cap}: {}", w.name, iv.lower, u.message);
+                        assert!(
+                            iv.lower <= cap,
+                            "B = {b} log {r}: {} lower {} above the cap {cap}: {}",
+                            w.name,
+                            iv.lower,
+                            u.message
+                        );
                         if w.value_used > cap {
                             beyond += 1;
                             assert!(u.message.contains("beyond the cap"), "{}", u.message);
@@ -478,13 +700,26 @@ fn interval_ends_never_exceed_the_estimate_or_the_cap() {
             }
         }
     }
-    assert!(beyond >= 2, "the logs that triggered the bug have their maximum beyond the cap ({beyond})");
+    assert!(
+        beyond >= 2,
+        "the logs that triggered the bug have their maximum beyond the cap ({beyond})"
+    );
     let mean = |v: &[usize]| v.iter().sum::<usize>() as f64 / v.len() as f64;
     let max = |v: &[usize]| *v.iter().max().unwrap() as f64;
     eprintln!("Newton iterations: identified B {it_ident:?} (mean {:.1}), B beyond 1e4 {it_runaway:?} (mean {:.1})", mean(&it_ident), mean(&it_runaway));
     assert!(it_ident.len() >= 5 && it_runaway.len() >= 5);
-    assert!(mean(&it_runaway) <= 1.5 * mean(&it_ident), "runaway fits take {:.1} iterations on average, identified ones {:.1}", mean(&it_runaway), mean(&it_ident));
-    assert!(max(&it_runaway) <= 1.5 * max(&it_ident), "runaway fits take up to {} iterations, identified ones up to {}", max(&it_runaway), max(&it_ident));
+    assert!(
+        mean(&it_runaway) <= 1.5 * mean(&it_ident),
+        "runaway fits take {:.1} iterations on average, identified ones {:.1}",
+        mean(&it_runaway),
+        mean(&it_ident)
+    );
+    assert!(
+        max(&it_runaway) <= 1.5 * max(&it_ident),
+        "runaway fits take up to {} iterations, identified ones up to {}",
+        max(&it_runaway),
+        max(&it_ident)
+    );
 }
 
 /// The compact layout of `build_dataset` (shared, per-`u1`, sparse and dense columns) holds
@@ -511,7 +746,10 @@ fn compact_features_are_bit_for_bit_the_dense_ones() {
     }
     let w = [0.5, 20.0, 0.01, 1.4, 41.0];
     let (mut g1, mut g2) = (vec![0.0; 5], vec![0.0; 5]);
-    let (mut h1, mut h2) = (nalgebra::DMatrix::zeros(5, 5), nalgebra::DMatrix::zeros(5, 5));
+    let (mut h1, mut h2) = (
+        nalgebra::DMatrix::zeros(5, 5),
+        nalgebra::DMatrix::zeros(5, 5),
+    );
     use riskfield_fit::SecondOrder;
     let f1 = NegLogLik::new(&compact).evaluate(&w, &mut g1, &mut h1);
     let f2 = NegLogLik::new(&dense).evaluate(&w, &mut g2, &mut h2);
@@ -519,12 +757,24 @@ fn compact_features_are_bit_for_bit_the_dense_ones() {
     assert_eq!(compact.feature_stats(), dense.feature_stats());
     // 441 controls: the dense layout takes 5 x 444 x 8 bytes per sample; the compact one
     // keeps the distance term dense and little else.
-    let (pc, pd) = (compact.feature_bytes() / s.len(), dense.feature_bytes() / s.len());
+    let (pc, pd) = (
+        compact.feature_bytes() / s.len(),
+        dense.feature_bytes() / s.len(),
+    );
     eprintln!("feature bytes per sample: compact {pc}, dense {pd}");
-    assert!(pd > 17_000 && pc < 4_200, "compact {pc} vs dense {pd} bytes per sample");
+    assert!(
+        pd > 17_000 && pc < 4_200,
+        "compact {pc} vs dense {pd} bytes per sample"
+    );
     // Subsets keep the compact encoding.
     let sub = compact.subset(&[3, 1, 2]);
-    assert_eq!(sub.feature_bytes(), [3, 1, 2].iter().map(|&i| compact.subset(&[i]).feature_bytes()).sum::<usize>());
+    assert_eq!(
+        sub.feature_bytes(),
+        [3, 1, 2]
+            .iter()
+            .map(|&i| compact.subset(&[i]).feature_bytes())
+            .sum::<usize>()
+    );
     assert_eq!(sub.sample(0).block(), compact.sample(3).block());
 }
 
@@ -543,7 +793,12 @@ fn features_in_a_file_are_bit_for_bit_those_in_memory() {
     assert!(!mem.in_file());
     let mut moved = mem.clone();
     moved.set_memory_budget(0).unwrap();
-    assert!(moved.in_file() && moved.memory_bytes() < mem.memory_bytes() / 4, "{} vs {}", moved.memory_bytes(), mem.memory_bytes());
+    assert!(
+        moved.in_file() && moved.memory_bytes() < mem.memory_bytes() / 4,
+        "{} vs {}",
+        moved.memory_bytes(),
+        mem.memory_bytes()
+    );
     // Built straight into a file: 64 KB in memory, then the rest (the first block of
     // samples crosses the budget).
     let mut filled = Dataset::new(mem.names().to_vec());
@@ -551,10 +806,16 @@ fn features_in_a_file_are_bit_for_bit_those_in_memory() {
     filled.set_memory_budget(64 << 10).unwrap();
     let observed: Vec<usize> = s.iter().map(|x| x.control).collect();
     filled
-        .fill_uniform(m.field().grid().len(), &observed, true, || (Scratch::default(), FeatureMatrix::new()), |i, (sc, fm)| {
-            m.field().features(&s[i].state, sc, fm);
-            fm.as_slice()
-        })
+        .fill_uniform(
+            m.field().grid().len(),
+            &observed,
+            true,
+            || (Scratch::default(), FeatureMatrix::new()),
+            |i, (sc, fm)| {
+                m.field().features(&s[i].state, sc, fm);
+                fm.as_slice()
+            },
+        )
         .unwrap();
     assert!(filled.in_file());
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
@@ -562,17 +823,39 @@ fn features_in_a_file_are_bit_for_bit_those_in_memory() {
         assert_eq!(d.len(), mem.len());
         assert_eq!(d.feature_bytes(), mem.feature_bytes());
         for i in (0..mem.len()).rev() {
-            assert_eq!(bits(d.sample(i).block()), bits(mem.sample(i).block()), "sample {i}");
+            assert_eq!(
+                bits(d.sample(i).block()),
+                bits(mem.sample(i).block()),
+                "sample {i}"
+            );
         }
         let w = [0.5, 20.0, 0.01, 1.4, 41.0];
         let (mut g1, mut g2) = (vec![0.0; 5], vec![0.0; 5]);
-        let (mut h1, mut h2) = (nalgebra::DMatrix::zeros(5, 5), nalgebra::DMatrix::zeros(5, 5));
+        let (mut h1, mut h2) = (
+            nalgebra::DMatrix::zeros(5, 5),
+            nalgebra::DMatrix::zeros(5, 5),
+        );
         let f1 = NegLogLik::new(&mem).evaluate(&w, &mut g1, &mut h1);
         let f2 = NegLogLik::new(d).evaluate(&w, &mut g2, &mut h2);
-        assert_eq!((f1.to_bits(), bits(&g1), bits(h1.as_slice())), (f2.to_bits(), bits(&g2), bits(h2.as_slice())));
-        let opts = FitOptions { bootstrap: Some(riskfield_fit::Bootstrap { replicates: 3, seed: 9 }), ..FitOptions::default() };
-        let (a, b) = (fit(&mem, &opts, &mut ()).unwrap(), fit(d, &opts, &mut ()).unwrap());
+        assert_eq!(
+            (f1.to_bits(), bits(&g1), bits(h1.as_slice())),
+            (f2.to_bits(), bits(&g2), bits(h2.as_slice()))
+        );
+        let opts = FitOptions {
+            bootstrap: Some(riskfield_fit::Bootstrap {
+                replicates: 3,
+                seed: 9,
+            }),
+            ..FitOptions::default()
+        };
+        let (a, b) = (
+            fit(&mem, &opts, &mut ()).unwrap(),
+            fit(d, &opts, &mut ()).unwrap(),
+        );
         assert_eq!(format!("{a:?}"), format!("{b:?}"));
-        assert_eq!(format!("{:?}", mem.subset(&[5, 2, 7]).sample(1).block()), format!("{:?}", d.subset(&[5, 2, 7]).sample(1).block()));
+        assert_eq!(
+            format!("{:?}", mem.subset(&[5, 2, 7]).sample(1).block()),
+            format!("{:?}", d.subset(&[5, 2, 7]).sample(1).block())
+        );
     }
 }

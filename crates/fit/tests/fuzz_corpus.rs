@@ -3,15 +3,27 @@
 //! `params-table` call: every input is read or refused with an error naming its file, and
 //! none panics or hangs.
 
-use riskfield_fit::fcd::{read_fcd, read_fcd_tracks, road_users_from_fcd, track_to_rows, vtype_sizes};
+use riskfield_fit::fcd::{
+    read_fcd, read_fcd_tracks, road_users_from_fcd, track_to_rows, vtype_sizes,
+};
 use riskfield_fit::report::{fits_in, parse_fit_file, weight_names_in, ParamsTable};
 use std::path::{Path, PathBuf};
 
 fn corpus(target: &str) -> Vec<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fuzz-corpus").join(target);
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())).map(|e| e.unwrap().path()).collect();
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/fuzz-corpus")
+        .join(target);
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| e.unwrap().path())
+        .collect();
     files.sort();
-    assert!(files.len() >= 3, "{}: only {} inputs", dir.display(), files.len());
+    assert!(
+        files.len() >= 3,
+        "{}: only {} inputs",
+        dir.display(),
+        files.len()
+    );
     files
 }
 
@@ -20,7 +32,11 @@ fn names_file<T, E: std::fmt::Display>(r: Result<T, E>, p: &Path) -> bool {
         Ok(_) => true,
         Err(e) => {
             let m = e.to_string();
-            assert!(m.contains(&*p.to_string_lossy()), "{}: the error does not name the file: {m}", p.display());
+            assert!(
+                m.contains(&*p.to_string_lossy()),
+                "{}: the error does not name the file: {m}",
+                p.display()
+            );
             false
         }
     }
@@ -49,7 +65,9 @@ fn fcd_corpus() {
 fn fit_json_corpus() {
     let mut ok = 0;
     for p in corpus("fit_json") {
-        let Ok(text) = std::fs::read_to_string(&p) else { continue };
+        let Ok(text) = std::fs::read_to_string(&p) else {
+            continue;
+        };
         if let Ok(v) = parse_fit_file(&text, &p) {
             ok += 1;
             let names = weight_names_in(&v);

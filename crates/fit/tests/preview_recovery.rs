@@ -19,8 +19,8 @@ use riskfield_fit::profile1d::Search;
 use riskfield_fit::trial::{fit_trial_among, TrialOptions};
 use riskfield_fit::FitOptions;
 use riskfield_model::{
-    simulate, simulate_among, ControlGrid, Course, Model, ObstacleTerm, PathRisk, Policy, RiskField, RiskParams,
-    Sampler, State, Traffic, Weights,
+    simulate, simulate_among, ControlGrid, Course, Model, ObstacleTerm, PathRisk, Policy,
+    RiskField, RiskParams, Sampler, State, Traffic, Weights,
 };
 
 const PREVIEW: f64 = 1.2;
@@ -45,21 +45,55 @@ struct Case {
 
 fn paper_case(truth: [f64; 5], samples: usize) -> Case {
     let c = course();
-    let m = Model::new(c, ControlGrid::paper_default(), RiskParams::from_array(truth).unwrap(), PREVIEW, ObstacleTerm::Paper).unwrap();
+    let m = Model::new(
+        c,
+        ControlGrid::paper_default(),
+        RiskParams::from_array(truth).unwrap(),
+        PREVIEW,
+        ObstacleTerm::Paper,
+    )
+    .unwrap();
     let rows = simulate(&m, State::new(0.0, 0.0, 20.0, 0.1), 0.1, samples - 1, 7);
-    let s = samples_from_rows(&rows, m.field().grid(), 1, "sim").unwrap().samples;
-    Case { field: m.field().clone(), samples: s, traffic: None, truth: truth.to_vec() }
+    let s = samples_from_rows(&rows, m.field().grid(), 1, "sim")
+        .unwrap()
+        .samples;
+    Case {
+        field: m.field().clone(),
+        samples: s,
+        traffic: None,
+        truth: truth.to_vec(),
+    }
 }
 
 fn path_case(truth: [f64; 6], samples: usize) -> Case {
     let c = course();
-    let field = RiskField::path(c.clone(), ControlGrid::path_default(), PREVIEW, PathRisk::default()).unwrap();
+    let field = RiskField::path(
+        c.clone(),
+        ControlGrid::path_default(),
+        PREVIEW,
+        PathRisk::default(),
+    )
+    .unwrap();
     let traffic = leader(&c, samples as f64 * 0.1 + 1.0);
     let m = Model::from_field(field.clone(), Weights::new(truth.to_vec()).unwrap()).unwrap();
     let ([x, y], psi) = c.point_at(0.0);
-    let rows = simulate_among(&m, State::new(x, y, 20.0, psi), 0.1, samples - 1, 3, Some(&traffic));
-    let s = samples_from_rows(&rows, m.field().grid(), 1, "sim").unwrap().samples;
-    Case { field, samples: s, traffic: Some(traffic), truth: truth.to_vec() }
+    let rows = simulate_among(
+        &m,
+        State::new(x, y, 20.0, psi),
+        0.1,
+        samples - 1,
+        3,
+        Some(&traffic),
+    );
+    let s = samples_from_rows(&rows, m.field().grid(), 1, "sim")
+        .unwrap()
+        .samples;
+    Case {
+        field,
+        samples: s,
+        traffic: Some(traffic),
+        truth: truth.to_vec(),
+    }
 }
 
 /// Per log: the chosen preview, whether the preview's interval covers the truth, and per
@@ -72,29 +106,73 @@ struct Outcome {
 }
 
 fn recover(case: &Case, logs: usize, seed: u64) -> Vec<Outcome> {
-    let users = case.traffic.as_ref().map(|t| RoadUsers { traffic: t, skip: None });
+    let users = case.traffic.as_ref().map(|t| RoadUsers {
+        traffic: t,
+        skip: None,
+    });
     let data = build_dataset_among(&case.field, &case.samples, users, true).unwrap();
     let policies: Vec<Policy> = (0..data.len())
         .map(|i| {
             let s = data.sample(i);
-            let e: Vec<f64> = (0..s.controls()).map(|j| case.truth.iter().enumerate().map(|(c, w)| w * s.get(j, c)).sum()).collect();
+            let e: Vec<f64> = (0..s.controls())
+                .map(|j| {
+                    case.truth
+                        .iter()
+                        .enumerate()
+                        .map(|(c, w)| w * s.get(j, c))
+                        .sum()
+                })
+                .collect();
             Policy::from_energies(&e)
         })
         .collect();
     let mut sampler = Sampler::new(seed);
-    let opts = TrialOptions { preview: Search::continuous(0.6, 2.0, 0.02), width: None, fit: FitOptions::default() };
-    let covers = |iv: Option<riskfield_fit::Interval>, t: f64| iv.is_some_and(|iv| iv.lower <= t && iv.upper.is_none_or(|u| t <= u));
+    let opts = TrialOptions {
+        preview: Search::continuous(0.6, 2.0, 0.02),
+        width: None,
+        fit: FitOptions::default(),
+    };
+    let covers = |iv: Option<riskfield_fit::Interval>, t: f64| {
+        iv.is_some_and(|iv| iv.lower <= t && iv.upper.is_none_or(|u| t <= u))
+    };
     (0..logs)
         .map(|_| {
-            let log: Vec<Sample> = case.samples.iter().zip(&policies).map(|(s, p)| Sample { control: sampler.sample(p), ..*s }).collect();
+            let log: Vec<Sample> = case
+                .samples
+                .iter()
+                .zip(&policies)
+                .map(|(s, p)| Sample {
+                    control: sampler.sample(p),
+                    ..*s
+                })
+                .collect();
             let t = fit_trial_among(&case.field, &log, users, None, &opts, &mut ()).unwrap();
-            let u = t.preview_uncertainty.clone().expect("a continuous search with intervals reports the preview's uncertainty");
-            assert!(u.interval.0 <= t.preview && t.preview <= u.interval.1, "{:?} holds {}", u.interval, t.preview);
+            let u = t
+                .preview_uncertainty
+                .clone()
+                .expect("a continuous search with intervals reports the preview's uncertainty");
+            assert!(
+                u.interval.0 <= t.preview && t.preview <= u.interval.1,
+                "{:?} holds {}",
+                u.interval,
+                t.preview
+            );
             Outcome {
                 preview: t.preview,
                 preview_covered: u.interval.0 <= PREVIEW && PREVIEW <= u.interval.1,
-                joint: u.weights.iter().zip(&case.truth).map(|(iv, &w)| covers(*iv, w)).collect(),
-                fixed: t.estimate.weights.iter().zip(&case.truth).map(|(w, &v)| covers(w.interval, v)).collect(),
+                joint: u
+                    .weights
+                    .iter()
+                    .zip(&case.truth)
+                    .map(|(iv, &w)| covers(*iv, w))
+                    .collect(),
+                fixed: t
+                    .estimate
+                    .weights
+                    .iter()
+                    .zip(&case.truth)
+                    .map(|(w, &v)| covers(w.interval, v))
+                    .collect(),
             }
         })
         .collect()
@@ -111,8 +189,12 @@ fn summary(name: &str, out: &[Outcome], k: usize) -> String {
     };
     let count = |f: &dyn Fn(&Outcome) -> bool| out.iter().filter(|o| f(o)).count();
     let names = ["A", "B", "C", "D", "E", "F"];
-    let joint: Vec<String> = (0..k).map(|c| format!("{} {}", names[c], count(&|o| o.joint[c]))).collect();
-    let fixed: Vec<String> = (0..k).map(|c| format!("{} {}", names[c], count(&|o| o.fixed[c]))).collect();
+    let joint: Vec<String> = (0..k)
+        .map(|c| format!("{} {}", names[c], count(&|o| o.joint[c])))
+        .collect();
+    let fixed: Vec<String> = (0..k)
+        .map(|c| format!("{} {}", names[c], count(&|o| o.fixed[c])))
+        .collect();
     format!(
         "{name}, {n} logs: preview {:.3}..{:.3} (median |error| {med_err:.3} s), preview interval covers 1.2 in {}; joint intervals cover: {}; fixed-preview intervals cover: {}",
         ps[0],
@@ -136,7 +218,11 @@ fn fast_preview_recovery() {
     let case = paper_case(PAPER, 600);
     let t = std::time::Instant::now();
     let out = recover(&case, 8, 11);
-    eprintln!("{} ({:.1} s)", summary("paper", &out, 5), t.elapsed().as_secs_f64());
+    eprintln!(
+        "{} ({:.1} s)",
+        summary("paper", &out, 5),
+        t.elapsed().as_secs_f64()
+    );
     let n = out.len();
     assert!(out.iter().filter(|o| o.preview_covered).count() >= 6);
     for c in 0..5 {
@@ -151,11 +237,22 @@ fn fast_preview_recovery() {
 #[test]
 #[ignore = "prints the preview-recovery table of docs/src/fitting.md; several minutes: --ignored --nocapture"]
 fn full_preview_recovery_table() {
-    let logs: usize = std::env::var("PREVIEW_LOGS").ok().and_then(|s| s.parse().ok()).unwrap_or(20);
+    let logs: usize = std::env::var("PREVIEW_LOGS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(20);
     let t = std::time::Instant::now();
     let out = recover(&paper_case(PAPER, 600), logs, 5);
-    eprintln!("{} ({:.1} s)", summary("paper", &out, 5), t.elapsed().as_secs_f64());
+    eprintln!(
+        "{} ({:.1} s)",
+        summary("paper", &out, 5),
+        t.elapsed().as_secs_f64()
+    );
     let t = std::time::Instant::now();
     let out = recover(&path_case(PATH, 600), logs, 5);
-    eprintln!("{} ({:.1} s)", summary("path among a leader", &out, 6), t.elapsed().as_secs_f64());
+    eprintln!(
+        "{} ({:.1} s)",
+        summary("path among a leader", &out, 6),
+        t.elapsed().as_secs_f64()
+    );
 }

@@ -12,8 +12,14 @@ use riskfield_fit::{fit, FitOptions};
 use riskfield_model::{ControlGrid, Course, CourseFile, ObstacleTerm, RiskField};
 
 fn run(cmd: &mut Command) {
-    let out = cmd.output().unwrap_or_else(|e| panic!("cannot run {cmd:?} (is SUMO installed? scripts/setup.sh): {e}"));
-    assert!(out.status.success(), "{cmd:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    let out = cmd.output().unwrap_or_else(|e| {
+        panic!("cannot run {cmd:?} (is SUMO installed? scripts/setup.sh): {e}")
+    });
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 fn write(dir: &Path, name: &str, text: &str) {
@@ -25,23 +31,44 @@ fn fcd_of_a_real_sumo_run_converts_and_fits() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     // A gentle S-bend so that the heading changes.
-    write(d, "n.nod.xml", r#"<nodes><node id="a" x="0" y="0"/><node id="b" x="1500" y="0"/></nodes>"#);
+    write(
+        d,
+        "n.nod.xml",
+        r#"<nodes><node id="a" x="0" y="0"/><node id="b" x="1500" y="0"/></nodes>"#,
+    );
     write(
         d,
         "n.edg.xml",
         r#"<edges><edge id="e" from="a" to="b" numLanes="1" speed="30" width="3.2" shape="0,0 300,0 600,40 900,40 1200,0 1500,0"/></edges>"#,
     );
-    run(Command::new("netconvert")
-        .current_dir(d)
-        .args(["-n", "n.nod.xml", "-e", "n.edg.xml", "-o", "n.net.xml", "--offset.disable-normalization", "--no-turnarounds"]));
+    run(Command::new("netconvert").current_dir(d).args([
+        "-n",
+        "n.nod.xml",
+        "-e",
+        "n.edg.xml",
+        "-o",
+        "n.net.xml",
+        "--offset.disable-normalization",
+        "--no-turnarounds",
+    ]));
     write(
         d,
         "n.rou.xml",
         r#"<routes><vType id="car" length="4.50" width="1.8" sigma="0.5"/><route id="r" edges="e"/><vehicle id="v0" type="car" route="r" depart="0" departSpeed="15"/></routes>"#,
     );
     run(Command::new("sumo").current_dir(d).args([
-        "-n", "n.net.xml", "-r", "n.rou.xml", "--step-length", "0.1", "--fcd-output", "fcd.xml", "--seed", "3",
-        "--no-step-log", "true",
+        "-n",
+        "n.net.xml",
+        "-r",
+        "n.rou.xml",
+        "--step-length",
+        "0.1",
+        "--fcd-output",
+        "fcd.xml",
+        "--seed",
+        "3",
+        "--no-step-log",
+        "true",
     ]));
     // The lane centre line from the network, as the course.
     let net = std::fs::read_to_string(d.join("n.net.xml")).unwrap();
@@ -76,24 +103,50 @@ fn fcd_of_a_real_sumo_run_converts_and_fits() {
         offs.push(off);
         // Centre = front - L/2 along the heading.
         let (s, c) = r.state.psi.sin_cos();
-        assert!((r.state.x + 2.25 * c - rec.x).abs() < 1e-9 && (r.state.y + 2.25 * s - rec.y).abs() < 1e-9);
+        assert!(
+            (r.state.x + 2.25 * c - rec.x).abs() < 1e-9
+                && (r.state.y + 2.25 * s - rec.y).abs() < 1e-9
+        );
         // The math heading agrees with the direction of travel.
         let ([_, _], heading) = course.point_at(course.station(r.state.x, r.state.y));
         let dpsi = riskfield_fit::driving::wrap_angle(r.state.psi - heading);
         // At a corner the centre may still be nearest the previous segment: 0.133 rad.
-        assert!(dpsi.abs() < 0.14 || r.state.v < 0.1, "heading off by {dpsi} at t = {}", r.t);
+        assert!(
+            dpsi.abs() < 0.14 || r.state.v < 0.1,
+            "heading off by {dpsi} at t = {}",
+            r.t
+        );
     }
     offs.sort_by(f64::total_cmp);
-    assert!(offs[offs.len() / 2] < 1e-3, "median offset {}", offs[offs.len() / 2]);
+    assert!(
+        offs[offs.len() / 2] < 1e-3,
+        "median offset {}",
+        offs[offs.len() / 2]
+    );
     // Fit it (no intervals: speed only matters here); the weights come out finite or flagged.
     let grid = ControlGrid::paper_default();
     let smp = samples_from_rows(&rows, &grid, 1, "fcd.xml").unwrap();
     assert!(smp.derived);
     let field = RiskField::new(course, grid, 1.2, ObstacleTerm::Paper).unwrap();
     let data = build_dataset(&field, &smp.samples, true).unwrap();
-    let est = fit(&data, &FitOptions { intervals: false, ..Default::default() }, &mut ()).unwrap();
+    let est = fit(
+        &data,
+        &FitOptions {
+            intervals: false,
+            ..Default::default()
+        },
+        &mut (),
+    )
+    .unwrap();
     assert!(est.loglik.is_finite() && est.loglik < 0.0);
     // No obstacles: the obstacle feature is zero everywhere, which must be reported.
     let b = &est.weights[1];
-    assert!(b.value.is_none() && b.unidentified.as_ref().unwrap().message.starts_with("B is not identified"));
+    assert!(
+        b.value.is_none()
+            && b.unidentified
+                .as_ref()
+                .unwrap()
+                .message
+                .starts_with("B is not identified")
+    );
 }

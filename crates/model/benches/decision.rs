@@ -5,7 +5,10 @@
 //! Run: `cargo bench -p riskfield-model --bench decision`
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
-use riskfield_model::{Body, ControlGrid, Course, CourseFile, Model, ObstacleTerm, PathRisk, RiskField, RiskParams, Scene, State, Weights, Workspace};
+use riskfield_model::{
+    Body, ControlGrid, Course, CourseFile, Model, ObstacleTerm, PathRisk, RiskField, RiskParams,
+    Scene, State, Weights, Workspace,
+};
 use std::sync::Arc;
 
 /// A winding course of `km` kilometres: straights and 200 m-radius curves, points every 2 m
@@ -43,7 +46,11 @@ fn course(km: f64) -> Course {
 
 /// The night course as exported from the SUMO scenario (`riskfield course export`).
 fn night_course() -> Course {
-    Course::load(concat!(env!("CARGO_MANIFEST_DIR"), "/benches/night-course.json")).unwrap()
+    Course::load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/benches/night-course.json"
+    ))
+    .unwrap()
 }
 
 fn bench(c: &mut Criterion) {
@@ -81,7 +88,14 @@ fn bench(c: &mut Criterion) {
         if name == "night_course" {
             // A 3 s preview (the end of the fit's default preview search): the previews of
             // the sharpest turns lie up to 45 m off the road, where the coarse grid answers.
-            let long = Model::new(course.clone(), ControlGrid::paper_default(), RiskParams::paper_median(), 3.0, ObstacleTerm::Paper).unwrap();
+            let long = Model::new(
+                course.clone(),
+                ControlGrid::paper_default(),
+                RiskParams::paper_median(),
+                3.0,
+                ObstacleTerm::Paper,
+            )
+            .unwrap();
             c.bench_function("decision_441_controls_night_course_preview_3s", |b| {
                 b.iter(|| {
                     i = (i + 1) % states.len();
@@ -105,11 +119,15 @@ fn traffic_around(course: &Course, s: f64) -> Scene {
     for k in 0..5 {
         let (x, y, psi) = at(15.0 + 20.0 * k as f64, 0.0);
         let (len, wid) = if k == 2 { (12.0, 2.5) } else { (4.5, 1.8) };
-        scene.push_user(Body::new(x, y, psi, 8.0 + 3.0 * k as f64, len, wid)).unwrap();
+        scene
+            .push_user(Body::new(x, y, psi, 8.0 + 3.0 * k as f64, len, wid))
+            .unwrap();
     }
     for k in 0..5 {
         let (x, y, psi) = at(-40.0 + 25.0 * k as f64, 3.0);
-        scene.push_user(Body::new(x, y, psi, 25.0, 4.5, 1.8)).unwrap();
+        scene
+            .push_user(Body::new(x, y, psi, 25.0, 4.5, 1.8))
+            .unwrap();
     }
     scene
 }
@@ -118,18 +136,47 @@ fn traffic_around(course: &Course, s: f64) -> Scene {
 /// the paper's decision at the same states; and the same near a tire.
 fn bench_path(c: &mut Criterion) {
     let course = Arc::new(night_course());
-    let field = RiskField::path(course.clone(), ControlGrid::path_default(), 1.2, PathRisk::default()).unwrap();
-    let model = Model::from_field(field, Weights::new(vec![0.544, 50.0, 0.05, 1.416, 40.782, 5.0]).unwrap()).unwrap();
-    let paper = Model::new(course.clone(), ControlGrid::paper_default(), RiskParams::paper_median(), 1.2, ObstacleTerm::Paper).unwrap();
+    let field = RiskField::path(
+        course.clone(),
+        ControlGrid::path_default(),
+        1.2,
+        PathRisk::default(),
+    )
+    .unwrap();
+    let model = Model::from_field(
+        field,
+        Weights::new(vec![0.544, 50.0, 0.05, 1.416, 40.782, 5.0]).unwrap(),
+    )
+    .unwrap();
+    let paper = Model::new(
+        course.clone(),
+        ControlGrid::paper_default(),
+        RiskParams::paper_median(),
+        1.2,
+        ObstacleTerm::Paper,
+    )
+    .unwrap();
     let stations = course.obstacle_stations();
     let mk = |s: f64| {
         let ([x, y], psi) = course.point_at(s);
-        (State::new(x + 0.3, y - 0.2, 19.5, psi + 0.01), traffic_around(&course, s))
+        (
+            State::new(x + 0.3, y - 0.2, 19.5, psi + 0.01),
+            traffic_around(&course, s),
+        )
     };
-    let along: Vec<(State, Scene)> = (0..64).map(|i| mk(course.length() * (i as f64 + 0.5) / 64.0)).collect();
-    let near_tires: Vec<(State, Scene)> = stations.iter().flat_map(|&t| (0..8).map(move |k| t - 30.0 + 3.0 * k as f64)).map(mk).collect();
+    let along: Vec<(State, Scene)> = (0..64)
+        .map(|i| mk(course.length() * (i as f64 + 0.5) / 64.0))
+        .collect();
+    let near_tires: Vec<(State, Scene)> = stations
+        .iter()
+        .flat_map(|&t| (0..8).map(move |k| t - 30.0 + 3.0 * k as f64))
+        .map(mk)
+        .collect();
     let mut ws = Workspace::default();
-    for (name, set) in [("10_road_users", &along), ("10_road_users_near_a_tire", &near_tires)] {
+    for (name, set) in [
+        ("10_road_users", &along),
+        ("10_road_users_near_a_tire", &near_tires),
+    ] {
         let mut i = 0;
         c.bench_function(&format!("decision_path_{name}"), |b| {
             b.iter(|| {

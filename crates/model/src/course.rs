@@ -122,9 +122,17 @@ impl Course {
                 file.centerline.len()
             )));
         }
-        for (i, p) in file.centerline.iter().chain(file.obstacles.iter()).enumerate() {
+        for (i, p) in file
+            .centerline
+            .iter()
+            .chain(file.obstacles.iter())
+            .enumerate()
+        {
             if !(p[0].is_finite() && p[1].is_finite()) {
-                return Err(ModelError::Course(format!("point {i} ({}, {}) is not finite", p[0], p[1])));
+                return Err(ModelError::Course(format!(
+                    "point {i} ({}, {}) is not finite",
+                    p[0], p[1]
+                )));
             }
             if p[0].abs() > MAX_COORDINATE || p[1].abs() > MAX_COORDINATE {
                 return Err(ModelError::Course(format!(
@@ -156,7 +164,11 @@ impl Course {
         if station <= 0.0 {
             return Err(ModelError::Course("the centerline has zero length".into()));
         }
-        let index = GridIndex::build(&segments, GridIndex::bounded_cell(&segments, GridIndex::fine_cell(&segments), NEAR_BAND), NEAR_BAND);
+        let index = GridIndex::build(
+            &segments,
+            GridIndex::bounded_cell(&segments, GridIndex::fine_cell(&segments), NEAR_BAND),
+            NEAR_BAND,
+        );
         let mut course = Self {
             file,
             segments,
@@ -233,11 +245,17 @@ impl Course {
     /// `length()` grows by `length`.
     pub fn with_run_out(&self, length: f64) -> Result<Self> {
         check_positive("run-out length", length)?;
-        let seg = self.segments.iter().rev().find(|s| s.len > 0.0).expect("a course has a segment of non-zero length");
+        let seg = self
+            .segments
+            .iter()
+            .rev()
+            .find(|s| s.len > 0.0)
+            .expect("a course has a segment of non-zero length");
         let last = *self.file.centerline.last().expect("a course has points");
         let (ux, uy) = (seg.dx / seg.len, seg.dy / seg.len);
         let mut file = self.file.clone();
-        file.centerline.push([last[0] + length * ux, last[1] + length * uy]);
+        file.centerline
+            .push([last[0] + length * ux, last[1] + length * uy]);
         Course::new(file)
     }
 
@@ -292,7 +310,9 @@ impl Course {
 
     /// The first obstacle (file index) whose station is strictly greater than `station`.
     pub fn next_obstacle_after(&self, station: f64) -> Option<usize> {
-        let k = self.obstacle_stations_sorted.partition_point(|&s| s <= station);
+        let k = self
+            .obstacle_stations_sorted
+            .partition_point(|&s| s <= station);
         self.obstacle_order.get(k).copied()
     }
 
@@ -304,8 +324,15 @@ impl Course {
             .partition_point(|seg| seg.station0 + seg.len < s)
             .min(self.segments.len() - 1);
         let seg = &self.segments[k];
-        let t = if seg.len > 0.0 { ((s - seg.station0) / seg.len).clamp(0.0, 1.0) } else { 0.0 };
-        ([seg.ax + t * seg.dx, seg.ay + t * seg.dy], seg.dy.atan2(seg.dx))
+        let t = if seg.len > 0.0 {
+            ((s - seg.station0) / seg.len).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        (
+            [seg.ax + t * seg.dx, seg.ay + t * seg.dy],
+            seg.dy.atan2(seg.dx),
+        )
     }
 
     /// Unit direction `(cos, sin)` of segment `k` (as [`Nearest::segment`] names it), the
@@ -333,7 +360,11 @@ impl Course {
 
     fn coarse(&self) -> &GridIndex {
         self.coarse.get_or_init(|| {
-            let cell = GridIndex::bounded_cell(&self.segments, COARSE * self.index.cell, COARSE * NEAR_BAND);
+            let cell = GridIndex::bounded_cell(
+                &self.segments,
+                COARSE * self.index.cell,
+                COARSE * NEAR_BAND,
+            );
             GridIndex::build(&self.segments, cell, COARSE * NEAR_BAND)
         })
     }
@@ -391,9 +422,18 @@ impl Course {
     /// in order (such as the preview positions of one turn rate).
     #[inline(always)]
     pub fn distance2_batch(&self, xs: &[f64], ys: &[f64], out: &mut [f64]) {
-        assert!(xs.len() == ys.len() && xs.len() == out.len(), "one output per point");
-        for ((x, y), o) in xs.chunks(CHUNK).zip(ys.chunks(CHUNK)).zip(out.chunks_mut(CHUNK)) {
-            if !self.distance2_chunk(&self.index, x, y, o) && !self.distance2_chunk(self.coarse(), x, y, o) {
+        assert!(
+            xs.len() == ys.len() && xs.len() == out.len(),
+            "one output per point"
+        );
+        for ((x, y), o) in xs
+            .chunks(CHUNK)
+            .zip(ys.chunks(CHUNK))
+            .zip(out.chunks_mut(CHUNK))
+        {
+            if !self.distance2_chunk(&self.index, x, y, o)
+                && !self.distance2_chunk(self.coarse(), x, y, o)
+            {
                 for ((&x, &y), o) in x.iter().zip(y).zip(o.iter_mut()) {
                     *o = self.nearest_raw(x, y).0;
                 }
@@ -490,8 +530,14 @@ fn bounding_box(xs: &[f64], ys: &[f64]) -> Option<[f64; 4]> {
     for (cx, cy) in xs.chunks(4).zip(ys.chunks(4)) {
         for l in 0..cx.len() {
             let (x, y) = (cx[l], cy[l]);
-            lo[l] = [if x < lo[l][0] { x } else { lo[l][0] }, if y < lo[l][1] { y } else { lo[l][1] }];
-            hi[l] = [if x > hi[l][0] { x } else { hi[l][0] }, if y > hi[l][1] { y } else { hi[l][1] }];
+            lo[l] = [
+                if x < lo[l][0] { x } else { lo[l][0] },
+                if y < lo[l][1] { y } else { lo[l][1] },
+            ];
+            hi[l] = [
+                if x > hi[l][0] { x } else { hi[l][0] },
+                if y > hi[l][1] { y } else { hi[l][1] },
+            ];
         }
     }
     let mut b = [lo[0][0], hi[0][0], lo[0][1], hi[0][1]];
@@ -520,7 +566,12 @@ const MAX_CANDIDATES: usize = 64;
 
 /// The nearest of some segments: (squared distance, t, index); lowest index on ties.
 #[inline]
-fn best_of(segs: &[Segment], cands: impl Iterator<Item = u32>, x: f64, y: f64) -> (f64, f64, usize) {
+fn best_of(
+    segs: &[Segment],
+    cands: impl Iterator<Item = u32>,
+    x: f64,
+    y: f64,
+) -> (f64, f64, usize) {
     let mut best = (f64::INFINITY, 0.0, usize::MAX);
     for k in cands {
         let (d2, t) = segs[k as usize].dist2(x, y);
@@ -537,7 +588,12 @@ fn segment_box_distance(s: &Segment, x0: f64, y0: f64, x1: f64, y1: f64) -> f64 
     // Liang-Barsky: does the segment meet the box?
     let (mut t0, mut t1) = (0.0f64, 1.0f64);
     let mut meets = true;
-    for (p, q) in [(-s.dx, s.ax - x0), (s.dx, x1 - s.ax), (-s.dy, s.ay - y0), (s.dy, y1 - s.ay)] {
+    for (p, q) in [
+        (-s.dx, s.ax - x0),
+        (s.dx, x1 - s.ax),
+        (-s.dy, s.ay - y0),
+        (s.dy, y1 - s.ay),
+    ] {
         if p == 0.0 {
             if q < 0.0 {
                 meets = false;
@@ -669,7 +725,9 @@ impl TiledCells {
 
     #[inline]
     fn get(&self, key: (i32, i32)) -> Option<(u32, u32)> {
-        let tile = *self.tiles.get(&(key.0.div_euclid(TILE), key.1.div_euclid(TILE)))?;
+        let tile = *self
+            .tiles
+            .get(&(key.0.div_euclid(TILE), key.1.div_euclid(TILE)))?;
         let r = self.ranges[tile as usize * (TILE * TILE) as usize + Self::slot(key)];
         (r != Self::EMPTY).then_some(r)
     }
@@ -713,7 +771,10 @@ impl GridIndex {
             let n = ((band + 2.0 * half_diag) / cell).ceil() + 1.0;
             let visits: f64 = segments
                 .iter()
-                .map(|s| ((s.dx.abs() / cell).ceil() + 2.0 * n + 2.0) * ((s.dy.abs() / cell).ceil() + 2.0 * n + 2.0))
+                .map(|s| {
+                    ((s.dx.abs() / cell).ceil() + 2.0 * n + 2.0)
+                        * ((s.dy.abs() / cell).ceil() + 2.0 * n + 2.0)
+                })
                 .sum();
             if visits <= budget {
                 return cell;
@@ -776,19 +837,35 @@ impl GridIndex {
         let reach = band + 2.0 * half_diag;
         let nr = (reach * inv_cell).ceil() as i32 + 1;
         let neighbourhood = |s: Segment| {
-            let (i0, i1) = (key(s.ax.min(s.ax + s.dx)) - nr, key(s.ax.max(s.ax + s.dx)) + nr);
-            let (j0, j1) = (key(s.ay.min(s.ay + s.dy)) - nr, key(s.ay.max(s.ay + s.dy)) + nr);
-            (i0..=i1).flat_map(move |i| (j0..=j1).map(move |j| (i, j))).filter(move |&(i, j)| {
-                let (cx, cy) = ((i as f64 + 0.5) * cell, (j as f64 + 0.5) * cell);
-                s.dist2(cx, cy).0 <= reach * reach
-            })
+            let (i0, i1) = (
+                key(s.ax.min(s.ax + s.dx)) - nr,
+                key(s.ax.max(s.ax + s.dx)) + nr,
+            );
+            let (j0, j1) = (
+                key(s.ay.min(s.ay + s.dy)) - nr,
+                key(s.ay.max(s.ay + s.dy)) + nr,
+            );
+            (i0..=i1)
+                .flat_map(move |i| (j0..=j1).map(move |j| (i, j)))
+                .filter(move |&(i, j)| {
+                    let (cx, cy) = ((i as f64 + 0.5) * cell, (j as f64 + 0.5) * cell);
+                    s.dist2(cx, cy).0 <= reach * reach
+                })
         };
         for s in segments {
             for (i, j) in neighbourhood(*s) {
                 if let Some(u) = bound.get_mut(&(i, j)) {
                     let (x0, y0) = (i as f64 * cell, j as f64 * cell);
-                    let corners = [(x0, y0), (x0 + cell, y0), (x0, y0 + cell), (x0 + cell, y0 + cell)];
-                    let m = corners.iter().map(|&(x, y)| s.dist2(x, y).0).fold(0.0, f64::max);
+                    let corners = [
+                        (x0, y0),
+                        (x0 + cell, y0),
+                        (x0, y0 + cell),
+                        (x0 + cell, y0 + cell),
+                    ];
+                    let m = corners
+                        .iter()
+                        .map(|&(x, y)| s.dist2(x, y).0)
+                        .fold(0.0, f64::max);
                     *u = u.min(m);
                 }
             }
@@ -835,14 +912,17 @@ impl GridIndex {
     /// course.
     #[inline]
     fn near_candidates(&self, key: (i32, i32)) -> Option<&[u32]> {
-        self.near.get(key).map(|(a, b)| &self.near_items[a as usize..b as usize])
+        self.near
+            .get(key)
+            .map(|(a, b)| &self.near_items[a as usize..b as usize])
     }
 
     /// (squared distance, t, segment) of the nearest segment from the point's candidate
     /// list, when its cell has one; lowest index on ties.
     #[inline]
     fn near_nearest(&self, segs: &[Segment], px: f64, py: f64) -> Option<(f64, f64, usize)> {
-        self.near_candidates(self.cell_key(px, py)).map(|c| best_of(segs, c.iter().copied(), px, py))
+        self.near_candidates(self.cell_key(px, py))
+            .map(|c| best_of(segs, c.iter().copied(), px, py))
     }
 
     /// (squared distance, t, segment) of the nearest segment by a ring search over the
@@ -880,7 +960,10 @@ impl GridIndex {
             if best.2 != usize::MAX && best.0 <= margin * margin {
                 return best;
             }
-            let covers_all = ci - r <= self.lo.0 && ci + r >= self.hi.0 && cj - r <= self.lo.1 && cj + r >= self.hi.1;
+            let covers_all = ci - r <= self.lo.0
+                && ci + r >= self.hi.0
+                && cj - r <= self.lo.1
+                && cj + r >= self.hi.1;
             if covers_all && best.2 != usize::MAX {
                 return best;
             }
@@ -911,7 +994,10 @@ mod tests {
 
     #[test]
     fn obstacles_in_station_order() {
-        let f = CourseFile::new(vec![[0.0, 0.0], [100.0, 0.0]], vec![[70.0, 0.0], [20.0, 0.5]]);
+        let f = CourseFile::new(
+            vec![[0.0, 0.0], [100.0, 0.0]],
+            vec![[70.0, 0.0], [20.0, 0.5]],
+        );
         let c = Course::new(f).unwrap();
         assert_eq!(c.next_obstacle_after(0.0), Some(1));
         assert_eq!(c.next_obstacle_after(20.0), Some(0)); // strictly greater
@@ -922,7 +1008,11 @@ mod tests {
 
     #[test]
     fn obstacle_diameter_can_change() {
-        let c = Course::new(CourseFile::new(vec![[0.0, 0.0], [100.0, 0.0]], vec![[50.0, 0.0]])).unwrap();
+        let c = Course::new(CourseFile::new(
+            vec![[0.0, 0.0], [100.0, 0.0]],
+            vec![[50.0, 0.0]],
+        ))
+        .unwrap();
         let w = c.with_obstacle_diameter(2.0).unwrap();
         assert_eq!(w.obstacle_diameter(), 2.0);
         assert_eq!(w.nearest(10.0, 3.0), c.nearest(10.0, 3.0));
@@ -948,7 +1038,10 @@ mod tests {
             let s = k as f64;
             let (x, y) = (p[0] + s * ux - 0.4 * uy, p[1] + s * uy + 0.4 * ux);
             let n = r.nearest(x, y);
-            assert!((n.distance - 0.4).abs() < 1e-9 && n.lateral > 0.0, "{s}: {n:?}");
+            assert!(
+                (n.distance - 0.4).abs() < 1e-9 && n.lateral > 0.0,
+                "{s}: {n:?}"
+            );
             assert!((n.station - c.length() - s).abs() < 1e-9, "{s}: {n:?}");
             assert!(c.nearest(x, y).distance > s - 1e-9);
             assert_eq!(n, r.nearest_brute_force(x, y));
@@ -956,7 +1049,9 @@ mod tests {
         // Everywhere else, bit for bit the same answers, through the index and in batches.
         let mut state = 7u64;
         let mut rnd = || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (state >> 11) as f64 / (1u64 << 53) as f64
         };
         let (mut same, mut xs, mut ys) = (0, Vec::new(), Vec::new());
@@ -999,9 +1094,19 @@ mod tests {
         // A simulation with a step of 1e308 s put the car where every squared distance
         // overflows to NaN; the index then picked no segment and indexed past the end.
         let c = Course::new(wiggly(50, 2.0)).unwrap();
-        for (x, y) in [(1e300, 1e300), (-1e308, 1e308), (f64::MAX, 0.0), (0.0, -f64::MAX), (f64::INFINITY, 0.0)] {
+        for (x, y) in [
+            (1e300, 1e300),
+            (-1e308, 1e308),
+            (f64::MAX, 0.0),
+            (0.0, -f64::MAX),
+            (f64::INFINITY, 0.0),
+        ] {
             let (a, b) = (c.nearest(x, y), c.nearest_brute_force(x, y));
-            assert_eq!((a.segment, a.distance.to_bits(), a.station.to_bits()), (b.segment, b.distance.to_bits(), b.station.to_bits()), "({x}, {y})");
+            assert_eq!(
+                (a.segment, a.distance.to_bits(), a.station.to_bits()),
+                (b.segment, b.distance.to_bits(), b.station.to_bits()),
+                "({x}, {y})"
+            );
             let mut out = [0.0; 2];
             c.distance2_batch(&[x, x], &[y, y], &mut out);
             assert_eq!(out[0].sqrt().to_bits(), b.distance.to_bits());
@@ -1012,18 +1117,31 @@ mod tests {
     fn index_size_is_bounded_whatever_the_geometry() {
         // A 1e8 m diagonal segment covers 1.6e13 cells of 25 m (before: hours and terabytes);
         // the cell size now grows until the grid is within its budget.
-        let f = CourseFile::new(vec![[0.0, 0.0], [5.0, 0.0], [1e8 * 0.7, 1e8 * 0.7], [-1e8, 1e8]], vec![[2.0, 0.0]]);
+        let f = CourseFile::new(
+            vec![[0.0, 0.0], [5.0, 0.0], [1e8 * 0.7, 1e8 * 0.7], [-1e8, 1e8]],
+            vec![[2.0, 0.0]],
+        );
         let c = Course::new(f).unwrap();
         for index in [&c.index, c.coarse()] {
-            let size = index.items.len() + index.near_items.len() + index.near.ranges.len() + index.cells.len();
+            let size = index.items.len()
+                + index.near_items.len()
+                + index.near.ranges.len()
+                + index.cells.len();
             assert!(size as f64 <= 4.0 * MAX_VISITS, "{size} entries");
         }
         for (x, y) in [(1.0, 0.5), (3e7, 3e7 + 4.0), (-5e7, 9e7), (1e9, -1e9)] {
             assert_eq!(c.nearest(x, y), c.nearest_brute_force(x, y), "({x}, {y})");
         }
         // Coordinates beyond any local frame are refused with a reason.
-        let e = Course::new(CourseFile::new(vec![[0.0, 0.0], [1e308, 0.0], [1e308, 1e308]], vec![])).unwrap_err();
-        assert!(e.to_string().contains("more than 1e8 m from the origin"), "{e}");
+        let e = Course::new(CourseFile::new(
+            vec![[0.0, 0.0], [1e308, 0.0], [1e308, 1e308]],
+            vec![],
+        ))
+        .unwrap_err();
+        assert!(
+            e.to_string().contains("more than 1e8 m from the origin"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -83,7 +83,11 @@ impl TurnCoeffs {
         let (sin_h, cos_h) = libm::sincos(h);
         let sin_th = 2.0 * sin_h * cos_h;
         let cos_th = 1.0 - 2.0 * sin_h * sin_h;
-        let (s, sh) = if th == 0.0 { (1.0, 1.0) } else { (sin_th / th, sin_h / h) };
+        let (s, sh) = if th == 0.0 {
+            (1.0, 1.0)
+        } else {
+            (sin_th / th, sin_h / h)
+        };
         Self {
             a0: tau * s,
             c0: tau * sin_h * sh,
@@ -145,7 +149,12 @@ pub(crate) mod tests {
                 x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
             }
         }
-        State { x: x[0], y: x[1], v: if tau < t { 0.0 } else { x[2] }, psi: x[3] }
+        State {
+            x: x[0],
+            y: x[1],
+            v: if tau < t { 0.0 } else { x[2] },
+            psi: x[3],
+        }
     }
 
     #[test]

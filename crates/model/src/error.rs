@@ -54,7 +54,10 @@ pub enum ModelError {
 
 impl ModelError {
     pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        ModelError::Io { path: path.into(), source }
+        ModelError::Io {
+            path: path.into(),
+            source,
+        }
     }
 
     pub(crate) fn parse(
@@ -63,7 +66,12 @@ impl ModelError {
         column: Option<u64>,
         message: impl Into<String>,
     ) -> Self {
-        ModelError::Parse { path: path.into(), line, column, message: message.into() }
+        ModelError::Parse {
+            path: path.into(),
+            line,
+            column,
+            message: message.into(),
+        }
     }
 }
 

@@ -79,7 +79,9 @@ pub fn fixed_order_min(xs: &[f64]) -> f64 {
             acc[l] = if c[l] < acc[l] { c[l] } else { acc[l] };
         }
     }
-    rest.iter().chain(&acc).fold(f64::INFINITY, |m, &x| if x < m { x } else { m })
+    rest.iter()
+        .chain(&acc)
+        .fold(f64::INFINITY, |m, &x| if x < m { x } else { m })
 }
 
 #[cfg(test)]

@@ -8,11 +8,13 @@
 //! can be appended with [`ExtraFeature`] (the paper's framework allows any `f_j`, `g_i`).
 
 use crate::course::Course;
-use crate::fastmath::{exp_neg, fixed_order_min};
 use crate::dynamics::{moving_time, propagate, Control, State, TurnCoeffs};
 use crate::error::{check_positive, Result};
+use crate::fastmath::{exp_neg, fixed_order_min};
 use crate::grid::ControlGrid;
-use crate::path::{fill_path_columns, PathRisk, PathScratch, PathTable, PATH_FEATURES, PATH_FEATURE_NAMES};
+use crate::path::{
+    fill_path_columns, PathRisk, PathScratch, PathTable, PATH_FEATURES, PATH_FEATURE_NAMES,
+};
 use crate::scene::{Body, Scene};
 use multiversion::multiversion;
 use std::sync::Arc;
@@ -155,7 +157,11 @@ impl PathModel {
                 Body::new(o[0], o[1], psi, 0.0, d_o, d_o)
             })
             .collect();
-        Self { risk, table: Arc::new(PathTable::new(grid, preview, risk.instants)), obstacles }
+        Self {
+            risk,
+            table: Arc::new(PathTable::new(grid, preview, risk.instants)),
+            obstacles,
+        }
     }
 }
 
@@ -207,7 +213,9 @@ fn empty_scene() -> &'static Scene {
 
 fn turn_table(grid: &ControlGrid, preview: f64) -> Arc<[TurnCoeffs]> {
     let u2 = grid.u2_axis();
-    (0..u2.count()).map(|j| TurnCoeffs::new(u2.value(j), preview)).collect()
+    (0..u2.count())
+        .map(|j| TurnCoeffs::new(u2.value(j), preview))
+        .collect()
 }
 
 /// Scratch space reused across decisions so that a decision allocates nothing.
@@ -236,7 +244,15 @@ struct Columns {
 
 impl Columns {
     fn resize(&mut self, n: usize) {
-        for buf in [&mut self.x, &mut self.y, &mut self.v, &mut self.psi, &mut self.d2, &mut self.kernel, &mut self.gap] {
+        for buf in [
+            &mut self.x,
+            &mut self.y,
+            &mut self.v,
+            &mut self.psi,
+            &mut self.d2,
+            &mut self.kernel,
+            &mut self.gap,
+        ] {
             buf.resize(n, 0.0);
         }
     }
@@ -256,20 +272,43 @@ impl RiskField {
             check_positive("width", width)?;
         }
         let turns = turn_table(&grid, preview);
-        Ok(Self { course, grid, preview, obstacle_term, extras: Vec::new(), turns, path: None })
+        Ok(Self {
+            course,
+            grid,
+            preview,
+            obstacle_term,
+            extras: Vec::new(),
+            turns,
+            path: None,
+        })
     }
 
     /// A `path` risk field (see [`crate::path`]): six features, weights A..F.
-    pub fn path(course: Arc<Course>, grid: ControlGrid, preview: f64, risk: PathRisk) -> Result<Self> {
+    pub fn path(
+        course: Arc<Course>,
+        grid: ControlGrid,
+        preview: f64,
+        risk: PathRisk,
+    ) -> Result<Self> {
         risk.validate()?;
-        let term = ObstacleTerm::Footprint { length: risk.length, width: risk.width };
+        let term = ObstacleTerm::Footprint {
+            length: risk.length,
+            width: risk.width,
+        };
         let mut f = Self::new(course, grid, preview, term)?;
         f.path = Some(PathModel::new(&f.course, &f.grid, preview, risk));
         Ok(f)
     }
 
     /// A field of either kind: `paper` with `obstacle_term`, or `path` with `risk`.
-    pub fn of_kind(kind: RiskKind, course: Arc<Course>, grid: ControlGrid, preview: f64, obstacle_term: ObstacleTerm, risk: PathRisk) -> Result<Self> {
+    pub fn of_kind(
+        kind: RiskKind,
+        course: Arc<Course>,
+        grid: ControlGrid,
+        preview: f64,
+        obstacle_term: ObstacleTerm,
+        risk: PathRisk,
+    ) -> Result<Self> {
         match kind {
             RiskKind::Paper => Self::new(course, grid, preview, obstacle_term),
             RiskKind::Path => Self::path(course, grid, preview, risk),
@@ -297,7 +336,10 @@ impl RiskField {
             None => Ok(self.clone()),
             Some(p) => {
                 let risk = p.risk.with_time_gap(tau)?;
-                Ok(Self { path: Some(PathModel { risk, ..p.clone() }), ..self.clone() })
+                Ok(Self {
+                    path: Some(PathModel { risk, ..p.clone() }),
+                    ..self.clone()
+                })
             }
         }
     }
@@ -331,16 +373,31 @@ impl RiskField {
     /// A copy with another preview time.
     pub fn with_preview(&self, preview: f64) -> Result<Self> {
         check_positive("preview", preview)?;
-        let path = self.path.as_ref().map(|p| PathModel::new(&self.course, &self.grid, preview, p.risk));
-        Ok(Self { preview, turns: turn_table(&self.grid, preview), path, ..self.clone() })
+        let path = self
+            .path
+            .as_ref()
+            .map(|p| PathModel::new(&self.course, &self.grid, preview, p.risk));
+        Ok(Self {
+            preview,
+            turns: turn_table(&self.grid, preview),
+            path,
+            ..self.clone()
+        })
     }
 
     /// A copy whose course has another obstacle diameter `d_o`, the width of the obstacle
     /// kernel (extra features are kept).
     pub fn with_obstacle_diameter(&self, d_o: f64) -> Result<Self> {
         let course = Arc::new(self.course.with_obstacle_diameter(d_o)?);
-        let path = self.path.as_ref().map(|p| PathModel::new(&course, &self.grid, self.preview, p.risk));
-        Ok(Self { course, path, ..self.clone() })
+        let path = self
+            .path
+            .as_ref()
+            .map(|p| PathModel::new(&course, &self.grid, self.preview, p.risk));
+        Ok(Self {
+            course,
+            path,
+            ..self.clone()
+        })
     }
 
     /// Number of feature columns.
@@ -359,7 +416,11 @@ impl RiskField {
 
     /// Names of the feature columns.
     pub fn feature_names(&self) -> Vec<String> {
-        let base: &[&str] = if self.path.is_some() { &PATH_FEATURE_NAMES } else { &FEATURE_NAMES };
+        let base: &[&str] = if self.path.is_some() {
+            &PATH_FEATURE_NAMES
+        } else {
+            &FEATURE_NAMES
+        };
         base.iter()
             .map(|s| s.to_string())
             .chain(self.extras.iter().map(|e| e.name().to_string()))
@@ -370,7 +431,9 @@ impl RiskField {
     /// greater than the station of the current position.
     pub fn next_obstacle(&self, state: &State) -> Option<[f64; 2]> {
         let st = self.course.station(state.x, state.y);
-        self.course.next_obstacle_after(st).map(|i| self.course.obstacles()[i])
+        self.course
+            .next_obstacle_after(st)
+            .map(|i| self.course.obstacles()[i])
     }
 
     /// Fills `out` with the features of every grid control at `state` (no road users).
@@ -380,12 +443,24 @@ impl RiskField {
 
     /// [`RiskField::features`] among the road users and obstacles of `scene` (which only a
     /// `path` field sees).
-    pub fn features_in(&self, state: &State, scene: &Scene, scratch: &mut Scratch, out: &mut FeatureMatrix) {
+    pub fn features_in(
+        &self,
+        state: &State,
+        scene: &Scene,
+        scratch: &mut Scratch,
+        out: &mut FeatureMatrix,
+    ) {
         features_dispatch(self, state, scene, scratch, out);
     }
 
     #[inline(always)]
-    fn features_impl(&self, state: &State, scene: &Scene, scratch: &mut Scratch, out: &mut FeatureMatrix) {
+    fn features_impl(
+        &self,
+        state: &State,
+        scene: &Scene,
+        scratch: &mut Scratch,
+        out: &mut FeatureMatrix,
+    ) {
         let (n, k) = (self.grid.len(), self.n_features());
         let base = self.base_features();
         let n2 = self.grid.u2_axis().count();
@@ -400,7 +475,11 @@ impl RiskField {
             previews.resize(n, *state);
         }
         self.fill_columns(state, scene, scratch);
-        let (n1, v_tgt, cols) = (self.grid.u1_axis().count(), self.course.target_speed(), &scratch.cols);
+        let (n1, v_tgt, cols) = (
+            self.grid.u1_axis().count(),
+            self.course.target_speed(),
+            &scratch.cols,
+        );
         for j in 0..n2 {
             for i in 0..n1 {
                 let (idx, c) = (i * n2 + j, j * n1 + i);
@@ -416,13 +495,23 @@ impl RiskField {
                     row[5] = cols.gap[c];
                 }
                 if keep_previews {
-                    previews[idx] = State { x: cols.x[c], y: cols.y[c], v: cols.v[c], psi: cols.psi[c] };
+                    previews[idx] = State {
+                        x: cols.x[c],
+                        y: cols.y[c],
+                        v: cols.v[c],
+                        psi: cols.psi[c],
+                    };
                 }
             }
         }
         if keep_previews {
             for (idx, p) in previews.iter().enumerate() {
-                let input = FeatureInput { course: &self.course, state, control: controls[idx], preview: p };
+                let input = FeatureInput {
+                    course: &self.course,
+                    state,
+                    control: controls[idx],
+                    preview: p,
+                };
                 for (e, f) in self.extras.iter().enumerate() {
                     out.data[idx * k + base + e] = f.eval(&input);
                 }
@@ -434,18 +523,38 @@ impl RiskField {
     /// `risk + cost` of every grid control at `state` for one weight per feature column,
     /// written into `out`: the same numbers, bit for bit, as [`RiskField::features`] followed
     /// by [`FeatureMatrix::energies`], without storing the features (the decision's path).
-    pub fn energies(&self, state: &State, weights: &[f64], scratch: &mut Scratch, out: &mut Vec<f64>) {
+    pub fn energies(
+        &self,
+        state: &State,
+        weights: &[f64],
+        scratch: &mut Scratch,
+        out: &mut Vec<f64>,
+    ) {
         self.energies_in(state, empty_scene(), weights, scratch, out)
     }
 
     /// [`RiskField::energies`] among the road users and obstacles of `scene`.
-    pub fn energies_in(&self, state: &State, scene: &Scene, weights: &[f64], scratch: &mut Scratch, out: &mut Vec<f64>) {
+    pub fn energies_in(
+        &self,
+        state: &State,
+        scene: &Scene,
+        weights: &[f64],
+        scratch: &mut Scratch,
+        out: &mut Vec<f64>,
+    ) {
         assert_eq!(weights.len(), self.n_features(), "one weight per feature");
         energies_dispatch(self, state, scene, weights, scratch, out);
     }
 
     #[inline(always)]
-    fn energies_impl(&self, state: &State, scene: &Scene, weights: &[f64], scratch: &mut Scratch, out: &mut Vec<f64>) {
+    fn energies_impl(
+        &self,
+        state: &State,
+        scene: &Scene,
+        weights: &[f64],
+        scratch: &mut Scratch,
+        out: &mut Vec<f64>,
+    ) {
         if !self.extras.is_empty() {
             let mut fm = std::mem::take(&mut scratch.matrix);
             self.features_impl(state, scene, scratch, &mut fm);
@@ -461,7 +570,11 @@ impl RiskField {
             self.path_energies(weights, scratch, out);
             return;
         }
-        let (n1, v_tgt, cols) = (self.grid.u1_axis().count(), self.course.target_speed(), &scratch.cols);
+        let (n1, v_tgt, cols) = (
+            self.grid.u1_axis().count(),
+            self.course.target_speed(),
+            &scratch.cols,
+        );
         let controls = self.grid.controls();
         let u1s = &scratch.u1s[..n1];
         let col_e = &mut scratch.column_energies;
@@ -470,7 +583,11 @@ impl RiskField {
             let u2 = controls[j].u2;
             let c4 = (u2 * u2) * w4;
             let range = j * n1..(j + 1) * n1;
-            let (d2, kernel, v) = (&cols.d2[range.clone()], &cols.kernel[range.clone()], &cols.v[range]);
+            let (d2, kernel, v) = (
+                &cols.d2[range.clone()],
+                &cols.kernel[range.clone()],
+                &cols.v[range],
+            );
             let e = &mut col_e[..n1];
             for i in 0..n1 {
                 let dv = v[i] - v_tgt;
@@ -488,8 +605,14 @@ impl RiskField {
     #[inline(always)]
     fn path_energies(&self, weights: &[f64], scratch: &mut Scratch, out: &mut [f64]) {
         let (n1, n2) = (self.grid.u1_axis().count(), self.grid.u2_axis().count());
-        let [w0, w1, w2, w3, w4, w5] = [weights[0], weights[1], weights[2], weights[3], weights[4], weights[5]];
-        let (v_tgt, cols, controls) = (self.course.target_speed(), &scratch.cols, self.grid.controls());
+        let [w0, w1, w2, w3, w4, w5] = [
+            weights[0], weights[1], weights[2], weights[3], weights[4], weights[5],
+        ];
+        let (v_tgt, cols, controls) = (
+            self.course.target_speed(),
+            &scratch.cols,
+            self.grid.controls(),
+        );
         let u1s = &scratch.u1s[..n1];
         for j in 0..n2 {
             let u2 = controls[j].u2;
@@ -497,7 +620,12 @@ impl RiskField {
             for i in 0..n1 {
                 let c = j * n1 + i;
                 let dv = cols.v[c] - v_tgt;
-                out[i * n2 + j] = cols.d2[c] * w0 + cols.kernel[c] * w1 + (dv * dv) * w2 + (u1s[i] * u1s[i]) * w3 + c4 + cols.gap[c] * w5;
+                out[i * n2 + j] = cols.d2[c] * w0
+                    + cols.kernel[c] * w1
+                    + (dv * dv) * w2
+                    + (u1s[i] * u1s[i]) * w3
+                    + c4
+                    + cols.gap[c] * w5;
             }
         }
     }
@@ -509,7 +637,12 @@ impl RiskField {
     fn fill_columns(&self, state: &State, scene: &Scene, scratch: &mut Scratch) {
         let n2 = self.grid.u2_axis().count();
         let n1 = self.grid.u1_axis().count();
-        let Scratch { cols, u1s, path: path_scratch, .. } = scratch;
+        let Scratch {
+            cols,
+            u1s,
+            path: path_scratch,
+            ..
+        } = scratch;
         cols.resize(n1 * n2);
 
         let v0 = state.v.max(0.0);
@@ -575,13 +708,29 @@ impl RiskField {
         self.course.distance2_batch(&cols.x, &cols.y, &mut cols.d2);
         if let Some(p) = &self.path {
             let d_o = self.course.obstacle_diameter();
-            fill_path_columns(&p.risk, &p.table, &self.grid, &self.course, &p.obstacles, d_o, state, scene, path_scratch, &mut cols.kernel, &mut cols.gap);
+            fill_path_columns(
+                &p.risk,
+                &p.table,
+                &self.grid,
+                &self.course,
+                &p.obstacles,
+                d_o,
+                state,
+                scene,
+                path_scratch,
+                &mut cols.kernel,
+                &mut cols.gap,
+            );
             return;
         }
         for j in 0..n2 {
             let range = j * n1..(j + 1) * n1;
-            let (xs, ys, psis, z) =
-                (&cols.x[range.clone()], &cols.y[range.clone()], &cols.psi[range.clone()], &mut cols.kernel[range]);
+            let (xs, ys, psis, z) = (
+                &cols.x[range.clone()],
+                &cols.y[range.clone()],
+                &cols.psi[range.clone()],
+                &mut cols.kernel[range],
+            );
             let u2 = self.grid.u2_axis().value(j);
             let psi = state.psi + u2 * t;
             // The obstacle kernel; exp(-z) is below 1e-307 (and taken as 0) beyond z = 708,
@@ -601,12 +750,17 @@ impl RiskField {
                     }
                     (true, _) => {
                         for i in 0..n1 {
-                            z[i] = self.obstacle_distance2_trig(xs[i], ys[i], column_trig, o) * inv_do2;
+                            z[i] = self.obstacle_distance2_trig(xs[i], ys[i], column_trig, o)
+                                * inv_do2;
                         }
                     }
                     (false, _) => {
                         for i in 0..n1 {
-                            let trig = if psis[i] == psi { column_trig } else { (libm::sin(psis[i]), libm::cos(psis[i])) };
+                            let trig = if psis[i] == psi {
+                                column_trig
+                            } else {
+                                (libm::sin(psis[i]), libm::cos(psis[i]))
+                            };
                             z[i] = self.obstacle_distance2_trig(xs[i], ys[i], trig, o) * inv_do2;
                         }
                     }
@@ -632,7 +786,8 @@ impl RiskField {
         match self.obstacle_term {
             ObstacleTerm::Paper => dx * dx + dy * dy,
             ObstacleTerm::Footprint { length, width } => {
-                let d = rect_point_distance_trig(dx, dy, s, c, length, width) - 0.5 * self.course.obstacle_diameter();
+                let d = rect_point_distance_trig(dx, dy, s, c, length, width)
+                    - 0.5 * self.course.obstacle_diameter();
                 let d = d.max(0.0);
                 d * d
             }
@@ -655,12 +810,25 @@ impl RiskField {
 // square root or comparison, lane by lane, in the same order, and neither uses fused
 // multiply-add (Rust never contracts a * b + c on its own).
 #[multiversion(targets("x86_64+avx2"))]
-fn features_dispatch(field: &RiskField, state: &State, scene: &Scene, scratch: &mut Scratch, out: &mut FeatureMatrix) {
+fn features_dispatch(
+    field: &RiskField,
+    state: &State,
+    scene: &Scene,
+    scratch: &mut Scratch,
+    out: &mut FeatureMatrix,
+) {
     field.features_impl(state, scene, scratch, out)
 }
 
 #[multiversion(targets("x86_64+avx2"))]
-fn energies_dispatch(field: &RiskField, state: &State, scene: &Scene, weights: &[f64], scratch: &mut Scratch, out: &mut Vec<f64>) {
+fn energies_dispatch(
+    field: &RiskField,
+    state: &State,
+    scene: &Scene,
+    weights: &[f64],
+    scratch: &mut Scratch,
+    out: &mut Vec<f64>,
+) {
     field.energies_impl(state, scene, weights, scratch, out)
 }
 
@@ -697,15 +865,32 @@ mod tests {
             let x = i as f64;
             pts.push([x, 10.0 * (x / 60.0).sin()]);
         }
-        Arc::new(Course::new(CourseFile::new(pts, vec![[120.0, 10.0 * 2.0f64.sin()], [300.0, 10.0 * 5.0f64.sin()]])).unwrap())
+        Arc::new(
+            Course::new(CourseFile::new(
+                pts,
+                vec![[120.0, 10.0 * 2.0f64.sin()], [300.0, 10.0 * 5.0f64.sin()]],
+            ))
+            .unwrap(),
+        )
     }
 
     #[test]
     fn features_match_direct_evaluation() {
         let course = s_course();
-        for term in [ObstacleTerm::Paper, ObstacleTerm::Footprint { length: 4.5, width: 1.8 }] {
-            let rf = RiskField::new(course.clone(), ControlGrid::paper_default(), 1.2, term).unwrap();
-            for state in [State::new(100.0, 8.0, 20.0, 0.1), State::new(5.0, 1.0, 0.4, -0.2), State::new(110.0, 9.0, 8.0, 0.3)] {
+        for term in [
+            ObstacleTerm::Paper,
+            ObstacleTerm::Footprint {
+                length: 4.5,
+                width: 1.8,
+            },
+        ] {
+            let rf =
+                RiskField::new(course.clone(), ControlGrid::paper_default(), 1.2, term).unwrap();
+            for state in [
+                State::new(100.0, 8.0, 20.0, 0.1),
+                State::new(5.0, 1.0, 0.4, -0.2),
+                State::new(110.0, 9.0, 8.0, 0.3),
+            ] {
                 let mut m = FeatureMatrix::new();
                 rf.features(&state, &mut Scratch::default(), &mut m);
                 assert_eq!(m.n_controls(), 441);
@@ -714,7 +899,12 @@ mod tests {
                     let p = propagate(&state, u, 1.2);
                     let dc = course.nearest_brute_force(p.x, p.y).distance;
                     let row = m.row(j);
-                    assert!((row[0] - dc * dc).abs() <= 1e-9 * (1.0 + dc * dc), "{} vs {}", row[0], dc * dc);
+                    assert!(
+                        (row[0] - dc * dc).abs() <= 1e-9 * (1.0 + dc * dc),
+                        "{} vs {}",
+                        row[0],
+                        dc * dc
+                    );
                     let k = (-rf.obstacle_distance2(&p, obs) / 0.09).exp();
                     assert!((row[1] - k).abs() < 1e-12);
                     assert!((row[2] - (p.v - 20.0).powi(2)).abs() < 1e-9);
@@ -729,8 +919,15 @@ mod tests {
     fn energies_equal_features_dot_weights_bit_for_bit() {
         let course = s_course();
         let w = [1.3, 40.0, 0.07, 2.5, 31.0];
-        for term in [ObstacleTerm::Paper, ObstacleTerm::Footprint { length: 4.5, width: 1.8 }] {
-            let rf = RiskField::new(course.clone(), ControlGrid::paper_default(), 1.2, term).unwrap();
+        for term in [
+            ObstacleTerm::Paper,
+            ObstacleTerm::Footprint {
+                length: 4.5,
+                width: 1.8,
+            },
+        ] {
+            let rf =
+                RiskField::new(course.clone(), ControlGrid::paper_default(), 1.2, term).unwrap();
             // Near a tire, far from one, stopping within the preview, and standing still.
             for state in [
                 State::new(100.0, 8.0, 20.0, 0.1),
@@ -745,16 +942,39 @@ mod tests {
                 m.energies(&w, &mut a);
                 rf.energies(&state, &w, &mut scratch, &mut b);
                 assert_eq!(a.len(), 441);
-                assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "{state:?}");
+                assert!(
+                    a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()),
+                    "{state:?}"
+                );
             }
         }
     }
 
     fn busy_scene() -> Scene {
         let mut scene = Scene::new();
-        scene.push_user(Body::new(128.0, 10.0 * 2.1f64.sin(), 0.1, 10.0, 4.5, 1.8)).unwrap();
-        scene.push_user(Body::new(112.0, 10.0 * 1.9f64.sin() + 3.0, 0.2, 25.0, 12.0, 2.5)).unwrap();
-        scene.push_obstacle(Body::new(125.0, 10.0 * 2.1f64.sin() - 1.5, 0.3, 0.0, 12.0, 2.5)).unwrap();
+        scene
+            .push_user(Body::new(128.0, 10.0 * 2.1f64.sin(), 0.1, 10.0, 4.5, 1.8))
+            .unwrap();
+        scene
+            .push_user(Body::new(
+                112.0,
+                10.0 * 1.9f64.sin() + 3.0,
+                0.2,
+                25.0,
+                12.0,
+                2.5,
+            ))
+            .unwrap();
+        scene
+            .push_obstacle(Body::new(
+                125.0,
+                10.0 * 2.1f64.sin() - 1.5,
+                0.3,
+                0.0,
+                12.0,
+                2.5,
+            ))
+            .unwrap();
         scene
     }
 
@@ -762,10 +982,20 @@ mod tests {
     fn path_energies_equal_features_dot_weights_bit_for_bit() {
         let course = s_course();
         let w = [1.3, 40.0, 0.07, 2.5, 31.0, 7.0];
-        let rf = RiskField::path(course, ControlGrid::paper_default(), 1.2, PathRisk::default()).unwrap();
+        let rf = RiskField::path(
+            course,
+            ControlGrid::paper_default(),
+            1.2,
+            PathRisk::default(),
+        )
+        .unwrap();
         assert_eq!(rf.n_features(), 6);
         let scene = busy_scene();
-        for state in [State::new(100.0, 8.0, 20.0, 0.1), State::new(119.0, 10.0 * 2.0f64.sin(), 2.0, 0.0), State::new(5.0, 1.0, 0.4, -0.2)] {
+        for state in [
+            State::new(100.0, 8.0, 20.0, 0.1),
+            State::new(119.0, 10.0 * 2.0f64.sin(), 2.0, 0.0),
+            State::new(5.0, 1.0, 0.4, -0.2),
+        ] {
             let mut scratch = Scratch::default();
             let mut m = FeatureMatrix::new();
             rf.features_in(&state, &scene, &mut scratch, &mut m);
@@ -773,18 +1003,41 @@ mod tests {
             m.energies(&w, &mut a);
             rf.energies_in(&state, &scene, &w, &mut scratch, &mut b);
             rf.energies_impl(&state, &scene, &w, &mut scratch, &mut c);
-            assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "{state:?}");
-            assert!(a.iter().zip(&c).all(|(x, y)| x.to_bits() == y.to_bits()), "{state:?}");
+            assert!(
+                a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()),
+                "{state:?}"
+            );
+            assert!(
+                a.iter().zip(&c).all(|(x, y)| x.to_bits() == y.to_bits()),
+                "{state:?}"
+            );
         }
     }
 
     #[test]
     fn paper_fields_ignore_the_scene() {
-        let rf = RiskField::new(s_course(), ControlGrid::paper_default(), 1.2, ObstacleTerm::Paper).unwrap();
+        let rf = RiskField::new(
+            s_course(),
+            ControlGrid::paper_default(),
+            1.2,
+            ObstacleTerm::Paper,
+        )
+        .unwrap();
         let state = State::new(100.0, 8.0, 20.0, 0.1);
         let (mut a, mut b) = (Vec::new(), Vec::new());
-        rf.energies(&state, &[1.0, 2.0, 3.0, 4.0, 5.0], &mut Scratch::default(), &mut a);
-        rf.energies_in(&state, &busy_scene(), &[1.0, 2.0, 3.0, 4.0, 5.0], &mut Scratch::default(), &mut b);
+        rf.energies(
+            &state,
+            &[1.0, 2.0, 3.0, 4.0, 5.0],
+            &mut Scratch::default(),
+            &mut a,
+        );
+        rf.energies_in(
+            &state,
+            &busy_scene(),
+            &[1.0, 2.0, 3.0, 4.0, 5.0],
+            &mut Scratch::default(),
+            &mut b,
+        );
         assert_eq!(a, b);
     }
 
@@ -798,14 +1051,29 @@ mod tests {
         }
         let course = s_course();
         let w = [1.3, 40.0, 0.07, 2.5, 31.0];
-        for term in [ObstacleTerm::Paper, ObstacleTerm::Footprint { length: 4.5, width: 1.8 }] {
-            let rf = RiskField::new(course.clone(), ControlGrid::paper_default(), 1.2, term).unwrap();
-            for state in [State::new(100.0, 8.0, 20.0, 0.1), State::new(119.0, 10.0 * 2.0f64.sin(), 2.0, 0.0), State::new(5.0, 1.0, 0.4, -0.2)] {
+        for term in [
+            ObstacleTerm::Paper,
+            ObstacleTerm::Footprint {
+                length: 4.5,
+                width: 1.8,
+            },
+        ] {
+            let rf =
+                RiskField::new(course.clone(), ControlGrid::paper_default(), 1.2, term).unwrap();
+            for state in [
+                State::new(100.0, 8.0, 20.0, 0.1),
+                State::new(119.0, 10.0 * 2.0f64.sin(), 2.0, 0.0),
+                State::new(5.0, 1.0, 0.4, -0.2),
+            ] {
                 let mut scratch = Scratch::default();
                 let (mut a, mut b) = (FeatureMatrix::new(), FeatureMatrix::new());
                 rf.features(&state, &mut scratch, &mut a);
                 rf.features_impl(&state, empty_scene(), &mut scratch, &mut b);
-                assert!(a.as_slice().iter().zip(b.as_slice()).all(|(x, y)| x.to_bits() == y.to_bits()));
+                assert!(a
+                    .as_slice()
+                    .iter()
+                    .zip(b.as_slice())
+                    .all(|(x, y)| x.to_bits() == y.to_bits()));
                 let (mut ea, mut eb) = (Vec::new(), Vec::new());
                 rf.energies(&state, &w, &mut scratch, &mut ea);
                 rf.energies_impl(&state, empty_scene(), &w, &mut scratch, &mut eb);
@@ -816,7 +1084,13 @@ mod tests {
 
     #[test]
     fn no_obstacle_ahead_means_zero_kernel() {
-        let rf = RiskField::new(s_course(), ControlGrid::paper_default(), 1.2, ObstacleTerm::Paper).unwrap();
+        let rf = RiskField::new(
+            s_course(),
+            ControlGrid::paper_default(),
+            1.2,
+            ObstacleTerm::Paper,
+        )
+        .unwrap();
         let st = State::new(390.0, 10.0 * (6.5f64).sin(), 20.0, 0.0);
         assert!(rf.next_obstacle(&st).is_none());
         let mut m = FeatureMatrix::new();
@@ -831,7 +1105,10 @@ mod tests {
         let d = rect_point_distance(0.0, 0.5, 0.0, 4.5, 1.8);
         assert_eq!(d, 0.0);
         assert!((rect_point_distance(3.25, 0.0, 0.0, 4.5, 1.8) - 1.0).abs() < 1e-12);
-        assert!((rect_point_distance(0.0, 3.25, std::f64::consts::FRAC_PI_2, 4.5, 1.8) - 1.0).abs() < 1e-12);
+        assert!(
+            (rect_point_distance(0.0, 3.25, std::f64::consts::FRAC_PI_2, 4.5, 1.8) - 1.0).abs()
+                < 1e-12
+        );
     }
 
     #[derive(Debug)]
@@ -847,11 +1124,20 @@ mod tests {
 
     #[test]
     fn extra_features_are_appended() {
-        let rf = RiskField::new(s_course(), ControlGrid::paper_default(), 1.0, ObstacleTerm::Paper)
-            .unwrap()
-            .with_extra(Arc::new(Lateral));
+        let rf = RiskField::new(
+            s_course(),
+            ControlGrid::paper_default(),
+            1.0,
+            ObstacleTerm::Paper,
+        )
+        .unwrap()
+        .with_extra(Arc::new(Lateral));
         let mut m = FeatureMatrix::new();
-        rf.features(&State::new(50.0, 7.0, 10.0, 0.0), &mut Scratch::default(), &mut m);
+        rf.features(
+            &State::new(50.0, 7.0, 10.0, 0.0),
+            &mut Scratch::default(),
+            &mut m,
+        );
         assert_eq!(m.n_features(), 6);
         assert_eq!(rf.feature_names()[5], "abs_u2_times_v");
         assert!((m.row(0)[5] - 5.0).abs() < 1e-12);

@@ -27,13 +27,17 @@ impl Axis {
     /// A validated axis: finite bounds, `min <= max`, `count >= 1` (and `min == max` when 1).
     pub fn new(min: f64, max: f64, count: usize) -> Result<Self> {
         if !(min.is_finite() && max.is_finite()) || min > max {
-            return Err(ModelError::Grid(format!("axis bounds [{min}, {max}] are not an interval")));
+            return Err(ModelError::Grid(format!(
+                "axis bounds [{min}, {max}] are not an interval"
+            )));
         }
         if count == 0 {
             return Err(ModelError::Grid("an axis needs at least one value".into()));
         }
         if count > MAX_AXIS_COUNT {
-            return Err(ModelError::Grid(format!("{count} values on one axis: at most {MAX_AXIS_COUNT} are allowed")));
+            return Err(ModelError::Grid(format!(
+                "{count} values on one axis: at most {MAX_AXIS_COUNT} are allowed"
+            )));
         }
         if count == 1 && min != max {
             return Err(ModelError::Grid(format!(
@@ -41,7 +45,9 @@ impl Axis {
             )));
         }
         if count > 1 && min == max {
-            return Err(ModelError::Grid(format!("{count} values on the empty interval [{min}, {max}]")));
+            return Err(ModelError::Grid(format!(
+                "{count} values on the empty interval [{min}, {max}]"
+            )));
         }
         Ok(Self { min, max, count })
     }
@@ -105,7 +111,10 @@ impl ControlGrid {
     pub fn try_new(u1: Axis, u2: Axis) -> Result<Self> {
         let n = u1.count.saturating_mul(u2.count);
         if n > MAX_CONTROLS {
-            return Err(ModelError::Grid(format!("{} x {} = {n} controls: at most {MAX_CONTROLS} are allowed", u1.count, u2.count)));
+            return Err(ModelError::Grid(format!(
+                "{} x {} = {n} controls: at most {MAX_CONTROLS} are allowed",
+                u1.count, u2.count
+            )));
         }
         Ok(Self::new(u1, u2))
     }
@@ -138,7 +147,10 @@ impl ControlGrid {
     /// settles well below its target (16.4 m/s for a 20 m/s target at C = 0.02; 19.3 m/s on
     /// this grid, `riskfield simulate` on a straight, median `human` driver).
     pub fn path_default() -> Self {
-        Self::new(Axis::new(-3.0, 3.0, 21).expect("valid axis"), Axis::new(-0.5, 0.5, 21).expect("valid axis"))
+        Self::new(
+            Axis::new(-3.0, 3.0, 21).expect("valid axis"),
+            Axis::new(-0.5, 0.5, 21).expect("valid axis"),
+        )
     }
 
     /// Parses `"MIN:MAX:COUNT"` for one axis, e.g. `"-1:1:21"`.
@@ -211,10 +223,21 @@ mod tests {
         assert!(ControlGrid::parse_axis("-1:1").is_err());
         assert_eq!(ControlGrid::parse_axis("-1:1:5").unwrap().count(), 5);
         // Huge counts are refused before anything is allocated (they aborted the process).
-        assert!(ControlGrid::parse_axis("-1:1:100000000000").unwrap_err().to_string().contains("at most 1001"));
-        let e = ControlGrid::parse("-1:1:1000", "-0.5:0.5:1000").unwrap_err().to_string();
-        assert_eq!(e, "invalid control grid: 1000 x 1000 = 1000000 controls: at most 10201 are allowed");
-        assert_eq!(ControlGrid::parse("-1:1:21", "-0.5:0.5:21").unwrap(), ControlGrid::paper_default());
+        assert!(ControlGrid::parse_axis("-1:1:100000000000")
+            .unwrap_err()
+            .to_string()
+            .contains("at most 1001"));
+        let e = ControlGrid::parse("-1:1:1000", "-0.5:0.5:1000")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "invalid control grid: 1000 x 1000 = 1000000 controls: at most 10201 are allowed"
+        );
+        assert_eq!(
+            ControlGrid::parse("-1:1:21", "-0.5:0.5:21").unwrap(),
+            ControlGrid::paper_default()
+        );
     }
 
     proptest! {

@@ -12,7 +12,14 @@ pub fn check_unique_keys(text: &str) -> Result<(), (usize, String)> {
         Ok(()) => Ok(()),
         // Syntax errors are the caller's parser's to report.
         Err(e) if e.is_syntax() || e.is_eof() => Ok(()),
-        Err(e) => Err((e.line(), e.to_string().split(" at line ").next().unwrap_or("").to_string())),
+        Err(e) => Err((
+            e.line(),
+            e.to_string()
+                .split(" at line ")
+                .next()
+                .unwrap_or("")
+                .to_string(),
+        )),
     }
 }
 
@@ -58,7 +65,9 @@ impl<'de> Visitor<'de> for Walk {
         while let Some(key) = a.next_key::<String>()? {
             if !seen.insert(key.clone()) {
                 let shown: String = key.chars().take(40).collect();
-                return Err(serde::de::Error::custom(format!("key {shown:?} appears twice in one object")));
+                return Err(serde::de::Error::custom(format!(
+                    "key {shown:?} appears twice in one object"
+                )));
             }
             a.next_value_seed(Walk)?;
         }
@@ -72,8 +81,12 @@ mod tests {
 
     #[test]
     fn a_key_given_twice_is_found_with_its_line() {
-        assert_eq!(check_unique_keys(r#"{"a": 1, "b": [{"c": 2}, {"c": 3}]}"#), Ok(()));
-        let (line, m) = check_unique_keys("{\n\"a\": 1,\n\"b\": {\"x\": 1,\n \"x\": 2}}").unwrap_err();
+        assert_eq!(
+            check_unique_keys(r#"{"a": 1, "b": [{"c": 2}, {"c": 3}]}"#),
+            Ok(())
+        );
+        let (line, m) =
+            check_unique_keys("{\n\"a\": 1,\n\"b\": {\"x\": 1,\n \"x\": 2}}").unwrap_err();
         assert_eq!(line, 4, "{m}");
         assert!(m.contains("\"x\" appears twice"), "{m}");
         // Malformed JSON is left to the caller's parser.

@@ -48,7 +48,13 @@ use std::sync::Arc;
 pub const LANE_FEATURES: usize = 5;
 
 /// Names of the lane-choice features, in weight order.
-pub const LANE_FEATURE_NAMES: [&str; LANE_FEATURES] = ["speed_loss", "lead_gap", "follow_gap", "lane_index", "change"];
+pub const LANE_FEATURE_NAMES: [&str; LANE_FEATURES] = [
+    "speed_loss",
+    "lead_gap",
+    "follow_gap",
+    "lane_index",
+    "change",
+];
 
 /// Gaps below this fraction of the desired gap count as this in the gap features (the
 /// features' cap, `1 / 0.25^2 = 16`): near contact every option is unsafe anyway.
@@ -82,7 +88,16 @@ impl Default for LaneChoice {
     /// second when the other lane is free; a free right lane is taken back within one or two
     /// decisions; with nothing to gain a driver changes lanes about once in ten minutes.
     fn default() -> Self {
-        Self { weights: [20.0, 1.0, 2.0, 4.0, 3.0], horizon: 10.0, b_safe: 4.0, interval: 1.0, time_gap: 1.0, standstill: 2.0, decel: 2.0, accel: 1.5 }
+        Self {
+            weights: [20.0, 1.0, 2.0, 4.0, 3.0],
+            horizon: 10.0,
+            b_safe: 4.0,
+            interval: 1.0,
+            time_gap: 1.0,
+            standstill: 2.0,
+            decel: 2.0,
+            accel: 1.5,
+        }
     }
 }
 
@@ -91,7 +106,11 @@ impl LaneChoice {
     pub fn validate(&self) -> Result<()> {
         for (name, w) in LANE_FEATURE_NAMES.iter().zip(self.weights) {
             if !w.is_finite() || w < 0.0 {
-                return Err(ModelError::InvalidParameter { name: format!("lane weight {name}"), value: w, reason: "must be finite and not negative" });
+                return Err(ModelError::InvalidParameter {
+                    name: format!("lane weight {name}"),
+                    value: w,
+                    reason: "must be finite and not negative",
+                });
             }
         }
         check_positive("lane horizon", self.horizon)?;
@@ -113,7 +132,9 @@ impl LaneChoice {
     /// at gap `g` (m/s^2, positive when braking), with its own safety-check gap
     /// `s0 + max(0, v tau + v dv / (2 sqrt(a b)))`.
     fn braking(&self, v: f64, v_lead: f64, g: f64) -> f64 {
-        let s = self.standstill + (v * self.time_gap + v * (v - v_lead) / (2.0 * (self.accel * self.decel).sqrt())).max(0.0);
+        let s = self.standstill
+            + (v * self.time_gap + v * (v - v_lead) / (2.0 * (self.accel * self.decel).sqrt()))
+                .max(0.0);
         let g = g.max(1e-3);
         self.accel * (s / g) * (s / g)
     }
@@ -150,7 +171,11 @@ impl Road {
     /// A road of `lanes` (rightmost first; at least one).
     pub fn new(lanes: Vec<Arc<Course>>) -> Result<Self> {
         if lanes.is_empty() {
-            return Err(ModelError::InvalidParameter { name: "lanes".into(), value: 0.0, reason: "a road needs at least one lane" });
+            return Err(ModelError::InvalidParameter {
+                name: "lanes".into(),
+                value: 0.0,
+                reason: "a road needs at least one lane",
+            });
         }
         Ok(Self { lanes })
     }
@@ -177,14 +202,20 @@ impl Road {
 
     fn at(&self, k: usize, x: f64, y: f64) -> InLane {
         let n = self.lanes[k].nearest(x, y);
-        InLane { station: n.station, lateral: n.lateral }
+        InLane {
+            station: n.station,
+            lateral: n.lateral,
+        }
     }
 
     /// The lane whose centre line is nearest to `(x, y)`.
     pub fn nearest_lane(&self, x: f64, y: f64) -> usize {
         (0..self.lanes.len())
             .map(|k| (k, self.lanes[k].nearest(x, y).distance))
-            .fold((0, f64::INFINITY), |best, (k, d)| if d < best.1 { (k, d) } else { best })
+            .fold(
+                (0, f64::INFINITY),
+                |best, (k, d)| if d < best.1 { (k, d) } else { best },
+            )
             .0
     }
 
@@ -197,12 +228,25 @@ impl Road {
     /// `current`, among `scene`, wishing to drive at `v_des`: keeping `current` always, a
     /// neighbouring lane when it is safe (see the module docs). `out` is cleared first; keep
     /// is its first entry.
-    pub fn options(&self, choice: &LaneChoice, state: &State, length: f64, current: usize, scene: &Scene, v_des: f64, out: &mut Vec<LaneOption>) {
+    pub fn options(
+        &self,
+        choice: &LaneChoice,
+        state: &State,
+        length: f64,
+        current: usize,
+        scene: &Scene,
+        v_des: f64,
+        out: &mut Vec<LaneOption>,
+    ) {
         out.clear();
         let current = current.min(self.lanes.len() - 1);
         let v = state.v.max(0.0);
         let v_des = v_des.max(0.1);
-        let candidates = [Some(current), current.checked_sub(1), Some(current + 1).filter(|&k| k < self.lanes.len())];
+        let candidates = [
+            Some(current),
+            current.checked_sub(1),
+            Some(current + 1).filter(|&k| k < self.lanes.len()),
+        ];
         for (i, lane) in candidates.into_iter().enumerate() {
             let Some(lane) = lane else { continue };
             let change = i != 0;
@@ -253,7 +297,9 @@ impl Road {
             }
             let v_allowed = match lead {
                 None => v_des,
-                Some((g, vl)) => (vl + (g - choice.standstill - choice.time_gap * vl) / choice.horizon).clamp(0.0, v_des),
+                Some((g, vl)) => (vl
+                    + (g - choice.standstill - choice.time_gap * vl) / choice.horizon)
+                    .clamp(0.0, v_des),
             };
             let q = |g: f64, s: f64| (g.max(0.0) / s).max(Q_FLOOR);
             let lead_gap = lead.map_or(0.0, |(g, vl)| {
@@ -264,7 +310,16 @@ impl Road {
                 let q = q(g, choice.desired_gap(vf, v));
                 gap_risk(q * q)
             });
-            out.push(LaneOption { lane, features: [(v_des - v_allowed) / v_des, lead_gap, follow_gap, lane as f64, if change { 1.0 } else { 0.0 }] });
+            out.push(LaneOption {
+                lane,
+                features: [
+                    (v_des - v_allowed) / v_des,
+                    lead_gap,
+                    follow_gap,
+                    lane as f64,
+                    if change { 1.0 } else { 0.0 },
+                ],
+            });
         }
     }
 
@@ -314,7 +369,10 @@ pub struct LaneState {
 impl LaneState {
     /// A driver aiming at `lane`.
     pub fn new(lane: usize) -> Self {
-        Self { target: lane, last: None }
+        Self {
+            target: lane,
+            last: None,
+        }
     }
 
     /// Whether a decision is due at time `t` for a car at `(x, y)`: its centre is inside the
@@ -332,7 +390,15 @@ mod tests {
     fn road(lanes: usize) -> Road {
         Road::new(
             (0..lanes)
-                .map(|k| Arc::new(Course::new(CourseFile::new(vec![[0.0, 3.0 * k as f64], [1000.0, 3.0 * k as f64]], vec![])).unwrap()))
+                .map(|k| {
+                    Arc::new(
+                        Course::new(CourseFile::new(
+                            vec![[0.0, 3.0 * k as f64], [1000.0, 3.0 * k as f64]],
+                            vec![],
+                        ))
+                        .unwrap(),
+                    )
+                })
                 .collect(),
         )
         .unwrap()
@@ -344,7 +410,15 @@ mod tests {
 
     fn opts(road: &Road, me: State, current: usize, scene: &Scene) -> Vec<LaneOption> {
         let mut out = Vec::new();
-        road.options(&LaneChoice::default(), &me, 4.5, current, scene, 20.0, &mut out);
+        road.options(
+            &LaneChoice::default(),
+            &me,
+            4.5,
+            current,
+            scene,
+            20.0,
+            &mut out,
+        );
         out
     }
 
@@ -374,18 +448,24 @@ mod tests {
     fn a_fast_car_close_behind_in_the_other_lane_vetoes_the_change() {
         let r = road(2);
         let mut s = Scene::new();
-        s.push_obstacle(Body::new(110.0, 0.0, 0.0, 0.0, 0.3, 0.3)).unwrap();
+        s.push_obstacle(Body::new(110.0, 0.0, 0.0, 0.0, 0.3, 0.3))
+            .unwrap();
         // 30 m behind at 25 m/s while the car stands: far too close.
         s.push_user(car(70.0, 1, 25.0)).unwrap();
         let o = opts(&r, State::new(100.0, 0.0, 0.0, 0.0), 0, &s);
         assert_eq!(o.len(), 1);
         // 250 m (10 s) behind: a gap a driver takes from a standstill.
         let mut s = Scene::new();
-        s.push_obstacle(Body::new(410.0, 0.0, 0.0, 0.0, 0.3, 0.3)).unwrap();
+        s.push_obstacle(Body::new(410.0, 0.0, 0.0, 0.0, 0.3, 0.3))
+            .unwrap();
         s.push_user(car(150.0, 1, 25.0)).unwrap();
         let o = opts(&r, State::new(400.0, 0.0, 0.0, 0.0), 0, &s);
         assert_eq!(o.len(), 2);
-        assert!(o[0].features[0] > 0.95, "the tire allows almost no speed: {:?}", o[0]);
+        assert!(
+            o[0].features[0] > 0.95,
+            "the tire allows almost no speed: {:?}",
+            o[0]
+        );
     }
 
     #[test]
@@ -399,7 +479,16 @@ mod tests {
     #[test]
     fn choose_follows_the_softmax() {
         let c = LaneChoice::default();
-        let o = [LaneOption { lane: 0, features: [0.0; 5] }, LaneOption { lane: 1, features: [0.0, 0.0, 0.0, 0.0, 1.0] }];
+        let o = [
+            LaneOption {
+                lane: 0,
+                features: [0.0; 5],
+            },
+            LaneOption {
+                lane: 1,
+                features: [0.0, 0.0, 0.0, 0.0, 1.0],
+            },
+        ];
         // p(keep) = 1 / (1 + e^-3) = 0.9526.
         assert_eq!(Road::choose(&c, &o, 0.95), 0);
         assert_eq!(Road::choose(&c, &o, 0.96), 1);

@@ -77,15 +77,18 @@ pub mod scene;
 pub use course::{Course, CourseFile, Nearest};
 pub use dynamics::{propagate, Control, State};
 pub use error::{ModelError, Result};
-pub use features::{ExtraFeature, FeatureInput, FeatureMatrix, ObstacleTerm, RiskField, RiskKind, Scratch, FEATURE_NAMES, PAPER_FEATURES};
-pub use path::{PathRisk, PATH_FEATURES, PATH_FEATURE_NAMES};
-pub use scene::{Body, Scene, Track, Traffic};
+pub use features::{
+    ExtraFeature, FeatureInput, FeatureMatrix, ObstacleTerm, RiskField, RiskKind, Scratch,
+    FEATURE_NAMES, PAPER_FEATURES,
+};
 pub use grid::{Axis, ControlGrid};
 pub use lanes::{LaneChoice, LaneOption, LaneState, Road, LANE_FEATURES, LANE_FEATURE_NAMES};
 pub use log::{read_log, read_log_from, write_log, LogRow};
 pub use params::{RiskParams, PARAM_NAMES};
+pub use path::{PathRisk, PATH_FEATURES, PATH_FEATURE_NAMES};
 pub use policy::{Model, Policy, Weights, Workspace};
 pub use sampler::{simulate, simulate_among, Sampler};
+pub use scene::{Body, Scene, Track, Traffic};
 
 /// The start state the command line uses by default: the first centre-line point, heading
 /// along the first segment, at the target speed.

@@ -28,11 +28,28 @@ pub fn read_log(path: impl AsRef<Path>) -> Result<Vec<LogRow>> {
 
 /// Fails when one of `names` is a column more than once: reading the first of them silently
 /// would ignore the other.
-pub(crate) fn check_unique_columns<'a>(path: &Path, headers: &[String], names: impl IntoIterator<Item = &'a &'a str>) -> Result<()> {
+pub(crate) fn check_unique_columns<'a>(
+    path: &Path,
+    headers: &[String],
+    names: impl IntoIterator<Item = &'a &'a str>,
+) -> Result<()> {
     for name in names {
-        let at: Vec<usize> = headers.iter().enumerate().filter(|(_, h)| h == name).map(|(i, _)| i + 1).collect();
+        let at: Vec<usize> = headers
+            .iter()
+            .enumerate()
+            .filter(|(_, h)| h == name)
+            .map(|(i, _)| i + 1)
+            .collect();
         if at.len() > 1 {
-            return Err(ModelError::parse(path, 1, Some(at[1] as u64), format!("column {name:?} appears twice (fields {} and {})", at[0], at[1])));
+            return Err(ModelError::parse(
+                path,
+                1,
+                Some(at[1] as u64),
+                format!(
+                    "column {name:?} appears twice (fields {} and {})",
+                    at[0], at[1]
+                ),
+            ));
         }
     }
     Ok(())
@@ -40,7 +57,10 @@ pub(crate) fn check_unique_columns<'a>(path: &Path, headers: &[String], names: i
 
 /// Reads a driving log from any reader; `path` is used in error messages.
 pub fn read_log_from(reader: impl std::io::Read, path: &Path) -> Result<Vec<LogRow>> {
-    let mut rdr = csv::ReaderBuilder::new().has_headers(true).trim(csv::Trim::All).from_reader(reader);
+    let mut rdr = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .trim(csv::Trim::All)
+        .from_reader(reader);
     let headers = rdr
         .headers()
         .map_err(|e| csv_error(path, &e))?
@@ -52,14 +72,36 @@ pub fn read_log_from(reader: impl std::io::Read, path: &Path) -> Result<Vec<LogR
     let mut cols = [0usize; 5];
     for (k, name) in REQUIRED.iter().enumerate() {
         cols[k] = find(name).ok_or_else(|| {
-            ModelError::parse(path, 1, None, format!("missing column {name:?} (the header needs t,x,y,v,psi; found {})", headers.join(",")))
+            ModelError::parse(
+                path,
+                1,
+                None,
+                format!(
+                    "missing column {name:?} (the header needs t,x,y,v,psi; found {})",
+                    headers.join(",")
+                ),
+            )
         })?;
     }
     let ucols = match (find("u1"), find("u2")) {
         (Some(a), Some(b)) => Some((a, b)),
         (None, None) => None,
-        (Some(_), None) => return Err(ModelError::parse(path, 1, None, "column \"u1\" without \"u2\"")),
-        (None, Some(_)) => return Err(ModelError::parse(path, 1, None, "column \"u2\" without \"u1\"")),
+        (Some(_), None) => {
+            return Err(ModelError::parse(
+                path,
+                1,
+                None,
+                "column \"u1\" without \"u2\"",
+            ))
+        }
+        (None, Some(_)) => {
+            return Err(ModelError::parse(
+                path,
+                1,
+                None,
+                "column \"u2\" without \"u1\"",
+            ))
+        }
     };
     let mut rows = Vec::new();
     let mut record = csv::StringRecord::new();
@@ -75,17 +117,32 @@ pub fn read_log_from(reader: impl std::io::Read, path: &Path) -> Result<Vec<LogR
             let name = &headers[col];
             let cell = record.get(col).unwrap_or("");
             let v: f64 = cell.parse().map_err(|_| {
-                ModelError::parse(path, line, Some(col as u64 + 1), format!("{name} = {cell:?} is not a number"))
+                ModelError::parse(
+                    path,
+                    line,
+                    Some(col as u64 + 1),
+                    format!("{name} = {cell:?} is not a number"),
+                )
             })?;
             if !v.is_finite() {
-                return Err(ModelError::parse(path, line, Some(col as u64 + 1), format!("{name} = {cell} is not finite")));
+                return Err(ModelError::parse(
+                    path,
+                    line,
+                    Some(col as u64 + 1),
+                    format!("{name} = {cell} is not finite"),
+                ));
             }
             Ok(v)
         };
         let t = num(cols[0])?;
         let state = State::new(num(cols[1])?, num(cols[2])?, num(cols[3])?, num(cols[4])?);
         if state.v < 0.0 {
-            return Err(ModelError::parse(path, line, Some(cols[3] as u64 + 1), format!("v = {} is negative", state.v)));
+            return Err(ModelError::parse(
+                path,
+                line,
+                Some(cols[3] as u64 + 1),
+                format!("v = {} is negative", state.v),
+            ));
         }
         if t <= prev_t {
             return Err(ModelError::parse(
@@ -103,7 +160,12 @@ pub fn read_log_from(reader: impl std::io::Read, path: &Path) -> Result<Vec<LogR
         rows.push(LogRow { t, state, control });
     }
     if rows.is_empty() {
-        return Err(ModelError::parse(path, 1, None, "the log has a header but no rows"));
+        return Err(ModelError::parse(
+            path,
+            1,
+            None,
+            "the log has a header but no rows",
+        ));
     }
     Ok(rows)
 }
@@ -111,7 +173,9 @@ pub fn read_log_from(reader: impl std::io::Read, path: &Path) -> Result<Vec<LogR
 pub(crate) fn csv_error(path: &Path, e: &csv::Error) -> ModelError {
     let line = e.position().map(|p| p.line()).unwrap_or(1);
     let msg = match e.kind() {
-        csv::ErrorKind::UnequalLengths { expected_len, len, .. } => {
+        csv::ErrorKind::UnequalLengths {
+            expected_len, len, ..
+        } => {
             format!("row has {len} fields, the header has {expected_len}")
         }
         csv::ErrorKind::Utf8 { .. } => "invalid UTF-8".to_string(),
@@ -138,7 +202,8 @@ pub fn write_log(path: impl AsRef<Path>, rows: &[LogRow]) -> Result<()> {
             rec.extend([u.u1, u.u2]);
         }
         // `{}` of f64 prints the shortest string that reads back to the same bits.
-        w.write_record(rec.iter().map(|v| v.to_string())).map_err(|e| io(e.into()))?;
+        w.write_record(rec.iter().map(|v| v.to_string()))
+            .map_err(|e| io(e.into()))?;
     }
     w.flush().map_err(io)
 }
@@ -167,19 +232,32 @@ mod tests {
 
     #[test]
     fn bad_logs_name_file_line_and_column() {
-        assert_eq!(err("t,x,y,psi\n0,0,0,0\n").split(':').take(2).collect::<Vec<_>>(), ["log.csv", "1"]);
+        assert_eq!(
+            err("t,x,y,psi\n0,0,0,0\n")
+                .split(':')
+                .take(2)
+                .collect::<Vec<_>>(),
+            ["log.csv", "1"]
+        );
         assert!(err("t,x,y,psi\n0,0,0,0\n").contains("missing column \"v\""));
-        assert!(err("t,x,y,v,psi\n0,0,0,1,0\n0.1,0,abc,1,0\n").starts_with("log.csv:3:3: y = \"abc\" is not a number"));
+        assert!(err("t,x,y,v,psi\n0,0,0,1,0\n0.1,0,abc,1,0\n")
+            .starts_with("log.csv:3:3: y = \"abc\" is not a number"));
         assert!(err("t,x,y,v,psi\n0,0,0,NaN,0\n").starts_with("log.csv:2:4: v = NaN is not finite"));
-        assert!(err("t,x,y,v,psi\n0,0,0,1,0\n0,0,0,1,0\n").starts_with("log.csv:3:1: t = 0 does not increase"));
+        assert!(err("t,x,y,v,psi\n0,0,0,1,0\n0,0,0,1,0\n")
+            .starts_with("log.csv:3:1: t = 0 does not increase"));
         assert!(err("t,x,y,v,psi\n0,0,0,1,0\n0.1,0,0\n").starts_with("log.csv:3: row has 3 fields"));
         assert!(err("t,x,y,v,psi,u1\n0,0,0,1,0,1\n").contains("\"u1\" without \"u2\""));
         assert!(err("t,x,y,v,psi\n").contains("no rows"));
         assert!(err("t,x,y,v,psi\n0,0,0,-1,0\n").contains("negative"));
         assert!(err("").contains("missing column"));
         // A column given twice is an error, not silently the first.
-        assert_eq!(err("t,x,y,v,psi,x\n0,0,0,1,0,5\n"), "log.csv:1:6: column \"x\" appears twice (fields 2 and 6)");
-        assert!(err("t,x,y,v,psi,u1,u2,u1\n0,0,0,1,0,0,0,1\n").contains("column \"u1\" appears twice"));
+        assert_eq!(
+            err("t,x,y,v,psi,x\n0,0,0,1,0,5\n"),
+            "log.csv:1:6: column \"x\" appears twice (fields 2 and 6)"
+        );
+        assert!(
+            err("t,x,y,v,psi,u1,u2,u1\n0,0,0,1,0,0,0,1\n").contains("column \"u1\" appears twice")
+        );
     }
 
     #[test]
@@ -187,8 +265,16 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("l.csv");
         let rows = vec![
-            LogRow { t: 0.0, state: State::new(0.1 + 0.2, 1e-17, 20.0, -3.0), control: Some(Control::new(0.1, -0.45)) },
-            LogRow { t: 0.1, state: State::new(1.0 / 3.0, 2.0, 19.9, 0.0), control: Some(Control::new(0.0, 0.0)) },
+            LogRow {
+                t: 0.0,
+                state: State::new(0.1 + 0.2, 1e-17, 20.0, -3.0),
+                control: Some(Control::new(0.1, -0.45)),
+            },
+            LogRow {
+                t: 0.1,
+                state: State::new(1.0 / 3.0, 2.0, 19.9, 0.0),
+                control: Some(Control::new(0.0, 0.0)),
+            },
         ];
         write_log(&p, &rows).unwrap();
         assert_eq!(read_log(&p).unwrap(), rows);

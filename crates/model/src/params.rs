@@ -33,7 +33,9 @@ impl RiskParams {
 
     /// The paper's Table 1 medians (A = 0.544, B = 16.349, C = 0, D = 1.416, E = 40.782).
     pub fn paper_median() -> Self {
-        Self { w: [0.544, 16.349, 0.0, 1.416, 40.782] }
+        Self {
+            w: [0.544, 16.349, 0.0, 1.416, 40.782],
+        }
     }
 
     /// The weights as `[A, B, C, D, E]`.
@@ -99,7 +101,10 @@ impl FromStr for RiskParams {
         if parts.len() != 5 {
             return Err(ModelError::ParameterList {
                 input: s.to_string(),
-                reason: format!("expected 5 comma-separated numbers A,B,C,D,E, got {}", parts.len()),
+                reason: format!(
+                    "expected 5 comma-separated numbers A,B,C,D,E, got {}",
+                    parts.len()
+                ),
             });
         }
         let mut w = [0.0; 5];

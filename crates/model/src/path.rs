@@ -102,7 +102,14 @@ pub fn gap_risk(q2: f64) -> f64 {
 }
 
 /// Names of the `path` model's six feature columns.
-pub const PATH_FEATURE_NAMES: [&str; 6] = ["dc^2", "obstacle_path", "speed_error^2", "u1^2", "u2^2", "road_user_gap"];
+pub const PATH_FEATURE_NAMES: [&str; 6] = [
+    "dc^2",
+    "obstacle_path",
+    "speed_error^2",
+    "u1^2",
+    "u2^2",
+    "road_user_gap",
+];
 
 /// Number of `path` features.
 pub const PATH_FEATURES: usize = 6;
@@ -132,7 +139,16 @@ pub struct PathRisk {
 
 impl Default for PathRisk {
     fn default() -> Self {
-        Self { length: 4.5, width: 1.8, instants: 6, time_gap: 1.0, standstill: 2.0, decel: 1.0, lateral: 0.3, edges: None }
+        Self {
+            length: 4.5,
+            width: 1.8,
+            instants: 6,
+            time_gap: 1.0,
+            standstill: 2.0,
+            decel: 1.0,
+            lateral: 0.3,
+            edges: None,
+        }
     }
 }
 
@@ -162,7 +178,10 @@ impl PathRisk {
     /// A copy with another time gap.
     pub fn with_time_gap(&self, tau: f64) -> Result<Self> {
         check_positive("time gap", tau)?;
-        Ok(Self { time_gap: tau, ..*self })
+        Ok(Self {
+            time_gap: tau,
+            ..*self
+        })
     }
 }
 
@@ -265,7 +284,6 @@ pub(crate) struct PathScratch {
     reach: Vec<u32>,
 }
 
-
 /// The lane's frame at the car: station, offset, tangent and curvature of the centre line.
 #[derive(Debug, Clone, Copy)]
 struct LaneFrame {
@@ -288,10 +306,22 @@ impl LaneFrame {
         let (_, th) = course.point_at(near.station);
         let lo = (near.station - CURVATURE_SPAN).max(0.0);
         let hi = (near.station + CURVATURE_SPAN).min(course.length());
-        let kappa = if hi > lo { crate::scene::wrap(course.point_at(hi).1 - course.point_at(lo).1) / (hi - lo) } else { 0.0 };
+        let kappa = if hi > lo {
+            crate::scene::wrap(course.point_at(hi).1 - course.point_at(lo).1) / (hi - lo)
+        } else {
+            0.0
+        };
         let (sin, cos) = libm::sincos(th);
         let (sp, cp) = libm::sincos(state.psi);
-        Self { s: near.station, n: near.lateral, sin, cos, kappa, rel_cos: cp * cos + sp * sin, rel_sin: sp * cos - cp * sin }
+        Self {
+            s: near.station,
+            n: near.lateral,
+            sin,
+            cos,
+            kappa,
+            rel_cos: cp * cos + sp * sin,
+            rel_sin: sp * cos - cp * sin,
+        }
     }
 }
 
@@ -303,13 +333,31 @@ impl LaneUser {
         let (sb, cb) = libm::sincos(b.psi);
         let (sp, cp) = (sb * ct - cb * st, cb * ct + sb * st);
         let (hl, hw) = (0.5 * b.length, 0.5 * b.width);
-        Self { s: near.station, n: near.lateral, vs: b.v * cp, vn: b.v * sp, es: hl * cp.abs() + hw * sp.abs(), en: hl * sp.abs() + hw * cp.abs() }
+        Self {
+            s: near.station,
+            n: near.lateral,
+            vs: b.v * cp,
+            vn: b.v * sp,
+            es: hl * cp.abs() + hw * sp.abs(),
+            en: hl * sp.abs() + hw * cp.abs(),
+        }
     }
 }
 
 fn near_of(b: &Body, cutoff: f64) -> Near {
     let (s, c) = libm::sincos(b.psi);
-    Near { x: b.x, y: b.y, vx: b.v * c, vy: b.v * s, psi_sin: s, psi_cos: c, v: b.v, half_l: 0.5 * b.length, half_w: 0.5 * b.width, reach: cutoff + 0.5 * (b.length + b.width) }
+    Near {
+        x: b.x,
+        y: b.y,
+        vx: b.v * c,
+        vy: b.v * s,
+        psi_sin: s,
+        psi_cos: c,
+        v: b.v,
+        half_l: 0.5 * b.length,
+        half_w: 0.5 * b.width,
+        reach: cutoff + 0.5 * (b.length + b.width),
+    }
 }
 
 /// Fills `kernel` (B's feature) and `gap` (F's), column-major like the preview columns
@@ -355,7 +403,11 @@ pub(crate) fn fill_path_columns(
     // Road users, in the lane's frame. The car's: station, offset, tangent, curvature.
     ps.users.clear();
     ps.followers.clear();
-    let frame = if scene.users().is_empty() && risk.edges.is_none() { None } else { Some(LaneFrame::at(course, state)) };
+    let frame = if scene.users().is_empty() && risk.edges.is_none() {
+        None
+    } else {
+        Some(LaneFrame::at(course, state))
+    };
     if let Some(fr) = &frame {
         // Skipped when no candidate can come within q_max: q >= gap / max(s*, w_lat), with
         // s* at most its value at the top speed closing on a standstill.
@@ -375,14 +427,28 @@ pub(crate) fn fill_path_columns(
             let own_lane = (u.n - fr.n).abs() - u.en - 0.5 * risk.width <= 0.0;
             let s_follow = risk.standstill + b.v * b.v / (2.0 * risk.decel);
             let behind = fr.s - u.s - reach - travel - half_diag - u.es;
-            if u.s - fr.s < reach + travel + half_diag && !own_lane && lat < Q_MAX * risk.lateral && behind < Q_MAX * s_follow {
+            if u.s - fr.s < reach + travel + half_diag
+                && !own_lane
+                && lat < Q_MAX * risk.lateral
+                && behind < Q_MAX * s_follow
+            {
                 ps.followers.push(u);
             }
         }
     }
     let (n_o, n_u) = (ps.obstacles.len(), ps.users.len() + ps.followers.len());
     if let (Some(fr), Some(edges)) = (&frame, risk.edges) {
-        fill_edge_kernel(risk, table, grid, fr, edges, d_o, state, &mut ps.zedge, kernel);
+        fill_edge_kernel(
+            risk,
+            table,
+            grid,
+            fr,
+            edges,
+            d_o,
+            state,
+            &mut ps.zedge,
+            kernel,
+        );
     }
     if n_o + n_u == 0 {
         return;
@@ -393,7 +459,22 @@ pub(crate) fn fill_path_columns(
     let inv_do2 = 1.0 / (d_o * d_o);
     let (hl, hw) = (0.5 * risk.length, 0.5 * risk.width);
     let k_u = user_instants(k_n);
-    let PathScratch { obstacles, users, followers, zedge: _, zmin, xs, ys, sins, coss, lane, u1s, u1s32, acc, reach: reach_cols } = ps;
+    let PathScratch {
+        obstacles,
+        users,
+        followers,
+        zedge: _,
+        zmin,
+        xs,
+        ys,
+        sins,
+        coss,
+        lane,
+        u1s,
+        u1s32,
+        acc,
+        reach: reach_cols,
+    } = ps;
     zmin.resize(n_o * n1, 0.0);
     for buf in [&mut *xs, &mut *ys, &mut *sins, &mut *coss] {
         buf.resize(n1, 0.0);
@@ -433,15 +514,26 @@ pub(crate) fn fill_path_columns(
             // cutoff plus both half diagonals is out of reach of every row.
             let at = |u1: f64| {
                 let (along, cross) = (a0 + u1 * c.a1, c0 + u1 * c.c1);
-                (state.x + along * cp - cross * sp, state.y + along * sp + cross * cp)
+                (
+                    state.x + along * cp - cross * sp,
+                    state.y + along * sp + cross * cp,
+                )
             };
             let obstacles_near = n_o > 0
                 && (stops_before(t) || {
                     let (p0, p1) = (at(u1s[0]), at(u1s[n1 - 1]));
-                    obstacles.iter().any(|ob| segment_distance(p0, p1, (ob.x, ob.y)) <= ob.reach + half_diag)
+                    obstacles
+                        .iter()
+                        .any(|ob| segment_distance(p0, p1, (ob.x, ob.y)) <= ob.reach + half_diag)
                 });
             if obstacles_near {
-                let (xs, ys, sins, coss, u1s) = (&mut xs[..n1], &mut ys[..n1], &mut sins[..n1], &mut coss[..n1], &u1s[..n1]);
+                let (xs, ys, sins, coss, u1s) = (
+                    &mut xs[..n1],
+                    &mut ys[..n1],
+                    &mut sins[..n1],
+                    &mut coss[..n1],
+                    &u1s[..n1],
+                );
                 // The branch-free formula for every control (vectorised), then the few that
                 // stop within t_k by propagation.
                 for i in 0..n1 {
@@ -466,10 +558,19 @@ pub(crate) fn fill_path_columns(
                 let (xs, ys, sins, coss) = (&xs[..n1], &ys[..n1], &sins[..n1], &coss[..n1]);
                 // The box of the column's centres: an obstacle farther from it than the
                 // cutoff plus both half diagonals is out of reach of every row.
-                let (x_lo, x_hi) = (extreme(xs, false, f64::INFINITY), extreme(xs, true, f64::NEG_INFINITY));
-                let (y_lo, y_hi) = (extreme(ys, false, f64::INFINITY), extreme(ys, true, f64::NEG_INFINITY));
+                let (x_lo, x_hi) = (
+                    extreme(xs, false, f64::INFINITY),
+                    extreme(xs, true, f64::NEG_INFINITY),
+                );
+                let (y_lo, y_hi) = (
+                    extreme(ys, false, f64::INFINITY),
+                    extreme(ys, true, f64::NEG_INFINITY),
+                );
                 for (o, ob) in obstacles.iter().enumerate() {
-                    let (bx, by) = ((x_lo - ob.x).max(ob.x - x_hi).max(0.0), (y_lo - ob.y).max(ob.y - y_hi).max(0.0));
+                    let (bx, by) = (
+                        (x_lo - ob.x).max(ob.x - x_hi).max(0.0),
+                        (y_lo - ob.y).max(ob.y - y_hi).max(0.0),
+                    );
                     if bx.hypot(by) > ob.reach + half_diag {
                         continue;
                     }
@@ -528,7 +629,10 @@ pub(crate) fn fill_path_columns(
         }
         let inv_k = 1.0 / k_u as f64;
         for j in 0..n2 {
-            for (g, &a) in gap[j * n1..(j + 1) * n1].iter_mut().zip(&acc[j * n1p..j * n1p + n1]) {
+            for (g, &a) in gap[j * n1..(j + 1) * n1]
+                .iter_mut()
+                .zip(&acc[j * n1p..j * n1p + n1])
+            {
                 *g = f64::from(a) * inv_k;
             }
         }
@@ -546,12 +650,28 @@ pub const EDGE_KERNEL: f64 = 0.1;
 /// footprint (its half extent across the lane at the pose's heading) to the edge, in the
 /// lane's frame of [`LaneFrame`] (the second-order expansion the road users use).
 #[allow(clippy::too_many_arguments)]
-fn fill_edge_kernel(risk: &PathRisk, table: &PathTable, grid: &ControlGrid, fr: &LaneFrame, (left, right): (f64, f64), d_o: f64, state: &State, zedge: &mut Vec<f64>, kernel: &mut [f64]) {
-    let (n1, n2, k_n) = (grid.u1_axis().count(), grid.u2_axis().count(), table.times.len());
+fn fill_edge_kernel(
+    risk: &PathRisk,
+    table: &PathTable,
+    grid: &ControlGrid,
+    fr: &LaneFrame,
+    (left, right): (f64, f64),
+    d_o: f64,
+    state: &State,
+    zedge: &mut Vec<f64>,
+    kernel: &mut [f64],
+) {
+    let (n1, n2, k_n) = (
+        grid.u1_axis().count(),
+        grid.u2_axis().count(),
+        table.times.len(),
+    );
     // Far from both edges no control can reach them: the car moves at most `reach` sideways.
     let preview = *table.times.last().expect("at least one instant");
     let a_max = grid.u1_axis().min().abs().max(grid.u1_axis().max().abs());
-    let reach = state.v.max(0.0) * preview + 0.5 * a_max * preview * preview + 0.5 * risk.length.hypot(risk.width);
+    let reach = state.v.max(0.0) * preview
+        + 0.5 * a_max * preview * preview
+        + 0.5 * risk.length.hypot(risk.width);
     let d_o = d_o.min(EDGE_KERNEL);
     let cut = Z_CUTOFF.sqrt() * d_o;
     if fr.n - reach - cut > -right && fr.n + reach + cut < left {
@@ -695,12 +815,27 @@ impl LanePoses {
     fn resize(&mut self, k_u: usize, n1: usize, n2: usize) {
         self.n1p = n1.div_ceil(LANES) * LANES;
         self.n2 = n2;
-        for buf in [&mut self.se, &mut self.front, &mut self.ne, &mut self.en, &mut self.vcp, &mut self.base, &mut self.vb] {
+        for buf in [
+            &mut self.se,
+            &mut self.front,
+            &mut self.ne,
+            &mut self.en,
+            &mut self.vcp,
+            &mut self.base,
+            &mut self.vb,
+        ] {
             buf.resize(k_u * n2 * self.n1p, 0.0);
         }
         self.n2p = n2.div_ceil(LANES) * LANES;
         let b = &mut self.bounds;
-        for buf in [&mut b.front_max, &mut b.ne_min, &mut b.ne_max, &mut b.en_max, &mut b.vcp_max, &mut b.vb_max] {
+        for buf in [
+            &mut b.front_max,
+            &mut b.ne_min,
+            &mut b.ne_max,
+            &mut b.en_max,
+            &mut b.vcp_max,
+            &mut b.vb_max,
+        ] {
             buf.clear();
             buf.resize(k_u * self.n2p, 0.0);
         }
@@ -716,7 +851,18 @@ impl LanePoses {
     /// the bounds taken with [`LanePoses::bound_column`].
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn store_column(&mut self, ku: usize, j: usize, t: f64, fr: &LaneFrame, risk: &PathRisk, state: &State, c: &TurnCoeffs, heading: (f64, f64), u1s: &[f32]) {
+    fn store_column(
+        &mut self,
+        ku: usize,
+        j: usize,
+        t: f64,
+        fr: &LaneFrame,
+        risk: &PathRisk,
+        state: &State,
+        c: &TurnCoeffs,
+        heading: (f64, f64),
+        u1s: &[f32],
+    ) {
         let n1p = self.n1p;
         let off = (ku * self.n2 + j) * n1p;
         self.times[ku] = t;
@@ -724,7 +870,12 @@ impl LanePoses {
         let k = LaneConsts::new(fr, risk, heading);
         let v0 = state.v.max(0.0);
         let (c_rel, s_rel) = (fr.rel_cos as f32, fr.rel_sin as f32);
-        let (a0, a1, c0, c1) = ((v0 * c.a0) as f32, c.a1 as f32, (v0 * c.c0) as f32, c.c1 as f32);
+        let (a0, a1, c0, c1) = (
+            (v0 * c.a0) as f32,
+            c.a1 as f32,
+            (v0 * c.c0) as f32,
+            c.c1 as f32,
+        );
         let (v0f, tf) = (v0 as f32, t as f32);
         let out = self.column_mut(off);
         #[allow(clippy::needless_range_loop)] // seven outputs: indices vectorise best
@@ -733,21 +884,37 @@ impl LanePoses {
             let (along, cross) = (a0 + u1 * a1, c0 + u1 * c1);
             let (ds, dn) = (along * c_rel - cross * s_rel, along * s_rel + cross * c_rel);
             let p = k.pose(ds, dn, v0f + u1 * tf);
-            (out.0[i], out.1[i], out.2[i], out.3[i], out.4[i], out.5[i], out.6[i]) = p;
+            (
+                out.0[i], out.1[i], out.2[i], out.3[i], out.4[i], out.5[i], out.6[i],
+            ) = p;
         }
     }
 
     /// Overwrites row `i` of column `j` at user instant `ku` with the propagated state `p`.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn store_row(&mut self, ku: usize, j: usize, i: usize, fr: &LaneFrame, risk: &PathRisk, state: &State, p: &State) {
+    fn store_row(
+        &mut self,
+        ku: usize,
+        j: usize,
+        i: usize,
+        fr: &LaneFrame,
+        risk: &PathRisk,
+        state: &State,
+        p: &State,
+    ) {
         let off = (ku * self.n2 + j) * self.n1p;
         let k = LaneConsts::new(fr, risk, libm::sincos(p.psi));
         let (dx, dy) = (p.x - state.x, p.y - state.y);
-        let (ds, dn) = ((dx * fr.cos + dy * fr.sin) as f32, (-dx * fr.sin + dy * fr.cos) as f32);
+        let (ds, dn) = (
+            (dx * fr.cos + dy * fr.sin) as f32,
+            (-dx * fr.sin + dy * fr.cos) as f32,
+        );
         let q = k.pose(ds, dn, p.v as f32);
         let out = self.column_mut(off);
-        (out.0[i], out.1[i], out.2[i], out.3[i], out.4[i], out.5[i], out.6[i]) = q;
+        (
+            out.0[i], out.1[i], out.2[i], out.3[i], out.4[i], out.5[i], out.6[i],
+        ) = q;
     }
 
     /// The bounds of column `j` at user instant `ku`, from the stored values (so that they
@@ -768,7 +935,18 @@ impl LanePoses {
 
     #[allow(clippy::type_complexity)]
     #[inline(always)]
-    fn column_mut(&mut self, off: usize) -> (&mut [f32], &mut [f32], &mut [f32], &mut [f32], &mut [f32], &mut [f32], &mut [f32]) {
+    fn column_mut(
+        &mut self,
+        off: usize,
+    ) -> (
+        &mut [f32],
+        &mut [f32],
+        &mut [f32],
+        &mut [f32],
+        &mut [f32],
+        &mut [f32],
+        &mut [f32],
+    ) {
         let r = off..off + self.n1p;
         (
             &mut self.se[r.clone()],
@@ -785,7 +963,15 @@ impl LanePoses {
     /// over the span of columns whose bounds let it come within `q_max`; the columns outside
     /// add exactly 0.
     #[inline(always)]
-    fn add_user(&self, ku: usize, us: &LaneUser, fr: &LaneFrame, risk: &PathRisk, acc: &mut [f32], reach: &mut Vec<u32>) {
+    fn add_user(
+        &self,
+        ku: usize,
+        us: &LaneUser,
+        fr: &LaneFrame,
+        risk: &PathRisk,
+        acc: &mut [f32],
+        reach: &mut Vec<u32>,
+    ) {
         let (n1p, n2) = (self.n1p, self.n2);
         let t = self.times[ku];
         let hw = 0.5 * risk.width;
@@ -800,33 +986,62 @@ impl LanePoses {
         let n2p = self.n2p;
         let r = ku * n2p..(ku + 1) * n2p;
         let b = &self.bounds;
-        let (se_min, front_max, ne_min, ne_max) = (&b.se_min[r.clone()], &b.front_max[r.clone()], &b.ne_min[r.clone()], &b.ne_max[r.clone()]);
+        let (se_min, front_max, ne_min, ne_max) = (
+            &b.se_min[r.clone()],
+            &b.front_max[r.clone()],
+            &b.ne_min[r.clone()],
+            &b.ne_max[r.clone()],
+        );
         let (en_max, vcp_max, vb_max) = (&b.en_max[r.clone()], &b.vcp_max[r.clone()], &b.vb_max[r]);
         // Lateral quantities in units of w_lat, as stored.
         let (su32, sa32, vs_u) = (su as f32, (su - us.es) as f32, us.vs as f32);
-        let (nu32, en_u, strip32) = ((nu * inv_lat) as f32, (us.en * inv_lat) as f32, (strip * inv_lat) as f32);
+        let (nu32, en_u, strip32) = (
+            (nu * inv_lat) as f32,
+            (us.en * inv_lat) as f32,
+            (strip * inv_lat) as f32,
+        );
         // s* = s0 + v tau + v c / (2 b) = s0 + (v / (2 b)) (2 b tau + c).
         let (s0, tau2b) = (risk.standstill as f32, (risk.time_gap / inv_2b) as f32);
         let qmax2 = qmax2 as f32;
         reach.clear();
         reach.resize(n2p, 0);
         let reach = &mut reach[..n2p];
-        let (se_min, front_max, ne_min, ne_max) = (&se_min[..n2p], &front_max[..n2p], &ne_min[..n2p], &ne_max[..n2p]);
+        let (se_min, front_max, ne_min, ne_max) = (
+            &se_min[..n2p],
+            &front_max[..n2p],
+            &ne_min[..n2p],
+            &ne_max[..n2p],
+        );
         let (en_max, vcp_max, vb_max) = (&en_max[..n2p], &vcp_max[..n2p], &vb_max[..n2p]);
         for j in 0..n2p {
             let ga = max0(sa32 - front_max[j]);
             let dn = max0(max32(ne_min[j] - nu32, nu32 - ne_max[j]));
             let qc = min32(max0(dn - en_max[j] - en_u), strip32);
             let s_star = s0 + vb_max[j] * (tau2b + max0(vcp_max[j] - vs_u));
-            reach[j] = u32::from((su32 >= se_min[j]) & (ga * ga < (qmax2 - qc * qc) * s_star * s_star));
+            reach[j] =
+                u32::from((su32 >= se_min[j]) & (ga * ga < (qmax2 - qc * qc) * s_star * s_star));
         }
-        let Some(lo) = reach.iter().position(|&r| r != 0) else { return };
-        let hi = reach.iter().rposition(|&r| r != 0).expect("a first implies a last");
+        let Some(lo) = reach.iter().position(|&r| r != 0) else {
+            return;
+        };
+        let hi = reach
+            .iter()
+            .rposition(|&r| r != 0)
+            .expect("a first implies a last");
         let base = ku * n2 * n1p;
         let span = base + lo * n1p..base + (hi + 1) * n1p;
         let n = span.len();
-        let (se, front, ne, en) = (&self.se[span.clone()], &self.front[span.clone()], &self.ne[span.clone()], &self.en[span.clone()]);
-        let (vcp, base, vb) = (&self.vcp[span.clone()], &self.base[span.clone()], &self.vb[span]);
+        let (se, front, ne, en) = (
+            &self.se[span.clone()],
+            &self.front[span.clone()],
+            &self.ne[span.clone()],
+            &self.en[span.clone()],
+        );
+        let (vcp, base, vb) = (
+            &self.vcp[span.clone()],
+            &self.base[span.clone()],
+            &self.vb[span],
+        );
         let acc = &mut acc[lo * n1p..lo * n1p + n];
         let (qmin2, r_off) = ((Q_MIN * Q_MIN) as f32, (1.0 / (Q_MAX * Q_MAX)) as f32);
         // Branch-free, one division: R = s*^2 / max(ga^2 + (qc s*)^2, q_min^2 s*^2)
@@ -840,7 +1055,11 @@ impl LanePoses {
                 let sst = s_star * s_star;
                 let den = max32(ga * ga, qmin2 * sst);
                 let r = sst / den - r_off;
-                acc[i] += if (su32 >= se[i]) & (den < qmax2 * sst) { r } else { 0.0 };
+                acc[i] += if (su32 >= se[i]) & (den < qmax2 * sst) {
+                    r
+                } else {
+                    0.0
+                };
             }
             return;
         }
@@ -852,7 +1071,11 @@ impl LanePoses {
             let qc = qc * s_star;
             let den = max32(ga * ga + qc * qc, qmin2 * sst);
             let r = sst / den - r_off;
-            acc[i] += if (su32 >= se[i]) & (den < qmax2 * sst) { r } else { 0.0 };
+            acc[i] += if (su32 >= se[i]) & (den < qmax2 * sst) {
+                r
+            } else {
+                0.0
+            };
         }
     }
 }
@@ -865,7 +1088,14 @@ impl LanePoses {
     /// see the module docs) and the desired gap of the road user behind the car,
     /// `s*_f = s0 + v_f max(v_f - v_car, 0) / (2 b)`: the braking the car would force on it.
     #[inline(always)]
-    fn add_follower(&self, ku: usize, us: &LaneUser, fr: &LaneFrame, risk: &PathRisk, acc: &mut [f32]) {
+    fn add_follower(
+        &self,
+        ku: usize,
+        us: &LaneUser,
+        fr: &LaneFrame,
+        risk: &PathRisk,
+        acc: &mut [f32],
+    ) {
         let (n1p, n2) = (self.n1p, self.n2);
         let t = self.times[ku];
         let inv_lat = 1.0 / risk.lateral;
@@ -873,9 +1103,19 @@ impl LanePoses {
         let (su32, fu32, vs_u) = (su as f32, (su + us.es) as f32, us.vs.max(0.0) as f32);
         let (nu32, en_u) = ((nu * inv_lat) as f32, (us.en * inv_lat) as f32);
         let (s0, inv_2b) = (risk.standstill as f32, (0.5 / risk.decel) as f32);
-        let (qmin2, qmax2, r_off) = ((Q_MIN * Q_MIN) as f32, (Q_MAX * Q_MAX) as f32, (1.0 / (Q_MAX * Q_MAX)) as f32);
+        let (qmin2, qmax2, r_off) = (
+            (Q_MIN * Q_MIN) as f32,
+            (Q_MAX * Q_MAX) as f32,
+            (1.0 / (Q_MAX * Q_MAX)) as f32,
+        );
         let span = ku * n2 * n1p..(ku + 1) * n2 * n1p;
-        let (se, front, ne, en, vcp) = (&self.se[span.clone()], &self.front[span.clone()], &self.ne[span.clone()], &self.en[span.clone()], &self.vcp[span]);
+        let (se, front, ne, en, vcp) = (
+            &self.se[span.clone()],
+            &self.front[span.clone()],
+            &self.ne[span.clone()],
+            &self.en[span.clone()],
+            &self.vcp[span],
+        );
         let acc = &mut acc[..n2 * n1p];
         for i in 0..n2 * n1p {
             // The car's rear: its centre less its half extent along the lane.
@@ -886,7 +1126,11 @@ impl LanePoses {
             let qc = qc * s_star;
             let den = max32(ga * ga + qc * qc, qmin2 * sst);
             let r = sst / den - r_off;
-            acc[i] += if (su32 < se[i]) & (den < qmax2 * sst) { r } else { 0.0 };
+            acc[i] += if (su32 < se[i]) & (den < qmax2 * sst) {
+                r
+            } else {
+                0.0
+            };
         }
     }
 }
@@ -934,7 +1178,15 @@ impl LaneConsts {
         let (sphi, cphi) = (self.sp0 * cb - self.cp0 * bk, self.cp0 * cb + self.sp0 * bk);
         let es = self.hl * cphi.abs() + self.hw * sphi.abs();
         let en = self.hl * sphi.abs() + self.hw * cphi.abs();
-        (ds, ds + es, ne * self.inv_lat, en * self.inv_lat, v * cphi, self.s0 + v * self.tau, v * self.inv_2b)
+        (
+            ds,
+            ds + es,
+            ne * self.inv_lat,
+            en * self.inv_lat,
+            v * cphi,
+            self.s0 + v * self.tau,
+            v * self.inv_2b,
+        )
     }
 }
 
@@ -943,7 +1195,11 @@ impl LaneConsts {
 fn segment_distance(a: (f64, f64), b: (f64, f64), q: (f64, f64)) -> f64 {
     let (dx, dy) = (b.0 - a.0, b.1 - a.1);
     let l2 = dx * dx + dy * dy;
-    let t = if l2 > 0.0 { (((q.0 - a.0) * dx + (q.1 - a.1) * dy) / l2).clamp(0.0, 1.0) } else { 0.0 };
+    let t = if l2 > 0.0 {
+        (((q.0 - a.0) * dx + (q.1 - a.1) * dy) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     (q.0 - a.0 - t * dx).hypot(q.1 - a.1 - t * dy)
 }
 
@@ -951,17 +1207,29 @@ fn segment_distance(a: (f64, f64), b: (f64, f64), q: (f64, f64)) -> f64 {
 /// which compile to one vector instruction.
 #[inline(always)]
 fn max0(x: f32) -> f32 {
-    if x > 0.0 { x } else { 0.0 }
+    if x > 0.0 {
+        x
+    } else {
+        0.0
+    }
 }
 
 #[inline(always)]
 fn max32(a: f32, b: f32) -> f32 {
-    if a > b { a } else { b }
+    if a > b {
+        a
+    } else {
+        b
+    }
 }
 
 #[inline(always)]
 fn min32(a: f32, b: f32) -> f32 {
-    if a < b { a } else { b }
+    if a < b {
+        a
+    } else {
+        b
+    }
 }
 
 #[cfg(test)]
@@ -970,7 +1238,16 @@ mod tests {
 
     /// The kernels by direct evaluation at each instant, with `propagate`.
     #[allow(clippy::too_many_arguments)]
-    fn brute(risk: &PathRisk, grid: &ControlGrid, course: &Course, preview: f64, d_o: f64, obst: &[Body], state: &State, scene: &Scene) -> (Vec<f64>, Vec<f64>) {
+    fn brute(
+        risk: &PathRisk,
+        grid: &ControlGrid,
+        course: &Course,
+        preview: f64,
+        d_o: f64,
+        obst: &[Body],
+        state: &State,
+        scene: &Scene,
+    ) -> (Vec<f64>, Vec<f64>) {
         let n = grid.len();
         let (mut kern, mut gap) = (vec![0.0; n], vec![0.0; n]);
         for (idx, &u) in grid.controls().iter().enumerate() {
@@ -986,8 +1263,12 @@ mod tests {
                     let (s, c) = p.psi.sin_cos();
                     let (a, cr) = (dx * c + dy * s, -dx * s + dy * c);
                     let dpsi = psi_b - p.psi;
-                    let ha = 0.5 * b.length * dpsi.cos().abs() + 0.5 * b.width * dpsi.sin().abs() + 0.5 * risk.length;
-                    let hc = 0.5 * b.length * dpsi.sin().abs() + 0.5 * b.width * dpsi.cos().abs() + 0.5 * risk.width;
+                    let ha = 0.5 * b.length * dpsi.cos().abs()
+                        + 0.5 * b.width * dpsi.sin().abs()
+                        + 0.5 * risk.length;
+                    let hc = 0.5 * b.length * dpsi.sin().abs()
+                        + 0.5 * b.width * dpsi.cos().abs()
+                        + 0.5 * risk.width;
                     let (ea, ec) = ((a.abs() - ha).max(0.0), (cr.abs() - hc).max(0.0));
                     zm = zm.min((ea * ea + ec * ec) / (d_o * d_o));
                 }
@@ -998,8 +1279,12 @@ mod tests {
             // The lane frame, written out again.
             let ne = course.nearest_brute_force(state.x, state.y);
             let th0 = course.point_at(ne.station).1;
-            let (lo, hi) = ((ne.station - 2.0).max(0.0), (ne.station + 2.0).min(course.length()));
-            let kappa = crate::scene::wrap(course.point_at(hi).1 - course.point_at(lo).1) / (hi - lo);
+            let (lo, hi) = (
+                (ne.station - 2.0).max(0.0),
+                (ne.station + 2.0).min(course.length()),
+            );
+            let kappa =
+                crate::scene::wrap(course.point_at(hi).1 - course.point_at(lo).1) / (hi - lo);
             for b in scene.users() {
                 let nu = course.nearest_brute_force(b.x, b.y);
                 let thu = course.point_at(nu.station).1;
@@ -1031,16 +1316,32 @@ mod tests {
                         // Behind, outside the car's lane: from its front to the car's rear.
                         let ga = (se - es - su - es_u).max(0.0);
                         let gc = ((nu_t - n_e).abs() - en - en_u).max(0.0);
-                        (ga, gc, risk.standstill + vs_u.max(0.0) * (vs_u.max(0.0) - p.v * cphi).max(0.0) / (2.0 * risk.decel))
+                        (
+                            ga,
+                            gc,
+                            risk.standstill
+                                + vs_u.max(0.0) * (vs_u.max(0.0) - p.v * cphi).max(0.0)
+                                    / (2.0 * risk.decel),
+                        )
                     } else {
                         let ga = (su - se - es - es_u).max(0.0);
                         let strip = (nu_t.abs() - en_u - 0.5 * risk.width).max(0.0);
                         let gc = ((nu_t - n_e).abs() - en - en_u).max(0.0).min(strip);
                         let closing = (p.v * cphi - vs_u).max(0.0);
-                        (ga, gc, risk.standstill + p.v * risk.time_gap + p.v * closing / (2.0 * risk.decel))
+                        (
+                            ga,
+                            gc,
+                            risk.standstill
+                                + p.v * risk.time_gap
+                                + p.v * closing / (2.0 * risk.decel),
+                        )
                     };
                     let q2 = (ga / s_star).powi(2) + (gc / risk.lateral).powi(2);
-                    zm += if q2 >= 16.0 { 0.0 } else { 1.0 / q2.max(1e-4) - 1.0 / 16.0 };
+                    zm += if q2 >= 16.0 {
+                        0.0
+                    } else {
+                        1.0 / q2.max(1e-4) - 1.0 / 16.0
+                    };
                 }
                 gap[idx] += zm / user_instants(risk.instants) as f64;
             }
@@ -1079,32 +1380,60 @@ mod tests {
         let course = arc_course();
         let table = PathTable::new(&grid, preview, risk.instants);
         let (tx, ty, tth) = on_arc(30.0, 0.4);
-        let obst = [Body::new(tx, ty, tth, 0.0, 0.3, 0.3), Body::new(400.0, 0.0, 0.0, 0.0, 0.3, 0.3)];
+        let obst = [
+            Body::new(tx, ty, tth, 0.0, 0.3, 0.3),
+            Body::new(400.0, 0.0, 0.0, 0.0, 0.3, 0.3),
+        ];
         let mut scene = Scene::new();
         let (x, y, th) = on_arc(45.0, 0.2);
-        scene.push_user(Body::new(x, y, th + 0.02, 10.0, 4.5, 1.8)).unwrap();
+        scene
+            .push_user(Body::new(x, y, th + 0.02, 10.0, 4.5, 1.8))
+            .unwrap();
         let (x, y, th) = on_arc(20.0, 3.1);
-        scene.push_user(Body::new(x, y, th, 25.0, 12.0, 2.5)).unwrap();
-        scene.push_user(Body::new(-20.0, 0.0, 0.0, 25.0, 4.5, 1.8)).unwrap();
+        scene
+            .push_user(Body::new(x, y, th, 25.0, 12.0, 2.5))
+            .unwrap();
+        scene
+            .push_user(Body::new(-20.0, 0.0, 0.0, 25.0, 4.5, 1.8))
+            .unwrap();
         let (x, y, th) = on_arc(38.0, -2.0);
-        scene.push_obstacle(Body::new(x, y, th + 0.3, 0.0, 12.0, 2.5)).unwrap();
+        scene
+            .push_obstacle(Body::new(x, y, th + 0.3, 0.0, 12.0, 2.5))
+            .unwrap();
         let n1 = grid.u1_axis().count();
         let n2 = grid.u2_axis().count();
         let (x1, y1, th1) = on_arc(25.0, 0.5);
         let (x2, y2, th2) = on_arc(28.0, 0.0);
-        for state in [State::new(-10.0, 0.0, 20.0, 0.0), State::new(x1, y1, 1.0, th1 + 0.1), State::new(x2, y2, 0.0, th2), State::new(5.0, 0.3, 15.0, 0.05)] {
+        for state in [
+            State::new(-10.0, 0.0, 20.0, 0.0),
+            State::new(x1, y1, 1.0, th1 + 0.1),
+            State::new(x2, y2, 0.0, th2),
+            State::new(5.0, 0.3, 15.0, 0.05),
+        ] {
             let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
             let mut ps = PathScratch::default();
-            fill_path_columns(&risk, &table, &grid, &course, &obst, 0.3, &state, &scene, &mut ps, &mut k, &mut g);
+            fill_path_columns(
+                &risk, &table, &grid, &course, &obst, 0.3, &state, &scene, &mut ps, &mut k, &mut g,
+            );
             let (bk, bg) = brute(&risk, &grid, &course, preview, 0.3, &obst, &state, &scene);
             let mut any = (false, false);
             for j in 0..n2 {
                 for i in 0..n1 {
                     let (c, idx) = (j * n1 + i, i * n2 + j);
-                    assert!((k[c] - bk[idx]).abs() <= 1e-9 * (1.0 + bk[idx]), "kernel {state:?} {idx}: {} vs {}", k[c], bk[idx]);
+                    assert!(
+                        (k[c] - bk[idx]).abs() <= 1e-9 * (1.0 + bk[idx]),
+                        "kernel {state:?} {idx}: {} vs {}",
+                        k[c],
+                        bk[idx]
+                    );
                     // The road-user kernel runs in f32 (see `LanePoses`): ~1e-6 relative,
                     // up to ~2e-4 at centimetre gaps.
-                    assert!((g[c] - bg[idx]).abs() <= 5e-4 * (1.0 + bg[idx]), "gap {state:?} {idx}: {} vs {}", g[c], bg[idx]);
+                    assert!(
+                        (g[c] - bg[idx]).abs() <= 5e-4 * (1.0 + bg[idx]),
+                        "gap {state:?} {idx}: {} vs {}",
+                        g[c],
+                        bg[idx]
+                    );
                     any.0 |= k[c] > 1e-6;
                     any.1 |= g[c] > 1e-6;
                 }
@@ -1132,25 +1461,51 @@ mod tests {
         let mut worst: f64 = 0.0;
         for _ in 0..200 {
             let (s0, n0) = (-40.0 + 250.0 * u(), -1.5 + 3.0 * u());
-            let (x, y, th) = if s0 < 0.0 { (s0, n0, 0.0) } else { on_arc(s0, n0) };
+            let (x, y, th) = if s0 < 0.0 {
+                (s0, n0, 0.0)
+            } else {
+                on_arc(s0, n0)
+            };
             let state = State::new(x, y, 25.0 * u() * u(), th - 0.2 + 0.4 * u());
             let mut scene = Scene::new();
             for _ in 0..(1 + (u() * 6.0) as usize) {
-                let (su, nu) = ((s0 - 30.0 + 150.0 * u()).max(0.0), [-3.2, 0.0, 3.2][(u() * 3.0) as usize] - 0.6 + 1.2 * u());
+                let (su, nu) = (
+                    (s0 - 30.0 + 150.0 * u()).max(0.0),
+                    [-3.2, 0.0, 3.2][(u() * 3.0) as usize] - 0.6 + 1.2 * u(),
+                );
                 let (bx, by, bth) = on_arc(su, nu);
                 let (l, w) = if u() < 0.2 { (12.0, 2.5) } else { (4.5, 1.8) };
-                scene.push_user(Body::new(bx, by, bth - 0.1 + 0.2 * u(), 25.0 * u(), l, w)).unwrap();
+                scene
+                    .push_user(Body::new(bx, by, bth - 0.1 + 0.2 * u(), 25.0 * u(), l, w))
+                    .unwrap();
             }
             let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
             let mut ps = PathScratch::default();
-            fill_path_columns(&risk, &table, &grid, &course, &[], 0.3, &state, &scene, &mut ps, &mut k, &mut g);
+            fill_path_columns(
+                &risk,
+                &table,
+                &grid,
+                &course,
+                &[],
+                0.3,
+                &state,
+                &scene,
+                &mut ps,
+                &mut k,
+                &mut g,
+            );
             let (_, bg) = brute(&risk, &grid, &course, 1.2, 0.3, &[], &state, &scene);
             for j in 0..n2 {
                 for i in 0..n1 {
                     let (c, idx) = (j * n1 + i, i * n2 + j);
                     let err = (g[c] - bg[idx]).abs() / (1.0 + bg[idx]);
                     worst = worst.max(err);
-                    assert!(err <= 5e-4, "gap {state:?} {idx}: {} vs {} ({scene:?})", g[c], bg[idx]);
+                    assert!(
+                        err <= 5e-4,
+                        "gap {state:?} {idx}: {} vs {} ({scene:?})",
+                        g[c],
+                        bg[idx]
+                    );
                 }
             }
         }
@@ -1166,9 +1521,23 @@ mod tests {
         let mut ps = PathScratch::default();
         let mut scene = Scene::new();
         let (x, y, th) = on_arc(gap + 4.5, 0.0);
-        scene.push_user(Body::new(x, y, th, v_lead, 4.5, 1.8)).unwrap();
+        scene
+            .push_user(Body::new(x, y, th, v_lead, 4.5, 1.8))
+            .unwrap();
         let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
-        fill_path_columns(&risk, &table, &grid, &course, &[], 0.3, &State::new(0.0, 0.0, v, 0.0), &scene, &mut ps, &mut k, &mut g);
+        fill_path_columns(
+            &risk,
+            &table,
+            &grid,
+            &course,
+            &[],
+            0.3,
+            &State::new(0.0, 0.0, v, 0.0),
+            &scene,
+            &mut ps,
+            &mut k,
+            &mut g,
+        );
         g[grid.len() / 2]
     }
 
@@ -1181,9 +1550,23 @@ mod tests {
         let table = PathTable::new(&grid, 1.2, risk.instants);
         let mut ps = PathScratch::default();
         let mut scene = Scene::new();
-        scene.push_user(Body::new(s, n, 0.0, v_u, 4.5, 1.8)).unwrap();
+        scene
+            .push_user(Body::new(s, n, 0.0, v_u, 4.5, 1.8))
+            .unwrap();
         let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
-        fill_path_columns(&risk, &table, &grid, &course, &[], 0.3, &State::new(-60.0, 0.0, 20.0, 0.0), &scene, &mut ps, &mut k, &mut g);
+        fill_path_columns(
+            &risk,
+            &table,
+            &grid,
+            &course,
+            &[],
+            0.3,
+            &State::new(-60.0, 0.0, 20.0, 0.0),
+            &scene,
+            &mut ps,
+            &mut k,
+            &mut g,
+        );
         let n1 = grid.u1_axis().count();
         let n2 = grid.u2_axis().count();
         // Column-major: control (i, j) at j * n1 + i; the middle u1, middle and last u2.
@@ -1194,7 +1577,10 @@ mod tests {
     fn a_faster_car_behind_in_the_next_lane_makes_a_swerve_into_it_risky() {
         // 8 m behind in the left lane at 28 m/s: turning left cuts in front of it.
         let (straight, left) = behind_risk(-60.0 - 12.5, 3.0, 28.0);
-        assert!(left > 0.5 && left > 10.0 * straight.max(1e-3), "straight {straight}, left {left}");
+        assert!(
+            left > 0.5 && left > 10.0 * straight.max(1e-3),
+            "straight {straight}, left {left}"
+        );
         // The same car slower than the ego, or following in the ego's own lane: nothing.
         let (s, l) = behind_risk(-60.0 - 12.5, 3.0, 15.0);
         assert!(s == 0.0 && l == 0.0, "{s} {l}");
@@ -1219,6 +1605,9 @@ mod tests {
         let closing = leader_risk(20.0, 10.0, 100.0);
         let stopped = leader_risk(20.0, 0.0, 100.0);
         assert!(closing > 0.3, "{closing}");
-        assert!(stopped > closing && closing > same, "{stopped} {closing} {same}");
+        assert!(
+            stopped > closing && closing > same,
+            "{stopped} {closing} {same}"
+        );
     }
 }

@@ -3,13 +3,13 @@
 //! evaluated by log-sum-exp so that no energy overflows or underflows the sum.
 
 use crate::course::Course;
-use crate::fastmath::{exp_neg, fixed_order_min, fixed_order_sum};
 use crate::dynamics::State;
+use crate::error::{check_non_negative, ModelError, Result};
+use crate::fastmath::{exp_neg, fixed_order_min, fixed_order_sum};
 use crate::features::{ObstacleTerm, RiskField, Scratch};
 use crate::grid::ControlGrid;
 use crate::params::RiskParams;
 use crate::scene::Scene;
-use crate::error::{check_non_negative, ModelError, Result};
 use multiversion::multiversion;
 use std::sync::Arc;
 
@@ -107,12 +107,20 @@ impl Weights {
         if parts.len() != names.len() {
             return Err(ModelError::ParameterList {
                 input: s.to_string(),
-                reason: format!("expected {} comma-separated numbers {}, got {}", names.len(), names.join(","), parts.len()),
+                reason: format!(
+                    "expected {} comma-separated numbers {}, got {}",
+                    names.len(),
+                    names.join(","),
+                    parts.len()
+                ),
             });
         }
         let mut w = Vec::with_capacity(names.len());
         for (name, p) in names.iter().zip(&parts) {
-            let v = p.parse::<f64>().map_err(|_| ModelError::ParameterList { input: s.to_string(), reason: format!("{name} = {p:?} is not a number") })?;
+            let v = p.parse::<f64>().map_err(|_| ModelError::ParameterList {
+                input: s.to_string(),
+                reason: format!("{name} = {p:?} is not a number"),
+            })?;
             check_non_negative(name, v)?;
             w.push(v);
         }
@@ -154,7 +162,10 @@ impl Model {
         obstacle_term: ObstacleTerm,
     ) -> Result<Self> {
         let field = RiskField::new(course, grid, preview, obstacle_term)?;
-        Ok(Self { field, weights: params.into() })
+        Ok(Self {
+            field,
+            weights: params.into(),
+        })
     }
 
     /// A driver from a risk field (possibly with extra features) and one weight per column.
@@ -162,7 +173,11 @@ impl Model {
         if weights.as_slice().len() != field.n_features() {
             return Err(ModelError::ParameterList {
                 input: format!("{:?}", weights.as_slice()),
-                reason: format!("{} weights for {} features", weights.as_slice().len(), field.n_features()),
+                reason: format!(
+                    "{} weights for {} features",
+                    weights.as_slice().len(),
+                    field.n_features()
+                ),
             });
         }
         Ok(Self { field, weights })
@@ -181,14 +196,25 @@ impl Model {
     /// Computes the energies (from the features of every control) and the policy at `state`
     /// into `ws`.
     pub fn decide<'w>(&self, state: &State, ws: &'w mut Workspace) -> &'w Policy {
-        self.field.energies(state, self.weights.as_slice(), &mut ws.scratch, &mut ws.energies);
+        self.field.energies(
+            state,
+            self.weights.as_slice(),
+            &mut ws.scratch,
+            &mut ws.energies,
+        );
         ws.policy.set_from_energies(&ws.energies);
         &ws.policy
     }
 
     /// [`Model::decide`] among the road users and obstacles of `scene` (seen by `path` fields).
     pub fn decide_in<'w>(&self, state: &State, scene: &Scene, ws: &'w mut Workspace) -> &'w Policy {
-        self.field.energies_in(state, scene, self.weights.as_slice(), &mut ws.scratch, &mut ws.energies);
+        self.field.energies_in(
+            state,
+            scene,
+            self.weights.as_slice(),
+            &mut ws.scratch,
+            &mut ws.energies,
+        );
         ws.policy.set_from_energies(&ws.energies);
         &ws.policy
     }
@@ -229,12 +255,22 @@ mod tests {
     fn avx2_and_baseline_policies_agree_bit_for_bit() {
         // `set_from_energies` runs the AVX2 build where the CPU has it; `fill_policy_impl`
         // called from here is the baseline build.
-        let e: Vec<f64> = (0..441).map(|i| ((i * 7919) % 441) as f64 * 0.37 + 1e3).collect();
+        let e: Vec<f64> = (0..441)
+            .map(|i| ((i * 7919) % 441) as f64 * 0.37 + 1e3)
+            .collect();
         let p = Policy::from_energies(&e);
         let (mut probs, mut logs) = (Vec::new(), Vec::new());
         fill_policy_impl(&mut probs, &mut logs, &e);
-        assert!(p.probs().iter().zip(&probs).all(|(a, b)| a.to_bits() == b.to_bits()));
-        assert!(p.log_probs().iter().zip(&logs).all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert!(p
+            .probs()
+            .iter()
+            .zip(&probs)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert!(p
+            .log_probs()
+            .iter()
+            .zip(&logs)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
     }
 
     #[test]

@@ -24,7 +24,9 @@ pub struct Sampler {
 impl Sampler {
     /// A sampler whose stream is fixed by `seed`.
     pub fn new(seed: u64) -> Self {
-        Self { rng: ChaCha8Rng::seed_from_u64(seed) }
+        Self {
+            rng: ChaCha8Rng::seed_from_u64(seed),
+        }
     }
 
     /// A uniform number in [0, 1) from the top 53 bits of one 64-bit draw.
@@ -60,7 +62,14 @@ pub fn simulate(model: &Model, start: State, dt: f64, steps: usize, seed: u64) -
 /// [`simulate`] among recorded road users: at each step's time `t = s * dt` the driver
 /// perceives the road users of `others` that exist at `t` (a `path` driver reacts to them;
 /// a `paper` driver does not see them). Road users do not react to the driver.
-pub fn simulate_among(model: &Model, start: State, dt: f64, steps: usize, seed: u64, others: Option<&Traffic>) -> Vec<LogRow> {
+pub fn simulate_among(
+    model: &Model,
+    start: State,
+    dt: f64,
+    steps: usize,
+    seed: u64,
+    others: Option<&Traffic>,
+) -> Vec<LogRow> {
     let mut sampler = Sampler::new(seed);
     let mut ws = Workspace::default();
     let controls = model.field().grid().controls();
@@ -73,7 +82,11 @@ pub fn simulate_among(model: &Model, start: State, dt: f64, steps: usize, seed: 
         }
         let policy = model.decide_in(&state, &scene, &mut ws);
         let u: Control = controls[sampler.sample(policy)];
-        rows.push(LogRow { t: s as f64 * dt, state, control: Some(u) });
+        rows.push(LogRow {
+            t: s as f64 * dt,
+            state,
+            control: Some(u),
+        });
         state = propagate(&state, u, dt);
     }
     rows
@@ -91,7 +104,14 @@ mod tests {
     fn model() -> Model {
         let pts: Vec<[f64; 2]> = (0..=100).map(|i| [i as f64 * 10.0, 0.0]).collect();
         let course = Arc::new(Course::new(CourseFile::new(pts, vec![[150.0, 0.0]])).unwrap());
-        Model::new(course, ControlGrid::paper_default(), RiskParams::paper_median(), 1.2, ObstacleTerm::Paper).unwrap()
+        Model::new(
+            course,
+            ControlGrid::paper_default(),
+            RiskParams::paper_median(),
+            1.2,
+            ObstacleTerm::Paper,
+        )
+        .unwrap()
     }
 
     #[test]
@@ -101,7 +121,11 @@ mod tests {
         let a = simulate(&m, s0, 0.1, 200, 7);
         let b = simulate(&m, s0, 0.1, 200, 7);
         let c = simulate(&m, s0, 0.1, 200, 8);
-        let bits = |r: &[LogRow]| r.iter().map(|r| (r.state.x.to_bits(), r.state.y.to_bits())).collect::<Vec<_>>();
+        let bits = |r: &[LogRow]| {
+            r.iter()
+                .map(|r| (r.state.x.to_bits(), r.state.y.to_bits()))
+                .collect::<Vec<_>>()
+        };
         assert_eq!(bits(&a), bits(&b));
         assert_ne!(bits(&a), bits(&c));
         assert_eq!(a.len(), 201);
@@ -114,7 +138,9 @@ mod tests {
         let mut s = Sampler::new(42);
         let u: Vec<f64> = (0..3).map(|_| s.uniform()).collect();
         let mut r = ChaCha8Rng::seed_from_u64(42);
-        let expect: Vec<f64> = (0..3).map(|_| (r.next_u64() >> 11) as f64 / (1u64 << 53) as f64).collect();
+        let expect: Vec<f64> = (0..3)
+            .map(|_| (r.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
+            .collect();
         assert_eq!(u, expect);
         assert!(u.iter().all(|x| (0.0..1.0).contains(x)));
     }
@@ -128,7 +154,10 @@ mod tests {
             counts[s.sample(&p)] += 1;
         }
         // P = 2/3, 1/3, 0.
-        assert!((counts[0] as f64 / 30000.0 - 2.0 / 3.0).abs() < 0.015, "{counts:?}");
+        assert!(
+            (counts[0] as f64 / 30000.0 - 2.0 / 3.0).abs() < 0.015,
+            "{counts:?}"
+        );
         assert_eq!(counts[2], 0);
     }
 
@@ -138,8 +167,18 @@ mod tests {
         use crate::policy::Weights;
         let pts: Vec<[f64; 2]> = (0..=300).map(|i| [i as f64 * 10.0, 0.0]).collect();
         let course = Arc::new(Course::new(CourseFile::new(pts, vec![[400.0, 0.0]])).unwrap());
-        let field = crate::features::RiskField::path(course, ControlGrid::path_default(), 1.2, PathRisk::default()).unwrap();
-        Model::from_field(field, Weights::new(vec![0.544, b, c, 1.416, 40.782, f]).unwrap()).unwrap()
+        let field = crate::features::RiskField::path(
+            course,
+            ControlGrid::path_default(),
+            1.2,
+            PathRisk::default(),
+        )
+        .unwrap();
+        Model::from_field(
+            field,
+            Weights::new(vec![0.544, b, c, 1.416, 40.782, f]).unwrap(),
+        )
+        .unwrap()
     }
 
     fn leader(x0: f64, v: f64, until: f64) -> Traffic {
@@ -156,11 +195,22 @@ mod tests {
         for v_lead in [10.0, 5.0, 0.0] {
             let tr = leader(100.0, v_lead, 200.0);
             for seed in 0..3 {
-                let rows = simulate_among(&m, State::new(0.0, 0.0, 20.0, 0.0), 0.1, 1200, seed, Some(&tr));
+                let rows = simulate_among(
+                    &m,
+                    State::new(0.0, 0.0, 20.0, 0.0),
+                    0.1,
+                    1200,
+                    seed,
+                    Some(&tr),
+                );
                 let mut gaps = Vec::new();
                 for r in &rows {
                     let gap = 100.0 + v_lead * r.t - r.state.x - 4.5;
-                    assert!(gap > 0.0, "leader {v_lead}, seed {seed}: contact at t = {} (gap {gap})", r.t);
+                    assert!(
+                        gap > 0.0,
+                        "leader {v_lead}, seed {seed}: contact at t = {} (gap {gap})",
+                        r.t
+                    );
                     if r.t > 60.0 && v_lead > 0.0 {
                         gaps.push(gap / r.state.v.max(0.1));
                     }
@@ -168,9 +218,15 @@ mod tests {
                 if v_lead > 0.0 {
                     gaps.sort_by(f64::total_cmp);
                     let med = gaps[gaps.len() / 2];
-                    assert!(med > 1.0 && med < 3.0, "leader {v_lead}, seed {seed}: median time gap {med}");
+                    assert!(
+                        med > 1.0 && med < 3.0,
+                        "leader {v_lead}, seed {seed}: median time gap {med}"
+                    );
                 } else {
-                    assert!(rows.last().unwrap().state.v < 0.5, "stops behind a stopped car");
+                    assert!(
+                        rows.last().unwrap().state.v < 0.5,
+                        "stops behind a stopped car"
+                    );
                 }
             }
         }
@@ -182,11 +238,26 @@ mod tests {
         // path driver with a larger B passes it.
         let pts: Vec<[f64; 2]> = (0..=300).map(|i| [i as f64 * 10.0, 0.0]).collect();
         let course = Arc::new(Course::new(CourseFile::new(pts, vec![[400.0, 0.0]])).unwrap());
-        let paper = Model::new(course, ControlGrid::paper_default(), RiskParams::paper_median(), 1.2, ObstacleTerm::Paper).unwrap();
+        let paper = Model::new(
+            course,
+            ControlGrid::paper_default(),
+            RiskParams::paper_median(),
+            1.2,
+            ObstacleTerm::Paper,
+        )
+        .unwrap();
         let path = path_model(200.0, 0.0, 0.0);
         let touches = |m: &Model, seed: u64| {
             let rows = simulate(m, State::new(0.0, 0.0, 20.0, 0.0), 0.1, 300, seed);
-            rows.iter().any(|r| crate::features::rect_point_distance(400.0 - r.state.x, -r.state.y, r.state.psi, 4.5, 1.8) <= 0.15)
+            rows.iter().any(|r| {
+                crate::features::rect_point_distance(
+                    400.0 - r.state.x,
+                    -r.state.y,
+                    r.state.psi,
+                    4.5,
+                    1.8,
+                ) <= 0.15
+            })
         };
         let paper_hits = (0..5).filter(|&s| touches(&paper, s)).count();
         let path_hits = (0..5).filter(|&s| touches(&path, s)).count();

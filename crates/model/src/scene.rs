@@ -30,11 +30,25 @@ impl Body {
     /// A body; sizes must be positive and every value finite (checked by [`Scene::push_user`]
     /// and the readers, not here).
     pub const fn new(x: f64, y: f64, psi: f64, v: f64, length: f64, width: f64) -> Self {
-        Self { x, y, psi, v, length, width }
+        Self {
+            x,
+            y,
+            psi,
+            v,
+            length,
+            width,
+        }
     }
 
     fn check(&self) -> std::result::Result<(), String> {
-        for (name, v) in [("x", self.x), ("y", self.y), ("psi", self.psi), ("v", self.v), ("length", self.length), ("width", self.width)] {
+        for (name, v) in [
+            ("x", self.x),
+            ("y", self.y),
+            ("psi", self.psi),
+            ("v", self.v),
+            ("length", self.length),
+            ("width", self.width),
+        ] {
             if !v.is_finite() {
                 return Err(format!("{name} = {v} is not finite"));
             }
@@ -43,7 +57,10 @@ impl Body {
             return Err(format!("v = {} is negative", self.v));
         }
         if self.length <= 0.0 || self.width <= 0.0 {
-            return Err(format!("size {} x {} must be positive", self.length, self.width));
+            return Err(format!(
+                "size {} x {} must be positive",
+                self.length, self.width
+            ));
         }
         Ok(())
     }
@@ -71,14 +88,20 @@ impl Scene {
 
     /// Adds a road user; rejects non-finite values, a negative speed or a non-positive size.
     pub fn push_user(&mut self, b: Body) -> Result<()> {
-        b.check().map_err(|m| ModelError::ParameterList { input: format!("{b:?}"), reason: m })?;
+        b.check().map_err(|m| ModelError::ParameterList {
+            input: format!("{b:?}"),
+            reason: m,
+        })?;
         self.users.push(b);
         Ok(())
     }
 
     /// Adds a static obstacle (its speed is ignored); same checks as [`Scene::push_user`].
     pub fn push_obstacle(&mut self, b: Body) -> Result<()> {
-        b.check().map_err(|m| ModelError::ParameterList { input: format!("{b:?}"), reason: m })?;
+        b.check().map_err(|m| ModelError::ParameterList {
+            input: format!("{b:?}"),
+            reason: m,
+        })?;
         self.obstacles.push(Body { v: 0.0, ..b });
         Ok(())
     }
@@ -125,8 +148,17 @@ impl Traffic {
     /// Traffic from tracks (each sorted by strictly increasing time, of at least one row).
     pub fn from_tracks(tracks: Vec<Track>) -> Result<Self> {
         for tr in &tracks {
-            if tr.t.is_empty() || tr.t.len() != tr.bodies.len() || tr.t.windows(2).any(|w| w[1].partial_cmp(&w[0]) != Some(std::cmp::Ordering::Greater)) {
-                return Err(ModelError::ParameterList { input: tr.id.clone(), reason: "a track needs rows of strictly increasing time".into() });
+            if tr.t.is_empty()
+                || tr.t.len() != tr.bodies.len()
+                || tr
+                    .t
+                    .windows(2)
+                    .any(|w| w[1].partial_cmp(&w[0]) != Some(std::cmp::Ordering::Greater))
+            {
+                return Err(ModelError::ParameterList {
+                    input: tr.id.clone(),
+                    reason: "a track needs rows of strictly increasing time".into(),
+                });
             }
         }
         Ok(Self { tracks })
@@ -146,13 +178,30 @@ impl Traffic {
 
     /// Reads an `--others` CSV from any reader; `path` names it in errors.
     pub fn read_from(reader: impl std::io::Read, path: &Path) -> Result<Self> {
-        let mut rdr = csv::ReaderBuilder::new().has_headers(true).trim(csv::Trim::All).from_reader(reader);
-        let headers: Vec<String> = rdr.headers().map_err(|e| crate::log::csv_error(path, &e))?.iter().map(str::to_string).collect();
+        let mut rdr = csv::ReaderBuilder::new()
+            .has_headers(true)
+            .trim(csv::Trim::All)
+            .from_reader(reader);
+        let headers: Vec<String> = rdr
+            .headers()
+            .map_err(|e| crate::log::csv_error(path, &e))?
+            .iter()
+            .map(str::to_string)
+            .collect();
         crate::log::check_unique_columns(path, &headers, OTHERS_COLUMNS.iter())?;
         let mut cols = [0usize; 8];
         for (k, name) in OTHERS_COLUMNS.iter().enumerate() {
             cols[k] = headers.iter().position(|h| h == name).ok_or_else(|| {
-                ModelError::parse(path, 1, None, format!("missing column {name:?} (the header needs {}; found {})", OTHERS_COLUMNS.join(","), headers.join(",")))
+                ModelError::parse(
+                    path,
+                    1,
+                    None,
+                    format!(
+                        "missing column {name:?} (the header needs {}; found {})",
+                        OTHERS_COLUMNS.join(","),
+                        headers.join(",")
+                    ),
+                )
             })?;
         }
         let mut tracks: Vec<Track> = Vec::new();
@@ -169,11 +218,21 @@ impl Traffic {
             let num = |k: usize| -> Result<f64> {
                 let col = cols[k];
                 let cell = record.get(col).unwrap_or("");
-                let v: f64 = cell
-                    .parse()
-                    .map_err(|_| ModelError::parse(path, line, Some(col as u64 + 1), format!("{} = {cell:?} is not a number", OTHERS_COLUMNS[k])))?;
+                let v: f64 = cell.parse().map_err(|_| {
+                    ModelError::parse(
+                        path,
+                        line,
+                        Some(col as u64 + 1),
+                        format!("{} = {cell:?} is not a number", OTHERS_COLUMNS[k]),
+                    )
+                })?;
                 if !v.is_finite() {
-                    return Err(ModelError::parse(path, line, Some(col as u64 + 1), format!("{} = {cell} is not finite", OTHERS_COLUMNS[k])));
+                    return Err(ModelError::parse(
+                        path,
+                        line,
+                        Some(col as u64 + 1),
+                        format!("{} = {cell} is not finite", OTHERS_COLUMNS[k]),
+                    ));
                 }
                 Ok(v)
             };
@@ -184,24 +243,48 @@ impl Traffic {
             prev_t = t;
             let id = record.get(cols[1]).unwrap_or("").to_string();
             if id.is_empty() {
-                return Err(ModelError::parse(path, line, Some(cols[1] as u64 + 1), "id is empty"));
+                return Err(ModelError::parse(
+                    path,
+                    line,
+                    Some(cols[1] as u64 + 1),
+                    "id is empty",
+                ));
             }
             let b = Body::new(num(2)?, num(3)?, num(4)?, num(5)?, num(6)?, num(7)?);
             if b.v < 0.0 {
-                return Err(ModelError::parse(path, line, Some(cols[5] as u64 + 1), format!("v = {} is negative", b.v)));
+                return Err(ModelError::parse(
+                    path,
+                    line,
+                    Some(cols[5] as u64 + 1),
+                    format!("v = {} is negative", b.v),
+                ));
             }
             for (k, val) in [(6, b.length), (7, b.width)] {
                 if val <= 0.0 {
-                    return Err(ModelError::parse(path, line, Some(cols[k] as u64 + 1), format!("{} = {val} must be positive", OTHERS_COLUMNS[k])));
+                    return Err(ModelError::parse(
+                        path,
+                        line,
+                        Some(cols[k] as u64 + 1),
+                        format!("{} = {val} must be positive", OTHERS_COLUMNS[k]),
+                    ));
                 }
             }
             let slot = *index.entry(id.clone()).or_insert_with(|| {
-                tracks.push(Track { id, t: Vec::new(), bodies: Vec::new() });
+                tracks.push(Track {
+                    id,
+                    t: Vec::new(),
+                    bodies: Vec::new(),
+                });
                 tracks.len() - 1
             });
             let tr = &mut tracks[slot];
             if tr.t.last() == Some(&t) {
-                return Err(ModelError::parse(path, line, Some(cols[0] as u64 + 1), format!("road user {:?} has two rows at t = {t}", tr.id)));
+                return Err(ModelError::parse(
+                    path,
+                    line,
+                    Some(cols[0] as u64 + 1),
+                    format!("road user {:?} has two rows at t = {t}", tr.id),
+                ));
             }
             tr.t.push(t);
             tr.bodies.push(b);
@@ -278,7 +361,9 @@ mod tests {
         tr.scene_at(0.5, None, &mut s);
         assert_eq!(s.users().len(), 1, "b exists only at t = 0");
         let a = s.users()[0];
-        assert!((a.x - 5.0).abs() < 1e-12 && (a.v - 11.0).abs() < 1e-12 && (a.psi - 0.1).abs() < 1e-12);
+        assert!(
+            (a.x - 5.0).abs() < 1e-12 && (a.v - 11.0).abs() < 1e-12 && (a.psi - 0.1).abs() < 1e-12
+        );
         tr.scene_at(1.5, None, &mut s);
         assert!(s.users().is_empty());
         tr.scene_at(0.0, Some("a"), &mut s);
@@ -288,23 +373,55 @@ mod tests {
 
     #[test]
     fn heading_takes_the_short_arc() {
-        let tr = read("t,id,x,y,psi,v,length,width\n0,a,0,0,3.0,1,4,2\n1,a,0,0,-3.0,1,4,2\n").unwrap();
+        let tr =
+            read("t,id,x,y,psi,v,length,width\n0,a,0,0,3.0,1,4,2\n1,a,0,0,-3.0,1,4,2\n").unwrap();
         let b = tr.tracks()[0].at(0.5).unwrap();
-        assert!((wrap(b.psi) - std::f64::consts::PI).abs() < 0.01, "{}", b.psi);
+        assert!(
+            (wrap(b.psi) - std::f64::consts::PI).abs() < 0.01,
+            "{}",
+            b.psi
+        );
     }
 
     #[test]
     fn bad_rows_name_line_and_column() {
         let cases = [
-            ("t,id,x,y,psi,v,length\n0,a,0,0,0,1,4\n", "others.csv:1: missing column \"width\""),
-            ("t,id,x,y,psi,v,length,width\n0,a,0,zz,0,1,4,2\n", "others.csv:2:4: y = \"zz\" is not a number"),
-            ("t,id,x,y,psi,v,length,width\n1,a,0,0,0,1,4,2\n0,a,0,0,0,1,4,2\n", "others.csv:3:1: t = 0 is earlier"),
-            ("t,id,x,y,psi,v,length,width\n0,a,0,0,0,-1,4,2\n", "others.csv:2:6: v = -1 is negative"),
-            ("t,id,x,y,psi,v,length,width\n0,a,0,0,0,1,0,2\n", "others.csv:2:7: length = 0 must be positive"),
-            ("t,id,x,y,psi,v,length,width\n0,a,0,0,0,1,4,2\n0,a,0,0,0,1,4,2\n", "others.csv:3:1: road user \"a\" has two rows"),
-            ("t,id,x,y,psi,v,length,width\n0,,0,0,0,1,4,2\n", "others.csv:2:2: id is empty"),
-            ("t,id,x,y,psi,v,length,width\n0,a,0,0,NaN,1,4,2\n", "others.csv:2:5: psi = NaN is not finite"),
-            ("t,id,x,y,psi,v,length,width,x\n0,a,0,0,0,1,4,2,5\n", "others.csv:1:9: column \"x\" appears twice (fields 3 and 9)"),
+            (
+                "t,id,x,y,psi,v,length\n0,a,0,0,0,1,4\n",
+                "others.csv:1: missing column \"width\"",
+            ),
+            (
+                "t,id,x,y,psi,v,length,width\n0,a,0,zz,0,1,4,2\n",
+                "others.csv:2:4: y = \"zz\" is not a number",
+            ),
+            (
+                "t,id,x,y,psi,v,length,width\n1,a,0,0,0,1,4,2\n0,a,0,0,0,1,4,2\n",
+                "others.csv:3:1: t = 0 is earlier",
+            ),
+            (
+                "t,id,x,y,psi,v,length,width\n0,a,0,0,0,-1,4,2\n",
+                "others.csv:2:6: v = -1 is negative",
+            ),
+            (
+                "t,id,x,y,psi,v,length,width\n0,a,0,0,0,1,0,2\n",
+                "others.csv:2:7: length = 0 must be positive",
+            ),
+            (
+                "t,id,x,y,psi,v,length,width\n0,a,0,0,0,1,4,2\n0,a,0,0,0,1,4,2\n",
+                "others.csv:3:1: road user \"a\" has two rows",
+            ),
+            (
+                "t,id,x,y,psi,v,length,width\n0,,0,0,0,1,4,2\n",
+                "others.csv:2:2: id is empty",
+            ),
+            (
+                "t,id,x,y,psi,v,length,width\n0,a,0,0,NaN,1,4,2\n",
+                "others.csv:2:5: psi = NaN is not finite",
+            ),
+            (
+                "t,id,x,y,psi,v,length,width,x\n0,a,0,0,0,1,4,2,5\n",
+                "others.csv:1:9: column \"x\" appears twice (fields 3 and 9)",
+            ),
         ];
         for (text, want) in cases {
             let e = read(text).unwrap_err().to_string();

@@ -6,10 +6,20 @@ use riskfield_model::{read_log, Course, Traffic};
 use std::path::{Path, PathBuf};
 
 fn corpus(target: &str) -> Vec<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fuzz-corpus").join(target);
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())).map(|e| e.unwrap().path()).collect();
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/fuzz-corpus")
+        .join(target);
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| e.unwrap().path())
+        .collect();
     files.sort();
-    assert!(files.len() >= 3, "{}: only {} inputs", dir.display(), files.len());
+    assert!(
+        files.len() >= 3,
+        "{}: only {} inputs",
+        dir.display(),
+        files.len()
+    );
     files
 }
 
@@ -18,7 +28,11 @@ fn names_file<T, E: std::fmt::Display>(r: Result<T, E>, p: &Path) -> bool {
         Ok(_) => true,
         Err(e) => {
             let m = e.to_string();
-            assert!(m.contains(&*p.to_string_lossy()), "{}: the error does not name the file: {m}", p.display());
+            assert!(
+                m.contains(&*p.to_string_lossy()),
+                "{}: the error does not name the file: {m}",
+                p.display()
+            );
             false
         }
     }
@@ -26,19 +40,33 @@ fn names_file<T, E: std::fmt::Display>(r: Result<T, E>, p: &Path) -> bool {
 
 #[test]
 fn course_corpus() {
-    let ok = corpus("course").iter().filter(|p| names_file(Course::load(p).map(|c| c.nearest(0.0, 0.0)), p)).count();
+    let ok = corpus("course")
+        .iter()
+        .filter(|p| names_file(Course::load(p).map(|c| c.nearest(0.0, 0.0)), p))
+        .count();
     assert!(ok >= 1, "no course of the corpus reads");
 }
 
 #[test]
 fn log_corpus() {
-    let ok = corpus("log").iter().filter(|p| names_file(read_log(p), p)).count();
+    let ok = corpus("log")
+        .iter()
+        .filter(|p| names_file(read_log(p), p))
+        .count();
     assert!(ok >= 1, "no log of the corpus reads");
 }
 
 #[test]
 fn others_corpus() {
     let mut scene = riskfield_model::Scene::new();
-    let ok = corpus("others").iter().filter(|p| names_file(Traffic::load(p).map(|t| t.scene_at(0.0, None, &mut scene)), p)).count();
+    let ok = corpus("others")
+        .iter()
+        .filter(|p| {
+            names_file(
+                Traffic::load(p).map(|t| t.scene_at(0.0, None, &mut scene)),
+                p,
+            )
+        })
+        .count();
     assert!(ok >= 1, "no road-user file of the corpus reads");
 }

@@ -2,7 +2,10 @@
 
 /// The parts of a polyline inside the window `(x0, x1, y0, y1)`, cut at its border
 /// (Liang-Barsky): plotters squashes points outside the axis ranges onto the border.
-pub(crate) fn clip(line: &[[f64; 2]], (x0, x1, y0, y1): (f64, f64, f64, f64)) -> Vec<Vec<(f64, f64)>> {
+pub(crate) fn clip(
+    line: &[[f64; 2]],
+    (x0, x1, y0, y1): (f64, f64, f64, f64),
+) -> Vec<Vec<(f64, f64)>> {
     let mut runs: Vec<Vec<(f64, f64)>> = Vec::new();
     let mut open = false;
     for w in line.windows(2) {

@@ -52,7 +52,10 @@ pub fn course_map(map: &CourseMap, path: &Path, size: (u32, u32)) -> Result<(), 
     }
     // One clear line when the file cannot be written (plotters' own error is its Debug form).
     if let Err(e) = std::fs::File::create(path) {
-        return Err(PlotError::Draw { path: name, message: format!("cannot write: {e}") });
+        return Err(PlotError::Draw {
+            path: name,
+            message: format!("cannot write: {e}"),
+        });
     }
     let drawn = match ext.as_deref() {
         Some("png") => draw(BitMapBackend::new(path, size).into_drawing_area(), map),
@@ -62,7 +65,10 @@ pub fn course_map(map: &CourseMap, path: &Path, size: (u32, u32)) -> Result<(), 
     drawn.map_err(|message| {
         // No half-written image is left behind.
         let _ = std::fs::remove_file(path);
-        PlotError::Draw { path: name, message }
+        PlotError::Draw {
+            path: name,
+            message,
+        }
     })
 }
 
@@ -234,7 +240,6 @@ where
     root.present().map_err(e)?;
     Ok(())
 }
-
 
 #[cfg(test)]
 mod tests {

@@ -21,7 +21,9 @@ mod course;
 pub mod study;
 
 pub use course::{course_map, CourseMap};
-pub use study::{bar_panels, fan_plot, heat_map, histograms, line_plot, FanPlot, HeatMap, LinePlot, Series};
+pub use study::{
+    bar_panels, fan_plot, heat_map, histograms, line_plot, FanPlot, HeatMap, LinePlot, Series,
+};
 
 /// Errors from plotting.
 #[derive(Debug, thiserror::Error)]

@@ -9,19 +9,27 @@ use riskfield_scenario::commonroad::read;
 use std::path::PathBuf;
 
 fn shipped(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/commonroad").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../data/commonroad")
+        .join(name)
 }
 
 /// The US-101 2020a file with its dynamic obstacles repeated until it passes 1 MB.
 fn one_megabyte(dir: &std::path::Path) -> PathBuf {
     let text = std::fs::read_to_string(shipped("USA_US101-4_1_T-1.xml")).unwrap();
-    let (a, b) = (text.find("<dynamicObstacle").unwrap(), text.rfind("</dynamicObstacle>").unwrap() + "</dynamicObstacle>".len());
+    let (a, b) = (
+        text.find("<dynamicObstacle").unwrap(),
+        text.rfind("</dynamicObstacle>").unwrap() + "</dynamicObstacle>".len(),
+    );
     let block = &text[a..b];
     let mut out = text[..b].to_string();
     let mut k = 1;
     while out.len() + text.len() - b < 1 << 20 {
         out.push('\n');
-        out.push_str(&block.replace("<dynamicObstacle id=\"", &format!("<dynamicObstacle id=\"{k}0")));
+        out.push_str(&block.replace(
+            "<dynamicObstacle id=\"",
+            &format!("<dynamicObstacle id=\"{k}0"),
+        ));
         k += 1;
     }
     out.push_str(&text[b..]);
@@ -37,8 +45,12 @@ fn bench(c: &mut Criterion) {
     let n = read(&big).unwrap().vehicle_states();
     eprintln!("grown file: {size} bytes, {n} vehicle states");
     let mut g = c.benchmark_group("commonroad_read");
-    g.bench_function("US101-4 (608 KB)", |b| b.iter(|| read(&shipped("USA_US101-4_1_T-1.xml")).unwrap()));
-    g.bench_function(format!("grown to {} KB", size / 1024), |b| b.iter(|| read(&big).unwrap()));
+    g.bench_function("US101-4 (608 KB)", |b| {
+        b.iter(|| read(&shipped("USA_US101-4_1_T-1.xml")).unwrap())
+    });
+    g.bench_function(format!("grown to {} KB", size / 1024), |b| {
+        b.iter(|| read(&big).unwrap())
+    });
     g.finish();
 }
 

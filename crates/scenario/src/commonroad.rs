@@ -109,7 +109,15 @@ pub struct Lanelet {
 impl Lanelet {
     /// A lanelet without speed limit or signs, from its bounds, centre line, width and
     /// same-direction neighbours.
-    pub fn new(id: i64, left: Vec<[f64; 2]>, right: Vec<[f64; 2]>, center: Vec<[f64; 2]>, width: f64, adjacent_left: Option<i64>, adjacent_right: Option<i64>) -> Self {
+    pub fn new(
+        id: i64,
+        left: Vec<[f64; 2]>,
+        right: Vec<[f64; 2]>,
+        center: Vec<[f64; 2]>,
+        width: f64,
+        adjacent_left: Option<i64>,
+        adjacent_right: Option<i64>,
+    ) -> Self {
         Lanelet {
             id,
             left,
@@ -128,7 +136,12 @@ impl Lanelet {
     /// Whether point `(x, y)` lies inside the lanelet's polygon (left bound, then the right
     /// bound reversed).
     pub fn contains(&self, x: f64, y: f64) -> bool {
-        let poly: Vec<[f64; 2]> = self.left.iter().copied().chain(self.right.iter().rev().copied()).collect();
+        let poly: Vec<[f64; 2]> = self
+            .left
+            .iter()
+            .copied()
+            .chain(self.right.iter().rev().copied())
+            .collect();
         let mut inside = false;
         let n = poly.len();
         let mut j = n - 1;
@@ -225,7 +238,9 @@ impl Scenario {
 
 /// Length of a polyline (m).
 pub fn polyline_length(p: &[[f64; 2]]) -> f64 {
-    p.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum()
+    p.windows(2)
+        .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+        .sum()
 }
 
 /// `n + 1` points at equal arc-length fractions `0, 1/n, ..., 1` of `p`.
@@ -238,8 +253,15 @@ fn resample(p: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
         loop {
             let l = (p[seg + 1][0] - p[seg][0]).hypot(p[seg + 1][1] - p[seg][1]);
             if acc + l >= target || seg + 2 == p.len() {
-                let f = if l > 0.0 { ((target - acc) / l).clamp(0.0, 1.0) } else { 0.0 };
-                out.push([p[seg][0] + f * (p[seg + 1][0] - p[seg][0]), p[seg][1] + f * (p[seg + 1][1] - p[seg][1])]);
+                let f = if l > 0.0 {
+                    ((target - acc) / l).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                out.push([
+                    p[seg][0] + f * (p[seg + 1][0] - p[seg][0]),
+                    p[seg][1] + f * (p[seg + 1][1] - p[seg][1]),
+                ]);
                 break;
             }
             acc += l;
@@ -256,7 +278,11 @@ pub fn center_points(left: &[[f64; 2]], right: &[[f64; 2]]) -> usize {
         left.len()
     } else {
         let longest = polyline_length(left).max(polyline_length(right));
-        let per_metre = if longest.is_finite() { (longest.ceil() as usize).min(MAX_RESAMPLE) } else { MAX_RESAMPLE };
+        let per_metre = if longest.is_finite() {
+            (longest.ceil() as usize).min(MAX_RESAMPLE)
+        } else {
+            MAX_RESAMPLE
+        };
         (left.len().max(right.len()) - 1).max(per_metre).max(1) + 1
     }
 }
@@ -286,7 +312,10 @@ pub fn center_line(left: &[[f64; 2]], right: &[[f64; 2]]) -> (Vec<[f64; 2]>, f64
 pub fn line_column(text: &[u8], pos: usize) -> (usize, usize) {
     let end = pos.min(text.len());
     let line = text[..end].iter().filter(|&&b| b == b'\n').count() + 1;
-    let start = text[..end].iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    let start = text[..end]
+        .iter()
+        .rposition(|&b| b == b'\n')
+        .map_or(0, |i| i + 1);
     (line, end - start + 1)
 }
 
@@ -294,7 +323,10 @@ pub fn line_column(text: &[u8], pos: usize) -> (usize, usize) {
 pub fn read(path: &Path) -> Result<Scenario> {
     let file = std::fs::File::open(path).map_err(|e| ScenarioError::io(path, e))?;
     if file.metadata().map(|m| m.is_dir()).unwrap_or(false) {
-        return Err(ScenarioError::File { path: path.into(), message: "is a folder, not a CommonRoad file".into() });
+        return Err(ScenarioError::File {
+            path: path.into(),
+            message: "is a folder, not a CommonRoad file".into(),
+        });
     }
     parse_reader(BufReader::with_capacity(1 << 16, file), path)
 }
@@ -360,7 +392,12 @@ pub fn parse_reader<R: BufRead>(input: R, path: &Path) -> Result<Scenario> {
     let guarded = Guarded::new(input, b"<>", MAX_TOKEN, "text or tag");
     let track = guarded.tracker();
     let loc = |off: u64| track.borrow().line_col(off);
-    let at = |(line, column): Loc, message: String| ScenarioError::At { path: path.into(), line, column, message };
+    let at = |(line, column): Loc, message: String| ScenarioError::At {
+        path: path.into(),
+        line,
+        column,
+        message,
+    };
     let mut reader = Reader::from_reader(guarded);
     let mut buf = Vec::new();
     // Open elements: local name and place of the `<`.
@@ -397,8 +434,11 @@ pub fn parse_reader<R: BufRead>(input: R, path: &Path) -> Result<Scenario> {
                 let parent = stack.last().map(|s| s.0.as_str()).unwrap_or("");
                 let attr = |k: &str| get_attr(e, k).map_err(|m| at(pos, m));
                 let int_attr = |k: &str| -> Result<i64> {
-                    let v = attr(k)?.ok_or_else(|| at(pos, format!("<{name}> has no {k} attribute")))?;
-                    v.trim().parse().map_err(|_| at(pos, format!("<{name}> {k}=\"{v}\" is not an integer id")))
+                    let v = attr(k)?
+                        .ok_or_else(|| at(pos, format!("<{name}> has no {k} attribute")))?;
+                    v.trim()
+                        .parse()
+                        .map_err(|_| at(pos, format!("<{name}> {k}=\"{v}\" is not an integer id")))
                 };
                 if depth == 0 {
                     if name != "commonRoad" {
@@ -407,28 +447,49 @@ pub fn parse_reader<R: BufRead>(input: R, path: &Path) -> Result<Scenario> {
                     saw_root = true;
                     version = attr("commonRoadVersion")?.unwrap_or_default();
                     bench = attr("benchmarkID")?.unwrap_or_default();
-                    let d = attr("timeStepSize")?.ok_or_else(|| at(pos, "<commonRoad> has no timeStepSize attribute".into()))?;
+                    let d = attr("timeStepSize")?.ok_or_else(|| {
+                        at(pos, "<commonRoad> has no timeStepSize attribute".into())
+                    })?;
                     match d.trim().parse::<f64>() {
                         Ok(v) if (MIN_DT..=MAX_DT).contains(&v) => dt = Some(v),
                         _ => return Err(at(pos, format!("<commonRoad> timeStepSize=\"{}\" is not a time step from {MIN_DT} to {MAX_DT} s", clip(&d)))),
                     }
                 } else if depth == 1 {
                     match name.as_str() {
-                        "lanelet" => lanelet = Some(LaneletBuilder { id: int_attr("id")?, pos, ..Default::default() }),
+                        "lanelet" => {
+                            lanelet = Some(LaneletBuilder {
+                                id: int_attr("id")?,
+                                pos,
+                                ..Default::default()
+                            })
+                        }
                         "obstacle" | "dynamicObstacle" | "staticObstacle" => {
-                            let id = attr("id")?.ok_or_else(|| at(pos, format!("<{name}> has no id attribute")))?;
+                            let id = attr("id")?
+                                .ok_or_else(|| at(pos, format!("<{name}> has no id attribute")))?;
                             let role = match name.as_str() {
                                 "dynamicObstacle" => Some("dynamic".to_string()),
                                 "staticObstacle" => Some("static".to_string()),
                                 _ => None,
                             };
-                            obstacle = Some(ObstacleBuilder { id, pos, role, ..Default::default() });
+                            obstacle = Some(ObstacleBuilder {
+                                id,
+                                pos,
+                                role,
+                                ..Default::default()
+                            });
                         }
-                        "trafficSign" => sign = Some(SignBuilder { id: int_attr("id")?, ..Default::default() }),
+                        "trafficSign" => {
+                            sign = Some(SignBuilder {
+                                id: int_attr("id")?,
+                                ..Default::default()
+                            })
+                        }
                         _ => {}
                     }
                 } else if let Some(l) = lanelet.as_mut() {
-                    let dir = || -> Result<bool> { Ok(attr("drivingDir")?.is_none_or(|d| d != "opposite")) };
+                    let dir = || -> Result<bool> {
+                        Ok(attr("drivingDir")?.is_none_or(|d| d != "opposite"))
+                    };
                     match (name.as_str(), depth) {
                         ("predecessor", 2) => l.predecessors.push(int_attr("ref")?),
                         ("successor", 2) => l.successors.push(int_attr("ref")?),
@@ -440,8 +501,18 @@ pub fn parse_reader<R: BufRead>(input: R, path: &Path) -> Result<Scenario> {
                     }
                 } else if obstacle.is_some() {
                     match name.as_str() {
-                        "initialState" if depth == 2 => state = Some(StateBuilder { pos, ..Default::default() }),
-                        "state" if depth == 3 && parent == "trajectory" => state = Some(StateBuilder { pos, ..Default::default() }),
+                        "initialState" if depth == 2 => {
+                            state = Some(StateBuilder {
+                                pos,
+                                ..Default::default()
+                            })
+                        }
+                        "state" if depth == 3 && parent == "trajectory" => {
+                            state = Some(StateBuilder {
+                                pos,
+                                ..Default::default()
+                            })
+                        }
                         "point" | "center" => point = (None, None),
                         "circle" => radius = None,
                         "polygon" if parent == "shape" => {
@@ -450,7 +521,10 @@ pub fn parse_reader<R: BufRead>(input: R, path: &Path) -> Result<Scenario> {
                         _ => {}
                     }
                 } else if sign.is_some() && name == "trafficSignElement" {
-                    sign.as_mut().expect("checked").elements.push((String::new(), None));
+                    sign.as_mut()
+                        .expect("checked")
+                        .elements
+                        .push((String::new(), None));
                 }
                 if !empty {
                     stack.push((name, pos));
@@ -459,21 +533,59 @@ pub fn parse_reader<R: BufRead>(input: R, path: &Path) -> Result<Scenario> {
                     // An empty element: treat as opened and closed at once (its text is "").
                     txt.clear();
                     stack.push((name, pos));
-                    close(&mut stack, &txt, &mut Ctx { at: &at, lanelet: &mut lanelet, obstacle: &mut obstacle, state: &mut state, sign: &mut sign, point: &mut point, radius: &mut radius, lanelets: &mut lanelets, obstacles: &mut obstacles, signs: &mut signs })?;
+                    close(
+                        &mut stack,
+                        &txt,
+                        &mut Ctx {
+                            at: &at,
+                            lanelet: &mut lanelet,
+                            obstacle: &mut obstacle,
+                            state: &mut state,
+                            sign: &mut sign,
+                            point: &mut point,
+                            radius: &mut radius,
+                            lanelets: &mut lanelets,
+                            obstacles: &mut obstacles,
+                            signs: &mut signs,
+                        },
+                    )?;
                 }
             }
             Event::Text(ref t) => {
-                let s = t.unescape().map_err(|e| at(pos, format!("malformed XML text: {e}")))?;
+                let s = t
+                    .unescape()
+                    .map_err(|e| at(pos, format!("malformed XML text: {e}")))?;
                 txt.push_str(&s);
             }
             Event::CData(ref t) => txt.push_str(&String::from_utf8_lossy(t)),
             Event::End(_) => {
-                close(&mut stack, &txt, &mut Ctx { at: &at, lanelet: &mut lanelet, obstacle: &mut obstacle, state: &mut state, sign: &mut sign, point: &mut point, radius: &mut radius, lanelets: &mut lanelets, obstacles: &mut obstacles, signs: &mut signs })?;
+                close(
+                    &mut stack,
+                    &txt,
+                    &mut Ctx {
+                        at: &at,
+                        lanelet: &mut lanelet,
+                        obstacle: &mut obstacle,
+                        state: &mut state,
+                        sign: &mut sign,
+                        point: &mut point,
+                        radius: &mut radius,
+                        lanelets: &mut lanelets,
+                        obstacles: &mut obstacles,
+                        signs: &mut signs,
+                    },
+                )?;
                 txt.clear();
             }
             Event::Eof => {
                 if let Some((name, p)) = stack.last() {
-                    return Err(at(loc(track.borrow().consumed()), format!("file ends inside <{name}> opened at line {} (truncated?)", p.0)));
+                    return Err(at(
+                        loc(track.borrow().consumed()),
+                        format!(
+                            "file ends inside <{name}> opened at line {} (truncated?)",
+                            p.0
+                        ),
+                    ));
                 }
                 break;
             }
@@ -482,23 +594,49 @@ pub fn parse_reader<R: BufRead>(input: R, path: &Path) -> Result<Scenario> {
         buf.clear();
     }
     if !saw_root {
-        return Err(ScenarioError::File { path: path.into(), message: "not a CommonRoad file: no <commonRoad> element".into() });
+        return Err(ScenarioError::File {
+            path: path.into(),
+            message: "not a CommonRoad file: no <commonRoad> element".into(),
+        });
     }
     // 2020a speed limits through traffic signs.
     let limit_of = |id: i64| -> Option<f64> {
         let s = signs.iter().find(|s| s.id == id)?;
         s.elements.iter().find_map(|(eid, v)| {
             let eid = eid.trim();
-            let is_limit = eid == "274" || eid.eq_ignore_ascii_case("R2-1") || eid.eq_ignore_ascii_case("MAX_SPEED") || eid.ends_with("_274");
-            if is_limit { v.as_deref().and_then(|v| v.trim().parse::<f64>().ok()).filter(|v| v.is_finite() && *v > 0.0) } else { None }
+            let is_limit = eid == "274"
+                || eid.eq_ignore_ascii_case("R2-1")
+                || eid.eq_ignore_ascii_case("MAX_SPEED")
+                || eid.ends_with("_274");
+            if is_limit {
+                v.as_deref()
+                    .and_then(|v| v.trim().parse::<f64>().ok())
+                    .filter(|v| v.is_finite() && *v > 0.0)
+            } else {
+                None
+            }
         })
     };
     let ids: std::collections::HashSet<i64> = lanelets.iter().map(|l| l.id).collect();
     for l in &lanelets {
-        let refs = l.predecessors.iter().map(|r| ("predecessor", *r)).chain(l.successors.iter().map(|r| ("successor", *r)));
-        let adj = l.adjacent_left.map(|a| ("adjacentLeft", a.0)).into_iter().chain(l.adjacent_right.map(|a| ("adjacentRight", a.0)));
+        let refs = l
+            .predecessors
+            .iter()
+            .map(|r| ("predecessor", *r))
+            .chain(l.successors.iter().map(|r| ("successor", *r)));
+        let adj = l
+            .adjacent_left
+            .map(|a| ("adjacentLeft", a.0))
+            .into_iter()
+            .chain(l.adjacent_right.map(|a| ("adjacentRight", a.0)));
         if let Some((what, r)) = refs.chain(adj).find(|(_, r)| !ids.contains(r)) {
-            return Err(at(l.pos, format!("lanelet {}: <{what} ref=\"{r}\"> names no lanelet of the file", l.id)));
+            return Err(at(
+                l.pos,
+                format!(
+                    "lanelet {}: <{what} ref=\"{r}\"> names no lanelet of the file",
+                    l.id
+                ),
+            ));
         }
     }
     let mut out = Vec::with_capacity(lanelets.len());
@@ -513,9 +651,17 @@ pub fn parse_reader<R: BufRead>(input: R, path: &Path) -> Result<Scenario> {
         }
         let (center, width) = center_line(&l.left, &l.right);
         if center.len() < 2 {
-            return Err(at(l.pos, format!("lanelet {}: its bounds give a centre line of fewer than 2 distinct points", l.id)));
+            return Err(at(
+                l.pos,
+                format!(
+                    "lanelet {}: its bounds give a centre line of fewer than 2 distinct points",
+                    l.id
+                ),
+            ));
         }
-        let speed_limit = l.speed_limit.or_else(|| l.sign_refs.iter().find_map(|&r| limit_of(r)));
+        let speed_limit = l
+            .speed_limit
+            .or_else(|| l.sign_refs.iter().find_map(|&r| limit_of(r)));
         if let Some(v) = speed_limit.filter(|v| *v > MAX_SPEED) {
             return Err(at(l.pos, format!("lanelet {}: its speed limit {v:e} m/s (a traffic sign's value) is more than {MAX_SPEED} m/s", l.id)));
         }
@@ -541,30 +687,71 @@ pub fn parse_reader<R: BufRead>(input: R, path: &Path) -> Result<Scenario> {
         let dynamic = match o.role.as_deref() {
             Some("dynamic") => true,
             Some("static") => false,
-            Some(r) => return Err(at(o.pos, format!("obstacle {:?}: <role>{r}</role> is neither dynamic nor static", o.id))),
+            Some(r) => {
+                return Err(at(
+                    o.pos,
+                    format!(
+                        "obstacle {:?}: <role>{r}</role> is neither dynamic nor static",
+                        o.id
+                    ),
+                ))
+            }
             None => return Err(at(o.pos, format!("obstacle {:?} has no <role>", o.id))),
         };
         let (Some(length), Some(width)) = (o.length, o.width) else {
-            return Err(at(o.pos, format!("obstacle {:?} has no <shape> with a <rectangle> or <circle>", o.id)));
+            return Err(at(
+                o.pos,
+                format!(
+                    "obstacle {:?} has no <shape> with a <rectangle> or <circle>",
+                    o.id
+                ),
+            ));
         };
         let mut states = o.states;
         if states.is_empty() {
-            return Err(at(o.pos, format!("obstacle {:?} has no <initialState>", o.id)));
+            return Err(at(
+                o.pos,
+                format!("obstacle {:?} has no <initialState>", o.id),
+            ));
         }
         states.sort_by_key(|s| s.0.step);
         for w in states.windows(2) {
             if w[0].0.step == w[1].0.step {
-                return Err(at(w[1].1, format!("obstacle {:?}: time step {} is given twice", o.id, w[1].0.step)));
+                return Err(at(
+                    w[1].1,
+                    format!(
+                        "obstacle {:?}: time step {} is given twice",
+                        o.id, w[1].0.step
+                    ),
+                ));
             }
         }
-        obs.push(Obstacle { id: o.id, kind: o.kind, dynamic, length, width, states: states.into_iter().map(|s| s.0).collect(), lane_hint: Vec::new() });
+        obs.push(Obstacle {
+            id: o.id,
+            kind: o.kind,
+            dynamic,
+            length,
+            width,
+            states: states.into_iter().map(|s| s.0).collect(),
+            lane_hint: Vec::new(),
+        });
     }
-    Ok(Scenario { path: path.into(), version, benchmark_id: bench, dt: dt.expect("root checked"), lanelets: out, obstacles: obs })
+    Ok(Scenario {
+        path: path.into(),
+        version,
+        benchmark_id: bench,
+        dt: dt.expect("root checked"),
+        lanelets: out,
+        obstacles: obs,
+    })
 }
 
 fn get_attr(e: &BytesStart<'_>, name: &str) -> std::result::Result<Option<String>, String> {
     match e.try_get_attribute(name) {
-        Ok(Some(a)) => a.unescape_value().map(|v| Some(v.into_owned())).map_err(|e| format!("malformed attribute {name}: {e}")),
+        Ok(Some(a)) => a
+            .unescape_value()
+            .map(|v| Some(v.into_owned()))
+            .map_err(|e| format!("malformed attribute {name}: {e}")),
         Ok(None) => Ok(None),
         Err(e) => Err(format!("malformed attribute: {e}")),
     }
@@ -584,22 +771,36 @@ struct Ctx<'a, F: Fn(Loc, String) -> ScenarioError> {
 }
 
 /// Handles the closing of the innermost open element, whose text is `txt`.
-fn close<F: Fn(Loc, String) -> ScenarioError>(stack: &mut Vec<(String, Loc)>, txt: &str, c: &mut Ctx<'_, F>) -> Result<()> {
+fn close<F: Fn(Loc, String) -> ScenarioError>(
+    stack: &mut Vec<(String, Loc)>,
+    txt: &str,
+    c: &mut Ctx<'_, F>,
+) -> Result<()> {
     let (name, pos) = stack.pop().expect("an element is open");
     let depth = stack.len();
     let parent = stack.last().map(|s| s.0.as_str()).unwrap_or("");
-    let grand = if depth >= 2 { stack[depth - 2].0.as_str() } else { "" };
+    let grand = if depth >= 2 {
+        stack[depth - 2].0.as_str()
+    } else {
+        ""
+    };
     let num = |what: &str| -> Result<f64> {
         let t = txt.trim();
         match t.parse::<f64>() {
             Ok(v) if v.is_finite() => Ok(v),
-            _ => Err((c.at)(pos, format!("<{what}> {:?} is not a finite number", clip(t)))),
+            _ => Err((c.at)(
+                pos,
+                format!("<{what}> {:?} is not a finite number", clip(t)),
+            )),
         }
     };
     let coord = |what: &str| -> Result<f64> {
         let v = num(what)?;
         if v.abs() > MAX_COORDINATE {
-            return Err((c.at)(pos, format!("<{what}> {v:e} is more than {MAX_COORDINATE:e} m from the origin")));
+            return Err((c.at)(
+                pos,
+                format!("<{what}> {v:e} is more than {MAX_COORDINATE:e} m from the origin"),
+            ));
         }
         Ok(v)
     };
@@ -609,7 +810,14 @@ fn close<F: Fn(Loc, String) -> ScenarioError>(stack: &mut Vec<(String, Loc)>, tx
                 if let Some(l) = c.lanelet.take() {
                     for (b, side) in [(&l.left, "leftBound"), (&l.right, "rightBound")] {
                         if b.len() < 2 {
-                            return Err((c.at)(l.pos, format!("lanelet {}: <{side}> has {} point(s); at least 2 are needed", l.id, b.len())));
+                            return Err((c.at)(
+                                l.pos,
+                                format!(
+                                    "lanelet {}: <{side}> has {} point(s); at least 2 are needed",
+                                    l.id,
+                                    b.len()
+                                ),
+                            ));
                         }
                     }
                     c.lanelets.push(l);
@@ -635,9 +843,19 @@ fn close<F: Fn(Loc, String) -> ScenarioError>(stack: &mut Vec<(String, Loc)>, tx
             "y" if parent == "point" => c.point.1 = Some(coord("y")?),
             "point" if depth == 3 && (parent == "leftBound" || parent == "rightBound") => {
                 let (Some(x), Some(y)) = *c.point else {
-                    return Err((c.at)(pos, format!("lanelet {}: a <point> of its <{parent}> lacks <x> or <y>", l.id)));
+                    return Err((c.at)(
+                        pos,
+                        format!(
+                            "lanelet {}: a <point> of its <{parent}> lacks <x> or <y>",
+                            l.id
+                        ),
+                    ));
                 };
-                if parent == "leftBound" { l.left.push([x, y]) } else { l.right.push([x, y]) }
+                if parent == "leftBound" {
+                    l.left.push([x, y])
+                } else {
+                    l.right.push([x, y])
+                }
             }
             "speedLimit" if depth == 2 => {
                 let v = num("speedLimit")?;
@@ -660,21 +878,33 @@ fn close<F: Fn(Loc, String) -> ScenarioError>(stack: &mut Vec<(String, Loc)>, tx
         }
         return Ok(());
     }
-    let Some(o) = c.obstacle.as_mut() else { return Ok(()) };
+    let Some(o) = c.obstacle.as_mut() else {
+        return Ok(());
+    };
     match name.as_str() {
         "role" if depth == 2 => o.role = Some(txt.trim().to_string()),
         "type" if depth == 2 => o.kind = txt.trim().to_string(),
         "length" | "width" if parent == "rectangle" && grand == "shape" => {
             let v = num(&name)?;
             if v <= 0.0 {
-                return Err((c.at)(pos, format!("obstacle {:?}: rectangle {name} {v} is not positive", o.id)));
+                return Err((c.at)(
+                    pos,
+                    format!("obstacle {:?}: rectangle {name} {v} is not positive", o.id),
+                ));
             }
-            if name == "length" { o.length = Some(v) } else { o.width = Some(v) }
+            if name == "length" {
+                o.length = Some(v)
+            } else {
+                o.width = Some(v)
+            }
         }
         "radius" if parent == "circle" && grand == "shape" => {
             let v = num("radius")?;
             if v <= 0.0 {
-                return Err((c.at)(pos, format!("obstacle {:?}: circle radius {v} is not positive", o.id)));
+                return Err((c.at)(
+                    pos,
+                    format!("obstacle {:?}: circle radius {v} is not positive", o.id),
+                ));
             }
             *c.radius = Some(v);
         }
@@ -718,14 +948,22 @@ fn close<F: Fn(Loc, String) -> ScenarioError>(stack: &mut Vec<(String, Loc)>, tx
                     "time" => &mut s.step_set,
                     _ => return Ok(()),
                 };
-                if name == "intervalStart" { set.0 = Some(v) } else { set.1 = Some(v) }
+                if name == "intervalStart" {
+                    set.0 = Some(v)
+                } else {
+                    set.1 = Some(v)
+                }
             }
         }
         "initialState" | "state" => {
             if let Some(mut s) = c.state.take() {
                 let id = o.id.clone();
                 // An uncertainty set stands for its centre: the interval's midpoint.
-                for (exact, set, what) in [(&mut s.psi, s.psi_set, "orientation"), (&mut s.v, s.v_set, "velocity"), (&mut s.step, s.step_set, "time")] {
+                for (exact, set, what) in [
+                    (&mut s.psi, s.psi_set, "orientation"),
+                    (&mut s.v, s.v_set, "velocity"),
+                    (&mut s.step, s.step_set, "time"),
+                ] {
                     if exact.is_none() {
                         match set {
                             (Some(a), Some(b)) if a <= b => *exact = Some(if what == "time" && a != b { f64::NAN } else { 0.5 * (a + b) }),
@@ -734,26 +972,59 @@ fn close<F: Fn(Loc, String) -> ScenarioError>(stack: &mut Vec<(String, Loc)>, tx
                         }
                     }
                 }
-                let need = |v: Option<f64>, what: &str| v.ok_or_else(|| (c.at)(s.pos, format!("obstacle {id:?}: a <{name}> has no exact {what} (nor a set)")));
-                let (x, y) = (need(s.x, "<position><point>")?, need(s.y, "<position><point>")?);
+                let need = |v: Option<f64>, what: &str| {
+                    v.ok_or_else(|| {
+                        (c.at)(
+                            s.pos,
+                            format!("obstacle {id:?}: a <{name}> has no exact {what} (nor a set)"),
+                        )
+                    })
+                };
+                let (x, y) = (
+                    need(s.x, "<position><point>")?,
+                    need(s.y, "<position><point>")?,
+                );
                 let psi = need(s.psi, "<orientation>")?;
                 let step = need(s.step, "<time>")?;
                 if !(step.fract() == 0.0 && step.abs() <= 1e12) {
-                    return Err((c.at)(s.pos, format!("obstacle {id:?}: time {step} is not an integer time step")));
+                    return Err((c.at)(
+                        s.pos,
+                        format!("obstacle {id:?}: time {step} is not an integer time step"),
+                    ));
                 }
                 // A static obstacle may leave out its speed: it stands still.
                 let v = match s.v {
                     Some(v) => v,
                     None if o.role.as_deref() == Some("static") => 0.0,
-                    None => return Err((c.at)(s.pos, format!("obstacle {id:?}: a <{name}> has no exact <velocity>"))),
+                    None => {
+                        return Err((c.at)(
+                            s.pos,
+                            format!("obstacle {id:?}: a <{name}> has no exact <velocity>"),
+                        ))
+                    }
                 };
                 if v < 0.0 {
-                    return Err((c.at)(s.pos, format!("obstacle {id:?}: velocity {v} is negative")));
+                    return Err((c.at)(
+                        s.pos,
+                        format!("obstacle {id:?}: velocity {v} is negative"),
+                    ));
                 }
                 if v > MAX_SPEED {
-                    return Err((c.at)(s.pos, format!("obstacle {id:?}: velocity {v:e} is more than {MAX_SPEED} m/s")));
+                    return Err((c.at)(
+                        s.pos,
+                        format!("obstacle {id:?}: velocity {v:e} is more than {MAX_SPEED} m/s"),
+                    ));
                 }
-                o.states.push((ObstacleState { step: step as i64, x, y, psi, v }, s.pos));
+                o.states.push((
+                    ObstacleState {
+                        step: step as i64,
+                        x,
+                        y,
+                        psi,
+                        v,
+                    },
+                    s.pos,
+                ));
             }
         }
         _ => {}
@@ -799,13 +1070,24 @@ mod tests {
     #[test]
     fn reads_lanelets_obstacles_and_signs() {
         let s = parse(MINI.as_bytes(), Path::new("m.xml")).unwrap();
-        assert_eq!((s.version.as_str(), s.dt, s.lanelets.len(), s.obstacles.len()), ("2020a", 0.1, 2, 2));
+        assert_eq!(
+            (
+                s.version.as_str(),
+                s.dt,
+                s.lanelets.len(),
+                s.obstacles.len()
+            ),
+            ("2020a", 0.1, 2, 2)
+        );
         let l = &s.lanelets[0];
         // Bounds of 2 and 3 points: resampled at 1 m, the centre is y = 0 from x = 0 to 10.
         assert_eq!(l.center.len(), 11);
         assert!(l.center.iter().all(|p| p[1].abs() < 1e-12));
         assert!((l.width - 4.0).abs() < 1e-12 && (l.length() - 10.0).abs() < 1e-12);
-        assert_eq!((l.successors.as_slice(), l.speed_limit), ([2].as_slice(), Some(13.4)));
+        assert_eq!(
+            (l.successors.as_slice(), l.speed_limit),
+            ([2].as_slice(), Some(13.4))
+        );
         assert_eq!(s.lanelets[1].speed_limit, None);
         assert!(l.contains(5.0, 1.0) && !l.contains(5.0, 3.0) && !l.contains(11.0, 0.0));
         let v = s.obstacle("7").unwrap();
@@ -816,46 +1098,91 @@ mod tests {
 
     #[test]
     fn faults_name_line_and_column() {
-        let e = |t: String| parse(t.as_bytes(), Path::new("m.xml")).unwrap_err().to_string();
+        let e = |t: String| {
+            parse(t.as_bytes(), Path::new("m.xml"))
+                .unwrap_err()
+                .to_string()
+        };
         let m = e(MINI.replace("<x>2</x>", "<x>two</x>"));
-        assert!(m.starts_with("m.xml:20:31:") && m.contains("\"two\" is not a finite number"), "{m}");
+        assert!(
+            m.starts_with("m.xml:20:31:") && m.contains("\"two\" is not a finite number"),
+            "{m}"
+        );
         let m = e(MINI.replace("<time><exact>1</exact>", "<time><exact>0</exact>"));
-        assert!(m.starts_with("m.xml:20:7:") && m.contains("time step 0 is given twice"), "{m}");
+        assert!(
+            m.starts_with("m.xml:20:7:") && m.contains("time step 0 is given twice"),
+            "{m}"
+        );
         let m = e(MINI.replace("<velocity><exact>10.5", "<velocity><exact>-1"));
         assert!(m.contains("velocity -1 is negative"), "{m}");
         let m = e(MINI[..MINI.len() / 2].to_string());
-        assert!(m.starts_with("m.xml:17:43:") && m.contains("malformed XML"), "cut inside a tag: {m}");
+        assert!(
+            m.starts_with("m.xml:17:43:") && m.contains("malformed XML"),
+            "cut inside a tag: {m}"
+        );
         let cut = MINI.find("<trajectory>").unwrap();
         let m = e(MINI[..cut].to_string());
-        assert!(m.contains("file ends inside <dynamicObstacle> opened at line 15 (truncated?)"), "{m}");
-        let m = e(MINI.replace("</leftBound>\n    <rightBound><point><x>0</x>", "</leftBound>\n    <rightBound><point><x>0</x></point></rightBound><foo>"));
+        assert!(
+            m.contains("file ends inside <dynamicObstacle> opened at line 15 (truncated?)"),
+            "{m}"
+        );
+        let m = e(MINI.replace(
+            "</leftBound>\n    <rightBound><point><x>0</x>",
+            "</leftBound>\n    <rightBound><point><x>0</x></point></rightBound><foo>",
+        ));
         assert!(m.starts_with("m.xml:"), "{m}");
-        let m = e(MINI.replace("<point><x>10</x><y>2</y></point></leftBound>\n    <rightBound><point><x>0</x>", "</leftBound>\n    <rightBound><point><x>0</x>"));
+        let m = e(MINI.replace(
+            "<point><x>10</x><y>2</y></point></leftBound>\n    <rightBound><point><x>0</x>",
+            "</leftBound>\n    <rightBound><point><x>0</x>",
+        ));
         assert!(m.contains("<leftBound> has 1 point(s)"), "{m}");
         let m = e("<routes/>".into());
         assert!(m.contains("not a CommonRoad file"), "{m}");
         let m = e(MINI.replace("timeStepSize=\"0.1\"", "timeStepSize=\"0\""));
-        assert!(m.starts_with("m.xml:2:1:") && m.contains("timeStepSize"), "{m}");
+        assert!(
+            m.starts_with("m.xml:2:1:") && m.contains("timeStepSize"),
+            "{m}"
+        );
     }
 
     #[test]
     fn hostile_input_is_refused_with_its_place() {
-        let e = |t: String| parse(t.as_bytes(), Path::new("m.xml")).unwrap_err().to_string();
+        let e = |t: String| {
+            parse(t.as_bytes(), Path::new("m.xml"))
+                .unwrap_err()
+                .to_string()
+        };
         // A link to a lanelet that does not exist (issue 23: a panic in the course builder).
         for bad in ["999", "-1"] {
-            let m = e(MINI.replace(r#"<successor ref="2"/>"#, &format!(r#"<successor ref="{bad}"/>"#)));
-            assert!(m.starts_with("m.xml:3:3:") && m.contains(&format!("<successor ref=\"{bad}\"> names no lanelet")), "{m}");
+            let m = e(MINI.replace(
+                r#"<successor ref="2"/>"#,
+                &format!(r#"<successor ref="{bad}"/>"#),
+            ));
+            assert!(
+                m.starts_with("m.xml:3:3:")
+                    && m.contains(&format!("<successor ref=\"{bad}\"> names no lanelet")),
+                "{m}"
+            );
         }
         let m = e(MINI.replace(r#"<predecessor ref="1"/>"#, r#"<predecessor ref="5"/>"#));
-        assert!(m.contains("<predecessor ref=\"5\"> names no lanelet"), "{m}");
+        assert!(
+            m.contains("<predecessor ref=\"5\"> names no lanelet"),
+            "{m}"
+        );
         // Time steps that make a few seconds millions of steps (a hang), or absurdly long.
         for dt in ["1e-6", "1e308", "inf"] {
             let m = e(MINI.replace(r#"timeStepSize="0.1""#, &format!(r#"timeStepSize="{dt}""#)));
-            assert!(m.starts_with("m.xml:2:1:") && m.contains("is not a time step from 0.01 to 10 s"), "{m}");
+            assert!(
+                m.starts_with("m.xml:2:1:") && m.contains("is not a time step from 0.01 to 10 s"),
+                "{m}"
+            );
         }
         // A coordinate no course can hold.
         let m = e(MINI.replace("<x>20</x><y>2</y>", "<x>1e308</x><y>2</y>"));
-        assert!(m.contains("<x> 1e308 is more than 1e8 m from the origin"), "{m}");
+        assert!(
+            m.contains("<x> 1e308 is more than 1e8 m from the origin"),
+            "{m}"
+        );
         // A 10-million-digit number is not echoed whole.
         let m = e(MINI.replace("<x>2</x>", &format!("<x>{}</x>", "9".repeat(100_000) + "x")));
         assert!(m.len() < 300, "{} bytes", m.len());
@@ -866,16 +1193,45 @@ mod tests {
     #[test]
     fn unequal_bounds_far_apart_are_resampled_within_a_budget() {
         // Bounds of 2 and 3 points 1e8 m long: at 1 m that would be 1e8 points (GBs).
-        let t = MINI.replace("<x>10</x><y>2</y></point></leftBound>", "<x>5e7</x><y>2</y></point></leftBound>").replace("<x>0</x><y>2</y></point><point><x>5e7", "<x>-5e7</x><y>2</y></point><point><x>5e7");
-        let t = t.replace("<x>5</x><y>-2</y></point><point><x>10</x><y>-2</y></point></rightBound>", "<x>5</x><y>-2</y></point><point><x>5e7</x><y>-2</y></point></rightBound>");
+        let t = MINI
+            .replace(
+                "<x>10</x><y>2</y></point></leftBound>",
+                "<x>5e7</x><y>2</y></point></leftBound>",
+            )
+            .replace(
+                "<x>0</x><y>2</y></point><point><x>5e7",
+                "<x>-5e7</x><y>2</y></point><point><x>5e7",
+            );
+        let t = t.replace(
+            "<x>5</x><y>-2</y></point><point><x>10</x><y>-2</y></point></rightBound>",
+            "<x>5</x><y>-2</y></point><point><x>5e7</x><y>-2</y></point></rightBound>",
+        );
         let s = parse(t.as_bytes(), Path::new("m.xml")).unwrap();
         let l = &s.lanelets[0];
-        assert!(l.center.len() <= MAX_RESAMPLE + 1 && l.center.len() > 1000, "{}", l.center.len());
+        assert!(
+            l.center.len() <= MAX_RESAMPLE + 1 && l.center.len() > 1000,
+            "{}",
+            l.center.len()
+        );
         // Many such lanelets: refused once the file's budget is spent.
-        let one = &t[t.find("  <lanelet id=\"1\">").unwrap()..t.find("  <lanelet id=\"2\">").unwrap()];
-        let many: String = (0..600).map(|k| one.replace("<lanelet id=\"1\">", &format!("<lanelet id=\"{}\">", 100 + k)).replace("<successor ref=\"2\"/>", "")).collect();
-        let big = t.replace("  <lanelet id=\"2\">", &format!("{many}  <lanelet id=\"2\">"));
-        let m = parse(big.as_bytes(), Path::new("m.xml")).unwrap_err().to_string();
+        let one =
+            &t[t.find("  <lanelet id=\"1\">").unwrap()..t.find("  <lanelet id=\"2\">").unwrap()];
+        let many: String = (0..600)
+            .map(|k| {
+                one.replace(
+                    "<lanelet id=\"1\">",
+                    &format!("<lanelet id=\"{}\">", 100 + k),
+                )
+                .replace("<successor ref=\"2\"/>", "")
+            })
+            .collect();
+        let big = t.replace(
+            "  <lanelet id=\"2\">",
+            &format!("{many}  <lanelet id=\"2\">"),
+        );
+        let m = parse(big.as_bytes(), Path::new("m.xml"))
+            .unwrap_err()
+            .to_string();
         assert!(m.contains("need more than 5000000 points"), "{m}");
     }
 
@@ -884,15 +1240,25 @@ mod tests {
         use std::io::Read;
         // 3 GB of NUL bytes (what /dev/zero gives): refused at once, not read whole.
         let zeros = std::io::BufReader::new(std::io::repeat(0).take(3 << 30));
-        let m = parse_reader(zeros, Path::new("/dev/zero")).unwrap_err().to_string();
-        assert!(m.starts_with("/dev/zero:1:1:") && m.contains("NUL byte"), "{m}");
+        let m = parse_reader(zeros, Path::new("/dev/zero"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            m.starts_with("/dev/zero:1:1:") && m.contains("NUL byte"),
+            "{m}"
+        );
         let mut t = MINI.as_bytes().to_vec();
         t.insert(MINI.find("<dynamicObstacle").unwrap(), 0);
         let m = parse(&t, Path::new("m.xml")).unwrap_err().to_string();
-        assert!(m.starts_with("m.xml:15:3:") && m.contains("NUL byte"), "{m}");
+        assert!(
+            m.starts_with("m.xml:15:3:") && m.contains("NUL byte"),
+            "{m}"
+        );
         // 3 GB of one letter: refused after MAX_TOKEN bytes.
         let letters = std::io::BufReader::new(std::io::repeat(b'a').take(3 << 30));
-        let m = parse_reader(letters, Path::new("a.xml")).unwrap_err().to_string();
+        let m = parse_reader(letters, Path::new("a.xml"))
+            .unwrap_err()
+            .to_string();
         assert!(m.contains("a text or tag longer than 4194304 bytes"), "{m}");
     }
 
@@ -908,7 +1274,16 @@ mod tests {
         assert!((st.psi - 0.01).abs() < 1e-15);
         // The obstacle's own rectangle is not confused with the position set's.
         assert_eq!(s.obstacle("7").unwrap().length, 4.5);
-        let m = parse(t.replace("<intervalStart>10</intervalStart>", "<intervalStart>12</intervalStart>").as_bytes(), Path::new("m.xml")).unwrap_err().to_string();
+        let m = parse(
+            t.replace(
+                "<intervalStart>10</intervalStart>",
+                "<intervalStart>12</intervalStart>",
+            )
+            .as_bytes(),
+            Path::new("m.xml"),
+        )
+        .unwrap_err()
+        .to_string();
         assert!(m.contains("the <velocity> interval needs"), "{m}");
     }
 }

@@ -76,9 +76,17 @@ impl NetPlan {
     pub fn of(scn: &Scenario, default_speed: f64) -> Result<NetPlan> {
         let n = scn.lanelets.len();
         if n == 0 {
-            return Err(ScenarioError::File { path: scn.path.clone(), message: "the scenario has no lanelets: no network to build".into() });
+            return Err(ScenarioError::File {
+                path: scn.path.clone(),
+                message: "the scenario has no lanelets: no network to build".into(),
+            });
         }
-        let index: HashMap<i64, usize> = scn.lanelets.iter().enumerate().map(|(i, l)| (l.id, i)).collect();
+        let index: HashMap<i64, usize> = scn
+            .lanelets
+            .iter()
+            .enumerate()
+            .map(|(i, l)| (l.id, i))
+            .collect();
         // Edges: components of the same-direction adjacency.
         let mut p: Vec<usize> = (0..n).collect();
         for (i, l) in scn.lanelets.iter().enumerate() {
@@ -104,7 +112,10 @@ impl NetPlan {
         for g in &mut groups {
             let c0 = &scn.lanelets[g[0]].center;
             let m = c0.len() / 2;
-            let (a, b) = (c0[m.saturating_sub(1).min(c0.len() - 2)], c0[m.max(1).min(c0.len() - 1)]);
+            let (a, b) = (
+                c0[m.saturating_sub(1).min(c0.len() - 2)],
+                c0[m.max(1).min(c0.len() - 1)],
+            );
             let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
             let len = dx.hypot(dy).max(1e-12);
             let off = |i: usize| {
@@ -153,7 +164,10 @@ impl NetPlan {
                 }
             }
         }
-        let nodes: Vec<[f64; 2]> = sums.iter().map(|(s, c)| [s[0] / *c as f64, s[1] / *c as f64]).collect();
+        let nodes: Vec<[f64; 2]> = sums
+            .iter()
+            .map(|(s, c)| [s[0] / *c as f64, s[1] / *c as f64])
+            .collect();
         let mut edges = Vec::with_capacity(groups.len());
         for (e, g) in groups.iter().enumerate() {
             let (from, to) = (ends[2 * e], ends[2 * e + 1]);
@@ -164,16 +178,50 @@ impl NetPlan {
                     message: format!("lanelets {ids:?} lead back into themselves through successors: SUMO cannot hold an edge that starts and ends at one node"),
                 });
             }
-            let speed = g.iter().filter_map(|&i| scn.lanelets[i].speed_limit).fold(f64::NAN, f64::max);
-            edges.push(PlanEdge { id: format!("e{}", ids[0]), from, to, lanelets: ids, speed: if speed.is_finite() { speed } else { default_speed } });
+            let speed = g
+                .iter()
+                .filter_map(|&i| scn.lanelets[i].speed_limit)
+                .fold(f64::NAN, f64::max);
+            edges.push(PlanEdge {
+                id: format!("e{}", ids[0]),
+                from,
+                to,
+                lanelets: ids,
+                speed: if speed.is_finite() {
+                    speed
+                } else {
+                    default_speed
+                },
+            });
         }
-        let succ = scn.lanelets.iter().map(|l| (l.id, l.successors.iter().copied().filter(|s| lane.contains_key(s)).collect())).collect();
-        Ok(NetPlan { edges, nodes, connections, lane, succ })
+        let succ = scn
+            .lanelets
+            .iter()
+            .map(|l| {
+                (
+                    l.id,
+                    l.successors
+                        .iter()
+                        .copied()
+                        .filter(|s| lane.contains_key(s))
+                        .collect(),
+                )
+            })
+            .collect();
+        Ok(NetPlan {
+            edges,
+            nodes,
+            connections,
+            lane,
+            succ,
+        })
     }
 
     /// The SUMO edge id and lane index of lanelet `id`.
     pub fn lane_of(&self, id: i64) -> Option<(&str, u32)> {
-        self.lane.get(&id).map(|&(e, k)| (self.edges[e].id.as_str(), k))
+        self.lane
+            .get(&id)
+            .map(|&(e, k)| (self.edges[e].id.as_str(), k))
     }
 
     /// The SUMO lane id (`edge_index`) of lanelet `id`.
@@ -188,17 +236,30 @@ impl NetPlan {
     /// the vehicle wherever it starts; a recorded lane change onto another lanelet sequence is
     /// SUMO's own choice to make.
     pub fn route(&self, lanelets: &[i64]) -> Vec<String> {
-        let Some(mut cur) = lanelets.iter().copied().find(|l| self.lane.contains_key(l)) else { return Vec::new() };
-        let visited_edges: Vec<usize> = lanelets.iter().filter_map(|l| self.lane.get(l).map(|x| x.0)).collect();
+        let Some(mut cur) = lanelets.iter().copied().find(|l| self.lane.contains_key(l)) else {
+            return Vec::new();
+        };
+        let visited_edges: Vec<usize> = lanelets
+            .iter()
+            .filter_map(|l| self.lane.get(l).map(|x| x.0))
+            .collect();
         let mut es = vec![self.lane[&cur].0];
         let mut seen = vec![cur];
         while es.len() < 64 {
-            let succ: Vec<i64> = self.succ.get(&cur).map(|v| v.iter().copied().filter(|s| !seen.contains(s)).collect()).unwrap_or_default();
+            let succ: Vec<i64> = self
+                .succ
+                .get(&cur)
+                .map(|v| v.iter().copied().filter(|s| !seen.contains(s)).collect())
+                .unwrap_or_default();
             let pick = succ
                 .iter()
                 .copied()
                 .find(|s| lanelets.contains(s))
-                .or_else(|| succ.iter().copied().find(|s| visited_edges.contains(&self.lane[s].0)))
+                .or_else(|| {
+                    succ.iter()
+                        .copied()
+                        .find(|s| visited_edges.contains(&self.lane[s].0))
+                })
                 .or_else(|| succ.first().copied());
             let Some(next) = pick else { break };
             seen.push(next);
@@ -228,7 +289,11 @@ pub fn simplify(p: &[[f64; 2]], tol: f64) -> Vec<[f64; 2]> {
         let l = dx.hypot(dy);
         let mut best = (0.0, lo);
         for (i, q) in p.iter().enumerate().take(hi).skip(lo + 1) {
-            let d = if l > 0.0 { ((q[0] - a[0]) * dy - (q[1] - a[1]) * dx).abs() / l } else { (q[0] - a[0]).hypot(q[1] - a[1]) };
+            let d = if l > 0.0 {
+                ((q[0] - a[0]) * dy - (q[1] - a[1]) * dx).abs() / l
+            } else {
+                (q[0] - a[0]).hypot(q[1] - a[1])
+            };
             if d > best.0 {
                 best = (d, i);
             }
@@ -246,7 +311,11 @@ pub fn simplify(p: &[[f64; 2]], tol: f64) -> Vec<[f64; 2]> {
     keep[0] = true;
     keep[p.len() - 1] = true;
     rec(p, tol, &mut keep, 0, p.len() - 1);
-    p.iter().zip(&keep).filter(|(_, k)| **k).map(|(q, _)| *q).collect()
+    p.iter()
+        .zip(&keep)
+        .filter(|(_, k)| **k)
+        .map(|(q, _)| *q)
+        .collect()
 }
 
 /// Where a point lies along polyline `p`: (arc length of its foot point, lateral offset, positive
@@ -327,7 +396,10 @@ pub struct ImportSummary {
 }
 
 fn xml_escape(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
 }
 
 fn save(path: &Path, text: &str) -> Result<()> {
@@ -342,7 +414,12 @@ pub fn nav_angle(psi: f64) -> f64 {
 /// Writes the SUMO scenario of `scn` into `dir` as `<stem>.*` (see the module docs); lanes
 /// without a speed limit get `default_speed` (m/s). Run `netconvert -c` on
 /// [`ImportFiles::netconvert_config`] afterwards.
-pub fn write_scenario(scn: &Scenario, dir: &Path, stem: &str, default_speed: f64) -> Result<ImportSummary> {
+pub fn write_scenario(
+    scn: &Scenario,
+    dir: &Path,
+    stem: &str,
+    default_speed: f64,
+) -> Result<ImportSummary> {
     let plan = NetPlan::of(scn, default_speed)?;
     std::fs::create_dir_all(dir).map_err(|e| ScenarioError::io(dir, e))?;
     let files = ImportFiles::in_dir(dir, stem);
@@ -356,11 +433,27 @@ pub fn write_scenario(scn: &Scenario, dir: &Path, stem: &str, default_speed: f64
     save(&files.nodes, &s)?;
     let mut s = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<!-- written by riskfield scenario import: one lane per lanelet, right to left -->\n<edges>\n");
     for e in &plan.edges {
-        let _ = writeln!(s, "    <edge id=\"{}\" from=\"n{}\" to=\"n{}\" numLanes=\"{}\" speed=\"{:.3}\">", e.id, e.from, e.to, e.lanelets.len(), e.speed);
+        let _ = writeln!(
+            s,
+            "    <edge id=\"{}\" from=\"n{}\" to=\"n{}\" numLanes=\"{}\" speed=\"{:.3}\">",
+            e.id,
+            e.from,
+            e.to,
+            e.lanelets.len(),
+            e.speed
+        );
         for (k, id) in e.lanelets.iter().enumerate() {
             let l = scn.lanelet(*id).expect("planned from the scenario");
-            let shape: Vec<String> = simplify(&l.center, SHAPE_TOLERANCE).iter().map(|p| format!("{:.3},{:.3}", p[0], p[1])).collect();
-            let _ = writeln!(s, "        <lane index=\"{k}\" width=\"{:.3}\" shape=\"{}\"/> <!-- lanelet {id} -->", l.width, shape.join(" "));
+            let shape: Vec<String> = simplify(&l.center, SHAPE_TOLERANCE)
+                .iter()
+                .map(|p| format!("{:.3},{:.3}", p[0], p[1]))
+                .collect();
+            let _ = writeln!(
+                s,
+                "        <lane index=\"{k}\" width=\"{:.3}\" shape=\"{}\"/> <!-- lanelet {id} -->",
+                l.width,
+                shape.join(" ")
+            );
         }
         s.push_str("    </edge>\n");
     }
@@ -368,11 +461,19 @@ pub fn write_scenario(scn: &Scenario, dir: &Path, stem: &str, default_speed: f64
     save(&files.edges, &s)?;
     let mut s = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<connections>\n");
     for &(a, i, b, j) in &plan.connections {
-        let _ = writeln!(s, "    <connection from=\"{}\" to=\"{}\" fromLane=\"{i}\" toLane=\"{j}\"/>", plan.edges[a].id, plan.edges[b].id);
+        let _ = writeln!(
+            s,
+            "    <connection from=\"{}\" to=\"{}\" fromLane=\"{i}\" toLane=\"{j}\"/>",
+            plan.edges[a].id, plan.edges[b].id
+        );
     }
     s.push_str("</connections>\n");
     save(&files.connections, &s)?;
-    let name = |p: &Path| p.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = |p: &Path| {
+        p.file_name()
+            .map(|f| f.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    };
     let netccfg = format!(
         "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<configuration>\n    <input>\n        <node-files value=\"{}\"/>\n        <edge-files value=\"{}\"/>\n        <connection-files value=\"{}\"/>\n    </input>\n    <output>\n        <output-file value=\"{}\"/>\n    </output>\n    <processing>\n        <offset.disable-normalization value=\"true\"/>\n        <no-turnarounds value=\"true\"/>\n    </processing>\n    <report>\n        <no-warnings value=\"true\"/>\n    </report>\n</configuration>\n",
         name(&files.nodes), name(&files.edges), name(&files.connections), name(&files.net)
@@ -401,11 +502,17 @@ pub fn write_scenario(scn: &Scenario, dir: &Path, stem: &str, default_speed: f64
             skipped.push((o.id.clone(), "its first state is on no lanelet".into()));
             continue;
         };
-        let l = scn.lanelet(lanes[0]).expect("occupied lanelets come from the scenario");
+        let l = scn
+            .lanelet(lanes[0])
+            .expect("occupied lanelets come from the scenario");
         let (st, _) = station(&l.center, first.x, first.y);
         let pos = (st + 0.5 * o.length).clamp(0.1, (polyline_length(&l.center) - 0.1).max(0.1));
         let vt = xml_escape(&format!("v{}", o.id));
-        let _ = writeln!(routes, "    <vType id=\"{vt}\" length=\"{:.3}\" width=\"{:.3}\" minGap=\"0\"/>", o.length, o.width);
+        let _ = writeln!(
+            routes,
+            "    <vType id=\"{vt}\" length=\"{:.3}\" width=\"{:.3}\" minGap=\"0\"/>",
+            o.length, o.width
+        );
         vehicles.push((first.step as f64 * scn.dt, format!(
             "    <vehicle id=\"{}\" type=\"{vt}\" depart=\"{:.2}\" departLane=\"{lane}\" departPos=\"{pos:.2}\" departSpeed=\"{:.2}\">\n        <route edges=\"{}\"/>\n    </vehicle>\n",
             xml_escape(&o.id), first.step as f64 * scn.dt, first.v, route.join(" ")
@@ -415,15 +522,35 @@ pub fn write_scenario(scn: &Scenario, dir: &Path, stem: &str, default_speed: f64
             longest = Some((o.states.len(), route.clone()));
         }
         for st in &o.states {
-            let (fx, fy) = (st.x + 0.5 * o.length * st.psi.cos(), st.y + 0.5 * o.length * st.psi.sin());
-            let _ = writeln!(replay, "{:.3},{},{fx:.3},{fy:.3},{:.3},{:.3},{:.3},{:.3}", st.step as f64 * scn.dt, o.id, nav_angle(st.psi), st.v, o.length, o.width);
+            let (fx, fy) = (
+                st.x + 0.5 * o.length * st.psi.cos(),
+                st.y + 0.5 * o.length * st.psi.sin(),
+            );
+            let _ = writeln!(
+                replay,
+                "{:.3},{},{fx:.3},{fy:.3},{:.3},{:.3},{:.3},{:.3}",
+                st.step as f64 * scn.dt,
+                o.id,
+                nav_angle(st.psi),
+                st.v,
+                o.length,
+                o.width
+            );
         }
     }
     // The route `ego` starts where the longest track starts and follows its rightmost lane
     // (lane 0, where `sumo run` departs by default).
-    let first_edge = longest.as_ref().and_then(|l| l.1.first()).and_then(|e| plan.edges.iter().find(|x| &x.id == e)).unwrap_or(&plan.edges[0]);
+    let first_edge = longest
+        .as_ref()
+        .and_then(|l| l.1.first())
+        .and_then(|e| plan.edges.iter().find(|x| &x.id == e))
+        .unwrap_or(&plan.edges[0]);
     let ego_route = plan.route(&[first_edge.lanelets[0]]);
-    let _ = writeln!(routes, "    <route id=\"ego\" edges=\"{}\"/>", ego_route.join(" "));
+    let _ = writeln!(
+        routes,
+        "    <route id=\"ego\" edges=\"{}\"/>",
+        ego_route.join(" ")
+    );
     vehicles.sort_by(|a, b| a.0.total_cmp(&b.0));
     for (_, v) in &vehicles {
         routes.push_str(v);
@@ -436,7 +563,12 @@ pub fn write_scenario(scn: &Scenario, dir: &Path, stem: &str, default_speed: f64
         xml_escape(&scn.benchmark_id), xml_escape(&scn.path.display().to_string()), name(&files.net), name(&files.routes), scn.dt
     );
     save(&files.sumocfg, &cfg)?;
-    Ok(ImportSummary { files, plan, vehicles: vehicles.len(), skipped })
+    Ok(ImportSummary {
+        files,
+        plan,
+        vehicles: vehicles.len(),
+        skipped,
+    })
 }
 
 #[cfg(test)]
@@ -450,6 +582,9 @@ mod tests {
         assert!((s - 4.0).abs() < 1e-12 && (d - 1.0).abs() < 1e-12);
         let (s, d) = station(&p, 11.0, 5.0);
         assert!((s - 15.0).abs() < 1e-12 && (d + 1.0).abs() < 1e-12);
-        assert!((nav_angle(0.0) - 90.0).abs() < 1e-12 && (nav_angle(std::f64::consts::FRAC_PI_2)).abs() < 1e-12);
+        assert!(
+            (nav_angle(0.0) - 90.0).abs() < 1e-12
+                && (nav_angle(std::f64::consts::FRAC_PI_2)).abs() < 1e-12
+        );
     }
 }

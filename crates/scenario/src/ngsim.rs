@@ -76,7 +76,16 @@ pub const FOOT: f64 = 0.3048;
 pub const FRAME_DT: f64 = 0.1;
 
 /// The columns this reader needs.
-pub const COLUMNS: [&str; 8] = ["Vehicle_ID", "Frame_ID", "Local_X", "Local_Y", "v_Length", "v_Width", "v_Vel", "Lane_ID"];
+pub const COLUMNS: [&str; 8] = [
+    "Vehicle_ID",
+    "Frame_ID",
+    "Local_X",
+    "Local_Y",
+    "v_Length",
+    "v_Width",
+    "v_Vel",
+    "Lane_ID",
+];
 
 /// Options of [`read`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -89,7 +98,10 @@ pub struct NgsimOptions {
 
 impl Default for NgsimOptions {
     fn default() -> Self {
-        NgsimOptions { lane_width: 12.0 * FOOT, smooth: 5 }
+        NgsimOptions {
+            lane_width: 12.0 * FOOT,
+            smooth: 5,
+        }
     }
 }
 
@@ -106,7 +118,10 @@ struct Row {
 pub fn read(path: &Path, opts: NgsimOptions) -> Result<Scenario> {
     let file = std::fs::File::open(path).map_err(|e| ScenarioError::io(path, e))?;
     if file.metadata().map(|m| m.is_dir()).unwrap_or(false) {
-        return Err(ScenarioError::File { path: path.into(), message: "is a folder, not an NGSIM file".into() });
+        return Err(ScenarioError::File {
+            path: path.into(),
+            message: "is a folder, not an NGSIM file".into(),
+        });
     }
     parse_reader(BufReader::with_capacity(1 << 16, file), path, opts)
 }
@@ -122,9 +137,20 @@ type Cells<'a> = [&'a str; 8];
 /// Parses NGSIM data streamed from `input` (named `path` in messages): the CSV with header or
 /// the header-less text (module docs).
 pub fn parse_reader<R: BufRead>(input: R, path: &Path, opts: NgsimOptions) -> Result<Scenario> {
-    let at = |line: u64, column: usize, message: String| ScenarioError::At { path: path.into(), line: line as usize, column, message };
+    let at = |line: u64, column: usize, message: String| ScenarioError::At {
+        path: path.into(),
+        line: line as usize,
+        column,
+        message,
+    };
     if !(opts.lane_width.is_finite() && opts.lane_width > 0.0 && opts.lane_width < 100.0) {
-        return Err(ScenarioError::File { path: path.into(), message: format!("lane width {} m must be a positive number below 100", opts.lane_width) });
+        return Err(ScenarioError::File {
+            path: path.into(),
+            message: format!(
+                "lane width {} m must be a positive number below 100",
+                opts.lane_width
+            ),
+        });
     }
     let mut input = Guarded::new(input, b"\n", MAX_LINE, "line");
     let track = input.tracker();
@@ -142,14 +168,19 @@ pub fn parse_reader<R: BufRead>(input: R, path: &Path, opts: NgsimOptions) -> Re
             break false;
         }
         match buf.iter().position(|b| !b.is_ascii_whitespace()) {
-            Some(i) => break buf[i].is_ascii_digit() || buf[i] == b'-' || buf[i] == b'+' || buf[i] == b'.',
+            Some(i) => {
+                break buf[i].is_ascii_digit() || buf[i] == b'-' || buf[i] == b'+' || buf[i] == b'.'
+            }
             None => {
                 let n = buf.len();
                 input.consume(n);
             }
         }
     };
-    let mut b = Builder { vehicles: Vec::new(), index: HashMap::new() };
+    let mut b = Builder {
+        vehicles: Vec::new(),
+        index: HashMap::new(),
+    };
     let cols = if headerless {
         let mut line_no = track.borrow().line_col(track.borrow().consumed()).0 as u64;
         let mut line = String::new();
@@ -167,7 +198,10 @@ pub fn parse_reader<R: BufRead>(input: R, path: &Path, opts: NgsimOptions) -> Re
             }
             let t = line.trim();
             if !t.is_empty() {
-                let fields: Vec<&str> = t.split(|c: char| c.is_whitespace() || c == ',').filter(|f| !f.is_empty()).collect();
+                let fields: Vec<&str> = t
+                    .split(|c: char| c.is_whitespace() || c == ',')
+                    .filter(|f| !f.is_empty())
+                    .collect();
                 if fields.len() < 14 {
                     return Err(at(line_no, 1, format!("{} value(s); the header-less NGSIM layout has at least 14 (Vehicle_ID ... Lane_ID)", fields.len())));
                 }
@@ -190,17 +224,33 @@ struct Builder {
 
 impl Builder {
     /// Adds the row at `line` whose needed cells are `cell` (standing in columns `cols`).
-    fn push<F: Fn(u64, usize, String) -> ScenarioError>(&mut self, cell: &Cells<'_>, cols: &[usize; 8], line: u64, at: &F) -> Result<()> {
+    fn push<F: Fn(u64, usize, String) -> ScenarioError>(
+        &mut self,
+        cell: &Cells<'_>,
+        cols: &[usize; 8],
+        line: u64,
+        at: &F,
+    ) -> Result<()> {
         let num = |k: usize| -> Result<f64> {
             let c = cell[k];
             match c.parse::<f64>() {
                 Ok(v) if v.is_finite() => Ok(v),
-                _ => Err(at(line, cols[k] + 1, format!("{} = {:?} is not a finite number", COLUMNS[k], clip(c)))),
+                _ => Err(at(
+                    line,
+                    cols[k] + 1,
+                    format!("{} = {:?} is not a finite number", COLUMNS[k], clip(c)),
+                )),
             }
         };
         let int = |k: usize| -> Result<i64> {
             let c = cell[k];
-            c.parse::<i64>().map_err(|_| at(line, cols[k] + 1, format!("{} = {:?} is not an integer", COLUMNS[k], clip(c))))
+            c.parse::<i64>().map_err(|_| {
+                at(
+                    line,
+                    cols[k] + 1,
+                    format!("{} = {:?} is not an integer", COLUMNS[k], clip(c)),
+                )
+            })
         };
         let id = cell[0];
         if id.is_empty() {
@@ -208,18 +258,33 @@ impl Builder {
         }
         let frame = int(1)?;
         if frame.abs() > 1_000_000_000_000 {
-            return Err(at(line, cols[1] + 1, format!("Frame_ID = {frame} is beyond 1e12")));
+            return Err(at(
+                line,
+                cols[1] + 1,
+                format!("Frame_ID = {frame} is beyond 1e12"),
+            ));
         }
         let (lx, ly) = (num(2)?, num(3)?);
         for (k, v) in [(2, lx), (3, ly)] {
             if v.abs() * FOOT > MAX_COORDINATE {
-                return Err(at(line, cols[k] + 1, format!("{} = {v:e} ft is more than {MAX_COORDINATE:e} m from the origin", COLUMNS[k])));
+                return Err(at(
+                    line,
+                    cols[k] + 1,
+                    format!(
+                        "{} = {v:e} ft is more than {MAX_COORDINATE:e} m from the origin",
+                        COLUMNS[k]
+                    ),
+                ));
             }
         }
         let (len, wid) = (num(4)?, num(5)?);
         for (k, v) in [(4, len), (5, wid)] {
             if !(v > 0.0 && v * FOOT <= 1000.0) {
-                return Err(at(line, cols[k] + 1, format!("{} = {v} must be positive and at most 1000 m", COLUMNS[k])));
+                return Err(at(
+                    line,
+                    cols[k] + 1,
+                    format!("{} = {v} must be positive and at most 1000 m", COLUMNS[k]),
+                ));
             }
         }
         let v = num(6)?;
@@ -227,28 +292,59 @@ impl Builder {
             return Err(at(line, cols[6] + 1, format!("v_Vel = {v} is negative")));
         }
         if v * FOOT > MAX_SPEED {
-            return Err(at(line, cols[6] + 1, format!("v_Vel = {v:e} ft/s is more than {MAX_SPEED} m/s")));
+            return Err(at(
+                line,
+                cols[6] + 1,
+                format!("v_Vel = {v:e} ft/s is more than {MAX_SPEED} m/s"),
+            ));
         }
         let lane = int(7)?;
         if lane < 1 {
-            return Err(at(line, cols[7] + 1, format!("Lane_ID = {lane}: lanes are numbered from 1 (the leftmost)")));
+            return Err(at(
+                line,
+                cols[7] + 1,
+                format!("Lane_ID = {lane}: lanes are numbered from 1 (the leftmost)"),
+            ));
         }
         if lane > MAX_LANE {
-            return Err(at(line, cols[7] + 1, format!("Lane_ID = {lane}: more than {MAX_LANE} lanes")));
+            return Err(at(
+                line,
+                cols[7] + 1,
+                format!("Lane_ID = {lane}: more than {MAX_LANE} lanes"),
+            ));
         }
         let vehicles = &mut self.vehicles;
         let slot = *self.index.entry(id.to_string()).or_insert_with(|| {
             vehicles.push((id.to_string(), len * FOOT, wid * FOOT, Vec::new()));
             vehicles.len() - 1
         });
-        self.vehicles[slot].3.push(Row { frame, x: ly * FOOT, y: -lx * FOOT, v: v * FOOT, lane, line });
+        self.vehicles[slot].3.push(Row {
+            frame,
+            x: ly * FOOT,
+            y: -lx * FOOT,
+            v: v * FOOT,
+            lane,
+            line,
+        });
         Ok(())
     }
 }
 
 /// Reads the CSV with header into `b`; returns where the needed columns stand.
-fn parse_csv<R: std::io::Read, F: Fn(u64, usize, String) -> ScenarioError, G: Fn(std::io::Error) -> ScenarioError>(input: R, b: &mut Builder, at: &F, guard_err: &G) -> Result<[usize; 8]> {
-    let mut rdr = csv::ReaderBuilder::new().has_headers(true).trim(csv::Trim::All).from_reader(input);
+fn parse_csv<
+    R: std::io::Read,
+    F: Fn(u64, usize, String) -> ScenarioError,
+    G: Fn(std::io::Error) -> ScenarioError,
+>(
+    input: R,
+    b: &mut Builder,
+    at: &F,
+    guard_err: &G,
+) -> Result<[usize; 8]> {
+    let mut rdr = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .trim(csv::Trim::All)
+        .from_reader(input);
     let csv_err = |e: csv::Error| {
         let line = e.position().map_or(0, |p| p.line());
         let msg = e.to_string();
@@ -257,13 +353,32 @@ fn parse_csv<R: std::io::Read, F: Fn(u64, usize, String) -> ScenarioError, G: Fn
             _ => at(line, 1, format!("malformed CSV: {msg}")),
         }
     };
-    let headers: Vec<String> = rdr.headers().map_err(csv_err)?.iter().map(str::to_string).collect();
+    let headers: Vec<String> = rdr
+        .headers()
+        .map_err(csv_err)?
+        .iter()
+        .map(str::to_string)
+        .collect();
     let mut cols = [0usize; 8];
     for (k, name) in COLUMNS.iter().enumerate() {
-        let found: Vec<usize> = headers.iter().enumerate().filter(|(_, h)| h.eq_ignore_ascii_case(name)).map(|(i, _)| i).collect();
+        let found: Vec<usize> = headers
+            .iter()
+            .enumerate()
+            .filter(|(_, h)| h.eq_ignore_ascii_case(name))
+            .map(|(i, _)| i)
+            .collect();
         match found.as_slice() {
             [i] => cols[k] = *i,
-            [] => return Err(at(1, 1, format!("missing column {name:?} (NGSIM's layout; need {})", COLUMNS.join(", ")))),
+            [] => {
+                return Err(at(
+                    1,
+                    1,
+                    format!(
+                        "missing column {name:?} (NGSIM's layout; need {})",
+                        COLUMNS.join(", ")
+                    ),
+                ))
+            }
             [_, j, ..] => return Err(at(1, j + 1, format!("column {name:?} is given twice"))),
         }
     }
@@ -282,10 +397,19 @@ fn parse_csv<R: std::io::Read, F: Fn(u64, usize, String) -> ScenarioError, G: Fn
 }
 
 /// The scenario of the rows in `b`.
-fn finish<F: Fn(u64, usize, String) -> ScenarioError>(b: Builder, cols: &[usize; 8], path: &Path, opts: NgsimOptions, at: &F) -> Result<Scenario> {
+fn finish<F: Fn(u64, usize, String) -> ScenarioError>(
+    b: Builder,
+    cols: &[usize; 8],
+    path: &Path,
+    opts: NgsimOptions,
+    at: &F,
+) -> Result<Scenario> {
     let vehicles = b.vehicles;
     if vehicles.is_empty() {
-        return Err(ScenarioError::File { path: path.into(), message: "no trajectory rows".into() });
+        return Err(ScenarioError::File {
+            path: path.into(),
+            message: "no trajectory rows".into(),
+        });
     }
     let (mut x_lo, mut x_hi, mut lanes) = (f64::INFINITY, f64::NEG_INFINITY, 1i64);
     let mut obstacles = Vec::with_capacity(vehicles.len());
@@ -293,7 +417,14 @@ fn finish<F: Fn(u64, usize, String) -> ScenarioError>(b: Builder, cols: &[usize;
         rows.sort_by_key(|r| (r.frame, r.line));
         for w in rows.windows(2) {
             if w[0].frame == w[1].frame {
-                return Err(at(w[1].line, cols[1] + 1, format!("vehicle {id}: frame {} is given twice (also on line {})", w[1].frame, w[0].line)));
+                return Err(at(
+                    w[1].line,
+                    cols[1] + 1,
+                    format!(
+                        "vehicle {id}: frame {} is given twice (also on line {})",
+                        w[1].frame, w[0].line
+                    ),
+                ));
             }
         }
         let psi = headings(&rows, opts.smooth.max(1));
@@ -301,13 +432,27 @@ fn finish<F: Fn(u64, usize, String) -> ScenarioError>(b: Builder, cols: &[usize;
         let mut hint = Vec::with_capacity(rows.len());
         for (r, &p) in rows.iter().zip(&psi) {
             let (s, c) = p.sin_cos();
-            states.push(ObstacleState { step: r.frame, x: r.x - 0.5 * length * c, y: r.y - 0.5 * length * s, psi: p, v: r.v });
+            states.push(ObstacleState {
+                step: r.frame,
+                x: r.x - 0.5 * length * c,
+                y: r.y - 0.5 * length * s,
+                psi: p,
+                v: r.v,
+            });
             hint.push(r.lane);
             x_lo = x_lo.min(r.x);
             x_hi = x_hi.max(r.x);
             lanes = lanes.max(r.lane);
         }
-        obstacles.push(Obstacle { id, kind: "car".into(), dynamic: true, length, width, states, lane_hint: hint });
+        obstacles.push(Obstacle {
+            id,
+            kind: "car".into(),
+            dynamic: true,
+            length,
+            width,
+            states,
+            lane_hint: hint,
+        });
     }
     let w = opts.lane_width;
     let (x0, x1) = (x_lo - 100.0, x_hi + 300.0);
@@ -317,10 +462,27 @@ fn finish<F: Fn(u64, usize, String) -> ScenarioError>(b: Builder, cols: &[usize;
             let left = vec![[x0, top], [x1, top]];
             let right = vec![[x0, bottom], [x1, bottom]];
             let (center, width) = center_line(&left, &right);
-            Lanelet::new(k, left, right, center, width, (k > 1).then_some(k - 1), (k < lanes).then_some(k + 1))
+            Lanelet::new(
+                k,
+                left,
+                right,
+                center,
+                width,
+                (k > 1).then_some(k - 1),
+                (k < lanes).then_some(k + 1),
+            )
         })
         .collect();
-    Ok(Scenario { path: path.into(), version: "NGSIM".into(), benchmark_id: path.file_stem().map_or(String::new(), |s| s.to_string_lossy().into_owned()), dt: FRAME_DT, lanelets, obstacles })
+    Ok(Scenario {
+        path: path.into(),
+        version: "NGSIM".into(),
+        benchmark_id: path
+            .file_stem()
+            .map_or(String::new(), |s| s.to_string_lossy().into_owned()),
+        dt: FRAME_DT,
+        lanelets,
+        obstacles,
+    })
 }
 
 /// Headings of the smoothed track (see the module docs).
@@ -331,7 +493,9 @@ fn headings(rows: &[Row], smooth: usize) -> Vec<f64> {
         .map(|i| {
             let (lo, hi) = (i.saturating_sub(half), (i + half).min(n - 1));
             let c = (hi - lo + 1) as f64;
-            let (sx, sy) = rows[lo..=hi].iter().fold((0.0, 0.0), |a, r| (a.0 + r.x, a.1 + r.y));
+            let (sx, sy) = rows[lo..=hi]
+                .iter()
+                .fold((0.0, 0.0), |a, r| (a.0 + r.x, a.1 + r.y));
             (sx / c, sy / c)
         })
         .collect();
@@ -356,7 +520,9 @@ mod tests {
     fn csv(rows: &[(u32, i64, f64, f64, f64, i64)]) -> String {
         let mut s = String::from("Vehicle_ID,Frame_ID,Total_Frames,Global_Time,Local_X,Local_Y,Global_X,Global_Y,v_Length,v_Width,v_Class,v_Vel,v_Acc,Lane_ID,Preceding,Following,Space_Headway,Time_Headway\n");
         for (id, f, lx, ly, v, lane) in rows {
-            s.push_str(&format!("{id},{f},3,0,{lx},{ly},0,0,15.0,6.0,2,{v},0,{lane},0,0,0,0\n"));
+            s.push_str(&format!(
+                "{id},{f},3,0,{lx},{ly},0,0,15.0,6.0,2,{v},0,{lane},0,0,0,0\n"
+            ));
         }
         s
     }
@@ -364,8 +530,15 @@ mod tests {
     #[test]
     fn converts_units_frame_and_reference_point() {
         // Vehicle 1 drives 3 ft per frame (30 ft/s) straight down lane 2 (Local_X 18 ft).
-        let rows: Vec<_> = (0..6).map(|k| (1, 100 + k, 18.0, 50.0 + 3.0 * k as f64, 30.0, 2)).collect();
-        let s = parse(csv(&rows).as_bytes(), Path::new("n.csv"), NgsimOptions::default()).unwrap();
+        let rows: Vec<_> = (0..6)
+            .map(|k| (1, 100 + k, 18.0, 50.0 + 3.0 * k as f64, 30.0, 2))
+            .collect();
+        let s = parse(
+            csv(&rows).as_bytes(),
+            Path::new("n.csv"),
+            NgsimOptions::default(),
+        )
+        .unwrap();
         assert_eq!((s.dt, s.lanelets.len(), s.obstacles.len()), (0.1, 2, 1));
         let o = &s.obstacles[0];
         assert!((o.length - 15.0 * FOOT).abs() < 1e-12 && (o.width - 6.0 * FOOT).abs() < 1e-12);
@@ -373,25 +546,41 @@ mod tests {
         assert_eq!(st.step, 100);
         assert!(st.psi.abs() < 1e-12, "along the road: {}", st.psi);
         // Front at Local_Y 50 ft: the centre 7.5 ft behind it; y = -Local_X.
-        assert!((st.x - (50.0 - 7.5) * FOOT).abs() < 1e-9 && (st.y + 18.0 * FOOT).abs() < 1e-9, "{st:?}");
+        assert!(
+            (st.x - (50.0 - 7.5) * FOOT).abs() < 1e-9 && (st.y + 18.0 * FOOT).abs() < 1e-9,
+            "{st:?}"
+        );
         assert!((st.v - 30.0 * FOOT).abs() < 1e-12);
         // Lane 2's centre is 1.5 lane widths right of the left edge: y = -18 ft on 12 ft lanes.
         let l2 = s.lanelet(2).unwrap();
-        assert!((l2.center[0][1] + 18.0 * FOOT).abs() < 1e-9 && l2.adjacent_left == Some((1, true)));
+        assert!(
+            (l2.center[0][1] + 18.0 * FOOT).abs() < 1e-9 && l2.adjacent_left == Some((1, true))
+        );
         assert_eq!(o.lane_hint, vec![2; 6]);
     }
 
     #[test]
     fn heading_follows_the_smoothed_track_and_a_stop_keeps_it() {
         // Drifting right (Local_X grows) 1 ft per 3 ft ahead, then stopped.
-        let mut rows: Vec<_> = (0..8).map(|k| (7, k, 10.0 + k as f64, 3.0 * k as f64, 30.0, 1)).collect();
+        let mut rows: Vec<_> = (0..8)
+            .map(|k| (7, k, 10.0 + k as f64, 3.0 * k as f64, 30.0, 1))
+            .collect();
         rows.extend((8..12).map(|k| (7, k, 17.0, 21.0, 0.0, 1)));
         // Rows out of frame order are put in order.
         rows.swap(2, 5);
-        let s = parse(csv(&rows).as_bytes(), Path::new("n.csv"), NgsimOptions::default()).unwrap();
+        let s = parse(
+            csv(&rows).as_bytes(),
+            Path::new("n.csv"),
+            NgsimOptions::default(),
+        )
+        .unwrap();
         let o = &s.obstacles[0];
         let want = (-1.0f64).atan2(3.0);
-        assert!((o.states[3].psi - want).abs() < 1e-9, "{} vs {want}", o.states[3].psi);
+        assert!(
+            (o.states[3].psi - want).abs() < 1e-9,
+            "{} vs {want}",
+            o.states[3].psi
+        );
         assert!(o.states.windows(2).all(|w| w[1].step == w[0].step + 1));
         // Stopped at the end: the heading of the last move stays.
         assert!(o.states[11].psi < -0.05, "{}", o.states[11].psi);
@@ -399,12 +588,22 @@ mod tests {
 
     #[test]
     fn faults_name_line_and_column() {
-        let e = |t: String| parse(t.as_bytes(), Path::new("n.csv"), NgsimOptions::default()).unwrap_err().to_string();
+        let e = |t: String| {
+            parse(t.as_bytes(), Path::new("n.csv"), NgsimOptions::default())
+                .unwrap_err()
+                .to_string()
+        };
         let ok = csv(&[(1, 1, 6.0, 0.0, 30.0, 1), (1, 2, 6.0, 3.0, 30.0, 1)]);
         let m = e(ok.replace("1,2,3,0,6,3,", "1,1,3,0,6,3,"));
-        assert!(m.starts_with("n.csv:3:2:") && m.contains("frame 1 is given twice (also on line 2)"), "{m}");
+        assert!(
+            m.starts_with("n.csv:3:2:") && m.contains("frame 1 is given twice (also on line 2)"),
+            "{m}"
+        );
         let m = e(ok.replace("1,2,3,0,6,3,", "1,2,3,0,six,3,"));
-        assert!(m.starts_with("n.csv:3:5:") && m.contains("Local_X = \"six\""), "{m}");
+        assert!(
+            m.starts_with("n.csv:3:5:") && m.contains("Local_X = \"six\""),
+            "{m}"
+        );
         let m = e(ok.replace(",v_Vel,", ",speed,"));
         assert!(m.contains("missing column \"v_Vel\""), "{m}");
         let m = e(ok.replace(",30,0,1,", ",-30,0,1,"));
@@ -416,41 +615,88 @@ mod tests {
     #[test]
     fn reads_the_header_less_text_files() {
         // The original release's layout: 18 white-space separated columns, no header.
-        let rows: Vec<_> = (0..6).map(|k| (1, 100 + k, 18.0, 50.0 + 3.0 * k as f64, 30.0, 2)).collect();
+        let rows: Vec<_> = (0..6)
+            .map(|k| (1, 100 + k, 18.0, 50.0 + 3.0 * k as f64, 30.0, 2))
+            .collect();
         let csv_text = csv(&rows);
-        let txt: String = csv_text.lines().skip(1).map(|l| format!("   {}\n", l.replace(',', "   "))).collect();
-        let a = parse(csv_text.as_bytes(), Path::new("n.csv"), NgsimOptions::default()).unwrap();
+        let txt: String = csv_text
+            .lines()
+            .skip(1)
+            .map(|l| format!("   {}\n", l.replace(',', "   ")))
+            .collect();
+        let a = parse(
+            csv_text.as_bytes(),
+            Path::new("n.csv"),
+            NgsimOptions::default(),
+        )
+        .unwrap();
         let b = parse(txt.as_bytes(), Path::new("n.txt"), NgsimOptions::default()).unwrap();
-        assert_eq!((a.obstacles.clone(), a.lanelets.clone()), (b.obstacles.clone(), b.lanelets.clone()));
+        assert_eq!(
+            (a.obstacles.clone(), a.lanelets.clone()),
+            (b.obstacles.clone(), b.lanelets.clone())
+        );
         // Faults name the line and the column (field) there too.
-        let m = parse(txt.replace("   50   ", "   fifty   ").as_bytes(), Path::new("n.txt"), NgsimOptions::default()).unwrap_err().to_string();
-        assert!(m.starts_with("n.txt:1:6:") && m.contains("Local_Y = \"fifty\""), "{m}");
-        let m = parse(b"1 2 3 4 5\n", Path::new("n.txt"), NgsimOptions::default()).unwrap_err().to_string();
-        assert!(m.starts_with("n.txt:1:1:") && m.contains("5 value(s)"), "{m}");
+        let m = parse(
+            txt.replace("   50   ", "   fifty   ").as_bytes(),
+            Path::new("n.txt"),
+            NgsimOptions::default(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            m.starts_with("n.txt:1:6:") && m.contains("Local_Y = \"fifty\""),
+            "{m}"
+        );
+        let m = parse(b"1 2 3 4 5\n", Path::new("n.txt"), NgsimOptions::default())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            m.starts_with("n.txt:1:1:") && m.contains("5 value(s)"),
+            "{m}"
+        );
     }
 
     #[test]
     fn hostile_input_is_refused_with_its_place() {
-        let e = |t: &[u8]| parse(t, Path::new("n.csv"), NgsimOptions::default()).unwrap_err().to_string();
+        let e = |t: &[u8]| {
+            parse(t, Path::new("n.csv"), NgsimOptions::default())
+                .unwrap_err()
+                .to_string()
+        };
         let ok = csv(&[(1, 1, 6.0, 0.0, 30.0, 1), (1, 2, 6.0, 3.0, 30.0, 1)]);
         // Lane_ID = 4e9 asked for 4e9 lanelets (832 GB).
         let m = e(ok.replace(",30,0,1,0", ",30,0,4000000000,0").as_bytes());
-        assert!(m.starts_with("n.csv:2:14:") && m.contains("more than 1000 lanes"), "{m}");
+        assert!(
+            m.starts_with("n.csv:2:14:") && m.contains("more than 1000 lanes"),
+            "{m}"
+        );
         let m = e(ok.replace("1,2,3,0,6,3,", "1,2,3,0,6,1e300,").as_bytes());
         assert!(m.contains("more than 1e8 m from the origin"), "{m}");
         let m = e(ok.replace(",30,0,1,", ",1e300,0,1,").as_bytes());
         assert!(m.contains("more than 1000 m/s"), "{m}");
-        let m = e(ok.replace("1,2,3,0,6,3,", &format!("1,2,3,0,{},3,", "7".repeat(100_000) + "x")).as_bytes());
+        let m = e(ok
+            .replace(
+                "1,2,3,0,6,3,",
+                &format!("1,2,3,0,{},3,", "7".repeat(100_000) + "x"),
+            )
+            .as_bytes());
         assert!(m.len() < 300, "{} bytes", m.len());
         // A NUL byte, and 3 GB of them (what /dev/zero gives): refused at once.
         let m = e(ok.replace("1,2,3,0,6,3,", "1,2,3,\0,6,3,").as_bytes());
         assert!(m.starts_with("n.csv:3:7:") && m.contains("NUL byte"), "{m}");
         use std::io::Read;
         let zeros = std::io::BufReader::new(std::io::repeat(0).take(3 << 30));
-        let m = parse_reader(zeros, Path::new("/dev/zero"), NgsimOptions::default()).unwrap_err().to_string();
-        assert!(m.starts_with("/dev/zero:1:1:") && m.contains("NUL byte"), "{m}");
+        let m = parse_reader(zeros, Path::new("/dev/zero"), NgsimOptions::default())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            m.starts_with("/dev/zero:1:1:") && m.contains("NUL byte"),
+            "{m}"
+        );
         let digits = std::io::BufReader::new(std::io::repeat(b'1').take(3 << 30));
-        let m = parse_reader(digits, Path::new("d.txt"), NgsimOptions::default()).unwrap_err().to_string();
+        let m = parse_reader(digits, Path::new("d.txt"), NgsimOptions::default())
+            .unwrap_err()
+            .to_string();
         assert!(m.contains("a line longer than 1048576 bytes"), "{m}");
     }
 }

@@ -96,7 +96,10 @@ impl HumanVehicle {
 
     /// The segment holding row `i`.
     pub fn segment_of(&self, i: usize) -> usize {
-        self.segments.iter().position(|s| s.rows.contains(&i)).unwrap_or(self.segments.len() - 1)
+        self.segments
+            .iter()
+            .position(|s| s.rows.contains(&i))
+            .unwrap_or(self.segments.len() - 1)
     }
 }
 
@@ -161,19 +164,31 @@ pub fn occupied_lanelets(scn: &Scenario, states: &[(f64, f64, f64)]) -> Vec<i64>
         let inside: Vec<&(&Lanelet, bool, f64, f64)> = cands.iter().filter(|c| c.1).collect();
         let prev = out.last().copied();
         let pick = if inside.is_empty() {
-            cands.iter().min_by(|a, b| a.2.total_cmp(&b.2)).map(|c| c.0.id)
+            cands
+                .iter()
+                .min_by(|a, b| a.2.total_cmp(&b.2))
+                .map(|c| c.0.id)
         } else if let Some(p) = prev.filter(|p| inside.iter().any(|c| c.0.id == *p)) {
             Some(p)
-        } else if let Some(c) = prev.and_then(|p| inside.iter().find(|c| reaches(scn, p, c.0.id, 3).is_some())) {
+        } else if let Some(c) =
+            prev.and_then(|p| inside.iter().find(|c| reaches(scn, p, c.0.id, 3).is_some()))
+        {
             Some(c.0.id)
         } else {
-            inside.iter().max_by(|a, b| a.3.total_cmp(&b.3).then(b.2.total_cmp(&a.2))).map(|c| c.0.id)
+            inside
+                .iter()
+                .max_by(|a, b| a.3.total_cmp(&b.3).then(b.2.total_cmp(&a.2)))
+                .map(|c| c.0.id)
         };
         // No lanelet runs the vehicle's way at all: keep the previous one (or the nearest).
         let id = pick.or(prev).unwrap_or_else(|| {
             scn.lanelets
                 .iter()
-                .min_by(|a, b| nearest_on(&a.center, x, y).0.total_cmp(&nearest_on(&b.center, x, y).0))
+                .min_by(|a, b| {
+                    nearest_on(&a.center, x, y)
+                        .0
+                        .total_cmp(&nearest_on(&b.center, x, y).0)
+                })
                 .map_or(0, |l| l.id)
         });
         out.push(id);
@@ -196,7 +211,10 @@ fn chain(scn: &Scenario, ids: &[i64]) -> (Vec<[f64; 2]>, f64) {
         n += 1;
         width += l.width;
         for p in &l.center {
-            if pts.last().is_none_or(|q| (q[0] - p[0]).hypot(q[1] - p[1]) > 1e-6) {
+            if pts
+                .last()
+                .is_none_or(|q| (q[0] - p[0]).hypot(q[1] - p[1]) > 1e-6)
+            {
                 pts.push(*p);
             }
         }
@@ -221,7 +239,12 @@ fn course_lanelets(scn: &Scenario, visited: &[i64]) -> Vec<i64> {
     let len = |id: i64| scn.lanelet(id).map_or(0.0, Lanelet::length);
     let mut back = 0.0;
     while back < BACK_M {
-        let Some(p) = scn.lanelet(ids[0]).and_then(|l| l.predecessors.first().copied()) else { break };
+        let Some(p) = scn
+            .lanelet(ids[0])
+            .and_then(|l| l.predecessors.first().copied())
+        else {
+            break;
+        };
         if ids.contains(&p) {
             break;
         }
@@ -231,7 +254,12 @@ fn course_lanelets(scn: &Scenario, visited: &[i64]) -> Vec<i64> {
     let mut ahead = 0.0;
     while ahead < AHEAD_M {
         let last = *ids.last().expect("not empty");
-        let Some(s) = scn.lanelet(last).and_then(|l| l.successors.first().copied()) else { break };
+        let Some(s) = scn
+            .lanelet(last)
+            .and_then(|l| l.successors.first().copied())
+        else {
+            break;
+        };
         if ids.contains(&s) {
             break;
         }
@@ -245,16 +273,33 @@ fn course_lanelets(scn: &Scenario, visited: &[i64]) -> Vec<i64> {
 pub fn vehicle(scn: &Scenario, id: &str, target: TargetSpeed) -> Result<HumanVehicle> {
     let ob = scn.obstacle(id).filter(|o| o.dynamic).ok_or_else(|| {
         let ids: Vec<&str> = scn.vehicles().map(|o| o.id.as_str()).take(12).collect();
-        ScenarioError::File { path: scn.path.clone(), message: format!("no dynamic obstacle (vehicle) with id {id:?}; vehicles include {}", ids.join(", ")) }
+        ScenarioError::File {
+            path: scn.path.clone(),
+            message: format!(
+                "no dynamic obstacle (vehicle) with id {id:?}; vehicles include {}",
+                ids.join(", ")
+            ),
+        }
     })?;
     if scn.lanelets.is_empty() {
-        return Err(ScenarioError::File { path: scn.path.clone(), message: "the scenario has no lanelets: no course to drive".into() });
+        return Err(ScenarioError::File {
+            path: scn.path.clone(),
+            message: "the scenario has no lanelets: no course to drive".into(),
+        });
     }
     let rows = rows_of(ob, scn.dt);
-    let lanes = if ob.lane_hint.len() == rows.len() && ob.lane_hint.iter().all(|l| scn.lanelet(*l).is_some()) {
+    let lanes = if ob.lane_hint.len() == rows.len()
+        && ob.lane_hint.iter().all(|l| scn.lanelet(*l).is_some())
+    {
         ob.lane_hint.clone()
     } else {
-        occupied_lanelets(scn, &rows.iter().map(|r| (r.state.x, r.state.y, r.state.psi)).collect::<Vec<_>>())
+        occupied_lanelets(
+            scn,
+            &rows
+                .iter()
+                .map(|r| (r.state.x, r.state.y, r.state.psi))
+                .collect::<Vec<_>>(),
+        )
     };
     let mut bounds = vec![0usize];
     for i in 1..lanes.len() {
@@ -286,12 +331,30 @@ pub fn vehicle(scn: &Scenario, id: &str, target: TargetSpeed) -> Result<HumanVeh
         if let Err(e) = riskfield_model::Course::new(course.clone()) {
             return Err(ScenarioError::File {
                 path: scn.path.clone(),
-                message: format!("vehicle {id}, lane segment {} (states {}..{}, lanelets {ids:?}): {e}", segments.len(), w[0], w[1]),
+                message: format!(
+                    "vehicle {id}, lane segment {} (states {}..{}, lanelets {ids:?}): {e}",
+                    segments.len(),
+                    w[0],
+                    w[1]
+                ),
             });
         }
-        segments.push(LaneSegment { rows: w[0]..w[1], lanelets: visited, course_lanelets: ids, course, target_speed_source: source });
+        segments.push(LaneSegment {
+            rows: w[0]..w[1],
+            lanelets: visited,
+            course_lanelets: ids,
+            course,
+            target_speed_source: source,
+        });
     }
-    Ok(HumanVehicle { id: id.to_string(), length: ob.length, width: ob.width, rows, lanes, segments })
+    Ok(HumanVehicle {
+        id: id.to_string(),
+        length: ob.length,
+        width: ob.width,
+        rows,
+        lanes,
+        segments,
+    })
 }
 
 /// The log rows of obstacle `ob` (centre, heading unwrapped, `t = step * dt`).
@@ -304,11 +367,19 @@ pub fn rows_of(ob: &Obstacle, dt: f64) -> Vec<LogRow> {
                 None => s.psi,
                 Some(p) => {
                     let d = (s.psi - p).rem_euclid(2.0 * std::f64::consts::PI);
-                    p + if d > std::f64::consts::PI { d - 2.0 * std::f64::consts::PI } else { d }
+                    p + if d > std::f64::consts::PI {
+                        d - 2.0 * std::f64::consts::PI
+                    } else {
+                        d
+                    }
                 }
             };
             prev = Some(psi);
-            LogRow { t: s.step as f64 * dt, state: State::new(s.x, s.y, s.v, psi), control: None }
+            LogRow {
+                t: s.step as f64 * dt,
+                state: State::new(s.x, s.y, s.v, psi),
+                control: None,
+            }
         })
         .collect()
 }
@@ -316,24 +387,44 @@ pub fn rows_of(ob: &Obstacle, dt: f64) -> Vec<LogRow> {
 /// Every obstacle of `scn` but `skip` as road users: a dynamic one over its recorded states,
 /// a static one standing still over the whole scenario.
 pub fn road_users(scn: &Scenario, skip: Option<&str>) -> Result<Traffic> {
-    let steps = scn.obstacles.iter().flat_map(|o| o.states.iter().map(|s| s.step));
+    let steps = scn
+        .obstacles
+        .iter()
+        .flat_map(|o| o.states.iter().map(|s| s.step));
     let (lo, hi) = steps.fold((i64::MAX, i64::MIN), |a, s| (a.0.min(s), a.1.max(s)));
     let mut tracks = Vec::new();
     for o in &scn.obstacles {
         if skip == Some(o.id.as_str()) {
             continue;
         }
-        let body = |s: &crate::commonroad::ObstacleState| Body::new(s.x, s.y, s.psi, s.v, o.length, o.width);
+        let body = |s: &crate::commonroad::ObstacleState| {
+            Body::new(s.x, s.y, s.psi, s.v, o.length, o.width)
+        };
         let tr = if o.dynamic {
-            Track { id: o.id.clone(), t: o.states.iter().map(|s| s.step as f64 * scn.dt).collect(), bodies: o.states.iter().map(body).collect() }
+            Track {
+                id: o.id.clone(),
+                t: o.states.iter().map(|s| s.step as f64 * scn.dt).collect(),
+                bodies: o.states.iter().map(body).collect(),
+            }
         } else {
             let b = body(&o.states[0]);
-            let times: Vec<f64> = if hi > lo { vec![lo as f64 * scn.dt, hi as f64 * scn.dt] } else { vec![lo as f64 * scn.dt] };
-            Track { id: o.id.clone(), bodies: vec![b; times.len()], t: times }
+            let times: Vec<f64> = if hi > lo {
+                vec![lo as f64 * scn.dt, hi as f64 * scn.dt]
+            } else {
+                vec![lo as f64 * scn.dt]
+            };
+            Track {
+                id: o.id.clone(),
+                bodies: vec![b; times.len()],
+                t: times,
+            }
         };
         tracks.push(tr);
     }
-    Traffic::from_tracks(tracks).map_err(|e| ScenarioError::File { path: scn.path.clone(), message: format!("road users: {e}") })
+    Traffic::from_tracks(tracks).map_err(|e| ScenarioError::File {
+        path: scn.path.clone(),
+        message: format!("road users: {e}"),
+    })
 }
 
 /// Length of a course's centre line (m).

@@ -6,10 +6,20 @@ use riskfield_scenario::{Network, RouteSet};
 use std::path::{Path, PathBuf};
 
 fn corpus(target: &str) -> Vec<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fuzz-corpus").join(target);
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())).map(|e| e.unwrap().path()).collect();
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/fuzz-corpus")
+        .join(target);
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| e.unwrap().path())
+        .collect();
     files.sort();
-    assert!(files.len() >= 3, "{}: only {} inputs", dir.display(), files.len());
+    assert!(
+        files.len() >= 3,
+        "{}: only {} inputs",
+        dir.display(),
+        files.len()
+    );
     files
 }
 
@@ -18,7 +28,11 @@ fn names_file<T, E: std::fmt::Display>(r: Result<T, E>, p: &Path) -> bool {
         Ok(_) => true,
         Err(e) => {
             let m = e.to_string();
-            assert!(m.contains(&*p.to_string_lossy()), "{}: the error does not name the file: {m}", p.display());
+            assert!(
+                m.contains(&*p.to_string_lossy()),
+                "{}: the error does not name the file: {m}",
+                p.display()
+            );
             false
         }
     }
@@ -43,7 +57,10 @@ fn net_corpus() {
 
 #[test]
 fn routes_corpus() {
-    let ok = corpus("routes").iter().filter(|p| names_file(RouteSet::read(&[p]), p)).count();
+    let ok = corpus("routes")
+        .iter()
+        .filter(|p| names_file(RouteSet::read(&[p]), p))
+        .count();
     assert!(ok >= 1, "no route file of the corpus reads");
 }
 
@@ -71,7 +88,11 @@ fn commonroad_corpus() {
             }
             Err(e) => {
                 let m = e.to_string();
-                assert!(m.starts_with(&*p.to_string_lossy()) && !m.contains('\n') && m.len() < 400, "{}: {m}", p.display());
+                assert!(
+                    m.starts_with(&*p.to_string_lossy()) && !m.contains('\n') && m.len() < 400,
+                    "{}: {m}",
+                    p.display()
+                );
             }
         }
     }
@@ -90,7 +111,11 @@ fn ngsim_corpus() {
             }
             Err(e) => {
                 let m = e.to_string();
-                assert!(m.starts_with(&*p.to_string_lossy()) && !m.contains('\n') && m.len() < 400, "{}: {m}", p.display());
+                assert!(
+                    m.starts_with(&*p.to_string_lossy()) && !m.contains('\n') && m.len() < 400,
+                    "{}: {m}",
+                    p.display()
+                );
             }
         }
     }

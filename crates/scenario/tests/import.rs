@@ -12,7 +12,9 @@ use riskfield_scenario::net::EdgeFunction;
 use riskfield_scenario::{Network, RouteSet};
 
 fn data(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/commonroad").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../data/commonroad")
+        .join(name)
 }
 
 fn check(name: &str, edges: usize) {
@@ -26,33 +28,73 @@ fn check(name: &str, edges: usize) {
         .env("SUMO_HOME", "/usr/share/sumo")
         .output()
         .expect("netconvert (apt-get install sumo) must be installed");
-    assert!(out.status.success(), "{name}: netconvert: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{name}: netconvert: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let net = Network::read(&s.files.net).unwrap();
-    let normal: Vec<_> = net.edges().iter().filter(|e| e.function == EdgeFunction::Normal).collect();
+    let normal: Vec<_> = net
+        .edges()
+        .iter()
+        .filter(|e| e.function == EdgeFunction::Normal)
+        .collect();
     assert_eq!(normal.len(), edges, "{name}: edges");
     let lanes: usize = normal.iter().map(|e| e.lanes.len()).sum();
-    assert_eq!(lanes, scn.lanelets.len(), "{name}: one SUMO lane per lanelet");
+    assert_eq!(
+        lanes,
+        scn.lanelets.len(),
+        "{name}: one SUMO lane per lanelet"
+    );
     for l in &scn.lanelets {
         let id = s.plan.lane_id(l.id).unwrap();
-        let lane = net.lane(&id).unwrap_or_else(|| panic!("{name}: lanelet {} has no lane {id}", l.id));
+        let lane = net
+            .lane(&id)
+            .unwrap_or_else(|| panic!("{name}: lanelet {} has no lane {id}", l.id));
         let (want, got) = (polyline_length(&l.center), lane.shape.length());
-        assert!((want - got).abs() < 0.05, "{name}: lanelet {} is {want:.3} m long, lane {id} {got:.3} m", l.id);
-        assert!((lane.width - l.width).abs() < 0.006, "{name}: lanelet {} width {} vs lane {} (SUMO writes centimetres)", l.id, l.width, lane.width);
+        assert!(
+            (want - got).abs() < 0.05,
+            "{name}: lanelet {} is {want:.3} m long, lane {id} {got:.3} m",
+            l.id
+        );
+        assert!(
+            (lane.width - l.width).abs() < 0.006,
+            "{name}: lanelet {} width {} vs lane {} (SUMO writes centimetres)",
+            l.id,
+            l.width,
+            lane.width
+        );
     }
     // Connections between normal lanes, both ways.
     let lanelet_links: BTreeSet<(String, String)> = scn
         .lanelets
         .iter()
-        .flat_map(|l| l.successors.iter().filter(|t| scn.lanelet(**t).is_some()).map(|t| (s.plan.lane_id(l.id).unwrap(), s.plan.lane_id(*t).unwrap())))
+        .flat_map(|l| {
+            l.successors
+                .iter()
+                .filter(|t| scn.lanelet(**t).is_some())
+                .map(|t| (s.plan.lane_id(l.id).unwrap(), s.plan.lane_id(*t).unwrap()))
+        })
         .collect();
     let sumo_links: BTreeSet<(String, String)> = net
         .connections()
         .iter()
         .filter(|c| !c.from.starts_with(':') && !c.to.starts_with(':'))
-        .map(|c| (format!("{}_{}", c.from, c.from_lane), format!("{}_{}", c.to, c.to_lane)))
+        .map(|c| {
+            (
+                format!("{}_{}", c.from, c.from_lane),
+                format!("{}_{}", c.to, c.to_lane),
+            )
+        })
         .collect();
-    assert!(!lanelet_links.is_empty(), "{name}: the test compares something");
-    assert_eq!(sumo_links, lanelet_links, "{name}: SUMO's connections are the lanelets' successor links");
+    assert!(
+        !lanelet_links.is_empty(),
+        "{name}: the test compares something"
+    );
+    assert_eq!(
+        sumo_links, lanelet_links,
+        "{name}: SUMO's connections are the lanelets' successor links"
+    );
     // Every recorded vehicle has a route SUMO accepts (the routes file reads back).
     let routes = RouteSet::read(&[&s.files.routes]).unwrap();
     assert!(routes.route("ego").is_some(), "{name}: route ego");
@@ -65,7 +107,10 @@ fn check(name: &str, edges: usize) {
         .output()
         .expect("sumo must be installed");
     let err = String::from_utf8_lossy(&sumo.stderr);
-    assert!(sumo.status.success() && !err.contains("Error"), "{name}: sumo on the imported scenario: {err}");
+    assert!(
+        sumo.status.success() && !err.contains("Error"),
+        "{name}: sumo on the imported scenario: {err}"
+    );
 }
 
 #[test]

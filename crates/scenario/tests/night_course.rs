@@ -629,5 +629,11 @@ fn a_lane_shape_of_one_point_is_refused_with_file_and_line() {
     )
     .unwrap();
     let e = Network::read(&net).unwrap_err().to_string();
-    assert_eq!(e, format!("{}:3: lane e_0 has a shape of 1 point; a lane shape needs at least 2", net.display()));
+    assert_eq!(
+        e,
+        format!(
+            "{}:3: lane e_0 has a shape of 1 point; a lane shape needs at least 2",
+            net.display()
+        )
+    );
 }

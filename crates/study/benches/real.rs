@@ -17,7 +17,9 @@ use riskfield_study::real::{all_vehicles, traffic_of, Setup};
 use std::path::PathBuf;
 
 fn shipped(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/commonroad").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../data/commonroad")
+        .join(name)
 }
 
 fn pooled(preview: Search) -> (usize, usize) {
@@ -26,23 +28,45 @@ fn pooled(preview: Search) -> (usize, usize) {
     for f in ["USA_US101-4_1_T-1.xml", "USA_Lanker-1_1_T-1.xml"] {
         let scn = riskfield_scenario::commonroad::read(&shipped(f)).unwrap();
         let traffic = traffic_of(&scn).unwrap();
-        let vs: Vec<_> = all_vehicles(&scn, &setup, 1.2).unwrap().into_iter().filter_map(|(_, v)| v.ok()).collect();
+        let vs: Vec<_> = all_vehicles(&scn, &setup, 1.2)
+            .unwrap()
+            .into_iter()
+            .filter_map(|(_, v)| v.ok())
+            .collect();
         data.push((scn.vehicle_states(), traffic, vs));
     }
-    let groups: Vec<Group<'_>> = data.iter().flat_map(|(_, t, vs)| vs.iter().flat_map(move |v| v.groups(Some(t)))).collect();
-    let opts = TrialOptions { preview, width: None, fit: FitOptions { intervals: false, parallel: false, ..FitOptions::default() } };
+    let groups: Vec<Group<'_>> = data
+        .iter()
+        .flat_map(|(_, t, vs)| vs.iter().flat_map(move |v| v.groups(Some(t))))
+        .collect();
+    let opts = TrialOptions {
+        preview,
+        width: None,
+        fit: FitOptions {
+            intervals: false,
+            parallel: false,
+            ..FitOptions::default()
+        },
+    };
     let fit = fit_trial_pooled(&groups, None, &opts, &mut ()).unwrap();
     (data.iter().map(|d| d.0).sum(), fit.estimate.samples)
 }
 
 fn bench(c: &mut Criterion) {
-    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
     let (states, samples) = one.install(|| pooled(Search::Fixed(1.2)));
     eprintln!("pooled fit: {states} states, {samples} samples");
     let mut g = c.benchmark_group("real_pooled_path_fit");
     g.sample_size(10);
-    g.bench_function("preview 1.2 s, 1 thread", |b| b.iter(|| one.install(|| pooled(Search::Fixed(1.2)))));
-    g.bench_function("previews 0.6..1.2 s, 1 thread", |b| b.iter(|| one.install(|| pooled(Search::paper_previews()))));
+    g.bench_function("preview 1.2 s, 1 thread", |b| {
+        b.iter(|| one.install(|| pooled(Search::Fixed(1.2))))
+    });
+    g.bench_function("previews 0.6..1.2 s, 1 thread", |b| {
+        b.iter(|| one.install(|| pooled(Search::paper_previews())))
+    });
     g.finish();
 }
 

@@ -22,7 +22,10 @@ use crate::{Result, StudyError};
 use rayon::prelude::*;
 use riskfield_cosim::population::{human_distribution_with, Population, HUMAN_B, HUMAN_F};
 use riskfield_model::features::rect_point_distance;
-use riskfield_model::{default_start, simulate, simulate_among, Body, ControlGrid, Course, CourseFile, Model, PathRisk, RiskField, Track, Traffic, Weights};
+use riskfield_model::{
+    default_start, simulate, simulate_among, Body, ControlGrid, Course, CourseFile, Model,
+    PathRisk, RiskField, Track, Traffic, Weights,
+};
 use serde::Serialize;
 use std::sync::Arc;
 
@@ -105,7 +108,12 @@ pub struct Calibration {
 }
 
 fn model_of(course: &Arc<Course>, w: &[f64]) -> Result<Model> {
-    let field = RiskField::path(course.clone(), ControlGrid::path_default(), 1.2, PathRisk::default())?;
+    let field = RiskField::path(
+        course.clone(),
+        ControlGrid::path_default(),
+        1.2,
+        PathRisk::default(),
+    )?;
     Ok(Model::from_field(field, Weights::new(w.to_vec())?)?)
 }
 
@@ -132,7 +140,12 @@ pub(crate) fn tire_clearance(course: &Course, m: &Model, seed: u64) -> (f64, usi
     let mut min = f64::INFINITY;
     let mut touched = 0;
     for o in course.obstacles() {
-        let c = rows.iter().map(|q| rect_point_distance(o[0] - q.state.x, o[1] - q.state.y, q.state.psi, 4.5, 1.8) - r).fold(f64::INFINITY, f64::min);
+        let c = rows
+            .iter()
+            .map(|q| {
+                rect_point_distance(o[0] - q.state.x, o[1] - q.state.y, q.state.psi, 4.5, 1.8) - r
+            })
+            .fold(f64::INFINITY, f64::min);
         min = min.min(c);
         touched += usize::from(c <= 0.0);
     }
@@ -158,14 +171,36 @@ impl Leader {
             bodies.push(Body::new(x, y, psi, speed, 4.5, 1.8));
             k += 0.5;
         }
-        Ok(Self { traffic: Traffic::from_tracks(vec![Track { id: "leader".into(), t, bodies }])?, s0, speed, secs })
+        Ok(Self {
+            traffic: Traffic::from_tracks(vec![Track {
+                id: "leader".into(),
+                t,
+                bodies,
+            }])?,
+            s0,
+            speed,
+            secs,
+        })
     }
 
     /// One run of `m` from the course's start behind the leader: time gaps after `settle` s
     /// (leader's rear to the car's front along the centre line, over the car's speed, above
     /// 1 m/s and below 150 m) and whether it ever touched the leader.
-    pub(crate) fn follow(&self, m: &Model, course: &Course, settle: f64, seed: u64) -> (Vec<f64>, bool) {
-        let rows = simulate_among(m, default_start(course), 0.1, (self.secs / 0.1) as usize, seed, Some(&self.traffic));
+    pub(crate) fn follow(
+        &self,
+        m: &Model,
+        course: &Course,
+        settle: f64,
+        seed: u64,
+    ) -> (Vec<f64>, bool) {
+        let rows = simulate_among(
+            m,
+            default_start(course),
+            0.1,
+            (self.secs / 0.1) as usize,
+            seed,
+            Some(&self.traffic),
+        );
         let (mut gaps, mut contact) = (Vec::new(), false);
         for r in &rows {
             let me = course.nearest(r.state.x, r.state.y);
@@ -182,11 +217,16 @@ impl Leader {
 /// Runs both checks on `course` (which must have obstacles for the B check).
 pub fn calibrate(course: &Course, opts: &CalibrateOptions) -> Result<Calibration> {
     if course.obstacles().is_empty() {
-        return Err(StudyError::Invalid("the calibration course has no obstacles (export the night course)".into()));
+        return Err(StudyError::Invalid(
+            "the calibration course has no obstacles (export the night course)".into(),
+        ));
     }
     let (rb, rf) = (HUMAN_B.1 / HUMAN_B.0, HUMAN_F.1 / HUMAN_F.0);
     let with_tires = Arc::new(course.clone());
-    let bare = Arc::new(Course::new(CourseFile { obstacles: Vec::new(), ..course.to_file() })?);
+    let bare = Arc::new(Course::new(CourseFile {
+        obstacles: Vec::new(),
+        ..course.to_file()
+    })?);
 
     let mut tires = Vec::new();
     for &b in &opts.b_medians {
@@ -194,18 +234,40 @@ pub fn calibrate(course: &Course, opts: &CalibrateOptions) -> Result<Calibration
         let per: Vec<Result<usize>> = ds
             .par_iter()
             .enumerate()
-            .map(|(i, w)| Ok(tire_clearance(course, &model_of(&with_tires, w)?, opts.seed ^ (i as u64 + 1)).1))
+            .map(|(i, w)| {
+                Ok(tire_clearance(
+                    course,
+                    &model_of(&with_tires, w)?,
+                    opts.seed ^ (i as u64 + 1),
+                )
+                .1)
+            })
             .collect();
         let per: Vec<usize> = per.into_iter().collect::<Result<_>>()?;
-        tires.push(TireRow { b_median: b, touched: per.iter().filter(|&&k| k > 0).count(), trials: per.len(), passes_touched: per.iter().sum() });
+        tires.push(TireRow {
+            b_median: b,
+            touched: per.iter().filter(|&&k| k > 0).count(),
+            trials: per.len(),
+            passes_touched: per.iter().sum(),
+        });
     }
 
     let leader = Leader::along(&bare, 100.0, opts.lead_speed, opts.follow_secs)?;
     let mut following = Vec::new();
     for &f in &opts.f_medians {
         let ds = drivers(HUMAN_B, (f, f * rf), opts.drivers, opts.seed);
-        let per: Vec<Result<(Vec<f64>, bool)>> =
-            ds.par_iter().enumerate().map(|(i, w)| Ok(leader.follow(&model_of(&bare, w)?, &bare, opts.settle, opts.seed ^ (i as u64 + 1)))).collect();
+        let per: Vec<Result<(Vec<f64>, bool)>> = ds
+            .par_iter()
+            .enumerate()
+            .map(|(i, w)| {
+                Ok(leader.follow(
+                    &model_of(&bare, w)?,
+                    &bare,
+                    opts.settle,
+                    opts.seed ^ (i as u64 + 1),
+                ))
+            })
+            .collect();
         let per: Vec<(Vec<f64>, bool)> = per.into_iter().collect::<Result<_>>()?;
         let mut all: Vec<f64> = per.iter().flat_map(|p| p.0.iter().copied()).collect();
         all.sort_by(f64::total_cmp);
@@ -221,28 +283,58 @@ pub fn calibrate(course: &Course, opts: &CalibrateOptions) -> Result<Calibration
     let target = 2.0 / 19.0;
     let b_median = tires
         .iter()
-        .min_by(|a, b| ((a.touched as f64 / a.trials as f64) - target).abs().total_cmp(&((b.touched as f64 / b.trials as f64) - target).abs()))
+        .min_by(|a, b| {
+            ((a.touched as f64 / a.trials as f64) - target)
+                .abs()
+                .total_cmp(&((b.touched as f64 / b.trials as f64) - target).abs())
+        })
         .map(|r| r.b_median)
         .unwrap_or(HUMAN_B.0);
     let f_median = following
         .iter()
         .filter(|r| r.contacts == 0 && r.p05_gap >= 0.5 && (1.0..=2.0).contains(&r.median_gap))
-        .min_by(|a, b| (a.median_gap - 1.5).abs().total_cmp(&(b.median_gap - 1.5).abs()))
+        .min_by(|a, b| {
+            (a.median_gap - 1.5)
+                .abs()
+                .total_cmp(&(b.median_gap - 1.5).abs())
+        })
         .map(|r| r.f_median);
-    Ok(Calibration { tires, following, b_median, f_median, spreads: (rb, rf) })
+    Ok(Calibration {
+        tires,
+        following,
+        b_median,
+        f_median,
+        spreads: (rb, rf),
+    })
 }
 
 impl Calibration {
     /// The result as a markdown report.
     pub fn to_markdown(&self) -> String {
-        let mut s = String::from("| B median | trials touching a tire | tire passes touched |\n|--:|--:|--:|\n");
+        let mut s = String::from(
+            "| B median | trials touching a tire | tire passes touched |\n|--:|--:|--:|\n",
+        );
         for r in &self.tires {
-            s += &format!("| {} | {} of {} ({:.1} %) | {} of {} |\n", r.b_median, r.touched, r.trials, 100.0 * r.touched as f64 / r.trials as f64, r.passes_touched, 4 * r.trials);
+            s += &format!(
+                "| {} | {} of {} ({:.1} %) | {} of {} |\n",
+                r.b_median,
+                r.touched,
+                r.trials,
+                100.0 * r.touched as f64 / r.trials as f64,
+                r.passes_touched,
+                4 * r.trials
+            );
         }
-        s += &format!("\nChosen B median: {} (target: 2 of 19 trials, 10.5 %).\n\n", self.b_median);
+        s += &format!(
+            "\nChosen B median: {} (target: 2 of 19 trials, 10.5 %).\n\n",
+            self.b_median
+        );
         s += "| F/D median (phi) | median time gap (s) | 5th pct (s) | 95th pct (s) | runs with contact |\n|--:|--:|--:|--:|--:|\n";
         for r in &self.following {
-            s += &format!("| {} | {:.2} | {:.2} | {:.2} | {} of {} |\n", r.f_median, r.median_gap, r.p05_gap, r.p95_gap, r.contacts, r.runs);
+            s += &format!(
+                "| {} | {:.2} | {:.2} | {:.2} | {} of {} |\n",
+                r.f_median, r.median_gap, r.p05_gap, r.p95_gap, r.contacts, r.runs
+            );
         }
         match self.f_median {
             Some(f) => s += &format!("\nChosen phi median: {f} (targets: median 1-2 s, nearest 1.5 s; 5th percentile >= 0.5 s; no contact).\n"),
@@ -260,12 +352,23 @@ mod tests {
     fn a_larger_b_touches_fewer_tires_and_the_choice_follows_the_table() {
         let pts: Vec<[f64; 2]> = (0..=120).map(|i| [i as f64 * 10.0, 0.0]).collect();
         let course = Course::new(CourseFile::new(pts, vec![[300.0, 0.0], [800.0, 0.0]])).unwrap();
-        let opts = CalibrateOptions { b_medians: vec![2.0, 1000.0], f_medians: vec![0.7, 50.0], drivers: 6, follow_secs: 80.0, settle: 40.0, ..CalibrateOptions::default() };
+        let opts = CalibrateOptions {
+            b_medians: vec![2.0, 1000.0],
+            f_medians: vec![0.7, 50.0],
+            drivers: 6,
+            follow_secs: 80.0,
+            settle: 40.0,
+            ..CalibrateOptions::default()
+        };
         let c = calibrate(&course, &opts).unwrap();
         assert!(c.tires[0].touched > c.tires[1].touched, "{:?}", c.tires);
         assert_eq!(c.tires[1].touched, 0, "{:?}", c.tires);
         // A very large phi keeps far longer gaps than a small one.
-        assert!(c.following[1].median_gap > c.following[0].median_gap, "{:?}", c.following);
+        assert!(
+            c.following[1].median_gap > c.following[0].median_gap,
+            "{:?}",
+            c.following
+        );
         let md = c.to_markdown();
         assert!(md.contains("| 1000 | 0 of 6"), "{md}");
     }

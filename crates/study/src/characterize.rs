@@ -45,27 +45,48 @@ impl Quantiles {
     pub fn paper() -> Quantiles {
         let t = riskfield_cosim::population::PAPER_TABLE1;
         let col = |k: usize| [t[0][k], t[1][k], t[2][k], t[3][k], t[4][k]];
-        Quantiles { low: col(0), median: col(1), high: col(2) }
+        Quantiles {
+            low: col(0),
+            median: col(1),
+            high: col(2),
+        }
     }
 
     /// Reads a params table: the CSV that `riskfield params-table` and `riskfield study`
     /// write (`quantile,A,B,C,D,E` with rows `0.05`, `0.5`, `0.95`; other rows ignored).
     pub fn read(path: &Path) -> Result<Quantiles> {
         let text = std::fs::read_to_string(path).map_err(|e| StudyError::io(path, e))?;
-        let bad = |line: usize, m: String| StudyError::Parse { path: path.to_owned(), line, message: m };
-        let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
-        let (_, head) = lines.next().ok_or_else(|| bad(1, "empty file; expected a header quantile,A,B,C,D,E".into()))?;
+        let bad = |line: usize, m: String| StudyError::Parse {
+            path: path.to_owned(),
+            line,
+            message: m,
+        };
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty());
+        let (_, head) = lines
+            .next()
+            .ok_or_else(|| bad(1, "empty file; expected a header quantile,A,B,C,D,E".into()))?;
         let cols: Vec<&str> = head.split(',').map(str::trim).collect();
         let pos = |n: &str| cols.iter().position(|c| *c == n);
-        let qcol = pos("quantile").ok_or_else(|| bad(1, format!("the header needs a column \"quantile\" and A..E; found {head:?}")))?;
+        let qcol = pos("quantile").ok_or_else(|| {
+            bad(
+                1,
+                format!("the header needs a column \"quantile\" and A..E; found {head:?}"),
+            )
+        })?;
         let mut wcols = [0usize; 5];
         for (k, n) in riskfield_model::PARAM_NAMES.iter().enumerate() {
-            wcols[k] = pos(n).ok_or_else(|| bad(1, format!("the header has no column {n:?}; found {head:?}")))?;
+            wcols[k] = pos(n)
+                .ok_or_else(|| bad(1, format!("the header has no column {n:?}; found {head:?}")))?;
         }
         let mut found: [Option<[f64; 5]>; 3] = [None; 3];
         for (i, line) in lines {
             let cells: Vec<&str> = line.split(',').map(str::trim).collect();
-            let Ok(q) = cells.get(qcol).unwrap_or(&"").parse::<f64>() else { continue };
+            let Ok(q) = cells.get(qcol).unwrap_or(&"").parse::<f64>() else {
+                continue;
+            };
             let slot = [0.05, 0.5, 0.95].iter().position(|l| (l - q).abs() < 1e-9);
             let Some(slot) = slot else { continue };
             let mut w = [0.0; 5];
@@ -77,8 +98,13 @@ impl Quantiles {
             }
             found[slot] = Some(w);
         }
-        let get = |k: usize, q: &str| found[k].ok_or_else(|| bad(0, format!("no row for quantile {q}")));
-        Ok(Quantiles { low: get(0, "0.05")?, median: get(1, "0.5")?, high: get(2, "0.95")? })
+        let get =
+            |k: usize, q: &str| found[k].ok_or_else(|| bad(0, format!("no row for quantile {q}")));
+        Ok(Quantiles {
+            low: get(0, "0.05")?,
+            median: get(1, "0.5")?,
+            high: get(2, "0.95")?,
+        })
     }
 }
 
@@ -108,7 +134,17 @@ pub struct SweepOptions {
 
 impl Default for SweepOptions {
     fn default() -> Self {
-        SweepOptions { n: 20, dt: 0.1, duration: 6.0, lead: 80.0, preview: 1.2, obstacle_term: ObstacleTerm::Paper, car: (4.5, 1.8), tire_diameter: 0.3, seed: 0 }
+        SweepOptions {
+            n: 20,
+            dt: 0.1,
+            duration: 6.0,
+            lead: 80.0,
+            preview: 1.2,
+            obstacle_term: ObstacleTerm::Paper,
+            car: (4.5, 1.8),
+            tire_diameter: 0.3,
+            seed: 0,
+        }
     }
 }
 
@@ -190,7 +226,11 @@ pub struct Characterization {
 fn mean_se(v: &[f64]) -> (f64, f64) {
     let n = v.len().max(1) as f64;
     let m = v.iter().sum::<f64>() / n;
-    let var = if v.len() > 1 { v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+    let var = if v.len() > 1 {
+        v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1.0)
+    } else {
+        0.0
+    };
     (m, (var / n).sqrt())
 }
 
@@ -209,7 +249,9 @@ pub fn sweep(course: &Arc<Course>, q: &Quantiles, opts: &SweepOptions) -> Result
         .copied()
         .enumerate()
         .min_by(|a, b| a.1.total_cmp(&b.1))
-        .ok_or_else(|| StudyError::Invalid("the course has no obstacles to characterise drivers around".into()))?;
+        .ok_or_else(|| {
+            StudyError::Invalid("the course has no obstacles to characterise drivers around".into())
+        })?;
     let o = course.obstacles()[obstacle];
     let ([x, y], psi) = course.point_at((s_obs - opts.lead).max(0.0));
     let start = State::new(x, y, course.target_speed(), psi);
@@ -225,16 +267,32 @@ pub fn sweep(course: &Arc<Course>, q: &Quantiles, opts: &SweepOptions) -> Result
     }
     let mut conditions = Vec::new();
     for (ci, (name, p)) in specs.into_iter().enumerate() {
-        let model = Model::new(course.clone(), ControlGrid::paper_default(), RiskParams::from_array(p)?, opts.preview, opts.obstacle_term)?;
+        let model = Model::new(
+            course.clone(),
+            ControlGrid::paper_default(),
+            RiskParams::from_array(p)?,
+            opts.preview,
+            opts.obstacle_term,
+        )?;
         // Every condition uses the same seeds: differences come from the weights alone.
-        let fan = sample_fan(&model, start, opts.dt, steps, opts.n, mix_seed(opts.seed, 7));
+        let fan = sample_fan(
+            &model,
+            start,
+            opts.dt,
+            steps,
+            opts.n,
+            mix_seed(opts.seed, 7),
+        );
         let _ = ci;
         let mut lat = Vec::new();
         let mut lat_per = Vec::new();
         let mut clear = Vec::new();
         let mut fclear = Vec::new();
         for (pts, us) in &fan {
-            let l: Vec<f64> = pts.iter().map(|p| course.distance_to_centerline(p[0], p[1])).collect();
+            let l: Vec<f64> = pts
+                .iter()
+                .map(|p| course.distance_to_centerline(p[0], p[1]))
+                .collect();
             lat_per.push(l.iter().sum::<f64>() / l.len().max(1) as f64);
             lat.extend(l);
             // Follow the path between steps at a tenth of a step (2 m steps at 20 m/s would
@@ -246,7 +304,9 @@ pub fn sweep(course: &Arc<Course>, q: &Quantiles, opts: &SweepOptions) -> Result
                     let q = propagate(&s, *u, opts.dt * j as f64 / 10.0);
                     let (dx, dy) = (o[0] - q.x, o[1] - q.y);
                     best = best.min(dx.hypot(dy) - r);
-                    fbest = fbest.min((rect_point_distance(dx, dy, q.psi, opts.car.0, opts.car.1) - r).max(0.0));
+                    fbest = fbest.min(
+                        (rect_point_distance(dx, dy, q.psi, opts.car.0, opts.car.1) - r).max(0.0),
+                    );
                 }
                 s = propagate(&s, *u, opts.dt);
             }
@@ -254,7 +314,9 @@ pub fn sweep(course: &Arc<Course>, q: &Quantiles, opts: &SweepOptions) -> Result
             fclear.push(fbest);
         }
         let n = fan.len().max(1) as f64;
-        let turn_profile = (0..steps).map(|s| fan.iter().map(|(_, us)| us[s].u2.abs()).sum::<f64>() / n).collect();
+        let turn_profile = (0..steps)
+            .map(|s| fan.iter().map(|(_, us)| us[s].u2.abs()).sum::<f64>() / n)
+            .collect();
         conditions.push(Condition {
             name,
             params: p,
@@ -268,31 +330,83 @@ pub fn sweep(course: &Arc<Course>, q: &Quantiles, opts: &SweepOptions) -> Result
             turn_var: variance(fan.iter().flat_map(|(_, us)| us.iter().map(|u| u.u2))),
             turn_profile,
             trajectories: fan.iter().map(|(p, _)| p.clone()).collect(),
-            accels: fan.iter().map(|(_, us)| us.iter().map(|u| u.u1).collect()).collect(),
+            accels: fan
+                .iter()
+                .map(|(_, us)| us.iter().map(|u| u.u1).collect())
+                .collect(),
             lateral_per_trajectory: lat_per,
             clearance_per_trajectory: clear,
         });
     }
-    let get = |n: &str| conditions.iter().find(|c| c.name == n).expect("condition exists");
+    let get = |n: &str| {
+        conditions
+            .iter()
+            .find(|c| c.name == n)
+            .expect("condition exists")
+    };
     type Get = fn(&Condition) -> f64;
     type Per = fn(&Condition) -> &Vec<f64>;
-    let claim = |w: &str, text: &str, measure: &str, f: Get, per: Option<Per>, higher_is_more: bool| {
-        let (cl, ch) = (get(&format!("{w} low")), get(&format!("{w} high")));
-        let (lo, md, hi) = (f(cl), f(get("median")), f(ch));
-        let z = per.map(|g| {
-            let d: Vec<f64> = g(ch).iter().zip(g(cl)).map(|(h, l)| h - l).collect();
-            let (m, se) = mean_se(&d);
-            m / se.max(1e-300)
-        });
-        Claim { weight: w.into(), claim: text.into(), measure: measure.into(), low: lo, median: md, high: hi, holds: if higher_is_more { hi > lo } else { hi < lo }, z }
-    };
+    let claim =
+        |w: &str, text: &str, measure: &str, f: Get, per: Option<Per>, higher_is_more: bool| {
+            let (cl, ch) = (get(&format!("{w} low")), get(&format!("{w} high")));
+            let (lo, md, hi) = (f(cl), f(get("median")), f(ch));
+            let z = per.map(|g| {
+                let d: Vec<f64> = g(ch).iter().zip(g(cl)).map(|(h, l)| h - l).collect();
+                let (m, se) = mean_se(&d);
+                m / se.max(1e-300)
+            });
+            Claim {
+                weight: w.into(),
+                claim: text.into(),
+                measure: measure.into(),
+                low: lo,
+                median: md,
+                high: hi,
+                holds: if higher_is_more { hi > lo } else { hi < lo },
+                z,
+            }
+        };
     let claims = vec![
-        claim("A", "high A keeps trajectories closer to the centre line", "mean abs lateral offset (m)", |c| c.mean_abs_lateral, Some(|c| &c.lateral_per_trajectory), false),
-        claim("B", "high B leaves a larger margin at the obstacle", "clearance at the obstacle (m)", |c| c.clearance, Some(|c| &c.clearance_per_trajectory), true),
-        claim("D", "high D gives more consistent acceleration", "variance of u1 ((m/s^2)^2)", |c| c.accel_var, None, false),
-        claim("E", "high E steers less (low E changes turn rate more sharply)", "variance of u2 ((rad/s)^2)", |c| c.turn_var, None, false),
+        claim(
+            "A",
+            "high A keeps trajectories closer to the centre line",
+            "mean abs lateral offset (m)",
+            |c| c.mean_abs_lateral,
+            Some(|c| &c.lateral_per_trajectory),
+            false,
+        ),
+        claim(
+            "B",
+            "high B leaves a larger margin at the obstacle",
+            "clearance at the obstacle (m)",
+            |c| c.clearance,
+            Some(|c| &c.clearance_per_trajectory),
+            true,
+        ),
+        claim(
+            "D",
+            "high D gives more consistent acceleration",
+            "variance of u1 ((m/s^2)^2)",
+            |c| c.accel_var,
+            None,
+            false,
+        ),
+        claim(
+            "E",
+            "high E steers less (low E changes turn rate more sharply)",
+            "variance of u2 ((rad/s)^2)",
+            |c| c.turn_var,
+            None,
+            false,
+        ),
     ];
-    Ok(Characterization { quantiles: *q, start: [start.x, start.y, start.v, start.psi], obstacle, conditions, claims })
+    Ok(Characterization {
+        quantiles: *q,
+        start: [start.x, start.y, start.v, start.psi],
+        obstacle,
+        conditions,
+        claims,
+    })
 }
 
 impl Characterization {
@@ -310,7 +424,14 @@ impl Characterization {
         for c in &self.claims {
             s.push_str(&format!(
                 "| {} | {} | {} | {:.4} | {:.4} | {:.4} | {} | {} |\n",
-                c.weight, c.claim, c.measure, c.low, c.median, c.high, c.z.map(|z| format!("{z:.1}")).unwrap_or_else(|| "-".into()), if c.holds { "yes" } else { "no" }
+                c.weight,
+                c.claim,
+                c.measure,
+                c.low,
+                c.median,
+                c.high,
+                c.z.map(|z| format!("{z:.1}")).unwrap_or_else(|| "-".into()),
+                if c.holds { "yes" } else { "no" }
             ));
         }
         s
@@ -318,10 +439,29 @@ impl Characterization {
 
     /// The turn-rate profiles as CSV: `step,t,<condition>...`.
     pub fn turn_profile_csv(&self, dt: f64) -> String {
-        let mut s = format!("step,t,{}\n", self.conditions.iter().map(|c| c.name.replace(' ', "_")).collect::<Vec<_>>().join(","));
-        let n = self.conditions.first().map(|c| c.turn_profile.len()).unwrap_or(0);
+        let mut s = format!(
+            "step,t,{}\n",
+            self.conditions
+                .iter()
+                .map(|c| c.name.replace(' ', "_"))
+                .collect::<Vec<_>>()
+                .join(",")
+        );
+        let n = self
+            .conditions
+            .first()
+            .map(|c| c.turn_profile.len())
+            .unwrap_or(0);
         for k in 0..n {
-            s.push_str(&format!("{k},{:.3},{}\n", k as f64 * dt, self.conditions.iter().map(|c| format!("{:.5}", c.turn_profile[k])).collect::<Vec<_>>().join(",")));
+            s.push_str(&format!(
+                "{k},{:.3},{}\n",
+                k as f64 * dt,
+                self.conditions
+                    .iter()
+                    .map(|c| format!("{:.5}", c.turn_profile[k]))
+                    .collect::<Vec<_>>()
+                    .join(",")
+            ));
         }
         s
     }

@@ -91,7 +91,10 @@ pub enum StudyError {
 
 impl StudyError {
     pub(crate) fn io(path: impl Into<PathBuf>, e: impl std::fmt::Display) -> Self {
-        StudyError::Io { path: path.into(), message: e.to_string() }
+        StudyError::Io {
+            path: path.into(),
+            message: e.to_string(),
+        }
     }
 }
 

@@ -15,7 +15,9 @@ use crate::calibrate::{calibrate, tire_clearance, CalibrateOptions, FollowRow, L
 use crate::Result;
 use rayon::prelude::*;
 use riskfield_cosim::population::{human_f, Population, HUMAN_B, HUMAN_C_FLOOR, HUMAN_F};
-use riskfield_model::{ControlGrid, Course, CourseFile, Model, ObstacleTerm, PathRisk, RiskField, RiskParams, Weights};
+use riskfield_model::{
+    ControlGrid, Course, CourseFile, Model, ObstacleTerm, PathRisk, RiskField, RiskParams, Weights,
+};
 use std::sync::Arc;
 
 /// One condition of a sweep.
@@ -51,16 +53,32 @@ pub struct PathStudy {
 /// The `human` population's median weights A..F (F = phi D with the medians).
 pub fn human_median() -> [f64; 6] {
     let d = 1.416;
-    [0.544, HUMAN_B.0, HUMAN_C_FLOOR, d, 40.782, human_f(HUMAN_F.0, d)]
+    [
+        0.544,
+        HUMAN_B.0,
+        HUMAN_C_FLOOR,
+        d,
+        40.782,
+        human_f(HUMAN_F.0, d),
+    ]
 }
 
 /// 5th / 50th / 95th percentiles of a log-normal with median `m` and 95 % quantile `q95`.
 fn percentiles((m, q95): (f64, f64)) -> [(String, f64); 3] {
-    [("5 %".into(), m * m / q95), ("50 %".into(), m), ("95 %".into(), q95)]
+    [
+        ("5 %".into(), m * m / q95),
+        ("50 %".into(), m),
+        ("95 %".into(), q95),
+    ]
 }
 
 fn path_model(course: &Arc<Course>, w: &[f64]) -> Result<Model> {
-    let field = RiskField::path(course.clone(), ControlGrid::path_default(), 1.2, PathRisk::default())?;
+    let field = RiskField::path(
+        course.clone(),
+        ControlGrid::path_default(),
+        1.2,
+        PathRisk::default(),
+    )?;
     Ok(Model::from_field(field, Weights::new(w.to_vec())?)?)
 }
 
@@ -74,16 +92,32 @@ pub fn path_study(course: &Course, n: usize, seed: u64) -> Result<PathStudy> {
         .enumerate()
         .map(|(i, w)| {
             let p = RiskParams::from_array([w[0], w[1], w[2], w[3], w[4]])?;
-            let m = Model::new(course_arc.clone(), ControlGrid::paper_default(), p, 1.2, ObstacleTerm::Paper)?;
+            let m = Model::new(
+                course_arc.clone(),
+                ControlGrid::paper_default(),
+                p,
+                1.2,
+                ObstacleTerm::Paper,
+            )?;
             Ok(tire_clearance(course, &m, seed ^ (i as u64 + 1)).1)
         })
         .collect();
     let per: Vec<usize> = per.into_iter().collect::<Result<_>>()?;
-    let paper_tires = (per.iter().filter(|&&k| k > 0).count(), per.len(), per.iter().sum());
+    let paper_tires = (
+        per.iter().filter(|&&k| k > 0).count(),
+        per.len(),
+        per.iter().sum(),
+    );
 
     // Human drivers and the following check: the calibration's two checks at the built-in
     // medians.
-    let opts = CalibrateOptions { b_medians: vec![HUMAN_B.0], f_medians: vec![HUMAN_F.0], drivers: n, seed, ..CalibrateOptions::default() };
+    let opts = CalibrateOptions {
+        b_medians: vec![HUMAN_B.0],
+        f_medians: vec![HUMAN_F.0],
+        drivers: n,
+        seed,
+        ..CalibrateOptions::default()
+    };
     let c = calibrate(course, &opts)?;
     let (human_tires, following) = (c.tires[0].clone(), c.following[0].clone());
 
@@ -93,26 +127,57 @@ pub fn path_study(course: &Course, n: usize, seed: u64) -> Result<PathStudy> {
         let mut w = human_median();
         w[1] = b;
         let m = path_model(&course_arc, &w)?;
-        let per: Vec<(f64, usize)> = (0..n).into_par_iter().map(|i| tire_clearance(course, &m, seed ^ (i as u64 + 1))).collect();
+        let per: Vec<(f64, usize)> = (0..n)
+            .into_par_iter()
+            .map(|i| tire_clearance(course, &m, seed ^ (i as u64 + 1)))
+            .collect();
         let mean = per.iter().map(|p| p.0).sum::<f64>() / n as f64;
-        b_sweep.push(SweepRow { label, value: b, measure: mean, bad: per.iter().filter(|p| p.1 > 0).count(), n });
+        b_sweep.push(SweepRow {
+            label,
+            value: b,
+            measure: mean,
+            bad: per.iter().filter(|p| p.1 > 0).count(),
+            n,
+        });
     }
 
     // phi at its percentiles behind the leader (no tires).
-    let bare = Arc::new(Course::new(CourseFile { obstacles: Vec::new(), ..course.to_file() })?);
+    let bare = Arc::new(Course::new(CourseFile {
+        obstacles: Vec::new(),
+        ..course.to_file()
+    })?);
     let leader = Leader::along(&bare, 100.0, 10.0, 150.0)?;
     let mut f_sweep = Vec::new();
     for (label, phi) in percentiles(HUMAN_F) {
         let mut w = human_median();
         w[5] = human_f(phi, w[3]);
         let m = path_model(&bare, &w)?;
-        let per: Vec<(Vec<f64>, bool)> = (0..n).into_par_iter().map(|i| leader.follow(&m, &bare, 60.0, seed ^ (i as u64 + 1))).collect();
+        let per: Vec<(Vec<f64>, bool)> = (0..n)
+            .into_par_iter()
+            .map(|i| leader.follow(&m, &bare, 60.0, seed ^ (i as u64 + 1)))
+            .collect();
         let mut all: Vec<f64> = per.iter().flat_map(|p| p.0.iter().copied()).collect();
         all.sort_by(f64::total_cmp);
-        let med = if all.is_empty() { f64::NAN } else { all[all.len() / 2] };
-        f_sweep.push(SweepRow { label, value: w[5], measure: med, bad: per.iter().filter(|p| p.1).count(), n });
+        let med = if all.is_empty() {
+            f64::NAN
+        } else {
+            all[all.len() / 2]
+        };
+        f_sweep.push(SweepRow {
+            label,
+            value: w[5],
+            measure: med,
+            bad: per.iter().filter(|p| p.1).count(),
+            n,
+        });
     }
-    Ok(PathStudy { paper_tires, human_tires, following, b_sweep, f_sweep })
+    Ok(PathStudy {
+        paper_tires,
+        human_tires,
+        following,
+        b_sweep,
+        f_sweep,
+    })
 }
 
 impl PathStudy {
@@ -142,14 +207,34 @@ impl PathStudy {
         );
         s += "**B**: the `human` median driver with B at its percentiles, mean over trials of the smallest clearance (car body to tire edge):\n\n| B | value | mean smallest clearance (m) | trials touching |\n|:--|--:|--:|--:|\n";
         for r in &self.b_sweep {
-            s += &format!("| {} | {:.1} | {:.3} | {} of {} |\n", r.label, r.value, r.measure, r.bad, r.n);
+            s += &format!(
+                "| {} | {:.1} | {:.3} | {} of {} |\n",
+                r.label, r.value, r.measure, r.bad, r.n
+            );
         }
-        s += &format!("\nHigh B leaves a larger margin: {}.\n\n", if Self::grows(&self.b_sweep) { "yes" } else { "no" });
+        s += &format!(
+            "\nHigh B leaves a larger margin: {}.\n\n",
+            if Self::grows(&self.b_sweep) {
+                "yes"
+            } else {
+                "no"
+            }
+        );
         s += "**F**: the same driver with phi = F/D at its percentiles, behind a 10 m/s leader (time gaps after 60 s):\n\n| phi | F | median time gap (s) | runs with contact |\n|:--|--:|--:|--:|\n";
         for r in &self.f_sweep {
-            s += &format!("| {} | {:.2} | {:.2} | {} of {} |\n", r.label, r.value, r.measure, r.bad, r.n);
+            s += &format!(
+                "| {} | {:.2} | {:.2} | {} of {} |\n",
+                r.label, r.value, r.measure, r.bad, r.n
+            );
         }
-        s += &format!("\nHigh F keeps a longer gap: {}.\n\n", if Self::grows(&self.f_sweep) { "yes" } else { "no" });
+        s += &format!(
+            "\nHigh F keeps a longer gap: {}.\n\n",
+            if Self::grows(&self.f_sweep) {
+                "yes"
+            } else {
+                "no"
+            }
+        );
         let f = &self.following;
         s += &format!(
             "**Following a leader** (the whole `human` population, {} runs behind a 10 m/s leader): median time gap {:.2} s, 5th percentile {:.2} s, 95th percentile {:.2} s, {} runs with contact (human steady-state gaps: medians about 1-2 s).\n",

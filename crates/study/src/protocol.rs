@@ -32,7 +32,10 @@ use riskfield_fit::driving::{samples_from_rows, segment_by_obstacles, wrap_angle
 use riskfield_fit::profile1d::Search;
 use riskfield_fit::trial::{fit_trial, TrialOptions};
 use riskfield_fit::FitOptions;
-use riskfield_model::{propagate, Control, ControlGrid, Course, LogRow, Model, ObstacleTerm, RiskField, RiskParams, Sampler, State, Workspace};
+use riskfield_model::{
+    propagate, Control, ControlGrid, Course, LogRow, Model, ObstacleTerm, RiskField, RiskParams,
+    Sampler, State, Workspace,
+};
 use serde::Serialize;
 
 use crate::{mix_seed, Result, StudyError};
@@ -74,13 +77,21 @@ impl ProtocolOptions {
     /// Checks the settings a trial's evaluation divides by or takes a median over.
     pub fn check(&self) -> Result<()> {
         if self.n_samples == 0 {
-            return Err(StudyError::Invalid("the evaluation needs at least 1 sampled trajectory per trial (--samples), got 0".into()));
+            return Err(StudyError::Invalid(
+                "the evaluation needs at least 1 sampled trajectory per trial (--samples), got 0"
+                    .into(),
+            ));
         }
         if self.window == 0 {
-            return Err(StudyError::Invalid("the smoothing window (--window) must be at least 1 row".into()));
+            return Err(StudyError::Invalid(
+                "the smoothing window (--window) must be at least 1 row".into(),
+            ));
         }
         if !(self.fit_dt.is_finite() && self.fit_dt > 0.0) {
-            return Err(StudyError::Invalid(format!("the fitting step {} s must be positive and finite", self.fit_dt)));
+            return Err(StudyError::Invalid(format!(
+                "the fitting step {} s must be positive and finite",
+                self.fit_dt
+            )));
         }
         Ok(())
     }
@@ -216,12 +227,20 @@ pub struct Split {
 }
 
 /// Thins and segments a trial. `Err(reason)` when it cannot be split.
-pub fn split_trial(course: &Course, id: &str, rows: &[LogRow], opts: &ProtocolOptions) -> std::result::Result<Split, String> {
+pub fn split_trial(
+    course: &Course,
+    id: &str,
+    rows: &[LogRow],
+    opts: &ProtocolOptions,
+) -> std::result::Result<Split, String> {
     let grid = ControlGrid::paper_default();
     let thinned = thin(rows, opts.fit_dt);
     let s = samples_from_rows(&thinned, &grid, opts.window, id).map_err(|e| e.to_string())?;
     let segs = segment_by_obstacles(course, &s.samples);
-    Ok(Split { samples: s.samples, segments: segs.into_iter().map(|g| g.samples).collect() })
+    Ok(Split {
+        samples: s.samples,
+        segments: segs.into_iter().map(|g| g.samples).collect(),
+    })
 }
 
 /// Distance from `p` to the polyline `line` (at least one point).
@@ -234,7 +253,11 @@ pub fn point_polyline_distance(p: [f64; 2], line: &[[f64; 2]]) -> f64 {
         let (a, b) = (w[0], w[1]);
         let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
         let l2 = dx * dx + dy * dy;
-        let t = if l2 > 0.0 { (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / l2).clamp(0.0, 1.0) } else { 0.0 };
+        let t = if l2 > 0.0 {
+            (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / l2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         let d = (p[0] - a[0] - t * dx).hypot(p[1] - a[1] - t * dy);
         best = best.min(d);
     }
@@ -249,7 +272,11 @@ pub fn speed_at(rows: &[LogRow], t: f64) -> Option<f64> {
     }
     let j = rows.partition_point(|r| r.t <= t).clamp(1, rows.len() - 1);
     let (a, b) = (&rows[j - 1], &rows[j]);
-    let w = if b.t > a.t { ((t - a.t) / (b.t - a.t)).clamp(0.0, 1.0) } else { 0.0 };
+    let w = if b.t > a.t {
+        ((t - a.t) / (b.t - a.t)).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     Some(a.state.v + w * (b.state.v - a.state.v))
 }
 
@@ -267,14 +294,25 @@ fn median(v: &mut [f64]) -> f64 {
 pub fn usable_weights(values: &[f64]) -> [f64; 5] {
     let mut w = [0.0; 5];
     for (k, v) in values.iter().take(5).enumerate() {
-        w[k] = if v.is_finite() { v.min(WEIGHT_CAP) } else { WEIGHT_CAP };
+        w[k] = if v.is_finite() {
+            v.min(WEIGHT_CAP)
+        } else {
+            WEIGHT_CAP
+        };
     }
     w
 }
 
 /// Draws `n` trajectories of `steps` steps from `start` in parallel; trajectory `k` uses seed
 /// `mix(seed, k)`. Returns `[x, y, v]` per step (steps + 1 points) and the controls drawn.
-pub fn sample_fan(model: &Model, start: State, dt: f64, steps: usize, n: usize, seed: u64) -> Vec<(Vec<[f64; 3]>, Vec<Control>)> {
+pub fn sample_fan(
+    model: &Model,
+    start: State,
+    dt: f64,
+    steps: usize,
+    n: usize,
+    seed: u64,
+) -> Vec<(Vec<[f64; 3]>, Vec<Control>)> {
     (0..n)
         .into_par_iter()
         .map(|k| {
@@ -297,9 +335,19 @@ pub fn sample_fan(model: &Model, start: State, dt: f64, steps: usize, n: usize, 
 }
 
 /// Evaluates one trial (see the module docs).
-pub fn evaluate_trial(course: &Arc<Course>, input: &TrialInput, index: usize, opts: &ProtocolOptions) -> Result<Outcome> {
+pub fn evaluate_trial(
+    course: &Arc<Course>,
+    input: &TrialInput,
+    index: usize,
+    opts: &ProtocolOptions,
+) -> Result<Outcome> {
     opts.check()?;
-    let skip = |reason: String| Ok(Outcome::Skipped { id: input.id.clone(), reason });
+    let skip = |reason: String| {
+        Ok(Outcome::Skipped {
+            id: input.id.clone(),
+            reason,
+        })
+    };
     if course.obstacles().len() < 3 {
         return Err(StudyError::Invalid(format!(
             "the course has {} obstacles; the protocol fits on two obstacle segments and predicts the rest, so it needs at least 3",
@@ -321,32 +369,75 @@ pub fn evaluate_trial(course: &Arc<Course>, input: &TrialInput, index: usize, op
         ));
     }
     let Some(&first_held) = split.segments[2..].iter().flatten().min() else {
-        return skip("too short: the log ends before the third obstacle segment (no held-out data)".into());
+        return skip(
+            "too short: the log ends before the third obstacle segment (no held-out data)".into(),
+        );
     };
-    let train: Vec<Sample> = split.segments[0].iter().chain(&split.segments[1]).map(|&i| split.samples[i]).collect();
-    let field = RiskField::new(course.clone(), ControlGrid::paper_default(), opts.previews[0], opts.obstacle_term)?;
+    let train: Vec<Sample> = split.segments[0]
+        .iter()
+        .chain(&split.segments[1])
+        .map(|&i| split.samples[i])
+        .collect();
+    let field = RiskField::new(
+        course.clone(),
+        ControlGrid::paper_default(),
+        opts.previews[0],
+        opts.obstacle_term,
+    )?;
     let topts = TrialOptions {
         preview: Search::Grid(opts.previews.clone()),
         width: None,
-        fit: FitOptions { intervals: false, parallel: false, ..FitOptions::default() },
+        fit: FitOptions {
+            intervals: false,
+            parallel: false,
+            ..FitOptions::default()
+        },
     };
     let tf = match fit_trial(&field, &train, &topts, &mut ()) {
         Ok(tf) => tf,
         Err(e) => return skip(format!("the fit on the first two segments failed: {e}")),
     };
     let params = usable_weights(&tf.estimate.values_used());
-    let unidentified = tf.estimate.unidentified().iter().map(|u| u.message.clone()).collect();
-    let model = Model::new(course.clone(), ControlGrid::paper_default(), RiskParams::from_array(params)?, tf.preview, opts.obstacle_term)?;
+    let unidentified = tf
+        .estimate
+        .unidentified()
+        .iter()
+        .map(|u| u.message.clone())
+        .collect();
+    let model = Model::new(
+        course.clone(),
+        ControlGrid::paper_default(),
+        RiskParams::from_array(params)?,
+        tf.preview,
+        opts.obstacle_term,
+    )?;
 
     let start_sample = split.samples[first_held];
     let (t0, start) = (start_sample.t, start_sample.state);
-    let held: Vec<LogRow> = input.rows.iter().filter(|r| r.t >= t0 - 1e-9).copied().collect();
+    let held: Vec<LogRow> = input
+        .rows
+        .iter()
+        .filter(|r| r.t >= t0 - 1e-9)
+        .copied()
+        .collect();
     let line: Vec<[f64; 2]> = held.iter().map(|r| [r.state.x, r.state.y]).collect();
     let t_end = held.last().map(|r| r.t).unwrap_or(t0);
 
-    let h_max = opts.horizons.iter().chain(&opts.speed_horizons).copied().fold(0.0, f64::max);
+    let h_max = opts
+        .horizons
+        .iter()
+        .chain(&opts.speed_horizons)
+        .copied()
+        .fold(0.0, f64::max);
     let steps = (h_max / opts.fit_dt).round() as usize;
-    let fan = sample_fan(&model, start, opts.fit_dt, steps, opts.n_samples, mix_seed(opts.seed, index as u64));
+    let fan = sample_fan(
+        &model,
+        start,
+        opts.fit_dt,
+        steps,
+        opts.n_samples,
+        mix_seed(opts.seed, index as u64),
+    );
     let med: Vec<[f64; 3]> = (0..=steps)
         .map(|s| {
             let col = |c: usize| median(&mut fan.iter().map(|(p, _)| p[s][c]).collect::<Vec<_>>());
@@ -368,29 +459,53 @@ pub fn evaluate_trial(course: &Arc<Course>, input: &TrialInput, index: usize, op
 
     let step_of = |h: f64| ((h / opts.fit_dt).round() as usize).min(steps);
     let within = |h: f64| t0 + h <= t_end + 1e-9;
-    let model_err = opts.horizons.iter().map(|&h| within(h).then(|| point_polyline_distance([med[step_of(h)][0], med[step_of(h)][1]], &line))).collect();
+    let model_err = opts
+        .horizons
+        .iter()
+        .map(|&h| {
+            within(h)
+                .then(|| point_polyline_distance([med[step_of(h)][0], med[step_of(h)][1]], &line))
+        })
+        .collect();
     let base_err = opts
         .horizons
         .iter()
-        .map(|&h| within(h).then(|| {
-            let b = base_at(h);
-            point_polyline_distance([b.x, b.y], &line)
-        }))
+        .map(|&h| {
+            within(h).then(|| {
+                let b = base_at(h);
+                point_polyline_distance([b.x, b.y], &line)
+            })
+        })
         .collect();
-    let model_speed = opts.speed_horizons.iter().map(|&h| speed_at(&held, t0 + h).map(|v| (med[step_of(h)][2] - v).abs())).collect();
-    let baseline_speed = opts.speed_horizons.iter().map(|&h| speed_at(&held, t0 + h).map(|v| (start.v - v).abs())).collect();
+    let model_speed = opts
+        .speed_horizons
+        .iter()
+        .map(|&h| speed_at(&held, t0 + h).map(|v| (med[step_of(h)][2] - v).abs()))
+        .collect();
+    let baseline_speed = opts
+        .speed_horizons
+        .iter()
+        .map(|&h| speed_at(&held, t0 + h).map(|v| (start.v - v).abs()))
+        .collect();
 
     let fan = opts.keep_fans.then(|| {
         let t: Vec<f64> = (0..=steps).map(|s| s as f64 * opts.fit_dt).collect();
         Fan {
-            baseline: t.iter().map(|&h| {
-                let b = base_at(h);
-                [b.x, b.y, b.v]
-            }).collect(),
+            baseline: t
+                .iter()
+                .map(|&h| {
+                    let b = base_at(h);
+                    [b.x, b.y, b.v]
+                })
+                .collect(),
             t,
             samples: fan.iter().map(|(p, _)| p.clone()).collect(),
             median: med.clone(),
-            truth: held.iter().filter(|r| r.t <= t0 + h_max + 1e-9).map(|r| [r.t - t0, r.state.x, r.state.y, r.state.v]).collect(),
+            truth: held
+                .iter()
+                .filter(|r| r.t <= t0 + h_max + 1e-9)
+                .map(|r| [r.t - t0, r.state.x, r.state.y, r.state.v])
+                .collect(),
         }
     });
     Ok(Outcome::Evaluated(Box::new(TrialResult {
@@ -419,16 +534,27 @@ pub fn without_collisions(outcomes: &[Outcome]) -> Vec<Outcome> {
     outcomes
         .iter()
         .map(|o| match o {
-            Outcome::Evaluated(r) if r.collision => Outcome::Skipped { id: r.id.clone(), reason: COLLIDED.into() },
+            Outcome::Evaluated(r) if r.collision => Outcome::Skipped {
+                id: r.id.clone(),
+                reason: COLLIDED.into(),
+            },
             o => o.clone(),
         })
         .collect()
 }
 
 /// Evaluates every trial in parallel, in input order.
-pub fn evaluate_all(course: &Arc<Course>, inputs: &[TrialInput], opts: &ProtocolOptions) -> Result<Vec<Outcome>> {
+pub fn evaluate_all(
+    course: &Arc<Course>,
+    inputs: &[TrialInput],
+    opts: &ProtocolOptions,
+) -> Result<Vec<Outcome>> {
     opts.check()?;
-    inputs.par_iter().enumerate().map(|(i, t)| evaluate_trial(course, t, i, opts)).collect()
+    inputs
+        .par_iter()
+        .enumerate()
+        .map(|(i, t)| evaluate_trial(course, t, i, opts))
+        .collect()
 }
 
 #[cfg(test)]
@@ -446,7 +572,11 @@ mod tests {
     #[test]
     fn thinning_and_speed() {
         let rows: Vec<LogRow> = (0..=120)
-            .map(|k| LogRow { t: k as f64 / 60.0, state: State::new(k as f64, 0.0, k as f64, 0.0), control: Some(Control::new(1.0, 0.0)) })
+            .map(|k| LogRow {
+                t: k as f64 / 60.0,
+                state: State::new(k as f64, 0.0, k as f64, 0.0),
+                control: Some(Control::new(1.0, 0.0)),
+            })
             .collect();
         let t = thin(&rows, 0.1);
         assert_eq!(t.len(), 21);
@@ -458,6 +588,9 @@ mod tests {
 
     #[test]
     fn weights_are_capped() {
-        assert_eq!(usable_weights(&[1.0, f64::INFINITY, 0.0, 5000.0, 2.0]), [1.0, WEIGHT_CAP, 0.0, WEIGHT_CAP, 2.0]);
+        assert_eq!(
+            usable_weights(&[1.0, f64::INFINITY, 0.0, 5000.0, 2.0]),
+            [1.0, WEIGHT_CAP, 0.0, WEIGHT_CAP, 2.0]
+        );
     }
 }

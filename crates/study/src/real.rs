@@ -28,7 +28,10 @@ use riskfield_fit::driving::{samples_from_rows, Group, RoadUsers, Sample};
 use riskfield_fit::profile1d::Search;
 use riskfield_fit::trial::{fit_trial_pooled, TrialFit, TrialOptions};
 use riskfield_fit::FitOptions;
-use riskfield_model::{propagate, Control, ControlGrid, Course, Model, ObstacleTerm, PathRisk, RiskField, RiskKind, Sampler, Scene, State, Traffic, Weights, Workspace};
+use riskfield_model::{
+    propagate, Control, ControlGrid, Course, Model, ObstacleTerm, PathRisk, RiskField, RiskKind,
+    Sampler, Scene, State, Traffic, Weights, Workspace,
+};
 use riskfield_scenario::commonroad::Scenario;
 use riskfield_scenario::real::{road_users, vehicle, HumanVehicle, TargetSpeed};
 
@@ -71,7 +74,14 @@ impl Setup {
     /// both kinds; the models' own default grids are for simulated drivers), the target-speed
     /// rule, tau = 1 s, states smoothed over [`riskfield_fit::smooth::DEFAULT_HALF_WINDOW`].
     pub fn new(kind: RiskKind) -> Self {
-        Setup { kind, grid: real_grid(), target: TargetSpeed::Rule, time_gap: 1.0, window: 1, state_smooth: riskfield_fit::smooth::DEFAULT_HALF_WINDOW }
+        Setup {
+            kind,
+            grid: real_grid(),
+            target: TargetSpeed::Rule,
+            time_gap: 1.0,
+            window: 1,
+            state_smooth: riskfield_fit::smooth::DEFAULT_HALF_WINDOW,
+        }
     }
 
     /// The settings before smoothing and the real-data grid: the kind's default grid, no
@@ -81,7 +91,14 @@ impl Setup {
             RiskKind::Paper => ControlGrid::paper_default(),
             RiskKind::Path => ControlGrid::path_default(),
         };
-        Setup { kind, grid, target: TargetSpeed::Rule, time_gap: 1.0, window: 1, state_smooth: 0.0 }
+        Setup {
+            kind,
+            grid,
+            target: TargetSpeed::Rule,
+            time_gap: 1.0,
+            window: 1,
+            state_smooth: 0.0,
+        }
     }
 }
 
@@ -110,20 +127,50 @@ impl VehicleData {
             .iter()
             .zip(&self.fields)
             .filter(|(s, _)| !s.is_empty())
-            .map(|(s, f)| Group { field: f.clone(), samples: s, users: traffic.map(|t| RoadUsers { traffic: t, skip: Some(self.vehicle.id.as_str()) }) })
+            .map(|(s, f)| Group {
+                field: f.clone(),
+                samples: s,
+                users: traffic.map(|t| RoadUsers {
+                    traffic: t,
+                    skip: Some(self.vehicle.id.as_str()),
+                }),
+            })
             .collect()
     }
 }
 
 /// The field of a course under `setup` for a car of the given size at `preview`.
-pub fn field_for(setup: &Setup, course: Arc<Course>, size: (f64, f64), preview: f64, time_gap: f64) -> Result<RiskField> {
-    let risk = PathRisk { length: size.0, width: size.1, time_gap, ..PathRisk::default() };
-    Ok(RiskField::of_kind(setup.kind, course, setup.grid.clone(), preview, ObstacleTerm::Paper, risk)?)
+pub fn field_for(
+    setup: &Setup,
+    course: Arc<Course>,
+    size: (f64, f64),
+    preview: f64,
+    time_gap: f64,
+) -> Result<RiskField> {
+    let risk = PathRisk {
+        length: size.0,
+        width: size.1,
+        time_gap,
+        ..PathRisk::default()
+    };
+    Ok(RiskField::of_kind(
+        setup.kind,
+        course,
+        setup.grid.clone(),
+        preview,
+        ObstacleTerm::Paper,
+        risk,
+    )?)
 }
 
 /// Vehicle `id` of `scn` as fitting data; `Err(reason)` when it cannot be fitted (fewer than 3
 /// states: a control needs two consecutive states and a fit two samples).
-pub fn vehicle_data(scn: &Scenario, id: &str, setup: &Setup, preview: f64) -> Result<std::result::Result<VehicleData, String>> {
+pub fn vehicle_data(
+    scn: &Scenario,
+    id: &str,
+    setup: &Setup,
+    preview: f64,
+) -> Result<std::result::Result<VehicleData, String>> {
     let v = vehicle(scn, id, setup.target).map_err(StudyError::Scenario)?;
     if v.rows.len() < 3 {
         return Ok(Err(format!("too short: {} state(s); a fit needs at least 3 (controls come from consecutive states)", v.rows.len())));
@@ -138,15 +185,32 @@ pub fn vehicle_data(scn: &Scenario, id: &str, setup: &Setup, preview: f64) -> Re
     let mut fields = Vec::with_capacity(v.segments.len());
     for seg in &v.segments {
         let course = Arc::new(Course::new(seg.course.clone())?);
-        fields.push(field_for(setup, course, (v.length, v.width), preview, setup.time_gap)?);
+        fields.push(field_for(
+            setup,
+            course,
+            (v.length, v.width),
+            preview,
+            setup.time_gap,
+        )?);
     }
-    Ok(Ok(VehicleData { vehicle: v, by_segment, fields, clipped: smp.clipped }))
+    Ok(Ok(VehicleData {
+        vehicle: v,
+        by_segment,
+        fields,
+        clipped: smp.clipped,
+    }))
 }
 
 /// Every vehicle of `scn` as fitting data, or the reason it is skipped, in file order.
-pub fn all_vehicles(scn: &Scenario, setup: &Setup, preview: f64) -> Result<Vec<(String, std::result::Result<VehicleData, String>)>> {
+pub fn all_vehicles(
+    scn: &Scenario,
+    setup: &Setup,
+    preview: f64,
+) -> Result<Vec<(String, std::result::Result<VehicleData, String>)>> {
     let ids: Vec<String> = scn.vehicles().map(|o| o.id.clone()).collect();
-    ids.into_iter().map(|id| Ok((id.clone(), vehicle_data(scn, &id, setup, preview)?))).collect()
+    ids.into_iter()
+        .map(|id| Ok((id.clone(), vehicle_data(scn, &id, setup, preview)?)))
+        .collect()
 }
 
 /// The scenario's road users (every obstacle; each vehicle's own track is skipped by its
@@ -157,7 +221,12 @@ pub fn traffic_of(scn: &Scenario) -> Result<Traffic> {
 
 /// One pooled fit of `vehicles` (all their lane segments, one set of weights), among
 /// `traffic` (seen by `path` only).
-pub fn fit_vehicles(vehicles: &[&VehicleData], traffic: Option<&Traffic>, time_gap: Option<&Search>, opts: &TrialOptions) -> Result<TrialFit> {
+pub fn fit_vehicles(
+    vehicles: &[&VehicleData],
+    traffic: Option<&Traffic>,
+    time_gap: Option<&Search>,
+    opts: &TrialOptions,
+) -> Result<TrialFit> {
     let groups: Vec<Group<'_>> = vehicles.iter().flat_map(|v| v.groups(traffic)).collect();
     if groups.is_empty() {
         return Err(StudyError::Invalid("no vehicle with samples to fit".into()));
@@ -176,12 +245,19 @@ pub struct SceneData<'a> {
 }
 
 fn scene_groups<'a>(scenes: &[SceneData<'a>]) -> Vec<Group<'a>> {
-    scenes.iter().flat_map(|s| s.vehicles.iter().flat_map(move |v| v.groups(s.traffic))).collect()
+    scenes
+        .iter()
+        .flat_map(|s| s.vehicles.iter().flat_map(move |v| v.groups(s.traffic)))
+        .collect()
 }
 
 /// One pooled fit across scenes: every lane segment of every vehicle of every scene, each
 /// among its own scene's road users, one set of weights.
-pub fn fit_scenes(scenes: &[SceneData<'_>], time_gap: Option<&Search>, opts: &TrialOptions) -> Result<TrialFit> {
+pub fn fit_scenes(
+    scenes: &[SceneData<'_>],
+    time_gap: Option<&Search>,
+    opts: &TrialOptions,
+) -> Result<TrialFit> {
     let groups = scene_groups(scenes);
     if groups.is_empty() {
         return Err(StudyError::Invalid("no vehicle with samples to fit".into()));
@@ -216,17 +292,34 @@ pub fn score_scenes(scenes: &[SceneData<'_>], fit: &TrialFit) -> Result<Score> {
         })
         .collect::<std::result::Result<_, riskfield_model::ModelError>>()?;
     if groups.is_empty() {
-        return Err(StudyError::Invalid("no vehicle with samples to score".into()));
+        return Err(StudyError::Invalid(
+            "no vehicle with samples to score".into(),
+        ));
     }
     let data = riskfield_fit::driving::build_dataset_groups(&groups, true)?;
     let w = usable(&fit.estimate.values_used());
-    let loglik = riskfield_fit::problem::observed_log_probs(&data, &w).iter().sum();
-    Ok(Score { samples: data.len(), loglik, uniform: -data.uniform_nll() })
+    let loglik = riskfield_fit::problem::observed_log_probs(&data, &w)
+        .iter()
+        .sum();
+    Ok(Score {
+        samples: data.len(),
+        loglik,
+        uniform: -data.uniform_nll(),
+    })
 }
 
 /// Weights to sample with: those a fit could not bound capped at [`WEIGHT_CAP`].
 pub fn usable(values: &[f64]) -> Vec<f64> {
-    values.iter().map(|v| if v.is_finite() { v.min(WEIGHT_CAP) } else { WEIGHT_CAP }).collect()
+    values
+        .iter()
+        .map(|v| {
+            if v.is_finite() {
+                v.min(WEIGHT_CAP)
+            } else {
+                WEIGHT_CAP
+            }
+        })
+        .collect()
 }
 
 /// How the vehicles are split for [`evaluate`].
@@ -331,8 +424,18 @@ impl Evaluation {
     pub fn summary_markdown(&self) -> String {
         let mut s = String::from("| horizon (s) | vehicles | median model error (m) | median baseline error (m) | model closer |\n|--:|--:|--:|--:|--:|\n");
         for (h, n, m, b, better) in self.summary() {
-            let f = |v: f64| if v.is_finite() { format!("{v:.2}") } else { "-".into() };
-            s.push_str(&format!("| {h} | {n} | {} | {} | {better} of {n} |\n", f(m), f(b)));
+            let f = |v: f64| {
+                if v.is_finite() {
+                    format!("{v:.2}")
+                } else {
+                    "-".into()
+                }
+            };
+            s.push_str(&format!(
+                "| {h} | {n} | {} | {} | {better} of {n} |\n",
+                f(m),
+                f(b)
+            ));
         }
         s
     }
@@ -344,15 +447,34 @@ fn median(v: &mut [f64]) -> f64 {
     }
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
 }
 
 /// Predicts vehicle `v` from its first state with `fit`'s weights (see the module docs).
-pub fn predict(v: &VehicleData, traffic: &Traffic, setup: &Setup, fit: &TrialFit, horizons: &[f64], n: usize, seed: u64, dt: f64) -> Result<Prediction> {
+pub fn predict(
+    v: &VehicleData,
+    traffic: &Traffic,
+    setup: &Setup,
+    fit: &TrialFit,
+    horizons: &[f64],
+    n: usize,
+    seed: u64,
+    dt: f64,
+) -> Result<Prediction> {
     let hv = &v.vehicle;
     let tau = fit.time_gap.as_ref().map_or(setup.time_gap, |t| t.value);
     let course = v.fields[0].course().clone();
-    let field = field_for(setup, course.clone(), (hv.length, hv.width), fit.preview, tau)?;
+    let field = field_for(
+        setup,
+        course.clone(),
+        (hv.length, hv.width),
+        fit.preview,
+        tau,
+    )?;
     let field = field.with_obstacle_diameter(fit.width)?;
     let model = Model::from_field(field, Weights::new(usable(&fit.estimate.values_used()))?)?;
     let start = hv.rows[0].state;
@@ -388,26 +510,51 @@ pub fn predict(v: &VehicleData, traffic: &Traffic, setup: &Setup, fit: &TrialFit
             [median(&mut xs), median(&mut ys)]
         })
         .collect();
-    let rate = if hv.rows.len() > 1 { (hv.rows[1].state.psi - hv.rows[0].state.psi) / (hv.rows[1].t - hv.rows[0].t) } else { 0.0 };
+    let rate = if hv.rows.len() > 1 {
+        (hv.rows[1].state.psi - hv.rows[0].state.psi) / (hv.rows[1].t - hv.rows[0].t)
+    } else {
+        0.0
+    };
     let base = |h: f64| propagate(&start, Control::new(0.0, rate), h);
-    let truth_at = |h: f64| hv.rows.iter().find(|r| (r.t - (t0 + h)).abs() < 1e-6 * dt.max(1.0)).map(|r| [r.state.x, r.state.y]);
+    let truth_at = |h: f64| {
+        hv.rows
+            .iter()
+            .find(|r| (r.t - (t0 + h)).abs() < 1e-6 * dt.max(1.0))
+            .map(|r| [r.state.x, r.state.y])
+    };
     let errors = horizons
         .iter()
         .map(|&h| {
             truth_at(h).map(|p| {
                 let m = med[((h / dt).round() as usize).min(steps)];
                 let b = base(h);
-                ((m[0] - p[0]).hypot(m[1] - p[1]), (b.x - p[0]).hypot(b.y - p[1]))
+                (
+                    (m[0] - p[0]).hypot(m[1] - p[1]),
+                    (b.x - p[0]).hypot(b.y - p[1]),
+                )
             })
         })
         .collect();
     Ok(Prediction {
         vehicle: hv.id.clone(),
         errors,
-        samples: fans.iter().map(|f| f.iter().map(|s| [s.x, s.y]).collect()).collect(),
+        samples: fans
+            .iter()
+            .map(|f| f.iter().map(|s| [s.x, s.y]).collect())
+            .collect(),
         median: med,
-        baseline: (0..=steps).map(|i| { let b = base(i as f64 * dt); [b.x, b.y] }).collect(),
-        truth: hv.rows.iter().filter(|r| r.t <= t0 + h_max + 1e-9).map(|r| [r.state.x, r.state.y]).collect(),
+        baseline: (0..=steps)
+            .map(|i| {
+                let b = base(i as f64 * dt);
+                [b.x, b.y]
+            })
+            .collect(),
+        truth: hv
+            .rows
+            .iter()
+            .filter(|r| r.t <= t0 + h_max + 1e-9)
+            .map(|r| [r.state.x, r.state.y])
+            .collect(),
         course: course.centerline().to_vec(),
         lane_changes: hv.lane_changes(),
     })
@@ -416,10 +563,20 @@ pub fn predict(v: &VehicleData, traffic: &Traffic, setup: &Setup, fit: &TrialFit
 /// Fits on some vehicles of `scn` and predicts the others (see the module docs).
 pub fn evaluate(scn: &Scenario, opts: &EvalOptions) -> Result<Evaluation> {
     if opts.n_samples == 0 {
-        return Err(StudyError::Invalid("the evaluation needs at least 1 sampled trajectory per vehicle".into()));
+        return Err(StudyError::Invalid(
+            "the evaluation needs at least 1 sampled trajectory per vehicle".into(),
+        ));
     }
-    if opts.horizons.is_empty() || opts.horizons.iter().any(|h| !(h.is_finite() && *h > 0.0 && *h <= 1e4)) {
-        return Err(StudyError::Invalid(format!("horizons {:?}: each must be a positive number of seconds (at most 10,000)", opts.horizons)));
+    if opts.horizons.is_empty()
+        || opts
+            .horizons
+            .iter()
+            .any(|h| !(h.is_finite() && *h > 0.0 && *h <= 1e4))
+    {
+        return Err(StudyError::Invalid(format!(
+            "horizons {:?}: each must be a positive number of seconds (at most 10,000)",
+            opts.horizons
+        )));
     }
     let first_preview = match &opts.preview {
         Search::Fixed(p) => *p,
@@ -440,7 +597,14 @@ pub fn evaluate(scn: &Scenario, opts: &EvalOptions) -> Result<Evaluation> {
     if usable_v.len() < 2 {
         return Err(StudyError::Invalid(format!("{}: {} vehicle(s) long enough to fit; fitting some and predicting others needs at least 2", scn.path.display(), usable_v.len())));
     }
-    let topts = TrialOptions { preview: opts.preview.clone(), width: None, fit: FitOptions { intervals: false, ..FitOptions::default() } };
+    let topts = TrialOptions {
+        preview: opts.preview.clone(),
+        width: None,
+        fit: FitOptions {
+            intervals: false,
+            ..FitOptions::default()
+        },
+    };
     let mut fits = Vec::new();
     let mut predictions = Vec::new();
     let ids = |vs: &[&VehicleData]| vs.iter().map(|v| v.vehicle.id.clone()).collect::<Vec<_>>();
@@ -450,25 +614,56 @@ pub fn evaluate(scn: &Scenario, opts: &EvalOptions) -> Result<Evaluation> {
             let test: Vec<&VehicleData> = usable_v.iter().skip(1).step_by(2).copied().collect();
             let fit = fit_vehicles(&train, see, opts.time_gap.as_ref(), &topts)?;
             for (k, v) in test.iter().enumerate() {
-                predictions.push(predict(v, &traffic, &opts.setup, &fit, &opts.horizons, opts.n_samples, mix_seed(opts.seed, k as u64), scn.dt)?);
+                predictions.push(predict(
+                    v,
+                    &traffic,
+                    &opts.setup,
+                    &fit,
+                    &opts.horizons,
+                    opts.n_samples,
+                    mix_seed(opts.seed, k as u64),
+                    scn.dt,
+                )?);
             }
             fits.push((ids(&train), fit));
         }
         FitOn::AllButOne => {
             for (k, v) in usable_v.iter().enumerate() {
-                let train: Vec<&VehicleData> = usable_v.iter().enumerate().filter(|(j, _)| *j != k).map(|(_, v)| *v).collect();
+                let train: Vec<&VehicleData> = usable_v
+                    .iter()
+                    .enumerate()
+                    .filter(|(j, _)| *j != k)
+                    .map(|(_, v)| *v)
+                    .collect();
                 let fit = fit_vehicles(&train, see, opts.time_gap.as_ref(), &topts)?;
-                predictions.push(predict(v, &traffic, &opts.setup, &fit, &opts.horizons, opts.n_samples, mix_seed(opts.seed, k as u64), scn.dt)?);
+                predictions.push(predict(
+                    v,
+                    &traffic,
+                    &opts.setup,
+                    &fit,
+                    &opts.horizons,
+                    opts.n_samples,
+                    mix_seed(opts.seed, k as u64),
+                    scn.dt,
+                )?);
                 fits.push((ids(&train), fit));
             }
         }
     }
-    Ok(Evaluation { fits, predictions, skipped, horizons: opts.horizons.clone() })
+    Ok(Evaluation {
+        fits,
+        predictions,
+        skipped,
+        horizons: opts.horizons.clone(),
+    })
 }
 
 /// The lanelets' bounds, for drawing.
 pub fn lanelet_edges(scn: &Scenario) -> Vec<Vec<[f64; 2]>> {
-    scn.lanelets.iter().flat_map(|l| [l.left.clone(), l.right.clone()]).collect()
+    scn.lanelets
+        .iter()
+        .flat_map(|l| [l.left.clone(), l.right.clone()])
+        .collect()
 }
 
 /// Draws prediction `k` of `ev` on the lanelets of `scn` (PNG and SVG beside `stem`).
@@ -476,7 +671,12 @@ pub fn fan_figure(scn: &Scenario, ev: &Evaluation, k: usize, stem: &std::path::P
     let p = &ev.predictions[k];
     let h = ev.horizons.iter().copied().fold(0.0, f64::max);
     let plot = riskfield_plot::FanPlot {
-        title: format!("{} vehicle {}: {} samples from its first state, {h} s", scn.benchmark_id, p.vehicle, p.samples.len()),
+        title: format!(
+            "{} vehicle {}: {} samples from its first state, {h} s",
+            scn.benchmark_id,
+            p.vehicle,
+            p.samples.len()
+        ),
         centerline: p.course.clone(),
         lane_edges: lanelet_edges(scn),
         obstacles: Vec::new(),
@@ -491,7 +691,8 @@ pub fn fan_figure(scn: &Scenario, ev: &Evaluation, k: usize, stem: &std::path::P
         std::fs::create_dir_all(d).map_err(|e| StudyError::io(d, e))?;
     }
     for ext in ["png", "svg"] {
-        riskfield_plot::fan_plot(&plot, &stem.with_extension(ext), (1100, 800)).map_err(|e| StudyError::Invalid(e.to_string()))?;
+        riskfield_plot::fan_plot(&plot, &stem.with_extension(ext), (1100, 800))
+            .map_err(|e| StudyError::Invalid(e.to_string()))?;
     }
     Ok(())
 }
@@ -500,7 +701,12 @@ pub fn fan_figure(scn: &Scenario, ev: &Evaluation, k: usize, stem: &std::path::P
 /// of those with one (a typical vehicle, not the best), else the first.
 pub fn typical(ev: &Evaluation) -> usize {
     let k = ev.horizons.len() - 1;
-    let mut with: Vec<(f64, usize)> = ev.predictions.iter().enumerate().filter_map(|(i, p)| p.errors[k].map(|e| (e.0, i))).collect();
+    let mut with: Vec<(f64, usize)> = ev
+        .predictions
+        .iter()
+        .enumerate()
+        .filter_map(|(i, p)| p.errors[k].map(|e| (e.0, i)))
+        .collect();
     with.sort_by(|a, b| a.0.total_cmp(&b.0));
     with.get(with.len() / 2).map_or(0, |x| x.1)
 }
@@ -521,7 +727,11 @@ fn fmt(v: Option<f64>) -> String {
 /// The study's "real drivers" section on the CommonRoad `files` (fits of every vehicle under
 /// both models, the pooled weights, prediction errors against the baseline at 1, 2, 4 s with
 /// the half split, one fan figure); figures go under `out/fig`.
-pub fn study_section(files: &[std::path::PathBuf], seed: u64, out: &std::path::Path) -> Result<Section> {
+pub fn study_section(
+    files: &[std::path::PathBuf],
+    seed: u64,
+    out: &std::path::Path,
+) -> Result<Section> {
     use riskfield_fit::report::ParamsTable;
     let kinds = [RiskKind::Paper, RiskKind::Path];
     let horizons = vec![1.0, 2.0, 4.0];
@@ -532,7 +742,10 @@ pub fn study_section(files: &[std::path::PathBuf], seed: u64, out: &std::path::P
     let mut worse = Vec::new();
     let mut states = 0;
     let mut changes = 0;
-    let scns: Vec<Scenario> = files.iter().map(|f| riskfield_scenario::commonroad::read(f)).collect::<std::result::Result<_, _>>()?;
+    let scns: Vec<Scenario> = files
+        .iter()
+        .map(|f| riskfield_scenario::commonroad::read(f))
+        .collect::<std::result::Result<_, _>>()?;
     for kind in kinds {
         let names: &[&str] = kind.weight_names();
         let mut own: Vec<Vec<Option<f64>>> = Vec::new();
@@ -546,30 +759,90 @@ pub fn study_section(files: &[std::path::PathBuf], seed: u64, out: &std::path::P
                 states += scn.vehicle_states();
                 changes += ok.iter().map(|v| v.vehicle.lane_changes()).sum::<usize>();
             }
-            let topts = TrialOptions { preview: Search::paper_previews(), width: None, fit: FitOptions { intervals: false, ..FitOptions::default() } };
+            let topts = TrialOptions {
+                preview: Search::paper_previews(),
+                width: None,
+                fit: FitOptions {
+                    intervals: false,
+                    ..FitOptions::default()
+                },
+            };
             let pooled = fit_vehicles(&ok, see, None, &topts)?;
-            let w: Vec<String> = (0..6).map(|k| if k < names.len() { fmt(pooled.estimate.weights[k].value) } else { "".into() }).collect();
-            pooled_md.push_str(&format!("| {} | `{}` | {} | {} | {} | {} |\n", scn.benchmark_id, kind.name(), ok.len(), pooled.estimate.samples, pooled.preview, w.join(" | ")));
-            let one = TrialOptions { fit: FitOptions { parallel: false, ..topts.fit.clone() }, ..topts.clone() };
+            let w: Vec<String> = (0..6)
+                .map(|k| {
+                    if k < names.len() {
+                        fmt(pooled.estimate.weights[k].value)
+                    } else {
+                        "".into()
+                    }
+                })
+                .collect();
+            pooled_md.push_str(&format!(
+                "| {} | `{}` | {} | {} | {} | {} |\n",
+                scn.benchmark_id,
+                kind.name(),
+                ok.len(),
+                pooled.estimate.samples,
+                pooled.preview,
+                w.join(" | ")
+            ));
+            let one = TrialOptions {
+                fit: FitOptions {
+                    parallel: false,
+                    ..topts.fit.clone()
+                },
+                ..topts.clone()
+            };
             let fits: Vec<Option<Vec<Option<f64>>>> = ok
                 .par_iter()
                 .filter(|v| v.vehicle.rows.len() >= 10)
-                .map(|v| fit_vehicles(&[v], see, None, &one).ok().map(|t| t.estimate.weights.iter().map(|w| w.value.filter(|x| x.is_finite())).collect()))
+                .map(|v| {
+                    fit_vehicles(&[v], see, None, &one).ok().map(|t| {
+                        t.estimate
+                            .weights
+                            .iter()
+                            .map(|w| w.value.filter(|x| x.is_finite()))
+                            .collect()
+                    })
+                })
                 .collect();
             own.extend(fits.into_iter().flatten());
-            let eopts = EvalOptions { setup, preview: Search::paper_previews(), time_gap: None, horizons: horizons.clone(), n_samples: 100, seed, fit_on: FitOn::Half };
+            let eopts = EvalOptions {
+                setup,
+                preview: Search::paper_previews(),
+                time_gap: None,
+                horizons: horizons.clone(),
+                n_samples: 100,
+                seed,
+                fit_on: FitOn::Half,
+            };
             let ev = evaluate(scn, &eopts)?;
             for (h, n, m, b, better) in ev.summary() {
                 if n == 0 {
-                    err_md.push_str(&format!("| {} | `{}` | {h} | 0 | - | - | (no track this long) |\n", scn.benchmark_id, kind.name()));
+                    err_md.push_str(&format!(
+                        "| {} | `{}` | {h} | 0 | - | - | (no track this long) |\n",
+                        scn.benchmark_id,
+                        kind.name()
+                    ));
                     continue;
                 }
-                err_md.push_str(&format!("| {} | `{}` | {h} | {n} | {m:.2} | {b:.2} | {better} of {n} |\n", scn.benchmark_id, kind.name()));
+                err_md.push_str(&format!(
+                    "| {} | `{}` | {h} | {n} | {m:.2} | {b:.2} | {better} of {n} |\n",
+                    scn.benchmark_id,
+                    kind.name()
+                ));
                 if m > b {
-                    worse.push(format!("{} `{}` at {h} s ({m:.2} m against {b:.2} m)", scn.benchmark_id, kind.name()));
+                    worse.push(format!(
+                        "{} `{}` at {h} s ({m:.2} m against {b:.2} m)",
+                        scn.benchmark_id,
+                        kind.name()
+                    ));
                 }
             }
-            if kind == RiskKind::Path && scn.benchmark_id.starts_with("USA_US101-4") && !ev.predictions.is_empty() {
+            if kind == RiskKind::Path
+                && scn.benchmark_id.starts_with("USA_US101-4")
+                && !ev.predictions.is_empty()
+            {
                 let k = typical(&ev);
                 let rel = format!("fig/real-fan-{}", ev.predictions[k].vehicle);
                 fan_figure(scn, &ev, k, &out.join(&rel))?;
@@ -586,14 +859,22 @@ pub fn study_section(files: &[std::path::PathBuf], seed: u64, out: &std::path::P
     );
     md.push_str("Weights of the vehicles' own fits (5th, 50th, 95th percentiles; a weight a fit does not identify is left out of its column):\n\n");
     md.push_str(&weights_md);
-    md.push_str("\nPooled fits (one set of weights per scenario and model; `-`: not identified):\n\n");
+    md.push_str(
+        "\nPooled fits (one set of weights per scenario and model; `-`: not identified):\n\n",
+    );
     md.push_str(&pooled_md);
     md.push_str("\nPrediction from each vehicle's first state: weights pooled over alternate vehicles (1st, 3rd, ...), the others predicted with 100 samples among the recorded traffic. Error: distance from the median sampled point to the recorded position at the horizon; baseline: constant speed and constant turn rate (the first recorded step's).\n\n");
     md.push_str(&err_md);
     if worse.is_empty() {
         md.push_str("\nThe model's median error is below the baseline's everywhere here.\n");
     } else {
-        md.push_str(&format!("\n**Where the model does worse than the baseline** (median error): {}.\n", worse.join("; ")));
+        md.push_str(&format!(
+            "\n**Where the model does worse than the baseline** (median error): {}.\n",
+            worse.join("; ")
+        ));
     }
-    Ok(Section { markdown: md, figures })
+    Ok(Section {
+        markdown: md,
+        figures,
+    })
 }

@@ -42,7 +42,9 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use riskfield_cosim::replay::{Episode, Rollout};
 use riskfield_cosim::ReplayPose;
-use riskfield_model::{propagate, Control, Course, Model, RiskKind, Sampler, Scene, State, Weights, Workspace};
+use riskfield_model::{
+    propagate, Control, Course, Model, RiskKind, Sampler, Scene, State, Weights, Workspace,
+};
 use riskfield_scenario::commonroad::{Lanelet, Scenario};
 use riskfield_scenario::import::{nav_angle, NetPlan};
 use riskfield_scenario::real::{occupied_lanelets, road_users, vehicle, TargetSpeed};
@@ -79,7 +81,14 @@ pub enum RealismModel {
 
 impl RealismModel {
     /// All six, in the leaderboard's default order.
-    pub const ALL: [RealismModel; 6] = [Self::RiskfieldPath, Self::RiskfieldPaper, Self::Krauss, Self::Idm, Self::Sl2015, Self::ConstVelocity];
+    pub const ALL: [RealismModel; 6] = [
+        Self::RiskfieldPath,
+        Self::RiskfieldPaper,
+        Self::Krauss,
+        Self::Idm,
+        Self::Sl2015,
+        Self::ConstVelocity,
+    ];
 
     /// The name on the command line and in tables.
     pub fn name(self) -> &'static str {
@@ -108,9 +117,20 @@ impl RealismModel {
 impl std::str::FromStr for RealismModel {
     type Err = String;
     fn from_str(s: &str) -> std::result::Result<Self, String> {
-        Self::ALL.iter().copied().find(|m| m.name() == s).ok_or_else(|| {
-            format!("unknown model {s:?} (expected {})", Self::ALL.iter().map(|m| m.name()).collect::<Vec<_>>().join(", "))
-        })
+        Self::ALL
+            .iter()
+            .copied()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| {
+                format!(
+                    "unknown model {s:?} (expected {})",
+                    Self::ALL
+                        .iter()
+                        .map(|m| m.name())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            })
     }
 }
 
@@ -131,26 +151,46 @@ pub struct FittedWeights {
 impl FittedWeights {
     /// Reads the weights of fit file text `text` (named `path` in errors).
     pub fn parse(text: &str, path: &std::path::Path) -> Result<FittedWeights> {
-        let v = riskfield_fit::report::parse_fit_file(text, path).map_err(|e| StudyError::Invalid(e.to_string()))?;
+        let v = riskfield_fit::report::parse_fit_file(text, path)
+            .map_err(|e| StudyError::Invalid(e.to_string()))?;
         let bad = |what: String| StudyError::Invalid(format!("{}: {what}", path.display()));
         let mut values = Vec::new();
         for name in ["A", "B", "C", "D", "E", "F"] {
-            let used = v.get("unidentified").and_then(|u| u.as_array()).and_then(|u| u.iter().find(|o| o.get("weight").and_then(|w| w.as_str()) == Some(name))).and_then(|o| o.get("value_used")).and_then(|x| x.as_f64());
+            let used = v
+                .get("unidentified")
+                .and_then(|u| u.as_array())
+                .and_then(|u| {
+                    u.iter()
+                        .find(|o| o.get("weight").and_then(|w| w.as_str()) == Some(name))
+                })
+                .and_then(|o| o.get("value_used"))
+                .and_then(|x| x.as_f64());
             let val = match v.get(name) {
                 Some(x) if x.is_number() => x.as_f64(),
                 Some(x) if x.is_null() => Some(used.unwrap_or(0.0)),
                 None if name == "F" => None,
-                _ => return Err(bad(format!("weight {name} is missing (not a fit of `fit --commonroad --all --risk path`?)"))),
+                _ => {
+                    return Err(bad(format!(
+                    "weight {name} is missing (not a fit of `fit --commonroad --all --risk path`?)"
+                )))
+                }
             };
             if let Some(x) = val {
                 values.push(x);
             }
         }
         if values.len() != 6 {
-            return Err(bad("no weight F: the weights must come from a `--risk path` fit".into()));
+            return Err(bad(
+                "no weight F: the weights must come from a `--risk path` fit".into(),
+            ));
         }
         let num = |k: &str, d: f64| v.get(k).and_then(|x| x.as_f64()).unwrap_or(d);
-        Ok(FittedWeights { values: usable(&values), preview: num("preview", 1.2), time_gap: num("time_gap", 1.0), obstacle_width: num("obstacle_width", 0.3) })
+        Ok(FittedWeights {
+            values: usable(&values),
+            preview: num("preview", 1.2),
+            time_gap: num("time_gap", 1.0),
+            obstacle_width: num("obstacle_width", 0.3),
+        })
     }
 }
 
@@ -214,21 +254,52 @@ pub fn episodes(scn: &Scenario, horizon: f64) -> Vec<EpisodeData> {
             continue;
         }
         let rows = riskfield_scenario::real::rows_of(o, scn.dt);
-        let recorded: Vec<[f64; 4]> = rows[..=n].iter().map(|r| [r.state.x, r.state.y, r.state.psi, r.state.v]).collect();
+        let recorded: Vec<[f64; 4]> = rows[..=n]
+            .iter()
+            .map(|r| [r.state.x, r.state.y, r.state.psi, r.state.v])
+            .collect();
         let mut other_ids = Vec::new();
         let mut others = vec![Vec::new(); n + 1];
         for p in scn.obstacles.iter().filter(|p| p.id != o.id) {
             let who = other_ids.len();
             other_ids.push(p.id.clone());
             for (j, slot) in others.iter_mut().enumerate() {
-                let st = if p.dynamic { p.states.iter().find(|s| s.step == s0 + j as i64) } else { p.states.first() };
+                let st = if p.dynamic {
+                    p.states.iter().find(|s| s.step == s0 + j as i64)
+                } else {
+                    p.states.first()
+                };
                 if let Some(s) = st {
-                    slot.push(Other { who, x: s.x, y: s.y, psi: s.psi, v: s.v, length: p.length, width: p.width });
+                    slot.push(Other {
+                        who,
+                        x: s.x,
+                        y: s.y,
+                        psi: s.psi,
+                        v: s.v,
+                        length: p.length,
+                        width: p.width,
+                    });
                 }
             }
         }
-        let lanelets = occupied_lanelets(scn, &recorded.iter().map(|r| (r[0], r[1], r[2])).collect::<Vec<_>>());
-        out.push(EpisodeData { id: o.id.clone(), dt: scn.dt, t0: s0 as f64 * scn.dt, recorded, length: o.length, width: o.width, other_ids, others, lanelets });
+        let lanelets = occupied_lanelets(
+            scn,
+            &recorded
+                .iter()
+                .map(|r| (r[0], r[1], r[2]))
+                .collect::<Vec<_>>(),
+        );
+        out.push(EpisodeData {
+            id: o.id.clone(),
+            dt: scn.dt,
+            t0: s0 as f64 * scn.dt,
+            recorded,
+            length: o.length,
+            width: o.width,
+            other_ids,
+            others,
+            lanelets,
+        });
     }
     out
 }
@@ -259,13 +330,22 @@ impl EpisodeData {
                     .collect()
             })
             .collect();
-        Episode { id: self.id.clone(), start: State::new(r[0], r[1], r[3], r[2]), length: self.length, width: self.width, route: plan.route(&self.lanelets), frames }
+        Episode {
+            id: self.id.clone(),
+            start: State::new(r[0], r[1], r[3], r[2]),
+            length: self.length,
+            width: self.width,
+            route: plan.route(&self.lanelets),
+            frames,
+        }
     }
 }
 
 /// The recorded track as a rollout.
 pub fn recorded_rollout(ep: &EpisodeData) -> Rollout {
-    Rollout { states: ep.recorded.clone() }
+    Rollout {
+        states: ep.recorded.clone(),
+    }
 }
 
 /// Constant speed and heading from the first state.
@@ -276,7 +356,11 @@ pub fn const_velocity(ep: &EpisodeData) -> Rollout {
         states: (0..=ep.steps())
             .map(|j| {
                 // Straight on at the first speed (`propagate` over a zero step is not the start).
-                let s = if j == 0 { s0 } else { propagate(&s0, Control::new(0.0, 0.0), j as f64 * ep.dt) };
+                let s = if j == 0 {
+                    s0
+                } else {
+                    propagate(&s0, Control::new(0.0, 0.0), j as f64 * ep.dt)
+                };
                 [s.x, s.y, s.psi, s0.v]
             })
             .collect(),
@@ -285,16 +369,28 @@ pub fn const_velocity(ep: &EpisodeData) -> Rollout {
 
 /// `n` rollouts of a risk-field model on episode `ep` of `scn` (see the module docs):
 /// `kind` `path` with `w`, or `paper` with Table 1's medians and preview 1.2 s.
-pub fn riskfield_rollouts(scn: &Scenario, ep: &EpisodeData, kind: RiskKind, w: Option<&FittedWeights>, n: usize, seed: u64) -> Result<Vec<Rollout>> {
+pub fn riskfield_rollouts(
+    scn: &Scenario,
+    ep: &EpisodeData,
+    kind: RiskKind,
+    w: Option<&FittedWeights>,
+    n: usize,
+    seed: u64,
+) -> Result<Vec<Rollout>> {
     let hv = vehicle(scn, &ep.id, TargetSpeed::Rule).map_err(StudyError::Scenario)?;
     let setup = Setup::new(kind);
     let course = std::sync::Arc::new(Course::new(hv.segments[0].course.clone())?);
     let (weights, preview, tau, width) = match (kind, w) {
         (RiskKind::Path, Some(w)) => (w.values.clone(), w.preview, w.time_gap, w.obstacle_width),
-        (RiskKind::Path, None) => return Err(StudyError::Invalid("riskfield-path needs fitted weights (--weights fit.json)".into())),
+        (RiskKind::Path, None) => {
+            return Err(StudyError::Invalid(
+                "riskfield-path needs fitted weights (--weights fit.json)".into(),
+            ))
+        }
         (RiskKind::Paper, _) => (vec![0.544, 16.349, 0.0, 1.416, 40.782], 1.2, 1.0, 0.3),
     };
-    let field = field_for(&setup, course, (hv.length, hv.width), preview, tau)?.with_obstacle_diameter(width)?;
+    let field = field_for(&setup, course, (hv.length, hv.width), preview, tau)?
+        .with_obstacle_diameter(width)?;
     let model = Model::from_field(field, Weights::new(weights)?)?;
     let traffic = road_users(scn, Some(&ep.id)).map_err(StudyError::Scenario)?;
     let r = ep.recorded[0];
@@ -329,7 +425,12 @@ pub fn riskfield_rollouts(scn: &Scenario, ep: &EpisodeData, kind: RiskKind, w: O
 fn corners(x: f64, y: f64, psi: f64, l: f64, w: f64) -> [[f64; 2]; 4] {
     let (c, s) = (psi.cos(), psi.sin());
     let (hl, hw) = (0.5 * l, 0.5 * w);
-    [[x + hl * c - hw * s, y + hl * s + hw * c], [x - hl * c - hw * s, y - hl * s + hw * c], [x - hl * c + hw * s, y - hl * s - hw * c], [x + hl * c + hw * s, y + hl * s - hw * c]]
+    [
+        [x + hl * c - hw * s, y + hl * s + hw * c],
+        [x - hl * c - hw * s, y - hl * s + hw * c],
+        [x - hl * c + hw * s, y - hl * s - hw * c],
+        [x + hl * c + hw * s, y + hl * s - hw * c],
+    ]
 }
 
 fn overlap(a: &[[f64; 2]; 4], b: &[[f64; 2]; 4]) -> bool {
@@ -337,7 +438,13 @@ fn overlap(a: &[[f64; 2]; 4], b: &[[f64; 2]; 4]) -> bool {
         for i in 0..4 {
             let (p, q) = (poly[i], poly[(i + 1) % 4]);
             let (nx, ny) = (q[1] - p[1], p[0] - q[0]);
-            let proj = |r: &[[f64; 2]; 4]| r.iter().map(|c| c[0] * nx + c[1] * ny).fold((f64::INFINITY, f64::NEG_INFINITY), |m, v| (m.0.min(v), m.1.max(v)));
+            let proj = |r: &[[f64; 2]; 4]| {
+                r.iter()
+                    .map(|c| c[0] * nx + c[1] * ny)
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |m, v| {
+                        (m.0.min(v), m.1.max(v))
+                    })
+            };
             let (a0, a1) = proj(a);
             let (b0, b1) = proj(b);
             if a1 < b0 || b1 < a0 {
@@ -351,7 +458,11 @@ fn overlap(a: &[[f64; 2]; 4], b: &[[f64; 2]; 4]) -> bool {
 fn point_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
     let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
     let l2 = dx * dx + dy * dy;
-    let t = if l2 > 0.0 { (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / l2).clamp(0.0, 1.0) } else { 0.0 };
+    let t = if l2 > 0.0 {
+        (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     (p[0] - a[0] - t * dx).hypot(p[1] - a[1] - t * dy)
 }
 
@@ -405,7 +516,14 @@ fn lane_offset(lanelets: &[Lanelet], x: f64, y: f64, psi: f64) -> (f64, bool) {
             best_any = near.1;
         }
     }
-    (if best_in.is_finite() { best_in } else { best_any }, on_road)
+    (
+        if best_in.is_finite() {
+            best_in
+        } else {
+            best_any
+        },
+        on_road,
+    )
 }
 
 // ----- features -----
@@ -427,16 +545,76 @@ pub struct Feature {
 
 /// The ten features (see the module docs).
 pub const FEATURES: [Feature; 10] = [
-    Feature { name: "speed", lo: 0.0, hi: 40.0, bins: 20, per_episode: false },
-    Feature { name: "acceleration", lo: -6.0, hi: 6.0, bins: 20, per_episode: false },
-    Feature { name: "yaw_rate", lo: -0.6, hi: 0.6, bins: 20, per_episode: false },
-    Feature { name: "lateral_offset", lo: -2.0, hi: 2.0, bins: 20, per_episode: false },
-    Feature { name: "nearest_distance", lo: 0.0, hi: 40.0, bins: 20, per_episode: false },
-    Feature { name: "time_gap", lo: 0.0, hi: GAP_CAP, bins: 20, per_episode: false },
-    Feature { name: "ttc", lo: 0.0, hi: GAP_CAP, bins: 20, per_episode: false },
-    Feature { name: "collision", lo: 0.0, hi: 1.0, bins: 2, per_episode: true },
-    Feature { name: "offroad", lo: 0.0, hi: 1.0, bins: 2, per_episode: true },
-    Feature { name: "lane_change", lo: 0.0, hi: 1.0, bins: 2, per_episode: true },
+    Feature {
+        name: "speed",
+        lo: 0.0,
+        hi: 40.0,
+        bins: 20,
+        per_episode: false,
+    },
+    Feature {
+        name: "acceleration",
+        lo: -6.0,
+        hi: 6.0,
+        bins: 20,
+        per_episode: false,
+    },
+    Feature {
+        name: "yaw_rate",
+        lo: -0.6,
+        hi: 0.6,
+        bins: 20,
+        per_episode: false,
+    },
+    Feature {
+        name: "lateral_offset",
+        lo: -2.0,
+        hi: 2.0,
+        bins: 20,
+        per_episode: false,
+    },
+    Feature {
+        name: "nearest_distance",
+        lo: 0.0,
+        hi: 40.0,
+        bins: 20,
+        per_episode: false,
+    },
+    Feature {
+        name: "time_gap",
+        lo: 0.0,
+        hi: GAP_CAP,
+        bins: 20,
+        per_episode: false,
+    },
+    Feature {
+        name: "ttc",
+        lo: 0.0,
+        hi: GAP_CAP,
+        bins: 20,
+        per_episode: false,
+    },
+    Feature {
+        name: "collision",
+        lo: 0.0,
+        hi: 1.0,
+        bins: 2,
+        per_episode: true,
+    },
+    Feature {
+        name: "offroad",
+        lo: 0.0,
+        hi: 1.0,
+        bins: 2,
+        per_episode: true,
+    },
+    Feature {
+        name: "lane_change",
+        lo: 0.0,
+        hi: 1.0,
+        bins: 2,
+        per_episode: true,
+    },
 ];
 
 /// The features of one trajectory: `per_step[f][j]` (NaN where undefined: step 0 of
@@ -505,19 +683,51 @@ pub fn measure(scn: &Scenario, ep: &EpisodeData, traj: &Rollout) -> Measured {
         let (tg, ttc) = match leader {
             None => (GAP_CAP, GAP_CAP),
             Some((gap, vl)) => {
-                let tg = if v > 0.1 { (gap / v).min(GAP_CAP) } else { GAP_CAP };
-                let ttc = if v > vl { (gap / (v - vl)).min(GAP_CAP) } else { GAP_CAP };
+                let tg = if v > 0.1 {
+                    (gap / v).min(GAP_CAP)
+                } else {
+                    GAP_CAP
+                };
+                let ttc = if v > vl {
+                    (gap / (v - vl)).min(GAP_CAP)
+                } else {
+                    GAP_CAP
+                };
                 (tg, ttc)
             }
         };
         per_step[5][j] = tg;
         per_step[6][j] = ttc;
     }
-    let states: Vec<(f64, f64, f64)> = traj.states.iter().take(n).map(|s| (s[0], s[1], s[2])).collect();
+    let states: Vec<(f64, f64, f64)> = traj
+        .states
+        .iter()
+        .take(n)
+        .map(|s| (s[0], s[1], s[2]))
+        .collect();
     let lanes = occupied_lanelets(scn, &states);
-    let adjacent = |a: i64, b: i64| scn.lanelet(a).is_some_and(|l| [l.adjacent_left, l.adjacent_right].into_iter().flatten().any(|(id, same)| same && id == b));
-    let lane_changes = lanes.windows(2).filter(|w| w[0] != w[1] && adjacent(w[0], w[1])).count();
-    Measured { per_step, per_episode: [f64::from(u8::from(collided)), f64::from(u8::from(off)), f64::from(u8::from(lane_changes > 0))], lane_changes, distance }
+    let adjacent = |a: i64, b: i64| {
+        scn.lanelet(a).is_some_and(|l| {
+            [l.adjacent_left, l.adjacent_right]
+                .into_iter()
+                .flatten()
+                .any(|(id, same)| same && id == b)
+        })
+    };
+    let lane_changes = lanes
+        .windows(2)
+        .filter(|w| w[0] != w[1] && adjacent(w[0], w[1]))
+        .count();
+    Measured {
+        per_step,
+        per_episode: [
+            f64::from(u8::from(collided)),
+            f64::from(u8::from(off)),
+            f64::from(u8::from(lane_changes > 0)),
+        ],
+        lane_changes,
+        distance,
+    }
 }
 
 fn bin(f: &Feature, v: f64) -> usize {
@@ -545,7 +755,12 @@ pub fn score(scn: &Scenario, ep: &EpisodeData, rollouts: &[Rollout]) -> Vec<(Str
 }
 
 /// [`score`] from measured features (the metric test feeds it synthetic ones).
-pub fn score_measured(ep: &EpisodeData, truth: &Measured, sims: &[Measured], rollouts: &[Rollout]) -> Vec<(String, f64)> {
+pub fn score_measured(
+    ep: &EpisodeData,
+    truth: &Measured,
+    sims: &[Measured],
+    rollouts: &[Rollout],
+) -> Vec<(String, f64)> {
     let mut out = Vec::new();
     let mut liks = Vec::new();
     for (fi, f) in FEATURES.iter().enumerate() {
@@ -556,7 +771,10 @@ pub fn score_measured(ep: &EpisodeData, truth: &Measured, sims: &[Measured], rol
             ll.extend(histogram_loglik(f, &samples, truth.per_episode[k]));
         } else {
             for j in 0..truth.per_step[fi].len() {
-                let samples: Vec<f64> = sims.iter().map(|m| m.per_step[fi].get(j).copied().unwrap_or(f64::NAN)).collect();
+                let samples: Vec<f64> = sims
+                    .iter()
+                    .map(|m| m.per_step[fi].get(j).copied().unwrap_or(f64::NAN))
+                    .collect();
                 ll.extend(histogram_loglik(f, &samples, truth.per_step[fi][j]));
             }
         }
@@ -568,22 +786,43 @@ pub fn score_measured(ep: &EpisodeData, truth: &Measured, sims: &[Measured], rol
         }
     }
     if liks.len() == FEATURES.len() {
-        out.push(("realism".into(), liks.iter().sum::<f64>() / liks.len() as f64));
+        out.push((
+            "realism".into(),
+            liks.iter().sum::<f64>() / liks.len() as f64,
+        ));
     }
     // Displacement.
-    let disp = |r: &Rollout, j: usize| r.states.get(j).map(|s| (s[0] - ep.recorded[j][0]).hypot(s[1] - ep.recorded[j][1]));
+    let disp = |r: &Rollout, j: usize| {
+        r.states
+            .get(j)
+            .map(|s| (s[0] - ep.recorded[j][0]).hypot(s[1] - ep.recorded[j][1]))
+    };
     for h in ADE_HORIZONS {
         let nh = (h / ep.dt).round() as usize;
         if nh > ep.steps() || rollouts.is_empty() {
             continue;
         }
-        let ade: Vec<f64> = rollouts.iter().filter_map(|r| (1..=nh).map(|j| disp(r, j)).collect::<Option<Vec<f64>>>().map(|d| d.iter().sum::<f64>() / nh as f64)).collect();
+        let ade: Vec<f64> = rollouts
+            .iter()
+            .filter_map(|r| {
+                (1..=nh)
+                    .map(|j| disp(r, j))
+                    .collect::<Option<Vec<f64>>>()
+                    .map(|d| d.iter().sum::<f64>() / nh as f64)
+            })
+            .collect();
         let fde: Vec<f64> = rollouts.iter().filter_map(|r| disp(r, nh)).collect();
         if !ade.is_empty() {
-            out.push((format!("ade_{h}s"), ade.iter().sum::<f64>() / ade.len() as f64));
+            out.push((
+                format!("ade_{h}s"),
+                ade.iter().sum::<f64>() / ade.len() as f64,
+            ));
         }
         if !fde.is_empty() {
-            out.push((format!("fde_{h}s"), fde.iter().sum::<f64>() / fde.len() as f64));
+            out.push((
+                format!("fde_{h}s"),
+                fde.iter().sum::<f64>() / fde.len() as f64,
+            ));
         }
     }
     let whole: Vec<f64> = rollouts
@@ -599,17 +838,34 @@ pub fn score_measured(ep: &EpisodeData, truth: &Measured, sims: &[Measured], rol
     }
     // Rates: per rollout, then per vehicle-km in the summary.
     let k = sims.len().max(1) as f64;
-    out.push(("km".into(), sims.iter().map(|m| m.distance).sum::<f64>() / k / 1000.0));
-    out.push(("collisions".into(), sims.iter().map(|m| m.per_episode[0]).sum::<f64>() / k));
-    out.push(("offroad".into(), sims.iter().map(|m| m.per_episode[1]).sum::<f64>() / k));
-    out.push(("lane_changes".into(), sims.iter().map(|m| m.lane_changes as f64).sum::<f64>() / k));
+    out.push((
+        "km".into(),
+        sims.iter().map(|m| m.distance).sum::<f64>() / k / 1000.0,
+    ));
+    out.push((
+        "collisions".into(),
+        sims.iter().map(|m| m.per_episode[0]).sum::<f64>() / k,
+    ));
+    out.push((
+        "offroad".into(),
+        sims.iter().map(|m| m.per_episode[1]).sum::<f64>() / k,
+    ));
+    out.push((
+        "lane_changes".into(),
+        sims.iter().map(|m| m.lane_changes as f64).sum::<f64>() / k,
+    ));
     out
 }
 
 /// The recording's own rates (as `score`'s `km`, `collisions`, `offroad`, `lane_changes`).
 pub fn recorded_scores(scn: &Scenario, ep: &EpisodeData) -> Vec<(String, f64)> {
     let m = measure(scn, ep, &recorded_rollout(ep));
-    vec![("km".into(), m.distance / 1000.0), ("collisions".into(), m.per_episode[0]), ("offroad".into(), m.per_episode[1]), ("lane_changes".into(), m.lane_changes as f64)]
+    vec![
+        ("km".into(), m.distance / 1000.0),
+        ("collisions".into(), m.per_episode[0]),
+        ("offroad".into(), m.per_episode[1]),
+        ("lane_changes".into(), m.lane_changes as f64),
+    ]
 }
 
 /// One row of `scores.csv`.
@@ -653,7 +909,11 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
     }
     let pos = q * (sorted.len() - 1) as f64;
     let (i, f) = (pos.floor() as usize, pos.fract());
-    if i + 1 < sorted.len() { sorted[i] * (1.0 - f) + sorted[i + 1] * f } else { sorted[i] }
+    if i + 1 < sorted.len() {
+        sorted[i] * (1.0 - f) + sorted[i + 1] * f
+    } else {
+        sorted[i]
+    }
 }
 
 /// Means with bootstrap intervals over vehicles (resampled with replacement, [`BOOTSTRAP`]
@@ -686,8 +946,13 @@ pub fn summarize(rows: &[ScoreRow], seed: u64) -> Vec<SummaryRow> {
             }
         }
         let n = by_vehicle.len();
-        let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(seed, models.iter().position(|m| m == model).unwrap_or(0) as u64));
-        let draws: Vec<Vec<usize>> = (0..BOOTSTRAP).map(|_| (0..n).map(|_| rng.gen_range(0..n)).collect()).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(
+            seed,
+            models.iter().position(|m| m == model).unwrap_or(0) as u64,
+        ));
+        let draws: Vec<Vec<usize>> = (0..BOOTSTRAP)
+            .map(|_| (0..n).map(|_| rng.gen_range(0..n)).collect())
+            .collect();
         for metric in &metrics {
             let rate = matches!(metric.as_str(), "collisions" | "offroad" | "lane_changes");
             if metric == "km" {
@@ -706,14 +971,36 @@ pub fn summarize(rows: &[ScoreRow], seed: u64) -> Vec<SummaryRow> {
                         w += 1.0;
                     }
                 }
-                if w > 0.0 { s / w } else { f64::NAN }
+                if w > 0.0 {
+                    s / w
+                } else {
+                    f64::NAN
+                }
             };
             let mean = stat(&mut (0..n));
-            let mut reps: Vec<f64> = draws.iter().map(|d| stat(&mut d.iter().copied())).filter(|v| v.is_finite()).collect();
+            let mut reps: Vec<f64> = draws
+                .iter()
+                .map(|d| stat(&mut d.iter().copied()))
+                .filter(|v| v.is_finite())
+                .collect();
             reps.sort_by(f64::total_cmp);
-            let count = by_vehicle.iter().filter(|v| v.1.contains_key(metric)).count();
-            let name = if rate { format!("{metric}_per_km") } else { metric.clone() };
-            out.push(SummaryRow { model: model.clone(), metric: name, mean, ci_low: quantile(&reps, 0.025), ci_high: quantile(&reps, 0.975), n: count });
+            let count = by_vehicle
+                .iter()
+                .filter(|v| v.1.contains_key(metric))
+                .count();
+            let name = if rate {
+                format!("{metric}_per_km")
+            } else {
+                metric.clone()
+            };
+            out.push(SummaryRow {
+                model: model.clone(),
+                metric: name,
+                mean,
+                ci_low: quantile(&reps, 0.025),
+                ci_high: quantile(&reps, 0.975),
+                n: count,
+            });
         }
     }
     out
@@ -723,7 +1010,10 @@ pub fn summarize(rows: &[ScoreRow], seed: u64) -> Vec<SummaryRow> {
 pub fn scores_csv(rows: &[ScoreRow]) -> String {
     let mut s = String::from("model,scenario,vehicle,metric,value\n");
     for r in rows {
-        s.push_str(&format!("{},{},{},{},{}\n", r.model, r.scenario, r.vehicle, r.metric, r.value));
+        s.push_str(&format!(
+            "{},{},{},{},{}\n",
+            r.model, r.scenario, r.vehicle, r.metric, r.value
+        ));
     }
     s
 }
@@ -732,7 +1022,10 @@ pub fn scores_csv(rows: &[ScoreRow]) -> String {
 pub fn summary_csv(rows: &[SummaryRow]) -> String {
     let mut s = String::from("model,metric,mean,ci_low,ci_high,n\n");
     for r in rows {
-        s.push_str(&format!("{},{},{},{},{},{}\n", r.model, r.metric, r.mean, r.ci_low, r.ci_high, r.n));
+        s.push_str(&format!(
+            "{},{},{},{},{},{}\n",
+            r.model, r.metric, r.mean, r.ci_low, r.ci_high, r.n
+        ));
     }
     s
 }
@@ -742,7 +1035,9 @@ pub fn summary_csv(rows: &[SummaryRow]) -> String {
 pub fn leaderboard_markdown(rows: &[SummaryRow]) -> String {
     let get = |m: &str, k: &str| rows.iter().find(|r| r.model == m && r.metric == k);
     let cell = |m: &str, k: &str, d: usize| match get(m, k) {
-        Some(r) if r.mean.is_finite() => format!("{:.d$} [{:.d$}, {:.d$}]", r.mean, r.ci_low, r.ci_high),
+        Some(r) if r.mean.is_finite() => {
+            format!("{:.d$} [{:.d$}, {:.d$}]", r.mean, r.ci_low, r.ci_high)
+        }
         _ => "-".into(),
     };
     let mut models: Vec<&str> = Vec::new();
@@ -756,14 +1051,28 @@ pub fn leaderboard_markdown(rows: &[SummaryRow]) -> String {
         v(b).total_cmp(&v(a))
     });
     let mut s = String::from("| model | realism | ADE 1 s (m) | ADE 2 s | ADE 4 s | ADE 8 s | FDE 4 s | minADE | collisions / km | off-road / km | lane changes / km |\n|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|\n");
-    for m in models.iter().copied().chain(rows.iter().any(|r| r.model == "recorded").then_some("recorded")) {
+    for m in models.iter().copied().chain(
+        rows.iter()
+            .any(|r| r.model == "recorded")
+            .then_some("recorded"),
+    ) {
         s.push_str(&format!(
             "| {m} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
-            cell(m, "realism", 3), cell(m, "ade_1s", 2), cell(m, "ade_2s", 2), cell(m, "ade_4s", 2), cell(m, "ade_8s", 2), cell(m, "fde_4s", 2), cell(m, "min_ade", 2),
-            cell(m, "collisions_per_km", 2), cell(m, "offroad_per_km", 2), cell(m, "lane_changes_per_km", 2)
+            cell(m, "realism", 3),
+            cell(m, "ade_1s", 2),
+            cell(m, "ade_2s", 2),
+            cell(m, "ade_4s", 2),
+            cell(m, "ade_8s", 2),
+            cell(m, "fde_4s", 2),
+            cell(m, "min_ade", 2),
+            cell(m, "collisions_per_km", 2),
+            cell(m, "offroad_per_km", 2),
+            cell(m, "lane_changes_per_km", 2)
         ));
     }
-    s.push_str("\nPer-feature likelihood exp(mean log-likelihood), mean over vehicles:\n\n| model |");
+    s.push_str(
+        "\nPer-feature likelihood exp(mean log-likelihood), mean over vehicles:\n\n| model |",
+    );
     for f in FEATURES {
         s.push_str(&format!(" {} |", f.name));
     }
@@ -775,7 +1084,10 @@ pub fn leaderboard_markdown(rows: &[SummaryRow]) -> String {
     for m in &models {
         s.push_str(&format!("| {m} |"));
         for f in FEATURES {
-            s.push_str(&format!(" {} |", get(m, &format!("lik_{}", f.name)).map_or("-".into(), |r| format!("{:.3}", r.mean))));
+            s.push_str(&format!(
+                " {} |",
+                get(m, &format!("lik_{}", f.name)).map_or("-".into(), |r| format!("{:.3}", r.mean))
+            ));
         }
         s.push('\n');
     }
@@ -803,7 +1115,12 @@ mod tests {
     fn measured(speed: f64, n: usize, collided: f64) -> Measured {
         let mut per_step = vec![vec![0.0; n + 1]; 7];
         per_step[0] = vec![speed; n + 1];
-        Measured { per_step, per_episode: [collided, 0.0, 0.0], lane_changes: 0, distance: 1000.0 }
+        Measured {
+            per_step,
+            per_episode: [collided, 0.0, 0.0],
+            lane_changes: 0,
+            distance: 1000.0,
+        }
     }
 
     #[test]
@@ -815,17 +1132,38 @@ mod tests {
         let truth = measured(10.0, n, 0.0);
         let mut sims: Vec<Measured> = (0..12).map(|_| measured(10.5, n, 0.0)).collect();
         sims.extend((0..4).map(|_| measured(30.0, n, 1.0)));
-        let rollouts: Vec<Rollout> = (0..16).map(|k| Rollout { states: (0..=n).map(|j| [j as f64, if k < 12 { 0.0 } else { 2.0 }, 0.0, 10.0]).collect() }).collect();
-        let s: HashMap<String, f64> = score_measured(&e, &truth, &sims, &rollouts).into_iter().collect();
-        assert!((s["loglik_speed"] - (12.1f64 / 18.0).ln()).abs() < 1e-12, "{}", s["loglik_speed"]);
+        let rollouts: Vec<Rollout> = (0..16)
+            .map(|k| Rollout {
+                states: (0..=n)
+                    .map(|j| [j as f64, if k < 12 { 0.0 } else { 2.0 }, 0.0, 10.0])
+                    .collect(),
+            })
+            .collect();
+        let s: HashMap<String, f64> = score_measured(&e, &truth, &sims, &rollouts)
+            .into_iter()
+            .collect();
+        assert!(
+            (s["loglik_speed"] - (12.1f64 / 18.0).ln()).abs() < 1e-12,
+            "{}",
+            s["loglik_speed"]
+        );
         // Collision: recorded 0, 12 of 16 rollouts without: p = (12 + 0.1) / (16 + 0.2).
         assert!((s["loglik_collision"] - (12.1f64 / 16.2).ln()).abs() < 1e-12);
         // Every other per-step feature is 0 in all: p = 16.1 / 18.
         assert!((s["lik_acceleration"] - 16.1 / 18.0).abs() < 1e-12);
-        let expect = ((12.1 / 18.0) + 6.0 * (16.1 / 18.0) + 12.1 / 16.2 + 2.0 * (16.1 / 16.2)) / 10.0;
-        assert!((s["realism"] - expect).abs() < 1e-12, "{} vs {expect}", s["realism"]);
+        let expect =
+            ((12.1 / 18.0) + 6.0 * (16.1 / 18.0) + 12.1 / 16.2 + 2.0 * (16.1 / 16.2)) / 10.0;
+        assert!(
+            (s["realism"] - expect).abs() < 1e-12,
+            "{} vs {expect}",
+            s["realism"]
+        );
         // Displacement: 4 of 16 rollouts 2 m off at every step: ADE = FDE = 0.5 m, minADE 0.
-        assert!((s["ade_1s"] - 0.5).abs() < 1e-12 && (s["fde_2s"] - 0.5).abs() < 1e-12 && s["min_ade"] == 0.0);
+        assert!(
+            (s["ade_1s"] - 0.5).abs() < 1e-12
+                && (s["fde_2s"] - 0.5).abs() < 1e-12
+                && s["min_ade"] == 0.0
+        );
         assert!(!s.contains_key("ade_4s"), "a 2 s track has no 4 s ADE");
         assert!((s["collisions"] - 0.25).abs() < 1e-12 && (s["km"] - 1.0).abs() < 1e-12);
     }
@@ -839,8 +1177,18 @@ mod tests {
         assert_eq!(rect_distance(&a, &c), 0.0);
         let rows: Vec<ScoreRow> = (0..10)
             .flat_map(|i| {
-                [("realism", i as f64), ("collisions", if i == 0 { 1.0 } else { 0.0 }), ("km", 0.5)]
-                    .map(|(m, v)| ScoreRow { model: "x".into(), scenario: "s".into(), vehicle: i.to_string(), metric: m.into(), value: v })
+                [
+                    ("realism", i as f64),
+                    ("collisions", if i == 0 { 1.0 } else { 0.0 }),
+                    ("km", 0.5),
+                ]
+                .map(|(m, v)| ScoreRow {
+                    model: "x".into(),
+                    scenario: "s".into(),
+                    vehicle: i.to_string(),
+                    metric: m.into(),
+                    value: v,
+                })
             })
             .collect();
         let s = summarize(&rows, 1);

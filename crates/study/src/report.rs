@@ -16,7 +16,10 @@ pub struct Report {
 impl Report {
     /// An empty report with a title.
     pub fn new(title: &str) -> Report {
-        Report { title: title.into(), ..Report::default() }
+        Report {
+            title: title.into(),
+            ..Report::default()
+        }
     }
 
     /// A fact for the preamble (`- **name**: value`).
@@ -40,7 +43,8 @@ impl Report {
 
     /// A figure: `path` relative to the report's folder, with a caption.
     pub fn figure(&mut self, path: &str, caption: &str) -> &mut Self {
-        self.body.push_str(&format!("![{caption}]({path})\n\n*{caption}*\n\n"));
+        self.body
+            .push_str(&format!("![{caption}]({path})\n\n*{caption}*\n\n"));
         self
     }
 
@@ -67,10 +71,16 @@ mod tests {
     #[test]
     fn renders_in_order() {
         let mut r = Report::new("Study");
-        r.fact("seed", 7).section("Table 2").text("| a |\n|--|\n").figure("fig/x.png", "a fan");
+        r.fact("seed", 7)
+            .section("Table 2")
+            .text("| a |\n|--|\n")
+            .figure("fig/x.png", "a fan");
         let s = r.render();
         assert!(s.starts_with("# Study\n\n- **seed**: 7\n"));
-        let (a, b) = (s.find("## Table 2").unwrap(), s.find("![a fan](fig/x.png)").unwrap());
+        let (a, b) = (
+            s.find("## Table 2").unwrap(),
+            s.find("![a fan](fig/x.png)").unwrap(),
+        );
         assert!(a < b);
     }
 }

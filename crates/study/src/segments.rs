@@ -35,21 +35,40 @@ pub struct SegmentFit {
 
 /// Fits every obstacle segment of every trial without a collision. Segments with fewer
 /// than `opts.min_segment_samples` samples are left out.
-pub fn fit_segments(course: &Arc<Course>, inputs: &[TrialInput], opts: &ProtocolOptions) -> Result<Vec<SegmentFit>> {
-    let field = RiskField::new(course.clone(), ControlGrid::paper_default(), opts.previews[0], opts.obstacle_term)?;
+pub fn fit_segments(
+    course: &Arc<Course>,
+    inputs: &[TrialInput],
+    opts: &ProtocolOptions,
+) -> Result<Vec<SegmentFit>> {
+    let field = RiskField::new(
+        course.clone(),
+        ControlGrid::paper_default(),
+        opts.previews[0],
+        opts.obstacle_term,
+    )?;
     let mut jobs: Vec<(String, usize, Vec<Sample>)> = Vec::new();
     for t in inputs.iter().filter(|t| !t.collision) {
-        let Ok(split) = split_trial(course, &t.id, &t.rows, opts) else { continue };
+        let Ok(split) = split_trial(course, &t.id, &t.rows, opts) else {
+            continue;
+        };
         for (k, seg) in split.segments.iter().enumerate() {
             if seg.len() >= opts.min_segment_samples {
-                jobs.push((t.id.clone(), k + 1, seg.iter().map(|&i| split.samples[i]).collect()));
+                jobs.push((
+                    t.id.clone(),
+                    k + 1,
+                    seg.iter().map(|&i| split.samples[i]).collect(),
+                ));
             }
         }
     }
     let topts = TrialOptions {
         preview: Search::Grid(opts.previews.clone()),
         width: None,
-        fit: FitOptions { intervals: false, parallel: false, ..FitOptions::default() },
+        fit: FitOptions {
+            intervals: false,
+            parallel: false,
+            ..FitOptions::default()
+        },
     };
     jobs.par_iter()
         .map(|(trial, obstacle, samples)| {
@@ -75,5 +94,13 @@ pub fn table1(fits: &[SegmentFit]) -> ParamsTable {
 /// Share of fits whose best preview time is `p`, for each preview of the grid.
 pub fn preview_shares(fits: &[SegmentFit], previews: &[f64]) -> Vec<(f64, f64)> {
     let n = fits.len().max(1) as f64;
-    previews.iter().map(|&p| (p, fits.iter().filter(|f| (f.preview - p).abs() < 1e-9).count() as f64 / n)).collect()
+    previews
+        .iter()
+        .map(|&p| {
+            (
+                p,
+                fits.iter().filter(|f| (f.preview - p).abs() < 1e-9).count() as f64 / n,
+            )
+        })
+        .collect()
 }

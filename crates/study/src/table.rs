@@ -29,8 +29,18 @@ impl Spread {
         }
         v.sort_by(f64::total_cmp);
         let n = v.len();
-        let median = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
-        Some(Spread { min: v[0], median, max: v[n - 1], mean: v.iter().sum::<f64>() / n as f64, n })
+        let median = if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            0.5 * (v[n / 2 - 1] + v[n / 2])
+        };
+        Some(Spread {
+            min: v[0],
+            median,
+            max: v[n - 1],
+            mean: v.iter().sum::<f64>() / n as f64,
+            n,
+        })
     }
 }
 
@@ -55,8 +65,16 @@ pub struct Table2 {
     pub skipped: Vec<(String, String)>,
 }
 
-fn column(results: &[&TrialResult], get: impl Fn(&TrialResult) -> &Vec<Option<f64>>, k: usize) -> Option<Spread> {
-    Spread::of(results.iter().filter_map(|r| get(r).get(k).copied().flatten()))
+fn column(
+    results: &[&TrialResult],
+    get: impl Fn(&TrialResult) -> &Vec<Option<f64>>,
+    k: usize,
+) -> Option<Spread> {
+    Spread::of(
+        results
+            .iter()
+            .filter_map(|r| get(r).get(k).copied().flatten()),
+    )
 }
 
 fn label(h: f64) -> String {
@@ -68,7 +86,9 @@ fn label(h: f64) -> String {
 }
 
 fn cell(s: &Option<Spread>, f: impl Fn(&Spread) -> f64) -> String {
-    s.as_ref().map(|s| format!("{:.3}", f(s))).unwrap_or_else(|| "-".into())
+    s.as_ref()
+        .map(|s| format!("{:.3}", f(s)))
+        .unwrap_or_else(|| "-".into())
 }
 
 impl Table2 {
@@ -91,10 +111,18 @@ impl Table2 {
         Table2 {
             horizons: horizons.to_vec(),
             speed_horizons: speed_horizons.to_vec(),
-            model: (0..horizons.len()).map(|k| column(&results, |r| &r.model, k)).collect(),
-            baseline: (0..horizons.len()).map(|k| column(&results, |r| &r.baseline, k)).collect(),
-            model_speed: (0..speed_horizons.len()).map(|k| column(&results, |r| &r.model_speed, k)).collect(),
-            baseline_speed: (0..speed_horizons.len()).map(|k| column(&results, |r| &r.baseline_speed, k)).collect(),
+            model: (0..horizons.len())
+                .map(|k| column(&results, |r| &r.model, k))
+                .collect(),
+            baseline: (0..horizons.len())
+                .map(|k| column(&results, |r| &r.baseline, k))
+                .collect(),
+            model_speed: (0..speed_horizons.len())
+                .map(|k| column(&results, |r| &r.model_speed, k))
+                .collect(),
+            baseline_speed: (0..speed_horizons.len())
+                .map(|k| column(&results, |r| &r.baseline_speed, k))
+                .collect(),
             evaluated: results.len(),
             skipped,
         }
@@ -105,43 +133,116 @@ impl Table2 {
     pub fn to_markdown(&self) -> String {
         let mut s = String::new();
         let hs: Vec<String> = self.horizons.iter().map(|&h| label(h)).collect();
-        s.push_str(&format!("| deviation (m) | {} | | {} |\n", hs.iter().map(|h| format!("model {h}")).collect::<Vec<_>>().join(" | "), hs.iter().map(|h| format!("baseline {h}")).collect::<Vec<_>>().join(" | ")));
-        s.push_str(&format!("|:--|{}--|{}\n", "--:|".repeat(hs.len()), "--:|".repeat(hs.len())));
+        s.push_str(&format!(
+            "| deviation (m) | {} | | {} |\n",
+            hs.iter()
+                .map(|h| format!("model {h}"))
+                .collect::<Vec<_>>()
+                .join(" | "),
+            hs.iter()
+                .map(|h| format!("baseline {h}"))
+                .collect::<Vec<_>>()
+                .join(" | ")
+        ));
+        s.push_str(&format!(
+            "|:--|{}--|{}\n",
+            "--:|".repeat(hs.len()),
+            "--:|".repeat(hs.len())
+        ));
         type Get = fn(&Spread) -> f64;
-        let rows: [(&str, Get); 3] = [("min", |s| s.min), ("median", |s| s.median), ("max", |s| s.max)];
+        let rows: [(&str, Get); 3] = [
+            ("min", |s| s.min),
+            ("median", |s| s.median),
+            ("max", |s| s.max),
+        ];
         for (name, f) in rows {
             let m: Vec<String> = self.model.iter().map(|c| cell(c, f)).collect();
             let b: Vec<String> = self.baseline.iter().map(|c| cell(c, f)).collect();
-            s.push_str(&format!("| {name} | {} | | {} |\n", m.join(" | "), b.join(" | ")));
+            s.push_str(&format!(
+                "| {name} | {} | | {} |\n",
+                m.join(" | "),
+                b.join(" | ")
+            ));
         }
-        let n: Vec<String> = self.model.iter().map(|c| c.map(|c| c.n).unwrap_or(0).to_string()).collect();
-        s.push_str(&format!("| trials | {} | | {} |\n", n.join(" | "), n.join(" | ")));
+        let n: Vec<String> = self
+            .model
+            .iter()
+            .map(|c| c.map(|c| c.n).unwrap_or(0).to_string())
+            .collect();
+        s.push_str(&format!(
+            "| trials | {} | | {} |\n",
+            n.join(" | "),
+            n.join(" | ")
+        ));
         s.push('\n');
         let vs: Vec<String> = self.speed_horizons.iter().map(|&h| label(h)).collect();
-        s.push_str(&format!("| speed error (m/s) | {} |\n|:--|{}\n", vs.join(" | "), "--:|".repeat(vs.len())));
-        let line = |name: &str, col: &[Option<Spread>], f: Get| format!("| {name} | {} |\n", col.iter().map(|c| cell(c, f)).collect::<Vec<_>>().join(" | "));
+        s.push_str(&format!(
+            "| speed error (m/s) | {} |\n|:--|{}\n",
+            vs.join(" | "),
+            "--:|".repeat(vs.len())
+        ));
+        let line = |name: &str, col: &[Option<Spread>], f: Get| {
+            format!(
+                "| {name} | {} |\n",
+                col.iter()
+                    .map(|c| cell(c, f))
+                    .collect::<Vec<_>>()
+                    .join(" | ")
+            )
+        };
         s.push_str(&line("model, mean", &self.model_speed, |s| s.mean));
         s.push_str(&line("model, median", &self.model_speed, |s| s.median));
         s.push_str(&line("baseline, mean", &self.baseline_speed, |s| s.mean));
-        s.push_str(&line("baseline, median", &self.baseline_speed, |s| s.median));
+        s.push_str(&line("baseline, median", &self.baseline_speed, |s| {
+            s.median
+        }));
         s
     }
 
     /// CSV: `predictor,statistic,<horizon>...` for positions, then `speed_*` rows.
     pub fn to_csv(&self) -> String {
-        let mut s = format!("table,predictor,statistic,{}\n", self.horizons.iter().map(|h| h.to_string()).collect::<Vec<_>>().join(","));
+        let mut s = format!(
+            "table,predictor,statistic,{}\n",
+            self.horizons
+                .iter()
+                .map(|h| h.to_string())
+                .collect::<Vec<_>>()
+                .join(",")
+        );
         type Get = fn(&Spread) -> f64;
-        let stats: [(&str, Get); 4] = [("min", |s| s.min), ("median", |s| s.median), ("max", |s| s.max), ("mean", |s| s.mean)];
-        let fmt = |c: &Option<Spread>, f: Get| c.as_ref().map(|c| f(c).to_string()).unwrap_or_default();
+        let stats: [(&str, Get); 4] = [
+            ("min", |s| s.min),
+            ("median", |s| s.median),
+            ("max", |s| s.max),
+            ("mean", |s| s.mean),
+        ];
+        let fmt =
+            |c: &Option<Spread>, f: Get| c.as_ref().map(|c| f(c).to_string()).unwrap_or_default();
         for (pred, cols) in [("model", &self.model), ("baseline", &self.baseline)] {
             for (name, f) in stats {
-                s.push_str(&format!("position,{pred},{name},{}\n", cols.iter().map(|c| fmt(c, f)).collect::<Vec<_>>().join(",")));
+                s.push_str(&format!(
+                    "position,{pred},{name},{}\n",
+                    cols.iter().map(|c| fmt(c, f)).collect::<Vec<_>>().join(",")
+                ));
             }
         }
-        s.push_str(&format!("table,predictor,statistic,{}\n", self.speed_horizons.iter().map(|h| h.to_string()).collect::<Vec<_>>().join(",")));
-        for (pred, cols) in [("model", &self.model_speed), ("baseline", &self.baseline_speed)] {
+        s.push_str(&format!(
+            "table,predictor,statistic,{}\n",
+            self.speed_horizons
+                .iter()
+                .map(|h| h.to_string())
+                .collect::<Vec<_>>()
+                .join(",")
+        ));
+        for (pred, cols) in [
+            ("model", &self.model_speed),
+            ("baseline", &self.baseline_speed),
+        ] {
             for (name, f) in stats {
-                s.push_str(&format!("speed,{pred},{name},{}\n", cols.iter().map(|c| fmt(c, f)).collect::<Vec<_>>().join(",")));
+                s.push_str(&format!(
+                    "speed,{pred},{name},{}\n",
+                    cols.iter().map(|c| fmt(c, f)).collect::<Vec<_>>().join(",")
+                ));
             }
         }
         s
@@ -150,7 +251,18 @@ impl Table2 {
 
 /// Per-trial results as CSV: id, preview, A..E, then each model and baseline error.
 pub fn trials_csv(outcomes: &[Outcome], horizons: &[f64], speed_horizons: &[f64]) -> String {
-    let mut head = vec!["id".to_string(), "status".into(), "preview".into(), "A".into(), "B".into(), "C".into(), "D".into(), "E".into(), "t0".into(), "held_out".into()];
+    let mut head = vec![
+        "id".to_string(),
+        "status".into(),
+        "preview".into(),
+        "A".into(),
+        "B".into(),
+        "C".into(),
+        "D".into(),
+        "E".into(),
+        "t0".into(),
+        "held_out".into(),
+    ];
     for p in ["model", "baseline"] {
         head.extend(horizons.iter().map(|h| format!("{p}_{h}s")));
     }
@@ -167,15 +279,28 @@ pub fn trials_csv(outcomes: &[Outcome], horizons: &[f64], speed_horizons: &[f64]
                 row.extend(r.params.iter().map(|p| format!("{p:.6}")));
                 row.push(format!("{:.3}", r.t0));
                 row.push(format!("{:.3}", r.held_out));
-                for v in r.model.iter().chain(&r.baseline).chain(&r.model_speed).chain(&r.baseline_speed) {
+                for v in r
+                    .model
+                    .iter()
+                    .chain(&r.baseline)
+                    .chain(&r.model_speed)
+                    .chain(&r.baseline_speed)
+                {
                     row.push(f(v));
                 }
-                row.push(format!("\"{}\"", r.unidentified.join("; ").replace('"', "'")));
+                row.push(format!(
+                    "\"{}\"",
+                    r.unidentified.join("; ").replace('"', "'")
+                ));
                 s.push_str(&(row.join(",") + "\n"));
             }
             Outcome::Skipped { id, reason } => {
                 let empty = head.len() - 3;
-                s.push_str(&format!("{id},skipped,{}\"{}\"\n", ",".repeat(empty), reason.replace('"', "'")));
+                s.push_str(&format!(
+                    "{id},skipped,{}\"{}\"\n",
+                    ",".repeat(empty),
+                    reason.replace('"', "'")
+                ));
             }
         }
     }
@@ -189,7 +314,10 @@ mod tests {
     #[test]
     fn spread_of_values() {
         let s = Spread::of([3.0, 1.0, 2.0, 10.0].into_iter()).unwrap();
-        assert_eq!((s.min, s.median, s.max, s.mean, s.n), (1.0, 2.5, 10.0, 4.0, 4));
+        assert_eq!(
+            (s.min, s.median, s.max, s.mean, s.n),
+            (1.0, 2.5, 10.0, 4.0, 4)
+        );
         assert!(Spread::of(std::iter::empty()).is_none());
     }
 }

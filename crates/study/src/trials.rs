@@ -32,7 +32,10 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 use riskfield_model::features::rect_point_distance;
-use riskfield_model::{propagate, ControlGrid, Course, LogRow, Model, ObstacleTerm, RiskParams, Sampler, State, Workspace};
+use riskfield_model::{
+    propagate, ControlGrid, Course, LogRow, Model, ObstacleTerm, RiskParams, Sampler, State,
+    Workspace,
+};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -49,7 +52,10 @@ pub struct Noise {
 
 impl Default for Noise {
     fn default() -> Self {
-        Noise { pos_sd: 0.02, heading_sd: 0.002 }
+        Noise {
+            pos_sd: 0.02,
+            heading_sd: 0.002,
+        }
     }
 }
 
@@ -62,13 +68,20 @@ impl std::str::FromStr for Noise {
             .collect::<std::result::Result<_, _>>()
             .map_err(|_| format!("noise {s:?}: expected POS_SD,HEADING_SD (two numbers)"))?;
         if v.len() != 2 || v.iter().any(|x| !x.is_finite() || *x < 0.0) {
-            return Err(format!("noise {s:?}: expected two finite, non-negative numbers POS_SD,HEADING_SD"));
+            return Err(format!(
+                "noise {s:?}: expected two finite, non-negative numbers POS_SD,HEADING_SD"
+            ));
         }
         // Noise a log can hold (1e308 once wrote positions of inf).
         if v[0] > 100.0 || v[1] > std::f64::consts::PI {
-            return Err(format!("noise {s:?}: POS_SD at most 100 m and HEADING_SD at most pi rad"));
+            return Err(format!(
+                "noise {s:?}: POS_SD at most 100 m and HEADING_SD at most pi rad"
+            ));
         }
-        Ok(Noise { pos_sd: v[0], heading_sd: v[1] })
+        Ok(Noise {
+            pos_sd: v[0],
+            heading_sd: v[1],
+        })
     }
 }
 
@@ -182,7 +195,11 @@ impl Manifest {
         };
         serde_json::from_str(text.strip_prefix('\u{feff}').unwrap_or(&text))
             .map(Some)
-            .map_err(|e| StudyError::Parse { path, line: e.line(), message: format!("not a trial manifest: {e}") })
+            .map_err(|e| StudyError::Parse {
+                path,
+                line: e.line(),
+                message: format!("not a trial manifest: {e}"),
+            })
     }
 
     /// Writes `DIR/trials.json`.
@@ -214,7 +231,11 @@ pub fn drive_course(model: &Model, dt: f64, max_time: f64, seed: u64) -> (Vec<Lo
     let steps = (max_time / dt).ceil() as usize;
     for s in 0..=steps {
         let u = controls[sampler.sample(model.decide(&state, &mut ws))];
-        rows.push(LogRow { t: s as f64 * dt, state, control: Some(u) });
+        rows.push(LogRow {
+            t: s as f64 * dt,
+            state,
+            control: Some(u),
+        });
         if course.station(state.x, state.y) >= end {
             return (rows, true);
         }
@@ -226,7 +247,9 @@ pub fn drive_course(model: &Model, dt: f64, max_time: f64, seed: u64) -> (Vec<Lo
 /// The continuous trajectory of decision rows (each holding its control for `dt`) sampled at
 /// `rate` Hz, without controls.
 pub fn sample_decisions(decisions: &[LogRow], dt: f64, rate: f64) -> Vec<LogRow> {
-    let Some(last) = decisions.last() else { return Vec::new() };
+    let Some(last) = decisions.last() else {
+        return Vec::new();
+    };
     let t_end = last.t;
     let n = (t_end * rate + 1e-9).floor() as usize;
     (0..=n)
@@ -239,7 +262,11 @@ pub fn sample_decisions(decisions: &[LogRow], dt: f64, rate: f64) -> Vec<LogRow>
                 Some(u) if h > 0.0 => propagate(&d.state, u, h),
                 _ => d.state,
             };
-            LogRow { t, state, control: None }
+            LogRow {
+                t,
+                state,
+                control: None,
+            }
         })
         .collect()
 }
@@ -248,7 +275,13 @@ pub fn sample_decisions(decisions: &[LogRow], dt: f64, rate: f64) -> Vec<LogRow>
 /// time; for logs from other sources such as SUMO's FCD at its step length.
 pub fn resample(rows: &[LogRow], rate: f64) -> Vec<LogRow> {
     if rows.len() < 2 {
-        return rows.iter().map(|r| LogRow { control: None, ..*r }).collect();
+        return rows
+            .iter()
+            .map(|r| LogRow {
+                control: None,
+                ..*r
+            })
+            .collect();
     }
     let (t0, t1) = (rows[0].t, rows[rows.len() - 1].t);
     let n = ((t1 - t0) * rate + 1e-9).floor() as usize;
@@ -265,7 +298,12 @@ pub fn resample(rows: &[LogRow], rate: f64) -> Vec<LogRow> {
             let dpsi = riskfield_fit::driving::wrap_angle(b.state.psi - a.state.psi);
             LogRow {
                 t,
-                state: State::new(l(a.state.x, b.state.x), l(a.state.y, b.state.y), l(a.state.v, b.state.v), a.state.psi + w * dpsi),
+                state: State::new(
+                    l(a.state.x, b.state.x),
+                    l(a.state.y, b.state.y),
+                    l(a.state.v, b.state.v),
+                    a.state.psi + w * dpsi,
+                ),
                 control: None,
             }
         })
@@ -292,7 +330,12 @@ pub fn record(rows: &[LogRow], rate: f64, noise: Noise, seed: u64) -> Vec<LogRow
 
 /// The first obstacle (course file index) that the car's rectangle touches, and when. A
 /// zero-size car is a point moving along straight segments between the rows.
-pub fn first_collision(course: &Course, rows: &[LogRow], length: f64, width: f64) -> Option<(usize, f64)> {
+pub fn first_collision(
+    course: &Course,
+    rows: &[LogRow],
+    length: f64,
+    width: f64,
+) -> Option<(usize, f64)> {
     let r = 0.5 * course.obstacle_diameter();
     let point = length <= 0.0 && width <= 0.0;
     let reach = 0.5 * length.hypot(width) + r + 5.0;
@@ -304,7 +347,10 @@ pub fn first_collision(course: &Course, rows: &[LogRow], length: f64, width: f64
                 continue;
             }
             let d = if point {
-                let next = rows.get(i + 1).map(|n| [n.state.x, n.state.y]).unwrap_or([s.x, s.y]);
+                let next = rows
+                    .get(i + 1)
+                    .map(|n| [n.state.x, n.state.y])
+                    .unwrap_or([s.x, s.y]);
                 crate::protocol::point_polyline_distance(*o, &[[s.x, s.y], next])
             } else {
                 rect_point_distance(dx, dy, s.psi, length, width)
@@ -337,20 +383,37 @@ pub fn generate_model_trials(
     seed: u64,
 ) -> Result<Vec<Trial>> {
     if !(opts.rate.is_finite() && opts.rate > 0.0) {
-        return Err(StudyError::Invalid(format!("rate {} Hz must be a positive number", opts.rate)));
+        return Err(StudyError::Invalid(format!(
+            "rate {} Hz must be a positive number",
+            opts.rate
+        )));
     }
-    let jobs: Vec<(usize, usize)> = (0..drivers.len()).flat_map(|i| (0..trials_per_driver).map(move |j| (i, j))).collect();
+    let jobs: Vec<(usize, usize)> = (0..drivers.len())
+        .flat_map(|i| (0..trials_per_driver).map(move |j| (i, j)))
+        .collect();
     jobs.par_iter()
         .map(|&(i, j)| {
             let d = &drivers[i];
             let params = RiskParams::from_array(d.params)?;
-            let model = Model::new(course.clone(), ControlGrid::paper_default(), params, opts.preview, opts.obstacle_term)?;
+            let model = Model::new(
+                course.clone(),
+                ControlGrid::paper_default(),
+                params,
+                opts.preview,
+                opts.obstacle_term,
+            )?;
             let trial_seed = mix_seed(seed, (1000 * i + j) as u64 * 2);
-            let (decisions, finished) = drive_course(&model, opts.decision_dt, opts.max_time, trial_seed);
+            let (decisions, finished) =
+                drive_course(&model, opts.decision_dt, opts.max_time, trial_seed);
             let mut rows = sample_decisions(&decisions, opts.decision_dt, opts.rate);
             let hit = first_collision(course, &rows, 0.0, 0.0);
-            let car_contact = first_collision(course, &rows, opts.car_length, opts.car_width).is_some();
-            add_noise(&mut rows, opts.noise, mix_seed(seed, (1000 * i + j) as u64 * 2 + 1));
+            let car_contact =
+                first_collision(course, &rows, opts.car_length, opts.car_width).is_some();
+            add_noise(
+                &mut rows,
+                opts.noise,
+                mix_seed(seed, (1000 * i + j) as u64 * 2 + 1),
+            );
             let id = format!("{}-t{}", d.id, j + 1);
             Ok(Trial {
                 entry: TrialEntry {
@@ -386,7 +449,11 @@ pub fn write_trials(dir: &Path, trials: &[Trial], mut manifest: Manifest) -> Res
 
 /// Drivers `d0, d1, ...` with weights drawn from a population (seeded). The trials are the
 /// paper's model: a population with a sixth weight (F, `path`) is refused.
-pub fn draw_drivers(population: &riskfield_cosim::population::Population, n: usize, seed: u64) -> Result<Vec<Driver>> {
+pub fn draw_drivers(
+    population: &riskfield_cosim::population::Population,
+    n: usize,
+    seed: u64,
+) -> Result<Vec<Driver>> {
     population
         .sample(n, seed)
         .into_iter()
@@ -413,7 +480,14 @@ mod tests {
     #[test]
     fn sampled_log_is_the_exact_trajectory() {
         let c = course();
-        let m = Model::new(c, ControlGrid::paper_default(), RiskParams::paper_median(), 1.2, ObstacleTerm::Paper).unwrap();
+        let m = Model::new(
+            c,
+            ControlGrid::paper_default(),
+            RiskParams::paper_median(),
+            1.2,
+            ObstacleTerm::Paper,
+        )
+        .unwrap();
         let (dec, finished) = drive_course(&m, 0.1, 60.0, 3);
         assert!(finished);
         let rows = sample_decisions(&dec, 0.1, 60.0);
@@ -421,7 +495,9 @@ mod tests {
         for (k, d) in dec.iter().enumerate().take(50) {
             let r = rows[6 * k];
             assert!((r.t - d.t).abs() < 1e-9);
-            assert!((r.state.x - d.state.x).abs() < 1e-9 && (r.state.psi - d.state.psi).abs() < 1e-12);
+            assert!(
+                (r.state.x - d.state.x).abs() < 1e-9 && (r.state.psi - d.state.psi).abs() < 1e-12
+            );
         }
         assert!((rows[1].t - 1.0 / 60.0).abs() < 1e-12);
     }
@@ -429,22 +505,48 @@ mod tests {
     #[test]
     fn collision_check_sees_the_footprint() {
         let c = course();
-        let row = |x: f64, y: f64| LogRow { t: 0.0, state: State::new(x, y, 20.0, 0.0), control: None };
-        assert_eq!(first_collision(&c, &[row(198.0, 1.0)], 4.5, 1.8).map(|h| h.0), Some(0));
+        let row = |x: f64, y: f64| LogRow {
+            t: 0.0,
+            state: State::new(x, y, 20.0, 0.0),
+            control: None,
+        };
+        assert_eq!(
+            first_collision(&c, &[row(198.0, 1.0)], 4.5, 1.8).map(|h| h.0),
+            Some(0)
+        );
         assert_eq!(first_collision(&c, &[row(198.0, 1.2)], 4.5, 1.8), None);
         assert_eq!(first_collision(&c, &[row(197.0, 0.0)], 4.5, 1.8), None);
         // A point passing 0.1 m from the centre between two rows collides; 0.2 m does not.
-        assert_eq!(first_collision(&c, &[row(199.0, 0.1), row(201.0, 0.1)], 0.0, 0.0).map(|h| h.0), Some(0));
-        assert_eq!(first_collision(&c, &[row(199.0, 0.2), row(201.0, 0.2)], 0.0, 0.0), None);
+        assert_eq!(
+            first_collision(&c, &[row(199.0, 0.1), row(201.0, 0.1)], 0.0, 0.0).map(|h| h.0),
+            Some(0)
+        );
+        assert_eq!(
+            first_collision(&c, &[row(199.0, 0.2), row(201.0, 0.2)], 0.0, 0.0),
+            None
+        );
     }
 
     #[test]
     fn noise_parses_and_is_seeded() {
         let n: Noise = "0.1,0.01".parse().unwrap();
-        assert_eq!(n, Noise { pos_sd: 0.1, heading_sd: 0.01 });
+        assert_eq!(
+            n,
+            Noise {
+                pos_sd: 0.1,
+                heading_sd: 0.01
+            }
+        );
         assert!("0.1".parse::<Noise>().is_err());
         assert!("-1,0".parse::<Noise>().is_err());
-        let base = vec![LogRow { t: 0.0, state: State::new(0.0, 0.0, 1.0, 0.0), control: None }; 100];
+        let base = vec![
+            LogRow {
+                t: 0.0,
+                state: State::new(0.0, 0.0, 1.0, 0.0),
+                control: None
+            };
+            100
+        ];
         let (mut a, mut b) = (base.clone(), base.clone());
         add_noise(&mut a, n, 5);
         add_noise(&mut b, n, 5);
@@ -456,8 +558,16 @@ mod tests {
     #[test]
     fn resample_interpolates_and_unwraps() {
         let rows = vec![
-            LogRow { t: 0.0, state: State::new(0.0, 0.0, 10.0, 3.1), control: None },
-            LogRow { t: 0.1, state: State::new(1.0, 0.0, 12.0, -3.1), control: None },
+            LogRow {
+                t: 0.0,
+                state: State::new(0.0, 0.0, 10.0, 3.1),
+                control: None,
+            },
+            LogRow {
+                t: 0.1,
+                state: State::new(1.0, 0.0, 12.0, -3.1),
+                control: None,
+            },
         ];
         let r = resample(&rows, 60.0);
         assert_eq!(r.len(), 7);

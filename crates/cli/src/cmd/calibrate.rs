@@ -37,7 +37,10 @@ pub struct Args {
 fn weight(s: &str) -> Result<f64, String> {
     let v = super::common::parse_positive(s)?;
     if v > 1e6 {
-        return Err(format!("{} is more than the 1e6 a weight may be", super::common::cap(s)));
+        return Err(format!(
+            "{} is more than the 1e6 a weight may be",
+            super::common::cap(s)
+        ));
     }
     Ok(v)
 }
@@ -50,21 +53,39 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     let (_, course) = export_course(&a.scenario, &a.out)?;
-    let opts = CalibrateOptions { b_medians: a.b.clone(), f_medians: a.f.clone(), drivers: a.drivers as usize, seed: a.seed, ..CalibrateOptions::default() };
+    let opts = CalibrateOptions {
+        b_medians: a.b.clone(),
+        f_medians: a.f.clone(),
+        drivers: a.drivers as usize,
+        seed: a.seed,
+        ..CalibrateOptions::default()
+    };
     let c = calibrate(&course, &opts)?;
     let md = c.to_markdown();
-    std::fs::write(a.out.join("calibration.md"), &md).with_context(|| format!("{}: cannot write", a.out.display()))?;
-    std::fs::write(a.out.join("calibration.json"), serde_json::to_string_pretty(&c)? + "\n").with_context(|| format!("{}: cannot write", a.out.display()))?;
+    std::fs::write(a.out.join("calibration.md"), &md)
+        .with_context(|| format!("{}: cannot write", a.out.display()))?;
+    std::fs::write(
+        a.out.join("calibration.json"),
+        serde_json::to_string_pretty(&c)? + "\n",
+    )
+    .with_context(|| format!("{}: cannot write", a.out.display()))?;
     print!("{md}");
     let Some(f) = c.f_median else {
-        anyhow::bail!("no candidate F meets the time-gap targets; see {}", a.out.join("calibration.md").display());
+        anyhow::bail!(
+            "no candidate F meets the time-gap targets; see {}",
+            a.out.join("calibration.md").display()
+        );
     };
     let same = c.b_median == HUMAN_B.0 && f == HUMAN_F.0;
     println!(
         "\nthe built-in human population uses B median {} and phi median {}: {}",
         HUMAN_B.0,
         HUMAN_F.0,
-        if same { "the same as this calibration" } else { "this calibration differs" }
+        if same {
+            "the same as this calibration"
+        } else {
+            "this calibration differs"
+        }
     );
     Ok(())
 }

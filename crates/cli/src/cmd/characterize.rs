@@ -2,9 +2,9 @@
 //! and at the 5th / 95th percentile of each of A, B, D, E, with the numbers that test the
 //! paper's claims, and the figures.
 
-use clap::builder::TypedValueParser as _;
 use super::common::parse_seconds;
 use anyhow::Result;
+use clap::builder::TypedValueParser as _;
 use riskfield_model::Course;
 use riskfield_study::characterize::{sweep, Characterization, Quantiles, SweepOptions};
 use riskfield_study::{figures, write_file};
@@ -50,14 +50,29 @@ pub struct Args {
 
 /// Reads the quantiles named by `--params-table`.
 pub fn quantiles(spec: &str) -> Result<Quantiles> {
-    Ok(if spec == "paper" { Quantiles::paper() } else { Quantiles::read(Path::new(spec))? })
+    Ok(if spec == "paper" {
+        Quantiles::paper()
+    } else {
+        Quantiles::read(Path::new(spec))?
+    })
 }
 
 /// Runs the sweep and writes `characterize.md`, `characterize.json`, `turn-profile.csv` and
 /// the figures; returns the result and the figures (relative paths, captions).
-pub fn characterize(a: &Args, course: &Arc<Course>) -> Result<(Characterization, Vec<(String, String)>)> {
+pub fn characterize(
+    a: &Args,
+    course: &Arc<Course>,
+) -> Result<(Characterization, Vec<(String, String)>)> {
     let q = quantiles(&a.params_table)?;
-    let opts = SweepOptions { n: a.n, dt: a.dt, duration: a.duration, lead: a.lead, preview: a.preview, seed: a.seed, ..SweepOptions::default() };
+    let opts = SweepOptions {
+        n: a.n,
+        dt: a.dt,
+        duration: a.duration,
+        lead: a.lead,
+        preview: a.preview,
+        seed: a.seed,
+        ..SweepOptions::default()
+    };
     let course = match a.kernel_width {
         Some(w) => {
             let mut f = course.to_file();
@@ -69,8 +84,14 @@ pub fn characterize(a: &Args, course: &Arc<Course>) -> Result<(Characterization,
     let course = &course;
     let ch = sweep(course, &q, &opts)?;
     write_file(&a.out.join("characterize.md"), ch.to_markdown())?;
-    write_file(&a.out.join("characterize.json"), serde_json::to_string_pretty(&ch)? + "\n")?;
-    write_file(&a.out.join("turn-profile.csv"), ch.turn_profile_csv(opts.dt))?;
+    write_file(
+        &a.out.join("characterize.json"),
+        serde_json::to_string_pretty(&ch)? + "\n",
+    )?;
+    write_file(
+        &a.out.join("turn-profile.csv"),
+        ch.turn_profile_csv(opts.dt),
+    )?;
     figures::characterization_figures(course, &ch, opts.dt, &a.out.join("fig"))?;
     let n = a.n;
     let figs = vec![

@@ -1,9 +1,11 @@
 //! Options and helpers shared by several subcommands.
 
-use anyhow::Result;
 use anyhow::bail;
-use riskfield_model::{ControlGrid, Course, ObstacleTerm, PathRisk, RiskField, RiskKind, Traffic, Weights};
 use anyhow::Context;
+use anyhow::Result;
+use riskfield_model::{
+    ControlGrid, Course, ObstacleTerm, PathRisk, RiskField, RiskKind, Traffic, Weights,
+};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -41,7 +43,8 @@ pub fn failed_drivers() -> usize {
 /// Creates the folders an output file goes into (`--out out/fit.json` in a fresh folder).
 pub fn create_parent(path: &Path) -> Result<()> {
     match path.parent() {
-        Some(dir) if !dir.as_os_str().is_empty() => std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display())),
+        Some(dir) if !dir.as_os_str().is_empty() => std::fs::create_dir_all(dir)
+            .with_context(|| format!("{}: cannot create", dir.display())),
         _ => Ok(()),
     }
 }
@@ -68,7 +71,10 @@ pub const MAX_CONTROL: f64 = 100.0;
 pub fn parse_positive(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
         Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-        _ => Err(format!("{:?} is not a finite number greater than 0", cap(s))),
+        _ => Err(format!(
+            "{:?} is not a finite number greater than 0",
+            cap(s)
+        )),
     }
 }
 
@@ -76,7 +82,10 @@ pub fn parse_positive(s: &str) -> Result<f64, String> {
 pub fn parse_time(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
         Ok(v) if v.is_finite() && (0.0..=MAX_SECONDS).contains(&v) => Ok(v),
-        _ => Err(format!("{} must be a number of seconds from 0 to {MAX_SECONDS:e}", cap(s))),
+        _ => Err(format!(
+            "{} must be a number of seconds from 0 to {MAX_SECONDS:e}",
+            cap(s)
+        )),
     }
 }
 
@@ -88,9 +97,14 @@ pub const MAX_TARGET_SPEED: f64 = 1000.0;
 /// (`--target-speed 1e308`, or a 1e308 coordinate of a source file, were once written).
 pub fn write_course(out: &Path, file: &riskfield_model::CourseFile) -> Result<()> {
     if !(file.target_speed.is_finite() && (0.0..=MAX_TARGET_SPEED).contains(&file.target_speed)) {
-        bail!("{}: not written: target speed {:e} m/s is not from 0 to {MAX_TARGET_SPEED} m/s", out.display(), file.target_speed);
+        bail!(
+            "{}: not written: target speed {:e} m/s is not from 0 to {MAX_TARGET_SPEED} m/s",
+            out.display(),
+            file.target_speed
+        );
     }
-    Course::new(file.clone()).map_err(|e| anyhow::anyhow!("{}: not written: {e}", out.display()))?;
+    Course::new(file.clone())
+        .map_err(|e| anyhow::anyhow!("{}: not written: {e}", out.display()))?;
     let text = serde_json::to_string_pretty(file).context("serialising the course")?;
     write_file(out, text + "\n")
 }
@@ -102,12 +116,21 @@ pub const MAX_SECONDS: f64 = 1e6;
 
 /// Parses a finite, positive number of seconds, at most [`MAX_SECONDS`], for clap.
 pub fn parse_seconds(s: &str) -> Result<f64, String> {
-    let v: f64 = s.trim().parse().map_err(|_| format!("{:?} is not a number", cap(s)))?;
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("{:?} is not a number", cap(s)))?;
     if !(v.is_finite() && v > 0.0) {
-        return Err(format!("{} must be a positive, finite number of seconds", cap(s)));
+        return Err(format!(
+            "{} must be a positive, finite number of seconds",
+            cap(s)
+        ));
     }
     if v > MAX_SECONDS {
-        return Err(format!("{} s is more than the {MAX_SECONDS:e} s allowed", cap(s)));
+        return Err(format!(
+            "{} s is more than the {MAX_SECONDS:e} s allowed",
+            cap(s)
+        ));
     }
     Ok(v)
 }
@@ -151,7 +174,12 @@ pub struct ModelArgs {
     #[arg(long, value_name = "MIN:MAX:N", allow_hyphen_values = true)]
     pub u1_grid: Option<String>,
     /// Control grid turn-rate axis MIN:MAX:COUNT (rad/s).
-    #[arg(long, default_value = "-0.5:0.5:21", value_name = "MIN:MAX:N", allow_hyphen_values = true)]
+    #[arg(
+        long,
+        default_value = "-0.5:0.5:21",
+        value_name = "MIN:MAX:N",
+        allow_hyphen_values = true
+    )]
     pub u2_grid: String,
     /// Obstacle distance term.
     #[arg(long, value_enum, default_value_t = ObstacleTermArg::Paper)]
@@ -168,17 +196,30 @@ impl ModelArgs {
     /// Loads the course and builds the grid and obstacle term.
     pub fn load(&self) -> Result<(Arc<Course>, ControlGrid, ObstacleTerm)> {
         let course = Arc::new(Course::load(&self.course)?);
-        let u1 = self.u1_grid.clone().unwrap_or_else(|| default_u1_grid(self.risk.kind()).to_string());
+        let u1 = self
+            .u1_grid
+            .clone()
+            .unwrap_or_else(|| default_u1_grid(self.risk.kind()).to_string());
         for (name, axis) in [("--u1-grid", &u1), ("--u2-grid", &self.u2_grid)] {
-            let ends: Vec<f64> = axis.split(':').take(2).filter_map(|p| p.trim().parse::<f64>().ok()).collect();
+            let ends: Vec<f64> = axis
+                .split(':')
+                .take(2)
+                .filter_map(|p| p.trim().parse::<f64>().ok())
+                .collect();
             if ends.iter().any(|v| v.abs() > MAX_CONTROL) {
-                bail!("{name} {}: the bounds must lie within -{MAX_CONTROL}..{MAX_CONTROL}", cap(axis));
+                bail!(
+                    "{name} {}: the bounds must lie within -{MAX_CONTROL}..{MAX_CONTROL}",
+                    cap(axis)
+                );
             }
         }
         let grid = ControlGrid::parse(&u1, &self.u2_grid)?;
         let term = match self.obstacle_term {
             ObstacleTermArg::Paper => ObstacleTerm::Paper,
-            ObstacleTermArg::Footprint => ObstacleTerm::Footprint { length: self.car_length, width: self.car_width },
+            ObstacleTermArg::Footprint => ObstacleTerm::Footprint {
+                length: self.car_length,
+                width: self.car_width,
+            },
         };
         Ok((course, grid, term))
     }
@@ -186,8 +227,20 @@ impl ModelArgs {
     /// The risk field of these options at `preview`.
     pub fn field(&self, preview: f64) -> Result<RiskField> {
         let (course, grid, term) = self.load()?;
-        let risk = PathRisk { length: self.car_length, width: self.car_width, time_gap: self.time_gap, ..PathRisk::default() };
-        Ok(RiskField::of_kind(self.risk.kind(), course, grid, preview, term, risk)?)
+        let risk = PathRisk {
+            length: self.car_length,
+            width: self.car_width,
+            time_gap: self.time_gap,
+            ..PathRisk::default()
+        };
+        Ok(RiskField::of_kind(
+            self.risk.kind(),
+            course,
+            grid,
+            preview,
+            term,
+            risk,
+        )?)
     }
 
     /// The road users of `--others`, if given (only `--risk path` sees them).
@@ -206,7 +259,13 @@ impl ModelArgs {
     /// Parses `--params` for the chosen risk model (five weights under `paper`, six under `path`).
     pub fn weights(&self, s: &str) -> Result<Weights> {
         let names = self.risk.kind().weight_names();
-        Weights::parse(s, names).map_err(|e| anyhow::anyhow!("--params: {e} (--risk {} takes {})", self.risk.kind().name(), names.join(",")))
+        Weights::parse(s, names).map_err(|e| {
+            anyhow::anyhow!(
+                "--params: {e} (--risk {} takes {})",
+                self.risk.kind().name(),
+                names.join(",")
+            )
+        })
     }
 }
 

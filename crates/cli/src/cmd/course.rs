@@ -140,7 +140,10 @@ struct PlotArgs {
 fn closeup_width(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
         Ok(v) if (0.0..=1000.0).contains(&v) => Ok(v),
-        _ => Err(format!("{} must be a number of metres from 0 to 1000", super::common::cap(s))),
+        _ => Err(format!(
+            "{} must be a number of metres from 0 to 1000",
+            super::common::cap(s)
+        )),
     }
 }
 
@@ -160,11 +163,20 @@ fn export(a: ExportArgs) -> Result<()> {
     }
     if let Some(scn) = a.ngsim.read()? {
         let f = a.ngsim.ngsim.as_deref().expect("read gave a scenario");
-        let Some(id) = a.vehicle.as_deref() else { bail!("--ngsim needs --vehicle ID") };
+        let Some(id) = a.vehicle.as_deref() else {
+            bail!("--ngsim needs --vehicle ID")
+        };
         if a.source.scenario.is_some() || a.source.net.is_some() || !a.source.obstacles.is_empty() {
             bail!("--ngsim: --scenario, --net and --obstacles do not apply (the course is the vehicle's lane)");
         }
-        return super::real::export_course_of(&scn, f, id, a.segment, a.source.target_speed, &a.out);
+        return super::real::export_course_of(
+            &scn,
+            f,
+            id,
+            a.segment,
+            a.source.target_speed,
+            &a.out,
+        );
     }
     let file = a.source.request()?.export()?;
     save_json(&file, &a.out)
@@ -186,9 +198,10 @@ fn plot(a: PlotArgs) -> Result<()> {
         (Some(path), _) => {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("{}: cannot read", path.display()))?;
-            let file: CourseFile = serde_json::from_str(text.strip_prefix('\u{feff}').unwrap_or(&text)).map_err(|e| {
-                anyhow::anyhow!("{}:{}:{}: {e}", path.display(), e.line(), e.column())
-            })?;
+            let file: CourseFile = serde_json::from_str(
+                text.strip_prefix('\u{feff}').unwrap_or(&text),
+            )
+            .map_err(|e| anyhow::anyhow!("{}:{}:{}: {e}", path.display(), e.line(), e.column()))?;
             let line = Polyline::new(file.centerline.iter().copied());
             let half = file.lane_width / 2.0;
             let edges = [-half, half]

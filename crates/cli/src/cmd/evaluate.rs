@@ -3,8 +3,8 @@
 //! the velocity errors, and the figures.
 
 use super::common::{parse_seconds, ObstacleTermArg, RiskArg};
-use clap::builder::TypedValueParser as _;
 use anyhow::{bail, Context, Result};
+use clap::builder::TypedValueParser as _;
 use riskfield_model::{read_log, Course, ObstacleTerm, RiskParams};
 use riskfield_study::protocol::{self, Outcome, ProtocolOptions, TrialInput, TrialResult};
 use riskfield_study::table::{trials_csv, Table2};
@@ -32,7 +32,12 @@ pub struct Args {
     #[command(flatten)]
     pub ngsim: super::real::NgsimArgs,
     /// With --commonroad: prediction horizons (s).
-    #[arg(long, value_delimiter = ',', default_value = "1,2,4", value_name = "LIST")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "1,2,4",
+        value_name = "LIST"
+    )]
     pub horizons: Vec<f64>,
     /// With --commonroad: which vehicles are fitted (`half`: alternate vehicles, the others
     /// predicted; `all-but-one`: each vehicle predicted by a fit on all the others).
@@ -107,7 +112,11 @@ pub fn load_trials(course: &Course, dir: &Path) -> Result<Vec<TrialInput>> {
         Some(m) => {
             for t in &m.trials {
                 let rows = read_log(dir.join(&t.file))?;
-                out.push(TrialInput { id: t.id.clone(), rows, collision: t.collision });
+                out.push(TrialInput {
+                    id: t.id.clone(),
+                    rows,
+                    collision: t.collision,
+                });
             }
         }
         None => {
@@ -119,9 +128,16 @@ pub fn load_trials(course: &Course, dir: &Path) -> Result<Vec<TrialInput>> {
             files.sort();
             for f in files {
                 let rows = read_log(&f)?;
-                let id = f.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+                let id = f
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default();
                 let collision = first_collision(course, &rows, 0.0, 0.0).is_some();
-                out.push(TrialInput { id, rows, collision });
+                out.push(TrialInput {
+                    id,
+                    rows,
+                    collision,
+                });
             }
         }
     }
@@ -133,11 +149,16 @@ pub fn load_trials(course: &Course, dir: &Path) -> Result<Vec<TrialInput>> {
 
 /// Runs the protocol and writes every output into `a.out`.
 pub fn evaluate(a: &Args, course: &Arc<Course>) -> Result<Evaluation> {
-    let Some(logs) = &a.logs else { bail!("--logs DIR is needed with --course") };
+    let Some(logs) = &a.logs else {
+        bail!("--logs DIR is needed with --course")
+    };
     let inputs = load_trials(course, logs)?;
     let term = match a.obstacle_term {
         ObstacleTermArg::Paper => ObstacleTerm::Paper,
-        ObstacleTermArg::Footprint => ObstacleTerm::Footprint { length: 4.5, width: 1.8 },
+        ObstacleTermArg::Footprint => ObstacleTerm::Footprint {
+            length: 4.5,
+            width: 1.8,
+        },
     };
     let opts = ProtocolOptions {
         fit_dt: a.fit_dt,
@@ -152,22 +173,48 @@ pub fn evaluate(a: &Args, course: &Arc<Course>) -> Result<Evaluation> {
     let outcomes = protocol::evaluate_all(course, &inputs, &opts)?;
     let paper = protocol::without_collisions(&outcomes);
     let table = Table2::new(&paper, &opts.horizons, &opts.speed_horizons);
-    let table_all = a.keep_collisions.then(|| Table2::new(&outcomes, &opts.horizons, &opts.speed_horizons));
+    let table_all = a
+        .keep_collisions
+        .then(|| Table2::new(&outcomes, &opts.horizons, &opts.speed_horizons));
     let out = &a.out;
-    write_file(&out.join("trials.csv"), trials_csv(&outcomes, &opts.horizons, &opts.speed_horizons))?;
-    let mut md = format!("Trials without a collision: {} evaluated, {} left out.\n\n{}", table.evaluated, table.skipped.len(), table.to_markdown());
+    write_file(
+        &out.join("trials.csv"),
+        trials_csv(&outcomes, &opts.horizons, &opts.speed_horizons),
+    )?;
+    let mut md = format!(
+        "Trials without a collision: {} evaluated, {} left out.\n\n{}",
+        table.evaluated,
+        table.skipped.len(),
+        table.to_markdown()
+    );
     if let Some(t) = &table_all {
-        md += &format!("\nAll {} evaluated trials, collisions kept:\n\n{}", t.evaluated, t.to_markdown());
+        md += &format!(
+            "\nAll {} evaluated trials, collisions kept:\n\n{}",
+            t.evaluated,
+            t.to_markdown()
+        );
     }
     write_file(&out.join("table2.md"), &md)?;
     write_file(&out.join("table2.csv"), table.to_csv())?;
     if let Some(t) = &table_all {
         write_file(&out.join("table2-all.csv"), t.to_csv())?;
     }
-    let results: Vec<&TrialResult> = outcomes.iter().filter_map(|o| if let Outcome::Evaluated(r) = o { Some(r.as_ref()) } else { None }).collect();
+    let results: Vec<&TrialResult> = outcomes
+        .iter()
+        .filter_map(|o| {
+            if let Outcome::Evaluated(r) = o {
+                Some(r.as_ref())
+            } else {
+                None
+            }
+        })
+        .collect();
     let json = serde_json::json!({"table2": table, "table2_all": table_all, "trials": results,
         "skipped": outcomes.iter().filter_map(|o| if let Outcome::Skipped { id, reason } = o { Some(serde_json::json!({"id": id, "reason": reason})) } else { None }).collect::<Vec<_>>()});
-    write_file(&out.join("results.json"), serde_json::to_string_pretty(&json)? + "\n")?;
+    write_file(
+        &out.join("results.json"),
+        serde_json::to_string_pretty(&json)? + "\n",
+    )?;
 
     // Figures: fans and speeds of the first trials (those without a collision first).
     let mut figs = Vec::new();
@@ -175,9 +222,22 @@ pub fn evaluate(a: &Args, course: &Arc<Course>) -> Result<Evaluation> {
     order.extend(results.iter().copied().filter(|r| r.collision));
     for r in order.iter().take(a.figures) {
         let (fan, speed) = (format!("fig/fan-{}", r.id), format!("fig/speed-{}", r.id));
-        figures::trial_figures(course, r, 20.0, !a.free_axes, &out.join(&fan), &out.join(&speed))?;
+        figures::trial_figures(
+            course,
+            r,
+            20.0,
+            !a.free_axes,
+            &out.join(&fan),
+            &out.join(&speed),
+        )?;
         figs.push((format!("{fan}.png"), format!("{}: {} sampled trajectories (blue), their median (black), the baseline (orange) and the held-out ground truth (red crosses), 20 s from the first held-out state{}", r.id, a.samples, if a.free_axes { "" } else { "; x and y on equal scales" })));
-        figs.push((format!("{speed}.png"), format!("{}: speed of the samples, their median, the baseline and the ground truth", r.id)));
+        figs.push((
+            format!("{speed}.png"),
+            format!(
+                "{}: speed of the samples, their median, the baseline and the ground truth",
+                r.id
+            ),
+        ));
     }
     if let Some(r) = order.first() {
         // The risk field as the fitted driver of the first trial sees it 30 m before the
@@ -188,10 +248,22 @@ pub fn evaluate(a: &Args, course: &Arc<Course>) -> Result<Evaluation> {
         let k = idx[2.min(idx.len() - 1)];
         let ([x, y], psi) = course.point_at(st[k] - 30.0);
         let state = riskfield_model::State::new(x, y, course.target_speed(), psi);
-        figures::risk_heat_map(course, RiskParams::from_array(r.params)?, r.preview, state, k, &out.join("fig/risk-field"))?;
+        figures::risk_heat_map(
+            course,
+            RiskParams::from_array(r.params)?,
+            r.preview,
+            state,
+            k,
+            &out.join("fig/risk-field"),
+        )?;
         figs.push(("fig/risk-field.png".into(), format!("risk field of {}'s fitted weights near obstacle {} for a car 30 m before it at the target speed, preview {} s", r.id, k + 1, r.preview)));
     }
-    Ok(Evaluation { outcomes, table, table_all, figures: figs })
+    Ok(Evaluation {
+        outcomes,
+        table,
+        table_all,
+        figures: figs,
+    })
 }
 
 /// Runs the command.
@@ -202,7 +274,9 @@ pub fn run(a: Args) -> Result<()> {
     if let Some(file) = &a.ngsim.ngsim {
         return run_commonroad(&a, file);
     }
-    let Some(course) = &a.course else { bail!("--course FILE is needed with --logs") };
+    let Some(course) = &a.course else {
+        bail!("--course FILE is needed with --logs")
+    };
     let course = Arc::new(Course::load(course)?);
     let ev = evaluate(&a, &course)?;
     for o in &ev.outcomes {
@@ -210,14 +284,24 @@ pub fn run(a: Args) -> Result<()> {
             eprintln!("skipped {id}: {reason}");
         }
     }
-    let collided = ev.table.skipped.iter().filter(|(_, r)| r == protocol::COLLIDED).count();
+    let collided = ev
+        .table
+        .skipped
+        .iter()
+        .filter(|(_, r)| r == protocol::COLLIDED)
+        .count();
     println!("{}", ev.table.to_markdown());
     match &ev.table_all {
         Some(all) => {
             println!("All trials, collisions kept:\n\n{}", all.to_markdown());
             println!("{} trials evaluated ({collided} with a collision, left out of the first table); results in {}", all.evaluated, a.out.join("table2.md").display());
         }
-        None => println!("{} trials evaluated, {} skipped ({collided} with a collision); results in {}", ev.table.evaluated, ev.table.skipped.len(), a.out.join("table2.md").display()),
+        None => println!(
+            "{} trials evaluated, {} skipped ({collided} with a collision); results in {}",
+            ev.table.evaluated,
+            ev.table.skipped.len(),
+            a.out.join("table2.md").display()
+        ),
     }
     Ok(())
 }
@@ -241,7 +325,11 @@ fn run_commonroad(a: &Args, file: &Path) -> Result<()> {
             FitOnArg::AllButOne => riskfield_study::real::FitOn::AllButOne,
         },
     };
-    let req = super::real::EvalRequest { file, out: &a.out, opts };
+    let req = super::real::EvalRequest {
+        file,
+        out: &a.out,
+        opts,
+    };
     let (_, md) = match a.ngsim.read()? {
         Some(scn) => super::real::run_evaluate_of(&req, &scn)?,
         None => super::real::run_evaluate(&req)?,

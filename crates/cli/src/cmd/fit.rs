@@ -11,18 +11,23 @@
 //! (`--time-gap`, default 1 s) or chosen like the preview time (`--time-gap-grid`,
 //! `--time-gap-search`).
 
-use clap::builder::TypedValueParser as _;
-use anyhow::{bail, Context, Result};
-use rayon::prelude::*;
 use super::common::{default_u1_grid, parse_seconds, RiskArg};
-use riskfield_fit::driving::{samples_from_rows, segment_by_obstacles, RoadUsers, Sample, Samples};
-use riskfield_fit::fcd::{read_fcd, read_fcd_tracks, road_users_from_fcd, track_to_rows, vehicle_length, vtype_sizes, SUMO_DEFAULT_WIDTH};
+use anyhow::{bail, Context, Result};
+use clap::builder::TypedValueParser as _;
+use rayon::prelude::*;
 use riskfield_cosim::batch::Job;
+use riskfield_fit::driving::{samples_from_rows, segment_by_obstacles, RoadUsers, Sample, Samples};
+use riskfield_fit::fcd::{
+    read_fcd, read_fcd_tracks, road_users_from_fcd, track_to_rows, vehicle_length, vtype_sizes,
+    SUMO_DEFAULT_WIDTH,
+};
 use riskfield_fit::profile1d::Search;
 use riskfield_fit::report::trial_json;
 use riskfield_fit::trial::{fit_trial_among, TrialOptions};
 use riskfield_fit::{Bootstrap, FitOptions, IterState};
-use riskfield_model::{read_log, ControlGrid, Course, LogRow, ObstacleTerm, PathRisk, RiskField, Traffic};
+use riskfield_model::{
+    read_log, ControlGrid, Course, LogRow, ObstacleTerm, PathRisk, RiskField, Traffic,
+};
 use serde_json::{json, Map, Value};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -97,7 +102,12 @@ pub struct Args {
     #[arg(long, value_name = "S", conflicts_with_all = ["preview_grid", "preview_search"])]
     preview: Option<f64>,
     /// Preview times to try; the most likely is chosen [default: 0.6,0.8,1.0,1.2].
-    #[arg(long, value_name = "LIST", value_delimiter = ',', conflicts_with = "preview_search")]
+    #[arg(
+        long,
+        value_name = "LIST",
+        value_delimiter = ',',
+        conflicts_with = "preview_search"
+    )]
     preview_grid: Option<Vec<f64>>,
     /// Continuous preview search over LO:HI (s), e.g. 0.2:3.0.
     #[arg(long, value_name = "LO:HI")]
@@ -109,7 +119,12 @@ pub struct Args {
     #[arg(long, value_name = "M", conflicts_with_all = ["width_grid", "width_search"])]
     obstacle_width: Option<f64>,
     /// Kernel widths to try (m); the most likely is chosen.
-    #[arg(long, value_name = "LIST", value_delimiter = ',', conflicts_with = "width_search")]
+    #[arg(
+        long,
+        value_name = "LIST",
+        value_delimiter = ',',
+        conflicts_with = "width_search"
+    )]
     width_grid: Option<Vec<f64>>,
     /// Continuous kernel-width search over LO:HI (m).
     #[arg(long, value_name = "LO:HI")]
@@ -136,7 +151,12 @@ pub struct Args {
     #[arg(long, value_name = "S", value_parser = parse_seconds, conflicts_with_all = ["time_gap_grid", "time_gap_search"])]
     time_gap: Option<f64>,
     /// Time gaps to try (s); the most likely is chosen (--risk path).
-    #[arg(long, value_name = "LIST", value_delimiter = ',', conflicts_with = "time_gap_search")]
+    #[arg(
+        long,
+        value_name = "LIST",
+        value_delimiter = ',',
+        conflicts_with = "time_gap_search"
+    )]
     time_gap_grid: Option<Vec<f64>>,
     /// Continuous time-gap search over LO:HI (s), e.g. 0.3:3 (--risk path).
     #[arg(long, value_name = "LO:HI")]
@@ -146,7 +166,12 @@ pub struct Args {
     #[arg(long, value_name = "MIN:MAX:N", allow_hyphen_values = true)]
     u1_grid: Option<String>,
     /// Control grid turn-rate axis MIN:MAX:COUNT (rad/s).
-    #[arg(long, default_value = "-0.5:0.5:21", value_name = "MIN:MAX:N", allow_hyphen_values = true)]
+    #[arg(
+        long,
+        default_value = "-0.5:0.5:21",
+        value_name = "MIN:MAX:N",
+        allow_hyphen_values = true
+    )]
     u2_grid: String,
     /// Footprint obstacle term with this car length and width (m), instead of the paper's
     /// point distance. Under --risk path: the car's size [default: 4.5,1.8, or with --fcd
@@ -192,7 +217,14 @@ fn parse_range(s: &str, what: &str) -> Result<(f64, f64)> {
     Ok((lo, hi))
 }
 
-fn search(fixed: Option<f64>, grid: &Option<Vec<f64>>, range: &Option<String>, tol: f64, what: &str, default: Option<Search>) -> Result<Option<Search>> {
+fn search(
+    fixed: Option<f64>,
+    grid: &Option<Vec<f64>>,
+    range: &Option<String>,
+    tol: f64,
+    what: &str,
+    default: Option<Search>,
+) -> Result<Option<Search>> {
     let s = if let Some(v) = fixed {
         Some(Search::Fixed(v))
     } else if let Some(g) = grid {
@@ -218,13 +250,23 @@ fn scenario_course(dir: &Path) -> Result<PathBuf> {
     let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
         .with_context(|| format!("{}", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.ends_with(".course.json")))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.ends_with(".course.json"))
+        })
         .collect();
     found.sort();
     match found.len() {
         1 => Ok(found.remove(0)),
-        0 => bail!("{}: no course.json or *.course.json here; pass --course", dir.display()),
-        _ => bail!("{}: several *.course.json files; pass --course", dir.display()),
+        0 => bail!(
+            "{}: no course.json or *.course.json here; pass --course",
+            dir.display()
+        ),
+        _ => bail!(
+            "{}: several *.course.json files; pass --course",
+            dir.display()
+        ),
     }
 }
 
@@ -246,14 +288,21 @@ fn run_job(fcd: &Path) -> Result<Option<(PathBuf, Job)>> {
     if !p.is_file() {
         return Ok(None);
     }
-    let job = Job::read(&p).map_err(|e| anyhow::anyhow!("{e} (the job.json beside an FCD file gives the sizes of the cars its run drove)"))?;
+    let job = Job::read(&p).map_err(|e| {
+        anyhow::anyhow!(
+            "{e} (the job.json beside an FCD file gives the sizes of the cars its run drove)"
+        )
+    })?;
     Ok(Some((p, job)))
 }
 
 fn load_rows(a: &Args) -> Result<Loaded> {
     let path = a.risk == RiskArg::Path;
     if let Some(fcd) = &a.fcd {
-        let vehicle = a.vehicle.as_deref().expect("clap requires --vehicle with --fcd");
+        let vehicle = a
+            .vehicle
+            .as_deref()
+            .expect("clap requires --vehicle with --fcd");
         let course = match (&a.course, &a.scenario) {
             (Some(c), _) => c.clone(),
             (None, Some(d)) => scenario_course(d)?,
@@ -278,7 +327,9 @@ fn load_rows(a: &Args) -> Result<Loaded> {
             }
             (None, Some(v), _) => v.length,
             (None, None, Some(d)) => vehicle_length(d, track.vtype.as_deref(), vehicle)?,
-            (None, None, None) => bail!("--fcd needs --scenario DIR or --vehicle-length M to place the car centre"),
+            (None, None, None) => {
+                bail!("--fcd needs --scenario DIR or --vehicle-length M to place the car centre")
+            }
         };
         let rows = track_to_rows(&track, length);
         let mut src = json!({"fcd": fcd, "vehicle": vehicle, "vehicle_type": track.vtype, "vehicle_length": length});
@@ -305,7 +356,12 @@ fn load_rows(a: &Args) -> Result<Loaded> {
             from_job.append(&mut sizes);
             let sizes = from_job;
             let ty = track.vtype.as_deref().unwrap_or("DEFAULT_VEHTYPE");
-            let width = own.as_ref().map(|v| v.width).unwrap_or_else(|| sizes.iter().find(|(id, _, _)| id == ty).map_or(SUMO_DEFAULT_WIDTH, |s| s.2));
+            let width = own.as_ref().map(|v| v.width).unwrap_or_else(|| {
+                sizes
+                    .iter()
+                    .find(|(id, _, _)| id == ty)
+                    .map_or(SUMO_DEFAULT_WIDTH, |s| s.2)
+            });
             car = Some((length, width));
             let (tr, sum) = road_users_from_fcd(&tracks, vehicle, &sizes)?;
             src["road_users"] = json!(sum.road_users);
@@ -313,22 +369,41 @@ fn load_rows(a: &Args) -> Result<Loaded> {
             src["road_users_of_default_size"] = json!(sum.default_size);
             traffic = Some(tr);
         }
-        Ok(Loaded { rows, source: src, course, name: fcd.display().to_string(), car, traffic, skip: Some(vehicle.to_string()) })
+        Ok(Loaded {
+            rows,
+            source: src,
+            course,
+            name: fcd.display().to_string(),
+            car,
+            traffic,
+            skip: Some(vehicle.to_string()),
+        })
     } else {
         let log = a.log.as_ref().expect("clap requires --log or --fcd");
-        let Some(course) = a.course.clone() else { bail!("--log needs --course FILE") };
+        let Some(course) = a.course.clone() else {
+            bail!("--log needs --course FILE")
+        };
         let rows = read_log(log)?;
         let mut src = json!({"log": log});
         let traffic = match &a.others {
             Some(p) => {
                 let t = Traffic::load(p)?;
                 src["others"] = json!(p);
-                src["road_users"] = json!(t.tracks().iter().map(|t| t.id.clone()).collect::<Vec<_>>());
+                src["road_users"] =
+                    json!(t.tracks().iter().map(|t| t.id.clone()).collect::<Vec<_>>());
                 Some(t)
             }
             None => None,
         };
-        Ok(Loaded { rows, source: src, course, name: log.display().to_string(), car: None, traffic, skip: None })
+        Ok(Loaded {
+            rows,
+            source: src,
+            course,
+            name: log.display().to_string(),
+            car: None,
+            traffic,
+            skip: None,
+        })
     }
 }
 
@@ -340,7 +415,10 @@ fn check_combination(a: &Args) -> Result<()> {
     if let Some(f) = &a.footprint {
         // `--footprint 4.5,1.8` and `--footprint 4.5 1.8` both give two values.
         if f.len() != 2 || f.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
-            bail!("--footprint {}: expected L,W, two positive numbers (m)", f.iter().map(f64::to_string).collect::<Vec<_>>().join(","));
+            bail!(
+                "--footprint {}: expected L,W, two positive numbers (m)",
+                f.iter().map(f64::to_string).collect::<Vec<_>>().join(",")
+            );
         }
     }
     if a.risk == RiskArg::Paper {
@@ -352,7 +430,10 @@ fn check_combination(a: &Args) -> Result<()> {
         }
     }
     if let (Some(p), Some(_)) = (&a.others, &a.fcd) {
-        bail!("--others {}: with --fcd the road users are the FCD file's other vehicles", p.display());
+        bail!(
+            "--others {}: with --fcd the road users are the FCD file's other vehicles",
+            p.display()
+        );
     }
     Ok(())
 }
@@ -372,27 +453,61 @@ fn real_setup(a: &Args, time_gap: &Option<Search>) -> Result<riskfield_study::re
 }
 
 /// `fit --commonroad A --commonroad B ... --all` and `fit --fit-on ... --score-on ...`.
-fn run_scenes(a: &Args, preview: Search, width: Option<Search>, time_gap: Option<Search>) -> Result<()> {
+fn run_scenes(
+    a: &Args,
+    preview: Search,
+    width: Option<Search>,
+    time_gap: Option<Search>,
+) -> Result<()> {
     if width.is_some() {
         bail!("--obstacle-width, --width-grid and --width-search: a CommonRoad fit has no tire obstacles (other vehicles and static obstacles are road users)");
     }
     if a.fit_on.is_empty() && !a.all {
-        bail!("--commonroad given {} times: a fit across scenes is a pooled fit; add --all", a.commonroad.len());
+        bail!(
+            "--commonroad given {} times: a fit across scenes is a pooled fit; add --all",
+            a.commonroad.len()
+        );
     }
     if a.footprint.is_some() || a.vehicle_length.is_some() {
         bail!("--footprint and --vehicle-length: with --commonroad each vehicle's size is its recorded rectangle");
     }
-    let files = if a.fit_on.is_empty() { &a.commonroad } else { &a.fit_on };
-    let read = |f: &PathBuf| -> Result<(PathBuf, riskfield_scenario::commonroad::Scenario)> { Ok((f.clone(), super::real::read_scene(f, a.lane_width, a.heading_smooth)?)) };
+    let files = if a.fit_on.is_empty() {
+        &a.commonroad
+    } else {
+        &a.fit_on
+    };
+    let read = |f: &PathBuf| -> Result<(PathBuf, riskfield_scenario::commonroad::Scenario)> {
+        Ok((
+            f.clone(),
+            super::real::read_scene(f, a.lane_width, a.heading_smooth)?,
+        ))
+    };
     let fit_on: Vec<_> = files.iter().map(read).collect::<Result<_>>()?;
     let score_on: Vec<_> = a.score_on.iter().map(read).collect::<Result<_>>()?;
     let setup = real_setup(a, &time_gap)?;
-    let opts = TrialOptions { preview: preview.clone(), width: None, fit: fit_options(a) };
-    let req = super::real::ScenesRequest { fit_on: &fit_on, score_on: &score_on, setup, preview, time_gap, opts, min_states: a.min_states };
+    let opts = TrialOptions {
+        preview: preview.clone(),
+        width: None,
+        fit: fit_options(a),
+    };
+    let req = super::real::ScenesRequest {
+        fit_on: &fit_on,
+        score_on: &score_on,
+        setup,
+        preview,
+        time_gap,
+        opts,
+        min_states: a.min_states,
+    };
     let v = super::real::fit_scenes_json(&req)?;
     for o in v["vehicles"].as_array().into_iter().flatten() {
         if let Some(e) = o.get("error") {
-            eprintln!("{} vehicle {}: skipped: {}", o["scene"].as_str().unwrap_or(""), o["vehicle"].as_str().unwrap_or(""), e.as_str().unwrap_or(""));
+            eprintln!(
+                "{} vehicle {}: skipped: {}",
+                o["scene"].as_str().unwrap_or(""),
+                o["vehicle"].as_str().unwrap_or(""),
+                e.as_str().unwrap_or("")
+            );
         }
     }
     if let Some(h) = v.get("held_out") {
@@ -410,7 +525,14 @@ fn run_scenes(a: &Args, preview: Search, width: Option<Search>, time_gap: Option
 }
 
 /// `fit --commonroad` and `fit --ngsim`: see `super::real`.
-fn run_commonroad(a: &Args, file: &Path, scenario: &riskfield_scenario::commonroad::Scenario, preview: Search, width: Option<Search>, time_gap: Option<Search>) -> Result<()> {
+fn run_commonroad(
+    a: &Args,
+    file: &Path,
+    scenario: &riskfield_scenario::commonroad::Scenario,
+    preview: Search,
+    width: Option<Search>,
+    time_gap: Option<Search>,
+) -> Result<()> {
     if width.is_some() {
         bail!("--obstacle-width, --width-grid and --width-search: a CommonRoad fit has no tire obstacles (other vehicles and static obstacles are road users)");
     }
@@ -426,7 +548,16 @@ fn run_commonroad(a: &Args, file: &Path, scenario: &riskfield_scenario::commonro
         width: None,
         fit: fit_options(&a),
     };
-    let req = super::real::FitRequest { file, scenario, vehicle: a.vehicle.as_deref(), setup, preview, time_gap, opts, min_states: a.min_states };
+    let req = super::real::FitRequest {
+        file,
+        scenario,
+        vehicle: a.vehicle.as_deref(),
+        setup,
+        preview,
+        time_gap,
+        opts,
+        min_states: a.min_states,
+    };
     let v = super::real::fit(&req)?;
     let text = serde_json::to_string_pretty(&v)?;
     match &a.out {
@@ -448,22 +579,49 @@ fn fit_options(a: &Args) -> FitOptions {
         intervals: !a.no_intervals,
         level: a.level,
         unbounded_scale: a.unbounded_scale,
-        bootstrap: (a.bootstrap > 0).then_some(Bootstrap { replicates: a.bootstrap, seed: a.bootstrap_seed }),
+        bootstrap: (a.bootstrap > 0).then_some(Bootstrap {
+            replicates: a.bootstrap,
+            seed: a.bootstrap_seed,
+        }),
         ..FitOptions::default()
     }
 }
 
 pub fn run(a: Args) -> Result<()> {
     if let Some(n) = a.threads {
-        rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global().ok();
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n.max(1))
+            .build_global()
+            .ok();
     }
-    let preview = search(a.preview, &a.preview_grid, &a.preview_search, a.search_tol, "preview time", Some(Search::paper_previews()))?
-        .expect("a default is given");
-    let width = search(a.obstacle_width, &a.width_grid, &a.width_search, a.search_tol, "obstacle kernel width", None)?;
+    let preview = search(
+        a.preview,
+        &a.preview_grid,
+        &a.preview_search,
+        a.search_tol,
+        "preview time",
+        Some(Search::paper_previews()),
+    )?
+    .expect("a default is given");
+    let width = search(
+        a.obstacle_width,
+        &a.width_grid,
+        &a.width_search,
+        a.search_tol,
+        "obstacle kernel width",
+        None,
+    )?;
     check_combination(&a)?;
     let time_gap = match a.risk {
         RiskArg::Paper => None,
-        RiskArg::Path => search(a.time_gap, &a.time_gap_grid, &a.time_gap_search, a.search_tol, "time gap", Some(Search::Fixed(1.0)))?,
+        RiskArg::Path => search(
+            a.time_gap,
+            &a.time_gap_grid,
+            &a.time_gap_search,
+            a.search_tol,
+            "time gap",
+            Some(Search::Fixed(1.0)),
+        )?,
     };
     if !a.fit_on.is_empty() || a.commonroad.len() > 1 {
         return run_scenes(&a, preview, width, time_gap);
@@ -473,7 +631,10 @@ pub fn run(a: Args) -> Result<()> {
         return run_commonroad(&a, file, &scn, preview, width, time_gap);
     }
     if let Some(file) = &a.ngsim {
-        let mut o = riskfield_scenario::ngsim::NgsimOptions { smooth: a.heading_smooth, ..Default::default() };
+        let mut o = riskfield_scenario::ngsim::NgsimOptions {
+            smooth: a.heading_smooth,
+            ..Default::default()
+        };
         if let Some(w) = a.lane_width {
             o.lane_width = w;
         }
@@ -483,16 +644,30 @@ pub fn run(a: Args) -> Result<()> {
     if a.all || a.target_speed.is_some() {
         bail!("--all and --target-speed go with --commonroad or --ngsim");
     }
-    let Loaded { rows, source, course: course_path, name: source_name, car, traffic, skip } = load_rows(&a)?;
+    let Loaded {
+        rows,
+        source,
+        course: course_path,
+        name: source_name,
+        car,
+        traffic,
+        skip,
+    } = load_rows(&a)?;
     let mut course_file = Course::load(&course_path)?.to_file();
     if let Some(Search::Fixed(w)) = &width {
         course_file.obstacle_diameter = *w;
     }
     let course = Arc::new(Course::new(course_file)?);
-    let u1 = a.u1_grid.clone().unwrap_or_else(|| default_u1_grid(a.risk.kind()).to_string());
+    let u1 = a
+        .u1_grid
+        .clone()
+        .unwrap_or_else(|| default_u1_grid(a.risk.kind()).to_string());
     let grid = ControlGrid::parse(&u1, &a.u2_grid)?;
     let term = match a.footprint.as_deref() {
-        Some([l, w]) => ObstacleTerm::Footprint { length: *l, width: *w },
+        Some([l, w]) => ObstacleTerm::Footprint {
+            length: *l,
+            width: *w,
+        },
         _ => ObstacleTerm::Paper,
     };
     let first_preview = match &preview {
@@ -512,10 +687,23 @@ pub fn run(a: Args) -> Result<()> {
                 Some(Search::Fixed(t)) => *t,
                 _ => PathRisk::default().time_gap,
             };
-            RiskField::path(course.clone(), grid.clone(), first_preview, PathRisk { length, width, time_gap: tau, ..PathRisk::default() })?
+            RiskField::path(
+                course.clone(),
+                grid.clone(),
+                first_preview,
+                PathRisk {
+                    length,
+                    width,
+                    time_gap: tau,
+                    ..PathRisk::default()
+                },
+            )?
         }
     };
-    let users = traffic.as_ref().map(|t| RoadUsers { traffic: t, skip: skip.as_deref() });
+    let users = traffic.as_ref().map(|t| RoadUsers {
+        traffic: t,
+        skip: skip.as_deref(),
+    });
     let smp: Samples = samples_from_rows(&rows, &grid, a.smooth, &source_name)?;
     let width_search = match &width {
         Some(Search::Fixed(_)) | None => None,
@@ -530,10 +718,14 @@ pub fn run(a: Args) -> Result<()> {
     let fit_one = |label: &str, s: &[Sample]| -> Result<Map<String, Value>> {
         let mut obs = |st: &IterState<'_>| {
             if verbose {
-                eprintln!("{label}: iteration {} -loglik {:.6} kkt {:.3e} step {} weights {:?}", st.iter, st.f, st.kkt_residual, st.step, st.x);
+                eprintln!(
+                    "{label}: iteration {} -loglik {:.6} kkt {:.3e} step {} weights {:?}",
+                    st.iter, st.f, st.kkt_residual, st.step, st.x
+                );
             }
         };
-        let t = fit_trial_among(&field, s, users, time_gap.as_ref(), &opts, &mut obs).with_context(|| label.to_string())?;
+        let t = fit_trial_among(&field, s, users, time_gap.as_ref(), &opts, &mut obs)
+            .with_context(|| label.to_string())?;
         Ok(trial_json(&t, &preview, width_search.as_ref()))
     };
     let mut out = fit_one(&source_name, &smp.samples)?;
@@ -552,11 +744,24 @@ pub fn run(a: Args) -> Result<()> {
                 let sub: Vec<Sample> = seg.samples.iter().map(|&i| smp.samples[i]).collect();
                 let mut m = Map::new();
                 m.insert("segment".into(), json!(k));
-                m.insert("obstacle".into(), if seg.obstacle == usize::MAX { Value::Null } else { json!(seg.obstacle) });
+                m.insert(
+                    "obstacle".into(),
+                    if seg.obstacle == usize::MAX {
+                        Value::Null
+                    } else {
+                        json!(seg.obstacle)
+                    },
+                );
                 m.insert("stations".into(), stations(seg.stations));
                 if sub.len() < 2 {
                     m.insert("samples".into(), json!(sub.len()));
-                    m.insert("error".into(), json!(format!("segment {k} has {} samples; at least 2 are needed", sub.len())));
+                    m.insert(
+                        "error".into(),
+                        json!(format!(
+                            "segment {k} has {} samples; at least 2 are needed",
+                            sub.len()
+                        )),
+                    );
                 } else {
                     match fit_one(&format!("segment {k}"), &sub) {
                         Ok(f) => m.extend(f),

@@ -131,7 +131,10 @@ impl Condition {
 
     /// Smallest 5th percentile over the fitted driver's runs.
     pub fn fitted_p05_min(&self) -> Option<f64> {
-        self.fitted.iter().filter_map(|g| g.p05).min_by(f64::total_cmp)
+        self.fitted
+            .iter()
+            .filter_map(|g| g.p05)
+            .min_by(f64::total_cmp)
     }
 
     /// Vehicle contacts of the fitted driver's runs.
@@ -146,7 +149,14 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
 }
 
 fn gaps(r: &DriverResult) -> Result<Gaps> {
-    let Some(m) = &r.metrics else { bail!("{}: SUMO run {} failed: {}", r.id, r.run, r.error.as_deref().unwrap_or("no metrics")) };
+    let Some(m) = &r.metrics else {
+        bail!(
+            "{}: SUMO run {} failed: {}",
+            r.id,
+            r.run,
+            r.error.as_deref().unwrap_or("no metrics")
+        )
+    };
     Ok(Gaps {
         id: r.id.clone(),
         median: m.median_time_gap,
@@ -154,16 +164,26 @@ fn gaps(r: &DriverResult) -> Result<Gaps> {
         following_steps: m.following_steps,
         vehicle_collisions: m.collisions.vehicle.total(),
         rear_end: m.collisions.vehicle.rear_end,
-        mean_speed: if m.driven_time > 0.0 { m.distance / m.driven_time } else { 0.0 },
+        mean_speed: if m.driven_time > 0.0 {
+            m.distance / m.driven_time
+        } else {
+            0.0
+        },
     })
 }
 
 /// Reads the weights of a `path` fit JSON: as fitted, and as driven.
 fn read_fit(path: &Path) -> Result<FitSummary> {
     let text = std::fs::read_to_string(path).with_context(|| format!("{}", path.display()))?;
-    let v: Value = serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let v: Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
     let names = ["A", "B", "C", "D", "E", "F"];
-    let unid = |n: &str| v["unidentified"].as_array().and_then(|a| a.iter().find(|u| u["weight"] == n)).cloned();
+    let unid = |n: &str| {
+        v["unidentified"]
+            .as_array()
+            .and_then(|a| a.iter().find(|u| u["weight"] == n))
+            .cloned()
+    };
     let mut weights = Vec::new();
     let mut driven = Vec::new();
     let mut unidentified = Vec::new();
@@ -182,8 +202,12 @@ fn read_fit(path: &Path) -> Result<FitSummary> {
         samples: v["samples"].as_u64().unwrap_or(0),
         status: v["solver_status"].as_str().unwrap_or("?").to_string(),
         kkt_residual: v["kkt_residual"].as_f64(),
-        preview: v["preview"].as_f64().context("fit JSON without a preview")?,
-        time_gap: v["time_gap"].as_f64().context("fit JSON without a time gap (not a path fit?)")?,
+        preview: v["preview"]
+            .as_f64()
+            .context("fit JSON without a preview")?,
+        time_gap: v["time_gap"]
+            .as_f64()
+            .context("fit JSON without a time gap (not a path fit?)")?,
         weights,
         driven,
         unidentified,
@@ -197,7 +221,10 @@ fn run_fit(argv: &[String]) -> Result<()> {
         a: fit::Args,
     }
     use clap::Parser;
-    let w = Wrap::try_parse_from(std::iter::once("riskfield fit".to_string()).chain(argv.iter().cloned())).map_err(|e| anyhow::anyhow!("internal fit options: {e}"))?;
+    let w = Wrap::try_parse_from(
+        std::iter::once("riskfield fit".to_string()).chain(argv.iter().cloned()),
+    )
+    .map_err(|e| anyhow::anyhow!("internal fit options: {e}"))?;
     fit::run(w.a)
 }
 
@@ -210,7 +237,8 @@ pub fn conditions(a: &Args) -> Result<Vec<Condition>> {
     if a.idm_tau.is_empty() || a.seeds.is_empty() {
         bail!("--idm-tau and --seeds need at least one value each");
     }
-    std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create", a.out.display()))?;
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("{}: cannot create", a.out.display()))?;
     let scenario = a.scenario.display().to_string();
     let mut out = Vec::new();
     for &tau in &a.idm_tau {
@@ -225,10 +253,28 @@ pub fn conditions(a: &Args) -> Result<Vec<Condition>> {
                 ("--max-time", a.max_time.to_string()),
                 ("--out", dir.display().to_string()),
             ])?;
-            let b = super::sumo::BatchArgs { fcd: true, fcd_all: true, ..b };
+            let b = super::sumo::BatchArgs {
+                fcd: true,
+                fcd_all: true,
+                ..b
+            };
             let p = prepare(&b)?;
-            let idm_driver = [DriverSpec { id: format!("idm-{name}"), params: Vec::new(), seed }];
-            let jobs = plan(&b, &p, Driving::Builtin { model: BuiltinModel::Idm, tau: Some(tau), keep_lane: true }, ObstacleChoice::Paper, &idm_driver);
+            let idm_driver = [DriverSpec {
+                id: format!("idm-{name}"),
+                params: Vec::new(),
+                seed,
+            }];
+            let jobs = plan(
+                &b,
+                &p,
+                Driving::Builtin {
+                    model: BuiltinModel::Idm,
+                    tau: Some(tau),
+                    keep_lane: true,
+                },
+                ObstacleChoice::Paper,
+                &idm_driver,
+            );
             let sumo_seed = jobs[0].sumo.seed;
             // The data run's SUMO settings are the fitted run's (said when that one starts): a
             // scenario refused after it stays one line.
@@ -236,7 +282,9 @@ pub fn conditions(a: &Args) -> Result<Vec<Condition>> {
             let results = execute(&p.out, &jobs, 1, &format!("idm {name}"))?;
             let idm = gaps(&results[0])?;
             let fcd = p.out.join("runs").join(&jobs[0].run).join("fcd.xml");
-            let moved = riskfield_fit::fcd::read_fcd(&fcd, &a.leader).map(|t| t.records.iter().any(|r| r.speed > 0.0)).unwrap_or(false);
+            let moved = riskfield_fit::fcd::read_fcd(&fcd, &a.leader)
+                .map(|t| t.records.iter().any(|r| r.speed > 0.0))
+                .unwrap_or(false);
             if !moved || idm.following_steps == 0 {
                 bail!(
                     "{}: no moving vehicle '{}' ahead of the IDM car; the scenario needs a slower vehicle on the ego route in the first lane (as night-course-traffic's `leader`), named by --leader",
@@ -279,7 +327,11 @@ pub fn conditions(a: &Args) -> Result<Vec<Condition>> {
             ])?;
             let p = prepare(&b)?;
             let drivers: Vec<DriverSpec> = (0..a.replicates)
-                .map(|k| DriverSpec { id: format!("fitted-{name}-{k}"), params: fit.driven.clone(), seed: mix_seed(seed, k) })
+                .map(|k| DriverSpec {
+                    id: format!("fitted-{name}-{k}"),
+                    params: fit.driven.clone(),
+                    seed: mix_seed(seed, k),
+                })
                 .collect();
             let mut jobs = plan(&b, &p, Driving::Riskfield, ObstacleChoice::Paper, &drivers);
             for j in &mut jobs {
@@ -287,7 +339,13 @@ pub fn conditions(a: &Args) -> Result<Vec<Condition>> {
             }
             let results = execute(&p.out, &jobs, 1, &format!("fitted {name}"))?;
             let fitted = results.iter().map(gaps).collect::<Result<Vec<_>>>()?;
-            out.push(Condition { idm_tau: tau, seed, idm, fit, fitted });
+            out.push(Condition {
+                idm_tau: tau,
+                seed,
+                idm,
+                fit,
+                fitted,
+            });
         }
     }
     Ok(out)
@@ -312,7 +370,15 @@ pub fn to_markdown(cs: &[Condition]) -> String {
         "| IDM tau (s) | seed | IDM median / 5th pct gap (s) | IDM contacts | fit: samples, status | preview, tau (s) | A | B | C | D | E | F | fitted median / min 5th pct gap (s) | fitted / IDM median | fitted contacts (rear-end) |\n|--:|--:|--:|--:|:--|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|\n",
     );
     for c in cs {
-        let w: Vec<String> = (0..6).map(|k| weight(c.fit.weights[k], c.fit.driven[k], c.fit.unidentified[k].as_deref())).collect();
+        let w: Vec<String> = (0..6)
+            .map(|k| {
+                weight(
+                    c.fit.weights[k],
+                    c.fit.driven[k],
+                    c.fit.unidentified[k].as_deref(),
+                )
+            })
+            .collect();
         let ratio = match (c.fitted_median(), c.idm.median) {
             (Some(f), Some(i)) if i > 0.0 => format!("{:.2}", f / i),
             _ => "-".into(),
@@ -347,7 +413,10 @@ pub fn run(a: Args) -> Result<()> {
     let cs = conditions(&a)?;
     let md = to_markdown(&cs);
     riskfield_study::write_file(&a.out.join("idm.md"), &md)?;
-    riskfield_study::write_file(&a.out.join("idm.json"), serde_json::to_string_pretty(&cs)? + "\n")?;
+    riskfield_study::write_file(
+        &a.out.join("idm.json"),
+        serde_json::to_string_pretty(&cs)? + "\n",
+    )?;
     print!("{md}");
     Ok(())
 }

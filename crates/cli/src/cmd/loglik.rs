@@ -29,7 +29,10 @@ pub fn run(a: Args) -> Result<()> {
     let weights = a.model.weights(&a.params)?;
     let rows = read_log(&a.log)?;
     if rows.iter().any(|r| r.control.is_none()) {
-        bail!("{}: the log has no u1,u2 columns; `riskfield loglik` needs the applied controls", a.log.display());
+        bail!(
+            "{}: the log has no u1,u2 columns; `riskfield loglik` needs the applied controls",
+            a.log.display()
+        );
     }
     let others = a.model.others()?;
     let model = Model::from_field(a.model.field(a.preview)?, weights)?;
@@ -51,7 +54,13 @@ pub fn run(a: Args) -> Result<()> {
                 "a state or weight is too large for the model's arithmetic"
             };
             let s = &r.state;
-            let n = |v: f64| if v.abs() >= 1e15 { format!("{v:e}") } else { format!("{v}") };
+            let n = |v: f64| {
+                if v.abs() >= 1e15 {
+                    format!("{v:e}")
+                } else {
+                    format!("{v}")
+                }
+            };
             bail!(
                 "{}:{}: log P(u | x) = {lp} at t = {} (x = {}, y = {}, v = {}, psi = {}, --params {}): {why}",
                 a.log.display(),
@@ -67,8 +76,14 @@ pub fn run(a: Args) -> Result<()> {
         ll += lp;
     }
     if !ll.is_finite() {
-        bail!("{}: the log-likelihood {ll} is not finite (the sum over rows overflowed)", a.log.display());
+        bail!(
+            "{}: the log-likelihood {ll} is not finite (the sum over rows overflowed)",
+            a.log.display()
+        );
     }
-    println!("{}", serde_json::json!({ "loglik": ll, "samples": rows.len() }));
+    println!(
+        "{}",
+        serde_json::json!({ "loglik": ll, "samples": rows.len() })
+    );
     Ok(())
 }

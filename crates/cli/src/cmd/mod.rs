@@ -1,8 +1,10 @@
 //! One module per subcommand, plus options shared between them.
 
 pub mod calibrate;
+pub mod characterize;
 pub mod common;
 pub mod course;
+pub mod evaluate;
 pub mod fit;
 pub mod idm;
 pub mod loglik;
@@ -13,8 +15,6 @@ pub mod realism;
 pub mod sample;
 pub mod scenario;
 pub mod simulate;
-pub mod sumo;
-pub mod characterize;
-pub mod evaluate;
 pub mod study;
+pub mod sumo;
 pub mod trials;

@@ -47,8 +47,18 @@ pub fn run(a: Args) -> Result<()> {
         let text = std::fs::read_to_string(p).with_context(|| format!("{}", p.display()))?;
         values.push(parse_fit_file(&text, p)?);
     }
-    let names: &[&str] = if values.iter().any(|v| weight_names_in(v).len() == PATH_NAMES.len()) { &PATH_NAMES } else { &NAMES };
-    let all: Vec<_> = values.iter().flat_map(|v| fits_in(v, names, !a.whole)).collect();
+    let names: &[&str] = if values
+        .iter()
+        .any(|v| weight_names_in(v).len() == PATH_NAMES.len())
+    {
+        &PATH_NAMES
+    } else {
+        &NAMES
+    };
+    let all: Vec<_> = values
+        .iter()
+        .flat_map(|v| fits_in(v, names, !a.whole))
+        .collect();
     let table = ParamsTable::new(names, &all, &a.levels);
     let md = format!(
         "Distribution of fitted parameters over {} fit{} ({} file{}).\n\n{}",

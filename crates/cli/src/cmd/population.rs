@@ -14,9 +14,11 @@
 //! - `population merge OUT_1 ... OUT_N --out OUT` checks that the folders are the shards of
 //!   one plan, each once and finished, and writes the summary an unsharded run writes.
 
-use clap::builder::TypedValueParser as _;
-use super::sumo::{drivers_from, execute, plan, prepare, report_summary, sample_population, BatchArgs};
+use super::sumo::{
+    drivers_from, execute, plan, prepare, report_summary, sample_population, BatchArgs,
+};
 use anyhow::{bail, Context, Result};
+use clap::builder::TypedValueParser as _;
 use riskfield_cosim::batch::{self, Driving, Job};
 use riskfield_cosim::shard::{self, Shard, ShardManifest};
 use riskfield_cosim::ObstacleChoice;
@@ -109,7 +111,14 @@ pub fn run(a: Args) -> Result<()> {
         (Some(Sub::Plan(s)), ..) => write_plan(*s),
         (Some(Sub::Run(r)), ..) => run_plan(r),
         (Some(Sub::Merge(m)), ..) => merge(m),
-        (None, Some(batch), Some(drivers)) => run_population(Spec { batch, drivers, distribution: a.distribution }, a.shard.unwrap_or(Shard::WHOLE)),
+        (None, Some(batch), Some(drivers)) => run_population(
+            Spec {
+                batch,
+                drivers,
+                distribution: a.distribution,
+            },
+            a.shard.unwrap_or(Shard::WHOLE),
+        ),
         _ => bail!("give --scenario, --drivers and --out, or one of plan, run, merge (see --help)"),
     }
 }
@@ -117,9 +126,16 @@ pub fn run(a: Args) -> Result<()> {
 /// Samples the drivers and plans the SUMO runs; the course files go into `--out`.
 fn make_plan(s: &Spec) -> Result<(PathBuf, Vec<Job>)> {
     let p = prepare(&s.batch)?;
-    let dist = s.distribution.as_deref().unwrap_or(default_distribution(s.batch.risk));
+    let dist = s
+        .distribution
+        .as_deref()
+        .unwrap_or(default_distribution(s.batch.risk));
     let rows = sample_population(dist, s.drivers, s.batch.seed)?;
-    super::sumo::check_weight_count(&rows, s.batch.risk, s.distribution.as_deref().map(Path::new))?;
+    super::sumo::check_weight_count(
+        &rows,
+        s.batch.risk,
+        s.distribution.as_deref().map(Path::new),
+    )?;
     let drivers = drivers_from(&rows, s.batch.seed);
     let term = match s.batch.obstacle_term {
         super::common::ObstacleTermArg::Paper => ObstacleChoice::Paper,
@@ -127,7 +143,10 @@ fn make_plan(s: &Spec) -> Result<(PathBuf, Vec<Job>)> {
     };
     let mut b = s.batch.clone();
     b.egos_per_run = Some(b.egos_per_run.unwrap_or(25));
-    Ok((p.out.clone(), plan(&b, &p, Driving::Riskfield, term, &drivers)))
+    Ok((
+        p.out.clone(),
+        plan(&b, &p, Driving::Riskfield, term, &drivers),
+    ))
 }
 
 /// `OUT/drivers.csv`: the drivers of these jobs (id, weights, seed).
@@ -160,7 +179,11 @@ fn run_shard(out: &Path, full: &[Job], base: &Path, shard: Shard, jobs: u64) -> 
         }
     }
     write_drivers_csv(out, mine)?;
-    let label = if shard == Shard::WHOLE { "population".to_string() } else { format!("population shard {shard}") };
+    let label = if shard == Shard::WHOLE {
+        "population".to_string()
+    } else {
+        format!("population shard {shard}")
+    };
     manifest.write(out)?;
     execute(out, mine, jobs, &label)?;
     Ok(())
@@ -181,13 +204,17 @@ fn run_population(s: Spec, shard: Shard) -> Result<()> {
 fn write_plan(s: Spec) -> Result<()> {
     let (out, jobs) = make_plan(&s)?;
     let path = out.join("plan.json");
-    let bytes = serde_json::to_vec_pretty(&batch::relative_plan(&out, &jobs)).context("serialising the plan")?;
+    let bytes = serde_json::to_vec_pretty(&batch::relative_plan(&out, &jobs))
+        .context("serialising the plan")?;
     batch::write_atomic(&path, &bytes)?;
     write_drivers_csv(&out, &jobs)?;
     let drivers: usize = jobs.iter().map(|j| j.drivers.len()).sum();
     // What every shard's shard.json will name (for launchers: which shard folders are done).
     let fingerprint = shard::plan_fingerprint(&jobs, &out)?;
-    batch::write_atomic(&out.join("plan.fingerprint"), format!("{fingerprint}\n").as_bytes())?;
+    batch::write_atomic(
+        &out.join("plan.fingerprint"),
+        format!("{fingerprint}\n").as_bytes(),
+    )?;
     println!(
         "population plan: {drivers} drivers in {} SUMO runs (fingerprint {fingerprint}) in {}; run shard K of N with: riskfield population run --plan {} --shard K/N --out DIR",
         jobs.len(),
@@ -198,38 +225,67 @@ fn write_plan(s: Spec) -> Result<()> {
 }
 
 fn run_plan(r: PlanRunArgs) -> Result<()> {
-    let file = if r.plan.is_dir() { r.plan.join("plan.json") } else { r.plan.clone() };
-    let file = std::fs::canonicalize(&file).with_context(|| format!("--plan {}: not found", file.display()))?;
-    let base = file.parent().context("the plan file has no folder")?.to_path_buf();
+    let file = if r.plan.is_dir() {
+        r.plan.join("plan.json")
+    } else {
+        r.plan.clone()
+    };
+    let file = std::fs::canonicalize(&file)
+        .with_context(|| format!("--plan {}: not found", file.display()))?;
+    let base = file
+        .parent()
+        .context("the plan file has no folder")?
+        .to_path_buf();
     let full = shard::read_plan(&file)?;
     if full.is_empty() {
         bail!("{}: the plan holds no SUMO run", file.display());
     }
-    std::fs::create_dir_all(&r.out).with_context(|| format!("{}: cannot create", r.out.display()))?;
+    std::fs::create_dir_all(&r.out)
+        .with_context(|| format!("{}: cannot create", r.out.display()))?;
     let out = std::fs::canonicalize(&r.out).with_context(|| r.out.display().to_string())?;
     // The shard folder gets its own copies of the plan's course files, under the same names,
     // so that it is whole by itself (it can be moved, merged, resumed).
-    let local = |p: &PathBuf| p.strip_prefix(&base).map(|rel| out.join(rel)).unwrap_or_else(|_| p.clone());
+    let local = |p: &PathBuf| {
+        p.strip_prefix(&base)
+            .map(|rel| out.join(rel))
+            .unwrap_or_else(|_| p.clone())
+    };
     let mut copied = Vec::new();
-    for p in full.iter().flat_map(|j| std::iter::once(&j.course).chain(&j.lanes)) {
+    for p in full
+        .iter()
+        .flat_map(|j| std::iter::once(&j.course).chain(&j.lanes))
+    {
         let to = local(p);
         if to != *p && !copied.contains(&to) {
-            let bytes = std::fs::read(p).with_context(|| format!("{}: cannot read the plan's course file", p.display()))?;
+            let bytes = std::fs::read(p)
+                .with_context(|| format!("{}: cannot read the plan's course file", p.display()))?;
             if std::fs::read(&to).ok().as_deref() != Some(&bytes[..]) {
                 batch::write_atomic(&to, &bytes)?;
             }
             copied.push(to);
         }
     }
-    let full: Vec<Job> = full.iter().map(|j| Job { course: local(&j.course), lanes: j.lanes.iter().map(local).collect(), ..j.clone() }).collect();
+    let full: Vec<Job> = full
+        .iter()
+        .map(|j| Job {
+            course: local(&j.course),
+            lanes: j.lanes.iter().map(local).collect(),
+            ..j.clone()
+        })
+        .collect();
     run_shard(&out, &full, &out, r.shard.unwrap_or(Shard::WHOLE), r.jobs)
 }
 
 fn merge(m: MergeArgs) -> Result<()> {
     let merged = shard::merge(&m.shards)?;
-    std::fs::create_dir_all(&m.out).with_context(|| format!("{}: cannot create", m.out.display()))?;
+    std::fs::create_dir_all(&m.out)
+        .with_context(|| format!("{}: cannot create", m.out.display()))?;
     let summary = batch::write_summary(&m.out, &merged.results)?;
-    report_summary(&format!("population merge ({} shards)", merged.manifest.shard.count), &m.out, &summary);
+    report_summary(
+        &format!("population merge ({} shards)", merged.manifest.shard.count),
+        &m.out,
+        &summary,
+    );
     super::common::note_failed_drivers(summary.aggregate.errors);
     Ok(())
 }

@@ -12,7 +12,10 @@ use riskfield_fit::trial::{TrialFit, TrialOptions};
 use riskfield_model::{ControlGrid, RiskKind};
 use riskfield_scenario::commonroad::{self, Scenario};
 use riskfield_scenario::real::{vehicle, TargetSpeed};
-use riskfield_study::real::{all_vehicles, evaluate, fan_figure, fit_scenes, fit_vehicles, score_scenes, traffic_of, typical, vehicle_data, EvalOptions, Evaluation, FitOn, SceneData, Setup, VehicleData};
+use riskfield_study::real::{
+    all_vehicles, evaluate, fan_figure, fit_scenes, fit_vehicles, score_scenes, traffic_of,
+    typical, vehicle_data, EvalOptions, Evaluation, FitOn, SceneData, Setup, VehicleData,
+};
 use riskfield_study::write_file;
 use serde_json::{json, Map, Value};
 use std::path::Path;
@@ -41,14 +44,23 @@ pub struct NgsimArgs {
 impl NgsimArgs {
     /// Reads the NGSIM file, if one is given.
     pub fn read(&self) -> Result<Option<Scenario>> {
-        let Some(file) = &self.ngsim else { return Ok(None) };
-        Ok(Some(read_ngsim(file, self.lane_width, self.heading_smooth)?))
+        let Some(file) = &self.ngsim else {
+            return Ok(None);
+        };
+        Ok(Some(read_ngsim(
+            file,
+            self.lane_width,
+            self.heading_smooth,
+        )?))
     }
 }
 
 /// Reads an NGSIM file (CSV with header or header-less text) as a scenario.
 pub fn read_ngsim(file: &Path, lane_width: Option<f64>, smooth: usize) -> Result<Scenario> {
-    let mut o = riskfield_scenario::ngsim::NgsimOptions { smooth, ..Default::default() };
+    let mut o = riskfield_scenario::ngsim::NgsimOptions {
+        smooth,
+        ..Default::default()
+    };
     if let Some(w) = lane_width {
         o.lane_width = w;
     }
@@ -66,16 +78,34 @@ pub fn target(v: Option<f64>) -> Result<TargetSpeed> {
 
 /// `course export --commonroad FILE --vehicle ID [--segment K]`: the course of lane segment
 /// `K` of the vehicle (0: the lane it starts in).
-pub fn export_course(file: &Path, id: &str, segment: usize, target_speed: Option<f64>, out: &Path) -> Result<()> {
+pub fn export_course(
+    file: &Path,
+    id: &str,
+    segment: usize,
+    target_speed: Option<f64>,
+    out: &Path,
+) -> Result<()> {
     let scn = read(file)?;
     export_course_of(&scn, file, id, segment, target_speed, out)
 }
 
 /// [`export_course`] of a scenario already read (CommonRoad or NGSIM).
-pub fn export_course_of(scn: &Scenario, file: &Path, id: &str, segment: usize, target_speed: Option<f64>, out: &Path) -> Result<()> {
+pub fn export_course_of(
+    scn: &Scenario,
+    file: &Path,
+    id: &str,
+    segment: usize,
+    target_speed: Option<f64>,
+    out: &Path,
+) -> Result<()> {
     let v = vehicle(scn, id, target(target_speed)?)?;
     let Some(seg) = v.segments.get(segment) else {
-        bail!("{}: vehicle {id} has {} lane segment(s) (0..{}); --segment {segment} does not exist", file.display(), v.segments.len(), v.segments.len() - 1);
+        bail!(
+            "{}: vehicle {id} has {} lane segment(s) (0..{}); --segment {segment} does not exist",
+            file.display(),
+            v.segments.len(),
+            v.segments.len() - 1
+        );
     };
     super::common::write_course(out, &seg.course)?;
     eprintln!(
@@ -151,17 +181,28 @@ pub fn fit(r: &FitRequest<'_>) -> Result<Value> {
     };
     let traffic = traffic_of(scn)?;
     let see = (r.setup.kind == RiskKind::Path).then_some(&traffic);
-    let road_users = if see.is_some() { scn.obstacles.len().saturating_sub(1) } else { 0 };
+    let road_users = if see.is_some() {
+        scn.obstacles.len().saturating_sub(1)
+    } else {
+        0
+    };
     match r.vehicle {
         Some(id) => {
             let v = match vehicle_data(scn, id, &r.setup, first_preview)? {
                 Ok(v) => v,
-                Err(reason) => bail!("{}: vehicle {id} cannot be fitted: {reason}", r.file.display()),
+                Err(reason) => bail!(
+                    "{}: vehicle {id} cannot be fitted: {reason}",
+                    r.file.display()
+                ),
             };
             let t = fit_vehicles(&[&v], see, r.time_gap.as_ref(), &r.opts)?;
             let mut m = fit_object(&t, r);
             let mut src = vehicle_source(&v);
-            src[if scn.version == "NGSIM" { "ngsim" } else { "commonroad" }] = json!(r.file);
+            src[if scn.version == "NGSIM" {
+                "ngsim"
+            } else {
+                "commonroad"
+            }] = json!(r.file);
             src["road_users"] = json!(road_users);
             m.insert("source".into(), src);
             m.insert("controls_derived".into(), json!(true));
@@ -171,11 +212,20 @@ pub fn fit(r: &FitRequest<'_>) -> Result<Value> {
             let all = all_vehicles(scn, &r.setup, first_preview)?;
             let ok: Vec<&VehicleData> = all.iter().filter_map(|(_, v)| v.as_ref().ok()).collect();
             if ok.is_empty() {
-                bail!("{}: no vehicle has the 3 states a fit needs", r.file.display());
+                bail!(
+                    "{}: no vehicle has the 3 states a fit needs",
+                    r.file.display()
+                );
             }
             let pooled = fit_vehicles(&ok, see, r.time_gap.as_ref(), &r.opts)?;
             // Each vehicle's own fit (in parallel over vehicles, each fit on one thread).
-            let one = TrialOptions { fit: riskfield_fit::FitOptions { parallel: false, ..r.opts.fit.clone() }, ..r.opts.clone() };
+            let one = TrialOptions {
+                fit: riskfield_fit::FitOptions {
+                    parallel: false,
+                    ..r.opts.fit.clone()
+                },
+                ..r.opts.clone()
+            };
             let own: Vec<Value> = all
                 .par_iter()
                 .map(|(id, v)| {
@@ -187,7 +237,14 @@ pub fn fit(r: &FitRequest<'_>) -> Result<Value> {
                         }
                         Ok(v) if v.vehicle.rows.len() < r.min_states => {
                             m.insert("samples".into(), json!(v.samples()));
-                            m.insert("error".into(), json!(format!("too short for its own fit: {} states, --min-states is {}", v.vehicle.rows.len(), r.min_states)));
+                            m.insert(
+                                "error".into(),
+                                json!(format!(
+                                    "too short for its own fit: {} states, --min-states is {}",
+                                    v.vehicle.rows.len(),
+                                    r.min_states
+                                )),
+                            );
                         }
                         Ok(v) => match fit_vehicles(&[v], see, r.time_gap.as_ref(), &one) {
                             Ok(t) => {
@@ -205,7 +262,11 @@ pub fn fit(r: &FitRequest<'_>) -> Result<Value> {
                 .collect();
             for o in &own {
                 if let Some(e) = o.get("error") {
-                    eprintln!("vehicle {}: skipped: {}", o["vehicle"].as_str().unwrap_or(""), e.as_str().unwrap_or(""));
+                    eprintln!(
+                        "vehicle {}: skipped: {}",
+                        o["vehicle"].as_str().unwrap_or(""),
+                        e.as_str().unwrap_or("")
+                    );
                 }
             }
             let mut m = fit_object(&pooled, r);
@@ -228,7 +289,10 @@ pub fn fit(r: &FitRequest<'_>) -> Result<Value> {
 
 /// Reads a scene: a CommonRoad file (`.xml`) or an NGSIM file (anything else).
 pub fn read_scene(file: &Path, lane_width: Option<f64>, smooth: usize) -> Result<Scenario> {
-    if file.extension().is_some_and(|e| e.eq_ignore_ascii_case("xml")) {
+    if file
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("xml"))
+    {
         read(file)
     } else {
         read_ngsim(file, lane_width, smooth)
@@ -254,7 +318,10 @@ pub struct ScenesRequest<'a> {
     pub min_states: usize,
 }
 
-type Prepared = (Vec<(String, std::result::Result<VehicleData, String>)>, riskfield_model::Traffic);
+type Prepared = (
+    Vec<(String, std::result::Result<VehicleData, String>)>,
+    riskfield_model::Traffic,
+);
 
 fn prepare(scn: &Scenario, setup: &Setup, preview: f64) -> Result<Prepared> {
     Ok((all_vehicles(scn, setup, preview)?, traffic_of(scn)?))
@@ -274,15 +341,42 @@ fn first_preview(p: &Search) -> f64 {
 pub fn fit_scenes_json(r: &ScenesRequest<'_>) -> Result<Value> {
     let p0 = first_preview(&r.preview);
     let path = r.setup.kind == RiskKind::Path;
-    let fitted: Vec<Prepared> = r.fit_on.iter().map(|(_, s)| prepare(s, &r.setup, p0)).collect::<Result<_>>()?;
-    let ok: Vec<Vec<&VehicleData>> = fitted.iter().map(|(all, _)| all.iter().filter_map(|(_, v)| v.as_ref().ok()).collect()).collect();
-    let scenes: Vec<SceneData<'_>> = ok.iter().zip(&fitted).map(|(v, (_, t))| SceneData { vehicles: v, traffic: path.then_some(t) }).collect();
+    let fitted: Vec<Prepared> = r
+        .fit_on
+        .iter()
+        .map(|(_, s)| prepare(s, &r.setup, p0))
+        .collect::<Result<_>>()?;
+    let ok: Vec<Vec<&VehicleData>> = fitted
+        .iter()
+        .map(|(all, _)| all.iter().filter_map(|(_, v)| v.as_ref().ok()).collect())
+        .collect();
+    let scenes: Vec<SceneData<'_>> = ok
+        .iter()
+        .zip(&fitted)
+        .map(|(v, (_, t))| SceneData {
+            vehicles: v,
+            traffic: path.then_some(t),
+        })
+        .collect();
     if ok.iter().all(Vec::is_empty) {
-        bail!("no vehicle of the {} scene(s) has the 3 states a fit needs", r.fit_on.len());
+        bail!(
+            "no vehicle of the {} scene(s) has the 3 states a fit needs",
+            r.fit_on.len()
+        );
     }
     let pooled = fit_scenes(&scenes, r.time_gap.as_ref(), &r.opts)?;
-    let one = TrialOptions { fit: riskfield_fit::FitOptions { parallel: false, ..r.opts.fit.clone() }, ..r.opts.clone() };
-    let jobs: Vec<(usize, &String, &std::result::Result<VehicleData, String>)> = fitted.iter().enumerate().flat_map(|(k, (all, _))| all.iter().map(move |(id, v)| (k, id, v))).collect();
+    let one = TrialOptions {
+        fit: riskfield_fit::FitOptions {
+            parallel: false,
+            ..r.opts.fit.clone()
+        },
+        ..r.opts.clone()
+    };
+    let jobs: Vec<(usize, &String, &std::result::Result<VehicleData, String>)> = fitted
+        .iter()
+        .enumerate()
+        .flat_map(|(k, (all, _))| all.iter().map(move |(id, v)| (k, id, v)))
+        .collect();
     let own: Vec<Value> = jobs
         .par_iter()
         .map(|&(k, id, v)| {
@@ -295,9 +389,21 @@ pub fn fit_scenes_json(r: &ScenesRequest<'_>) -> Result<Value> {
                 }
                 Ok(v) if v.vehicle.rows.len() < r.min_states => {
                     m.insert("samples".into(), json!(v.samples()));
-                    m.insert("error".into(), json!(format!("too short for its own fit: {} states, --min-states is {}", v.vehicle.rows.len(), r.min_states)));
+                    m.insert(
+                        "error".into(),
+                        json!(format!(
+                            "too short for its own fit: {} states, --min-states is {}",
+                            v.vehicle.rows.len(),
+                            r.min_states
+                        )),
+                    );
                 }
-                Ok(v) => match fit_vehicles(&[v], path.then_some(&fitted[k].1), r.time_gap.as_ref(), &one) {
+                Ok(v) => match fit_vehicles(
+                    &[v],
+                    path.then_some(&fitted[k].1),
+                    r.time_gap.as_ref(),
+                    &one,
+                ) {
                     Ok(t) => {
                         m.extend(fit_object_of(&t, &r.preview, r.setup.kind));
                         m.insert("source".into(), vehicle_source(v));
@@ -331,7 +437,13 @@ pub fn fit_scenes_json(r: &ScenesRequest<'_>) -> Result<Value> {
     m.insert("controls_derived".into(), json!(true));
     m.insert("state_smooth".into(), json!(r.setup.state_smooth));
     if !r.score_on.is_empty() {
-        let quick = TrialOptions { fit: riskfield_fit::FitOptions { intervals: false, ..r.opts.fit.clone() }, ..r.opts.clone() };
+        let quick = TrialOptions {
+            fit: riskfield_fit::FitOptions {
+                intervals: false,
+                ..r.opts.fit.clone()
+            },
+            ..r.opts.clone()
+        };
         let mut rows = Vec::new();
         let (mut n, mut ll, mut uni, mut own_ll) = (0usize, 0.0, 0.0, 0.0);
         for (f, s) in r.score_on {
@@ -340,7 +452,10 @@ pub fn fit_scenes_json(r: &ScenesRequest<'_>) -> Result<Value> {
             if vs.is_empty() {
                 bail!("{}: no vehicle has the 3 states a score needs", f.display());
             }
-            let scene = [SceneData { vehicles: &vs, traffic: path.then_some(&traffic) }];
+            let scene = [SceneData {
+                vehicles: &vs,
+                traffic: path.then_some(&traffic),
+            }];
             let sc = score_scenes(&scene, &pooled)?;
             let own = fit_scenes(&scene, r.time_gap.as_ref(), &quick)?;
             n += sc.samples;
@@ -395,7 +510,13 @@ pub fn run_evaluate_of(r: &EvalRequest<'_>, scn: &Scenario) -> Result<(Evaluatio
     write_file(&r.out.join("errors.csv"), ev.errors_csv())?;
     let fig = typical(&ev);
     if !ev.predictions.is_empty() {
-        fan_figure(scn, &ev, fig, &r.out.join(format!("fig/fan-{}", ev.predictions[fig].vehicle)))?;
+        fan_figure(
+            scn,
+            &ev,
+            fig,
+            &r.out
+                .join(format!("fig/fan-{}", ev.predictions[fig].vehicle)),
+        )?;
     }
     let fits: Vec<Value> = ev
         .fits
@@ -406,7 +527,12 @@ pub fn run_evaluate_of(r: &EvalRequest<'_>, scn: &Scenario) -> Result<(Evaluatio
             Value::Object(m)
         })
         .collect();
-    write_file(&r.out.join("fits.json"), serde_json::to_string_pretty(&json!({"risk": r.opts.setup.kind.name(), "fits": fits, "skipped": ev.skipped}))? + "\n")?;
+    write_file(
+        &r.out.join("fits.json"),
+        serde_json::to_string_pretty(
+            &json!({"risk": r.opts.setup.kind.name(), "fits": fits, "skipped": ev.skipped}),
+        )? + "\n",
+    )?;
     let split = match r.opts.fit_on {
         FitOn::Half => "fitted on alternate vehicles (1st, 3rd, ...), the others predicted",
         FitOn::AllButOne => "each vehicle predicted by a fit on all the others",

@@ -30,7 +30,12 @@ pub struct Args {
     pub commonroad: Vec<PathBuf>,
     /// Models, comma-separated: riskfield-path, riskfield-paper, krauss, idm, sl2015,
     /// const-velocity.
-    #[arg(long, value_delimiter = ',', default_value = "riskfield-path,riskfield-paper,krauss,idm,sl2015,const-velocity", value_name = "LIST")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "riskfield-path,riskfield-paper,krauss,idm,sl2015,const-velocity",
+        value_name = "LIST"
+    )]
     pub models: Vec<RealismModel>,
     /// Weights of riskfield-path: the fit.json of `fit --commonroad FILE --all --risk path`
     /// (its pooled fit).
@@ -85,18 +90,37 @@ pub struct WorkerArgs {
 }
 
 fn stem(p: &Path) -> String {
-    p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into())
+    p.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "scene".into())
 }
 
 /// The rollouts of one task, per vehicle in episode order.
 pub fn rollouts_of(task: &Task, scn: &Scenario, eps: &[EpisodeData]) -> Result<Vec<Vec<Rollout>>> {
     Ok(match task.model {
-        RealismModel::ConstVelocity => eps.iter().map(|e| vec![rl::const_velocity(e); task.rollouts]).collect(),
+        RealismModel::ConstVelocity => eps
+            .iter()
+            .map(|e| vec![rl::const_velocity(e); task.rollouts])
+            .collect(),
         RealismModel::RiskfieldPath | RealismModel::RiskfieldPaper => {
-            let kind = if task.model == RealismModel::RiskfieldPath { RiskKind::Path } else { RiskKind::Paper };
+            let kind = if task.model == RealismModel::RiskfieldPath {
+                RiskKind::Path
+            } else {
+                RiskKind::Paper
+            };
             eps.iter()
                 .enumerate()
-                .map(|(k, e)| rl::riskfield_rollouts(scn, e, kind, task.weights.as_ref(), task.rollouts, riskfield_study::mix_seed(task.seed, k as u64)).map_err(anyhow::Error::from))
+                .map(|(k, e)| {
+                    rl::riskfield_rollouts(
+                        scn,
+                        e,
+                        kind,
+                        task.weights.as_ref(),
+                        task.rollouts,
+                        riskfield_study::mix_seed(task.seed, k as u64),
+                    )
+                    .map_err(anyhow::Error::from)
+                })
                 .collect::<Result<Vec<_>>>()?
         }
         RealismModel::Krauss | RealismModel::Idm | RealismModel::Sl2015 => {
@@ -125,7 +149,12 @@ pub fn rollouts_of(task: &Task, scn: &Scenario, eps: &[EpisodeData]) -> Result<V
             }
             let mut sim = LibsumoSim::new()?;
             sim.start(&args)?;
-            let r = sumo_rollouts(&mut sim, &episodes, task.model.sumo_vtype().expect("a SUMO model"), task.rollouts)?;
+            let r = sumo_rollouts(
+                &mut sim,
+                &episodes,
+                task.model.sumo_vtype().expect("a SUMO model"),
+                task.rollouts,
+            )?;
             sim.close()?;
             r
         }
@@ -134,13 +163,17 @@ pub fn rollouts_of(task: &Task, scn: &Scenario, eps: &[EpisodeData]) -> Result<V
 
 /// The hidden worker: one task in this process.
 pub fn worker(w: WorkerArgs) -> Result<()> {
-    let text = std::fs::read_to_string(&w.task).with_context(|| format!("{}: cannot read the task", w.task.display()))?;
-    let task: Task = serde_json::from_str(&text).with_context(|| format!("{}: not a realism task", w.task.display()))?;
+    let text = std::fs::read_to_string(&w.task)
+        .with_context(|| format!("{}: cannot read the task", w.task.display()))?;
+    let task: Task = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a realism task", w.task.display()))?;
     let scn = commonroad::read(&task.scene)?;
     let eps = rl::episodes(&scn, task.horizon);
     let r = rollouts_of(&task, &scn, &eps)?;
     let ids: Vec<&str> = eps.iter().map(|e| e.id.as_str()).collect();
-    let json = serde_json::to_vec(&serde_json::json!({"model": task.model.name(), "vehicles": ids, "rollouts": r}))?;
+    let json = serde_json::to_vec(
+        &serde_json::json!({"model": task.model.name(), "vehicles": ids, "rollouts": r}),
+    )?;
     riskfield_cosim::batch::write_atomic(&task.out, &json)?;
     Ok(())
 }
@@ -175,13 +208,20 @@ pub fn run(a: Args) -> Result<()> {
     for f in &a.commonroad {
         let s = stem(f);
         if stems.contains(&s) {
-            bail!("--commonroad {}: a scene named {s} is given twice", f.display());
+            bail!(
+                "--commonroad {}: a scene named {s} is given twice",
+                f.display()
+            );
         }
         let dir = out.join("scenes").join(&s);
         let (scn, summary) = super::scenario::import(f, &dir, super::scenario::DEFAULT_SPEED)?;
         let eps = rl::episodes(&scn, a.horizon);
         if eps.is_empty() {
-            eprintln!("{}: no vehicle with a track of more than {} steps; left out", f.display(), rl::MIN_STEPS);
+            eprintln!(
+                "{}: no vehicle with a track of more than {} steps; left out",
+                f.display(),
+                rl::MIN_STEPS
+            );
             continue;
         }
         stems.push(s);
@@ -199,7 +239,8 @@ pub fn run(a: Args) -> Result<()> {
             let name = format!("{}.{}", stems[k], model.name());
             let t = Task {
                 scene: std::fs::canonicalize(f).unwrap_or_else(|_| f.clone()),
-                net: std::fs::canonicalize(&summary.files.net).unwrap_or_else(|_| summary.files.net.clone()),
+                net: std::fs::canonicalize(&summary.files.net)
+                    .unwrap_or_else(|_| summary.files.net.clone()),
                 model: *model,
                 rollouts: a.rollouts as usize,
                 horizon: a.horizon,
@@ -213,7 +254,9 @@ pub fn run(a: Args) -> Result<()> {
             task_files.push(p);
         }
     }
-    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
     let per = (cores / a.jobs as usize).max(1);
     let worker = WorkerCommand {
         exe: std::env::current_exe().context("cannot find this executable to launch workers")?,
@@ -225,13 +268,27 @@ pub fn run(a: Args) -> Result<()> {
     let errors = run_tasks(out, &task_files, &worker, a.jobs as usize, |i, e| {
         done += 1;
         match e {
-            None => eprintln!("[{done}/{total}] {}", task_files[i].file_stem().map(|s| s.to_string_lossy()).unwrap_or_default()),
+            None => eprintln!(
+                "[{done}/{total}] {}",
+                task_files[i]
+                    .file_stem()
+                    .map(|s| s.to_string_lossy())
+                    .unwrap_or_default()
+            ),
             Some(e) => eprintln!("[{done}/{total}] {}: {e}", task_files[i].display()),
         }
     })?;
-    let failed: Vec<String> = errors.iter().zip(&task_files).filter_map(|(e, p)| e.as_ref().map(|e| format!("{}: {e}", p.display()))).collect();
+    let failed: Vec<String> = errors
+        .iter()
+        .zip(&task_files)
+        .filter_map(|(e, p)| e.as_ref().map(|e| format!("{}: {e}", p.display())))
+        .collect();
     if !failed.is_empty() {
-        bail!("{} of {total} tasks failed; first: {}", failed.len(), failed[0]);
+        bail!(
+            "{} of {total} tasks failed; first: {}",
+            failed.len(),
+            failed[0]
+        );
     }
     let simulated = started.elapsed().as_secs_f64();
     // Scores.
@@ -248,19 +305,44 @@ pub fn run(a: Args) -> Result<()> {
     for (k, (_, scn, _, eps)) in scenes.iter().enumerate() {
         for ep in eps {
             for (metric, value) in rl::recorded_scores(scn, ep) {
-                rows.push(ScoreRow { model: "recorded".into(), scenario: scn.benchmark_id.clone(), vehicle: ep.id.clone(), metric, value });
+                rows.push(ScoreRow {
+                    model: "recorded".into(),
+                    scenario: scn.benchmark_id.clone(),
+                    vehicle: ep.id.clone(),
+                    metric,
+                    value,
+                });
             }
         }
-        for (t, _) in tasks.iter().zip(&task_files).filter(|(t, _)| t.scene == std::fs::canonicalize(&scenes[k].0).unwrap_or_else(|_| scenes[k].0.clone())) {
-            let text = std::fs::read(&t.out).with_context(|| format!("{}: the worker wrote no rollouts", t.out.display()))?;
-            let st: Stored = serde_json::from_slice(&text).with_context(|| format!("{}: not rollouts", t.out.display()))?;
-            if st.vehicles.len() != eps.len() || st.vehicles.iter().zip(eps).any(|(a, b)| a != &b.id) {
-                bail!("{}: the rollouts are of other vehicles than the scene's episodes", t.out.display());
+        for (t, _) in tasks.iter().zip(&task_files).filter(|(t, _)| {
+            t.scene == std::fs::canonicalize(&scenes[k].0).unwrap_or_else(|_| scenes[k].0.clone())
+        }) {
+            let text = std::fs::read(&t.out)
+                .with_context(|| format!("{}: the worker wrote no rollouts", t.out.display()))?;
+            let st: Stored = serde_json::from_slice(&text)
+                .with_context(|| format!("{}: not rollouts", t.out.display()))?;
+            if st.vehicles.len() != eps.len()
+                || st.vehicles.iter().zip(eps).any(|(a, b)| a != &b.id)
+            {
+                bail!(
+                    "{}: the rollouts are of other vehicles than the scene's episodes",
+                    t.out.display()
+                );
             }
-            let scored: Vec<Vec<(String, f64)>> = eps.par_iter().zip(&st.rollouts).map(|(ep, r)| rl::score(scn, ep, r)).collect();
+            let scored: Vec<Vec<(String, f64)>> = eps
+                .par_iter()
+                .zip(&st.rollouts)
+                .map(|(ep, r)| rl::score(scn, ep, r))
+                .collect();
             for (ep, s) in eps.iter().zip(scored) {
                 for (metric, value) in s {
-                    rows.push(ScoreRow { model: t.model.name().into(), scenario: scn.benchmark_id.clone(), vehicle: ep.id.clone(), metric, value });
+                    rows.push(ScoreRow {
+                        model: t.model.name().into(),
+                        scenario: scn.benchmark_id.clone(),
+                        vehicle: ep.id.clone(),
+                        metric,
+                        value,
+                    });
                 }
             }
             if k == fig_scene {
@@ -274,13 +356,25 @@ pub fn run(a: Args) -> Result<()> {
     // Figures: every model's rollouts of the longest track.
     let (_, scn0, _, eps0) = &scenes[fig_scene];
     let ep = &eps0[fig_vehicle];
-    let lane_centre = ep.lanelets.first().and_then(|l| scn0.lanelet(*l)).map(|l| l.center.clone()).unwrap_or_else(|| truth_of(ep));
+    let lane_centre = ep
+        .lanelets
+        .first()
+        .and_then(|l| scn0.lanelet(*l))
+        .map(|l| l.center.clone())
+        .unwrap_or_else(|| truth_of(ep));
     let xy = |r: &Rollout| r.states.iter().map(|s| [s[0], s[1]]).collect::<Vec<_>>();
     let truth = truth_of(ep);
     let mut figs = Vec::new();
     for (model, rs) in &figure_data {
         let plot = riskfield_plot::FanPlot {
-            title: format!("{} vehicle {}: {} rollouts of {} ({:.1} s), the recorded track (crosses)", scn0.benchmark_id, ep.id, rs.len(), model.name(), ep.steps() as f64 * ep.dt),
+            title: format!(
+                "{} vehicle {}: {} rollouts of {} ({:.1} s), the recorded track (crosses)",
+                scn0.benchmark_id,
+                ep.id,
+                rs.len(),
+                model.name(),
+                ep.steps() as f64 * ep.dt
+            ),
             centerline: lane_centre.clone(),
             lane_edges: riskfield_study::real::lanelet_edges(scn0),
             obstacles: Vec::new(),
@@ -291,13 +385,19 @@ pub fn run(a: Args) -> Result<()> {
             baseline: xy(&rl::const_velocity(ep)),
             equal_axes: true,
         };
-        let path = out.join("fig").join(format!("rollouts-{}.png", model.name()));
+        let path = out
+            .join("fig")
+            .join(format!("rollouts-{}.png", model.name()));
         std::fs::create_dir_all(path.parent().expect("has a parent"))?;
-        riskfield_plot::fan_plot(&plot, &path, (1100, 800)).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        riskfield_plot::fan_plot(&plot, &path, (1100, 800))
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         figs.push(format!("fig/rollouts-{}.png", model.name()));
     }
     let vehicles: usize = scenes.iter().map(|s| s.3.len()).sum();
-    let cmdline: Vec<String> = std::env::args().skip(1).map(|a| if a.contains(' ') { format!("'{a}'") } else { a }).collect();
+    let cmdline: Vec<String> = std::env::args()
+        .skip(1)
+        .map(|a| if a.contains(' ') { format!("'{a}'") } else { a })
+        .collect();
     let mut md = format!(
         "# Realism: closed-loop log replay\n\n`riskfield {}`\n\n{} scene(s) ({}), {vehicles} tested vehicles, {} model(s), {} rollouts each, horizon {} s (or the end of each track); seed {}. Simulation {simulated:.1} s with --jobs {}.\n\nIntervals: 95 % bootstrap over vehicles ({} replicates). Rates are per vehicle-km driven; `recorded` is the recording itself.\n\n",
         cmdline.join(" "),

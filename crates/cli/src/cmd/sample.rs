@@ -35,6 +35,11 @@ pub fn run(a: Args) -> Result<()> {
         csv += &format!("d{i:05},{},{}\n", w.join(","), mix_seed(a.seed, i as u64));
     }
     super::common::write_file(&a.out, csv)?;
-    eprintln!("wrote {} drivers ({}) to {}", rows.len(), names[..k].join(","), a.out.display());
+    eprintln!(
+        "wrote {} drivers ({}) to {}",
+        rows.len(),
+        names[..k].join(","),
+        a.out.display()
+    );
     Ok(())
 }

@@ -47,7 +47,10 @@ pub fn import(file: &Path, out: &Path, speed: f64) -> Result<(Scenario, ImportSu
         bail!("--speed-limit {speed}: must be a positive number of m/s");
     }
     let scn = commonroad::read(file)?;
-    let stem = file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into());
+    let stem = file
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "scene".into());
     let summary = write_scenario(&scn, out, &stem, speed)?;
     let cfg = &summary.files.netconvert_config;
     let res = Command::new("netconvert")
@@ -59,7 +62,15 @@ pub fn import(file: &Path, out: &Path, speed: f64) -> Result<(Scenario, ImportSu
         .with_context(|| "netconvert (SUMO) is not installed: apt-get install -y --no-install-recommends sumo sumo-tools".to_string())?;
     if !res.status.success() {
         let err = String::from_utf8_lossy(&res.stderr);
-        bail!("{}: netconvert failed on {}: {}", file.display(), cfg.display(), err.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("no message"));
+        bail!(
+            "{}: netconvert failed on {}: {}",
+            file.display(),
+            cfg.display(),
+            err.lines()
+                .rev()
+                .find(|l| !l.trim().is_empty())
+                .unwrap_or("no message")
+        );
     }
     Ok((scn, summary))
 }

@@ -43,16 +43,31 @@ fn parse_start(s: &str) -> Result<State> {
         .split(',')
         .map(|p| p.trim().parse::<f64>())
         .collect::<Result<_, _>>()
-        .with_context(|| format!("--start {:?}: expected four numbers x,y,v,psi", super::common::cap(s)))?;
+        .with_context(|| {
+            format!(
+                "--start {:?}: expected four numbers x,y,v,psi",
+                super::common::cap(s)
+            )
+        })?;
     if v.len() != 4 || v.iter().any(|x| !x.is_finite()) {
-        bail!("--start {:?}: expected four finite numbers x,y,v,psi", super::common::cap(s));
+        bail!(
+            "--start {:?}: expected four finite numbers x,y,v,psi",
+            super::common::cap(s)
+        );
     }
     // Positions as a log can hold them (1e308 once came back as inf); speeds a car can drive.
-    if v[0].abs() > super::common::MAX_COORDINATE || v[1].abs() > super::common::MAX_COORDINATE || v[2] > 1000.0 || v[3].abs() > 1000.0 {
+    if v[0].abs() > super::common::MAX_COORDINATE
+        || v[1].abs() > super::common::MAX_COORDINATE
+        || v[2] > 1000.0
+        || v[3].abs() > 1000.0
+    {
         bail!("--start {:?}: x and y at most {:e} m from the origin, speed at most 1000 m/s, |psi| at most 1000 rad", super::common::cap(s), super::common::MAX_COORDINATE);
     }
     if v[2] < 0.0 {
-        bail!("--start {:?}: speed must not be negative", super::common::cap(s));
+        bail!(
+            "--start {:?}: speed must not be negative",
+            super::common::cap(s)
+        );
     }
     Ok(State::new(v[0], v[1], v[2], v[3]))
 }
@@ -67,7 +82,14 @@ pub fn run(a: Args) -> Result<()> {
         None => default_start(field.course()),
     };
     let model = Model::from_field(field, weights)?;
-    let rows = simulate_among(&model, start, a.dt, a.steps as usize, a.seed, others.as_ref());
+    let rows = simulate_among(
+        &model,
+        start,
+        a.dt,
+        a.steps as usize,
+        a.seed,
+        others.as_ref(),
+    );
     super::common::create_parent(&a.out)?;
     write_log(&a.out, &rows)?;
     let last = rows.last().expect("at least the start row");

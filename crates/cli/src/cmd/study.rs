@@ -2,11 +2,11 @@
 //! the baseline, the characterisation, SUMO's SL2015 drivers through the same protocol, the
 //! SUMO comparison, and `report.md` with every table and figure.
 
-use clap::builder::TypedValueParser as _;
 use super::common::ObstacleTermArg;
 use super::sumo::{drivers_from, execute, plan, prepare, sample_population, BatchArgs};
 use super::{characterize, evaluate, trials};
 use anyhow::{Context, Result};
+use clap::builder::TypedValueParser as _;
 use riskfield_cosim::batch::{self, Driving};
 use riskfield_cosim::{BuiltinModel, ObstacleChoice};
 use riskfield_model::Course;
@@ -79,7 +79,11 @@ fn sumo_version() -> String {
         .output()
         .ok()
         .and_then(|o| String::from_utf8(o.stdout).ok())
-        .and_then(|s| s.lines().find(|l| !l.trim().is_empty()).map(|l| l.trim().to_string()))
+        .and_then(|s| {
+            s.lines()
+                .find(|l| !l.trim().is_empty())
+                .map(|l| l.trim().to_string())
+        })
         .unwrap_or_else(|| "not found".into())
 }
 
@@ -100,8 +104,22 @@ fn project_version() -> String {
 fn trials_table(m: &Manifest) -> String {
     let mut s = String::from("| trial | model | A | B | C | D | E | duration (s) | finished | reference point on a tire | car body touched a tire |\n|:--|:--|--:|--:|--:|--:|--:|--:|:--|:--|:--|\n");
     for t in &m.trials {
-        let p = t.params.map(|p| p.map(|v| format!("{v:.3}"))).unwrap_or_else(|| ["-".to_string(), "-".into(), "-".into(), "-".into(), "-".into()]);
-        let hit = t.collided_obstacle.map(|k| format!("yes (obstacle {})", k + 1)).unwrap_or_else(|| "no".into());
+        let p = t
+            .params
+            .map(|p| p.map(|v| format!("{v:.3}")))
+            .unwrap_or_else(|| {
+                [
+                    "-".to_string(),
+                    "-".into(),
+                    "-".into(),
+                    "-".into(),
+                    "-".into(),
+                ]
+            });
+        let hit = t
+            .collided_obstacle
+            .map(|k| format!("yes (obstacle {})", k + 1))
+            .unwrap_or_else(|| "no".into());
         s.push_str(&format!(
             "| {} | {} | {} | {:.1} | {} | {hit} | {} |\n",
             t.id,
@@ -156,25 +174,47 @@ pub fn run(a: Args) -> Result<()> {
     let manifest = trials::make(&targs)?;
     let course_path = out.join("trials").join("course.json");
     let course = Arc::new(Course::load(&course_path)?);
-    std::fs::copy(&course_path, out.join("course.json")).with_context(|| format!("{}: cannot copy", course_path.display()))?;
-    figures::course_map(&course, "night course: centre line, lane edges, obstacles", &out.join("fig/course"))?;
+    std::fs::copy(&course_path, out.join("course.json"))
+        .with_context(|| format!("{}: cannot copy", course_path.display()))?;
+    figures::course_map(
+        &course,
+        "night course: centre line, lane edges, obstacles",
+        &out.join("fig/course"),
+    )?;
     stages.push(("trials".into(), t.elapsed().as_secs_f64()));
-    eprintln!("study: {} trials in {:.1} s", manifest.trials.len(), t.elapsed().as_secs_f64());
+    eprintln!(
+        "study: {} trials in {:.1} s",
+        manifest.trials.len(),
+        t.elapsed().as_secs_f64()
+    );
 
     // 2. Table 1: one fit per obstacle segment.
     let t = Instant::now();
     let inputs = evaluate::load_trials(&course, &out.join("trials"))?;
     let popts = riskfield_study::protocol::ProtocolOptions::default();
-    let all_inputs: Vec<TrialInput> = inputs.iter().map(|i| TrialInput { collision: false, ..i.clone() }).collect();
+    let all_inputs: Vec<TrialInput> = inputs
+        .iter()
+        .map(|i| TrialInput {
+            collision: false,
+            ..i.clone()
+        })
+        .collect();
     let seg_fits = fit_segments(&course, &all_inputs, &popts)?;
     let t1 = table1(&seg_fits);
     write_file(&out.join("table1.md"), t1.to_markdown())?;
     write_file(&out.join("table1.csv"), t1.to_csv())?;
-    write_file(&out.join("segment-fits.json"), serde_json::to_string_pretty(&seg_fits)? + "\n")?;
+    write_file(
+        &out.join("segment-fits.json"),
+        serde_json::to_string_pretty(&seg_fits)? + "\n",
+    )?;
     figures::parameter_distributions(&seg_fits, &out.join("fig/parameters"))?;
     let shares = preview_shares(&seg_fits, &popts.previews);
     stages.push(("Table 1 fits".into(), t.elapsed().as_secs_f64()));
-    eprintln!("study: {} segment fits in {:.1} s", seg_fits.len(), t.elapsed().as_secs_f64());
+    eprintln!(
+        "study: {} segment fits in {:.1} s",
+        seg_fits.len(),
+        t.elapsed().as_secs_f64()
+    );
 
     // 3. Table 2 with the baseline.
     let t = Instant::now();
@@ -199,15 +239,44 @@ pub fn run(a: Args) -> Result<()> {
         free_axes: false,
     };
     let ev = evaluate::evaluate(&eargs(out.join("trials"), out.join("evaluate")), &course)?;
-    stages.push(("Table 2 (fits + 100 samples per trial)".into(), t.elapsed().as_secs_f64()));
+    stages.push((
+        "Table 2 (fits + 100 samples per trial)".into(),
+        t.elapsed().as_secs_f64(),
+    ));
     eprintln!("study: Table 2 in {:.1} s", t.elapsed().as_secs_f64());
 
     // 4. Characterisation, on our Table 1 and on the paper's.
     let t = Instant::now();
-    let cargs = |table: String, o: PathBuf| characterize::Args { course: course_path.clone(), params_table: table, out: o, n: 20, duration: 6.0, lead: 80.0, preview: 1.2, dt: 0.1, kernel_width: None, seed: a.seed };
-    let own = characterize::characterize(&cargs(out.join("table1.csv").display().to_string(), out.join("characterize")), &course);
-    let (paper_ch, paper_figs) = characterize::characterize(&cargs("paper".into(), out.join("characterize-paper")), &course)?;
-    let (wide_ch, wide_figs) = characterize::characterize(&characterize::Args { kernel_width: Some(2.0), ..cargs("paper".into(), out.join("characterize-wide")) }, &course)?;
+    let cargs = |table: String, o: PathBuf| characterize::Args {
+        course: course_path.clone(),
+        params_table: table,
+        out: o,
+        n: 20,
+        duration: 6.0,
+        lead: 80.0,
+        preview: 1.2,
+        dt: 0.1,
+        kernel_width: None,
+        seed: a.seed,
+    };
+    let own = characterize::characterize(
+        &cargs(
+            out.join("table1.csv").display().to_string(),
+            out.join("characterize"),
+        ),
+        &course,
+    );
+    let (paper_ch, paper_figs) = characterize::characterize(
+        &cargs("paper".into(), out.join("characterize-paper")),
+        &course,
+    )?;
+    let (wide_ch, wide_figs) = characterize::characterize(
+        &characterize::Args {
+            kernel_width: Some(2.0),
+            ..cargs("paper".into(), out.join("characterize-wide"))
+        },
+        &course,
+    )?;
     stages.push(("characterisation".into(), t.elapsed().as_secs_f64()));
 
     // 5. SUMO: SL2015 trials through the protocol, and the comparison.
@@ -215,21 +284,44 @@ pub fn run(a: Args) -> Result<()> {
     let mut sl = None;
     if a.sl2015_trials > 0 {
         let t = Instant::now();
-        let sargs = trials::Args { engine: trials::Engine::Sumo, sumo_model: Some("sl2015".into()), drivers: a.sl2015_trials, trials_per_driver: 1, out: out.join("trials-sl2015"), ..targs.clone() };
+        let sargs = trials::Args {
+            engine: trials::Engine::Sumo,
+            sumo_model: Some("sl2015".into()),
+            drivers: a.sl2015_trials,
+            trials_per_driver: 1,
+            out: out.join("trials-sl2015"),
+            ..targs.clone()
+        };
         let m = trials::make(&sargs)?;
-        let e = evaluate::evaluate(&eargs(out.join("trials-sl2015"), out.join("evaluate-sl2015")), &course)?;
-        stages.push(("SL2015 trials in SUMO + Table 2".into(), t.elapsed().as_secs_f64()));
+        let e = evaluate::evaluate(
+            &eargs(out.join("trials-sl2015"), out.join("evaluate-sl2015")),
+            &course,
+        )?;
+        stages.push((
+            "SL2015 trials in SUMO + Table 2".into(),
+            t.elapsed().as_secs_f64(),
+        ));
         sl = Some((m, e));
     }
     let mut path_section = None;
     if a.path_trials > 0 {
         let t = Instant::now();
-        path_section = Some(riskfield_study::path_study::path_study(&course, a.path_trials, a.seed)?);
-        stages.push(("path section (model engine)".into(), t.elapsed().as_secs_f64()));
+        path_section = Some(riskfield_study::path_study::path_study(
+            &course,
+            a.path_trials,
+            a.seed,
+        )?);
+        stages.push((
+            "path section (model engine)".into(),
+            t.elapsed().as_secs_f64(),
+        ));
     }
     let mut traffic = None;
     let traffic_scenario = a.traffic_scenario.clone().or_else(|| {
-        let sib = std::fs::canonicalize(&a.scenario).ok()?.parent()?.join("night-course-traffic");
+        let sib = std::fs::canonicalize(&a.scenario)
+            .ok()?
+            .parent()?
+            .join("night-course-traffic");
         sib.is_dir().then_some(sib)
     });
     if let (true, Some(ts)) = (a.traffic_drivers > 0, &traffic_scenario) {
@@ -255,16 +347,26 @@ pub fn run(a: Args) -> Result<()> {
         let cs = super::idm::conditions(&iargs)?;
         let md = super::idm::to_markdown(&cs);
         write_file(&iargs.out.join("idm.md"), &md)?;
-        write_file(&iargs.out.join("idm.json"), serde_json::to_string_pretty(&cs)? + "\n")?;
+        write_file(
+            &iargs.out.join("idm.json"),
+            serde_json::to_string_pretty(&cs)? + "\n",
+        )?;
         idm = Some((md, iargs));
-        stages.push(("IDM as a data source (SUMO + fits)".into(), t.elapsed().as_secs_f64()));
+        stages.push((
+            "IDM as a data source (SUMO + fits)".into(),
+            t.elapsed().as_secs_f64(),
+        ));
     }
     let mut real = None;
     let real_dir = if a.no_real_drivers {
         None
     } else {
         a.real_drivers.clone().or_else(|| {
-            let d = std::fs::canonicalize(&a.scenario).ok()?.parent()?.parent()?.join("data/commonroad");
+            let d = std::fs::canonicalize(&a.scenario)
+                .ok()?
+                .parent()?
+                .parent()?
+                .join("data/commonroad");
             d.is_dir().then_some(d)
         })
     };
@@ -277,12 +379,18 @@ pub fn run(a: Args) -> Result<()> {
             .collect();
         files.sort();
         if files.is_empty() {
-            anyhow::bail!("--real-drivers {}: no CommonRoad files (*.xml)", dir.display());
+            anyhow::bail!(
+                "--real-drivers {}: no CommonRoad files (*.xml)",
+                dir.display()
+            );
         }
         let sec = riskfield_study::real::study_section(&files, a.seed, &out)?;
         write_file(&out.join("real-drivers.md"), &sec.markdown)?;
         real = Some(sec);
-        stages.push(("real drivers (CommonRoad)".into(), t.elapsed().as_secs_f64()));
+        stages.push((
+            "real drivers (CommonRoad)".into(),
+            t.elapsed().as_secs_f64(),
+        ));
     }
     let mut compare = None;
     if a.compare_drivers > 0 {
@@ -293,13 +401,33 @@ pub fn run(a: Args) -> Result<()> {
 
     // 6. The report.
     let total = t_all.elapsed().as_secs_f64();
-    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
     report
-        .fact("command", format!("riskfield study --scenario {} --out {} --seed {}", a.scenario.display(), out.display(), a.seed))
+        .fact(
+            "command",
+            format!(
+                "riskfield study --scenario {} --out {} --seed {}",
+                a.scenario.display(),
+                out.display(),
+                a.seed
+            ),
+        )
         .fact("seed", a.seed)
         .fact("project", project_version())
         .fact("SUMO", &sumo_v)
-        .fact("runtime", format!("{total:.1} s on {cores} cores ({})", stages.iter().map(|(n, s)| format!("{n} {s:.1} s")).collect::<Vec<_>>().join(", ")));
+        .fact(
+            "runtime",
+            format!(
+                "{total:.1} s on {cores} cores ({})",
+                stages
+                    .iter()
+                    .map(|(n, s)| format!("{n} {s:.1} s"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        );
     report.section("Course").text(&format!(
         "The night course exported from `{}`: {:.0} m of centre line, {} obstacles of diameter {} m, lane width {} m, target speed {} m/s.",
         a.scenario.display(),
@@ -309,7 +437,10 @@ pub fn run(a: Args) -> Result<()> {
         course.lane_width(),
         course.target_speed()
     ));
-    report.figure("fig/course.png", "course map with close-ups of the obstacles");
+    report.figure(
+        "fig/course.png",
+        "course map with close-ups of the obstacles",
+    );
     report.section("Trials").text(&format!(
         "{} whole-course trials ({} drivers x {}) by the {} engine: drivers' weights drawn from the `paper` distribution (matching Table 1's quantiles), decisions every 0.1 s with preview 1.2 s, logged at {} Hz with Gaussian noise of {} m on x, y and {} rad on psi; no u1, u2 in the logs (the fit derives them). \
          A trial *collides* when the car's reference point passes within d_o/2 of a tire centre (the paper's point car); whether a 4.5 x 1.8 m car body would have touched a tire is shown beside it.",
@@ -321,7 +452,9 @@ pub fn run(a: Args) -> Result<()> {
         seg_fits.len(),
         shares.iter().map(|(p, s)| format!("{p} s in {:.1} %", 100.0 * s)).collect::<Vec<_>>().join(", ")
     ));
-    report.text(&t1.to_markdown()).text(&format!("The paper's Table 1 (76 fits of human drivers):\n\n{PAPER_TABLE1}"));
+    report.text(&t1.to_markdown()).text(&format!(
+        "The paper's Table 1 (76 fits of human drivers):\n\n{PAPER_TABLE1}"
+    ));
     report.figure("fig/parameters.png", "distributions of the fitted weights");
     report.section("Table 2: prediction error on held-out obstacles").text(&format!(
         "Fit on the first two obstacle segments, 100 trajectories from the first held-out state, distance from the median point to the held-out trajectory's polyline. Baseline: constant speed and constant turn rate (mean turn rate over the last 0.5 s). \
@@ -346,19 +479,27 @@ pub fn run(a: Args) -> Result<()> {
         if let Some(all) = &e.table_all {
             report.text("Collisions kept:").text(&all.to_markdown());
         }
-        figs(&mut report, "evaluate-sl2015/", &e.figures[..e.figures.len().min(2)]);
+        figs(
+            &mut report,
+            "evaluate-sl2015/",
+            &e.figures[..e.figures.len().min(2)],
+        );
     }
     report.section("Characterisation: 5th and 95th percentiles of A, B, D, E");
     match &own {
         Ok((ch, f)) => {
-            report.text("On this study's Table 1:").text(&ch.to_markdown());
+            report
+                .text("On this study's Table 1:")
+                .text(&ch.to_markdown());
             figs(&mut report, "characterize/", f);
         }
         Err(e) => {
             report.text(&format!("Not run on this study's Table 1: {e}"));
         }
     }
-    report.text("On the paper's Table 1:").text(&paper_ch.to_markdown());
+    report
+        .text("On the paper's Table 1:")
+        .text(&paper_ch.to_markdown());
     figs(&mut report, "characterize-paper/", &paper_figs);
     report.text("On the paper's Table 1 with a 2 m obstacle kernel (d_o in exp(-do^2 / d_o^2) widened from 0.3 m; clearances still to the 0.3 m tire). At 0.3 m the preview state passes a tire within a decision or two and B moves the clearance by millimetres, within the noise; with the wider kernel the paper's claim for B shows clearly:").text(&wide_ch.to_markdown());
     figs(&mut report, "characterize-wide/", &wide_figs[1..2]);
@@ -398,13 +539,20 @@ pub fn run(a: Args) -> Result<()> {
         report.text(md);
     }
     if let Some(sec) = &real {
-        report.section("Real drivers: NGSIM vehicles in CommonRoad scenarios").text(&sec.markdown);
+        report
+            .section("Real drivers: NGSIM vehicles in CommonRoad scenarios")
+            .text(&sec.markdown);
         report.text(&format!("The paper's Table 1 (76 fits of human drivers in a simulator), for comparison:\n\n{PAPER_TABLE1}"));
         figs(&mut report, "", &sec.figures);
     }
-    report.section("Where this departs from the paper").text(DEPARTURES);
+    report
+        .section("Where this departs from the paper")
+        .text(DEPARTURES);
     report.write(&out.join("report.md"))?;
-    println!("study written to {} in {total:.1} s", out.join("report.md").display());
+    println!(
+        "study written to {} in {total:.1} s",
+        out.join("report.md").display()
+    );
     Ok(())
 }
 
@@ -416,7 +564,11 @@ const DEPARTURES: &str = "- The paper's drivers are 6 humans in a NADS simulator
 - The characterisation trajectories are 6 s long from 80 m before the first obstacle; the numbers are means over 20 trajectories per condition with the same random streams for every condition.";
 
 /// The drivers of one model of a comparison: built-in drivers' ids carry the model's name.
-fn model_drivers(rows: &[riskfield_cosim::population::ParamRow], seed: u64, driving: &Driving) -> Vec<riskfield_cosim::DriverSpec> {
+fn model_drivers(
+    rows: &[riskfield_cosim::population::ParamRow],
+    seed: u64,
+    driving: &Driving,
+) -> Vec<riskfield_cosim::DriverSpec> {
     let mut drivers = drivers_from(rows, seed);
     if let Driving::Builtin { model, .. } = driving {
         for d in &mut drivers {
@@ -444,22 +596,45 @@ fn traffic_compare(a: &Args, scenario: &Path, out: &Path) -> Result<String> {
     let mut md = String::from(
         "| model | drivers | collisions with vehicles (rear-end) | with egos | median time gap (s) | 5th pct time gap (s) | min TTC (s) | lane departures | road departures | mean speed error (m/s) |\n|:--|--:|--:|--:|--:|--:|--:|--:|--:|--:|\n",
     );
-    for name in ["riskfield-paper", "riskfield-path", "krauss", "idm", "sl2015"] {
+    for name in [
+        "riskfield-paper",
+        "riskfield-path",
+        "krauss",
+        "idm",
+        "sl2015",
+    ] {
         let (driving, risk, dist) = match name {
             "riskfield-paper" => (Driving::Riskfield, super::common::RiskArg::Paper, "paper"),
             "riskfield-path" => (Driving::Riskfield, super::common::RiskArg::Path, "human"),
-            other => (Driving::builtin(other.parse::<BuiltinModel>().map_err(|e| anyhow::anyhow!(e))?), super::common::RiskArg::Path, "human"),
+            other => (
+                Driving::builtin(
+                    other
+                        .parse::<BuiltinModel>()
+                        .map_err(|e| anyhow::anyhow!(e))?,
+                ),
+                super::common::RiskArg::Path,
+                "human",
+            ),
         };
         let rows = sample_population(dist, a.traffic_drivers, a.seed)?;
         let drivers = model_drivers(&rows, a.seed, &driving);
         let dir = p.out.join(name);
-        std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))?;
         // Everything sees everything: the egos of one run follow each other too.
-        let b = BatchArgs { out: dir.clone(), risk, interact: true, ..base.clone() };
+        let b = BatchArgs {
+            out: dir.clone(),
+            risk,
+            interact: true,
+            ..base.clone()
+        };
         let jobs = plan(&b, &p, driving, ObstacleChoice::Paper, &drivers);
         let results = execute(&dir, &jobs, 1, name)?;
-        let ms: Vec<&riskfield_cosim::DriverMetrics> = results.iter().filter_map(|r| r.metrics.as_ref()).collect();
-        let sum = |f: &dyn Fn(&riskfield_cosim::DriverMetrics) -> u64| ms.iter().map(|m| f(m)).sum::<u64>();
+        let ms: Vec<&riskfield_cosim::DriverMetrics> =
+            results.iter().filter_map(|r| r.metrics.as_ref()).collect();
+        let sum = |f: &dyn Fn(&riskfield_cosim::DriverMetrics) -> u64| {
+            ms.iter().map(|m| f(m)).sum::<u64>()
+        };
         let med = |f: &dyn Fn(&riskfield_cosim::DriverMetrics) -> Option<f64>| {
             let mut v: Vec<f64> = ms.iter().filter_map(|m| f(m)).collect();
             v.sort_by(f64::total_cmp);
@@ -477,7 +652,8 @@ fn traffic_compare(a: &Args, scenario: &Path, out: &Path) -> Result<String> {
             g.min_ttc.map_or("-".to_string(), |x| format!("{x:.2}")),
             g.lane_departures,
             g.road_departures,
-            g.mean_speed_error.map_or("-".to_string(), |x| format!("{x:.2}"))
+            g.mean_speed_error
+                .map_or("-".to_string(), |x| format!("{x:.2}"))
         ));
     }
     md.push_str("\nTime gaps: medians over the drivers of each driver's median (5th percentile) gap to the leader in its lane. Min TTC: the smallest over the drivers (SUMO's SSM device).\n");
@@ -509,12 +685,20 @@ fn sumo_compare(a: &Args, out: &Path) -> Result<(String, Vec<String>)> {
     for name in names {
         let driving = match name {
             "riskfield-paper" => Driving::Riskfield,
-            other => Driving::builtin(other.parse::<BuiltinModel>().map_err(|e| anyhow::anyhow!(e))?),
+            other => Driving::builtin(
+                other
+                    .parse::<BuiltinModel>()
+                    .map_err(|e| anyhow::anyhow!(e))?,
+            ),
         };
         let drivers = model_drivers(&rows, a.seed, &driving);
         let dir = p.out.join(name);
-        std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
-        let b = BatchArgs { out: dir.clone(), ..base.clone() };
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))?;
+        let b = BatchArgs {
+            out: dir.clone(),
+            ..base.clone()
+        };
         let jobs = plan(&b, &p, driving, ObstacleChoice::Paper, &drivers);
         let results = execute(&dir, &jobs, 1, name)?;
         let g = batch::aggregate(&results);
@@ -534,11 +718,36 @@ fn sumo_compare(a: &Args, out: &Path) -> Result<(String, Vec<String>)> {
     write_file(&p.out.join("compare.md"), &md)?;
     let groups: Vec<String> = names.iter().map(|s| s.to_string()).collect();
     let panels = vec![
-        ("drivers with a SUMO collision (%)".to_string(), aggs.iter().map(|g| 100.0 * g.with_sumo_collision as f64 / g.drivers.max(1) as f64).collect()),
-        ("lane departure time per driver (s)".to_string(), aggs.iter().map(|g| g.mean_lane_departure_time.unwrap_or(0.0)).collect()),
-        ("mean min clearance to tires (m)".to_string(), aggs.iter().map(|g| g.mean_min_clearance.unwrap_or(0.0)).collect()),
-        ("RMS lateral offset (m)".to_string(), aggs.iter().map(|g| g.mean_rms_lateral_offset.unwrap_or(0.0)).collect()),
+        (
+            "drivers with a SUMO collision (%)".to_string(),
+            aggs.iter()
+                .map(|g| 100.0 * g.with_sumo_collision as f64 / g.drivers.max(1) as f64)
+                .collect(),
+        ),
+        (
+            "lane departure time per driver (s)".to_string(),
+            aggs.iter()
+                .map(|g| g.mean_lane_departure_time.unwrap_or(0.0))
+                .collect(),
+        ),
+        (
+            "mean min clearance to tires (m)".to_string(),
+            aggs.iter()
+                .map(|g| g.mean_min_clearance.unwrap_or(0.0))
+                .collect(),
+        ),
+        (
+            "RMS lateral offset (m)".to_string(),
+            aggs.iter()
+                .map(|g| g.mean_rms_lateral_offset.unwrap_or(0.0))
+                .collect(),
+        ),
     ];
-    figures::comparison_bars("risk-field drivers and SUMO's models on the night course", &groups, &panels, &p.out.join("compare"))?;
+    figures::comparison_bars(
+        "risk-field drivers and SUMO's models on the night course",
+        &groups,
+        &panels,
+        &p.out.join("compare"),
+    )?;
     Ok((md, groups))
 }

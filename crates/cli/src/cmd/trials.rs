@@ -2,16 +2,16 @@
 //! distribution, from the model's sampler (`--engine model`) or the SUMO co-simulation's FCD
 //! (`--engine sumo`, optionally SUMO's own drivers with `--sumo-model sl2015`).
 
-use clap::builder::TypedValueParser as _;
 use super::common::{parse_seconds, ObstacleTermArg};
 use super::sumo::{execute, prepare, BatchArgs};
 use anyhow::{bail, Context, Result};
+use clap::builder::TypedValueParser as _;
 use riskfield_cosim::batch::{self, Driving, Job};
 use riskfield_cosim::population::Population;
 use riskfield_cosim::{BuiltinModel, DriverSpec, EgoSetup, ObstacleChoice, SumoSetup};
 use riskfield_model::{Course, ObstacleTerm};
-use riskfield_study::trials::{self, Driver, Manifest, Noise, Trial, TrialEntry, TrialOptions};
 use riskfield_study::mix_seed;
+use riskfield_study::trials::{self, Driver, Manifest, Noise, Trial, TrialEntry, TrialOptions};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -75,7 +75,10 @@ pub struct Args {
 fn decision_interval(s: &str) -> Result<f64, String> {
     let v = parse_seconds(s)?;
     if !(0.001..=10.0).contains(&v) {
-        return Err(format!("{} s: the decision interval must be from 0.001 to 10 s", super::common::cap(s)));
+        return Err(format!(
+            "{} s: the decision interval must be from 0.001 to 10 s",
+            super::common::cap(s)
+        ));
     }
     Ok(v)
 }
@@ -84,7 +87,10 @@ fn decision_interval(s: &str) -> Result<f64, String> {
 fn log_rate(s: &str) -> Result<f64, String> {
     let v = parse_seconds(s)?;
     if v > 1000.0 {
-        return Err(format!("{} Hz: the logging rate must be at most 1000 Hz", super::common::cap(s)));
+        return Err(format!(
+            "{} Hz: the logging rate must be at most 1000 Hz",
+            super::common::cap(s)
+        ));
     }
     Ok(v)
 }
@@ -119,7 +125,10 @@ pub fn run(a: Args) -> Result<()> {
 fn term(a: &Args) -> ObstacleTerm {
     match a.obstacle_term {
         ObstacleTermArg::Paper => ObstacleTerm::Paper,
-        ObstacleTermArg::Footprint => ObstacleTerm::Footprint { length: 4.5, width: 1.8 },
+        ObstacleTermArg::Footprint => ObstacleTerm::Footprint {
+            length: 4.5,
+            width: 1.8,
+        },
     }
 }
 
@@ -129,9 +138,20 @@ pub fn make(a: &Args) -> Result<Manifest> {
         bail!("--drivers and --trials-per-driver must be at least 1");
     }
     let (_, course) = export_course(&a.scenario, &a.out)?;
-    let population = if a.distribution == "paper" { Population::paper() } else { Population::from_file(Path::new(&a.distribution))? };
+    let population = if a.distribution == "paper" {
+        Population::paper()
+    } else {
+        Population::from_file(Path::new(&a.distribution))?
+    };
     let drivers = trials::draw_drivers(&population, a.drivers, a.seed)?;
-    let opts = TrialOptions { decision_dt: a.decision_dt, rate: a.rate, noise: a.noise, preview: a.preview, obstacle_term: term(a), ..TrialOptions::default() };
+    let opts = TrialOptions {
+        decision_dt: a.decision_dt,
+        rate: a.rate,
+        noise: a.noise,
+        preview: a.preview,
+        obstacle_term: term(a),
+        ..TrialOptions::default()
+    };
     let manifest = Manifest {
         engine: match a.engine {
             Engine::Model => "model".into(),
@@ -157,7 +177,10 @@ pub fn make(a: &Args) -> Result<Manifest> {
         Engine::Sumo => sumo_trials(a, &course, &drivers, &opts)?,
     };
     trials::write_trials(&a.out, &made, manifest.clone())?;
-    Ok(Manifest { trials: made.into_iter().map(|t| t.entry).collect(), ..manifest })
+    Ok(Manifest {
+        trials: made.into_iter().map(|t| t.entry).collect(),
+        ..manifest
+    })
 }
 
 /// `sumo`'s batch options from flags, with its defaults for everything else (parsed, so that
@@ -171,19 +194,37 @@ pub fn batch_args(flags: &[(&str, String)]) -> Result<BatchArgs> {
     let mut argv = vec!["riskfield".to_string()];
     argv.extend(flags.iter().map(|(k, v)| format!("{k}={v}")));
     use clap::Parser;
-    Ok(Wrap::try_parse_from(argv).map_err(|e| anyhow::anyhow!("internal batch options: {e}"))?.b)
+    Ok(Wrap::try_parse_from(argv)
+        .map_err(|e| anyhow::anyhow!("internal batch options: {e}"))?
+        .b)
 }
 
 /// Trials recorded from SUMO's FCD: one SUMO run holding every trial's vehicle, departing 10 s
 /// apart (200 m at the target speed).
-fn sumo_trials(a: &Args, course: &Arc<Course>, drivers: &[Driver], opts: &TrialOptions) -> Result<Vec<Trial>> {
+fn sumo_trials(
+    a: &Args,
+    course: &Arc<Course>,
+    drivers: &[Driver],
+    opts: &TrialOptions,
+) -> Result<Vec<Trial>> {
     let sumo_dir = a.out.join("sumo");
     let b = batch_args(&[
         ("--scenario", a.scenario.display().to_string()),
         ("--preview", a.preview.to_string()),
-        ("--obstacle-term", if a.obstacle_term == ObstacleTermArg::Paper { "paper" } else { "footprint" }.into()),
+        (
+            "--obstacle-term",
+            if a.obstacle_term == ObstacleTermArg::Paper {
+                "paper"
+            } else {
+                "footprint"
+            }
+            .into(),
+        ),
         ("--seed", a.seed.to_string()),
-        ("--egos-per-run", (a.drivers * a.trials_per_driver).to_string()),
+        (
+            "--egos-per-run",
+            (a.drivers * a.trials_per_driver).to_string(),
+        ),
         ("--spacing", "10".into()),
         ("--risk", "paper".into()),
         ("--car-length", opts.car_length.to_string()),
@@ -200,13 +241,19 @@ fn sumo_trials(a: &Args, course: &Arc<Course>, drivers: &[Driver], opts: &TrialO
                 None => format!("{}-t{}", d.id, j + 1),
             };
             let seed = mix_seed(a.seed, (1000 * i + j) as u64 * 2);
-            specs.push(DriverSpec { id: id.clone(), params: d.params.to_vec(), seed });
+            specs.push(DriverSpec {
+                id: id.clone(),
+                params: d.params.to_vec(),
+                seed,
+            });
             meta.push((d.clone(), j + 1, seed));
         }
     }
     let (driving, model_name) = match &a.sumo_model {
         Some(m) => {
-            let model: BuiltinModel = m.parse().map_err(|e: String| anyhow::anyhow!("--sumo-model: {e}"))?;
+            let model: BuiltinModel = m
+                .parse()
+                .map_err(|e: String| anyhow::anyhow!("--sumo-model: {e}"))?;
             (Driving::builtin(model), model.name().to_string())
         }
         None => (Driving::Riskfield, "riskfield".to_string()),
@@ -222,8 +269,24 @@ fn sumo_trials(a: &Args, course: &Arc<Course>, drivers: &[Driver], opts: &TrialO
         ObstacleTermArg::Paper => ObstacleChoice::Paper,
         ObstacleTermArg::Footprint => ObstacleChoice::Footprint,
     };
-    let ego = EgoSetup { length: opts.car_length, width: opts.car_width, spacing: 10.0, preview: a.preview, obstacle_term: choice, max_time: 600.0, ..EgoSetup::default() };
-    let job = Job { run: "trials".into(), driving: driving.clone(), drivers: specs.clone(), sumo, ego, course: p.course.clone(), lanes: p.lanes.clone() };
+    let ego = EgoSetup {
+        length: opts.car_length,
+        width: opts.car_width,
+        spacing: 10.0,
+        preview: a.preview,
+        obstacle_term: choice,
+        max_time: 600.0,
+        ..EgoSetup::default()
+    };
+    let job = Job {
+        run: "trials".into(),
+        driving: driving.clone(),
+        drivers: specs.clone(),
+        sumo,
+        ego,
+        course: p.course.clone(),
+        lanes: p.lanes.clone(),
+    };
     let results = execute(&p.out, std::slice::from_ref(&job), 1, "sumo trials")?;
     let fcd = p.out.join("runs").join("trials").join("fcd.xml");
     let mut out = Vec::new();
@@ -239,17 +302,26 @@ fn sumo_trials(a: &Args, course: &Arc<Course>, drivers: &[Driver], opts: &TrialO
         let rows = riskfield_fit::fcd::track_to_rows(&track, opts.car_length);
         let rows = trials::record(&rows, opts.rate, opts.noise, mix_seed(a.seed, *seed));
         if rows.len() < 2 {
-            bail!("{}: vehicle {vehicle} has fewer than two FCD records", fcd.display());
+            bail!(
+                "{}: vehicle {vehicle} has fewer than two FCD records",
+                fcd.display()
+            );
         }
         let hit = trials::first_collision(course, &rows, 0.0, 0.0);
         let metrics = r.metrics.as_ref();
-        let car_contact = metrics.map(|m| m.sumo_collisions > 0 || m.geometric_collisions > 0).unwrap_or(false);
+        let car_contact = metrics
+            .map(|m| m.sumo_collisions > 0 || m.geometric_collisions > 0)
+            .unwrap_or(false);
         let id = r.id.clone();
         out.push(Trial {
             entry: TrialEntry {
                 file: format!("{id}.csv"),
                 id,
-                driver: if a.sumo_model.is_some() { r.id.clone() } else { d.id.clone() },
+                driver: if a.sumo_model.is_some() {
+                    r.id.clone()
+                } else {
+                    d.id.clone()
+                },
                 trial: *trial,
                 model: model_name.clone(),
                 params: a.sumo_model.is_none().then_some(d.params),

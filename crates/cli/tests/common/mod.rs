@@ -12,7 +12,13 @@ pub fn exe() -> Command {
 
 /// `o`, after asserting that the command succeeded (with its output in the message if not).
 pub fn ok(o: Output) -> Output {
-    assert!(o.status.success(), "failed ({}): {}\n{}", o.status, String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "failed ({}): {}\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
     o
 }
 
@@ -20,8 +26,20 @@ pub fn ok(o: Output) -> Output {
 /// error: exit status 3 and a last line saying how many.
 pub fn drivers_failed(o: Output) -> Output {
     let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(3), "want exit 3 ({}): {}\n{err}", o.status, String::from_utf8_lossy(&o.stdout));
-    assert!(err.trim_end().lines().last().is_some_and(|l| l.contains("ended in error")), "{err}");
+    assert_eq!(
+        o.status.code(),
+        Some(3),
+        "want exit 3 ({}): {}\n{err}",
+        o.status,
+        String::from_utf8_lossy(&o.stdout)
+    );
+    assert!(
+        err.trim_end()
+            .lines()
+            .last()
+            .is_some_and(|l| l.contains("ended in error")),
+        "{err}"
+    );
     o
 }
 

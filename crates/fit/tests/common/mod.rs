@@ -10,8 +10,18 @@ use riskfield_model::{Body, Course, CourseFile, Track, Traffic};
 /// 1900 m if `tires`.
 pub fn course(tires: bool) -> Arc<Course> {
     let f = |x: f64| 30.0 * (x / 300.0).sin();
-    let pts: Vec<[f64; 2]> = (0..=600).map(|i| i as f64 * 5.0).map(|x| [x, f(x)]).collect();
-    let obst: Vec<[f64; 2]> = if tires { [400.0, 900.0, 1400.0, 1900.0].iter().map(|&x| [x, f(x)]).collect() } else { Vec::new() };
+    let pts: Vec<[f64; 2]> = (0..=600)
+        .map(|i| i as f64 * 5.0)
+        .map(|x| [x, f(x)])
+        .collect();
+    let obst: Vec<[f64; 2]> = if tires {
+        [400.0, 900.0, 1400.0, 1900.0]
+            .iter()
+            .map(|&x| [x, f(x)])
+            .collect()
+    } else {
+        Vec::new()
+    };
     Arc::new(Course::new(CourseFile::new(pts, obst)).unwrap())
 }
 
@@ -29,5 +39,10 @@ pub fn leader(course: &Course, ahead: f64, v: f64, swing: f64, secs: f64) -> Tra
             Body::new(x, y, psi, v + swing * (w * t).sin(), 4.5, 1.8)
         })
         .collect();
-    Traffic::from_tracks(vec![Track { id: "lead".into(), t, bodies }]).unwrap()
+    Traffic::from_tracks(vec![Track {
+        id: "lead".into(),
+        t,
+        bodies,
+    }])
+    .unwrap()
 }

@@ -26,7 +26,12 @@ pub(super) struct BenchArgs {
     risk: RiskArg,
     /// Perception modes to time side by side (`bulk`, `context`, or both: `bulk,context`);
     /// their risk-field runs alternate with the SL2015 runs (which use the first mode).
-    #[arg(long, value_delimiter = ',', default_value = "bulk", value_name = "MODE,...")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "bulk",
+        value_name = "MODE,..."
+    )]
     perception: Vec<PerceptionMode>,
     /// SUMO's `--scale`: the scenario's own traffic multiplied by this factor (the egos are
     /// not scaled).
@@ -149,10 +154,19 @@ pub fn bench_report(results: &[(usize, BenchRows)]) -> String {
     out += "\nGoal (issue 4), medians:\n";
     for (n, rows) in results {
         let med = |runs: &[StepCosts], f: fn(&StepCosts) -> f64| spread(runs, f).0;
-        let Some(((_, sl), ours_rows)) = rows.split_last() else { continue };
+        let Some(((_, sl), ours_rows)) = rows.split_last() else {
+            continue;
+        };
         for (name, rf) in ours_rows {
-            let who = if ours_rows.len() > 1 { format!("{n} egos ({name})") } else { format!("{n} egos") };
-            let (ego, veh) = (med(rf, StepCosts::sumo_total), med(sl, StepCosts::sumo_total));
+            let who = if ours_rows.len() > 1 {
+                format!("{n} egos ({name})")
+            } else {
+                format!("{n} egos")
+            };
+            let (ego, veh) = (
+                med(rf, StepCosts::sumo_total),
+                med(sl, StepCosts::sumo_total),
+            );
             let ours = med(rf, StepCosts::ours);
             out += &format!(
                 "- {who}: an ego costs SUMO {ego:.1} us per step (step {:.1} + moveToXY/setSpeed {:.1} + reads {:.1}), an SL2015 vehicle {veh:.1} us (step {:.1} + reads {:.1}): {:.2}x, {}\n",
@@ -176,7 +190,11 @@ pub fn bench_report(results: &[(usize, BenchRows)]) -> String {
 }
 
 pub(super) fn bench(a: BenchArgs) -> Result<()> {
-    let modes = if a.perception.is_empty() { vec![PerceptionMode::default()] } else { a.perception.clone() };
+    let modes = if a.perception.is_empty() {
+        vec![PerceptionMode::default()]
+    } else {
+        a.perception.clone()
+    };
     let b = BatchArgs {
         scenario: a.scenario.clone(),
         preview: 1.2,
@@ -210,28 +228,54 @@ pub(super) fn bench(a: BenchArgs) -> Result<()> {
     };
     let p = prepare(&b)?;
     let median = match a.risk {
-        RiskArg::Paper => riskfield_model::RiskParams::paper_median().as_array().to_vec(),
+        RiskArg::Paper => riskfield_model::RiskParams::paper_median()
+            .as_array()
+            .to_vec(),
         RiskArg::Path => {
             let d = 1.416;
-            vec![0.544, riskfield_cosim::population::HUMAN_B.0, riskfield_cosim::population::HUMAN_C_FLOOR, d, 40.782, riskfield_cosim::population::human_f(riskfield_cosim::population::HUMAN_F.0, d)]
+            vec![
+                0.544,
+                riskfield_cosim::population::HUMAN_B.0,
+                riskfield_cosim::population::HUMAN_C_FLOOR,
+                d,
+                40.782,
+                riskfield_cosim::population::human_f(riskfield_cosim::population::HUMAN_F.0, d),
+            ]
         }
     };
     // The timed drivers: risk-field egos under each perception mode, then SL2015 vehicles.
     let mut drivers_of: Vec<(String, &str, Driving, PerceptionMode)> = modes
         .iter()
         .map(|&m| {
-            let label = if modes.len() > 1 { format!("riskfield {}", m.name()) } else { "riskfield".to_owned() };
+            let label = if modes.len() > 1 {
+                format!("riskfield {}", m.name())
+            } else {
+                "riskfield".to_owned()
+            };
             (label, "riskfield", Driving::Riskfield, m)
         })
         .collect();
-    drivers_of.push(("sl2015".into(), "sl2015", Driving::builtin(BuiltinModel::Sl2015), modes[0]));
+    drivers_of.push((
+        "sl2015".into(),
+        "sl2015",
+        Driving::builtin(BuiltinModel::Sl2015),
+        modes[0],
+    ));
     // Each configuration under each sublane setting.
-    let lats = if a.lateral_resolution.is_empty() { vec![LateralArg::Auto] } else { a.lateral_resolution.clone() };
+    let lats = if a.lateral_resolution.is_empty() {
+        vec![LateralArg::Auto]
+    } else {
+        a.lateral_resolution.clone()
+    };
     let mut slots: Vec<(String, &str, Driving, PerceptionMode, Lateral)> = Vec::new();
     for &l in &lats {
         let (lat, _) = resolve_lateral(l, p.config_lateral, p.obstacles);
         for (label, name, d, m) in &drivers_of {
-            let label = if lats.len() > 1 { format!("{label}, {}", lateral_label(l)) } else { label.clone() };
+            let label = if lats.len() > 1 {
+                format!("{label}, {}", lateral_label(l))
+            } else {
+                label.clone()
+            };
             slots.push((label, *name, d.clone(), *m, lat));
         }
     }
@@ -243,31 +287,57 @@ pub(super) fn bench(a: BenchArgs) -> Result<()> {
         // Alternate the drivers run by run, so that all of them see the same machine load.
         for k in 0..a.repeat.max(1) {
             for (slot, (label, name, driving, mode, lat)) in drivers_of.iter().enumerate() {
-                let rows: Vec<ParamRow> = (0..n).map(|i| (Some(format!("{name}-{n}-{i}")), median.clone())).collect();
+                let rows: Vec<ParamRow> = (0..n)
+                    .map(|i| (Some(format!("{name}-{n}-{i}")), median.clone()))
+                    .collect();
                 let drivers = drivers_from(&rows, 1);
-                let bb = BatchArgs { egos_per_run: Some(n.max(1) as u64), perception: *mode, ..b.clone() };
+                let bb = BatchArgs {
+                    egos_per_run: Some(n.max(1) as u64),
+                    perception: *mode,
+                    ..b.clone()
+                };
                 let mut jobs = plan(&bb, &p, driving.clone(), ObstacleChoice::Paper, &drivers);
                 for j in &mut jobs {
                     j.sumo.scale = a.scale;
                     j.sumo.lateral_resolution = *lat;
                 }
-                let slug: String = label.chars().map(|c| if c.is_ascii_alphanumeric() || c == '.' { c } else { '-' }).collect();
+                let slug: String = label
+                    .chars()
+                    .map(|c| {
+                        if c.is_ascii_alphanumeric() || c == '.' {
+                            c
+                        } else {
+                            '-'
+                        }
+                    })
+                    .collect();
                 let out = p.out.join(format!("{slug}-{n}-{k}"));
                 let _ = std::fs::remove_dir_all(&out);
                 execute_quiet(&out, &jobs)?;
-                let t: RunTiming = serde_json::from_str(&std::fs::read_to_string(out.join("runs").join(&jobs[0].run).join("timing.json"))?)?;
+                let t: RunTiming = serde_json::from_str(&std::fs::read_to_string(
+                    out.join("runs").join(&jobs[0].run).join("timing.json"),
+                )?)?;
                 let c = StepCosts::of(&t);
                 all.push(serde_json::json!({ "vehicles": n, "driver": name, "perception": mode.name(), "lateral_resolution": lat, "repeat": k, "timing": t, "per_vehicle_step_us": c }));
                 per[slot].push(c);
             }
         }
-        results.push((n, drivers_of.iter().map(|d| d.0.clone()).zip(per).collect::<BenchRows>()));
+        results.push((
+            n,
+            drivers_of
+                .iter()
+                .map(|d| d.0.clone())
+                .zip(per)
+                .collect::<BenchRows>(),
+        ));
     }
     let report = bench_report(&results);
     print!("{report}");
-    std::fs::write(p.out.join("bench.md"), &report).with_context(|| format!("{}: cannot write", p.out.display()))?;
+    std::fs::write(p.out.join("bench.md"), &report)
+        .with_context(|| format!("{}: cannot write", p.out.display()))?;
     let json = serde_json::to_string_pretty(&all).context("serialising the bench runs")? + "\n";
-    std::fs::write(p.out.join("bench.json"), json).with_context(|| format!("{}: cannot write", p.out.display()))?;
+    std::fs::write(p.out.join("bench.json"), json)
+        .with_context(|| format!("{}: cannot write", p.out.display()))?;
     Ok(())
 }
 

@@ -8,7 +8,11 @@ pub(super) struct CompareArgs {
     batch: BatchArgs,
     /// Models: riskfield (with --risk and --obstacle-term), riskfield-paper,
     /// riskfield-footprint, riskfield-path, krauss, idm, sl2015.
-    #[arg(long, value_delimiter = ',', default_value = "riskfield-paper,riskfield-path,krauss,idm,sl2015")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "riskfield-paper,riskfield-path,krauss,idm,sl2015"
+    )]
     models: Vec<String>,
     /// Drivers per model.
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=1_000_000).map(|n| n as usize))]
@@ -28,9 +32,17 @@ pub(super) fn compare(mut a: CompareArgs) -> Result<()> {
         // Risk-field models carry their risk model and population; built-in drivers take
         // only ids from the rows.
         let (driving, term, risk) = match name.as_str() {
-            "riskfield" => (Driving::Riskfield, term_of(a.batch.obstacle_term), a.batch.risk),
+            "riskfield" => (
+                Driving::Riskfield,
+                term_of(a.batch.obstacle_term),
+                a.batch.risk,
+            ),
             "riskfield-paper" => (Driving::Riskfield, ObstacleChoice::Paper, RiskArg::Paper),
-            "riskfield-footprint" => (Driving::Riskfield, ObstacleChoice::Footprint, RiskArg::Paper),
+            "riskfield-footprint" => (
+                Driving::Riskfield,
+                ObstacleChoice::Footprint,
+                RiskArg::Paper,
+            ),
             "riskfield-path" => (Driving::Riskfield, ObstacleChoice::Footprint, RiskArg::Path),
             other => {
                 let model: BuiltinModel = other.parse().map_err(|e: String| anyhow::anyhow!("--models: {e} (or riskfield, riskfield-paper, riskfield-footprint, riskfield-path)"))?;
@@ -46,7 +58,10 @@ pub(super) fn compare(mut a: CompareArgs) -> Result<()> {
         if matches!(driving, Driving::Riskfield) {
             check_weight_count(&rows, risk, Some(Path::new(&dist)))?;
         }
-        let batch = BatchArgs { risk, ..a.batch.clone() };
+        let batch = BatchArgs {
+            risk,
+            ..a.batch.clone()
+        };
         let mut drivers = drivers_from(&rows, a.batch.seed);
         if let Driving::Builtin { model, .. } = &driving {
             for d in &mut drivers {
@@ -54,12 +69,17 @@ pub(super) fn compare(mut a: CompareArgs) -> Result<()> {
             }
         }
         let out = p.out.join(name);
-        std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
+        std::fs::create_dir_all(&out)
+            .with_context(|| format!("{}: cannot create", out.display()))?;
         let jobs = plan(&batch, &p, driving, term, &drivers);
         let results = execute(&out, &jobs, a.batch.jobs, name)?;
         table.push((name.clone(), batch::aggregate(&results)));
     }
-    write_compare(&p.out, &table, p.lateral.in_force(p.config_lateral).is_some())?;
+    write_compare(
+        &p.out,
+        &table,
+        p.lateral.in_force(p.config_lateral).is_some(),
+    )?;
     println!("comparison in {}", p.out.join("compare.md").display());
     Ok(())
 }
@@ -169,12 +189,23 @@ fn write_compare(out: &Path, table: &[(String, batch::Aggregate)], sublane: bool
     let mut header: Vec<String> = COMPARE_COLUMNS.iter().map(|c| c.to_string()).collect();
     header.push("vehicle_km".into());
     for e in &events {
-        for part in ["share", "share_lo", "share_hi", "per_vkm", "per_vkm_lo", "per_vkm_hi"] {
+        for part in [
+            "share",
+            "share_lo",
+            "share_hi",
+            "per_vkm",
+            "per_vkm_lo",
+            "per_vkm_hi",
+        ] {
             header.push(format!("{e}_{part}"));
         }
     }
     let mut csv = header.join(",") + "\n";
-    let mut md = format!("| {} |\n|{}\n", COMPARE_COLUMNS.join(" | "), "---|".repeat(COMPARE_COLUMNS.len()));
+    let mut md = format!(
+        "| {} |\n|{}\n",
+        COMPARE_COLUMNS.join(" | "),
+        "---|".repeat(COMPARE_COLUMNS.len())
+    );
     let g = |x: f64| format!("{x:?}");
     for (name, a) in table {
         let row = compare_row(name, a, sublane);
@@ -187,7 +218,14 @@ fn write_compare(out: &Path, table: &[(String, batch::Aggregate)], sublane: bool
             let si = r.and_then(|r| r.share_interval);
             let rate = r.and_then(|r| r.per_vehicle_km);
             let ri = r.and_then(|r| r.per_vehicle_km_interval);
-            for v in [share, si.map(|i| i.0), si.map(|i| i.1), rate, ri.map(|i| i.0), ri.map(|i| i.1)] {
+            for v in [
+                share,
+                si.map(|i| i.0),
+                si.map(|i| i.1),
+                rate,
+                ri.map(|i| i.0),
+                ri.map(|i| i.1),
+            ] {
                 full.push(v.map(g).unwrap_or_default());
             }
         }
@@ -195,7 +233,15 @@ fn write_compare(out: &Path, table: &[(String, batch::Aggregate)], sublane: bool
     }
     // The events side by side: two models differ where their intervals do not overlap.
     md += "\nEvents as a share of drivers and per vehicle-km, with 95 % intervals (Wilson for shares, exact Poisson for rates):\n\n";
-    md += &format!("| model | vehicle-km | {} |\n|---|---|{}\n", events.iter().map(|e| format!("{e}: share | {e}: per veh-km")).collect::<Vec<_>>().join(" | "), "---|---|".repeat(events.len()));
+    md += &format!(
+        "| model | vehicle-km | {} |\n|---|---|{}\n",
+        events
+            .iter()
+            .map(|e| format!("{e}: share | {e}: per veh-km"))
+            .collect::<Vec<_>>()
+            .join(" | "),
+        "---|---|".repeat(events.len())
+    );
     for (name, a) in table {
         let mut cells = vec![name.clone(), format!("{:.2}", a.vehicle_km)];
         for e in &events {
@@ -205,8 +251,10 @@ fn write_compare(out: &Path, table: &[(String, batch::Aggregate)], sublane: bool
         }
         md += &format!("| {} |\n", cells.join(" | "));
     }
-    std::fs::write(out.join("compare.csv"), csv).with_context(|| format!("{}: cannot write", out.display()))?;
-    std::fs::write(out.join("compare.md"), md).with_context(|| format!("{}: cannot write", out.display()))?;
+    std::fs::write(out.join("compare.csv"), csv)
+        .with_context(|| format!("{}: cannot write", out.display()))?;
+    std::fs::write(out.join("compare.md"), md)
+        .with_context(|| format!("{}: cannot write", out.display()))?;
     bar_chart(&out.join("compare.png"), table)
 }
 
@@ -215,14 +263,33 @@ fn write_compare(out: &Path, table: &[(String, batch::Aggregate)], sublane: bool
 fn bar_chart(path: &Path, table: &[(String, batch::Aggregate)]) -> Result<()> {
     type Panel = (&'static str, fn(&batch::Aggregate) -> f64);
     let panels: [Panel; 6] = [
-        ("drivers with a SUMO collision (%)", |a| 100.0 * a.with_sumo_collision as f64 / a.drivers.max(1) as f64),
-        ("collisions with vehicles per driver", |a| a.collisions.vehicle.total() as f64 / a.drivers.saturating_sub(a.errors).max(1) as f64),
-        ("SSM conflicts with TTC < 1.5 s per driver", |a| a.ttc_below_1_5s as f64 / a.drivers.saturating_sub(a.errors).max(1) as f64),
+        ("drivers with a SUMO collision (%)", |a| {
+            100.0 * a.with_sumo_collision as f64 / a.drivers.max(1) as f64
+        }),
+        ("collisions with vehicles per driver", |a| {
+            a.collisions.vehicle.total() as f64 / a.drivers.saturating_sub(a.errors).max(1) as f64
+        }),
+        ("SSM conflicts with TTC < 1.5 s per driver", |a| {
+            a.ttc_below_1_5s as f64 / a.drivers.saturating_sub(a.errors).max(1) as f64
+        }),
         ("median time gap (s)", |a| a.median_time_gap.unwrap_or(0.0)),
-        ("lane departure time per driver (s)", |a| a.mean_lane_departure_time.unwrap_or(0.0)),
-        ("mean time to finish (s)", |a| a.mean_time_to_finish.unwrap_or(0.0)),
+        ("lane departure time per driver (s)", |a| {
+            a.mean_lane_departure_time.unwrap_or(0.0)
+        }),
+        ("mean time to finish (s)", |a| {
+            a.mean_time_to_finish.unwrap_or(0.0)
+        }),
     ];
     let groups: Vec<String> = table.iter().map(|(n, _)| n.clone()).collect();
-    let values: Vec<(String, Vec<f64>)> = panels.iter().map(|(title, get)| (title.to_string(), table.iter().map(|(_, a)| get(a)).collect())).collect();
-    riskfield_plot::bar_panels("models side by side", &groups, &values, path, (1800, 900)).map_err(|e| anyhow::anyhow!("{e}"))
+    let values: Vec<(String, Vec<f64>)> = panels
+        .iter()
+        .map(|(title, get)| {
+            (
+                title.to_string(),
+                table.iter().map(|(_, a)| get(a)).collect(),
+            )
+        })
+        .collect();
+    riskfield_plot::bar_panels("models side by side", &groups, &values, path, (1800, 900))
+        .map_err(|e| anyhow::anyhow!("{e}"))
 }

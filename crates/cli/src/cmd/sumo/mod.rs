@@ -20,17 +20,19 @@ mod replay;
 mod run;
 mod worker;
 
-use clap::builder::TypedValueParser as _;
 use super::common::{ObstacleTermArg, RiskArg};
-use riskfield_model::{LaneChoice, RiskKind, Weights};
 use anyhow::{bail, Context, Result};
+use clap::builder::TypedValueParser as _;
 use indicatif::{ProgressBar, ProgressStyle};
 use riskfield_bridge::{Backend, LibsumoSim};
 use riskfield_cosim::batch::{self, BatchEvent, DriverResult, Driving, Job, WorkerCommand};
 use riskfield_cosim::catalog::{where_defined, Catalog};
 use riskfield_cosim::population::{read_param_rows, ParamRow, Population};
 use riskfield_cosim::setup::{config_value, mix_seed, CollisionAction, Lateral};
-use riskfield_cosim::{BuiltinModel, DriverSpec, EgoSetup, ObstacleChoice, PerceptionMode, RunTiming, SumoSetup};
+use riskfield_cosim::{
+    BuiltinModel, DriverSpec, EgoSetup, ObstacleChoice, PerceptionMode, RunTiming, SumoSetup,
+};
+use riskfield_model::{LaneChoice, RiskKind, Weights};
 use riskfield_scenario::export::DEFAULT_TARGET_SPEED;
 use riskfield_scenario::{ExportRequest, Network, RouteSet, SumoConfig};
 use std::path::{Path, PathBuf};
@@ -204,7 +206,10 @@ fn parse_lateral(s: &str) -> Result<LateralArg, String> {
         "none" | "off" => Ok(LateralArg::None),
         v => match v.parse::<f64>() {
             Ok(r) if (0.05..=10.0).contains(&r) => Ok(LateralArg::Resolution(r)),
-            _ => Err(format!("{}: give auto, none or a resolution from 0.05 to 10 m", super::common::cap(s))),
+            _ => Err(format!(
+                "{}: give auto, none or a resolution from 0.05 to 10 m",
+                super::common::cap(s)
+            )),
         },
     }
 }
@@ -226,14 +231,23 @@ fn parse_collision_action(s: &str) -> Result<CollisionArg, String> {
         "stop" => CollisionArg::Action(CollisionAction::Stop),
         "remove" => CollisionArg::Action(CollisionAction::Remove),
         "none" => CollisionArg::Action(CollisionAction::None),
-        _ => return Err(format!("{}: give auto, warn, teleport, stop, remove or none", super::common::cap(s))),
+        _ => {
+            return Err(format!(
+                "{}: give auto, warn, teleport, stop, remove or none",
+                super::common::cap(s)
+            ))
+        }
     })
 }
 
 /// What `auto` resolves to, from the scenario config's own `lateral-resolution` (if it has a
 /// positive one) and whether the scenario has obstacles. Returns the setting and a sentence
 /// saying why.
-pub fn resolve_lateral(arg: LateralArg, config: Option<f64>, obstacles: usize) -> (Lateral, String) {
+pub fn resolve_lateral(
+    arg: LateralArg,
+    config: Option<f64>,
+    obstacles: usize,
+) -> (Lateral, String) {
     match (arg, config.filter(|r| *r > 0.0)) {
         (LateralArg::None, _) => (Lateral::Off, "off (--lateral-resolution none)".into()),
         (LateralArg::Resolution(r), _) => (Lateral::Resolution(r), format!("{r} m (--lateral-resolution {r})")),
@@ -258,7 +272,10 @@ impl BatchArgs {
 
 fn non_negative(s: &str) -> Result<f64, String> {
     let cap = super::common::cap;
-    let v: f64 = s.trim().parse().map_err(|_| format!("{:?} is not a number", cap(s)))?;
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("{:?} is not a number", cap(s)))?;
     if !(v.is_finite() && v >= 0.0) {
         return Err(format!("{} must be a finite number >= 0", cap(s)));
     }
@@ -278,7 +295,11 @@ fn positive(s: &str) -> Result<f64, String> {
 fn time_of_day(s: &str) -> Result<f64, String> {
     let v = non_negative(s)?;
     if v > super::common::MAX_SECONDS {
-        return Err(format!("{} s is more than the {:e} s allowed", super::common::cap(s), super::common::MAX_SECONDS));
+        return Err(format!(
+            "{} s is more than the {:e} s allowed",
+            super::common::cap(s),
+            super::common::MAX_SECONDS
+        ));
     }
     Ok(v)
 }
@@ -287,7 +308,10 @@ fn time_of_day(s: &str) -> Result<f64, String> {
 fn car_size(s: &str) -> Result<f64, String> {
     let v = positive(s)?;
     if v > MAX_VEHICLE_SIZE {
-        return Err(format!("{} m is more than the {MAX_VEHICLE_SIZE} m a vehicle may measure", super::common::cap(s)));
+        return Err(format!(
+            "{} m is more than the {MAX_VEHICLE_SIZE} m a vehicle may measure",
+            super::common::cap(s)
+        ));
     }
     Ok(v)
 }
@@ -310,7 +334,9 @@ pub fn run(a: Args) -> Result<()> {
 
 /// Fails with one line (and the install command) when libsumo cannot be imported.
 pub fn check_sumo() -> Result<()> {
-    LibsumoSim::new().map(|_| ()).map_err(|e| anyhow::anyhow!("{e}"))
+    LibsumoSim::new()
+        .map(|_| ())
+        .map_err(|e| anyhow::anyhow!("{e}"))
 }
 
 /// A scenario resolved for a batch: its config and the exported course in the out folder.
@@ -345,11 +371,14 @@ pub struct Prepared {
 pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
     if let Some(state) = &b.load_state {
         // A bad state file is one line before any run, not an error per driver.
-        riskfield_cosim::setup::state_time(state).map_err(|e| anyhow::anyhow!("--load-state: {e}"))?;
+        riskfield_cosim::setup::state_time(state)
+            .map_err(|e| anyhow::anyhow!("--load-state: {e}"))?;
     }
-    std::fs::create_dir_all(&b.out).with_context(|| format!("{}: cannot create", b.out.display()))?;
+    std::fs::create_dir_all(&b.out)
+        .with_context(|| format!("{}: cannot create", b.out.display()))?;
     let out = std::fs::canonicalize(&b.out).with_context(|| format!("{}", b.out.display()))?;
-    let scen = std::fs::canonicalize(&b.scenario).with_context(|| format!("--scenario {}: not found", b.scenario.display()))?;
+    let scen = std::fs::canonicalize(&b.scenario)
+        .with_context(|| format!("--scenario {}: not found", b.scenario.display()))?;
     let sc = SumoConfig::read(&scen)?;
     let cfg = sc.path.clone();
     let size = check_scenario(b, &cfg)?;
@@ -357,7 +386,9 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
     let routes = b.route_ids();
     let files = sc.vehicle_files();
     let set = RouteSet::read(&files)?;
-    let route_of = |id: &str| set.route(id).map(|r| r.edges.clone()).with_context(|| format!("scenario {}: route '{id}' is not a plain route (a routeDistribution?); the course needs its edges", cfg.display()));
+    let route_of = |id: &str| {
+        set.route(id).map(|r| r.edges.clone()).with_context(|| format!("scenario {}: route '{id}' is not a plain route (a routeDistribution?); the course needs its edges", cfg.display()))
+    };
     let edges = route_of(&routes[0])?;
     for r in &routes[1..] {
         if route_of(r)? != edges {
@@ -365,24 +396,57 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
         }
     }
     let net = Network::read(&sc.net)?;
-    let Some(first_id) = edges.first() else { bail!("scenario {}: route '{}' has no edges", cfg.display(), routes[0]) };
+    let Some(first_id) = edges.first() else {
+        bail!(
+            "scenario {}: route '{}' has no edges",
+            cfg.display(),
+            routes[0]
+        )
+    };
     // Every edge of the route is in the network, or one line names the first that is not.
     if let Some(missing) = edges.iter().find(|e| net.edge(e).is_none()) {
-        bail!("scenario {}: route '{}' names edge '{}', which network {} does not have", cfg.display(), routes[0], super::common::cap(missing), sc.net.display());
+        bail!(
+            "scenario {}: route '{}' names edge '{}', which network {} does not have",
+            cfg.display(),
+            routes[0],
+            super::common::cap(missing),
+            sc.net.display()
+        );
     }
     let first = net.edge(first_id).context("checked above")?;
     let lane = b.depart_lane as usize;
     if lane >= first.lanes.len() {
-        bail!("--depart-lane {lane}: route '{}' starts on edge {} with {} lane(s) (indices from 0)", routes[0], first.id, first.lanes.len());
+        bail!(
+            "--depart-lane {lane}: route '{}' starts on edge {} with {} lane(s) (indices from 0)",
+            routes[0],
+            first.id,
+            first.lanes.len()
+        );
     }
-    let req = ExportRequest { net: sc.net.clone(), route: edges, lane, obstacle_files: files, target_speed: b.target_speed.unwrap_or(DEFAULT_TARGET_SPEED) };
+    let req = ExportRequest {
+        net: sc.net.clone(),
+        route: edges,
+        lane,
+        obstacle_files: files,
+        target_speed: b.target_speed.unwrap_or(DEFAULT_TARGET_SPEED),
+    };
     let file = req.export()?;
     // Every lane of the route (those from which it can be driven to its end).
     let mut lane_courses = Vec::new();
     for k in 0..first.lanes.len() {
-        let Ok(f) = ExportRequest { lane: k, obstacle_files: Vec::new(), ..req.clone() }.export() else { continue };
+        let Ok(f) = ExportRequest {
+            lane: k,
+            obstacle_files: Vec::new(),
+            ..req.clone()
+        }
+        .export() else {
+            continue;
+        };
         let path = out.join(format!("lane-{k}.json"));
-        write_if_changed(&path, &(serde_json::to_string_pretty(&f).context("serialising a lane")? + "\n"))?;
+        write_if_changed(
+            &path,
+            &(serde_json::to_string_pretty(&f).context("serialising a lane")? + "\n"),
+        )?;
         lane_courses.push(path);
     }
     if lane_courses.len() < 2 {
@@ -391,10 +455,18 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
     // Paved road left and right of the departure lane's centre line.
     let lanes = &first.lanes;
     let half = 0.5 * lanes[lane].width;
-    let right: f64 = lanes.iter().filter(|l| l.index < lane).map(|l| l.width).sum::<f64>() + half;
+    let right: f64 = lanes
+        .iter()
+        .filter(|l| l.index < lane)
+        .map(|l| l.width)
+        .sum::<f64>()
+        + half;
     let road = (lanes.iter().map(|l| l.width).sum::<f64>() - right, right);
     let course = out.join("course.json");
-    write_if_changed(&course, &(serde_json::to_string_pretty(&file).context("serialising the course")? + "\n"))?;
+    write_if_changed(
+        &course,
+        &(serde_json::to_string_pretty(&file).context("serialising the course")? + "\n"),
+    )?;
     // The scenario's own settings stand; what riskfield adds is said here and in job.json.
     let own = config_value(&cfg, "lateral-resolution")?.and_then(|v| v.trim().parse::<f64>().ok());
     let (lateral, why) = resolve_lateral(b.lateral_resolution, own, file.obstacles.len());
@@ -413,7 +485,19 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
             a => format!("{} (added)", a.sumo_value().unwrap_or("")),
         }
     ));
-    Ok(Prepared { cfg, course, out, road, size, lanes: lane_courses, lateral, collision, quiet: b.no_sumo_warnings, config_lateral: own, obstacles: file.obstacles.len() })
+    Ok(Prepared {
+        cfg,
+        course,
+        out,
+        road,
+        size,
+        lanes: lane_courses,
+        lateral,
+        collision,
+        quiet: b.no_sumo_warnings,
+        config_lateral: own,
+        obstacles: file.obstacles.len(),
+    })
 }
 
 /// Writes `text` to `path` unless the file holds it already.
@@ -465,7 +549,8 @@ fn ego_setup(b: &BatchArgs, p: &Prepared, term: ObstacleChoice) -> EgoSetup {
         time_gap: b.time_gap,
         see_egos: b.interact,
         perception: b.perception,
-        lane_choice: (b.lane_choice == Switch::On && b.risk.kind() == RiskKind::Path).then(LaneChoice::default),
+        lane_choice: (b.lane_choice == Switch::On && b.risk.kind() == RiskKind::Path)
+            .then(LaneChoice::default),
         ..EgoSetup::default()
     }
 }
@@ -479,7 +564,13 @@ fn term_of(t: ObstacleTermArg) -> ObstacleChoice {
 
 /// Builds the jobs of a batch: drivers split into runs of `egos_per_run`; run `i` gets SUMO
 /// seed `mix(seed, i)`. Independent of `--jobs`.
-pub fn plan(b: &BatchArgs, p: &Prepared, driving: Driving, term: ObstacleChoice, drivers: &[DriverSpec]) -> Vec<Job> {
+pub fn plan(
+    b: &BatchArgs,
+    p: &Prepared,
+    driving: Driving,
+    term: ObstacleChoice,
+    drivers: &[DriverSpec],
+) -> Vec<Job> {
     let ego = ego_setup(b, p, term);
     let mut runs = 0u64;
     batch::plan_jobs(drivers, b.egos_per_run.unwrap_or(1) as usize, |run, ds| {
@@ -491,9 +582,20 @@ pub fn plan(b: &BatchArgs, p: &Prepared, driving: Driving, term: ObstacleChoice,
         sumo.fcd = b.fcd;
         sumo.fcd_all = b.fcd_all;
         sumo.ssm = b.ssm;
-        sumo.load_state = b.load_state.as_ref().map(|f| std::fs::canonicalize(f).unwrap_or_else(|_| f.clone()));
+        sumo.load_state = b
+            .load_state
+            .as_ref()
+            .map(|f| std::fs::canonicalize(f).unwrap_or_else(|_| f.clone()));
         runs += 1;
-        Job { run, driving: driving.clone(), drivers: ds, sumo, ego: ego.clone(), course: p.course.clone(), lanes: p.lanes.clone() }
+        Job {
+            run,
+            driving: driving.clone(),
+            drivers: ds,
+            sumo,
+            ego: ego.clone(),
+            course: p.course.clone(),
+            lanes: p.lanes.clone(),
+        }
     })
 }
 
@@ -502,7 +604,11 @@ pub fn drivers_from(params: &[ParamRow], seed: u64) -> Vec<DriverSpec> {
     params
         .iter()
         .enumerate()
-        .map(|(i, (id, p))| DriverSpec { id: id.clone().unwrap_or_else(|| format!("d{i:05}")), params: p.clone(), seed: mix_seed(seed, i as u64) })
+        .map(|(i, (id, p))| DriverSpec {
+            id: id.clone().unwrap_or_else(|| format!("d{i:05}")),
+            params: p.clone(),
+            seed: mix_seed(seed, i as u64),
+        })
         .collect()
 }
 
@@ -514,12 +620,23 @@ pub fn execute(out: &Path, jobs: &[Job], parallel: u64, label: &str) -> Result<V
     }
     let total: u64 = jobs.iter().map(|j| j.drivers.len() as u64).sum();
     let bar = ProgressBar::new(total);
-    bar.set_style(ProgressStyle::with_template("{prefix} [{elapsed_precise}] {wide_bar} {pos}/{len} drivers ({eta} left) {msg}").expect("template"));
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{elapsed_precise}] {wide_bar} {pos}/{len} drivers ({eta} left) {msg}",
+        )
+        .expect("template"),
+    );
     bar.set_prefix(label.to_owned());
-    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) as u64;
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1) as u64;
     // Threads per worker: RAYON_NUM_THREADS when the caller sets it (a launcher that runs
     // several batches on one node, e.g. a Ray task per CPU), else the cores shared out.
-    let per_worker = std::env::var("RAYON_NUM_THREADS").ok().and_then(|v| v.trim().parse::<u64>().ok()).filter(|&n| n > 0).unwrap_or((cores / parallel).max(1));
+    let per_worker = std::env::var("RAYON_NUM_THREADS")
+        .ok()
+        .and_then(|v| v.trim().parse::<u64>().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or((cores / parallel).max(1));
     let worker = WorkerCommand {
         exe: std::env::current_exe().context("finding the riskfield executable")?,
         args: vec!["sumo".into(), "worker".into()],
@@ -531,7 +648,11 @@ pub fn execute(out: &Path, jobs: &[Job], parallel: u64, label: &str) -> Result<V
             bar.inc(*drivers as u64);
             bar.set_message(format!("{drivers} already done"));
         }
-        BatchEvent::Finished { drivers, error, run } => {
+        BatchEvent::Finished {
+            drivers,
+            error,
+            run,
+        } => {
             bar.inc(*drivers as u64);
             if let Some(e) = error {
                 errors += 1;
@@ -568,8 +689,14 @@ pub fn report_summary(label: &str, out: &Path, summary: &batch::Summary) {
 /// Every row has as many weights as the risk model takes, or one line says which does not.
 pub fn check_weight_count(rows: &[ParamRow], risk: RiskArg, file: Option<&Path>) -> Result<()> {
     let names = risk.kind().weight_names();
-    if let Some((i, r)) = rows.iter().enumerate().find(|(_, r)| r.1.len() != names.len()) {
-        let from = file.map(|f| format!("{}: ", f.display())).unwrap_or_default();
+    if let Some((i, r)) = rows
+        .iter()
+        .enumerate()
+        .find(|(_, r)| r.1.len() != names.len())
+    {
+        let from = file
+            .map(|f| format!("{}: ", f.display()))
+            .unwrap_or_default();
         bail!(
             "{from}driver {} has {} weights, but --risk {} takes {} ({}){}",
             r.0.clone().unwrap_or_else(|| i.to_string()),
@@ -577,7 +704,11 @@ pub fn check_weight_count(rows: &[ParamRow], risk: RiskArg, file: Option<&Path>)
             risk.kind().name(),
             names.len(),
             names.join(","),
-            if names.len() == 6 { "; use --risk paper for A..E drivers, or --distribution human" } else { "; use --risk path for A..F drivers" }
+            if names.len() == 6 {
+                "; use --risk paper for A..E drivers, or --distribution human"
+            } else {
+                "; use --risk path for A..F drivers"
+            }
         );
     }
     Ok(())

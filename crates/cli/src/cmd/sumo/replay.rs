@@ -1,7 +1,7 @@
 //! `riskfield sumo replay`: a finished run's FCD shown again in sumo-gui.
 
-use super::*;
 use super::run::check_gui;
+use super::*;
 
 #[derive(Debug, clap::Args)]
 pub(super) struct ReplayArgs {
@@ -24,20 +24,33 @@ pub(super) struct ReplayArgs {
 
 pub(super) fn replay(a: ReplayArgs) -> Result<()> {
     let job_file = a.run.join("job.json");
-    let text = std::fs::read_to_string(&job_file).with_context(|| format!("{}: cannot read (give --run OUT/runs/<run> of a finished riskfield sumo run)", job_file.display()))?;
-    let job: Job = serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}:{}: {e}", job_file.display(), e.line()))?;
+    let text = std::fs::read_to_string(&job_file).with_context(|| {
+        format!(
+            "{}: cannot read (give --run OUT/runs/<run> of a finished riskfield sumo run)",
+            job_file.display()
+        )
+    })?;
+    let job: Job = serde_json::from_str(&text)
+        .map_err(|e| anyhow::anyhow!("{}:{}: {e}", job_file.display(), e.line()))?;
     let fcd = a.run.join("fcd.xml");
     if !fcd.is_file() {
-        bail!("{}: no FCD output in this run (it was made with --no-fcd)", fcd.display());
+        bail!(
+            "{}: no FCD output in this run (it was made with --no-fcd)",
+            fcd.display()
+        );
     }
     let tracks = read_tracks(&fcd)?;
     check_gui()?;
     // Frames by time: (id, vType, x, y, angle, speed) of every vehicle recorded then.
-    let mut frames: std::collections::BTreeMap<i64, Vec<(String, String, f64, f64, f64, f64)>> = Default::default();
+    let mut frames: std::collections::BTreeMap<i64, Vec<(String, String, f64, f64, f64, f64)>> =
+        Default::default();
     for tr in &tracks {
         let ty = tr.vtype.clone().unwrap_or_else(|| "DEFAULT_VEHTYPE".into());
         for r in &tr.records {
-            frames.entry((r.t * 1000.0).round() as i64).or_default().push((tr.vehicle.clone(), ty.clone(), r.x, r.y, r.angle, r.speed));
+            frames
+                .entry((r.t * 1000.0).round() as i64)
+                .or_default()
+                .push((tr.vehicle.clone(), ty.clone(), r.x, r.y, r.angle, r.speed));
         }
     }
     // The scenario without its own demand (--scale 0): its vTypes, routes and drawings, no
@@ -66,23 +79,33 @@ pub(super) fn replay(a: ReplayArgs) -> Result<()> {
         if a.until.is_some_and(|u| t > u + 1e-9) {
             break;
         }
-        sim.replay_frame(t, frame, &egos).map_err(|e| anyhow::anyhow!("{e}"))?;
+        sim.replay_frame(t, frame, &egos)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
         shown += 1;
         last = Some(frame);
     }
     if let Some(png) = &a.screenshot {
-        let png = if png.is_absolute() { png.clone() } else { std::env::current_dir()?.join(png) };
+        let png = if png.is_absolute() {
+            png.clone()
+        } else {
+            std::env::current_dir()?.join(png)
+        };
         let track = a.track.clone().or_else(|| egos.first().cloned());
         if let (Some(id), Some(frame)) = (track, last) {
             if let Some(f) = frame.iter().find(|f| f.0 == id) {
-                sim.focus(f.2, f.3, 6000.0).map_err(|e| anyhow::anyhow!("{e}"))?;
+                sim.focus(f.2, f.3, 6000.0)
+                    .map_err(|e| anyhow::anyhow!("{e}"))?;
             }
         }
         sim.screenshot(&png).map_err(|e| anyhow::anyhow!("{e}"))?;
         println!("screenshot in {}", png.display());
     }
     sim.close().map_err(|e| anyhow::anyhow!("{e}"))?;
-    println!("replayed {shown} steps of {} vehicles from {}", tracks.len(), fcd.display());
+    println!(
+        "replayed {shown} steps of {} vehicles from {}",
+        tracks.len(),
+        fcd.display()
+    );
     Ok(())
 }
 

@@ -7,7 +7,12 @@ pub(super) struct RunArgs {
     #[command(flatten)]
     batch: BatchArgs,
     /// One driver's weights: A,B,C,D,E,F under --risk path, A,B,C,D,E under --risk paper.
-    #[arg(long, value_name = "A,B,C,D,E[,F]", conflicts_with = "drivers", required_unless_present = "drivers")]
+    #[arg(
+        long,
+        value_name = "A,B,C,D,E[,F]",
+        conflicts_with = "drivers",
+        required_unless_present = "drivers"
+    )]
     params: Option<String>,
     /// Drivers: CSV with columns A,B,C,D,E (optional id) or a fit JSON.
     #[arg(long, value_name = "FILE")]
@@ -47,11 +52,17 @@ pub(super) fn check_gui() -> Result<()> {
     if std::env::var_os("DISPLAY").is_none() && std::env::var_os("WAYLAND_DISPLAY").is_none() {
         bail!("--gui: no display (DISPLAY is not set); on a machine without one run it under a virtual X server: xvfb-run -a riskfield sumo run --gui ...");
     }
-    which("sumo-gui").map(|_| ()).context("--gui: sumo-gui is not on PATH (apt-get install -y --no-install-recommends sumo)")
+    which("sumo-gui")
+        .map(|_| ())
+        .context("--gui: sumo-gui is not on PATH (apt-get install -y --no-install-recommends sumo)")
 }
 
 fn which(name: &str) -> Option<PathBuf> {
-    std::env::var_os("PATH").and_then(|paths| std::env::split_paths(&paths).map(|d| d.join(name)).find(|p| p.is_file()))
+    std::env::var_os("PATH").and_then(|paths| {
+        std::env::split_paths(&paths)
+            .map(|d| d.join(name))
+            .find(|p| p.is_file())
+    })
 }
 
 pub(super) fn run_cmd(a: RunArgs) -> Result<()> {
@@ -62,7 +73,13 @@ pub(super) fn run_cmd(a: RunArgs) -> Result<()> {
     let names = a.batch.risk.kind().weight_names();
     let rows = match (&a.params, &a.drivers) {
         (Some(params), _) => {
-            let w = Weights::parse(params, names).map_err(|e| anyhow::anyhow!("--params: {e} (--risk {} takes {})", a.batch.risk.kind().name(), names.join(",")))?;
+            let w = Weights::parse(params, names).map_err(|e| {
+                anyhow::anyhow!(
+                    "--params: {e} (--risk {} takes {})",
+                    a.batch.risk.kind().name(),
+                    names.join(",")
+                )
+            })?;
             vec![(Some("d00000".to_string()), w.as_slice().to_vec())]
         }
         (None, Some(file)) => read_param_rows(file)?,
@@ -76,7 +93,12 @@ pub(super) fn run_cmd(a: RunArgs) -> Result<()> {
     if let Some(p_share) = a.ego_share {
         // Vehicles of the scenario's flows become the egos.
         let route = &b.route_ids()[0];
-        let all = riskfield_cosim::share::flow_vehicles(&p.cfg, &b.vtype, route, a.share_until.unwrap_or(f64::INFINITY))?;
+        let all = riskfield_cosim::share::flow_vehicles(
+            &p.cfg,
+            &b.vtype,
+            route,
+            a.share_until.unwrap_or(f64::INFINITY),
+        )?;
         if all.is_empty() {
             bail!("--ego-share: no flow of vType '{}' on route '{route}' in {} (give the flows' vType with --vtype)", b.vtype, p.cfg.display());
         }
@@ -84,9 +106,21 @@ pub(super) fn run_cmd(a: RunArgs) -> Result<()> {
         if picked.is_empty() {
             bail!("--ego-share {p_share}: none of the {} vehicles of vType '{}' was picked with --seed {}", all.len(), b.vtype, b.seed);
         }
-        eprintln!("--ego-share {p_share}: {} of {} '{}' vehicles become egos", picked.len(), all.len(), b.vtype);
-        let drivers: Vec<DriverSpec> =
-            picked.iter().enumerate().map(|(k, v)| DriverSpec { id: v.id.clone(), params: rows[k % rows.len()].1.clone(), seed: mix_seed(b.seed, k as u64) }).collect();
+        eprintln!(
+            "--ego-share {p_share}: {} of {} '{}' vehicles become egos",
+            picked.len(),
+            all.len(),
+            b.vtype
+        );
+        let drivers: Vec<DriverSpec> = picked
+            .iter()
+            .enumerate()
+            .map(|(k, v)| DriverSpec {
+                id: v.id.clone(),
+                params: rows[k % rows.len()].1.clone(),
+                seed: mix_seed(b.seed, k as u64),
+            })
+            .collect();
         check_ids(&drivers)?;
         b.egos_per_run = Some(drivers.len() as u64);
         let mut jobs = plan(&b, &p, Driving::Riskfield, term, &drivers);

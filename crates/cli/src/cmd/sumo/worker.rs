@@ -26,10 +26,16 @@ fn stop_when_orphaned() {
 
 pub(super) fn worker(w: WorkerArgs) -> Result<()> {
     stop_when_orphaned();
-    let text = std::fs::read_to_string(&w.job).with_context(|| format!("{}: cannot read", w.job.display()))?;
-    let job: Job = serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}:{}: {e}", w.job.display(), e.line()))?;
+    let text = std::fs::read_to_string(&w.job)
+        .with_context(|| format!("{}: cannot read", w.job.display()))?;
+    let job: Job = serde_json::from_str(&text)
+        .map_err(|e| anyhow::anyhow!("{}:{}: {e}", w.job.display(), e.line()))?;
     // A run to watch goes to sumo-gui over TraCI, through the same helper as libsumo's.
-    let backend = if job.sumo.gui { Backend::Traci } else { Backend::Libsumo };
+    let backend = if job.sumo.gui {
+        Backend::Traci
+    } else {
+        Backend::Libsumo
+    };
     // The run's log starts with SUMO's command line: the scenario's config and what riskfield
     // added to it.
     let mut shown = job.sumo.clone();
