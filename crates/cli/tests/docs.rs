@@ -409,13 +409,13 @@ fn every_link_between_the_documents_resolves() {
                 );
                 if !path.exists() {
                     broken.push(format!("{here}: no file {}", path.display()));
-                } else if !frag.is_empty() && path.extension().is_some_and(|x| x == "md") {
-                    if !anchors(&std::fs::read_to_string(&path).unwrap())
+                } else if !frag.is_empty()
+                    && path.extension().is_some_and(|x| x == "md")
+                    && !anchors(&std::fs::read_to_string(&path).unwrap())
                         .iter()
                         .any(|a| a == frag)
-                    {
-                        broken.push(format!("{here}: no heading #{frag}"));
-                    }
+                {
+                    broken.push(format!("{here}: no heading #{frag}"));
                 }
             }
         }

@@ -524,7 +524,7 @@ impl MetricsTracker {
     /// Also counts the step as a standstill when the car is below 0.5 m/s without a stopped
     /// body within 20 m ahead in its lane.
     pub fn observe_leader(&mut self, course: &Course, x: f64, y: f64, v: f64, scene: &Scene) {
-        if v >= 1.0 || v < 0.5 {
+        if !(0.5..1.0).contains(&v) {
             let me = course.nearest(x, y);
             let (mut best, mut best_v) = (f64::INFINITY, 0.0);
             for b in scene.users().iter().chain(scene.obstacles()) {

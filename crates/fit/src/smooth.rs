@@ -57,6 +57,8 @@ pub const MIN_HEADING_SPEED: f64 = 0.5;
 
 /// Solves the small symmetric system `a x = b` (Gaussian elimination with partial pivoting);
 /// `None` if singular.
+// Gaussian elimination reads row `c` while writing row `r` of the same array: index loops.
+#[allow(clippy::needless_range_loop)]
 fn solve<const N: usize>(
     mut a: [[f64; N]; N],
     mut b: [[f64; 2]; N],
@@ -125,9 +127,9 @@ pub fn local_poly(t: &[f64], xy: &[[f64; 2]], h: usize, deg: usize) -> Vec<[[f64
                 None => [xy[i], [0.0; 2], [0.0; 2], [0.0; 2]],
             };
             let mut f = 1.0;
-            for k in 1..4 {
+            for ck in c.iter_mut().skip(1) {
                 f /= scale;
-                c[k] = [c[k][0] * f, c[k][1] * f];
+                *ck = [ck[0] * f, ck[1] * f];
             }
             c
         })

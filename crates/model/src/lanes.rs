@@ -253,7 +253,8 @@ impl Road {
             let me = self.at(lane, state.x, state.y);
             let half_w = 0.5 * self.lanes[lane].lane_width();
             // The nearest body ahead and behind in this lane (gap, speed along the lane).
-            let (mut lead, mut follow): (Option<(f64, f64)>, Option<(f64, f64)>) = (None, None);
+            let mut lead: Option<(f64, f64)> = None;
+            let mut follow: Option<(f64, f64)> = None;
             let mut blocked = false;
             for b in scene.users().iter().chain(scene.obstacles()) {
                 let at = self.at(lane, b.x, b.y);

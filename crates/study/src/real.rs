@@ -455,16 +455,17 @@ fn median(v: &mut [f64]) -> f64 {
 }
 
 /// Predicts vehicle `v` from its first state with `fit`'s weights (see the module docs).
+/// `opts` gives the model settings, the horizons and the number of trajectories; `seed` is
+/// this prediction's own seed (mixed from `opts.seed` by the caller) and `dt` the scene's step.
 pub fn predict(
     v: &VehicleData,
     traffic: &Traffic,
-    setup: &Setup,
+    opts: &EvalOptions,
     fit: &TrialFit,
-    horizons: &[f64],
-    n: usize,
     seed: u64,
     dt: f64,
 ) -> Result<Prediction> {
+    let (setup, horizons, n) = (&opts.setup, &opts.horizons[..], opts.n_samples);
     let hv = &v.vehicle;
     let tau = fit.time_gap.as_ref().map_or(setup.time_gap, |t| t.value);
     let course = v.fields[0].course().clone();
@@ -617,10 +618,8 @@ pub fn evaluate(scn: &Scenario, opts: &EvalOptions) -> Result<Evaluation> {
                 predictions.push(predict(
                     v,
                     &traffic,
-                    &opts.setup,
+                    opts,
                     &fit,
-                    &opts.horizons,
-                    opts.n_samples,
                     mix_seed(opts.seed, k as u64),
                     scn.dt,
                 )?);
@@ -639,10 +638,8 @@ pub fn evaluate(scn: &Scenario, opts: &EvalOptions) -> Result<Evaluation> {
                 predictions.push(predict(
                     v,
                     &traffic,
-                    &opts.setup,
+                    opts,
                     &fit,
-                    &opts.horizons,
-                    opts.n_samples,
                     mix_seed(opts.seed, k as u64),
                     scn.dt,
                 )?);

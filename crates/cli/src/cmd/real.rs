@@ -505,7 +505,6 @@ pub fn run_evaluate(r: &EvalRequest<'_>) -> Result<(Evaluation, String)> {
 
 /// [`run_evaluate`] of a scenario already read (CommonRoad or NGSIM).
 pub fn run_evaluate_of(r: &EvalRequest<'_>, scn: &Scenario) -> Result<(Evaluation, String)> {
-    let scn = scn;
     let ev = evaluate(scn, &r.opts)?;
     write_file(&r.out.join("errors.csv"), ev.errors_csv())?;
     let fig = typical(&ev);

@@ -42,8 +42,8 @@ pub(super) fn replay(a: ReplayArgs) -> Result<()> {
     let tracks = read_tracks(&fcd)?;
     check_gui()?;
     // Frames by time: (id, vType, x, y, angle, speed) of every vehicle recorded then.
-    let mut frames: std::collections::BTreeMap<i64, Vec<(String, String, f64, f64, f64, f64)>> =
-        Default::default();
+    type Frame = (String, String, f64, f64, f64, f64);
+    let mut frames: std::collections::BTreeMap<i64, Vec<Frame>> = Default::default();
     for tr in &tracks {
         let ty = tr.vtype.clone().unwrap_or_else(|| "DEFAULT_VEHTYPE".into());
         for r in &tr.records {
