@@ -47,3 +47,12 @@ if [ "${RISKFIELD_SETUP_MDBOOK:-0}" = 1 ] && ! command -v mdbook >/dev/null 2>&1
     echo "setup: installing mdbook 0.5.4 (cargo install, a few minutes)" >&2
     cargo install mdbook --locked --version 0.5.4 --no-default-features --features search --quiet
 fi
+
+# The test command's code-health gates need rustfmt and clippy (in rustup's default profile;
+# added here when a minimal toolchain lacks them).
+if [ "${RISKFIELD_SETUP_MDBOOK:-0}" = 1 ] && command -v rustup >/dev/null 2>&1; then
+    if ! cargo fmt --version >/dev/null 2>&1 || ! cargo clippy --version >/dev/null 2>&1; then
+        echo "setup: adding rustup components rustfmt and clippy" >&2
+        rustup component add rustfmt clippy >&2
+    fi
+fi

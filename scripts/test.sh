@@ -4,6 +4,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 RISKFIELD_SETUP_MDBOOK=1 bash scripts/setup.sh
 export SUMO_HOME="${SUMO_HOME:-/usr/share/sumo}"
+# Code health first (cheap): rustfmt-clean, the Python extension and the fuzz targets included.
+cargo fmt --all --check
+(cd python && cargo fmt --check)
+(cd fuzz && cargo fmt --check)
 cargo build --release --workspace --bins
 cargo test --release --workspace --no-fail-fast
 # The guide builds, and so does the API documentation, without a warning.
