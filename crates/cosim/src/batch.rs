@@ -749,7 +749,7 @@ pub fn collect_results(out: &Path, plan: &[Job]) -> Result<Vec<DriverResult>, Co
 /// `min_ttc`, `ttc_below_1_5s` and `max_drac` (SUMO's SSM device) are empty for a run without
 /// the device (`--ssm`); with it, a driver in no conflict has `ttc_below_1_5s` 0 and the other
 /// two empty.
-pub const SUMMARY_COLUMNS: [&str; 57] = [
+pub const SUMMARY_COLUMNS: [&str; 61] = [
     "id",
     "model",
     "obstacle_term",
@@ -802,6 +802,10 @@ pub const SUMMARY_COLUMNS: [&str; 57] = [
     "mean_speed_error",
     "sdlp",
     "standstill_time",
+    "overtakes",
+    "max_follower_decel",
+    "collisions_caused",
+    "collisions_suffered",
     "max_position_error",
     "max_heading_error",
     "run_collision_records",
@@ -888,6 +892,34 @@ pub struct Aggregate {
     /// Mean time in the network (s).
     #[serde(default)]
     pub mean_driven_time: Option<f64>,
+    /// Sum of overtakes (SUMO vehicles passed).
+    #[serde(default)]
+    pub overtakes: u64,
+    /// Drivers that overtook at least once.
+    #[serde(default)]
+    pub with_overtake: usize,
+    /// Sum of collisions the drivers caused (with SUMO's vehicles and obstacles).
+    #[serde(default)]
+    pub collisions_caused: u64,
+    /// Sum of collisions the drivers suffered (hit by SUMO's vehicles).
+    #[serde(default)]
+    pub collisions_suffered: u64,
+    /// Hardest braking forced on a follower by any driver (m/s²); `None` when no driver ever
+    /// had a follower.
+    #[serde(default)]
+    pub max_follower_decel: Option<f64>,
+    /// Median over drivers that had a follower of their hardest forced braking (m/s²).
+    #[serde(default)]
+    pub median_max_follower_decel: Option<f64>,
+    /// Median over drivers with an SDLP of their SDLP (m).
+    #[serde(default)]
+    pub median_sdlp: Option<f64>,
+    /// Mean standstill time (s).
+    #[serde(default)]
+    pub mean_standstill_time: Option<f64>,
+    /// Lane changes per vehicle-km; `None` over no distance.
+    #[serde(default)]
+    pub lane_changes_per_km: Option<f64>,
     /// Vehicle-km driven by the drivers without error: the exposure of the rates below.
     #[serde(default)]
     pub vehicle_km: f64,
@@ -930,6 +962,11 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
         }
     }
     let vehicle_km = ok.iter().map(|m| m.distance).sum::<f64>() / 1000.0;
+    let mut decels: Vec<f64> = ok.iter().filter_map(|m| m.max_follower_decel).collect();
+    decels.sort_by(f64::total_cmp);
+    let mut sdlps: Vec<f64> = ok.iter().filter_map(|m| m.sdlp).collect();
+    sdlps.sort_by(f64::total_cmp);
+    let lane_changes: u64 = ok.iter().map(|m| m.lane_changes as u64).sum();
     let mut runs = std::collections::BTreeMap::new();
     for r in results {
         if let Some(s) = &r.run_statistics {
@@ -947,7 +984,7 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
         sumo_collisions: ok.iter().map(|m| m.sumo_collisions as u64).sum(),
         geometric_collisions: ok.iter().map(|m| m.geometric_collisions as u64).sum(),
         lane_departures: ok.iter().map(|m| m.lane_departures as u64).sum(),
-        lane_changes: ok.iter().map(|m| m.lane_changes as u64).sum(),
+        lane_changes,
         mean_lane_departure_time: mean(&|m| m.lane_departure_time),
         mean_max_lane_excursion: mean(&|m| m.max_lane_excursion),
         road_departures: ok.iter().map(|m| m.road_departures as u64).sum(),
@@ -967,6 +1004,15 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
         median_time_gap: median_sorted(&gaps),
         min_p05_time_gap: ok.iter().filter_map(|m| m.p05_time_gap).reduce(f64::min),
         mean_driven_time: mean(&|m| m.driven_time),
+        overtakes: ok.iter().map(|m| m.overtakes as u64).sum(),
+        with_overtake: ok.iter().filter(|m| m.overtakes > 0).count(),
+        collisions_caused: ok.iter().map(|m| m.collisions_caused as u64).sum(),
+        collisions_suffered: ok.iter().map(|m| m.collisions_suffered as u64).sum(),
+        max_follower_decel: decels.last().copied(),
+        median_max_follower_decel: median_sorted(&decels),
+        median_sdlp: median_sorted(&sdlps),
+        mean_standstill_time: mean(&|m| m.standstill_time),
+        lane_changes_per_km: (vehicle_km > 0.0).then(|| lane_changes as f64 / vehicle_km),
         vehicle_km,
         events: event_rates(&ok, vehicle_km),
     }
@@ -993,6 +1039,8 @@ fn event_rates(ok: &[&DriverMetrics], vehicle_km: f64) -> Vec<crate::intervals::
             m.collisions.vehicle.total() as u64
         }),
         event("collisions_ego", &|m| m.collisions.ego.total() as u64),
+        event("collisions_caused", &|m| m.collisions_caused as u64),
+        event("collisions_suffered", &|m| m.collisions_suffered as u64),
         event("lane_departures", &|m| m.lane_departures as u64),
         event("road_departures", &|m| m.road_departures as u64),
     ];
@@ -1135,6 +1183,10 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
                     f(m.mean_speed_error),
                     m.sdlp.map(f).unwrap_or_default(),
                     f(m.standstill_time),
+                    m.overtakes.to_string(),
+                    m.max_follower_decel.map(f).unwrap_or_default(),
+                    m.collisions_caused.to_string(),
+                    m.collisions_suffered.to_string(),
                     f(m.max_position_error),
                     f(m.max_heading_error),
                     stats.collisions.to_string(),

@@ -28,6 +28,28 @@
 //! - Minimum clearance per obstacle, footprint edge to obstacle edge, and the same for the
 //!   centre (the paper's point car); RMS lateral offset of the centre from the lane centre;
 //!   mean `|v - v_tgt|`.
+//! - Who caused a collision with a SUMO-driven vehicle or an obstacle (ego-ego contacts are
+//!   counted apart): SUMO's collision records name a *collider* and a *victim*, and on a lane
+//!   the collider is always the one whose front is further back (SUMO checks each follower
+//!   against the vehicles ahead of it), so they say who is behind, not who moved. At first
+//!   contact the tracker takes the lateral speeds of both (speed times the sine of the heading
+//!   against the road's, towards the other): a contact is *suffered* when the other closed in
+//!   laterally (faster than 0.2 m/s and faster than the car) or, with nobody moving across,
+//!   when SUMO names the other the collider (the car was hit from behind); it is *caused*
+//!   when the car hit an obstacle, was SUMO's collider, moved across towards the other
+//!   (faster than 0.2 m/s), had a corner outside its lane, or had ended a lane change less
+//!   than 3 s before (a cut-in in front of a follower).
+//! - Overtakes: SUMO-driven vehicles (not egos, not vehicles halted by a stop) on the paved
+//!   road, heading the car's way, within 60 m of it, that were seen wholly ahead of the car
+//!   (rear beyond its front, along the course), then wholly behind it (front behind its
+//!   rear), with the car faster than the vehicle at the step their centres' stations crossed;
+//!   each vehicle counts once.
+//! - Hardest braking forced on a follower: each step, of the nearest SUMO-driven vehicle
+//!   behind the car within 60 m that overlaps the car's lateral extent, and of the nearest
+//!   whose centre lies in the car's target lane (while that is not the lane it is on), the
+//!   deceleration SUMO gave it in the last step (its speed
+//!   change between two consecutive reads over the step length, which is SUMO's
+//!   `getAcceleration` of it); the largest, or 0 if it never braked; `None` with no follower.
 //! - With SUMO's SSM device on, the vehicle's smallest TTC, conflicts with a TTC below 1.5 s
 //!   and largest DRAC, read from the run's `ssm.xml` after SUMO closed ([`crate::ssm`]).
 
@@ -98,6 +120,20 @@ pub struct DriverMetrics {
     /// 20 m ahead in the car's lane.
     #[serde(default)]
     pub standstill_time: f64,
+    /// SUMO-driven vehicles passed (see the module docs), each counted once.
+    #[serde(default)]
+    pub overtakes: u32,
+    /// Hardest braking SUMO gave the vehicle directly behind the car (m/s², positive; 0 if it
+    /// never braked); `None` when no vehicle was ever directly behind it.
+    #[serde(default)]
+    pub max_follower_decel: Option<f64>,
+    /// Collisions with SUMO-driven vehicles and obstacles that the car caused (module docs).
+    #[serde(default)]
+    pub collisions_caused: u32,
+    /// Collisions with SUMO-driven vehicles that the car suffered: hit from behind while
+    /// keeping its lane, or hit by a vehicle moving across into it.
+    #[serde(default)]
+    pub collisions_suffered: u32,
     /// Median time gap to the leader (s), if the car ever followed one.
     #[serde(default)]
     pub median_time_gap: Option<f64>,
@@ -222,6 +258,50 @@ pub fn classify_impact(a: &Body, b: &Body) -> Impact {
     }
 }
 
+/// A SUMO vehicle near a watched one, as the co-simulation reads it for the overtaking and
+/// follower measures: its stable handle, its body (model frame) and the speed change SUMO gave
+/// it since the previous read (m/s; NaN when it was not in the previous read).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Neighbour {
+    /// Stable handle of the vehicle.
+    pub handle: usize,
+    /// Its body (centre, heading, speed, size).
+    pub body: Body,
+    /// Speed change since the previous read (m/s), NaN when not read then.
+    pub dv: f64,
+}
+
+/// A SUMO contact as the loop sees it at first contact, for [`MetricsTracker::contact_at`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactInfo {
+    /// What was hit.
+    pub kind: Other,
+    /// The impact, from the geometry (None when unknown).
+    pub impact: Option<Impact>,
+    /// SUMO named this car the collider.
+    pub collider: bool,
+    /// This car's and the other's bodies at the step of the record, when both are known.
+    pub bodies: Option<(Body, Body)>,
+}
+
+/// Lateral speed above which a vehicle counts as moving across (m/s).
+const LATERAL_MOVE: f64 = 0.2;
+/// How far around the car the overtaking and follower measures look (m, centre to centre).
+pub const TRAFFIC_RADIUS: f64 = 60.0;
+
+/// Where a vehicle stands relative to the car for the overtaking count.
+#[derive(Debug, Clone, Copy, Default)]
+struct Passing {
+    /// Seen wholly ahead since it was last wholly behind.
+    was_ahead: bool,
+    /// Sign of the station difference (other - car) at the last observation.
+    ahead_of_centre: bool,
+    /// The car was faster at the last crossing of the centres.
+    faster_at_cross: bool,
+    /// Already counted.
+    counted: bool,
+}
+
 /// Gathers [`DriverMetrics`] for one vehicle.
 #[derive(Debug, Clone)]
 pub struct MetricsTracker {
@@ -272,7 +352,18 @@ pub struct MetricsTracker {
     keeping: bool,
     /// Step of the last lane change (corners back inside another lane).
     last_change_step: Option<u64>,
+    /// The road's heading at the car's last station (rad), once traffic was observed.
+    road_heading: Option<f64>,
     standstill_steps: u64,
+    /// Per vehicle handle: where it stood relative to the car (overtakes).
+    passing: HashMap<usize, Passing>,
+    overtakes: u32,
+    /// Hardest follower braking seen (m/s²), once any follower was seen.
+    follower_decel: Option<f64>,
+    /// The car's target lane (index into `lanes`), when its driver has one.
+    target_lane: Option<usize>,
+    collisions_caused: u32,
+    collisions_suffered: u32,
 }
 
 /// Curvature below which a stretch counts as straight for the SDLP (1/m).
@@ -325,8 +416,22 @@ impl MetricsTracker {
             sdlp: (0, 0.0, 0.0),
             keeping: true,
             last_change_step: None,
+            road_heading: None,
             standstill_steps: 0,
+            passing: HashMap::new(),
+            overtakes: 0,
+            follower_decel: None,
+            target_lane: None,
+            collisions_caused: 0,
+            collisions_suffered: 0,
         }
+    }
+
+    /// Tells the tracker the lane (index into the road's lanes of
+    /// [`MetricsTracker::with_lanes`]) that the driver is heading for, for the follower
+    /// measure; `None`: the lane it is on.
+    pub fn set_target_lane(&mut self, lane: Option<usize>) {
+        self.target_lane = lane;
     }
 
     /// Tells the tracker whether the driver means to keep its lane from this step on (a
@@ -497,25 +602,139 @@ impl MetricsTracker {
 
     /// Records a SUMO contact with `other` of kind `kind`; `impact` classifies it from the
     /// geometry at first contact (counted as a side contact when unknown). Both orders and
-    /// consecutive steps fold into one collision.
+    /// consecutive steps fold into one collision. Who caused it is judged from SUMO's order
+    /// alone (see [`MetricsTracker::contact_at`] for the full judgement).
     pub fn contact(&mut self, other: &str, kind: Other, impact: Option<Impact>, step: u64) {
+        self.contact_at(
+            other,
+            ContactInfo {
+                kind,
+                impact,
+                collider: false,
+                bodies: None,
+            },
+            step,
+        );
+    }
+
+    /// [`MetricsTracker::contact`] with SUMO's collider/victim order and both bodies, from
+    /// which a new collision with a SUMO-driven vehicle or an obstacle is counted as caused or
+    /// suffered (see the module docs).
+    pub fn contact_at(&mut self, other: &str, c: ContactInfo, step: u64) {
         // Once SUMO has recorded a collision of this pair it counts no more: under
         // `--collision.action warn` the two drive on through each other, and SUMO may report
         // the same crash again after a gap of a few steps.
         let new_episode = !self.contacts.contains_key(other);
         self.contacts.insert(other.to_owned(), step);
         if new_episode {
-            if kind == Other::Ego {
+            if c.kind == Other::Ego {
                 self.sumo_ego_contacts += 1;
             } else {
                 self.sumo_collisions += 1;
+                if self.caused(&c) {
+                    self.collisions_caused += 1;
+                } else {
+                    self.collisions_suffered += 1;
+                }
             }
-            let impact = impact.unwrap_or(Impact::Side);
-            match kind {
+            let impact = c.impact.unwrap_or(Impact::Side);
+            match c.kind {
                 Other::Obstacle => self.collisions.obstacle.add(impact),
                 Other::Vehicle => self.collisions.vehicle.add(impact),
                 Other::Ego => self.collisions.ego.add(impact),
             }
+        }
+    }
+
+    /// Whether this car caused contact `c` (see the module docs).
+    fn caused(&self, c: &ContactInfo) -> bool {
+        if c.kind == Other::Obstacle {
+            return true;
+        }
+        // Lateral speeds towards each other, against the road's heading at the car.
+        let (mine, theirs) = c.bodies.map_or((0.0, 0.0), |(me, other)| {
+            let h = self.road_heading.unwrap_or(me.psi);
+            let (s, co) = h.sin_cos();
+            // Positive when the other lies to the car's left.
+            let side = (-(other.x - me.x) * s + (other.y - me.y) * co).signum();
+            let lat = |b: &Body| b.v * (b.psi - h).sin();
+            (side * lat(&me), -side * lat(&other))
+        });
+        if theirs > LATERAL_MOVE && theirs > mine {
+            return false;
+        }
+        let recent_change = self
+            .last_change_step
+            .is_some_and(|s| self.steps <= s + SETTLE_STEPS);
+        mine > LATERAL_MOVE || self.out_of_lane.is_some() || recent_change || c.collider
+    }
+
+    /// Observes the SUMO vehicles near the car (`others`: SUMO-driven and halted vehicles, not
+    /// egos) for the overtaking count and the follower's braking; `me` is the car's body. Call
+    /// it once per step after [`MetricsTracker::observe`].
+    pub fn observe_traffic(&mut self, course: &Course, me: &Body, others: &[Neighbour]) {
+        let near = course.nearest(me.x, me.y);
+        let (c, s) = course.segment_direction(near.segment);
+        let h = s.atan2(c);
+        self.road_heading = Some(h);
+        // The target lane, when it is not the one the car is on.
+        let target = self
+            .target_lane
+            .filter(|&k| Some(k) != self.current_lane)
+            .and_then(|k| self.lanes.get(k));
+        // The nearest vehicle behind in the car's lateral band, and in its target lane:
+        // (gap, speed change).
+        let mut followers: [Option<(f64, f64)>; 2] = [None, None];
+        for o in others {
+            let b = &o.body;
+            if (b.x - me.x).powi(2) + (b.y - me.y).powi(2) > TRAFFIC_RADIUS * TRAFFIC_RADIUS {
+                continue;
+            }
+            // The car's way, on the paved road.
+            if (b.psi - h).cos() <= 0.0 {
+                continue;
+            }
+            let n = course.nearest(b.x, b.y);
+            if n.lateral > self.road_left || n.lateral < -self.road_right {
+                continue;
+            }
+            let ds = n.station - near.station;
+            let half = 0.5 * (self.length + b.length);
+            let p = self.passing.entry(o.handle).or_default();
+            let ahead = ds > 0.0;
+            if p.ahead_of_centre && !ahead {
+                p.faster_at_cross = me.v > b.v;
+            }
+            p.ahead_of_centre = ahead;
+            if ds > half {
+                p.was_ahead = true;
+            } else if ds < -half {
+                if p.was_ahead && p.faster_at_cross && !p.counted {
+                    p.counted = true;
+                    self.overtakes += 1;
+                }
+                p.was_ahead = false;
+            }
+            let gap = -ds - half;
+            if ds >= 0.0 || gap <= -0.5 * self.length {
+                continue;
+            }
+            let band = (n.lateral - near.lateral).abs() < 0.5 * (self.width + b.width);
+            let in_target =
+                target.is_some_and(|l| l.distance_to_centerline(b.x, b.y) < 0.5 * l.lane_width());
+            for (k, on) in [band, in_target].into_iter().enumerate() {
+                if on && followers[k].is_none_or(|f| gap < f.0) {
+                    followers[k] = Some((gap, o.dv));
+                }
+            }
+        }
+        for (_, dv) in followers.into_iter().flatten() {
+            let decel = if dv.is_finite() {
+                (-dv / self.dt).max(0.0)
+            } else {
+                0.0
+            };
+            self.follower_decel = Some(self.follower_decel.unwrap_or(0.0).max(decel));
         }
     }
 
@@ -619,6 +838,10 @@ impl MetricsTracker {
                 (self.sdlp.2 / k - m * m).max(0.0).sqrt()
             }),
             standstill_time: self.standstill_steps as f64 * self.dt,
+            overtakes: self.overtakes,
+            max_follower_decel: self.follower_decel,
+            collisions_caused: self.collisions_caused,
+            collisions_suffered: self.collisions_suffered,
             median_time_gap: quantile_of(&self.time_gaps, 0.5),
             p05_time_gap: quantile_of(&self.time_gaps, 0.05),
             following_steps: self.time_gaps.len() as u64,
@@ -869,5 +1092,153 @@ mod tests {
         let r = m.metrics();
         assert_eq!(r.sumo_collisions, 2, "tire0 once, tire1 once");
         assert_eq!(r.sumo_ego_contacts, 1);
+    }
+
+    fn car(x: f64, y: f64, psi: f64, v: f64) -> Body {
+        Body::new(x, y, psi, v, 4.5, 1.8)
+    }
+
+    #[test]
+    fn passing_a_slower_car_is_one_overtake_and_being_passed_is_none() {
+        let c = straight();
+        let lanes = vec![lane(0.0), lane(3.2)];
+        let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1, (4.5, 1.5)).with_lanes(lanes);
+        // The car at 20 m/s in the left lane passes a 10 m/s car in the right lane, 30 m
+        // ahead at first; then a 30 m/s car passes the car; then the slow car drops back in
+        // and out of reach (it still counts once).
+        for k in 0..120 {
+            let t = k as f64 * 0.1;
+            let (x, y) = (10.0 + 20.0 * t, 3.2);
+            m.observe(&c, t, x, y, 0.0, 20.0, true);
+            let mut near = vec![Neighbour {
+                handle: 7,
+                body: car(40.0 + 10.0 * t, 0.0, 0.0, 10.0),
+                dv: 0.0,
+            }];
+            near.push(Neighbour {
+                handle: 9,
+                body: car(x - 20.0 + 30.0 * t.min(3.0), 0.0, 0.0, 30.0),
+                dv: 0.0,
+            });
+            m.observe_traffic(&c, &car(x, y, 0.0, 20.0), &near);
+        }
+        let r = m.metrics();
+        assert_eq!(r.overtakes, 1, "{r:?}");
+        // Nobody behind in its lane or band: the slow car ends behind in the other lane.
+        assert_eq!(r.max_follower_decel, None);
+    }
+
+    #[test]
+    fn the_vehicle_directly_behind_gives_the_follower_braking() {
+        let c = straight();
+        let lanes = vec![lane(0.0), lane(3.2)];
+        let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1, (4.5, 1.5)).with_lanes(lanes);
+        m.observe(&c, 0.0, 50.0, 0.0, 0.0, 10.0, true);
+        // Behind in its lane braking at 2 m/s²; behind in the other lane braking at 5 m/s²
+        // (not its follower while it keeps its lane); ahead braking at 6.
+        let near = [
+            Neighbour {
+                handle: 1,
+                body: car(35.0, 0.1, 0.0, 12.0),
+                dv: -0.2,
+            },
+            Neighbour {
+                handle: 2,
+                body: car(40.0, 3.2, 0.0, 12.0),
+                dv: -0.5,
+            },
+            Neighbour {
+                handle: 3,
+                body: car(70.0, 0.0, 0.0, 12.0),
+                dv: -0.6,
+            },
+        ];
+        m.observe_traffic(&c, &car(50.0, 0.0, 0.0, 10.0), &near);
+        let d = m.metrics().max_follower_decel.unwrap();
+        assert!((d - 2.0).abs() < 1e-9, "{d}");
+        // Heading for the left lane, the left lane's car behind counts too.
+        m.set_target_lane(Some(1));
+        m.observe_traffic(&c, &car(50.0, 0.0, 0.0, 10.0), &near);
+        let d = m.metrics().max_follower_decel.unwrap();
+        assert!((d - 5.0).abs() < 1e-9, "{d}");
+    }
+
+    #[test]
+    fn who_caused_a_collision() {
+        let c = straight();
+        let hit = |me: Body, other: Body, collider: bool, changed_lane: bool| {
+            let lanes = vec![lane(0.0), lane(3.2)];
+            let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1, (4.5, 1.5)).with_lanes(lanes);
+            if changed_lane {
+                // From the left lane into the right one, 2 s before the contact.
+                for k in 0..20 {
+                    let y = 3.2 * (1.0 - k as f64 / 10.0).max(0.0);
+                    m.observe(&c, k as f64 * 0.1, 10.0 + k as f64, y, 0.0, 10.0, true);
+                }
+            } else {
+                m.observe(&c, 0.0, me.x, me.y, me.psi, me.v, true);
+            }
+            m.observe_traffic(&c, &me, &[]);
+            m.contact_at(
+                "car",
+                ContactInfo {
+                    kind: Other::Vehicle,
+                    impact: Some(classify_impact(&me, &other)),
+                    collider,
+                    bodies: Some((me, other)),
+                },
+                30,
+            );
+            let r = m.metrics();
+            assert_eq!(r.collisions_caused + r.collisions_suffered, 1);
+            r.collisions_caused == 1
+        };
+        // Rear-ending a car: caused; rear-ended while keeping the lane: suffered.
+        assert!(hit(
+            car(50.0, 0.0, 0.0, 20.0),
+            car(54.4, 0.0, 0.0, 10.0),
+            true,
+            false
+        ));
+        assert!(!hit(
+            car(50.0, 0.0, 0.0, 10.0),
+            car(45.6, 0.0, 0.0, 20.0),
+            false,
+            false
+        ));
+        // Rear-ended 2 s after cutting in: caused.
+        assert!(hit(
+            car(29.0, 0.0, 0.0, 10.0),
+            car(24.6, 0.0, 0.0, 20.0),
+            false,
+            true
+        ));
+        // Swerving left into a car alongside: caused, whoever SUMO names the collider; the car
+        // swerving right into a car keeping its lane: suffered.
+        let left = 0.2f64;
+        assert!(hit(
+            car(50.0, 0.0, left, 15.0),
+            car(52.0, 1.7, 0.0, 15.0),
+            true,
+            false
+        ));
+        assert!(hit(
+            car(50.0, 0.0, left, 15.0),
+            car(48.0, 1.7, 0.0, 15.0),
+            false,
+            false
+        ));
+        assert!(!hit(
+            car(50.0, 0.0, 0.0, 15.0),
+            car(48.0, 1.7, -left, 15.0),
+            true,
+            false
+        ));
+        // An obstacle is always the car's doing.
+        let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1, (4.5, 1.5));
+        m.contact("tire0", Other::Obstacle, Some(Impact::RearEnd), 3);
+        m.contact("e2", Other::Ego, None, 3);
+        let r = m.metrics();
+        assert_eq!((r.collisions_caused, r.collisions_suffered), (1, 0));
     }
 }

@@ -80,6 +80,12 @@ pub struct Perception {
     cells: FxHashMap<(i64, i64), Vec<u32>>,
     /// Handle of each ego slot, once seen.
     handle_of_slot: Vec<Option<usize>>,
+    /// Reads so far.
+    reads: u64,
+    /// Per handle: the read it was last in and its speed then.
+    last_speed: Vec<(u64, f64)>,
+    /// Speed change of each of `bodies` since the previous read (NaN when not in it).
+    dv: Vec<f64>,
 }
 
 fn cell_of(x: f64, y: f64) -> (i64, i64) {
@@ -144,10 +150,28 @@ impl Perception {
             self.ego_of.push(slot);
         }
         self.bodies.clear();
+        self.dv.clear();
+        self.reads += 1;
+        if self.last_speed.len() < self.ids.len() {
+            self.last_speed.resize(self.ids.len(), (0, f64::NAN));
+        }
         for c in self.cells.values_mut() {
             c.clear();
         }
         for v in &self.raw {
+            // SUMO's acceleration of a vehicle is its speed change over the step.
+            let dv = match self.last_speed.get_mut(v.handle) {
+                Some(last) => {
+                    let dv = if last.0 + 1 == self.reads {
+                        v.speed - last.1
+                    } else {
+                        f64::NAN
+                    };
+                    *last = (self.reads, v.speed);
+                    dv
+                }
+                None => f64::NAN,
+            };
             let psi = angle_to_heading(v.angle);
             let (cx, cy) = front_to_centre(v.x, v.y, psi, v.length);
             let body = Body::new(
@@ -166,6 +190,7 @@ impl Perception {
                 .or_default()
                 .push(self.bodies.len() as u32);
             self.bodies.push((body, v.stopped, v.handle));
+            self.dv.push(dv);
         }
     }
 
@@ -187,6 +212,42 @@ impl Perception {
         self.bodies.iter().any(|b| b.1 && self.ids[b.2] == id)
     }
 
+    /// Calls `f` with the index into `bodies` of every vehicle ego `slot` at `(x, y)`
+    /// perceives within `radius` m: itself never, other egos only with [`Visibility::Everyone`].
+    fn for_each_near(
+        &self,
+        slot: usize,
+        x: f64,
+        y: f64,
+        radius: f64,
+        vis: Visibility,
+        mut f: impl FnMut(usize),
+    ) {
+        let me = self.handle_of_slot.get(slot).copied().flatten();
+        let (c0, c1) = (
+            cell_of(x - radius, y - radius),
+            cell_of(x + radius, y + radius),
+        );
+        let r2 = radius * radius;
+        for cx in c0.0..=c1.0 {
+            for cy in c0.1..=c1.1 {
+                let Some(list) = self.cells.get(&(cx, cy)) else {
+                    continue;
+                };
+                for &k in list {
+                    let (b, _, h) = self.bodies[k as usize];
+                    if Some(h) == me || (vis == Visibility::Traffic && self.ego_of[h].is_some()) {
+                        continue;
+                    }
+                    if (b.x - x).powi(2) + (b.y - y).powi(2) > r2 {
+                        continue;
+                    }
+                    f(k as usize);
+                }
+            }
+        }
+    }
+
     /// Fills `scene` with what ego `slot` at `(x, y)` perceives within `radius` m: moving
     /// vehicles as road users, halted ones as obstacles; itself never, other egos only with
     /// [`Visibility::Everyone`].
@@ -200,33 +261,38 @@ impl Perception {
         scene: &mut Scene,
     ) {
         scene.clear();
-        let me = self.handle_of_slot.get(slot).copied().flatten();
-        let (c0, c1) = (
-            cell_of(x - radius, y - radius),
-            cell_of(x + radius, y + radius),
-        );
-        let r2 = radius * radius;
-        for cx in c0.0..=c1.0 {
-            for cy in c0.1..=c1.1 {
-                let Some(list) = self.cells.get(&(cx, cy)) else {
-                    continue;
-                };
-                for &k in list {
-                    let (b, stopped, h) = self.bodies[k as usize];
-                    if Some(h) == me || (vis == Visibility::Traffic && self.ego_of[h].is_some()) {
-                        continue;
-                    }
-                    if (b.x - x).powi(2) + (b.y - y).powi(2) > r2 {
-                        continue;
-                    }
-                    // Bodies were checked finite and positive when built.
-                    let _ = if stopped {
-                        scene.push_obstacle(b)
-                    } else {
-                        scene.push_user(b)
-                    };
-                }
+        self.for_each_near(slot, x, y, radius, vis, |k| {
+            let (b, stopped, _) = self.bodies[k];
+            // Bodies were checked finite and positive when built.
+            let _ = if stopped {
+                scene.push_obstacle(b)
+            } else {
+                scene.push_user(b)
+            };
+        });
+    }
+
+    /// Fills `out` with SUMO's moving vehicles (no ego, none halted by a stop) within `radius`
+    /// m of ego `slot` at `(x, y)`, with their handles and speed changes since the previous
+    /// read: what the overtaking and follower measures need.
+    pub fn traffic_near(
+        &self,
+        slot: usize,
+        x: f64,
+        y: f64,
+        radius: f64,
+        out: &mut Vec<crate::metrics::Neighbour>,
+    ) {
+        out.clear();
+        self.for_each_near(slot, x, y, radius, Visibility::Traffic, |k| {
+            let (body, stopped, handle) = self.bodies[k];
+            if !stopped {
+                out.push(crate::metrics::Neighbour {
+                    handle,
+                    body,
+                    dv: self.dv[k],
+                });
             }
-        }
+        });
     }
 }

@@ -8,7 +8,9 @@
 use crate::convert::{
     angle_to_heading, centre_to_front, front_to_centre, heading_difference, heading_to_angle,
 };
-use crate::metrics::{classify_impact, DriverMetrics, Impact, MetricsTracker, Other};
+use crate::metrics::{
+    classify_impact, ContactInfo, DriverMetrics, MetricsTracker, Neighbour, Other, TRAFFIC_RADIUS,
+};
 use crate::perception::{Perception, PerceptionMode, Visibility};
 use crate::setup::{mix_seed, DriverSpec, EgoSetup, SumoSetup};
 use crate::sim::{CollisionEvent, Placement, Reported, TrafficSim, VehicleSpec};
@@ -353,13 +355,19 @@ impl<'a> Watched<'a> {
             .scene_for(slot, s.x, s.y, self.ego.perception_radius, vis, scene);
     }
 
+    /// Measure: the SUMO vehicles near the vehicle in `slot` at `s` (overtakes, followers).
+    fn traffic_for(&self, slot: usize, s: &State, out: &mut Vec<Neighbour>) {
+        let r = TRAFFIC_RADIUS.min(self.ego.perception_radius);
+        self.perception.traffic_near(slot, s.x, s.y, r, out);
+    }
+
     /// Measure: SUMO's collisions of this step, by kind and impact, for every watched party:
-    /// `(slot, other id, other kind, impact)`.
+    /// `(slot, other id, what SUMO and the geometry say of it)`.
     fn classify_collisions(
         &self,
         events: &[CollisionEvent],
         states: &[Option<State>],
-    ) -> Vec<(usize, String, Other, Option<Impact>)> {
+    ) -> Vec<(usize, String, ContactInfo)> {
         let mut out = Vec::new();
         let (len, wid) = (self.ego.length, self.ego.width);
         for ev in events {
@@ -371,7 +379,8 @@ impl<'a> Watched<'a> {
                 Some(s) => Some(Body::new(s.x, s.y, s.psi, s.v, len, wid)),
                 None => self.perception.body_of(id),
             };
-            let impact = match (body(c, &ev.collider), body(v, &ev.victim)) {
+            let (bc, bv) = (body(c, &ev.collider), body(v, &ev.victim));
+            let impact = match (bc, bv) {
                 (Some(a), Some(b)) => Some(classify_impact(&a, &b)),
                 _ => None,
             };
@@ -385,10 +394,22 @@ impl<'a> Watched<'a> {
                 }
             };
             if let Some(k) = c {
-                out.push((k, ev.victim.clone(), kind_of(v, &ev.victim), impact));
+                let info = ContactInfo {
+                    kind: kind_of(v, &ev.victim),
+                    impact,
+                    collider: true,
+                    bodies: bc.zip(bv),
+                };
+                out.push((k, ev.victim.clone(), info));
             }
             if let Some(k) = v {
-                out.push((k, ev.collider.clone(), kind_of(c, &ev.collider), impact));
+                let info = ContactInfo {
+                    kind: kind_of(c, &ev.collider),
+                    impact,
+                    collider: false,
+                    bodies: bv.zip(bc),
+                };
+                out.push((k, ev.collider.clone(), info));
             }
         }
         out
@@ -504,6 +525,7 @@ pub fn run_riskfield_in_lanes(
     );
     let mut reported = Vec::new();
     let mut events: Vec<CollisionEvent> = Vec::new();
+    let mut near = Vec::new();
     let mut placements = Vec::with_capacity(ids.len());
     let mut to_remove = Vec::new();
     let mut timing = RunTiming::default();
@@ -561,12 +583,16 @@ pub fn run_riskfield_in_lanes(
                     if let Some(tc) = &tactics {
                         let keeping = tc.keeping(e, t, s.x, s.y);
                         e.tracker.set_keeping(keeping);
+                        e.tracker.set_target_lane(e.lane.map(|l| l.target));
                     }
                     let station = e
                         .tracker
                         .observe(&course, t, s.x, s.y, s.psi, s.v, r.on_road);
                     watched.scene_for(slot, &s, &mut e.scene);
                     e.tracker.observe_leader(&course, s.x, s.y, s.v, &e.scene);
+                    watched.traffic_for(slot, &s, &mut near);
+                    let me = Body::new(s.x, s.y, s.psi, s.v, ego.length, ego.width);
+                    e.tracker.observe_traffic(&course, &me, &near);
                     let dep = e.tracker.depart_time().unwrap_or(t);
                     // The route's end: the ego is done at the last observation before its front
                     // bumper reaches the finish line (`finish_margin` before the end) at its
@@ -590,8 +616,8 @@ pub fn run_riskfield_in_lanes(
         }
         if !events.is_empty() {
             let states: Vec<Option<State>> = egos.iter().map(|e| e.state).collect();
-            for (slot, other, kind, impact) in watched.classify_collisions(&events, &states) {
-                egos[slot].tracker.contact(&other, kind, impact, step);
+            for (slot, other, info) in watched.classify_collisions(&events, &states) {
+                egos[slot].tracker.contact_at(&other, info, step);
             }
         }
         t_metrics += t_obs.elapsed();
@@ -826,6 +852,7 @@ pub fn run_builtin_in_lanes(
     let (mut t_sumo, mut t_bridge) = (Duration::ZERO, Duration::ZERO);
     let mut reported = Vec::new();
     let mut events = Vec::new();
+    let mut near = Vec::new();
     let mut timing = RunTiming::default();
     let last_depart = begin + ego.departure(n.saturating_sub(1)).1;
     let course_len = course.length();
@@ -866,6 +893,9 @@ pub fn run_builtin_in_lanes(
                     states[i] = Some(s);
                     watched.scene_for(i, &s, &mut scene);
                     trackers[i].observe_leader(&course, cx, cy, r.speed, &scene);
+                    watched.traffic_for(i, &s, &mut near);
+                    let me = Body::new(cx, cy, psi, r.speed, ego.length, ego.width);
+                    trackers[i].observe_traffic(&course, &me, &near);
                     let dep = trackers[i].depart_time().unwrap_or(t);
                     if last_station[i] + 0.5 * ego.length >= course_len - ego.finish_margin
                         && trackers[i].on_road_now()
@@ -880,8 +910,8 @@ pub fn run_builtin_in_lanes(
                 }
             }
         }
-        for (slot, other, kind, impact) in watched.classify_collisions(&events, &states) {
-            trackers[slot].contact(&other, kind, impact, step);
+        for (slot, other, info) in watched.classify_collisions(&events, &states) {
+            trackers[slot].contact_at(&other, info, step);
         }
         if done.iter().all(|&d| d) || t > last_depart + ego.max_time + 10.0 {
             break;
