@@ -194,12 +194,99 @@ fn an_ego_overtakes_a_slow_car_and_returns_to_the_right_lane() {
     assert!(mean_v > 14.0, "mean speed {mean_v}");
     assert!(row["lane_changes"].parse::<u32>().unwrap() >= 2, "{row:?}");
     assert_eq!(row["road_departures"], "0", "{row:?}");
+    // One slower vehicle passed, no collision on either side.
+    assert_eq!(row["overtakes"], "1", "{row:?}");
+    assert_eq!(
+        (
+            row["collisions_caused"].as_str(),
+            row["collisions_suffered"].as_str()
+        ),
+        ("0", "0"),
+        "{row:?}"
+    );
 
     // Without lane choice the same driver queues behind it.
     let (off, off_dir) = run(d.path(), &["--max-time", "200", "--lane-choice", "off"]);
     let me = track(&off_dir, "d00000");
     assert!(me.iter().all(|p| p.2 == "ab_0"), "kept its lane");
     assert_eq!(off["lane_changes"], "0", "{off:?}");
+    assert_eq!(off["overtakes"], "0", "{off:?}");
+}
+
+#[test]
+fn a_slow_ego_makes_its_follower_brake_and_is_hit_from_behind_by_one_that_cannot() {
+    let d = tempfile::tempdir().unwrap();
+    // The ego drives 8 m/s in the right lane; a 25 m/s car that does not change lanes comes
+    // up behind it and brakes (Krauss, decel 4.5 m/s²).
+    two_lane_road(
+        d.path(),
+        r#"    <vehicle id="follower" type="fast" route="ego" depart="6" departLane="0" departPos="0" departSpeed="25"/>"#,
+        120.0,
+    );
+    let (row, run_dir) = run(
+        d.path(),
+        &[
+            "--max-time",
+            "100",
+            "--target-speed",
+            "8",
+            "--lane-choice",
+            "off",
+        ],
+    );
+    assert!(
+        collisions(&run_dir).is_empty(),
+        "{:?}",
+        collisions(&run_dir)
+    );
+    let follower = track(&run_dir, "follower");
+    let slowest = follower.iter().map(|p| p.3).fold(f64::INFINITY, f64::min);
+    assert!(
+        slowest < 10.0,
+        "the follower slowed to the ego's speed: {slowest}"
+    );
+    let decel: f64 = row["max_follower_decel"].parse().unwrap();
+    assert!(
+        decel > 1.0 && decel <= 4.5 + 1e-9,
+        "max_follower_decel {decel}: {row:?}"
+    );
+    assert_eq!(row["overtakes"], "0", "{row:?}");
+
+    // A car that can brake at 1 m/s² and believes the ego brakes at 0.1 m/s² at most (the
+    // ego's vType says so) keeps too short a gap: when the ego brakes from 15 to 2 m/s behind
+    // a crawling car, it runs into the ego from behind. SUMO names it the collider: a
+    // collision the ego suffered, not one it caused. (The crawler starts 1.3 km on: SUMO
+    // inserts the ego only with room to stop at 0.1 m/s².)
+    let d = tempfile::tempdir().unwrap();
+    two_lane_road(
+        d.path(),
+        r#"    <vType id="meek" length="4.5" width="1.8" maxSpeed="40" decel="0.1" emergencyDecel="0.1"/>
+    <vType id="weak" length="4.5" width="1.8" maxSpeed="25" speedDev="0" decel="1" emergencyDecel="1" lcStrategic="-1" lcSpeedGain="0" lcKeepRight="0"/>
+    <vType id="crawl" length="4.5" width="1.8" maxSpeed="2" speedDev="0" lcStrategic="-1" lcSpeedGain="0" lcKeepRight="0"/>
+    <vehicle id="crawler" type="crawl" route="ego" depart="0" departLane="0" departPos="1300" departSpeed="2"/>
+    <vehicle id="rammer" type="weak" route="ego" depart="8" departLane="0" departPos="0" departSpeed="20"/>"#,
+        130.0,
+    );
+    let (row, run_dir) = run(
+        d.path(),
+        &[
+            "--max-time",
+            "110",
+            "--target-speed",
+            "15",
+            "--lane-choice",
+            "off",
+            "--vtype",
+            "meek",
+        ],
+    );
+    let records = collisions(&run_dir);
+    let hit_from_behind = records
+        .iter()
+        .any(|l| l.contains("collider=\"rammer\"") && l.contains("victim=\"d00000\""));
+    assert!(hit_from_behind, "{records:?}");
+    assert_eq!(row["collisions_suffered"], "1", "{row:?}");
+    assert_eq!(row["collisions_caused"], "0", "{row:?}");
 }
 
 #[test]

@@ -102,6 +102,15 @@ fn a_paper_ego_drives_into_the_same_leader() {
     let rear: u32 = r["collisions_vehicle_rear_end"].parse().unwrap();
     assert!(rear >= 1, "no rear-end collision recorded: {r:?}");
     assert_eq!(r["collisions_obstacle"], "0");
+    // SUMO names the ego the collider: a collision it caused.
+    let caused: u32 = r["collisions_caused"].parse().unwrap();
+    assert!(caused >= 1, "{r:?}");
+    let suffered: u32 = r["collisions_suffered"].parse().unwrap();
+    assert_eq!(
+        caused + suffered,
+        r["sumo_collisions"].parse::<u32>().unwrap(),
+        "{r:?}"
+    );
 }
 
 #[test]

@@ -149,6 +149,13 @@ fn the_five_models_see_the_same_background_traffic() {
         "mean_time_to_finish",
         "mean_driven_time",
         "sumo_lane_change_model",
+        "collisions_caused",
+        "collisions_suffered",
+        "lane_changes_per_km",
+        "overtakes",
+        "median_sdlp",
+        "mean_standstill_time",
+        "max_follower_decel",
     ] {
         assert!(head.split(',').any(|c| c == col), "no {col} in {head}");
     }

@@ -31,6 +31,8 @@
 //!   constant-turn-rate baseline ([`real::evaluate`]).
 //! - [`realism`]: closed-loop log replay of CommonRoad scenes and WOSAC-style realism metrics
 //!   (feature likelihoods under the rollouts, ADE/FDE, rates per vehicle-km, bootstrap summary).
+//! - [`traffic`]: the traffic section's tables (lane changes, overtakes, SDLP, standstill,
+//!   collisions by kind and by who caused them, per model).
 //! - [`calibrate`]: B and F of the `human` population, against the paper's tire contacts and
 //!   human car-following time gaps.
 //!
@@ -47,6 +49,7 @@ pub mod realism;
 pub mod report;
 pub mod segments;
 pub mod table;
+pub mod traffic;
 pub mod trials;
 
 use std::path::PathBuf;

@@ -593,9 +593,7 @@ fn traffic_compare(a: &Args, scenario: &Path, out: &Path) -> Result<String> {
     ])?;
     let base = BatchArgs { ssm: true, ..base };
     let p = prepare(&base)?;
-    let mut md = String::from(
-        "| model | drivers | collisions with vehicles (rear-end) | with egos | median time gap (s) | 5th pct time gap (s) | min TTC (s) | lane departures | road departures | mean speed error (m/s) |\n|:--|--:|--:|--:|--:|--:|--:|--:|--:|--:|\n",
-    );
+    let mut table = Vec::new();
     for name in [
         "riskfield-paper",
         "riskfield-path",
@@ -630,33 +628,9 @@ fn traffic_compare(a: &Args, scenario: &Path, out: &Path) -> Result<String> {
         };
         let jobs = plan(&b, &p, driving, ObstacleChoice::Paper, &drivers);
         let results = execute(&dir, &jobs, 1, name)?;
-        let ms: Vec<&riskfield_cosim::DriverMetrics> =
-            results.iter().filter_map(|r| r.metrics.as_ref()).collect();
-        let sum = |f: &dyn Fn(&riskfield_cosim::DriverMetrics) -> u64| {
-            ms.iter().map(|m| f(m)).sum::<u64>()
-        };
-        let med = |f: &dyn Fn(&riskfield_cosim::DriverMetrics) -> Option<f64>| {
-            let mut v: Vec<f64> = ms.iter().filter_map(|m| f(m)).collect();
-            v.sort_by(f64::total_cmp);
-            riskfield_fit::report::quantile(&v, 0.5).map_or("-".to_string(), |x| format!("{x:.2}"))
-        };
-        let g = batch::aggregate(&results);
-        md.push_str(&format!(
-            "| {name} | {} | {} ({}) | {} | {} | {} | {} | {} | {} | {} |\n",
-            g.drivers,
-            sum(&|m| m.collisions.vehicle.total() as u64),
-            sum(&|m| m.collisions.vehicle.rear_end as u64),
-            sum(&|m| m.collisions.ego.total() as u64),
-            med(&|m| m.median_time_gap),
-            med(&|m| m.p05_time_gap),
-            g.min_ttc.map_or("-".to_string(), |x| format!("{x:.2}")),
-            g.lane_departures,
-            g.road_departures,
-            g.mean_speed_error
-                .map_or("-".to_string(), |x| format!("{x:.2}"))
-        ));
+        table.push((name.to_string(), batch::aggregate(&results)));
     }
-    md.push_str("\nTime gaps: medians over the drivers of each driver's median (5th percentile) gap to the leader in its lane. Min TTC: the smallest over the drivers (SUMO's SSM device).\n");
+    let md = riskfield_study::traffic::traffic_tables(&table);
     write_file(&p.out.join("traffic.md"), &md)?;
     Ok(md)
 }

@@ -80,11 +80,12 @@ pub(super) fn compare(mut a: CompareArgs) -> Result<()> {
         &table,
         p.lateral.in_force(p.config_lateral).is_some(),
     )?;
+    print!("{}", traffic_lines(&table));
     println!("comparison in {}", p.out.join("compare.md").display());
     Ok(())
 }
 
-const COMPARE_COLUMNS: [&str; 33] = [
+const COMPARE_COLUMNS: [&str; 42] = [
     "model",
     "drivers",
     "errors",
@@ -99,9 +100,18 @@ const COMPARE_COLUMNS: [&str; 33] = [
     "collisions_vehicle_front",
     "collisions_vehicle_side",
     "collisions_ego",
+    "collisions_caused",
+    "collisions_suffered",
     "geometric_collisions",
     "lane_departures",
     "lane_changes",
+    "lane_changes_per_km",
+    "overtakes",
+    "with_overtake",
+    "median_sdlp",
+    "mean_standstill_time",
+    "median_max_follower_decel",
+    "max_follower_decel",
     "mean_lane_departure_time",
     "mean_max_lane_excursion",
     "road_departures",
@@ -119,6 +129,31 @@ const COMPARE_COLUMNS: [&str; 33] = [
     "teleports",
     "sumo_lane_change_model",
 ];
+
+/// The traffic figures of each model, one line each, for the terminal.
+fn traffic_lines(table: &[(String, batch::Aggregate)]) -> String {
+    let d = |x: Option<f64>, n: usize| x.map_or("-".to_string(), |x| format!("{x:.n$}"));
+    let mut s = String::new();
+    for (name, a) in table {
+        s += &format!(
+            "{name}: finished {}/{}, lane changes {} per km, overtakes {} ({} drivers), SDLP {} m, standstill {} s, collisions caused {} / suffered {} (obstacle {}, vehicle {}, ego {}), follower braking max {} m/s²\n",
+            a.finished,
+            a.drivers,
+            d(a.lane_changes_per_km, 2),
+            a.overtakes,
+            a.with_overtake,
+            d(a.median_sdlp, 3),
+            d(a.mean_standstill_time, 1),
+            a.collisions_caused,
+            a.collisions_suffered,
+            a.collisions.obstacle.total(),
+            a.collisions.vehicle.total(),
+            a.collisions.ego.total(),
+            d(a.max_follower_decel, 2),
+        );
+    }
+    s
+}
 
 /// SUMO's lane changer of a model's vehicles (the egos' own lane changing is off): under the
 /// sublane model every vType drives SL2015, else Krauss and IDM drive SUMO's default LC2013.
@@ -149,9 +184,18 @@ fn compare_row(name: &str, a: &batch::Aggregate, sublane: bool) -> Vec<String> {
         c.vehicle.front.to_string(),
         c.vehicle.side.to_string(),
         c.ego.total().to_string(),
+        a.collisions_caused.to_string(),
+        a.collisions_suffered.to_string(),
         a.geometric_collisions.to_string(),
         a.lane_departures.to_string(),
         a.lane_changes.to_string(),
+        a.lane_changes_per_km.map(f).unwrap_or_default(),
+        a.overtakes.to_string(),
+        a.with_overtake.to_string(),
+        a.median_sdlp.map(f).unwrap_or_default(),
+        a.mean_standstill_time.map(f).unwrap_or_default(),
+        a.median_max_follower_decel.map(f).unwrap_or_default(),
+        a.max_follower_decel.map(f).unwrap_or_default(),
         a.mean_lane_departure_time.map(f).unwrap_or_default(),
         a.mean_max_lane_excursion.map(f).unwrap_or_default(),
         a.road_departures.to_string(),
