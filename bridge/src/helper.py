@@ -344,6 +344,15 @@ def take_over(slot):
     ls.vehicle.setColor(v, EGO_COLOR)
 
 
+def hand_back(slot):
+    """A vehicle driven from outside is SUMO's again for the rest of its route (the last metres
+    of its last edge), so that it arrives there: SUMO's speed checks and its own speed, no lane
+    changes (lane-change mode stays 0)."""
+    v = ids[slot]
+    ls.vehicle.setSpeedMode(v, 31)
+    ls.vehicle.setSpeed(v, -1.0)
+
+
 def remove(slot):
     v = ids[slot]
     if v in ls.vehicle.getIDList():

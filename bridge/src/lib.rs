@@ -398,6 +398,17 @@ impl TrafficSim for LibsumoSim {
         })
     }
 
+    fn hand_back(&mut self, slot: usize) -> Result<(), SimError> {
+        Python::with_gil(|py| {
+            self.helper
+                .bind(py)
+                .getattr("hand_back")
+                .and_then(|f| f.call1((slot,)))
+                .map(|_| ())
+                .map_err(|e| sumo_err(py, "hand_back (vehicle.setSpeedMode/setSpeed)", e))
+        })
+    }
+
     fn take_over(&mut self, slot: usize) -> Result<(), SimError> {
         Python::with_gil(|py| {
             self.helper

@@ -160,10 +160,11 @@ fn check_course_end(risk: &str, params: &str, n: usize) {
             && num("time_to_finish") < 300.0
             && num("rms_lateral_offset") < 1.0
             && num("max_lane_excursion") < 2.5
-            // Removed at the end, before its front bumper reaches the finish line 1 m before
-            // it: within a step (at most 2.5 m) of the line, never past the lane's end (where
-            // SUMO would lose the car and count an emergency stop).
-            && (1.0 - 0.05..3.5).contains(&(end - near_last.station - 2.25))
+            // Handed back to SUMO before its front bumper reaches the finish line 1 m before
+            // the end, and arrived by SUMO at the end: its last record within a step (at most
+            // 2.5 m) of the line or past it, never past the lane's end (where SUMO would lose
+            // the car and count an emergency stop).
+            && (-0.05..3.5).contains(&(end - near_last.station - 2.25))
             && r["sumo_offroad"] == "0"
             && r["run_emergency_stops"] == "0"
             && near_last.distance < 1.5

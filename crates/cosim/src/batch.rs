@@ -500,9 +500,8 @@ pub fn run_batch(
         });
     }
     run_pool(out, &pending, worker, jobs, &mut observe)?;
-    // Drivers that shared a run and met another ego there, and whose SUMO and geometric
-    // collision counts disagree, are driven again alone: SUMO's contact check can miss a
-    // tire while two egos overlap next to it.
+    // Drivers of a shared run whose worker crashed by itself are driven again alone, so that
+    // one ego's crash loses no other's.
     let solo: Vec<Job> = plan
         .iter()
         .flat_map(|j| {
@@ -534,15 +533,13 @@ pub fn solo_job(job: &Job, k: usize) -> Job {
     }
 }
 
-/// Whether a driver's result came from a shared run where it met another ego and its SUMO
-/// and geometric collision counts disagree, or from a shared run whose worker crashed by
-/// itself ([`DriverResult::crashed`]: one ego's placement can trip an assertion in SUMO).
+/// Whether a driver's result came from a shared run whose worker crashed by itself
+/// ([`DriverResult::crashed`]: one ego's placement can trip an assertion in SUMO), so that the
+/// run's other egos are driven again alone. A contact between two egos is no reason: the egos
+/// of a run perceive each other as they perceive SUMO's vehicles, and such a contact is one of
+/// the run's collisions like any other (counted in `sumo_ego_contacts`).
 pub fn needs_solo(r: &DriverResult) -> bool {
-    !r.run.starts_with("solo-")
-        && (r.crashed()
-            || r.metrics.as_ref().is_some_and(|m| {
-                m.sumo_ego_contacts > 0 && m.sumo_collisions != m.geometric_collisions
-            }))
+    !r.run.starts_with("solo-") && r.crashed()
 }
 
 fn run_pool(
@@ -822,8 +819,12 @@ pub struct Aggregate {
     pub errors: usize,
     /// Drivers that finished the course.
     pub finished: usize,
-    /// Drivers with at least one SUMO collision.
+    /// Drivers with at least one SUMO collision of any kind: with an obstacle, a SUMO
+    /// vehicle or another ego of their run.
     pub with_sumo_collision: usize,
+    /// Of `with_sumo_collision`, drivers with at least one contact with another ego.
+    #[serde(default)]
+    pub with_ego_contact: usize,
     /// Drivers with at least one geometric collision.
     pub with_geometric_collision: usize,
     /// Drivers with at least one road departure (footprint).
@@ -940,7 +941,11 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
         drivers: results.len(),
         errors: results.len() - ok.len(),
         finished: ok.iter().filter(|m| m.finished).count(),
-        with_sumo_collision: ok.iter().filter(|m| m.sumo_collisions > 0).count(),
+        with_sumo_collision: ok
+            .iter()
+            .filter(|m| m.sumo_collisions > 0 || m.sumo_ego_contacts > 0)
+            .count(),
+        with_ego_contact: ok.iter().filter(|m| m.sumo_ego_contacts > 0).count(),
         with_geometric_collision: ok.iter().filter(|m| m.geometric_collisions > 0).count(),
         with_road_departure: ok.iter().filter(|m| m.road_departures > 0).count(),
         with_sumo_offroad: ok.iter().filter(|m| m.sumo_offroad > 0).count(),
@@ -1216,17 +1221,23 @@ mod tests {
     }
 
     #[test]
-    fn solo_rerun_only_for_disagreeing_drivers_that_met_an_ego() {
-        assert!(!needs_solo(&result("a", "run-0", 1, 1, 3)), "counts agree");
+    fn no_solo_rerun_for_meeting_an_ego() {
+        assert!(!needs_solo(&result("a", "run-0", 1, 1, 3)));
+        assert!(!needs_solo(&result("a", "run-0", 0, 1, 0)));
         assert!(
-            !needs_solo(&result("a", "run-0", 0, 1, 0)),
-            "never met an ego"
+            !needs_solo(&result("a", "run-0", 0, 1, 2)),
+            "an ego-ego contact is a collision of the run, not a reason to drive again"
         );
-        assert!(needs_solo(&result("a", "run-0", 0, 1, 2)));
-        assert!(
-            !needs_solo(&result("a", "solo-a", 0, 1, 2)),
-            "already alone"
+        let mut r = result("a", "run-0", 0, 1, 2);
+        let a = aggregate(std::slice::from_ref(&r));
+        assert_eq!(
+            (a.with_sumo_collision, a.with_ego_contact),
+            (1, 1),
+            "the headline counts ego-ego contacts"
         );
+        r.metrics = None;
+        r.error = Some("worker failed (signal: 6 (SIGABRT))".into());
+        assert!(needs_solo(&r), "a crash is");
     }
 
     #[test]

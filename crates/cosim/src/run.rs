@@ -85,6 +85,9 @@ const LANE_STREAM: u64 = 0x1a4e_c401;
 /// lane (the field whose centre line is that lane's).
 struct Tactics {
     road: Road,
+    /// Whether the egos choose their lanes; if not, each keeps the lane it started on (the
+    /// vehicles of the scenario's flows taken over with `--ego-share` and lane choice off).
+    choosing: bool,
     choice: LaneChoice,
     fields: Vec<RiskField>,
     options: Vec<LaneOption>,
@@ -92,18 +95,37 @@ struct Tactics {
 
 impl Tactics {
     /// Lane choice for `ego` on `lanes`, when it has one and the road has several lanes
-    /// (only `path` egos choose lanes: the paper's field has no road users to weigh).
+    /// (only `path` egos choose lanes: the paper's field has no road users to weigh). Egos
+    /// taken over from the scenario's flows without lane choice get the lanes too, each
+    /// keeping the lane SUMO inserted it on (`drive`'s obstacles go into every lane's field).
     fn new(
         ego: &EgoSetup,
+        drive: &Course,
         lanes: &[Arc<Course>],
         grid: &ControlGrid,
     ) -> Result<Option<Self>, CosimError> {
-        let Some(choice) = ego
-            .lane_choice
-            .filter(|_| ego.risk == RiskKind::Path && lanes.len() >= 2)
-        else {
+        let choosing = ego.lane_choice.is_some() && ego.risk == RiskKind::Path;
+        if lanes.len() < 2 || !(choosing || !ego.taken_over.is_empty()) {
             return Ok(None);
+        }
+        let choice = ego.lane_choice.unwrap_or_default();
+        let obstacles = drive.to_file().obstacles;
+        let lanes: Vec<Arc<Course>> = if obstacles.is_empty() {
+            lanes.to_vec()
+        } else {
+            lanes
+                .iter()
+                .map(|l| {
+                    Course::new(CourseFile {
+                        obstacles: obstacles.clone(),
+                        ..l.to_file()
+                    })
+                    .map(Arc::new)
+                    .map_err(|e| CosimError::Invalid(format!("lane field: {e}")))
+                })
+                .collect::<Result<_, _>>()?
         };
+        let lanes = &lanes[..];
         choice
             .validate()
             .map_err(|e| CosimError::Invalid(format!("lane choice: {e}")))?;
@@ -131,6 +153,7 @@ impl Tactics {
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Some(Self {
             road,
+            choosing,
             choice,
             fields,
             options: Vec::new(),
@@ -139,7 +162,7 @@ impl Tactics {
 
     /// Choose lane: a decision, when one is due, among what the ego perceives.
     fn choose(&mut self, e: &mut Ego, t: f64, length: f64) {
-        let (Some(s), Some(lane)) = (e.state, e.lane.as_mut()) else {
+        let (true, Some(s), Some(lane)) = (self.choosing, e.state, e.lane.as_mut()) else {
             return;
         };
         if !lane.due(&self.choice, &self.road, t, s.x, s.y) {
@@ -435,8 +458,8 @@ pub fn run_riskfield_in_lanes(
     let t_total = Instant::now();
     let dt = sumo.step_length;
     // One risk field for all egos (they differ only in their weights): its grid stays in cache.
+    let mut tactics = Tactics::new(ego, &drive, lanes, grid)?;
     let field = ego_field(ego, drive, grid)?;
-    let mut tactics = Tactics::new(ego, lanes, grid)?;
     let mut egos = Vec::with_capacity(drivers.len());
     for d in drivers {
         let weights = Weights::new(d.params.clone()).map_err(|e| CosimError::Driver {
@@ -506,6 +529,7 @@ pub fn run_riskfield_in_lanes(
     let mut events: Vec<CollisionEvent> = Vec::new();
     let mut placements = Vec::with_capacity(ids.len());
     let mut to_remove = Vec::new();
+    let (mut to_hand_back, mut handed_back) = (Vec::new(), vec![false; ids.len()]);
     let mut timing = RunTiming::default();
     let last_depart = begin + ego.departure(ids.len().saturating_sub(1)).1;
     let course_len = course.length();
@@ -523,6 +547,7 @@ pub fn run_riskfield_in_lanes(
         // Measure.
         let t_obs = Instant::now();
         to_remove.clear();
+        to_hand_back.clear();
         for (slot, e) in egos.iter_mut().enumerate() {
             if e.done {
                 continue;
@@ -580,7 +605,8 @@ pub fn run_riskfield_in_lanes(
                             e.tracker.finish_after_step();
                         }
                         e.done = true;
-                        to_remove.push(slot);
+                        // SUMO drives it the last metre of its route, where it arrives.
+                        to_hand_back.push(slot);
                     } else if t - dep >= ego.max_time {
                         e.done = true;
                         to_remove.push(slot);
@@ -606,9 +632,16 @@ pub fn run_riskfield_in_lanes(
             for &slot in &to_remove {
                 sim.remove(slot)?;
             }
+            for &slot in &to_hand_back {
+                sim.hand_back(slot)?;
+                handed_back[slot] = true;
+            }
             Ok(())
         })?;
-        if egos.iter().all(|e| e.done) || t > last_depart + ego.max_time + 10.0 {
+        // The run ends once every ego is done and those handed back have arrived.
+        let leaving =
+            (0..egos.len()).any(|k| handed_back[k] && reported.get(k).is_some_and(Option::is_some));
+        if (egos.iter().all(|e| e.done) && !leaving) || t > last_depart + ego.max_time + 10.0 {
             break;
         }
         // Choose lane.
@@ -822,6 +855,8 @@ pub fn run_builtin_in_lanes(
         .collect();
     let mut seen = vec![false; n];
     let mut done = vec![false; n];
+    // Finished, and left to SUMO until they arrive.
+    let mut arriving = vec![false; n];
     let mut last_station = vec![0.0f64; n];
     let (mut t_sumo, mut t_bridge) = (Duration::ZERO, Duration::ZERO);
     let mut reported = Vec::new();
@@ -870,9 +905,10 @@ pub fn run_builtin_in_lanes(
                     if last_station[i] + 0.5 * ego.length >= course_len - ego.finish_margin
                         && trackers[i].on_road_now()
                     {
+                        // SUMO's own driver: it arrives at the route's end by itself.
                         trackers[i].finish();
                         done[i] = true;
-                        timed(&mut t_bridge, || sim.remove(i))?;
+                        arriving[i] = true;
                     } else if t - dep >= ego.max_time {
                         done[i] = true;
                         timed(&mut t_bridge, || sim.remove(i))?;
@@ -883,7 +919,8 @@ pub fn run_builtin_in_lanes(
         for (slot, other, kind, impact) in watched.classify_collisions(&events, &states) {
             trackers[slot].contact(&other, kind, impact, step);
         }
-        if done.iter().all(|&d| d) || t > last_depart + ego.max_time + 10.0 {
+        let leaving = (0..n).any(|k| arriving[k] && reported.get(k).is_some_and(Option::is_some));
+        if (done.iter().all(|&d| d) && !leaving) || t > last_depart + ego.max_time + 10.0 {
             break;
         }
     }

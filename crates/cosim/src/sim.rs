@@ -195,6 +195,13 @@ pub trait TrafficSim {
     fn place(&mut self, placements: &[Placement]) -> Result<(), SimError>;
     /// Removes a watched vehicle from the network.
     fn remove(&mut self, slot: usize) -> Result<(), SimError>;
+    /// Hands watched vehicle `slot` back to the simulator at the end of its route: its own
+    /// model drives it from now on (speed checks on, no lane changes), so that it arrives
+    /// there as any of its vehicles does (SUMO: an arrival in tripinfo, not a vaporisation).
+    /// The default removes it.
+    fn hand_back(&mut self, slot: usize) -> Result<(), SimError> {
+        self.remove(slot)
+    }
     /// Takes over watched vehicle `slot`, which SUMO inserted itself (e.g. from a flow): its
     /// speed checks and lane changing are switched off, and it is placed from now on.
     fn take_over(&mut self, slot: usize) -> Result<(), SimError> {

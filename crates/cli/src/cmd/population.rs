@@ -142,11 +142,28 @@ fn make_plan(s: &Spec) -> Result<(PathBuf, Vec<Job>)> {
         super::common::ObstacleTermArg::Footprint => ObstacleChoice::Footprint,
     };
     let mut b = s.batch.clone();
-    b.egos_per_run = Some(b.egos_per_run.unwrap_or(25));
-    Ok((
-        p.out.clone(),
-        plan(&b, &p, Driving::Riskfield, term, &drivers),
-    ))
+    let per_run = b.egos_per_run.unwrap_or(WORLD as u64).max(1) as usize;
+    b.egos_per_run = Some(per_run as u64);
+    let mut jobs = plan(&b, &p, Driving::Riskfield, term, &drivers);
+    place_in_worlds(&mut jobs, per_run, b.seed);
+    Ok((p.out.clone(), jobs))
+}
+
+/// Drivers of one traffic world: driver `k` meets the traffic of SUMO seed
+/// `mix(seed, k / WORLD)` and departs in slot `k % WORLD` (`--depart` + slot × `--spacing`),
+/// whatever `--egos-per-run` packs into one SUMO process, as long as it divides `WORLD` (1, 5
+/// or 25); other packings make each run a world of its own.
+const WORLD: usize = 25;
+
+/// Gives each run the SUMO seed and first departure slot of its drivers' world.
+fn place_in_worlds(jobs: &mut [Job], per_run: usize, seed: u64) {
+    let world = if WORLD % per_run == 0 { WORLD } else { per_run };
+    for (r, j) in jobs.iter_mut().enumerate() {
+        let first = r * per_run;
+        j.sumo.seed =
+            riskfield_cosim::setup::mix_seed(seed, (first / world) as u64) % 1_000_000_007;
+        j.ego.first_slot = first % world;
+    }
 }
 
 /// `OUT/drivers.csv`: the drivers of these jobs (id, weights, seed).

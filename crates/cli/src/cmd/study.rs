@@ -625,7 +625,7 @@ fn traffic_compare(a: &Args, scenario: &Path, out: &Path) -> Result<String> {
         let b = BatchArgs {
             out: dir.clone(),
             risk,
-            interact: true,
+            blind_egos: false,
             ..base.clone()
         };
         let jobs = plan(&b, &p, driving, ObstacleChoice::Paper, &drivers);

@@ -95,21 +95,20 @@ pub struct BatchArgs {
     /// departure lane, as the paper's model does). `paper` egos never change lanes.
     #[arg(long, value_enum, default_value_t = Switch::On)]
     pub lane_choice: Switch,
-    /// Egos of one run perceive each other. By default in `population` and `sumo compare`
-    /// each perceives only SUMO's own vehicles, so that every driver is measured alone with
-    /// the scenario's traffic; `sumo run` always lets everything see everything (unless
-    /// `--independent`).
+    /// Egos of one run do not perceive each other (only SUMO's own vehicles), so that they can
+    /// drive through each other; their contacts are still counted. By default every ego
+    /// perceives the other egos of its run as it perceives SUMO's vehicles (see the guide's
+    /// population chapter, "Shared runs").
     #[arg(long)]
-    pub interact: bool,
+    pub blind_egos: bool,
     /// Seed: drivers' samplers and SUMO's own randomness derive from it.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Parallel worker processes (one SUMO each).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=256))]
     pub jobs: u64,
-    /// Drivers per SUMO run, departing --spacing s apart (ego-ego contacts are counted apart;
-    /// a driver that met another ego and whose SUMO and geometric collision counts disagree is
-    /// driven again alone). Default: 1 for `sumo run` / `sumo compare`, 25 for `population`
+    /// Drivers per SUMO run, departing --spacing s apart; they perceive each other (unless
+    /// --blind-egos) and their contacts count as collisions. Default: 1 for `sumo run` / `sumo compare`, 25 for `population`
     /// (amortises the ~0.3 s start of a SUMO process).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10000))]
     pub egos_per_run: Option<u64>,
@@ -547,7 +546,7 @@ fn ego_setup(b: &BatchArgs, p: &Prepared, term: ObstacleChoice) -> EgoSetup {
         max_time: b.max_time,
         risk: b.risk.kind(),
         time_gap: b.time_gap,
-        see_egos: b.interact,
+        see_egos: !b.blind_egos,
         perception: b.perception,
         lane_choice: (b.lane_choice == Switch::On && b.risk.kind() == RiskKind::Path)
             .then(LaneChoice::default),
@@ -674,11 +673,12 @@ pub fn execute(out: &Path, jobs: &[Job], parallel: u64, label: &str) -> Result<V
 pub fn report_summary(label: &str, out: &Path, summary: &batch::Summary) {
     let a = &summary.aggregate;
     println!(
-        "{label}: {} drivers, {} errors, {} finished, {} with a SUMO collision ({} geometric), {} lane departures, {} road departures; summary in {}",
+        "{label}: {} drivers, {} errors, {} finished, {} with a SUMO collision ({} with another ego; {} geometric), {} lane departures, {} road departures; summary in {}",
         a.drivers,
         a.errors,
         a.finished,
         a.with_sumo_collision,
+        a.with_ego_contact,
         a.with_geometric_collision,
         a.lane_departures,
         a.road_departures,

@@ -20,9 +20,8 @@ pub(super) struct RunArgs {
     /// Do not keep SUMO's FCD output (kept by default for `sumo run`).
     #[arg(long, conflicts_with = "fcd")]
     no_fcd: bool,
-    /// Egos do not perceive each other (as in `population`); by default in `sumo run`
-    /// everything sees everything.
-    #[arg(long, conflicts_with = "interact")]
+    /// Egos do not perceive each other (the same as --blind-egos).
+    #[arg(long)]
     independent: bool,
     /// Share (0..1) of the vehicles of the --vtype's flows on the ego route that become egos,
     /// picked from a stream seeded by --seed and taken over as SUMO inserts them; they take
@@ -89,7 +88,7 @@ pub(super) fn run_cmd(a: RunArgs) -> Result<()> {
     let term = term_of(a.batch.obstacle_term);
     let mut b = a.batch.clone();
     b.fcd = !a.no_fcd;
-    b.interact = !a.independent;
+    b.blind_egos |= a.independent;
     if let Some(p_share) = a.ego_share {
         // Vehicles of the scenario's flows become the egos.
         let route = &b.route_ids()[0];
