@@ -7,7 +7,9 @@ mod common;
 
 use riskfield_bridge::LibsumoSim;
 use riskfield_cosim::statistic::read_statistics;
-use riskfield_cosim::{run_riskfield, DriverSpec, EgoSetup, ObstacleChoice, RunOutput, SumoSetup};
+use riskfield_cosim::{
+    run_riskfield, DriverSpec, EgoSetup, ObstacleChoice, RunOutput, RunSpec, SumoSetup,
+};
 use riskfield_model::{ControlGrid, Course};
 use riskfield_scenario::{ExportRequest, SumoConfig};
 use std::path::{Path, PathBuf};
@@ -31,11 +33,8 @@ fn drive(params: [f64; 5], term: ObstacleChoice, max_time: f64) -> RunOutput {
     );
     let mut sumo = SumoSetup::new(cfg);
     sumo.out_dir = Some(dir.path().to_owned());
-    let ego = EgoSetup {
-        obstacle_term: term,
-        max_time,
-        ..EgoSetup::default()
-    };
+    let mut ego = EgoSetup::default();
+    (ego.model.obstacle_term, ego.finish.max_time) = (term, max_time);
     let d = [DriverSpec {
         id: "ego".into(),
         params: params.to_vec(),
@@ -44,10 +43,7 @@ fn drive(params: [f64; 5], term: ObstacleChoice, max_time: f64) -> RunOutput {
     let mut sim = LibsumoSim::new().unwrap();
     let out = run_riskfield(
         &mut sim,
-        &sumo,
-        &ego,
-        course,
-        &ControlGrid::paper_default(),
+        &RunSpec::new(&sumo, &ego, course).with_grid(ControlGrid::paper_default()),
         &d,
         None,
     )
@@ -118,10 +114,8 @@ fn dump_run(out: &Path) {
     let mut sumo = SumoSetup::new(cfg);
     sumo.out_dir = Some(out.to_owned());
     sumo.fcd = true;
-    let ego = EgoSetup {
-        max_time: 45.0,
-        ..EgoSetup::default()
-    };
+    let mut ego = EgoSetup::default();
+    ego.finish.max_time = 45.0;
     let d = [
         DriverSpec {
             id: "pinned".into(),
@@ -137,10 +131,7 @@ fn dump_run(out: &Path) {
     let mut sim = LibsumoSim::new().unwrap();
     let out_m = run_riskfield(
         &mut sim,
-        &sumo,
-        &ego,
-        course,
-        &ControlGrid::paper_default(),
+        &RunSpec::new(&sumo, &ego, course).with_grid(ControlGrid::paper_default()),
         &d,
         None,
     )

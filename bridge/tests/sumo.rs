@@ -8,7 +8,7 @@ use riskfield_bridge::LibsumoSim;
 use riskfield_cosim::convert::{angle_to_heading, front_to_centre, heading_difference};
 use riskfield_cosim::{
     run_builtin, run_riskfield, BuiltinModel, DriverSpec, EgoSetup, ObstacleChoice, Placement,
-    Reported, RunOutput, SumoSetup, TrafficSim, VehicleSpec,
+    Reported, RunOutput, RunSpec, SumoSetup, TrafficSim, VehicleSpec,
 };
 use riskfield_model::{ControlGrid, Course, State};
 use std::path::Path;
@@ -23,11 +23,9 @@ fn driver(params: [f64; 5], seed: u64) -> DriverSpec {
 }
 
 fn ego(term: ObstacleChoice) -> EgoSetup {
-    EgoSetup {
-        obstacle_term: term,
-        max_time: 40.0,
-        ..EgoSetup::default()
-    }
+    let mut e = EgoSetup::default();
+    (e.model.obstacle_term, e.finish.max_time) = (term, 40.0);
+    e
 }
 
 fn setup(t: &common::Tiny) -> SumoSetup {
@@ -43,10 +41,7 @@ fn run(t: &common::Tiny, course: &Path, e: &EgoSetup, drivers: &[DriverSpec]) ->
     let mut sim = LibsumoSim::new().unwrap();
     run_riskfield(
         &mut sim,
-        &setup(t),
-        e,
-        course,
-        &ControlGrid::paper_default(),
+        &RunSpec::new(&setup(t), e, course).with_grid(ControlGrid::paper_default()),
         drivers,
         None,
     )
@@ -89,10 +84,7 @@ fn reported_pose_equals_model_state_every_step() {
         let e = ego(ObstacleChoice::Paper);
         let out = run_riskfield(
             &mut sim,
-            &setup(&t),
-            &e,
-            course,
-            &ControlGrid::paper_default(),
+            &RunSpec::new(&setup(&t), &e, course).with_grid(ControlGrid::paper_default()),
             &drivers,
             Some(&mut hook),
         )
@@ -179,10 +171,8 @@ fn ego_steered_off_the_road_is_a_road_departure() {
             vec![[0.0, -4.5], [60.0, -4.5], [160.0, -30.0], [300.0, -30.0]],
             vec![],
         );
-        let e = EgoSetup {
-            max_time: 14.0,
-            ..ego(ObstacleChoice::Paper)
-        };
+        let mut e = ego(ObstacleChoice::Paper);
+        e.finish.max_time = 14.0;
         // Driven along `off`, measured against the real lane.
         let (drive, lane) = (
             Arc::new(Course::load(&off).unwrap()),
@@ -190,13 +180,11 @@ fn ego_steered_off_the_road_is_a_road_departure() {
         );
         let mut sim = LibsumoSim::new().unwrap();
         let d = [driver([200.0, 0.0, 1.0, 1.0, 40.0], 5)];
-        let out = riskfield_cosim::run::run_riskfield_measured(
+        let out = run_riskfield(
             &mut sim,
-            &setup(&t),
-            &e,
-            drive,
-            lane,
-            &ControlGrid::paper_default(),
+            &RunSpec::new(&setup(&t), &e, drive)
+                .measured_on(lane)
+                .with_grid(ControlGrid::paper_default()),
             &d,
             None,
         )
@@ -227,9 +215,7 @@ fn builtin_passes(model: BuiltinModel) {
     let mut sim = LibsumoSim::new().unwrap();
     let out = run_builtin(
         &mut sim,
-        &s,
-        &ego(ObstacleChoice::Paper),
-        course,
+        &RunSpec::new(&s, &ego(ObstacleChoice::Paper), course),
         &model.vtype_id(),
         2,
     )
@@ -472,10 +458,7 @@ fn dump_run(out: &Path, case: &str) {
     let out = match case {
         "tire" => run_riskfield(
             &mut sim,
-            &s,
-            &ego(ObstacleChoice::Paper),
-            lane,
-            &grid,
+            &RunSpec::new(&s, &ego(ObstacleChoice::Paper), lane).with_grid(grid.clone()),
             &[driver([200.0, 0.0, 1.0, 1.0, 40.0], 3), driver(MEDIAN, 1)],
             None,
         ),
@@ -486,18 +469,14 @@ fn dump_run(out: &Path, case: &str) {
                 vec![[0.0, -4.5], [60.0, -4.5], [160.0, -30.0], [300.0, -30.0]],
                 vec![],
             );
-            let e = EgoSetup {
-                max_time: 14.0,
-                ..ego(ObstacleChoice::Paper)
-            };
+            let mut e = ego(ObstacleChoice::Paper);
+            e.finish.max_time = 14.0;
             let drive = Arc::new(Course::load(&off).unwrap());
-            riskfield_cosim::run::run_riskfield_measured(
+            run_riskfield(
                 &mut sim,
-                &s,
-                &e,
-                drive,
-                lane,
-                &grid,
+                &RunSpec::new(&s, &e, drive)
+                    .measured_on(lane)
+                    .with_grid(grid.clone()),
                 &[driver([200.0, 0.0, 1.0, 1.0, 40.0], 5)],
                 None,
             )

@@ -691,15 +691,15 @@ impl PyDriver {
                 )));
             }
         }
-        let ego = EgoSetup {
+        let mut ego = EgoSetup::default();
+        ego.model = riskfield_cosim::DriverModel {
             risk: kind,
             preview,
             obstacle_term: term,
-            length,
-            width,
             time_gap,
-            ..EgoSetup::default()
+            lane_choice: None,
         };
+        ego.body = riskfield_cosim::CarSize { length, width };
         let grid = default_grid(kind);
         let course = course.inner.clone();
         let field = RiskField::of_kind(
@@ -869,12 +869,12 @@ impl PyDriver {
             },
             self.weights.as_slice().to_vec(),
             self.kind.name(),
-            self.ego.preview,
+            self.ego.model.preview,
             self.seed,
-            self.ego.obstacle_term.name(),
-            self.ego.length,
-            self.ego.width,
-            self.ego.time_gap,
+            self.ego.model.obstacle_term.name(),
+            self.ego.body.length,
+            self.ego.body.width,
+            self.ego.model.time_gap,
             self.draws,
         );
         Ok((f, args.into_pyobject(py)?))
@@ -884,7 +884,7 @@ impl PyDriver {
     /// centre; `riskfield.traci`).
     #[getter]
     fn perception_radius(&self) -> f64 {
-        self.ego.perception_radius
+        self.ego.perception.radius
     }
 
     /// The weights, in the risk model's order.
@@ -908,19 +908,19 @@ impl PyDriver {
     /// Preview time (s).
     #[getter]
     fn preview(&self) -> f64 {
-        self.ego.preview
+        self.ego.model.preview
     }
 
     /// Car length (m).
     #[getter]
     fn length(&self) -> f64 {
-        self.ego.length
+        self.ego.body.length
     }
 
     /// Car width (m).
     #[getter]
     fn width(&self) -> f64 {
-        self.ego.width
+        self.ego.body.width
     }
 
     /// The driver's course.
@@ -936,7 +936,7 @@ impl PyDriver {
             "Driver(risk={:?}, weights={:?}, preview={}, seed={})",
             self.kind.name(),
             self.weights.as_slice(),
-            self.ego.preview,
+            self.ego.model.preview,
             self.seed
         )
     }
@@ -1082,7 +1082,7 @@ impl Fleet {
                 }
                 continue;
             }
-            let (length, on_road) = (d.ego.length, c[5] != 0.0);
+            let (length, on_road) = (d.ego.body.length, c[5] != 0.0);
             let s = match e.state {
                 Some(s) => s,
                 None => {
@@ -1094,12 +1094,12 @@ impl Fleet {
                 }
             };
             let station = d.course.station(s.x, s.y);
-            if station + 0.5 * length >= d.course.length() - d.ego.finish_margin && on_road {
+            if station + 0.5 * length >= d.course.length() - d.ego.finish.margin && on_road {
                 e.done = true;
                 remove.push(slot);
                 continue;
             }
-            let radius = d.ego.perception_radius;
+            let radius = d.ego.perception.radius;
             let mut scene = std::mem::take(&mut d.scene);
             self.perception
                 .scene_for(slot, s.x, s.y, radius, Visibility::Everyone, &mut scene);
@@ -1126,7 +1126,7 @@ impl Fleet {
             let u = d.live.grid().controls()[j];
             let n = propagate(&s, u, self.dt);
             e.state = Some(n);
-            let (fx, fy) = centre_to_front(n.x, n.y, n.psi, d.ego.length);
+            let (fx, fy) = centre_to_front(n.x, n.y, n.psi, d.ego.body.length);
             out.2.push(slot);
             out.3.push(fx);
             out.4.push(fy);

@@ -24,7 +24,7 @@
 //! the summary is the same for any number of parallel workers.
 
 use crate::metrics::DriverMetrics;
-use crate::run::{run_builtin_in_lanes, run_riskfield_in_lanes, BuiltinModel, RunTiming};
+use crate::run::{run_builtin, run_riskfield, BuiltinModel, RunSpec, RunTiming};
 use crate::setup::{DriverSpec, EgoSetup, SumoSetup};
 use crate::sim::TrafficSim;
 use crate::statistic::SumoStatistics;
@@ -112,7 +112,7 @@ impl Job {
                 .drivers
                 .iter()
                 .any(|d| d.id == id)
-                .then(|| self.ego.vtype.clone()),
+                .then(|| self.ego.depart.vtype.clone()),
             Driving::Builtin { model, .. } => {
                 let ty = model.vtype_id();
                 let i = id
@@ -125,8 +125,8 @@ impl Job {
         }?;
         Some(JobVehicle {
             vtype,
-            length: self.ego.length,
-            width: self.ego.width,
+            length: self.ego.body.length,
+            width: self.ego.body.width,
         })
     }
 
@@ -289,8 +289,8 @@ pub fn check_plan(plan: &[Job], source: &Path) -> Result<(), CosimError> {
 fn base_result(job: &Job, d: &DriverSpec) -> DriverResult {
     let (model, term, params) = match &job.driving {
         Driving::Riskfield => {
-            let term = match job.ego.risk {
-                riskfield_model::RiskKind::Paper => job.ego.obstacle_term.name(),
+            let term = match job.ego.model.risk {
+                riskfield_model::RiskKind::Paper => job.ego.model.obstacle_term.name(),
                 riskfield_model::RiskKind::Path => "path",
             };
             (
@@ -342,17 +342,10 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
             .collect(),
     };
     let output = match &job.driving {
-        Driving::Riskfield => run_riskfield_in_lanes(
-            sim,
-            &sumo,
-            &job.ego,
-            course.clone(),
-            course,
-            &lanes,
-            &crate::run::default_grid(job.ego.risk),
-            &job.drivers,
-            None,
-        )?,
+        Driving::Riskfield => {
+            let spec = RunSpec::new(&sumo, &job.ego, course).with_lanes(lanes);
+            run_riskfield(sim, &spec, &job.drivers, None)?
+        }
         Driving::Builtin {
             model,
             tau,
@@ -360,8 +353,8 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
         } => {
             let add = run_dir.join("builtin.add.xml");
             let xml = model.vtype_xml_with(
-                job.ego.length,
-                job.ego.width,
+                job.ego.body.length,
+                job.ego.body.width,
                 course.target_speed(),
                 *tau,
                 *keep_lane,
@@ -370,15 +363,8 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
             sumo.extra_additional.push(add);
             // The sublane model is the run's, as for the egos: the same scenario, seed and
             // background traffic whoever drives.
-            run_builtin_in_lanes(
-                sim,
-                &sumo,
-                &job.ego,
-                course.clone(),
-                &lanes,
-                &model.vtype_id(),
-                job.drivers.len(),
-            )?
+            let spec = RunSpec::new(&sumo, &job.ego, course).with_lanes(lanes);
+            run_builtin(sim, &spec, &model.vtype_id(), job.drivers.len())?
         }
     };
     for (d, m) in job.drivers.iter().zip(output.metrics) {
@@ -525,7 +511,7 @@ pub fn run_batch(
 pub fn solo_job(job: &Job, k: usize) -> Job {
     let d = &job.drivers[k];
     let mut ego = job.ego.clone();
-    ego.first_slot += k;
+    ego.depart.first_slot += k;
     Job {
         run: format!("solo-{}", d.id),
         drivers: vec![d.clone()],
@@ -1233,12 +1219,9 @@ mod tests {
     fn a_solo_rerun_keeps_the_scenario_seed_and_departure() {
         let mut sumo = SumoSetup::new("scenario.sumocfg");
         sumo.seed = 77;
-        let ego = EgoSetup {
-            depart: 12.0,
-            spacing: 3.0,
-            routes: vec!["a".into(), "b".into()],
-            ..EgoSetup::default()
-        };
+        let mut ego = EgoSetup::default();
+        (ego.depart.time, ego.depart.spacing) = (12.0, 3.0);
+        ego.depart.routes = vec!["a".into(), "b".into()];
         let drivers: Vec<DriverSpec> = (0..3)
             .map(|i| DriverSpec {
                 id: format!("d{i}"),
@@ -1269,14 +1252,14 @@ mod tests {
             );
             assert_eq!(
                 (
-                    solo.ego.depart_lane,
-                    solo.ego.depart_pos,
-                    solo.ego.depart_speed
+                    solo.ego.depart.lane,
+                    solo.ego.depart.pos,
+                    solo.ego.depart.speed
                 ),
                 (
-                    job.ego.depart_lane,
-                    job.ego.depart_pos,
-                    job.ego.depart_speed
+                    job.ego.depart.lane,
+                    job.ego.depart.pos,
+                    job.ego.depart.speed
                 )
             );
         }

@@ -8,7 +8,7 @@
 //!   over libsumo; nothing here knows Python.
 //! - [`convert`]: the model's car centre and math heading vs SUMO's front bumper and compass
 //!   angle.
-//! - [`run`]: the loop ([`run_riskfield`]): every step each ego samples a control from the
+//! - [`run`]: the loop ([`run_riskfield`] of a [`RunSpec`]): every step each ego samples a control from the
 //!   paper's Eq. (operator-choice-distribution) at its exact model state (rayon across egos),
 //!   propagates the unicycle of Eq. (unicycle-model) by one step and is placed there; and
 //!   [`run_builtin`] for Krauss, IDM and SL2015 on the same course.
@@ -55,8 +55,11 @@ mod xml;
 
 pub use metrics::{CollisionCounts, DriverMetrics, Impact, ImpactCounts, MetricsTracker};
 pub use perception::PerceptionMode;
-pub use run::{run_builtin, run_riskfield, BuiltinModel, RunOutput, RunTiming};
-pub use setup::{DriverSpec, EgoSetup, ObstacleChoice, SumoSetup};
+pub use run::{run_builtin, run_riskfield, BuiltinModel, RunOutput, RunSpec, RunTiming};
+pub use setup::{
+    CarSize, Depart, DriverModel, DriverSpec, EgoSetup, Finish, ObstacleChoice, PerceptionSetup,
+    RoadExtent, SumoSetup,
+};
 pub use sim::{
     CollisionEvent, DrivenStart, InsideTimes, Placement, ReplayPose, Reported, SimError,
     TrafficSim, TrafficVehicle, VehicleSpec,

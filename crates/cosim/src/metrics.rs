@@ -245,6 +245,9 @@ pub struct MetricsTracker {
     lanes: Vec<Arc<Course>>,
     /// Index into `lanes` of the lane the centre is on.
     current_lane: Option<usize>,
+    /// The lane the centre is on at the next observation, found by the caller
+    /// ([`MetricsTracker::set_lane`]).
+    lane_hint: Option<usize>,
     /// The corners-outside episode going on: lane it began in, steps, largest excursion.
     out_of_lane: Option<(usize, u64, f64)>,
     lane_departures: u32,
@@ -304,6 +307,7 @@ impl MetricsTracker {
             sum_dv: 0.0,
             lanes: Vec::new(),
             current_lane: None,
+            lane_hint: None,
             out_of_lane: None,
             lane_departures: 0,
             lane_departure_steps: 0,
@@ -334,6 +338,13 @@ impl MetricsTracker {
     /// the SDLP. Built-in drivers are taken as keeping it whenever no corner is outside it.
     pub fn set_keeping(&mut self, keeping: bool) {
         self.keeping = keeping;
+    }
+
+    /// Tells the tracker which of its lanes the centre is on at the next observation (the
+    /// nearest centre line, as the caller found it: [`riskfield_model::Road::locate`]), so
+    /// that it does not look the lanes up again.
+    pub fn set_lane(&mut self, lane: usize) {
+        self.lane_hint = Some(lane);
     }
 
     /// Measures lane departures against the road's `lanes` (each lane's centre line along the
@@ -389,14 +400,17 @@ impl MetricsTracker {
         // The lane the centre is on, and how far a corner lies beyond it.
         let (lane_index, lane) = match self.lanes.len() {
             0 => (0, course),
-            _ => {
-                let k = (0..self.lanes.len())
-                    .min_by(|&a, &b| {
-                        self.lanes[a]
-                            .distance_to_centerline(x, y)
-                            .total_cmp(&self.lanes[b].distance_to_centerline(x, y))
-                    })
-                    .expect("lanes");
+            n => {
+                let k = match self.lane_hint.take().filter(|&k| k < n) {
+                    Some(k) => k,
+                    None => (0..n)
+                        .min_by(|&a, &b| {
+                            self.lanes[a]
+                                .distance_to_centerline(x, y)
+                                .total_cmp(&self.lanes[b].distance_to_centerline(x, y))
+                        })
+                        .expect("lanes"),
+                };
                 (k, &*self.lanes[k])
             }
         };

@@ -1,9 +1,15 @@
 //! The co-simulation loop: risk-field egos (or SUMO's built-in drivers) on one SUMO run.
 //!
-//! Each step: SUMO steps; every ego's state is read in bulk (subscriptions); metrics observe
-//! the exact model state (and check that SUMO put the car where the model says); every ego
-//! decides in parallel (rayon: features, policy, one seeded draw, exact propagation by one
-//! step); all egos are placed with `moveToXY(keepRoute=2)` + `setSpeed`.
+//! A run is specified by one value, [`RunSpec`] (SUMO's command line, the egos' setup, the
+//! centre line they follow, the lanes they are measured on, the control grid). Each step of
+//! [`run_riskfield`], after SUMO's, has five stages, each a method of the loop's state:
+//! **perceive** (every ego's state read in bulk from SUMO's subscriptions, the traffic around
+//! it, its place among the lanes), **measure** (metrics from the exact model state, and how
+//! far SUMO put the car from it), **choose lane** (the tactical stage, `Tactics`: a `path`
+//! ego on a road of several lanes picks its target lane, [`riskfield_model::lanes`]),
+//! **decide** (in parallel with rayon: features, policy, one seeded draw, exact propagation
+//! by one step, on the target lane's field) and **place** (`moveToXY(keepRoute=2)` +
+//! `setSpeed`).
 
 use crate::convert::{
     angle_to_heading, centre_to_front, front_to_centre, heading_difference, heading_to_angle,
@@ -16,8 +22,8 @@ use crate::statistic::{read_statistics, SumoStatistics};
 use crate::CosimError;
 use rayon::prelude::*;
 use riskfield_model::{
-    propagate, Body, ControlGrid, Course, CourseFile, LaneChoice, LaneOption, LaneState, RiskField,
-    RiskKind, Road, Sampler, Scene, State, Weights, Workspace,
+    propagate, Body, ControlGrid, Course, CourseFile, LaneCar, LaneChoice, LaneOption, LanePlace,
+    LaneState, RiskField, RiskKind, Road, Sampler, Scene, State, Weights, Workspace,
 };
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -61,14 +67,76 @@ pub struct RunOutput {
     pub timing: RunTiming,
 }
 
+/// What one run drives: SUMO's command line, the egos' setup, the centre line the drivers
+/// follow, the line and lanes they are measured against, and the control grid. Build it with
+/// [`RunSpec::new`] and the `with_*` methods; [`run_riskfield`] and [`run_builtin`] take it.
+#[derive(Debug, Clone)]
+pub struct RunSpec<'a> {
+    /// SUMO's command line.
+    pub sumo: &'a SumoSetup,
+    /// How the egos depart and drive.
+    pub ego: &'a EgoSetup,
+    /// The centre line (and, under `paper`, the obstacles) of the drivers' risk field.
+    pub drive: Arc<Course>,
+    /// The lane the drivers are meant to keep: the metrics' course.
+    pub measure: Arc<Course>,
+    /// The road's lanes, each lane's centre line along the route (rightmost first; empty:
+    /// `measure` alone). Lane departures are measured against the lane a car is on, so that
+    /// a lane change is one and not a departure; `path` egos with lane choice choose among
+    /// them.
+    pub lanes: Vec<Arc<Course>>,
+    /// The drivers' control grid.
+    pub grid: ControlGrid,
+}
+
+impl<'a> RunSpec<'a> {
+    /// Egos of `ego` driving and measured on `course`, one lane, on their risk model's
+    /// default grid ([`default_grid`]).
+    pub fn new(sumo: &'a SumoSetup, ego: &'a EgoSetup, course: Arc<Course>) -> Self {
+        Self {
+            sumo,
+            ego,
+            drive: course.clone(),
+            measure: course,
+            lanes: Vec::new(),
+            grid: default_grid(ego.model.risk),
+        }
+    }
+
+    /// Measured against `measure` while following the centre line given to [`RunSpec::new`].
+    pub fn measured_on(mut self, measure: Arc<Course>) -> Self {
+        self.measure = measure;
+        self
+    }
+
+    /// On a road of these lanes.
+    pub fn with_lanes(mut self, lanes: Vec<Arc<Course>>) -> Self {
+        self.lanes = lanes;
+        self
+    }
+
+    /// On this control grid.
+    pub fn with_grid(mut self, grid: ControlGrid) -> Self {
+        self.grid = grid;
+        self
+    }
+}
+
+/// One risk-field driver in the loop.
 struct Ego {
     weights: Weights,
     sampler: Sampler,
+    /// The exact model state (`None` before it departs).
     state: Option<State>,
+    /// What SUMO reported of the car this step: centre, heading, whether on a lane, and
+    /// whether this is its first step (`None`: absent).
+    seen: Option<Sighting>,
     tracker: MetricsTracker,
     done: bool,
     /// What the ego perceives this step.
     scene: Scene,
+    /// Where its centre is among the road's lanes this step (with lane choice).
+    place: LanePlace,
     /// Its target lane, with lane choice on a road of several lanes.
     lane: Option<LaneState>,
     /// The stream of its lane decisions (apart from its controls' stream, so that a road
@@ -76,6 +144,19 @@ struct Ego {
     lane_sampler: Sampler,
     /// When its target lane last changed (s).
     changed_at: Option<f64>,
+}
+
+/// An ego as SUMO reported it this step.
+#[derive(Debug, Clone, Copy)]
+struct Sighting {
+    /// Centre and heading from SUMO's front-bumper position and angle.
+    x: f64,
+    y: f64,
+    psi: f64,
+    /// SUMO mapped the car onto a lane.
+    on_road: bool,
+    /// The first step the ego is in the network (its state was just taken from SUMO's).
+    first: bool,
 }
 
 /// Seed offset of the lane decisions' stream of a driver (mixed with its seed).
@@ -91,16 +172,14 @@ struct Tactics {
 }
 
 impl Tactics {
-    /// Lane choice for `ego` on `lanes`, when it has one and the road has several lanes
+    /// Lane choice for the egos of `spec`, when they have one and the road has several lanes
     /// (only `path` egos choose lanes: the paper's field has no road users to weigh).
-    fn new(
-        ego: &EgoSetup,
-        lanes: &[Arc<Course>],
-        grid: &ControlGrid,
-    ) -> Result<Option<Self>, CosimError> {
+    fn new(spec: &RunSpec<'_>) -> Result<Option<Self>, CosimError> {
+        let (ego, lanes) = (spec.ego, &spec.lanes);
         let Some(choice) = ego
+            .model
             .lane_choice
-            .filter(|_| ego.risk == RiskKind::Path && lanes.len() >= 2)
+            .filter(|_| ego.model.risk == RiskKind::Path && lanes.len() >= 2)
         else {
             return Ok(None);
         };
@@ -112,7 +191,7 @@ impl Tactics {
         // Each lane's field knows the road's edges from its own centre line: the departure
         // lane's centre (where the road's extents are given) lies `-n` m left of lane k's, `n`
         // its offset from lane k.
-        let depart = &lanes[(ego.depart_lane as usize).min(lanes.len() - 1)];
+        let depart = &lanes[(ego.depart.lane as usize).min(lanes.len() - 1)];
         let ([x, y], _) = depart.point_at(depart.length().min(10.0));
         let fields = lanes
             .iter()
@@ -121,7 +200,7 @@ impl Tactics {
                 lane_field(
                     ego,
                     l.clone(),
-                    grid,
+                    &spec.grid,
                     riskfield_model::PathRisk {
                         edges: ego.road_edges(offset),
                         ..ego.path_risk()
@@ -142,19 +221,18 @@ impl Tactics {
         let (Some(s), Some(lane)) = (e.state, e.lane.as_mut()) else {
             return;
         };
-        if !lane.due(&self.choice, &self.road, t, s.x, s.y) {
+        if !lane.due(&self.choice, t, &e.place) {
             return;
         }
         let v_des = self.fields[lane.target].course().target_speed();
-        self.road.options(
-            &self.choice,
-            &s,
+        let car = LaneCar {
+            state: s,
             length,
-            lane.target,
-            &e.scene,
+            target: lane.target,
             v_des,
-            &mut self.options,
-        );
+        };
+        self.road
+            .options(&self.choice, &car, &e.scene, &mut self.options);
         let target = Road::choose(&self.choice, &self.options, e.lane_sampler.uniform());
         if target != lane.target {
             e.changed_at = Some(t);
@@ -163,14 +241,17 @@ impl Tactics {
         lane.last = Some(t);
     }
 
-    /// Whether an ego at `(x, y)` keeps its lane at `t`: its centre is in its target lane and
-    /// the target has not changed in the last 3 s (the SDLP leaves the rest out).
-    fn keeping(&self, e: &Ego, t: f64, x: f64, y: f64) -> bool {
-        e.lane.is_none_or(|l| self.road.inside(l.target, x, y))
-            && e.changed_at.is_none_or(|c| t - c >= 3.0)
+    /// Whether an ego keeps its lane at `t`: its centre is in its target lane and the target
+    /// has not changed in the last 3 s (the SDLP leaves the rest out).
+    fn keeping(e: &Ego, t: f64) -> bool {
+        e.lane.is_none_or(|l| e.place.inside(l.target)) && e.changed_at.is_none_or(|c| t - c >= 3.0)
+    }
+
+    /// The field of the lane `e` aims at.
+    fn field_of(&self, e: &Ego) -> Option<&RiskField> {
+        e.lane.map(|l| &self.fields[l.target])
     }
 }
-
 /// Fewest egos for which the decisions are spread over rayon's threads: a decision takes
 /// about 5 us, and handing a step's work to sleeping pool threads and waiting for them costs
 /// tens of microseconds (`riskfield sumo bench`: 10 egos in parallel cost 17.6 us per
@@ -218,19 +299,6 @@ fn timed<T>(acc: &mut Duration, f: impl FnOnce() -> T) -> T {
 /// and, per slot, the model state of the ego (None when absent) and what SUMO reported.
 pub type StepHook<'a> = dyn FnMut(f64, &[Option<State>], &[Option<Reported>]) + 'a;
 
-/// Runs risk-field drivers on one SUMO run; driver `i` departs at `i * ego.spacing`.
-pub fn run_riskfield(
-    sim: &mut dyn TrafficSim,
-    sumo: &SumoSetup,
-    ego: &EgoSetup,
-    course: Arc<Course>,
-    grid: &ControlGrid,
-    drivers: &[DriverSpec],
-    hook: Option<&mut StepHook<'_>>,
-) -> Result<RunOutput, CosimError> {
-    run_riskfield_measured(sim, sumo, ego, course.clone(), course, grid, drivers, hook)
-}
-
 /// The control grid of a risk model: the paper's, or the `path` model's with braking to
 /// -3 m/s^2 and acceleration to +3 ([`ControlGrid::path_default`]).
 pub fn default_grid(kind: RiskKind) -> ControlGrid {
@@ -245,7 +313,8 @@ pub fn default_grid(kind: RiskKind) -> ControlGrid {
 /// its front bumper reaches the end, so its previews reach at most about one preview's travel
 /// past it (about 24 m at 20 m/s and 1.2 s).
 pub fn run_out_length(ego: &EgoSetup, course: &Course) -> f64 {
-    (2.0 * course.target_speed() * ego.preview + ego.preview * ego.preview).clamp(100.0, 100_000.0)
+    let preview = ego.model.preview;
+    (2.0 * course.target_speed() * preview + preview * preview).clamp(100.0, 100_000.0)
 }
 
 /// The egos' shared risk field, on `drive` with a straight run-out beyond its end
@@ -276,12 +345,13 @@ fn lane_field(
             .with_run_out(run_out_length(ego, &drive))
             .map_err(invalid)?,
     );
-    match ego.risk {
+    let (model, body) = (&ego.model, &ego.body);
+    match model.risk {
         RiskKind::Paper => RiskField::new(
             drive,
             grid.clone(),
-            ego.preview,
-            ego.obstacle_term.term(ego.length, ego.width),
+            model.preview,
+            model.obstacle_term.term(body.length, body.width),
         )
         .map_err(invalid),
         RiskKind::Path => {
@@ -292,7 +362,7 @@ fn lane_field(
                 })
                 .map_err(invalid)?,
             );
-            RiskField::path(bare, grid.clone(), ego.preview, risk).map_err(invalid)
+            RiskField::path(bare, grid.clone(), model.preview, risk).map_err(invalid)
         }
     }
 }
@@ -304,8 +374,8 @@ fn watched_start(
     ego: &EgoSetup,
     ids: &[String],
 ) -> Result<(), CosimError> {
-    if ego.perception == PerceptionMode::Context {
-        sim.perceive_near_watched(ego.perception_radius)?;
+    if ego.perception.mode == PerceptionMode::Context {
+        sim.perceive_near_watched(ego.perception.radius)?;
     }
     sim.watch(ids)?;
     Ok(())
@@ -344,13 +414,13 @@ impl<'a> Watched<'a> {
 
     /// Perceive, part 2: what the vehicle in `slot` at `s` sees.
     fn scene_for(&self, slot: usize, s: &State, scene: &mut Scene) {
-        let vis = if self.ego.see_egos {
+        let vis = if self.ego.perception.see_egos {
             Visibility::Everyone
         } else {
             Visibility::Traffic
         };
         self.perception
-            .scene_for(slot, s.x, s.y, self.ego.perception_radius, vis, scene);
+            .scene_for(slot, s.x, s.y, self.ego.perception.radius, vis, scene);
     }
 
     /// Measure: SUMO's collisions of this step, by kind and impact, for every watched party:
@@ -361,7 +431,7 @@ impl<'a> Watched<'a> {
         states: &[Option<State>],
     ) -> Vec<(usize, String, Other, Option<Impact>)> {
         let mut out = Vec::new();
-        let (len, wid) = (self.ego.length, self.ego.width);
+        let (len, wid) = (self.ego.body.length, self.ego.body.width);
         for ev in events {
             let c = self.slot_of.get(ev.collider.as_str()).copied();
             let v = self.slot_of.get(ev.victim.as_str()).copied();
@@ -395,243 +465,293 @@ impl<'a> Watched<'a> {
     }
 }
 
-/// [`run_riskfield`] with the drivers following `drive` (their risk field's centre line and
-/// obstacles) while metrics are taken against `measure` (the lane they are meant to keep).
-///
-/// One step is, in order: SUMO's step; **perceive** (the egos' own states, SUMO's
-/// collisions, the whole traffic; each ego's scene); **measure** (metrics from the exact
-/// model state, finished egos removed); **decide** (each ego draws a control from its risk
-/// field among what it perceives and propagates by one step); **place** (moveToXY + setSpeed).
-#[allow(clippy::too_many_arguments)]
-pub fn run_riskfield_measured(
-    sim: &mut dyn TrafficSim,
-    sumo: &SumoSetup,
-    ego: &EgoSetup,
-    drive: Arc<Course>,
-    measure: Arc<Course>,
-    grid: &ControlGrid,
-    drivers: &[DriverSpec],
-    hook: Option<&mut StepHook<'_>>,
-) -> Result<RunOutput, CosimError> {
-    run_riskfield_in_lanes(sim, sumo, ego, drive, measure, &[], grid, drivers, hook)
+/// Where a loop's time goes, by stage.
+struct Clock {
+    start: Instant,
+    sumo: Duration,
+    bridge: Duration,
+    decide: Duration,
+    metrics: Duration,
 }
 
-/// [`run_riskfield_measured`] with lane departures measured against the lane each ego is on
-/// among the road's `lanes` (each lane's centre line along the route; empty: `measure`
-/// alone), so that a lane change is one and not a departure.
-#[allow(clippy::too_many_arguments)]
-pub fn run_riskfield_in_lanes(
-    sim: &mut dyn TrafficSim,
-    sumo: &SumoSetup,
-    ego: &EgoSetup,
-    drive: Arc<Course>,
-    measure: Arc<Course>,
-    lanes: &[Arc<Course>],
-    grid: &ControlGrid,
-    drivers: &[DriverSpec],
-    mut hook: Option<&mut StepHook<'_>>,
-) -> Result<RunOutput, CosimError> {
-    let course = measure;
-    let t_total = Instant::now();
-    let dt = sumo.step_length;
-    // One risk field for all egos (they differ only in their weights): its grid stays in cache.
-    let field = ego_field(ego, drive, grid)?;
-    let mut tactics = Tactics::new(ego, lanes, grid)?;
-    let mut egos = Vec::with_capacity(drivers.len());
-    for d in drivers {
-        let weights = Weights::new(d.params.clone()).map_err(|e| CosimError::Driver {
-            id: d.id.clone(),
-            message: e.to_string(),
-        })?;
-        if weights.as_slice().len() != field.n_features() {
-            return Err(CosimError::Driver {
+impl Clock {
+    fn start() -> Self {
+        Self {
+            start: Instant::now(),
+            sumo: Duration::ZERO,
+            bridge: Duration::ZERO,
+            decide: Duration::ZERO,
+            metrics: Duration::ZERO,
+        }
+    }
+}
+
+/// The risk-field loop between two steps: the egos, their shared field and tactics, and the
+/// watched vehicles. One step after SUMO's is [`Drive::perceive`], [`Drive::measure`],
+/// [`Drive::choose_lanes`], [`Drive::decide`] and [`Drive::place`], in that order.
+struct Drive<'s> {
+    spec: &'s RunSpec<'s>,
+    /// One risk field for all egos without lane choice (they differ only in their weights):
+    /// its grid stays in cache.
+    field: RiskField,
+    tactics: Option<Tactics>,
+    egos: Vec<Ego>,
+    ids: Vec<String>,
+    watched: Watched<'s>,
+    /// The egos are vehicles of the scenario's flows, taken over as they depart.
+    adopt: bool,
+    clock: Clock,
+    timing: RunTiming,
+    reported: Vec<Option<Reported>>,
+    events: Vec<CollisionEvent>,
+    placements: Vec<Placement>,
+    to_remove: Vec<usize>,
+}
+
+impl<'s> Drive<'s> {
+    /// The drivers' egos, their field and tactics; every driver's weights are checked
+    /// against the risk model before SUMO starts.
+    fn new(spec: &'s RunSpec<'s>, drivers: &[DriverSpec]) -> Result<Self, CosimError> {
+        let clock = Clock::start();
+        let ego = spec.ego;
+        let field = ego_field(ego, spec.drive.clone(), &spec.grid)?;
+        let tactics = Tactics::new(spec)?;
+        let mut egos = Vec::with_capacity(drivers.len());
+        for d in drivers {
+            let weights = Weights::new(d.params.clone()).map_err(|e| CosimError::Driver {
                 id: d.id.clone(),
-                message: format!(
-                    "{} weights for the {} risk model, which takes {} ({})",
-                    d.params.len(),
-                    ego.risk.name(),
-                    field.n_features(),
-                    ego.risk.weight_names().join(",")
-                ),
+                message: e.to_string(),
+            })?;
+            if weights.as_slice().len() != field.n_features() {
+                return Err(CosimError::Driver {
+                    id: d.id.clone(),
+                    message: format!(
+                        "{} weights for the {} risk model, which takes {} ({})",
+                        d.params.len(),
+                        ego.model.risk.name(),
+                        field.n_features(),
+                        ego.model.risk.weight_names().join(",")
+                    ),
+                });
+            }
+            egos.push(Ego {
+                weights,
+                sampler: Sampler::new(d.seed),
+                state: None,
+                seen: None,
+                tracker: tracker(spec),
+                done: false,
+                scene: Scene::new(),
+                place: LanePlace::default(),
+                lane: None,
+                lane_sampler: Sampler::new(mix_seed(d.seed, LANE_STREAM)),
+                changed_at: None,
             });
         }
-        egos.push(Ego {
-            weights,
-            sampler: Sampler::new(d.seed),
-            state: None,
-            tracker: MetricsTracker::new(
-                &course,
-                ego.length,
-                ego.width,
-                dt,
-                (ego.road_left, ego.road_right),
-            )
-            .with_lanes(lanes.to_vec()),
-            done: false,
-            scene: Scene::new(),
-            lane: None,
-            lane_sampler: Sampler::new(mix_seed(d.seed, LANE_STREAM)),
-            changed_at: None,
-        });
+        let ids: Vec<String> = drivers.iter().map(|d| d.id.clone()).collect();
+        let watched = Watched::new(&ids, ego);
+        Ok(Self {
+            spec,
+            field,
+            tactics,
+            egos,
+            watched,
+            adopt: !ego.depart.taken_over.is_empty(),
+            clock,
+            timing: RunTiming::default(),
+            reported: Vec::new(),
+            events: Vec::new(),
+            placements: Vec::with_capacity(ids.len()),
+            to_remove: Vec::new(),
+            ids,
+        })
     }
-    sim.start(&sumo.args()?)?;
-    // Departures count from the run's begin (a warm start's state time, else 0).
-    let begin = sim.time()?;
-    let ids: Vec<String> = drivers.iter().map(|d| d.id.clone()).collect();
-    let depart_speed = ego.depart_speed.unwrap_or(course.target_speed());
-    // Vehicles of the scenario's flows are inserted by SUMO and taken over as they depart.
-    let adopt = !ego.taken_over.is_empty();
-    for (i, id) in ids.iter().enumerate().filter(|_| !adopt) {
-        let (route, depart) = ego.departure(i);
-        sim.add_vehicle(&VehicleSpec {
-            id: id.clone(),
-            route: route.to_owned(),
-            vtype: ego.vtype.clone(),
-            depart: begin + depart,
-            depart_pos: ego.depart_pos,
-            depart_speed,
-            depart_lane: ego.depart_lane,
-            external: true,
-        })?;
+
+    /// Adds the egos to the simulation (unless SUMO inserts them from its flows), departing
+    /// from the run's `begin`, and declares them watched.
+    fn depart(&mut self, sim: &mut dyn TrafficSim, begin: f64) -> Result<(), CosimError> {
+        let ego = self.spec.ego;
+        let depart_speed = ego.depart.speed.unwrap_or(self.spec.measure.target_speed());
+        for (i, id) in self.ids.iter().enumerate().filter(|_| !self.adopt) {
+            let (route, depart) = ego.departure(i);
+            sim.add_vehicle(&VehicleSpec {
+                id: id.clone(),
+                route: route.to_owned(),
+                vtype: ego.depart.vtype.clone(),
+                depart: begin + depart,
+                depart_pos: ego.depart.pos,
+                depart_speed,
+                depart_lane: ego.depart.lane,
+                external: true,
+            })?;
+        }
+        watched_start(sim, ego, &self.ids)
     }
-    watched_start(sim, ego, &ids)?;
-    let mut watched = Watched::new(&ids, ego);
-    let (mut t_sumo, mut t_bridge, mut t_decide, mut t_metrics) = (
-        Duration::ZERO,
-        Duration::ZERO,
-        Duration::ZERO,
-        Duration::ZERO,
-    );
-    let mut reported = Vec::new();
-    let mut events: Vec<CollisionEvent> = Vec::new();
-    let mut placements = Vec::with_capacity(ids.len());
-    let mut to_remove = Vec::new();
-    let mut timing = RunTiming::default();
-    let last_depart = begin + ego.departure(ids.len().saturating_sub(1)).1;
-    let course_len = course.length();
-    let mut step: u64 = 0;
-    loop {
-        timed(&mut t_sumo, || sim.step())?;
-        step += 1;
-        // Perceive: the egos, SUMO's collisions and the whole traffic, in bulk.
-        let t = timed(&mut t_bridge, || -> Result<f64, CosimError> {
-            sim.read_states(&mut reported)?;
-            sim.collisions(&mut events)?;
+
+    /// Perceive: the egos as SUMO reports them, SUMO's collisions and the whole traffic, in
+    /// bulk; an ego seen for the first time takes SUMO's state as its own; each ego's place
+    /// among the lanes and its scene. Returns the simulation time.
+    fn perceive(&mut self, sim: &mut dyn TrafficSim) -> Result<f64, CosimError> {
+        let (reported, events, watched) = (&mut self.reported, &mut self.events, &mut self.watched);
+        let t = timed(&mut self.clock.bridge, || -> Result<f64, CosimError> {
+            sim.read_states(reported)?;
+            sim.collisions(events)?;
             watched.read_traffic(sim)?;
             Ok(sim.time()?)
         })?;
-        // Measure.
         let t_obs = Instant::now();
-        to_remove.clear();
-        for (slot, e) in egos.iter_mut().enumerate() {
+        let length = self.spec.ego.body.length;
+        for (slot, e) in self.egos.iter_mut().enumerate() {
+            e.seen = None;
             if e.done {
                 continue;
             }
-            match reported.get(slot).copied().flatten() {
-                None => {
-                    // Gone from the network without us removing it (SUMO arrived or teleported it).
-                    if e.state.is_some() {
-                        e.done = true;
-                    }
+            let Some(r) = self.reported.get(slot).copied().flatten() else {
+                // Gone from the network without us removing it (SUMO arrived or teleported it).
+                if e.state.is_some() {
+                    e.done = true;
                 }
-                Some(r) => {
-                    let psi_r = angle_to_heading(r.angle);
-                    let (cx, cy) = front_to_centre(r.x, r.y, psi_r, ego.length);
-                    let s = match e.state {
-                        None => {
-                            if adopt {
-                                timed(&mut t_bridge, || sim.take_over(slot))?;
-                            }
-                            let s = State::new(cx, cy, r.speed, psi_r);
-                            e.state = Some(s);
-                            e.lane = tactics
-                                .as_ref()
-                                .map(|tc| LaneState::new(tc.road.nearest_lane(s.x, s.y)));
-                            s
-                        }
-                        Some(s) => {
-                            e.tracker.placement_error(
-                                (cx - s.x).hypot(cy - s.y),
-                                heading_difference(psi_r, s.psi),
-                            );
-                            s
-                        }
-                    };
-                    timing.vehicle_steps += 1;
-                    if let Some(tc) = &tactics {
-                        let keeping = tc.keeping(e, t, s.x, s.y);
-                        e.tracker.set_keeping(keeping);
-                    }
-                    let station = e
-                        .tracker
-                        .observe(&course, t, s.x, s.y, s.psi, s.v, r.on_road);
-                    watched.scene_for(slot, &s, &mut e.scene);
-                    e.tracker.observe_leader(&course, s.x, s.y, s.v, &e.scene);
-                    let dep = e.tracker.depart_time().unwrap_or(t);
-                    // The route's end: the ego is done at the last observation before its front
-                    // bumper reaches the finish line (`finish_margin` before the end) at its
-                    // current speed, and finished, one step later, if it is on the road. It is
-                    // removed before it gets there: SUMO maps no car whose front has passed its
-                    // route's last lane (lane id "", and an emergency stop in its statistics),
-                    // the course has no centre line beyond its end, and a finish line crossed
-                    // between two observations could otherwise be missed.
-                    if station + 0.5 * ego.length + s.v * dt >= course_len - ego.finish_margin {
-                        if e.tracker.on_road_now() {
-                            e.tracker.finish_after_step();
-                        }
-                        e.done = true;
-                        to_remove.push(slot);
-                    } else if t - dep >= ego.max_time {
-                        e.done = true;
-                        to_remove.push(slot);
-                    }
+                continue;
+            };
+            let psi = angle_to_heading(r.angle);
+            let (x, y) = front_to_centre(r.x, r.y, psi, length);
+            let first = e.state.is_none();
+            if first {
+                if self.adopt {
+                    timed(&mut self.clock.bridge, || sim.take_over(slot))?;
+                }
+                e.state = Some(State::new(x, y, r.speed, psi));
+            }
+            e.seen = Some(Sighting {
+                x,
+                y,
+                psi,
+                on_road: r.on_road,
+                first,
+            });
+            let s = e.state.expect("the state was just set");
+            if let Some(tc) = &self.tactics {
+                tc.road.locate(s.x, s.y, &mut e.place);
+                if first {
+                    e.lane = Some(LaneState::new(e.place.lane()));
                 }
             }
+            self.watched.scene_for(slot, &s, &mut e.scene);
         }
-        if !events.is_empty() {
-            let states: Vec<Option<State>> = egos.iter().map(|e| e.state).collect();
-            for (slot, other, kind, impact) in watched.classify_collisions(&events, &states) {
-                egos[slot].tracker.contact(&other, kind, impact, step);
+        self.clock.metrics += t_obs.elapsed();
+        Ok(t)
+    }
+
+    /// Measure: metrics from the exact model state (and how far SUMO put the car from it),
+    /// SUMO's collisions; egos at the route's end or out of time are done and listed for
+    /// removal.
+    fn measure(&mut self, t: f64, step: u64) {
+        let t_obs = Instant::now();
+        let (ego, course) = (self.spec.ego, &*self.spec.measure);
+        let dt = self.spec.sumo.step_length;
+        let course_len = course.length();
+        self.to_remove.clear();
+        for (slot, e) in self.egos.iter_mut().enumerate() {
+            let (false, Some(seen), Some(s)) = (e.done, e.seen, e.state) else {
+                continue;
+            };
+            if !seen.first {
+                e.tracker.placement_error(
+                    (seen.x - s.x).hypot(seen.y - s.y),
+                    heading_difference(seen.psi, s.psi),
+                );
+            }
+            self.timing.vehicle_steps += 1;
+            if self.tactics.is_some() {
+                e.tracker.set_keeping(Tactics::keeping(e, t));
+                e.tracker.set_lane(e.place.lane());
+            }
+            let station = e
+                .tracker
+                .observe(course, t, s.x, s.y, s.psi, s.v, seen.on_road);
+            e.tracker.observe_leader(course, s.x, s.y, s.v, &e.scene);
+            let dep = e.tracker.depart_time().unwrap_or(t);
+            // The route's end: the ego is done at the last observation before its front
+            // bumper reaches the finish line (`finish.margin` before the end) at its current
+            // speed, and finished, one step later, if it is on the road. It is removed before
+            // it gets there: SUMO maps no car whose front has passed its route's last lane
+            // (lane id "", and an emergency stop in its statistics), the course has no centre
+            // line beyond its end, and a finish line crossed between two observations could
+            // otherwise be missed.
+            if station + 0.5 * ego.body.length + s.v * dt >= course_len - ego.finish.margin {
+                if e.tracker.on_road_now() {
+                    e.tracker.finish_after_step();
+                }
+                e.done = true;
+                self.to_remove.push(slot);
+            } else if t - dep >= ego.finish.max_time {
+                e.done = true;
+                self.to_remove.push(slot);
             }
         }
-        t_metrics += t_obs.elapsed();
-        if let Some(h) = hook.as_deref_mut() {
-            let states: Vec<Option<State>> = egos
-                .iter()
-                .map(|e| if e.done { None } else { e.state })
-                .collect();
-            h(t, &states, &reported);
+        if !self.events.is_empty() {
+            let states: Vec<Option<State>> = self.egos.iter().map(|e| e.state).collect();
+            for (slot, other, kind, impact) in
+                self.watched.classify_collisions(&self.events, &states)
+            {
+                self.egos[slot].tracker.contact(&other, kind, impact, step);
+            }
         }
-        timed(&mut t_bridge, || -> Result<(), CosimError> {
-            for &slot in &to_remove {
+        self.clock.metrics += t_obs.elapsed();
+    }
+
+    /// The model state of every ego still driving (`None` for the others), for a hook.
+    fn states(&self) -> Vec<Option<State>> {
+        self.egos
+            .iter()
+            .map(|e| if e.done { None } else { e.state })
+            .collect()
+    }
+
+    /// Removes the egos [`Drive::measure`] found done.
+    fn remove_done(&mut self, sim: &mut dyn TrafficSim) -> Result<(), CosimError> {
+        let to_remove = &self.to_remove;
+        timed(&mut self.clock.bridge, || -> Result<(), CosimError> {
+            for &slot in to_remove {
                 sim.remove(slot)?;
             }
             Ok(())
-        })?;
-        if egos.iter().all(|e| e.done) || t > last_depart + ego.max_time + 10.0 {
-            break;
-        }
-        // Choose lane.
-        if let Some(tc) = tactics.as_mut() {
-            timed(&mut t_decide, || {
-                for e in egos.iter_mut().filter(|e| !e.done) {
-                    tc.choose(e, t, ego.length);
-                }
-            });
-        }
-        // Decide: on the field of the ego's target lane.
-        let controls = grid.controls();
-        let tactics = &tactics;
-        timed(&mut t_decide, || {
+        })
+    }
+
+    /// Choose lane: each ego due for a lane decision takes one.
+    fn choose_lanes(&mut self, t: f64) {
+        let Some(tc) = self.tactics.as_mut() else {
+            return;
+        };
+        let (egos, length) = (&mut self.egos, self.spec.ego.body.length);
+        timed(&mut self.clock.decide, || {
+            for e in egos.iter_mut().filter(|e| !e.done) {
+                tc.choose(e, t, length);
+            }
+        });
+    }
+
+    /// Decide: each ego draws a control from the field of its target lane among what it
+    /// perceives, and propagates its state by one step.
+    fn decide(&mut self) {
+        let Self {
+            spec,
+            field,
+            tactics,
+            egos,
+            clock,
+            ..
+        } = self;
+        let (controls, dt) = (spec.grid.controls(), spec.sumo.step_length);
+        let tactics = tactics.as_ref();
+        timed(&mut clock.decide, || {
             let step = |e: &mut Ego| {
                 if e.done {
                     return;
                 }
                 if let Some(s) = e.state {
-                    let field = match (tactics, e.lane) {
-                        (Some(tc), Some(l)) => &tc.fields[l.target],
-                        _ => &field,
-                    };
+                    let field = tactics.and_then(|tc| tc.field_of(e)).unwrap_or(field);
                     // One workspace per thread, not per ego: it stays in cache.
                     let j = WORKSPACE.with_borrow_mut(|ws| {
                         e.sampler
@@ -649,12 +769,16 @@ pub fn run_riskfield_in_lanes(
                 egos.iter_mut().for_each(step);
             }
         });
-        // Place.
-        placements.clear();
-        for (slot, e) in egos.iter().enumerate() {
+    }
+
+    /// Place: every ego still driving where its model state says (`moveToXY` + `setSpeed`).
+    fn place(&mut self, sim: &mut dyn TrafficSim) -> Result<(), CosimError> {
+        let length = self.spec.ego.body.length;
+        self.placements.clear();
+        for (slot, e) in self.egos.iter().enumerate() {
             if let (false, Some(s)) = (e.done, e.state) {
-                let (fx, fy) = centre_to_front(s.x, s.y, s.psi, ego.length);
-                placements.push(Placement {
+                let (fx, fy) = centre_to_front(s.x, s.y, s.psi, length);
+                self.placements.push(Placement {
                     slot,
                     x: fx,
                     y: fy,
@@ -663,14 +787,74 @@ pub fn run_riskfield_in_lanes(
                 });
             }
         }
-        timed(&mut t_bridge, || sim.place(&placements))?;
+        let placements = &self.placements;
+        timed(&mut self.clock.bridge, || sim.place(placements))?;
+        Ok(())
     }
-    timing.decision_secs = t_decide.as_secs_f64();
-    timing.metrics_secs = t_metrics.as_secs_f64();
-    let metrics = egos.iter().map(|e| e.tracker.metrics()).collect();
-    finish_run(
-        sim, sumo, &ids, timing, metrics, step, t_sumo, t_bridge, t_total,
+}
+
+/// A metrics tracker for one driver of `spec`.
+fn tracker(spec: &RunSpec<'_>) -> MetricsTracker {
+    let ego = spec.ego;
+    MetricsTracker::new(
+        &spec.measure,
+        ego.body.length,
+        ego.body.width,
+        spec.sumo.step_length,
+        (ego.road.left, ego.road.right),
     )
+    .with_lanes(spec.lanes.clone())
+}
+
+/// Runs risk-field drivers on one SUMO run as `spec` says; driver `i` departs as
+/// [`EgoSetup::departure`] says (by default `i * spacing` after the first).
+///
+/// One step is, in order: SUMO's step; **perceive** (the egos' own states, SUMO's
+/// collisions, the whole traffic; each ego's place among the lanes and its scene);
+/// **measure** (metrics from the exact model state, finished egos removed); **choose lane**
+/// (a `path` ego with lane choice decides its target lane, [`riskfield_model::lanes`]);
+/// **decide** (each ego draws a control from its target lane's risk field among what it
+/// perceives and propagates by one step); **place** (moveToXY + setSpeed).
+pub fn run_riskfield(
+    sim: &mut dyn TrafficSim,
+    spec: &RunSpec<'_>,
+    drivers: &[DriverSpec],
+    mut hook: Option<&mut StepHook<'_>>,
+) -> Result<RunOutput, CosimError> {
+    let mut drive = Drive::new(spec, drivers)?;
+    sim.start(&spec.sumo.args()?)?;
+    // Departures count from the run's begin (a warm start's state time, else 0).
+    let begin = sim.time()?;
+    drive.depart(sim, begin)?;
+    let last_depart = begin + spec.ego.departure(drivers.len().saturating_sub(1)).1;
+    let mut step: u64 = 0;
+    loop {
+        timed(&mut drive.clock.sumo, || sim.step())?;
+        step += 1;
+        let t = drive.perceive(sim)?;
+        drive.measure(t, step);
+        if let Some(h) = hook.as_deref_mut() {
+            h(t, &drive.states(), &drive.reported);
+        }
+        drive.remove_done(sim)?;
+        if drive.egos.iter().all(|e| e.done) || t > last_depart + spec.ego.finish.max_time + 10.0 {
+            break;
+        }
+        drive.choose_lanes(t);
+        drive.decide();
+        drive.place(sim)?;
+    }
+    let Drive {
+        mut timing,
+        clock,
+        egos,
+        ids,
+        ..
+    } = drive;
+    timing.decision_secs = clock.decide.as_secs_f64();
+    timing.metrics_secs = clock.metrics.as_secs_f64();
+    let metrics = egos.iter().map(|e| e.tracker.metrics()).collect();
+    finish_run(sim, spec.sumo, &ids, timing, metrics, step, clock)
 }
 
 /// SUMO's built-in drivers, as named on the command line.
@@ -760,37 +944,24 @@ impl std::str::FromStr for BuiltinModel {
     }
 }
 
-/// Runs `n` SUMO-driven vehicles of type `vtype` (departing `ego.spacing` apart) on the ego
-/// route and measures them like egos, from their reported positions.
+/// Runs `n` SUMO-driven vehicles of type `vtype` (departing as the egos of `spec` would) on
+/// the ego route and measures them like egos, from their reported positions, against
+/// `spec.measure` and the lane each is on among `spec.lanes` (an overtaking car changes
+/// lanes).
 pub fn run_builtin(
     sim: &mut dyn TrafficSim,
-    sumo: &SumoSetup,
-    ego: &EgoSetup,
-    course: Arc<Course>,
+    spec: &RunSpec<'_>,
     vtype: &str,
     n: usize,
 ) -> Result<RunOutput, CosimError> {
-    run_builtin_in_lanes(sim, sumo, ego, course, &[], vtype, n)
-}
-
-/// [`run_builtin`] with lane departures measured against the lane each vehicle is on among
-/// the road's `lanes` (see [`run_riskfield_in_lanes`]): an overtaking car changes lanes.
-pub fn run_builtin_in_lanes(
-    sim: &mut dyn TrafficSim,
-    sumo: &SumoSetup,
-    ego: &EgoSetup,
-    course: Arc<Course>,
-    lanes: &[Arc<Course>],
-    vtype: &str,
-    n: usize,
-) -> Result<RunOutput, CosimError> {
-    let t_total = Instant::now();
+    let mut clock = Clock::start();
+    let (sumo, ego, course) = (spec.sumo, spec.ego, &*spec.measure);
     let dt = sumo.step_length;
     sim.start(&sumo.args()?)?;
     // Departures count from the run's begin (a warm start's state time, else 0).
     let begin = sim.time()?;
     let ids: Vec<String> = (0..n).map(|i| format!("{vtype}.{i}")).collect();
-    let depart_speed = ego.depart_speed.unwrap_or(course.target_speed());
+    let depart_speed = ego.depart.speed.unwrap_or(course.target_speed());
     for (i, id) in ids.iter().enumerate() {
         let (route, depart) = ego.departure(i);
         sim.add_vehicle(&VehicleSpec {
@@ -798,9 +969,9 @@ pub fn run_builtin_in_lanes(
             route: route.to_owned(),
             vtype: vtype.to_owned(),
             depart: begin + depart,
-            depart_pos: ego.depart_pos,
+            depart_pos: ego.depart.pos,
             depart_speed,
-            depart_lane: ego.depart_lane,
+            depart_lane: ego.depart.lane,
             external: false,
         })?;
     }
@@ -808,32 +979,21 @@ pub fn run_builtin_in_lanes(
     let mut watched = Watched::new(&ids, ego);
     let mut states: Vec<Option<State>> = vec![None; n];
     let mut scene = Scene::new();
-    let mut trackers: Vec<MetricsTracker> = (0..n)
-        .map(|_| {
-            MetricsTracker::new(
-                &course,
-                ego.length,
-                ego.width,
-                dt,
-                (ego.road_left, ego.road_right),
-            )
-            .with_lanes(lanes.to_vec())
-        })
-        .collect();
+    let mut trackers: Vec<MetricsTracker> = (0..n).map(|_| tracker(spec)).collect();
     let mut seen = vec![false; n];
     let mut done = vec![false; n];
     let mut last_station = vec![0.0f64; n];
-    let (mut t_sumo, mut t_bridge) = (Duration::ZERO, Duration::ZERO);
     let mut reported = Vec::new();
     let mut events = Vec::new();
     let mut timing = RunTiming::default();
     let last_depart = begin + ego.departure(n.saturating_sub(1)).1;
     let course_len = course.length();
+    let (length, margin) = (ego.body.length, ego.finish.margin);
     let mut step = 0u64;
     loop {
-        timed(&mut t_sumo, || sim.step())?;
+        timed(&mut clock.sumo, || sim.step())?;
         step += 1;
-        let t = timed(&mut t_bridge, || -> Result<f64, CosimError> {
+        let t = timed(&mut clock.bridge, || -> Result<f64, CosimError> {
             sim.read_states(&mut reported)?;
             sim.collisions(&mut events)?;
             watched.read_traffic(sim)?;
@@ -847,8 +1007,8 @@ pub fn run_builtin_in_lanes(
                 None => {
                     if seen[i] {
                         // SUMO arrived it at the route's end (or teleported it away).
-                        if last_station[i] + 0.5 * ego.length
-                            >= course_len - ego.finish_margin - 2.0 * course.target_speed() * dt
+                        if last_station[i] + 0.5 * length
+                            >= course_len - margin - 2.0 * course.target_speed() * dt
                         {
                             trackers[i].finish_after_step();
                         }
@@ -859,23 +1019,23 @@ pub fn run_builtin_in_lanes(
                     seen[i] = true;
                     timing.vehicle_steps += 1;
                     let psi = angle_to_heading(r.angle);
-                    let (cx, cy) = front_to_centre(r.x, r.y, psi, ego.length);
+                    let (cx, cy) = front_to_centre(r.x, r.y, psi, length);
                     last_station[i] =
-                        trackers[i].observe(&course, t, cx, cy, psi, r.speed, r.on_road);
+                        trackers[i].observe(course, t, cx, cy, psi, r.speed, r.on_road);
                     let s = State::new(cx, cy, r.speed, psi);
                     states[i] = Some(s);
                     watched.scene_for(i, &s, &mut scene);
-                    trackers[i].observe_leader(&course, cx, cy, r.speed, &scene);
+                    trackers[i].observe_leader(course, cx, cy, r.speed, &scene);
                     let dep = trackers[i].depart_time().unwrap_or(t);
-                    if last_station[i] + 0.5 * ego.length >= course_len - ego.finish_margin
+                    if last_station[i] + 0.5 * length >= course_len - margin
                         && trackers[i].on_road_now()
                     {
                         trackers[i].finish();
                         done[i] = true;
-                        timed(&mut t_bridge, || sim.remove(i))?;
-                    } else if t - dep >= ego.max_time {
+                        timed(&mut clock.bridge, || sim.remove(i))?;
+                    } else if t - dep >= ego.finish.max_time {
                         done[i] = true;
-                        timed(&mut t_bridge, || sim.remove(i))?;
+                        timed(&mut clock.bridge, || sim.remove(i))?;
                     }
                 }
             }
@@ -883,20 +1043,17 @@ pub fn run_builtin_in_lanes(
         for (slot, other, kind, impact) in watched.classify_collisions(&events, &states) {
             trackers[slot].contact(&other, kind, impact, step);
         }
-        if done.iter().all(|&d| d) || t > last_depart + ego.max_time + 10.0 {
+        if done.iter().all(|&d| d) || t > last_depart + ego.finish.max_time + 10.0 {
             break;
         }
     }
     let metrics = trackers.iter().map(|t| t.metrics()).collect();
-    finish_run(
-        sim, sumo, &ids, timing, metrics, step, t_sumo, t_bridge, t_total,
-    )
+    finish_run(sim, sumo, &ids, timing, metrics, step, clock)
 }
 
 /// Closes the simulation, completes the timing and reads SUMO's statistic output and, with the
 /// SSM device on, each watched vehicle's (`ids`, in metrics order) surrogate safety measures:
 /// the common end of both loops.
-#[allow(clippy::too_many_arguments)]
 fn finish_run(
     sim: &mut dyn TrafficSim,
     sumo: &SumoSetup,
@@ -904,20 +1061,18 @@ fn finish_run(
     mut timing: RunTiming,
     mut metrics: Vec<DriverMetrics>,
     steps: u64,
-    mut t_sumo: Duration,
-    t_bridge: Duration,
-    t_total: Instant,
+    mut clock: Clock,
 ) -> Result<RunOutput, CosimError> {
     let inside = sim.take_inside();
     timing.sumo_in_bridge_secs = inside.read + inside.place;
     timing.sumo_in_place_secs = inside.place;
     let t_close = Instant::now();
     sim.close()?;
-    t_sumo += t_close.elapsed();
+    clock.sumo += t_close.elapsed();
     timing.steps = steps;
-    timing.sumo_secs = t_sumo.as_secs_f64();
-    timing.bridge_secs = t_bridge.as_secs_f64();
-    timing.total_secs = t_total.elapsed().as_secs_f64();
+    timing.sumo_secs = clock.sumo.as_secs_f64();
+    timing.bridge_secs = clock.bridge.as_secs_f64();
+    timing.total_secs = clock.start.elapsed().as_secs_f64();
     let statistics = match sumo.statistic_path() {
         Some(p) => Some(read_statistics(&p)?),
         None => None,

@@ -564,73 +564,325 @@ impl std::str::FromStr for ObstacleChoice {
     }
 }
 
-/// How egos (risk-field drivers or SUMO's built-in ones) enter the scenario.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// How egos (risk-field drivers or SUMO's built-in ones) enter the scenario and drive: where
+/// and when they depart ([`Depart`]), their size ([`CarSize`]), their driver model
+/// ([`DriverModel`]), what they perceive ([`PerceptionSetup`]), the paved road ([`RoadExtent`])
+/// and when their run ends ([`Finish`]).
+///
+/// Stored (in `job.json` and `plan.json`) as one flat object, field for field as before the
+/// grouping ([`EgoFile`]), so that old plans resume and a rerun writes the same bytes.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(from = "EgoFile", into = "EgoFile")]
 pub struct EgoSetup {
+    /// Where, when and as what the egos depart.
+    pub depart: Depart,
+    /// The car's size (it must match the vType).
+    pub body: CarSize,
+    /// The driver model.
+    pub model: DriverModel,
+    /// What an ego perceives.
+    pub perception: PerceptionSetup,
+    /// The paved road around the departure lane.
+    pub road: RoadExtent,
+    /// When an ego's drive ends.
+    pub finish: Finish,
+}
+
+/// Where, when and as what the egos of a run depart.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Depart {
     /// Route id of the ego route (the course's route; the only one when `routes` is empty).
     pub route: String,
     /// Routes the egos cycle through (ego `i` takes `routes[i % len]`); empty: `route` only.
-    // Left out when default, so that plans written before the field existed still resume.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub routes: Vec<String>,
     /// Departure time of the first ego (s); ego `i` departs `i * spacing` later.
-    #[serde(default, skip_serializing_if = "is_zero")]
-    pub depart: f64,
+    pub time: f64,
     /// vType id of ego cars.
     pub vtype: String,
-    /// Car length (m); must match the vType.
-    pub length: f64,
-    /// Car width (m); must match the vType.
-    pub width: f64,
     /// Departure position of the front bumper (m along the first lane).
-    pub depart_pos: f64,
+    pub pos: f64,
     /// Departure speed (m/s); `None` is the course's target speed.
-    pub depart_speed: Option<f64>,
+    pub speed: Option<f64>,
     /// Departure lane index (0 = rightmost).
-    pub depart_lane: u32,
+    pub lane: u32,
     /// Seconds between the departures of the egos of one run.
     pub spacing: f64,
+    /// Ego `i` of the run departs as ego `i + first_slot` would (route and time): a driver
+    /// re-driven alone keeps the departure it had among the others, and so meets the same
+    /// traffic.
+    pub first_slot: usize,
+    /// Non-empty: the egos are vehicles of the scenario's own flows, taken over as they
+    /// depart ([`crate::share`]); ego `i` departs at `taken_over[i]` (s), SUMO inserts it.
+    pub taken_over: Vec<f64>,
+}
+
+impl Default for Depart {
+    fn default() -> Self {
+        Self {
+            route: "ego".into(),
+            routes: Vec::new(),
+            time: 0.0,
+            vtype: "ego".into(),
+            pos: 5.0,
+            speed: None,
+            lane: 0,
+            spacing: 3.0,
+            first_slot: 0,
+            taken_over: Vec::new(),
+        }
+    }
+}
+
+impl Depart {
+    /// The routes the egos take, in the order they cycle through them.
+    pub fn route_ids(&self) -> Vec<&str> {
+        if self.routes.is_empty() {
+            vec![self.route.as_str()]
+        } else {
+            self.routes.iter().map(String::as_str).collect()
+        }
+    }
+
+    /// Route and departure time (s) of ego `i` of a run: the routes in turn, departures
+    /// `spacing` apart from `time`.
+    pub fn of(&self, i: usize) -> (&str, f64) {
+        let routes = self.route_ids();
+        let i = i + self.first_slot;
+        if let Some(&t) = self.taken_over.get(i) {
+            return (routes[0], t);
+        }
+        (
+            routes[i % routes.len()],
+            self.time + i as f64 * self.spacing,
+        )
+    }
+}
+
+/// A car's size (m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CarSize {
+    /// Length (m).
+    pub length: f64,
+    /// Width (m).
+    pub width: f64,
+}
+
+impl Default for CarSize {
+    fn default() -> Self {
+        Self {
+            length: 4.5,
+            width: 1.8,
+        }
+    }
+}
+
+/// The egos' driver model: the risk field's kind and shape, and their lane choice.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriverModel {
+    /// The risk model.
+    pub risk: RiskKind,
     /// Preview time `delta_p` (s).
     pub preview: f64,
     /// Obstacle term of the risk field.
     pub obstacle_term: ObstacleChoice,
+    /// Time gap `tau` of the `path` model's road-user term (s).
+    pub time_gap: f64,
+    /// Lane choice of `path` egos on a road of several lanes ([`riskfield_model::lanes`]):
+    /// `None` keeps every ego on its departure lane (the paper's single centre line).
+    pub lane_choice: Option<LaneChoice>,
+}
+
+impl Default for DriverModel {
+    fn default() -> Self {
+        Self {
+            risk: RiskKind::Paper,
+            preview: 1.2,
+            obstacle_term: ObstacleChoice::Paper,
+            time_gap: default_time_gap(),
+            lane_choice: None,
+        }
+    }
+}
+
+/// What an ego perceives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PerceptionSetup {
+    /// Where each step's traffic comes from: SUMO's subscriptions of every vehicle, or its
+    /// context subscriptions around the watched vehicles.
+    pub mode: PerceptionMode,
+    /// How far an ego perceives other vehicles (m).
+    pub radius: f64,
+    /// Whether egos perceive each other (SUMO's own vehicles they always perceive).
+    pub see_egos: bool,
+}
+
+impl Default for PerceptionSetup {
+    fn default() -> Self {
+        Self {
+            mode: PerceptionMode::default(),
+            radius: default_perception_radius(),
+            see_egos: false,
+        }
+    }
+}
+
+/// The paved road's extent around the departure lane's centre line (m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoadExtent {
+    /// Left of the lane centre line (m; two 3 m lanes: 4.5).
+    pub left: f64,
+    /// Right of the lane centre line (m; half the lane: 1.5).
+    pub right: f64,
+}
+
+impl Default for RoadExtent {
+    fn default() -> Self {
+        Self {
+            left: 4.5,
+            right: 1.5,
+        }
+    }
+}
+
+/// When an ego's drive ends.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Finish {
     /// Give up on an ego after this long in the network (s).
     pub max_time: f64,
     /// The course counts as finished when the front bumper is this close to its end (m).
-    pub finish_margin: f64,
-    /// Paved road extent left of the lane centre line (m; two 3 m lanes: 4.5).
-    pub road_left: f64,
-    /// Paved road extent right of the lane centre line (m; half the lane: 1.5).
-    pub road_right: f64,
-    /// The egos' risk model.
-    #[serde(default)]
-    pub risk: RiskKind,
-    /// Time gap `tau` of the `path` model's road-user term (s).
-    #[serde(default = "default_time_gap")]
-    pub time_gap: f64,
-    /// Whether egos perceive each other (SUMO's own vehicles they always perceive).
-    #[serde(default)]
-    pub see_egos: bool,
-    /// How far an ego perceives other vehicles (m).
-    #[serde(default = "default_perception_radius")]
-    pub perception_radius: f64,
-    /// Where each step's traffic comes from: SUMO's subscriptions of every vehicle, or its
-    /// context subscriptions around the watched vehicles.
-    #[serde(default, skip_serializing_if = "PerceptionMode::is_default")]
-    pub perception: PerceptionMode,
-    /// Ego `i` of the run departs as ego `i + first_slot` would (route and time): a driver
-    /// re-driven alone keeps the departure it had among the others, and so meets the same
-    /// traffic.
-    #[serde(default, skip_serializing_if = "is_zero_usize")]
-    pub first_slot: usize,
-    /// Non-empty: the egos are vehicles of the scenario's own flows, taken over as they
-    /// depart ([`crate::share`]); ego `i` departs at `taken_over[i]` (s), SUMO inserts it.
+    pub margin: f64,
+}
+
+impl Default for Finish {
+    fn default() -> Self {
+        Self {
+            max_time: 600.0,
+            margin: 1.0,
+        }
+    }
+}
+
+/// [`EgoSetup`] as stored: one flat object whose fields keep their names and order from before
+/// the grouping (a batch folder's `plan.json` is compared byte for byte on resume).
+#[derive(Serialize, Deserialize)]
+struct EgoFile {
+    route: String,
+    // Left out when default, so that plans written before the field existed still resume.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub taken_over: Vec<f64>,
-    /// Lane choice of `path` egos on a road of several lanes ([`riskfield_model::lanes`]):
-    /// `None` keeps every ego on its departure lane (the paper's single centre line).
+    routes: Vec<String>,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    depart: f64,
+    vtype: String,
+    length: f64,
+    width: f64,
+    depart_pos: f64,
+    depart_speed: Option<f64>,
+    depart_lane: u32,
+    spacing: f64,
+    preview: f64,
+    obstacle_term: ObstacleChoice,
+    max_time: f64,
+    finish_margin: f64,
+    road_left: f64,
+    road_right: f64,
+    #[serde(default)]
+    risk: RiskKind,
+    #[serde(default = "default_time_gap")]
+    time_gap: f64,
+    #[serde(default)]
+    see_egos: bool,
+    #[serde(default = "default_perception_radius")]
+    perception_radius: f64,
+    #[serde(default, skip_serializing_if = "PerceptionMode::is_default")]
+    perception: PerceptionMode,
+    #[serde(default, skip_serializing_if = "is_zero_usize")]
+    first_slot: usize,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    taken_over: Vec<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub lane_choice: Option<LaneChoice>,
+    lane_choice: Option<LaneChoice>,
+}
+
+impl From<EgoFile> for EgoSetup {
+    fn from(f: EgoFile) -> Self {
+        Self {
+            depart: Depart {
+                route: f.route,
+                routes: f.routes,
+                time: f.depart,
+                vtype: f.vtype,
+                pos: f.depart_pos,
+                speed: f.depart_speed,
+                lane: f.depart_lane,
+                spacing: f.spacing,
+                first_slot: f.first_slot,
+                taken_over: f.taken_over,
+            },
+            body: CarSize {
+                length: f.length,
+                width: f.width,
+            },
+            model: DriverModel {
+                risk: f.risk,
+                preview: f.preview,
+                obstacle_term: f.obstacle_term,
+                time_gap: f.time_gap,
+                lane_choice: f.lane_choice,
+            },
+            perception: PerceptionSetup {
+                mode: f.perception,
+                radius: f.perception_radius,
+                see_egos: f.see_egos,
+            },
+            road: RoadExtent {
+                left: f.road_left,
+                right: f.road_right,
+            },
+            finish: Finish {
+                max_time: f.max_time,
+                margin: f.finish_margin,
+            },
+        }
+    }
+}
+
+impl From<EgoSetup> for EgoFile {
+    fn from(e: EgoSetup) -> Self {
+        let EgoSetup {
+            depart: d,
+            body,
+            model,
+            perception,
+            road,
+            finish,
+        } = e;
+        Self {
+            route: d.route,
+            routes: d.routes,
+            depart: d.time,
+            vtype: d.vtype,
+            length: body.length,
+            width: body.width,
+            depart_pos: d.pos,
+            depart_speed: d.speed,
+            depart_lane: d.lane,
+            spacing: d.spacing,
+            preview: model.preview,
+            obstacle_term: model.obstacle_term,
+            max_time: finish.max_time,
+            finish_margin: finish.margin,
+            road_left: road.left,
+            road_right: road.right,
+            risk: model.risk,
+            time_gap: model.time_gap,
+            see_egos: perception.see_egos,
+            perception_radius: perception.radius,
+            perception: perception.mode,
+            first_slot: d.first_slot,
+            taken_over: d.taken_over,
+            lane_choice: model.lane_choice,
+        }
+    }
 }
 
 fn is_zero_usize(x: &usize) -> bool {
@@ -649,9 +901,9 @@ impl EgoSetup {
     /// The `path` model's shape for these egos.
     pub fn path_risk(&self) -> PathRisk {
         PathRisk {
-            length: self.length,
-            width: self.width,
-            time_gap: self.time_gap,
+            length: self.body.length,
+            width: self.body.width,
+            time_gap: self.model.time_gap,
             edges: self.road_edges(0.0),
             ..PathRisk::default()
         }
@@ -660,74 +912,28 @@ impl EgoSetup {
     /// The paved road's extent left and right of a centre line `offset` m left of the
     /// departure lane's (`None` when that line lies off the road).
     pub fn road_edges(&self, offset: f64) -> Option<(f64, f64)> {
-        let (l, r) = (self.road_left - offset, self.road_right + offset);
+        let (l, r) = (self.road.left - offset, self.road.right + offset);
         (l > 0.0 && r > 0.0 && l.is_finite() && r.is_finite()).then_some((l, r))
     }
 
     /// Number of weights a driver needs under the egos' risk model.
     pub fn weight_count(&self) -> usize {
-        self.risk.weight_names().len()
+        self.model.risk.weight_names().len()
     }
-}
 
-impl Default for EgoSetup {
-    fn default() -> Self {
-        Self {
-            route: "ego".into(),
-            routes: Vec::new(),
-            depart: 0.0,
-            vtype: "ego".into(),
-            length: 4.5,
-            width: 1.8,
-            depart_pos: 5.0,
-            depart_speed: None,
-            depart_lane: 0,
-            spacing: 3.0,
-            preview: 1.2,
-            obstacle_term: ObstacleChoice::Paper,
-            max_time: 600.0,
-            finish_margin: 1.0,
-            road_left: 4.5,
-            road_right: 1.5,
-            risk: RiskKind::Paper,
-            time_gap: default_time_gap(),
-            see_egos: false,
-            perception_radius: default_perception_radius(),
-            perception: PerceptionMode::default(),
-            first_slot: 0,
-            taken_over: Vec::new(),
-            lane_choice: None,
-        }
+    /// The routes the egos take, in the order they cycle through them.
+    pub fn route_ids(&self) -> Vec<&str> {
+        self.depart.route_ids()
+    }
+
+    /// Route and departure time (s) of ego `i` of a run ([`Depart::of`]).
+    pub fn departure(&self, i: usize) -> (&str, f64) {
+        self.depart.of(i)
     }
 }
 
 fn is_zero(x: &f64) -> bool {
     *x == 0.0
-}
-
-impl EgoSetup {
-    /// The routes the egos take, in the order they cycle through them.
-    pub fn route_ids(&self) -> Vec<&str> {
-        if self.routes.is_empty() {
-            vec![self.route.as_str()]
-        } else {
-            self.routes.iter().map(String::as_str).collect()
-        }
-    }
-
-    /// Route and departure time (s) of ego `i` of a run: the routes in turn, departures
-    /// `spacing` apart from `depart`.
-    pub fn departure(&self, i: usize) -> (&str, f64) {
-        let routes = self.route_ids();
-        let i = i + self.first_slot;
-        if let Some(&t) = self.taken_over.get(i) {
-            return (routes[0], t);
-        }
-        (
-            routes[i % routes.len()],
-            self.depart + i as f64 * self.spacing,
-        )
-    }
 }
 
 /// One risk-field driver: its weights (A..E, or A..F under `path`) and its own random stream.
@@ -951,16 +1157,13 @@ mod tests {
 
     #[test]
     fn egos_cycle_through_the_routes_spacing_apart() {
-        let mut e = EgoSetup {
-            depart: 7.0,
-            spacing: 2.5,
-            ..EgoSetup::default()
-        };
+        let mut e = EgoSetup::default();
+        (e.depart.time, e.depart.spacing) = (7.0, 2.5);
         assert_eq!(
             (e.departure(0), e.departure(3)),
             (("ego", 7.0), ("ego", 14.5))
         );
-        e.routes = vec!["a".into(), "b".into(), "c".into()];
+        e.depart.routes = vec!["a".into(), "b".into(), "c".into()];
         let d: Vec<(&str, f64)> = (0..5).map(|i| e.departure(i)).collect();
         assert_eq!(
             d,
@@ -988,12 +1191,90 @@ mod tests {
         let e2: EgoSetup = serde_json::from_value(serde_json::to_value(&e).unwrap()).unwrap();
         assert_eq!(e2, e);
         // A later slot departs as that slot of the full run would.
-        let later = EgoSetup {
-            first_slot: 3,
-            ..e.clone()
-        };
+        let mut later = e.clone();
+        later.depart.first_slot = 3;
         assert_eq!(later.departure(0), e.departure(3));
         assert_eq!(later.departure(1), e.departure(4));
+    }
+
+    /// An ego as a `plan.json` stored it before the grouping (flat, `riskfield population`
+    /// on night-course-traffic) reads into the groups and writes back byte for byte.
+    #[test]
+    fn a_flat_ego_of_an_old_plan_reads_and_writes_back_the_same_bytes() {
+        let old = r#"{
+  "route": "ego",
+  "routes": [
+    "ego",
+    "ego2"
+  ],
+  "depart": 12.0,
+  "vtype": "ego",
+  "length": 4.5,
+  "width": 1.8,
+  "depart_pos": 5.0,
+  "depart_speed": null,
+  "depart_lane": 1,
+  "spacing": 20.0,
+  "preview": 1.2,
+  "obstacle_term": "paper",
+  "max_time": 120.0,
+  "finish_margin": 1.0,
+  "road_left": 4.5,
+  "road_right": 1.5,
+  "risk": "path",
+  "time_gap": 1.0,
+  "see_egos": false,
+  "perception_radius": 200.0,
+  "first_slot": 2,
+  "lane_choice": {
+    "weights": [
+      20.0,
+      1.0,
+      2.0,
+      4.0,
+      3.0
+    ],
+    "horizon": 10.0,
+    "b_safe": 4.0,
+    "interval": 1.0,
+    "time_gap": 1.0,
+    "standstill": 2.0,
+    "decel": 2.0,
+    "accel": 1.5
+  }
+}"#;
+        let e: EgoSetup = serde_json::from_str(old).unwrap();
+        assert_eq!(
+            (
+                e.depart.time,
+                e.depart.lane,
+                e.depart.spacing,
+                e.depart.first_slot
+            ),
+            (12.0, 1, 20.0, 2)
+        );
+        assert_eq!(e.depart.routes, ["ego", "ego2"]);
+        assert_eq!((e.body.length, e.body.width), (4.5, 1.8));
+        assert_eq!((e.model.risk, e.model.preview), (RiskKind::Path, 1.2));
+        assert_eq!(e.model.lane_choice, Some(LaneChoice::default()));
+        assert_eq!((e.finish.max_time, e.finish.margin), (120.0, 1.0));
+        assert_eq!((e.road.left, e.road.right), (4.5, 1.5));
+        assert_eq!(e.perception.radius, 200.0);
+        assert_eq!(serde_json::to_string_pretty(&e).unwrap(), old);
+        // Fields written by older versions still default.
+        let mut v: serde_json::Value = serde_json::from_str(old).unwrap();
+        for k in [
+            "risk",
+            "time_gap",
+            "see_egos",
+            "perception_radius",
+            "lane_choice",
+        ] {
+            v.as_object_mut().unwrap().remove(k);
+        }
+        let e: EgoSetup = serde_json::from_value(v).unwrap();
+        assert_eq!(e.model.risk, RiskKind::Paper);
+        assert_eq!(e.perception, PerceptionSetup::default());
     }
 
     #[test]

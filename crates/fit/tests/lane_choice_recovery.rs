@@ -58,7 +58,13 @@ fn decisions(choice: &LaneChoice, n: usize, seed: u64) -> (Dataset, usize) {
             scene.push_user(body).unwrap();
         }
         let v_des = rng.gen_range(15.0..33.0);
-        r.options(choice, &me, 4.5, lane, &scene, v_des, &mut options);
+        let car = riskfield_model::LaneCar {
+            state: me,
+            length: 4.5,
+            target: lane,
+            v_des,
+        };
+        r.options(choice, &car, &scene, &mut options);
         if options.len() < 2 {
             continue;
         }

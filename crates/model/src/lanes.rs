@@ -145,6 +145,22 @@ impl LaneChoice {
     }
 }
 
+/// The car a lane decision is for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LaneCar {
+    /// Its state.
+    pub state: State,
+    /// Its length (m).
+    pub length: f64,
+    /// Its target lane (index into the [`Road`]).
+    pub target: usize,
+    /// The speed it wishes to drive at (m/s).
+    pub v_des: f64,
+}
+
+/// The nearest body ahead or behind in a lane: gap (m) and speed along the lane (m/s).
+type Neighbour = Option<(f64, f64)>;
+
 /// One option of a lane decision.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LaneOption {
@@ -224,20 +240,22 @@ impl Road {
         self.at(k, x, y).lateral.abs() < 0.5 * self.lanes[k].lane_width()
     }
 
-    /// The options of a decision for a `length`-long car at `state` whose target is lane
-    /// `current`, among `scene`, wishing to drive at `v_des`: keeping `current` always, a
+    /// The options of a decision for `car` among `scene`: keeping its target lane always, a
     /// neighbouring lane when it is safe (see the module docs). `out` is cleared first; keep
     /// is its first entry.
     pub fn options(
         &self,
         choice: &LaneChoice,
-        state: &State,
-        length: f64,
-        current: usize,
+        car: &LaneCar,
         scene: &Scene,
-        v_des: f64,
         out: &mut Vec<LaneOption>,
     ) {
+        let LaneCar {
+            state,
+            length,
+            target: current,
+            v_des,
+        } = *car;
         out.clear();
         let current = current.min(self.lanes.len() - 1);
         let v = state.v.max(0.0);
@@ -253,7 +271,7 @@ impl Road {
             let me = self.at(lane, state.x, state.y);
             let half_w = 0.5 * self.lanes[lane].lane_width();
             // The nearest body ahead and behind in this lane (gap, speed along the lane).
-            let (mut lead, mut follow): (Option<(f64, f64)>, Option<(f64, f64)>) = (None, None);
+            let (mut lead, mut follow): (Neighbour, Neighbour) = (None, None);
             let mut blocked = false;
             for b in scene.users().iter().chain(scene.obstacles()) {
                 let at = self.at(lane, b.x, b.y);
@@ -326,18 +344,56 @@ impl Road {
     /// Chooses among `options` with probability proportional to `exp(-energy)`, `u` a uniform
     /// number in [0, 1) (inverse CDF in the options' order). Returns the chosen lane.
     pub fn choose(choice: &LaneChoice, options: &[LaneOption], u: f64) -> usize {
-        let e: Vec<f64> = options.iter().map(|o| choice.energy(&o.features)).collect();
-        let lo = e.iter().copied().fold(f64::INFINITY, f64::min);
-        let p: Vec<f64> = e.iter().map(|&x| libm::exp(lo - x)).collect();
-        let target = u * p.iter().sum::<f64>();
+        // No buffer: the energies are recomputed (five products each) rather than stored.
+        let energy = |o: &LaneOption| choice.energy(&o.features);
+        let lo = options.iter().map(energy).fold(f64::INFINITY, f64::min);
+        let weight = |o: &LaneOption| libm::exp(lo - energy(o));
+        let target = u * options.iter().map(weight).sum::<f64>();
         let mut acc = 0.0;
-        for (o, &pi) in options.iter().zip(&p) {
-            acc += pi;
+        for o in options {
+            acc += weight(o);
             if acc > target {
                 return o.lane;
             }
         }
         options.last().map_or(0, |o| o.lane)
+    }
+
+    /// Finds where a car's centre `(x, y)` is among the lanes, into `out`: one look-up per
+    /// lane, shared by the lane decision ([`LaneState::due`]), the lane keeping and the
+    /// metrics of a step.
+    pub fn locate(&self, x: f64, y: f64, out: &mut LanePlace) {
+        out.inside.clear();
+        let mut best = (0, f64::INFINITY);
+        for (k, lane) in self.lanes.iter().enumerate() {
+            let n = lane.nearest(x, y);
+            if n.distance < best.1 {
+                best = (k, n.distance);
+            }
+            out.inside.push(n.lateral.abs() < 0.5 * lane.lane_width());
+        }
+        out.nearest = best.0;
+    }
+}
+
+/// Where a car's centre is among the lanes of a [`Road`] ([`Road::locate`]): the lane it is
+/// on (the nearest centre line, as [`Road::nearest_lane`]) and which lanes' strips hold it
+/// (as [`Road::inside`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LanePlace {
+    nearest: usize,
+    inside: Vec<bool>,
+}
+
+impl LanePlace {
+    /// The lane whose centre line is nearest.
+    pub fn lane(&self) -> usize {
+        self.nearest
+    }
+
+    /// Whether the centre lies inside the strip of lane `k`.
+    pub fn inside(&self, k: usize) -> bool {
+        self.inside.get(k).copied().unwrap_or(false)
     }
 }
 
@@ -375,10 +431,10 @@ impl LaneState {
         }
     }
 
-    /// Whether a decision is due at time `t` for a car at `(x, y)`: its centre is inside the
+    /// Whether a decision is due at time `t` for a car at `place`: its centre is inside the
     /// target lane and [`LaneChoice::interval`] has passed since the last decision.
-    pub fn due(&self, choice: &LaneChoice, road: &Road, t: f64, x: f64, y: f64) -> bool {
-        self.last.is_none_or(|l| t - l >= choice.interval - 1e-9) && road.inside(self.target, x, y)
+    pub fn due(&self, choice: &LaneChoice, t: f64, place: &LanePlace) -> bool {
+        self.last.is_none_or(|l| t - l >= choice.interval - 1e-9) && place.inside(self.target)
     }
 }
 
@@ -410,15 +466,13 @@ mod tests {
 
     fn opts(road: &Road, me: State, current: usize, scene: &Scene) -> Vec<LaneOption> {
         let mut out = Vec::new();
-        road.options(
-            &LaneChoice::default(),
-            &me,
-            4.5,
-            current,
-            scene,
-            20.0,
-            &mut out,
-        );
+        let car = LaneCar {
+            state: me,
+            length: 4.5,
+            target: current,
+            v_des: 20.0,
+        };
+        road.options(&LaneChoice::default(), &car, scene, &mut out);
         out
     }
 
@@ -499,11 +553,25 @@ mod tests {
         let r = road(2);
         let c = LaneChoice::default();
         let mut st = LaneState::new(1);
-        assert!(!st.due(&c, &r, 0.0, 100.0, 0.0), "centre still in lane 0");
-        assert!(st.due(&c, &r, 0.0, 100.0, 2.5));
+        let at = |x: f64, y: f64| {
+            let mut p = LanePlace::default();
+            r.locate(x, y, &mut p);
+            assert_eq!(p.lane(), r.nearest_lane(x, y));
+            assert_eq!(
+                (p.inside(0), p.inside(1)),
+                (r.inside(0, x, y), r.inside(1, x, y))
+            );
+            p
+        };
+        assert!(!st.due(&c, 0.0, &at(100.0, 0.0)), "centre still in lane 0");
+        assert!(st.due(&c, 0.0, &at(100.0, 2.5)));
         st.last = Some(0.0);
-        assert!(!st.due(&c, &r, 0.5, 100.0, 3.0));
-        assert!(st.due(&c, &r, 1.0, 100.0, 3.0));
+        assert!(!st.due(&c, 0.5, &at(100.0, 3.0)));
+        assert!(st.due(&c, 1.0, &at(100.0, 3.0)));
+        assert!(
+            !at(100.0, 7.0).inside(1) && at(100.0, 7.0).lane() == 1,
+            "beyond the road"
+        );
     }
 
     #[test]

@@ -82,7 +82,9 @@ pub use features::{
     FEATURE_NAMES, PAPER_FEATURES,
 };
 pub use grid::{Axis, ControlGrid};
-pub use lanes::{LaneChoice, LaneOption, LaneState, Road, LANE_FEATURES, LANE_FEATURE_NAMES};
+pub use lanes::{
+    LaneCar, LaneChoice, LaneOption, LanePlace, LaneState, Road, LANE_FEATURES, LANE_FEATURE_NAMES,
+};
 pub use log::{read_log, read_log_from, write_log, LogRow};
 pub use params::{RiskParams, PARAM_NAMES};
 pub use path::{PathRisk, PATH_FEATURES, PATH_FEATURE_NAMES};

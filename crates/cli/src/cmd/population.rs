@@ -151,7 +151,9 @@ fn make_plan(s: &Spec) -> Result<(PathBuf, Vec<Job>)> {
 
 /// `OUT/drivers.csv`: the drivers of these jobs (id, weights, seed).
 fn write_drivers_csv(out: &Path, jobs: &[Job]) -> Result<()> {
-    let names = jobs.first().map_or(&[][..], |j| j.ego.risk.weight_names());
+    let names = jobs
+        .first()
+        .map_or(&[][..], |j| j.ego.model.risk.weight_names());
     let mut csv = format!("id,{},seed\n", names.join(","));
     for d in jobs.iter().flat_map(|j| &j.drivers) {
         let w: Vec<String> = d.params.iter().map(|x| format!("{x:?}")).collect();

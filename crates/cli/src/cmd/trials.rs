@@ -269,15 +269,14 @@ fn sumo_trials(
         ObstacleTermArg::Paper => ObstacleChoice::Paper,
         ObstacleTermArg::Footprint => ObstacleChoice::Footprint,
     };
-    let ego = EgoSetup {
+    let mut ego = EgoSetup::default();
+    ego.body = riskfield_cosim::CarSize {
         length: opts.car_length,
         width: opts.car_width,
-        spacing: 10.0,
-        preview: a.preview,
-        obstacle_term: choice,
-        max_time: 600.0,
-        ..EgoSetup::default()
     };
+    ego.depart.spacing = 10.0;
+    (ego.model.preview, ego.model.obstacle_term) = (a.preview, choice);
+    ego.finish.max_time = 600.0;
     let job = Job {
         run: "trials".into(),
         driving: driving.clone(),

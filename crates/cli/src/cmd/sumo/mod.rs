@@ -30,7 +30,8 @@ use riskfield_cosim::catalog::{where_defined, Catalog};
 use riskfield_cosim::population::{read_param_rows, ParamRow, Population};
 use riskfield_cosim::setup::{config_value, mix_seed, CollisionAction, Lateral};
 use riskfield_cosim::{
-    BuiltinModel, DriverSpec, EgoSetup, ObstacleChoice, PerceptionMode, RunTiming, SumoSetup,
+    BuiltinModel, CarSize, Depart, DriverModel, DriverSpec, EgoSetup, Finish, ObstacleChoice,
+    PerceptionMode, PerceptionSetup, RoadExtent, RunTiming, SumoSetup,
 };
 use riskfield_model::{LaneChoice, RiskKind, Weights};
 use riskfield_scenario::export::DEFAULT_TARGET_SPEED;
@@ -263,7 +264,7 @@ impl BatchArgs {
     /// The ego routes: `--route`, or `ego`.
     pub fn route_ids(&self) -> Vec<String> {
         if self.routes.is_empty() {
-            vec![EgoSetup::default().route]
+            vec![EgoSetup::default().depart.route]
         } else {
             self.routes.clone()
         }
@@ -531,27 +532,41 @@ fn check_scenario(b: &BatchArgs, cfg: &Path) -> Result<(f64, f64)> {
 fn ego_setup(b: &BatchArgs, p: &Prepared, term: ObstacleChoice) -> EgoSetup {
     let routes = b.route_ids();
     EgoSetup {
-        route: routes[0].clone(),
-        routes: if routes.len() > 1 { routes } else { Vec::new() },
-        vtype: b.vtype.clone(),
-        depart: b.depart,
-        depart_lane: b.depart_lane,
-        depart_pos: b.depart_pos,
-        road_left: p.road.0,
-        road_right: p.road.1,
-        length: p.size.0,
-        width: p.size.1,
-        spacing: b.spacing,
-        preview: b.preview,
-        obstacle_term: term,
-        max_time: b.max_time,
-        risk: b.risk.kind(),
-        time_gap: b.time_gap,
-        see_egos: b.interact,
-        perception: b.perception,
-        lane_choice: (b.lane_choice == Switch::On && b.risk.kind() == RiskKind::Path)
-            .then(LaneChoice::default),
-        ..EgoSetup::default()
+        depart: Depart {
+            route: routes[0].clone(),
+            routes: if routes.len() > 1 { routes } else { Vec::new() },
+            vtype: b.vtype.clone(),
+            time: b.depart,
+            lane: b.depart_lane,
+            pos: b.depart_pos,
+            spacing: b.spacing,
+            ..Depart::default()
+        },
+        body: CarSize {
+            length: p.size.0,
+            width: p.size.1,
+        },
+        model: DriverModel {
+            risk: b.risk.kind(),
+            preview: b.preview,
+            obstacle_term: term,
+            time_gap: b.time_gap,
+            lane_choice: (b.lane_choice == Switch::On && b.risk.kind() == RiskKind::Path)
+                .then(LaneChoice::default),
+        },
+        perception: PerceptionSetup {
+            mode: b.perception,
+            see_egos: b.interact,
+            ..PerceptionSetup::default()
+        },
+        road: RoadExtent {
+            left: p.road.0,
+            right: p.road.1,
+        },
+        finish: Finish {
+            max_time: b.max_time,
+            ..Finish::default()
+        },
     }
 }
 

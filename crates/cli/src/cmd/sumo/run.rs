@@ -125,7 +125,7 @@ pub(super) fn run_cmd(a: RunArgs) -> Result<()> {
         b.egos_per_run = Some(drivers.len() as u64);
         let mut jobs = plan(&b, &p, Driving::Riskfield, term, &drivers);
         for j in &mut jobs {
-            j.ego.taken_over = picked.iter().map(|v| v.depart).collect();
+            j.ego.depart.taken_over = picked.iter().map(|v| v.depart).collect();
             j.sumo.gui = a.gui;
         }
         execute(&p.out, &jobs, a.batch.jobs, "sumo run")?;
