@@ -162,13 +162,15 @@ fn place_in_worlds(jobs: &mut [Job], per_run: usize, seed: u64) {
         let first = r * per_run;
         j.sumo.seed =
             riskfield_cosim::setup::mix_seed(seed, (first / world) as u64) % 1_000_000_007;
-        j.ego.first_slot = first % world;
+        j.ego.depart.first_slot = first % world;
     }
 }
 
 /// `OUT/drivers.csv`: the drivers of these jobs (id, weights, seed).
 fn write_drivers_csv(out: &Path, jobs: &[Job]) -> Result<()> {
-    let names = jobs.first().map_or(&[][..], |j| j.ego.risk.weight_names());
+    let names = jobs
+        .first()
+        .map_or(&[][..], |j| j.ego.model.risk.weight_names());
     let mut csv = format!("id,{},seed\n", names.join(","));
     for d in jobs.iter().flat_map(|j| &j.drivers) {
         let w: Vec<String> = d.params.iter().map(|x| format!("{x:?}")).collect();
