@@ -18,3 +18,9 @@ bash scripts/python-setup.sh
 .venv/bin/python -m pytest -q python/tests
 # The Ray launcher on a local Ray cluster (its own venv, .venv-ray/).
 bash scripts/test-ray.sh
+# clippy-clean, every target of every crate (the Python extension shares the root's target
+# folder as scripts/python-setup.sh does; the fuzz targets build without the fuzzer's
+# instrumentation here).
+cargo clippy --workspace --all-targets --quiet -- -D warnings
+(cd python && CARGO_TARGET_DIR=../target cargo clippy --all-targets --quiet -- -D warnings)
+(cd fuzz && CARGO_TARGET_DIR=../target/fuzz cargo clippy --all-targets --quiet -- -D warnings)
