@@ -102,6 +102,8 @@ fn a_paper_ego_drives_into_the_same_leader() {
     let rear: u32 = r["collisions_vehicle_rear_end"].parse().unwrap();
     assert!(rear >= 1, "no rear-end collision recorded: {r:?}");
     assert_eq!(r["collisions_obstacle"], "0");
+    // Driving on through the leader (SUMO's `warn`) is no overtake.
+    assert_eq!(r["overtakes"], "0", "{r:?}");
     // SUMO names the ego the collider: a collision it caused.
     let caused: u32 = r["collisions_caused"].parse().unwrap();
     assert!(caused >= 1, "{r:?}");

@@ -42,8 +42,9 @@
 //! - Overtakes: SUMO-driven vehicles (not egos, not vehicles halted by a stop) on the paved
 //!   road, heading the car's way, within 60 m of it, that were seen wholly ahead of the car
 //!   (rear beyond its front, along the course), then wholly behind it (front behind its
-//!   rear), with the car faster than the vehicle at the step their centres' stations crossed;
-//!   each vehicle counts once.
+//!   rear), with the car faster than the vehicle and beside it (no lateral overlap: not
+//!   driving through it) at the step their centres' stations crossed; each vehicle counts
+//!   once.
 //! - Hardest braking forced on a follower: each step, of the nearest SUMO-driven vehicle
 //!   behind the car within 60 m that overlaps the car's lateral extent, and of the nearest
 //!   whose centre lies in the car's target lane (while that is not the lane it is on), the
@@ -296,7 +297,7 @@ struct Passing {
     was_ahead: bool,
     /// Sign of the station difference (other - car) at the last observation.
     ahead_of_centre: bool,
-    /// The car was faster at the last crossing of the centres.
+    /// The car was faster at the last crossing of the centres, and beside it.
     faster_at_cross: bool,
     /// Already counted.
     counted: bool,
@@ -703,7 +704,10 @@ impl MetricsTracker {
             let p = self.passing.entry(o.handle).or_default();
             let ahead = ds > 0.0;
             if p.ahead_of_centre && !ahead {
-                p.faster_at_cross = me.v > b.v;
+                // Passed beside it, not through it (under `--collision.action warn` a car
+                // that runs into another drives on through it).
+                let beside = (n.lateral - near.lateral).abs() >= 0.5 * (self.width + b.width);
+                p.faster_at_cross = me.v > b.v && beside;
             }
             p.ahead_of_centre = ahead;
             if ds > half {
@@ -743,7 +747,7 @@ impl MetricsTracker {
     /// Also counts the step as a standstill when the car is below 0.5 m/s without a stopped
     /// body within 20 m ahead in its lane.
     pub fn observe_leader(&mut self, course: &Course, x: f64, y: f64, v: f64, scene: &Scene) {
-        if v >= 1.0 || v < 0.5 {
+        if !(0.5..1.0).contains(&v) {
             let me = course.nearest(x, y);
             let (mut best, mut best_v) = (f64::INFINITY, 0.0);
             for b in scene.users().iter().chain(scene.obstacles()) {
@@ -1126,6 +1130,24 @@ mod tests {
         assert_eq!(r.overtakes, 1, "{r:?}");
         // Nobody behind in its lane or band: the slow car ends behind in the other lane.
         assert_eq!(r.max_follower_decel, None);
+    }
+
+    #[test]
+    fn driving_through_a_car_is_no_overtake() {
+        let c = straight();
+        let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1, (4.5, 1.5));
+        for k in 0..120 {
+            let t = k as f64 * 0.1;
+            let x = 10.0 + 20.0 * t;
+            m.observe(&c, t, x, 0.0, 0.0, 20.0, true);
+            let near = [Neighbour {
+                handle: 7,
+                body: car(40.0 + 10.0 * t, 0.3, 0.0, 10.0),
+                dv: 0.0,
+            }];
+            m.observe_traffic(&c, &car(x, 0.0, 0.0, 20.0), &near);
+        }
+        assert_eq!(m.metrics().overtakes, 0);
     }
 
     #[test]
