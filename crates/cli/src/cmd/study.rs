@@ -384,7 +384,7 @@ pub fn run(a: Args) -> Result<()> {
                 dir.display()
             );
         }
-        let sec = riskfield_study::real::study_section(&files, a.seed, &out)?;
+        let sec = riskfield_study::real::study_section(&files, a.seed, out)?;
         write_file(&out.join("real-drivers.md"), &sec.markdown)?;
         real = Some(sec);
         stages.push((
@@ -623,7 +623,7 @@ fn traffic_compare(a: &Args, scenario: &Path, out: &Path) -> Result<String> {
         let b = BatchArgs {
             out: dir.clone(),
             risk,
-            interact: true,
+            blind_egos: false,
             ..base.clone()
         };
         let jobs = plan(&b, &p, driving, ObstacleChoice::Paper, &drivers);
