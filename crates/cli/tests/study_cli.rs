@@ -169,6 +169,8 @@ fn a_small_study_gives_the_same_numbers_twice() {
                 "2",
                 "--idm-replicates",
                 "1",
+                "--realism-rollouts",
+                "2",
                 "--seed",
                 "5",
                 "--out",
@@ -191,6 +193,8 @@ fn a_small_study_gives_the_same_numbers_twice() {
         "traffic/traffic.md",
         "idm/idm.md",
         "real-drivers.md",
+        "realism/summary.csv",
+        "realism/scores.csv",
     ] {
         assert_eq!(
             read(a.join(f)),
@@ -215,6 +219,9 @@ fn a_small_study_gives_the_same_numbers_twice() {
         "### IDM as a second data source",
         "## Real drivers: NGSIM vehicles in CommonRoad scenarios",
         "Where the model does worse than the baseline",
+        "## Realism: every model against the recorded drivers",
+        "realism/fig/rollouts-riskfield-path.png",
+        "| riskfield-path |",
     ] {
         assert!(report.contains(s), "report lacks {s:?}");
     }

@@ -630,6 +630,40 @@ pub struct Measured {
     pub lane_changes: usize,
     /// Distance driven (m).
     pub distance: f64,
+    /// Whether some contact at a step `j >= 1` began as [`Contact::Caused`] (each other
+    /// vehicle's contact is judged at its first overlapping step).
+    pub caused: bool,
+}
+
+/// Who ran into whom, for a contact of the tested vehicle with a replayed one (the replayed
+/// vehicles follow their record and do not react, so a tested vehicle slower than its record
+/// is run into from behind by its recorded follower; WOSAC counts every overlap, the rates
+/// split them).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Contact {
+    /// The other vehicle's centre is behind the tested vehicle's centre (`lon < 0` in the
+    /// tested vehicle's frame) and in line with it (`|lat| < (w + w_other) / 2`): the
+    /// log-replayed follower ran into it.
+    HitFromBehind,
+    /// Every other contact: the tested vehicle ran into a vehicle ahead, or side-on into one
+    /// beside it (a replayed vehicle changing lanes into it counts here too: the split is
+    /// conservative against the model).
+    Caused,
+}
+
+/// The kind of a contact of a tested vehicle at `(x, y)`, heading `psi`, width `w`, with
+/// another vehicle centred at `(ox, oy)` of width `ow` (see [`Contact`]).
+pub fn contact(x: f64, y: f64, psi: f64, w: f64, ox: f64, oy: f64, ow: f64) -> Contact {
+    let (dx, dy) = (ox - x, oy - y);
+    let (lon, lat) = (
+        dx * psi.cos() + dy * psi.sin(),
+        -dx * psi.sin() + dy * psi.cos(),
+    );
+    if lon < 0.0 && lat.abs() < 0.5 * (w + ow) {
+        Contact::HitFromBehind
+    } else {
+        Contact::Caused
+    }
 }
 
 fn wrap(a: f64) -> f64 {
@@ -640,7 +674,8 @@ fn wrap(a: f64) -> f64 {
 pub fn measure(scn: &Scenario, ep: &EpisodeData, traj: &Rollout) -> Measured {
     let n = ep.steps() + 1;
     let mut per_step = vec![vec![f64::NAN; n]; 7];
-    let (mut collided, mut off) = (false, false);
+    let (mut collided, mut off, mut caused) = (false, false, false);
+    let mut touched: Vec<usize> = Vec::new();
     let mut distance = 0.0;
     for (j, s) in traj.states.iter().enumerate().take(n) {
         let [x, y, psi, v] = *s;
@@ -669,6 +704,11 @@ pub fn measure(scn: &Scenario, ep: &EpisodeData, traj: &Rollout) -> Measured {
             nearest = nearest.min(d);
             if j > 0 && d == 0.0 {
                 collided = true;
+                // Judged when the contact begins (a non-reactive follower drives on through).
+                if !touched.contains(&o.who) {
+                    touched.push(o.who);
+                    caused |= contact(x, y, psi, ep.width, o.x, o.y, o.width) == Contact::Caused;
+                }
             }
             let (dx, dy) = (o.x - x, o.y - y);
             let (lon, lat) = (dx * hx + dy * hy, -dx * hy + dy * hx);
@@ -727,6 +767,7 @@ pub fn measure(scn: &Scenario, ep: &EpisodeData, traj: &Rollout) -> Measured {
         ],
         lane_changes,
         distance,
+        caused,
     }
 }
 
@@ -846,6 +887,12 @@ pub fn score_measured(
         "collisions".into(),
         sims.iter().map(|m| m.per_episode[0]).sum::<f64>() / k,
     ));
+    let caused = sims.iter().filter(|m| m.caused).count() as f64 / k;
+    out.push(("collisions_caused".into(), caused));
+    out.push((
+        "collisions_hit".into(),
+        sims.iter().map(|m| m.per_episode[0]).sum::<f64>() / k - caused,
+    ));
     out.push((
         "offroad".into(),
         sims.iter().map(|m| m.per_episode[1]).sum::<f64>() / k,
@@ -863,6 +910,11 @@ pub fn recorded_scores(scn: &Scenario, ep: &EpisodeData) -> Vec<(String, f64)> {
     vec![
         ("km".into(), m.distance / 1000.0),
         ("collisions".into(), m.per_episode[0]),
+        ("collisions_caused".into(), f64::from(u8::from(m.caused))),
+        (
+            "collisions_hit".into(),
+            m.per_episode[0] - f64::from(u8::from(m.caused)),
+        ),
         ("offroad".into(), m.per_episode[1]),
         ("lane_changes".into(), m.lane_changes as f64),
     ]
@@ -954,7 +1006,10 @@ pub fn summarize(rows: &[ScoreRow], seed: u64) -> Vec<SummaryRow> {
             .map(|_| (0..n).map(|_| rng.gen_range(0..n)).collect())
             .collect();
         for metric in &metrics {
-            let rate = matches!(metric.as_str(), "collisions" | "offroad" | "lane_changes");
+            let rate = matches!(
+                metric.as_str(),
+                "collisions" | "collisions_caused" | "collisions_hit" | "offroad" | "lane_changes"
+            );
             if metric == "km" {
                 continue;
             }
@@ -1050,14 +1105,14 @@ pub fn leaderboard_markdown(rows: &[SummaryRow]) -> String {
         let v = |m: &str| get(m, "realism").map_or(f64::NEG_INFINITY, |r| r.mean);
         v(b).total_cmp(&v(a))
     });
-    let mut s = String::from("| model | realism | ADE 1 s (m) | ADE 2 s | ADE 4 s | ADE 8 s | FDE 4 s | minADE | collisions / km | off-road / km | lane changes / km |\n|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|\n");
+    let mut s = String::from("| model | realism | ADE 1 s (m) | ADE 2 s | ADE 4 s | ADE 8 s | FDE 4 s | minADE | collisions / km | caused / km | hit from behind / km | off-road / km | lane changes / km |\n|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|\n");
     for m in models.iter().copied().chain(
         rows.iter()
             .any(|r| r.model == "recorded")
             .then_some("recorded"),
     ) {
         s.push_str(&format!(
-            "| {m} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {m} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             cell(m, "realism", 3),
             cell(m, "ade_1s", 2),
             cell(m, "ade_2s", 2),
@@ -1066,6 +1121,8 @@ pub fn leaderboard_markdown(rows: &[SummaryRow]) -> String {
             cell(m, "fde_4s", 2),
             cell(m, "min_ade", 2),
             cell(m, "collisions_per_km", 2),
+            cell(m, "collisions_caused_per_km", 2),
+            cell(m, "collisions_hit_per_km", 2),
             cell(m, "offroad_per_km", 2),
             cell(m, "lane_changes_per_km", 2)
         ));
@@ -1120,6 +1177,7 @@ mod tests {
             per_episode: [collided, 0.0, 0.0],
             lane_changes: 0,
             distance: 1000.0,
+            caused: collided > 0.0,
         }
     }
 
@@ -1166,6 +1224,88 @@ mod tests {
         );
         assert!(!s.contains_key("ade_4s"), "a 2 s track has no 4 s ADE");
         assert!((s["collisions"] - 0.25).abs() < 1e-12 && (s["km"] - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_rear_end_is_caused_and_being_run_into_from_behind_is_not() {
+        let scn = Scenario {
+            path: "synthetic".into(),
+            version: "2020a".into(),
+            benchmark_id: "synthetic".into(),
+            dt: 0.1,
+            lanelets: Vec::new(),
+            obstacles: Vec::new(),
+        };
+        // The tested car (4 x 2 m) drives along x at 10 m/s from x = 0 for 2 s.
+        let n = 20;
+        let mut e = ep(n);
+        e.recorded = (0..=n).map(|j| [j as f64, 0.0, 0.0, 10.0]).collect();
+        e.other_ids = vec!["leader".into(), "follower".into()];
+        // A leader standing at x = 15 (the car's front reaches its rear at step 11), and a
+        // follower 8 m behind the recorded car; the tested car stops at x = 2, so the follower
+        // (at 10 m/s) runs into it.
+        e.others = (0..=n)
+            .map(|j| {
+                let o = |who, x: f64| Other {
+                    who,
+                    x,
+                    y: 0.0,
+                    psi: 0.0,
+                    v: 10.0,
+                    length: 4.0,
+                    width: 2.0,
+                };
+                vec![o(0, 15.0), o(1, j as f64 - 8.0)]
+            })
+            .collect();
+        let on: Rollout = recorded_rollout(&e);
+        let rear_end = measure(&scn, &e, &on);
+        assert_eq!(rear_end.per_episode[0], 1.0);
+        assert!(
+            rear_end.caused,
+            "running into the standing leader is caused"
+        );
+        let stopped = Rollout {
+            states: (0..=n)
+                .map(|j| [(j as f64).min(2.0), 0.0, 0.0, 0.0])
+                .collect(),
+        };
+        let mut hit = e.clone();
+        hit.others.iter_mut().for_each(|f| f.truncate(0));
+        for (j, f) in hit.others.iter_mut().enumerate() {
+            f.push(Other {
+                who: 1,
+                x: j as f64 - 8.0,
+                y: 0.3,
+                psi: 0.0,
+                v: 10.0,
+                length: 4.0,
+                width: 2.0,
+            });
+        }
+        let m = measure(&scn, &hit, &stopped);
+        assert_eq!(m.per_episode[0], 1.0, "the follower overlaps it");
+        assert!(
+            !m.caused,
+            "being run into by the non-reactive follower is not caused"
+        );
+        // A car a little behind: in line (|lat| < (2 + 2) / 2) it ran into the tested car;
+        // beside it, the tested car swerved into it; ahead, it ran into it.
+        assert_eq!(
+            contact(0.0, 0.0, 0.0, 2.0, -1.0, 1.9, 2.0),
+            Contact::HitFromBehind
+        );
+        assert_eq!(contact(0.0, 0.0, 0.0, 2.0, -1.0, 2.1, 2.0), Contact::Caused);
+        assert_eq!(contact(0.0, 0.0, 0.0, 2.0, 3.0, 0.0, 2.0), Contact::Caused);
+        let s: HashMap<String, f64> = score(&scn, &hit, &[stopped.clone(), on.clone()])
+            .into_iter()
+            .collect();
+        // One of the two rollouts is run into: half a collision per rollout, none caused.
+        assert!((s["collisions"] - 0.5).abs() < 1e-12);
+        assert!(
+            s["collisions_caused"].abs() < 1e-12 && (s["collisions_hit"] - 0.5).abs() < 1e-12,
+            "{s:?}"
+        );
     }
 
     #[test]

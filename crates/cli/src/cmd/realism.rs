@@ -8,6 +8,8 @@
 //! scores are computed here from the rollouts (`riskfield_study::realism`).
 
 use anyhow::{bail, Context, Result};
+use clap::builder::TypedValueParser;
+use clap::Parser;
 use rayon::prelude::*;
 use riskfield_bridge::LibsumoSim;
 use riskfield_cosim::batch::{run_tasks, WorkerCommand};
@@ -25,9 +27,33 @@ use super::common::write_file;
 /// Options of `riskfield realism`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {
-    /// A CommonRoad scene (repeat the option for several).
-    #[arg(long, value_name = "FILE", required = true)]
+    /// A CommonRoad scene to score (repeat the option for several).
+    #[arg(long, value_name = "FILE", required_unless_present_any = ["ngsim", "score_on"])]
     pub commonroad: Vec<PathBuf>,
+    /// An NGSIM file to score (the published CSV or the header-less .txt; repeatable), read as
+    /// `evaluate --ngsim` reads it.
+    #[arg(long, value_name = "FILE")]
+    pub ngsim: Vec<PathBuf>,
+    /// With --ngsim: the site's lane width (m) [default: 3.6576, 12 ft].
+    #[arg(long, value_name = "M")]
+    pub lane_width: Option<f64>,
+    /// With --ngsim: the heading's smoothing window (frames).
+    #[arg(long, default_value_t = 5, value_name = "FRAMES", value_parser = clap::value_parser!(u64).range(1..=1000).map(|n| n as usize))]
+    pub heading_smooth: usize,
+    /// Fit riskfield-path's weights on this scene first (CommonRoad `.xml`, else NGSIM;
+    /// repeatable): `fit --fit-on FILE... --risk path`, written to OUT/fit.json, in place of
+    /// --weights.
+    #[arg(
+        long,
+        value_name = "FILE",
+        conflicts_with = "weights",
+        requires = "score_on"
+    )]
+    pub fit_on: Vec<PathBuf>,
+    /// A scene held out of the --fit-on fit, to score (CommonRoad `.xml`, else NGSIM;
+    /// repeatable; scored with the --commonroad and --ngsim scenes).
+    #[arg(long, value_name = "FILE", requires = "fit_on")]
+    pub score_on: Vec<PathBuf>,
     /// Models, comma-separated: riskfield-path, riskfield-paper, krauss, idm, sl2015,
     /// const-velocity.
     #[arg(
@@ -62,8 +88,11 @@ pub struct Args {
 /// One worker's task.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Task {
-    /// The CommonRoad file.
+    /// The scene file (CommonRoad, or NGSIM with `ngsim`).
     pub scene: PathBuf,
+    /// How to read an NGSIM scene: lane width (m) and heading smoothing (frames).
+    #[serde(default)]
+    pub ngsim: Option<(Option<f64>, usize)>,
     /// Its imported SUMO network.
     pub net: PathBuf,
     /// The model.
@@ -167,7 +196,10 @@ pub fn worker(w: WorkerArgs) -> Result<()> {
         .with_context(|| format!("{}: cannot read the task", w.task.display()))?;
     let task: Task = serde_json::from_str(&text)
         .with_context(|| format!("{}: not a realism task", w.task.display()))?;
-    let scn = commonroad::read(&task.scene)?;
+    let scn = match task.ngsim {
+        Some((w, h)) => super::real::read_ngsim(&task.scene, w, h)?,
+        None => commonroad::read(&task.scene)?,
+    };
     let eps = rl::episodes(&scn, task.horizon);
     let r = rollouts_of(&task, &scn, &eps)?;
     let ids: Vec<&str> = eps.iter().map(|e| e.id.as_str()).collect();
@@ -188,12 +220,116 @@ fn truth_of(ep: &EpisodeData) -> Vec<[f64; 2]> {
     ep.recorded.iter().map(|s| [s[0], s[1]]).collect()
 }
 
+/// The `realism` command line of `a` (the words after `riskfield`).
+pub fn command_line(a: &Args) -> Vec<String> {
+    let mut v = vec!["realism".to_string()];
+    let mut files = |opt: &str, fs: &[PathBuf]| {
+        for f in fs {
+            v.push(format!("--{opt}"));
+            v.push(f.display().to_string());
+        }
+    };
+    files("commonroad", &a.commonroad);
+    files("ngsim", &a.ngsim);
+    files("fit-on", &a.fit_on);
+    files("score-on", &a.score_on);
+    if let Some(w) = &a.weights {
+        v.extend(["--weights".into(), w.display().to_string()]);
+    }
+    if let Some(w) = a.lane_width {
+        v.extend(["--lane-width".into(), w.to_string()]);
+    }
+    if !a.ngsim.is_empty() || a.heading_smooth != 5 {
+        v.extend(["--heading-smooth".into(), a.heading_smooth.to_string()]);
+    }
+    let models: Vec<&str> = a.models.iter().map(|m| m.name()).collect();
+    v.extend([
+        "--models".into(),
+        models.join(","),
+        "--rollouts".into(),
+        a.rollouts.to_string(),
+        "--horizon".into(),
+        a.horizon.to_string(),
+        "--jobs".into(),
+        a.jobs.to_string(),
+        "--seed".into(),
+        a.seed.to_string(),
+        "--out".into(),
+        a.out.display().to_string(),
+    ]);
+    v.into_iter()
+        .map(|a| if a.contains(' ') { format!("'{a}'") } else { a })
+        .collect()
+}
+
+/// What a benchmark wrote, for the study's realism section.
+#[derive(Debug, Clone)]
+pub struct Written {
+    /// `report.md`'s text after its title line (command, settings, leaderboard).
+    pub markdown: String,
+    /// The figures, relative to the output folder.
+    pub figures: Vec<String>,
+}
+
 /// Runs the command.
 pub fn run(a: Args) -> Result<()> {
+    bench(a).map(|_| ())
+}
+
+/// Runs the benchmark of `a` (the command without its exit), returning what it wrote.
+pub fn bench(a: Args) -> Result<Written> {
     let started = std::time::Instant::now();
     let out = &a.out;
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
-    let weights = match &a.weights {
+    // Held out: fit first (`fit --fit-on ... --risk path`), then score the others.
+    let mut fit_line = None;
+    let fitted;
+    let weights_file = if a.fit_on.is_empty() {
+        a.weights.as_ref()
+    } else {
+        let scored: Vec<&PathBuf> = a
+            .commonroad
+            .iter()
+            .chain(&a.ngsim)
+            .chain(&a.score_on)
+            .collect();
+        for f in &a.fit_on {
+            let same = |g: &PathBuf| match (std::fs::canonicalize(f), std::fs::canonicalize(g)) {
+                (Ok(x), Ok(y)) => x == y,
+                _ => f == g,
+            };
+            if scored.iter().any(|g| same(g)) {
+                bail!("--fit-on {}: the scene is also scored; held-out scenes only (score it with --weights of another fit to see it in-sample)", f.display());
+            }
+        }
+        fitted = out.join("fit.json");
+        let mut argv: Vec<String> = vec!["fit".into()];
+        for f in &a.fit_on {
+            argv.extend(["--fit-on".into(), f.display().to_string()]);
+        }
+        argv.extend(["--risk".into(), "path".into()]);
+        if let Some(w) = a.lane_width {
+            argv.extend(["--lane-width".into(), w.to_string()]);
+        }
+        if a.heading_smooth != 5 {
+            argv.extend(["--heading-smooth".into(), a.heading_smooth.to_string()]);
+        }
+        argv.extend(["--out".into(), fitted.display().to_string()]);
+        fit_line = Some(format!("riskfield {}", argv.join(" ")));
+        eprintln!(
+            "fitting riskfield-path: {}",
+            fit_line.as_deref().unwrap_or("")
+        );
+        #[derive(clap::Parser)]
+        struct FitCli {
+            #[command(flatten)]
+            fit: super::fit::Args,
+        }
+        let cli = FitCli::try_parse_from(&argv).map_err(|e| anyhow::anyhow!("{e}"))?;
+        super::fit::run(cli.fit)?;
+        Some(&fitted)
+    };
+    let weights = match weights_file {
         Some(p) => {
             let text = std::fs::read_to_string(p).with_context(|| format!("--weights {}: cannot read", p.display()))?;
             Some(FittedWeights::parse(&text, p)?)
@@ -205,16 +341,28 @@ pub fn run(a: Args) -> Result<()> {
     models.dedup();
     let mut scenes = Vec::new();
     let mut stems: Vec<String> = Vec::new();
-    for f in &a.commonroad {
+    let is_xml = |f: &PathBuf| f.extension().is_some_and(|e| e.eq_ignore_ascii_case("xml"));
+    let inputs: Vec<(PathBuf, bool)> = a
+        .commonroad
+        .iter()
+        .map(|f| (f.clone(), false))
+        .chain(a.ngsim.iter().map(|f| (f.clone(), true)))
+        .chain(a.score_on.iter().map(|f| (f.clone(), !is_xml(f))))
+        .collect();
+    let ngsim_read = (a.lane_width, a.heading_smooth);
+    for (f, ngsim) in &inputs {
         let s = stem(f);
         if stems.contains(&s) {
-            bail!(
-                "--commonroad {}: a scene named {s} is given twice",
-                f.display()
-            );
+            bail!("{}: a scene named {s} is given twice", f.display());
         }
         let dir = out.join("scenes").join(&s);
-        let (scn, summary) = super::scenario::import(f, &dir, super::scenario::DEFAULT_SPEED)?;
+        let scn = if *ngsim {
+            super::real::read_ngsim(f, a.lane_width, a.heading_smooth)?
+        } else {
+            commonroad::read(f)?
+        };
+        let (scn, summary) =
+            super::scenario::import_scene(scn, f, &dir, super::scenario::DEFAULT_SPEED)?;
         let eps = rl::episodes(&scn, a.horizon);
         if eps.is_empty() {
             eprintln!(
@@ -225,7 +373,7 @@ pub fn run(a: Args) -> Result<()> {
             continue;
         }
         stems.push(s);
-        scenes.push((f.clone(), scn, summary, eps));
+        scenes.push((f.clone(), scn, summary, eps, *ngsim));
     }
     if scenes.is_empty() {
         bail!("no scene has a vehicle to test");
@@ -234,11 +382,12 @@ pub fn run(a: Args) -> Result<()> {
     std::fs::create_dir_all(&work).with_context(|| format!("{}: cannot create", work.display()))?;
     let mut tasks = Vec::new();
     let mut task_files = Vec::new();
-    for (k, (f, _, summary, _)) in scenes.iter().enumerate() {
+    for (k, (f, _, summary, _, ngsim)) in scenes.iter().enumerate() {
         for (m, model) in models.iter().enumerate() {
             let name = format!("{}.{}", stems[k], model.name());
             let t = Task {
                 scene: std::fs::canonicalize(f).unwrap_or_else(|_| f.clone()),
+                ngsim: ngsim.then_some(ngsim_read),
                 net: std::fs::canonicalize(&summary.files.net)
                     .unwrap_or_else(|_| summary.files.net.clone()),
                 model: *model,
@@ -249,9 +398,16 @@ pub fn run(a: Args) -> Result<()> {
                 out: work.join(format!("{name}.rollouts.json")),
             };
             let p = work.join(format!("{name}.json"));
-            write_file(&p, serde_json::to_string_pretty(&t)?)?;
+            let text = serde_json::to_string_pretty(&t)?;
+            // A task already done with the same settings (its rollouts written) is not run
+            // again: a rerun on the same folder only scores.
+            let done = t.out.exists() && std::fs::read_to_string(&p).is_ok_and(|old| old == text);
+            if !done {
+                let _ = std::fs::remove_file(&t.out);
+                write_file(&p, text)?;
+                task_files.push(p);
+            }
             tasks.push(t);
-            task_files.push(p);
         }
     }
     let cores = std::thread::available_parallelism()
@@ -302,7 +458,7 @@ pub fn run(a: Args) -> Result<()> {
         .max_by_key(|&(k, i, n)| (n, usize::MAX - k, usize::MAX - i))
         .map(|(k, i, _)| (k, i))
         .expect("every scene has episodes");
-    for (k, (_, scn, _, eps)) in scenes.iter().enumerate() {
+    for (k, (_, scn, _, eps, _)) in scenes.iter().enumerate() {
         for ep in eps {
             for (metric, value) in rl::recorded_scores(scn, ep) {
                 rows.push(ScoreRow {
@@ -314,7 +470,7 @@ pub fn run(a: Args) -> Result<()> {
                 });
             }
         }
-        for (t, _) in tasks.iter().zip(&task_files).filter(|(t, _)| {
+        for t in tasks.iter().filter(|t| {
             t.scene == std::fs::canonicalize(&scenes[k].0).unwrap_or_else(|_| scenes[k].0.clone())
         }) {
             let text = std::fs::read(&t.out)
@@ -354,7 +510,7 @@ pub fn run(a: Args) -> Result<()> {
     write_file(&out.join("scores.csv"), rl::scores_csv(&rows))?;
     write_file(&out.join("summary.csv"), rl::summary_csv(&summary))?;
     // Figures: every model's rollouts of the longest track.
-    let (_, scn0, _, eps0) = &scenes[fig_scene];
+    let (_, scn0, _, eps0, _) = &scenes[fig_scene];
     let ep = &eps0[fig_vehicle];
     let lane_centre = ep
         .lanelets
@@ -394,10 +550,7 @@ pub fn run(a: Args) -> Result<()> {
         figs.push(format!("fig/rollouts-{}.png", model.name()));
     }
     let vehicles: usize = scenes.iter().map(|s| s.3.len()).sum();
-    let cmdline: Vec<String> = std::env::args()
-        .skip(1)
-        .map(|a| if a.contains(' ') { format!("'{a}'") } else { a })
-        .collect();
+    let cmdline = command_line(&a);
     let mut md = format!(
         "# Realism: closed-loop log replay\n\n`riskfield {}`\n\n{} scene(s) ({}), {vehicles} tested vehicles, {} model(s), {} rollouts each, horizon {} s (or the end of each track); seed {}. Simulation {simulated:.1} s with --jobs {}.\n\nIntervals: 95 % bootstrap over vehicles ({} replicates). Rates are per vehicle-km driven; `recorded` is the recording itself.\n\n",
         cmdline.join(" "),
@@ -410,6 +563,9 @@ pub fn run(a: Args) -> Result<()> {
         a.jobs,
         rl::BOOTSTRAP
     );
+    if let Some(l) = &fit_line {
+        md += &format!("riskfield-path's weights: `{l}` (the pooled fit of the --fit-on scenes, none of them scored here).\n\n");
+    }
     md += &rl::leaderboard_markdown(&summary);
     md += "\nFigures of the longest track (rollouts in blue, the recorded track as red crosses, constant velocity in orange, the centre line of the lanelet it starts on):\n\n";
     for f in &figs {
@@ -418,5 +574,11 @@ pub fn run(a: Args) -> Result<()> {
     write_file(&out.join("report.md"), &md)?;
     println!("{}", rl::leaderboard_markdown(&summary));
     println!("{vehicles} vehicles x {} models x {} rollouts in {simulated:.1} s (--jobs {}); results in {}", models.len(), a.rollouts, a.jobs, out.display());
-    Ok(())
+    Ok(Written {
+        markdown: md
+            .split_once('\n')
+            .map(|(_, rest)| rest.trim_start().to_string())
+            .unwrap_or_default(),
+        figures: figs,
+    })
 }

@@ -46,7 +46,19 @@ pub fn import(file: &Path, out: &Path, speed: f64) -> Result<(Scenario, ImportSu
     if !(speed.is_finite() && speed > 0.0) {
         bail!("--speed-limit {speed}: must be a positive number of m/s");
     }
-    let scn = commonroad::read(file)?;
+    import_scene(commonroad::read(file)?, file, out, speed)
+}
+
+/// Imports the scene `scn` read from `file` (CommonRoad or NGSIM) into `out`, as [`import`].
+pub fn import_scene(
+    scn: Scenario,
+    file: &Path,
+    out: &Path,
+    speed: f64,
+) -> Result<(Scenario, ImportSummary)> {
+    if !(speed.is_finite() && speed > 0.0) {
+        bail!("--speed-limit {speed}: must be a positive number of m/s");
+    }
     let stem = file
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())

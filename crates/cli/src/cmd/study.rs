@@ -68,9 +68,44 @@ pub struct Args {
     /// there is none].
     #[arg(long, value_name = "DIR")]
     pub real_drivers: Option<PathBuf>,
-    /// Leave the "real drivers" section out.
+    /// Leave the "real drivers" section out (and the realism section with it).
     #[arg(long, conflicts_with = "real_drivers")]
     pub no_real_drivers: bool,
+    /// Rollouts per vehicle and model of the "realism" section (`riskfield realism` on the
+    /// real-drivers folder's scenes, held out of the fit; 0 = no section).
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u64).range(0..=1000))]
+    pub realism_rollouts: u64,
+}
+
+/// The realism section's split of the real-drivers folder: riskfield-path fitted on these
+/// scenes (when the folder holds all four shipped ones), the others scored.
+pub const REALISM_FIT_ON: [&str; 2] = ["USA_US101-4_1_T-1.xml", "DEU_A9-3_1_T-1.xml"];
+/// The shipped scenes the realism section scores.
+pub const REALISM_SCORE_ON: [&str; 2] = ["USA_US101-3_3_T-1.xml", "USA_Lanker-1_1_T-1.xml"];
+
+/// The split of `files` (sorted) for the realism section: the shipped split when all four
+/// shipped scenes are there, else the first half fitted and the rest scored; `None` with
+/// fewer than two files.
+pub fn realism_split(files: &[PathBuf]) -> Option<(Vec<PathBuf>, Vec<PathBuf>)> {
+    let named = |names: &[&str]| -> Option<Vec<PathBuf>> {
+        names
+            .iter()
+            .map(|n| {
+                files
+                    .iter()
+                    .find(|f| f.file_name().is_some_and(|x| x == *n))
+                    .cloned()
+            })
+            .collect()
+    };
+    if let (Some(f), Some(s)) = (named(&REALISM_FIT_ON), named(&REALISM_SCORE_ON)) {
+        return Some((f, s));
+    }
+    if files.len() < 2 {
+        return None;
+    }
+    let half = files.len() / 2;
+    Some((files[..half].to_vec(), files[half..].to_vec()))
 }
 
 fn sumo_version() -> String {
@@ -358,6 +393,7 @@ pub fn run(a: Args) -> Result<()> {
         ));
     }
     let mut real = None;
+    let mut realism: Option<super::realism::Written> = None;
     let real_dir = if a.no_real_drivers {
         None
     } else {
@@ -391,6 +427,32 @@ pub fn run(a: Args) -> Result<()> {
             "real drivers (CommonRoad)".into(),
             t.elapsed().as_secs_f64(),
         ));
+        if a.realism_rollouts > 0 {
+            if let Some((fit_on, score_on)) = realism_split(&files) {
+                let t = Instant::now();
+                let jobs = std::thread::available_parallelism().map_or(1, |n| n.get()) as u64;
+                let ra = super::realism::Args {
+                    commonroad: Vec::new(),
+                    ngsim: Vec::new(),
+                    lane_width: None,
+                    heading_smooth: 5,
+                    fit_on,
+                    score_on,
+                    models: riskfield_study::realism::RealismModel::ALL.to_vec(),
+                    weights: None,
+                    rollouts: a.realism_rollouts,
+                    horizon: 8.0,
+                    jobs,
+                    seed: a.seed,
+                    out: out.join("realism"),
+                };
+                realism = Some(super::realism::bench(ra)?);
+                stages.push((
+                    "realism (closed-loop log replay)".into(),
+                    t.elapsed().as_secs_f64(),
+                ));
+            }
+        }
     }
     let mut compare = None;
     if a.compare_drivers > 0 {
@@ -544,6 +606,19 @@ pub fn run(a: Args) -> Result<()> {
             .text(&sec.markdown);
         report.text(&format!("The paper's Table 1 (76 fits of human drivers in a simulator), for comparison:\n\n{PAPER_TABLE1}"));
         figs(&mut report, "", &sec.figures);
+    }
+    if let Some(w) = &realism {
+        report
+            .section("Realism: every model against the recorded drivers, closed loop")
+            .text("Each recorded vehicle of the scored scenes is driven from its first recorded state by each model among the other vehicles replayed as recorded (guide: `docs/src/realism.md`); `riskfield-path`'s weights are fitted on the other scenes only. Files in `realism/` (`scores.csv`, `summary.csv`, `report.md`).")
+            .text(&w.markdown);
+        for f in w
+            .figures
+            .iter()
+            .filter(|f| f.contains("riskfield-path") || f.contains("krauss"))
+        {
+            report.figure(&format!("realism/{f}"), "rollouts of the longest scored track (blue) against the recorded track (red crosses); constant velocity in orange");
+        }
     }
     report
         .section("Where this departs from the paper")
