@@ -118,20 +118,17 @@ pub fn sumo_rollouts(
             })?;
             sim.step()?;
             let mut states = Vec::with_capacity(ep.frames.len());
-            match sim.read_vehicle(&id)? {
-                Some(rep) => {
-                    states.push(centre_state(&rep, ep.length));
-                    sim.release(&id)?;
-                    for frame in &ep.frames[1..] {
-                        sim.place_replayed(&suffixed(frame, &tag))?;
-                        sim.step()?;
-                        match sim.read_vehicle(&id)? {
-                            Some(rep) => states.push(centre_state(&rep, ep.length)),
-                            None => break,
-                        }
+            if let Some(rep) = sim.read_vehicle(&id)? {
+                states.push(centre_state(&rep, ep.length));
+                sim.release(&id)?;
+                for frame in &ep.frames[1..] {
+                    sim.place_replayed(&suffixed(frame, &tag))?;
+                    sim.step()?;
+                    match sim.read_vehicle(&id)? {
+                        Some(rep) => states.push(centre_state(&rep, ep.length)),
+                        None => break,
                     }
                 }
-                None => {}
             }
             sim.clear_replay()?;
             mine.push(Rollout { states });

@@ -302,6 +302,10 @@ pub fn bench(a: Args) -> Result<Written> {
                 bail!("--fit-on {}: the scene is also scored; held-out scenes only (score it with --weights of another fit to see it in-sample)", f.display());
             }
         }
+        // A scored file that cannot be opened is said before the fit's seconds are spent.
+        for g in &scored {
+            std::fs::File::open(g).with_context(|| format!("{}: cannot read", g.display()))?;
+        }
         fitted = out.join("fit.json");
         let mut argv: Vec<String> = vec!["fit".into()];
         for f in &a.fit_on {

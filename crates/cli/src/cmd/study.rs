@@ -420,7 +420,7 @@ pub fn run(a: Args) -> Result<()> {
                 dir.display()
             );
         }
-        let sec = riskfield_study::real::study_section(&files, a.seed, &out)?;
+        let sec = riskfield_study::real::study_section(&files, a.seed, out)?;
         write_file(&out.join("real-drivers.md"), &sec.markdown)?;
         real = Some(sec);
         stages.push((
