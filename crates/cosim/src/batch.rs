@@ -24,7 +24,7 @@
 //! the summary is the same for any number of parallel workers.
 
 use crate::metrics::DriverMetrics;
-use crate::run::{run_builtin_in_lanes, run_riskfield_in_lanes, BuiltinModel, RunTiming};
+use crate::run::{run_builtin, run_riskfield, BuiltinModel, RunSpec, RunTiming};
 use crate::setup::{DriverSpec, EgoSetup, SumoSetup};
 use crate::sim::TrafficSim;
 use crate::statistic::SumoStatistics;
@@ -112,7 +112,7 @@ impl Job {
                 .drivers
                 .iter()
                 .any(|d| d.id == id)
-                .then(|| self.ego.vtype.clone()),
+                .then(|| self.ego.depart.vtype.clone()),
             Driving::Builtin { model, .. } => {
                 let ty = model.vtype_id();
                 let i = id
@@ -125,8 +125,8 @@ impl Job {
         }?;
         Some(JobVehicle {
             vtype,
-            length: self.ego.length,
-            width: self.ego.width,
+            length: self.ego.body.length,
+            width: self.ego.body.width,
         })
     }
 
@@ -289,8 +289,8 @@ pub fn check_plan(plan: &[Job], source: &Path) -> Result<(), CosimError> {
 fn base_result(job: &Job, d: &DriverSpec) -> DriverResult {
     let (model, term, params) = match &job.driving {
         Driving::Riskfield => {
-            let term = match job.ego.risk {
-                riskfield_model::RiskKind::Paper => job.ego.obstacle_term.name(),
+            let term = match job.ego.model.risk {
+                riskfield_model::RiskKind::Paper => job.ego.model.obstacle_term.name(),
                 riskfield_model::RiskKind::Path => "path",
             };
             (
@@ -342,17 +342,10 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
             .collect(),
     };
     let output = match &job.driving {
-        Driving::Riskfield => run_riskfield_in_lanes(
-            sim,
-            &sumo,
-            &job.ego,
-            course.clone(),
-            course,
-            &lanes,
-            &crate::run::default_grid(job.ego.risk),
-            &job.drivers,
-            None,
-        )?,
+        Driving::Riskfield => {
+            let spec = RunSpec::new(&sumo, &job.ego, course).with_lanes(lanes);
+            run_riskfield(sim, &spec, &job.drivers, None)?
+        }
         Driving::Builtin {
             model,
             tau,
@@ -360,8 +353,8 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
         } => {
             let add = run_dir.join("builtin.add.xml");
             let xml = model.vtype_xml_with(
-                job.ego.length,
-                job.ego.width,
+                job.ego.body.length,
+                job.ego.body.width,
                 course.target_speed(),
                 *tau,
                 *keep_lane,
@@ -370,15 +363,8 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
             sumo.extra_additional.push(add);
             // The sublane model is the run's, as for the egos: the same scenario, seed and
             // background traffic whoever drives.
-            run_builtin_in_lanes(
-                sim,
-                &sumo,
-                &job.ego,
-                course.clone(),
-                &lanes,
-                &model.vtype_id(),
-                job.drivers.len(),
-            )?
+            let spec = RunSpec::new(&sumo, &job.ego, course).with_lanes(lanes);
+            run_builtin(sim, &spec, &model.vtype_id(), job.drivers.len())?
         }
     };
     for (d, m) in job.drivers.iter().zip(output.metrics) {
@@ -500,9 +486,8 @@ pub fn run_batch(
         });
     }
     run_pool(out, &pending, worker, jobs, &mut observe)?;
-    // Drivers that shared a run and met another ego there, and whose SUMO and geometric
-    // collision counts disagree, are driven again alone: SUMO's contact check can miss a
-    // tire while two egos overlap next to it.
+    // Drivers of a shared run whose worker crashed by itself are driven again alone, so that
+    // one ego's crash loses no other's.
     let solo: Vec<Job> = plan
         .iter()
         .flat_map(|j| {
@@ -525,7 +510,7 @@ pub fn run_batch(
 pub fn solo_job(job: &Job, k: usize) -> Job {
     let d = &job.drivers[k];
     let mut ego = job.ego.clone();
-    ego.first_slot += k;
+    ego.depart.first_slot += k;
     Job {
         run: format!("solo-{}", d.id),
         drivers: vec![d.clone()],
@@ -534,15 +519,13 @@ pub fn solo_job(job: &Job, k: usize) -> Job {
     }
 }
 
-/// Whether a driver's result came from a shared run where it met another ego and its SUMO
-/// and geometric collision counts disagree, or from a shared run whose worker crashed by
-/// itself ([`DriverResult::crashed`]: one ego's placement can trip an assertion in SUMO).
+/// Whether a driver's result came from a shared run whose worker crashed by itself
+/// ([`DriverResult::crashed`]: one ego's placement can trip an assertion in SUMO), so that the
+/// run's other egos are driven again alone. A contact between two egos is no reason: the egos
+/// of a run perceive each other as they perceive SUMO's vehicles, and such a contact is one of
+/// the run's collisions like any other (counted in `sumo_ego_contacts`).
 pub fn needs_solo(r: &DriverResult) -> bool {
-    !r.run.starts_with("solo-")
-        && (r.crashed()
-            || r.metrics.as_ref().is_some_and(|m| {
-                m.sumo_ego_contacts > 0 && m.sumo_collisions != m.geometric_collisions
-            }))
+    !r.run.starts_with("solo-") && r.crashed()
 }
 
 fn run_pool(
@@ -749,7 +732,7 @@ pub fn collect_results(out: &Path, plan: &[Job]) -> Result<Vec<DriverResult>, Co
 /// `min_ttc`, `ttc_below_1_5s` and `max_drac` (SUMO's SSM device) are empty for a run without
 /// the device (`--ssm`); with it, a driver in no conflict has `ttc_below_1_5s` 0 and the other
 /// two empty.
-pub const SUMMARY_COLUMNS: [&str; 57] = [
+pub const SUMMARY_COLUMNS: [&str; 61] = [
     "id",
     "model",
     "obstacle_term",
@@ -802,6 +785,10 @@ pub const SUMMARY_COLUMNS: [&str; 57] = [
     "mean_speed_error",
     "sdlp",
     "standstill_time",
+    "overtakes",
+    "max_follower_decel",
+    "collisions_caused",
+    "collisions_suffered",
     "max_position_error",
     "max_heading_error",
     "run_collision_records",
@@ -822,8 +809,12 @@ pub struct Aggregate {
     pub errors: usize,
     /// Drivers that finished the course.
     pub finished: usize,
-    /// Drivers with at least one SUMO collision.
+    /// Drivers with at least one SUMO collision of any kind: with an obstacle, a SUMO
+    /// vehicle or another ego of their run.
     pub with_sumo_collision: usize,
+    /// Of `with_sumo_collision`, drivers with at least one contact with another ego.
+    #[serde(default)]
+    pub with_ego_contact: usize,
     /// Drivers with at least one geometric collision.
     pub with_geometric_collision: usize,
     /// Drivers with at least one road departure (footprint).
@@ -888,6 +879,34 @@ pub struct Aggregate {
     /// Mean time in the network (s).
     #[serde(default)]
     pub mean_driven_time: Option<f64>,
+    /// Sum of overtakes (SUMO vehicles passed).
+    #[serde(default)]
+    pub overtakes: u64,
+    /// Drivers that overtook at least once.
+    #[serde(default)]
+    pub with_overtake: usize,
+    /// Sum of collisions the drivers caused (with SUMO's vehicles and obstacles).
+    #[serde(default)]
+    pub collisions_caused: u64,
+    /// Sum of collisions the drivers suffered (hit by SUMO's vehicles).
+    #[serde(default)]
+    pub collisions_suffered: u64,
+    /// Hardest braking forced on a follower by any driver (m/s²); `None` when no driver ever
+    /// had a follower.
+    #[serde(default)]
+    pub max_follower_decel: Option<f64>,
+    /// Median over drivers that had a follower of their hardest forced braking (m/s²).
+    #[serde(default)]
+    pub median_max_follower_decel: Option<f64>,
+    /// Median over drivers with an SDLP of their SDLP (m).
+    #[serde(default)]
+    pub median_sdlp: Option<f64>,
+    /// Mean standstill time (s).
+    #[serde(default)]
+    pub mean_standstill_time: Option<f64>,
+    /// Lane changes per vehicle-km; `None` over no distance.
+    #[serde(default)]
+    pub lane_changes_per_km: Option<f64>,
     /// Vehicle-km driven by the drivers without error: the exposure of the rates below.
     #[serde(default)]
     pub vehicle_km: f64,
@@ -930,6 +949,11 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
         }
     }
     let vehicle_km = ok.iter().map(|m| m.distance).sum::<f64>() / 1000.0;
+    let mut decels: Vec<f64> = ok.iter().filter_map(|m| m.max_follower_decel).collect();
+    decels.sort_by(f64::total_cmp);
+    let mut sdlps: Vec<f64> = ok.iter().filter_map(|m| m.sdlp).collect();
+    sdlps.sort_by(f64::total_cmp);
+    let lane_changes: u64 = ok.iter().map(|m| m.lane_changes as u64).sum();
     let mut runs = std::collections::BTreeMap::new();
     for r in results {
         if let Some(s) = &r.run_statistics {
@@ -940,14 +964,18 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
         drivers: results.len(),
         errors: results.len() - ok.len(),
         finished: ok.iter().filter(|m| m.finished).count(),
-        with_sumo_collision: ok.iter().filter(|m| m.sumo_collisions > 0).count(),
+        with_sumo_collision: ok
+            .iter()
+            .filter(|m| m.sumo_collisions > 0 || m.sumo_ego_contacts > 0)
+            .count(),
+        with_ego_contact: ok.iter().filter(|m| m.sumo_ego_contacts > 0).count(),
         with_geometric_collision: ok.iter().filter(|m| m.geometric_collisions > 0).count(),
         with_road_departure: ok.iter().filter(|m| m.road_departures > 0).count(),
         with_sumo_offroad: ok.iter().filter(|m| m.sumo_offroad > 0).count(),
         sumo_collisions: ok.iter().map(|m| m.sumo_collisions as u64).sum(),
         geometric_collisions: ok.iter().map(|m| m.geometric_collisions as u64).sum(),
         lane_departures: ok.iter().map(|m| m.lane_departures as u64).sum(),
-        lane_changes: ok.iter().map(|m| m.lane_changes as u64).sum(),
+        lane_changes,
         mean_lane_departure_time: mean(&|m| m.lane_departure_time),
         mean_max_lane_excursion: mean(&|m| m.max_lane_excursion),
         road_departures: ok.iter().map(|m| m.road_departures as u64).sum(),
@@ -967,6 +995,15 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
         median_time_gap: median_sorted(&gaps),
         min_p05_time_gap: ok.iter().filter_map(|m| m.p05_time_gap).reduce(f64::min),
         mean_driven_time: mean(&|m| m.driven_time),
+        overtakes: ok.iter().map(|m| m.overtakes as u64).sum(),
+        with_overtake: ok.iter().filter(|m| m.overtakes > 0).count(),
+        collisions_caused: ok.iter().map(|m| m.collisions_caused as u64).sum(),
+        collisions_suffered: ok.iter().map(|m| m.collisions_suffered as u64).sum(),
+        max_follower_decel: decels.last().copied(),
+        median_max_follower_decel: median_sorted(&decels),
+        median_sdlp: median_sorted(&sdlps),
+        mean_standstill_time: mean(&|m| m.standstill_time),
+        lane_changes_per_km: (vehicle_km > 0.0).then(|| lane_changes as f64 / vehicle_km),
         vehicle_km,
         events: event_rates(&ok, vehicle_km),
     }
@@ -993,6 +1030,8 @@ fn event_rates(ok: &[&DriverMetrics], vehicle_km: f64) -> Vec<crate::intervals::
             m.collisions.vehicle.total() as u64
         }),
         event("collisions_ego", &|m| m.collisions.ego.total() as u64),
+        event("collisions_caused", &|m| m.collisions_caused as u64),
+        event("collisions_suffered", &|m| m.collisions_suffered as u64),
         event("lane_departures", &|m| m.lane_departures as u64),
         event("road_departures", &|m| m.road_departures as u64),
     ];
@@ -1135,6 +1174,10 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
                     f(m.mean_speed_error),
                     m.sdlp.map(f).unwrap_or_default(),
                     f(m.standstill_time),
+                    m.overtakes.to_string(),
+                    m.max_follower_decel.map(f).unwrap_or_default(),
+                    m.collisions_caused.to_string(),
+                    m.collisions_suffered.to_string(),
                     f(m.max_position_error),
                     f(m.max_heading_error),
                     stats.collisions.to_string(),
@@ -1216,29 +1259,32 @@ mod tests {
     }
 
     #[test]
-    fn solo_rerun_only_for_disagreeing_drivers_that_met_an_ego() {
-        assert!(!needs_solo(&result("a", "run-0", 1, 1, 3)), "counts agree");
+    fn no_solo_rerun_for_meeting_an_ego() {
+        assert!(!needs_solo(&result("a", "run-0", 1, 1, 3)));
+        assert!(!needs_solo(&result("a", "run-0", 0, 1, 0)));
         assert!(
-            !needs_solo(&result("a", "run-0", 0, 1, 0)),
-            "never met an ego"
+            !needs_solo(&result("a", "run-0", 0, 1, 2)),
+            "an ego-ego contact is a collision of the run, not a reason to drive again"
         );
-        assert!(needs_solo(&result("a", "run-0", 0, 1, 2)));
-        assert!(
-            !needs_solo(&result("a", "solo-a", 0, 1, 2)),
-            "already alone"
+        let mut r = result("a", "run-0", 0, 1, 2);
+        let a = aggregate(std::slice::from_ref(&r));
+        assert_eq!(
+            (a.with_sumo_collision, a.with_ego_contact),
+            (1, 1),
+            "the headline counts ego-ego contacts"
         );
+        r.metrics = None;
+        r.error = Some("worker failed (signal: 6 (SIGABRT))".into());
+        assert!(needs_solo(&r), "a crash is");
     }
 
     #[test]
     fn a_solo_rerun_keeps_the_scenario_seed_and_departure() {
         let mut sumo = SumoSetup::new("scenario.sumocfg");
         sumo.seed = 77;
-        let ego = EgoSetup {
-            depart: 12.0,
-            spacing: 3.0,
-            routes: vec!["a".into(), "b".into()],
-            ..EgoSetup::default()
-        };
+        let mut ego = EgoSetup::default();
+        (ego.depart.time, ego.depart.spacing) = (12.0, 3.0);
+        ego.depart.routes = vec!["a".into(), "b".into()];
         let drivers: Vec<DriverSpec> = (0..3)
             .map(|i| DriverSpec {
                 id: format!("d{i}"),
@@ -1269,14 +1315,14 @@ mod tests {
             );
             assert_eq!(
                 (
-                    solo.ego.depart_lane,
-                    solo.ego.depart_pos,
-                    solo.ego.depart_speed
+                    solo.ego.depart.lane,
+                    solo.ego.depart.pos,
+                    solo.ego.depart.speed
                 ),
                 (
-                    job.ego.depart_lane,
-                    job.ego.depart_pos,
-                    job.ego.depart_speed
+                    job.ego.depart.lane,
+                    job.ego.depart.pos,
+                    job.ego.depart.speed
                 )
             );
         }

@@ -30,7 +30,8 @@ use riskfield_cosim::catalog::{where_defined, Catalog};
 use riskfield_cosim::population::{read_param_rows, ParamRow, Population};
 use riskfield_cosim::setup::{config_value, mix_seed, CollisionAction, Lateral};
 use riskfield_cosim::{
-    BuiltinModel, DriverSpec, EgoSetup, ObstacleChoice, PerceptionMode, RunTiming, SumoSetup,
+    BuiltinModel, CarSize, Depart, DriverModel, DriverSpec, EgoSetup, Finish, ObstacleChoice,
+    PerceptionMode, PerceptionSetup, RoadExtent, RunTiming, SumoSetup,
 };
 use riskfield_model::{LaneChoice, RiskKind, Weights};
 use riskfield_scenario::export::DEFAULT_TARGET_SPEED;
@@ -95,21 +96,20 @@ pub struct BatchArgs {
     /// departure lane, as the paper's model does). `paper` egos never change lanes.
     #[arg(long, value_enum, default_value_t = Switch::On)]
     pub lane_choice: Switch,
-    /// Egos of one run perceive each other. By default in `population` and `sumo compare`
-    /// each perceives only SUMO's own vehicles, so that every driver is measured alone with
-    /// the scenario's traffic; `sumo run` always lets everything see everything (unless
-    /// `--independent`).
+    /// Egos of one run do not perceive each other (only SUMO's own vehicles), so that they can
+    /// drive through each other; their contacts are still counted. By default every ego
+    /// perceives the other egos of its run as it perceives SUMO's vehicles (see the guide's
+    /// population chapter, "Shared runs").
     #[arg(long)]
-    pub interact: bool,
+    pub blind_egos: bool,
     /// Seed: drivers' samplers and SUMO's own randomness derive from it.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Parallel worker processes (one SUMO each).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=256))]
     pub jobs: u64,
-    /// Drivers per SUMO run, departing --spacing s apart (ego-ego contacts are counted apart;
-    /// a driver that met another ego and whose SUMO and geometric collision counts disagree is
-    /// driven again alone). Default: 1 for `sumo run` / `sumo compare`, 25 for `population`
+    /// Drivers per SUMO run, departing --spacing s apart; they perceive each other (unless
+    /// --blind-egos) and their contacts count as collisions. Default: 1 for `sumo run` / `sumo compare`, 25 for `population`
     /// (amortises the ~0.3 s start of a SUMO process).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10000))]
     pub egos_per_run: Option<u64>,
@@ -263,7 +263,7 @@ impl BatchArgs {
     /// The ego routes: `--route`, or `ego`.
     pub fn route_ids(&self) -> Vec<String> {
         if self.routes.is_empty() {
-            vec![EgoSetup::default().route]
+            vec![EgoSetup::default().depart.route]
         } else {
             self.routes.clone()
         }
@@ -531,27 +531,41 @@ fn check_scenario(b: &BatchArgs, cfg: &Path) -> Result<(f64, f64)> {
 fn ego_setup(b: &BatchArgs, p: &Prepared, term: ObstacleChoice) -> EgoSetup {
     let routes = b.route_ids();
     EgoSetup {
-        route: routes[0].clone(),
-        routes: if routes.len() > 1 { routes } else { Vec::new() },
-        vtype: b.vtype.clone(),
-        depart: b.depart,
-        depart_lane: b.depart_lane,
-        depart_pos: b.depart_pos,
-        road_left: p.road.0,
-        road_right: p.road.1,
-        length: p.size.0,
-        width: p.size.1,
-        spacing: b.spacing,
-        preview: b.preview,
-        obstacle_term: term,
-        max_time: b.max_time,
-        risk: b.risk.kind(),
-        time_gap: b.time_gap,
-        see_egos: b.interact,
-        perception: b.perception,
-        lane_choice: (b.lane_choice == Switch::On && b.risk.kind() == RiskKind::Path)
-            .then(LaneChoice::default),
-        ..EgoSetup::default()
+        depart: Depart {
+            route: routes[0].clone(),
+            routes: if routes.len() > 1 { routes } else { Vec::new() },
+            vtype: b.vtype.clone(),
+            time: b.depart,
+            lane: b.depart_lane,
+            pos: b.depart_pos,
+            spacing: b.spacing,
+            ..Depart::default()
+        },
+        body: CarSize {
+            length: p.size.0,
+            width: p.size.1,
+        },
+        model: DriverModel {
+            risk: b.risk.kind(),
+            preview: b.preview,
+            obstacle_term: term,
+            time_gap: b.time_gap,
+            lane_choice: (b.lane_choice == Switch::On && b.risk.kind() == RiskKind::Path)
+                .then(LaneChoice::default),
+        },
+        perception: PerceptionSetup {
+            mode: b.perception,
+            see_egos: !b.blind_egos,
+            ..PerceptionSetup::default()
+        },
+        road: RoadExtent {
+            left: p.road.0,
+            right: p.road.1,
+        },
+        finish: Finish {
+            max_time: b.max_time,
+            ..Finish::default()
+        },
     }
 }
 
@@ -674,11 +688,12 @@ pub fn execute(out: &Path, jobs: &[Job], parallel: u64, label: &str) -> Result<V
 pub fn report_summary(label: &str, out: &Path, summary: &batch::Summary) {
     let a = &summary.aggregate;
     println!(
-        "{label}: {} drivers, {} errors, {} finished, {} with a SUMO collision ({} geometric), {} lane departures, {} road departures; summary in {}",
+        "{label}: {} drivers, {} errors, {} finished, {} with a SUMO collision ({} with another ego; {} geometric), {} lane departures, {} road departures; summary in {}",
         a.drivers,
         a.errors,
         a.finished,
         a.with_sumo_collision,
+        a.with_ego_contact,
         a.with_geometric_collision,
         a.lane_departures,
         a.road_departures,
