@@ -107,7 +107,8 @@ impl Tactics {
         grid: &ControlGrid,
     ) -> Result<Option<Self>, CosimError> {
         let choosing = ego.lane_choice.is_some() && ego.risk == RiskKind::Path;
-        if lanes.len() < 2 || !(choosing || !ego.taken_over.is_empty()) {
+        let adopting = !ego.taken_over.is_empty();
+        if lanes.len() < 2 || !(choosing || adopting) {
             return Ok(None);
         }
         let choice = ego.lane_choice.unwrap_or_default();
