@@ -1248,19 +1248,7 @@ fn search_of(
     Ok(s)
 }
 
-/// The data of a fit: rows, source description, course path, name in messages, the car's
-/// size (FCD), road users and the vehicle to leave out of them. What `riskfield fit` reads
-/// (crates/cli/src/cmd/fit.rs, `load_rows`), from the fit crate's readers.
-struct FitData {
-    rows: Vec<riskfield_model::LogRow>,
-    source: serde_json::Value,
-    course: PathBuf,
-    name: String,
-    car: Option<(f64, f64)>,
-    traffic: Option<riskfield_model::Traffic>,
-    skip: Option<String>,
-}
-
+/// What `riskfield.fit` was given to read its data from.
 struct FitInput {
     course: Option<PathBuf>,
     log: Option<PathBuf>,
@@ -1272,156 +1260,70 @@ struct FitInput {
     path: bool,
 }
 
-fn scenario_course(dir: &Path) -> Result<PathBuf, String> {
-    let plain = dir.join("course.json");
-    if plain.is_file() {
-        return Ok(plain);
-    }
-    let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| format!("{}: {e}", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.file_name()
-                .and_then(|n| n.to_str())
-                .is_some_and(|n| n.ends_with(".course.json"))
-        })
-        .collect();
-    found.sort();
-    match found.len() {
-        1 => Ok(found.remove(0)),
-        0 => Err(format!(
-            "{}: no course.json or *.course.json here; give course=",
-            dir.display()
-        )),
-        _ => Err(format!(
-            "{}: several *.course.json files; give course=",
-            dir.display()
-        )),
-    }
-}
-
-fn load_fit_data(a: &FitInput) -> Result<FitData, String> {
-    use riskfield_fit::fcd::{
-        read_fcd, read_fcd_tracks, road_users_from_fcd, track_to_rows, vehicle_length, vtype_sizes,
-        SUMO_DEFAULT_WIDTH,
+/// The data of a fit, read as `riskfield fit` reads them (`riskfield_fit::source`, shared
+/// with the command line); messages name this function's keywords.
+fn load_fit_data(a: &FitInput) -> Result<riskfield_fit::source::Loaded, String> {
+    use riskfield_fit::source::{self, DataSource, LoadError, Missing, RunCar, RunCars};
+    let job = match &a.fcd {
+        Some(fcd) => {
+            let jp = fcd.parent().unwrap_or(Path::new(".")).join("job.json");
+            if jp.is_file() {
+                Some((jp.clone(), riskfield_cosim::batch::Job::read(&jp).map_err(|x| format!("{x} (the job.json beside an FCD file gives the sizes of the cars its run drove)"))?))
+            } else {
+                None
+            }
+        }
+        None => None,
     };
-    use serde_json::json;
-    let e = |e: &dyn std::fmt::Display| e.to_string();
-    if let Some(fcd) = &a.fcd {
-        let vehicle = a.vehicle.as_deref().ok_or("fcd= needs vehicle=ID")?;
-        let course = match (&a.course, &a.scenario) {
-            (Some(c), _) => c.clone(),
-            (None, Some(d)) => scenario_course(d)?,
-            (None, None) => return Err("fcd= needs scenario=DIR (or course=FILE)".into()),
-        };
-        let mut track = read_fcd(fcd, vehicle).map_err(|x| e(&x))?;
-        let jp = fcd.parent().unwrap_or(Path::new(".")).join("job.json");
-        let job = if jp.is_file() {
-            Some((jp.clone(), riskfield_cosim::batch::Job::read(&jp).map_err(|x| format!("{x} (the job.json beside an FCD file gives the sizes of the cars its run drove)"))?))
-        } else {
-            None
-        };
-        let driven = |id: &str| job.as_ref().and_then(|(_, j)| j.vehicle(id));
-        let own = driven(vehicle);
-        if let Some(v) = &own {
-            track.vtype.get_or_insert_with(|| v.vtype.clone());
+    let src = if let Some(fcd) = &a.fcd {
+        DataSource::Fcd {
+            fcd,
+            vehicle: a.vehicle.as_deref().ok_or("fcd= needs vehicle=ID")?,
+            course: a.course.as_deref(),
+            scenario: a.scenario.as_deref(),
+            vehicle_length: a.vehicle_length,
+            run: job.as_ref().map(|(p, j)| RunCars {
+                path: p.clone(),
+                car: Box::new(move |id: &str| {
+                    j.vehicle(id).map(|v| RunCar {
+                        vtype: v.vtype,
+                        length: v.length,
+                        width: v.width,
+                    })
+                }),
+            }),
         }
-        let length = match (a.vehicle_length, &own, &a.scenario) {
-            (Some(l), _, _) => {
-                if !(l.is_finite() && l > 0.0) {
-                    return Err(format!(
-                        "vehicle_length = {l} must be a positive number of metres"
-                    ));
-                }
-                l
-            }
-            (None, Some(v), _) => v.length,
-            (None, None, Some(d)) => {
-                vehicle_length(d, track.vtype.as_deref(), vehicle).map_err(|x| e(&x))?
-            }
-            (None, None, None) => {
-                return Err(
-                    "fcd= needs scenario=DIR or vehicle_length=M to place the car centre".into(),
-                )
-            }
-        };
-        let rows = track_to_rows(&track, length);
-        let mut src = json!({"fcd": fcd, "vehicle": vehicle, "vehicle_type": track.vtype, "vehicle_length": length});
-        if let (Some((p, _)), Some(_)) = (&job, &own) {
-            src["job"] = json!(p);
-        }
-        let (mut car, mut traffic) = (None, None);
-        if a.path {
-            let mut sizes = match &a.scenario {
-                Some(d) => vtype_sizes(d).map_err(|x| e(&x))?,
-                None => Vec::new(),
-            };
-            let mut tracks = read_fcd_tracks(fcd).map_err(|x| e(&x))?;
-            let mut from_job = Vec::new();
-            for t in &mut tracks {
-                if let Some(v) = driven(&t.vehicle) {
-                    let ty = t.vtype.get_or_insert_with(|| v.vtype.clone()).clone();
-                    if !from_job
-                        .iter()
-                        .any(|(id, _, _): &(String, f64, f64)| *id == ty)
-                    {
-                        from_job.push((ty, v.length, v.width));
-                    }
-                }
-            }
-            from_job.append(&mut sizes);
-            let sizes = from_job;
-            let ty = track.vtype.as_deref().unwrap_or("DEFAULT_VEHTYPE");
-            let width = own.as_ref().map(|v| v.width).unwrap_or_else(|| {
-                sizes
-                    .iter()
-                    .find(|(id, _, _)| id == ty)
-                    .map_or(SUMO_DEFAULT_WIDTH, |s| s.2)
-            });
-            car = Some((length, width));
-            let (tr, sum) = road_users_from_fcd(&tracks, vehicle, &sizes).map_err(|x| e(&x))?;
-            src["road_users"] = json!(sum.road_users);
-            src["static_vehicles_left_out"] = json!(sum.static_vehicles);
-            src["road_users_of_default_size"] = json!(sum.default_size);
-            traffic = Some(tr);
-        }
-        Ok(FitData {
-            rows,
-            source: src,
-            course,
-            name: fcd.display().to_string(),
-            car,
-            traffic,
-            skip: Some(vehicle.to_string()),
-        })
     } else {
-        let log = a
-            .log
-            .as_ref()
-            .ok_or("give log= (with course=) or fcd= (with vehicle= and scenario=)")?;
-        let course = a.course.clone().ok_or("log= needs course=FILE")?;
-        let rows = riskfield_model::read_log(log).map_err(|x| e(&x))?;
-        let mut src = json!({"log": log});
-        let traffic = match &a.others {
-            Some(p) => {
-                let t = riskfield_model::Traffic::load(p).map_err(|x| e(&x))?;
-                src["others"] = json!(p);
-                src["road_users"] =
-                    json!(t.tracks().iter().map(|t| t.id.clone()).collect::<Vec<_>>());
-                Some(t)
+        DataSource::Log {
+            log: a
+                .log
+                .as_deref()
+                .ok_or("give log= (with course=) or fcd= (with vehicle= and scenario=)")?,
+            course: a.course.as_deref(),
+            others: a.others.as_deref(),
+        }
+    };
+    source::load(src, a.path).map_err(|e| match e {
+        LoadError::Fit(e) => e.to_string(),
+        LoadError::Missing(m) => match m {
+            Missing::LogCourse => "log= needs course=FILE".into(),
+            Missing::FcdCourse => "fcd= needs scenario=DIR (or course=FILE)".into(),
+            Missing::FcdLength => {
+                "fcd= needs scenario=DIR or vehicle_length=M to place the car centre".into()
             }
-            None => None,
-        };
-        Ok(FitData {
-            rows,
-            source: src,
-            course,
-            name: log.display().to_string(),
-            car: None,
-            traffic,
-            skip: None,
-        })
-    }
+            Missing::BadLength(l) => {
+                format!("vehicle_length = {l} must be a positive number of metres")
+            }
+            Missing::NoCourseIn(d) => format!(
+                "{}: no course.json or *.course.json here; give course=",
+                d.display()
+            ),
+            Missing::SeveralCoursesIn(d) => format!(
+                "{}: several *.course.json files; give course=",
+                d.display()
+            ),
+        },
+    })
 }
 
 /// Fits a driver's weights by maximum likelihood, as `riskfield fit` does: the same object,
@@ -1567,7 +1469,7 @@ fn fit(
         ..riskfield_fit::FitOptions::default()
     };
     let text = py.allow_threads(|| -> Result<String, String> {
-        let FitData {
+        let riskfield_fit::source::Loaded {
             rows,
             source,
             course: course_path,

@@ -230,7 +230,10 @@ fn preview_search_reports_the_preview_uncertainty() {
             .contains("includes the preview"),
         "{v}"
     );
-    // Fixed previews and grids are as before: no preview_uncertainty.
+    assert_eq!(u["mode"], "search", "{u}");
+    // A grid reports the joint intervals over its values (the preview's interval is the hull
+    // of the grid values inside), and they hold the fixed-preview intervals of the chosen
+    // preview; a fixed preview reports none.
     let o = riskfield(&[
         "fit",
         "--course",
@@ -239,6 +242,40 @@ fn preview_search_reports_the_preview_uncertainty() {
         s(&log),
         "--preview-grid",
         "1.0,1.2",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let w: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let u = &w["preview_uncertainty"];
+    assert_eq!(u["mode"], "grid", "{u}");
+    assert!(u["step"].is_null(), "{u}");
+    let p = w["preview"].as_f64().unwrap();
+    let (lo, hi) = (
+        u["interval"][0].as_f64().unwrap(),
+        u["interval"][1].as_f64().unwrap(),
+    );
+    assert!(
+        [1.0, 1.2].contains(&lo) && [1.0, 1.2].contains(&hi) && lo <= p && p <= hi,
+        "{u}"
+    );
+    for name in ["A", "D", "E"] {
+        let (j, f) = (&u["profile_ci"][name], &w["profile_ci"][name]);
+        let (flo, fhi) = (f["lower"].as_f64().unwrap(), f["upper"].as_f64().unwrap());
+        // Up to the root finding's tolerance (the two fits start from different points).
+        let eps = 1e-3 * (fhi - flo);
+        assert!(
+            j["lower"].as_f64().unwrap() <= flo + eps && j["upper"].as_f64().unwrap() >= fhi - eps,
+            "{name}: joint {j} holds the fixed-preview {f}"
+        );
+    }
+    assert!(w.get("interval_notes").is_some());
+    let o = riskfield(&[
+        "fit",
+        "--course",
+        s(&course),
+        "--log",
+        s(&log),
+        "--preview",
+        "1.2",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let w: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();

@@ -26,9 +26,12 @@
 //!   ([`riskfield_model::RiskField`]); deriving `u1, u2` from the states when a log lacks
 //!   them; segmentation by obstacle encounter.
 //! - [`fcd`]: reading SUMO FCD output as a driving log of one vehicle.
+//! - [`source`]: the data of one fit, from a log or FCD, with the road users (what
+//!   `riskfield fit` and the Python package's `riskfield.fit` read).
 //! - [`trial`]: [`trial::fit_trial`], preview selection, width profile and the final fit of one
-//!   trial or segment; with a continuous preview search, the preview's own interval and the
-//!   weights' joint (weight, preview) intervals ([`trial::PreviewUncertainty`]).
+//!   trial or segment; with a preview search (continuous, or a grid of several values), the
+//!   preview's own interval and the weights' joint (weight, preview) intervals
+//!   ([`trial::PreviewUncertainty`]).
 //!   [`trial::fit_trial_pooled`] fits one set of weights to a pool of groups of samples, each
 //!   group under its own field and road users ([`driving::Group`]): a population of recorded
 //!   vehicles, or one vehicle with one course per lane; one group is exactly
@@ -71,6 +74,7 @@ pub mod profile1d;
 pub mod report;
 pub mod smooth;
 pub mod solver;
+pub mod source;
 pub mod store;
 pub mod trial;
 

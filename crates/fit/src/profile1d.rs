@@ -5,9 +5,11 @@
 //! scalar itself, so the scalar is searched from the outside: each trial value gets its own
 //! convex fit and the profile keeps the best log-likelihood. [`Search::Continuous`] first
 //! evaluates a coarse grid over the range (so that a multi-modal profile is not searched
-//! blindly), then refines the best bracket by golden-section search to the tolerance. A
-//! best value within the tolerance of either end of the range is flagged
-//! ([`Profile::on_edge`]): the maximum may lie outside what was searched.
+//! blindly), then refines the bracket of the best grid point, and those of up to two more
+//! local maxima of the grid within [`REFINE_MARGIN`] of it, by golden-section search to the
+//! tolerance (and past it while the bracket's values still differ by more than
+//! [`LOGLIK_TOL`], at most 8 steps). A best value within the tolerance of either end of the
+//! range is flagged ([`Profile::on_edge`]): the maximum may lie outside what was searched.
 
 use serde::Serialize;
 
@@ -125,6 +127,45 @@ pub struct Profile<T> {
     pub range: (f64, f64),
 }
 
+/// Log-likelihood difference between a golden-section bracket's inner points below which the
+/// refinement stops once the bracket is within the tolerance.
+pub const LOGLIK_TOL: f64 = 0.005;
+
+/// Golden-section steps past the tolerance at most (each shrinks the bracket by 0.618: 8
+/// take it to 1/47 of the tolerance).
+const POLISH_STEPS: usize = 8;
+
+/// Local maxima of a scan refined by a continuous search, at most this many.
+pub const REFINED_PEAKS: usize = 3;
+
+/// A local maximum of the scan lower than the best by more than this (log-likelihood units)
+/// is not refined: a peak between two scan points rises above its neighbours by far less
+/// on the profiles seen (the preview's: by at most about 1 between points 0.02 s apart).
+pub const REFINE_MARGIN: f64 = 2.0;
+
+/// The scan points whose brackets a continuous search refines: the best, then the other
+/// local maxima (ends included) within [`REFINE_MARGIN`] of it, best first, at most
+/// [`REFINED_PEAKS`].
+fn refine_order(lls: &[f64]) -> Vec<usize> {
+    let n = lls.len();
+    let ib = (0..n).fold(0, |b, i| if lls[i] > lls[b] { i } else { b });
+    let mut peaks: Vec<usize> = (0..n)
+        .filter(|&i| {
+            i != ib
+                && lls[i] >= lls[ib] - REFINE_MARGIN
+                && (i == 0 || lls[i] >= lls[i - 1])
+                && (i + 1 == n || lls[i] >= lls[i + 1])
+                // Not a point of a flat stretch.
+                && ((i > 0 && lls[i] > lls[i - 1]) || (i + 1 < n && lls[i] > lls[i + 1]))
+        })
+        .collect();
+    peaks.sort_by(|&a, &b| lls[b].total_cmp(&lls[a]));
+    std::iter::once(ib)
+        .chain(peaks)
+        .take(REFINED_PEAKS)
+        .collect()
+}
+
 /// Maximises `eval(value) -> (loglik, result)` over the values `search` describes.
 pub fn maximize<T, F>(search: &Search, mut eval: F) -> Result<Profile<T>, FitError>
 where
@@ -185,32 +226,46 @@ where
             for &v in &grid {
                 lls.push(run(v, &mut points, &mut best)?);
             }
-            let ib = (0..grid.len()).fold(0, |b, i| if lls[i] > lls[b] { i } else { b });
-            // Golden-section search on the bracket around the best grid point.
-            let (mut a, mut b) = (
-                grid[ib.saturating_sub(1)],
-                grid[(ib + 1).min(grid.len() - 1)],
-            );
-            let phi = 0.5 * (5f64.sqrt() - 1.0);
-            let mut x1 = b - phi * (b - a);
-            let mut x2 = a + phi * (b - a);
-            let mut f1 = run(x1, &mut points, &mut best)?;
-            let mut f2 = run(x2, &mut points, &mut best)?;
-            let mut steps = 0;
-            while b - a > tol && steps < MAX_GOLDEN_STEPS {
-                steps += 1;
-                if f1 >= f2 {
-                    b = x2;
-                    x2 = x1;
-                    f2 = f1;
-                    x1 = b - phi * (b - a);
-                    f1 = run(x1, &mut points, &mut best)?;
-                } else {
-                    a = x1;
-                    x1 = x2;
-                    f1 = f2;
-                    x2 = a + phi * (b - a);
-                    f2 = run(x2, &mut points, &mut best)?;
+            // Golden-section search on the bracket around each of the best few local maxima
+            // of the scan (the best first): on a rough profile the highest scan point need not
+            // sit next to the highest peak, and a peak between two lower scan points can beat
+            // it (issue 22: in 9 of 60 logs the fit at the true preview beat the one found
+            // around the best scan point by up to 0.035).
+            for ib in refine_order(&lls) {
+                let (mut a, mut b) = (
+                    grid[ib.saturating_sub(1)],
+                    grid[(ib + 1).min(grid.len() - 1)],
+                );
+                let phi = 0.5 * (5f64.sqrt() - 1.0);
+                let mut x1 = b - phi * (b - a);
+                let mut x2 = a + phi * (b - a);
+                let mut f1 = run(x1, &mut points, &mut best)?;
+                let mut f2 = run(x2, &mut points, &mut best)?;
+                let (mut steps, mut polish) = (0, 0);
+                // Past the tolerance, a few more steps while the bracket's two inner points
+                // still differ by more than `LOGLIK_TOL`: on a steep profile (the preview's
+                // drops by 12 to 20 units over 0.03 s near the tires) a location within 0.02 s
+                // of the maximum can lie 0.03 below it.
+                while steps < MAX_GOLDEN_STEPS
+                    && (b - a > tol || ((f1 - f2).abs() > LOGLIK_TOL && polish < POLISH_STEPS))
+                {
+                    steps += 1;
+                    if b - a <= tol {
+                        polish += 1;
+                    }
+                    if f1 >= f2 {
+                        b = x2;
+                        x2 = x1;
+                        f2 = f1;
+                        x1 = b - phi * (b - a);
+                        f1 = run(x1, &mut points, &mut best)?;
+                    } else {
+                        a = x1;
+                        x1 = x2;
+                        f1 = f2;
+                        x2 = a + phi * (b - a);
+                        f2 = run(x2, &mut points, &mut best)?;
+                    }
                 }
             }
             ((lo, hi), tol)
@@ -245,6 +300,30 @@ mod tests {
         assert!((p.best - 1.337).abs() < 0.01, "{}", p.best);
         assert!(!p.on_edge);
         assert!(calls < 35, "{calls} evaluations");
+    }
+
+    #[test]
+    fn a_higher_peak_between_lower_scan_points_is_found() {
+        // A broad peak at a scan point (1.0, log-likelihood 0) and a narrow higher one at
+        // 2.08 (0.5) whose nearest scan point (2.0) is lower than 0: refining only the best
+        // scan point's bracket returned 1.0.
+        let f = |x: f64| (-3.0 * (x - 1.0).powi(2)).max(0.5 - 200.0 * (x - 2.08).powi(2));
+        let s = Search::Continuous {
+            lo: 0.2,
+            hi: 3.0,
+            tol: 0.005,
+            coarse: 0.2,
+        };
+        let p = maximize(&s, |x| Ok((f(x), ()))).unwrap();
+        assert!((p.best - 2.08).abs() < 0.005, "{}", p.best);
+        // A flat profile refines once.
+        let mut calls = 0;
+        maximize(&s, |_| {
+            calls += 1;
+            Ok((1.0, ()))
+        })
+        .unwrap();
+        assert!(calls < 30, "{calls} evaluations");
     }
 
     #[test]

@@ -15,9 +15,10 @@
 //! fit adds `"segments"`: one such object per obstacle with `"segment"`, `"obstacle"` and
 //! `"stations"`. A `path` fit adds `"time_gap"` (the road-user term's `tau`, s) and
 //! `"time_gap_profile"` (same layout as `"preview_profile"`; mode `fixed` when `tau` was
-//! given). A continuous preview search (with intervals) adds `"preview_uncertainty"`:
-//! `{"level", "loglik", "interval": [lo, hi], "open": [lower, upper], "step", "previews",
-//! "profile_ci"}`, the preview's own likelihood-ratio interval and, per weight, the joint
+//! given). A preview search (continuous, or a grid of several values; with intervals) adds
+//! `"preview_uncertainty"`: `{"mode", "level", "loglik", "interval": [lo, hi], "open":
+//! [lower, upper], "step", "previews", "profile_ci"}` (`"mode"` `grid` | `search`, `"step"`
+//! `null` for a grid), the preview's own likelihood-ratio interval and, per weight, the joint
 //! (weight, preview) profile interval, which includes the preview's uncertainty (see
 //! [`crate::trial::PreviewUncertainty`]); `"interval_notes"` then says in words which
 //! intervals include it.
@@ -150,6 +151,7 @@ pub fn trial_json(t: &TrialFit, preview: &Search, width: Option<&Search>) -> Map
         m.insert(
             "preview_uncertainty".into(),
             json!({
+                "mode": mode_name(preview),
                 "level": u.level,
                 "loglik": num(u.loglik),
                 "interval": [u.interval.0, u.interval.1],

@@ -29,6 +29,15 @@
 //! weight, the joint (weight, preview) profile interval, the union over the scanned previews
 //! inside the preview's interval of their profile intervals measured against the joint
 //! maximum ([`FitOptions::reference_loglik`]).
+//!
+//! A preview grid ([`Search::Grid`], the paper's 0.6, 0.8, 1.0, 1.2 s) of more than one
+//! value reports the same, over the grid: the grid's values are fitted again with the
+//! weights within their caps, the preview's interval is the hull of the grid values within
+//! `chi2_1(level) / 2` of the best, and each weight's joint interval is the union over those
+//! values of their profile intervals against the best. The final fit's own `profile_ci`
+//! (the interval at the chosen preview, taken as known) is unchanged; it misses the truth
+//! when the data prefer a wrong preview by a little and the weights move with the preview
+//! (E: 51.0 at 1.0 s against 39.2 at 1.2 s on one log of the fitting chapter's example).
 
 use riskfield_model::RiskField;
 
@@ -79,8 +88,9 @@ pub struct TrialFit {
     pub controls: usize,
     /// The road-user time gap of a `path` fit (`None` under `paper`).
     pub time_gap: Option<TimeGapChoice>,
-    /// With a continuous preview search and intervals: the preview time's own
-    /// likelihood-ratio interval and the weights' intervals that include it.
+    /// With a preview search (continuous, or a grid of several values) and intervals: the
+    /// preview time's own likelihood-ratio interval and the weights' intervals that include
+    /// it.
     pub preview_uncertainty: Option<PreviewUncertainty>,
 }
 
@@ -94,22 +104,29 @@ pub struct PreviewUncertainty {
     /// (weights within their caps).
     pub loglik: f64,
     /// The preview's likelihood-ratio interval `{p : max_w loglik(w, p) >= loglik -
-    /// chi2_1(level) / 2}` (its hull over the evaluated previews; each end found between an
-    /// evaluated preview inside and one outside by bisection on the profile, 8 fits, to 1/256
-    /// of the scan step, and taken at the bracket's outer end).
+    /// chi2_1(level) / 2}` (its hull over the evaluated previews; after a continuous scan
+    /// each end is found between an evaluated preview inside and one outside by bisection on
+    /// the profile, 8 fits, to 1/256 of the scan step, and taken at the bracket's outer end;
+    /// over a grid, the smallest and largest grid value inside).
     pub interval: (f64, f64),
     /// Whether the interval reaches the lower / upper end of the searched range (the data
     /// do not bound the preview there).
     pub open: (bool, bool),
-    /// Spacing of the scan the intervals are taken over (s).
-    pub step: f64,
-    /// The evaluated previews inside the preview's interval (the scan's and, per end, the
-    /// bisection's nearest the crossing): the union is taken over their fits.
+    /// Spacing of the scan the intervals are taken over (s); `None` for a grid, whose
+    /// values are the only previews considered.
+    pub step: Option<f64>,
+    /// The evaluated previews inside the preview's interval (the scan's, per end the
+    /// bisection's nearest the crossing, and, when these are fewer than 9, more spread evenly
+    /// between the outermost of them): the union is taken over their fits.
     pub previews: Vec<f64>,
     /// Per weight: the smallest interval holding the union over `previews` of the per-preview
     /// profile intervals measured against `loglik` (`None` for a constant feature).
     pub weights: Vec<Option<Interval>>,
 }
+
+/// Previews at least that a continuous search's joint intervals are the union over (see
+/// [`joint_preview_intervals`]).
+const MIN_PREVIEWS: usize = 9;
 
 /// Bisection steps that place an end of the preview's interval between two scan points.
 const CROSSING_STEPS: usize = 8;
@@ -405,23 +422,31 @@ pub fn fit_trial_pooled<O: Observer + ?Sized>(
     } else {
         est
     };
-    // 5. With a continuous preview search: the preview's own interval and the weights'
-    // intervals over (weight, preview) jointly.
-    let preview_uncertainty = match (&preview_search, opts.fit.intervals) {
-        (Search::Continuous { coarse, .. }, true) => {
+    // 5. With a preview search (a grid of more than one value, or continuous): the
+    // preview's own interval and the weights' intervals over (weight, preview) jointly.
+    let scan = match &preview_search {
+        Search::Continuous { coarse, .. } => Some(Scan::Continuous(*coarse)),
+        Search::Grid(_) if preview_profile.points.len() > 1 => Some(Scan::Grid),
+        _ => None,
+    };
+    let preview_uncertainty = match (scan, opts.fit.intervals) {
+        (Some(scan), true) => {
             let at = match &opts.width {
                 Some(_) => at_p.map(|f| with_kernel_width(f, width))?,
                 None => at_p.clone(),
             };
+            // A grid's profile was fitted without the caps: evaluated again with them, as a
+            // continuous scan is.
             let rescan = time_gap_choice
                 .as_ref()
                 .is_some_and(|t| !matches!(t.search, Search::Fixed(_)))
-                || opts.width.is_some();
+                || opts.width.is_some()
+                || scan == Scan::Grid;
             Some(joint_preview_intervals(
                 &at,
                 &preview_profile,
                 rescan,
-                *coarse,
+                scan,
                 &opts.fit,
             )?)
         }
@@ -439,14 +464,26 @@ pub fn fit_trial_pooled<O: Observer + ?Sized>(
     })
 }
 
+/// What the preview was searched over, for [`joint_preview_intervals`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Scan {
+    /// A continuous range scanned at this spacing (s): the interval's ends are placed
+    /// between scan points by bisection.
+    Continuous(f64),
+    /// A list of values: the preview can only be one of them, and its interval is the hull
+    /// of those inside.
+    Grid,
+}
+
 /// The joint profile likelihood over (weight, preview) on the previews of `profile` (see
 /// [`PreviewUncertainty`]). `field` carries the chosen time gap and width; with `rescan`
-/// (they were searched after the preview) the profile is first re-evaluated under them.
+/// (they were searched after the preview, or the profile is a grid's, fitted without the
+/// caps) the profile is first re-evaluated under them, with the caps.
 fn joint_preview_intervals(
     pool: &Pool<'_>,
     profile: &Profile<()>,
     rescan: bool,
-    step: f64,
+    scan: Scan,
     fit_opts: &FitOptions,
 ) -> Result<PreviewUncertainty, FitError> {
     let parallel = fit_opts.parallel;
@@ -506,12 +543,13 @@ fn joint_preview_intervals(
         // most its width).
         Ok(b)
     };
-    let lower = if first > 0 {
+    let grid = scan == Scan::Grid;
+    let lower = if first > 0 && !grid {
         cross(first, first - 1)?
     } else {
-        points[0].0
+        points[first].0
     };
-    let upper = if last + 1 < points.len() {
+    let upper = if last + 1 < points.len() && !grid {
         cross(last, last + 1)?
     } else {
         points[last].0
@@ -528,6 +566,23 @@ fn joint_preview_intervals(
     let mut start: Option<Vec<f64>> = None;
     let mut previews: Vec<f64> = inside.iter().map(|&i| points[i].0).chain(extra).collect();
     previews.sort_by(f64::total_cmp);
+    // A narrow preview interval holds few scan points (near the tires 2 to 4, 0.03 s apart),
+    // while the weights move fast with the preview (E by about 10 per 0.1 s): the union
+    // over so few previews missed part of the joint interval (issue 22: D covered in 53 of
+    // 60 logs, C in 54). After a continuous scan the union is taken over at least
+    // `MIN_PREVIEWS` previews spread evenly between the outermost ones inside.
+    if let (Scan::Continuous(_), Some(&p0), Some(&p1)) = (scan, previews.first(), previews.last()) {
+        if previews.len() < MIN_PREVIEWS && p1 > p0 {
+            let h = (p1 - p0) / (MIN_PREVIEWS - 1) as f64;
+            let more: Vec<f64> = (1..MIN_PREVIEWS - 1)
+                .map(|i| p0 + h * i as f64)
+                .filter(|q| previews.iter().all(|p| (p - q).abs() > 0.5 * h))
+                .collect();
+            previews.extend(more);
+            previews.sort_by(f64::total_cmp);
+        }
+    }
+    let mut used = Vec::with_capacity(previews.len());
     for &p in &previews {
         let d = pool.map(|f| f.with_preview(p))?.build(parallel)?;
         // Neighbouring previews have nearby weights: start from the previous answer.
@@ -543,6 +598,12 @@ fn joint_preview_intervals(
         if weights.is_empty() {
             weights = vec![None; e.weights.len()];
         }
+        // A preview added between two inside can itself fall outside (the profile is rough):
+        // it holds no weight within the threshold.
+        if e.loglik < threshold {
+            continue;
+        }
+        used.push(p);
         for (u, w) in weights.iter_mut().zip(&e.weights) {
             let Some(iv) = w.interval else { continue };
             *u = Some(match *u {
@@ -566,8 +627,11 @@ fn joint_preview_intervals(
         loglik: best,
         interval: (lower, upper),
         open: (first == 0, last + 1 == points.len()),
-        step,
-        previews,
+        step: match scan {
+            Scan::Continuous(step) => Some(step),
+            Scan::Grid => None,
+        },
+        previews: used,
         weights,
     })
 }

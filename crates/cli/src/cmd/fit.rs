@@ -17,17 +17,12 @@ use clap::builder::TypedValueParser as _;
 use rayon::prelude::*;
 use riskfield_cosim::batch::Job;
 use riskfield_fit::driving::{samples_from_rows, segment_by_obstacles, RoadUsers, Sample, Samples};
-use riskfield_fit::fcd::{
-    read_fcd, read_fcd_tracks, road_users_from_fcd, track_to_rows, vehicle_length, vtype_sizes,
-    SUMO_DEFAULT_WIDTH,
-};
 use riskfield_fit::profile1d::Search;
 use riskfield_fit::report::trial_json;
+use riskfield_fit::source::{self, DataSource, LoadError, Loaded, Missing, RunCar, RunCars};
 use riskfield_fit::trial::{fit_trial_among, TrialOptions};
 use riskfield_fit::{Bootstrap, FitOptions, IterState};
-use riskfield_model::{
-    read_log, ControlGrid, Course, LogRow, ObstacleTerm, PathRisk, RiskField, Traffic,
-};
+use riskfield_model::{ControlGrid, Course, ObstacleTerm, PathRisk, RiskField};
 use serde_json::{json, Map, Value};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -241,45 +236,27 @@ fn search(
     Ok(s)
 }
 
-/// Finds the course file of a scenario folder: `course.json` or the only `*.course.json`.
-fn scenario_course(dir: &Path) -> Result<PathBuf> {
-    let plain = dir.join("course.json");
-    if plain.is_file() {
-        return Ok(plain);
+/// The message of a [`LoadError`], in this command's option names.
+fn load_error(e: LoadError) -> anyhow::Error {
+    match e {
+        LoadError::Fit(e) => e.into(),
+        LoadError::Missing(m) => anyhow::anyhow!(match m {
+            Missing::LogCourse => "--log needs --course FILE".to_string(),
+            Missing::FcdCourse => "--fcd needs --scenario DIR (or --course FILE)".into(),
+            Missing::FcdLength =>
+                "--fcd needs --scenario DIR or --vehicle-length M to place the car centre".into(),
+            Missing::BadLength(l) =>
+                format!("--vehicle-length {l} must be a positive number of metres"),
+            Missing::NoCourseIn(d) => format!(
+                "{}: no course.json or *.course.json here; pass --course",
+                d.display()
+            ),
+            Missing::SeveralCoursesIn(d) => format!(
+                "{}: several *.course.json files; pass --course",
+                d.display()
+            ),
+        }),
     }
-    let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
-        .with_context(|| format!("{}", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.file_name()
-                .and_then(|n| n.to_str())
-                .is_some_and(|n| n.ends_with(".course.json"))
-        })
-        .collect();
-    found.sort();
-    match found.len() {
-        1 => Ok(found.remove(0)),
-        0 => bail!(
-            "{}: no course.json or *.course.json here; pass --course",
-            dir.display()
-        ),
-        _ => bail!(
-            "{}: several *.course.json files; pass --course",
-            dir.display()
-        ),
-    }
-}
-
-/// What the data hold: rows, a source description, the course path, the name in messages,
-/// the car's size when the data give it (FCD), and the road users.
-struct Loaded {
-    rows: Vec<LogRow>,
-    source: Value,
-    course: PathBuf,
-    name: String,
-    car: Option<(f64, f64)>,
-    traffic: Option<Traffic>,
-    skip: Option<String>,
 }
 
 /// The `job.json` beside `fcd` (a run folder of `riskfield sumo run`), if there is one.
@@ -296,115 +273,41 @@ fn run_job(fcd: &Path) -> Result<Option<(PathBuf, Job)>> {
     Ok(Some((p, job)))
 }
 
+/// The data of the fit (`riskfield_fit::source`, shared with the Python package).
 fn load_rows(a: &Args) -> Result<Loaded> {
-    let path = a.risk == RiskArg::Path;
-    if let Some(fcd) = &a.fcd {
-        let vehicle = a
-            .vehicle
-            .as_deref()
-            .expect("clap requires --vehicle with --fcd");
-        let course = match (&a.course, &a.scenario) {
-            (Some(c), _) => c.clone(),
-            (None, Some(d)) => scenario_course(d)?,
-            (None, None) => bail!("--fcd needs --scenario DIR (or --course FILE)"),
-        };
-        let mut track = read_fcd(fcd, vehicle)?;
-        // The FCD of `riskfield sumo run` need not carry the vehicles' `type` (the scenario's
-        // `fcd-output.attributes` decides), but the run's job.json beside it names the type
-        // and size of every car the run drove.
-        let job = run_job(fcd)?;
-        let driven = |id: &str| job.as_ref().and_then(|(_, j)| j.vehicle(id));
-        let own = driven(vehicle);
-        if let Some(v) = &own {
-            track.vtype.get_or_insert_with(|| v.vtype.clone());
+    let job = match &a.fcd {
+        Some(fcd) => run_job(fcd)?,
+        None => None,
+    };
+    let src = if let Some(fcd) = &a.fcd {
+        DataSource::Fcd {
+            fcd,
+            vehicle: a
+                .vehicle
+                .as_deref()
+                .expect("clap requires --vehicle with --fcd"),
+            course: a.course.as_deref(),
+            scenario: a.scenario.as_deref(),
+            vehicle_length: a.vehicle_length,
+            run: job.as_ref().map(|(p, j)| RunCars {
+                path: p.clone(),
+                car: Box::new(move |id: &str| {
+                    j.vehicle(id).map(|v| RunCar {
+                        vtype: v.vtype,
+                        length: v.length,
+                        width: v.width,
+                    })
+                }),
+            }),
         }
-        let length = match (a.vehicle_length, &own, &a.scenario) {
-            (Some(l), _, _) => {
-                if !(l.is_finite() && l > 0.0) {
-                    bail!("--vehicle-length {l} must be a positive number of metres");
-                }
-                l
-            }
-            (None, Some(v), _) => v.length,
-            (None, None, Some(d)) => vehicle_length(d, track.vtype.as_deref(), vehicle)?,
-            (None, None, None) => {
-                bail!("--fcd needs --scenario DIR or --vehicle-length M to place the car centre")
-            }
-        };
-        let rows = track_to_rows(&track, length);
-        let mut src = json!({"fcd": fcd, "vehicle": vehicle, "vehicle_type": track.vtype, "vehicle_length": length});
-        if let (Some((p, _)), Some(_)) = (&job, &own) {
-            src["job"] = json!(p);
-        }
-        let (mut car, mut traffic) = (None, None);
-        if path {
-            let mut sizes = match &a.scenario {
-                Some(d) => vtype_sizes(d)?,
-                None => Vec::new(),
-            };
-            let mut tracks = read_fcd_tracks(fcd)?;
-            // The job's cars first: their size is the one the run used.
-            let mut from_job = Vec::new();
-            for t in &mut tracks {
-                if let Some(v) = driven(&t.vehicle) {
-                    let ty = t.vtype.get_or_insert_with(|| v.vtype.clone()).clone();
-                    if !from_job.iter().any(|(id, _, _)| *id == ty) {
-                        from_job.push((ty, v.length, v.width));
-                    }
-                }
-            }
-            from_job.append(&mut sizes);
-            let sizes = from_job;
-            let ty = track.vtype.as_deref().unwrap_or("DEFAULT_VEHTYPE");
-            let width = own.as_ref().map(|v| v.width).unwrap_or_else(|| {
-                sizes
-                    .iter()
-                    .find(|(id, _, _)| id == ty)
-                    .map_or(SUMO_DEFAULT_WIDTH, |s| s.2)
-            });
-            car = Some((length, width));
-            let (tr, sum) = road_users_from_fcd(&tracks, vehicle, &sizes)?;
-            src["road_users"] = json!(sum.road_users);
-            src["static_vehicles_left_out"] = json!(sum.static_vehicles);
-            src["road_users_of_default_size"] = json!(sum.default_size);
-            traffic = Some(tr);
-        }
-        Ok(Loaded {
-            rows,
-            source: src,
-            course,
-            name: fcd.display().to_string(),
-            car,
-            traffic,
-            skip: Some(vehicle.to_string()),
-        })
     } else {
-        let log = a.log.as_ref().expect("clap requires --log or --fcd");
-        let Some(course) = a.course.clone() else {
-            bail!("--log needs --course FILE")
-        };
-        let rows = read_log(log)?;
-        let mut src = json!({"log": log});
-        let traffic = match &a.others {
-            Some(p) => {
-                let t = Traffic::load(p)?;
-                src["others"] = json!(p);
-                src["road_users"] =
-                    json!(t.tracks().iter().map(|t| t.id.clone()).collect::<Vec<_>>());
-                Some(t)
-            }
-            None => None,
-        };
-        Ok(Loaded {
-            rows,
-            source: src,
-            course,
-            name: log.display().to_string(),
-            car: None,
-            traffic,
-            skip: None,
-        })
-    }
+        DataSource::Log {
+            log: a.log.as_deref().expect("clap requires --log or --fcd"),
+            course: a.course.as_deref(),
+            others: a.others.as_deref(),
+        }
+    };
+    source::load(src, a.risk == RiskArg::Path).map_err(load_error)
 }
 
 /// One-line errors for options that do not go together.
