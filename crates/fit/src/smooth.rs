@@ -57,6 +57,8 @@ pub const MIN_HEADING_SPEED: f64 = 0.5;
 
 /// Solves the small symmetric system `a x = b` (Gaussian elimination with partial pivoting);
 /// `None` if singular.
+// Index loops over small matrices read as the algebra does.
+#[allow(clippy::needless_range_loop)]
 fn solve<const N: usize>(
     mut a: [[f64; N]; N],
     mut b: [[f64; 2]; N],
@@ -94,6 +96,7 @@ fn solve<const N: usize>(
 
 /// The local polynomial of each row (see the module docs): coefficients `c[k] = [cx, cy]` of
 /// `(t - t_i)^k` (time in seconds), degree `min(deg, points - 1)`, `deg <= 3`.
+#[allow(clippy::needless_range_loop)]
 pub fn local_poly(t: &[f64], xy: &[[f64; 2]], h: usize, deg: usize) -> Vec<[[f64; 2]; 4]> {
     let n = t.len();
     let size = (2 * h + 1).min(n);

@@ -30,13 +30,16 @@ pub struct RunCar {
     pub width: f64,
 }
 
+/// A lookup of a run's car by vehicle id.
+pub type CarLookup<'a> = Box<dyn Fn(&str) -> Option<RunCar> + 'a>;
+
 /// The cars of the run that wrote an FCD file (its `job.json`): the file and a lookup by
 /// vehicle id.
 pub struct RunCars<'a> {
     /// The job file (reported in `"source"`).
     pub path: PathBuf,
     /// The car of a vehicle id, if the run drove it.
-    pub car: Box<dyn Fn(&str) -> Option<RunCar> + 'a>,
+    pub car: CarLookup<'a>,
 }
 
 /// Where the data come from.
