@@ -449,7 +449,7 @@ fn run_commonroad(
     let opts = TrialOptions {
         preview: preview.clone(),
         width: None,
-        fit: fit_options(&a),
+        fit: fit_options(a),
     };
     let req = super::real::FitRequest {
         file,
