@@ -1320,10 +1320,9 @@ fn load_fit_data(a: &FitInput) -> Result<riskfield_fit::source::Loaded, String> 
                 "{}: no course.json or *.course.json here; give course=",
                 d.display()
             ),
-            Missing::SeveralCoursesIn(d) => format!(
-                "{}: several *.course.json files; give course=",
-                d.display()
-            ),
+            Missing::SeveralCoursesIn(d) => {
+                format!("{}: several *.course.json files; give course=", d.display())
+            }
         },
     })
 }
