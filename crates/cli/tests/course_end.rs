@@ -15,26 +15,6 @@ fn scenario() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sumo-scenarios/night-course")
 }
 
-/// The rows of `summary.csv`, by column name.
-fn summary(out: &Path) -> Vec<HashMap<String, String>> {
-    let text = read(out.join("summary.csv"));
-    let mut lines = text.lines();
-    let head: Vec<String> = lines
-        .next()
-        .unwrap()
-        .split(',')
-        .map(str::to_owned)
-        .collect();
-    lines
-        .map(|l| {
-            head.iter()
-                .cloned()
-                .zip(l.split(',').map(str::to_owned))
-                .collect()
-        })
-        .collect()
-}
-
 /// One FCD record: time, car centre (from the front bumper), speed.
 #[derive(Debug, Clone, Copy)]
 struct Rec {
@@ -108,7 +88,7 @@ fn check_course_end(risk: &str, params: &str, n: usize) {
         .unwrap());
     let course = Course::load(out.join("course.json")).unwrap();
     let end = course.length();
-    let rows = summary(&out);
+    let rows = common::summary_rows(&out);
     assert_eq!(rows.len(), n);
     let mut report = Vec::new();
     let mut all_fine = true;

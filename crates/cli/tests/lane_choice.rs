@@ -4,41 +4,15 @@
 //! cutting in front of one (no contact, no emergency stop of SUMO's drivers) and without
 //! leaving the road.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 /// A 2 km, two-lane straight (3.2 m lanes, 33.3 m/s) with route `ego` and vType `ego`, the
 /// extra `routes` XML, and a sumocfg ending at `end`.
 fn two_lane_road(dir: &Path, routes: &str, end: f64) -> PathBuf {
-    std::fs::write(
-        dir.join("n.nod.xml"),
-        r#"<nodes><node id="a" x="0" y="0"/><node id="b" x="2000" y="0"/></nodes>"#,
-    )
-    .unwrap();
-    std::fs::write(
-        dir.join("n.edg.xml"),
-        r#"<edges><edge id="ab" from="a" to="b" numLanes="2" speed="33.3" width="3.2"/></edges>"#,
-    )
-    .unwrap();
-    let o = Command::new("netconvert")
-        .current_dir(dir)
-        .args([
-            "--node-files",
-            "n.nod.xml",
-            "--edge-files",
-            "n.edg.xml",
-            "-o",
-            "n.net.xml",
-            "--no-turnarounds",
-            "--no-warnings",
-        ])
-        .output()
-        .expect("netconvert is installed (bash scripts/setup.sh)");
-    assert!(
-        o.status.success(),
-        "netconvert: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    common::straight_road(dir, 2000.0, 2, 33.3);
     std::fs::write(
         dir.join("r.rou.xml"),
         format!(
@@ -95,17 +69,8 @@ fn run(dir: &Path, extra: &[&str]) -> (std::collections::HashMap<String, String>
         "riskfield sumo run: {}",
         String::from_utf8_lossy(&o.stderr)
     );
-    let text = std::fs::read_to_string(out.join("summary.csv")).unwrap();
-    let mut lines = text.lines();
-    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let row: Vec<&str> = lines.next().unwrap().split(',').collect();
-    (
-        head.iter()
-            .map(|h| h.to_string())
-            .zip(row.iter().map(|v| v.to_string()))
-            .collect(),
-        out.join("runs/run-00000"),
-    )
+    let row = common::summary_rows(&out).into_iter().next().unwrap();
+    (row, out.join("runs/run-00000"))
 }
 
 /// Every `<collision .../>` SUMO recorded in a run.

@@ -5,6 +5,8 @@
 //!   other (`--blind-egos` shows that they would);
 //! - an ego that finishes its route arrives in SUMO's tripinfo (not `vaporized`).
 
+mod common;
+
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -13,35 +15,7 @@ use std::process::Command;
 /// `car` (20 m/s, no lane changes of its own), vType `slow` (10 m/s, keeps its lane), the
 /// extra `routes` XML, and a sumocfg with tripinfo output ending at `end`.
 fn road(dir: &Path, lanes: u32, routes: &str, end: f64) -> PathBuf {
-    std::fs::write(
-        dir.join("n.nod.xml"),
-        r#"<nodes><node id="a" x="0" y="0"/><node id="b" x="1500" y="0"/></nodes>"#,
-    )
-    .unwrap();
-    std::fs::write(
-        dir.join("n.edg.xml"),
-        format!(r#"<edges><edge id="ab" from="a" to="b" numLanes="{lanes}" speed="33.3" width="3.2"/></edges>"#),
-    )
-    .unwrap();
-    let o = Command::new("netconvert")
-        .current_dir(dir)
-        .args([
-            "--node-files",
-            "n.nod.xml",
-            "--edge-files",
-            "n.edg.xml",
-            "-o",
-            "n.net.xml",
-            "--no-turnarounds",
-            "--no-warnings",
-        ])
-        .output()
-        .expect("netconvert is installed (bash scripts/setup.sh)");
-    assert!(
-        o.status.success(),
-        "netconvert: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    common::straight_road(dir, 1500.0, lanes, 33.3);
     std::fs::write(
         dir.join("r.rou.xml"),
         format!(
@@ -83,26 +57,6 @@ fn riskfield(args: &[&str], cfg: &Path, out: &Path) -> String {
         String::from_utf8_lossy(&o.stderr)
     );
     String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-/// The rows of `summary.csv` (header -> value).
-fn rows(out: &Path) -> Vec<HashMap<String, String>> {
-    let text = std::fs::read_to_string(out.join("summary.csv")).unwrap();
-    let mut lines = text.lines();
-    let head: Vec<String> = lines
-        .next()
-        .unwrap()
-        .split(',')
-        .map(str::to_owned)
-        .collect();
-    lines
-        .map(|l| {
-            head.iter()
-                .cloned()
-                .zip(l.split(',').map(str::to_owned))
-                .collect()
-        })
-        .collect()
 }
 
 fn attr(l: &str, k: &str) -> Option<String> {
@@ -186,7 +140,7 @@ fn ego_share_keeps_each_picked_vehicle_on_its_own_lane_and_they_arrive() {
             &cfg,
             &out,
         );
-        let rows = rows(&out);
+        let rows = common::summary_rows(&out);
         let flows: std::collections::BTreeSet<&str> = rows
             .iter()
             .map(|r| r["id"].split('.').next().unwrap())
@@ -260,7 +214,7 @@ fn egos_of_a_shared_run_see_each_other_and_do_not_collide() {
     };
     let seeing = d.join("seeing");
     let line = riskfield(&args(false), &cfg, &seeing);
-    let rs = rows(&seeing);
+    let rs = common::summary_rows(&seeing);
     assert_eq!(rs.len(), 6);
     for r in &rs {
         assert_eq!(r["sumo_ego_contacts"], "0", "{r:?}");
@@ -282,11 +236,15 @@ fn egos_of_a_shared_run_see_each_other_and_do_not_collide() {
     // Blind to each other, the same drivers drive into each other, and the headline says so.
     let blind = d.join("blind");
     let line = riskfield(&args(true), &cfg, &blind);
-    let contacts: u32 = rows(&blind)
+    let contacts: u32 = common::summary_rows(&blind)
         .iter()
         .map(|r| r["sumo_ego_contacts"].parse::<u32>().unwrap())
         .sum();
-    assert!(contacts > 0, "blind egos meet: {:?}", rows(&blind));
+    assert!(
+        contacts > 0,
+        "blind egos meet: {:?}",
+        common::summary_rows(&blind)
+    );
     assert!(
         !line.contains(" 0 with a SUMO collision"),
         "the headline counts ego-ego contacts: {line}"

@@ -1,6 +1,8 @@
 //! What the metrics say about egos in SUMO traffic, with real SUMO: SUMO's SSM measures per
 //! driver, SUMO's own cars reacting to an ego, and collisions classified by what was hit.
 
+mod common;
+
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -27,26 +29,6 @@ fn riskfield(args: &[&str], scenario: &Path, out: &Path) {
         String::from_utf8_lossy(&o.stdout),
         String::from_utf8_lossy(&o.stderr)
     );
-}
-
-/// The data rows of a `summary.csv`, by column name.
-fn summary_rows(out: &Path) -> Vec<HashMap<String, String>> {
-    let text = std::fs::read_to_string(out.join("summary.csv")).unwrap();
-    let mut lines = text.lines();
-    let head: Vec<String> = lines
-        .next()
-        .unwrap()
-        .split(',')
-        .map(str::to_owned)
-        .collect();
-    lines
-        .map(|l| {
-            head.iter()
-                .cloned()
-                .zip(l.split(',').map(str::to_owned))
-                .collect()
-        })
-        .collect()
 }
 
 fn num(r: &HashMap<String, String>, k: &str) -> f64 {
@@ -80,7 +62,7 @@ fn ssm_measures_are_in_the_summary_of_egos_and_of_builtin_drivers() {
         &traffic,
         &paper,
     );
-    let p = &summary_rows(&paper)[0];
+    let p = &common::summary_rows(&paper)[0];
     assert!(num(p, "collisions_vehicle_rear_end") >= 1.0, "{p:?}");
     let paper_ttc = num(p, "min_ttc");
     assert!(paper_ttc < 0.5, "rear-ending ego: min_ttc {paper_ttc}");
@@ -108,7 +90,7 @@ fn ssm_measures_are_in_the_summary_of_egos_and_of_builtin_drivers() {
         &traffic,
         &path,
     );
-    let q = &summary_rows(&path)[0];
+    let q = &common::summary_rows(&path)[0];
     assert_eq!(q["sumo_collisions"], "0", "{q:?}");
     assert!(num(q, "following_steps") > 200.0, "{q:?}");
     assert!(
@@ -132,7 +114,7 @@ fn ssm_measures_are_in_the_summary_of_egos_and_of_builtin_drivers() {
         &traffic,
         &plain,
     );
-    let r = &summary_rows(&plain)[0];
+    let r = &common::summary_rows(&plain)[0];
     for k in ["min_ttc", "ttc_below_1_5s", "max_drac"] {
         assert_eq!(r[k], "", "{k} without --ssm: {r:?}");
     }
@@ -155,7 +137,7 @@ fn ssm_measures_are_in_the_summary_of_egos_and_of_builtin_drivers() {
         &traffic,
         &cmp,
     );
-    let k = &summary_rows(&cmp.join("krauss"))[0];
+    let k = &common::summary_rows(&cmp.join("krauss"))[0];
     assert_eq!(k["model"], "krauss");
     assert!(!k["ttc_below_1_5s"].is_empty(), "{k:?}");
     assert!(
@@ -294,7 +276,7 @@ fn a_krauss_car_behind_a_braking_ego_brakes_too() {
         &scen,
         &out,
     );
-    let r = &summary_rows(&out)[0];
+    let r = &common::summary_rows(&out)[0];
     assert_eq!(
         (
             r["sumo_collisions"].as_str(),
@@ -376,7 +358,7 @@ fn a_paper_ego_without_an_obstacle_term_hits_a_tire_and_it_counts_as_an_obstacle
         &scenarios().join("night-course"),
         d.path(),
     );
-    let r = &summary_rows(d.path())[0];
+    let r = &common::summary_rows(d.path())[0];
     assert!(
         num(r, "collisions_obstacle") >= 1.0 && num(r, "geometric_collisions") >= 1.0,
         "{r:?}"
@@ -426,7 +408,7 @@ fn a_paper_ego_rear_ending_the_leader_is_a_vehicle_rear_end_only() {
         &scenarios().join("night-course-traffic"),
         d.path(),
     );
-    let r = &summary_rows(d.path())[0];
+    let r = &common::summary_rows(d.path())[0];
     assert!(num(r, "collisions_vehicle_rear_end") >= 1.0, "{r:?}");
     assert_eq!(
         num(r, "collisions_vehicle"),
@@ -476,7 +458,7 @@ fn egos_that_do_not_see_each_other_rear_end_and_it_counts_as_an_ego_contact() {
         ];
         args.extend_from_slice(extra);
         riskfield(&args, &scenarios().join("night-course-traffic"), out);
-        summary_rows(out)
+        common::summary_rows(out)
     };
     let rows = run(&d.path().join("alone"), &["--independent"]);
     let (first, second) = (&rows[0], &rows[1]);
@@ -524,7 +506,7 @@ fn an_overtaking_krauss_car_changes_lanes_and_does_not_depart_from_them() {
         &scenarios().join("night-course-traffic"),
         d.path(),
     );
-    let r = &summary_rows(&d.path().join("krauss"))[0];
+    let r = &common::summary_rows(&d.path().join("krauss"))[0];
     assert!(num(r, "lane_changes") >= 2.0, "{r:?}");
     assert_eq!(
         (
@@ -565,7 +547,7 @@ fn a_path_ego_finishes_at_the_end_of_a_one_lane_road() {
         &scen,
         &out,
     );
-    let r = &summary_rows(&out)[0];
+    let r = &common::summary_rows(&out)[0];
     assert_eq!(
         (
             r["finished"].as_str(),
