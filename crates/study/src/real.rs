@@ -850,9 +850,10 @@ pub fn study_section(
         weights_md.push_str(&format!("`{}` model, {} vehicles fitted on their own (at least 10 states, best preview of 0.6..1.2 s):\n\n{}\n", kind.name(), t.fits, t.to_markdown()));
     }
     let mut md = format!(
-        "Real human drivers: the {} recorded vehicles ({states} states at 0.1 s, initial states included) of {} CommonRoad scenarios derived from NGSIM (`data/commonroad/`: two US-101 freeway scenarios, one Lankershim Blvd urban one; BSD-3). Each vehicle's course is the centre line of the lanelets it drives, chained through successors; its track is segmented at lane changes ({changes} in all), each segment scored against its own lane. Target speed: the lanelet's speed limit (Lankershim), else the vehicle's first speed (US-101). Every other vehicle is a road user of the `path` model. Controls are derived from consecutive states, unsmoothed. `riskfield fit --commonroad FILE --all` and `riskfield evaluate --commonroad FILE` run each piece on its own.\n\n",
+        "Real human drivers: the {} recorded vehicles ({states} states at 0.1 s, initial states included) of {} CommonRoad scenarios (`data/commonroad/`: US-101 freeway and Lankershim Blvd urban scenes derived from NGSIM, and the A9 motorway scene, whose uncertainty sets are read at their centres; BSD-3). Each vehicle's course is the centre line of the lanelets it drives, chained through successors; its track is segmented at lane changes ({changes} in all), each segment scored against its own lane. Target speed: the lanelet's speed limit (Lankershim), else the vehicle's first speed (US-101). Every other vehicle is a road user of the `path` model. Controls are derived from states smoothed by a local cubic over a {half} s half window (`riskfield_fit::smooth`), on the real-data grid (accelerations `{REAL_U1_GRID}` m/s² as from:to:count, turn rates -0.5..0.5 rad/s). `riskfield fit --commonroad FILE --all` and `riskfield evaluate --commonroad FILE` run each piece on its own.\n\n",
         scns.iter().map(|s| s.vehicles().count()).sum::<usize>(),
-        scns.len()
+        scns.len(),
+        half = riskfield_fit::smooth::DEFAULT_HALF_WINDOW,
     );
     md.push_str("Weights of the vehicles' own fits (5th, 50th, 95th percentiles; a weight a fit does not identify is left out of its column):\n\n");
     md.push_str(&weights_md);
