@@ -294,6 +294,8 @@ def watch(new_ids):
 
 
 def read():
+    if handed:
+        _arrivals()
     res = _results()
     out = []
     ext = out.extend
@@ -351,6 +353,28 @@ def hand_back(slot):
     v = ids[slot]
     ls.vehicle.setSpeedMode(v, 31)
     ls.vehicle.setSpeed(v, -1.0)
+    # SUMO drives it now, so its vType takes SUMO's default of one action per step again until
+    # it has arrived (the long action step would change its last metres: a test compares SUMO's
+    # outputs with and without it). Not per vehicle: that gives it a vType copy ("ego@id"),
+    # which FCD output then names. The type's other vehicles, driven from outside, report the
+    # same either way.
+    if EGO_ACTION_STEP > 0:
+        vt = ls.vehicle.getTypeID(v)
+        if vt not in handed.values():
+            ls.vehicletype.setActionStepLength(vt, ls.simulation.getDeltaT(), True)
+        handed[v] = vt
+
+
+# Vehicles handed back to SUMO and not yet arrived: their vTypes (see hand_back).
+handed = {}
+
+
+def _arrivals():
+    """Gives each vType whose handed-back vehicles have all arrived its long action step back."""
+    for v in ls.simulation.getArrivedIDList():
+        vt = handed.pop(v, None)
+        if vt is not None and vt not in handed.values():
+            ls.vehicletype.setActionStepLength(vt, EGO_ACTION_STEP, True)
 
 
 def remove(slot):
