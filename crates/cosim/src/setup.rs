@@ -570,7 +570,7 @@ impl std::str::FromStr for ObstacleChoice {
 /// and when their run ends ([`Finish`]).
 ///
 /// Stored (in `job.json` and `plan.json`) as one flat object, field for field as before the
-/// grouping ([`EgoFile`]), so that old plans resume and a rerun writes the same bytes.
+/// grouping (a private flat `EgoFile`), so that old plans resume and a rerun writes the same bytes.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(from = "EgoFile", into = "EgoFile")]
 pub struct EgoSetup {
