@@ -427,6 +427,16 @@ impl RiskField {
             .collect()
     }
 
+    /// The target speed of the speed term C among `scene`: the course's, or under `path` the
+    /// driver's own desired speed when the scene carries one ([`Scene::set_desired_speed`]).
+    /// The paper's field always takes the course's.
+    pub fn target_speed_in(&self, scene: &Scene) -> f64 {
+        match (&self.path, scene.desired_speed()) {
+            (Some(_), Some(v)) => v,
+            _ => self.course.target_speed(),
+        }
+    }
+
     /// The obstacle the kernel looks at from `state`: the first whose station is strictly
     /// greater than the station of the current position.
     pub fn next_obstacle(&self, state: &State) -> Option<[f64; 2]> {
@@ -477,7 +487,7 @@ impl RiskField {
         self.fill_columns(state, scene, scratch);
         let (n1, v_tgt, cols) = (
             self.grid.u1_axis().count(),
-            self.course.target_speed(),
+            self.target_speed_in(scene),
             &scratch.cols,
         );
         for j in 0..n2 {
@@ -567,7 +577,7 @@ impl RiskField {
         let [w0, w1, w2, w3, w4] = [weights[0], weights[1], weights[2], weights[3], weights[4]];
         self.fill_columns(state, scene, scratch);
         if self.path.is_some() {
-            self.path_energies(weights, scratch, out);
+            self.path_energies(weights, self.target_speed_in(scene), scratch, out);
             return;
         }
         let (n1, v_tgt, cols) = (
@@ -603,16 +613,12 @@ impl RiskField {
     /// The energies of a `path` field from its filled columns, in the order of
     /// [`FeatureMatrix::energies`].
     #[inline(always)]
-    fn path_energies(&self, weights: &[f64], scratch: &mut Scratch, out: &mut [f64]) {
+    fn path_energies(&self, weights: &[f64], v_tgt: f64, scratch: &mut Scratch, out: &mut [f64]) {
         let (n1, n2) = (self.grid.u1_axis().count(), self.grid.u2_axis().count());
         let [w0, w1, w2, w3, w4, w5] = [
             weights[0], weights[1], weights[2], weights[3], weights[4], weights[5],
         ];
-        let (v_tgt, cols, controls) = (
-            self.course.target_speed(),
-            &scratch.cols,
-            self.grid.controls(),
-        );
+        let (cols, controls) = (&scratch.cols, self.grid.controls());
         let u1s = &scratch.u1s[..n1];
         for j in 0..n2 {
             let u2 = controls[j].u2;
@@ -1014,6 +1020,56 @@ mod tests {
         }
     }
 
+    /// A `path` driver's own desired speed in the scene is the speed term's target, bit for
+    /// bit as a course whose target speed it is; the paper's field keeps the course's.
+    #[test]
+    fn a_scene_desired_speed_is_the_path_speed_target() {
+        let course = s_course();
+        let fast = Arc::new(
+            Course::new(CourseFile {
+                target_speed: 27.5,
+                ..course.to_file()
+            })
+            .unwrap(),
+        );
+        let w = [1.3, 40.0, 0.07, 2.5, 31.0, 7.0];
+        let path = |c: &Arc<Course>| {
+            RiskField::path(
+                c.clone(),
+                ControlGrid::path_default(),
+                1.2,
+                PathRisk::default(),
+            )
+            .unwrap()
+        };
+        let mut scene = busy_scene();
+        scene.set_desired_speed(Some(27.5)).unwrap();
+        let state = State::new(100.0, 8.0, 20.0, 0.1);
+        let (mut a, mut b, mut m, mut n) = (
+            Vec::new(),
+            Vec::new(),
+            FeatureMatrix::new(),
+            FeatureMatrix::new(),
+        );
+        path(&course).energies_in(&state, &scene, &w, &mut Scratch::default(), &mut a);
+        path(&fast).energies_in(&state, &busy_scene(), &w, &mut Scratch::default(), &mut b);
+        assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
+        path(&course).features_in(&state, &scene, &mut Scratch::default(), &mut m);
+        path(&fast).features_in(&state, &busy_scene(), &mut Scratch::default(), &mut n);
+        assert_eq!(m.row(17), n.row(17));
+        assert_eq!(path(&course).target_speed_in(&scene), 27.5);
+        let paper = RiskField::new(
+            course,
+            ControlGrid::paper_default(),
+            1.2,
+            ObstacleTerm::Paper,
+        )
+        .unwrap();
+        assert_eq!(paper.target_speed_in(&scene), 20.0);
+        assert!(scene.set_desired_speed(Some(f64::NAN)).is_err());
+        assert!(scene.set_desired_speed(Some(-1.0)).is_err());
+    }
+
     #[test]
     fn paper_fields_ignore_the_scene() {
         let rf = RiskField::new(
@@ -1031,9 +1087,11 @@ mod tests {
             &mut Scratch::default(),
             &mut a,
         );
+        let mut scene = busy_scene();
+        scene.set_desired_speed(Some(31.0)).unwrap();
         rf.energies_in(
             &state,
-            &busy_scene(),
+            &scene,
             &[1.0, 2.0, 3.0, 4.0, 5.0],
             &mut Scratch::default(),
             &mut b,

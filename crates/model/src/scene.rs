@@ -72,6 +72,9 @@ impl Body {
 pub struct Scene {
     users: Vec<Body>,
     obstacles: Vec<Body>,
+    /// The driver's desired speed at this decision (m/s), when it is its own rather than the
+    /// course's target: only a `path` field's speed term reads it.
+    desired_speed: Option<f64>,
 }
 
 impl Scene {
@@ -80,7 +83,7 @@ impl Scene {
         Self::default()
     }
 
-    /// Removes every road user and obstacle (keeps the allocation).
+    /// Removes every road user and obstacle (keeps the allocation and the desired speed).
     pub fn clear(&mut self) {
         self.users.clear();
         self.obstacles.clear();
@@ -114,6 +117,26 @@ impl Scene {
     /// The obstacles.
     pub fn obstacles(&self) -> &[Body] {
         &self.obstacles
+    }
+
+    /// Sets the driver's own desired speed `v_des` (m/s; `None`: the course's target speed).
+    /// A `path` field's speed term `C (v - v_des)^2` and the lane choice then use it; the
+    /// paper's field ignores it (its target is the course's, bit for bit). A value that is not
+    /// finite or is negative is rejected.
+    pub fn set_desired_speed(&mut self, v_des: Option<f64>) -> Result<()> {
+        if let Some(v) = v_des.filter(|v| !(v.is_finite() && *v >= 0.0)) {
+            return Err(ModelError::ParameterList {
+                input: format!("desired speed {v}"),
+                reason: "a desired speed must be finite and not negative".into(),
+            });
+        }
+        self.desired_speed = v_des;
+        Ok(())
+    }
+
+    /// The driver's own desired speed, if set ([`Scene::set_desired_speed`]).
+    pub fn desired_speed(&self) -> Option<f64> {
+        self.desired_speed
     }
 
     /// Whether there is nothing in the scene.
