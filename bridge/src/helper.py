@@ -121,6 +121,10 @@ def origin():
 
 def start(args):
     _start(list(args))
+    # Another simulation: its lanes and vehicles are read afresh.
+    lane_limits.clear()
+    lane_limits[""] = 0.0
+    speed_params.clear()
 
 
 def time():
@@ -293,7 +297,30 @@ def watch(new_ids):
         _subscribe(v)
 
 
+# Speed limit per lane id (m/s), read once per lane (lane.getMaxSpeed); a junction's internal
+# lane (":...") and no lane ("") give 0: the egos keep the limit of the last normal lane.
+lane_limits = {"": 0.0}
+# Per watched vehicle: (speed factor SUMO drew for it, its vType's maxSpeed), read once.
+speed_params = {}
+
+
+def _lane_limit(lane):
+    lim = lane_limits.get(lane)
+    if lim is None:
+        lim = lane_limits[lane] = 0.0 if lane.startswith(":") else ls.lane.getMaxSpeed(lane)
+    return lim
+
+
+def _speed_params(v):
+    sp = speed_params.get(v)
+    if sp is None:
+        sp = speed_params[v] = (ls.vehicle.getSpeedFactor(v), ls.vehicle.getMaxSpeed(v))
+    return sp
+
+
 def read():
+    """Per watched vehicle: present, x, y, angle, speed, on a lane, the lane's speed limit,
+    the vehicle's speed factor and maxSpeed (the last three 0 when unknown)."""
     if handed:
         _arrivals()
     res = _results()
@@ -302,10 +329,12 @@ def read():
     for v in ids:
         r = res.get(v)
         if r is None:
-            ext((0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+            ext((0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
         else:
             p = r[P]
-            ext((1.0, p[0], p[1], r[A], r[S], 1.0 if r[L] else 0.0))
+            lane = r[L]
+            f, m = _speed_params(v)
+            ext((1.0, p[0], p[1], r[A], r[S], 1.0 if lane else 0.0, _lane_limit(lane), f, m))
     return out
 
 

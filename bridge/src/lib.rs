@@ -310,13 +310,15 @@ impl TrafficSim for LibsumoSim {
             Ok(())
         })?;
         out.clear();
-        out.extend(self.flat.chunks_exact(6).map(|c| {
+        // present, x, y, angle, speed, on_road, lane limit, speed factor, max speed (the
+        // last three 0 when unknown; helper.py `read`).
+        let known = |v: f64| (v > 0.0).then_some(v);
+        out.extend(self.flat.chunks_exact(9).map(|c| {
             (c[0] != 0.0).then_some(Reported {
-                x: c[1],
-                y: c[2],
-                angle: c[3],
-                speed: c[4],
-                on_road: c[5] != 0.0,
+                lane_speed_limit: known(c[6]),
+                speed_factor: known(c[7]),
+                max_speed: known(c[8]),
+                ..Reported::at(c[1], c[2], c[3], c[4], c[5] != 0.0)
             })
         }));
         Ok(())
@@ -517,13 +519,7 @@ impl TrafficSim for LibsumoSim {
                 .and_then(|h| h.call1((id,)))
                 .and_then(|r| r.extract())
                 .map_err(|e| sumo_err(py, &format!("read {id}"), e))?;
-            Ok((r.0 != 0.0).then_some(Reported {
-                x: r.1,
-                y: r.2,
-                angle: r.3,
-                speed: r.4,
-                on_road: r.5 != 0.0,
-            }))
+            Ok((r.0 != 0.0).then_some(Reported::at(r.1, r.2, r.3, r.4, r.5 != 0.0)))
         })
     }
 

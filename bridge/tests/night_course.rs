@@ -39,6 +39,7 @@ fn drive(params: [f64; 5], term: ObstacleChoice, max_time: f64) -> RunOutput {
         id: "ego".into(),
         params: params.to_vec(),
         seed: 9,
+        speed_factor: None,
     }];
     let mut sim = LibsumoSim::new().unwrap();
     let out = run_riskfield(
@@ -121,11 +122,13 @@ fn dump_run(out: &Path) {
             id: "pinned".into(),
             params: vec![200.0, 0.0, 1.0, 1.0, 40.0],
             seed: 9,
+            speed_factor: None,
         },
         DriverSpec {
             id: "median".into(),
             params: vec![0.544, 16.349, 0.0, 1.416, 40.782],
             seed: 10,
+            speed_factor: None,
         },
     ];
     let mut sim = LibsumoSim::new().unwrap();

@@ -19,6 +19,7 @@ fn driver(params: [f64; 5], seed: u64) -> DriverSpec {
         id: format!("ego{seed}"),
         params: params.to_vec(),
         seed,
+        speed_factor: None,
     }
 }
 

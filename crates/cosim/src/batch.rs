@@ -1290,6 +1290,7 @@ mod tests {
                 id: format!("d{i}"),
                 params: vec![1.0; 6],
                 seed: i,
+                speed_factor: None,
             })
             .collect();
         let job = Job {
@@ -1337,6 +1338,7 @@ mod tests {
                 id: "a".into(),
                 params: vec![1.0, 2.0, 3.0, 4.0, 5.0],
                 seed: 1,
+                speed_factor: None,
             }],
             sumo: SumoSetup::new("/scenarios/x.sumocfg"),
             ego: EgoSetup::default(),

@@ -432,6 +432,12 @@ impl MetricsTracker {
         }
     }
 
+    /// Tells the tracker the driver's desired speed from this observation on (m/s; by
+    /// default the course's target speed): the speed error is measured against it.
+    pub fn set_target_speed(&mut self, v: f64) {
+        self.target_speed = v;
+    }
+
     /// Tells the tracker the lane (index into the road's lanes of
     /// [`MetricsTracker::with_lanes`]) that the driver is heading for, for the follower
     /// measure; `None`: the lane it is on.

@@ -275,6 +275,33 @@ pub fn human_distribution_with(b: (f64, f64), f: (f64, f64)) -> Vec<WeightDistri
     ]
 }
 
+/// Mean, standard deviation and bounds of the `human` population's speed factors
+/// ([`human_speed_factors`]): SUMO's default for passenger cars is a normal speed factor of
+/// mean 1 and deviation 0.1 (`speedFactor="normc(1,0.1,0.2,2)"`, see SUMO's documentation,
+/// *Simulation/VehicleSpeed*: free vehicles drive `min(maxSpeed, speedFactor * speedLimit)`);
+/// we cut it at two deviations, 0.8..1.2, where SUMO cuts at 0.2..2 (a driver at a fifth or
+/// twice the limit is no driver of an ordinary road).
+pub const HUMAN_SPEED_FACTOR: (f64, f64, f64, f64) = (1.0, 0.1, 0.8, 1.2);
+
+/// Seed offset of the speed factors' stream (mixed with the population's seed), apart from
+/// the weights' stream so that the weights drawn for a seed stay as they were.
+const SPEED_FACTOR_STREAM: u64 = 0x5fac_7041;
+
+/// The speed factors of `n` drivers of the `human` population, deterministically for a seed
+/// (driver `i`'s is the `i`-th): normal by [`HUMAN_SPEED_FACTOR`], clipped to its bounds. A
+/// `path` driver's desired speed is its lane's speed limit times its factor.
+pub fn human_speed_factors(n: usize, seed: u64) -> Vec<f64> {
+    let (mean, sd, lo, hi) = HUMAN_SPEED_FACTOR;
+    let mut rng = ChaCha8Rng::seed_from_u64(crate::setup::mix_seed(seed, SPEED_FACTOR_STREAM));
+    (0..n)
+        .map(|_| {
+            let u: f64 = (rng.gen::<u64>() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+                + 0.5 / (1u64 << 53) as f64;
+            (mean + sd * inverse_normal_cdf(u)).clamp(lo, hi)
+        })
+        .collect()
+}
+
 /// Where a population's parameters come from.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Population {
@@ -621,6 +648,21 @@ pub fn parse_param_rows(text: &str, path: &Path) -> Result<Vec<ParamRow>, CosimE
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn human_speed_factors_are_normal_and_clipped() {
+        let f = human_speed_factors(4000, 9);
+        assert_eq!(f, human_speed_factors(4000, 9), "seeded");
+        assert_ne!(f[..10], human_speed_factors(10, 10)[..]);
+        assert!(f.iter().all(|x| (0.8..=1.2).contains(x)));
+        let mean = f.iter().sum::<f64>() / f.len() as f64;
+        let sd = (f.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / f.len() as f64).sqrt();
+        assert!((mean - 1.0).abs() < 0.006, "{mean}");
+        // A normal of sd 0.1 cut at two deviations has sd 0.088.
+        assert!((sd - 0.088).abs() < 0.004, "{sd}");
+        let clipped = f.iter().filter(|&&x| x == 0.8 || x == 1.2).count() as f64 / 4000.0;
+        assert!((clipped - 0.0455).abs() < 0.012, "{clipped}");
+    }
 
     #[test]
     fn inverse_normal_is_accurate() {

@@ -146,6 +146,38 @@ struct Ego {
     lane_sampler: Sampler,
     /// When its target lane last changed (s).
     changed_at: Option<f64>,
+    /// The driver's own speed factor (a population's column), else SUMO's for the vehicle.
+    speed_factor: Option<f64>,
+    /// The speed limit of the last normal lane SUMO put it on (m/s).
+    limit: Option<f64>,
+    /// Its desired speed this step (m/s, [`desired_speed`]).
+    v_des: f64,
+}
+
+/// The desired speed of an ego of `ego` that SUMO reports as `r` (its last normal lane's
+/// limit `limit`, its driver's speed factor `factor`), given the course's target speed: a
+/// fixed target speed when the setup has one (`--target-speed`); under `paper` the course's
+/// (the paper's model); under `path` SUMO's convention, the lane's speed limit times the
+/// speed factor (the driver's, else the one SUMO drew for the vehicle, else 1), capped by
+/// the vType's `maxSpeed`, or the course's target where SUMO gives no limit.
+fn desired_speed(
+    ego: &EgoSetup,
+    course_target: f64,
+    r: &Reported,
+    limit: Option<f64>,
+    factor: Option<f64>,
+) -> f64 {
+    if let Some(v) = ego.model.target_speed {
+        return v;
+    }
+    if ego.model.risk != RiskKind::Path {
+        return course_target;
+    }
+    let Some(limit) = r.lane_speed_limit.or(limit) else {
+        return course_target;
+    };
+    let v = limit * factor.or(r.speed_factor).unwrap_or(1.0);
+    r.max_speed.map_or(v, |m| v.min(m))
 }
 
 /// An ego as SUMO reported it this step.
@@ -248,12 +280,11 @@ impl Tactics {
         if !lane.due(&self.choice, t, &e.place) {
             return;
         }
-        let v_des = self.fields[lane.target].course().target_speed();
         let car = LaneCar {
             state: s,
             length,
             target: lane.target,
-            v_des,
+            v_des: e.v_des,
         };
         self.road
             .options(&self.choice, &car, &e.scene, &mut self.options);
@@ -595,6 +626,9 @@ impl<'s> Drive<'s> {
                 lane: None,
                 lane_sampler: Sampler::new(mix_seed(d.seed, LANE_STREAM)),
                 changed_at: None,
+                speed_factor: d.speed_factor,
+                limit: None,
+                v_des: spec.measure.target_speed(),
             });
         }
         let ids: Vec<String> = drivers.iter().map(|d| d.id.clone()).collect();
@@ -652,7 +686,8 @@ impl<'s> Drive<'s> {
             Ok(sim.time()?)
         })?;
         let t_obs = Instant::now();
-        let length = self.spec.ego.body.length;
+        let (ego, length) = (self.spec.ego, self.spec.ego.body.length);
+        let course_target = self.spec.measure.target_speed();
         for (slot, e) in self.egos.iter_mut().enumerate() {
             e.seen = None;
             if e.done {
@@ -689,6 +724,15 @@ impl<'s> Drive<'s> {
                 }
             }
             self.watched.scene_for(slot, &s, &mut e.scene);
+            // Desired speed: the limit of the lane SUMO put the car on (the last normal lane
+            // while it is on a junction or off the road), read from SUMO's per-lane value.
+            e.limit = r.lane_speed_limit.or(e.limit);
+            e.v_des = desired_speed(ego, course_target, &r, e.limit, e.speed_factor);
+            if ego.model.risk == RiskKind::Path {
+                e.scene
+                    .set_desired_speed(Some(e.v_des))
+                    .map_err(|err| CosimError::Invalid(format!("ego {slot}: {err}")))?;
+            }
         }
         self.clock.metrics += t_obs.elapsed();
         Ok(t)
@@ -720,6 +764,7 @@ impl<'s> Drive<'s> {
                 e.tracker.set_lane(e.place.lane());
                 e.tracker.set_target_lane(e.lane.map(|l| l.target));
             }
+            e.tracker.set_target_speed(e.v_des);
             let station = e
                 .tracker
                 .observe(course, t, s.x, s.y, s.psi, s.v, seen.on_road);

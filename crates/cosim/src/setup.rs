@@ -690,6 +690,11 @@ pub struct DriverModel {
     /// Lane choice of `path` egos on a road of several lanes ([`riskfield_model::lanes`]):
     /// `None` keeps every ego on its departure lane (the paper's single centre line).
     pub lane_choice: Option<LaneChoice>,
+    /// A desired speed (m/s) every ego aims at (`--target-speed`). `None`: a `path` ego aims
+    /// at SUMO's convention, the speed limit of the lane it is on times its speed factor,
+    /// capped by its vType's `maxSpeed`; a `paper` ego at the course's target speed (the
+    /// paper's model, bit for bit).
+    pub target_speed: Option<f64>,
 }
 
 impl Default for DriverModel {
@@ -700,6 +705,7 @@ impl Default for DriverModel {
             obstacle_term: ObstacleChoice::Paper,
             time_gap: default_time_gap(),
             lane_choice: None,
+            target_speed: None,
         }
     }
 }
@@ -801,6 +807,8 @@ struct EgoFile {
     taken_over: Vec<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     lane_choice: Option<LaneChoice>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    target_speed: Option<f64>,
 }
 
 impl From<EgoFile> for EgoSetup {
@@ -828,6 +836,7 @@ impl From<EgoFile> for EgoSetup {
                 obstacle_term: f.obstacle_term,
                 time_gap: f.time_gap,
                 lane_choice: f.lane_choice,
+                target_speed: f.target_speed,
             },
             perception: PerceptionSetup {
                 mode: f.perception,
@@ -881,6 +890,7 @@ impl From<EgoSetup> for EgoFile {
             first_slot: d.first_slot,
             taken_over: d.taken_over,
             lane_choice: model.lane_choice,
+            target_speed: model.target_speed,
         }
     }
 }
@@ -945,6 +955,12 @@ pub struct DriverSpec {
     pub params: Vec<f64>,
     /// Seed of this driver's sampler.
     pub seed: u64,
+    /// The driver's speed factor: its desired speed is the lane's speed limit times this,
+    /// capped by the vType's `maxSpeed` (`path` drivers, unless the setup fixes a target
+    /// speed). `None`: the factor SUMO drew for the vehicle from its vType's `speedFactor`
+    /// and `speedDev`. Plans written before it existed read as `None`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub speed_factor: Option<f64>,
 }
 
 /// A deterministic 64-bit mix (SplitMix64) for deriving per-driver seeds from one seed.

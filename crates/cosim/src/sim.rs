@@ -24,6 +24,31 @@ pub struct Reported {
     pub speed: f64,
     /// Whether SUMO maps the vehicle onto a lane (its lane id is not `""`).
     pub on_road: bool,
+    /// The speed limit (m/s) of the lane SUMO maps the vehicle onto, when it is a normal lane
+    /// (`None` off the road, on a junction's internal lane, or when the simulation does not
+    /// say).
+    pub lane_speed_limit: Option<f64>,
+    /// The vehicle's own speed factor, as SUMO drew it from its vType's `speedFactor` and
+    /// `speedDev` (`vehicle.getSpeedFactor`), when the simulation says.
+    pub speed_factor: Option<f64>,
+    /// Its vType's `maxSpeed` (m/s), when the simulation says.
+    pub max_speed: Option<f64>,
+}
+
+impl Reported {
+    /// A vehicle at this pose and speed, without lane limit, speed factor or maximum speed.
+    pub fn at(x: f64, y: f64, angle: f64, speed: f64, on_road: bool) -> Self {
+        Self {
+            x,
+            y,
+            angle,
+            speed,
+            on_road,
+            lane_speed_limit: None,
+            speed_factor: None,
+            max_speed: None,
+        }
+    }
 }
 
 /// One vehicle of the whole simulation, as the bulk traffic read reports it (SUMO's frame).

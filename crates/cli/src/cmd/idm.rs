@@ -263,6 +263,7 @@ pub fn conditions(a: &Args) -> Result<Vec<Condition>> {
                 id: format!("idm-{name}"),
                 params: Vec::new(),
                 seed,
+                speed_factor: None,
             }];
             let jobs = plan(
                 &b,
@@ -331,6 +332,7 @@ pub fn conditions(a: &Args) -> Result<Vec<Condition>> {
                     id: format!("fitted-{name}-{k}"),
                     params: fit.driven.clone(),
                     seed: mix_seed(seed, k),
+                    speed_factor: None,
                 })
                 .collect();
             let mut jobs = plan(&b, &p, Driving::Riskfield, ObstacleChoice::Paper, &drivers);

@@ -136,7 +136,8 @@ fn make_plan(s: &Spec) -> Result<(PathBuf, Vec<Job>)> {
         s.batch.risk,
         s.distribution.as_deref().map(Path::new),
     )?;
-    let drivers = drivers_from(&rows, s.batch.seed);
+    let mut drivers = drivers_from(&rows, s.batch.seed);
+    super::sumo::with_speed_factors(&mut drivers, dist, s.batch.seed);
     let term = match s.batch.obstacle_term {
         super::common::ObstacleTermArg::Paper => ObstacleChoice::Paper,
         super::common::ObstacleTermArg::Footprint => ObstacleChoice::Footprint,

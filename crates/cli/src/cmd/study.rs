@@ -690,7 +690,8 @@ fn traffic_compare(a: &Args, scenario: &Path, out: &Path) -> Result<String> {
             ),
         };
         let rows = sample_population(dist, a.traffic_drivers, a.seed)?;
-        let drivers = model_drivers(&rows, a.seed, &driving);
+        let mut drivers = model_drivers(&rows, a.seed, &driving);
+        super::sumo::with_speed_factors(&mut drivers, dist, a.seed);
         let dir = p.out.join(name);
         std::fs::create_dir_all(&dir)
             .with_context(|| format!("{}: cannot create", dir.display()))?;

@@ -245,6 +245,7 @@ fn sumo_trials(
                 id: id.clone(),
                 params: d.params.to_vec(),
                 seed,
+                speed_factor: None,
             });
             meta.push((d.clone(), j + 1, seed));
         }

@@ -63,6 +63,7 @@ pub(super) fn compare(mut a: CompareArgs) -> Result<()> {
             ..a.batch.clone()
         };
         let mut drivers = drivers_from(&rows, a.batch.seed);
+        super::with_speed_factors(&mut drivers, &dist, a.batch.seed);
         if let Driving::Builtin { model, .. } = &driving {
             for d in &mut drivers {
                 d.id = format!("{}-{}", model.name(), d.id);

@@ -161,7 +161,11 @@ pub struct BatchArgs {
     /// Departure position of the front bumper along the first lane (m).
     #[arg(long, default_value_t = 5.0, value_parser = non_negative)]
     pub depart_pos: f64,
-    /// Target speed of the course (m/s; also the departure speed). Default: the course's (20).
+    /// Desired speed of every ego (m/s; also the departure speed). Default: `path` egos aim
+    /// at SUMO's convention, the speed limit of the lane they are on times their speed factor
+    /// (a `human` driver's own, else the one SUMO drew from the ego vType's speedFactor and
+    /// speedDev), capped by the vType's maxSpeed; `paper` egos at the course's target (20),
+    /// and every ego departs at 20.
     #[arg(long, value_parser = positive)]
     pub target_speed: Option<f64>,
     /// How each step's traffic reaches the egos: `bulk` (SUMO's subscriptions of every
@@ -552,6 +556,7 @@ fn ego_setup(b: &BatchArgs, p: &Prepared, term: ObstacleChoice) -> EgoSetup {
             time_gap: b.time_gap,
             lane_choice: (b.lane_choice == Switch::On && b.risk.kind() == RiskKind::Path)
                 .then(LaneChoice::default),
+            target_speed: b.target_speed,
         },
         perception: PerceptionSetup {
             mode: b.perception,
@@ -622,8 +627,21 @@ pub fn drivers_from(params: &[ParamRow], seed: u64) -> Vec<DriverSpec> {
             id: id.clone().unwrap_or_else(|| format!("d{i:05}")),
             params: p.clone(),
             seed: mix_seed(seed, i as u64),
+            speed_factor: None,
         })
         .collect()
+}
+
+/// Gives the drivers of the `human` population their own speed factors
+/// ([`riskfield_cosim::population::human_speed_factors`], seeded by `seed`); drivers of any
+/// other population keep the one SUMO draws from the ego vType.
+pub fn with_speed_factors(drivers: &mut [DriverSpec], distribution: &str, seed: u64) {
+    if distribution == "human" {
+        let f = riskfield_cosim::population::human_speed_factors(drivers.len(), seed);
+        for (d, f) in drivers.iter_mut().zip(f) {
+            d.speed_factor = Some(f);
+        }
+    }
 }
 
 /// Runs a planned batch with a progress bar and writes the summary.

@@ -118,6 +118,7 @@ pub(super) fn run_cmd(a: RunArgs) -> Result<()> {
                 id: v.id.clone(),
                 params: rows[k % rows.len()].1.clone(),
                 seed: mix_seed(b.seed, k as u64),
+                speed_factor: None,
             })
             .collect();
         check_ids(&drivers)?;
