@@ -658,8 +658,8 @@ mod tests {
         let mean = f.iter().sum::<f64>() / f.len() as f64;
         let sd = (f.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / f.len() as f64).sqrt();
         assert!((mean - 1.0).abs() < 0.006, "{mean}");
-        // A normal of sd 0.1 cut at two deviations has sd 0.088.
-        assert!((sd - 0.088).abs() < 0.004, "{sd}");
+        // A normal of sd 0.1 clipped at two deviations has sd 0.096.
+        assert!((sd - 0.096).abs() < 0.004, "{sd}");
         let clipped = f.iter().filter(|&&x| x == 0.8 || x == 1.2).count() as f64 / 4000.0;
         assert!((clipped - 0.0455).abs() < 0.012, "{clipped}");
     }
