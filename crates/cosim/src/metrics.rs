@@ -113,8 +113,10 @@ pub struct DriverMetrics {
     #[serde(default)]
     pub collisions: CollisionCounts,
     /// Standard deviation of the lateral position (m) on straight stretches (curvature below
-    /// 1/2000 m) while the car keeps its lane (no corner outside it, no lane change under way
-    /// or within the last 3 s); `None` with fewer than 10 s of such driving.
+    /// 1/2000 m) while the car keeps its lane (no lane change under way or within the last
+    /// 3 s); a weave with a corner outside the lane that ends back in it counts, an excursion
+    /// that ends in another lane (a lane change) does not; `None` with fewer than 10 s of such
+    /// driving.
     #[serde(default)]
     pub sdlp: Option<f64>,
     /// Seconds at a standstill (below 0.5 m/s) without a stopped vehicle or obstacle within
@@ -352,6 +354,9 @@ pub struct MetricsTracker {
     max_heading_error: f64,
     /// Lateral positions on straights while keeping the lane: count, sum, sum of squares.
     sdlp: (u64, f64, f64),
+    /// The same of the out-of-lane episode going on: they count once it ends in the lane it
+    /// began in (a weave), not if it ends in another (a lane change).
+    sdlp_pending: (u64, f64, f64),
     /// Whether the driver keeps its lane this step (see [`MetricsTracker::set_keeping`]).
     keeping: bool,
     /// Step of the last lane change (corners back inside another lane).
@@ -368,6 +373,11 @@ pub struct MetricsTracker {
     target_lane: Option<usize>,
     collisions_caused: u32,
     collisions_suffered: u32,
+}
+
+/// Two sums (count, sum, sum of squares) as one.
+fn merge(a: (u64, f64, f64), b: (u64, f64, f64)) -> (u64, f64, f64) {
+    (a.0 + b.0, a.1 + b.1, a.2 + b.2)
 }
 
 /// Curvature below which a stretch counts as straight for the SDLP (1/m).
@@ -419,6 +429,7 @@ impl MetricsTracker {
             max_position_error: 0.0,
             max_heading_error: 0.0,
             sdlp: (0, 0.0, 0.0),
+            sdlp_pending: (0, 0.0, 0.0),
             keeping: true,
             last_change_step: None,
             road_heading: None,
@@ -545,12 +556,8 @@ impl MetricsTracker {
         let settled = self
             .last_change_step
             .is_none_or(|s| self.steps > s + SETTLE_STEPS);
-        if self.keeping
-            && settled
-            && self.out_of_lane.is_none()
-            && in_lane.station > 0.0
-            && in_lane.station < lane_length
-        {
+        let mut sample = None;
+        if self.keeping && settled && in_lane.station > 0.0 && in_lane.station < lane_length {
             let (lo, hi) = (
                 (in_lane.station - 20.0).max(0.0),
                 (in_lane.station + 20.0).min(lane_length),
@@ -559,15 +566,18 @@ impl MetricsTracker {
                 crate::convert::heading_difference(lane.point_at(hi).1, lane.point_at(lo).1)
                     / (hi - lo).max(1.0);
             if kappa < STRAIGHT_CURVATURE {
-                let n = in_lane.lateral;
-                self.sdlp = (self.sdlp.0 + 1, self.sdlp.1 + n, self.sdlp.2 + n * n);
+                sample = Some(in_lane.lateral);
             }
         }
+        let add = |acc: &mut (u64, f64, f64), n: f64| *acc = (acc.0 + 1, acc.1 + n, acc.2 + n * n);
         let began_in = self.current_lane.unwrap_or(lane_index);
         if excursion > 0.0 {
             let e = self.out_of_lane.get_or_insert((began_in, 0, 0.0));
             e.1 += 1;
             e.2 = e.2.max(excursion);
+            if let Some(n) = sample {
+                add(&mut self.sdlp_pending, n);
+            }
         } else if let Some(e) = self.out_of_lane.take() {
             if e.0 != lane_index {
                 self.last_change_step = Some(self.steps);
@@ -577,6 +587,9 @@ impl MetricsTracker {
             // Into another lane without a corner ever outside (a jump): a lane change too.
             self.lane_changes += 1;
             self.last_change_step = Some(self.steps);
+        }
+        if let (Some(n), true) = (sample, excursion <= 0.0) {
+            add(&mut self.sdlp, n);
         }
         self.current_lane = Some(lane_index);
         self.road.update(off_road);
@@ -593,6 +606,10 @@ impl MetricsTracker {
 
     /// Ends an out-of-lane episode `(began in, steps, largest excursion)` in lane `now`.
     fn close_out_of_lane(&mut self, e: (usize, u64, f64), now: usize) {
+        let pending = std::mem::take(&mut self.sdlp_pending);
+        if e.0 == now {
+            self.sdlp = merge(self.sdlp, pending);
+        }
         let (lane_changes, departures, steps, max) = Self::tally(e, now);
         self.lane_changes += lane_changes;
         self.lane_departures += departures;
@@ -857,10 +874,21 @@ impl MetricsTracker {
             max_position_error: self.max_position_error,
             max_heading_error: self.max_heading_error,
             collisions: self.collisions,
-            sdlp: (self.sdlp.0 >= 100).then(|| {
-                let (k, m) = (self.sdlp.0 as f64, self.sdlp.1 / self.sdlp.0 as f64);
-                (self.sdlp.2 / k - m * m).max(0.0).sqrt()
-            }),
+            sdlp: {
+                // An excursion still going on counts as a weave if it is in its own lane.
+                let weave = self
+                    .out_of_lane
+                    .is_some_and(|e| Some(e.0) == self.current_lane);
+                let sdlp = if weave {
+                    merge(self.sdlp, self.sdlp_pending)
+                } else {
+                    self.sdlp
+                };
+                (sdlp.0 >= 100).then(|| {
+                    let (k, m) = (sdlp.0 as f64, sdlp.1 / sdlp.0 as f64);
+                    (sdlp.2 / k - m * m).max(0.0).sqrt()
+                })
+            },
             standstill_time: self.standstill_steps as f64 * self.dt,
             overtakes: self.overtakes,
             max_follower_decel: self.follower_decel,
@@ -1023,6 +1051,62 @@ mod tests {
     /// A 400 m straight lane centred at `y` (3 m wide).
     fn lane(y: f64) -> Arc<Course> {
         Arc::new(Course::new(CourseFile::new(vec![[0.0, y], [400.0, y]], vec![])).unwrap())
+    }
+
+    /// The SDLP counts a weave whose corners leave the lane and come back (it is not cut off
+    /// at the lane's edge), and leaves out a lane change.
+    #[test]
+    fn the_sdlp_counts_weaves_out_of_the_lane_and_leaves_out_lane_changes() {
+        let long =
+            Course::new(CourseFile::new(vec![[0.0, 0.0], [2000.0, 0.0]], Vec::new())).unwrap();
+        let left = Arc::new(
+            Course::new(CourseFile::new(vec![[0.0, 3.0], [2000.0, 3.0]], Vec::new())).unwrap(),
+        );
+        let lanes = vec![Arc::new(long.clone()), left];
+        // 0.9 m either side (a corner 0.3 m out of the 3 m lane at each peak), 15 s.
+        let weave = |k: usize| 0.9 * (k as f64 * 0.1).sin();
+        let mut m = MetricsTracker::new(&long, 4.5, 1.8, 0.1, (4.5, 1.5)).with_lanes(lanes.clone());
+        let (mut sum, mut sq) = (0.0, 0.0);
+        for k in 0..150 {
+            let y = weave(k);
+            m.observe(
+                &long,
+                k as f64 * 0.1,
+                10.0 + 2.0 * k as f64,
+                y,
+                0.0,
+                20.0,
+                true,
+            );
+            (sum, sq) = (sum + y, sq + y * y);
+        }
+        let r = m.metrics();
+        assert!(r.lane_departures > 0);
+        let sd = (sq / 150.0 - (sum / 150.0).powi(2)).sqrt();
+        assert!((r.sdlp.unwrap() - sd).abs() < 1e-9, "{:?} vs {sd}", r.sdlp);
+        // Steady for 15 s, then over into the left lane for good: only the steady part counts.
+        let mut m = MetricsTracker::new(&long, 4.5, 1.8, 0.1, (4.5, 1.5)).with_lanes(lanes);
+        for k in 0..200 {
+            let y = if k < 150 {
+                0.1 * (k % 2) as f64
+            } else {
+                (0.1 * (k - 150) as f64).min(3.0)
+            };
+            // The driver aims at the left lane from step 150 on (as the loop tells it).
+            m.set_keeping(k < 150);
+            m.observe(
+                &long,
+                k as f64 * 0.1,
+                10.0 + 2.0 * k as f64,
+                y,
+                0.0,
+                20.0,
+                true,
+            );
+        }
+        let r = m.metrics();
+        assert_eq!((r.lane_changes, r.lane_departures), (1, 0));
+        assert!((r.sdlp.unwrap() - 0.05).abs() < 0.01, "{:?}", r.sdlp);
     }
 
     #[test]
