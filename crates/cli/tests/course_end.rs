@@ -74,6 +74,9 @@ fn check_course_end(risk: &str, params: &str, n: usize) {
         .arg(&drivers)
         // Each ego keeps the right lane: this is about the end of the route, not about going
         // round the last tire through the left lane (the lane choice tests do that).
+        // At the course's 20 m/s (not the network's 25 m/s limit): the end of the route at
+        // the speed this test was written for.
+        .args(["--target-speed", "20"])
         .args([
             "--lane-choice",
             "off",

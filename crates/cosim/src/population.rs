@@ -20,7 +20,8 @@
 //!   rate that puts the 95 % quantile at 0.025.
 //!
 //! ## The `human` distribution (for `path` drivers, weights A..F)
-//! A, D and E as the paper's Table 1 above. C as Table 1 plus [`HUMAN_C_FLOOR`]: a driver
+//! A and D as the paper's Table 1 above; E as Table 1 times [`HUMAN_E_SCALE`] (a quarter: with
+//! Table 1's E a driver drifts about 0.4 m out of every bend). C as Table 1 plus [`HUMAN_C_FLOOR`]: a driver
 //! among other road users needs some wish for its target speed, or a car it slowed down for
 //! would leave it slow for good (with C = 0, the paper's median, nothing but D holds a speed).
 //! B is log-normal with the median and 95 % quantile of [`HUMAN_B`]; F is `phi * max(D, 0.5)`
@@ -253,6 +254,34 @@ pub fn human_f(phi: f64, d: f64) -> f64 {
 /// a change of its lane keeping (SDLP 0.23 m either way).
 pub const HUMAN_C_FLOOR: f64 = 0.2;
 
+/// Multiplies Table 1's E in the `human` distribution. `E u2^2` costs the turn rate itself, so
+/// a driver following a bend of curvature `kappa` at the turn rate `v kappa` it needs pays
+/// `E (v kappa)^2` and settles where the lane term's pull balances it: about
+/// `n = 2 E kappa / (A delta_p^2)` outside the lane's centre (from the first-order condition
+/// of `A n'^2 + E u2^2`, `n'` the preview's offset; independent of the speed). With Table 1's
+/// medians (A 0.544, E 40.782, 1.2 s) that is 0.42 m on a bend of 250 m radius: measured in
+/// the model engine on the night course's right lane at 25 m/s, the median `path` driver sat
+/// 0.33-0.49 m outside the centre on bends and had a corner outside its 3 m lane 17-23 % of
+/// the time. People do not drift out of bends (if anything they cut them). With a quarter of
+/// E the drift is 0.0-0.14 m, the lateral position's deviation on the straights 0.20-0.26 m,
+/// within the 0.15-0.35 m SDLP of attentive drivers (docs/src/population.md).
+pub const HUMAN_E_SCALE: f64 = 0.25;
+
+/// The `human` population's median weights A..F: Table 1's A and D, B and `phi` at their
+/// medians ([`HUMAN_B`], [`HUMAN_F`]), C at [`HUMAN_C_FLOOR`], E times [`HUMAN_E_SCALE`].
+pub fn human_median() -> [f64; 6] {
+    let t = PAPER_TABLE1;
+    let d = t[3][1];
+    [
+        t[0][1],
+        HUMAN_B.0,
+        HUMAN_C_FLOOR,
+        d,
+        HUMAN_E_SCALE * t[4][1],
+        human_f(HUMAN_F.0, d),
+    ]
+}
+
 /// The `human` distribution of A..F with the given (median, 95 %) of B and F.
 pub fn human_distribution_with(b: (f64, f64), f: (f64, f64)) -> Vec<WeightDistribution> {
     let p = paper_distribution();
@@ -270,7 +299,16 @@ pub fn human_distribution_with(b: (f64, f64), f: (f64, f64)) -> Vec<WeightDistri
             other => other,
         },
         p[3],
-        p[4],
+        match p[4] {
+            WeightDistribution::TwoPieceLogNormal { q05, q50, q95 } => {
+                WeightDistribution::TwoPieceLogNormal {
+                    q05: HUMAN_E_SCALE * q05,
+                    q50: HUMAN_E_SCALE * q50,
+                    q95: HUMAN_E_SCALE * q95,
+                }
+            }
+            other => other,
+        },
         WeightDistribution::zero_or_lognormal(0.0, f.0, f.1),
     ]
 }
@@ -385,8 +423,8 @@ pub const MAX_DRIVER_ID: usize = 128;
 /// The value a weight left `null` by a fit (not identified by its data) is driven at: the
 /// median driver's. For a model of A..E (`paper`) the paper's Table 1 medians (A 0.544,
 /// B 16.349, C 0, D 1.416, E 40.782); for A..F (`path`) the `human` population's median driver
-/// (A 0.544, B 35, C 0.2, D 1.416, E 40.782, F = 0.6 max(D, 0.5) with the row's own D when
-/// it has one).
+/// (A 0.544, B 35, C 0.2, D 1.416, E 40.782 x [`HUMAN_E_SCALE`], F = 0.6 max(D, 0.5) with
+/// the row's own D when it has one).
 pub fn unidentified_weight(k: usize, n_weights: usize, d: f64) -> f64 {
     let paper = [0.544, 16.349, 0.0, 1.416, 40.782];
     if n_weights == 5 {
@@ -395,6 +433,7 @@ pub fn unidentified_weight(k: usize, n_weights: usize, d: f64) -> f64 {
     match k {
         1 => HUMAN_B.0,
         2 => HUMAN_C_FLOOR,
+        4 => HUMAN_E_SCALE * paper[4],
         5 => human_f(HUMAN_F.0, if d.is_finite() { d } else { paper[3] }),
         _ => paper[k],
     }

@@ -14,7 +14,7 @@
 use crate::calibrate::{calibrate, tire_clearance, CalibrateOptions, FollowRow, Leader, TireRow};
 use crate::Result;
 use rayon::prelude::*;
-use riskfield_cosim::population::{human_f, Population, HUMAN_B, HUMAN_C_FLOOR, HUMAN_F};
+use riskfield_cosim::population::{human_f, Population, HUMAN_B, HUMAN_F};
 use riskfield_model::{
     ControlGrid, Course, CourseFile, Model, ObstacleTerm, PathRisk, RiskField, RiskParams, Weights,
 };
@@ -50,17 +50,10 @@ pub struct PathStudy {
     pub f_sweep: Vec<SweepRow>,
 }
 
-/// The `human` population's median weights A..F (F = phi D with the medians).
+/// The `human` population's median weights A..F (F = phi D with the medians; see
+/// [`riskfield_cosim::population::human_median`]).
 pub fn human_median() -> [f64; 6] {
-    let d = 1.416;
-    [
-        0.544,
-        HUMAN_B.0,
-        HUMAN_C_FLOOR,
-        d,
-        40.782,
-        human_f(HUMAN_F.0, d),
-    ]
+    riskfield_cosim::population::human_median()
 }
 
 /// 5th / 50th / 95th percentiles of a log-normal with median `m` and 95 % quantile `q95`.

@@ -231,17 +231,7 @@ pub(super) fn bench(a: BenchArgs) -> Result<()> {
         RiskArg::Paper => riskfield_model::RiskParams::paper_median()
             .as_array()
             .to_vec(),
-        RiskArg::Path => {
-            let d = 1.416;
-            vec![
-                0.544,
-                riskfield_cosim::population::HUMAN_B.0,
-                riskfield_cosim::population::HUMAN_C_FLOOR,
-                d,
-                40.782,
-                riskfield_cosim::population::human_f(riskfield_cosim::population::HUMAN_F.0, d),
-            ]
-        }
+        RiskArg::Path => riskfield_cosim::population::human_median().to_vec(),
     };
     // The timed drivers: risk-field egos under each perception mode, then SL2015 vehicles.
     let mut drivers_of: Vec<(String, &str, Driving, PerceptionMode)> = modes
