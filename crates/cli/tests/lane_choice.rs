@@ -55,6 +55,13 @@ fn run(dir: &Path, extra: &[&str]) -> (std::collections::HashMap<String, String>
             "20",
             "--fcd-all",
         ])
+        // At 20 m/s unless a test says otherwise: the speed these manoeuvres were set up for
+        // (the road's limit is 33.3 m/s; tests/desired_speed.rs tests the desired speed).
+        .args(if extra.contains(&"--target-speed") {
+            &[][..]
+        } else {
+            &["--target-speed", "20"][..]
+        })
         .args(extra)
         .arg("--out")
         .arg(&out)

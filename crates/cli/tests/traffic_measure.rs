@@ -455,6 +455,9 @@ fn egos_that_do_not_see_each_other_rear_end_and_it_counts_as_an_ego_contact() {
             "45",
             "--seed",
             "1",
+            // At the 20 m/s this scene was set up for (the night course's limit is 25 m/s).
+            "--target-speed",
+            "20",
         ];
         args.extend_from_slice(extra);
         riskfield(&args, &scenarios().join("night-course-traffic"), out);
