@@ -174,6 +174,10 @@ fn a_driver_re_driven_alone_meets_the_same_traffic() {
         "30",
         "--seed",
         "4",
+        // At 20 m/s (the night course's limit is 25): slower than the cars ahead that the
+        // test checks.
+        "--target-speed",
+        "20",
         "--fcd-all",
         "--out",
     ])

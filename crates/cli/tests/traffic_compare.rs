@@ -58,6 +58,10 @@ fn the_five_models_see_the_same_background_traffic() {
             "40",
             "--seed",
             "3",
+            // Every ego at 20 m/s (the night course's limit is 25): slower than the cars
+            // ahead that the comparison checks.
+            "--target-speed",
+            "20",
             "--fcd",
             "--fcd-all",
             "--scenario",
