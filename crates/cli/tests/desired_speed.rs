@@ -65,16 +65,15 @@ fn road(dir: &Path, lengths: &[f64], limits: &[f64]) -> PathBuf {
     cfg
 }
 
-/// Runs the median driver once on `cfg` with `extra` options; its summary row and, from the
-/// FCD output, `(time, x, speed)` of every step.
-fn run(
-    cfg: &Path,
-    out: &Path,
-    extra: &[&str],
-) -> (
+/// A summary row (column -> value) and the ego's `(time, x, speed)` of every step.
+type Outcome = (
     std::collections::HashMap<String, String>,
     Vec<(f64, f64, f64)>,
-) {
+);
+
+/// Runs the median driver once on `cfg` with `extra` options; its summary row and, from the
+/// FCD output, `(time, x, speed)` of every step.
+fn run(cfg: &Path, out: &Path, extra: &[&str]) -> Outcome {
     common::ok(
         common::exe()
             .args(["sumo", "run", "--scenario"])
