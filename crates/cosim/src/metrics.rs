@@ -103,7 +103,8 @@ pub struct DriverMetrics {
     pub min_centre_clearance: Vec<f64>,
     /// RMS distance of the centre from the lane centre line (m).
     pub rms_lateral_offset: f64,
-    /// Mean `|v - v_tgt|` (m/s).
+    /// Mean `|v - v_des|` (m/s), `v_des` the driver's desired speed at each observation
+    /// ([`MetricsTracker::set_target_speed`]; the course's target speed unless set).
     pub mean_speed_error: f64,
     /// Largest distance between the position SUMO reported and the model state (m; egos).
     pub max_position_error: f64,
