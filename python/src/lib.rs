@@ -698,6 +698,7 @@ impl PyDriver {
                 obstacle_term: term,
                 time_gap,
                 lane_choice: None,
+                reflex: None,
             },
             body: riskfield_cosim::CarSize { length, width },
             ..EgoSetup::default()

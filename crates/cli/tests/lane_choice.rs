@@ -309,3 +309,61 @@ fn an_ego_passes_a_tire_beside_a_dense_flow_of_faster_cars_without_cutting_in() 
         .unwrap_or(0);
     assert_eq!(emergency, 0, "{stat}");
 }
+
+#[test]
+fn an_ego_stops_for_a_parked_car_it_cannot_pass_instead_of_driving_into_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    // A car halted by a stop in the right lane 400 m on, and a dense flow of 25 m/s cars in
+    // the left lane (one every 2 s) the whole time: the ego can neither change lanes nor
+    // swerve round it. The `human` median driver brakes late for a car at rest (F = 0.85
+    // against C = 0.2); the emergency-braking reflex stops it short. Before it (and the
+    // halted car in F's term), it hit the parked car at 20 m/s, or went round it on the verge.
+    two_lane_road(
+        d,
+        r#"    <vType id="car" length="4.5" width="1.8"/>
+    <vehicle id="parked" type="car" route="ego" depart="0" departLane="0" departPos="400" departSpeed="0"><stop lane="ab_0" endPos="400" duration="100000"/></vehicle>
+    <flow id="dense" type="fast" route="ego" begin="0" end="120" period="2" departLane="1" departSpeed="25"/>"#,
+        120.0,
+    );
+    for lc in ["on", "off"] {
+        let (row, run_dir) = run(d, &["--max-time", "100", "--lane-choice", lc]);
+        assert!(
+            collisions(&run_dir).is_empty(),
+            "lane choice {lc}: no contact: {:?}",
+            collisions(&run_dir)
+        );
+        assert_eq!(
+            row["geometric_collisions"], "0",
+            "lane choice {lc}: {row:?}"
+        );
+        assert_eq!(row["road_departures"], "0", "lane choice {lc}: {row:?}");
+        assert_eq!(row["finished"], "false", "it waits: {row:?}");
+        let me = track(&run_dir, "d00000");
+        let last = me.last().unwrap();
+        assert!(
+            last.2 == "ab_0" && last.1 > 370.0 && last.1 < 395.5 && last.3 < 0.5,
+            "lane choice {lc}: it waits behind the parked car: {last:?}"
+        );
+        let brakes: u32 = row["emergency_brakes"].parse().unwrap();
+        assert!(brakes >= 1, "lane choice {lc}: the reflex braked: {row:?}");
+    }
+    // Without the reflex the same driver runs into it.
+    let (_, run_dir) = run(
+        d,
+        &[
+            "--max-time",
+            "100",
+            "--lane-choice",
+            "off",
+            "--emergency-braking",
+            "off",
+        ],
+    );
+    assert!(
+        collisions(&run_dir)
+            .iter()
+            .any(|c| c.contains("victim=\"parked\"")),
+        "without emergency braking the median driver hits it"
+    );
+}

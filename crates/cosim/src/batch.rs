@@ -732,7 +732,7 @@ pub fn collect_results(out: &Path, plan: &[Job]) -> Result<Vec<DriverResult>, Co
 /// `min_ttc`, `ttc_below_1_5s` and `max_drac` (SUMO's SSM device) are empty for a run without
 /// the device (`--ssm`); with it, a driver in no conflict has `ttc_below_1_5s` 0 and the other
 /// two empty.
-pub const SUMMARY_COLUMNS: [&str; 61] = [
+pub const SUMMARY_COLUMNS: [&str; 62] = [
     "id",
     "model",
     "obstacle_term",
@@ -789,6 +789,7 @@ pub const SUMMARY_COLUMNS: [&str; 61] = [
     "max_follower_decel",
     "collisions_caused",
     "collisions_suffered",
+    "emergency_brakes",
     "max_position_error",
     "max_heading_error",
     "run_collision_records",
@@ -891,6 +892,9 @@ pub struct Aggregate {
     /// Sum of collisions the drivers suffered (hit by SUMO's vehicles).
     #[serde(default)]
     pub collisions_suffered: u64,
+    /// Sum of the emergency-braking reflex's interventions.
+    #[serde(default)]
+    pub emergency_brakes: u64,
     /// Hardest braking forced on a follower by any driver (m/s²); `None` when no driver ever
     /// had a follower.
     #[serde(default)]
@@ -999,6 +1003,7 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
         with_overtake: ok.iter().filter(|m| m.overtakes > 0).count(),
         collisions_caused: ok.iter().map(|m| m.collisions_caused as u64).sum(),
         collisions_suffered: ok.iter().map(|m| m.collisions_suffered as u64).sum(),
+        emergency_brakes: ok.iter().map(|m| m.emergency_brakes as u64).sum(),
         max_follower_decel: decels.last().copied(),
         median_max_follower_decel: median_sorted(&decels),
         median_sdlp: median_sorted(&sdlps),
@@ -1032,6 +1037,7 @@ fn event_rates(ok: &[&DriverMetrics], vehicle_km: f64) -> Vec<crate::intervals::
         event("collisions_ego", &|m| m.collisions.ego.total() as u64),
         event("collisions_caused", &|m| m.collisions_caused as u64),
         event("collisions_suffered", &|m| m.collisions_suffered as u64),
+        event("emergency_brakes", &|m| m.emergency_brakes as u64),
         event("lane_departures", &|m| m.lane_departures as u64),
         event("road_departures", &|m| m.road_departures as u64),
     ];
@@ -1178,6 +1184,7 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
                     m.max_follower_decel.map(f).unwrap_or_default(),
                     m.collisions_caused.to_string(),
                     m.collisions_suffered.to_string(),
+                    m.emergency_brakes.to_string(),
                     f(m.max_position_error),
                     f(m.max_heading_error),
                     stats.collisions.to_string(),

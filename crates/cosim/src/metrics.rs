@@ -135,6 +135,10 @@ pub struct DriverMetrics {
     /// keeping its lane, or hit by a vehicle moving across into it.
     #[serde(default)]
     pub collisions_suffered: u32,
+    /// Times the emergency-braking reflex took over the car's braking
+    /// ([`riskfield_model::reflex`]): each run of consecutive steps counts once.
+    #[serde(default)]
+    pub emergency_brakes: u32,
     /// Median time gap to the leader (s), if the car ever followed one.
     #[serde(default)]
     pub median_time_gap: Option<f64>,
@@ -359,6 +363,9 @@ pub struct MetricsTracker {
     /// The road's heading at the car's last station (rad), once traffic was observed.
     road_heading: Option<f64>,
     standstill_steps: u64,
+    emergency_brakes: u32,
+    /// Whether the reflex braked in the previous step.
+    braking: bool,
     /// Per vehicle handle: where it stood relative to the car (overtakes).
     passing: HashMap<usize, Passing>,
     overtakes: u32,
@@ -423,6 +430,8 @@ impl MetricsTracker {
             last_change_step: None,
             road_heading: None,
             standstill_steps: 0,
+            emergency_brakes: 0,
+            braking: false,
             passing: HashMap::new(),
             overtakes: 0,
             follower_decel: None,
@@ -437,6 +446,15 @@ impl MetricsTracker {
     /// measure; `None`: the lane it is on.
     pub fn set_target_lane(&mut self, lane: Option<usize>) {
         self.target_lane = lane;
+    }
+
+    /// Tells the tracker whether the emergency-braking reflex braked the car this step; a
+    /// step that starts a run of such steps counts one intervention.
+    pub fn set_emergency_braking(&mut self, braking: bool) {
+        if braking && !self.braking {
+            self.emergency_brakes += 1;
+        }
+        self.braking = braking;
     }
 
     /// Tells the tracker whether the driver means to keep its lane from this step on (a
@@ -860,6 +878,7 @@ impl MetricsTracker {
             max_follower_decel: self.follower_decel,
             collisions_caused: self.collisions_caused,
             collisions_suffered: self.collisions_suffered,
+            emergency_brakes: self.emergency_brakes,
             median_time_gap: quantile_of(&self.time_gaps, 0.5),
             p05_time_gap: quantile_of(&self.time_gaps, 0.05),
             following_steps: self.time_gaps.len() as u64,

@@ -565,6 +565,10 @@ impl<'s> Drive<'s> {
         let ego = spec.ego;
         let field = ego_field(ego, spec.drive.clone(), &spec.grid)?;
         let tactics = Tactics::new(spec)?;
+        if let Some(r) = &ego.model.reflex {
+            r.validate()
+                .map_err(|e| CosimError::Invalid(format!("emergency braking: {e}")))?;
+        }
         let mut egos = Vec::with_capacity(drivers.len());
         for d in drivers {
             let weights = Weights::new(d.params.clone()).map_err(|e| CosimError::Driver {
@@ -812,6 +816,12 @@ impl<'s> Drive<'s> {
         } = self;
         let (controls, dt) = (spec.grid.controls(), spec.sumo.step_length);
         let tactics = tactics.as_ref();
+        let (reflex, car) = (
+            spec.ego.model.reflex,
+            (spec.ego.body.length, spec.ego.body.width),
+        );
+        // The grid's strongest braking: the reflex takes over only beyond it.
+        let comfort = -spec.grid.u1_axis().min();
         timed(&mut clock.decide, || {
             let step = |e: &mut Ego| {
                 if e.done {
@@ -824,7 +834,13 @@ impl<'s> Drive<'s> {
                         e.sampler
                             .sample(decide(field, &e.weights, &s, &e.scene, ws))
                     });
-                    e.state = Some(propagate(&s, controls[j], dt));
+                    let mut u = controls[j];
+                    if let Some(r) = &reflex {
+                        let braked = r.apply(u, field.course(), &s, car, &e.scene, comfort);
+                        e.tracker.set_emergency_braking(braked.is_some());
+                        u = braked.unwrap_or(u);
+                    }
+                    e.state = Some(propagate(&s, u, dt));
                 }
             };
             // Each ego has its own sampler, so the order does not change any result.

@@ -15,7 +15,7 @@ use crate::perception::PerceptionMode;
 use crate::CosimError;
 use quick_xml::events::Event;
 use quick_xml::Reader;
-use riskfield_model::{LaneChoice, ObstacleTerm, PathRisk, RiskKind};
+use riskfield_model::{LaneChoice, ObstacleTerm, PathRisk, Reflex, RiskKind};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -690,6 +690,9 @@ pub struct DriverModel {
     /// Lane choice of `path` egos on a road of several lanes ([`riskfield_model::lanes`]):
     /// `None` keeps every ego on its departure lane (the paper's single centre line).
     pub lane_choice: Option<LaneChoice>,
+    /// The emergency-braking reflex of `path` egos ([`riskfield_model::reflex`]): `None`, the
+    /// risk field's controls alone.
+    pub reflex: Option<Reflex>,
 }
 
 impl Default for DriverModel {
@@ -700,6 +703,7 @@ impl Default for DriverModel {
             obstacle_term: ObstacleChoice::Paper,
             time_gap: default_time_gap(),
             lane_choice: None,
+            reflex: None,
         }
     }
 }
@@ -801,6 +805,8 @@ struct EgoFile {
     taken_over: Vec<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     lane_choice: Option<LaneChoice>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    reflex: Option<Reflex>,
 }
 
 impl From<EgoFile> for EgoSetup {
@@ -828,6 +834,7 @@ impl From<EgoFile> for EgoSetup {
                 obstacle_term: f.obstacle_term,
                 time_gap: f.time_gap,
                 lane_choice: f.lane_choice,
+                reflex: f.reflex,
             },
             perception: PerceptionSetup {
                 mode: f.perception,
@@ -881,6 +888,7 @@ impl From<EgoSetup> for EgoFile {
             first_slot: d.first_slot,
             taken_over: d.taken_over,
             lane_choice: model.lane_choice,
+            reflex: model.reflex,
         }
     }
 }

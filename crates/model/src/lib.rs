@@ -22,6 +22,8 @@
 //! - [`lanes`]: lane choice, the tactical layer of a `path` driver on a road of several
 //!   lanes ([`LaneChoice`], [`Road`]): a softmax over keep / left / right with MOBIL's safety
 //!   criterion.
+//! - [`reflex`]: the emergency-braking reflex of a `path` driver, after its decision, for what
+//!   the grid's comfortable braking can no longer stop in time ([`Reflex`]).
 //! - [`scene`]: road users and obstacles of one decision ([`Scene`]) and recorded road users
 //!   over time ([`Traffic`], the `--others` CSV).
 //!
@@ -71,6 +73,7 @@ pub mod log;
 pub mod params;
 pub mod path;
 pub mod policy;
+pub mod reflex;
 pub mod sampler;
 pub mod scene;
 
@@ -89,6 +92,7 @@ pub use log::{read_log, read_log_from, write_log, LogRow};
 pub use params::{RiskParams, PARAM_NAMES};
 pub use path::{PathRisk, PATH_FEATURES, PATH_FEATURE_NAMES};
 pub use policy::{Model, Policy, Weights, Workspace};
+pub use reflex::Reflex;
 pub use sampler::{simulate, simulate_among, Sampler};
 pub use scene::{Body, Scene, Track, Traffic};
 

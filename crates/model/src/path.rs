@@ -197,6 +197,17 @@ fn user_instants(n: usize) -> usize {
     (0..n).filter(|&k| is_user_instant(k, n)).count()
 }
 
+/// Width (m) from which a halted body (an obstacle of the scene or the course: a vehicle
+/// halted by a stop) is also a road user at rest in F's term, besides an obstacle of B's.
+/// B's kernel, 0.3 m wide, lets a car drive at full speed until it is a few decimetres from
+/// an obstacle, which is how the paper's drivers pass a tire they can steer round within
+/// their lane; a halted car or truck blocks the lane, and F's gap term makes the driver brake
+/// for it in time (IDM's closing-speed term against a leader at rest) unless the previewed
+/// path goes round it: its lateral gap is taken to the car itself, not to the strip the car
+/// covers on the centre line as for a moving road user. Narrower bodies (tires, debris)
+/// stay B's alone, so the paper's course and every tire scenario keep their numbers.
+pub const HALTED_USER_WIDTH: f64 = 1.0;
+
 /// Road users are evaluated at every second instant (3 of the 6): their gaps change smoothly
 /// over the preview, unlike the contact with a 0.3 m tire, and this halves their cost.
 pub const USER_STRIDE: usize = 2;
@@ -238,6 +249,9 @@ struct LaneUser {
     /// Half extents along and across the lane.
     es: f64,
     en: f64,
+    /// A halted body ([`HALTED_USER_WIDTH`]): its lateral gap is to the car itself, not to
+    /// the strip the car covers on the centre line, so that a path round it is free.
+    halted: bool,
 }
 
 /// One body as a decision sees it: predicted linearly over the preview.
@@ -340,6 +354,7 @@ impl LaneUser {
             vn: b.v * sp,
             es: hl * cp.abs() + hw * sp.abs(),
             en: hl * sp.abs() + hw * cp.abs(),
+            halted: false,
         }
     }
 }
@@ -403,7 +418,14 @@ pub(crate) fn fill_path_columns(
     // Road users, in the lane's frame. The car's: station, offset, tangent, curvature.
     ps.users.clear();
     ps.followers.clear();
-    let frame = if scene.users().is_empty() && risk.edges.is_none() {
+    let halted = |b: &&Body| b.width >= HALTED_USER_WIDTH;
+    let any_halted = || {
+        course_obstacles
+            .iter()
+            .chain(scene.obstacles())
+            .any(|b| halted(&b))
+    };
+    let frame = if scene.users().is_empty() && risk.edges.is_none() && !any_halted() {
         None
     } else {
         Some(LaneFrame::at(course, state))
@@ -433,6 +455,26 @@ pub(crate) fn fill_path_columns(
                 && behind < Q_MAX * s_follow
             {
                 ps.followers.push(u);
+            }
+        }
+        // Halted bodies that block a lane: road users at rest ahead of the car (never
+        // followers: one at rest behind forces no braking on anybody).
+        for b in course_obstacles
+            .iter()
+            .chain(scene.obstacles())
+            .filter(halted)
+        {
+            let u = LaneUser {
+                vs: 0.0,
+                vn: 0.0,
+                halted: true,
+                ..LaneUser::of(course, b)
+            };
+            let lat = (u.n - fr.n).abs() - reach - half_diag - u.en;
+            let ahead = u.s - fr.s + reach + half_diag + u.es;
+            let lon = (u.s - fr.s).abs() - reach - half_diag - u.es;
+            if ahead >= 0.0 && lat < Q_MAX * risk.lateral && lon < Q_MAX * s_top {
+                ps.users.push(u);
             }
         }
     }
@@ -645,6 +687,25 @@ pub(crate) fn fill_path_columns(
 /// 0.8-0.9 m to the left for good.
 pub const EDGE_KERNEL: f64 = 0.1;
 
+/// The road-edge term of a smallest signed gap `g` from the car's footprint to an edge
+/// (`inv_d2 = 1 / d_e^2`): the kernel `exp(-g^2 / d_e^2)` on the road, and `1 + g^2 / d_e^2`
+/// once a corner is past the edge, so that leaving the road costs more the further it goes.
+/// A bounded kernel made a road departure cost at most `B` (35 for the median driver): less
+/// than the speed term's price of braking to a stop for a blocked lane, so a driver with
+/// both lanes blocked went round on the verge. Monotone in `g`, so the largest value over the
+/// instants is the value at the smallest gap.
+#[inline(always)]
+fn edge_risk(g: f64, inv_d2: f64) -> f64 {
+    let z = g * g * inv_d2;
+    if g < 0.0 {
+        1.0 + z
+    } else if z <= Z_CUTOFF {
+        crate::fastmath::exp_neg(z)
+    } else {
+        0.0
+    }
+}
+
 /// Adds the road edges' kernel to `kernel` (column-major): for each control, per edge, the
 /// largest `exp(-e^2 / d_o^2)` over the road users' instants, `e` the gap from the car's
 /// footprint (its half extent across the lane at the pose's heading) to the edge, in the
@@ -710,22 +771,20 @@ fn fill_edge_kernel(
                 let sphi = sp0 * (1.0 - 0.5 * bk * bk) - cp0 * bk;
                 let cphi = cp0 * (1.0 - 0.5 * bk * bk) + sp0 * bk;
                 let en = hl * sphi.abs() + hw * cphi.abs();
-                let (gl, gr) = ((left - n - en).max(0.0), (n - en + right).max(0.0));
-                let (zl, zr) = (gl * gl * inv_do2, gr * gr * inv_do2);
-                if zl < zedge[i] {
-                    zedge[i] = zl;
+                // Signed gaps to the two edges (negative: a corner is past the edge).
+                let (gl, gr) = (left - n - en, n - en + right);
+                if gl < zedge[i] {
+                    zedge[i] = gl;
                 }
-                if zr < zedge[n1 + i] {
-                    zedge[n1 + i] = zr;
+                if gr < zedge[n1 + i] {
+                    zedge[n1 + i] = gr;
                 }
             }
         }
         let kcol = &mut kernel[j * n1..(j + 1) * n1];
         for (i, o) in kcol.iter_mut().enumerate() {
-            for z in [zedge[i], zedge[n1 + i]] {
-                if z <= Z_CUTOFF {
-                    *o += crate::fastmath::exp_neg(z);
-                }
+            for g in [zedge[i], zedge[n1 + i]] {
+                *o += edge_risk(g, inv_do2);
             }
         }
     }
@@ -979,8 +1038,13 @@ impl LanePoses {
         let inv_2b = 0.5 / risk.decel;
         // The road user at t, its station relative to the car's.
         let (su, nu) = (us.s - fr.s + us.vs * t, us.n + us.vn * t);
-        // Its gap to the strip the car covers on the centre line.
-        let strip = (nu.abs() - us.en - hw).max(0.0);
+        // Its gap to the strip the car covers on the centre line (none for a halted body:
+        // the gap to the car itself).
+        let strip = if us.halted {
+            f64::INFINITY
+        } else {
+            (nu.abs() - us.en - hw).max(0.0)
+        };
         let qmax2 = Q_MAX * Q_MAX;
         // q >= ga / s*_max and gc, for every column at once (vectorised, no division).
         let n2p = self.n2p;
@@ -1285,7 +1349,17 @@ mod tests {
             );
             let kappa =
                 crate::scene::wrap(course.point_at(hi).1 - course.point_at(lo).1) / (hi - lo);
-            for b in scene.users() {
+            let halted = bodies
+                .iter()
+                .filter(|b| b.width >= HALTED_USER_WIDTH)
+                .map(|b| (Body { v: 0.0, ..*b }, true));
+            let users: Vec<(Body, bool)> = scene
+                .users()
+                .iter()
+                .map(|b| (*b, false))
+                .chain(halted)
+                .collect();
+            for &(b, at_rest) in &users {
                 let nu = course.nearest_brute_force(b.x, b.y);
                 let thu = course.point_at(nu.station).1;
                 let rel = b.psi - thu;
@@ -1302,7 +1376,7 @@ mod tests {
                     let dn = -dx * th0.sin() + dy * th0.cos();
                     let (se, n_e) = (ne.station + ds, ne.lateral + dn - 0.5 * kappa * ds * ds);
                     let own_lane = (nu.lateral - ne.lateral).abs() - en_u - 0.5 * risk.width <= 0.0;
-                    if su < se && own_lane {
+                    if su < se && (own_lane || at_rest) {
                         continue;
                     }
                     // phi = (psi - th0) - kappa ds, the correction by the small-angle rotation.
@@ -1325,7 +1399,11 @@ mod tests {
                         )
                     } else {
                         let ga = (su - se - es - es_u).max(0.0);
-                        let strip = (nu_t.abs() - en_u - 0.5 * risk.width).max(0.0);
+                        let strip = if at_rest {
+                            f64::INFINITY
+                        } else {
+                            (nu_t.abs() - en_u - 0.5 * risk.width).max(0.0)
+                        };
                         let gc = ((nu_t - n_e).abs() - en - en_u).max(0.0).min(strip);
                         let closing = (p.v * cphi - vs_u).max(0.0);
                         (
@@ -1445,6 +1523,72 @@ mod tests {
         }
     }
 
+    /// The road edges on the straight (the lane frame is exact there): B's edge column equals
+    /// direct evaluation at the road users' instants, and past an edge it grows with the
+    /// overrun, so a control leaving the road by a metre costs far more than one grazing it.
+    #[test]
+    fn road_edges_equal_direct_evaluation_and_leaving_the_road_costs_more_the_further() {
+        let grid = ControlGrid::path_default();
+        let risk = PathRisk {
+            edges: Some((1.6, 1.6)),
+            ..PathRisk::default()
+        };
+        let preview = 1.2;
+        let course = arc_course();
+        let table = PathTable::new(&grid, preview, risk.instants);
+        let (n1, n2) = (grid.u1_axis().count(), grid.u2_axis().count());
+        let inv_d2 = 1.0 / (EDGE_KERNEL * EDGE_KERNEL);
+        for state in [
+            State::new(-80.0, -0.5, 15.0, -0.04),
+            State::new(-60.0, 0.6, 8.0, 0.1),
+        ] {
+            let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
+            let mut ps = PathScratch::default();
+            fill_path_columns(
+                &risk,
+                &table,
+                &grid,
+                &course,
+                &[],
+                0.3,
+                &state,
+                &Scene::new(),
+                &mut ps,
+                &mut k,
+                &mut g,
+            );
+            let mut worst_over: f64 = 0.0;
+            for (idx, &u) in grid.controls().iter().enumerate() {
+                let (mut gl, mut gr) = (f64::INFINITY, f64::INFINITY);
+                for kk in (1..=risk.instants).filter(|&kk| is_user_instant(kk - 1, risk.instants)) {
+                    let p = propagate(&state, u, preview * kk as f64 / risk.instants as f64);
+                    let en = 0.5 * risk.length * p.psi.sin().abs()
+                        + 0.5 * risk.width * p.psi.cos().abs();
+                    gl = gl.min(1.6 - p.y - en);
+                    gr = gr.min(p.y - en + 1.6);
+                }
+                let want = edge_risk(gl, inv_d2) + edge_risk(gr, inv_d2);
+                let c = (idx % n2) * n1 + idx / n2;
+                assert!(
+                    (k[c] - want).abs() <= 1e-9 * (1.0 + want),
+                    "{state:?} {u:?}: {} vs {want}",
+                    k[c]
+                );
+                worst_over = worst_over.max(-gl.min(gr));
+                if gl.min(gr) < -0.5 {
+                    assert!(k[c] > 25.0, "half a metre off the road: {}", k[c]);
+                }
+            }
+            assert!(
+                worst_over > 0.5,
+                "some control leaves the road from {state:?}"
+            );
+        }
+        // On the road the kernel is the bounded one, past the edge it keeps growing.
+        assert!(edge_risk(0.05, inv_d2) < 1.0 && edge_risk(-0.05, inv_d2) > 1.0);
+        assert!(edge_risk(-1.0, inv_d2) > 10.0 * edge_risk(-0.2, inv_d2));
+    }
+
     /// Random scenes on the bend (a car following, passing or being passed, slow or stopping,
     /// off-centre and turned; road users ahead, beside and behind): the columns equal direct
     /// evaluation.
@@ -1475,9 +1619,14 @@ mod tests {
                 );
                 let (bx, by, bth) = on_arc(su, nu);
                 let (l, w) = if u() < 0.2 { (12.0, 2.5) } else { (4.5, 1.8) };
-                scene
-                    .push_user(Body::new(bx, by, bth - 0.1 + 0.2 * u(), 25.0 * u(), l, w))
-                    .unwrap();
+                let b = Body::new(bx, by, bth - 0.1 + 0.2 * u(), 25.0 * u(), l, w);
+                // Some halted: a car (a road user at rest) or a tire (B's alone).
+                match (u() * 8.0) as usize {
+                    0 => scene.push_obstacle(b),
+                    1 => scene.push_obstacle(Body::new(bx, by, bth, 0.0, 0.3, 0.3)),
+                    _ => scene.push_user(b),
+                }
+                .unwrap();
             }
             let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
             let mut ps = PathScratch::default();

@@ -233,6 +233,70 @@ mod tests {
     }
 
     #[test]
+    fn path_driver_stops_for_a_halted_car_in_its_lane_or_goes_round_it() {
+        // The `human` population's median driver (F = 0.85, C at its floor 0.2) from 20 m/s,
+        // a car halted by a stop 150 m ahead on its lane's centre line (an obstacle of the
+        // scene). On a single 3.2 m lane between road edges it stops behind it, as behind a
+        // stopped road user (braking late, with the emergency reflex, `reflex.rs`); with room
+        // beside it (no edges), it steers round it. Never a contact.
+        use crate::path::PathRisk;
+        use crate::policy::Weights;
+        let pts: Vec<[f64; 2]> = (0..=300).map(|i| [i as f64 * 10.0, 0.0]).collect();
+        let course = Arc::new(Course::new(CourseFile::new(pts, vec![])).unwrap());
+        let mut scene = Scene::new();
+        scene
+            .push_obstacle(crate::scene::Body::new(150.0, 0.0, 0.0, 0.0, 4.5, 1.8))
+            .unwrap();
+        for edges in [Some((1.6, 1.6)), None] {
+            let field = crate::features::RiskField::path(
+                course.clone(),
+                ControlGrid::path_default(),
+                1.2,
+                PathRisk {
+                    edges,
+                    ..PathRisk::default()
+                },
+            )
+            .unwrap();
+            let w = Weights::new(vec![0.544, 35.0, 0.2, 1.416, 40.782, 0.85]).unwrap();
+            let m = Model::from_field(field, w).unwrap();
+            let controls = m.field().grid().controls();
+            for seed in 0..3 {
+                let (mut s, mut ws, mut sampler) = (
+                    State::new(0.0, 0.0, 20.0, 0.0),
+                    Workspace::default(),
+                    Sampler::new(seed),
+                );
+                let reflex = crate::reflex::Reflex::default();
+                for step in 0..600 {
+                    let u = controls[sampler.sample(m.decide_in(&s, &scene, &mut ws))];
+                    let u = reflex
+                        .apply(u, &course, &s, (4.5, 1.8), &scene, 3.0)
+                        .unwrap_or(u);
+                    s = propagate(&s, u, 0.1);
+                    // Centre-to-centre: 4.5 m along, 1.8 m across (a slight over-estimate
+                    // for a turned car).
+                    assert!(
+                        (s.x - 150.0).abs() >= 4.5 || s.y.abs() >= 1.8,
+                        "edges {edges:?}, seed {seed}: contact at step {step}: {s:?}"
+                    );
+                    if edges.is_some() {
+                        assert!(s.y.abs() < 1.6, "on the road: {s:?}");
+                    }
+                }
+                if edges.is_some() {
+                    assert!(
+                        s.v < 0.5 && s.x > 125.0,
+                        "seed {seed}: stopped behind it: {s:?}"
+                    );
+                } else {
+                    assert!(s.x > 300.0, "seed {seed}: went round it: {s:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
     fn path_driver_avoids_a_tire_the_paper_driver_hits() {
         // A tire on the lane centre at x = 400: the paper's median driver drives into it, a
         // path driver with a larger B passes it.

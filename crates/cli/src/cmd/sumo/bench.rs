@@ -202,6 +202,7 @@ pub(super) fn bench(a: BenchArgs) -> Result<()> {
         risk: a.risk,
         time_gap: 1.0,
         lane_choice: Switch::On,
+        emergency_braking: Switch::On,
         blind_egos: a.risk != RiskArg::Path,
         seed: 1,
         jobs: 1,

@@ -33,7 +33,7 @@ use riskfield_cosim::{
     BuiltinModel, CarSize, Depart, DriverModel, DriverSpec, EgoSetup, Finish, ObstacleChoice,
     PerceptionMode, PerceptionSetup, RoadExtent, RunTiming, SumoSetup,
 };
-use riskfield_model::{LaneChoice, RiskKind, Weights};
+use riskfield_model::{LaneChoice, Reflex, RiskKind, Weights};
 use riskfield_scenario::export::DEFAULT_TARGET_SPEED;
 use riskfield_scenario::{ExportRequest, Network, RouteSet, SumoConfig};
 use std::path::{Path, PathBuf};
@@ -96,6 +96,13 @@ pub struct BatchArgs {
     /// departure lane, as the paper's model does). `paper` egos never change lanes.
     #[arg(long, value_enum, default_value_t = Switch::On)]
     pub lane_choice: Switch,
+    /// Emergency braking of `path` egos: `on` brakes harder than the control grid allows
+    /// (up to 9 m/s²) when the drawn control could no longer stop the car short of a vehicle
+    /// in its path, and counts each time in `emergency_brakes` (see the guide's model
+    /// chapter, "Emergency braking"); `off` drives the risk field's controls alone. `paper`
+    /// egos never brake beyond the grid.
+    #[arg(long, value_enum, default_value_t = Switch::On)]
+    pub emergency_braking: Switch,
     /// Egos of one run do not perceive each other (only SUMO's own vehicles), so that they can
     /// drive through each other; their contacts are still counted. By default every ego
     /// perceives the other egos of its run as it perceives SUMO's vehicles (see the guide's
@@ -552,6 +559,8 @@ fn ego_setup(b: &BatchArgs, p: &Prepared, term: ObstacleChoice) -> EgoSetup {
             time_gap: b.time_gap,
             lane_choice: (b.lane_choice == Switch::On && b.risk.kind() == RiskKind::Path)
                 .then(LaneChoice::default),
+            reflex: (b.emergency_braking == Switch::On && b.risk.kind() == RiskKind::Path)
+                .then(Reflex::default),
         },
         perception: PerceptionSetup {
             mode: b.perception,
