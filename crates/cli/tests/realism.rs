@@ -80,7 +80,18 @@ fn an_ngsim_scene_scored_with_weights_fitted_on_another_scene() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // The fit of the --fit-on scene, then the NGSIM scene imported and scored.
     let fit: serde_json::Value = serde_json::from_str(&read(out.join("fit.json"))).unwrap();
-    assert!(fit["F"].is_number(), "a path fit: {fit}");
+    // A path fit: F estimated, or (fitted on followers, `--fit-users leader`) reported as not
+    // bounded above with the value the rollouts use.
+    let f_used = fit["unidentified"].as_array().and_then(|u| {
+        u.iter()
+            .find(|o| o["weight"] == "F")
+            .and_then(|o| o["value_used"].as_f64())
+    });
+    assert!(
+        fit["F"].is_number() || f_used.is_some(),
+        "a path fit: {fit}"
+    );
+    assert_eq!(fit["fit_users"].as_str(), Some("leader"));
     let scores = read(out.join("scores.csv"));
     for m in ["riskfield-path", "krauss", "const-velocity", "recorded"] {
         for v in ["1", "2", "3"] {

@@ -57,6 +57,40 @@ pub struct Setup {
     /// a local cubic, speed, heading and controls taken from it; 0 = off (controls from
     /// forward differences of the recorded states).
     pub state_smooth: f64,
+    /// Which road users the `path` model's fit sees ([`FitUsers`]).
+    pub users: FitUsers,
+}
+
+/// Which road users a real-data `path` fit sees (rollouts and predictions always see every
+/// one).
+///
+/// Recorded drivers pass the vehicles in the next lane without reacting, while the road-user
+/// term, extrapolating the recorded heading over the preview, often puts the observed control
+/// in contact with one alongside: on USA_US101-4 and DEU_A9-3, every sample where the observed
+/// control's road-user risk exceeds the grid's least by more than 100 (82 of 1,477) comes from
+/// a vehicle 2.7 to 4.2 m to the side, none from the leader. Those few samples drive the
+/// pooled F to about 1e-4. [`FitUsers::Leader`] identifies F on car following: each sample
+/// sees only its leader.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FitUsers {
+    /// Each sample sees only its leader: the nearest road user ahead (its centre's station
+    /// above the car's) whose centre lies within half a lane width of the sample's course
+    /// centre line.
+    #[default]
+    Leader,
+    /// Every road user of the scene.
+    All,
+}
+
+impl std::str::FromStr for FitUsers {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "leader" => Ok(FitUsers::Leader),
+            "all" => Ok(FitUsers::All),
+            _ => Err(format!("unknown road users {s:?} (expected leader or all)")),
+        }
+    }
 }
 
 /// The acceleration axis of real-data fits (m/s^2): -4 to +3 in steps of 0.25.
@@ -81,6 +115,7 @@ impl Setup {
             time_gap: 1.0,
             window: 1,
             state_smooth: riskfield_fit::smooth::DEFAULT_HALF_WINDOW,
+            users: FitUsers::Leader,
         }
     }
 
@@ -98,6 +133,7 @@ impl Setup {
             time_gap: 1.0,
             window: 1,
             state_smooth: 0.0,
+            users: FitUsers::All,
         }
     }
 }
@@ -113,6 +149,9 @@ pub struct VehicleData {
     pub fields: Vec<RiskField>,
     /// Samples whose control lay outside the grid.
     pub clipped: usize,
+    /// Under [`FitUsers::Leader`] (`path`): each sample's leader, the road users its groups
+    /// see in place of the scene's.
+    pub leaders: Option<Traffic>,
 }
 
 impl VehicleData {
@@ -131,7 +170,7 @@ impl VehicleData {
                 field: f.clone(),
                 samples: s,
                 users: traffic.map(|t| RoadUsers {
-                    traffic: t,
+                    traffic: self.leaders.as_ref().unwrap_or(t),
                     skip: Some(self.vehicle.id.as_str()),
                 }),
             })
@@ -193,12 +232,68 @@ pub fn vehicle_data(
             setup.time_gap,
         )?);
     }
+    let leaders = if setup.kind == RiskKind::Path && setup.users == FitUsers::Leader {
+        let all = road_users(scn, Some(id)).map_err(StudyError::Scenario)?;
+        Some(leader_tracks(&all, &by_segment, &fields)?)
+    } else {
+        None
+    };
     Ok(Ok(VehicleData {
         vehicle: v,
         by_segment,
         fields,
         clipped: smp.clipped,
+        leaders,
     }))
+}
+
+/// The leader of every sample ([`FitUsers::Leader`]) as tracks: one per run of consecutive
+/// samples with the same leader, holding its bodies at exactly those samples' times.
+fn leader_tracks(
+    traffic: &Traffic,
+    by_segment: &[Vec<Sample>],
+    fields: &[RiskField],
+) -> Result<Traffic> {
+    let mut tracks: Vec<riskfield_model::Track> = Vec::new();
+    // (road user's index in the scene's tracks, index of its open track in `tracks`).
+    let mut open: Option<(usize, usize)> = None;
+    for (samples, field) in by_segment.iter().zip(fields) {
+        let course = field.course();
+        let half = 0.5 * course.lane_width();
+        for s in samples {
+            let own = course.nearest(s.state.x, s.state.y).station;
+            let mut best: Option<(f64, usize)> = None;
+            for (k, tr) in traffic.tracks().iter().enumerate() {
+                let Some(b) = tr.at(s.t) else { continue };
+                let near = course.nearest(b.x, b.y);
+                let ahead = near.station - own;
+                if ahead > 0.0 && near.lateral.abs() < half && best.is_none_or(|(d, _)| ahead < d) {
+                    best = Some((ahead, k));
+                }
+            }
+            let Some((_, k)) = best else {
+                open = None;
+                continue;
+            };
+            let b = traffic.tracks()[k].at(s.t).expect("present");
+            match open {
+                Some((who, i)) if who == k && tracks[i].t.last().is_some_and(|&t| s.t > t) => {
+                    tracks[i].t.push(s.t);
+                    tracks[i].bodies.push(b);
+                }
+                _ => {
+                    tracks.push(riskfield_model::Track {
+                        id: format!("{}#{}", traffic.tracks()[k].id, tracks.len()),
+                        t: vec![s.t],
+                        bodies: vec![b],
+                    });
+                    open = Some((k, tracks.len() - 1));
+                }
+            }
+        }
+        open = None;
+    }
+    Ok(Traffic::from_tracks(tracks)?)
 }
 
 /// Every vehicle of `scn` as fitting data, or the reason it is skipped, in file order.
@@ -875,4 +970,70 @@ pub fn study_section(
         markdown: md,
         figures,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use riskfield_model::{Body, CourseFile, Track};
+
+    /// Under `FitUsers::Leader` a sample sees its leader only: not the vehicle alongside in the
+    /// next lane, not the one behind, and a new leader (one cutting in) from the sample it is
+    /// nearest on.
+    #[test]
+    fn leader_tracks_keep_the_nearest_vehicle_ahead_in_the_lane() {
+        // A straight 3.5 m lane along x; the car at x = 10 t, 10 m/s.
+        let mut cf = CourseFile::new(vec![[0.0, 0.0], [500.0, 0.0]], Vec::new());
+        cf.lane_width = 3.5;
+        let course = Arc::new(Course::new(cf).unwrap());
+        let setup = Setup::new(RiskKind::Path);
+        let field = field_for(&setup, course, (4.5, 1.8), 1.0, 1.0).unwrap();
+        let times: Vec<f64> = (0..6).map(|k| k as f64 * 0.1).collect();
+        let samples: Vec<Sample> = times
+            .iter()
+            .map(|&t| Sample {
+                t,
+                state: State::new(10.0 * t, 0.3, 10.0, 0.0),
+                control: 0,
+            })
+            .collect();
+        let track = |id: &str, x0: f64, y: f64, v: f64| Track {
+            id: id.into(),
+            t: times.clone(),
+            bodies: times
+                .iter()
+                .map(|&t| Body::new(x0 + v * t, y, 0.0, v, 4.5, 1.8))
+                .collect(),
+        };
+        // The leader 30 m ahead; alongside in the next lane; behind; a far one in the lane; a
+        // car cutting in 12 m ahead from t = 0.3 (lateral 1.5 m, inside half a lane).
+        let mut cut = track("cut", 12.0, 3.5, 10.0);
+        for (k, b) in cut.bodies.iter_mut().enumerate() {
+            if k >= 3 {
+                b.y = 1.5;
+            }
+        }
+        let traffic = Traffic::from_tracks(vec![
+            track("lead", 30.0, 0.0, 9.0),
+            track("side", 1.0, 3.5, 10.0),
+            track("behind", -15.0, 0.0, 11.0),
+            track("far", 80.0, -0.5, 10.0),
+            cut,
+        ])
+        .unwrap();
+        let got = leader_tracks(&traffic, &[samples], &[field]).unwrap();
+        let ids: Vec<(&str, usize)> = got
+            .tracks()
+            .iter()
+            .map(|t| (t.id.as_str(), t.t.len()))
+            .collect();
+        assert_eq!(ids, [("lead#0", 3), ("cut#1", 3)]);
+        let lead = &got.tracks()[0];
+        assert_eq!(lead.t, times[..3]);
+        assert_eq!(lead.bodies[2], traffic.tracks()[0].bodies[2]);
+        let mut scene = Scene::new();
+        got.scene_at(0.4, None, &mut scene);
+        assert_eq!(scene.users().len(), 1);
+        assert_eq!(scene.users()[0].x, 12.0 + 4.0);
+    }
 }

@@ -131,6 +131,12 @@ pub struct Args {
     /// by a local cubic, speed, heading and controls taken from it); 0 = off.
     #[arg(long, default_value_t = 1.0, value_name = "S")]
     state_smooth: f64,
+    /// With --commonroad or --ngsim under --risk path: the road users each sample sees in the
+    /// fit, `leader` (only its leader: the nearest vehicle ahead whose centre is in the
+    /// sample's lane, so F is identified on car following) or `all` (every vehicle of the
+    /// scene; the vehicles alongside then hold F near 0, see the real-drivers chapter).
+    #[arg(long, default_value = "leader", value_name = "WHO", value_parser = ["leader", "all"])]
+    pub fit_users: String,
     /// Smoothing window (rows) for deriving u1,u2 from the states.
     #[arg(long, default_value_t = 1, value_name = "ROWS", value_parser = clap::value_parser!(u64).range(1..=100_000).map(|n| n as usize))]
     smooth: usize,
@@ -349,6 +355,7 @@ fn real_setup(a: &Args, time_gap: &Option<Search>) -> Result<riskfield_study::re
     setup.target = super::real::target(a.target_speed)?;
     setup.window = a.smooth;
     setup.state_smooth = super::real::state_smooth(a.state_smooth)?;
+    setup.users = a.fit_users.parse().map_err(anyhow::Error::msg)?;
     if let Some(Search::Fixed(t)) = time_gap {
         setup.time_gap = *t;
     }

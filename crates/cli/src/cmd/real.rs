@@ -436,6 +436,9 @@ pub fn fit_scenes_json(r: &ScenesRequest<'_>) -> Result<Value> {
     m.insert("source".into(), json!({"fit_on": r.fit_on.iter().map(|(f, _)| f).collect::<Vec<_>>(), "scenes": scene_json}));
     m.insert("controls_derived".into(), json!(true));
     m.insert("state_smooth".into(), json!(r.setup.state_smooth));
+    if path {
+        m.insert("fit_users".into(), json!(users_name(r.setup.users)));
+    }
     if !r.score_on.is_empty() {
         let quick = TrialOptions {
             fit: riskfield_fit::FitOptions {
@@ -563,6 +566,14 @@ pub fn grid(kind: RiskKind, u1: Option<&str>, u2: &str) -> Result<ControlGrid> {
 }
 
 /// The state smoother's half window from `--state-smooth` (s, 0 = off).
+/// The name of a [`riskfield_study::real::FitUsers`] in fit.json (`leader` or `all`).
+pub fn users_name(u: riskfield_study::real::FitUsers) -> &'static str {
+    match u {
+        riskfield_study::real::FitUsers::Leader => "leader",
+        riskfield_study::real::FitUsers::All => "all",
+    }
+}
+
 pub fn state_smooth(s: f64) -> Result<f64> {
     if !(s.is_finite() && (0.0..=60.0).contains(&s)) {
         bail!("--state-smooth {s}: must be a half window from 0 (off) to 60 s");

@@ -40,6 +40,10 @@ pub struct Args {
     /// With --ngsim: the heading's smoothing window (frames).
     #[arg(long, default_value_t = 5, value_name = "FRAMES", value_parser = clap::value_parser!(u64).range(1..=1000).map(|n| n as usize))]
     pub heading_smooth: usize,
+    /// With --fit-on: the road users the fit's samples see, `leader` or `all` (as
+    /// `fit --fit-users`; the rollouts always see every vehicle).
+    #[arg(long, default_value = "leader", value_name = "WHO", value_parser = ["leader", "all"], requires = "fit_on")]
+    pub fit_users: String,
     /// Fit riskfield-path's weights on this scene first (CommonRoad `.xml`, else NGSIM;
     /// repeatable): `fit --fit-on FILE... --risk path`, written to OUT/fit.json, in place of
     /// --weights.
@@ -317,6 +321,9 @@ pub fn bench(a: Args) -> Result<Written> {
         }
         if a.heading_smooth != 5 {
             argv.extend(["--heading-smooth".into(), a.heading_smooth.to_string()]);
+        }
+        if a.fit_users != "leader" {
+            argv.extend(["--fit-users".into(), a.fit_users.clone()]);
         }
         argv.extend(["--out".into(), fitted.display().to_string()]);
         fit_line = Some(format!("riskfield {}", argv.join(" ")));

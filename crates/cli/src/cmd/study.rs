@@ -436,6 +436,7 @@ pub fn run(a: Args) -> Result<()> {
                     ngsim: Vec::new(),
                     lane_width: None,
                     heading_smooth: 5,
+                    fit_users: "leader".into(),
                     fit_on,
                     score_on,
                     models: riskfield_study::realism::RealismModel::ALL.to_vec(),
