@@ -327,6 +327,20 @@ fn evaluate_writes_errors_against_the_baseline_reproducibly() {
 #[test]
 fn bad_input_is_one_line_with_line_and_column() {
     let dir = tempfile::tempdir().unwrap();
+    // --fit-users is a `path` option of real-data fits.
+    let us = data(US101_3);
+    let e = fails(&[
+        "fit",
+        "--commonroad",
+        us.to_str().unwrap(),
+        "--vehicle",
+        "363",
+        "--fit-users",
+        "all",
+    ]);
+    assert!(e.contains("--fit-users goes with --risk path"), "{e}");
+    let e = fails(&["fit", "--log", "x.csv", "--fit-users", "all"]);
+    assert!(e.contains("go with --commonroad or --ngsim"), "{e}");
     let text = std::fs::read_to_string(data(US101_3)).unwrap();
     // Line 3932 holds vehicle 363's first <x>.
     let bad = text.replacen("<x>20.3796</x>", "<x>20.3.796</x>", 1);

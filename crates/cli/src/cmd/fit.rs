@@ -135,8 +135,9 @@ pub struct Args {
     /// fit, `leader` (only its leader: the nearest vehicle ahead whose centre is in the
     /// sample's lane, so F is identified on car following) or `all` (every vehicle of the
     /// scene; the vehicles alongside then hold F near 0, see the real-drivers chapter).
-    #[arg(long, default_value = "leader", value_name = "WHO", value_parser = ["leader", "all"])]
-    pub fit_users: String,
+    /// [default: leader].
+    #[arg(long, value_name = "WHO", value_parser = ["leader", "all"])]
+    pub fit_users: Option<String>,
     /// Smoothing window (rows) for deriving u1,u2 from the states.
     #[arg(long, default_value_t = 1, value_name = "ROWS", value_parser = clap::value_parser!(u64).range(1..=100_000).map(|n| n as usize))]
     smooth: usize,
@@ -355,7 +356,12 @@ fn real_setup(a: &Args, time_gap: &Option<Search>) -> Result<riskfield_study::re
     setup.target = super::real::target(a.target_speed)?;
     setup.window = a.smooth;
     setup.state_smooth = super::real::state_smooth(a.state_smooth)?;
-    setup.users = a.fit_users.parse().map_err(anyhow::Error::msg)?;
+    if let Some(u) = &a.fit_users {
+        if kind != riskfield_model::RiskKind::Path {
+            bail!("--fit-users goes with --risk path (the paper model sees no road users)");
+        }
+        setup.users = u.parse().map_err(anyhow::Error::msg)?;
+    }
     if let Some(Search::Fixed(t)) = time_gap {
         setup.time_gap = *t;
     }
@@ -551,8 +557,8 @@ pub fn run(a: Args) -> Result<()> {
         let scn = riskfield_scenario::ngsim::read(file, o)?;
         return run_commonroad(&a, file, &scn, preview, width, time_gap);
     }
-    if a.all || a.target_speed.is_some() {
-        bail!("--all and --target-speed go with --commonroad or --ngsim");
+    if a.all || a.target_speed.is_some() || a.fit_users.is_some() {
+        bail!("--all, --target-speed and --fit-users go with --commonroad or --ngsim");
     }
     let Loaded {
         rows,

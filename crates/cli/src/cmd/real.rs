@@ -206,6 +206,9 @@ pub fn fit(r: &FitRequest<'_>) -> Result<Value> {
             src["road_users"] = json!(road_users);
             m.insert("source".into(), src);
             m.insert("controls_derived".into(), json!(true));
+            if r.setup.kind == RiskKind::Path {
+                m.insert("fit_users".into(), json!(users_name(r.setup.users)));
+            }
             Ok(Value::Object(m))
         }
         None => {
@@ -281,6 +284,9 @@ pub fn fit(r: &FitRequest<'_>) -> Result<Value> {
                 }),
             );
             m.insert("controls_derived".into(), json!(true));
+            if r.setup.kind == RiskKind::Path {
+                m.insert("fit_users".into(), json!(users_name(r.setup.users)));
+            }
             m.insert("vehicles".into(), Value::Array(own));
             Ok(Value::Object(m))
         }
