@@ -72,12 +72,15 @@ def use(conn):
     traci or libsumo module, or a traci.Connection."""
     global ls, raw_step, _start
     ls, raw_step, _start = conn, None, None
-# traci.constants: VAR_POSITION, VAR_ANGLE, VAR_SPEED, VAR_LANE_ID, VAR_STOPSTATE.
-P, A, S, L, ST = 0x42, 0x43, 0x40, 0x51, 0xb5
+# traci.constants: VAR_POSITION, VAR_ANGLE, VAR_SPEED, VAR_LANE_ID, VAR_STOPSTATE,
+# VAR_LANEPOSITION.
+P, A, S, L, ST, LP = 0x42, 0x43, 0x40, 0x51, 0xb5, 0x56
 # Bulk perception (the default): every vehicle is subscribed once, as it departs; the egos'
 # reads and the perception of the whole traffic then come from one getAllSubscriptionResults
 # per step.
 VARS = [P, A, S, L, ST]
+# The watched vehicles (egos) also report their lane position, for place()'s lane-end check.
+EGO_VARS = VARS + [LP]
 # Context perception (perceive_near): only the watched vehicles are subscribed, each also with
 # a context subscription (SUMO searches its lanes' R-tree for the vehicles whose front bumper
 # is within range of the watched vehicle's front bumper), read with one
@@ -158,11 +161,11 @@ def _subscribe(v):
     their context), reads its size once and gives it a handle for perception."""
     sizes[v] = (ls.vehicle.getLength(v), ls.vehicle.getWidth(v))
     if context_radius is None:
-        ls.vehicle.subscribe(v, VARS)
+        ls.vehicle.subscribe(v, EGO_VARS if v in index else VARS)
     else:
         _widen_contexts(sizes[v][0])
         if v in index:
-            ls.vehicle.subscribe(v, VARS)
+            ls.vehicle.subscribe(v, EGO_VARS)
             _subscribe_context(v)
     if v not in handles:
         handles[v] = len(handle_ids)
@@ -247,6 +250,10 @@ def read_traffic():
 # with 1000 s SUMO emergency-stops egos at lane transitions (their drive plan runs out).
 # 0 keeps SUMO's default. RISKFIELD_EGO_ACTION_STEP overrides it.
 EGO_ACTION_STEP = float(os.environ.get("RISKFIELD_EGO_ACTION_STEP", "1.0"))
+# The vType of each vehicle driven from outside, and the action step its vType has now (s;
+# absent: SUMO's default of one action per step).
+ego_types = {}
+action_steps = {}
 external_types = set()
 builtin_types = set()
 
@@ -279,10 +286,12 @@ def drive_from_outside(vid, vtype=None):
     ls.vehicle.setSpeedMode(vid, 0)
     ls.vehicle.setLaneChangeMode(vid, 0)
     ls.vehicle.setColor(vid, EGO_COLOR)
+    ego_types[vid] = vtype
     if vtype not in external_types:
         external_types.add(vtype)
         if EGO_ACTION_STEP > 0:
             ls.vehicletype.setActionStepLength(vtype, EGO_ACTION_STEP, True)
+            action_steps[vtype] = EGO_ACTION_STEP
 
 
 def watch(new_ids):
@@ -323,17 +332,56 @@ def read():
 MATCH_THRESHOLD = float(os.environ.get("RISKFIELD_MATCH_THRESHOLD", "10"))
 
 
+# Lane ends and a long action step. In the step after a moveToXY, SUMO first moves the
+# vehicle itself, by the distance along its route to the new pose (MSVehicle::executeMove,
+# Influencer::implicitDeltaPosRemote), and passes lane ends along the drive items (the links
+# ahead) planned on its last action step (MSVehicle::processLaneAdvances); only then does it
+# put the vehicle where moveToXY said. With the egos' 1 s action step those items had run out at
+# lane ends into junctions whenever the ego drove off its lane's centre (seen at 0.5 m, not at
+# 0.1 m, with and without the sublane model, with action steps of 0.2 s and more, never with one
+# per step): SUMO then logged "performs emergency stop at the end of lane ... for unknown
+# reasons" and counted an emergency stop, 1-2 per ego on sumo-scenarios/highway. So an ego whose
+# front may pass its lane's end in the coming step gets an action step in it:
+# vehicle.setActionStepLength with the length its vType has (MSVehicle::setActionStepLength
+# then copies no vType, it only resets the action offset), so SUMO plans its links afresh.
+# LANE_END_STEPS: how many steps' travel (plus 1 m) ahead of the lane end that starts.
+LANE_END_STEPS = 2.0
+lane_lengths = {}
+step_length = None
+
+
+def _lane_end_near(v, s):
+    """Whether ego v, placed this step and driving at s m/s, may pass its lane's end in the
+    coming step while its vType plans only every few steps."""
+    vt = ego_types.get(v)
+    if vt is None or v in handed or action_steps.get(vt, 0.0) <= step_length:
+        return False
+    r = results.get(v)
+    if r is None or not r[L] or LP not in r:
+        return False
+    lane = r[L]
+    n = lane_lengths.get(lane)
+    if n is None:
+        n = lane_lengths[lane] = ls.lane.getLength(lane)
+    reach = LANE_END_STEPS * step_length * max(s, r[S]) + 1.0
+    return r[LP] + reach >= n
+
+
 def place(slots, xs, ys, angles, speeds):
-    global inside_place
+    global inside_place, step_length
     mv = ls.vehicle.moveToXY
     ss = ls.vehicle.setSpeed
     pc = perf_counter
     thr = MATCH_THRESHOLD
+    if step_length is None:
+        step_length = ls.simulation.getDeltaT()
     t = 0.0
     for v, x, y, a, s in zip(map(ids.__getitem__, slots), xs, ys, angles, speeds):
         t0 = pc()
         mv(v, "", -1, x, y, a, 2, thr)
         ss(v, s)
+        if action_steps and _lane_end_near(v, s):
+            ls.vehicle.setActionStepLength(v, action_steps[ego_types[v]], True)
         t += pc() - t0
     inside_place += t
 
@@ -362,6 +410,7 @@ def hand_back(slot):
         vt = ls.vehicle.getTypeID(v)
         if vt not in handed.values():
             ls.vehicletype.setActionStepLength(vt, ls.simulation.getDeltaT(), True)
+            action_steps.pop(vt, None)
         handed[v] = vt
 
 
@@ -375,6 +424,7 @@ def _arrivals():
         vt = handed.pop(v, None)
         if vt is not None and vt not in handed.values():
             ls.vehicletype.setActionStepLength(vt, EGO_ACTION_STEP, True)
+            action_steps[vt] = EGO_ACTION_STEP
 
 
 def remove(slot):

@@ -24,6 +24,7 @@
 //! the summary is the same for any number of parallel workers.
 
 use crate::metrics::DriverMetrics;
+use crate::road::RoadProfile;
 use crate::run::{run_builtin, run_riskfield, BuiltinModel, RunSpec, RunTiming};
 use crate::setup::{DriverSpec, EgoSetup, SumoSetup};
 use crate::sim::TrafficSim;
@@ -88,6 +89,11 @@ pub struct Job {
     // Left out when empty, so that plans written before the field existed still resume.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub lanes: Vec<PathBuf>,
+    /// The paved road per station beside the course's centre line ([`RoadProfile`] JSON),
+    /// against which road departures are judged; `None`: the ego's constant extent.
+    // Left out when absent, so that older plans still resume (and write the same bytes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub road: Option<PathBuf>,
 }
 
 /// The type and size of a vehicle a job drove ([`Job::vehicle`]).
@@ -329,6 +335,11 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
         .iter()
         .map(|p| load(p))
         .collect::<Result<Vec<_>, _>>()?;
+    let road = job
+        .road
+        .as_deref()
+        .map(|p| RoadProfile::load(p).map(Arc::new))
+        .transpose()?;
     let run_dir = out.join("runs").join(&job.run);
     std::fs::create_dir_all(&run_dir).map_err(|e| io_err(&run_dir, e))?;
     let mut sumo = job.sumo.clone();
@@ -343,7 +354,9 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
     };
     let output = match &job.driving {
         Driving::Riskfield => {
-            let spec = RunSpec::new(&sumo, &job.ego, course).with_lanes(lanes);
+            let spec = RunSpec::new(&sumo, &job.ego, course)
+                .with_lanes(lanes)
+                .with_road(road);
             run_riskfield(sim, &spec, &job.drivers, None)?
         }
         Driving::Builtin {
@@ -363,7 +376,9 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
             sumo.extra_additional.push(add);
             // The sublane model is the run's, as for the egos: the same scenario, seed and
             // background traffic whoever drives.
-            let spec = RunSpec::new(&sumo, &job.ego, course).with_lanes(lanes);
+            let spec = RunSpec::new(&sumo, &job.ego, course)
+                .with_lanes(lanes)
+                .with_road(road);
             run_builtin(sim, &spec, &model.vtype_id(), job.drivers.len())?
         }
     };
@@ -427,6 +442,7 @@ pub fn relative_plan(out: &Path, plan: &[Job]) -> Vec<Job> {
         .map(|j| Job {
             course: rel(&j.course),
             lanes: j.lanes.iter().map(rel).collect(),
+            road: j.road.as_ref().map(rel),
             ..j.clone()
         })
         .collect()
@@ -1300,6 +1316,7 @@ mod tests {
             ego,
             course: "c.json".into(),
             lanes: Vec::new(),
+            road: None,
         };
         for k in 0..3 {
             let solo = solo_job(&job, k);
@@ -1342,6 +1359,7 @@ mod tests {
             ego: EgoSetup::default(),
             course: dir.join("course.json"),
             lanes: vec![dir.join("lane-0.json"), dir.join("lane-1.json")],
+            road: None,
         }];
         write_atomic(
             &driver_path(dir, "a"),

@@ -42,6 +42,7 @@ pub mod metrics;
 pub mod perception;
 pub mod population;
 pub mod replay;
+pub mod road;
 pub mod run;
 pub mod setup;
 pub mod shard;
@@ -55,6 +56,7 @@ mod xml;
 
 pub use metrics::{CollisionCounts, DriverMetrics, Impact, ImpactCounts, MetricsTracker};
 pub use perception::PerceptionMode;
+pub use road::RoadProfile;
 pub use run::{run_builtin, run_riskfield, BuiltinModel, RunOutput, RunSpec, RunTiming};
 pub use setup::{
     CarSize, Depart, DriverModel, DriverSpec, EgoSetup, Finish, ObstacleChoice, PerceptionSetup,

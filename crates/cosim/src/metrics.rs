@@ -55,6 +55,7 @@
 //!   and largest DRAC, read from the run's `ssm.xml` after SUMO closed ([`crate::ssm`]).
 
 use crate::geometry::Footprint;
+use crate::road::RoadProfile;
 use crate::ssm::SsmMeasures;
 use riskfield_model::{Body, Course, Scene};
 use serde::{Deserialize, Serialize};
@@ -312,6 +313,8 @@ pub struct MetricsTracker {
     half_lane: f64,
     road_left: f64,
     road_right: f64,
+    /// The paved road per station, where the lane count changes along the route.
+    road_profile: Option<Arc<RoadProfile>>,
     target_speed: f64,
     radius: f64,
     obstacles: Vec<[f64; 2]>,
@@ -387,6 +390,7 @@ impl MetricsTracker {
             half_lane: 0.5 * course.lane_width(),
             road_left: road.0,
             road_right: road.1,
+            road_profile: None,
             target_speed: course.target_speed(),
             radius: 0.5 * course.obstacle_diameter(),
             obstacles: course.obstacles().to_vec(),
@@ -460,6 +464,22 @@ impl MetricsTracker {
         self
     }
 
+    /// Judges road departures against the paved road per station of `profile` (relative to
+    /// the course's centre line) instead of the constant extent given to
+    /// [`MetricsTracker::new`]; `None` keeps that one.
+    pub fn with_road_profile(mut self, profile: Option<Arc<RoadProfile>>) -> Self {
+        self.road_profile = profile;
+        self
+    }
+
+    /// The paved road (left, right) of the course's centre line at `station`.
+    fn road_at(&self, station: f64) -> (f64, f64) {
+        match &self.road_profile {
+            Some(p) => p.at(station),
+            None => (self.road_left, self.road_right),
+        }
+    }
+
     /// Whether the last observation was on the road: SUMO mapped the car onto a lane and its
     /// centre lies within the paved road.
     pub fn on_road_now(&self) -> bool {
@@ -498,11 +518,12 @@ impl MetricsTracker {
             let n = course.nearest(c[0], c[1]);
             // Beyond either end of the centre line the road is not defined.
             if n.station > 0.0 && n.station < self.course_length {
-                off_road |= n.lateral > self.road_left || n.lateral < -self.road_right;
+                let (left, right) = self.road_at(n.station);
+                off_road |= n.lateral > left || n.lateral < -right;
             }
         }
-        self.on_road_now =
-            on_road && near.lateral <= self.road_left && near.lateral >= -self.road_right;
+        let (left, right) = self.road_at(near.station);
+        self.on_road_now = on_road && near.lateral <= left && near.lateral >= -right;
         // The lane the centre is on, and how far a corner lies beyond it.
         let (lane_index, lane) = match self.lanes.len() {
             0 => (0, course),
@@ -710,7 +731,8 @@ impl MetricsTracker {
                 continue;
             }
             let n = course.nearest(b.x, b.y);
-            if n.lateral > self.road_left || n.lateral < -self.road_right {
+            let (left, right) = self.road_at(n.station);
+            if n.lateral > left || n.lateral < -right {
                 continue;
             }
             let ds = n.station - near.station;

@@ -18,6 +18,7 @@ use crate::metrics::{
     classify_impact, ContactInfo, DriverMetrics, MetricsTracker, Neighbour, Other, TRAFFIC_RADIUS,
 };
 use crate::perception::{Perception, PerceptionMode, Visibility};
+use crate::road::RoadProfile;
 use crate::setup::{mix_seed, DriverSpec, EgoSetup, SumoSetup};
 use crate::sim::{CollisionEvent, Placement, Reported, TrafficSim, VehicleSpec};
 use crate::statistic::{read_statistics, SumoStatistics};
@@ -87,6 +88,10 @@ pub struct RunSpec<'a> {
     /// a lane change is one and not a departure; `path` egos with lane choice choose among
     /// them.
     pub lanes: Vec<Arc<Course>>,
+    /// The paved road per station beside `measure`'s centre line, where the lane count
+    /// changes (road departures are judged against it); `None`: the egos' constant
+    /// [`EgoSetup::road`].
+    pub road: Option<Arc<RoadProfile>>,
     /// The drivers' control grid.
     pub grid: ControlGrid,
 }
@@ -101,8 +106,15 @@ impl<'a> RunSpec<'a> {
             drive: course.clone(),
             measure: course,
             lanes: Vec::new(),
+            road: None,
             grid: default_grid(ego.model.risk),
         }
+    }
+
+    /// With the paved road per station of `road` beside the measured centre line.
+    pub fn with_road(mut self, road: Option<Arc<RoadProfile>>) -> Self {
+        self.road = road;
+        self
     }
 
     /// Measured against `measure` while following the centre line given to [`RunSpec::new`].
@@ -871,6 +883,7 @@ fn tracker(spec: &RunSpec<'_>) -> MetricsTracker {
         (ego.road.left, ego.road.right),
     )
     .with_lanes(spec.lanes.clone())
+    .with_road_profile(spec.road.clone())
 }
 
 /// Runs risk-field drivers on one SUMO run as `spec` says; driver `i` departs as

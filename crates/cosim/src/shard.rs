@@ -161,7 +161,7 @@ pub fn plan_fingerprint(plan: &[Job], base: &Path) -> Result<String, CosimError>
     h.write(&serde_json::to_vec_pretty(&stored).expect("plan serialises"));
     let mut seen: Vec<&PathBuf> = Vec::new();
     for j in &stored {
-        for p in std::iter::once(&j.course).chain(&j.lanes) {
+        for p in std::iter::once(&j.course).chain(&j.lanes).chain(&j.road) {
             if seen.contains(&p) {
                 continue;
             }
@@ -208,6 +208,7 @@ pub fn read_plan(path: &Path) -> Result<Vec<Job>, CosimError> {
         .map(|j| Job {
             course: abs(&j.course),
             lanes: j.lanes.iter().map(abs).collect(),
+            road: j.road.as_ref().map(abs),
             ..j
         })
         .collect())
@@ -362,6 +363,7 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged, CosimError> {
             Job {
                 course: rebase(&j.course),
                 lanes: j.lanes.iter().map(rebase).collect(),
+                road: j.road.as_ref().map(rebase),
                 ..j
             }
         }));

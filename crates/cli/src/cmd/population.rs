@@ -272,7 +272,7 @@ fn run_plan(r: PlanRunArgs) -> Result<()> {
     let mut copied = Vec::new();
     for p in full
         .iter()
-        .flat_map(|j| std::iter::once(&j.course).chain(&j.lanes))
+        .flat_map(|j| std::iter::once(&j.course).chain(&j.lanes).chain(&j.road))
     {
         let to = local(p);
         if to != *p && !copied.contains(&to) {
@@ -289,6 +289,7 @@ fn run_plan(r: PlanRunArgs) -> Result<()> {
         .map(|j| Job {
             course: local(&j.course),
             lanes: j.lanes.iter().map(local).collect(),
+            road: j.road.as_ref().map(local),
             ..j.clone()
         })
         .collect();

@@ -287,6 +287,7 @@ fn sumo_trials(
         ego,
         course: p.course.clone(),
         lanes: p.lanes.clone(),
+        road: p.road_profile.clone(),
     };
     let results = execute(&p.out, std::slice::from_ref(&job), 1, "sumo trials")?;
     let fcd = p.out.join("runs").join("trials").join("fcd.xml");

@@ -355,6 +355,9 @@ pub struct Prepared {
     /// folder) when it has more than one: lane departures and lane changes are measured
     /// against them.
     pub lanes: Vec<PathBuf>,
+    /// The paved road per station beside the course's centre line (`OUT/road.json`, a
+    /// [`riskfield_cosim::RoadProfile`]): road departures are judged against it.
+    pub road_profile: Option<PathBuf>,
     /// The sublane model of every run (see [`resolve_lateral`]).
     pub lateral: Lateral,
     /// SUMO's collision action of every run.
@@ -467,6 +470,16 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
         &course,
         &(serde_json::to_string_pretty(&file).context("serialising the course")? + "\n"),
     )?;
+    // The paved road beside the course, station by station (lanes that begin or end, and
+    // junctions, make it wider or narrower than the first edge's).
+    let samples = riskfield_scenario::export::road_extents(&net, &req.route, &file.centerline);
+    let profile = riskfield_cosim::RoadProfile::new(samples)
+        .map_err(|e| anyhow::anyhow!("scenario {}: {e}", cfg.display()))?;
+    let road_profile = out.join("road.json");
+    write_if_changed(
+        &road_profile,
+        &(serde_json::to_string(&profile).context("serialising the road profile")? + "\n"),
+    )?;
     // The scenario's own settings stand; what riskfield adds is said here and in job.json.
     let own = config_value(&cfg, "lateral-resolution")?.and_then(|v| v.trim().parse::<f64>().ok());
     let (lateral, why) = resolve_lateral(b.lateral_resolution, own, file.obstacles.len());
@@ -492,6 +505,7 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
         road,
         size,
         lanes: lane_courses,
+        road_profile: Some(road_profile),
         lateral,
         collision,
         quiet: b.no_sumo_warnings,
@@ -609,6 +623,7 @@ pub fn plan(
             ego: ego.clone(),
             course: p.course.clone(),
             lanes: p.lanes.clone(),
+            road: p.road_profile.clone(),
         }
     })
 }
