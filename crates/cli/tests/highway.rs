@@ -149,3 +149,101 @@ fn path_egos_drive_the_highway_without_sumo_errors_and_keep_time_gaps() {
         assert!(!r["ttc_below_1_5s"].is_empty(), "{r:?}");
     }
 }
+
+/// The faults issue 21's highway run showed (`population --drivers 4 --egos-per-run 1
+/// --max-time 200 --seed 3`): each ego emergency-stopped at one or two lane ends into the
+/// junctions at x 1212 and 1491 (SUMO's "performs emergency stop at the end of lane ... for
+/// unknown reasons": the drive items of the ego's last action step had run out), and the
+/// exported course zig-zagged through the 4-to-3-lane junction at x 1491, where the egos then
+/// left the constant extent of the first edge's road (8 road departures in 8 runs). Now: no
+/// emergency stop, no road departure, no collision, and the egos still change lanes.
+#[test]
+fn path_egos_cross_the_highways_junctions_without_emergency_stops_or_road_departures() {
+    let Some(scen) = scenario() else { return };
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("out");
+    let o = Command::new(env!("CARGO_BIN_EXE_riskfield"))
+        .args(["population", "--scenario"])
+        .arg(&scen)
+        .args([
+            "--drivers",
+            "4",
+            "--egos-per-run",
+            "1",
+            "--max-time",
+            "200",
+            "--seed",
+            "3",
+            "--jobs",
+            "2",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let mut changes = 0;
+    for run in 0..4 {
+        let dir = out.join(format!("runs/run-{run:05}"));
+        let log = std::fs::read_to_string(dir.join("worker.log")).unwrap();
+        assert!(!log.contains("emergency stop"), "run {run}: {log}");
+        let stat = std::fs::read_to_string(dir.join("statistic.xml")).unwrap();
+        assert!(
+            stat.contains(r#"collisions="0" emergencyStops="0""#),
+            "run {run}: {stat}"
+        );
+    }
+    let text = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    for l in lines {
+        let r: std::collections::HashMap<&str, &str> =
+            head.iter().copied().zip(l.split(',')).collect();
+        assert_eq!(
+            (
+                r["status"],
+                r["finished"],
+                r["road_departures"],
+                r["sumo_collisions"]
+            ),
+            ("ok", "true", "0", "0"),
+            "{r:?}"
+        );
+        changes += r["lane_changes"].parse::<u32>().unwrap();
+    }
+    assert!(changes >= 4, "{changes} lane changes in 4 drivers");
+    // The paved road per station: beside the acceleration lane (x 1250-1491) it reaches a lane
+    // further right than on the first edge; past the lane drop at x 1491 the left lane is gone.
+    let road: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("road.json")).unwrap()).unwrap();
+    let samples = road["samples"].as_array().unwrap();
+    let at = |s: f64| {
+        let x = samples
+            .iter()
+            .min_by(|a, b| {
+                (a[0].as_f64().unwrap() - s)
+                    .abs()
+                    .total_cmp(&(b[0].as_f64().unwrap() - s).abs())
+            })
+            .unwrap();
+        (x[1].as_f64().unwrap(), x[2].as_f64().unwrap())
+    };
+    let near = |a: f64, b: f64| (a - b).abs() < 0.05;
+    let (l, r) = at(100.0);
+    assert!(near(l, 8.0) && near(r, 1.6), "first edge: {l} / {r}");
+    let (l, r) = at(1000.0);
+    assert!(
+        near(l, 8.0) && near(r, 4.8),
+        "beside the acceleration lane: {l} / {r}"
+    );
+    let (l, r) = at(1500.0);
+    assert!(
+        near(l, 4.8) && near(r, 4.8),
+        "past the lane drop: {l} / {r}"
+    );
+}

@@ -67,6 +67,20 @@ impl ExportRequest {
             self.target_speed,
         )
     }
+
+    /// Builds the course a risk-field driver follows: as [`ExportRequest::export`], with the
+    /// centre line smoothed through the junctions ([`smooth_junctions`]).
+    pub fn export_for_drivers(&self) -> Result<CourseFile> {
+        let net = Network::read(&self.net)?;
+        export_with(
+            &net,
+            &self.route,
+            self.lane,
+            &self.obstacle_files,
+            self.target_speed,
+            true,
+        )
+    }
 }
 
 /// Builds the course for `route` on lane index `lane` of `net`, with the stopped vehicles
@@ -78,8 +92,23 @@ pub fn export(
     obstacle_files: &[PathBuf],
     target_speed: f64,
 ) -> Result<CourseFile> {
+    export_with(net, route, lane, obstacle_files, target_speed, false)
+}
+
+fn export_with(
+    net: &Network,
+    route: &[String],
+    lane: usize,
+    obstacle_files: &[PathBuf],
+    target_speed: f64,
+    smooth: bool,
+) -> Result<CourseFile> {
     let lanes = net.route_lanes(route, lane)?;
-    let centerline = net.route_centerline(route, lane)?;
+    let centerline = if smooth {
+        smooth_junctions(&lanes)
+    } else {
+        net.route_centerline(route, lane)?
+    };
     // The driver's lane width: the narrowest of the route's normal lanes.
     let lane_width = lanes
         .iter()
@@ -221,5 +250,99 @@ pub fn road_extents(net: &Network, route: &[String], centerline: &[[f64; 2]]) ->
             0.5 * SUMO_DEFAULT_LANE_WIDTH,
         ]);
     }
+    out
+}
+
+/// Junctions whose incoming and outgoing lanes differ in heading by more than this are turns,
+/// which [`smooth_junctions`] leaves as SUMO draws them (degrees).
+pub const SMOOTH_MAX_TURN: f64 = 10.0;
+
+/// Metres of road over which [`smooth_junctions`] spreads each metre of a junction's lateral
+/// shift (and at least this long a stretch in all).
+pub const SMOOTH_LENGTH_PER_METRE: f64 = 30.0;
+
+/// The centre line of `lanes` (a route's lanes with the internal lanes between them, in
+/// driving order, as [`Network::route_lanes`] gives them), smoothed through the junctions that
+/// are not turns.
+///
+/// SUMO joins a lane to the next edge's through internal lanes whose shapes may bend sharply:
+/// on Debian sumo-tools' `highway` network the four lanes of edge 189604289 meet the three of
+/// 191842213 shifted by half a lane (1.6 m), and the internal lane does that in 8 m, its
+/// segments turning 32 -> 39 -> 51 -> 38 -> 32 degrees (a zig-zag of +-13 degrees over 2 m).
+/// A driver following that line overshoots it. Where the incoming lane's last segment and the
+/// outgoing lane's first run within [`SMOOTH_MAX_TURN`] of each other, the line from
+/// `L/2` before the junction to `L/2` after it blends the incoming lane (continued straight
+/// beyond its end) into the outgoing one (continued straight back from its start), with the
+/// weight `3 t^2 - 2 t^3`, sampled every metre; `L` is [`SMOOTH_LENGTH_PER_METRE`] times the
+/// lateral shift (at least that many metres), at most the internal lanes' length plus 45 % of
+/// each adjacent lane. Turns keep SUMO's internal lanes.
+pub fn smooth_junctions(lanes: &[&crate::net::Lane]) -> crate::geometry::Polyline {
+    use crate::geometry::Polyline;
+    let mut raw = Polyline::new([]);
+    // Station ranges of each normal lane in the chained line.
+    let mut spans: Vec<(usize, f64, f64)> = Vec::new();
+    for (i, l) in lanes.iter().enumerate() {
+        let start = raw.length();
+        raw.extend(l.shape.points().iter().copied());
+        if !l.id.starts_with(':') {
+            spans.push((i, start, raw.length()));
+        }
+    }
+    let unit = |h: f64| [h.cos(), h.sin()];
+    // Blend windows: (s0, s1, a, ua, sa, b, ub, sb).
+    let mut windows = Vec::new();
+    for pair in spans.windows(2) {
+        let ((ia, a0, sa), (ib, sb, b1)) = (pair[0], pair[1]);
+        let (la, lb) = (lanes[ia], lanes[ib]);
+        let pa = la.shape.points();
+        let pb = lb.shape.points();
+        if pa.len() < 2 || pb.len() < 2 {
+            continue;
+        }
+        let (a, b) = (pa[pa.len() - 1], pb[0]);
+        let ha = (a[1] - pa[pa.len() - 2][1]).atan2(a[0] - pa[pa.len() - 2][0]);
+        let hb = (pb[1][1] - b[1]).atan2(pb[1][0] - b[0]);
+        let turn = (hb - ha).sin().atan2((hb - ha).cos()).abs();
+        if turn > SMOOTH_MAX_TURN.to_radians() {
+            continue;
+        }
+        let (ua, ub) = (unit(ha), unit(hb));
+        let shift = (ua[0] * (b[1] - a[1]) - ua[1] * (b[0] - a[0])).abs();
+        let want = SMOOTH_LENGTH_PER_METRE * shift.max(1.0);
+        let extra = (want - (sb - sa)).max(0.0) / 2.0;
+        let s0 = sa - extra.min(0.45 * (sa - a0));
+        let s1 = sb + extra.min(0.45 * (b1 - sb));
+        windows.push((s0, s1, a, ua, sa, b, ub, sb));
+    }
+    let mut out = Polyline::new([]);
+    let (pts, st) = (raw.points(), raw.stations());
+    let mut k = 0;
+    for &(s0, s1, a, ua, sa, b, ub, sb) in &windows {
+        while k < pts.len() && st[k] < s0 {
+            out.extend([pts[k]]);
+            k += 1;
+        }
+        let n = ((s1 - s0) / 1.0).ceil().max(1.0) as usize;
+        for j in 0..=n {
+            let s = s0 + (s1 - s0) * j as f64 / n as f64;
+            let p_a = if s <= sa {
+                raw.point_at(s)
+            } else {
+                [a[0] + (s - sa) * ua[0], a[1] + (s - sa) * ua[1]]
+            };
+            let p_b = if s >= sb {
+                raw.point_at(s)
+            } else {
+                [b[0] - (sb - s) * ub[0], b[1] - (sb - s) * ub[1]]
+            };
+            let t = (s - s0) / (s1 - s0);
+            let w = t * t * (3.0 - 2.0 * t);
+            out.extend([[p_a[0] + w * (p_b[0] - p_a[0]), p_a[1] + w * (p_b[1] - p_a[1])]]);
+        }
+        while k < pts.len() && st[k] <= s1 {
+            k += 1;
+        }
+    }
+    out.extend(pts[k..].iter().copied());
     out
 }

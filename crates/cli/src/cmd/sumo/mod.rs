@@ -433,7 +433,7 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
         obstacle_files: files,
         target_speed: b.target_speed.unwrap_or(DEFAULT_TARGET_SPEED),
     };
-    let file = req.export()?;
+    let file = req.export_for_drivers()?;
     // Every lane of the route (those from which it can be driven to its end).
     let mut lane_courses = Vec::new();
     for k in 0..first.lanes.len() {
@@ -442,7 +442,7 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
             obstacle_files: Vec::new(),
             ..req.clone()
         }
-        .export() else {
+        .export_for_drivers() else {
             continue;
         };
         let path = out.join(format!("lane-{k}.json"));
