@@ -337,7 +337,10 @@ pub fn smooth_junctions(lanes: &[&crate::net::Lane]) -> crate::geometry::Polylin
             };
             let t = (s - s0) / (s1 - s0);
             let w = t * t * (3.0 - 2.0 * t);
-            out.extend([[p_a[0] + w * (p_b[0] - p_a[0]), p_a[1] + w * (p_b[1] - p_a[1])]]);
+            out.extend([[
+                p_a[0] + w * (p_b[0] - p_a[0]),
+                p_a[1] + w * (p_b[1] - p_a[1]),
+            ]]);
         }
         while k < pts.len() && st[k] <= s1 {
             k += 1;
