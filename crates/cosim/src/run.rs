@@ -232,7 +232,7 @@ impl Tactics {
             .iter()
             .map(|l| {
                 let offset = -l.nearest(x, y).lateral;
-                lane_field(
+                let field = lane_field(
                     ego,
                     l.clone(),
                     &spec.grid,
@@ -240,7 +240,11 @@ impl Tactics {
                         edges: ego.road_edges(offset),
                         ..ego.path_risk()
                     },
-                )
+                )?;
+                Ok::<_, CosimError>(match &spec.road {
+                    Some(road) => field.with_edge_profile(edge_profile(l, &spec.measure, road)),
+                    None => field,
+                })
             })
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Some(Self {
@@ -365,6 +369,30 @@ pub fn ego_field(
     grid: &ControlGrid,
 ) -> Result<RiskField, CosimError> {
     lane_field(ego, drive, grid, ego.path_risk())
+}
+
+/// The paved road beside `lane`'s centre line, every 2 m of it, from `road`, the paved road
+/// beside `measure`'s: a point of `lane` lying `n` m left of `measure` has `n` m less road to
+/// its left and `n` m more to its right (at least 5 cm each, so that a lane beyond the
+/// measured road still has edges).
+fn edge_profile(lane: &Course, measure: &Course, road: &RoadProfile) -> Vec<[f64; 3]> {
+    let n = (lane.length() / 2.0).ceil() as usize;
+    let mut out: Vec<[f64; 3]> = Vec::with_capacity(n + 1);
+    for i in 0..=n {
+        let s = (2.0 * i as f64).min(lane.length());
+        if out.last().is_some_and(|l| s <= l[0]) {
+            continue;
+        }
+        let ([x, y], _) = lane.point_at(s);
+        let near = measure.nearest(x, y);
+        let (left, right) = road.at(near.station);
+        out.push([
+            s,
+            (left - near.lateral).max(0.05),
+            (right + near.lateral).max(0.05),
+        ]);
+    }
+    out
 }
 
 /// [`ego_field`] on any centre line, with the `path` model's shape `risk` (its road edges
@@ -575,7 +603,10 @@ impl<'s> Drive<'s> {
     fn new(spec: &'s RunSpec<'s>, drivers: &[DriverSpec]) -> Result<Self, CosimError> {
         let clock = Clock::start();
         let ego = spec.ego;
-        let field = ego_field(ego, spec.drive.clone(), &spec.grid)?;
+        let mut field = ego_field(ego, spec.drive.clone(), &spec.grid)?;
+        if let Some(road) = &spec.road {
+            field = field.with_edge_profile(edge_profile(&spec.drive, &spec.measure, road));
+        }
         let tactics = Tactics::new(spec)?;
         let mut egos = Vec::with_capacity(drivers.len());
         for d in drivers {

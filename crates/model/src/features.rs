@@ -144,6 +144,9 @@ struct PathModel {
     table: Arc<PathTable>,
     /// The course's obstacles as `d_o` squares along the centre line.
     obstacles: Arc<[Body]>,
+    /// The paved road per station (`[station, left, right]`, m, stations increasing) where
+    /// it is known to vary along the course ([`RiskField::with_edge_profile`]).
+    edges: Option<Arc<[[f64; 3]]>>,
 }
 
 impl PathModel {
@@ -161,6 +164,7 @@ impl PathModel {
             risk,
             table: Arc::new(PathTable::new(grid, preview, risk.instants)),
             obstacles,
+            edges: None,
         }
     }
 }
@@ -315,6 +319,17 @@ impl RiskField {
         }
     }
 
+    /// A `path` field whose road edges (when its [`PathRisk::edges`] are on) are those of
+    /// `profile` at the car's station: `[station, left, right]` (m, stations increasing;
+    /// linear between samples, the end samples beyond them), for a road whose width changes
+    /// along the course (lanes added or dropped). The paper's field is returned unchanged.
+    pub fn with_edge_profile(mut self, profile: Vec<[f64; 3]>) -> Self {
+        if let Some(p) = &mut self.path {
+            p.edges = (!profile.is_empty()).then(|| profile.into());
+        }
+        self
+    }
+
     /// Which risk model this field is.
     pub fn kind(&self) -> RiskKind {
         if self.path.is_some() {
@@ -373,10 +388,10 @@ impl RiskField {
     /// A copy with another preview time.
     pub fn with_preview(&self, preview: f64) -> Result<Self> {
         check_positive("preview", preview)?;
-        let path = self
-            .path
-            .as_ref()
-            .map(|p| PathModel::new(&self.course, &self.grid, preview, p.risk));
+        let path = self.path.as_ref().map(|p| PathModel {
+            edges: p.edges.clone(),
+            ..PathModel::new(&self.course, &self.grid, preview, p.risk)
+        });
         Ok(Self {
             preview,
             turns: turn_table(&self.grid, preview),
@@ -389,10 +404,10 @@ impl RiskField {
     /// kernel (extra features are kept).
     pub fn with_obstacle_diameter(&self, d_o: f64) -> Result<Self> {
         let course = Arc::new(self.course.with_obstacle_diameter(d_o)?);
-        let path = self
-            .path
-            .as_ref()
-            .map(|p| PathModel::new(&course, &self.grid, self.preview, p.risk));
+        let path = self.path.as_ref().map(|p| PathModel {
+            edges: p.edges.clone(),
+            ..PathModel::new(&course, &self.grid, self.preview, p.risk)
+        });
         Ok(Self {
             course,
             path,
@@ -714,6 +729,7 @@ impl RiskField {
                 &self.grid,
                 &self.course,
                 &p.obstacles,
+                p.edges.as_deref(),
                 d_o,
                 state,
                 scene,
@@ -1012,6 +1028,46 @@ mod tests {
                 "{state:?}"
             );
         }
+    }
+
+    #[test]
+    fn an_edge_profile_gives_the_road_edges_at_the_cars_station() {
+        let course = s_course();
+        let risk = PathRisk {
+            edges: Some((4.8, 1.6)),
+            ..PathRisk::default()
+        };
+        let field = || RiskField::path(course.clone(), ControlGrid::paper_default(), 1.2, risk);
+        let constant = field().unwrap();
+        // A profile equal to the constant edges everywhere: the same energies, bit for bit.
+        let same = field()
+            .unwrap()
+            .with_edge_profile(vec![[0.0, 4.8, 1.6], [1000.0, 4.8, 1.6]]);
+        // A lane added on the right from station 50 on: the right edge moves 3.2 m out.
+        let wider = field().unwrap().with_edge_profile(vec![
+            [0.0, 4.8, 1.6],
+            [50.0, 4.8, 1.6],
+            [52.0, 4.8, 4.8],
+        ]);
+        let w = [1.3, 40.0, 0.07, 2.5, 31.0, 7.0];
+        let scene = Scene::default();
+        let energies = |f: &RiskField, s: &State| {
+            let mut out = Vec::new();
+            f.energies_in(s, &scene, &w, &mut Scratch::default(), &mut out);
+            out
+        };
+        // The car near the right edge, before and after station 50.
+        let right_of = |station: f64| {
+            let ([x, y], h) = course.point_at(station);
+            State::new(x + h.sin(), y - h.cos(), 15.0, h)
+        };
+        let (before, after) = (right_of(20.0), right_of(100.0));
+        for s in [&before, &after] {
+            let (a, b) = (energies(&constant, s), energies(&same, s));
+            assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
+        }
+        assert_eq!(energies(&constant, &before), energies(&wider, &before));
+        assert_ne!(energies(&constant, &after), energies(&wider, &after));
     }
 
     #[test]

@@ -370,6 +370,7 @@ pub(crate) fn fill_path_columns(
     grid: &ControlGrid,
     course: &Course,
     course_obstacles: &[Body],
+    edge_profile: Option<&[[f64; 3]]>,
     d_o: f64,
     state: &State,
     scene: &Scene,
@@ -438,6 +439,7 @@ pub(crate) fn fill_path_columns(
     }
     let (n_o, n_u) = (ps.obstacles.len(), ps.users.len() + ps.followers.len());
     if let (Some(fr), Some(edges)) = (&frame, risk.edges) {
+        let edges = edge_profile.map_or(edges, |p| edges_at(p, fr.s));
         fill_edge_kernel(
             risk,
             table,
@@ -637,6 +639,21 @@ pub(crate) fn fill_path_columns(
             }
         }
     }
+}
+
+/// The road's extent (left, right) at station `s` of a profile of `[station, left, right]`
+/// samples: linear between samples, the end samples' beyond them.
+fn edges_at(p: &[[f64; 3]], s: f64) -> (f64, f64) {
+    let i = p.partition_point(|x| x[0] <= s);
+    if i == 0 {
+        return (p[0][1], p[0][2]);
+    }
+    if i == p.len() {
+        return (p[i - 1][1], p[i - 1][2]);
+    }
+    let (a, b) = (p[i - 1], p[i]);
+    let f = (s - a[0]) / (b[0] - a[0]);
+    (a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2]))
 }
 
 /// Kernel width of the road edges (m; the course's `d_o` when that is smaller): an edge
@@ -1413,7 +1430,8 @@ mod tests {
             let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
             let mut ps = PathScratch::default();
             fill_path_columns(
-                &risk, &table, &grid, &course, &obst, 0.3, &state, &scene, &mut ps, &mut k, &mut g,
+                &risk, &table, &grid, &course, &obst, None, 0.3, &state, &scene, &mut ps, &mut k,
+                &mut g,
             );
             let (bk, bg) = brute(&risk, &grid, &course, preview, 0.3, &obst, &state, &scene);
             let mut any = (false, false);
@@ -1487,6 +1505,7 @@ mod tests {
                 &grid,
                 &course,
                 &[],
+                None,
                 0.3,
                 &state,
                 &scene,
@@ -1531,6 +1550,7 @@ mod tests {
             &grid,
             &course,
             &[],
+            None,
             0.3,
             &State::new(0.0, 0.0, v, 0.0),
             &scene,
@@ -1560,6 +1580,7 @@ mod tests {
             &grid,
             &course,
             &[],
+            None,
             0.3,
             &State::new(-60.0, 0.0, 20.0, 0.0),
             &scene,

@@ -257,6 +257,11 @@ pub fn road_extents(net: &Network, route: &[String], centerline: &[[f64; 2]]) ->
 /// which [`smooth_junctions`] leaves as SUMO draws them (degrees).
 pub const SMOOTH_MAX_TURN: f64 = 10.0;
 
+/// Junctions whose lanes meet shifted sideways by less than this are left as SUMO draws them
+/// (m): the night course's edges meet without a shift, and a blend of two straight lines in a
+/// curve would bend its centre line by a few centimetres.
+pub const SMOOTH_MIN_SHIFT: f64 = 0.1;
+
 /// Metres of road over which [`smooth_junctions`] spreads each metre of a junction's lateral
 /// shift (and at least this long a stretch in all).
 pub const SMOOTH_LENGTH_PER_METRE: f64 = 30.0;
@@ -270,7 +275,8 @@ pub const SMOOTH_LENGTH_PER_METRE: f64 = 30.0;
 /// 191842213 shifted by half a lane (1.6 m), and the internal lane does that in 8 m, its
 /// segments turning 32 -> 39 -> 51 -> 38 -> 32 degrees (a zig-zag of +-13 degrees over 2 m).
 /// A driver following that line overshoots it. Where the incoming lane's last segment and the
-/// outgoing lane's first run within [`SMOOTH_MAX_TURN`] of each other, the line from
+/// outgoing lane's first run within [`SMOOTH_MAX_TURN`] of each other and the lanes meet
+/// shifted sideways by at least [`SMOOTH_MIN_SHIFT`], the line from
 /// `L/2` before the junction to `L/2` after it blends the incoming lane (continued straight
 /// beyond its end) into the outgoing one (continued straight back from its start), with the
 /// weight `3 t^2 - 2 t^3`, sampled every metre; `L` is [`SMOOTH_LENGTH_PER_METRE`] times the
@@ -308,6 +314,9 @@ pub fn smooth_junctions(lanes: &[&crate::net::Lane]) -> crate::geometry::Polylin
         }
         let (ua, ub) = (unit(ha), unit(hb));
         let shift = (ua[0] * (b[1] - a[1]) - ua[1] * (b[0] - a[0])).abs();
+        if shift < SMOOTH_MIN_SHIFT {
+            continue;
+        }
         let want = SMOOTH_LENGTH_PER_METRE * shift.max(1.0);
         let extra = (want - (sb - sa)).max(0.0) / 2.0;
         let s0 = sa - extra.min(0.45 * (sa - a0));
