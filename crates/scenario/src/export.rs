@@ -174,8 +174,9 @@ pub const ROAD_SAMPLE: f64 = 2.0;
 /// such as an on-ramp's acceleration lane or a lane that drops, included) and the internal
 /// lanes of the junctions leading into or out of them (a merging ramp's too); a lane counts at
 /// a station when the station's point lies beside it (not beyond either of its ends) and it
-/// runs the course's way (within 35 degrees). So the extent grows where a lane is added and
-/// shrinks where one ends, instead of keeping the first edge's.
+/// runs the course's way (within 35 degrees); the extent at a station is then the widest within
+/// [`ROAD_SPAN`] of it (junctions). So the extent grows where a lane is added and shrinks where
+/// one ends, instead of keeping the first edge's.
 pub fn road_extents(net: &Network, route: &[String], centerline: &[[f64; 2]]) -> Vec<[f64; 3]> {
     use crate::geometry::Polyline;
     let line = Polyline::new(centerline.iter().copied());
@@ -250,8 +251,21 @@ pub fn road_extents(net: &Network, route: &[String], centerline: &[[f64; 2]]) ->
             0.5 * SUMO_DEFAULT_LANE_WIDTH,
         ]);
     }
+    // Inside a junction a point may lie beyond the ends of the lanes on either side and beside
+    // none of the internal lanes that bend through it (on the highway's 4-to-3-lane junction
+    // the extent fell to 1.3 m for 4 m): the paved road is the widest within ROAD_SPAN.
+    let raw = out.clone();
+    for (o, r) in out.iter_mut().zip(&raw) {
+        for q in raw.iter().filter(|q| (q[0] - r[0]).abs() <= ROAD_SPAN) {
+            o[1] = o[1].max(q[1]);
+            o[2] = o[2].max(q[2]);
+        }
+    }
     out
 }
+
+/// Half the stretch over which [`road_extents`] takes the widest extent (m).
+pub const ROAD_SPAN: f64 = 4.0;
 
 /// Junctions whose incoming and outgoing lanes differ in heading by more than this are turns,
 /// which [`smooth_junctions`] leaves as SUMO draws them (degrees).
