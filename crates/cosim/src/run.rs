@@ -18,6 +18,7 @@ use crate::metrics::{
     classify_impact, ContactInfo, DriverMetrics, MetricsTracker, Neighbour, Other, TRAFFIC_RADIUS,
 };
 use crate::perception::{Perception, PerceptionMode, Visibility};
+use crate::road::RoadProfile;
 use crate::setup::{mix_seed, DriverSpec, EgoSetup, SumoSetup};
 use crate::sim::{CollisionEvent, Placement, Reported, TrafficSim, VehicleSpec};
 use crate::statistic::{read_statistics, SumoStatistics};
@@ -87,6 +88,10 @@ pub struct RunSpec<'a> {
     /// a lane change is one and not a departure; `path` egos with lane choice choose among
     /// them.
     pub lanes: Vec<Arc<Course>>,
+    /// The paved road per station beside `measure`'s centre line, where the lane count
+    /// changes (road departures are judged against it); `None`: the egos' constant
+    /// [`EgoSetup::road`].
+    pub road: Option<Arc<RoadProfile>>,
     /// The drivers' control grid.
     pub grid: ControlGrid,
 }
@@ -101,8 +106,15 @@ impl<'a> RunSpec<'a> {
             drive: course.clone(),
             measure: course,
             lanes: Vec::new(),
+            road: None,
             grid: default_grid(ego.model.risk),
         }
+    }
+
+    /// With the paved road per station of `road` beside the measured centre line.
+    pub fn with_road(mut self, road: Option<Arc<RoadProfile>>) -> Self {
+        self.road = road;
+        self
     }
 
     /// Measured against `measure` while following the centre line given to [`RunSpec::new`].
@@ -220,7 +232,7 @@ impl Tactics {
             .iter()
             .map(|l| {
                 let offset = -l.nearest(x, y).lateral;
-                lane_field(
+                let field = lane_field(
                     ego,
                     l.clone(),
                     &spec.grid,
@@ -228,7 +240,11 @@ impl Tactics {
                         edges: ego.road_edges(offset),
                         ..ego.path_risk()
                     },
-                )
+                )?;
+                Ok::<_, CosimError>(match &spec.road {
+                    Some(road) => field.with_edge_profile(edge_profile(l, &spec.measure, road)),
+                    None => field,
+                })
             })
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Some(Self {
@@ -353,6 +369,30 @@ pub fn ego_field(
     grid: &ControlGrid,
 ) -> Result<RiskField, CosimError> {
     lane_field(ego, drive, grid, ego.path_risk())
+}
+
+/// The paved road beside `lane`'s centre line, every 2 m of it, from `road`, the paved road
+/// beside `measure`'s: a point of `lane` lying `n` m left of `measure` has `n` m less road to
+/// its left and `n` m more to its right (at least 5 cm each, so that a lane beyond the
+/// measured road still has edges).
+fn edge_profile(lane: &Course, measure: &Course, road: &RoadProfile) -> Vec<[f64; 3]> {
+    let n = (lane.length() / 2.0).ceil() as usize;
+    let mut out: Vec<[f64; 3]> = Vec::with_capacity(n + 1);
+    for i in 0..=n {
+        let s = (2.0 * i as f64).min(lane.length());
+        if out.last().is_some_and(|l| s <= l[0]) {
+            continue;
+        }
+        let ([x, y], _) = lane.point_at(s);
+        let near = measure.nearest(x, y);
+        let (left, right) = road.at(near.station);
+        out.push([
+            s,
+            (left - near.lateral).max(0.05),
+            (right + near.lateral).max(0.05),
+        ]);
+    }
+    out
 }
 
 /// [`ego_field`] on any centre line, with the `path` model's shape `risk` (its road edges
@@ -563,7 +603,10 @@ impl<'s> Drive<'s> {
     fn new(spec: &'s RunSpec<'s>, drivers: &[DriverSpec]) -> Result<Self, CosimError> {
         let clock = Clock::start();
         let ego = spec.ego;
-        let field = ego_field(ego, spec.drive.clone(), &spec.grid)?;
+        let mut field = ego_field(ego, spec.drive.clone(), &spec.grid)?;
+        if let Some(road) = &spec.road {
+            field = field.with_edge_profile(edge_profile(&spec.drive, &spec.measure, road));
+        }
         let tactics = Tactics::new(spec)?;
         if let Some(r) = &ego.model.reflex {
             r.validate()
@@ -887,6 +930,7 @@ fn tracker(spec: &RunSpec<'_>) -> MetricsTracker {
         (ego.road.left, ego.road.right),
     )
     .with_lanes(spec.lanes.clone())
+    .with_road_profile(spec.road.clone())
 }
 
 /// Runs risk-field drivers on one SUMO run as `spec` says; driver `i` departs as
