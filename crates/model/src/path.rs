@@ -1568,6 +1568,7 @@ mod tests {
                 &grid,
                 &course,
                 &[],
+                None,
                 0.3,
                 &state,
                 &Scene::new(),
