@@ -24,6 +24,7 @@
 //! the summary is the same for any number of parallel workers.
 
 use crate::metrics::DriverMetrics;
+use crate::road::RoadProfile;
 use crate::run::{run_builtin, run_riskfield, BuiltinModel, RunSpec, RunTiming};
 use crate::setup::{DriverSpec, EgoSetup, SumoSetup};
 use crate::sim::TrafficSim;
@@ -88,6 +89,11 @@ pub struct Job {
     // Left out when empty, so that plans written before the field existed still resume.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub lanes: Vec<PathBuf>,
+    /// The paved road per station beside the course's centre line ([`RoadProfile`] JSON),
+    /// against which road departures are judged; `None`: the ego's constant extent.
+    // Left out when absent, so that older plans still resume (and write the same bytes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub road: Option<PathBuf>,
 }
 
 /// The type and size of a vehicle a job drove ([`Job::vehicle`]).
@@ -329,6 +335,11 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
         .iter()
         .map(|p| load(p))
         .collect::<Result<Vec<_>, _>>()?;
+    let road = job
+        .road
+        .as_deref()
+        .map(|p| RoadProfile::load(p).map(Arc::new))
+        .transpose()?;
     let run_dir = out.join("runs").join(&job.run);
     std::fs::create_dir_all(&run_dir).map_err(|e| io_err(&run_dir, e))?;
     let mut sumo = job.sumo.clone();
@@ -343,7 +354,9 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
     };
     let output = match &job.driving {
         Driving::Riskfield => {
-            let spec = RunSpec::new(&sumo, &job.ego, course).with_lanes(lanes);
+            let spec = RunSpec::new(&sumo, &job.ego, course)
+                .with_lanes(lanes)
+                .with_road(road);
             run_riskfield(sim, &spec, &job.drivers, None)?
         }
         Driving::Builtin {
@@ -363,7 +376,9 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
             sumo.extra_additional.push(add);
             // The sublane model is the run's, as for the egos: the same scenario, seed and
             // background traffic whoever drives.
-            let spec = RunSpec::new(&sumo, &job.ego, course).with_lanes(lanes);
+            let spec = RunSpec::new(&sumo, &job.ego, course)
+                .with_lanes(lanes)
+                .with_road(road);
             run_builtin(sim, &spec, &model.vtype_id(), job.drivers.len())?
         }
     };
@@ -427,6 +442,7 @@ pub fn relative_plan(out: &Path, plan: &[Job]) -> Vec<Job> {
         .map(|j| Job {
             course: rel(&j.course),
             lanes: j.lanes.iter().map(rel).collect(),
+            road: j.road.as_ref().map(rel),
             ..j.clone()
         })
         .collect()
@@ -732,7 +748,7 @@ pub fn collect_results(out: &Path, plan: &[Job]) -> Result<Vec<DriverResult>, Co
 /// `min_ttc`, `ttc_below_1_5s` and `max_drac` (SUMO's SSM device) are empty for a run without
 /// the device (`--ssm`); with it, a driver in no conflict has `ttc_below_1_5s` 0 and the other
 /// two empty.
-pub const SUMMARY_COLUMNS: [&str; 61] = [
+pub const SUMMARY_COLUMNS: [&str; 62] = [
     "id",
     "model",
     "obstacle_term",
@@ -789,6 +805,7 @@ pub const SUMMARY_COLUMNS: [&str; 61] = [
     "max_follower_decel",
     "collisions_caused",
     "collisions_suffered",
+    "emergency_brakes",
     "max_position_error",
     "max_heading_error",
     "run_collision_records",
@@ -891,6 +908,9 @@ pub struct Aggregate {
     /// Sum of collisions the drivers suffered (hit by SUMO's vehicles).
     #[serde(default)]
     pub collisions_suffered: u64,
+    /// Sum of the emergency-braking reflex's interventions.
+    #[serde(default)]
+    pub emergency_brakes: u64,
     /// Hardest braking forced on a follower by any driver (m/s²); `None` when no driver ever
     /// had a follower.
     #[serde(default)]
@@ -999,6 +1019,7 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
         with_overtake: ok.iter().filter(|m| m.overtakes > 0).count(),
         collisions_caused: ok.iter().map(|m| m.collisions_caused as u64).sum(),
         collisions_suffered: ok.iter().map(|m| m.collisions_suffered as u64).sum(),
+        emergency_brakes: ok.iter().map(|m| m.emergency_brakes as u64).sum(),
         max_follower_decel: decels.last().copied(),
         median_max_follower_decel: median_sorted(&decels),
         median_sdlp: median_sorted(&sdlps),
@@ -1032,6 +1053,7 @@ fn event_rates(ok: &[&DriverMetrics], vehicle_km: f64) -> Vec<crate::intervals::
         event("collisions_ego", &|m| m.collisions.ego.total() as u64),
         event("collisions_caused", &|m| m.collisions_caused as u64),
         event("collisions_suffered", &|m| m.collisions_suffered as u64),
+        event("emergency_brakes", &|m| m.emergency_brakes as u64),
         event("lane_departures", &|m| m.lane_departures as u64),
         event("road_departures", &|m| m.road_departures as u64),
     ];
@@ -1178,6 +1200,7 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
                     m.max_follower_decel.map(f).unwrap_or_default(),
                     m.collisions_caused.to_string(),
                     m.collisions_suffered.to_string(),
+                    m.emergency_brakes.to_string(),
                     f(m.max_position_error),
                     f(m.max_heading_error),
                     stats.collisions.to_string(),
@@ -1301,6 +1324,7 @@ mod tests {
             ego,
             course: "c.json".into(),
             lanes: Vec::new(),
+            road: None,
         };
         for k in 0..3 {
             let solo = solo_job(&job, k);
@@ -1344,6 +1368,7 @@ mod tests {
             ego: EgoSetup::default(),
             course: dir.join("course.json"),
             lanes: vec![dir.join("lane-0.json"), dir.join("lane-1.json")],
+            road: None,
         }];
         write_atomic(
             &driver_path(dir, "a"),

@@ -55,6 +55,7 @@
 //!   and largest DRAC, read from the run's `ssm.xml` after SUMO closed ([`crate::ssm`]).
 
 use crate::geometry::Footprint;
+use crate::road::RoadProfile;
 use crate::ssm::SsmMeasures;
 use riskfield_model::{Body, Course, Scene};
 use serde::{Deserialize, Serialize};
@@ -138,6 +139,10 @@ pub struct DriverMetrics {
     /// keeping its lane, or hit by a vehicle moving across into it.
     #[serde(default)]
     pub collisions_suffered: u32,
+    /// Times the emergency-braking reflex took over the car's braking
+    /// ([`riskfield_model::reflex`]): each run of consecutive steps counts once.
+    #[serde(default)]
+    pub emergency_brakes: u32,
     /// Median time gap to the leader (s), if the car ever followed one.
     #[serde(default)]
     pub median_time_gap: Option<f64>,
@@ -315,6 +320,8 @@ pub struct MetricsTracker {
     half_lane: f64,
     road_left: f64,
     road_right: f64,
+    /// The paved road per station, where the lane count changes along the route.
+    road_profile: Option<Arc<RoadProfile>>,
     target_speed: f64,
     radius: f64,
     obstacles: Vec<[f64; 2]>,
@@ -365,6 +372,9 @@ pub struct MetricsTracker {
     /// The road's heading at the car's last station (rad), once traffic was observed.
     road_heading: Option<f64>,
     standstill_steps: u64,
+    emergency_brakes: u32,
+    /// Whether the reflex braked in the previous step.
+    braking: bool,
     /// Per vehicle handle: where it stood relative to the car (overtakes).
     passing: HashMap<usize, Passing>,
     overtakes: u32,
@@ -398,6 +408,7 @@ impl MetricsTracker {
             half_lane: 0.5 * course.lane_width(),
             road_left: road.0,
             road_right: road.1,
+            road_profile: None,
             target_speed: course.target_speed(),
             radius: 0.5 * course.obstacle_diameter(),
             obstacles: course.obstacles().to_vec(),
@@ -435,6 +446,8 @@ impl MetricsTracker {
             last_change_step: None,
             road_heading: None,
             standstill_steps: 0,
+            emergency_brakes: 0,
+            braking: false,
             passing: HashMap::new(),
             overtakes: 0,
             follower_decel: None,
@@ -457,6 +470,15 @@ impl MetricsTracker {
         self.target_lane = lane;
     }
 
+    /// Tells the tracker whether the emergency-braking reflex braked the car this step; a
+    /// step that starts a run of such steps counts one intervention.
+    pub fn set_emergency_braking(&mut self, braking: bool) {
+        if braking && !self.braking {
+            self.emergency_brakes += 1;
+        }
+        self.braking = braking;
+    }
+
     /// Tells the tracker whether the driver means to keep its lane from this step on (a
     /// risk-field ego whose target lane is the one it is in); `false` leaves the steps out of
     /// the SDLP. Built-in drivers are taken as keeping it whenever no corner is outside it.
@@ -476,6 +498,22 @@ impl MetricsTracker {
     pub fn with_lanes(mut self, lanes: Vec<Arc<Course>>) -> Self {
         self.lanes = lanes;
         self
+    }
+
+    /// Judges road departures against the paved road per station of `profile` (relative to
+    /// the course's centre line) instead of the constant extent given to
+    /// [`MetricsTracker::new`]; `None` keeps that one.
+    pub fn with_road_profile(mut self, profile: Option<Arc<RoadProfile>>) -> Self {
+        self.road_profile = profile;
+        self
+    }
+
+    /// The paved road (left, right) of the course's centre line at `station`.
+    fn road_at(&self, station: f64) -> (f64, f64) {
+        match &self.road_profile {
+            Some(p) => p.at(station),
+            None => (self.road_left, self.road_right),
+        }
     }
 
     /// Whether the last observation was on the road: SUMO mapped the car onto a lane and its
@@ -516,11 +554,12 @@ impl MetricsTracker {
             let n = course.nearest(c[0], c[1]);
             // Beyond either end of the centre line the road is not defined.
             if n.station > 0.0 && n.station < self.course_length {
-                off_road |= n.lateral > self.road_left || n.lateral < -self.road_right;
+                let (left, right) = self.road_at(n.station);
+                off_road |= n.lateral > left || n.lateral < -right;
             }
         }
-        self.on_road_now =
-            on_road && near.lateral <= self.road_left && near.lateral >= -self.road_right;
+        let (left, right) = self.road_at(near.station);
+        self.on_road_now = on_road && near.lateral <= left && near.lateral >= -right;
         // The lane the centre is on, and how far a corner lies beyond it.
         let (lane_index, lane) = match self.lanes.len() {
             0 => (0, course),
@@ -734,7 +773,8 @@ impl MetricsTracker {
                 continue;
             }
             let n = course.nearest(b.x, b.y);
-            if n.lateral > self.road_left || n.lateral < -self.road_right {
+            let (left, right) = self.road_at(n.station);
+            if n.lateral > left || n.lateral < -right {
                 continue;
             }
             let ds = n.station - near.station;
@@ -895,6 +935,7 @@ impl MetricsTracker {
             max_follower_decel: self.follower_decel,
             collisions_caused: self.collisions_caused,
             collisions_suffered: self.collisions_suffered,
+            emergency_brakes: self.emergency_brakes,
             median_time_gap: quantile_of(&self.time_gaps, 0.5),
             p05_time_gap: quantile_of(&self.time_gaps, 0.05),
             following_steps: self.time_gaps.len() as u64,

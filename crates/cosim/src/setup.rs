@@ -15,7 +15,7 @@ use crate::perception::PerceptionMode;
 use crate::CosimError;
 use quick_xml::events::Event;
 use quick_xml::Reader;
-use riskfield_model::{LaneChoice, ObstacleTerm, PathRisk, RiskKind};
+use riskfield_model::{LaneChoice, ObstacleTerm, PathRisk, Reflex, RiskKind};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -690,6 +690,9 @@ pub struct DriverModel {
     /// Lane choice of `path` egos on a road of several lanes ([`riskfield_model::lanes`]):
     /// `None` keeps every ego on its departure lane (the paper's single centre line).
     pub lane_choice: Option<LaneChoice>,
+    /// The emergency-braking reflex of `path` egos ([`riskfield_model::reflex`]): `None`, the
+    /// risk field's controls alone.
+    pub reflex: Option<Reflex>,
     /// A desired speed (m/s) every ego aims at (`--target-speed`). `None`: a `path` ego aims
     /// at SUMO's convention, the speed limit of the lane it is on times its speed factor,
     /// capped by its vType's `maxSpeed`; a `paper` ego at the course's target speed (the
@@ -705,6 +708,7 @@ impl Default for DriverModel {
             obstacle_term: ObstacleChoice::Paper,
             time_gap: default_time_gap(),
             lane_choice: None,
+            reflex: None,
             target_speed: None,
         }
     }
@@ -808,6 +812,7 @@ struct EgoFile {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     lane_choice: Option<LaneChoice>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    reflex: Option<Reflex>,
     target_speed: Option<f64>,
 }
 
@@ -836,6 +841,7 @@ impl From<EgoFile> for EgoSetup {
                 obstacle_term: f.obstacle_term,
                 time_gap: f.time_gap,
                 lane_choice: f.lane_choice,
+                reflex: f.reflex,
                 target_speed: f.target_speed,
             },
             perception: PerceptionSetup {
@@ -890,6 +896,7 @@ impl From<EgoSetup> for EgoFile {
             first_slot: d.first_slot,
             taken_over: d.taken_over,
             lane_choice: model.lane_choice,
+            reflex: model.reflex,
             target_speed: model.target_speed,
         }
     }

@@ -33,7 +33,7 @@ use riskfield_cosim::{
     BuiltinModel, CarSize, Depart, DriverModel, DriverSpec, EgoSetup, Finish, ObstacleChoice,
     PerceptionMode, PerceptionSetup, RoadExtent, RunTiming, SumoSetup,
 };
-use riskfield_model::{LaneChoice, RiskKind, Weights};
+use riskfield_model::{LaneChoice, Reflex, RiskKind, Weights};
 use riskfield_scenario::export::DEFAULT_TARGET_SPEED;
 use riskfield_scenario::{ExportRequest, Network, RouteSet, SumoConfig};
 use std::path::{Path, PathBuf};
@@ -96,6 +96,13 @@ pub struct BatchArgs {
     /// departure lane, as the paper's model does). `paper` egos never change lanes.
     #[arg(long, value_enum, default_value_t = Switch::On)]
     pub lane_choice: Switch,
+    /// Emergency braking of `path` egos: `on` brakes harder than the control grid allows
+    /// (up to 9 m/s²) when the drawn control could no longer stop the car short of a vehicle
+    /// in its path, and counts each time in `emergency_brakes` (see the guide's model
+    /// chapter, "Emergency braking"); `off` drives the risk field's controls alone. `paper`
+    /// egos never brake beyond the grid.
+    #[arg(long, value_enum, default_value_t = Switch::On)]
+    pub emergency_braking: Switch,
     /// Egos of one run do not perceive each other (only SUMO's own vehicles), so that they can
     /// drive through each other; their contacts are still counted. By default every ego
     /// perceives the other egos of its run as it perceives SUMO's vehicles (see the guide's
@@ -359,6 +366,9 @@ pub struct Prepared {
     /// folder) when it has more than one: lane departures and lane changes are measured
     /// against them.
     pub lanes: Vec<PathBuf>,
+    /// The paved road per station beside the course's centre line (`OUT/road.json`, a
+    /// [`riskfield_cosim::RoadProfile`]): road departures are judged against it.
+    pub road_profile: Option<PathBuf>,
     /// The sublane model of every run (see [`resolve_lateral`]).
     pub lateral: Lateral,
     /// SUMO's collision action of every run.
@@ -434,7 +444,7 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
         obstacle_files: files,
         target_speed: b.target_speed.unwrap_or(DEFAULT_TARGET_SPEED),
     };
-    let file = req.export()?;
+    let file = req.export_for_drivers()?;
     // Every lane of the route (those from which it can be driven to its end).
     let mut lane_courses = Vec::new();
     for k in 0..first.lanes.len() {
@@ -443,7 +453,7 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
             obstacle_files: Vec::new(),
             ..req.clone()
         }
-        .export() else {
+        .export_for_drivers() else {
             continue;
         };
         let path = out.join(format!("lane-{k}.json"));
@@ -471,6 +481,16 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
         &course,
         &(serde_json::to_string_pretty(&file).context("serialising the course")? + "\n"),
     )?;
+    // The paved road beside the course, station by station (lanes that begin or end, and
+    // junctions, make it wider or narrower than the first edge's).
+    let samples = riskfield_scenario::export::road_extents(&net, &req.route, &file.centerline);
+    let profile = riskfield_cosim::RoadProfile::new(samples)
+        .map_err(|e| anyhow::anyhow!("scenario {}: {e}", cfg.display()))?;
+    let road_profile = out.join("road.json");
+    write_if_changed(
+        &road_profile,
+        &(serde_json::to_string(&profile).context("serialising the road profile")? + "\n"),
+    )?;
     // The scenario's own settings stand; what riskfield adds is said here and in job.json.
     let own = config_value(&cfg, "lateral-resolution")?.and_then(|v| v.trim().parse::<f64>().ok());
     let (lateral, why) = resolve_lateral(b.lateral_resolution, own, file.obstacles.len());
@@ -496,6 +516,7 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
         road,
         size,
         lanes: lane_courses,
+        road_profile: Some(road_profile),
         lateral,
         collision,
         quiet: b.no_sumo_warnings,
@@ -556,6 +577,8 @@ fn ego_setup(b: &BatchArgs, p: &Prepared, term: ObstacleChoice) -> EgoSetup {
             time_gap: b.time_gap,
             lane_choice: (b.lane_choice == Switch::On && b.risk.kind() == RiskKind::Path)
                 .then(LaneChoice::default),
+            reflex: (b.emergency_braking == Switch::On && b.risk.kind() == RiskKind::Path)
+                .then(Reflex::default),
             target_speed: b.target_speed,
         },
         perception: PerceptionSetup {
@@ -614,6 +637,7 @@ pub fn plan(
             ego: ego.clone(),
             course: p.course.clone(),
             lanes: p.lanes.clone(),
+            road: p.road_profile.clone(),
         }
     })
 }
