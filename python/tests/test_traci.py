@@ -57,9 +57,10 @@ def test_same_seed_same_poses_as_riskfield_sumo_run(tmp_path):
     """One ego through our own TraCI loop and through `riskfield sumo run`: identical FCD."""
     seed, weights = 3, PATH_WEIGHTS
     cli = tmp_path / "cli"
-    # `attach` drives one lane (no lane choice yet): the command line the same way.
+    # `attach` drives one lane (no lane choice yet) and has no emergency braking yet: the
+    # command line the same way.
     run_cli("sumo", "run", "--scenario", TRAFFIC, "--params", ",".join(map(str, weights)), "--seed", seed,
-            "--lane-choice", "off", "--max-time", 40, "--out", cli)
+            "--lane-choice", "off", "--emergency-braking", "off", "--max-time", 40, "--out", cli)
     ours = tmp_path / "ours"
     ours.mkdir()
     traci.start(sumo_run_args(CFG, seed, ours, ["d00000"]), label="same-seed")
