@@ -241,10 +241,7 @@ impl Tactics {
                         ..ego.path_risk()
                     },
                 )?;
-                Ok::<_, CosimError>(match &spec.road {
-                    Some(road) => field.with_edge_profile(edge_profile(l, &spec.measure, road)),
-                    None => field,
-                })
+                Ok::<_, CosimError>(field)
             })
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Some(Self {
@@ -369,30 +366,6 @@ pub fn ego_field(
     grid: &ControlGrid,
 ) -> Result<RiskField, CosimError> {
     lane_field(ego, drive, grid, ego.path_risk())
-}
-
-/// The paved road beside `lane`'s centre line, every 2 m of it, from `road`, the paved road
-/// beside `measure`'s: a point of `lane` lying `n` m left of `measure` has `n` m less road to
-/// its left and `n` m more to its right (at least 5 cm each, so that a lane beyond the
-/// measured road still has edges).
-fn edge_profile(lane: &Course, measure: &Course, road: &RoadProfile) -> Vec<[f64; 3]> {
-    let n = (lane.length() / 2.0).ceil() as usize;
-    let mut out: Vec<[f64; 3]> = Vec::with_capacity(n + 1);
-    for i in 0..=n {
-        let s = (2.0 * i as f64).min(lane.length());
-        if out.last().is_some_and(|l| s <= l[0]) {
-            continue;
-        }
-        let ([x, y], _) = lane.point_at(s);
-        let near = measure.nearest(x, y);
-        let (left, right) = road.at(near.station);
-        out.push([
-            s,
-            (left - near.lateral).max(0.05),
-            (right + near.lateral).max(0.05),
-        ]);
-    }
-    out
 }
 
 /// [`ego_field`] on any centre line, with the `path` model's shape `risk` (its road edges
@@ -603,10 +576,12 @@ impl<'s> Drive<'s> {
     fn new(spec: &'s RunSpec<'s>, drivers: &[DriverSpec]) -> Result<Self, CosimError> {
         let clock = Clock::start();
         let ego = spec.ego;
-        let mut field = ego_field(ego, spec.drive.clone(), &spec.grid)?;
-        if let Some(road) = &spec.road {
-            field = field.with_edge_profile(edge_profile(&spec.drive, &spec.measure, road));
-        }
+        // The field keeps the road's extents at departure (`EgoSetup::road`); the paved road
+        // per station ([`RunSpec::road`]) judges road departures. With the per-station edges
+        // in the field, egos on sumo-tools' highway drifted 0.6 m towards the acceleration
+        // lane beside them (SDLP 0.26-0.36 against 0.10-0.16 m), and the Python package's
+        // `attach`, which knows no profile, no longer drove as `riskfield sumo run` does.
+        let field = ego_field(ego, spec.drive.clone(), &spec.grid)?;
         let tactics = Tactics::new(spec)?;
         if let Some(r) = &ego.model.reflex {
             r.validate()
