@@ -1317,6 +1317,35 @@ fn min32(a: f32, b: f32) -> f32 {
 mod tests {
     use super::*;
 
+    /// B's and F's columns (`kernel`, `gap`) of `state` among `scene` and the course
+    /// obstacles `obst`, with the tires' 0.3 m kernel and no edge profile.
+    fn columns(
+        risk: &PathRisk,
+        table: &PathTable,
+        grid: &ControlGrid,
+        course: &Course,
+        obst: &[Body],
+        state: &State,
+        scene: &Scene,
+    ) -> (Vec<f64>, Vec<f64>) {
+        let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
+        fill_path_columns(
+            risk,
+            table,
+            grid,
+            course,
+            obst,
+            None,
+            0.3,
+            state,
+            scene,
+            &mut PathScratch::default(),
+            &mut k,
+            &mut g,
+        );
+        (k, g)
+    }
+
     /// The kernels by direct evaluation at each instant, with `propagate`.
     #[allow(clippy::too_many_arguments)]
     fn brute(
@@ -1505,12 +1534,7 @@ mod tests {
             State::new(x2, y2, 0.0, th2),
             State::new(5.0, 0.3, 15.0, 0.05),
         ] {
-            let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
-            let mut ps = PathScratch::default();
-            fill_path_columns(
-                &risk, &table, &grid, &course, &obst, None, 0.3, &state, &scene, &mut ps, &mut k,
-                &mut g,
-            );
+            let (k, g) = columns(&risk, &table, &grid, &course, &obst, &state, &scene);
             let (bk, bg) = brute(&risk, &grid, &course, preview, 0.3, &obst, &state, &scene);
             let mut any = (false, false);
             for j in 0..n2 {
@@ -1560,22 +1584,7 @@ mod tests {
             State::new(-80.0, -0.5, 15.0, -0.04),
             State::new(-60.0, 0.6, 8.0, 0.1),
         ] {
-            let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
-            let mut ps = PathScratch::default();
-            fill_path_columns(
-                &risk,
-                &table,
-                &grid,
-                &course,
-                &[],
-                None,
-                0.3,
-                &state,
-                &Scene::new(),
-                &mut ps,
-                &mut k,
-                &mut g,
-            );
+            let (k, _) = columns(&risk, &table, &grid, &course, &[], &state, &Scene::new());
             let mut worst_over: f64 = 0.0;
             for (idx, &u) in grid.controls().iter().enumerate() {
                 let (mut gl, mut gr) = (f64::INFINITY, f64::INFINITY);
@@ -1647,22 +1656,7 @@ mod tests {
                 }
                 .unwrap();
             }
-            let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
-            let mut ps = PathScratch::default();
-            fill_path_columns(
-                &risk,
-                &table,
-                &grid,
-                &course,
-                &[],
-                None,
-                0.3,
-                &state,
-                &scene,
-                &mut ps,
-                &mut k,
-                &mut g,
-            );
+            let (_, g) = columns(&risk, &table, &grid, &course, &[], &state, &scene);
             let (_, bg) = brute(&risk, &grid, &course, 1.2, 0.3, &[], &state, &scene);
             for j in 0..n2 {
                 for i in 0..n1 {
@@ -1687,26 +1681,19 @@ mod tests {
         let risk = PathRisk::default();
         let course = arc_course();
         let table = PathTable::new(&grid, 1.2, risk.instants);
-        let mut ps = PathScratch::default();
         let mut scene = Scene::new();
         let (x, y, th) = on_arc(gap + 4.5, 0.0);
         scene
             .push_user(Body::new(x, y, th, v_lead, 4.5, 1.8))
             .unwrap();
-        let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
-        fill_path_columns(
+        let (_, g) = columns(
             &risk,
             &table,
             &grid,
             &course,
             &[],
-            None,
-            0.3,
             &State::new(0.0, 0.0, v, 0.0),
             &scene,
-            &mut ps,
-            &mut k,
-            &mut g,
         );
         g[grid.len() / 2]
     }
@@ -1718,25 +1705,18 @@ mod tests {
         let risk = PathRisk::default();
         let course = arc_course();
         let table = PathTable::new(&grid, 1.2, risk.instants);
-        let mut ps = PathScratch::default();
         let mut scene = Scene::new();
         scene
             .push_user(Body::new(s, n, 0.0, v_u, 4.5, 1.8))
             .unwrap();
-        let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
-        fill_path_columns(
+        let (_, g) = columns(
             &risk,
             &table,
             &grid,
             &course,
             &[],
-            None,
-            0.3,
             &State::new(-60.0, 0.0, 20.0, 0.0),
             &scene,
-            &mut ps,
-            &mut k,
-            &mut g,
         );
         let n1 = grid.u1_axis().count();
         let n2 = grid.u2_axis().count();
