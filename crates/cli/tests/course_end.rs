@@ -103,9 +103,18 @@ fn check_course_end(risk: &str, params: &str, n: usize) {
         let near_last = course.nearest(last.x, last.y);
         // The last 20 s, and the largest speed drop within 1.5 s there.
         let tail: Vec<&Rec> = recs.iter().filter(|q| q.t >= last.t - 20.0).collect();
+        // Off the centre line there: not counting the swerve round the last tire (up to 60 m
+        // past it), which the tire tests judge.
+        let last_tire = course
+            .obstacles()
+            .iter()
+            .map(|o| course.nearest(o[0], o[1]).station)
+            .fold(f64::NEG_INFINITY, f64::max);
         let worst_offset = tail
             .iter()
-            .map(|q| course.nearest(q.x, q.y).distance)
+            .map(|q| course.nearest(q.x, q.y))
+            .filter(|n| n.station > last_tire + 60.0)
+            .map(|n| n.distance)
             .fold(0.0, f64::max);
         let past_end = tail
             .iter()
@@ -122,7 +131,7 @@ fn check_course_end(risk: &str, params: &str, n: usize) {
             .fold(0.0, f64::max);
         report.push(format!(
             "{id}: finished {} after {} s, rms {:.3} m, excursion {:.3} m, road departures {}, SUMO off the road {}, emergency stops {}; FCD: last record at t = {} with its front {:.2} m before the end, \
-             {:.2} m off the centre line; last 20 s: {:.2} m off at most, {past_end} records past the end, largest speed drop in 1.5 s {:.2} m/s",
+             {:.2} m off the centre line; last 20 s: {:.2} m off at most (beyond the last tire), {past_end} records past the end, largest speed drop in 1.5 s {:.2} m/s",
             r["finished"],
             r["time_to_finish"],
             num("rms_lateral_offset"),

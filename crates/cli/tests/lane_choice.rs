@@ -1,8 +1,8 @@
 //! Lane choice of `path` egos against the real SUMO, on a two-lane straight built with
 //! netconvert: overtaking a slow car and returning right (and the same driver keeping its
-//! lane with `--lane-choice off`); passing a tire beside a dense flow of faster cars without
-//! cutting in front of one (no contact, no emergency stop of SUMO's drivers) and without
-//! leaving the road.
+//! lane with `--lane-choice off`); waiting behind a tire beside a dense flow of faster cars
+//! without cutting in front of one or running into the tire (no contact, no emergency stop of
+//! SUMO's drivers) and without leaving the road.
 
 mod common;
 
@@ -255,12 +255,12 @@ fn a_slow_ego_makes_its_follower_brake_and_is_hit_from_behind_by_one_that_cannot
 }
 
 #[test]
-fn an_ego_passes_a_tire_beside_a_dense_flow_of_faster_cars_without_cutting_in() {
+fn an_ego_waits_behind_a_tire_beside_a_dense_flow_of_faster_cars_without_cutting_in() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     // A tire in the right lane 300 m on; a dense flow of 25 m/s cars in the left lane (one
-    // every 2 s, far too close to merge between from a standstill) for the first 60 s, then
-    // one every 12 s.
+    // every 2 s, far too close to merge between) for the first 60 s, then one every 12 s. The
+    // tire leaves no room beside it inside the 3.2 m lane for a 1.8 m car (1.05 m each side).
     two_lane_road(
         d,
         r#"    <vehicle id="tire" type="tire" route="ego" depart="0" departLane="0" departPos="320" departSpeed="0"><stop lane="ab_0" endPos="320" duration="100000"/></vehicle>
@@ -280,23 +280,26 @@ fn an_ego_passes_a_tire_beside_a_dense_flow_of_faster_cars_without_cutting_in() 
         !track(&run_dir, "tire").is_empty(),
         "the tire is in the simulation"
     );
-    assert_eq!(
-        row["finished"], "true",
-        "the ego gets past the tire: {row:?}"
-    );
     assert!(
         collisions(&run_dir).is_empty(),
         "no contact with the tire or a car: {:?}",
         collisions(&run_dir)
     );
-    // It never merged into the dense flow: it either passed the tire within its lane (a
-    // 0.3 m tire leaves room beside it) or changed lanes once the flow had thinned out.
+    // It never merged into the dense flow, and it waited behind the tire for it: stopped
+    // (below 0.5 m/s) with its front at least 3 m short of the tire (room to pull out)
+    // while the flow passed. FCD gives the front bumper; the tire's rear is at 319.7 m.
     if let Some(first_left) = me.iter().find(|p| p.2 == "ab_1").map(|p| p.0) {
         assert!(
             first_left > 55.0,
             "no merge into the dense flow (first in the left lane at {first_left} s)"
         );
     }
+    let waiting: Vec<_> = me.iter().filter(|p| p.0 > 25.0 && p.0 < 55.0).collect();
+    assert!(
+        !waiting.is_empty() && waiting.iter().all(|p| p.3 < 0.5 && p.1 < 319.7 - 3.0),
+        "waits 3 m or more short of the tire: {:?}",
+        waiting.first()
+    );
     assert_eq!(row["road_departures"], "0", "it stays on the road: {row:?}");
     // SUMO's own drivers never had to brake hard for it (their emergency stops are counted
     // in the statistic output).

@@ -278,6 +278,31 @@ impl Tactics {
         lane.last = Some(t);
     }
 
+    /// Marks what blocks the ego's way in its scene ([`Road::blocker`]): a tire it cannot
+    /// steer round inside its lane while no change is safe or while it pulls out slowly round
+    /// it, which its field and reflex then brake for. Every step, after the lane decision.
+    fn mark_blocker(&mut self, e: &mut Ego, (length, width): (f64, f64)) {
+        let (true, Some(s), Some(lane)) = (self.choosing, e.state, e.lane) else {
+            return;
+        };
+        let car = LaneCar {
+            state: s,
+            length,
+            target: lane.target,
+            v_des: self.fields[lane.target].course().target_speed(),
+        };
+        if let Some(b) = self.road.blocker(
+            &self.choice,
+            &car,
+            (e.place.lane(), width),
+            &e.scene,
+            &mut self.options,
+        ) {
+            // The body was checked when the scene or the course took it.
+            let _ = e.scene.push_blocker(b);
+        }
+    }
+
     /// Whether an ego keeps its lane at `t`: its centre is in its target lane and the target
     /// has not changed in the last 3 s (the SDLP leaves the rest out).
     fn keeping(e: &Ego, t: f64) -> bool {
@@ -808,15 +833,17 @@ impl<'s> Drive<'s> {
         })
     }
 
-    /// Choose lane: each ego due for a lane decision takes one.
+    /// Choose lane: each ego due for a lane decision takes one, and learns what blocks its
+    /// target lane.
     fn choose_lanes(&mut self, t: f64) {
         let Some(tc) = self.tactics.as_mut() else {
             return;
         };
-        let (egos, length) = (&mut self.egos, self.spec.ego.body.length);
+        let (egos, body) = (&mut self.egos, self.spec.ego.body);
         timed(&mut self.clock.decide, || {
             for e in egos.iter_mut().filter(|e| !e.done) {
-                tc.choose(e, t, length);
+                tc.choose(e, t, body.length);
+                tc.mark_blocker(e, (body.length, body.width));
             }
         });
     }

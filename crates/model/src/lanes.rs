@@ -44,6 +44,10 @@ use crate::scene::{Body, Scene};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
+/// The shortest reach (m) within which [`Road::blocker`] looks for a body blocking the lane:
+/// a car waiting behind a tire keeps it in view.
+pub const BLOCKER_REACH: f64 = 50.0;
+
 /// Number of lane-choice features.
 pub const LANE_FEATURES: usize = 5;
 
@@ -339,6 +343,78 @@ impl Road {
                 ],
             });
         }
+    }
+
+    /// The body at rest that blocks the car's way, if any: the nearest one ahead in lane `lane`
+    /// (the lane the car is in) within the lane choice's reach (`v H`, at least
+    /// [`BLOCKER_REACH`]) among the scene's obstacles and the lane's own, narrower than
+    /// [`HALTED_USER_WIDTH`](crate::path::HALTED_USER_WIDTH) (the `path` field brakes for
+    /// wider ones anyway), that leaves less than the car's `width` of room beside it inside
+    /// the lane; it blocks while the car keeps that lane as its target and no change of lane
+    /// is safe ([`Road::options`], into `out`, holds keep only), and while the car is slower
+    /// than [`PULL_OUT_SPEED`](crate::reflex::PULL_OUT_SPEED) (it waited behind the body and
+    /// now pulls out round it). Given to the risk field as a road user at rest
+    /// ([`Scene::push_blocker`]), it makes the driver slow down and wait behind a tire it
+    /// could only pass by steering into a lane without a gap, where the tire's own term
+    /// (bounded by B) would let it run into the tire rather than into the car beside, and
+    /// makes it steer out as it creeps on rather than drive at the tire. At speed with a
+    /// safe change, the tire is the B term's alone and the driver goes round it.
+    pub fn blocker(
+        &self,
+        choice: &LaneChoice,
+        car: &LaneCar,
+        (lane_in, width): (usize, f64),
+        scene: &Scene,
+        out: &mut Vec<LaneOption>,
+    ) -> Option<Body> {
+        let target = lane_in.min(self.lanes.len() - 1);
+        let lane = &self.lanes[target];
+        let (s, half_w) = (car.state, 0.5 * lane.lane_width());
+        let reach = (s.v.max(0.0) * choice.horizon).max(BLOCKER_REACH);
+        // Only bodies within reach as the crow flies are placed on the lane.
+        let near = |b: &Body| {
+            b.width < crate::path::HALTED_USER_WIDTH
+                && (b.x - s.x).hypot(b.y - s.y) <= reach + 0.5 * (car.length + b.length)
+        };
+        let d_o = lane.obstacle_diameter();
+        let lane_bodies = lane
+            .obstacles()
+            .iter()
+            .filter(|o| (o[0] - s.x).hypot(o[1] - s.y) <= reach + 0.5 * (car.length + d_o))
+            .map(|o| {
+                let th = lane.point_at(lane.nearest(o[0], o[1]).station).1;
+                Body::new(o[0], o[1], th, 0.0, d_o, d_o)
+            });
+        let me = self.at(target, s.x, s.y);
+        let mut best: Option<(f64, Body)> = None;
+        for b in scene
+            .obstacles()
+            .iter()
+            .copied()
+            .chain(lane_bodies)
+            .filter(near)
+        {
+            let at = self.at(target, b.x, b.y);
+            let (es, en) = extents(lane, at.station, &b);
+            let gap = at.station - me.station - 0.5 * car.length - es;
+            if gap < 0.0 || gap > reach || at.lateral.abs() >= half_w + en {
+                continue;
+            }
+            // Room inside the lane to the body's left and to its right.
+            let room = (half_w - at.lateral - en).max(half_w + at.lateral - en);
+            if room < width && best.is_none_or(|(g, _)| gap < g) {
+                best = Some((gap, b));
+            }
+        }
+        let (_, body) = best?;
+        if s.v < crate::reflex::PULL_OUT_SPEED {
+            return Some(body);
+        }
+        if car.target != target {
+            return None;
+        }
+        self.options(choice, car, scene, out);
+        (out.len() == 1).then_some(body)
     }
 
     /// Chooses among `options` with probability proportional to `exp(-energy)`, `u` a uniform

@@ -60,9 +60,11 @@
 //! **Road edges.** Where the field knows the paved road's extent beside its centre line
 //! ([`PathRisk::edges`]: the co-simulation does, from the SUMO network), each of the two
 //! edges is one more obstacle of B's term: `max_k exp(-e_k^2 / d_e^2)` with `e_k` the gap
-//! from the car's footprint to the edge at instant `k` (0 once a corner is past it) and
-//! `d_e` = [`EDGE_KERNEL`] (0.1 m: the edge acts only within about 0.2 m of a corner), taken
-//! at the road users' instants in the lane's frame. A swerve round a tire then stays on the
+//! from the car's footprint to the edge at instant `k` (`1 + e_k^2 / d_e^2` once a corner is
+//! past it) and `d_e` = [`EDGE_KERNEL`] (0.1 m: the edge acts only within about 0.2 m of a
+//! corner), taken in the lane's frame at the instants of the first [`EDGE_HORIZON`] (0.4 s) of
+//! the preview only: seen at the preview's end, the grid's coarse turn rates made the smallest
+//! turn towards an edge cost all of B, and drivers sat 0.6 m off their lane's centre. A swerve round a tire then stays on the
 //! road, and a car drifting towards the kerb is pushed back as by an obstacle there.
 //!
 //! Both terms are features: fixed numbers for every control once the shape parameters are
@@ -205,7 +207,10 @@ fn user_instants(n: usize) -> usize {
 /// for it in time (IDM's closing-speed term against a leader at rest) unless the previewed
 /// path goes round it: its lateral gap is taken to the car itself, not to the strip the car
 /// covers on the centre line as for a moving road user. Narrower bodies (tires, debris)
-/// stay B's alone, so the paper's course and every tire scenario keep their numbers.
+/// stay B's alone, so the paper's course and every tire scenario keep their numbers, unless
+/// the scene marks one as blocking the driver's lane ([`Scene::push_blocker`]: the tactical
+/// layer's judgement that the car cannot get round it now), which makes it such a road user
+/// at rest too.
 pub const HALTED_USER_WIDTH: f64 = 1.0;
 
 /// Road users are evaluated at every second instant (3 of the 6): their gaps change smoothly
@@ -421,10 +426,11 @@ pub(crate) fn fill_path_columns(
     ps.followers.clear();
     let halted = |b: &&Body| b.width >= HALTED_USER_WIDTH;
     let any_halted = || {
-        course_obstacles
-            .iter()
-            .chain(scene.obstacles())
-            .any(|b| halted(&b))
+        !scene.blockers().is_empty()
+            || course_obstacles
+                .iter()
+                .chain(scene.obstacles())
+                .any(|b| halted(&b))
     };
     let frame = if scene.users().is_empty() && risk.edges.is_none() && !any_halted() {
         None
@@ -459,11 +465,13 @@ pub(crate) fn fill_path_columns(
             }
         }
         // Halted bodies that block a lane: road users at rest ahead of the car (never
-        // followers: one at rest behind forces no braking on anybody).
+        // followers: one at rest behind forces no braking on anybody). So are the narrower
+        // ones the scene marks as blocking the driver's lane.
         for b in course_obstacles
             .iter()
             .chain(scene.obstacles())
             .filter(halted)
+            .chain(scene.blockers())
         {
             let u = LaneUser {
                 vs: 0.0,
@@ -704,6 +712,24 @@ fn edges_at(p: &[[f64; 3]], s: f64) -> (f64, f64) {
 /// 0.8-0.9 m to the left for good.
 pub const EDGE_KERNEL: f64 = 0.1;
 
+/// How far into the preview the road edges are looked at (s): the instants up to this time
+/// (at least the first). The edges are a limit to stay within, not a place to aim the
+/// preview's end against: held over a 1.2 s preview, the grid's smallest turn rate
+/// (0.05 rad/s) moves the car's end pose 0.9 m sideways at 25 m/s, so with the edges seen at
+/// the preview's end the smallest turn towards an edge 1.5 m from the lane centre put a corner
+/// past it and cost the whole of B, while the same turn away cost almost nothing: the policy
+/// drifted away from the edge until that turn was free, and sat 0.6 m off the lane centre,
+/// over the line between two lanes, for good (on a netconvert straight at 20 m/s and on the
+/// night course). At 0.4 s the same turn moves the pose 0.1 m (0.13 m at 33 m/s), and a car
+/// heading for the edge still sees it in time to turn away.
+pub const EDGE_HORIZON: f64 = 0.4;
+
+/// Whether instant `k` of the table is one at which the road edges count.
+#[inline(always)]
+fn is_edge_instant(table: &PathTable, k: usize) -> bool {
+    k == 0 || table.times[k] <= EDGE_HORIZON + 1e-9
+}
+
 /// The road-edge term of a smallest signed gap `g` from the car's footprint to an edge
 /// (`inv_d2 = 1 / d_e^2`): the kernel `exp(-g^2 / d_e^2)` on the road, and `1 + g^2 / d_e^2`
 /// once a corner is past the edge, so that leaving the road costs more the further it goes.
@@ -764,7 +790,7 @@ fn fill_edge_kernel(
     zedge.resize(2 * n1, 0.0);
     for j in 0..n2 {
         zedge.fill(f64::INFINITY);
-        for k in (0..k_n).filter(|&k| is_user_instant(k, k_n)) {
+        for k in (0..k_n).filter(|&k| is_edge_instant(table, k)) {
             let t = table.times[k];
             let c = table.turns[j * k_n + k];
             let (sr, cr) = table.rot[j * k_n + k];
@@ -1588,8 +1614,10 @@ mod tests {
             let mut worst_over: f64 = 0.0;
             for (idx, &u) in grid.controls().iter().enumerate() {
                 let (mut gl, mut gr) = (f64::INFINITY, f64::INFINITY);
-                for kk in (1..=risk.instants).filter(|&kk| is_user_instant(kk - 1, risk.instants)) {
-                    let p = propagate(&state, u, preview * kk as f64 / risk.instants as f64);
+                let times =
+                    (1..=risk.instants).map(|kk| preview * kk as f64 / risk.instants as f64);
+                for t in times.filter(|&t| t <= EDGE_HORIZON + 1e-9) {
+                    let p = propagate(&state, u, t);
                     let en = 0.5 * risk.length * p.psi.sin().abs()
                         + 0.5 * risk.width * p.psi.cos().abs();
                     gl = gl.min(1.6 - p.y - en);

@@ -72,6 +72,7 @@ impl Body {
 pub struct Scene {
     users: Vec<Body>,
     obstacles: Vec<Body>,
+    blockers: Vec<Body>,
 }
 
 impl Scene {
@@ -84,6 +85,7 @@ impl Scene {
     pub fn clear(&mut self) {
         self.users.clear();
         self.obstacles.clear();
+        self.blockers.clear();
     }
 
     /// Adds a road user; rejects non-finite values, a negative speed or a non-positive size.
@@ -104,6 +106,27 @@ impl Scene {
         })?;
         self.obstacles.push(Body { v: 0.0, ..b });
         Ok(())
+    }
+
+    /// Marks a body at rest (an obstacle of the scene or of the course, given again here) as
+    /// blocking the driver's lane: the `path` model then also counts it as a road user at rest
+    /// of F's term, as it does every halted body at least
+    /// [`HALTED_USER_WIDTH`](crate::path::HALTED_USER_WIDTH) wide, and the emergency-braking
+    /// reflex brakes for it. A driver's tactical layer does this for a tire it cannot steer round
+    /// while no change of lane is safe ([`Road::blocker`](crate::lanes::Road::blocker)). Same
+    /// checks as [`Scene::push_user`].
+    pub fn push_blocker(&mut self, b: Body) -> Result<()> {
+        b.check().map_err(|m| ModelError::ParameterList {
+            input: format!("{b:?}"),
+            reason: m,
+        })?;
+        self.blockers.push(Body { v: 0.0, ..b });
+        Ok(())
+    }
+
+    /// The bodies marked as blocking the lane ([`Scene::push_blocker`]).
+    pub fn blockers(&self) -> &[Body] {
+        &self.blockers
     }
 
     /// The road users.
