@@ -330,6 +330,18 @@ impl RiskField {
         self
     }
 
+    /// The speed term's target at `state` among `scene`: the course's target speed, or for
+    /// a `path` field with a [`PathRisk::speed_horizon`] the speed its leader lets it reach
+    /// ([`crate::path::speed_target`]).
+    pub fn speed_target(&self, state: &State, scene: &Scene) -> f64 {
+        match &self.path {
+            Some(p) if p.risk.speed_horizon.is_some() => {
+                crate::path::speed_target(&p.risk, &self.course, state, scene)
+            }
+            _ => self.course.target_speed(),
+        }
+    }
+
     /// Which risk model this field is.
     pub fn kind(&self) -> RiskKind {
         if self.path.is_some() {
@@ -492,7 +504,7 @@ impl RiskField {
         self.fill_columns(state, scene, scratch);
         let (n1, v_tgt, cols) = (
             self.grid.u1_axis().count(),
-            self.course.target_speed(),
+            self.speed_target(state, scene),
             &scratch.cols,
         );
         for j in 0..n2 {
@@ -582,7 +594,8 @@ impl RiskField {
         let [w0, w1, w2, w3, w4] = [weights[0], weights[1], weights[2], weights[3], weights[4]];
         self.fill_columns(state, scene, scratch);
         if self.path.is_some() {
-            self.path_energies(weights, scratch, out);
+            let v_tgt = self.speed_target(state, scene);
+            self.path_energies(weights, v_tgt, scratch, out);
             return;
         }
         let (n1, v_tgt, cols) = (
@@ -618,16 +631,12 @@ impl RiskField {
     /// The energies of a `path` field from its filled columns, in the order of
     /// [`FeatureMatrix::energies`].
     #[inline(always)]
-    fn path_energies(&self, weights: &[f64], scratch: &mut Scratch, out: &mut [f64]) {
+    fn path_energies(&self, weights: &[f64], v_tgt: f64, scratch: &mut Scratch, out: &mut [f64]) {
         let (n1, n2) = (self.grid.u1_axis().count(), self.grid.u2_axis().count());
         let [w0, w1, w2, w3, w4, w5] = [
             weights[0], weights[1], weights[2], weights[3], weights[4], weights[5],
         ];
-        let (v_tgt, cols, controls) = (
-            self.course.target_speed(),
-            &scratch.cols,
-            self.grid.controls(),
-        );
+        let (cols, controls) = (&scratch.cols, self.grid.controls());
         let u1s = &scratch.u1s[..n1];
         for j in 0..n2 {
             let u2 = controls[j].u2;

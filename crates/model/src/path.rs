@@ -135,6 +135,10 @@ pub struct PathRisk {
     /// field knows it: its two edges then count as obstacles of B's term (see the module
     /// docs). `None` (the default, and every fit) leaves them out.
     pub edges: Option<(f64, f64)>,
+    /// The speed term's target among road users ([`speed_target`]): `Some(H)` pulls the
+    /// car towards the speed its leader lets it reach over `H` seconds (s), `None` (the
+    /// default) towards the course's target speed, as the paper does.
+    pub speed_horizon: Option<f64>,
 }
 
 impl Default for PathRisk {
@@ -148,6 +152,7 @@ impl Default for PathRisk {
             decel: 1.0,
             lateral: 0.3,
             edges: None,
+            speed_horizon: None,
         }
     }
 }
@@ -164,6 +169,9 @@ impl PathRisk {
         if let Some((l, r)) = self.edges {
             check_positive("road extent left", l)?;
             check_positive("road extent right", r)?;
+        }
+        if let Some(h) = self.speed_horizon {
+            check_positive("speed horizon", h)?;
         }
         if self.instants == 0 || self.instants > 100 {
             return Err(crate::error::ModelError::InvalidParameter {
@@ -1310,6 +1318,63 @@ fn min32(a: f32, b: f32) -> f32 {
         a
     } else {
         b
+    }
+}
+
+/// The target of the speed term (C) of a `path` car at `state` among the road users of
+/// `scene`, with `v_des` the course's target speed.
+///
+/// Without [`PathRisk::speed_horizon`] it is `v_des` (the paper's term). With `H` it is the
+/// speed the car's leader lets it reach, the lane-choice layer's `v_L` ([`crate::lanes`]):
+/// `v_L = clamp(v_l + (g - s0 - tau v_l) / H, 0, v_des)`, the mean speed over `H` seconds
+/// that closes the gap `g` (bumper to bumper, along the lane) to the desired one `s0 + tau
+/// v_l` behind a leader at speed `v_l` along the lane (the PathRisk's `s0` and `tau`). The
+/// leader is the nearest road user (or halted body at least [`HALTED_USER_WIDTH`] wide, at
+/// speed 0) ahead whose centre lies within half a lane width of the centre line; without one
+/// the target is the car's own speed, capped at `v_des` (no wish to speed up). A driver in a queue is then pulled to the queue's speed, not to a
+/// free speed it cannot reach, and when its leader pulls away the target rises with it.
+/// The target is one number per decision, the same for every control, so the feature
+/// `(v' - v_L)^2` stays linear in C and the fit convex (Theorem 1).
+pub fn speed_target(risk: &PathRisk, course: &Course, state: &State, scene: &Scene) -> f64 {
+    let v_des = course.target_speed();
+    let Some(h) = risk.speed_horizon else {
+        return v_des;
+    };
+    let halted = scene
+        .obstacles()
+        .iter()
+        .filter(|b| b.width >= HALTED_USER_WIDTH);
+    let (mut best, half) = (None::<(f64, f64)>, 0.5 * course.lane_width());
+    let mut own = None;
+    for (b, at_rest) in scene
+        .users()
+        .iter()
+        .map(|b| (b, false))
+        .chain(halted.map(|b| (b, true)))
+    {
+        let u = LaneUser::of(course, b);
+        if u.n.abs() >= half {
+            continue;
+        }
+        let s0 = *own.get_or_insert_with(|| course.nearest(state.x, state.y).station);
+        if u.s <= s0 {
+            continue;
+        }
+        let g = u.s - u.es - s0 - 0.5 * risk.length;
+        let v_l = if at_rest { 0.0 } else { u.vs.max(0.0) };
+        if best.is_none_or(|(d, _)| g < d) {
+            best = Some((g, v_l));
+        }
+    }
+    match best {
+        // No leader seen: no pull either way below the target speed (on the recorded
+        // arterial a driver without a leader in view is as often braking for a light the
+        // field does not see; a pull towards the limit contradicts those data).
+        None => state.v.max(0.0).min(v_des.max(0.0)),
+        Some((g, v_l)) => {
+            let v = v_l + (g - risk.standstill - risk.time_gap * v_l) / h;
+            v.clamp(0.0, v_des.max(0.0))
+        }
     }
 }
 

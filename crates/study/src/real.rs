@@ -59,6 +59,9 @@ pub struct Setup {
     pub state_smooth: f64,
     /// Which road users the `path` model's fit sees ([`FitUsers`]).
     pub users: FitUsers,
+    /// The `path` speed term's horizon ([`PathRisk::speed_horizon`]): `Some(H)` pulls
+    /// towards the speed the leader lets the car reach, `None` towards the course's target.
+    pub speed_horizon: Option<f64>,
 }
 
 /// Which road users a real-data `path` fit sees (rollouts and predictions always see every
@@ -116,6 +119,7 @@ impl Setup {
             window: 1,
             state_smooth: riskfield_fit::smooth::DEFAULT_HALF_WINDOW,
             users: FitUsers::Leader,
+            speed_horizon: None,
         }
     }
 
@@ -134,6 +138,7 @@ impl Setup {
             window: 1,
             state_smooth: 0.0,
             users: FitUsers::All,
+            speed_horizon: None,
         }
     }
 }
@@ -190,6 +195,7 @@ pub fn field_for(
         length: size.0,
         width: size.1,
         time_gap,
+        speed_horizon: setup.speed_horizon,
         ..PathRisk::default()
     };
     Ok(RiskField::of_kind(

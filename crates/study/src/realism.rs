@@ -146,6 +146,8 @@ pub struct FittedWeights {
     pub time_gap: f64,
     /// Obstacle diameter (m).
     pub obstacle_width: f64,
+    /// The speed term's horizon (s; `speed_horizon` of the fit file, absent = none).
+    pub speed_horizon: Option<f64>,
 }
 
 impl FittedWeights {
@@ -190,6 +192,7 @@ impl FittedWeights {
             preview: num("preview", 1.2),
             time_gap: num("time_gap", 1.0),
             obstacle_width: num("obstacle_width", 0.3),
+            speed_horizon: v.get("speed_horizon").and_then(|x| x.as_f64()),
         })
     }
 }
@@ -378,7 +381,10 @@ pub fn riskfield_rollouts(
     seed: u64,
 ) -> Result<Vec<Rollout>> {
     let hv = vehicle(scn, &ep.id, TargetSpeed::Rule).map_err(StudyError::Scenario)?;
-    let setup = Setup::new(kind);
+    let mut setup = Setup::new(kind);
+    if kind == RiskKind::Path {
+        setup.speed_horizon = w.and_then(|w| w.speed_horizon);
+    }
     let course = std::sync::Arc::new(Course::new(hv.segments[0].course.clone())?);
     let (weights, preview, tau, width) = match (kind, w) {
         (RiskKind::Path, Some(w)) => (w.values.clone(), w.preview, w.time_gap, w.obstacle_width),

@@ -75,6 +75,12 @@ pub struct Args {
     /// the vehicle's first speed].
     #[arg(long, value_name = "M/S")]
     target_speed: Option<f64>,
+    /// With --risk path and --commonroad, --ngsim or --fit-on: the speed term's target is
+    /// the speed the leader lets the car reach over this many seconds,
+    /// `clamp(v_l + (g - s0 - tau v_l) / H, 0, v_des)`, in place of the target speed; `off`
+    /// keeps the target speed (docs/src/model.md) [default: off].
+    #[arg(long, value_name = "S|off", value_parser = parse_horizon)]
+    speed_horizon: Option<Horizon>,
     /// With --commonroad --all: fewest states for a vehicle's own fit (shorter ones are
     /// reported and skipped; they stay in the pooled fit from 3 states).
     #[arg(long, default_value_t = 10, value_name = "N", value_parser = clap::value_parser!(u64).range(3..=1_000_000).map(|n| n as usize))]
@@ -365,6 +371,12 @@ fn real_setup(a: &Args, time_gap: &Option<Search>) -> Result<riskfield_study::re
     if let Some(Search::Fixed(t)) = time_gap {
         setup.time_gap = *t;
     }
+    if let Some(Horizon(h)) = a.speed_horizon {
+        if kind != riskfield_model::RiskKind::Path {
+            bail!("--speed-horizon goes with --risk path (the paper's speed term has the target speed)");
+        }
+        setup.speed_horizon = h;
+    }
     Ok(setup)
 }
 
@@ -557,8 +569,8 @@ pub fn run(a: Args) -> Result<()> {
         let scn = riskfield_scenario::ngsim::read(file, o)?;
         return run_commonroad(&a, file, &scn, preview, width, time_gap);
     }
-    if a.all || a.target_speed.is_some() || a.fit_users.is_some() {
-        bail!("--all, --target-speed and --fit-users go with --commonroad or --ngsim");
+    if a.all || a.target_speed.is_some() || a.fit_users.is_some() || a.speed_horizon.is_some() {
+        bail!("--all, --target-speed, --fit-users and --speed-horizon go with --commonroad or --ngsim");
     }
     let Loaded {
         rows,
@@ -698,4 +710,20 @@ pub fn run(a: Args) -> Result<()> {
         None => println!("{text}"),
     }
     Ok(())
+}
+
+/// `--speed-horizon`: seconds, or `off`.
+#[derive(Debug, Clone, Copy)]
+struct Horizon(Option<f64>);
+
+fn parse_horizon(s: &str) -> std::result::Result<Horizon, String> {
+    if s == "off" {
+        return Ok(Horizon(None));
+    }
+    match s.parse::<f64>() {
+        Ok(h) if h.is_finite() && h > 0.0 && h <= 1e6 => Ok(Horizon(Some(h))),
+        _ => Err(format!(
+            "{s:?}: expected a horizon in seconds (above 0, at most 1e6) or off"
+        )),
+    }
 }

@@ -208,6 +208,7 @@ pub fn fit(r: &FitRequest<'_>) -> Result<Value> {
             m.insert("controls_derived".into(), json!(true));
             if r.setup.kind == RiskKind::Path {
                 m.insert("fit_users".into(), json!(users_name(r.setup.users)));
+                m.insert("speed_horizon".into(), json!(r.setup.speed_horizon));
             }
             Ok(Value::Object(m))
         }
@@ -286,6 +287,7 @@ pub fn fit(r: &FitRequest<'_>) -> Result<Value> {
             m.insert("controls_derived".into(), json!(true));
             if r.setup.kind == RiskKind::Path {
                 m.insert("fit_users".into(), json!(users_name(r.setup.users)));
+                m.insert("speed_horizon".into(), json!(r.setup.speed_horizon));
             }
             m.insert("vehicles".into(), Value::Array(own));
             Ok(Value::Object(m))
@@ -444,6 +446,7 @@ pub fn fit_scenes_json(r: &ScenesRequest<'_>) -> Result<Value> {
     m.insert("state_smooth".into(), json!(r.setup.state_smooth));
     if path {
         m.insert("fit_users".into(), json!(users_name(r.setup.users)));
+        m.insert("speed_horizon".into(), json!(r.setup.speed_horizon));
     }
     if !r.score_on.is_empty() {
         let quick = TrialOptions {

@@ -44,6 +44,15 @@ pub struct Args {
     /// `fit --fit-users`; the rollouts always see every vehicle).
     #[arg(long, default_value = "leader", value_name = "WHO", value_parser = ["leader", "all"], requires = "fit_on")]
     pub fit_users: String,
+    /// With --fit-on: the speed term's horizon (s) or `off`, as `fit --speed-horizon`
+    /// (the rollouts take it from the fit file).
+    #[arg(long, value_name = "S|off", requires = "fit_on")]
+    pub speed_horizon: Option<String>,
+    /// riskfield-path's speed weight C in place of the fit's (the per-step likelihood of the
+    /// recorded jams leaves C near 0; docs/src/realism.md chooses it by closed-loop realism
+    /// on the training scenes).
+    #[arg(long, value_name = "C", value_parser = parse_weight)]
+    pub speed_weight: Option<f64>,
     /// Fit riskfield-path's weights on this scene first (CommonRoad `.xml`, else NGSIM;
     /// repeatable): `fit --fit-on FILE... --risk path`, written to OUT/fit.json, in place of
     /// --weights.
@@ -246,6 +255,12 @@ pub fn command_line(a: &Args) -> Vec<String> {
     if !a.ngsim.is_empty() || a.heading_smooth != 5 {
         v.extend(["--heading-smooth".into(), a.heading_smooth.to_string()]);
     }
+    if let Some(h) = &a.speed_horizon {
+        v.extend(["--speed-horizon".into(), h.clone()]);
+    }
+    if let Some(c) = a.speed_weight {
+        v.extend(["--speed-weight".into(), c.to_string()]);
+    }
     let models: Vec<&str> = a.models.iter().map(|m| m.name()).collect();
     v.extend([
         "--models".into(),
@@ -325,6 +340,9 @@ pub fn bench(a: Args) -> Result<Written> {
         if a.fit_users != "leader" {
             argv.extend(["--fit-users".into(), a.fit_users.clone()]);
         }
+        if let Some(h) = &a.speed_horizon {
+            argv.extend(["--speed-horizon".into(), h.clone()]);
+        }
         argv.extend(["--out".into(), fitted.display().to_string()]);
         fit_line = Some(format!("riskfield {}", argv.join(" ")));
         eprintln!(
@@ -343,7 +361,11 @@ pub fn bench(a: Args) -> Result<Written> {
     let weights = match weights_file {
         Some(p) => {
             let text = std::fs::read_to_string(p).with_context(|| format!("--weights {}: cannot read", p.display()))?;
-            Some(FittedWeights::parse(&text, p)?)
+            let mut w = FittedWeights::parse(&text, p)?;
+            if let Some(c) = a.speed_weight {
+                w.values[2] = c;
+            }
+            Some(w)
         }
         None if a.models.contains(&RealismModel::RiskfieldPath) => bail!("--weights fit.json is needed for riskfield-path (the pooled fit of `fit --commonroad FILE --all --risk path`)"),
         None => None,
@@ -592,4 +614,12 @@ pub fn bench(a: Args) -> Result<Written> {
             .unwrap_or_default(),
         figures: figs,
     })
+}
+
+/// `--speed-weight`: a finite number from 0 to 1e6.
+fn parse_weight(s: &str) -> std::result::Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(c) if c.is_finite() && (0.0..=1e6).contains(&c) => Ok(c),
+        _ => Err(format!("{s:?}: expected a weight from 0 to 1e6")),
+    }
 }

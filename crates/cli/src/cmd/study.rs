@@ -437,6 +437,8 @@ pub fn run(a: Args) -> Result<()> {
                     lane_width: None,
                     heading_smooth: 5,
                     fit_users: "leader".into(),
+                    speed_horizon: None,
+                    speed_weight: None,
                     fit_on,
                     score_on,
                     models: riskfield_study::realism::RealismModel::ALL.to_vec(),
