@@ -139,3 +139,64 @@ fn a_fitted_scene_cannot_be_scored() {
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
     assert!(err.contains("also scored"), "{err}");
 }
+
+#[test]
+fn the_leader_speed_target_is_recorded_in_the_fit_and_bad_values_are_refused() {
+    let d = tempfile::tempdir().unwrap();
+    let f = data("USA_US101-3_3_T-1.xml");
+    let fit = d.path().join("fit.json");
+    let o = exe()
+        .args([
+            "fit",
+            "--risk",
+            "path",
+            "--speed-horizon",
+            "1000",
+            "--no-intervals",
+        ])
+        .arg("--fit-on")
+        .arg(&f)
+        .arg("--out")
+        .arg(&fit)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_str(&read(fit.clone())).unwrap();
+    assert_eq!(v["speed_horizon"].as_f64(), Some(1000.0), "{v}");
+    assert!(v["C"].as_f64().is_some_and(|c| c >= 0.0), "{v}");
+    // Under the paper's model, and with a horizon or weight out of range: exit 2.
+    let paper = exe()
+        .args(["fit", "--risk", "paper", "--all", "--speed-horizon", "5"])
+        .arg("--commonroad")
+        .arg(&f)
+        .arg("--out")
+        .arg(d.path().join("p.json"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&paper.stderr);
+    assert_eq!(paper.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--speed-horizon goes with --risk path"),
+        "{err}"
+    );
+    for bad in [
+        ["--speed-horizon", "0"],
+        ["--speed-horizon", "soon"],
+        ["--speed-weight", "1e7"],
+    ] {
+        let o = exe()
+            .arg("realism")
+            .arg("--fit-on")
+            .arg(data("USA_US101-4_1_T-1.xml"))
+            .arg("--score-on")
+            .arg(&f)
+            .args(bad)
+            .arg("--out")
+            .arg(d.path().join("r"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{bad:?}: {err}");
+        assert!(err.contains(bad[0]), "{bad:?}: {err}");
+    }
+}

@@ -716,6 +716,12 @@ pub fn run(a: Args) -> Result<()> {
 #[derive(Debug, Clone, Copy)]
 struct Horizon(Option<f64>);
 
+/// `--speed-horizon` checked as [`parse_horizon`] does, kept as written (for `realism`, which
+/// passes it on to its fit).
+pub(crate) fn check_horizon(s: &str) -> std::result::Result<String, String> {
+    parse_horizon(s).map(|_| s.to_string())
+}
+
 fn parse_horizon(s: &str) -> std::result::Result<Horizon, String> {
     if s == "off" {
         return Ok(Horizon(None));

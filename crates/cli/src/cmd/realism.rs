@@ -46,7 +46,7 @@ pub struct Args {
     pub fit_users: String,
     /// With --fit-on: the speed term's horizon (s) or `off`, as `fit --speed-horizon`
     /// (the rollouts take it from the fit file).
-    #[arg(long, value_name = "S|off", requires = "fit_on")]
+    #[arg(long, value_name = "S|off", requires = "fit_on", value_parser = super::fit::check_horizon)]
     pub speed_horizon: Option<String>,
     /// riskfield-path's speed weight C in place of the fit's (the per-step likelihood of the
     /// recorded jams leaves C near 0; docs/src/realism.md chooses it by closed-loop realism
