@@ -40,8 +40,12 @@ with the vehicles of the network; a vehicle off the road (on no lane, in no cont
 with getters.
 
 A vehicle's state is read from SUMO once, when it departs; from then on the driver keeps its
-exact model state (SUMO puts the car exactly there). At the end of its course the vehicle is
-removed, as the command line does; a vehicle that leaves the network otherwise (arrived,
+exact model state (SUMO puts the car exactly there). A ``path`` driver with ``lanes`` chooses
+its lane as ``riskfield sumo run`` does (``moveToXY`` then puts the car on the lane it drives
+in, so SUMO's lane follows its lane changes), and brakes in an emergency. One step before its
+front bumper reaches the end of its course, its drive is finished and the vehicle is given back
+to SUMO (as :meth:`Attached.detach` does), which drives it its last metres to arrive, as the
+command line hands its egos back; a vehicle that leaves the network otherwise (arrived,
 teleported, removed by you) is finished.
 """
 
@@ -95,10 +99,10 @@ def _front_to_centre(x: float, y: float, angle: float, length: float) -> Tuple[f
 
 
 class _Ego:
-    __slots__ = ("vid", "slot", "path", "poi", "departed", "live", "saved", "range")
+    __slots__ = ("vid", "slot", "path", "chooses", "poi", "departed", "live", "saved", "range")
 
-    def __init__(self, vid: str, slot: int, path: bool, range_: float) -> None:
-        self.vid, self.slot, self.path, self.range = vid, slot, path, range_
+    def __init__(self, vid: str, slot: int, path: bool, chooses: bool, range_: float) -> None:
+        self.vid, self.slot, self.path, self.chooses, self.range = vid, slot, path, chooses, range_
         self.poi: Optional[str] = None
         self.departed = False
         self.live = True
@@ -121,6 +125,7 @@ class Attached(_StepListener):
         self._live: Dict[str, _Ego] = {}
         self._pending = 0
         self._paths = 0  # attached path drivers (not done): whether the traffic is read
+        self._choosers = 0  # attached drivers with lane choice (not done): they need the time
         self._ballistic = str(conn.simulation.getOption("step-method.ballistic")).lower() == "true"
         self._time = float(conn.simulation.getTime())
         # A traci.Connection is one simulation; the libsumo module may be started again, which
@@ -170,7 +175,8 @@ class Attached(_StepListener):
         slot = self._fleet.add(vehicle_id, driver)
         path = driver.risk == "path"
         # A path driver's POI finds its neighbours; a paper driver's only the car itself.
-        e = _Ego(vehicle_id, slot, path, driver.perception_radius + CONTEXT_MARGIN if path else 0.5 * length + 5.0)
+        e = _Ego(vehicle_id, slot, path, driver.lane_choice,
+                 driver.perception_radius + CONTEXT_MARGIN if path else 0.5 * length + 5.0)
         v = ls.vehicle
         colour = tuple(v.getColor(vehicle_id))
         if colour == _SUMO_DEFAULT_COLOR:
@@ -189,6 +195,7 @@ class Attached(_StepListener):
         self._egos.append(e)
         self._live[vehicle_id] = e
         self._paths += path
+        self._choosers += e.chooses
         self._pending += 1
         if vehicle_id in v.getIDList():
             self._depart(e)
@@ -202,7 +209,11 @@ class Attached(_StepListener):
         if e is None:
             raise KeyError(f"vehicle {vehicle_id!r} is not attached")
         self._forget(e)
-        v = self._conn.vehicle
+        self._give_back(e)
+
+    def _give_back(self, e: _Ego) -> None:
+        """SUMO's own model drives e's vehicle again (see :meth:`detach`)."""
+        v, vehicle_id = self._conn.vehicle, e.vid
         try:
             v.setSpeed(vehicle_id, -1)
             v.setSpeedMode(vehicle_id, e.saved["speed_mode"])
@@ -225,6 +236,7 @@ class Attached(_StepListener):
         e.live = False
         self._live.pop(e.vid, None)
         self._paths -= e.path
+        self._choosers -= e.chooses
         if not e.departed:
             self._pending -= 1
         self._fleet.detach(e.vid)
@@ -270,7 +282,8 @@ class Attached(_StepListener):
         if not self._live:
             return True
         ls = self._conn
-        if self._track_time:
+        if self._track_time or self._choosers:
+            # Lane decisions are due by the clock (and a restarted libsumo is told by it).
             self._time = ls.simulation.getTime()
         veh = ls.vehicle
         errors = self._errors
@@ -325,14 +338,13 @@ class Attached(_StepListener):
                 ln, w = sizes[vid]
                 ext((h, p[0], p[1], r[_A], r[_S], ln, w, r[_ST] & 1))
         fresh, self._fresh = self._fresh, []
-        remove, gone, slots, xs, ys, angles, speeds, cxs, cys = self._fleet.step(states, fresh, traffic)
-        for slot in remove:
+        ended, gone, slots, xs, ys, angles, speeds, cxs, cys = self._fleet.step(states, fresh, traffic, self._time)
+        for slot in ended:
+            # The course's end: SUMO drives the vehicle its last metres, where it arrives (as
+            # `riskfield sumo run` hands its egos back).
             e = self._egos[slot]
             self._forget(e)
-            try:
-                veh.remove(e.vid)
-            except errors:
-                pass
+            self._give_back(e)
         for slot in gone:
             self._forget(self._egos[slot])
         mv, ss, sp, thr = veh.moveToXY, veh.setSpeed, ls.poi.setPosition, MATCH_THRESHOLD

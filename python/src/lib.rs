@@ -26,11 +26,11 @@ use riskfield_cosim::convert::{
     angle_to_heading, centre_to_front, front_to_centre, heading_to_angle,
 };
 use riskfield_cosim::perception::{Perception, Visibility};
-use riskfield_cosim::run::{default_grid, ego_field};
-use riskfield_cosim::{EgoSetup, ObstacleChoice, TrafficVehicle};
+use riskfield_cosim::run::{default_grid, ego_control, ego_field, EgoLane, Tactics};
+use riskfield_cosim::{EgoSetup, ObstacleChoice, RoadExtent, TrafficVehicle};
 use riskfield_model::{
-    propagate, Body, Course, CourseFile, RiskField, RiskKind, Sampler, Scene, State, Weights,
-    Workspace,
+    propagate, Body, Course, CourseFile, LaneChoice, Reflex, RiskField, RiskKind, Sampler, Scene,
+    State, Weights, Workspace,
 };
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -134,6 +134,51 @@ struct PyCourse {
     inner: Arc<Course>,
 }
 
+/// A route's edges: a list of ids or one comma-separated string.
+fn route_of(edges: &Bound<'_, PyAny>) -> PyResult<Vec<String>> {
+    let route: Vec<String> = if let Ok(s) = edges.downcast::<PyString>() {
+        s.to_str()?
+            .split(',')
+            .map(|e| e.trim().to_owned())
+            .filter(|e| !e.is_empty())
+            .collect()
+    } else {
+        edges.extract().map_err(|_| {
+            PyValueError::new_err("edges: give a list of edge ids (or one comma-separated string)")
+        })?
+    };
+    if route.is_empty() {
+        return Err(PyValueError::new_err(
+            "edges: the route needs at least one edge",
+        ));
+    }
+    Ok(route)
+}
+
+/// The lanes of a route as courses ([`riskfield_scenario::ExportRequest::lanes_for_drivers`]).
+fn lanes_of(req: &riskfield_scenario::ExportRequest) -> PyResult<Vec<PyCourse>> {
+    req.lanes_for_drivers()
+        .map_err(value_error)?
+        .into_iter()
+        .map(|(_, f)| {
+            Course::new(f)
+                .map(|c| PyCourse { inner: Arc::new(c) })
+                .map_err(value_error)
+        })
+        .collect()
+}
+
+/// `lanes=` of a Driver: None or a list of Courses.
+fn courses_of(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Arc<Course>>> {
+    let Some(o) = obj.filter(|o| !o.is_none()) else {
+        return Ok(Vec::new());
+    };
+    let list: Vec<Bound<'_, PyCourse>> = o.extract().map_err(|_| {
+        PyTypeError::new_err("lanes: give a list of riskfield.Course, rightmost lane first (Course.lanes_from_scenario / lanes_from_net)")
+    })?;
+    Ok(list.iter().map(|c| c.get().inner.clone()).collect())
+}
+
 fn paths_of(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<PathBuf>> {
     let Some(o) = obj else { return Ok(Vec::new()) };
     if o.is_none() {
@@ -184,24 +229,7 @@ impl PyCourse {
         obstacles: Option<&Bound<'_, PyAny>>,
         target_speed: f64,
     ) -> PyResult<Self> {
-        let route: Vec<String> = if let Ok(s) = edges.downcast::<PyString>() {
-            s.to_str()?
-                .split(',')
-                .map(|e| e.trim().to_owned())
-                .filter(|e| !e.is_empty())
-                .collect()
-        } else {
-            edges.extract().map_err(|_| {
-                PyValueError::new_err(
-                    "edges: give a list of edge ids (or one comma-separated string)",
-                )
-            })?
-        };
-        if route.is_empty() {
-            return Err(PyValueError::new_err(
-                "edges: the route needs at least one edge",
-            ));
-        }
+        let route = route_of(edges)?;
         must_exist(&net_file, "net_file")?;
         for o in paths_of(obstacles)? {
             must_exist(&o, "obstacles")?;
@@ -236,6 +264,43 @@ impl PyCourse {
         Course::new(file)
             .map(|c| Self { inner: Arc::new(c) })
             .map_err(value_error)
+    }
+
+    /// The courses of every lane of the route `edges` of a SUMO network that leads to the
+    /// route's end, rightmost first (without obstacles): what `riskfield sumo run` writes as
+    /// `lane-K.json` and chooses lanes among. Give them to `Driver(..., lanes=...)`.
+    #[staticmethod]
+    #[pyo3(signature = (net_file, edges, target_speed = 20.0))]
+    fn lanes_from_net(
+        net_file: PathBuf,
+        edges: &Bound<'_, PyAny>,
+        target_speed: f64,
+    ) -> PyResult<Vec<Self>> {
+        let route = route_of(edges)?;
+        must_exist(&net_file, "net_file")?;
+        if !(target_speed.is_finite() && target_speed > 0.0) {
+            return Err(PyValueError::new_err(format!(
+                "target_speed = {target_speed} must be a finite number > 0"
+            )));
+        }
+        let req = riskfield_scenario::ExportRequest {
+            net: net_file,
+            route,
+            lane: 0,
+            obstacle_files: Vec::new(),
+            target_speed,
+        };
+        lanes_of(&req)
+    }
+
+    /// [`Course.lanes_from_net`] for a scenario folder (or `.sumocfg`) and its route `ego`:
+    /// the lanes `riskfield sumo run --scenario` chooses among.
+    #[staticmethod]
+    fn lanes_from_scenario(path: PathBuf) -> PyResult<Vec<Self>> {
+        must_exist(&path, "scenario")?;
+        let req =
+            riskfield_scenario::ExportRequest::from_scenario(&path, 0).map_err(value_error)?;
+        lanes_of(&req)
     }
 
     /// The course JSON, as `riskfield course export` writes it.
@@ -567,7 +632,8 @@ fn bodies_of(obj: Option<&Bound<'_, PyAny>>, what: &str) -> PyResult<Vec<Body>> 
 /// A risk-field driver: a stochastic controller with its own seeded random stream.
 ///
 /// `Driver(course, weights, risk="paper", preview=1.2, seed=0, *, obstacle_term="paper",
-/// length=4.5, width=1.8, time_gap=1.0)`
+/// length=4.5, width=1.8, time_gap=1.0, lanes=None, lane_choice=True,
+/// emergency_braking=True)`
 ///
 /// Every control u = (u1, u2) of a grid (u1: acceleration, m/s^2; u2: turn rate, rad/s) is
 /// scored by the risk of the state it reaches after holding it for `preview` seconds plus its
@@ -585,6 +651,14 @@ fn bodies_of(obj: Option<&Bound<'_, PyAny>>, what: &str) -> PyResult<Vec<Body>> 
 /// `weights`: five numbers A..E (`risk="paper"`), six A..F (`risk="path"`), or a dict with
 /// those keys (a loaded fit.json works). `seed`: the driver's own random stream (ChaCha8).
 ///
+/// Attached to a SUMO vehicle (`riskfield.traci.attach`), a `path` driver drives as
+/// `riskfield sumo run --risk path` does by default: with `lanes` (the road's lanes,
+/// rightmost first: `Course.lanes_from_scenario` / `Course.lanes_from_net`; two or more) it
+/// chooses its lane (overtakes, keeps right; `lane_choice=False`: it keeps the lane it
+/// departs on), and it brakes harder than its grid's 3 m/s^2 when it must
+/// (`emergency_braking=False`: never). `paper` drivers do neither. `lanes` also give a `path`
+/// driver the road's width beside its lane (else two 3 m lanes, the course the right one).
+///
 /// Layouts: a state is `State(x, y, v, psi)`: the car's centre (m), speed (m/s), math heading
 /// (rad, counter-clockwise from +x); a road user or obstacle row is `RoadUser(x, y, psi, v,
 /// length, width)` (centre, math heading, m/s, m: note psi before v). SUMO's positions are
@@ -601,6 +675,14 @@ struct PyDriver {
     /// simulation's stopped vehicles instead of the course).
     live: RiskField,
     ego: EgoSetup,
+    /// The road's lanes (rightmost first; empty: the course's lane alone).
+    lanes: Vec<Arc<Course>>,
+    /// Lane choice and emergency braking asked for (they act for `path` only).
+    lane_choice: bool,
+    emergency_braking: bool,
+    /// The tactical stage of an attached `path` driver with lane choice on a road of several
+    /// lanes (`riskfield_cosim::run::Tactics`, as the command line's).
+    tactics: Option<Tactics>,
     sampler: Sampler,
     seed: u64,
     /// Draws taken from the stream since `seed` (one `next_u64` each): what pickling keeps.
@@ -659,7 +741,7 @@ impl PyDriver {
 #[pymethods]
 impl PyDriver {
     #[new]
-    #[pyo3(signature = (course, weights, risk = "paper", preview = 1.2, seed = None, *, obstacle_term = "paper", length = 4.5, width = 1.8, time_gap = 1.0))]
+    #[pyo3(signature = (course, weights, risk = "paper", preview = 1.2, seed = None, *, obstacle_term = "paper", length = 4.5, width = 1.8, time_gap = 1.0, lanes = None, lane_choice = true, emergency_braking = true))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         course: &PyCourse,
@@ -671,6 +753,9 @@ impl PyDriver {
         length: f64,
         width: f64,
         time_gap: f64,
+        lanes: Option<&Bound<'_, PyAny>>,
+        lane_choice: bool,
+        emergency_braking: bool,
     ) -> PyResult<Self> {
         let seed = match seed.filter(|s| !s.is_none()) {
             Some(s) => uint_of(s, "seed")?,
@@ -691,20 +776,40 @@ impl PyDriver {
                 )));
             }
         }
-        let ego = EgoSetup {
-            model: riskfield_cosim::DriverModel {
-                risk: kind,
-                preview,
-                obstacle_term: term,
-                time_gap,
-                lane_choice: None,
-                reflex: None,
-            },
-            body: riskfield_cosim::CarSize { length, width },
-            ..EgoSetup::default()
-        };
-        let grid = default_grid(kind);
         let course = course.inner.clone();
+        let lanes = courses_of(lanes)?;
+        let path = kind == RiskKind::Path;
+        // The road as the command line knows it from the network: the lanes' widths beside
+        // the lane the course follows (the one nearest its start).
+        let mut ego = EgoSetup::default();
+        if !lanes.is_empty() {
+            let ([x, y], _) = course.point_at(course.length().min(10.0));
+            let (k, off) = lanes
+                .iter()
+                .map(|l| l.nearest(x, y).lateral.abs())
+                .enumerate()
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .expect("lanes is not empty");
+            if off > 0.5 * lanes[k].lane_width() {
+                return Err(PyValueError::new_err(format!(
+                    "lanes: the course is on none of the {} lanes (the nearest, lane {k}, is {off:.2} m from its start)",
+                    lanes.len()
+                )));
+            }
+            let widths: Vec<f64> = lanes.iter().map(|l| l.lane_width()).collect();
+            ego.road = RoadExtent::across(&widths, k);
+            ego.depart.lane = k as u32;
+        }
+        ego.model = riskfield_cosim::DriverModel {
+            risk: kind,
+            preview,
+            obstacle_term: term,
+            time_gap,
+            lane_choice: (lane_choice && path).then(LaneChoice::default),
+            reflex: (emergency_braking && path).then(Reflex::default),
+        };
+        ego.body = riskfield_cosim::CarSize { length, width };
+        let grid = default_grid(kind);
         let field = RiskField::of_kind(
             kind,
             course.clone(),
@@ -715,6 +820,7 @@ impl PyDriver {
         )
         .map_err(value_error)?;
         let live = ego_field(&ego, course.clone(), &grid).map_err(value_error)?;
+        let tactics = Tactics::for_road(&ego, &course, &lanes, &grid).map_err(value_error)?;
         Ok(Self {
             course,
             kind,
@@ -722,6 +828,10 @@ impl PyDriver {
             field,
             live,
             ego,
+            lanes,
+            lane_choice,
+            emergency_braking,
+            tactics,
             sampler: Sampler::new(seed),
             seed,
             draws: 0,
@@ -879,6 +989,14 @@ impl PyDriver {
             self.ego.body.width,
             self.ego.model.time_gap,
             self.draws,
+            (
+                self.lanes
+                    .iter()
+                    .map(|l| PyCourse { inner: l.clone() })
+                    .collect::<Vec<_>>(),
+                self.lane_choice,
+                self.emergency_braking,
+            ),
         );
         Ok((f, args.into_pyobject(py)?))
     }
@@ -926,6 +1044,30 @@ impl PyDriver {
         self.ego.body.width
     }
 
+    /// The road's lanes given (`lanes=`), rightmost first.
+    #[getter]
+    fn lanes(&self) -> Vec<PyCourse> {
+        self.lanes
+            .iter()
+            .map(|l| PyCourse { inner: l.clone() })
+            .collect()
+    }
+
+    /// Whether the driver chooses its lane when attached: a `path` driver with
+    /// `lane_choice=True` on a road of two lanes or more (`lanes=`).
+    #[getter]
+    fn lane_choice(&self) -> bool {
+        self.tactics.is_some()
+    }
+
+    /// Whether the driver brakes beyond its grid's strongest braking when it must (the
+    /// emergency-braking reflex of `riskfield sumo run --emergency-braking on`): a `path`
+    /// driver with `emergency_braking=True`. Acts when attached.
+    #[getter]
+    fn emergency_braking(&self) -> bool {
+        self.ego.model.reflex.is_some()
+    }
+
     /// The driver's course.
     #[getter]
     fn course(&self) -> PyCourse {
@@ -949,6 +1091,8 @@ struct FleetEgo {
     driver: Py<PyDriver>,
     state: Option<State>,
     done: bool,
+    /// Its place among the lanes and its target lane (with lane choice).
+    lanes: EgoLane,
 }
 
 /// Drivers attached to vehicles of a user's TraCI loop (internal to `riskfield.traci`): one
@@ -986,7 +1130,7 @@ impl Fleet {
                 "vehicle {vehicle_id:?} is attached already"
             )));
         }
-        {
+        let seed = {
             let mut d = driver
                 .try_borrow_mut()
                 .map_err(|_| PyValueError::new_err("this driver is in use"))?;
@@ -994,7 +1138,8 @@ impl Fleet {
                 return Err(PyValueError::new_err("this driver is attached to a vehicle already; give every vehicle a Driver of its own (each has its own random stream)"));
             }
             d.attached = true;
-        }
+            d.seed
+        };
         let slot = self.ids.len();
         self.perception.set_ego(slot, &vehicle_id);
         self.slot_of.insert(vehicle_id.clone(), slot);
@@ -1003,6 +1148,7 @@ impl Fleet {
             driver: driver.unbind(),
             state: None,
             done: false,
+            lanes: EgoLane::new(seed),
         });
         Ok(slot)
     }
@@ -1034,10 +1180,10 @@ impl Fleet {
             .any(|e| !e.done && e.driver.borrow(py).kind == RiskKind::Path)
     }
 
-    /// One step from `riskfield.traci`'s reads: `states`, six numbers per slot (present, x, y,
-    /// angle, speed, on road: SUMO's frame), `fresh` (ids first seen) and `traffic` (rows of
-    /// [`TrafficVehicle::ROW`]). Returns `(remove, gone, slots, xs, ys, angles, speeds, cxs,
-    /// cys)`: the slots to remove (finished at the course's end), those that left the network
+    /// One step at simulation time `t` (s) from `riskfield.traci`'s reads: `states`, six
+    /// numbers per slot (present, x, y, angle, speed, on road: SUMO's frame), `fresh` (ids
+    /// first seen) and `traffic` (rows of [`TrafficVehicle::ROW`]). Returns `(ended, gone, slots, xs, ys, angles, speeds, cxs,
+    /// cys)`: the slots that reached the course's end (SUMO drives them from now on), those that left the network
     /// this step, and the placements (front bumper and compass angle for `moveToXY`, speed,
     /// and the car's centre).
     #[allow(clippy::type_complexity)]
@@ -1047,6 +1193,7 @@ impl Fleet {
         states: Vec<f64>,
         fresh: Vec<String>,
         traffic: Vec<f64>,
+        t: f64,
     ) -> PyResult<(
         Vec<usize>,
         Vec<usize>,
@@ -1085,7 +1232,7 @@ impl Fleet {
                 }
                 continue;
             }
-            let (length, on_road) = (d.ego.body.length, c[5] != 0.0);
+            let (length, first) = (d.ego.body.length, e.state.is_none());
             let s = match e.state {
                 Some(s) => s,
                 None => {
@@ -1096,8 +1243,14 @@ impl Fleet {
                     s
                 }
             };
+            if let Some(tc) = &d.tactics {
+                tc.locate(&s, first, &mut e.lanes);
+            }
+            // The course's end, as the command line judges it (`Drive::measure`): done at the
+            // last step before the front bumper reaches the finish line at its speed (SUMO maps
+            // no car whose front has passed its route's last lane).
             let station = d.course.station(s.x, s.y);
-            if station + 0.5 * length >= d.course.length() - d.ego.finish.margin && on_road {
+            if station + 0.5 * length + s.v * self.dt >= d.course.length() - d.ego.finish.margin {
                 e.done = true;
                 remove.push(slot);
                 continue;
@@ -1125,8 +1278,29 @@ impl Fleet {
                 continue;
             };
             let mut d = e.driver.bind(py).borrow_mut();
-            let j = d.draw(&s, true);
-            let u = d.live.grid().controls()[j];
+            let d = &mut *d;
+            // Choose lane, then decide on the target lane's field: the command line's stages
+            // (`riskfield_cosim::run`), with its emergency-braking reflex.
+            let (length, width) = (d.ego.body.length, d.ego.body.width);
+            if let Some(tc) = d.tactics.as_mut() {
+                tc.choose(&mut e.lanes, Some(s), &d.scene, t, length);
+            }
+            let field = d
+                .tactics
+                .as_ref()
+                .and_then(|tc| tc.field_of(&e.lanes))
+                .unwrap_or(&d.live);
+            let (u, _) = ego_control(
+                field,
+                &d.weights,
+                &s,
+                &d.scene,
+                &mut d.sampler,
+                d.ego.model.reflex.as_ref(),
+                (length, width),
+                &mut d.ws,
+            );
+            d.draws += 1;
             let n = propagate(&s, u, self.dt);
             e.state = Some(n);
             let (fx, fy) = centre_to_front(n.x, n.y, n.psi, d.ego.body.length);
@@ -1614,7 +1788,9 @@ fn _restore_driver(
     width: f64,
     time_gap: f64,
     draws: u64,
+    tactics: (Bound<'_, PyAny>, bool, bool),
 ) -> PyResult<PyDriver> {
+    let (lanes, lane_choice, emergency_braking) = tactics;
     let w = weights.into_pyobject(py)?;
     let sd = seed.into_pyobject(py)?;
     let mut d = PyDriver::new(
@@ -1627,6 +1803,9 @@ fn _restore_driver(
         length,
         width,
         time_gap,
+        Some(&lanes),
+        lane_choice,
+        emergency_braking,
     )?;
     for _ in 0..draws {
         d.sampler.uniform();

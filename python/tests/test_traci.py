@@ -53,22 +53,26 @@ def test_user_script_on_the_night_course_with_sumo_traffic(tmp_path):
         conn.close()
 
 
-def test_same_seed_same_poses_as_riskfield_sumo_run(tmp_path):
-    """One ego through our own TraCI loop and through `riskfield sumo run`: identical FCD."""
+@pytest.mark.parametrize("tactics", ["on", "off"])
+def test_same_seed_same_poses_as_riskfield_sumo_run(tmp_path, tactics):
+    """One ego through our own TraCI loop and through `riskfield sumo run`: identical FCD, with
+    lane choice and emergency braking (both on: the defaults of both) and without (both off)."""
     seed, weights = 3, PATH_WEIGHTS
     cli = tmp_path / "cli"
-    # `attach` drives one lane (no lane choice yet) and has no emergency braking yet: the
-    # command line the same way.
     run_cli("sumo", "run", "--scenario", TRAFFIC, "--params", ",".join(map(str, weights)), "--seed", seed,
-            "--lane-choice", "off", "--emergency-braking", "off", "--max-time", 40, "--out", cli)
+            "--lane-choice", tactics, "--emergency-braking", tactics, "--max-time", 40, "--out", cli)
     ours = tmp_path / "ours"
     ours.mkdir()
-    traci.start(sumo_run_args(CFG, seed, ours, ["d00000"]), label="same-seed")
-    conn = traci.getConnection("same-seed")
+    traci.start(sumo_run_args(CFG, seed, ours, ["d00000"]), label=f"same-seed-{tactics}")
+    conn = traci.getConnection(f"same-seed-{tactics}")
     try:
         conn.vehicle.add("d00000", "ego", typeID="ego", depart="0.0", departPos="5.0", departSpeed="20.0", departLane="0")
         course = riskfield.Course.from_scenario(str(TRAFFIC))
-        driver = riskfield.Driver(course, weights, risk="path", seed=riskfield.mix_seed(seed, 0))
+        on = tactics == "on"
+        driver = riskfield.Driver(course, weights, risk="path", seed=riskfield.mix_seed(seed, 0),
+                                  lanes=riskfield.Course.lanes_from_scenario(str(TRAFFIC)),
+                                  lane_choice=on, emergency_braking=on)
+        assert (driver.lane_choice, driver.emergency_braking) == (on, on)
         egos = riskfield.traci.attach(conn, "d00000", driver)
         # SUMO inserts the ego when the flows leave room (t = 6.1 s); the command line gives up
         # on it 40 s later.

@@ -25,8 +25,9 @@ use crate::statistic::{read_statistics, SumoStatistics};
 use crate::CosimError;
 use rayon::prelude::*;
 use riskfield_model::{
-    propagate, Body, ControlGrid, Course, CourseFile, LaneCar, LaneChoice, LaneOption, LanePlace,
-    LaneState, RiskField, RiskKind, Road, Sampler, Scene, State, Weights, Workspace,
+    propagate, Body, Control, ControlGrid, Course, CourseFile, LaneCar, LaneChoice, LaneOption,
+    LanePlace, LaneState, Reflex, RiskField, RiskKind, Road, Sampler, Scene, State, Weights,
+    Workspace,
 };
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -149,15 +150,38 @@ struct Ego {
     done: bool,
     /// What the ego perceives this step.
     scene: Scene,
-    /// Where its centre is among the road's lanes this step (with lane choice).
-    place: LanePlace,
-    /// Its target lane, with lane choice on a road of several lanes.
-    lane: Option<LaneState>,
+    /// Its place among the road's lanes and its target lane (with lane choice).
+    lanes: EgoLane,
+}
+
+/// What the tactical stage ([`Tactics`]) keeps of one driver between steps: where its centre
+/// is among the road's lanes, its target lane, the stream of its lane decisions and when its
+/// target last changed. The co-simulation loop keeps one per ego; the Python package's
+/// `riskfield.traci` one per attached vehicle.
+#[derive(Debug, Clone)]
+pub struct EgoLane {
+    /// Where its centre is among the road's lanes this step.
+    pub place: LanePlace,
+    /// Its target lane (`None` before its first step).
+    pub lane: Option<LaneState>,
     /// The stream of its lane decisions (apart from its controls' stream, so that a road
     /// without lane decisions draws the same controls).
-    lane_sampler: Sampler,
+    sampler: Sampler,
     /// When its target lane last changed (s).
-    changed_at: Option<f64>,
+    pub changed_at: Option<f64>,
+}
+
+impl EgoLane {
+    /// The lane state of a driver whose controls are drawn with `seed` (its lane decisions
+    /// draw from a stream of their own, mixed from the same seed).
+    pub fn new(seed: u64) -> Self {
+        Self {
+            place: LanePlace::default(),
+            lane: None,
+            sampler: Sampler::new(mix_seed(seed, LANE_STREAM)),
+            changed_at: None,
+        }
+    }
 }
 
 /// An ego as SUMO reported it this step.
@@ -177,8 +201,9 @@ struct Sighting {
 const LANE_STREAM: u64 = 0x1a4e_c401;
 
 /// The tactical stage of a step: the road's lanes, the lane choice and one risk field per
-/// lane (the field whose centre line is that lane's).
-struct Tactics {
+/// lane (the field whose centre line is that lane's). The loop's `Drive` holds one for all
+/// its egos; the Python package one per driver ([`Tactics::for_road`]).
+pub struct Tactics {
     road: Road,
     /// Whether the egos choose their lanes; if not, each keeps the lane it started on (the
     /// vehicles of the scenario's flows taken over with `--ego-share` and lane choice off).
@@ -195,13 +220,25 @@ impl Tactics {
     /// keeping the lane SUMO inserted it on (the drive course's obstacles go into every
     /// lane's field).
     fn new(spec: &RunSpec<'_>) -> Result<Option<Self>, CosimError> {
-        let (ego, lanes) = (spec.ego, &spec.lanes);
+        Self::for_road(spec.ego, &spec.drive, &spec.lanes, &spec.grid)
+    }
+
+    /// [`Tactics`] for egos of `ego` that follow `drive` on a road of `lanes` (each lane's
+    /// centre line along the route, rightmost first) with control grid `grid`: `None` when
+    /// they choose no lanes (lane choice off, the `paper` model, or fewer than two lanes) and
+    /// are not taken over from the scenario's flows.
+    pub fn for_road(
+        ego: &EgoSetup,
+        drive: &Course,
+        lanes: &[Arc<Course>],
+        grid: &ControlGrid,
+    ) -> Result<Option<Self>, CosimError> {
         let choosing = ego.model.lane_choice.is_some() && ego.model.risk == RiskKind::Path;
         if lanes.len() < 2 || (!choosing && ego.depart.taken_over.is_empty()) {
             return Ok(None);
         }
         let choice = ego.model.lane_choice.unwrap_or_default();
-        let obstacles = spec.drive.to_file().obstacles;
+        let obstacles = drive.to_file().obstacles;
         let lanes: Vec<Arc<Course>> = if obstacles.is_empty() {
             lanes.to_vec()
         } else {
@@ -235,7 +272,7 @@ impl Tactics {
                 let field = lane_field(
                     ego,
                     l.clone(),
-                    &spec.grid,
+                    grid,
                     riskfield_model::PathRisk {
                         edges: ego.road_edges(offset),
                         ..ego.path_risk()
@@ -253,9 +290,26 @@ impl Tactics {
         }))
     }
 
-    /// Choose lane: a decision, when one is due, among what the ego perceives.
-    fn choose(&mut self, e: &mut Ego, t: f64, length: f64) {
-        let (true, Some(s), Some(lane)) = (self.choosing, e.state, e.lane.as_mut()) else {
+    /// Perceive: where an ego at `s` is among the lanes; on its `first` step, its target is
+    /// the lane it is on.
+    pub fn locate(&self, s: &State, first: bool, e: &mut EgoLane) {
+        self.road.locate(s.x, s.y, &mut e.place);
+        if first {
+            e.lane = Some(LaneState::new(e.place.lane()));
+        }
+    }
+
+    /// Choose lane: a decision, when one is due at time `t`, for an ego of `length` at
+    /// `state` among what it perceives, `scene`.
+    pub fn choose(
+        &mut self,
+        e: &mut EgoLane,
+        state: Option<State>,
+        scene: &Scene,
+        t: f64,
+        length: f64,
+    ) {
+        let (true, Some(s), Some(lane)) = (self.choosing, state, e.lane.as_mut()) else {
             return;
         };
         if !lane.due(&self.choice, t, &e.place) {
@@ -269,8 +323,8 @@ impl Tactics {
             v_des,
         };
         self.road
-            .options(&self.choice, &car, &e.scene, &mut self.options);
-        let target = Road::choose(&self.choice, &self.options, e.lane_sampler.uniform());
+            .options(&self.choice, &car, scene, &mut self.options);
+        let target = Road::choose(&self.choice, &self.options, e.sampler.uniform());
         if target != lane.target {
             e.changed_at = Some(t);
         }
@@ -280,12 +334,12 @@ impl Tactics {
 
     /// Whether an ego keeps its lane at `t`: its centre is in its target lane and the target
     /// has not changed in the last 3 s (the SDLP leaves the rest out).
-    fn keeping(e: &Ego, t: f64) -> bool {
+    fn keeping(e: &EgoLane, t: f64) -> bool {
         e.lane.is_none_or(|l| e.place.inside(l.target)) && e.changed_at.is_none_or(|c| t - c >= 3.0)
     }
 
     /// The field of the lane `e` aims at.
-    fn field_of(&self, e: &Ego) -> Option<&RiskField> {
+    pub fn field_of(&self, e: &EgoLane) -> Option<&RiskField> {
         e.lane.map(|l| &self.fields[l.target])
     }
 }
@@ -323,6 +377,35 @@ fn decide<'w>(
     );
     ws.policy.set_from_energies(&ws.energies);
     &ws.policy
+}
+
+/// Decide, for one ego at `s` among `scene`: the control it drives, one draw of `sampler`
+/// from the policy of `field` with `weights`, and, with the emergency-braking `reflex`, that
+/// control braked harder when the reflex asks for more than the grid's strongest braking
+/// (the second value: whether it did). The co-simulation loop's decision, exposed for the
+/// Python package's attached drivers.
+#[allow(clippy::too_many_arguments)]
+pub fn ego_control(
+    field: &RiskField,
+    weights: &Weights,
+    s: &State,
+    scene: &Scene,
+    sampler: &mut Sampler,
+    reflex: Option<&Reflex>,
+    car: (f64, f64),
+    ws: &mut Workspace,
+) -> (Control, bool) {
+    let j = sampler.sample(decide(field, weights, s, scene, ws));
+    let u = field.grid().controls()[j];
+    let Some(r) = reflex else {
+        return (u, false);
+    };
+    // The grid's strongest braking: the reflex takes over only beyond it.
+    let comfort = -field.grid().u1_axis().min();
+    match r.apply(u, field.course(), s, car, scene, comfort) {
+        Some(b) => (b, true),
+        None => (u, false),
+    }
 }
 
 fn timed<T>(acc: &mut Duration, f: impl FnOnce() -> T) -> T {
@@ -613,10 +696,7 @@ impl<'s> Drive<'s> {
                 tracker: tracker(spec),
                 done: false,
                 scene: Scene::new(),
-                place: LanePlace::default(),
-                lane: None,
-                lane_sampler: Sampler::new(mix_seed(d.seed, LANE_STREAM)),
-                changed_at: None,
+                lanes: EgoLane::new(d.seed),
             });
         }
         let ids: Vec<String> = drivers.iter().map(|d| d.id.clone()).collect();
@@ -705,10 +785,7 @@ impl<'s> Drive<'s> {
             });
             let s = e.state.expect("the state was just set");
             if let Some(tc) = &self.tactics {
-                tc.road.locate(s.x, s.y, &mut e.place);
-                if first {
-                    e.lane = Some(LaneState::new(e.place.lane()));
-                }
+                tc.locate(&s, first, &mut e.lanes);
             }
             self.watched.scene_for(slot, &s, &mut e.scene);
         }
@@ -738,9 +815,9 @@ impl<'s> Drive<'s> {
             }
             self.timing.vehicle_steps += 1;
             if self.tactics.is_some() {
-                e.tracker.set_keeping(Tactics::keeping(e, t));
-                e.tracker.set_lane(e.place.lane());
-                e.tracker.set_target_lane(e.lane.map(|l| l.target));
+                e.tracker.set_keeping(Tactics::keeping(&e.lanes, t));
+                e.tracker.set_lane(e.lanes.place.lane());
+                e.tracker.set_target_lane(e.lanes.lane.map(|l| l.target));
             }
             let station = e
                 .tracker
@@ -816,7 +893,7 @@ impl<'s> Drive<'s> {
         let (egos, length) = (&mut self.egos, self.spec.ego.body.length);
         timed(&mut self.clock.decide, || {
             for e in egos.iter_mut().filter(|e| !e.done) {
-                tc.choose(e, t, length);
+                tc.choose(&mut e.lanes, e.state, &e.scene, t, length);
             }
         });
     }
@@ -832,31 +909,36 @@ impl<'s> Drive<'s> {
             clock,
             ..
         } = self;
-        let (controls, dt) = (spec.grid.controls(), spec.sumo.step_length);
+        let dt = spec.sumo.step_length;
         let tactics = tactics.as_ref();
         let (reflex, car) = (
             spec.ego.model.reflex,
             (spec.ego.body.length, spec.ego.body.width),
         );
-        // The grid's strongest braking: the reflex takes over only beyond it.
-        let comfort = -spec.grid.u1_axis().min();
         timed(&mut clock.decide, || {
             let step = |e: &mut Ego| {
                 if e.done {
                     return;
                 }
                 if let Some(s) = e.state {
-                    let field = tactics.and_then(|tc| tc.field_of(e)).unwrap_or(field);
+                    let field = tactics
+                        .and_then(|tc| tc.field_of(&e.lanes))
+                        .unwrap_or(field);
                     // One workspace per thread, not per ego: it stays in cache.
-                    let j = WORKSPACE.with_borrow_mut(|ws| {
-                        e.sampler
-                            .sample(decide(field, &e.weights, &s, &e.scene, ws))
+                    let (u, braked) = WORKSPACE.with_borrow_mut(|ws| {
+                        ego_control(
+                            field,
+                            &e.weights,
+                            &s,
+                            &e.scene,
+                            &mut e.sampler,
+                            reflex.as_ref(),
+                            car,
+                            ws,
+                        )
                     });
-                    let mut u = controls[j];
-                    if let Some(r) = &reflex {
-                        let braked = r.apply(u, field.course(), &s, car, &e.scene, comfort);
-                        e.tracker.set_emergency_braking(braked.is_some());
-                        u = braked.unwrap_or(u);
+                    if reflex.is_some() {
+                        e.tracker.set_emergency_braking(braked);
                     }
                     e.state = Some(propagate(&s, u, dt));
                 }

@@ -739,6 +739,20 @@ pub struct RoadExtent {
     pub right: f64,
 }
 
+impl RoadExtent {
+    /// The paved road beside the centre of lane `lane` of a road whose lanes are `widths`
+    /// wide (m, rightmost first): the lanes right of it and half its own on the right, the
+    /// rest on the left.
+    pub fn across(widths: &[f64], lane: usize) -> Self {
+        let right =
+            widths.iter().take(lane).sum::<f64>() + 0.5 * widths.get(lane).copied().unwrap_or(0.0);
+        Self {
+            left: widths.iter().sum::<f64>() - right,
+            right,
+        }
+    }
+}
+
 impl Default for RoadExtent {
     fn default() -> Self {
         Self {

@@ -81,6 +81,26 @@ impl ExportRequest {
             true,
         )
     }
+
+    /// The courses of the route's lanes a driver can follow to the route's end, rightmost
+    /// first, each with its lane index: [`ExportRequest::export_for_drivers`] of every lane
+    /// of the first edge (without obstacles; a lane that does not lead to the end is left
+    /// out). `riskfield sumo run` writes them as `lane-K.json`; lane choice chooses among them.
+    pub fn lanes_for_drivers(&self) -> Result<Vec<(usize, CourseFile)>> {
+        let net = Network::read(&self.net)?;
+        let n = self
+            .route
+            .first()
+            .and_then(|e| net.edge(e))
+            .map_or(0, |e| e.lanes.len());
+        Ok((0..n)
+            .filter_map(|k| {
+                export_with(&net, &self.route, k, &[], self.target_speed, true)
+                    .ok()
+                    .map(|f| (k, f))
+            })
+            .collect())
+    }
 }
 
 /// Builds the course for `route` on lane index `lane` of `net`, with the stopped vehicles

@@ -443,15 +443,7 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
     let file = req.export_for_drivers()?;
     // Every lane of the route (those from which it can be driven to its end).
     let mut lane_courses = Vec::new();
-    for k in 0..first.lanes.len() {
-        let Ok(f) = ExportRequest {
-            lane: k,
-            obstacle_files: Vec::new(),
-            ..req.clone()
-        }
-        .export_for_drivers() else {
-            continue;
-        };
+    for (k, f) in req.lanes_for_drivers()? {
         let path = out.join(format!("lane-{k}.json"));
         write_if_changed(
             &path,
@@ -463,15 +455,9 @@ pub fn prepare(b: &BatchArgs) -> Result<Prepared> {
         lane_courses.clear();
     }
     // Paved road left and right of the departure lane's centre line.
-    let lanes = &first.lanes;
-    let half = 0.5 * lanes[lane].width;
-    let right: f64 = lanes
-        .iter()
-        .filter(|l| l.index < lane)
-        .map(|l| l.width)
-        .sum::<f64>()
-        + half;
-    let road = (lanes.iter().map(|l| l.width).sum::<f64>() - right, right);
+    let widths: Vec<f64> = first.lanes.iter().map(|l| l.width).collect();
+    let extent = RoadExtent::across(&widths, lane);
+    let road = (extent.left, extent.right);
     let course = out.join("course.json");
     write_if_changed(
         &course,
