@@ -83,6 +83,10 @@ MATCH_THRESHOLD = 10.0
 EGO_ACTION_STEP = 1.0
 
 _by_conn: Dict[int, "Attached"] = {}
+#: libsumo's compiled functions behind simulation.getTime, poi.getAllContextSubscriptionResults,
+#: vehicle.moveToXY, vehicle.setSpeed and poi.setPosition.
+_RAW = ("simulation_getTime", "poi_getAllContextSubscriptionResults", "vehicle_moveToXY", "vehicle_setSpeed",
+        "poi_setPosition")
 
 
 def _resolve(conn: Any) -> Any:
@@ -136,6 +140,14 @@ class Attached(_StepListener):
         self._sizes: Dict[str, Tuple[float, float]] = {}
         self._fresh: List[str] = []
         self._errors = _exceptions(conn)
+        # The calls of every step, bound once: libsumo's own compiled functions (without the
+        # Python wrappers that only pass their arguments on) when conn is libsumo.
+        raw = getattr(conn, "_libsumo", None) if conn is sys.modules.get("libsumo") else None
+        if raw is not None and all(hasattr(raw, f) for f in _RAW):
+            self._get_time, self._context, *self._place = (getattr(raw, f) for f in _RAW)
+        else:
+            self._get_time, self._context = conn.simulation.getTime, conn.poi.getAllContextSubscriptionResults
+            self._place = [conn.vehicle.moveToXY, conn.vehicle.setSpeed, conn.poi.setPosition]
 
     # -- attaching ---------------------------------------------------------------------------
 
@@ -284,7 +296,7 @@ class Attached(_StepListener):
         ls = self._conn
         if self._track_time or self._choosers:
             # Lane decisions are due by the clock (and a restarted libsumo is told by it).
-            self._time = ls.simulation.getTime()
+            self._time = self._get_time()
         veh = ls.vehicle
         errors = self._errors
         if self._pending:
@@ -296,7 +308,7 @@ class Attached(_StepListener):
         states = [0.0] * (6 * n)
         # What the POIs see (their context results of this step): each ego itself, and a path
         # driver's neighbours.
-        ctx = ls.poi.getAllContextSubscriptionResults()
+        ctx = self._context()
         near: Dict[str, Any] = {}
         present = None
         for e in self._egos:
@@ -338,7 +350,9 @@ class Attached(_StepListener):
                 ln, w = sizes[vid]
                 ext((h, p[0], p[1], r[_A], r[_S], ln, w, r[_ST] & 1))
         fresh, self._fresh = self._fresh, []
-        ended, gone, slots, xs, ys, angles, speeds, cxs, cys = self._fleet.step(states, fresh, traffic, self._time)
+        # Decide and place (the fleet calls moveToXY, setSpeed and the POI's setPosition).
+        mv, ss, sp = self._place
+        ended, gone = self._fleet.step(states, fresh, traffic, self._time, mv, ss, sp, MATCH_THRESHOLD)
         for slot in ended:
             # The course's end: SUMO drives the vehicle its last metres, where it arrives (as
             # `riskfield sumo run` hands its egos back).
@@ -347,13 +361,6 @@ class Attached(_StepListener):
             self._give_back(e)
         for slot in gone:
             self._forget(self._egos[slot])
-        mv, ss, sp, thr = veh.moveToXY, veh.setSpeed, ls.poi.setPosition, MATCH_THRESHOLD
-        for slot, x, y, a, s, cx, cy in zip(slots, xs, ys, angles, speeds, cxs, cys):
-            e = self._egos[slot]
-            mv(e.vid, "", -1, x, y, a, 2, thr)
-            ss(e.vid, s)
-            if e.poi is not None:
-                sp(e.poi, cx, cy)
         return True
 
     # -- reading -----------------------------------------------------------------------------

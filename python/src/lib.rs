@@ -19,6 +19,7 @@ use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyFileNotFoundError, PyKeyError, PyTypeError, PyValueError};
+use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::sync::GILOnceCell;
 use pyo3::types::{PyDict, PyString, PyTuple};
@@ -1088,6 +1089,9 @@ impl PyDriver {
 }
 
 struct FleetEgo {
+    /// The vehicle's id and its POI's (`riskfield:ID`), as Python strings made once.
+    vid: Py<PyString>,
+    poi: Py<PyString>,
     driver: Py<PyDriver>,
     state: Option<State>,
     done: bool,
@@ -1106,6 +1110,8 @@ struct Fleet {
     perception: Perception,
     dt: f64,
     traffic: Vec<TrafficVehicle>,
+    /// This step's placements: slot and new state (a buffer).
+    placed: Vec<(usize, State)>,
 }
 
 #[pymethods]
@@ -1120,6 +1126,7 @@ impl Fleet {
             perception: Perception::new(0),
             dt,
             traffic: Vec::new(),
+            placed: Vec::new(),
         })
     }
 
@@ -1143,8 +1150,15 @@ impl Fleet {
         let slot = self.ids.len();
         self.perception.set_ego(slot, &vehicle_id);
         self.slot_of.insert(vehicle_id.clone(), slot);
+        let py = driver.py();
+        let (vid, poi) = (
+            PyString::new(py, &vehicle_id).unbind(),
+            PyString::new(py, &format!("riskfield:{vehicle_id}")).unbind(),
+        );
         self.ids.push(vehicle_id);
         self.egos.push(FleetEgo {
+            vid,
+            poi,
             driver: driver.unbind(),
             state: None,
             done: false,
@@ -1182,11 +1196,12 @@ impl Fleet {
 
     /// One step at simulation time `t` (s) from `riskfield.traci`'s reads: `states`, six
     /// numbers per slot (present, x, y, angle, speed, on road: SUMO's frame), `fresh` (ids
-    /// first seen) and `traffic` (rows of [`TrafficVehicle::ROW`]). Returns `(ended, gone, slots, xs, ys, angles, speeds, cxs,
-    /// cys)`: the slots that reached the course's end (SUMO drives them from now on), those that left the network
-    /// this step, and the placements (front bumper and compass angle for `moveToXY`, speed,
-    /// and the car's centre).
-    #[allow(clippy::type_complexity)]
+    /// first seen) and `traffic` (rows of [`TrafficVehicle::ROW`]); each ego still driving is
+    /// placed with the connection's `move_to_xy(id, "", -1, x, y, angle, 2,
+    /// match_threshold)`, `set_speed(id, v)` and its POI's `set_position(poi, cx, cy)`.
+    /// Returns `(ended, gone)`: the slots that reached the course's end (SUMO drives them
+    /// from now on) and those that left the network this step.
+    #[allow(clippy::too_many_arguments)]
     fn step(
         &mut self,
         py: Python<'_>,
@@ -1194,17 +1209,11 @@ impl Fleet {
         fresh: Vec<String>,
         traffic: Vec<f64>,
         t: f64,
-    ) -> PyResult<(
-        Vec<usize>,
-        Vec<usize>,
-        Vec<usize>,
-        Vec<f64>,
-        Vec<f64>,
-        Vec<f64>,
-        Vec<f64>,
-        Vec<f64>,
-        Vec<f64>,
-    )> {
+        move_to_xy: &Bound<'_, PyAny>,
+        set_speed: &Bound<'_, PyAny>,
+        set_position: &Bound<'_, PyAny>,
+        match_threshold: f64,
+    ) -> PyResult<(Vec<usize>, Vec<usize>)> {
         if states.len() != 6 * self.egos.len() || traffic.len() % TrafficVehicle::ROW != 0 {
             return Err(PyValueError::new_err(
                 "the reads do not match the attached vehicles",
@@ -1262,17 +1271,7 @@ impl Fleet {
             d.scene = scene;
         }
         // Decide, then place.
-        let mut out = (
-            remove,
-            gone,
-            Vec::new(),
-            Vec::new(),
-            Vec::new(),
-            Vec::new(),
-            Vec::new(),
-            Vec::new(),
-            Vec::new(),
-        );
+        self.placed.clear();
         for (slot, e) in self.egos.iter_mut().enumerate() {
             let (false, Some(s)) = (e.done, e.state) else {
                 continue;
@@ -1303,16 +1302,31 @@ impl Fleet {
             d.draws += 1;
             let n = propagate(&s, u, self.dt);
             e.state = Some(n);
-            let (fx, fy) = centre_to_front(n.x, n.y, n.psi, d.ego.body.length);
-            out.2.push(slot);
-            out.3.push(fx);
-            out.4.push(fy);
-            out.5.push(heading_to_angle(n.psi));
-            out.6.push(n.v);
-            out.7.push(n.x);
-            out.8.push(n.y);
+            self.placed.push((slot, n));
         }
-        Ok(out)
+        // moveToXY(keepRoute=2) to the front bumper and compass angle, setSpeed, and the
+        // POI to the car's centre: the calls of `riskfield.traci`'s connection (libsumo's own
+        // functions when it is libsumo), made from here rather than from a Python loop.
+        let (empty, keep_route) = (intern!(py, ""), 2i32);
+        for &(slot, n) in &self.placed {
+            let e = &self.egos[slot];
+            let length = e.driver.bind(py).borrow().ego.body.length;
+            let (fx, fy) = centre_to_front(n.x, n.y, n.psi, length);
+            let vid = e.vid.bind(py);
+            move_to_xy.call1((
+                vid,
+                empty,
+                -1i32,
+                fx,
+                fy,
+                heading_to_angle(n.psi),
+                keep_route,
+                match_threshold,
+            ))?;
+            set_speed.call1((vid, n.v))?;
+            set_position.call1((e.poi.bind(py), n.x, n.y))?;
+        }
+        Ok((remove, gone))
     }
 
     /// The model state `State(x, y, v, psi)` of a vehicle attached now or before (its last
