@@ -67,9 +67,9 @@ __all__ = ["attach", "detach_all", "Attached"]
 
 # traci.constants: VAR_POSITION, VAR_ANGLE, VAR_SPEED, VAR_LANE_ID, VAR_STOPSTATE and the
 # vehicle domain of a context subscription.
-_P, _A, _S, _L, _ST = 0x42, 0x43, 0x40, 0x51, 0xB5
+_P, _A, _S, _ST = 0x42, 0x43, 0x40, 0xB5
 _CMD_GET_VEHICLE_VARIABLE = 0xA4
-_CONTEXT_VARS = [_P, _A, _S, _L, _ST]
+_CONTEXT_VARS = [_P, _A, _S, _ST]
 #: A POI context finds vehicles by their front bumper; the perception radius is centre to
 #: centre, so the context reaches this much further (half of a 60 m vehicle).
 CONTEXT_MARGIN = 30.0
@@ -131,10 +131,9 @@ class Attached(_StepListener):
         self._paths = 0  # attached path drivers (not done): whether the traffic is read
         self._choosers = 0  # attached drivers with lane choice (not done): they need the time
         self._ballistic = str(conn.simulation.getOption("step-method.ballistic")).lower() == "true"
+        # The simulation's clock as last seen: the libsumo module may be started again, which
+        # is told by its clock going back (a traci.Connection is one simulation).
         self._time = float(conn.simulation.getTime())
-        # A traci.Connection is one simulation; the libsumo module may be started again, which
-        # is told by its clock going back (getTime costs nothing there).
-        self._track_time = type(conn).__name__ != "Connection"
         # Perception: a stable handle per vehicle id, its size (read once), ids not yet sent.
         self._handles: Dict[str, int] = {}
         self._sizes: Dict[str, Tuple[float, float]] = {}
@@ -294,9 +293,13 @@ class Attached(_StepListener):
         if not self._live:
             return True
         ls = self._conn
-        if self._track_time or self._choosers:
-            # Lane decisions are due by the clock (and a restarted libsumo is told by it).
+        if self._choosers:
+            # Lane decisions are due by SUMO's clock.
             self._time = self._get_time()
+        else:
+            # The clock as far as this listener has seen it (a step after every simulation
+            # step): enough to tell a restarted libsumo by its clock going back.
+            self._time += self._dt
         veh = ls.vehicle
         errors = self._errors
         if self._pending:
@@ -305,7 +308,7 @@ class Attached(_StepListener):
                 if e.live and not e.departed and e.vid in departed:
                     self._depart(e)
         n = len(self._egos)
-        states = [0.0] * (6 * n)
+        states = [0.0] * (5 * n)
         # What the POIs see (their context results of this step): each ego itself, and a path
         # driver's neighbours.
         ctx = self._context()
@@ -318,10 +321,10 @@ class Attached(_StepListener):
             if e.path:
                 near.update(found)
             r = found.get(e.vid)
-            k = 6 * e.slot
+            k = 5 * e.slot
             if r is not None:
                 p = r[_P]
-                states[k:k + 6] = (1.0, p[0], p[1], r[_A], r[_S], 1.0 if r[_L] else 0.0)
+                states[k:k + 5] = (1.0, p[0], p[1], r[_A], r[_S])
                 continue
             # Not found by its own POI: off the road (on no lane, so in no context), or gone
             # (arrived, teleported, removed by the user). A getter on a vehicle that is gone
@@ -332,10 +335,10 @@ class Attached(_StepListener):
                 continue  # left the network: the fleet finishes it
             try:
                 p = veh.getPosition(e.vid)
-                a, s, lane = veh.getAngle(e.vid), veh.getSpeed(e.vid), veh.getLaneID(e.vid)
+                a, s = veh.getAngle(e.vid), veh.getSpeed(e.vid)
             except errors:
                 continue
-            states[k:k + 6] = (1.0, p[0], p[1], a, s, 1.0 if lane else 0.0)
+            states[k:k + 5] = (1.0, p[0], p[1], a, s)
             near[e.vid] = {_P: p, _A: a, _S: s, _ST: 0}
         if not self._paths:
             near = {}
@@ -403,7 +406,7 @@ def _attached_of(conn: Any) -> "Attached":
     a = _by_conn.get(id(sim))
     if a is not None and a._conn is sim:
         # The same object, but a new simulation (libsumo.start again): time went back.
-        if float(sim.simulation.getTime()) < a._time:
+        if float(sim.simulation.getTime()) < a._time - 0.5 * a._dt:
             a = None
     else:
         a = None

@@ -1194,8 +1194,8 @@ impl Fleet {
             .any(|e| !e.done && e.driver.borrow(py).kind == RiskKind::Path)
     }
 
-    /// One step at simulation time `t` (s) from `riskfield.traci`'s reads: `states`, six
-    /// numbers per slot (present, x, y, angle, speed, on road: SUMO's frame), `fresh` (ids
+    /// One step at simulation time `t` (s) from `riskfield.traci`'s reads: `states`, five
+    /// numbers per slot (present, x, y, angle, speed: SUMO's frame), `fresh` (ids
     /// first seen) and `traffic` (rows of [`TrafficVehicle::ROW`]); each ego still driving is
     /// placed with the connection's `move_to_xy(id, "", -1, x, y, angle, 2,
     /// match_threshold)`, `set_speed(id, v)` and its POI's `set_position(poi, cx, cy)`.
@@ -1214,7 +1214,7 @@ impl Fleet {
         set_position: &Bound<'_, PyAny>,
         match_threshold: f64,
     ) -> PyResult<(Vec<usize>, Vec<usize>)> {
-        if states.len() != 6 * self.egos.len() || traffic.len() % TrafficVehicle::ROW != 0 {
+        if states.len() != 5 * self.egos.len() || traffic.len() % TrafficVehicle::ROW != 0 {
             return Err(PyValueError::new_err(
                 "the reads do not match the attached vehicles",
             ));
@@ -1231,7 +1231,7 @@ impl Fleet {
             if e.done {
                 continue;
             }
-            let c = &states[6 * slot..6 * slot + 6];
+            let c = &states[5 * slot..5 * slot + 5];
             let mut d = e.driver.bind(py).borrow_mut();
             if c[0] == 0.0 {
                 // Gone from the network without us removing it (arrived, teleported, removed).
