@@ -294,7 +294,7 @@ impl PyCourse {
         lanes_of(&req)
     }
 
-    /// [`Course.lanes_from_net`] for a scenario folder (or `.sumocfg`) and its route `ego`:
+    /// `Course.lanes_from_net` for a scenario folder (or `.sumocfg`) and its route `ego`:
     /// the lanes `riskfield sumo run --scenario` chooses among.
     #[staticmethod]
     fn lanes_from_scenario(path: PathBuf) -> PyResult<Vec<Self>> {
