@@ -40,8 +40,12 @@ with the vehicles of the network; a vehicle off the road (on no lane, in no cont
 with getters.
 
 A vehicle's state is read from SUMO once, when it departs; from then on the driver keeps its
-exact model state (SUMO puts the car exactly there). At the end of its course the vehicle is
-removed, as the command line does; a vehicle that leaves the network otherwise (arrived,
+exact model state (SUMO puts the car exactly there). A ``path`` driver with ``lanes`` chooses
+its lane as ``riskfield sumo run`` does (``moveToXY`` then puts the car on the lane it drives
+in, so SUMO's lane follows its lane changes), and brakes in an emergency. One step before its
+front bumper reaches the end of its course, its drive is finished and the vehicle is given back
+to SUMO (as :meth:`Attached.detach` does), which drives it its last metres to arrive, as the
+command line hands its egos back; a vehicle that leaves the network otherwise (arrived,
 teleported, removed by you) is finished.
 """
 
@@ -63,9 +67,9 @@ __all__ = ["attach", "detach_all", "Attached"]
 
 # traci.constants: VAR_POSITION, VAR_ANGLE, VAR_SPEED, VAR_LANE_ID, VAR_STOPSTATE and the
 # vehicle domain of a context subscription.
-_P, _A, _S, _L, _ST = 0x42, 0x43, 0x40, 0x51, 0xB5
+_P, _A, _S, _ST = 0x42, 0x43, 0x40, 0xB5
 _CMD_GET_VEHICLE_VARIABLE = 0xA4
-_CONTEXT_VARS = [_P, _A, _S, _L, _ST]
+_CONTEXT_VARS = [_P, _A, _S, _ST]
 #: A POI context finds vehicles by their front bumper; the perception radius is centre to
 #: centre, so the context reaches this much further (half of a 60 m vehicle).
 CONTEXT_MARGIN = 30.0
@@ -79,6 +83,10 @@ MATCH_THRESHOLD = 10.0
 EGO_ACTION_STEP = 1.0
 
 _by_conn: Dict[int, "Attached"] = {}
+#: libsumo's compiled functions behind simulation.getTime, poi.getAllContextSubscriptionResults,
+#: vehicle.moveToXY, vehicle.setSpeed and poi.setPosition.
+_RAW = ("simulation_getTime", "poi_getAllContextSubscriptionResults", "vehicle_moveToXY", "vehicle_setSpeed",
+        "poi_setPosition")
 
 
 def _resolve(conn: Any) -> Any:
@@ -95,10 +103,10 @@ def _front_to_centre(x: float, y: float, angle: float, length: float) -> Tuple[f
 
 
 class _Ego:
-    __slots__ = ("vid", "slot", "path", "poi", "departed", "live", "saved", "range")
+    __slots__ = ("vid", "slot", "path", "chooses", "poi", "departed", "live", "saved", "range")
 
-    def __init__(self, vid: str, slot: int, path: bool, range_: float) -> None:
-        self.vid, self.slot, self.path, self.range = vid, slot, path, range_
+    def __init__(self, vid: str, slot: int, path: bool, chooses: bool, range_: float) -> None:
+        self.vid, self.slot, self.path, self.chooses, self.range = vid, slot, path, chooses, range_
         self.poi: Optional[str] = None
         self.departed = False
         self.live = True
@@ -121,16 +129,24 @@ class Attached(_StepListener):
         self._live: Dict[str, _Ego] = {}
         self._pending = 0
         self._paths = 0  # attached path drivers (not done): whether the traffic is read
+        self._choosers = 0  # attached drivers with lane choice (not done): they need the time
         self._ballistic = str(conn.simulation.getOption("step-method.ballistic")).lower() == "true"
+        # The simulation's clock as last seen: the libsumo module may be started again, which
+        # is told by its clock going back (a traci.Connection is one simulation).
         self._time = float(conn.simulation.getTime())
-        # A traci.Connection is one simulation; the libsumo module may be started again, which
-        # is told by its clock going back (getTime costs nothing there).
-        self._track_time = type(conn).__name__ != "Connection"
         # Perception: a stable handle per vehicle id, its size (read once), ids not yet sent.
         self._handles: Dict[str, int] = {}
         self._sizes: Dict[str, Tuple[float, float]] = {}
         self._fresh: List[str] = []
         self._errors = _exceptions(conn)
+        # The calls of every step, bound once: libsumo's own compiled functions (without the
+        # Python wrappers that only pass their arguments on) when conn is libsumo.
+        raw = getattr(conn, "_libsumo", None) if conn is sys.modules.get("libsumo") else None
+        if raw is not None and all(hasattr(raw, f) for f in _RAW):
+            self._get_time, self._context, *self._place = (getattr(raw, f) for f in _RAW)
+        else:
+            self._get_time, self._context = conn.simulation.getTime, conn.poi.getAllContextSubscriptionResults
+            self._place = [conn.vehicle.moveToXY, conn.vehicle.setSpeed, conn.poi.setPosition]
 
     # -- attaching ---------------------------------------------------------------------------
 
@@ -170,7 +186,8 @@ class Attached(_StepListener):
         slot = self._fleet.add(vehicle_id, driver)
         path = driver.risk == "path"
         # A path driver's POI finds its neighbours; a paper driver's only the car itself.
-        e = _Ego(vehicle_id, slot, path, driver.perception_radius + CONTEXT_MARGIN if path else 0.5 * length + 5.0)
+        e = _Ego(vehicle_id, slot, path, driver.lane_choice,
+                 driver.perception_radius + CONTEXT_MARGIN if path else 0.5 * length + 5.0)
         v = ls.vehicle
         colour = tuple(v.getColor(vehicle_id))
         if colour == _SUMO_DEFAULT_COLOR:
@@ -189,6 +206,7 @@ class Attached(_StepListener):
         self._egos.append(e)
         self._live[vehicle_id] = e
         self._paths += path
+        self._choosers += e.chooses
         self._pending += 1
         if vehicle_id in v.getIDList():
             self._depart(e)
@@ -202,7 +220,11 @@ class Attached(_StepListener):
         if e is None:
             raise KeyError(f"vehicle {vehicle_id!r} is not attached")
         self._forget(e)
-        v = self._conn.vehicle
+        self._give_back(e)
+
+    def _give_back(self, e: _Ego) -> None:
+        """SUMO's own model drives e's vehicle again (see :meth:`detach`)."""
+        v, vehicle_id = self._conn.vehicle, e.vid
         try:
             v.setSpeed(vehicle_id, -1)
             v.setSpeedMode(vehicle_id, e.saved["speed_mode"])
@@ -225,6 +247,7 @@ class Attached(_StepListener):
         e.live = False
         self._live.pop(e.vid, None)
         self._paths -= e.path
+        self._choosers -= e.chooses
         if not e.departed:
             self._pending -= 1
         self._fleet.detach(e.vid)
@@ -270,8 +293,13 @@ class Attached(_StepListener):
         if not self._live:
             return True
         ls = self._conn
-        if self._track_time:
-            self._time = ls.simulation.getTime()
+        if self._choosers:
+            # Lane decisions are due by SUMO's clock.
+            self._time = self._get_time()
+        else:
+            # The clock as far as this listener has seen it (a step after every simulation
+            # step): enough to tell a restarted libsumo by its clock going back.
+            self._time += self._dt
         veh = ls.vehicle
         errors = self._errors
         if self._pending:
@@ -280,10 +308,10 @@ class Attached(_StepListener):
                 if e.live and not e.departed and e.vid in departed:
                     self._depart(e)
         n = len(self._egos)
-        states = [0.0] * (6 * n)
+        states = [0.0] * (5 * n)
         # What the POIs see (their context results of this step): each ego itself, and a path
         # driver's neighbours.
-        ctx = ls.poi.getAllContextSubscriptionResults()
+        ctx = self._context()
         near: Dict[str, Any] = {}
         present = None
         for e in self._egos:
@@ -293,10 +321,10 @@ class Attached(_StepListener):
             if e.path:
                 near.update(found)
             r = found.get(e.vid)
-            k = 6 * e.slot
+            k = 5 * e.slot
             if r is not None:
                 p = r[_P]
-                states[k:k + 6] = (1.0, p[0], p[1], r[_A], r[_S], 1.0 if r[_L] else 0.0)
+                states[k:k + 5] = (1.0, p[0], p[1], r[_A], r[_S])
                 continue
             # Not found by its own POI: off the road (on no lane, so in no context), or gone
             # (arrived, teleported, removed by the user). A getter on a vehicle that is gone
@@ -307,10 +335,10 @@ class Attached(_StepListener):
                 continue  # left the network: the fleet finishes it
             try:
                 p = veh.getPosition(e.vid)
-                a, s, lane = veh.getAngle(e.vid), veh.getSpeed(e.vid), veh.getLaneID(e.vid)
+                a, s = veh.getAngle(e.vid), veh.getSpeed(e.vid)
             except errors:
                 continue
-            states[k:k + 6] = (1.0, p[0], p[1], a, s, 1.0 if lane else 0.0)
+            states[k:k + 5] = (1.0, p[0], p[1], a, s)
             near[e.vid] = {_P: p, _A: a, _S: s, _ST: 0}
         if not self._paths:
             near = {}
@@ -325,23 +353,17 @@ class Attached(_StepListener):
                 ln, w = sizes[vid]
                 ext((h, p[0], p[1], r[_A], r[_S], ln, w, r[_ST] & 1))
         fresh, self._fresh = self._fresh, []
-        remove, gone, slots, xs, ys, angles, speeds, cxs, cys = self._fleet.step(states, fresh, traffic)
-        for slot in remove:
+        # Decide and place (the fleet calls moveToXY, setSpeed and the POI's setPosition).
+        mv, ss, sp = self._place
+        ended, gone = self._fleet.step(states, fresh, traffic, self._time, mv, ss, sp, MATCH_THRESHOLD)
+        for slot in ended:
+            # The course's end: SUMO drives the vehicle its last metres, where it arrives (as
+            # `riskfield sumo run` hands its egos back).
             e = self._egos[slot]
             self._forget(e)
-            try:
-                veh.remove(e.vid)
-            except errors:
-                pass
+            self._give_back(e)
         for slot in gone:
             self._forget(self._egos[slot])
-        mv, ss, sp, thr = veh.moveToXY, veh.setSpeed, ls.poi.setPosition, MATCH_THRESHOLD
-        for slot, x, y, a, s, cx, cy in zip(slots, xs, ys, angles, speeds, cxs, cys):
-            e = self._egos[slot]
-            mv(e.vid, "", -1, x, y, a, 2, thr)
-            ss(e.vid, s)
-            if e.poi is not None:
-                sp(e.poi, cx, cy)
         return True
 
     # -- reading -----------------------------------------------------------------------------
@@ -384,7 +406,7 @@ def _attached_of(conn: Any) -> "Attached":
     a = _by_conn.get(id(sim))
     if a is not None and a._conn is sim:
         # The same object, but a new simulation (libsumo.start again): time went back.
-        if float(sim.simulation.getTime()) < a._time:
+        if float(sim.simulation.getTime()) < a._time - 0.5 * a._dt:
             a = None
     else:
         a = None
