@@ -404,16 +404,16 @@ const NAMES: [&str; 6] = ["A", "B", "C", "D", "E", "F"];
 /// finite non-negative number, and every row has F or none does; errors name the file and
 /// the line (CSV) or entry (JSON).
 pub fn read_param_rows(path: &Path) -> Result<Vec<ParamRow>, CosimError> {
-    let bytes = std::fs::read(path).map_err(|e| crate::io_err(path, e))?;
-    // Not UTF-8: the line of the first bad byte, like every other fault of the file.
-    let text = String::from_utf8(bytes).map_err(|e| {
-        let at = e.utf8_error().valid_up_to();
-        let line = e.as_bytes()[..at].iter().filter(|&&b| b == b'\n').count() + 1;
-        CosimError::Parse {
+    // Streamed through the guard: a NUL byte (`/dev/zero`) or more than MAX_TEXT bytes ends
+    // the read at once; not UTF-8: the line of the first bad byte, like every other fault.
+    use riskfield_model::guard::{read_text, TextError, MAX_TEXT};
+    let text = read_text(path, MAX_TEXT).map_err(|e| match e {
+        TextError::Io(e) => crate::io_err(path, e),
+        TextError::At { line, message, .. } => CosimError::Parse {
             path: path.to_owned(),
             line,
-            message: format!("not UTF-8 text (byte {at})"),
-        }
+            message,
+        },
     })?;
     parse_param_rows(&text, path)
 }

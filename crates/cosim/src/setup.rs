@@ -416,10 +416,19 @@ fn redirected_outputs(
 /// Every option of a `.sumocfg` as (name, value), in file order: elements with a `value`
 /// (or SUMO's short `v`) attribute, at any depth.
 pub fn config_entries(config: &Path) -> Result<Vec<(String, String)>, CosimError> {
-    let text = std::fs::read_to_string(config).map_err(|e| CosimError::Io {
-        path: config.to_owned(),
-        message: e.to_string(),
-    })?;
+    // Through the guard: a NUL byte or a file past MAX_TEXT bytes ends the read at once.
+    let text = riskfield_model::guard::read_text(config, riskfield_model::guard::MAX_TEXT)
+        .map_err(|e| match e {
+            riskfield_model::guard::TextError::Io(e) => CosimError::Io {
+                path: config.to_owned(),
+                message: e.to_string(),
+            },
+            riskfield_model::guard::TextError::At { line, message, .. } => CosimError::Parse {
+                path: config.to_owned(),
+                line,
+                message,
+            },
+        })?;
     let mut reader = Reader::from_str(&text);
     let mut out = Vec::new();
     let line_at = |pos: usize| crate::xml::line_at(text.as_bytes(), pos);

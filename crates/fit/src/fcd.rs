@@ -29,11 +29,15 @@
 //! stand-in for a course obstacle (the night course's tires are such vehicles, halted by
 //! stops), which the course file already holds, so it is left out (and counted).
 
+use std::cell::RefCell;
 use std::collections::BTreeSet;
+use std::io::BufRead;
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 
 use quick_xml::events::{BytesStart, Event};
 use quick_xml::Reader;
+use riskfield_model::guard::{Guarded, Tracker};
 use riskfield_model::{Body, LogRow, State, Track, Traffic};
 
 use crate::error::FitError;
@@ -121,32 +125,104 @@ fn num_attr(e: &BytesStart<'_>, name: &str, tag: &str) -> Result<f64, String> {
 
 /// Reads the records of `vehicle` from the FCD file at `path`.
 pub fn read_fcd(path: &Path, vehicle: &str) -> Result<FcdTrack, FitError> {
-    let text = std::fs::read(path).map_err(|e| FitError::File {
+    parse_fcd_from(open(path)?, path, vehicle)
+}
+
+/// The longest text or tag the FCD reader takes (bytes): a `<vehicle>` record is a few
+/// hundred bytes; a file of NUL bytes or without tags ends there instead of being read whole.
+pub const MAX_TOKEN: u64 = 1 << 20;
+
+/// `path` opened for streaming, with a message naming it if it cannot be.
+fn open(path: &Path) -> Result<std::io::BufReader<std::fs::File>, FitError> {
+    let file = std::fs::File::open(path).map_err(|e| FitError::File {
         path: path.into(),
         what: e.to_string(),
     })?;
-    parse_fcd(&text, path, vehicle)
+    if file.metadata().is_ok_and(|m| m.is_dir()) {
+        return Err(FitError::File {
+            path: path.into(),
+            what: "is a folder, not an FCD file".into(),
+        });
+    }
+    Ok(std::io::BufReader::with_capacity(1 << 16, file))
+}
+
+/// A streaming reader of FCD events: the guard (NUL bytes, over-long tokens) and the line of
+/// each event's start, for messages.
+struct Events<'p, R: BufRead> {
+    reader: Reader<Guarded<R>>,
+    track: Rc<RefCell<Tracker>>,
+    path: &'p Path,
+}
+
+impl<'p, R: BufRead> Events<'p, R> {
+    fn new(input: R, path: &'p Path) -> Self {
+        // A run resets at `>` only: text and the tag after it together stay below MAX_TOKEN
+        // (resetting at `<` too would let a file of `<<<<` through).
+        let g = Guarded::new(input, b">", MAX_TOKEN, "text or tag");
+        let track = g.tracker();
+        Events {
+            reader: Reader::from_reader(g),
+            track,
+            path,
+        }
+    }
+
+    /// The next event and the line its start is on.
+    fn next<'b>(&mut self, buf: &'b mut Vec<u8>) -> Result<(usize, Event<'b>), FitError> {
+        buf.clear();
+        let line = self.line(self.reader.buffer_position());
+        match self.reader.read_event_into(buf) {
+            Ok(ev) => Ok((line, ev)),
+            Err(e) => {
+                let fault = self.track.borrow().fault().cloned();
+                Err(match fault {
+                    Some((line, col, m)) => FitError::Data {
+                        path: self.path.into(),
+                        line,
+                        what: format!("{m} (column {col})"),
+                    },
+                    None => FitError::Data {
+                        path: self.path.into(),
+                        line: self.line(self.reader.error_position()),
+                        what: format!("not well-formed XML: {e}"),
+                    },
+                })
+            }
+        }
+    }
+
+    fn line(&self, pos: u64) -> usize {
+        self.track.borrow().line_col(pos).0
+    }
 }
 
 /// Parses FCD `text` (named `path` in messages) for `vehicle`.
 pub fn parse_fcd(text: &[u8], path: &Path, vehicle: &str) -> Result<FcdTrack, FitError> {
-    let mut reader = Reader::from_reader(text);
+    parse_fcd_from(text, path, vehicle)
+}
+
+/// Parses FCD from `input` (named `path` in messages) for `vehicle` as it streams: memory
+/// holds the vehicle's records, never the file.
+pub fn parse_fcd_from<R: BufRead>(
+    input: R,
+    path: &Path,
+    vehicle: &str,
+) -> Result<FcdTrack, FitError> {
+    let mut events = Events::new(input, path);
     let mut buf = Vec::new();
     let mut time: Option<f64> = None;
     let mut records = Vec::new();
     let mut vtype = None;
     let mut seen = BTreeSet::new();
     let mut saw_root = false;
-    let data_err = |pos: u64, what: String| FitError::Data {
+    let data_err = |pos: usize, what: String| FitError::Data {
         path: path.into(),
-        line: line_of(text, pos),
+        line: pos,
         what,
     };
     loop {
-        let pos = reader.buffer_position();
-        let ev = reader
-            .read_event_into(&mut buf)
-            .map_err(|e| data_err(reader.error_position(), format!("not well-formed XML: {e}")))?;
+        let (pos, ev) = events.next(&mut buf)?;
         match ev {
             Event::Start(ref e) | Event::Empty(ref e) => {
                 let tag = String::from_utf8_lossy(e.local_name().as_ref()).into_owned();
@@ -188,7 +264,6 @@ pub fn parse_fcd(text: &[u8], path: &Path, vehicle: &str) -> Result<FcdTrack, Fi
             Event::Eof => break,
             _ => {}
         }
-        buf.clear();
     }
     if !saw_root {
         return Err(FitError::File {
@@ -218,32 +293,31 @@ pub fn parse_fcd(text: &[u8], path: &Path, vehicle: &str) -> Result<FcdTrack, Fi
 /// Reads the records of every vehicle of the FCD file at `path`, in order of first
 /// appearance.
 pub fn read_fcd_tracks(path: &Path) -> Result<Vec<FcdTrack>, FitError> {
-    let text = std::fs::read(path).map_err(|e| FitError::File {
-        path: path.into(),
-        what: e.to_string(),
-    })?;
-    parse_fcd_tracks(&text, path)
+    parse_fcd_tracks_from(open(path)?, path)
 }
 
 /// Parses FCD `text` (named `path` in messages) for every vehicle; the same checks as
 /// [`parse_fcd`] for each.
 pub fn parse_fcd_tracks(text: &[u8], path: &Path) -> Result<Vec<FcdTrack>, FitError> {
-    let mut reader = Reader::from_reader(text);
+    parse_fcd_tracks_from(text, path)
+}
+
+/// [`parse_fcd_tracks`] from `input` as it streams (memory holds the records, never the
+/// file).
+pub fn parse_fcd_tracks_from<R: BufRead>(input: R, path: &Path) -> Result<Vec<FcdTrack>, FitError> {
+    let mut events = Events::new(input, path);
     let mut buf = Vec::new();
     let mut time: Option<f64> = None;
     let mut tracks: Vec<FcdTrack> = Vec::new();
     let mut index: std::collections::HashMap<String, usize> = std::collections::HashMap::new();
     let mut saw_root = false;
-    let data_err = |pos: u64, what: String| FitError::Data {
+    let data_err = |pos: usize, what: String| FitError::Data {
         path: path.into(),
-        line: line_of(text, pos),
+        line: pos,
         what,
     };
     loop {
-        let pos = reader.buffer_position();
-        let ev = reader
-            .read_event_into(&mut buf)
-            .map_err(|e| data_err(reader.error_position(), format!("not well-formed XML: {e}")))?;
+        let (pos, ev) = events.next(&mut buf)?;
         match ev {
             Event::Start(ref e) | Event::Empty(ref e) => {
                 let tag = String::from_utf8_lossy(e.local_name().as_ref()).into_owned();
@@ -284,7 +358,6 @@ pub fn parse_fcd_tracks(text: &[u8], path: &Path) -> Result<Vec<FcdTrack>, FitEr
             Event::Eof => break,
             _ => {}
         }
-        buf.clear();
     }
     if !saw_root {
         return Err(FitError::File {
@@ -486,6 +559,39 @@ pub fn track_to_rows(track: &FcdTrack, length: f64) -> Vec<LogRow> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn endless_input_stops_after_a_bounded_read() {
+        use riskfield_model::guard::Endless;
+        use std::io::Read;
+        let p = Path::new("zero.xml");
+        let zeros = || std::io::BufReader::new(Endless(0));
+        let e = parse_fcd_from(zeros(), p, "ego").unwrap_err().to_string();
+        assert_eq!(e, "zero.xml:1: a NUL byte: not a text file (column 1)");
+        let e = parse_fcd_tracks_from(zeros(), p).unwrap_err().to_string();
+        assert_eq!(e, "zero.xml:1: a NUL byte: not a text file (column 1)");
+        // A text without tags, or a tag without end, stops at MAX_TOKEN bytes (counted).
+        for b in [b'a', b'<'] {
+            let n = std::rc::Rc::new(std::cell::Cell::new(0u64));
+            struct Counted(Endless, std::rc::Rc<std::cell::Cell<u64>>);
+            impl Read for Counted {
+                fn read(&mut self, out: &mut [u8]) -> std::io::Result<usize> {
+                    let k = self.0.read(out)?;
+                    self.1.set(self.1.get() + k as u64);
+                    Ok(k)
+                }
+            }
+            let input = std::io::BufReader::new(Counted(Endless(b), n.clone()));
+            let e = parse_fcd_tracks_from(input, p).unwrap_err().to_string();
+            assert!(e.contains("longer than 1048576 bytes"), "{e}");
+            assert!(n.get() < 2 * MAX_TOKEN, "read {} bytes", n.get());
+        }
+        // After a good start, the fault names its line.
+        let mut text = b"<fcd-export>\n<timestep time=\"0\">\n".to_vec();
+        text.extend([0u8; 8]);
+        let e = parse_fcd(&text, p, "ego").unwrap_err().to_string();
+        assert_eq!(e, "zero.xml:3: a NUL byte: not a text file (column 1)");
+    }
 
     const FCD: &str = r#"<?xml version="1.0" encoding="UTF-8"?>
 <fcd-export xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance">

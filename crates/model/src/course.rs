@@ -194,7 +194,7 @@ impl Course {
     /// Reads and validates a course JSON file. Errors name the file and the line.
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| ModelError::io(path, e))?;
+        let text = crate::guard::read_text(path, crate::guard::MAX_TEXT).map_err(|e| e.at(path))?;
         Self::from_json(&text, path)
     }
 

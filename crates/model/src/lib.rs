@@ -67,6 +67,7 @@ pub mod error;
 pub mod fastmath;
 pub mod features;
 pub mod grid;
+pub mod guard;
 pub mod json;
 pub mod lanes;
 pub mod log;

@@ -57,6 +57,9 @@ pub(crate) fn check_unique_columns<'a>(
 
 /// Reads a driving log from any reader; `path` is used in error messages.
 pub fn read_log_from(reader: impl std::io::Read, path: &Path) -> Result<Vec<LogRow>> {
+    // Streamed through the guard: a NUL byte or an endless line ends the read at once.
+    let (reader, track) = crate::guard::lines(reader);
+    let csv_error = |path: &Path, e: &csv::Error| guarded_csv_error(path, e, &track.borrow());
     let mut rdr = csv::ReaderBuilder::new()
         .has_headers(true)
         .trim(csv::Trim::All)
@@ -170,6 +173,20 @@ pub fn read_log_from(reader: impl std::io::Read, path: &Path) -> Result<Vec<LogR
     Ok(rows)
 }
 
+/// [`csv_error`], or the guard's refusal at its line when the guard refused the input.
+pub(crate) fn guarded_csv_error(
+    path: &Path,
+    e: &csv::Error,
+    track: &crate::guard::Tracker,
+) -> ModelError {
+    match (e.kind(), track.fault()) {
+        (csv::ErrorKind::Io(_), Some((line, col, m))) => {
+            ModelError::parse(path, *line as u64, Some(*col as u64), m.clone())
+        }
+        _ => csv_error(path, e),
+    }
+}
+
 pub(crate) fn csv_error(path: &Path, e: &csv::Error) -> ModelError {
     let line = e.position().map(|p| p.line()).unwrap_or(1);
     let msg = match e.kind() {
@@ -258,6 +275,21 @@ mod tests {
         assert!(
             err("t,x,y,v,psi,u1,u2,u1\n0,0,0,1,0,0,0,1\n").contains("column \"u1\" appears twice")
         );
+    }
+
+    #[test]
+    fn endless_input_stops_after_a_bounded_read() {
+        use crate::guard::Endless;
+        let e = read_log_from(Endless(0), Path::new("zero.csv")).unwrap_err();
+        assert_eq!(e.to_string(), "zero.csv:1:1: a NUL byte: not a text file");
+        let e = read_log_from(Endless(b'x'), Path::new("x.csv")).unwrap_err();
+        assert!(e.to_string().starts_with("x.csv:1:"), "{e}");
+        assert!(e.to_string().contains("line longer than"), "{e}");
+        // A NUL byte after a good header and row names its line.
+        let text = b"t,x,y,v,psi\n0,0,0,1,0\n".iter().copied();
+        let input: Vec<u8> = text.chain(std::iter::repeat(0).take(10)).collect();
+        let e = read_log_from(&input[..], Path::new("l.csv")).unwrap_err();
+        assert_eq!(e.to_string(), "l.csv:3:1: a NUL byte: not a text file");
     }
 
     #[test]

@@ -178,13 +178,17 @@ impl Traffic {
 
     /// Reads an `--others` CSV from any reader; `path` names it in errors.
     pub fn read_from(reader: impl std::io::Read, path: &Path) -> Result<Self> {
+        // Streamed through the guard: a NUL byte or an endless line ends the read at once.
+        let (reader, track) = crate::guard::lines(reader);
+        let csv_error =
+            |path: &Path, e: &csv::Error| crate::log::guarded_csv_error(path, e, &track.borrow());
         let mut rdr = csv::ReaderBuilder::new()
             .has_headers(true)
             .trim(csv::Trim::All)
             .from_reader(reader);
         let headers: Vec<String> = rdr
             .headers()
-            .map_err(|e| crate::log::csv_error(path, &e))?
+            .map_err(|e| csv_error(path, &e))?
             .iter()
             .map(str::to_string)
             .collect();
@@ -212,7 +216,7 @@ impl Traffic {
             match rdr.read_record(&mut record) {
                 Ok(false) => break,
                 Ok(true) => {}
-                Err(e) => return Err(crate::log::csv_error(path, &e)),
+                Err(e) => return Err(csv_error(path, &e)),
             }
             let line = record.position().map(|p| p.line()).unwrap_or(0);
             let num = |k: usize| -> Result<f64> {
@@ -369,6 +373,15 @@ mod tests {
         tr.scene_at(0.0, Some("a"), &mut s);
         assert_eq!(s.users().len(), 1);
         assert_eq!(s.users()[0].length, 12.0);
+    }
+
+    #[test]
+    fn endless_input_stops_after_a_bounded_read() {
+        use crate::guard::Endless;
+        let e = Traffic::read_from(Endless(0), Path::new("o.csv")).unwrap_err();
+        assert_eq!(e.to_string(), "o.csv:1:1: a NUL byte: not a text file");
+        let e = Traffic::read_from(Endless(b','), Path::new("o.csv")).unwrap_err();
+        assert!(e.to_string().contains("line longer than"), "{e}");
     }
 
     #[test]

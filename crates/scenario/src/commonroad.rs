@@ -389,7 +389,9 @@ pub fn parse(text: &[u8], path: &Path) -> Result<Scenario> {
 /// never held whole; a NUL byte or a text or tag longer than [`MAX_TOKEN`] bytes ends the
 /// read with a fault at its line (see `crate::guard`).
 pub fn parse_reader<R: BufRead>(input: R, path: &Path) -> Result<Scenario> {
-    let guarded = Guarded::new(input, b"<>", MAX_TOKEN, "text or tag");
+    // A run resets at `>` only (text and the tag after it stay below MAX_TOKEN together):
+    // resetting at `<` as well let a file of `<<<<...` through whole.
+    let guarded = Guarded::new(input, b">", MAX_TOKEN, "text or tag");
     let track = guarded.tracker();
     let loc = |off: u64| track.borrow().line_col(off);
     let at = |(line, column): Loc, message: String| ScenarioError::At {
@@ -1257,6 +1259,12 @@ mod tests {
         // 3 GB of one letter: refused after MAX_TOKEN bytes.
         let letters = std::io::BufReader::new(std::io::repeat(b'a').take(3 << 30));
         let m = parse_reader(letters, Path::new("a.xml"))
+            .unwrap_err()
+            .to_string();
+        assert!(m.contains("a text or tag longer than 4194304 bytes"), "{m}");
+        // 3 GB of `<` (each starts a tag that never ends): refused after MAX_TOKEN bytes too.
+        let lts = std::io::BufReader::new(std::io::repeat(b'<').take(3 << 30));
+        let m = parse_reader(lts, Path::new("lt.xml"))
             .unwrap_err()
             .to_string();
         assert!(m.contains("a text or tag longer than 4194304 bytes"), "{m}");

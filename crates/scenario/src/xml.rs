@@ -14,6 +14,13 @@ use quick_xml::events::{BytesStart, Event};
 use quick_xml::Reader;
 
 use crate::error::{Result, ScenarioError};
+use crate::guard::{Guarded, Tracker};
+use std::cell::RefCell;
+use std::rc::Rc;
+
+/// The longest text and tag together (bytes) a SUMO file may hold between two `>`: SUMO's
+/// largest elements (a long lane shape) are far shorter.
+pub const MAX_TOKEN: u64 = 16 << 20;
 
 /// One opened element.
 #[derive(Debug, Clone)]
@@ -43,7 +50,8 @@ pub(crate) enum Item {
 
 /// Streaming element reader.
 pub(crate) struct ElementReader {
-    reader: Reader<BufReader<File>>,
+    reader: Reader<Guarded<BufReader<File>>>,
+    track: Rc<RefCell<Tracker>>,
     path: Arc<Path>,
     buf: Vec<u8>,
     /// Open elements: name and byte position.
@@ -59,9 +67,14 @@ impl ElementReader {
         let file = File::open(path).map_err(|e| ScenarioError::io(path, e))?;
         // Whitespace stays as text events, so the position before an element's event
         // is its `<`, which the line numbers in error messages rely on.
-        let reader = Reader::from_reader(BufReader::new(file));
+        // Streamed through the guard: a NUL byte (`/dev/zero`) or a text and tag longer than
+        // MAX_TOKEN bytes ends the read at once instead of filling memory.
+        let guarded = Guarded::new(BufReader::new(file), b">", MAX_TOKEN, "text or tag");
+        let track = guarded.tracker();
+        let reader = Reader::from_reader(guarded);
         Ok(Self {
             reader,
+            track,
             path: Arc::from(path),
             buf: Vec::new(),
             stack: Vec::new(),
@@ -85,6 +98,15 @@ impl ElementReader {
             let event = match self.reader.read_event_into(&mut self.buf) {
                 Ok(ev) => ev,
                 Err(e) => {
+                    let fault = self.track.borrow().fault().cloned();
+                    if let Some((line, column, m)) = fault {
+                        return Err(ScenarioError::At {
+                            path: self.path.to_path_buf(),
+                            line,
+                            column,
+                            message: m,
+                        });
+                    }
                     let at = self.reader.error_position();
                     return Err(self.xml_error(at, e.to_string()));
                 }
@@ -321,6 +343,21 @@ mod tests {
             }
         }
         Ok(n)
+    }
+
+    #[test]
+    fn nul_bytes_and_endless_tags_end_the_read_early() {
+        let mut f = tempfile::NamedTempFile::new().unwrap();
+        f.write_all(b"<net>\n<edge id=\"a\"/>\n").unwrap();
+        f.write_all(&[0u8; 1 << 16]).unwrap();
+        let m = drain(f.path()).unwrap_err().to_string();
+        assert!(m.contains(":3:1: a NUL byte: not a text file"), "{m}");
+        // A tag that never ends: refused after MAX_TOKEN bytes, not read whole.
+        let mut f = tempfile::NamedTempFile::new().unwrap();
+        f.write_all(b"<net>\n<edge id=\"").unwrap();
+        f.write_all(&vec![b'<'; (MAX_TOKEN + 10) as usize]).unwrap();
+        let m = drain(f.path()).unwrap_err().to_string();
+        assert!(m.contains("longer than 16777216 bytes"), "{m}");
     }
 
     #[test]
