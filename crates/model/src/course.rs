@@ -670,6 +670,11 @@ pub const MAX_COORDINATE: f64 = 1e8;
 /// night course needs about 200 per segment.
 const MAX_VISITS_PER_SEGMENT: f64 = 2000.0;
 const MAX_VISITS: f64 = 4e6;
+/// At most this many (segment, cell) visits over a course of many segments (see
+/// `GridIndex::bounded_cell`); ordinary courses (a few thousand segments) stay far below.
+const MAX_TOTAL_VISITS: f64 = 2e8;
+/// The least visits per segment the total cap may ask (a segment visits at least 81 cells).
+const MIN_VISITS_PER_SEGMENT: f64 = 100.0;
 
 /// `floor(t)` as an i32 (saturating), without a libm call.
 #[inline(always)]
@@ -764,8 +769,15 @@ impl GridIndex {
     /// smallest power-of-two multiple that is not. Any cell size gives exact answers; larger
     /// cells only hold more candidates.
     fn bounded_cell(segments: &[Segment], cell: f64, band: f64) -> f64 {
-        let budget = MAX_VISITS.max(MAX_VISITS_PER_SEGMENT * segments.len() as f64);
+        // Per segment, up to MAX_VISITS_PER_SEGMENT, but at most MAX_TOTAL_VISITS in all (a
+        // course of a million 1 cm segments would otherwise visit 2e9 cells); a segment
+        // visits at least 81 cells whatever the cell size, so the cap never goes below that.
+        let n = segments.len() as f64;
+        let budget = MAX_VISITS.max(
+            (MAX_VISITS_PER_SEGMENT * n).min(MAX_TOTAL_VISITS.max(MIN_VISITS_PER_SEGMENT * n)),
+        );
         let mut cell = cell;
+        let mut last = f64::INFINITY;
         loop {
             let half_diag = cell * std::f64::consts::FRAC_1_SQRT_2;
             let n = ((band + 2.0 * half_diag) / cell).ceil() + 1.0;
@@ -776,9 +788,11 @@ impl GridIndex {
                         * ((s.dy.abs() / cell).ceil() + 2.0 * n + 2.0)
                 })
                 .sum();
-            if visits <= budget {
+            // Coarser cells no longer help (the floor per segment): take this size.
+            if visits <= budget || visits >= last {
                 return cell;
             }
+            last = visits;
             cell *= 2.0;
         }
     }
@@ -1142,6 +1156,43 @@ mod tests {
             e.to_string().contains("more than 1e8 m from the origin"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn a_course_of_many_short_segments_keeps_a_bounded_index_and_exact_answers() {
+        // 150,000 segments of 2 cm: past the total cap on the index's build (before it,
+        // 2,000 visits per segment: a million such segments took 2 GB and minutes to index).
+        let c = Course::new(wiggly(150_001, 0.02)).unwrap();
+        let budget = MAX_TOTAL_VISITS;
+        let cell = GridIndex::bounded_cell(&c.segments, c.index.cell, NEAR_BAND);
+        assert_eq!(cell, c.index.cell);
+        let half_diag = cell * std::f64::consts::FRAC_1_SQRT_2;
+        let n = ((NEAR_BAND + 2.0 * half_diag) / cell).ceil() + 1.0;
+        let per = (2.0 * n + 3.0) * (2.0 * n + 3.0);
+        assert!(per * 150_000.0 <= budget * 1.5, "{per} visits per segment");
+        let mut r = 0x9e3779b97f4a7c15u64;
+        let mut next = || {
+            r ^= r << 13;
+            r ^= r >> 7;
+            r ^= r << 17;
+            (r >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..300 {
+            let base = c.centerline()[(next() * 150_000.0) as usize];
+            let spread = [2.0, 20.0, 300.0][(next() * 3.0) as usize];
+            let (x, y) = (
+                base[0] + (next() - 0.5) * spread,
+                base[1] + (next() - 0.5) * spread,
+            );
+            assert_eq!(c.nearest(x, y), c.nearest_brute_force(x, y));
+            let xs: Vec<f64> = (0..30).map(|i| x + i as f64 * 0.4).collect();
+            let ys = vec![y; 30];
+            let mut out = vec![0.0; 30];
+            c.distance2_batch(&xs, &ys, &mut out);
+            for i in 0..30 {
+                assert_eq!(out[i].sqrt(), c.nearest_brute_force(xs[i], ys[i]).distance);
+            }
+        }
     }
 
     #[test]

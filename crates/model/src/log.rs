@@ -287,7 +287,7 @@ mod tests {
         assert!(e.to_string().contains("line longer than"), "{e}");
         // A NUL byte after a good header and row names its line.
         let text = b"t,x,y,v,psi\n0,0,0,1,0\n".iter().copied();
-        let input: Vec<u8> = text.chain(std::iter::repeat(0).take(10)).collect();
+        let input: Vec<u8> = text.chain(std::iter::repeat_n(0, 10)).collect();
         let e = read_log_from(&input[..], Path::new("l.csv")).unwrap_err();
         assert_eq!(e.to_string(), "l.csv:3:1: a NUL byte: not a text file");
     }
