@@ -8,7 +8,7 @@
 //! where the vType gives none.
 
 use crate::setup::config_files;
-use crate::xml::{attr, line_at};
+use crate::xml::attr;
 use crate::CosimError;
 use quick_xml::events::Event;
 use quick_xml::Reader;
@@ -71,15 +71,30 @@ impl Catalog {
                 path: f.clone(),
                 message: e.to_string(),
             })?;
-            c.read_file(std::io::BufReader::new(file), &f)
-                .map_err(|(pos, message)| {
-                    let line = std::fs::read(&f).map_or(1, |b| line_at(&b, pos as usize));
-                    CosimError::Parse {
+            // Streamed through the guard: a NUL byte or an endless tag ends the read at once;
+            // a fault's line comes from the guard's count, not from re-reading the file.
+            let guarded = riskfield_model::guard::Guarded::new(
+                std::io::BufReader::new(file),
+                b">",
+                16 << 20,
+                "text or tag",
+            );
+            let track = guarded.tracker();
+            c.read_file(guarded, &f).map_err(|(pos, message)| {
+                let t = track.borrow();
+                match t.fault() {
+                    Some((line, _, m)) => CosimError::Parse {
                         path: f.clone(),
-                        line,
+                        line: *line,
+                        message: m.clone(),
+                    },
+                    None => CosimError::Parse {
+                        path: f.clone(),
+                        line: t.line_col(pos).0,
                         message,
-                    }
-                })?;
+                    },
+                }
+            })?;
         }
         if !c.vtypes.iter().any(|v| v.id == DEFAULT_VTYPE) {
             c.vtypes.push(VTypeDef {
@@ -361,6 +376,22 @@ mod tests {
                 cfg.display()
             )
         );
+    }
+
+    #[test]
+    fn nul_bytes_and_endless_tags_in_a_route_file_end_the_read_early() {
+        let d = tempfile::tempdir().unwrap();
+        let cfg = scenario(d.path(), "<route id=\"a\" edges=\"x\"/>", "");
+        let mut bytes = b"<routes>\n<route id=\"a\" edges=\"x\"/>\n".to_vec();
+        bytes.extend([0u8; 4096]);
+        std::fs::write(d.path().join("r.rou.xml"), &bytes).unwrap();
+        let e = Catalog::read(&cfg).unwrap_err().to_string();
+        assert!(e.contains("r.rou.xml:3: a NUL byte"), "{e}");
+        let mut bytes = b"<routes>\n<route id=\"".to_vec();
+        bytes.extend(vec![b'<'; (16 << 20) + 10]);
+        std::fs::write(d.path().join("r.rou.xml"), &bytes).unwrap();
+        let e = Catalog::read(&cfg).unwrap_err().to_string();
+        assert!(e.contains("longer than 16777216 bytes"), "{e}");
     }
 
     #[test]
