@@ -41,6 +41,17 @@ fn value_error(e: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(e.to_string())
 }
 
+/// `ValueError` unless a course's `target_speed` is a finite number > 0.
+fn check_target_speed(target_speed: f64) -> PyResult<()> {
+    if target_speed.is_finite() && target_speed > 0.0 {
+        Ok(())
+    } else {
+        Err(PyValueError::new_err(format!(
+            "target_speed = {target_speed} must be a finite number > 0"
+        )))
+    }
+}
+
 /// `FileNotFoundError` (errno 2, with `.filename`) when `path` does not exist; checked before
 /// reading so that a missing file is told apart from a bad one (`ValueError`).
 fn must_exist(path: &Path, what: &str) -> PyResult<()> {
@@ -235,11 +246,7 @@ impl PyCourse {
         for o in paths_of(obstacles)? {
             must_exist(&o, "obstacles")?;
         }
-        if !(target_speed.is_finite() && target_speed > 0.0) {
-            return Err(PyValueError::new_err(format!(
-                "target_speed = {target_speed} must be a finite number > 0"
-            )));
-        }
+        check_target_speed(target_speed)?;
         let req = riskfield_scenario::ExportRequest {
             net: net_file,
             route,
@@ -279,11 +286,7 @@ impl PyCourse {
     ) -> PyResult<Vec<Self>> {
         let route = route_of(edges)?;
         must_exist(&net_file, "net_file")?;
-        if !(target_speed.is_finite() && target_speed > 0.0) {
-            return Err(PyValueError::new_err(format!(
-                "target_speed = {target_speed} must be a finite number > 0"
-            )));
-        }
+        check_target_speed(target_speed)?;
         let req = riskfield_scenario::ExportRequest {
             net: net_file,
             route,
