@@ -115,8 +115,9 @@ impl Reflex {
             }
             let gap = s - bs - (me.station + es);
             let closing = v - vb;
-            // A car within the margin of a body at rest is held there, even from a stop (it
-            // may still turn on the spot); otherwise only closing in counts.
+            // A car within the margin of a body at rest is held there, even from a stop (and a
+            // stopped car keeps its heading: from there it does not turn out); otherwise only
+            // closing in counts.
             let hold = rest && gap <= margin;
             if gap < 0.0 || (closing <= 0.0 && !hold) {
                 continue;
