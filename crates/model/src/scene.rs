@@ -66,6 +66,14 @@ impl Body {
     }
 }
 
+/// `b`'s checks ([`Body::check`]) as the scene's error.
+fn checked(b: &Body) -> Result<()> {
+    b.check().map_err(|m| ModelError::ParameterList {
+        input: format!("{b:?}"),
+        reason: m,
+    })
+}
+
 /// The surroundings of one decision: moving road users (the `path` model's `F` term) and
 /// static obstacles (its `B` term, besides the course's own obstacles).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -90,20 +98,14 @@ impl Scene {
 
     /// Adds a road user; rejects non-finite values, a negative speed or a non-positive size.
     pub fn push_user(&mut self, b: Body) -> Result<()> {
-        b.check().map_err(|m| ModelError::ParameterList {
-            input: format!("{b:?}"),
-            reason: m,
-        })?;
+        checked(&b)?;
         self.users.push(b);
         Ok(())
     }
 
     /// Adds a static obstacle (its speed is ignored); same checks as [`Scene::push_user`].
     pub fn push_obstacle(&mut self, b: Body) -> Result<()> {
-        b.check().map_err(|m| ModelError::ParameterList {
-            input: format!("{b:?}"),
-            reason: m,
-        })?;
+        checked(&b)?;
         self.obstacles.push(Body { v: 0.0, ..b });
         Ok(())
     }
@@ -116,10 +118,7 @@ impl Scene {
     /// while no change of lane is safe ([`Road::blocker`](crate::lanes::Road::blocker)). Same
     /// checks as [`Scene::push_user`].
     pub fn push_blocker(&mut self, b: Body) -> Result<()> {
-        b.check().map_err(|m| ModelError::ParameterList {
-            input: format!("{b:?}"),
-            reason: m,
-        })?;
+        checked(&b)?;
         self.blockers.push(Body { v: 0.0, ..b });
         Ok(())
     }
