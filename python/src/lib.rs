@@ -19,6 +19,7 @@ use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyFileNotFoundError, PyKeyError, PyTypeError, PyValueError};
+use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::sync::GILOnceCell;
 use pyo3::types::{PyDict, PyString, PyTuple};
@@ -26,11 +27,11 @@ use riskfield_cosim::convert::{
     angle_to_heading, centre_to_front, front_to_centre, heading_to_angle,
 };
 use riskfield_cosim::perception::{Perception, Visibility};
-use riskfield_cosim::run::{default_grid, ego_field};
-use riskfield_cosim::{EgoSetup, ObstacleChoice, TrafficVehicle};
+use riskfield_cosim::run::{default_grid, ego_control, ego_field, EgoLane, Tactics};
+use riskfield_cosim::{EgoSetup, ObstacleChoice, RoadExtent, TrafficVehicle};
 use riskfield_model::{
-    propagate, Body, Course, CourseFile, RiskField, RiskKind, Sampler, Scene, State, Weights,
-    Workspace,
+    propagate, Body, Course, CourseFile, LaneChoice, Reflex, RiskField, RiskKind, Sampler, Scene,
+    State, Weights, Workspace,
 };
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -38,6 +39,17 @@ use std::sync::Arc;
 
 fn value_error(e: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(e.to_string())
+}
+
+/// `ValueError` unless a course's `target_speed` is a finite number > 0.
+fn check_target_speed(target_speed: f64) -> PyResult<()> {
+    if target_speed.is_finite() && target_speed > 0.0 {
+        Ok(())
+    } else {
+        Err(PyValueError::new_err(format!(
+            "target_speed = {target_speed} must be a finite number > 0"
+        )))
+    }
 }
 
 /// `FileNotFoundError` (errno 2, with `.filename`) when `path` does not exist; checked before
@@ -134,6 +146,51 @@ struct PyCourse {
     inner: Arc<Course>,
 }
 
+/// A route's edges: a list of ids or one comma-separated string.
+fn route_of(edges: &Bound<'_, PyAny>) -> PyResult<Vec<String>> {
+    let route: Vec<String> = if let Ok(s) = edges.downcast::<PyString>() {
+        s.to_str()?
+            .split(',')
+            .map(|e| e.trim().to_owned())
+            .filter(|e| !e.is_empty())
+            .collect()
+    } else {
+        edges.extract().map_err(|_| {
+            PyValueError::new_err("edges: give a list of edge ids (or one comma-separated string)")
+        })?
+    };
+    if route.is_empty() {
+        return Err(PyValueError::new_err(
+            "edges: the route needs at least one edge",
+        ));
+    }
+    Ok(route)
+}
+
+/// The lanes of a route as courses ([`riskfield_scenario::ExportRequest::lanes_for_drivers`]).
+fn lanes_of(req: &riskfield_scenario::ExportRequest) -> PyResult<Vec<PyCourse>> {
+    req.lanes_for_drivers()
+        .map_err(value_error)?
+        .into_iter()
+        .map(|(_, f)| {
+            Course::new(f)
+                .map(|c| PyCourse { inner: Arc::new(c) })
+                .map_err(value_error)
+        })
+        .collect()
+}
+
+/// `lanes=` of a Driver: None or a list of Courses.
+fn courses_of(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Arc<Course>>> {
+    let Some(o) = obj.filter(|o| !o.is_none()) else {
+        return Ok(Vec::new());
+    };
+    let list: Vec<Bound<'_, PyCourse>> = o.extract().map_err(|_| {
+        PyTypeError::new_err("lanes: give a list of riskfield.Course, rightmost lane first (Course.lanes_from_scenario / lanes_from_net)")
+    })?;
+    Ok(list.iter().map(|c| c.get().inner.clone()).collect())
+}
+
 fn paths_of(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<PathBuf>> {
     let Some(o) = obj else { return Ok(Vec::new()) };
     if o.is_none() {
@@ -184,33 +241,12 @@ impl PyCourse {
         obstacles: Option<&Bound<'_, PyAny>>,
         target_speed: f64,
     ) -> PyResult<Self> {
-        let route: Vec<String> = if let Ok(s) = edges.downcast::<PyString>() {
-            s.to_str()?
-                .split(',')
-                .map(|e| e.trim().to_owned())
-                .filter(|e| !e.is_empty())
-                .collect()
-        } else {
-            edges.extract().map_err(|_| {
-                PyValueError::new_err(
-                    "edges: give a list of edge ids (or one comma-separated string)",
-                )
-            })?
-        };
-        if route.is_empty() {
-            return Err(PyValueError::new_err(
-                "edges: the route needs at least one edge",
-            ));
-        }
+        let route = route_of(edges)?;
         must_exist(&net_file, "net_file")?;
         for o in paths_of(obstacles)? {
             must_exist(&o, "obstacles")?;
         }
-        if !(target_speed.is_finite() && target_speed > 0.0) {
-            return Err(PyValueError::new_err(format!(
-                "target_speed = {target_speed} must be a finite number > 0"
-            )));
-        }
+        check_target_speed(target_speed)?;
         let req = riskfield_scenario::ExportRequest {
             net: net_file,
             route,
@@ -236,6 +272,39 @@ impl PyCourse {
         Course::new(file)
             .map(|c| Self { inner: Arc::new(c) })
             .map_err(value_error)
+    }
+
+    /// The courses of every lane of the route `edges` of a SUMO network that leads to the
+    /// route's end, rightmost first (without obstacles): what `riskfield sumo run` writes as
+    /// `lane-K.json` and chooses lanes among. Give them to `Driver(..., lanes=...)`.
+    #[staticmethod]
+    #[pyo3(signature = (net_file, edges, target_speed = 20.0))]
+    fn lanes_from_net(
+        net_file: PathBuf,
+        edges: &Bound<'_, PyAny>,
+        target_speed: f64,
+    ) -> PyResult<Vec<Self>> {
+        let route = route_of(edges)?;
+        must_exist(&net_file, "net_file")?;
+        check_target_speed(target_speed)?;
+        let req = riskfield_scenario::ExportRequest {
+            net: net_file,
+            route,
+            lane: 0,
+            obstacle_files: Vec::new(),
+            target_speed,
+        };
+        lanes_of(&req)
+    }
+
+    /// `Course.lanes_from_net` for a scenario folder (or `.sumocfg`) and its route `ego`:
+    /// the lanes `riskfield sumo run --scenario` chooses among.
+    #[staticmethod]
+    fn lanes_from_scenario(path: PathBuf) -> PyResult<Vec<Self>> {
+        must_exist(&path, "scenario")?;
+        let req =
+            riskfield_scenario::ExportRequest::from_scenario(&path, 0).map_err(value_error)?;
+        lanes_of(&req)
     }
 
     /// The course JSON, as `riskfield course export` writes it.
@@ -567,7 +636,8 @@ fn bodies_of(obj: Option<&Bound<'_, PyAny>>, what: &str) -> PyResult<Vec<Body>> 
 /// A risk-field driver: a stochastic controller with its own seeded random stream.
 ///
 /// `Driver(course, weights, risk="paper", preview=1.2, seed=0, *, obstacle_term="paper",
-/// length=4.5, width=1.8, time_gap=1.0)`
+/// length=4.5, width=1.8, time_gap=1.0, lanes=None, lane_choice=True,
+/// emergency_braking=True)`
 ///
 /// Every control u = (u1, u2) of a grid (u1: acceleration, m/s^2; u2: turn rate, rad/s) is
 /// scored by the risk of the state it reaches after holding it for `preview` seconds plus its
@@ -585,6 +655,14 @@ fn bodies_of(obj: Option<&Bound<'_, PyAny>>, what: &str) -> PyResult<Vec<Body>> 
 /// `weights`: five numbers A..E (`risk="paper"`), six A..F (`risk="path"`), or a dict with
 /// those keys (a loaded fit.json works). `seed`: the driver's own random stream (ChaCha8).
 ///
+/// Attached to a SUMO vehicle (`riskfield.traci.attach`), a `path` driver drives as
+/// `riskfield sumo run --risk path` does by default: with `lanes` (the road's lanes,
+/// rightmost first: `Course.lanes_from_scenario` / `Course.lanes_from_net`; two or more) it
+/// chooses its lane (overtakes, keeps right; `lane_choice=False`: it keeps the lane it
+/// departs on), and it brakes harder than its grid's 3 m/s^2 when it must
+/// (`emergency_braking=False`: never). `paper` drivers do neither. `lanes` also give a `path`
+/// driver the road's width beside its lane (else two 3 m lanes, the course the right one).
+///
 /// Layouts: a state is `State(x, y, v, psi)`: the car's centre (m), speed (m/s), math heading
 /// (rad, counter-clockwise from +x); a road user or obstacle row is `RoadUser(x, y, psi, v,
 /// length, width)` (centre, math heading, m/s, m: note psi before v). SUMO's positions are
@@ -601,6 +679,14 @@ struct PyDriver {
     /// simulation's stopped vehicles instead of the course).
     live: RiskField,
     ego: EgoSetup,
+    /// The road's lanes (rightmost first; empty: the course's lane alone).
+    lanes: Vec<Arc<Course>>,
+    /// Lane choice and emergency braking asked for (they act for `path` only).
+    lane_choice: bool,
+    emergency_braking: bool,
+    /// The tactical stage of an attached `path` driver with lane choice on a road of several
+    /// lanes (`riskfield_cosim::run::Tactics`, as the command line's).
+    tactics: Option<Tactics>,
     sampler: Sampler,
     seed: u64,
     /// Draws taken from the stream since `seed` (one `next_u64` each): what pickling keeps.
@@ -659,7 +745,7 @@ impl PyDriver {
 #[pymethods]
 impl PyDriver {
     #[new]
-    #[pyo3(signature = (course, weights, risk = "paper", preview = 1.2, seed = None, *, obstacle_term = "paper", length = 4.5, width = 1.8, time_gap = 1.0))]
+    #[pyo3(signature = (course, weights, risk = "paper", preview = 1.2, seed = None, *, obstacle_term = "paper", length = 4.5, width = 1.8, time_gap = 1.0, lanes = None, lane_choice = true, emergency_braking = true))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         course: &PyCourse,
@@ -671,6 +757,9 @@ impl PyDriver {
         length: f64,
         width: f64,
         time_gap: f64,
+        lanes: Option<&Bound<'_, PyAny>>,
+        lane_choice: bool,
+        emergency_braking: bool,
     ) -> PyResult<Self> {
         let seed = match seed.filter(|s| !s.is_none()) {
             Some(s) => uint_of(s, "seed")?,
@@ -691,21 +780,41 @@ impl PyDriver {
                 )));
             }
         }
-        let ego = EgoSetup {
-            model: riskfield_cosim::DriverModel {
-                risk: kind,
-                preview,
-                obstacle_term: term,
-                time_gap,
-                lane_choice: None,
-                reflex: None,
-                target_speed: None,
-            },
-            body: riskfield_cosim::CarSize { length, width },
-            ..EgoSetup::default()
-        };
-        let grid = default_grid(kind);
         let course = course.inner.clone();
+        let lanes = courses_of(lanes)?;
+        let path = kind == RiskKind::Path;
+        // The road as the command line knows it from the network: the lanes' widths beside
+        // the lane the course follows (the one nearest its start).
+        let mut ego = EgoSetup::default();
+        if !lanes.is_empty() {
+            let ([x, y], _) = course.point_at(course.length().min(10.0));
+            let (k, off) = lanes
+                .iter()
+                .map(|l| l.nearest(x, y).lateral.abs())
+                .enumerate()
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .expect("lanes is not empty");
+            if off > 0.5 * lanes[k].lane_width() {
+                return Err(PyValueError::new_err(format!(
+                    "lanes: the course is on none of the {} lanes (the nearest, lane {k}, is {off:.2} m from its start)",
+                    lanes.len()
+                )));
+            }
+            let widths: Vec<f64> = lanes.iter().map(|l| l.lane_width()).collect();
+            ego.road = RoadExtent::across(&widths, k);
+            ego.depart.lane = k as u32;
+        }
+        ego.model = riskfield_cosim::DriverModel {
+            risk: kind,
+            preview,
+            obstacle_term: term,
+            time_gap,
+            lane_choice: (lane_choice && path).then(LaneChoice::default),
+            reflex: (emergency_braking && path).then(Reflex::default),
+            target_speed: None,
+        };
+        ego.body = riskfield_cosim::CarSize { length, width };
+        let grid = default_grid(kind);
         let field = RiskField::of_kind(
             kind,
             course.clone(),
@@ -716,6 +825,7 @@ impl PyDriver {
         )
         .map_err(value_error)?;
         let live = ego_field(&ego, course.clone(), &grid).map_err(value_error)?;
+        let tactics = Tactics::for_road(&ego, &course, &lanes, &grid).map_err(value_error)?;
         Ok(Self {
             course,
             kind,
@@ -723,6 +833,10 @@ impl PyDriver {
             field,
             live,
             ego,
+            lanes,
+            lane_choice,
+            emergency_braking,
+            tactics,
             sampler: Sampler::new(seed),
             seed,
             draws: 0,
@@ -880,6 +994,14 @@ impl PyDriver {
             self.ego.body.width,
             self.ego.model.time_gap,
             self.draws,
+            (
+                self.lanes
+                    .iter()
+                    .map(|l| PyCourse { inner: l.clone() })
+                    .collect::<Vec<_>>(),
+                self.lane_choice,
+                self.emergency_braking,
+            ),
         );
         Ok((f, args.into_pyobject(py)?))
     }
@@ -927,6 +1049,30 @@ impl PyDriver {
         self.ego.body.width
     }
 
+    /// The road's lanes given (`lanes=`), rightmost first.
+    #[getter]
+    fn lanes(&self) -> Vec<PyCourse> {
+        self.lanes
+            .iter()
+            .map(|l| PyCourse { inner: l.clone() })
+            .collect()
+    }
+
+    /// Whether the driver chooses its lane when attached: a `path` driver with
+    /// `lane_choice=True` on a road of two lanes or more (`lanes=`).
+    #[getter]
+    fn lane_choice(&self) -> bool {
+        self.tactics.is_some()
+    }
+
+    /// Whether the driver brakes beyond its grid's strongest braking when it must (the
+    /// emergency-braking reflex of `riskfield sumo run --emergency-braking on`): a `path`
+    /// driver with `emergency_braking=True`. Acts when attached.
+    #[getter]
+    fn emergency_braking(&self) -> bool {
+        self.ego.model.reflex.is_some()
+    }
+
     /// The driver's course.
     #[getter]
     fn course(&self) -> PyCourse {
@@ -947,9 +1093,14 @@ impl PyDriver {
 }
 
 struct FleetEgo {
+    /// The vehicle's id and its POI's (`riskfield:ID`), as Python strings made once.
+    vid: Py<PyString>,
+    poi: Py<PyString>,
     driver: Py<PyDriver>,
     state: Option<State>,
     done: bool,
+    /// Its place among the lanes and its target lane (with lane choice).
+    lanes: EgoLane,
 }
 
 /// Drivers attached to vehicles of a user's TraCI loop (internal to `riskfield.traci`): one
@@ -963,6 +1114,8 @@ struct Fleet {
     perception: Perception,
     dt: f64,
     traffic: Vec<TrafficVehicle>,
+    /// This step's placements: slot and new state (a buffer).
+    placed: Vec<(usize, State)>,
 }
 
 #[pymethods]
@@ -977,6 +1130,7 @@ impl Fleet {
             perception: Perception::new(0),
             dt,
             traffic: Vec::new(),
+            placed: Vec::new(),
         })
     }
 
@@ -987,7 +1141,7 @@ impl Fleet {
                 "vehicle {vehicle_id:?} is attached already"
             )));
         }
-        {
+        let seed = {
             let mut d = driver
                 .try_borrow_mut()
                 .map_err(|_| PyValueError::new_err("this driver is in use"))?;
@@ -995,15 +1149,24 @@ impl Fleet {
                 return Err(PyValueError::new_err("this driver is attached to a vehicle already; give every vehicle a Driver of its own (each has its own random stream)"));
             }
             d.attached = true;
-        }
+            d.seed
+        };
         let slot = self.ids.len();
         self.perception.set_ego(slot, &vehicle_id);
         self.slot_of.insert(vehicle_id.clone(), slot);
+        let py = driver.py();
+        let (vid, poi) = (
+            PyString::new(py, &vehicle_id).unbind(),
+            PyString::new(py, &format!("riskfield:{vehicle_id}")).unbind(),
+        );
         self.ids.push(vehicle_id);
         self.egos.push(FleetEgo {
+            vid,
+            poi,
             driver: driver.unbind(),
             state: None,
             done: false,
+            lanes: EgoLane::new(seed),
         });
         Ok(slot)
     }
@@ -1035,31 +1198,27 @@ impl Fleet {
             .any(|e| !e.done && e.driver.borrow(py).kind == RiskKind::Path)
     }
 
-    /// One step from `riskfield.traci`'s reads: `states`, six numbers per slot (present, x, y,
-    /// angle, speed, on road: SUMO's frame), `fresh` (ids first seen) and `traffic` (rows of
-    /// [`TrafficVehicle::ROW`]). Returns `(remove, gone, slots, xs, ys, angles, speeds, cxs,
-    /// cys)`: the slots to remove (finished at the course's end), those that left the network
-    /// this step, and the placements (front bumper and compass angle for `moveToXY`, speed,
-    /// and the car's centre).
-    #[allow(clippy::type_complexity)]
+    /// One step at simulation time `t` (s) from `riskfield.traci`'s reads: `states`, five
+    /// numbers per slot (present, x, y, angle, speed: SUMO's frame), `fresh` (ids
+    /// first seen) and `traffic` (rows of [`TrafficVehicle::ROW`]); each ego still driving is
+    /// placed with the connection's `move_to_xy(id, "", -1, x, y, angle, 2,
+    /// match_threshold)`, `set_speed(id, v)` and its POI's `set_position(poi, cx, cy)`.
+    /// Returns `(ended, gone)`: the slots that reached the course's end (SUMO drives them
+    /// from now on) and those that left the network this step.
+    #[allow(clippy::too_many_arguments)]
     fn step(
         &mut self,
         py: Python<'_>,
         states: Vec<f64>,
         fresh: Vec<String>,
         traffic: Vec<f64>,
-    ) -> PyResult<(
-        Vec<usize>,
-        Vec<usize>,
-        Vec<usize>,
-        Vec<f64>,
-        Vec<f64>,
-        Vec<f64>,
-        Vec<f64>,
-        Vec<f64>,
-        Vec<f64>,
-    )> {
-        if states.len() != 6 * self.egos.len() || traffic.len() % TrafficVehicle::ROW != 0 {
+        t: f64,
+        move_to_xy: &Bound<'_, PyAny>,
+        set_speed: &Bound<'_, PyAny>,
+        set_position: &Bound<'_, PyAny>,
+        match_threshold: f64,
+    ) -> PyResult<(Vec<usize>, Vec<usize>)> {
+        if states.len() != 5 * self.egos.len() || traffic.len() % TrafficVehicle::ROW != 0 {
             return Err(PyValueError::new_err(
                 "the reads do not match the attached vehicles",
             ));
@@ -1076,7 +1235,7 @@ impl Fleet {
             if e.done {
                 continue;
             }
-            let c = &states[6 * slot..6 * slot + 6];
+            let c = &states[5 * slot..5 * slot + 5];
             let mut d = e.driver.bind(py).borrow_mut();
             if c[0] == 0.0 {
                 // Gone from the network without us removing it (arrived, teleported, removed).
@@ -1086,7 +1245,7 @@ impl Fleet {
                 }
                 continue;
             }
-            let (length, on_road) = (d.ego.body.length, c[5] != 0.0);
+            let (length, first) = (d.ego.body.length, e.state.is_none());
             let s = match e.state {
                 Some(s) => s,
                 None => {
@@ -1097,8 +1256,14 @@ impl Fleet {
                     s
                 }
             };
+            if let Some(tc) = &d.tactics {
+                tc.locate(&s, first, &mut e.lanes);
+            }
+            // The course's end, as the command line judges it (`Drive::measure`): done at the
+            // last step before the front bumper reaches the finish line at its speed (SUMO maps
+            // no car whose front has passed its route's last lane).
             let station = d.course.station(s.x, s.y);
-            if station + 0.5 * length >= d.course.length() - d.ego.finish.margin && on_road {
+            if station + 0.5 * length + s.v * self.dt >= d.course.length() - d.ego.finish.margin {
                 e.done = true;
                 remove.push(slot);
                 continue;
@@ -1110,36 +1275,63 @@ impl Fleet {
             d.scene = scene;
         }
         // Decide, then place.
-        let mut out = (
-            remove,
-            gone,
-            Vec::new(),
-            Vec::new(),
-            Vec::new(),
-            Vec::new(),
-            Vec::new(),
-            Vec::new(),
-            Vec::new(),
-        );
+        self.placed.clear();
         for (slot, e) in self.egos.iter_mut().enumerate() {
             let (false, Some(s)) = (e.done, e.state) else {
                 continue;
             };
             let mut d = e.driver.bind(py).borrow_mut();
-            let j = d.draw(&s, true);
-            let u = d.live.grid().controls()[j];
+            let d = &mut *d;
+            // Choose lane, then decide on the target lane's field: the command line's stages
+            // (`riskfield_cosim::run`), with its emergency-braking reflex.
+            let (length, width) = (d.ego.body.length, d.ego.body.width);
+            if let Some(tc) = d.tactics.as_mut() {
+                tc.choose(&mut e.lanes, Some(s), &d.scene, t, length);
+                tc.mark_blocker(&e.lanes, Some(s), &mut d.scene, (length, width));
+            }
+            let field = d
+                .tactics
+                .as_ref()
+                .and_then(|tc| tc.field_of(&e.lanes))
+                .unwrap_or(&d.live);
+            let (u, _) = ego_control(
+                field,
+                &d.weights,
+                &s,
+                &d.scene,
+                &mut d.sampler,
+                d.ego.model.reflex.as_ref(),
+                (length, width),
+                &mut d.ws,
+            );
+            d.draws += 1;
             let n = propagate(&s, u, self.dt);
             e.state = Some(n);
-            let (fx, fy) = centre_to_front(n.x, n.y, n.psi, d.ego.body.length);
-            out.2.push(slot);
-            out.3.push(fx);
-            out.4.push(fy);
-            out.5.push(heading_to_angle(n.psi));
-            out.6.push(n.v);
-            out.7.push(n.x);
-            out.8.push(n.y);
+            self.placed.push((slot, n));
         }
-        Ok(out)
+        // moveToXY(keepRoute=2) to the front bumper and compass angle, setSpeed, and the
+        // POI to the car's centre: the calls of `riskfield.traci`'s connection (libsumo's own
+        // functions when it is libsumo), made from here rather than from a Python loop.
+        let (empty, keep_route) = (intern!(py, ""), 2i32);
+        for &(slot, n) in &self.placed {
+            let e = &self.egos[slot];
+            let length = e.driver.bind(py).borrow().ego.body.length;
+            let (fx, fy) = centre_to_front(n.x, n.y, n.psi, length);
+            let vid = e.vid.bind(py);
+            move_to_xy.call1((
+                vid,
+                empty,
+                -1i32,
+                fx,
+                fy,
+                heading_to_angle(n.psi),
+                keep_route,
+                match_threshold,
+            ))?;
+            set_speed.call1((vid, n.v))?;
+            set_position.call1((e.poi.bind(py), n.x, n.y))?;
+        }
+        Ok((remove, gone))
     }
 
     /// The model state `State(x, y, v, psi)` of a vehicle attached now or before (its last
@@ -1615,7 +1807,9 @@ fn _restore_driver(
     width: f64,
     time_gap: f64,
     draws: u64,
+    tactics: (Bound<'_, PyAny>, bool, bool),
 ) -> PyResult<PyDriver> {
+    let (lanes, lane_choice, emergency_braking) = tactics;
     let w = weights.into_pyobject(py)?;
     let sd = seed.into_pyobject(py)?;
     let mut d = PyDriver::new(
@@ -1628,6 +1822,9 @@ fn _restore_driver(
         length,
         width,
         time_gap,
+        Some(&lanes),
+        lane_choice,
+        emergency_braking,
     )?;
     for _ in 0..draws {
         d.sampler.uniform();

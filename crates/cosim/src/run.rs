@@ -25,8 +25,9 @@ use crate::statistic::{read_statistics, SumoStatistics};
 use crate::CosimError;
 use rayon::prelude::*;
 use riskfield_model::{
-    propagate, Body, ControlGrid, Course, CourseFile, LaneCar, LaneChoice, LaneOption, LanePlace,
-    LaneState, RiskField, RiskKind, Road, Sampler, Scene, State, Weights, Workspace,
+    propagate, Body, Control, ControlGrid, Course, CourseFile, LaneCar, LaneChoice, LaneOption,
+    LanePlace, LaneState, Reflex, RiskField, RiskKind, Road, Sampler, Scene, State, Weights,
+    Workspace,
 };
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -149,21 +150,44 @@ struct Ego {
     done: bool,
     /// What the ego perceives this step.
     scene: Scene,
-    /// Where its centre is among the road's lanes this step (with lane choice).
-    place: LanePlace,
-    /// Its target lane, with lane choice on a road of several lanes.
-    lane: Option<LaneState>,
-    /// The stream of its lane decisions (apart from its controls' stream, so that a road
-    /// without lane decisions draws the same controls).
-    lane_sampler: Sampler,
-    /// When its target lane last changed (s).
-    changed_at: Option<f64>,
+    /// Its place among the road's lanes and its target lane (with lane choice).
+    lanes: EgoLane,
     /// The driver's own speed factor (a population's column), else SUMO's for the vehicle.
     speed_factor: Option<f64>,
     /// The speed limit of the last normal lane SUMO put it on (m/s).
     limit: Option<f64>,
     /// Its desired speed this step (m/s, [`desired_speed`]).
     v_des: f64,
+}
+
+/// What the tactical stage ([`Tactics`]) keeps of one driver between steps: where its centre
+/// is among the road's lanes, its target lane, the stream of its lane decisions and when its
+/// target last changed. The co-simulation loop keeps one per ego; the Python package's
+/// `riskfield.traci` one per attached vehicle.
+#[derive(Debug, Clone)]
+pub struct EgoLane {
+    /// Where its centre is among the road's lanes this step.
+    pub place: LanePlace,
+    /// Its target lane (`None` before its first step).
+    pub lane: Option<LaneState>,
+    /// The stream of its lane decisions (apart from its controls' stream, so that a road
+    /// without lane decisions draws the same controls).
+    sampler: Sampler,
+    /// When its target lane last changed (s).
+    pub changed_at: Option<f64>,
+}
+
+impl EgoLane {
+    /// The lane state of a driver whose controls are drawn with `seed` (its lane decisions
+    /// draw from a stream of their own, mixed from the same seed).
+    pub fn new(seed: u64) -> Self {
+        Self {
+            place: LanePlace::default(),
+            lane: None,
+            sampler: Sampler::new(mix_seed(seed, LANE_STREAM)),
+            changed_at: None,
+        }
+    }
 }
 
 /// The desired speed of an ego of `ego` that SUMO reports as `r` (its last normal lane's
@@ -192,6 +216,14 @@ fn desired_speed(
     r.max_speed.map_or(v, |m| v.min(m))
 }
 
+/// The desired speed a lane decision weighs: the one set in the driver's `scene` this step
+/// ([`Scene::set_desired_speed`]), else the target speed of its target lane's `field`.
+fn desired_or(scene: &Scene, field: &RiskField) -> f64 {
+    scene
+        .desired_speed()
+        .unwrap_or_else(|| field.course().target_speed())
+}
+
 /// An ego as SUMO reported it this step.
 #[derive(Debug, Clone, Copy)]
 struct Sighting {
@@ -209,8 +241,9 @@ struct Sighting {
 const LANE_STREAM: u64 = 0x1a4e_c401;
 
 /// The tactical stage of a step: the road's lanes, the lane choice and one risk field per
-/// lane (the field whose centre line is that lane's).
-struct Tactics {
+/// lane (the field whose centre line is that lane's). The loop's `Drive` holds one for all
+/// its egos; the Python package one per driver ([`Tactics::for_road`]).
+pub struct Tactics {
     road: Road,
     /// Whether the egos choose their lanes; if not, each keeps the lane it started on (the
     /// vehicles of the scenario's flows taken over with `--ego-share` and lane choice off).
@@ -227,13 +260,25 @@ impl Tactics {
     /// keeping the lane SUMO inserted it on (the drive course's obstacles go into every
     /// lane's field).
     fn new(spec: &RunSpec<'_>) -> Result<Option<Self>, CosimError> {
-        let (ego, lanes) = (spec.ego, &spec.lanes);
+        Self::for_road(spec.ego, &spec.drive, &spec.lanes, &spec.grid)
+    }
+
+    /// [`Tactics`] for egos of `ego` that follow `drive` on a road of `lanes` (each lane's
+    /// centre line along the route, rightmost first) with control grid `grid`: `None` when
+    /// they choose no lanes (lane choice off, the `paper` model, or fewer than two lanes) and
+    /// are not taken over from the scenario's flows.
+    pub fn for_road(
+        ego: &EgoSetup,
+        drive: &Course,
+        lanes: &[Arc<Course>],
+        grid: &ControlGrid,
+    ) -> Result<Option<Self>, CosimError> {
         let choosing = ego.model.lane_choice.is_some() && ego.model.risk == RiskKind::Path;
         if lanes.len() < 2 || (!choosing && ego.depart.taken_over.is_empty()) {
             return Ok(None);
         }
         let choice = ego.model.lane_choice.unwrap_or_default();
-        let obstacles = spec.drive.to_file().obstacles;
+        let obstacles = drive.to_file().obstacles;
         let lanes: Vec<Arc<Course>> = if obstacles.is_empty() {
             lanes.to_vec()
         } else {
@@ -267,16 +312,13 @@ impl Tactics {
                 let field = lane_field(
                     ego,
                     l.clone(),
-                    &spec.grid,
+                    grid,
                     riskfield_model::PathRisk {
                         edges: ego.road_edges(offset),
                         ..ego.path_risk()
                     },
                 )?;
-                Ok::<_, CosimError>(match &spec.road {
-                    Some(road) => field.with_edge_profile(edge_profile(l, &spec.measure, road)),
-                    None => field,
-                })
+                Ok::<_, CosimError>(field)
             })
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Some(Self {
@@ -288,9 +330,26 @@ impl Tactics {
         }))
     }
 
-    /// Choose lane: a decision, when one is due, among what the ego perceives.
-    fn choose(&mut self, e: &mut Ego, t: f64, length: f64) {
-        let (true, Some(s), Some(lane)) = (self.choosing, e.state, e.lane.as_mut()) else {
+    /// Perceive: where an ego at `s` is among the lanes; on its `first` step, its target is
+    /// the lane it is on.
+    pub fn locate(&self, s: &State, first: bool, e: &mut EgoLane) {
+        self.road.locate(s.x, s.y, &mut e.place);
+        if first {
+            e.lane = Some(LaneState::new(e.place.lane()));
+        }
+    }
+
+    /// Choose lane: a decision, when one is due at time `t`, for an ego of `length` at
+    /// `state` among what it perceives, `scene`.
+    pub fn choose(
+        &mut self,
+        e: &mut EgoLane,
+        state: Option<State>,
+        scene: &Scene,
+        t: f64,
+        length: f64,
+    ) {
+        let (true, Some(s), Some(lane)) = (self.choosing, state, e.lane.as_mut()) else {
             return;
         };
         if !lane.due(&self.choice, t, &e.place) {
@@ -300,11 +359,11 @@ impl Tactics {
             state: s,
             length,
             target: lane.target,
-            v_des: e.v_des,
+            v_des: desired_or(scene, &self.fields[lane.target]),
         };
         self.road
-            .options(&self.choice, &car, &e.scene, &mut self.options);
-        let target = Road::choose(&self.choice, &self.options, e.lane_sampler.uniform());
+            .options(&self.choice, &car, scene, &mut self.options);
+        let target = Road::choose(&self.choice, &self.options, e.sampler.uniform());
         if target != lane.target {
             e.changed_at = Some(t);
         }
@@ -312,14 +371,46 @@ impl Tactics {
         lane.last = Some(t);
     }
 
+    /// Marks what blocks the way of an ego of `length x width` at `state` in its `scene`
+    /// ([`Road::blocker`]): a tire it cannot steer round inside its lane while no change is
+    /// safe or while it pulls out slowly round it, which its field and reflex then brake for.
+    /// Every step, after the lane decision.
+    pub fn mark_blocker(
+        &mut self,
+        e: &EgoLane,
+        state: Option<State>,
+        scene: &mut Scene,
+        (length, width): (f64, f64),
+    ) {
+        let (true, Some(s), Some(lane)) = (self.choosing, state, e.lane) else {
+            return;
+        };
+        let car = LaneCar {
+            state: s,
+            length,
+            target: lane.target,
+            v_des: desired_or(scene, &self.fields[lane.target]),
+        };
+        if let Some(b) = self.road.blocker(
+            &self.choice,
+            &car,
+            (e.place.lane(), width),
+            scene,
+            &mut self.options,
+        ) {
+            // The body was checked when the scene or the course took it.
+            let _ = scene.push_blocker(b);
+        }
+    }
+
     /// Whether an ego keeps its lane at `t`: its centre is in its target lane and the target
     /// has not changed in the last 3 s (the SDLP leaves the rest out).
-    fn keeping(e: &Ego, t: f64) -> bool {
+    fn keeping(e: &EgoLane, t: f64) -> bool {
         e.lane.is_none_or(|l| e.place.inside(l.target)) && e.changed_at.is_none_or(|c| t - c >= 3.0)
     }
 
     /// The field of the lane `e` aims at.
-    fn field_of(&self, e: &Ego) -> Option<&RiskField> {
+    pub fn field_of(&self, e: &EgoLane) -> Option<&RiskField> {
         e.lane.map(|l| &self.fields[l.target])
     }
 }
@@ -357,6 +448,35 @@ fn decide<'w>(
     );
     ws.policy.set_from_energies(&ws.energies);
     &ws.policy
+}
+
+/// Decide, for one ego at `s` among `scene`: the control it drives, one draw of `sampler`
+/// from the policy of `field` with `weights`, and, with the emergency-braking `reflex`, that
+/// control braked harder when the reflex asks for more than the grid's strongest braking
+/// (the second value: whether it did). The co-simulation loop's decision, exposed for the
+/// Python package's attached drivers.
+#[allow(clippy::too_many_arguments)]
+pub fn ego_control(
+    field: &RiskField,
+    weights: &Weights,
+    s: &State,
+    scene: &Scene,
+    sampler: &mut Sampler,
+    reflex: Option<&Reflex>,
+    car: (f64, f64),
+    ws: &mut Workspace,
+) -> (Control, bool) {
+    let j = sampler.sample(decide(field, weights, s, scene, ws));
+    let u = field.grid().controls()[j];
+    let Some(r) = reflex else {
+        return (u, false);
+    };
+    // The grid's strongest braking: the reflex takes over only beyond it.
+    let comfort = -field.grid().u1_axis().min();
+    match r.apply(u, field.course(), s, car, scene, comfort) {
+        Some(b) => (b, true),
+        None => (u, false),
+    }
 }
 
 fn timed<T>(acc: &mut Duration, f: impl FnOnce() -> T) -> T {
@@ -400,30 +520,6 @@ pub fn ego_field(
     grid: &ControlGrid,
 ) -> Result<RiskField, CosimError> {
     lane_field(ego, drive, grid, ego.path_risk())
-}
-
-/// The paved road beside `lane`'s centre line, every 2 m of it, from `road`, the paved road
-/// beside `measure`'s: a point of `lane` lying `n` m left of `measure` has `n` m less road to
-/// its left and `n` m more to its right (at least 5 cm each, so that a lane beyond the
-/// measured road still has edges).
-fn edge_profile(lane: &Course, measure: &Course, road: &RoadProfile) -> Vec<[f64; 3]> {
-    let n = (lane.length() / 2.0).ceil() as usize;
-    let mut out: Vec<[f64; 3]> = Vec::with_capacity(n + 1);
-    for i in 0..=n {
-        let s = (2.0 * i as f64).min(lane.length());
-        if out.last().is_some_and(|l| s <= l[0]) {
-            continue;
-        }
-        let ([x, y], _) = lane.point_at(s);
-        let near = measure.nearest(x, y);
-        let (left, right) = road.at(near.station);
-        out.push([
-            s,
-            (left - near.lateral).max(0.05),
-            (right + near.lateral).max(0.05),
-        ]);
-    }
-    out
 }
 
 /// [`ego_field`] on any centre line, with the `path` model's shape `risk` (its road edges
@@ -634,10 +730,12 @@ impl<'s> Drive<'s> {
     fn new(spec: &'s RunSpec<'s>, drivers: &[DriverSpec]) -> Result<Self, CosimError> {
         let clock = Clock::start();
         let ego = spec.ego;
-        let mut field = ego_field(ego, spec.drive.clone(), &spec.grid)?;
-        if let Some(road) = &spec.road {
-            field = field.with_edge_profile(edge_profile(&spec.drive, &spec.measure, road));
-        }
+        // The field keeps the road's extents at departure (`EgoSetup::road`); the paved road
+        // per station ([`RunSpec::road`]) judges road departures. With the per-station edges
+        // in the field, egos on sumo-tools' highway drifted 0.6 m towards the acceleration
+        // lane beside them (SDLP 0.26-0.36 against 0.10-0.16 m), and the Python package's
+        // `attach`, which knows no profile, no longer drove as `riskfield sumo run` does.
+        let field = ego_field(ego, spec.drive.clone(), &spec.grid)?;
         let tactics = Tactics::new(spec)?;
         if let Some(r) = &ego.model.reflex {
             r.validate()
@@ -669,10 +767,7 @@ impl<'s> Drive<'s> {
                 tracker: tracker(spec),
                 done: false,
                 scene: Scene::new(),
-                place: LanePlace::default(),
-                lane: None,
-                lane_sampler: Sampler::new(mix_seed(d.seed, LANE_STREAM)),
-                changed_at: None,
+                lanes: EgoLane::new(d.seed),
                 speed_factor: d.speed_factor,
                 limit: None,
                 v_des: spec.measure.target_speed(),
@@ -765,10 +860,7 @@ impl<'s> Drive<'s> {
             });
             let s = e.state.expect("the state was just set");
             if let Some(tc) = &self.tactics {
-                tc.road.locate(s.x, s.y, &mut e.place);
-                if first {
-                    e.lane = Some(LaneState::new(e.place.lane()));
-                }
+                tc.locate(&s, first, &mut e.lanes);
             }
             self.watched.scene_for(slot, &s, &mut e.scene);
             // Desired speed: the limit of the lane SUMO put the car on (the last normal lane
@@ -807,9 +899,9 @@ impl<'s> Drive<'s> {
             }
             self.timing.vehicle_steps += 1;
             if self.tactics.is_some() {
-                e.tracker.set_keeping(Tactics::keeping(e, t));
-                e.tracker.set_lane(e.place.lane());
-                e.tracker.set_target_lane(e.lane.map(|l| l.target));
+                e.tracker.set_keeping(Tactics::keeping(&e.lanes, t));
+                e.tracker.set_lane(e.lanes.place.lane());
+                e.tracker.set_target_lane(e.lanes.lane.map(|l| l.target));
             }
             e.tracker.set_target_speed(e.v_des);
             let station = e
@@ -878,15 +970,17 @@ impl<'s> Drive<'s> {
         })
     }
 
-    /// Choose lane: each ego due for a lane decision takes one.
+    /// Choose lane: each ego due for a lane decision takes one, and learns what blocks its
+    /// target lane.
     fn choose_lanes(&mut self, t: f64) {
         let Some(tc) = self.tactics.as_mut() else {
             return;
         };
-        let (egos, length) = (&mut self.egos, self.spec.ego.body.length);
+        let (egos, body) = (&mut self.egos, self.spec.ego.body);
         timed(&mut self.clock.decide, || {
             for e in egos.iter_mut().filter(|e| !e.done) {
-                tc.choose(e, t, length);
+                tc.choose(&mut e.lanes, e.state, &e.scene, t, body.length);
+                tc.mark_blocker(&e.lanes, e.state, &mut e.scene, (body.length, body.width));
             }
         });
     }
@@ -902,31 +996,36 @@ impl<'s> Drive<'s> {
             clock,
             ..
         } = self;
-        let (controls, dt) = (spec.grid.controls(), spec.sumo.step_length);
+        let dt = spec.sumo.step_length;
         let tactics = tactics.as_ref();
         let (reflex, car) = (
             spec.ego.model.reflex,
             (spec.ego.body.length, spec.ego.body.width),
         );
-        // The grid's strongest braking: the reflex takes over only beyond it.
-        let comfort = -spec.grid.u1_axis().min();
         timed(&mut clock.decide, || {
             let step = |e: &mut Ego| {
                 if e.done {
                     return;
                 }
                 if let Some(s) = e.state {
-                    let field = tactics.and_then(|tc| tc.field_of(e)).unwrap_or(field);
+                    let field = tactics
+                        .and_then(|tc| tc.field_of(&e.lanes))
+                        .unwrap_or(field);
                     // One workspace per thread, not per ego: it stays in cache.
-                    let j = WORKSPACE.with_borrow_mut(|ws| {
-                        e.sampler
-                            .sample(decide(field, &e.weights, &s, &e.scene, ws))
+                    let (u, braked) = WORKSPACE.with_borrow_mut(|ws| {
+                        ego_control(
+                            field,
+                            &e.weights,
+                            &s,
+                            &e.scene,
+                            &mut e.sampler,
+                            reflex.as_ref(),
+                            car,
+                            ws,
+                        )
                     });
-                    let mut u = controls[j];
-                    if let Some(r) = &reflex {
-                        let braked = r.apply(u, field.course(), &s, car, &e.scene, comfort);
-                        e.tracker.set_emergency_braking(braked.is_some());
-                        u = braked.unwrap_or(u);
+                    if reflex.is_some() {
+                        e.tracker.set_emergency_braking(braked);
                     }
                     e.state = Some(propagate(&s, u, dt));
                 }

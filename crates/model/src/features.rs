@@ -330,6 +330,19 @@ impl RiskField {
         self
     }
 
+    /// The speed term's target at `state` among `scene`: the desired speed
+    /// ([`RiskField::target_speed_in`]: the scene's for a `path` field, else the course's), or
+    /// for a `path` field with a [`PathRisk::speed_horizon`] the speed its leader lets it
+    /// reach below that ([`crate::path::speed_target`]).
+    pub fn speed_target(&self, state: &State, scene: &Scene) -> f64 {
+        match &self.path {
+            Some(p) if p.risk.speed_horizon.is_some() => {
+                crate::path::speed_target(&p.risk, &self.course, state, scene)
+            }
+            _ => self.target_speed_in(scene),
+        }
+    }
+
     /// Which risk model this field is.
     pub fn kind(&self) -> RiskKind {
         if self.path.is_some() {
@@ -502,7 +515,7 @@ impl RiskField {
         self.fill_columns(state, scene, scratch);
         let (n1, v_tgt, cols) = (
             self.grid.u1_axis().count(),
-            self.target_speed_in(scene),
+            self.speed_target(state, scene),
             &scratch.cols,
         );
         for j in 0..n2 {
@@ -592,7 +605,8 @@ impl RiskField {
         let [w0, w1, w2, w3, w4] = [weights[0], weights[1], weights[2], weights[3], weights[4]];
         self.fill_columns(state, scene, scratch);
         if self.path.is_some() {
-            self.path_energies(weights, self.target_speed_in(scene), scratch, out);
+            let v_tgt = self.speed_target(state, scene);
+            self.path_energies(weights, v_tgt, scratch, out);
             return;
         }
         let (n1, v_tgt, cols) = (

@@ -60,9 +60,11 @@
 //! **Road edges.** Where the field knows the paved road's extent beside its centre line
 //! ([`PathRisk::edges`]: the co-simulation does, from the SUMO network), each of the two
 //! edges is one more obstacle of B's term: `max_k exp(-e_k^2 / d_e^2)` with `e_k` the gap
-//! from the car's footprint to the edge at instant `k` (0 once a corner is past it) and
-//! `d_e` = [`EDGE_KERNEL`] (0.1 m: the edge acts only within about 0.2 m of a corner), taken
-//! at the road users' instants in the lane's frame. A swerve round a tire then stays on the
+//! from the car's footprint to the edge at instant `k` (`1 + e_k^2 / d_e^2` once a corner is
+//! past it) and `d_e` = [`EDGE_KERNEL`] (0.1 m: the edge acts only within about 0.2 m of a
+//! corner), taken in the lane's frame at the instants of the first [`EDGE_HORIZON`] (0.4 s) of
+//! the preview only: seen at the preview's end, the grid's coarse turn rates made the smallest
+//! turn towards an edge cost all of B, and drivers sat 0.6 m off their lane's centre. A swerve round a tire then stays on the
 //! road, and a car drifting towards the kerb is pushed back as by an obstacle there.
 //!
 //! Both terms are features: fixed numbers for every control once the shape parameters are
@@ -135,6 +137,10 @@ pub struct PathRisk {
     /// field knows it: its two edges then count as obstacles of B's term (see the module
     /// docs). `None` (the default, and every fit) leaves them out.
     pub edges: Option<(f64, f64)>,
+    /// The speed term's target among road users ([`speed_target`]): `Some(H)` pulls the
+    /// car towards the speed its leader lets it reach over `H` seconds (s), `None` (the
+    /// default) towards the course's target speed, as the paper does.
+    pub speed_horizon: Option<f64>,
 }
 
 impl Default for PathRisk {
@@ -148,6 +154,7 @@ impl Default for PathRisk {
             decel: 1.0,
             lateral: 0.3,
             edges: None,
+            speed_horizon: None,
         }
     }
 }
@@ -164,6 +171,9 @@ impl PathRisk {
         if let Some((l, r)) = self.edges {
             check_positive("road extent left", l)?;
             check_positive("road extent right", r)?;
+        }
+        if let Some(h) = self.speed_horizon {
+            check_positive("speed horizon", h)?;
         }
         if self.instants == 0 || self.instants > 100 {
             return Err(crate::error::ModelError::InvalidParameter {
@@ -205,7 +215,10 @@ fn user_instants(n: usize) -> usize {
 /// for it in time (IDM's closing-speed term against a leader at rest) unless the previewed
 /// path goes round it: its lateral gap is taken to the car itself, not to the strip the car
 /// covers on the centre line as for a moving road user. Narrower bodies (tires, debris)
-/// stay B's alone, so the paper's course and every tire scenario keep their numbers.
+/// stay B's alone, so the paper's course and every tire scenario keep their numbers, unless
+/// the scene marks one as blocking the driver's lane ([`Scene::push_blocker`]: the tactical
+/// layer's judgement that the car cannot get round it now), which makes it such a road user
+/// at rest too.
 pub const HALTED_USER_WIDTH: f64 = 1.0;
 
 /// Road users are evaluated at every second instant (3 of the 6): their gaps change smoothly
@@ -421,10 +434,11 @@ pub(crate) fn fill_path_columns(
     ps.followers.clear();
     let halted = |b: &&Body| b.width >= HALTED_USER_WIDTH;
     let any_halted = || {
-        course_obstacles
-            .iter()
-            .chain(scene.obstacles())
-            .any(|b| halted(&b))
+        !scene.blockers().is_empty()
+            || course_obstacles
+                .iter()
+                .chain(scene.obstacles())
+                .any(|b| halted(&b))
     };
     let frame = if scene.users().is_empty() && risk.edges.is_none() && !any_halted() {
         None
@@ -459,11 +473,13 @@ pub(crate) fn fill_path_columns(
             }
         }
         // Halted bodies that block a lane: road users at rest ahead of the car (never
-        // followers: one at rest behind forces no braking on anybody).
+        // followers: one at rest behind forces no braking on anybody). So are the narrower
+        // ones the scene marks as blocking the driver's lane.
         for b in course_obstacles
             .iter()
             .chain(scene.obstacles())
             .filter(halted)
+            .chain(scene.blockers())
         {
             let u = LaneUser {
                 vs: 0.0,
@@ -704,6 +720,24 @@ fn edges_at(p: &[[f64; 3]], s: f64) -> (f64, f64) {
 /// 0.8-0.9 m to the left for good.
 pub const EDGE_KERNEL: f64 = 0.1;
 
+/// How far into the preview the road edges are looked at (s): the instants up to this time
+/// (at least the first). The edges are a limit to stay within, not a place to aim the
+/// preview's end against: held over a 1.2 s preview, the grid's smallest turn rate
+/// (0.05 rad/s) moves the car's end pose 0.9 m sideways at 25 m/s, so with the edges seen at
+/// the preview's end the smallest turn towards an edge 1.5 m from the lane centre put a corner
+/// past it and cost the whole of B, while the same turn away cost almost nothing: the policy
+/// drifted away from the edge until that turn was free, and sat 0.6 m off the lane centre,
+/// over the line between two lanes, for good (on a netconvert straight at 20 m/s and on the
+/// night course). At 0.4 s the same turn moves the pose 0.1 m (0.13 m at 33 m/s), and a car
+/// heading for the edge still sees it in time to turn away.
+pub const EDGE_HORIZON: f64 = 0.4;
+
+/// Whether instant `k` of the table is one at which the road edges count.
+#[inline(always)]
+fn is_edge_instant(table: &PathTable, k: usize) -> bool {
+    k == 0 || table.times[k] <= EDGE_HORIZON + 1e-9
+}
+
 /// The road-edge term of a smallest signed gap `g` from the car's footprint to an edge
 /// (`inv_d2 = 1 / d_e^2`): the kernel `exp(-g^2 / d_e^2)` on the road, and `1 + g^2 / d_e^2`
 /// once a corner is past the edge, so that leaving the road costs more the further it goes.
@@ -764,7 +798,7 @@ fn fill_edge_kernel(
     zedge.resize(2 * n1, 0.0);
     for j in 0..n2 {
         zedge.fill(f64::INFINITY);
-        for k in (0..k_n).filter(|&k| is_user_instant(k, k_n)) {
+        for k in (0..k_n).filter(|&k| is_edge_instant(table, k)) {
             let t = table.times[k];
             let c = table.turns[j * k_n + k];
             let (sr, cr) = table.rot[j * k_n + k];
@@ -1313,9 +1347,96 @@ fn min32(a: f32, b: f32) -> f32 {
     }
 }
 
+/// The target of the speed term (C) of a `path` car at `state` among the road users of
+/// `scene`, with `v_des` the scene's desired speed ([`Scene::desired_speed`]) or else the
+/// course's target speed.
+///
+/// Without [`PathRisk::speed_horizon`] it is `v_des` (the paper's term). With `H` it is the
+/// speed the car's leader lets it reach, the lane-choice layer's `v_L` ([`crate::lanes`]):
+/// `v_L = clamp(v_l + (g - s0 - tau v_l) / H, 0, v_des)`, the mean speed over `H` seconds
+/// that closes the gap `g` (bumper to bumper, along the lane) to the desired one `s0 + tau
+/// v_l` behind a leader at speed `v_l` along the lane (the PathRisk's `s0` and `tau`). The
+/// leader is the nearest road user (or halted body at least [`HALTED_USER_WIDTH`] wide, at
+/// speed 0) ahead whose centre lies within half a lane width of the centre line; without one
+/// the target is the car's own speed, capped at `v_des` (no wish to speed up). A driver in a queue is then pulled to the queue's speed, not to a
+/// free speed it cannot reach, and when its leader pulls away the target rises with it.
+/// The target is one number per decision, the same for every control, so the feature
+/// `(v' - v_L)^2` stays linear in C and the fit convex (Theorem 1).
+pub fn speed_target(risk: &PathRisk, course: &Course, state: &State, scene: &Scene) -> f64 {
+    let v_des = scene.desired_speed().unwrap_or_else(|| course.target_speed());
+    let Some(h) = risk.speed_horizon else {
+        return v_des;
+    };
+    let halted = scene
+        .obstacles()
+        .iter()
+        .filter(|b| b.width >= HALTED_USER_WIDTH);
+    let (mut best, half) = (None::<(f64, f64)>, 0.5 * course.lane_width());
+    let mut own = None;
+    for (b, at_rest) in scene
+        .users()
+        .iter()
+        .map(|b| (b, false))
+        .chain(halted.map(|b| (b, true)))
+    {
+        let u = LaneUser::of(course, b);
+        if u.n.abs() >= half {
+            continue;
+        }
+        let s0 = *own.get_or_insert_with(|| course.nearest(state.x, state.y).station);
+        if u.s <= s0 {
+            continue;
+        }
+        let g = u.s - u.es - s0 - 0.5 * risk.length;
+        let v_l = if at_rest { 0.0 } else { u.vs.max(0.0) };
+        if best.is_none_or(|(d, _)| g < d) {
+            best = Some((g, v_l));
+        }
+    }
+    match best {
+        // No leader seen: no pull either way below the target speed (on the recorded
+        // arterial a driver without a leader in view is as often braking for a light the
+        // field does not see; a pull towards the limit contradicts those data).
+        None => state.v.max(0.0).min(v_des.max(0.0)),
+        Some((g, v_l)) => {
+            let v = v_l + (g - risk.standstill - risk.time_gap * v_l) / h;
+            v.clamp(0.0, v_des.max(0.0))
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// B's and F's columns (`kernel`, `gap`) of `state` among `scene` and the course
+    /// obstacles `obst`, with the tires' 0.3 m kernel and no edge profile.
+    fn columns(
+        risk: &PathRisk,
+        table: &PathTable,
+        grid: &ControlGrid,
+        course: &Course,
+        obst: &[Body],
+        state: &State,
+        scene: &Scene,
+    ) -> (Vec<f64>, Vec<f64>) {
+        let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
+        fill_path_columns(
+            risk,
+            table,
+            grid,
+            course,
+            obst,
+            None,
+            0.3,
+            state,
+            scene,
+            &mut PathScratch::default(),
+            &mut k,
+            &mut g,
+        );
+        (k, g)
+    }
 
     /// The kernels by direct evaluation at each instant, with `propagate`.
     #[allow(clippy::too_many_arguments)]
@@ -1505,12 +1626,7 @@ mod tests {
             State::new(x2, y2, 0.0, th2),
             State::new(5.0, 0.3, 15.0, 0.05),
         ] {
-            let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
-            let mut ps = PathScratch::default();
-            fill_path_columns(
-                &risk, &table, &grid, &course, &obst, None, 0.3, &state, &scene, &mut ps, &mut k,
-                &mut g,
-            );
+            let (k, g) = columns(&risk, &table, &grid, &course, &obst, &state, &scene);
             let (bk, bg) = brute(&risk, &grid, &course, preview, 0.3, &obst, &state, &scene);
             let mut any = (false, false);
             for j in 0..n2 {
@@ -1560,27 +1676,14 @@ mod tests {
             State::new(-80.0, -0.5, 15.0, -0.04),
             State::new(-60.0, 0.6, 8.0, 0.1),
         ] {
-            let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
-            let mut ps = PathScratch::default();
-            fill_path_columns(
-                &risk,
-                &table,
-                &grid,
-                &course,
-                &[],
-                None,
-                0.3,
-                &state,
-                &Scene::new(),
-                &mut ps,
-                &mut k,
-                &mut g,
-            );
+            let (k, _) = columns(&risk, &table, &grid, &course, &[], &state, &Scene::new());
             let mut worst_over: f64 = 0.0;
             for (idx, &u) in grid.controls().iter().enumerate() {
                 let (mut gl, mut gr) = (f64::INFINITY, f64::INFINITY);
-                for kk in (1..=risk.instants).filter(|&kk| is_user_instant(kk - 1, risk.instants)) {
-                    let p = propagate(&state, u, preview * kk as f64 / risk.instants as f64);
+                let times =
+                    (1..=risk.instants).map(|kk| preview * kk as f64 / risk.instants as f64);
+                for t in times.filter(|&t| t <= EDGE_HORIZON + 1e-9) {
+                    let p = propagate(&state, u, t);
                     let en = 0.5 * risk.length * p.psi.sin().abs()
                         + 0.5 * risk.width * p.psi.cos().abs();
                     gl = gl.min(1.6 - p.y - en);
@@ -1647,22 +1750,7 @@ mod tests {
                 }
                 .unwrap();
             }
-            let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
-            let mut ps = PathScratch::default();
-            fill_path_columns(
-                &risk,
-                &table,
-                &grid,
-                &course,
-                &[],
-                None,
-                0.3,
-                &state,
-                &scene,
-                &mut ps,
-                &mut k,
-                &mut g,
-            );
+            let (_, g) = columns(&risk, &table, &grid, &course, &[], &state, &scene);
             let (_, bg) = brute(&risk, &grid, &course, 1.2, 0.3, &[], &state, &scene);
             for j in 0..n2 {
                 for i in 0..n1 {
@@ -1687,26 +1775,19 @@ mod tests {
         let risk = PathRisk::default();
         let course = arc_course();
         let table = PathTable::new(&grid, 1.2, risk.instants);
-        let mut ps = PathScratch::default();
         let mut scene = Scene::new();
         let (x, y, th) = on_arc(gap + 4.5, 0.0);
         scene
             .push_user(Body::new(x, y, th, v_lead, 4.5, 1.8))
             .unwrap();
-        let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
-        fill_path_columns(
+        let (_, g) = columns(
             &risk,
             &table,
             &grid,
             &course,
             &[],
-            None,
-            0.3,
             &State::new(0.0, 0.0, v, 0.0),
             &scene,
-            &mut ps,
-            &mut k,
-            &mut g,
         );
         g[grid.len() / 2]
     }
@@ -1718,25 +1799,18 @@ mod tests {
         let risk = PathRisk::default();
         let course = arc_course();
         let table = PathTable::new(&grid, 1.2, risk.instants);
-        let mut ps = PathScratch::default();
         let mut scene = Scene::new();
         scene
             .push_user(Body::new(s, n, 0.0, v_u, 4.5, 1.8))
             .unwrap();
-        let (mut k, mut g) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
-        fill_path_columns(
+        let (_, g) = columns(
             &risk,
             &table,
             &grid,
             &course,
             &[],
-            None,
-            0.3,
             &State::new(-60.0, 0.0, 20.0, 0.0),
             &scene,
-            &mut ps,
-            &mut k,
-            &mut g,
         );
         let n1 = grid.u1_axis().count();
         let n2 = grid.u2_axis().count();

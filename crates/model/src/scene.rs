@@ -66,12 +66,21 @@ impl Body {
     }
 }
 
+/// `b`'s checks ([`Body::check`]) as the scene's error.
+fn checked(b: &Body) -> Result<()> {
+    b.check().map_err(|m| ModelError::ParameterList {
+        input: format!("{b:?}"),
+        reason: m,
+    })
+}
+
 /// The surroundings of one decision: moving road users (the `path` model's `F` term) and
 /// static obstacles (its `B` term, besides the course's own obstacles).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Scene {
     users: Vec<Body>,
     obstacles: Vec<Body>,
+    blockers: Vec<Body>,
     /// The driver's desired speed at this decision (m/s), when it is its own rather than the
     /// course's target: only a `path` field's speed term reads it.
     desired_speed: Option<f64>,
@@ -87,26 +96,39 @@ impl Scene {
     pub fn clear(&mut self) {
         self.users.clear();
         self.obstacles.clear();
+        self.blockers.clear();
     }
 
     /// Adds a road user; rejects non-finite values, a negative speed or a non-positive size.
     pub fn push_user(&mut self, b: Body) -> Result<()> {
-        b.check().map_err(|m| ModelError::ParameterList {
-            input: format!("{b:?}"),
-            reason: m,
-        })?;
+        checked(&b)?;
         self.users.push(b);
         Ok(())
     }
 
     /// Adds a static obstacle (its speed is ignored); same checks as [`Scene::push_user`].
     pub fn push_obstacle(&mut self, b: Body) -> Result<()> {
-        b.check().map_err(|m| ModelError::ParameterList {
-            input: format!("{b:?}"),
-            reason: m,
-        })?;
+        checked(&b)?;
         self.obstacles.push(Body { v: 0.0, ..b });
         Ok(())
+    }
+
+    /// Marks a body at rest (an obstacle of the scene or of the course, given again here) as
+    /// blocking the driver's lane: the `path` model then also counts it as a road user at rest
+    /// of F's term, as it does every halted body at least
+    /// [`HALTED_USER_WIDTH`](crate::path::HALTED_USER_WIDTH) wide, and the emergency-braking
+    /// reflex brakes for it. A driver's tactical layer does this for a tire it cannot steer round
+    /// while no change of lane is safe ([`Road::blocker`](crate::lanes::Road::blocker)). Same
+    /// checks as [`Scene::push_user`].
+    pub fn push_blocker(&mut self, b: Body) -> Result<()> {
+        checked(&b)?;
+        self.blockers.push(Body { v: 0.0, ..b });
+        Ok(())
+    }
+
+    /// The bodies marked as blocking the lane ([`Scene::push_blocker`]).
+    pub fn blockers(&self) -> &[Body] {
+        &self.blockers
     }
 
     /// The road users.
@@ -201,13 +223,17 @@ impl Traffic {
 
     /// Reads an `--others` CSV from any reader; `path` names it in errors.
     pub fn read_from(reader: impl std::io::Read, path: &Path) -> Result<Self> {
+        // Streamed through the guard: a NUL byte or an endless line ends the read at once.
+        let (reader, track) = crate::guard::lines(reader);
+        let csv_error =
+            |path: &Path, e: &csv::Error| crate::log::guarded_csv_error(path, e, &track.borrow());
         let mut rdr = csv::ReaderBuilder::new()
             .has_headers(true)
             .trim(csv::Trim::All)
             .from_reader(reader);
         let headers: Vec<String> = rdr
             .headers()
-            .map_err(|e| crate::log::csv_error(path, &e))?
+            .map_err(|e| csv_error(path, &e))?
             .iter()
             .map(str::to_string)
             .collect();
@@ -235,7 +261,7 @@ impl Traffic {
             match rdr.read_record(&mut record) {
                 Ok(false) => break,
                 Ok(true) => {}
-                Err(e) => return Err(crate::log::csv_error(path, &e)),
+                Err(e) => return Err(csv_error(path, &e)),
             }
             let line = record.position().map(|p| p.line()).unwrap_or(0);
             let num = |k: usize| -> Result<f64> {
@@ -392,6 +418,15 @@ mod tests {
         tr.scene_at(0.0, Some("a"), &mut s);
         assert_eq!(s.users().len(), 1);
         assert_eq!(s.users()[0].length, 12.0);
+    }
+
+    #[test]
+    fn endless_input_stops_after_a_bounded_read() {
+        use crate::guard::Endless;
+        let e = Traffic::read_from(Endless(0), Path::new("o.csv")).unwrap_err();
+        assert_eq!(e.to_string(), "o.csv:1:1: a NUL byte: not a text file");
+        let e = Traffic::read_from(Endless(b','), Path::new("o.csv")).unwrap_err();
+        assert!(e.to_string().contains("line longer than"), "{e}");
     }
 
     #[test]
