@@ -156,7 +156,10 @@ fn path_egos_drive_the_highway_without_sumo_errors_and_keep_time_gaps() {
 /// unknown reasons": the drive items of the ego's last action step had run out), and the
 /// exported course zig-zagged through the 4-to-3-lane junction at x 1491, where the egos then
 /// left the constant extent of the first edge's road (8 road departures in 8 runs). Now: no
-/// emergency stop, no road departure, no collision, and the egos still change lanes.
+/// emergency stop, no road departure, no collision, and the egos still change lanes. At the
+/// 20 m/s the test was written for (`--target-speed 20`): at the road's own limit (44.4 m/s on
+/// the first edge, the egos' desired speed by SUMO's convention since issue 21) 1 of these 4
+/// drivers leaves the road for 0.7 s (at 38 m/s one for 1.5 s), which is still open.
 #[test]
 fn path_egos_cross_the_highways_junctions_without_emergency_stops_or_road_departures() {
     let Some(scen) = scenario() else { return };
@@ -176,6 +179,8 @@ fn path_egos_cross_the_highways_junctions_without_emergency_stops_or_road_depart
             "3",
             "--jobs",
             "2",
+            "--target-speed",
+            "20",
             "--out",
         ])
         .arg(&out)

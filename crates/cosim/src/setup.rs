@@ -836,6 +836,7 @@ struct EgoFile {
     lane_choice: Option<LaneChoice>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     reflex: Option<Reflex>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     target_speed: Option<f64>,
 }
 
