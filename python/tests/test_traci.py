@@ -56,11 +56,15 @@ def test_user_script_on_the_night_course_with_sumo_traffic(tmp_path):
 @pytest.mark.parametrize("tactics", ["on", "off"])
 def test_same_seed_same_poses_as_riskfield_sumo_run(tmp_path, tactics):
     """One ego through our own TraCI loop and through `riskfield sumo run`: identical FCD, with
-    lane choice and emergency braking (both on: the defaults of both) and without (both off)."""
+    lane choice and emergency braking (both on: the defaults of both) and without (both off).
+    The command line's ego aims at the course's 20 m/s as the attached one does (without
+    `--target-speed` it would aim at the lane's limit times its speed factor, which an attached
+    driver does not read)."""
     seed, weights = 3, PATH_WEIGHTS
     cli = tmp_path / "cli"
     run_cli("sumo", "run", "--scenario", TRAFFIC, "--params", ",".join(map(str, weights)), "--seed", seed,
-            "--lane-choice", tactics, "--emergency-braking", tactics, "--max-time", 40, "--out", cli)
+            "--lane-choice", tactics, "--emergency-braking", tactics, "--max-time", 40, "--target-speed", 20,
+            "--out", cli)
     ours = tmp_path / "ours"
     ours.mkdir()
     traci.start(sumo_run_args(CFG, seed, ours, ["d00000"]), label=f"same-seed-{tactics}")
