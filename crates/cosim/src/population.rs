@@ -229,12 +229,15 @@ pub fn paper_distribution() -> [WeightDistribution; 5] {
     ]
 }
 
-/// Median and 95 % quantile of the `human` distribution's B (see `riskfield calibrate`).
-pub const HUMAN_B: (f64, f64) = (35.0, 140.0);
+/// Median and 95 % quantile of the `human` distribution's B (see `riskfield calibrate`: with a
+/// median of 50, 10.0 % of whole-course trials on the night course touch a tire, the paper's
+/// humans 2 of 19; 35 gave 17.5 % once E was a quarter of Table 1's).
+pub const HUMAN_B: (f64, f64) = (50.0, 200.0);
 
 /// Median and 95 % quantile of the `human` distribution's F per unit of D (`phi`, see
-/// [`human_f`] and `riskfield calibrate`).
-pub const HUMAN_F: (f64, f64) = (0.6, 1.8);
+/// [`human_f`] and `riskfield calibrate`: a median of 10 follows a 10 m/s leader at a median
+/// time gap of 1.53 s, human-like; 0.6 tailgated at 0.42 s once C's floor was 0.2).
+pub const HUMAN_F: (f64, f64) = (10.0, 30.0);
 
 /// D below this counts as this when F is scaled by D.
 pub const HUMAN_D_FLOOR: f64 = 0.5;
@@ -423,7 +426,7 @@ pub const MAX_DRIVER_ID: usize = 128;
 /// The value a weight left `null` by a fit (not identified by its data) is driven at: the
 /// median driver's. For a model of A..E (`paper`) the paper's Table 1 medians (A 0.544,
 /// B 16.349, C 0, D 1.416, E 40.782); for A..F (`path`) the `human` population's median driver
-/// (A 0.544, B 35, C 0.2, D 1.416, E 40.782 x [`HUMAN_E_SCALE`], F = 0.6 max(D, 0.5) with
+/// (A 0.544, B 50, C 0.2, D 1.416, E 40.782 x [`HUMAN_E_SCALE`], F = 10 max(D, 0.5) with
 /// the row's own D when it has one).
 pub fn unidentified_weight(k: usize, n_weights: usize, d: f64) -> f64 {
     let paper = [0.544, 16.349, 0.0, 1.416, 40.782];
@@ -809,8 +812,8 @@ mod tests {
         // A..F (a path fit, as CommonRoad/NGSIM `--all` writes them): the human median's B, F from D.
         std::fs::write(&j, r#"{"vehicles": [{"A": 1, "B": null, "C": 0, "D": 2, "E": 1, "F": null}, {"A": 1, "B": null, "C": 0, "D": 1, "E": 1, "F": 0.3}]}"#).unwrap();
         let r = read_param_rows(&j).unwrap();
-        assert_eq!(r[0].1, [1.0, 35.0, 0.0, 2.0, 1.0, 1.2]);
-        assert_eq!(r[1].1, [1.0, 35.0, 0.0, 1.0, 1.0, 0.3]);
+        assert_eq!(r[0].1, [1.0, 50.0, 0.0, 2.0, 1.0, 20.0]);
+        assert_eq!(r[1].1, [1.0, 50.0, 0.0, 1.0, 1.0, 0.3]);
         // A weight that is missing altogether (not null) is still an error.
         std::fs::write(&j, r#"{"A": 1, "C": 0, "D": 1, "E": 1}"#).unwrap();
         assert!(read_param_rows(&j)

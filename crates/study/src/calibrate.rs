@@ -52,7 +52,7 @@ impl Default for CalibrateOptions {
     fn default() -> Self {
         Self {
             b_medians: vec![10.0, 20.0, 35.0, 50.0, 75.0, 100.0, 150.0, 250.0],
-            f_medians: vec![0.5, 0.6, 0.7, 0.8, 1.0, 1.5, 2.0, 3.5],
+            f_medians: vec![0.6, 2.0, 5.0, 8.0, 10.0, 12.0, 15.0, 20.0],
             drivers: 80,
             follow_secs: 150.0,
             settle: 60.0,

@@ -22,7 +22,7 @@ pub struct Args {
     #[arg(long, value_delimiter = ',', default_value = "10,20,35,50,75,100,150,250", value_parser = weight)]
     b: Vec<f64>,
     /// Candidate medians of phi (F = phi max(D, 0.5)).
-    #[arg(long, value_delimiter = ',', default_value = "0.5,0.6,0.7,0.8,1,1.5,2,3.5", value_parser = weight)]
+    #[arg(long, value_delimiter = ',', default_value = "0.6,2,5,8,10,12,15,20", value_parser = weight)]
     f: Vec<f64>,
     /// Seed.
     #[arg(long, default_value_t = 2026)]
