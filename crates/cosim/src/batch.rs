@@ -368,7 +368,7 @@ pub fn run_job(sim: &mut dyn TrafficSim, out: &Path, job: &Job) -> Result<RunTim
             let xml = model.vtype_xml_with(
                 job.ego.body.length,
                 job.ego.body.width,
-                course.target_speed(),
+                job.ego.model.target_speed,
                 *tau,
                 *keep_lane,
             );

@@ -203,11 +203,25 @@ fn desired_speed(
     limit: Option<f64>,
     factor: Option<f64>,
 ) -> f64 {
-    if let Some(v) = ego.model.target_speed {
-        return v;
-    }
-    if ego.model.risk != RiskKind::Path {
+    if ego.model.target_speed.is_none() && ego.model.risk != RiskKind::Path {
         return course_target;
+    }
+    sumo_desired_speed(ego.model.target_speed, course_target, r, limit, factor)
+}
+
+/// SUMO's convention for a vehicle that SUMO reports as `r`: `fixed` when given, else its
+/// lane's speed limit (`r`'s, else the last normal lane's `limit`) times the speed factor
+/// (`factor`, else SUMO's for the vehicle, else 1), capped by its vType's `maxSpeed`; the
+/// course's target where SUMO gives no limit. Built-in drivers are measured against it too.
+fn sumo_desired_speed(
+    fixed: Option<f64>,
+    course_target: f64,
+    r: &Reported,
+    limit: Option<f64>,
+    factor: Option<f64>,
+) -> f64 {
+    if let Some(v) = fixed {
+        return v;
     }
     let Some(limit) = r.lane_speed_limit.or(limit) else {
         return course_target;
@@ -1162,9 +1176,10 @@ impl BuiltinModel {
         format!("rf_{}", self.name())
     }
 
-    /// An additional file defining this driver's vType with the ego's dimensions, aiming at
-    /// `max_speed` (the course's target speed).
-    pub fn vtype_xml(self, length: f64, width: f64, max_speed: f64) -> String {
+    /// An additional file defining this driver's vType with the ego's dimensions, with
+    /// `max_speed` as its `maxSpeed` (a fixed target speed), else SUMO's default: it then
+    /// drives at the lane's limit (speed factor 1), SUMO's convention, as `path` egos aim.
+    pub fn vtype_xml(self, length: f64, width: f64, max_speed: Option<f64>) -> String {
         self.vtype_xml_with(length, width, max_speed, None, false)
     }
 
@@ -1175,11 +1190,14 @@ impl BuiltinModel {
         self,
         length: f64,
         width: f64,
-        max_speed: f64,
+        max_speed: Option<f64>,
         tau: Option<f64>,
         keep_lane: bool,
     ) -> String {
         let mut extra = String::new();
+        if let Some(v) = max_speed {
+            extra.push_str(&format!(" maxSpeed=\"{v}\""));
+        }
         if let Some(t) = tau {
             extra.push_str(&format!(" tau=\"{t}\""));
         }
@@ -1198,7 +1216,7 @@ impl BuiltinModel {
             }
         };
         format!(
-            "<additional>\n    <vType id=\"{}\" length=\"{length}\" width=\"{width}\" minGap=\"2.5\" maxSpeed=\"{max_speed}\" speedFactor=\"1\" speedDev=\"0\" {model}{extra}/>\n</additional>\n",
+            "<additional>\n    <vType id=\"{}\" length=\"{length}\" width=\"{width}\" minGap=\"2.5\" speedFactor=\"1\" speedDev=\"0\" {model}{extra}/>\n</additional>\n",
             self.vtype_id()
         )
     }
@@ -1259,6 +1277,8 @@ pub fn run_builtin(
     // Finished, and left to SUMO until they arrive.
     let mut arriving = vec![false; n];
     let mut last_station = vec![0.0f64; n];
+    // The speed limit of the last normal lane each was on (m/s).
+    let mut limits: Vec<Option<f64>> = vec![None; n];
     let mut reported = Vec::new();
     let mut events = Vec::new();
     let mut near = Vec::new();
@@ -1297,6 +1317,11 @@ pub fn run_builtin(
                     timing.vehicle_steps += 1;
                     let psi = angle_to_heading(r.angle);
                     let (cx, cy) = front_to_centre(r.x, r.y, psi, length);
+                    limits[i] = r.lane_speed_limit.or(limits[i]);
+                    let target = ego.model.target_speed;
+                    let v_des =
+                        sumo_desired_speed(target, course.target_speed(), &r, limits[i], None);
+                    trackers[i].set_target_speed(v_des);
                     last_station[i] =
                         trackers[i].observe(course, t, cx, cy, psi, r.speed, r.on_road);
                     let s = State::new(cx, cy, r.speed, psi);

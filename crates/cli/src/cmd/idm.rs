@@ -246,11 +246,15 @@ pub fn conditions(a: &Args) -> Result<Vec<Condition>> {
             let name = tag(tau, seed);
             // 1. The IDM car, recorded with every vehicle around it.
             let dir = a.out.join(format!("idm-{name}"));
+            // The IDM car and the fitted drivers aim at the course's target speed (the fit's
+            // speed term aims at it), not at the lane's limit as SUMO's drivers would.
+            let target = riskfield_scenario::export::DEFAULT_TARGET_SPEED.to_string();
             let b = trials::batch_args(&[
                 ("--scenario", scenario.clone()),
                 ("--seed", seed.to_string()),
                 ("--depart", a.depart.to_string()),
                 ("--max-time", a.max_time.to_string()),
+                ("--target-speed", target.clone()),
                 ("--out", dir.display().to_string()),
             ])?;
             let b = super::sumo::BatchArgs {
@@ -324,6 +328,7 @@ pub fn conditions(a: &Args) -> Result<Vec<Condition>> {
                 ("--time-gap", fit.time_gap.to_string()),
                 // Car following against car following: the IDM car kept its lane.
                 ("--lane-choice", "off".into()),
+                ("--target-speed", target.clone()),
                 ("--out", dir.display().to_string()),
             ])?;
             let p = prepare(&b)?;
