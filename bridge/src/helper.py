@@ -285,6 +285,13 @@ def drive_from_outside(vid, vtype=None):
     # these persist, so they are issued once here, not per step.
     ls.vehicle.setSpeedMode(vid, 0)
     ls.vehicle.setLaneChangeMode(vid, 0)
+    # SUMO 1.15's sublane model still plans its strategic manoeuvres for a vehicle whose lane
+    # changing is off, and for a slow ego angled across a lane line behind a stopped vehicle
+    # that plan aborts SUMO (an assertion, a NaN in MSCFModel::maximumSafeFollowSpeed called
+    # from MSLCM_SL2015::commitFollowSpeed). The plan is never carried out, so it is switched
+    # off for the vehicle (the test `a_slow_ego_pulling_out_round_a_tire...` in
+    # crates/cli/tests/lane_choice.rs reproduces the abort without this).
+    ls.vehicle.setParameter(vid, "laneChangeModel.lcStrategic", "-1")
     ls.vehicle.setColor(vid, EGO_COLOR)
     ego_types[vid] = vtype
     if vtype not in external_types:

@@ -202,6 +202,15 @@ class Attached(_StepListener):
         # these persist, so they are issued once here, not per step.
         v.setSpeedMode(vehicle_id, 0)
         v.setLaneChangeMode(vehicle_id, 0)
+        # SUMO 1.15's sublane model still plans strategic manoeuvres with lane changing off,
+        # and for a slow car angled across a lane line behind a stopped vehicle (a pull-out)
+        # that plan aborts SUMO (a NaN assertion in MSCFModel::maximumSafeFollowSpeed); the
+        # plan is never carried out, so it is off while attached, and given back on detach.
+        try:
+            e.saved["lc_strategic"] = v.getParameter(vehicle_id, "laneChangeModel.lcStrategic")
+            v.setParameter(vehicle_id, "laneChangeModel.lcStrategic", "-1")
+        except self._errors:
+            e.saved["lc_strategic"] = ""  # a lane-change model without the parameter
         v.setColor(vehicle_id, EGO_COLOR)
         self._egos.append(e)
         self._live[vehicle_id] = e
@@ -229,6 +238,8 @@ class Attached(_StepListener):
             v.setSpeed(vehicle_id, -1)
             v.setSpeedMode(vehicle_id, e.saved["speed_mode"])
             v.setLaneChangeMode(vehicle_id, e.saved["lane_change_mode"])
+            if e.saved["lc_strategic"] != "":
+                v.setParameter(vehicle_id, "laneChangeModel.lcStrategic", e.saved["lc_strategic"])
             v.setColor(vehicle_id, e.saved["color"])
             if "action_step" in e.saved:
                 v.setActionStepLength(vehicle_id, e.saved["action_step"], True)

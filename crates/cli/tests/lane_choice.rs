@@ -1,8 +1,9 @@
 //! Lane choice of `path` egos against the real SUMO, on a two-lane straight built with
 //! netconvert: overtaking a slow car and returning right (and the same driver keeping its
-//! lane with `--lane-choice off`); waiting behind a tire beside a dense flow of faster cars
-//! without cutting in front of one or running into the tire (no contact, no emergency stop of
-//! SUMO's drivers) and without leaving the road.
+//! lane with `--lane-choice off`); waiting behind a tire or a parked car beside a dense flow
+//! of faster cars without cutting in front of one or running into it (no contact, no
+//! emergency stop of SUMO's drivers), then pulling out round it in the first gap, and without
+//! leaving the road.
 
 mod common;
 
@@ -254,8 +255,19 @@ fn a_slow_ego_makes_its_follower_brake_and_is_hit_from_behind_by_one_that_cannot
     assert_eq!(row["collisions_caused"], "0", "{row:?}");
 }
 
+/// SUMO's emergency stops in a run (its statistic output): a driver of SUMO's that had to
+/// brake harder than its `decel` allows.
+fn emergency_stops(run: &Path) -> u32 {
+    let stat = std::fs::read_to_string(run.join("statistic.xml")).unwrap();
+    stat.split("emergencyStops=\"")
+        .nth(1)
+        .and_then(|r| r.split('"').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0)
+}
+
 #[test]
-fn an_ego_waits_behind_a_tire_beside_a_dense_flow_of_faster_cars_without_cutting_in() {
+fn an_ego_waits_behind_a_tire_beside_a_dense_flow_and_pulls_out_round_it_in_the_first_gap() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     // A tire in the right lane 300 m on; a dense flow of 25 m/s cars in the left lane (one
@@ -285,32 +297,80 @@ fn an_ego_waits_behind_a_tire_beside_a_dense_flow_of_faster_cars_without_cutting
         "no contact with the tire or a car: {:?}",
         collisions(&run_dir)
     );
+    assert_eq!(row["geometric_collisions"], "0", "{row:?}");
     // It never merged into the dense flow, and it waited behind the tire for it: stopped
     // (below 0.5 m/s) with its front at least 3 m short of the tire (room to pull out)
     // while the flow passed. FCD gives the front bumper; the tire's rear is at 319.7 m.
-    if let Some(first_left) = me.iter().find(|p| p.2 == "ab_1").map(|p| p.0) {
-        assert!(
-            first_left > 55.0,
-            "no merge into the dense flow (first in the left lane at {first_left} s)"
-        );
-    }
+    let first_left = me.iter().find(|p| p.2 == "ab_1").map(|p| p.0);
+    assert!(
+        first_left.is_some_and(|t| t > 55.0),
+        "no merge into the dense flow (first in the left lane at {first_left:?} s)"
+    );
     let waiting: Vec<_> = me.iter().filter(|p| p.0 > 25.0 && p.0 < 55.0).collect();
     assert!(
         !waiting.is_empty() && waiting.iter().all(|p| p.3 < 0.5 && p.1 < 319.7 - 3.0),
         "waits 3 m or more short of the tire: {:?}",
         waiting.first()
     );
+    // The last dense car passes the tire at about 71 s; the first gap behind it opens at
+    // once (the next car is 300 m back). The driver pulls out from its stop into that gap and
+    // is past the tire within 15 s of it, then back in the right lane, and finishes.
+    let past = me.iter().find(|p| p.1 > 330.0).map(|p| p.0);
+    assert!(
+        past.is_some_and(|t| t < 86.0),
+        "past the tire by 86 s (at {past:?} s)"
+    );
+    assert!(
+        row["pull_outs"].parse::<u32>().unwrap() >= 1,
+        "it pulled out from its stop: {row:?}"
+    );
+    assert_eq!(row["finished"], "true", "{row:?}");
+    assert!(
+        me.iter().filter(|p| p.1 > 450.0).all(|p| p.2 == "ab_0"),
+        "back in the right lane once past"
+    );
     assert_eq!(row["road_departures"], "0", "it stays on the road: {row:?}");
-    // SUMO's own drivers never had to brake hard for it (their emergency stops are counted
-    // in the statistic output).
-    let stat = std::fs::read_to_string(run_dir.join("statistic.xml")).unwrap();
-    let emergency: u32 = stat
-        .split("emergencyStops=\"")
-        .nth(1)
-        .and_then(|r| r.split('"').next())
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(0);
-    assert_eq!(emergency, 0, "{stat}");
+    // SUMO's own drivers never had to brake hard for it, neither while it waited nor while it
+    // pulled out in front of the next car (their emergency stops are counted in the statistic
+    // output).
+    assert_eq!(emergency_stops(&run_dir), 0);
+}
+
+#[test]
+fn an_ego_pulls_out_round_a_parked_car_once_the_flow_beside_it_thins() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    // A car halted by a stop in the right lane 400 m on; a dense flow in the left lane for
+    // 60 s, then one car every 12 s.
+    two_lane_road(
+        d,
+        r#"    <vType id="car" length="4.5" width="1.8"/>
+    <vehicle id="parked" type="car" route="ego" depart="0" departLane="0" departPos="400" departSpeed="0"><stop lane="ab_0" endPos="400" duration="100000"/></vehicle>
+    <flow id="dense" type="fast" route="ego" begin="0" end="60" period="2" departLane="1" departSpeed="25"/>
+    <flow id="sparse" type="fast" route="ego" begin="60" end="300" period="12" departLane="1" departSpeed="25"/>"#,
+        300.0,
+    );
+    let (row, run_dir) = run(d, &["--max-time", "250"]);
+    assert!(
+        collisions(&run_dir).is_empty(),
+        "no contact (SUMO's rectangles): {:?}",
+        collisions(&run_dir)
+    );
+    let me = track(&run_dir, "d00000");
+    let first_left = me.iter().find(|p| p.2 == "ab_1").map(|p| p.0);
+    assert!(
+        first_left.is_some_and(|t| t > 55.0),
+        "no merge into the dense flow (first in the left lane at {first_left:?} s)"
+    );
+    let past = me.iter().find(|p| p.1 > 410.0).map(|p| p.0);
+    assert!(
+        past.is_some_and(|t| t < 100.0),
+        "past the parked car by 100 s (at {past:?} s)"
+    );
+    assert!(row["pull_outs"].parse::<u32>().unwrap() >= 1, "{row:?}");
+    assert_eq!(row["finished"], "true", "{row:?}");
+    assert_eq!(row["road_departures"], "0", "{row:?}");
+    assert_eq!(emergency_stops(&run_dir), 0);
 }
 
 #[test]

@@ -748,7 +748,7 @@ pub fn collect_results(out: &Path, plan: &[Job]) -> Result<Vec<DriverResult>, Co
 /// `min_ttc`, `ttc_below_1_5s` and `max_drac` (SUMO's SSM device) are empty for a run without
 /// the device (`--ssm`); with it, a driver in no conflict has `ttc_below_1_5s` 0 and the other
 /// two empty.
-pub const SUMMARY_COLUMNS: [&str; 62] = [
+pub const SUMMARY_COLUMNS: [&str; 63] = [
     "id",
     "model",
     "obstacle_term",
@@ -806,6 +806,7 @@ pub const SUMMARY_COLUMNS: [&str; 62] = [
     "collisions_caused",
     "collisions_suffered",
     "emergency_brakes",
+    "pull_outs",
     "max_position_error",
     "max_heading_error",
     "run_collision_records",
@@ -911,6 +912,9 @@ pub struct Aggregate {
     /// Sum of the emergency-braking reflex's interventions.
     #[serde(default)]
     pub emergency_brakes: u64,
+    /// Sum of the pull-outs round a body at rest ([`riskfield_model::Reaction::PullOut`]).
+    #[serde(default)]
+    pub pull_outs: u64,
     /// Hardest braking forced on a follower by any driver (m/s²); `None` when no driver ever
     /// had a follower.
     #[serde(default)]
@@ -1020,6 +1024,7 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
         collisions_caused: ok.iter().map(|m| m.collisions_caused as u64).sum(),
         collisions_suffered: ok.iter().map(|m| m.collisions_suffered as u64).sum(),
         emergency_brakes: ok.iter().map(|m| m.emergency_brakes as u64).sum(),
+        pull_outs: ok.iter().map(|m| m.pull_outs as u64).sum(),
         max_follower_decel: decels.last().copied(),
         median_max_follower_decel: median_sorted(&decels),
         median_sdlp: median_sorted(&sdlps),
@@ -1201,6 +1206,7 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
                     m.collisions_caused.to_string(),
                     m.collisions_suffered.to_string(),
                     m.emergency_brakes.to_string(),
+                    m.pull_outs.to_string(),
                     f(m.max_position_error),
                     f(m.max_heading_error),
                     stats.collisions.to_string(),

@@ -57,7 +57,7 @@
 use crate::geometry::Footprint;
 use crate::road::RoadProfile;
 use crate::ssm::SsmMeasures;
-use riskfield_model::{Body, Course, Scene};
+use riskfield_model::{Body, Course, Reaction, Scene};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -140,6 +140,10 @@ pub struct DriverMetrics {
     /// ([`riskfield_model::reflex`]): each run of consecutive steps counts once.
     #[serde(default)]
     pub emergency_brakes: u32,
+    /// Times the reflex pulled the car out round a body at rest it was held behind
+    /// ([`riskfield_model::Reaction::PullOut`]): each run of consecutive steps counts once.
+    #[serde(default)]
+    pub pull_outs: u32,
     /// Median time gap to the leader (s), if the car ever followed one.
     #[serde(default)]
     pub median_time_gap: Option<f64>,
@@ -367,8 +371,9 @@ pub struct MetricsTracker {
     road_heading: Option<f64>,
     standstill_steps: u64,
     emergency_brakes: u32,
-    /// Whether the reflex braked in the previous step.
-    braking: bool,
+    pull_outs: u32,
+    /// What the reflex did in the previous step.
+    reaction: Option<Reaction>,
     /// Per vehicle handle: where it stood relative to the car (overtakes).
     passing: HashMap<usize, Passing>,
     overtakes: u32,
@@ -435,7 +440,8 @@ impl MetricsTracker {
             road_heading: None,
             standstill_steps: 0,
             emergency_brakes: 0,
-            braking: false,
+            pull_outs: 0,
+            reaction: None,
             passing: HashMap::new(),
             overtakes: 0,
             follower_decel: None,
@@ -452,13 +458,19 @@ impl MetricsTracker {
         self.target_lane = lane;
     }
 
-    /// Tells the tracker whether the emergency-braking reflex braked the car this step; a
-    /// step that starts a run of such steps counts one intervention.
-    pub fn set_emergency_braking(&mut self, braking: bool) {
-        if braking && !self.braking {
-            self.emergency_brakes += 1;
+    /// Tells the tracker what the emergency-braking reflex did to the car this step, if
+    /// anything; a step that starts a run of braking steps counts one intervention, and one
+    /// that starts a run of pulling-out steps one pull-out.
+    pub fn set_reaction(&mut self, reaction: Option<Reaction>) {
+        let kind = |r: Option<Reaction>| r.map(|r| std::mem::discriminant(&r));
+        if reaction.is_some() && kind(reaction) != kind(self.reaction) {
+            match reaction {
+                Some(Reaction::Brake(_)) => self.emergency_brakes += 1,
+                Some(Reaction::PullOut { .. }) => self.pull_outs += 1,
+                None => {}
+            }
         }
-        self.braking = braking;
+        self.reaction = reaction;
     }
 
     /// Tells the tracker whether the driver means to keep its lane from this step on (a
@@ -901,6 +913,7 @@ impl MetricsTracker {
             collisions_caused: self.collisions_caused,
             collisions_suffered: self.collisions_suffered,
             emergency_brakes: self.emergency_brakes,
+            pull_outs: self.pull_outs,
             median_time_gap: quantile_of(&self.time_gaps, 0.5),
             p05_time_gap: quantile_of(&self.time_gaps, 0.05),
             following_steps: self.time_gaps.len() as u64,

@@ -26,8 +26,8 @@ use crate::CosimError;
 use rayon::prelude::*;
 use riskfield_model::{
     propagate, Body, Control, ControlGrid, Course, CourseFile, LaneCar, LaneChoice, LaneOption,
-    LanePlace, LaneState, Reflex, RiskField, RiskKind, Road, Sampler, Scene, State, Weights,
-    Workspace,
+    LanePlace, LaneState, Reaction, Reflex, RiskField, RiskKind, Road, Sampler, Scene, State,
+    Weights, Workspace,
 };
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -413,9 +413,10 @@ fn decide<'w>(
 
 /// Decide, for one ego at `s` among `scene`: the control it drives, one draw of `sampler`
 /// from the policy of `field` with `weights`, and, with the emergency-braking `reflex`, that
-/// control braked harder when the reflex asks for more than the grid's strongest braking
-/// (the second value: whether it did). The co-simulation loop's decision, exposed for the
-/// Python package's attached drivers.
+/// control braked harder when the reflex asks for more than the grid's strongest braking,
+/// or a pull-out's control for a car held behind a body it can pass (the second value: what
+/// the reflex did, if anything). The co-simulation loop's decision, exposed for the Python
+/// package's attached drivers.
 #[allow(clippy::too_many_arguments)]
 pub fn ego_control(
     field: &RiskField,
@@ -426,17 +427,17 @@ pub fn ego_control(
     reflex: Option<&Reflex>,
     car: (f64, f64),
     ws: &mut Workspace,
-) -> (Control, bool) {
+) -> (Control, Option<Reaction>) {
     let j = sampler.sample(decide(field, weights, s, scene, ws));
     let u = field.grid().controls()[j];
     let Some(r) = reflex else {
-        return (u, false);
+        return (u, None);
     };
     // The grid's strongest braking: the reflex takes over only beyond it.
     let comfort = -field.grid().u1_axis().min();
     match r.apply(u, field.course(), s, car, scene, comfort) {
-        Some(b) => (b, true),
-        None => (u, false),
+        Some((c, what)) => (c, Some(what)),
+        None => (u, None),
     }
 }
 
@@ -959,7 +960,7 @@ impl<'s> Drive<'s> {
                         .and_then(|tc| tc.field_of(&e.lanes))
                         .unwrap_or(field);
                     // One workspace per thread, not per ego: it stays in cache.
-                    let (u, braked) = WORKSPACE.with_borrow_mut(|ws| {
+                    let (u, reaction) = WORKSPACE.with_borrow_mut(|ws| {
                         ego_control(
                             field,
                             &e.weights,
@@ -972,7 +973,7 @@ impl<'s> Drive<'s> {
                         )
                     });
                     if reflex.is_some() {
-                        e.tracker.set_emergency_braking(braked);
+                        e.tracker.set_reaction(reaction);
                     }
                     e.state = Some(propagate(&s, u, dt));
                 }

@@ -93,7 +93,7 @@ pub use log::{read_log, read_log_from, write_log, LogRow};
 pub use params::{RiskParams, PARAM_NAMES};
 pub use path::{PathRisk, PATH_FEATURES, PATH_FEATURE_NAMES};
 pub use policy::{Model, Policy, Weights, Workspace};
-pub use reflex::Reflex;
+pub use reflex::{Reaction, Reflex};
 pub use sampler::{simulate, simulate_among, Sampler};
 pub use scene::{Body, Scene, Track, Traffic};
 

@@ -272,7 +272,7 @@ mod tests {
                     let u = controls[sampler.sample(m.decide_in(&s, &scene, &mut ws))];
                     let u = reflex
                         .apply(u, &course, &s, (4.5, 1.8), &scene, 3.0)
-                        .unwrap_or(u);
+                        .map_or(u, |(c, _)| c);
                     s = propagate(&s, u, 0.1);
                     // Centre-to-centre: 4.5 m along, 1.8 m across (a slight over-estimate
                     // for a turned car).
