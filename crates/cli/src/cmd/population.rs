@@ -15,7 +15,8 @@
 //!   one plan, each once and finished, and writes the summary an unsharded run writes.
 
 use super::sumo::{
-    drivers_from, execute, plan, prepare, report_summary, sample_population, BatchArgs,
+    drivers_from, execute, plan_in_worlds, prepare, report_summary, sample_population, BatchArgs,
+    WORLD,
 };
 use anyhow::{bail, Context, Result};
 use clap::builder::TypedValueParser as _;
@@ -142,28 +143,11 @@ fn make_plan(s: &Spec) -> Result<(PathBuf, Vec<Job>)> {
         super::common::ObstacleTermArg::Footprint => ObstacleChoice::Footprint,
     };
     let mut b = s.batch.clone();
-    let per_run = b.egos_per_run.unwrap_or(WORLD as u64).max(1) as usize;
-    b.egos_per_run = Some(per_run as u64);
-    let mut jobs = plan(&b, &p, Driving::Riskfield, term, &drivers);
-    place_in_worlds(&mut jobs, per_run, b.seed);
-    Ok((p.out.clone(), jobs))
-}
-
-/// Drivers of one traffic world: driver `k` meets the traffic of SUMO seed
-/// `mix(seed, k / WORLD)` and departs in slot `k % WORLD` (`--depart` + slot × `--spacing`),
-/// whatever `--egos-per-run` packs into one SUMO process, as long as it divides `WORLD` (1, 5
-/// or 25); other packings make each run a world of its own.
-const WORLD: usize = 25;
-
-/// Gives each run the SUMO seed and first departure slot of its drivers' world.
-fn place_in_worlds(jobs: &mut [Job], per_run: usize, seed: u64) {
-    let world = if WORLD % per_run == 0 { WORLD } else { per_run };
-    for (r, j) in jobs.iter_mut().enumerate() {
-        let first = r * per_run;
-        j.sumo.seed =
-            riskfield_cosim::setup::mix_seed(seed, (first / world) as u64) % 1_000_000_007;
-        j.ego.depart.first_slot = first % world;
-    }
+    b.egos_per_run = Some(b.egos_per_run.unwrap_or(WORLD as u64).max(1));
+    Ok((
+        p.out.clone(),
+        plan_in_worlds(&b, &p, Driving::Riskfield, term, &drivers),
+    ))
 }
 
 /// `OUT/drivers.csv`: the drivers of these jobs (id, weights, seed).
@@ -211,7 +195,7 @@ fn run_shard(out: &Path, full: &[Job], base: &Path, shard: Shard, jobs: u64) -> 
 fn run_population(s: Spec, shard: Shard) -> Result<()> {
     // A shard the plan cannot have is refused before anything is written into --out (the
     // runs follow from the counts alone).
-    let per_run = s.batch.egos_per_run.unwrap_or(25).max(1) as usize;
+    let per_run = s.batch.egos_per_run.unwrap_or(WORLD as u64).max(1) as usize;
     let runs = s.drivers.div_ceil(per_run);
     if runs < shard.count {
         bail!("--shard {shard}: the plan has {runs} SUMO run(s), fewer than {} shards; use at most {runs} shards (or fewer --egos-per-run)", shard.count);

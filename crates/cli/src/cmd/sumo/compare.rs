@@ -71,7 +71,8 @@ pub(super) fn compare(mut a: CompareArgs) -> Result<()> {
         let out = p.out.join(name);
         std::fs::create_dir_all(&out)
             .with_context(|| format!("{}: cannot create", out.display()))?;
-        let jobs = plan(&batch, &p, driving, term, &drivers);
+        // Driver k of every model in the same traffic world (seed and departure slot).
+        let jobs = plan_in_worlds(&batch, &p, driving, term, &drivers);
         let results = execute(&out, &jobs, a.batch.jobs, name)?;
         table.push((name.clone(), batch::aggregate(&results)));
     }

@@ -117,10 +117,14 @@ pub struct BatchArgs {
     pub jobs: u64,
     /// Drivers per SUMO run, departing --spacing s apart; they perceive each other (unless
     /// --blind-egos) and their contacts count as collisions. Default: 1 for `sumo run` / `sumo compare`, 25 for `population`
-    /// (amortises the ~0.3 s start of a SUMO process).
+    /// (amortises the ~0.3 s start of a SUMO process). Driver k departs in slot k % 25 into
+    /// the traffic of SUMO seed mix(seed, k / 25), whatever the packing if it divides 25 (1, 5,
+    /// 25); other packings make run r a world of its own, seed mix(seed, r), its drivers in
+    /// slots 0, 1, ... (the guide's population chapter, "Shared runs").
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10000))]
     pub egos_per_run: Option<u64>,
-    /// Seconds between departures of the drivers of one run (20 s = 400 m at 20 m/s).
+    /// Seconds between departure slots: slot s departs at --depart + s x --spacing (a driver's
+    /// slot: see --egos-per-run; 20 s = 400 m at 20 m/s).
     #[arg(long, default_value_t = 20.0, value_parser = super::common::parse_seconds)]
     pub spacing: f64,
     /// Give up on a driver after this long on the course (s).
@@ -159,7 +163,7 @@ pub struct BatchArgs {
     /// vType id of the egos.
     #[arg(long, default_value = "ego")]
     pub vtype: String,
-    /// Departure time of a run's first driver (s); the others follow --spacing s apart.
+    /// Departure time of slot 0, the first driver's (s); the others follow --spacing s apart.
     #[arg(long, default_value_t = 0.0, value_parser = time_of_day)]
     pub depart: f64,
     /// Departure lane index (0 = rightmost); the course follows this lane.
@@ -586,7 +590,8 @@ fn term_of(t: ObstacleTermArg) -> ObstacleChoice {
 }
 
 /// Builds the jobs of a batch: drivers split into runs of `egos_per_run`; run `i` gets SUMO
-/// seed `mix(seed, i)`. Independent of `--jobs`.
+/// seed `mix(seed, i)` and its drivers depart from `--depart` on (see [`plan_in_worlds`] for
+/// the placement `population`, `sumo run` and `sumo compare` use). Independent of `--jobs`.
 pub fn plan(
     b: &BatchArgs,
     p: &Prepared,
@@ -621,6 +626,41 @@ pub fn plan(
             road: p.road_profile.clone(),
         }
     })
+}
+
+/// Drivers of one traffic world: driver `k` (its index in the batch) meets the traffic of SUMO
+/// seed `mix(seed, k / WORLD)` and departs in slot `k % WORLD` (`--depart` + slot ×
+/// `--spacing`), whatever `--egos-per-run` packs into one SUMO process, as long as it divides
+/// `WORLD` (1, 5 or 25); other packings make each run a world of its own (run `r`: seed
+/// `mix(seed, r)`, its drivers in slots 0, 1, ...). The guide's population chapter ("Shared
+/// runs") states the rule; `population`, `sumo run` and `sumo compare` follow it.
+pub const WORLD: usize = 25;
+
+/// Gives each run the SUMO seed and first departure slot of its drivers' world ([`WORLD`]);
+/// `per_run` is the packing the jobs were planned with.
+pub fn place_in_worlds(jobs: &mut [Job], per_run: usize, seed: u64) {
+    let per_run = per_run.max(1);
+    let world = if WORLD % per_run == 0 { WORLD } else { per_run };
+    for (r, j) in jobs.iter_mut().enumerate() {
+        let first = r * per_run;
+        j.sumo.seed = mix_seed(seed, (first / world) as u64) % 1_000_000_007;
+        j.ego.depart.first_slot = first % world;
+    }
+}
+
+/// [`plan`], each driver then placed in its traffic world ([`place_in_worlds`]): the batch
+/// of `population`, `sumo run` and `sumo compare`, whose per-driver results do not depend on
+/// the packing's worlds.
+pub fn plan_in_worlds(
+    b: &BatchArgs,
+    p: &Prepared,
+    driving: Driving,
+    term: ObstacleChoice,
+    drivers: &[DriverSpec],
+) -> Vec<Job> {
+    let mut jobs = plan(b, p, driving, term, drivers);
+    place_in_worlds(&mut jobs, b.egos_per_run.unwrap_or(1) as usize, b.seed);
+    jobs
 }
 
 /// Risk-field drivers `d00000, d00001, ...` with seeds derived from `seed`.

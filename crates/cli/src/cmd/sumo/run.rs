@@ -132,7 +132,10 @@ pub(super) fn run_cmd(a: RunArgs) -> Result<()> {
     }
     let drivers = drivers_from(&rows, a.batch.seed);
     check_ids(&drivers)?;
-    let mut jobs = plan(&b, &p, Driving::Riskfield, term, &drivers);
+    // Each driver in its own traffic world, as in `population` (one driver: slot 0, seed
+    // mix(seed, 0), as ever). The --ego-share run above is one world by itself: its egos
+    // depart as SUMO inserts the vehicles they take over.
+    let mut jobs = plan_in_worlds(&b, &p, Driving::Riskfield, term, &drivers);
     for j in &mut jobs {
         j.sumo.gui = a.gui;
     }
