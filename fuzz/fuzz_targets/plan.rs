@@ -1,5 +1,6 @@
 //! A batch's `plan.json` (`population run --plan`, `population merge`, a resumed `--out`):
-//! `shard::parse_plan`, which `read_plan` calls on the file's bytes, with its id checks.
+//! `shard::parse_plan`, the guarded reader `read_plan` streams the file through, with its id
+//! checks.
 #![no_main]
 use libfuzzer_sys::fuzz_target;
 use std::path::Path;

@@ -139,7 +139,7 @@ impl Job {
     /// Reads a `job.json` as a batch wrote it; a file that is not one is a [`CosimError::Parse`]
     /// naming its line.
     pub fn read(path: &Path) -> Result<Job, CosimError> {
-        let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+        let text = crate::read_text_file(path, riskfield_model::guard::MAX_TEXT)?;
         serde_json::from_str(&text).map_err(|e| CosimError::Parse {
             path: path.to_owned(),
             line: e.line(),
@@ -248,7 +248,8 @@ pub fn parse_result(text: &str, path: &Path) -> Result<DriverResult, CosimError>
 /// Driver `id`'s result file, if it holds a result of that driver (a file copied over from
 /// another driver is no result of this one).
 fn read_result(out: &Path, id: &str) -> Option<DriverResult> {
-    let text = std::fs::read_to_string(driver_path(out, id)).ok()?;
+    // Bounded: a file of NUL bytes or of gigabytes is no result (the driver is driven again).
+    let text = crate::read_text_file(&driver_path(out, id), crate::MAX_RESULT).ok()?;
     serde_json::from_str::<DriverResult>(&text)
         .ok()
         .filter(|r| r.id == id)
@@ -462,7 +463,15 @@ pub fn run_batch(
     std::fs::create_dir_all(out.join("drivers")).map_err(|e| io_err(out, e))?;
     let stored = relative_plan(out, plan);
     let plan_json = serde_json::to_vec_pretty(&stored).expect("plan serialises");
-    match std::fs::read(&plan_path) {
+    // The stored plan is read through the guard and only as far as it could be this one
+    // (or this one with absolute paths): a longer one, or one with a NUL byte, differs.
+    let cap = 4 * plan_json.len() as u64 + (1 << 20);
+    let old = match riskfield_model::guard::read_text(&plan_path, cap) {
+        Ok(t) => Ok(t.into_bytes()),
+        Err(riskfield_model::guard::TextError::At { .. }) => Ok(Vec::new()),
+        Err(riskfield_model::guard::TextError::Io(e)) => Err(e),
+    };
+    match old {
         Ok(old) if old == plan_json => {}
         Ok(old) => {
             // Plans written before paths were stored relative to the output folder hold
@@ -1240,6 +1249,25 @@ pub fn plan_jobs(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_result_file_of_nul_bytes_or_over_the_cap_is_no_result() {
+        let d = tempfile::tempdir().unwrap();
+        let r = result("d00000", "run-00000", 0, 0, 0);
+        let path = driver_path(d.path(), "d00000");
+        write_atomic(&path, &serde_json::to_vec(&r).unwrap()).unwrap();
+        assert!(read_result(d.path(), "d00000").is_some());
+        std::fs::write(&path, [0u8; 4096]).unwrap();
+        assert!(read_result(d.path(), "d00000").is_none());
+        // Past MAX_RESULT: refused after reading the cap, not read whole.
+        let mut big = serde_json::to_vec(&r).unwrap();
+        big.pop();
+        big.extend(std::iter::repeat_n(b' ', crate::MAX_RESULT as usize));
+        big.push(b'}');
+        std::fs::write(&path, &big).unwrap();
+        assert!(serde_json::from_slice::<DriverResult>(&big).is_ok());
+        assert!(read_result(d.path(), "d00000").is_none());
+    }
     use crate::MetricsTracker;
     use riskfield_model::CourseFile;
 

@@ -116,6 +116,28 @@ pub(crate) fn io_err(path: &std::path::Path, e: std::io::Error) -> CosimError {
     }
 }
 
+/// The largest driver result file a batch reads back (bytes): one is a few kB.
+pub const MAX_RESULT: u64 = 16 << 20;
+
+/// A refusal of [`riskfield_model::guard::read_text`] as an error naming `path` (and the line
+/// of a NUL byte, of text that is not UTF-8, or where the file grew past its cap).
+pub(crate) fn text_err(path: &std::path::Path, e: riskfield_model::guard::TextError) -> CosimError {
+    use riskfield_model::guard::TextError;
+    match e {
+        TextError::Io(e) => io_err(path, e),
+        TextError::At { line, message, .. } => CosimError::Parse {
+            path: path.to_owned(),
+            line,
+            message,
+        },
+    }
+}
+
+/// The text file at `path`, read through the input guard, at most `max_bytes` of it.
+pub(crate) fn read_text_file(path: &std::path::Path, max_bytes: u64) -> Result<String, CosimError> {
+    riskfield_model::guard::read_text(path, max_bytes).map_err(|e| text_err(path, e))
+}
+
 /// A value from a user's file as echoed in a message: at most 40 characters, the rest elided
 /// with its length (a 10-million-digit number once came back whole).
 pub fn cap(s: &str) -> String {
@@ -128,5 +150,67 @@ pub fn cap(s: &str) -> String {
             "{}... ({n} characters)",
             s.chars().take(MAX).collect::<String>()
         )
+    }
+}
+
+#[cfg(test)]
+mod guarded_files {
+    use std::path::Path;
+
+    /// A file that starts as JSON and has NUL bytes from line 3 on (`/dev/zero` copied in).
+    fn with_nul(path: &Path) {
+        let mut b = b"{\n  \"a\": 1,\n".to_vec();
+        b.extend([0u8; 4096]);
+        std::fs::write(path, b).unwrap();
+    }
+
+    #[test]
+    fn the_batch_files_are_read_through_the_guard() {
+        let d = tempfile::tempdir().unwrap();
+        let nul = |name: &str| {
+            let p = d.path().join(name);
+            with_nul(&p);
+            p
+        };
+        let p = nul("road.json");
+        let e = crate::RoadProfile::load(&p).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            format!(
+                "road profile {}:3: a NUL byte: not a text file",
+                p.display()
+            )
+        );
+        let p = nul("job.json");
+        let e = crate::batch::Job::read(&p).unwrap_err().to_string();
+        assert_eq!(e, format!("{}:3: a NUL byte: not a text file", p.display()));
+        let p = nul("plan.json");
+        let e = crate::shard::read_plan(&p).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            format!("{}:3: a NUL byte: not a text file (column 1)", p.display())
+        );
+        // A plan is streamed without a cap on its size, but a line may not grow without end.
+        std::fs::write(&p, vec![b' '; 3 << 20]).unwrap();
+        let e = crate::shard::read_plan(&p).unwrap_err().to_string();
+        assert!(
+            e.starts_with(&format!(
+                "{}:1: a line longer than 1048576 bytes",
+                p.display()
+            )),
+            "{e}"
+        );
+        assert_eq!(e.lines().count(), 1);
+        with_nul(&d.path().join(crate::shard::SHARD_FILE));
+        let e = crate::shard::ShardManifest::read(d.path())
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            format!(
+                "{}:3: a NUL byte: not a text file",
+                d.path().join(crate::shard::SHARD_FILE).display()
+            )
+        );
     }
 }

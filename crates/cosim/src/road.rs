@@ -43,8 +43,9 @@ impl RoadProfile {
 
     /// Reads a profile written as JSON.
     pub fn load(path: &Path) -> Result<Self, CosimError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| CosimError::Invalid(format!("road profile {}: {e}", path.display())))?;
+        // Through the guard: a NUL byte or more than MAX_TEXT bytes ends the read.
+        let text = crate::read_text_file(path, riskfield_model::guard::MAX_TEXT)
+            .map_err(|e| CosimError::Invalid(format!("road profile {e}")))?;
         let p: Self = serde_json::from_str(&text)
             .map_err(|e| CosimError::Invalid(format!("road profile {}: {e}", path.display())))?;
         Self::new(p.samples)

@@ -130,16 +130,18 @@ impl ShardManifest {
     /// Reads `dir/shard.json`.
     pub fn read(dir: &Path) -> Result<Self, CosimError> {
         let path = dir.join(SHARD_FILE);
-        let text = std::fs::read_to_string(&path).map_err(|e| {
-            if e.kind() == std::io::ErrorKind::NotFound {
-                CosimError::Invalid(format!(
-                    "{}: no {SHARD_FILE}: not an output folder of `riskfield population`",
-                    dir.display()
-                ))
-            } else {
-                io_err(&path, e)
-            }
-        })?;
+        let text = riskfield_model::guard::read_text(&path, riskfield_model::guard::MAX_TEXT)
+            .map_err(|e| match e {
+                riskfield_model::guard::TextError::Io(e)
+                    if e.kind() == std::io::ErrorKind::NotFound =>
+                {
+                    CosimError::Invalid(format!(
+                        "{}: no {SHARD_FILE}: not an output folder of `riskfield population`",
+                        dir.display()
+                    ))
+                }
+                e => crate::text_err(&path, e),
+            })?;
         serde_json::from_str(&text).map_err(|e| CosimError::Parse {
             path,
             line: e.line(),
@@ -193,8 +195,10 @@ impl Fnv128 {
 /// Reads `dir/plan.json` (a batch's jobs, course files relative to `dir`) with the course
 /// files resolved against `dir`.
 pub fn read_plan(path: &Path) -> Result<Vec<Job>, CosimError> {
-    let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;
-    let plan = parse_plan(&bytes, path)?;
+    let plan = parse_plan_from(
+        std::fs::File::open(path).map_err(|e| io_err(path, e))?,
+        path,
+    )?;
     let base = path.parent().unwrap_or(Path::new("."));
     let abs = |p: &PathBuf| {
         if p.is_absolute() {
@@ -214,16 +218,34 @@ pub fn read_plan(path: &Path) -> Result<Vec<Job>, CosimError> {
         .collect())
 }
 
-/// The jobs of a `plan.json`'s bytes (named `path` in errors), ids checked
-/// ([`crate::batch::check_plan`]); course paths as stored.
-pub fn parse_plan(bytes: &[u8], path: &Path) -> Result<Vec<Job>, CosimError> {
-    let plan: Vec<Job> = serde_json::from_slice(bytes).map_err(|e| CosimError::Parse {
-        path: path.to_owned(),
-        line: e.line(),
-        message: format!("not a batch plan: {e}"),
+/// [`parse_plan`] streamed from `input` through the input guard: a plan is parsed as it is
+/// read (it can hold millions of drivers, so its size is not capped), but a NUL byte ends it
+/// at once and no line may exceed [`riskfield_model::guard::MAX_LINE`] bytes (a plan is
+/// written one value a line), so neither `/dev/zero` nor a file without line breaks is read
+/// whole; either is one error naming the file and the line.
+pub fn parse_plan_from(input: impl std::io::Read, path: &Path) -> Result<Vec<Job>, CosimError> {
+    let (g, track) = riskfield_model::guard::lines(input);
+    let plan: Vec<Job> = serde_json::from_reader(g).map_err(|e| match track.borrow().fault() {
+        Some((line, column, m)) => CosimError::Parse {
+            path: path.to_owned(),
+            line: *line,
+            message: format!("{m} (column {column})"),
+        },
+        None => CosimError::Parse {
+            path: path.to_owned(),
+            line: e.line(),
+            message: format!("not a batch plan: {e}"),
+        },
     })?;
     crate::batch::check_plan(&plan, path)?;
     Ok(plan)
+}
+
+/// The jobs of a `plan.json`'s bytes (named `path` in errors), ids checked
+/// ([`crate::batch::check_plan`]); course paths as stored. The same reader as
+/// [`parse_plan_from`], which [`read_plan`] streams the file through.
+pub fn parse_plan(bytes: &[u8], path: &Path) -> Result<Vec<Job>, CosimError> {
+    parse_plan_from(bytes, path)
 }
 
 /// Result of [`merge`].
@@ -326,12 +348,14 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged, CosimError> {
                 let unfinished = |why: &str| {
                     CosimError::Invalid(format!("{}: shard {} is not finished: driver {} {why}; run the shard again to finish it", dir.display(), m.shard, d.id))
                 };
-                let text = match std::fs::read_to_string(&path) {
+                let text = match riskfield_model::guard::read_text(&path, crate::MAX_RESULT) {
                     Ok(t) => t,
-                    Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                    Err(riskfield_model::guard::TextError::Io(e))
+                        if e.kind() == std::io::ErrorKind::NotFound =>
+                    {
                         return Err(unfinished("has no result"))
                     }
-                    Err(e) => return Err(io_err(&path, e)),
+                    Err(e) => return Err(crate::text_err(&path, e)),
                 };
                 let r: DriverResult = crate::batch::parse_result(&text, &path)?;
                 if r.retryable() {

@@ -74,11 +74,6 @@ pub struct FcdTrack {
     pub records: Vec<FcdRecord>,
 }
 
-fn line_of(text: &[u8], pos: u64) -> usize {
-    let end = (pos as usize).min(text.len());
-    text[..end].iter().filter(|&&b| b == b'\n').count() + 1
-}
-
 /// The attribute `name` of `e`. Every attribute is read, so an attribute given twice is an
 /// error here as in the network reader (quick-xml's checks), not the first one silently.
 fn attr(e: &BytesStart<'_>, name: &str) -> Result<Option<String>, String> {
@@ -458,47 +453,30 @@ fn vtype_table(dir: &Path) -> Result<Vec<(String, f64, f64, PathBuf)>, FitError>
     files.sort();
     let mut out = Vec::new();
     for f in files {
-        let text = std::fs::read(&f).map_err(|e| FitError::File {
-            path: f.clone(),
-            what: e.to_string(),
-        })?;
-        let mut reader = Reader::from_reader(&text[..]);
+        // Streamed through the guard, as the FCD itself: a route file of any size is read in
+        // pieces, and a NUL byte or a tag longer than MAX_TOKEN ends it with its line.
+        let mut events = Events::new(open(&f)?, &f);
         let mut buf = Vec::new();
         loop {
-            let pos = reader.buffer_position();
-            let ev = reader
-                .read_event_into(&mut buf)
-                .map_err(|e| FitError::Data {
-                    path: f.clone(),
-                    line: line_of(&text, reader.error_position()),
-                    what: format!("not well-formed XML: {e}"),
-                })?;
+            let (line, ev) = events.next(&mut buf)?;
             match ev {
                 Event::Start(ref e) | Event::Empty(ref e)
                     if e.local_name().as_ref() == b"vType" =>
                 {
                     let err = |m: String| FitError::Data {
                         path: f.clone(),
-                        line: line_of(&text, pos),
+                        line,
                         what: m,
                     };
                     let id = attr(e, "id").map_err(err)?.unwrap_or_default();
                     let size = |name: &str, default: f64| -> Result<f64, FitError> {
-                        match attr(e, name).map_err(|m| FitError::Data {
-                            path: f.clone(),
-                            line: line_of(&text, pos),
-                            what: m,
-                        })? {
+                        match attr(e, name).map_err(err)? {
                             None => Ok(default),
                             Some(v) => match v.trim().parse::<f64>() {
                                 Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
-                                _ => Err(FitError::Data {
-                                    path: f.clone(),
-                                    line: line_of(&text, pos),
-                                    what: format!(
-                                        "vType {id:?} {name}=\"{v}\" is not a positive number"
-                                    ),
-                                }),
+                                _ => Err(err(format!(
+                                    "vType {id:?} {name}=\"{v}\" is not a positive number"
+                                ))),
                             },
                         }
                     };
@@ -509,7 +487,6 @@ fn vtype_table(dir: &Path) -> Result<Vec<(String, f64, f64, PathBuf)>, FitError>
                 Event::Eof => break,
                 _ => {}
             }
-            buf.clear();
         }
     }
     Ok(out)
@@ -746,5 +723,30 @@ mod tests {
                 && sizes.contains(&("ego".to_string(), 4.5, SUMO_DEFAULT_WIDTH)),
             "{sizes:?}"
         );
+    }
+
+    #[test]
+    fn vtype_files_are_streamed_through_the_guard() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("c.rou.xml");
+        // A NUL byte (a file of them, `/dev/zero` copied) ends the read with its line; it was
+        // read whole and taken as text.
+        let mut text = b"<routes>\n<vType id=\"ego\" length=\"4.5\"/>\n".to_vec();
+        text.extend([0u8; 4096]);
+        std::fs::write(&f, &text).unwrap();
+        let e = vtype_lengths(dir.path()).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            format!("{}:3: a NUL byte: not a text file (column 1)", f.display())
+        );
+        // A text without tags stops at MAX_TOKEN bytes, one line naming the file.
+        std::fs::write(&f, vec![b'a'; 3 << 20]).unwrap();
+        let e = vtype_sizes(dir.path()).unwrap_err().to_string();
+        assert!(
+            e.starts_with(&format!("{}:1:", f.display()))
+                && e.contains("longer than 1048576 bytes"),
+            "{e}"
+        );
+        assert_eq!(e.lines().count(), 1, "{e}");
     }
 }
