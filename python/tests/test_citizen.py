@@ -156,7 +156,7 @@ conn.vehicle.setColor("you", (10, 20, 30, 255))
 conn.simulationStep()
 def modes(v):
     return [conn.vehicle.getSpeedMode(v), conn.vehicle.getLaneChangeMode(v), list(conn.vehicle.getColor(v)),
-            conn.vehicle.getActionStepLength(v)]
+            conn.vehicle.getActionStepLength(v), conn.vehicle.getParameter(v, "laneChangeModel.lcStrategic")]
 before = {v: modes(v) for v in ("me", "you")}
 out["type_color"] = list(conn.vehicletype.getColor("ego"))
 d1 = riskfield.Driver(COURSE, PATH, risk="path", seed=1)
@@ -192,6 +192,9 @@ conn.close()
 def test_detach_gives_the_vehicle_back_to_sumo(mode):
     out, _ = run_script(DETACH, mode)
     assert out["during"][:3] == [0, 0, [255, 0, 255, 255]] and out["during"][3] == 1.0
+    # SUMO's strategic lane changing is off while attached (SUMO 1.15 aborts on it for a
+    # slow car pulling out across a lane line), and given back on detach (below).
+    assert float(out["during"][4]) == -1.0 and float(out["before"]["me"][4]) != -1.0
     # "me" had no colour of its own (SUMO reports its default yellow) and sumo-gui drew its
     # vType's colour: that is what it gets back.
     assert out["before"]["me"][2] == [255, 255, 0, 255]
