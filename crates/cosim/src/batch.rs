@@ -748,7 +748,7 @@ pub fn collect_results(out: &Path, plan: &[Job]) -> Result<Vec<DriverResult>, Co
 /// `min_ttc`, `ttc_below_1_5s` and `max_drac` (SUMO's SSM device) are empty for a run without
 /// the device (`--ssm`); with it, a driver in no conflict has `ttc_below_1_5s` 0 and the other
 /// two empty.
-pub const SUMMARY_COLUMNS: [&str; 62] = [
+pub const SUMMARY_COLUMNS: [&str; 66] = [
     "id",
     "model",
     "obstacle_term",
@@ -789,6 +789,10 @@ pub const SUMMARY_COLUMNS: [&str; 62] = [
     "max_drac",
     "lane_departures",
     "lane_changes",
+    "median_lane_change_time",
+    "min_lane_change_time",
+    "max_lane_change_lateral_speed",
+    "max_lane_change_heading",
     "lane_departure_time",
     "max_lane_excursion",
     "road_departures",
@@ -921,6 +925,12 @@ pub struct Aggregate {
     /// Median over drivers with an SDLP of their SDLP (m).
     #[serde(default)]
     pub median_sdlp: Option<f64>,
+    /// Median over drivers that changed lanes of their median lane change's duration (s).
+    #[serde(default)]
+    pub median_lane_change_time: Option<f64>,
+    /// Largest lateral speed of any driver's lane change (m/s).
+    #[serde(default)]
+    pub max_lane_change_lateral_speed: Option<f64>,
     /// Mean standstill time (s).
     #[serde(default)]
     pub mean_standstill_time: Option<f64>,
@@ -973,6 +983,11 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
     decels.sort_by(f64::total_cmp);
     let mut sdlps: Vec<f64> = ok.iter().filter_map(|m| m.sdlp).collect();
     sdlps.sort_by(f64::total_cmp);
+    let mut lc_times: Vec<f64> = ok
+        .iter()
+        .filter_map(|m| m.median_lane_change_time)
+        .collect();
+    lc_times.sort_by(f64::total_cmp);
     let lane_changes: u64 = ok.iter().map(|m| m.lane_changes as u64).sum();
     let mut runs = std::collections::BTreeMap::new();
     for r in results {
@@ -1023,6 +1038,11 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
         max_follower_decel: decels.last().copied(),
         median_max_follower_decel: median_sorted(&decels),
         median_sdlp: median_sorted(&sdlps),
+        median_lane_change_time: median_sorted(&lc_times),
+        max_lane_change_lateral_speed: ok
+            .iter()
+            .filter_map(|m| m.max_lane_change_lateral_speed)
+            .reduce(f64::max),
         mean_standstill_time: mean(&|m| m.standstill_time),
         lane_changes_per_km: (vehicle_km > 0.0).then(|| lane_changes as f64 / vehicle_km),
         vehicle_km,
@@ -1175,6 +1195,10 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
                         .unwrap_or_default(),
                     m.lane_departures.to_string(),
                     m.lane_changes.to_string(),
+                    m.median_lane_change_time.map(f).unwrap_or_default(),
+                    m.min_lane_change_time.map(f).unwrap_or_default(),
+                    m.max_lane_change_lateral_speed.map(f).unwrap_or_default(),
+                    m.max_lane_change_heading.map(f).unwrap_or_default(),
                     f(m.lane_departure_time),
                     f(m.max_lane_excursion),
                     m.road_departures.to_string(),

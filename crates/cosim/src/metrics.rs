@@ -14,6 +14,14 @@
 //!   car is on is the one whose centre line is nearest to the car's centre, and an episode that
 //!   ends in another lane than it began in is a *lane change* (counted apart, its time and
 //!   excursion not counted as a departure); without them, the lane is the course's.
+//! - Lane changes' manner (with the road's lanes given): a *sway* is a run of consecutive
+//!   steps in which the centre moves across the road (its offset from the course's centre
+//!   line changes between two observations) faster than [`SWAY_SPEED`] in one direction; a
+//!   sway during which the centre crosses into another lane (the nearest centre line
+//!   changes) is that lane change's motion. Per car: the median and the shortest duration of
+//!   such sways, their largest lateral speed and their largest heading against the road's.
+//!   SUMO's own lane changer without the sublane model moves a car across in one step (a
+//!   0.1 s change at the lane width per step).
 //! - Road departures: episodes of a footprint corner lying off the paved road (beyond
 //!   `road_left` to the left of the lane centre or `road_right` to its right); and, as SUMO
 //!   sees it, episodes of SUMO's lane id being `""` (which happens only once the front bumper's
@@ -86,6 +94,19 @@ pub struct DriverMetrics {
     /// Lane changes: episodes of corners outside the lane that ended in another lane.
     #[serde(default)]
     pub lane_changes: u32,
+    /// Median duration of the lane changes' sways (s; see the module docs); `None` without
+    /// a lane change.
+    #[serde(default)]
+    pub median_lane_change_time: Option<f64>,
+    /// Shortest lane change's sway (s).
+    #[serde(default)]
+    pub min_lane_change_time: Option<f64>,
+    /// Largest lateral speed during a lane change (m/s).
+    #[serde(default)]
+    pub max_lane_change_lateral_speed: Option<f64>,
+    /// Largest heading against the road's during a lane change (rad).
+    #[serde(default)]
+    pub max_lane_change_heading: Option<f64>,
     /// Total time with a corner outside the lane (s).
     pub lane_departure_time: f64,
     /// Largest distance of a corner beyond the lane boundary (m; 0 if never out).
@@ -174,6 +195,30 @@ impl Episodes {
             self.steps += 1;
         }
         self.active = on;
+    }
+}
+
+/// Lateral speed (m/s) above which the centre's motion across the road counts as a sway
+/// (the lane changes' measure): well below the 0.5-1 m/s of people's lane changes, and above
+/// the drift of a car holding its lane.
+pub const SWAY_SPEED: f64 = 0.2;
+
+/// A run of steps of motion across the road in one direction (see the module docs).
+#[derive(Debug, Clone, Copy)]
+struct Sway {
+    steps: u64,
+    left: bool,
+    peak_speed: f64,
+    peak_heading: f64,
+    /// The centre crossed into another lane during it.
+    crossed: bool,
+}
+
+impl Sway {
+    /// `(duration, peak lateral speed, peak heading)` of a lane change's sway.
+    fn change(&self, dt: f64) -> Option<(f64, f64, f64)> {
+        self.crossed
+            .then(|| (self.steps as f64 * dt, self.peak_speed, self.peak_heading))
     }
 }
 
@@ -378,6 +423,12 @@ pub struct MetricsTracker {
     target_lane: Option<usize>,
     collisions_caused: u32,
     collisions_suffered: u32,
+    /// The centre's offset from the course's centre line at the last observation.
+    prev_lateral: Option<f64>,
+    /// The sway going on.
+    sway: Option<Sway>,
+    /// The lane changes' sways ended so far: (duration, peak lateral speed, peak heading).
+    lane_change_sways: Vec<(f64, f64, f64)>,
 }
 
 /// Curvature below which a stretch counts as straight for the SDLP (1/m).
@@ -442,6 +493,9 @@ impl MetricsTracker {
             target_lane: None,
             collisions_caused: 0,
             collisions_suffered: 0,
+            prev_lateral: None,
+            sway: None,
+            lane_change_sways: Vec::new(),
         }
     }
 
@@ -596,6 +650,7 @@ impl MetricsTracker {
                 self.sdlp = (self.sdlp.0 + 1, self.sdlp.1 + n, self.sdlp.2 + n * n);
             }
         }
+        self.observe_sway(course, &near, psi, lane_index);
         let began_in = self.current_lane.unwrap_or(lane_index);
         if excursion > 0.0 {
             let e = self.out_of_lane.get_or_insert((began_in, 0, 0.0));
@@ -622,6 +677,53 @@ impl MetricsTracker {
             self.min_centre_clearance[k] = self.min_centre_clearance[k].min(cc);
         }
         near.station
+    }
+
+    /// The lane changes' sways: the centre's motion across the course (`near`, its nearest
+    /// point) since the last observation, heading `psi`, now in lane `lane_index`.
+    fn observe_sway(
+        &mut self,
+        course: &Course,
+        near: &riskfield_model::Nearest,
+        psi: f64,
+        lane_index: usize,
+    ) {
+        let crossed = self.current_lane.is_some_and(|k| k != lane_index);
+        let v_lat = self.prev_lateral.map(|p| (near.lateral - p) / self.dt);
+        self.prev_lateral = Some(near.lateral);
+        match v_lat.filter(|v| v.abs() >= SWAY_SPEED) {
+            Some(v) => {
+                let left = v > 0.0;
+                if self.sway.is_some_and(|w| w.left != left) {
+                    self.close_sway();
+                }
+                let (c, s) = course.segment_direction(near.segment);
+                let heading = crate::convert::heading_difference(psi, s.atan2(c));
+                let w = self.sway.get_or_insert(Sway {
+                    steps: 0,
+                    left,
+                    peak_speed: 0.0,
+                    peak_heading: 0.0,
+                    crossed: false,
+                });
+                w.steps += 1;
+                w.peak_speed = w.peak_speed.max(v.abs());
+                w.peak_heading = w.peak_heading.max(heading);
+                w.crossed |= crossed;
+            }
+            None => {
+                if let (true, Some(w)) = (crossed, self.sway.as_mut()) {
+                    w.crossed = true;
+                }
+                self.close_sway();
+            }
+        }
+    }
+
+    fn close_sway(&mut self) {
+        if let Some(c) = self.sway.take().and_then(|w| w.change(self.dt)) {
+            self.lane_change_sways.push(c);
+        }
     }
 
     /// Ends an out-of-lane episode `(began in, steps, largest excursion)` in lane `now`.
@@ -867,6 +969,12 @@ impl MetricsTracker {
         let open = self.out_of_lane.map_or((0, 0, 0, 0.0), |e| {
             Self::tally(e, self.current_lane.unwrap_or(e.0))
         });
+        // A lane change under way counts as it stands.
+        let mut sways = self.lane_change_sways.clone();
+        sways.extend(self.sway.and_then(|w| w.change(self.dt)));
+        let mut times: Vec<f64> = sways.iter().map(|c| c.0).collect();
+        times.sort_by(f64::total_cmp);
+        let peak = |f: fn(&(f64, f64, f64)) -> f64| sways.iter().map(f).reduce(f64::max);
         DriverMetrics {
             finished: self.finish_time.is_some(),
             time_to_finish: self.finish_time,
@@ -878,6 +986,10 @@ impl MetricsTracker {
             obstacle_hits: self.geo.iter().map(|e| e.count).collect(),
             lane_departures: self.lane_departures + open.1,
             lane_changes: self.lane_changes + open.0,
+            median_lane_change_time: quantile_of(&times, 0.5),
+            min_lane_change_time: times.first().copied(),
+            max_lane_change_lateral_speed: peak(|c| c.1),
+            max_lane_change_heading: peak(|c| c.2),
             lane_departure_time: (self.lane_departure_steps + open.2) as f64 * self.dt,
             max_lane_excursion: self.max_excursion.max(open.3).max(0.0),
             road_departures: self.road.count,
@@ -1105,6 +1217,81 @@ mod tests {
         let old = run(Vec::new());
         assert_eq!((old.lane_changes, old.lane_departures), (0, 1), "{old:?}");
         assert!(old.lane_departure_time > 6.0, "{}", old.lane_departure_time);
+    }
+
+    #[test]
+    fn a_lane_change_is_measured_by_its_sway_and_a_drift_is_not() {
+        // 3 m over in 3 s (1 m/s across at 15 m/s along, heading atan(1/15)); a drift of
+        // 1.2 m out and back at 1.2 m/s; then SUMO's jump back into the first lane in one step.
+        let path = |k: usize| -> f64 {
+            match k {
+                0..=9 => 0.0,
+                10..=39 => 3.0 * (k - 9) as f64 / 30.0,
+                40..=59 => 3.0,
+                60..=69 => 3.0 + 1.2 * (k - 59) as f64 / 10.0,
+                70..=79 => 4.2 - 1.2 * (k - 69) as f64 / 10.0,
+                80..=99 => 3.0,
+                _ => 0.0,
+            }
+        };
+        let c = straight();
+        let mut m = MetricsTracker::new(&c, 4.5, 1.8, 0.1, (4.5, 1.5))
+            .with_lanes(vec![lane(0.0), lane(3.0)]);
+        for k in 0..100 {
+            let psi = if (10..=39).contains(&k) {
+                (1.0f64 / 15.0).atan()
+            } else {
+                0.0
+            };
+            m.observe(
+                &c,
+                k as f64 * 0.1,
+                10.0 + 1.5 * k as f64,
+                path(k),
+                psi,
+                20.0,
+                true,
+            );
+        }
+        let r = m.metrics();
+        assert_eq!(r.lane_changes, 1, "{r:?}");
+        assert!(
+            (r.median_lane_change_time.unwrap() - 3.0).abs() < 1e-9,
+            "{r:?}"
+        );
+        assert!(
+            (r.max_lane_change_lateral_speed.unwrap() - 1.0).abs() < 1e-9,
+            "{r:?}"
+        );
+        assert!(
+            (r.max_lane_change_heading.unwrap() - (1.0f64 / 15.0).atan()).abs() < 1e-12,
+            "{r:?}"
+        );
+        for k in 100..105 {
+            m.observe(
+                &c,
+                k as f64 * 0.1,
+                10.0 + 1.5 * k as f64,
+                path(k),
+                0.0,
+                20.0,
+                true,
+            );
+        }
+        let r = m.metrics();
+        assert_eq!(r.lane_changes, 2, "{r:?}");
+        assert!(
+            (r.min_lane_change_time.unwrap() - 0.1).abs() < 1e-9,
+            "{r:?}"
+        );
+        assert!(
+            (r.max_lane_change_lateral_speed.unwrap() - 30.0).abs() < 1e-9,
+            "{r:?}"
+        );
+        assert!(
+            (r.median_lane_change_time.unwrap() - 1.55).abs() < 1e-9,
+            "{r:?}"
+        );
     }
 
     #[test]
