@@ -1285,7 +1285,7 @@ impl Fleet {
             // (`riskfield_cosim::run`), with its emergency-braking reflex.
             let (length, width) = (d.ego.body.length, d.ego.body.width);
             if let Some(tc) = d.tactics.as_mut() {
-                tc.choose(&mut e.lanes, Some(s), &d.scene, t, length);
+                tc.choose(&mut e.lanes, Some(s), &mut d.scene, t, length);
                 tc.mark_blocker(&e.lanes, Some(s), &mut d.scene, (length, width));
             }
             let field = d

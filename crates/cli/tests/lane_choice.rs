@@ -109,6 +109,28 @@ fn track(run: &Path, id: &str) -> Vec<(f64, f64, String, f64)> {
     out
 }
 
+/// `(time, y)` of vehicle `id`'s front bumper from the run's FCD output (the road runs
+/// along x: y is its lateral position).
+fn lateral(run: &Path, id: &str) -> Vec<(f64, f64)> {
+    let text = std::fs::read_to_string(run.join("fcd.xml")).unwrap();
+    let attr = |l: &str, k: &str| {
+        l.split(&format!(" {k}=\""))
+            .nth(1)
+            .and_then(|r| r.split('"').next())
+            .map(|v| v.parse::<f64>().unwrap())
+    };
+    let mut t = 0.0;
+    let mut out = Vec::new();
+    for l in text.lines() {
+        if l.contains("<timestep") {
+            t = attr(l, "time").unwrap();
+        } else if l.contains("<vehicle ") && l.contains(&format!(" id=\"{id}\"")) {
+            out.push((t, attr(l, "y").unwrap()));
+        }
+    }
+    out
+}
+
 #[test]
 fn an_ego_overtakes_a_slow_car_and_returns_to_the_right_lane() {
     let d = tempfile::tempdir().unwrap();
@@ -159,6 +181,20 @@ fn an_ego_overtakes_a_slow_car_and_returns_to_the_right_lane() {
     assert!(mean_v > 14.0, "mean speed {mean_v}");
     assert!(row["lane_changes"].parse::<u32>().unwrap() >= 2, "{row:?}");
     assert_eq!(row["road_departures"], "0", "{row:?}");
+    // Each change takes seconds, near people's lateral speeds (0.5-1 m/s): the centre's sway
+    // as the metrics measure it, and the front bumper's lateral track in SUMO's FCD (which
+    // also swings with the heading). A change that was a jump of the target swung across at
+    // 2.0 m/s (front bumper 2.2) in 2.5-3.1 s here; it now takes 3.6-4.9 s at 1.2-1.5 m/s
+    // at most (seeds 3-6; the model guide's "How a change proceeds").
+    let num = |k: &str| row[k].parse::<f64>().unwrap();
+    assert!(num("max_lane_change_lateral_speed") <= 1.5, "{row:?}");
+    assert!(num("min_lane_change_time") >= 3.0, "{row:?}");
+    let y = lateral(&run_dir, "d00000");
+    let fastest = y
+        .windows(2)
+        .map(|w| (w[1].1 - w[0].1).abs() / (w[1].0 - w[0].0))
+        .fold(0.0, f64::max);
+    assert!(fastest <= 1.8, "front bumper across at {fastest} m/s");
     // One slower vehicle passed, no collision on either side.
     assert_eq!(row["overtakes"], "1", "{row:?}");
     assert_eq!(

@@ -299,37 +299,61 @@ impl Tactics {
         }
     }
 
-    /// Choose lane: a decision, when one is due at time `t`, for an ego of `length` at
-    /// `state` among what it perceives, `scene`.
+    /// Choose lane: for an ego of `length` at `state` among what it perceives, `scene`, at
+    /// time `t`: a change under way turns back when it stopped being safe before the car's
+    /// centre got into the new lane ([`Road::change_is_safe`]); a decision when one is due;
+    /// and the centre-line term's reference for the decision ([`Scene::set_lane_offset`]:
+    /// during a change, the lateral rate times the preview further across than the car,
+    /// [`riskfield_model::LaneChange::reference`]).
     pub fn choose(
         &mut self,
         e: &mut EgoLane,
         state: Option<State>,
-        scene: &Scene,
+        scene: &mut Scene,
         t: f64,
         length: f64,
     ) {
         let (true, Some(s), Some(lane)) = (self.choosing, state, e.lane.as_mut()) else {
             return;
         };
-        if !lane.due(&self.choice, t, &e.place) {
-            return;
-        }
-        let v_des = self.fields[lane.target].course().target_speed();
-        let car = LaneCar {
+        let car = |target: usize| LaneCar {
             state: s,
             length,
-            target: lane.target,
-            v_des,
+            target,
+            v_des: self.fields[target].course().target_speed(),
         };
-        self.road
-            .options(&self.choice, &car, scene, &mut self.options);
-        let target = Road::choose(&self.choice, &self.options, e.sampler.uniform());
-        if target != lane.target {
-            e.changed_at = Some(t);
+        let offset = |road: &Road, k: usize| road.lane(k).nearest(s.x, s.y).lateral;
+        if let Some(c) = lane.change {
+            if !c.back
+                && !e.place.inside(lane.target)
+                && !self
+                    .road
+                    .change_is_safe(&self.choice, &car(lane.target), lane.target, scene)
+            {
+                lane.change_to(c.from, t, offset(&self.road, c.from), true);
+                e.changed_at = Some(t);
+            }
         }
-        lane.target = target;
-        lane.last = Some(t);
+        if lane.due(&self.choice, t, &e.place) {
+            self.road
+                .options(&self.choice, &car(lane.target), scene, &mut self.options);
+            let target = Road::choose(&self.choice, &self.options, e.sampler.uniform());
+            if target != lane.target {
+                e.changed_at = Some(t);
+                lane.change_to(target, t, offset(&self.road, target), false);
+            }
+            lane.last = Some(t);
+        }
+        if lane.change.is_some() {
+            let field = &self.fields[lane.target];
+            let n = lane.reference(
+                &self.choice,
+                offset(&self.road, lane.target),
+                field.preview(),
+            );
+            // Finite: the car's offset from a lane, moved towards its centre.
+            let _ = scene.set_lane_offset(n);
+        }
     }
 
     /// Marks what blocks the way of an ego of `length x width` at `state` in its `scene`
@@ -364,10 +388,13 @@ impl Tactics {
         }
     }
 
-    /// Whether an ego keeps its lane at `t`: its centre is in its target lane and the target
-    /// has not changed in the last 3 s (the SDLP leaves the rest out).
+    /// Whether an ego keeps its lane at `t`: its centre is in its target lane, no change is
+    /// under way and the target has not changed in the last 3 s (the SDLP leaves the rest
+    /// out).
     fn keeping(e: &EgoLane, t: f64) -> bool {
-        e.lane.is_none_or(|l| e.place.inside(l.target)) && e.changed_at.is_none_or(|c| t - c >= 3.0)
+        e.lane
+            .is_none_or(|l| e.place.inside(l.target) && l.change.is_none())
+            && e.changed_at.is_none_or(|c| t - c >= 3.0)
     }
 
     /// The field of the lane `e` aims at.
@@ -926,7 +953,7 @@ impl<'s> Drive<'s> {
         let (egos, body) = (&mut self.egos, self.spec.ego.body);
         timed(&mut self.clock.decide, || {
             for e in egos.iter_mut().filter(|e| !e.done) {
-                tc.choose(&mut e.lanes, e.state, &e.scene, t, body.length);
+                tc.choose(&mut e.lanes, e.state, &mut e.scene, t, body.length);
                 tc.mark_blocker(&e.lanes, e.state, &mut e.scene, (body.length, body.width));
             }
         });
@@ -1324,7 +1351,7 @@ fn finish_run(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use riskfield_model::{Model, ObstacleTerm, RiskParams};
+    use riskfield_model::{Model, ObstacleTerm, RiskParams, LATERAL_RATE};
 
     /// The loop's shared-field decision is exactly the model's own.
     #[test]
@@ -1361,5 +1388,81 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// A lane change under way: its reference leads the car across by the lateral rate times
+    /// the preview, and it turns back once a car comes alongside in the new lane before the
+    /// car's centre is in it.
+    #[test]
+    fn a_change_takes_seconds_and_turns_back_when_it_stops_being_safe() {
+        let lane = |y: f64| {
+            Arc::new(Course::new(CourseFile::new(vec![[0.0, y], [1000.0, y]], vec![])).unwrap())
+        };
+        let lanes = vec![lane(0.0), lane(3.2)];
+        let mut ego = EgoSetup::default();
+        ego.model.risk = RiskKind::Path;
+        ego.model.lane_choice = Some(LaneChoice::default());
+        let mut tc = Tactics::for_road(&ego, &lanes[0], &lanes, &ControlGrid::path_default())
+            .unwrap()
+            .expect("lane choice on two lanes");
+        let preview = tc.fields[0].preview();
+        let mut e = EgoLane::new(7);
+        let mut s = State::new(100.0, 0.0, 20.0, 0.0);
+        tc.locate(&s, true, &mut e);
+        // A 10 m/s car 20 m ahead, the left lane free: the driver changes within a few
+        // decisions (p = 0.88 each).
+        let slow = Body::new(124.5, 0.0, 0.0, 10.0, 4.5, 1.8);
+        let mut scene = Scene::new();
+        let mut t = 0.0;
+        while e.lane.unwrap().target == 0 {
+            assert!(t < 10.0, "no change in 10 s");
+            scene.clear();
+            scene.push_user(slow).unwrap();
+            tc.choose(&mut e, Some(s), &mut scene, t, 4.5);
+            t += 0.1;
+        }
+        let start = t - 0.1;
+        let want = -3.2 + LATERAL_RATE * preview;
+        assert!(
+            (scene.lane_offset() - want).abs() < 1e-9,
+            "{}",
+            scene.lane_offset()
+        );
+        let c = e.lane.unwrap().change.unwrap();
+        assert_eq!((c.from, c.start, c.back), (0, start, false));
+        // Half a second on, 1.2 m over: the same lead.
+        s.y = 1.2;
+        tc.locate(&s, false, &mut e);
+        scene.clear();
+        scene.push_user(slow).unwrap();
+        tc.choose(&mut e, Some(s), &mut scene, start + 0.5, 4.5);
+        let want = -2.0 + LATERAL_RATE * preview;
+        assert!(
+            (scene.lane_offset() - want).abs() < 1e-9,
+            "{}",
+            scene.lane_offset()
+        );
+        assert!(!Tactics::keeping(&e, start + 0.5));
+        // A car comes alongside in the left lane: back to the right lane, from 1.2 m left of
+        // its centre.
+        scene.clear();
+        scene.push_user(slow).unwrap();
+        scene
+            .push_user(Body::new(101.0, 3.2, 0.0, 22.0, 4.5, 1.8))
+            .unwrap();
+        tc.choose(&mut e, Some(s), &mut scene, start + 0.6, 4.5);
+        let l = e.lane.unwrap();
+        assert_eq!(l.target, 0);
+        let c = l.change.unwrap();
+        assert_eq!((c.from, c.back), (1, true));
+        assert!((c.offset - 1.2).abs() < 1e-9, "{c:?}");
+        assert!((scene.lane_offset() - (1.2 - LATERAL_RATE * preview)).abs() < 1e-9);
+        // Done once the reference reaches the lane's centre.
+        s.y = 0.5;
+        tc.locate(&s, false, &mut e);
+        scene.clear();
+        tc.choose(&mut e, Some(s), &mut scene, start + 0.7, 4.5);
+        assert!(e.lane.unwrap().change.is_none());
+        assert_eq!(scene.lane_offset(), 0.0);
     }
 }

@@ -172,9 +172,20 @@ fn bench_path(c: &mut Criterion) {
         .flat_map(|&t| (0..8).map(move |k| t - 30.0 + 3.0 * k as f64))
         .map(mk)
         .collect();
+    // The same states with a lane change under way: the centre-line term aims 2 m right of
+    // the lane's centre (`Scene::set_lane_offset`).
+    let changing: Vec<(State, Scene)> = along
+        .iter()
+        .map(|(s, scene)| {
+            let mut scene = scene.clone();
+            scene.set_lane_offset(-2.0).unwrap();
+            (*s, scene)
+        })
+        .collect();
     let mut ws = Workspace::default();
     for (name, set) in [
         ("10_road_users", &along),
+        ("10_road_users_changing_lane", &changing),
         ("10_road_users_near_a_tire", &near_tires),
     ] {
         let mut i = 0;

@@ -731,6 +731,10 @@ impl RiskField {
         // columns, which share their candidate segments.
         self.course.distance2_batch(&cols.x, &cols.y, &mut cols.d2);
         if let Some(p) = &self.path {
+            if scene.lane_offset() != 0.0 {
+                let (xs, ys) = (&cols.x, &cols.y);
+                crate::path::shift_centre_line(&self.course, state, scene, xs, ys, &mut cols.d2);
+            }
             let d_o = self.course.obstacle_diameter();
             fill_path_columns(
                 &p.risk,
@@ -1104,6 +1108,72 @@ mod tests {
             &mut b,
         );
         assert_eq!(a, b);
+        // Nor a lane change's reference offset (the `path` field's alone).
+        let mut changing = busy_scene();
+        changing.set_lane_offset(-3.2).unwrap();
+        let mut c = Vec::new();
+        rf.energies_in(
+            &state,
+            &changing,
+            &[1.0, 2.0, 3.0, 4.0, 5.0],
+            &mut Scratch::default(),
+            &mut c,
+        );
+        assert!(a.iter().zip(&c).all(|(x, y)| x.to_bits() == y.to_bits()));
+    }
+
+    #[test]
+    fn a_lane_offset_moves_the_path_fields_centre_line_reference() {
+        // On the S-bend, a car 2.5 m right of the centre line and turned: every preview's A
+        // feature is its squared distance to the line `offset` m left of the centre line,
+        // from its exact signed offset; the other features do not change.
+        let course = s_course();
+        let rf = RiskField::path(
+            course.clone(),
+            ControlGrid::path_default(),
+            1.2,
+            crate::path::PathRisk::default(),
+        )
+        .unwrap();
+        let ([x, y], th) = course.point_at(150.0);
+        let state = State::new(x + 2.5 * th.sin(), y - 2.5 * th.cos(), 20.0, th + 0.05);
+        let (mut plain, mut moved) = (FeatureMatrix::new(), FeatureMatrix::new());
+        let mut scene = busy_scene();
+        rf.features_in(&state, &scene, &mut Scratch::default(), &mut plain);
+        for offset in [-2.5, -1.0, 0.7] {
+            scene.set_lane_offset(offset).unwrap();
+            rf.features_in(&state, &scene, &mut Scratch::default(), &mut moved);
+            for (j, &u) in rf.grid().controls().iter().enumerate() {
+                let p = propagate(&state, u, 1.2);
+                let n = course.nearest_brute_force(p.x, p.y).lateral;
+                let want = (n - offset) * (n - offset);
+                let row = moved.row(j);
+                assert!(
+                    (row[0] - want).abs() <= 1e-9 * (1.0 + want),
+                    "{row:?} {want}"
+                );
+                assert_eq!(row[1..], plain.row(j)[1..]);
+            }
+        }
+        // Aiming at the line 2.5 m right, where the car is, the control the A term likes
+        // best turns less to the left than the one aiming at the centre line.
+        scene.set_lane_offset(-2.5).unwrap();
+        rf.features_in(&state, &scene, &mut Scratch::default(), &mut moved);
+        let best_turn = |m: &FeatureMatrix| {
+            let j = (0..m.n_controls())
+                .min_by(|&a, &b| m.row(a)[0].total_cmp(&m.row(b)[0]))
+                .unwrap();
+            rf.grid().controls()[j].u2
+        };
+        assert!(
+            best_turn(&plain) > best_turn(&moved) + 0.05,
+            "{} {}",
+            best_turn(&plain),
+            best_turn(&moved)
+        );
+        assert!(scene.set_lane_offset(f64::NAN).is_err());
+        scene.clear();
+        assert_eq!(scene.lane_offset(), 0.0);
     }
 
     #[test]

@@ -12,8 +12,10 @@
 //! 1. `speed_loss`: `(v_des - v_L) / v_des`, where `v_L` is the mean speed lane `L` allows
 //!    over the horizon `H` ([`LaneChoice::horizon`], longer than the preview): behind a
 //!    leader at gap `g` with speed `v_l` along the lane (0 for a tire or a stopped car), the
-//!    car can cover `g - s0 - tau v_l + v_l H` in `H`, so `v_L = clamp(v_l + (g - s0 - tau v_l)
-//!    / H, 0, v_des)`; `v_des` without a leader within reach;
+//!    car can cover `g' - s0 - tau v_l + v_l H` in `H`, so `v_L = clamp(v_l + (g' - s0 - tau
+//!    v_l) / H, 0, v_des)`, with `g' = g - (v - v_l)+ w / r` the gap left once a lane change
+//!    (`w / r` s: lane width over [`LaneChoice::lateral_rate`]) would be done; `v_des`
+//!    without a leader within reach;
 //! 2. `lead_gap`: `R(g / s*)`, the `path` model's road-user risk ([`crate::path::gap_risk`])
 //!    of the gap to the leader in `L`, with IDM's desired gap `s* = s0 + v tau + v (v - v_l)+
 //!    / (2 b)` at the car's speed `v`;
@@ -31,6 +33,17 @@
 //! the grid do: the choice stays a softmax over fixed features, linear in the weights, and
 //! its fit a convex problem (the paper's Theorem 1), with observed lane choices in place of
 //! observed controls.
+//!
+//! **A change takes seconds.** A change of target does not move the centre line at once:
+//! during a change ([`LaneChange`]) the centre-line term measures the distance to a
+//! reference line between the car and the target lane's centre, `r T` further across than
+//! the car (`r` = [`LaneChoice::lateral_rate`], 0.7 m/s; `T` the preview), which asks for a
+//! lateral speed of `r`: about 4.5 s across a 3.2 m lane, as people change lanes in 4-7 s
+//! (see the guide). The `path` field reads that offset from the scene
+//! ([`Scene::set_lane_offset`]), the paper's never. Until the car's centre is inside the
+//! target lane, the change is checked again every step by the same safety criterion
+//! ([`Road::change_is_safe`]); once it fails, the car turns back
+//! to the lane it came from, the same way.
 //!
 //! Geometry: the lanes are centre lines along the route (rightmost first, [`Road`]); a body
 //! is in lane `L` when its footprint overlaps the lane's strip (`|lateral| < w/2 + half
@@ -84,6 +97,26 @@ pub struct LaneChoice {
     pub decel: f64,
     /// IDM's maximum acceleration `a` of the safety check (m/s^2).
     pub accel: f64,
+    /// Rate at which the reference of the centre-line term moves across during a lane
+    /// change (m/s; [`LaneChange`]).
+    /// (Not written when it is the default, so that plans written before it existed read
+    /// and write back the same bytes.)
+    #[serde(
+        default = "default_lateral_rate",
+        skip_serializing_if = "is_default_lateral_rate"
+    )]
+    pub lateral_rate: f64,
+}
+
+/// [`LaneChoice::lateral_rate`]'s default (m/s).
+pub const LATERAL_RATE: f64 = 0.7;
+
+fn default_lateral_rate() -> f64 {
+    LATERAL_RATE
+}
+
+fn is_default_lateral_rate(r: &f64) -> bool {
+    *r == LATERAL_RATE
 }
 
 impl Default for LaneChoice {
@@ -101,6 +134,7 @@ impl Default for LaneChoice {
             standstill: 2.0,
             decel: 2.0,
             accel: 1.5,
+            lateral_rate: LATERAL_RATE,
         }
     }
 }
@@ -124,6 +158,7 @@ impl LaneChoice {
         check_positive("lane standstill distance", self.standstill)?;
         check_positive("lane deceleration", self.decel)?;
         check_positive("lane acceleration", self.accel)?;
+        check_positive("lane change lateral rate", self.lateral_rate)?;
         Ok(())
     }
 
@@ -141,6 +176,14 @@ impl LaneChoice {
                 .max(0.0);
         let g = g.max(1e-3);
         self.accel * (s / g) * (s / g)
+    }
+
+    /// MOBIL's safety criterion for a car at `v` moving in between `lead` and `follow` of a
+    /// lane where a body is alongside (`blocked`) or not.
+    fn safe(&self, v: f64, lead: Neighbour, follow: Neighbour, blocked: bool) -> bool {
+        !blocked
+            && follow.is_none_or(|(g, vf)| self.braking(vf, v, g) <= self.b_safe)
+            && lead.is_none_or(|(g, vl)| self.braking(v, vl, g) <= self.b_safe)
     }
 
     /// The energy of an option.
@@ -272,56 +315,20 @@ impl Road {
         for (i, lane) in candidates.into_iter().enumerate() {
             let Some(lane) = lane else { continue };
             let change = i != 0;
-            let me = self.at(lane, state.x, state.y);
-            let half_w = 0.5 * self.lanes[lane].lane_width();
-            // The nearest body ahead and behind in this lane (gap, speed along the lane).
-            let (mut lead, mut follow): (Neighbour, Neighbour) = (None, None);
-            let mut blocked = false;
-            for b in scene.users().iter().chain(scene.obstacles()) {
-                let at = self.at(lane, b.x, b.y);
-                let (es, en) = extents(&self.lanes[lane], at.station, b);
-                if at.lateral.abs() >= half_w + en {
-                    continue;
-                }
-                let ds = at.station - me.station;
-                let reach = 0.5 * length + es;
-                let vb = along_speed(&self.lanes[lane], at.station, b);
-                if ds.abs() < reach {
-                    // Alongside: a change into this lane is no option; keeping it (the body
-                    // overlaps the car's own lane) is judged by the risk field.
-                    blocked = true;
-                } else if ds > 0.0 {
-                    let g = ds - reach;
-                    if lead.is_none_or(|(g0, _)| g < g0) {
-                        lead = Some((g, vb));
-                    }
-                } else {
-                    let g = -ds - reach;
-                    if follow.is_none_or(|(g0, _)| g < g0) {
-                        follow = Some((g, vb));
-                    }
-                }
+            let (lead, follow, blocked) = self.neighbours(lane, &state, length, scene);
+            if change && !choice.safe(v, lead, follow, blocked) {
+                continue;
             }
-            if change {
-                if blocked {
-                    continue;
-                }
-                if let Some((g, vf)) = follow {
-                    if choice.braking(vf, v, g) > choice.b_safe {
-                        continue;
-                    }
-                }
-                if let Some((g, vl)) = lead {
-                    if choice.braking(v, vl, g) > choice.b_safe {
-                        continue;
-                    }
-                }
-            }
+            // The leader's gap once a lane change would be done (it takes `w / r`): a driver
+            // that means to pass has to start while the gap is long, not when it has closed.
+            let t_change = self.lanes[lane].lane_width() / choice.lateral_rate;
             let v_allowed = match lead {
                 None => v_des,
-                Some((g, vl)) => (vl
-                    + (g - choice.standstill - choice.time_gap * vl) / choice.horizon)
-                    .clamp(0.0, v_des),
+                Some((g, vl)) => {
+                    let g = g - (v - vl).max(0.0) * t_change;
+                    (vl + (g - choice.standstill - choice.time_gap * vl) / choice.horizon)
+                        .clamp(0.0, v_des)
+                }
             };
             let q = |g: f64, s: f64| (g.max(0.0) / s).max(Q_FLOOR);
             let lead_gap = lead.map_or(0.0, |(g, vl)| {
@@ -343,6 +350,64 @@ impl Road {
                 ],
             });
         }
+    }
+
+    /// The nearest body ahead and behind a car of `length` at `state` in lane `lane` of the
+    /// scene's road users and obstacles, and whether one is alongside it there.
+    fn neighbours(
+        &self,
+        lane: usize,
+        state: &State,
+        length: f64,
+        scene: &Scene,
+    ) -> (Neighbour, Neighbour, bool) {
+        let me = self.at(lane, state.x, state.y);
+        let half_w = 0.5 * self.lanes[lane].lane_width();
+        // The nearest body ahead and behind in this lane (gap, speed along the lane).
+        let (mut lead, mut follow): (Neighbour, Neighbour) = (None, None);
+        let mut blocked = false;
+        for b in scene.users().iter().chain(scene.obstacles()) {
+            let at = self.at(lane, b.x, b.y);
+            let (es, en) = extents(&self.lanes[lane], at.station, b);
+            if at.lateral.abs() >= half_w + en {
+                continue;
+            }
+            let ds = at.station - me.station;
+            let reach = 0.5 * length + es;
+            let vb = along_speed(&self.lanes[lane], at.station, b);
+            if ds.abs() < reach {
+                // Alongside: a change into this lane is no option; keeping it (the body
+                // overlaps the car's own lane) is judged by the risk field.
+                blocked = true;
+            } else if ds > 0.0 {
+                let g = ds - reach;
+                if lead.is_none_or(|(g0, _)| g < g0) {
+                    lead = Some((g, vb));
+                }
+            } else {
+                let g = -ds - reach;
+                if follow.is_none_or(|(g0, _)| g < g0) {
+                    follow = Some((g, vb));
+                }
+            }
+        }
+        (lead, follow, blocked)
+    }
+
+    /// Whether moving into lane `lane` is safe for `car` among `scene` (MOBIL's criterion, as
+    /// [`Road::options`] judges a change): nothing alongside there, and neither the new
+    /// follower nor the car behind its new leader has to brake harder than `b_safe`. A change
+    /// under way is checked by it every step until the car's centre is in the new lane.
+    pub fn change_is_safe(
+        &self,
+        choice: &LaneChoice,
+        car: &LaneCar,
+        lane: usize,
+        scene: &Scene,
+    ) -> bool {
+        let lane = lane.min(self.lanes.len() - 1);
+        let (lead, follow, blocked) = self.neighbours(lane, &car.state, car.length, scene);
+        choice.safe(car.state.v.max(0.0), lead, follow, blocked)
     }
 
     /// The body at rest that blocks the car's way, if any: the nearest one ahead in lane `lane`
@@ -488,14 +553,58 @@ fn along_speed(lane: &Course, station: f64, b: &Body) -> f64 {
     (b.v * libm::cos(b.psi - th)).max(0.0)
 }
 
-/// What a driver's tactical layer keeps between steps: its target lane and when it last
-/// decided.
+/// A lane change under way towards the target lane. The centre-line term's reference (see
+/// [`LaneChange::reference`]) leads the car by `r T` towards the target lane's centre, `r`
+/// the lane choice's [`lateral_rate`](LaneChoice::lateral_rate) and `T` the preview: the
+/// term then asks the preview's end to be `r T` further across than the car is now, a lateral
+/// speed of `r`, until the car is within `r T` of the centre, where the reference is the
+/// centre itself and the change is done.
+///
+/// A reference on a fixed timetable (the car's offset at the decision, closing in at `r`) was
+/// tried first: the car lagged behind it while it turned, the lag grew until the weak pull of
+/// A was strong enough, and the car then caught up at twice the rate (1.65 m/s at 0.8 m/s on
+/// the two-lane test road). Tied to the car, the reference asks for the same lateral speed
+/// however far behind the car is, and the car's lateral speed is about `r` plus the policy's
+/// own wander.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LaneChange {
+    /// The lane the car left.
+    pub from: usize,
+    /// When the change began (s).
+    pub start: f64,
+    /// The car's lateral offset from the target lane's centre line at `start` (m, left
+    /// positive): the side the car comes from.
+    pub offset: f64,
+    /// A change back to the lane the car left, after the change away from it stopped being
+    /// safe: it is not checked again.
+    pub back: bool,
+}
+
+impl LaneChange {
+    /// The reference's offset from the target lane's centre (m, left positive) for a car at
+    /// offset `n` from it, with a lead of `lead` m (`r T`): `n` moved `lead` towards the
+    /// centre, 0 once that reaches or passes it (or the car is past it).
+    pub fn reference(&self, n: f64, lead: f64) -> f64 {
+        // How far the car still has to go, on the side it came from.
+        let left = n * self.offset.signum() - lead;
+        if left > 0.0 {
+            left.copysign(self.offset)
+        } else {
+            0.0
+        }
+    }
+}
+
+/// What a driver's tactical layer keeps between steps: its target lane, when it last
+/// decided, and the lane change under way.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LaneState {
     /// The target lane (index into the [`Road`]).
     pub target: usize,
     /// Time of the last decision (s); `None` before the first.
     pub last: Option<f64>,
+    /// The lane change under way towards `target`, if any.
+    pub change: Option<LaneChange>,
 }
 
 impl LaneState {
@@ -504,7 +613,39 @@ impl LaneState {
         Self {
             target: lane,
             last: None,
+            change: None,
         }
+    }
+
+    /// Sets the target to `lane` at time `t` for a car whose lateral offset from that lane's
+    /// centre line is `offset` (m, left positive): a change from the current target begins
+    /// there (nothing happens when `lane` is already the target).
+    pub fn change_to(&mut self, lane: usize, t: f64, offset: f64, back: bool) {
+        if lane == self.target {
+            return;
+        }
+        self.change = Some(LaneChange {
+            from: self.target,
+            start: t,
+            offset,
+            back,
+        });
+        self.target = lane;
+    }
+
+    /// The centre-line term's reference offset from the target lane's centre (0 without a
+    /// change under way) for a car at offset `n` from it, with preview `preview` (s)
+    /// ([`LaneChange::reference`]); a change whose reference reaches the centre is done and
+    /// forgotten.
+    pub fn reference(&mut self, choice: &LaneChoice, n: f64, preview: f64) -> f64 {
+        let Some(c) = self.change else {
+            return 0.0;
+        };
+        let r = c.reference(n, choice.lateral_rate * preview);
+        if r == 0.0 {
+            self.change = None;
+        }
+        r
     }
 
     /// Whether a decision is due at time `t` for a car at `place`: its centre is inside the
@@ -651,11 +792,78 @@ mod tests {
     }
 
     #[test]
+    fn a_changes_reference_leads_the_car_to_the_new_lane_at_the_lateral_rate() {
+        let c = LaneChoice::default();
+        let mut st = LaneState::new(0);
+        st.change_to(1, 10.0, -3.2, false);
+        assert_eq!(st.target, 1);
+        let ch = st.change.unwrap();
+        assert_eq!(
+            (ch.from, ch.start, ch.offset, ch.back),
+            (0, 10.0, -3.2, false)
+        );
+        // 0.84 m (0.7 m/s over a 1.2 s preview) further across than the car, wherever it is.
+        let lead = 0.7 * 1.2;
+        for n in [-3.2, -2.0, -1.0] {
+            assert!((ch.reference(n, lead) - (n + lead)).abs() < 1e-12, "{n}");
+            assert!((st.reference(&c, n, 1.2) - (n + lead)).abs() < 1e-12, "{n}");
+        }
+        // A car drifted back beyond where it started still gets the same lead.
+        assert!((ch.reference(-3.6, lead) + 2.76).abs() < 1e-12);
+        // Within the lead of the centre, or past it: the centre, and the change is done.
+        assert_eq!(ch.reference(-0.5, lead), 0.0);
+        assert_eq!(ch.reference(0.3, lead), 0.0);
+        assert!(st.change.is_some());
+        assert_eq!(st.reference(&c, -0.8, 1.2), 0.0);
+        assert!(st.change.is_none());
+        assert_eq!(st.reference(&c, -3.0, 1.2), 0.0, "no change, no offset");
+        // Towards the right lane, from the left of it.
+        let right = LaneChange { offset: 2.0, ..ch };
+        assert!((right.reference(1.5, 0.5) - 1.0).abs() < 1e-12);
+        // Keeping the target starts nothing.
+        st.change_to(1, 20.0, -0.3, false);
+        assert!(st.change.is_none());
+    }
+
+    #[test]
+    fn a_change_stops_being_safe_when_a_car_comes_alongside() {
+        let r = road(2);
+        let me = LaneCar {
+            state: State::new(100.0, 1.0, 20.0, 0.0),
+            length: 4.5,
+            target: 1,
+            v_des: 20.0,
+        };
+        let c = LaneChoice::default();
+        assert!(r.change_is_safe(&c, &me, 1, &Scene::new()));
+        let mut s = Scene::new();
+        s.push_user(car(97.0, 1, 25.0)).unwrap();
+        assert!(!r.change_is_safe(&c, &me, 1, &s), "alongside");
+        let mut s = Scene::new();
+        s.push_user(car(80.0, 1, 30.0)).unwrap();
+        assert!(
+            !r.change_is_safe(&c, &me, 1, &s),
+            "closing fast from behind"
+        );
+        let mut s = Scene::new();
+        s.push_user(car(40.0, 1, 22.0)).unwrap();
+        assert!(r.change_is_safe(&c, &me, 1, &s), "far behind");
+        // The same judgement as the options' of a decision.
+        let o = opts(&r, State::new(100.0, 0.0, 20.0, 0.0), 0, &s);
+        assert_eq!(o.len(), 2);
+    }
+
+    #[test]
     fn bad_weights_are_refused() {
         let mut c = LaneChoice::default();
         c.weights[2] = -1.0;
         assert!(c.validate().is_err());
         c.weights[2] = f64::NAN;
+        assert!(c.validate().is_err());
+        let c = LaneChoice {
+            lateral_rate: 0.0,
+            ..LaneChoice::default()
+        };
         assert!(c.validate().is_err());
         assert!(LaneChoice::default().validate().is_ok());
     }

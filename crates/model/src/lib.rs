@@ -87,7 +87,8 @@ pub use features::{
 };
 pub use grid::{Axis, ControlGrid};
 pub use lanes::{
-    LaneCar, LaneChoice, LaneOption, LanePlace, LaneState, Road, LANE_FEATURES, LANE_FEATURE_NAMES,
+    LaneCar, LaneChange, LaneChoice, LaneOption, LanePlace, LaneState, Road, LANE_FEATURES,
+    LANE_FEATURE_NAMES, LATERAL_RATE,
 };
 pub use log::{read_log, read_log_from, write_log, LogRow};
 pub use params::{RiskParams, PARAM_NAMES};

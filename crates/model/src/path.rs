@@ -388,6 +388,45 @@ fn near_of(b: &Body, cutoff: f64) -> Near {
     }
 }
 
+/// The centre-line term (A's feature) during a lane change: each preview's squared distance
+/// `d2` to the course's centre line (at `xs`, `ys`) becomes its squared distance to the line
+/// [`Scene::lane_offset`] m left of it, `(n - offset)^2`, with `n` the preview's signed
+/// offset: `|n| = sqrt(d2)` exactly, its side from the lane's frame at the car (tangent and
+/// curvature at the car's nearest point, `-dx sin + dy cos - kappa s^2 / 2`) where that
+/// puts the preview more than [`SIDE_BAND`] from the centre line, else from the course
+/// itself ([`Course::nearest`]): the frame's parabola drifts from a bend's centre line by
+/// decimetres over a preview's 25 m, and a wrong side near the line would cost
+/// `4 |n| |offset|`.
+pub(crate) fn shift_centre_line(
+    course: &Course,
+    state: &State,
+    scene: &Scene,
+    xs: &[f64],
+    ys: &[f64],
+    d2: &mut [f64],
+) {
+    let offset = scene.lane_offset();
+    let fr = LaneFrame::at(course, state);
+    // The car's nearest point on the centre line: the car lies `n` along the left normal.
+    let (px, py) = (state.x + fr.n * fr.sin, state.y - fr.n * fr.cos);
+    for ((&x, &y), d2) in xs.iter().zip(ys).zip(d2.iter_mut()) {
+        let (dx, dy) = (x - px, y - py);
+        let s = dx * fr.cos + dy * fr.sin;
+        let side = -dx * fr.sin + dy * fr.cos - 0.5 * fr.kappa * s * s;
+        let n = if side.abs() > SIDE_BAND {
+            d2.sqrt().copysign(side)
+        } else {
+            course.nearest(x, y).lateral
+        };
+        let e = n - offset;
+        *d2 = e * e;
+    }
+}
+
+/// Distance (m) from the centre line within which [`shift_centre_line`] takes a preview's
+/// side from the course rather than from the lane's frame at the car.
+const SIDE_BAND: f64 = 1.0;
+
 /// Fills `kernel` (B's feature) and `gap` (F's), column-major like the preview columns
 /// (entry `j * n1 + i` is control `i * n2 + j`).
 #[allow(clippy::too_many_arguments)]

@@ -81,6 +81,9 @@ pub struct Scene {
     users: Vec<Body>,
     obstacles: Vec<Body>,
     blockers: Vec<Body>,
+    /// Where the `path` field's centre-line term aims during a lane change (m left of the
+    /// course's centre line; see [`Scene::set_lane_offset`]).
+    lane_offset: f64,
 }
 
 impl Scene {
@@ -94,6 +97,7 @@ impl Scene {
         self.users.clear();
         self.obstacles.clear();
         self.blockers.clear();
+        self.lane_offset = 0.0;
     }
 
     /// Adds a road user; rejects non-finite values, a negative speed or a non-positive size.
@@ -121,6 +125,28 @@ impl Scene {
         checked(&b)?;
         self.blockers.push(Body { v: 0.0, ..b });
         Ok(())
+    }
+
+    /// Shifts the reference of the `path` field's centre-line term (weight A) `offset` m to
+    /// the left of the course's centre line (negative: to the right), for this decision: the
+    /// tactical layer's lane change under way ([`LaneChange`](crate::lanes::LaneChange)),
+    /// whose reference closes in on the new lane's centre over seconds rather than jumping to
+    /// it. The paper's field ignores it. Rejects a value that is not finite.
+    pub fn set_lane_offset(&mut self, offset: f64) -> Result<()> {
+        if !offset.is_finite() {
+            return Err(ModelError::ParameterList {
+                input: format!("lane offset {offset}"),
+                reason: "must be finite".into(),
+            });
+        }
+        self.lane_offset = offset;
+        Ok(())
+    }
+
+    /// The reference offset of the centre-line term ([`Scene::set_lane_offset`]; 0 unless
+    /// a lane change is under way).
+    pub fn lane_offset(&self) -> f64 {
+        self.lane_offset
     }
 
     /// The bodies marked as blocking the lane ([`Scene::push_blocker`]).
