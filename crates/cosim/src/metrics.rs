@@ -218,7 +218,7 @@ impl Sway {
     /// `(duration, peak lateral speed, peak heading)` of a lane change's sway.
     fn change(&self, dt: f64) -> Option<(f64, f64, f64)> {
         self.crossed
-            .then(|| (self.steps as f64 * dt, self.peak_speed, self.peak_heading))
+            .then_some((self.steps as f64 * dt, self.peak_speed, self.peak_heading))
     }
 }
 
