@@ -184,11 +184,12 @@ fn an_ego_overtakes_a_slow_car_and_returns_to_the_right_lane() {
     // Each change takes seconds, near people's lateral speeds (0.5-1 m/s): the centre's sway
     // as the metrics measure it, and the front bumper's lateral track in SUMO's FCD (which
     // also swings with the heading). A change that was a jump of the target swung across at
-    // 2.0 m/s (front bumper 2.2) in 2.5-3.1 s here; it now takes 3.6-4.9 s at 1.2-1.5 m/s
-    // at most (seeds 3-6; the model guide's "How a change proceeds").
+    // 2.0 m/s (front bumper 2.2) in 3.0-3.1 s here; it now takes 3.6-3.9 s at 1.46 m/s at
+    // most (2.7-3.4 s at 1.96-2.13 m/s against 3.6-4.9 s at 1.19-1.46 over seeds 3-6; the
+    // model guide's "How a change proceeds").
     let num = |k: &str| row[k].parse::<f64>().unwrap();
     assert!(num("max_lane_change_lateral_speed") <= 1.5, "{row:?}");
-    assert!(num("min_lane_change_time") >= 3.0, "{row:?}");
+    assert!(num("min_lane_change_time") >= 3.3, "{row:?}");
     let y = lateral(&run_dir, "d00000");
     let fastest = y
         .windows(2)
