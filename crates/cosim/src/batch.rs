@@ -139,7 +139,7 @@ impl Job {
     /// Reads a `job.json` as a batch wrote it; a file that is not one is a [`CosimError::Parse`]
     /// naming its line.
     pub fn read(path: &Path) -> Result<Job, CosimError> {
-        let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+        let text = crate::read_text_file(path, riskfield_model::guard::MAX_TEXT)?;
         serde_json::from_str(&text).map_err(|e| CosimError::Parse {
             path: path.to_owned(),
             line: e.line(),
@@ -248,7 +248,8 @@ pub fn parse_result(text: &str, path: &Path) -> Result<DriverResult, CosimError>
 /// Driver `id`'s result file, if it holds a result of that driver (a file copied over from
 /// another driver is no result of this one).
 fn read_result(out: &Path, id: &str) -> Option<DriverResult> {
-    let text = std::fs::read_to_string(driver_path(out, id)).ok()?;
+    // Bounded: a file of NUL bytes or of gigabytes is no result (the driver is driven again).
+    let text = crate::read_text_file(&driver_path(out, id), crate::MAX_RESULT).ok()?;
     serde_json::from_str::<DriverResult>(&text)
         .ok()
         .filter(|r| r.id == id)
@@ -462,7 +463,15 @@ pub fn run_batch(
     std::fs::create_dir_all(out.join("drivers")).map_err(|e| io_err(out, e))?;
     let stored = relative_plan(out, plan);
     let plan_json = serde_json::to_vec_pretty(&stored).expect("plan serialises");
-    match std::fs::read(&plan_path) {
+    // The stored plan is read through the guard and only as far as it could be this one
+    // (or this one with absolute paths): a longer one, or one with a NUL byte, differs.
+    let cap = 4 * plan_json.len() as u64 + (1 << 20);
+    let old = match riskfield_model::guard::read_text(&plan_path, cap) {
+        Ok(t) => Ok(t.into_bytes()),
+        Err(riskfield_model::guard::TextError::At { .. }) => Ok(Vec::new()),
+        Err(riskfield_model::guard::TextError::Io(e)) => Err(e),
+    };
+    match old {
         Ok(old) if old == plan_json => {}
         Ok(old) => {
             // Plans written before paths were stored relative to the output folder hold
@@ -748,7 +757,7 @@ pub fn collect_results(out: &Path, plan: &[Job]) -> Result<Vec<DriverResult>, Co
 /// `min_ttc`, `ttc_below_1_5s` and `max_drac` (SUMO's SSM device) are empty for a run without
 /// the device (`--ssm`); with it, a driver in no conflict has `ttc_below_1_5s` 0 and the other
 /// two empty.
-pub const SUMMARY_COLUMNS: [&str; 62] = [
+pub const SUMMARY_COLUMNS: [&str; 67] = [
     "id",
     "model",
     "obstacle_term",
@@ -789,6 +798,10 @@ pub const SUMMARY_COLUMNS: [&str; 62] = [
     "max_drac",
     "lane_departures",
     "lane_changes",
+    "median_lane_change_time",
+    "min_lane_change_time",
+    "max_lane_change_lateral_speed",
+    "max_lane_change_heading",
     "lane_departure_time",
     "max_lane_excursion",
     "road_departures",
@@ -806,6 +819,7 @@ pub const SUMMARY_COLUMNS: [&str; 62] = [
     "collisions_caused",
     "collisions_suffered",
     "emergency_brakes",
+    "pull_outs",
     "max_position_error",
     "max_heading_error",
     "run_collision_records",
@@ -911,6 +925,9 @@ pub struct Aggregate {
     /// Sum of the emergency-braking reflex's interventions.
     #[serde(default)]
     pub emergency_brakes: u64,
+    /// Sum of the pull-outs round a body at rest ([`riskfield_model::Reaction::PullOut`]).
+    #[serde(default)]
+    pub pull_outs: u64,
     /// Hardest braking forced on a follower by any driver (m/s²); `None` when no driver ever
     /// had a follower.
     #[serde(default)]
@@ -921,6 +938,12 @@ pub struct Aggregate {
     /// Median over drivers with an SDLP of their SDLP (m).
     #[serde(default)]
     pub median_sdlp: Option<f64>,
+    /// Median over drivers that changed lanes of their median lane change's duration (s).
+    #[serde(default)]
+    pub median_lane_change_time: Option<f64>,
+    /// Largest lateral speed of any driver's lane change (m/s).
+    #[serde(default)]
+    pub max_lane_change_lateral_speed: Option<f64>,
     /// Mean standstill time (s).
     #[serde(default)]
     pub mean_standstill_time: Option<f64>,
@@ -973,6 +996,11 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
     decels.sort_by(f64::total_cmp);
     let mut sdlps: Vec<f64> = ok.iter().filter_map(|m| m.sdlp).collect();
     sdlps.sort_by(f64::total_cmp);
+    let mut lc_times: Vec<f64> = ok
+        .iter()
+        .filter_map(|m| m.median_lane_change_time)
+        .collect();
+    lc_times.sort_by(f64::total_cmp);
     let lane_changes: u64 = ok.iter().map(|m| m.lane_changes as u64).sum();
     let mut runs = std::collections::BTreeMap::new();
     for r in results {
@@ -1020,9 +1048,15 @@ pub fn aggregate(results: &[DriverResult]) -> Aggregate {
         collisions_caused: ok.iter().map(|m| m.collisions_caused as u64).sum(),
         collisions_suffered: ok.iter().map(|m| m.collisions_suffered as u64).sum(),
         emergency_brakes: ok.iter().map(|m| m.emergency_brakes as u64).sum(),
+        pull_outs: ok.iter().map(|m| m.pull_outs as u64).sum(),
         max_follower_decel: decels.last().copied(),
         median_max_follower_decel: median_sorted(&decels),
         median_sdlp: median_sorted(&sdlps),
+        median_lane_change_time: median_sorted(&lc_times),
+        max_lane_change_lateral_speed: ok
+            .iter()
+            .filter_map(|m| m.max_lane_change_lateral_speed)
+            .reduce(f64::max),
         mean_standstill_time: mean(&|m| m.standstill_time),
         lane_changes_per_km: (vehicle_km > 0.0).then(|| lane_changes as f64 / vehicle_km),
         vehicle_km,
@@ -1175,6 +1209,10 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
                         .unwrap_or_default(),
                     m.lane_departures.to_string(),
                     m.lane_changes.to_string(),
+                    m.median_lane_change_time.map(f).unwrap_or_default(),
+                    m.min_lane_change_time.map(f).unwrap_or_default(),
+                    m.max_lane_change_lateral_speed.map(f).unwrap_or_default(),
+                    m.max_lane_change_heading.map(f).unwrap_or_default(),
                     f(m.lane_departure_time),
                     f(m.max_lane_excursion),
                     m.road_departures.to_string(),
@@ -1201,6 +1239,7 @@ pub fn write_summary(out: &Path, results: &[DriverResult]) -> Result<Summary, Co
                     m.collisions_caused.to_string(),
                     m.collisions_suffered.to_string(),
                     m.emergency_brakes.to_string(),
+                    m.pull_outs.to_string(),
                     f(m.max_position_error),
                     f(m.max_heading_error),
                     stats.collisions.to_string(),
@@ -1240,6 +1279,25 @@ pub fn plan_jobs(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_result_file_of_nul_bytes_or_over_the_cap_is_no_result() {
+        let d = tempfile::tempdir().unwrap();
+        let r = result("d00000", "run-00000", 0, 0, 0);
+        let path = driver_path(d.path(), "d00000");
+        write_atomic(&path, &serde_json::to_vec(&r).unwrap()).unwrap();
+        assert!(read_result(d.path(), "d00000").is_some());
+        std::fs::write(&path, [0u8; 4096]).unwrap();
+        assert!(read_result(d.path(), "d00000").is_none());
+        // Past MAX_RESULT: refused after reading the cap, not read whole.
+        let mut big = serde_json::to_vec(&r).unwrap();
+        big.pop();
+        big.extend(std::iter::repeat_n(b' ', crate::MAX_RESULT as usize));
+        big.push(b'}');
+        std::fs::write(&path, &big).unwrap();
+        assert!(serde_json::from_slice::<DriverResult>(&big).is_ok());
+        assert!(read_result(d.path(), "d00000").is_none());
+    }
     use crate::MetricsTracker;
     use riskfield_model::CourseFile;
 
