@@ -156,10 +156,11 @@ fn path_egos_drive_the_highway_without_sumo_errors_and_keep_time_gaps() {
 /// unknown reasons": the drive items of the ego's last action step had run out), and the
 /// exported course zig-zagged through the 4-to-3-lane junction at x 1491, where the egos then
 /// left the constant extent of the first edge's road (8 road departures in 8 runs). Now: no
-/// emergency stop, no road departure, no collision, and the egos still change lanes. At the
-/// 20 m/s the test was written for (`--target-speed 20`): at the road's own limit (44.4 m/s on
-/// the first edge, the egos' desired speed by SUMO's convention since issue 21) 1 of these 4
-/// drivers leaves the road for 0.7 s (at 38 m/s one for 1.5 s), which is still open.
+/// emergency stop, no road departure, no collision, and the egos still change lanes. At
+/// `--target-speed 30`, above the trucks' 23 and the slow cars' 25 m/s so that changing lanes
+/// gains something (at 20 m/s, with the `human` phi of 10, none of the 4 changes lane). At 33
+/// m/s and at the road's own limit (44.4 m/s on the first edge, the egos' desired speed by
+/// SUMO's convention) 1 of these 4 drivers leaves the road for about 1 s, which is still open.
 #[test]
 fn path_egos_cross_the_highways_junctions_without_emergency_stops_or_road_departures() {
     let Some(scen) = scenario() else { return };
@@ -180,7 +181,7 @@ fn path_egos_cross_the_highways_junctions_without_emergency_stops_or_road_depart
             "--jobs",
             "2",
             "--target-speed",
-            "20",
+            "30",
             "--out",
         ])
         .arg(&out)

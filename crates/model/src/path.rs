@@ -1402,7 +1402,9 @@ fn min32(a: f32, b: f32) -> f32 {
 /// The target is one number per decision, the same for every control, so the feature
 /// `(v' - v_L)^2` stays linear in C and the fit convex (Theorem 1).
 pub fn speed_target(risk: &PathRisk, course: &Course, state: &State, scene: &Scene) -> f64 {
-    let v_des = scene.desired_speed().unwrap_or_else(|| course.target_speed());
+    let v_des = scene
+        .desired_speed()
+        .unwrap_or_else(|| course.target_speed());
     let Some(h) = risk.speed_horizon else {
         return v_des;
     };
