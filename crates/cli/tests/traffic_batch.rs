@@ -175,9 +175,13 @@ fn a_driver_re_driven_alone_meets_the_same_traffic() {
         "--seed",
         "4",
         // At 20 m/s (the night course's limit is 25): slower than the cars ahead that the
-        // test checks.
+        // test checks; and keeping their lane: an ego changing lanes beside the slow leader
+        // makes SUMO's sublane model move that leader over, and the test checks vehicles the
+        // egos never touch.
         "--target-speed",
         "20",
+        "--lane-choice",
+        "off",
         "--fcd-all",
         "--out",
     ])
