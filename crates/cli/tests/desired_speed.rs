@@ -5,7 +5,6 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 /// The `human` population's median driver under `path` (A..F; C at the population's floor).
 const MEDIAN: &str = "0.544,35,0.2,1.416,40.782,0.85";
@@ -32,25 +31,7 @@ fn road(dir: &Path, lengths: &[f64], limits: &[f64]) -> PathBuf {
     edges.push_str("</edges>");
     std::fs::write(dir.join("n.nod.xml"), nodes).unwrap();
     std::fs::write(dir.join("n.edg.xml"), edges).unwrap();
-    let o = Command::new("netconvert")
-        .current_dir(dir)
-        .args([
-            "--node-files",
-            "n.nod.xml",
-            "--edge-files",
-            "n.edg.xml",
-            "-o",
-            "n.net.xml",
-            "--no-turnarounds",
-            "--no-warnings",
-        ])
-        .output()
-        .expect("netconvert is installed (bash scripts/setup.sh)");
-    assert!(
-        o.status.success(),
-        "netconvert: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    common::netconvert(dir);
     let route: Vec<String> = (0..lengths.len()).map(|k| format!("e{k}")).collect();
     std::fs::write(
         dir.join("r.rou.xml"),

@@ -80,6 +80,11 @@ pub fn straight_road(dir: &Path, length: f64, lanes: u32, speed: f64) {
         ),
     )
     .unwrap();
+    netconvert(dir);
+}
+
+/// Builds `n.net.xml` in `dir` from its `n.nod.xml` and `n.edg.xml` with SUMO's netconvert.
+pub fn netconvert(dir: &Path) {
     let o = Command::new("netconvert")
         .current_dir(dir)
         .args([
