@@ -210,7 +210,7 @@ fn builtin_passes(model: BuiltinModel) {
     let t = common::tiny(&[150.0]);
     let course = Arc::new(Course::load(&t.course).unwrap());
     let add = t.dir.path().join("builtin.add.xml");
-    std::fs::write(&add, model.vtype_xml(4.5, 1.8, 20.0)).unwrap();
+    std::fs::write(&add, model.vtype_xml(4.5, 1.8, Some(20.0))).unwrap();
     let mut s = setup(&t);
     s.extra_additional.push(add);
     let mut sim = LibsumoSim::new().unwrap();
