@@ -72,10 +72,7 @@ fn run(cfg: &Path, out: &Path, extra: &[&str]) -> Outcome {
             .args(extra)
             .arg("--out")
             .arg(out)
-            .env(
-                "SUMO_HOME",
-                std::env::var("SUMO_HOME").unwrap_or_else(|_| "/usr/share/sumo".into()),
-            )
+            .env("SUMO_HOME", common::sumo_home())
             .output()
             .unwrap(),
     );

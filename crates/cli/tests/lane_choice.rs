@@ -66,10 +66,7 @@ fn run(dir: &Path, extra: &[&str]) -> (std::collections::HashMap<String, String>
         .args(extra)
         .arg("--out")
         .arg(&out)
-        .env(
-            "SUMO_HOME",
-            std::env::var("SUMO_HOME").unwrap_or_else(|_| "/usr/share/sumo".into()),
-        )
+        .env("SUMO_HOME", common::sumo_home())
         .output()
         .unwrap();
     assert!(

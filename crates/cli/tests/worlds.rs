@@ -49,10 +49,7 @@ fn riskfield(args: &[&str], cfg: &Path, out: &Path) {
             .arg(cfg)
             .arg("--out")
             .arg(out)
-            .env(
-                "SUMO_HOME",
-                std::env::var("SUMO_HOME").unwrap_or_else(|_| "/usr/share/sumo".into()),
-            )
+            .env("SUMO_HOME", common::sumo_home())
             .output()
             .unwrap(),
     );

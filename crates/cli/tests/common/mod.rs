@@ -6,6 +6,11 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+/// Where SUMO is: `SUMO_HOME`, else Debian's `/usr/share/sumo`.
+pub fn sumo_home() -> String {
+    std::env::var("SUMO_HOME").unwrap_or_else(|_| "/usr/share/sumo".into())
+}
+
 /// The `riskfield` binary under test.
 pub fn exe() -> Command {
     Command::new(env!("CARGO_BIN_EXE_riskfield"))
