@@ -611,7 +611,7 @@ pub fn plan(
         sumo.lateral_resolution = p.lateral;
         sumo.collision_action = p.collision;
         sumo.quiet = p.quiet;
-        sumo.seed = mix_seed(b.seed, runs) % 1_000_000_007;
+        sumo.seed = run_seed(b.seed, runs);
         sumo.fcd = b.fcd;
         sumo.fcd_all = b.fcd_all;
         sumo.ssm = b.ssm;
@@ -633,6 +633,12 @@ pub fn plan(
     })
 }
 
+/// The SUMO seed of run (or world) `k` of a batch seeded `seed` (reduced below
+/// 1,000,000,007, as the batch has always reduced them).
+fn run_seed(seed: u64, k: u64) -> u64 {
+    mix_seed(seed, k) % 1_000_000_007
+}
+
 /// Drivers of one traffic world: driver `k` (its index in the batch) meets the traffic of SUMO
 /// seed `mix(seed, k / WORLD)` and departs in slot `k % WORLD` (`--depart` + slot ×
 /// `--spacing`), whatever `--egos-per-run` packs into one SUMO process, as long as it divides
@@ -648,7 +654,7 @@ pub fn place_in_worlds(jobs: &mut [Job], per_run: usize, seed: u64) {
     let world = if WORLD % per_run == 0 { WORLD } else { per_run };
     for (r, j) in jobs.iter_mut().enumerate() {
         let first = r * per_run;
-        j.sumo.seed = mix_seed(seed, (first / world) as u64) % 1_000_000_007;
+        j.sumo.seed = run_seed(seed, (first / world) as u64);
         j.ego.depart.first_slot = first % world;
     }
 }
